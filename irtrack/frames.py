@@ -1,0 +1,61 @@
+"""Image inputs: a whole grey-level frame, or an object-mode frame.
+
+Object mode (like an IR mocap camera's): only the tiles of the sensor that hold
+LED light are sent. Tiles are `tile_px` x `tile_px` blocks on a fixed grid
+(origins are multiples of `tile_px`), so they never overlap, and their pixels are
+exactly those of the whole frame that the same model would render; all other
+pixels are the background. A blob may span several adjacent tiles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from irtrack.errors import FrameError
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectFrame:
+    """Sparse tiles of one camera's frame.
+
+    Attributes:
+        camera: camera name.
+        size_px: (width, height) of the full sensor.
+        tile_px: tile edge length [px].
+        origins_px: (n, 2) int32 top-left (u0, v0) of each tile, multiples of tile_px.
+        tiles: (n, tile_px, tile_px) pixel values (uint8 or uint16) of each tile.
+        background_dn: grey level of pixels outside the tiles [DN].
+    """
+
+    camera: str
+    size_px: tuple[int, int]
+    tile_px: int
+    origins_px: np.ndarray
+    tiles: np.ndarray
+    background_dn: float = 0.0
+
+    def __post_init__(self):
+        origins = np.asarray(self.origins_px, dtype=np.int32).reshape(-1, 2)
+        tiles = np.asarray(self.tiles)
+        if tiles.ndim != 3 or tiles.shape[0] != len(origins) or tiles.shape[1:] != (
+                self.tile_px, self.tile_px):
+            raise FrameError(
+                f"ObjectFrame '{self.camera}': tiles expected ({len(origins)}, {self.tile_px},"
+                f" {self.tile_px}) but found {tiles.shape}"
+            )
+        if np.any(origins % self.tile_px):
+            raise FrameError(f"ObjectFrame '{self.camera}': tile origins must be on the grid")
+        object.__setattr__(self, "origins_px", origins)
+        object.__setattr__(self, "tiles", tiles)
+
+    def to_image(self) -> np.ndarray:
+        """The full (height, width) frame: tiles pasted on the background."""
+        w, h = self.size_px
+        img = np.full((h, w), round(self.background_dn), dtype=self.tiles.dtype)
+        t = self.tile_px
+        for (u0, v0), tile in zip(self.origins_px, self.tiles, strict=True):
+            hh, ww = min(t, h - v0), min(t, w - u0)
+            img[v0 : v0 + hh, u0 : u0 + ww] = tile[:hh, :ww]
+        return img

@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Test-only peer: aniposelib 0.7.2, installed without its declared opencv-contrib-python
+# (which clashes with opencv-python-headless) and pinned to the numpy already installed.
+# The runtime never imports it; tests use it as an independent reference.
+set -eu
+BIN=$1
+npv=$("$BIN/python" -c 'import numpy; print(numpy.__version__)')
+"$BIN/pip" install -q --no-deps aniposelib==0.7.2
+"$BIN/pip" install -q numba pandas toml tqdm "numpy==$npv"
+"$BIN/python" -c 'import aniposelib.cameras'
