@@ -1,0 +1,55 @@
+"""The default rig: cameras like the OptiTrack Prime^x 41 under the wing.
+
+Prime^x 41: 4.1 MP (2048 x 2048 px), 51 deg horizontal field of view, 250 FPS.
+Camera 0 looks up from almost straight below the wing; the others stand on a
+ring 35 deg off the vertical, every camera about 2 m from the wing's centre, so
+every LED of the baseline wing is seen by every camera (>= 3 required).
+Any camera count >= 2 and any resolution work: the focal length keeps the field
+of view, the ring spreads the extra cameras evenly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from irtrack.camera import Camera, look_at_rotation
+from irtrack.errors import ConfigError
+from irtrack.rig import Rig
+
+FIELD_OF_VIEW_DEG = 51.0
+DISTANCE_MM = 2000.0
+RING_TILT_DEG = 35.0
+FRAME_RATE_HZ = 250.0
+# Mild barrel distortion of a machine-vision lens (about 8 px at the image edge).
+DISTORTION = (-0.035, 0.008, 0.0, 0.0, 0.0)
+TARGET_WORLD_MM = (0.0, 0.0, -15.0)  # the wing's centre in the baseline pose
+
+
+def default_rig(n_cameras: int = 5, resolution: tuple[int, int] = (2048, 2048)) -> Rig:
+    """n_cameras (>= 2) Prime^x 41-like cameras of `resolution` (width, height) px."""
+    if int(n_cameras) != n_cameras or n_cameras < 2:
+        raise ConfigError(f"a rig needs >= 2 cameras to triangulate, asked for {n_cameras}")
+    width, height = (int(r) for r in resolution)
+    if width < 16 or height < 16:
+        raise ConfigError(f"resolution {width}x{height} is too small; use e.g. 2048x2048")
+    f = 0.5 * width / np.tan(np.deg2rad(FIELD_OF_VIEW_DEG) / 2)
+    target = np.asarray(TARGET_WORLD_MM)
+    cameras = []
+    for i in range(n_cameras):
+        if i == 0:
+            tilt, azimuth = np.deg2rad(8.0), np.deg2rad(200.0)
+        else:
+            tilt = np.deg2rad(RING_TILT_DEG)
+            azimuth = np.deg2rad(45.0) + 2 * np.pi * (i - 1) / (n_cameras - 1)
+        direction = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth),
+                              -np.cos(tilt)])
+        center = target + DISTANCE_MM * direction
+        R = look_at_rotation(center, target, up_world=(1.0, 0.0, 0.0))
+        # principal points a few pixels off centre, different per camera
+        cx = (width - 1) / 2 + 3.0 * np.cos(1.7 * i)
+        cy = (height - 1) / 2 + 3.0 * np.sin(2.3 * i)
+        K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+        cameras.append(Camera.from_pose(f"cam{i}", (width, height), K, R, center,
+                                        dist=np.array(DISTORTION)))
+    return Rig(tuple(cameras), {"model": "OptiTrack Prime^x 41-like",
+                                "frame_rate_hz": FRAME_RATE_HZ})
