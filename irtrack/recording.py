@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -186,11 +187,17 @@ class Recorder:
             self._server.terminate()
 
 
+def rerun_executable() -> str | None:
+    """The `rerun` command of this environment (beside the interpreter), else on PATH."""
+    beside = Path(sys.executable).parent / "rerun"
+    return str(beside) if beside.exists() else shutil.which("rerun")
+
+
 def _start_web_viewer() -> subprocess.Popen:
     """`rerun --serve-web` bound to 127.0.0.1 (the SDK's own server binds 0.0.0.0)."""
-    exe = shutil.which("rerun")
+    exe = rerun_executable()
     if exe is None:
-        raise RuntimeError("the `rerun` command is not on PATH; install rerun-sdk")
+        raise RuntimeError("the `rerun` command is not installed; pip install rerun-sdk")
     proc = subprocess.Popen(
         [exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(GRPC_PORT),
          "--web-viewer-port", str(WEB_VIEWER_PORT)],

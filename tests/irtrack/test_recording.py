@@ -1,13 +1,12 @@
 """Rerun recordings: read back with rerun's own reader; `rerun rrd verify` passes."""
 
-import shutil
 import subprocess
 
 import numpy as np
 import pytest
 import rerun as rr
 
-from irtrack.recording import Recorder
+from irtrack.recording import Recorder, rerun_executable
 from synthetic_data.rig import default_rig
 
 
@@ -45,7 +44,7 @@ def test_recording_holds_every_entity_with_its_counts(tmp_path):
 
 
 def test_rrd_verify_accepts_the_file(tmp_path):
-    exe = shutil.which("rerun")
+    exe = rerun_executable()
     if exe is None:
         pytest.skip("no rerun command on PATH")
     rec = Recorder(tmp_path / "run.rrd")
