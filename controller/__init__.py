@@ -1,0 +1,47 @@
+"""IM-NDI controller, baselines and metrics (Sun et al. 2022, Section II). numpy/scipy only.
+
+All controllers: ``step(y (p,) mm, y_ref (p,) mm, ref_preview=None) -> u (m,) deg``.
+"""
+
+from controller.base import Controller, InputLimits
+from controller.baselines import FeedForward, IndiController, PidController, fit_static_map
+from controller.errors import ControllerError
+from controller.imndi import (
+    HorizonConfig,
+    HorizonImndiController,
+    ImndiConfig,
+    ImndiController,
+    bound_effectiveness,
+    safe_inverse_solve,
+)
+from controller.metrics import (
+    LoopMetrics,
+    backlash_metrics,
+    cycle_metrics,
+    improvement_percent,
+    rms_error,
+)
+from controller.rls import IncrementalModel, rls_update
+
+__all__ = [
+    "Controller",
+    "ControllerError",
+    "FeedForward",
+    "HorizonConfig",
+    "HorizonImndiController",
+    "ImndiConfig",
+    "ImndiController",
+    "IncrementalModel",
+    "IndiController",
+    "InputLimits",
+    "LoopMetrics",
+    "PidController",
+    "backlash_metrics",
+    "bound_effectiveness",
+    "cycle_metrics",
+    "fit_static_map",
+    "improvement_percent",
+    "rls_update",
+    "rms_error",
+    "safe_inverse_solve",
+]

@@ -1,0 +1,100 @@
+"""What every controller here shares: limits on the command and the NaN-hold rule.
+
+Interface of all controllers: ``step(y, y_ref, ref_preview=None) -> u`` with
+y (p,) measured output, mm (NaN = not measured); y_ref (p,) reference at the control instant, mm;
+ref_preview (H+1, p) optional, the reference at the measurement times of samples t .. t+H, mm
+(only previewing controllers read it); u (m,) servo command, deg.
+After each step, ``held`` says whether the command was held because y was missing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.errors import ControllerError
+
+
+@dataclass(frozen=True)
+class InputLimits:
+    """Servo command limits: u in [u_min_deg, u_max_deg], |du| <= du_max_deg per sample."""
+
+    u_min_deg: float = -30.0
+    u_max_deg: float = 30.0
+    du_max_deg: float = 400.0 / 60.0  # 400 deg/s servo rate at the 60 Hz link
+
+    def __post_init__(self) -> None:
+        if not self.u_min_deg < self.u_max_deg:
+            raise ControllerError(
+                f"u_min_deg must be < u_max_deg, found {self.u_min_deg} >= {self.u_max_deg}"
+            )
+        if not self.du_max_deg > 0:
+            raise ControllerError(f"du_max_deg must be > 0, found {self.du_max_deg}")
+
+    def apply(self, u_prev: np.ndarray, u_new: np.ndarray) -> np.ndarray:
+        """Rate-limit then saturate u_new (m,) relative to u_prev (m,); deg."""
+        du = np.clip(u_new - u_prev, -self.du_max_deg, self.du_max_deg)
+        return np.clip(u_prev + du, self.u_min_deg, self.u_max_deg)
+
+
+def check_vector(name: str, value: np.ndarray, size: int, allow_nan: bool = False) -> np.ndarray:
+    """Return value as a float (size,) array or raise ControllerError naming the problem."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        raise ControllerError(f"{name} must have shape ({size},), found {arr.shape}")
+    if not allow_nan and not np.all(np.isfinite(arr)):
+        raise ControllerError(f"{name} must be finite, found {arr}")
+    return arr
+
+
+class Controller:
+    """Base: holds the last command when y has a NaN, counts holds."""
+
+    p: int
+    m: int
+    preview_steps: int = 0
+
+    def __init__(self, p: int, m: int, limits: InputLimits | None = None) -> None:
+        self.p, self.m = int(p), int(m)
+        self.limits = limits or InputLimits()
+        self.u = np.zeros(self.m)
+        self.held = False
+        self.n_held = 0
+
+    def step(
+        self, y: np.ndarray, y_ref: np.ndarray, ref_preview: np.ndarray | None = None
+    ) -> np.ndarray:
+        """One control sample: y (p,) mm (NaN = missing), y_ref (p,) mm -> u (m,) deg."""
+        y = check_vector("y", y, self.p, allow_nan=True)
+        y_ref = check_vector("y_ref", y_ref, self.p)
+        if ref_preview is not None:
+            ref_preview = np.asarray(ref_preview, dtype=float)
+            if ref_preview.ndim != 2 or ref_preview.shape[1] != self.p:
+                raise ControllerError(
+                    f"ref_preview must have shape (H+1, {self.p}), found {ref_preview.shape}"
+                )
+        if not np.all(np.isfinite(y)):
+            self.held = True
+            self.n_held += 1
+            self._on_missing()
+            return self.u.copy()
+        self.held = False
+        u_new = self._compute(y, y_ref, ref_preview)
+        self.u = self.limits.apply(self.u, u_new)
+        self._after_commit()
+        return self.u.copy()
+
+    def reset_command(self, u: np.ndarray) -> None:
+        """Set the current command u (m,), deg (bumpless start from another controller)."""
+        self.u = check_vector("u", u, self.m).copy()
+
+    # hooks
+    def _compute(self, y, y_ref, ref_preview) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _on_missing(self) -> None:
+        pass
+
+    def _after_commit(self) -> None:
+        pass

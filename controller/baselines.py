@@ -1,0 +1,145 @@
+"""Baselines with the IM-NDI interface ``step(y, y_ref, ref_preview=None) -> u``.
+
+- ``FeedForward``: static 2x2 map from displacement to servo angle, identified by least squares
+  from a static sweep (Sun et al. 2022, baseline FF; off-diagonal terms from unequal commands).
+- ``IndiController``: single-step incremental law with a fixed effectiveness estimate B.
+- ``PidController``: PID on e = y_ref - y through a static decoupler, with anti-windup.
+Units: y in mm, u in deg.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.base import Controller, InputLimits
+from controller.errors import ControllerError
+from controller.imndi import safe_inverse_solve
+
+
+def fit_static_map(u_deg: np.ndarray, y_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares static map y = K u + c from a sweep.
+
+    u_deg (n, m) steady servo commands, y_mm (n, p) steady displacements -> K (p, m) mm/deg,
+    c (p,) mm. Needs n >= m + 1 points spanning all m inputs.
+    """
+    u_deg = np.asarray(u_deg, dtype=float)
+    y_mm = np.asarray(y_mm, dtype=float)
+    if u_deg.ndim != 2 or y_mm.ndim != 2 or u_deg.shape[0] != y_mm.shape[0]:
+        raise ControllerError(
+            f"expected u_deg (n, m) and y_mm (n, p) with the same n, found {u_deg.shape}, "
+            f"{y_mm.shape}"
+        )
+    ok = np.all(np.isfinite(u_deg), axis=1) & np.all(np.isfinite(y_mm), axis=1)
+    a = np.column_stack([u_deg[ok], np.ones(ok.sum())])
+    if ok.sum() < a.shape[1] or np.linalg.matrix_rank(a) < a.shape[1]:
+        raise ControllerError(
+            f"static sweep has {ok.sum()} finite points not spanning the {u_deg.shape[1]} inputs;"
+            " sweep each servo over several angles, including unequal commands"
+        )
+    coef, *_ = np.linalg.lstsq(a, y_mm[ok], rcond=None)
+    return coef[:-1].T.copy(), coef[-1].copy()
+
+
+class FeedForward(Controller):
+    """u = K^+ (y_ref - c): inverse of the static map (K (p, m) mm/deg, c (p,) mm)."""
+
+    def __init__(
+        self, gain_mm_per_deg: np.ndarray, offset_mm: np.ndarray | None = None,
+        limits: InputLimits | None = None,
+    ) -> None:
+        k = np.asarray(gain_mm_per_deg, dtype=float)
+        if k.ndim != 2:
+            raise ControllerError(f"gain_mm_per_deg must be (p, m), found shape {k.shape}")
+        p, m = k.shape
+        super().__init__(p, m, limits or InputLimits(du_max_deg=1e9))
+        self.gain_mm_per_deg = k
+        self.offset_mm = np.zeros(p) if offset_mm is None else np.asarray(offset_mm, float)
+        self.inverse = np.linalg.pinv(k)  # (m, p) deg/mm
+
+    @classmethod
+    def from_static_sweep(cls, u_deg, y_mm, limits: InputLimits | None = None) -> FeedForward:
+        k, c = fit_static_map(u_deg, y_mm)
+        return cls(k, c, limits)
+
+    def command(self, y_ref: np.ndarray) -> np.ndarray:
+        """Static map alone: y_ref (p,) mm -> u (m,) deg, no limits."""
+        return self.inverse @ (np.asarray(y_ref, float) - self.offset_mm)
+
+    def _compute(self, y, y_ref, ref_preview):
+        return self.command(y_ref)
+
+
+class IndiController(Controller):
+    """Single-step INDI: du = B^-1 (dy_ref - dy[t] - kp dt e - kd de), e = y - y_ref.
+
+    B (p, m) mm/deg: fixed effectiveness estimate (e.g. the static map times a factor);
+    the one-step model is dy[t+1] = dy[t] + B du[t].
+    """
+
+    def __init__(
+        self, effectiveness_mm_per_deg: np.ndarray, kp: float = 22.5, kd: float = 1.5,
+        dt_s: float = 1.0 / 60.0, limits: InputLimits | None = None,
+    ) -> None:
+        b = np.asarray(effectiveness_mm_per_deg, dtype=float)
+        if b.ndim != 2:
+            raise ControllerError(f"effectiveness must be (p, m), found shape {b.shape}")
+        super().__init__(b.shape[0], b.shape[1], limits)
+        self.b = b
+        self.sigma_min = 1e-3 * max(np.linalg.norm(b, 2), 1e-12)
+        self.kp, self.kd, self.dt_s = float(kp), float(kd), float(dt_s)
+        self.y_prev: np.ndarray | None = None
+        self.e_prev: np.ndarray | None = None
+        self.ref_prev: np.ndarray | None = None
+
+    def _compute(self, y, y_ref, ref_preview):
+        e = y - y_ref
+        dy = np.zeros(self.p) if self.y_prev is None else y - self.y_prev
+        de = np.zeros(self.p) if self.e_prev is None else e - self.e_prev
+        dref = np.zeros(self.p) if self.ref_prev is None else y_ref - self.ref_prev
+        self.y_prev, self.e_prev, self.ref_prev = y.copy(), e, y_ref.copy()
+        v = dref - dy - self.kp * self.dt_s * e - self.kd * de
+        return self.u + safe_inverse_solve(self.b, v, self.sigma_min)
+
+    def _on_missing(self) -> None:
+        self.y_prev = None  # the next increment would span the gap
+        self.e_prev = None
+
+
+class PidController(Controller):
+    """u = D (kp e + ki int(e) dt + kd de/dt), e = y_ref - y, D (m, p) deg/mm a static decoupler.
+
+    Anti-windup by conditional integration: the integrator does not grow in a direction in which
+    the command is saturated. Gains in 1, 1/s, s (on mm, through D).
+    """
+
+    def __init__(
+        self, decoupler_deg_per_mm: np.ndarray, kp: float = 1.0, ki: float = 10.0,
+        kd: float = 0.0, dt_s: float = 1.0 / 60.0, limits: InputLimits | None = None,
+    ) -> None:
+        d = np.asarray(decoupler_deg_per_mm, dtype=float)
+        if d.ndim != 2:
+            raise ControllerError(f"decoupler must be (m, p), found shape {d.shape}")
+        super().__init__(d.shape[1], d.shape[0], limits)
+        self.d = d
+        self.kp, self.ki, self.kd, self.dt_s = float(kp), float(ki), float(kd), float(dt_s)
+        self.integral = np.zeros(self.p)  # mm s
+        self.e_prev: np.ndarray | None = None
+
+    def _compute(self, y, y_ref, ref_preview):
+        e = y_ref - y
+        de_dt = np.zeros(self.p) if self.e_prev is None else (e - self.e_prev) / self.dt_s
+        self.e_prev = e
+        integral = self.integral + e * self.dt_s
+        u = self.d @ (self.kp * e + self.ki * integral + self.kd * de_dt)
+        lim = self.limits
+        saturated_hi = u > lim.u_max_deg
+        saturated_lo = u < lim.u_min_deg
+        # integrate only the channels whose command is not pushed further into saturation
+        push = self.d @ e
+        freeze = (saturated_hi & (push > 0)) | (saturated_lo & (push < 0))
+        if not np.any(freeze):
+            self.integral = integral
+        return u
+
+    def _on_missing(self) -> None:
+        self.e_prev = None

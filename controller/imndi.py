@@ -1,0 +1,257 @@
+"""IM-NDI: incremental-model-based nonlinear dynamic inversion (Sun et al. 2022, Section II).
+
+Two controllers on the same online-identified extended incremental model (eq. 10, RLS eqs.
+15-18, see controller.rls):
+
+- ``ImndiController``: the literal one-step law, eq. (23), with Remarks 1-3 (exploration noise,
+  sign-preserving lower bound on |G11|, saturation and rate limits). Defaults are the paper's.
+- ``HorizonImndiController``: the law the project recommends. Same model, same inversion idea,
+  but the model is rolled forward H samples and the increments are chosen so that the predicted
+  outputs follow the (known, previewed) reference over the whole horizon, with a small increment
+  penalty; the first increment is applied (receding horizon). With H = 1, no penalty and no
+  preview it reduces to a one-step inversion like eq. (23). It warms the model up for a few
+  seconds under a given policy (FF) plus exploration noise before closing the loop (the paper
+  switches identification on after 1.5 s of open-loop excitation).
+
+Units: y in mm, u in deg, dt in s. Shapes: p outputs, m inputs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.base import Controller, InputLimits
+from controller.errors import ControllerError
+from controller.rls import IncrementalModel
+
+
+def bound_effectiveness(g11: np.ndarray, g_min: np.ndarray) -> np.ndarray:
+    """Sign-preserving lower bound on |G11| entries (Remark 2): |g_ij| >= g_min_ij.
+
+    g11 (p, m) mm/deg, g_min (p, m) >= 0 (0 = no bound). A zero entry takes the sign +1.
+    """
+    sign = np.where(g11 < 0.0, -1.0, 1.0)
+    return np.where(np.abs(g11) < g_min, sign * g_min, g11)
+
+
+def safe_inverse_solve(g: np.ndarray, v: np.ndarray, sigma_min: float) -> np.ndarray:
+    """du = G^+ v with the singular values of G (p, m) floored at sigma_min > 0.
+
+    Bounds |du| <= |v| / sigma_min whatever G is (a singular or zero G11 cannot produce an
+    unbounded command). For a well-conditioned G this is the plain inverse.
+    """
+    u_, s, vt = np.linalg.svd(g, full_matrices=False)
+    s = np.maximum(s, sigma_min)
+    return vt.T @ ((u_.T @ v) / s)
+
+
+@dataclass(frozen=True)
+class ImndiConfig:
+    """Literal IM-NDI (eq. 23). Defaults: Sun et al. 2022 Section II settings.
+
+    g11_min_mm_per_deg: lower bound on |diag(G11)| (Remark 2); the paper gives no value.
+    exploration_std_deg: Gaussian exploration noise on du (Remark 1).
+    identify_after_samples: RLS off for the first samples (the paper: on after 1.5 s).
+    """
+
+    window: int = 50
+    forgetting: float = 0.99995
+    cov0: float = 1e3
+    kp: float = 22.5
+    kd: float = 1.5
+    dt_s: float = 1.0 / 60.0
+    g11_min_mm_per_deg: float = 0.02
+    exploration_std_deg: float = 0.05
+    identify_after_samples: int = 0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.dt_s <= 0:
+            raise ControllerError(f"dt_s must be > 0, found {self.dt_s}")
+        if self.g11_min_mm_per_deg <= 0:
+            raise ControllerError(
+                f"g11_min_mm_per_deg must be > 0 (Remark 2), found {self.g11_min_mm_per_deg}"
+            )
+        if self.exploration_std_deg < 0:
+            raise ControllerError(
+                f"exploration_std_deg must be >= 0, found {self.exploration_std_deg}"
+            )
+
+
+class ImndiController(Controller):
+    """Literal IM-NDI, eq. (23):
+
+    u[t] = u[t-1] + G11^-1 (dy_ref[t] - F Ybar[t] - G12 Ubar'[t-1] - kp dt e[t] - kd de[t])
+
+    e = y - y_ref; G11 = G[:, :m] (effect of du[t]); G12 = G[:, m:] (effect of du[t-1..t-N+1]).
+    """
+
+    def __init__(
+        self, p: int = 2, m: int = 2, config: ImndiConfig | None = None,
+        limits: InputLimits | None = None,
+    ) -> None:
+        super().__init__(p, m, limits)
+        self.config = cfg = config or ImndiConfig()
+        self.model = IncrementalModel(p, m, cfg.window, cfg.forgetting, cfg.cov0)
+        self.rng = np.random.default_rng(cfg.seed)
+        g_min = np.zeros((p, m))
+        k = min(p, m)
+        g_min[np.arange(k), np.arange(k)] = cfg.g11_min_mm_per_deg
+        self.g_min = g_min
+        self.e_prev: np.ndarray | None = None
+        self.y_ref_prev: np.ndarray | None = None
+        self.n_samples = 0
+        self.last_eps = np.full(p, np.nan)  # RLS a-priori prediction error, mm
+        self.last_g11 = np.full((p, m), np.nan)  # identified G11 before the bound, mm/deg
+
+    def _compute(self, y, y_ref, ref_preview):
+        cfg, model = self.config, self.model
+        identify = self.n_samples >= cfg.identify_after_samples
+        self.last_eps = model.observe(y, identify=identify)
+        self.n_samples += 1
+        e = y - y_ref
+        de = np.zeros(self.p) if self.e_prev is None else e - self.e_prev
+        dy_ref = np.zeros(self.p) if self.y_ref_prev is None else y_ref - self.y_ref_prev
+        self.e_prev, self.y_ref_prev = e, y_ref.copy()
+        m, n_y = self.m, model.n_y
+        theta = model.theta
+        f = theta[:n_y].T
+        g11 = theta[n_y : n_y + m].T
+        g12 = theta[n_y + m :].T
+        ubar_prev = model.Ubar[: (cfg.window - 1) * m]  # du[t-1] .. du[t-N+1]
+        v = dy_ref - f @ model.Ybar - g12 @ ubar_prev - cfg.kp * cfg.dt_s * e - cfg.kd * de
+        self.last_g11 = g11.copy()
+        g11_b = bound_effectiveness(g11, self.g_min)
+        du = safe_inverse_solve(g11_b, v, cfg.g11_min_mm_per_deg)
+        if cfg.exploration_std_deg > 0:
+            du = du + self.rng.normal(0.0, cfg.exploration_std_deg, m)
+        return self.u + du
+
+    def _after_commit(self) -> None:
+        self.model.commit_input(self.u)
+
+    def _on_missing(self) -> None:
+        self.model.observe(np.full(self.p, np.nan))
+        self.model.commit_input(self.u)
+        self.last_eps = np.full(self.p, np.nan)
+
+
+Policy = Callable[[np.ndarray, np.ndarray, "np.ndarray | None"], np.ndarray]
+
+
+@dataclass(frozen=True)
+class HorizonConfig:
+    """Receding-horizon IM-NDI (the project's recommended law). Units: mm, deg, s.
+
+    horizon: H predicted samples; du_penalty: weight on du^2 (mm^2/deg^2) against the tracking
+    error; warmup_samples: samples under the warm-up policy with exploration before the law takes
+    over; exploration_std_deg: noise during warm-up; exploration_std_closed_deg: noise after.
+    """
+
+    window: int = 10
+    forgetting: float = 0.9995
+    cov0: float = 1e3
+    horizon: int = 8
+    du_penalty: float = 1e-3
+    warmup_samples: int = 180
+    exploration_std_deg: float = 1.0
+    exploration_std_closed_deg: float = 0.05
+    dt_s: float = 1.0 / 60.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1:
+            raise ControllerError(f"horizon must be >= 1, found {self.horizon}")
+        if self.du_penalty < 0:
+            raise ControllerError(f"du_penalty must be >= 0, found {self.du_penalty}")
+
+
+class HorizonImndiController(Controller):
+    """IM-NDI with an H-step prediction of the identified incremental model.
+
+    At each fresh sample: roll eq. (10) forward H samples from the current regressor, once with
+    zero future increments (free response) and once per unit increment (forced responses, the
+    model is linear in du); choose du[t..t+H-1] minimising
+    sum_k |y_hat[t+k] - r[t+k]|^2 + du_penalty sum_k |du[t+k]|^2; apply du[t].
+    ``ref_preview`` (H+1, p) gives r[t..t+H]; without it the reference is held at y_ref.
+    """
+
+    def __init__(
+        self, p: int = 2, m: int = 2, config: HorizonConfig | None = None,
+        limits: InputLimits | None = None, warmup_policy: Policy | None = None,
+    ) -> None:
+        super().__init__(p, m, limits)
+        self.config = cfg = config or HorizonConfig()
+        self.preview_steps = cfg.horizon
+        self.model = IncrementalModel(p, m, cfg.window, cfg.forgetting, cfg.cov0)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.warmup_policy = warmup_policy
+        self.n_samples = 0
+        self.last_eps = np.full(p, np.nan)
+        h = cfg.horizon
+        # impulse scenarios: row 0 free response, row 1 + k*m + j: du[t+k]_j = 1
+        self._dus = np.zeros((1 + h * m, h, m))
+        for k in range(h):
+            for j in range(m):
+                self._dus[1 + k * m + j, k, j] = 1.0
+
+    @property
+    def closed(self) -> bool:
+        """True once the warm-up is over and the horizon law drives the servos."""
+        return self.n_samples > self.config.warmup_samples
+
+    def predict_responses(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Free response y_free (H, p) and the forced-response matrix S (H p, H m).
+
+        y_hat[t+1..t+H] (flattened, H p) = y_free.ravel() + S @ du[t..t+H-1] (flattened, H m).
+        """
+        model, h, m, p = self.model, self.config.horizon, self.m, self.p
+        n_y, n = model.n_y, model.n
+        theta = model.theta
+        zb = np.tile(model.z, (self._dus.shape[0], 1))
+        ypred = np.empty((zb.shape[0], h, p))
+        y_acc = np.tile(y, (zb.shape[0], 1))
+        for k in range(h):
+            zb[:, n_y + m :] = zb[:, n_y : n - m]
+            zb[:, n_y : n_y + m] = self._dus[:, k]
+            dy = zb @ theta
+            y_acc = y_acc + dy
+            ypred[:, k] = y_acc
+            zb[:, p:n_y] = zb[:, : n_y - p]
+            zb[:, :p] = dy
+        y_free = ypred[0]
+        s = (ypred[1:] - y_free).reshape(h * m, h * p).T
+        return y_free, s
+
+    def _compute(self, y, y_ref, ref_preview):
+        cfg = self.config
+        self.last_eps = self.model.observe(y)
+        self.n_samples += 1
+        if not self.closed:
+            base = self.u if self.warmup_policy is None else self.warmup_policy(
+                y, y_ref, ref_preview
+            )
+            return base + self.rng.normal(0.0, cfg.exploration_std_deg, self.m)
+        h = cfg.horizon
+        if ref_preview is None or ref_preview.shape[0] < h + 1:
+            target = np.tile(y_ref, (h, 1))
+        else:
+            target = ref_preview[1 : h + 1]
+        y_free, s = self.predict_responses(y)
+        err = (target - y_free).ravel()
+        a = s.T @ s + cfg.du_penalty * np.eye(h * self.m)
+        du = np.linalg.solve(a, s.T @ err)[: self.m]
+        if cfg.exploration_std_closed_deg > 0:
+            du = du + self.rng.normal(0.0, cfg.exploration_std_closed_deg, self.m)
+        return self.u + du
+
+    def _after_commit(self) -> None:
+        self.model.commit_input(self.u)
+
+    def _on_missing(self) -> None:
+        self.model.observe(np.full(self.p, np.nan))
+        self.model.commit_input(self.u)
+        self.last_eps = np.full(self.p, np.nan)

@@ -1,0 +1,140 @@
+"""Tracking metrics of Sun et al. 2022 (Fig. 8, Tables I-II).
+
+On the plot of measurement (vertical) against reference (horizontal) over a steady cycle, with
+the ideal segment from (-A, -A) to (A, A):
+- W_b: length of the horizontal segment through y = 0 between the two branches of the loop
+  (the branch where the reference rises and the one where it falls); ideal 0.
+- L_b: length of the part of the ideal segment between its two outermost crossings with the
+  loop; ideal 2 sqrt(2) A.
+Both are computed per cycle on branches resampled on a uniform phase grid and smoothed
+(a near-ideal noisy loop crosses the diagonal many times), then the median over cycles.
+Arrays: (n,) samples in time order, mm; phase in rad (reference = A sin(phase)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.errors import ControllerError
+
+
+@dataclass(frozen=True)
+class LoopMetrics:
+    """W_b and L_b (mm): median over cycles, and per cycle (n_cycles,)."""
+
+    W_b_mm: float
+    L_b_mm: float
+    W_b_per_cycle_mm: np.ndarray
+    L_b_per_cycle_mm: np.ndarray
+
+
+def _circular_smooth(y: np.ndarray, width: int) -> np.ndarray:
+    if width <= 1:
+        return y
+    kernel = np.ones(width) / width
+    pad = width
+    yp = np.concatenate([y[-pad:], y, y[:pad]])
+    return np.convolve(yp, kernel, mode="same")[pad:-pad]
+
+
+def _crossings(s: np.ndarray, d: np.ndarray, closed: bool) -> np.ndarray:
+    """Values of s (n,) interpolated where d (n,) changes sign (closed: include wrap)."""
+    if closed:
+        s = np.append(s, s[0])
+        d = np.append(d, d[0])
+    sign_change = (d[:-1] == 0) | (np.signbit(d[:-1]) != np.signbit(d[1:]))
+    i = np.nonzero(sign_change)[0]
+    d0, d1 = d[i], d[i + 1]
+    frac = np.where(d0 == d1, 0.0, d0 / np.where(d0 == d1, 1.0, d0 - d1))
+    return s[i] + frac * (s[i + 1] - s[i])
+
+
+def cycle_metrics(
+    x_mm: np.ndarray, y_mm: np.ndarray, phase_rad: np.ndarray, amplitude_mm: float
+) -> tuple[float, float]:
+    """(W_b, L_b) in mm of one closed cycle sampled on a uniform phase grid.
+
+    x_mm, y_mm (M,) reference and measurement at phase_rad (M,) uniform over [0, 2 pi) of the
+    reference x = A sin(phase): the rising branch is where cos(phase) > 0.
+    """
+    rising = np.cos(phase_rad) > 0
+    w = []
+    for branch in (rising, ~rising):
+        idx = np.nonzero(branch)[0]
+        # order each branch along its own travel (contiguous in circular phase)
+        start = idx[np.argmax(np.diff(np.concatenate([[idx[-1] - len(phase_rad)], idx])))]
+        order = np.roll(idx, -int(np.nonzero(idx == start)[0][0]))
+        xs = _crossings(x_mm[order], y_mm[order], closed=False)
+        w.append(np.median(xs) if xs.size else np.nan)
+    w_b = abs(w[0] - w[1])
+    s = (x_mm + y_mm) / np.sqrt(2.0)  # coordinate along the diagonal
+    cross = _crossings(s, y_mm - x_mm, closed=True)
+    s_max = np.sqrt(2.0) * amplitude_mm
+    if cross.size < 2:
+        return float(w_b), float("nan")
+    cross = np.clip(cross, -s_max, s_max)
+    return float(w_b), float(cross.max() - cross.min())
+
+
+def backlash_metrics(
+    ref_mm: np.ndarray, meas_mm: np.ndarray, phase_rad: np.ndarray, amplitude_mm: float,
+    grid: int = 720, smooth_deg: float = 6.0,
+) -> LoopMetrics:
+    """W_b, L_b (mm) of the loops meas vs ref over every full reference cycle in the data.
+
+    ref_mm, meas_mm, phase_rad (n,) in time order; phase unwrapped, increasing (reference =
+    A sin(phase)); NaN samples of meas are dropped. Each cycle is resampled on ``grid`` phase
+    points and smoothed with a circular moving average of ``smooth_deg``.
+    """
+    ref_mm, meas_mm, phase_rad = (np.asarray(a, dtype=float) for a in (ref_mm, meas_mm, phase_rad))
+    if not (ref_mm.shape == meas_mm.shape == phase_rad.shape) or ref_mm.ndim != 1:
+        raise ControllerError(
+            f"ref, meas and phase must be (n,) of one n, found {ref_mm.shape}, {meas_mm.shape}, "
+            f"{phase_rad.shape}"
+        )
+    if amplitude_mm <= 0:
+        raise ControllerError(f"amplitude_mm must be > 0, found {amplitude_mm}")
+    ok = np.isfinite(meas_mm) & np.isfinite(ref_mm) & np.isfinite(phase_rad)
+    ref_mm, meas_mm, phase_rad = ref_mm[ok], meas_mm[ok], phase_rad[ok]
+    if np.any(np.diff(phase_rad) <= 0):
+        raise ControllerError("phase_rad must increase strictly (unwrapped reference phase)")
+    two_pi = 2.0 * np.pi
+    first = np.ceil(phase_rad[0] / two_pi)
+    last = np.floor(phase_rad[-1] / two_pi)
+    n_cycles = int(last - first)
+    if n_cycles < 1:
+        raise ControllerError(
+            f"need at least one full reference cycle, found phase span "
+            f"{phase_rad[-1] - phase_rad[0]:.2f} rad; record longer"
+        )
+    theta = np.arange(grid) * two_pi / grid
+    width = 2 * int(round(smooth_deg / 360.0 * grid / 2.0)) + 1  # odd: no phase shift
+    w_all, l_all = [], []
+    for c in range(n_cycles):
+        ph = (first + c) * two_pi + theta
+        x = np.interp(ph, phase_rad, ref_mm)
+        y = _circular_smooth(np.interp(ph, phase_rad, meas_mm), width)
+        w_b, l_b = cycle_metrics(x, y, theta, amplitude_mm)
+        w_all.append(w_b)
+        l_all.append(l_b)
+    w_arr, l_arr = np.array(w_all), np.array(l_all)
+    return LoopMetrics(float(np.nanmedian(w_arr)), float(np.nanmedian(l_arr)), w_arr, l_arr)
+
+
+def rms_error(ref_mm: np.ndarray, meas_mm: np.ndarray) -> float:
+    """RMS of meas - ref (mm) over the samples where both are finite; (n,) or (n, p) -> scalar
+    (for (n, p): the mean of the per-channel RMS, as the paper's tables)."""
+    err = np.asarray(meas_mm, float) - np.asarray(ref_mm, float)
+    if err.ndim == 1:
+        err = err[:, None]
+    per = [np.sqrt(np.mean(col[np.isfinite(col)] ** 2)) for col in err.T]
+    return float(np.mean(per))
+
+
+def improvement_percent(baseline: float, value: float) -> float:
+    """100 (baseline - value) / baseline: how much smaller value is than baseline, %."""
+    if not baseline > 0:
+        raise ControllerError(f"baseline must be > 0, found {baseline}")
+    return 100.0 * (baseline - value) / baseline

@@ -1,0 +1,191 @@
+"""Extended incremental model and its recursive least-squares identifier.
+
+Sun et al. 2022, eq. (10) (Theorem 1) and eqs. (14)-(18). With p outputs, m inputs and a
+window of N samples:
+
+    dy[t+1] ~= F_t Ybar[t] + G_t Ubar[t]
+    Ybar[t] = [dy[t]; dy[t-1]; ...; dy[t-N+1]]            (N p,)
+    Ubar[t] = [du[t]; du[t-1]; ...; du[t-N+1]]            (N m,)
+
+with dy[t] = y[t] - y[t-1] (output increment, mm) and du[t] = u[t] - u[t-1] (input increment,
+deg). The regressor is z_t = [Ybar[t]; Ubar[t]] (N(p+m),) and the parameter matrix
+Theta = [F^T; G^T] (N(p+m), p), so that dy_hat[t+1]^T = z_t^T Theta.
+
+Missing data: a NaN measurement is never fed to the identifier; the model fills the gap with its
+own prediction and skips the update that would use it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.errors import ControllerError
+
+
+def rls_update(
+    theta: np.ndarray,
+    cov: np.ndarray,
+    regressor: np.ndarray,
+    target: np.ndarray,
+    forgetting: float,
+    cov_trace_max: float = np.inf,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One RLS step with exponential forgetting (Sun et al. 2022, eqs. 15-18).
+
+    theta (n, p), cov (n, n) symmetric positive definite, regressor z (n,), target dy[t+1] (p,).
+    Forgetting (division by gamma) is skipped while trace(cov) >= cov_trace_max, which bounds
+    the covariance when excitation vanishes (windup). Returns (theta_new, cov_new, eps) where
+    eps (p,) is the a-priori prediction error dy[t+1] - z^T theta (eq. 16). Pure: inputs are not
+    modified.
+    """
+    z = regressor
+    cov_z = cov @ z
+    denom = forgetting + z @ cov_z  # gamma + z^T Cov z
+    eps = target - z @ theta  # eq. (16)
+    theta_new = theta + np.outer(cov_z, eps) / denom  # eq. (17)
+    cov_new = cov - np.outer(cov_z, cov_z) / denom  # eq. (18), numerator
+    if np.trace(cov_new) < cov_trace_max:
+        cov_new = cov_new / forgetting  # eq. (18), forgetting
+    cov_new = 0.5 * (cov_new + cov_new.T)  # symmetrise against round-off
+    return theta_new, cov_new, eps
+
+
+class IncrementalModel:
+    """Online extended incremental model (eq. 10) identified by RLS (eqs. 15-18).
+
+    Usage per sample t: ``observe(y[t])`` (updates Theta with the target dy[t] when the previous
+    regressor is complete), then the controller decides u[t] and calls ``commit_input(u[t])``.
+    After that, ``predict()`` gives dy_hat[t+1] (p,).
+
+    p: outputs (mm), m: inputs (deg), window: N, forgetting: gamma in (0, 1], cov0: initial
+    covariance scale (Cov0 = cov0 I), theta0: (N(p+m), p) initial Theta; default F0 = G0 = [I, 0]
+    (the paper's). The covariance trace is capped at ``cov_trace_cap`` x trace(Cov0).
+    """
+
+    def __init__(
+        self,
+        p: int,
+        m: int,
+        window: int,
+        forgetting: float,
+        cov0: float,
+        theta0: np.ndarray | None = None,
+        cov_trace_cap: float = 1.0,
+        symmetrise_every: int = 64,
+    ) -> None:
+        if p < 1 or m < 1:
+            raise ControllerError(f"p and m must be >= 1, found p={p}, m={m}")
+        if window < 1:
+            raise ControllerError(f"window N must be >= 1, found {window}")
+        if not 0.0 < forgetting <= 1.0:
+            raise ControllerError(f"forgetting gamma must be in (0, 1], found {forgetting}")
+        if not cov0 > 0.0:
+            raise ControllerError(f"cov0 must be > 0, found {cov0}")
+        self.p, self.m, self.window = p, m, window
+        self.forgetting = float(forgetting)
+        self.n_y = window * p
+        self.n = window * (p + m)
+        if theta0 is None:
+            theta0 = np.zeros((self.n, p))
+            # F0 = [I, 0]: dy[t+1] depends on dy[t]; G0 = [I, 0]: and on du[t] (paper's choice).
+            k = min(p, m)
+            theta0[np.arange(p), np.arange(p)] = 1.0
+            theta0[self.n_y + np.arange(k), np.arange(k)] = 1.0
+        theta0 = np.asarray(theta0, dtype=float)
+        if theta0.shape != (self.n, p):
+            raise ControllerError(
+                f"theta0 must have shape ({self.n}, {p}) = (N(p+m), p), found {theta0.shape}"
+            )
+        self.theta = theta0.copy()
+        self.cov = np.eye(self.n) * float(cov0)
+        self.cov_trace_max = float(cov_trace_cap) * self.n * float(cov0)
+        self.symmetrise_every = int(symmetrise_every)
+        self.z = np.zeros(self.n)  # [Ybar; Ubar] after the latest commit_input
+        self.y_last: np.ndarray | None = None  # last y (measured or model-filled), mm
+        self.u_last: np.ndarray | None = None  # last committed u, deg
+        self._z_ready = False  # regressor z_{t-1} complete (has a committed du)
+        self._skip_next_update = False
+        self.n_updates = 0
+        self.last_eps = np.full(p, np.nan)  # a-priori prediction error of the last update, mm
+
+    # -- blocks of Theta -------------------------------------------------------------------
+    @property
+    def F(self) -> np.ndarray:
+        """(p, N p) effect of Ybar[t] on dy[t+1]."""
+        return self.theta[: self.n_y].T
+
+    @property
+    def G(self) -> np.ndarray:
+        """(p, N m) effect of Ubar[t] on dy[t+1]; G[:, :m] is G11 (effect of du[t])."""
+        return self.theta[self.n_y :].T
+
+    @property
+    def Ybar(self) -> np.ndarray:
+        return self.z[: self.n_y]
+
+    @property
+    def Ubar(self) -> np.ndarray:
+        return self.z[self.n_y :]
+
+    # -- data flow --------------------------------------------------------------------------
+    def observe(self, y: np.ndarray, identify: bool = True) -> np.ndarray:
+        """Take y[t] (p,), mm; update Theta on the target dy[t] if ``identify``.
+
+        Returns eps (p,): the a-priori prediction error (NaN when no update was made). A NaN in
+        y is a missing sample: the increment is filled with the model's prediction, no update is
+        made now or at the next valid sample (whose increment spans the gap).
+        """
+        y = np.asarray(y, dtype=float)
+        eps = np.full(self.p, np.nan)
+        missing = not np.all(np.isfinite(y))
+        if self.y_last is None:
+            if not missing:
+                self.y_last = y.copy()
+            return eps
+        if missing:
+            dy = self.z @ self.theta if self._z_ready else np.zeros(self.p)
+            self._skip_next_update = True
+        else:
+            dy = y - self.y_last
+            if identify and self._z_ready and not self._skip_next_update:
+                eps = self._update(dy)
+            self._skip_next_update = False
+        self.y_last = self.y_last + dy
+        # shift Ybar: newest first
+        z = self.z
+        z[self.p : self.n_y] = z[: self.n_y - self.p]
+        z[: self.p] = dy
+        return eps
+
+    def commit_input(self, u: np.ndarray) -> None:
+        """Record the input u[t] (m,), deg, decided after observe(y[t]); shifts Ubar."""
+        u = np.asarray(u, dtype=float)
+        du = np.zeros(self.m) if self.u_last is None else u - self.u_last
+        self.u_last = u.copy()
+        z = self.z
+        z[self.n_y + self.m :] = z[self.n_y : self.n - self.m]
+        z[self.n_y : self.n_y + self.m] = du
+        self._z_ready = self.y_last is not None
+
+    def predict(self) -> np.ndarray:
+        """dy_hat[t+1] (p,), mm, from the current regressor (eq. 15)."""
+        return self.z @ self.theta
+
+    def _update(self, target: np.ndarray) -> np.ndarray:
+        """In-place form of rls_update (same algebra, no copies of Cov)."""
+        z, cov, theta = self.z, self.cov, self.theta
+        cov_z = cov @ z
+        denom = self.forgetting + z @ cov_z
+        eps = target - z @ theta  # eq. (16)
+        theta += np.outer(cov_z, eps / denom)  # eq. (17)
+        outer = np.outer(cov_z, cov_z)  # exactly symmetric
+        outer /= denom
+        cov -= outer  # eq. (18)
+        if np.trace(cov) < self.cov_trace_max:
+            cov /= self.forgetting
+        self.n_updates += 1
+        if self.n_updates % self.symmetrise_every == 0:
+            cov += cov.T
+            cov *= 0.5
+        self.last_eps = eps
+        return eps

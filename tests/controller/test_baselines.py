@@ -1,0 +1,56 @@
+"""FF, INDI and PID baselines."""
+
+import numpy as np
+import pytest
+
+from controller import (
+    ControllerError,
+    FeedForward,
+    IndiController,
+    InputLimits,
+    PidController,
+    fit_static_map,
+)
+
+from ._plants import K_STATIC, run_linear
+
+
+def test_static_map_fit_recovers_gain_and_offset_with_off_diagonal():
+    """Sweep with unequal commands; 0.01 mm noise: K within 1e-3 mm/deg, c within 5e-3 mm."""
+    rng = np.random.default_rng(0)
+    grid = np.array([[a, b] for a in np.linspace(-20, 20, 5) for b in np.linspace(-20, 20, 5)])
+    y = grid @ K_STATIC.T + np.array([0.3, -0.1]) + rng.normal(0, 0.01, (25, 2))
+    k, c = fit_static_map(grid, y)
+    np.testing.assert_allclose(k, K_STATIC, atol=1e-3)
+    np.testing.assert_allclose(c, [0.3, -0.1], atol=5e-3)
+    ff = FeedForward(k, c)
+    np.testing.assert_allclose(K_STATIC @ ff.command(np.array([1.0, 2.0])) + c, [1, 2], atol=0.02)
+
+
+def test_static_map_fit_rejects_degenerate_sweep():
+    grid = np.array([[a, a] for a in np.linspace(-20, 20, 5)])  # equal commands only
+    with pytest.raises(ControllerError, match="unequal commands"):
+        fit_static_map(grid, grid @ K_STATIC.T)
+
+
+def test_indi_tracks_linear_plant():
+    """INDI with B = 0.3 K (the plant's one-step effectiveness): RMS 0.58 mm (< 1 mm)."""
+    rms, _ = run_linear(IndiController(0.3 * K_STATIC))
+    assert rms < 1.0
+
+
+def test_pid_tracks_and_does_not_wind_up():
+    """PID tracks (RMS 0.76 mm measured); held at saturation for 2 s against an unreachable
+    reference, the integrator stays bounded and the command recovers within 0.3 s."""
+    rms, _ = run_linear(PidController(np.linalg.inv(K_STATIC), kp=1.0, ki=10.0))
+    assert rms < 1.0
+    pid = PidController(np.linalg.inv(K_STATIC), kp=1.0, ki=10.0, limits=InputLimits())
+    y = np.zeros(2)
+    for _ in range(120):
+        pid.step(y, np.array([50.0, 50.0]))  # plant output stuck at 0
+    assert np.all(np.abs(pid.u) <= 30.0)
+    integral_at_sat = pid.integral.copy()
+    assert np.all(np.abs(integral_at_sat) < 5.0)
+    for _ in range(18):
+        u = pid.step(np.array([5.0, 5.0]), np.array([0.0, 0.0]))
+    assert np.all(u < 0.0)
