@@ -1,0 +1,327 @@
+"""Cross-view correspondence of unlabeled 2-D points, and gating by predictions.
+
+Two entry points:
+
+- `correspond` (acquisition): no prior. Candidate pairs by epipolar distance in
+  every camera pair, each candidate triangulated and projected into every other
+  view to collect support, hypotheses re-triangulated over all supporting views,
+  then accepted greedily (most views, then smallest error) with uniqueness: each
+  2-D observation is used at most once. Hypotheses with fewer than `min_views`
+  agreeing views (ghosts: reflections, stray blobs) are rejected.
+- `match_predictions` (tracking): predicted 3-D marker positions are projected
+  into every view and claim the nearest observation inside a gate, one-to-one;
+  only what is left over goes to `correspond`.
+
+Complexity of `correspond` for C cameras with about n observations each:
+O(C^2 n^2) epipolar tests (vectorised per camera pair), K = O(C^2 n) candidate
+hypotheses in practice (each true point gives one per camera pair, plus the
+epipolar false matches), O(K C n) reprojection tests, O(K log K) for the greedy
+assignment. No enumeration of camera subsets: support is grown from pairs.
+
+Observations are ideal normalised coordinates (`RigArrays.undistort`); pixel
+tolerances are converted with each camera's focal length. In outputs, arrays
+over (n_cams, n_points) carry a boolean `seen` mask; an index is only meaningful
+where its mask is True.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from irtrack.errors import ConfigError
+from irtrack.triangulate import RigArrays, Triangulation, triangulate
+
+# rig.metadata keys a calibration may use for its mean reprojection error [px]
+_CALIBRATION_ERROR_KEYS = ("mean_reprojection_px", "reprojection_error_px", "rms_px",
+                           "mean_error_px")
+
+
+@dataclass(frozen=True)
+class CorrespondConfig:
+    """Tolerances of the acquisition search.
+
+    Attributes:
+        epipolar_tol_px: max distance of an observation from the epipolar line [px].
+        reproj_tol_px: max reprojection error of a supporting view [px].
+        min_views: fewest agreeing views for a point (capped at the camera count).
+        allow_two_view: after the >= min_views pass, also accept points seen by
+            exactly two cameras from the observations left over (flagged by n_views).
+        max_rounds: search rounds over the observations left after each round.
+    """
+
+    epipolar_tol_px: float = 2.0
+    reproj_tol_px: float = 2.0
+    min_views: int = 3
+    allow_two_view: bool = False
+    max_rounds: int = 2
+
+    def __post_init__(self):
+        for name in ("epipolar_tol_px", "reproj_tol_px"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"CorrespondConfig.{name} must be > 0 px, found {v!r}")
+        if self.min_views < 2:
+            raise ConfigError(f"CorrespondConfig.min_views must be >= 2, found {self.min_views}")
+
+    @staticmethod
+    def from_calibration(metadata: dict, noise_px: float = 0.1, **kwargs) -> CorrespondConfig:
+        """Tolerances from the calibration's mean reprojection error (rig metadata):
+        4 x (calibration error + centroid noise), at least 1 px."""
+        err = next((float(metadata[k]) for k in _CALIBRATION_ERROR_KEYS if k in metadata), 0.25)
+        tol = max(1.0, 4.0 * (err + noise_px))
+        return CorrespondConfig(epipolar_tol_px=tol, reproj_tol_px=tol, **kwargs)
+
+
+@dataclass(frozen=True, eq=False)
+class Correspondence:
+    """Unlabeled 3-D points found from 2-D observations.
+
+    Attributes:
+        triangulation: the m points (points_world_mm (m, 3), reproj_px, n_views, used).
+        index: (n_cams, m) int64, the observation of each camera used by each
+            point; valid only where `triangulation.used` is True.
+    """
+
+    triangulation: Triangulation
+    index: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.triangulation.points_world_mm)
+
+    @property
+    def points_world_mm(self) -> np.ndarray:
+        return self.triangulation.points_world_mm
+
+
+def _essential(extrinsics: np.ndarray, i: int, j: int) -> np.ndarray:
+    """E with x_j^T E x_i = 0 for normalised homogeneous x (cameras i -> j)."""
+    Ri, ti = extrinsics[i, :, :3], extrinsics[i, :, 3]
+    Rj, tj = extrinsics[j, :, :3], extrinsics[j, :, 3]
+    R = Rj @ Ri.T
+    t = tj - R @ ti
+    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    return tx @ R
+
+
+def epipolar_distance_px(
+    extrinsics: np.ndarray, focal_px: np.ndarray, i: int, j: int, xi: np.ndarray, xj: np.ndarray
+) -> np.ndarray:
+    """Symmetric epipolar distance [px] of every pair of observations.
+
+    Args:
+        xi: (a, 2) normalised observations in camera i; xj: (b, 2) in camera j.
+    Returns:
+        (a, b) max of the two point-to-epipolar-line distances, each in its own
+        camera's pixels.
+    """
+    E = _essential(extrinsics, i, j)
+    hi = np.concatenate([xi, np.ones((len(xi), 1))], axis=1)
+    hj = np.concatenate([xj, np.ones((len(xj), 1))], axis=1)
+    lj = hi @ E.T  # (a, 3) lines in camera j
+    li = hj @ E  # (b, 3) lines in camera i
+    alg = lj @ hj.T  # (a, b) x_j^T E x_i
+    dj = np.abs(alg) / np.hypot(lj[:, 0], lj[:, 1])[:, None] * focal_px[j]
+    di = np.abs(alg) / np.hypot(li[:, 0], li[:, 1])[None, :] * focal_px[i]
+    return np.maximum(di, dj)
+
+
+def _stack(observations: list[np.ndarray], available: list[np.ndarray]) -> np.ndarray:
+    """Per-camera (n_k, 2) -> (C, max_n, 2), NaN where padded or not available."""
+    n = max((len(o) for o in observations), default=0)
+    out = np.full((len(observations), n, 2), np.nan)
+    for k, (o, a) in enumerate(zip(observations, available, strict=True)):
+        out[k, : len(o)][a] = o[a]
+    return out
+
+
+def _search(rig: RigArrays, obs: np.ndarray, config: CorrespondConfig, min_views: int):
+    """One round: candidate pairs -> grown hypotheses -> triangulated (C, K) supports."""
+    n_cams = len(rig)
+    seeds = []  # (K, C) observation index, -1 = not in the hypothesis
+    valid = ~np.isnan(obs[..., 0])  # (C, max_n)
+    for i in range(n_cams):
+        ai = np.flatnonzero(valid[i])
+        if not len(ai):
+            continue
+        for j in range(i + 1, n_cams):
+            aj = np.flatnonzero(valid[j])
+            if not len(aj):
+                continue
+            d = epipolar_distance_px(rig.extrinsics, rig.focal_px, i, j, obs[i, ai], obs[j, aj])
+            a, b = np.nonzero(d < config.epipolar_tol_px)
+            if not len(a):
+                continue
+            s = np.full((len(a), n_cams), -1, dtype=np.int64)
+            s[:, i] = ai[a]
+            s[:, j] = aj[b]
+            seeds.append(s)
+    if not seeds:
+        return None
+    support = np.concatenate(seeds)  # (K, C)
+    K = len(support)
+    cam = np.arange(n_cams)[:, None]
+    seen = support.T >= 0  # (C, K)
+    pair_obs = np.where(seen[..., None], obs[cam, np.maximum(support.T, 0)], np.nan)
+    seed_tri = triangulate(rig, pair_obs, method="linear", max_view_error_px=np.inf)
+    X = seed_tri.points_world_mm
+    front = np.all(np.isfinite(X), axis=1)
+    # grow: nearest unused-by-seed observation in every other view, within tolerance
+    proj = rig.project_normalised(np.where(front[:, None], X, 0.0))  # (C, K, 2)
+    d = np.linalg.norm(proj[:, :, None, :] - obs[:, None, :, :], axis=-1)  # (C, K, max_n)
+    d = np.where(np.isnan(d), np.inf, d) * rig.focal_px[:, None, None]
+    nearest = np.argmin(d, axis=2) if d.shape[2] else np.zeros((n_cams, K), np.int64)
+    dmin = np.take_along_axis(d, nearest[..., None], axis=2)[..., 0] if d.shape[2] else \
+        np.full((n_cams, K), np.inf)
+    grow = ~seen & (dmin < config.reproj_tol_px) & front[None, :]
+    support = np.where(grow.T, nearest.T, support)
+    seen = support.T >= 0
+    keep = front & (seen.sum(axis=0) >= min_views)
+    support, seen = support[keep], seen[:, keep]
+    if not len(support):
+        return None
+    grown_obs = np.where(seen[..., None], obs[cam, np.maximum(support.T, 0)], np.nan)
+    tri = triangulate(rig, grown_obs, max_view_error_px=config.reproj_tol_px,
+                      min_views=min_views)
+    return support, tri
+
+
+def _accept(support: np.ndarray, tri: Triangulation, taken: np.ndarray):
+    """Greedy unique assignment: most views first, then smallest error."""
+    ok = np.all(np.isfinite(tri.points_world_mm), axis=1)
+    order = np.lexsort((tri.reproj_px, -tri.n_views))
+    order = order[ok[order]]
+    cams = np.arange(support.shape[1])
+    chosen = []
+    for h in order:
+        use = tri.used[:, h]
+        idx = support[h]
+        if np.any(taken[cams[use], idx[use]]):
+            continue
+        taken[cams[use], idx[use]] = True
+        chosen.append(h)
+    return np.array(chosen, dtype=np.int64)
+
+
+def correspond(
+    rig: RigArrays, observations: list[np.ndarray], config: CorrespondConfig | None = None,
+    available: list[np.ndarray] | None = None,
+) -> Correspondence:
+    """Find 3-D points from unlabeled normalised observations of every camera.
+
+    Args:
+        rig: stacked cameras, C of them.
+        observations: C arrays (n_k, 2) of ideal normalised coordinates.
+        config: tolerances.
+        available: C bool arrays (n_k,), observations that may be used (None = all).
+    Returns:
+        Correspondence with m points; `index` refers into `observations`.
+    """
+    config = config or CorrespondConfig()
+    n_cams = len(rig)
+    if len(observations) != n_cams:
+        raise ConfigError(f"correspond: expected {n_cams} observation arrays (one per camera),"
+                          f" found {len(observations)}")
+    if available is None:
+        available = [np.ones(len(o), bool) for o in observations]
+    obs = _stack(observations, available)
+    taken = np.isnan(obs[..., 0])  # padded / unavailable count as taken
+    min_views = min(config.min_views, n_cams)
+    passes = [min_views] * config.max_rounds
+    if config.allow_two_view and min_views > 2:
+        passes.append(2)
+    points, rms, n_views, used, err, index = [], [], [], [], [], []
+    for mv in passes:
+        free = np.where(taken[..., None], np.nan, obs)
+        found = _search(rig, free, config, mv)
+        if found is None:
+            continue
+        support, tri = found
+        chosen = _accept(support, tri, taken)
+        if not len(chosen):
+            continue
+        points.append(tri.points_world_mm[chosen])
+        rms.append(tri.reproj_px[chosen])
+        n_views.append(tri.n_views[chosen])
+        used.append(tri.used[:, chosen])
+        err.append(tri.view_error_px[:, chosen])
+        index.append(np.maximum(support[chosen].T, 0))
+    if not points:
+        tri = Triangulation(np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64),
+                            np.zeros((n_cams, 0), bool), np.zeros((n_cams, 0)))
+        return Correspondence(tri, np.zeros((n_cams, 0), np.int64))
+    tri = Triangulation(np.concatenate(points), np.concatenate(rms), np.concatenate(n_views),
+                        np.concatenate(used, axis=1), np.concatenate(err, axis=1))
+    return Correspondence(tri, np.concatenate(index, axis=1))
+
+
+@dataclass(frozen=True, eq=False)
+class PredictionMatch:
+    """Observations claimed by predicted points.
+
+    Attributes:
+        normalised: (n_cams, m, 2) the claimed observation of each prediction, NaN if none.
+        index: (n_cams, m) int64 observation index; valid where `matched`.
+        matched: (n_cams, m) bool.
+        taken: C bool arrays (n_k,), observations claimed by some prediction.
+    """
+
+    normalised: np.ndarray
+    index: np.ndarray
+    matched: np.ndarray
+    taken: list[np.ndarray]
+
+
+def match_predictions(
+    rig: RigArrays, observations: list[np.ndarray], predicted_world_mm: np.ndarray,
+    gate_px: float | np.ndarray,
+) -> PredictionMatch:
+    """Claim, per camera, the nearest observation of each predicted point within a gate.
+
+    One-to-one per camera: when two predictions claim the same observation, that
+    camera is solved by `scipy.optimize.linear_sum_assignment` on the gated
+    distances. NaN predictions claim nothing.
+
+    Args:
+        rig: stacked cameras.
+        observations: C arrays (n_k, 2) of ideal normalised coordinates.
+        predicted_world_mm: (m, 3) predictions [mm], NaN where none.
+        gate_px: scalar or (m,) gate radius, undistorted pixels [px].
+    """
+    n_cams = len(rig)
+    m = len(predicted_world_mm)
+    obs = _stack(observations, [np.ones(len(o), bool) for o in observations])
+    n_max = obs.shape[1]
+    taken = [np.zeros(len(o), bool) for o in observations]
+    out = np.full((n_cams, m, 2), np.nan)
+    index = np.zeros((n_cams, m), np.int64)
+    matched = np.zeros((n_cams, m), bool)
+    if n_max == 0 or m == 0:
+        return PredictionMatch(out, index, matched, taken)
+    gate = np.broadcast_to(np.asarray(gate_px, dtype=np.float64), (m,))
+    proj = rig.project_normalised(predicted_world_mm)  # (C, m, 2)
+    diff = proj[:, :, None, :] - obs[:, None, :, :]
+    d = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2) * rig.focal_px[:, None, None]
+    d[np.isnan(d)] = np.inf
+    d[d > gate[None, :, None]] = np.inf  # (C, m, n_max)
+    nearest = np.argmin(d, axis=2)
+    ok = np.take_along_axis(d, nearest[..., None], axis=2)[..., 0] < np.inf
+    flat = np.where(ok, nearest + n_max * np.arange(n_cams)[:, None], -1).ravel()
+    counts = np.bincount(flat[flat >= 0], minlength=n_cams * n_max).reshape(n_cams, n_max)
+    for k in np.flatnonzero(counts.max(axis=1) > 1):
+        cost = d[k]
+        rows = np.flatnonzero(np.isfinite(cost).any(axis=1))
+        cols = np.flatnonzero(np.isfinite(cost).any(axis=0))
+        sub = cost[np.ix_(rows, cols)]
+        r, c = linear_sum_assignment(np.where(np.isfinite(sub), sub, 1e12))
+        good = np.isfinite(sub[r, c])
+        ok[k] = False
+        ok[k, rows[r[good]]] = True
+        nearest[k, rows[r[good]]] = cols[c[good]]
+    cam = np.arange(n_cams)[:, None]
+    out = np.where(ok[..., None], obs[cam, nearest], np.nan)
+    for k in range(n_cams):
+        taken[k][nearest[k, ok[k]]] = True
+    return PredictionMatch(out, nearest, ok, taken)
