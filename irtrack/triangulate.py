@@ -333,7 +333,13 @@ def reprojection_px(
 def _solve(rig, normalised, seen, method, iterations, start=None):
     rows = dlt_rows(normalised, rig.extrinsics, seen)
     solvable = seen.sum(axis=0) >= 2
-    X = solve_rows(rows, None, solvable) if start is None else start
+    if start is None:
+        X = solve_rows(rows, None, solvable)
+    else:
+        X = start.copy()
+        bad = np.isnan(X[:, 0])
+        if bad.any():
+            X[bad] = solve_rows(rows[bad], None, solvable[bad])
     if method == "reweighted" and iterations:
         X = refine_reweighted(X, rows, rig.extrinsics, rig.focal_px, iterations, solvable)
     elif method == "gauss-newton" and iterations:
@@ -371,7 +377,7 @@ def triangulate(
         max_view_error_px: rejection threshold, undistorted pixels [px].
         min_views: fewer agreeing views give NaN.
         start_world_mm: (n, 3) start for the refinement instead of the DLT (a
-            tracker's prediction); NaN rows fall back to the DLT.
+            tracker's prediction); NaN rows start from the DLT.
     Returns:
         Triangulation; points with < min_views agreeing views are NaN, and their
         n_views counts the views that were available.
@@ -382,8 +388,6 @@ def triangulate(
     min_views = max(int(min_views), 2)
     used = ~np.isnan(normalised[..., 0])
     n_avail = used.sum(axis=0)
-    if start_world_mm is not None and np.isnan(start_world_mm).any():
-        start_world_mm = None
     X = _solve(rig, normalised, used, method, iterations, start_world_mm)
     err = reprojection_px(rig, X, normalised)
     err[~used] = np.nan

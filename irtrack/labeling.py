@@ -1,0 +1,320 @@
+"""Labeling 3-D points against the marker layout, and per-marker Kalman tracking.
+
+- `label_acquire`: first frame (or after losing the wing). The wing-box triad
+  labels itself (its three distances differ); a rigid fit of its nominal F_B
+  coordinates places every nominal marker in the world, and
+  `scipy.optimize.linear_sum_assignment` assigns the 3-D points to markers inside
+  a gate. Points that match no marker (ghosts) stay unlabeled.
+- `MarkerKalman`: constant-velocity Kalman filters, one per marker, batched over
+  markers. The same equations as filterpy's `KalmanFilter` (the textbook names x,
+  P, F, Q, H, R, K; Joseph-form covariance update); `FilterpyMarkers` holds one
+  `filterpy.kalman.KalmanFilter` per marker and is the reference the tests
+  compare against (agreement ~1e-12). The batched form exists because 27
+  filterpy objects cost ~1 ms per frame set in Python calls alone.
+- `assign_3d`: gated one-to-one assignment of unlabeled points to predictions.
+
+Marker flags (uint8 bits, per marker and frame set) are the `MARKER_*` constants.
+Missing positions are NaN.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+from scipy.optimize import linear_sum_assignment
+
+from irtrack.bodyframe import check_body_frame_markers
+from irtrack.errors import ConfigError
+from irtrack.geometry import rigid_fit
+from irtrack.markers import MarkerLayout
+
+MARKER_PREDICTED = 1  # no measurement this frame set: the tracker's prediction (gap bridged)
+MARKER_FEW_VIEWS = 2  # seen by fewer than two cameras: position NaN
+MARKER_TWO_VIEWS = 4  # measured by exactly two cameras (no redundancy)
+MARKER_VIEW_REJECTED = 8  # at least one view was rejected as inconsistent
+MARKER_LOST = 16  # not measured for longer than the gap limit (or never): position NaN
+MARKER_FLAG_NAMES = {MARKER_PREDICTED: "predicted", MARKER_FEW_VIEWS: "few_views",
+                     MARKER_TWO_VIEWS: "two_views", MARKER_VIEW_REJECTED: "view_rejected",
+                     MARKER_LOST: "lost"}
+
+
+def marker_flag_text(flags: int) -> str:
+    """'predicted|few_views' style text of a marker flag word ('' when none)."""
+    return "|".join(name for bit, name in MARKER_FLAG_NAMES.items() if int(flags) & bit)
+
+
+# ---------------------------------------------------------------- acquisition
+
+
+def triad_candidates(points_world_mm: np.ndarray, layout: MarkerLayout, tol_mm: float):
+    """Ordered point triplets (q, 3) whose pairwise distances match the F_B triad's.
+
+    Row r holds the point indices of body_frame_markers[0], [1], [2].
+    """
+    bf = layout.body_mm[layout.body_frame_indices[:3]]
+    d01, d02, d12 = (np.linalg.norm(bf[a] - bf[b]) for a, b in ((0, 1), (0, 2), (1, 2)))
+    P = points_world_mm
+    D = np.linalg.norm(P[:, None] - P[None], axis=2)
+    i, j = np.nonzero(np.abs(D - d01) < tol_mm)
+    if not len(i):
+        return np.zeros((0, 3), np.int64)
+    ok = (np.abs(D[i] - d02) < tol_mm) & (np.abs(D[j] - d12) < tol_mm)  # (q, p)
+    q, k = np.nonzero(ok)
+    return np.stack([i[q], j[q], k], axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class Labels:
+    """Which 3-D point is which marker.
+
+    Attributes:
+        point_of_marker: (n_markers,) int64 index into the points; valid where `found`.
+        found: (n_markers,) bool.
+        R_world_from_body, r_BC_mm: the triad fit used (acquisition), or None.
+    """
+
+    point_of_marker: np.ndarray
+    found: np.ndarray
+    R_world_from_body: np.ndarray | None = None
+    r_BC_mm: np.ndarray | None = None
+
+    def positions(self, points_world_mm: np.ndarray) -> np.ndarray:
+        """(n_markers, 3) labeled positions, NaN where not found."""
+        out = np.full((len(self.found), 3), np.nan)
+        out[self.found] = points_world_mm[self.point_of_marker[self.found]]
+        return out
+
+
+def assign_gated(cost: np.ndarray, gate: np.ndarray | float):
+    """One-to-one assignment (rows -> cols) minimising the summed cost, entries above
+    `gate` (scalar or per row) forbidden. Returns (rows, cols) of the accepted pairs."""
+    gate = np.broadcast_to(np.asarray(gate, dtype=np.float64)[..., None]
+                           if np.ndim(gate) else gate, cost.shape)
+    allowed = np.isfinite(cost) & (cost <= gate)
+    if not allowed.any():
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    big = 1e6 * (np.nanmax(np.where(allowed, cost, 0.0)) + 1.0)
+    r, c = linear_sum_assignment(np.where(allowed, cost, big))
+    keep = allowed[r, c]
+    return r[keep], c[keep]
+
+
+def label_acquire(
+    points_world_mm: np.ndarray,
+    layout: MarkerLayout,
+    reference_body_mm: np.ndarray | None = None,
+    triad_tol_mm: float = 3.0,
+    gate_mm: float = 40.0,
+) -> Labels:
+    """Label unlabeled 3-D points with no prior: wing-box triad, then nominal layout.
+
+    Every triplet matching the triad's distances is tried; its rigid fit maps the
+    reference F_B positions (default the nominal `layout.body_mm`) into the world
+    and the points are assigned to markers within `gate_mm`. The triplet that labels
+    most markers (then: smallest summed distance) wins.
+
+    Args:
+        points_world_mm: (p, 3) points [mm] (rows with NaN are ignored).
+        layout: the marker layout.
+        reference_body_mm: (n_markers, 3) F_B positions to match against.
+        triad_tol_mm: tolerance on each triad distance [mm].
+        gate_mm: max distance of a point from its marker's expected position [mm].
+    Returns:
+        Labels (empty when no triad is found).
+    """
+    check_body_frame_markers(layout)
+    n = len(layout)
+    empty = Labels(np.zeros(n, np.int64), np.zeros(n, bool))
+    P = np.asarray(points_world_mm, dtype=np.float64)
+    finite = np.all(np.isfinite(P), axis=1)
+    if finite.sum() < 3:
+        return empty
+    where = np.flatnonzero(finite)
+    P = P[finite]
+    ref = layout.body_mm if reference_body_mm is None else reference_body_mm
+    bf = layout.body_frame_indices[:3]
+    best, best_score = empty, (0, 0.0)
+    for trio in triad_candidates(P, layout, triad_tol_mm):
+        R, t = rigid_fit(layout.body_mm[bf], P[trio])
+        expected = ref @ R.T + t  # (n, 3)
+        cost = np.linalg.norm(expected[:, None] - P[None], axis=2)
+        cost[bf, :] = np.inf
+        cost[bf, trio] = 0.0  # the triad is labeled by its distances
+        r, c = assign_gated(cost, gate_mm)
+        score = (len(r), -float(cost[r, c].sum()))
+        if score > best_score:
+            pom = np.zeros(n, np.int64)
+            found = np.zeros(n, bool)
+            pom[r] = where[c]
+            found[r] = True
+            best, best_score = Labels(pom, found, R, t), score
+    return best
+
+
+# ---------------------------------------------------------------- Kalman filters
+
+
+def constant_velocity_model(dt_s: float, accel_std_mm_s2: float):
+    """(F (6, 6), Q (6, 6)) of a 3-D constant-velocity model, state [p (mm), v (mm/s)].
+
+    Q: discrete white-noise acceleration (filterpy's Q_discrete_white_noise, per axis).
+    """
+    F = np.eye(6)
+    F[:3, 3:] = dt_s * np.eye(3)  # p' = p + v dt
+    q = Q_discrete_white_noise(dim=2, dt=dt_s, var=accel_std_mm_s2**2)
+    Q = np.zeros((6, 6))
+    for a in range(3):
+        Q[np.ix_([a, a + 3], [a, a + 3])] = q
+    return F, Q
+
+
+H_POSITION = np.hstack([np.eye(3), np.zeros((3, 3))])
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """Noise model of the marker filters.
+
+    Attributes:
+        accel_std_mm_s2: white-noise acceleration [mm/s^2] (wing vibration: a few
+            mm at ~12 Hz gives ~1e4 mm/s^2).
+        meas_std_mm: measurement noise of a triangulated marker [mm].
+        init_vel_std_mm_s: initial velocity uncertainty [mm/s].
+    """
+
+    accel_std_mm_s2: float = 2.0e4
+    meas_std_mm: float = 0.05
+    init_vel_std_mm_s: float = 200.0
+
+    def __post_init__(self):
+        for name in ("accel_std_mm_s2", "meas_std_mm", "init_vel_std_mm_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"KalmanConfig.{name} must be > 0, found {v!r}")
+
+
+class MarkerKalman:
+    """n constant-velocity Kalman filters, batched (same maths as filterpy's).
+
+    State x (n, 6) = [p (mm), v (mm/s)], covariance P (n, 6, 6). Filters are
+    started (`start`) individually from a first measurement.
+    """
+
+    def __init__(self, n: int, config: KalmanConfig | None = None):
+        self.config = config or KalmanConfig()
+        self.x = np.full((n, 6), np.nan)
+        self.P = np.tile(np.eye(6), (n, 1, 1))
+        self.active = np.zeros(n, bool)
+        self.R = self.config.meas_std_mm**2 * np.eye(3)
+        self._model_dt = None
+        self._I = np.eye(6)
+
+    def _model(self, dt_s: float):
+        if self._model_dt != dt_s:
+            self._F, self._Q = constant_velocity_model(dt_s, self.config.accel_std_mm_s2)
+            self._model_dt = dt_s
+        return self._F, self._Q
+
+    def start(self, index: np.ndarray, z_mm: np.ndarray) -> None:
+        """Start filters `index` (k,) at positions z_mm (k, 3), velocity 0."""
+        c = self.config
+        self.x[index, :3] = z_mm
+        self.x[index, 3:] = 0.0
+        P0 = np.diag([c.meas_std_mm**2] * 3 + [c.init_vel_std_mm_s**2] * 3)
+        self.P[index] = P0
+        self.active[index] = True
+
+    def stop(self, index: np.ndarray) -> None:
+        self.active[index] = False
+        self.x[index] = np.nan
+
+    def predict(self, dt_s: float) -> None:
+        """x = F x; P = F P F^T + Q, for the active filters (all, by broadcasting)."""
+        F, Q = self._model(dt_s)
+        self.x = self.x @ F.T
+        self.P = F @ self.P @ F.T + Q
+
+    def update(self, z_mm: np.ndarray, mask: np.ndarray) -> None:
+        """Measurement update of the filters where `mask` (n,) with z_mm (n, 3).
+
+        y = z - H x; S = H P H^T + R; K = P H^T S^-1; x = x + K y;
+        P = (I - K H) P (I - K H)^T + K R K^T (Joseph form, as filterpy).
+        """
+        idx = np.flatnonzero(mask)
+        if not len(idx):
+            return
+        x, P = self.x[idx], self.P[idx]
+        y = z_mm[idx] - x[:, :3]
+        S = P[:, :3, :3] + self.R
+        PHt = P[:, :, :3]
+        K = PHt @ np.linalg.inv(S)  # (k, 6, 3)
+        self.x[idx] = x + (K @ y[..., None])[..., 0]
+        IKH = self._I - K @ H_POSITION
+        self.P[idx] = IKH @ P @ IKH.transpose(0, 2, 1) + K @ self.R @ K.transpose(0, 2, 1)
+
+    @property
+    def position_mm(self) -> np.ndarray:
+        """(n, 3) current state position [mm], NaN for inactive filters."""
+        return np.where(self.active[:, None], self.x[:, :3], np.nan)
+
+    @property
+    def position_std_mm(self) -> np.ndarray:
+        """(n,) RMS of the position standard deviations [mm]."""
+        return np.sqrt(np.trace(self.P[:, :3, :3], axis1=1, axis2=2) / 3.0)
+
+
+class FilterpyMarkers:
+    """The reference form: one `filterpy.kalman.KalmanFilter` per marker, same model
+    as `MarkerKalman` (slow; for tests and as the readable statement of the model)."""
+
+    def __init__(self, n: int, config: KalmanConfig | None = None):
+        self.config = config or KalmanConfig()
+        self.filters = []
+        for _ in range(n):
+            kf = KalmanFilter(dim_x=6, dim_z=3)
+            kf.H = H_POSITION.copy()
+            kf.R = self.config.meas_std_mm**2 * np.eye(3)
+            self.filters.append(kf)
+        self.active = np.zeros(n, bool)
+
+    def start(self, index, z_mm) -> None:
+        c = self.config
+        for i, z in zip(np.atleast_1d(index), np.atleast_2d(z_mm), strict=True):
+            kf = self.filters[i]
+            kf.x = np.concatenate([z, np.zeros(3)])[:, None]
+            kf.P = np.diag([c.meas_std_mm**2] * 3 + [c.init_vel_std_mm_s**2] * 3)
+            self.active[i] = True
+
+    def predict(self, dt_s: float) -> None:
+        F, Q = constant_velocity_model(dt_s, self.config.accel_std_mm_s2)
+        for kf in self.filters:
+            kf.predict(F=F, Q=Q)
+
+    def update(self, z_mm, mask) -> None:
+        for i in np.flatnonzero(mask):
+            self.filters[i].update(z_mm[i][:, None])
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.stack([kf.x[:, 0] for kf in self.filters])
+
+    @property
+    def P(self) -> np.ndarray:
+        return np.stack([kf.P for kf in self.filters])
+
+
+def assign_3d(
+    predicted_world_mm: np.ndarray, points_world_mm: np.ndarray, gate_mm: np.ndarray | float
+):
+    """Gated one-to-one assignment of points (p, 3) to predictions (n, 3) [mm].
+
+    Returns (marker indices, point indices) of the accepted pairs; NaN predictions
+    or points take part in nothing.
+    """
+    if not len(predicted_world_mm) or not len(points_world_mm):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    cost = np.linalg.norm(predicted_world_mm[:, None] - points_world_mm[None], axis=2)
+    return assign_gated(cost, gate_mm)

@@ -1,0 +1,371 @@
+"""The vision pipeline of one frame set: 2-D observations -> labeled markers -> wing shape.
+
+    frame set (images | ObjectFrames | Detections, one per camera)
+      -> detect (irtrack.segment)                    [only for images / object frames]
+      -> undistort (ideal normalised coordinates)
+      -> track: project each marker's expected position, gate and claim
+         observations (correspond.match_predictions), triangulate over the claimed
+         views with bad-view rejection, 3-D gate against the expectation
+      -> pick up: observations left over + markers missing -> correspond + assign
+      -> acquire (no prior, or the wing lost): correspond everything, label by the
+         wing-box triad and the nominal layout (labeling.label_acquire)
+      -> Kalman update / start / gap bridging (labeling.MarkerKalman)
+      -> body frame and z1..z12 (bodyframe.Baseline)
+
+`Tracker.process` is called once per frame set (250 FPS in the closed loop); it
+keeps the per-set host cost low by touching only arrays of (n_cams, n_markers).
+Per-stage host times are returned with every result.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from irtrack.bodyframe import Baseline, BodyFrame, WingShape, check_body_frame_markers
+from irtrack.correspond import CorrespondConfig, correspond, match_predictions
+from irtrack.detections import Detections
+from irtrack.errors import ConfigError, FrameError
+from irtrack.frames import ObjectFrame
+from irtrack.labeling import (
+    MARKER_FEW_VIEWS,
+    MARKER_LOST,
+    MARKER_PREDICTED,
+    MARKER_TWO_VIEWS,
+    MARKER_VIEW_REJECTED,
+    KalmanConfig,
+    MarkerKalman,
+    assign_3d,
+    label_acquire,
+)
+from irtrack.markers import MarkerLayout
+from irtrack.rig import Rig
+from irtrack.triangulate import RigArrays, triangulate
+
+STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",
+          "bodyframe")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Settings of the tracker (defaults reproduce SPEC.md's rig and wing).
+
+    Attributes:
+        correspond: acquisition tolerances (default: from the calibration metadata).
+        kalman: marker filter noise model.
+        gate_px: minimum 2-D gate around a predicted marker [px].
+        gate_sigma: gate growth in position standard deviations of the prediction.
+        gate_mm: minimum 3-D gate between a measurement and its prediction [mm].
+        pickup_gate_mm: gate of markers found again from their F_B position [mm].
+        max_view_error_px: bad-view rejection threshold [px].
+        max_gap_frames: frame sets bridged by the prediction before a marker is lost.
+        acquire_gate_mm: gate of the nominal-layout assignment at acquisition [mm].
+        triad_tol_mm: tolerance on the wing-box triad distances [mm].
+        refine_iterations: reweighted-DLT refinement steps.
+        body_frame_fit: markers F_B is fitted to (bodyframe.FIT_MARKERS): "rigid" =
+            the wing-box triad plus the modules' fixed LEDs, "triad" = the paper's three.
+        detector: settings passed to irtrack.segment (None = its defaults).
+    """
+
+    correspond: CorrespondConfig | None = None
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+    gate_px: float = 3.0
+    gate_sigma: float = 6.0
+    gate_mm: float = 1.5
+    pickup_gate_mm: float = 30.0
+    max_view_error_px: float = 2.0
+    max_gap_frames: int = 10
+    acquire_gate_mm: float = 40.0
+    triad_tol_mm: float = 3.0
+    refine_iterations: int = 1
+    body_frame_fit: str = "rigid"
+    detector: object | None = None
+
+    def __post_init__(self):
+        for name in ("gate_px", "gate_sigma", "gate_mm", "pickup_gate_mm", "max_view_error_px",
+                     "acquire_gate_mm", "triad_tol_mm"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"TrackerConfig.{name} must be > 0, found {v!r}")
+        if self.max_gap_frames < 0:
+            raise ConfigError(f"TrackerConfig.max_gap_frames must be >= 0, found"
+                              f" {self.max_gap_frames}")
+
+
+@dataclass(frozen=True, eq=False)
+class FrameResult:
+    """Output of one frame set.
+
+    Attributes:
+        frame: frame-set index.
+        time_s: timestamp [s].
+        points_world_mm: (n_markers, 3) labeled positions in F_C [mm], NaN if unknown.
+        reproj_px: (n_markers,) RMS reprojection error [px], NaN if not measured.
+        n_views: (n_markers,) int, cameras used (or available, when < 2).
+        flags: (n_markers,) uint8 labeling.MARKER_* bits.
+        shape: wing shape (z1..z12, markers in F_B, body frame).
+        unlabeled_world_mm: (k, 3) 3-D points no marker claimed (ghosts, strays).
+        mode: "acquire" or "track".
+        timing_s: host time per stage (STAGES) and "total" [s].
+        detections: per-camera Detections used.
+    """
+
+    frame: int
+    time_s: float
+    points_world_mm: np.ndarray
+    reproj_px: np.ndarray
+    n_views: np.ndarray
+    flags: np.ndarray
+    shape: WingShape
+    unlabeled_world_mm: np.ndarray
+    mode: str
+    timing_s: dict
+    detections: list
+
+    @property
+    def z_mm(self) -> np.ndarray:
+        return self.shape.z_mm
+
+    @property
+    def body_frame(self) -> BodyFrame | None:
+        return self.shape.frame
+
+    @property
+    def measured(self) -> np.ndarray:
+        """(n_markers,) bool, triangulated this frame set (not bridged)."""
+        return np.isfinite(self.points_world_mm[:, 0]) & ~(self.flags & MARKER_PREDICTED > 0)
+
+
+class Tracker:
+    """Frame set -> labeled markers + wing shape, with state between frame sets.
+
+    Args:
+        rig: calibrated cameras (order = the order of frame-set entries).
+        layout: marker layout (scene.toml); must name the three F_B markers.
+        config: TrackerConfig.
+        baseline: reference shape for z_i (default: the layout's nominal shape).
+    """
+
+    def __init__(self, rig: Rig, layout: MarkerLayout, config: TrackerConfig | None = None,
+                 baseline: Baseline | None = None):
+        check_body_frame_markers(layout)
+        self.rig = rig
+        self.layout = layout
+        self.config = config or TrackerConfig()
+        self.correspond_config = self.config.correspond or CorrespondConfig.from_calibration(
+            rig.metadata)
+        self.arrays = RigArrays.from_rig(rig)
+        self.baseline = baseline or Baseline(layout, fit=self.config.body_frame_fit)
+        n = len(layout)
+        self.kalman = MarkerKalman(n, self.config.kalman)
+        self.gap = np.zeros(n, np.int64)
+        self.last_body_mm = self.baseline.body_mm.copy()  # last measured F_B position
+        self.last_frame: BodyFrame | None = None
+        self.last_time_s: float | None = None
+        self.frame_index = 0
+        self._px_per_mm = float(np.mean(self.arrays.focal_px)) / 2000.0
+
+    def reset(self) -> None:
+        """Forget every track (next frame set acquires)."""
+        self.__init__(self.rig, self.layout, self.config, self.baseline)
+
+    # -- inputs
+    def _detections(self, frame_set) -> list[Detections]:
+        names = self.arrays.names
+        if isinstance(frame_set, Mapping):
+            unknown = sorted(set(frame_set) - set(names))
+            missing = [n for n in names if n not in frame_set]
+            if unknown:
+                raise FrameError(f"frame set has camera(s) {unknown} that are not in the"
+                                 f" calibration ({', '.join(names)}); pass the matching"
+                                 " calibration file")
+            items = [frame_set.get(n) for n in names]
+            del missing  # a camera without a frame simply sees nothing this time
+        elif isinstance(frame_set, Sequence):
+            if len(frame_set) != len(names):
+                raise FrameError(f"frame set has {len(frame_set)} entries, the rig has"
+                                 f" {len(names)} cameras ({', '.join(names)})")
+            items = list(frame_set)
+        else:
+            raise FrameError("frame set must be a mapping camera name -> frame or a sequence in"
+                             f" rig order, found {type(frame_set).__name__}")
+        out = []
+        for name, item in zip(names, items, strict=True):
+            if item is None:
+                out.append(Detections.empty(name))
+            elif isinstance(item, Detections):
+                out.append(item)
+            elif isinstance(item, ObjectFrame):
+                from irtrack import segment
+
+                out.append(segment.detect_object_frame(item, self.config.detector))
+            elif isinstance(item, np.ndarray):
+                from irtrack import segment
+
+                out.append(segment.detect_image(item, name, self.config.detector))
+            else:
+                raise FrameError(f"camera '{name}': expected an image, ObjectFrame or"
+                                 f" Detections, found {type(item).__name__}")
+        return out
+
+    # -- one frame set
+    def process(self, frame_set, time_s: float | None = None) -> FrameResult:
+        """Process one frame set (mapping name -> frame, or a sequence in rig order).
+
+        Args:
+            frame_set: per camera an (h, w) uint8/uint16 image, an ObjectFrame or
+                Detections; None or a missing camera = nothing seen.
+            time_s: timestamp [s]; default frame index / rig frame rate (250 Hz).
+        """
+        t_start = time.perf_counter()
+        timing = dict.fromkeys(STAGES, 0.0)
+        cfg = self.config
+        ra = self.arrays
+        n = len(self.layout)
+        if time_s is None:
+            time_s = self.frame_index / float(self.rig.metadata.get("frame_rate_hz", 250.0))
+        dets = self._detections(frame_set)
+        t = time.perf_counter()
+        timing["detect"] = t - t_start
+        obs = [ra.undistort_camera(k, d.uv_px) for k, d in enumerate(dets)]
+        t, timing["undistort"] = _lap(t)
+
+        points = np.full((n, 3), np.nan)
+        reproj = np.full(n, np.nan)
+        n_views = np.zeros(n, np.int64)
+        flags = np.zeros(n, np.uint8)
+        unlabeled = np.zeros((0, 3))
+        active = self.kalman.active
+        mode = "track"
+        if self.last_time_s is not None and active.any():
+            dt = max(float(time_s) - self.last_time_s, 1e-6)
+            self.kalman.predict(dt)
+        t, timing["kalman"] = _lap(t)
+        expected, gate_mm = self._expected()
+        taken = [np.zeros(len(o), bool) for o in obs]
+        if np.isfinite(expected[:, 0]).any():
+            gate_px = np.maximum(cfg.gate_px, gate_mm * self._px_per_mm)
+            match = match_predictions(ra, obs, expected, gate_px)
+            taken = match.taken
+            t, timing["match"] = _lap(t)
+            tri = triangulate(ra, match.normalised, iterations=cfg.refine_iterations,
+                              max_view_error_px=cfg.max_view_error_px,
+                              start_world_mm=np.where(np.isfinite(expected), expected, np.nan))
+            X = tri.points_world_mm
+            with np.errstate(invalid="ignore"):
+                ok = np.linalg.norm(X - expected, axis=1) <= gate_mm
+            points[ok] = X[ok]
+            reproj[ok] = tri.reproj_px[ok]
+            n_views[:] = tri.n_views
+            flags[ok & (tri.n_views == 2)] |= MARKER_TWO_VIEWS
+            flags[ok & (tri.used.sum(axis=0) < match.matched.sum(axis=0))] |= MARKER_VIEW_REJECTED
+            flags[match.matched.sum(axis=0) < 2] |= MARKER_FEW_VIEWS
+            # observations of rejected markers go back to the pool
+            for k in range(len(obs)):
+                drop = match.matched[k] & ~(ok & tri.used[k])
+                taken[k][match.index[k, drop]] = False
+            t, timing["triangulate"] = _lap(t)
+            missing = ~ok
+            if missing.any() and any((~tk).any() for tk in taken):
+                unlabeled = self._pickup(obs, taken, expected, missing, points, reproj,
+                                         n_views, flags)
+                t, timing["pickup"] = _lap(t)
+        if not np.isfinite(points[self.layout.body_frame_indices, 0]).all() and \
+                not self.kalman.active[self.layout.body_frame_indices].all():
+            # no wing: acquire from scratch
+            mode = "acquire"
+            unlabeled = self._acquire(obs, points, reproj, n_views, flags)
+            t, timing["acquire"] = _lap(t)
+        measured = np.isfinite(points[:, 0])
+        self._update_tracks(points, measured, flags)
+        t, dt_k = _lap(t)
+        timing["kalman"] += dt_k
+        shape = self.baseline.shape(points)
+        if shape.frame is not None:
+            self.last_frame = shape.frame
+            self.last_body_mm[measured] = shape.points_body_mm[measured]
+        t, timing["bodyframe"] = _lap(t)
+        timing["total"] = t - t_start
+        self.last_time_s = float(time_s)
+        result = FrameResult(self.frame_index, float(time_s), points, reproj, n_views, flags,
+                             shape, unlabeled, mode, timing, dets)
+        self.frame_index += 1
+        return result
+
+    # -- stages
+    def _expected(self):
+        """(n, 3) expected positions and (n,) 3-D gates [mm]: the Kalman prediction for
+        tracked markers, else the last F_B position carried by the last body frame."""
+        cfg = self.config
+        active = self.kalman.active
+        expected = self.kalman.position_mm
+        gate = np.full(len(active), np.nan)
+        gate[active] = np.maximum(cfg.gate_mm, cfg.gate_sigma * self.kalman.position_std_mm[active])
+        if self.last_frame is not None and not active.all():
+            lost = ~active
+            expected[lost] = self.last_frame.to_world(self.last_body_mm[lost])
+            gate[lost] = cfg.pickup_gate_mm
+        return expected, gate
+
+    def _pickup(self, obs, taken, expected, missing, points, reproj, n_views, flags):
+        """Correspond the observations nobody claimed; give them to missing markers."""
+        found = correspond(self.arrays, obs, self.correspond_config,
+                           available=[~tk for tk in taken])
+        P = found.points_world_mm
+        if not len(P):
+            return P
+        cand = np.flatnonzero(missing & np.isfinite(expected[:, 0]))
+        rows, cols = assign_3d(expected[cand], P, self.config.pickup_gate_mm)
+        m = cand[rows]
+        points[m] = P[cols]
+        reproj[m] = found.triangulation.reproj_px[cols]
+        n_views[m] = found.triangulation.n_views[cols]
+        flags[m] &= ~np.uint8(MARKER_FEW_VIEWS)
+        flags[m[n_views[m] == 2]] |= MARKER_TWO_VIEWS
+        return np.delete(P, cols, axis=0)
+
+    def _acquire(self, obs, points, reproj, n_views, flags):
+        found = correspond(self.arrays, obs, self.correspond_config)
+        P = found.points_world_mm
+        labels = label_acquire(P, self.layout, self.last_body_mm, self.config.triad_tol_mm,
+                               self.config.acquire_gate_mm)
+        m = np.flatnonzero(labels.found)
+        c = labels.point_of_marker[m]
+        points[:] = np.nan
+        reproj[:] = np.nan
+        flags[:] = 0
+        points[m] = P[c]
+        reproj[m] = found.triangulation.reproj_px[c]
+        n_views[:] = 0
+        n_views[m] = found.triangulation.n_views[c]
+        flags[m[n_views[m] == 2]] |= MARKER_TWO_VIEWS
+        self.kalman.stop(np.arange(len(points)))
+        self.gap[:] = 0
+        return np.delete(P, c, axis=0)
+
+    def _update_tracks(self, points, measured, flags):
+        kf = self.kalman
+        cfg = self.config
+        upd = measured & kf.active
+        kf.update(points, upd)
+        new = measured & ~kf.active
+        if new.any():
+            kf.start(np.flatnonzero(new), points[new])
+        self.gap[measured] = 0
+        bridge = ~measured & kf.active
+        self.gap[bridge] += 1
+        lost = bridge & (self.gap > cfg.max_gap_frames)
+        if lost.any():
+            kf.stop(np.flatnonzero(lost))
+        bridge &= ~lost
+        points[bridge] = kf.x[bridge, :3]
+        flags[bridge] |= MARKER_PREDICTED
+        flags[~measured & ~bridge] |= MARKER_LOST
+
+
+def _lap(t0: float) -> tuple[float, float]:
+    t = time.perf_counter()
+    return t, t - t0
