@@ -1,0 +1,157 @@
+"""Writers of tracking results: markers CSV, wing CSV, C3D, JSON summary.
+
+Markers CSV columns: frame, time_s, marker, x_mm, y_mm, z_mm, reproj_px, n_views,
+flags (F_C world frame; empty cells where unknown, flags as 'predicted|lost' text).
+Wing CSV columns: frame, time_s, z1..z12 [mm], theta_deg, phi_deg, psi_deg.
+C3D: one point per marker, residual = reprojection error [px] (the format's -1
+marks a missing sample), camera mask = bits of the cameras used is not known
+per marker here, so it is 0; opens in any mocap tool.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from irtrack.labeling import marker_flag_text
+from irtrack.markers import MarkerLayout
+from irtrack.pipeline import FrameResult
+
+MARKER_COLUMNS = ("frame", "time_s", "marker", "x_mm", "y_mm", "z_mm", "reproj_px", "n_views",
+                  "flags")
+
+
+def _num(x: float, fmt: str = "{:.6f}") -> str:
+    return fmt.format(x) if np.isfinite(x) else ""
+
+
+def _atomic_text(path: str | os.PathLike):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path, path.with_name(f".{path.name}.tmp{os.getpid()}")
+
+
+def write_markers_csv(path, results: Sequence[FrameResult], layout: MarkerLayout) -> None:
+    """One row per frame set and marker (MARKER_COLUMNS)."""
+    path, tmp = _atomic_text(path)
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(MARKER_COLUMNS)
+        for r in results:
+            for i, name in enumerate(layout.names):
+                x, y, z = r.points_world_mm[i]
+                w.writerow([r.frame, f"{r.time_s:.6f}", name, _num(x), _num(y), _num(z),
+                            _num(r.reproj_px[i], "{:.4f}"), int(r.n_views[i]),
+                            marker_flag_text(r.flags[i])])
+    os.replace(tmp, path)
+
+
+def wing_columns(layout: MarkerLayout) -> list[str]:
+    return (["frame", "time_s"] + [f"z{i}" for i in range(1, layout.n_stations + 1)]
+            + ["theta_deg", "phi_deg", "psi_deg"])
+
+
+def write_wing_csv(path, results: Sequence[FrameResult], layout: MarkerLayout) -> None:
+    """One row per frame set: z1..z12 [mm] and the Euler angles of F_B [deg]."""
+    path, tmp = _atomic_text(path)
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(wing_columns(layout))
+        for r in results:
+            w.writerow([r.frame, f"{r.time_s:.6f}"] + [_num(z) for z in r.z_mm]
+                       + [_num(a, "{:.6f}") for a in r.shape.euler_deg])
+    os.replace(tmp, path)
+
+
+def write_c3d(path, results: Sequence[FrameResult], layout: MarkerLayout,
+              frame_rate_hz: float) -> None:
+    """Labeled trajectories as C3D (float, mm), one point per marker."""
+    import c3d
+
+    path, tmp = _atomic_text(path)
+    writer = c3d.Writer(point_rate=float(frame_rate_hz), analog_rate=0.0, point_scale=-1.0,
+                        point_units="mm  ")
+    writer.set_point_labels([n[:30] for n in layout.names])
+    writer.set_analog_labels(None)
+    frames = []
+    for r in results:
+        pts = np.zeros((len(layout), 5), dtype=np.float32)
+        ok = np.isfinite(r.points_world_mm[:, 0])
+        pts[ok, :3] = r.points_world_mm[ok]
+        pts[ok, 3] = np.nan_to_num(r.reproj_px[ok], nan=0.0)
+        pts[~ok, 3] = -1.0  # C3D's own marker for an invalid sample
+        frames.append((pts, np.zeros((0, 0), dtype=np.float32)))
+    if frames:
+        writer.add_frames(frames)
+    with open(tmp, "wb") as f:
+        writer.write(f)
+    os.replace(tmp, path)
+
+
+def latency_percentiles_ms(results: Sequence[FrameResult], skip_acquire: bool = True):
+    """(p50, p99) of the per-frame-set host time [ms] (tracking frame sets only by
+    default; all when there are none)."""
+    t = [r.timing_s["total"] for r in results if not (skip_acquire and r.mode == "acquire")]
+    if not t:
+        t = [r.timing_s["total"] for r in results]
+    if not t:
+        return float("nan"), float("nan")
+    return float(np.percentile(t, 50) * 1e3), float(np.percentile(t, 99) * 1e3)
+
+
+def summary(results: Sequence[FrameResult], layout: MarkerLayout, extra: dict | None = None):
+    """JSON-able summary: frames, labeled_fraction, mean_reprojection_px, latency_ms_p50/p99,
+    per-stage median times, flag counts."""
+    n = len(layout)
+    frames = len(results)
+    measured = np.array([np.isfinite(r.points_world_mm[:, 0]) for r in results]).reshape(-1, n)
+    reproj = np.concatenate([r.reproj_px for r in results]) if results else np.zeros(0)
+    p50, p99 = latency_percentiles_ms(results)
+    stages = {}
+    if results:
+        for k in results[0].timing_s:
+            stages[k] = float(np.median([r.timing_s[k] for r in results]) * 1e3)
+    from irtrack.labeling import MARKER_FLAG_NAMES
+
+    flags = np.concatenate([r.flags for r in results]) if results else np.zeros(0, np.uint8)
+    out = {
+        "frames": frames,
+        "markers": n,
+        "labeled_fraction": float(measured.mean()) if frames else 0.0,
+        "mean_reprojection_px": float(np.nanmean(reproj)) if np.isfinite(reproj).any() else None,
+        "latency_ms_p50": p50,
+        "latency_ms_p99": p99,
+        "latency_includes": "host processing per frame set, detections/images to wing shape",
+        "stage_ms_median": stages,
+        "acquisitions": int(sum(r.mode == "acquire" for r in results)),
+        "unlabeled_points": int(sum(len(r.unlabeled_world_mm) for r in results)),
+        "flag_counts": {name: int(np.count_nonzero(flags & bit))
+                        for bit, name in MARKER_FLAG_NAMES.items()},
+    }
+    if extra:
+        out.update(extra)
+    return out
+
+
+def _clean(o):
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, float | np.floating) and not np.isfinite(o):
+        return None
+    return o
+
+
+def write_json(path, doc: dict) -> None:
+    """JSON with NaN/inf written as null."""
+    path, tmp = _atomic_text(path)
+    with open(tmp, "w") as f:
+        json.dump(_clean(doc), f, indent=2, allow_nan=False,
+                  default=lambda o: o.item() if hasattr(o, "item") else str(o))
+    os.replace(tmp, path)
