@@ -1,0 +1,899 @@
+"""Full-frame LED blob detection: threshold, morphology, blobs, subpixel centroids.
+
+Pixels are OpenCV (u, v) = (column, row), centre of the top-left pixel at (0, 0);
+images are indexed `image[v, u]`. Grey levels are DN (digital numbers) of a uint8
+or uint16 sensor.
+
+Pipeline of `detect_image` (Sun et al. 2022, Sec. II-B: threshold then opening /
+closing, blob centroids):
+
+1. background level and noise from a strided sample (median, clipped std) and an
+   automatic threshold `background + max(threshold_sigma * noise, min_contrast)`,
+   unless `DetectorConfig.threshold_dn` fixes it;
+2. `cv2.threshold` + `cv2.findNonZero`: the sparse list of bright pixels;
+3. opening with a 2 x 2 square, evaluated on that sparse list only: a pixel stays
+   if one 2 x 2 block of bright pixels holds it, so hot pixels and noise
+   excursions go, any LED blob of >= 2 x 2 pixels stays;
+4. grouping of the opened pixels into blobs on a coarse grid of
+   `cluster_cell_px` cells (8-connected cells): this is the closing, it joins
+   fragments of one blob closer than a cell;
+5. per blob the peak pixel (brightest opened pixel, first in raster order on
+   ties) seeds the centroid (`centroid_windows`), computed on background-subtracted
+   grey levels, never on the mask;
+6. blobs that do not fit one centroid window or are elongated (roundness below
+   `merge_roundness`) take the careful path: 3 x 3 closing and connected
+   components on a crop, then a multi-Gaussian fit that splits merged LEDs
+   (FLAG_MERGED | FLAG_SPLIT) or, when it cannot, one observation FLAG_MERGED.
+
+The centroid (`centroid_windows`) is a Gaussian-windowed first moment iterated to
+its fixed point (like SExtractor's XWIN), with a per-blob Newton gain so it
+converges in a few steps: for a symmetric blob it is unbiased, for a Gaussian
+blob of sigma ~ `window_sigma_px` it is the matched-filter (near Cramer-Rao)
+estimate. It depends only on the image, the peak pixel, the background and the
+threshold, so tracking windows (irtrack.windows) and object-mode tiles give the
+same numbers as the full frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+
+from irtrack.detections import (
+    FLAG_EDGE,
+    FLAG_MERGED,
+    FLAG_SATURATED,
+    FLAG_SPLIT,
+    Detections,
+)
+from irtrack.errors import ConfigError, FrameError
+from irtrack.frames import ObjectFrame
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Settings of blob detection (defaults suit 8-bit IR frames, blob sigma 1-2 px).
+
+    Attributes:
+        threshold_dn: fixed absolute threshold [DN]; a pixel is bright when its value
+            is > threshold_dn. None = automatic from the background statistics.
+        threshold_sigma: automatic threshold = background + threshold_sigma * noise ...
+        min_contrast_dn: ... but at least background + min_contrast_dn [DN].
+        background_dn: fixed background level [DN]; None = estimated per frame.
+        window_radius_px: centroid window half-size [px] (window 2r+1 square).
+        window_sigma_px: sigma of the Gaussian centroid weight [px], ~ the blob sigma.
+        n_iterations: Newton steps of the windowed centroid per window placement.
+        merge_roundness: blobs whose minor/major axis ratio is below this are
+            checked for merged LEDs (two round LEDs 1.5 sigma apart give 0.8).
+        split_merged: fit and split merged blobs (else report them once, flagged).
+        max_split: most LEDs fitted in one merged blob.
+        split_min_chi2: chi^2 gain (in residual variances) a two-LED fit needs over a
+            one-LED fit to call a blob with one maximum merged.
+        cluster_cell_px: grid cell size [px] grouping bright pixels into blobs.
+        saturation_dn: grey level at which a pixel is saturated; None = dtype max.
+        max_bright_fraction: a frame with more bright pixels than this fraction is
+            refused (over-exposed or threshold too low) instead of giving a
+            million blobs.
+        max_blobs: most blobs accepted in one frame.
+        background_stride_px: sampling stride of the background statistics [px].
+    """
+
+    threshold_dn: float | None = None
+    threshold_sigma: float = 6.0
+    min_contrast_dn: float = 12.0
+    background_dn: float | None = None
+    window_radius_px: int = 6
+    window_sigma_px: float = 1.5
+    n_iterations: int = 4
+    merge_roundness: float = 0.8
+    split_merged: bool = True
+    max_split: int = 4
+    split_min_chi2: float = 40.0
+    cluster_cell_px: int = 8
+    saturation_dn: float | None = None
+    max_bright_fraction: float = 0.02
+    max_blobs: int = 5000
+    background_stride_px: int = 16
+
+    def __post_init__(self):
+        positive = ("threshold_sigma", "window_sigma_px", "max_bright_fraction", "split_min_chi2")
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"DetectorConfig.{name} = {value!r}: expected a number > 0")
+        ints = {"window_radius_px": 2, "n_iterations": 1, "max_split": 2,
+                "cluster_cell_px": 2, "max_blobs": 1, "background_stride_px": 1}
+        for name, low in ints.items():
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ConfigError(f"DetectorConfig.{name} = {value!r}: expected an int >= {low}")
+        if not 0.0 < self.merge_roundness <= 1.0:
+            raise ConfigError(f"DetectorConfig.merge_roundness = {self.merge_roundness!r}:"
+                              " expected 0 < value <= 1")
+        if self.min_contrast_dn < 0:
+            raise ConfigError(f"DetectorConfig.min_contrast_dn = {self.min_contrast_dn!r}:"
+                              " expected >= 0")
+        for name in ("threshold_dn", "background_dn", "saturation_dn"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, int | float)
+                                          and math.isfinite(value)):
+                raise ConfigError(f"DetectorConfig.{name} = {value!r}: expected a number or None")
+
+    @staticmethod
+    def from_dict(values: dict) -> DetectorConfig:
+        """Config from a TOML table; unknown keys raise ConfigError naming them."""
+        known = {f.name for f in fields(DetectorConfig)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ConfigError(f"detector config: unknown key(s) {unknown}; known: {sorted(known)}")
+        return DetectorConfig(**values)
+
+
+@dataclass(frozen=True)
+class Levels:
+    """Grey levels of one frame [DN]: background, noise std, threshold, saturation.
+
+    A pixel is bright when value > threshold_dn.
+    """
+
+    background_dn: float
+    noise_dn: float
+    threshold_dn: float
+    saturation_dn: float
+
+
+# ---------------------------------------------------------------- input checks
+
+
+def check_image(image, camera: str = "?") -> np.ndarray:
+    """Validate one grey frame: 2-D uint8/uint16, >= 8 x 8 -> C-contiguous array."""
+    if not isinstance(image, np.ndarray):
+        raise FrameError(f"camera '{camera}': expected a numpy array, found {type(image).__name__}")
+    if image.dtype not in (np.uint8, np.uint16):
+        raise FrameError(f"camera '{camera}': expected a uint8 or uint16 grey image, found dtype"
+                         f" {image.dtype}; convert with image.astype(np.uint8) after scaling")
+    if image.ndim != 2:
+        raise FrameError(f"camera '{camera}': expected a 2-D (height, width) grey image, found"
+                         f" shape {image.shape}; convert colour with cv2.cvtColor(..., "
+                         "cv2.COLOR_BGR2GRAY)")
+    if image.shape[0] < 8 or image.shape[1] < 8:
+        raise FrameError(f"camera '{camera}': image {image.shape} is smaller than 8 x 8 px")
+    return np.ascontiguousarray(image)
+
+
+def _dtype_max(dtype) -> float:
+    return float(np.iinfo(dtype).max)
+
+
+def estimate_levels(image: np.ndarray, config: DetectorConfig | None = None,
+                    camera: str = "?") -> Levels:
+    """Background, noise and threshold of one frame from a strided pixel sample.
+
+    Background = median of the sample; noise = std of the sample within
+    +-max(4 * 1.4826 * MAD, 3) DN of it (LED pixels fall outside), so a few
+    percent of bright pixels do not move either [DN].
+    """
+    cfg = config or DetectorConfig()
+    image = check_image(image, camera)
+    saturation = cfg.saturation_dn if cfg.saturation_dn is not None else _dtype_max(image.dtype)
+    s = cfg.background_stride_px
+    sample = image[s // 2 :: s, s // 2 :: s]
+    if sample.size < 64:
+        sample = image
+    background, noise = _robust_background(sample)
+    if cfg.background_dn is not None:
+        background = float(cfg.background_dn)
+    if cfg.threshold_dn is not None:
+        threshold = float(cfg.threshold_dn)
+    else:
+        threshold = background + max(cfg.threshold_sigma * noise, cfg.min_contrast_dn)
+    return Levels(background, noise, threshold, saturation)
+
+
+def _robust_background(sample: np.ndarray) -> tuple[float, float]:
+    """(median, clipped std) of a pixel sample [DN]."""
+    values = sample.ravel()
+    if values.dtype == np.uint8:
+        hist = np.bincount(values, minlength=256).astype(np.float64)
+        cdf = np.cumsum(hist)
+        median = float(np.searchsorted(cdf, 0.5 * cdf[-1]))
+        dev = np.abs(np.arange(256) - median)
+        order = np.argsort(dev, kind="stable")
+        mad = float(dev[order][np.searchsorted(np.cumsum(hist[order]), 0.5 * cdf[-1])])
+        half = max(4.0 * 1.4826 * mad, 3.0)
+        keep = dev <= half
+        n = hist[keep].sum()
+        levels = np.arange(256.0)[keep]
+        mean = float((hist[keep] * levels).sum() / n)
+        std = float(np.sqrt((hist[keep] * (levels - mean) ** 2).sum() / n))
+        return median, std
+    values = values.astype(np.float64)
+    median = float(np.median(values))
+    mad = float(np.median(np.abs(values - median)))
+    half = max(4.0 * 1.4826 * mad, 3.0)
+    core = values[np.abs(values - median) <= half]
+    return median, float(core.std())
+
+
+# ---------------------------------------------------------------- centroid core
+
+
+def gather_windows(image: np.ndarray, centres_uv: np.ndarray, radius_px: int):
+    """Square windows of one image around integer centres.
+
+    Args:
+        image: (h, w) uint8/uint16 frame.
+        centres_uv: (n, 2) int window centres (u, v) [px].
+        radius_px: half-size r; windows are (2r+1, 2r+1).
+    Returns:
+        values (n, 2r+1, 2r+1) float64 (0 outside the image), valid (n, 2r+1, 2r+1)
+        bool (False outside the image), rows (n, 2r+1) and cols (n, 2r+1) int64 pixel
+        coordinates of the window (unclipped).
+    """
+    h, w = image.shape
+    offsets = np.arange(-radius_px, radius_px + 1)
+    cols = centres_uv[:, 0:1].astype(np.int64) + offsets
+    rows = centres_uv[:, 1:2].astype(np.int64) + offsets
+    col_ok = (cols >= 0) & (cols < w)
+    row_ok = (rows >= 0) & (rows < h)
+    flat_index = np.clip(rows, 0, h - 1)[:, :, None] * w + np.clip(cols, 0, w - 1)[:, None, :]
+    values = image.reshape(-1)[flat_index].astype(np.float64)
+    valid = row_ok[:, :, None] & col_ok[:, None, :]
+    if not valid.all():
+        values[~valid] = 0.0
+    return values, valid, rows, cols
+
+
+def _thresholded_moments(signal, bright, offsets):
+    """First and second moments of max(signal, 0) over bright pixels of each window.
+
+    signal, bright: (n, k, k); offsets (k,) [px]. Returns du, dv (n,) mean offsets
+    and roundness (n,) sqrt(minor/major eigenvalue), NaN when no weight.
+    """
+    weight = np.where(bright, np.maximum(signal, 0.0), 0.0)
+    total = weight.sum(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pu = weight.sum(axis=1)  # (n, k) profile along u
+        pv = weight.sum(axis=2)  # (n, k) profile along v
+        du = pu @ offsets / total
+        dv = pv @ offsets / total
+        muu = pu @ (offsets**2) / total - du**2
+        mvv = pv @ (offsets**2) / total - dv**2
+        muv = np.einsum("nvu,v,u->n", weight, offsets, offsets) / total - du * dv
+        half_trace = 0.5 * (muu + mvv)
+        disc = np.sqrt(np.maximum(0.25 * (muu - mvv) ** 2 + muv**2, 0.0))
+        major = half_trace + disc
+        minor = np.maximum(half_trace - disc, 0.0)
+        roundness = np.where(major > 0, np.sqrt(minor / major), 1.0)
+    return du, dv, roundness, total
+
+
+def _newton_centroid(signal, offsets, x, y, sigma_w, n_iterations):
+    """Gaussian-windowed centroid iterated to its fixed point (vectorised).
+
+    signal: (n, k, k) background-subtracted grey levels (0 outside the image);
+    offsets: (k,) pixel offsets of the window; x, y: (n,) start [px, window frame];
+    sigma_w: (n,) weight sigma [px].
+    Update (SExtractor XWIN with a per-blob Newton gain): with Gaussian weights w
+    centred on (x, y), m = sum(w I d) / sum(w I) and the weighted variance v, the step is
+    m / (1 - v / sigma_w^2), exact in one step for a Gaussian blob (v is then
+    s^2 sigma_w^2 / (s^2 + sigma_w^2)).
+    Returns x, y, the weighted flux sum(w I) and the weighted variance v [px^2], each (n,).
+    """
+    inv2s2 = (0.5 / sigma_w**2)[:, None]
+    flux = var = np.zeros_like(x)
+    for _ in range(n_iterations):
+        ou = offsets[None, :] - x[:, None]  # (n, k)
+        ov = offsets[None, :] - y[:, None]
+        wu = np.exp(-inv2s2 * ou * ou)
+        wv = np.exp(-inv2s2 * ov * ov)
+        prof_u = np.einsum("nvu,nv->nu", signal, wv)  # weighted by wv, along u
+        prof_v = np.einsum("nvu,nu->nv", signal, wu)
+        a = wu * prof_u
+        b = wv * prof_v
+        flux = a.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mu = (a * ou).sum(axis=1) / flux
+            mv = (b * ov).sum(axis=1) / flux
+            var = 0.5 * ((a * ou * ou).sum(axis=1) / flux - mu * mu
+                         + (b * ov * ov).sum(axis=1) / flux - mv * mv)
+            gain = np.clip(1.0 / (1.0 - var * 2.0 * inv2s2[:, 0]), 1.0, 4.0)
+        gain = np.where(np.isfinite(gain), gain, 1.0)
+        x = x + gain * mu
+        y = y + gain * mv
+    return x, y, flux, var
+
+
+def _blob_sigma(var, sigma_w):
+    """Blob sigma [px] from the Gaussian-weighted variance v: s^2 = v sw^2 / (sw^2 - v)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s2 = var * sigma_w**2 / (sigma_w**2 - var)
+    s = np.sqrt(np.where((s2 > 0) & np.isfinite(s2), s2, sigma_w**2))
+    return np.clip(s, 1.0, 3.0)
+
+
+@dataclass(frozen=True, eq=False)
+class Blobs:
+    """Per-blob results of `centroid_windows` (all (n,) arrays, float64 unless said).
+
+    uv_px (n, 2) centroids [px]; area_px bright pixels in the window; peak_dn maximum
+    above background [DN]; roundness; flags uint8; ok bool (False: no signal, drop).
+    """
+
+    uv_px: np.ndarray
+    area_px: np.ndarray
+    peak_dn: np.ndarray
+    roundness: np.ndarray
+    flags: np.ndarray
+    ok: np.ndarray
+
+
+def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn, saturation_dn,
+                     config: DetectorConfig | None = None) -> Blobs:
+    """Subpixel centroids of blobs seeded at their peak pixels, vectorised.
+
+    Args:
+        images: sequence of (h, w) uint8/uint16 frames (one per camera).
+        image_index: (n,) int index into `images` of each blob.
+        peaks_uv: (n, 2) int peak pixel (u, v) of each blob [px].
+        background_dn, threshold_dn, saturation_dn: per image (len(images),) [DN].
+    Steps: window at the peak -> thresholded first moment -> window re-centred there
+    -> Newton-windowed centroid -> re-centred once more where it moved > 0.5 px.
+    The result depends only on these inputs (never on how blobs were found).
+    """
+    cfg = config or DetectorConfig()
+    r = cfg.window_radius_px
+    offsets = np.arange(-r, r + 1, dtype=np.float64)
+    image_index = np.asarray(image_index, dtype=np.int64)
+    peaks_uv = np.asarray(peaks_uv, dtype=np.int64).reshape(-1, 2)
+    n = len(peaks_uv)
+    bg = np.asarray(background_dn, dtype=np.float64)[image_index]
+    thr = np.asarray(threshold_dn, dtype=np.float64)[image_index]
+    sat = np.asarray(saturation_dn, dtype=np.float64)[image_index]
+    if n == 0:
+        z = np.zeros(0)
+        return Blobs(np.zeros((0, 2)), z, z, z, np.zeros(0, np.uint8), np.zeros(0, bool))
+
+    def gather(centres):
+        values = np.empty((n, 2 * r + 1, 2 * r + 1))
+        valid = np.empty(values.shape, dtype=bool)
+        for i in np.unique(image_index):
+            sel = image_index == i
+            values[sel], valid[sel], _, _ = gather_windows(images[i], centres[sel], r)
+        return values, valid
+
+    values, valid = gather(peaks_uv)
+    signal = np.where(valid, values - bg[:, None, None], 0.0)
+    du, dv, _, _ = _thresholded_moments(signal, values > thr[:, None, None], offsets)
+    du = np.nan_to_num(du)
+    dv = np.nan_to_num(dv)
+    centres = peaks_uv + np.rint(np.stack([du, dv], axis=1)).astype(np.int64)
+    values, valid = gather(centres)
+    signal = np.where(valid, values - bg[:, None, None], 0.0)
+    x = peaks_uv[:, 0] + du - centres[:, 0]
+    y = peaks_uv[:, 1] + dv - centres[:, 1]
+    # two steps with the configured weight, then the weight matched to the blob
+    sigma_w = np.full(n, float(cfg.window_sigma_px))
+    x, y, _, var = _newton_centroid(signal, offsets, x, y, sigma_w, 2)
+    sigma_w = _blob_sigma(var, sigma_w)
+    x, y, flux, var = _newton_centroid(signal, offsets, x, y, sigma_w, cfg.n_iterations)
+    moved = np.isfinite(x) & np.isfinite(y) & ((np.abs(x) > 0.5) | (np.abs(y) > 0.5))
+    if moved.any():
+        shift = np.rint(np.stack([x[moved], y[moved]], axis=1)).astype(np.int64)
+        shift = np.clip(shift, -r, r)
+        new_centres = centres.copy()
+        new_centres[moved] += shift
+        for i in np.unique(image_index[moved]):
+            sel = np.flatnonzero(moved & (image_index == i))
+            values[sel], valid[sel], _, _ = gather_windows(images[i], new_centres[sel], r)
+        signal[moved] = np.where(valid[moved], values[moved] - bg[moved, None, None], 0.0)
+        x2, y2, f2, _ = _newton_centroid(signal[moved], offsets, x[moved] - shift[:, 0],
+                                         y[moved] - shift[:, 1], sigma_w[moved],
+                                         cfg.n_iterations)
+        x[moved], y[moved], flux[moved] = x2, y2, f2
+        centres = new_centres
+    bright = valid & (values > thr[:, None, None])
+    _, _, roundness, _ = _thresholded_moments(signal, bright, offsets)
+    uv = np.stack([centres[:, 0] + x, centres[:, 1] + y], axis=1)
+    area = bright.sum(axis=(1, 2)).astype(np.float64)
+    peak = np.where(valid, values, -np.inf).max(axis=(1, 2)) - bg
+    flags = np.zeros(n, dtype=np.uint8)
+    flags[(bright & (values >= sat[:, None, None])).any(axis=(1, 2))] |= FLAG_SATURATED
+    # Edge: a bright pixel on the image border, or the window cut by it near the blob.
+    hw = np.array([img.shape for img in images], dtype=np.int64)[image_index]
+    margin = math.ceil(3.0 * cfg.window_sigma_px)
+    near_edge = ((uv[:, 0] < margin) | (uv[:, 1] < margin)
+                 | (uv[:, 0] > hw[:, 1] - 1 - margin) | (uv[:, 1] > hw[:, 0] - 1 - margin))
+    flags[near_edge] |= FLAG_EDGE
+    ok = np.isfinite(uv).all(axis=1) & (flux > 0) & (area > 0)
+    ok &= (np.abs(x) <= r) & (np.abs(y) <= r)
+    return Blobs(uv, area, peak, roundness, flags, ok)
+
+
+# ---------------------------------------------------------------- bright pixels
+
+
+def _bright_points(image: np.ndarray, levels: Levels, cfg: DetectorConfig, camera: str):
+    """(m, 2) int32 (u, v) of bright pixels that survive the 2 x 2 opening, raster order."""
+    h, w = image.shape
+    thr = math.floor(levels.threshold_dn)
+    if thr >= _dtype_max(image.dtype):
+        return np.zeros((0, 2), np.int32)
+    _, mask = cv2.threshold(image, thr, 1, cv2.THRESH_BINARY)
+    n_bright = cv2.countNonZero(mask)
+    if n_bright > cfg.max_bright_fraction * h * w:
+        raise FrameError(
+            f"camera '{camera}': {100.0 * n_bright / (h * w):.1f} % of pixels are above the"
+            f" threshold {levels.threshold_dn:.1f} DN (background {levels.background_dn:.1f} DN,"
+            f" limit {100.0 * cfg.max_bright_fraction:.1f} %): the frame is over-exposed or the"
+            " threshold too low; lower the exposure / LED intensity or set"
+            " DetectorConfig.threshold_dn")
+    if n_bright == 0:
+        return np.zeros((0, 2), np.int32)
+    pts = cv2.findNonZero(mask).reshape(-1, 2)
+    keep = _opened(mask, pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64))
+    return pts[keep]
+
+
+def _opened(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Which of the bright pixels (u, v) survive a 2 x 2 opening of `mask` (bool (m,)).
+
+    A pixel survives when one of the four 2 x 2 blocks holding it is all bright.
+    """
+    h, w = mask.shape
+
+    def at(du, dv):
+        uu, vv = u + du, v + dv
+        inside = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
+        return inside & (mask[np.clip(vv, 0, h - 1), np.clip(uu, 0, w - 1)] > 0)
+
+    left, right, up, down = at(-1, 0), at(1, 0), at(0, -1), at(0, 1)
+    return ((left & up & at(-1, -1)) | (right & up & at(1, -1))
+            | (left & down & at(-1, 1)) | (right & down & at(1, 1)))
+
+
+def opened_mask(bright: np.ndarray) -> np.ndarray:
+    """2 x 2 opening of a bool (..., h, w) mask: union of the all-bright 2 x 2 blocks."""
+    block = (bright[..., :-1, :-1] & bright[..., 1:, :-1]
+             & bright[..., :-1, 1:] & bright[..., 1:, 1:])
+    out = np.zeros_like(bright)
+    out[..., :-1, :-1] |= block
+    out[..., 1:, :-1] |= block
+    out[..., :-1, 1:] |= block
+    out[..., 1:, 1:] |= block
+    return out
+
+
+# ---------------------------------------------------------------- blob grouping
+
+
+@dataclass
+class _Group:
+    """Blobs of one image on their way to centroids (internal)."""
+
+    peaks: list  # (k, 2) int arrays of simple blobs' peak pixels
+    extra: list  # finished observations (uv, area, peak, roundness, flags)
+
+
+def _cluster_points(pts: np.ndarray, shape, cell: int) -> np.ndarray:
+    """Group label (m,) of each opened pixel: 8-connected cells of a coarse grid."""
+    h, w = shape
+    cu = pts[:, 0] // cell
+    cv = pts[:, 1] // cell
+    grid = np.zeros(((h + cell - 1) // cell, (w + cell - 1) // cell), np.uint8)
+    grid[cv, cu] = 1
+    _, labels = cv2.connectedComponents(grid, connectivity=8, ltype=cv2.CV_32S)
+    return labels[cv, cu]
+
+
+def _group_stats(pts, g, lab, background):
+    """Per-group peak index, bbox and roundness from sorted opened pixels."""
+    order = np.lexsort((-g, lab))  # stable: raster order breaks ties
+    lab_s = lab[order]
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(lab_s)) + 1])
+    u = pts[order, 0].astype(np.float64)
+    v = pts[order, 1].astype(np.float64)
+    wgt = np.maximum(g[order] - background, 0.0)
+    peak_idx = order[starts]
+    umin = np.minimum.reduceat(u, starts)
+    umax = np.maximum.reduceat(u, starts)
+    vmin = np.minimum.reduceat(v, starts)
+    vmax = np.maximum.reduceat(v, starts)
+    s0 = np.add.reduceat(wgt, starts)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mu = np.add.reduceat(wgt * u, starts) / s0
+        mv = np.add.reduceat(wgt * v, starts) / s0
+        uu = np.add.reduceat(wgt * u * u, starts) / s0 - mu * mu
+        vv = np.add.reduceat(wgt * v * v, starts) / s0 - mv * mv
+        uv = np.add.reduceat(wgt * u * v, starts) / s0 - mu * mv
+        half = 0.5 * (uu + vv)
+        disc = np.sqrt(np.maximum(0.25 * (uu - vv) ** 2 + uv**2, 0.0))
+        roundness = np.where(half + disc > 0, np.sqrt(np.maximum(half - disc, 0) / (half + disc)),
+                             1.0)
+    return peak_idx, umin, umax, vmin, vmax, roundness, order, starts
+
+
+def _careful(image, levels, cfg, box, cluster_uv, group: _Group):
+    """One coarse group that is not a simple blob: closing, components, single or merged.
+
+    box = (u0, v0, u1, v1) inclusive bbox of the group's opened pixels; cluster_uv
+    (m, 2) those pixels. Only components holding one of them are taken (a crop may
+    show a piece of a neighbouring group).
+    """
+    h, w = image.shape
+    m = cfg.window_radius_px + 2
+    r1 = cfg.window_radius_px - 1
+    u0, v0 = max(int(box[0]) - m, 0), max(int(box[1]) - m, 0)
+    u1, v1 = min(int(box[2]) + m, w - 1), min(int(box[3]) + m, h - 1)
+    crop = image[v0 : v1 + 1, u0 : u1 + 1]
+    opened = np.zeros(crop.shape, dtype=bool)
+    opened[cluster_uv[:, 1] - v0, cluster_uv[:, 0] - u0] = True
+    closed = cv2.morphologyEx(opened.astype(np.uint8), cv2.MORPH_CLOSE,
+                              np.ones((3, 3), np.uint8))
+    n_lab, labels = cv2.connectedComponents(closed, connectivity=8)
+    values_crop = crop.astype(np.float64)
+    for k in range(1, n_lab):
+        comp = (labels == k) & opened
+        if not comp.any():
+            continue
+        vv, uu = np.nonzero(comp)  # raster order
+        values = values_crop[vv, uu]
+        best = int(np.argmax(values))
+        peak = np.array([uu[best] + u0, vv[best] + v0], dtype=np.int64)
+        wgt = np.maximum(values - levels.background_dn, 0.0)
+        fu, fv = uu + u0, vv + v0
+        roundness, cu, cvv = _moments_roundness(fu, fv, wgt)
+        maxima = _maxima(values_crop, labels == k, levels)
+        fits = (fu.min() >= peak[0] - r1 and fu.max() <= peak[0] + r1
+                and fv.min() >= peak[1] - r1 and fv.max() <= peak[1] + r1)
+        verdict, centres = "single", None
+        if roundness < cfg.merge_roundness or len(maxima) >= 2:
+            maxima_uv = [(mu + u0, mv + v0, height) for mu, mv, height in maxima]
+            verdict, centres = fit_gaussians(image, levels, fu, fv, wgt, maxima_uv, cfg)
+        if verdict == "single" and fits:
+            group.peaks.append(peak[None])
+            continue
+        flags = _blob_flags(image, levels, fu, fv, wgt)
+        if verdict == "single":  # one big blob: grey-level first moment over the blob
+            group.extra.append(((cu, cvv), float(len(fu)), float(wgt.max()), roundness, flags))
+        elif verdict == "split" and cfg.split_merged:
+            area = float(len(fu)) / len(centres)
+            group.extra.extend(((cu_i, cv_i), area, amp, roundness,
+                                flags | FLAG_MERGED | FLAG_SPLIT) for cu_i, cv_i, amp in centres)
+        else:  # merged and not split: reported once, flagged, never silently
+            group.extra.append(((cu, cvv), float(len(fu)), float(wgt.max()), roundness,
+                                flags | FLAG_MERGED))
+
+
+def _maxima(values, comp, levels):
+    """Local maxima of a 3 x 3 box-smoothed crop inside one component.
+
+    values: (h, w) float64 crop [DN]; comp: (h, w) bool component mask.
+    Returns [(u, v, height_dn)] in crop pixels, highest first; plateaus count once;
+    a secondary maximum counts when >= 25 % of the highest and separated from it
+    by a dip below 90 % of its own height.
+    """
+    smooth = cv2.blur(values, (3, 3), borderType=cv2.BORDER_REPLICATE)
+    dil = cv2.dilate(smooth, np.ones((3, 3), np.uint8))
+    is_max = (smooth >= dil) & comp & (values > levels.threshold_dn)
+    if not is_max.any():
+        return []
+    n, lab = cv2.connectedComponents(is_max.astype(np.uint8), connectivity=8)
+    found = []
+    for k in range(1, n):
+        vv, uu = np.nonzero(lab == k)
+        found.append((float(uu.mean()), float(vv.mean()),
+                      float(smooth[vv[0], uu[0]] - levels.background_dn)))
+    found.sort(key=lambda t: -t[2])
+    top = found[0]
+    keep = [top]
+    for cand in found[1:]:
+        if cand[2] < 0.25 * top[2]:
+            continue
+        ok = True
+        for kept in keep:
+            t = np.linspace(0.0, 1.0, 12)
+            lu = kept[0] + t * (cand[0] - kept[0])
+            lv = kept[1] + t * (cand[1] - kept[1])
+            line = smooth[np.rint(lv).astype(int), np.rint(lu).astype(int)] - levels.background_dn
+            if line.min() > 0.9 * cand[2] or math.hypot(cand[0] - kept[0],
+                                                          cand[1] - kept[1]) < 2.0:
+                ok = False
+                break
+        if ok:
+            keep.append(cand)
+    return keep
+
+
+def _moments_roundness(u, v, wgt):
+    """(roundness, mean u, mean v) of weighted pixels."""
+    s = wgt.sum()
+    if s <= 0:
+        return 1.0, float(u.mean()), float(v.mean())
+    mu, mv = (wgt * u).sum() / s, (wgt * v).sum() / s
+    uu = (wgt * (u - mu) ** 2).sum() / s
+    vv = (wgt * (v - mv) ** 2).sum() / s
+    uv = (wgt * (u - mu) * (v - mv)).sum() / s
+    half = 0.5 * (uu + vv)
+    disc = math.sqrt(max(0.25 * (uu - vv) ** 2 + uv**2, 0.0))
+    major = half + disc
+    roundness = math.sqrt(max(half - disc, 0.0) / major) if major > 0 else 1.0
+    return roundness, float(mu), float(mv)
+
+
+def _blob_flags(image, levels, u, v, wgt) -> int:
+    flags = 0
+    if (u.min() == 0 or v.min() == 0 or u.max() == image.shape[1] - 1
+            or v.max() == image.shape[0] - 1):
+        flags |= FLAG_EDGE
+    if (wgt + levels.background_dn >= levels.saturation_dn).any():
+        flags |= FLAG_SATURATED
+    return flags
+
+
+def fit_gaussians(image, levels: Levels, u, v, wgt, maxima, config: DetectorConfig):
+    """Decide whether a blob holds several LEDs, and split it by a multi-Gaussian fit.
+
+    Args:
+        image: (h, w) frame; u, v, wgt: (m,) pixels of the blob and their grey level
+            above background [DN]; maxima: [(u, v, height_dn)] local maxima [px].
+    Model: b + sum_i A_i exp(-|x - c_i|^2 / (2 s^2)) over the blob's bbox + 3 px,
+    saturated pixels left out; k = number of maxima (<= max_split), or 2 starting at
+    the moments +- the spread along the major axis when there is one maximum.
+    Returns (verdict, centres): ("split", [(u_px, v_px, amplitude_dn)]) when the k-LED
+    fit explains the blob better than one LED by more than `split_min_chi2` (chi^2 in
+    units of the k-fit's residual variance) with amplitudes > half the threshold
+    contrast and centres >= 1 sigma apart; ("single", None) when one LED explains it
+    (one maximum only); ("merged", None) when it holds several LEDs but cannot be split.
+    """
+    h, w = image.shape
+    u0, u1 = max(int(u.min()) - 3, 0), min(int(u.max()) + 3, w - 1)
+    v0, v1 = max(int(v.min()) - 3, 0), min(int(v.max()) + 3, h - 1)
+    patch = image[v0 : v1 + 1, u0 : u1 + 1].astype(np.float64)
+    pv, pu = np.mgrid[v0 : v1 + 1, u0 : u1 + 1]
+    use = patch < levels.saturation_dn
+    several = len(maxima) >= 2
+    fallback = ("merged", None) if several else ("single", None)
+    if use.sum() < 16:
+        return fallback
+    x, y, z = pu[use].astype(np.float64), pv[use].astype(np.float64), patch[use]
+    s_tot = wgt.sum()
+    mu, mv = (wgt * u).sum() / s_tot, (wgt * v).sum() / s_tot
+    cov = np.cov(np.stack([u, v]), aweights=np.maximum(wgt, 1e-9))
+    evals, evecs = np.linalg.eigh(cov)
+    sigma0 = float(np.clip(math.sqrt(max(evals[0], 0.25)), 0.7, 4.0))
+    amp = float(wgt.max())
+    if several:
+        starts = [(m[0], m[1], m[2]) for m in maxima[: config.max_split]]
+    else:
+        half = math.sqrt(max(evals[1] - evals[0], 0.25))
+        e = evecs[:, 1]
+        starts = [(mu + half * e[0], mv + half * e[1], amp),
+                  (mu - half * e[0], mv - half * e[1], amp)]
+    box = (u0 - 1.0, v0 - 1.0, u1 + 1.0, v1 + 1.0)
+    multi = _fit_k(x, y, z, levels.background_dn, sigma0, starts, box)
+    if multi is None:
+        return fallback
+    p, cost_k = multi
+    k = len(starts)
+    s = p[1]
+    centres = [(p[3 + 3 * i], p[4 + 3 * i], p[2 + 3 * i]) for i in range(k)]
+    min_amp = 0.5 * (levels.threshold_dn - levels.background_dn)
+    distinct = all(a >= min_amp for _, _, a in centres) and all(
+        math.hypot(centres[i][0] - centres[j][0], centres[i][1] - centres[j][1]) >= s
+        for i in range(k) for j in range(i + 1, k))
+    if not distinct:
+        return fallback
+    if not several:
+        single = _fit_k(x, y, z, levels.background_dn, sigma0, [(mu, mv, amp)], box)
+        if single is not None:
+            dof = max(len(z) - len(p), 1)
+            residual_var = max(2.0 * cost_k / dof, 1e-12)
+            if 2.0 * (single[1] - cost_k) / residual_var < config.split_min_chi2:
+                return "single", None
+    return "split", centres
+
+
+def _fit_k(x, y, z, background, sigma0, starts, box):
+    """Least-squares fit of len(starts) round Gaussians of one sigma + background.
+
+    x, y, z: (m,) pixel coordinates [px] and grey levels [DN]; starts [(u, v, amp)];
+    box (u0, v0, u1, v1) bounds of the centres. Returns (params, cost) or None;
+    params = [b, s, A1, u1, v1, A2, ...], cost = 0.5 * sum(residual^2).
+    """
+    k = len(starts)
+    p0 = [background, sigma0]
+    for su, sv, a in starts:
+        p0 += [max(a, 1.0), su, sv]
+    lower = np.array([-np.inf, 0.3] + [0.0, box[0], box[1]] * k)
+    upper = np.array([np.inf, 6.0] + [np.inf, box[2], box[3]] * k)
+    p0 = np.clip(np.array(p0), lower + 1e-6, upper - 1e-6)
+
+    def parts(p):
+        inv = 0.5 / p[1] ** 2
+        out = []
+        for i in range(k):
+            a, cu, cv = p[2 + 3 * i : 5 + 3 * i]
+            d2 = (x - cu) ** 2 + (y - cv) ** 2
+            out.append((a, cu, cv, d2, np.exp(-inv * d2)))
+        return out
+
+    def residual(p):
+        model = np.full_like(z, p[0])
+        for a, _, _, _, g in parts(p):
+            model += a * g
+        return model - z
+
+    def jacobian(p):
+        jac = np.zeros((len(z), len(p)))
+        jac[:, 0] = 1.0
+        s = p[1]
+        for i, (a, cu, cv, d2, g) in enumerate(parts(p)):
+            jac[:, 2 + 3 * i] = g
+            jac[:, 3 + 3 * i] = a * g * (x - cu) / s**2
+            jac[:, 4 + 3 * i] = a * g * (y - cv) / s**2
+            jac[:, 1] += a * g * d2 / s**3
+        return jac
+
+    try:
+        fit = least_squares(residual, p0, jac=jacobian, bounds=(lower, upper), method="trf",
+                            x_scale="jac", max_nfev=200)
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    if not fit.success:
+        return None
+    return fit.x, float(fit.cost)
+
+
+# ---------------------------------------------------------------- public API
+
+
+def detect_image(image: np.ndarray, camera: str, config: DetectorConfig | None = None,
+                 levels: Levels | None = None) -> Detections:
+    """LED blobs of one grey frame -> Detections (subpixel centroids, flags).
+
+    Args:
+        image: (h, w) uint8 or uint16 frame, pixels (u, v) = (col, row).
+        camera: camera name stored in the result.
+        config: detector settings (defaults: DetectorConfig()).
+        levels: background / threshold to use (default: estimated from this frame).
+    Raises:
+        FrameError: wrong dtype / shape, or an over-exposed frame (more than
+            `max_bright_fraction` of its pixels bright) or more than `max_blobs` blobs.
+    """
+    cfg = config or DetectorConfig()
+    image = check_image(image, camera)
+    if levels is None:
+        levels = estimate_levels(image, cfg, camera)
+    group = detect_groups(image, levels, cfg, camera)
+    return _finish([image], [levels], [group], cfg, camera)
+
+
+def detect_groups(image, levels: Levels, cfg: DetectorConfig, camera: str) -> _Group:
+    """Bright pixels -> simple blobs' peaks and finished merged observations (internal)."""
+    group = _Group([], [])
+    pts = _bright_points(image, levels, cfg, camera)
+    if len(pts) == 0:
+        return group
+    g = image[pts[:, 1], pts[:, 0]].astype(np.float64)
+    lab = _cluster_points(pts, image.shape, cfg.cluster_cell_px)
+    peak_idx, umin, umax, vmin, vmax, roundness, order, starts = _group_stats(
+        pts, g, lab, levels.background_dn)
+    if len(peak_idx) > cfg.max_blobs:
+        raise FrameError(f"camera '{camera}': {len(peak_idx)} blobs (limit"
+                         f" DetectorConfig.max_blobs = {cfg.max_blobs}): noise or a wrong"
+                         " threshold; raise threshold_dn / threshold_sigma")
+    peaks = pts[peak_idx].astype(np.int64)
+    r1 = cfg.window_radius_px - 1
+    simple = ((umin >= peaks[:, 0] - r1) & (umax <= peaks[:, 0] + r1)
+              & (vmin >= peaks[:, 1] - r1) & (vmax <= peaks[:, 1] + r1)
+              & (roundness >= cfg.merge_roundness))
+    group.peaks.append(peaks[simple])
+    ends = np.append(starts[1:], len(order))
+    for i in np.flatnonzero(~simple):
+        members = pts[order[starts[i] : ends[i]]].astype(np.int64)
+        _careful(image, levels, cfg, (umin[i], vmin[i], umax[i], vmax[i]), members, group)
+    return group
+
+
+def _finish(images, levels_list, groups, cfg, camera, offsets=None) -> Detections:
+    """Centroids of the simple blobs + the merged observations -> Detections."""
+    index, peaks = [], []
+    for i, grp in enumerate(groups):
+        p = np.concatenate(grp.peaks) if grp.peaks else np.zeros((0, 2), np.int64)
+        peaks.append(p)
+        index.append(np.full(len(p), i))
+    peaks = np.concatenate(peaks).astype(np.int64)
+    index = np.concatenate(index).astype(np.int64)
+    blobs = centroid_windows(images, index, peaks,
+                             [lv.background_dn for lv in levels_list],
+                             [lv.threshold_dn for lv in levels_list],
+                             [lv.saturation_dn for lv in levels_list], cfg)
+    uv = blobs.uv_px[blobs.ok]
+    area, peak = blobs.area_px[blobs.ok], blobs.peak_dn[blobs.ok]
+    roundness, flags = blobs.roundness[blobs.ok], blobs.flags[blobs.ok]
+    if offsets is not None:
+        uv = uv + np.asarray(offsets, dtype=np.float64)[index[blobs.ok]]
+    extra_uv, extra = [], []
+    for i, grp in enumerate(groups):
+        for obs in grp.extra:
+            off = np.zeros(2) if offsets is None else np.asarray(offsets[i], np.float64)
+            extra_uv.append(np.asarray(obs[0], np.float64) + off)
+            extra.append(obs[1:])
+    if extra:
+        uv = np.concatenate([uv, np.array(extra_uv)])
+        e = np.array(extra, dtype=np.float64)
+        area = np.concatenate([area, e[:, 0]])
+        peak = np.concatenate([peak, e[:, 1]])
+        roundness = np.concatenate([roundness, e[:, 2]])
+        flags = np.concatenate([flags, e[:, 3].astype(np.uint8)])
+    order = np.lexsort((uv[:, 0], uv[:, 1])) if len(uv) else np.zeros(0, np.int64)
+    return Detections(camera, uv[order], area[order], peak[order], roundness[order], flags[order])
+
+
+def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None,
+                        levels: Levels | None = None) -> Detections:
+    """LED blobs of an object-mode frame (sparse tiles), same centroid code.
+
+    Groups of touching tiles are pasted, each with a margin of background, into one
+    small mosaic image, detected there, and mapped back to sensor pixels [px].
+    Levels default to the frame's background_dn and the noise of the tile pixels.
+    """
+    cfg = config or DetectorConfig()
+    t = frame.tile_px
+    w, h = frame.size_px
+    if len(frame.origins_px) == 0:
+        return Detections.empty(frame.camera)
+    if frame.tiles.dtype not in (np.uint8, np.uint16):
+        raise FrameError(f"object frame '{frame.camera}': tiles must be uint8 or uint16, found"
+                         f" {frame.tiles.dtype}")
+    if levels is None:
+        sat = cfg.saturation_dn if cfg.saturation_dn is not None else _dtype_max(frame.tiles.dtype)
+        bg, noise = _robust_background(frame.tiles)
+        bg = float(frame.background_dn) if cfg.background_dn is None else float(cfg.background_dn)
+        thr = (float(cfg.threshold_dn) if cfg.threshold_dn is not None
+               else bg + max(cfg.threshold_sigma * noise, cfg.min_contrast_dn))
+        levels = Levels(bg, noise, thr, sat)
+    grid_w, grid_h = (w + t - 1) // t, (h + t - 1) // t
+    cell = (frame.origins_px // t).astype(np.int64)
+    occupancy = np.zeros((grid_h, grid_w), np.uint8)
+    occupancy[cell[:, 1], cell[:, 0]] = 1
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(occupancy, connectivity=8)
+    margin = cfg.window_radius_px + 2
+    fill = int(round(frame.background_dn))
+    # mosaic: groups stacked vertically, each with its own margin
+    boxes, heights, widths = [], [], []
+    for k in range(1, n_lab):
+        x, y, bw, bh, _ = stats[k]
+        boxes.append((x, y, bw, bh))
+        heights.append(bh * t + 2 * margin)
+        widths.append(bw * t + 2 * margin)
+    mosaic_h, mosaic_w = int(sum(heights)), int(max(widths))
+    mosaic = np.full((max(mosaic_h, 8), max(mosaic_w, 8)), fill, dtype=frame.tiles.dtype)
+    tops = np.concatenate([[0], np.cumsum(heights)[:-1]]).astype(np.int64)
+    tile_label = labels[cell[:, 1], cell[:, 0]]
+    for (ou, ov), tile, lab in zip(frame.origins_px, frame.tiles, tile_label, strict=True):
+        x, y, _, _ = boxes[lab - 1]
+        mu = margin + int(ou) - x * t
+        mv = int(tops[lab - 1]) + margin + int(ov) - y * t
+        hh, ww = min(t, h - int(ov)), min(t, w - int(ou))
+        mosaic[mv : mv + hh, mu : mu + ww] = tile[:hh, :ww]
+    det = detect_image(mosaic, frame.camera, cfg, levels)
+    if len(det) == 0:
+        return det
+    # map mosaic pixels back: which group (by row band), then the group's offset
+    band = np.searchsorted(tops, np.floor(det.uv_px[:, 1]), side="right") - 1
+    band = np.clip(band, 0, len(boxes) - 1)
+    offset = np.array([(b[0] * t - margin, b[1] * t - margin - int(tops[i]))
+                       for i, b in enumerate(boxes)], dtype=np.float64)
+    uv = det.uv_px + offset[band]
+    flags = det.flags.copy()
+    edge = ((uv[:, 0] < 3 * cfg.window_sigma_px) | (uv[:, 1] < 3 * cfg.window_sigma_px)
+            | (uv[:, 0] > w - 1 - 3 * cfg.window_sigma_px)
+            | (uv[:, 1] > h - 1 - 3 * cfg.window_sigma_px))
+    flags = np.where(edge, flags | FLAG_EDGE, flags & ~np.uint8(FLAG_EDGE)).astype(np.uint8)
+    return Detections(frame.camera, uv, det.area_px, det.peak, det.roundness, flags)
