@@ -1,0 +1,260 @@
+"""Dataset folders of frames, and detection CSV files.
+
+Layout read by `FrameSource` (written by `irtrack-synth`, or recorded by a real rig):
+
+    <dir>/<camera>/<frame>.png      one grey PNG (8 or 16 bit) per camera and frame
+
+A camera folder is a sub-folder holding at least one `<integer>.png`; frame indices
+are the integer file stems (zero padding optional). Other files are ignored.
+
+Detection CSV (`write_detections_csv` / `read_detections_csv`): one row per blob,
+columns `frame, camera, u_px, v_px, area_px, peak, flags, roundness`; u, v are
+OpenCV pixels (centre of the top-left pixel = (0, 0)); flags are the
+irtrack.detections FLAG_* bits.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import os
+import re
+import tempfile
+import warnings
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from irtrack.detections import Detections
+from irtrack.errors import FrameError
+
+log = logging.getLogger(__name__)
+
+CSV_COLUMNS = ("frame", "camera", "u_px", "v_px", "area_px", "peak", "flags", "roundness")
+_FRAME_FILE = re.compile(r"^(\d+)\.png$", re.IGNORECASE)
+
+
+class UnreadableFrameWarning(UserWarning):
+    """A frame file could not be decoded; the run skipped it (counted)."""
+
+
+def read_png(path: str | Path) -> np.ndarray:
+    """One grey frame from a PNG file -> (h, w) uint8 or uint16.
+
+    Colour PNGs are converted to grey (cv2.COLOR_BGR2GRAY).
+    Raises FrameError naming the file when it is missing, empty or not a decodable PNG.
+    """
+    path = Path(path)
+    try:
+        data = np.fromfile(path, dtype=np.uint8)
+    except OSError as exc:
+        raise FrameError(f"{path}: cannot read the file ({exc.strerror})") from exc
+    if data.size == 0:
+        raise FrameError(f"{path}: empty file; re-export or delete this frame")
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise FrameError(f"{path}: not a decodable PNG (corrupt or truncated); re-export or"
+                         " delete this frame")
+    if image.ndim == 3:
+        code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        image = cv2.cvtColor(image, code)
+    if image.dtype not in (np.uint8, np.uint16):
+        raise FrameError(f"{path}: pixel type {image.dtype}; expected 8- or 16-bit grey")
+    return image
+
+
+@dataclass
+class FrameSource:
+    """A dataset folder `<path>/<camera>/<frame>.png`.
+
+    Attributes:
+        path: the folder.
+        cameras: camera folder names, sorted.
+        frames: sorted frame indices present for at least one camera.
+        unreadable: paths of frame files skipped so far as unreadable (by iteration).
+    """
+
+    path: Path
+    cameras: list[str] = field(init=False)
+    frames: list[int] = field(init=False)
+    unreadable: list[Path] = field(init=False, default_factory=list)
+
+    def __post_init__(self):
+        self.path = Path(self.path)
+        if not self.path.is_dir():
+            raise FrameError(f"{self.path}: no such folder; expected a dataset folder"
+                             " <dir>/<camera>/<frame>.png (e.g. written by irtrack-synth)")
+        self._files: dict[str, dict[int, Path]] = {}
+        for sub in sorted(p for p in self.path.iterdir() if p.is_dir()):
+            files = {}
+            for f in sub.iterdir():
+                m = _FRAME_FILE.match(f.name)
+                if m and f.is_file():
+                    files[int(m.group(1))] = f
+            if files:
+                self._files[sub.name] = files
+        if not self._files:
+            raise FrameError(f"{self.path}: no camera folders with <frame>.png files; expected"
+                             " <dir>/<camera>/<frame>.png (e.g. cam0/000000.png)")
+        self.cameras = sorted(self._files)
+        self.frames = sorted(set().union(*(set(f) for f in self._files.values())))
+
+    def file(self, frame: int, camera: str) -> Path:
+        """Path of one frame file; FrameError when the camera or frame is absent."""
+        if camera not in self._files:
+            raise FrameError(f"{self.path}: no camera '{camera}'; cameras: {self.cameras}")
+        try:
+            return self._files[camera][int(frame)]
+        except KeyError:
+            raise FrameError(f"{self.path}/{camera}: no frame {frame}") from None
+
+    def read(self, frame: int, camera: str) -> np.ndarray:
+        """(h, w) uint8/uint16 image of one camera and frame; FrameError names the file."""
+        return read_png(self.file(frame, camera))
+
+    def read_set(self, frame: int, skip_unreadable: bool = True) -> dict[str, np.ndarray]:
+        """Images of every camera that has this frame: {camera: image}.
+
+        With skip_unreadable, a missing or corrupt file is left out of the dict, added
+        to `unreadable` and reported by an UnreadableFrameWarning; else FrameError.
+        """
+        images = {}
+        for cam in self.cameras:
+            path = self._files[cam].get(int(frame))
+            if path is None:
+                continue
+            try:
+                images[cam] = read_png(path)
+            except FrameError as exc:
+                if not skip_unreadable:
+                    raise
+                self.unreadable.append(path)
+                warnings.warn(f"skipped ({len(self.unreadable)} so far): {exc}",
+                              UnreadableFrameWarning, stacklevel=2)
+        return images
+
+    def __iter__(self) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+        """(frame, {camera: image}) for every frame, unreadable files skipped and counted."""
+        for frame in self.frames:
+            yield frame, self.read_set(frame)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+# ---------------------------------------------------------------- detection over a folder
+
+
+@dataclass
+class DetectionRun:
+    """What `detect_folder` did: counts for the log line.
+
+    Attributes:
+        n_frames: frame indices processed; n_images: images detected;
+        n_blobs: blobs written; skipped: (path, reason) of images skipped.
+    """
+
+    n_frames: int = 0
+    n_images: int = 0
+    n_blobs: int = 0
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+
+
+def detect_folder(source: FrameSource | str | Path, config=None,
+                  run: DetectionRun | None = None) -> Iterator[tuple[int, Detections]]:
+    """Detect blobs in every image of a dataset folder: yields (frame, Detections).
+
+    Unreadable PNGs and frames the detector refuses (over-exposed, wrong type) are
+    skipped with a counted UnreadableFrameWarning naming the file; the run goes on.
+    Pass a DetectionRun to collect the counts.
+    """
+    from irtrack.segment import detect_image
+
+    source = source if isinstance(source, FrameSource) else FrameSource(source)
+    run = run if run is not None else DetectionRun()
+    for frame in source.frames:
+        run.n_frames += 1
+        for cam in source.cameras:
+            try:
+                path = source.file(frame, cam)
+            except FrameError:
+                continue
+            try:
+                det = detect_image(read_png(path), cam, config)
+            except FrameError as exc:
+                run.skipped.append((str(path), str(exc)))
+                warnings.warn(f"skipped image {len(run.skipped)}: {exc}"
+                              + ("" if str(path) in str(exc) else f" ({path})"),
+                              UnreadableFrameWarning, stacklevel=2)
+                continue
+            run.n_images += 1
+            run.n_blobs += len(det)
+            yield frame, det
+
+
+# ---------------------------------------------------------------- CSV
+
+
+def write_detections_csv(path: str | Path, rows: Iterable[tuple[int, Detections]]) -> int:
+    """Write (frame, Detections) pairs as one CSV row per blob (atomic); returns rows written.
+
+    Columns: frame, camera, u_px, v_px, area_px, peak, flags, roundness (CSV_COLUMNS);
+    coordinates with 6 decimals [px].
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    n = 0
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(CSV_COLUMNS)
+            for frame, det in rows:
+                for (u, v), area, peak, flags, rnd in zip(det.uv_px, det.area_px, det.peak,
+                                                          det.flags, det.roundness, strict=True):
+                    writer.writerow((int(frame), det.camera, f"{u:.6f}", f"{v:.6f}",
+                                     f"{area:.1f}", f"{peak:.2f}", int(flags), f"{rnd:.4f}"))
+                    n += 1
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return n
+
+
+def read_detections_csv(path: str | Path) -> dict[tuple[int, str], Detections]:
+    """Read a detection CSV -> {(frame, camera): Detections}, in file order.
+
+    Missing roundness column -> NaN. FrameError names the file and line of a bad row.
+    """
+    path = Path(path)
+    out: dict[tuple[int, str], list] = {}
+    try:
+        fh = open(path, newline="")
+    except OSError as exc:
+        raise FrameError(f"{path}: cannot read detections ({exc.strerror})") from exc
+    with fh:
+        reader = csv.DictReader(fh)
+        need = set(CSV_COLUMNS) - {"roundness"}
+        if reader.fieldnames is None or not need <= set(reader.fieldnames):
+            raise FrameError(f"{path}: expected columns {list(CSV_COLUMNS)}, found"
+                             f" {reader.fieldnames}")
+        for line, row in enumerate(reader, start=2):
+            try:
+                key = (int(float(row["frame"])), row["camera"])
+                rnd = row.get("roundness")
+                out.setdefault(key, []).append((
+                    float(row["u_px"]), float(row["v_px"]), float(row["area_px"]),
+                    float(row["peak"]), int(row["flags"]),
+                    float(rnd) if rnd not in (None, "") else np.nan))
+            except (TypeError, ValueError) as exc:
+                raise FrameError(f"{path}:{line}: bad detection row {row} ({exc})") from exc
+    result = {}
+    for (frame, cam), items in out.items():
+        a = np.array(items, dtype=np.float64).reshape(-1, 6)
+        result[(frame, cam)] = Detections(cam, a[:, :2], a[:, 2], a[:, 3], a[:, 5],
+                                          a[:, 4].astype(np.uint8))
+    return result
