@@ -265,63 +265,73 @@ class PredictionMatch:
         normalised: (n_cams, m, 2) the claimed observation of each prediction, NaN if none.
         index: (n_cams, m) int64 observation index; valid where `matched`.
         matched: (n_cams, m) bool.
-        taken: C bool arrays (n_k,), observations claimed by some prediction.
+        taken: (n_cams, max_n) bool, observations claimed by some prediction
+            (max_n = the largest observation count of a camera).
     """
 
     normalised: np.ndarray
     index: np.ndarray
     matched: np.ndarray
-    taken: list[np.ndarray]
+    taken: np.ndarray
+
+
+def stack_observations(observations: list[np.ndarray]) -> np.ndarray:
+    """C arrays (n_k, 2) -> (C, max_n, 2), NaN-padded."""
+    n = max((len(o) for o in observations), default=0)
+    out = np.full((len(observations), n, 2), np.nan)
+    for k, o in enumerate(observations):
+        out[k, : len(o)] = o
+    return out
 
 
 def match_predictions(
-    rig: RigArrays, observations: list[np.ndarray], predicted_world_mm: np.ndarray,
+    rig: RigArrays, observations: list[np.ndarray] | np.ndarray, predicted_world_mm: np.ndarray,
     gate_px: float | np.ndarray,
 ) -> PredictionMatch:
     """Claim, per camera, the nearest observation of each predicted point within a gate.
 
     One-to-one per camera: when two predictions claim the same observation, that
     camera is solved by `scipy.optimize.linear_sum_assignment` on the gated
-    distances. NaN predictions claim nothing.
+    distances. NaN predictions claim nothing. Cost O(C m n) distances, no search.
 
     Args:
         rig: stacked cameras.
-        observations: C arrays (n_k, 2) of ideal normalised coordinates.
+        observations: C arrays (n_k, 2) of ideal normalised coordinates, or their
+            `stack_observations` (C, max_n, 2).
         predicted_world_mm: (m, 3) predictions [mm], NaN where none.
         gate_px: scalar or (m,) gate radius, undistorted pixels [px].
     """
-    n_cams = len(rig)
+    obs = observations if isinstance(observations, np.ndarray) else \
+        stack_observations(observations)
+    n_cams, n_max = obs.shape[:2]
     m = len(predicted_world_mm)
-    obs = _stack(observations, [np.ones(len(o), bool) for o in observations])
-    n_max = obs.shape[1]
-    taken = [np.zeros(len(o), bool) for o in observations]
-    out = np.full((n_cams, m, 2), np.nan)
-    index = np.zeros((n_cams, m), np.int64)
-    matched = np.zeros((n_cams, m), bool)
     if n_max == 0 or m == 0:
-        return PredictionMatch(out, index, matched, taken)
-    gate = np.broadcast_to(np.asarray(gate_px, dtype=np.float64), (m,))
+        return PredictionMatch(np.full((n_cams, m, 2), np.nan), np.zeros((n_cams, m), np.int64),
+                               np.zeros((n_cams, m), bool), np.zeros((n_cams, n_max), bool))
     proj = rig.project_normalised(predicted_world_mm)  # (C, m, 2)
     diff = proj[:, :, None, :] - obs[:, None, :, :]
-    d = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2) * rig.focal_px[:, None, None]
-    d[np.isnan(d)] = np.inf
-    d[d > gate[None, :, None]] = np.inf  # (C, m, n_max)
-    nearest = np.argmin(d, axis=2)
-    ok = np.take_along_axis(d, nearest[..., None], axis=2)[..., 0] < np.inf
-    flat = np.where(ok, nearest + n_max * np.arange(n_cams)[:, None], -1).ravel()
-    counts = np.bincount(flat[flat >= 0], minlength=n_cams * n_max).reshape(n_cams, n_max)
-    for k in np.flatnonzero(counts.max(axis=1) > 1):
-        cost = d[k]
-        rows = np.flatnonzero(np.isfinite(cost).any(axis=1))
-        cols = np.flatnonzero(np.isfinite(cost).any(axis=0))
-        sub = cost[np.ix_(rows, cols)]
-        r, c = linear_sum_assignment(np.where(np.isfinite(sub), sub, 1e12))
-        good = np.isfinite(sub[r, c])
-        ok[k] = False
-        ok[k, rows[r[good]]] = True
-        nearest[k, rows[r[good]]] = cols[c[good]]
+    d2 = diff[..., 0] ** 2 + diff[..., 1] ** 2  # (C, m, n_max) normalised^2
+    d2[np.isnan(d2)] = np.inf
+    nearest = np.argmin(d2, axis=2)
+    best = np.take_along_axis(d2, nearest[..., None], axis=2)[..., 0]
+    gate_n = np.asarray(gate_px, dtype=np.float64) / rig.focal_px[:, None]  # (C, m) or (C, 1)
+    ok = best <= gate_n**2
+    flat = (nearest + n_max * np.arange(n_cams)[:, None])[ok]
+    counts = np.bincount(flat, minlength=n_cams * n_max).reshape(n_cams, n_max)
+    if counts.max(initial=0) > 1:
+        for k in np.flatnonzero(counts.max(axis=1) > 1):
+            cost = np.where(d2[k] <= np.broadcast_to(gate_n[k], (m,))[:, None] ** 2, d2[k], np.inf)
+            rows = np.flatnonzero(np.isfinite(cost).any(axis=1))
+            cols = np.flatnonzero(np.isfinite(cost).any(axis=0))
+            sub = cost[np.ix_(rows, cols)]
+            r, c = linear_sum_assignment(np.where(np.isfinite(sub), sub, 1e12))
+            good = np.isfinite(sub[r, c])
+            ok[k] = False
+            ok[k, rows[r[good]]] = True
+            nearest[k, rows[r[good]]] = cols[c[good]]
     cam = np.arange(n_cams)[:, None]
-    out = np.where(ok[..., None], obs[cam, nearest], np.nan)
-    for k in range(n_cams):
-        taken[k][nearest[k, ok[k]]] = True
+    out = obs[cam, nearest]
+    out[~ok] = np.nan
+    taken = np.zeros((n_cams, n_max), bool)
+    taken[np.nonzero(ok)[0], nearest[ok]] = True
     return PredictionMatch(out, nearest, ok, taken)

@@ -199,71 +199,88 @@ class KalmanConfig:
 class MarkerKalman:
     """n constant-velocity Kalman filters, batched (same maths as filterpy's).
 
-    State x (n, 6) = [p (mm), v (mm/s)], covariance P (n, 6, 6). Filters are
-    started (`start`) individually from a first measurement.
+    State [p (mm), v (mm/s)] per marker and axis. Because F, Q, R and the initial
+    P are the same for the three axes and H observes positions only, the 6 x 6
+    covariance of every marker stays kron(P2, I3) with a 2 x 2 (position,
+    velocity) block P2: the filter is run on P2 (n, 2, 2) and x (n, 2, 3), which
+    is exact (the test compares with filterpy's 6-state filters) and ~5x cheaper.
+
+    Attributes (views of the full 6-state filter): `x` (n, 6), `P` (n, 6, 6).
     """
 
     def __init__(self, n: int, config: KalmanConfig | None = None):
         self.config = config or KalmanConfig()
-        self.x = np.full((n, 6), np.nan)
-        self.P = np.tile(np.eye(6), (n, 1, 1))
+        self.xs = np.full((n, 2, 3), np.nan)  # [position; velocity] x axes
+        self.P2 = np.tile(np.eye(2), (n, 1, 1))
         self.active = np.zeros(n, bool)
-        self.R = self.config.meas_std_mm**2 * np.eye(3)
+        self.r = self.config.meas_std_mm**2  # R = r I3
         self._model_dt = None
-        self._I = np.eye(6)
 
     def _model(self, dt_s: float):
         if self._model_dt != dt_s:
-            self._F, self._Q = constant_velocity_model(dt_s, self.config.accel_std_mm_s2)
+            F, Q = constant_velocity_model(dt_s, self.config.accel_std_mm_s2)
+            self._F2, self._Q2 = F[np.ix_([0, 3], [0, 3])], Q[np.ix_([0, 3], [0, 3])]
             self._model_dt = dt_s
-        return self._F, self._Q
+        return self._F2, self._Q2
 
     def start(self, index: np.ndarray, z_mm: np.ndarray) -> None:
         """Start filters `index` (k,) at positions z_mm (k, 3), velocity 0."""
         c = self.config
-        self.x[index, :3] = z_mm
-        self.x[index, 3:] = 0.0
-        P0 = np.diag([c.meas_std_mm**2] * 3 + [c.init_vel_std_mm_s**2] * 3)
-        self.P[index] = P0
+        self.xs[index, 0] = z_mm
+        self.xs[index, 1] = 0.0
+        self.P2[index] = np.diag([c.meas_std_mm**2, c.init_vel_std_mm_s**2])
         self.active[index] = True
 
     def stop(self, index: np.ndarray) -> None:
         self.active[index] = False
-        self.x[index] = np.nan
+        self.xs[index] = np.nan
 
     def predict(self, dt_s: float) -> None:
-        """x = F x; P = F P F^T + Q, for the active filters (all, by broadcasting)."""
+        """x = F x; P = F P F^T + Q (all filters; inactive ones hold NaN)."""
         F, Q = self._model(dt_s)
-        self.x = self.x @ F.T
-        self.P = F @ self.P @ F.T + Q
+        self.xs = F @ self.xs
+        self.P2 = F @ self.P2 @ F.T + Q
 
     def update(self, z_mm: np.ndarray, mask: np.ndarray) -> None:
         """Measurement update of the filters where `mask` (n,) with z_mm (n, 3).
 
         y = z - H x; S = H P H^T + R; K = P H^T S^-1; x = x + K y;
         P = (I - K H) P (I - K H)^T + K R K^T (Joseph form, as filterpy).
+        With H = [1 0] per axis S is a scalar and K a 2-vector per marker.
         """
-        idx = np.flatnonzero(mask)
-        if not len(idx):
+        if not mask.any():
             return
-        x, P = self.x[idx], self.P[idx]
-        y = z_mm[idx] - x[:, :3]
-        S = P[:, :3, :3] + self.R
-        PHt = P[:, :, :3]
-        K = PHt @ np.linalg.inv(S)  # (k, 6, 3)
-        self.x[idx] = x + (K @ y[..., None])[..., 0]
-        IKH = self._I - K @ H_POSITION
-        self.P[idx] = IKH @ P @ IKH.transpose(0, 2, 1) + K @ self.R @ K.transpose(0, 2, 1)
+        P = self.P2[mask]
+        x = self.xs[mask]
+        y = z_mm[mask] - x[:, 0]  # (k, 3)
+        S = P[:, 0, 0] + self.r  # (k,)
+        K = P[:, :, 0] / S[:, None]  # (k, 2)
+        self.xs[mask] = x + K[:, :, None] * y[:, None, :]
+        IKH = np.zeros_like(P)
+        IKH[:, 0, 0] = 1.0 - K[:, 0]
+        IKH[:, 1, 0] = -K[:, 1]
+        IKH[:, 1, 1] = 1.0
+        self.P2[mask] = IKH @ P @ IKH.transpose(0, 2, 1) + self.r * K[:, :, None] * K[:, None, :]
+
+    @property
+    def x(self) -> np.ndarray:
+        """(n, 6) states [p, v]."""
+        return self.xs.reshape(len(self.xs), 6)
+
+    @property
+    def P(self) -> np.ndarray:
+        """(n, 6, 6) covariances kron(P2, I3)."""
+        return np.kron(self.P2, np.eye(3))
 
     @property
     def position_mm(self) -> np.ndarray:
         """(n, 3) current state position [mm], NaN for inactive filters."""
-        return np.where(self.active[:, None], self.x[:, :3], np.nan)
+        return np.where(self.active[:, None], self.xs[:, 0], np.nan)
 
     @property
     def position_std_mm(self) -> np.ndarray:
-        """(n,) RMS of the position standard deviations [mm]."""
-        return np.sqrt(np.trace(self.P[:, :3, :3], axis1=1, axis2=2) / 3.0)
+        """(n,) standard deviation of each position coordinate [mm]."""
+        return np.sqrt(self.P2[:, 0, 0])
 
 
 class FilterpyMarkers:

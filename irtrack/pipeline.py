@@ -230,7 +230,11 @@ class Tracker:
         dets = self._detections(frame_set)
         t = time.perf_counter()
         timing["detect"] = t - t_start
-        obs = [ra.undistort_camera(k, d.uv_px) for k, d in enumerate(dets)]
+        counts = [len(d) for d in dets]
+        obs = np.full((len(dets), max(counts, default=0), 2), np.nan)
+        for k, d in enumerate(dets):
+            if counts[k]:
+                obs[k, : counts[k]] = ra.undistort_camera(k, d.uv_px)
         t, timing["undistort"] = _lap(t)
 
         points = np.full((n, 3), np.nan)
@@ -238,46 +242,45 @@ class Tracker:
         n_views = np.zeros(n, np.int64)
         flags = np.zeros(n, np.uint8)
         unlabeled = np.zeros((0, 3))
-        active = self.kalman.active
         mode = "track"
-        if self.last_time_s is not None and active.any():
-            dt = max(float(time_s) - self.last_time_s, 1e-6)
-            self.kalman.predict(dt)
+        if self.last_time_s is not None and self.kalman.active.any():
+            self.kalman.predict(max(float(time_s) - self.last_time_s, 1e-6))
         t, timing["kalman"] = _lap(t)
         expected, gate_mm = self._expected()
-        taken = [np.zeros(len(o), bool) for o in obs]
-        if np.isfinite(expected[:, 0]).any():
+        if not np.isnan(expected[:, 0]).all():
             gate_px = np.maximum(cfg.gate_px, gate_mm * self._px_per_mm)
             match = match_predictions(ra, obs, expected, gate_px)
-            taken = match.taken
             t, timing["match"] = _lap(t)
             tri = triangulate(ra, match.normalised, iterations=cfg.refine_iterations,
-                              max_view_error_px=cfg.max_view_error_px,
-                              start_world_mm=np.where(np.isfinite(expected), expected, np.nan))
+                              max_view_error_px=cfg.max_view_error_px, start_world_mm=expected)
             X = tri.points_world_mm
+            d = X - expected
             with np.errstate(invalid="ignore"):
-                ok = np.linalg.norm(X - expected, axis=1) <= gate_mm
+                ok = d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2 <= gate_mm**2
             points[ok] = X[ok]
             reproj[ok] = tri.reproj_px[ok]
             n_views[:] = tri.n_views
+            n_matched = match.matched.sum(axis=0)
             flags[ok & (tri.n_views == 2)] |= MARKER_TWO_VIEWS
-            flags[ok & (tri.used.sum(axis=0) < match.matched.sum(axis=0))] |= MARKER_VIEW_REJECTED
-            flags[match.matched.sum(axis=0) < 2] |= MARKER_FEW_VIEWS
-            # observations of rejected markers go back to the pool
-            for k in range(len(obs)):
-                drop = match.matched[k] & ~(ok & tri.used[k])
-                taken[k][match.index[k, drop]] = False
+            flags[ok & (tri.n_views < n_matched)] |= MARKER_VIEW_REJECTED
+            flags[n_matched < 2] |= MARKER_FEW_VIEWS
             t, timing["triangulate"] = _lap(t)
             missing = ~ok
-            if missing.any() and any((~tk).any() for tk in taken):
-                unlabeled = self._pickup(obs, taken, expected, missing, points, reproj,
-                                         n_views, flags)
-                t, timing["pickup"] = _lap(t)
+            if missing.any():
+                # observations of markers not measured go back to the pool
+                taken = match.taken
+                drop = match.matched & ~(ok[None, :] & tri.used)
+                taken[np.nonzero(drop)[0], match.index[drop]] = False
+                free = [~taken[k, : counts[k]] for k in range(len(counts))]
+                if any(f.any() for f in free):
+                    unlabeled = self._pickup(obs, free, expected, missing, points, reproj,
+                                             n_views, flags)
+                    t, timing["pickup"] = _lap(t)
         if not np.isfinite(points[self.layout.body_frame_indices, 0]).all() and \
                 not self.kalman.active[self.layout.body_frame_indices].all():
             # no wing: acquire from scratch
             mode = "acquire"
-            unlabeled = self._acquire(obs, points, reproj, n_views, flags)
+            unlabeled = self._acquire(obs, counts, points, reproj, n_views, flags)
             t, timing["acquire"] = _lap(t)
         measured = np.isfinite(points[:, 0])
         self._update_tracks(points, measured, flags)
@@ -310,10 +313,10 @@ class Tracker:
             gate[lost] = cfg.pickup_gate_mm
         return expected, gate
 
-    def _pickup(self, obs, taken, expected, missing, points, reproj, n_views, flags):
+    def _pickup(self, obs, free, expected, missing, points, reproj, n_views, flags):
         """Correspond the observations nobody claimed; give them to missing markers."""
-        found = correspond(self.arrays, obs, self.correspond_config,
-                           available=[~tk for tk in taken])
+        found = correspond(self.arrays, [o[: len(f)] for o, f in zip(obs, free, strict=True)],
+                           self.correspond_config, available=free)
         P = found.points_world_mm
         if not len(P):
             return P
@@ -327,8 +330,9 @@ class Tracker:
         flags[m[n_views[m] == 2]] |= MARKER_TWO_VIEWS
         return np.delete(P, cols, axis=0)
 
-    def _acquire(self, obs, points, reproj, n_views, flags):
-        found = correspond(self.arrays, obs, self.correspond_config)
+    def _acquire(self, obs, counts, points, reproj, n_views, flags):
+        found = correspond(self.arrays, [o[:c] for o, c in zip(obs, counts, strict=True)],
+                           self.correspond_config)
         P = found.points_world_mm
         labels = label_acquire(P, self.layout, self.last_body_mm, self.config.triad_tol_mm,
                                self.config.acquire_gate_mm)
