@@ -1,0 +1,135 @@
+"""irtrack-synth: render a synthetic five-camera IR dataset (frames + truth).
+
+    irtrack-synth                          # small default dataset in out/synth
+    irtrack-synth --out DIR --scenario morph --frames 100 --seed 3
+    irtrack-synth --out DIR --scenario wand --frames 600 --noise high --ghosts
+
+Bad input prints one line naming the problem and the fix, and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from irtrack.errors import IrtrackError
+from synthetic_data.dataset import DEFAULT_OUT, SCENARIOS, DatasetConfig, write_dataset
+from synthetic_data.renderer import SensorModel
+
+NOISE_LEVELS = {"none": 0.0, "low": 0.5, "default": 1.0, "high": 2.0}
+DEFAULT_GHOST_RATIO = 0.3
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _noise(text: str) -> float:
+    if text.lower() in NOISE_LEVELS:
+        return NOISE_LEVELS[text.lower()]
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a noise level; use a scale >= 0 or one of"
+            f" {', '.join(NOISE_LEVELS)}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: the noise scale must be >= 0")
+    return value
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    parts = text.lower().replace(",", "x").split("x")
+    try:
+        w, h = (int(parts[0]), int(parts[0])) if len(parts) == 1 else (int(parts[0]),
+                                                                        int(parts[1]))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not WIDTHxHEIGHT; use e.g. 2048x2048") from None
+    if len(parts) > 2:
+        raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT; use e.g. 2048x2048")
+    return w, h
+
+
+def _offsets(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a list of offsets; use e.g. 0,166,500") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="irtrack-synth", description=__doc__.split("\n\n")[0],
+                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="dataset folder to write")
+    p.add_argument("--frames", type=int, default=10, help="number of frames (>= 1)")
+    p.add_argument("--fps", type=float, default=250.0, help="frame rate [Hz]")
+    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
+    p.add_argument("--scenario", default="morph",
+                   help=f"what the cameras see: {' | '.join(SCENARIOS)}")
+    p.add_argument("--cameras", type=int, default=5, help="number of cameras (>= 2)")
+    p.add_argument("--resolution", type=_resolution, default=(2048, 2048),
+                   help="sensor size WIDTHxHEIGHT [px]")
+    p.add_argument("--noise", type=_noise, default=1.0,
+                   help="noise scale: 0 = noise-free, 1 = default sensor, or"
+                        f" {'/'.join(NOISE_LEVELS)}")
+    p.add_argument("--ghosts", type=float, nargs="?", const=DEFAULT_GHOST_RATIO, default=0.0,
+                   metavar="RATIO",
+                   help="lens ghosts with this fraction of each LED's flux"
+                        f" (--ghosts alone: {DEFAULT_GHOST_RATIO})")
+    p.add_argument("--exposure-ms", type=float, default=None,
+                   help=f"exposure time [ms] (default {SensorModel().exposure_s * 1e3:g})")
+    p.add_argument("--intensity", type=float, default=None,
+                   help=f"LED power fraction (default {SensorModel().led_intensity:g})")
+    p.add_argument("--sensor", type=Path, default=None,
+                   help="TOML file of SensorModel keys overriding the default sensor")
+    p.add_argument("--wand-offsets", type=_offsets, default=(0.0, 166.0, 500.0),
+                   metavar="MM,MM,MM", help="wand LED offsets along the bar [mm]")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing dataset in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.scenario not in SCENARIOS:
+        parser.error(f"--scenario {args.scenario!r} is unknown; choose one of"
+                     f" {', '.join(SCENARIOS)}")
+    try:
+        sensor = SensorModel.load(args.sensor) if args.sensor else SensorModel()
+        changes = {}
+        if args.exposure_ms is not None:
+            changes["exposure_s"] = args.exposure_ms * 1e-3
+        if args.intensity is not None:
+            changes["led_intensity"] = args.intensity
+        if args.ghosts:
+            changes["ghost_ratio"] = args.ghosts
+        if args.ghosts < 0:
+            parser.error(f"--ghosts {args.ghosts:g}: the ghost ratio must be >= 0")
+        sensor = replace(sensor, **changes) if changes else sensor
+        config = DatasetConfig(
+            out_dir=args.out, n_frames=args.frames, fps=args.fps, seed=args.seed,
+            scenario=args.scenario, n_cameras=args.cameras, resolution=args.resolution,
+            noise_scale=args.noise, sensor=sensor, wand_offsets_mm=args.wand_offsets,
+            force=args.force,
+        )
+        summary = write_dataset(config, progress=not args.quiet and sys.stderr.isatty())
+    except IrtrackError as exc:
+        parser.error(str(exc))
+    except KeyboardInterrupt:
+        print("irtrack-synth: interrupted; nothing was written", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        print(summary.text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

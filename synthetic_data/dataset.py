@@ -1,0 +1,427 @@
+"""Synthetic datasets: scenarios (what moves) and the dataset folder writer.
+
+Folder layout (`write_dataset`):
+
+    <out>/dataset.toml          how it was made: scenario, seed, fps, sensor model, figures
+    <out>/calibration.toml      the true rig (anipose layout, irtrack.rig)
+    <out>/scene.toml            the marker layout (wing; the ground square for `wand`)
+    <out>/<camera>/<frame:06d>.png
+    <out>/truth_markers.csv     frame, time_s, marker, x_mm, y_mm, z_mm (F_C, mid-exposure)
+    <out>/truth_blobs.csv       frame, camera, marker, u_px, v_px, visible, peak_dn
+    <out>/truth_wing.csv        frame, time_s, z1_mm..z12_mm, theta_rad, phi_rad, psi_rad,
+                                r_x_mm, r_y_mm, r_z_mm (not for `wand`)
+
+Time: frame k is exposed over time_s +- exposure_s / 2 with time_s = k / fps, so the
+truth is at mid-exposure. Moving LEDs are rendered at `n_substeps` instants evenly
+spread over the exposure (motion blur), chosen per frame from how far the fastest blob
+moves during it (<= 0.2 px between sub-steps).
+
+truth_blobs u_px, v_px is the centroid of the LED's noise-free blob (the mean of its
+sub-step projections; the projection of truth_markers up to the curvature of the
+motion over one exposure, < 1e-4 px here); visible = 1 when the LED makes a blob on the
+sensor with a noise-free peak >= visible_min_peak_dn above background.
+
+The folder is built beside `out` and renamed into place when complete, so an
+interrupted run leaves nothing half-written, and an existing dataset is replaced only
+with `force` (a folder holding anything else is never replaced).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import tomli_w
+
+from irtrack.errors import ConfigError
+from irtrack.markers import MarkerLayout
+from irtrack.rig import Rig
+from synthetic_data.renderer import Renderer, SensorModel
+from synthetic_data.rig import default_rig
+from synthetic_data.wand import WAND_OFFSETS_MM, ground_square_markers, wand_frames
+from synthetic_data.wing import (
+    BASELINE_POSE,
+    WingMotion,
+    WingPose,
+    default_layout,
+    led_normals_world,
+    marker_positions_world,
+)
+
+SCENARIOS = ("static", "morph", "wand")
+DEFAULT_OUT = Path("out/synth")
+MAX_SUBSTEPS = 32
+SUBSTEP_PX = 0.2
+
+# morph scenario: every station follows a sinusoid of the paper's tracking amplitude
+MORPH_AMPLITUDE_MM = 4.0  # Sun et al. 2022, Sec. IV: A_m = 4 mm
+MORPH_OMEGA_RAD_S = 6.0
+MORPH_MOTION = WingMotion(pitch_amplitude_deg=0.5, pitch_frequency_hz=1.0,
+                          heave_amplitude_mm=1.5, heave_frequency_hz=12.0)
+
+
+# ---------------------------------------------------------------- scenarios
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """What the cameras look at, as pure functions of time.
+
+    Attributes:
+        name: one of SCENARIOS.
+        layout: the scene written to scene.toml.
+        marker_names: (n_markers,) names of the rendered LEDs, in array order.
+        kind: "wing" or "wand".
+    """
+
+    name: str
+    layout: MarkerLayout
+    marker_names: tuple[str, ...]
+    kind: str
+    fps: float
+    _wand_frames_mm: np.ndarray | None = None  # (n_frames, 3, 3) for the wand
+
+    def wing_state(self, t_s: float) -> tuple[np.ndarray, WingPose]:
+        """(z_mm (12,) trailing-edge displacements, wing pose) at time t_s."""
+        if self.name == "static":
+            return np.zeros(self.layout.n_stations), BASELINE_POSE
+        station = np.arange(1, self.layout.n_stations + 1)
+        z = MORPH_AMPLITUDE_MM * np.sin(MORPH_OMEGA_RAD_S * t_s + station * np.pi / 6.0)
+        return z, MORPH_MOTION.pose_at(t_s)
+
+    def positions_mm(self, times_s: np.ndarray) -> np.ndarray:
+        """(n_t,) times [s] -> (n_t, n_markers, 3) world positions [mm]."""
+        times_s = np.asarray(times_s, dtype=np.float64).reshape(-1)
+        if self.kind == "wing":
+            return np.stack([marker_positions_world(self.layout, *self.wing_state(t))
+                             for t in times_s])
+        # wand: linear motion through each frame's position at the frame's velocity
+        frames = self._wand_frames_mm
+        k = np.clip(np.rint(times_s * self.fps).astype(np.int64), 0, len(frames) - 1)
+        nxt = np.minimum(k + 1, len(frames) - 1)
+        prv = np.maximum(k - 1, 0)
+        span = np.maximum(nxt - prv, 1)[:, None, None] / self.fps
+        velocity = (frames[nxt] - frames[prv]) / span
+        return frames[k] + (times_s - k / self.fps)[:, None, None] * velocity
+
+    def normals_world(self, t_s: float) -> np.ndarray | None:
+        """(n_markers, 3) LED emission axes at t_s, None for isotropic (wand) LEDs."""
+        if self.kind == "wand":
+            return None
+        return led_normals_world(self.layout, self.wing_state(t_s)[1])
+
+
+def make_scenario(name: str, n_frames: int, fps: float, seed: int,
+                  wand_offsets_mm=WAND_OFFSETS_MM) -> Scenario:
+    """The built-in scenarios: static wing, morphing + vibrating wing, waved wand."""
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+    if name == "wand":
+        rng = np.random.default_rng([int(seed), 0x3A7D])
+        frames = wand_frames(int(n_frames), rng, offsets_mm=wand_offsets_mm)
+        names = ("ground_origin", "ground_x", "ground_y")
+        square = MarkerLayout(names=names, body_mm=ground_square_markers(),
+                              roles=("body",) * 3, stations=(0, 0, 0), modules=(0, 0, 0),
+                              body_frame_markers=names, name="ground square (world frame)")
+        markers = tuple(f"wand_{i}" for i in range(frames.shape[1]))
+        return Scenario(name, square, markers, "wand", float(fps), frames)
+    layout = default_layout()
+    return Scenario(name, layout, layout.names, "wing", float(fps))
+
+
+# ---------------------------------------------------------------- configuration
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Everything `write_dataset` needs; validated on construction (ConfigError)."""
+
+    out_dir: Path = DEFAULT_OUT
+    n_frames: int = 10
+    fps: float = 250.0
+    seed: int = 0
+    scenario: str = "morph"
+    n_cameras: int = 5
+    resolution: tuple[int, int] = (2048, 2048)
+    noise_scale: float = 1.0  # applied to `sensor` (SensorModel.with_noise)
+    sensor: SensorModel = field(default_factory=SensorModel)
+    wand_offsets_mm: tuple[float, ...] = WAND_OFFSETS_MM
+    force: bool = False
+
+    def __post_init__(self):
+        object.__setattr__(self, "out_dir", Path(self.out_dir))
+        if int(self.n_frames) != self.n_frames or self.n_frames < 1:
+            raise ConfigError(f"--frames {self.n_frames}: the frame count must be an integer"
+                              " >= 1, e.g. --frames 10")
+        if not (math.isfinite(self.fps) and self.fps > 0):
+            raise ConfigError(f"--fps {self.fps}: the frame rate must be > 0, e.g. --fps 250")
+        if self.sensor.exposure_s > 1.0 / self.fps:
+            raise ConfigError(
+                f"exposure {self.sensor.exposure_s * 1e3:g} ms is longer than the frame"
+                f" interval {1e3 / self.fps:g} ms at {self.fps:g} FPS; shorten the exposure"
+                " or lower --fps")
+        if int(self.seed) != self.seed or self.seed < 0:
+            raise ConfigError(f"--seed {self.seed}: use an integer >= 0")
+        if self.scenario not in SCENARIOS:
+            raise ConfigError(f"--scenario {self.scenario!r} is unknown; choose one of"
+                              f" {', '.join(SCENARIOS)}")
+        if int(self.n_cameras) != self.n_cameras or self.n_cameras < 2:
+            raise ConfigError(f"--cameras {self.n_cameras}: a rig needs >= 2 cameras to"
+                              " triangulate; use --cameras 2 or more (default 5)")
+        if not (math.isfinite(self.noise_scale) and self.noise_scale >= 0):
+            raise ConfigError(f"--noise {self.noise_scale}: use a scale >= 0 (0 = noise-free,"
+                              " 1 = default) or none/low/default/high")
+        w, h = self.resolution
+        if int(w) != w or int(h) != h or w < 64 or h < 64:
+            raise ConfigError(f"--resolution {w}x{h}: use at least 64x64, e.g. 2048x2048")
+
+
+# ---------------------------------------------------------------- output folder
+
+
+def check_out_dir(out_dir: Path, force: bool) -> bool:
+    """Raise ConfigError unless `out_dir` may be written; True if it must be replaced."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"--out {out_dir} is a file, not a folder; choose a folder path")
+    if not out_dir.exists() or not any(out_dir.iterdir()):
+        return False
+    if not force:
+        n = sum(1 for _ in out_dir.iterdir())
+        raise ConfigError(f"--out {out_dir} already holds {n} entries; pass --force to"
+                          " replace that dataset, or choose another --out")
+    if not (out_dir / "dataset.toml").is_file():
+        raise ConfigError(f"--out {out_dir} holds files that are not an irtrack-synth dataset"
+                          " (no dataset.toml): not replacing it even with --force; choose an"
+                          " empty or new --out")
+    return True
+
+
+def _write_csv(path: Path, header: list[str], rows) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def _fmt(x: float, digits: int = 6) -> str:
+    return "nan" if not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+@dataclass(frozen=True)
+class DatasetSummary:
+    """What `write_dataset` wrote, with the figures the CLI prints."""
+
+    out_dir: Path
+    scenario: str
+    n_frames: int
+    camera_names: tuple[str, ...]
+    resolution: tuple[int, int]
+    n_markers: int
+    n_png: int
+    bytes_written: int
+    seconds: float
+    peak_dn: tuple[float, float, float]  # min, median, max over visible blobs
+    sigma_px: tuple[float, float]  # min, max over visible blobs
+    min_cameras_per_marker: int  # over markers and frames
+    saturated_pixels: int
+    max_substeps: int
+    noise_scale: float
+    ghost_ratio: float
+    seed: int
+
+    def text(self) -> str:
+        """A one-paragraph summary."""
+        w, h = self.resolution
+        return (
+            f"Wrote {self.n_frames} frames of the '{self.scenario}' scenario from"
+            f" {len(self.camera_names)} cameras ({', '.join(self.camera_names)}; {w}x{h} px)"
+            f" to {self.out_dir} in {self.seconds:.1f} s: {self.n_png} PNG files"
+            f" ({self.bytes_written / 1e6:.1f} MB), calibration.toml (the true rig),"
+            " scene.toml, dataset.toml and the truth CSVs for"
+            f" {self.n_markers} markers. Blob peaks {self.peak_dn[0]:.0f} /"
+            f" {self.peak_dn[1]:.0f} / {self.peak_dn[2]:.0f} DN above background"
+            f" (min / median / max), sigma {self.sigma_px[0]:.2f}-{self.sigma_px[1]:.2f} px,"
+            f" {self.saturated_pixels} saturated pixels; every marker seen by >="
+            f" {self.min_cameras_per_marker} cameras in every frame; motion blur over up to"
+            f" {self.max_substeps} sub-steps per exposure; noise x{self.noise_scale:g},"
+            f" ghosts {'off' if self.ghost_ratio == 0 else f'{self.ghost_ratio:g}'},"
+            f" seed {self.seed}."
+        )
+
+
+def substep_times(time_s: float, exposure_s: float, n: int) -> np.ndarray:
+    """(n,) instants at the centres of n equal slices of the exposure around time_s."""
+    return time_s + exposure_s * ((np.arange(n) + 0.5) / n - 0.5)
+
+
+def _frame_positions(renderer: Renderer, scenario: Scenario, time_s: float):
+    """Sub-step positions (n_sub, n, 3) for one frame, and the mid-exposure positions."""
+    exposure = renderer.sensor.exposure_s
+    ends = scenario.positions_mm([time_s - exposure / 2, time_s, time_s + exposure / 2])
+    normals = scenario.normals_world(time_s)
+    a, b = renderer.truth(ends[0], normals).uv_px, renderer.truth(ends[2], normals).uv_px
+    blur_px = float(np.nanmax(np.linalg.norm(b - a, axis=-1), initial=0.0))
+    n_sub = int(min(MAX_SUBSTEPS, max(1, math.ceil(blur_px / SUBSTEP_PX))))
+    if n_sub == 1:
+        return ends[1][None], ends[1], normals
+    return scenario.positions_mm(substep_times(time_s, exposure, n_sub)), ends[1], normals
+
+
+def write_dataset(config: DatasetConfig, progress: bool = True,
+                  rig: Rig | None = None) -> DatasetSummary:
+    """Render and write a dataset folder (layout in the module docstring)."""
+    t_start = time.perf_counter()
+    out_dir = config.out_dir
+    replace_old = check_out_dir(out_dir, config.force)
+    rig = default_rig(config.n_cameras, config.resolution) if rig is None else rig
+    sensor = config.sensor.with_noise(config.noise_scale)
+    scenario = make_scenario(config.scenario, config.n_frames, config.fps, config.seed,
+                             config.wand_offsets_mm)
+    renderer = Renderer(rig, sensor, config.seed)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir()
+    try:
+        summary = _render_into(partial, config, rig, renderer, scenario, progress)
+        if replace_old:
+            old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
+            os.replace(out_dir, old)
+            os.replace(partial, out_dir)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            if out_dir.exists():
+                out_dir.rmdir()  # empty (checked above)
+            os.replace(partial, out_dir)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    return DatasetSummary(out_dir=out_dir, seconds=time.perf_counter() - t_start, **summary)
+
+
+def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Renderer,
+                 scenario: Scenario, progress: bool) -> dict:
+    from tqdm import tqdm
+
+    sensor = renderer.sensor
+    names = rig.names
+    for name in names:
+        (folder / name).mkdir()
+    marker_rows, blob_rows, wing_rows = [], [], []
+    peaks, sigmas, min_cams, saturated, max_sub, n_bytes = [], [], [], 0, 1, 0
+    png_opts = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    frames = range(config.n_frames)
+    bar = tqdm(frames, desc="irtrack-synth", unit="frame", disable=not progress,
+               leave=False)
+    for k in bar:
+        time_s = k / config.fps
+        points, mid, normals = _frame_positions(renderer, scenario, time_s)
+        max_sub = max(max_sub, len(points))
+        images, truth = renderer.render_grayscale(k, points, normals)
+        for name, img in zip(names, images, strict=True):
+            path = folder / name / f"{k:06d}.png"
+            if not cv2.imwrite(str(path), img, png_opts):
+                raise OSError(f"could not write {path}")
+            n_bytes += path.stat().st_size
+            saturated += int(np.count_nonzero(img == sensor.max_dn))
+        for i, marker in enumerate(scenario.marker_names):
+            x, y, z = mid[i]
+            marker_rows.append([k, _fmt(time_s, 9), marker, _fmt(x), _fmt(y), _fmt(z)])
+        for c, name in enumerate(names):
+            for i, marker in enumerate(scenario.marker_names):
+                u, v = truth.uv_px[c, i]
+                blob_rows.append([k, name, marker, _fmt(u), _fmt(v),
+                                  int(truth.visible[c, i]), _fmt(truth.peak_dn[c, i], 2)])
+        vis = truth.visible
+        peaks.append(truth.peak_dn[vis])
+        sigmas.append(truth.sigma_px[vis])
+        min_cams.append(int(vis.sum(axis=0).min()))
+        if scenario.kind == "wing":
+            z_mm, pose = scenario.wing_state(time_s)
+            theta, phi, psi = pose.euler_rad
+            wing_rows.append([k, _fmt(time_s, 9), *(_fmt(v) for v in z_mm),
+                              _fmt(theta, 9), _fmt(phi, 9), _fmt(psi, 9),
+                              *(_fmt(v) for v in pose.r_BC_mm)])
+    bar.close()
+    rig.save(folder / "calibration.toml")
+    scenario.layout.save(folder / "scene.toml")
+    _write_csv(folder / "truth_markers.csv",
+               ["frame", "time_s", "marker", "x_mm", "y_mm", "z_mm"], marker_rows)
+    _write_csv(folder / "truth_blobs.csv",
+               ["frame", "camera", "marker", "u_px", "v_px", "visible", "peak_dn"], blob_rows)
+    files = ["calibration.toml", "scene.toml", "truth_markers.csv", "truth_blobs.csv"]
+    if wing_rows:
+        n_st = scenario.layout.n_stations
+        _write_csv(folder / "truth_wing.csv",
+                   ["frame", "time_s", *(f"z{i}_mm" for i in range(1, n_st + 1)),
+                    "theta_rad", "phi_rad", "psi_rad", "r_x_mm", "r_y_mm", "r_z_mm"],
+                   wing_rows)
+        files.append("truth_wing.csv")
+    peaks = np.concatenate(peaks) if peaks else np.zeros(0)
+    sigmas = np.concatenate(sigmas) if sigmas else np.zeros(0)
+
+    def stat(a, f):
+        return float(f(a)) if len(a) else float("nan")
+
+    figures = {
+        "peak_dn": (stat(peaks, np.min), stat(peaks, np.median), stat(peaks, np.max)),
+        "sigma_px": (stat(sigmas, np.min), stat(sigmas, np.max)),
+        "min_cameras_per_marker": int(min(min_cams)),
+        "saturated_pixels": int(saturated),
+        "max_substeps": int(max_sub),
+    }
+    meta = {
+        "dataset": {
+            "created_by": "irtrack-synth",
+            "scenario": config.scenario,
+            "frames": int(config.n_frames),
+            "fps": float(config.fps),
+            "seed": int(config.seed),
+            "cameras": list(names),
+            "resolution": [int(v) for v in config.resolution],
+            "noise_scale": float(config.noise_scale),
+            "markers": list(scenario.marker_names),
+            "frame_files": "<camera>/<frame:06d>.png",
+            "time": "time_s = frame / fps, the middle of the exposure",
+            "motion_blur": f"<= {SUBSTEP_PX} px between exposure sub-steps, at most"
+                           f" {MAX_SUBSTEPS}",
+            "files": files,
+        },
+        "sensor": sensor.to_dict(),
+        "figures": {k: list(v) if isinstance(v, tuple) else v for k, v in figures.items()},
+    }
+    if scenario.kind == "wand":
+        meta["dataset"]["wand_offsets_mm"] = [float(v) for v in config.wand_offsets_mm]
+        meta["dataset"]["scene"] = ("scene.toml holds the ground square that defines the"
+                                    " world frame (not rendered in these frames)")
+    else:
+        meta["dataset"]["scene"] = "scene.toml holds the 27-LED wing layout in F_B"
+    if config.scenario == "morph":
+        meta["dataset"]["morph"] = (
+            f"z_i(t) = {MORPH_AMPLITUDE_MM} sin({MORPH_OMEGA_RAD_S} t + i pi / 6) mm; wing"
+            f" pitch {MORPH_MOTION.pitch_amplitude_deg} deg at"
+            f" {MORPH_MOTION.pitch_frequency_hz} Hz, heave {MORPH_MOTION.heave_amplitude_mm}"
+            f" mm at {MORPH_MOTION.heave_frequency_hz} Hz about the baseline pose")
+    with open(folder / "dataset.toml", "wb") as f:
+        tomli_w.dump(meta, f)
+    return {
+        "scenario": config.scenario,
+        "n_frames": int(config.n_frames),
+        "camera_names": tuple(names),
+        "resolution": tuple(int(v) for v in config.resolution),
+        "n_markers": len(scenario.marker_names),
+        "n_png": len(names) * int(config.n_frames),
+        "bytes_written": n_bytes,
+        "noise_scale": float(config.noise_scale),
+        "ghost_ratio": float(sensor.ghost_ratio),
+        "seed": int(config.seed),
+        **figures,
+    }
