@@ -309,8 +309,9 @@ def match_predictions(
         return PredictionMatch(np.full((n_cams, m, 2), np.nan), np.zeros((n_cams, m), np.int64),
                                np.zeros((n_cams, m), bool), np.zeros((n_cams, n_max), bool))
     proj = rig.project_normalised(predicted_world_mm)  # (C, m, 2)
-    diff = proj[:, :, None, :] - obs[:, None, :, :]
-    d2 = diff[..., 0] ** 2 + diff[..., 1] ** 2  # (C, m, n_max) normalised^2
+    dx = proj[:, :, 0, None] - obs[:, None, :, 0]
+    dy = proj[:, :, 1, None] - obs[:, None, :, 1]
+    d2 = dx * dx + dy * dy  # (C, m, n_max) normalised^2
     d2[np.isnan(d2)] = np.inf
     nearest = np.argmin(d2, axis=2)
     best = np.take_along_axis(d2, nearest[..., None], axis=2)[..., 0]

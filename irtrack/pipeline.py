@@ -43,7 +43,7 @@ from irtrack.labeling import (
 )
 from irtrack.markers import MarkerLayout
 from irtrack.rig import Rig
-from irtrack.triangulate import RigArrays, triangulate
+from irtrack.triangulate import RigArrays, depths_mm, triangulate
 
 STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",
           "bodyframe")
@@ -167,13 +167,14 @@ class Tracker:
         self.last_time_s: float | None = None
         self.frame_index = 0
         self._px_per_mm = float(np.mean(self.arrays.focal_px)) / 2000.0
+        self._windows = None
 
     def reset(self) -> None:
         """Forget every track (next frame set acquires)."""
         self.__init__(self.rig, self.layout, self.config, self.baseline)
 
     # -- inputs
-    def _detections(self, frame_set) -> list[Detections]:
+    def _detections(self, frame_set, expected: np.ndarray) -> list[Detections]:
         names = self.arrays.names
         if isinstance(frame_set, Mapping):
             unknown = sorted(set(frame_set) - set(names))
@@ -192,6 +193,8 @@ class Tracker:
         else:
             raise FrameError("frame set must be a mapping camera name -> frame or a sequence in"
                              f" rig order, found {type(frame_set).__name__}")
+        if all(isinstance(item, np.ndarray) for item in items):
+            return self._detect_images(items, expected)
         out = []
         for name, item in zip(names, items, strict=True):
             if item is None:
@@ -211,6 +214,20 @@ class Tracker:
                                  f" Detections, found {type(item).__name__}")
         return out
 
+    def _detect_images(self, images: list[np.ndarray], expected: np.ndarray):
+        """Whole frames: tracking windows around the projected expectations
+        (irtrack.windows.WindowTracker, with its full-frame fallback and refresh)."""
+        from irtrack.windows import WindowTracker
+
+        if self._windows is None:
+            kw = {} if self.config.detector is None else {"config": self.config.detector}
+            self._windows = WindowTracker(list(self.arrays.names), **kw)
+        pred = None
+        if not np.isnan(expected[:, 0]).all():
+            pred = self.arrays.project(np.where(np.isnan(expected), 0.0, expected))
+            pred[:, np.isnan(expected[:, 0])] = np.nan
+        return self._windows.detect(images, pred).detections
+
     # -- one frame set
     def process(self, frame_set, time_s: float | None = None) -> FrameResult:
         """Process one frame set (mapping name -> frame, or a sequence in rig order).
@@ -227,9 +244,12 @@ class Tracker:
         n = len(self.layout)
         if time_s is None:
             time_s = self.frame_index / float(self.rig.metadata.get("frame_rate_hz", 250.0))
-        dets = self._detections(frame_set)
-        t = time.perf_counter()
-        timing["detect"] = t - t_start
+        if self.last_time_s is not None and self.kalman.active.any():
+            self.kalman.predict(max(float(time_s) - self.last_time_s, 1e-6))
+        expected, gate_mm = self._expected()
+        t, timing["kalman"] = _lap(t_start)
+        dets = self._detections(frame_set, expected)
+        t, timing["detect"] = _lap(t)
         counts = [len(d) for d in dets]
         obs = np.full((len(dets), max(counts, default=0), 2), np.nan)
         for k, d in enumerate(dets):
@@ -243,10 +263,6 @@ class Tracker:
         flags = np.zeros(n, np.uint8)
         unlabeled = np.zeros((0, 3))
         mode = "track"
-        if self.last_time_s is not None and self.kalman.active.any():
-            self.kalman.predict(max(float(time_s) - self.last_time_s, 1e-6))
-        t, timing["kalman"] = _lap(t)
-        expected, gate_mm = self._expected()
         if not np.isnan(expected[:, 0]).all():
             gate_px = np.maximum(cfg.gate_px, gate_mm * self._px_per_mm)
             match = match_predictions(ra, obs, expected, gate_px)
@@ -348,6 +364,9 @@ class Tracker:
         flags[m[n_views[m] == 2]] |= MARKER_TWO_VIEWS
         self.kalman.stop(np.arange(len(points)))
         self.gap[:] = 0
+        if len(m):  # pixels per mm at the wing, for the 2-D gates
+            z = depths_mm(points[m], self.arrays.extrinsics)
+            self._px_per_mm = float(np.median(self.arrays.focal_px[None, :] / z))
         return np.delete(P, c, axis=0)
 
     def _update_tracks(self, points, measured, flags):

@@ -21,7 +21,8 @@ from irtrack.camera import distort_normalised
 from irtrack.errors import ShapeError
 from irtrack.rig import Rig
 
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-15)
+# 10 fixed-point iterations: 2e-13 px on the default lens (an EPS test only costs time)
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT, 10, 0.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,6 +49,7 @@ class RigArrays:
     def __post_init__(self):
         object.__setattr__(self, "_RT", self.extrinsics[:, :3, :3].transpose(0, 2, 1).copy())
         object.__setattr__(self, "_t", self.extrinsics[:, None, :, 3].copy())
+        object.__setattr__(self, "normal_basis", normal_basis(self.extrinsics))
 
     @staticmethod
     def from_rig(rig: Rig) -> RigArrays:
@@ -215,6 +217,46 @@ def depths_mm(points_world_mm: np.ndarray, extrinsics: np.ndarray) -> np.ndarray
     return points_world_mm @ extrinsics[:, 2, :3].T + extrinsics[:, 2, 3]
 
 
+def normal_basis(extrinsics: np.ndarray) -> np.ndarray:
+    """(4 C, 16) per-camera 4 x 4 blocks that assemble the DLT normal matrix A^T A.
+
+    With rows a_x = x P2 - P0 and a_y = y P2 - P1 of view k (weight w_k):
+    w^2 (a_x a_x^T + a_y a_y^T) = w^2 [(x^2 + y^2) P2 P2^T - x (P2 P0^T + P0 P2^T)
+    - y (P2 P1^T + P1 P2^T) + P0 P0^T + P1 P1^T], so A^T A of every point is one
+    (n, 4 C) @ (4 C, 16) product of per-view coefficients with these blocks.
+    """
+    P0, P1, P2 = extrinsics[:, 0], extrinsics[:, 1], extrinsics[:, 2]
+
+    def outer(a, b):
+        return a[:, :, None] * b[:, None, :]
+
+    blocks = [outer(P2, P2), outer(P2, P0) + outer(P0, P2), outer(P2, P1) + outer(P1, P2),
+              outer(P0, P0) + outer(P1, P1)]
+    return np.concatenate([blk.reshape(len(extrinsics), 16) for blk in blocks])
+
+
+def normal_matrices(x: np.ndarray, y: np.ndarray, w2: np.ndarray, basis: np.ndarray):
+    """(C, n) observations (0 where unused) and squared weights (0 = unused; a bool
+    mask means weight 1) -> (n, 4, 4) weighted DLT normal matrices A^T A."""
+    w2 = w2.astype(np.float64, copy=False)
+    coef = np.concatenate([w2 * (x * x + y * y), -w2 * x, -w2 * y, w2])  # (4C, n)
+    return (coef.T @ basis).reshape(-1, 4, 4)
+
+
+def solve_normal(AtA: np.ndarray, solvable: np.ndarray | None = None) -> np.ndarray:
+    """Inhomogeneous solution (X_4 = 1) of (n, 4, 4) normal matrices -> (n, 3) [mm];
+    NaN where not `solvable` (< 2 views)."""
+    M = AtA[:, :3, :3]
+    b = -AtA[:, :3, 3:4]
+    if solvable is None or solvable.all():
+        return np.linalg.solve(M, b)[..., 0]
+    M = M.copy()
+    M[~solvable] = np.eye(3)
+    out = np.linalg.solve(M, b)[..., 0]
+    out[~solvable] = np.nan
+    return out
+
+
 def refine_reweighted(
     points_world_mm: np.ndarray,
     rows: np.ndarray,
@@ -326,22 +368,31 @@ def reprojection_px(
     """Reprojection error in undistorted pixels: (n, 3) points and (n_cams, n, 2)
     normalised observations -> (n_cams, n) focal_px * |x_k - pi_k(X)| [px]; NaN where
     unseen. Equals the distorted-pixel error to the local distortion scale (< 1 %)."""
-    d = rig.project_normalised(points_world_mm) - normalised
-    return np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2) * rig.focal_px[:, None]
+    xc = rig.to_camera(points_world_mm)
+    z = xc[..., 2]
+    z = np.where(z > 0, z, np.nan)
+    dx = xc[..., 0] / z - normalised[..., 0]
+    dy = xc[..., 1] / z - normalised[..., 1]
+    return np.sqrt(dx * dx + dy * dy) * rig.focal_px[:, None]
 
 
 def _solve(rig, normalised, seen, method, iterations, start=None):
-    rows = dlt_rows(normalised, rig.extrinsics, seen)
+    x = np.where(seen, normalised[..., 0], 0.0)
+    y = np.where(seen, normalised[..., 1], 0.0)
     solvable = seen.sum(axis=0) >= 2
     if start is None:
-        X = solve_rows(rows, None, solvable)
+        X = solve_normal(normal_matrices(x, y, seen, rig.normal_basis), solvable)
     else:
         X = start.copy()
         bad = np.isnan(X[:, 0])
         if bad.any():
-            X[bad] = solve_rows(rows[bad], None, solvable[bad])
-    if method == "reweighted" and iterations:
-        X = refine_reweighted(X, rows, rig.extrinsics, rig.focal_px, iterations, solvable)
+            X[bad] = solve_normal(normal_matrices(x[:, bad], y[:, bad], seen[:, bad],
+                                                  rig.normal_basis), solvable[bad])
+    if method == "reweighted":
+        for _ in range(iterations):
+            z = depths_mm(X, rig.extrinsics).T  # (C, n)
+            w2 = np.where(seen & (z > 0), rig.focal_px[:, None] ** 2 / (z * z), 0.0)
+            X = solve_normal(normal_matrices(x, y, w2, rig.normal_basis), solvable)
     elif method == "gauss-newton" and iterations:
         X = refine(X, normalised, rig.extrinsics, seen, rig.focal_px, iterations)
     return X
