@@ -436,7 +436,7 @@ class Renderer:
             xyd[..., 0] += 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
             xyd[..., 1] += p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
         uv = np.matmul(xyd, self._At) + self._pp[:, None, :]
-        return uv.reshape(-1, n_sub, n, 2), xc.reshape(-1, n_sub, n, 3)
+        return uv.reshape(self.n_cams, n_sub, n, 2), xc.reshape(self.n_cams, n_sub, n, 3)
 
     def _as_substeps(self, points_world_mm) -> np.ndarray:
         p = np.asarray(points_world_mm, dtype=np.float64)
