@@ -238,74 +238,137 @@ def gather_windows(image: np.ndarray, centres_uv: np.ndarray, radius_px: int):
     offsets = np.arange(-radius_px, radius_px + 1)
     cols = centres_uv[:, 0:1].astype(np.int64) + offsets
     rows = centres_uv[:, 1:2].astype(np.int64) + offsets
+    inside = ((rows[:, 0] >= 0) & (rows[:, -1] < h) & (cols[:, 0] >= 0) & (cols[:, -1] < w))
+    if inside.all():
+        flat_index = rows[:, :, None] * w + cols[:, None, :]
+        values = image.reshape(-1)[flat_index].astype(np.float64)
+        return values, np.ones(values.shape, dtype=bool), rows, cols
     col_ok = (cols >= 0) & (cols < w)
     row_ok = (rows >= 0) & (rows < h)
     flat_index = np.clip(rows, 0, h - 1)[:, :, None] * w + np.clip(cols, 0, w - 1)[:, None, :]
     values = image.reshape(-1)[flat_index].astype(np.float64)
     valid = row_ok[:, :, None] & col_ok[:, None, :]
-    if not valid.all():
-        values[~valid] = 0.0
+    values[~valid] = 0.0
     return values, valid, rows, cols
 
 
-def _thresholded_moments(signal, bright, offsets):
-    """First and second moments of max(signal, 0) over bright pixels of each window.
+class Patches:
+    """Pixels of many images around many points, gathered once; windows cut from them.
 
-    signal, bright: (n, k, k); offsets (k,) [px]. Returns du, dv (n,) mean offsets
-    and roundness (n,) sqrt(minor/major eigenvalue), NaN when no weight.
+    values (n, K, K) float64 (0 outside the image), valid (n, K, K) bool, origin (n, 2)
+    int64 pixel (u, v) of element [0, 0]. `window(centres, r)` cuts (n, 2r+1, 2r+1)
+    windows; rows whose window leaves the patch are gathered afresh from the images,
+    so a window's pixels never depend on how the patch was placed.
     """
-    weight = np.where(bright, np.maximum(signal, 0.0), 0.0)
-    total = weight.sum(axis=(1, 2))
+
+    def __init__(self, images, image_index, centres_uv, radius_px: int):
+        self.images = images
+        self.image_index = np.asarray(image_index, dtype=np.int64)
+        centres_uv = np.asarray(centres_uv, dtype=np.int64).reshape(-1, 2)
+        k = 2 * radius_px + 1
+        n = len(centres_uv)
+        self.values = np.empty((n, k, k))
+        self.valid = np.empty((n, k, k), dtype=bool)
+        for i, sl in _runs(self.image_index):
+            self.values[sl], self.valid[sl], _, _ = gather_windows(images[i], centres_uv[sl],
+                                                                   radius_px)
+        self.origin = centres_uv - radius_px
+        self.size = k
+        self.all_valid = bool(self.valid.all())
+
+    def window(self, centres_uv: np.ndarray, radius_px: int, rows: np.ndarray | None = None):
+        """(values, valid) of (2r+1)^2 windows at `centres_uv` (m, 2) of patch `rows` (m,)."""
+        rows = np.arange(len(self.values)) if rows is None else rows
+        k = 2 * radius_px + 1
+        kk = self.size
+        start = centres_uv - radius_px - self.origin[rows]
+        fits = (start >= 0).all(axis=1) & (start <= kk - k).all(axis=1)
+        start = np.clip(start, 0, kk - k)
+        ar = np.arange(k)
+        base = rows * (kk * kk) + start[:, 1] * kk + start[:, 0]
+        index = base[:, None, None] + (ar[:, None] * kk + ar[None, :])[None]
+        values = np.take(self.values, index)
+        if self.all_valid:
+            valid = np.ones(values.shape, dtype=bool)
+        else:
+            valid = np.take(self.valid, index)
+        if not fits.all():
+            for j in np.flatnonzero(~fits):
+                img = self.images[self.image_index[rows[j]]]
+                v, ok, _, _ = gather_windows(img, centres_uv[j : j + 1], radius_px)
+                values[j], valid[j] = v[0], ok[0]
+        return values, valid
+
+
+def _runs(index: np.ndarray):
+    """(value, slice) of each run of equal values in a sorted int array; else masks."""
+    if len(index) == 0:
+        return []
+    if np.all(index[1:] >= index[:-1]):
+        edges = np.flatnonzero(np.diff(index)) + 1
+        starts = np.concatenate([[0], edges])
+        ends = np.concatenate([edges, [len(index)]])
+        return [(int(index[a]), slice(int(a), int(b))) for a, b in zip(starts, ends, strict=True)]
+    return [(int(i), index == i) for i in np.unique(index)]
+
+
+def _moments(weight, offsets):
+    """Mean offsets and roundness of (n, k, k) non-negative weights.
+
+    Returns du, dv (n,) [px, NaN without weight], roundness (n,) sqrt(minor / major
+    eigenvalue of the second moments), 1 when undefined.
+    """
+    ones = np.ones(weight.shape[1])
+    pu = ones @ weight  # (n, k) along u
+    pv = weight @ ones  # (n, k) along v
+    total = pu.sum(axis=1)
+    basis = np.stack([offsets, offsets * offsets], axis=1)  # (k, 2)
+    mom_u = pu @ basis
+    mom_v = pv @ basis
+    cross = np.einsum("nvu,v,u->n", weight, offsets, offsets)
     with np.errstate(invalid="ignore", divide="ignore"):
-        pu = weight.sum(axis=1)  # (n, k) profile along u
-        pv = weight.sum(axis=2)  # (n, k) profile along v
-        du = pu @ offsets / total
-        dv = pv @ offsets / total
-        muu = pu @ (offsets**2) / total - du**2
-        mvv = pv @ (offsets**2) / total - dv**2
-        muv = np.einsum("nvu,v,u->n", weight, offsets, offsets) / total - du * dv
-        half_trace = 0.5 * (muu + mvv)
-        disc = np.sqrt(np.maximum(0.25 * (muu - mvv) ** 2 + muv**2, 0.0))
-        major = half_trace + disc
-        minor = np.maximum(half_trace - disc, 0.0)
-        roundness = np.where(major > 0, np.sqrt(minor / major), 1.0)
-    return du, dv, roundness, total
+        du, dv = mom_u[:, 0] / total, mom_v[:, 0] / total
+        muu = mom_u[:, 1] / total - du * du
+        mvv = mom_v[:, 1] / total - dv * dv
+        muv = cross / total - du * dv
+        half = 0.5 * (muu + mvv)
+        disc = np.sqrt(np.maximum(0.25 * (muu - mvv) ** 2 + muv * muv, 0.0))
+        roundness = np.sqrt(np.maximum(half - disc, 0.0) / (half + disc))
+    return du, dv, np.where(np.isfinite(roundness), roundness, 1.0)
 
 
-def _newton_centroid(signal, offsets, x, y, sigma_w, n_iterations):
+def _newton_centroid(signal, offsets, xy, sigma_w, n_iterations):
     """Gaussian-windowed centroid iterated to its fixed point (vectorised).
 
     signal: (n, k, k) background-subtracted grey levels (0 outside the image);
-    offsets: (k,) pixel offsets of the window; x, y: (n,) start [px, window frame];
-    sigma_w: (n,) weight sigma [px].
+    offsets: (k,) pixel offsets of the window; xy: (n, 2) start (u, v) [px, window
+    frame]; sigma_w: (n,) weight sigma [px].
     Update (SExtractor XWIN with a per-blob Newton gain): with Gaussian weights w
     centred on (x, y), m = sum(w I d) / sum(w I) and the weighted variance v, the step is
     m / (1 - v / sigma_w^2), exact in one step for a Gaussian blob (v is then
     s^2 sigma_w^2 / (s^2 + sigma_w^2)).
-    Returns x, y, the weighted flux sum(w I) and the weighted variance v [px^2], each (n,).
+    Returns xy (n, 2), the weighted flux sum(w I) (n,) and variance v [px^2] (n,).
     """
-    inv2s2 = (0.5 / sigma_w**2)[:, None]
-    flux = var = np.zeros_like(x)
+    inv2s2 = (0.5 / sigma_w**2)[:, None, None]
+    flux = var = np.zeros(len(xy))
     for _ in range(n_iterations):
-        ou = offsets[None, :] - x[:, None]  # (n, k)
-        ov = offsets[None, :] - y[:, None]
-        wu = np.exp(-inv2s2 * ou * ou)
-        wv = np.exp(-inv2s2 * ov * ov)
-        prof_u = np.einsum("nvu,nv->nu", signal, wv)  # weighted by wv, along u
-        prof_v = np.einsum("nvu,nu->nv", signal, wu)
-        a = wu * prof_u
-        b = wv * prof_v
-        flux = a.sum(axis=1)
+        o = offsets[None, None, :] - xy[:, :, None]  # (n, 2, k): [:, 0] along u, [:, 1] v
+        wgt = np.exp(-inv2s2 * o * o)
+        # profile along u weighted by the v weights, and along v weighted by the u weights
+        prof = np.stack([np.matmul(wgt[:, 1, None, :], signal)[:, 0],
+                         np.matmul(signal, wgt[:, 0, :, None])[:, :, 0]], axis=1)
+        a = wgt * prof  # (n, 2, k)
+        s0 = a[:, 0].sum(axis=1)
+        s1 = (a * o).sum(axis=2)
+        s2 = (a * o * o).sum(axis=2)
+        flux = s0
         with np.errstate(invalid="ignore", divide="ignore"):
-            mu = (a * ou).sum(axis=1) / flux
-            mv = (b * ov).sum(axis=1) / flux
-            var = 0.5 * ((a * ou * ou).sum(axis=1) / flux - mu * mu
-                         + (b * ov * ov).sum(axis=1) / flux - mv * mv)
-            gain = np.clip(1.0 / (1.0 - var * 2.0 * inv2s2[:, 0]), 1.0, 4.0)
-        gain = np.where(np.isfinite(gain), gain, 1.0)
-        x = x + gain * mu
-        y = y + gain * mv
-    return x, y, flux, var
+            m = s1 / s0[:, None]
+            var = 0.5 * (s2.sum(axis=1) / s0 - (m * m).sum(axis=1))
+            gain = 1.0 / (1.0 - var * 2.0 * inv2s2[:, 0, 0])
+        gain = np.where(np.isfinite(gain), np.clip(gain, 1.0, 4.0), 1.0)
+        xy = xy + gain[:, None] * m
+    return xy, flux, var
 
 
 def _blob_sigma(var, sigma_w):
@@ -332,8 +395,12 @@ class Blobs:
     ok: np.ndarray
 
 
+PATCH_MARGIN_PX = 3  # re-centring room of a centroid patch beyond the window [px]
+
+
 def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn, saturation_dn,
-                     config: DetectorConfig | None = None) -> Blobs:
+                     config: DetectorConfig | None = None, patches: Patches | None = None,
+                     rows: np.ndarray | None = None) -> Blobs:
     """Subpixel centroids of blobs seeded at their peak pixels, vectorised.
 
     Args:
@@ -341,9 +408,11 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
         image_index: (n,) int index into `images` of each blob.
         peaks_uv: (n, 2) int peak pixel (u, v) of each blob [px].
         background_dn, threshold_dn, saturation_dn: per image (len(images),) [DN].
+        patches, rows: pixels already gathered around the blobs (row of each blob);
+            default: gathered here. The result does not depend on them.
     Steps: window at the peak -> thresholded first moment -> window re-centred there
-    -> Newton-windowed centroid -> re-centred once more where it moved > 0.5 px.
-    The result depends only on these inputs (never on how blobs were found).
+    -> Newton-windowed centroid (2 steps at window_sigma_px, then n_iterations with
+    the weight matched to the blob) -> re-centred once more where it moved > 0.5 px.
     """
     cfg = config or DetectorConfig()
     r = cfg.window_radius_px
@@ -351,66 +420,50 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
     image_index = np.asarray(image_index, dtype=np.int64)
     peaks_uv = np.asarray(peaks_uv, dtype=np.int64).reshape(-1, 2)
     n = len(peaks_uv)
-    bg = np.asarray(background_dn, dtype=np.float64)[image_index]
-    thr = np.asarray(threshold_dn, dtype=np.float64)[image_index]
-    sat = np.asarray(saturation_dn, dtype=np.float64)[image_index]
     if n == 0:
         z = np.zeros(0)
         return Blobs(np.zeros((0, 2)), z, z, z, np.zeros(0, np.uint8), np.zeros(0, bool))
-
-    def gather(centres):
-        values = np.empty((n, 2 * r + 1, 2 * r + 1))
-        valid = np.empty(values.shape, dtype=bool)
-        for i in np.unique(image_index):
-            sel = image_index == i
-            values[sel], valid[sel], _, _ = gather_windows(images[i], centres[sel], r)
-        return values, valid
-
-    values, valid = gather(peaks_uv)
-    signal = np.where(valid, values - bg[:, None, None], 0.0)
-    du, dv, _, _ = _thresholded_moments(signal, values > thr[:, None, None], offsets)
-    du = np.nan_to_num(du)
-    dv = np.nan_to_num(dv)
-    centres = peaks_uv + np.rint(np.stack([du, dv], axis=1)).astype(np.int64)
-    values, valid = gather(centres)
-    signal = np.where(valid, values - bg[:, None, None], 0.0)
-    x = peaks_uv[:, 0] + du - centres[:, 0]
-    y = peaks_uv[:, 1] + dv - centres[:, 1]
-    # two steps with the configured weight, then the weight matched to the blob
+    bg = np.asarray(background_dn, dtype=np.float64)[image_index][:, None, None]
+    thr = np.asarray(threshold_dn, dtype=np.float64)[image_index][:, None, None]
+    sat = np.asarray(saturation_dn, dtype=np.float64)[image_index][:, None, None]
+    if patches is None:
+        patches = Patches(images, image_index, peaks_uv, r + PATCH_MARGIN_PX)
+        rows = np.arange(n)
+    values, valid = patches.window(peaks_uv, r, rows)
+    weight = (values - bg) * (values > thr)  # 0 outside the image: values = 0 there
+    du, dv, _ = _moments(weight, offsets)
+    first = np.nan_to_num(np.stack([du, dv], axis=1))
+    centres = peaks_uv + np.rint(first).astype(np.int64)
+    values, valid = patches.window(centres, r, rows)
+    signal = (values - bg) * valid
+    xy = peaks_uv + first - centres
     sigma_w = np.full(n, float(cfg.window_sigma_px))
-    x, y, _, var = _newton_centroid(signal, offsets, x, y, sigma_w, 2)
+    xy, _, var = _newton_centroid(signal, offsets, xy, sigma_w, 2)
     sigma_w = _blob_sigma(var, sigma_w)
-    x, y, flux, var = _newton_centroid(signal, offsets, x, y, sigma_w, cfg.n_iterations)
-    moved = np.isfinite(x) & np.isfinite(y) & ((np.abs(x) > 0.5) | (np.abs(y) > 0.5))
+    xy, flux, _ = _newton_centroid(signal, offsets, xy, sigma_w, cfg.n_iterations)
+    moved = np.isfinite(xy).all(axis=1) & (np.abs(xy) > 0.5).any(axis=1)
     if moved.any():
-        shift = np.rint(np.stack([x[moved], y[moved]], axis=1)).astype(np.int64)
-        shift = np.clip(shift, -r, r)
-        new_centres = centres.copy()
-        new_centres[moved] += shift
-        for i in np.unique(image_index[moved]):
-            sel = np.flatnonzero(moved & (image_index == i))
-            values[sel], valid[sel], _, _ = gather_windows(images[i], new_centres[sel], r)
-        signal[moved] = np.where(valid[moved], values[moved] - bg[moved, None, None], 0.0)
-        x2, y2, f2, _ = _newton_centroid(signal[moved], offsets, x[moved] - shift[:, 0],
-                                         y[moved] - shift[:, 1], sigma_w[moved],
-                                         cfg.n_iterations)
-        x[moved], y[moved], flux[moved] = x2, y2, f2
-        centres = new_centres
-    bright = valid & (values > thr[:, None, None])
-    _, _, roundness, _ = _thresholded_moments(signal, bright, offsets)
-    uv = np.stack([centres[:, 0] + x, centres[:, 1] + y], axis=1)
+        shift = np.clip(np.rint(xy[moved]).astype(np.int64), -r, r)
+        centres[moved] += shift
+        v2, ok2 = patches.window(centres[moved], r, rows[moved])
+        values[moved], valid[moved] = v2, ok2
+        signal[moved] = (v2 - bg[moved]) * ok2
+        xy2, f2, _ = _newton_centroid(signal[moved], offsets, xy[moved] - shift,
+                                      sigma_w[moved], cfg.n_iterations)
+        xy[moved], flux[moved] = xy2, f2
+    bright = valid & (values > thr)
+    _, _, roundness = _moments(np.maximum(signal, 0.0) * bright, offsets)
+    uv = centres + xy
     area = bright.sum(axis=(1, 2)).astype(np.float64)
-    peak = np.where(valid, values, -np.inf).max(axis=(1, 2)) - bg
-    flags = np.zeros(n, dtype=np.uint8)
-    flags[(bright & (values >= sat[:, None, None])).any(axis=(1, 2))] |= FLAG_SATURATED
-    # Edge: a bright pixel on the image border, or the window cut by it near the blob.
+    peak = np.where(valid, values, -np.inf).max(axis=(1, 2)) - bg[:, 0, 0]
+    flags = np.where((bright & (values >= sat)).any(axis=(1, 2)), FLAG_SATURATED, 0)
+    # Edge: the centroid closer to the border than 3 weight sigmas
     hw = np.array([img.shape for img in images], dtype=np.int64)[image_index]
     margin = math.ceil(3.0 * cfg.window_sigma_px)
-    near_edge = ((uv[:, 0] < margin) | (uv[:, 1] < margin)
-                 | (uv[:, 0] > hw[:, 1] - 1 - margin) | (uv[:, 1] > hw[:, 0] - 1 - margin))
-    flags[near_edge] |= FLAG_EDGE
-    ok = np.isfinite(uv).all(axis=1) & (flux > 0) & (area > 0)
-    ok &= (np.abs(x) <= r) & (np.abs(y) <= r)
+    near_edge = ((uv < margin).any(axis=1) | (uv[:, 0] > hw[:, 1] - 1 - margin)
+                 | (uv[:, 1] > hw[:, 0] - 1 - margin))
+    flags = (flags | np.where(near_edge, FLAG_EDGE, 0)).astype(np.uint8)
+    ok = np.isfinite(uv).all(axis=1) & (flux > 0) & (area > 0) & (np.abs(xy) <= r).all(axis=1)
     return Blobs(uv, area, peak, roundness, flags, ok)
 
 
@@ -418,25 +471,37 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
 
 
 def _bright_points(image: np.ndarray, levels: Levels, cfg: DetectorConfig, camera: str):
-    """(m, 2) int32 (u, v) of bright pixels that survive the 2 x 2 opening, raster order."""
+    """(m,) int64 sorted linear indices v * w + u of the bright pixels that survive the
+    2 x 2 opening (raster order).
+
+    Every 2 x 2 block spans an even row, so the even rows alone (half the memory
+    traffic) find a bright pixel of every block; the opening is then evaluated
+    exactly on 5 x 5 neighbourhoods of those seeds.
+    """
     h, w = image.shape
     thr = math.floor(levels.threshold_dn)
     if thr >= _dtype_max(image.dtype):
-        return np.zeros((0, 2), np.int32)
-    _, mask = cv2.threshold(image, thr, 1, cv2.THRESH_BINARY)
-    n_bright = cv2.countNonZero(mask)
-    if n_bright > cfg.max_bright_fraction * h * w:
+        return np.zeros(0, np.int64)
+    _, mask = cv2.threshold(image[::2], thr, 1, cv2.THRESH_BINARY)
+    seeds = cv2.findNonZero(mask)
+    if seeds is None:
+        return np.zeros(0, np.int64)
+    n_seeds = len(seeds)
+    if 2 * n_seeds > cfg.max_bright_fraction * h * w:
         raise FrameError(
-            f"camera '{camera}': {100.0 * n_bright / (h * w):.1f} % of pixels are above the"
+            f"camera '{camera}': {100.0 * 2 * n_seeds / (h * w):.1f} % of pixels are above the"
             f" threshold {levels.threshold_dn:.1f} DN (background {levels.background_dn:.1f} DN,"
             f" limit {100.0 * cfg.max_bright_fraction:.1f} %): the frame is over-exposed or the"
             " threshold too low; lower the exposure / LED intensity or set"
             " DetectorConfig.threshold_dn")
-    if n_bright == 0:
-        return np.zeros((0, 2), np.int32)
-    pts = cv2.findNonZero(mask).reshape(-1, 2)
-    keep = _opened(mask, pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64))
-    return pts[keep]
+    seeds = seeds.reshape(-1, 2).astype(np.int64)
+    seeds[:, 1] *= 2
+    values, valid, rows, cols = gather_windows(image, seeds, 2)
+    bright = valid & (values > levels.threshold_dn)
+    blocks = bright[:, :-1, :-1] & bright[:, 1:, :-1] & bright[:, :-1, 1:] & bright[:, 1:, 1:]
+    opened = blocks[:, :-1, :-1] | blocks[:, 1:, :-1] | blocks[:, :-1, 1:] | blocks[:, 1:, 1:]
+    lin = rows[:, 1:4, None] * w + cols[:, None, 1:4]
+    return np.unique(lin[opened])
 
 
 def _opened(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -480,14 +545,38 @@ class _Group:
 
 
 def _cluster_points(pts: np.ndarray, shape, cell: int) -> np.ndarray:
-    """Group label (m,) of each opened pixel: 8-connected cells of a coarse grid."""
+    """Group label (m,) of each opened pixel: 8-connected cells of a coarse grid.
+
+    Connected components of the few occupied cells by label propagation with pointer
+    jumping (a handful of rounds for LED-sized groups).
+    """
     h, w = shape
-    cu = pts[:, 0] // cell
-    cv = pts[:, 1] // cell
-    grid = np.zeros(((h + cell - 1) // cell, (w + cell - 1) // cell), np.uint8)
-    grid[cv, cu] = 1
-    _, labels = cv2.connectedComponents(grid, connectivity=8, ltype=cv2.CV_32S)
-    return labels[cv, cu]
+    stride = (w + cell - 1) // cell + 1  # one empty column: no wrap between rows
+    cell_id = (pts[:, 1] // cell) * stride + pts[:, 0] // cell
+    ids, inverse = np.unique(cell_id, return_inverse=True)
+    n = len(ids)
+    if n == 1:
+        return np.zeros(len(pts), np.int64)
+    src, dst = [], []
+    for off in (1, stride - 1, stride, stride + 1):
+        q = ids + off
+        pos = np.minimum(np.searchsorted(ids, q), n - 1)
+        hit = ids[pos] == q
+        src.append(np.flatnonzero(hit))
+        dst.append(pos[hit])
+    src = np.concatenate(src)
+    dst = np.concatenate(dst)
+    labels = np.arange(n)
+    while len(src):
+        low = np.minimum(labels[src], labels[dst])
+        new = labels.copy()
+        np.minimum.at(new, src, low)
+        np.minimum.at(new, dst, low)
+        new = new[new]
+        if np.array_equal(new, labels):
+            break
+        labels = new
+    return labels[inverse]
 
 
 def _group_stats(pts, g, lab, background):
@@ -776,10 +865,12 @@ def detect_image(image: np.ndarray, camera: str, config: DetectorConfig | None =
 def detect_groups(image, levels: Levels, cfg: DetectorConfig, camera: str) -> _Group:
     """Bright pixels -> simple blobs' peaks and finished merged observations (internal)."""
     group = _Group([], [])
-    pts = _bright_points(image, levels, cfg, camera)
-    if len(pts) == 0:
+    lin = _bright_points(image, levels, cfg, camera)
+    if len(lin) == 0:
         return group
-    g = image[pts[:, 1], pts[:, 0]].astype(np.float64)
+    w = image.shape[1]
+    pts = np.stack([lin % w, lin // w], axis=1)
+    g = image.reshape(-1)[lin].astype(np.float64)
     lab = _cluster_points(pts, image.shape, cfg.cluster_cell_px)
     peak_idx, umin, umax, vmin, vmax, roundness, order, starts = _group_stats(
         pts, g, lab, levels.background_dn)

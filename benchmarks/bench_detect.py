@@ -1,0 +1,115 @@
+"""Benchmark of marker detection (issue 3): medians per frame, single thread.
+
+Prints, on renderer frames of the default 5-camera 2048 x 2048 rig and wing:
+- full-frame detection per 2048 x 2048 frame (`detect_image`), goal <= 2 ms;
+- the plain pipeline cv2.threshold + 3 x 3 opening + connectedComponentsWithStats
+  (+ its centroids) on the same frames, and the ratio;
+- its pieces (threshold, findNonZero, findContours, 16-bit label CC) for reference;
+- tracking mode per five-camera frame set with 27 LEDs (`detect_windows`), goal
+  <= 0.3 ms, and the ratio to full-frame detection of the same set;
+- object mode per five-camera frame set (`detect_object_frame`).
+
+Run: .venv/bin/python benchmarks/bench_detect.py [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import cv2
+import numpy as np
+
+from irtrack.segment import DetectorConfig, detect_image, detect_object_frame, estimate_levels
+from irtrack.windows import detect_windows
+from synthetic_data import wing
+from synthetic_data.renderer import Renderer
+from synthetic_data.rig import default_rig
+
+
+def median_s(fn, repeats: int) -> float:
+    """Median wall time of fn() [s] over `repeats` calls (after one warm-up call)."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def plain_cc(image: np.ndarray, threshold: float):
+    """Baseline: threshold, 3 x 3 opening, connectedComponentsWithStats -> centroids."""
+    _, mask = cv2.threshold(image, threshold, 255, cv2.THRESH_BINARY)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    return centroids[1:], stats[1:]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=30)
+    args = parser.parse_args(argv)
+    cv2.setNumThreads(1)
+    rig = default_rig()
+    renderer = Renderer(rig, seed=7)
+    layout = wing.default_layout()
+    points = wing.marker_positions_world(layout, np.zeros(12), wing.BASELINE_POSE)
+    normals = wing.led_normals_world(layout)
+    images, truth = renderer.render_grayscale(0, points, normals)
+    objects, _ = renderer.render_object(0, points, normals)
+    cfg = DetectorConfig()
+    levels = [estimate_levels(img, cfg) for img in images]
+    n_leds = int(truth.visible.sum())
+    r = args.repeats
+
+    def full_set():
+        return [detect_image(img, cam, cfg) for img, cam in zip(images, rig.names, strict=True)]
+
+    def baseline_set():
+        return [plain_cc(img, lv.threshold_dn) for img, lv in zip(images, levels, strict=True)]
+
+    t_full = median_s(full_set, r) / len(images)
+    t_base = median_s(baseline_set, r) / len(images)
+    img0 = images[0]
+    _, mask0 = cv2.threshold(img0, levels[0].threshold_dn, 255, cv2.THRESH_BINARY)
+    pieces = {
+        "cv2.threshold": lambda: cv2.threshold(img0, levels[0].threshold_dn, 255,
+                                               cv2.THRESH_BINARY),
+        "cv2.findNonZero": lambda: cv2.findNonZero(mask0),
+        "cv2.findContours (external)": lambda: cv2.findContours(
+            mask0, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE),
+        "cv2.connectedComponents 16-bit labels": lambda: cv2.connectedComponents(
+            mask0, connectivity=8, ltype=cv2.CV_16U),
+    }
+    print(f"frames: {len(images)} cameras, {img0.shape[1]} x {img0.shape[0]} px, "
+          f"{n_leds} visible LED blobs; single thread; median of {r}")
+    print(f"full-frame detect_image        {1e3 * t_full:8.3f} ms / frame   (goal <= 2 ms)")
+    print(f"baseline threshold+open+CCstats {1e3 * t_base:7.3f} ms / frame   "
+          f"ratio detect/baseline = {t_full / t_base:.3f}")
+    for name, fn in pieces.items():
+        print(f"  piece {name:38s} {1e3 * median_s(fn, r):7.3f} ms")
+
+    predictions = truth.uv_px.copy()
+    predictions[~truth.visible] = np.nan
+    rng = np.random.default_rng(0)
+    predictions = predictions + rng.normal(0.0, 0.7, predictions.shape)
+
+    def track_set():
+        return detect_windows(images, predictions, levels, cfg)
+
+    t_track = median_s(track_set, 5 * r)
+    print(f"tracking detect_windows        {1e3 * t_track:8.3f} ms / {len(images)}-camera set "
+          f"of {predictions.shape[1]} LEDs (goal <= 0.3 ms); ratio track/full-frame set = "
+          f"{t_track / (t_full * len(images)):.4f}")
+
+    def object_set():
+        return [detect_object_frame(f, cfg) for f in objects]
+
+    t_obj = median_s(object_set, r)
+    print(f"object mode detect_object_frame {1e3 * t_obj:7.3f} ms / {len(images)}-camera set")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

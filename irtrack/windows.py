@@ -1,0 +1,305 @@
+"""Tracking-mode detection: small windows around predicted pixel positions.
+
+At 250 FPS a marker moves a few pixels between frames, so once markers are
+acquired only small windows around their predicted positions (from the tracker, or
+the last frame) need reading. `detect_windows` does that for every camera and
+marker at once (numpy over all windows of all cameras); `WindowTracker` adds the
+fallback policy: a full-frame search (irtrack.segment.detect_image) for a camera
+that lost a marker, and periodically for new markers.
+
+The centroid is irtrack.segment.centroid_windows seeded at the same peak pixel as
+the full-frame search, so on an isolated blob both modes give the same numbers.
+
+Arrays: predictions and results are (n_cams, n_markers, ...) with NaN where a
+camera has no prediction / did not find the marker. Pixels are OpenCV (u, v).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from irtrack.detections import Detections
+from irtrack.errors import FrameError, ShapeError
+from irtrack.segment import (
+    PATCH_MARGIN_PX,
+    DetectorConfig,
+    Levels,
+    Patches,
+    _moments,
+    centroid_windows,
+    check_image,
+    detect_image,
+    estimate_levels,
+    opened_mask,
+)
+
+# status of one (camera, marker) window
+FOUND = 0  # an isolated blob: centroid valid
+NO_PREDICTION = 1  # no prediction given (NaN) or outside the image
+LOST = 2  # no blob in the search window
+AMBIGUOUS = 3  # blob larger than the centroid window, elongated or cut: use full frame
+STATUS_NAMES = {FOUND: "found", NO_PREDICTION: "no prediction", LOST: "lost",
+                AMBIGUOUS: "ambiguous"}
+
+
+@dataclass(frozen=True, eq=False)
+class WindowDetections:
+    """Result of `detect_windows` for one frame set.
+
+    Attributes:
+        uv_px: (n_cams, n_markers, 2) centroids [px], NaN unless status == FOUND.
+        area_px, peak, roundness: (n_cams, n_markers) float64, NaN unless FOUND.
+        flags: (n_cams, n_markers) uint8 FLAG_* bits (0 unless FOUND).
+        status: (n_cams, n_markers) int8 FOUND / NO_PREDICTION / LOST / AMBIGUOUS.
+        peak_px: (n_cams, n_markers, 2) int64 peak pixel of the blob (-1 unless FOUND,
+            an index, not a measurement).
+    """
+
+    uv_px: np.ndarray
+    area_px: np.ndarray
+    peak: np.ndarray
+    roundness: np.ndarray
+    flags: np.ndarray
+    status: np.ndarray
+    peak_px: np.ndarray
+
+    def to_detections(self, cameras: Sequence[str]) -> list[Detections]:
+        """Found blobs per camera as Detections (a blob two predictions share, once)."""
+        out = []
+        for c, cam in enumerate(cameras):
+            found = np.flatnonzero(self.status[c] == FOUND)
+            _, first = np.unique(self.peak_px[c, found], axis=0, return_index=True)
+            keep = found[np.sort(first)]
+            out.append(Detections(cam, self.uv_px[c, keep], self.area_px[c, keep],
+                                  self.peak[c, keep], self.roundness[c, keep],
+                                  self.flags[c, keep]))
+        return out
+
+
+def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
+                   levels: Sequence[Levels], config: DetectorConfig | None = None,
+                   search_radius_px: int = 4) -> WindowDetections:
+    """Detect the predicted markers of every camera in small windows, vectorised.
+
+    Args:
+        images: n_cams (h, w) uint8/uint16 frames.
+        predictions_uv_px: (n_cams, n_markers, 2) predicted pixels, NaN = none.
+        levels: per camera background / threshold (e.g. from the last full frame:
+            `estimate_levels`); tracking never re-estimates them.
+        config: detector settings (the same as the full-frame search's).
+        search_radius_px: the peak is searched within +-this of the prediction [px].
+    Per window: brightest pixel of the 2 x 2-opened bright mask in the search window;
+    a check window of +-(window_radius_px + 1) around it must show the whole blob
+    (no opened pixel on its outer two rings), the same peak and a round blob, else
+    AMBIGUOUS; then the centroid of irtrack.segment.centroid_windows.
+    """
+    cfg = config or DetectorConfig()
+    pred = np.asarray(predictions_uv_px, dtype=np.float64)
+    n_cams = len(images)
+    if pred.ndim != 3 or pred.shape[0] != n_cams or pred.shape[2] != 2:
+        raise ShapeError(f"predictions_uv_px: expected shape ({n_cams}, n_markers, 2) but"
+                         f" found {pred.shape}")
+    if len(levels) != n_cams:
+        raise ShapeError(f"levels: expected {n_cams} (one per camera), found {len(levels)}")
+    if search_radius_px < 1:
+        raise ShapeError(f"search_radius_px = {search_radius_px}: expected >= 1")
+    images = [check_image(img, str(c)) for c, img in enumerate(images)]
+    n_markers = pred.shape[1]
+    r = cfg.window_radius_px
+    status = np.full((n_cams, n_markers), NO_PREDICTION, dtype=np.int8)
+    uv = np.full((n_cams, n_markers, 2), np.nan)
+    area = np.full((n_cams, n_markers), np.nan)
+    peak_dn = np.full((n_cams, n_markers), np.nan)
+    roundness = np.full((n_cams, n_markers), np.nan)
+    flags = np.zeros((n_cams, n_markers), dtype=np.uint8)
+    peak_px = np.full((n_cams, n_markers, 2), -1, dtype=np.int64)
+
+    bg = np.array([lv.background_dn for lv in levels])
+    thr = np.array([lv.threshold_dn for lv in levels])
+    sat = np.array([lv.saturation_dn for lv in levels])
+    # 1. search windows of every camera, stacked
+    cam_of, marker_of, centres = [], [], []
+    for c, img in enumerate(images):
+        h, w = img.shape
+        p = pred[c]
+        ok = np.isfinite(p).all(axis=1)
+        ok[ok] = (p[ok, 0] > -0.5) & (p[ok, 0] < w - 0.5) & (p[ok, 1] > -0.5) & (
+            p[ok, 1] < h - 0.5)
+        idx = np.flatnonzero(ok)
+        cam_of.append(np.full(len(idx), c))
+        marker_of.append(idx)
+        centres.append(np.rint(p[idx]).astype(np.int64))
+    cam_of = np.concatenate(cam_of)
+    marker_of = np.concatenate(marker_of)
+    centres = np.concatenate(centres).reshape(-1, 2)
+    if len(centres) == 0:
+        return WindowDetections(uv, area, peak_dn, roundness, flags, status, peak_px)
+    status[cam_of, marker_of] = LOST
+
+    s = search_radius_px
+    cr = r + 2
+    patches = Patches(images, cam_of, centres, s + r + PATCH_MARGIN_PX)
+    n = len(centres)
+    values, valid = patches.window(centres, s)
+    bright = valid & (values > thr[cam_of, None, None])
+    opened = opened_mask(bright)
+    # the opening of the search window's outer ring is incomplete: the check below
+    # repeats it on a larger window around the peak
+    score = np.where(opened, values, -1.0).reshape(n, -1)
+    best = np.argmax(score, axis=1)  # first maximum in raster order
+    has = score[np.arange(n), best] >= 0
+    k = 2 * s + 1
+    peaks = centres + np.stack([best % k - s, best // k - s], axis=1)
+    # 2. check window around the peak: whole blob inside, same peak, round
+    hi = np.flatnonzero(has)
+    cv, cvalid = patches.window(peaks[hi], cr, hi)
+    cbright = cvalid & (cv > thr[cam_of[hi], None, None])
+    copen = opened_mask(cbright)[:, 1:-1, 1:-1]  # exact opening within +-(r+1)
+    inner = np.zeros((2 * cr - 1, 2 * cr - 1), dtype=bool)
+    inner[2:-2, 2:-2] = True  # +-(r-1) around the peak
+    extends = (copen & ~inner).any(axis=(1, 2))
+    cval = cv[:, 1:-1, 1:-1]
+    inner_score = np.where(copen & inner, cval, -1.0).reshape(len(cv), -1)
+    best2 = np.argmax(inner_score, axis=1)
+    m = 2 * cr - 1
+    same_peak = best2 == (m * m) // 2
+    weight = np.where(copen, np.maximum(cval - bg[cam_of[hi], None, None], 0.0), 0.0)
+    offs = np.arange(-(cr - 1), cr, dtype=np.float64)
+    round_ok = _moments(weight, offs)[2] >= cfg.merge_roundness
+    good = np.zeros(n, dtype=bool)
+    good[hi] = ~extends & same_peak & round_ok
+    amb = has & ~good
+    status[cam_of[amb], marker_of[amb]] = AMBIGUOUS
+    # 3. centroids of the good ones, all cameras in one batch
+    g = np.flatnonzero(good)
+    blobs = centroid_windows(images, cam_of[g], peaks[g], bg, thr, sat, cfg, patches, g)
+    ci, mi = cam_of[g], marker_of[g]
+    okb = blobs.ok
+    status[ci[~okb], mi[~okb]] = LOST
+    ci, mi = ci[okb], mi[okb]
+    status[ci, mi] = FOUND
+    uv[ci, mi] = blobs.uv_px[okb]
+    area[ci, mi] = blobs.area_px[okb]
+    peak_dn[ci, mi] = blobs.peak_dn[okb]
+    roundness[ci, mi] = blobs.roundness[okb]
+    flags[ci, mi] = blobs.flags[okb]
+    peak_px[ci, mi] = peaks[g][okb]
+    return WindowDetections(uv, area, peak_dn, roundness, flags, status, peak_px)
+
+
+# ---------------------------------------------------------------- fallback policy
+
+
+@dataclass
+class TrackStep:
+    """One frame set through `WindowTracker.detect`.
+
+    Attributes:
+        detections: per camera, every blob found (windows + full-frame searches).
+        uv_px: (n_cams, n_markers, 2) centroid assigned to each predicted marker, NaN
+            where none (n_markers = 0 without predictions).
+        full_frame: (n_cams,) bool, the camera ran a full-frame search this step.
+        status: (n_cams, n_markers) int8 window status before the fallback.
+    """
+
+    detections: list[Detections]
+    uv_px: np.ndarray
+    full_frame: np.ndarray
+    status: np.ndarray
+
+
+@dataclass
+class WindowTracker:
+    """Detection with tracking windows and the full-frame fallback policy.
+
+    Policy per frame set: every camera runs a full-frame search when there are no
+    predictions, no levels yet, or every `full_frame_every` sets (to pick up new
+    markers); otherwise windows around the predictions, and a full-frame search of
+    a camera in which a predicted marker was lost or ambiguous (predicted markers
+    are then matched to its blobs within `gate_px`). Levels (background, threshold)
+    are re-estimated at each full-frame search.
+
+    Attributes:
+        cameras: camera names, in the order of the images.
+        config: detector settings.
+        full_frame_every: period of the full-frame refresh [frame sets], >= 1.
+        search_radius_px: window search radius [px].
+        gate_px: largest prediction -> blob distance accepted after a fallback [px].
+    """
+
+    cameras: list[str]
+    config: DetectorConfig = field(default_factory=DetectorConfig)
+    full_frame_every: int = 50
+    search_radius_px: int = 4
+    gate_px: float = 4.0
+    levels: list[Levels] | None = field(default=None, init=False)
+    n_sets: int = field(default=0, init=False)
+    n_full_frame: int = field(default=0, init=False)
+
+    def __post_init__(self):
+        if int(self.full_frame_every) != self.full_frame_every or self.full_frame_every < 1:
+            raise ShapeError(f"full_frame_every = {self.full_frame_every!r}: expected an int"
+                             " >= 1")
+
+    def _full(self, c: int, image) -> Detections:
+        self.levels[c] = estimate_levels(image, self.config, self.cameras[c])
+        self.n_full_frame += 1
+        return detect_image(image, self.cameras[c], self.config, self.levels[c])
+
+    def detect(self, images: Sequence[np.ndarray],
+               predictions_uv_px: np.ndarray | None = None) -> TrackStep:
+        """Detect one frame set; predictions (n_cams, n_markers, 2) or None."""
+        n = len(self.cameras)
+        if len(images) != n:
+            raise FrameError(f"expected {n} images (cameras {self.cameras}), found"
+                             f" {len(images)}")
+        refresh = (predictions_uv_px is None or self.levels is None
+                   or self.n_sets % self.full_frame_every == 0)
+        self.n_sets += 1
+        if self.levels is None:
+            self.levels = [None] * n
+        n_markers = 0 if predictions_uv_px is None else np.asarray(predictions_uv_px).shape[1]
+        if refresh:
+            dets = [self._full(c, img) for c, img in enumerate(images)]
+            uv = np.full((n, n_markers, 2), np.nan)
+            if predictions_uv_px is not None:
+                for c in range(n):
+                    uv[c] = _assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,
+                                    self.gate_px)
+            return TrackStep(dets, uv, np.ones(n, bool),
+                             np.full((n, n_markers), NO_PREDICTION, np.int8))
+        win = detect_windows(images, predictions_uv_px, self.levels, self.config,
+                             self.search_radius_px)
+        dets = win.to_detections(self.cameras)
+        uv = win.uv_px.copy()
+        full = np.zeros(n, bool)
+        for c in range(n):
+            if np.any((win.status[c] == LOST) | (win.status[c] == AMBIGUOUS)):
+                full[c] = True
+                dets[c] = self._full(c, images[c])
+                uv[c] = _assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,
+                                self.gate_px)
+        return TrackStep(dets, uv, full, win.status)
+
+
+def _assign(pred: np.ndarray, uv: np.ndarray, gate_px: float) -> np.ndarray:
+    """Greedy nearest-first matching of (m, 2) predictions to (k, 2) blobs -> (m, 2)."""
+    out = np.full(pred.shape, np.nan)
+    if len(uv) == 0 or len(pred) == 0:
+        return out
+    d = np.linalg.norm(pred[:, None, :] - uv[None, :, :], axis=2)
+    d[~np.isfinite(d)] = np.inf
+    rows, cols = set(), set()
+    for flat in np.argsort(d, axis=None):
+        i, j = divmod(int(flat), d.shape[1])
+        if d[i, j] > gate_px:
+            break
+        if i in rows or j in cols:
+            continue
+        out[i] = uv[j]
+        rows.add(i)
+        cols.add(j)
+    return out
