@@ -82,23 +82,27 @@ def test_every_led_seen_by_at_least_three_cameras_unsaturated(clean):
     assert 1.0 <= truth.sigma_px.min() and truth.sigma_px.max() <= 2.0
 
 
-def test_noise_free_centroids_equal_the_truth(clean):
+def test_noise_free_centroids_equal_the_truth(clean, rig):
     """Noise-free frames: centroid of each isolated blob = truth uv; measured max error
-    0.0032 px (issue: <= 0.02 px)."""
-    images, truth = clean.render_grayscale(0, POINTS, NORMALS)
-    errors = []
-    for c, img in enumerate(images):
-        uv = truth.uv_px[c]
-        ok = truth.visible[c] & _isolated(uv)
-        errors.append(_centroids(img, uv[ok], clean.sensor.background_dn) - uv[ok])
-    err = np.linalg.norm(np.concatenate(errors), axis=1)
-    assert len(err) >= 100
-    assert err.max() < 0.02
+    0.015 px at 8 bits (pixel rounding; issue: <= 0.02 px) and 7e-5 px at 16 bits (the
+    blob model itself)."""
+    fine = Renderer(rig, SensorModel(bit_depth=16, led_flux_dn=23500.0 * 256).with_noise(0.0),
+                    seed=11)
+    for rend, tol in ((clean, 0.02), (fine, 5e-4)):
+        images, truth = rend.render_grayscale(0, POINTS, NORMALS)
+        errors = []
+        for c, img in enumerate(images):
+            uv = truth.uv_px[c]
+            ok = truth.visible[c] & _isolated(uv)
+            errors.append(_centroids(img, uv[ok], rend.sensor.background_dn) - uv[ok])
+        err = np.linalg.norm(np.concatenate(errors), axis=1)
+        assert len(err) >= 100
+        assert err.max() < tol
 
 
 def test_default_noise_centroids_within_a_tenth_of_a_pixel(renderer):
     """Default noise (read 2 DN, shot, hot pixels), centroid of the signal above 3 read-
-    noise RMS: measured RMS 0.03 px over 4 frames (issue: <= 0.1 px RMS); noise is
+    noise RMS: measured RMS 0.021 px over 4 frames (issue: <= 0.1 px RMS); noise is
     really there (RMS > 0.005 px)."""
     errors = []
     for frame in range(4):
