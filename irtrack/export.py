@@ -77,7 +77,6 @@ def write_c3d(path, results: Sequence[FrameResult], layout: MarkerLayout,
     writer = c3d.Writer(point_rate=float(frame_rate_hz), analog_rate=0.0, point_scale=-1.0,
                         point_units="mm  ")
     writer.set_point_labels([n[:30] for n in layout.names])
-    writer.set_analog_labels(None)
     frames = []
     for r in results:
         pts = np.zeros((len(layout), 5), dtype=np.float32)

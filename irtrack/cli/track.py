@@ -1,0 +1,243 @@
+"""irtrack-track: frames of n calibrated cameras -> labeled 3-D markers and wing shape.
+
+    irtrack-track --frames DIR --calibration CAL.toml --scene SCENE.toml --out markers.csv
+                  [--wing wing.csv] [--c3d markers.c3d] [--json summary.json] [--rrd out.rrd]
+    irtrack-track --frames DIR --detections-out detections.csv     (detection only)
+
+DIR holds <camera>/<frame>.png (irtrack-synth writes it). Bad input prints one
+line and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from irtrack.errors import ConfigError, FrameError, IrtrackError
+
+PROG = "irtrack-track"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=PROG, description="Track IR LED markers in calibrated multi-camera frames:"
+        " labeled 3-D trajectories, the wing shape z1..z12 and F_B's Euler angles.")
+    p.add_argument("--frames", type=Path, required=True,
+                   help="dataset folder <dir>/<camera>/<frame>.png")
+    p.add_argument("--calibration", type=Path, help="rig calibration TOML (anipose layout)")
+    p.add_argument("--scene", type=Path, help="marker layout scene.toml (names the F_B markers)")
+    p.add_argument("--out", type=Path, help="labeled markers CSV: frame, time_s, marker, x_mm,"
+                   " y_mm, z_mm, reproj_px, n_views, flags")
+    p.add_argument("--wing", type=Path, help="wing CSV: frame, time_s, z1..z12 [mm],"
+                   " theta_deg, phi_deg, psi_deg")
+    p.add_argument("--c3d", type=Path, help="labeled trajectories as C3D")
+    p.add_argument("--json", type=Path, help="summary JSON (frames, labeled_fraction,"
+                   " mean_reprojection_px, latency_ms_p50, latency_ms_p99, ...)")
+    p.add_argument("--rrd", type=Path, help="Rerun recording of the run")
+    p.add_argument("--detections-out", type=Path,
+                   help="2-D detections CSV (frame, camera, u_px, v_px, ...); alone = detection"
+                        " only, no calibration needed")
+    p.add_argument("--fps", type=float, default=None,
+                   help="frame rate [Hz] for time_s = frame / fps (default: the dataset's"
+                        " dataset.toml, else 250)")
+    p.add_argument("--baseline-frames", type=str, default=None, metavar="A:B",
+                   help="frames A..B-1 are unmorphed: capture the z baseline from them"
+                        " (default: the nominal shape in scene.toml)")
+    p.add_argument("--body-frame-fit", choices=("rigid", "triad"), default="rigid",
+                   help="markers F_B is fitted to: 'rigid' = wing-box triad + the fixed LEDs"
+                        " (default), 'triad' = the three wing-box LEDs only")
+    p.add_argument("--quiet", action="store_true", help="no summary line")
+    return p
+
+
+def _fail(message: str) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _dataset_fps(frames_dir: Path) -> float | None:
+    meta = frames_dir / "dataset.toml"
+    if not meta.is_file():
+        return None
+    try:
+        with open(meta, "rb") as f:
+            return float(tomllib.load(f)["dataset"]["fps"])
+    except (OSError, KeyError, TypeError, ValueError, tomllib.TOMLDecodeError):
+        return None
+
+
+def _baseline_range(text: str | None, frames: list[int]) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        a, b = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise ConfigError(f"--baseline-frames {text!r}: expected A:B (frame indices, B"
+                          " exclusive), e.g. 0:50") from None
+    chosen = [f for f in frames if a <= f < b]
+    if not chosen:
+        raise ConfigError(f"--baseline-frames {text}: no frames in that range; the dataset has"
+                          f" frames {frames[0]}..{frames[-1]}")
+    return chosen
+
+
+def detect_only(source, out: Path, quiet: bool) -> int:
+    from irtrack.framesource import DetectionRun, detect_folder, write_detections_csv
+
+    run = DetectionRun()
+    n = write_detections_csv(out, detect_folder(source, run=run))
+    if not quiet:
+        print(f"{PROG}: {run.n_images} images of {run.n_frames} frames, {n} blobs -> {out}"
+              + (f"; {len(run.skipped)} images skipped" if run.skipped else ""))
+    return 0
+
+
+def check_cameras(rig, source) -> list[str]:
+    """Camera names of the frame folders that the calibration has; raise FrameError
+    naming both lists when a folder has no calibration or none match."""
+    folders, calibrated = list(source.cameras), rig.names
+    unknown = [c for c in folders if c not in calibrated]
+    if unknown or not set(folders) & set(calibrated):
+        raise FrameError(
+            f"camera folders {folders} of {source.path} do not match the calibration's cameras"
+            f" {calibrated}" + (f" (no calibration for {unknown})" if unknown else "")
+            + "; pass the calibration of this rig, or rename the folders")
+    missing = [c for c in calibrated if c not in folders]
+    if missing:
+        warnings.warn(f"no frames for calibrated camera(s) {missing}: tracking with"
+                      f" {len(folders)} cameras", stacklevel=2)
+    return [c for c in calibrated if c in folders]
+
+
+def track(args) -> int:
+    from irtrack.bodyframe import Baseline
+    from irtrack.export import (
+        summary,
+        write_c3d,
+        write_json,
+        write_markers_csv,
+        write_wing_csv,
+    )
+    from irtrack.framesource import FrameSource, write_detections_csv
+    from irtrack.markers import MarkerLayout
+    from irtrack.pipeline import Tracker, TrackerConfig
+    from irtrack.rig import Rig
+
+    source = FrameSource(args.frames)
+    rig = Rig.load(args.calibration)
+    layout = MarkerLayout.load(args.scene)
+    names = check_cameras(rig, source)
+    if len(names) < 2:
+        raise FrameError(f"only {len(names)} camera ({names}) of the calibration has frames;"
+                         " triangulation needs >= 2")
+    rig = rig.subset(names)
+    fps = args.fps or _dataset_fps(args.frames) or 250.0
+    if not (np.isfinite(fps) and fps > 0):
+        raise ConfigError(f"--fps {fps}: expected a frame rate > 0 Hz")
+    baseline_frames = _baseline_range(args.baseline_frames, source.frames)
+    config = TrackerConfig(body_frame_fit=args.body_frame_fit)
+    recorder = None
+    if args.rrd:
+        from irtrack.recording import Recorder
+
+        recorder = Recorder(args.rrd)
+        recorder.log_rig(rig)
+
+    def run(baseline=None):
+        tracker = Tracker(rig, layout, config, baseline)
+        results = []
+        for frame in source.frames:
+            images = source.read_set(frame)
+            images = {k: v for k, v in images.items() if k in names}
+            results.append(tracker.process(images, frame / fps))
+        return tracker, results
+
+    tracker, results = run()
+    if baseline_frames is not None:
+        # second pass against the captured unmorphed shape
+        chosen = set(baseline_frames)
+        body = np.array([r.shape.points_body_mm for r in results if r.frame in chosen])
+        baseline = Baseline.capture(layout, body, fit=args.body_frame_fit)
+        tracker, results = run(baseline)
+    # frame numbers of the dataset, not the tracker's running index
+    results = [_renumber(r, f) for r, f in zip(results, source.frames, strict=True)]
+    if args.out:
+        write_markers_csv(args.out, results, layout)
+    if args.wing:
+        write_wing_csv(args.wing, results, layout)
+    if args.c3d:
+        write_c3d(args.c3d, results, layout, fps)
+    if args.detections_out:
+        write_detections_csv(args.detections_out,
+                             [(r.frame, d) for r in results for d in r.detections])
+    doc = summary(results, layout, {"cameras": names, "fps": fps,
+                                    "body_frame_fit": args.body_frame_fit,
+                                    "unreadable_frames": [str(p) for p in source.unreadable]})
+    if args.json:
+        write_json(args.json, doc)
+    if recorder is not None:
+        _record(recorder, rig, layout, results)
+    if not args.quiet:
+        print(f"{PROG}: {doc['frames']} frame sets, {len(names)} cameras, labeled"
+              f" {doc['labeled_fraction']:.4f}, mean reprojection"
+              f" {doc['mean_reprojection_px'] or float('nan'):.3f} px, latency p50"
+              f" {doc['latency_ms_p50']:.2f} ms p99 {doc['latency_ms_p99']:.2f} ms")
+    return 0
+
+
+def _renumber(result, frame: int):
+    from dataclasses import replace
+
+    return replace(result, frame=int(frame))
+
+
+def _record(recorder, rig, layout, results) -> None:
+    te = layout.trailing_edge_indices
+    for r in results:
+        recorder.set_frame(r.frame, r.time_s)
+        for d in r.detections:
+            recorder.log_detections(d.camera, d.uv_px, d.flags)
+        recorder.log_markers(r.points_world_mm, list(layout.names), r.unlabeled_world_mm)
+        bf = r.body_frame
+        recorder.log_wing(r.points_world_mm[te], bf.R_world_from_body if bf else np.full((3, 3),
+                          np.nan), bf.r_BC_mm if bf else np.full(3, np.nan))
+    t = np.array([r.time_s for r in results])
+    recorder.log_series("wing/z_mm", t, np.array([r.z_mm for r in results]),
+                        [f"z{i}" for i in range(1, len(te) + 1)])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    tracking = any(v is not None for v in (args.calibration, args.scene, args.out, args.wing,
+                                           args.c3d, args.json, args.rrd))
+    if not tracking and args.detections_out is None:
+        parser.print_usage(sys.stderr)
+        return _fail("nothing to do: give --calibration, --scene and --out to track, or"
+                     " --detections-out to detect only")
+    try:
+        if not tracking:
+            from irtrack.framesource import FrameSource
+
+            return detect_only(FrameSource(args.frames), args.detections_out, args.quiet)
+        missing = [f"--{k}" for k in ("calibration", "scene") if getattr(args, k) is None]
+        if missing:
+            return _fail(f"tracking needs {' and '.join(missing)} (or use --detections-out"
+                         " alone to detect only)")
+        if not any((args.out, args.wing, args.c3d, args.json, args.rrd, args.detections_out)):
+            return _fail("no output: give --out markers.csv (and/or --wing, --c3d, --json)")
+        return track(args)
+    except IrtrackError as exc:
+        return _fail(str(exc))
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
