@@ -37,7 +37,7 @@ same numbers as the full frame.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import cv2
 import numpy as np
@@ -95,7 +95,7 @@ class DetectorConfig:
     split_min_chi2: float = 40.0
     cluster_cell_px: int = 8
     saturation_dn: float | None = None
-    max_bright_fraction: float = 0.02
+    max_bright_fraction: float = 0.1
     max_blobs: int = 5000
     background_stride_px: int = 16
 
@@ -858,6 +858,10 @@ def detect_image(image: np.ndarray, camera: str, config: DetectorConfig | None =
     image = check_image(image, camera)
     if levels is None:
         levels = estimate_levels(image, cfg, camera)
+    if levels.background_dn >= levels.saturation_dn - cfg.min_contrast_dn:
+        raise FrameError(f"camera '{camera}': background {levels.background_dn:.0f} DN is at"
+                         f" saturation ({levels.saturation_dn:.0f} DN): the frame is"
+                         " over-exposed (all white); lower the exposure / gain")
     group = detect_groups(image, levels, cfg, camera)
     return _finish([image], [levels], [group], cfg, camera)
 
@@ -926,6 +930,25 @@ def _finish(images, levels_list, groups, cfg, camera, offsets=None) -> Detection
     return Detections(camera, uv[order], area[order], peak[order], roundness[order], flags[order])
 
 
+def object_frame_levels(frame: ObjectFrame, config: DetectorConfig | None = None) -> Levels:
+    """Levels of an object-mode frame: background = frame.background_dn (or the
+    config's), noise = RMS about it of the tile pixels within +-max(4 * 1.4826 * MAD, 3)
+    DN (the unlit pixels of the tiles) [DN]."""
+    cfg = config or DetectorConfig()
+    sat = cfg.saturation_dn if cfg.saturation_dn is not None else _dtype_max(frame.tiles.dtype)
+    bg = float(frame.background_dn) if cfg.background_dn is None else float(cfg.background_dn)
+    dev = np.abs(frame.tiles.astype(np.float64).ravel() - bg)
+    if dev.size:
+        half = max(4.0 * 1.4826 * float(np.median(dev)), 3.0)
+        core = dev[dev <= half]
+        noise = float(np.sqrt(np.mean(core**2))) if core.size else 0.0
+    else:
+        noise = 0.0
+    thr = (float(cfg.threshold_dn) if cfg.threshold_dn is not None
+           else bg + max(cfg.threshold_sigma * noise, cfg.min_contrast_dn))
+    return Levels(bg, noise, thr, sat)
+
+
 def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None,
                         levels: Levels | None = None) -> Detections:
     """LED blobs of an object-mode frame (sparse tiles), same centroid code.
@@ -943,12 +966,7 @@ def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None
         raise FrameError(f"object frame '{frame.camera}': tiles must be uint8 or uint16, found"
                          f" {frame.tiles.dtype}")
     if levels is None:
-        sat = cfg.saturation_dn if cfg.saturation_dn is not None else _dtype_max(frame.tiles.dtype)
-        bg, noise = _robust_background(frame.tiles)
-        bg = float(frame.background_dn) if cfg.background_dn is None else float(cfg.background_dn)
-        thr = (float(cfg.threshold_dn) if cfg.threshold_dn is not None
-               else bg + max(cfg.threshold_sigma * noise, cfg.min_contrast_dn))
-        levels = Levels(bg, noise, thr, sat)
+        levels = object_frame_levels(frame, cfg)
     grid_w, grid_h = (w + t - 1) // t, (h + t - 1) // t
     cell = (frame.origins_px // t).astype(np.int64)
     occupancy = np.zeros((grid_h, grid_w), np.uint8)
@@ -973,7 +991,8 @@ def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None
         mv = int(tops[lab - 1]) + margin + int(ov) - y * t
         hh, ww = min(t, h - int(ov)), min(t, w - int(ou))
         mosaic[mv : mv + hh, mu : mu + ww] = tile[:hh, :ww]
-    det = detect_image(mosaic, frame.camera, cfg, levels)
+    # the mosaic is mostly LED light: the over-exposure guard is for whole frames
+    det = detect_image(mosaic, frame.camera, replace(cfg, max_bright_fraction=1.0), levels)
     if len(det) == 0:
         return det
     # map mosaic pixels back: which group (by row band), then the group's offset

@@ -1,0 +1,107 @@
+"""Brightness advice per camera: saturated and merged blob counts, and what to change.
+
+The paper tunes LED intensity to ~20 % so that blobs of two markers do not merge in
+far views (Sun et al. 2022, Sec. II-B). Too bright: blobs saturate (flat tops) and
+grow until neighbours touch; too dim: far, oblique LEDs drop below the threshold.
+`brightness_report` counts both over any number of frames and says which way to go.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from irtrack.detections import FLAG_MERGED, FLAG_SATURATED, Detections
+
+
+@dataclass(frozen=True)
+class CameraBrightness:
+    """Blob statistics of one camera over the frames seen.
+
+    Attributes:
+        camera: camera name.
+        n_frames: images counted.
+        n_blobs: observations (a split merged blob counts once per LED).
+        n_saturated: observations with FLAG_SATURATED.
+        n_merged: observations with FLAG_MERGED.
+        median_peak_dn: median blob peak above background [DN] (NaN without blobs).
+        advice: one line for the user.
+    """
+
+    camera: str
+    n_frames: int
+    n_blobs: int
+    n_saturated: int
+    n_merged: int
+    median_peak_dn: float
+    advice: str
+
+    @property
+    def saturated_fraction(self) -> float:
+        return self.n_saturated / self.n_blobs if self.n_blobs else 0.0
+
+    @property
+    def merged_fraction(self) -> float:
+        return self.n_merged / self.n_blobs if self.n_blobs else 0.0
+
+
+def brightness_report(detections: Iterable[Detections], max_saturated_fraction: float = 0.05,
+                      max_merged_fraction: float = 0.0, min_peak_dn: float = 40.0
+                      ) -> dict[str, CameraBrightness]:
+    """Per-camera saturated / merged counts and advice from any number of Detections.
+
+    Args:
+        detections: Detections of any cameras and frames (grouped by .camera).
+        max_saturated_fraction: more saturated blobs than this fraction -> "lower".
+        max_merged_fraction: more merged blobs than this fraction -> "lower" (merges
+            also come from geometry: then move or re-aim the camera).
+        min_peak_dn: median peak below this [DN] -> "raise".
+    Returns {camera: CameraBrightness}, cameras in first-seen order.
+    """
+    acc: dict[str, list] = {}
+    for det in detections:
+        entry = acc.setdefault(det.camera, [0, [], []])
+        entry[0] += 1
+        entry[1].append(det.flags)
+        entry[2].append(det.peak)
+    out = {}
+    for cam, (n_frames, flags, peaks) in acc.items():
+        f = np.concatenate(flags) if flags else np.zeros(0, np.uint8)
+        p = np.concatenate(peaks) if peaks else np.zeros(0)
+        n = len(f)
+        n_sat = int(np.count_nonzero(f & FLAG_SATURATED))
+        n_merged = int(np.count_nonzero(f & FLAG_MERGED))
+        median_peak = float(np.median(p)) if n else float("nan")
+        out[cam] = CameraBrightness(cam, n_frames, n, n_sat, n_merged, median_peak,
+                                    _advice(n, n_sat, n_merged, median_peak,
+                                            max_saturated_fraction, max_merged_fraction,
+                                            min_peak_dn))
+    return out
+
+
+def _advice(n, n_sat, n_merged, median_peak, max_sat, max_merged, min_peak) -> str:
+    if n == 0:
+        return "no blobs: check that the LEDs are on and in view, or raise LED intensity"
+    notes = []
+    if n_sat > max_sat * n:
+        notes.append(f"{100.0 * n_sat / n:.1f} % of blobs saturated")
+    if n_merged > max_merged * n:
+        notes.append(f"{100.0 * n_merged / n:.1f} % of blobs merged")
+    if notes:
+        return ("lower LED intensity or exposure (" + ", ".join(notes) + "; the paper runs"
+                " ~20 % so far views do not merge)")
+    if median_peak < min_peak:
+        return (f"raise LED intensity or exposure: median peak {median_peak:.0f} DN above"
+                f" background is below {min_peak:.0f} DN")
+    return f"ok: median peak {median_peak:.0f} DN, no saturated or merged blobs to speak of"
+
+
+def format_report(report: dict[str, CameraBrightness]) -> str:
+    """One line per camera: counts and advice."""
+    lines = []
+    for b in report.values():
+        lines.append(f"{b.camera}: {b.n_blobs} blobs in {b.n_frames} frames, {b.n_saturated}"
+                     f" saturated, {b.n_merged} merged -> {b.advice}")
+    return "\n".join(lines)
