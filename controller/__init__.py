@@ -4,7 +4,14 @@ All controllers: ``step(y (p,) mm, y_ref (p,) mm, ref_preview=None) -> u (m,) de
 """
 
 from controller.base import Controller, InputLimits
-from controller.baselines import FeedForward, IndiController, PidController, fit_static_map
+from controller.baselines import (
+    BacklashInverse,
+    FeedForward,
+    IndiController,
+    PidController,
+    estimate_backlash_width,
+    fit_static_map,
+)
 from controller.errors import ControllerError
 from controller.imndi import (
     HorizonConfig,
@@ -24,6 +31,8 @@ from controller.metrics import (
 from controller.rls import IncrementalModel, rls_update
 
 __all__ = [
+    "BacklashInverse",
+    "estimate_backlash_width",
     "Controller",
     "ControllerError",
     "FeedForward",

@@ -1,7 +1,9 @@
 """What every controller here shares: limits on the command and the NaN-hold rule.
 
 Interface of all controllers: ``step(y, y_ref, ref_preview=None) -> u`` with
-y (p,) measured output, mm (NaN = not measured); y_ref (p,) reference at the control instant, mm;
+y (p + n_extra,) measured outputs, mm (NaN = not measured; the first p are tracked, the
+n_extra others are measured only, e.g. neighbouring stations);
+y_ref (p,) reference at the control instant, mm;
 ref_preview (H+1, p) optional, the reference at the measurement times of samples t .. t+H, mm
 (only previewing controllers read it); u (m,) servo command, deg.
 After each step, ``held`` says whether the command was held because y was missing.
@@ -54,6 +56,7 @@ class Controller:
     p: int
     m: int
     preview_steps: int = 0
+    n_extra: int = 0  # extra measured outputs after the p tracked ones (y has p + n_extra)
 
     def __init__(self, p: int, m: int, limits: InputLimits | None = None) -> None:
         self.p, self.m = int(p), int(m)
@@ -66,7 +69,7 @@ class Controller:
         self, y: np.ndarray, y_ref: np.ndarray, ref_preview: np.ndarray | None = None
     ) -> np.ndarray:
         """One control sample: y (p,) mm (NaN = missing), y_ref (p,) mm -> u (m,) deg."""
-        y = check_vector("y", y, self.p, allow_nan=True)
+        y = check_vector("y", y, self.p + self.n_extra, allow_nan=True)
         y_ref = check_vector("y_ref", y_ref, self.p)
         if ref_preview is not None:
             ref_preview = np.asarray(ref_preview, dtype=float)

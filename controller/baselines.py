@@ -143,3 +143,65 @@ class PidController(Controller):
 
     def _on_missing(self) -> None:
         self.e_prev = None
+
+
+class BacklashInverse:
+    """Backlash pre-compensator around any controller: u_servo = u + (width / 2) s.
+
+    s in {-1, +1} is the direction of motion of the controller's command u, switched with a
+    hysteresis of ``threshold_deg`` (so that noise does not chatter it): at a reversal the servo
+    jumps across the play of the linkage instead of creeping through it. width_deg (m,) or
+    scalar: play at the servo, deg (e.g. from ``estimate_backlash_width``). The wrapped
+    controller (and its model) sees only u; attributes not defined here are forwarded to it.
+    """
+
+    def __init__(self, inner: Controller, width_deg, threshold_deg: float = 0.5) -> None:
+        self.inner = inner
+        self.half_deg = 0.5 * np.broadcast_to(np.asarray(width_deg, float), (inner.m,)).copy()
+        if np.any(self.half_deg < 0) or threshold_deg < 0:
+            raise ControllerError(
+                f"backlash width and threshold must be >= 0, found {width_deg}, {threshold_deg}"
+            )
+        self.threshold_deg = float(threshold_deg)
+        self.direction = np.zeros(inner.m)  # 0 until the first motion
+        self.extreme = None  # running max (direction +1) / min (-1) of u since the reversal
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def step(self, y, y_ref, ref_preview=None) -> np.ndarray:
+        u = self.inner.step(y, y_ref, ref_preview)
+        if self.extreme is None:
+            self.extreme = u.copy()
+        for i in range(len(u)):
+            if self.direction[i] >= 0:
+                if u[i] > self.extreme[i]:
+                    self.extreme[i] = u[i]
+                    if self.direction[i] == 0 and u[i] > self.threshold_deg:
+                        self.direction[i] = 1.0
+                elif u[i] < self.extreme[i] - self.threshold_deg:
+                    self.direction[i], self.extreme[i] = -1.0, u[i]
+            else:
+                if u[i] < self.extreme[i]:
+                    self.extreme[i] = u[i]
+                elif u[i] > self.extreme[i] + self.threshold_deg:
+                    self.direction[i], self.extreme[i] = 1.0, u[i]
+        lim = self.inner.limits
+        return np.clip(u + self.half_deg * self.direction, lim.u_min_deg, lim.u_max_deg)
+
+
+def estimate_backlash_width(
+    u_up_deg: np.ndarray, z_up_mm: np.ndarray, u_down_deg: np.ndarray, z_down_mm: np.ndarray,
+    gain_mm_per_deg: np.ndarray,
+) -> np.ndarray:
+    """Play width at the servo (m,), deg, from a staircase swept up then down.
+
+    u_* (n, m) commands (the same steps up and down), z_* (n, p) steady displacements, K (p, m)
+    the static map: width = K^+ mean(z_down - z_up) over the interior steps.
+    """
+    u_up, u_down = np.asarray(u_up_deg, float), np.asarray(u_down_deg, float)
+    if u_up.shape != u_down.shape or not np.allclose(u_up, u_down):
+        raise ControllerError("the up and down sweeps must visit the same commands")
+    gap = np.asarray(z_down_mm, float) - np.asarray(z_up_mm, float)
+    interior = gap[1:-1] if gap.shape[0] > 2 else gap
+    return np.linalg.pinv(np.asarray(gain_mm_per_deg, float)) @ np.mean(interior, axis=0)

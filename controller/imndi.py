@@ -134,9 +134,9 @@ class ImndiController(Controller):
         self.model.commit_input(self.u)
 
     def _on_missing(self) -> None:
-        self.model.observe(np.full(self.p, np.nan))
+        self.model.observe(np.full(self.model.p, np.nan))
         self.model.commit_input(self.u)
-        self.last_eps = np.full(self.p, np.nan)
+        self.last_eps = np.full(self.model.p, np.nan)
 
 
 Policy = Callable[[np.ndarray, np.ndarray, "np.ndarray | None"], np.ndarray]
@@ -177,20 +177,26 @@ class HorizonImndiController(Controller):
     model is linear in du); choose du[t..t+H-1] minimising
     sum_k |y_hat[t+k] - r[t+k]|^2 + du_penalty sum_k |du[t+k]|^2; apply du[t].
     ``ref_preview`` (H+1, p) gives r[t..t+H]; without it the reference is held at y_ref.
+    ``extra_outputs``: measured outputs beyond the p tracked ones (y has p + extra_outputs
+    entries), identified and predicted with the same model (eq. 10 with p + extra outputs) but
+    not in the cost: e.g. the neighbouring stations, whose motion reaches the tracked ones
+    through the skin, so that the prediction carries the disturbance forward.
     """
 
     def __init__(
         self, p: int = 2, m: int = 2, config: HorizonConfig | None = None,
         limits: InputLimits | None = None, warmup_policy: Policy | None = None,
+        extra_outputs: int = 0,
     ) -> None:
         super().__init__(p, m, limits)
         self.config = cfg = config or HorizonConfig()
         self.preview_steps = cfg.horizon
-        self.model = IncrementalModel(p, m, cfg.window, cfg.forgetting, cfg.cov0)
+        self.n_extra = int(extra_outputs)
+        self.model = IncrementalModel(p + self.n_extra, m, cfg.window, cfg.forgetting, cfg.cov0)
         self.rng = np.random.default_rng(cfg.seed)
         self.warmup_policy = warmup_policy
         self.n_samples = 0
-        self.last_eps = np.full(p, np.nan)
+        self.last_eps = np.full(self.model.p, np.nan)
         h = cfg.horizon
         # impulse scenarios: row 0 free response, row 1 + k*m + j: du[t+k]_j = 1
         self._dus = np.zeros((1 + h * m, h, m))
@@ -204,11 +210,12 @@ class HorizonImndiController(Controller):
         return self.n_samples > self.config.warmup_samples
 
     def predict_responses(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Free response y_free (H, p) and the forced-response matrix S (H p, H m).
+        """Free response y_free (H, p) and the forced-response matrix S (H p, H m) of the p
+        tracked outputs, from y (p + n_extra,):
 
         y_hat[t+1..t+H] (flattened, H p) = y_free.ravel() + S @ du[t..t+H-1] (flattened, H m).
         """
-        model, h, m, p = self.model, self.config.horizon, self.m, self.p
+        model, h, m, p = self.model, self.config.horizon, self.m, self.model.p
         n_y, n = model.n_y, model.n
         theta = model.theta
         zb = np.tile(model.z, (self._dus.shape[0], 1))
@@ -222,8 +229,10 @@ class HorizonImndiController(Controller):
             ypred[:, k] = y_acc
             zb[:, p:n_y] = zb[:, : n_y - p]
             zb[:, :p] = dy
+        pt = self.p
+        ypred = ypred[:, :, :pt]
         y_free = ypred[0]
-        s = (ypred[1:] - y_free).reshape(h * m, h * p).T
+        s = (ypred[1:] - y_free).reshape(h * m, h * pt).T
         return y_free, s
 
     def _compute(self, y, y_ref, ref_preview):
@@ -232,7 +241,7 @@ class HorizonImndiController(Controller):
         self.n_samples += 1
         if not self.closed:
             base = self.u if self.warmup_policy is None else self.warmup_policy(
-                y, y_ref, ref_preview
+                y[: self.p], y_ref, ref_preview
             )
             return base + self.rng.normal(0.0, cfg.exploration_std_deg, self.m)
         h = cfg.horizon
@@ -252,6 +261,6 @@ class HorizonImndiController(Controller):
         self.model.commit_input(self.u)
 
     def _on_missing(self) -> None:
-        self.model.observe(np.full(self.p, np.nan))
+        self.model.observe(np.full(self.model.p, np.nan))
         self.model.commit_input(self.u)
-        self.last_eps = np.full(self.p, np.nan)
+        self.last_eps = np.full(self.model.p, np.nan)

@@ -6,8 +6,11 @@ the ideal segment from (-A, -A) to (A, A):
   (the branch where the reference rises and the one where it falls); ideal 0.
 - L_b: length of the part of the ideal segment between its two outermost crossings with the
   loop; ideal 2 sqrt(2) A.
-Both are computed per cycle on branches resampled on a uniform phase grid and smoothed
-(a near-ideal noisy loop crosses the diagonal many times), then the median over cycles.
+Each cycle is resampled on a uniform phase grid of the reference. The steady cycle is the
+phase-locked average of all cycles (default; per-cycle loops of a near-ideal controller are
+noise-dominated: they cross the diagonal many times and their L_b jumps by ~1 mm from cycle to
+cycle), lightly smoothed; the branches are interpolated to find the crossings. Per-cycle values
+(and their median, method="median") are reported as well.
 Arrays: (n,) samples in time order, mm; phase in rad (reference = A sin(phase)).
 """
 
@@ -22,12 +25,13 @@ from controller.errors import ControllerError
 
 @dataclass(frozen=True)
 class LoopMetrics:
-    """W_b and L_b (mm): median over cycles, and per cycle (n_cycles,)."""
+    """W_b and L_b (mm) of the steady cycle, and per cycle (n_cycles,)."""
 
     W_b_mm: float
     L_b_mm: float
     W_b_per_cycle_mm: np.ndarray
     L_b_per_cycle_mm: np.ndarray
+    method: str = "average"
 
 
 def _circular_smooth(y: np.ndarray, width: int) -> np.ndarray:
@@ -80,14 +84,17 @@ def cycle_metrics(
 
 def backlash_metrics(
     ref_mm: np.ndarray, meas_mm: np.ndarray, phase_rad: np.ndarray, amplitude_mm: float,
-    grid: int = 720, smooth_deg: float = 6.0,
+    grid: int = 720, smooth_deg: float = 6.0, method: str = "average",
 ) -> LoopMetrics:
     """W_b, L_b (mm) of the loops meas vs ref over every full reference cycle in the data.
 
     ref_mm, meas_mm, phase_rad (n,) in time order; phase unwrapped, increasing (reference =
     A sin(phase)); NaN samples of meas are dropped. Each cycle is resampled on ``grid`` phase
-    points and smoothed with a circular moving average of ``smooth_deg``.
+    points and smoothed with a circular moving average of ``smooth_deg``. method: "average"
+    (metrics of the phase-locked mean cycle) or "median" (median of the per-cycle metrics).
     """
+    if method not in ("average", "median"):
+        raise ControllerError(f"method must be 'average' or 'median', found {method!r}")
     ref_mm, meas_mm, phase_rad = (np.asarray(a, dtype=float) for a in (ref_mm, meas_mm, phase_rad))
     if not (ref_mm.shape == meas_mm.shape == phase_rad.shape) or ref_mm.ndim != 1:
         raise ControllerError(
@@ -111,16 +118,24 @@ def backlash_metrics(
         )
     theta = np.arange(grid) * two_pi / grid
     width = 2 * int(round(smooth_deg / 360.0 * grid / 2.0)) + 1  # odd: no phase shift
-    w_all, l_all = [], []
+    w_all, l_all, xs, ys = [], [], [], []
     for c in range(n_cycles):
         ph = (first + c) * two_pi + theta
         x = np.interp(ph, phase_rad, ref_mm)
-        y = _circular_smooth(np.interp(ph, phase_rad, meas_mm), width)
-        w_b, l_b = cycle_metrics(x, y, theta, amplitude_mm)
+        y = np.interp(ph, phase_rad, meas_mm)
+        xs.append(x)
+        ys.append(y)
+        w_b, l_b = cycle_metrics(x, _circular_smooth(y, width), theta, amplitude_mm)
         w_all.append(w_b)
         l_all.append(l_b)
     w_arr, l_arr = np.array(w_all), np.array(l_all)
-    return LoopMetrics(float(np.nanmedian(w_arr)), float(np.nanmedian(l_arr)), w_arr, l_arr)
+    if method == "median":
+        w_b, l_b = float(np.nanmedian(w_arr)), float(np.nanmedian(l_arr))
+    else:
+        x_mean = np.mean(xs, axis=0)
+        y_mean = _circular_smooth(np.mean(ys, axis=0), width)
+        w_b, l_b = cycle_metrics(x_mean, y_mean, theta, amplitude_mm)
+    return LoopMetrics(w_b, l_b, w_arr, l_arr, method)
 
 
 def rms_error(ref_mm: np.ndarray, meas_mm: np.ndarray) -> float:

@@ -30,7 +30,11 @@ def test_play_operator_of_width_b_gives_w_b_equal_b(width):
     """Pure play operator, unit gain: W_b = b (measured error < 2e-3 mm at b = 1.2) and
     L_b = 2 sqrt(2) (A - b/2) (the flat tops cross the diagonal at x = A - b/2)."""
     phase, x = _sine()
-    m = backlash_metrics(x, _play(x, width), phase, A)
+    y = _play(x, width)
+    steady = phase >= 2 * np.pi  # the first cycle starts from a centred play: a transient
+    m = backlash_metrics(x[steady], y[steady], phase[steady], A)
+    median = backlash_metrics(x[steady], y[steady], phase[steady], A, method="median")
+    assert median.W_b_mm == pytest.approx(width, abs=0.01)
     assert m.W_b_mm == pytest.approx(width, abs=0.01)
     assert m.L_b_mm == pytest.approx(2 * np.sqrt(2) * (A - width / 2), abs=0.01)
 
@@ -44,6 +48,7 @@ def test_ellipse_with_phase_lag_gives_2a_sin_phi(phi):
     assert m.W_b_mm == pytest.approx(2 * A * np.sin(phi), abs=2e-3)
     assert m.L_b_mm == pytest.approx(2 * np.sqrt(2) * A * np.cos(phi / 2), abs=0.01)
     assert len(m.W_b_per_cycle_mm) == 4
+    np.testing.assert_allclose(m.W_b_per_cycle_mm, 2 * A * np.sin(phi), atol=2e-3)
 
 
 def test_noisy_near_ideal_loop_is_near_ideal():
@@ -61,7 +66,7 @@ def test_noisy_backlash_loop_is_robust():
     """Play width 1.0 mm plus 0.1 mm noise: W_b within 0.05 mm of 1.0."""
     phase, x = _sine()
     y = _play(x, 1.0) + np.random.default_rng(1).normal(0.0, 0.1, x.size)
-    m = backlash_metrics(x, y, phase, A)
+    m = backlash_metrics(x[phase > 2 * np.pi], y[phase > 2 * np.pi], phase[phase > 2 * np.pi], A)
     assert m.W_b_mm == pytest.approx(1.0, abs=0.05)
 
 
@@ -72,6 +77,22 @@ def test_rms_and_improvement():
     assert improvement_percent(2.0, 0.5) == pytest.approx(75.0)
     with pytest.raises(ControllerError, match="baseline"):
         improvement_percent(0.0, 1.0)
+
+
+def test_average_cycle_is_unbiased_on_a_thin_noisy_loop():
+    """Thin loop (phase lag 0.02 rad, gain 0.99: noise-free L_b = 9.95 mm) plus 0.08 mm noise
+    over 8 cycles. The phase-locked average cycle gives 9.77 mm (seed 0); the median of the
+    per-cycle values is biased up to 11.00 mm by noise crossings near the tips."""
+    phase, x = _sine(duration=16.8, n=8401)
+    y_clean = 0.99 * A * np.sin(phase - 0.02)
+    clean = backlash_metrics(x, y_clean, phase, A)
+    assert clean.L_b_mm == pytest.approx(9.95, abs=0.02)
+    y = y_clean + np.random.default_rng(0).normal(0.0, 0.08, x.size)
+    m = backlash_metrics(x, y, phase, A)
+    median = backlash_metrics(x, y, phase, A, method="median")
+    assert abs(m.L_b_mm - clean.L_b_mm) < 0.3
+    assert median.L_b_mm - clean.L_b_mm > 0.5
+    assert m.W_b_mm == pytest.approx(2 * 0.99 * A * np.sin(0.02), abs=0.05)
 
 
 def test_too_short_record_raises():

@@ -1,0 +1,424 @@
+"""The paper's experiments in simulation (Sun et al. 2022, Section IV; SPEC.md section 4).
+
+- tracking: module 2 (stations 3, 4; 0-based 2, 3) follows A sin(omega t), A = 4 mm,
+  omega in {3, 6, 9, 12} rad/s, with or without the disturbance of modules 1 and 3;
+- the grid of Tables I-II for every controller (``run_grid``);
+- the open-loop identification run (20 deg, frequency sweep 0.2 pi .. 4 pi rad/s, RLS on at
+  1.5 s) with its prediction error (``run_identification``).
+
+Controllers by name (``CONTROLLERS``): ff, imndi (recommended: receding-horizon IM-NDI),
+imndi-paper (literal eq. 23 with the paper's safeguards), indi, pid. Sensors by name
+(``SENSORS``): model (measurement model); the closed-loop issue registers vision.
+Metrics are computed on the camera frames (measurement vs the reference at the exposure
+midpoint) over the steady window, per channel, then averaged over the two channels.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from controller import (
+    BacklashInverse,
+    FeedForward,
+    HorizonConfig,
+    HorizonImndiController,
+    ImndiConfig,
+    ImndiController,
+    IncrementalModel,
+    IndiController,
+    InputLimits,
+    PidController,
+    backlash_metrics,
+    estimate_backlash_width,
+    improvement_percent,
+    rms_error,
+)
+from irtrack.errors import ConfigError
+from irtrack.loop import Disturbance, LoopConfig, LoopResult, ModelSensor, Sensor, run_loop
+from synthetic_data.plant import MorphingPlant, PlantParams, hysteresis_sweep, static_sweep
+
+OMEGAS_RAD_S = (3.0, 6.0, 9.0, 12.0)
+AMPLITUDE_MM = 4.0
+CONTROLLED = (2, 3)
+NEIGHBOURS = (1, 4)  # the adjacent stations of modules 1 and 3 (0-based)
+
+# Sun et al. 2022, Tables I and II (SPEC.md section 4); W_b, L_b in mm, RMS in the paper's unit.
+PAPER_TABLE_I = {
+    "W_b": {"ff": (2.5050, 3.3850, 4.5000, 5.6000), "imndi": (0.6250, 1.3550, 1.9750, 2.0750)},
+    "L_b": {"ff": (10.0409, 10.1399, 10.1823, 10.1116),
+            "imndi": (11.0592, 11.0309, 10.9743, 10.8187)},
+}
+PAPER_TABLE_II = {  # (omega, disturbed) -> (FF, IM-NDI, improvement %)
+    (3.0, False): (1.17, 0.34, 71.06), (3.0, True): (1.76, 0.62, 64.78),
+    (6.0, False): (1.55, 0.55, 64.40), (6.0, True): (2.19, 0.74, 66.34),
+    (9.0, False): (1.95, 0.73, 62.61), (9.0, True): (2.43, 0.86, 64.69),
+    (12.0, False): (2.37, 0.84, 64.69), (12.0, True): (2.98, 0.87, 70.82),
+}
+
+CONTROLLER_LABELS = {
+    "ff": "FF (static 2x2 map from a static sweep)",
+    "imndi": "IM-NDI recommended (receding horizon H=8 on the online incremental model)",
+    "imndi-paper": "IM-NDI paper (literal eq. 23, N=50, paper's safeguards)",
+    "indi": "INDI (one-step, fixed effectiveness)",
+    "pid": "PID (static decoupler, anti-windup)",
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One tracking run. Times in s; the steady window is [settle_s, end)."""
+
+    controller: str = "imndi"
+    omega_rad_s: float = 3.0
+    disturbed: bool = False
+    amplitude_mm: float = AMPLITUDE_MM
+    settle_s: float = 6.0
+    steady_cycles: int = 4
+    steady_min_s: float = 4.0
+    duration_s: float | None = None  # default: settle_s + max(steady_cycles T, steady_min_s)
+    disturbance_on_s: float = 4.0
+    sensor: str = "model"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ConfigError(
+                f"unknown controller '{self.controller}'; expected one of {sorted(CONTROLLERS)}"
+            )
+        if self.sensor not in SENSORS:
+            raise ConfigError(f"unknown sensor '{self.sensor}'; expected one of {sorted(SENSORS)}")
+        if not self.omega_rad_s > 0:
+            raise ConfigError(f"omega_rad_s must be > 0, found {self.omega_rad_s}")
+        if not self.amplitude_mm > 0:
+            raise ConfigError(f"amplitude_mm must be > 0, found {self.amplitude_mm}")
+        if self.duration_s is not None and self.duration_s <= self.settle_s:
+            raise ConfigError(
+                f"duration_s {self.duration_s} must exceed settle_s {self.settle_s} (the steady "
+                "window starts there); use a longer --duration-s"
+            )
+
+    @property
+    def total_s(self) -> float:
+        if self.duration_s is not None:
+            return float(self.duration_s)
+        period = 2 * math.pi / self.omega_rad_s
+        return self.settle_s + max(self.steady_cycles * period, self.steady_min_s)
+
+
+# -- the FF map, identified once per plant from a static sweep --------------------------------
+@functools.lru_cache(maxsize=8)
+def identified_static_map(params: PlantParams) -> tuple[np.ndarray, np.ndarray]:
+    """K (2, 2) mm/deg and c (2,) mm of module 2 from the plant's static sweep."""
+    from controller import fit_static_map
+
+    u, z = static_sweep(params, CONTROLLED)
+    return fit_static_map(u, z)
+
+
+# -- controllers by name ------------------------------------------------------------------------
+def make_ff(params: PlantParams, seed: int) -> FeedForward:
+    k, c = identified_static_map(params)
+    return FeedForward(k, c)
+
+
+@functools.lru_cache(maxsize=8)
+def identified_backlash_deg(params: PlantParams) -> np.ndarray:
+    """Play width (2,) deg of module 2's servos from the up/down staircase of the plant."""
+    k, _ = identified_static_map(params)
+    return estimate_backlash_width(*hysteresis_sweep(params, CONTROLLED), k)
+
+
+def make_imndi(
+    params: PlantParams, seed: int, backlash_inverse: bool = True, backlash_scale: float = 1.0,
+    backlash_threshold_deg: float = 1.5, neighbours: bool = True, **overrides,
+):
+    ff = make_ff(params, seed)
+    cfg = replace(HorizonConfig(seed=seed), **overrides)
+    ctrl = HorizonImndiController(
+        2, 2, cfg, limits=_limits(params), warmup_policy=lambda y, r, prev: ff.command(r),
+        extra_outputs=len(NEIGHBOURS) if neighbours else 0,
+    )
+    if backlash_inverse:
+        return BacklashInverse(
+            ctrl, backlash_scale * identified_backlash_deg(params), backlash_threshold_deg
+        )
+    return ctrl
+
+
+def make_imndi_paper(params: PlantParams, seed: int, **overrides) -> ImndiController:
+    cfg = replace(ImndiConfig(seed=seed), **overrides)
+    return ImndiController(2, 2, cfg, limits=_limits(params))
+
+
+def make_indi(params: PlantParams, seed: int, factor: float = 0.3) -> IndiController:
+    k, _ = identified_static_map(params)
+    return IndiController(factor * k, limits=_limits(params))
+
+
+def make_pid(params: PlantParams, seed: int) -> PidController:
+    k, _ = identified_static_map(params)
+    return PidController(np.linalg.inv(k), kp=1.0, ki=8.0, kd=0.0, limits=_limits(params))
+
+
+def _limits(params: PlantParams) -> InputLimits:
+    return InputLimits(-params.servo_limit_deg, params.servo_limit_deg,
+                       params.servo_rate_limit_deg_s / 60.0)
+
+
+CONTROLLERS: dict[str, Callable] = {
+    "ff": make_ff,
+    "imndi": make_imndi,
+    "imndi-paper": make_imndi_paper,
+    "indi": make_indi,
+    "pid": make_pid,
+}
+
+SensorFactory = Callable[[Scenario, PlantParams], Sensor]
+SENSORS: dict[str, SensorFactory] = {
+    "model": lambda scenario, params: ModelSensor(seed=scenario.seed + 7919),
+}
+
+
+def register_sensor(name: str, factory: SensorFactory) -> None:
+    """Make a sensor available to scenarios and ``irtrack-run --sensor name``."""
+    SENSORS[name] = factory
+
+
+# -- one run ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CaseFigures:
+    """Figures of one run (mm): mean over the two channels; per channel in *_per_channel."""
+
+    controller: str
+    omega: float
+    disturbed: bool
+    W_b_mm: float
+    L_b_mm: float
+    rms_mm: float
+    W_b_per_channel_mm: tuple[float, float]
+    L_b_per_channel_mm: tuple[float, float]
+    rms_per_channel_mm: tuple[float, float]
+    mean_age_s: float
+    max_age_s: float
+    mean_processing_s: float
+    held_samples: int
+    seed: int
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def reference_fn(scenario: Scenario) -> Callable[[np.ndarray], np.ndarray]:
+    a, w = scenario.amplitude_mm, scenario.omega_rad_s
+
+    def reference(t_s):
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        return np.repeat((a * np.sin(w * t))[:, None], 2, axis=1)
+
+    return reference
+
+
+def run_case(
+    scenario: Scenario, params: PlantParams | None = None, controller_overrides: dict | None = None,
+) -> tuple[CaseFigures, LoopResult]:
+    """Run one tracking scenario; return its figures and the full time series."""
+    params = params or PlantParams.from_toml()
+    make = CONTROLLERS[scenario.controller]
+    ctrl = make(params, scenario.seed, **(controller_overrides or {}))
+    sensor = SENSORS[scenario.sensor](scenario, params)
+    disturbance = Disturbance(t_on_s=scenario.disturbance_on_s) if scenario.disturbed else None
+    extra = NEIGHBOURS if getattr(ctrl, "n_extra", 0) else ()
+    cfg = LoopConfig(
+        duration_s=scenario.total_s, seed=scenario.seed, controlled_stations=CONTROLLED,
+        extra_stations=extra,
+    )
+    result = run_loop(MorphingPlant(params), sensor, ctrl, reference_fn(scenario), cfg, disturbance)
+    return figures(scenario, result, getattr(ctrl, "n_held", 0)), result
+
+
+def figures(scenario: Scenario, result: LoopResult, held: int = 0) -> CaseFigures:
+    """W_b, L_b and RMS over the steady window, from the camera frames."""
+    sel = (result.frame_t_mid_s >= scenario.settle_s) & np.all(
+        np.isfinite(result.frame_z_measured_mm[:, list(CONTROLLED)]), axis=1
+    )
+    t = result.frame_t_mid_s[sel]
+    meas = result.frame_z_measured_mm[sel][:, list(CONTROLLED)]
+    ref = result.frame_z_ref_mm[sel]
+    w, lb, rms = [], [], []
+    for c in range(2):
+        m = backlash_metrics(ref[:, c], meas[:, c], scenario.omega_rad_s * t, scenario.amplitude_mm)
+        w.append(m.W_b_mm)
+        lb.append(m.L_b_mm)
+        rms.append(rms_error(ref[:, c], meas[:, c]))
+    steady = result.t_s >= scenario.settle_s
+    return CaseFigures(
+        controller=scenario.controller, omega=scenario.omega_rad_s, disturbed=scenario.disturbed,
+        W_b_mm=float(np.mean(w)), L_b_mm=float(np.mean(lb)), rms_mm=float(np.mean(rms)),
+        W_b_per_channel_mm=tuple(w), L_b_per_channel_mm=tuple(lb), rms_per_channel_mm=tuple(rms),
+        mean_age_s=float(np.nanmean(result.age_s[steady & result.fresh])),
+        max_age_s=float(np.nanmax(result.age_s[steady & result.fresh])),
+        mean_processing_s=float(np.nanmean(result.frame_processing_s)),
+        held_samples=int(held), seed=scenario.seed,
+    )
+
+
+# -- the grid ------------------------------------------------------------------------------------
+GRID_CONTROLLERS = ("ff", "imndi", "imndi-paper", "indi", "pid")
+
+
+def grid_scenarios(
+    controllers=GRID_CONTROLLERS, omegas=OMEGAS_RAD_S, sensor: str = "model", seed: int = 0,
+) -> list[Scenario]:
+    """Every controller x omega x disturbed cell; seeds differ per cell, fixed by ``seed``."""
+    out = []
+    for ci, c in enumerate(controllers):
+        for wi, w in enumerate(omegas):
+            for d in (False, True):
+                cell_seed = seed * 1000 + wi * 10 + int(d) + 100 * ci
+                out.append(Scenario(controller=c, omega_rad_s=float(w), disturbed=d,
+                                    sensor=sensor, seed=cell_seed))
+    return out
+
+
+def _run_figures(args) -> dict:
+    scenario, params = args
+    return run_case(scenario, params)[0].as_dict()
+
+
+def run_grid(
+    scenarios: list[Scenario], params: PlantParams | None = None, processes: int | None = None,
+    progress: bool = True,
+) -> list[dict]:
+    """Run scenarios (in parallel over processes; each deterministic from its seed)."""
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    params = params or PlantParams.from_toml()
+    identified_static_map(params)  # identify once before forking
+    jobs = [(s, params) for s in scenarios]
+    n = processes if processes is not None else min(len(jobs), mp.cpu_count() or 1)
+    bar = tqdm(total=len(jobs), desc="grid", unit="run", disable=not progress)
+    out = []
+    if n <= 1:
+        for j in jobs:
+            out.append(_run_figures(j))
+            bar.update()
+    else:
+        with mp.get_context("fork").Pool(n) as pool:
+            for r in pool.imap(_run_figures, jobs):
+                out.append(r)
+                bar.update()
+    bar.close()
+    return out
+
+
+def table_rows(grid: list[dict]) -> dict:
+    """Index the grid: (controller, omega, disturbed) -> row."""
+    return {(r["controller"], float(r["omega"]), bool(r["disturbed"])): r for r in grid}
+
+
+def format_tables(grid: list[dict], controllers=GRID_CONTROLLERS) -> str:
+    """Table I (W_b, L_b, undisturbed) and Table II (RMS, improvement vs FF) with the paper's
+    values beside ours."""
+    idx = table_rows(grid)
+    lines = ["Controllers:"] + [f"  {c:12s} {CONTROLLER_LABELS[c]}" for c in controllers]
+    head = "omega [rad/s]".ljust(26) + "".join(f"{w:>10g}" for w in OMEGAS_RAD_S)
+    lines += ["", "Table I: backlash metrics, mm (undisturbed; mean of channels 3 and 4)", head]
+    for metric in ("W_b", "L_b"):
+        for c in controllers:
+            vals = [idx.get((c, w, False), {}).get(f"{metric}_mm", np.nan) for w in OMEGAS_RAD_S]
+            lines.append(f"{metric} {c} (ours)".ljust(26) + "".join(f"{v:10.3f}" for v in vals))
+        for c in ("ff", "imndi"):
+            lines.append(f"{metric} {c} (paper)".ljust(26)
+                         + "".join(f"{v:10.3f}" for v in PAPER_TABLE_I[metric][c]))
+        lines.append(f"{metric} ideal".ljust(26) + "".join(
+            f"{(0.0 if metric == 'W_b' else 2 * math.sqrt(2) * AMPLITUDE_MM):10.3f}"
+            for _ in OMEGAS_RAD_S))
+    cells = [(w, d) for w in OMEGAS_RAD_S for d in (False, True)]
+    lines += ["", "Table II: RMS tracking error (ours mm; paper in its unit) and improvement vs FF",
+              "omega/disturbed".ljust(26) + "".join(f"{f'{w:g}/' + ('y' if d else 'n'):>9s}"
+                                                   for w, d in cells)]
+    for c in controllers:
+        vals = [idx.get((c, w, d), {}).get("rms_mm", np.nan) for w, d in cells]
+        lines.append(f"RMS {c} (ours)".ljust(26) + "".join(f"{v:9.3f}" for v in vals))
+    for c in controllers:
+        if c == "ff":
+            continue
+        vals = []
+        for w, d in cells:
+            ff, other = idx.get(("ff", w, d)), idx.get((c, w, d))
+            vals.append(improvement_percent(ff["rms_mm"], other["rms_mm"]) if ff and other
+                        else np.nan)
+        lines.append(f"improv. {c} % (ours)".ljust(26) + "".join(f"{v:9.1f}" for v in vals))
+    lines.append("RMS FF (paper)".ljust(26) + "".join(
+        f"{PAPER_TABLE_II[cell][0]:9.2f}" for cell in cells))
+    lines.append("RMS IM-NDI (paper)".ljust(26) + "".join(
+        f"{PAPER_TABLE_II[cell][1]:9.2f}" for cell in cells))
+    lines.append("improv. % (paper)".ljust(26) + "".join(
+        f"{PAPER_TABLE_II[cell][2]:9.1f}" for cell in cells))
+    return "\n".join(lines)
+
+
+# -- open-loop identification ---------------------------------------------------------------------
+@dataclass
+class IdentificationResult:
+    """Open-loop identification run: per 60 Hz sample (K,): t_s, u_deg (K, 2), y_mm (K, 2),
+    prediction error eps_mm (K, 2) (NaN before identification starts)."""
+
+    t_s: np.ndarray
+    u_deg: np.ndarray
+    y_mm: np.ndarray
+    eps_mm: np.ndarray
+    identify_on_s: float
+
+    def rms_error_mm(self, t0_s: float, t1_s: float) -> float:
+        sel = (self.t_s >= t0_s) & (self.t_s < t1_s)
+        return rms_error(np.zeros_like(self.eps_mm[sel]), self.eps_mm[sel])
+
+
+def run_identification(
+    params: PlantParams | None = None, duration_s: float = 20.0, amplitude_deg: float = 20.0,
+    omega_start: float = 0.2 * math.pi, omega_end: float = 4.0 * math.pi,
+    identify_on_s: float = 1.5, window: int = 50, forgetting: float = 0.99995,
+    cov0: float = 1e3, seed: int = 0,
+) -> IdentificationResult:
+    """Sinusoidal servo input of amplitude_deg on both servos of module 2 (the second in
+    quadrature), angular frequency swept linearly from omega_start to omega_end; RLS of the
+    extended incremental model (paper's N, gamma, Cov0) switched on at identify_on_s."""
+    params = params or PlantParams.from_toml()
+    plant = MorphingPlant(params)
+    sensor = ModelSensor(seed=seed)
+    model = IncrementalModel(2, 2, window, forgetting, cov0)
+    w_rate = (omega_end - omega_start) / duration_s
+
+    def servo(t):
+        phase = omega_start * t + 0.5 * w_rate * t * t
+        return amplitude_deg * np.array([np.sin(phase), np.cos(phase) - 1.0])
+
+    class _OpenLoop:
+        preview_steps = 0
+        held = False
+
+        def __init__(self):
+            self.n = 0
+            self.last_eps = np.full(2, np.nan)
+
+        def step(self, y, y_ref, preview=None):
+            t = self.n / 60.0
+            self.n += 1
+            self.last_eps = model.observe(y, identify=t >= identify_on_s)
+            u = servo(t)
+            model.commit_input(u)
+            return u
+
+    ctrl = _OpenLoop()
+    res = run_loop(plant, sensor, ctrl, lambda t: np.zeros((np.size(t), 2)),
+                   LoopConfig(duration_s=duration_s, seed=seed))
+    return IdentificationResult(res.t_s, res.u_deg[:, list(CONTROLLED)], res.z_measured_mm,
+                                res.rls_error_mm, identify_on_s)
