@@ -1,0 +1,148 @@
+"""Tracking-mode detection (irtrack.windows): same centroids as the full frame, and
+the fallback policy, on the renderer's frames and on hand-made blobs."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.special import erf
+
+from irtrack.detections import FLAG_MERGED
+from irtrack.errors import FrameError, ShapeError
+from irtrack.segment import DetectorConfig, detect_image, estimate_levels
+from irtrack.windows import (
+    AMBIGUOUS,
+    FOUND,
+    LOST,
+    NO_PREDICTION,
+    WindowTracker,
+    detect_windows,
+)
+
+
+def blob_frame(shape, uv, sigma=1.5, peak=180.0, seed=0):
+    """8-bit frame of pixel-integrated Gaussian blobs, background 8 DN, noise 2 DN."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    cols, rows = np.arange(w), np.arange(h)
+    k = 1.0 / (math.sqrt(2.0) * sigma)
+    signal = np.zeros(shape)
+    for u, v in np.atleast_2d(uv):
+        gx = 0.5 * (erf((cols + 0.5 - u) * k) - erf((cols - 0.5 - u) * k))
+        gy = 0.5 * (erf((rows + 0.5 - v) * k) - erf((rows - 0.5 - v) * k))
+        signal += peak * 2 * math.pi * sigma**2 * np.outer(gy, gx)
+    img = 8.0 + signal + 2.0 * rng.standard_normal(shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    from synthetic_data import wing
+    from synthetic_data.renderer import Renderer
+    from synthetic_data.rig import default_rig
+
+    rig = default_rig()
+    renderer = Renderer(rig, seed=21)
+    layout = wing.default_layout()
+    points = wing.marker_positions_world(layout, np.zeros(12), wing.BASELINE_POSE)
+    images, truth = renderer.render_grayscale(3, points, wing.led_normals_world(layout))
+    return rig, images, truth
+
+
+def test_tracking_gives_the_full_frame_centroids(rendered):
+    """5 cameras x 27 LEDs, predictions off by N(0, 1.2 px): every visible LED found
+    and equal to the full-frame centroid to <= 1e-6 px (measured 0: same arithmetic
+    from the same peak pixel)."""
+    rig, images, truth = rendered
+    levels = [estimate_levels(img) for img in images]
+    full = [detect_image(img, cam, levels=lv)
+            for img, cam, lv in zip(images, rig.names, levels, strict=True)]
+    rng = np.random.default_rng(0)
+    pred = truth.uv_px + rng.normal(0.0, 1.2, truth.uv_px.shape)
+    pred[~truth.visible] = np.nan
+    win = detect_windows(images, pred, levels)
+    assert np.all(win.status[truth.visible] == FOUND)
+    assert np.all(win.status[~truth.visible] == NO_PREDICTION)
+    for c in range(len(images)):
+        found = win.uv_px[c][truth.visible[c]]
+        d = np.linalg.norm(found[:, None] - full[c].uv_px[None], axis=2)
+        j = d.argmin(axis=1)
+        assert d.min(axis=1).max() <= 1e-6
+        np.testing.assert_array_equal(win.area_px[c][truth.visible[c]], full[c].area_px[j])
+        np.testing.assert_array_equal(win.flags[c][truth.visible[c]], full[c].flags[j])
+    dets = win.to_detections(rig.names)
+    assert [len(d) for d in dets] == list(truth.visible.sum(axis=1))
+
+
+def test_lost_and_ambiguous_windows():
+    """A prediction on empty sky is LOST; one on a merged pair is AMBIGUOUS; one on an
+    isolated blob near the image corner is FOUND within 0.1 px."""
+    uv = np.array([[40.3, 40.6], [100.0, 100.0], [102.4, 100.0], [2.4, 3.1]])
+    img = blob_frame((160, 160), uv)
+    lv = [estimate_levels(img)]
+    pred = np.array([[[40.0, 41.0], [130.0, 40.0], [101.0, 100.3], [3.0, 3.0]]])
+    win = detect_windows([img], pred, lv)
+    assert list(win.status[0]) == [FOUND, LOST, AMBIGUOUS, FOUND]
+    assert np.linalg.norm(win.uv_px[0, 0] - uv[0]) < 0.1
+    assert np.linalg.norm(win.uv_px[0, 3] - uv[3]) < 0.1
+    assert np.isnan(win.uv_px[0, 1]).all() and np.isnan(win.area_px[0, 2])
+
+
+def test_tracker_falls_back_to_full_frame_and_refreshes():
+    """WindowTracker: full frame first, windows next, full frame of the camera that
+    lost a marker (which then finds it by gating), and periodic refresh."""
+    uv_a = np.array([[40.3, 40.6], [120.2, 60.1]])
+    uv_b = np.array([[70.0, 90.0], [30.5, 130.2]])
+    imgs = [blob_frame((160, 160), uv_a, seed=1), blob_frame((160, 160), uv_b, seed=2)]
+    tracker = WindowTracker(["a", "b"], full_frame_every=3)
+    first = tracker.detect(imgs)
+    assert first.full_frame.all() and [len(d) for d in first.detections] == [2, 2]
+    pred = np.stack([uv_a + 0.8, uv_b - 0.8])
+    step = tracker.detect(imgs, pred)
+    assert not step.full_frame.any() and np.all(step.status == FOUND)
+    assert np.abs(step.uv_px - np.stack([uv_a, uv_b])).max() < 0.1
+    # camera b's second marker predicted 7 px off: lost in its window, found by fallback
+    pred_far = pred.copy()
+    pred_far[1, 1] = uv_b[1] + [7.0, 0.0]
+    step = tracker.detect(imgs, pred_far)
+    assert list(step.full_frame) == [False, True] and step.status[1, 1] == LOST
+    assert np.isnan(step.uv_px[1, 1]).all()  # 7 px > gate_px = 4: not assigned
+    assert np.abs(step.uv_px[1, 0] - uv_b[0]).max() < 0.1
+    tracker_wide = WindowTracker(["a", "b"], full_frame_every=100, gate_px=8.0)
+    tracker_wide.detect(imgs)
+    step = tracker_wide.detect(imgs, pred_far)
+    assert np.linalg.norm(step.uv_px[1, 1] - uv_b[1]) < 0.1
+    # periodic refresh: sets 0, 3, 6 ... are full frame
+    step = tracker.detect(imgs, pred)
+    assert step.full_frame.all() and tracker.n_sets == 4
+
+
+def test_tracker_splits_a_merged_pair_through_the_fallback():
+    """A window on two touching LEDs (3 sigma apart) is ambiguous; the full-frame
+    fallback splits it and both predictions get their LED within 0.2 px."""
+    uv = np.array([[60.0, 60.0], [64.5, 60.0]])
+    img = blob_frame((120, 120), uv, seed=3)
+    tracker = WindowTracker(["a"])
+    tracker.detect([img])
+    step = tracker.detect([img], uv[None] + 0.3)
+    assert step.full_frame[0] and np.all(step.status[0] == AMBIGUOUS)
+    assert np.all(step.detections[0].flags & FLAG_MERGED)
+    assert np.abs(step.uv_px[0] - uv).max() < 0.2
+
+
+def test_window_input_checks():
+    img = blob_frame((64, 64), np.array([[30.0, 30.0]]))
+    lv = [estimate_levels(img)]
+    with pytest.raises(ShapeError, match=r"expected shape \(1, n_markers, 2\)"):
+        detect_windows([img], np.zeros((2, 3, 2)), lv)
+    with pytest.raises(ShapeError, match="levels"):
+        detect_windows([img], np.zeros((1, 3, 2)), lv * 2)
+    with pytest.raises(FrameError, match="uint8 or uint16"):
+        detect_windows([img.astype(np.float32)], np.zeros((1, 1, 2)), lv)
+    with pytest.raises(FrameError, match="expected 2 images"):
+        WindowTracker(["a", "b"]).detect([img])
+    out = detect_windows([img], np.full((1, 2, 2), np.nan), lv)
+    assert np.all(out.status == NO_PREDICTION)
+    out = detect_windows([img], np.array([[[-50.0, 10.0], [30.0, 30.0]]]), lv,
+                         DetectorConfig())
+    assert list(out.status[0]) == [NO_PREDICTION, FOUND]
