@@ -24,14 +24,18 @@ from synthetic_data.wing import (
     marker_positions_world,
 )
 
+BEST = {}
+
 
 def median_s(fn, repeats: int) -> float:
+    """Median wall time of fn(i) [s]; the fastest run goes to BEST[fn]."""
     fn(0)  # warm up
     times = []
     for i in range(repeats):
         t0 = time.perf_counter()
         fn(i + 1)
         times.append(time.perf_counter() - t0)
+    BEST[fn] = float(np.min(times))
     return float(np.median(times))
 
 
@@ -54,18 +58,21 @@ def main() -> None:
     copy_s = median_s(lambda i: np.copyto(dst, src), args.repeats)
     normal_s = median_s(lambda i: rng.standard_normal((2048, 2048), dtype=np.float32),
                         max(args.repeats // 10, 5))
-    gray_s = median_s(lambda i: renderer.render_grayscale(i, points, normals),
-                      max(args.repeats // 10, 10)) / len(rig)
-    obj_s = median_s(lambda i: renderer.render_object(i, points, normals), args.repeats)
+    gray = lambda i: renderer.render_grayscale(i, points, normals)  # noqa: E731
+    gray_s = median_s(gray, max(args.repeats // 10, 10)) / len(rig)
+    obj = lambda i: renderer.render_object(i, points, normals)  # noqa: E731
+    obj_s = median_s(obj, args.repeats)
     obj_blur_s = median_s(lambda i: renderer.render_object(i, blurred, normals), args.repeats)
     truth_s = median_s(lambda i: renderer.truth(points, normals), args.repeats)
 
     print(f"baseline: 4 MB frame copy {copy_s * 1e3:.3f} ms; full-frame standard_normal"
           f" {normal_s * 1e3:.1f} ms")
     print(f"grayscale: {gray_s * 1e3:.2f} ms per 2048x2048 frame (goal <= 15 ms)"
-          f" = {gray_s / copy_s:.1f} frame copies, {gray_s / normal_s:.2f} x standard_normal")
+          f" = {gray_s / copy_s:.1f} frame copies, {gray_s / normal_s:.3f} x standard_normal"
+          f" (fastest {BEST[gray] * 1e3 / len(rig):.2f} ms)")
     print(f"object mode: {obj_s * 1e3:.3f} ms per 5-camera set, 27 LEDs (goal <= 0.5 ms)"
-          f" = {obj_s / copy_s:.2f} frame copies; with 4-step motion blur"
+          f" = {obj_s / copy_s:.2f} frame copies (fastest run {BEST[obj] * 1e3:.3f} ms);"
+          " with 4-step motion blur"
           f" {obj_blur_s * 1e3:.3f} ms; projection + photometry alone {truth_s * 1e3:.3f} ms")
     n_tiles = sum(len(f.tiles) for f in renderer.render_object(0, points, normals)[0])
     print(f"object mode sends {n_tiles} tiles of 8x8 px per set"

@@ -380,15 +380,15 @@ class Renderer:
             r, c = np.divmod(idx.astype(np.int64), int(w))
             self.hot_pixels.append((r, c, dn))
             hot_keys.append(i * self._tiles_per_cam + (r // t) * self._tiles_x[i] + c // t)
-            gx = np.zeros((t, n_hot), np.float32)
-            gy = np.zeros((t, n_hot), np.float32)
-            gx[c % t, np.arange(n_hot)] = 1.0
-            gy[r % t, np.arange(n_hot)] = dn
+            gx = np.zeros((n_hot, t), np.float32)
+            gy = np.zeros((n_hot, t), np.float32)
+            gx[np.arange(n_hot), c % t] = 1.0
+            gy[np.arange(n_hot), r % t] = dn
             hot_gx.append(gx)
             hot_gy.append(gy)
         self._hot_keys = np.concatenate(hot_keys).astype(np.int64)
-        self._hot_gxT = np.concatenate(hot_gx, axis=1)  # (t, n_hot)
-        self._hot_gyT = np.concatenate(hot_gy, axis=1)
+        self._hot_gx = np.concatenate(hot_gx)  # (n_hot, t)
+        self._hot_gy = np.concatenate(hot_gy)
 
     # ---------------------------------------------------------- noise indexing
     def noise_offset(self, camera_index: int, frame_index: int) -> tuple[int, int]:
@@ -491,7 +491,7 @@ class Renderer:
         visible = on_sensor & (peak >= s.visible_min_peak_dn)
         return RenderTruth(uv, visible, peak, flux, sigma, depth), uv_sub
 
-    def _signal_tiles(self, truth: RenderTruth, uv_sub: np.ndarray):
+    def _signal_tiles(self, truth: RenderTruth, uv_sub: np.ndarray, min_signal: float = 0.0):
         """Noise-free signal of every grid tile a blob (or hot pixel) touches.
 
         Returns (keys (n,) int64 sorted, unique; signal (t, t, n) float32 [DN], tile-last
@@ -501,7 +501,9 @@ class Renderer:
         normalised to its flux and truncated to a box of +-psf_truncation_sigma; a tile
         is the sum of separable pieces (row profile x column profile), one per blob,
         exposure sub-step and hot pixel, added in a fixed order, so whole frames and
-        object tiles share the same values bit for bit.
+        object tiles share the same values bit for bit. Tiles whose signal is surely
+        below `min_signal` [DN] everywhere are left out (object mode: they cannot reach
+        the threshold).
         """
         s = self.sensor
         t = s.object_tile_px
@@ -534,34 +536,48 @@ class Renderer:
                                + t_lo[src, 0] + tj, self._hot_keys])
         order = np.argsort(keys, kind="stable")
         keys = keys[order]
-        tiles = None
         if m:
             pix = (t_lo * t)[:, :, None] + np.arange(k * t)  # (m, 2, k t) window pixels
             inbox = ((pix >= lo[:, :, None]) & (pix <= hi[:, :, None])).astype(np.float32)
             neg_inv_2var = (-0.5 / (sigma * sigma))[:, None, None]
             norm = (flux / (n_sub * 2.0 * np.pi * sigma * sigma)).astype(np.float32)[:, None]
-        zeros_hot = np.zeros_like(self._hot_gxT)
-        for q in range(n_sub if m else 1):  # fixed order: sums are bit-reproducible
+        profiles = []  # per sub-step: (column profiles gx, row profiles gy), (t, pieces)
+        col_piece = src * k + tj  # row of the piece's profile in (m * k, t)
+        row_piece = src * k + ti
+        for q in range(n_sub if m else 1):
             if m:
                 d = pix - uv[:, q, :, None]
                 g = np.exp(d * d * neg_inv_2var).astype(np.float32) * inbox  # (m, 2, k t)
-                gx = g[:, 0].reshape(m, k, t).transpose(2, 0, 1)[:, src, tj]  # (t, pieces)
-                gy = (g[:, 1] * norm).reshape(m, k, t).transpose(2, 0, 1)[:, src, ti]
+                gx = g[:, 0].reshape(m * k, t).take(col_piece, axis=0)  # (pieces, t)
+                gy = (g[:, 1] * norm).reshape(m * k, t).take(row_piece, axis=0)
             else:
-                gx = gy = np.zeros((t, 0), np.float32)
-            gx = np.concatenate([gx, self._hot_gxT], axis=1)[:, order]
-            gy = np.concatenate([gy, self._hot_gyT if q == 0 else zeros_hot], axis=1)[:, order]
+                gx = gy = np.zeros((0, t), np.float32)
+            hot_gy = self._hot_gy if q == 0 else np.zeros_like(self._hot_gy)
+            profiles.append((np.ascontiguousarray(np.concatenate([gx, self._hot_gx]).take(
+                order, axis=0).T), np.ascontiguousarray(np.concatenate([gy, hot_gy]).take(
+                    order, axis=0).T)))
+        new = np.concatenate([[True], keys[1:] != keys[:-1]])
+        if min_signal > 0 and len(keys):
+            # drop tiles whose signal cannot reach min_signal: a piece is at most
+            # max(row profile) * max(column profile), a tile at most the sum of its pieces
+            bound = sum(gy.max(axis=0) * gx.max(axis=0) for gx, gy in profiles)
+            group = np.cumsum(new) - 1
+            tile_bound = np.bincount(group, weights=bound)
+            keep = np.flatnonzero(tile_bound[group] >= min_signal * (1.0 - 1e-5))
+            keys, new = keys[keep], new[keep]
+            profiles = [(gx.take(keep, axis=1), gy.take(keep, axis=1)) for gx, gy in profiles]
+        tiles = None
+        for gx, gy in profiles:  # fixed order: sums are bit-reproducible
             part = gy[:, None, :] * gx[None, :, :]  # (t, t, pieces)
             tiles = part if tiles is None else tiles + part
         # tiles shared by several pieces (neighbouring blobs, hot pixels): sum in order
-        new = np.concatenate([[True], keys[1:] != keys[:-1]])
         if not np.all(new):
             first = np.flatnonzero(new)
             count = np.diff(np.append(first, len(keys)))
-            total = tiles[:, :, first]
+            total = tiles.take(first, axis=2)
             for extra in range(1, int(count.max())):
                 g_more = np.flatnonzero(count > extra)
-                total[:, :, g_more] += tiles[:, :, first[g_more] + extra]
+                total[:, :, g_more] += tiles.take(first[g_more] + extra, axis=2)
             tiles, keys = total, keys[first]
         return keys, tiles
 
@@ -624,13 +640,10 @@ class Renderer:
         """
         frame_index = _check_frame(frame_index)
         truth, uv_sub = self._truth(self._as_substeps(points_world_mm), led_normals_world)
-        keys, signal = self._signal_tiles(truth, uv_sub)
+        keys, signal = self._signal_tiles(truth, uv_sub, self._signal_min)
         s = self.sensor
         t = s.object_tile_px
-        n = len(keys)
-        maybe = np.flatnonzero(signal.reshape(t * t, n).max(axis=0) >= self._signal_min)
-        cam_of, ty, tx, tiles = self._tile_pixels(frame_index, keys[maybe],
-                                                  signal[:, :, maybe])  # (t, t, n')
+        cam_of, ty, tx, tiles = self._tile_pixels(frame_index, keys, signal)  # (t, t, n)
         if not self._grid_exact:  # pixels of edge tiles beyond the sensor are 0
             tt = np.arange(t)
             off = ((((ty * t) + tt[:, None]) >= self.sizes_px[cam_of, 1])[:, None, :]
