@@ -1,0 +1,72 @@
+"""Triangulation of calibration points: DLT on undistorted normalised rays, then
+a few Gauss-Newton steps on the pixel reprojection error.
+
+Arrays: uv_px (n_cams, n, 2) pixels, NaN where a camera did not see the point;
+result (n, 3) world points, NaN where fewer than 2 cameras saw the point.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calibration.model import RigState, project
+from irtrack.camera import undistort_normalised
+
+
+def normalised_rays(state: RigState, uv_px: np.ndarray) -> np.ndarray:
+    """(n_cams, ..., 2) pixels -> (n_cams, ..., 2) undistorted normalised coordinates."""
+    out = np.empty_like(uv_px, dtype=np.float64)
+    for c in range(uv_px.shape[0]):
+        y = (uv_px[c, ..., 1] - state.pp[c, 1]) / (state.f[c] * state.aspect[c])
+        x = (uv_px[c, ..., 0] - state.pp[c, 0]) / state.f[c]
+        out[c] = undistort_normalised(np.stack([x, y], axis=-1), state.dist[c])
+    return out
+
+
+def dlt(R: np.ndarray, t: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Linear triangulation from normalised coordinates.
+
+    Args:
+        R: (n_cams, 3, 3), t: (n_cams, 3) world -> camera.
+        xy: (n_cams, n, 2) undistorted normalised coordinates, NaN where unseen.
+
+    Returns:
+        (n, 3) points; NaN where fewer than 2 cameras saw the point.
+    """
+    P = np.concatenate([R, t[:, :, None]], axis=2)  # (C, 3, 4)
+    seen = np.isfinite(xy).all(-1)  # (C, n)
+    x = np.where(seen, xy[..., 0], 0.0)
+    y = np.where(seen, xy[..., 1], 0.0)
+    rows_u = x[..., None] * P[:, None, 2, :] - P[:, None, 0, :]  # (C, n, 4)
+    rows_v = y[..., None] * P[:, None, 2, :] - P[:, None, 1, :]
+    A = np.concatenate([rows_u, rows_v], axis=0) * np.concatenate([seen, seen])[..., None]
+    A = A.transpose(1, 0, 2)  # (n, 2C, 4)
+    _, _, Vt = np.linalg.svd(A)
+    X = Vt[:, -1, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        points = X[:, :3] / X[:, 3:4]
+    points[seen.sum(0) < 2] = np.nan
+    return points
+
+
+def triangulate(state: RigState, uv_px: np.ndarray, refine_iterations: int = 3) -> np.ndarray:
+    """(n_cams, n, 2) pixels -> (n, 3) world points (DLT + Gauss-Newton on pixels)."""
+    uv_px = np.asarray(uv_px, dtype=np.float64)
+    points = dlt(state.R, state.t, normalised_rays(state, uv_px))
+    C, n = uv_px.shape[:2]
+    cam, idx = np.nonzero(np.isfinite(uv_px).all(-1) & np.isfinite(points)[None, :, 0])
+    for _ in range(refine_iterations):
+        if len(idx) == 0:
+            break
+        uv_hat, _, Jp = project(state, cam, points[idx], jacobians=True)
+        r = uv_hat - uv_px[cam, idx]
+        ok = np.isfinite(r).all(-1)
+        H = np.zeros((n, 3, 3))
+        g = np.zeros((n, 3))
+        np.add.at(H, idx[ok], np.einsum("nki,nkj->nij", Jp[ok], Jp[ok]))
+        np.add.at(g, idx[ok], np.einsum("nki,nk->ni", Jp[ok], r[ok]))
+        good = np.abs(np.linalg.det(H)) > 1e-300
+        step = np.zeros((n, 3))
+        step[good] = np.linalg.solve(H[good], -g[good][..., None])[..., 0]
+        points = points + step
+    return points
