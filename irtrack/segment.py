@@ -88,7 +88,7 @@ class DetectorConfig:
     background_dn: float | None = None
     window_radius_px: int = 6
     window_sigma_px: float = 1.5
-    n_iterations: int = 4
+    n_iterations: int = 3
     merge_roundness: float = 0.8
     split_merged: bool = True
     max_split: int = 4
@@ -337,46 +337,49 @@ def _moments(weight, offsets):
     return du, dv, np.where(np.isfinite(roundness), roundness, 1.0)
 
 
-def _newton_centroid(signal, offsets, xy, sigma_w, n_iterations):
+def _newton_centroid(signal, offsets, xy, sigma_w, n_iterations, gain=None):
     """Gaussian-windowed centroid iterated to its fixed point (vectorised).
 
     signal: (n, k, k) background-subtracted grey levels (0 outside the image);
     offsets: (k,) pixel offsets of the window; xy: (n, 2) start (u, v) [px, window
-    frame]; sigma_w: (n,) weight sigma [px].
+    frame]; sigma_w: (n,) weight sigma [px]; gain: (n,) Newton gain, None = from the
+    weighted variance at each step.
     Update (SExtractor XWIN with a per-blob Newton gain): with Gaussian weights w
     centred on (x, y), m = sum(w I d) / sum(w I) and the weighted variance v, the step is
-    m / (1 - v / sigma_w^2), exact in one step for a Gaussian blob (v is then
-    s^2 sigma_w^2 / (s^2 + sigma_w^2)).
+    gain * m with gain = 1 / (1 - v / sigma_w^2) = 1 + s^2 / sigma_w^2 for a Gaussian
+    blob of sigma s (v is then s^2 sigma_w^2 / (s^2 + sigma_w^2)): exact in one step.
     Returns xy (n, 2), the weighted flux sum(w I) (n,) and variance v [px^2] (n,).
     """
     inv2s2 = (0.5 / sigma_w**2)[:, None, None]
     flux = var = np.zeros(len(xy))
     for _ in range(n_iterations):
         o = offsets[None, None, :] - xy[:, :, None]  # (n, 2, k): [:, 0] along u, [:, 1] v
-        wgt = np.exp(-inv2s2 * o * o)
+        wgt = np.exp(-inv2s2 * (o * o))
         # profile along u weighted by the v weights, and along v weighted by the u weights
         prof = np.stack([np.matmul(wgt[:, 1, None, :], signal)[:, 0],
                          np.matmul(signal, wgt[:, 0, :, None])[:, :, 0]], axis=1)
         a = wgt * prof  # (n, 2, k)
-        s0 = a[:, 0].sum(axis=1)
-        s1 = (a * o).sum(axis=2)
-        s2 = (a * o * o).sum(axis=2)
-        flux = s0
+        ao = a * o
+        flux = a[:, 0].sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            m = s1 / s0[:, None]
-            var = 0.5 * (s2.sum(axis=1) / s0 - (m * m).sum(axis=1))
-            gain = 1.0 / (1.0 - var * 2.0 * inv2s2[:, 0, 0])
-        gain = np.where(np.isfinite(gain), np.clip(gain, 1.0, 4.0), 1.0)
-        xy = xy + gain[:, None] * m
+            m = ao.sum(axis=2) / flux[:, None]
+            if gain is None:
+                var = 0.5 * ((ao * o).sum(axis=(1, 2)) / flux - (m * m).sum(axis=1))
+                step = 1.0 / (1.0 - var * 2.0 * inv2s2[:, 0, 0])
+                step = np.where(np.isfinite(step), np.clip(step, 1.0, 4.0), 1.0)
+            else:
+                step = gain
+        xy = xy + step[:, None] * m
     return xy, flux, var
 
 
 def _blob_sigma(var, sigma_w):
-    """Blob sigma [px] from the Gaussian-weighted variance v: s^2 = v sw^2 / (sw^2 - v)."""
+    """Blob sigma [px] from the Gaussian-weighted variance v: s^2 = v sw^2 / (sw^2 - v),
+    in [0.5, 3] (sigma_w where v is not usable)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         s2 = var * sigma_w**2 / (sigma_w**2 - var)
     s = np.sqrt(np.where((s2 > 0) & np.isfinite(s2), s2, sigma_w**2))
-    return np.clip(s, 1.0, 3.0)
+    return np.clip(s, 0.5, 3.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -384,7 +387,9 @@ class Blobs:
     """Per-blob results of `centroid_windows` (all (n,) arrays, float64 unless said).
 
     uv_px (n, 2) centroids [px]; area_px bright pixels in the window; peak_dn maximum
-    above background [DN]; roundness; flags uint8; ok bool (False: no signal, drop).
+    above background [DN]; roundness; flags uint8; ok bool (False: no signal, drop);
+    sigma_px blob sigma seen by the windowed centroid [px]; amplitude_dn the matching
+    Gaussian amplitude [DN].
     """
 
     uv_px: np.ndarray
@@ -393,6 +398,8 @@ class Blobs:
     roundness: np.ndarray
     flags: np.ndarray
     ok: np.ndarray
+    sigma_px: np.ndarray | None = None
+    amplitude_dn: np.ndarray | None = None
 
 
 PATCH_MARGIN_PX = 3  # re-centring room of a centroid patch beyond the window [px]
@@ -411,7 +418,7 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
         patches, rows: pixels already gathered around the blobs (row of each blob);
             default: gathered here. The result does not depend on them.
     Steps: window at the peak -> thresholded first moment -> window re-centred there
-    -> Newton-windowed centroid (2 steps at window_sigma_px, then n_iterations with
+    -> Newton-windowed centroid (1 step at window_sigma_px, then n_iterations with
     the weight matched to the blob) -> re-centred once more where it moved > 0.5 px.
     """
     cfg = config or DetectorConfig()
@@ -437,10 +444,14 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
     values, valid = patches.window(centres, r, rows)
     signal = (values - bg) * valid
     xy = peaks_uv + first - centres
+    # one step with the configured weight measures the blob's sigma s; then the weight
+    # sigma_w = s (>= 1 px) and the Newton gain 1 + s^2 / sigma_w^2
     sigma_w = np.full(n, float(cfg.window_sigma_px))
-    xy, _, var = _newton_centroid(signal, offsets, xy, sigma_w, 2)
-    sigma_w = _blob_sigma(var, sigma_w)
-    xy, flux, _ = _newton_centroid(signal, offsets, xy, sigma_w, cfg.n_iterations)
+    xy, _, var = _newton_centroid(signal, offsets, xy, sigma_w, 1)
+    sigma_blob = _blob_sigma(var, sigma_w)
+    sigma_w = np.maximum(sigma_blob, 1.0)
+    gain = 1.0 + (sigma_blob / sigma_w) ** 2
+    xy, flux, _ = _newton_centroid(signal, offsets, xy, sigma_w, cfg.n_iterations, gain)
     moved = np.isfinite(xy).all(axis=1) & (np.abs(xy) > 0.5).any(axis=1)
     if moved.any():
         shift = np.clip(np.rint(xy[moved]).astype(np.int64), -r, r)
@@ -449,7 +460,7 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
         values[moved], valid[moved] = v2, ok2
         signal[moved] = (v2 - bg[moved]) * ok2
         xy2, f2, _ = _newton_centroid(signal[moved], offsets, xy[moved] - shift,
-                                      sigma_w[moved], cfg.n_iterations)
+                                      sigma_w[moved], cfg.n_iterations, gain[moved])
         xy[moved], flux[moved] = xy2, f2
     bright = valid & (values > thr)
     _, _, roundness = _moments(np.maximum(signal, 0.0) * bright, offsets)
@@ -464,7 +475,10 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
                  | (uv[:, 1] > hw[:, 0] - 1 - margin))
     flags = (flags | np.where(near_edge, FLAG_EDGE, 0)).astype(np.uint8)
     ok = np.isfinite(uv).all(axis=1) & (flux > 0) & (area > 0) & (np.abs(xy) <= r).all(axis=1)
-    return Blobs(uv, area, peak, roundness, flags, ok)
+    # weighted flux of a Gaussian blob A exp(-d^2 / 2 s^2): A 2 pi s^2 sw^2 / (s^2 + sw^2)
+    amplitude = flux * (sigma_blob**2 + sigma_w**2) / (2.0 * math.pi * sigma_blob**2
+                                                       * sigma_w**2)
+    return Blobs(uv, area, peak, roundness, flags, ok, sigma_blob, amplitude)
 
 
 # ---------------------------------------------------------------- bright pixels
@@ -991,19 +1005,71 @@ def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None
         mv = int(tops[lab - 1]) + margin + int(ov) - y * t
         hh, ww = min(t, h - int(ov)), min(t, w - int(ou))
         mosaic[mv : mv + hh, mu : mu + ww] = tile[:hh, :ww]
+    known = np.zeros(mosaic.shape, dtype=bool)
+    for (ou, ov), lab in zip(frame.origins_px, tile_label, strict=True):
+        x, y, _, _ = boxes[lab - 1]
+        mu = margin + int(ou) - x * t
+        mv = int(tops[lab - 1]) + margin + int(ov) - y * t
+        known[mv : mv + min(t, h - int(ov)), mu : mu + min(t, w - int(ou))] = True
     # the mosaic is mostly LED light: the over-exposure guard is for whole frames
-    det = detect_image(mosaic, frame.camera, replace(cfg, max_bright_fraction=1.0), levels)
-    if len(det) == 0:
-        return det
+    cfg_mosaic = replace(cfg, max_bright_fraction=1.0)
+    group = detect_groups(check_image(mosaic, frame.camera), levels, cfg_mosaic, frame.camera)
+    peaks = np.concatenate(group.peaks).astype(np.int64) if group.peaks else np.zeros((0, 2),
+                                                                                      np.int64)
+    zero = np.zeros(len(peaks), np.int64)
+    lv = ([levels.background_dn], [levels.threshold_dn], [levels.saturation_dn])
+    blobs = centroid_windows([mosaic], zero, peaks, *lv, cfg)
+    # Unsent tiles hide the faint rim of a blob near a tile border, which pulls the
+    # centroid inwards: fill those pixels with the fitted blob model and re-measure.
+    image = mosaic
+    for _ in range(OBJECT_IMPUTE_ROUNDS if len(peaks) and not known.all() else 0):
+        image = _impute(mosaic, known, blobs, levels.background_dn, cfg.window_radius_px + 3)
+        blobs = centroid_windows([image], zero, peaks, *lv, cfg)
+    uv = blobs.uv_px[blobs.ok]
+    keep = blobs.ok
+    area, peak, rnd, flags = (blobs.area_px[keep], blobs.peak_dn[keep], blobs.roundness[keep],
+                              blobs.flags[keep])
+    if group.extra:
+        e = np.array([obs[1:] for obs in group.extra], dtype=np.float64)
+        uv = np.concatenate([uv, np.array([obs[0] for obs in group.extra], np.float64)])
+        area = np.concatenate([area, e[:, 0]])
+        peak = np.concatenate([peak, e[:, 1]])
+        rnd = np.concatenate([rnd, e[:, 2]])
+        flags = np.concatenate([flags, e[:, 3].astype(np.uint8)])
+    if len(uv) == 0:
+        return Detections.empty(frame.camera)
     # map mosaic pixels back: which group (by row band), then the group's offset
-    band = np.searchsorted(tops, np.floor(det.uv_px[:, 1]), side="right") - 1
+    band = np.searchsorted(tops, np.floor(uv[:, 1]), side="right") - 1
     band = np.clip(band, 0, len(boxes) - 1)
     offset = np.array([(b[0] * t - margin, b[1] * t - margin - int(tops[i]))
                        for i, b in enumerate(boxes)], dtype=np.float64)
-    uv = det.uv_px + offset[band]
-    flags = det.flags.copy()
+    uv = uv + offset[band]
     edge = ((uv[:, 0] < 3 * cfg.window_sigma_px) | (uv[:, 1] < 3 * cfg.window_sigma_px)
             | (uv[:, 0] > w - 1 - 3 * cfg.window_sigma_px)
             | (uv[:, 1] > h - 1 - 3 * cfg.window_sigma_px))
     flags = np.where(edge, flags | FLAG_EDGE, flags & ~np.uint8(FLAG_EDGE)).astype(np.uint8)
-    return Detections(frame.camera, uv, det.area_px, det.peak, det.roundness, flags)
+    order = np.lexsort((uv[:, 0], uv[:, 1]))
+    return Detections(frame.camera, uv[order], area[order], peak[order], rnd[order],
+                      flags[order])
+
+
+OBJECT_IMPUTE_ROUNDS = 2
+
+
+def _impute(mosaic, known, blobs: Blobs, background_dn: float, radius_px: int) -> np.ndarray:
+    """float64 copy of `mosaic` with its unknown pixels near each blob set to
+    background + the sum of the blobs' Gaussian models (sigma_px, amplitude_dn)."""
+    ok = blobs.ok
+    uv, s, a = blobs.uv_px[ok], blobs.sigma_px[ok], blobs.amplitude_dn[ok]
+    model = np.zeros(mosaic.shape)
+    h, w = mosaic.shape
+    centres = np.rint(uv).astype(np.int64)
+    offs = np.arange(-radius_px, radius_px + 1)
+    cols = np.clip(centres[:, 0:1] + offs, 0, w - 1)  # (n, k)
+    rows = np.clip(centres[:, 1:2] + offs, 0, h - 1)
+    gu = np.exp(-0.5 * ((cols - uv[:, 0:1]) / s[:, None]) ** 2)
+    gv = np.exp(-0.5 * ((rows - uv[:, 1:2]) / s[:, None]) ** 2)
+    values = a[:, None, None] * gv[:, :, None] * gu[:, None, :]
+    np.add.at(model, (np.broadcast_to(rows[:, :, None], values.shape),
+                      np.broadcast_to(cols[:, None, :], values.shape)), values)
+    return np.where(known, mosaic.astype(np.float64), background_dn + model)
