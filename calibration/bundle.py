@@ -207,8 +207,9 @@ class _Problem:
             U_blocks[c] = Jw.T @ Jc[mine].reshape(-1, P)
             g_cam[c] = Jw.T @ r[mine].reshape(-1)
         flat = frame * m + point  # several cameras see one point: accumulate
-        JtJ = np.einsum("nki,nkj->nij", Jp_w, Jp).reshape(-1, 9)
-        Jtr = np.einsum("nki,nk->ni", Jp_w, r)
+        Jp_wT = Jp_w.transpose(0, 2, 1)
+        JtJ = np.matmul(Jp_wT, Jp).reshape(-1, 9)
+        Jtr = np.matmul(Jp_wT, r[:, :, None])[:, :, 0]
         V_diag = np.stack([np.bincount(flat, JtJ[:, i], F * m) for i in range(9)], axis=-1)
         V_diag = V_diag.reshape(F, m, 3, 3)
         V = np.zeros((F, m, 3, m, 3))
@@ -216,7 +217,7 @@ class _Problem:
             V[:, k, :, k, :] = V_diag[:, k]
         g_point = np.stack([np.bincount(flat, Jtr[:, i], F * m) for i in range(3)], axis=-1)
         W = np.zeros((C, F, P, m, 3))
-        W[cam, frame, :, point, :] = np.einsum("nki,nkj->nij", Jc_w, Jp)
+        W[cam, frame, :, point, :] = np.matmul(Jc_w.transpose(0, 2, 1), Jp)
         V = V.reshape(F, 3 * m, 3 * m)
         g_point = g_point.reshape(F, 3 * m)
         W = W.reshape(C, F, P, 3 * m)

@@ -17,11 +17,22 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
-from calibration.bundle import (BundleInfo, BundleOptions, Observations, bundle_adjust,
-                                reprojection_errors)
-from calibration.initialise import (BASELINE_UNITS, _farthest, _normalise_baseline,
-                                    check_connected, initialise, scaled_to_wand,
-                                    with_triangulated_points)
+from calibration.bundle import (
+    BundleInfo,
+    BundleOptions,
+    Observations,
+    bundle_adjust,
+    reprojection_errors,
+)
+from calibration.initialise import (
+    BASELINE_UNITS,
+    _farthest,
+    _normalise_baseline,
+    check_connected,
+    initialise,
+    scaled_to_wand,
+    with_triangulated_points,
+)
 from calibration.model import RigState, free_mask
 from calibration.sightings import Sightings
 from irtrack.camera import Camera
@@ -103,7 +114,8 @@ class _Progress:
         self.bar = None
         if enabled:
             from tqdm import tqdm
-            self.bar = tqdm(total=total, desc="bundle adjustment", unit="it", leave=False)
+            self.bar = tqdm(total=total, desc="bundle adjustment", unit="it", leave=False,
+                            disable=None, mininterval=0.25)  # None: off when not a terminal
 
     def __call__(self, iteration: int, cost: float) -> None:
         if self.bar is not None:

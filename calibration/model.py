@@ -132,8 +132,10 @@ def project(state: RigState, cam: np.ndarray, points_world: np.ndarray,
     Returns:
         uv (n, 2) distorted pixels (NaN at or behind the camera)[, J_cam, J_point].
     """
-    R = state.R[cam]
-    Xc = np.einsum("nij,nj->ni", R, points_world) + state.t[cam]
+    Xc = np.empty_like(points_world, dtype=np.float64)
+    for c in np.unique(cam):  # per camera: one small matrix product
+        mine = cam == c
+        Xc[mine] = points_world[mine] @ state.R[c].T + state.t[c]
     z = Xc[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_z = np.where(z > 0, 1.0 / z, np.nan)
@@ -164,7 +166,10 @@ def project(state: RigState, cam: np.ndarray, points_world: np.ndarray,
     dxy_dXc[:, 0, 2] = -x * inv_z
     dxy_dXc[:, 1, 2] = -y * inv_z
     duv_dXc = duv_dxy @ dxy_dXc
-    J_point = duv_dXc @ R
+    J_point = np.empty((n, 2, 3))
+    for c in np.unique(cam):
+        mine = cam == c
+        J_point[mine] = duv_dXc[mine] @ state.R[c]
     J_cam = np.zeros((n, 2, N_CAMERA_PARAMETERS))
     # R' = exp([w]x) R: d(R X)/dw = -[R X]x
     RX = Xc - state.t[cam]

@@ -1,0 +1,302 @@
+"""`irtrack-calibrate`: wand (or single-LED) calibration of a camera rig.
+
+    irtrack-calibrate --demo --json summary.json -o calibration.toml
+    irtrack-calibrate --detections blobs.csv --initial rig.toml -o calibration.toml
+    irtrack-calibrate --frames wand_dir --focal-px auto --image-size 2048x2048
+    irtrack-calibrate --detections led.csv --no-wand --focal-px auto --image-size 752x480
+
+Bad input prints one line `irtrack-calibrate: error: ...` and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+
+import numpy as np
+
+from calibration.calibrate import CalibrationOptions, calibrate
+from calibration.initialise import estimate_focal_px, guess_cameras
+from calibration.output import check_writable, write_json, write_rig
+from calibration.report import format_table, summarise
+from calibration.sightings import (
+    Sightings,
+    parse_wand,
+    read_sightings_csv,
+    single_led_sightings,
+    wand_sightings,
+)
+from calibration.world import (
+    WorldTransform,
+    ground_square_transform,
+    triad_transform,
+    triangulate_markers,
+)
+from irtrack.errors import IrtrackError
+from irtrack.rig import Rig
+
+PROG = "irtrack-calibrate"
+log = logging.getLogger(PROG)
+
+
+class _Usage(IrtrackError):
+    pass
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description="Calibrate a camera rig from a waved"
+                                " wand (or a single LED) and report its quality.")
+    src = p.add_argument_group("input (one of)")
+    src.add_argument("--frames", metavar="DIR", help="wand frames, one folder per camera"
+                     " (<DIR>/<camera>/<frame>.png); blobs found by irtrack.segment")
+    src.add_argument("--detections", metavar="CSV", help="2-D sightings: frame,camera,u_px,"
+                     "v_px[,point] (point = wand LED index; without it the rows are blobs)")
+    src.add_argument("--demo", action="store_true", help="synthesise a wand recording with"
+                     " the default rig, calibrate it from a perturbed guess, compare with truth")
+    wand = p.add_argument_group("wand")
+    wand.add_argument("--wand", default="0,166,500", metavar="MM,MM,MM",
+                      help="LED offsets along the wand [mm] (default 0,166,500)")
+    wand.add_argument("--no-wand", action="store_true",
+                      help="one LED per frame: self-calibration, the scale is arbitrary")
+    wand.add_argument("--wand-sigma-mm", type=float, default=0.02,
+                      help="expected sigma of the wand length and middle LED [mm]")
+    intr = p.add_argument_group("initial intrinsics (one of)")
+    intr.add_argument("--initial", metavar="CAL.toml", help="initial calibration (anipose"
+                      " layout): intrinsics, and poses if it has them")
+    intr.add_argument("--focal-px", metavar="F|auto", help="focal length guess [px], or auto"
+                      " to find it from the data (needs --image-size)")
+    intr.add_argument("--image-size", metavar="WxH", help="image size [px], e.g. 752x480")
+    model = p.add_argument_group("model")
+    model.add_argument("--fit-principal-point", action="store_true",
+                       help="free the principal point (only when the data pins it)")
+    model.add_argument("--fit-k2", action="store_true", help="free radial k2 as well as k1")
+    model.add_argument("--no-k1", action="store_true", help="keep radial k1 fixed")
+    model.add_argument("--fix-focal", action="store_true", help="keep focal lengths fixed")
+    model.add_argument("--outlier-px", type=float, help="final outlier threshold [px]"
+                       " (default: 4.5 robust sigmas, >= 0.25 px)")
+    model.add_argument("--min-shared", type=int, default=30,
+                       help="fewest shared sightings linking two cameras (default 30)")
+    model.add_argument("--max-frames", type=int, help="use at most N frames (evenly spaced)")
+    world = p.add_argument_group("world frame (default: the first camera's frame)")
+    world.add_argument("--ground", metavar="CSV", help="sightings of the ground square,"
+                       " point 0 = origin, 1 = on +x, 2 = on +y")
+    world.add_argument("--ground-arms-mm", metavar="X,Y", help="arm lengths of the ground"
+                       " square [mm]: also fixes the scale of a --no-wand calibration")
+    world.add_argument("--scene", metavar="scene.toml", help="marker layout whose wing-box"
+                       " triad defines the world (with --triad)")
+    world.add_argument("--triad", metavar="CSV", help="sightings of the scene's"
+                       " body_frame_markers, point = index in body_frame_markers")
+    out = p.add_argument_group("output")
+    out.add_argument("-o", "--output", default="calibration.toml", help="calibration TOML"
+                     " (anipose layout); an existing file is kept as <name>.bak")
+    out.add_argument("--json", metavar="FILE", help="summary JSON")
+    out.add_argument("--demo-frames", type=int, default=2000)
+    out.add_argument("--demo-cameras", type=int, default=5)
+    out.add_argument("--demo-noise-px", type=float, default=0.03,
+                     help="centroid noise, RMS of the 2-D error [px] (default 0.03)")
+    out.add_argument("--seed", type=int, default=0)
+    out.add_argument("--no-progress", action="store_true", help="no progress bar")
+    out.add_argument("-q", "--quiet", action="store_true", help="no table")
+    return p
+
+
+def _image_size(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise _Usage(f"--image-size {text!r}: expected WxH in pixels, e.g. 752x480") from None
+    if w <= 0 or h <= 0:
+        raise _Usage(f"--image-size {text!r}: width and height must be > 0")
+    return w, h
+
+
+def _sightings_from_frames(folder: str, offsets) -> tuple[Sightings, tuple[int, int]]:
+    from irtrack.framesource import FrameSource, detect_folder
+
+    source = FrameSource(folder)
+    blobs: dict[int, dict[str, np.ndarray]] = {}
+    size = None
+    for frame, det in detect_folder(source):
+        blobs.setdefault(frame, {})[det.camera] = det.uv_px
+    if source.frames:
+        image = source.read(source.frames[0], source.cameras[0])
+        size = (image.shape[1], image.shape[0])
+    frames = sorted(blobs)
+    rows = [blobs[f] for f in frames]
+    if offsets is None:
+        return single_led_sightings(rows, source.cameras, frames), size
+    return wand_sightings(rows, source.cameras, offsets, frames), size
+
+
+def _initial_cameras(args, sightings: Sightings, size):
+    names = list(sightings.camera_names)
+    if args.initial:
+        rig = Rig.load(args.initial)
+        missing = [n for n in names if n not in rig.names]
+        if missing:
+            raise _Usage(f"--initial {args.initial} has no camera(s) {', '.join(missing)}"
+                         f" (it has {', '.join(rig.names)}); camera names must match the data")
+        return [rig[n] for n in names]
+    if args.focal_px is None:
+        raise _Usage("no initial intrinsics: give --initial CAL.toml, or --focal-px F|auto"
+                     " with --image-size WxH")
+    size = _image_size(args.image_size) or size
+    if size is None:
+        raise _Usage("--focal-px needs --image-size WxH (e.g. --image-size 2048x2048)")
+    if args.focal_px == "auto":
+        if not args.quiet:
+            print(f"{PROG}: finding the focal length from the data ...", file=sys.stderr)
+        f = estimate_focal_px(sightings, size, min_shared=args.min_shared)
+        if not args.quiet:
+            print(f"{PROG}: focal length estimate {f:.1f} px", file=sys.stderr)
+    else:
+        try:
+            f = float(args.focal_px)
+        except ValueError:
+            raise _Usage(f"--focal-px {args.focal_px!r}: expected a number of pixels or"
+                         " 'auto'") from None
+        if not np.isfinite(f) or f <= 0:
+            raise _Usage(f"--focal-px {args.focal_px!r}: must be > 0")
+    return guess_cameras(names, size, f)
+
+
+def _world_transform(args, state, offsets) -> WorldTransform | None:
+    if args.ground:
+        ground = read_sightings_csv(args.ground)
+        if ground.n_points != 3:
+            raise _Usage(f"--ground {args.ground}: expected points 0, 1, 2 (origin, +x, +y),"
+                         f" found {ground.n_points} labels")
+        ground = _reorder(ground, state.names, args.ground)
+        arms = None
+        if args.ground_arms_mm:
+            try:
+                arms = tuple(float(v) for v in args.ground_arms_mm.split(","))
+            except ValueError:
+                arms = ()
+            if len(arms) != 2 or not min(arms) > 0:
+                raise _Usage(f"--ground-arms-mm {args.ground_arms_mm!r}: expected X,Y > 0"
+                             " in mm, e.g. 400,300")
+        return ground_square_transform(triangulate_markers(state, ground), arms,
+                                       fix_scale=offsets is None and arms is not None)
+    if args.scene or args.triad:
+        if not (args.scene and args.triad):
+            raise _Usage("the wing-box world frame needs both --scene scene.toml and"
+                         " --triad CSV")
+        from irtrack.markers import MarkerLayout
+
+        layout = MarkerLayout.load(args.scene)
+        triad = _reorder(read_sightings_csv(args.triad), state.names, args.triad)
+        return triad_transform(layout, triangulate_markers(state, triad))
+    return None
+
+
+def _reorder(s: Sightings, names, where: str) -> Sightings:
+    """Sightings with cameras in `names` order (NaN for cameras the file lacks)."""
+    unknown = [n for n in s.camera_names if n not in names]
+    if unknown:
+        raise _Usage(f"{where}: unknown camera(s) {', '.join(unknown)}; the rig has"
+                     f" {', '.join(names)}")
+    uv = np.full((len(names),) + s.uv_px.shape[1:], np.nan)
+    for i, n in enumerate(s.camera_names):
+        uv[list(names).index(n)] = s.uv_px[i]
+    return Sightings(tuple(names), uv, s.frame_ids)
+
+
+def run(args) -> dict:
+    t0 = time.perf_counter()
+    inputs = [bool(args.frames), bool(args.detections), bool(args.demo)]
+    if sum(inputs) != 1:
+        raise _Usage("give exactly one input: --frames DIR, --detections CSV or --demo")
+    offsets = None if args.no_wand else parse_wand(args.wand)
+    check_writable(args.output, "calibration")
+    if args.json:
+        check_writable(args.json, "summary")
+    options = CalibrationOptions(
+        fit_focal=not args.fix_focal, fit_principal_point=args.fit_principal_point,
+        fit_k1=not args.no_k1, fit_k2=args.fit_k2, wand_sigma_mm=args.wand_sigma_mm,
+        outlier_px=args.outlier_px, min_shared=args.min_shared, progress=not args.no_progress)
+    demo = None
+    size = None
+    if args.demo:
+        from calibration.demo import make_demo
+
+        if offsets is None:
+            raise _Usage("--demo records a wand; drop --no-wand")
+        demo = make_demo(args.demo_cameras, args.demo_frames, args.demo_noise_px, args.seed,
+                         tuple(offsets))
+        sightings = demo.sightings
+        initial = demo.initial_cameras
+        # the default rig has k1, k2 and off-centre principal points: fit them all
+        options = CalibrationOptions(**{**options.__dict__, "fit_principal_point": True,
+                                        "fit_k2": True})
+    else:
+        if args.frames:
+            sightings, size = _sightings_from_frames(args.frames, offsets)
+        else:
+            sightings = read_sightings_csv(args.detections, offsets)
+        if args.max_frames and sightings.n_frames > args.max_frames:
+            keep = np.linspace(0, sightings.n_frames - 1, args.max_frames).astype(int)
+            sightings = sightings.subset_frames(keep)
+        initial = _initial_cameras(args, sightings, size)
+    result = calibrate(sightings, initial, options)
+    state = result.state
+    world = None
+    if demo is not None:
+        world = ground_square_transform(triangulate_markers(state, demo.ground))
+    else:
+        world = _world_transform(args, state, offsets)
+    if world is not None:
+        state = world.apply(state)
+        result = type(result)(**{**result.__dict__, "state": state})
+    world_name = world.name if world is not None else (
+        "initial calibration's world" if result.start == "initial poses"
+        else f"camera '{state.names[result.gauge_camera]}'")
+    summary = summarise(result, sightings)
+    summary["world_frame"] = world_name
+    if demo is not None:
+        from calibration.demo import compare_with_truth
+
+        summary.update(compare_with_truth(state.cameras, demo.truth))
+        summary["injected_noise_px"] = demo.noise_px
+    summary["wall_time_s"] = time.perf_counter() - t0
+    rig = Rig(tuple(state.cameras), {
+        "calibrated_by": PROG, "world_frame": world_name, "units": summary["units"],
+        "reprojection_rms_px": summary["reprojection_rms_px"],
+        "reprojection_mean_px": summary["reprojection_mean_px"],
+        "outliers_rejected": summary["outliers_rejected"],
+        "rating": summary["rating"],
+        **({"mean_3d_error_mm": summary["mean_3d_error_mm"]}
+           if summary["mean_3d_error_mm"] is not None else {}),
+    })
+    backup = write_rig(args.output, rig)
+    summary["output"] = str(args.output)
+    if backup is not None:
+        summary["output_backup"] = str(backup)
+    if args.json:
+        write_json(args.json, summary)
+    if not args.quiet:
+        print(format_table(summary))
+        print(f"wrote {args.output}" + (f" (previous file kept as {backup})" if backup else "")
+              + (f" and {args.json}" if args.json else "")
+              + f" in {summary['wall_time_s']:.1f} s")
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format=f"{PROG}: %(message)s")
+    try:
+        run(args)
+    except IrtrackError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
