@@ -20,22 +20,61 @@ import time
 import cv2
 import numpy as np
 
-from irtrack.segment import DetectorConfig, detect_image, detect_object_frame, estimate_levels
+from irtrack.segment import (
+    DetectorConfig,
+    centroid_crb_px,
+    detect_image,
+    detect_object_frame,
+    estimate_levels,
+)
 from irtrack.windows import detect_windows
 from synthetic_data import wing
 from synthetic_data.renderer import Renderer
 from synthetic_data.rig import default_rig
 
+TIMES: dict[str, float] = {}
 
-def median_s(fn, repeats: int) -> float:
-    """Median wall time of fn() [s] over `repeats` calls (after one warm-up call)."""
+
+def median_s(fn, repeats: int, name: str | None = None) -> float:
+    """Median wall time of fn() [s] over `repeats` calls (after one warm-up call); the
+    minimum is kept in TIMES[name] (closer to an unloaded machine)."""
     fn()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
+    if name:
+        TIMES[name] = float(np.min(times))
     return float(np.median(times))
+
+
+def accuracy(renderer, rig, points, normals, n_frames: int = 4):
+    """2-D RMS centroid error of isolated (> 15 px apart) visible blobs [px], the
+    Cramer-Rao RMS bound of the same blobs [px], recall and false detections."""
+    errs, bounds, n_miss, n_false, n_true = [], [], 0, 0, 0
+    s = renderer.sensor
+    for frame in range(n_frames):
+        images, truth = renderer.render_grayscale(frame, points, normals)
+        for c, img in enumerate(images):
+            det = detect_image(img, rig.names[c])
+            t = truth.uv_px[c][truth.visible[c]]
+            dd = np.linalg.norm(t[:, None] - t[None], axis=2) + 1e9 * np.eye(len(t))
+            iso = dd.min(axis=1) > 15
+            d = np.linalg.norm(t[iso][:, None] - det.uv_px[None], axis=2).min(axis=1)
+            errs += list(d[d < 1.0])
+            n_miss += int((d >= 1.0).sum())
+            n_true += int(iso.sum())
+            sigma = truth.sigma_px[c][truth.visible[c]][iso]
+            flux = truth.flux_dn[c][truth.visible[c]][iso]
+            bounds += list(centroid_crb_px(sigma, flux / (2 * np.pi * sigma**2),
+                                           s.read_noise_dn, s.gain_dn_per_electron))
+            all_t = truth.uv_px[c]
+            n_false += int((np.linalg.norm(det.uv_px[:, None] - all_t[None], axis=2)
+                            .min(axis=1) > 3.0).sum())
+    rms = float(np.sqrt(np.mean(np.square(errs))))
+    bound = float(np.sqrt(2.0 * np.mean(np.square(bounds))))
+    return rms, bound, 1.0 - n_miss / n_true, n_false / (n_frames * len(rig.names))
 
 
 def plain_cc(image: np.ndarray, threshold: float):
@@ -69,8 +108,8 @@ def main(argv=None) -> int:
     def baseline_set():
         return [plain_cc(img, lv.threshold_dn) for img, lv in zip(images, levels, strict=True)]
 
-    t_full = median_s(full_set, r) / len(images)
-    t_base = median_s(baseline_set, r) / len(images)
+    t_full = median_s(full_set, r, "full") / len(images)
+    t_base = median_s(baseline_set, r, "base") / len(images)
     img0 = images[0]
     _, mask0 = cv2.threshold(img0, levels[0].threshold_dn, 255, cv2.THRESH_BINARY)
     pieces = {
@@ -98,7 +137,7 @@ def main(argv=None) -> int:
     def track_set():
         return detect_windows(images, predictions, levels, cfg)
 
-    t_track = median_s(track_set, 5 * r)
+    t_track = median_s(track_set, 5 * r, "track")
     print(f"tracking detect_windows        {1e3 * t_track:8.3f} ms / {len(images)}-camera set "
           f"of {predictions.shape[1]} LEDs (goal <= 0.3 ms); ratio track/full-frame set = "
           f"{t_track / (t_full * len(images)):.4f}")
@@ -106,8 +145,15 @@ def main(argv=None) -> int:
     def object_set():
         return [detect_object_frame(f, cfg) for f in objects]
 
-    t_obj = median_s(object_set, r)
+    t_obj = median_s(object_set, r, "object")
     print(f"object mode detect_object_frame {1e3 * t_obj:7.3f} ms / {len(images)}-camera set")
+    print(f"minimum times (least loaded run): full-frame {1e3 * TIMES['full'] / len(images):.3f}"
+          f" ms / frame, baseline {1e3 * TIMES['base'] / len(images):.3f} ms / frame, tracking"
+          f" {1e3 * TIMES['track']:.3f} ms / set, object {1e3 * TIMES['object']:.3f} ms / set")
+    rms, bound, recall, false_per_frame = accuracy(renderer, rig, points, normals)
+    print(f"accuracy (4 frame sets, default noise): isolated-blob centroid RMS {rms:.4f} px"
+          f" (2-D) vs Cramer-Rao bound {bound:.4f} px (ratio {rms / bound:.2f}); recall"
+          f" {recall:.4f}; false detections / frame {false_per_frame:.3f}")
     return 0
 
 

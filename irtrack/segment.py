@@ -481,6 +481,35 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
     return Blobs(uv, area, peak, roundness, flags, ok, sigma_blob, amplitude)
 
 
+def centroid_crb_px(sigma_px, peak_dn, read_noise_dn: float, gain_dn_per_electron: float,
+                    quantisation: bool = True) -> np.ndarray:
+    """Cramer-Rao bound of one centroid coordinate [px] of a pixel-integrated Gaussian blob.
+
+    Args:
+        sigma_px, peak_dn: (...,) blob sigma [px] and peak of its continuous profile
+            above background [DN] (flux = peak 2 pi sigma^2).
+        read_noise_dn: read-noise RMS [DN]; gain_dn_per_electron: shot-noise variance
+            = gain * signal [DN^2]; quantisation adds 1/12 DN^2 per pixel.
+    Returns (...,) the bound on the std of u (or v) for an unbiased estimator; the 2-D
+    RMS bound is sqrt(2) times this. Evaluated at a blob centred 0.23 px off a pixel.
+    """
+    sigma = np.asarray(sigma_px, dtype=np.float64)
+    peak = np.asarray(peak_dn, dtype=np.float64)
+    grid = np.arange(-15, 16, dtype=np.float64)
+    k = 1.0 / (math.sqrt(2.0) * sigma[..., None])
+    x0 = 0.23
+    erf_ = np.vectorize(math.erf)
+    gx = 0.5 * (erf_((grid + 0.5 - x0) * k) - erf_((grid - 0.5 - x0) * k))
+    gy = 0.5 * (erf_((grid + 0.5) * k) - erf_((grid - 0.5) * k))
+    dgx = (np.exp(-(((grid - 0.5 - x0) * k) ** 2)) - np.exp(-(((grid + 0.5 - x0) * k) ** 2))
+           ) * k / math.sqrt(math.pi)
+    flux = (peak * 2.0 * math.pi * sigma**2)[..., None, None]
+    signal = flux * gy[..., :, None] * gx[..., None, :]
+    var = read_noise_dn**2 + gain_dn_per_electron * signal + (1.0 / 12.0 if quantisation else 0)
+    fisher = ((flux * gy[..., :, None] * dgx[..., None, :]) ** 2 / var).sum(axis=(-2, -1))
+    return 1.0 / np.sqrt(fisher)
+
+
 # ---------------------------------------------------------------- bright pixels
 
 
@@ -983,34 +1012,35 @@ def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None
         levels = object_frame_levels(frame, cfg)
     grid_w, grid_h = (w + t - 1) // t, (h + t - 1) // t
     cell = (frame.origins_px // t).astype(np.int64)
-    occupancy = np.zeros((grid_h, grid_w), np.uint8)
-    occupancy[cell[:, 1], cell[:, 0]] = 1
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(occupancy, connectivity=8)
+    # 8-connected groups of tiles, labelled 0 .. n_groups - 1
+    _, tile_label = np.unique(_cluster_points(cell, (grid_h, grid_w), 1), return_inverse=True)
+    n_groups = int(tile_label.max()) + 1
+    gx0 = np.full(n_groups, grid_w)
+    gy0 = np.full(n_groups, grid_h)
+    gx1 = np.zeros(n_groups, np.int64)
+    gy1 = np.zeros(n_groups, np.int64)
+    np.minimum.at(gx0, tile_label, cell[:, 0])
+    np.minimum.at(gy0, tile_label, cell[:, 1])
+    np.maximum.at(gx1, tile_label, cell[:, 0])
+    np.maximum.at(gy1, tile_label, cell[:, 1])
     margin = cfg.window_radius_px + 2
-    fill = int(round(frame.background_dn))
-    # mosaic: groups stacked vertically, each with its own margin
-    boxes, heights, widths = [], [], []
-    for k in range(1, n_lab):
-        x, y, bw, bh, _ = stats[k]
-        boxes.append((x, y, bw, bh))
-        heights.append(bh * t + 2 * margin)
-        widths.append(bw * t + 2 * margin)
-    mosaic_h, mosaic_w = int(sum(heights)), int(max(widths))
-    mosaic = np.full((max(mosaic_h, 8), max(mosaic_w, 8)), fill, dtype=frame.tiles.dtype)
+    # mosaic: groups stacked vertically, each with its own margin of background
+    heights = (gy1 - gy0 + 1) * t + 2 * margin
+    widths = (gx1 - gx0 + 1) * t + 2 * margin
     tops = np.concatenate([[0], np.cumsum(heights)[:-1]]).astype(np.int64)
-    tile_label = labels[cell[:, 1], cell[:, 0]]
-    for (ou, ov), tile, lab in zip(frame.origins_px, frame.tiles, tile_label, strict=True):
-        x, y, _, _ = boxes[lab - 1]
-        mu = margin + int(ou) - x * t
-        mv = int(tops[lab - 1]) + margin + int(ov) - y * t
-        hh, ww = min(t, h - int(ov)), min(t, w - int(ou))
-        mosaic[mv : mv + hh, mu : mu + ww] = tile[:hh, :ww]
+    mosaic = np.full((max(int(heights.sum()), 8), max(int(widths.max()), 8)),
+                     int(round(frame.background_dn)), dtype=frame.tiles.dtype)
     known = np.zeros(mosaic.shape, dtype=bool)
-    for (ou, ov), lab in zip(frame.origins_px, tile_label, strict=True):
-        x, y, _, _ = boxes[lab - 1]
-        mu = margin + int(ou) - x * t
-        mv = int(tops[lab - 1]) + margin + int(ov) - y * t
-        known[mv : mv + min(t, h - int(ov)), mu : mu + min(t, w - int(ou))] = True
+    mu = margin + frame.origins_px[:, 0].astype(np.int64) - gx0[tile_label] * t
+    mv = tops[tile_label] + margin + frame.origins_px[:, 1].astype(np.int64) - gy0[tile_label] * t
+    ar = np.arange(t)
+    on_sensor = (((frame.origins_px[:, 1:2] + ar) < h)[:, :, None]
+                 & ((frame.origins_px[:, 0:1] + ar) < w)[:, None, :])  # (n, t, t)
+    rows = np.broadcast_to((mv[:, None] + ar)[:, :, None], on_sensor.shape)[on_sensor]
+    cols = np.broadcast_to((mu[:, None] + ar)[:, None, :], on_sensor.shape)[on_sensor]
+    mosaic[rows, cols] = frame.tiles[on_sensor]
+    known[rows, cols] = True
+    boxes = list(zip(gx0, gy0, strict=True))
     # the mosaic is mostly LED light: the over-exposure guard is for whole frames
     cfg_mosaic = replace(cfg, max_bright_fraction=1.0)
     group = detect_groups(check_image(mosaic, frame.camera), levels, cfg_mosaic, frame.camera)
@@ -1041,8 +1071,7 @@ def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None
     # map mosaic pixels back: which group (by row band), then the group's offset
     band = np.searchsorted(tops, np.floor(uv[:, 1]), side="right") - 1
     band = np.clip(band, 0, len(boxes) - 1)
-    offset = np.array([(b[0] * t - margin, b[1] * t - margin - int(tops[i]))
-                       for i, b in enumerate(boxes)], dtype=np.float64)
+    offset = np.stack([gx0 * t - margin, gy0 * t - margin - tops], axis=1).astype(np.float64)
     uv = uv + offset[band]
     edge = ((uv[:, 0] < 3 * cfg.window_sigma_px) | (uv[:, 1] < 3 * cfg.window_sigma_px)
             | (uv[:, 0] > w - 1 - 3 * cfg.window_sigma_px)
@@ -1061,7 +1090,6 @@ def _impute(mosaic, known, blobs: Blobs, background_dn: float, radius_px: int) -
     background + the sum of the blobs' Gaussian models (sigma_px, amplitude_dn)."""
     ok = blobs.ok
     uv, s, a = blobs.uv_px[ok], blobs.sigma_px[ok], blobs.amplitude_dn[ok]
-    model = np.zeros(mosaic.shape)
     h, w = mosaic.shape
     centres = np.rint(uv).astype(np.int64)
     offs = np.arange(-radius_px, radius_px + 1)
@@ -1070,6 +1098,6 @@ def _impute(mosaic, known, blobs: Blobs, background_dn: float, radius_px: int) -
     gu = np.exp(-0.5 * ((cols - uv[:, 0:1]) / s[:, None]) ** 2)
     gv = np.exp(-0.5 * ((rows - uv[:, 1:2]) / s[:, None]) ** 2)
     values = a[:, None, None] * gv[:, :, None] * gu[:, None, :]
-    np.add.at(model, (np.broadcast_to(rows[:, :, None], values.shape),
-                      np.broadcast_to(cols[:, None, :], values.shape)), values)
+    flat = rows[:, :, None] * w + cols[:, None, :]
+    model = np.bincount(flat.ravel(), weights=values.ravel(), minlength=h * w).reshape(h, w)
     return np.where(known, mosaic.astype(np.float64), background_dn + model)

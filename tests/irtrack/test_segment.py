@@ -16,6 +16,7 @@ from irtrack.detections import FLAG_EDGE, FLAG_MERGED, FLAG_SATURATED, FLAG_SPLI
 from irtrack.errors import ConfigError, FrameError
 from irtrack.segment import (
     DetectorConfig,
+    centroid_crb_px,
     detect_image,
     detect_object_frame,
     estimate_levels,
@@ -51,17 +52,14 @@ def render(shape, uv, sigma, peak, rng, hot=0, max_dn=255, noise=True):
 
 def crb_px(sigma, peak):
     """Cramer-Rao bound of one centroid coordinate [px] for this noise model."""
-    yy, xx = np.mgrid[-12:13, -12:13].astype(float)
-    k = 1.0 / (math.sqrt(2.0) * sigma)
-    x0 = 0.23
-    gx = 0.5 * (erf((xx + 0.5 - x0) * k) - erf((xx - 0.5 - x0) * k))
-    gy = 0.5 * (erf((yy + 0.5) * k) - erf((yy - 0.5) * k))
-    dgx = (np.exp(-((xx - 0.5 - x0) * k) ** 2) - np.exp(-((xx + 0.5 - x0) * k) ** 2)) * k \
-        / math.sqrt(math.pi)
-    flux = peak * 2 * math.pi * sigma**2
-    signal = flux * gx * gy
-    var = READ**2 + GAIN * signal + 1.0 / 12.0
-    return 1.0 / math.sqrt(((flux * dgx * gy) ** 2 / var).sum())
+    return float(centroid_crb_px(sigma, peak, READ, GAIN))
+
+
+def test_cramer_rao_bound_closed_form():
+    """Constant noise, wide blob: the bound tends to sqrt(2 noise^2 / (pi peak^2))."""
+    got = centroid_crb_px(3.0, 100.0, 2.0, 0.0, quantisation=False)
+    assert got == pytest.approx(math.sqrt(2 * 4.0 / (math.pi * 100.0**2)), rel=0.03)
+    assert centroid_crb_px(1.5, 150.0, 2.0, 0.05) > centroid_crb_px(1.5, 150.0, 2.0, 0.0)
 
 
 def nearest(truth, found):
