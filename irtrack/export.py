@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -87,7 +88,8 @@ def write_c3d(path, results: Sequence[FrameResult], layout: MarkerLayout,
         frames.append((pts, np.zeros((0, 0), dtype=np.float32)))
     if frames:
         writer.add_frames(frames)
-    with open(tmp, "wb") as f:
+    with open(tmp, "wb") as f, warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "No analog data", UserWarning)  # none by design
         writer.write(f)
     os.replace(tmp, path)
 
