@@ -402,7 +402,7 @@ class Blobs:
     amplitude_dn: np.ndarray | None = None
 
 
-PATCH_MARGIN_PX = 3  # re-centring room of a centroid patch beyond the window [px]
+PATCH_MARGIN_PX = 2  # re-centring room of a centroid patch beyond the window [px]
 
 
 def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn, saturation_dn,
@@ -545,23 +545,6 @@ def _bright_points(image: np.ndarray, levels: Levels, cfg: DetectorConfig, camer
     opened = blocks[:, :-1, :-1] | blocks[:, 1:, :-1] | blocks[:, :-1, 1:] | blocks[:, 1:, 1:]
     lin = rows[:, 1:4, None] * w + cols[:, None, 1:4]
     return np.unique(lin[opened])
-
-
-def _opened(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Which of the bright pixels (u, v) survive a 2 x 2 opening of `mask` (bool (m,)).
-
-    A pixel survives when one of the four 2 x 2 blocks holding it is all bright.
-    """
-    h, w = mask.shape
-
-    def at(du, dv):
-        uu, vv = u + du, v + dv
-        inside = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
-        return inside & (mask[np.clip(vv, 0, h - 1), np.clip(uu, 0, w - 1)] > 0)
-
-    left, right, up, down = at(-1, 0), at(1, 0), at(0, -1), at(0, 1)
-    return ((left & up & at(-1, -1)) | (right & up & at(1, -1))
-            | (left & down & at(-1, 1)) | (right & down & at(1, 1)))
 
 
 def opened_mask(bright: np.ndarray) -> np.ndarray:

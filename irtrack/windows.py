@@ -24,7 +24,6 @@ import numpy as np
 from irtrack.detections import Detections
 from irtrack.errors import FrameError, ShapeError
 from irtrack.segment import (
-    PATCH_MARGIN_PX,
     DetectorConfig,
     Levels,
     Patches,
@@ -141,9 +140,9 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
 
     s = search_radius_px
     cr = r + 2
-    patches = Patches(images, cam_of, centres, s + r + PATCH_MARGIN_PX)
     n = len(centres)
-    values, valid = patches.window(centres, s)
+    search = Patches(images, cam_of, centres, s)
+    values, valid = search.values, search.valid
     bright = valid & (values > thr[cam_of, None, None])
     opened = opened_mask(bright)
     # the opening of the search window's outer ring is incomplete: the check below
@@ -155,7 +154,8 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
     peaks = centres + np.stack([best % k - s, best // k - s], axis=1)
     # 2. check window around the peak: whole blob inside, same peak, round
     hi = np.flatnonzero(has)
-    cv, cvalid = patches.window(peaks[hi], cr, hi)
+    patches = Patches(images, cam_of[hi], peaks[hi], cr)  # also the centroid's pixels
+    cv, cvalid = patches.values, patches.valid
     cbright = cvalid & (cv > thr[cam_of[hi], None, None])
     copen = opened_mask(cbright)[:, 1:-1, 1:-1]  # exact opening within +-(r+1)
     inner = np.zeros((2 * cr - 1, 2 * cr - 1), dtype=bool)
@@ -175,7 +175,8 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
     status[cam_of[amb], marker_of[amb]] = AMBIGUOUS
     # 3. centroids of the good ones, all cameras in one batch
     g = np.flatnonzero(good)
-    blobs = centroid_windows(images, cam_of[g], peaks[g], bg, thr, sat, cfg, patches, g)
+    blobs = centroid_windows(images, cam_of[g], peaks[g], bg, thr, sat, cfg, patches,
+                             np.flatnonzero(good[hi]))
     ci, mi = cam_of[g], marker_of[g]
     okb = blobs.ok
     status[ci[~okb], mi[~okb]] = LOST
