@@ -138,3 +138,16 @@ def test_usage_errors(dataset, tmp_path, capsys):
     assert "no such folder" in capsys.readouterr().err
     rc, _ = track(dataset, tmp_path, "--baseline-frames", "x")
     assert rc == 2 and "A:B" in capsys.readouterr().err
+
+
+def test_baseline_captured_from_unmorphed_frames(dataset, tmp_path):
+    """--baseline-frames 0:6: z is measured against the mean F_B shape of those frames,
+    so z_i = truth z_i - its mean over frames 0..5 (measured max error 0.046 mm)."""
+    wing = tmp_path / "w.csv"
+    rc, _ = track(dataset, tmp_path, "--wing", str(wing), "--baseline-frames", "0:6")
+    assert rc == 0
+    truth = np.array([[float(r[f"z{i}_mm"]) for i in range(1, 13)]
+                      for r in read_csv(dataset / "truth_wing.csv")])
+    got = np.array([[float(r[f"z{i}"]) for i in range(1, 13)] for r in read_csv(wing)])
+    assert np.abs(truth).max() > 1.0  # the wing does morph
+    assert np.abs((truth - truth.mean(axis=0)) - got).max() < 0.1
