@@ -21,6 +21,7 @@ from calibration.bundle import (
     BundleInfo,
     BundleOptions,
     Observations,
+    active_points,
     bundle_adjust,
     reprojection_errors,
 )
@@ -35,6 +36,7 @@ from calibration.initialise import (
 )
 from calibration.model import RigState, free_mask
 from calibration.sightings import Sightings
+from calibration.triangulate import robust_triangulate
 from irtrack.camera import Camera
 from irtrack.errors import CalibrationError
 
@@ -67,6 +69,7 @@ class CalibrationOptions:
     min_shared: int = 30
     use_initial_poses: str = "auto"
     max_iterations: int = 100
+    tolerance: float = 1e-9
     progress: bool = False
 
 
@@ -180,7 +183,7 @@ def calibrate(
     bundle_options = BundleOptions(
         wand_offsets_mm=None if wand is None else tuple(wand),
         wand_sigma_mm=options.wand_sigma_mm, gauge_camera=root, scale_prior=scale_prior,
-        max_iterations=options.max_iterations)
+        max_iterations=options.max_iterations, tolerance=options.tolerance)
     progress = _Progress(options.progress, total=options.max_iterations)
     rounds: list[BundleInfo] = []
     try:
@@ -188,9 +191,12 @@ def calibrate(
         inlier = np.isfinite(errors)
         # stage 1: poses, points and focal length only, a loose robust loss
         free = free_mask(sightings.n_cams, root, fit_focal=options.fit_focal, fit_k1=False)
-        delta = max(2.0 * float(np.median(errors[inlier])), 1.0)
+        median = float(np.median(errors[inlier]))
+        inlier &= errors < max(10.0 * median, 5.0)  # gross outliers out from the start
         progress.stage("bundle adjustment: poses + focal")
-        state, info = bundle_adjust(state, obs, inlier, free, bundle_options, delta, progress)
+        state, info = bundle_adjust(
+            state, obs, inlier, free, replace(bundle_options, tolerance=1e-5, max_iterations=40),
+            max(2.0 * median, 1.0), progress)
         rounds.append(info)
         # stage 2: the full model, outliers rejected under a shrinking threshold
         free = free_mask(sightings.n_cams, root, fit_focal=options.fit_focal,
@@ -211,13 +217,15 @@ def calibrate(
             solved = inlier
             progress.stage(f"bundle adjustment: threshold {threshold:.3g} px")
             state, info = bundle_adjust(state, obs, inlier, free, bundle_options,
-                                        huber_px=max(threshold / 2.0, 1e-3), progress=progress)
+                                        huber_px=threshold, progress=progress)
             rounds.append(info)
+            state = _retriangulate_inactive(state, sightings, obs, inlier, threshold)
             errors = reprojection_errors(state, obs)
             finite = np.isfinite(errors)
             final = _final_threshold(errors[finite & (errors < threshold)], options)
             if threshold <= final * (1.0 + 1e-9):
-                if np.array_equal(finite & (errors < final), inlier):
+                changed = int(((finite & (errors < final)) != inlier).sum())
+                if changed <= max(2, len(obs) // 5000):  # stable: a few flip at the border
                     threshold = final
                     break
             threshold = max(final, threshold / 2.0)
@@ -225,6 +233,21 @@ def calibrate(
         progress.close()
     inlier = np.isfinite(errors) & (errors < threshold)
     return CalibrationResult(state, obs, errors, inlier, float(threshold), root, start, rounds)
+
+
+def _retriangulate_inactive(state: RigState, sightings: Sightings, obs: Observations,
+                            inlier: np.ndarray, threshold_px: float) -> RigState:
+    """Points that bundle adjustment left out (< 2 inliers) re-triangulated robustly,
+    so their good sightings can come back in the next round."""
+    inactive = ~active_points(obs, inlier)
+    if not inactive.any():
+        return state
+    f, p = np.nonzero(inactive)
+    points = robust_triangulate(state, sightings.uv_px[:, f, p], threshold_px)
+    ok = np.isfinite(points).all(1)
+    new = state.points.copy()
+    new[f[ok], p[ok]] = points[ok]
+    return state.with_points(new)
 
 
 def _final_threshold(errors: np.ndarray, options: CalibrationOptions) -> float:

@@ -70,3 +70,45 @@ def triangulate(state: RigState, uv_px: np.ndarray, refine_iterations: int = 3) 
         step[good] = np.linalg.solve(H[good], -g[good][..., None])[..., 0]
         points = points + step
     return points
+
+
+def robust_triangulate(state: RigState, uv_px: np.ndarray, threshold_px: float) -> np.ndarray:
+    """Triangulation that ignores bad views: (n_cams, n, 2) pixels -> (n, 3).
+
+    Every camera pair proposes a point (two-view DLT); the proposal that the most
+    cameras agree with (reprojection error < threshold_px; ties: smaller summed
+    error) wins, and the point is re-triangulated from the cameras that agree.
+    NaN where no pair has both views.
+    """
+    uv_px = np.asarray(uv_px, dtype=np.float64)
+    C, n = uv_px.shape[:2]
+    seen = np.isfinite(uv_px).all(-1)
+    xy = normalised_rays(state, uv_px)
+    best_count = np.zeros(n)
+    best_cost = np.full(n, np.inf)
+    best_agree = np.zeros((C, n), dtype=bool)
+    cams = np.arange(C)
+    for a in range(C):
+        for b in range(a + 1, C):
+            both = np.flatnonzero(seen[a] & seen[b])
+            if len(both) == 0:
+                continue
+            X = dlt(state.R[[a, b]], state.t[[a, b]], xy[[a, b]][:, both])
+            cam = np.repeat(cams, len(both))
+            uv_hat = project(state, cam, np.tile(X, (C, 1))).reshape(C, len(both), 2)
+            err = np.linalg.norm(uv_hat - uv_px[:, both], axis=-1)
+            agree = np.isfinite(err) & (err < threshold_px)
+            count = agree.sum(0)
+            cost = np.where(agree, err, threshold_px).sum(0)
+            better = (count > best_count[both]) | ((count == best_count[both])
+                                                    & (cost < best_cost[both]))
+            idx = both[better]
+            best_count[idx] = count[better]
+            best_cost[idx] = cost[better]
+            best_agree[:, idx] = agree[:, better]
+    use = np.where(best_agree & (best_count >= 2)[None], uv_px.transpose(2, 0, 1), np.nan)
+    points = triangulate(state, use.transpose(1, 2, 0))
+    fallback = ~np.isfinite(points).all(1) & (seen.sum(0) >= 2)
+    if fallback.any():  # no two cameras agree: keep the all-view point (its views are outliers)
+        points[fallback] = triangulate(state, uv_px[:, fallback])
+    return points
