@@ -211,7 +211,20 @@ def _record(recorder, rig, layout, results) -> None:
                         [f"z{i}" for i in range(1, len(te) + 1)])
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"{PROG}: warning: {message}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
+    previous = warnings.formatwarning
+    warnings.formatwarning = _one_line_warning
+    try:
+        return _main(argv)
+    finally:
+        warnings.formatwarning = previous
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     tracking = any(v is not None for v in (args.calibration, args.scene, args.out, args.wing,
