@@ -86,9 +86,9 @@ class DetectorConfig:
     threshold_sigma: float = 6.0
     min_contrast_dn: float = 12.0
     background_dn: float | None = None
-    window_radius_px: int = 6
+    window_radius_px: int = 5
     window_sigma_px: float = 1.5
-    n_iterations: int = 3
+    n_iterations: int = 2
     merge_roundness: float = 0.8
     split_merged: bool = True
     max_split: int = 4
@@ -445,11 +445,13 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
     signal = (values - bg) * valid
     xy = peaks_uv + first - centres
     # one step with the configured weight measures the blob's sigma s; then the weight
-    # sigma_w = s (>= 1 px) and the Newton gain 1 + s^2 / sigma_w^2
+    # sigma_w = s and the Newton gain 1 + s^2 / sigma_w^2
     sigma_w = np.full(n, float(cfg.window_sigma_px))
     xy, _, var = _newton_centroid(signal, offsets, xy, sigma_w, 1)
     sigma_blob = _blob_sigma(var, sigma_w)
-    sigma_w = np.maximum(sigma_blob, 1.0)
+    # the weight is capped at r / 3.5 so the window never truncates it (bias), and
+    # kept >= 1 px (pixelation)
+    sigma_w = np.clip(sigma_blob, 1.0, max(r / 3.5, 1.0))
     gain = 1.0 + (sigma_blob / sigma_w) ** 2
     xy, flux, _ = _newton_centroid(signal, offsets, xy, sigma_w, cfg.n_iterations, gain)
     moved = np.isfinite(xy).all(axis=1) & (np.abs(xy) > 0.5).any(axis=1)
@@ -514,12 +516,14 @@ def centroid_crb_px(sigma_px, peak_dn, read_noise_dn: float, gain_dn_per_electro
 
 
 def _bright_points(image: np.ndarray, levels: Levels, cfg: DetectorConfig, camera: str):
-    """(m,) int64 sorted linear indices v * w + u of the bright pixels that survive the
-    2 x 2 opening (raster order).
+    """(m,) int64 linear indices v * w + u of the bright pixels that survive the 2 x 2
+    opening, each once (not sorted).
 
     Every 2 x 2 block spans an even row, so the even rows alone (half the memory
-    traffic) find a bright pixel of every block; the opening is then evaluated
-    exactly on 5 x 5 neighbourhoods of those seeds.
+    traffic) give a bright "seed" pixel of every block; an opened pixel is a seed or
+    the pixel just above or below one in the same column. Each seed evaluates the
+    opening exactly, on its 5 x 3 neighbourhood, for itself, the pixel below, and the
+    pixel above unless that one belongs to the seed two rows up.
     """
     h, w = image.shape
     thr = math.floor(levels.threshold_dn)
@@ -538,13 +542,21 @@ def _bright_points(image: np.ndarray, levels: Levels, cfg: DetectorConfig, camer
             " threshold too low; lower the exposure / LED intensity or set"
             " DetectorConfig.threshold_dn")
     seeds = seeds.reshape(-1, 2).astype(np.int64)
-    seeds[:, 1] *= 2
-    values, valid, rows, cols = gather_windows(image, seeds, 2)
-    bright = valid & (values > levels.threshold_dn)
-    blocks = bright[:, :-1, :-1] & bright[:, 1:, :-1] & bright[:, :-1, 1:] & bright[:, 1:, 1:]
-    opened = blocks[:, :-1, :-1] | blocks[:, 1:, :-1] | blocks[:, :-1, 1:] | blocks[:, 1:, 1:]
-    lin = rows[:, 1:4, None] * w + cols[:, None, 1:4]
-    return np.unique(lin[opened])
+    u = seeds[:, 0:1]
+    v = 2 * seeds[:, 1:2]
+    rows = v + np.arange(-2, 3)  # (n, 5)
+    cols = u + np.arange(-1, 2)  # (n, 3)
+    index = np.clip(rows, 0, h - 1)[:, :, None] * w + np.clip(cols, 0, w - 1)[:, None, :]
+    bright = image.reshape(-1)[index] > levels.threshold_dn  # (n, 5, 3)
+    if (u < 1).any() or (u > w - 2).any() or (v < 2).any() or (v > h - 3).any():
+        bright &= ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
+    # blocks (rows i, i+1) x (cols j, j+1) holding column 1 (the seed's): j = 0 or 1
+    pair = bright[:, :-1, :] & bright[:, 1:, :]  # (n, 4, 3) rows i, i+1 bright
+    col_block = (pair[:, :, 0] & pair[:, :, 1]) | (pair[:, :, 1] & pair[:, :, 2])  # (n, 4)
+    opened = col_block[:, :-1] | col_block[:, 1:]  # (n, 3): pixel above, seed, below
+    opened[:, 0] &= ~bright[:, 0, 1]  # the pixel above is the seed two rows up's "below"
+    lin = v * w + u  # (n, 1)
+    return (lin + np.array([-w, 0, w]))[opened]
 
 
 def opened_mask(bright: np.ndarray) -> np.ndarray:
@@ -605,9 +617,9 @@ def _cluster_points(pts: np.ndarray, shape, cell: int) -> np.ndarray:
     return labels[inverse]
 
 
-def _group_stats(pts, g, lab, background):
+def _group_stats(pts, g, lab, background, lin):
     """Per-group peak index, bbox and roundness from sorted opened pixels."""
-    order = np.lexsort((-g, lab))  # stable: raster order breaks ties
+    order = np.lexsort((lin, -g, lab))  # raster order breaks ties
     lab_s = lab[order]
     starts = np.concatenate([[0], np.flatnonzero(np.diff(lab_s)) + 1])
     u = pts[order, 0].astype(np.float64)
@@ -641,7 +653,7 @@ def _careful(image, levels, cfg, box, cluster_uv, group: _Group):
     """
     h, w = image.shape
     m = cfg.window_radius_px + 2
-    r1 = cfg.window_radius_px - 1
+    r1 = cfg.window_radius_px  # a simple blob lies within +-r of its peak
     u0, v0 = max(int(box[0]) - m, 0), max(int(box[1]) - m, 0)
     u1, v1 = min(int(box[2]) + m, w - 1), min(int(box[3]) + m, h - 1)
     crop = image[v0 : v1 + 1, u0 : u1 + 1]
@@ -903,13 +915,13 @@ def detect_groups(image, levels: Levels, cfg: DetectorConfig, camera: str) -> _G
     g = image.reshape(-1)[lin].astype(np.float64)
     lab = _cluster_points(pts, image.shape, cfg.cluster_cell_px)
     peak_idx, umin, umax, vmin, vmax, roundness, order, starts = _group_stats(
-        pts, g, lab, levels.background_dn)
+        pts, g, lab, levels.background_dn, lin)
     if len(peak_idx) > cfg.max_blobs:
         raise FrameError(f"camera '{camera}': {len(peak_idx)} blobs (limit"
                          f" DetectorConfig.max_blobs = {cfg.max_blobs}): noise or a wrong"
                          " threshold; raise threshold_dn / threshold_sigma")
     peaks = pts[peak_idx].astype(np.int64)
-    r1 = cfg.window_radius_px - 1
+    r1 = cfg.window_radius_px  # a simple blob lies within +-r of its peak
     simple = ((umin >= peaks[:, 0] - r1) & (umax <= peaks[:, 0] + r1)
               & (vmin >= peaks[:, 1] - r1) & (vmax <= peaks[:, 1] + r1)
               & (roundness >= cfg.merge_roundness))

@@ -92,7 +92,7 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
         search_radius_px: the peak is searched within +-this of the prediction [px].
     Per window: brightest pixel of the 2 x 2-opened bright mask in the search window;
     a check window of +-(window_radius_px + 1) around it must show the whole blob
-    (no opened pixel on its outer two rings), the same peak and a round blob, else
+    (no opened pixel on its ring at r + 1), the same peak and a round blob, else
     AMBIGUOUS; then the centroid of irtrack.segment.centroid_windows.
     """
     cfg = config or DetectorConfig()
@@ -159,7 +159,7 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
     cbright = cvalid & (cv > thr[cam_of[hi], None, None])
     copen = opened_mask(cbright)[:, 1:-1, 1:-1]  # exact opening within +-(r+1)
     inner = np.zeros((2 * cr - 1, 2 * cr - 1), dtype=bool)
-    inner[2:-2, 2:-2] = True  # +-(r-1) around the peak
+    inner[1:-1, 1:-1] = True  # +-r around the peak
     extends = (copen & ~inner).any(axis=(1, 2))
     cval = cv[:, 1:-1, 1:-1]
     inner_score = np.where(copen & inner, cval, -1.0).reshape(len(cv), -1)

@@ -75,7 +75,7 @@ def grid_blobs(rng, n_side, spacing, jitter=True):
 
 def test_isolated_centroids_near_cramer_rao_bound():
     """432 isolated blobs, sigma 1.2-1.7 px, peaks 90-220 DN: 2-D RMS error within 1.3x
-    the Cramer-Rao bound. Measured 0.0216 px RMS (2-D) vs bound 0.0216 px; bias
+    the Cramer-Rao bound. Measured 0.0220 px RMS (2-D) vs bound 0.0216 px; bias
     < 0.0015 px per axis. A fixed-weight window centroid gave up to 2.2x the bound."""
     rng = np.random.default_rng(1)
     errs, bounds = [], []
@@ -318,3 +318,19 @@ def test_brightness_report_counts_and_advice():
     assert "camA" in format_report(report)
     empty = brightness_report([Detections.empty("camD")])["camD"]
     assert empty.n_blobs == 0 and "no blobs" in empty.advice
+
+
+def test_sparse_opening_equals_the_dense_opening():
+    """The even-row seeds + 5 x 3 neighbourhoods give exactly the pixels of a dense
+    2 x 2 opening, each once, on 200 random masks (borders included)."""
+    from irtrack.segment import Levels, _bright_points, opened_mask
+
+    rng = np.random.default_rng(13)
+    levels = Levels(0.0, 1.0, 50.0, 255.0)
+    cfg = DetectorConfig(max_bright_fraction=1.0)
+    for _ in range(200):
+        h, w = rng.integers(8, 40, 2)
+        img = ((rng.random((h, w)) < rng.uniform(0.1, 0.7)) * 100).astype(np.uint8)
+        got = _bright_points(img, levels, cfg, "cam0")
+        assert len(np.unique(got)) == len(got)
+        np.testing.assert_array_equal(np.sort(got), np.flatnonzero(opened_mask(img > 50)))
