@@ -248,19 +248,23 @@ class MarkerKalman:
         P = (I - K H) P (I - K H)^T + K R K^T (Joseph form, as filterpy).
         With H = [1 0] per axis S is a scalar and K a 2-vector per marker.
         """
-        if not mask.any():
+        every = mask.all()
+        if not every and not mask.any():
             return
-        P = self.P2[mask]
-        x = self.xs[mask]
-        y = z_mm[mask] - x[:, 0]  # (k, 3)
-        S = P[:, 0, 0] + self.r  # (k,)
-        K = P[:, :, 0] / S[:, None]  # (k, 2)
-        self.xs[mask] = x + K[:, :, None] * y[:, None, :]
+        P = self.P2 if every else self.P2[mask]
+        x = self.xs if every else self.xs[mask]
+        y = (z_mm if every else z_mm[mask]) - x[:, 0]  # (k, 3)
+        K = P[:, :, 0] / (P[:, 0, 0] + self.r)[:, None]  # (k, 2), S = P00 + r
+        x_new = x + K[:, :, None] * y[:, None, :]
         IKH = np.zeros_like(P)
         IKH[:, 0, 0] = 1.0 - K[:, 0]
         IKH[:, 1, 0] = -K[:, 1]
         IKH[:, 1, 1] = 1.0
-        self.P2[mask] = IKH @ P @ IKH.transpose(0, 2, 1) + self.r * K[:, :, None] * K[:, None, :]
+        P_new = IKH @ P @ IKH.transpose(0, 2, 1) + self.r * K[:, :, None] * K[:, None, :]
+        if every:
+            self.xs, self.P2 = x_new, P_new
+        else:
+            self.xs[mask], self.P2[mask] = x_new, P_new
 
     @property
     def x(self) -> np.ndarray:

@@ -320,6 +320,9 @@ class Tracker:
         tracked markers, else the last F_B position carried by the last body frame."""
         cfg = self.config
         active = self.kalman.active
+        if active.all():
+            return self.kalman.xs[:, 0].copy(), np.maximum(
+                cfg.gate_mm, cfg.gate_sigma * self.kalman.position_std_mm)
         expected = self.kalman.position_mm
         gate = np.full(len(active), np.nan)
         gate[active] = np.maximum(cfg.gate_mm, cfg.gate_sigma * self.kalman.position_std_mm[active])
@@ -371,7 +374,10 @@ class Tracker:
 
     def _update_tracks(self, points, measured, flags):
         kf = self.kalman
-        cfg = self.config
+        if measured.all() and kf.active.all():  # the common case: every marker measured
+            kf.update(points, measured)
+            self.gap[:] = 0
+            return
         upd = measured & kf.active
         kf.update(points, upd)
         new = measured & ~kf.active
@@ -380,7 +386,7 @@ class Tracker:
         self.gap[measured] = 0
         bridge = ~measured & kf.active
         self.gap[bridge] += 1
-        lost = bridge & (self.gap > cfg.max_gap_frames)
+        lost = bridge & (self.gap > self.config.max_gap_frames)
         if lost.any():
             kf.stop(np.flatnonzero(lost))
         bridge &= ~lost
