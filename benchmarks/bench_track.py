@@ -133,6 +133,12 @@ def main(argv=None) -> int:
     except ImportError:
         line += "; aniposelib not installed (scripts/install_peers.sh)"
     print(line)
+    a = np.ones(27)
+    t0 = time.perf_counter()
+    for _ in range(100000):
+        a + a  # noqa: B018
+    print(f"machine load indicator: {(time.perf_counter() - t0) * 10:.2f} us per tiny numpy op"
+          " (~0.4 on an idle core)")
     return 0
 
 

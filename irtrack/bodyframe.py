@@ -164,6 +164,12 @@ class Baseline:
                              f" {self.body_mm.shape}")
         self._te = layout.trailing_edge_indices
         self._ref_z = self.body_mm[self._te, 2].copy()
+        # F_B is fitted to the nominal coordinates (module docstring): their centred form
+        nominal = layout.body_mm[self._fit_idx]
+        self._ca = nominal.mean(axis=0)
+        self._A0 = nominal - self._ca
+        self._A0T = self._A0.T.copy()
+        self._inv_n = 1.0 / len(nominal)
 
     @staticmethod
     def capture(layout: MarkerLayout, points_body_mm: np.ndarray, fit: str = "triad") -> Baseline:
@@ -180,7 +186,20 @@ class Baseline:
 
     def shape(self, points_world_mm: np.ndarray) -> WingShape:
         """(n_markers, 3) world positions (NaN where missing) -> WingShape."""
-        frame = fit_body_frame(points_world_mm, self.layout, self._fit_idx)
+        measured = points_world_mm[self._fit_idx]
+        if not np.isnan(measured).any():  # fast path: every fit marker measured
+            cb = measured.sum(axis=0) * self._inv_n
+            B0 = measured - cb
+            U, _, Vt = np.linalg.svd(self._A0T @ B0)
+            R = Vt.T @ U.T
+            if np.linalg.det(R) < 0:
+                Vt[2] *= -1.0
+                R = Vt.T @ U.T
+            resid = self._A0 @ R.T - B0
+            frame = BodyFrame(R, cb - R @ self._ca, euler_from_rotation(R),
+                              float(np.sqrt((resid * resid).sum() * self._inv_n)))
+        else:
+            frame = fit_body_frame(points_world_mm, self.layout, self._fit_idx)
         if frame is None:
             n = len(self.layout)
             return WingShape(np.full(len(self._te), np.nan), np.full((n, 3), np.nan), None)

@@ -314,7 +314,7 @@ def match_predictions(
     d2 = dx * dx + dy * dy  # (C, m, n_max) normalised^2
     d2[np.isnan(d2)] = np.inf
     nearest = np.argmin(d2, axis=2)
-    best = np.take_along_axis(d2, nearest[..., None], axis=2)[..., 0]
+    best = d2.min(axis=2)
     gate_n = np.asarray(gate_px, dtype=np.float64) / rig.focal_px[:, None]  # (C, m) or (C, 1)
     ok = best <= gate_n**2
     flat = (nearest + n_max * np.arange(n_cams)[:, None])[ok]

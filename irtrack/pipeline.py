@@ -271,8 +271,7 @@ class Tracker:
                               max_view_error_px=cfg.max_view_error_px, start_world_mm=expected)
             X = tri.points_world_mm
             d = X - expected
-            with np.errstate(invalid="ignore"):
-                ok = d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2 <= gate_mm**2
+            ok = d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2 <= gate_mm**2  # NaN -> False
             points[ok] = X[ok]
             reproj[ok] = tri.reproj_px[ok]
             n_views[:] = tri.n_views
