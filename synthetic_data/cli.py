@@ -90,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="TOML file of SensorModel keys overriding the default sensor")
     p.add_argument("--wand-offsets", type=_offsets, default=(0.0, 166.0, 500.0),
                    metavar="MM,MM,MM", help="wand LED offsets along the bar [mm]")
+    p.add_argument("--ground-frames", type=int, default=0, metavar="N",
+                   help="wand scenario: N more frames showing only the ground square")
     p.add_argument("--force", action="store_true",
                    help="replace an existing dataset in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
@@ -118,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             out_dir=args.out, n_frames=args.frames, fps=args.fps, seed=args.seed,
             scenario=args.scenario, n_cameras=args.cameras, resolution=args.resolution,
             noise_scale=args.noise, sensor=sensor, wand_offsets_mm=args.wand_offsets,
-            force=args.force,
+            ground_frames=args.ground_frames, force=args.force,
         )
         summary = write_dataset(config, progress=not args.quiet and sys.stderr.isatty())
     except IrtrackError as exc:

@@ -4,7 +4,8 @@ Folder layout (`write_dataset`):
 
     <out>/dataset.toml          how it was made: scenario, seed, fps, sensor model, figures
     <out>/calibration.toml      the true rig (anipose layout, irtrack.rig)
-    <out>/scene.toml            the marker layout (wing; the ground square for `wand`)
+    <out>/scene.toml            the marker layout (wing; the ground square for `wand`, whose
+                            last `ground_frames` frames show the square alone)
     <out>/<camera>/<frame:06d>.png
     <out>/truth_markers.csv     frame, time_s, marker, x_mm, y_mm, z_mm (F_C, mid-exposure)
     <out>/truth_blobs.csv       frame, camera, marker, u_px, v_px, visible, peak_dn
@@ -29,6 +30,7 @@ with `force` (a folder holding anything else is never replaced).
 from __future__ import annotations
 
 import csv
+import logging
 import math
 import os
 import shutil
@@ -55,9 +57,11 @@ from synthetic_data.wing import (
     marker_positions_world,
 )
 
+logger = logging.getLogger(__name__)
+
 SCENARIOS = ("static", "morph", "wand")
 DEFAULT_OUT = Path("out/synth")
-MAX_SUBSTEPS = 32
+MAX_SUBSTEPS = 64
 SUBSTEP_PX = 0.2
 
 # morph scenario: every station follows a sinusoid of the paper's tracking amplitude
@@ -86,7 +90,18 @@ class Scenario:
     marker_names: tuple[str, ...]
     kind: str
     fps: float
-    _wand_frames_mm: np.ndarray | None = None  # (n_frames, 3, 3) for the wand
+    _wand_frames_mm: np.ndarray | None = None  # (n_wand_frames, n_wand_leds, 3)
+    ground_frames: int = 0  # wand: frames after the wanding that show the ground square
+
+    def active(self, frame: int) -> np.ndarray:
+        """(k,) indices of the markers lit in `frame` (wand, then the ground square)."""
+        n = len(self.marker_names)
+        if self.kind == "wing":
+            return np.arange(n)
+        n_wand = self._wand_frames_mm.shape[1]
+        if frame < len(self._wand_frames_mm):
+            return np.arange(n_wand)
+        return np.arange(n_wand, n)
 
     def wing_state(self, t_s: float) -> tuple[np.ndarray, WingPose]:
         """(z_mm (12,) trailing-edge displacements, wing pose) at time t_s."""
@@ -103,24 +118,35 @@ class Scenario:
             return np.stack([marker_positions_world(self.layout, *self.wing_state(t))
                              for t in times_s])
         # wand: linear motion through each frame's position at the frame's velocity
+        # (held still after the last wand frame); the ground square never moves
         frames = self._wand_frames_mm
         k = np.clip(np.rint(times_s * self.fps).astype(np.int64), 0, len(frames) - 1)
         nxt = np.minimum(k + 1, len(frames) - 1)
         prv = np.maximum(k - 1, 0)
         span = np.maximum(nxt - prv, 1)[:, None, None] / self.fps
         velocity = (frames[nxt] - frames[prv]) / span
-        return frames[k] + (times_s - k / self.fps)[:, None, None] * velocity
+        dt = np.clip(times_s - k / self.fps, -0.5 / self.fps, 0.5 / self.fps)
+        wand = frames[k] + dt[:, None, None] * velocity
+        if not self.ground_frames:
+            return wand
+        ground = np.broadcast_to(self.layout.body_mm, (len(times_s), 3, 3))
+        return np.concatenate([wand, ground], axis=1)
 
-    def normals_world(self, t_s: float) -> np.ndarray | None:
-        """(n_markers, 3) LED emission axes at t_s, None for isotropic (wand) LEDs."""
-        if self.kind == "wand":
+    def normals_world(self, t_s: float, frame: int) -> np.ndarray | None:
+        """(k, 3) emission axes of the markers lit in `frame` at t_s; None for isotropic
+        (wand) LEDs. The ground square's LEDs face down, at the cameras."""
+        if self.kind == "wing":
+            return led_normals_world(self.layout, self.wing_state(t_s)[1])
+        if frame < len(self._wand_frames_mm):
             return None
-        return led_normals_world(self.layout, self.wing_state(t_s)[1])
+        return np.tile([0.0, 0.0, -1.0], (len(self.layout), 1))
 
 
 def make_scenario(name: str, n_frames: int, fps: float, seed: int,
-                  wand_offsets_mm=WAND_OFFSETS_MM) -> Scenario:
-    """The built-in scenarios: static wing, morphing + vibrating wing, waved wand."""
+                  wand_offsets_mm=WAND_OFFSETS_MM, ground_frames: int = 0) -> Scenario:
+    """The built-in scenarios: static wing, morphing + vibrating wing, waved wand
+    (then, for `ground_frames` frames, the ground square alone, as when a rig's world
+    frame is set after wanding)."""
     if name not in SCENARIOS:
         raise ConfigError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
     if name == "wand":
@@ -131,7 +157,12 @@ def make_scenario(name: str, n_frames: int, fps: float, seed: int,
                               roles=("body",) * 3, stations=(0, 0, 0), modules=(0, 0, 0),
                               body_frame_markers=names, name="ground square (world frame)")
         markers = tuple(f"wand_{i}" for i in range(frames.shape[1]))
-        return Scenario(name, square, markers, "wand", float(fps), frames)
+        if ground_frames:
+            markers += names
+        return Scenario(name, square, markers, "wand", float(fps), frames, int(ground_frames))
+    if ground_frames:
+        raise ConfigError(f"--ground-frames {ground_frames}: the ground square is recorded"
+                          " with --scenario wand only")
     layout = default_layout()
     return Scenario(name, layout, layout.names, "wing", float(fps))
 
@@ -153,6 +184,7 @@ class DatasetConfig:
     noise_scale: float = 1.0  # applied to `sensor` (SensorModel.with_noise)
     sensor: SensorModel = field(default_factory=SensorModel)
     wand_offsets_mm: tuple[float, ...] = WAND_OFFSETS_MM
+    ground_frames: int = 0  # wand only: frames of the ground square after the wanding
     force: bool = False
 
     def __post_init__(self):
@@ -172,6 +204,11 @@ class DatasetConfig:
         if self.scenario not in SCENARIOS:
             raise ConfigError(f"--scenario {self.scenario!r} is unknown; choose one of"
                               f" {', '.join(SCENARIOS)}")
+        if int(self.ground_frames) != self.ground_frames or self.ground_frames < 0:
+            raise ConfigError(f"--ground-frames {self.ground_frames}: use an integer >= 0")
+        if self.ground_frames and self.scenario != "wand":
+            raise ConfigError(f"--ground-frames {self.ground_frames}: the ground square is"
+                              " recorded with --scenario wand only")
         if int(self.n_cameras) != self.n_cameras or self.n_cameras < 2:
             raise ConfigError(f"--cameras {self.n_cameras}: a rig needs >= 2 cameras to"
                               " triangulate; use --cameras 2 or more (default 5)")
@@ -262,17 +299,23 @@ def substep_times(time_s: float, exposure_s: float, n: int) -> np.ndarray:
     return time_s + exposure_s * ((np.arange(n) + 0.5) / n - 0.5)
 
 
-def _frame_positions(renderer: Renderer, scenario: Scenario, time_s: float):
-    """Sub-step positions (n_sub, n, 3) for one frame, and the mid-exposure positions."""
+def _frame_positions(renderer: Renderer, scenario: Scenario, frame: int, time_s: float):
+    """Sub-step positions (n_sub, k, 3) of the k markers lit in one frame, their
+    mid-exposure positions (k, 3) and emission axes (k, 3) or None."""
     exposure = renderer.sensor.exposure_s
-    ends = scenario.positions_mm([time_s - exposure / 2, time_s, time_s + exposure / 2])
-    normals = scenario.normals_world(time_s)
+    lit = scenario.active(frame)
+    ends = scenario.positions_mm([time_s - exposure / 2, time_s, time_s + exposure / 2])[:, lit]
+    normals = scenario.normals_world(time_s, frame)
     a, b = renderer.truth(ends[0], normals).uv_px, renderer.truth(ends[2], normals).uv_px
     blur_px = float(np.nanmax(np.linalg.norm(b - a, axis=-1), initial=0.0))
     n_sub = int(min(MAX_SUBSTEPS, max(1, math.ceil(blur_px / SUBSTEP_PX))))
+    if blur_px > MAX_SUBSTEPS * SUBSTEP_PX:
+        logger.warning("frame %d: blobs move %.0f px during the exposure; drawn as %d"
+                       " sub-steps %.1f px apart", frame, blur_px, n_sub, blur_px / n_sub)
     if n_sub == 1:
         return ends[1][None], ends[1], normals
-    return scenario.positions_mm(substep_times(time_s, exposure, n_sub)), ends[1], normals
+    points = scenario.positions_mm(substep_times(time_s, exposure, n_sub))[:, lit]
+    return points, ends[1], normals
 
 
 def write_dataset(config: DatasetConfig, progress: bool = True,
@@ -284,7 +327,7 @@ def write_dataset(config: DatasetConfig, progress: bool = True,
     rig = default_rig(config.n_cameras, config.resolution) if rig is None else rig
     sensor = config.sensor.with_noise(config.noise_scale)
     scenario = make_scenario(config.scenario, config.n_frames, config.fps, config.seed,
-                             config.wand_offsets_mm)
+                             config.wand_offsets_mm, config.ground_frames)
     renderer = Renderer(rig, sensor, config.seed)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
@@ -318,12 +361,14 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     marker_rows, blob_rows, wing_rows = [], [], []
     peaks, sigmas, min_cams, saturated, max_sub, n_bytes = [], [], [], 0, 1, 0
     png_opts = [cv2.IMWRITE_PNG_COMPRESSION, 1]
-    frames = range(config.n_frames)
+    n_total = config.n_frames + config.ground_frames
+    frames = range(n_total)
     bar = tqdm(frames, desc="irtrack-synth", unit="frame", disable=not progress,
                leave=False)
     for k in bar:
         time_s = k / config.fps
-        points, mid, normals = _frame_positions(renderer, scenario, time_s)
+        lit = scenario.active(k)
+        points, mid, normals = _frame_positions(renderer, scenario, k, time_s)
         max_sub = max(max_sub, len(points))
         images, truth = renderer.render_grayscale(k, points, normals)
         for name, img in zip(names, images, strict=True):
@@ -332,11 +377,13 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
                 raise OSError(f"could not write {path}")
             n_bytes += path.stat().st_size
             saturated += int(np.count_nonzero(img == sensor.max_dn))
-        for i, marker in enumerate(scenario.marker_names):
+        for i, m in enumerate(lit):
             x, y, z = mid[i]
-            marker_rows.append([k, _fmt(time_s, 9), marker, _fmt(x), _fmt(y), _fmt(z)])
+            marker_rows.append([k, _fmt(time_s, 9), scenario.marker_names[m], _fmt(x), _fmt(y),
+                                _fmt(z)])
         for c, name in enumerate(names):
-            for i, marker in enumerate(scenario.marker_names):
+            for i, m in enumerate(lit):
+                marker = scenario.marker_names[m]
                 u, v = truth.uv_px[c, i]
                 blob_rows.append([k, name, marker, _fmt(u), _fmt(v),
                                   int(truth.visible[c, i]), _fmt(truth.peak_dn[c, i], 2)])
@@ -382,7 +429,7 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
         "dataset": {
             "created_by": "irtrack-synth",
             "scenario": config.scenario,
-            "frames": int(config.n_frames),
+            "frames": int(n_total),
             "fps": float(config.fps),
             "seed": int(config.seed),
             "cameras": list(names),
@@ -400,8 +447,12 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     }
     if scenario.kind == "wand":
         meta["dataset"]["wand_offsets_mm"] = [float(v) for v in config.wand_offsets_mm]
-        meta["dataset"]["scene"] = ("scene.toml holds the ground square that defines the"
-                                    " world frame (not rendered in these frames)")
+        meta["dataset"]["wand_frames"] = [0, int(config.n_frames)]
+        meta["dataset"]["ground_frames"] = [int(config.n_frames), int(n_total)]
+        meta["dataset"]["scene"] = (
+            "scene.toml holds the ground square that defines the world frame (its nominal"
+            " coordinates are world coordinates); frames [wand_frames) show only the wand,"
+            " frames [ground_frames) only the ground square (LEDs facing the cameras)")
     else:
         meta["dataset"]["scene"] = "scene.toml holds the 27-LED wing layout in F_B"
     if config.scenario == "morph":
@@ -414,11 +465,11 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
         tomli_w.dump(meta, f)
     return {
         "scenario": config.scenario,
-        "n_frames": int(config.n_frames),
+        "n_frames": int(n_total),
         "camera_names": tuple(names),
         "resolution": tuple(int(v) for v in config.resolution),
         "n_markers": len(scenario.marker_names),
-        "n_png": len(names) * int(config.n_frames),
+        "n_png": len(names) * int(n_total),
         "bytes_written": n_bytes,
         "noise_scale": float(config.noise_scale),
         "ghost_ratio": float(sensor.ghost_ratio),

@@ -43,6 +43,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
+from scipy.special import erf
 
 from irtrack.camera import rotation_from_rodrigues
 from irtrack.errors import ConfigError, ShapeError
@@ -82,6 +83,8 @@ class SensorModel:
         led_intensity: LED power setting, fraction of full power (paper: ~20 %).
         led_half_power_deg: emission half-angle at which intensity halves [deg].
         led_cone_half_angle_deg: no light beyond this angle from the LED axis [deg].
+        isotropic_fraction: LEDs without an axis (behind a diffuser, e.g. a wand's) send
+            this fraction of an LED's on-axis intensity in every direction.
         exposure_s: exposure time [s].
         ghost_ratio: lens-ghost flux as a fraction of the LED's (0 = no ghosts).
         ghost_sigma_scale: ghost blob sigma / LED blob sigma.
@@ -107,6 +110,7 @@ class SensorModel:
     led_intensity: float = 0.2
     led_half_power_deg: float = 60.0
     led_cone_half_angle_deg: float = 85.0
+    isotropic_fraction: float = 0.5
     exposure_s: float = 0.5e-3
     ghost_ratio: float = 0.0
     ghost_sigma_scale: float = 1.4
@@ -122,7 +126,7 @@ class SensorModel:
             bad.append(f"bit_depth = {self.bit_depth!r} (use 8..16)")
         for name in ("background_dn", "read_noise_dn", "gain_dn_per_electron",
                      "hot_pixels_per_megapixel", "aperture_mm", "led_diameter_mm",
-                     "led_flux_dn", "ghost_ratio"):
+                     "led_flux_dn", "ghost_ratio", "isotropic_fraction"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 bad.append(f"{name} = {v!r} (use a finite value >= 0)")
@@ -283,7 +287,9 @@ class RenderTruth:
         visible: (n_cams, n_leds) bool, the LED makes a blob on the sensor whose peak is
             >= visible_min_peak_dn above background.
         peak_dn: (n_cams, n_leds) noise-free blob peak above background (blob centred on
-            a pixel, before saturation) [DN]: flux / (2 pi sigma^2); 0 where no light.
+            a pixel, before saturation) [DN]: flux / (2 pi sigma^2), lowered for a motion
+            streak of length L by sqrt(2 pi) sigma / L erf(L / (2^1.5 sigma)); 0 where no
+            light.
         flux_dn: (n_cams, n_leds) total blob signal [DN].
         sigma_px: (n_cams, n_leds) blob sigma [px].
         depth_mm: (n_cams, n_leds) LED depth along each optical axis [mm].
@@ -467,7 +473,9 @@ class Renderer:
         dist = np.sqrt(np.einsum("cni,cni->cn", xc, xc))
         in_front = np.all(xc_sub[..., 2] > 0, axis=1) if n_sub > 1 else xc[..., 2] > 0
         gain = self._flux0 * REFERENCE_DISTANCE_MM ** 2 / (dist * dist)
-        if normals is not None:
+        if normals is None:
+            gain *= s.isotropic_fraction
+        else:
             normals = np.asarray(normals, dtype=np.float64)
             if normals.shape != (n_leds, 3):
                 raise ShapeError(f"led_normals_world: expected shape ({n_leds}, 3) but"
@@ -486,6 +494,11 @@ class Renderer:
         sigma[~in_front] = s.psf_sigma_px
         uv = uv_sub[:, 0] if n_sub == 1 else uv_sub.mean(axis=1)  # equal flux per sub-step
         peak = flux / (2.0 * np.pi * sigma * sigma)
+        if n_sub > 1:  # a streak of length L: peak x sqrt(2 pi) sigma / L erf(L / (2^1.5 sigma))
+            streak = np.linalg.norm(uv_sub[:, -1] - uv_sub[:, 0], axis=-1) * n_sub / (n_sub - 1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                spread = np.sqrt(2 * np.pi) * sigma / streak * erf(streak / (2 ** 1.5 * sigma))
+            peak = np.where(streak > 1e-9, peak * spread, peak)
         with np.errstate(invalid="ignore"):
             on_sensor = np.all((uv >= -0.5) & (uv <= self._uv_max), axis=-1)
         visible = on_sensor & (peak >= s.visible_min_peak_dn)

@@ -138,6 +138,7 @@ def test_refuses_to_overwrite_unless_forced(morph, tmp_path, capsys):
         (["--seed", "-1"], ["--seed -1"]),
         (["--exposure-ms", "10"], ["longer than the frame interval"]),
         (["--intensity", "3"], ["led_intensity"]),
+        (["--ground-frames", "2"], ["--scenario wand only"]),
     ],
 )
 def test_bad_input_one_line_exit_2(args, words, tmp_path, capsys):
@@ -155,6 +156,7 @@ def test_wand_scenario(tmp_path):
                  "--resolution", "800x600", "--quiet"]) == 0
     markers = _rows(out / "truth_markers.csv")
     assert sorted({r["marker"] for r in markers}) == ["wand_0", "wand_1", "wand_2"]
+    assert len(markers) == 18
     assert not (out / "truth_wing.csv").exists()
     assert MarkerLayout.load(out / "scene.toml").names == ("ground_origin", "ground_x",
                                                            "ground_y")
@@ -172,6 +174,30 @@ def test_wand_scenario(tmp_path):
             img = cv2.imread(str(out / r["camera"] / "000000.png"), cv2.IMREAD_UNCHANGED)
             u, v = round(float(r["u_px"])), round(float(r["v_px"]))
             assert img[max(v - 2, 0):v + 3, max(u - 2, 0):u + 3].max() > 40
+
+
+def test_wand_then_ground_square_frames(tmp_path):
+    """--ground-frames: after the wand frames, the ground square alone, where it is."""
+    out = tmp_path / "ground"
+    assert main(["--out", str(out), "--scenario", "wand", "--frames", "4", "--ground-frames",
+                 "2", "--resolution", "640x640", "--quiet"]) == 0
+    markers = _rows(out / "truth_markers.csv")
+    ground = [r for r in markers if int(r["frame"]) >= 4]
+    assert {r["marker"] for r in ground} == {"ground_origin", "ground_x", "ground_y"}
+    assert {r["marker"] for r in markers if int(r["frame"]) < 4} == {"wand_0", "wand_1",
+                                                                      "wand_2"}
+    layout = MarkerLayout.load(out / "scene.toml")
+    for r in ground:
+        np.testing.assert_allclose([float(r[k]) for k in ("x_mm", "y_mm", "z_mm")],
+                                   layout.body_mm[layout.index(r["marker"])], atol=1e-6)
+    meta = tomllib.loads((out / "dataset.toml").read_text())
+    assert meta["dataset"]["ground_frames"] == [4, 6] and meta["dataset"]["frames"] == 6
+    assert len(list((out / "cam0").glob("*.png"))) == 6
+    blobs = [r for r in _rows(out / "truth_blobs.csv") if r["frame"] == "5"]
+    assert len(blobs) == 15 and all(r["visible"] == "1" for r in blobs)
+    img = cv2.imread(str(out / "cam0" / "000005.png"), cv2.IMREAD_UNCHANGED)
+    n_lit, _ = cv2.connectedComponents((img >= 40).astype(np.uint8))
+    assert n_lit - 1 >= 3  # three LEDs (plus, maybe, a bright hot pixel)
 
 
 def test_ghosts_noise_levels_and_metadata(tmp_path):
