@@ -222,34 +222,48 @@ def _robust_background(sample: np.ndarray) -> tuple[float, float]:
 # ---------------------------------------------------------------- centroid core
 
 
+_GRIDS: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _grid(radius_px: int, width: int) -> np.ndarray:
+    """(k, k) int64 flat-index offsets of a (2r+1)^2 window in an image of this width."""
+    key = (radius_px, width)
+    grid = _GRIDS.get(key)
+    if grid is None:
+        off = np.arange(-radius_px, radius_px + 1)
+        grid = _GRIDS[key] = off[:, None] * width + off[None, :]
+    return grid
+
+
 def gather_windows(image: np.ndarray, centres_uv: np.ndarray, radius_px: int):
     """Square windows of one image around integer centres.
 
     Args:
-        image: (h, w) uint8/uint16 frame.
+        image: (h, w) uint8/uint16 (or float) frame.
         centres_uv: (n, 2) int window centres (u, v) [px].
         radius_px: half-size r; windows are (2r+1, 2r+1).
     Returns:
-        values (n, 2r+1, 2r+1) float64 (0 outside the image), valid (n, 2r+1, 2r+1)
-        bool (False outside the image), rows (n, 2r+1) and cols (n, 2r+1) int64 pixel
-        coordinates of the window (unclipped).
+        values (n, 2r+1, 2r+1) float64 (0 outside the image) and valid (n, 2r+1, 2r+1)
+        bool (False outside the image).
     """
     h, w = image.shape
-    offsets = np.arange(-radius_px, radius_px + 1)
-    cols = centres_uv[:, 0:1].astype(np.int64) + offsets
-    rows = centres_uv[:, 1:2].astype(np.int64) + offsets
-    inside = ((rows[:, 0] >= 0) & (rows[:, -1] < h) & (cols[:, 0] >= 0) & (cols[:, -1] < w))
-    if inside.all():
-        flat_index = rows[:, :, None] * w + cols[:, None, :]
-        values = image.reshape(-1)[flat_index].astype(np.float64)
-        return values, np.ones(values.shape, dtype=bool), rows, cols
+    r = radius_px
+    u = centres_uv[:, 0].astype(np.int64)
+    v = centres_uv[:, 1].astype(np.int64)
+    if len(u) and u.min() >= r and v.min() >= r and u.max() < w - r and v.max() < h - r:
+        index = (v * w + u)[:, None, None] + _grid(r, w)
+        values = image.reshape(-1).take(index).astype(np.float64)
+        return values, np.ones(values.shape, dtype=bool)
+    offsets = np.arange(-r, r + 1)
+    cols = u[:, None] + offsets
+    rows = v[:, None] + offsets
     col_ok = (cols >= 0) & (cols < w)
     row_ok = (rows >= 0) & (rows < h)
     flat_index = np.clip(rows, 0, h - 1)[:, :, None] * w + np.clip(cols, 0, w - 1)[:, None, :]
     values = image.reshape(-1)[flat_index].astype(np.float64)
     valid = row_ok[:, :, None] & col_ok[:, None, :]
     values[~valid] = 0.0
-    return values, valid, rows, cols
+    return values, valid
 
 
 class Patches:
@@ -270,8 +284,8 @@ class Patches:
         self.values = np.empty((n, k, k))
         self.valid = np.empty((n, k, k), dtype=bool)
         for i, sl in _runs(self.image_index):
-            self.values[sl], self.valid[sl], _, _ = gather_windows(images[i], centres_uv[sl],
-                                                                   radius_px)
+            self.values[sl], self.valid[sl] = gather_windows(images[i], centres_uv[sl],
+                                                             radius_px)
         self.origin = centres_uv - radius_px
         self.size = k
         self.all_valid = bool(self.valid.all())
@@ -295,7 +309,7 @@ class Patches:
         if not fits.all():
             for j in np.flatnonzero(~fits):
                 img = self.images[self.image_index[rows[j]]]
-                v, ok, _, _ = gather_windows(img, centres_uv[j : j + 1], radius_px)
+                v, ok = gather_windows(img, centres_uv[j : j + 1], radius_px)
                 values[j], valid[j] = v[0], ok[0]
         return values, valid
 
@@ -438,8 +452,10 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
         rows = np.arange(n)
     values, valid = patches.window(peaks_uv, r, rows)
     weight = (values - bg) * (values > thr)  # 0 outside the image: values = 0 there
-    du, dv, _ = _moments(weight, offsets)
-    first = np.nan_to_num(np.stack([du, dv], axis=1))
+    ones = np.ones(2 * r + 1)
+    prof = np.stack([ones @ weight, weight @ ones], axis=1)  # (n, 2, k) along u, along v
+    with np.errstate(invalid="ignore", divide="ignore"):
+        first = np.nan_to_num(prof @ offsets / prof[:, 0].sum(axis=1)[:, None])
     centres = peaks_uv + np.rint(first).astype(np.int64)
     values, valid = patches.window(centres, r, rows)
     signal = (values - bg) * valid

@@ -120,20 +120,11 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
     thr = np.array([lv.threshold_dn for lv in levels])
     sat = np.array([lv.saturation_dn for lv in levels])
     # 1. search windows of every camera, stacked
-    cam_of, marker_of, centres = [], [], []
-    for c, img in enumerate(images):
-        h, w = img.shape
-        p = pred[c]
-        ok = np.isfinite(p).all(axis=1)
-        ok[ok] = (p[ok, 0] > -0.5) & (p[ok, 0] < w - 0.5) & (p[ok, 1] > -0.5) & (
-            p[ok, 1] < h - 0.5)
-        idx = np.flatnonzero(ok)
-        cam_of.append(np.full(len(idx), c))
-        marker_of.append(idx)
-        centres.append(np.rint(p[idx]).astype(np.int64))
-    cam_of = np.concatenate(cam_of)
-    marker_of = np.concatenate(marker_of)
-    centres = np.concatenate(centres).reshape(-1, 2)
+    size = np.array([img.shape[::-1] for img in images], dtype=np.float64)  # (n_cams, 2) w, h
+    with np.errstate(invalid="ignore"):
+        ok = ((pred > -0.5) & (pred < size[:, None, :] - 0.5)).all(axis=2)  # NaN -> False
+    cam_of, marker_of = np.nonzero(ok)  # camera-major: windows of a camera are contiguous
+    centres = np.rint(pred[cam_of, marker_of]).astype(np.int64)
     if len(centres) == 0:
         return WindowDetections(uv, area, peak_dn, roundness, flags, status, peak_px)
     status[cam_of, marker_of] = LOST
