@@ -56,9 +56,10 @@ def test_dlt_agrees_with_aniposelib(scene):
     nrm[1, 4] = np.nan  # a view missing: both must drop its rows
     ours = dlt_svd(nrm, ra.extrinsics)
     mats = np.concatenate([ra.extrinsics, np.tile([0, 0, 0, 1.0], (5, 1, 1))], axis=1)
-    theirs = np.array([cameras.triangulate_simple(nrm[np.isfinite(nrm[:, j, 0]), j],
-                                                  mats[np.isfinite(nrm[:, j, 0])])
-                       for j in range(len(X))])
+    # the numba function's own Python source (py_func): same code, no 30 s JIT compile
+    simple = getattr(cameras.triangulate_simple, "py_func", cameras.triangulate_simple)
+    theirs = np.array([simple(nrm[np.isfinite(nrm[:, j, 0]), j],
+                              mats[np.isfinite(nrm[:, j, 0])]) for j in range(len(X))])
     assert np.abs(ours - theirs).max() < 1e-6
 
 
