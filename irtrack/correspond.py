@@ -35,8 +35,9 @@ from irtrack.errors import ConfigError
 from irtrack.triangulate import RigArrays, Triangulation, triangulate
 
 # rig.metadata keys a calibration may use for its mean reprojection error [px]
-_CALIBRATION_ERROR_KEYS = ("mean_reprojection_px", "reprojection_error_px", "rms_px",
-                           "mean_error_px")
+# (irtrack-calibrate writes reprojection_rms_px / reprojection_mean_px)
+_CALIBRATION_ERROR_KEYS = ("reprojection_rms_px", "reprojection_mean_px", "mean_reprojection_px",
+                           "reprojection_error_px", "rms_px")
 
 
 @dataclass(frozen=True)
@@ -68,9 +69,14 @@ class CorrespondConfig:
 
     @staticmethod
     def from_calibration(metadata: dict, noise_px: float = 0.1, **kwargs) -> CorrespondConfig:
-        """Tolerances from the calibration's mean reprojection error (rig metadata):
-        4 x (calibration error + centroid noise), at least 1 px."""
-        err = next((float(metadata[k]) for k in _CALIBRATION_ERROR_KEYS if k in metadata), 0.25)
+        """Tolerances from the calibration's reprojection error (rig metadata, default
+        0.25 px): 4 x (calibration error + centroid noise), at least 1 px."""
+        err = 0.25  # px, SPEC.md's wand calibration when the file does not say
+        for key in _CALIBRATION_ERROR_KEYS:
+            value = metadata.get(key)
+            if isinstance(value, int | float) and np.isfinite(value) and value >= 0:
+                err = float(value)
+                break
         tol = max(1.0, 4.0 * (err + noise_px))
         return CorrespondConfig(epipolar_tol_px=tol, reproj_tol_px=tol, **kwargs)
 

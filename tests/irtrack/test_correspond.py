@@ -114,5 +114,7 @@ def test_match_predictions_one_to_one_and_gated(wing):
 def test_config_validated():
     with pytest.raises(ConfigError, match="epipolar_tol_px"):
         CorrespondConfig(epipolar_tol_px=0)
-    cfg = CorrespondConfig.from_calibration({"mean_reprojection_px": 0.5})
+    cfg = CorrespondConfig.from_calibration({"reprojection_rms_px": 0.5})
     assert cfg.epipolar_tol_px == pytest.approx(2.4)
+    assert CorrespondConfig.from_calibration({"reprojection_rms_px": None}).reproj_tol_px == \
+        pytest.approx(1.4)
