@@ -47,6 +47,36 @@ class CameraBrightness:
         return self.n_merged / self.n_blobs if self.n_blobs else 0.0
 
 
+class BrightnessCounter:
+    """Running per-camera counts for `brightness_report` without keeping the blobs.
+
+    add(Detections) per image; report(...) -> {camera: CameraBrightness}.
+    """
+
+    def __init__(self):
+        self._acc: dict[str, list] = {}
+
+    def add(self, det: Detections) -> None:
+        entry = self._acc.setdefault(det.camera, [0, 0, 0, 0, []])
+        entry[0] += 1
+        entry[1] += len(det)
+        entry[2] += int(np.count_nonzero(det.flags & FLAG_SATURATED))
+        entry[3] += int(np.count_nonzero(det.flags & FLAG_MERGED))
+        entry[4].append(np.asarray(det.peak, dtype=np.float32))
+
+    def report(self, max_saturated_fraction: float = 0.05, max_merged_fraction: float = 0.0,
+               min_peak_dn: float = 40.0) -> dict[str, CameraBrightness]:
+        out = {}
+        for cam, (n_frames, n, n_sat, n_merged, peaks) in self._acc.items():
+            p = np.concatenate(peaks) if peaks else np.zeros(0)
+            median_peak = float(np.median(p)) if len(p) else float("nan")
+            out[cam] = CameraBrightness(cam, n_frames, n, n_sat, n_merged, median_peak,
+                                        _advice(n, n_sat, n_merged, median_peak,
+                                                max_saturated_fraction, max_merged_fraction,
+                                                min_peak_dn))
+        return out
+
+
 def brightness_report(detections: Iterable[Detections], max_saturated_fraction: float = 0.05,
                       max_merged_fraction: float = 0.0, min_peak_dn: float = 40.0
                       ) -> dict[str, CameraBrightness]:
@@ -60,25 +90,10 @@ def brightness_report(detections: Iterable[Detections], max_saturated_fraction: 
         min_peak_dn: median peak below this [DN] -> "raise".
     Returns {camera: CameraBrightness}, cameras in first-seen order.
     """
-    acc: dict[str, list] = {}
+    counter = BrightnessCounter()
     for det in detections:
-        entry = acc.setdefault(det.camera, [0, [], []])
-        entry[0] += 1
-        entry[1].append(det.flags)
-        entry[2].append(det.peak)
-    out = {}
-    for cam, (n_frames, flags, peaks) in acc.items():
-        f = np.concatenate(flags) if flags else np.zeros(0, np.uint8)
-        p = np.concatenate(peaks) if peaks else np.zeros(0)
-        n = len(f)
-        n_sat = int(np.count_nonzero(f & FLAG_SATURATED))
-        n_merged = int(np.count_nonzero(f & FLAG_MERGED))
-        median_peak = float(np.median(p)) if n else float("nan")
-        out[cam] = CameraBrightness(cam, n_frames, n, n_sat, n_merged, median_peak,
-                                    _advice(n, n_sat, n_merged, median_peak,
-                                            max_saturated_fraction, max_merged_fraction,
-                                            min_peak_dn))
-    return out
+        counter.add(det)
+    return counter.report(max_saturated_fraction, max_merged_fraction, min_peak_dn)
 
 
 def _advice(n, n_sat, n_merged, median_peak, max_sat, max_merged, min_peak) -> str:

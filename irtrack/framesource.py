@@ -28,6 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from irtrack.brightness import BrightnessCounter, format_report
 from irtrack.detections import Detections
 from irtrack.errors import FrameError
 
@@ -150,17 +151,24 @@ class FrameSource:
 
 @dataclass
 class DetectionRun:
-    """What `detect_folder` did: counts for the log line.
+    """What `detect_folder` did: counts for the log line, and brightness advice.
 
     Attributes:
         n_frames: frame indices processed; n_images: images detected;
-        n_blobs: blobs written; skipped: (path, reason) of images skipped.
+        n_blobs: blobs written; skipped: (path, reason) of images skipped;
+        brightness: per-camera saturated / merged counts (irtrack.brightness);
+            `brightness_text()` gives one line of advice per camera.
     """
 
     n_frames: int = 0
     n_images: int = 0
     n_blobs: int = 0
     skipped: list[tuple[str, str]] = field(default_factory=list)
+    brightness: BrightnessCounter = field(default_factory=BrightnessCounter)
+
+    def brightness_text(self) -> str:
+        """Per camera: blobs, saturated, merged -> advice (one line each)."""
+        return format_report(self.brightness.report())
 
 
 def detect_folder(source: FrameSource | str | Path, config=None,
@@ -192,6 +200,7 @@ def detect_folder(source: FrameSource | str | Path, config=None,
                 continue
             run.n_images += 1
             run.n_blobs += len(det)
+            run.brightness.add(det)
             yield frame, det
 
 

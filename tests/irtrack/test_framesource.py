@@ -125,6 +125,9 @@ def test_detect_folder_skips_bad_images_and_goes_on(dataset):
         d = np.linalg.norm(det.uv_px - truth[(frame, det.camera)], axis=1)
         assert len(det) == 1 and d[0] < 0.1
     assert run.n_blobs == 3
+    text = run.brightness_text()
+    assert "cam0: 2 blobs in 2 frames, 0 saturated, 0 merged -> ok" in text
+    assert "cam1: 1 blobs in 1 frames" in text
 
 
 def test_detection_csv_round_trip(tmp_path):
