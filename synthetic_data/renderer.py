@@ -242,11 +242,15 @@ def pixel_values(signal_dn: np.ndarray, z: np.ndarray, sensor: SensorModel) -> n
     frames and object tiles agree bit for bit.
     """
     signal = np.asarray(signal_dn, dtype=np.float32)
-    read2 = np.float32(sensor.read_noise_dn * sensor.read_noise_dn)
-    x = np.float32(sensor.background_dn) + signal
-    x += np.sqrt(read2 + np.float32(sensor.gain_dn_per_electron) * signal) * z
+    noise = signal * np.float32(sensor.gain_dn_per_electron)
+    noise += np.float32(sensor.read_noise_dn * sensor.read_noise_dn)
+    np.sqrt(noise, out=noise)
+    noise *= z
+    x = signal + np.float32(sensor.background_dn)
+    x += noise
     np.rint(x, out=x)
-    np.clip(x, 0, sensor.max_dn, out=x)
+    np.maximum(x, 0, out=x)
+    np.minimum(x, sensor.max_dn, out=x)
     return x.astype(sensor.dtype)
 
 
@@ -350,19 +354,24 @@ class Renderer:
         self._flux0 = (s.led_flux_dn * s.led_intensity * s.exposure_s / REFERENCE_EXPOSURE_S)
         self._threshold = s.threshold_dn
 
-        # noise bank: z (hb, wb + pad) float32 standard normals, the last `pad` columns and
-        # rows repeating the first ones, so tiles never need a wrap; and the background
-        # frame it implies (signal 0), computed by the same pixel_values().
+        # noise bank: z, (hb, wb) float32 standard normals (the largest sensor rounded up
+        # to whole tiles), kept tile-major for object mode (each tile's 64 values
+        # contiguous), and the background frame it implies (signal 0), computed by the
+        # same pixel_values(). Frames shift it by whole tiles.
         root = np.random.SeedSequence([self.seed, 0x1A5])
         bank_seq, hot_seq, key_seq = root.spawn(3)
-        self._hb, self._wb = int(self.sizes_px[:, 1].max()), int(self.sizes_px[:, 0].max())
         t = s.object_tile_px
+        self._bank_tiles_y = int(-(-self.sizes_px[:, 1].max() // t))
+        self._bank_tiles_x = int(-(-self.sizes_px[:, 0].max() // t))
+        self._hb, self._wb = self._bank_tiles_y * t, self._bank_tiles_x * t
         z = np.random.default_rng(bank_seq).standard_normal((self._hb, self._wb),
                                                            dtype=np.float32)
         self._zmax = float(np.abs(z).max()) if s.read_noise_dn or s.gain_dn_per_electron else 0.0
-        self._z_ext = np.pad(z, ((0, t), (0, t)), mode="wrap")
-        self._wext = self._wb + t
+        self._z_tiles = np.ascontiguousarray(
+            z.reshape(self._bank_tiles_y, t, self._bank_tiles_x, t).transpose(0, 2, 1, 3)
+        ).reshape(-1, t * t)  # (bank tiles, t * t)
         self._background = pixel_values(np.zeros(z.shape, np.float32), z, s)  # (hb, wb)
+        del z
         self._key = int(key_seq.generate_state(2, np.uint64)[0])
         self._signal_min = self._min_signal_above_threshold()
 
@@ -371,8 +380,6 @@ class Renderer:
         self._tiles_x = -(-self.sizes_px[:, 0] // t)
         self._tiles_per_cam = int((self._tiles_y * self._tiles_x).max())
         self._grid_exact = bool(np.all(self.sizes_px % t == 0))
-        tt = np.arange(t)
-        self._tile_local_bank = tt[:, None] * self._wext + tt[None, :]  # (t, t)
 
         # hot pixels: fixed per camera; (row, col) and dark signal [DN]; as tile pieces
         # (a one-hot row profile x a one-hot column profile) with their tile keys
@@ -398,9 +405,11 @@ class Renderer:
 
     # ---------------------------------------------------------- noise indexing
     def noise_offset(self, camera_index: int, frame_index: int) -> tuple[int, int]:
-        """(row, col) shift of the noise bank for one camera and frame."""
+        """(row, col) shift [px] of the noise bank for one camera and frame, whole tiles:
+        pixel (r, c) of the frame draws z[(r + row) % hb, (c + col) % wb]."""
         h = _mix64(_mix64(_mix64(self._key) ^ int(camera_index)) ^ int(frame_index))
-        return int(h % self._hb), int((h >> 32) % self._wb)
+        t = self.sensor.object_tile_px
+        return int(h % self._bank_tiles_y) * t, int((h >> 32) % self._bank_tiles_x) * t
 
     def _min_signal_above_threshold(self) -> float:
         """Smallest signal S [DN] whose pixel can reach the threshold with any bank draw.
@@ -601,10 +610,11 @@ class Renderer:
         ty, tx = np.divmod(keys - cam_of * self._tiles_per_cam, self._tiles_x[cam_of])
         offsets = np.array([self.noise_offset(c, frame_index) for c in range(self.n_cams)],
                            dtype=np.int64)
-        brow = (ty * t + offsets[cam_of, 0]) % self._hb
-        bcol = (tx * t + offsets[cam_of, 1]) % self._wb
-        zidx = self._tile_local_bank[:, :, None] + (brow * self._wext + bcol)
-        values = pixel_values(signal, self._z_ext.reshape(-1)[zidx], self.sensor)
+        offsets //= t
+        bank_tile = ((ty + offsets[cam_of, 0]) % self._bank_tiles_y * self._bank_tiles_x
+                     + (tx + offsets[cam_of, 1]) % self._bank_tiles_x)
+        z = self._z_tiles.take(bank_tile, axis=0).T.reshape(t, t, -1)  # (t, t, n)
+        values = pixel_values(signal, z, self.sensor)
         return cam_of, ty, tx, values
 
     # ---------------------------------------------------------- whole frames
