@@ -146,3 +146,50 @@ def test_window_input_checks():
     out = detect_windows([img], np.array([[[-50.0, 10.0], [30.0, 30.0]]]), lv,
                          DetectorConfig())
     assert list(out.status[0]) == [NO_PREDICTION, FOUND]
+
+
+def test_tracking_a_moving_wing_over_frames(rendered):
+    """12 frame sets at 250 FPS of a heaving (3 mm, 12 Hz) and pitching wing, the last
+    frame's centroids as predictions: windows find every visible LED after the first
+    full-frame search, with the full-frame centroids (<= 1e-6 px) and within 0.1 px of
+    the truth; refresh every 5 sets."""
+    from synthetic_data import wing
+    from synthetic_data.renderer import Renderer
+
+    rig, _, _ = rendered
+    renderer = Renderer(rig, seed=22)
+    layout = wing.default_layout()
+    motion = wing.WingMotion(pitch_amplitude_deg=1.0, pitch_frequency_hz=2.0,
+                             heave_amplitude_mm=3.0, heave_frequency_hz=12.0)
+    tracker = WindowTracker(rig.names, full_frame_every=5)
+    previous = None
+    n_window_sets = 0
+    for frame in range(12):
+        pose = motion.pose_at(frame / 250.0)
+        points = wing.marker_positions_world(layout, np.zeros(12), pose)
+        images, truth = renderer.render_grayscale(frame, points,
+                                                  wing.led_normals_world(layout, pose))
+        step = tracker.detect(images, previous)
+        if previous is not None:
+            visible = truth.visible & np.isfinite(previous[..., 0])
+            assert np.all(np.isfinite(step.uv_px[visible]))
+            assert np.abs(step.uv_px[visible] - truth.uv_px[visible]).max() < 0.1
+            if not step.full_frame.any():
+                n_window_sets += 1
+                assert np.all(step.status[visible] == FOUND)
+                full = [detect_image(img, cam, levels=lv) for img, cam, lv
+                        in zip(images, rig.names, tracker.levels, strict=True)]
+                for c in range(len(images)):
+                    d = np.linalg.norm(step.uv_px[c][visible[c]][:, None]
+                                       - full[c].uv_px[None], axis=2).min(axis=1)
+                    assert d.max() <= 1e-6
+        # predictions for the next set: this set's centroid per LED (truth-matched once)
+        if previous is None:
+            previous = np.full(truth.uv_px.shape, np.nan)
+            for c, det in enumerate(step.detections):
+                d = np.linalg.norm(truth.uv_px[c][:, None] - det.uv_px[None], axis=2)
+                ok = truth.visible[c]
+                previous[c, ok] = det.uv_px[d[ok].argmin(axis=1)]
+        else:
+            previous = np.where(np.isfinite(step.uv_px), step.uv_px, previous)
+    assert n_window_sets >= 8 and tracker.n_full_frame == 3 * len(rig.names)
