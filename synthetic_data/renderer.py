@@ -27,9 +27,16 @@ Per camera and LED (all vectorised over cameras x LEDs x exposure sub-steps):
 
 Noise is a deterministic function of (seed, camera, frame, pixel): z is read from one
 precomputed bank of standard normals (the size of the largest sensor), shifted
-toroidally by a per-(camera, frame) offset from a 64-bit hash. A frame therefore costs
-one block copy of the precomputed background plus the few thousand LED pixels, never a
-full-frame random draw.
+toroidally by a per-(camera, frame) offset of whole tiles from a 64-bit hash. A frame
+therefore costs one block copy of the precomputed background plus the tiles the LEDs
+touch, never a full-frame random draw. Both outputs are built from the same tiles
+(`object_tile_px` grid): the signal of a tile is a sum of separable pieces, the
+pixels of a tile go through `pixel_values` once; whole frames paste every touched tile
+on the background, object mode keeps the tiles that reach the threshold.
+
+Motion blur: pass (n_substeps, n_leds, 3) positions evenly spread over the exposure;
+each sub-step draws 1 / n_substeps of the flux (synthetic_data.dataset picks n_substeps
+so that sub-steps are <= 0.2 px apart).
 
 Arrays: uv_px (n_cams, n_leds, 2) OpenCV pixels (u, v) = (column, row), centre of the
 top-left pixel at (0, 0); NaN marks an LED behind a camera.
@@ -319,8 +326,13 @@ class Renderer:
         seed: integer >= 0; noise, hot pixels and per-frame noise offsets derive from it.
 
     Building a renderer draws the noise bank (one standard normal per pixel of the
-    largest sensor, ~30 ms for 2048 x 2048); rendering then costs ~1 ms per whole
-    frame and well under 1 ms per object-mode frame set (benchmarks/bench_render.py).
+    largest sensor, ~0.2 s for 2048 x 2048 with the background it implies); rendering
+    then costs ~1-2 ms per whole 2048 x 2048 frame and ~1 ms per five-camera
+    object-mode frame set on the busy 2-core development machine
+    (benchmarks/bench_render.py).
+
+    Attributes:
+        hot_pixels: per camera, (rows (k,), cols (k,), dark signal (k,) [DN]).
     """
 
     def __init__(self, rig: Rig, sensor: SensorModel | None = None, seed: int = 0):
