@@ -215,10 +215,14 @@ def wand_sightings(
                 not_wand[name] += 1
             else:
                 uv[c, f] = found
-    if not np.isfinite(uv).any():
+    matched = int(np.isfinite(uv[..., 0, 0]).sum())
+    three = matched + sum(not_wand.values())
+    if matched == 0 or matched < 0.1 * three:  # a wrong wand still matches a few by chance
+        head = "no frame matches" if matched == 0 else (
+            f"only {matched} of {three} camera frames with 3 blobs match")
         raise CalibrationError(
-            f"no frame matches the wand {off.tolist()} mm: {sum(not_wand.values())} camera"
-            f" frames had 3 blobs but not collinear with middle ratio"
+            f"{head} the wand {off.tolist()} mm: {sum(not_wand.values())} camera frames had"
+            " 3 blobs not collinear with middle ratio"
             f" {(off[1] - off[0]) / (off[2] - off[0]):.3f}, {sum(wrong_count.values())} had"
             " another number of blobs; check --wand (LED offsets along the wand, mm) or use"
             " --no-wand for a single LED"

@@ -4,8 +4,14 @@ import numpy as np
 import pytest
 
 from calibration.model import N_CAMERA_PARAMETERS, RigState, apply_step, project
-from calibration.sightings import (Sightings, identify_wand, parse_wand, read_sightings_csv,
-                                   wand_sightings, write_sightings_csv)
+from calibration.sightings import (
+    Sightings,
+    identify_wand,
+    parse_wand,
+    read_sightings_csv,
+    wand_sightings,
+    write_sightings_csv,
+)
 from calibration.triangulate import robust_triangulate, triangulate
 from irtrack.errors import CalibrationError
 from synthetic_data.rig import default_rig
