@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_track.py [--frames 120] [--cameras 5]
 
-Renders a morphing, pitching, heaving wing (synthetic_data, the `morph` scenario) in
+Renders a morphing (4 mm, 6 rad/s), pitching, heaving wing (synthetic_data) in
 memory, then times in this one process:
 - tracking mode, images -> wing shape (windows around the predictions);
 - tracking mode, detections -> wing shape (reconstruction alone);
@@ -23,9 +23,14 @@ import numpy as np
 
 from irtrack.pipeline import Tracker
 from irtrack.triangulate import RigArrays, dlt_svd, triangulate
-from synthetic_data.dataset import _frame_positions, make_scenario
 from synthetic_data.renderer import Renderer
 from synthetic_data.rig import default_rig
+from synthetic_data.wing import (
+    WingMotion,
+    default_layout,
+    led_normals_world,
+    marker_positions_world,
+)
 
 FPS = 250.0
 
@@ -51,19 +56,23 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     rig = default_rig(args.cameras)
-    scenario = make_scenario("morph", args.frames, FPS, seed=1)
+    layout = default_layout()
+    motion = WingMotion(pitch_amplitude_deg=0.5, heave_amplitude_mm=1.0)
     renderer = Renderer(rig, seed=1)
     t0 = time.perf_counter()
     frames = []
     for k in range(args.frames):
-        pts, _, normals = _frame_positions(renderer, scenario, k / FPS)
-        images, _ = renderer.render_grayscale(k, pts, normals)
+        t = k / FPS
+        pose = motion.pose_at(t)
+        z = 4.0 * np.sin(6.0 * t + np.arange(12) * np.pi / 6)  # the morph scenario's shape
+        images, _ = renderer.render_grayscale(
+            k, marker_positions_world(layout, z, pose), led_normals_world(layout, pose))
         frames.append(dict(zip(rig.names, images, strict=True)))
     print(f"rendered {args.frames} frame sets of {args.cameras} x 2048 x 2048 in"
           f" {time.perf_counter() - t0:.1f} s")
 
     # tracking mode, images -> wing shape
-    tracker = Tracker(rig, scenario.layout)
+    tracker = Tracker(rig, layout)
     results = []
     for k, fs in enumerate(frames):
         t0 = time.perf_counter()
@@ -77,7 +86,7 @@ def main(argv=None) -> int:
 
     # tracking mode, detections -> wing shape (the same blobs)
     dets = [r.detections for r in results]
-    tracker2 = Tracker(rig, scenario.layout)
+    tracker2 = Tracker(rig, layout)
     rec = []
     for k, d in enumerate(dets):
         t0 = time.perf_counter()
@@ -90,14 +99,14 @@ def main(argv=None) -> int:
     n_acq = min(20, len(frames))
     acq = []
     for k in range(n_acq):
-        t = Tracker(rig, scenario.layout)
+        t = Tracker(rig, layout)
         t0 = time.perf_counter()
         t.process(frames[k], k / FPS)
         acq.append(time.perf_counter() - t0)
     acq_p50, _ = percentiles_ms(acq)
     acq_rec = []
     for k in range(n_acq):
-        t = Tracker(rig, scenario.layout)
+        t = Tracker(rig, layout)
         t0 = time.perf_counter()
         t.process(dets[k], k / FPS)
         acq_rec.append(time.perf_counter() - t0)
