@@ -35,6 +35,7 @@ import math
 import os
 import shutil
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -287,8 +288,10 @@ class DatasetSummary:
             f" {self.peak_dn[1]:.0f} / {self.peak_dn[2]:.0f} DN above background"
             f" (min / median / max), sigma {self.sigma_px[0]:.2f}-{self.sigma_px[1]:.2f} px,"
             f" {self.saturated_pixels} saturated pixels; every marker seen by >="
-            f" {self.min_cameras_per_marker} cameras in every frame; motion blur over up to"
-            f" {self.max_substeps} sub-steps per exposure; noise x{self.noise_scale:g},"
+            f" {self.min_cameras_per_marker} cameras in every frame; "
+            + ("no motion blur above 0.2 px" if self.max_substeps == 1 else
+               f"motion blur drawn in up to {self.max_substeps} sub-steps per exposure")
+            + f"; noise x{self.noise_scale:g},"
             f" ghosts {'off' if self.ghost_ratio == 0 else f'{self.ghost_ratio:g}'},"
             f" seed {self.seed}."
         )
@@ -297,6 +300,13 @@ class DatasetSummary:
 def substep_times(time_s: float, exposure_s: float, n: int) -> np.ndarray:
     """(n,) instants at the centres of n equal slices of the exposure around time_s."""
     return time_s + exposure_s * ((np.arange(n) + 0.5) / n - 0.5)
+
+
+def _write_png(path: Path, image: np.ndarray, options: list[int]) -> int:
+    """Write one PNG; its size [bytes]."""
+    if not cv2.imwrite(str(path), image, options):
+        raise OSError(f"could not write {path}")
+    return path.stat().st_size
 
 
 def _frame_positions(renderer: Renderer, scenario: Scenario, frame: int, time_s: float):
@@ -365,38 +375,43 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     frames = range(n_total)
     bar = tqdm(frames, desc="irtrack-synth", unit="frame", disable=not progress,
                leave=False)
-    for k in bar:
-        time_s = k / config.fps
-        lit = scenario.active(k)
-        points, mid, normals = _frame_positions(renderer, scenario, k, time_s)
-        max_sub = max(max_sub, len(points))
-        images, truth = renderer.render_grayscale(k, points, normals)
-        for name, img in zip(names, images, strict=True):
-            path = folder / name / f"{k:06d}.png"
-            if not cv2.imwrite(str(path), img, png_opts):
-                raise OSError(f"could not write {path}")
-            n_bytes += path.stat().st_size
-            saturated += int(np.count_nonzero(img == sensor.max_dn))
-        for i, m in enumerate(lit):
-            x, y, z = mid[i]
-            marker_rows.append([k, _fmt(time_s, 9), scenario.marker_names[m], _fmt(x), _fmt(y),
-                                _fmt(z)])
-        for c, name in enumerate(names):
+    # PNG encoding (the slow part) runs in threads beside the next frame's rendering
+    pool = ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)))
+    pending = []
+    try:
+        for k in bar:
+            time_s = k / config.fps
+            lit = scenario.active(k)
+            points, mid, normals = _frame_positions(renderer, scenario, k, time_s)
+            max_sub = max(max_sub, len(points))
+            images, truth = renderer.render_grayscale(k, points, normals)
+            n_bytes += sum(f.result() for f in pending)  # at most one frame set in flight
+            pending = [pool.submit(_write_png, folder / name / f"{k:06d}.png", img, png_opts)
+                       for name, img in zip(names, images, strict=True)]
+            saturated += sum(int(np.count_nonzero(img == sensor.max_dn)) for img in images)
             for i, m in enumerate(lit):
-                marker = scenario.marker_names[m]
-                u, v = truth.uv_px[c, i]
-                blob_rows.append([k, name, marker, _fmt(u), _fmt(v),
-                                  int(truth.visible[c, i]), _fmt(truth.peak_dn[c, i], 2)])
-        vis = truth.visible
-        peaks.append(truth.peak_dn[vis])
-        sigmas.append(truth.sigma_px[vis])
-        min_cams.append(int(vis.sum(axis=0).min()))
-        if scenario.kind == "wing":
-            z_mm, pose = scenario.wing_state(time_s)
-            theta, phi, psi = pose.euler_rad
-            wing_rows.append([k, _fmt(time_s, 9), *(_fmt(v) for v in z_mm),
-                              _fmt(theta, 9), _fmt(phi, 9), _fmt(psi, 9),
-                              *(_fmt(v) for v in pose.r_BC_mm)])
+                x, y, z = mid[i]
+                marker_rows.append([k, _fmt(time_s, 9), scenario.marker_names[m], _fmt(x), _fmt(y),
+                                    _fmt(z)])
+            for c, name in enumerate(names):
+                for i, m in enumerate(lit):
+                    marker = scenario.marker_names[m]
+                    u, v = truth.uv_px[c, i]
+                    blob_rows.append([k, name, marker, _fmt(u), _fmt(v),
+                                      int(truth.visible[c, i]), _fmt(truth.peak_dn[c, i], 2)])
+            vis = truth.visible
+            peaks.append(truth.peak_dn[vis])
+            sigmas.append(truth.sigma_px[vis])
+            min_cams.append(int(vis.sum(axis=0).min()))
+            if scenario.kind == "wing":
+                z_mm, pose = scenario.wing_state(time_s)
+                theta, phi, psi = pose.euler_rad
+                wing_rows.append([k, _fmt(time_s, 9), *(_fmt(v) for v in z_mm),
+                                  _fmt(theta, 9), _fmt(phi, 9), _fmt(psi, 9),
+                                  *(_fmt(v) for v in pose.r_BC_mm)])
+        n_bytes += sum(f.result() for f in pending)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     bar.close()
     rig.save(folder / "calibration.toml")
     scenario.layout.save(folder / "scene.toml")
