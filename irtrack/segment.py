@@ -10,26 +10,29 @@ closing, blob centroids):
 1. background level and noise from a strided sample (median, clipped std) and an
    automatic threshold `background + max(threshold_sigma * noise, min_contrast)`,
    unless `DetectorConfig.threshold_dn` fixes it;
-2. `cv2.threshold` + `cv2.findNonZero`: the sparse list of bright pixels;
-3. opening with a 2 x 2 square, evaluated on that sparse list only: a pixel stays
-   if one 2 x 2 block of bright pixels holds it, so hot pixels and noise
-   excursions go, any LED blob of >= 2 x 2 pixels stays;
+2. `cv2.threshold` + `cv2.findNonZero` on the even rows only (every 2 x 2 block
+   has a pixel there): the sparse list of bright "seed" pixels;
+3. opening with a 2 x 2 square, evaluated exactly on the seeds' neighbourhoods only:
+   a pixel stays if one 2 x 2 block of bright pixels holds it, so hot pixels and
+   noise excursions go, any LED blob of >= 2 x 2 pixels stays;
 4. grouping of the opened pixels into blobs on a coarse grid of
    `cluster_cell_px` cells (8-connected cells): this is the closing, it joins
    fragments of one blob closer than a cell;
 5. per blob the peak pixel (brightest opened pixel, first in raster order on
    ties) seeds the centroid (`centroid_windows`), computed on background-subtracted
    grey levels, never on the mask;
-6. blobs that do not fit one centroid window or are elongated (roundness below
-   `merge_roundness`) take the careful path: 3 x 3 closing and connected
-   components on a crop, then a multi-Gaussian fit that splits merged LEDs
-   (FLAG_MERGED | FLAG_SPLIT) or, when it cannot, one observation FLAG_MERGED.
+6. groups that reach beyond +-window_radius_px of their peak or are elongated
+   (roundness below `merge_roundness`) take the careful path: 3 x 3 closing and
+   connected components on a crop; a component with two local maxima, or elongated
+   and fitted better by two LEDs than one (chi^2 test), is split by a multi-Gaussian
+   fit (FLAG_MERGED | FLAG_SPLIT) or, when it cannot be, reported once FLAG_MERGED.
 
 The centroid (`centroid_windows`) is a Gaussian-windowed first moment iterated to
-its fixed point (like SExtractor's XWIN), with a per-blob Newton gain so it
-converges in a few steps: for a symmetric blob it is unbiased, for a Gaussian
-blob of sigma ~ `window_sigma_px` it is the matched-filter (near Cramer-Rao)
-estimate. It depends only on the image, the peak pixel, the background and the
+its fixed point (like SExtractor's XWIN), with the weight's sigma matched to the
+blob's after one step and a Newton gain 1 + s^2 / sigma_w^2, so two more steps
+converge (to ~1e-6 px): for a symmetric blob it is unbiased, for a Gaussian blob it
+is the matched-filter estimate, at the Cramer-Rao bound (`centroid_crb_px`) in the
+tests. It depends only on the image, the peak pixel, the background and the
 threshold, so tracking windows (irtrack.windows) and object-mode tiles give the
 same numbers as the full frame.
 """
@@ -64,9 +67,11 @@ class DetectorConfig:
         threshold_sigma: automatic threshold = background + threshold_sigma * noise ...
         min_contrast_dn: ... but at least background + min_contrast_dn [DN].
         background_dn: fixed background level [DN]; None = estimated per frame.
-        window_radius_px: centroid window half-size [px] (window 2r+1 square).
-        window_sigma_px: sigma of the Gaussian centroid weight [px], ~ the blob sigma.
-        n_iterations: Newton steps of the windowed centroid per window placement.
+        window_radius_px: centroid window half-size [px] (window 2r+1 square); a blob
+            reaching further from its peak takes the careful path.
+        window_sigma_px: sigma of the Gaussian centroid weight of the first step [px];
+            then the weight follows the blob's sigma (1 .. r / 3.5 px).
+        n_iterations: Newton steps of the windowed centroid after the first.
         merge_roundness: blobs whose minor/major axis ratio is below this are
             checked for merged LEDs (two round LEDs 1.5 sigma apart give 0.8).
         split_merged: fit and split merged blobs (else report them once, flagged).
@@ -326,7 +331,7 @@ def _runs(index: np.ndarray):
     return [(int(i), index == i) for i in np.unique(index)]
 
 
-def _moments(weight, offsets):
+def window_moments(weight, offsets):
     """Mean offsets and roundness of (n, k, k) non-negative weights.
 
     Returns du, dv (n,) [px, NaN without weight], roundness (n,) sqrt(minor / major
@@ -481,7 +486,7 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
                                       sigma_w[moved], cfg.n_iterations, gain[moved])
         xy[moved], flux[moved] = xy2, f2
     bright = valid & (values > thr)
-    _, _, roundness = _moments(np.maximum(signal, 0.0) * bright, offsets)
+    _, _, roundness = window_moments(np.maximum(signal, 0.0) * bright, offsets)
     uv = centres + xy
     area = bright.sum(axis=(1, 2)).astype(np.float64)
     peak = np.where(valid, values, -np.inf).max(axis=(1, 2)) - bg[:, 0, 0]

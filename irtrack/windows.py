@@ -27,12 +27,12 @@ from irtrack.segment import (
     DetectorConfig,
     Levels,
     Patches,
-    _moments,
     centroid_windows,
     check_image,
     detect_image,
     estimate_levels,
     opened_mask,
+    window_moments,
 )
 
 # status of one (camera, marker) window
@@ -159,7 +159,7 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
     same_peak = best2 == (m * m) // 2
     weight = np.where(copen, np.maximum(cval - bg[cam_of[hi], None, None], 0.0), 0.0)
     offs = np.arange(-(cr - 1), cr, dtype=np.float64)
-    round_ok = _moments(weight, offs)[2] >= cfg.merge_roundness
+    round_ok = window_moments(weight, offs)[2] >= cfg.merge_roundness
     good = np.zeros(n, dtype=bool)
     good[hi] = ~extends & same_peak & round_ok
     amb = has & ~good
