@@ -1,5 +1,7 @@
 """The LED renderer: truth, photometry, noise, object mode vs whole frames, speed-free."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -118,8 +120,8 @@ def test_default_noise_centroids_within_a_tenth_of_a_pixel(renderer):
 
 def test_object_tiles_are_the_whole_frame_pixels(rig):
     """Object mode == the tiles of the whole frame holding a pixel >= threshold, bit for
-    bit: default rig with ghosts and motion blur, and a 3-camera 1000x750 16-bit rig whose
-    grid does not divide the sensor."""
+    bit: default rig with ghosts and motion blur, a 3-camera 1000x750 12-bit rig whose
+    grid does not divide the sensor, and two cameras of different sizes."""
     sensor = SensorModel(ghost_ratio=0.3)
     r = Renderer(rig, sensor, seed=5)
     motion = np.stack([POINTS + [0.0, 3.0 * k, 0.0] for k in range(5)])  # 12 mm blur
@@ -127,7 +129,9 @@ def test_object_tiles_are_the_whole_frame_pixels(rig):
     r16 = Renderer(small, SensorModel(bit_depth=12, led_flux_dn=23500.0 * 16,
                                       background_dn=128.0, read_noise_dn=8.0,
                                       object_tile_px=16), seed=2)
-    for rend, pts in ((r, POINTS), (r, motion), (r16, POINTS)):
+    mixed = Rig((small[0], dataclasses.replace(small[1], size_px=(500, 333))))
+    r_mixed = Renderer(mixed, SensorModel(), seed=4)  # cameras of different sizes
+    for rend, pts in ((r, POINTS), (r, motion), (r16, POINTS), (r_mixed, POINTS)):
         for frame in (0, 7):
             images, t1 = rend.render_grayscale(frame, pts, NORMALS)
             objects, t2 = rend.render_object(frame, pts, NORMALS)
@@ -160,8 +164,10 @@ def test_same_seed_same_bytes_and_noise_varies_per_frame(rig, renderer):
 
 
 def test_background_and_noise_statistics(rig, renderer):
-    """Unlit pixels: mean 8 DN, RMS 2 DN (read noise); a lit pixel's variance over frames
-    is read^2 + gain * signal (shot noise): measured 5.1 DN^2 predicted 4 + 0.05 * 22."""
+    """Unlit pixels: mean 8 DN, RMS 2 DN (read noise; measured 8.00 / 2.02 DN); a lit
+    pixel's variance over 300 frames is read^2 + gain * signal + 1/12 (shot noise and
+    rounding): measured 10.6 DN^2 against 11.0 predicted over the 8 pixels > 100 DN
+    (ratio 0.96), 2.5 x the read-noise variance."""
     images, _ = renderer.render_grayscale(0, POINTS[:0], NORMALS[:0])
     bg = images[0][:512, :512].astype(np.float64)
     assert abs(bg.mean() - 8.0) < 0.05 and abs(bg.std() - np.sqrt(4.0 + 1 / 12)) < 0.05

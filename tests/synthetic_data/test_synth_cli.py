@@ -68,8 +68,8 @@ def test_dataset_folder_layout_and_metadata(morph):
 
 
 def test_truth_blobs_are_the_calibration_projection_of_truth_markers(morph):
-    """truth_blobs u, v == calibration.toml projection of truth_markers: measured 2e-6 px
-    (the CSVs' 6 decimals); morph z follows truth_wing."""
+    """truth_blobs u, v == calibration.toml projection of truth_markers: measured
+    6.6e-7 px (the CSVs' 6 decimals); the morphing trailing edge moves within A_m."""
     rig = Rig.load(morph / "calibration.toml")
     markers = _rows(morph / "truth_markers.csv")
     blobs = _rows(morph / "truth_blobs.csv")
