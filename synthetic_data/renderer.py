@@ -568,8 +568,10 @@ class Renderer:
         cs = cam[src]
         keys = np.concatenate([cs * self._tiles_per_cam + (t_lo[src, 1] + ti) * self._tiles_x[cs]
                                + t_lo[src, 0] + tj, self._hot_keys])
-        order = np.argsort(keys, kind="stable")
-        keys = keys[order]
+        # sort pieces by tile key, ties in piece order: one sort of key << b | index
+        bits = max(int(len(keys)).bit_length(), 1)
+        packed = np.sort((keys << bits) | np.arange(len(keys)))
+        keys, order = packed >> bits, packed & ((1 << bits) - 1)
         if m:
             pix = (t_lo * t)[:, :, None] + np.arange(k * t)  # (m, 2, k t) window pixels
             inbox = ((pix >= lo[:, :, None]) & (pix <= hi[:, :, None])).astype(np.float32)
