@@ -450,9 +450,8 @@ class Renderer:
         n_sub, n = points.shape[:2]
         xc = np.matmul(points.reshape(1, -1, 3), self._Rt) + self._t[:, None, :]
         z = xc[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / z
-        inv[z <= 0] = np.nan
+        inv = np.full_like(z, np.nan)  # behind or at the camera: NaN
+        np.divide(1.0, z, out=inv, where=z > 0)
         xy = xc[..., :2] * inv[..., None]
         x, y = xy[..., 0], xy[..., 1]
         r2 = x * x + y * y
@@ -507,8 +506,7 @@ class Renderer:
             gain[cos_a < self._cos_cone] = 0.0
         flux = np.where(in_front, gain, 0.0)
         depth = np.where(in_front, xc[..., 2], np.nan)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv_depth = 1.0 / depth
+        inv_depth = 1.0 / depth  # depth > 0 or NaN
         led_q = self._led_px_mm * inv_depth
         defocus_q = self._defocus_px * np.abs(inv_depth - 1.0 / s.focus_distance_mm)
         sigma = np.sqrt(s.psf_sigma_px ** 2 + led_q * led_q + defocus_q * defocus_q)
@@ -520,8 +518,7 @@ class Renderer:
             with np.errstate(invalid="ignore", divide="ignore"):
                 spread = np.sqrt(2 * np.pi) * sigma / streak * erf(streak / (2 ** 1.5 * sigma))
             peak = np.where(streak > 1e-9, peak * spread, peak)
-        with np.errstate(invalid="ignore"):
-            on_sensor = np.all((uv >= -0.5) & (uv <= self._uv_max), axis=-1)
+        on_sensor = np.all((uv >= -0.5) & (uv <= self._uv_max), axis=-1)  # NaN -> False
         visible = on_sensor & (peak >= s.visible_min_peak_dn)
         return RenderTruth(uv, visible, peak, flux, sigma, depth), uv_sub
 
