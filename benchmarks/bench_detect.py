@@ -150,8 +150,8 @@ def main(argv=None) -> int:
     print(f"minimum times (least loaded run): full-frame {1e3 * TIMES['full'] / len(images):.3f}"
           f" ms / frame, baseline {1e3 * TIMES['base'] / len(images):.3f} ms / frame, tracking"
           f" {1e3 * TIMES['track']:.3f} ms / set, object {1e3 * TIMES['object']:.3f} ms / set")
-    rms, bound, recall, false_per_frame = accuracy(renderer, rig, points, normals)
-    print(f"accuracy (4 frame sets, default noise): isolated-blob centroid RMS {rms:.4f} px"
+    rms, bound, recall, false_per_frame = accuracy(renderer, rig, points, normals, 8)
+    print(f"accuracy (8 frame sets, default noise): isolated-blob centroid RMS {rms:.4f} px"
           f" (2-D) vs Cramer-Rao bound {bound:.4f} px (ratio {rms / bound:.2f}); recall"
           f" {recall:.4f}; false detections / frame {false_per_frame:.3f}")
     return 0
