@@ -179,13 +179,13 @@ class KalmanConfig:
     """Noise model of the marker filters.
 
     Attributes:
-        accel_std_mm_s2: white-noise acceleration [mm/s^2] (wing vibration: a few
-            mm at ~12 Hz gives ~1e4 mm/s^2).
+        accel_std_mm_s2: white-noise acceleration [mm/s^2] (a 1 mm heave at 12 Hz
+            peaks at 5.7e3 mm/s^2; a 4 mm, 6 rad/s morph at 1.4e2 mm/s^2).
         meas_std_mm: measurement noise of a triangulated marker [mm].
         init_vel_std_mm_s: initial velocity uncertainty [mm/s].
     """
 
-    accel_std_mm_s2: float = 2.0e4
+    accel_std_mm_s2: float = 5.0e3
     meas_std_mm: float = 0.05
     init_vel_std_mm_s: float = 200.0
 

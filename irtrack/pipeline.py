@@ -59,7 +59,7 @@ class TrackerConfig:
         gate_px: minimum 2-D gate around a predicted marker [px].
         gate_sigma: gate growth in position standard deviations of the prediction.
         gate_mm: minimum 3-D gate between a measurement and its prediction [mm].
-        pickup_gate_mm: gate of markers found again from their F_B position [mm].
+        pickup_gate_mm: gate of lost markers found again from their F_B position [mm].
         max_view_error_px: bad-view rejection threshold [px].
         max_gap_frames: frame sets bridged by the prediction before a marker is lost.
         acquire_gate_mm: gate of the nominal-layout assignment at acquisition [mm].
@@ -288,8 +288,8 @@ class Tracker:
                 taken[np.nonzero(drop)[0], match.index[drop]] = False
                 free = [~taken[k, : counts[k]] for k in range(len(counts))]
                 if any(f.any() for f in free):
-                    unlabeled = self._pickup(obs, free, expected, missing, points, reproj,
-                                             n_views, flags)
+                    unlabeled = self._pickup(obs, free, expected, gate_mm, missing, points,
+                                             reproj, n_views, flags)
                     t, timing["pickup"] = _lap(t)
         if not np.isfinite(points[self.layout.body_frame_indices, 0]).all() and \
                 not self.kalman.active[self.layout.body_frame_indices].all():
@@ -331,15 +331,22 @@ class Tracker:
             gate[lost] = cfg.pickup_gate_mm
         return expected, gate
 
-    def _pickup(self, obs, free, expected, missing, points, reproj, n_views, flags):
-        """Correspond the observations nobody claimed; give them to missing markers."""
+    def _pickup(self, obs, free, expected, gate_mm, missing, points, reproj, n_views, flags):
+        """Correspond the observations nobody claimed; give them to missing markers.
+
+        Gates: the tracking gate for markers still tracked (their 2-D claim failed),
+        `pickup_gate_mm` for lost markers expected from F_B.
+        """
         found = correspond(self.arrays, [o[: len(f)] for o, f in zip(obs, free, strict=True)],
                            self.correspond_config, available=free)
         P = found.points_world_mm
         if not len(P):
             return P
         cand = np.flatnonzero(missing & np.isfinite(expected[:, 0]))
-        rows, cols = assign_3d(expected[cand], P, self.config.pickup_gate_mm)
+        tracked = self.kalman.active[cand]
+        gate = np.where(tracked, np.minimum(gate_mm[cand], self.config.pickup_gate_mm),
+                        self.config.pickup_gate_mm)
+        rows, cols = assign_3d(expected[cand], P, gate)
         m = cand[rows]
         points[m] = P[cols]
         reproj[m] = found.triangulation.reproj_px[cols]

@@ -158,3 +158,25 @@ def test_scene_without_body_frame_markers(layout):
 def test_config_validated():
     with pytest.raises(ValueError, match="gate_px"):
         TrackerConfig(gate_px=0.0)
+
+
+def test_ghost_next_to_a_hidden_marker_is_not_labeled(layout):
+    """te03 hidden in every camera for frames 10-15 while a 3-D-consistent ghost sits
+    12 mm from it: te03 is bridged (flagged), the ghost stays unlabeled; the same ghost
+    40 mm away while te03 is lost (frames 10-39) is not picked up either."""
+    rig = default_rig()
+    rng = np.random.default_rng(4)
+    te3 = layout.index("te03")
+    for offset_mm, hidden in ((12.0, range(10, 16)), (40.0, range(10, 40))):
+        tracker = Tracker(rig, layout)
+        for f in range(max(hidden) + 5):
+            t, z, pose, X = truth(layout, f)
+            ghost = X[te3] + np.array([0.0, offset_mm, 0.0])
+            shown = np.vstack([np.delete(X, te3, axis=0), ghost]) if f in hidden else X
+            r = tracker.process(frame_set(rig, shown, rng), t)
+            got = r.points_world_mm[te3]
+            if f in hidden:
+                assert r.flags[te3] & (MARKER_PREDICTED | MARKER_LOST)
+                assert np.isnan(got).all() or np.linalg.norm(got - ghost) > offset_mm / 2
+            else:
+                assert np.linalg.norm(got - X[te3]) < 0.3
