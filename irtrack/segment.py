@@ -85,6 +85,9 @@ class DetectorConfig:
             million blobs.
         max_blobs: most blobs accepted in one frame.
         background_stride_px: sampling stride of the background statistics [px].
+        object_impute_rounds: object mode: times the pixels of unsent tiles next to a
+            blob are filled from its model and the blob re-measured (0 = none, faster;
+            2 brings object-mode centroids within ~0.02 px of the full frame's).
     """
 
     threshold_dn: float | None = None
@@ -103,6 +106,7 @@ class DetectorConfig:
     max_bright_fraction: float = 0.1
     max_blobs: int = 5000
     background_stride_px: int = 16
+    object_impute_rounds: int = 2
 
     def __post_init__(self):
         positive = ("threshold_sigma", "window_sigma_px", "max_bright_fraction", "split_min_chi2")
@@ -111,7 +115,8 @@ class DetectorConfig:
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"DetectorConfig.{name} = {value!r}: expected a number > 0")
         ints = {"window_radius_px": 2, "n_iterations": 1, "max_split": 2,
-                "cluster_cell_px": 2, "max_blobs": 1, "background_stride_px": 1}
+                "cluster_cell_px": 2, "max_blobs": 1, "background_stride_px": 1,
+                "object_impute_rounds": 0}
         for name, low in ints.items():
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
@@ -1068,7 +1073,7 @@ def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None
     # Unsent tiles hide the faint rim of a blob near a tile border, which pulls the
     # centroid inwards: fill those pixels with the fitted blob model and re-measure.
     image = mosaic
-    for _ in range(OBJECT_IMPUTE_ROUNDS if len(peaks) and not known.all() else 0):
+    for _ in range(cfg.object_impute_rounds if len(peaks) and not known.all() else 0):
         image = _impute(mosaic, known, blobs, levels.background_dn, cfg.window_radius_px + 3)
         blobs = centroid_windows([image], zero, peaks, *lv, cfg)
     uv = blobs.uv_px[blobs.ok]
@@ -1096,9 +1101,6 @@ def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None
     order = np.lexsort((uv[:, 0], uv[:, 1]))
     return Detections(frame.camera, uv[order], area[order], peak[order], rnd[order],
                       flags[order])
-
-
-OBJECT_IMPUTE_ROUNDS = 2
 
 
 def _impute(mosaic, known, blobs: Blobs, background_dn: float, radius_px: int) -> np.ndarray:
