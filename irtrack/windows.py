@@ -32,7 +32,6 @@ from irtrack.segment import (
     detect_image,
     estimate_levels,
     opened_mask,
-    window_moments,
 )
 
 # status of one (camera, marker) window
@@ -92,8 +91,9 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
         search_radius_px: the peak is searched within +-this of the prediction [px].
     Per window: brightest pixel of the 2 x 2-opened bright mask in the search window;
     a check window of +-(window_radius_px + 1) around it must show the whole blob
-    (no opened pixel on its ring at r + 1), the same peak and a round blob, else
-    AMBIGUOUS; then the centroid of irtrack.segment.centroid_windows.
+    (no opened pixel on its ring at r + 1) and the same peak; then the centroid of
+    irtrack.segment.centroid_windows, AMBIGUOUS when that blob is elongated
+    (roundness < merge_roundness: maybe merged, the full frame decides).
     """
     cfg = config or DetectorConfig()
     pred = np.asarray(predictions_uv_px, dtype=np.float64)
@@ -157,20 +157,22 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
     best2 = np.argmax(inner_score, axis=1)
     m = 2 * cr - 1
     same_peak = best2 == (m * m) // 2
-    weight = np.where(copen, np.maximum(cval - bg[cam_of[hi], None, None], 0.0), 0.0)
-    offs = np.arange(-(cr - 1), cr, dtype=np.float64)
-    round_ok = window_moments(weight, offs)[2] >= cfg.merge_roundness
     good = np.zeros(n, dtype=bool)
-    good[hi] = ~extends & same_peak & round_ok
-    amb = has & ~good
-    status[cam_of[amb], marker_of[amb]] = AMBIGUOUS
-    # 3. centroids of the good ones, all cameras in one batch
+    good[hi] = ~extends & same_peak
+    # 3. centroids of the good ones, all cameras in one batch; an elongated blob (a
+    # merge?) is left to the full frame, as its search would (a single elongated LED
+    # gets the same centroid there)
     g = np.flatnonzero(good)
     blobs = centroid_windows(images, cam_of[g], peaks[g], bg, thr, sat, cfg, patches,
                              np.flatnonzero(good[hi]))
+    elongated = blobs.roundness < cfg.merge_roundness
+    good[g[elongated]] = False
+    amb = has & ~good
+    status[cam_of[amb], marker_of[amb]] = AMBIGUOUS
     ci, mi = cam_of[g], marker_of[g]
-    okb = blobs.ok
-    status[ci[~okb], mi[~okb]] = LOST
+    no_signal = ~blobs.ok & ~elongated
+    status[ci[no_signal], mi[no_signal]] = LOST
+    okb = blobs.ok & ~elongated
     ci, mi = ci[okb], mi[okb]
     status[ci, mi] = FOUND
     uv[ci, mi] = blobs.uv_px[okb]
