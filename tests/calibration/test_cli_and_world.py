@@ -1,6 +1,7 @@
 """irtrack-calibrate on bad input, output safety, determinism; world frames."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -67,7 +68,7 @@ def test_wrong_wand_exits_2_with_advice(tmp_path, capsys):
                  str(tmp_path / "c.toml")])
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "match the wand" in err[0] and "check --wand" in err[0]
+    assert len(err) == 1 and re.search("match(es)? the wand", err[0]) and "check --wand" in err[0]
 
 
 def test_garbage_csv_rows_are_counted(tmp_path, caplog):
