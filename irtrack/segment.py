@@ -258,9 +258,15 @@ def gather_windows(image: np.ndarray, centres_uv: np.ndarray, radius_px: int):
     """
     h, w = image.shape
     r = radius_px
-    u = centres_uv[:, 0].astype(np.int64)
-    v = centres_uv[:, 1].astype(np.int64)
-    if len(u) and u.min() >= r and v.min() >= r and u.max() < w - r and v.max() < h - r:
+    centres_uv = np.asarray(centres_uv, dtype=np.int64)
+    u = centres_uv[:, 0]
+    v = centres_uv[:, 1]
+    if len(u):
+        low, high = centres_uv.min(axis=0), centres_uv.max(axis=0)
+        inside = low[0] >= r and low[1] >= r and high[0] < w - r and high[1] < h - r
+    else:
+        inside = True
+    if inside:
         index = (v * w + u)[:, None, None] + _grid(r, w)
         values = image.reshape(-1).take(index).astype(np.float64)
         return values, np.ones(values.shape, dtype=bool)
