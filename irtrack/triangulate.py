@@ -439,16 +439,17 @@ def triangulate(
     min_views = max(int(min_views), 2)
     used = ~np.isnan(normalised[..., 0])
     n_avail = used.sum(axis=0)
+    n_views = n_avail
     X = _solve(rig, normalised, used, method, iterations, start_world_mm)
-    err = reprojection_px(rig, X, normalised)
-    err[~used] = np.nan
+    err = reprojection_px(rig, X, normalised)  # NaN where unseen
+    err0 = np.where(used, err, 0.0)  # errors are >= 0: unseen views never the worst
+    worst = err0.max(axis=0)
     for _ in range(len(rig) - min_views):
-        worst = np.where(used, err, -1.0).max(axis=0)
-        bad = (worst > max_view_error_px) & (used.sum(axis=0) > min_views)
-        if not np.any(bad):
+        bad = (worst > max_view_error_px) & (n_views > min_views)
+        if not bad.any():
             break
         idx = np.flatnonzero(bad)
-        drop = np.argmax(np.where(used[:, idx], err[:, idx], -1.0), axis=0)
+        drop = np.argmax(err0[:, idx], axis=0)
         used[drop, idx] = False
         sub_used = used[:, idx]
         Xs = _solve(rig, normalised[:, idx], sub_used, method, iterations)
@@ -456,12 +457,12 @@ def triangulate(
         e = reprojection_px(rig, Xs, normalised[:, idx])
         e[~sub_used] = np.nan
         err[:, idx] = e
-    n_views = used.sum(axis=0)
-    worst = np.where(used, err, -1.0).max(axis=0)
+        err0[:, idx] = np.where(sub_used, e, 0.0)
+        worst[idx] = err0[:, idx].max(axis=0)
+        n_views = used.sum(axis=0)
     failed = (n_views < min_views) | ~(worst <= max_view_error_px)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rms = np.sqrt((np.where(used, err, 0.0) ** 2).sum(axis=0) / n_views)
-    if np.any(failed):
+    rms = np.sqrt((err0 * err0).sum(axis=0) / np.maximum(n_views, 1))
+    if failed.any():
         X[failed] = np.nan
         rms[failed] = np.nan
         n_views = np.where(failed, n_avail, n_views)
