@@ -1,7 +1,9 @@
 """The vision pipeline of one frame set: 2-D observations -> labeled markers -> wing shape.
 
     frame set (images | ObjectFrames | Detections, one per camera)
-      -> detect (irtrack.segment)                    [only for images / object frames]
+      -> detect [images: irtrack.windows.WindowTracker, windows around the projected
+         expectations with its full-frame fallback; ObjectFrames:
+         irtrack.segment.detect_object_frame; Detections are used as given]
       -> undistort (ideal normalised coordinates)
       -> track: project each marker's expected position, gate and claim
          observations (correspond.match_predictions), triangulate over the claimed
