@@ -152,7 +152,8 @@ def make_scenario(name: str, n_frames: int, fps: float, seed: int,
         raise ConfigError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
     if name == "wand":
         rng = np.random.default_rng([int(seed), 0x3A7D])
-        frames = wand_frames(int(n_frames), rng, offsets_mm=wand_offsets_mm)
+        frames = wand_frames(int(n_frames), rng, offsets_mm=wand_offsets_mm,
+                             frame_rate_hz=float(fps))
         names = ("ground_origin", "ground_x", "ground_y")
         square = MarkerLayout(names=names, body_mm=ground_square_markers(),
                               roles=("body",) * 3, stations=(0, 0, 0), modules=(0, 0, 0),
