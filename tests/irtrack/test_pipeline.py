@@ -180,3 +180,24 @@ def test_ghost_next_to_a_hidden_marker_is_not_labeled(layout):
                 assert np.isnan(got).all() or np.linalg.norm(got - ghost) > offset_mm / 2
             else:
                 assert np.linalg.norm(got - X[te3]) < 0.3
+
+
+@pytest.mark.parametrize("mode", ["grayscale", "object"])
+def test_rendered_images_and_object_frames(layout, mode):
+    """Whole frames (through the tracking windows) and object-mode tiles (1024 x 1024
+    rendered, 6 frame sets): every marker labeled within 0.15 mm of the truth
+    (measured max ~0.06 mm)."""
+    from synthetic_data.renderer import Renderer
+    from synthetic_data.wing import led_normals_world
+
+    rig = default_rig(5, (1024, 1024))
+    renderer = Renderer(rig, seed=2)
+    tracker = Tracker(rig, layout)
+    for f in range(6):
+        t, z, pose, X = truth(layout, f)
+        render = renderer.render_grayscale if mode == "grayscale" else renderer.render_object
+        frames, _ = render(f, X, led_normals_world(layout, pose))
+        r = tracker.process(frames, t)
+        assert np.linalg.norm(r.points_world_mm - X, axis=1).max() < 0.15
+        assert r.mode == ("acquire" if f == 0 else "track")
+        assert len(r.detections) == 5 and r.timing_s["detect"] > 0
