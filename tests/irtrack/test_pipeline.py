@@ -186,7 +186,7 @@ def test_ghost_next_to_a_hidden_marker_is_not_labeled(layout):
 def test_rendered_images_and_object_frames(layout, mode):
     """Whole frames (through the tracking windows) and object-mode tiles (1024 x 1024
     rendered, 6 frame sets): every marker labeled within 0.15 mm of the truth
-    (measured max ~0.06 mm)."""
+    (measured max 0.068 mm whole frames, 0.071 mm object mode)."""
     from synthetic_data.renderer import Renderer
     from synthetic_data.wing import led_normals_world
 
