@@ -384,7 +384,8 @@ class Renderer:
         ).reshape(-1, t * t)  # (bank tiles, t * t)
         self._background = pixel_values(np.zeros(z.shape, np.float32), z, s)  # (hb, wb)
         del z
-        self._key = int(key_seq.generate_state(2, np.uint64)[0])
+        key = int(key_seq.generate_state(2, np.uint64)[0])
+        self._camera_keys = [_mix64(_mix64(key) ^ c) for c in range(self.n_cams)]
         self._signal_min = self._min_signal_above_threshold()
 
         # grid of object-mode tiles (the signal is always built tile by tile)
@@ -419,7 +420,7 @@ class Renderer:
     def noise_offset(self, camera_index: int, frame_index: int) -> tuple[int, int]:
         """(row, col) shift [px] of the noise bank for one camera and frame, whole tiles:
         pixel (r, c) of the frame draws z[(r + row) % hb, (c + col) % wb]."""
-        h = _mix64(_mix64(_mix64(self._key) ^ int(camera_index)) ^ int(frame_index))
+        h = _mix64(self._camera_keys[int(camera_index)] ^ int(frame_index))
         t = self.sensor.object_tile_px
         return int(h % self._bank_tiles_y) * t, int((h >> 32) % self._bank_tiles_x) * t
 
