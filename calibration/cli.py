@@ -14,6 +14,7 @@ import argparse
 import logging
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -68,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     intr.add_argument("--focal-px", metavar="F|auto", help="focal length guess [px], or auto"
                       " to find it from the data (needs --image-size)")
     intr.add_argument("--image-size", metavar="WxH", help="image size [px], e.g. 752x480")
+    intr.add_argument("--initial-poses", choices=("auto", "yes", "no"), default="auto",
+                      help="start from --initial's poses: auto keeps them if they reproject"
+                      " better than the essential-matrix start-up (default auto)")
     model = p.add_argument_group("model")
     model.add_argument("--fit-principal-point", action="store_true",
                        help="free the principal point (only when the data pins it)")
@@ -218,7 +222,8 @@ def run(args) -> dict:
     options = CalibrationOptions(
         fit_focal=not args.fix_focal, fit_principal_point=args.fit_principal_point,
         fit_k1=not args.no_k1, fit_k2=args.fit_k2, wand_sigma_mm=args.wand_sigma_mm,
-        outlier_px=args.outlier_px, min_shared=args.min_shared, progress=not args.no_progress)
+        outlier_px=args.outlier_px, min_shared=args.min_shared,
+        use_initial_poses=args.initial_poses, progress=not args.no_progress)
     demo = None
     size = None
     if args.demo:
@@ -231,8 +236,7 @@ def run(args) -> dict:
         sightings = demo.sightings
         initial = demo.initial_cameras
         # the default rig has k1, k2 and off-centre principal points: fit them all
-        options = CalibrationOptions(**{**options.__dict__, "fit_principal_point": True,
-                                        "fit_k2": True})
+        options = replace(options, fit_principal_point=True, fit_k2=True)
     else:
         if args.frames:
             sightings, size = _sightings_from_frames(args.frames, offsets)

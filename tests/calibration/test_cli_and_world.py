@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from calibration.cli import main
-from calibration.demo import make_demo
+from calibration.demo import compare_with_truth, make_demo
 from calibration.sightings import write_sightings_csv
 from calibration.world import ground_square_transform, triad_transform
 from irtrack.geometry import rotation_from_euler
@@ -145,3 +145,27 @@ def test_triad_defines_the_body_frame():
     measured = nominal @ R.T + [10.0, 20.0, 30.0]
     w = triad_transform(layout, measured)
     assert np.allclose(measured @ w.R_new_from_old.T + w.t_new, nominal, atol=1e-9)
+
+
+def test_frames_folder_rendered_and_detected(tmp_path):
+    """--frames: 100 rendered 800 x 800 wand frames of 3 cameras (+3 ground-square
+    frames, rejected as not a wand), blobs by irtrack's detector, focal 10 % off.
+
+    Measured: mean reprojection 0.018 px, mean 3-D wand error 0.046 mm, focal within
+    0.46 %, centres within 5.3 mm (0.4 s of waving covers a small volume, and the
+    principal point stays at the image centre while the truth's is a few px off)."""
+    from synthetic_data.cli import main as synth
+
+    data = tmp_path / "wand"
+    assert synth(["--out", str(data), "--scenario", "wand", "--frames", "100", "--cameras",
+                  "3", "--resolution", "800x800", "--ground-frames", "3", "--quiet"]) == 0
+    out, js = tmp_path / "cal.toml", tmp_path / "s.json"
+    assert main(["--frames", str(data), "--focal-px", "920", "--fit-k2", "--min-shared", "20",
+                 "-o", str(out), "--json", str(js), "-q", "--no-progress"]) == 0
+    s = json.loads(js.read_text())
+    assert s["wand_frames"] == 100
+    assert s["input_rejected"]["camera_frames_not_wand"] == {"cam0": 3, "cam1": 3, "cam2": 3}
+    assert s["reprojection_mean_px"] < 0.1 and s["mean_3d_error_mm"] < 0.2
+    errors = compare_with_truth(list(Rig.load(out)), Rig.load(data / "calibration.toml"))
+    assert errors["focal_error_pct_max"] < 1.5
+    assert errors["camera_center_error_mm_max"] < 15.0
