@@ -178,8 +178,12 @@ def calibrate(
     scale_prior = None
     if wand is None:
         other = _farthest(state, root)
-        state = _normalise_baseline(state, root, other)
-        scale_prior = (other, BASELINE_UNITS)
+        if start == "initial poses":  # keep the initial rig's units
+            baseline = float(np.linalg.norm(state.centers[other] - state.centers[root]))
+        else:
+            state = _normalise_baseline(state, root, other)
+            baseline = BASELINE_UNITS
+        scale_prior = (other, baseline)
     bundle_options = BundleOptions(
         wand_offsets_mm=None if wand is None else tuple(wand),
         wand_sigma_mm=options.wand_sigma_mm, gauge_camera=root, scale_prior=scale_prior,

@@ -35,6 +35,7 @@ from calibration.world import (
     triad_transform,
     triangulate_markers,
 )
+from irtrack.detections import FLAG_EDGE, FLAG_MERGED
 from irtrack.errors import IrtrackError
 from irtrack.rig import Rig
 
@@ -124,16 +125,24 @@ def _sightings_from_frames(folder: str, offsets) -> tuple[Sightings, tuple[int, 
     source = FrameSource(folder)
     blobs: dict[int, dict[str, np.ndarray]] = {}
     size = None
+    suspect = 0
     for frame, det in detect_folder(source):
-        blobs.setdefault(frame, {})[det.camera] = det.uv_px
+        # blobs clipped at the border or merged have biased centroids: drop them, so
+        # their camera's frame no longer shows the whole wand and is rejected
+        bad = (det.flags & (FLAG_EDGE | FLAG_MERGED)) != 0
+        suspect += int(bad.sum())
+        blobs.setdefault(frame, {})[det.camera] = det.uv_px[~bad]
     if source.frames:
         image = source.read(source.frames[0], source.cameras[0])
         size = (image.shape[1], image.shape[0])
     frames = sorted(blobs)
     rows = [blobs[f] for f in frames]
     if offsets is None:
-        return single_led_sightings(rows, source.cameras, frames), size
-    return wand_sightings(rows, source.cameras, offsets, frames), size
+        s = single_led_sightings(rows, source.cameras, frames)
+    else:
+        s = wand_sightings(rows, source.cameras, offsets, frames)
+    return Sightings(s.camera_names, s.uv_px, s.frame_ids, s.wand_offsets_mm,
+                     {**s.rejected, "blobs_edge_or_merged": suspect}), size
 
 
 def _initial_cameras(args, sightings: Sightings, size):

@@ -116,3 +116,22 @@ def test_single_led_small_rig_unknown_intrinsics(tmp_path):
     # the principal point stays at the image centre (SPEC.md section 6); the truth's
     # is up to 6 px off, i.e. up to 0.42 deg of rotation at f = 820 px
     assert errors["rotation_error_deg_max"] < 0.6
+
+
+def test_single_led_from_initial_poses_keeps_their_units():
+    """No wand, --initial poses in mm (truth, focal 3 % off): the result stays in the
+    initial rig's frame and units. Measured: centres within 1.6 mm without any
+    alignment, focal within 0.04 %."""
+    truth = small_rig()
+    s, _ = single_led(truth, 800, noise_px=0.2, outlier_fraction=0.0, seed=4)
+    initial = []
+    for cam in truth:
+        K = cam.matrix.copy()
+        K[0, 0] *= 1.03
+        K[1, 1] *= 1.03
+        initial.append(cam.with_intrinsics(matrix=K, dist=np.zeros(5)))
+    result = calibrate(s, initial, CalibrationOptions(use_initial_poses="yes"))
+    assert result.start == "initial poses"
+    errors = compare_with_truth(result.cameras, truth)
+    assert errors["world_center_error_mm_max"] < 10.0
+    assert errors["focal_error_pct_max"] < 1.0
