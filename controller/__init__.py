@@ -26,7 +26,9 @@ from controller.metrics import (
     backlash_metrics,
     cycle_metrics,
     improvement_percent,
+    loop_geometry,
     rms_error,
+    steady_cycle,
 )
 from controller.rls import IncrementalModel, rls_update
 
@@ -50,6 +52,8 @@ __all__ = [
     "cycle_metrics",
     "fit_static_map",
     "improvement_percent",
+    "loop_geometry",
+    "steady_cycle",
     "rls_update",
     "rms_error",
     "safe_inverse_solve",

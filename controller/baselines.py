@@ -148,46 +148,61 @@ class PidController(Controller):
 class BacklashInverse:
     """Backlash pre-compensator around any controller: u_servo = u + (width / 2) s.
 
-    s in {-1, +1} is the direction of motion of the controller's command u, switched with a
-    hysteresis of ``threshold_deg`` (so that noise does not chatter it): at a reversal the servo
-    jumps across the play of the linkage instead of creeping through it. width_deg (m,) or
-    scalar: play at the servo, deg (e.g. from ``estimate_backlash_width``). The wrapped
+    s in {-1, +1} is the direction of motion of the controller's command, so that at a reversal
+    the servo jumps across the play of the linkage instead of creeping through it. The direction
+    is read from the command's motion (u[t] - u[t-1]) or, when the wrapped controller plans
+    ahead (``planned_du`` (H, m), e.g. HorizonImndiController) and lead_steps > 0, from the
+    planned motion over the next lead_steps samples, which anticipates the reversal. It switches
+    only when that motion exceeds threshold_deg (hysteresis against noise); the compensation
+    moves by at most ramp_deg per sample (default: jump). width_deg (m,) or scalar: play at the
+    servo, deg (e.g. from ``estimate_backlash_width``). The wrapped
     controller (and its model) sees only u; attributes not defined here are forwarded to it.
     """
 
-    def __init__(self, inner: Controller, width_deg, threshold_deg: float = 0.5) -> None:
+    def __init__(
+        self, inner: Controller, width_deg, threshold_deg: float = 0.3, lead_steps: int = 0,
+        ramp_deg: float = np.inf,
+    ) -> None:
         self.inner = inner
         self.half_deg = 0.5 * np.broadcast_to(np.asarray(width_deg, float), (inner.m,)).copy()
-        if np.any(self.half_deg < 0) or threshold_deg < 0:
+        if np.any(self.half_deg < 0) or threshold_deg < 0 or lead_steps < 0:
             raise ControllerError(
-                f"backlash width and threshold must be >= 0, found {width_deg}, {threshold_deg}"
+                f"backlash width, threshold and lead_steps must be >= 0, found {width_deg}, "
+                f"{threshold_deg}, {lead_steps}"
             )
         self.threshold_deg = float(threshold_deg)
+        self.lead_steps = int(lead_steps)
+        self.ramp_deg = float(ramp_deg)  # max change of the compensation per sample
+        self.compensation_deg = np.zeros(inner.m)
         self.direction = np.zeros(inner.m)  # 0 until the first motion
-        self.extreme = None  # running max (direction +1) / min (-1) of u since the reversal
+        self.anchor = None  # command where the current direction was last confirmed
 
     def __getattr__(self, name):
         return getattr(self.inner, name)
 
     def step(self, y, y_ref, ref_preview=None) -> np.ndarray:
         u = self.inner.step(y, y_ref, ref_preview)
-        if self.extreme is None:
-            self.extreme = u.copy()
-        for i in range(len(u)):
-            if self.direction[i] >= 0:
-                if u[i] > self.extreme[i]:
-                    self.extreme[i] = u[i]
-                    if self.direction[i] == 0 and u[i] > self.threshold_deg:
-                        self.direction[i] = 1.0
-                elif u[i] < self.extreme[i] - self.threshold_deg:
-                    self.direction[i], self.extreme[i] = -1.0, u[i]
-            else:
-                if u[i] < self.extreme[i]:
-                    self.extreme[i] = u[i]
-                elif u[i] > self.extreme[i] + self.threshold_deg:
-                    self.direction[i], self.extreme[i] = 1.0, u[i]
+        if self.anchor is None:
+            self.anchor = u.copy()
+        plan = getattr(self.inner, "planned_du", None)
+        if self.lead_steps and plan is not None and getattr(self.inner, "closed", True):
+            motion = np.asarray(plan)[: self.lead_steps].sum(axis=0)
+        else:
+            # motion since the last extreme of the command in the current direction
+            ext = np.where(self.direction >= 0, np.maximum(self.anchor, u),
+                           np.minimum(self.anchor, u))
+            ext = np.where(self.direction == 0, self.anchor, ext)
+            self.anchor = ext
+            motion = u - ext
+        flip_up = (motion > self.threshold_deg) & (self.direction <= 0)
+        flip_down = (motion < -self.threshold_deg) & (self.direction >= 0)
+        self.direction = np.where(flip_up, 1.0, np.where(flip_down, -1.0, self.direction))
+        self.anchor = np.where(flip_up | flip_down, u, self.anchor)
+        target = self.half_deg * self.direction
+        step = np.clip(target - self.compensation_deg, -self.ramp_deg, self.ramp_deg)
+        self.compensation_deg = self.compensation_deg + step
         lim = self.inner.limits
-        return np.clip(u + self.half_deg * self.direction, lim.u_min_deg, lim.u_max_deg)
+        return np.clip(u + self.compensation_deg, lim.u_min_deg, lim.u_max_deg)
 
 
 def estimate_backlash_width(

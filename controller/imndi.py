@@ -155,7 +155,7 @@ class HorizonConfig:
     forgetting: float = 0.9995
     cov0: float = 1e3
     horizon: int = 8
-    du_penalty: float = 1e-3
+    du_penalty: float = 3e-3
     warmup_samples: int = 180
     exploration_std_deg: float = 1.0
     exploration_std_closed_deg: float = 0.05
@@ -197,6 +197,7 @@ class HorizonImndiController(Controller):
         self.warmup_policy = warmup_policy
         self.n_samples = 0
         self.last_eps = np.full(self.model.p, np.nan)
+        self.planned_du = np.zeros((cfg.horizon, m))  # last plan of increments, deg
         h = cfg.horizon
         # impulse scenarios: row 0 free response, row 1 + k*m + j: du[t+k]_j = 1
         self._dus = np.zeros((1 + h * m, h, m))
@@ -252,7 +253,9 @@ class HorizonImndiController(Controller):
         y_free, s = self.predict_responses(y)
         err = (target - y_free).ravel()
         a = s.T @ s + cfg.du_penalty * np.eye(h * self.m)
-        du = np.linalg.solve(a, s.T @ err)[: self.m]
+        plan = np.linalg.solve(a, s.T @ err)
+        self.planned_du = plan.reshape(h, self.m)  # du[t..t+H-1], deg
+        du = plan[: self.m]
         if cfg.exploration_std_closed_deg > 0:
             du = du + self.rng.normal(0.0, cfg.exploration_std_closed_deg, self.m)
         return self.u + du

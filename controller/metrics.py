@@ -55,13 +55,16 @@ def _crossings(s: np.ndarray, d: np.ndarray, closed: bool) -> np.ndarray:
     return s[i] + frac * (s[i + 1] - s[i])
 
 
-def cycle_metrics(
+def loop_geometry(
     x_mm: np.ndarray, y_mm: np.ndarray, phase_rad: np.ndarray, amplitude_mm: float
-) -> tuple[float, float]:
-    """(W_b, L_b) in mm of one closed cycle sampled on a uniform phase grid.
+) -> dict[str, float]:
+    """Where W_b and L_b are measured on one closed cycle (uniform phase grid).
 
     x_mm, y_mm (M,) reference and measurement at phase_rad (M,) uniform over [0, 2 pi) of the
-    reference x = A sin(phase): the rising branch is where cos(phase) > 0.
+    reference x = A sin(phase): the rising branch is where cos(phase) > 0. Returns x_rise_mm,
+    x_fall_mm (x where each branch crosses y = 0; W_b = |x_rise - x_fall|) and s_lo_mm, s_hi_mm
+    (outermost crossings with the ideal diagonal, as the coordinate along it, clipped to the
+    ideal segment; L_b = s_hi - s_lo). NaN where a branch does not cross.
     """
     rising = np.cos(phase_rad) > 0
     w = []
@@ -71,15 +74,45 @@ def cycle_metrics(
         start = idx[np.argmax(np.diff(np.concatenate([[idx[-1] - len(phase_rad)], idx])))]
         order = np.roll(idx, -int(np.nonzero(idx == start)[0][0]))
         xs = _crossings(x_mm[order], y_mm[order], closed=False)
-        w.append(np.median(xs) if xs.size else np.nan)
-    w_b = abs(w[0] - w[1])
+        w.append(float(np.median(xs)) if xs.size else float("nan"))
     s = (x_mm + y_mm) / np.sqrt(2.0)  # coordinate along the diagonal
     cross = _crossings(s, y_mm - x_mm, closed=True)
     s_max = np.sqrt(2.0) * amplitude_mm
     if cross.size < 2:
-        return float(w_b), float("nan")
-    cross = np.clip(cross, -s_max, s_max)
-    return float(w_b), float(cross.max() - cross.min())
+        s_lo = s_hi = float("nan")
+    else:
+        cross = np.clip(cross, -s_max, s_max)
+        s_lo, s_hi = float(cross.min()), float(cross.max())
+    return {"x_rise_mm": w[0], "x_fall_mm": w[1], "s_lo_mm": s_lo, "s_hi_mm": s_hi}
+
+
+def cycle_metrics(
+    x_mm: np.ndarray, y_mm: np.ndarray, phase_rad: np.ndarray, amplitude_mm: float
+) -> tuple[float, float]:
+    """(W_b, L_b) in mm of one closed cycle sampled on a uniform phase grid (see
+    ``loop_geometry`` for the arguments)."""
+    g = loop_geometry(x_mm, y_mm, phase_rad, amplitude_mm)
+    return abs(g["x_rise_mm"] - g["x_fall_mm"]), g["s_hi_mm"] - g["s_lo_mm"]
+
+
+def steady_cycle(
+    ref_mm: np.ndarray, meas_mm: np.ndarray, phase_rad: np.ndarray, grid: int = 720,
+    smooth_deg: float = 6.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phase-locked mean cycle: (phase (grid,), ref (grid,), smoothed meas (grid,)), mm."""
+    ok = np.isfinite(meas_mm) & np.isfinite(ref_mm)
+    ref_mm, meas_mm, phase_rad = ref_mm[ok], meas_mm[ok], phase_rad[ok]
+    two_pi = 2.0 * np.pi
+    first = np.ceil(phase_rad[0] / two_pi)
+    n_cycles = int(np.floor(phase_rad[-1] / two_pi) - first)
+    if n_cycles < 1:
+        raise ControllerError("need at least one full reference cycle; record longer")
+    theta = np.arange(grid) * two_pi / grid
+    ph = (first + np.arange(n_cycles))[:, None] * two_pi + theta
+    x = np.interp(ph, phase_rad, ref_mm).mean(axis=0)
+    y = np.interp(ph, phase_rad, meas_mm).mean(axis=0)
+    width = 2 * int(round(smooth_deg / 360.0 * grid / 2.0)) + 1
+    return theta, x, _circular_smooth(y, width)
 
 
 def backlash_metrics(

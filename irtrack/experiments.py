@@ -62,7 +62,8 @@ PAPER_TABLE_II = {  # (omega, disturbed) -> (FF, IM-NDI, improvement %)
 
 CONTROLLER_LABELS = {
     "ff": "FF (static 2x2 map from a static sweep)",
-    "imndi": "IM-NDI recommended (receding horizon H=8 on the online incremental model)",
+    "imndi": "IM-NDI recommended: receding horizon H=8 on the online incremental model "
+    "(N=10, gamma=0.9995, 3 s FF warm-up), backlash inverse, neighbour stations as outputs",
     "imndi-paper": "IM-NDI paper (literal eq. 23, N=50, paper's safeguards)",
     "indi": "INDI (one-step, fixed effectiveness)",
     "pid": "PID (static decoupler, anti-windup)",
@@ -102,6 +103,30 @@ class Scenario:
                 "window starts there); use a longer --duration-s"
             )
 
+    @classmethod
+    def from_toml(cls, path, **overrides) -> Scenario:
+        """Read a scenario TOML (keys = the field names); an unknown key raises ConfigError
+        naming it."""
+        import tomllib
+        from dataclasses import fields
+        from pathlib import Path
+
+        try:
+            with Path(path).open("rb") as f:
+                doc = tomllib.load(f)
+        except FileNotFoundError as exc:
+            raise ConfigError(f"scenario file {path} not found; pass an existing TOML") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"scenario file {path} is not valid TOML: {exc}") from exc
+        names = {f.name for f in fields(cls)}
+        for key in doc:
+            if key not in names:
+                raise ConfigError(
+                    f"{path}: unknown scenario key '{key}'; expected one of {sorted(names)}"
+                )
+        doc.update(overrides)
+        return cls(**doc)
+
     @property
     def total_s(self) -> float:
         if self.duration_s is not None:
@@ -135,7 +160,8 @@ def identified_backlash_deg(params: PlantParams) -> np.ndarray:
 
 def make_imndi(
     params: PlantParams, seed: int, backlash_inverse: bool = True, backlash_scale: float = 1.0,
-    backlash_threshold_deg: float = 1.5, neighbours: bool = True, **overrides,
+    backlash_threshold_deg: float = 1.0, backlash_lead_steps: int = 0,
+    backlash_ramp_deg: float = np.inf, neighbours: bool = True, **overrides,
 ):
     ff = make_ff(params, seed)
     cfg = replace(HorizonConfig(seed=seed), **overrides)
@@ -145,7 +171,8 @@ def make_imndi(
     )
     if backlash_inverse:
         return BacklashInverse(
-            ctrl, backlash_scale * identified_backlash_deg(params), backlash_threshold_deg
+            ctrl, backlash_scale * identified_backlash_deg(params), backlash_threshold_deg,
+            backlash_lead_steps, backlash_ramp_deg,
         )
     return ctrl
 
@@ -276,32 +303,53 @@ def grid_scenarios(
 ) -> list[Scenario]:
     """Every controller x omega x disturbed cell; seeds differ per cell, fixed by ``seed``."""
     out = []
-    for ci, c in enumerate(controllers):
+    for c in controllers:
         for wi, w in enumerate(omegas):
             for d in (False, True):
-                cell_seed = seed * 1000 + wi * 10 + int(d) + 100 * ci
+                cell_seed = seed * 1000 + wi * 10 + int(d)  # same noise for every controller
                 out.append(Scenario(controller=c, omega_rad_s=float(w), disturbed=d,
                                     sensor=sensor, seed=cell_seed))
     return out
 
 
+def steady_trace(scenario: Scenario, result: LoopResult) -> dict:
+    """Steady-window camera frames of the controlled stations, for plots: t_s (F,),
+    ref_mm (F, 2), meas_mm (F, 2)."""
+    sel = (result.frame_t_mid_s >= scenario.settle_s) & np.all(
+        np.isfinite(result.frame_z_measured_mm[:, list(CONTROLLED)]), axis=1
+    )
+    return {
+        "t_s": result.frame_t_mid_s[sel],
+        "ref_mm": result.frame_z_ref_mm[sel],
+        "meas_mm": result.frame_z_measured_mm[sel][:, list(CONTROLLED)],
+    }
+
+
 def _run_figures(args) -> dict:
-    scenario, params = args
-    return run_case(scenario, params)[0].as_dict()
+    scenario, params, with_trace = args
+    fig, result = run_case(scenario, params)
+    out = fig.as_dict()
+    if with_trace:
+        out["_trace"] = steady_trace(scenario, result)
+    return out
 
 
 def run_grid(
     scenarios: list[Scenario], params: PlantParams | None = None, processes: int | None = None,
-    progress: bool = True,
+    progress: bool = True, with_trace: bool = False,
 ) -> list[dict]:
-    """Run scenarios (in parallel over processes; each deterministic from its seed)."""
+    """Run scenarios (in parallel over processes; each deterministic from its seed).
+
+    Returns one CaseFigures dict per scenario, in order; with_trace adds "_trace" (see
+    steady_trace) for plots."""
     import multiprocessing as mp
 
     from tqdm import tqdm
 
     params = params or PlantParams.from_toml()
     identified_static_map(params)  # identify once before forking
-    jobs = [(s, params) for s in scenarios]
+    identified_backlash_deg(params)
+    jobs = [(s, params, with_trace) for s in scenarios]
     n = processes if processes is not None else min(len(jobs), mp.cpu_count() or 1)
     bar = tqdm(total=len(jobs), desc="grid", unit="run", disable=not progress)
     out = []
@@ -422,3 +470,102 @@ def run_identification(
                    LoopConfig(duration_s=duration_s, seed=seed))
     return IdentificationResult(res.t_s, res.u_deg[:, list(CONTROLLED)], res.z_measured_mm,
                                 res.rls_error_mm, identify_on_s)
+
+
+# -- figures --------------------------------------------------------------------------------------
+def plot_loops(grid: list[dict], out_dir, controllers=GRID_CONTROLLERS) -> list:
+    """One PNG per controller: measurement vs reference (channel 3) per omega, undisturbed,
+    with the ideal segment and where W_b and L_b are measured (like Sun et al. Figs. 6c, 7c)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    from controller import loop_geometry, steady_cycle
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    idx = table_rows(grid)
+    written = []
+    a = AMPLITUDE_MM
+    for c in controllers:
+        rows = [idx.get((c, w, False)) for w in OMEGAS_RAD_S]
+        if not any(r and "_trace" in r for r in rows):
+            continue
+        fig, axes = plt.subplots(1, len(OMEGAS_RAD_S), figsize=(4.2 * len(OMEGAS_RAD_S), 4.4))
+        for ax, w, row in zip(np.atleast_1d(axes), OMEGAS_RAD_S, rows, strict=True):
+            if not row or "_trace" not in row:
+                ax.set_visible(False)
+                continue
+            tr = row["_trace"]
+            ax.plot(tr["ref_mm"][:, 0], tr["meas_mm"][:, 0], ".", ms=1.5, color="0.6",
+                    label="frames (250 FPS)")
+            theta, x, y = steady_cycle(tr["ref_mm"][:, 0], tr["meas_mm"][:, 0], w * tr["t_s"])
+            ax.plot(np.append(x, x[0]), np.append(y, y[0]), "-", color="C0", lw=1.5,
+                    label="steady cycle")
+            ax.plot([-a, a], [-a, a], "k--", lw=1, label="ideal")
+            g = loop_geometry(x, y, theta, a)
+            ax.plot([g["x_fall_mm"], g["x_rise_mm"]], [0, 0], "-", color="C3", lw=3,
+                    label=f"W_b = {row['W_b_per_channel_mm'][0]:.2f} mm")
+            lo, hi = g["s_lo_mm"] / np.sqrt(2), g["s_hi_mm"] / np.sqrt(2)
+            ax.plot([lo, hi], [lo, hi], "-", color="C2", lw=3, alpha=0.6,
+                    label=f"L_b = {row['L_b_per_channel_mm'][0]:.2f} mm")
+            ax.set_title(f"omega = {w:g} rad/s")
+            ax.set_xlabel("reference z3 [mm]")
+            ax.set_aspect("equal")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, loc="upper left")
+        np.atleast_1d(axes)[0].set_ylabel("measured z3 [mm]")
+        fig.suptitle(f"{CONTROLLER_LABELS[c]}: measurement against reference, undisturbed")
+        fig.tight_layout()
+        path = out_dir / f"loops_{c}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def plot_error_distributions(grid: list[dict], out_dir, controllers=("ff", "imndi")) -> list:
+    """Tracking-error histograms per omega, with and without disturbance (like Sun et al.
+    Fig. 13), for the given controllers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    idx = table_rows(grid)
+    fig, axes = plt.subplots(2, len(OMEGAS_RAD_S), figsize=(4.2 * len(OMEGAS_RAD_S), 7),
+                             sharex=True)
+    bins = np.linspace(-3.0, 3.0, 121)
+    drew = False
+    for j, w in enumerate(OMEGAS_RAD_S):
+        for i, d in enumerate((False, True)):
+            ax = axes[i, j]
+            for k, c in enumerate(controllers):
+                row = idx.get((c, w, d))
+                if not row or "_trace" not in row:
+                    continue
+                err = (row["_trace"]["meas_mm"] - row["_trace"]["ref_mm"]).ravel()
+                ax.hist(err, bins=bins, density=True, histtype="stepfilled", alpha=0.45,
+                        color=f"C{k}", label=f"{c}: RMS {row['rms_mm']:.2f} mm")
+                drew = True
+            ax.set_title(f"omega = {w:g} rad/s, {'disturbed' if d else 'undisturbed'}")
+            ax.legend(fontsize=7)
+            ax.grid(alpha=0.3)
+            if i == 1:
+                ax.set_xlabel("tracking error, measured - reference [mm]")
+    if not drew:
+        plt.close(fig)
+        return []
+    fig.suptitle("Tracking-error distributions (channels 3 and 4, steady window)")
+    fig.tight_layout()
+    path = out_dir / "error_distributions.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]

@@ -1,0 +1,181 @@
+"""irtrack-run: the paper's tracking experiments in closed loop (Sun et al. 2022, Tables I-II).
+
+    irtrack-run --table [--json out.json] [--plots DIR]      the whole grid, both tables
+    irtrack-run --controller imndi --omega 3 [--disturbance]  one case and its figures
+    irtrack-run --identification                              the open-loop identification run
+
+Bad input (unknown controller or sensor, a TOML with an unknown key) prints one line and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from irtrack.errors import IrtrackError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="irtrack-run",
+        description="Closed-loop tracking of the morphing wing: FF, IM-NDI and baselines "
+        "(Sun et al. 2022, Tables I-II) in simulation.",
+    )
+    p.add_argument("--table", action="store_true",
+                   help="run the paper's grid (every controller x omega x disturbed)")
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the figures as JSON")
+    p.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures into DIR")
+    p.add_argument("--controller", default="imndi",
+                   help="ff, imndi (recommended), imndi-paper (literal eq. 23), indi, pid")
+    p.add_argument("--omega", type=float, default=3.0, help="reference angular frequency, rad/s")
+    p.add_argument("--amplitude-mm", type=float, default=4.0, help="reference amplitude, mm")
+    p.add_argument("--disturbance", action="store_true",
+                   help="drive modules 1 and 3 open loop (the paper's disturbance)")
+    p.add_argument("--duration-s", type=float, default=None,
+                   help="run length, s (default: settle 6 s + max(4 cycles, 4 s))")
+    p.add_argument("--seed", type=int, default=0, help="seed of noise and exploration")
+    p.add_argument("--sensor", default="model",
+                   help="model (measurement model) or another registered sensor")
+    p.add_argument("--plant", type=Path, metavar="TOML",
+                   help="plant parameters (plant.toml layout)")
+    p.add_argument("--scenario", type=Path, metavar="TOML",
+                   help="scenario TOML (keys: the fields of irtrack.experiments.Scenario)")
+    p.add_argument("--processes", type=int, default=None, help="worker processes for --table")
+    p.add_argument("--identification", action="store_true",
+                   help="run the open-loop identification experiment and print its error")
+    return p
+
+
+def _fail(message: str) -> int:
+    print(f"irtrack-run: {message}", file=sys.stderr)
+    return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    from irtrack import experiments as ex
+    from synthetic_data.plant import PlantParams
+
+    if args.controller not in ex.CONTROLLERS:
+        return _fail(f"unknown controller '{args.controller}'; expected one of "
+                     f"{', '.join(sorted(ex.CONTROLLERS))}")
+    if args.sensor not in ex.SENSORS:
+        return _fail(f"unknown sensor '{args.sensor}'; expected one of "
+                     f"{', '.join(sorted(ex.SENSORS))}")
+    try:
+        params = PlantParams.from_toml(args.plant) if args.plant else PlantParams.from_toml()
+        if args.identification:
+            return _identification(ex, params, args)
+        if args.table:
+            return _table(ex, params, args)
+        return _single(ex, params, args)
+    except IrtrackError as exc:
+        return _fail(str(exc))
+
+
+def _single(ex, params, args) -> int:
+    fields = dict(controller=args.controller, omega_rad_s=args.omega,
+                  disturbed=args.disturbance, amplitude_mm=args.amplitude_mm,
+                  duration_s=args.duration_s, sensor=args.sensor, seed=args.seed)
+    if args.scenario:
+        scenario = ex.Scenario.from_toml(args.scenario)
+    else:
+        scenario = ex.Scenario(**fields)
+    t0 = time.perf_counter()
+    fig, result = ex.run_case(scenario, params)
+    wall = time.perf_counter() - t0
+    ff = None
+    if scenario.controller != "ff":
+        from dataclasses import replace
+
+        ff, _ = ex.run_case(replace(scenario, controller="ff"), params)
+    print(f"{ex.CONTROLLER_LABELS[scenario.controller]}")
+    print(f"omega {scenario.omega_rad_s:g} rad/s, A {scenario.amplitude_mm:g} mm, "
+          f"{'disturbed' if scenario.disturbed else 'undisturbed'}, sensor {scenario.sensor}, "
+          f"seed {scenario.seed}, {scenario.total_s:.1f} s simulated in {wall:.1f} s")
+    print(f"W_b {fig.W_b_mm:.3f} mm   L_b {fig.L_b_mm:.3f} mm (ideal "
+          f"{2 * np.sqrt(2) * scenario.amplitude_mm:.3f})   RMS {fig.rms_mm:.3f} mm")
+    if ff is not None:
+        from controller import improvement_percent
+
+        print(f"FF on the same case: RMS {ff.rms_mm:.3f} mm -> improvement "
+              f"{improvement_percent(ff.rms_mm, fig.rms_mm):.1f} %")
+    print(f"measurement age at control time: mean {1e3 * fig.mean_age_s:.2f} ms, max "
+          f"{1e3 * fig.max_age_s:.2f} ms; processing {1e3 * fig.mean_processing_s:.2f} ms")
+    out = fig.as_dict()
+    if ff is not None:
+        out["ff_rms_mm"] = ff.rms_mm
+    out["timing"] = result.timing
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2))
+    if args.plots:
+        row = dict(out, _trace=ex.steady_trace(scenario, result))
+        rows = [row]
+        if ff is not None:
+            rows.append(dict(ff.as_dict()))
+        paths = ex.plot_loops(rows, args.plots, controllers=(scenario.controller,))
+        print("plots:", ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _table(ex, params, args) -> int:
+    scenarios = ex.grid_scenarios(sensor=args.sensor, seed=args.seed)
+    if args.duration_s is not None:
+        from dataclasses import replace
+
+        scenarios = [replace(s, duration_s=args.duration_s) for s in scenarios]
+    t0 = time.perf_counter()
+    grid = ex.run_grid(scenarios, params, processes=args.processes,
+                       with_trace=args.plots is not None)
+    wall = time.perf_counter() - t0
+    print(ex.format_tables(grid))
+    print(f"\n{len(grid)} runs in {wall:.0f} s (sensor {args.sensor}, seed {args.seed})")
+    if args.plots:
+        paths = ex.plot_loops(grid, args.plots) + ex.plot_error_distributions(grid, args.plots)
+        print("plots:", ", ".join(str(p) for p in paths))
+    if args.json:
+        clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in grid]
+        doc = {
+            "grid": clean,
+            "controllers": ex.CONTROLLER_LABELS,
+            "paper": {
+                "table_I": ex.PAPER_TABLE_I,
+                "table_II": [
+                    {"omega": w, "disturbed": d, "ff": v[0], "imndi": v[1], "improvement": v[2]}
+                    for (w, d), v in ex.PAPER_TABLE_II.items()
+                ],
+            },
+            "plant": params.__dict__,
+            "sensor": args.sensor,
+            "seed": args.seed,
+        }
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(doc, indent=2))
+    return 0
+
+
+def _identification(ex, params, args) -> int:
+    res = ex.run_identification(params, seed=args.seed)
+    print("open-loop identification: 20 deg, omega swept 0.2 pi -> 4 pi rad/s over 20 s, "
+          "RLS (N=50, gamma=0.99995, Cov0=1e3 I) on at 1.5 s")
+    for t0, t1 in ((1.5, 3.0), (3.0, 5.0), (5.0, 10.0), (10.0, 15.0), (15.0, 20.0)):
+        print(f"  RMS one-step prediction error {t0:4.1f}-{t1:4.1f} s: "
+              f"{res.rms_error_mm(t0, t1):.4f} mm")
+    if args.json:
+        args.json.write_text(json.dumps({
+            "identify_on_s": res.identify_on_s,
+            "windows": [{"t0_s": a, "t1_s": b, "rms_eps_mm": res.rms_error_mm(a, b)}
+                        for a, b in ((1.5, 3.0), (3.0, 5.0), (5.0, 10.0), (10.0, 15.0),
+                                     (15.0, 20.0))],
+        }, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
