@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from irtrack.detections import FLAG_EDGE, FLAG_MERGED
 from irtrack.errors import CalibrationError
 
 log = logging.getLogger(__name__)
@@ -268,7 +269,9 @@ def read_sightings_csv(path: str | Path, wand_offsets_mm=None) -> Sightings:
     one, each camera's rows of a frame are its blobs, and the wand (or a single
     LED when `wand_offsets_mm` is None) is found in them. Rows with NaN or
     non-numeric values are dropped and counted (`rejected["csv_rows"]`, with a
-    warning); a file without a usable row raises CalibrationError.
+    warning); with a `flags` column (irtrack-track --detections-out), blobs flagged
+    as clipped at the border or merged are dropped and counted too. A file
+    without a usable row raises CalibrationError.
     """
     path = Path(path)
     try:
@@ -288,9 +291,9 @@ def read_sightings_csv(path: str | Path, wand_offsets_mm=None) -> Sightings:
                 f"sightings CSV {path}: missing column(s) {', '.join(missing)}; expected a"
                 f" header 'frame,camera,u_px,v_px[,point]', found {','.join(header)}"
             )
-        col = {k: header.index(k) for k in ("frame", "camera", "u_px", "v_px", "point")
-               if k in header}
-        rows, bad, first_bad = [], 0, None
+        col = {k: header.index(k) for k in ("frame", "camera", "u_px", "v_px", "point",
+                                            "flags") if k in header}
+        rows, bad, first_bad, flagged = [], 0, None, 0
         for line_no, row in enumerate(reader, start=2):
             if not row or all(not c.strip() for c in row):
                 continue
@@ -306,6 +309,9 @@ def read_sightings_csv(path: str | Path, wand_offsets_mm=None) -> Sightings:
             if not ok:
                 bad += 1
                 first_bad = first_bad or line_no
+                continue
+            if "flags" in col and _suspect_flags(row[col["flags"]]):
+                flagged += 1  # clipped at the border or merged: a biased centroid
                 continue
             rows.append((int(frame), camera, u, v, int(point)))
     if not rows:
@@ -324,7 +330,7 @@ def read_sightings_csv(path: str | Path, wand_offsets_mm=None) -> Sightings:
     frames = np.array(sorted({r[0] for r in rows}))
     frame_index = {f: i for i, f in enumerate(frames)}
     cam_index = {n: i for i, n in enumerate(names)}
-    rejected = {"csv_rows": bad}
+    rejected = {"csv_rows": bad, "csv_rows_edge_or_merged": flagged}
     if "point" in col:
         n_points = max(r[4] for r in rows) + 1
         if wand_offsets_mm is not None:
@@ -354,6 +360,14 @@ def read_sightings_csv(path: str | Path, wand_offsets_mm=None) -> Sightings:
         s = wand_sightings(blobs_np, names, wand_offsets_mm, frames)
     return Sightings(s.camera_names, s.uv_px, s.frame_ids, s.wand_offsets_mm,
                      {**rejected, **s.rejected})
+
+
+def _suspect_flags(text: str) -> bool:
+    """True for irtrack.detections flags with the EDGE or MERGED bit (detections CSV)."""
+    try:
+        return bool(int(float(text)) & (FLAG_EDGE | FLAG_MERGED))
+    except ValueError:
+        return False
 
 
 def write_sightings_csv(path: str | Path, sightings: Sightings) -> None:

@@ -133,3 +133,18 @@ def test_csv_errors_name_the_problem(tmp_path):
         read_sightings_csv(p)
     with pytest.raises(CalibrationError, match="cannot read"):
         read_sightings_csv(tmp_path / "missing.csv")
+
+
+def test_detections_csv_flags_drop_edge_and_merged_blobs(tmp_path):
+    """irtrack-track's detections CSV: blobs flagged edge (4) or merged (2) are dropped,
+    so that camera's frame shows 2 blobs and is rejected; saturated (1) blobs stay."""
+    p = tmp_path / "d.csv"
+    rows = ["frame,camera,u_px,v_px,area_px,peak,flags,roundness"]
+    for cam, flags in (("cam0", (0, 0, 0)), ("cam1", (0, 4, 0)), ("cam2", (1, 0, 2))):
+        for k, x in enumerate((100.0, 133.2, 200.0)):
+            rows.append(f"0,{cam},{x},50.0,9,80,{flags[k]},1.0")
+    p.write_text("\n".join(rows) + "\n")
+    s = read_sightings_csv(p, (0, 166, 500))
+    assert s.rejected["csv_rows_edge_or_merged"] == 2
+    assert s.seen[0].all() and not s.seen[1].any() and not s.seen[2].any()
+    assert s.rejected["camera_frames_wrong_blob_count"] == {"cam0": 0, "cam1": 1, "cam2": 1}
