@@ -47,6 +47,18 @@ def test_demo_cli_is_deterministic_and_keeps_a_backup(tmp_path):
     assert len(Rig.load(out)) == 3
 
 
+def test_output_reads_in_aniposelib(tmp_path):
+    """The calibration file is the anipose layout: the peer projects like we do (1e-6 px)."""
+    cameras = pytest.importorskip("aniposelib.cameras")
+    out = tmp_path / "cal.toml"
+    assert main(FAST + ["-o", str(out)]) == 0
+    ours = Rig.load(out)
+    group = cameras.CameraGroup.load(str(out))
+    X = np.random.default_rng(0).normal(0, 300, (20, 3))
+    theirs = np.stack([c.project(X).reshape(-1, 2) for c in group.cameras])
+    assert np.max(np.abs(theirs - ours.project(X))) < 1e-6
+
+
 def test_blob_csv_with_initial_calibration(tmp_path):
     """Unlabelled blobs + --initial: the wand is found, the rig recovered."""
     demo = make_demo(n_cameras=3, n_frames=200, seed=1)
