@@ -167,7 +167,6 @@ def _search(rig: RigArrays, obs: np.ndarray, config: CorrespondConfig, min_views
     if not seeds:
         return None
     support = np.concatenate(seeds)  # (K, C)
-    K = len(support)
     cam = np.arange(n_cams)[:, None]
     seen = support.T >= 0  # (C, K)
     pair_obs = np.where(seen[..., None], obs[cam, np.maximum(support.T, 0)], np.nan)
@@ -176,12 +175,13 @@ def _search(rig: RigArrays, obs: np.ndarray, config: CorrespondConfig, min_views
     front = np.all(np.isfinite(X), axis=1)
     # grow: nearest unused-by-seed observation in every other view, within tolerance
     proj = rig.project_normalised(np.where(front[:, None], X, 0.0))  # (C, K, 2)
-    d = np.linalg.norm(proj[:, :, None, :] - obs[:, None, :, :], axis=-1)  # (C, K, max_n)
-    d = np.where(np.isnan(d), np.inf, d) * rig.focal_px[:, None, None]
-    nearest = np.argmin(d, axis=2) if d.shape[2] else np.zeros((n_cams, K), np.int64)
-    dmin = np.take_along_axis(d, nearest[..., None], axis=2)[..., 0] if d.shape[2] else \
-        np.full((n_cams, K), np.inf)
-    grow = ~seen & (dmin < config.reproj_tol_px) & front[None, :]
+    dx = proj[:, :, 0, None] - obs[:, None, :, 0]
+    dy = proj[:, :, 1, None] - obs[:, None, :, 1]
+    d2 = dx * dx + dy * dy  # (C, K, max_n) normalised^2
+    d2[np.isnan(d2)] = np.inf
+    nearest = np.argmin(d2, axis=2)
+    dmin_px = np.sqrt(d2.min(axis=2)) * rig.focal_px[:, None]
+    grow = ~seen & (dmin_px < config.reproj_tol_px) & front[None, :]
     support = np.where(grow.T, nearest.T, support)
     seen = support.T >= 0
     keep = front & (seen.sum(axis=0) >= min_views)
@@ -195,19 +195,26 @@ def _search(rig: RigArrays, obs: np.ndarray, config: CorrespondConfig, min_views
 
 
 def _accept(support: np.ndarray, tri: Triangulation, taken: np.ndarray):
-    """Greedy unique assignment: most views first, then smallest error."""
+    """Greedy unique assignment: most views first, then smallest error.
+
+    Marks the observations of the accepted hypotheses in `taken` (C, max_n).
+    """
     ok = np.all(np.isfinite(tri.points_world_mm), axis=1)
     order = np.lexsort((tri.reproj_px, -tri.n_views))
     order = order[ok[order]]
-    cams = np.arange(support.shape[1])
+    n_max = taken.shape[1]
+    # observation keys cam * n_max + index of every hypothesis' used views
+    keys = np.where(tri.used.T, np.arange(support.shape[1]) * n_max + support, -1)
+    used_keys = set(np.flatnonzero(taken.ravel()).tolist())
     chosen = []
-    for h in order:
-        use = tri.used[:, h]
-        idx = support[h]
-        if np.any(taken[cams[use], idx[use]]):
-            continue
-        taken[cams[use], idx[use]] = True
-        chosen.append(h)
+    for h, row in zip(order.tolist(), keys[order].tolist(), strict=True):
+        obs_keys = [k for k in row if k >= 0]
+        if used_keys.isdisjoint(obs_keys):
+            used_keys.update(obs_keys)
+            chosen.append(h)
+    flat = np.zeros(taken.size, bool)
+    flat[list(used_keys)] = True
+    taken |= flat.reshape(taken.shape)
     return np.array(chosen, dtype=np.int64)
 
 
