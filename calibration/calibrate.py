@@ -27,10 +27,10 @@ from calibration.bundle import (
 )
 from calibration.initialise import (
     BASELINE_UNITS,
-    _farthest,
-    _normalise_baseline,
     check_connected,
+    farthest_camera,
     initialise,
+    normalise_baseline,
     scaled_to_wand,
     with_triangulated_points,
 )
@@ -177,11 +177,11 @@ def calibrate(
 
     scale_prior = None
     if wand is None:
-        other = _farthest(state, root)
+        other = farthest_camera(state, root)
         if start == "initial poses":  # keep the initial rig's units
             baseline = float(np.linalg.norm(state.centers[other] - state.centers[root]))
         else:
-            state = _normalise_baseline(state, root, other)
+            state = normalise_baseline(state, root, other)
             baseline = BASELINE_UNITS
         scale_prior = (other, baseline)
     bundle_options = BundleOptions(

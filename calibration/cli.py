@@ -18,7 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from calibration.calibrate import CalibrationOptions, calibrate
+from calibration.calibrate import CalibrationOptions, calibrate, result_with_state
 from calibration.initialise import estimate_focal_px, guess_cameras
 from calibration.output import check_writable, write_json, write_rig
 from calibration.report import format_table, summarise
@@ -264,7 +264,7 @@ def run(args) -> dict:
         world = _world_transform(args, state, offsets)
     if world is not None:
         state = world.apply(state)
-        result = type(result)(**{**result.__dict__, "state": state})
+        result = result_with_state(result, state)
     world_name = world.name if world is not None else (
         "initial calibration's world" if result.start == "initial poses"
         else f"camera '{state.names[result.gauge_camera]}'")

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from calibration.bundle import BundleOptions, Observations, bundle_adjust, reprojection_errors
 from calibration.model import RigState, free_mask
 from calibration.sightings import Sightings
 from calibration.triangulate import dlt, normalised_rays, triangulate
@@ -210,8 +211,6 @@ def scaled_to_wand(state: RigState, offsets_mm, root: int) -> RigState:
 def startup_score(state: RigState, sightings: Sightings, root: int,
                   iterations: int = 8) -> float:
     """Median reprojection error [px] after a short pose-only bundle adjustment."""
-    from calibration.bundle import BundleOptions, Observations, bundle_adjust, reprojection_errors
-
     obs = Observations.from_sightings(sightings)
     errors = reprojection_errors(state, obs)
     inlier = np.isfinite(errors)
@@ -219,23 +218,23 @@ def startup_score(state: RigState, sightings: Sightings, root: int,
         return np.inf
     free = free_mask(len(state.names), root, fit_focal=False, fit_k1=False)
     options = BundleOptions(gauge_camera=root, max_iterations=iterations,
-                            scale_prior=(_farthest(state, root), BASELINE_UNITS)
+                            scale_prior=(farthest_camera(state, root), BASELINE_UNITS)
                             if sightings.wand_offsets_mm is None else None,
                             wand_offsets_mm=None if sightings.wand_offsets_mm is None
                             else tuple(sightings.wand_offsets_mm))
     if options.scale_prior is not None:
-        state = _normalise_baseline(state, root, options.scale_prior[0])
+        state = normalise_baseline(state, root, options.scale_prior[0])
     state, _ = bundle_adjust(state, obs, inlier, free, options, huber_px=2.0)
     errors = reprojection_errors(state, obs)
     return float(np.median(np.where(np.isfinite(errors), errors, 1e6)))
 
 
-def _farthest(state: RigState, root: int) -> int:
+def farthest_camera(state: RigState, root: int) -> int:
     d = np.linalg.norm(state.centers - state.centers[root], axis=1)
     return int(np.argmax(d))
 
 
-def _normalise_baseline(state: RigState, root: int, other: int) -> RigState:
+def normalise_baseline(state: RigState, root: int, other: int) -> RigState:
     """Scale the scene about the root camera so |c_other - c_root| = BASELINE_UNITS."""
     c = state.centers
     scale = BASELINE_UNITS / np.linalg.norm(c[other] - c[root])
