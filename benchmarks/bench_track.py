@@ -142,6 +142,24 @@ def main(argv=None) -> int:
     except ImportError:
         line += "; aniposelib not installed (scripts/install_peers.sh)"
     print(line)
+
+    # acquisition correspondence cost as cameras and markers grow (projected truth)
+    from irtrack.correspond import correspond
+
+    rng = np.random.default_rng(0)
+    base = marker_positions_world(layout, np.zeros(12))
+    cells = []
+    for n_cams in (3, 5, 8):
+        rig_n = RigArrays.from_rig(default_rig(n_cams))
+        for copies in (1, 2):
+            X = np.concatenate([base + [0.0, 0.0, -40.0 * c] for c in range(copies)])
+            px = rig_n.project(X) + rng.normal(0, 0.03, (n_cams, len(X), 2))
+            obs = [rig_n.undistort_camera(k, px[k, rng.permutation(len(X))])
+                   for k in range(n_cams)]
+            found = correspond(rig_n, obs)
+            t50, _ = percentiles_ms(timed(lambda r=rig_n, o=obs: correspond(r, o), 5))
+            cells.append(f"{n_cams} cams x {len(X)} markers {t50:.1f} ms ({len(found)} found)")
+    print("correspondence search (acquisition): " + "; ".join(cells))
     a = np.ones(27)
     t0 = time.perf_counter()
     for _ in range(100000):
