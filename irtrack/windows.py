@@ -52,8 +52,8 @@ class WindowDetections:
         area_px, peak, roundness: (n_cams, n_markers) float64, NaN unless FOUND.
         flags: (n_cams, n_markers) uint8 FLAG_* bits (0 unless FOUND).
         status: (n_cams, n_markers) int8 FOUND / NO_PREDICTION / LOST / AMBIGUOUS.
-        peak_px: (n_cams, n_markers, 2) int64 peak pixel of the blob (-1 unless FOUND,
-            an index, not a measurement).
+        peak_px: (n_cams, n_markers, 2) float64 integer peak pixel (u, v) of the blob,
+            NaN unless FOUND.
     """
 
     uv_px: np.ndarray
@@ -114,7 +114,7 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
     peak_dn = np.full((n_cams, n_markers), np.nan)
     roundness = np.full((n_cams, n_markers), np.nan)
     flags = np.zeros((n_cams, n_markers), dtype=np.uint8)
-    peak_px = np.full((n_cams, n_markers, 2), -1, dtype=np.int64)
+    peak_px = np.full((n_cams, n_markers, 2), np.nan)
 
     bg = np.array([lv.background_dn for lv in levels])
     thr = np.array([lv.threshold_dn for lv in levels])
