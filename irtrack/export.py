@@ -106,8 +106,9 @@ def latency_percentiles_ms(results: Sequence[FrameResult], skip_acquire: bool = 
 
 
 def summary(results: Sequence[FrameResult], layout: MarkerLayout, extra: dict | None = None):
-    """JSON-able summary: frames, labeled_fraction, mean_reprojection_px, latency_ms_p50/p99,
-    per-stage median times, flag counts."""
+    """JSON-able summary: frames, labeled_fraction (marker-frames with a position,
+    bridged ones included), measured_fraction (triangulated), mean_reprojection_px,
+    latency_ms_p50/p99 (tracking frame sets), per-stage median times [ms], flag counts."""
     n = len(layout)
     frames = len(results)
     measured = np.array([np.isfinite(r.points_world_mm[:, 0]) for r in results]).reshape(-1, n)
@@ -124,6 +125,7 @@ def summary(results: Sequence[FrameResult], layout: MarkerLayout, extra: dict | 
         "frames": frames,
         "markers": n,
         "labeled_fraction": float(measured.mean()) if frames else 0.0,
+        "measured_fraction": float(np.mean([r.measured for r in results])) if frames else 0.0,
         "mean_reprojection_px": float(np.nanmean(reproj)) if np.isfinite(reproj).any() else None,
         "latency_ms_p50": p50,
         "latency_ms_p99": p99,
