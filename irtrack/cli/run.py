@@ -48,7 +48,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--processes", type=int, default=None, help="worker processes for --table")
     p.add_argument("--identification", action="store_true",
                    help="run the open-loop identification experiment and print its error")
+    p.add_argument("--why-literal", action="store_true",
+                   help="measure why the literal eq. (23) falls short (G11, limit cycle, ...)")
     return p
+
+
+def _finite(obj):
+    """NaN/inf -> None recursively, so that the JSON is standard (NaN = no value)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float | np.floating) and not np.isfinite(obj):
+        return None
+    if isinstance(obj, np.floating):
+        return float(obj)
+    return obj
 
 
 def _fail(message: str) -> int:
@@ -71,6 +86,13 @@ def main(argv: list[str] | None = None) -> int:
         params = PlantParams.from_toml(args.plant) if args.plant else PlantParams.from_toml()
         if args.identification:
             return _identification(ex, params, args)
+        if args.why_literal:
+            rows = ex.analyse_literal(args.omega, seed=args.seed, params=params)
+            for row in rows:
+                print(json.dumps(_finite(row)))
+            if args.json:
+                args.json.write_text(json.dumps(_finite({"rows": rows}), indent=2))
+            return 0
         if args.table:
             return _table(ex, params, args)
         return _single(ex, params, args)
@@ -113,7 +135,7 @@ def _single(ex, params, args) -> int:
     out["timing"] = result.timing
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=2))
+        args.json.write_text(json.dumps(_finite(out), indent=2))
     if args.plots:
         row = dict(out, _trace=ex.steady_trace(scenario, result))
         rows = [row]
@@ -156,7 +178,7 @@ def _table(ex, params, args) -> int:
             "seed": args.seed,
         }
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(doc, indent=2))
+        args.json.write_text(json.dumps(_finite(doc), indent=2))
     return 0
 
 
