@@ -69,6 +69,12 @@ class TrackerConfig:
         refine_iterations: reweighted-DLT refinement steps.
         body_frame_fit: markers F_B is fitted to (bodyframe.FIT_MARKERS): "rigid" =
             the wing-box triad plus the modules' fixed LEDs, "triad" = the paper's three.
+        object_frames: "tiles" = every ObjectFrame detected whole
+            (irtrack.segment.detect_object_frame, which knows which pixels are missing);
+            "windows" = tiles pasted into a reused canvas and tracked with the windows
+            like whole frames: ~6x faster (6.8 vs 39 ms per 5-camera set, loaded
+            machine) but the canvas's constant background biases centroids whose
+            window leaves the tiles (3-D RMS 0.020 vs 0.014 mm on the morph wing).
         detector: settings passed to irtrack.segment (None = its defaults).
     """
 
@@ -84,6 +90,7 @@ class TrackerConfig:
     triad_tol_mm: float = 3.0
     refine_iterations: int = 1
     body_frame_fit: str = "rigid"
+    object_frames: str = "tiles"
     detector: object | None = None
 
     def __post_init__(self):
@@ -92,6 +99,9 @@ class TrackerConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(f"TrackerConfig.{name} must be > 0, found {v!r}")
+        if self.object_frames not in ("windows", "tiles"):
+            raise ConfigError(f"TrackerConfig.object_frames must be 'windows' or 'tiles', found"
+                              f" {self.object_frames!r}")
         if self.max_gap_frames < 0:
             raise ConfigError(f"TrackerConfig.max_gap_frames must be >= 0, found"
                               f" {self.max_gap_frames}")
@@ -170,6 +180,7 @@ class Tracker:
         self.frame_index = 0
         self._px_per_mm = float(np.mean(self.arrays.focal_px)) / 2000.0
         self._windows = None
+        self._canvases: dict = {}
 
     def reset(self) -> None:
         """Forget every track (next frame set acquires)."""
@@ -197,6 +208,9 @@ class Tracker:
                              f" rig order, found {type(frame_set).__name__}")
         if all(isinstance(item, np.ndarray) for item in items):
             return self._detect_images(items, expected)
+        if self.config.object_frames == "windows" and all(
+                isinstance(item, ObjectFrame) for item in items):
+            return self._detect_images(self._paste(items), expected)
         out = []
         for name, item in zip(names, items, strict=True):
             if item is None:
@@ -214,6 +228,28 @@ class Tracker:
             else:
                 raise FrameError(f"camera '{name}': expected an image, ObjectFrame or"
                                  f" Detections, found {type(item).__name__}")
+        return out
+
+    def _paste(self, frames: list[ObjectFrame]) -> list[np.ndarray]:
+        """Object-mode tiles pasted into one reused full-size canvas per camera (the
+        tiles of the previous frame set reset to background first): the same pixels
+        as ObjectFrame.to_image() without allocating 4 MP per camera and frame."""
+        out = []
+        for k, fr in enumerate(frames):
+            w, h = fr.size_px
+            t = fr.tile_px
+            bg = round(fr.background_dn)
+            canvas, last, last_bg = self._canvases.get(k, (None, None, None))
+            if canvas is None or canvas.shape != (h, w) or canvas.dtype != fr.tiles.dtype \
+                    or last_bg != bg:
+                canvas, last = np.full((h, w), bg, dtype=fr.tiles.dtype), np.zeros((0, 2), int)
+            for u0, v0 in last:
+                canvas[v0 : v0 + t, u0 : u0 + t] = bg
+            for (u0, v0), tile in zip(fr.origins_px.tolist(), fr.tiles, strict=True):
+                hh, ww = min(t, h - v0), min(t, w - u0)
+                canvas[v0 : v0 + hh, u0 : u0 + ww] = tile[:hh, :ww]
+            self._canvases[k] = (canvas, fr.origins_px.tolist(), bg)
+            out.append(canvas)
         return out
 
     def _detect_images(self, images: list[np.ndarray], expected: np.ndarray):
