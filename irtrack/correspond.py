@@ -185,9 +185,11 @@ def _search(rig: RigArrays, obs: np.ndarray, config: CorrespondConfig, min_views
     support = np.where(grow.T, nearest.T, support)
     seen = support.T >= 0
     keep = front & (seen.sum(axis=0) >= min_views)
-    support, seen = support[keep], seen[:, keep]
-    if not len(support):
+    if not keep.any():
         return None
+    # a point seen by v views grows from each of its v (v - 1) / 2 seed pairs: keep one
+    support = np.unique(support[keep], axis=0)
+    seen = support.T >= 0
     grown_obs = np.where(seen[..., None], obs[cam, np.maximum(support.T, 0)], np.nan)
     tri = triangulate(rig, grown_obs, max_view_error_px=config.reproj_tol_px,
                       min_views=min_views)
