@@ -36,8 +36,9 @@ class InputLimits:
 
     def apply(self, u_prev: np.ndarray, u_new: np.ndarray) -> np.ndarray:
         """Rate-limit then saturate u_new (m,) relative to u_prev (m,); deg."""
-        du = np.clip(u_new - u_prev, -self.du_max_deg, self.du_max_deg)
-        return np.clip(u_prev + du, self.u_min_deg, self.u_max_deg)
+        # np.minimum/np.maximum: np.clip costs ~5 us on tiny arrays
+        du = np.minimum(np.maximum(u_new - u_prev, -self.du_max_deg), self.du_max_deg)
+        return np.minimum(np.maximum(u_prev + du, self.u_min_deg), self.u_max_deg)
 
 
 def check_vector(name: str, value: np.ndarray, size: int, allow_nan: bool = False) -> np.ndarray:
@@ -45,7 +46,7 @@ def check_vector(name: str, value: np.ndarray, size: int, allow_nan: bool = Fals
     arr = np.asarray(value, dtype=float)
     if arr.shape != (size,):
         raise ControllerError(f"{name} must have shape ({size},), found {arr.shape}")
-    if not allow_nan and not np.all(np.isfinite(arr)):
+    if not allow_nan and not np.isfinite(arr.sum()):
         raise ControllerError(f"{name} must be finite, found {arr}")
     return arr
 
@@ -77,7 +78,7 @@ class Controller:
                 raise ControllerError(
                     f"ref_preview must have shape (H+1, {self.p}), found {ref_preview.shape}"
                 )
-        if not np.all(np.isfinite(y)):
+        if not np.isfinite(y.sum()):
             self.held = True
             self.n_held += 1
             self._on_missing()

@@ -43,6 +43,13 @@ def safe_inverse_solve(g: np.ndarray, v: np.ndarray, sigma_min: float) -> np.nda
     Bounds |du| <= |v| / sigma_min whatever G is (a singular or zero G11 cannot produce an
     unbounded command). For a well-conditioned G this is the plain inverse.
     """
+    if g.shape == (2, 2):  # closed-form singular values of a 2x2: fast path when safe
+        a, b, c, d = g[0, 0], g[0, 1], g[1, 0], g[1, 1]
+        det = a * d - b * c
+        fro2 = a * a + b * b + c * c + d * d
+        s_min2 = 0.5 * (fro2 - np.sqrt(max(fro2 * fro2 - 4.0 * det * det, 0.0)))
+        if s_min2 >= sigma_min * sigma_min and det != 0.0:
+            return np.array([d * v[0] - b * v[1], a * v[1] - c * v[0]]) / det
     u_, s, vt = np.linalg.svd(g, full_matrices=False)
     s = np.maximum(s, sigma_min)
     return vt.T @ ((u_.T @ v) / s)

@@ -18,6 +18,7 @@ own prediction and skips the update that would use it.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import blas as _blas
 
 from controller.errors import ControllerError
 
@@ -71,7 +72,6 @@ class IncrementalModel:
         cov0: float,
         theta0: np.ndarray | None = None,
         cov_trace_cap: float = 1.0,
-        symmetrise_every: int = 64,
     ) -> None:
         if p < 1 or m < 1:
             raise ControllerError(f"p and m must be >= 1, found p={p}, m={m}")
@@ -97,9 +97,12 @@ class IncrementalModel:
                 f"theta0 must have shape ({self.n}, {p}) = (N(p+m), p), found {theta0.shape}"
             )
         self.theta = theta0.copy()
-        self.cov = np.eye(self.n) * float(cov0)
+        # Cov = scale * Q with Q symmetric, stored in its upper triangle (Fortran order for the
+        # BLAS symmetric kernels): the rank-1 update touches one triangle, the forgetting
+        # division is a scalar, and symmetry holds by construction.
+        self._q = np.asfortranarray(np.eye(self.n))
+        self._scale = float(cov0)
         self.cov_trace_max = float(cov_trace_cap) * self.n * float(cov0)
-        self.symmetrise_every = int(symmetrise_every)
         self.z = np.zeros(self.n)  # [Ybar; Ubar] after the latest commit_input
         self.y_last: np.ndarray | None = None  # last y (measured or model-filled), mm
         self.u_last: np.ndarray | None = None  # last committed u, deg
@@ -107,6 +110,12 @@ class IncrementalModel:
         self._skip_next_update = False
         self.n_updates = 0
         self.last_eps = np.full(p, np.nan)  # a-priori prediction error of the last update, mm
+
+    @property
+    def cov(self) -> np.ndarray:
+        """Covariance Cov (n, n), symmetric (a copy)."""
+        q = np.triu(self._q)
+        return self._scale * (q + np.triu(q, 1).T)
 
     # -- blocks of Theta -------------------------------------------------------------------
     @property
@@ -172,20 +181,21 @@ class IncrementalModel:
         return self.z @ self.theta
 
     def _update(self, target: np.ndarray) -> np.ndarray:
-        """In-place form of rls_update (same algebra, no copies of Cov)."""
-        z, cov, theta = self.z, self.cov, self.theta
-        cov_z = cov @ z
-        denom = self.forgetting + z @ cov_z
+        """In-place form of rls_update (same algebra, eqs. 15-18) on Cov = scale * Q."""
+        z, theta, q, c = self.z, self.theta, self._q, self._scale
+        q_z = _blas.dsymv(1.0, q, z)  # Q z (upper triangle)
+        cov_z = c * q_z  # Cov z
+        denom = self.forgetting + z @ cov_z  # gamma + z^T Cov z
         eps = target - z @ theta  # eq. (16)
         theta += np.outer(cov_z, eps / denom)  # eq. (17)
-        outer = np.outer(cov_z, cov_z)  # exactly symmetric
-        outer /= denom
-        cov -= outer  # eq. (18)
-        if np.trace(cov) < self.cov_trace_max:
-            cov /= self.forgetting
+        # eq. (18): Cov - Cov z z^T Cov / denom = scale (Q - (scale / denom) Qz (Qz)^T)
+        _blas.dsyr(-c / denom, q_z, a=q, overwrite_a=1)
+        if c * np.trace(q) < self.cov_trace_max:
+            c /= self.forgetting  # eq. (18), forgetting; skipped at the cap (anti-windup)
+        if not 1e-8 < c < 1e8:  # keep Q well scaled
+            q *= c
+            c = 1.0
+        self._scale = c
         self.n_updates += 1
-        if self.n_updates % self.symmetrise_every == 0:
-            cov += cov.T
-            cov *= 0.5
         self.last_eps = eps
         return eps

@@ -100,7 +100,7 @@ def test_pluggable_sensor_with_missing_data_makes_the_controller_hold():
 
 def test_recommended_imndi_beats_ff_and_the_literal_law():
     """omega = 6 rad/s, undisturbed, seed 0: RMS FF 1.43 mm, IM-NDI (recommended) 0.16 mm,
-    literal eq. (23) 4.2 mm (measured). IM-NDI must cut the error by > 64.4 % (the paper's)."""
+    literal eq. (23) 4.1 mm (measured). IM-NDI must cut the error by > 64.4 % (the paper's)."""
     ff, _ = run_case(Scenario(controller="ff", omega_rad_s=6.0))
     im, res = run_case(Scenario(controller="imndi", omega_rad_s=6.0))
     lit, _ = run_case(Scenario(controller="imndi-paper", omega_rad_s=6.0))

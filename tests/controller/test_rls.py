@@ -50,9 +50,10 @@ def test_rls_matches_batch_least_squares():
 
 
 def test_inplace_update_agrees_with_pure_function():
-    """IncrementalModel._update and rls_update agree to 1e-12 over 200 steps."""
+    """IncrementalModel._update (BLAS, Cov = scale * Q in one triangle) and the pure
+    rls_update agree to 1e-12 relative over 200 steps."""
     rng = np.random.default_rng(3)
-    mdl = IncrementalModel(2, 2, 3, 0.995, 10.0, symmetrise_every=1)
+    mdl = IncrementalModel(2, 2, 3, 0.995, 10.0)
     theta, cov = mdl.theta.copy(), mdl.cov.copy()
     for _ in range(200):
         mdl.z[:] = rng.normal(size=mdl.n)
