@@ -11,6 +11,7 @@ import numpy as np
 
 from calibration.model import RigState, project
 from irtrack.camera import undistort_normalised
+from irtrack.triangulate import dlt_svd
 
 
 def normalised_rays(state: RigState, uv_px: np.ndarray) -> np.ndarray:
@@ -24,7 +25,7 @@ def normalised_rays(state: RigState, uv_px: np.ndarray) -> np.ndarray:
 
 
 def dlt(R: np.ndarray, t: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Linear triangulation from normalised coordinates.
+    """Linear triangulation from normalised coordinates (irtrack's n-view DLT).
 
     Args:
         R: (n_cams, 3, 3), t: (n_cams, 3) world -> camera.
@@ -33,20 +34,7 @@ def dlt(R: np.ndarray, t: np.ndarray, xy: np.ndarray) -> np.ndarray:
     Returns:
         (n, 3) points; NaN where fewer than 2 cameras saw the point.
     """
-    P = np.concatenate([R, t[:, :, None]], axis=2)  # (C, 3, 4)
-    seen = np.isfinite(xy).all(-1)  # (C, n)
-    x = np.where(seen, xy[..., 0], 0.0)
-    y = np.where(seen, xy[..., 1], 0.0)
-    rows_u = x[..., None] * P[:, None, 2, :] - P[:, None, 0, :]  # (C, n, 4)
-    rows_v = y[..., None] * P[:, None, 2, :] - P[:, None, 1, :]
-    A = np.concatenate([rows_u, rows_v], axis=0) * np.concatenate([seen, seen])[..., None]
-    A = A.transpose(1, 0, 2)  # (n, 2C, 4)
-    _, _, Vt = np.linalg.svd(A)
-    X = Vt[:, -1, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        points = X[:, :3] / X[:, 3:4]
-    points[seen.sum(0) < 2] = np.nan
-    return points
+    return dlt_svd(xy, np.concatenate([R, t[:, :, None]], axis=2))
 
 
 def triangulate(state: RigState, uv_px: np.ndarray, refine_iterations: int = 3) -> np.ndarray:
