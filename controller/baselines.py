@@ -150,10 +150,11 @@ class BacklashInverse:
 
     s in {-1, +1} is the direction of motion of the controller's command, so that at a reversal
     the servo jumps across the play of the linkage instead of creeping through it. The direction
-    is read from the command's motion (u[t] - u[t-1]) or, when the wrapped controller plans
-    ahead (``planned_du`` (H, m), e.g. HorizonImndiController) and lead_steps > 0, from the
-    planned motion over the next lead_steps samples, which anticipates the reversal. It switches
-    only when that motion exceeds threshold_deg (hysteresis against noise); the compensation
+    is read (``source``) from the command's motion since its last extreme ("command"), from the
+    planned increments over the next lead_steps samples ("plan": a wrapped controller that plans
+    ahead exposes ``planned_du`` (H, m)), or from the previewed reference increment lead_steps
+    ahead ("reference", threshold then in mm per sample). It switches only when that motion
+    exceeds the threshold (hysteresis against noise); the compensation
     moves by at most ramp_deg per sample (default: jump). width_deg (m,) or scalar: play at the
     servo, deg (e.g. from ``estimate_backlash_width``). The wrapped
     controller (and its model) sees only u; attributes not defined here are forwarded to it.
@@ -161,7 +162,8 @@ class BacklashInverse:
 
     def __init__(
         self, inner: Controller, width_deg, threshold_deg: float = 0.3, lead_steps: int = 0,
-        ramp_deg: float = np.inf,
+        ramp_deg: float = np.inf, source: str = "command",
+        shaper: tuple[tuple[float, int], ...] = ((1.0, 0),),
     ) -> None:
         self.inner = inner
         self.half_deg = 0.5 * np.broadcast_to(np.asarray(width_deg, float), (inner.m,)).copy()
@@ -172,6 +174,20 @@ class BacklashInverse:
             )
         self.threshold_deg = float(threshold_deg)
         self.lead_steps = int(lead_steps)
+        if source not in ("command", "plan", "travel", "reference"):
+            raise ControllerError(
+                f"source must be 'command', 'plan', 'travel' or 'reference', found {source!r}"
+            )
+        self.source = source
+        total = sum(f for f, _ in shaper)
+        if abs(total - 1.0) > 1e-9 or any(d < 0 for _, d in shaper):
+            raise ControllerError(
+                f"shaper fractions must sum to 1 with delays >= 0 samples, found {shaper}"
+            )
+        self.shaper = tuple((float(f), int(d)) for f, d in shaper)
+        self._pending: list[tuple[int, np.ndarray]] = []  # (sample, compensation change)
+        self._n = 0
+        self._last_out: np.ndarray | None = None
         self.ramp_deg = float(ramp_deg)  # max change of the compensation per sample
         self.compensation_deg = np.zeros(inner.m)
         self.direction = np.zeros(inner.m)  # 0 until the first motion
@@ -180,13 +196,32 @@ class BacklashInverse:
     def __getattr__(self, name):
         return getattr(self.inner, name)
 
+    def _travel_motion(self, plan: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """'travel' source: a signed motion that crosses the threshold when the planned command
+        will reverse after at most threshold_deg more travel (a constant-phase lead: the
+        remaining travel before an extreme of U cos(wt) is ~U phi^2 / 2 whatever w)."""
+        cum = np.cumsum(plan, axis=0)
+        flip, d = _travel_flip(self.direction, cum, self.threshold_deg, 0.2)
+        big = 2.0 * self.threshold_deg + 1.0
+        # flip -> report a motion beyond the threshold against d; else along d (keep)
+        return np.where(flip, -d * big, np.where(self.direction == 0, cum[0], d * 0.0))
+
     def step(self, y, y_ref, ref_preview=None) -> np.ndarray:
         u = self.inner.step(y, y_ref, ref_preview)
+        if self.inner.held and self._last_out is not None:
+            return self._last_out.copy()  # missing measurement: hold the servo command too
         if self.anchor is None:
             self.anchor = u.copy()
         plan = getattr(self.inner, "planned_du", None)
-        if self.lead_steps and plan is not None and getattr(self.inner, "closed", True):
-            motion = np.asarray(plan)[: self.lead_steps].sum(axis=0)
+        closed = getattr(self.inner, "closed", True)
+        if self.source == "reference" and ref_preview is not None and closed:
+            k = min(self.lead_steps, len(ref_preview) - 1)
+            k = max(k, 1)
+            motion = np.broadcast_to(ref_preview[k] - ref_preview[k - 1], u.shape)
+        elif self.source == "plan" and plan is not None and closed:
+            motion = np.asarray(plan)[: max(self.lead_steps, 1)].sum(axis=0)
+        elif self.source == "travel" and plan is not None and closed:
+            motion = self._travel_motion(np.asarray(plan), u)
         else:
             # motion since the last extreme of the command in the current direction
             ext = np.where(self.direction >= 0, np.maximum(self.anchor, u),
@@ -196,13 +231,35 @@ class BacklashInverse:
             motion = u - ext
         flip_up = (motion > self.threshold_deg) & (self.direction <= 0)
         flip_down = (motion < -self.threshold_deg) & (self.direction >= 0)
-        self.direction = np.where(flip_up, 1.0, np.where(flip_down, -1.0, self.direction))
+        new_direction = np.where(flip_up, 1.0, np.where(flip_down, -1.0, self.direction))
+        change = self.half_deg * (new_direction - self.direction)
+        self.direction = new_direction
         self.anchor = np.where(flip_up | flip_down, u, self.anchor)
-        target = self.half_deg * self.direction
+        if np.any(change):
+            # input shaping: the jump is split into delayed parts (e.g. a ZV shaper against
+            # the flap mode that the impact at the end of the gap would otherwise ring)
+            for frac, delay in self.shaper:
+                self._pending.append((self._n + delay, frac * change))
+        due = [c for n, c in self._pending if n <= self._n]
+        self._pending = [(n, c) for n, c in self._pending if n > self._n]
+        target = self.compensation_deg + (np.sum(due, axis=0) if due else 0.0)
         step = np.clip(target - self.compensation_deg, -self.ramp_deg, self.ramp_deg)
         self.compensation_deg = self.compensation_deg + step
+        self._n += 1
         lim = self.inner.limits
-        return np.clip(u + self.compensation_deg, lim.u_min_deg, lim.u_max_deg)
+        self._last_out = np.clip(u + self.compensation_deg, lim.u_min_deg, lim.u_max_deg)
+        return self._last_out.copy()
+
+
+def _travel_flip(direction: np.ndarray, cum: np.ndarray, travel_deg: float,
+                 confirm_deg: float) -> np.ndarray:
+    """Channels whose plan reverses (goes back by > confirm_deg from its extreme) with at most
+    travel_deg of planned motion left in the current direction before the extreme."""
+    d = np.where(direction == 0, np.sign(cum[-1]), direction)
+    proj = d * cum  # (H, m) planned travel in the current direction
+    peak = np.maximum(proj.max(axis=0), 0.0)
+    reverses = proj[-1] < peak - confirm_deg
+    return reverses & (peak <= travel_deg), d
 
 
 def estimate_backlash_width(

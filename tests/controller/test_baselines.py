@@ -54,3 +54,34 @@ def test_pid_tracks_and_does_not_wind_up():
     for _ in range(18):
         u = pid.step(np.array([5.0, 5.0]), np.array([0.0, 0.0]))
     assert np.all(u < 0.0)
+
+
+def test_backlash_inverse_cancels_a_play_operator():
+    """FF on a pure play operator of width 2 (unit gain), 3 rad/s sine of 4 mm at 60 Hz:
+    W_b = 2.0 without the inverse; with it (command source, 0.05 deg threshold) W_b < 0.4
+    (measured 0.26: the switch waits for one increment past the threshold)."""
+    from controller import BacklashInverse, backlash_metrics
+
+    def run(wrap):
+        ff = FeedForward(np.eye(1))
+        ctrl = BacklashInverse(ff, 2.0, threshold_deg=0.05) if wrap else ff
+        out, ys, refs, ph = 0.0, [], [], []
+        for t in range(600):
+            r = 4.0 * np.sin(3.0 * t / 60.0)
+            u = ctrl.step(np.array([out]), np.array([r]))[0]
+            out = min(max(out, u - 1.0), u + 1.0)  # play operator, width 2
+            ys.append(out)
+            refs.append(r)
+            ph.append(3.0 * t / 60.0)
+        sel = np.array(ph) > 2 * np.pi
+        return backlash_metrics(np.array(refs)[sel], np.array(ys)[sel], np.array(ph)[sel], 4.0)
+
+    assert run(False).W_b_mm == pytest.approx(2.0, abs=0.05)
+    assert run(True).W_b_mm < 0.4
+
+
+def test_backlash_inverse_rejects_bad_shaper():
+    with pytest.raises(ControllerError, match="shaper"):
+        from controller import BacklashInverse
+
+        BacklashInverse(FeedForward(np.eye(1)), 1.0, shaper=((0.5, 0),))
