@@ -59,7 +59,7 @@ def test_pid_tracks_and_does_not_wind_up():
 def test_backlash_inverse_cancels_a_play_operator():
     """FF on a pure play operator of width 2 (unit gain), 3 rad/s sine of 4 mm at 60 Hz:
     W_b = 2.0 without the inverse; with it (command source, 0.05 deg threshold) W_b < 0.4
-    (measured 0.26: the switch waits for one increment past the threshold)."""
+    (measured 3e-6: the plant is the inverse's own model, so the loop closes exactly)."""
     from controller import BacklashInverse, backlash_metrics
 
     def run(wrap):
