@@ -520,7 +520,8 @@ def plot_loops(grid: list[dict], out_dir, controllers=GRID_CONTROLLERS) -> list:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7, loc="upper left")
         np.atleast_1d(axes)[0].set_ylabel("measured z3 [mm]")
-        fig.suptitle(f"{CONTROLLER_LABELS[c]}: measurement against reference, undisturbed")
+        fig.suptitle(f"{c}: measurement against reference, undisturbed (channel 3)\n"
+                     f"{CONTROLLER_LABELS[c]}", fontsize=9)
         fig.tight_layout()
         path = out_dir / f"loops_{c}.png"
         fig.savefig(path, dpi=110)
@@ -544,7 +545,7 @@ def plot_error_distributions(grid: list[dict], out_dir, controllers=("ff", "imnd
     idx = table_rows(grid)
     fig, axes = plt.subplots(2, len(OMEGAS_RAD_S), figsize=(4.2 * len(OMEGAS_RAD_S), 7),
                              sharex=True)
-    bins = np.linspace(-3.0, 3.0, 121)
+    bins = np.linspace(-4.5, 4.5, 181)
     drew = False
     for j, w in enumerate(OMEGAS_RAD_S):
         for i, d in enumerate((False, True)):
