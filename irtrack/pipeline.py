@@ -69,12 +69,15 @@ class TrackerConfig:
         refine_iterations: reweighted-DLT refinement steps.
         body_frame_fit: markers F_B is fitted to (bodyframe.FIT_MARKERS): "rigid" =
             the wing-box triad plus the modules' fixed LEDs, "triad" = the paper's three.
-        object_frames: "tiles" = every ObjectFrame detected whole
-            (irtrack.segment.detect_object_frame, which knows which pixels are missing);
-            "windows" = tiles pasted into a reused canvas and tracked with the windows
-            like whole frames: ~6x faster (6.8 vs 39 ms per 5-camera set, loaded
-            machine) but the canvas's constant background biases centroids whose
-            window leaves the tiles (3-D RMS 0.020 vs 0.014 mm on the morph wing).
+        object_frames: how ObjectFrame inputs are detected. "tile_windows" (default) =
+            tracking windows read straight from the tiles around the projected
+            expectations, one compiled call for all cameras and markers
+            (irtrack.tilewindows.ObjectWindowTracker), with the full search
+            (segment.detect_object_frame) to acquire, for a camera that lost a marker,
+            and every 50 sets: the same centroids as the full search for isolated blobs;
+            "tiles" = every ObjectFrame searched whole (detect_object_frame) every set;
+            "windows" = tiles pasted into a reused canvas and tracked like whole frames
+            (no imputation of unsent rims: 3-D RMS 0.020 vs 0.014 mm on the morph wing).
         detector: settings passed to irtrack.segment (None = its defaults).
     """
 
@@ -90,7 +93,7 @@ class TrackerConfig:
     triad_tol_mm: float = 3.0
     refine_iterations: int = 1
     body_frame_fit: str = "rigid"
-    object_frames: str = "tiles"
+    object_frames: str = "tile_windows"
     detector: object | None = None
 
     def __post_init__(self):
@@ -99,9 +102,9 @@ class TrackerConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(f"TrackerConfig.{name} must be > 0, found {v!r}")
-        if self.object_frames not in ("windows", "tiles"):
-            raise ConfigError(f"TrackerConfig.object_frames must be 'windows' or 'tiles', found"
-                              f" {self.object_frames!r}")
+        if self.object_frames not in ("tile_windows", "windows", "tiles"):
+            raise ConfigError("TrackerConfig.object_frames must be 'tile_windows', 'windows' or"
+                              f" 'tiles', found {self.object_frames!r}")
         if self.max_gap_frames < 0:
             raise ConfigError(f"TrackerConfig.max_gap_frames must be >= 0, found"
                               f" {self.max_gap_frames}")
@@ -180,6 +183,7 @@ class Tracker:
         self.frame_index = 0
         self._px_per_mm = float(np.mean(self.arrays.focal_px)) / 2000.0
         self._windows = None
+        self._tile_windows = None
         self._canvases: dict = {}
 
     def reset(self) -> None:
@@ -208,9 +212,11 @@ class Tracker:
                              f" rig order, found {type(frame_set).__name__}")
         if all(isinstance(item, np.ndarray) for item in items):
             return self._detect_images(items, expected)
-        if self.config.object_frames == "windows" and all(
+        if self.config.object_frames != "tiles" and all(
                 isinstance(item, ObjectFrame) for item in items):
-            return self._detect_images(self._paste(items), expected)
+            if self.config.object_frames == "windows":
+                return self._detect_images(self._paste(items), expected)
+            return self._detect_tiles(items, expected)
         out = []
         for name, item in zip(names, items, strict=True):
             if item is None:
@@ -260,11 +266,26 @@ class Tracker:
         if self._windows is None:
             kw = {} if self.config.detector is None else {"config": self.config.detector}
             self._windows = WindowTracker(list(self.arrays.names), **kw)
-        pred = None
-        if not np.isnan(expected[:, 0]).all():
-            pred = self.arrays.project(np.where(np.isnan(expected), 0.0, expected))
-            pred[:, np.isnan(expected[:, 0])] = np.nan
-        return self._windows.detect(images, pred).detections
+        return self._windows.detect(images, self._predicted_pixels(expected)).detections
+
+    def _predicted_pixels(self, expected: np.ndarray) -> np.ndarray | None:
+        """(n_cams, n_markers, 2) projected expectations [px], NaN where none; None when
+        no marker is expected."""
+        if np.isnan(expected[:, 0]).all():
+            return None
+        pred = self.arrays.project(np.where(np.isnan(expected), 0.0, expected))
+        pred[:, np.isnan(expected[:, 0])] = np.nan
+        return pred
+
+    def _detect_tiles(self, frames: list[ObjectFrame], expected: np.ndarray):
+        """Object frames: tile windows around the projected expectations
+        (irtrack.tilewindows.ObjectWindowTracker, with its full-search fallback)."""
+        from irtrack.tilewindows import ObjectWindowTracker
+
+        if self._tile_windows is None:
+            kw = {} if self.config.detector is None else {"config": self.config.detector}
+            self._tile_windows = ObjectWindowTracker(list(self.arrays.names), **kw)
+        return self._tile_windows.detect(frames, self._predicted_pixels(expected))
 
     # -- one frame set
     def process(self, frame_set, time_s: float | None = None) -> FrameResult:

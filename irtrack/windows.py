@@ -54,6 +54,8 @@ class WindowDetections:
         status: (n_cams, n_markers) int8 FOUND / NO_PREDICTION / LOST / AMBIGUOUS.
         peak_px: (n_cams, n_markers, 2) float64 integer peak pixel (u, v) of the blob,
             NaN unless FOUND.
+        first: (n_cams, n_markers) bool, FOUND and the first window of its peak pixel in
+            the camera (None: worked out from peak_px by `to_detections`).
     """
 
     uv_px: np.ndarray
@@ -63,14 +65,18 @@ class WindowDetections:
     flags: np.ndarray
     status: np.ndarray
     peak_px: np.ndarray
+    first: np.ndarray | None = None
 
     def to_detections(self, cameras: Sequence[str]) -> list[Detections]:
         """Found blobs per camera as Detections (a blob two predictions share, once)."""
         out = []
         for c, cam in enumerate(cameras):
-            found = np.flatnonzero(self.status[c] == FOUND)
-            _, first = np.unique(self.peak_px[c, found], axis=0, return_index=True)
-            keep = found[np.sort(first)]
+            if self.first is not None:
+                keep = np.flatnonzero(self.first[c])
+            else:
+                found = np.flatnonzero(self.status[c] == FOUND)
+                _, first = np.unique(self.peak_px[c, found], axis=0, return_index=True)
+                keep = found[np.sort(first)]
             out.append(Detections(cam, self.uv_px[c, keep], self.area_px[c, keep],
                                   self.peak[c, keep], self.roundness[c, keep],
                                   self.flags[c, keep]))

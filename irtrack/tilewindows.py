@@ -1,0 +1,618 @@
+"""Tracking-mode detection straight from object-mode tiles (numba kernel).
+
+The closed loop gets object-mode frames (irtrack.frames.ObjectFrame: grid tiles of
+the sensor holding LED light) at 250 FPS from five cameras; the full search
+(irtrack.segment.detect_object_frame) costs milliseconds per camera. Once markers
+are tracked, `detect_tile_windows` reads only the pixels of small windows around
+their predicted positions, for all cameras and markers in one compiled call:
+
+    pixel (u, v) of camera c = tiles[lut[c, v // t, u // t], v % t, u % t]
+
+with `lut` the per-camera tile grid (-1: tile not sent). Per window it runs the
+peak search and blob checks of irtrack.windows.detect_windows and then the centroid
+of irtrack.segment.centroid_windows, step for step (thresholded first moment,
+re-centring, Gaussian-weighted Newton centroid with the blob-matched weight), and the
+imputation of detect_object_frame: pixels of unsent tiles read as the background in
+the first pass, then `object_impute_rounds` times as background + the Gaussian models
+(sigma, amplitude) of the camera's blobs and the blob re-measured. So an isolated blob
+gets the same centroid as the full object-frame search (to ~1e-12 px; tested to 1e-6).
+
+`ObjectWindowTracker` adds the fallback policy of irtrack.windows.WindowTracker for
+object frames: full search (detect_object_frame) of every camera without predictions,
+without levels yet, or every `full_frame_every` sets; otherwise windows, and the full
+search of a camera in which a marker seen in the previous set is lost or ambiguous.
+A marker a camera does not see (out of the LED's cone, occluded) does not force a full
+search every set: it is looked for again at the next periodic refresh.
+
+Arrays: (n_cams, n_markers, ...) with NaN where a camera has no prediction / did not
+find the marker. Pixels are OpenCV (u, v), centre of the top-left pixel = (0, 0).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from irtrack.detections import FLAG_EDGE, FLAG_SATURATED, Detections
+from irtrack.errors import FrameError, ShapeError
+from irtrack.frames import ObjectFrame
+from irtrack.segment import DetectorConfig, Levels, detect_object_frame, object_frame_levels
+from irtrack.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION, WindowDetections, _assign
+
+_FAST = {"reassoc", "contract", "arcp"}  # no nnan / ninf: NaN checks must stay
+_IMPUTE_EXTRA_PX = 3  # model box of a blob: rint(centroid) +- (window_radius_px + 3), as
+#                       segment.detect_object_frame's imputation
+
+
+# ---------------------------------------------------------------- compiled kernel
+
+
+@njit(cache=True, error_model="numpy")
+def _fill(out, tiles, lut, c, cu, cv, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a, cand,
+          n_cand, model_r, gu, gv):
+    """out (k, k) float64 <- pixels of camera c around (cu, cv); unsent pixels (also beyond
+    the sensor) = fill_dn, or with use_model bg + the sum of the Gaussian models of blobs
+    cand[:n_cand] (each within +-model_r of its rounded centroid). gu, gv: (n, k) scratch."""
+    k = out.shape[0]
+    r = k // 2
+    if use_model:
+        for q in range(n_cand):
+            b = cand[q]
+            ru = np.rint(m_uv[b, 0])
+            rv = np.rint(m_uv[b, 1])
+            for j in range(k):
+                u = cu - r + j
+                gu[q, j] = (math.exp(-0.5 * ((u - m_uv[b, 0]) / m_s[b]) ** 2)
+                            if abs(u - ru) <= model_r else 0.0)
+                v = cv - r + j
+                gv[q, j] = (m_a[b] * math.exp(-0.5 * ((v - m_uv[b, 1]) / m_s[b]) ** 2)
+                            if abs(v - rv) <= model_r else 0.0)
+    # tile column / pixel within it of each window column: k integer divisions, not k^2
+    u0 = cu - r
+    tu0 = u0 // t
+    ru0 = u0 - tu0 * t
+    for i in range(k):
+        v = cv - r + i
+        row_on = v >= 0 and v < h
+        tv = v // t
+        rv = v - tv * t
+        tu = tu0
+        ru = ru0
+        for j in range(k):
+            u = u0 + j
+            idx = -1
+            if row_on and u >= 0 and u < w:
+                idx = lut[c, tv, tu]
+            if idx >= 0:
+                out[i, j] = tiles[idx, rv, ru]
+            elif use_model:
+                s = 0.0
+                for q in range(n_cand):
+                    s += gv[q, i] * gu[q, j]
+                out[i, j] = bg + s
+            else:
+                out[i, j] = fill_dn
+            ru += 1
+            if ru == t:
+                ru = 0
+                tu += 1
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _newton(signal, offsets, x, y, sigma_w, n_iter, gain):
+    """segment._newton_centroid for one blob; gain < 0 = from the weighted variance.
+    Returns x, y [px, window frame], weighted flux, weighted variance [px^2]."""
+    k = signal.shape[0]
+    inv2s2 = 0.5 / sigma_w**2
+    flux = 0.0
+    var = 0.0
+    wu = np.empty(k)
+    wv = np.empty(k)
+    pu = np.empty(k)
+    pv = np.empty(k)
+    ratio2 = math.exp(-2.0 * inv2s2)
+    for _ in range(n_iter):
+        # Gaussian weights exp(-a o^2) along the window by the recurrence
+        # w[j+1] = w[j] q[j], q[j+1] = q[j] exp(-2a): three exp per axis, not k
+        ou = offsets[0] - x
+        ov = offsets[0] - y
+        wu[0] = math.exp(-inv2s2 * (ou * ou))
+        wv[0] = math.exp(-inv2s2 * (ov * ov))
+        qu = math.exp(-inv2s2 * (2.0 * ou + 1.0))
+        qv = math.exp(-inv2s2 * (2.0 * ov + 1.0))
+        for j in range(1, k):
+            wu[j] = wu[j - 1] * qu
+            wv[j] = wv[j - 1] * qv
+            qu *= ratio2
+            qv *= ratio2
+        # profiles along u (weighted by the v weights) and along v (by the u weights)
+        pu[:] = 0.0
+        for i in range(k):
+            acc = 0.0
+            wvi = wv[i]
+            for j in range(k):
+                sij = signal[i, j]
+                pu[j] += wvi * sij
+                acc += sij * wu[j]
+            pv[i] = acc
+        flux = 0.0
+        su = 0.0
+        sv = 0.0
+        suu = 0.0
+        svv = 0.0
+        for j in range(k):
+            a = wu[j] * pu[j]
+            ou = offsets[j] - x
+            flux += a
+            su += a * ou
+            suu += a * ou * ou
+            b = wv[j] * pv[j]
+            ov = offsets[j] - y
+            sv += b * ov
+            svv += b * ov * ov
+        mu = su / flux
+        mv = sv / flux
+        if gain < 0:
+            var = 0.5 * ((suu + svv) / flux - (mu * mu + mv * mv))
+            step = 1.0 / (1.0 - var * 2.0 * inv2s2)
+            if np.isfinite(step):
+                step = min(max(step, 1.0), 4.0)
+            else:
+                step = 1.0
+        else:
+            step = gain
+        x = x + step * mu
+        y = y + step * mv
+    return x, y, flux, var
+
+
+@njit(cache=True, error_model="numpy")
+def _centroid(out, values, signal, tiles, lut, c, pu, pv, t, w, h, fill_dn, use_model, bg, thr,
+              sat, m_uv, m_s, m_a, cand, n_cand, model_r, gu, gv, offsets, sigma_w0, n_iter,
+              sigma_cap):
+    """segment.centroid_windows for one blob seeded at peak (pu, pv); writes out[0:10] =
+    u, v, area, peak, roundness, saturated, ok, sigma_blob, amplitude, (unused)."""
+    k = values.shape[0]
+    r = k // 2
+    _fill(values, tiles, lut, c, pu, pv, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a,
+          cand, n_cand, model_r, gu, gv)
+    total = 0.0
+    fu = 0.0
+    fv = 0.0
+    for i in range(k):
+        for j in range(k):
+            val = values[i, j]
+            if val > thr:
+                wgt = val - bg
+                total += wgt
+                fu += wgt * offsets[j]
+                fv += wgt * offsets[i]
+    first_u = fu / total
+    first_v = fv / total
+    if not np.isfinite(first_u):
+        first_u = 0.0
+    if not np.isfinite(first_v):
+        first_v = 0.0
+    cu = pu + int(np.rint(first_u))
+    cv = pv + int(np.rint(first_v))
+    _fill(values, tiles, lut, c, cu, cv, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a,
+          cand, n_cand, model_r, gu, gv)
+    for i in range(k):
+        for j in range(k):
+            signal[i, j] = values[i, j] - bg
+    x = pu + first_u - cu
+    y = pv + first_v - cv
+    x, y, flux, var = _newton(signal, offsets, x, y, sigma_w0, 1, -1.0)
+    # segment._blob_sigma
+    s2 = var * sigma_w0**2 / (sigma_w0**2 - var)
+    if not (s2 > 0 and np.isfinite(s2)):
+        s2 = sigma_w0**2
+    sigma_blob = min(max(math.sqrt(s2), 0.5), 3.0)
+    sigma_w = min(max(sigma_blob, 1.0), sigma_cap)
+    gain = 1.0 + (sigma_blob / sigma_w) ** 2
+    x, y, flux, var = _newton(signal, offsets, x, y, sigma_w, n_iter, gain)
+    if np.isfinite(x) and np.isfinite(y) and (abs(x) > 0.5 or abs(y) > 0.5):
+        su = min(max(int(np.rint(x)), -r), r)
+        sv = min(max(int(np.rint(y)), -r), r)
+        cu += su
+        cv += sv
+        _fill(values, tiles, lut, c, cu, cv, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a,
+              cand, n_cand, model_r, gu, gv)
+        for i in range(k):
+            for j in range(k):
+                signal[i, j] = values[i, j] - bg
+        x, y, flux, var = _newton(signal, offsets, x - su, y - sv, sigma_w, n_iter, gain)
+    # bright pixels: area, peak, saturation, roundness (segment.window_moments)
+    area = 0.0
+    peak = -np.inf
+    saturated = 0.0
+    tot = 0.0
+    m1u = 0.0
+    m1v = 0.0
+    m2u = 0.0
+    m2v = 0.0
+    cross = 0.0
+    for i in range(k):
+        for j in range(k):
+            val = values[i, j]
+            if val > peak:
+                peak = val
+            if val > thr:
+                area += 1.0
+                if val >= sat:
+                    saturated = 1.0
+                wgt = max(signal[i, j], 0.0)
+                tot += wgt
+                m1u += wgt * offsets[j]
+                m1v += wgt * offsets[i]
+                m2u += wgt * offsets[j] * offsets[j]
+                m2v += wgt * offsets[i] * offsets[i]
+                cross += wgt * offsets[i] * offsets[j]
+    du = m1u / tot
+    dv = m1v / tot
+    muu = m2u / tot - du * du
+    mvv = m2v / tot - dv * dv
+    muv = cross / tot - du * dv
+    half = 0.5 * (muu + mvv)
+    disc = math.sqrt(max(0.25 * (muu - mvv) ** 2 + muv * muv, 0.0))
+    roundness = math.sqrt(max(half - disc, 0.0) / (half + disc))
+    if not np.isfinite(roundness):
+        roundness = 1.0
+    u = cu + x
+    v = cv + y
+    ok = (np.isfinite(u) and np.isfinite(v) and flux > 0 and area > 0 and abs(x) <= r
+          and abs(y) <= r)
+    amplitude = flux * (sigma_blob**2 + sigma_w**2) / (2.0 * math.pi * sigma_blob**2
+                                                       * sigma_w**2)
+    out[0] = u
+    out[1] = v
+    out[2] = area
+    out[3] = peak - bg
+    out[4] = roundness
+    out[5] = saturated
+    out[6] = 1.0 if ok else 0.0
+    out[7] = sigma_blob
+    out[8] = amplitude
+
+
+@njit(cache=True, error_model="numpy")
+def _opened(bright, opened):
+    """2 x 2 opening of a (k, k) bool mask into `opened` (segment.opened_mask)."""
+    k = bright.shape[0]
+    opened[:, :] = False
+    for i in range(k - 1):
+        for j in range(k - 1):
+            if bright[i, j] and bright[i + 1, j] and bright[i, j + 1] and bright[i + 1, j + 1]:
+                opened[i, j] = True
+                opened[i + 1, j] = True
+                opened[i, j + 1] = True
+                opened[i + 1, j + 1] = True
+
+
+@njit(cache=True, error_model="numpy")
+def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill_dn, bg, thr,
+                         sat, pred, s, r, sigma_w0, n_iter, merge_roundness, impute_rounds,
+                         edge_px, res, status, peak_px, first):
+    """All cameras and markers: peak search, checks, centroid, imputation rounds.
+
+    tiles (n, t, t) uint8/uint16 of all cameras; tile_cam (n,); tile_origin (n, 2) (u0, v0);
+    lut (n_cams, gy, gx) int64 scratch, all -1 (restored on return); sizes (n_cams, 2) (w, h);
+    pred (n_cams, n_markers, 2); outputs res (n_cams, n_markers, 10) (see _centroid),
+    status int8, peak_px float64 (n_cams, n_markers, 2), first bool (first window of
+    its peak pixel in the camera).
+    """
+    t = tile_px
+    n_cams, n_markers = pred.shape[0], pred.shape[1]
+    for b in range(tiles.shape[0]):
+        lut[tile_cam[b], tile_origin[b, 1] // t, tile_origin[b, 0] // t] = b
+    k = 2 * r + 1
+    offsets = np.arange(-r, r + 1).astype(np.float64)
+    sigma_cap = max(r / 3.5, 1.0)
+    model_r = r + _IMPUTE_EXTRA_PX
+    reach = model_r + 3 * r + 2  # model box + window + two re-centrings
+    ks = 2 * s + 1
+    sv_ = np.empty((ks, ks))
+    sb = np.empty((ks, ks), np.bool_)
+    so = np.empty((ks, ks), np.bool_)
+    kc = 2 * (r + 2) + 1
+    cv_ = np.empty((kc, kc))
+    cb = np.empty((kc, kc), np.bool_)
+    co = np.empty((kc, kc), np.bool_)
+    values = np.empty((k, k))
+    signal = np.empty((k, k))
+    n = n_cams * n_markers
+    good = np.zeros(n, np.bool_)
+    pk = np.zeros((n, 2), np.int64)
+    m_uv = np.zeros((n, 2))
+    m_s = np.ones(n)
+    m_a = np.zeros(n)
+    m_on = np.zeros(n, np.bool_)
+    out = np.zeros(10)
+    cand = np.zeros(n_markers, np.int64)
+    gu = np.zeros((n_markers, k))
+    gv = np.zeros((n_markers, k))
+    for c in range(n_cams):
+        w, h = sizes[c, 0], sizes[c, 1]
+        for m in range(n_markers):
+            g = c * n_markers + m
+            status[c, m] = NO_PREDICTION
+            pu, pv = pred[c, m, 0], pred[c, m, 1]
+            if not (pu > -0.5 and pv > -0.5 and pu < w - 0.5 and pv < h - 0.5):
+                continue
+            status[c, m] = LOST
+            cu = int(np.rint(pu))
+            cv = int(np.rint(pv))
+            # 1. brightest pixel of the 2 x 2-opened bright mask in the search window
+            _fill(sv_, tiles, lut, c, cu, cv, t, w, h, fill_dn[c], False, 0.0, m_uv, m_s,
+                  m_a, cand, 0, 0, gu, gv)
+            for i in range(ks):
+                for j in range(ks):
+                    sb[i, j] = sv_[i, j] > thr[c]
+            _opened(sb, so)
+            best = -1.0
+            bi = 0
+            bj = 0
+            for i in range(ks):
+                for j in range(ks):
+                    if so[i, j] and sv_[i, j] > best:
+                        best = sv_[i, j]
+                        bi = i
+                        bj = j
+            if best < 0:
+                continue
+            qu = cu + bj - s
+            qv = cv + bi - s
+            # 2. check window: whole blob within +-r of the peak, the same peak
+            _fill(cv_, tiles, lut, c, qu, qv, t, w, h, fill_dn[c], False, 0.0, m_uv, m_s,
+                  m_a, cand, 0, 0, gu, gv)
+            for i in range(kc):
+                for j in range(kc):
+                    cb[i, j] = cv_[i, j] > thr[c]
+            _opened(cb, co)
+            extends = False
+            best = -1.0
+            bi = 0
+            bj = 0
+            for i in range(1, kc - 1):
+                for j in range(1, kc - 1):
+                    if not co[i, j]:
+                        continue
+                    if i == 1 or j == 1 or i == kc - 2 or j == kc - 2:
+                        extends = True
+                    elif cv_[i, j] > best:
+                        best = cv_[i, j]
+                        bi = i
+                        bj = j
+            if extends or bi != r + 2 or bj != r + 2:
+                status[c, m] = AMBIGUOUS
+                continue
+            good[g] = True
+            pk[g, 0] = qu
+            pk[g, 1] = qv
+    # 3. centroids: first pass with unsent pixels at the background, then imputation
+    for rnd in range(impute_rounds + 1):
+        for c in range(n_cams):
+            lo = c * n_markers
+            hi = lo + n_markers
+            for g in range(lo, hi):
+                if not good[g]:
+                    continue
+                m = g - lo
+                n_cand = 0
+                if rnd > 0:  # models that can reach this blob's windows
+                    for g2 in range(lo, hi):
+                        if m_on[g2] and abs(np.rint(m_uv[g2, 0]) - pk[g, 0]) <= reach \
+                                and abs(np.rint(m_uv[g2, 1]) - pk[g, 1]) <= reach:
+                            cand[n_cand] = g2
+                            n_cand += 1
+                _centroid(out, values, signal, tiles, lut, c, pk[g, 0], pk[g, 1], t,
+                          sizes[c, 0], sizes[c, 1], fill_dn[c], rnd > 0, bg[c], thr[c], sat[c],
+                          m_uv, m_s, m_a, cand, n_cand, model_r, gu, gv, offsets, sigma_w0,
+                          n_iter, sigma_cap)
+                for q in range(10):
+                    res[c, m, q] = out[q]
+        if rnd == impute_rounds:
+            break
+        for c in range(n_cams):  # models of this pass, each blob (peak pixel) once
+            lo = c * n_markers
+            for g in range(lo, lo + n_markers):
+                m = g - lo
+                on = good[g] and res[c, m, 6] > 0
+                if on:
+                    for g2 in range(lo, g):
+                        if good[g2] and pk[g2, 0] == pk[g, 0] and pk[g2, 1] == pk[g, 1]:
+                            on = False
+                            break
+                m_on[g] = on
+                m_uv[g, 0] = res[c, m, 0]
+                m_uv[g, 1] = res[c, m, 1]
+                m_s[g] = res[c, m, 7]
+                m_a[g] = res[c, m, 8]
+    for c in range(n_cams):
+        w, h = sizes[c, 0], sizes[c, 1]
+        lo = c * n_markers
+        for g in range(lo, lo + n_markers):
+            if not good[g]:
+                continue
+            m = g - lo
+            if res[c, m, 4] < merge_roundness:  # elongated: maybe merged, full search
+                status[c, m] = AMBIGUOUS
+                continue
+            if res[c, m, 6] <= 0:
+                continue  # LOST
+            status[c, m] = FOUND
+            peak_px[c, m, 0] = pk[g, 0]
+            peak_px[c, m, 1] = pk[g, 1]
+            u, v = res[c, m, 0], res[c, m, 1]
+            if u < edge_px or v < edge_px or u > w - 1 - edge_px or v > h - 1 - edge_px:
+                res[c, m, 9] = 1.0
+            else:
+                res[c, m, 9] = 0.0
+            first[c, m] = True
+            for g2 in range(lo, g):
+                if status[c, g2 - lo] == FOUND and pk[g2, 0] == pk[g, 0] \
+                        and pk[g2, 1] == pk[g, 1]:
+                    first[c, m] = False
+                    break
+    for b in range(tiles.shape[0]):
+        lut[tile_cam[b], tile_origin[b, 1] // t, tile_origin[b, 0] // t] = -1
+
+
+# ---------------------------------------------------------------- public API
+
+
+@dataclass
+class _Scratch:
+    """The per-rig tile lookup grid, reused between frame sets (all -1 between calls)."""
+
+    lut: np.ndarray
+
+
+_SCRATCH: dict[tuple, _Scratch] = {}
+
+
+def _lut(n_cams: int, grid_h: int, grid_w: int) -> np.ndarray:
+    key = (n_cams, grid_h, grid_w)
+    scratch = _SCRATCH.get(key)
+    if scratch is None:
+        scratch = _SCRATCH[key] = _Scratch(np.full(key, -1, np.int64))
+    return scratch.lut
+
+
+def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.ndarray,
+                        levels: Sequence[Levels], config: DetectorConfig | None = None,
+                        search_radius_px: int = 4) -> WindowDetections:
+    """Detect the predicted markers of every camera in windows read from the tiles.
+
+    Args:
+        frames: n_cams ObjectFrames of one frame set (one tile size and dtype).
+        predictions_uv_px: (n_cams, n_markers, 2) predicted pixels, NaN = none.
+        levels: per camera background / threshold / saturation [DN] (e.g. from the last
+            full search: `segment.object_frame_levels`); never re-estimated here.
+        config: detector settings (the full search's).
+        search_radius_px: the peak is searched within +-this of the prediction [px].
+    Returns the WindowDetections of irtrack.windows.detect_windows (same statuses);
+    the centroid of a found blob equals detect_object_frame's for an isolated blob.
+    """
+    cfg = config or DetectorConfig()
+    n_cams = len(frames)
+    pred = np.asarray(predictions_uv_px, dtype=np.float64)
+    if pred.ndim != 3 or pred.shape[0] != n_cams or pred.shape[2] != 2:
+        raise ShapeError(f"predictions_uv_px: expected shape ({n_cams}, n_markers, 2) but"
+                         f" found {pred.shape}")
+    if len(levels) != n_cams:
+        raise ShapeError(f"levels: expected {n_cams} (one per camera), found {len(levels)}")
+    if search_radius_px < 1:
+        raise ShapeError(f"search_radius_px = {search_radius_px}: expected >= 1")
+    if n_cams == 0:
+        raise FrameError("detect_tile_windows: no frames")
+    t = frames[0].tile_px
+    dtype = frames[0].tiles.dtype
+    for fr in frames:
+        if not isinstance(fr, ObjectFrame):
+            raise FrameError(f"expected ObjectFrames, found {type(fr).__name__}")
+        if fr.tile_px != t or fr.tiles.dtype != dtype or dtype not in (np.uint8, np.uint16):
+            raise FrameError(f"object frame '{fr.camera}': tiles {fr.tile_px} px {fr.tiles.dtype},"
+                             f" expected {t} px uint8/uint16 like '{frames[0].camera}'")
+    sizes = np.array([fr.size_px for fr in frames], dtype=np.int64)
+    counts = [len(fr.tiles) for fr in frames]
+    tiles = np.concatenate([fr.tiles for fr in frames]) if sum(counts) else np.zeros(
+        (0, t, t), dtype)
+    origins = (np.concatenate([fr.origins_px for fr in frames]).astype(np.int64)
+               if sum(counts) else np.zeros((0, 2), np.int64))
+    tile_cam = np.repeat(np.arange(n_cams), counts)
+    lut = _lut(n_cams, int(-(-sizes[:, 1].max() // t)), int(-(-sizes[:, 0].max() // t)))
+    fill = np.array([round(fr.background_dn) for fr in frames], dtype=np.float64)
+    bg = np.array([lv.background_dn for lv in levels], dtype=np.float64)
+    thr = np.array([lv.threshold_dn for lv in levels], dtype=np.float64)
+    sat = np.array([lv.saturation_dn for lv in levels], dtype=np.float64)
+    n_markers = pred.shape[1]
+    res = np.full((n_cams, n_markers, 10), np.nan)
+    status = np.empty((n_cams, n_markers), np.int8)
+    peak_px = np.full((n_cams, n_markers, 2), np.nan)
+    first = np.zeros((n_cams, n_markers), bool)
+    _tile_windows_kernel(tiles, tile_cam, origins, lut, t, sizes, fill, bg, thr, sat, pred,
+                         int(search_radius_px), cfg.window_radius_px, float(cfg.window_sigma_px),
+                         cfg.n_iterations, float(cfg.merge_roundness), cfg.object_impute_rounds,
+                         3.0 * cfg.window_sigma_px, res, status, peak_px, first)
+    found = status == FOUND
+    nan = np.where(found, 1.0, np.nan)
+    uv = res[:, :, 0:2] * nan[:, :, None]
+    flags = np.where(found, np.where(res[:, :, 5] > 0, FLAG_SATURATED, 0)
+                     | np.where(res[:, :, 9] > 0, FLAG_EDGE, 0), 0).astype(np.uint8)
+    return WindowDetections(uv, res[:, :, 2] * nan, res[:, :, 3] * nan, res[:, :, 4] * nan,
+                            flags, status, peak_px, first)
+
+
+@dataclass
+class ObjectWindowTracker:
+    """Object-frame detection with tile windows and the full-search fallback policy.
+
+    Attributes:
+        cameras: camera names, in the order of the frames.
+        config: detector settings.
+        full_frame_every: period of the full search of every camera [frame sets], >= 1.
+        search_radius_px: window search radius [px].
+        gate_px: largest prediction -> blob distance accepted after a full search [px].
+        n_full_frame: full searches run so far (one per camera searched).
+    """
+
+    cameras: list[str]
+    config: DetectorConfig = field(default_factory=DetectorConfig)
+    full_frame_every: int = 50
+    search_radius_px: int = 4
+    gate_px: float = 4.0
+    levels: list[Levels] | None = field(default=None, init=False)
+    n_sets: int = field(default=0, init=False)
+    n_full_frame: int = field(default=0, init=False)
+    seen: np.ndarray | None = field(default=None, init=False)
+
+    def __post_init__(self):
+        if int(self.full_frame_every) != self.full_frame_every or self.full_frame_every < 1:
+            raise ShapeError(f"full_frame_every = {self.full_frame_every!r}: expected an int"
+                             " >= 1")
+
+    def _full(self, c: int, frame: ObjectFrame) -> Detections:
+        self.levels[c] = object_frame_levels(frame, self.config)
+        self.n_full_frame += 1
+        return detect_object_frame(frame, self.config, self.levels[c])
+
+    def detect(self, frames: Sequence[ObjectFrame],
+               predictions_uv_px: np.ndarray | None = None) -> list[Detections]:
+        """Detections per camera of one frame set; predictions (n_cams, n_markers, 2) or
+        None (full search of every camera)."""
+        n = len(self.cameras)
+        if len(frames) != n:
+            raise FrameError(f"expected {n} object frames (cameras {self.cameras}), found"
+                             f" {len(frames)}")
+        n_markers = 0 if predictions_uv_px is None else np.asarray(predictions_uv_px).shape[1]
+        if self.seen is None or self.seen.shape != (n, n_markers):
+            self.seen = np.zeros((n, n_markers), bool)
+        refresh = (predictions_uv_px is None or self.levels is None
+                   or self.n_sets % self.full_frame_every == 0)
+        self.n_sets += 1
+        if self.levels is None:
+            self.levels = [None] * n
+        if refresh:
+            dets = [self._full(c, fr) for c, fr in enumerate(frames)]
+            for c in range(n):
+                if n_markers:
+                    uv = _assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,
+                                 self.gate_px)
+                    self.seen[c] = np.isfinite(uv[:, 0])
+            return dets
+        win = detect_tile_windows(frames, predictions_uv_px, self.levels, self.config,
+                                  self.search_radius_px)
+        dets = win.to_detections(self.cameras)
+        found = win.status == FOUND
+        miss = self.seen & ((win.status == LOST) | (win.status == AMBIGUOUS))
+        self.seen = found
+        for c in np.flatnonzero(miss.any(axis=1)):
+            dets[c] = self._full(c, frames[c])
+            uv = _assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px, self.gate_px)
+            self.seen[c] = np.isfinite(uv[:, 0])
+        return dets
