@@ -200,7 +200,7 @@ class BacklashInverse:
         """'travel' source: a signed motion that crosses the threshold when the planned command
         will reverse after at most threshold_deg more travel (a constant-phase lead: the
         remaining travel before an extreme of U cos(wt) is ~U phi^2 / 2 whatever w)."""
-        cum = np.cumsum(plan, axis=0)
+        cum = np.cumsum(plan[1:], axis=0)  # plan[0] is already in u
         flip, d = _travel_flip(self.direction, cum, self.threshold_deg, 0.2)
         big = 2.0 * self.threshold_deg + 1.0
         # flip -> report a motion beyond the threshold against d; else along d (keep)
