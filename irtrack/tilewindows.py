@@ -43,7 +43,6 @@ from irtrack.frames import ObjectFrame
 from irtrack.segment import DetectorConfig, Levels, detect_object_frame, object_frame_levels
 from irtrack.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION, WindowDetections, _assign
 
-_FAST = {"reassoc", "contract", "arcp"}  # no nnan / ninf: NaN checks must stay
 _IMPUTE_EXTRA_PX = 3  # model box of a blob: rint(centroid) +- (window_radius_px + 3), as
 #                       segment.detect_object_frame's imputation
 
@@ -102,7 +101,7 @@ def _fill(out, tiles, lut, c, cu, cv, t, w, h, fill_dn, use_model, bg, m_uv, m_s
                 tu += 1
 
 
-@njit(cache=True, error_model="numpy", fastmath=_FAST)
+@njit(cache=True, error_model="numpy")
 def _newton(signal, offsets, x, y, sigma_w, n_iter, gain):
     """segment._newton_centroid for one blob; gain < 0 = from the weighted variance.
     Returns x, y [px, window frame], weighted flux, weighted variance [px^2]."""
@@ -171,23 +170,87 @@ def _newton(signal, offsets, x, y, sigma_w, n_iter, gain):
 
 
 @njit(cache=True, error_model="numpy")
-def _centroid(out, values, signal, tiles, lut, c, pu, pv, t, w, h, fill_dn, use_model, bg, thr,
-              sat, m_uv, m_s, m_a, cand, n_cand, model_r, gu, gv, offsets, sigma_w0, n_iter,
-              sigma_cap):
-    """segment.centroid_windows for one blob seeded at peak (pu, pv); writes out[0:10] =
-    u, v, area, peak, roundness, saturated, ok, sigma_blob, amplitude, (unused)."""
-    k = values.shape[0]
-    r = k // 2
-    _fill(values, tiles, lut, c, pu, pv, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a,
+def _patch_known(kp, unk, tiles, lut, c, pu, pv, t, w, h):
+    """kp (P, P) <- sent pixels of camera c around (pu, pv), unk (P, P) <- not sent."""
+    _fill(kp, tiles, lut, c, pu, pv, t, w, h, np.nan, False, 0.0, kp, kp[0], kp[0],
+          np.zeros(0, np.int64), 0, 0, kp, kp)
+    p = kp.shape[0]
+    for i in range(p):
+        for j in range(p):
+            unk[i, j] = np.isnan(kp[i, j])
+
+
+@njit(cache=True, error_model="numpy")
+def _patch_pass(patch, psig, kp, unk, pu, pv, fill_dn, use_model, bg, m_uv, m_s, m_a, cand,
+                n_cand, model_r, gu, gv):
+    """patch (P, P) <- kp with the unsent pixels at fill_dn, or bg + the blobs' models
+    (as _fill); psig <- patch - bg."""
+    p = patch.shape[0]
+    r = p // 2
+    if use_model:
+        for q in range(n_cand):
+            b = cand[q]
+            ru = np.rint(m_uv[b, 0])
+            rv = np.rint(m_uv[b, 1])
+            for j in range(p):
+                u = pu - r + j
+                gu[q, j] = (math.exp(-0.5 * ((u - m_uv[b, 0]) / m_s[b]) ** 2)
+                            if abs(u - ru) <= model_r else 0.0)
+                v = pv - r + j
+                gv[q, j] = (m_a[b] * math.exp(-0.5 * ((v - m_uv[b, 1]) / m_s[b]) ** 2)
+                            if abs(v - rv) <= model_r else 0.0)
+    for i in range(p):
+        for j in range(p):
+            if not unk[i, j]:
+                val = kp[i, j]
+            elif use_model:
+                acc = 0.0
+                for q in range(n_cand):
+                    acc += gv[q, i] * gu[q, j]
+                val = bg + acc
+            else:
+                val = fill_dn
+            patch[i, j] = val
+            psig[i, j] = val - bg
+
+
+@njit(cache=True, error_model="numpy")
+def _window(patch, psig, pu, pv, cu, cv, k, values, signal, tiles, lut, c, t, w, h, fill_dn,
+            use_model, bg, m_uv, m_s, m_a, cand, n_cand, model_r, gu, gv):
+    """(values, signal) (k, k) views of the window centred at (cu, cv): slices of the blob's
+    patch (centred at (pu, pv)) when inside it, else filled afresh into the scratch."""
+    p = patch.shape[0]
+    i0 = cv - pv + p // 2 - k // 2
+    j0 = cu - pu + p // 2 - k // 2
+    if i0 >= 0 and j0 >= 0 and i0 + k <= p and j0 + k <= p:
+        return patch[i0:i0 + k, j0:j0 + k], psig[i0:i0 + k, j0:j0 + k]
+    _fill(values, tiles, lut, c, cu, cv, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a,
           cand, n_cand, model_r, gu, gv)
+    for i in range(k):
+        for j in range(k):
+            signal[i, j] = values[i, j] - bg
+    return values[:, :], signal[:, :]
+
+
+@njit(cache=True, error_model="numpy")
+def _centroid(out, patch, psig, values_s, signal_s, tiles, lut, c, pu, pv, t, w, h, fill_dn,
+              use_model, bg, thr, sat, m_uv, m_s, m_a, cand, n_cand, model_r, gu, gv, offsets,
+              sigma_w0, n_iter, sigma_cap):
+    """segment.centroid_windows for one blob seeded at peak (pu, pv), on its patch of this
+    pass; writes out[0:9] = u, v, area, peak, roundness, saturated, ok, sigma_blob,
+    amplitude."""
+    k = values_s.shape[0]
+    r = k // 2
+    values, signal = _window(patch, psig, pu, pv, pu, pv, k, values_s, signal_s, tiles, lut, c,
+                             t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a, cand, n_cand,
+                             model_r, gu, gv)
     total = 0.0
     fu = 0.0
     fv = 0.0
     for i in range(k):
         for j in range(k):
-            val = values[i, j]
-            if val > thr:
-                wgt = val - bg
+            if values[i, j] > thr:
+                wgt = signal[i, j]
                 total += wgt
                 fu += wgt * offsets[j]
                 fv += wgt * offsets[i]
@@ -199,11 +262,9 @@ def _centroid(out, values, signal, tiles, lut, c, pu, pv, t, w, h, fill_dn, use_
         first_v = 0.0
     cu = pu + int(np.rint(first_u))
     cv = pv + int(np.rint(first_v))
-    _fill(values, tiles, lut, c, cu, cv, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a,
-          cand, n_cand, model_r, gu, gv)
-    for i in range(k):
-        for j in range(k):
-            signal[i, j] = values[i, j] - bg
+    values, signal = _window(patch, psig, pu, pv, cu, cv, k, values_s, signal_s, tiles, lut, c,
+                             t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a, cand, n_cand,
+                             model_r, gu, gv)
     x = pu + first_u - cu
     y = pv + first_v - cv
     x, y, flux, var = _newton(signal, offsets, x, y, sigma_w0, 1, -1.0)
@@ -220,11 +281,9 @@ def _centroid(out, values, signal, tiles, lut, c, pu, pv, t, w, h, fill_dn, use_
         sv = min(max(int(np.rint(y)), -r), r)
         cu += su
         cv += sv
-        _fill(values, tiles, lut, c, cu, cv, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a,
-              cand, n_cand, model_r, gu, gv)
-        for i in range(k):
-            for j in range(k):
-                signal[i, j] = values[i, j] - bg
+        values, signal = _window(patch, psig, pu, pv, cu, cv, k, values_s, signal_s, tiles,
+                                 lut, c, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a, cand,
+                                 n_cand, model_r, gu, gv)
         x, y, flux, var = _newton(signal, offsets, x - su, y - sv, sigma_w, n_iter, gain)
     # bright pixels: area, peak, saturation, roundness (segment.window_moments)
     area = 0.0
@@ -324,6 +383,9 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
     co = np.empty((kc, kc), np.bool_)
     values = np.empty((k, k))
     signal = np.empty((k, k))
+    pp = 2 * (r + 2) + 1  # blob patch: windows re-centred by up to 2 px are slices of it
+    patch = np.empty((pp, pp))
+    psig = np.empty((pp, pp))
     n = n_cams * n_markers
     good = np.zeros(n, np.bool_)
     pk = np.zeros((n, 2), np.int64)
@@ -333,8 +395,10 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
     m_on = np.zeros(n, np.bool_)
     out = np.zeros(10)
     cand = np.zeros(n_markers, np.int64)
-    gu = np.zeros((n_markers, k))
-    gv = np.zeros((n_markers, k))
+    gu = np.zeros((n_markers, max(pp, k)))
+    gv = np.zeros((n_markers, max(pp, k)))
+    kp = np.empty((n, pp, pp))
+    unk = np.empty((n, pp, pp), np.bool_)
     for c in range(n_cams):
         w, h = sizes[c, 0], sizes[c, 1]
         for m in range(n_markers):
@@ -393,6 +457,7 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
             good[g] = True
             pk[g, 0] = qu
             pk[g, 1] = qv
+            _patch_known(kp[g], unk[g], tiles, lut, c, qu, qv, t, w, h)
     # 3. centroids: first pass with unsent pixels at the background, then imputation
     for rnd in range(impute_rounds + 1):
         for c in range(n_cams):
@@ -409,10 +474,12 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
                                 and abs(np.rint(m_uv[g2, 1]) - pk[g, 1]) <= reach:
                             cand[n_cand] = g2
                             n_cand += 1
-                _centroid(out, values, signal, tiles, lut, c, pk[g, 0], pk[g, 1], t,
-                          sizes[c, 0], sizes[c, 1], fill_dn[c], rnd > 0, bg[c], thr[c], sat[c],
-                          m_uv, m_s, m_a, cand, n_cand, model_r, gu, gv, offsets, sigma_w0,
-                          n_iter, sigma_cap)
+                _patch_pass(patch, psig, kp[g], unk[g], pk[g, 0], pk[g, 1], fill_dn[c],
+                            rnd > 0, bg[c], m_uv, m_s, m_a, cand, n_cand, model_r, gu, gv)
+                _centroid(out, patch, psig, values, signal, tiles, lut, c, pk[g, 0], pk[g, 1],
+                          t, sizes[c, 0], sizes[c, 1], fill_dn[c], rnd > 0, bg[c], thr[c],
+                          sat[c], m_uv, m_s, m_a, cand, n_cand, model_r, gu, gv, offsets,
+                          sigma_w0, n_iter, sigma_cap)
                 for q in range(10):
                     res[c, m, q] = out[q]
         if rnd == impute_rounds:

@@ -1,0 +1,163 @@
+"""Tracking windows read from object-mode tiles (irtrack.tilewindows): the same centroids
+as the full object-frame search, statuses, the fallback policy, and the Tracker default."""
+
+import numpy as np
+import pytest
+
+from irtrack.errors import ShapeError
+from irtrack.frames import ObjectFrame
+from irtrack.segment import DetectorConfig, detect_object_frame, object_frame_levels
+from irtrack.tilewindows import ObjectWindowTracker, detect_tile_windows
+from irtrack.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION
+
+
+@pytest.fixture(scope="module")
+def scene():
+    from synthetic_data import wing
+    from synthetic_data.renderer import Renderer
+    from synthetic_data.rig import default_rig
+
+    rig = default_rig()
+    layout = wing.default_layout()
+    renderer = Renderer(rig, seed=21)
+    motion = wing.WingMotion(0.3, 0.7, 0.4, 11.0)
+    return rig, layout, renderer, motion
+
+
+def _frame_set(scene, f):
+    from synthetic_data import wing
+
+    rig, layout, renderer, motion = scene
+    t = f / 250.0
+    z = 4.0 * np.sin(3.0 * t + np.arange(12))
+    pose = motion.pose_at(t)
+    points = wing.marker_positions_world(layout, z, pose)
+    frames, truth = renderer.render_object(f, points, wing.led_normals_world(layout, pose))
+    return frames, truth, z, points
+
+
+def test_tile_windows_give_the_full_search_centroids(scene):
+    """5 cameras x 27 LEDs x 3 frames, predictions off by N(0, 1.2 px): >= 99 % of the
+    visible LEDs found (measured 404 of 405; the other AMBIGUOUS, never LOST), centroids
+    equal to detect_object_frame's (imputation included) to <= 1e-6 px (measured 2.5e-13
+    px), RMS vs truth at the Cramer-Rao level (measured 0.0189 px; 0.0305 without the
+    imputation of unsent tiles, so 0.025 fails a kernel that skips it)."""
+    rng = np.random.default_rng(0)
+    diffs, errs, n_found, n_visible = [], [], [], []
+    for f in (0, 5, 9):
+        frames, truth, _, _ = _frame_set(scene, f)
+        levels = [object_frame_levels(fr) for fr in frames]
+        pred = truth.uv_px + rng.normal(0.0, 1.2, truth.uv_px.shape)
+        win = detect_tile_windows(frames, pred, levels, search_radius_px=4)
+        seen = win.status[truth.visible]
+        assert np.all((seen == FOUND) | (seen == AMBIGUOUS))
+        n_found.append((seen == FOUND).sum())
+        n_visible.append(truth.visible.sum())
+        for c, fr in enumerate(frames):
+            full = detect_object_frame(fr, None, levels[c])
+            for m in np.flatnonzero(win.status[c] == FOUND):
+                d = np.linalg.norm(full.uv_px - win.uv_px[c, m], axis=1)
+                diffs.append(d.min())
+                errs.append(np.linalg.norm(win.uv_px[c, m] - truth.uv_px[c, m]))
+        found = win.status == FOUND
+        assert np.all(np.isnan(win.uv_px[~found]))
+    assert sum(n_found) >= 0.99 * sum(n_visible)
+    assert len(diffs) >= 300
+    assert max(diffs) <= 1e-6
+    assert np.sqrt(np.mean(np.square(errs))) <= 0.025
+
+
+def test_statuses_and_shared_blob(scene):
+    """NaN / off-sensor prediction -> NO_PREDICTION; empty sky -> LOST; two predictions on
+    one blob -> one detection; a merged pair of LEDs -> AMBIGUOUS."""
+    frames, truth, _, _ = _frame_set(scene, 0)
+    levels = [object_frame_levels(fr) for fr in frames]
+    m0 = int(np.flatnonzero(truth.visible[0])[0])
+    pred = np.full((5, 4, 2), np.nan)
+    pred[0, 0] = truth.uv_px[0, m0]
+    pred[0, 1] = truth.uv_px[0, m0] + 0.8  # the same blob
+    pred[0, 2] = (5.0, 5.0)  # nothing there
+    pred[0, 3] = (-10.0, 30.0)  # off the sensor
+    win = detect_tile_windows(frames, pred, levels)
+    assert list(win.status[0]) == [FOUND, FOUND, LOST, NO_PREDICTION]
+    assert np.all(win.status[1:] == NO_PREDICTION)
+    assert len(win.to_detections([fr.camera for fr in frames])[0]) == 1
+    # two LEDs 2.5 px apart in one tile set (hand-made frame)
+    tile = 8
+    yy, xx = np.mgrid[0:32, 0:32]
+    img = 8.0 + sum(150.0 * np.exp(-((xx - u) ** 2 + (yy - 15.3) ** 2) / (2 * 1.4**2))
+                    for u in (14.0, 16.5))
+    img = np.rint(img).astype(np.uint8)
+    blocks = img.reshape(4, tile, 4, tile).transpose(0, 2, 1, 3).reshape(16, tile, tile)
+    origins = np.stack(np.meshgrid(np.arange(4) * tile, np.arange(4) * tile), -1).reshape(-1, 2)
+    fr = ObjectFrame("c", (64, 64), tile, origins, blocks, 8.0)
+    lv = object_frame_levels(fr)
+    win = detect_tile_windows([fr], np.array([[[15.0, 15.0]]]), [lv])
+    assert win.status[0, 0] == AMBIGUOUS
+
+
+def test_input_checks(scene):
+    frames, _, _, _ = _frame_set(scene, 0)
+    levels = [object_frame_levels(fr) for fr in frames]
+    with pytest.raises(ShapeError, match=r"expected shape \(5, n_markers, 2\)"):
+        detect_tile_windows(frames, np.zeros((4, 27, 2)), levels)
+    with pytest.raises(ShapeError, match="levels: expected 5"):
+        detect_tile_windows(frames, np.zeros((5, 27, 2)), levels[:2])
+    with pytest.raises(ShapeError, match="search_radius_px"):
+        detect_tile_windows(frames, np.zeros((5, 27, 2)), levels, search_radius_px=0)
+    with pytest.raises(ShapeError, match="full_frame_every"):
+        ObjectWindowTracker(["a"], full_frame_every=0)
+
+
+def test_tracker_policy_full_search_windows_fallback_refresh(scene):
+    """Set 0 (no predictions): full search of all 5 cameras; then windows only (no full
+    search) while every seen marker is found; a marker seen before and hidden in one
+    camera -> full search of that camera only; refresh of all cameras every 4 sets."""
+    rig = scene[0]
+    tracker = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=4)
+    frames, truth, _, _ = _frame_set(scene, 0)
+    tracker.detect(frames, None)
+    assert tracker.n_full_frame == 5
+    for f in (1, 2):
+        frames, truth, _, _ = _frame_set(scene, f)
+        pred = np.where(truth.visible[:, :, None], truth.uv_px, np.nan)
+        dets = tracker.detect(frames, pred)
+        assert tracker.n_full_frame == 5
+        assert [len(d) for d in dets] == list(truth.visible.sum(axis=1))
+    frames, truth, _, _ = _frame_set(scene, 3)
+    pred = np.where(truth.visible[:, :, None], truth.uv_px, np.nan)
+    m = int(np.flatnonzero(truth.visible[2])[0])
+    fr = frames[2]
+    u, v = np.rint(truth.uv_px[2, m]).astype(int)
+    keep = np.abs(fr.origins_px - [u, v]).max(axis=1) > 24  # hide the LED's tiles
+    frames[2] = ObjectFrame(fr.camera, fr.size_px, fr.tile_px, fr.origins_px[keep],
+                            fr.tiles[keep], fr.background_dn)
+    dets = tracker.detect(frames, pred)
+    assert tracker.n_full_frame == 6  # camera 2 only
+    assert len(dets[2]) < truth.visible[2].sum()
+    frames, truth, _, _ = _frame_set(scene, 4)
+    tracker.detect(frames, np.where(truth.visible[:, :, None], truth.uv_px, np.nan))
+    assert tracker.n_full_frame == 11  # the periodic refresh: all 5 cameras
+
+
+def test_tracker_default_matches_the_full_search_every_set(scene):
+    """30 frame sets of the morphing wing through Tracker: the default (tile windows) and
+    object_frames='tiles' (full search every set) give the same z to <= 1e-3 mm (measured
+    1.1e-4 mm: tracking keeps the threshold of the last full search, 'tiles' re-estimates
+    it every set; with the same levels the centroids agree to 1e-12 px, test above), z RMS
+    vs truth <= 0.03 mm (measured 0.014 mm), and no full search after acquisition."""
+    from irtrack.pipeline import Tracker, TrackerConfig
+
+    rig, layout, _, _ = scene
+    fast = Tracker(rig, layout)
+    slow = Tracker(rig, layout, TrackerConfig(object_frames="tiles"))
+    dz, errs = [], []
+    for f in range(30):
+        frames, _, z, _ = _frame_set(scene, f)
+        a = fast.process(frames, f / 250.0)
+        b = slow.process(frames, f / 250.0)
+        dz.append(np.abs(a.z_mm - b.z_mm).max())
+        errs.append(a.z_mm - z)
+    assert max(dz) <= 1e-3
+    assert np.sqrt(np.mean(np.square(errs))) <= 0.03
+    assert fast._tile_windows.n_full_frame == 5  # acquisition only, then windows
