@@ -7,7 +7,13 @@ Prints, on renderer frames of the default 5-camera 2048 x 2048 rig and wing:
 - its pieces (threshold, findNonZero, findContours, 16-bit label CC) for reference;
 - tracking mode per five-camera frame set with 27 LEDs (`detect_windows`), goal
   <= 0.3 ms, and the ratio to full-frame detection of the same set;
-- object mode per five-camera frame set (`detect_object_frame`).
+- object mode per five-camera frame set (`detect_object_frame`);
+- tracking mode on object-mode tiles per five-camera set of 27 LEDs
+  (`irtrack.tilewindows.detect_tile_windows`), goal <= 0.4 ms, vs the full object-frame
+  search and vs tiles pasted into a canvas + `detect_windows` (the former "windows"
+  route) in the same process, and its centroid RMS vs truth (goal ~0.019 px);
+- the Tracker's detect stage and whole `process` per set over the moving wing, per
+  object_frames mode ("tile_windows" default, "windows", "tiles").
 
 Run: .venv/bin/python benchmarks/bench_detect.py [--repeats N]
 """
@@ -20,14 +26,17 @@ import time
 import cv2
 import numpy as np
 
+from irtrack.pipeline import Tracker, TrackerConfig
 from irtrack.segment import (
     DetectorConfig,
     centroid_crb_px,
     detect_image,
     detect_object_frame,
     estimate_levels,
+    object_frame_levels,
 )
-from irtrack.windows import detect_windows
+from irtrack.tilewindows import detect_tile_windows
+from irtrack.windows import FOUND, detect_windows
 from synthetic_data import wing
 from synthetic_data.renderer import Renderer
 from synthetic_data.rig import default_rig
@@ -75,6 +84,65 @@ def accuracy(renderer, rig, points, normals, n_frames: int = 4):
     rms = float(np.sqrt(np.mean(np.square(errs))))
     bound = float(np.sqrt(2.0 * np.mean(np.square(bounds))))
     return rms, bound, 1.0 - n_miss / n_true, n_false / (n_frames * len(rig.names))
+
+
+def tile_windows(rig, layout, repeats: int) -> None:
+    """Tracking on object-mode tiles: kernel time per set, accuracy, Tracker per mode."""
+    renderer = Renderer(rig, seed=1)
+    motion = wing.WingMotion(0.3, 0.7, 0.4, 11.0)
+
+    def frame_set(f):
+        t = f / 250.0
+        z = 4.0 * np.sin(3.0 * t + np.arange(12))
+        pose = motion.pose_at(t)
+        x = wing.marker_positions_world(layout, z, pose)
+        frames, truth = renderer.render_object(f, x, wing.led_normals_world(layout, pose))
+        return frames, truth, z, x
+
+    frames, truth, _, _ = frame_set(0)
+    levels = [object_frame_levels(fr) for fr in frames]
+    pred = truth.uv_px + np.random.default_rng(0).normal(0.0, 0.7, truth.uv_px.shape)
+    pred[~truth.visible] = np.nan
+    t_tw = median_s(lambda: detect_tile_windows(frames, pred, levels), 20 * repeats, "tw")
+    canvases = [fr.to_image() for fr in frames]
+    t_canvas = median_s(lambda: detect_windows(canvases, pred, levels), 5 * repeats)
+    t_full = median_s(lambda: [detect_object_frame(fr, None, lv)
+                               for fr, lv in zip(frames, levels, strict=True)], repeats)
+    print(f"tile windows detect_tile_windows {1e3 * t_tw:6.3f} ms / {len(frames)}-camera set of"
+          f" {pred.shape[1]} LEDs (goal <= 0.4 ms; fastest {1e3 * TIMES['tw']:.3f} ms); vs"
+          f" detect_windows on a pasted canvas {1e3 * t_canvas:.3f} ms (ratio"
+          f" {t_tw / t_canvas:.3f}), vs full object-frame search {1e3 * t_full:.3f} ms (ratio"
+          f" {t_tw / t_full:.4f})")
+    errs = []
+    for f in range(20):
+        frames, truth, _, _ = frame_set(f)
+        win = detect_tile_windows(frames, truth.uv_px + 0.3, levels)
+        ok = win.status == FOUND
+        errs += list(np.linalg.norm(win.uv_px[ok] - truth.uv_px[ok], axis=1))
+    print(f"  tile-window centroid RMS vs truth {np.sqrt(np.mean(np.square(errs))):.4f} px"
+          f" (2-D, {len(errs)} blobs, 20 sets)")
+    n_sets = 250
+    data = [frame_set(f) for f in range(n_sets)]
+    for mode in ("tile_windows", "windows", "tiles"):
+        tracker = Tracker(rig, layout, TrackerConfig(object_frames=mode))
+        det, tot, dz, dx = [], [], [], []
+        for f, (frames, _, z, x) in enumerate(data):
+            if mode == "tiles" and f >= 60:
+                break
+            t0 = time.perf_counter()
+            res = tracker.process(frames, f / 250.0)
+            dt = time.perf_counter() - t0
+            if f >= 10:  # after acquisition and compilation
+                det.append(res.timing_s["detect"])
+                tot.append(dt)
+                dz.append(res.z_mm - z)
+                dx.append(res.points_world_mm - x)
+        det, tot = 1e3 * np.array(det), 1e3 * np.array(tot)
+        dz, dx = np.array(dz), np.array(dx)
+        print(f"  Tracker object_frames={mode!r:15s} detect median {np.median(det):6.3f} P99"
+              f" {np.percentile(det, 99):6.3f} ms; process median {np.median(tot):6.3f} P99"
+              f" {np.percentile(tot, 99):6.3f} ms; z RMS {np.sqrt(np.nanmean(dz**2)):.4f} mm;"
+              f" 3-D RMS {np.sqrt(np.nanmean(np.sum(dx**2, axis=2))):.4f} mm ({len(det)} sets)")
 
 
 def plain_cc(image: np.ndarray, threshold: float):
@@ -150,6 +218,7 @@ def main(argv=None) -> int:
     print(f"minimum times (least loaded run): full-frame {1e3 * TIMES['full'] / len(images):.3f}"
           f" ms / frame, baseline {1e3 * TIMES['base'] / len(images):.3f} ms / frame, tracking"
           f" {1e3 * TIMES['track']:.3f} ms / set, object {1e3 * TIMES['object']:.3f} ms / set")
+    tile_windows(rig, layout, args.repeats)
     rms, bound, recall, false_per_frame = accuracy(renderer, rig, points, normals, 8)
     print(f"accuracy (8 frame sets, default noise): isolated-blob centroid RMS {rms:.4f} px"
           f" (2-D) vs Cramer-Rao bound {bound:.4f} px (ratio {rms / bound:.2f}); recall"

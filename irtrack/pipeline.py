@@ -3,7 +3,8 @@
     frame set (images | ObjectFrames | Detections, one per camera)
       -> detect [images: irtrack.windows.WindowTracker, windows around the projected
          expectations with its full-frame fallback; ObjectFrames:
-         irtrack.segment.detect_object_frame; Detections are used as given]
+         irtrack.tilewindows.ObjectWindowTracker, windows read from the tiles with the
+         full search (segment.detect_object_frame) as fallback; Detections as given]
       -> undistort (ideal normalised coordinates)
       -> track: project each marker's expected position, gate and claim
          observations (correspond.match_predictions), triangulate over the claimed
