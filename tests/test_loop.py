@@ -145,7 +145,7 @@ def test_cli_plant_typo_exit_2(tmp_path, capsys):
 
 def test_cli_single_run_json(tmp_path, capsys):
     out = tmp_path / "one.json"
-    assert main(["--controller", "ff", "--omega", "12", "--duration-s", "8",
+    assert main(["--controller", "ff", "--omega", "12", "--duration-s", "8", "--sensor", "model",
                  "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     for key in ("rms_mm", "W_b_mm", "L_b_mm"):
