@@ -8,7 +8,7 @@
 
 Controllers by name (``CONTROLLERS``): ff, imndi (recommended: receding-horizon IM-NDI),
 imndi-paper (literal eq. 23 with the paper's safeguards), indi, pid. Sensors by name
-(``SENSORS``): model (measurement model); the closed-loop issue registers vision.
+(``SENSORS``): model (measurement model) and vision (irtrack.closed_loop: the cameras).
 Metrics are computed on the camera frames (measurement vs the reference at the exposure
 midpoint) over the steady window, per channel, then averaged over the two channels.
 """
@@ -84,8 +84,16 @@ class Scenario:
     steady_min_s: float = 4.0
     duration_s: float | None = None  # default: settle_s + max(steady_cycles T, steady_min_s)
     disturbance_on_s: float = 4.0
+    disturbance_off_s: float = math.inf
     sensor: str = "model"
     seed: int = 0
+    # vision sensor only (irtrack.closed_loop): rendering, calibration file ("" = true rig),
+    # host latency modelled as 5-7 ms instead of measured, a camera going dark at a time
+    render: str = "object"
+    calibration: str = ""
+    latency_model: bool = False
+    dark_camera: str = ""
+    dark_at_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -208,8 +216,15 @@ CONTROLLERS: dict[str, Callable] = {
 }
 
 SensorFactory = Callable[[Scenario, PlantParams], Sensor]
+def _vision_sensor(scenario: Scenario, params: PlantParams) -> Sensor:
+    from irtrack.closed_loop import vision_sensor
+
+    return vision_sensor(scenario)
+
+
 SENSORS: dict[str, SensorFactory] = {
     "model": lambda scenario, params: ModelSensor(seed=scenario.seed + 7919),
+    "vision": _vision_sensor,
 }
 
 
@@ -254,17 +269,24 @@ def reference_fn(scenario: Scenario) -> Callable[[np.ndarray], np.ndarray]:
 
 def run_case(
     scenario: Scenario, params: PlantParams | None = None, controller_overrides: dict | None = None,
+    sensor: Sensor | None = None,
 ) -> tuple[CaseFigures, LoopResult]:
-    """Run one tracking scenario; return its figures and the full time series."""
+    """Run one tracking scenario; return its figures and the full time series.
+
+    sensor: a ready sensor (e.g. a VisionSensor with a recorder); default: built from
+    ``scenario.sensor``.
+    """
     params = params or PlantParams.from_toml()
     make = CONTROLLERS[scenario.controller]
     ctrl = make(params, scenario.seed, **(controller_overrides or {}))
-    sensor = SENSORS[scenario.sensor](scenario, params)
-    disturbance = Disturbance(t_on_s=scenario.disturbance_on_s) if scenario.disturbed else None
+    sensor = sensor or SENSORS[scenario.sensor](scenario, params)
+    disturbance = (Disturbance(t_on_s=scenario.disturbance_on_s,
+                               t_off_s=scenario.disturbance_off_s)
+                   if scenario.disturbed else None)
     extra = NEIGHBOURS if getattr(ctrl, "n_extra", 0) else ()
     cfg = LoopConfig(
         duration_s=scenario.total_s, seed=scenario.seed, controlled_stations=CONTROLLED,
-        extra_stations=extra,
+        extra_stations=extra, exposure_s=getattr(sensor, "exposure_s", LoopConfig.exposure_s),
     )
     result = run_loop(MorphingPlant(params), sensor, ctrl, reference_fn(scenario), cfg, disturbance)
     return figures(scenario, result, getattr(ctrl, "n_held", 0)), result

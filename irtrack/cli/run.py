@@ -1,10 +1,14 @@
-"""irtrack-run: the paper's tracking experiments in closed loop (Sun et al. 2022, Tables I-II).
+"""irtrack-run: the morphing wing in closed loop through the cameras (Sun et al. 2022).
 
-    irtrack-run --table [--json out.json] [--plots DIR]      the whole grid, both tables
-    irtrack-run --controller imndi --omega 3 [--disturbance]  one case and its figures
-    irtrack-run --identification                              the open-loop identification run
+    irtrack-run                                   the SPEC scenario: IM-NDI, omega 3 rad/s,
+                                                  A 4 mm, disturbance in the middle third,
+                                                  vision in the loop, runs/<time>.rrd
+    irtrack-run --controller ff --omega 9 --disturbance on --json out.json
+    irtrack-run --table [--sensor vision|model] [--json out.json] [--plots DIR]
+    irtrack-run --identification                  the open-loop identification run
 
-Bad input (unknown controller or sensor, a TOML with an unknown key) prints one line and exits 2.
+Bad input (unknown controller or sensor, a TOML with an unknown key, a calibration
+that does not match the rig) prints one line and exits 2.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -34,13 +39,36 @@ def _parser() -> argparse.ArgumentParser:
                    help="ff, imndi (recommended), imndi-paper (literal eq. 23), indi, pid")
     p.add_argument("--omega", type=float, default=3.0, help="reference angular frequency, rad/s")
     p.add_argument("--amplitude-mm", type=float, default=4.0, help="reference amplitude, mm")
-    p.add_argument("--disturbance", action="store_true",
-                   help="drive modules 1 and 3 open loop (the paper's disturbance)")
+    p.add_argument("--disturbance", nargs="?", const="on", default="middle",
+                   choices=("middle", "on", "off"),
+                   help="modules 1 and 3 driven open loop (the paper's disturbance): 'middle' "
+                   "= during the middle third of the run (default), 'on' (or the bare flag) = "
+                   "from 4 s to the end as in the paper's Table II, 'off'")
     p.add_argument("--duration-s", type=float, default=None,
                    help="run length, s (default: settle 6 s + max(4 cycles, 4 s))")
     p.add_argument("--seed", type=int, default=0, help="seed of noise and exploration")
-    p.add_argument("--sensor", default="model",
-                   help="model (measurement model) or another registered sensor")
+    p.add_argument("--sensor", default="vision",
+                   help="vision (render, detect, reconstruct: default) or model (measurement "
+                   "model: z + 0.05 mm noise, 6 ms delay)")
+    p.add_argument("--render", default="object", choices=("object", "grayscale"),
+                   help="vision: object-mode tiles (fast, default) or whole grey frames")
+    p.add_argument("--calibration", type=Path, metavar="CAL.toml",
+                   help="vision: the rig the tracker uses (from irtrack-calibrate); default "
+                   "the true rig")
+    p.add_argument("--latency-model", action="store_true",
+                   help="vision: host processing drawn from 5-7 ms (the paper's) instead of "
+                   "the measured host time; makes runs repeatable")
+    p.add_argument("--dark-camera", metavar="NAME@T",
+                   help="vision: camera NAME delivers black frames from T seconds on")
+    p.add_argument("--rrd", type=Path, metavar="PATH",
+                   help="Rerun recording (default for vision runs: runs/<time>.rrd)")
+    p.add_argument("--no-rrd", action="store_true", help="do not record")
+    p.add_argument("--spawn", action="store_true", help="stream to a Rerun viewer on this machine")
+    p.add_argument("--serve-web", action="store_true",
+                   help="serve a Rerun web viewer on 127.0.0.1:9090 until Ctrl-C")
+    p.add_argument("--compare-ff", action="store_true",
+                   help="also run FF on the same case and print the improvement (default "
+                   "with --sensor model)")
     p.add_argument("--plant", type=Path, metavar="TOML",
                    help="plant parameters (plant.toml layout)")
     p.add_argument("--scenario", type=Path, metavar="TOML",
@@ -100,26 +128,62 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(str(exc))
 
 
-def _single(ex, params, args) -> int:
-    fields = dict(controller=args.controller, omega_rad_s=args.omega,
-                  disturbed=args.disturbance, amplitude_mm=args.amplitude_mm,
-                  duration_s=args.duration_s, sensor=args.sensor, seed=args.seed)
+def _scenario(ex, args):
+    """The Scenario of a single run: from --scenario TOML, else from the options."""
     if args.scenario:
-        scenario = ex.Scenario.from_toml(args.scenario)
-    else:
-        scenario = ex.Scenario(**fields)
+        return ex.Scenario.from_toml(args.scenario)
+    fields = dict(controller=args.controller, omega_rad_s=args.omega,
+                  amplitude_mm=args.amplitude_mm, duration_s=args.duration_s,
+                  sensor=args.sensor, seed=args.seed, render=args.render,
+                  calibration=str(args.calibration or ""), latency_model=args.latency_model)
+    if args.dark_camera:
+        name, _, at = args.dark_camera.partition("@")
+        try:
+            fields.update(dark_camera=name, dark_at_s=float(at or 0.0))
+        except ValueError:
+            raise IrtrackError(f"--dark-camera expects NAME@SECONDS, found"
+                               f" {args.dark_camera!r}") from None
+    scenario = ex.Scenario(**fields)
+    if args.disturbance == "on":
+        scenario = _replace(scenario, disturbed=True)
+    elif args.disturbance == "middle":
+        third = scenario.total_s / 3
+        scenario = _replace(scenario, disturbed=True, disturbance_on_s=third,
+                            disturbance_off_s=2 * third)
+    return scenario
+
+
+def _replace(scenario, **changes):
+    from dataclasses import replace
+
+    return replace(scenario, **changes)
+
+
+def _single(ex, params, args) -> int:
+    scenario = _scenario(ex, args)
+    vision = recorder = None
+    rrd = None
     t0 = time.perf_counter()
-    fig, result = ex.run_case(scenario, params)
+    if scenario.sensor == "vision":
+        from irtrack.closed_loop import run_vision_case
+
+        if not args.no_rrd:
+            rrd = args.rrd or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd"
+        fig, vision, result, recorder = run_vision_case(
+            scenario, params, rrd=rrd, spawn=args.spawn, serve_web=args.serve_web)
+    else:
+        fig, result = ex.run_case(scenario, params)
     wall = time.perf_counter() - t0
     ff = None
-    if scenario.controller != "ff":
-        from dataclasses import replace
-
-        ff, _ = ex.run_case(replace(scenario, controller="ff"), params)
+    if scenario.controller != "ff" and (args.compare_ff or scenario.sensor == "model"):
+        ff, _ = ex.run_case(_replace(scenario, controller="ff"), params)
     print(f"{ex.CONTROLLER_LABELS[scenario.controller]}")
-    print(f"omega {scenario.omega_rad_s:g} rad/s, A {scenario.amplitude_mm:g} mm, "
-          f"{'disturbed' if scenario.disturbed else 'undisturbed'}, sensor {scenario.sensor}, "
-          f"seed {scenario.seed}, {scenario.total_s:.1f} s simulated in {wall:.1f} s")
+    window = (f"disturbed {scenario.disturbance_on_s:.1f}-"
+              f"{min(scenario.disturbance_off_s, scenario.total_s):.1f} s"
+              if scenario.disturbed else "undisturbed")
+    print(f"omega {scenario.omega_rad_s:g} rad/s, A {scenario.amplitude_mm:g} mm, {window}, "
+          f"sensor {scenario.sensor}, seed {scenario.seed}, {scenario.total_s:.1f} s simulated "
+          f"in {wall:.1f} s")
     print(f"W_b {fig.W_b_mm:.3f} mm   L_b {fig.L_b_mm:.3f} mm (ideal "
           f"{2 * np.sqrt(2) * scenario.amplitude_mm:.3f})   RMS {fig.rms_mm:.3f} mm")
     if ff is not None:
@@ -130,6 +194,10 @@ def _single(ex, params, args) -> int:
     print(f"measurement age at control time: mean {1e3 * fig.mean_age_s:.2f} ms, max "
           f"{1e3 * fig.max_age_s:.2f} ms; processing {1e3 * fig.mean_processing_s:.2f} ms")
     out = fig.as_dict()
+    if vision is not None:
+        _print_vision(vision)
+        out.update(asdict(vision))
+        out["rrd"] = str(rrd) if rrd else None
     if ff is not None:
         out["ff_rms_mm"] = ff.rms_mm
     out["timing"] = result.timing
@@ -143,7 +211,33 @@ def _single(ex, params, args) -> int:
             rows.append(dict(ff.as_dict()))
         paths = ex.plot_loops(rows, args.plots, controllers=(scenario.controller,))
         print("plots:", ", ".join(str(p) for p in paths))
+    if rrd:
+        print(f"recording: {rrd}  (open it with: rerun {rrd})")
+    if recorder is not None and args.serve_web:
+        print("web viewer on http://127.0.0.1:9090 (Ctrl-C to stop)")
+        recorder.serve_until_interrupted()
     return 0
+
+
+def _print_vision(v) -> None:
+    """The vision part of the summary table."""
+    d = v.delay_ms
+    rows = [
+        ("real-time factor (sim s / wall s)", f"{v.rtf:.2f}"),
+        ("host latency images -> z, P50 / P99", f"{v.latency_ms_p50:.2f} / "
+                                                 f"{v.latency_ms_p99:.2f} ms"),
+        ("vision z error vs truth (RMS, all / controlled)",
+         f"{v.measurement_rms_error_mm:.4f} / {v.measurement_rms_error_controlled_mm:.4f} mm"),
+        ("markers labeled per frame set", f"{100 * v.labeled_fraction:.2f} %"),
+        ("mean reprojection error", f"{v.mean_reprojection_px:.3f} px"),
+        ("delay: exposure midpoint -> end", f"{d['exposure_midpoint']:.2f} ms"),
+        ("delay: camera transfer", f"{d['transfer']:.2f} ms"),
+        ("delay: host processing (P50)", f"{d['processing_p50']:.2f} ms"),
+        ("link period (ZOH)", f"{d['link_period']:.2f} ms"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    for k, val in rows:
+        print(f"  {k:<{width}}  {val}")
 
 
 def _table(ex, params, args) -> int:

@@ -1,0 +1,125 @@
+"""The main job: IM-NDI closing the loop through the cameras (`irtrack-run`).
+
+    plant (1.5 kHz) -> LEDs -> 5 cameras at 250 FPS (object mode) -> detection ->
+    correspondence, triangulation, labeling -> F_B -> z -> available after
+    exposure/2 + transfer + host processing -> 60 Hz link (ZOH) -> controller -> servos
+
+`vision_sensor(scenario)` builds the sensor from a Scenario (irtrack.experiments);
+`run_vision_case` runs one case, records it to Rerun and returns the figures the
+JSON reports: real-time factor, host latency percentiles, vision error against the
+plant's truth, RMS, W_b, L_b.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from irtrack.errors import ConfigError
+from irtrack.recording import Recorder
+from irtrack.rig import Rig
+
+SERIES_GROUPS = ["z", "servo", "rls", "latency"]
+
+
+def vision_sensor(scenario, recorder: Recorder | None = None):
+    """A VisionSensor for the scenario: the default rig renders; the tracker uses
+    `scenario.calibration` (a file from irtrack-calibrate) or the true rig."""
+    from irtrack.vision_sensor import VisionSensor, VisionTiming
+    from synthetic_data.rig import default_rig
+
+    true_rig = default_rig()
+    calibration = Rig.load(scenario.calibration) if scenario.calibration else None
+    dark = {}
+    if scenario.dark_camera:
+        dark[scenario.dark_camera] = float(scenario.dark_at_s)
+    timing = VisionTiming(latency_model_s=(0.005, 0.007) if scenario.latency_model else None)
+    return VisionSensor(true_rig, calibration, render=scenario.render, timing=timing,
+                        dark_cameras=dark, recorder=recorder, seed=scenario.seed)
+
+
+@dataclass(frozen=True)
+class VisionFigures:
+    """What a vision run reports (JSON keys of `irtrack-run --json`)."""
+
+    rtf: float
+    wall_s: float
+    simulated_s: float
+    latency_ms_p50: float
+    latency_ms_p99: float
+    measurement_rms_error_mm: float
+    measurement_rms_error_controlled_mm: float
+    labeled_fraction: float
+    mean_reprojection_px: float
+    delay_ms: dict
+
+
+def vision_figures(sensor, result, wall_s: float, simulated_s: float) -> VisionFigures:
+    """Latency, vision error vs the plant truth and speed of one run."""
+    host_ms = 1e3 * np.asarray(sensor.host_s)
+    err = result.frame_z_measured_mm - result.frame_z_true_mm
+    ok = np.isfinite(err)
+    ci = list(result.controlled_stations)
+    tm = sensor.timing
+    age = result.age_s[result.fresh]
+    return VisionFigures(
+        rtf=simulated_s / wall_s,
+        wall_s=wall_s,
+        simulated_s=simulated_s,
+        latency_ms_p50=float(np.percentile(host_ms, 50)),
+        latency_ms_p99=float(np.percentile(host_ms, 99)),
+        measurement_rms_error_mm=float(np.sqrt(np.mean(err[ok] ** 2))),
+        measurement_rms_error_controlled_mm=float(np.sqrt(np.nanmean(err[:, ci] ** 2))),
+        labeled_fraction=float(np.mean(sensor.labeled_fraction)),
+        mean_reprojection_px=float(np.nanmean(sensor.reprojection_px)),
+        delay_ms={
+            "exposure_midpoint": 1e3 * tm.exposure_s / 2,
+            "transfer": 1e3 * tm.transfer_s,
+            "processing_p50": float(np.percentile(host_ms, 50)) if tm.latency_model_s is None
+            else 1e3 * float(np.mean(tm.latency_model_s)),
+            "link_period": 1e3 / result.timing["link_rate_hz"],
+            "age_at_control_mean": float(1e3 * np.nanmean(age)),
+            "age_at_control_max": float(1e3 * np.nanmax(age)),
+        },
+    )
+
+
+def record_series(recorder: Recorder, result) -> None:
+    """The loop's time series on sim_time: z_ref / measured / true, servos, RLS, delays."""
+    ci = list(result.controlled_stations)
+    names = [f"z{i + 1}" for i in ci]
+    t = result.t_s
+    recorder.log_series("z/ref", result.frame_t_mid_s, result.frame_z_ref_mm, names)
+    recorder.log_series("z/measured", result.frame_t_mid_s,
+                        result.frame_z_measured_mm[:, ci], names)
+    recorder.log_series("z/true", result.fine_t_s[::10], result.fine_z_mm[::10][:, ci], names)
+    recorder.log_series("servo", t, result.u_deg[:, ci], [f"u{i + 1}_deg" for i in ci])
+    recorder.log_series("rls", t, result.rls_error_mm, [f"eps_{n}_mm" for n in names])
+    recorder.log_series("latency", result.frame_t_mid_s, 1e3 * result.frame_processing_s,
+                        ["available_after_ms"])
+    recorder.log_series("latency", t, 1e3 * result.age_s, ["age_at_control_ms"])
+
+
+def run_vision_case(scenario, params=None, rrd: Path | None = None, spawn: bool = False,
+                    serve_web: bool = False):
+    """One closed-loop case through the cameras; returns (CaseFigures, VisionFigures,
+    LoopResult, Recorder or None)."""
+    from irtrack import experiments as ex
+
+    if scenario.sensor != "vision":
+        raise ConfigError(f"run_vision_case needs sensor 'vision', found {scenario.sensor!r}")
+    recorder = None
+    if rrd is not None or spawn or serve_web:
+        recorder = Recorder(rrd, spawn=spawn, serve_web=serve_web)
+    sensor = vision_sensor(scenario, recorder)
+    t0 = time.perf_counter()
+    fig, result = ex.run_case(scenario, params, sensor=sensor)
+    wall = time.perf_counter() - t0
+    vis = vision_figures(sensor, result, wall, scenario.total_s)
+    if recorder is not None:
+        record_series(recorder, result)
+        recorder.close(SERIES_GROUPS)
+    return fig, vis, result, recorder
