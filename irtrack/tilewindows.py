@@ -18,9 +18,11 @@ the first pass, then `object_impute_rounds` times as background + the Gaussian m
 gets the same centroid as the full object-frame search (to ~1e-12 px; tested to 1e-6).
 
 `ObjectWindowTracker` adds the fallback policy of irtrack.windows.WindowTracker for
-object frames: full search (detect_object_frame) of every camera without predictions,
-without levels yet, or every `full_frame_every` sets; otherwise windows, and the full
-search of a camera in which a marker seen in the previous set is lost or ambiguous.
+object frames: full search (detect_object_frame) of every camera without predictions
+or without levels yet; otherwise windows, the full search of a camera in which a
+marker seen in the previous set is lost or ambiguous, and of each camera every
+`full_frame_every` sets, staggered (camera c at sets k with (k + c * period // n_cams)
+% period == 0), so no single set pays for all cameras at once.
 A marker a camera does not see (out of the LED's cone, occluded) does not force a full
 search every set: it is looked for again at the next periodic refresh.
 
@@ -659,12 +661,11 @@ class ObjectWindowTracker:
         n_markers = 0 if predictions_uv_px is None else np.asarray(predictions_uv_px).shape[1]
         if self.seen is None or self.seen.shape != (n, n_markers):
             self.seen = np.zeros((n, n_markers), bool)
-        refresh = (predictions_uv_px is None or self.levels is None
-                   or self.n_sets % self.full_frame_every == 0)
-        self.n_sets += 1
         if self.levels is None:
             self.levels = [None] * n
-        if refresh:
+        k = self.n_sets
+        self.n_sets += 1
+        if predictions_uv_px is None or any(lv is None for lv in self.levels):
             dets = [self._full(c, fr) for c, fr in enumerate(frames)]
             for c in range(n):
                 if n_markers:
@@ -675,10 +676,12 @@ class ObjectWindowTracker:
         win = detect_tile_windows(frames, predictions_uv_px, self.levels, self.config,
                                   self.search_radius_px)
         dets = win.to_detections(self.cameras)
-        found = win.status == FOUND
         miss = self.seen & ((win.status == LOST) | (win.status == AMBIGUOUS))
-        self.seen = found
-        for c in np.flatnonzero(miss.any(axis=1)):
+        self.seen = win.status == FOUND
+        # periodic refresh, staggered over the cameras (one set never searches them all)
+        period = self.full_frame_every
+        due = (k + (np.arange(n) * period) // n) % period == 0
+        for c in np.flatnonzero(miss.any(axis=1) | due):
             dets[c] = self._full(c, frames[c])
             uv = _assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px, self.gate_px)
             self.seen[c] = np.isfinite(uv[:, 0])

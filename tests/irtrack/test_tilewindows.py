@@ -112,9 +112,10 @@ def test_input_checks(scene):
 def test_tracker_policy_full_search_windows_fallback_refresh(scene):
     """Set 0 (no predictions): full search of all 5 cameras; then windows only (no full
     search) while every seen marker is found; a marker seen before and hidden in one
-    camera -> full search of that camera only; refresh of all cameras every 4 sets."""
+    camera -> full search of that camera only; the periodic refresh searches each camera
+    once per period, one camera per set (staggered)."""
     rig = scene[0]
-    tracker = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=4)
+    tracker = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=100)
     frames, truth, _, _ = _frame_set(scene, 0)
     tracker.detect(frames, None)
     assert tracker.n_full_frame == 5
@@ -134,10 +135,20 @@ def test_tracker_policy_full_search_windows_fallback_refresh(scene):
                             fr.tiles[keep], fr.background_dn)
     dets = tracker.detect(frames, pred)
     assert tracker.n_full_frame == 6  # camera 2 only
-    assert len(dets[2]) < truth.visible[2].sum()
+    assert len(dets[2]) == truth.visible[2].sum() - 1
     frames, truth, _, _ = _frame_set(scene, 4)
-    tracker.detect(frames, np.where(truth.visible[:, :, None], truth.uv_px, np.nan))
-    assert tracker.n_full_frame == 11  # the periodic refresh: all 5 cameras
+    pred = np.where(truth.visible[:, :, None], truth.uv_px, np.nan)
+    tracker.detect(frames, pred)
+    assert tracker.n_full_frame == 6  # not seen last set: no fallback for it now
+    # staggered refresh: period 5, 10 sets -> each camera twice, one camera per set
+    stagger = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=5)
+    stagger.detect(frames, None)
+    counts = []
+    for _ in range(10):
+        before = stagger.n_full_frame
+        stagger.detect(frames, pred)
+        counts.append(stagger.n_full_frame - before)
+    assert counts == [1] * 10
 
 
 def test_tracker_default_matches_the_full_search_every_set(scene):
@@ -145,7 +156,7 @@ def test_tracker_default_matches_the_full_search_every_set(scene):
     object_frames='tiles' (full search every set) give the same z to <= 1e-3 mm (measured
     1.1e-4 mm: tracking keeps the threshold of the last full search, 'tiles' re-estimates
     it every set; with the same levels the centroids agree to 1e-12 px, test above), z RMS
-    vs truth <= 0.03 mm (measured 0.014 mm), and no full search after acquisition."""
+    vs truth <= 0.03 mm (measured 0.014 mm), and no fallback search after acquisition."""
     from irtrack.pipeline import Tracker, TrackerConfig
 
     rig, layout, _, _ = scene
@@ -160,4 +171,6 @@ def test_tracker_default_matches_the_full_search_every_set(scene):
         errs.append(a.z_mm - z)
     assert max(dz) <= 1e-3
     assert np.sqrt(np.mean(np.square(errs))) <= 0.03
-    assert fast._tile_windows.n_full_frame == 5  # acquisition only, then windows
+    # acquisition (5 cameras), then windows; staggered refreshes (period 50): cam4 at set
+    # 10, cam3 at set 20; no fallback
+    assert fast._tile_windows.n_full_frame == 7
