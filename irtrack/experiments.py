@@ -106,10 +106,13 @@ class Scenario:
             raise ConfigError(f"omega_rad_s must be > 0, found {self.omega_rad_s}")
         if not self.amplitude_mm > 0:
             raise ConfigError(f"amplitude_mm must be > 0, found {self.amplitude_mm}")
-        if self.duration_s is not None and self.duration_s <= self.settle_s:
+        cycle_s = 2 * math.pi / self.omega_rad_s
+        if self.duration_s is not None and self.duration_s < self.settle_s + cycle_s:
             raise ConfigError(
-                f"duration_s {self.duration_s} must exceed settle_s {self.settle_s} (the steady "
-                "window starts there); use a longer --duration-s"
+                f"duration_s {self.duration_s:g} must cover settle_s {self.settle_s:g} plus one "
+                f"reference cycle ({cycle_s:.2f} s at omega {self.omega_rad_s:g} rad/s), where "
+                f"W_b and L_b are measured; use --duration-s "
+                f"{math.ceil(self.settle_s + cycle_s):d} or more"
             )
 
     @classmethod

@@ -20,6 +20,7 @@ import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from irtrack.errors import ConfigError
@@ -156,6 +157,48 @@ def kinematic_matrix(params: PlantParams) -> np.ndarray:
     return skin @ k
 
 
+@numba.njit(cache=True)
+def _integrate(state, u, n_steps, h, k_a, c_a, k_f, c_f, deadband, rate, lim, half, stiff, m,
+               out):
+    """Fine-step integration of the twelve stations (semi-implicit Euler), compiled.
+
+    state (5, 12) = servo angle [deg], rate [deg/s], backlash output [deg], z [mm],
+    z rate [mm/s], updated in place; u (12,) commands [deg] held; m (12, 12) kinematic
+    matrix [mm/deg]; out (n_steps, 12) receives z after each step (or has 0 rows).
+    Per station and step:
+        e  = deadband(u - a)                           servo error [deg]
+        ad = clip(ad + h (k_a e - c_a ad), +-rate)     rate-limited 2nd-order servo
+        a  = clip(a + h ad, +-lim)                     (rate 0 at the end stops)
+        b  = clip(b, a - half, a + half)               play operator (backlash)
+        c  = m (b + stiff b^3)                         TRIC kinematics + skin coupling
+        zd = zd + h (k_f (c - z) - c_f zd);  z = z + h zd    lightly damped flap mode
+    """
+    n = u.shape[0]
+    a, ad, b, z, zd = state[0], state[1], state[2], state[3], state[4]
+    c = np.empty(n)
+    for s in range(n_steps):
+        for i in range(n):
+            e = u[i] - a[i]
+            e = max(e - deadband, 0.0) if e > 0 else min(e + deadband, 0.0)
+            r = ad[i] + h * (k_a * e - c_a * ad[i])
+            ad[i] = min(max(r, -rate), rate)
+            a[i] += h * ad[i]
+            if a[i] > lim or a[i] < -lim:
+                a[i] = min(max(a[i], -lim), lim)
+                ad[i] = 0.0
+            b[i] = min(max(b[i], a[i] - half), a[i] + half)
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += m[i, j] * (b[j] + stiff * b[j] ** 3)
+            c[i] = acc
+        for i in range(n):
+            zd[i] += h * (k_f * (c[i] - z[i]) - c_f * zd[i])
+            z[i] += h * zd[i]
+        if out.shape[0]:
+            out[s] = z
+
+
 class MorphingPlant:
     """Stateful plant; ``advance(u_cmd_deg, n_steps)`` integrates n fine steps with u held.
 
@@ -196,31 +239,18 @@ class MorphingPlant:
         if u.shape != (N_STATIONS,):
             raise ConfigError(f"u_cmd_deg must have shape (12,), found {u.shape}")
         h, wn, wf = self.h, self.wn, self.wf
-        k_a, c_a = wn * wn, 2 * p.servo_damping * wn
-        k_f, c_f = wf * wf, 2 * p.mode_damping * wf
-        db, rate, lim = p.servo_deadband_deg, p.servo_rate_limit_deg_s, p.servo_limit_deg
-        half = 0.5 * p.backlash_width_deg
-        stiff = p.stiffening / lim**2
-        m = self.matrix
-        a, ad, b = self.angle_deg, self.rate_deg_s, self.backlash_deg
-        z, zd = self.z_mm, self.z_rate_mm_s
-        for s in range(n_steps):
-            e = u - a
-            e = np.sign(e) * np.maximum(np.abs(e) - db, 0.0)  # deadband
-            ad = np.clip(ad + h * (k_a * e - c_a * ad), -rate, rate)
-            a = a + h * ad
-            at_limit = np.abs(a) > lim
-            if at_limit.any():
-                a = np.clip(a, -lim, lim)
-                ad = np.where(at_limit, 0.0, ad)
-            b = np.clip(b, a - half, a + half)  # play operator
-            c = m @ (b + stiff * b**3)
-            zd = zd + h * (k_f * (c - z) - c_f * zd)
-            z = z + h * zd
-            if out is not None:
-                out[s] = z
-        self.angle_deg, self.rate_deg_s, self.backlash_deg = a, ad, b
-        self.z_mm, self.z_rate_mm_s = z, zd
+        out_buf = np.empty((n_steps if out is not None else 0, N_STATIONS))
+        state = np.stack([self.angle_deg, self.rate_deg_s, self.backlash_deg, self.z_mm,
+                          self.z_rate_mm_s])
+        _integrate(state, u, int(n_steps), h, wn * wn, 2 * p.servo_damping * wn, wf * wf,
+                   2 * p.mode_damping * wf, p.servo_deadband_deg, p.servo_rate_limit_deg_s,
+                   p.servo_limit_deg, 0.5 * p.backlash_width_deg,
+                   p.stiffening / p.servo_limit_deg**2, self.matrix, out_buf)
+        if out is not None:
+            out[:n_steps] = out_buf
+        self.angle_deg, self.rate_deg_s, self.backlash_deg, self.z_mm, self.z_rate_mm_s = (
+            state.copy())
+        z = self.z_mm
         self.t_s += n_steps * h
         return z.copy()
 

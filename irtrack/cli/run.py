@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.errors import ControllerError
 from irtrack.errors import IrtrackError
 
 
@@ -124,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.table:
             return _table(ex, params, args)
         return _single(ex, params, args)
-    except IrtrackError as exc:
+    except (IrtrackError, ControllerError) as exc:
         return _fail(str(exc))
 
 
