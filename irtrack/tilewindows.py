@@ -380,7 +380,6 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
     sb = np.empty((ks, ks), np.bool_)
     so = np.empty((ks, ks), np.bool_)
     kc = 2 * (r + 2) + 1
-    cv_ = np.empty((kc, kc))
     cb = np.empty((kc, kc), np.bool_)
     co = np.empty((kc, kc), np.bool_)
     values = np.empty((k, k))
@@ -432,12 +431,14 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
                 continue
             qu = cu + bj - s
             qv = cv + bi - s
-            # 2. check window: whole blob within +-r of the peak, the same peak
-            _fill(cv_, tiles, lut, c, qu, qv, t, w, h, fill_dn[c], False, 0.0, m_uv, m_s,
-                  m_a, cand, 0, 0, gu, gv)
+            # 2. check window (+-(r+2), the blob's patch: sent pixels, NaN where not sent,
+            # which is never bright): whole blob within +-r of the peak, the same peak
+            _patch_known(kp[g], unk[g], tiles, lut, c, qu, qv, t, w, h)
+            cv_ = kp[g]
+            fill_bright = fill_dn[c] > thr[c]
             for i in range(kc):
                 for j in range(kc):
-                    cb[i, j] = cv_[i, j] > thr[c]
+                    cb[i, j] = (cv_[i, j] > thr[c]) or (fill_bright and unk[g, i, j])
             _opened(cb, co)
             extends = False
             best = -1.0
@@ -449,8 +450,8 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
                         continue
                     if i == 1 or j == 1 or i == kc - 2 or j == kc - 2:
                         extends = True
-                    elif cv_[i, j] > best:
-                        best = cv_[i, j]
+                    elif (fill_dn[c] if unk[g, i, j] else cv_[i, j]) > best:
+                        best = fill_dn[c] if unk[g, i, j] else cv_[i, j]
                         bi = i
                         bj = j
             if extends or bi != r + 2 or bj != r + 2:
@@ -459,7 +460,6 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
             good[g] = True
             pk[g, 0] = qu
             pk[g, 1] = qv
-            _patch_known(kp[g], unk[g], tiles, lut, c, qu, qv, t, w, h)
     # 3. centroids: first pass with unsent pixels at the background, then imputation
     for rnd in range(impute_rounds + 1):
         for c in range(n_cams):
