@@ -75,7 +75,8 @@ class TrackerConfig:
             expectations, one compiled call for all cameras and markers
             (irtrack.tilewindows.ObjectWindowTracker), with the full search
             (segment.detect_object_frame) to acquire, for a camera that lost a marker,
-            and every 50 sets: the same centroids as the full search for isolated blobs;
+            and per camera every 125 sets: the same centroids as the full search for
+            isolated blobs (~1.1 ms vs ~20 ms per 5-camera set, benchmarks/bench_detect.py);
             "tiles" = every ObjectFrame searched whole (detect_object_frame) every set;
             "windows" = tiles pasted into a reused canvas and tracked like whole frames
             (no imputation of unsent rims: 3-D RMS 0.020 vs 0.014 mm on the morph wing).

@@ -624,7 +624,10 @@ class ObjectWindowTracker:
     Attributes:
         cameras: camera names, in the order of the frames.
         config: detector settings.
-        full_frame_every: period of the full search of every camera [frame sets], >= 1.
+        full_frame_every: period of the full search of every camera [frame sets], >= 1;
+            default 125 (0.5 s at 250 FPS): a full search costs ~5 ms per camera, so
+            this adds ~0.2 ms per set; markers that reappear near their prediction are
+            found by the windows anyway, the refresh is for far-off ones and the levels.
         search_radius_px: window search radius [px].
         gate_px: largest prediction -> blob distance accepted after a full search [px].
         n_full_frame: full searches run so far (one per camera searched).
@@ -632,7 +635,7 @@ class ObjectWindowTracker:
 
     cameras: list[str]
     config: DetectorConfig = field(default_factory=DetectorConfig)
-    full_frame_every: int = 50
+    full_frame_every: int = 125
     search_radius_px: int = 4
     gate_px: float = 4.0
     levels: list[Levels] | None = field(default=None, init=False)

@@ -171,6 +171,6 @@ def test_tracker_default_matches_the_full_search_every_set(scene):
         errs.append(a.z_mm - z)
     assert max(dz) <= 1e-3
     assert np.sqrt(np.mean(np.square(errs))) <= 0.03
-    # acquisition (5 cameras), then windows; staggered refreshes (period 50): cam4 at set
-    # 10, cam3 at set 20; no fallback
-    assert fast._tile_windows.n_full_frame == 7
+    # acquisition (5 cameras), then windows; staggered refreshes (period 125): cam4 at
+    # set 25; no fallback
+    assert fast._tile_windows.n_full_frame == 6
