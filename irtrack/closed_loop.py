@@ -50,6 +50,7 @@ class VisionFigures:
     simulated_s: float
     latency_ms_p50: float
     latency_ms_p99: float
+    render_ms_p50: float
     measurement_rms_error_mm: float
     measurement_rms_error_controlled_mm: float
     labeled_fraction: float
@@ -71,6 +72,7 @@ def vision_figures(sensor, result, wall_s: float, simulated_s: float) -> VisionF
         simulated_s=simulated_s,
         latency_ms_p50=float(np.percentile(host_ms, 50)),
         latency_ms_p99=float(np.percentile(host_ms, 99)),
+        render_ms_p50=float(1e3 * np.median(sensor.render_s)),
         measurement_rms_error_mm=float(np.sqrt(np.mean(err[ok] ** 2))),
         measurement_rms_error_controlled_mm=float(np.sqrt(np.nanmean(err[:, ci] ** 2))),
         labeled_fraction=float(np.mean(sensor.labeled_fraction)),

@@ -122,7 +122,8 @@ class VisionSensor:
         self.frame_rate_hz = float(true_rig.metadata.get("frame_rate_hz", 250.0))
         self.exposure_s = self.timing.exposure_s
         self.rng = np.random.default_rng(seed)
-        self.host_s: list[float] = []
+        self.host_s: list[float] = []  # images -> z per frame set [s]
+        self.render_s: list[float] = []  # simulated cameras per frame set [s]
         self.labeled_fraction: list[float] = []
         self.reprojection_px: list[float] = []
         if recorder is not None:
@@ -146,12 +147,14 @@ class VisionSensor:
         pose = self.motion.pose_at(t_mid_s)
         points = marker_positions_world(self.layout, z_true_mm, pose)
         normals = led_normals_world(self.layout, pose)
+        t_render = time.perf_counter()
         if self.render == "object":
             frames, _ = self.renderer.render_object(frame, points, normals)
         else:
             frames, _ = self.renderer.render_grayscale(frame, points, normals)
         frames = self._darken(frames, t_mid_s)
         t0 = time.perf_counter()
+        self.render_s.append(t0 - t_render)
         result = self.tracker.process(frames, t_mid_s)
         host_s = time.perf_counter() - t0
         self.host_s.append(host_s)

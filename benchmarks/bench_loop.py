@@ -1,0 +1,73 @@
+"""Real-time factor of the closed loop through the cameras (issue 7).
+
+The SPEC scenario (IM-NDI, omega 3 rad/s, A 4 mm, disturbance in the middle third),
+five 2048 x 2048 cameras at 250 FPS in object mode, the 60 Hz link, the plant at
+1.5 kHz: simulated seconds per wall second, with recording off and on, and the
+same loop with the measurement model (no cameras) as the in-process baseline.
+Goal: RTF >= 2 with recording off (30 s simulated in <= 15 s wall).
+
+    .venv/bin/python benchmarks/bench_loop.py [--duration-s 30] [--repeats 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from irtrack import experiments as ex
+from irtrack.closed_loop import run_vision_case
+
+
+def scenario(duration_s: float, sensor: str) -> ex.Scenario:
+    third = duration_s / 3
+    return ex.Scenario(controller="imndi", omega_rad_s=3.0, duration_s=duration_s,
+                       sensor=sensor, disturbed=True, disturbance_on_s=third,
+                       disturbance_off_s=2 * third)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--duration-s", type=float, default=30.0)
+    p.add_argument("--repeats", type=int, default=1)
+    args = p.parse_args()
+    print(f"closed loop, {args.duration_s:g} s simulated, load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    ex.run_case(scenario(args.duration_s, "model"))  # warm the compiled kernels
+    base = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        ex.run_case(scenario(args.duration_s, "model"))
+        base.append(args.duration_s / (time.perf_counter() - t0))
+    rows = []
+    for label, record in (("vision, recording off", False), ("vision, recording on", True)):
+        rtf, render, host = [], [], []
+        for _ in range(args.repeats):
+            with tempfile.TemporaryDirectory() as d:
+                rrd = Path(d) / "run.rrd" if record else None
+                fig, vis, result, _ = run_vision_case(scenario(args.duration_s, "vision"),
+                                                      rrd=rrd)
+            rtf.append(vis.rtf)
+            render.append(vis.render_ms_p50)
+            host.append(vis.latency_ms_p50)
+        rows.append((label, float(np.median(rtf)), float(np.median(render)),
+                     float(np.median(host))))
+        if not record:
+            first = (vis, fig)
+    print(f"{'loop':<24}{'RTF (median)':>14}{'render ms':>11}{'host P50 ms':>13}{'vs model':>10}")
+    b = float(np.median(base))
+    print(f"{'measurement model':<24}{b:>14.2f}{'-':>11}{'-':>13}{1.0:>10.2f}")
+    for label, rtf, render_ms, host_ms in rows:
+        print(f"{label:<24}{rtf:>14.2f}{render_ms:>11.2f}{host_ms:>13.2f}{rtf / b:>10.3f}")
+    vis, fig = first
+    print(f"goal RTF >= 2 (recording off): {'met' if rows[0][1] >= 2 else 'NOT met'}; "
+          f"vision z error {vis.measurement_rms_error_mm:.4f} mm RMS, tracking RMS "
+          f"{fig.rms_mm:.3f} mm, host P99 {vis.latency_ms_p99:.2f} ms")
+
+
+if __name__ == "__main__":
+    main()
