@@ -357,14 +357,15 @@ def _opened(bright, opened):
 @njit(cache=True, error_model="numpy")
 def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill_dn, bg, thr,
                          sat, pred, s, r, sigma_w0, n_iter, merge_roundness, impute_rounds,
-                         edge_px, res, status, peak_px, first):
+                         edge_px, res, status, peak_px, first, kp, unk):
     """All cameras and markers: peak search, checks, centroid, imputation rounds.
 
     tiles (n, t, t) uint8/uint16 of all cameras; tile_cam (n,); tile_origin (n, 2) (u0, v0);
-    lut (n_cams, gy, gx) int64 scratch, all -1 (restored on return); sizes (n_cams, 2) (w, h);
+    lut (n_cams, gy, gx) int32 scratch, all -1 (restored on return); sizes (n_cams, 2) (w, h);
     pred (n_cams, n_markers, 2); outputs res (n_cams, n_markers, 10) (see _centroid),
     status int8, peak_px float64 (n_cams, n_markers, 2), first bool (first window of
-    its peak pixel in the camera).
+    its peak pixel in the camera); kp (n_cams * n_markers, P, P) float64 and unk (same)
+    bool scratch of the blob patches, P = 2 (r + 2) + 1.
     """
     t = tile_px
     n_cams, n_markers = pred.shape[0], pred.shape[1]
@@ -398,8 +399,6 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
     cand = np.zeros(n_markers, np.int64)
     gu = np.zeros((n_markers, max(pp, k)))
     gv = np.zeros((n_markers, max(pp, k)))
-    kp = np.empty((n, pp, pp))
-    unk = np.empty((n, pp, pp), np.bool_)
     for c in range(n_cams):
         w, h = sizes[c, 0], sizes[c, 1]
         for m in range(n_markers):
@@ -548,8 +547,20 @@ def _lut(n_cams: int, grid_h: int, grid_w: int) -> np.ndarray:
     key = (n_cams, grid_h, grid_w)
     scratch = _SCRATCH.get(key)
     if scratch is None:
-        scratch = _SCRATCH[key] = _Scratch(np.full(key, -1, np.int64))
+        scratch = _SCRATCH[key] = _Scratch(np.full(key, -1, np.int32))
     return scratch.lut
+
+
+_PATCHES: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _patches(n: int, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Reused (n, size, size) float64 / bool scratch of the blob patches."""
+    key = (n, size)
+    out = _PATCHES.get(key)
+    if out is None:
+        out = _PATCHES[key] = (np.empty((n, size, size)), np.empty((n, size, size), bool))
+    return out
 
 
 def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.ndarray,
@@ -604,10 +615,11 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
     status = np.empty((n_cams, n_markers), np.int8)
     peak_px = np.full((n_cams, n_markers, 2), np.nan)
     first = np.zeros((n_cams, n_markers), bool)
+    kp, unk = _patches(n_cams * n_markers, 2 * (cfg.window_radius_px + 2) + 1)
     _tile_windows_kernel(tiles, tile_cam, origins, lut, t, sizes, fill, bg, thr, sat, pred,
                          int(search_radius_px), cfg.window_radius_px, float(cfg.window_sigma_px),
                          cfg.n_iterations, float(cfg.merge_roundness), cfg.object_impute_rounds,
-                         3.0 * cfg.window_sigma_px, res, status, peak_px, first)
+                         3.0 * cfg.window_sigma_px, res, status, peak_px, first, kp, unk)
     found = status == FOUND
     nan = np.where(found, 1.0, np.nan)
     uv = res[:, :, 0:2] * nan[:, :, None]
