@@ -2,8 +2,9 @@
 
 The SPEC scenario (IM-NDI, omega 3 rad/s, A 4 mm, disturbance in the middle third),
 five 2048 x 2048 cameras at 250 FPS in object mode, the 60 Hz link, the plant at
-1.5 kHz: simulated seconds per wall second, with recording off and on, and the
-same loop with the measurement model (no cameras) as the in-process baseline.
+1.5 kHz: simulated seconds per wall second, with recording off and on, the host
+measuring the newest frame per link tick (default) or every frame, and the same
+loop with the measurement model (no cameras) as the in-process baseline.
 Goal: RTF >= 2 with recording off (30 s simulated in <= 15 s wall).
 
     .venv/bin/python benchmarks/bench_loop.py [--duration-s 30] [--repeats 1]
@@ -23,11 +24,11 @@ from irtrack import experiments as ex
 from irtrack.closed_loop import run_vision_case
 
 
-def scenario(duration_s: float, sensor: str) -> ex.Scenario:
+def scenario(duration_s: float, sensor: str, frames: str = "auto") -> ex.Scenario:
     third = duration_s / 3
     return ex.Scenario(controller="imndi", omega_rad_s=3.0, duration_s=duration_s,
                        sensor=sensor, disturbed=True, disturbance_on_s=third,
-                       disturbance_off_s=2 * third)
+                       disturbance_off_s=2 * third, frames=frames)
 
 
 def main() -> None:
@@ -44,19 +45,21 @@ def main() -> None:
         ex.run_case(scenario(args.duration_s, "model"))
         base.append(args.duration_s / (time.perf_counter() - t0))
     rows = []
-    for label, record in (("vision, recording off", False), ("vision, recording on", True)):
+    cases = (("vision newest, no rrd", "newest", False), ("vision newest, rrd", "newest", True),
+             ("vision every, no rrd", "every", False))
+    for label, frames, record in cases:
         rtf, render, host = [], [], []
         for _ in range(args.repeats):
             with tempfile.TemporaryDirectory() as d:
                 rrd = Path(d) / "run.rrd" if record else None
-                fig, vis, result, _ = run_vision_case(scenario(args.duration_s, "vision"),
-                                                      rrd=rrd)
+                fig, vis, result, _ = run_vision_case(
+                    scenario(args.duration_s, "vision", frames), rrd=rrd)
             rtf.append(vis.rtf)
             render.append(vis.render_ms_p50)
             host.append(vis.latency_ms_p50)
         rows.append((label, float(np.median(rtf)), float(np.median(render)),
                      float(np.median(host))))
-        if not record:
+        if label == cases[0][0]:
             first = (vis, fig)
     print(f"{'loop':<24}{'RTF (median)':>14}{'render ms':>11}{'host P50 ms':>13}{'vs model':>10}")
     b = float(np.median(base))

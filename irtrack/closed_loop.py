@@ -94,13 +94,14 @@ def record_series(recorder: Recorder, result) -> None:
     ci = list(result.controlled_stations)
     names = [f"z{i + 1}" for i in ci]
     t = result.t_s
-    recorder.log_series("z/ref", result.frame_t_mid_s, result.frame_z_ref_mm, names)
-    recorder.log_series("z/measured", result.frame_t_mid_s,
-                        result.frame_z_measured_mm[:, ci], names)
+    seen = np.isfinite(result.frame_processing_s)  # frames the host measured
+    t_seen = result.frame_t_mid_s[seen]
+    recorder.log_series("z/ref", t_seen, result.frame_z_ref_mm[seen], names)
+    recorder.log_series("z/measured", t_seen, result.frame_z_measured_mm[seen][:, ci], names)
     recorder.log_series("z/true", result.fine_t_s[::10], result.fine_z_mm[::10][:, ci], names)
     recorder.log_series("servo", t, result.u_deg[:, ci], [f"u{i + 1}_deg" for i in ci])
     recorder.log_series("rls", t, result.rls_error_mm, [f"eps_{n}_mm" for n in names])
-    recorder.log_series("latency", result.frame_t_mid_s, 1e3 * result.frame_processing_s,
+    recorder.log_series("latency", t_seen, 1e3 * result.frame_processing_s[seen],
                         ["available_after_ms"])
     recorder.log_series("latency", t, 1e3 * result.age_s, ["age_at_control_ms"])
 

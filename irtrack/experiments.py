@@ -90,6 +90,7 @@ class Scenario:
     # vision sensor only (irtrack.closed_loop): rendering, calibration file ("" = true rig),
     # host latency modelled as 5-7 ms instead of measured, a camera going dark at a time
     render: str = "object"
+    frames: str = "auto"  # frames the host measures: every | newest | auto (vision: newest)
     calibration: str = ""
     latency_model: bool = False
     dark_camera: str = ""
@@ -290,6 +291,8 @@ def run_case(
     cfg = LoopConfig(
         duration_s=scenario.total_s, seed=scenario.seed, controlled_stations=CONTROLLED,
         extra_stations=extra, exposure_s=getattr(sensor, "exposure_s", LoopConfig.exposure_s),
+        frames=scenario.frames if scenario.frames != "auto"
+        else ("newest" if scenario.sensor == "vision" else "every"),
     )
     result = run_loop(MorphingPlant(params), sensor, ctrl, reference_fn(scenario), cfg, disturbance)
     return figures(scenario, result, getattr(ctrl, "n_held", 0)), result

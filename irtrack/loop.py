@@ -6,6 +6,10 @@ Time line (every delay explicit and recorded):
   exposure midpoint t_mid = f / fps + exposure_s / 2; the sensor sees z_true(t_mid);
 - the measurement is available at t_mid + processing_s (the sensor reports processing_s: a
   model value, or the measured host time of the vision pipeline);
+- which frames the host measures (LoopConfig.frames): "every" frame, or only the "newest"
+  frame that can be ready at each link tick (a latest-frame-wins host: the frames the link
+  could not carry are never processed, which saves ~3/4 of the vision cost at 250 FPS and
+  60 Hz; unmeasured frames are NaN in the per-frame arrays);
 - the link ticks at link_rate_hz: at tick t_k the newest available frame not yet sent is sent
   (zero-order hold otherwise; a packet can be lost with probability packet_loss); its age at
   control time is t_k - t_mid;
@@ -108,9 +112,12 @@ class LoopConfig:
     packet_loss: float = 0.0
     controlled_stations: tuple[int, int] = (2, 3)
     extra_stations: tuple[int, ...] = ()
+    frames: str = "every"
     seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.frames not in ("every", "newest"):
+            raise ConfigError(f"frames must be 'every' or 'newest', found {self.frames!r}")
         if self.duration_s <= 0:
             raise ConfigError(f"duration_s must be > 0, found {self.duration_s}")
         if self.link_rate_hz <= 0:
@@ -230,23 +237,44 @@ def run_loop(
             plant.advance(u_now, stop - step, out=fine_z[step + 1 : stop + 1])
             step = stop
 
+    last_measured = -1
+    last_processing_s = 0.0
+
+    def measure(f: int) -> None:
+        """Sensor sample of frame f: z_true at its exposure midpoint, measured."""
+        nonlocal last_processing_s
+        tm = frame_t_mid[f]
+        x = tm / h
+        i0 = int(np.floor(x))
+        w = x - i0
+        z_true = fine_z[i0] * (1 - w) + fine_z[min(i0 + 1, step)] * w
+        sample = sensor.observe(f, float(tm), z_true)
+        f_true[f] = z_true
+        f_meas[f] = sample.z_mm
+        f_proc[f] = last_processing_s = sample.processing_s
+        f_avail[f] = tm + sample.processing_s
+
     for k in range(n_ticks):
         ts = int(min(tick_step[k], n_fine))
         advance_to(ts)
         t_now = ts * h
-        # camera frames exposed by now: measure them (their data may arrive later)
-        while next_frame < n_frames and frame_t_mid[next_frame] + cfg.exposure_s / 2 <= t_now:
-            tm = frame_t_mid[next_frame]
-            x = tm / h
-            i0 = int(np.floor(x))
-            w = x - i0
-            z_true = fine_z[i0] * (1 - w) + fine_z[min(i0 + 1, step)] * w
-            sample = sensor.observe(next_frame, float(tm), z_true)
-            f_true[next_frame] = z_true
-            f_meas[next_frame] = sample.z_mm
-            f_proc[next_frame] = sample.processing_s
-            f_avail[next_frame] = tm + sample.processing_s
-            next_frame += 1
+        # camera frames exposed by now (their data may arrive later)
+        exposed = next_frame
+        while exposed < n_frames and frame_t_mid[exposed] + cfg.exposure_s / 2 <= t_now:
+            exposed += 1
+        if cfg.frames == "every":  # the host measures every frame
+            for f in range(next_frame, exposed):
+                measure(f)
+        else:  # the host measures the newest frame that can be ready for this tick
+            f = exposed - 1
+            while f > last_measured and frame_t_mid[f] + last_processing_s > t_now + 1e-12:
+                f -= 1
+            if f > last_measured:
+                measure(f)
+                if f_avail[f] > t_now + 1e-12 and f - 1 > last_measured:
+                    measure(f - 1)
+                last_measured = f
+        next_frame = exposed
         k_true[k] = fine_z[ts]
         # newest available frame at this tick
         ready = np.nonzero(f_avail[:next_frame] <= t_now + 1e-12)[0]

@@ -81,8 +81,8 @@ class VisionSensor:
         timing: VisionTiming.
         motion: rigid motion of the wing (default DEFAULT_MOTION).
         dark_cameras: {camera name: time [s] from which it delivers black frames}.
-        recorder: optional Recorder; frames are logged every `record_every` frames,
-            images every `image_every` frames.
+        recorder: optional Recorder; a measured frame is logged when `record_every`
+            frames have passed since the last one logged, images every `image_every`.
         seed: renderer noise and latency-model seed.
     """
 
@@ -97,7 +97,7 @@ class VisionSensor:
         motion: WingMotion = DEFAULT_MOTION,
         dark_cameras: dict[str, float] | None = None,
         recorder: Recorder | None = None,
-        record_every: int = 5,
+        record_every: int = 4,
         image_every: int = 125,
         seed: int = 0,
     ):
@@ -119,6 +119,7 @@ class VisionSensor:
         self.recorder = recorder
         self.record_every = int(record_every)
         self.image_every = int(image_every)
+        self._recorded = self._imaged = -(10**9)  # last frames logged / imaged
         self.frame_rate_hz = float(true_rig.metadata.get("frame_rate_hz", 250.0))
         self.exposure_s = self.timing.exposure_s
         self.rng = np.random.default_rng(seed)
@@ -161,7 +162,7 @@ class VisionSensor:
         self.labeled_fraction.append(float(np.mean(result.measured)))
         self.reprojection_px.append(float(np.nanmean(result.reproj_px))
                                     if np.any(np.isfinite(result.reproj_px)) else np.nan)
-        if self.recorder is not None and frame % self.record_every == 0:
+        if self.recorder is not None and frame - self._recorded >= self.record_every:
             self._record(frame, t_mid_s, frames, result)
         tm = self.timing
         if tm.latency_model_s is None:
@@ -173,14 +174,17 @@ class VisionSensor:
 
     def _record(self, frame: int, t_s: float, frames: list, result: FrameResult) -> None:
         rec = self.recorder
+        self._recorded = frame
         rec.set_frame(frame, t_s)
         names = list(self.layout.names)
         labeled = result.points_world_mm
         for cam, det, img in zip(self.tracker.rig, result.detections, frames, strict=True):
             rec.log_detections(cam.name, det.uv_px, det.flags)
             rec.log_reprojected(cam.name, cam.project(labeled), names)
-            if frame % self.image_every == 0:
+            if frame - self._imaged >= self.image_every:
                 rec.log_image(cam.name, img.to_image() if isinstance(img, ObjectFrame) else img)
+        if frame - self._imaged >= self.image_every:
+            self._imaged = frame
         rec.log_markers(labeled, names, result.unlabeled_world_mm)
         body = result.body_frame
         te = labeled[self.layout.trailing_edge_indices]

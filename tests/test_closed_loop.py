@@ -55,12 +55,12 @@ def test_recording_holds_every_stage(vision_run):
     rows: dict[str, int] = {}
     for chunk in rr.chunk.RrdReader(str(rrd)).stream().collect().stream():
         rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
-    frames = 7 * 250 // 5  # every 5th camera frame is logged
+    frames = 7 * 60  # the newest frame per 60 Hz link tick is measured and logged
     for cam in default_rig().names:
         assert rows[f"/world/cameras/{cam}"] == 2  # Pinhole + Transform3D
         assert rows[f"/world/cameras/{cam}/detections"] >= 0.95 * frames
         assert rows[f"/world/cameras/{cam}/reprojected"] >= 0.95 * frames
-        assert rows[f"/world/cameras/{cam}/image"] >= 7  # every 125th frame
+        assert rows[f"/world/cameras/{cam}/image"] >= 7  # about every 125th frame
     for entity in ("/world/markers/labeled", "/world/markers/unlabeled",
                    "/world/wing/trailing_edge", "/world/wing/body_frame"):
         assert rows[entity] >= 0.95 * frames
@@ -79,7 +79,8 @@ def test_a_camera_going_dark_does_not_stop_the_loop():
     each LED in all five cameras); vision error stays at the 4-camera level."""
     scenario = short_scenario(dark_camera="cam2", dark_at_s=6.2)
     fig, vis, result, _ = run_vision_case(scenario)
-    after = result.frame_t_mid_s > 6.3
+    after = (result.frame_t_mid_s > 6.3) & np.isfinite(result.frame_processing_s)
+    assert after.sum() > 30
     err = result.frame_z_measured_mm[after] - result.frame_z_true_mm[after]
     assert np.isfinite(err).all()
     assert np.sqrt(np.mean(err**2)) < 0.05
@@ -113,3 +114,25 @@ def test_run_on_a_demo_calibration_loses_at_most_ten_percent(tmp_path):
     cal_fig, vis, *_ = run_vision_case(short_scenario(calibration=str(cal)))
     assert vis.measurement_rms_error_mm <= 0.05
     assert cal_fig.rms_mm <= 1.10 * true_fig.rms_mm
+
+
+def test_newest_frame_host_sends_the_same_frames_as_measuring_every_frame():
+    """A latest-frame-wins host (frames="newest") measures ~60 of the 250 frames a
+    second, yet with a constant latency it hands the link exactly the frames a host
+    measuring every frame would."""
+    from irtrack.loop import LoopConfig, ModelSensor, run_loop
+    from synthetic_data.plant import MorphingPlant
+
+    def run(frames):
+        ctrl = ex.make_ff(ex.PlantParams.from_toml(), 0)
+        return run_loop(MorphingPlant(), ModelSensor(jitter_s=0.0), ctrl,
+                        ex.reference_fn(ex.Scenario(controller="ff")),
+                        LoopConfig(duration_s=3.0, frames=frames))
+
+    every, newest = run("every"), run("newest")
+    np.testing.assert_array_equal(every.sample_frame, newest.sample_frame)
+    measured = np.isfinite(newest.frame_processing_s).sum()
+    assert measured <= 3.0 * 60 + 2 < np.isfinite(every.frame_processing_s).sum()
+    used = newest.fresh
+    assert np.all(newest.age_s[used] >= newest.frame_processing_s[
+        newest.sample_frame[used].astype(int)] - 1e-12)

@@ -53,6 +53,10 @@ def _parser() -> argparse.ArgumentParser:
                    "model: z + 0.05 mm noise, 6 ms delay)")
     p.add_argument("--render", default="object", choices=("object", "grayscale"),
                    help="vision: object-mode tiles (fast, default) or whole grey frames")
+    p.add_argument("--frames", default="auto", choices=("auto", "every", "newest"),
+                   help="frames the host measures: every 250 FPS frame, or the newest one "
+                   "ready at each 60 Hz link tick (latest-frame-wins); auto = newest for "
+                   "vision, every for the model")
     p.add_argument("--calibration", type=Path, metavar="CAL.toml",
                    help="vision: the rig the tracker uses (from irtrack-calibrate); default "
                    "the true rig")
@@ -135,7 +139,7 @@ def _scenario(ex, args):
         return ex.Scenario.from_toml(args.scenario)
     fields = dict(controller=args.controller, omega_rad_s=args.omega,
                   amplitude_mm=args.amplitude_mm, duration_s=args.duration_s,
-                  sensor=args.sensor, seed=args.seed, render=args.render,
+                  sensor=args.sensor, seed=args.seed, render=args.render, frames=args.frames,
                   calibration=str(args.calibration or ""), latency_model=args.latency_model)
     if args.dark_camera:
         name, _, at = args.dark_camera.partition("@")
