@@ -78,7 +78,7 @@ def vision_figures(sensor, result, wall_s: float, simulated_s: float) -> VisionF
         labeled_fraction=float(np.mean(sensor.labeled_fraction)),
         mean_reprojection_px=float(np.nanmean(sensor.reprojection_px)),
         delay_ms={
-            "exposure_midpoint": 1e3 * tm.exposure_s / 2,
+            "exposure_midpoint": 1e3 * sensor.exposure_s / 2,
             "transfer": 1e3 * tm.transfer_s,
             "processing_p50": float(np.percentile(host_ms, 50)) if tm.latency_model_s is None
             else 1e3 * float(np.mean(tm.latency_model_s)),

@@ -43,14 +43,14 @@ DEFAULT_MOTION = WingMotion(pitch_amplitude_deg=0.3, pitch_frequency_hz=0.7,
 
 @dataclass(frozen=True)
 class VisionTiming:
-    """Delays of the vision path [s], from the exposure midpoint.
+    """Delays of the vision path after the exposure [s] (the exposure itself is the
+    renderer's SensorModel.exposure_s).
 
     transfer_s: camera readout and transfer to the host (Prime^x-like: ~1 ms).
     latency_model_s: (low, high) host processing drawn uniformly instead of the
         measured host time (Sun et al. 2022 report 5-7 ms), or None = measured.
     """
 
-    exposure_s: float = 1.0 / 750.0
     transfer_s: float = 0.001
     latency_model_s: tuple[float, float] | None = None
 
@@ -113,7 +113,7 @@ class VisionSensor:
         self.renderer = Renderer(true_rig, sensor, seed=seed)
         self.tracker = Tracker(calibration, self.layout)
         self.render = render
-        self.timing = timing or VisionTiming(exposure_s=self.renderer.sensor.exposure_s)
+        self.timing = timing or VisionTiming()
         self.motion = motion
         self.dark = dict(dark_cameras or {})
         self.recorder = recorder
@@ -121,7 +121,7 @@ class VisionSensor:
         self.image_every = int(image_every)
         self._recorded = self._imaged = -(10**9)  # last frames logged / imaged
         self.frame_rate_hz = float(true_rig.metadata.get("frame_rate_hz", 250.0))
-        self.exposure_s = self.timing.exposure_s
+        self.exposure_s = float(self.renderer.sensor.exposure_s)
         self.rng = np.random.default_rng(seed)
         self.host_s: list[float] = []  # images -> z per frame set [s]
         self.render_s: list[float] = []  # simulated cameras per frame set [s]
@@ -170,7 +170,7 @@ class VisionSensor:
         else:
             processing = float(self.rng.uniform(*tm.latency_model_s))
         return SensorSample(np.asarray(result.z_mm, dtype=np.float64),
-                            tm.exposure_s / 2 + tm.transfer_s + processing)
+                            self.exposure_s / 2 + tm.transfer_s + processing)
 
     def _record(self, frame: int, t_s: float, frames: list, result: FrameResult) -> None:
         rec = self.recorder
