@@ -109,16 +109,17 @@ class Recorder:
     def log_detections(self, camera: str, uv_px: np.ndarray, flags: np.ndarray) -> None:
         """(n, 2) centroids [px] and (n,) flags of one camera."""
         flagged = (np.asarray(flags) & (FLAG_MERGED | FLAG_SPLIT)) != 0
-        colors = np.where(flagged[:, None], FLAGGED_COLOR, DETECTION_COLOR)
+        colors = (np.where(flagged[:, None], FLAGGED_COLOR, DETECTION_COLOR).astype(np.uint8)
+                  if flagged.any() else DETECTION_COLOR)
         self.rec.log(f"world/cameras/{camera}/detections",
                      rr.Points2D(uv_px, colors=colors, radii=4.0))
 
-    def log_reprojected(self, camera: str, uv_px: np.ndarray, labels: list[str]) -> None:
-        """(n, 2) labeled markers projected into one camera [px]."""
+    def log_reprojected(self, camera: str, uv_px: np.ndarray) -> None:
+        """(n, 2) labeled markers projected into one camera [px] (names are on the 3-D
+        markers; 2-D labels would double the cost of a frame)."""
         ok = np.all(np.isfinite(uv_px), axis=1)
-        self.rec.log(f"world/cameras/{camera}/reprojected", rr.Points2D(
-            uv_px[ok], labels=[lb for lb, k in zip(labels, ok, strict=True) if k],
-            colors=REPROJECTED_COLOR, radii=7.0, show_labels=False))
+        self.rec.log(f"world/cameras/{camera}/reprojected",
+                     rr.Points2D(uv_px[ok], colors=REPROJECTED_COLOR, radii=7.0))
 
     def log_markers(self, labeled_world_mm: np.ndarray, labels: list[str],
                     unlabeled_world_mm: np.ndarray) -> None:

@@ -97,8 +97,8 @@ class VisionSensor:
         motion: WingMotion = DEFAULT_MOTION,
         dark_cameras: dict[str, float] | None = None,
         recorder: Recorder | None = None,
-        record_every: int = 4,
-        image_every: int = 125,
+        record_every: int = 10,
+        image_every: int = 250,
         seed: int = 0,
     ):
         if render not in ("object", "grayscale"):
@@ -180,7 +180,7 @@ class VisionSensor:
         labeled = result.points_world_mm
         for cam, det, img in zip(self.tracker.rig, result.detections, frames, strict=True):
             rec.log_detections(cam.name, det.uv_px, det.flags)
-            rec.log_reprojected(cam.name, cam.project(labeled), names)
+            rec.log_reprojected(cam.name, cam.project(labeled))
             if frame - self._imaged >= self.image_every:
                 rec.log_image(cam.name, img.to_image() if isinstance(img, ObjectFrame) else img)
         if frame - self._imaged >= self.image_every:

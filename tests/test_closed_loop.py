@@ -55,15 +55,15 @@ def test_recording_holds_every_stage(vision_run):
     rows: dict[str, int] = {}
     for chunk in rr.chunk.RrdReader(str(rrd)).stream().collect().stream():
         rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
-    frames = 7 * 60  # the newest frame per 60 Hz link tick is measured and logged
+    frames = 7 * 19  # a measured frame is logged once 10 camera frames have passed (~20 Hz)
     for cam in default_rig().names:
         assert rows[f"/world/cameras/{cam}"] == 2  # Pinhole + Transform3D
-        assert rows[f"/world/cameras/{cam}/detections"] >= 0.95 * frames
-        assert rows[f"/world/cameras/{cam}/reprojected"] >= 0.95 * frames
-        assert rows[f"/world/cameras/{cam}/image"] >= 7  # about every 125th frame
+        assert rows[f"/world/cameras/{cam}/detections"] >= frames
+        assert rows[f"/world/cameras/{cam}/reprojected"] >= frames
+        assert rows[f"/world/cameras/{cam}/image"] >= 6  # about every 250th frame (1 Hz)
     for entity in ("/world/markers/labeled", "/world/markers/unlabeled",
                    "/world/wing/trailing_edge", "/world/wing/body_frame"):
-        assert rows[entity] >= 0.95 * frames
+        assert rows[entity] >= frames
     for series in ("z/ref/z3", "z/measured/z4", "z/true/z3", "servo/u3_deg", "rls/eps_z3_mm",
                    "latency/available_after_ms", "latency/age_at_control_ms"):
         assert rows[f"/series/{series}"] > 100

@@ -26,7 +26,7 @@ def test_recording_holds_every_entity_with_its_counts(tmp_path):
         rec.set_frame(frame, frame / 250.0)
         for cam in rig.names:
             rec.log_detections(cam, rng.uniform(0, 2048, (27, 2)), np.zeros(27, np.uint8))
-            rec.log_reprojected(cam, rng.uniform(0, 2048, (27, 2)), [f"m{i}" for i in range(27)])
+            rec.log_reprojected(cam, rng.uniform(0, 2048, (27, 2)))
         rec.log_markers(rng.normal(size=(27, 3)), [f"m{i}" for i in range(27)], np.zeros((2, 3)))
         rec.log_wing(rng.normal(size=(12, 3)), np.eye(3), np.zeros(3))
     rec.log_image("cam0", np.zeros((64, 64), np.uint8))
