@@ -154,15 +154,17 @@ class BacklashInverse:
     planned increments over the next lead_steps samples ("plan": a wrapped controller that plans
     ahead exposes ``planned_du`` (H, m)), or from the previewed reference increment lead_steps
     ahead ("reference", threshold then in mm per sample). It switches only when that motion
-    exceeds the threshold (hysteresis against noise); the compensation
-    moves by at most ramp_deg per sample (default: jump). width_deg (m,) or scalar: play at the
-    servo, deg (e.g. from ``estimate_backlash_width``). The wrapped
+    exceeds the threshold (hysteresis against noise). The jump is split by ``shaper``, parts
+    (fraction, delay in samples) whose fractions sum to 1: e.g. a ZV shaper (positive parts)
+    against the flap mode, or an overdrive pulse ((2, 0), (-1, 1)) that drives the servo
+    across the play faster (the dwell of the output at a reversal is shorter). width_deg (m,)
+    or scalar: play at the servo, deg (e.g. from ``estimate_backlash_width``). The wrapped
     controller (and its model) sees only u; attributes not defined here are forwarded to it.
     """
 
     def __init__(
         self, inner: Controller, width_deg, threshold_deg: float = 0.3, lead_steps: int = 0,
-        ramp_deg: float = np.inf, source: str = "command",
+        source: str = "command",
         shaper: tuple[tuple[float, int], ...] = ((1.0, 0),),
     ) -> None:
         self.inner = inner
@@ -188,7 +190,6 @@ class BacklashInverse:
         self._pending: list[tuple[int, np.ndarray]] = []  # (sample, compensation change)
         self._n = 0
         self._last_out: np.ndarray | None = None
-        self.ramp_deg = float(ramp_deg)  # max change of the compensation per sample
         self.compensation_deg = np.zeros(inner.m)
         self.direction = np.zeros(inner.m)  # 0 until the first motion
         self.anchor = None  # command where the current direction was last confirmed
@@ -236,15 +237,15 @@ class BacklashInverse:
         self.direction = new_direction
         self.anchor = np.where(flip_up | flip_down, u, self.anchor)
         if np.any(change):
-            # input shaping: the jump is split into delayed parts (e.g. a ZV shaper against
-            # the flap mode that the impact at the end of the gap would otherwise ring)
+            # input shaping: the jump is split into delayed parts (a ZV shaper against the
+            # flap mode that the impact at the end of the gap would otherwise ring, or an
+            # overdrive pulse that crosses the gap faster)
             for frac, delay in self.shaper:
                 self._pending.append((self._n + delay, frac * change))
         due = [c for n, c in self._pending if n <= self._n]
         self._pending = [(n, c) for n, c in self._pending if n > self._n]
-        target = self.compensation_deg + (np.sum(due, axis=0) if due else 0.0)
-        step = np.clip(target - self.compensation_deg, -self.ramp_deg, self.ramp_deg)
-        self.compensation_deg = self.compensation_deg + step
+        if due:
+            self.compensation_deg = self.compensation_deg + np.sum(due, axis=0)
         self._n += 1
         lim = self.inner.limits
         self._last_out = np.clip(u + self.compensation_deg, lim.u_min_deg, lim.u_max_deg)

@@ -64,7 +64,7 @@ CONTROLLER_LABELS = {
     "ff": "FF (static 2x2 map from a static sweep)",
     "imndi": "IM-NDI recommended: receding horizon H=8 on the online incremental model "
     "(N=10, gamma=0.9995, 3 s FF warm-up), neighbour stations as outputs, backlash inverse "
-    "(width from the static sweep, switched on the planned reversal, ZV-shaped jump)",
+    "(width from the static sweep, switched on the planned reversal > 0.4 deg, overdrive jump)",
     "imndi-paper": "IM-NDI paper (literal eq. 23, N=50, paper's safeguards)",
     "indi": "INDI (one-step, fixed effectiveness)",
     "pid": "PID (static decoupler, anti-windup)",
@@ -173,10 +173,14 @@ def identified_backlash_deg(params: PlantParams) -> np.ndarray:
 
 def make_imndi(
     params: PlantParams, seed: int, backlash_inverse: bool = True, backlash_scale: float = 1.0,
-    backlash_threshold_deg: float = 0.3, backlash_lead_steps: int = 3,
-    backlash_ramp_deg: float = np.inf, backlash_source: str = "plan",
-    backlash_shaper: tuple = ((0.62, 0), (0.38, 2)), neighbours: bool = True, **overrides,
+    backlash_threshold_deg: float = 0.4, backlash_lead_steps: int = 3,
+    backlash_source: str = "plan", backlash_shaper: tuple = ((2.0, 0), (-1.0, 1)),
+    neighbours: bool = True, **overrides,
 ):
+    """Recommended IM-NDI. The backlash inverse flips when the next 3 planned increments reverse
+    the command by > 0.4 deg (late enough that the output reaches the reference's extreme) with
+    an overdrive pulse (2x the jump for one sample, then 1x) that crosses the play fast, so the
+    output dwells briefly at the tip instead of turning back early (Table I's L_b)."""
     ff = make_ff(params, seed)
     cfg = replace(HorizonConfig(seed=seed), **overrides)
     ctrl = HorizonImndiController(
@@ -186,7 +190,7 @@ def make_imndi(
     if backlash_inverse:
         return BacklashInverse(
             ctrl, backlash_scale * identified_backlash_deg(params), backlash_threshold_deg,
-            backlash_lead_steps, backlash_ramp_deg, backlash_source, backlash_shaper,
+            backlash_lead_steps, backlash_source, backlash_shaper,
         )
     return ctrl
 
