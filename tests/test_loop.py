@@ -111,6 +111,19 @@ def test_recommended_imndi_beats_ff_and_the_literal_law():
     assert np.sqrt(np.nanmean(eps**2)) < 0.2  # the online model predicts one step well
 
 
+def test_recommended_imndi_reaches_the_paper_L_b_at_omega_12():
+    """omega = 12 rad/s, undisturbed, the table's seed (30): L_b 10.98 mm, W_b 0.38 mm
+    (measured; paper 10.82 / 2.08). The previous switching (planned reversal > 0.3 deg, ZV-split
+    jump) turns the output back before the tip: L_b 10.07 mm (measured), below the paper."""
+    sc = Scenario(controller="imndi", omega_rad_s=12.0, seed=30)
+    im, _ = run_case(sc)
+    assert im.L_b_mm >= 10.8187
+    assert im.W_b_mm <= 2.075
+    old, _ = run_case(sc, controller_overrides={
+        "backlash_threshold_deg": 0.3, "backlash_shaper": ((0.62, 0), (0.38, 2))})
+    assert old.L_b_mm < 10.8187
+
+
 def test_identification_error_is_bounded_and_starts_at_1_5_s():
     """Open-loop 20 deg sweep 0.2 pi .. 4 pi rad/s, RLS on at 1.5 s: no update before 1.5 s,
     RMS one-step error 0.14-0.23 mm afterwards (measured; dy per sample up to ~1 mm)."""

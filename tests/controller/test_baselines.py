@@ -85,3 +85,19 @@ def test_backlash_inverse_rejects_bad_shaper():
         from controller import BacklashInverse
 
         BacklashInverse(FeedForward(np.eye(1)), 1.0, shaper=((0.5, 0),))
+
+
+def test_backlash_inverse_overdrive_shaper_jumps_twice_then_settles():
+    """Shaper ((2, 0), (-1, 1)), play width 2 (half 1): the first motion takes the compensation
+    0 -> +2 -> +1; on the reversal sample it goes from +1 to +1 - 2 * 2 = -3 (overdrive), one
+    sample later to -1 (the plain inverse)."""
+    from controller import BacklashInverse
+
+    ctrl = BacklashInverse(FeedForward(np.eye(1)), 2.0, threshold_deg=0.05,
+                           shaper=((2.0, 0), (-1.0, 1)))
+    refs = [0.0, 1.0, 2.0, 3.0, 2.0, 1.0, 0.0]
+    comp = []
+    for r in refs:
+        u = ctrl.step(np.array([0.0]), np.array([r]))[0]
+        comp.append(u - r)
+    np.testing.assert_allclose(comp, [0.0, 2.0, 1.0, 1.0, -3.0, -1.0, -1.0])
