@@ -89,7 +89,7 @@ def test_a_camera_going_dark_does_not_stop_the_loop():
 
 def test_calibration_of_another_rig_is_refused(tmp_path, capsys):
     default_rig(4).save(tmp_path / "four.toml")
-    assert main([*SHORT, "--no-rrd", "--calibration", str(tmp_path / "four.toml")]) == 2
+    assert main([*SHORT, "--calibration", str(tmp_path / "four.toml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "do not match" in err[0] and "cam4" in err[0]
 
@@ -97,11 +97,11 @@ def test_calibration_of_another_rig_is_refused(tmp_path, capsys):
 def test_scenario_typo_and_bad_options_exit_2(tmp_path, capsys):
     path = tmp_path / "s.toml"
     path.write_text('sensor = "vision"\nomgea_rad_s = 3.0\n')
-    assert main(["--scenario", str(path), "--no-rrd"]) == 2
+    assert main(["--scenario", str(path)]) == 2
     assert "omgea_rad_s" in capsys.readouterr().err
-    assert main([*SHORT, "--no-rrd", "--dark-camera", "cam9@1"]) == 2
+    assert main([*SHORT, "--dark-camera", "cam9@1"]) == 2
     assert "cam9" in capsys.readouterr().err
-    assert main([*SHORT, "--no-rrd", "--controller", "mpc"]) == 2
+    assert main([*SHORT, "--controller", "mpc"]) == 2
 
 
 def test_run_on_a_demo_calibration_loses_at_most_ten_percent(tmp_path):

@@ -25,6 +25,8 @@ import numpy as np
 from controller.errors import ControllerError
 from irtrack.errors import IrtrackError
 
+AUTO_RRD = Path("runs/<time>.rrd")  # stands for runs/<YYYYmmdd-HHMMSS>.rrd
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -65,9 +67,10 @@ def _parser() -> argparse.ArgumentParser:
                    "the measured host time; makes runs repeatable")
     p.add_argument("--dark-camera", metavar="NAME@T",
                    help="vision: camera NAME delivers black frames from T seconds on")
-    p.add_argument("--rrd", type=Path, metavar="PATH",
-                   help="Rerun recording (default for vision runs: runs/<time>.rrd)")
-    p.add_argument("--no-rrd", action="store_true", help="do not record")
+    p.add_argument("--rrd", nargs="?", const=AUTO_RRD, type=Path, metavar="PATH",
+                   help="write a Rerun recording (the bare flag: runs/<time>.rrd); the run "
+                   "without any argument records there by default, scripted runs only when "
+                   "asked, so that sweeps do not fill the disk")
     p.add_argument("--spawn", action="store_true", help="stream to a Rerun viewer on this machine")
     p.add_argument("--serve-web", action="store_true",
                    help="serve a Rerun web viewer on 127.0.0.1:9090 until Ctrl-C")
@@ -105,7 +108,10 @@ def _fail(message: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
+    if not argv:  # the built-in scenario: record it
+        args.rrd = AUTO_RRD
     from irtrack import experiments as ex
     from synthetic_data.plant import PlantParams
 
@@ -172,8 +178,9 @@ def _single(ex, params, args) -> int:
     if scenario.sensor == "vision":
         from irtrack.closed_loop import run_vision_case
 
-        if not args.no_rrd:
-            rrd = args.rrd or Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd"
+        rrd = args.rrd
+        if rrd == AUTO_RRD:
+            rrd = Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd"
         fig, vision, result, recorder = run_vision_case(
             scenario, params, rrd=rrd, spawn=args.spawn, serve_web=args.serve_web)
     else:
