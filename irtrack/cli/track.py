@@ -94,6 +94,7 @@ def detect_only(source, out: Path, quiet: bool) -> int:
     if not quiet:
         print(f"{PROG}: {run.n_images} images of {run.n_frames} frames, {n} blobs -> {out}"
               + (f"; {len(run.skipped)} images skipped" if run.skipped else ""))
+        print(run.brightness_text())  # per camera: saturated / merged counts and advice
     return 0
 
 
