@@ -88,7 +88,21 @@ class ImndiConfig:
             )
 
 
-class ImndiController(Controller):
+class _OnlineModelController(Controller):
+    """A controller on the online incremental model (``self.model``): every committed
+    command enters the model's input history; a missing measurement enters as NaN
+    (the model skips that update) and the command is held."""
+
+    def _after_commit(self) -> None:
+        self.model.commit_input(self.u)
+
+    def _on_missing(self) -> None:
+        self.model.observe(np.full(self.model.p, np.nan))
+        self.model.commit_input(self.u)
+        self.last_eps = np.full(self.model.p, np.nan)
+
+
+class ImndiController(_OnlineModelController):
     """Literal IM-NDI, eq. (23):
 
     u[t] = u[t-1] + G11^-1 (dy_ref[t] - F Ybar[t] - G12 Ubar'[t-1] - kp dt e[t] - kd de[t])
@@ -137,13 +151,6 @@ class ImndiController(Controller):
             du = du + self.rng.normal(0.0, cfg.exploration_std_deg, m)
         return self.u + du
 
-    def _after_commit(self) -> None:
-        self.model.commit_input(self.u)
-
-    def _on_missing(self) -> None:
-        self.model.observe(np.full(self.model.p, np.nan))
-        self.model.commit_input(self.u)
-        self.last_eps = np.full(self.model.p, np.nan)
 
 
 Policy = Callable[[np.ndarray, np.ndarray, "np.ndarray | None"], np.ndarray]
@@ -176,7 +183,7 @@ class HorizonConfig:
             raise ControllerError(f"du_penalty must be >= 0, found {self.du_penalty}")
 
 
-class HorizonImndiController(Controller):
+class HorizonImndiController(_OnlineModelController):
     """IM-NDI with an H-step prediction of the identified incremental model.
 
     At each fresh sample: roll eq. (10) forward H samples from the current regressor, once with
@@ -267,10 +274,3 @@ class HorizonImndiController(Controller):
             du = du + self.rng.normal(0.0, cfg.exploration_std_closed_deg, self.m)
         return self.u + du
 
-    def _after_commit(self) -> None:
-        self.model.commit_input(self.u)
-
-    def _on_missing(self) -> None:
-        self.model.observe(np.full(self.model.p, np.nan))
-        self.model.commit_input(self.u)
-        self.last_eps = np.full(self.model.p, np.nan)
