@@ -535,7 +535,7 @@ def plot_loops(grid: list[dict], out_dir, controllers=GRID_CONTROLLERS) -> list:
                 continue
             tr = row["_trace"]
             ax.plot(tr["ref_mm"][:, 0], tr["meas_mm"][:, 0], ".", ms=1.5, color="0.6",
-                    label="frames (250 FPS)")
+                    label="measured frames")
             theta, x, y = steady_cycle(tr["ref_mm"][:, 0], tr["meas_mm"][:, 0], w * tr["t_s"])
             ax.plot(np.append(x, x[0]), np.append(y, y[0]), "-", color="C0", lw=1.5,
                     label="steady cycle")
