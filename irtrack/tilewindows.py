@@ -240,9 +240,10 @@ def _centroid(out, patch, psig, values_s, signal_s, tiles, lut, c, pu, pv, t, w,
               sigma_w0, n_iter, sigma_cap):
     """segment.centroid_windows for one blob seeded at peak (pu, pv), on its patch of this
     pass; writes out[0:9] = u, v, area, peak, roundness, saturated, ok, sigma_blob,
-    amplitude."""
+    amplitude, and out[10] = 1 if every window was a slice of the patch (else 0)."""
     k = values_s.shape[0]
     r = k // 2
+    slack = patch.shape[0] // 2 - r  # windows within +-slack of the peak are patch slices
     values, signal = _window(patch, psig, pu, pv, pu, pv, k, values_s, signal_s, tiles, lut, c,
                              t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a, cand, n_cand,
                              model_r, gu, gv)
@@ -264,6 +265,7 @@ def _centroid(out, patch, psig, values_s, signal_s, tiles, lut, c, pu, pv, t, w,
         first_v = 0.0
     cu = pu + int(np.rint(first_u))
     cv = pv + int(np.rint(first_v))
+    in_patch = abs(cu - pu) <= slack and abs(cv - pv) <= slack
     values, signal = _window(patch, psig, pu, pv, cu, cv, k, values_s, signal_s, tiles, lut, c,
                              t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a, cand, n_cand,
                              model_r, gu, gv)
@@ -283,6 +285,7 @@ def _centroid(out, patch, psig, values_s, signal_s, tiles, lut, c, pu, pv, t, w,
         sv = min(max(int(np.rint(y)), -r), r)
         cu += su
         cv += sv
+        in_patch = in_patch and abs(cu - pu) <= slack and abs(cv - pv) <= slack
         values, signal = _window(patch, psig, pu, pv, cu, cv, k, values_s, signal_s, tiles,
                                  lut, c, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a, cand,
                                  n_cand, model_r, gu, gv)
@@ -338,6 +341,7 @@ def _centroid(out, patch, psig, values_s, signal_s, tiles, lut, c, pu, pv, t, w,
     out[6] = 1.0 if ok else 0.0
     out[7] = sigma_blob
     out[8] = amplitude
+    out[10] = 1.0 if in_patch else 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -395,7 +399,8 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
     m_s = np.ones(n)
     m_a = np.zeros(n)
     m_on = np.zeros(n, np.bool_)
-    out = np.zeros(10)
+    out = np.zeros(11)
+    complete = np.zeros(n, np.bool_)  # blob read no unsent pixel: imputation changes nothing
     cand = np.zeros(n_markers, np.int64)
     gu = np.zeros((n_markers, max(pp, k)))
     gv = np.zeros((n_markers, max(pp, k)))
@@ -468,6 +473,8 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
                 if not good[g]:
                     continue
                 m = g - lo
+                if rnd > 0 and complete[g]:
+                    continue  # its windows lie in sent pixels: the first pass is exact
                 n_cand = 0
                 if rnd > 0:  # models that can reach this blob's windows
                     for g2 in range(lo, hi):
@@ -483,7 +490,9 @@ def _tile_windows_kernel(tiles, tile_cam, tile_origin, lut, tile_px, sizes, fill
                           sigma_w0, n_iter, sigma_cap)
                 for q in range(10):
                     res[c, m, q] = out[q]
-        if rnd == impute_rounds:
+                if rnd == 0:
+                    complete[g] = out[10] > 0 and not unk[g].any()
+        if rnd == impute_rounds or complete[good].all():
             break
         for c in range(n_cams):  # models of this pass, each blob (peak pixel) once
             lo = c * n_markers

@@ -58,6 +58,8 @@ from irtrack.frames import ObjectFrame
 from irtrack.rig import Rig
 
 _MASK64 = (1 << 64) - 1
+_RING_DY = np.repeat([-1, 0, 1], 3)  # the 3 x 3 tiles around a lit tile (row, col steps)
+_RING_DX = np.tile([-1, 0, 1], 3)
 REFERENCE_DISTANCE_MM = 2000.0
 REFERENCE_EXPOSURE_S = 1e-3
 
@@ -98,6 +100,9 @@ class SensorModel:
         object_threshold_dn: object-mode threshold [DN]; tiles with a pixel >= it are
             sent. None -> max(40, background + 7 * read noise).
         object_tile_px: object-mode tile edge [px].
+        object_guard_ring: object mode also sends the 8 neighbour tiles of every tile
+            that reaches the threshold, so a tracking window (<= tile_px px around a
+            lit pixel) lies in sent pixels and needs no imputation.
         visible_min_peak_dn: an LED counts as visible when its noise-free blob peak is at
             least this far above background [DN] (and its centroid is on the sensor).
         psf_truncation_sigma: blob patches extend this many sigma [-].
@@ -123,6 +128,7 @@ class SensorModel:
     ghost_sigma_scale: float = 1.4
     object_threshold_dn: float | None = None
     object_tile_px: int = 8
+    object_guard_ring: bool = True
     visible_min_peak_dn: float = 40.0
     psf_truncation_sigma: float = 4.0
 
@@ -152,6 +158,8 @@ class SensorModel:
         lo, hi = self.hot_pixel_dn
         if not 0.0 <= lo <= hi:
             bad.append(f"hot_pixel_dn = {self.hot_pixel_dn!r} (use 0 <= low <= high)")
+        if not isinstance(self.object_guard_ring, bool):
+            bad.append(f"object_guard_ring = {self.object_guard_ring!r} (use true or false)")
         if int(self.object_tile_px) != self.object_tile_px or not 2 <= self.object_tile_px <= 64:
             bad.append(f"object_tile_px = {self.object_tile_px!r} (use an integer 2..64)")
         if self.object_threshold_dn is not None and not (
@@ -383,6 +391,9 @@ class Renderer:
             z.reshape(self._bank_tiles_y, t, self._bank_tiles_x, t).transpose(0, 2, 1, 3)
         ).reshape(-1, t * t)  # (bank tiles, t * t)
         self._background = pixel_values(np.zeros(z.shape, np.float32), z, s)  # (hb, wb)
+        self._background_tiles = np.ascontiguousarray(self._background.reshape(
+            self._bank_tiles_y, t, self._bank_tiles_x, t).transpose(0, 2, 1, 3)).reshape(
+                -1, t, t)  # (bank tiles, t, t): the guard ring's signal-free tiles
         del z
         key = int(key_seq.generate_state(2, np.uint64)[0])
         self._camera_keys = [_mix64(_mix64(key) ^ c) for c in range(self.n_cams)]
@@ -615,8 +626,8 @@ class Renderer:
             tiles, keys = total, keys[first]
         return keys, tiles
 
-    def _tile_pixels(self, frame_index: int, keys: np.ndarray, signal: np.ndarray):
-        """Sensor values of tiles: (cam, tile row, tile col, (t, t, n) sensor dtype)."""
+    def _bank_tiles(self, frame_index: int, keys: np.ndarray):
+        """(cam, tile row, tile col, noise-bank tile index) of tile keys (n,) in a frame."""
         t = self.sensor.object_tile_px
         cam_of = keys // self._tiles_per_cam
         ty, tx = np.divmod(keys - cam_of * self._tiles_per_cam, self._tiles_x[cam_of])
@@ -625,6 +636,12 @@ class Renderer:
         offsets //= t
         bank_tile = ((ty + offsets[cam_of, 0]) % self._bank_tiles_y * self._bank_tiles_x
                      + (tx + offsets[cam_of, 1]) % self._bank_tiles_x)
+        return cam_of, ty, tx, bank_tile
+
+    def _tile_pixels(self, frame_index: int, keys: np.ndarray, signal: np.ndarray):
+        """Sensor values of tiles: (cam, tile row, tile col, (t, t, n) sensor dtype)."""
+        t = self.sensor.object_tile_px
+        cam_of, ty, tx, bank_tile = self._bank_tiles(frame_index, keys)
         z = self._z_tiles.take(bank_tile, axis=0).T.reshape(t, t, -1)  # (t, t, n)
         values = pixel_values(signal, z, self.sensor)
         return cam_of, ty, tx, values
@@ -665,28 +682,64 @@ class Renderer:
         return images, truth
 
     # ---------------------------------------------------------- object mode
+    def _with_guard_ring(self, frame_index, keys, cam_of, ty, tx, tiles):
+        """The tiles reaching the threshold and their 8 neighbours on the sensor.
+
+        keys (n,) sorted tile keys of every touched tile, tiles (t, t, n) their values.
+        Returns (ring keys (m,) sorted, (m, t, t) values): touched tiles keep theirs,
+        the others (no signal) are the background bank's tiles of this frame.
+        """
+        t = self.sensor.object_tile_px
+        lit = np.flatnonzero(tiles.reshape(t * t, -1).max(axis=0) >= self._threshold)
+        c, y, x = cam_of[lit], ty[lit], tx[lit]
+        ny = (y[:, None] + _RING_DY).ravel()
+        nx = (x[:, None] + _RING_DX).ravel()
+        cc = np.repeat(c, 9)
+        ok = (ny >= 0) & (nx >= 0) & (ny < self._tiles_y[cc]) & (nx < self._tiles_x[cc])
+        ring = cc * self._tiles_per_cam + ny * self._tiles_x[cc] + nx
+        ring = np.sort(ring[ok])
+        ring = ring[np.concatenate([[True], ring[1:] != ring[:-1]])]  # np.unique, faster
+        pos = np.minimum(np.searchsorted(keys, ring), max(len(keys) - 1, 0))
+        touched = keys[pos] == ring if len(keys) else np.zeros(len(ring), bool)
+        empty = np.flatnonzero(~touched)
+        bank_tile = self._bank_tiles(frame_index, ring[empty])[3]
+        out = np.empty((len(ring), t, t), tiles.dtype)
+        out[empty] = self._background_tiles[bank_tile]
+        hit = np.flatnonzero(touched)
+        out[hit] = tiles.transpose(2, 0, 1)[pos[hit]]
+        return ring, out
+
     def render_object(self, frame_index: int, points_world_mm: np.ndarray,
                       led_normals_world: np.ndarray | None = None
                       ) -> tuple[list[ObjectFrame], RenderTruth]:
         """Object-mode frames of every camera: the grid tiles with a pixel >= threshold.
 
         Same arguments as `render_grayscale`; each tile equals the same block of the
-        whole frame bit for bit (pixels beyond the sensor edge are 0).
+        whole frame bit for bit (pixels beyond the sensor edge are 0). With
+        `SensorModel.object_guard_ring` the 8 neighbours of every such tile are sent too
+        (those no blob touches straight from the precomputed background, no signal).
         """
         frame_index = _check_frame(frame_index)
         truth, uv_sub = self._truth(self._as_substeps(points_world_mm), led_normals_world)
-        keys, signal = self._signal_tiles(truth, uv_sub, self._signal_min)
         s = self.sensor
         t = s.object_tile_px
+        guard = s.object_guard_ring
+        # with the guard ring every touched tile may be sent (as a lit tile's neighbour)
+        keys, signal = self._signal_tiles(truth, uv_sub, 0.0 if guard else self._signal_min)
         cam_of, ty, tx, tiles = self._tile_pixels(frame_index, keys, signal)  # (t, t, n)
+        if guard:
+            keys, tiles = self._with_guard_ring(frame_index, keys, cam_of, ty, tx, tiles)
+            cam_of = keys // self._tiles_per_cam
+            ty, tx = np.divmod(keys - cam_of * self._tiles_per_cam, self._tiles_x[cam_of])
         if not self._grid_exact:  # pixels of edge tiles beyond the sensor are 0
             tt = np.arange(t)
             off = ((((ty * t) + tt[:, None]) >= self.sizes_px[cam_of, 1])[:, None, :]
                    | (((tx * t) + tt[:, None]) >= self.sizes_px[cam_of, 0])[None, :, :])
-            tiles[off] = 0
-        hit = np.flatnonzero(tiles.reshape(t * t, -1).max(axis=0) >= self._threshold)
-        tiles = np.ascontiguousarray(tiles[:, :, hit].transpose(2, 0, 1))
-        cam_of, ty, tx = cam_of[hit], ty[hit], tx[hit]
+            tiles[off.transpose(2, 0, 1) if guard else off] = 0
+        if not guard:
+            hit = np.flatnonzero(tiles.reshape(t * t, -1).max(axis=0) >= self._threshold)
+            tiles = np.ascontiguousarray(tiles[:, :, hit].transpose(2, 0, 1))
+            cam_of, ty, tx = cam_of[hit], ty[hit], tx[hit]
         origins = np.stack([tx * t, ty * t], axis=1).astype(np.int32)
         bounds = np.searchsorted(cam_of, np.arange(self.n_cams + 1))
         frames = []

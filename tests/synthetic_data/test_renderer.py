@@ -118,33 +118,59 @@ def test_default_noise_centroids_within_a_tenth_of_a_pixel(renderer):
     assert 0.005 < rms < 0.1
 
 
+def _ring_origins(origins_px: np.ndarray, tile_px: int, size_px) -> np.ndarray:
+    """(m, 2) origins of the tiles at origins_px and their 8 neighbours on the sensor,
+    sorted by row then column (the renderer's order)."""
+    w, h = size_px
+    gx, gy = -(-w // tile_px), -(-h // tile_px)
+    grid = np.zeros((gy, gx), bool)
+    ty, tx = origins_px[:, 1] // tile_px, origins_px[:, 0] // tile_px
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            y, x = ty + dy, tx + dx
+            ok = (y >= 0) & (x >= 0) & (y < gy) & (x < gx)
+            grid[y[ok], x[ok]] = True
+    rows, cols = np.nonzero(grid)
+    return np.stack([cols, rows], axis=1) * tile_px
+
+
 def test_object_tiles_are_the_whole_frame_pixels(rig):
-    """Object mode == the tiles of the whole frame holding a pixel >= threshold, bit for
-    bit: default rig with ghosts and motion blur, a 3-camera 1000x750 12-bit rig whose
-    grid does not divide the sensor, and two cameras of different sizes."""
-    sensor = SensorModel(ghost_ratio=0.3)
-    r = Renderer(rig, sensor, seed=5)
-    motion = np.stack([POINTS + [0.0, 3.0 * k, 0.0] for k in range(5)])  # 12 mm blur
+    """Object mode == the tiles of the whole frame holding a pixel >= threshold (with
+    the guard ring: and their 8 neighbours), bit for bit: default rig with ghosts and
+    motion blur, a 3-camera 1000x750 12-bit rig whose grid does not divide the sensor,
+    and two cameras of different sizes."""
     small = default_rig(3, (1000, 750))
-    r16 = Renderer(small, SensorModel(bit_depth=12, led_flux_dn=23500.0 * 16,
-                                      background_dn=128.0, read_noise_dn=8.0,
-                                      object_tile_px=16), seed=2)
     mixed = Rig((small[0], dataclasses.replace(small[1], size_px=(500, 333))))
-    r_mixed = Renderer(mixed, SensorModel(), seed=4)  # cameras of different sizes
-    for rend, pts in ((r, POINTS), (r, motion), (r16, POINTS), (r_mixed, POINTS)):
-        for frame in (0, 7):
-            images, t1 = rend.render_grayscale(frame, pts, NORMALS)
-            objects, t2 = rend.render_object(frame, pts, NORMALS)
-            np.testing.assert_array_equal(t1.uv_px, t2.uv_px)
-            for img, obj in zip(images, objects, strict=True):
-                ref = object_frame_from_image(obj.camera, img, rend.sensor.threshold_dn,
-                                              obj.tile_px, rend.sensor.background_dn)
-                assert len(obj.tiles) > 10
-                assert obj.tiles.dtype == img.dtype
-                np.testing.assert_array_equal(obj.origins_px, ref.origins_px)
-                np.testing.assert_array_equal(obj.tiles, ref.tiles)
-                above = img >= rend.sensor.threshold_dn
-                np.testing.assert_array_equal(obj.to_image()[above], img[above])
+    for guard in (True, False):
+        sensor = SensorModel(ghost_ratio=0.3, object_guard_ring=guard)
+        r = Renderer(rig, sensor, seed=5)
+        motion = np.stack([POINTS + [0.0, 3.0 * k, 0.0] for k in range(5)])  # 12 mm blur
+        r16 = Renderer(small, SensorModel(bit_depth=12, led_flux_dn=23500.0 * 16,
+                                          background_dn=128.0, read_noise_dn=8.0,
+                                          object_tile_px=16, object_guard_ring=guard), seed=2)
+        r_mixed = Renderer(mixed, SensorModel(object_guard_ring=guard), seed=4)
+        for rend, pts in ((r, POINTS), (r, motion), (r16, POINTS), (r_mixed, POINTS)):
+            for frame in (0, 7):
+                images, t1 = rend.render_grayscale(frame, pts, NORMALS)
+                objects, t2 = rend.render_object(frame, pts, NORMALS)
+                np.testing.assert_array_equal(t1.uv_px, t2.uv_px)
+                for img, obj in zip(images, objects, strict=True):
+                    ref = object_frame_from_image(obj.camera, img, rend.sensor.threshold_dn,
+                                                  obj.tile_px, rend.sensor.background_dn)
+                    assert len(obj.tiles) > 10
+                    assert obj.tiles.dtype == img.dtype
+                    want = (_ring_origins(ref.origins_px, obj.tile_px, obj.size_px) if guard
+                            else ref.origins_px)
+                    assert len(want) > (2 * len(ref.origins_px) if guard else 0)
+                    np.testing.assert_array_equal(obj.origins_px, want)
+                    t = obj.tile_px
+                    h, w = img.shape
+                    padded = np.zeros((h + t, w + t), img.dtype)  # beyond the sensor: 0
+                    padded[:h, :w] = img
+                    blocks = np.stack([padded[v:v + t, u:u + t] for u, v in want])
+                    np.testing.assert_array_equal(obj.tiles, blocks)
+                    above = img >= rend.sensor.threshold_dn
+                    np.testing.assert_array_equal(obj.to_image()[above], img[above])
 
 
 def test_same_seed_same_bytes_and_noise_varies_per_frame(rig, renderer):
