@@ -18,6 +18,7 @@ Units: y in mm, u in deg, dt in s. Shapes: p outputs, m inputs.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -127,30 +128,68 @@ class ImndiController(_OnlineModelController):
         self.n_samples = 0
         self.last_eps = np.full(p, np.nan)  # RLS a-priori prediction error, mm
         self.last_g11 = np.full((p, m), np.nan)  # identified G11 before the bound, mm/deg
+        self._kp_dt = cfg.kp * cfg.dt_s
+        self._n_y = n_y = self.model.n_y
+        self._n_u_prev_end = n_y + (cfg.window - 1) * m
+        self._bind_theta_views()
+        self._fast_2x2 = p == m == 2
+
+    def _bind_theta_views(self) -> None:
+        """Views of the model's Theta (RLS updates it in place): F, G11, G12 of eq. (23)."""
+        n_y, m, theta = self._n_y, self.m, self.model.theta
+        self._theta = theta
+        self._f = theta[:n_y].T  # F (p, N p)
+        self._g11 = theta[n_y : n_y + m].T  # G11 (p, m)
+        self._g12 = theta[n_y + m :].T  # G12 (p, (N - 1) m)
 
     def _compute(self, y, y_ref, ref_preview):
         cfg, model = self.config, self.model
+        if model.theta is not self._theta:  # model or Theta replaced from outside
+            self._bind_theta_views()
         identify = self.n_samples >= cfg.identify_after_samples
-        self.last_eps = model.observe(y, identify=identify)
+        self.last_eps = model.observe_finite(y, identify=identify)  # step() checked y
         self.n_samples += 1
         e = y - y_ref
-        de = np.zeros(self.p) if self.e_prev is None else e - self.e_prev
-        dy_ref = np.zeros(self.p) if self.y_ref_prev is None else y_ref - self.y_ref_prev
+        if self.e_prev is None:
+            de = dy_ref = np.zeros(self.p)
+        else:
+            de = e - self.e_prev
+            dy_ref = y_ref - self.y_ref_prev
         self.e_prev, self.y_ref_prev = e, y_ref.copy()
-        m, n_y = self.m, model.n_y
-        theta = model.theta
-        f = theta[:n_y].T
-        g11 = theta[n_y : n_y + m].T
-        g12 = theta[n_y + m :].T
-        ubar_prev = model.Ubar[: (cfg.window - 1) * m]  # du[t-1] .. du[t-N+1]
-        v = dy_ref - f @ model.Ybar - g12 @ ubar_prev - cfg.kp * cfg.dt_s * e - cfg.kd * de
+        z = model.z
+        # F Ybar[t] + G12 Ubar'[t-1]: Ubar' = du[t-1] .. du[t-N+1]
+        v = (dy_ref - self._f @ z[: self._n_y] - self._g12 @ z[self._n_y : self._n_u_prev_end]
+             - self._kp_dt * e - cfg.kd * de)
+        g11 = self._g11
         self.last_g11 = g11.copy()
-        g11_b = bound_effectiveness(g11, self.g_min)
-        du = safe_inverse_solve(g11_b, v, cfg.g11_min_mm_per_deg)
+        du = None
+        if self._fast_2x2:
+            du = _bounded_inverse_2x2(g11.tolist(), v.tolist(), cfg.g11_min_mm_per_deg)
+        if du is None:
+            du = safe_inverse_solve(
+                bound_effectiveness(g11, self.g_min), v, cfg.g11_min_mm_per_deg
+            )
         if cfg.exploration_std_deg > 0:
-            du = du + self.rng.normal(0.0, cfg.exploration_std_deg, m)
+            du = du + self.rng.normal(0.0, cfg.exploration_std_deg, self.m)
         return self.u + du
 
+
+def _bounded_inverse_2x2(g11: list, v: list, g_min: float) -> np.ndarray | None:
+    """bound_effectiveness (g_min on the diagonal only) then the closed-form branch of
+    safe_inverse_solve, on Python floats (same IEEE operations, bit for bit); None when the
+    bounded G11 (2, 2) is too close to singular (the caller takes the SVD path)."""
+    (a, b), (c, d) = g11
+    if abs(a) < g_min:
+        a = -g_min if a < 0.0 else g_min
+    if abs(d) < g_min:
+        d = -g_min if d < 0.0 else g_min
+    det = a * d - b * c
+    fro2 = a * a + b * b + c * c + d * d
+    s_min2 = 0.5 * (fro2 - math.sqrt(max(fro2 * fro2 - 4.0 * det * det, 0.0)))
+    if s_min2 >= g_min * g_min and det != 0.0:
+        v0, v1 = v
+        return np.array([d * v0 - b * v1, a * v1 - c * v0]) / det
+    return None
 
 
 Policy = Callable[[np.ndarray, np.ndarray, "np.ndarray | None"], np.ndarray]

@@ -101,7 +101,9 @@ class IncrementalModel:
         # BLAS symmetric kernels): the rank-1 update touches one triangle, the forgetting
         # division is a scalar, and symmetry holds by construction.
         self._q = np.asfortranarray(np.eye(self.n))
+        self._q_diag = self._q.reshape(-1, order="F")[:: self.n + 1]  # view of diag(Q)
         self._scale = float(cov0)
+        self._dtheta_t = np.empty((p, self.n))  # work array of the Theta update
         self.cov_trace_max = float(cov_trace_cap) * self.n * float(cov0)
         self.z = np.zeros(self.n)  # [Ybar; Ubar] after the latest commit_input
         self.y_last: np.ndarray | None = None  # last y (measured or model-filled), mm
@@ -145,26 +147,34 @@ class IncrementalModel:
         made now or at the next valid sample (whose increment spans the gap).
         """
         y = np.asarray(y, dtype=float)
-        eps = np.full(self.p, np.nan)
-        missing = not np.all(np.isfinite(y))
-        if self.y_last is None:
-            if not missing:
-                self.y_last = y.copy()
-            return eps
-        if missing:
+        if np.isfinite(y).all():
+            return self.observe_finite(y, identify)
+        if self.y_last is not None:
             dy = self.z @ self.theta if self._z_ready else np.zeros(self.p)
             self._skip_next_update = True
+            self._shift_in_dy(dy)
+        return np.full(self.p, np.nan)
+
+    def observe_finite(self, y: np.ndarray, identify: bool = True) -> np.ndarray:
+        """``observe`` for a y (p,) float array already known finite (no conversion, no check)."""
+        if self.y_last is None:
+            self.y_last = y.copy()
+            return np.full(self.p, np.nan)
+        dy = y - self.y_last
+        if identify and self._z_ready and not self._skip_next_update:
+            eps = self._update(dy)
         else:
-            dy = y - self.y_last
-            if identify and self._z_ready and not self._skip_next_update:
-                eps = self._update(dy)
-            self._skip_next_update = False
+            eps = np.full(self.p, np.nan)
+        self._skip_next_update = False
+        self._shift_in_dy(dy)
+        return eps
+
+    def _shift_in_dy(self, dy: np.ndarray) -> None:
+        """Advance y_last by dy (p,) and shift it into Ybar, newest first."""
         self.y_last = self.y_last + dy
-        # shift Ybar: newest first
         z = self.z
         z[self.p : self.n_y] = z[: self.n_y - self.p]
         z[: self.p] = dy
-        return eps
 
     def commit_input(self, u: np.ndarray) -> None:
         """Record the input u[t] (m,), deg, decided after observe(y[t]); shifts Ubar."""
@@ -185,12 +195,17 @@ class IncrementalModel:
         z, theta, q, c = self.z, self.theta, self._q, self._scale
         q_z = _blas.dsymv(1.0, q, z)  # Q z (upper triangle)
         cov_z = c * q_z  # Cov z
-        denom = self.forgetting + z @ cov_z  # gamma + z^T Cov z
+        denom = self.forgetting + float(z @ cov_z)  # gamma + z^T Cov z
         eps = target - z @ theta  # eq. (16)
-        theta += np.outer(cov_z, eps / denom)  # eq. (17)
+        # eq. (17), in place: Theta^T += (eps / denom) (Cov z)^T
+        # (on Theta^T, rows of length n; the same products and sums as np.outer, bit for bit)
+        dtheta_t = self._dtheta_t
+        np.multiply((eps / denom)[:, None], cov_z, out=dtheta_t)
+        theta_t = theta.T
+        np.add(theta_t, dtheta_t, out=theta_t)
         # eq. (18): Cov - Cov z z^T Cov / denom = scale (Q - (scale / denom) Qz (Qz)^T)
         _blas.dsyr(-c / denom, q_z, a=q, overwrite_a=1)
-        if c * np.trace(q) < self.cov_trace_max:
+        if c * float(self._q_diag.sum()) < self.cov_trace_max:  # trace(Cov)
             c /= self.forgetting  # eq. (18), forgetting; skipped at the cap (anti-windup)
         if not 1e-8 < c < 1e8:  # keep Q well scaled
             q *= c
