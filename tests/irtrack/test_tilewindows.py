@@ -19,12 +19,21 @@ def scene():
 
     rig = default_rig()
     layout = wing.default_layout()
-    renderer = Renderer(rig, seed=21)
+    renderer = Renderer(rig, seed=21)  # object mode with the guard ring (default)
     motion = wing.WingMotion(0.3, 0.7, 0.4, 11.0)
     return rig, layout, renderer, motion
 
 
-def _frame_set(scene, f):
+@pytest.fixture(scope="module")
+def bare_scene(scene):
+    """The scene's renderer without the guard ring: only the lit tiles are sent."""
+    from synthetic_data.renderer import Renderer, SensorModel
+
+    rig, layout, _, motion = scene
+    return rig, layout, Renderer(rig, SensorModel(object_guard_ring=False), seed=21), motion
+
+
+def _frame_set(scene, f, grayscale=False):
     from synthetic_data import wing
 
     rig, layout, renderer, motion = scene
@@ -32,12 +41,44 @@ def _frame_set(scene, f):
     z = 4.0 * np.sin(3.0 * t + np.arange(12))
     pose = motion.pose_at(t)
     points = wing.marker_positions_world(layout, z, pose)
-    frames, truth = renderer.render_object(f, points, wing.led_normals_world(layout, pose))
+    render = renderer.render_grayscale if grayscale else renderer.render_object
+    frames, truth = render(f, points, wing.led_normals_world(layout, pose))
     return frames, truth, z, points
 
 
-def test_tile_windows_give_the_full_search_centroids(scene):
-    """5 cameras x 27 LEDs x 3 frames, predictions off by N(0, 1.2 px): >= 99 % of the
+def test_guard_ring_windows_give_the_whole_frame_centroids(scene):
+    """With the guard ring every window lies in sent pixels: the tile windows equal the
+    whole-frame windows (irtrack.windows.detect_windows on render_grayscale's images)
+    in status and centroid to <= 1e-6 px (measured 1.1e-13 px), without imputation
+    rounds too (so none are needed); 404 of 405 visible LEDs found, RMS vs truth 0.0186
+    px (measured)."""
+    from irtrack.segment import estimate_levels
+    from irtrack.windows import detect_windows
+
+    rng = np.random.default_rng(1)
+    errs, n_found = [], 0
+    no_impute = DetectorConfig(object_impute_rounds=0)
+    for f in (0, 5, 9):
+        frames, truth, _, _ = _frame_set(scene, f)
+        images, _, _, _ = _frame_set(scene, f, grayscale=True)
+        levels = [estimate_levels(img) for img in images]
+        pred = truth.uv_px + rng.normal(0.0, 1.2, truth.uv_px.shape)
+        whole = detect_windows(images, pred, levels, search_radius_px=4)
+        for cfg in (None, no_impute):
+            win = detect_tile_windows(frames, pred, levels, cfg, search_radius_px=4)
+            np.testing.assert_array_equal(win.status, whole.status)
+            np.testing.assert_allclose(win.uv_px, whole.uv_px, rtol=0, atol=1e-6)
+        found = win.status == FOUND
+        n_found += found.sum()
+        errs.append(np.linalg.norm(win.uv_px[found] - truth.uv_px[found], axis=1))
+    assert n_found >= 400
+    rms = float(np.sqrt(np.mean(np.square(np.concatenate(errs)))))
+    assert 0.01 < rms <= 0.025
+
+
+def test_tile_windows_give_the_full_search_centroids(bare_scene):
+    """Without the guard ring (unsent rims imputed from the blob models):
+    5 cameras x 27 LEDs x 3 frames, predictions off by N(0, 1.2 px): >= 99 % of the
     visible LEDs found (measured 404 of 405; the other AMBIGUOUS, never LOST), centroids
     equal to detect_object_frame's (imputation included) to <= 1e-6 px (measured 2.5e-13
     px), RMS vs truth at the Cramer-Rao level (measured 0.0189 px; 0.0305 without the
@@ -45,7 +86,7 @@ def test_tile_windows_give_the_full_search_centroids(scene):
     rng = np.random.default_rng(0)
     diffs, errs, n_found, n_visible = [], [], [], []
     for f in (0, 5, 9):
-        frames, truth, _, _ = _frame_set(scene, f)
+        frames, truth, _, _ = _frame_set(bare_scene, f)
         levels = [object_frame_levels(fr) for fr in frames]
         pred = truth.uv_px + rng.normal(0.0, 1.2, truth.uv_px.shape)
         win = detect_tile_windows(frames, pred, levels, search_radius_px=4)
