@@ -11,6 +11,7 @@ After each step, ``held`` says whether the command was held because y was missin
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,9 +37,14 @@ class InputLimits:
 
     def apply(self, u_prev: np.ndarray, u_new: np.ndarray) -> np.ndarray:
         """Rate-limit then saturate u_new (m,) relative to u_prev (m,); deg."""
-        # np.minimum/np.maximum: np.clip costs ~5 us on tiny arrays
-        du = np.minimum(np.maximum(u_new - u_prev, -self.du_max_deg), self.du_max_deg)
-        return np.minimum(np.maximum(u_prev + du, self.u_min_deg), self.u_max_deg)
+        # on Python floats (m is a few servos): numpy ufuncs cost ~0.5 us each on 2-vectors;
+        # the same operations as np.minimum/np.maximum, NaN propagates
+        d_max, lo, hi = self.du_max_deg, self.u_min_deg, self.u_max_deg
+        return np.array([
+            min(max(up + min(max(un - up, -d_max), d_max), lo), hi)
+            for up, un in zip(np.asarray(u_prev, dtype=float).tolist(),
+                              np.asarray(u_new, dtype=float).tolist(), strict=True)
+        ])
 
 
 def check_vector(name: str, value: np.ndarray, size: int, allow_nan: bool = False) -> np.ndarray:
@@ -46,7 +52,7 @@ def check_vector(name: str, value: np.ndarray, size: int, allow_nan: bool = Fals
     arr = np.asarray(value, dtype=float)
     if arr.shape != (size,):
         raise ControllerError(f"{name} must have shape ({size},), found {arr.shape}")
-    if not allow_nan and not np.isfinite(arr.sum()):
+    if not allow_nan and not math.isfinite(sum(arr.tolist())):
         raise ControllerError(f"{name} must be finite, found {arr}")
     return arr
 
@@ -78,7 +84,7 @@ class Controller:
                 raise ControllerError(
                     f"ref_preview must have shape (H+1, {self.p}), found {ref_preview.shape}"
                 )
-        if not np.isfinite(y.sum()):
+        if not math.isfinite(sum(y.tolist())):
             self.held = True
             self.n_held += 1
             self._on_missing()

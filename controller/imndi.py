@@ -133,6 +133,7 @@ class ImndiController(_OnlineModelController):
         self._n_u_prev_end = n_y + (cfg.window - 1) * m
         self._bind_theta_views()
         self._fast_2x2 = p == m == 2
+        self._prev_2x2: tuple | None = None  # (e0, e1, y_ref0, y_ref1) of the fast 2x2 law
 
     def _bind_theta_views(self) -> None:
         """Views of the model's Theta (RLS updates it in place): F, G11, G12 of eq. (23)."""
@@ -149,6 +150,14 @@ class ImndiController(_OnlineModelController):
         identify = self.n_samples >= cfg.identify_after_samples
         self.last_eps = model.observe_finite(y, identify=identify)  # step() checked y
         self.n_samples += 1
+        z, n_y = model.z, self._n_y
+        # F Ybar[t] and G12 Ubar'[t-1] (Ubar' = du[t-1] .. du[t-N+1])
+        f_ybar = self._f @ z[:n_y]
+        g12_ubar = self._g12 @ z[n_y : self._n_u_prev_end]
+        g11 = self._g11
+        self.last_g11 = g11.copy()
+        if self._fast_2x2:
+            return self._law_2x2(y, y_ref, f_ybar, g12_ubar, g11)
         e = y - y_ref
         if self.e_prev is None:
             de = dy_ref = np.zeros(self.p)
@@ -156,28 +165,48 @@ class ImndiController(_OnlineModelController):
             de = e - self.e_prev
             dy_ref = y_ref - self.y_ref_prev
         self.e_prev, self.y_ref_prev = e, y_ref.copy()
-        z = model.z
-        # F Ybar[t] + G12 Ubar'[t-1]: Ubar' = du[t-1] .. du[t-N+1]
-        v = (dy_ref - self._f @ z[: self._n_y] - self._g12 @ z[self._n_y : self._n_u_prev_end]
-             - self._kp_dt * e - cfg.kd * de)
-        g11 = self._g11
-        self.last_g11 = g11.copy()
-        du = None
-        if self._fast_2x2:
-            du = _bounded_inverse_2x2(g11.tolist(), v.tolist(), cfg.g11_min_mm_per_deg)
-        if du is None:
-            du = safe_inverse_solve(
-                bound_effectiveness(g11, self.g_min), v, cfg.g11_min_mm_per_deg
-            )
+        v = dy_ref - f_ybar - g12_ubar - self._kp_dt * e - cfg.kd * de
+        du = safe_inverse_solve(bound_effectiveness(g11, self.g_min), v, cfg.g11_min_mm_per_deg)
         if cfg.exploration_std_deg > 0:
             du = du + self.rng.normal(0.0, cfg.exploration_std_deg, self.m)
         return self.u + du
 
+    def _law_2x2(self, y, y_ref, f_ybar, g12_ubar, g11) -> np.ndarray:
+        """Eq. (23) for p = m = 2 on Python floats: the same IEEE operations in the same order
+        as the array code (bit-identical commands), without the per-call overhead of numpy on
+        2-vectors. Keeps (e, y_ref) of the previous sample in ``_prev_2x2``."""
+        cfg = self.config
+        y0, y1 = y.tolist()
+        r0, r1 = y_ref.tolist()
+        e0, e1 = y0 - r0, y1 - r1
+        if self._prev_2x2 is None:
+            de0 = de1 = dr0 = dr1 = 0.0
+        else:
+            pe0, pe1, pr0, pr1 = self._prev_2x2
+            de0, de1, dr0, dr1 = e0 - pe0, e1 - pe1, r0 - pr0, r1 - pr1
+        self._prev_2x2 = (e0, e1, r0, r1)
+        f0, f1 = f_ybar.tolist()
+        h0, h1 = g12_ubar.tolist()
+        kp_dt, kd = self._kp_dt, cfg.kd
+        v0 = dr0 - f0 - h0 - kp_dt * e0 - kd * de0
+        v1 = dr1 - f1 - h1 - kp_dt * e1 - kd * de1
+        du = _bounded_inverse_2x2(g11.tolist(), v0, v1, cfg.g11_min_mm_per_deg)
+        if du is None:
+            du = safe_inverse_solve(
+                bound_effectiveness(g11, self.g_min), np.array([v0, v1]), cfg.g11_min_mm_per_deg
+            ).tolist()
+        du0, du1 = du
+        if cfg.exploration_std_deg > 0:
+            n0, n1 = self.rng.normal(0.0, cfg.exploration_std_deg, 2).tolist()
+            du0, du1 = du0 + n0, du1 + n1
+        u0, u1 = self.u.tolist()
+        return np.array([u0 + du0, u1 + du1])
 
-def _bounded_inverse_2x2(g11: list, v: list, g_min: float) -> np.ndarray | None:
-    """bound_effectiveness (g_min on the diagonal only) then the closed-form branch of
-    safe_inverse_solve, on Python floats (same IEEE operations, bit for bit); None when the
-    bounded G11 (2, 2) is too close to singular (the caller takes the SVD path)."""
+
+def _bounded_inverse_2x2(g11: list, v0: float, v1: float, g_min: float) -> tuple | None:
+    """du (du0, du1) = G11b^-1 v: bound_effectiveness (g_min on the diagonal only) then the
+    closed-form branch of safe_inverse_solve, on Python floats (same IEEE operations, bit for
+    bit); None when the bounded G11 (2, 2) is too close to singular (take the SVD path)."""
     (a, b), (c, d) = g11
     if abs(a) < g_min:
         a = -g_min if a < 0.0 else g_min
@@ -187,8 +216,7 @@ def _bounded_inverse_2x2(g11: list, v: list, g_min: float) -> np.ndarray | None:
     fro2 = a * a + b * b + c * c + d * d
     s_min2 = 0.5 * (fro2 - math.sqrt(max(fro2 * fro2 - 4.0 * det * det, 0.0)))
     if s_min2 >= g_min * g_min and det != 0.0:
-        v0, v1 = v
-        return np.array([d * v0 - b * v1, a * v1 - c * v0]) / det
+        return (d * v0 - b * v1) / det, (a * v1 - c * v0) / det
     return None
 
 
