@@ -50,6 +50,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 from scipy.special import erf
 
 from irtrack.camera import rotation_from_rodrigues
@@ -269,6 +270,38 @@ def pixel_values(signal_dn: np.ndarray, z: np.ndarray, sensor: SensorModel) -> n
     return x.astype(sensor.dtype)
 
 
+@njit(cache=True)
+def _object_tile_values(signal, z_tiles, bank_tile, background, read2, gain, max_dn,
+                        threshold, out):
+    """`pixel_values` of object-mode tiles, fused (same float32 operations, bit for bit).
+
+    signal (n, t, t) float32 [DN]; z_tiles (bank tiles, t * t) float32; bank_tile (n,)
+    int64; out (n, t, t) sensor dtype <- the values. Returns lit (n,) bool: the tile has
+    a pixel >= threshold [DN].
+    """
+    n, t = signal.shape[0], signal.shape[1]
+    lit = np.zeros(n, np.bool_)
+    for i in range(n):
+        zrow = z_tiles[bank_tile[i]]
+        hit = False
+        for a in range(t):
+            for b in range(t):
+                sig = signal[i, a, b]
+                noise = sig * gain
+                noise += read2
+                noise = np.sqrt(noise)
+                noise *= zrow[a * t + b]
+                x = sig + background
+                x += noise
+                x = np.rint(x)
+                x = max(x, np.float32(0.0))
+                x = min(x, max_dn)
+                out[i, a, b] = x
+                hit |= x >= threshold
+        lit[i] = hit
+    return lit
+
+
 def object_frame_from_image(camera: str, image: np.ndarray, threshold_dn: float,
                             tile_px: int = 8, background_dn: float = 0.0) -> ObjectFrame:
     """Object-mode frame of a whole image: the grid tiles holding a pixel >= threshold.
@@ -398,6 +431,7 @@ class Renderer:
         key = int(key_seq.generate_state(2, np.uint64)[0])
         self._camera_keys = [_mix64(_mix64(key) ^ c) for c in range(self.n_cams)]
         self._signal_min = self._min_signal_above_threshold()
+        self._offsets_frame, self._offsets = -1, None  # `_bank_tiles` cache of one frame
 
         # grid of object-mode tiles (the signal is always built tile by tile)
         self._tiles_y = -(-self.sizes_px[:, 1] // t)  # (n_cams,)
@@ -537,8 +571,8 @@ class Renderer:
     def _signal_tiles(self, truth: RenderTruth, uv_sub: np.ndarray, min_signal: float = 0.0):
         """Noise-free signal of every grid tile a blob (or hot pixel) touches.
 
-        Returns (keys (n,) int64 sorted, unique; signal (t, t, n) float32 [DN], tile-last
-        layout, row then column within the tile) with key = camera * tiles_per_camera +
+        Returns (keys (n,) int64 sorted, unique; signal (n, t, t) float32 [DN], row then
+        column within the tile) with key = camera * tiles_per_camera +
         tile_row * tiles_x + tile_col. A blob is a Gaussian sampled at pixel centres
         (its discrete centroid is the projected point to ~1e-12 px for sigma >= 1 px),
         normalised to its flux and truncated to a box of +-psf_truncation_sigma; a tile
@@ -586,7 +620,7 @@ class Renderer:
             inbox = ((pix >= lo[:, :, None]) & (pix <= hi[:, :, None])).astype(np.float32)
             neg_inv_2var = (-0.5 / (sigma * sigma))[:, None, None]
             norm = (flux / (n_sub * 2.0 * np.pi * sigma * sigma)).astype(np.float32)[:, None]
-        profiles = []  # per sub-step: (column profiles gx, row profiles gy), (t, pieces)
+        profiles = []  # per sub-step: (column profiles gx, row profiles gy), (pieces, t)
         col_piece = src * k + tj  # row of the piece's profile in (m * k, t)
         row_piece = src * k + ti
         for q in range(n_sub if m else 1):
@@ -598,31 +632,30 @@ class Renderer:
             else:
                 gx = gy = np.zeros((0, t), np.float32)
             hot_gy = self._hot_gy if q == 0 else np.zeros_like(self._hot_gy)
-            profiles.append((np.ascontiguousarray(np.concatenate([gx, self._hot_gx]).take(
-                order, axis=0).T), np.ascontiguousarray(np.concatenate([gy, hot_gy]).take(
-                    order, axis=0).T)))
+            profiles.append((np.concatenate([gx, self._hot_gx]).take(order, axis=0),
+                             np.concatenate([gy, hot_gy]).take(order, axis=0)))
         new = np.concatenate([[True], keys[1:] != keys[:-1]])
         if min_signal > 0 and len(keys):
             # drop tiles whose signal cannot reach min_signal: a piece is at most
             # max(row profile) * max(column profile), a tile at most the sum of its pieces
-            bound = sum(gy.max(axis=0) * gx.max(axis=0) for gx, gy in profiles)
+            bound = sum(gy.max(axis=1) * gx.max(axis=1) for gx, gy in profiles)
             group = np.cumsum(new) - 1
             tile_bound = np.bincount(group, weights=bound)
             keep = np.flatnonzero(tile_bound[group] >= min_signal * (1.0 - 1e-5))
             keys, new = keys[keep], new[keep]
-            profiles = [(gx.take(keep, axis=1), gy.take(keep, axis=1)) for gx, gy in profiles]
+            profiles = [(gx.take(keep, axis=0), gy.take(keep, axis=0)) for gx, gy in profiles]
         tiles = None
         for gx, gy in profiles:  # fixed order: sums are bit-reproducible
-            part = gy[:, None, :] * gx[None, :, :]  # (t, t, pieces)
+            part = gy[:, :, None] * gx[:, None, :]  # (pieces, t, t)
             tiles = part if tiles is None else tiles + part
         # tiles shared by several pieces (neighbouring blobs, hot pixels): sum in order
         if not np.all(new):
             first = np.flatnonzero(new)
             count = np.diff(np.append(first, len(keys)))
-            total = tiles.take(first, axis=2)
+            total = tiles.take(first, axis=0)
             for extra in range(1, int(count.max())):
                 g_more = np.flatnonzero(count > extra)
-                total[:, :, g_more] += tiles.take(first[g_more] + extra, axis=2)
+                total[g_more] += tiles.take(first[g_more] + extra, axis=0)
             tiles, keys = total, keys[first]
         return keys, tiles
 
@@ -631,18 +664,21 @@ class Renderer:
         t = self.sensor.object_tile_px
         cam_of = keys // self._tiles_per_cam
         ty, tx = np.divmod(keys - cam_of * self._tiles_per_cam, self._tiles_x[cam_of])
-        offsets = np.array([self.noise_offset(c, frame_index) for c in range(self.n_cams)],
-                           dtype=np.int64)
-        offsets //= t
+        if self._offsets_frame != frame_index:  # (n_cams, 2) bank shift [tiles], per frame
+            self._offsets = np.array([self.noise_offset(c, frame_index)
+                                      for c in range(self.n_cams)], dtype=np.int64) // t
+            self._offsets_frame = frame_index
+        offsets = self._offsets
         bank_tile = ((ty + offsets[cam_of, 0]) % self._bank_tiles_y * self._bank_tiles_x
                      + (tx + offsets[cam_of, 1]) % self._bank_tiles_x)
         return cam_of, ty, tx, bank_tile
 
     def _tile_pixels(self, frame_index: int, keys: np.ndarray, signal: np.ndarray):
-        """Sensor values of tiles: (cam, tile row, tile col, (t, t, n) sensor dtype)."""
+        """Sensor values of tiles: (cam, tile row, tile col, (n, t, t) sensor dtype);
+        signal (n, t, t) [DN]."""
         t = self.sensor.object_tile_px
         cam_of, ty, tx, bank_tile = self._bank_tiles(frame_index, keys)
-        z = self._z_tiles.take(bank_tile, axis=0).T.reshape(t, t, -1)  # (t, t, n)
+        z = self._z_tiles.take(bank_tile, axis=0).reshape(-1, t, t)  # (n, t, t)
         values = pixel_values(signal, z, self.sensor)
         return cam_of, ty, tx, values
 
@@ -674,23 +710,28 @@ class Renderer:
             oy, ox = self.noise_offset(c, frame_index)
             img = _wrapped_window(self._background, oy, ox, ny * t, nx * t)
             a, b = bounds[c], bounds[c + 1]
-            blocks = values[:, :, a:b].transpose(2, 0, 1)  # (n, t, t)
-            img.reshape(ny, t, nx, t)[ty[a:b], :, tx[a:b], :] = blocks
+            img.reshape(ny, t, nx, t)[ty[a:b], :, tx[a:b], :] = values[a:b]
             if img.shape != (h, w):
                 img = np.ascontiguousarray(img[:h, :w])
             images.append(img)
         return images, truth
 
     # ---------------------------------------------------------- object mode
-    def _with_guard_ring(self, frame_index, keys, cam_of, ty, tx, tiles):
+    def _with_guard_ring(self, frame_index, keys, signal):
         """The tiles reaching the threshold and their 8 neighbours on the sensor.
 
-        keys (n,) sorted tile keys of every touched tile, tiles (t, t, n) their values.
-        Returns (ring keys (m,) sorted, (m, t, t) values): touched tiles keep theirs,
+        keys (n,) sorted tile keys of every touched tile, signal (n, t, t) their signal.
+        Returns (ring keys (m,) sorted, (m, t, t) values): touched tiles get theirs,
         the others (no signal) are the background bank's tiles of this frame.
         """
-        t = self.sensor.object_tile_px
-        lit = np.flatnonzero(tiles.reshape(t * t, -1).max(axis=0) >= self._threshold)
+        s = self.sensor
+        t = s.object_tile_px
+        cam_of, ty, tx, bank_tile = self._bank_tiles(frame_index, keys)
+        tiles = np.empty((len(keys), t, t), s.dtype)
+        lit = _object_tile_values(
+            signal, self._z_tiles, bank_tile, np.float32(s.background_dn),
+            np.float32(s.read_noise_dn * s.read_noise_dn), np.float32(s.gain_dn_per_electron),
+            np.float32(s.max_dn), np.float32(self._threshold), tiles)
         c, y, x = cam_of[lit], ty[lit], tx[lit]
         ny = (y[:, None] + _RING_DY).ravel()
         nx = (x[:, None] + _RING_DX).ravel()
@@ -706,7 +747,7 @@ class Renderer:
         out = np.empty((len(ring), t, t), tiles.dtype)
         out[empty] = self._background_tiles[bank_tile]
         hit = np.flatnonzero(touched)
-        out[hit] = tiles.transpose(2, 0, 1)[pos[hit]]
+        out[hit] = tiles[pos[hit]]
         return ring, out
 
     def render_object(self, frame_index: int, points_world_mm: np.ndarray,
@@ -726,19 +767,20 @@ class Renderer:
         guard = s.object_guard_ring
         # with the guard ring every touched tile may be sent (as a lit tile's neighbour)
         keys, signal = self._signal_tiles(truth, uv_sub, 0.0 if guard else self._signal_min)
-        cam_of, ty, tx, tiles = self._tile_pixels(frame_index, keys, signal)  # (t, t, n)
         if guard:
-            keys, tiles = self._with_guard_ring(frame_index, keys, cam_of, ty, tx, tiles)
+            keys, tiles = self._with_guard_ring(frame_index, keys, signal)  # (n, t, t)
             cam_of = keys // self._tiles_per_cam
             ty, tx = np.divmod(keys - cam_of * self._tiles_per_cam, self._tiles_x[cam_of])
+        else:
+            cam_of, ty, tx, tiles = self._tile_pixels(frame_index, keys, signal)  # (n, t, t)
         if not self._grid_exact:  # pixels of edge tiles beyond the sensor are 0
             tt = np.arange(t)
             off = ((((ty * t) + tt[:, None]) >= self.sizes_px[cam_of, 1])[:, None, :]
                    | (((tx * t) + tt[:, None]) >= self.sizes_px[cam_of, 0])[None, :, :])
-            tiles[off.transpose(2, 0, 1) if guard else off] = 0
+            tiles[off.transpose(2, 0, 1)] = 0
         if not guard:
-            hit = np.flatnonzero(tiles.reshape(t * t, -1).max(axis=0) >= self._threshold)
-            tiles = np.ascontiguousarray(tiles[:, :, hit].transpose(2, 0, 1))
+            hit = np.flatnonzero(tiles.reshape(-1, t * t).max(axis=1) >= self._threshold)
+            tiles = tiles[hit]
             cam_of, ty, tx = cam_of[hit], ty[hit], tx[hit]
         origins = np.stack([tx * t, ty * t], axis=1).astype(np.int32)
         bounds = np.searchsorted(cam_of, np.arange(self.n_cams + 1))
