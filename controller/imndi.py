@@ -281,10 +281,21 @@ class HorizonImndiController(_OnlineModelController):
         self.planned_du = np.zeros((cfg.horizon, m))  # last plan of increments, deg
         h = cfg.horizon
         # impulse scenarios: row 0 free response, row 1 + k*m + j: du[t+k]_j = 1
-        self._dus = np.zeros((1 + h * m, h, m))
+        # impulse scenarios: row 0 free response, row 1 + k*m + j: du[t+k]_j = 1; their
+        # future increments sit in the rollout buffer once for all (see predict_responses)
+        n_win, q = cfg.window, self.model.p + m
+        self._rollout = np.zeros((1 + h * m, (h + n_win) * q))
+        blocks = self._rollout.reshape(1 + h * m, h + n_win, q)
         for k in range(h):
             for j in range(m):
-                self._dus[1 + k * m + j, k, j] = 1.0
+                blocks[1 + k * m + j, h - k, self.model.p + j] = 1.0
+        self._acc = np.empty((1 + h * m, h + 1, self.model.p))
+        # Theta row of each regressor entry in block order [dy[t-i]; du[t-i]], i = 0..N-1
+        pm = self.model.p
+        self._block_rows = np.concatenate([
+            np.r_[i * pm : (i + 1) * pm, self.model.n_y + i * m : self.model.n_y + (i + 1) * m]
+            for i in range(n_win)
+        ])
 
     @property
     def closed(self) -> bool:
@@ -297,24 +308,27 @@ class HorizonImndiController(_OnlineModelController):
 
         y_hat[t+1..t+H] (flattened, H p) = y_free.ravel() + S @ du[t..t+H-1] (flattened, H m).
         """
-        model, h, m, p = self.model, self.config.horizon, self.m, self.model.p
-        n_y, n = model.n_y, model.n
-        theta = model.theta
-        zb = np.tile(model.z, (self._dus.shape[0], 1))
-        ypred = np.empty((zb.shape[0], h, p))
-        y_acc = np.tile(y, (zb.shape[0], 1))
+        model, h, p, pt = self.model, self.config.horizon, self.model.p, self.p
+        n_win, q = model.window, model.p + self.m
+        # Regressors of all scenarios in one buffer of h + N time blocks [dy; du] (q,), newest
+        # first: block b holds (dy[t+h-b], du[t+h-b]); the regressor of prediction step k
+        # (dy_hat[t+k+1]) is blocks h-k .. h-k+N-1, i.e. a contiguous slice: no shifting.
+        buf = self._rollout
+        blocks = buf.reshape(buf.shape[0], h + n_win, q)
+        blocks[:, h:, :p] = model.z[: model.n_y].reshape(n_win, p)  # dy[t] .. dy[t-N+1]
+        blocks[:, h + 1 :, p:] = model.z[model.n_y : model.n - self.m].reshape(n_win - 1, self.m)
+        theta_b = model.theta[self._block_rows]  # Theta rows in the block order
+        n = model.n
         for k in range(h):
-            zb[:, n_y + m :] = zb[:, n_y : n - m]
-            zb[:, n_y : n_y + m] = self._dus[:, k]
-            dy = zb @ theta
-            y_acc = y_acc + dy
-            ypred[:, k] = y_acc
-            zb[:, p:n_y] = zb[:, : n_y - p]
-            zb[:, :p] = dy
-        pt = self.p
-        ypred = ypred[:, :, :pt]
-        y_free = ypred[0]
-        s = (ypred[1:] - y_free).reshape(h * m, h * pt).T
+            lo = (h - k) * q
+            buf[:, lo - q : lo - q + p] = buf[:, lo : lo + n] @ theta_b  # dy_hat[t+k+1]
+        acc = self._acc  # y, then y_hat[t+1..t+H] by a running sum (same order as a loop)
+        acc[:, 0] = y
+        acc[:, 1:] = blocks[:, h - 1 :: -1, :p]  # dy_hat[t+1] .. dy_hat[t+H]
+        np.cumsum(acc, axis=1, out=acc)
+        ypred = acc[:, 1:, :pt]
+        y_free = ypred[0].copy()
+        s = (ypred[1:] - y_free).reshape(h * self.m, h * pt).T
         return y_free, s
 
     def _compute(self, y, y_ref, ref_preview):
