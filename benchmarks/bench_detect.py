@@ -13,7 +13,11 @@ Prints, on renderer frames of the default 5-camera 2048 x 2048 rig and wing:
   search and vs tiles pasted into a canvas + `detect_windows` (the former "windows"
   route) in the same process, and its centroid RMS vs truth (goal ~0.019 px);
 - the Tracker's detect stage and whole `process` per set over the moving wing, per
-  object_frames mode ("tile_windows" default, "windows", "tiles").
+  object_frames mode ("tile_windows" default, "windows", "tiles");
+- the closed loop's sensor step (render_object + Tracker.process, every 4th frame of
+  the moving wing) with and without the object-mode guard ring
+  (SensorModel.object_guard_ring), in the same process: render, detect, render + track
+  medians, their ratio, z RMS, tiles sent.
 
 Run: .venv/bin/python benchmarks/bench_detect.py [--repeats N]
 """
@@ -38,7 +42,7 @@ from irtrack.segment import (
 from irtrack.tilewindows import detect_tile_windows
 from irtrack.windows import FOUND, detect_windows
 from synthetic_data import wing
-from synthetic_data.renderer import Renderer
+from synthetic_data.renderer import Renderer, SensorModel
 from synthetic_data.rig import default_rig
 
 TIMES: dict[str, float] = {}
@@ -86,17 +90,48 @@ def accuracy(renderer, rig, points, normals, n_frames: int = 4):
     return rms, bound, 1.0 - n_miss / n_true, n_false / (n_frames * len(rig.names))
 
 
-def tile_windows(rig, layout, repeats: int) -> None:
-    """Tracking on object-mode tiles: kernel time per set, accuracy, Tracker per mode."""
-    renderer = Renderer(rig, seed=1)
+def sensor_step(rig, layout, n_frames: int = 2000) -> None:
+    """The closed loop's sensor step with / without the guard ring, interleaved."""
     motion = wing.WingMotion(0.3, 0.7, 0.4, 11.0)
-
-    def frame_set(f):
+    runs = {g: (Renderer(rig, SensorModel(object_guard_ring=g), seed=1), Tracker(rig, layout),
+                []) for g in (True, False)}
+    for f in range(0, n_frames, 4):
         t = f / 250.0
         z = 4.0 * np.sin(3.0 * t + np.arange(12))
         pose = motion.pose_at(t)
         x = wing.marker_positions_world(layout, z, pose)
-        frames, truth = renderer.render_object(f, x, wing.led_normals_world(layout, pose))
+        n = wing.led_normals_world(layout, pose)
+        for renderer, tracker, rows in runs.values():
+            t0 = time.perf_counter()
+            frames, _ = renderer.render_object(f, x, n)
+            t1 = time.perf_counter()
+            res = tracker.process(frames, t)
+            t2 = time.perf_counter()
+            rows.append((t1 - t0, res.timing_s["detect"], t2 - t0,
+                         np.sqrt(np.nanmean((res.z_mm - z) ** 2)),
+                         sum(len(fr.tiles) for fr in frames)))
+    med = {g: np.median(np.array(rows[10:]), axis=0) for g, (_, _, rows) in runs.items()}
+    for g, (render_s, detect_s, step_s, z_rms, n_tiles) in med.items():
+        print(f"  sensor step, guard ring {'on ' if g else 'off'}: render {1e3 * render_s:.3f} ms"
+              f" + detect {1e3 * detect_s:.3f} ms; render + track {1e3 * step_s:.3f} ms per set;"
+              f" z RMS {z_rms:.4f} mm; {n_tiles:.0f} tiles")
+    print(f"  guard ring on / off: render + track {med[True][2] / med[False][2]:.3f}, detect"
+          f" {med[True][1] / med[False][1]:.3f}, render {med[True][0] / med[False][0]:.3f}"
+          f" ({(n_frames - 40) // 4} sets, medians)")
+
+
+def tile_windows(rig, layout, repeats: int) -> None:
+    """Tracking on object-mode tiles: kernel time per set, accuracy, Tracker per mode."""
+    renderer = Renderer(rig, seed=1)
+    bare = Renderer(rig, SensorModel(object_guard_ring=False), seed=1)
+    motion = wing.WingMotion(0.3, 0.7, 0.4, 11.0)
+
+    def frame_set(f, rend=renderer):
+        t = f / 250.0
+        z = 4.0 * np.sin(3.0 * t + np.arange(12))
+        pose = motion.pose_at(t)
+        x = wing.marker_positions_world(layout, z, pose)
+        frames, truth = rend.render_object(f, x, wing.led_normals_world(layout, pose))
         return frames, truth, z, x
 
     frames, truth, _, _ = frame_set(0)
@@ -104,6 +139,9 @@ def tile_windows(rig, layout, repeats: int) -> None:
     pred = truth.uv_px + np.random.default_rng(0).normal(0.0, 0.7, truth.uv_px.shape)
     pred[~truth.visible] = np.nan
     t_tw = median_s(lambda: detect_tile_windows(frames, pred, levels), 20 * repeats, "tw")
+    bare_frames = frame_set(0, bare)[0]
+    t_bare = median_s(lambda: detect_tile_windows(bare_frames, pred, levels), 20 * repeats,
+                      "bare")
     canvases = [fr.to_image() for fr in frames]
     t_canvas = median_s(lambda: detect_windows(canvases, pred, levels), 5 * repeats)
     t_full = median_s(lambda: [detect_object_frame(fr, None, lv)
@@ -113,14 +151,18 @@ def tile_windows(rig, layout, repeats: int) -> None:
           f" detect_windows on a pasted canvas {1e3 * t_canvas:.3f} ms (ratio"
           f" {t_tw / t_canvas:.3f}), vs full object-frame search {1e3 * t_full:.3f} ms (ratio"
           f" {t_tw / t_full:.4f})")
-    errs = []
-    for f in range(20):
-        frames, truth, _, _ = frame_set(f)
-        win = detect_tile_windows(frames, truth.uv_px + 0.3, levels)
-        ok = win.status == FOUND
-        errs += list(np.linalg.norm(win.uv_px[ok] - truth.uv_px[ok], axis=1))
-    print(f"  tile-window centroid RMS vs truth {np.sqrt(np.mean(np.square(errs))):.4f} px"
-          f" (2-D, {len(errs)} blobs, 20 sets)")
+    print(f"  with the guard ring (default); without it (unsent rims imputed)"
+          f" {1e3 * t_bare:.3f} ms (fastest {1e3 * TIMES['bare']:.3f} ms), ratio with / without"
+          f" {t_tw / t_bare:.3f}")
+    for name, rend in (("guard ring", renderer), ("no guard ring", bare)):
+        errs = []
+        for f in range(20):
+            frames, truth, _, _ = frame_set(f, rend)
+            win = detect_tile_windows(frames, truth.uv_px + 0.3, levels)
+            ok = win.status == FOUND
+            errs += list(np.linalg.norm(win.uv_px[ok] - truth.uv_px[ok], axis=1))
+        print(f"  tile-window centroid RMS vs truth, {name}:"
+              f" {np.sqrt(np.mean(np.square(errs))):.4f} px (2-D, {len(errs)} blobs, 20 sets)")
     n_sets = 250
     data = [frame_set(f) for f in range(n_sets)]
     for mode in ("tile_windows", "windows", "tiles"):
@@ -219,6 +261,7 @@ def main(argv=None) -> int:
           f" ms / frame, baseline {1e3 * TIMES['base'] / len(images):.3f} ms / frame, tracking"
           f" {1e3 * TIMES['track']:.3f} ms / set, object {1e3 * TIMES['object']:.3f} ms / set")
     tile_windows(rig, layout, args.repeats)
+    sensor_step(rig, layout)
     rms, bound, recall, false_per_frame = accuracy(renderer, rig, points, normals, 8)
     print(f"accuracy (8 frame sets, default noise): isolated-blob centroid RMS {rms:.4f} px"
           f" (2-D) vs Cramer-Rao bound {bound:.4f} px (ratio {rms / bound:.2f}); recall"
