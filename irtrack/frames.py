@@ -1,10 +1,15 @@
 """Image inputs: a whole grey-level frame, or an object-mode frame.
 
 Object mode (like an IR mocap camera's): only the tiles of the sensor that hold
-LED light are sent. Tiles are `tile_px` x `tile_px` blocks on a fixed grid
-(origins are multiples of `tile_px`), so they never overlap, and their pixels are
-exactly those of the whole frame that the same model would render; all other
-pixels are the background. A blob may span several adjacent tiles.
+LED light (a pixel >= the object threshold) are sent, optionally with a guard ring:
+the 8 neighbour tiles of every such tile too (synthetic_data's default,
+`SensorModel.object_guard_ring`), so that the pixels around a blob, down to the
+background, are real and a tracking window (<= tile_px px from a lit pixel) needs no
+imputation. Tiles are `tile_px` x `tile_px` blocks on a fixed grid (origins are
+multiples of `tile_px`), so they never overlap, and their pixels are exactly those
+of the whole frame that the same model would render; all other pixels are the
+background. A blob may span several adjacent tiles. Detection does not need to be
+told which kind of frame it gets: it imputes only pixels that were not sent.
 """
 
 from __future__ import annotations

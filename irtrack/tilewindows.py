@@ -16,6 +16,9 @@ imputation of detect_object_frame: pixels of unsent tiles read as the background
 the first pass, then `object_impute_rounds` times as background + the Gaussian models
 (sigma, amplitude) of the camera's blobs and the blob re-measured. So an isolated blob
 gets the same centroid as the full object-frame search (to ~1e-12 px; tested to 1e-6).
+A blob whose windows read only sent pixels (always so with the renderer's guard ring:
+the 8 neighbour tiles of every lit tile are sent) skips the imputation rounds, which
+could not change it: one centroid pass, equal to the whole frame's (tested to 1e-6 px).
 
 `ObjectWindowTracker` adds the fallback policy of irtrack.windows.WindowTracker for
 object frames: full search (detect_object_frame) of every camera without predictions
