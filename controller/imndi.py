@@ -123,7 +123,7 @@ class ImndiController(_OnlineModelController):
         k = min(p, m)
         g_min[np.arange(k), np.arange(k)] = cfg.g11_min_mm_per_deg
         self.g_min = g_min
-        self.e_prev: np.ndarray | None = None
+        self.e_prev: np.ndarray | None = None  # general path; the 2x2 path keeps _prev_2x2
         self.y_ref_prev: np.ndarray | None = None
         self.n_samples = 0
         self.last_eps = np.full(p, np.nan)  # RLS a-priori prediction error, mm
@@ -280,7 +280,6 @@ class HorizonImndiController(_OnlineModelController):
         self.last_eps = np.full(self.model.p, np.nan)
         self.planned_du = np.zeros((cfg.horizon, m))  # last plan of increments, deg
         h = cfg.horizon
-        # impulse scenarios: row 0 free response, row 1 + k*m + j: du[t+k]_j = 1
         # impulse scenarios: row 0 free response, row 1 + k*m + j: du[t+k]_j = 1; their
         # future increments sit in the rollout buffer once for all (see predict_responses)
         n_win, q = cfg.window, self.model.p + m
