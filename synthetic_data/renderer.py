@@ -59,8 +59,6 @@ from irtrack.frames import ObjectFrame
 from irtrack.rig import Rig
 
 _MASK64 = (1 << 64) - 1
-_RING_DY = np.repeat([-1, 0, 1], 3)  # the 3 x 3 tiles around a lit tile (row, col steps)
-_RING_DX = np.tile([-1, 0, 1], 3)
 REFERENCE_DISTANCE_MM = 2000.0
 REFERENCE_EXPOSURE_S = 1e-3
 
@@ -300,6 +298,67 @@ def _object_tile_values(signal, z_tiles, bank_tile, background, read2, gain, max
                 hit |= x >= threshold
         lit[i] = hit
     return lit
+
+
+@njit(cache=True)
+def _guard_ring(keys, lit, tiles, tiles_per_cam, tiles_x, tiles_y, offsets, bank_tiles_x,
+                bank_tiles_y, background_tiles):
+    """Keys (m,) sorted and values (m, t, t) of the lit tiles and their 8 neighbours.
+
+    keys (n,) sorted tile keys, lit (n,) bool, tiles (n, t, t) their values; tiles_x,
+    tiles_y (n_cams,) grid size; offsets (n_cams, 2) the frame's bank shift [tiles];
+    background_tiles (bank tiles, t, t). Neighbours without a key (no signal) take the
+    bank's background tile.
+    """
+    n_lit = 0
+    for i in range(len(keys)):
+        if lit[i]:
+            n_lit += 1
+    cand = np.empty(9 * n_lit, np.int64)
+    m = 0
+    for i in range(len(keys)):
+        if not lit[i]:
+            continue
+        c = keys[i] // tiles_per_cam
+        rest = keys[i] - c * tiles_per_cam
+        ty = rest // tiles_x[c]
+        tx = rest - ty * tiles_x[c]
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                y = ty + dy
+                x = tx + dx
+                if y >= 0 and x >= 0 and y < tiles_y[c] and x < tiles_x[c]:
+                    cand[m] = c * tiles_per_cam + y * tiles_x[c] + x
+                    m += 1
+    cand = np.sort(cand[:m])
+    n_ring = 0
+    for i in range(m):
+        if i == 0 or cand[i] != cand[i - 1]:
+            cand[n_ring] = cand[i]
+            n_ring += 1
+    ring = cand[:n_ring].copy()
+    t = tiles.shape[1]
+    out = np.empty((n_ring, t, t), tiles.dtype)
+    j = 0
+    for i in range(n_ring):
+        key = ring[i]
+        while j < len(keys) and keys[j] < key:
+            j += 1
+        if j < len(keys) and keys[j] == key:
+            for a in range(t):  # explicit loops: numba's slice copy costs ~0.1 us a tile
+                for b in range(t):
+                    out[i, a, b] = tiles[j, a, b]
+        else:
+            c = key // tiles_per_cam
+            rest = key - c * tiles_per_cam
+            ty = rest // tiles_x[c]
+            tx = rest - ty * tiles_x[c]
+            b = ((ty + offsets[c, 0]) % bank_tiles_y * bank_tiles_x
+                 + (tx + offsets[c, 1]) % bank_tiles_x)
+            for a in range(t):
+                for q in range(t):
+                    out[i, a, q] = background_tiles[b, a, q]
+    return ring, out
 
 
 def object_frame_from_image(camera: str, image: np.ndarray, threshold_dn: float,
@@ -732,23 +791,9 @@ class Renderer:
             signal, self._z_tiles, bank_tile, np.float32(s.background_dn),
             np.float32(s.read_noise_dn * s.read_noise_dn), np.float32(s.gain_dn_per_electron),
             np.float32(s.max_dn), np.float32(self._threshold), tiles)
-        c, y, x = cam_of[lit], ty[lit], tx[lit]
-        ny = (y[:, None] + _RING_DY).ravel()
-        nx = (x[:, None] + _RING_DX).ravel()
-        cc = np.repeat(c, 9)
-        ok = (ny >= 0) & (nx >= 0) & (ny < self._tiles_y[cc]) & (nx < self._tiles_x[cc])
-        ring = cc * self._tiles_per_cam + ny * self._tiles_x[cc] + nx
-        ring = np.sort(ring[ok])
-        ring = ring[np.concatenate([[True], ring[1:] != ring[:-1]])]  # np.unique, faster
-        pos = np.minimum(np.searchsorted(keys, ring), max(len(keys) - 1, 0))
-        touched = keys[pos] == ring if len(keys) else np.zeros(len(ring), bool)
-        empty = np.flatnonzero(~touched)
-        bank_tile = self._bank_tiles(frame_index, ring[empty])[3]
-        out = np.empty((len(ring), t, t), tiles.dtype)
-        out[empty] = self._background_tiles[bank_tile]
-        hit = np.flatnonzero(touched)
-        out[hit] = tiles[pos[hit]]
-        return ring, out
+        return _guard_ring(keys, lit, tiles, self._tiles_per_cam, self._tiles_x,
+                           self._tiles_y, self._offsets, self._bank_tiles_x,
+                           self._bank_tiles_y, self._background_tiles)
 
     def render_object(self, frame_index: int, points_world_mm: np.ndarray,
                       led_normals_world: np.ndarray | None = None
