@@ -122,8 +122,8 @@ def sensor_step(rig, layout, n_frames: int = 2000) -> None:
 
 def tile_windows(rig, layout, repeats: int) -> None:
     """Tracking on object-mode tiles: kernel time per set, accuracy, Tracker per mode."""
-    renderer = Renderer(rig, seed=1)
-    bare = Renderer(rig, SensorModel(object_guard_ring=False), seed=1)
+    renderer = Renderer(rig, seed=1)  # default: lit tiles only
+    guarded = Renderer(rig, SensorModel(object_guard_ring=True), seed=1)
     motion = wing.WingMotion(0.3, 0.7, 0.4, 11.0)
 
     def frame_set(f, rend=renderer):
@@ -139,9 +139,9 @@ def tile_windows(rig, layout, repeats: int) -> None:
     pred = truth.uv_px + np.random.default_rng(0).normal(0.0, 0.7, truth.uv_px.shape)
     pred[~truth.visible] = np.nan
     t_tw = median_s(lambda: detect_tile_windows(frames, pred, levels), 20 * repeats, "tw")
-    bare_frames = frame_set(0, bare)[0]
-    t_bare = median_s(lambda: detect_tile_windows(bare_frames, pred, levels), 20 * repeats,
-                      "bare")
+    ring_frames = frame_set(0, guarded)[0]
+    t_ring = median_s(lambda: detect_tile_windows(ring_frames, pred, levels), 20 * repeats,
+                      "ring")
     canvases = [fr.to_image() for fr in frames]
     t_canvas = median_s(lambda: detect_windows(canvases, pred, levels), 5 * repeats)
     t_full = median_s(lambda: [detect_object_frame(fr, None, lv)
@@ -151,10 +151,9 @@ def tile_windows(rig, layout, repeats: int) -> None:
           f" detect_windows on a pasted canvas {1e3 * t_canvas:.3f} ms (ratio"
           f" {t_tw / t_canvas:.3f}), vs full object-frame search {1e3 * t_full:.3f} ms (ratio"
           f" {t_tw / t_full:.4f})")
-    print(f"  with the guard ring (default); without it (unsent rims imputed)"
-          f" {1e3 * t_bare:.3f} ms (fastest {1e3 * TIMES['bare']:.3f} ms), ratio with / without"
-          f" {t_tw / t_bare:.3f}")
-    for name, rend in (("guard ring", renderer), ("no guard ring", bare)):
+    print(f"  on frames with the guard ring (no imputation needed) {1e3 * t_ring:.3f} ms"
+          f" (fastest {1e3 * TIMES['ring']:.3f} ms), ratio with / without {t_ring / t_tw:.3f}")
+    for name, rend in (("guard ring", guarded), ("no guard ring", renderer)):
         errs = []
         for f in range(20):
             frames, truth, _, _ = frame_set(f, rend)

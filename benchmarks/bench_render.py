@@ -1,7 +1,7 @@
 """Renderer speed: grayscale ms per 2048 x 2048 frame, object mode ms per 5-camera set.
 
 Goals (issue 2): grayscale <= 15 ms per frame, object mode <= 0.5 ms per five-camera
-frame set, 27 LEDs (with the guard ring, the default; also printed without it).
+frame set, 27 LEDs (default: no guard ring; also printed with the guard ring).
 Baselines measured in the same process, so the ratios survive a busy machine: one 4 MB
 frame copy (np.copyto) and one full-frame standard-normal draw (what a naive renderer
 would pay per frame).
@@ -65,9 +65,9 @@ def main() -> None:
     obj_s = median_s(obj, args.repeats)
     obj_blur_s = median_s(lambda i: renderer.render_object(i, blurred, normals), args.repeats)
     truth_s = median_s(lambda i: renderer.truth(points, normals), args.repeats)
-    bare = Renderer(rig, SensorModel(object_guard_ring=False), seed=0)
-    obj_bare = lambda i: bare.render_object(i, points, normals)  # noqa: E731
-    obj_bare_s = median_s(obj_bare, args.repeats)
+    guarded = Renderer(rig, SensorModel(object_guard_ring=True), seed=0)
+    obj_ring = lambda i: guarded.render_object(i, points, normals)  # noqa: E731
+    obj_ring_s = median_s(obj_ring, args.repeats)
 
     print(f"baseline: 4 MB frame copy {copy_s * 1e3:.3f} ms; full-frame standard_normal"
           f" {normal_s * 1e3:.1f} ms")
@@ -78,9 +78,9 @@ def main() -> None:
           f" = {obj_s / copy_s:.2f} frame copies (fastest run {BEST[obj] * 1e3:.3f} ms);"
           " with 4-step motion blur"
           f" {obj_blur_s * 1e3:.3f} ms; projection + photometry alone {truth_s * 1e3:.3f} ms")
-    print(f"  object mode without the guard ring {obj_bare_s * 1e3:.3f} ms (fastest"
-          f" {BEST[obj_bare] * 1e3:.3f} ms); ratio with / without {obj_s / obj_bare_s:.3f}")
-    for name, rend in (("with the guard ring", renderer), ("without", bare)):
+    print(f"  object mode with the guard ring {obj_ring_s * 1e3:.3f} ms (fastest"
+          f" {BEST[obj_ring] * 1e3:.3f} ms); ratio with / without {obj_ring_s / obj_s:.3f}")
+    for name, rend in (("with the guard ring", guarded), ("without", renderer)):
         n_tiles = sum(len(f.tiles) for f in rend.render_object(0, points, normals)[0])
         print(f"object mode {name} sends {n_tiles} tiles of 8x8 px per set"
               f" ({n_tiles * 64 / (5 * 2048 * 2048) * 100:.3f} % of the pixels)")

@@ -2,7 +2,7 @@
 
 Object mode (like an IR mocap camera's): only the tiles of the sensor that hold
 LED light (a pixel >= the object threshold) are sent, optionally with a guard ring:
-the 8 neighbour tiles of every such tile too (synthetic_data's default,
+the 8 neighbour tiles of every such tile too (synthetic_data's
 `SensorModel.object_guard_ring`), so that the pixels around a blob, down to the
 background, are real and a tracking window (<= tile_px px from a lit pixel) needs no
 imputation. Tiles are `tile_px` x `tile_px` blocks on a fixed grid (origins are

@@ -101,7 +101,7 @@ class SensorModel:
         object_tile_px: object-mode tile edge [px].
         object_guard_ring: object mode also sends the 8 neighbour tiles of every tile
             that reaches the threshold, so a tracking window (<= tile_px px around a
-            lit pixel) lies in sent pixels and needs no imputation.
+            lit pixel) lies in sent pixels and needs no imputation (~6x the tiles).
         visible_min_peak_dn: an LED counts as visible when its noise-free blob peak is at
             least this far above background [DN] (and its centroid is on the sensor).
         psf_truncation_sigma: blob patches extend this many sigma [-].
@@ -127,7 +127,7 @@ class SensorModel:
     ghost_sigma_scale: float = 1.4
     object_threshold_dn: float | None = None
     object_tile_px: int = 8
-    object_guard_ring: bool = True
+    object_guard_ring: bool = False
     visible_min_peak_dn: float = 40.0
     psf_truncation_sigma: float = 4.0
 

@@ -14,12 +14,12 @@ from irtrack.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION
 @pytest.fixture(scope="module")
 def scene():
     from synthetic_data import wing
-    from synthetic_data.renderer import Renderer
+    from synthetic_data.renderer import Renderer, SensorModel
     from synthetic_data.rig import default_rig
 
     rig = default_rig()
     layout = wing.default_layout()
-    renderer = Renderer(rig, seed=21)  # object mode with the guard ring (default)
+    renderer = Renderer(rig, SensorModel(object_guard_ring=True), seed=21)
     motion = wing.WingMotion(0.3, 0.7, 0.4, 11.0)
     return rig, layout, renderer, motion
 
