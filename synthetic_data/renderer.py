@@ -679,7 +679,7 @@ class Renderer:
             inbox = ((pix >= lo[:, :, None]) & (pix <= hi[:, :, None])).astype(np.float32)
             neg_inv_2var = (-0.5 / (sigma * sigma))[:, None, None]
             norm = (flux / (n_sub * 2.0 * np.pi * sigma * sigma)).astype(np.float32)[:, None]
-        profiles = []  # per sub-step: (column profiles gx, row profiles gy), (pieces, t)
+        profiles = []  # per sub-step: (column profiles gx, row profiles gy), (t, pieces)
         col_piece = src * k + tj  # row of the piece's profile in (m * k, t)
         row_piece = src * k + ti
         for q in range(n_sub if m else 1):
@@ -691,32 +691,33 @@ class Renderer:
             else:
                 gx = gy = np.zeros((0, t), np.float32)
             hot_gy = self._hot_gy if q == 0 else np.zeros_like(self._hot_gy)
-            profiles.append((np.concatenate([gx, self._hot_gx]).take(order, axis=0),
-                             np.concatenate([gy, hot_gy]).take(order, axis=0)))
+            profiles.append((np.ascontiguousarray(np.concatenate([gx, self._hot_gx]).take(
+                order, axis=0).T), np.ascontiguousarray(np.concatenate([gy, hot_gy]).take(
+                    order, axis=0).T)))
         new = np.concatenate([[True], keys[1:] != keys[:-1]])
         if min_signal > 0 and len(keys):
             # drop tiles whose signal cannot reach min_signal: a piece is at most
             # max(row profile) * max(column profile), a tile at most the sum of its pieces
-            bound = sum(gy.max(axis=1) * gx.max(axis=1) for gx, gy in profiles)
+            bound = sum(gy.max(axis=0) * gx.max(axis=0) for gx, gy in profiles)
             group = np.cumsum(new) - 1
             tile_bound = np.bincount(group, weights=bound)
             keep = np.flatnonzero(tile_bound[group] >= min_signal * (1.0 - 1e-5))
             keys, new = keys[keep], new[keep]
-            profiles = [(gx.take(keep, axis=0), gy.take(keep, axis=0)) for gx, gy in profiles]
+            profiles = [(gx.take(keep, axis=1), gy.take(keep, axis=1)) for gx, gy in profiles]
         tiles = None
         for gx, gy in profiles:  # fixed order: sums are bit-reproducible
-            part = gy[:, :, None] * gx[:, None, :]  # (pieces, t, t)
+            part = gy[:, None, :] * gx[None, :, :]  # (t, t, pieces): long inner loops
             tiles = part if tiles is None else tiles + part
         # tiles shared by several pieces (neighbouring blobs, hot pixels): sum in order
         if not np.all(new):
             first = np.flatnonzero(new)
             count = np.diff(np.append(first, len(keys)))
-            total = tiles.take(first, axis=0)
+            total = tiles.take(first, axis=2)
             for extra in range(1, int(count.max())):
                 g_more = np.flatnonzero(count > extra)
-                total[g_more] += tiles.take(first[g_more] + extra, axis=0)
+                total[:, :, g_more] += tiles.take(first[g_more] + extra, axis=2)
             tiles, keys = total, keys[first]
-        return keys, tiles
+        return keys, np.ascontiguousarray(tiles.transpose(2, 0, 1))
 
     def _bank_tiles(self, frame_index: int, keys: np.ndarray):
         """(cam, tile row, tile col, noise-bank tile index) of tile keys (n,) in a frame."""
@@ -776,13 +777,8 @@ class Renderer:
         return images, truth
 
     # ---------------------------------------------------------- object mode
-    def _with_guard_ring(self, frame_index, keys, signal):
-        """The tiles reaching the threshold and their 8 neighbours on the sensor.
-
-        keys (n,) sorted tile keys of every touched tile, signal (n, t, t) their signal.
-        Returns (ring keys (m,) sorted, (m, t, t) values): touched tiles get theirs,
-        the others (no signal) are the background bank's tiles of this frame.
-        """
+    def _object_values(self, frame_index, keys, signal):
+        """(cam, tile row, tile col, (n, t, t) values, lit (n,) bool) of tiles, fused."""
         s = self.sensor
         t = s.object_tile_px
         cam_of, ty, tx, bank_tile = self._bank_tiles(frame_index, keys)
@@ -791,6 +787,16 @@ class Renderer:
             signal, self._z_tiles, bank_tile, np.float32(s.background_dn),
             np.float32(s.read_noise_dn * s.read_noise_dn), np.float32(s.gain_dn_per_electron),
             np.float32(s.max_dn), np.float32(self._threshold), tiles)
+        return cam_of, ty, tx, tiles, lit
+
+    def _with_guard_ring(self, frame_index, keys, signal):
+        """The tiles reaching the threshold and their 8 neighbours on the sensor.
+
+        keys (n,) sorted tile keys of every touched tile, signal (n, t, t) their signal.
+        Returns (ring keys (m,) sorted, (m, t, t) values): touched tiles get theirs,
+        the others (no signal) are the background bank's tiles of this frame.
+        """
+        tiles, lit = self._object_values(frame_index, keys, signal)[3:]
         return _guard_ring(keys, lit, tiles, self._tiles_per_cam, self._tiles_x,
                            self._tiles_y, self._offsets, self._bank_tiles_x,
                            self._bank_tiles_y, self._background_tiles)
@@ -817,14 +823,14 @@ class Renderer:
             cam_of = keys // self._tiles_per_cam
             ty, tx = np.divmod(keys - cam_of * self._tiles_per_cam, self._tiles_x[cam_of])
         else:
-            cam_of, ty, tx, tiles = self._tile_pixels(frame_index, keys, signal)  # (n, t, t)
+            cam_of, ty, tx, tiles, lit = self._object_values(frame_index, keys, signal)
         if not self._grid_exact:  # pixels of edge tiles beyond the sensor are 0
             tt = np.arange(t)
             off = ((((ty * t) + tt[:, None]) >= self.sizes_px[cam_of, 1])[:, None, :]
                    | (((tx * t) + tt[:, None]) >= self.sizes_px[cam_of, 0])[None, :, :])
             tiles[off.transpose(2, 0, 1)] = 0
-        if not guard:
-            hit = np.flatnonzero(tiles.reshape(-1, t * t).max(axis=1) >= self._threshold)
+        if not guard:  # (lit before the edge zeroing: beyond the sensor is only noise)
+            hit = np.flatnonzero(lit)
             tiles = tiles[hit]
             cam_of, ty, tx = cam_of[hit], ty[hit], tx[hit]
         origins = np.stack([tx * t, ty * t], axis=1).astype(np.int32)
