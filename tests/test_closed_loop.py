@@ -38,7 +38,8 @@ def vision_run(tmp_path_factory):
 
 def test_vision_loop_measures_within_the_budget(vision_run):
     """Vision z vs the plant's truth: measured 0.014 mm RMS (goal <= 0.05 mm); every
-    marker labeled; tracking RMS measured 0.19 mm at omega 12 (FF: ~2.3 mm)."""
+    marker labeled; tracking RMS measured 0.31 mm at omega 12 over this short run with
+    the disturbance in its middle third (FF: ~2.3 mm undisturbed)."""
     doc, _ = vision_run
     for key in ("rtf", "latency_ms_p50", "latency_ms_p99", "measurement_rms_error_mm",
                 "rms_mm", "W_b_mm", "L_b_mm", "rrd"):
@@ -105,15 +106,22 @@ def test_scenario_typo_and_bad_options_exit_2(tmp_path, capsys):
 
 
 def test_run_on_a_demo_calibration_loses_at_most_ten_percent(tmp_path):
-    """irtrack-calibrate --demo (500 wand frames here) instead of the true rig: measured
-    RMS 0.190 vs 0.189 mm at omega 12 (issue goal: lose <= 10 %)."""
+    """irtrack-calibrate --demo (500 wand frames here) instead of the true rig, omega 12,
+    4 s steady, seeds 0 and 1: measured mean RMS 0.242 (calibrated) vs 0.246 mm (true),
+    ratio 0.985 (issue goal: lose <= 10 %). A single short run is not enough: the closed
+    loop amplifies 1e-3 mm measurement differences into +-10 % of RMS on one seed."""
     cal = tmp_path / "cal.toml"
     assert calibrate_main(["--demo", "--demo-frames", "500", "-o", str(cal), "-q"]) == 0
     assert len(Rig.load(cal)) == 5
-    true_fig, *_ = run_vision_case(short_scenario())
-    cal_fig, vis, *_ = run_vision_case(short_scenario(calibration=str(cal)))
-    assert vis.measurement_rms_error_mm <= 0.05
-    assert cal_fig.rms_mm <= 1.10 * true_fig.rms_mm
+    true_rms, cal_rms = [], []
+    for seed in (0, 1):
+        true_fig, *_ = run_vision_case(short_scenario(duration_s=10.0, seed=seed))
+        cal_fig, vis, *_ = run_vision_case(short_scenario(duration_s=10.0, seed=seed,
+                                                          calibration=str(cal)))
+        assert vis.measurement_rms_error_mm <= 0.05
+        true_rms.append(true_fig.rms_mm)
+        cal_rms.append(cal_fig.rms_mm)
+    assert np.mean(cal_rms) <= 1.10 * np.mean(true_rms)
 
 
 def test_newest_frame_host_sends_the_same_frames_as_measuring_every_frame():
