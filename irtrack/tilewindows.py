@@ -56,6 +56,24 @@ _IMPUTE_EXTRA_PX = 3  # model box of a blob: rint(centroid) +- (window_radius_px
 
 
 @njit(cache=True, error_model="numpy")
+def _model_profiles(gu, gv, u0, v0, k, m_uv, m_s, m_a, cand, n_cand, model_r):
+    """gu[q, j], gv[q, j] <- the separable Gaussian model of blob cand[q] at columns
+    u0 + j and rows v0 + j (gv carries the amplitude), zero beyond +-model_r of its
+    rounded centroid: the model of the unsent pixels of a window or patch."""
+    for q in range(n_cand):
+        b = cand[q]
+        ru = np.rint(m_uv[b, 0])
+        rv = np.rint(m_uv[b, 1])
+        for j in range(k):
+            u = u0 + j
+            gu[q, j] = (math.exp(-0.5 * ((u - m_uv[b, 0]) / m_s[b]) ** 2)
+                        if abs(u - ru) <= model_r else 0.0)
+            v = v0 + j
+            gv[q, j] = (m_a[b] * math.exp(-0.5 * ((v - m_uv[b, 1]) / m_s[b]) ** 2)
+                        if abs(v - rv) <= model_r else 0.0)
+
+
+@njit(cache=True, error_model="numpy")
 def _fill(out, tiles, lut, c, cu, cv, t, w, h, fill_dn, use_model, bg, m_uv, m_s, m_a, cand,
           n_cand, model_r, gu, gv):
     """out (k, k) float64 <- pixels of camera c around (cu, cv); unsent pixels (also beyond
@@ -64,17 +82,7 @@ def _fill(out, tiles, lut, c, cu, cv, t, w, h, fill_dn, use_model, bg, m_uv, m_s
     k = out.shape[0]
     r = k // 2
     if use_model:
-        for q in range(n_cand):
-            b = cand[q]
-            ru = np.rint(m_uv[b, 0])
-            rv = np.rint(m_uv[b, 1])
-            for j in range(k):
-                u = cu - r + j
-                gu[q, j] = (math.exp(-0.5 * ((u - m_uv[b, 0]) / m_s[b]) ** 2)
-                            if abs(u - ru) <= model_r else 0.0)
-                v = cv - r + j
-                gv[q, j] = (m_a[b] * math.exp(-0.5 * ((v - m_uv[b, 1]) / m_s[b]) ** 2)
-                            if abs(v - rv) <= model_r else 0.0)
+        _model_profiles(gu, gv, cu - r, cv - r, k, m_uv, m_s, m_a, cand, n_cand, model_r)
     # tile column / pixel within it of each window column: k integer divisions, not k^2
     u0 = cu - r
     tu0 = u0 // t
@@ -193,17 +201,7 @@ def _patch_pass(patch, psig, kp, unk, pu, pv, fill_dn, use_model, bg, m_uv, m_s,
     p = patch.shape[0]
     r = p // 2
     if use_model:
-        for q in range(n_cand):
-            b = cand[q]
-            ru = np.rint(m_uv[b, 0])
-            rv = np.rint(m_uv[b, 1])
-            for j in range(p):
-                u = pu - r + j
-                gu[q, j] = (math.exp(-0.5 * ((u - m_uv[b, 0]) / m_s[b]) ** 2)
-                            if abs(u - ru) <= model_r else 0.0)
-                v = pv - r + j
-                gv[q, j] = (m_a[b] * math.exp(-0.5 * ((v - m_uv[b, 1]) / m_s[b]) ** 2)
-                            if abs(v - rv) <= model_r else 0.0)
+        _model_profiles(gu, gv, pu - r, pv - r, p, m_uv, m_s, m_a, cand, n_cand, model_r)
     for i in range(p):
         for j in range(p):
             if not unk[i, j]:
