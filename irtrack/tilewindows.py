@@ -46,7 +46,15 @@ from irtrack.detections import FLAG_EDGE, FLAG_SATURATED, Detections
 from irtrack.errors import FrameError, ShapeError
 from irtrack.frames import ObjectFrame
 from irtrack.segment import DetectorConfig, Levels, detect_object_frame, object_frame_levels
-from irtrack.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION, WindowDetections, _assign
+from irtrack.windows import (
+    AMBIGUOUS,
+    FOUND,
+    LOST,
+    NO_PREDICTION,
+    WindowDetections,
+    WindowPolicy,
+    _assign,
+)
 
 _IMPUTE_EXTRA_PX = 3  # model box of a blob: rint(centroid) +- (window_radius_px + 3), as
 #                       segment.detect_object_frame's imputation
@@ -640,35 +648,19 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
 
 
 @dataclass
-class ObjectWindowTracker:
+class ObjectWindowTracker(WindowPolicy):
     """Object-frame detection with tile windows and the full-search fallback policy.
 
-    Attributes:
-        cameras: camera names, in the order of the frames.
-        config: detector settings.
+    Attributes (beyond WindowPolicy's):
         full_frame_every: period of the full search of every camera [frame sets], >= 1;
             default 125 (0.5 s at 250 FPS): a full search costs ~5 ms per camera, so
             this adds ~0.2 ms per set; markers that reappear near their prediction are
             found by the windows anyway, the refresh is for far-off ones and the levels.
-        search_radius_px: window search radius [px].
-        gate_px: largest prediction -> blob distance accepted after a full search [px].
-        n_full_frame: full searches run so far (one per camera searched).
+        seen: (n_cams, n_markers) bool, markers each camera found in the last set.
     """
 
-    cameras: list[str]
-    config: DetectorConfig = field(default_factory=DetectorConfig)
     full_frame_every: int = 125
-    search_radius_px: int = 4
-    gate_px: float = 4.0
-    levels: list[Levels] | None = field(default=None, init=False)
-    n_sets: int = field(default=0, init=False)
-    n_full_frame: int = field(default=0, init=False)
     seen: np.ndarray | None = field(default=None, init=False)
-
-    def __post_init__(self):
-        if int(self.full_frame_every) != self.full_frame_every or self.full_frame_every < 1:
-            raise ShapeError(f"full_frame_every = {self.full_frame_every!r}: expected an int"
-                             " >= 1")
 
     def _full(self, c: int, frame: ObjectFrame) -> Detections:
         self.levels[c] = object_frame_levels(frame, self.config)

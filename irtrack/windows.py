@@ -212,22 +212,18 @@ class TrackStep:
 
 
 @dataclass
-class WindowTracker:
-    """Detection with tracking windows and the full-frame fallback policy.
-
-    Policy per frame set: every camera runs a full-frame search when there are no
-    predictions, no levels yet, or every `full_frame_every` sets (to pick up new
-    markers); otherwise windows around the predictions, and a full-frame search of
-    a camera in which a predicted marker was lost or ambiguous (predicted markers
-    are then matched to its blobs within `gate_px`). Levels (background, threshold)
-    are re-estimated at each full-frame search.
+class WindowPolicy:
+    """Settings and counters shared by the tracking-window detectors (whole images:
+    WindowTracker; object-mode tiles: irtrack.tilewindows.ObjectWindowTracker).
 
     Attributes:
-        cameras: camera names, in the order of the images.
+        cameras: camera names, in the order of the frames.
         config: detector settings.
         full_frame_every: period of the full-frame refresh [frame sets], >= 1.
         search_radius_px: window search radius [px].
         gate_px: largest prediction -> blob distance accepted after a fallback [px].
+        levels: per camera, the levels of its last full search (None before).
+        n_sets: frame sets detected so far; n_full_frame: full searches run so far.
     """
 
     cameras: list[str]
@@ -243,6 +239,19 @@ class WindowTracker:
         if int(self.full_frame_every) != self.full_frame_every or self.full_frame_every < 1:
             raise ShapeError(f"full_frame_every = {self.full_frame_every!r}: expected an int"
                              " >= 1")
+
+
+@dataclass
+class WindowTracker(WindowPolicy):
+    """Detection with tracking windows and the full-frame fallback policy.
+
+    Policy per frame set: every camera runs a full-frame search when there are no
+    predictions, no levels yet, or every `full_frame_every` sets (to pick up new
+    markers); otherwise windows around the predictions, and a full-frame search of
+    a camera in which a predicted marker was lost or ambiguous (predicted markers
+    are then matched to its blobs within `gate_px`). Levels (background, threshold)
+    are re-estimated at each full-frame search. Attributes: WindowPolicy's.
+    """
 
     def _full(self, c: int, image) -> Detections:
         self.levels[c] = estimate_levels(image, self.config, self.cameras[c])
