@@ -40,3 +40,7 @@ def check_shape(name: str, array, expected: tuple) -> None:
     ):
         want = "(" + ", ".join("n" if e is None else str(e) for e in expected) + ")"
         raise ShapeError(f"{name}: expected shape {want} but found {shape}")
+
+
+class OutputError(IrtrackError):
+    """An output path cannot be written safely (not a regular file, an input, no folder)."""

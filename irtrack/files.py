@@ -1,0 +1,132 @@
+"""Reading TOML inputs and writing outputs without losing data.
+
+`load_toml` opens a TOML file and maps every way it can fail (missing, a folder,
+unreadable, not UTF-8, not TOML) to one exception naming the file and the fix.
+
+`atomic_write` is the one way outputs are written: the rules are
+- never replace anything that is not a regular file (a symlink, a device node,
+  a folder, a FIFO): refuse it;
+- refuse an output that is one of the run's inputs;
+- write a temporary file beside the target, then rename it into place, so the
+  target is either the old file or the whole new one;
+- keep an existing target as `<name>.bak` (`<name>.2.bak`, ... when taken);
+- remove the temporary file on any failure, including Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import tomllib
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from irtrack.errors import IrtrackError, OutputError
+
+
+def load_toml(path: str | os.PathLike, what: str, error: type[IrtrackError] = IrtrackError,
+              fix: str = "pass an existing TOML file") -> dict:
+    """Read a TOML file -> dict; every failure raises `error` naming `what`, the path and a fix.
+
+    what: e.g. "scenario file"; fix: what to do when the file is missing.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError as exc:
+        raise error(f"{what} {path} does not exist; {fix}") from exc
+    except IsADirectoryError as exc:
+        raise error(f"{what} {path} is a folder; pass the TOML file inside it") from exc
+    except PermissionError as exc:
+        raise error(f"{what} {path} cannot be read (permission denied); fix its"
+                    " permissions") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise error(f"{what} {path} is not valid TOML ({exc}); restore it from its backup"
+                    " (*.bak) or write it again") from exc
+    except OSError as exc:
+        raise error(f"{what} {path} cannot be read: {exc.strerror or exc}") from exc
+
+
+def backup_path(path: Path) -> Path:
+    """First free of <name>.bak, <name>.2.bak, <name>.3.bak, ..."""
+    candidate = path.with_name(path.name + ".bak")
+    n = 2
+    while candidate.exists() or candidate.is_symlink():
+        candidate = path.with_name(f"{path.name}.{n}.bak")
+        n += 1
+    return candidate
+
+
+def check_output(path: str | os.PathLike, what: str = "output",
+                 inputs: Iterable[str | os.PathLike] = ()) -> Path:
+    """Raise OutputError unless `path` can be written safely; returns it as a Path.
+
+    Run before long work so that a bad output path fails at once.
+    """
+    path = Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise OutputError(f"cannot write {what} {path}: {exc.strerror}; choose another"
+                          " path") from exc
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise OutputError(f"{what} {path} is a folder; give a file name, e.g. {path}/out")
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        kind = "a symbolic link" if stat.S_ISLNK(st.st_mode) else "not a regular file"
+        raise OutputError(f"{what} {path} is {kind}; irtrack only replaces regular files:"
+                          " choose another path")
+    for other in inputs:
+        if other is not None and _same_file(path, Path(other)):
+            raise OutputError(f"{what} {path} is also an input of this run; choose another"
+                              " path so that the input is not overwritten")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise OutputError(f"cannot write {what} {path}: folder {folder} does not exist;"
+                          " create it or choose another path")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot write {what} {path}: folder {folder} is not writable;"
+                          " choose another path")
+    return path
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return a.resolve() == b.resolve()
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[Path], object],
+                 what: str = "output", inputs: Iterable[str | os.PathLike] = (),
+                 backup: bool = True) -> Path | None:
+    """Write `path` through `write(tmp_path)`, atomically; returns the backup of an old file.
+
+    write: called with a temporary path in the target's folder; it creates that file.
+    backup: keep an existing target as `<name>.bak` (else it is replaced whole).
+    Raises OutputError (the old file untouched, no temporary left) on any failure.
+    """
+    path = check_output(path, what, inputs)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        write(tmp)
+        old = None
+        if backup and path.exists():
+            old = backup_path(path)
+            try:
+                os.link(path, old)  # the old file itself, under its backup name
+            except OSError:
+                shutil.copy2(path, old)
+        os.replace(tmp, path)
+        return old
+    except OSError as exc:
+        raise OutputError(f"cannot write {what} {path}: {exc.strerror or exc}; the old file"
+                          " (if any) is untouched") from exc
+    finally:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
