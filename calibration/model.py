@@ -19,7 +19,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from irtrack.camera import Camera, rodrigues_from_rotation, rotation_from_rodrigues
+from irtrack.camera import (
+    Camera,
+    project_camera_points,
+    rodrigues_from_rotation,
+    rotation_from_rodrigues,
+)
 
 CAMERA_PARAMETERS = ("wx", "wy", "wz", "tx", "ty", "tz", "f", "cx", "cy", "k1", "k2")
 N_CAMERA_PARAMETERS = len(CAMERA_PARAMETERS)
@@ -136,20 +141,21 @@ def project(state: RigState, cam: np.ndarray, points_world: np.ndarray,
     for c in np.unique(cam):  # per camera: one small matrix product
         mine = cam == c
         Xc[mine] = points_world[mine] @ state.R[c].T + state.t[c]
+    k1, k2, p1, p2, k3 = dist = [state.dist[cam, i] for i in range(5)]
+    f = state.f[cam]
+    fy = f * state.aspect[cam]
+    uv = project_camera_points(Xc, f, fy, state.pp[cam, 0], state.pp[cam, 1], dist)
+    if not jacobians:
+        return uv
+    # the Jacobian path: the same stages, differentiated
     z = Xc[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_z = np.where(z > 0, 1.0 / z, np.nan)
     x, y = Xc[:, 0] * inv_z, Xc[:, 1] * inv_z
-    k1, k2, p1, p2, k3 = (state.dist[cam, i] for i in range(5))
     r2 = x * x + y * y
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
     xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
     yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    f = state.f[cam]
-    fy = f * state.aspect[cam]
-    uv = np.stack([f * xd + state.pp[cam, 0], fy * yd + state.pp[cam, 1]], axis=-1)
-    if not jacobians:
-        return uv
     n = len(cam)
     # d(xd, yd) / d(x, y): the distortion Jacobian
     dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)

@@ -114,6 +114,21 @@ def normalised_to_pixels(normalised: np.ndarray, matrix: np.ndarray) -> np.ndarr
     return np.stack([u, v], axis=-1)
 
 
+def project_camera_points(points_camera_mm: np.ndarray, fx, fy, cx, cy, dist,
+                          skew=0.0) -> np.ndarray:
+    """(..., 3) camera-frame points [mm] -> (..., 2) distorted pixels; NaN if z <= 0.
+
+    The one projection of the package, batched: the intrinsics fx, fy, cx, cy, skew [px]
+    and each of dist = (k1, k2, p1, p2, k3) broadcast against the leading dimensions of
+    the points: scalars for one camera, (n_cams, 1) arrays for (n_cams, n, 3) points,
+    (n,) arrays for one camera per point.
+    """
+    d = distort_normalised(camera_to_normalised(points_camera_mm), dist)
+    u = fx * d[..., 0] + skew * d[..., 1] + cx
+    v = fy * d[..., 1] + cy
+    return np.stack([u, v], axis=-1)
+
+
 def pixels_to_normalised(pixels: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     """(..., 2) pixels -> (..., 2) normalised (still distorted) coordinates."""
     y = (pixels[..., 1] - matrix[1, 2]) / matrix[1, 1]
@@ -220,8 +235,9 @@ class Camera:
 
     def project(self, points_world_mm: np.ndarray) -> np.ndarray:
         """(..., 3) world points [mm] -> (..., 2) distorted pixels; NaN if z <= 0."""
-        normalised = camera_to_normalised(self.world_to_camera(points_world_mm))
-        return normalised_to_pixels(distort_normalised(normalised, self.dist), self.matrix)
+        K = self.matrix
+        return project_camera_points(self.world_to_camera(points_world_mm), K[0, 0], K[1, 1],
+                                     K[0, 2], K[1, 2], self.dist, K[0, 1])
 
     def project_undistorted(self, points_world_mm: np.ndarray) -> np.ndarray:
         """(..., 3) world points [mm] -> (..., 2) ideal normalised coordinates."""

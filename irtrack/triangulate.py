@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from irtrack.camera import distort_normalised
+from irtrack.camera import project_camera_points
 from irtrack.errors import ShapeError
 from irtrack.rig import Rig
 
@@ -34,7 +34,7 @@ class RigArrays:
         extrinsics: (n_cams, 3, 4) [R | t], world [mm] -> camera [mm].
         matrix: (n_cams, 3, 3) intrinsic matrices K [px].
         dist: (5, n_cams, 1) distortion coefficients, transposed so that
-            `distort_normalised(x (n_cams, n, 2), dist)` broadcasts per camera.
+            `project_camera_points` broadcasts them per camera.
         focal_px: (n_cams,) mean focal length [px], converts normalised errors to px.
         size_px: (n_cams, 2) sensor (width, height) [px].
     """
@@ -83,17 +83,12 @@ class RigArrays:
         z = np.where(z > 0, z, np.nan)
         return xc[..., :2] / z
 
-    def distort(self, normalised: np.ndarray) -> np.ndarray:
-        """(n_cams, n, 2) ideal normalised -> (n_cams, n, 2) distorted pixels."""
-        d = distort_normalised(normalised, self.dist)
-        K = self.matrix
-        u = K[:, None, 0, 0] * d[..., 0] + K[:, None, 0, 1] * d[..., 1] + K[:, None, 0, 2]
-        v = K[:, None, 1, 1] * d[..., 1] + K[:, None, 1, 2]
-        return np.stack([u, v], axis=-1)
-
     def project(self, points_world_mm: np.ndarray) -> np.ndarray:
         """(n, 3) world points [mm] -> (n_cams, n, 2) distorted pixels (as Camera.project)."""
-        return self.distort(self.project_normalised(points_world_mm))
+        K = self.matrix[:, None]  # (n_cams, 1, 3, 3): broadcasts over points
+        return project_camera_points(self.to_camera(points_world_mm), K[..., 0, 0],
+                                     K[..., 1, 1], K[..., 0, 2], K[..., 1, 2], self.dist,
+                                     K[..., 0, 1])
 
     def undistort(self, pixels: np.ndarray) -> np.ndarray:
         """(n_cams, n, 2) distorted pixels -> (n_cams, n, 2) ideal normalised; NaN stays NaN.
