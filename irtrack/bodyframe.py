@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from irtrack.errors import SceneError, ShapeError
-from irtrack.geometry import euler_from_rotation
+from irtrack.geometry import euler_from_rotation, kabsch
 from irtrack.markers import MarkerLayout
 
 
@@ -105,22 +105,10 @@ def fit_body_frame(points_world_mm: np.ndarray, layout: MarkerLayout,
     ref = layout.body_mm if reference_body_mm is None else reference_body_mm
     ok = ~np.isnan(measured[:, 0])
     nominal, measured = ref[idx][ok], measured[ok]
-    R, t = _kabsch(nominal, measured)
+    R, t = kabsch(nominal, measured)
     resid = nominal @ R.T + t - measured
     rms = float(np.sqrt(np.mean(np.sum(resid**2, axis=1))))
     return BodyFrame(R, t, euler_from_rotation(R), rms)
-
-
-def _kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """R, t minimising sum |R a_i + t - b_i|^2 for finite (n, 3) a, b (n >= 3); the
-    unchecked core of irtrack.geometry.rigid_fit, for the per-frame path."""
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
-    R = Vt.T @ U.T
-    if np.linalg.det(R) < 0:
-        Vt[2] *= -1.0
-        R = Vt.T @ U.T
-    return R, cb - R @ ca
 
 
 @dataclass(frozen=True, eq=False)

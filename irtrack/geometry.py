@@ -51,14 +51,36 @@ def euler_from_rotation(R_world_from_body: np.ndarray) -> tuple[float, float, fl
     return theta, phi, psi
 
 
+def kabsch(a: np.ndarray, b: np.ndarray,
+           weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """R (3, 3), det +1, and t (3,) minimising sum_i w_i |R a_i + t - b_i|^2.
+
+    a, b: finite (n, 3) arrays, n >= 3 non-collinear; weights: (n,) > 0 or None (equal).
+    The unchecked core of `rigid_fit`, for per-frame paths that checked their input.
+    """
+    if weights is None:
+        ca, cb = a.mean(axis=0), b.mean(axis=0)
+        H = (a - ca).T @ (b - cb)
+    else:
+        w = weights / weights.sum()
+        ca, cb = w @ a, w @ b
+        H = (a - ca).T @ ((b - cb) * w[:, None])
+    # H = U S V^T; R = V U^T, with the last axis flipped if that is a reflection
+    U, _, Vt = np.linalg.svd(H)
+    if np.linalg.det(Vt.T @ U.T) < 0:
+        Vt[2] *= -1.0
+    R = Vt.T @ U.T
+    return R, cb - R @ ca
+
+
 def rigid_fit(
     points_from: np.ndarray, points_to: np.ndarray, weights: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares rigid transform (Kabsch/Umeyama without scale).
+    """Least-squares rigid transform (Kabsch/Umeyama without scale), checked.
 
     Finds R (3, 3), det +1, and t (3,) minimising sum_i w_i |R a_i + t - b_i|^2 for
     a = points_from (n, 3), b = points_to (n, 3), n >= 3 non-collinear points.
-    Rows with NaN are ignored.
+    Rows with NaN (or weight <= 0) are ignored.
     """
     a = np.asarray(points_from, dtype=np.float64)
     b = np.asarray(points_to, dtype=np.float64)
@@ -68,10 +90,4 @@ def rigid_fit(
     ok = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1) & (w > 0)
     if ok.sum() < 3:
         raise ShapeError(f"rigid_fit: need >= 3 finite point pairs, found {int(ok.sum())}")
-    a, b, w = a[ok], b[ok], w[ok] / w[ok].sum()
-    ca, cb = w @ a, w @ b
-    H = (a - ca).T @ ((b - cb) * w[:, None])
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
-    R = Vt.T @ D @ U.T
-    return R, cb - R @ ca
+    return kabsch(a[ok], b[ok], None if weights is None else w[ok])
