@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.labeling import marker_flag_text
+from irtrack.marker_flags import MARKER_FLAG_NAMES, marker_flag_text
 from irtrack.markers import MarkerLayout
 from irtrack.pipeline import FrameResult
 
@@ -118,8 +118,6 @@ def summary(results: Sequence[FrameResult], layout: MarkerLayout, extra: dict | 
     if results:
         for k in results[0].timing_s:
             stages[k] = float(np.median([r.timing_s[k] for r in results]) * 1e3)
-    from irtrack.labeling import MARKER_FLAG_NAMES
-
     flags = np.concatenate([r.flags for r in results]) if results else np.zeros(0, np.uint8)
     out = {
         "frames": frames,

@@ -13,7 +13,7 @@
   filterpy objects cost ~1 ms per frame set in Python calls alone.
 - `assign_3d`: gated one-to-one assignment of unlabeled points to predictions.
 
-Marker flags (uint8 bits, per marker and frame set) are the `MARKER_*` constants.
+Marker flags are the `MARKER_*` bits of irtrack.marker_flags.
 Missing positions are NaN.
 """
 
@@ -30,21 +30,6 @@ from irtrack.bodyframe import check_body_frame_markers
 from irtrack.errors import ConfigError
 from irtrack.geometry import rigid_fit
 from irtrack.markers import MarkerLayout
-
-MARKER_PREDICTED = 1  # no measurement this frame set: the tracker's prediction (gap bridged)
-MARKER_FEW_VIEWS = 2  # seen by fewer than two cameras: position NaN
-MARKER_TWO_VIEWS = 4  # measured by exactly two cameras (no redundancy)
-MARKER_VIEW_REJECTED = 8  # at least one view was rejected as inconsistent
-MARKER_LOST = 16  # not measured for longer than the gap limit (or never): position NaN
-MARKER_FLAG_NAMES = {MARKER_PREDICTED: "predicted", MARKER_FEW_VIEWS: "few_views",
-                     MARKER_TWO_VIEWS: "two_views", MARKER_VIEW_REJECTED: "view_rejected",
-                     MARKER_LOST: "lost"}
-
-
-def marker_flag_text(flags: int) -> str:
-    """'predicted|few_views' style text of a marker flag word ('' when none)."""
-    return "|".join(name for bit, name in MARKER_FLAG_NAMES.items() if int(flags) & bit)
-
 
 # ---------------------------------------------------------------- acquisition
 

@@ -34,15 +34,17 @@ from irtrack.detections import Detections
 from irtrack.errors import ConfigError, FrameError
 from irtrack.frames import ObjectFrame
 from irtrack.labeling import (
+    KalmanConfig,
+    MarkerKalman,
+    assign_3d,
+    label_acquire,
+)
+from irtrack.marker_flags import (
     MARKER_FEW_VIEWS,
     MARKER_LOST,
     MARKER_PREDICTED,
     MARKER_TWO_VIEWS,
     MARKER_VIEW_REJECTED,
-    KalmanConfig,
-    MarkerKalman,
-    assign_3d,
-    label_acquire,
 )
 from irtrack.markers import MarkerLayout
 from irtrack.rig import Rig
@@ -122,7 +124,7 @@ class FrameResult:
         points_world_mm: (n_markers, 3) labeled positions in F_C [mm], NaN if unknown.
         reproj_px: (n_markers,) RMS reprojection error [px], NaN if not measured.
         n_views: (n_markers,) int, cameras used (or available, when < 2).
-        flags: (n_markers,) uint8 labeling.MARKER_* bits.
+        flags: (n_markers,) uint8 irtrack.marker_flags.MARKER_* bits.
         shape: wing shape (z1..z12, markers in F_B, body frame).
         unlabeled_world_mm: (k, 3) 3-D points no marker claimed (ghosts, strays).
         mode: "acquire" or "track".

@@ -5,16 +5,14 @@ import pytest
 
 from irtrack.errors import ConfigError
 from irtrack.labeling import (
-    MARKER_LOST,
-    MARKER_PREDICTED,
     FilterpyMarkers,
     KalmanConfig,
     MarkerKalman,
     assign_3d,
     label_acquire,
-    marker_flag_text,
     triad_candidates,
 )
+from irtrack.marker_flags import MARKER_LOST, MARKER_PREDICTED, marker_flag_text
 from synthetic_data.wing import BASELINE_POSE, WingPose, default_layout, marker_positions_world
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from irtrack.detections import Detections
 from irtrack.errors import FrameError, SceneError
-from irtrack.labeling import MARKER_FEW_VIEWS, MARKER_LOST, MARKER_PREDICTED
+from irtrack.marker_flags import MARKER_FEW_VIEWS, MARKER_LOST, MARKER_PREDICTED
 from irtrack.markers import MarkerLayout
 from irtrack.pipeline import Tracker, TrackerConfig
 from synthetic_data.rig import default_rig
