@@ -25,7 +25,7 @@ from calibration.calibrate import CalibrationOptions, calibrate
 from calibration.demo import compare_with_truth, make_demo
 from calibration.model import RigState
 from calibration.report import summarise
-from calibration.triangulate import triangulate
+from calibration.sighting_points import triangulate_sightings
 from irtrack.camera import Camera
 
 
@@ -56,7 +56,7 @@ def anipose(demo):
     err = compare_with_truth(cameras, demo.truth)
     state = RigState.from_cameras(cameras, np.zeros((1, 1, 3)))
     ends = s.uv_px[:, :, [0, -1]].reshape(s.n_cams, -1, 2)
-    points = triangulate(state, ends).reshape(s.n_frames, 2, 3)
+    points = triangulate_sightings(state, ends).reshape(s.n_frames, 2, 3)
     lengths = np.linalg.norm(points[:, 1] - points[:, 0], axis=-1)
     lengths = lengths[np.isfinite(lengths)]
     return {"rms_px": float(error), "wand_score": float(100 * lengths.std() / lengths.mean()),

@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from irtrack.pipeline import Tracker
-from irtrack.triangulate import RigArrays, dlt_svd, triangulate
+from irtrack.triangulation import RigArrays, dlt_svd, triangulate
 from synthetic_data.renderer import Renderer
 from synthetic_data.rig import default_rig
 from synthetic_data.wing import (

@@ -35,8 +35,8 @@ from calibration.initialise import (
     with_triangulated_points,
 )
 from calibration.model import RigState, free_mask
+from calibration.sighting_points import robust_triangulate_sightings
 from calibration.sightings import Sightings
-from calibration.triangulate import robust_triangulate
 from irtrack.camera import Camera
 from irtrack.errors import CalibrationError
 
@@ -247,7 +247,7 @@ def _retriangulate_inactive(state: RigState, sightings: Sightings, obs: Observat
     if not inactive.any():
         return state
     f, p = np.nonzero(inactive)
-    points = robust_triangulate(state, sightings.uv_px[:, f, p], threshold_px)
+    points = robust_triangulate_sightings(state, sightings.uv_px[:, f, p], threshold_px)
     ok = np.isfinite(points).all(1)
     new = state.points.copy()
     new[f[ok], p[ok]] = points[ok]

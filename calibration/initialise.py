@@ -24,8 +24,8 @@ from scipy.optimize import minimize_scalar
 
 from calibration.bundle import BundleOptions, Observations, bundle_adjust, reprojection_errors
 from calibration.model import RigState, free_mask
+from calibration.sighting_points import dlt, normalised_rays, triangulate_sightings
 from calibration.sightings import Sightings
-from calibration.triangulate import dlt, normalised_rays, triangulate
 from irtrack.camera import Camera
 from irtrack.errors import CalibrationError
 
@@ -191,7 +191,7 @@ def initialise(
 def with_triangulated_points(state: RigState, sightings: Sightings) -> RigState:
     """The state with every point triangulated from its sightings (0 where < 2 views)."""
     C, F, m = sightings.uv_px.shape[:3]
-    points = triangulate(state, sightings.uv_px.reshape(C, F * m, 2), refine_iterations=1)
+    points = triangulate_sightings(state, sightings.uv_px.reshape(C, F * m, 2), refine_iterations=1)
     return state.with_points(np.nan_to_num(points, nan=0.0).reshape(F, m, 3))
 
 

@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from calibration.calibrate import CalibrationResult
+from calibration.sighting_points import triangulate_sightings
 from calibration.sightings import Sightings
-from calibration.triangulate import triangulate
 
 RATINGS = ("excellent", "great", "good", "fair", "poor")
 # upper bounds per rating: mean 3-D wand error [mm], mean reprojection error [px]
@@ -43,7 +43,7 @@ def wand_lengths_mm(result: CalibrationResult, sightings: Sightings) -> np.ndarr
     uv[obs.cam[out], obs.frame[out], obs.point[out]] = np.nan
     ends = uv[:, :, [0, -1]]
     C, F = ends.shape[:2]
-    points = triangulate(result.state, ends.reshape(C, F * 2, 2)).reshape(F, 2, 3)
+    points = triangulate_sightings(result.state, ends.reshape(C, F * 2, 2)).reshape(F, 2, 3)
     lengths = np.linalg.norm(points[:, 1] - points[:, 0], axis=-1)
     return lengths[np.isfinite(lengths)]
 

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.model import RigState
+from calibration.sighting_points import triangulate_sightings
 from calibration.sightings import Sightings
-from calibration.triangulate import triangulate
 from irtrack.errors import CalibrationError
 from irtrack.geometry import rigid_fit
 from irtrack.markers import MarkerLayout
@@ -42,7 +42,7 @@ def triangulate_markers(state: RigState, sightings: Sightings) -> np.ndarray:
     Raises CalibrationError naming the markers that fewer than 2 cameras saw.
     """
     C, F, m = sightings.uv_px.shape[:3]
-    points = triangulate(state, sightings.uv_px.reshape(C, F * m, 2)).reshape(F, m, 3)
+    points = triangulate_sightings(state, sightings.uv_px.reshape(C, F * m, 2)).reshape(F, m, 3)
     with np.errstate(all="ignore"):
         out = np.nanmedian(points, axis=0) if np.isfinite(points).any() else points[0]
     missing = [str(i) for i in range(m) if not np.all(np.isfinite(out[i]))]

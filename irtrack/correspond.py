@@ -32,7 +32,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from irtrack.errors import ConfigError
-from irtrack.triangulate import RigArrays, Triangulation, triangulate
+from irtrack.triangulation import RigArrays, Triangulation, triangulate
 
 # rig.metadata keys a calibration may use for its mean reprojection error [px]
 # (irtrack-calibrate writes reprojection_rms_px / reprojection_mean_px)

@@ -48,7 +48,7 @@ from irtrack.marker_flags import (
 )
 from irtrack.markers import MarkerLayout
 from irtrack.rig import Rig
-from irtrack.triangulate import RigArrays, depths_mm, triangulate
+from irtrack.triangulation import RigArrays, depths_mm, triangulate
 
 STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",
           "bodyframe")

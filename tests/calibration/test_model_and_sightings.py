@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from calibration.model import N_CAMERA_PARAMETERS, RigState, apply_step, project
+from calibration.sighting_points import robust_triangulate_sightings, triangulate_sightings
 from calibration.sightings import (
     Sightings,
     identify_wand,
@@ -12,7 +13,6 @@ from calibration.sightings import (
     wand_sightings,
     write_sightings_csv,
 )
-from calibration.triangulate import robust_triangulate, triangulate
 from irtrack.errors import CalibrationError
 from synthetic_data.rig import default_rig
 
@@ -66,11 +66,11 @@ def test_triangulation_and_robust_triangulation():
     rig, state = _state()
     X = RNG.normal(0, 300, (50, 3))
     uv = rig.project(X)
-    assert np.max(np.abs(triangulate(state, uv) - X)) < 1e-6
+    assert np.max(np.abs(triangulate_sightings(state, uv) - X)) < 1e-6
     bad = uv.copy()
     bad[1] += 40.0
-    assert np.min(np.linalg.norm(triangulate(state, bad) - X, axis=1)) > 0.5
-    assert np.max(np.abs(robust_triangulate(state, bad, 2.0) - X)) < 1e-6
+    assert np.min(np.linalg.norm(triangulate_sightings(state, bad) - X, axis=1)) > 0.5
+    assert np.max(np.abs(robust_triangulate_sightings(state, bad, 2.0) - X)) < 1e-6
 
 
 def test_identify_wand_orders_leds_and_rejects_non_wands():

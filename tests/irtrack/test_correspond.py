@@ -10,7 +10,7 @@ from irtrack.correspond import (
     match_predictions,
 )
 from irtrack.errors import ConfigError
-from irtrack.triangulate import RigArrays
+from irtrack.triangulation import RigArrays
 from synthetic_data.rig import default_rig
 from synthetic_data.wing import default_layout, marker_positions_world
 

@@ -1,5 +1,5 @@
-"""Triangulation of calibration points: DLT on undistorted normalised rays, then
-a few Gauss-Newton steps on the pixel reprojection error.
+"""3-D points of calibration sightings under a RigState: DLT on undistorted
+normalised rays, then a few Gauss-Newton steps on the pixel reprojection error.
 
 Arrays: uv_px (n_cams, n, 2) pixels, NaN where a camera did not see the point;
 result (n, 3) world points, NaN where fewer than 2 cameras saw the point.
@@ -11,7 +11,7 @@ import numpy as np
 
 from calibration.model import RigState, project
 from irtrack.camera import undistort_normalised
-from irtrack.triangulate import dlt_svd
+from irtrack.triangulation import dlt_svd
 
 
 def normalised_rays(state: RigState, uv_px: np.ndarray) -> np.ndarray:
@@ -37,7 +37,8 @@ def dlt(R: np.ndarray, t: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return dlt_svd(xy, np.concatenate([R, t[:, :, None]], axis=2))
 
 
-def triangulate(state: RigState, uv_px: np.ndarray, refine_iterations: int = 3) -> np.ndarray:
+def triangulate_sightings(state: RigState, uv_px: np.ndarray,
+                          refine_iterations: int = 3) -> np.ndarray:
     """(n_cams, n, 2) pixels -> (n, 3) world points (DLT + Gauss-Newton on pixels)."""
     uv_px = np.asarray(uv_px, dtype=np.float64)
     points = dlt(state.R, state.t, normalised_rays(state, uv_px))
@@ -60,7 +61,8 @@ def triangulate(state: RigState, uv_px: np.ndarray, refine_iterations: int = 3) 
     return points
 
 
-def robust_triangulate(state: RigState, uv_px: np.ndarray, threshold_px: float) -> np.ndarray:
+def robust_triangulate_sightings(state: RigState, uv_px: np.ndarray,
+                                 threshold_px: float) -> np.ndarray:
     """Triangulation that ignores bad views: (n_cams, n, 2) pixels -> (n, 3).
 
     Every camera pair proposes a point (two-view DLT); the proposal that the most
@@ -95,8 +97,8 @@ def robust_triangulate(state: RigState, uv_px: np.ndarray, threshold_px: float) 
             best_cost[idx] = cost[better]
             best_agree[:, idx] = agree[:, better]
     use = np.where(best_agree & (best_count >= 2)[None], uv_px.transpose(2, 0, 1), np.nan)
-    points = triangulate(state, use.transpose(1, 2, 0))
+    points = triangulate_sightings(state, use.transpose(1, 2, 0))
     fallback = ~np.isfinite(points).all(1) & (seen.sum(0) >= 2)
     if fallback.any():  # no two cameras agree: keep the all-view point (its views are outliers)
-        points[fallback] = triangulate(state, uv_px[:, fallback])
+        points[fallback] = triangulate_sightings(state, uv_px[:, fallback])
     return points

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from irtrack.errors import ShapeError
-from irtrack.triangulate import (
+from irtrack.triangulation import (
     METHODS,
     RigArrays,
     dlt_linear,
