@@ -11,14 +11,12 @@ per marker here, so it is 0; opens in any mocap tool.
 from __future__ import annotations
 
 import csv
-import json
-import os
 import warnings
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
+from irtrack.files import atomic_write
 from irtrack.marker_flags import MARKER_FLAG_NAMES, marker_flag_text
 from irtrack.markers import MarkerLayout
 from irtrack.pipeline import FrameResult
@@ -31,25 +29,20 @@ def _num(x: float, fmt: str = "{:.6f}") -> str:
     return fmt.format(x) if np.isfinite(x) else ""
 
 
-def _atomic_text(path: str | os.PathLike):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return path, path.with_name(f".{path.name}.tmp{os.getpid()}")
-
-
-def write_markers_csv(path, results: Sequence[FrameResult], layout: MarkerLayout) -> None:
-    """One row per frame set and marker (MARKER_COLUMNS)."""
-    path, tmp = _atomic_text(path)
-    with open(tmp, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(MARKER_COLUMNS)
-        for r in results:
-            for i, name in enumerate(layout.names):
-                x, y, z = r.points_world_mm[i]
-                w.writerow([r.frame, f"{r.time_s:.6f}", name, _num(x), _num(y), _num(z),
-                            _num(r.reproj_px[i], "{:.4f}"), int(r.n_views[i]),
-                            marker_flag_text(r.flags[i])])
-    os.replace(tmp, path)
+def write_markers_csv(path, results: Sequence[FrameResult], layout: MarkerLayout,
+                      inputs=()) -> None:
+    """One row per frame set and marker (MARKER_COLUMNS), written atomically."""
+    def write(tmp):
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(MARKER_COLUMNS)
+            for r in results:
+                for i, name in enumerate(layout.names):
+                    x, y, z = r.points_world_mm[i]
+                    w.writerow([r.frame, f"{r.time_s:.6f}", name, _num(x), _num(y), _num(z),
+                                _num(r.reproj_px[i], "{:.4f}"), int(r.n_views[i]),
+                                marker_flag_text(r.flags[i])])
+    atomic_write(path, write, "markers CSV", inputs)
 
 
 def wing_columns(layout: MarkerLayout) -> list[str]:
@@ -57,24 +50,24 @@ def wing_columns(layout: MarkerLayout) -> list[str]:
             + ["theta_deg", "phi_deg", "psi_deg"])
 
 
-def write_wing_csv(path, results: Sequence[FrameResult], layout: MarkerLayout) -> None:
-    """One row per frame set: z1..z12 [mm] and the Euler angles of F_B [deg]."""
-    path, tmp = _atomic_text(path)
-    with open(tmp, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(wing_columns(layout))
-        for r in results:
-            w.writerow([r.frame, f"{r.time_s:.6f}"] + [_num(z) for z in r.z_mm]
-                       + [_num(a, "{:.6f}") for a in r.shape.euler_deg])
-    os.replace(tmp, path)
+def write_wing_csv(path, results: Sequence[FrameResult], layout: MarkerLayout,
+                   inputs=()) -> None:
+    """One row per frame set: z1..z12 [mm] and the Euler angles of F_B [deg], atomically."""
+    def write(tmp):
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(wing_columns(layout))
+            for r in results:
+                w.writerow([r.frame, f"{r.time_s:.6f}"] + [_num(z) for z in r.z_mm]
+                           + [_num(a, "{:.6f}") for a in r.shape.euler_deg])
+    atomic_write(path, write, "wing CSV", inputs)
 
 
 def write_c3d(path, results: Sequence[FrameResult], layout: MarkerLayout,
-              frame_rate_hz: float) -> None:
-    """Labeled trajectories as C3D (float, mm), one point per marker."""
+              frame_rate_hz: float, inputs=()) -> None:
+    """Labeled trajectories as C3D (float, mm), one point per marker, written atomically."""
     import c3d
 
-    path, tmp = _atomic_text(path)
     writer = c3d.Writer(point_rate=float(frame_rate_hz), analog_rate=0.0, point_scale=-1.0,
                         point_units="mm  ")
     writer.set_point_labels([n[:30] for n in layout.names])
@@ -88,10 +81,12 @@ def write_c3d(path, results: Sequence[FrameResult], layout: MarkerLayout,
         frames.append((pts, np.zeros((0, 0), dtype=np.float32)))
     if frames:
         writer.add_frames(frames)
-    with open(tmp, "wb") as f, warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "No analog data", UserWarning)  # none by design
-        writer.write(f)
-    os.replace(tmp, path)
+
+    def write(tmp):
+        with open(tmp, "wb") as f, warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "No analog data", UserWarning)  # none by design
+            writer.write(f)
+    atomic_write(path, write, "C3D file", inputs)
 
 
 def latency_percentiles_ms(results: Sequence[FrameResult], skip_acquire: bool = True):
@@ -137,22 +132,3 @@ def summary(results: Sequence[FrameResult], layout: MarkerLayout, extra: dict | 
     if extra:
         out.update(extra)
     return out
-
-
-def _clean(o):
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, float | np.floating) and not np.isfinite(o):
-        return None
-    return o
-
-
-def write_json(path, doc: dict) -> None:
-    """JSON with NaN/inf written as null."""
-    path, tmp = _atomic_text(path)
-    with open(tmp, "w") as f:
-        json.dump(_clean(doc), f, indent=2, allow_nan=False,
-                  default=lambda o: o.item() if hasattr(o, "item") else str(o))
-    os.replace(tmp, path)

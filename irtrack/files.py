@@ -15,6 +15,8 @@ unreadable, not UTF-8, not TOML) to one exception naming the file and the fix.
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import shutil
 import stat
@@ -83,10 +85,12 @@ def check_output(path: str | os.PathLike, what: str = "output",
         if other is not None and _same_file(path, Path(other)):
             raise OutputError(f"{what} {path} is also an input of this run; choose another"
                               " path so that the input is not overwritten")
-    folder = path.parent if str(path.parent) else Path(".")
+    folder = path.absolute().parent
+    while not folder.exists() and folder != folder.parent:  # missing folders are created
+        folder = folder.parent
     if not folder.is_dir():
-        raise OutputError(f"cannot write {what} {path}: folder {folder} does not exist;"
-                          " create it or choose another path")
+        raise OutputError(f"cannot write {what} {path}: {folder} is not a folder; choose"
+                          " another path")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise OutputError(f"cannot write {what} {path}: folder {folder} is not writable;"
                           " choose another path")
@@ -112,6 +116,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], object],
     path = check_output(path, what, inputs)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         write(tmp)
         old = None
         if backup and path.exists():
@@ -130,3 +135,37 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], object],
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+
+
+def write_json(path: str | os.PathLike, doc: dict, what: str = "JSON summary",
+               inputs: Iterable[str | os.PathLike] = ()) -> Path | None:
+    """Write `doc` as indented JSON through `atomic_write`; NaN and inf become null.
+
+    numpy scalars and arrays are written as numbers and lists.
+    """
+    def dump(tmp: Path) -> None:
+        with open(tmp, "w") as f:
+            json.dump(_finite(doc), f, indent=2, allow_nan=False, default=_json_default)
+            f.write("\n")
+    return atomic_write(path, dump, what, inputs)
+
+
+def _json_default(value):
+    if hasattr(value, "tolist"):  # numpy scalars and arrays
+        return _finite(value.tolist())
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+def _finite(value):
+    """NaN / inf -> None (JSON has no NaN), recursively through dicts, lists, tuples."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, "dtype") and value.shape == () and value.dtype.kind == "f":
+        return None if not math.isfinite(float(value)) else float(value)
+    return value

@@ -17,9 +17,7 @@ from __future__ import annotations
 
 import csv
 import logging
-import os
 import re
-import tempfile
 import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -31,6 +29,7 @@ import numpy as np
 from irtrack.brightness import BrightnessCounter, format_report
 from irtrack.detections import Detections
 from irtrack.errors import FrameError
+from irtrack.files import atomic_write
 
 log = logging.getLogger(__name__)
 
@@ -207,18 +206,18 @@ def detect_folder(source: FrameSource | str | Path, config=None,
 # ---------------------------------------------------------------- CSV
 
 
-def write_detections_csv(path: str | Path, rows: Iterable[tuple[int, Detections]]) -> int:
+def write_detections_csv(path: str | Path, rows: Iterable[tuple[int, Detections]],
+                         inputs=()) -> int:
     """Write (frame, Detections) pairs as one CSV row per blob (atomic); returns rows written.
 
     Columns: frame, camera, u_px, v_px, area_px, peak, flags, roundness (CSV_COLUMNS);
     coordinates with 6 decimals [px].
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     n = 0
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
+
+    def write(tmp):
+        nonlocal n
+        with open(tmp, "w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(CSV_COLUMNS)
             for frame, det in rows:
@@ -227,10 +226,7 @@ def write_detections_csv(path: str | Path, rows: Iterable[tuple[int, Detections]
                     writer.writerow((int(frame), det.camera, f"{u:.6f}", f"{v:.6f}",
                                      f"{area:.1f}", f"{peak:.2f}", int(flags), f"{rnd:.4f}"))
                     n += 1
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, write, "detections CSV", inputs)
     return n
 
 

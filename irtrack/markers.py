@@ -22,14 +22,13 @@ the F_B z coordinate of station i's trailing-edge LED minus its nominal value.
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import tomli_w
 
 from irtrack.errors import SceneError
+from irtrack.files import atomic_write, load_toml
 
 ROLES = ("body", "fixed", "trailing_edge")
 _MARKER_KEYS = {"name", "body_mm", "role", "station", "module"}
@@ -130,8 +129,9 @@ class MarkerLayout:
         return {"scene": scene, "markers": markers, **({"extra": self.extra} if self.extra else {})}
 
     def save(self, path: str | os.PathLike) -> None:
-        with open(path, "wb") as f:
-            tomli_w.dump(self.to_toml_dict(), f)
+        """Write the scene TOML atomically (irtrack.files.atomic_write)."""
+        atomic_write(path, lambda tmp: tmp.write_bytes(
+            tomli_w.dumps(self.to_toml_dict()).encode()), "scene file")
 
     @staticmethod
     def from_toml_dict(doc: dict, where: str = "scene") -> MarkerLayout:
@@ -172,12 +172,6 @@ class MarkerLayout:
 
     @staticmethod
     def load(path: str | os.PathLike) -> MarkerLayout:
-        path = Path(path)
-        try:
-            with open(path, "rb") as f:
-                doc = tomllib.load(f)
-        except FileNotFoundError as exc:
-            raise SceneError(f"scene file {path} does not exist") from exc
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise SceneError(f"scene file {path} is not valid TOML: {exc}") from exc
+        doc = load_toml(path, "scene file", SceneError,
+                        "write one (see irtrack-synth's scene.toml for the layout)")
         return MarkerLayout.from_toml_dict(doc, where=str(path))

@@ -20,7 +20,6 @@ strings, which agrees for up to 10 cameras).
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import tomli_w
 
 from irtrack.camera import Camera
 from irtrack.errors import CalibrationError
+from irtrack.files import atomic_write, load_toml
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,16 +91,11 @@ class Rig:
         out["metadata"] = {"units": "mm", **self.metadata}
         return out
 
-    def save(self, path: str | os.PathLike) -> None:
-        """Write atomically (temp file + rename); an existing file is replaced whole."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        try:
-            with open(tmp, "wb") as f:
-                tomli_w.dump(self.to_toml_dict(), f)
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
+    def save(self, path: str | os.PathLike, inputs=()) -> Path | None:
+        """Write the anipose TOML atomically (irtrack.files.atomic_write: an existing file
+        is kept as <name>.bak); returns that backup path or None."""
+        return atomic_write(path, lambda tmp: tmp.write_bytes(
+            tomli_w.dumps(self.to_toml_dict()).encode()), "calibration file", inputs)
 
     @staticmethod
     def from_toml_dict(doc: dict, where: str = "calibration") -> Rig:
@@ -122,17 +117,6 @@ class Rig:
     @staticmethod
     def load(path: str | os.PathLike) -> Rig:
         """Read a calibration TOML; every problem raises CalibrationError naming the file."""
-        path = Path(path)
-        try:
-            with open(path, "rb") as f:
-                doc = tomllib.load(f)
-        except FileNotFoundError as exc:
-            raise CalibrationError(
-                f"calibration file {path} does not exist; make one with irtrack-calibrate"
-            ) from exc
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise CalibrationError(
-                f"calibration file {path} is not valid TOML ({exc}); restore it from its backup"
-                " (*.bak) or recalibrate with irtrack-calibrate"
-            ) from exc
+        doc = load_toml(path, "calibration file", CalibrationError,
+                        "make one with irtrack-calibrate")
         return Rig.from_toml_dict(doc, where=str(path))

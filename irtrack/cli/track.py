@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tomllib
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from irtrack.errors import ConfigError, FrameError, IrtrackError
+from irtrack.errors import ConfigError, FrameError, IrtrackError, OutputError
+from irtrack.files import check_output, load_toml, write_json
 
 PROG = "irtrack-track"
 
@@ -65,9 +65,8 @@ def _dataset_fps(frames_dir: Path) -> float | None:
     if not meta.is_file():
         return None
     try:
-        with open(meta, "rb") as f:
-            return float(tomllib.load(f)["dataset"]["fps"])
-    except (OSError, KeyError, TypeError, ValueError, tomllib.TOMLDecodeError):
+        return float(load_toml(meta, "dataset file")["dataset"]["fps"])
+    except (IrtrackError, KeyError, TypeError, ValueError):
         return None
 
 
@@ -115,20 +114,37 @@ def check_cameras(rig, source) -> list[str]:
     return [c for c in calibrated if c in folders]
 
 
+OUTPUT_OPTIONS = ("out", "wing", "c3d", "detections_out", "json", "rrd")
+
+
+def check_outputs(args, inputs) -> None:
+    """Refuse, before any work, an output that is unsafe to write, one of the inputs, inside
+    the frames folder, or given twice (OutputError naming the option)."""
+    given = [(name, getattr(args, name, None)) for name in OUTPUT_OPTIONS]
+    given = [(name, Path(path)) for name, path in given if path]
+    frames = Path(args.frames).resolve()
+    for i, (name, path) in enumerate(given):
+        option = "--" + name.replace("_", "-")
+        check_output(path, option, inputs)
+        if frames in path.resolve().parents:
+            raise OutputError(f"{option} {path} lies inside the frames folder {args.frames};"
+                              " write outputs elsewhere so that no frame is overwritten")
+        for other, other_path in given[:i]:
+            if path.resolve() == other_path.resolve():
+                raise OutputError(f"{option} and --{other.replace('_', '-')} are the same file"
+                                  f" {path}; give each output its own path")
+
+
 def track(args) -> int:
     from irtrack.bodyframe import Baseline
-    from irtrack.export import (
-        summary,
-        write_c3d,
-        write_json,
-        write_markers_csv,
-        write_wing_csv,
-    )
+    from irtrack.export import summary, write_c3d, write_markers_csv, write_wing_csv
     from irtrack.framesource import FrameSource, write_detections_csv
     from irtrack.markers import MarkerLayout
     from irtrack.pipeline import Tracker, TrackerConfig
     from irtrack.rig import Rig
 
+    inputs = [args.calibration, args.scene]
+    check_outputs(args, inputs)
     source = FrameSource(args.frames)
     rig = Rig.load(args.calibration)
     layout = MarkerLayout.load(args.scene)
@@ -168,19 +184,19 @@ def track(args) -> int:
     # frame numbers of the dataset, not the tracker's running index
     results = [_renumber(r, f) for r, f in zip(results, source.frames, strict=True)]
     if args.out:
-        write_markers_csv(args.out, results, layout)
+        write_markers_csv(args.out, results, layout, inputs)
     if args.wing:
-        write_wing_csv(args.wing, results, layout)
+        write_wing_csv(args.wing, results, layout, inputs)
     if args.c3d:
-        write_c3d(args.c3d, results, layout, fps)
+        write_c3d(args.c3d, results, layout, fps, inputs)
     if args.detections_out:
         write_detections_csv(args.detections_out,
-                             [(r.frame, d) for r in results for d in r.detections])
+                             [(r.frame, d) for r in results for d in r.detections], inputs)
     doc = summary(results, layout, {"cameras": names, "fps": fps,
                                     "body_frame_fit": args.body_frame_fit,
                                     "unreadable_frames": [str(p) for p in source.unreadable]})
     if args.json:
-        write_json(args.json, doc)
+        write_json(args.json, doc, inputs=inputs)
     if recorder is not None:
         _record(recorder, rig, layout, results)
     if not args.quiet:
@@ -238,6 +254,7 @@ def _main(argv: list[str] | None) -> int:
         if not tracking:
             from irtrack.framesource import FrameSource
 
+            check_outputs(args, [])
             return detect_only(FrameSource(args.frames), args.detections_out, args.quiet)
         missing = [f"--{k}" for k in ("calibration", "scene") if getattr(args, k) is None]
         if missing:

@@ -58,8 +58,10 @@ def test_missing_file_suggests_calibrating(tmp_path):
         Rig.load(tmp_path / "nope.toml")
 
 
-def test_save_is_atomic_and_leaves_no_temp_files(tmp_path):
+def test_save_is_atomic_keeps_a_backup_and_leaves_no_temp_files(tmp_path):
     default_rig().save(tmp_path / "cal.toml")
-    default_rig(3).save(tmp_path / "cal.toml")
-    assert [p.name for p in tmp_path.iterdir()] == ["cal.toml"]
+    backup = default_rig(3).save(tmp_path / "cal.toml")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.toml", "cal.toml.bak"]
+    assert backup == tmp_path / "cal.toml.bak"
     assert len(Rig.load(tmp_path / "cal.toml")) == 3
+    assert len(Rig.load(backup)) == 5
