@@ -10,6 +10,11 @@ multiples of `tile_px`), so they never overlap, and their pixels are exactly tho
 of the whole frame that the same model would render; all other pixels are the
 background. A blob may span several adjacent tiles. Detection does not need to be
 told which kind of frame it gets: it imputes only pixels that were not sent.
+
+`object_frame_from_image` turns a whole frame (height, width) into the object frame a
+camera would send for it: what a real camera's whole frames need to be tracked the
+object-mode way, and what synthetic_data's `Renderer.render_object` returns for the
+same frame.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.errors import FrameError
+from irtrack.errors import FrameError, ShapeError
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,3 +69,25 @@ class ObjectFrame:
             hh, ww = min(t, h - v0), min(t, w - u0)
             img[v0 : v0 + hh, u0 : u0 + ww] = tile[:hh, :ww]
         return img
+
+
+def object_frame_from_image(camera: str, image: np.ndarray, threshold_dn: float,
+                            tile_px: int = 8, background_dn: float = 0.0) -> ObjectFrame:
+    """Object-mode frame of a whole image: the grid tiles holding a pixel >= threshold.
+
+    image (height, width) uint8 or uint16 -> ObjectFrame of `camera`; threshold_dn and
+    background_dn [DN], tile_px [px]; tile pixels beyond the sensor edge are 0.
+    """
+    image = np.asarray(image)
+    if image.ndim != 2:
+        raise ShapeError(f"image: expected shape (height, width) but found {image.shape}")
+    h, w = image.shape
+    t = int(tile_px)
+    nty, ntx = -(-h // t), -(-w // t)
+    padded = np.zeros((nty * t, ntx * t), dtype=image.dtype)
+    padded[:h, :w] = image
+    blocks = padded.reshape(nty, t, ntx, t).transpose(0, 2, 1, 3)
+    hit = blocks.max(axis=(2, 3)) >= threshold_dn
+    ty, tx = np.nonzero(hit)
+    origins = np.stack([tx * t, ty * t], axis=1).astype(np.int32)
+    return ObjectFrame(camera, (w, h), t, origins, blocks[ty, tx].copy(), background_dn)

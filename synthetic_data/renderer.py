@@ -361,29 +361,6 @@ def _guard_ring(keys, lit, tiles, tiles_per_cam, tiles_x, tiles_y, offsets, bank
     return ring, out
 
 
-def object_frame_from_image(camera: str, image: np.ndarray, threshold_dn: float,
-                            tile_px: int = 8, background_dn: float = 0.0) -> ObjectFrame:
-    """Object-mode frame of a whole image: the grid tiles holding a pixel >= threshold.
-
-    image (height, width) -> ObjectFrame; tile pixels beyond the sensor edge are 0.
-    What a camera in object mode would send for that image (and what
-    `Renderer.render_object` returns for the same frame).
-    """
-    image = np.asarray(image)
-    if image.ndim != 2:
-        raise ShapeError(f"image: expected shape (height, width) but found {image.shape}")
-    h, w = image.shape
-    t = int(tile_px)
-    nty, ntx = -(-h // t), -(-w // t)
-    padded = np.zeros((nty * t, ntx * t), dtype=image.dtype)
-    padded[:h, :w] = image
-    blocks = padded.reshape(nty, t, ntx, t).transpose(0, 2, 1, 3)
-    hit = blocks.max(axis=(2, 3)) >= threshold_dn
-    ty, tx = np.nonzero(hit)
-    origins = np.stack([tx * t, ty * t], axis=1).astype(np.int32)
-    return ObjectFrame(camera, (w, h), t, origins, blocks[ty, tx].copy(), background_dn)
-
-
 # ---------------------------------------------------------------- truth
 
 

@@ -7,13 +7,9 @@ import pytest
 
 from irtrack.camera import Camera, look_at_rotation
 from irtrack.errors import ConfigError, ShapeError
+from irtrack.frames import object_frame_from_image
 from irtrack.rig import Rig
-from synthetic_data.renderer import (
-    Renderer,
-    SensorModel,
-    object_frame_from_image,
-    pixel_values,
-)
+from synthetic_data.renderer import Renderer, SensorModel, pixel_values
 from synthetic_data.rig import default_rig
 from synthetic_data.wing import (
     BASELINE_POSE,
