@@ -20,7 +20,6 @@ import numpy as np
 
 from calibration.calibrate import CalibrationOptions, calibrate, result_with_state
 from calibration.initialise import estimate_focal_px, guess_cameras
-from calibration.output import check_writable, write_json, write_rig
 from calibration.report import format_table, summarise
 from calibration.sightings import (
     Sightings,
@@ -37,6 +36,7 @@ from calibration.world import (
 )
 from irtrack.detections import FLAG_EDGE, FLAG_MERGED
 from irtrack.errors import IrtrackError
+from irtrack.files import check_output, write_json
 from irtrack.rig import Rig
 
 PROG = "irtrack-calibrate"
@@ -225,9 +225,11 @@ def run(args) -> dict:
     if sum(inputs) != 1:
         raise _Usage("give exactly one input: --frames DIR, --detections CSV or --demo")
     offsets = None if args.no_wand else parse_wand(args.wand)
-    check_writable(args.output, "calibration")
+    sources = [args.frames, args.detections, args.initial, args.ground, args.triad, args.scene]
+    sources = [s for s in sources if s]
+    check_output(args.output, "calibration", sources)
     if args.json:
-        check_writable(args.json, "summary")
+        check_output(args.json, "summary", sources + [args.output])
     options = CalibrationOptions(
         fit_focal=not args.fix_focal, fit_principal_point=args.fit_principal_point,
         fit_k1=not args.no_k1, fit_k2=args.fit_k2, wand_sigma_mm=args.wand_sigma_mm,
@@ -285,12 +287,12 @@ def run(args) -> dict:
         **({"mean_3d_error_mm": summary["mean_3d_error_mm"]}
            if summary["mean_3d_error_mm"] is not None else {}),
     })
-    backup = write_rig(args.output, rig)
+    backup = rig.save(args.output, sources)
     summary["output"] = str(args.output)
     if backup is not None:
         summary["output_backup"] = str(backup)
     if args.json:
-        write_json(args.json, summary)
+        write_json(args.json, summary, "summary", sources)
     if not args.quiet:
         print(format_table(summary))
         print(f"wrote {args.output}" + (f" (previous file kept as {backup})" if backup else "")

@@ -18,7 +18,7 @@ sys.meta_path.insert(0, Block())
 def test_calibration_imports_without_synthetic_data():
     code = BLOCK + """
 import calibration.calibrate, calibration.cli, calibration.report, calibration.world
-import calibration.initialise, calibration.bundle, calibration.sightings, calibration.output
+import calibration.initialise, calibration.bundle, calibration.sightings
 import calibration.demo  # importable too: it loads synthetic_data only when run
 from calibration.cli import main
 sys.exit(main(["--detections", "/nonexistent.csv", "-o", "/tmp/x.toml", "-q"]))

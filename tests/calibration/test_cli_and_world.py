@@ -101,7 +101,8 @@ def test_garbage_csv_rows_are_counted(tmp_path, caplog):
 def test_unwritable_output_fails_first_and_keeps_the_old_file(tmp_path, capsys):
     out = tmp_path / "cal.toml"
     out.write_text("old calibration\n")
-    code = main(FAST + ["-o", str(out), "--json", str(tmp_path / "missing" / "s.json")])
+    (tmp_path / "a_file").write_text("")
+    code = main(FAST + ["-o", str(out), "--json", str(tmp_path / "a_file" / "s.json")])
     assert code == 2
     assert "cannot write summary" in capsys.readouterr().err
     assert out.read_text() == "old calibration\n"
