@@ -43,7 +43,7 @@ from irtrack.tilewindows import detect_tile_windows
 from irtrack.windows import FOUND, detect_windows
 from synthetic_data import wing
 from synthetic_data.renderer import Renderer, SensorModel
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 
 TIMES: dict[str, float] = {}
 

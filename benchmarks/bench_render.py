@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from synthetic_data.renderer import Renderer, SensorModel
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import (
     WingMotion,
     default_layout,

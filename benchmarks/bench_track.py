@@ -24,7 +24,7 @@ import numpy as np
 from irtrack.pipeline import Tracker
 from irtrack.triangulation import RigArrays, dlt_svd, triangulate
 from synthetic_data.renderer import Renderer
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import (
     WingMotion,
     default_layout,

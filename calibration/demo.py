@@ -51,7 +51,7 @@ def _noisy_projections(rig: Rig, points: np.ndarray, noise_px: float,
 def make_demo(n_cameras: int = 5, n_frames: int = 2000, noise_px: float = 0.03,
               seed: int = 0, offsets_mm=(0.0, 166.0, 500.0)) -> DemoRecording:
     """Synthesise a wand recording, the ground square and a perturbed initial rig."""
-    from synthetic_data.rig import default_rig
+    from synthetic_data.smartx_rig import default_rig
     from synthetic_data.wand import ground_square_markers, wand_frames
 
     rng = np.random.default_rng(seed)

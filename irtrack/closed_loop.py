@@ -29,7 +29,7 @@ def vision_sensor(scenario, recorder: Recorder | None = None):
     """A VisionSensor for the scenario: the default rig renders; the tracker uses
     `scenario.calibration` (a file from irtrack-calibrate) or the true rig."""
     from irtrack.vision_sensor import VisionSensor, VisionTiming
-    from synthetic_data.rig import default_rig
+    from synthetic_data.smartx_rig import default_rig
 
     true_rig = default_rig()
     calibration = Rig.load(scenario.calibration) if scenario.calibration else None

@@ -17,7 +17,7 @@ from irtrack.cli.run import main
 from irtrack.closed_loop import run_vision_case
 from irtrack.recording import rerun_executable
 from irtrack.rig import Rig
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 
 SHORT = ["--omega", "12", "--duration-s", "7", "--latency-model"]
 

@@ -15,7 +15,7 @@ from calibration.report import summarise
 from calibration.sightings import Sightings, write_sightings_csv
 from irtrack.errors import CalibrationError
 from irtrack.rig import Rig
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wand import wand_frames
 
 

@@ -14,7 +14,7 @@ from calibration.sightings import (
     write_sightings_csv,
 )
 from irtrack.errors import CalibrationError
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 
 RNG = np.random.default_rng(5)
 

@@ -11,7 +11,7 @@ from irtrack.correspond import (
 )
 from irtrack.errors import ConfigError
 from irtrack.triangulation import RigArrays
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout, marker_positions_world
 
 

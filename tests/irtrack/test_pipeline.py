@@ -9,7 +9,7 @@ from irtrack.errors import FrameError, SceneError
 from irtrack.marker_flags import MARKER_FEW_VIEWS, MARKER_LOST, MARKER_PREDICTED
 from irtrack.markers import MarkerLayout
 from irtrack.pipeline import Tracker, TrackerConfig
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import WingMotion, default_layout, marker_positions_world
 
 FPS = 250.0

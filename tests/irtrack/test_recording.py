@@ -7,7 +7,7 @@ import pytest
 import rerun as rr
 
 from irtrack.recording import Recorder, rerun_executable
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 
 
 def entity_rows(path) -> dict[str, int]:

@@ -5,7 +5,7 @@ import pytest
 
 from irtrack.errors import CalibrationError
 from irtrack.rig import Rig
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 
 
 def test_round_trip_is_exact(tmp_path):

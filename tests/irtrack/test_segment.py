@@ -250,7 +250,7 @@ def test_renderer_frames_end_to_end():
     found, 2-D RMS <= 0.04 px (measured 0.019 px), no false detection."""
     from synthetic_data import wing
     from synthetic_data.renderer import Renderer
-    from synthetic_data.rig import default_rig
+    from synthetic_data.smartx_rig import default_rig
 
     rig = default_rig()
     renderer = Renderer(rig, seed=5)
@@ -279,7 +279,7 @@ def test_object_mode_gives_the_full_frame_centroids():
     from 0.030 to 0.018 px (full frame 0.018 px; 5 cameras, 3 frames)."""
     from synthetic_data import wing
     from synthetic_data.renderer import Renderer
-    from synthetic_data.rig import default_rig
+    from synthetic_data.smartx_rig import default_rig
 
     rig = default_rig(n_cameras=3)
     renderer = Renderer(rig, seed=6)

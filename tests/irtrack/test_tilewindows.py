@@ -15,7 +15,7 @@ from irtrack.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION
 def scene():
     from synthetic_data import wing
     from synthetic_data.renderer import Renderer, SensorModel
-    from synthetic_data.rig import default_rig
+    from synthetic_data.smartx_rig import default_rig
 
     rig = default_rig()
     layout = wing.default_layout()

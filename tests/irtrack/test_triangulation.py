@@ -12,7 +12,7 @@ from irtrack.triangulation import (
     refine,
     triangulate,
 )
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout, marker_positions_world
 
 

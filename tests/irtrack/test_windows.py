@@ -39,7 +39,7 @@ def blob_frame(shape, uv, sigma=1.5, peak=180.0, seed=0):
 def rendered():
     from synthetic_data import wing
     from synthetic_data.renderer import Renderer
-    from synthetic_data.rig import default_rig
+    from synthetic_data.smartx_rig import default_rig
 
     rig = default_rig()
     renderer = Renderer(rig, seed=21)

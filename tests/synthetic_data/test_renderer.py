@@ -10,7 +10,7 @@ from irtrack.errors import ConfigError, ShapeError
 from irtrack.frames import object_frame_from_image
 from irtrack.rig import Rig
 from synthetic_data.renderer import Renderer, SensorModel, pixel_values
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import (
     BASELINE_POSE,
     WingMotion,

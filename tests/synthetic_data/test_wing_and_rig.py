@@ -5,7 +5,7 @@ import pytest
 
 from irtrack.errors import ConfigError
 from irtrack.markers import MarkerLayout
-from synthetic_data.rig import default_rig
+from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import (
     BASELINE_POSE,
     WingMotion,

@@ -1,4 +1,7 @@
-"""The default rig: cameras like the OptiTrack Prime^x 41 under the wing.
+"""The SmartX-Alpha rig: five cameras like the OptiTrack Prime^x 41 under the wing.
+
+`default_rig(n_cameras, resolution)` -> irtrack.rig.Rig of calibrated `Camera`s (the
+truth the renderer draws with and that irtrack-synth writes as calibration.toml).
 
 Prime^x 41: 4.1 MP (2048 x 2048 px), 51 deg horizontal field of view, 250 FPS.
 Camera 0 looks up from almost straight below the wing; the others stand on a
