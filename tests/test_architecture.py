@@ -1,6 +1,8 @@
-"""The dependency direction of DESIGN.md, tested: each package imports with the
-packages it must not need blocked."""
+"""The layout of DESIGN.md, tested: who may import whom (by full module path), no
+import cycle between modules, no source file over 500 lines, and each package
+importable with the packages it must not need blocked."""
 
+import ast
 import subprocess
 import sys
 import textwrap
@@ -9,38 +11,168 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("irtrack", "calibration", "controller", "synthetic_data")
+MAX_LINES = 500
+
+# module prefix -> the top-level packages it may import (besides its own)
+ALLOWED = {
+    "controller": set(),  # hardware-agnostic: numpy / scipy only
+    "synthetic_data": {"irtrack"},  # stands in for hardware; uses irtrack's types
+    "calibration": {"irtrack"},
+    "calibration.demo": {"irtrack", "synthetic_data"},  # the --demo path renders a wand
+    "irtrack": set(),  # the vision stages: images -> wing shape
+    "irtrack.closedloop": {"synthetic_data", "controller", "calibration"},  # composes all four
+    "irtrack.cli": {"synthetic_data", "controller", "calibration"},
+}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            out[name.removesuffix(".__init__")] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(path: Path) -> set[str]:
+    """Every project module that `path` imports, at any depth of the file (function-level
+    imports included), resolved to the longest matching module name."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [f"{node.module}.{a.name}" for a in node.names] + [node.module]
+        for name in names:
+            parts = name.split(".")
+            for k in range(len(parts), 0, -1):
+                candidate = ".".join(parts[:k])
+                if candidate in MODULES:
+                    found.add(candidate)
+                    break
+    return found
+
+
+GRAPH = {name: _imports(path) - {name} for name, path in MODULES.items()}
+
+
+def _rule(module: str) -> tuple[str, set[str]]:
+    """The most specific ALLOWED entry covering `module`."""
+    best = max((p for p in ALLOWED if module == p or module.startswith(p + ".")), key=len)
+    return best, ALLOWED[best]
+
+
+def test_every_import_follows_the_dependency_direction():
+    broken = []
+    for module, deps in sorted(GRAPH.items()):
+        rule, allowed = _rule(module)
+        own = module.split(".")[0]
+        for dep in sorted(deps):
+            top = dep.split(".")[0]
+            if top != own and top not in allowed:
+                broken.append(f"{module} imports {dep} (rule '{rule}' allows {sorted(allowed)})")
+    assert not broken, "\n".join(broken)
+
+
+def test_no_import_cycle_between_modules():
+    index, low, stack, on_stack, cycles = {}, {}, [], set(), []
+
+    def visit(v):  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in GRAPH[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for v in sorted(GRAPH):
+        if v not in index:
+            visit(v)
+    assert not cycles, f"import cycles: {cycles}"
+
+
+def test_no_source_file_over_500_lines():
+    long = {n: len(p.read_text().splitlines()) for n, p in MODULES.items()}
+    assert not {n: k for n, k in long.items() if k > MAX_LINES}
+
+
+def test_detection_and_the_closed_loop_have_their_own_subpackages():
+    assert "irtrack.detect" in MODULES and "irtrack.closedloop" in MODULES
+    flat = [n for n in MODULES if n.count(".") == 1 and n.startswith("irtrack.")]
+    misplaced = [n for n in flat if n.split(".")[1] in {
+        "segment", "windows", "tilewindows", "loop", "experiments", "closed_loop",
+        "vision_sensor"}]
+    assert not misplaced
+
 
 BLOCKER = textwrap.dedent("""
-    import importlib.abc, sys
+    import importlib, importlib.abc, pkgutil, sys
     class Block(importlib.abc.MetaPathFinder):
-        def __init__(self, names): self.names = names
         def find_spec(self, name, path=None, target=None):
-            if name.split(".")[0] in self.names:
+            if name.split(".")[0] in {blocked!r}:
                 raise ImportError(f"{{name}} is blocked for this package")
-    sys.meta_path.insert(0, Block({blocked!r}))
-    import importlib, pkgutil
+    sys.meta_path.insert(0, Block())
     pkg = importlib.import_module({package!r})
     for info in pkgutil.walk_packages(pkg.__path__, {package!r} + "."):
-        if info.name.split(".")[-1] in {exempt!r}:
-            continue
-        importlib.import_module(info.name)
+        if not any(info.name == e or info.name.startswith(e + ".") for e in {exempt!r}):
+            importlib.import_module(info.name)
 """)
 
 
-@pytest.mark.parametrize(
-    "package, blocked, exempt",
-    [
-        # the controller is hardware-agnostic: numpy/scipy only
-        ("controller", {"irtrack", "synthetic_data", "calibration", "cv2", "rerun"}, set()),
-        # calibration uses irtrack's types; synthetic data only in the --demo path
-        ("calibration", {"synthetic_data", "controller", "aniposelib"}, {"demo", "cli"}),
-        # the vision pipeline never needs the simulator, except the closed-loop runner
-        ("irtrack", {"synthetic_data", "calibration", "aniposelib"},
-         {"loop", "experiments", "run", "vision_sensor", "closed_loop"}),
-    ],
-)
-def test_package_imports_without_forbidden_dependencies(package, blocked, exempt):
+@pytest.mark.parametrize("package, blocked, exempt", [
+    ("controller", {"irtrack", "synthetic_data", "calibration", "cv2", "rerun"}, set()),
+    ("calibration", {"synthetic_data", "controller", "aniposelib"}, set()),
+    ("synthetic_data", {"controller", "calibration", "aniposelib"}, set()),
+    ("irtrack", {"synthetic_data", "calibration", "controller", "aniposelib"},
+     {"irtrack.closedloop", "irtrack.cli"}),
+])
+def test_package_imports_with_forbidden_packages_blocked(package, blocked, exempt):
+    """Import-time check of the same rules (catches imports built at run time too)."""
     code = BLOCKER.format(blocked=sorted(blocked), package=package, exempt=sorted(exempt))
     result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                             text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
+
+
+CALIBRATE_BLOCKED = textwrap.dedent("""
+    import sys
+    class Block:
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] == "synthetic_data":
+                raise ImportError(f"blocked: {{name}}")
+    sys.meta_path.insert(0, Block())
+    from calibration.cli import main
+    sys.exit(main({argv!r}))
+""")
+
+
+def test_calibrating_from_files_never_needs_the_simulator():
+    code = CALIBRATE_BLOCKED.format(argv=["--detections", "/nonexistent.csv", "-o",
+                                          "/tmp/x.toml", "-q"])
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 2, run.stderr
+    assert "cannot read sightings CSV" in run.stderr and "blocked" not in run.stderr
+
+
+def test_the_calibration_demo_is_the_one_path_that_renders():
+    code = CALIBRATE_BLOCKED.format(argv=["--demo", "-o", "/tmp/x.toml", "-q"])
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert "blocked: synthetic_data" in run.stderr
