@@ -1,4 +1,4 @@
-"""Benchmark of marker detection (issue 3): medians per frame, single thread.
+"""Benchmark of marker detection: medians per frame, single thread.
 
 Prints, on renderer frames of the default 5-camera 2048 x 2048 rig and wing:
 - full-frame detection per 2048 x 2048 frame (`detect_image`), goal <= 2 ms;
@@ -9,9 +9,10 @@ Prints, on renderer frames of the default 5-camera 2048 x 2048 rig and wing:
   <= 0.3 ms, and the ratio to full-frame detection of the same set;
 - object mode per five-camera frame set (`detect_object_frame`);
 - tracking mode on object-mode tiles per five-camera set of 27 LEDs
-  (`irtrack.tilewindows.detect_tile_windows`), goal <= 0.4 ms, vs the full object-frame
-  search and vs tiles pasted into a canvas + `detect_windows` (the former "windows"
-  route) in the same process, and its centroid RMS vs truth (goal ~0.019 px);
+  (`irtrack.detect.tile_windows.detect_tile_windows`), goal <= 0.4 ms, vs the full
+  object-frame search and vs tiles pasted into a canvas + `detect_windows` (the
+  Tracker's object_frames="windows" mode) in the same process, and its centroid RMS vs
+  truth (goal ~0.019 px);
 - the Tracker's detect stage and whole `process` per set over the moving wing, per
   object_frames mode ("tile_windows" default, "windows", "tiles");
 - the closed loop's sensor step (render_object + Tracker.process, every 4th frame of
@@ -30,17 +31,13 @@ import time
 import cv2
 import numpy as np
 
+from irtrack.detect.centroid import centroid_crb_px
+from irtrack.detect.full_frame import detect_image
+from irtrack.detect.levels import DetectorConfig, estimate_levels
+from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
+from irtrack.detect.tile_windows import detect_tile_windows
+from irtrack.detect.windows import FOUND, detect_windows
 from irtrack.pipeline import Tracker, TrackerConfig
-from irtrack.segment import (
-    DetectorConfig,
-    centroid_crb_px,
-    detect_image,
-    detect_object_frame,
-    estimate_levels,
-    object_frame_levels,
-)
-from irtrack.tilewindows import detect_tile_windows
-from irtrack.windows import FOUND, detect_windows
 from synthetic_data import wing
 from synthetic_data.renderer import Renderer, SensorModel
 from synthetic_data.smartx_rig import default_rig

@@ -52,7 +52,7 @@ def _parser() -> argparse.ArgumentParser:
                                 " wand (or a single LED) and report its quality.")
     src = p.add_argument_group("input (one of)")
     src.add_argument("--frames", metavar="DIR", help="wand frames, one folder per camera"
-                     " (<DIR>/<camera>/<frame>.png); blobs found by irtrack.segment")
+                     " (<DIR>/<camera>/<frame>.png); blobs found by irtrack.detect")
     src.add_argument("--detections", metavar="CSV", help="2-D sightings: frame,camera,u_px,"
                      "v_px[,point] (point = wand LED index; without it the rows are blobs)")
     src.add_argument("--demo", action="store_true", help="synthesise a wand recording with"

@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from irtrack.brightness import BrightnessCounter, format_report
+from irtrack.detect.brightness import BrightnessCounter, format_report
 from irtrack.detections import Detections
 from irtrack.errors import FrameError
 from irtrack.files import atomic_write
@@ -155,7 +155,7 @@ class DetectionRun:
     Attributes:
         n_frames: frame indices processed; n_images: images detected;
         n_blobs: blobs written; skipped: (path, reason) of images skipped;
-        brightness: per-camera saturated / merged counts (irtrack.brightness);
+        brightness: per-camera saturated / merged counts (irtrack.detect.brightness);
             `brightness_text()` gives one line of advice per camera.
     """
 
@@ -178,7 +178,7 @@ def detect_folder(source: FrameSource | str | Path, config=None,
     skipped with a counted UnreadableFrameWarning naming the file; the run goes on.
     Pass a DetectionRun to collect the counts.
     """
-    from irtrack.segment import detect_image
+    from irtrack.detect.full_frame import detect_image
 
     source = source if isinstance(source, FrameSource) else FrameSource(source)
     run = run if run is not None else DetectionRun()

@@ -1,10 +1,11 @@
 """The vision pipeline of one frame set: 2-D observations -> labeled markers -> wing shape.
 
     frame set (images | ObjectFrames | Detections, one per camera)
-      -> detect [images: irtrack.windows.WindowTracker, windows around the projected
-         expectations with its full-frame fallback; ObjectFrames:
-         irtrack.tilewindows.ObjectWindowTracker, windows read from the tiles with the
-         full search (segment.detect_object_frame) as fallback; Detections as given]
+      -> detect [images: irtrack.detect.windows.WindowTracker, windows around the
+         projected expectations with its full-frame fallback; ObjectFrames:
+         irtrack.detect.tile_windows.ObjectWindowTracker, windows read from the tiles
+         with the full search (irtrack.detect.object_frame.detect_object_frame) as
+         fallback; Detections as given]
       -> undistort (ideal normalised coordinates)
       -> track: project each marker's expected position, gate and claim
          observations (correspond.match_predictions), triangulate over the claimed
@@ -75,14 +76,15 @@ class TrackerConfig:
         object_frames: how ObjectFrame inputs are detected. "tile_windows" (default) =
             tracking windows read straight from the tiles around the projected
             expectations, one compiled call for all cameras and markers
-            (irtrack.tilewindows.ObjectWindowTracker), with the full search
-            (segment.detect_object_frame) to acquire, for a camera that lost a marker,
-            and per camera every 125 sets: the same centroids as the full search for
-            isolated blobs (~1.1 ms vs ~20 ms per 5-camera set, benchmarks/bench_detect.py);
+            (irtrack.detect.tile_windows.ObjectWindowTracker), with the full search
+            (irtrack.detect.object_frame.detect_object_frame) to acquire, for a camera
+            that lost a marker, and per camera every 125 sets: the same centroids as the
+            full search for isolated blobs (~1.1 ms vs ~20 ms per 5-camera set,
+            benchmarks/bench_detect.py);
             "tiles" = every ObjectFrame searched whole (detect_object_frame) every set;
             "windows" = tiles pasted into a reused canvas and tracked like whole frames
             (no imputation of unsent rims: 3-D RMS 0.020 vs 0.014 mm on the morph wing).
-        detector: settings passed to irtrack.segment (None = its defaults).
+        detector: settings passed to irtrack.detect (None = its defaults).
     """
 
     correspond: CorrespondConfig | None = None
@@ -228,13 +230,13 @@ class Tracker:
             elif isinstance(item, Detections):
                 out.append(item)
             elif isinstance(item, ObjectFrame):
-                from irtrack import segment
+                from irtrack.detect.object_frame import detect_object_frame
 
-                out.append(segment.detect_object_frame(item, self.config.detector))
+                out.append(detect_object_frame(item, self.config.detector))
             elif isinstance(item, np.ndarray):
-                from irtrack import segment
+                from irtrack.detect.full_frame import detect_image
 
-                out.append(segment.detect_image(item, name, self.config.detector))
+                out.append(detect_image(item, name, self.config.detector))
             else:
                 raise FrameError(f"camera '{name}': expected an image, ObjectFrame or"
                                  f" Detections, found {type(item).__name__}")
@@ -264,8 +266,8 @@ class Tracker:
 
     def _detect_images(self, images: list[np.ndarray], expected: np.ndarray):
         """Whole frames: tracking windows around the projected expectations
-        (irtrack.windows.WindowTracker, with its full-frame fallback and refresh)."""
-        from irtrack.windows import WindowTracker
+        (irtrack.detect.windows.WindowTracker, with its full-frame fallback and refresh)."""
+        from irtrack.detect.windows import WindowTracker
 
         if self._windows is None:
             kw = {} if self.config.detector is None else {"config": self.config.detector}
@@ -283,8 +285,8 @@ class Tracker:
 
     def _detect_tiles(self, frames: list[ObjectFrame], expected: np.ndarray):
         """Object frames: tile windows around the projected expectations
-        (irtrack.tilewindows.ObjectWindowTracker, with its full-search fallback)."""
-        from irtrack.tilewindows import ObjectWindowTracker
+        (irtrack.detect.tile_windows.ObjectWindowTracker, with its full-search fallback)."""
+        from irtrack.detect.tile_windows import ObjectWindowTracker
 
         if self._tile_windows is None:
             kw = {} if self.config.detector is None else {"config": self.config.detector}

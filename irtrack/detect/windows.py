@@ -4,11 +4,11 @@ At 250 FPS a marker moves a few pixels between frames, so once markers are
 acquired only small windows around their predicted positions (from the tracker, or
 the last frame) need reading. `detect_windows` does that for every camera and
 marker at once (numpy over all windows of all cameras); `WindowTracker` adds the
-fallback policy: a full-frame search (irtrack.segment.detect_image) for a camera
-that lost a marker, and periodically for new markers.
+fallback policy: a full-frame search (irtrack.detect.full_frame.detect_image) for a
+camera that lost a marker, and periodically for new markers.
 
-The centroid is irtrack.segment.centroid_windows seeded at the same peak pixel as
-the full-frame search, so on an isolated blob both modes give the same numbers.
+The centroid is irtrack.detect.centroid.centroid_windows seeded at the same peak pixel
+as the full-frame search, so on an isolated blob both modes give the same numbers.
 
 Arrays: predictions and results are (n_cams, n_markers, ...) with NaN where a
 camera has no prediction / did not find the marker. Pixels are OpenCV (u, v).
@@ -21,18 +21,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from irtrack.detect.centroid import Patches, centroid_windows
+from irtrack.detect.full_frame import detect_image
+from irtrack.detect.levels import DetectorConfig, Levels, check_image, estimate_levels
+from irtrack.detect.seeds import opened_mask
 from irtrack.detections import Detections
 from irtrack.errors import FrameError, ShapeError
-from irtrack.segment import (
-    DetectorConfig,
-    Levels,
-    Patches,
-    centroid_windows,
-    check_image,
-    detect_image,
-    estimate_levels,
-    opened_mask,
-)
 
 # status of one (camera, marker) window
 FOUND = 0  # an isolated blob: centroid valid
@@ -98,7 +92,7 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
     Per window: brightest pixel of the 2 x 2-opened bright mask in the search window;
     a check window of +-(window_radius_px + 1) around it must show the whole blob
     (no opened pixel on its ring at r + 1) and the same peak; then the centroid of
-    irtrack.segment.centroid_windows, AMBIGUOUS when that blob is elongated
+    irtrack.detect.centroid.centroid_windows, AMBIGUOUS when that blob is elongated
     (roundness < merge_roundness: maybe merged, the full frame decides).
     """
     cfg = config or DetectorConfig()
@@ -214,7 +208,7 @@ class TrackStep:
 @dataclass
 class WindowPolicy:
     """Settings and counters shared by the tracking-window detectors (whole images:
-    WindowTracker; object-mode tiles: irtrack.tilewindows.ObjectWindowTracker).
+    WindowTracker; object-mode tiles: irtrack.detect.tile_windows.ObjectWindowTracker).
 
     Attributes:
         cameras: camera names, in the order of the frames.
@@ -276,8 +270,8 @@ class WindowTracker(WindowPolicy):
             uv = np.full((n, n_markers, 2), np.nan)
             if predictions_uv_px is not None:
                 for c in range(n):
-                    uv[c] = _assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,
-                                    self.gate_px)
+                    uv[c] = assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,
+                                   self.gate_px)
             return TrackStep(dets, uv, np.ones(n, bool),
                              np.full((n, n_markers), NO_PREDICTION, np.int8))
         win = detect_windows(images, predictions_uv_px, self.levels, self.config,
@@ -289,13 +283,14 @@ class WindowTracker(WindowPolicy):
             if np.any((win.status[c] == LOST) | (win.status[c] == AMBIGUOUS)):
                 full[c] = True
                 dets[c] = self._full(c, images[c])
-                uv[c] = _assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,
-                                self.gate_px)
+                uv[c] = assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,
+                               self.gate_px)
         return TrackStep(dets, uv, full, win.status)
 
 
-def _assign(pred: np.ndarray, uv: np.ndarray, gate_px: float) -> np.ndarray:
-    """Greedy nearest-first matching of (m, 2) predictions to (k, 2) blobs -> (m, 2)."""
+def assign(pred: np.ndarray, uv: np.ndarray, gate_px: float) -> np.ndarray:
+    """Greedy nearest-first matching of (m, 2) predictions to (k, 2) blobs [px] -> (m, 2)
+    the blob of each prediction, NaN where none lies within gate_px [px] (each blob once)."""
     out = np.full(pred.shape, np.nan)
     if len(uv) == 0 or len(pred) == 0:
         return out

@@ -1,14 +1,15 @@
-"""Tracking windows read from object-mode tiles (irtrack.tilewindows): the same centroids
+"""Tracking windows read from object-mode tiles (irtrack.detect.tile_windows): the same centroids
 as the full object-frame search, statuses, the fallback policy, and the Tracker default."""
 
 import numpy as np
 import pytest
 
+from irtrack.detect.levels import DetectorConfig
+from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
+from irtrack.detect.tile_windows import ObjectWindowTracker, detect_tile_windows
+from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION
 from irtrack.errors import ShapeError
 from irtrack.frames import ObjectFrame
-from irtrack.segment import DetectorConfig, detect_object_frame, object_frame_levels
-from irtrack.tilewindows import ObjectWindowTracker, detect_tile_windows
-from irtrack.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION
 
 
 @pytest.fixture(scope="module")
@@ -48,12 +49,12 @@ def _frame_set(scene, f, grayscale=False):
 
 def test_guard_ring_windows_give_the_whole_frame_centroids(scene):
     """With the guard ring every window lies in sent pixels: the tile windows equal the
-    whole-frame windows (irtrack.windows.detect_windows on render_grayscale's images)
+    whole-frame windows (irtrack.detect.windows.detect_windows on render_grayscale's images)
     in status and centroid to <= 1e-6 px (measured 1.1e-13 px), without imputation
     rounds too (so none are needed); 404 of 405 visible LEDs found, RMS vs truth 0.0186
     px (measured)."""
-    from irtrack.segment import estimate_levels
-    from irtrack.windows import detect_windows
+    from irtrack.detect.levels import estimate_levels
+    from irtrack.detect.windows import detect_windows
 
     rng = np.random.default_rng(1)
     errs, n_found = [], 0

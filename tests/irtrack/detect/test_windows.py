@@ -1,16 +1,13 @@
-"""Tracking-mode detection (irtrack.windows): same centroids as the full frame, and
+"""Tracking-mode detection (irtrack.detect.windows): same centroids as the full frame, and
 the fallback policy, on the renderer's frames and on hand-made blobs."""
 
-import math
 
 import numpy as np
 import pytest
-from scipy.special import erf
 
-from irtrack.detections import FLAG_MERGED
-from irtrack.errors import FrameError, ShapeError
-from irtrack.segment import DetectorConfig, detect_image, estimate_levels
-from irtrack.windows import (
+from irtrack.detect.full_frame import detect_image
+from irtrack.detect.levels import DetectorConfig, estimate_levels
+from irtrack.detect.windows import (
     AMBIGUOUS,
     FOUND,
     LOST,
@@ -18,21 +15,10 @@ from irtrack.windows import (
     WindowTracker,
     detect_windows,
 )
+from irtrack.detections import FLAG_MERGED
+from irtrack.errors import FrameError, ShapeError
 
-
-def blob_frame(shape, uv, sigma=1.5, peak=180.0, seed=0):
-    """8-bit frame of pixel-integrated Gaussian blobs, background 8 DN, noise 2 DN."""
-    rng = np.random.default_rng(seed)
-    h, w = shape
-    cols, rows = np.arange(w), np.arange(h)
-    k = 1.0 / (math.sqrt(2.0) * sigma)
-    signal = np.zeros(shape)
-    for u, v in np.atleast_2d(uv):
-        gx = 0.5 * (erf((cols + 0.5 - u) * k) - erf((cols - 0.5 - u) * k))
-        gy = 0.5 * (erf((rows + 0.5 - v) * k) - erf((rows - 0.5 - v) * k))
-        signal += peak * 2 * math.pi * sigma**2 * np.outer(gy, gx)
-    img = 8.0 + signal + 2.0 * rng.standard_normal(shape)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+from ._blobs import blob_frame
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,15 @@
+"""Detection: grey frames or object-mode tiles -> Detections (blobs, subpixel centroids).
+
+One stage per module:
+
+    levels        DetectorConfig; background, noise and threshold of a frame; image checks
+    seeds         bright pixels, 2 x 2 opening, grouping into blobs, peak pixels
+    centroid      windows around peaks, Newton-windowed centroid, Cramer-Rao bound
+    merged        merged-LED test and multi-Gaussian split of the groups that need it
+    full_frame    detect_image: one whole frame (acquisition)
+    object_frame  detect_object_frame: the sparse tiles of an object-mode frame
+    windows       tracking windows around predicted pixels (whole frames), WindowTracker
+    tile_kernel   the compiled tracking-window kernels that read object-mode tiles
+    tile_windows  detect_tile_windows, ObjectWindowTracker (object-mode tracking)
+    brightness    saturated / merged blob counts per camera and what to change
+"""
