@@ -1,4 +1,4 @@
-"""Real-time factor of the closed loop through the cameras (issue 7).
+"""Real-time factor of the closed loop through the cameras.
 
 The SPEC scenario (IM-NDI, omega 3 rad/s, A 4 mm, disturbance in the middle third),
 five 2048 x 2048 cameras at 250 FPS in object mode, the 60 Hz link, the plant at
@@ -20,15 +20,16 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack import experiments as ex
-from irtrack.closed_loop import run_vision_case
+from irtrack.closedloop.cases import run_case
+from irtrack.closedloop.runner import run_vision_case
+from irtrack.closedloop.scenario import Scenario
 
 
-def scenario(duration_s: float, sensor: str, frames: str = "auto") -> ex.Scenario:
+def scenario(duration_s: float, sensor: str, frames: str = "auto") -> Scenario:
     third = duration_s / 3
-    return ex.Scenario(controller="imndi", omega_rad_s=3.0, duration_s=duration_s,
-                       sensor=sensor, disturbed=True, disturbance_on_s=third,
-                       disturbance_off_s=2 * third, frames=frames)
+    return Scenario(controller="imndi", omega_rad_s=3.0, duration_s=duration_s,
+                    sensor=sensor, disturbed=True, disturbance_on_s=third,
+                    disturbance_off_s=2 * third, frames=frames)
 
 
 def main() -> None:
@@ -38,11 +39,11 @@ def main() -> None:
     args = p.parse_args()
     print(f"closed loop, {args.duration_s:g} s simulated, load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    ex.run_case(scenario(args.duration_s, "model"))  # warm the compiled kernels
+    run_case(scenario(args.duration_s, "model"))  # warm the compiled kernels
     base = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        ex.run_case(scenario(args.duration_s, "model"))
+        run_case(scenario(args.duration_s, "model"))
         base.append(args.duration_s / (time.perf_counter() - t0))
     rows = []
     cases = (("vision newest, no rrd", "newest", False), ("vision newest, rrd", "newest", True),

@@ -17,13 +17,24 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
+from controller import improvement_percent
 from controller.errors import ControllerError
+from irtrack.closedloop.cases import run_case, steady_trace
+from irtrack.closedloop.factories import CONTROLLER_LABELS, CONTROLLERS, SENSORS
+from irtrack.closedloop.grid import grid_scenarios, run_grid
+from irtrack.closedloop.identification import run_identification
+from irtrack.closedloop.literal import analyse_literal
+from irtrack.closedloop.plots import plot_error_distributions, plot_loops
+from irtrack.closedloop.runner import run_vision_case
+from irtrack.closedloop.scenario import Scenario
+from irtrack.closedloop.tables import PAPER_TABLE_I, PAPER_TABLE_II, format_tables
 from irtrack.errors import IrtrackError
+from synthetic_data.plant import PlantParams
 
 AUTO_RRD = Path("runs/<time>.rrd")  # stands for runs/<YYYYmmdd-HHMMSS>.rrd
 
@@ -80,7 +91,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", type=Path, metavar="TOML",
                    help="plant parameters (plant.toml layout)")
     p.add_argument("--scenario", type=Path, metavar="TOML",
-                   help="scenario TOML (keys: the fields of irtrack.experiments.Scenario)")
+                   help="scenario TOML (keys: the fields of "
+                   "irtrack.closedloop.scenario.Scenario)")
     p.add_argument("--processes", type=int, default=None, help="worker processes for --table")
     p.add_argument("--identification", action="store_true",
                    help="run the open-loop identification experiment and print its error")
@@ -112,37 +124,34 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if not argv:  # the built-in scenario: record it
         args.rrd = AUTO_RRD
-    from irtrack import experiments as ex
-    from synthetic_data.plant import PlantParams
-
-    if args.controller not in ex.CONTROLLERS:
+    if args.controller not in CONTROLLERS:
         return _fail(f"unknown controller '{args.controller}'; expected one of "
-                     f"{', '.join(sorted(ex.CONTROLLERS))}")
-    if args.sensor not in ex.SENSORS:
+                     f"{', '.join(sorted(CONTROLLERS))}")
+    if args.sensor not in SENSORS:
         return _fail(f"unknown sensor '{args.sensor}'; expected one of "
-                     f"{', '.join(sorted(ex.SENSORS))}")
+                     f"{', '.join(sorted(SENSORS))}")
     try:
         params = PlantParams.from_toml(args.plant) if args.plant else PlantParams.from_toml()
         if args.identification:
-            return _identification(ex, params, args)
+            return _identification(params, args)
         if args.why_literal:
-            rows = ex.analyse_literal(args.omega, seed=args.seed, params=params)
+            rows = analyse_literal(args.omega, seed=args.seed, params=params)
             for row in rows:
                 print(json.dumps(_finite(row)))
             if args.json:
                 args.json.write_text(json.dumps(_finite({"rows": rows}), indent=2))
             return 0
         if args.table:
-            return _table(ex, params, args)
-        return _single(ex, params, args)
+            return _table(params, args)
+        return _single(params, args)
     except (IrtrackError, ControllerError) as exc:
         return _fail(str(exc))
 
 
-def _scenario(ex, args):
+def _scenario(args):
     """The Scenario of a single run: from --scenario TOML, else from the options."""
     if args.scenario:
-        return ex.Scenario.from_toml(args.scenario)
+        return Scenario.from_toml(args.scenario)
     fields = dict(controller=args.controller, omega_rad_s=args.omega,
                   amplitude_mm=args.amplitude_mm, duration_s=args.duration_s,
                   sensor=args.sensor, seed=args.seed, render=args.render, frames=args.frames,
@@ -154,42 +163,34 @@ def _scenario(ex, args):
         except ValueError:
             raise IrtrackError(f"--dark-camera expects NAME@SECONDS, found"
                                f" {args.dark_camera!r}") from None
-    scenario = ex.Scenario(**fields)
+    scenario = Scenario(**fields)
     if args.disturbance == "on":
-        scenario = _replace(scenario, disturbed=True)
+        scenario = replace(scenario, disturbed=True)
     elif args.disturbance == "middle":
         third = scenario.total_s / 3
-        scenario = _replace(scenario, disturbed=True, disturbance_on_s=third,
-                            disturbance_off_s=2 * third)
+        scenario = replace(scenario, disturbed=True, disturbance_on_s=third,
+                           disturbance_off_s=2 * third)
     return scenario
 
 
-def _replace(scenario, **changes):
-    from dataclasses import replace
-
-    return replace(scenario, **changes)
-
-
-def _single(ex, params, args) -> int:
-    scenario = _scenario(ex, args)
+def _single(params, args) -> int:
+    scenario = _scenario(args)
     vision = recorder = None
     rrd = None
     t0 = time.perf_counter()
     if scenario.sensor == "vision":
-        from irtrack.closed_loop import run_vision_case
-
         rrd = args.rrd
         if rrd == AUTO_RRD:
             rrd = Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd"
         fig, vision, result, recorder = run_vision_case(
             scenario, params, rrd=rrd, spawn=args.spawn, serve_web=args.serve_web)
     else:
-        fig, result = ex.run_case(scenario, params)
+        fig, result = run_case(scenario, params)
     wall = time.perf_counter() - t0
     ff = None
     if scenario.controller != "ff" and (args.compare_ff or scenario.sensor == "model"):
-        ff, _ = ex.run_case(_replace(scenario, controller="ff"), params)
-    print(f"{ex.CONTROLLER_LABELS[scenario.controller]}")
+        ff, _ = run_case(replace(scenario, controller="ff"), params)
+    print(f"{CONTROLLER_LABELS[scenario.controller]}")
     window = (f"disturbed {scenario.disturbance_on_s:.1f}-"
               f"{min(scenario.disturbance_off_s, scenario.total_s):.1f} s"
               if scenario.disturbed else "undisturbed")
@@ -199,8 +200,6 @@ def _single(ex, params, args) -> int:
     print(f"W_b {fig.W_b_mm:.3f} mm   L_b {fig.L_b_mm:.3f} mm (ideal "
           f"{2 * np.sqrt(2) * scenario.amplitude_mm:.3f})   RMS {fig.rms_mm:.3f} mm")
     if ff is not None:
-        from controller import improvement_percent
-
         print(f"FF on the same case: RMS {ff.rms_mm:.3f} mm -> improvement "
               f"{improvement_percent(ff.rms_mm, fig.rms_mm):.1f} %")
     print(f"measurement age at control time: mean {1e3 * fig.mean_age_s:.2f} ms, max "
@@ -217,11 +216,11 @@ def _single(ex, params, args) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(_finite(out), indent=2))
     if args.plots:
-        row = dict(out, _trace=ex.steady_trace(scenario, result))
+        row = dict(out, _trace=steady_trace(scenario, result))
         rows = [row]
         if ff is not None:
             rows.append(dict(ff.as_dict()))
-        paths = ex.plot_loops(rows, args.plots, controllers=(scenario.controller,))
+        paths = plot_loops(rows, args.plots, controllers=(scenario.controller,))
         print("plots:", ", ".join(str(p) for p in paths))
     if rrd:
         print(f"recording: {rrd}  (open it with: rerun {rrd})")
@@ -252,31 +251,29 @@ def _print_vision(v) -> None:
         print(f"  {k:<{width}}  {val}")
 
 
-def _table(ex, params, args) -> int:
-    scenarios = ex.grid_scenarios(sensor=args.sensor, seed=args.seed)
+def _table(params, args) -> int:
+    scenarios = grid_scenarios(sensor=args.sensor, seed=args.seed)
     if args.duration_s is not None:
-        from dataclasses import replace
-
         scenarios = [replace(s, duration_s=args.duration_s) for s in scenarios]
     t0 = time.perf_counter()
-    grid = ex.run_grid(scenarios, params, processes=args.processes,
+    grid = run_grid(scenarios, params, processes=args.processes,
                        with_trace=args.plots is not None)
     wall = time.perf_counter() - t0
-    print(ex.format_tables(grid))
+    print(format_tables(grid))
     print(f"\n{len(grid)} runs in {wall:.0f} s (sensor {args.sensor}, seed {args.seed})")
     if args.plots:
-        paths = ex.plot_loops(grid, args.plots) + ex.plot_error_distributions(grid, args.plots)
+        paths = plot_loops(grid, args.plots) + plot_error_distributions(grid, args.plots)
         print("plots:", ", ".join(str(p) for p in paths))
     if args.json:
         clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in grid]
         doc = {
             "grid": clean,
-            "controllers": ex.CONTROLLER_LABELS,
+            "controllers": CONTROLLER_LABELS,
             "paper": {
-                "table_I": ex.PAPER_TABLE_I,
+                "table_I": PAPER_TABLE_I,
                 "table_II": [
                     {"omega": w, "disturbed": d, "ff": v[0], "imndi": v[1], "improvement": v[2]}
-                    for (w, d), v in ex.PAPER_TABLE_II.items()
+                    for (w, d), v in PAPER_TABLE_II.items()
                 ],
             },
             "plant": params.__dict__,
@@ -288,8 +285,8 @@ def _table(ex, params, args) -> int:
     return 0
 
 
-def _identification(ex, params, args) -> int:
-    res = ex.run_identification(params, seed=args.seed)
+def _identification(params, args) -> int:
+    res = run_identification(params, seed=args.seed)
     print("open-loop identification: 20 deg, omega swept 0.2 pi -> 4 pi rad/s over 20 s, "
           "RLS (N=50, gamma=0.99995, Cov0=1e3 I) on at 1.5 s")
     for t0, t1 in ((1.5, 3.0), (3.0, 5.0), (5.0, 10.0), (10.0, 15.0), (15.0, 20.0)):

@@ -1,6 +1,11 @@
 """The vision pipeline as the closed loop's sensor: plant z -> LEDs -> five cameras
 -> detection -> reconstruction -> z in F_B.
 
+``VisionSensor.observe(frame, t_mid_s, z_true_mm (12,) mm)`` gives a loop.SensorSample:
+the measured z (12,) mm in F_B (NaN where a station is not seen) and the time from the
+exposure midpoint until it is on the host, s. It also keeps per-frame figures (host and
+render times in s, labeled fraction, mean reprojection error in px).
+
 Per camera frame (250 FPS):
   1. LED positions from the plant's true z[12] and the wing's rigid motion
      (synthetic_data.wing) at the exposure midpoint;
@@ -22,9 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from irtrack.closedloop.loop import SensorSample
 from irtrack.errors import CalibrationError, ConfigError
 from irtrack.frames import ObjectFrame
-from irtrack.loop import SensorSample
 from irtrack.pipeline import FrameResult, Tracker
 from irtrack.recording import Recorder
 from irtrack.rig import Rig
@@ -71,7 +76,7 @@ def check_calibration_matches(calibrated: Rig, true_rig: Rig) -> None:
 
 
 class VisionSensor:
-    """Renders and measures the wing once per camera frame (loop.Sensor protocol).
+    """Renders and measures the wing once per camera frame (the loop.Sensor protocol).
 
     Args:
         true_rig: the cameras that take the pictures.

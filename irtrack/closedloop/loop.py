@@ -1,5 +1,10 @@
 """Closed-loop simulator: plant -> cameras -> processing -> 60 Hz link -> controller -> plant.
 
+``run_loop`` takes a plant (servo commands (12,) deg -> z (12,) mm on a fine step), a Sensor
+(ModelSensor here, vision_sensor.VisionSensor for the cameras), a controller and a reference
+(t s -> mm); it gives a LoopResult: time series per link tick, per camera frame and per fine
+plant step.
+
 Time line (every delay explicit and recorded):
 - the plant integrates at its fine step h (>= 1 kHz; default 1/1500 s);
 - camera frame f is exposed over [f / fps, f / fps + exposure_s]; its measurement time is the
@@ -8,8 +13,8 @@ Time line (every delay explicit and recorded):
   model value, or the measured host time of the vision pipeline);
 - which frames the host measures (LoopConfig.frames): "every" frame, or only the "newest"
   frame that can be ready at each link tick (a latest-frame-wins host: the frames the link
-  could not carry are never processed, which saves ~3/4 of the vision cost at 250 FPS and
-  60 Hz; unmeasured frames are NaN in the per-frame arrays);
+  could not carry are never processed: at 250 FPS and 60 Hz about one frame in four is
+  measured; unmeasured frames are NaN in the per-frame arrays);
 - the link ticks at link_rate_hz: at tick t_k the newest available frame not yet sent is sent
   (zero-order hold otherwise; a packet can be lost with probability packet_loss); its age at
   control time is t_k - t_mid;
@@ -18,8 +23,9 @@ Time line (every delay explicit and recorded):
 - modules 1 and 3 can be driven open loop as the disturbance (Sun et al. 2022, Section IV).
 
 Arrays: stations (12,) in mm (z, positive up in F_B) and deg (servo commands); the controlled
-channels are two stations (default (2, 3): module 2, channels 3 and 4); a controller may also
-receive extra measured stations (``extra_stations``). NaN = not measured.
+channels are two stations (default CONTROLLED = (2, 3): module 2, channels 3 and 4); a
+controller may also receive extra measured stations (``extra_stations``, e.g. NEIGHBOURS, the
+adjacent stations of modules 1 and 3). NaN = not measured.
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ import numpy as np
 from irtrack.errors import ConfigError
 
 N_STATIONS = 12
+CONTROLLED = (2, 3)  # module 2, channels 3 and 4 (0-based stations)
+NEIGHBOURS = (1, 4)  # the adjacent stations of modules 1 and 3 (0-based)
 
 
 @dataclass(frozen=True)
@@ -110,7 +118,7 @@ class LoopConfig:
     exposure_s: float = 1.0 / 750.0
     command_delay_s: float = 0.0
     packet_loss: float = 0.0
-    controlled_stations: tuple[int, int] = (2, 3)
+    controlled_stations: tuple[int, int] = CONTROLLED
     extra_stations: tuple[int, ...] = ()
     frames: str = "every"
     seed: int = 0
@@ -169,7 +177,7 @@ class LoopResult:
     # fine plant trajectory
     fine_t_s: np.ndarray  # (n,)
     fine_z_mm: np.ndarray  # (n, 12)
-    controlled_stations: tuple[int, int] = (2, 3)
+    controlled_stations: tuple[int, int] = CONTROLLED
     timing: dict = field(default_factory=dict)
 
 

@@ -4,10 +4,12 @@
     correspondence, triangulation, labeling -> F_B -> z -> available after
     exposure/2 + transfer + host processing -> 60 Hz link (ZOH) -> controller -> servos
 
-`vision_sensor(scenario)` builds the sensor from a Scenario (irtrack.experiments);
-`run_vision_case` runs one case, records it to Rerun and returns the figures the
-JSON reports: real-time factor, host latency percentiles, vision error against the
-plant's truth, RMS, W_b, L_b.
+`run_vision_case(scenario)` takes a Scenario with sensor "vision", runs it through a
+VisionSensor (factories.make_vision_sensor), optionally records it to Rerun (the loop's
+time series on sim_time via `record_series`) and gives (cases.CaseFigures, VisionFigures,
+loop.LoopResult, Recorder or None). VisionFigures holds what the JSON reports beside the
+case figures: real-time factor, host latency percentiles (ms), vision error against the
+plant's truth (mm RMS), labeled fraction, mean reprojection error (px) and every delay (ms).
 """
 
 from __future__ import annotations
@@ -18,27 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
+from irtrack.closedloop.cases import run_case
+from irtrack.closedloop.factories import make_vision_sensor
 from irtrack.errors import ConfigError
 from irtrack.recording import Recorder
-from irtrack.rig import Rig
 
 SERIES_GROUPS = ["z", "servo", "rls", "latency"]
-
-
-def vision_sensor(scenario, recorder: Recorder | None = None):
-    """A VisionSensor for the scenario: the default rig renders; the tracker uses
-    `scenario.calibration` (a file from irtrack-calibrate) or the true rig."""
-    from irtrack.vision_sensor import VisionSensor, VisionTiming
-    from synthetic_data.smartx_rig import default_rig
-
-    true_rig = default_rig()
-    calibration = Rig.load(scenario.calibration) if scenario.calibration else None
-    dark = {}
-    if scenario.dark_camera:
-        dark[scenario.dark_camera] = float(scenario.dark_at_s)
-    timing = VisionTiming(latency_model_s=(0.005, 0.007) if scenario.latency_model else None)
-    return VisionSensor(true_rig, calibration, render=scenario.render, timing=timing,
-                        dark_cameras=dark, recorder=recorder, seed=scenario.seed)
 
 
 @dataclass(frozen=True)
@@ -110,16 +97,14 @@ def run_vision_case(scenario, params=None, rrd: Path | None = None, spawn: bool 
                     serve_web: bool = False):
     """One closed-loop case through the cameras; returns (CaseFigures, VisionFigures,
     LoopResult, Recorder or None)."""
-    from irtrack import experiments as ex
-
     if scenario.sensor != "vision":
         raise ConfigError(f"run_vision_case needs sensor 'vision', found {scenario.sensor!r}")
     recorder = None
     if rrd is not None or spawn or serve_web:
         recorder = Recorder(rrd, spawn=spawn, serve_web=serve_web)
-    sensor = vision_sensor(scenario, recorder)
+    sensor = make_vision_sensor(scenario, recorder)
     t0 = time.perf_counter()
-    fig, result = ex.run_case(scenario, params, sensor=sensor)
+    fig, result = run_case(scenario, params, sensor=sensor)
     wall = time.perf_counter() - t0
     vis = vision_figures(sensor, result, wall, scenario.total_s)
     if recorder is not None:

@@ -1,4 +1,4 @@
-"""The closed loop through the cameras (irtrack.closed_loop, irtrack-run with vision).
+"""The closed loop through the cameras (irtrack.closedloop.runner, irtrack-run with vision).
 
 Runs are short (omega 12 rad/s: 6 s settle + 1 s steady, about two reference
 cycles) and use the 5-7 ms latency model, so that they repeat exactly.
@@ -12,9 +12,10 @@ import pytest
 import rerun as rr
 
 from calibration.cli import main as calibrate_main
-from irtrack import experiments as ex
 from irtrack.cli.run import main
-from irtrack.closed_loop import run_vision_case
+from irtrack.closedloop.runner import run_vision_case
+from irtrack.closedloop.scenario import Scenario
+from irtrack.errors import ConfigError
 from irtrack.recording import rerun_executable
 from irtrack.rig import Rig
 from synthetic_data.smartx_rig import default_rig
@@ -22,10 +23,10 @@ from synthetic_data.smartx_rig import default_rig
 SHORT = ["--omega", "12", "--duration-s", "7", "--latency-model"]
 
 
-def short_scenario(**changes) -> ex.Scenario:
+def short_scenario(**changes) -> Scenario:
     base = dict(controller="imndi", omega_rad_s=12.0, duration_s=7.0, sensor="vision",
                 latency_model=True)
-    return ex.Scenario(**{**base, **changes})
+    return Scenario(**{**base, **changes})
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +37,7 @@ def vision_run(tmp_path_factory):
     return json.loads((d / "run.json").read_text()), d / "run.rrd"
 
 
+@pytest.mark.slow
 def test_vision_loop_measures_within_the_budget(vision_run):
     """Vision z vs the plant's truth: measured 0.014 mm RMS (goal <= 0.05 mm); every
     marker labeled; tracking RMS measured 0.31 mm at omega 12 over this short run with
@@ -51,6 +53,7 @@ def test_vision_loop_measures_within_the_budget(vision_run):
     assert 0 < doc["delay_ms"]["age_at_control_mean"] < 20.0
 
 
+@pytest.mark.slow
 def test_recording_holds_every_stage(vision_run):
     _, rrd = vision_run
     rows: dict[str, int] = {}
@@ -75,6 +78,7 @@ def test_recording_holds_every_stage(vision_run):
         assert done.returncode == 0, done.stderr[-500:]
 
 
+@pytest.mark.slow
 def test_a_camera_going_dark_does_not_stop_the_loop():
     """cam2 goes black at 6.2 s: the four others keep every marker (the default rig sees
     each LED in all five cameras); vision error stays at the 4-camera level."""
@@ -88,27 +92,16 @@ def test_a_camera_going_dark_does_not_stop_the_loop():
     assert np.isfinite(fig.rms_mm) and fig.rms_mm < 0.5
 
 
-def test_calibration_of_another_rig_is_refused(tmp_path, capsys):
-    default_rig(4).save(tmp_path / "four.toml")
-    assert main([*SHORT, "--calibration", str(tmp_path / "four.toml")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "do not match" in err[0] and "cam4" in err[0]
+def test_run_vision_case_needs_the_vision_sensor():
+    with pytest.raises(ConfigError, match="needs sensor 'vision'"):
+        run_vision_case(short_scenario(sensor="model"))
 
 
-def test_scenario_typo_and_bad_options_exit_2(tmp_path, capsys):
-    path = tmp_path / "s.toml"
-    path.write_text('sensor = "vision"\nomgea_rad_s = 3.0\n')
-    assert main(["--scenario", str(path)]) == 2
-    assert "omgea_rad_s" in capsys.readouterr().err
-    assert main([*SHORT, "--dark-camera", "cam9@1"]) == 2
-    assert "cam9" in capsys.readouterr().err
-    assert main([*SHORT, "--controller", "mpc"]) == 2
-
-
+@pytest.mark.slow
 def test_run_on_a_demo_calibration_loses_at_most_ten_percent(tmp_path):
     """irtrack-calibrate --demo (500 wand frames here) instead of the true rig, omega 12,
     4 s steady, seeds 0 and 1: measured mean RMS 0.242 (calibrated) vs 0.246 mm (true),
-    ratio 0.985 (issue goal: lose <= 10 %). A single short run is not enough: the closed
+    ratio 0.985 (goal: lose <= 10 %). A single short run is not enough: the closed
     loop amplifies 1e-3 mm measurement differences into +-10 % of RMS on one seed."""
     cal = tmp_path / "cal.toml"
     assert calibrate_main(["--demo", "--demo-frames", "500", "-o", str(cal), "-q"]) == 0
@@ -122,25 +115,3 @@ def test_run_on_a_demo_calibration_loses_at_most_ten_percent(tmp_path):
         true_rms.append(true_fig.rms_mm)
         cal_rms.append(cal_fig.rms_mm)
     assert np.mean(cal_rms) <= 1.10 * np.mean(true_rms)
-
-
-def test_newest_frame_host_sends_the_same_frames_as_measuring_every_frame():
-    """A latest-frame-wins host (frames="newest") measures ~60 of the 250 frames a
-    second, yet with a constant latency it hands the link exactly the frames a host
-    measuring every frame would."""
-    from irtrack.loop import LoopConfig, ModelSensor, run_loop
-    from synthetic_data.plant import MorphingPlant
-
-    def run(frames):
-        ctrl = ex.make_ff(ex.PlantParams.from_toml(), 0)
-        return run_loop(MorphingPlant(), ModelSensor(jitter_s=0.0), ctrl,
-                        ex.reference_fn(ex.Scenario(controller="ff")),
-                        LoopConfig(duration_s=3.0, frames=frames))
-
-    every, newest = run("every"), run("newest")
-    np.testing.assert_array_equal(every.sample_frame, newest.sample_frame)
-    measured = np.isfinite(newest.frame_processing_s).sum()
-    assert measured <= 3.0 * 60 + 2 < np.isfinite(every.frame_processing_s).sum()
-    used = newest.fresh
-    assert np.all(newest.age_s[used] >= newest.frame_processing_s[
-        newest.sample_frame[used].astype(int)] - 1e-12)

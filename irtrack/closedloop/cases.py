@@ -1,0 +1,133 @@
+"""One tracking case: a Scenario in, its figures and time series out.
+
+``run_case(scenario)`` builds the controller and sensor by name (factories), runs the loop on
+the plant and returns (CaseFigures, loop.LoopResult). The figures are computed on the camera
+frames over the steady window [settle_s, end): measurement vs the reference at the exposure
+midpoint, per channel (stations 3 and 4), then averaged over the two channels: W_b and L_b
+(Sun et al. 2022, Fig. 8; mm), RMS tracking error (mm), measurement age at control time and
+processing latency (s).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from controller import backlash_metrics, rms_error
+from irtrack.closedloop.factories import CONTROLLERS, SENSORS
+from irtrack.closedloop.loop import (
+    CONTROLLED,
+    NEIGHBOURS,
+    Disturbance,
+    LoopConfig,
+    LoopResult,
+    Sensor,
+    run_loop,
+)
+from irtrack.closedloop.scenario import Scenario
+from synthetic_data.plant import MorphingPlant, PlantParams
+
+
+@dataclass(frozen=True)
+class CaseFigures:
+    """Figures of one run (mm): mean over the two channels; per channel in *_per_channel."""
+
+    controller: str
+    omega: float
+    disturbed: bool
+    W_b_mm: float
+    L_b_mm: float
+    rms_mm: float
+    W_b_per_channel_mm: tuple[float, float]
+    L_b_per_channel_mm: tuple[float, float]
+    rms_per_channel_mm: tuple[float, float]
+    mean_age_s: float
+    max_age_s: float
+    mean_processing_s: float
+    held_samples: int
+    seed: int
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def reference_fn(scenario: Scenario) -> Callable[[np.ndarray], np.ndarray]:
+    """t (k,) s -> (k, 2) mm: A sin(omega t) on both controlled stations."""
+    a, w = scenario.amplitude_mm, scenario.omega_rad_s
+
+    def reference(t_s):
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        return np.repeat((a * np.sin(w * t))[:, None], 2, axis=1)
+
+    return reference
+
+
+def run_case(
+    scenario: Scenario, params: PlantParams | None = None, controller_overrides: dict | None = None,
+    sensor: Sensor | None = None,
+) -> tuple[CaseFigures, LoopResult]:
+    """Run one tracking scenario; return its figures and the full time series.
+
+    sensor: a ready sensor (e.g. a VisionSensor with a recorder); default: built from
+    ``scenario.sensor``.
+    """
+    params = params or PlantParams.from_toml()
+    make = CONTROLLERS[scenario.controller]
+    ctrl = make(params, scenario.seed, **(controller_overrides or {}))
+    result = run_with(scenario, params, ctrl, sensor)
+    return figures(scenario, result, getattr(ctrl, "n_held", 0)), result
+
+
+def run_with(scenario: Scenario, params: PlantParams, controller,
+             sensor: Sensor | None = None) -> LoopResult:
+    """The loop of one scenario with a ready controller (e.g. one whose step is logged)."""
+    sensor = sensor or SENSORS[scenario.sensor](scenario, params)
+    disturbance = (Disturbance(t_on_s=scenario.disturbance_on_s,
+                               t_off_s=scenario.disturbance_off_s)
+                   if scenario.disturbed else None)
+    extra = NEIGHBOURS if getattr(controller, "n_extra", 0) else ()
+    cfg = LoopConfig(
+        duration_s=scenario.total_s, seed=scenario.seed, controlled_stations=CONTROLLED,
+        extra_stations=extra, exposure_s=getattr(sensor, "exposure_s", LoopConfig.exposure_s),
+        frames=scenario.frames if scenario.frames != "auto"
+        else ("newest" if scenario.sensor == "vision" else "every"),
+    )
+    return run_loop(MorphingPlant(params), sensor, controller, reference_fn(scenario), cfg,
+                    disturbance)
+
+
+def steady_trace(scenario: Scenario, result: LoopResult) -> dict:
+    """Steady-window camera frames of the controlled stations with a measurement: t_s (F,),
+    ref_mm (F, 2), meas_mm (F, 2)."""
+    sel = (result.frame_t_mid_s >= scenario.settle_s) & np.all(
+        np.isfinite(result.frame_z_measured_mm[:, list(CONTROLLED)]), axis=1
+    )
+    return {
+        "t_s": result.frame_t_mid_s[sel],
+        "ref_mm": result.frame_z_ref_mm[sel],
+        "meas_mm": result.frame_z_measured_mm[sel][:, list(CONTROLLED)],
+    }
+
+
+def figures(scenario: Scenario, result: LoopResult, held: int = 0) -> CaseFigures:
+    """W_b, L_b and RMS over the steady window, from the camera frames."""
+    trace = steady_trace(scenario, result)
+    t, ref, meas = trace["t_s"], trace["ref_mm"], trace["meas_mm"]
+    w, lb, rms = [], [], []
+    for c in range(2):
+        m = backlash_metrics(ref[:, c], meas[:, c], scenario.omega_rad_s * t, scenario.amplitude_mm)
+        w.append(m.W_b_mm)
+        lb.append(m.L_b_mm)
+        rms.append(rms_error(ref[:, c], meas[:, c]))
+    steady = result.t_s >= scenario.settle_s
+    return CaseFigures(
+        controller=scenario.controller, omega=scenario.omega_rad_s, disturbed=scenario.disturbed,
+        W_b_mm=float(np.mean(w)), L_b_mm=float(np.mean(lb)), rms_mm=float(np.mean(rms)),
+        W_b_per_channel_mm=tuple(w), L_b_per_channel_mm=tuple(lb), rms_per_channel_mm=tuple(rms),
+        mean_age_s=float(np.nanmean(result.age_s[steady & result.fresh])),
+        max_age_s=float(np.nanmax(result.age_s[steady & result.fresh])),
+        mean_processing_s=float(np.nanmean(result.frame_processing_s)),
+        held_samples=int(held), seed=scenario.seed,
+    )

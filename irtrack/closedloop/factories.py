@@ -1,0 +1,152 @@
+"""Controllers and sensors by name, for scenarios and ``irtrack-run``.
+
+Controllers (``CONTROLLERS``: name -> make(params: PlantParams, seed: int, **overrides)): a
+controller for module 2 that steps y (2 + extra,) mm, y_ref (2,) mm -> u (2,) deg:
+ff (the static 2x2 map), imndi (recommended: receding-horizon IM-NDI), imndi-paper (literal
+eq. 23 with the paper's safeguards), indi, pid. ``CONTROLLER_LABELS`` describes each.
+
+Sensors (``SENSORS``: name -> factory(scenario, params) -> loop.Sensor): model (z + 0.05 mm
+noise, 6 ms latency) and vision (the cameras: vision_sensor.VisionSensor);
+``register_sensor`` adds one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Protocol
+
+import numpy as np
+
+from controller import (
+    BacklashInverse,
+    FeedForward,
+    HorizonConfig,
+    HorizonImndiController,
+    ImndiConfig,
+    ImndiController,
+    IndiController,
+    InputLimits,
+    PidController,
+)
+from irtrack.closedloop.identification import identified_backlash_deg, identified_static_map
+from irtrack.closedloop.loop import NEIGHBOURS, ModelSensor, Sensor
+from irtrack.closedloop.vision_sensor import VisionSensor, VisionTiming
+from irtrack.recording import Recorder
+from irtrack.rig import Rig
+from synthetic_data.plant import PlantParams
+from synthetic_data.smartx_rig import default_rig
+
+CONTROLLER_LABELS = {
+    "ff": "FF (static 2x2 map from a static sweep)",
+    "imndi": "IM-NDI recommended: receding horizon H=8 on the online incremental model "
+    "(N=10, gamma=0.9995, 3 s FF warm-up), neighbour stations as outputs, backlash inverse "
+    "(width from the static sweep, switched on the planned reversal > 0.4 deg, overdrive jump)",
+    "imndi-paper": "IM-NDI paper (literal eq. 23, N=50, paper's safeguards)",
+    "indi": "INDI (one-step, fixed effectiveness)",
+    "pid": "PID (static decoupler, anti-windup)",
+}
+
+
+# -- controllers by name ------------------------------------------------------------------------
+def make_ff(params: PlantParams, seed: int) -> FeedForward:
+    k, c = identified_static_map(params)
+    return FeedForward(k, c)
+
+
+def make_imndi(
+    params: PlantParams, seed: int, backlash_inverse: bool = True, backlash_scale: float = 1.0,
+    backlash_threshold_deg: float = 0.4, backlash_lead_steps: int = 3,
+    backlash_source: str = "plan", backlash_shaper: tuple = ((2.0, 0), (-1.0, 1)),
+    neighbours: bool = True, **overrides,
+):
+    """Recommended IM-NDI. The backlash inverse flips when the next 3 planned increments reverse
+    the command by > 0.4 deg (late enough that the output reaches the reference's extreme) with
+    an overdrive pulse (2x the jump for one sample, then 1x) that crosses the play fast, so the
+    output dwells briefly at the tip instead of turning back early (Table I's L_b)."""
+    ff = make_ff(params, seed)
+    cfg = replace(HorizonConfig(seed=seed), **overrides)
+    ctrl = HorizonImndiController(
+        2, 2, cfg, limits=_limits(params), warmup_policy=lambda y, r, prev: ff.command(r),
+        extra_outputs=len(NEIGHBOURS) if neighbours else 0,
+    )
+    if backlash_inverse:
+        return BacklashInverse(
+            ctrl, backlash_scale * identified_backlash_deg(params), backlash_threshold_deg,
+            backlash_lead_steps, backlash_source, backlash_shaper,
+        )
+    return ctrl
+
+
+def make_imndi_paper(params: PlantParams, seed: int, **overrides) -> ImndiController:
+    cfg = replace(ImndiConfig(seed=seed), **overrides)
+    return ImndiController(2, 2, cfg, limits=_limits(params))
+
+
+def make_indi(params: PlantParams, seed: int, factor: float = 0.3) -> IndiController:
+    k, _ = identified_static_map(params)
+    return IndiController(factor * k, limits=_limits(params))
+
+
+def make_pid(params: PlantParams, seed: int) -> PidController:
+    k, _ = identified_static_map(params)
+    return PidController(np.linalg.inv(k), kp=1.0, ki=8.0, kd=0.0, limits=_limits(params))
+
+
+def _limits(params: PlantParams) -> InputLimits:
+    return InputLimits(-params.servo_limit_deg, params.servo_limit_deg,
+                       params.servo_rate_limit_deg_s / 60.0)
+
+
+CONTROLLERS: dict[str, Callable] = {
+    "ff": make_ff,
+    "imndi": make_imndi,
+    "imndi-paper": make_imndi_paper,
+    "indi": make_indi,
+    "pid": make_pid,
+}
+
+
+# -- sensors by name ----------------------------------------------------------------------------
+class SensorSettings(Protocol):
+    """What a sensor factory reads from a scenario (scenario.Scenario has these fields)."""
+
+    seed: int
+    render: str
+    calibration: str
+    latency_model: bool
+    dark_camera: str
+    dark_at_s: float
+
+
+SensorFactory = Callable[[SensorSettings, PlantParams], Sensor]
+
+
+def make_model_sensor(scenario: SensorSettings, params: PlantParams) -> ModelSensor:
+    """The measurement model (its noise seeded apart from the loop's)."""
+    return ModelSensor(seed=scenario.seed + 7919)
+
+
+def make_vision_sensor(scenario: SensorSettings, recorder: Recorder | None = None
+                       ) -> VisionSensor:
+    """A VisionSensor for the scenario: the default rig renders; the tracker uses
+    `scenario.calibration` (a file from irtrack-calibrate) or the true rig."""
+    true_rig = default_rig()
+    calibration = Rig.load(scenario.calibration) if scenario.calibration else None
+    dark = {}
+    if scenario.dark_camera:
+        dark[scenario.dark_camera] = float(scenario.dark_at_s)
+    timing = VisionTiming(latency_model_s=(0.005, 0.007) if scenario.latency_model else None)
+    return VisionSensor(true_rig, calibration, render=scenario.render, timing=timing,
+                        dark_cameras=dark, recorder=recorder, seed=scenario.seed)
+
+
+SENSORS: dict[str, SensorFactory] = {
+    "model": make_model_sensor,
+    "vision": lambda scenario, params: make_vision_sensor(scenario),
+}
+
+
+def register_sensor(name: str, factory: SensorFactory) -> None:
+    """Make a sensor available to scenarios and ``irtrack-run --sensor name``."""
+    SENSORS[name] = factory

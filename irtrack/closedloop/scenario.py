@@ -1,0 +1,89 @@
+"""The closed-loop scenario: one tracking run of module 2, and its TOML form.
+
+Module 2 (stations 3, 4; 0-based 2, 3) follows A sin(omega t), A = 4 mm, omega in
+{3, 6, 9, 12} rad/s (``OMEGAS_RAD_S``), with or without the disturbance of modules 1 and 3
+(Sun et al. 2022, Section IV; SPEC.md section 4). ``Scenario`` holds a run's settings (times
+in s, amplitude in mm, omega in rad/s, the controller and sensor by name, the seed) and checks
+them on construction; ``Scenario.from_toml`` reads them from a TOML file whose keys are the
+field names.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from irtrack.closedloop.factories import CONTROLLERS, SENSORS
+from irtrack.errors import ConfigError
+from irtrack.files import load_toml
+
+OMEGAS_RAD_S = (3.0, 6.0, 9.0, 12.0)
+AMPLITUDE_MM = 4.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One tracking run. Times in s; the steady window is [settle_s, end)."""
+
+    controller: str = "imndi"
+    omega_rad_s: float = 3.0
+    disturbed: bool = False
+    amplitude_mm: float = AMPLITUDE_MM
+    settle_s: float = 6.0
+    steady_cycles: int = 4
+    steady_min_s: float = 4.0
+    duration_s: float | None = None  # default: settle_s + max(steady_cycles T, steady_min_s)
+    disturbance_on_s: float = 4.0
+    disturbance_off_s: float = math.inf
+    sensor: str = "model"
+    seed: int = 0
+    # vision sensor only (factories.make_vision_sensor): rendering, calibration file ("" = true
+    # rig), host latency modelled as 5-7 ms instead of measured, a camera going dark at a time
+    render: str = "object"
+    frames: str = "auto"  # frames the host measures: every | newest | auto (vision: newest)
+    calibration: str = ""
+    latency_model: bool = False
+    dark_camera: str = ""
+    dark_at_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ConfigError(
+                f"unknown controller '{self.controller}'; expected one of {sorted(CONTROLLERS)}"
+            )
+        if self.sensor not in SENSORS:
+            raise ConfigError(f"unknown sensor '{self.sensor}'; expected one of {sorted(SENSORS)}")
+        if not self.omega_rad_s > 0:
+            raise ConfigError(f"omega_rad_s must be > 0, found {self.omega_rad_s}")
+        if not self.amplitude_mm > 0:
+            raise ConfigError(f"amplitude_mm must be > 0, found {self.amplitude_mm}")
+        cycle_s = 2 * math.pi / self.omega_rad_s
+        if self.duration_s is not None and self.duration_s < self.settle_s + cycle_s:
+            raise ConfigError(
+                f"duration_s {self.duration_s:g} must cover settle_s {self.settle_s:g} plus one "
+                f"reference cycle ({cycle_s:.2f} s at omega {self.omega_rad_s:g} rad/s), where "
+                f"W_b and L_b are measured; use --duration-s "
+                f"{math.ceil(self.settle_s + cycle_s):d} or more"
+            )
+
+    @classmethod
+    def from_toml(cls, path, **overrides) -> Scenario:
+        """Read a scenario TOML (keys = the field names); an unknown key raises ConfigError
+        naming it."""
+        doc = load_toml(path, "scenario file", ConfigError, fix="pass an existing TOML")
+        names = {f.name for f in fields(cls)}
+        for key in doc:
+            if key not in names:
+                raise ConfigError(
+                    f"{path}: unknown scenario key '{key}'; expected one of {sorted(names)}"
+                )
+        doc.update(overrides)
+        return cls(**doc)
+
+    @property
+    def total_s(self) -> float:
+        """Run length, s: duration_s, else settle_s + max(steady_cycles periods, steady_min_s)."""
+        if self.duration_s is not None:
+            return float(self.duration_s)
+        period = 2 * math.pi / self.omega_rad_s
+        return self.settle_s + max(self.steady_cycles * period, self.steady_min_s)
