@@ -4,13 +4,9 @@
 
 Prints medians over repeated steps on a stable random plant, and ratios against a baseline
 measured in the same process (one RLS update alone, and one FF step), so the figures travel
-between machines.
-
-Measured 2026-12-13 (2 shared cores, quiet): literal 74 us before the speed work (commit
-8962a35), 45 us after; horizon (N=10) 137 -> 101 us. Under load all figures roughly double;
-compare against the old code in the same conditions with
-``git archive 8962a35 controller | tar -x -C /tmp/before`` then
-``PYTHONPATH=/tmp/before python benchmarks/bench_controller.py``.
+between machines. To compare two versions of the controller, run both in the same conditions:
+``git archive <commit> controller | tar -x -C /tmp/other`` then
+``PYTHONPATH=/tmp/other python benchmarks/bench_controller.py``.
 """
 
 from __future__ import annotations

@@ -37,8 +37,8 @@ class InputLimits:
 
     def apply(self, u_prev: np.ndarray, u_new: np.ndarray) -> np.ndarray:
         """Rate-limit then saturate u_new (m,) relative to u_prev (m,); deg."""
-        # on Python floats (m is a few servos): numpy ufuncs cost ~0.5 us each on 2-vectors;
-        # the same operations as np.minimum/np.maximum, NaN propagates
+        # on Python floats (m is a few servos, where a numpy call costs more than its
+        # arithmetic): the same operations as np.minimum/np.maximum, NaN propagates
         d_max, lo, hi = self.du_max_deg, self.u_min_deg, self.u_max_deg
         return np.array([
             min(max(up + min(max(un - up, -d_max), d_max), lo), hi)
