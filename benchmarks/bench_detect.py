@@ -39,7 +39,8 @@ from irtrack.detect.tile_windows import detect_tile_windows
 from irtrack.detect.windows import FOUND, detect_windows
 from irtrack.pipeline import Tracker, TrackerConfig
 from synthetic_data import wing
-from synthetic_data.renderer import Renderer, SensorModel
+from synthetic_data.renderer import Renderer
+from synthetic_data.sensor_model import SensorModel
 from synthetic_data.smartx_rig import default_rig
 
 TIMES: dict[str, float] = {}

@@ -16,7 +16,8 @@ import time
 
 import numpy as np
 
-from synthetic_data.renderer import Renderer, SensorModel
+from synthetic_data.renderer import Renderer
+from synthetic_data.sensor_model import SensorModel
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import (
     WingMotion,

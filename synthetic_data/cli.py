@@ -17,7 +17,7 @@ from pathlib import Path
 
 from irtrack.errors import IrtrackError
 from synthetic_data.dataset import DEFAULT_OUT, SCENARIOS, DatasetConfig, write_dataset
-from synthetic_data.renderer import SensorModel
+from synthetic_data.sensor_model import SensorModel
 
 NOISE_LEVELS = {"none": 0.0, "low": 0.5, "default": 1.0, "high": 2.0}
 DEFAULT_GHOST_RATIO = 0.3

@@ -46,7 +46,8 @@ import tomli_w
 from irtrack.errors import ConfigError
 from irtrack.markers import MarkerLayout
 from irtrack.rig import Rig
-from synthetic_data.renderer import Renderer, SensorModel
+from synthetic_data.renderer import Renderer
+from synthetic_data.sensor_model import SensorModel
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wand import WAND_OFFSETS_MM, ground_square_markers, wand_frames
 from synthetic_data.wing import (

@@ -33,7 +33,8 @@ from irtrack.frames import ObjectFrame
 from irtrack.pipeline import FrameResult, Tracker
 from irtrack.recording import Recorder
 from irtrack.rig import Rig
-from synthetic_data.renderer import Renderer, SensorModel
+from synthetic_data.renderer import Renderer
+from synthetic_data.sensor_model import SensorModel
 from synthetic_data.wing import (
     WingMotion,
     default_layout,

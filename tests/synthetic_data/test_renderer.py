@@ -9,7 +9,8 @@ from irtrack.camera import Camera, look_at_rotation
 from irtrack.errors import ConfigError, ShapeError
 from irtrack.frames import object_frame_from_image
 from irtrack.rig import Rig
-from synthetic_data.renderer import Renderer, SensorModel, pixel_values
+from synthetic_data.renderer import Renderer
+from synthetic_data.sensor_model import SensorModel, pixel_values
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import (
     BASELINE_POSE,
@@ -59,12 +60,25 @@ def _isolated(uv, min_px=20.0):
     return d.min(axis=1) > min_px
 
 
-def test_truth_projection_equals_the_camera_model(clean, rig):
-    """Vectorised projection == Camera.project (itself == cv2.projectPoints): measured
-    2.3e-13 px."""
+def test_projection_equals_camera_project_for_every_substep(clean, rig):
+    """The renderer's batched projection (irtrack.camera.project_camera_points over all
+    cameras and exposure sub-steps at once) == Camera.project (itself ==
+    cv2.projectPoints) to 1e-12 px, also with tangential distortion, k3 and skew;
+    measured 0 px (the same stages). Its camera-frame points == world_to_camera.
+    LEDs behind the cameras give NaN and no light."""
     truth = clean.truth(POINTS, NORMALS)
     for c, cam in enumerate(rig):
-        np.testing.assert_allclose(truth.uv_px[c], cam.project(POINTS), atol=1e-9, rtol=0)
+        np.testing.assert_allclose(truth.uv_px[c], cam.project(POINTS), atol=1e-12, rtol=0)
+    odd = Rig(tuple(dataclasses.replace(
+        cam, dist=np.array([-0.03, 0.01, 2e-4 * (i - 2), -1e-4 * i, 1e-3]),
+        matrix=cam.matrix + np.array([[0.0, 0.4 * i, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+        for i, cam in enumerate(rig)))
+    motion = np.stack([POINTS + [0.0, 3.0 * k, 0.0] for k in range(5)])  # (5, 27, 3)
+    for r, cams in ((clean, rig), (Renderer(odd, SensorModel().with_noise(0.0), seed=1), odd)):
+        uv, xc = r._project(motion)  # (n_cams, 5, 27, 2), (n_cams, 5, 27, 3)
+        for c, cam in enumerate(cams):
+            np.testing.assert_allclose(uv[c], cam.project(motion), atol=1e-12, rtol=0)
+            np.testing.assert_allclose(xc[c], cam.world_to_camera(motion), atol=1e-12, rtol=0)
     behind = POINTS + np.array([0.0, 0.0, -5000.0])  # 3 m below the cameras
     t = clean.truth(behind, NORMALS)
     assert np.all(np.isnan(t.uv_px)) and not t.visible.any() and np.all(t.flux_dn == 0)

@@ -15,7 +15,8 @@ from irtrack.frames import ObjectFrame
 @pytest.fixture(scope="module")
 def scene():
     from synthetic_data import wing
-    from synthetic_data.renderer import Renderer, SensorModel
+    from synthetic_data.renderer import Renderer
+    from synthetic_data.sensor_model import SensorModel
     from synthetic_data.smartx_rig import default_rig
 
     rig = default_rig()
@@ -28,7 +29,8 @@ def scene():
 @pytest.fixture(scope="module")
 def bare_scene(scene):
     """The scene's renderer without the guard ring: only the lit tiles are sent."""
-    from synthetic_data.renderer import Renderer, SensorModel
+    from synthetic_data.renderer import Renderer
+    from synthetic_data.sensor_model import SensorModel
 
     rig, layout, _, motion = scene
     return rig, layout, Renderer(rig, SensorModel(object_guard_ring=False), seed=21), motion
