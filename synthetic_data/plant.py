@@ -16,7 +16,6 @@ keys.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import numba
 import numpy as np
 
 from irtrack.errors import ConfigError
+from irtrack.files import load_toml
 
 N_MODULES = 6
 N_STATIONS = 12
@@ -96,14 +96,8 @@ class PlantParams:
     def from_toml(cls, path: str | Path = DEFAULT_TOML, **overrides: float) -> PlantParams:
         """Read a plant TOML (sections of plant.toml); unknown sections or keys raise
         ConfigError naming them. ``overrides`` replace fields by their dataclass name."""
-        path = Path(path)
-        try:
-            with path.open("rb") as f:
-                doc = tomllib.load(f)
-        except FileNotFoundError as exc:
-            raise ConfigError(f"plant file {path} not found; pass an existing TOML") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"plant file {path} is not valid TOML: {exc}") from exc
+        doc = load_toml(path, "plant file", ConfigError,
+                        fix="pass an existing plant TOML (layout: synthetic_data/plant.toml)")
         return cls.from_dict(doc, source=str(path), **overrides)
 
     @classmethod

@@ -32,6 +32,11 @@ def test_typo_in_toml_names_the_key(tmp_path):
         PlantParams(rate_hz=500.0)
     with pytest.raises(ConfigError, match="unknown plant parameter 'gain'"):
         PlantParams.from_toml(DEFAULT_TOML, gain=1.0)
+    with pytest.raises(ConfigError, match=r"plant file .*missing\.toml does not exist"):
+        PlantParams.from_toml(tmp_path / "missing.toml")
+    bad.write_text("[servo\n")
+    with pytest.raises(ConfigError, match="is not valid TOML"):
+        PlantParams.from_toml(bad)
 
 
 def test_static_map_from_sweep_recovers_kinematics():
