@@ -16,7 +16,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from irtrack.errors import IrtrackError
-from synthetic_data.dataset import DEFAULT_OUT, SCENARIOS, DatasetConfig, write_dataset
+from synthetic_data.dataset import DEFAULT_OUT, DatasetConfig, write_dataset
+from synthetic_data.motions import MOTION_SCENARIOS
 from synthetic_data.sensor_model import SensorModel
 
 NOISE_LEVELS = {"none": 0.0, "low": 0.5, "default": 1.0, "high": 2.0}
@@ -71,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=250.0, help="frame rate [Hz]")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
     p.add_argument("--scenario", default="morph",
-                   help=f"what the cameras see: {' | '.join(SCENARIOS)}")
+                   help=f"what the cameras see: {' | '.join(MOTION_SCENARIOS)}")
     p.add_argument("--cameras", type=int, default=5, help="number of cameras (>= 2)")
     p.add_argument("--resolution", type=_resolution, default=(2048, 2048),
                    help="sensor size WIDTHxHEIGHT [px]")
@@ -101,9 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.scenario not in SCENARIOS:
+    if args.scenario not in MOTION_SCENARIOS:
         parser.error(f"--scenario {args.scenario!r} is unknown; choose one of"
-                     f" {', '.join(SCENARIOS)}")
+                     f" {', '.join(MOTION_SCENARIOS)}")
     try:
         sensor = SensorModel.load(args.sensor) if args.sensor else SensorModel()
         changes = {}

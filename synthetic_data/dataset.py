@@ -1,6 +1,9 @@
-"""Synthetic datasets: scenarios (what moves) and the dataset folder writer.
+"""The irtrack-synth dataset writer: frames and truth of a motion scenario in one folder.
 
-Folder layout (`write_dataset`):
+`write_dataset(DatasetConfig)` renders a synthetic_data.motions scenario with the
+Renderer (whole frames) and writes (layout below); returns a `DatasetSummary`.
+
+Folder layout:
 
     <out>/dataset.toml          how it was made: scenario, seed, fps, sensor model, figures
     <out>/calibration.toml      the true rig (anipose layout, irtrack.rig)
@@ -22,9 +25,10 @@ sub-step projections; the projection of truth_markers up to the curvature of the
 motion over one exposure, < 1e-4 px here); visible = 1 when the LED makes a blob on the
 sensor with a noise-free peak >= visible_min_peak_dn above background.
 
-The folder is built beside `out` and renamed into place when complete, so an
-interrupted run leaves nothing half-written, and an existing dataset is replaced only
-with `force` (a folder holding anything else is never replaced).
+The folder is built beside `out` (each file in it written by irtrack.files.atomic_write)
+and renamed into place when complete, so an interrupted run leaves nothing
+half-written, and an existing dataset is replaced only with `force` (a folder holding
+anything else is never replaced).
 """
 
 from __future__ import annotations
@@ -43,132 +47,25 @@ import cv2
 import numpy as np
 import tomli_w
 
-from irtrack.errors import ConfigError
-from irtrack.markers import MarkerLayout
+from irtrack.errors import ConfigError, OutputError
+from irtrack.files import atomic_write
 from irtrack.rig import Rig
+from synthetic_data.motions import (
+    MORPH_DESCRIPTION,
+    MOTION_SCENARIOS,
+    MotionScenario,
+    make_motion_scenario,
+)
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel
 from synthetic_data.smartx_rig import default_rig
-from synthetic_data.wand import WAND_OFFSETS_MM, ground_square_markers, wand_frames
-from synthetic_data.wing import (
-    BASELINE_POSE,
-    WingMotion,
-    WingPose,
-    default_layout,
-    led_normals_world,
-    marker_positions_world,
-)
+from synthetic_data.wand import WAND_OFFSETS_MM
 
 logger = logging.getLogger(__name__)
 
-SCENARIOS = ("static", "morph", "wand")
 DEFAULT_OUT = Path("out/synth")
 MAX_SUBSTEPS = 64
 SUBSTEP_PX = 0.2
-
-# morph scenario: every station follows a sinusoid of the paper's tracking amplitude
-MORPH_AMPLITUDE_MM = 4.0  # Sun et al. 2022, Sec. IV: A_m = 4 mm
-MORPH_OMEGA_RAD_S = 6.0
-MORPH_MOTION = WingMotion(pitch_amplitude_deg=0.5, pitch_frequency_hz=1.0,
-                          heave_amplitude_mm=1.5, heave_frequency_hz=12.0)
-
-
-# ---------------------------------------------------------------- scenarios
-
-
-@dataclass(frozen=True, eq=False)
-class Scenario:
-    """What the cameras look at, as pure functions of time.
-
-    Attributes:
-        name: one of SCENARIOS.
-        layout: the scene written to scene.toml.
-        marker_names: (n_markers,) names of the rendered LEDs, in array order.
-        kind: "wing" or "wand".
-    """
-
-    name: str
-    layout: MarkerLayout
-    marker_names: tuple[str, ...]
-    kind: str
-    fps: float
-    _wand_frames_mm: np.ndarray | None = None  # (n_wand_frames, n_wand_leds, 3)
-    ground_frames: int = 0  # wand: frames after the wanding that show the ground square
-
-    def active(self, frame: int) -> np.ndarray:
-        """(k,) indices of the markers lit in `frame` (wand, then the ground square)."""
-        n = len(self.marker_names)
-        if self.kind == "wing":
-            return np.arange(n)
-        n_wand = self._wand_frames_mm.shape[1]
-        if frame < len(self._wand_frames_mm):
-            return np.arange(n_wand)
-        return np.arange(n_wand, n)
-
-    def wing_state(self, t_s: float) -> tuple[np.ndarray, WingPose]:
-        """(z_mm (12,) trailing-edge displacements, wing pose) at time t_s."""
-        if self.name == "static":
-            return np.zeros(self.layout.n_stations), BASELINE_POSE
-        station = np.arange(1, self.layout.n_stations + 1)
-        z = MORPH_AMPLITUDE_MM * np.sin(MORPH_OMEGA_RAD_S * t_s + station * np.pi / 6.0)
-        return z, MORPH_MOTION.pose_at(t_s)
-
-    def positions_mm(self, times_s: np.ndarray) -> np.ndarray:
-        """(n_t,) times [s] -> (n_t, n_markers, 3) world positions [mm]."""
-        times_s = np.asarray(times_s, dtype=np.float64).reshape(-1)
-        if self.kind == "wing":
-            return np.stack([marker_positions_world(self.layout, *self.wing_state(t))
-                             for t in times_s])
-        # wand: linear motion through each frame's position at the frame's velocity
-        # (held still after the last wand frame); the ground square never moves
-        frames = self._wand_frames_mm
-        k = np.clip(np.rint(times_s * self.fps).astype(np.int64), 0, len(frames) - 1)
-        nxt = np.minimum(k + 1, len(frames) - 1)
-        prv = np.maximum(k - 1, 0)
-        span = np.maximum(nxt - prv, 1)[:, None, None] / self.fps
-        velocity = (frames[nxt] - frames[prv]) / span
-        dt = np.clip(times_s - k / self.fps, -0.5 / self.fps, 0.5 / self.fps)
-        wand = frames[k] + dt[:, None, None] * velocity
-        if not self.ground_frames:
-            return wand
-        ground = np.broadcast_to(self.layout.body_mm, (len(times_s), 3, 3))
-        return np.concatenate([wand, ground], axis=1)
-
-    def normals_world(self, t_s: float, frame: int) -> np.ndarray | None:
-        """(k, 3) emission axes of the markers lit in `frame` at t_s; None for isotropic
-        (wand) LEDs. The ground square's LEDs face down, at the cameras."""
-        if self.kind == "wing":
-            return led_normals_world(self.layout, self.wing_state(t_s)[1])
-        if frame < len(self._wand_frames_mm):
-            return None
-        return np.tile([0.0, 0.0, -1.0], (len(self.layout), 1))
-
-
-def make_scenario(name: str, n_frames: int, fps: float, seed: int,
-                  wand_offsets_mm=WAND_OFFSETS_MM, ground_frames: int = 0) -> Scenario:
-    """The built-in scenarios: static wing, morphing + vibrating wing, waved wand
-    (then, for `ground_frames` frames, the ground square alone, as when a rig's world
-    frame is set after wanding)."""
-    if name not in SCENARIOS:
-        raise ConfigError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
-    if name == "wand":
-        rng = np.random.default_rng([int(seed), 0x3A7D])
-        frames = wand_frames(int(n_frames), rng, offsets_mm=wand_offsets_mm,
-                             frame_rate_hz=float(fps))
-        names = ("ground_origin", "ground_x", "ground_y")
-        square = MarkerLayout(names=names, body_mm=ground_square_markers(),
-                              roles=("body",) * 3, stations=(0, 0, 0), modules=(0, 0, 0),
-                              body_frame_markers=names, name="ground square (world frame)")
-        markers = tuple(f"wand_{i}" for i in range(frames.shape[1]))
-        if ground_frames:
-            markers += names
-        return Scenario(name, square, markers, "wand", float(fps), frames, int(ground_frames))
-    if ground_frames:
-        raise ConfigError(f"--ground-frames {ground_frames}: the ground square is recorded"
-                          " with --scenario wand only")
-    layout = default_layout()
-    return Scenario(name, layout, layout.names, "wing", float(fps))
-
 
 # ---------------------------------------------------------------- configuration
 
@@ -204,9 +101,9 @@ class DatasetConfig:
                 " or lower --fps")
         if int(self.seed) != self.seed or self.seed < 0:
             raise ConfigError(f"--seed {self.seed}: use an integer >= 0")
-        if self.scenario not in SCENARIOS:
+        if self.scenario not in MOTION_SCENARIOS:
             raise ConfigError(f"--scenario {self.scenario!r} is unknown; choose one of"
-                              f" {', '.join(SCENARIOS)}")
+                              f" {', '.join(MOTION_SCENARIOS)}")
         if int(self.ground_frames) != self.ground_frames or self.ground_frames < 0:
             raise ConfigError(f"--ground-frames {self.ground_frames}: use an integer >= 0")
         if self.ground_frames and self.scenario != "wand":
@@ -245,10 +142,13 @@ def check_out_dir(out_dir: Path, force: bool) -> bool:
 
 
 def _write_csv(path: Path, header: list[str], rows) -> None:
-    with open(path, "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(header)
-        writer.writerows(rows)
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(header)
+            writer.writerows(rows)
+
+    atomic_write(path, write, f"truth file {path.name}", backup=False)
 
 
 def _fmt(x: float, digits: int = 6) -> str:
@@ -306,12 +206,14 @@ def substep_times(time_s: float, exposure_s: float, n: int) -> np.ndarray:
 
 def _write_png(path: Path, image: np.ndarray, options: list[int]) -> int:
     """Write one PNG; its size [bytes]."""
-    if not cv2.imwrite(str(path), image, options):
-        raise OSError(f"could not write {path}")
-    return path.stat().st_size
+    ok, png = cv2.imencode(".png", image, options)
+    if not ok:
+        raise OutputError(f"could not encode frame {path} as PNG")
+    atomic_write(path, lambda tmp: tmp.write_bytes(png.tobytes()), "frame", backup=False)
+    return len(png)
 
 
-def _frame_positions(renderer: Renderer, scenario: Scenario, frame: int, time_s: float):
+def _frame_positions(renderer: Renderer, scenario: MotionScenario, frame: int, time_s: float):
     """Sub-step positions (n_sub, k, 3) of the k markers lit in one frame, their
     mid-exposure positions (k, 3) and emission axes (k, 3) or None."""
     exposure = renderer.sensor.exposure_s
@@ -338,7 +240,7 @@ def write_dataset(config: DatasetConfig, progress: bool = True,
     replace_old = check_out_dir(out_dir, config.force)
     rig = default_rig(config.n_cameras, config.resolution) if rig is None else rig
     sensor = config.sensor.with_noise(config.noise_scale)
-    scenario = make_scenario(config.scenario, config.n_frames, config.fps, config.seed,
+    scenario = make_motion_scenario(config.scenario, config.n_frames, config.fps, config.seed,
                              config.wand_offsets_mm, config.ground_frames)
     renderer = Renderer(rig, sensor, config.seed)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -363,7 +265,7 @@ def write_dataset(config: DatasetConfig, progress: bool = True,
 
 
 def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Renderer,
-                 scenario: Scenario, progress: bool) -> dict:
+                 scenario: MotionScenario, progress: bool) -> dict:
     from tqdm import tqdm
 
     sensor = renderer.sensor
@@ -473,13 +375,9 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     else:
         meta["dataset"]["scene"] = "scene.toml holds the 27-LED wing layout in F_B"
     if config.scenario == "morph":
-        meta["dataset"]["morph"] = (
-            f"z_i(t) = {MORPH_AMPLITUDE_MM} sin({MORPH_OMEGA_RAD_S} t + i pi / 6) mm; wing"
-            f" pitch {MORPH_MOTION.pitch_amplitude_deg} deg at"
-            f" {MORPH_MOTION.pitch_frequency_hz} Hz, heave {MORPH_MOTION.heave_amplitude_mm}"
-            f" mm at {MORPH_MOTION.heave_frequency_hz} Hz about the baseline pose")
-    with open(folder / "dataset.toml", "wb") as f:
-        tomli_w.dump(meta, f)
+        meta["dataset"]["morph"] = MORPH_DESCRIPTION
+    atomic_write(folder / "dataset.toml", lambda tmp: tmp.write_bytes(
+        tomli_w.dumps(meta).encode()), "dataset file", backup=False)
     return {
         "scenario": config.scenario,
         "n_frames": int(n_total),
