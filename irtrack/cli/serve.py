@@ -1,0 +1,219 @@
+"""irtrack-serve: irtrack's tracking as a NatNet server (the protocol of OptiTrack Motive).
+
+    irtrack-serve --frames DIR --calibration CAL.toml --scene SCENE.toml [--repeat]
+    irtrack-serve --plant [--servo-port 1512]      the simulated wing as hardware in the loop
+
+Streams NatNet 3.1 on 127.0.0.1 by default (--address, --command-port 1510, --data-port
+1511; --multicast for a multicast group): a marker set named after the scene (its markers
+in scene order, metres, NaN where unknown), labeled markers with ids, the unlabeled points
+and the wing box as a rigid body (F_B). Frame numbers are the dataset's own. Runs until
+Ctrl-C (or --duration-s); bad input prints one line and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+import warnings
+from pathlib import Path
+
+from irtrack.errors import ConfigError, FrameError, IrtrackError
+from irtrack.files import load_toml
+
+PROG = "irtrack-serve"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from irtrack.natnet.server import DEFAULT_MULTICAST_GROUP
+
+    p = argparse.ArgumentParser(
+        prog=PROG, description="Stream irtrack's tracking over NatNet (Motive's protocol):"
+        " a recorded dataset tracked at its frame rate, or the simulated wing as hardware in"
+        " the loop, driven by servo commands over UDP.")
+    src = p.add_argument_group("source: a recorded dataset")
+    src.add_argument("--frames", type=Path, help="dataset folder <dir>/<camera>/<frame>.png")
+    src.add_argument("--calibration", type=Path, help="rig calibration TOML (anipose layout)")
+    src.add_argument("--scene", type=Path, help="marker layout scene.toml (names the F_B"
+                     " markers; the marker set is named after it)")
+    src.add_argument("--repeat", action="store_true", help="loop the dataset until stopped")
+    src.add_argument("--fps", type=float, default=None,
+                     help="frame rate [Hz] (default: the dataset's dataset.toml, else 250)")
+    src.add_argument("--body-frame-fit", choices=("rigid", "triad"), default="rigid",
+                     help="markers the wing box (F_B) is fitted to, as irtrack-track's")
+    hil = p.add_argument_group("source: the simulated wing, hardware in the loop")
+    hil.add_argument("--plant", action="store_true",
+                     help="simulate the wing, its servos and cameras in real time, track them"
+                     " and apply the servo commands received on --servo-port")
+    hil.add_argument("--servo-port", type=int, default=1512,
+                     help="UDP port of the servo commands (docs/servo_link.md; default 1512)")
+    hil.add_argument("--watchdog-s", type=float, default=0.25,
+                     help="no valid command for this long: the servos go to neutral (default"
+                     " 0.25 s; the last command is held until then)")
+    hil.add_argument("--seed", type=int, default=0, help="camera noise seed")
+    net = p.add_argument_group("network")
+    net.add_argument("--address", default="127.0.0.1",
+                     help="local address to serve on (default 127.0.0.1: this machine only;"
+                     " 0.0.0.0 or the rig network's address for other machines)")
+    net.add_argument("--command-port", type=int, default=1510, help="NatNet command port")
+    net.add_argument("--data-port", type=int, default=1511, help="NatNet data port")
+    net.add_argument("--multicast", nargs="?", const=DEFAULT_MULTICAST_GROUP, default=None,
+                     metavar="GROUP", help="stream data to a multicast group (the bare flag:"
+                     f" {DEFAULT_MULTICAST_GROUP}) instead of unicast to each client")
+    p.add_argument("--duration-s", type=float, default=None,
+                   help="stop after this many seconds (default: run until Ctrl-C)")
+    p.add_argument("--quiet", action="store_true", help="no start and summary lines")
+    return p
+
+
+def _fail(message: str) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _dataset_fps(frames_dir: Path) -> float | None:
+    meta = frames_dir / "dataset.toml"
+    if not meta.is_file():
+        return None
+    try:
+        return float(load_toml(meta, "dataset file")["dataset"]["fps"])
+    except (IrtrackError, KeyError, TypeError, ValueError):
+        return None
+
+
+def _check(args) -> None:
+    for name in ("command_port", "data_port", "servo_port"):
+        port = getattr(args, name)
+        if not 0 <= port <= 65535:
+            raise ConfigError(f"--{name.replace('_', '-')} {port}: expected a port 0..65535")
+    if args.duration_s is not None and not args.duration_s > 0:
+        raise ConfigError(f"--duration-s {args.duration_s}: expected > 0 s")
+    if args.fps is not None and not args.fps > 0:
+        raise ConfigError(f"--fps {args.fps}: expected a frame rate > 0 Hz")
+    if not args.watchdog_s > 0:
+        raise ConfigError(f"--watchdog-s {args.watchdog_s}: expected > 0 s")
+
+
+class _Stop(Exception):
+    """SIGTERM: stop as Ctrl-C does."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Stop
+
+
+def _until(deadline: float | None):
+    """A predicate: has --duration-s passed?"""
+    return lambda: deadline is not None and time.monotonic() >= deadline
+
+
+def serve_dataset(args) -> int:
+    from irtrack.cli.track import check_cameras
+    from irtrack.framesource import FrameSource
+    from irtrack.markers import MarkerLayout
+    from irtrack.natnet.model import StreamModel
+    from irtrack.natnet.replay import DatasetReplay
+    from irtrack.natnet.server import NatNetServer
+    from irtrack.pipeline import TrackerConfig
+    from irtrack.rig import Rig
+
+    source = FrameSource(args.frames)
+    rig = Rig.load(args.calibration)
+    layout = MarkerLayout.load(args.scene)
+    names = check_cameras(rig, source)
+    if len(names) < 2:
+        raise FrameError(f"only {len(names)} camera ({names}) of the calibration has frames;"
+                         " triangulation needs >= 2")
+    fps = args.fps or _dataset_fps(args.frames) or 250.0
+    model = StreamModel.from_layout(layout, args.body_frame_fit)
+    replay = DatasetReplay(source, rig.subset(names), layout, fps,
+                           TrackerConfig(body_frame_fit=args.body_frame_fit), repeat=args.repeat)
+    stopped = _until(None if args.duration_s is None else time.monotonic() + args.duration_s)
+    with NatNetServer(model, args.address, args.command_port, args.data_port,
+                      args.multicast) as server:
+        if not args.quiet:
+            print(f"{PROG}: NatNet 3.1 on {args.address} (command {server.command_port}, data"
+                  f" {server.data_port}, {_mode(args)}): {len(source)} frames of {args.frames}"
+                  f" at {fps:g} Hz{', repeated' if args.repeat else ''}; Ctrl-C stops",
+                  flush=True)
+        try:
+            for frame in replay:
+                server.send(frame)
+                if stopped():
+                    break
+        except (KeyboardInterrupt, _Stop):
+            pass
+        st = replay.stats
+        if not args.quiet:
+            print(f"{PROG}: streamed {st.frames} frames ({st.tracked} tracked, {st.passes}"
+                  f" whole passes, {st.late_frames} later than {fps:g} Hz) to"
+                  f" {len(server.clients)} client(s)", flush=True)
+    return 0
+
+
+def _mode(args) -> str:
+    return f"multicast {args.multicast}" if args.multicast else "unicast"
+
+
+def serve_plant(args) -> int:
+    from irtrack.closedloop.hil import serve_hil
+
+    return serve_hil(args, PROG)
+
+
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"{PROG}: warning: {message}\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    previous = warnings.formatwarning, signal.getsignal(signal.SIGTERM)
+    warnings.formatwarning = _one_line_warning
+    main_thread = threading.current_thread() is threading.main_thread()
+    if main_thread:  # signals reach the main thread only
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"{PROG}: %(message)s"))
+    log = logging.getLogger("irtrack")
+    level = log.level
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    try:
+        return _main(argv)
+    except (KeyboardInterrupt, _Stop):
+        print(f"{PROG}: stopped", file=sys.stderr)
+        return 0
+    finally:
+        warnings.formatwarning = previous[0]
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous[1])
+        log.removeHandler(handler)
+        log.setLevel(level)
+
+
+def _main(argv: list[str] | None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    dataset = [f"--{k}" for k in ("frames", "calibration", "scene") if getattr(args, k)]
+    try:
+        _check(args)
+        if args.plant:
+            if dataset:
+                return _fail(f"--plant simulates its own cameras; drop {', '.join(dataset)}")
+            return serve_plant(args)
+        if not dataset:
+            parser.print_usage(sys.stderr)
+            return _fail("nothing to serve: give --frames DIR --calibration CAL --scene SCENE,"
+                         " or --plant")
+        missing = [f"--{k}" for k in ("frames", "calibration", "scene") if not getattr(args, k)]
+        if missing:
+            return _fail(f"a dataset needs {' and '.join(missing)} too")
+        return serve_dataset(args)
+    except IrtrackError as exc:
+        return _fail(str(exc))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

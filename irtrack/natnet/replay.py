@@ -1,0 +1,110 @@
+"""A recorded dataset, tracked by irtrack.pipeline.Tracker, as StreamFrames at its frame rate.
+
+    replay = DatasetReplay(FrameSource(dir), rig, layout, fps=250.0, repeat=True)
+    for frame in replay:          # paced: frame k leaves no earlier than start + k / fps
+        server.send(frame)
+
+The first pass reads and tracks each frame set as irtrack-track does (a fresh Tracker, the
+dataset's frames in order, time_s = frame / fps), so that the positions streamed equal
+irtrack-track's markers CSV. When tracking is slower than the frame rate the schedule slips
+(counted in `late_frames`) instead of piling up. With `repeat`, later passes replay the
+tracked frames from memory on the same schedule; frame numbers are the dataset's own, so
+they repeat, while the timestamps keep increasing.
+
+Stamps: mid-exposure = the frame's slot in the schedule (when the replay "exposes" it),
+data received = its images read (the slot itself when replayed from memory), transmit = set
+by the server; so the latency a client computes is this host's read and tracking time.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+
+from irtrack.errors import ConfigError
+from irtrack.framesource import FrameSource
+from irtrack.markers import MarkerLayout
+from irtrack.natnet.model import Stamps, StreamFrame
+from irtrack.natnet.server import CLOCK_HZ, clock_ticks
+from irtrack.pipeline import Tracker, TrackerConfig
+from irtrack.rig import Rig
+
+
+@dataclass
+class ReplayStats:
+    """frames: streamed; tracked: frame sets tracked (first pass); passes: completed passes;
+    late_frames: frames whose slot had passed when they were ready (tracking slower than the
+    frame rate)."""
+
+    frames: int = 0
+    tracked: int = 0
+    passes: int = 0
+    late_frames: int = 0
+
+
+class DatasetReplay:
+    """Iterable of StreamFrames of a dataset (see the module docstring).
+
+    Args:
+        source: the dataset's frames.
+        rig: the calibration, restricted to the cameras with frames.
+        layout: the scene.
+        fps: the dataset's frame rate [Hz].
+        config: tracker settings (as irtrack-track's).
+        repeat: loop the dataset until the consumer stops iterating.
+        clock / sleep: the time source [ticks of CLOCK_HZ] and how to wait [s].
+    """
+
+    def __init__(self, source: FrameSource, rig: Rig, layout: MarkerLayout, fps: float,
+                 config: TrackerConfig | None = None, repeat: bool = False,
+                 clock: Callable[[], int] = clock_ticks,
+                 sleep: Callable[[float], None] = time.sleep):
+        if not fps > 0:
+            raise ConfigError(f"frame rate {fps} Hz: expected > 0")
+        self.source, self.rig, self.layout = source, rig, layout
+        self.fps = float(fps)
+        self.config = config or TrackerConfig()
+        self.repeat = repeat
+        self.clock, self.sleep = clock, sleep
+        self.stats = ReplayStats()
+        self.names = list(rig.names)
+
+    def _slot(self, k: int) -> int:
+        """Wait for slot k of the schedule; the mid-exposure stamp of its frame."""
+        due = self._start + round(k * CLOCK_HZ / self.fps)
+        now = self.clock()
+        if now < due:
+            self.sleep((due - now) / CLOCK_HZ)
+            return due
+        if k:
+            self.stats.late_frames += 1
+            self._start = now - round(k * CLOCK_HZ / self.fps)  # the schedule slips
+        return now
+
+    def __iter__(self) -> Iterator[StreamFrame]:
+        self._start = self.clock()
+        epoch = self._start
+        tracker = Tracker(self.rig, self.layout, self.config)
+        cached: list[StreamFrame] = []
+        k = 0
+        for number in self.source.frames:
+            mid = self._slot(k)
+            images = {c: im for c, im in self.source.read_set(number).items() if c in self.names}
+            received = self.clock()
+            result = tracker.process(images, number / self.fps)
+            frame = StreamFrame.from_result(result, number,
+                                            Stamps((mid - epoch) / CLOCK_HZ, mid, received))
+            self.stats.tracked += 1
+            cached.append(frame)
+            self.stats.frames += 1
+            k += 1
+            yield frame
+        self.stats.passes = 1
+        while self.repeat and cached:
+            for frame in cached:
+                mid = self._slot(k)
+                self.stats.frames += 1
+                k += 1
+                yield replace(frame, stamps=Stamps((mid - epoch) / CLOCK_HZ, mid, mid))
+            self.stats.passes += 1
