@@ -9,7 +9,9 @@ One stage per module:
     full_frame    detect_image: one whole frame (acquisition)
     object_frame  detect_object_frame: the sparse tiles of an object-mode frame
     windows       tracking windows around predicted pixels (whole frames), WindowTracker
-    tile_kernel   the compiled tracking-window kernels that read object-mode tiles
+    tile_pixels   compiled reading of object-mode tiles: windows, unsent pixels modelled
+    tile_centroid compiled centroid of one blob (the twin of centroid's numpy code)
+    tile_kernel   the compiled tracking-window kernel of a whole frame set
     tile_windows  detect_tile_windows, ObjectWindowTracker (object-mode tracking)
     brightness    saturated / merged blob counts per camera and what to change
 """

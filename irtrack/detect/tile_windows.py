@@ -1,36 +1,32 @@
-"""Tracking-mode detection straight from object-mode tiles (numba kernel).
+"""Tracking-mode detection straight from object-mode tiles, and its fallback policy.
 
-The closed loop gets object-mode frames (irtrack.frames.ObjectFrame: grid tiles of
-the sensor holding LED light) at 250 FPS from five cameras; the full search
-(irtrack.detect.object_frame.detect_object_frame) costs milliseconds per camera. Once markers
-are tracked, `detect_tile_windows` reads only the pixels of small windows around
-their predicted positions, for all cameras and markers in one compiled call:
+Takes one frame set of object-mode frames (irtrack.frames.ObjectFrame: grid tiles of
+the sensor holding LED light, one per camera), (n_cams, n_markers, 2) predicted pixels
+(u, v) [px] (NaN = none) and per-camera `Levels` [DN]; gives `WindowDetections`
+(irtrack.detect.windows): per camera and marker the status, centroid [px], area, peak,
+roundness and flags, NaN where not FOUND. Pixels are OpenCV (u, v), centre of the
+top-left pixel = (0, 0).
 
-    pixel (u, v) of camera c = tiles[lut[c, v // t, u // t], v % t, u % t]
+The full search of an object frame (irtrack.detect.object_frame.detect_object_frame)
+reads every tile; once markers are tracked, `detect_tile_windows` reads only the pixels
+of small windows around their predicted positions, for all cameras and markers in one
+compiled call (irtrack.detect.tile_kernel): the peak search and blob checks of
+irtrack.detect.windows.detect_windows, the centroid of
+irtrack.detect.centroid.centroid_windows and the imputation of unsent pixels of
+detect_object_frame. So an isolated blob gets the same centroid as the full object-frame
+search (tested to 1e-6 px). A blob whose windows read only sent pixels (always so with
+the renderer's guard ring: the 8 neighbour tiles of every lit tile are sent) skips the
+imputation rounds, which could not change it: one centroid pass, equal to the whole
+frame's (tested to 1e-6 px).
 
-with `lut` the per-camera tile grid (-1: tile not sent). Per window it runs the
-peak search and blob checks of irtrack.detect.windows.detect_windows and then the centroid
-of irtrack.detect.centroid.centroid_windows, step for step (thresholded first moment,
-re-centring, Gaussian-weighted Newton centroid with the blob-matched weight), and the
-imputation of detect_object_frame: pixels of unsent tiles read as the background in
-the first pass, then `object_impute_rounds` times as background + the Gaussian models
-(sigma, amplitude) of the camera's blobs and the blob re-measured. So an isolated blob
-gets the same centroid as the full object-frame search (to ~1e-12 px; tested to 1e-6).
-A blob whose windows read only sent pixels (always so with the renderer's guard ring:
-the 8 neighbour tiles of every lit tile are sent) skips the imputation rounds, which
-could not change it: one centroid pass, equal to the whole frame's (tested to 1e-6 px).
-
-`ObjectWindowTracker` adds the fallback policy of irtrack.detect.windows.WindowTracker for
-object frames: full search (detect_object_frame) of every camera without predictions
-or without levels yet; otherwise windows, the full search of a camera in which a
-marker seen in the previous set is lost or ambiguous, and of each camera every
+`ObjectWindowTracker` adds the fallback policy of irtrack.detect.windows.WindowTracker
+for object frames: full search (detect_object_frame) of every camera without
+predictions or without levels yet; otherwise windows, the full search of a camera in
+which a marker seen in the previous set is lost or ambiguous, and of each camera every
 `full_frame_every` sets, staggered (camera c at sets k with (k + c * period // n_cams)
 % period == 0), so no single set pays for all cameras at once.
 A marker a camera does not see (out of the LED's cone, occluded) does not force a full
 search every set: it is looked for again at the next periodic refresh.
-
-Arrays: (n_cams, n_markers, ...) with NaN where a camera has no prediction / did not
-find the marker. Pixels are OpenCV (u, v), centre of the top-left pixel = (0, 0).
 """
 
 from __future__ import annotations
@@ -42,7 +38,24 @@ import numpy as np
 
 from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
-from irtrack.detect.tile_kernel import _tile_windows_kernel
+from irtrack.detect.tile_centroid import (
+    COL_AREA,
+    COL_EDGE,
+    COL_PEAK,
+    COL_ROUNDNESS,
+    COL_SATURATED,
+    COL_U,
+    COL_V,
+    N_COLUMNS,
+)
+from irtrack.detect.tile_kernel import (
+    CameraLevels,
+    KernelSettings,
+    PatchScratch,
+    WindowResults,
+    tile_windows_kernel,
+)
+from irtrack.detect.tile_pixels import TileImages
 from irtrack.detect.windows import (
     AMBIGUOUS,
     FOUND,
@@ -54,8 +67,6 @@ from irtrack.detect.windows import (
 from irtrack.detections import FLAG_EDGE, FLAG_SATURATED, Detections
 from irtrack.errors import FrameError, ShapeError
 from irtrack.frames import ObjectFrame
-
-# ---------------------------------------------------------------- public API
 
 
 @dataclass
@@ -131,27 +142,32 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
                if sum(counts) else np.zeros((0, 2), np.int64))
     tile_cam = np.repeat(np.arange(n_cams), counts)
     lut = _lut(n_cams, int(-(-sizes[:, 1].max() // t)), int(-(-sizes[:, 0].max() // t)))
-    fill = np.array([round(fr.background_dn) for fr in frames], dtype=np.float64)
-    bg = np.array([lv.background_dn for lv in levels], dtype=np.float64)
-    thr = np.array([lv.threshold_dn for lv in levels], dtype=np.float64)
-    sat = np.array([lv.saturation_dn for lv in levels], dtype=np.float64)
+    images = TileImages(tiles, tile_cam, origins, lut, t, sizes)
+    cam_levels = CameraLevels(
+        np.array([round(fr.background_dn) for fr in frames], dtype=np.float64),
+        np.array([lv.background_dn for lv in levels], dtype=np.float64),
+        np.array([lv.threshold_dn for lv in levels], dtype=np.float64),
+        np.array([lv.saturation_dn for lv in levels], dtype=np.float64))
+    settings = KernelSettings(int(search_radius_px), cfg.window_radius_px,
+                              float(cfg.window_sigma_px), cfg.n_iterations,
+                              float(cfg.merge_roundness), cfg.object_impute_rounds,
+                              3.0 * cfg.window_sigma_px)
     n_markers = pred.shape[1]
-    res = np.full((n_cams, n_markers, 10), np.nan)
-    status = np.empty((n_cams, n_markers), np.int8)
-    peak_px = np.full((n_cams, n_markers, 2), np.nan)
-    first = np.zeros((n_cams, n_markers), bool)
-    kp, unk = _patches(n_cams * n_markers, 2 * (cfg.window_radius_px + 2) + 1)
-    _tile_windows_kernel(tiles, tile_cam, origins, lut, t, sizes, fill, bg, thr, sat, pred,
-                         int(search_radius_px), cfg.window_radius_px, float(cfg.window_sigma_px),
-                         cfg.n_iterations, float(cfg.merge_roundness), cfg.object_impute_rounds,
-                         3.0 * cfg.window_sigma_px, res, status, peak_px, first, kp, unk)
-    found = status == FOUND
+    results = WindowResults(np.full((n_cams, n_markers, N_COLUMNS), np.nan),
+                            np.empty((n_cams, n_markers), np.int8),
+                            np.full((n_cams, n_markers, 2), np.nan),
+                            np.zeros((n_cams, n_markers), bool))
+    patches = PatchScratch(*_patches(n_cams * n_markers, 2 * (cfg.window_radius_px + 2) + 1))
+    tile_windows_kernel(images, cam_levels, pred, settings, results, patches)
+    col = results.columns
+    found = results.status == FOUND
     nan = np.where(found, 1.0, np.nan)
-    uv = res[:, :, 0:2] * nan[:, :, None]
-    flags = np.where(found, np.where(res[:, :, 5] > 0, FLAG_SATURATED, 0)
-                     | np.where(res[:, :, 9] > 0, FLAG_EDGE, 0), 0).astype(np.uint8)
-    return WindowDetections(uv, res[:, :, 2] * nan, res[:, :, 3] * nan, res[:, :, 4] * nan,
-                            flags, status, peak_px, first)
+    uv = col[:, :, COL_U:COL_V + 1] * nan[:, :, None]
+    flags = np.where(found, np.where(col[:, :, COL_SATURATED] > 0, FLAG_SATURATED, 0)
+                     | np.where(col[:, :, COL_EDGE] > 0, FLAG_EDGE, 0), 0).astype(np.uint8)
+    return WindowDetections(uv, col[:, :, COL_AREA] * nan, col[:, :, COL_PEAK] * nan,
+                            col[:, :, COL_ROUNDNESS] * nan, flags, results.status,
+                            results.peak_px, results.first)
 
 
 @dataclass
@@ -160,9 +176,10 @@ class ObjectWindowTracker(WindowPolicy):
 
     Attributes (beyond WindowPolicy's):
         full_frame_every: period of the full search of every camera [frame sets], >= 1;
-            default 125 (0.5 s at 250 FPS): a full search costs ~5 ms per camera, so
-            this adds ~0.2 ms per set; markers that reappear near their prediction are
-            found by the windows anyway, the refresh is for far-off ones and the levels.
+            default 125 (0.5 s at 250 FPS): one full search per camera and period, a
+            small share of the windows' cost (benchmarks/bench_detect.py); markers that
+            reappear near their prediction are found by the windows anyway, the refresh
+            is for far-off ones and the levels.
         seen: (n_cams, n_markers) bool, markers each camera found in the last set.
     """
 
