@@ -1,6 +1,6 @@
 """Renderer speed: grayscale ms per 2048 x 2048 frame, object mode ms per 5-camera set.
 
-Goals (issue 2): grayscale <= 15 ms per frame, object mode <= 0.5 ms per five-camera
+Goals: grayscale <= 15 ms per frame, object mode <= 0.5 ms per five-camera
 frame set, 27 LEDs (default: no guard ring; also printed with the guard ring).
 Baselines measured in the same process, so the ratios survive a busy machine: one 4 MB
 frame copy (np.copyto) and one full-frame standard-normal draw (what a naive renderer

@@ -96,7 +96,7 @@ def test_every_led_seen_by_at_least_three_cameras_unsaturated(clean):
 
 def test_noise_free_centroids_equal_the_truth(clean, rig):
     """Noise-free frames: centroid of each isolated blob = truth uv; measured max error
-    0.015 px at 8 bits (pixel rounding; issue: <= 0.02 px) and 7e-5 px at 16 bits (the
+    0.015 px at 8 bits (pixel rounding; goal <= 0.02 px) and 7e-5 px at 16 bits (the
     blob model itself)."""
     fine = Renderer(rig, SensorModel(bit_depth=16, led_flux_dn=23500.0 * 256).with_noise(0.0),
                     seed=11)
@@ -114,7 +114,7 @@ def test_noise_free_centroids_equal_the_truth(clean, rig):
 
 def test_default_noise_centroids_within_a_tenth_of_a_pixel(renderer):
     """Default noise (read 2 DN, shot, hot pixels), centroid of the signal above 3 read-
-    noise RMS: measured RMS 0.021 px over 4 frames (issue: <= 0.1 px RMS); noise is
+    noise RMS: measured RMS 0.021 px over 4 frames (goal <= 0.1 px RMS); noise is
     really there (RMS > 0.005 px)."""
     errors = []
     for frame in range(4):
@@ -144,43 +144,43 @@ def _ring_origins(origins_px: np.ndarray, tile_px: int, size_px) -> np.ndarray:
     return np.stack([cols, rows], axis=1) * tile_px
 
 
-def test_object_tiles_are_the_whole_frame_pixels(rig):
+@pytest.mark.parametrize("guard", [False, True], ids=["tiles", "guard_ring"])
+def test_object_tiles_are_the_whole_frame_pixels(rig, guard):
     """Object mode == the tiles of the whole frame holding a pixel >= threshold (with
     the guard ring: and their 8 neighbours), bit for bit: default rig with ghosts and
     motion blur, a 3-camera 1000x750 12-bit rig whose grid does not divide the sensor,
     and two cameras of different sizes."""
     small = default_rig(3, (1000, 750))
     mixed = Rig((small[0], dataclasses.replace(small[1], size_px=(500, 333))))
-    for guard in (True, False):
-        sensor = SensorModel(ghost_ratio=0.3, object_guard_ring=guard)
-        r = Renderer(rig, sensor, seed=5)
-        motion = np.stack([POINTS + [0.0, 3.0 * k, 0.0] for k in range(5)])  # 12 mm blur
-        r16 = Renderer(small, SensorModel(bit_depth=12, led_flux_dn=23500.0 * 16,
-                                          background_dn=128.0, read_noise_dn=8.0,
-                                          object_tile_px=16, object_guard_ring=guard), seed=2)
-        r_mixed = Renderer(mixed, SensorModel(object_guard_ring=guard), seed=4)
-        for rend, pts in ((r, POINTS), (r, motion), (r16, POINTS), (r_mixed, POINTS)):
-            for frame in (0, 7):
-                images, t1 = rend.render_grayscale(frame, pts, NORMALS)
-                objects, t2 = rend.render_object(frame, pts, NORMALS)
-                np.testing.assert_array_equal(t1.uv_px, t2.uv_px)
-                for img, obj in zip(images, objects, strict=True):
-                    ref = object_frame_from_image(obj.camera, img, rend.sensor.threshold_dn,
-                                                  obj.tile_px, rend.sensor.background_dn)
-                    assert len(obj.tiles) > 10
-                    assert obj.tiles.dtype == img.dtype
-                    want = (_ring_origins(ref.origins_px, obj.tile_px, obj.size_px) if guard
-                            else ref.origins_px)
-                    assert len(want) > (2 * len(ref.origins_px) if guard else 0)
-                    np.testing.assert_array_equal(obj.origins_px, want)
-                    t = obj.tile_px
-                    h, w = img.shape
-                    padded = np.zeros((h + t, w + t), img.dtype)  # beyond the sensor: 0
-                    padded[:h, :w] = img
-                    blocks = np.stack([padded[v:v + t, u:u + t] for u, v in want])
-                    np.testing.assert_array_equal(obj.tiles, blocks)
-                    above = img >= rend.sensor.threshold_dn
-                    np.testing.assert_array_equal(obj.to_image()[above], img[above])
+    sensor = SensorModel(ghost_ratio=0.3, object_guard_ring=guard)
+    r = Renderer(rig, sensor, seed=5)
+    motion = np.stack([POINTS + [0.0, 3.0 * k, 0.0] for k in range(5)])  # 12 mm blur
+    r16 = Renderer(small, SensorModel(bit_depth=12, led_flux_dn=23500.0 * 16,
+                                      background_dn=128.0, read_noise_dn=8.0,
+                                      object_tile_px=16, object_guard_ring=guard), seed=2)
+    r_mixed = Renderer(mixed, SensorModel(object_guard_ring=guard), seed=4)
+    for rend, pts in ((r, POINTS), (r, motion), (r16, POINTS), (r_mixed, POINTS)):
+        for frame in (0, 7):
+            images, t1 = rend.render_grayscale(frame, pts, NORMALS)
+            objects, t2 = rend.render_object(frame, pts, NORMALS)
+            np.testing.assert_array_equal(t1.uv_px, t2.uv_px)
+            for img, obj in zip(images, objects, strict=True):
+                ref = object_frame_from_image(obj.camera, img, rend.sensor.threshold_dn,
+                                              obj.tile_px, rend.sensor.background_dn)
+                assert len(obj.tiles) > 10
+                assert obj.tiles.dtype == img.dtype
+                want = (_ring_origins(ref.origins_px, obj.tile_px, obj.size_px) if guard
+                        else ref.origins_px)
+                assert len(want) > (2 * len(ref.origins_px) if guard else 0)
+                np.testing.assert_array_equal(obj.origins_px, want)
+                t = obj.tile_px
+                h, w = img.shape
+                padded = np.zeros((h + t, w + t), img.dtype)  # beyond the sensor: 0
+                padded[:h, :w] = img
+                blocks = np.stack([padded[v:v + t, u:u + t] for u, v in want])
+                np.testing.assert_array_equal(obj.tiles, blocks)
+                above = img >= rend.sensor.threshold_dn
+                np.testing.assert_array_equal(obj.to_image()[above], img[above])
 
 
 def test_same_seed_same_bytes_and_noise_varies_per_frame(rig, renderer):
