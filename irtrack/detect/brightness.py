@@ -3,7 +3,10 @@
 The paper tunes LED intensity to ~20 % so that blobs of two markers do not merge in
 far views (Sun et al. 2022, Sec. II-B). Too bright: blobs saturate (flat tops) and
 grow until neighbours touch; too dim: far, oblique LEDs drop below the threshold.
-`brightness_report` counts both over any number of frames and says which way to go.
+`brightness_report` counts both over any number of frames and says which way to go:
+it takes Detections of any cameras and frames and gives, per camera, the counts of
+blobs, saturated and merged ones, the median peak above background [DN] and one line
+of advice.
 """
 
 from __future__ import annotations

@@ -289,7 +289,7 @@ def centroid_windows(images, image_index, peaks_uv, background_dn, threshold_dn,
         values[moved], valid[moved] = v2, ok2
         signal[moved] = (v2 - bg[moved]) * ok2
         xy2, f2, _ = newton_centroid(signal[moved], offsets, xy[moved] - shift,
-                                      sigma_w[moved], cfg.n_iterations, gain[moved])
+                                     sigma_w[moved], cfg.n_iterations, gain[moved])
         xy[moved], flux[moved] = xy2, f2
     bright = valid & (values > thr)
     _, _, roundness = window_moments(np.maximum(signal, 0.0) * bright, offsets)

@@ -140,8 +140,13 @@ def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None
 
 
 def impute(mosaic, known, blobs: Blobs, background_dn: float, radius_px: int) -> np.ndarray:
-    """float64 copy of `mosaic` with its unknown pixels near each blob set to
-    background + the sum of the blobs' Gaussian models (sigma_px, amplitude_dn)."""
+    """(h, w) float64 copy of `mosaic` ((h, w) grey levels [DN]) with its unknown pixels
+    (known (h, w) bool False) set to background_dn + the sum of the Gaussian models
+
+        A exp(-(u - u_c)^2 / 2 s^2) exp(-(v - v_c)^2 / 2 s^2)
+
+    of the valid blobs (Blobs.ok: uv_px, sigma_px s, amplitude_dn A), each over
+    rint(centroid) +- radius_px [px]."""
     ok = blobs.ok
     uv, s, a = blobs.uv_px[ok], blobs.sigma_px[ok], blobs.amplitude_dn[ok]
     h, w = mosaic.shape

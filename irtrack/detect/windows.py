@@ -1,5 +1,10 @@
 """Tracking-mode detection: small windows around predicted pixel positions.
 
+Takes n_cams whole grey frames ((h, w) uint8/uint16), (n_cams, n_markers, 2) predicted
+pixels (u, v) [px] (NaN = none) and per-camera `Levels` [DN]; gives `WindowDetections`:
+per camera and marker a status (FOUND, NO_PREDICTION, LOST, AMBIGUOUS), the centroid
+[px], area [px], peak above background [DN], roundness and FLAG_* bits.
+
 At 250 FPS a marker moves a few pixels between frames, so once markers are
 acquired only small windows around their predicted positions (from the tracker, or
 the last frame) need reading. `detect_windows` does that for every camera and

@@ -2,6 +2,7 @@
 dense one; hot pixels fail it."""
 
 import numpy as np
+import pytest
 
 from irtrack.detect.full_frame import detect_image
 from irtrack.detect.levels import DetectorConfig, Levels
@@ -24,6 +25,7 @@ def test_sparse_opening_equals_the_dense_opening():
         np.testing.assert_array_equal(np.sort(got), np.flatnonzero(opened_mask(img > 50)))
 
 
+@pytest.mark.slow
 def test_recall_and_no_false_detections_with_hot_pixels():
     """A 2048 x 2048 frame, 27 LEDs of peak 45-230 DN and 40 hot pixels (20-120 DN):
     every LED found within 0.15 px, no false detection (hot pixels fail the opening)."""

@@ -195,6 +195,7 @@ def test_tracker_policy_full_search_windows_fallback_refresh(scene):
     assert counts == [1] * 10
 
 
+@pytest.mark.slow
 def test_tracker_default_matches_the_full_search_every_set(scene):
     """30 frame sets of the morphing wing through Tracker: the default (tile windows) and
     object_frames='tiles' (full search every set) give the same z to <= 1e-3 mm (measured
