@@ -4,8 +4,11 @@ On the plot of measurement (vertical) against reference (horizontal) over a stea
 the ideal segment from (-A, -A) to (A, A):
 - W_b: length of the horizontal segment through y = 0 between the two branches of the loop
   (the branch where the reference rises and the one where it falls); ideal 0.
-- L_b: length of the part of the ideal segment between its two outermost crossings with the
-  loop; ideal 2 sqrt(2) A.
+- L_b: length of the part of the ideal segment that the response reaches,
+  sqrt(2) (min(max y, A) - max(min y, -A)); ideal 2 sqrt(2) A. This is SPEC.md section 4's
+  robust form ("reach"): on a backlash loop the crossings of the loop with the ideal segment
+  lie where the loop turns at its tips, so it equals the crossing definition there, and it
+  stays defined on a near-ideal loop that crosses the diagonal only at the origin.
 Each cycle is resampled on a uniform phase grid of the reference. The steady cycle is the
 phase-locked average of all cycles (default; per-cycle loops of a near-ideal controller are
 noise-dominated: they cross the diagonal many times and their L_b jumps by ~1 mm from cycle to
@@ -62,9 +65,10 @@ def loop_geometry(
 
     x_mm, y_mm (M,) reference and measurement at phase_rad (M,) uniform over [0, 2 pi) of the
     reference x = A sin(phase): the rising branch is where cos(phase) > 0. Returns x_rise_mm,
-    x_fall_mm (x where each branch crosses y = 0; W_b = |x_rise - x_fall|) and s_lo_mm, s_hi_mm
-    (outermost crossings with the ideal diagonal, as the coordinate along it, clipped to the
-    ideal segment; L_b = s_hi - s_lo). NaN where a branch does not cross.
+    x_fall_mm (x where each branch crosses y = 0; W_b = |x_rise - x_fall|; NaN where a branch
+    does not cross) and s_lo_mm, s_hi_mm (the ends of the part of the ideal segment that the
+    response reaches, as the coordinate along the diagonal: sqrt(2) max(min y, -A) and
+    sqrt(2) min(max y, A); L_b = s_hi - s_lo).
     """
     rising = np.cos(phase_rad) > 0
     w = []
@@ -75,14 +79,8 @@ def loop_geometry(
         order = np.roll(idx, -int(np.nonzero(idx == start)[0][0]))
         xs = _crossings(x_mm[order], y_mm[order], closed=False)
         w.append(float(np.median(xs)) if xs.size else float("nan"))
-    s = (x_mm + y_mm) / np.sqrt(2.0)  # coordinate along the diagonal
-    cross = _crossings(s, y_mm - x_mm, closed=True)
-    s_max = np.sqrt(2.0) * amplitude_mm
-    if cross.size < 2:
-        s_lo = s_hi = float("nan")
-    else:
-        cross = np.clip(cross, -s_max, s_max)
-        s_lo, s_hi = float(cross.min()), float(cross.max())
+    s_lo = np.sqrt(2.0) * max(float(np.min(y_mm)), -amplitude_mm)
+    s_hi = np.sqrt(2.0) * min(float(np.max(y_mm)), amplitude_mm)
     return {"x_rise_mm": w[0], "x_fall_mm": w[1], "s_lo_mm": s_lo, "s_hi_mm": s_hi}
 
 
@@ -92,7 +90,7 @@ def cycle_metrics(
     """(W_b, L_b) in mm of one closed cycle sampled on a uniform phase grid (see
     ``loop_geometry`` for the arguments)."""
     g = loop_geometry(x_mm, y_mm, phase_rad, amplitude_mm)
-    return abs(g["x_rise_mm"] - g["x_fall_mm"]), g["s_hi_mm"] - g["s_lo_mm"]
+    return abs(g["x_rise_mm"] - g["x_fall_mm"]), max(g["s_hi_mm"] - g["s_lo_mm"], 0.0)
 
 
 def steady_cycle(

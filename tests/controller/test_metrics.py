@@ -41,12 +41,13 @@ def test_play_operator_of_width_b_gives_w_b_equal_b(width):
 
 @pytest.mark.parametrize("phi", [0.1, 0.3, 0.6])
 def test_ellipse_with_phase_lag_gives_2a_sin_phi(phi):
-    """y = A sin(wt - phi): W_b = 2 A sin(phi), L_b = 2 sqrt(2) A cos(phi/2).
-    Measured: W_b within 1e-4 mm, L_b within 4e-3 mm (smoothing flattens the tips a little)."""
+    """y = A sin(wt - phi): W_b = 2 A sin(phi); the response reaches +-A, so L_b (the reach
+    form of SPEC.md section 4) is the ideal 2 sqrt(2) A. Measured: W_b within 1e-4 mm, L_b
+    within 6e-3 mm (smoothing flattens the tips a little)."""
     phase, x = _sine()
     m = backlash_metrics(x, A * np.sin(phase - phi), phase, A)
     assert m.W_b_mm == pytest.approx(2 * A * np.sin(phi), abs=2e-3)
-    assert m.L_b_mm == pytest.approx(2 * np.sqrt(2) * A * np.cos(phi / 2), abs=0.01)
+    assert m.L_b_mm == pytest.approx(2 * np.sqrt(2) * A, abs=0.01)
     assert len(m.W_b_per_cycle_mm) == 4
     np.testing.assert_allclose(m.W_b_per_cycle_mm, 2 * A * np.sin(phi), atol=2e-3)
 
@@ -80,18 +81,19 @@ def test_rms_and_improvement():
 
 
 def test_average_cycle_is_unbiased_on_a_thin_noisy_loop():
-    """Thin loop (phase lag 0.02 rad, gain 0.99: noise-free L_b = 9.95 mm) plus 0.08 mm noise
-    over 8 cycles. The phase-locked average cycle gives 9.77 mm (seed 0); the median of the
-    per-cycle values is biased up to 11.00 mm by noise crossings near the tips."""
+    """Thin loop (phase lag 0.02 rad, gain 0.99: noise-free L_b = 2 sqrt(2) 0.99 A less the
+    smoothing at the tips = 11.195 mm) plus 0.08 mm noise over 8 cycles. The phase-locked
+    average cycle gives 11.207 mm (seed 0: +0.012); the median of the per-cycle values is
+    biased up by the noise peaks at the tips to 11.240 mm (+0.045)."""
     phase, x = _sine(duration=16.8, n=8401)
     y_clean = 0.99 * A * np.sin(phase - 0.02)
     clean = backlash_metrics(x, y_clean, phase, A)
-    assert clean.L_b_mm == pytest.approx(9.95, abs=0.02)
+    assert clean.L_b_mm == pytest.approx(2 * np.sqrt(2) * 0.99 * A, abs=0.02)
     y = y_clean + np.random.default_rng(0).normal(0.0, 0.08, x.size)
     m = backlash_metrics(x, y, phase, A)
     median = backlash_metrics(x, y, phase, A, method="median")
-    assert abs(m.L_b_mm - clean.L_b_mm) < 0.3
-    assert median.L_b_mm - clean.L_b_mm > 0.5
+    assert abs(m.L_b_mm - clean.L_b_mm) < 0.025
+    assert median.L_b_mm - clean.L_b_mm > 0.035
     assert m.W_b_mm == pytest.approx(2 * 0.99 * A * np.sin(0.02), abs=0.05)
 
 
@@ -99,3 +101,12 @@ def test_too_short_record_raises():
     phase, x = _sine(duration=1.0)
     with pytest.raises(ControllerError, match="full reference cycle"):
         backlash_metrics(x, x, phase, A)
+
+
+def test_l_b_is_defined_on_a_near_ideal_loop_and_zero_when_out_of_reach():
+    """y = 1.01 x crosses the diagonal only at the origin: the crossing form is undefined,
+    the reach form gives the ideal 2 sqrt(2) A (the overshoot is clipped at A). A response
+    offset above the whole segment reaches none of it: L_b = 0."""
+    phase, x = _sine()
+    assert backlash_metrics(x, 1.01 * x, phase, A).L_b_mm == pytest.approx(2 * np.sqrt(2) * A)
+    assert backlash_metrics(x, 0.1 * x + 2 * A, phase, A).L_b_mm == 0.0
