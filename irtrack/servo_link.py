@@ -236,11 +236,11 @@ class UdpServoListener:
             self.sock.close()
             raise ServoLinkError(f"cannot open the servo port {address}:{port}"
                                  f" ({exc.strerror or exc}); pass another --servo-port") from None
-        self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
 
     def poll(self, now_s: float) -> int:
         """Feed every datagram waiting; returns how many were accepted."""
+        self.sock.setblocking(False)
         accepted = 0
         while True:
             try:
@@ -250,6 +250,19 @@ class UdpServoListener:
             except OSError:
                 return accepted
             accepted += self.receiver.feed(data, now_s)
+
+    def serve(self, deliver, stop, clock=time.monotonic) -> None:
+        """Until `stop` (a threading.Event) is set, hand each datagram to
+        deliver(line, arrival time [s of clock]): the loop of a receiving thread."""
+        self.sock.settimeout(0.05)
+        while not stop.is_set():
+            try:
+                data = self.sock.recv(4096)
+            except TimeoutError:
+                continue
+            except OSError:  # closed
+                return
+            deliver(data, clock())
 
     def close(self) -> None:
         self.sock.close()

@@ -53,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     hil.add_argument("--watchdog-s", type=float, default=0.25,
                      help="no valid command for this long: the servos go to neutral (default"
                      " 0.25 s; the last command is held until then)")
+    hil.add_argument("--plant-params", type=Path, metavar="TOML",
+                     help="plant parameters (plant.toml layout; default the built-in plant)")
     hil.add_argument("--seed", type=int, default=0, help="camera noise seed")
     net = p.add_argument_group("network")
     net.add_argument("--address", default="127.0.0.1",
@@ -159,9 +161,42 @@ def _mode(args) -> str:
 
 
 def serve_plant(args) -> int:
-    from irtrack.closedloop.hil import serve_hil
+    from irtrack.closedloop.hil import HilPlant
+    from irtrack.natnet.server import NatNetServer
+    from irtrack.servo_link import UdpServoListener
+    from synthetic_data.plant import PlantParams
 
-    return serve_hil(args, PROG)
+    params = PlantParams.from_toml(args.plant_params) if args.plant_params else None
+    hil = HilPlant(params, watchdog_s=args.watchdog_s, seed=args.seed)
+    stop = threading.Event()
+    with NatNetServer(hil.model, args.address, args.command_port, args.data_port,
+                      args.multicast) as server:
+        listener = UdpServoListener(hil.receiver, args.address, args.servo_port)
+        thread = threading.Thread(target=listener.serve, args=(hil.deliver, stop),
+                                  name="servo-link", daemon=True)
+        thread.start()
+        if not args.quiet:
+            print(f"{PROG}: hardware in the loop, in real time: the simulated wing at"
+                  f" {hil.fps:g} FPS as NatNet 3.1 on {args.address} (command"
+                  f" {server.command_port}, data {server.data_port}, {_mode(args)}); servo"
+                  f" commands on udp://{args.address}:{listener.port} (docs/servo_link.md),"
+                  f" watchdog {args.watchdog_s:g} s; Ctrl-C stops", flush=True)
+        try:
+            hil.run(server, stop, args.duration_s)
+        except (KeyboardInterrupt, _Stop):
+            pass
+        finally:
+            stop.set()
+            thread.join(timeout=1.0)
+            listener.close()
+        if not args.quiet:
+            st, rx = hil.stats, hil.receiver.stats
+            print(f"{PROG}: streamed {st.frames} frames ({st.skipped_frames} skipped behind"
+                  f" {hil.fps:g} FPS, longest wait after exposure {1e3 * st.max_lag_s:.1f} ms),"
+                  f" vision z error vs the plant {st.vision_rms_mm:.4f} mm RMS; servo lines:"
+                  f" {rx.accepted} applied, {rx.lost} lost, {rx.stale} stale, {rx.corrupt}"
+                  f" corrupt, watchdog {rx.watchdog_trips}x", flush=True)
+    return 0
 
 
 def _one_line_warning(message, category, filename, lineno, line=None) -> str:
