@@ -24,6 +24,8 @@ import numpy as np
 
 from controller import improvement_percent
 from controller.errors import ControllerError
+from irtrack.cli import run_natnet
+from irtrack.closedloop import natnet_sensor  # noqa: F401 - registers the sensor "natnet"
 from irtrack.closedloop.cases import run_case, steady_trace
 from irtrack.closedloop.factories import CONTROLLER_LABELS, CONTROLLERS, SENSORS
 from irtrack.closedloop.grid import grid_scenarios, run_grid
@@ -62,8 +64,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="run length, s (default: settle 6 s + max(4 cycles, 4 s))")
     p.add_argument("--seed", type=int, default=0, help="seed of noise and exploration")
     p.add_argument("--sensor", default="vision",
-                   help="vision (render, detect, reconstruct: default) or model (measurement "
-                   "model: z + 0.05 mm noise, 6 ms delay)")
+                   help="vision (render, detect, reconstruct: default), model (measurement "
+                   "model: z + 0.05 mm noise, 6 ms delay) or natnet (a NatNet stream, in real "
+                   "time: see --natnet-server, --servo-link)")
     p.add_argument("--render", default="object", choices=("object", "grayscale"),
                    help="vision: object-mode tiles (fast, default) or whole grey frames")
     p.add_argument("--frames", default="auto", choices=("auto", "every", "newest"),
@@ -98,6 +101,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="run the open-loop identification experiment and print its error")
     p.add_argument("--why-literal", action="store_true",
                    help="measure why the literal eq. (23) falls short (G11, limit cycle, ...)")
+    run_natnet.add_arguments(p)
     return p
 
 
@@ -175,6 +179,8 @@ def _scenario(args):
 
 def _single(params, args) -> int:
     scenario = _scenario(args)
+    if scenario.sensor == "natnet":
+        return run_natnet.run(args, params, scenario)
     vision = recorder = None
     rrd = None
     t0 = time.perf_counter()

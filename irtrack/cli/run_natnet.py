@@ -1,0 +1,166 @@
+"""irtrack-run --sensor natnet: the loop closed on a NatNet stream, commands out on a servo
+link, in real time.
+
+    irtrack-run --sensor natnet --natnet-server 127.0.0.1:1510 --servo-link udp://127.0.0.1:1512
+    irtrack-run --sensor natnet --servo-link sim          (the hardware-in-the-loop plant in
+                                                           this process, for tests)
+
+`add_arguments` adds the options to irtrack-run's parser; `run` is what irtrack-run does
+with them. The run is real time (the wall clock), so two runs differ by the timing of the
+host and the network; the summary and the JSON say so.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from irtrack.errors import ConfigError
+
+NEUTRAL = np.zeros(12)
+
+
+def add_arguments(parser) -> None:
+    g = parser.add_argument_group("--sensor natnet: measurements from a NatNet stream, in"
+                                  " real time")
+    g.add_argument("--natnet-server", default="127.0.0.1:1510", metavar="HOST:PORT",
+                   help="the NatNet server's command port (Motive or irtrack-serve; default"
+                   " 127.0.0.1:1510)")
+    g.add_argument("--natnet-data-port", type=int, default=None,
+                   help="its data port (default the command port + 1)")
+    g.add_argument("--natnet-local-address", default=None, metavar="ADDRESS",
+                   help="this host's address on the rig network (default 127.0.0.1 for a"
+                   " local server, else any)")
+    g.add_argument("--natnet-multicast", nargs="?", const="239.255.42.99", default=None,
+                   metavar="GROUP", help="read the data from a multicast group (the bare flag:"
+                   " 239.255.42.99) instead of unicast")
+    g.add_argument("--natnet-scene", type=Path, default=None, metavar="SCENE.toml",
+                   help="marker names, F_B markers and stations (default the SmartX wing)")
+    g.add_argument("--natnet-body-frame", choices=("markers", "rigid-body"), default="markers",
+                   help="F_B fitted to the scene's F_B markers (default), or the streamed"
+                   " rigid body 'wing_box' (irtrack-serve streams F_B so)")
+    g.add_argument("--servo-link", default=None, metavar="URL",
+                   help="where the servo commands go (docs/servo_link.md):"
+                   " udp://HOST:PORT, serial://DEVICE?baud=B, or sim (the hardware-in-the-loop"
+                   " plant in this process, serving NatNet on --natnet-server)")
+
+
+def run(args, params, scenario) -> int:
+    """One real-time run; returns the exit status (2 on bad input, 130 on Ctrl-C)."""
+    try:
+        return _run(args, params, scenario)
+    except KeyboardInterrupt:
+        print("irtrack-run: interrupted; the servos were sent neutral", file=sys.stderr)
+        return 130
+
+
+def _run(args, params, scenario) -> int:
+    from contextlib import ExitStack
+
+    from irtrack.closedloop.cases import figures, reference_fn
+    from irtrack.closedloop.factories import CONTROLLER_LABELS, CONTROLLERS
+    from irtrack.closedloop.loop import NEIGHBOURS, Disturbance
+    from irtrack.closedloop.natnet_sensor import NatNetSensor, parse_server
+    from irtrack.closedloop.realtime import RealtimeConfig, run_realtime
+    from irtrack.files import check_output, write_json
+    from irtrack.markers import MarkerLayout
+    from irtrack.servo_link import open_servo_link, parse_link
+
+    if args.servo_link is None:
+        raise ConfigError("--sensor natnet sends its commands on a servo link: give"
+                          " --servo-link udp://HOST:PORT, serial://DEVICE?baud=B or sim")
+    if args.json:
+        check_output(args.json, "--json")
+    kind, _ = parse_link(args.servo_link)
+    host, port = parse_server(args.natnet_server)
+    layout = MarkerLayout.load(args.natnet_scene) if args.natnet_scene else None
+    ctrl = CONTROLLERS[scenario.controller](params, scenario.seed)
+    extra = NEIGHBOURS if getattr(ctrl, "n_extra", 0) else ()
+    disturbance = (Disturbance(t_on_s=scenario.disturbance_on_s,
+                               t_off_s=scenario.disturbance_off_s)
+                   if scenario.disturbed else None)
+    with ExitStack() as stack:
+        if kind == "sim":
+            from irtrack.closedloop.hil import InProcessHil
+
+            hil = stack.enter_context(InProcessHil(params, host, port, args.natnet_data_port,
+                                                   scenario.seed))
+            link = hil.link()
+        else:
+            link = stack.enter_context(open_servo_link(args.servo_link))
+        stack.callback(link.send, NEUTRAL)  # also on Ctrl-C or an error
+        sensor = stack.enter_context(NatNetSensor(
+            args.natnet_server, layout, args.natnet_body_frame,
+            data_port=args.natnet_data_port, local_address=args.natnet_local_address,
+            multicast_group=args.natnet_multicast))
+        sensor.start()
+        print(f"{CONTROLLER_LABELS[scenario.controller]}")
+        print(f"sensor natnet: {args.natnet_server} ({sensor.marker_set!r},"
+              f" {sensor.frame_rate_hz:.0f} frames/s), servo link {args.servo_link}; real time"
+              f" on this host's clock: {scenario.total_s:.1f} s, not repeatable run to run",
+              flush=True)
+        t0 = time.perf_counter()
+        result = run_realtime(sensor, link, ctrl, reference_fn(scenario),
+                              RealtimeConfig(scenario.total_s, extra_stations=extra),
+                              disturbance)
+        wall = time.perf_counter() - t0
+        fig = figures(scenario, result, getattr(ctrl, "n_held", 0))
+        doc = _summary(fig, result, sensor, link, args, wall)
+    _print(scenario, fig, doc)
+    if args.json:
+        write_json(args.json, doc)
+    return 0
+
+
+def _summary(fig, result, sensor, link, args, wall_s: float) -> dict:
+    age_ms = 1e3 * result.age_s[result.fresh]
+    lat_ms = 1e3 * result.frame_processing_s
+    doc = fig.as_dict()
+    doc.update({
+        "sensor": "natnet",
+        "real_time": True,
+        "fresh_sample_share": float(np.mean(result.fresh)),
+        "natnet": {
+            "server": args.natnet_server,
+            "marker_set": sensor.marker_set,
+            "body_frame": args.natnet_body_frame,
+            "frames_received": sensor.stats.frames,
+            "frame_rate_hz": sensor.frame_rate_hz,
+            "frame_number_gaps": sensor.stats.frame_number_gaps,
+            "clock_hz": sensor.clock_hz,
+            "server_latency_ms_p50": float(np.percentile(lat_ms, 50)) if lat_ms.size else None,
+            "server_latency_ms_p99": float(np.percentile(lat_ms, 99)) if lat_ms.size else None,
+            "age_at_control_ms_mean": float(np.mean(age_ms)) if age_ms.size else None,
+            "age_at_control_ms_max": float(np.max(age_ms)) if age_ms.size else None,
+            "errors": sensor.stats.errors,
+        },
+        "link": {"url": args.servo_link, "sent": link.stats.sent,
+                 "send_errors": link.stats.send_errors, "bytes_sent": link.stats.bytes_sent,
+                 "far_end": sensor.device_values.get("servo_link")},
+        "timing": dict(result.timing, wall_s=wall_s),
+    })
+    return doc
+
+
+def _print(scenario, fig, doc) -> None:
+    n, link = doc["natnet"], doc["link"]
+    print(f"W_b {fig.W_b_mm:.3f} mm   L_b {fig.L_b_mm:.3f} mm (ideal"
+          f" {2 * np.sqrt(2) * scenario.amplitude_mm:.3f})   RMS {fig.rms_mm:.3f} mm")
+    print(f"  fresh samples at the {doc['timing']['link_rate_hz']:g} Hz ticks"
+          f"  {100 * doc['fresh_sample_share']:.1f} %")
+    print(f"  NatNet frames received            {n['frames_received']} ({n['frame_rate_hz']:.1f}"
+          f" /s, {n['frame_number_gaps']} gaps)")
+    if n["server_latency_ms_p50"] is not None:
+        print(f"  server latency P50 / P99          {n['server_latency_ms_p50']:.2f} /"
+              f" {n['server_latency_ms_p99']:.2f} ms")
+        print(f"  measurement age at control        mean {n['age_at_control_ms_mean']:.2f} ms,"
+              f" max {n['age_at_control_ms_max']:.2f} ms")
+    far = link["far_end"]
+    print(f"  servo lines sent                  {link['sent']} ({link['send_errors']} refused)"
+          + (f"; far end: {far.get('accepted', 0):.0f} applied, {far.get('lost', 0):.0f} lost,"
+             f" {far.get('stale', 0):.0f} stale, watchdog {far.get('watchdog_trips', 0):.0f}x"
+             if far else ""))
+    print(f"  late ticks                        {doc['timing']['late_ticks']}")
