@@ -9,8 +9,7 @@ The plant's time is the wall clock since `run` started. Camera frame f is expose
 [f / fps, f / fps + exposure]; once that has passed on the wall clock the plant is advanced to
 its midpoint, the cameras render it and the tracker measures it, and the frame is streamed
 with its mid-exposure stamp. A command is applied at the fine plant step of its arrival; the
-watchdog (hold the last command, then neutral) runs on the same clock, checked at every
-command and frame. When rendering and
+watchdog (hold the last command, then neutral) runs on the same clock. When rendering and
 tracking fall behind the frame rate, frames are skipped (counted): the newest exposed frame
 is always the next one measured, as a latest-frame-wins host would.
 
@@ -106,20 +105,27 @@ class HilPlant:
     # -- the plant's time line
     def _advance(self, t_s: float) -> None:
         """Integrate the plant to t_s [s since t0]: each servo line is fed to the receiver at
-        its arrival, and each segment between arrivals and frames (4 ms at most) is held at
-        the receiver's command (its watchdog is checked at the segment's start)."""
+        its arrival; between arrivals the receiver's command is held, up to the fine step
+        where its watchdog expires, from where it is neutral."""
         h = self.plant.h
+        rx = self.receiver
+        goal = int(round(t_s / h))
         while True:
             arrival = self._inbox[0][0] - self.t0 if self._inbox else None
             if arrival is not None and arrival > t_s:
                 arrival = None
-            n = int(round((t_s if arrival is None else arrival) / h)) - self._steps
+            end = goal if arrival is None else int(round(arrival / h))
+            if not rx.tripped:  # stop where the watchdog expires
+                end = min(end, int(np.floor((rx.last_accepted_s + rx.watchdog_s) / h)) + 1)
+            n = end - self._steps
             if n > 0:
-                self.plant.advance(self.receiver.command_deg(self._steps * h), n)
+                self.plant.advance(rx.command_deg(self._steps * h), n)
                 self._steps += n
-            if arrival is None:
+            rx.check(self._steps * h + h / 2)
+            if arrival is not None and self._steps >= int(round(arrival / h)):
+                rx.feed(self._inbox.popleft()[1], arrival)
+            elif arrival is None and self._steps >= goal:
                 return
-            self.receiver.feed(self._inbox.popleft()[1], arrival)
 
     def _device_values(self, now_s: float) -> np.ndarray:
         s = self.receiver.stats
