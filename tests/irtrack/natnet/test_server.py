@@ -114,3 +114,31 @@ def test_port_in_use_is_named():
         port = server.command_port
         with pytest.raises(NatNetServerError, match=f"command port 127.0.0.1:{port}"):
             NatNetServer(MODEL, "127.0.0.1", server.command_port, 0)
+
+
+def test_multicast_reaches_a_client_that_joined_the_group():
+    """--multicast: frames go once to group:data_port (the client joins on 127.0.0.1);
+    skipped where the host routes no multicast on its loopback."""
+    from natnet import NatNetNetworkError
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        data_port = probe.getsockname()[1]
+    frames = []
+    with NatNetServer(MODEL, "127.0.0.1", 0, data_port,
+                      multicast_group="239.255.42.99") as server:
+        c = NatNetClient(server_ip_address="127.0.0.1", local_ip_address="127.0.0.1",
+                         command_port=server.command_port, data_port=data_port,
+                         use_multicast=True)
+        c.on_data_frame_received_event.handlers.append(frames.append)
+        try:
+            c.connect(timeout=2.0)
+        except (NatNetNetworkError, OSError) as exc:
+            pytest.skip(f"no multicast on this host's loopback: {exc}")
+        try:
+            for k in range(3):
+                assert server.send(frame(k)) == 1
+            pump(c, lambda: len(frames) >= 3)
+        finally:
+            c.shutdown()
+    assert [f.prefix.frame_number for f in frames] == [0, 1, 2]
