@@ -9,7 +9,9 @@ Per NatNet frame (the client's receiving thread):
      right for any NatNet source), or the pose of the rigid body named `rigid_body`
      (`body_frame="rigid-body"`: irtrack-serve streams F_B so; a Motive rigid body is F_B
      only if its pivot and axes were set to F_B's);
-  3. z_i = F_B z of station i's trailing-edge marker minus its nominal value (scene.toml);
+  3. z_i = F_B z of station i's trailing-edge marker minus its baseline: the scene's nominal
+     value, or the mean over a capture with the wing held unmorphed (`begin_baseline`,
+     `end_baseline`: irtrack-run --natnet-baseline-s);
   4. timing: latency = (transmit - mid-exposure) / clock frequency (Motive's definition),
      the frequency estimated from the stamps against the frame timestamps [s]. The source's
      clock is mapped onto this host's by the smallest (arrival - transmit) seen so far, so
@@ -132,6 +134,7 @@ class NatNetSensor:
         self.baseline = Baseline(layout, fit="rigid")
         self._te = layout.trailing_edge_indices
         self._ref_z = layout.body_mm[self._te, 2]
+        self._capture: list | None = None  # F_B shapes collected for a baseline
         self.clock = clock
         self.frame_rate_hz = float("nan")
         self.stats = NatNetStats()
@@ -318,14 +321,46 @@ class NatNetSensor:
         return points
 
     def _z_mm(self, frame, model: _Model, points: np.ndarray) -> np.ndarray:
+        n = len(self.layout)
         if self.body_frame == "markers":
-            return self.baseline.shape(points).z_mm
-        body = next((b for b in frame.rigid_bodies if b.id_num == model.rigid_body_id), None)
-        if body is None or not body.tracking_valid or not np.all(np.isfinite(body.rot)):
-            return np.full(len(self._te), np.nan)
-        R = rotation_from_quaternion(body.rot)
-        bf = BodyFrame(R, np.asarray(body.pos) * 1000.0, euler_from_rotation(R), np.nan)
-        return bf.to_body(points[self._te])[:, 2] - self._ref_z
+            shape = self.baseline.shape(points)
+            body_mm, z = shape.points_body_mm, shape.z_mm
+        else:
+            rb = next((b for b in frame.rigid_bodies if b.id_num == model.rigid_body_id), None)
+            if rb is None or not rb.tracking_valid or not np.all(np.isfinite(rb.rot)):
+                body_mm = np.full((n, 3), np.nan)
+            else:
+                R = rotation_from_quaternion(rb.rot)
+                bf = BodyFrame(R, np.asarray(rb.pos) * 1000.0, euler_from_rotation(R), np.nan)
+                body_mm = bf.to_body(points)
+            z = body_mm[self._te, 2] - self._ref_z
+        capture = self._capture
+        if capture is not None:
+            capture.append(body_mm)
+        return z
+
+    # -- the baseline (unmorphed shape) z is measured against
+    def begin_baseline(self) -> None:
+        """Start collecting every marker's F_B position (the wing held unmorphed)."""
+        self._capture = []
+
+    def end_baseline(self) -> int:
+        """Make the mean F_B shape collected since begin_baseline the reference of z (as
+        irtrack-track --baseline-frames does); returns the frames it averaged.
+        NatNetSensorError when a trailing-edge marker was never seen."""
+        with self._lock:
+            frames, self._capture = list(self._capture or []), None
+        if not frames:
+            raise NatNetSensorError("no frame while the baseline was captured; is the stream"
+                                    " running?")
+        body = np.array(frames)
+        unseen = [self.layout.names[i] for i in self._te if np.isnan(body[:, i, 2]).all()]
+        if unseen:
+            raise NatNetSensorError(f"trailing-edge marker(s) {unseen} never seen while the"
+                                    " baseline was captured; check their LEDs and labels")
+        baseline = Baseline.capture(self.layout, body, fit="rigid")
+        self.baseline, self._ref_z = baseline, baseline.body_mm[self._te, 2]
+        return len(frames)
 
 
 def make_natnet_sensor(scenario, params) -> NatNetSensor:

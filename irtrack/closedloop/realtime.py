@@ -130,3 +130,27 @@ def run_realtime(sensor, link, controller, reference, config: RealtimeConfig | N
                 "frame_rate_hz": float(getattr(sensor, "frame_rate_hz", np.nan)),
                 "late_ticks": int(late), "wall_s": float(clock() - t0)},
     )
+
+
+def capture_baseline(sensor, link, duration_s: float, link_rate_hz: float = 60.0,
+                     clock=time.monotonic, sleep=time.sleep) -> int:
+    """Hold every servo at neutral (0 deg, sent at the link rate) for duration_s: the first
+    half lets the wing settle, over the second the sensor averages the unmorphed shape that
+    z is then measured against (sensor.begin_baseline / end_baseline). Returns the frames
+    averaged."""
+    if not duration_s > 0:
+        raise ConfigError(f"baseline capture of {duration_s} s: expected > 0 s")
+    t0 = clock()
+    capturing = False
+    for k in range(int(np.floor(duration_s * link_rate_hz)) + 1):
+        due = t0 + k / link_rate_hz
+        now = clock()
+        if now < due:
+            sleep(due - now)
+        if not capturing and k / link_rate_hz >= duration_s / 2:
+            sensor.begin_baseline()
+            capturing = True
+        link.send(np.zeros(N_STATIONS))
+    if not capturing:
+        sensor.begin_baseline()
+    return sensor.end_baseline()

@@ -12,7 +12,7 @@ import pytest
 from irtrack.cli.run import main as run_main
 from irtrack.closedloop.factories import SENSORS
 from irtrack.closedloop.natnet_sensor import NatNetSensor, NatNetSensorError, parse_server
-from irtrack.closedloop.realtime import RealtimeConfig, run_realtime
+from irtrack.closedloop.realtime import RealtimeConfig, capture_baseline, run_realtime
 from irtrack.errors import ConfigError
 from irtrack.marker_flags import MARKER_LOST
 from irtrack.natnet.model import Stamps, StreamFrame, StreamModel
@@ -201,3 +201,18 @@ def test_irtrack_run_over_natnet_on_the_in_process_plant(tmp_path, capsys):
     assert doc["fresh_sample_share"] >= 0.9 and doc["rms_mm"] <= 1.0
     assert doc["link"]["send_errors"] == 0 and doc["link"]["far_end"]["lost"] == 0
     assert "real time" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_baseline_captured_with_the_servos_at_neutral_becomes_the_reference_of_z():
+    """The stream holds z = Z_MM against the scene's nominal shape; 0.3 s at neutral (sent at
+    60 Hz, averaged over the second half) makes that shape the baseline: z -> 0 (1e-4 mm)."""
+    link = Link()
+    with Streamer() as st, st.sensor() as sensor:
+        sensor.start(timeout_s=5.0)
+        assert np.abs(sensor.latest().z_mm - Z_MM).max() < 1e-4
+        n = capture_baseline(sensor, link, 0.3)
+        time.sleep(0.02)
+        z = sensor.latest().z_mm
+    assert n >= 20 and len(link.sent) == 19 and not np.any(link.sent)
+    assert np.abs(z).max() < 1e-4
