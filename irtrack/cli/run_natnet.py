@@ -59,8 +59,9 @@ def run(args, params, scenario) -> int:
 
 def _run(args, params, scenario) -> int:
     from contextlib import ExitStack
+    from dataclasses import replace
 
-    from irtrack.closedloop.cases import figures, reference_fn
+    from irtrack.closedloop.cases import figures, identification_for, reference_fn
     from irtrack.closedloop.factories import CONTROLLER_LABELS, CONTROLLERS
     from irtrack.closedloop.loop import NEIGHBOURS, Disturbance
     from irtrack.closedloop.natnet_sensor import NatNetSensor, parse_server
@@ -77,7 +78,10 @@ def _run(args, params, scenario) -> int:
     kind, _ = parse_link(args.servo_link)
     host, port = parse_server(args.natnet_server)
     layout = MarkerLayout.load(args.natnet_scene) if args.natnet_scene else None
-    ctrl = CONTROLLERS[scenario.controller](params, scenario.seed)
+    # identified through the measurement model: a real-time identification sweep over NatNet
+    # is not built yet (a real rig would identify through the stream)
+    ident = identification_for(replace(scenario, sensor="model"), params)
+    ctrl = CONTROLLERS[scenario.controller](params, ident, scenario.seed)
     extra = NEIGHBOURS if getattr(ctrl, "n_extra", 0) else ()
     disturbance = (Disturbance(t_on_s=scenario.disturbance_on_s,
                                t_off_s=scenario.disturbance_off_s)

@@ -1,7 +1,10 @@
 """One tracking case: a Scenario in, its figures and time series out.
 
 ``run_case(scenario)`` builds the controller and sensor by name (factories), runs the loop on
-the plant and returns (CaseFigures, loop.LoopResult). The figures are computed on the camera
+the plant and returns (CaseFigures, loop.LoopResult). The controller is given what
+``identification_for(scenario)`` identified through a sensor of the same kind, built for the
+scenario's set-up (cached per plant and set-up, as a real experiment identifies once before
+its runs). The figures are computed on the camera
 frames over the steady window [settle_s, end): measurement vs the reference at the exposure
 midpoint, per channel (stations 3 and 4), then averaged over the two channels: W_b and L_b
 (Sun et al. 2022, Fig. 8; mm), RMS tracking error (mm), measurement age at control time and
@@ -17,6 +20,7 @@ import numpy as np
 
 from controller import backlash_metrics, rms_error
 from irtrack.closedloop.factories import CONTROLLERS, SENSORS
+from irtrack.closedloop.identification import Identification, identify
 from irtrack.closedloop.loop import (
     CONTROLLED,
     NEIGHBOURS,
@@ -64,18 +68,40 @@ def reference_fn(scenario: Scenario) -> Callable[[np.ndarray], np.ndarray]:
     return reference
 
 
+_IDENTIFIED: dict[tuple, Identification] = {}
+
+
+def setup_scenario(scenario: Scenario) -> Scenario:
+    """The scenario that stands for a run's set-up: its sensor settings, seeded by the set-up
+    seed, without the run's own settings (controller, reference, disturbance, faults)."""
+    return Scenario(sensor=scenario.sensor, seed=scenario.setup, render=scenario.render,
+                    calibration=scenario.calibration, latency_model=scenario.latency_model)
+
+
+def identification_for(scenario: Scenario, params: PlantParams) -> Identification:
+    """What the controllers are given for this scenario, identified through a fresh sensor of
+    the scenario's kind and set-up (cached per plant and set-up)."""
+    setup = setup_scenario(scenario)
+    key = (params, setup)
+    if key not in _IDENTIFIED:
+        _IDENTIFIED[key] = identify(params, SENSORS[setup.sensor](setup, params), setup.sensor)
+    return _IDENTIFIED[key]
+
+
 def run_case(
     scenario: Scenario, params: PlantParams | None = None, controller_overrides: dict | None = None,
-    sensor: Sensor | None = None,
+    sensor: Sensor | None = None, ident: Identification | None = None,
 ) -> tuple[CaseFigures, LoopResult]:
     """Run one tracking scenario; return its figures and the full time series.
 
     sensor: a ready sensor (e.g. a VisionSensor with a recorder); default: built from
-    ``scenario.sensor``.
+    ``scenario.sensor``. ident: what the controller is given; default
+    ``identification_for(scenario, params)``.
     """
     params = params or PlantParams.from_toml()
+    ident = ident or identification_for(scenario, params)
     make = CONTROLLERS[scenario.controller]
-    ctrl = make(params, scenario.seed, **(controller_overrides or {}))
+    ctrl = make(params, ident, scenario.seed, **(controller_overrides or {}))
     result = run_with(scenario, params, ctrl, sensor)
     return figures(scenario, result, getattr(ctrl, "n_held", 0)), result
 

@@ -1,7 +1,9 @@
 """Controllers and sensors by name, for scenarios and ``irtrack-run``.
 
-Controllers (``CONTROLLERS``: name -> make(params: PlantParams, seed: int, **overrides)): a
-controller for module 2 that steps y (2 + extra,) mm, y_ref (2,) mm -> u (2,) deg:
+Controllers (``CONTROLLERS``: name -> make(params: PlantParams, ident: Identification,
+seed: int, **overrides)): a controller for module 2 that steps y (2 + extra,) mm, y_ref (2,)
+mm -> u (2,) deg, given what was identified through the run's sensor (identification.py) and
+the servo limits of the plant's data sheet (params):
 ff (the static 2x2 map), imndi (recommended: receding-horizon IM-NDI), imndi-paper (literal
 eq. 23 with the paper's safeguards), indi, pid. ``CONTROLLER_LABELS`` describes each.
 
@@ -29,7 +31,7 @@ from controller import (
     InputLimits,
     PidController,
 )
-from irtrack.closedloop.identification import identified_backlash_deg, identified_static_map
+from irtrack.closedloop.identification import Identification
 from irtrack.closedloop.loop import NEIGHBOURS, ModelSensor, Sensor
 from irtrack.closedloop.vision_sensor import VisionSensor, VisionTiming
 from irtrack.recording import Recorder
@@ -38,10 +40,11 @@ from synthetic_data.plant import PlantParams
 from synthetic_data.smartx_rig import default_rig
 
 CONTROLLER_LABELS = {
-    "ff": "FF (static 2x2 map from a static sweep)",
+    "ff": "FF (static 2x2 map from a static sweep measured through the sensor)",
     "imndi": "IM-NDI recommended: receding horizon H=8 on the online incremental model "
     "(N=10, gamma=0.9995, 3 s FF warm-up), neighbour stations as outputs, backlash inverse "
-    "(width from the static sweep, switched on the planned reversal > 0.4 deg, overdrive jump)",
+    "(width from a staircase measured through the sensor, switched on the planned reversal "
+    "> 0.4 deg, overdrive jump)",
     "imndi-paper": "IM-NDI paper (literal eq. 23, N=50, paper's safeguards)",
     "indi": "INDI (one-step, fixed effectiveness)",
     "pid": "PID (static decoupler, anti-windup)",
@@ -49,14 +52,13 @@ CONTROLLER_LABELS = {
 
 
 # -- controllers by name ------------------------------------------------------------------------
-def make_ff(params: PlantParams, seed: int) -> FeedForward:
-    k, c = identified_static_map(params)
-    return FeedForward(k, c)
+def make_ff(params: PlantParams, ident: Identification, seed: int) -> FeedForward:
+    return FeedForward(ident.static_gain_mm_per_deg, ident.offset_mm)
 
 
 def make_imndi(
-    params: PlantParams, seed: int, backlash_inverse: bool = True, backlash_scale: float = 1.0,
-    backlash_threshold_deg: float = 0.4, backlash_lead_steps: int = 3,
+    params: PlantParams, ident: Identification, seed: int, backlash_inverse: bool = True,
+    backlash_scale: float = 1.0, backlash_threshold_deg: float = 0.4, backlash_lead_steps: int = 3,
     backlash_source: str = "plan", backlash_shaper: tuple = ((2.0, 0), (-1.0, 1)),
     neighbours: bool = True, **overrides,
 ):
@@ -64,7 +66,7 @@ def make_imndi(
     the command by > 0.4 deg (late enough that the output reaches the reference's extreme) with
     an overdrive pulse (2x the jump for one sample, then 1x) that crosses the play fast, so the
     output dwells briefly at the tip instead of turning back early (Table I's L_b)."""
-    ff = make_ff(params, seed)
+    ff = make_ff(params, ident, seed)
     cfg = replace(HorizonConfig(seed=seed), **overrides)
     ctrl = HorizonImndiController(
         2, 2, cfg, limits=_limits(params), warmup_policy=lambda y, r, prev: ff.command(r),
@@ -72,24 +74,25 @@ def make_imndi(
     )
     if backlash_inverse:
         return BacklashInverse(
-            ctrl, backlash_scale * identified_backlash_deg(params), backlash_threshold_deg,
+            ctrl, backlash_scale * ident.backlash_deg, backlash_threshold_deg,
             backlash_lead_steps, backlash_source, backlash_shaper,
         )
     return ctrl
 
 
-def make_imndi_paper(params: PlantParams, seed: int, **overrides) -> ImndiController:
+def make_imndi_paper(params: PlantParams, ident: Identification, seed: int,
+                     **overrides) -> ImndiController:
     cfg = replace(ImndiConfig(seed=seed), **overrides)
     return ImndiController(2, 2, cfg, limits=_limits(params))
 
 
-def make_indi(params: PlantParams, seed: int, factor: float = 0.3) -> IndiController:
-    k, _ = identified_static_map(params)
-    return IndiController(factor * k, limits=_limits(params))
+def make_indi(params: PlantParams, ident: Identification, seed: int,
+              factor: float = 0.3) -> IndiController:
+    return IndiController(factor * ident.static_gain_mm_per_deg, limits=_limits(params))
 
 
-def make_pid(params: PlantParams, seed: int) -> PidController:
-    k, _ = identified_static_map(params)
+def make_pid(params: PlantParams, ident: Identification, seed: int) -> PidController:
+    k = ident.static_gain_mm_per_deg
     return PidController(np.linalg.inv(k), kp=1.0, ki=8.0, kd=0.0, limits=_limits(params))
 
 

@@ -1,19 +1,22 @@
-"""The grid of Tables I-II: every controller x omega x disturbed, run over a process pool.
+"""The grid of Tables I-II: every controller x omega x disturbed x seed, on a process pool.
 
-``grid_scenarios(...)`` gives the Scenarios (one seed per cell, the same for every
-controller); ``run_grid(scenarios)`` runs them (forked worker processes, each run
-deterministic from its seed) and gives one CaseFigures dict per scenario, in order,
-optionally with the steady-window trace for plots (``"_trace"``, see cases.steady_trace).
+``grid_scenarios(...)`` gives the Scenarios: per replicate r of ``seeds``, one seed per cell
+(the same for every controller, so that controllers are compared on the same noise) and the
+set-up seed r (calibration and identification shared by the replicate's runs, as one
+experiment identifies once before its runs). ``run_grid(scenarios)`` identifies each set-up
+once, runs the scenarios (forked worker processes, each run deterministic from its seeds) and
+gives one CaseFigures dict per scenario, in order, optionally with the steady-window trace for
+plots (``"_trace"``, see cases.steady_trace).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+from dataclasses import replace
 
 from tqdm import tqdm
 
-from irtrack.closedloop.cases import run_case, steady_trace
-from irtrack.closedloop.identification import identified_backlash_deg, identified_static_map
+from irtrack.closedloop.cases import identification_for, run_case, steady_trace
 from irtrack.closedloop.scenario import OMEGAS_RAD_S, Scenario
 from synthetic_data.plant import PlantParams
 
@@ -21,22 +24,27 @@ GRID_CONTROLLERS = ("ff", "imndi", "imndi-paper", "indi", "pid")
 
 
 def grid_scenarios(
-    controllers=GRID_CONTROLLERS, omegas=OMEGAS_RAD_S, sensor: str = "model", seed: int = 0,
+    controllers=GRID_CONTROLLERS, omegas=OMEGAS_RAD_S, sensor: str = "model",
+    seeds=(0,), base: Scenario | None = None,
 ) -> list[Scenario]:
-    """Every controller x omega x disturbed cell; seeds differ per cell, fixed by ``seed``."""
+    """Every seed x controller x omega x disturbed cell (replicate r: cell seeds r * 1000 +
+    10 omega index + disturbed, set-up seed r). base: the other settings (e.g. duration_s,
+    calibration) of every cell."""
+    base = base or Scenario()
     out = []
-    for c in controllers:
-        for wi, w in enumerate(omegas):
-            for d in (False, True):
-                cell_seed = seed * 1000 + wi * 10 + int(d)  # same noise for every controller
-                out.append(Scenario(controller=c, omega_rad_s=float(w), disturbed=d,
-                                    sensor=sensor, seed=cell_seed))
+    for r in seeds:
+        for c in controllers:
+            for wi, w in enumerate(omegas):
+                for d in (False, True):
+                    out.append(replace(base, controller=c, omega_rad_s=float(w), disturbed=d,
+                                       sensor=sensor, seed=int(r) * 1000 + wi * 10 + int(d),
+                                       setup_seed=int(r)))
     return out
 
 
 def _run_figures(args) -> dict:
-    scenario, params, with_trace = args
-    fig, result = run_case(scenario, params)
+    scenario, params, ident, with_trace = args
+    fig, result = run_case(scenario, params, ident=ident)
     out = fig.as_dict()
     if with_trace:
         out["_trace"] = steady_trace(scenario, result)
@@ -52,9 +60,7 @@ def run_grid(
     Returns one CaseFigures dict per scenario, in order; with_trace adds "_trace" (see
     cases.steady_trace) for plots."""
     params = params or PlantParams.from_toml()
-    identified_static_map(params)  # identify once before forking
-    identified_backlash_deg(params)
-    jobs = [(s, params, with_trace) for s in scenarios]
+    jobs = [(s, params, identification_for(s, params), with_trace) for s in scenarios]
     n = processes if processes is not None else min(len(jobs), mp.cpu_count() or 1)
     bar = tqdm(total=len(jobs), desc="grid", unit="run", disable=not progress)
     out = []

@@ -11,11 +11,12 @@ horizon).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from irtrack.closedloop.cases import figures, run_with
+from irtrack.closedloop.cases import figures, identification_for, run_with
 from irtrack.closedloop.factories import make_imndi, make_imndi_paper
-from irtrack.closedloop.identification import identified_static_map
 from irtrack.closedloop.loop import CONTROLLED
 from irtrack.closedloop.scenario import Scenario
 from synthetic_data.plant import PlantParams
@@ -23,20 +24,24 @@ from synthetic_data.plant import PlantParams
 
 def analyse_literal(
     omega_rad_s: float = 3.0, bounds_mm_per_deg=(0.005, 0.02, 0.05), seed: int = 0,
-    params: PlantParams | None = None,
+    params: PlantParams | None = None, base: Scenario | None = None,
 ) -> list[dict]:
     """Run the literal eq. (23) (imndi-paper) with several lower bounds on |G11| and measure
     what the identified model and the loop do over the steady window: the identified one-step
     effectiveness |diag G11| (median, mm/deg) against the static gain, the share of samples
     where the bound is active, the share of sign alternations of du (a period-2 limit cycle at
     the Nyquist rate gives ~1), the share of saturated commands, RMS and W_b/L_b. The
-    recommended law's G11 and its one-step vs H-step effectiveness are given for comparison."""
+    recommended law's G11 and its one-step vs H-step effectiveness are given for comparison.
+    base: the sensor settings of the runs (default the measurement model); the static gain and
+    the controllers' identification are measured through that sensor."""
     params = params or PlantParams.from_toml()
-    k_static, _ = identified_static_map(params)
+    base = replace(base or Scenario(), omega_rad_s=omega_rad_s, seed=seed, disturbed=False)
+    ident = identification_for(base, params)
+    k_static = ident.static_gain_mm_per_deg
     rows = []
     for bound in bounds_mm_per_deg:
-        scenario = Scenario(controller="imndi-paper", omega_rad_s=omega_rad_s, seed=seed)
-        ctrl = make_imndi_paper(params, seed, g11_min_mm_per_deg=bound)
+        scenario = replace(base, controller="imndi-paper")
+        ctrl = make_imndi_paper(params, ident, seed, g11_min_mm_per_deg=bound)
         g11_log = []
         step = ctrl.step
 
@@ -63,8 +68,8 @@ def analyse_literal(
             "rms_mm": fig.rms_mm, "W_b_mm": fig.W_b_mm, "L_b_mm": fig.L_b_mm,
         })
     # the recommended law on the same case: its model's one-step G11
-    scenario = Scenario(controller="imndi", omega_rad_s=omega_rad_s, seed=seed)
-    ctrl = make_imndi(params, seed)
+    scenario = replace(base, controller="imndi")
+    ctrl = make_imndi(params, ident, seed)
     result = run_with(scenario, params, ctrl)
     fig = figures(scenario, result)
     inner = ctrl.inner if hasattr(ctrl, "inner") else ctrl

@@ -36,7 +36,10 @@ class Scenario:
     disturbance_on_s: float = 4.0
     disturbance_off_s: float = math.inf
     sensor: str = "model"
-    seed: int = 0
+    seed: int = 0  # noise, exploration and the per-run draws
+    # the experiment's set-up (rig calibration, identification), shared by the runs of one
+    # replicate of a grid; None = seed (a single run sets itself up)
+    setup_seed: int | None = None
     # vision sensor only (factories.make_vision_sensor): rendering, calibration file ("" = true
     # rig), host latency modelled as 5-7 ms instead of measured, a camera going dark at a time
     render: str = "object"
@@ -79,6 +82,11 @@ class Scenario:
                 )
         doc.update(overrides)
         return cls(**doc)
+
+    @property
+    def setup(self) -> int:
+        """Seed of the set-up: calibration of the rig and identification of the plant."""
+        return self.seed if self.setup_seed is None else int(self.setup_seed)
 
     @property
     def total_s(self) -> float:

@@ -1,18 +1,17 @@
 """Tables I and II of Sun et al. 2022 with ours beside them (SPEC.md section 4).
 
-``format_tables(grid)`` takes the CaseFigures dicts of grid.run_grid and gives the text of
-Table I (W_b, L_b in mm, undisturbed, mean of channels 3 and 4) and Table II (RMS tracking
-error, ours in mm and the paper's in its unit, and the improvement over FF in %), with the
-paper's rows (``PAPER_TABLE_I``, ``PAPER_TABLE_II``) and the ideal values.
+``format_tables(cells)`` takes the cells of over_seeds.aggregate (means over seeds, with 95 %
+intervals) and gives the text of Table I (W_b, L_b in mm, undisturbed, mean of channels 3 and
+4) and Table II (RMS tracking error, ours in mm and the paper's in its unit, and the
+improvement over FF in %, paired per seed), with the paper's rows (``PAPER_TABLE_I``,
+``PAPER_TABLE_II``) and the ideal values. With more than one seed a value reads
+"mean +-h": h is the half-width of its 95 % interval.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from controller import improvement_percent
 from irtrack.closedloop.factories import CONTROLLER_LABELS
 from irtrack.closedloop.grid import GRID_CONTROLLERS
 from irtrack.closedloop.scenario import AMPLITUDE_MM, OMEGAS_RAD_S
@@ -31,48 +30,61 @@ PAPER_TABLE_II = {  # (omega, disturbed) -> (FF, IM-NDI, improvement %)
 }
 
 
-def table_rows(grid: list[dict]) -> dict:
-    """Index the grid: (controller, omega, disturbed) -> row."""
-    return {(r["controller"], float(r["omega"]), bool(r["disturbed"])): r for r in grid}
+def table_rows(cells: list[dict]) -> dict:
+    """Index the cells: (controller, omega, disturbed) -> cell."""
+    return {(r["controller"], float(r["omega"]), bool(r["disturbed"])): r for r in cells}
 
 
-def format_tables(grid: list[dict], controllers=GRID_CONTROLLERS) -> str:
+def _value(cell: dict | None, name: str, width: int, digits: int) -> str:
+    """'mean +-h' (h: half-width of the 95 % interval) or the mean alone; 'n/a' if none."""
+    if cell is None or cell.get(name) is None or not math.isfinite(cell[name]):
+        return f"{'n/a':>{width}}"
+    ci = cell.get(f"{name}_ci95") or [math.nan, math.nan]
+    text = f"{cell[name]:.{digits}f}"
+    if all(c is not None and math.isfinite(c) for c in ci):
+        text += f" +-{(ci[1] - ci[0]) / 2:.{digits}f}"
+    return f"{' ' + text:>{width}}"
+
+
+def format_tables(cells: list[dict], controllers=GRID_CONTROLLERS) -> str:
     """Table I (W_b, L_b, undisturbed) and Table II (RMS, improvement vs FF) with the paper's
     values beside ours."""
-    idx = table_rows(grid)
+    idx = table_rows(cells)
+    controllers = [c for c in controllers if any(k[0] == c for k in idx)]
+    omegas = sorted({k[1] for k in idx})
+    n = max((c.get("n_seeds", 1) for c in cells), default=1)
+    paper_w = [OMEGAS_RAD_S.index(w) if w in OMEGAS_RAD_S else None for w in omegas]
     lines = ["Controllers:"] + [f"  {c:12s} {CONTROLLER_LABELS[c]}" for c in controllers]
-    head = "omega [rad/s]".ljust(26) + "".join(f"{w:>10g}" for w in OMEGAS_RAD_S)
-    lines += ["", "Table I: backlash metrics, mm (undisturbed; mean of channels 3 and 4)", head]
+    lines.append(f"mean over {n} seed(s)" + (", +-: half-width of the 95 % interval"
+                                             if n > 1 else ""))
+    head = "omega [rad/s]".ljust(26) + "".join(f"{w:>15g}" for w in omegas)
+    lines += ["", "Table I: backlash metrics, mm (undisturbed; mean of channels 3 and 4; L_b in "
+              "the reach form of SPEC.md section 4)", head]
     for metric in ("W_b", "L_b"):
         for c in controllers:
-            vals = [idx.get((c, w, False), {}).get(f"{metric}_mm", np.nan) for w in OMEGAS_RAD_S]
-            lines.append(f"{metric} {c} (ours)".ljust(26) + "".join(f"{v:10.3f}" for v in vals))
+            lines.append(f"{metric} {c} (ours)".ljust(26) + "".join(
+                _value(idx.get((c, w, False)), f"{metric}_mm", 15, 3) for w in omegas))
         for c in ("ff", "imndi"):
-            lines.append(f"{metric} {c} (paper)".ljust(26)
-                         + "".join(f"{v:10.3f}" for v in PAPER_TABLE_I[metric][c]))
+            lines.append(f"{metric} {c} (paper)".ljust(26) + "".join(
+                f"{'':>15}" if i is None else f"{PAPER_TABLE_I[metric][c][i]:15.3f}"
+                for i in paper_w))
         lines.append(f"{metric} ideal".ljust(26) + "".join(
-            f"{(0.0 if metric == 'W_b' else 2 * math.sqrt(2) * AMPLITUDE_MM):10.3f}"
-            for _ in OMEGAS_RAD_S))
-    cells = [(w, d) for w in OMEGAS_RAD_S for d in (False, True)]
+            f"{(0.0 if metric == 'W_b' else 2 * math.sqrt(2) * AMPLITUDE_MM):15.3f}"
+            for _ in omegas))
+    table = [(w, d) for w in omegas for d in (False, True)]
     lines += ["", "Table II: RMS tracking error (ours mm; paper in its unit) and improvement vs FF",
-              "omega/disturbed".ljust(26) + "".join(f"{f'{w:g}/' + ('y' if d else 'n'):>9s}"
-                                                   for w, d in cells)]
+              "omega/disturbed".ljust(26) + "".join(f"{f'{w:g}/' + ('y' if d else 'n'):>14s}"
+                                                   for w, d in table)]
     for c in controllers:
-        vals = [idx.get((c, w, d), {}).get("rms_mm", np.nan) for w, d in cells]
-        lines.append(f"RMS {c} (ours)".ljust(26) + "".join(f"{v:9.3f}" for v in vals))
+        lines.append(f"RMS {c} (ours)".ljust(26) + "".join(
+            _value(idx.get((c, w, d)), "rms_mm", 14, 3) for w, d in table))
     for c in controllers:
-        if c == "ff":
-            continue
-        vals = []
-        for w, d in cells:
-            ff, other = idx.get(("ff", w, d)), idx.get((c, w, d))
-            vals.append(improvement_percent(ff["rms_mm"], other["rms_mm"]) if ff and other
-                        else np.nan)
-        lines.append(f"improv. {c} % (ours)".ljust(26) + "".join(f"{v:9.1f}" for v in vals))
-    lines.append("RMS FF (paper)".ljust(26) + "".join(
-        f"{PAPER_TABLE_II[cell][0]:9.2f}" for cell in cells))
-    lines.append("RMS IM-NDI (paper)".ljust(26) + "".join(
-        f"{PAPER_TABLE_II[cell][1]:9.2f}" for cell in cells))
-    lines.append("improv. % (paper)".ljust(26) + "".join(
-        f"{PAPER_TABLE_II[cell][2]:9.1f}" for cell in cells))
+        if c != "ff":
+            lines.append(f"improv. {c} % (ours)".ljust(26) + "".join(
+                _value(idx.get((c, w, d)), "rms_improvement_pct", 14, 1) for w, d in table))
+    for label, col in (("RMS FF (paper)", 0), ("RMS IM-NDI (paper)", 1),
+                       ("improv. % (paper)", 2)):
+        lines.append(label.ljust(26) + "".join(
+            f"{PAPER_TABLE_II[cell][col]:14.2f}" if cell in PAPER_TABLE_II else f"{'':>14}"
+            for cell in table))
     return "\n".join(lines)

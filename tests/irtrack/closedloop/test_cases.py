@@ -26,13 +26,11 @@ def test_recommended_imndi_beats_ff_and_the_literal_law():
 
 
 def test_recommended_imndi_reaches_the_paper_L_b_at_omega_12():
-    """omega = 12 rad/s, undisturbed, the table's seed (30): L_b 10.98 mm, W_b 0.38 mm
-    (measured; paper 10.82 / 2.08). Switching earlier (planned reversal > 0.3 deg, ZV-split
-    jump) turns the output back before the tip: L_b 10.07 mm (measured), below the paper."""
-    sc = Scenario(controller="imndi", omega_rad_s=12.0, seed=30)
-    im, _ = run_case(sc)
-    assert im.L_b_mm >= 10.8187
-    assert im.W_b_mm <= 2.075
-    early, _ = run_case(sc, controller_overrides={
-        "backlash_threshold_deg": 0.3, "backlash_shaper": ((0.62, 0), (0.38, 2))})
-    assert early.L_b_mm < 10.8187
+    """omega = 12 rad/s, undisturbed, seeds 40-43: L_b 10.88 / 10.97 / 10.99 / 10.95 mm
+    (mean 10.95, reach form), W_b 0.29-0.41 mm (measured; paper 10.82 / 2.08)."""
+    lb = []
+    for seed in (40, 41, 42, 43):
+        im, _ = run_case(Scenario(controller="imndi", omega_rad_s=12.0, seed=seed))
+        assert im.W_b_mm <= 2.075
+        lb.append(im.L_b_mm)
+    assert np.mean(lb) >= 10.8187

@@ -1,8 +1,10 @@
-"""irtrack-run (irtrack.cli.run): one-line errors with exit status 2, a model run's JSON."""
+"""irtrack-run (irtrack.cli.run): one-line errors with exit status 2, options refused where
+they cannot apply or honoured, a model run's JSON."""
 
 import json
 
 import numpy as np
+import pytest
 
 from irtrack.cli.run import main
 from synthetic_data.smartx_rig import default_rig
@@ -13,7 +15,7 @@ SHORT = ["--omega", "12", "--duration-s", "7", "--latency-model"]
 def test_cli_unknown_controller_one_line_exit_2(capsys):
     assert main(["--controller", "mpc"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "unknown controller 'mpc'" in err[0]
+    assert len(err) == 1 and "--controller 'mpc'" in err[0] and "imndi" in err[0]
 
 
 def test_cli_plant_typo_exit_2(tmp_path, capsys):
@@ -49,3 +51,58 @@ def test_scenario_typo_and_bad_options_exit_2(tmp_path, capsys):
     assert main([*SHORT, "--dark-camera", "cam9@1"]) == 2
     assert "cam9" in capsys.readouterr().err
     assert main([*SHORT, "--controller", "mpc"]) == 2
+
+
+@pytest.mark.parametrize("argv, word", [
+    (["--sensor", "model", "--calibration", "c.toml"], "--calibration"),
+    (["--sensor", "model", "--dark-camera", "cam0@2"], "--dark-camera"),
+    (["--sensor", "model", "--rrd", "x.rrd"], "--rrd"),
+    (["--identification", "--duration-s", "-5"], "--duration-s"),
+    (["--identification", "--controller", "ff"], "--controller"),
+    (["--why-literal", "--plots", "figs"], "--plots"),
+    (["--table", "--disturbance", "on"], "--disturbance"),
+    (["--table", "--compare-ff"], "--compare-ff"),
+    (["--table", "--identification"], "--identification"),
+    (["--sensor", "model", "--processes", "2"], "--processes"),
+    (["--seeds", "2", "--rrd", "x.rrd"], "--rrd"),
+    (["--sensor", "model", "--omega", "1e9"], "--omega"),
+    (["--sensor", "model", "--omega", "nan"], "--omega"),
+    (["--sensor", "model", "--duration-s", "inf"], "--duration-s"),
+    (["--sensor", "model", "--seed", "-1"], "--seed"),
+    (["--sensor", "model", "--amplitude-mm", "1000"], "--amplitude-mm"),
+    (["--dark-camera", "cam0@-3"], "--dark-camera"),
+    (["--dark-camera", "cam0@nan"], "--dark-camera"),
+    (["--servo-link", "udp://127.0.0.1:9"], "--servo-link"),
+    (["--no-such-option"], "--no-such-option"),
+])
+def test_an_option_that_cannot_apply_is_refused_in_one_line(argv, word, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and word in err[0], err
+
+
+def test_table_honours_omega_controller_and_seeds(tmp_path):
+    """--table --omega 9 --controller imndi --seeds 2: FF and IM-NDI at omega 9 only, two
+    seeds per cell, with intervals and the paired improvement."""
+    out = tmp_path / "t.json"
+    assert main(["--table", "--sensor", "model", "--omega", "9", "--controller", "imndi",
+                 "--seeds", "2", "--duration-s", "8", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    cells = doc["grid"]
+    assert {(c["controller"], c["omega"]) for c in cells} == {("ff", 9.0), ("imndi", 9.0)}
+    assert all(c["n_seeds"] == 2 and len(c["rms_mm_ci95"]) == 2 for c in cells)
+    imndi = [c for c in cells if c["controller"] == "imndi"]
+    assert all(c["rms_improvement_pct_ci95"][0] <= c["rms_improvement_pct"] for c in imndi)
+    assert doc["identification"]["sensor"] == "model"
+    assert len(doc["runs"]) == 8
+
+
+def test_scenario_file_with_options_beside_it(tmp_path):
+    """Options given beside --scenario override its values instead of being dropped."""
+    path = tmp_path / "s.toml"
+    path.write_text('sensor = "model"\ncontroller = "imndi"\nomega_rad_s = 6.0\n')
+    out = tmp_path / "r.json"
+    assert main(["--scenario", str(path), "--controller", "ff", "--duration-s", "8",
+                 "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["controller"] == "ff" and doc["omega"] == 6.0 and doc["sensor"] == "model"

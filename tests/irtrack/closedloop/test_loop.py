@@ -5,9 +5,8 @@ import numpy as np
 import pytest
 
 from controller import FeedForward
-from irtrack.closedloop.cases import reference_fn
+from irtrack.closedloop.cases import identification_for, reference_fn
 from irtrack.closedloop.factories import make_ff, make_imndi
-from irtrack.closedloop.identification import identified_static_map
 from irtrack.closedloop.loop import LoopConfig, ModelSensor, SensorSample, run_loop
 from irtrack.closedloop.scenario import Scenario
 from synthetic_data.plant import MorphingPlant, PlantParams
@@ -18,9 +17,13 @@ def _ref(t):
     return np.repeat((4.0 * np.sin(6.0 * t))[:, None], 2, axis=1)
 
 
+def _ident():
+    return identification_for(Scenario(sensor="model"), PlantParams())
+
+
 def _ff():
-    k, c = identified_static_map(PlantParams())
-    return FeedForward(k, c)
+    ident = _ident()
+    return FeedForward(ident.static_gain_mm_per_deg, ident.offset_mm)
 
 
 def test_model_sensor_noise_latency_and_determinism():
@@ -76,7 +79,7 @@ class _BlindSensor:
 
 
 def test_pluggable_sensor_with_missing_data_makes_the_controller_hold():
-    ctrl = make_imndi(PlantParams(), 0)
+    ctrl = make_imndi(PlantParams(), _ident(), 0)
     res = run_loop(MorphingPlant(), _BlindSensor(), ctrl, _ref, LoopConfig(duration_s=4.0,
                    extra_stations=(1, 4)))
     assert res.held.sum() > 10
@@ -91,7 +94,7 @@ def test_newest_frame_host_sends_the_same_frames_as_measuring_every_frame():
     measuring every frame would."""
 
     def run(frames):
-        ctrl = make_ff(PlantParams.from_toml(), 0)
+        ctrl = make_ff(PlantParams.from_toml(), _ident(), 0)
         return run_loop(MorphingPlant(), ModelSensor(jitter_s=0.0), ctrl,
                         reference_fn(Scenario(controller="ff")),
                         LoopConfig(duration_s=3.0, frames=frames))

@@ -1,0 +1,124 @@
+"""irtrack-run's options: which apply to which mode and sensor, and their values checked.
+
+Every option either takes effect or is refused: ``check_options(args, given)`` raises
+OptionError naming the first option that does not apply to the chosen mode (``--table``,
+``--identification``, ``--why-literal`` or a single run) or sensor, and why; ``given`` is the
+set of options the user typed (argparse dests). Numbers are checked here too (finite, in
+range), so that a bad value is one line and exit status 2, never a traceback or a hang.
+"""
+
+from __future__ import annotations
+
+import math
+
+from irtrack.errors import ConfigError
+
+
+class OptionError(ConfigError):
+    """An option that cannot apply (or a value out of range): the message names it."""
+
+
+VISION_ONLY = ("render", "calibration", "latency_model", "dark_camera")
+RECORDING = ("rrd", "spawn", "serve_web")
+NATNET_ONLY = ("natnet_server", "natnet_data_port", "natnet_local_address", "natnet_multicast",
+               "natnet_scene", "natnet_body_frame", "servo_link")
+MODES = ("table", "identification", "why_literal")
+
+# the options each mode honours, besides the sensor's own (VISION_ONLY / NATNET_ONLY)
+HONOURED = {
+    "table": {"json", "plots", "omega", "controller", "amplitude_mm", "duration_s", "seed",
+              "seeds", "sensor", "plant", "scenario", "processes", "frames"},
+    "identification": {"json", "seed", "sensor", "plant", "duration_s", "frames"},
+    "why_literal": {"json", "omega", "seed", "sensor", "plant"},
+    "single": {"json", "plots", "controller", "omega", "amplitude_mm", "disturbance",
+               "duration_s", "seed", "seeds", "sensor", "frames", "compare_ff", "plant",
+               "scenario", "processes"},
+}
+WHY = {
+    "disturbance": "the grid runs every cell with and without the disturbance",
+    "compare_ff": "the grid always runs FF beside the other controllers",
+    "controller": "this mode runs its own controllers",
+    "omega": "this mode sweeps its own input",
+    "scenario": "a scenario describes a tracking run",
+    "plots": "this mode writes no figures",
+    "duration_s": "this mode has its own run lengths",
+    "processes": "only --table and --seeds N > 1 run in parallel",
+    "rrd": "a recording is of one run", "spawn": "a recording is of one run",
+    "serve_web": "a recording is of one run",
+}
+
+
+def _flag(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def mode_of(args) -> str:
+    """'table', 'identification', 'why_literal' or 'single'; two modes at once are refused."""
+    chosen = [m for m in MODES if getattr(args, m)]
+    if len(chosen) > 1:
+        raise OptionError(f"{_flag(chosen[0])} and {_flag(chosen[1])} are separate runs;"
+                          " give one of them")
+    return chosen[0] if chosen else "single"
+
+
+def check_options(args, given: set[str]) -> str:
+    """Refuse what cannot apply and values out of range; returns the mode."""
+    mode = mode_of(args)
+    honoured = set(HONOURED[mode]) | set(MODES)
+    if args.sensor == "vision":
+        honoured |= set(VISION_ONLY) | (set(RECORDING) if mode == "single" else set())
+    if args.sensor == "natnet":
+        honoured |= set(NATNET_ONLY)
+    for dest in sorted(given - honoured):
+        if dest in VISION_ONLY or (dest in RECORDING and mode == "single"):
+            raise OptionError(f"{_flag(dest)} applies to --sensor vision (the cameras), not"
+                              f" --sensor {args.sensor}; drop it or use --sensor vision")
+        if dest in NATNET_ONLY:
+            raise OptionError(f"{_flag(dest)} applies to --sensor natnet only; drop it or use"
+                              " --sensor natnet")
+        where = {"single": "a single run"}.get(mode, _flag(mode))
+        reason = WHY.get(dest, "it has no effect there")
+        raise OptionError(f"{_flag(dest)} does not apply to {where}: {reason}; drop it")
+    if "processes" in given and mode == "single" and (args.seeds or 1) <= 1:
+        raise OptionError("--processes applies to --table and --seeds N > 1; drop it")
+    if mode == "single" and (args.seeds or 1) > 1 and given & set(RECORDING):
+        raise OptionError("--rrd/--spawn/--serve-web record one run: drop them or use"
+                          " --seeds 1")
+    _check_numbers(args)
+    return mode
+
+
+def _positive(name: str, value, upper: float | None = None, why: str = "") -> None:
+    if value is None:
+        return
+    if not (math.isfinite(value) and value > 0) or (upper is not None and value > upper):
+        bound = f" and <= {upper:g}{why}" if upper is not None else ""
+        raise OptionError(f"{name} {value!r}: expected a finite number > 0{bound}")
+
+
+def _check_numbers(args) -> None:
+    link_nyquist = math.pi * 60.0  # rad/s: the 60 Hz link cannot carry a faster reference
+    _positive("--omega", args.omega, round(link_nyquist, 1),
+              " rad/s (the 60 Hz link's Nyquist rate)")
+    _positive("--amplitude-mm", args.amplitude_mm, 20.0,
+              " mm (the trailing edge moves a few mm)")
+    _positive("--duration-s", args.duration_s, 3600.0, " s")
+    if args.seed is not None and args.seed < 0:
+        raise OptionError(f"--seed {args.seed}: expected an integer >= 0")
+    if args.seeds is not None and not 1 <= args.seeds <= 1000:
+        raise OptionError(f"--seeds {args.seeds}: expected 1 to 1000")
+    if args.processes is not None and args.processes < 1:
+        raise OptionError(f"--processes {args.processes}: expected >= 1")
+
+
+def parse_dark_camera(text: str) -> tuple[str, float]:
+    """'NAME@T' -> (NAME, T >= 0 s)."""
+    name, sep, at = text.partition("@")
+    try:
+        t = float(at)
+    except ValueError:
+        t = math.nan
+    if not name or not sep or not (math.isfinite(t) and t >= 0):
+        raise OptionError(f"--dark-camera {text!r}: expected NAME@SECONDS with SECONDS >= 0,"
+                          " e.g. cam2@5")
+    return name, t
