@@ -7,6 +7,10 @@ frame copy (np.copyto) and one full-frame standard-normal draw (what a naive ren
 would pay per frame).
 
     .venv/bin/python benchmarks/bench_render.py [--repeats N]
+
+To compare two versions of the renderer, run each tree's own script in turn, several
+times, and compare medians: ``git archive <commit> | tar -x -C /tmp/other`` then
+``cd /tmp/other && PYTHONPATH=/tmp/other python benchmarks/bench_render.py``.
 """
 
 from __future__ import annotations

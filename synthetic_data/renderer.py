@@ -79,8 +79,9 @@ class Renderer:
         seed: integer >= 0; noise, hot pixels and per-frame noise offsets derive from it.
 
     Building a renderer draws the noise bank (one standard normal per pixel of the
-    largest sensor) and the background it implies; rendering then touches only the
-    tiles the LEDs reach (benchmarks/bench_render.py measures both outputs).
+    largest sensor) and the background it implies; a frame then computes only the
+    tiles the LEDs reach (a whole frame pastes them on a copy of that background;
+    benchmarks/bench_render.py measures both outputs).
 
     Attributes:
         hot_pixels: per camera, (rows (k,), cols (k,), dark signal (k,) [DN]).
