@@ -1,0 +1,193 @@
+"""The README's figures, made by one command (`make figures`), so that none is copied by hand.
+
+Runs each step (a command that writes JSON into runs/figures/), then rewrites the README's
+block between the FIGURES markers with Markdown tables read from those JSON files, naming
+the command, the seeds and the commit that made them.
+
+    python scripts/figures.py                 run every step, then write the README block
+    python scripts/figures.py --only loop     run some steps again (the others are reused)
+    python scripts/figures.py --reuse         only rewrite the README from existing JSON
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "runs" / "figures"
+README = ROOT / "README.md"
+BEGIN = "<!-- FIGURES BEGIN: written by `make figures` (scripts/figures.py); do not edit -->"
+END = "<!-- FIGURES END -->"
+BIN = Path(sys.executable).parent
+TABLE_SEEDS, VISION_SEEDS, ACCURACY_SEEDS = 10, 3, 3
+
+
+def _steps() -> dict[str, list[str]]:
+    run, py = str(BIN / "irtrack-run"), sys.executable
+    loop = _load("loop")
+    own = (loop or {}).get("calibration", {}).get("path") if loop else None
+    return {
+        "loop": [run, "--duration-s", "12", "--json", str(OUT / "loop.json")],
+        "table_model": [run, "--table", "--sensor", "model", "--seeds", str(TABLE_SEEDS),
+                        "--json", str(OUT / "table_model.json")],
+        "table_vision": [run, "--table", "--sensor", "vision", "--controller", "imndi",
+                         "--seeds", str(VISION_SEEDS), "--json",
+                         str(OUT / "table_vision.json")],
+        "accuracy": [py, str(ROOT / "benchmarks" / "accuracy.py"), "--seeds",
+                     str(ACCURACY_SEEDS), "--json", str(OUT / "accuracy.json")]
+        + (["--own-calibration", own] if own else []),
+    }
+
+
+def _load(name: str) -> dict | None:
+    path = OUT / f"{name}.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _ci(v: dict | None, digits: int = 3) -> str:
+    if not v:
+        return "n/a"
+    lo, hi = v.get("ci95") or [None, None]
+    if lo is None or hi is None:
+        return f"{v['mean']:.{digits}f}"
+    return f"{v['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _cell_text(cell: dict | None, name: str, digits: int = 2) -> str:
+    if not cell or cell.get(name) is None:
+        return "n/a"
+    lo, hi = cell.get(f"{name}_ci95") or [None, None]
+    text = f"{cell[name]:.{digits}f}"
+    return text + (f" [{lo:.{digits}f}, {hi:.{digits}f}]" if lo is not None else "")
+
+
+def accuracy_md(doc: dict | None) -> list[str]:
+    if not doc:
+        return ["(accuracy: not measured yet)"]
+    s, seeds = doc["summary"], doc["seeds"]
+    lines = [f"Accuracy against the renderer's truth (`python benchmarks/accuracy.py --seeds"
+             f" {len(seeds)}`: morphing-wing datasets, seeds {seeds[0]}-{seeds[-1]}, 5 cameras,"
+             " 2048 x 2048 px, default noise; mean [95 % interval] over seeds):", "",
+             "| what | true rig as calibration | irtrack's own calibration (wand frames) |",
+             "|---|---|---|"]
+    d = s["detection"]
+    lines.append(f"| isolated-blob centroid RMS [px] | {_ci(d['centroid_rms_px'], 4)} | same"
+                 " detections |")
+    lines.append(f"| recall of isolated blobs / false detections per image |"
+                 f" {_ci(d['recall'], 4)} / {_ci(d['false_per_image'], 3)} | |")
+    own = s.get("own_calibration", {})
+    for key, label, digits in (("marker_rms_mm", "3-D marker RMS [mm]", 4),
+                               ("z_rms_mm", "z1..z12 RMS [mm]", 4),
+                               ("labeled_correctly", "markers labeled correctly", 4)):
+        lines.append(f"| {label} | {_ci(s['true_rig'][key], digits)} |"
+                     f" {_ci(own.get(key), digits) if own else 'n/a'} |")
+    return lines
+
+
+def loop_md(doc: dict | None) -> list[str]:
+    if not doc:
+        return ["(closed loop: not measured yet)"]
+    cal = doc.get("calibration") or {}
+    rows = [("RMS tracking error [mm]", f"{doc['rms_mm']:.3f}"),
+            ("W_b / L_b [mm]", f"{doc['W_b_mm']:.3f} / {doc['L_b_mm']:.3f}"),
+            ("vision z error vs truth, RMS [mm]", f"{doc.get('measurement_rms_error_mm', 0):.4f}"),
+            ("calibration", f"{cal.get('source', 'n/a')}: mean wand error"
+             f" {cal.get('mean_wand_error_mm', float('nan')):.4f} mm, reprojection"
+             f" {cal.get('reprojection_mean_px', float('nan')):.3f} px"),
+            ("host latency images -> z, P50 / P99 [ms] (measured, not fed back)",
+             f"{doc.get('latency_ms_p50', float('nan')):.2f} /"
+             f" {doc.get('latency_ms_p99', float('nan')):.2f}"),
+            ("real-time factor", f"{doc.get('rtf', float('nan')):.2f}")]
+    lines = ["The main job (`irtrack-run --duration-s 12 --json`, seed 0: IM-NDI, omega 3"
+             " rad/s, disturbance in the middle third, vision in the loop):", "",
+             "| figure | value |", "|---|---|"]
+    return lines + [f"| {k} | {v} |" for k, v in rows]
+
+
+def table_md(doc: dict | None, title: str) -> list[str]:
+    if not doc:
+        return [f"({title}: not measured yet)"]
+    cells = {(c["controller"], c["omega"], c["disturbed"]): c for c in doc["grid"]}
+    omegas = sorted({k[1] for k in cells})
+    seeds = doc["seeds"]
+    paper_w = doc["paper"]["table_I"]["W_b"]
+    paper_l = doc["paper"]["table_I"]["L_b"]
+    imp = {(r["omega"], r["disturbed"]): r["improvement"] for r in doc["paper"]["table_II"]}
+    lines = [f"{title} (`irtrack-run --table --sensor {doc['sensor']} --seeds {len(seeds)}`,"
+             f" seeds {seeds[0]}-{seeds[-1]}; mean [95 % interval]; L_b in the reach form;"
+             f" FF and IM-NDI identified through the {doc['identification']['sensor']}"
+             " sensor):", "",
+             "| omega [rad/s] | " + " | ".join(f"{w:g}" for w in omegas) + " |",
+             "|---|" + "---|" * len(omegas)]
+    for metric, paper in (("W_b_mm", paper_w), ("L_b_mm", paper_l)):
+        for c in ("ff", "imndi"):
+            lines.append(f"| {metric[:3]} {c} | " + " | ".join(
+                _cell_text(cells.get((c, w, False)), metric) for w in omegas) + " |")
+            lines.append(f"| {metric[:3]} {c}, paper | " + " | ".join(
+                f"{paper[c][[3.0, 6.0, 9.0, 12.0].index(w)]:.2f}" if w in (3, 6, 9, 12)
+                else "" for w in omegas) + " |")
+    for d in (False, True):
+        lines.append(f"| RMS improvement IM-NDI vs FF, {'disturbed' if d else 'undisturbed'}"
+                     " [%] | " + " | ".join(
+                         _cell_text(cells.get(("imndi", w, d)), "rms_improvement_pct", 1)
+                         for w in omegas) + " |")
+        lines.append("| same, paper | " + " | ".join(
+            f"{imp[(w, d)]:.1f}" if (w, d) in imp else "" for w in omegas) + " |")
+    return lines
+
+
+def render() -> str:
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                            capture_output=True, text=True).stdout.strip() or "unknown"
+    parts = [BEGIN, "",
+             f"Made by `make figures` at commit {commit} on {time.strftime('%Y-%m-%d')}"
+             f" ({os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f} at the end).",
+             "", *accuracy_md(_load("accuracy")), "", *loop_md(_load("loop")), "",
+             *table_md(_load("table_model"), "Control, measurement-model sensor"), "",
+             *table_md(_load("table_vision"), "Control through the cameras"), "", END]
+    return "\n".join(parts)
+
+
+def write_readme(block: str) -> None:
+    text = README.read_text()
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        text = head + block + rest.split(END, 1)[1]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    tmp = README.with_name(".README.md.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, README)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--only", nargs="+", metavar="STEP",
+                   help=f"run only these steps ({', '.join(_steps())})")
+    p.add_argument("--reuse", action="store_true", help="run nothing; rewrite the README")
+    args = p.parse_args(argv)
+    OUT.mkdir(parents=True, exist_ok=True)
+    if not args.reuse:
+        for name in list(_steps()):
+            if args.only and name not in args.only:
+                continue
+            command = _steps()[name]  # rebuilt: a step may use an earlier step's output
+            print(f"figures: {name}: {' '.join(command)}", flush=True)
+            t0 = time.perf_counter()
+            if subprocess.run(command, cwd=ROOT).returncode:
+                print(f"figures: step {name} failed", file=sys.stderr)
+                return 1
+            print(f"figures: {name} took {time.perf_counter() - t0:.0f} s", flush=True)
+    write_readme(render())
+    print(f"figures: wrote the figures block of {README}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
