@@ -42,6 +42,10 @@ def add_arguments(parser) -> None:
     g.add_argument("--natnet-body-frame", choices=("markers", "rigid-body"), default="markers",
                    help="F_B fitted to the scene's F_B markers (default), or the streamed"
                    " rigid body 'wing_box' (irtrack-serve streams F_B so)")
+    g.add_argument("--natnet-baseline-s", type=float, default=0.0, metavar="S",
+                   help="before the run, hold every servo at neutral for S s and make the mean"
+                   " shape over its second half the reference of z (default 0: the scene's"
+                   " nominal shape)")
     g.add_argument("--servo-link", default=None, metavar="URL",
                    help="where the servo commands go (docs/servo_link.md):"
                    " udp://HOST:PORT, serial://DEVICE?baud=B, or sim (the hardware-in-the-loop"
@@ -65,11 +69,20 @@ def _run(args, params, scenario) -> int:
     from irtrack.closedloop.factories import CONTROLLER_LABELS, CONTROLLERS
     from irtrack.closedloop.loop import NEIGHBOURS, Disturbance
     from irtrack.closedloop.natnet_sensor import NatNetSensor, parse_server
-    from irtrack.closedloop.realtime import RealtimeConfig, run_realtime
+    from irtrack.closedloop.realtime import RealtimeConfig, capture_baseline, run_realtime
     from irtrack.files import check_output, write_json
     from irtrack.markers import MarkerLayout
     from irtrack.servo_link import open_servo_link, parse_link
 
+    refused = [flag for flag, on in (
+        ("--plots", args.plots is not None), ("--compare-ff", args.compare_ff),
+        ("--seeds", (args.seeds or 1) > 1), ("--frames", args.frames not in (None, "auto")),
+    ) if on]
+    if refused:
+        raise ConfigError(f"{refused[0]} does not apply to --sensor natnet (one real-time run"
+                          " on a stream); drop it")
+    if not (np.isfinite(args.natnet_baseline_s) and 0 <= args.natnet_baseline_s <= 600):
+        raise ConfigError(f"--natnet-baseline-s {args.natnet_baseline_s}: expected 0 to 600 s")
     if args.servo_link is None:
         raise ConfigError("--sensor natnet sends its commands on a servo link: give"
                           " --servo-link udp://HOST:PORT, serial://DEVICE?baud=B or sim")
@@ -106,6 +119,13 @@ def _run(args, params, scenario) -> int:
               f" {sensor.frame_rate_hz:.0f} frames/s), servo link {args.servo_link}; real time"
               f" on this host's clock: {scenario.total_s:.1f} s, not repeatable run to run",
               flush=True)
+        baseline = {"source": "scene", "frames": 0, "seconds": 0.0}
+        if args.natnet_baseline_s > 0:
+            n = capture_baseline(sensor, link, args.natnet_baseline_s)
+            baseline = {"source": "captured at neutral", "frames": n,
+                        "seconds": args.natnet_baseline_s}
+            print(f"baseline: servos at neutral for {args.natnet_baseline_s:g} s, the mean shape"
+                  f" of {n} frames is z's reference", flush=True)
         t0 = time.perf_counter()
         result = run_realtime(sensor, link, ctrl, reference_fn(scenario),
                               RealtimeConfig(scenario.total_s, extra_stations=extra),
@@ -113,6 +133,9 @@ def _run(args, params, scenario) -> int:
         wall = time.perf_counter() - t0
         fig = figures(scenario, result, getattr(ctrl, "n_held", 0))
         doc = _summary(fig, result, sensor, link, args, wall)
+        doc["baseline"] = baseline
+        doc["identification"] = dict(ident.as_dict(), note="through the measurement model,"
+                                     " not over NatNet")
     _print(scenario, fig, doc)
     if args.json:
         write_json(args.json, doc)

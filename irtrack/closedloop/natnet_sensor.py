@@ -142,6 +142,7 @@ class NatNetSensor:
         self.device_values: dict[str, dict[str, float]] = {}
         self._lock = threading.Lock()
         self._model: _Model | None = None
+        self._model_error: str | None = None
         self._clock0: tuple[int, float] | None = None  # (mid-exposure ticks, timestamp s)
         self._clock_hz: float | None = None
         self._offset_s = np.inf  # this host's clock - the source's [s], smallest seen
@@ -182,6 +183,10 @@ class NatNetSensor:
         asked = -1.0
         while self._clock_hz is None or self._model is None:
             now = self.clock()
+            if self._model_error is not None:
+                self.close()
+                raise NatNetSensorError(f"the stream of {where} does not fit:"
+                                        f" {self._model_error}")
             if now - t0 > timeout_s:
                 self.close()
                 raise NatNetSensorError(self._start_failure(where, timeout_s))
@@ -231,7 +236,7 @@ class NatNetSensor:
         try:
             model = self._map_model(descs)
         except NatNetSensorError as exc:
-            self.stats.last_error = str(exc)
+            self._model_error = self.stats.last_error = str(exc)
             return
         with self._lock:
             self._model = model

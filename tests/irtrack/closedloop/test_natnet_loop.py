@@ -216,3 +216,15 @@ def test_baseline_captured_with_the_servos_at_neutral_becomes_the_reference_of_z
         z = sensor.latest().z_mm
     assert n >= 20 and len(link.sent) == 19 and not np.any(link.sent)
     assert np.abs(z).max() < 1e-4
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--sensor", "natnet"], "--servo-link udp://HOST:PORT, serial://DEVICE?baud=B or sim"),
+    (["--sensor", "natnet", "--servo-link", "sim", "--seeds", "3"], "--seeds does not apply"),
+    (["--sensor", "natnet", "--servo-link", "tcp://x:1"], "expected sim, udp://HOST:PORT"),
+    (["--sensor", "natnet", "--servo-link", "sim", "--natnet-server", "h:x"], "HOST:PORT"),
+    (["--sensor", "model", "--servo-link", "sim"], "--servo-link applies to --sensor natnet"),
+])
+def test_irtrack_run_natnet_bad_input_is_one_line(argv, message, capsys):
+    assert run_main(argv) == 2
+    assert message in capsys.readouterr().err.strip().splitlines()[-1]
