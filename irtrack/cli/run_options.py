@@ -21,7 +21,7 @@ class OptionError(ConfigError):
 VISION_ONLY = ("render", "calibration", "latency_model", "dark_camera")
 RECORDING = ("rrd", "spawn", "serve_web")
 NATNET_ONLY = ("natnet_server", "natnet_data_port", "natnet_local_address", "natnet_multicast",
-               "natnet_scene", "natnet_body_frame", "servo_link")
+               "natnet_scene", "natnet_body_frame", "natnet_baseline_s", "servo_link")
 MODES = ("table", "identification", "why_literal")
 
 # the options each mode honours, besides the sensor's own (VISION_ONLY / NATNET_ONLY)
