@@ -121,12 +121,29 @@ def project_camera_points(points_camera_mm: np.ndarray, fx, fy, cx, cy, dist,
     The one projection of the package, batched: the intrinsics fx, fy, cx, cy, skew [px]
     and each of dist = (k1, k2, p1, p2, k3) broadcast against the leading dimensions of
     the points: scalars for one camera, (n_cams, 1) arrays for (n_cams, n, 3) points,
-    (n,) arrays for one camera per point.
+    (n,) arrays for one camera per point. The stages `camera_to_normalised`,
+    `distort_normalised` and `normalised_to_pixels` fused, operation for operation (the
+    same bits), without their intermediate stacked arrays.
     """
-    d = distort_normalised(camera_to_normalised(points_camera_mm), dist)
-    u = fx * d[..., 0] + skew * d[..., 1] + cx
-    v = fy * d[..., 1] + cy
-    return np.stack([u, v], axis=-1)
+    z = points_camera_mm[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = points_camera_mm[..., 0] / z
+        y = points_camera_mm[..., 1] / z
+    behind = ~(z > 0)
+    if np.any(behind):
+        x = np.where(behind, np.nan, x)
+        y = np.where(behind, np.nan, y)
+    k1, k2, p1, p2, k3 = dist
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    u = fx * xd + skew * yd + cx
+    v = fy * yd + cy
+    out = np.empty(np.broadcast(u, v).shape + (2,))
+    out[..., 0] = u
+    out[..., 1] = v
+    return out
 
 
 def pixels_to_normalised(pixels: np.ndarray, matrix: np.ndarray) -> np.ndarray:

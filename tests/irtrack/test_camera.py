@@ -128,3 +128,30 @@ def test_invalid_camera_is_refused(kwargs, message):
     base = {"name": "c", "size_px": (64, 48), "matrix": np.diag([50.0, 50.0, 1.0])}
     with pytest.raises(CalibrationError, match=message):
         Camera(**{**base, **kwargs})
+
+
+def test_batched_projection_equals_each_camera_bit_for_bit():
+    """project_camera_points with (n_cams, 1) intrinsics == Camera.project per camera (the
+    same bits), NaN at and behind the camera."""
+    from irtrack.camera import Camera, look_at_rotation, project_camera_points
+
+    rng = np.random.default_rng(3)
+    cams = [Camera.from_pose(f"c{i}", (2048, 2048),
+                             [[1500.0 + 10 * i, 0.5 * i, 1020.0 + i], [0, 1502.0, 1030.0 - i],
+                              [0, 0, 1]],
+                             look_at_rotation([2000.0 * np.cos(i), 2000.0 * np.sin(i), -1500.0],
+                                              [0, 0, 0]),
+                             [2000.0 * np.cos(i), 2000.0 * np.sin(i), -1500.0],
+                             [-0.1 * i, 0.02, 1e-3 * i, -2e-4, 0.001]) for i in range(3)]
+    points = rng.normal(0, 300, (40, 3))
+    points_camera = np.stack([c.world_to_camera(points) for c in cams])
+    points_camera[1, 5, 2] = 0.0
+    points_camera[2, 7, 2] = -10.0
+    K = np.stack([c.matrix for c in cams])[:, None]
+    dist = np.stack([c.dist for c in cams]).T[:, :, None]
+    uv = project_camera_points(points_camera, K[..., 0, 0], K[..., 1, 1], K[..., 0, 2],
+                               K[..., 1, 2], dist, K[..., 0, 1])
+    for i, c in enumerate(cams):
+        ok = points_camera[i, :, 2] > 0
+        np.testing.assert_array_equal(uv[i, ok], c.project(points)[ok])
+    assert np.isnan(uv[1, 5]).all() and np.isnan(uv[2, 7]).all()
