@@ -7,13 +7,17 @@ equations with purely relative (Marquardt) damping, A + lambda diag(A), solved
 by the Schur complement on the camera block, converges in tens of iterations;
 an absolute damping floor would freeze f, so there is none.
 
-Residuals:
-- reprojection, per observation (2,) [px], under a Huber loss on its norm;
+Residuals (the cost is pixel_sigma^2 x chi^2 once pixel_sigma and the camera
+weights are the measured centroid noise):
+- reprojection, per observation (2,) [px], under a Huber loss on its norm,
+  weighted per camera by (pixel_sigma / sigma_camera)^2;
 - wand length |X_last - X_first| - L and middle-LED position
   X_k - (X_0 + rho_k (X_last - X_0)), each divided by its expected sigma [mm];
 - without a wand, a scale prior on the baseline of one camera to the gauge
-  camera (the scene scale is otherwise free).
-The gauge camera's pose is fixed; a wand (or the prior) fixes the scale.
+  camera (the scene scale is otherwise free);
+- a surveyed target's points: fixed, or pulled to their surveyed positions.
+The gauge camera's pose is fixed and a wand (or the prior) fixes the scale; a
+surveyed target fixes the gauge itself, and every pose is free.
 
 Observations: flat arrays cam (n,), frame (n,), point (n,), uv_px (n, 2).
 Points are grouped by frame: a frame's points form one (3 m x 3 m) block of
@@ -27,7 +31,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.model import N_CAMERA_PARAMETERS, RigState, apply_step, project, skew
+from calibration.model import (
+    N_CAMERA_PARAMETERS,
+    RigState,
+    apply_step,
+    camera_runs,
+    project,
+    skew,
+)
 from calibration.sightings import Sightings
 from irtrack.errors import CalibrationError
 
@@ -54,24 +65,35 @@ class Observations:
         return len(self.cam)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class BundleOptions:
     """What bundle adjustment fits and how.
 
     wand_offsets_mm: LED offsets along the wand [mm] (None: no wand residuals).
     wand_sigma_mm: expected sigma of the wand length and of the middle LED's
         position on the bar [mm] (a rigid, measured wand: ~0.01-0.05 mm).
+    gauge_camera: the camera whose pose is fixed (None: a target fixes the gauge).
     scale_prior: (camera index, baseline) fixing the scale without a wand.
+    pixel_sigma: the reference centroid noise per axis [px]: the wand, scale and
+        target residuals are in units of their sigma times this, so the cost is
+        pixel_sigma^2 x chi^2 when it is the true noise (1.0 weighs them as if the
+        noise were 1 px, i.e. stiffly, for the start-up solves).
+    camera_weights: (n_cams,) weights of each camera's squared pixel residuals,
+        (pixel_sigma / sigma_camera)^2 (None: all 1).
+    points: "free" (wand or LED points, triangulated), "fixed" (a surveyed target,
+        known), or "prior" (a surveyed target refined: each point pulled to
+        `point_prior` (n_frames, n_points, 3) with sigma `point_prior_sigma` [mm]).
     """
 
-    fit_focal: bool = True
-    fit_principal_point: bool = False
-    fit_k1: bool = True
-    fit_k2: bool = False
     wand_offsets_mm: tuple[float, ...] | None = None
     wand_sigma_mm: float = 0.02
-    gauge_camera: int = 0
+    gauge_camera: int | None = 0
     scale_prior: tuple[int, float] | None = None
+    pixel_sigma: float = 1.0
+    camera_weights: tuple[float, ...] | None = None
+    points: str = "free"
+    point_prior: np.ndarray | None = None
+    point_prior_sigma: float = 0.1
     max_iterations: int = 100
     tolerance: float = 1e-10
 
@@ -84,6 +106,31 @@ class BundleInfo:
     converged: bool
 
 
+@dataclass(frozen=True, eq=False)
+class Linearisation:
+    """The normal equations of one state, over every camera parameter.
+
+    U: (C P, C P) camera block; W: (F, C P, 3 m) camera-point block; V: (F, 3 m, 3 m)
+    point blocks (wand and prior terms included); g_cam (C P,), g_point (F, 3 m):
+    gradients; cost: the robust cost. Per used observation (k of them): sel (k,)
+    its index in the Observations, J_cam (k, 2, P), J_point (k, 2, 3), weight (k,)
+    (camera weight x Huber weight), residual_px (k, 2). P = N_CAMERA_PARAMETERS.
+    """
+
+    U: np.ndarray
+    W: np.ndarray
+    V: np.ndarray
+    g_cam: np.ndarray
+    g_point: np.ndarray
+    cost: float
+    sel: np.ndarray
+    J_cam: np.ndarray
+    J_point: np.ndarray
+    weight: np.ndarray
+    residual_px: np.ndarray
+    points_fixed: bool
+
+
 def huber(e: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:
     """Huber cost rho(e) (= e^2 inside delta) and IRLS weight rho'/(2e) of norms e."""
     inside = e <= delta
@@ -93,17 +140,46 @@ def huber(e: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:
     return rho, weight
 
 
-def active_points(obs: Observations, inlier: np.ndarray) -> np.ndarray:
-    """(n_frames, n_points) bool: points with >= 2 inlier observations."""
+def active_points(obs: Observations, inlier: np.ndarray, min_views: int = 2) -> np.ndarray:
+    """(n_frames, n_points) bool: points with >= min_views inlier observations."""
     counts = np.zeros((obs.n_frames, obs.n_points), dtype=np.int64)
     np.add.at(counts, (obs.frame[inlier], obs.point[inlier]), 1)
-    return counts >= 2
+    return counts >= min_views
 
 
 def reprojection_errors(state: RigState, obs: Observations) -> np.ndarray:
     """(n,) reprojection error norms [px] of every observation (NaN if behind)."""
     uv = project(state, obs.cam, state.points[obs.frame, obs.point])
     return np.linalg.norm(uv - obs.uv_px, axis=-1)
+
+
+def schur(U: np.ndarray, W: np.ndarray, V: np.ndarray, g_cam: np.ndarray,
+          g_point: np.ndarray, free_index: np.ndarray, lam: float = 0.0):
+    """Reduced camera system of the free parameters: (S, rhs, V^-1, W_free).
+
+    S = U' - W V'^-1 W^T and rhs = -g_cam + W V'^-1 g_point, with the damping
+    U' = U + lam diag(U), V' = V (1 + lam) on the diagonal; U, g_cam already over
+    the free parameters, W (F, C P, 3m) over all; W_free (F, n_free, 3m).
+    """
+    Va = V.copy()
+    diag = np.einsum("fii->fi", Va)
+    diag *= 1.0 + lam
+    Vinv = np.linalg.inv(Va)
+    Wf = W[:, free_index, :]
+    Y = np.matmul(Wf, Vinv)  # W V^-1, frame by frame
+    S = U + lam * np.diag(np.diag(U)) - np.tensordot(Y, Wf, axes=([0, 2], [0, 2]))
+    rhs = -g_cam + np.einsum("fai,fi->a", Y, g_point)
+    return S, rhs, Vinv, Wf
+
+
+def solve_scaled(S: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """S x = rhs with Jacobi scaling (columns differ by ~1e4); least squares if singular."""
+    scale = 1.0 / np.sqrt(np.maximum(np.diag(S), 1e-300))
+    A = S * scale[:, None] * scale[None, :]
+    try:
+        return scale * np.linalg.solve(A, rhs * scale)
+    except np.linalg.LinAlgError:
+        return scale * np.linalg.lstsq(A, rhs * scale, rcond=None)[0]
 
 
 class _Problem:
@@ -116,23 +192,37 @@ class _Problem:
         self.free = free
         self.free_index = np.flatnonzero(free.reshape(-1))
         self.huber_px = huber_px
-        self.active = active_points(obs, inlier)
+        if options.points not in ("free", "fixed", "prior"):
+            raise CalibrationError(f"bundle points={options.points!r}: expected free, fixed"
+                                   " or prior")
+        self.points_fixed = options.points == "fixed"
+        self.active = active_points(obs, inlier, 2 if options.points == "free" else 1)
         self.use = inlier & self.active[obs.frame, obs.point]
+        weights = (np.ones(obs.n_cams) if options.camera_weights is None
+                   else np.asarray(options.camera_weights, dtype=np.float64))
+        self.obs_weight = weights[obs.cam]
+        key = (obs.cam[self.use] * obs.n_frames + obs.frame[self.use]) * obs.n_points \
+            + obs.point[self.use]
+        self.unique = len(np.unique(key)) == len(key)  # repeated sightings: accumulate W
         m = obs.n_points
         self.wand_frames = np.zeros(0, dtype=np.int64)
-        if options.wand_offsets_mm is not None:
+        if options.wand_offsets_mm is not None and options.points == "free":
             off = np.asarray(options.wand_offsets_mm, dtype=np.float64)
             self.length = off[-1] - off[0]
             self.rho = (off[1:-1] - off[0]) / self.length
             self.wand_frames = np.flatnonzero(self.active.all(axis=1))
             if m != len(off):
                 raise CalibrationError(f"wand has {len(off)} LEDs, sightings {m} points")
+        if options.points == "prior":
+            self.prior = np.asarray(options.point_prior, dtype=np.float64)
+            self.prior_weight = (options.pixel_sigma / options.point_prior_sigma) ** 2
 
     # -- residual pieces
     def _wand(self, points: np.ndarray, jacobians: bool):
-        """Wand residuals (n_wf, 1 + 3 (m - 2)) and their Jacobian (n_wf, r, 3 m)."""
+        """Wand residuals (n_wf, 1 + 3 (m - 2)) and their Jacobian (n_wf, r, 3 m), in
+        units of pixel_sigma x their sigma."""
         P = points[self.wand_frames]  # (n_wf, m, 3)
-        sigma = self.options.wand_sigma_mm
+        sigma = self.options.wand_sigma_mm / self.options.pixel_sigma
         d = P[:, -1] - P[:, 0]
         dist = np.linalg.norm(d, axis=-1)
         r_len = (dist - self.length) / sigma
@@ -160,7 +250,7 @@ class _Problem:
         root = self.options.gauge_camera
         c = state.centers
         d = c[g] - c[root]
-        sigma = 1e-4 * baseline
+        sigma = 1e-4 * baseline / self.options.pixel_sigma
         r = (np.linalg.norm(d) - baseline) / sigma
         if not jacobian:
             return r, None
@@ -178,15 +268,17 @@ class _Problem:
         if not np.all(np.isfinite(e)):
             return np.inf
         rho, _ = huber(e, self.huber_px)
-        total = float(rho.sum())
+        total = float((self.obs_weight[self.use] * rho).sum())
         if len(self.wand_frames):
             res, _ = self._wand(state.points, False)
             total += float((res * res).sum())
+        if self.options.points == "prior":
+            total += self.prior_weight * float(((state.points - self.prior) ** 2).sum())
         r, _ = self._scale_prior(state, False)
         return 0.5 * (total + r * r)
 
-    def normal_equations(self, state: RigState):
-        """U (n_free, n_free), W (C, F, 11, 3m), V (F, 3m, 3m), g_cam, g_point, cost."""
+    def linearise(self, state: RigState) -> Linearisation:
+        """The normal equations over every camera parameter (see Linearisation)."""
         obs = self.obs
         C, F, m = obs.n_cams, obs.n_frames, obs.n_points
         P = N_CAMERA_PARAMETERS
@@ -196,15 +288,16 @@ class _Problem:
         r = uv - obs.uv_px[sel]
         e = np.linalg.norm(r, axis=-1)
         rho, w = huber(e, self.huber_px)
-        cost = 0.5 * float(rho.sum())
+        a = self.obs_weight[sel]
+        cost = 0.5 * float((a * rho).sum())
+        w = w * a
         Jc_w = Jc * w[:, None, None]
         Jp_w = Jp * w[:, None, None]
-        U_blocks = np.zeros((C, P, P))
+        U = np.zeros((C * P, C * P))
         g_cam = np.zeros((C, P))
-        for c in range(C):
-            mine = cam == c
+        for c, mine in camera_runs(cam):
             Jw = Jc_w[mine].reshape(-1, P)
-            U_blocks[c] = Jw.T @ Jc[mine].reshape(-1, P)
+            U[c * P:(c + 1) * P, c * P:(c + 1) * P] = Jw.T @ Jc[mine].reshape(-1, P)
             g_cam[c] = Jw.T @ r[mine].reshape(-1)
         flat = frame * m + point  # several cameras see one point: accumulate
         Jp_wT = Jp_w.transpose(0, 2, 1)
@@ -216,19 +309,27 @@ class _Problem:
         for k in range(m):
             V[:, k, :, k, :] = V_diag[:, k]
         g_point = np.stack([np.bincount(flat, Jtr[:, i], F * m) for i in range(3)], axis=-1)
-        W = np.zeros((C, F, P, m, 3))
-        W[cam, frame, :, point, :] = np.matmul(Jc_w.transpose(0, 2, 1), Jp)
+        # W (F, C P, 3 m) filled as (F C m, P, 3) blocks, one per observation
+        W = np.zeros((F * C * m, P, 3))
+        cross = np.matmul(Jc_w.transpose(0, 2, 1), Jp)
+        block = (frame * C + cam) * m + point
+        if self.unique:
+            W[block] = cross
+        else:
+            np.add.at(W, block, cross)
+        W = W.reshape(F, C, m, P, 3).transpose(0, 1, 3, 2, 4).reshape(F, C * P, 3 * m)
         V = V.reshape(F, 3 * m, 3 * m)
         g_point = g_point.reshape(F, 3 * m)
-        W = W.reshape(C, F, P, 3 * m)
         if len(self.wand_frames):
             res, J = self._wand(state.points, True)
             cost += 0.5 * float((res * res).sum())
             V[self.wand_frames] += np.einsum("nki,nkj->nij", J, J)
             g_point[self.wand_frames] += np.einsum("nki,nk->ni", J, res)
-        U = np.zeros((C * P, C * P))
-        for c in range(C):
-            U[c * P:(c + 1) * P, c * P:(c + 1) * P] = U_blocks[c]
+        if self.options.points == "prior":
+            d = (state.points - self.prior).reshape(F, 3 * m)
+            cost += 0.5 * self.prior_weight * float((d * d).sum())
+            V += self.prior_weight * np.eye(3 * m)[None]
+            g_point += self.prior_weight * d
         g_cam = g_cam.reshape(-1)
         r_prior, J_prior = self._scale_prior(state, True)
         if J_prior is not None:
@@ -241,34 +342,31 @@ class _Problem:
         if inactive.any():  # no residuals: keep these points where they are
             diag = np.repeat(inactive, 3, axis=1).astype(np.float64)
             V += diag[:, :, None] * np.eye(3 * m)[None]
-        idx = self.free_index
-        return U[np.ix_(idx, idx)], W, V, g_cam[idx], g_point, cost
+        return Linearisation(U, W, V, g_cam, g_point, cost, sel, Jc, Jp, w, r,
+                             self.points_fixed)
 
-    def solve(self, U, W, V, g_cam, g_point, lam: float):
-        """Damped step (d_cam (C, 11), d_points (F, m, 3)) by the Schur complement."""
-        C, F = W.shape[0], W.shape[1]
+    def solve(self, lin: Linearisation, lam: float):
+        """Damped step (d_cam (C, 13), d_points (F, m, 3)), by the Schur complement
+        (or on the cameras alone when the points are fixed)."""
+        idx = self.free_index
+        C, F = self.obs.n_cams, self.obs.n_frames
         P = N_CAMERA_PARAMETERS
-        Ua = U + lam * np.diag(np.diag(U))
-        Va = V.copy()
-        diag = np.einsum("fii->fi", Va)
-        diag *= 1.0 + lam
-        Vinv = np.linalg.inv(Va)
-        Wf = W.transpose(0, 2, 1, 3).reshape(C * P, F, -1)[self.free_index]  # (n_free, F, 3m)
-        Y = np.matmul(Wf.transpose(1, 0, 2), Vinv).transpose(1, 0, 2)  # W V^-1
-        n_free = len(self.free_index)
-        Yf = Y.reshape(n_free, -1)
-        S = Ua - Yf @ Wf.reshape(n_free, -1).T
-        rhs = -g_cam + Yf @ g_point.reshape(-1)
-        scale = 1.0 / np.sqrt(np.maximum(np.diag(S), 1e-300))
-        try:
-            dc = scale * np.linalg.solve(S * scale[:, None] * scale[None, :], rhs * scale)
-        except np.linalg.LinAlgError:
-            dc = scale * np.linalg.lstsq(S * scale[:, None] * scale[None, :], rhs * scale,
-                                         rcond=None)[0]
-        dp = np.einsum("fij,fj->fi", Vinv, -g_point - np.einsum("afi,a->fi", Wf, dc))
+        U, g_cam = lin.U[np.ix_(idx, idx)], lin.g_cam[idx]
         d_cam = np.zeros(C * P)
-        d_cam[self.free_index] = dc
+        if self.points_fixed:
+            d_cam[idx] = solve_scaled(U + lam * np.diag(np.diag(U)), -g_cam)
+            return d_cam.reshape(C, P), np.zeros((F, self.obs.n_points, 3))
+        S, rhs, Vinv, Wf = schur(U, lin.W, lin.V, g_cam, lin.g_point, idx, lam)
+        dc = solve_scaled(S, rhs)
+        dp = np.einsum("fij,fj->fi", Vinv, -lin.g_point - np.einsum("fai,a->fi", Wf, dc))
+        d_cam[idx] = dc
         return d_cam.reshape(C, P), dp.reshape(F, self.obs.n_points, 3)
+
+
+def linearise(state: RigState, obs: Observations, inlier: np.ndarray, free: np.ndarray,
+              options: BundleOptions, huber_px: float = 1.0) -> Linearisation:
+    """The normal equations of `state` under the same cost as bundle_adjust."""
+    return _Problem(obs, np.asarray(inlier, bool), options, free, huber_px).linearise(state)
 
 
 def bundle_adjust(
@@ -285,7 +383,7 @@ def bundle_adjust(
     Args:
         state: initial cameras and points.
         obs: observations; inlier (n,) bool selects those used.
-        free: (n_cams, 11) bool, free camera parameters (model.free_mask).
+        free: (n_cams, 13) bool, free camera parameters (model.free_mask).
         options: wand / scale residuals and stopping rule.
         huber_px: Huber threshold on the reprojection error norm [px].
         progress: called (iteration, cost) after each iteration.
@@ -297,10 +395,11 @@ def bundle_adjust(
     converged = False
     it = 0
     for it in range(1, options.max_iterations + 1):
-        U, W, V, g_cam, g_point, cost = problem.normal_equations(state)
+        lin = problem.linearise(state)
+        cost = lin.cost
         improved = False
         while lam < 1e12:
-            d_cam, d_points = problem.solve(U, W, V, g_cam, g_point, lam)
+            d_cam, d_points = problem.solve(lin, lam)
             trial = apply_step(state, d_cam, d_points)
             new_cost = problem.cost(trial)
             if new_cost < cost:

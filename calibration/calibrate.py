@@ -2,29 +2,21 @@
 
 `calibrate` runs the whole solve: connectivity check, start-up reconstruction
 (or the initial rig's poses, whichever reprojects better), a first bundle
-adjustment of poses and focal lengths, then the full model with iterative
-outlier rejection under a shrinking threshold (each round re-admits every
-observation whose error is below the new threshold, and re-solves on the
-inliers). Deterministic: no random state is used (RANSAC in OpenCV is seeded).
+adjustment of poses and focal lengths, then the refinement of calibration.solve
+(outlier rounds, the noise floor, per-camera model selection, the covariance).
+Deterministic: no random state is used (RANSAC in OpenCV is seeded).
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import cv2
 import numpy as np
 
-from calibration.bundle import (
-    BundleInfo,
-    BundleOptions,
-    Observations,
-    active_points,
-    bundle_adjust,
-    reprojection_errors,
-)
+from calibration.bundle import BundleOptions, Observations, reprojection_errors
 from calibration.initialise import (
     BASELINE_UNITS,
     check_connected,
@@ -35,71 +27,13 @@ from calibration.initialise import (
     with_triangulated_points,
 )
 from calibration.model import RigState, free_mask
-from calibration.sighting_points import robust_triangulate_sightings
+from calibration.result import CalibrationOptions, CalibrationResult
 from calibration.sightings import Sightings
+from calibration.solve import Refiner, final_threshold, model_masks
 from irtrack.camera import Camera
 from irtrack.errors import CalibrationError
 
 log = logging.getLogger(__name__)
-
-RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))  # median of |2-D N(0, s^2 I)| / s
-
-
-@dataclass(frozen=True)
-class CalibrationOptions:
-    """Model and solver settings.
-
-    fit_*: which intrinsics bundle adjustment frees (focal always unless fixed).
-    wand_sigma_mm: expected sigma of the wand-length / middle-LED residuals [mm].
-    outlier_px: final rejection threshold on the reprojection error [px]; None
-        = max(min_outlier_px, outlier_sigmas x the robust noise sigma per axis).
-    min_shared: fewest shared sightings linking two cameras.
-    use_initial_poses: "auto" compares the initial rig's poses with the
-        start-up reconstruction and keeps the better; "yes" / "no" force it.
-    """
-
-    fit_focal: bool = True
-    fit_principal_point: bool = False
-    fit_k1: bool = True
-    fit_k2: bool = False
-    wand_sigma_mm: float = 0.02
-    outlier_px: float | None = None
-    min_outlier_px: float = 0.25
-    outlier_sigmas: float = 4.5
-    min_shared: int = 30
-    use_initial_poses: str = "auto"
-    max_iterations: int = 100
-    tolerance: float = 1e-9
-    progress: bool = False
-
-
-@dataclass(frozen=True, eq=False)
-class CalibrationResult:
-    """Calibrated cameras and what the solve saw.
-
-    state: final cameras and points (scene units: mm with a wand).
-    observations: every sighting; errors_px (n,) its final reprojection error;
-    inlier (n,) bool: kept by the outlier rejection.
-    threshold_px: the final rejection threshold; rounds: BundleInfo per solve.
-    """
-
-    state: RigState
-    observations: Observations
-    errors_px: np.ndarray
-    inlier: np.ndarray
-    threshold_px: float
-    gauge_camera: int
-    start: str
-    rounds: list[BundleInfo] = field(default_factory=list)
-
-    @property
-    def cameras(self) -> list[Camera]:
-        return self.state.cameras
-
-    @property
-    def n_outliers(self) -> int:
-        return int((~self.inlier).sum())
-
 
 def _poses_usable(cameras: Sequence[Camera]) -> bool:
     centers = np.stack([c.center_world_mm for c in cameras])
@@ -137,7 +71,7 @@ class _Progress:
 def calibrate(
     sightings: Sightings,
     initial_cameras: Sequence[Camera],
-    options: CalibrationOptions = CalibrationOptions(),
+    options: CalibrationOptions | None = None,
 ) -> CalibrationResult:
     """Calibrate the cameras of `sightings` (same order) from their initial guesses.
 
@@ -147,6 +81,7 @@ def calibrate(
         initial_cameras: per camera intrinsics (and optionally poses) to start from.
         options: model and solver settings.
     """
+    options = CalibrationOptions() if options is None else options
     cv2.setRNGSeed(0)
     cams = list(initial_cameras)
     if [c.name for c in cams] != list(sightings.camera_names):
@@ -189,79 +124,31 @@ def calibrate(
         wand_sigma_mm=options.wand_sigma_mm, gauge_camera=root, scale_prior=scale_prior,
         max_iterations=options.max_iterations, tolerance=options.tolerance)
     progress = _Progress(options.progress, total=options.max_iterations)
-    rounds: list[BundleInfo] = []
+    refiner = Refiner(obs, sightings, bundle_options, options, progress)
     try:
         errors = reprojection_errors(state, obs)
         inlier = np.isfinite(errors)
         # stage 1: poses, points and focal length only, a loose robust loss
-        free = free_mask(sightings.n_cams, root, fit_focal=options.fit_focal, fit_k1=False)
+        free = free_mask(sightings.n_cams, root, ("f",) if options.fit_focal else ())
         median = float(np.median(errors[inlier]))
         inlier &= errors < max(10.0 * median, 5.0)  # gross outliers out from the start
         progress.stage("bundle adjustment: poses + focal")
-        state, info = bundle_adjust(
-            state, obs, inlier, free, replace(bundle_options, tolerance=1e-5, max_iterations=40),
-            max(2.0 * median, 1.0), progress)
-        rounds.append(info)
-        # stage 2: the full model, outliers rejected under a shrinking threshold
-        free = free_mask(sightings.n_cams, root, fit_focal=options.fit_focal,
-                         fit_principal_point=options.fit_principal_point,
-                         fit_k1=options.fit_k1, fit_k2=options.fit_k2)
+        state = refiner.bundle(state, inlier, free, max(2.0 * median, 1.0), tolerance=1e-5,
+                               max_iterations=40)
+        # stage 2: the models, outliers rejected under a shrinking threshold
         errors = reprojection_errors(state, obs)
         finite = np.isfinite(errors)
         threshold = max(8.0 * float(np.median(errors[finite])),
-                        4.0 * _final_threshold(errors[finite], options))
-        solved = None
-        for _ in range(12):
-            inlier = finite & (errors < threshold)
-            if solved is not None and np.array_equal(inlier, solved):
-                if threshold <= _final_threshold(errors[inlier], options) * (1.0 + 1e-9):
-                    break
-                threshold = max(_final_threshold(errors[inlier], options), threshold / 2.0)
-                continue  # same inliers as the last solve: nothing to re-solve
-            solved = inlier
-            progress.stage(f"bundle adjustment: threshold {threshold:.3g} px")
-            state, info = bundle_adjust(state, obs, inlier, free, bundle_options,
-                                        huber_px=threshold, progress=progress)
-            rounds.append(info)
-            state = _retriangulate_inactive(state, sightings, obs, inlier, threshold)
-            errors = reprojection_errors(state, obs)
-            finite = np.isfinite(errors)
-            final = _final_threshold(errors[finite & (errors < threshold)], options)
-            if threshold <= final * (1.0 + 1e-9):
-                changed = int(((finite & (errors < final)) != inlier).sum())
-                if changed <= max(2, len(obs) // 5000):  # stable: a few flip at the border
-                    threshold = final
-                    break
-            threshold = max(final, threshold / 2.0)
+                        4.0 * final_threshold(errors[finite], options))
+        base, allowed = model_masks(sightings.n_cams, root, options)
+        refined = refiner.run(state, base, allowed, threshold,
+                              "rigid" if wand is not None else "similarity")
     finally:
         progress.close()
-    inlier = np.isfinite(errors) & (errors < threshold)
-    return CalibrationResult(state, obs, errors, inlier, float(threshold), root, start, rounds)
-
-
-def _retriangulate_inactive(state: RigState, sightings: Sightings, obs: Observations,
-                            inlier: np.ndarray, threshold_px: float) -> RigState:
-    """Points that bundle adjustment left out (< 2 inliers) re-triangulated robustly,
-    so their good sightings can come back in the next round."""
-    inactive = ~active_points(obs, inlier)
-    if not inactive.any():
-        return state
-    f, p = np.nonzero(inactive)
-    points = robust_triangulate_sightings(state, sightings.uv_px[:, f, p], threshold_px)
-    ok = np.isfinite(points).all(1)
-    new = state.points.copy()
-    new[f[ok], p[ok]] = points[ok]
-    return state.with_points(new)
-
-
-def _final_threshold(errors: np.ndarray, options: CalibrationOptions) -> float:
-    """Final outlier threshold [px]: fixed, or outlier_sigmas robust sigmas per axis."""
-    if options.outlier_px is not None:
-        return float(options.outlier_px)
-    if len(errors) == 0:
-        return options.min_outlier_px
-    sigma = float(np.median(errors)) / RAYLEIGH_MEDIAN
-    return max(options.min_outlier_px, options.outlier_sigmas * sigma)
+    return CalibrationResult(
+        refined.state, obs, refined.errors_px, refined.inlier, refined.threshold_px, root,
+        start, refiner.rounds, refined.free, refined.decisions, refined.uncertainty,
+        refined.residuals, refined.noise_source, refined.selection_rounds)
 
 
 def result_with_state(result: CalibrationResult, state: RigState) -> CalibrationResult:

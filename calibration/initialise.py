@@ -216,7 +216,7 @@ def startup_score(state: RigState, sightings: Sightings, root: int,
     inlier = np.isfinite(errors)
     if inlier.sum() < 10:
         return np.inf
-    free = free_mask(len(state.names), root, fit_focal=False, fit_k1=False)
+    free = free_mask(len(state.names), root, ())
     options = BundleOptions(gauge_camera=root, max_iterations=iterations,
                             scale_prior=(farthest_camera(state, root), BASELINE_UNITS)
                             if sightings.wand_offsets_mm is None else None,

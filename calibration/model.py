@@ -5,12 +5,16 @@ points) and a frozen `Layout` (which camera parameters are free); nothing is
 mutated: `apply_step` returns a new state. Cameras are rebuilt once at the end
 (`RigState.cameras`).
 
-Per-camera step vector, 11 entries (CAMERA_PARAMETERS): a rotation increment
+Per-camera step vector, 13 entries (CAMERA_PARAMETERS): a rotation increment
 w (3) applied on the left, R' = exp([w]x) R (so the parametrisation never meets
 the Rodrigues singularity at pi, cameras looking up have R near a half turn); a
 translation increment (3) [scene units, mm with a wand]; focal length f [px]
-(fy = aspect * f, aspect fixed); principal point cx, cy [px]; radial k1, k2.
-p1, p2, k3 stay as given.
+(fy = aspect * f, aspect fixed); principal point cx, cy [px]; radial k1, k2;
+tangential p1, p2. k3 stays as given.
+
+A camera's model is the set of its intrinsics that bundle adjustment moves, by
+name (INTRINSICS: f, cx, cy, k1, k2, p1, p2); `free_mask` turns models into the
+(n_cams, 13) mask of free parameters.
 """
 
 from __future__ import annotations
@@ -25,11 +29,15 @@ from irtrack.camera import (
     rodrigues_from_rotation,
     rotation_from_rodrigues,
 )
+from irtrack.errors import CalibrationError
 
-CAMERA_PARAMETERS = ("wx", "wy", "wz", "tx", "ty", "tz", "f", "cx", "cy", "k1", "k2")
+CAMERA_PARAMETERS = ("wx", "wy", "wz", "tx", "ty", "tz", "f", "cx", "cy", "k1", "k2", "p1",
+                     "p2")
 N_CAMERA_PARAMETERS = len(CAMERA_PARAMETERS)
 POSE = slice(0, 6)
-FOCAL, PRINCIPAL, K1, K2 = 6, slice(7, 9), 9, 10
+FOCAL, PRINCIPAL, K1, K2, TANGENTIAL = 6, slice(7, 9), 9, 10, slice(11, 13)
+INTRINSICS = CAMERA_PARAMETERS[6:]
+INDEX = {name: i for i, name in enumerate(CAMERA_PARAMETERS)}
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -113,15 +121,29 @@ class RigState:
 
 
 def apply_step(state: RigState, d_cam: np.ndarray, d_points: np.ndarray) -> RigState:
-    """New state after increments d_cam (n_cams, 11) and d_points (n_frames, n_points, 3)."""
+    """New state after increments d_cam (n_cams, 13) and d_points (n_frames, n_points, 3)."""
     R = np.stack([rotation_from_rodrigues(w) @ r for w, r in zip(d_cam[:, :3], state.R,
                                                                  strict=True)])
     dist = state.dist.copy()
     dist[:, 0] += d_cam[:, K1]
     dist[:, 1] += d_cam[:, K2]
+    dist[:, 2:4] += d_cam[:, TANGENTIAL]
     return replace(state, R=R, t=state.t + d_cam[:, 3:6], f=state.f + d_cam[:, FOCAL],
                    pp=state.pp + d_cam[:, PRINCIPAL], dist=dist,
                    points=state.points + d_points)
+
+
+def camera_runs(cam: np.ndarray) -> list[tuple[int, slice | np.ndarray]]:
+    """(camera, its observations) pairs: slices when `cam` is sorted (observations come
+    camera by camera, calibration.bundle.Observations), boolean masks otherwise."""
+    cam = np.asarray(cam)
+    if len(cam) == 0:
+        return []
+    if np.all(cam[1:] >= cam[:-1]):
+        starts = np.flatnonzero(np.r_[True, cam[1:] != cam[:-1]])
+        ends = np.r_[starts[1:], len(cam)]
+        return [(int(cam[a]), slice(a, b)) for a, b in zip(starts, ends, strict=True)]
+    return [(int(c), cam == c) for c in np.unique(cam)]
 
 
 def project(state: RigState, cam: np.ndarray, points_world: np.ndarray,
@@ -132,14 +154,14 @@ def project(state: RigState, cam: np.ndarray, points_world: np.ndarray,
         state: cameras.
         cam: (n,) camera index of each observation.
         points_world: (n, 3) world points.
-        jacobians: also return d uv / d camera step (n, 2, 11) and d uv / d point (n, 2, 3).
+        jacobians: also return d uv / d camera step (n, 2, 13) and d uv / d point (n, 2, 3).
 
     Returns:
         uv (n, 2) distorted pixels (NaN at or behind the camera)[, J_cam, J_point].
     """
     Xc = np.empty_like(points_world, dtype=np.float64)
-    for c in np.unique(cam):  # per camera: one small matrix product
-        mine = cam == c
+    runs = camera_runs(cam)
+    for c, mine in runs:  # per camera: one small matrix product
         Xc[mine] = points_world[mine] @ state.R[c].T + state.t[c]
     k1, k2, p1, p2, k3 = dist = [state.dist[cam, i] for i in range(5)]
     f = state.f[cam]
@@ -173,8 +195,7 @@ def project(state: RigState, cam: np.ndarray, points_world: np.ndarray,
     dxy_dXc[:, 1, 2] = -y * inv_z
     duv_dXc = duv_dxy @ dxy_dXc
     J_point = np.empty((n, 2, 3))
-    for c in np.unique(cam):
-        mine = cam == c
+    for c, mine in runs:
         J_point[mine] = duv_dXc[mine] @ state.R[c]
     J_cam = np.zeros((n, 2, N_CAMERA_PARAMETERS))
     # R' = exp([w]x) R: d(R X)/dw = -[R X]x
@@ -187,22 +208,49 @@ def project(state: RigState, cam: np.ndarray, points_world: np.ndarray,
     J_cam[:, 1, 8] = 1.0
     J_cam[:, 0, K1], J_cam[:, 1, K1] = f * x * r2, fy * y * r2
     J_cam[:, 0, K2], J_cam[:, 1, K2] = f * x * r2 * r2, fy * y * r2 * r2
+    J_cam[:, 0, 11], J_cam[:, 1, 11] = f * 2.0 * x * y, fy * (r2 + 2.0 * y * y)
+    J_cam[:, 0, 12], J_cam[:, 1, 12] = f * (r2 + 2.0 * x * x), fy * 2.0 * x * y
     return uv, J_cam, J_point
 
 
-def free_mask(n_cams: int, gauge_camera: int, fit_focal: bool = True,
-              fit_principal_point: bool = False, fit_k1: bool = True,
-              fit_k2: bool = False) -> np.ndarray:
-    """(n_cams, 11) bool: which camera parameters bundle adjustment moves.
+def check_model(names, where: str = "model") -> tuple[str, ...]:
+    """Validate intrinsic names -> a tuple in INTRINSICS order; cx/cy and p1/p2 go in pairs."""
+    names = set(names)
+    unknown = sorted(names - set(INTRINSICS))
+    if unknown:
+        raise CalibrationError(f"{where}: unknown parameter(s) {', '.join(unknown)}; choose"
+                               f" from {', '.join(INTRINSICS)} (pp = cx,cy)")
+    for a, b in (("cx", "cy"), ("p1", "p2")):
+        if (a in names) != (b in names):
+            raise CalibrationError(f"{where}: {a} and {b} are freed together; give both or"
+                                   " neither")
+    return tuple(n for n in INTRINSICS if n in names)
 
-    The gauge camera's pose is fixed (6 of the 7 gauge freedoms; the scale is
-    fixed by the wand or by a baseline prior).
+
+def free_mask(n_cams: int, gauge_camera: int | None, models=("f", "k1")) -> np.ndarray:
+    """(n_cams, 13) bool: which camera parameters bundle adjustment moves.
+
+    Args:
+        n_cams: number of cameras.
+        gauge_camera: the camera whose pose is fixed (6 of the 7 gauge freedoms; the
+            scale is fixed by the wand or by a baseline prior); None when a surveyed
+            target fixes the gauge and every pose is free.
+        models: the intrinsics to free, one collection of names for every camera or a
+            sequence of n_cams collections (one per camera).
     """
+    if len(models) == n_cams and all(not isinstance(m, str) for m in models):
+        per_camera = [check_model(m) for m in models]
+    else:
+        per_camera = [check_model(models)] * n_cams
     mask = np.zeros((n_cams, N_CAMERA_PARAMETERS), dtype=bool)
     mask[:, POSE] = True
-    mask[gauge_camera, POSE] = False
-    mask[:, FOCAL] = fit_focal
-    mask[:, PRINCIPAL] = fit_principal_point
-    mask[:, K1] = fit_k1
-    mask[:, K2] = fit_k2
+    if gauge_camera is not None:
+        mask[gauge_camera, POSE] = False
+    for c, model in enumerate(per_camera):
+        mask[c, [INDEX[n] for n in model]] = True
     return mask
+
+
+def model_of(mask_row: np.ndarray) -> tuple[str, ...]:
+    """The freed intrinsics of one camera's mask row, in INTRINSICS order."""
+    return tuple(n for n in INTRINSICS if mask_row[INDEX[n]])

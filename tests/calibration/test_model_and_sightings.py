@@ -40,7 +40,8 @@ def test_jacobians_match_central_differences():
     """Analytic d uv / d (camera step, point) vs central differences: agree to 1e-5
     relative (measured ~3e-10 of the column scale)."""
     _, state = _state()
-    state = apply_step(state, np.tile([0, 0, 0, 0, 0, 0, 0, 0, 0, 0.01, 0.003], (5, 1)),
+    state = apply_step(state, np.tile([0, 0, 0, 0, 0, 0, 0, 0, 0, 0.01, 0.003, 0.001, -0.002],
+                                      (5, 1)),
                        np.zeros((1, 1, 3)))
     X = RNG.normal(0, 300, (60, 3))
     cam = RNG.integers(0, 5, 60)
