@@ -19,6 +19,7 @@ from controller.imndi import (
     ImndiConfig,
     ImndiController,
     bound_effectiveness,
+    error_dynamics_roots,
     safe_inverse_solve,
 )
 from controller.metrics import (
@@ -50,6 +51,7 @@ __all__ = [
     "backlash_metrics",
     "bound_effectiveness",
     "cycle_metrics",
+    "error_dynamics_roots",
     "fit_static_map",
     "improvement_percent",
     "loop_geometry",
