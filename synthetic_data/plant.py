@@ -37,7 +37,7 @@ _SECTIONS = {
         "limit_deg": "servo_limit_deg",
         "deadband_deg": "servo_deadband_deg",
     },
-    "backlash": {"width_deg": "backlash_width_deg"},
+    "backlash": {"width_deg": "backlash_width_deg", "widths_deg": "backlash_widths_deg"},
     "kinematics": {
         "gain_mm_per_deg": "gain_mm_per_deg",
         "coupling": "coupling",
@@ -63,6 +63,8 @@ class PlantParams:
     servo_limit_deg: float = 30.0
     servo_deadband_deg: float = 0.2
     backlash_width_deg: float = 6.0
+    # per-servo play (12,) deg overriding backlash_width_deg; () = every servo has that width
+    backlash_widths_deg: tuple[float, ...] = ()
     gain_mm_per_deg: float = 0.2
     coupling: float = 0.2
     stiffening: float = 0.15
@@ -81,6 +83,10 @@ class PlantParams:
         for name in ("servo_deadband_deg", "backlash_width_deg", "stiffening"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"plant {name} must be >= 0, found {getattr(self, name)}")
+        widths = self.backlash_widths_deg
+        if widths and (len(widths) != N_STATIONS or not all(w >= 0 for w in widths)):
+            raise ConfigError(f"plant backlash_widths_deg must be {N_STATIONS} widths >= 0 (one"
+                              f" per servo) or empty, found {widths!r}")
         if self.rate_hz < 1000.0:
             raise ConfigError(
                 f"plant rate_hz must be >= 1000 (fine integration), found {self.rate_hz}"
@@ -116,6 +122,13 @@ class PlantParams:
                         f"{source}: unknown key '{key}' in [{section}]; expected one of "
                         f"{sorted(_SECTIONS[section])}"
                     )
+                if key == "widths_deg":
+                    if not isinstance(value, list) or not all(
+                            isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+                        raise ConfigError(f"{source}: [backlash] widths_deg must be a list of "
+                                          f"{N_STATIONS} numbers (deg), found {value!r}")
+                    values["backlash_widths_deg"] = tuple(float(v) for v in value)
+                    continue
                 if not isinstance(value, int | float) or isinstance(value, bool):
                     raise ConfigError(f"{source}: [{section}] {key} must be a number, "
                                       f"found {value!r}")
@@ -125,12 +138,19 @@ class PlantParams:
             if key not in names:
                 raise ConfigError(f"unknown plant parameter '{key}'; expected one of "
                                   f"{sorted(names)}")
-        values.update({k: float(v) for k, v in overrides.items()})
+        values.update({k: tuple(map(float, v)) if k == "backlash_widths_deg" else float(v)
+                       for k, v in overrides.items()})
         return cls(**values)
 
     @property
     def step_s(self) -> float:
         return 1.0 / self.rate_hz
+
+    def backlash_per_servo_deg(self) -> np.ndarray:
+        """(12,) play width of each servo, deg."""
+        if self.backlash_widths_deg:
+            return np.asarray(self.backlash_widths_deg, dtype=float)
+        return np.full(N_STATIONS, self.backlash_width_deg)
 
 
 def kinematic_matrix(params: PlantParams) -> np.ndarray:
@@ -157,7 +177,8 @@ def _integrate(state, u, n_steps, h, k_a, c_a, k_f, c_f, deadband, rate, lim, ha
     """Fine-step integration of the twelve stations (semi-implicit Euler), compiled.
 
     state (5, 12) = servo angle [deg], rate [deg/s], backlash output [deg], z [mm],
-    z rate [mm/s], updated in place; u (12,) commands [deg] held; m (12, 12) kinematic
+    z rate [mm/s], updated in place; u (12,) commands [deg] held; half (12,) half play width
+    per servo [deg]; m (12, 12) kinematic
     matrix [mm/deg]; out (n_steps, 12) receives z after each step (or has 0 rows).
     Per station and step:
         e  = deadband(u - a)                           servo error [deg]
@@ -180,7 +201,7 @@ def _integrate(state, u, n_steps, h, k_a, c_a, k_f, c_f, deadband, rate, lim, ha
             if a[i] > lim or a[i] < -lim:
                 a[i] = min(max(a[i], -lim), lim)
                 ad[i] = 0.0
-            b[i] = min(max(b[i], a[i] - half), a[i] + half)
+            b[i] = min(max(b[i], a[i] - half[i]), a[i] + half[i])
         for i in range(n):
             acc = 0.0
             for j in range(n):
@@ -205,6 +226,7 @@ class MorphingPlant:
         self.wn = 2 * np.pi * p.servo_natural_frequency_hz
         self.wf = 2 * np.pi * p.mode_frequency_hz
         self.matrix = kinematic_matrix(p)
+        self.half_play_deg = 0.5 * p.backlash_per_servo_deg()
         self.reset()
 
     def reset(self) -> None:
@@ -238,7 +260,7 @@ class MorphingPlant:
                           self.z_rate_mm_s])
         _integrate(state, u, int(n_steps), h, wn * wn, 2 * p.servo_damping * wn, wf * wf,
                    2 * p.mode_damping * wf, p.servo_deadband_deg, p.servo_rate_limit_deg_s,
-                   p.servo_limit_deg, 0.5 * p.backlash_width_deg,
+                   p.servo_limit_deg, self.half_play_deg,
                    p.stiffening / p.servo_limit_deg**2, self.matrix, out_buf)
         if out is not None:
             out[:n_steps] = out_buf
