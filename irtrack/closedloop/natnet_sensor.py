@@ -147,6 +147,7 @@ class NatNetSensor:
         self._clock_hz: float | None = None
         self._offset_s = np.inf  # this host's clock - the source's [s], smallest seen
         self._last_number: int | None = None
+        self._arrivals = (0, 0.0, 0.0)  # frames received, first and last arrival [s]
         self._client = None
 
     # -- the protocol of loop.Sensor, refused
@@ -279,6 +280,10 @@ class NatNetSensor:
         if model is None:
             self.stats.frames_before_model += 1
             return
+        self._arrivals = (self._arrivals[0] + 1, self._arrivals[1] or t_rx, t_rx)
+        n_rx, first, last = self._arrivals
+        if n_rx > 1 and last > first:
+            self.frame_rate_hz = (n_rx - 1) / (last - first)
         sfx = frame.suffix
         hz = self._estimate_clock(sfx.stamp_camera_mid_exposure, sfx.timestamp)
         if hz is None:
@@ -302,9 +307,6 @@ class NatNetSensor:
             self.stats.frames += 1
             sample = NatNetSample(self.stats.frames, number, t_mid, latency, z)
             self.samples.append(sample)
-            if len(self.samples) > 1:
-                span = self.samples[-1].t_mid_s - self.samples[0].t_mid_s
-                self.frame_rate_hz = (len(self.samples) - 1) / span if span > 0 else np.nan
 
     def _estimate_clock(self, mid_ticks: int, timestamp_s: float) -> float | None:
         if self._clock0 is None:

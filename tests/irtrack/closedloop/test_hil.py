@@ -8,6 +8,8 @@ import pytest
 from irtrack.closedloop.hil import SERVO_CHANNELS, SERVO_DEVICE_ID, HilPlant
 from irtrack.servo_link import encode_command
 
+pytestmark = pytest.mark.slow  # the plant's and the renderer's kernels compile first
+
 
 @pytest.fixture(scope="module")
 def hil_class_warm():
