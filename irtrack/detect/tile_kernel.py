@@ -42,6 +42,10 @@ from irtrack.detect.tile_centroid import (
     blob_centroid,
 )
 from irtrack.detect.tile_pixels import (
+    MODEL_AMPLITUDE,
+    MODEL_SIGMA,
+    MODEL_U,
+    MODEL_V,
     BlobModels,
     BlobPatch,
     CameraPass,
@@ -201,37 +205,37 @@ def find_blobs(images, levels, pred, settings, results, patches, good, peaks, mo
 
 
 @njit(cache=True, error_model="numpy")
-def near_models(models, peaks, g, lo, hi, reach):
-    """models.near[:n] <- the models of blobs lo .. hi - 1 whose rounded centroid lies
-    within +-reach of blob g's peak [px] (those that can reach its windows) -> n."""
+def near_models(models, on, peaks, g, lo, hi, reach):
+    """models.near[:n] <- the models (on) of blobs lo .. hi - 1 whose rounded centroid
+    lies within +-reach of blob g's peak [px] (those that can reach its windows) -> n."""
     n = 0
     for g2 in range(lo, hi):
-        if models.on[g2] and abs(np.rint(models.uv_px[g2, 0]) - peaks[g, 0]) <= reach \
-                and abs(np.rint(models.uv_px[g2, 1]) - peaks[g, 1]) <= reach:
+        if on[g2] and abs(np.rint(models.params[g2, MODEL_U]) - peaks[g, 0]) <= reach \
+                and abs(np.rint(models.params[g2, MODEL_V]) - peaks[g, 1]) <= reach:
             models.near[n] = g2
             n += 1
     return n
 
 
 @njit(cache=True, error_model="numpy")
-def update_models(models, columns, good, peaks, n_markers):
-    """models <- the blobs of this pass (columns (n_cams, n_markers, N_COLUMNS)): on for
-    a good blob with a valid centroid, once per peak pixel and camera."""
+def update_models(models, on, columns, good, peaks, n_markers):
+    """models <- the blobs of this pass (columns (n_cams, n_markers, N_COLUMNS)); on (n,)
+    bool <- a good blob with a valid centroid, once per peak pixel and camera."""
     for c in range(columns.shape[0]):
         lo = c * n_markers
         for g in range(lo, lo + n_markers):
             m = g - lo
-            on = good[g] and columns[c, m, COL_OK] > 0
-            if on:
+            first = good[g] and columns[c, m, COL_OK] > 0
+            if first:
                 for g2 in range(lo, g):
                     if good[g2] and peaks[g2, 0] == peaks[g, 0] and peaks[g2, 1] == peaks[g, 1]:
-                        on = False
+                        first = False
                         break
-            models.on[g] = on
-            models.uv_px[g, 0] = columns[c, m, COL_U]
-            models.uv_px[g, 1] = columns[c, m, COL_V]
-            models.sigma_px[g] = columns[c, m, COL_SIGMA]
-            models.amplitude_dn[g] = columns[c, m, COL_AMPLITUDE]
+            on[g] = first
+            models.params[g, MODEL_U] = columns[c, m, COL_U]
+            models.params[g, MODEL_V] = columns[c, m, COL_V]
+            models.params[g, MODEL_SIGMA] = columns[c, m, COL_SIGMA]
+            models.params[g, MODEL_AMPLITUDE] = columns[c, m, COL_AMPLITUDE]
 
 
 @njit(cache=True, error_model="numpy")
@@ -250,6 +254,7 @@ def measure_blobs(images, levels, settings, results, patches, good, peaks, model
     reach = models.radius_px + 3 * r + 2  # model box + window + two re-centrings
     out = np.zeros(N_COLUMNS)
     complete = np.zeros(n_cams * n_markers, np.bool_)
+    on = np.zeros(n_cams * n_markers, np.bool_)  # the blob has a model
     for rnd in range(settings.impute_rounds + 1):
         for c in range(n_cams):
             lo = c * n_markers
@@ -258,13 +263,12 @@ def measure_blobs(images, levels, settings, results, patches, good, peaks, model
                 if not good[g] or (rnd > 0 and complete[g]):
                     continue
                 m = g - lo
-                n_models = near_models(models, peaks, g, lo, hi, reach) if rnd > 0 else 0
+                n_models = near_models(models, on, peaks, g, lo, hi, reach) if rnd > 0 else 0
                 cam = CameraPass(c, levels.fill_dn[c], levels.background_dn[c],
                                  levels.threshold_dn[c], levels.saturation_dn[c], rnd > 0,
                                  n_models)
-                blob = BlobPatch(peaks[g, 0], peaks[g, 1], patch_values, patch_signal,
-                                 patches.known[g], patches.unsent[g])
-                patch_pass(blob, cam, models)
+                blob = BlobPatch(peaks[g, 0], peaks[g, 1], patch_values, patch_signal)
+                patch_pass(blob, patches.known[g], patches.unsent[g], cam, models)
                 blob_centroid(out, blob, win, images, cam, models, settings.window_sigma_px,
                               settings.n_iterations)
                 for q in range(N_COLUMNS):
@@ -273,7 +277,7 @@ def measure_blobs(images, levels, settings, results, patches, good, peaks, model
                     complete[g] = out[COL_IN_PATCH] > 0 and not patches.unsent[g].any()
         if rnd == settings.impute_rounds or complete[good].all():
             break
-        update_models(models, results.columns, good, peaks, n_markers)
+        update_models(models, on, results.columns, good, peaks, n_markers)
 
 
 @njit(cache=True, error_model="numpy")
@@ -310,32 +314,33 @@ def finish_statuses(images, settings, results, good, peaks):
 
 
 @njit(cache=True, error_model="numpy")
-def tile_windows_kernel(images, levels, pred, settings, results, patches):
+def tile_windows_kernel(images, tile_cam, origins_px, levels, pred, settings, results,
+                        patches):
     """All cameras and markers of one frame set: peak search, checks, centroid passes,
     statuses (irtrack.detect.windows.detect_windows's, on tiles; the centroids of
     irtrack.detect.object_frame.detect_object_frame, imputation included).
 
-    images TileImages (its lut is filled here and restored to -1 on return); levels
-    CameraLevels; pred (n_cams, n_markers, 2) predicted (u, v) [px], NaN = none;
+    images TileImages, its lut all -1: filled here from tile_cam (n_tiles,) int64 (the
+    camera of each tile) and origins_px (n_tiles, 2) int64 (u0, v0), restored on return;
+    levels CameraLevels; pred (n_cams, n_markers, 2) predicted (u, v) [px], NaN = none;
     settings KernelSettings; results WindowResults (written); patches PatchScratch.
     """
     t = images.tile_px
     n_cams, n_markers = pred.shape[0], pred.shape[1]
     for b in range(images.tiles.shape[0]):
-        images.lut[images.tile_cam[b], images.origins_px[b, 1] // t,
-                   images.origins_px[b, 0] // t] = b
+        images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = b
     n = n_cams * n_markers
     r = settings.window_radius_px
     k = 2 * r + 1
     p = patches.known.shape[1]
     good = np.zeros(n, np.bool_)
     peaks = np.zeros((n, 2), np.int64)
-    models = BlobModels(np.zeros((n, 2)), np.ones(n), np.zeros(n), np.zeros(n, np.bool_),
-                        r + IMPUTE_EXTRA_PX, np.zeros(n_markers, np.int64),
-                        np.zeros((n_markers, max(p, k))), np.zeros((n_markers, max(p, k))))
+    params = np.zeros((n, 4))
+    params[:, MODEL_SIGMA] = 1.0
+    models = BlobModels(params, r + IMPUTE_EXTRA_PX, np.zeros(n_markers, np.int64),
+                        np.zeros((2, n_markers, max(p, k))))
     find_blobs(images, levels, pred, settings, results, patches, good, peaks, models)
     measure_blobs(images, levels, settings, results, patches, good, peaks, models)
     finish_statuses(images, settings, results, good, peaks)
     for b in range(images.tiles.shape[0]):
-        images.lut[images.tile_cam[b], images.origins_px[b, 1] // t,
-                   images.origins_px[b, 0] // t] = -1
+        images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = -1

@@ -29,18 +29,22 @@ from numba import njit
 class TileImages(NamedTuple):
     """The pixels of every camera of one frame set, read through the tile grid.
 
-    tiles (n_tiles, t, t) uint8/uint16 of all cameras; tile_cam (n_tiles,) int64 camera
-    of each tile; origins_px (n_tiles, 2) int64 (u0, v0); lut (n_cams, grid_h, grid_w)
-    int32 tile index, -1 = not sent (all -1 between calls: the kernel fills it and
-    restores it); tile_px t; sizes_px (n_cams, 2) int64 sensor (width, height).
+    tiles (n_tiles, t, t) uint8/uint16 of all cameras; lut (n_cams, grid_h, grid_w) int32
+    index into tiles of tile (v // t, u // t) of each camera, -1 = not sent; tile_px t;
+    sizes_px (n_cams, 2) int64 sensor (width, height).
     """
 
     tiles: np.ndarray
-    tile_cam: np.ndarray
-    origins_px: np.ndarray
     lut: np.ndarray
     tile_px: int
     sizes_px: np.ndarray
+
+
+# columns of BlobModels.params
+MODEL_U = 0  # centroid u [px]
+MODEL_V = 1  # centroid v [px]
+MODEL_SIGMA = 2  # blob sigma [px]
+MODEL_AMPLITUDE = 3  # Gaussian amplitude above background [DN]
 
 
 class BlobModels(NamedTuple):
@@ -48,21 +52,19 @@ class BlobModels(NamedTuple):
 
         model(u, v) = sum_q A_q exp(-(u - u_q)^2 / 2 s_q^2) exp(-(v - v_q)^2 / 2 s_q^2)
 
-    over the blobs q = near[:n] that can reach a window, each zero beyond
-    +-radius_px of its rounded centroid. uv_px (n_blobs, 2) [px], sigma_px (n_blobs,)
-    [px], amplitude_dn (n_blobs,) [DN]; on (n_blobs,) bool, the blob has a model (found,
-    and the first window of its peak pixel); near (n_markers,) int64; gu, gv
-    (n_markers, K) scratch of the separable profiles (gv carries the amplitude).
+    over the blobs q = near[:n] that can reach a window, each zero beyond +-radius_px
+    of its rounded centroid. params (n_blobs, 4) float64 rows (MODEL_U, MODEL_V,
+    MODEL_SIGMA, MODEL_AMPLITUDE); near (n_markers,) int64; profiles (2, n_markers, K)
+    float64 scratch of the separable factors of near[q] over a window: profiles[0, q] =
+    exp(-(u - u_q)^2 / 2 s_q^2) along u, profiles[1, q] = A_q exp(-(v - v_q)^2 / 2 s_q^2)
+    along v. (Few arrays: every array a compiled function receives costs a reference
+    count update on entry and exit.)
     """
 
-    uv_px: np.ndarray
-    sigma_px: np.ndarray
-    amplitude_dn: np.ndarray
-    on: np.ndarray
+    params: np.ndarray
     radius_px: int
     near: np.ndarray
-    gu: np.ndarray
-    gv: np.ndarray
+    profiles: np.ndarray
 
 
 class CameraPass(NamedTuple):
@@ -81,14 +83,12 @@ class CameraPass(NamedTuple):
 
 class BlobPatch(NamedTuple):
     """The pixels around one blob's peak (u_px, v_px) for one pass: values and signal
-    (= values - background) (P, P) float64, from known / unsent (PatchScratch rows)."""
+    (= values - background) (P, P) float64."""
 
     u_px: int
     v_px: int
     values: np.ndarray
     signal: np.ndarray
-    known: np.ndarray
-    unsent: np.ndarray
 
 
 class Window(NamedTuple):
@@ -112,24 +112,27 @@ class Masks(NamedTuple):
 
 @njit(cache=True, error_model="numpy")
 def model_profiles(models, n_models, u0, v0, k):
-    """gu[q, j], gv[q, j] <- the profiles of model near[q] at columns u0 + j and rows
-    v0 + j, j < k (see BlobModels), zero beyond +-radius_px of its rounded centroid."""
+    """profiles[:, q, j] <- the factors of model near[q] at column u0 + j and row v0 + j,
+    j < k (see BlobModels), zero beyond +-radius_px of its rounded centroid."""
+    gu = models.profiles[0]
+    gv = models.profiles[1]
     for q in range(n_models):
         b = models.near[q]
-        cu = models.uv_px[b, 0]
-        cv = models.uv_px[b, 1]
-        s = models.sigma_px[b]
+        cu = models.params[b, MODEL_U]
+        cv = models.params[b, MODEL_V]
+        s = models.params[b, MODEL_SIGMA]
+        a = models.params[b, MODEL_AMPLITUDE]
         ru = np.rint(cu)
         rv = np.rint(cv)
         for j in range(k):
             u = u0 + j
             # gu = exp(-(u - u_q)^2 / 2 s^2)
-            models.gu[q, j] = (math.exp(-0.5 * ((u - cu) / s) ** 2)
-                               if abs(u - ru) <= models.radius_px else 0.0)
+            gu[q, j] = (math.exp(-0.5 * ((u - cu) / s) ** 2)
+                        if abs(u - ru) <= models.radius_px else 0.0)
             v = v0 + j
             # gv = A exp(-(v - v_q)^2 / 2 s^2)
-            models.gv[q, j] = (models.amplitude_dn[b] * math.exp(-0.5 * ((v - cv) / s) ** 2)
-                               if abs(v - rv) <= models.radius_px else 0.0)
+            gv[q, j] = (a * math.exp(-0.5 * ((v - cv) / s) ** 2)
+                        if abs(v - rv) <= models.radius_px else 0.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -143,6 +146,8 @@ def fill_window(out, images, cam, cu, cv, models):
     h = images.sizes_px[cam.camera, 1]
     if cam.use_model:
         model_profiles(models, cam.n_models, cu - r, cv - r, k)
+    gu = models.profiles[0]
+    gv = models.profiles[1]
     # tile column / pixel within it of each window column: k integer divisions, not k^2
     u0 = cu - r
     tu0 = u0 // t
@@ -165,7 +170,7 @@ def fill_window(out, images, cam, cu, cv, models):
                 # background + sum_q gv[q, i] gu[q, j]
                 s = 0.0
                 for q in range(cam.n_models):
-                    s += models.gv[q, i] * models.gu[q, j]
+                    s += gv[q, i] * gu[q, j]
                 out[i, j] = cam.background_dn + s
             else:
                 out[i, j] = cam.fill_dn
@@ -188,21 +193,23 @@ def read_known(known, unsent, images, cam, pu, pv, models):
 
 
 @njit(cache=True, error_model="numpy")
-def patch_pass(blob, cam, models):
-    """blob.values (P, P) <- blob.known with its unsent pixels read as in fill_window;
-    blob.signal <- values - background."""
+def patch_pass(blob, known, unsent, cam, models):
+    """blob.values (P, P) <- known (P, P) with the unsent (P, P) pixels read as in
+    fill_window; blob.signal <- values - background."""
     p = blob.values.shape[0]
     r = p // 2
     if cam.use_model:
         model_profiles(models, cam.n_models, blob.u_px - r, blob.v_px - r, p)
+    gu = models.profiles[0]
+    gv = models.profiles[1]
     for i in range(p):
         for j in range(p):
-            if not blob.unsent[i, j]:
-                val = blob.known[i, j]
+            if not unsent[i, j]:
+                val = known[i, j]
             elif cam.use_model:
                 acc = 0.0
                 for q in range(cam.n_models):
-                    acc += models.gv[q, i] * models.gu[q, j]
+                    acc += gv[q, i] * gu[q, j]
                 val = cam.background_dn + acc
             else:
                 val = cam.fill_dn

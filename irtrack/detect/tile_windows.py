@@ -142,7 +142,7 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
                if sum(counts) else np.zeros((0, 2), np.int64))
     tile_cam = np.repeat(np.arange(n_cams), counts)
     lut = _lut(n_cams, int(-(-sizes[:, 1].max() // t)), int(-(-sizes[:, 0].max() // t)))
-    images = TileImages(tiles, tile_cam, origins, lut, t, sizes)
+    images = TileImages(tiles, lut, t, sizes)
     cam_levels = CameraLevels(
         np.array([round(fr.background_dn) for fr in frames], dtype=np.float64),
         np.array([lv.background_dn for lv in levels], dtype=np.float64),
@@ -158,7 +158,7 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
                             np.full((n_cams, n_markers, 2), np.nan),
                             np.zeros((n_cams, n_markers), bool))
     patches = PatchScratch(*_patches(n_cams * n_markers, 2 * (cfg.window_radius_px + 2) + 1))
-    tile_windows_kernel(images, cam_levels, pred, settings, results, patches)
+    tile_windows_kernel(images, tile_cam, origins, cam_levels, pred, settings, results, patches)
     col = results.columns
     found = results.status == FOUND
     nan = np.where(found, 1.0, np.nan)

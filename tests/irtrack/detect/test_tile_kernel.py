@@ -33,6 +33,10 @@ from irtrack.detect.tile_centroid import (
     newton_centroid,
 )
 from irtrack.detect.tile_pixels import (
+    MODEL_AMPLITUDE,
+    MODEL_SIGMA,
+    MODEL_U,
+    MODEL_V,
     BlobModels,
     BlobPatch,
     CameraPass,
@@ -50,7 +54,7 @@ from ._blobs import grid_blobs, render
 
 
 def tile_images(frames) -> TileImages:
-    """TileImages of ObjectFrames with its lut filled (the kernel does it itself)."""
+    """TileImages of ObjectFrames with its lut filled (tile_windows_kernel does it)."""
     t = frames[0].tile_px
     sizes = np.array([fr.size_px for fr in frames], dtype=np.int64)
     tiles = np.concatenate([fr.tiles for fr in frames])
@@ -59,13 +63,12 @@ def tile_images(frames) -> TileImages:
     lut = np.full((len(frames), -(-sizes[:, 1].max() // t), -(-sizes[:, 0].max() // t)), -1,
                   np.int32)
     lut[cams, origins[:, 1] // t, origins[:, 0] // t] = np.arange(len(tiles))
-    return TileImages(tiles, cams, origins, lut, t, sizes)
+    return TileImages(tiles, lut, t, sizes)
 
 
 def no_models(n_markers=1, k=16) -> BlobModels:
-    return BlobModels(np.zeros((1, 2)), np.ones(1), np.zeros(1), np.zeros(1, bool), 0,
-                      np.zeros(n_markers, np.int64), np.zeros((n_markers, k)),
-                      np.zeros((n_markers, k)))
+    return BlobModels(np.zeros((1, 4)), 0, np.zeros(n_markers, np.int64),
+                      np.zeros((2, n_markers, k)))
 
 
 @pytest.fixture(scope="module")
@@ -138,8 +141,10 @@ def test_fill_window_models_equal_impute(scene):
     radius = DetectorConfig().window_radius_px + IMPUTE_EXTRA_PX
     want = impute(img, known, blobs, lv.background_dn, radius)
     n = len(uv)
-    models = BlobModels(blobs.uv_px, blobs.sigma_px, blobs.amplitude_dn, blobs.ok, radius,
-                        np.arange(n), np.zeros((n, 11)), np.zeros((n, 11)))
+    params = np.empty((n, 4))
+    params[:, MODEL_U], params[:, MODEL_V] = blobs.uv_px.T
+    params[:, MODEL_SIGMA], params[:, MODEL_AMPLITUDE] = blobs.sigma_px, blobs.amplitude_dn
+    models = BlobModels(params, radius, np.arange(n), np.zeros((2, n, 11)))
     cam = CameraPass(0, 8.0, lv.background_dn, lv.threshold_dn, lv.saturation_dn, True, n)
     out = np.empty((11, 11))
     worst = 0.0
@@ -233,8 +238,8 @@ def test_blob_centroid_equals_centroid_windows(scene):
     worst = 0.0
     for i, (pu, pv) in enumerate(peaks):
         read_known(known, unsent, images, cam, int(pu), int(pv), no_models())
-        blob = BlobPatch(int(pu), int(pv), np.empty((p, p)), np.empty((p, p)), known, unsent)
-        patch_pass(blob, cam, no_models())
+        blob = BlobPatch(int(pu), int(pv), np.empty((p, p)), np.empty((p, p)))
+        patch_pass(blob, known, unsent, cam, no_models())
         blob_centroid(out, blob, win, images, cam, no_models(), 1.5, 2)
         worst = max(worst, float(np.abs(out[[COL_U, COL_V]] - blobs.uv_px[i]).max()))
         assert out[COL_AREA] == blobs.area_px[i] and out[COL_PEAK] == blobs.peak_dn[i]
