@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from calibration.bundle import BundleOptions, Observations, reprojection_errors
+from calibration.covariance import transformed
 from calibration.initialise import (
     BASELINE_UNITS,
     check_connected,
@@ -30,6 +31,7 @@ from calibration.model import RigState, free_mask
 from calibration.result import CalibrationOptions, CalibrationResult
 from calibration.sightings import Sightings
 from calibration.solve import Refiner, final_threshold, model_masks
+from calibration.world import WorldTransform
 from irtrack.camera import Camera
 from irtrack.errors import CalibrationError
 
@@ -151,6 +153,11 @@ def calibrate(
         refined.residuals, refined.noise_source, refined.selection_rounds)
 
 
-def result_with_state(result: CalibrationResult, state: RigState) -> CalibrationResult:
-    """The same result with its cameras and points moved (e.g. into the world frame)."""
-    return replace(result, state=state)
+def result_with_state(result: CalibrationResult, state: RigState,
+                      world: WorldTransform | None = None) -> CalibrationResult:
+    """The same result with its cameras and points moved (e.g. into the world frame);
+    with the `world` transform that moved them, the centres' covariances follow."""
+    unc = result.uncertainty
+    if world is not None and unc is not None:
+        unc = transformed(unc, world.R_new_from_old, world.scale)
+    return replace(result, state=state, uncertainty=unc)

@@ -14,12 +14,12 @@ import argparse
 import logging
 import sys
 import time
-from dataclasses import replace
 
 import numpy as np
 
 from calibration.calibrate import CalibrationOptions, calibrate, result_with_state
 from calibration.initialise import estimate_focal_px, guess_cameras
+from calibration.model import check_model
 from calibration.report import format_table, summarise
 from calibration.sightings import (
     Sightings,
@@ -62,8 +62,9 @@ def _parser() -> argparse.ArgumentParser:
                       help="LED offsets along the wand [mm] (default 0,166,500)")
     wand.add_argument("--no-wand", action="store_true",
                       help="one LED per frame: self-calibration, the scale is arbitrary")
-    wand.add_argument("--wand-sigma-mm", type=float, default=0.02,
-                      help="expected sigma of the wand length and middle LED [mm]")
+    wand.add_argument("--wand-sigma-mm", type=float, default=None,
+                      help="expected sigma of the wand length and middle LED [mm] (default"
+                      " 0.02; the demo's synthetic wand is exact: 0.002)")
     intr = p.add_argument_group("initial intrinsics (one of)")
     intr.add_argument("--initial", metavar="CAL.toml", help="initial calibration (anipose"
                       " layout): intrinsics, and poses if it has them")
@@ -73,12 +74,19 @@ def _parser() -> argparse.ArgumentParser:
     intr.add_argument("--initial-poses", choices=("auto", "yes", "no"), default="auto",
                       help="start from --initial's poses: auto keeps them if they reproject"
                       " better than the essential-matrix start-up (default auto)")
-    model = p.add_argument_group("model")
+    model = p.add_argument_group("model (default: chosen per camera from the data)")
+    model.add_argument("--model", metavar="auto|LIST", default="auto",
+                       help="intrinsics every camera frees, e.g. f,k1,cx,cy,k2 (pp = cx,cy;"
+                       " p1,p2 tangential); auto (default) starts from f,k1 and frees the"
+                       " principal point, k2 and p1,p2 per camera where the data pins them")
     model.add_argument("--fit-principal-point", action="store_true",
-                       help="free the principal point (only when the data pins it)")
-    model.add_argument("--fit-k2", action="store_true", help="free radial k2 as well as k1")
+                       help="always free the principal point")
+    model.add_argument("--fit-k2", action="store_true", help="always free radial k2")
     model.add_argument("--no-k1", action="store_true", help="keep radial k1 fixed")
     model.add_argument("--fix-focal", action="store_true", help="keep focal lengths fixed")
+    model.add_argument("--noise-px", type=float, metavar="PX", help="the detector's centroid"
+                       " noise, RMS of the 2-D error [px] (default: measured from"
+                       " neighbouring residuals)")
     model.add_argument("--outlier-px", type=float, help="final outlier threshold [px]"
                        " (default: 4.5 robust sigmas, >= 0.25 px)")
     model.add_argument("--min-shared", type=int, default=30,
@@ -105,6 +113,41 @@ def _parser() -> argparse.ArgumentParser:
     out.add_argument("--no-progress", action="store_true", help="no progress bar")
     out.add_argument("-q", "--quiet", action="store_true", help="no table")
     return p
+
+
+def _model(args) -> tuple[str, ...] | None:
+    """--model: None for auto, else the validated names (pp = cx,cy)."""
+    text = args.model.strip().lower()
+    if text == "auto":
+        return None
+    if args.fit_principal_point or args.fit_k2 or args.no_k1 or args.fix_focal:
+        raise _Usage("give either --model LIST or the --fit-principal-point / --fit-k2 /"
+                     " --no-k1 / --fix-focal flags, not both")
+    names = []
+    for n in (v.strip() for v in text.split(",")):
+        names += ["cx", "cy"] if n == "pp" else [n]
+    try:
+        return check_model(names, f"--model {args.model}")
+    except IrtrackError as exc:
+        raise _Usage(str(exc)) from None
+
+
+def _wand_sigma(args) -> float:
+    if args.wand_sigma_mm is None:
+        if args.demo:
+            from calibration.demo import WAND_SIGMA_MM
+
+            return WAND_SIGMA_MM
+        return 0.02
+    if not (np.isfinite(args.wand_sigma_mm) and args.wand_sigma_mm > 0):
+        raise _Usage(f"--wand-sigma-mm {args.wand_sigma_mm}: must be > 0 mm, e.g. 0.02")
+    return float(args.wand_sigma_mm)
+
+
+def _noise(value: float | None) -> float | None:
+    if value is not None and not (np.isfinite(value) and value > 0):
+        raise _Usage(f"--noise-px {value}: the centroid noise must be > 0 px, e.g. 0.03")
+    return value
 
 
 def _image_size(text: str | None) -> tuple[int, int] | None:
@@ -231,8 +274,10 @@ def run(args) -> dict:
     if args.json:
         check_output(args.json, "summary", sources + [args.output])
     options = CalibrationOptions(
-        fit_focal=not args.fix_focal, fit_principal_point=args.fit_principal_point,
-        fit_k1=not args.no_k1, fit_k2=args.fit_k2, wand_sigma_mm=args.wand_sigma_mm,
+        model=_model(args), fit_focal=not args.fix_focal,
+        fit_principal_point=args.fit_principal_point, fit_k1=not args.no_k1,
+        fit_k2=args.fit_k2, noise_px=_noise(args.noise_px),
+        wand_sigma_mm=_wand_sigma(args),
         outlier_px=args.outlier_px, min_shared=args.min_shared,
         use_initial_poses=args.initial_poses, progress=not args.no_progress)
     demo = None
@@ -246,8 +291,6 @@ def run(args) -> dict:
                          tuple(offsets))
         sightings = demo.sightings
         initial = demo.initial_cameras
-        # the default rig has k1, k2 and off-centre principal points: fit them all
-        options = replace(options, fit_principal_point=True, fit_k2=True)
     else:
         if args.frames:
             sightings, size = _sightings_from_frames(args.frames, offsets)
@@ -266,7 +309,7 @@ def run(args) -> dict:
         world = _world_transform(args, state, offsets)
     if world is not None:
         state = world.apply(state)
-        result = result_with_state(result, state)
+        result = result_with_state(result, state, world)
     world_name = world.name if world is not None else (
         "initial calibration's world" if result.start == "initial poses"
         else f"camera '{state.names[result.gauge_camera]}'")

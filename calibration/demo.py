@@ -24,6 +24,9 @@ from calibration.sightings import Sightings
 from irtrack.camera import Camera, rotation_from_rodrigues
 from irtrack.rig import Rig
 
+# The synthetic wand is exact (its LEDs sit on the bar at the given offsets to machine
+# precision); the demo tells the calibration so (a real wand: --wand-sigma-mm 0.02).
+WAND_SIGMA_MM = 0.002
 FOCAL_ERROR = 0.10
 ROTATION_ERROR_DEG = 2.0
 CENTER_ERROR_MM = 50.0
