@@ -55,6 +55,13 @@ def _parser() -> argparse.ArgumentParser:
                      " (<DIR>/<camera>/<frame>.png); blobs found by irtrack.detect")
     src.add_argument("--detections", metavar="CSV", help="2-D sightings: frame,camera,u_px,"
                      "v_px[,point] (point = wand LED index; without it the rows are blobs)")
+    src.add_argument("--target", metavar="CSV", help="calibrate against a surveyed object:"
+                     " rows point,x_mm,y_mm,z_mm; --detections then holds its sightings with"
+                     " point = target point id (any number of frames; cameras need share none)")
+    src.add_argument("--refine-target", action="store_true", help="also refine the target"
+                     " points, each held to its survey with --target-sigma-mm")
+    src.add_argument("--target-sigma-mm", type=float, default=0.1,
+                     help="survey sigma of the target points [mm] (default 0.1)")
     src.add_argument("--demo", action="store_true", help="synthesise a wand recording with"
                      " the default rig, calibrate it from a perturbed guess, compare with truth")
     wand = p.add_argument_group("wand")
@@ -268,7 +275,8 @@ def run(args) -> dict:
     if sum(inputs) != 1:
         raise _Usage("give exactly one input: --frames DIR, --detections CSV or --demo")
     offsets = None if args.no_wand else parse_wand(args.wand)
-    sources = [args.frames, args.detections, args.initial, args.ground, args.triad, args.scene]
+    sources = [args.frames, args.detections, args.initial, args.ground, args.triad, args.scene,
+               args.target]
     sources = [s for s in sources if s]
     check_output(args.output, "calibration", sources)
     if args.json:
@@ -282,6 +290,8 @@ def run(args) -> dict:
         use_initial_poses=args.initial_poses, progress=not args.no_progress)
     demo = None
     size = None
+    if args.target:
+        return _run_target(args, options, sources, t0)
     if args.demo:
         from calibration.demo import make_demo
 
@@ -320,9 +330,15 @@ def run(args) -> dict:
 
         summary.update(compare_with_truth(state.cameras, demo.truth))
         summary["injected_noise_px"] = demo.noise_px
+    return _write(args, summary, state, sources, t0)
+
+
+def _write(args, summary: dict, state, sources, t0: float) -> dict:
+    """Save the calibration TOML (and the JSON), print the table."""
     summary["wall_time_s"] = time.perf_counter() - t0
     rig = Rig(tuple(state.cameras), {
-        "calibrated_by": PROG, "world_frame": world_name, "units": summary["units"],
+        "calibrated_by": PROG, "world_frame": summary["world_frame"],
+        "units": summary["units"],
         "reprojection_rms_px": summary["reprojection_rms_px"],
         "reprojection_mean_px": summary["reprojection_mean_px"],
         "outliers_rejected": summary["outliers_rejected"],
@@ -342,6 +358,38 @@ def run(args) -> dict:
               + (f" and {args.json}" if args.json else "")
               + f" in {summary['wall_time_s']:.1f} s")
     return summary
+
+
+def _run_target(args, options: CalibrationOptions, sources, t0: float) -> dict:
+    """--target: each camera resected and refined against the surveyed object."""
+    from calibration.target import calibrate_target, read_target_csv
+
+    if not args.detections:
+        raise _Usage("--target needs --detections CSV with the target's sightings"
+                     " (point = target point id)")
+    if args.ground or args.scene or args.triad:
+        raise _Usage("--target defines the world frame; drop --ground / --scene / --triad")
+    if not (np.isfinite(args.target_sigma_mm) and args.target_sigma_mm > 0):
+        raise _Usage(f"--target-sigma-mm {args.target_sigma_mm}: must be > 0 mm, e.g. 0.1")
+    target = read_target_csv(args.target)
+    sightings = read_sightings_csv(args.detections, None, target.ids)
+    initial, size, focal = None, None, None
+    if args.initial:
+        initial = _initial_cameras(args, sightings, None)
+    else:
+        if args.focal_px is None:
+            raise _Usage("no initial intrinsics: give --initial CAL.toml, or --focal-px F|auto"
+                         " with --image-size WxH")
+        size = _image_size(args.image_size)
+        if size is None:
+            raise _Usage("--focal-px needs --image-size WxH (e.g. --image-size 1920x1080)")
+        if args.focal_px != "auto":
+            focal = _initial_cameras(args, sightings, size)[0].focal_px
+    result = calibrate_target(sightings, target, initial, size, focal, options,
+                              args.refine_target, args.target_sigma_mm)
+    summary = summarise(result, sightings)
+    summary["world_frame"] = "surveyed target"
+    return _write(args, summary, result.state, sources, t0)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -90,11 +90,11 @@ def camera_advice(name: str, analysis: CameraResiduals, decisions: dict[tuple, D
                       f" quadrant holds {100 * q.min():.0f} % of its sightings)")
     elif analysis.n and analysis.max_radius < MIN_REACH:
         advice.append(f"camera {name}: sightings reach only {100 * analysis.max_radius:.0f} %"
-                      " of the way to the image corners; wave the wand nearer the edges of"
+                      " of the way to the image corners; add sightings nearer the edges of"
                       " its view")
     if analysis.n < MIN_SIGHTINGS:
-        advice.append(f"camera {name} has only {analysis.n} inlier sightings; record longer"
-                      " where it sees the wand")
+        advice.append(f"camera {name} has only {analysis.n} inlier sightings; record more"
+                      " where it sees the wand (or the target)")
     return advice, radial or position
 
 

@@ -9,9 +9,11 @@ noise: with r the residual and h the per-axis leverage (calibration.covariance),
     sigma^2 = median(|r_i - r_j|^2 / ((1 - h_i) + (1 - h_j))) / (2 ln 2)
 
 per axis, j the nearest sighting of another frame (|d|^2 / var is chi^2 with 2
-degrees of freedom, median 2 ln 2). Repeated sightings of a static target are
-at distance zero, the pure repeatability. When the detector's own figure is
-known (`noise_px`), it replaces this estimate.
+degrees of freedom, median 2 ln 2). When the detector's own figure is
+known (`noise_px`), it replaces this estimate. Nearest neighbours are chosen by
+position, so repeated sightings of one point (whose distance is their noise) would
+bias the estimate low: for those the scatter about each point's mean sighting is
+used instead, sum |r - mean|^2 / (2 sum (n_g - 1)).
 
 Structure. The residuals binned by image position (a 4 x 4 grid) and by radius
 from the principal point (rings of equal counts, radial component), each bin's
@@ -102,6 +104,20 @@ def neighbour_sigma(uv_px: np.ndarray, residual_px: np.ndarray, leverage: np.nda
     return float(np.sqrt(np.median(z) / (2.0 * np.log(2.0))))
 
 
+def repeat_sigma(residual_px: np.ndarray, group: np.ndarray) -> float:
+    """Per-axis centroid noise [px] from repeated sightings of one point (a static target):
+    the scatter about each group's mean, sum |r - mean|^2 / (2 sum (n_g - 1)); NaN with
+    fewer than 20 repeats."""
+    _, inverse, counts = np.unique(group, return_inverse=True, return_counts=True)
+    dof = float(np.sum(counts - 1))
+    if dof < 20:
+        return float("nan")
+    sums = np.zeros((len(counts), 2))
+    np.add.at(sums, inverse, residual_px)
+    d = residual_px - sums[inverse] / counts[inverse, None]
+    return float(np.sqrt(np.sum(d * d) / (2.0 * dof)))
+
+
 def _binned_test(labels: np.ndarray, values: np.ndarray, scale: np.ndarray,
                  sigma: float) -> StructureTest:
     """chi^2 of the bin means of `values` (n, d) against 0, noise sigma^2 scale per value."""
@@ -126,7 +142,8 @@ def _binned_test(labels: np.ndarray, values: np.ndarray, scale: np.ndarray,
 
 def analyse_camera(uv_px: np.ndarray, residual_px: np.ndarray, leverage: np.ndarray,
                    frame: np.ndarray, size_px: tuple[int, int], principal_point_px,
-                   noise_px: float | None = None) -> CameraResiduals:
+                   noise_px: float | None = None,
+                   group: np.ndarray | None = None) -> CameraResiduals:
     """Residual analysis of one camera's inlier sightings.
 
     Args:
@@ -134,6 +151,8 @@ def analyse_camera(uv_px: np.ndarray, residual_px: np.ndarray, leverage: np.ndar
         leverage: (n,) per-axis leverage; frame: (n,) frame (or target point) index.
         size_px: (width, height); principal_point_px: (2,) the fitted principal point.
         noise_px: the known centroid noise (2-D RMS) [px], None = estimate it.
+        group: (n,) the point each sighting is of, when points are seen repeatedly (a
+            static target): the noise is then their scatter (repeat_sigma).
     """
     w, h = size_px
     n = len(uv_px)
@@ -143,7 +162,9 @@ def analyse_camera(uv_px: np.ndarray, residual_px: np.ndarray, leverage: np.ndar
         float("nan")
     mean_keep = float(one_minus_h.mean()) if n else 1.0
     if noise_px is None:
-        sigma = neighbour_sigma(uv_px, residual_px, leverage, frame, 0.1 * half_diag)
+        sigma = float("nan") if group is None else repeat_sigma(residual_px, group)
+        if not np.isfinite(sigma):
+            sigma = neighbour_sigma(uv_px, residual_px, leverage, frame, 0.1 * half_diag)
     else:
         sigma = float(noise_px) / np.sqrt(2.0)
     fit_sigma = rms / np.sqrt(2.0 * mean_keep) if n else float("nan")

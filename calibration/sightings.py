@@ -262,8 +262,12 @@ def _natural_key(name: str):
     return (name.rstrip("0123456789"), int(digits) if digits else -1, name)
 
 
-def read_sightings_csv(path: str | Path, wand_offsets_mm=None) -> Sightings:
+def read_sightings_csv(path: str | Path, wand_offsets_mm=None,
+                       point_ids: Sequence[int] | None = None) -> Sightings:
     """Read rows `frame, camera, u_px, v_px[, point]` (header required).
+
+    point_ids: the labels of a surveyed target in column order; the `point` column
+    then holds these labels (any integers) and one not among them is an error.
 
     With a `point` column the points are labelled (0.. in wand order); without
     one, each camera's rows of a frame are its blobs, and the wand (or a single
@@ -331,8 +335,21 @@ def read_sightings_csv(path: str | Path, wand_offsets_mm=None) -> Sightings:
     frame_index = {f: i for i, f in enumerate(frames)}
     cam_index = {n: i for i, n in enumerate(names)}
     rejected = {"csv_rows": bad, "csv_rows_edge_or_merged": flagged}
+    if point_ids is not None and "point" not in col:
+        raise CalibrationError(f"sightings CSV {path} has no point column; a target needs"
+                               " 'frame,camera,u_px,v_px,point' with point = target point id")
     if "point" in col:
         n_points = max(r[4] for r in rows) + 1
+        if point_ids is not None:
+            index = {int(i): k for k, i in enumerate(point_ids)}
+            unknown = sorted({r[4] for r in rows} - set(index))
+            if unknown:
+                raise CalibrationError(
+                    f"sightings CSV {path}: point id(s) {', '.join(map(str, unknown[:5]))}"
+                    f"{' ...' if len(unknown) > 5 else ''} are not in the target; check that"
+                    " the detections and the target file number the points alike")
+            rows = [(f, c, u, v, index[p]) for f, c, u, v, p in rows]
+            n_points = len(index)
         if wand_offsets_mm is not None:
             off = check_wand(wand_offsets_mm)
             if n_points != len(off):

@@ -73,11 +73,15 @@ class Refiner:
 
     sightings: the (n_cams, n_frames, n_points, 2) sightings the observations came from,
     to re-triangulate points left out (None when the points are a surveyed target).
+    repeats: the points are seen repeatedly (a static target): the noise floor is their
+    scatter (calibration.residuals.repeat_sigma).
     """
 
     def __init__(self, obs: Observations, sightings: Sightings | None,
-                 bundle_options: BundleOptions, options: CalibrationOptions, progress):
+                 bundle_options: BundleOptions, options: CalibrationOptions, progress,
+                 repeats: bool = False):
         self.obs = obs
+        self.groups = obs.frame * obs.n_points + obs.point if repeats else None
         self.sightings = sightings
         self.bundle_options = bundle_options
         self.options = options
@@ -152,7 +156,8 @@ class Refiner:
             rows = obs.cam[sel] == c
             out.append(analyse_camera(obs.uv_px[mine], lin.residual_px[rows], h[mine],
                                       obs.frame[mine], state.sizes[c], state.pp[c],
-                                      self.options.noise_px))
+                                      self.options.noise_px,
+                                      None if self.groups is None else self.groups[mine]))
         return out
 
     def weights(self, analyses: list[CameraResiduals]) -> dict:
