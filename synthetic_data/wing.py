@@ -8,7 +8,10 @@ Geometry (Sun et al. 2022, Sec. III; dimensions chosen to be credible):
 - each module has two span stations (at 1/4 and 3/4 of its span), each with
   one LED on the fixed part (x = 260 mm) and one on the morphing trailing edge
   (x = 395 mm): 24 LEDs;
-- all LEDs sit on the bottom surface and emit downwards (-z_B) into a cone.
+- all LEDs sit on the bottom surface and emit downwards (-z_B) into a cone;
+- a built wing has its LEDs glued within a placement error of that nominal
+  layout (`glued_layout`, seeded): the renderer draws the glued LEDs, the
+  tracker knows only the nominal layout.
 
 F_B: x chordwise towards the trailing edge, y spanwise root -> tip, z up; origin
 at the root leading edge. The world frame F_C of the rig has z up, the wing
@@ -21,10 +24,11 @@ dx = -(L - sqrt(L^2 - z^2)).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from irtrack.errors import ConfigError
 from irtrack.geometry import euler_from_rotation, rotation_from_euler
 from irtrack.markers import MarkerLayout
 
@@ -39,6 +43,8 @@ MORPH_START_X_MM = 260.0
 BOX_Z_MM = -25.0  # bottom skin under the wing box
 FIXED_Z_MM = -18.0
 TRAILING_EDGE_Z_MM = -4.0
+GLUE_STREAM = 0x61_75_65  # seed stream of the placement errors
+PLACEMENT_ERROR_MM = 0.3  # RMS 3-D distance of a glued LED from its nominal place
 BOX_MARKERS_MM = {
     "box_root": (80.0, 40.0, BOX_Z_MM),
     "box_tip": (80.0, 1460.0, BOX_Z_MM),
@@ -74,6 +80,22 @@ def default_layout() -> MarkerLayout:
         names=names, body_mm=body, roles=roles, stations=stations, modules=modules,
         body_frame_markers=tuple(BOX_MARKERS_MM), name="SmartX-Alpha-like wing",
     )
+
+
+def glued_layout(layout: MarkerLayout, seed: int,
+                 placement_error_mm: float = PLACEMENT_ERROR_MM) -> MarkerLayout:
+    """The layout as built: each LED displaced from its nominal F_B place by an isotropic
+    Gaussian error whose 3-D RMS is `placement_error_mm` [mm] (sigma / sqrt(3) per axis).
+
+    A pure function of `seed` (its own stream, apart from the renderer's noise); 0 mm gives
+    the nominal layout back.
+    """
+    if not placement_error_mm >= 0:
+        raise ConfigError(f"placement_error_mm must be >= 0, found {placement_error_mm!r}")
+    rng = np.random.default_rng([int(seed), GLUE_STREAM])
+    error = rng.normal(0.0, placement_error_mm / np.sqrt(3.0), layout.body_mm.shape)
+    return replace(layout, body_mm=layout.body_mm + error,
+                   name=f"{layout.name}, LEDs glued ({placement_error_mm:g} mm RMS, seed {seed})")
 
 
 def marker_positions_body(layout: MarkerLayout, z_mm: np.ndarray) -> np.ndarray:

@@ -40,7 +40,8 @@ PROG = "irtrack-run"
 AUTO_RRD = Path("runs/<time>.rrd")  # stands for runs/<YYYYmmdd-HHMMSS>.rrd
 TABLE_SEEDS = 10
 DEFAULTS = {"controller": "imndi", "omega": 3.0, "amplitude_mm": 4.0, "disturbance": "middle",
-            "seed": 0, "sensor": "vision", "render": "object", "frames": "auto"}
+            "seed": 0, "sensor": "vision", "render": "object", "frames": "auto",
+            "latency_model": "paper"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -86,12 +87,16 @@ def _parser() -> argparse.ArgumentParser:
                    help="frames the host measures: every 250 FPS frame, or the newest one "
                    "ready at each 60 Hz link tick (latest-frame-wins); auto (default) = newest "
                    "for vision, every for the model")
-    p.add_argument("--calibration", type=Path, metavar="CAL.toml",
-                   help="vision: the rig the tracker uses (from irtrack-calibrate); default "
-                   "the true rig")
-    p.add_argument("--latency-model", action="store_true",
-                   help="vision: host processing drawn from 5-7 ms (the paper's) instead of "
-                   "the measured host time; makes runs repeatable")
+    p.add_argument("--calibration", type=Path, metavar="CAL.toml|true",
+                   help="vision: the rig the tracker uses. Default: irtrack's own calibration "
+                   "from rendered wand frames (made on the first run, up to a minute, kept "
+                   "under runs/calibration/ and reused); CAL.toml: a file from "
+                   "irtrack-calibrate; 'true': the renderer's true rig (an idealisation)")
+    p.add_argument("--latency-model", nargs="?", const="paper", metavar="MODEL",
+                   help="vision: the host processing time each frame set takes in simulated "
+                   "time: 'paper' (default; drawn uniformly from 5-7 ms, the paper's), "
+                   "'fixed:MS', or 'measured' (the host's own time: depends on the machine "
+                   "and its load, so runs do not repeat)")
     p.add_argument("--dark-camera", metavar="NAME@T",
                    help="vision: camera NAME delivers black frames from T seconds on")
     p.add_argument("--rrd", nargs="?", const=AUTO_RRD, type=Path, metavar="PATH",

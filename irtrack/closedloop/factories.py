@@ -33,11 +33,17 @@ from controller import (
 )
 from irtrack.closedloop.identification import Identification
 from irtrack.closedloop.loop import NEIGHBOURS, ModelSensor, Sensor
-from irtrack.closedloop.vision_sensor import VisionSensor, VisionTiming
+from irtrack.closedloop.self_calibration import scenario_calibration
+from irtrack.closedloop.vision_sensor import (
+    LatencyModel,
+    VisionSensor,
+    VisionTiming,
+    check_dark_cameras,
+)
 from irtrack.recording import Recorder
-from irtrack.rig import Rig
 from synthetic_data.plant import PlantParams
 from synthetic_data.smartx_rig import default_rig
+from synthetic_data.wing import default_layout, glued_layout
 
 CONTROLLER_LABELS = {
     "ff": "FF (static 2x2 map from a static sweep measured through the sensor)",
@@ -112,12 +118,18 @@ CONTROLLERS: dict[str, Callable] = {
 
 # -- sensors by name ----------------------------------------------------------------------------
 class SensorSettings(Protocol):
-    """What a sensor factory reads from a scenario (scenario.Scenario has these fields)."""
+    """What a sensor factory reads from a scenario (scenario.Scenario has these fields).
+
+    seed: the run's draws (renderer noise, latency); setup: the set-up's seed (the rig's
+    calibration and the LEDs as glued); calibration: "" = irtrack's own from wand frames,
+    "true" = the true rig, else a file; latency_model: "paper", "fixed:MS" or "measured".
+    """
 
     seed: int
+    setup: int
     render: str
     calibration: str
-    latency_model: bool
+    latency_model: str
     dark_camera: str
     dark_at_s: float
 
@@ -132,16 +144,22 @@ def make_model_sensor(scenario: SensorSettings, params: PlantParams) -> ModelSen
 
 def make_vision_sensor(scenario: SensorSettings, recorder: Recorder | None = None
                        ) -> VisionSensor:
-    """A VisionSensor for the scenario: the default rig renders; the tracker uses
-    `scenario.calibration` (a file from irtrack-calibrate) or the true rig."""
+    """A VisionSensor for the scenario: the default rig renders the wing as built (its LEDs
+    glued within 0.3 mm of the nominal layout, seeded by the set-up); the tracker knows the
+    nominal layout and the calibration of self_calibration.scenario_calibration (irtrack's
+    own from wand frames unless the scenario names a file or the true rig); the z baseline
+    is captured from the unmorphed wing before the run."""
     true_rig = default_rig()
-    calibration = Rig.load(scenario.calibration) if scenario.calibration else None
-    dark = {}
-    if scenario.dark_camera:
-        dark[scenario.dark_camera] = float(scenario.dark_at_s)
-    timing = VisionTiming(latency_model_s=(0.005, 0.007) if scenario.latency_model else None)
-    return VisionSensor(true_rig, calibration, render=scenario.render, timing=timing,
-                        dark_cameras=dark, recorder=recorder, seed=scenario.seed)
+    dark = {scenario.dark_camera: float(scenario.dark_at_s)} if scenario.dark_camera else {}
+    check_dark_cameras(dark, true_rig)
+    timing = VisionTiming(latency=LatencyModel.parse(scenario.latency_model))
+    setup = int(getattr(scenario, "setup", scenario.seed))
+    calibration, info = scenario_calibration(scenario.calibration, true_rig, setup)
+    layout = default_layout()
+    return VisionSensor(true_rig, calibration, layout=layout,
+                        scene_layout=glued_layout(layout, setup), render=scenario.render,
+                        timing=timing, dark_cameras=dark, recorder=recorder,
+                        seed=scenario.seed, calibration_info=info.as_dict())
 
 
 SENSORS: dict[str, SensorFactory] = {

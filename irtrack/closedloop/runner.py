@@ -2,14 +2,20 @@
 
     plant (1.5 kHz) -> LEDs -> 5 cameras at 250 FPS (object mode) -> detection ->
     correspondence, triangulation, labeling -> F_B -> z -> available after
-    exposure/2 + transfer + host processing -> 60 Hz link (ZOH) -> controller -> servos
+    exposure/2 + transfer + modelled host processing -> 60 Hz link (ZOH) -> controller -> servos
 
 `run_vision_case(scenario)` takes a Scenario with sensor "vision", runs it through a
-VisionSensor (factories.make_vision_sensor), optionally records it to Rerun (the loop's
-time series on sim_time via `record_series`) and gives (cases.CaseFigures, VisionFigures,
-loop.LoopResult, Recorder or None). VisionFigures holds what the JSON reports beside the
-case figures: real-time factor, host latency percentiles (ms), vision error against the
-plant's truth (mm RMS), labeled fraction, mean reprojection error (px) and every delay (ms).
+VisionSensor (factories.make_vision_sensor: irtrack's own calibration, the glued LEDs, the
+baseline captured before the run), optionally records it to Rerun (the loop's time series on
+sim_time via `record_series`) and gives (cases.CaseFigures, VisionFigures, loop.LoopResult,
+Recorder or None). VisionFigures holds what the JSON reports beside the case figures:
+real-time factor, measured host latency percentiles (ms) beside the modelled processing,
+vision error against the plant's truth (mm RMS), labeled fraction, mean reprojection error
+(px), every delay (ms) and the calibration the tracker used.
+
+Set-up work (the calibration, the baseline recording, compiling numba's kernels, the
+controller's identification) happens before the loop; `rtf` and `wall_s` time the loop alone,
+from the first camera frame to the end.
 """
 
 from __future__ import annotations
@@ -24,13 +30,20 @@ from irtrack.closedloop.cases import run_case
 from irtrack.closedloop.factories import make_vision_sensor
 from irtrack.errors import ConfigError
 from irtrack.recording import Recorder
+from synthetic_data.plant import MorphingPlant, PlantParams
 
 SERIES_GROUPS = ["z", "servo", "rls", "latency"]
 
 
 @dataclass(frozen=True)
 class VisionFigures:
-    """What a vision run reports (JSON keys of `irtrack-run --json`)."""
+    """What a vision run reports (JSON keys of `irtrack-run --json`).
+
+    latency_ms_p50 / _p99: the host's measured time, images -> z, per frame set (reported,
+    not used unless the latency model is "measured"); delay_ms["processing_p50"] and
+    ["processing_p99"]: the modelled processing the loop used; latency_model: its label;
+    calibration: self_calibration.CalibrationInfo as a dict.
+    """
 
     rtf: float
     wall_s: float
@@ -43,11 +56,14 @@ class VisionFigures:
     labeled_fraction: float
     mean_reprojection_px: float
     delay_ms: dict
+    latency_model: str
+    calibration: dict
 
 
 def vision_figures(sensor, result, wall_s: float, simulated_s: float) -> VisionFigures:
     """Latency, vision error vs the plant truth and speed of one run."""
     host_ms = 1e3 * np.asarray(sensor.host_s)
+    model_ms = 1e3 * np.asarray(sensor.processing_s)
     err = result.frame_z_measured_mm - result.frame_z_true_mm
     ok = np.isfinite(err)
     ci = list(result.controlled_stations)
@@ -67,13 +83,20 @@ def vision_figures(sensor, result, wall_s: float, simulated_s: float) -> VisionF
         delay_ms={
             "exposure_midpoint": 1e3 * sensor.exposure_s / 2,
             "transfer": 1e3 * tm.transfer_s,
-            "processing_p50": float(np.percentile(host_ms, 50)) if tm.latency_model_s is None
-            else 1e3 * float(np.mean(tm.latency_model_s)),
+            "processing_p50": float(np.percentile(model_ms, 50)),
+            "processing_p99": float(np.percentile(model_ms, 99)),
             "link_period": 1e3 / result.timing["link_rate_hz"],
             "age_at_control_mean": float(1e3 * np.nanmean(age)),
             "age_at_control_max": float(1e3 * np.nanmax(age)),
         },
+        latency_model=tm.latency.label,
+        calibration=dict(sensor.calibration_info),
     )
+
+
+def warm_up_plant(params: PlantParams) -> None:
+    """Compile the plant's kernel (or load it from numba's cache) on a throwaway plant."""
+    MorphingPlant(params).advance(np.zeros(12), 1)
 
 
 def record_series(recorder: Recorder, result) -> None:
@@ -102,10 +125,12 @@ def run_vision_case(scenario, params=None, rrd: Path | None = None, spawn: bool 
     recorder = None
     if rrd is not None or spawn or serve_web:
         recorder = Recorder(rrd, spawn=spawn, serve_web=serve_web)
+    params = params or PlantParams.from_toml()
     sensor = make_vision_sensor(scenario, recorder)
-    t0 = time.perf_counter()
+    warm_up_plant(params)
     fig, result = run_case(scenario, params, sensor=sensor)
-    wall = time.perf_counter() - t0
+    end = time.perf_counter()
+    wall = end - (sensor.first_observe_s or end)
     vis = vision_figures(sensor, result, wall, scenario.total_s)
     if recorder is not None:
         record_series(recorder, result)

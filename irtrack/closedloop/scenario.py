@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, fields
 
 from irtrack.closedloop.factories import CONTROLLERS, SENSORS
+from irtrack.closedloop.vision_sensor import LatencyModel
 from irtrack.errors import ConfigError
 from irtrack.files import load_toml
 
@@ -40,12 +41,14 @@ class Scenario:
     # the experiment's set-up (rig calibration, identification), shared by the runs of one
     # replicate of a grid; None = seed (a single run sets itself up)
     setup_seed: int | None = None
-    # vision sensor only (factories.make_vision_sensor): rendering, calibration file ("" = true
-    # rig), host latency modelled as 5-7 ms instead of measured, a camera going dark at a time
+    # vision sensor only (factories.make_vision_sensor): rendering; the tracker's calibration
+    # ("" = irtrack's own from rendered wand frames, "true" = the true rig, else a file); the
+    # host processing time ("paper" = drawn from 5-7 ms, "fixed:MS", "measured" = the host's
+    # own time, not reproducible); a camera going dark at a time
     render: str = "object"
     frames: str = "auto"  # frames the host measures: every | newest | auto (vision: newest)
     calibration: str = ""
-    latency_model: bool = False
+    latency_model: str = "paper"
     dark_camera: str = ""
     dark_at_s: float = 0.0
 
@@ -56,6 +59,10 @@ class Scenario:
             )
         if self.sensor not in SENSORS:
             raise ConfigError(f"unknown sensor '{self.sensor}'; expected one of {sorted(SENSORS)}")
+        if not isinstance(self.latency_model, str):
+            raise ConfigError(f"latency_model must be 'paper', 'fixed:MS' or 'measured', found"
+                              f" {self.latency_model!r}")
+        LatencyModel.parse(self.latency_model)
         if not self.omega_rad_s > 0:
             raise ConfigError(f"omega_rad_s must be > 0, found {self.omega_rad_s}")
         if not self.amplitude_mm > 0:

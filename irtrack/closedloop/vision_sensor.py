@@ -3,18 +3,24 @@
 
 ``VisionSensor.observe(frame, t_mid_s, z_true_mm (12,) mm)`` gives a loop.SensorSample:
 the measured z (12,) mm in F_B (NaN where a station is not seen) and the time from the
-exposure midpoint until it is on the host, s. It also keeps per-frame figures (host and
-render times in s, labeled fraction, mean reprojection error in px).
+exposure midpoint until it is on the host, s. It also keeps per-frame figures (measured
+host and render times, modelled processing, in s; labeled fraction; mean reprojection
+error in px).
 
 Per camera frame (250 FPS):
   1. LED positions from the plant's true z[12] and the wing's rigid motion
-     (synthetic_data.wing) at the exposure midpoint;
+     (synthetic_data.wing) at the exposure midpoint, on the wing as built (`scene_layout`:
+     the LEDs glued within a placement error of the nominal layout);
   2. the renderer draws every camera's frame (object mode by default: only the
      tiles with LED light; `render="grayscale"` draws whole frames);
   3. irtrack.pipeline.Tracker detects, corresponds, triangulates, labels and
-     fits F_B, with the rig from the calibration file (or the true rig);
+     fits F_B, with the rig from the calibration and the nominal layout, against the
+     baseline captured from a recording of the unmorphed wing before the run;
   4. the sample is available after: half the exposure + camera transfer + host
-     processing (measured with perf_counter, or drawn from `latency_model_s`).
+     processing drawn from the seeded latency model (`LatencyModel`; the measured host
+     time only with `LatencyModel.measured()`, which is not reproducible).
+Simulated time never reads the host's clock unless asked to: the host times are measured
+and reported beside the modelled ones.
 
 A camera can be darkened from a given time on (`dark_cameras`), to show that the
 loop keeps running on the cameras that remain.
@@ -22,14 +28,19 @@ loop keeps running on the cameras that remain.
 
 from __future__ import annotations
 
+import logging
+import threading
 import time
-from dataclasses import dataclass
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from irtrack.bodyframe import Baseline
 from irtrack.closedloop.loop import SensorSample
 from irtrack.errors import CalibrationError, ConfigError
 from irtrack.frames import ObjectFrame
+from irtrack.markers import MarkerLayout
 from irtrack.pipeline import FrameResult, Tracker
 from irtrack.recording import Recorder
 from irtrack.rig import Rig
@@ -42,9 +53,72 @@ from synthetic_data.wing import (
     marker_positions_world,
 )
 
+log = logging.getLogger(__name__)
+
 # Wind-tunnel-like rigid motion of the wing: slow pitch and a small heave vibration.
 DEFAULT_MOTION = WingMotion(pitch_amplitude_deg=0.3, pitch_frequency_hz=0.7,
                             heave_amplitude_mm=0.4, heave_frequency_hz=11.0)
+BASELINE_S = 0.2  # the recording of the unmorphed wing before the run [s]
+BASELINE_FRAME0 = 2_000_000  # renderer frame index of its first frame (noise apart from the run)
+LATENCY_STREAM = 0x4C41_54  # seed stream of the latency draws
+
+
+@dataclass(frozen=True)
+class LatencyModel:
+    """Host processing time of one frame set, images -> z [s].
+
+    kind "paper": drawn uniformly from [low_s, high_s] (Sun et al. 2022, Section III: total
+    processing latency 5-7 ms); "fixed": always low_s; "measured": the host's own time for
+    this frame set (perf_counter), which depends on the machine and its load, so runs do not
+    repeat. The draws come from the sensor's seeded generator, one per frame set measured.
+    """
+
+    kind: str = "paper"
+    low_s: float = 0.005
+    high_s: float = 0.007
+
+    def __post_init__(self):
+        if self.kind not in ("paper", "fixed", "measured"):
+            raise ConfigError(f"latency model must be 'paper', 'fixed:MS' or 'measured', found"
+                              f" {self.kind!r}")
+        if not (0 <= self.low_s <= self.high_s < 1.0):
+            raise ConfigError(f"latency model {self.kind}: need 0 <= low <= high < 1000 ms,"
+                              f" found {1e3 * self.low_s:g}-{1e3 * self.high_s:g} ms")
+
+    @staticmethod
+    def parse(text: str) -> LatencyModel:
+        """'paper' | 'fixed:MS' | 'measured' -> LatencyModel; ConfigError naming the fix."""
+        kind, _, value = str(text).strip().partition(":")
+        if kind == "fixed":
+            try:
+                ms = float(value)
+            except ValueError:
+                ms = float("nan")
+            if not 0 <= ms < 1000:
+                raise ConfigError(f"latency model {text!r}: expected fixed:MS with 0 <= MS <"
+                                  " 1000 milliseconds, e.g. fixed:6")
+            return LatencyModel("fixed", ms / 1e3, ms / 1e3)
+        if value or kind not in ("paper", "measured"):
+            raise ConfigError(f"latency model {text!r}: expected paper (5-7 ms, the default),"
+                              " fixed:MS (e.g. fixed:6) or measured (the host's time, not"
+                              " reproducible)")
+        return LatencyModel(kind)
+
+    @property
+    def label(self) -> str:
+        if self.kind == "paper":
+            return f"paper: uniform {1e3 * self.low_s:g}-{1e3 * self.high_s:g} ms"
+        if self.kind == "fixed":
+            return f"fixed {1e3 * self.low_s:g} ms"
+        return "measured host time (not reproducible)"
+
+    def processing_s(self, rng: np.random.Generator, host_s: float) -> float:
+        """One frame set's processing time [s]; a draw is taken for every kind, so that
+        the generator's stream does not depend on the kind."""
+        draw = float(rng.uniform(self.low_s, self.high_s))
+        if self.kind == "measured":
+            return host_s
+        return self.low_s if self.kind == "fixed" else draw
 
 
 @dataclass(frozen=True)
@@ -53,12 +127,24 @@ class VisionTiming:
     renderer's SensorModel.exposure_s).
 
     transfer_s: camera readout and transfer to the host (Prime^x-like: ~1 ms).
-    latency_model_s: (low, high) host processing drawn uniformly instead of the
-        measured host time (Sun et al. 2022 report 5-7 ms), or None = measured.
+    latency: host processing (LatencyModel; default the paper's 5-7 ms).
     """
 
     transfer_s: float = 0.001
-    latency_model_s: tuple[float, float] | None = None
+    latency: LatencyModel = field(default_factory=LatencyModel)
+
+
+@contextmanager
+def note_if_slow(message: str, after_s: float = 2.0):
+    """Log `message` (a warning: one line on stderr without logging set up) if the block
+    is still running after `after_s` [s]; nothing when it is quick."""
+    timer = threading.Timer(after_s, log.warning, (message,))
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
 
 
 def check_calibration_matches(calibrated: Rig, true_rig: Rig) -> None:
@@ -76,12 +162,23 @@ def check_calibration_matches(calibrated: Rig, true_rig: Rig) -> None:
             )
 
 
+def check_dark_cameras(dark_cameras: dict[str, float], true_rig: Rig) -> None:
+    """Every camera to darken must be one of the rig's."""
+    unknown = sorted(set(dark_cameras) - set(true_rig.names))
+    if unknown:
+        raise ConfigError(f"dark camera(s) {unknown} not in the rig ({true_rig.names})")
+
+
 class VisionSensor:
     """Renders and measures the wing once per camera frame (the loop.Sensor protocol).
 
     Args:
         true_rig: the cameras that take the pictures.
         calibration: the rig the tracker believes in (default: true_rig).
+        layout: the marker layout the tracker knows (default: the nominal wing).
+        scene_layout: the LEDs as built, which the renderer draws (default: `layout`).
+        baseline_s: length of the recording of the unmorphed wing before the run that
+            the z baseline is captured from [s]; 0 = the layout's nominal shape.
         sensor: renderer's sensor model (default SensorModel()).
         render: "object" (sparse tiles) or "grayscale" (whole frames).
         timing: VisionTiming.
@@ -90,6 +187,11 @@ class VisionSensor:
         recorder: optional Recorder; a measured frame is logged when `record_every`
             frames have passed since the last one logged, images every `image_every`.
         seed: renderer noise and latency-model seed.
+        calibration_info: what the report says about the calibration (its source, path
+            and quality; self_calibration.CalibrationInfo.as_dict()).
+
+    Building one records the unmorphed wing (which also compiles the renderer's and the
+    tracker's kernels or loads them from numba's cache, so that none of it falls in the run).
     """
 
     def __init__(
@@ -97,6 +199,9 @@ class VisionSensor:
         true_rig: Rig,
         calibration: Rig | None = None,
         *,
+        layout: MarkerLayout | None = None,
+        scene_layout: MarkerLayout | None = None,
+        baseline_s: float = BASELINE_S,
         sensor: SensorModel | None = None,
         render: str = "object",
         timing: VisionTiming | None = None,
@@ -106,18 +211,26 @@ class VisionSensor:
         record_every: int = 10,
         image_every: int = 250,
         seed: int = 0,
+        calibration_info: dict | None = None,
     ):
         if render not in ("object", "grayscale"):
             raise ConfigError(f"render must be 'object' or 'grayscale', found {render!r}")
         calibration = calibration or true_rig
         check_calibration_matches(calibration, true_rig)
-        unknown = sorted(set(dark_cameras or {}) - set(true_rig.names))
-        if unknown:
-            raise ConfigError(f"dark camera(s) {unknown} not in the rig ({true_rig.names})")
+        check_dark_cameras(dark_cameras or {}, true_rig)
+        if not 0 <= baseline_s <= 10:
+            raise ConfigError(f"baseline_s must be in [0, 10] s, found {baseline_s!r}")
         self.true_rig = true_rig
-        self.layout = default_layout()
+        self.calibration = calibration
+        if calibration_info is None:
+            calibration_info = {"source": "true rig" if calibration is true_rig else "given",
+                                "path": None}
+        self.calibration_info = dict(calibration_info)
+        self.layout = layout or default_layout()
+        self.scene_layout = scene_layout or self.layout
+        if self.scene_layout.names != self.layout.names:
+            raise ConfigError("scene_layout must hold the layout's markers in the same order")
         self.renderer = Renderer(true_rig, sensor, seed=seed)
-        self.tracker = Tracker(calibration, self.layout)
         self.render = render
         self.timing = timing or VisionTiming()
         self.motion = motion
@@ -128,13 +241,47 @@ class VisionSensor:
         self._recorded = self._imaged = -(10**9)  # last frames logged / imaged
         self.frame_rate_hz = float(true_rig.metadata.get("frame_rate_hz", 250.0))
         self.exposure_s = float(self.renderer.sensor.exposure_s)
-        self.rng = np.random.default_rng(seed)
-        self.host_s: list[float] = []  # images -> z per frame set [s]
+        self.rng = np.random.default_rng([int(seed), LATENCY_STREAM])
+        self.host_s: list[float] = []  # measured: images -> z per frame set [s]
+        self.processing_s: list[float] = []  # modelled processing per frame set [s]
         self.render_s: list[float] = []  # simulated cameras per frame set [s]
         self.labeled_fraction: list[float] = []
         self.reprojection_px: list[float] = []
+        self.first_observe_s: float | None = None  # perf_counter at the run's first frame
+        with note_if_slow("compiling kernels (first run only) ..."):
+            self.baseline = self.capture_baseline(baseline_s)
+        self.tracker = Tracker(calibration, self.layout, baseline=self.baseline)
         if recorder is not None:
             recorder.log_rig(calibration)
+
+    def _frames(self, frame: int, t_s: float, z_mm: np.ndarray) -> list:
+        """Every camera's frame of the wing as built at time t_s with displacements z_mm."""
+        pose = self.motion.pose_at(t_s)
+        points = marker_positions_world(self.scene_layout, z_mm, pose)
+        normals = led_normals_world(self.scene_layout, pose)
+        if self.render == "object":
+            frames, _ = self.renderer.render_object(frame, points, normals)
+        else:
+            frames, _ = self.renderer.render_grayscale(frame, points, normals)
+        return frames
+
+    def capture_baseline(self, duration_s: float) -> Baseline:
+        """The z baseline from a recording of the unmorphed wing (z = 0) during the
+        `duration_s` [s] before the run, tracked by a tracker of its own against the nominal
+        layout, as irtrack-track --baseline-frames does; duration 0 gives the nominal
+        shape (two frame sets are still tracked, to compile the kernels)."""
+        n = max(2, int(round(duration_s * self.frame_rate_hz)))
+        tracker = Tracker(self.calibration, self.layout)
+        zero = np.zeros(self.layout.n_stations)
+        body = []
+        for k in range(n):
+            t_s = (k - n) / self.frame_rate_hz + self.exposure_s / 2
+            result = tracker.process(self._frames(BASELINE_FRAME0 + k, t_s, zero), t_s)
+            body.append(result.shape.points_body_mm)
+        fit = tracker.baseline.fit
+        if duration_s == 0:
+            return Baseline(self.layout, fit=fit)
+        return Baseline.capture(self.layout, np.stack(body[n // 4:]), fit=fit)
 
     def _darken(self, frames: list, t_s: float) -> list:
         out = []
@@ -151,15 +298,10 @@ class VisionSensor:
         return out
 
     def observe(self, frame: int, t_mid_s: float, z_true_mm: np.ndarray) -> SensorSample:
-        pose = self.motion.pose_at(t_mid_s)
-        points = marker_positions_world(self.layout, z_true_mm, pose)
-        normals = led_normals_world(self.layout, pose)
         t_render = time.perf_counter()
-        if self.render == "object":
-            frames, _ = self.renderer.render_object(frame, points, normals)
-        else:
-            frames, _ = self.renderer.render_grayscale(frame, points, normals)
-        frames = self._darken(frames, t_mid_s)
+        if self.first_observe_s is None:
+            self.first_observe_s = t_render
+        frames = self._darken(self._frames(frame, t_mid_s, z_true_mm), t_mid_s)
         t0 = time.perf_counter()
         self.render_s.append(t0 - t_render)
         result = self.tracker.process(frames, t_mid_s)
@@ -171,10 +313,8 @@ class VisionSensor:
         if self.recorder is not None and frame - self._recorded >= self.record_every:
             self._record(frame, t_mid_s, frames, result)
         tm = self.timing
-        if tm.latency_model_s is None:
-            processing = host_s
-        else:
-            processing = float(self.rng.uniform(*tm.latency_model_s))
+        processing = tm.latency.processing_s(self.rng, host_s)
+        self.processing_s.append(processing)
         return SensorSample(np.asarray(result.z_mm, dtype=np.float64),
                             self.exposure_s / 2 + tm.transfer_s + processing)
 

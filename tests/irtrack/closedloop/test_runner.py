@@ -1,7 +1,8 @@
 """The closed loop through the cameras (irtrack.closedloop.runner, irtrack-run with vision).
 
 Runs are short (omega 12 rad/s: 6 s settle + 1 s steady, about two reference
-cycles) and use the 5-7 ms latency model, so that they repeat exactly.
+cycles), on irtrack's own calibration from a short wand session (300 frames, made once
+per module in a temporary folder) and the default 5-7 ms latency model.
 """
 
 import json
@@ -11,22 +12,30 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from calibration.cli import main as calibrate_main
 from irtrack.cli.run import main
+from irtrack.closedloop import self_calibration
 from irtrack.closedloop.runner import run_vision_case
 from irtrack.closedloop.scenario import Scenario
 from irtrack.errors import ConfigError
 from irtrack.recording import rerun_executable
-from irtrack.rig import Rig
 from synthetic_data.smartx_rig import default_rig
 
 SHORT = ["--omega", "12", "--duration-s", "7", "--latency-model"]
+SHORT_SESSION = self_calibration.WandSession(wand_frames=300, ground_frames=4)
 
 
 def short_scenario(**changes) -> Scenario:
-    base = dict(controller="imndi", omega_rad_s=12.0, duration_s=7.0, sensor="vision",
-                latency_model=True)
+    base = dict(controller="imndi", omega_rad_s=12.0, duration_s=7.0, sensor="vision")
     return Scenario(**{**base, **changes})
+
+
+@pytest.fixture(scope="module", autouse=True)
+def short_wand_session(tmp_path_factory):
+    """irtrack's own calibration from 300 wand frames, kept in a temporary folder."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(self_calibration, "DEFAULT_SESSION", SHORT_SESSION)
+        mp.setattr(self_calibration, "CALIBRATION_DIR", tmp_path_factory.mktemp("calibration"))
+        yield
 
 
 @pytest.fixture(scope="module")
@@ -39,17 +48,24 @@ def vision_run(tmp_path_factory):
 
 @pytest.mark.slow
 def test_vision_loop_measures_within_the_budget(vision_run):
-    """Vision z vs the plant's truth: measured 0.014 mm RMS (goal <= 0.05 mm); every
-    marker labeled; tracking RMS measured 0.31 mm at omega 12 over this short run with
-    the disturbance in its middle third (FF: ~2.3 mm undisturbed)."""
+    """Vision z vs the plant's truth, on irtrack's own calibration with the LEDs glued
+    0.3 mm off the nominal layout and the baseline captured before the run: measured
+    0.014 mm RMS (goal <= 0.05 mm); every marker labeled; tracking RMS measured 0.19 mm at
+    omega 12 over this short run with the disturbance in its middle third (FF: ~2.3 mm
+    undisturbed); the modelled processing spans the paper's 5-7 ms."""
     doc, _ = vision_run
     for key in ("rtf", "latency_ms_p50", "latency_ms_p99", "measurement_rms_error_mm",
                 "rms_mm", "W_b_mm", "L_b_mm", "rrd"):
         assert key in doc
+    cal = doc["calibration"]
+    assert cal["source"] == "wand frames" and cal["path"].endswith(".toml")
+    assert 0 < cal["mean_wand_error_mm"] < 0.05 and 0 < cal["reprojection_mean_px"] < 0.05
+    assert doc["latency_model"].startswith("paper")
     assert doc["measurement_rms_error_mm"] <= 0.05
     assert doc["labeled_fraction"] >= 0.999
     assert doc["rms_mm"] < 0.5
-    assert doc["delay_ms"]["processing_p50"] == pytest.approx(6.0)  # the 5-7 ms model
+    assert 5.5 < doc["delay_ms"]["processing_p50"] < 6.5  # the 5-7 ms model
+    assert 6.8 < doc["delay_ms"]["processing_p99"] <= 7.0
     assert 0 < doc["delay_ms"]["age_at_control_mean"] < 20.0
 
 
@@ -98,20 +114,18 @@ def test_run_vision_case_needs_the_vision_sensor():
 
 
 @pytest.mark.slow
-def test_run_on_a_demo_calibration_loses_at_most_ten_percent(tmp_path):
-    """irtrack-calibrate --demo (500 wand frames here) instead of the true rig, omega 12,
-    4 s steady, seeds 0 and 1: measured mean RMS 0.242 (calibrated) vs 0.246 mm (true),
-    ratio 0.985 (goal: lose <= 10 %). A single short run is not enough: the closed
-    loop amplifies 1e-3 mm measurement differences into +-10 % of RMS on one seed."""
-    cal = tmp_path / "cal.toml"
-    assert calibrate_main(["--demo", "--demo-frames", "500", "-o", str(cal), "-q"]) == 0
-    assert len(Rig.load(cal)) == 5
-    true_rms, cal_rms = [], []
+def test_own_calibration_loses_at_most_ten_percent_against_the_true_rig():
+    """irtrack's own calibration (300 wand frames here) instead of the true rig, omega 12,
+    4 s steady, seeds 0 and 1: measured mean RMS 0.247 (own) vs 0.248 mm (true rig), ratio
+    0.99 (goal: lose <= 10 %). A single short run is not enough: the closed loop amplifies
+    1e-3 mm measurement differences into +-10 % of RMS on one seed."""
+    true_rms, own_rms = [], []
     for seed in (0, 1):
-        true_fig, *_ = run_vision_case(short_scenario(duration_s=10.0, seed=seed))
-        cal_fig, vis, *_ = run_vision_case(short_scenario(duration_s=10.0, seed=seed,
-                                                          calibration=str(cal)))
+        true_fig, *_ = run_vision_case(short_scenario(duration_s=10.0, seed=seed,
+                                                      calibration="true"))
+        own_fig, vis, *_ = run_vision_case(short_scenario(duration_s=10.0, seed=seed))
+        assert vis.calibration["source"] == "wand frames"
         assert vis.measurement_rms_error_mm <= 0.05
         true_rms.append(true_fig.rms_mm)
-        cal_rms.append(cal_fig.rms_mm)
-    assert np.mean(cal_rms) <= 1.10 * np.mean(true_rms)
+        own_rms.append(own_fig.rms_mm)
+    assert np.mean(own_rms) <= 1.10 * np.mean(true_rms)
