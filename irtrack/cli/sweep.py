@@ -1,0 +1,158 @@
+"""irtrack-sweep: campaigns of closed-loop runs on Dask, one Parquet row per run.
+
+    irtrack-sweep smoke --out results.parquet                 32 runs on a LocalCluster
+    irtrack-sweep robustness --out r.parquet --workers 2
+    irtrack-sweep my.toml --out m.parquet --scheduler tcp://10.0.0.5:8786
+    irtrack-sweep --report r.parquet                          tables and PNGs beside it
+    irtrack-sweep --list                                      the built-in campaigns
+
+A second call with the same --out resumes: the runs already there are not run again. Ctrl-C
+stops the cluster and keeps every row written. Bad input prints one line and exits 2; a run
+that raised makes the exit status 1 (the other rows are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+PROG = "irtrack-sweep"
+# the workers of a LocalCluster get single-threaded BLAS from Dask's nanny; the same here, so
+# that a run re-done in this process (--report's check) gives the workers' row bit for bit
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, not the usage block
+        print(f"{PROG}: error: {message} (see {PROG} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description=(
+        "Run a campaign of closed-loop runs (controllers x omega x disturbance x seeds x plant "
+        "parameters) as pure tasks on Dask's distributed scheduler and write one Parquet row "
+        "per run as runs complete; the same --out resumes. CAMPAIGN is a built-in name "
+        "(smoke, paper, robustness, multirate; see --list) or a campaign TOML file "
+        "(layout: irtrack/closedloop/sweep/campaign.py)."))
+    p.add_argument("campaign", nargs="?", metavar="CAMPAIGN", help="built-in name or TOML file")
+    p.add_argument("--out", type=Path, metavar="RESULTS.parquet",
+                   help="the results file (created, or resumed when it exists)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: a "
+                   "LocalCluster on this machine)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes of the LocalCluster (default: one per core)")
+    p.add_argument("--dashboard", metavar="HOST:PORT", default="127.0.0.1:8787",
+                   help="where the LocalCluster serves its dashboard (default 127.0.0.1:8787;"
+                   " another free port when taken)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--report", type=Path, metavar="RESULTS.parquet",
+                   help="write the summary tables (Markdown, JSON) and PNG plots beside a "
+                   "results file and print the tables")
+    p.add_argument("--verify", type=int, metavar="N",
+                   help="with --report: run N sampled rows again and compare (default 3; 0: "
+                   "none)")
+    p.add_argument("--list", action="store_true", help="list the built-in campaigns")
+    return p
+
+
+def _fail(message: str, status: int = 2) -> int:
+    print(f"{PROG}: {message}", file=sys.stderr)
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    from irtrack.errors import IrtrackError
+
+    try:
+        if args.list:
+            return _list()
+        if args.report:
+            if args.campaign or args.out or args.scheduler or args.workers:
+                return _fail("--report reads a results file: give it alone (with --verify)")
+            return _report(args)
+        return _sweep(args)
+    except IrtrackError as exc:
+        return _fail(str(exc))
+
+
+def _list() -> int:
+    from irtrack.closedloop.sweep.campaign import builtin_names, describe, load_campaign
+
+    for name in builtin_names():
+        campaign = load_campaign(name)
+        print(f"{describe(campaign)}\n    {campaign.doc.get('description', '')}")
+    return 0
+
+
+def _sweep(args) -> int:
+    from irtrack.closedloop.sweep.campaign import describe, load_campaign
+    from irtrack.closedloop.sweep.execute import run_sweep
+    from irtrack.files import check_output
+
+    if not args.campaign:
+        return _fail("give a CAMPAIGN (a built-in name or a TOML file) and --out, or --report"
+                     " or --list")
+    if not args.out:
+        return _fail("give --out RESULTS.parquet (a new file, or one to resume)")
+    if args.scheduler and args.workers:
+        return _fail("--workers sizes the local cluster; with --scheduler the cluster's own "
+                     "workers run the tasks: drop one of them")
+    if args.workers is not None and not 1 <= args.workers <= 512:
+        return _fail(f"--workers {args.workers}: expected 1 to 512")
+    if args.verify is not None:
+        return _fail("--verify applies to --report; drop it")
+    campaign = load_campaign(args.campaign)
+    inputs = [args.campaign] if Path(args.campaign).is_file() else []
+    check_output(args.out, "--out", inputs)
+    print(describe(campaign))
+    try:
+        summary = run_sweep(campaign, args.out, args.scheduler, args.workers, args.dashboard,
+                            progress=not args.no_progress, inputs=inputs)
+    except KeyboardInterrupt as exc:
+        s = getattr(exc, "summary", None)
+        rows = f"{s.n_rows} rows" if s else "the rows written"
+        print(f"{PROG}: interrupted; {rows} kept in {args.out}; run the same command again to "
+              "resume", file=sys.stderr)
+        return 130
+    if summary.n_new == 0 and not summary.failures:
+        print(f"{summary.n_rows} of {summary.n_runs} runs already in {args.out}: nothing to do")
+        return 0
+    print(f"{summary.n_rows} of {summary.n_runs} rows in {args.out} ({summary.n_new} new in "
+          f"{summary.wall_s:.1f} s: {summary.runs_per_minute:.0f} runs/min on "
+          f"{summary.workers} workers)")
+    if summary.failures:
+        index, error = summary.failures[0]
+        return _fail(f"{len(summary.failures)} runs raised and have no row (first: run {index}:"
+                     f" {error}); fix the cause and run the same command again", 1)
+    return 0
+
+
+def _report(args) -> int:
+    from irtrack.closedloop.sweep.report import write_report
+
+    verify = 3 if args.verify is None else args.verify
+    if not 0 <= verify <= 100:
+        return _fail(f"--verify {verify}: expected 0 to 100")
+    paths, text, verified = write_report(args.report, verify=verify)
+    print(text)
+    if verified is not None:
+        print(verified["message"])
+    print("wrote:", ", ".join(str(p) for p in paths))
+    if verified is not None and not verified["ok"]:
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

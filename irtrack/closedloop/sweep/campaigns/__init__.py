@@ -1,0 +1,1 @@
+"""The built-in campaigns of irtrack-sweep, one TOML file each (a package so that they install)."""

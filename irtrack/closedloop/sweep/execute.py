@@ -1,0 +1,160 @@
+"""A campaign on Dask's distributed scheduler: ``run_sweep(campaign, out, ...)``.
+
+Each run not yet in ``out`` (store.ResultStore) is one task, ``task.run_task(campaign, index)``,
+named by the campaign's fingerprint and the index, so that the scheduler never holds the same
+run twice; the client collects the rows as they complete and the store writes them. How it
+splits on a cluster: the scheduler hands the tasks to whichever workers are free; the workers
+share nothing but the campaign they are sent with each task (no files, no state between
+tasks beyond their own identification cache); the client's Parquet writer is the only sink.
+A worker that dies takes its running task with it; the scheduler runs that task again on
+another worker (Dask's nanny restarts the dead one) and, the run being pure, its row is the
+same. The cluster is a LocalCluster of single-threaded worker processes on 127.0.0.1 (one per
+core) unless ``scheduler`` names an existing one (``dask scheduler`` + ``dask worker``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from irtrack.closedloop.sweep.campaign import Campaign
+from irtrack.closedloop.sweep.store import ResultStore
+from irtrack.closedloop.sweep.task import run_task
+from irtrack.errors import ConfigError
+
+DEFAULT_DASHBOARD = "127.0.0.1:8787"
+
+
+@dataclass
+class SweepSummary:
+    """What a sweep did: runs in the campaign, rows found and added, failures, wall time (s),
+    where it ran (the dashboard address and worker count)."""
+
+    campaign: str
+    out: Path
+    n_runs: int
+    n_before: int
+    n_new: int = 0
+    failures: list[tuple[int, str]] = field(default_factory=list)
+    wall_s: float = 0.0
+    dashboard: str = ""
+    workers: int = 0
+    interrupted: bool = False
+
+    @property
+    def n_rows(self) -> int:
+        return self.n_before + self.n_new
+
+    @property
+    def runs_per_minute(self) -> float:
+        return 60.0 * self.n_new / self.wall_s if self.wall_s > 0 else float("nan")
+
+
+@contextlib.contextmanager
+def connect(scheduler: str | None = None, workers: int | None = None,
+            dashboard: str = DEFAULT_DASHBOARD):
+    """A Dask Client: on the scheduler at ``scheduler`` or on a new LocalCluster of
+    ``workers`` (default: one per core) single-threaded processes bound to 127.0.0.1 (the
+    dashboard at ``dashboard``). Closed, with the local cluster, on exit."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"cannot reach the Dask scheduler {scheduler} ({exc}); start "
+                              "`dask scheduler` and `dask worker` there or drop --scheduler"
+                              ) from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                           processes=True, host="127.0.0.1", dashboard_address=dashboard,
+                           silence_logs=logging.ERROR)
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def run_sweep(
+    campaign: Campaign, out: str | Path, scheduler: str | None = None,
+    workers: int | None = None, dashboard: str = DEFAULT_DASHBOARD, progress: bool = True,
+    client=None, flush_s: float = 1.0, on_row: Callable[[int], None] | None = None,
+    log: Callable[[str], None] = print, inputs=(),
+) -> SweepSummary:
+    """Run every run of ``campaign`` that ``out`` lacks; rows are written as they complete.
+
+    client: an existing dask.distributed.Client (else ``connect(scheduler, workers,
+    dashboard)``). on_row(n_new) is called after each new row (tests use it to kill a worker or
+    interrupt). Ctrl-C (KeyboardInterrupt) cancels the remaining tasks, writes the rows that
+    completed and re-raises; the summary is on the exception (``exc.summary``).
+    """
+    store = ResultStore(out, campaign, flush_s, inputs)
+    summary = SweepSummary(campaign.name, store.path, campaign.n_runs, len(store.done))
+    todo = [i for i in range(campaign.n_runs) if i not in store.done]
+    if not todo:
+        return summary
+    t0 = time.perf_counter()
+    ctx = contextlib.nullcontext(client) if client is not None else connect(
+        scheduler, workers, dashboard)
+    try:
+        with ctx as client:
+            summary.dashboard = client.dashboard_link or ""
+            summary.workers = len(client.scheduler_info().get("workers", {}))
+            log(f"{campaign.name}: {len(todo)} of {campaign.n_runs} runs to do "
+                f"({summary.n_before} already in {store.path}) on {summary.workers} workers;"
+                f" dashboard {summary.dashboard or 'none'}")
+            _collect(client, campaign, todo, store, summary, progress, on_row)
+    except KeyboardInterrupt as exc:
+        summary.interrupted = True
+        exc.summary = summary
+        raise
+    finally:
+        store.flush(force=True)
+        summary.wall_s = time.perf_counter() - t0
+    return summary
+
+
+def _collect(client, campaign: Campaign, todo: list[int], store: ResultStore,
+             summary: SweepSummary, progress: bool, on_row) -> None:
+    from dask.distributed import as_completed
+
+    tag = campaign.fingerprint[:12]
+    keys = [f"irtrack-run-{tag}-{i}" for i in todo]
+    futures = client.map(run_task, [campaign] * len(todo), todo, key=keys, retries=1)
+    index_of = {f.key: i for f, i in zip(futures, todo, strict=True)}
+    bar = tqdm(total=campaign.n_runs, initial=summary.n_before, desc=campaign.name,
+               unit="run", disable=not progress, smoothing=0.05)
+    try:
+        for future in as_completed(futures):
+            try:
+                row = future.result()
+            except Exception as exc:  # a run that raised: recorded, the sweep goes on
+                summary.failures.append((index_of[future.key], f"{type(exc).__name__}: {exc}"))
+                bar.update()
+                continue
+            if store.add(row):
+                summary.n_new += 1
+                store.flush()
+                if on_row is not None:
+                    on_row(summary.n_new)
+            bar.update()
+    except BaseException:
+        client.cancel(futures)
+        raise
+    finally:
+        bar.close()
