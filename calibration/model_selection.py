@@ -20,11 +20,13 @@ A group is freed when
   ln(n) per parameter at 10^4 sightings per camera), and
 - its estimate would mean something: the standard deviation of its effect at the
   camera's farthest sighting, from (S_{F+G}^-1) sigma^2, is at most the limit,
-  max(MIN_LIMIT_PX, LIMIT_OF_DIAGONAL x image diagonal) (1.6 px at 1280 x 1024,
-  2.9 px at 2048 x 2048). Effect of a principal point: its std [px]; of k2:
-  f r^5 std(k2); of p1, p2: 3 f r^2 std(p); r the farthest normalised radius.
-  On a narrow field of view the principal point trades against the rotation and
-  k2 against k1, their stds are tens of pixels, and they stay fixed.
+  max(MIN_LIMIT_PX, LIMIT_OF_DIAGONAL x image diagonal) (0.8 px at 1280 x 1024,
+  1.4 px at 2048 x 2048: a fraction of a real lens's offset of ~0.5 % of the
+  image). Effect of a principal point: its std [px]; of k2: f r^5 std(k2); of
+  p1, p2: 3 f r^2 std(p); r the farthest normalised radius. On a narrow field of
+  view the principal point trades against the rotation (its std grows as f^2:
+  ~0.07 px on a 60 deg ring, ~1-2 px at 12 deg) and k2 against k1, and they
+  stay fixed.
 One group per camera per round, then a re-solve; the rounds stop when nothing
 more is freed. The groups are confounded (p1, p2 mimic part of a principal-point
 offset, and on a field of view covered unevenly part of k2), so the most
@@ -32,7 +34,9 @@ significant group is not always the one missing: on the default rig's demo a
 greedy choice freed p1, p2 first on two cameras whose truth has none. Within a
 round the first passing group in the order of a lens model's hierarchy is freed
 (principal point, then radial k2, then the decentering p1, p2), and the next is
-tested with it free.
+tested with it free. p1, p2 are tested only with the principal point free: on a
+narrow field of view they mimic the offset of a principal point the data cannot
+pin (their own std looks small) and would stand in for it.
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ from calibration.model import INDEX, N_CAMERA_PARAMETERS, RigState
 CANDIDATES = (("cx", "cy"), ("k2",), ("p1", "p2"))
 ALPHA = 1e-4
 MIN_LIMIT_PX = 0.5
-LIMIT_OF_DIAGONAL = 1e-3
+LIMIT_OF_DIAGONAL = 5e-4
 MAX_ROUNDS = 4
 P = N_CAMERA_PARAMETERS
 
@@ -71,6 +75,7 @@ class Decision:
     limit_px: float
     freed: bool
     forced: bool = False
+    note: str = ""
 
     @property
     def passes(self) -> bool:
@@ -78,8 +83,10 @@ class Decision:
 
     def reason(self) -> str:
         label = ", ".join(self.names)
+        if self.note:
+            return f"{label}: {self.note}"
         if self.forced:
-            return f"{label}: {'free' if self.freed else 'fixed'} by --model"
+            return f"{label}: {'free' if self.freed else 'fixed'} by the options (--model, --fit-*)"
         test = (f"chi2 {self.chi2:.1f} on {self.dof} dof (p {_p(self.p_value)}), std"
                 f" {self.std_px:.3g} px at the image edge (limit {self.limit_px:.2g})")
         if self.freed:
@@ -127,7 +134,8 @@ def score_tests(state: RigState, lin: Linearisation, obs: Observations, free: np
     """
     C = len(state.names)
     groups = [(c, g) for c in range(C) for g in CANDIDATES
-              if not free[c, INDEX[g[0]]] and allowed[c, INDEX[g[0]]]]
+              if not free[c, INDEX[g[0]]] and allowed[c, INDEX[g[0]]]
+              and (g[0] != "p1" or free[c, INDEX["cx"]])]
     if not groups:
         return {}
     ext = free.copy()

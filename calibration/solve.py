@@ -235,6 +235,10 @@ class Refiner:
                     mine.setdefault(g, Decision(g, float("nan"), len(g), float("nan"),
                                                 float("nan"), float("nan"), freed=True,
                                                 forced=True))
+                else:
+                    mine[g] = Decision(g, float("nan"), len(g), float("nan"), float("nan"),
+                                       float("nan"), freed=False, note="fixed: tested only"
+                                       " with the principal point free")
             decisions.append(mine)
         source = ("given (--noise-px)" if self.options.noise_px is not None
                   else "neighbouring residuals")
