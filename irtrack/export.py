@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from irtrack.files import atomic_write
+from irtrack.files import Outputs, atomic_write
 from irtrack.marker_flags import MARKER_FLAG_NAMES, marker_flag_text
 from irtrack.markers import MarkerLayout
 from irtrack.pipeline import FrameResult
@@ -29,8 +29,16 @@ def _num(x: float, fmt: str = "{:.6f}") -> str:
     return fmt.format(x) if np.isfinite(x) else ""
 
 
+def _emit(path, write, what: str, outputs: Outputs | None) -> None:
+    """Stage in `outputs` (all or nothing with the run's other outputs), else write alone."""
+    if outputs is None:
+        atomic_write(path, write, what)
+    else:
+        outputs.write(path, write, what)
+
+
 def write_markers_csv(path, results: Sequence[FrameResult], layout: MarkerLayout,
-                      inputs=()) -> None:
+                      outputs: Outputs | None = None) -> None:
     """One row per frame set and marker (MARKER_COLUMNS), written atomically."""
     def write(tmp):
         with open(tmp, "w", newline="") as f:
@@ -42,7 +50,7 @@ def write_markers_csv(path, results: Sequence[FrameResult], layout: MarkerLayout
                     w.writerow([r.frame, f"{r.time_s:.6f}", name, _num(x), _num(y), _num(z),
                                 _num(r.reproj_px[i], "{:.4f}"), int(r.n_views[i]),
                                 marker_flag_text(r.flags[i])])
-    atomic_write(path, write, "markers CSV", inputs)
+    _emit(path, write, "markers CSV", outputs)
 
 
 def wing_columns(layout: MarkerLayout) -> list[str]:
@@ -51,7 +59,7 @@ def wing_columns(layout: MarkerLayout) -> list[str]:
 
 
 def write_wing_csv(path, results: Sequence[FrameResult], layout: MarkerLayout,
-                   inputs=()) -> None:
+                   outputs: Outputs | None = None) -> None:
     """One row per frame set: z1..z12 [mm] and the Euler angles of F_B [deg], atomically."""
     def write(tmp):
         with open(tmp, "w", newline="") as f:
@@ -60,11 +68,11 @@ def write_wing_csv(path, results: Sequence[FrameResult], layout: MarkerLayout,
             for r in results:
                 w.writerow([r.frame, f"{r.time_s:.6f}"] + [_num(z) for z in r.z_mm]
                            + [_num(a, "{:.6f}") for a in r.shape.euler_deg])
-    atomic_write(path, write, "wing CSV", inputs)
+    _emit(path, write, "wing CSV", outputs)
 
 
 def write_c3d(path, results: Sequence[FrameResult], layout: MarkerLayout,
-              frame_rate_hz: float, inputs=()) -> None:
+              frame_rate_hz: float, outputs: Outputs | None = None) -> None:
     """Labeled trajectories as C3D (float, mm), one point per marker, written atomically."""
     import c3d
 
@@ -86,7 +94,7 @@ def write_c3d(path, results: Sequence[FrameResult], layout: MarkerLayout,
         with open(tmp, "wb") as f, warnings.catch_warnings():
             warnings.filterwarnings("ignore", "No analog data", UserWarning)  # none by design
             writer.write(f)
-    atomic_write(path, write, "C3D file", inputs)
+    _emit(path, write, "C3D file", outputs)
 
 
 def latency_percentiles_ms(results: Sequence[FrameResult], skip_acquire: bool = True):

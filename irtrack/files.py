@@ -114,40 +114,108 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], object],
     Raises OutputError (the old file untouched, no temporary left) on any failure.
     """
     path = check_output(path, what, inputs)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp = temporary_path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         write(tmp)
-        old = None
-        if backup and path.exists():
-            old = backup_path(path)
-            try:
-                os.link(path, old)  # the old file itself, under its backup name
-            except OSError:
-                shutil.copy2(path, old)
-        os.replace(tmp, path)
-        return old
+        return commit(tmp, path, what, backup)
     except OSError as exc:
         raise OutputError(f"cannot write {what} {path}: {exc.strerror or exc}; the old file"
                           " (if any) is untouched") from exc
     finally:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+        discard(tmp)
 
 
-def write_json(path: str | os.PathLike, doc: dict, what: str = "JSON summary",
-               inputs: Iterable[str | os.PathLike] = ()) -> Path | None:
-    """Write `doc` as indented JSON through `atomic_write`; NaN and inf become null.
+class Outputs:
+    """The outputs of one run, all or nothing: `write` stages each in a temporary file;
+    leaving the `with` block normally commits them all (existing files kept as backups), an
+    exception (Ctrl-C included) removes every staged file and replaces nothing.
 
-    numpy scalars and arrays are written as numbers and lists.
+        with Outputs(inputs=[calibration]) as out:
+            out.write(path_a, writer_a, "markers CSV")
+            out.write(path_b, writer_b, "wing CSV")
     """
+
+    def __init__(self, inputs: Iterable[str | os.PathLike] = ()):
+        self.inputs = [i for i in inputs if i is not None]
+        self.staged: list[tuple[Path, Path, str]] = []
+        self.backups: dict[Path, Path] = {}
+
+    def write(self, path: str | os.PathLike, write: Callable[[Path], object],
+              what: str = "output") -> None:
+        path = check_output(path, what, self.inputs)
+        if any(path.resolve() == p.resolve() for _, p, _ in self.staged):
+            raise OutputError(f"{what} {path} is written twice by this run; give each output"
+                              " its own path")
+        tmp = temporary_path(path)
+        self.staged.append((tmp, path, what))
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write(tmp)
+        except OSError as exc:
+            raise OutputError(f"cannot write {what} {path}: {exc.strerror or exc}; nothing of"
+                              " this run was written") from exc
+
+    def __enter__(self) -> Outputs:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        try:
+            if exc_type is None:
+                for tmp, path, what in self.staged:
+                    old = commit(tmp, path, what)
+                    if old is not None:
+                        self.backups[path] = old
+        except OSError as err:
+            raise OutputError(f"cannot write {path}: {err.strerror or err}") from err
+        finally:
+            for tmp, _, _ in self.staged:
+                discard(tmp)
+        return False
+
+
+def temporary_path(path: Path) -> Path:
+    """Where an output is written before `commit` renames it into place: beside it, hidden."""
+    return path.with_name(f".{path.name}.tmp{os.getpid()}")
+
+
+def commit(tmp: Path, path: Path, what: str = "output", backup: bool = True) -> Path | None:
+    """Rename the finished temporary file `tmp` onto `path` (checked again: a regular file or
+    nothing), keeping an existing `path` as its backup; returns the backup or None."""
+    check_output(path, what)
+    old = None
+    if backup and path.exists():
+        old = backup_path(path)
+        try:
+            os.link(path, old)  # the old file itself, under its backup name
+        except OSError:
+            shutil.copy2(path, old)
+    os.replace(tmp, path)
+    return old
+
+
+def discard(tmp: Path) -> None:
+    """Remove a temporary file if it is there."""
+    try:
+        os.unlink(tmp)
+    except FileNotFoundError:
+        pass
+
+
+def json_writer(doc: dict) -> Callable[[Path], None]:
+    """A writer (for atomic_write / Outputs.write) of `doc` as indented JSON; NaN and inf
+    become null, numpy scalars and arrays numbers and lists."""
     def dump(tmp: Path) -> None:
         with open(tmp, "w") as f:
             json.dump(_finite(doc), f, indent=2, allow_nan=False, default=_json_default)
             f.write("\n")
-    return atomic_write(path, dump, what, inputs)
+    return dump
+
+
+def write_json(path: str | os.PathLike, doc: dict, what: str = "JSON summary",
+               inputs: Iterable[str | os.PathLike] = ()) -> Path | None:
+    """Write `doc` as JSON (json_writer) through `atomic_write`; returns the backup or None."""
+    return atomic_write(path, json_writer(doc), what, inputs)
 
 
 def _json_default(value):

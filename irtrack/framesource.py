@@ -29,7 +29,7 @@ import numpy as np
 from irtrack.detect.brightness import BrightnessCounter, format_report
 from irtrack.detections import Detections
 from irtrack.errors import FrameError
-from irtrack.files import atomic_write
+from irtrack.files import Outputs, atomic_write
 
 log = logging.getLogger(__name__)
 
@@ -207,7 +207,7 @@ def detect_folder(source: FrameSource | str | Path, config=None,
 
 
 def write_detections_csv(path: str | Path, rows: Iterable[tuple[int, Detections]],
-                         inputs=()) -> int:
+                         outputs: Outputs | None = None) -> int:
     """Write (frame, Detections) pairs as one CSV row per blob (atomic); returns rows written.
 
     Columns: frame, camera, u_px, v_px, area_px, peak, flags, roundness (CSV_COLUMNS);
@@ -226,7 +226,10 @@ def write_detections_csv(path: str | Path, rows: Iterable[tuple[int, Detections]
                     writer.writerow((int(frame), det.camera, f"{u:.6f}", f"{v:.6f}",
                                      f"{area:.1f}", f"{peak:.2f}", int(flags), f"{rnd:.4f}"))
                     n += 1
-    atomic_write(path, write, "detections CSV", inputs)
+    if outputs is None:
+        atomic_write(path, write, "detections CSV")
+    else:
+        outputs.write(path, write, "detections CSV")
     return n
 
 

@@ -31,6 +31,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from irtrack.detections import FLAG_MERGED, FLAG_SPLIT
+from irtrack.files import check_output, commit, discard, temporary_path
 from irtrack.rig import Rig
 
 LABELED_COLOR = (60, 200, 80)
@@ -46,7 +47,10 @@ class Recorder:
     """A Rerun recording stream with irtrack's entity layout.
 
     Args:
-        rrd_path: file to write (its folder is created), or None for no file.
+        rrd_path: file to write (its folder is created), or None for no file. The stream
+            goes to a temporary file beside it that `close` renames into place (an existing
+            recording kept as <name>.bak) and `abort` removes, so a failed or interrupted
+            run leaves no partial recording.
         spawn: also stream to a native viewer started on this machine.
         serve_web: also stream to a web viewer served on 127.0.0.1 only
             (`rerun --serve-web --bind 127.0.0.1`, ports 9876 and 9090).
@@ -66,9 +70,12 @@ class Recorder:
         self._server: subprocess.Popen | None = None
         self._cameras: list[str] = []
         sinks = []
+        self._tmp = None
         if self.rrd_path is not None:
+            check_output(self.rrd_path, "recording")
             self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(self.rrd_path)))
+            self._tmp = temporary_path(self.rrd_path)
+            sinks.append(rr.FileSink(str(self._tmp)))
         if serve_web:
             self._server = _start_web_viewer()
             sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy"))
@@ -171,10 +178,21 @@ class Recorder:
         )
 
     def close(self, series_groups: list[str] | None = None) -> None:
-        """Send the blueprint, flush and close every sink (a web viewer keeps serving)."""
+        """Send the blueprint, flush and close every sink (a web viewer keeps serving); the
+        recording file takes its name."""
         self.rec.send_blueprint(self.blueprint(series_groups or []))
         self.rec.flush()
         self.rec.disconnect()
+        if self._tmp is not None:
+            commit(self._tmp, self.rrd_path, "recording")
+            self._tmp = None
+
+    def abort(self) -> None:
+        """Stop recording and remove the unfinished file (a failed or interrupted run)."""
+        self.rec.disconnect()
+        if self._tmp is not None:
+            discard(self._tmp)
+            self._tmp = None
 
     def serve_until_interrupted(self) -> None:
         """Keep the 127.0.0.1 web viewer up until Ctrl-C, then stop it."""

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.errors import ConfigError, FrameError, IrtrackError, OutputError
-from irtrack.files import check_output, load_toml, write_json
+from irtrack.errors import CalibrationError, ConfigError, FrameError, IrtrackError, OutputError
+from irtrack.files import Outputs, check_output, json_writer, load_toml
 
 PROG = "irtrack-track"
 
@@ -135,6 +135,22 @@ def check_outputs(args, inputs) -> None:
                                   f" {path}; give each output its own path")
 
 
+def check_fit(results, calibration, scene) -> None:
+    """Refuse (CalibrationError, nothing written) when no marker of the scene was reconstructed
+    in any frame set: the calibration or the scene does not describe these frames. Warn when
+    fewer than half the markers were."""
+    measured = [float(np.mean(r.measured)) for r in results]
+    share = float(np.mean(measured)) if measured else 0.0
+    if share == 0.0:
+        raise CalibrationError(
+            f"no marker of scene {scene} was reconstructed in any of the {len(results)} frame"
+            f" sets with calibration {calibration}: they do not describe these frames (another"
+            " rig, cameras that moved, or another wing); recalibrate with irtrack-calibrate")
+    if share < 0.5:
+        warnings.warn(f"only {100 * share:.0f} % of the markers were reconstructed: check that"
+                      f" {calibration} and {scene} describe these frames", stacklevel=2)
+
+
 def track(args) -> int:
     from irtrack.bodyframe import Baseline
     from irtrack.export import summary, write_c3d, write_markers_csv, write_wing_csv
@@ -158,12 +174,6 @@ def track(args) -> int:
         raise ConfigError(f"--fps {fps}: expected a frame rate > 0 Hz")
     baseline_frames = _baseline_range(args.baseline_frames, source.frames)
     config = TrackerConfig(body_frame_fit=args.body_frame_fit)
-    recorder = None
-    if args.rrd:
-        from irtrack.recording import Recorder
-
-        recorder = Recorder(args.rrd)
-        recorder.log_rig(rig)
 
     def run(baseline=None):
         tracker = Tracker(rig, layout, config, baseline)
@@ -183,22 +193,24 @@ def track(args) -> int:
         tracker, results = run(baseline)
     # frame numbers of the dataset, not the tracker's running index
     results = [_renumber(r, f) for r, f in zip(results, source.frames, strict=True)]
-    if args.out:
-        write_markers_csv(args.out, results, layout, inputs)
-    if args.wing:
-        write_wing_csv(args.wing, results, layout, inputs)
-    if args.c3d:
-        write_c3d(args.c3d, results, layout, fps, inputs)
-    if args.detections_out:
-        write_detections_csv(args.detections_out,
-                             [(r.frame, d) for r in results for d in r.detections], inputs)
+    check_fit(results, args.calibration, args.scene)
     doc = summary(results, layout, {"cameras": names, "fps": fps,
                                     "body_frame_fit": args.body_frame_fit,
                                     "unreadable_frames": [str(p) for p in source.unreadable]})
-    if args.json:
-        write_json(args.json, doc, inputs=inputs)
-    if recorder is not None:
-        _record(recorder, rig, layout, results)
+    with Outputs(inputs) as out:  # all or nothing
+        if args.out:
+            write_markers_csv(args.out, results, layout, out)
+        if args.wing:
+            write_wing_csv(args.wing, results, layout, out)
+        if args.c3d:
+            write_c3d(args.c3d, results, layout, fps, out)
+        if args.detections_out:
+            write_detections_csv(args.detections_out,
+                                 [(r.frame, d) for r in results for d in r.detections], out)
+        if args.json:
+            out.write(args.json, json_writer(doc), "--json")
+        if args.rrd:
+            _record(args.rrd, rig, layout, results)
     if not args.quiet:
         print(f"{PROG}: {doc['frames']} frame sets, {len(names)} cameras, labeled"
               f" {doc['labeled_fraction']:.4f}, mean reprojection"
@@ -213,7 +225,21 @@ def _renumber(result, frame: int):
     return replace(result, frame=int(frame))
 
 
-def _record(recorder, rig, layout, results) -> None:
+def _record(path, rig, layout, results) -> None:
+    """The tracked frames as a Rerun recording (removed again if anything fails)."""
+    from irtrack.recording import Recorder
+
+    recorder = Recorder(path)
+    try:
+        _log(recorder, rig, layout, results)
+        recorder.close(["wing"])
+    except BaseException:
+        recorder.abort()
+        raise
+
+
+def _log(recorder, rig, layout, results) -> None:
+    recorder.log_rig(rig)
     te = layout.trailing_edge_indices
     for r in results:
         recorder.set_frame(r.frame, r.time_s)
