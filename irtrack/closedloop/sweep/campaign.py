@@ -32,6 +32,7 @@ values of a cell, so that they are compared on the same noise (with no draws: th
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import math
@@ -103,6 +104,7 @@ class Campaign:
 
     @classmethod
     def from_doc(cls, doc: dict, source: str) -> Campaign:
+        doc = copy.deepcopy(doc)  # the campaign owns its settings
         _validate(doc, source)
         return cls(str(doc["name"]), source, doc)
 
