@@ -20,6 +20,7 @@ import numpy as np
 from calibration.calibrate import CalibrationOptions, calibrate, result_with_state
 from calibration.initialise import estimate_focal_px, guess_cameras
 from calibration.model import check_model
+from calibration.rating import RATINGS
 from calibration.report import format_table, summarise
 from calibration.sightings import (
     Sightings,
@@ -40,6 +41,7 @@ from irtrack.files import check_output, write_json
 from irtrack.rig import Rig
 
 PROG = "irtrack-calibrate"
+SCALE_TOLERANCE = 0.02  # wand scale against another scale of the rig
 log = logging.getLogger(PROG)
 
 
@@ -257,6 +259,35 @@ def _world_transform(args, state, offsets) -> WorldTransform | None:
     return None
 
 
+def _wand_scale_checks(args, initial, state, offsets) -> list[str]:
+    """Advice when the wand's length disagrees with another scale of the same rig: the
+    initial calibration's poses, or the ground square's arms (--ground-arms-mm)."""
+    if offsets is None:
+        return []
+    length = float(offsets[-1] - offsets[0])
+    out = []
+    centers = np.stack([c.center_world_mm for c in initial])
+    spread = np.linalg.norm(centers - centers.mean(0), axis=1)
+    if args.initial and np.all(spread > 1e-6 * max(spread.max(), 1.0)):
+        from calibration.demo import similarity
+
+        s = similarity(centers, state.centers)[0]  # calibrated = s x initial
+        if abs(s - 1.0) > SCALE_TOLERANCE:
+            out.append(f"the wand's length disagrees with --initial's scale: with those poses"
+                       f" the wand measures {length / s:.1f} mm, --wand says {length:.1f} mm;"
+                       " check --wand (or the initial calibration's units)")
+    if args.ground and args.ground_arms_mm:
+        ground = _reorder(read_sightings_csv(args.ground), state.names, args.ground)
+        p = triangulate_markers(state, ground)
+        measured = 0.5 * (np.linalg.norm(p[1] - p[0]) + np.linalg.norm(p[2] - p[0]))
+        given = 0.5 * sum(float(v) for v in args.ground_arms_mm.split(","))
+        if abs(measured / given - 1.0) > SCALE_TOLERANCE:
+            out.append(f"the wand's length disagrees with the ground square: its arms measure"
+                       f" {measured:.1f} mm on average, --ground-arms-mm says {given:.1f};"
+                       f" the wand would be {length * given / measured:.1f} mm: check --wand")
+    return out
+
+
 def _reorder(s: Sightings, names, where: str) -> Sightings:
     """Sightings with cameras in `names` order (NaN for cameras the file lacks)."""
     unknown = [n for n in s.camera_names if n not in names]
@@ -312,6 +343,7 @@ def run(args) -> dict:
         initial = _initial_cameras(args, sightings, size)
     result = calibrate(sightings, initial, options)
     state = result.state
+    scale_checks = _wand_scale_checks(args, initial, state, offsets)
     world = None
     if demo is not None:
         world = ground_square_transform(triangulate_markers(state, demo.ground))
@@ -325,6 +357,10 @@ def run(args) -> dict:
         else f"camera '{state.names[result.gauge_camera]}'")
     summary = summarise(result, sightings)
     summary["world_frame"] = world_name
+    if scale_checks:
+        summary["advice"] = scale_checks + summary["advice"]
+        summary["rating"] = RATINGS[max(RATINGS.index(summary["rating"]), 3)]
+        summary["rating_basis"] += ", the wand disagrees with another scale"
     if demo is not None:
         from calibration.demo import compare_with_truth
 

@@ -2,8 +2,10 @@
 
 1. Pairwise essential matrices from shared sightings, each camera's rays
    undistorted with *its own* intrinsics (a peer used camera 0's for all).
-2. A camera graph weighted by the essential-matrix inliers of each pair; its
-   maximum spanning tree (Prim) from the best-connected camera.
+2. A camera graph weighted by the essential-matrix inliers of each pair (a pair
+   counts when most of its shared sightings agree with one pose); its maximum
+   spanning tree (Prim) from the best-connected camera. A camera no consistent
+   pair links is an error naming the pairs tried and what to check.
 3. Poses chained along the tree: the rotation and baseline direction of each
    edge from its essential matrix, the baseline length from the points already
    triangulated (median of per-point solutions).
@@ -33,6 +35,7 @@ log = logging.getLogger(__name__)
 
 MAX_PAIR_POINTS = 3000  # correspondences per pair given to RANSAC (evenly subsampled)
 BASELINE_UNITS = 1000.0  # length of the first baseline before the wand fixes the scale
+MIN_CONSISTENT = 0.5  # fraction of a pair's shared sightings on its essential matrix
 
 
 def check_connected(sightings: Sightings, min_shared: int) -> None:
@@ -95,6 +98,29 @@ def relative_pose(xy_a: np.ndarray, xy_b: np.ndarray, threshold: float):
     return R, t.reshape(3), mask_pose.reshape(-1) > 0
 
 
+def _startup_error(names, weights: np.ndarray, tried: dict, threshold_px: float):
+    """CalibrationError naming the cameras the start-up could not link and the pairs tried."""
+    n = len(names)
+    linked = {0}
+    stack = [0]
+    while stack:
+        a = stack.pop()
+        for b in range(n):
+            if b not in linked and weights[a, b] > 0:
+                linked.add(b)
+                stack.append(b)
+    apart = [names[i] for i in range(n) if i not in linked]
+    worst = sorted(tried.items(), key=lambda kv: kv[1][1] / max(kv[1][0], 1))[:4]
+    pairs = ", ".join(f"{names[a]}-{names[b]} {100 * g / max(k, 1):.0f} % of {k}"
+                      for (a, b), (k, g) in worst)
+    return CalibrationError(
+        f"start-up could not find a consistent camera pair for {', '.join(apart)}: no pair"
+        f" linking it has >= {100 * MIN_CONSISTENT:.0f} % of its shared sightings on one"
+        f" essential matrix at {threshold_px:g} px ({pairs}); check the intrinsics"
+        " (--focal-px, --initial), that the cameras' frames are synchronised, and that"
+        " the blobs are the wand (--wand)")
+
+
 def _maximum_spanning_tree(weights: np.ndarray) -> tuple[int, list[tuple[int, int]]]:
     """Prim on a (n, n) weight matrix: root, edges (parent, child) in order of addition."""
     n = len(weights)
@@ -138,6 +164,7 @@ def initialise(
     xy = normalised_rays(state0, sightings.uv_px).reshape(C, -1, 2)
     seen = np.isfinite(xy).all(-1)
     pairs: dict[tuple[int, int], tuple] = {}
+    tried: dict[tuple[int, int], tuple[int, int]] = {}  # (shared, consistent) per pair
     weights = np.zeros((C, C))
     for a in range(C):
         for b in range(a + 1, C):
@@ -148,11 +175,16 @@ def initialise(
                 both = both[np.linspace(0, len(both) - 1, MAX_PAIR_POINTS).astype(int)]
             threshold = threshold_px / np.sqrt(state0.f[a] * state0.f[b])
             result = relative_pose(xy[a, both], xy[b, both], threshold)
-            if result is None:
-                continue
+            n_good = 0 if result is None else int(result[2].sum())
+            tried[(a, b)] = (len(both), n_good)
+            if result is None or n_good < MIN_CONSISTENT * len(both):
+                continue  # no pose most of the pair's sightings agree with
             pairs[(a, b)] = result
-            weights[a, b] = weights[b, a] = result[2].sum()
-    root, edges = _maximum_spanning_tree(weights)
+            weights[a, b] = weights[b, a] = n_good
+    try:
+        root, edges = _maximum_spanning_tree(weights)
+    except CalibrationError:
+        raise _startup_error(sightings.camera_names, weights, tried, threshold_px) from None
     R = np.tile(np.eye(3), (C, 1, 1))
     t = np.zeros((C, 3))
     placed = [root]

@@ -21,6 +21,7 @@ Same report, JSON and anipose TOML as the wand path.
 from __future__ import annotations
 
 import csv
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -202,7 +203,8 @@ def calibrate_target(
         raise CalibrationError(f"sightings have {sightings.n_points} points, the target"
                                f" {len(target.ids)}")
     cv2.setRNGSeed(0)
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings():  # points a camera never saw: NaN, as meant
+        warnings.simplefilter("ignore", RuntimeWarning)
         mean_uv = np.nanmean(sightings.uv_px, axis=1)  # (C, n, 2) static target
     cams = []
     for c, name in enumerate(sightings.camera_names):
