@@ -72,19 +72,16 @@ class WandSession:
     """How the rig is calibrated: `wand_frames` frames of the wand (250 FPS), then
     `ground_frames` of the ground square alone; intrinsics start from the data sheet's field
     of view (`field_of_view_deg`: focal length, principal point at the centre, no
-    distortion), poses from the essential matrices. The full lens model (principal point,
-    k1, k2) is fitted: a wand that fills the views pins it."""
+    distortion), poses from the essential matrices; the lens model of each camera is chosen
+    from the data (calibration's default model selection), as irtrack-calibrate does."""
 
     wand_frames: int = 1000
     ground_frames: int = 10
     wand_offsets_mm: tuple[float, ...] = WAND_OFFSETS_MM
     field_of_view_deg: float = FIELD_OF_VIEW_DEG
-    fit_principal_point: bool = True
-    fit_k2: bool = True
 
     def options(self) -> CalibrationOptions:
-        return CalibrationOptions(fit_principal_point=self.fit_principal_point,
-                                  fit_k2=self.fit_k2)
+        return CalibrationOptions()
 
 
 DEFAULT_SESSION = WandSession()
