@@ -85,8 +85,8 @@ def test_planar_subset_and_cameras_sharing_nothing(target_data):
 def test_refine_target_absorbs_survey_errors(target_data):
     """The survey is off by 0.3 mm per axis at random: held fixed, the residuals sit well
     above the noise floor; refined (sigma 0.5 mm), they come down to it and the refined
-    points are closer to the truth than the survey. Measured: RMS/noise 3.6 fixed, 1.01
-    refined; point error 0.52 -> 0.12 mm RMS."""
+    points are closer to the truth than the survey. Measured: RMS/noise 9.9-10.2 fixed
+    (rated poor), 1.003 refined; point error 0.52 -> 0.10 mm RMS."""
     rig, target, s = target_data
     rng = np.random.default_rng(3)
     survey = Target(target.ids, target.points_mm + rng.normal(0, 0.3, target.points_mm.shape))
