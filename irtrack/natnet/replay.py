@@ -6,20 +6,25 @@
 
 The first pass reads and tracks each frame set as irtrack-track does (a fresh Tracker, the
 dataset's frames in order, time_s = frame / fps), so that the positions streamed equal
-irtrack-track's markers CSV. When tracking is slower than the frame rate the schedule slips
+irtrack-track's markers CSV; the PNGs of the next frame sets are decoded on threads
+meanwhile. When reading and tracking are slower than the frame rate the schedule slips
 (counted in `late_frames`) instead of piling up. With `repeat`, later passes replay the
 tracked frames from memory on the same schedule; frame numbers are the dataset's own, so
 they repeat, while the timestamps keep increasing.
 
 Stamps: mid-exposure = the frame's slot in the schedule (when the replay "exposes" it),
-data received = its images read (the slot itself when replayed from memory), transmit = set
-by the server; so the latency a client computes is this host's read and tracking time.
+data received = its images read, or the slot if they were read ahead of it (and when
+replayed from memory), transmit = set by the server; so the latency a client computes is
+this host's tracking time (and the reading it waited for).
 """
 
 from __future__ import annotations
 
+import os
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 from irtrack.errors import ConfigError
@@ -69,6 +74,7 @@ class DatasetReplay:
         self.clock, self.sleep = clock, sleep
         self.stats = ReplayStats()
         self.names = list(rig.names)
+        self.readers = max(2, min(8, os.cpu_count() or 2))
 
     def _slot(self, k: int) -> int:
         """Wait for slot k of the schedule; the mid-exposure stamp of its frame."""
@@ -82,16 +88,40 @@ class DatasetReplay:
             self._start = now - round(k * CLOCK_HZ / self.fps)  # the schedule slips
         return now
 
+    def _read(self, number: int) -> tuple[dict, int]:
+        """The frame set's images of the rig's cameras, and when they were in memory."""
+        images = self.source.read_set(number)
+        return {c: im for c, im in images.items() if c in self.names}, self.clock()
+
+    def _frame_sets(self) -> Iterator[tuple[int, dict, int]]:
+        """(frame number, images, read time) in order; `readers` frame sets are decoded at
+        once on threads (PNG decoding releases the GIL), ahead of the tracker."""
+        pool = ThreadPoolExecutor(max_workers=self.readers, thread_name_prefix="png")
+        pending: deque = deque()
+        numbers = iter(self.source.frames)
+        try:
+            while True:
+                while len(pending) < self.readers:
+                    number = next(numbers, None)
+                    if number is None:
+                        break
+                    pending.append((number, pool.submit(self._read, number)))
+                if not pending:
+                    return
+                number, future = pending.popleft()
+                yield (number, *future.result())
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
+
     def __iter__(self) -> Iterator[StreamFrame]:
         self._start = self.clock()
         epoch = self._start
         tracker = Tracker(self.rig, self.layout, self.config)
         cached: list[StreamFrame] = []
         k = 0
-        for number in self.source.frames:
+        for number, images, read_at in self._frame_sets():
             mid = self._slot(k)
-            images = {c: im for c, im in self.source.read_set(number).items() if c in self.names}
-            received = self.clock()
+            received = max(mid, read_at)
             result = tracker.process(images, number / self.fps)
             frame = StreamFrame.from_result(result, number,
                                             Stamps((mid - epoch) / CLOCK_HZ, mid, received))
