@@ -95,10 +95,29 @@ def _list() -> int:
     return 0
 
 
+def _finished(doc: dict, out: Path) -> int | None:
+    """The run count when ``out`` already holds every run of this campaign document, else
+    None. Reads the file's footer only and loads none of the closed loop: a finished sweep is
+    recognised at once (the campaign was validated when the file was written)."""
+    from irtrack.closedloop.sweep.campaign import count_runs, fingerprint
+
+    try:
+        import pyarrow.parquet as pq
+
+        if not out.is_file():
+            return None
+        meta = pq.read_metadata(out)
+        n = count_runs(doc)
+        if (meta.metadata or {}).get(b"irtrack.fingerprint") == fingerprint(doc).encode() and (
+                meta.num_rows == n):
+            return n
+    except Exception:  # anything unusual: the full path below says what is wrong
+        return None
+    return None
+
+
 def _sweep(args) -> int:
-    from irtrack.closedloop.sweep.campaign import describe, load_campaign
-    from irtrack.closedloop.sweep.execute import run_sweep
-    from irtrack.files import check_output
+    from irtrack.closedloop.sweep.campaign import load_doc
 
     if not args.campaign:
         return _fail("give a CAMPAIGN (a built-in name or a TOML file) and --out, or --report"
@@ -112,6 +131,14 @@ def _sweep(args) -> int:
         return _fail(f"--workers {args.workers}: expected 1 to 512")
     if args.verify is not None:
         return _fail("--verify applies to --report; drop it")
+    done = _finished(load_doc(args.campaign)[0], args.out) if args.out else None
+    if done is not None:
+        print(f"{done} of {done} runs already in {args.out}: nothing to do")
+        return 0
+    from irtrack.closedloop.sweep.campaign import describe, load_campaign
+    from irtrack.closedloop.sweep.execute import run_sweep
+    from irtrack.files import check_output
+
     campaign = load_campaign(args.campaign)
     inputs = [args.campaign] if Path(args.campaign).is_file() else []
     check_output(args.out, "--out", inputs)

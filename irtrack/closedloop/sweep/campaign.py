@@ -41,12 +41,11 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.closedloop.factories import CONTROLLERS, SENSORS
-from irtrack.closedloop.scenario import Scenario
-from irtrack.closedloop.sweep.build import plant_and_sensor, probe_controller
 from irtrack.errors import ConfigError
 from irtrack.files import load_toml
-from synthetic_data.plant import PlantParams
+
+# This module imports the closed loop (factories, scenario, plant) only to validate or build a
+# run, so that a finished sweep is recognised without loading it (cli.sweep's resume check).
 
 BUILTIN_DIR = Path(__file__).with_name("campaigns")
 TOP_KEYS = ("name", "description", "replicates", "first_replicate", "scenario", "axes", "plant",
@@ -54,11 +53,14 @@ TOP_KEYS = ("name", "description", "replicates", "first_replicate", "scenario", 
 RUN_AXES = ("controller", "omega_rad_s", "disturbed", "sensor")
 PER_RUN = ("controller", "omega_rad_s", "disturbed", "sensor", "seed", "setup_seed")
 MODEL_SENSOR_ONLY = ("delay_ms", "noise_mm")
-_PLANT_FIELDS = tuple(f.name for f in fields(PlantParams)
-                      if f.name not in ("backlash_widths_deg", "rate_hz"))
+# the scalar fields of synthetic_data.plant.PlantParams a campaign may set (rate_hz is fixed)
+PLANT_FIELDS = ("servo_natural_frequency_hz", "servo_damping", "servo_rate_limit_deg_s",
+                "servo_limit_deg", "servo_deadband_deg", "backlash_width_deg", "gain_mm_per_deg",
+                "coupling", "stiffening", "mode_frequency_hz", "mode_damping",
+                "neighbour_coupling", "neighbour_coupling_far")
 # the parameters a campaign may set, vary or draw, and what they mean
 PARAMETERS = {
-    **{name: f"plant {name} (synthetic_data/plant.py)" for name in _PLANT_FIELDS},
+    **{name: f"plant {name} (synthetic_data/plant.py)" for name in PLANT_FIELDS},
     "backlash_deg": "play of every servo, deg",
     "backlash_ch3_deg": "play of servo 3 (station z3, module 2), deg",
     "backlash_ch4_deg": "play of servo 4 (station z4, module 2), deg",
@@ -111,8 +113,7 @@ class Campaign:
     @property
     def fingerprint(self) -> str:
         """sha256 of the canonical campaign: a results file of another campaign is refused."""
-        text = json.dumps(self.doc, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(text.encode()).hexdigest()
+        return fingerprint(self.doc)
 
     # -- the run list ---------------------------------------------------------------------
     @property
@@ -135,7 +136,7 @@ class Campaign:
 
     @property
     def n_runs(self) -> int:
-        return math.prod(size for size, _ in self._levels())
+        return count_runs(self.doc)
 
     def run(self, index: int) -> Run:
         """The run of this index (0 <= index < n_runs)."""
@@ -167,11 +168,27 @@ class Campaign:
                    sensor=sensor, seed=seed, setup_seed=1000 * d + r, replicate=r, draw=draw,
                    parameters=tuple(sorted((k, float(v)) for k, v in params.items())))
 
-    def scenario(self, run: Run) -> Scenario:
+    def scenario(self, run: Run):
         """The Scenario of a run: the campaign's [scenario] with the run's own settings."""
+        from irtrack.closedloop.scenario import Scenario
+
         return Scenario(**self.doc.get("scenario", {}), controller=run.factory,
                         omega_rad_s=run.omega_rad_s, disturbed=run.disturbed, sensor=run.sensor,
                         seed=run.seed, setup_seed=run.setup_seed)
+
+
+def fingerprint(doc: dict) -> str:
+    """sha256 of a campaign document (canonical JSON)."""
+    text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def count_runs(doc: dict) -> int:
+    """Runs of a campaign document (validated or not: raises on a malformed one)."""
+    axes = doc["axes"]
+    n = max(int(doc.get("draws", {}).get("n", 0)), 1) * int(doc.get("replicates", 1))
+    n *= len(axes.get("sensor", ["model"])) * len(axes.get("disturbed", [False]))
+    return n * math.prod(len(v) for k, v in axes.items() if k not in ("sensor", "disturbed"))
 
 
 def draw_plant(draws: dict, i: int) -> dict[str, float]:
@@ -180,20 +197,26 @@ def draw_plant(draws: dict, i: int) -> dict[str, float]:
     return {k: float(rng.uniform(*draws[k])) for k in sorted(draws) if k not in ("n", "seed")}
 
 
-def load_campaign(name_or_path: str | Path) -> Campaign:
-    """A built-in campaign by name (``builtin_names()``) or a campaign TOML file."""
+def load_doc(name_or_path: str | Path) -> tuple[dict, str]:
+    """(TOML document, source name) of a built-in campaign or a campaign file, unvalidated."""
     text = str(name_or_path)
     builtin = BUILTIN_DIR / f"{text}.toml"
     if "/" not in text and not text.endswith(".toml") and builtin.is_file():
-        path, source = builtin, text
+        path = builtin
     else:
-        path, source = Path(text), text
+        path = Path(text)
         if not path.is_file() and not path.suffix:
             raise ConfigError(f"campaign {text!r} is neither a built-in "
                               f"({', '.join(builtin_names())}) nor a TOML file; give one of "
                               "those names or a path")
     doc = load_toml(path, "campaign file", ConfigError,
                     fix=f"give a built-in campaign ({', '.join(builtin_names())}) or a TOML file")
+    return doc, text
+
+
+def load_campaign(name_or_path: str | Path) -> Campaign:
+    """A built-in campaign by name (``builtin_names()``) or a campaign TOML file, validated."""
+    doc, source = load_doc(name_or_path)
     return Campaign.from_doc(doc, source)
 
 
@@ -207,6 +230,7 @@ def _is_number(v) -> bool:
 
 
 def _validate(doc: dict, src: str) -> None:
+
     for key in doc:
         if key not in TOP_KEYS:
             raise _fail(src, f"unknown key '{key}'; expected one of {', '.join(TOP_KEYS)}")
@@ -251,6 +275,8 @@ def _validate(doc: dict, src: str) -> None:
 def _validate_parameter_values(doc: dict, src: str) -> None:
     """Every plant and sensor the campaign can make is valid: each axis value, and the draws'
     lows and highs, on top of [plant]."""
+    from irtrack.closedloop.sweep.build import plant_and_sensor
+
     base = dict(doc.get("plant", {}))
     trials = [dict(base, **{k: v}) for k, vs in doc["axes"].items() if k in PARAMETERS
               for v in vs]
@@ -265,6 +291,8 @@ def _validate_parameter_values(doc: dict, src: str) -> None:
 
 
 def _validate_axis(key: str, values, doc: dict, src: str) -> None:
+    from irtrack.closedloop.factories import CONTROLLERS, SENSORS
+
     if not isinstance(values, list) or not values:
         raise _fail(src, f"[axes] {key} must be a non-empty list, found {values!r}")
     if len(set(map(repr, values))) != len(values):
@@ -314,6 +342,9 @@ def _validate_draws(draws: dict, src: str) -> None:
 
 
 def _validate_controllers(variants: dict, src: str) -> None:
+    from irtrack.closedloop.factories import CONTROLLERS
+    from irtrack.closedloop.sweep.build import probe_controller
+
     for label, table in variants.items():
         if label in CONTROLLERS:
             raise _fail(src, f"[controllers.{label}] shadows the controller '{label}'; rename it")
@@ -329,6 +360,8 @@ def _validate_controllers(variants: dict, src: str) -> None:
 
 
 def _validate_scenario(doc: dict, src: str) -> None:
+    from irtrack.closedloop.scenario import Scenario
+
     names = {f.name for f in fields(Scenario)} - set(PER_RUN)
     for key in doc.get("scenario", {}):
         if key not in names:

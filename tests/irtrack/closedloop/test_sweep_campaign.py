@@ -150,3 +150,13 @@ def test_store_keeps_each_run_once_and_refuses_another_campaign(tmp_path):
     (tmp_path / "junk.parquet").write_text("not parquet")
     with pytest.raises(ConfigError, match="not a readable Parquet file"):
         ResultStore(tmp_path / "junk.parquet", c)
+
+
+def test_the_campaign_vocabulary_names_every_scalar_plant_parameter():
+    from dataclasses import fields
+
+    from irtrack.closedloop.sweep.campaign import PLANT_FIELDS
+    from synthetic_data.plant import PlantParams
+
+    scalar = {f.name for f in fields(PlantParams)} - {"rate_hz", "backlash_widths_deg"}
+    assert set(PLANT_FIELDS) == scalar
