@@ -66,7 +66,7 @@ def wand_middle(points: np.ndarray, offsets_mm: np.ndarray) -> dict | None:
     measured = off[0] + median * length
     given = float(off[1])
     ok = abs(measured - given) <= max(5.0 * se * length, WAND_MIDDLE_TOLERANCE * length)
-    return {"measured_mm": measured, "std_error_mm": se * length, "given_mm": given,
+    return {"measured_mm": float(measured), "std_error_mm": float(se * length), "given_mm": given,
             "agrees": bool(ok)}
 
 

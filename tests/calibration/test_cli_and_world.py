@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from calibration.cli import main
-from calibration.demo import compare_with_truth, make_demo
+from calibration.demo import compare_with_truth, make_demo, similarity
 from calibration.sightings import write_sightings_csv
 from calibration.world import ground_square_transform, triad_transform
 from irtrack.geometry import rotation_from_euler
@@ -160,25 +160,46 @@ def test_triad_defines_the_body_frame():
     assert np.allclose(measured @ w.R_new_from_old.T + w.t_new, nominal, atol=1e-9)
 
 
-def test_frames_folder_rendered_and_detected(tmp_path):
-    """--frames: 100 rendered 800 x 800 wand frames of 3 cameras (+3 ground-square
-    frames, rejected as not a wand), blobs by irtrack's detector, focal 10 % off.
+@pytest.mark.slow
+def test_frames_folder_of_a_rig_unlike_the_default(tmp_path):
+    """--frames, no model flags, --focal-px auto: 4 cameras of a ring at 640 x 512 (f ~550
+    px, principal points 4-6 px off centre, k1 -0.1, k2 0.015), a 0/100/250 mm wand
+    waved for 5 s (120 frames), +3 ground-square frames (rejected as not a wand), blobs
+    found by irtrack's detector in the rendered PNGs.
 
-    Measured: mean reprojection 0.018 px, mean 3-D wand error 0.046 mm, focal within
-    0.46 %, centres within 5.3 mm (0.4 s of waving covers a small volume, and the
-    principal point stays at the image centre while the truth's is a few px off)."""
-    from synthetic_data.cli import main as synth
+    Measured: model f, cx, cy, k1 on 4/4, centres 0.52 mm RMS after rigid alignment,
+    rotations 0.020 deg, focal 0.052 %; focal and principal point within 2.3 sigma (RMS
+    of the 12 errors/sigma 1.6: on rendered frames the sigmas run ~1.5 x optimistic),
+    sigma_f 0.015-0.025 % of f; rating excellent."""
+    from calib_rigs import ring_rig
 
+    from synthetic_data.dataset import DatasetConfig, write_dataset
+
+    rig = ring_rig(n=4, size=(640, 512), focal_px=550.0, dist=(-0.1, 0.015, 0, 0, 0),
+                   offset_px=4.0)
     data = tmp_path / "wand"
-    assert synth(["--out", str(data), "--scenario", "wand", "--frames", "100", "--cameras",
-                  "3", "--resolution", "800x800", "--ground-frames", "3", "--quiet"]) == 0
+    write_dataset(DatasetConfig(out_dir=data, n_frames=120, fps=25.0, scenario="wand",
+                                n_cameras=4, resolution=(640, 512),
+                                wand_offsets_mm=(0.0, 100.0, 250.0), ground_frames=3),
+                  progress=False, rig=rig)
     out, js = tmp_path / "cal.toml", tmp_path / "s.json"
-    assert main(["--frames", str(data), "--focal-px", "920", "--fit-k2", "--min-shared", "20",
-                 "-o", str(out), "--json", str(js), "-q", "--no-progress"]) == 0
+    assert main(["--frames", str(data), "--wand", "0,100,250", "--focal-px", "auto",
+                 "--image-size", "640x512", "--min-shared", "20", "-o", str(out),
+                 "--json", str(js), "-q", "--no-progress"]) == 0
     s = json.loads(js.read_text())
-    assert s["wand_frames"] == 100
-    assert s["input_rejected"]["camera_frames_not_wand"] == {"cam0": 3, "cam1": 3, "cam2": 3}
-    assert s["reprojection_mean_px"] < 0.1 and s["mean_3d_error_mm"] < 0.2
-    errors = compare_with_truth(list(Rig.load(out)), Rig.load(data / "calibration.toml"))
-    assert errors["focal_error_pct_max"] < 1.5
-    assert errors["camera_center_error_mm_max"] < 15.0
+    assert s["wand_frames"] == 120
+    assert s["input_rejected"]["camera_frames_not_wand"] == dict.fromkeys(rig.names, 3)
+    cameras = list(Rig.load(out))
+    errors = compare_with_truth(cameras, rig)
+    a = np.stack([c.center_world_mm for c in cameras])
+    b = np.stack([c.center_world_mm for c in rig])
+    _, R, t = similarity(a, b)
+    rms = np.sqrt(np.mean(np.sum((((a - a.mean(0)) @ R.T + b.mean(0)) - b) ** 2, axis=1)))
+    assert rms < 2.0
+    assert errors["rotation_error_deg_max"] < 0.05 and errors["focal_error_pct_max"] < 0.5
+    z = []
+    for cam, truth, pc in zip(cameras, rig, s["per_camera"], strict=True):
+        assert pc["focal_px_std"] <= 0.005 * pc["focal_px"]
+        z.append((cam.matrix[0, 0] - truth.matrix[0, 0]) / pc["focal_px_std"])
+        z += list((cam.matrix[:2, 2] - truth.matrix[:2, 2]) / pc["principal_point_px_std"])
+    assert np.sum(np.abs(z) > 3.0) <= 1  # "nearly every camera"

@@ -33,7 +33,7 @@ def test_wand_middle_led_disagreeing_with_wand_is_flagged():
     """The LEDs sit at 0/110/250 mm, --wand says 0/100/250 (the identification still
     matches at ratio tolerance 0.08). Re-triangulated without the wand constraint the
     middle LED is measured near 110 mm; advice names --wand, the rating is at best fair.
-    Measured: 109.6 mm +- 0.003."""
+    Measured: 109.95 mm +- 0.008, rated poor."""
     rig = ring_rig(n=4)
     s = wand_recording(rig, 200, 0.03, seed=5, true_offsets_mm=(0.0, 110.0, 250.0))
     result = calibrate(s, guess_cameras(s.camera_names, (1280, 1024), 1100.0))
