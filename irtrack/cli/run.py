@@ -122,7 +122,17 @@ def _parser() -> argparse.ArgumentParser:
                    "print its error")
     p.add_argument("--why-literal", action="store_true",
                    help="measure why the literal eq. (23) falls short (G11, limit cycle, ...)"
-                   " through --sensor")
+                   " through --sensor, with the stability of its two kd readings and the law at"
+                   " 60 and 500 Hz side by side")
+    p.add_argument("--host-rate-hz", type=float, metavar="HZ",
+                   help="imndi-paper, model sensor: identifier and law at HZ on the host (the "
+                   "paper: 500) on the samples held between 60 Hz link ticks")
+    p.add_argument("--rls-on", choices=("every", "fresh"),
+                   help="with --host-rate-hz: RLS on every host step (default) or on fresh "
+                   "samples only")
+    p.add_argument("--kd-form", choices=("explicit", "implicit"),
+                   help="imndi-paper, model sensor: eq. (21) as printed (explicit, default; "
+                   "unstable for kd > 1 with an exact model) or de taken at t+1 (implicit)")
     run_natnet.add_arguments(p)
     return p
 
@@ -227,7 +237,7 @@ def _single(params, args, given: set[str]) -> int:
             fig, vision, result, recorder = run_vision_case(
                 scenario, params, rrd=rrd, spawn=args.spawn, serve_web=args.serve_web)
         else:
-            fig, result = run_case(scenario, params)
+            fig, result = run_case(scenario, params, controller_overrides=_literal_options(args))
         wall = time.perf_counter() - t0
         ff = run_case(replace(scenario, controller="ff"), params)[0] if compare else None
         runs.append(run_report.single_run(scenario, fig, result, vision, ff, wall,
@@ -239,6 +249,8 @@ def _single(params, args, given: set[str]) -> int:
         run_report.print_over_seeds(base, doc)
     if rrd:
         doc["rrd"] = str(rrd)
+    if _literal_options(args):
+        doc["controller_options"] = _literal_options(args)
     if args.json:
         write_json(args.json, doc, "--json")
     if args.plots:
@@ -299,14 +311,27 @@ def _identification(params, args) -> int:
     return 0
 
 
+def _literal_options(args) -> dict:
+    """imndi-paper's multi-rate and kd options given on the command line (ImndiConfig)."""
+    names = {"host_rate_hz": args.host_rate_hz, "rls_on": args.rls_on, "kd_form": args.kd_form}
+    return {k: v for k, v in names.items() if v is not None}
+
+
 def _why_literal(params, args) -> int:
     scenario = Scenario(sensor=args.sensor, seed=args.seed, render=args.render,
                         calibration=str(args.calibration or ""),
                         latency_model=args.latency_model)
     rows = analyse_literal(args.omega, seed=args.seed, params=params, base=scenario)
     run_report.print_literal(rows)
+    from irtrack.closedloop.sweep import multirate
+
+    stability = multirate.stability_rows()
+    variants = multirate.variant_rows(args.omega, args.seed, args.sensor)
+    print()
+    print(multirate.format_report(stability, variants))
     if args.json:
-        write_json(args.json, {"sensor": args.sensor, "rows": rows}, "--json")
+        write_json(args.json, {"sensor": args.sensor, "rows": rows, "stability": stability,
+                               "multirate": variants}, "--json")
     return 0
 
 

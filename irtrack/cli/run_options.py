@@ -32,7 +32,7 @@ HONOURED = {
     "why_literal": {"json", "omega", "seed", "sensor", "plant"},
     "single": {"json", "plots", "controller", "omega", "amplitude_mm", "disturbance",
                "duration_s", "seed", "seeds", "sensor", "frames", "compare_ff", "plant",
-               "scenario", "processes"},
+               "scenario", "processes", "host_rate_hz", "rls_on", "kd_form"},
 }
 WHY = {
     "disturbance": "the grid runs every cell with and without the disturbance",
@@ -84,8 +84,31 @@ def check_options(args, given: set[str]) -> str:
     if mode == "single" and (args.seeds or 1) > 1 and given & set(RECORDING):
         raise OptionError("--rrd/--spawn/--serve-web record one run: drop them or use"
                           " --seeds 1")
+    _check_literal_options(args, given)
     _check_numbers(args)
     return mode
+
+
+LITERAL_ONLY = ("host_rate_hz", "rls_on", "kd_form")
+
+
+def _check_literal_options(args, given: set[str]) -> None:
+    """--host-rate-hz, --rls-on and --kd-form are options of the literal law on the model."""
+    chosen = [d for d in LITERAL_ONLY if d in given]
+    if not chosen:
+        return
+    if args.controller != "imndi-paper":
+        raise OptionError(f"{_flag(chosen[0])} applies to --controller imndi-paper (the literal"
+                          " eq. 23); drop it or use --controller imndi-paper")
+    if args.sensor != "model":
+        raise OptionError(f"{_flag(chosen[0])} runs with --sensor model only; drop it or use "
+                          "--sensor model")
+    if "rls_on" in given and "host_rate_hz" not in given:
+        raise OptionError("--rls-on applies with --host-rate-hz (the host's steps between link"
+                          " samples); give --host-rate-hz HZ or drop it")
+    hz = args.host_rate_hz
+    if hz is not None and not (math.isfinite(hz) and 60.0 <= hz <= 10000.0):
+        raise OptionError(f"--host-rate-hz {hz!r}: expected 60 (the link rate) to 10000 Hz")
 
 
 def _positive(name: str, value, upper: float | None = None, why: str = "") -> None:
