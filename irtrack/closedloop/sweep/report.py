@@ -148,7 +148,7 @@ def plot_improvement(rows: list[dict], column: str, label: str, path: Path) -> b
     from irtrack.closedloop.plots import _pyplot
 
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 5.2))
+    fig, ax = plt.subplots(figsize=(8, 5.6))
     for k, c in enumerate(dict.fromkeys(r["controller"] for r in rows if r["index"] in imp)):
         plants: dict[str, list] = {}
         for r in rows:
@@ -160,11 +160,11 @@ def plot_improvement(rows: list[dict], column: str, label: str, path: Path) -> b
                    label=f"{c} (median {np.median(y):.0f} %)")
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xlabel(label)
-    ax.set_ylabel("RMS improvement over FF, mean over the plant's cells [%] (clipped at -200)")
+    ax.set_ylabel("RMS improvement over FF [%]\n(mean over the plant's cells; clipped at -200)")
     ax.set_title("Improvement over FF per plant")
     ax.legend(fontsize=8, loc="lower left")
     fig.text(0.01, 0.005, "\n".join(_wrap(IDEALISATIONS, 150)), fontsize=5.5, va="bottom")
-    fig.subplots_adjust(bottom=0.22)
+    fig.subplots_adjust(bottom=0.22, left=0.12)
 
     def save(tmp: Path) -> None:
         fig.savefig(tmp, dpi=120, format="png")
