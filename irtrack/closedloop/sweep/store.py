@@ -32,9 +32,13 @@ def read_results(path: str | Path) -> tuple[pa.Table, dict | None]:
     """(table, campaign doc or None) of a results file; ConfigError names a bad file."""
     path = Path(path)
     try:
-        table = pq.read_table(path)
+        with open(path, "rb") as f:  # one open file: a sweep replacing it meanwhile is harmless
+            table = pq.read_table(f)
     except FileNotFoundError:
         raise ConfigError(f"results file {path} does not exist; give the --out of an "
+                          "irtrack-sweep run") from None
+    except IsADirectoryError:
+        raise ConfigError(f"results file {path} is a folder; give the --out file of an "
                           "irtrack-sweep run") from None
     except (pa.ArrowInvalid, OSError) as exc:
         raise ConfigError(f"{path} is not a readable Parquet file ({exc}); give the --out of an"
