@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irtrack.closedloop.vision_sensor import DEFAULT_MOTION
+from irtrack.errors import ConfigError
 from irtrack.natnet.model import DeviceModel, Stamps, StreamFrame, StreamModel
 from irtrack.natnet.server import CLOCK_HZ, NatNetServer
 from irtrack.pipeline import Tracker
@@ -197,6 +198,8 @@ class InProcessHil:
             link = hil.link()
     """
 
+    START_TIMEOUT_S = 120.0
+
     def __init__(self, params: PlantParams | None = None, address: str = "127.0.0.1",
                  command_port: int = 1510, data_port: int | None = None, seed: int = 0):
         self.plant = HilPlant(params, seed=seed)
@@ -210,7 +213,15 @@ class InProcessHil:
         return InProcessServoSender(self.plant)
 
     def __enter__(self) -> InProcessHil:
+        """Start the plant; return once it streams (its kernels may compile first)."""
         self._thread.start()
+        t0 = time.monotonic()
+        while self.plant.stats.frames == 0 and self._thread.is_alive():
+            if time.monotonic() - t0 > self.START_TIMEOUT_S:
+                self.__exit__()
+                raise ConfigError(f"the in-process plant streamed nothing in"
+                                  f" {self.START_TIMEOUT_S:g} s; is the host overloaded?")
+            time.sleep(0.02)
         return self
 
     def __exit__(self, *exc) -> None:

@@ -157,7 +157,7 @@ class NatNetSensor:
                           " simulated loop cannot drive it)")
 
     # -- lifetime
-    def start(self, timeout_s: float = 30.0) -> None:
+    def start(self, timeout_s: float = 60.0) -> None:
         """Connect, read the model definitions, wait until the stamps' clock is known."""
         from natnet import NatNetClient
 
