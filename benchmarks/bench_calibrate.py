@@ -3,7 +3,9 @@ recording), ours against aniposelib's `CameraGroup.bundle_adjust_iter` on the sa
 sightings from the same perturbed initial guess, in the same process.
 
 Both start from the demo's initial rig (focal 10 % off, principal point at the
-image centre, no distortion, poses rotated 2 deg and moved 50 mm). aniposelib
+image centre, no distortion, poses rotated 2 deg and moved 50 mm). Ours chooses the
+model per camera (it frees f, cx, cy, k1, k2 on this rig) and computes the
+covariance and the residual analysis as irtrack-calibrate does. aniposelib
 fits rotation, translation, focal, k1 and k2 (extra_dist) but not the principal
 point nor the wand; its scale is free, so centres are compared after a similarity
 alignment (as ours are) and its wand is reported as the scale-free score
@@ -22,7 +24,7 @@ import time
 import numpy as np
 
 from calibration.calibrate import CalibrationOptions, calibrate
-from calibration.demo import compare_with_truth, make_demo
+from calibration.demo import WAND_SIGMA_MM, compare_with_truth, make_demo
 from calibration.model import RigState
 from calibration.report import summarise
 from calibration.sighting_points import triangulate_sightings
@@ -31,7 +33,7 @@ from irtrack.camera import Camera
 
 def ours(demo):
     result = calibrate(demo.sightings, demo.initial_cameras,
-                       CalibrationOptions(fit_principal_point=True, fit_k2=True))
+                       CalibrationOptions(wand_sigma_mm=WAND_SIGMA_MM))  # models chosen per camera
     summary = summarise(result, demo.sightings)
     err = compare_with_truth(result.cameras, demo.truth)
     return {"rms_px": summary["reprojection_rms_px"],

@@ -178,7 +178,7 @@ class Refiner:
         inlier = np.isfinite(errors) & (errors < threshold)
         if allowed.any():  # the base model on loose inliers: enough to test the others
             state = self.bundle(state, inlier, base, threshold, tolerance=1e-4,
-                                max_iterations=30)
+                                max_iterations=8)
         else:
             state, errors, threshold = self.outlier_rounds(state, base, threshold)
             inlier = np.isfinite(errors) & (errors < threshold)
@@ -193,7 +193,7 @@ class Refiner:
             self.progress.stage("bundle adjustment: model selection")
             # the score test allows for what is left to converge (its q0 term)
             state = self.bundle(state, inlier, free, threshold, tolerance=1e-6,
-                                max_iterations=20)
+                                max_iterations=6)
             return state, linearise(state, obs, inlier, free, self.bundle_options,
                                     threshold), self.bundle_options.pixel_sigma
 

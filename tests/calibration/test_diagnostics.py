@@ -18,6 +18,7 @@ from irtrack.errors import CalibrationError
 from irtrack.rig import Rig
 
 
+@pytest.mark.slow
 def test_unsynchronised_camera_fails_at_startup_naming_it():
     """Camera cam2's frames shuffled: no pose agrees with its sightings (10-11 % of them
     on the best essential matrix), so the start-up names it, the pairs and what to check."""

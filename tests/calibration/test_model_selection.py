@@ -68,6 +68,7 @@ def test_fixed_principal_point_is_not_rated_excellent_and_advice_says_free_it(ri
     assert all(c["model"] == ["f", "k1"] for c in summary["per_camera"])
 
 
+@pytest.mark.slow
 def test_narrow_field_of_view_does_not_free_what_it_cannot_pin():
     """12 deg field of view (f 6000 px at 1280 x 1024, 7 m away): a principal point
     trades against the rotation, its std would be ~1 px (limit 0.82 px), so it stays

@@ -82,6 +82,7 @@ def test_planar_subset_and_cameras_sharing_nothing(target_data):
         assert result.residuals[c].excess < 1.6
 
 
+@pytest.mark.slow
 def test_refine_target_absorbs_survey_errors(target_data):
     """The survey is off by 0.3 mm per axis at random: held fixed, the residuals sit well
     above the noise floor; refined (sigma 0.5 mm), they come down to it and the refined

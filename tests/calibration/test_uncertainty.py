@@ -55,6 +55,7 @@ def test_truth_within_three_sigma_as_often_as_it_should():
         assert stats.kstest(z, "norm").pvalue > 1e-3
 
 
+@pytest.mark.slow
 def test_focal_sigma_is_small_and_the_datum_has_no_net_motion():
     """sigma_f <= 0.5 % of f on a 300-frame ring, and the centre covariance is in the
     aligned datum: the summed centre motions of the gauge (translation) have zero
