@@ -30,6 +30,7 @@ from irtrack.closedloop.sweep.task import run_task
 from irtrack.errors import ConfigError
 
 DEFAULT_DASHBOARD = "127.0.0.1:8787"
+NO_WORKERS_S = 60.0
 
 
 @dataclass
@@ -129,6 +130,28 @@ def run_sweep(
     return summary
 
 
+def _completed(client, pending, no_workers_s: float | None = None):
+    """The futures of ``pending`` (dask's as_completed) as they complete; raises ConfigError
+    when the cluster has had no worker for no_workers_s (e.g. every worker died importing the
+    project), instead of waiting for ever (default NO_WORKERS_S)."""
+    no_workers_s = NO_WORKERS_S if no_workers_s is None else no_workers_s
+    last_seen = time.monotonic()
+    while not pending.is_empty():
+        batch = pending.next_batch(block=False)
+        if batch:
+            yield from batch
+            continue
+        now = time.monotonic()
+        if client.nthreads():
+            last_seen = now
+        elif now - last_seen > no_workers_s:
+            raise ConfigError(
+                f"the Dask cluster has had no worker for {no_workers_s:.0f} s; see the "
+                "workers' log (a worker that cannot import irtrack dies at its first task) "
+                "and run the same command again to resume")
+        time.sleep(0.2)
+
+
 def _collect(client, campaign: Campaign, todo: list[int], store: ResultStore,
              summary: SweepSummary, progress: bool, on_row) -> None:
     from dask.distributed import as_completed
@@ -140,7 +163,7 @@ def _collect(client, campaign: Campaign, todo: list[int], store: ResultStore,
     bar = tqdm(total=campaign.n_runs, initial=summary.n_before, desc=campaign.name,
                unit="run", disable=not progress, smoothing=0.05)
     try:
-        for future in as_completed(futures):
+        for future in _completed(client, as_completed(futures)):
             try:
                 row = future.result()
             except Exception as exc:  # a run that raised: recorded, the sweep goes on

@@ -122,3 +122,24 @@ def test_report_tables_plots_and_rows_reproduced(campaign, client, tmp_path):
     assert pid["runs"] == 16 and pid["plants"] == 2
     assert 0.0 <= pid["beats_ff_share_plants"] <= 1.0
     assert "| pid |" in text and "Idealisations:" in text
+
+
+def test_a_cluster_without_workers_is_an_error_not_a_hang(campaign, tmp_path):
+    """Every worker gone (e.g. none can import the project): one ConfigError after the grace
+    period, the sweep resumable."""
+    from dask.distributed import Client, LocalCluster
+
+    from irtrack.closedloop.sweep import execute
+    from irtrack.errors import ConfigError
+
+    cluster = LocalCluster(n_workers=0, processes=False, dashboard_address=None)
+    with Client(cluster) as empty:
+        old = execute.NO_WORKERS_S
+        try:
+            execute.NO_WORKERS_S = 1.0
+            with pytest.raises(ConfigError, match="no worker for 1 s"):
+                run_sweep(campaign, tmp_path / "e.parquet", client=empty, progress=False,
+                          log=lambda s: None)
+        finally:
+            execute.NO_WORKERS_S = old
+    cluster.close()
