@@ -28,6 +28,7 @@ import numpy as np
 
 from irtrack.closedloop.cases import run_case
 from irtrack.closedloop.factories import make_vision_sensor
+from irtrack.closedloop.vision_sensor import note_if_slow
 from irtrack.errors import ConfigError
 from irtrack.recording import Recorder
 from synthetic_data.plant import MorphingPlant, PlantParams
@@ -127,7 +128,8 @@ def run_vision_case(scenario, params=None, rrd: Path | None = None, spawn: bool 
         recorder = Recorder(rrd, spawn=spawn, serve_web=serve_web)
     params = params or PlantParams.from_toml()
     sensor = make_vision_sensor(scenario, recorder)
-    warm_up_plant(params)
+    with note_if_slow("compiling the plant's kernel (first run only) ...", after_s=1.0):
+        warm_up_plant(params)
     fig, result = run_case(scenario, params, sensor=sensor)
     end = time.perf_counter()
     wall = end - (sensor.first_observe_s or end)

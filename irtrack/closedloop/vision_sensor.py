@@ -190,8 +190,9 @@ class VisionSensor:
         calibration_info: what the report says about the calibration (its source, path
             and quality; self_calibration.CalibrationInfo.as_dict()).
 
-    Building one records the unmorphed wing (which also compiles the renderer's and the
-    tracker's kernels or loads them from numba's cache, so that none of it falls in the run).
+    Building one compiles the renderer's and the tracker's kernels (or loads them from numba's
+    cache; a one-line note when that takes noticeable time) and records the unmorphed wing,
+    so that none of it falls in the run.
     """
 
     def __init__(
@@ -248,8 +249,9 @@ class VisionSensor:
         self.labeled_fraction: list[float] = []
         self.reprojection_px: list[float] = []
         self.first_observe_s: float | None = None  # perf_counter at the run's first frame
-        with note_if_slow("compiling kernels (first run only) ..."):
-            self.baseline = self.capture_baseline(baseline_s)
+        with note_if_slow("compiling kernels (first run only) ...", after_s=1.0):
+            self.warm_up()
+        self.baseline = self.capture_baseline(baseline_s)
         self.tracker = Tracker(calibration, self.layout, baseline=self.baseline)
         if recorder is not None:
             recorder.log_rig(calibration)
@@ -265,23 +267,34 @@ class VisionSensor:
             frames, _ = self.renderer.render_grayscale(frame, points, normals)
         return frames
 
-    def capture_baseline(self, duration_s: float) -> Baseline:
-        """The z baseline from a recording of the unmorphed wing (z = 0) during the
-        `duration_s` [s] before the run, tracked by a tracker of its own against the nominal
-        layout, as irtrack-track --baseline-frames does; duration 0 gives the nominal
-        shape (two frame sets are still tracked, to compile the kernels)."""
-        n = max(2, int(round(duration_s * self.frame_rate_hz)))
-        tracker = Tracker(self.calibration, self.layout)
+    def _track_unmorphed(self, tracker: Tracker, first_frame: int, n: int) -> list:
+        """F_B positions (n_markers, 3) of `n` frame sets of the unmorphed wing (z = 0)
+        just before the run, tracked by `tracker`."""
         zero = np.zeros(self.layout.n_stations)
         body = []
         for k in range(n):
             t_s = (k - n) / self.frame_rate_hz + self.exposure_s / 2
-            result = tracker.process(self._frames(BASELINE_FRAME0 + k, t_s, zero), t_s)
+            result = tracker.process(self._frames(first_frame + k, t_s, zero), t_s)
             body.append(result.shape.points_body_mm)
-        fit = tracker.baseline.fit
-        if duration_s == 0:
-            return Baseline(self.layout, fit=fit)
-        return Baseline.capture(self.layout, np.stack(body[n // 4:]), fit=fit)
+        return body
+
+    def warm_up(self) -> None:
+        """Render and track two frame sets (acquisition, then tracking windows) on a
+        throwaway tracker: numba compiles the kernels, or loads them from its cache, here
+        and not in the run."""
+        self._track_unmorphed(Tracker(self.calibration, self.layout), BASELINE_FRAME0 - 2, 2)
+
+    def capture_baseline(self, duration_s: float) -> Baseline:
+        """The z baseline from a recording of the unmorphed wing (z = 0) during the
+        `duration_s` [s] before the run, tracked by a tracker of its own against the nominal
+        layout, as irtrack-track --baseline-frames does (the first quarter, while the
+        tracker settles, left out); 0 s gives the layout's nominal shape."""
+        tracker = Tracker(self.calibration, self.layout)
+        n = int(round(duration_s * self.frame_rate_hz))
+        if n == 0:
+            return Baseline(self.layout, fit=tracker.baseline.fit)
+        body = self._track_unmorphed(tracker, BASELINE_FRAME0, n)
+        return Baseline.capture(self.layout, np.stack(body[n // 4:]), fit=tracker.baseline.fit)
 
     def _darken(self, frames: list, t_s: float) -> list:
         out = []

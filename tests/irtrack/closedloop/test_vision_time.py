@@ -68,9 +68,9 @@ def _signatures() -> int:
 
 @pytest.mark.slow
 def test_no_kernel_compiles_once_the_sensor_is_built():
-    """Building the sensor (its baseline recording) and warming the plant compile every
+    """Building the sensor (its warm-up of two frame sets) and warming the plant compile every
     kernel the loop uses: a few frame sets and plant steps afterwards add no signature."""
-    sensor = VisionSensor(default_rig(), baseline_s=0.02)
+    sensor = VisionSensor(default_rig(), baseline_s=0.0)
     warm_up_plant(PlantParams())
     before = _signatures()
     plant = MorphingPlant(PlantParams())
