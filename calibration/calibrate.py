@@ -15,6 +15,7 @@ from dataclasses import replace
 
 import cv2
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from calibration.bundle import BundleOptions, Observations, reprojection_errors
 from calibration.covariance import transformed
@@ -83,6 +84,15 @@ def calibrate(
         initial_cameras: per camera intrinsics (and optionally poses) to start from.
         options: model and solver settings.
     """
+    # BLAS on one thread: the normal equations are small, so threads only contend (several
+    # times slower on a loaded machine), and the same thread count everywhere keeps the
+    # floating-point order, hence the result, the same on every machine
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _calibrate(sightings, initial_cameras, options)
+
+
+def _calibrate(sightings: Sightings, initial_cameras: Sequence[Camera],
+               options: CalibrationOptions | None) -> CalibrationResult:
     options = CalibrationOptions() if options is None else options
     cv2.setRNGSeed(0)
     cams = list(initial_cameras)
