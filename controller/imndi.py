@@ -335,7 +335,12 @@ class HorizonConfig:
 
     horizon: H predicted samples; du_penalty: weight on du^2 (mm^2/deg^2) against the tracking
     error; warmup_samples: samples under the warm-up policy with exploration before the law takes
-    over; exploration_std_deg: noise during warm-up; exploration_std_closed_deg: noise after.
+    over; exploration_std_deg: standard deviation of the warm-up excitation, deg;
+    exploration_bandwidth_hz: its band, a first-order low-pass of white noise (math.inf: white);
+    exploration_rate_deg_s: the limit on its rate (math.inf: none); exploration_std_closed_deg:
+    white noise on du after the warm-up. The excitation is band- and rate-limited so that the
+    warm-up commands stay smooth enough for a servo: white noise of 1 deg per sample, through a
+    backlash inverse that switches on every reversal, makes them jump 10-15 deg per sample.
     """
 
     window: int = 10
@@ -345,6 +350,8 @@ class HorizonConfig:
     du_penalty: float = 3e-3
     warmup_samples: int = 180
     exploration_std_deg: float = 1.0
+    exploration_bandwidth_hz: float = 2.0
+    exploration_rate_deg_s: float = 30.0
     exploration_std_closed_deg: float = 0.05
     dt_s: float = 1.0 / 60.0
     seed: int = 0
@@ -354,6 +361,11 @@ class HorizonConfig:
             raise ControllerError(f"horizon must be >= 1, found {self.horizon}")
         if self.du_penalty < 0:
             raise ControllerError(f"du_penalty must be >= 0, found {self.du_penalty}")
+        if not (self.exploration_bandwidth_hz > 0 and self.exploration_rate_deg_s > 0):
+            raise ControllerError(
+                "exploration_bandwidth_hz and exploration_rate_deg_s must be > 0 (math.inf: no"
+                f" limit), found {self.exploration_bandwidth_hz}, {self.exploration_rate_deg_s}"
+            )
 
 
 class HorizonImndiController(_OnlineModelController):
@@ -385,6 +397,7 @@ class HorizonImndiController(_OnlineModelController):
         self.n_samples = 0
         self.last_eps = np.full(self.model.p, np.nan)
         self.planned_du = np.zeros((cfg.horizon, m))  # last plan of increments, deg
+        self.excitation_deg = np.zeros(m)  # the warm-up excitation now, deg
         h = cfg.horizon
         # impulse scenarios: row 0 free response, row 1 + k*m + j: du[t+k]_j = 1; their
         # future increments sit in the rollout buffer once for all (see predict_responses)
@@ -436,6 +449,21 @@ class HorizonImndiController(_OnlineModelController):
         s = (ypred[1:] - y_free).reshape(h * self.m, h * pt).T
         return y_free, s
 
+    def _excite(self) -> np.ndarray:
+        """The next sample of the warm-up excitation (m,), deg: white noise through a first-order
+        low-pass of bandwidth f_c, e[t] = a e[t-1] + sqrt(1 - a^2) std n[t] with
+        a = exp(-2 pi f_c dt) (stationary standard deviation std), its step clipped to
+        rate dt. With an infinite band and rate it is white noise of that std."""
+        cfg = self.config
+        a = math.exp(-2.0 * math.pi * cfg.exploration_bandwidth_hz * cfg.dt_s)
+        drawn = (a * self.excitation_deg
+                 + math.sqrt(1.0 - a * a) * self.rng.normal(0.0, cfg.exploration_std_deg, self.m))
+        if math.isfinite(cfg.exploration_rate_deg_s):
+            step_max = cfg.exploration_rate_deg_s * cfg.dt_s
+            drawn = self.excitation_deg + np.clip(drawn - self.excitation_deg, -step_max, step_max)
+        self.excitation_deg = drawn
+        return drawn
+
     def _compute(self, y, y_ref, ref_preview):
         cfg = self.config
         self.last_eps = self.model.observe(y)
@@ -444,7 +472,7 @@ class HorizonImndiController(_OnlineModelController):
             base = self.u if self.warmup_policy is None else self.warmup_policy(
                 y[: self.p], y_ref, ref_preview
             )
-            return base + self.rng.normal(0.0, cfg.exploration_std_deg, self.m)
+            return base + self._excite()
         h = cfg.horizon
         if ref_preview is None or ref_preview.shape[0] < h + 1:
             target = np.tile(y_ref, (h, 1))

@@ -5,6 +5,7 @@ The fixture was recorded with the unoptimised controllers (commit 8962a35) by
 controller/ must reproduce the commands to ~1e-12 deg.
 """
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +47,9 @@ def reference_runs() -> dict[str, np.ndarray]:
             ImndiController(3, 2, config=ImndiConfig(seed=5, window=7)), k32, 1500, seed=11,
         ),
         "horizon_2x2": run_closed_loop(
-            HorizonImndiController(config=HorizonConfig(warmup_samples=120, seed=6)),
+            HorizonImndiController(config=HorizonConfig(  # the recorded white warm-up noise
+                warmup_samples=120, seed=6, exploration_bandwidth_hz=math.inf,
+                exploration_rate_deg_s=math.inf)),
             k22, 1500, seed=12, nan_every=17,
         ),
     }
