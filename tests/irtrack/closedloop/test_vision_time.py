@@ -82,20 +82,22 @@ def test_no_kernel_compiles_once_the_sensor_is_built():
 
 @pytest.mark.slow
 def test_a_slow_host_gives_the_same_run(monkeypatch):
-    """The tracker made 4 ms slower per frame set (as a loaded machine or a cold JIT would):
-    the host's measured latency rises by about that, yet every measurement, delay and
-    figure of the run is identical, bit for bit (the default latency model)."""
+    """The tracker made >= 4 ms slower for every frame set of the run (as a loaded machine or
+    a cold JIT would): the host's measured latency shows it, yet every measurement, delay
+    and figure of the run is identical, bit for bit (the default latency model)."""
     scenario = Scenario(omega_rad_s=12.0, duration_s=7.0, sensor="vision", calibration="true")
     fig_a, vis_a, res_a, _ = run_vision_case(scenario)
-    process = Tracker.process
+    process, calls = Tracker.process, []
 
     def slow_process(self, frame_set, time_s=None):
+        calls.append(time_s)
         time.sleep(0.004)
         return process(self, frame_set, time_s)
 
     monkeypatch.setattr(Tracker, "process", slow_process)
     fig_b, vis_b, res_b, _ = run_vision_case(scenario)
-    assert vis_b.latency_ms_p50 > vis_a.latency_ms_p50 + 3.5
+    assert len(calls) > np.isfinite(res_b.frame_processing_s).sum() > 300
+    assert vis_b.latency_ms_p50 >= 4.0
     assert (fig_b.rms_mm, fig_b.W_b_mm, fig_b.L_b_mm) == (fig_a.rms_mm, fig_a.W_b_mm,
                                                           fig_a.L_b_mm)
     assert vis_b.delay_ms == vis_a.delay_ms
