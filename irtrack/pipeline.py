@@ -191,10 +191,22 @@ class Tracker:
         self._windows = None
         self._tile_windows = None
         self._canvases: dict = {}
+        self.excluded: frozenset[str] = frozenset()  # cameras whose sightings are ignored
 
     def reset(self) -> None:
-        """Forget every track (next frame set acquires)."""
+        """Forget every track (next frame set acquires); excluded cameras stay excluded."""
+        excluded = self.excluded
         self.__init__(self.rig, self.layout, self.config, self.baseline)
+        self.exclude_cameras(excluded)
+
+    def exclude_cameras(self, names) -> None:
+        """Ignore the sightings of these cameras (e.g. one knocked out of its calibration)
+        until called again without them; their Detections still come back in FrameResult."""
+        unknown = sorted(set(names) - set(self.arrays.names))
+        if unknown:
+            raise ConfigError(f"cannot exclude camera(s) {unknown}: not in the rig"
+                              f" ({', '.join(self.arrays.names)})")
+        self.excluded = frozenset(names)
 
     # -- inputs
     def _detections(self, frame_set, expected: np.ndarray) -> list[Detections]:
@@ -315,7 +327,8 @@ class Tracker:
         t, timing["kalman"] = _lap(t_start)
         dets = self._detections(frame_set, expected)
         t, timing["detect"] = _lap(t)
-        counts = [len(d) for d in dets]
+        counts = [0 if name in self.excluded else len(d)
+                  for name, d in zip(ra.names, dets, strict=True)]
         obs = np.full((len(dets), max(counts, default=0), 2), np.nan)
         for k, d in enumerate(dets):
             if counts[k]:
