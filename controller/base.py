@@ -7,6 +7,12 @@ y_ref (p,) reference at the control instant, mm;
 ref_preview (H+1, p) optional, the reference at the measurement times of samples t .. t+H, mm
 (only previewing controllers read it); u (m,) servo command, deg.
 After each step, ``held`` says whether the command was held because y was missing.
+
+Bad measurements (a faulty sensor, a corrupted packet): an entry of y that is NaN, infinite or
+beyond ``measurement_limit_mm`` in magnitude is rejected (taken as not measured). A rejected
+tracked output holds the command and is never fed to an identifier; a rejected extra output
+reaches ``_compute`` as NaN. A law that returns a non-finite command holds the last one. Every
+command leaves ``step`` inside the servo limits and the rate limit (``InputLimits.apply``).
 """
 
 from __future__ import annotations
@@ -58,12 +64,16 @@ def check_vector(name: str, value: np.ndarray, size: int, allow_nan: bool = Fals
 
 
 class Controller:
-    """Base: holds the last command when y has a NaN, counts holds."""
+    """Base: rejects bad measurements, holds the last command when a tracked output is
+    missing, counts holds."""
 
     p: int
     m: int
     preview_steps: int = 0
     n_extra: int = 0  # extra measured outputs after the p tracked ones (y has p + n_extra)
+    # |y| beyond this is not a measurement of the plant (rejected like NaN); set it from the
+    # plant's range (math.inf: every finite value is taken)
+    measurement_limit_mm: float = math.inf
 
     def __init__(self, p: int, m: int, limits: InputLimits | None = None) -> None:
         self.p, self.m = int(p), int(m)
@@ -71,6 +81,8 @@ class Controller:
         self.u = np.zeros(self.m)
         self.held = False
         self.n_held = 0
+        self.n_rejected = 0  # samples with an entry rejected as implausible (not NaN)
+        self.n_bad_commands = 0  # non-finite commands of the law, replaced by the last one
 
     def step(
         self, y: np.ndarray, y_ref: np.ndarray, ref_preview: np.ndarray | None = None
@@ -84,16 +96,31 @@ class Controller:
                 raise ControllerError(
                     f"ref_preview must have shape (H+1, {self.p}), found {ref_preview.shape}"
                 )
-        if not math.isfinite(sum(y.tolist())):
-            self.held = True
-            self.n_held += 1
-            self._on_missing()
-            return self.u.copy()
+        values = y.tolist()
+        if not math.isfinite(sum(values)) or max(map(abs, values)) > self.measurement_limit_mm:
+            y = self._screen(y)
+            if not np.isfinite(y[: self.p]).all():
+                self.held = True
+                self.n_held += 1
+                self._on_missing()
+                return self.u.copy()
         self.held = False
         u_new = self._compute(y, y_ref, ref_preview)
+        u_new = np.asarray(u_new, dtype=float)
+        if not math.isfinite(sum(u_new.tolist())):
+            self.n_bad_commands += 1
+            u_new = self.u
         self.u = self.limits.apply(self.u, u_new)
         self._after_commit()
         return self.u.copy()
+
+    def _screen(self, y: np.ndarray) -> np.ndarray:
+        """y with NaN in place of every entry that is not a plausible measurement."""
+        with np.errstate(invalid="ignore"):
+            implausible = np.isfinite(y) & (np.abs(y) > self.measurement_limit_mm)
+        if implausible.any():
+            self.n_rejected += 1
+        return np.where(np.isfinite(y) & ~implausible, y, np.nan)
 
     def reset_command(self, u: np.ndarray) -> None:
         """Set the current command u (m,), deg (bumpless start from another controller)."""

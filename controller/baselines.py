@@ -160,6 +160,8 @@ class BacklashInverse:
     across the play faster (the dwell of the output at a reversal is shorter). width_deg (m,)
     or scalar: play at the servo, deg (e.g. from ``estimate_backlash_width``). The wrapped
     controller (and its model) sees only u; attributes not defined here are forwarded to it.
+    The servo command u + compensation is held to the inner controller's InputLimits (range
+    and rate per sample).
     """
 
     def __init__(
@@ -247,8 +249,10 @@ class BacklashInverse:
         if due:
             self.compensation_deg = self.compensation_deg + np.sum(due, axis=0)
         self._n += 1
-        lim = self.inner.limits
-        self._last_out = np.clip(u + self.compensation_deg, lim.u_min_deg, lim.u_max_deg)
+        # the servo command stays inside the inner controller's limits, rate included: a jump
+        # across the play faster than the servo's rate is spread over the next samples
+        prev = np.zeros(self.inner.m) if self._last_out is None else self._last_out
+        self._last_out = self.inner.limits.apply(prev, u + self.compensation_deg)
         return self._last_out.copy()
 
 

@@ -12,7 +12,14 @@ deg). The regressor is z_t = [Ybar[t]; Ubar[t]] (N(p+m),) and the parameter matr
 Theta = [F^T; G^T] (N(p+m), p), so that dy_hat[t+1]^T = z_t^T Theta.
 
 Missing data: a NaN measurement is never fed to the identifier; the model fills the gap with its
-own prediction and skips the update that would use it.
+own prediction and skips the update that would use it (a sample with some outputs missing keeps
+the increments of the others).
+
+Outliers (opt-in, ``outlier_sigma``): a sample whose a-priori error exceeds outlier_sigma times the
+running RMS of the accepted errors is rejected like a missing one (no update on it or on the next
+sample, its increment replaced by the prediction), so that one corrupted measurement cannot throw
+Theta off; after ``outlier_run`` rejections in a row the sample is taken (a real step in the
+output is learnt, not locked out).
 """
 
 from __future__ import annotations
@@ -61,6 +68,9 @@ class IncrementalModel:
     p: outputs (mm), m: inputs (deg), window: N, forgetting: gamma in (0, 1], cov0: initial
     covariance scale (Cov0 = cov0 I), theta0: (N(p+m), p) initial Theta; default F0 = G0 = [I, 0]
     (the paper's). The covariance trace is capped at ``cov_trace_cap`` x trace(Cov0).
+    outlier_sigma: the a-priori error gate in running RMS units (math.inf: off), active after
+    outlier_warmup updates; the running mean square of the accepted errors forgets with
+    outlier_memory samples.
     """
 
     def __init__(
@@ -72,6 +82,10 @@ class IncrementalModel:
         cov0: float,
         theta0: np.ndarray | None = None,
         cov_trace_cap: float = 1.0,
+        outlier_sigma: float = np.inf,
+        outlier_warmup: int = 60,
+        outlier_memory: int = 120,
+        outlier_run: int = 2,
     ) -> None:
         if p < 1 or m < 1:
             raise ControllerError(f"p and m must be >= 1, found p={p}, m={m}")
@@ -81,6 +95,13 @@ class IncrementalModel:
             raise ControllerError(f"forgetting gamma must be in (0, 1], found {forgetting}")
         if not cov0 > 0.0:
             raise ControllerError(f"cov0 must be > 0, found {cov0}")
+        if not (outlier_sigma > 0 and outlier_warmup >= 0 and outlier_memory >= 1
+                and outlier_run >= 0):
+            raise ControllerError(
+                "need outlier_sigma > 0 (inf: off), outlier_warmup >= 0, outlier_memory >= 1 and"
+                f" outlier_run >= 0, found {outlier_sigma}, {outlier_warmup}, {outlier_memory},"
+                f" {outlier_run}"
+            )
         self.p, self.m, self.window = p, m, window
         self.forgetting = float(forgetting)
         self.n_y = window * p
@@ -112,6 +133,12 @@ class IncrementalModel:
         self._skip_next_update = False
         self.n_updates = 0
         self.last_eps = np.full(p, np.nan)  # a-priori prediction error of the last update, mm
+        self.outlier_sigma = float(outlier_sigma)
+        self.outlier_warmup, self.outlier_run = int(outlier_warmup), int(outlier_run)
+        self._eps_weight = 1.0 / float(outlier_memory)
+        self._eps_ms = np.zeros(p)  # running mean square of the accepted a-priori errors
+        self._rejected_run = 0
+        self.n_outliers = 0  # samples rejected by the outlier gate
 
     @property
     def cov(self) -> np.ndarray:
@@ -151,6 +178,8 @@ class IncrementalModel:
             return self.observe_finite(y, identify)
         if self.y_last is not None:
             dy = self.z @ self.theta if self._z_ready else np.zeros(self.p)
+            seen = np.isfinite(y)
+            dy[seen] = y[seen] - self.y_last[seen]  # the outputs measured keep their increment
             self._skip_next_update = True
             self._shift_in_dy(dy)
         return np.full(self.p, np.nan)
@@ -162,12 +191,33 @@ class IncrementalModel:
             return np.full(self.p, np.nan)
         dy = y - self.y_last
         if identify and self._z_ready and not self._skip_next_update:
+            if self.outlier_sigma < np.inf and self._is_outlier(dy):
+                self.n_outliers += 1
+                self._skip_next_update = True
+                self._shift_in_dy(self.z @ self.theta)  # the sample taken as missing
+                return np.full(self.p, np.nan)
             eps = self._update(dy)
+            if self.outlier_sigma < np.inf:
+                w = self._eps_weight if self.n_updates > 1 else 1.0
+                self._eps_ms += w * (eps * eps - self._eps_ms)
         else:
             eps = np.full(self.p, np.nan)
         self._skip_next_update = False
         self._shift_in_dy(dy)
         return eps
+
+    def _is_outlier(self, dy: np.ndarray) -> bool:
+        """The a-priori error of dy (p,) beyond the gate (after the warm-up; never more than
+        outlier_run samples in a row)."""
+        if self.n_updates < self.outlier_warmup or self._rejected_run >= self.outlier_run:
+            self._rejected_run = 0
+            return False
+        eps = dy - self.z @ self.theta
+        if not np.isfinite(eps).all() or np.any(eps * eps > self.outlier_sigma**2 * self._eps_ms):
+            self._rejected_run += 1
+            return True
+        self._rejected_run = 0
+        return False
 
     def _shift_in_dy(self, dy: np.ndarray) -> None:
         """Advance y_last by dy (p,) and shift it into Ybar, newest first."""
