@@ -22,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from distributed import WorkerPlugin
 from tqdm import tqdm
 
 from irtrack.closedloop.sweep.campaign import Campaign
@@ -58,6 +59,19 @@ class SweepSummary:
         return 60.0 * self.n_new / self.wall_s if self.wall_s > 0 else float("nan")
 
 
+class IgnoreInterrupt(WorkerPlugin):
+    """Worker plugin of the local cluster: its worker processes ignore SIGINT, so that Ctrl-C
+    in the terminal (sent to every process of the foreground group) reaches the client alone,
+    which cancels the tasks, writes the rows and closes the cluster."""
+
+    def setup(self, worker) -> None:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 @contextlib.contextmanager
 def connect(scheduler: str | None = None, workers: int | None = None,
             dashboard: str = DEFAULT_DASHBOARD):
@@ -84,6 +98,8 @@ def connect(scheduler: str | None = None, workers: int | None = None,
     try:
         client = Client(cluster)
         try:
+            client.register_plugin(IgnoreInterrupt(), name="irtrack-ignore-interrupt")
+
             yield client
         finally:
             client.close()
