@@ -11,6 +11,7 @@ Entity tree (world units mm, z up; cameras in OpenCV's RDF convention):
     world/wing/trailing_edge            LineStrips3D through the trailing-edge LEDs
     world/wing/body_frame               Transform3D + TransformAxes3D: F_B
     series/<group>/<name>               Scalars on the sim_time timeline
+    events                              TextLog: faults found (a camera out of its calibration)
 
 Timelines: `sim_time` (seconds of simulated/recorded time) and `frame` (camera
 frame index). Time series are sent as columns in one call each
@@ -148,6 +149,11 @@ class Recorder:
         if np.all(np.isfinite(R_world_from_body)) and np.all(np.isfinite(r_BC_mm)):
             self.rec.log("world/wing/body_frame", rr.Transform3D(
                 translation=r_BC_mm, mat3x3=R_world_from_body), rr.TransformAxes3D(200.0))
+
+    def log_event(self, text: str, t_s: float, level: str = "WARN") -> None:
+        """A text event (e.g. a camera found out of its calibration) at sim_time t_s [s]."""
+        self.rec.set_time("sim_time", duration=float(t_s))
+        self.rec.log("events", rr.TextLog(text, level=level))
 
     # -- series
     def log_series(self, path: str, t_s: np.ndarray, values: np.ndarray,
