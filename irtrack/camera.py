@@ -21,6 +21,10 @@ import cv2
 import numpy as np
 
 from irtrack.errors import CalibrationError, ShapeError
+from irtrack.values import numbers, text
+
+FIX = "correct the file, or make a new calibration with irtrack-calibrate"
+ROTATION_TOLERANCE = 1e-6  # max |R R^T - I| of a rotation matrix
 
 # ---------------------------------------------------------------- pure stages
 
@@ -40,6 +44,19 @@ def rodrigues_from_rotation(rotation: np.ndarray) -> np.ndarray:
     """(3, 3) rotation matrix -> (3,) Rodrigues vector (OpenCV's, robust near pi)."""
     rvec, _ = cv2.Rodrigues(np.asarray(rotation, dtype=np.float64))
     return rvec.reshape(3)
+
+
+def rotation_error(rotation: np.ndarray) -> str | None:
+    """Why a (3, 3) array is not a rotation matrix (orthonormal, det +1), or None."""
+    R = np.asarray(rotation, dtype=np.float64)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        return f"expected a finite 3 x 3 matrix, found shape {R.shape}"
+    off = float(np.max(np.abs(R @ R.T - np.eye(3))))
+    if off > ROTATION_TOLERANCE:
+        return f"not orthonormal (max |R R^T - I| = {off:.3g})"
+    if np.linalg.det(R) < 0:
+        return "a reflection (det -1), not a rotation"
+    return None
 
 
 def camera_to_normalised(points_camera: np.ndarray) -> np.ndarray:
@@ -194,11 +211,17 @@ class Camera:
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
             raise CalibrationError(f"camera name must be a non-empty string, found {self.name!r}")
-        size = tuple(int(s) for s in np.asarray(self.size_px).reshape(-1))
-        if len(size) != 2 or min(size) <= 0:
+        try:
+            raw = np.asarray(self.size_px, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raw = np.zeros(0)
+        if raw.size != 2 or not np.all(np.isfinite(raw)) or np.any(raw != np.round(raw)) \
+                or raw.min() <= 0:
             raise CalibrationError(
-                f"camera '{self.name}': size expected [width, height] > 0, found {self.size_px!r}"
+                f"camera '{self.name}': size expected [width, height], whole pixels > 0, found"
+                f" {self.size_px!r}"
             )
+        size = tuple(int(s) for s in raw)
         object.__setattr__(self, "size_px", size)
         matrix = _as_array(self.matrix, (3, 3), "matrix", self.name)
         if matrix[0, 0] <= 0 or matrix[1, 1] <= 0 or matrix[2, 2] != 1 or np.any(matrix[1:, 0]):
@@ -309,6 +332,9 @@ class Camera:
     ) -> Camera:
         """Build a camera from its orientation and optical centre in the world."""
         R = np.asarray(R_camera_from_world, dtype=np.float64)
+        problem = rotation_error(R)
+        if problem:
+            raise CalibrationError(f"camera '{name}': R_camera_from_world is {problem}")
         t = -R @ np.asarray(center_world_mm, dtype=np.float64)
         return Camera(name, size_px, matrix, np.zeros(5) if dist is None else dist,
                       rodrigues_from_rotation(R), t)
@@ -326,21 +352,38 @@ class Camera:
 
     @staticmethod
     def from_dict(table: dict, where: str = "camera") -> Camera:
+        """A camera from its anipose table; every problem raises CalibrationError naming
+        `where` (the file and table), the key and the fix."""
         missing = [k for k in ("name", "size", "matrix", "distortions", "rotation",
                                "translation") if k not in table]
         if missing:
             raise CalibrationError(
                 f"{where}: missing key(s) {', '.join(missing)}; each camera table needs name,"
-                " size, matrix, distortions, rotation, translation (anipose layout)"
+                f" size, matrix, distortions, rotation, translation (anipose layout): {FIX}"
             )
-        return Camera(
-            name=str(table["name"]),
-            size_px=tuple(table["size"]),
-            matrix=table["matrix"],
-            dist=table["distortions"],
-            rvec=table["rotation"],
-            tvec_mm=table["translation"],
-        )
+        err = {"error": CalibrationError, "fix": FIX}
+        name = text(table["name"], f"{where} name", **err)
+        numbers(table["size"], (2,), f"{where} size ([width, height] in px)", **err)
+        matrix = numbers(table["matrix"], (3, 3), f"{where} matrix", **err)
+        dist = table["distortions"]
+        n_dist = len(dist) if isinstance(dist, list) and len(dist) in (4, 5) else 5
+        dist = numbers(dist, (n_dist,), f"{where} distortions (k1, k2, p1, p2[, k3])", **err)
+        rotation = table["rotation"]
+        if isinstance(rotation, list) and len(rotation) == 3 and all(
+                isinstance(r, list) for r in rotation):
+            problem = rotation_error(numbers(rotation, (3, 3), f"{where} rotation", **err))
+            raise CalibrationError(
+                f"{where} rotation: expected the Rodrigues vector [rx, ry, rz] of"
+                " R_camera_from_world (anipose layout), found a 3 x 3 matrix"
+                + (f" that is {problem}" if problem else "")
+                + "; convert a rotation matrix with cv2.Rodrigues, or recalibrate")
+        rvec = numbers(rotation, (3,), f"{where} rotation (Rodrigues vector, rad)", **err)
+        tvec = numbers(table["translation"], (3,), f"{where} translation (mm)", **err)
+        try:
+            return Camera(name=name, size_px=tuple(table["size"]), matrix=matrix, dist=dist,
+                          rvec=rvec, tvec_mm=tvec)
+        except CalibrationError as exc:
+            raise CalibrationError(f"{where}: {exc}; {FIX}") from None
 
 
 def look_at_rotation(center_world_mm, target_world_mm, up_world=(0.0, 0.0, 1.0)) -> np.ndarray:

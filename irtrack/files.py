@@ -10,18 +10,30 @@ unreadable, not UTF-8, not TOML) to one exception naming the file and the fix.
 - write a temporary file beside the target, then rename it into place, so the
   target is either the old file or the whole new one;
 - keep an existing target as `<name>.bak` (`<name>.2.bak`, ... when taken);
-- remove the temporary file on any failure, including Ctrl-C.
+- remove the temporary file on any failure, including Ctrl-C; a temporary still there
+  when the process exits (an uncaught exception, SIGTERM) is removed at exit.
+
+`read_text` reads a text input (a CSV) with the same one-error mapping as `load_toml`,
+refusing binary and non-UTF-8 files.
+
+`sigterm_as_interrupt` makes SIGTERM raise `Terminated` (a KeyboardInterrupt), so that a
+command cleans up as on Ctrl-C; `interrupt_status` gives the exit status (130, or 143 for
+SIGTERM).
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import json
 import math
 import os
 import shutil
+import signal
 import stat
+import threading
 import tomllib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from irtrack.errors import IrtrackError, OutputError
@@ -49,6 +61,36 @@ def load_toml(path: str | os.PathLike, what: str, error: type[IrtrackError] = Ir
                     " (*.bak) or write it again") from exc
     except OSError as exc:
         raise error(f"{what} {path} cannot be read: {exc.strerror or exc}") from exc
+
+
+def read_text(path: str | os.PathLike, what: str, error: type[IrtrackError] = IrtrackError,
+              fix: str = "pass an existing file") -> str:
+    """The whole of a UTF-8 text file (a CSV) -> str; every failure (missing, a folder,
+    unreadable, binary, not UTF-8) raises `error` naming `what` and the path."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as exc:
+        raise error(f"{what} {path} does not exist; {fix}") from exc
+    except IsADirectoryError as exc:
+        raise error(f"{what} {path} is a folder; pass the file inside it") from exc
+    except PermissionError as exc:
+        raise error(f"{what} {path} cannot be read (permission denied); fix its"
+                    " permissions") from exc
+    except OSError as exc:
+        raise error(f"{what} {path} cannot be read: {exc.strerror or exc}") from exc
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise error(f"{what} {path} is UTF-16 text; save it as UTF-8 (plain CSV)")
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise error(f"{what} {path} is a binary file, not text (a NUL byte at offset {nul});"
+                    " pass the CSV file itself")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise error(f"{what} {path} is not UTF-8 text (byte {exc.start} is"
+                    f" 0x{data[exc.start]:02x}); save it as UTF-8 or pass the CSV itself"
+                    ) from exc
 
 
 def backup_path(path: Path) -> Path:
@@ -162,6 +204,8 @@ class Outputs:
     def __exit__(self, exc_type, exc, tb) -> bool:
         try:
             if exc_type is None:
+                for _, path, what in self.staged:  # every target still writable, or none
+                    check_output(path, what, self.inputs)
                 for tmp, path, what in self.staged:
                     old = commit(tmp, path, what)
                     if old is not None:
@@ -174,9 +218,24 @@ class Outputs:
         return False
 
 
+_LIVE: dict[Path, int] = {}  # temporary files not yet committed or discarded -> their pid
+
+
 def temporary_path(path: Path) -> Path:
-    """Where an output is written before `commit` renames it into place: beside it, hidden."""
-    return path.with_name(f".{path.name}.tmp{os.getpid()}")
+    """Where an output is written before `commit` renames it into place: beside it, hidden.
+    Until committed or discarded it is removed when the process exits."""
+    tmp = Path(path).absolute().with_name(f".{Path(path).name}.tmp{os.getpid()}")
+    _LIVE[tmp] = os.getpid()
+    return tmp
+
+
+@atexit.register
+def _discard_left_over() -> None:
+    """Remove this process's temporaries that nothing committed (a forked worker leaves
+    its parent's alone)."""
+    for tmp, pid in list(_LIVE.items()):
+        if pid == os.getpid():
+            discard(tmp)
 
 
 def commit(tmp: Path, path: Path, what: str = "output", backup: bool = True) -> Path | None:
@@ -191,15 +250,49 @@ def commit(tmp: Path, path: Path, what: str = "output", backup: bool = True) -> 
         except OSError:
             shutil.copy2(path, old)
     os.replace(tmp, path)
+    _LIVE.pop(Path(tmp).absolute(), None)
     return old
 
 
 def discard(tmp: Path) -> None:
     """Remove a temporary file if it is there."""
+    _LIVE.pop(Path(tmp).absolute(), None)
     try:
         os.unlink(tmp)
     except FileNotFoundError:
         pass
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C's KeyboardInterrupt so that the same clean-up runs."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block SIGTERM raises Terminated in the main thread (the previous handler
+    is restored after); elsewhere than the main thread it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum, frame):
+        raise Terminated(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def interrupt_status(exc: BaseException) -> int:
+    """Exit status of a command stopped by `exc`: 143 for SIGTERM, 130 for Ctrl-C."""
+    return 128 + signal.SIGTERM if isinstance(exc, Terminated) else 128 + signal.SIGINT
+
+
+def interrupt_word(exc: BaseException) -> str:
+    """'terminated (SIGTERM)' or 'interrupted' for the one line a stopped command prints."""
+    return "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
 
 
 def json_writer(doc: dict) -> Callable[[Path], None]:

@@ -29,6 +29,9 @@ import tomli_w
 
 from irtrack.errors import SceneError
 from irtrack.files import atomic_write, load_toml
+from irtrack.values import number, numbers, text
+
+FIX = "correct the scene file (layout: irtrack-synth's scene.toml)"
 
 ROLES = ("body", "fixed", "trailing_edge")
 _MARKER_KEYS = {"name", "body_mm", "role", "station", "module"}
@@ -61,7 +64,8 @@ class MarkerLayout:
         names = tuple(self.names)
         n = len(names)
         if len(set(names)) != n:
-            raise SceneError("marker names must be unique")
+            repeated = sorted({m for m in names if names.count(m) > 1})
+            raise SceneError(f"marker names must be unique; repeated: {', '.join(repeated)}")
         body = np.array(self.body_mm, dtype=np.float64).reshape(n, 3)
         if not np.all(np.isfinite(body)):
             raise SceneError("marker body_mm coordinates must be finite")
@@ -135,10 +139,21 @@ class MarkerLayout:
 
     @staticmethod
     def from_toml_dict(doc: dict, where: str = "scene") -> MarkerLayout:
+        """A layout from its TOML tables; every problem raises SceneError naming `where`
+        (the file), the table or marker, the key and the fix."""
         unknown = set(doc) - {"scene", "markers", "extra"}
         if unknown:
-            raise SceneError(f"{where}: unknown table(s) {sorted(unknown)}")
+            raise SceneError(f"{where}: unknown table(s) {sorted(unknown)}; expected [scene],"
+                             " [[markers]] and [extra]")
         scene = doc.get("scene", {})
+        if not isinstance(scene, dict):
+            raise SceneError(f"{where}: scene must be the table [scene], found {scene!r}; {FIX}")
+        if not isinstance(doc.get("markers", []), list) or not all(
+                isinstance(r, dict) for r in doc.get("markers", [])):
+            raise SceneError(f"{where}: markers must be [[markers]] tables, found"
+                             f" {doc['markers']!r:.60}; {FIX}")
+        if not isinstance(doc.get("extra", {}), dict):
+            raise SceneError(f"{where}: extra must be a table [extra]; {FIX}")
         unknown = set(scene) - _SCENE_KEYS
         if unknown:
             raise SceneError(f"{where}: unknown key(s) in [scene]: {sorted(unknown)}")
@@ -149,26 +164,42 @@ class MarkerLayout:
                 f"{where}: [scene] has no body_frame_markers; name the three wing-box"
                 " markers that define F_B"
             )
+        err = {"error": SceneError, "fix": FIX}
+        fb = scene["body_frame_markers"]
+        if not isinstance(fb, list):
+            raise SceneError(f"{where}: [scene] body_frame_markers: expected a list of >= 3"
+                             f" marker names, found {fb!r}; {FIX}")
+        fb = [text(m, f"{where}: [scene] body_frame_markers[{i}]", **err)
+              for i, m in enumerate(fb)]
         rows = doc.get("markers", [])
         if not rows:
-            raise SceneError(f"{where}: no [[markers]] entries")
+            raise SceneError(f"{where}: no [[markers]] entries; {FIX}")
+        names, body, roles, stations, modules = [], [], [], [], []
         for i, row in enumerate(rows):
             unknown = set(row) - _MARKER_KEYS
             if unknown or "name" not in row or "body_mm" not in row:
                 raise SceneError(
                     f"{where}: marker #{i} needs name and body_mm"
-                    + (f"; unknown key(s) {sorted(unknown)}" if unknown else "")
+                    + (f"; unknown key(s) {sorted(unknown)}" if unknown else "") + f"; {FIX}"
                 )
-        return MarkerLayout(
-            names=[r["name"] for r in rows],
-            body_mm=[r["body_mm"] for r in rows],
-            roles=[r.get("role", "fixed") for r in rows],
-            stations=[r.get("station", 0) for r in rows],
-            modules=[r.get("module", 0) for r in rows],
-            body_frame_markers=scene["body_frame_markers"],
-            name=scene.get("name", "scene"),
-            extra=doc.get("extra", {}),
-        )
+            at = f"{where}: marker #{i}"
+            names.append(text(row["name"], f"{at} name", **err))
+            at = f"{where}: marker {names[-1]!r}"
+            body.append(numbers(row["body_mm"], (3,), f"{at} body_mm", **err))
+            roles.append(text(row.get("role", "fixed"), f"{at} role", choices=ROLES, **err))
+            stations.append(number(row.get("station", 0), f"{at} station", integer=True,
+                                   low=0, **err))
+            modules.append(number(row.get("module", 0), f"{at} module", integer=True, low=0,
+                                  **err))
+        try:
+            return MarkerLayout(
+                names=names, body_mm=body, roles=roles, stations=stations, modules=modules,
+                body_frame_markers=fb,
+                name=text(scene.get("name", "scene"), f"{where}: [scene] name", **err),
+                extra=doc.get("extra", {}),
+            )
+        except SceneError as exc:
+            raise SceneError(f"{where}: {exc}; {FIX}") from None
 
     @staticmethod
     def load(path: str | os.PathLike) -> MarkerLayout:

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from irtrack.camera import Camera
+from irtrack.camera import FIX, Camera
 from irtrack.errors import CalibrationError
 from irtrack.files import atomic_write, load_toml
 
@@ -105,14 +105,28 @@ class Rig:
         if bad:
             raise CalibrationError(
                 f"{where}: unexpected table(s) {', '.join(bad)}; expected [cam_0], [cam_1], ..."
-                " and [metadata] (anipose layout)"
+                f" and [metadata] (anipose layout): {FIX}"
             )
+        if len(keys) < 2:
+            raise CalibrationError(
+                f"{where}: {len(keys)} camera table(s) ([cam_0], [cam_1], ...); a rig needs at"
+                " least 2 cameras to triangulate: pass the whole calibration file of the rig"
+                " (irtrack-calibrate writes one)")
         keys.sort(key=lambda k: int(k[4:]))
-        cameras = tuple(Camera.from_dict(doc[k], where=f"{where} [{k}]") for k in keys)
         metadata = doc.get("metadata", {})
         if not isinstance(metadata, dict):
-            raise CalibrationError(f"{where}: [metadata] must be a table")
-        return Rig(cameras, {k: v for k, v in metadata.items() if k != "units"})
+            raise CalibrationError(f"{where}: [metadata] must be a table, found {metadata!r};"
+                                   f" {FIX}")
+        units = metadata.get("units", "mm")
+        if units != "mm":
+            raise CalibrationError(
+                f"{where}: [metadata] units = {units!r}; irtrack reads translations in mm:"
+                " convert them to mm and set units = \"mm\"")
+        cameras = tuple(Camera.from_dict(doc[k], where=f"{where} [{k}]") for k in keys)
+        try:
+            return Rig(cameras, {k: v for k, v in metadata.items() if k != "units"})
+        except CalibrationError as exc:
+            raise CalibrationError(f"{where}: {exc}; {FIX}") from None
 
     @staticmethod
     def load(path: str | os.PathLike) -> Rig:
