@@ -46,7 +46,7 @@ def _parser() -> argparse.ArgumentParser:
                    "LocalCluster on this machine)")
     p.add_argument("--workers", type=int, metavar="N",
                    help="worker processes of the LocalCluster (default: one per core)")
-    p.add_argument("--dashboard", metavar="HOST:PORT", default="127.0.0.1:8787",
+    p.add_argument("--dashboard", metavar="HOST:PORT",
                    help="where the LocalCluster serves its dashboard (default 127.0.0.1:8787;"
                    " another free port when taken)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.list:
             return _list()
         if args.report:
-            if args.campaign or args.out or args.scheduler or args.workers:
+            if args.campaign or args.out or args.scheduler or args.workers or args.dashboard:
                 return _fail("--report reads a results file: give it alone (with --verify)")
             return _report(args)
         return _sweep(args)
@@ -124,6 +124,9 @@ def _sweep(args) -> int:
                      " or --list")
     if not args.out:
         return _fail("give --out RESULTS.parquet (a new file, or one to resume)")
+    if args.scheduler and args.dashboard:
+        return _fail("--dashboard places the local cluster's dashboard; with --scheduler the "
+                     "scheduler serves its own: drop one of them")
     if args.scheduler and args.workers:
         return _fail("--workers sizes the local cluster; with --scheduler the cluster's own "
                      "workers run the tasks: drop one of them")
@@ -136,7 +139,7 @@ def _sweep(args) -> int:
         print(f"{done} of {done} runs already in {args.out}: nothing to do")
         return 0
     from irtrack.closedloop.sweep.campaign import describe, load_campaign
-    from irtrack.closedloop.sweep.execute import run_sweep
+    from irtrack.closedloop.sweep.execute import DEFAULT_DASHBOARD, run_sweep
     from irtrack.files import check_output
 
     campaign = load_campaign(args.campaign)
@@ -144,8 +147,9 @@ def _sweep(args) -> int:
     check_output(args.out, "--out", inputs)
     print(describe(campaign))
     try:
-        summary = run_sweep(campaign, args.out, args.scheduler, args.workers, args.dashboard,
-                            progress=not args.no_progress, inputs=inputs)
+        summary = run_sweep(campaign, args.out, args.scheduler, args.workers,
+                            args.dashboard or DEFAULT_DASHBOARD, progress=not args.no_progress,
+                            inputs=inputs)
     except KeyboardInterrupt as exc:
         s = getattr(exc, "summary", None)
         rows = f"{s.n_rows} rows" if s else "the rows written"

@@ -158,10 +158,10 @@ class Campaign:
         factory = variant["controller"] if variant else label
         options = tuple(sorted((k, v) for k, v in (variant or {}).items() if k != "controller"))
         plant_key = " ".join(([f"draw={draw}"] if draw >= 0 else [])
-                             + [f"{k}={v:g}" for k, v in zip(self._plant_axes, plant_values,
-                                                             strict=True)])
+                             + [f"{k}={v:.12g}" for k, v in zip(self._plant_axes, plant_values,
+                                                                strict=True)])
         cell = " ".join(x for x in (f"rep={r}", f"sensor={sensor}", plant_key,
-                                    f"omega={omega:g}", f"disturbed={int(disturbed)}") if x)
+                                    f"omega={omega:.12g}", f"disturbed={int(disturbed)}") if x)
         return Run(index=index, key=f"{cell} controller={label}", cell=cell,
                    plant=plant_key or "nominal", controller=label, factory=factory,
                    options=options, omega_rad_s=float(omega), disturbed=bool(disturbed),
@@ -177,9 +177,12 @@ class Campaign:
                         seed=run.seed, setup_seed=run.setup_seed)
 
 
+ROW_FORMAT = 2  # how runs are keyed and seeded: part of the fingerprint
+
+
 def fingerprint(doc: dict) -> str:
-    """sha256 of a campaign document (canonical JSON)."""
-    text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
+    """sha256 of a campaign document (canonical JSON) and of ROW_FORMAT."""
+    text = json.dumps([ROW_FORMAT, doc], sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -21,6 +21,8 @@ def test_help_and_list(capsys):
     (["smoke", "--out", "{tmp}/r.parquet", "--workers", "2", "--scheduler", "tcp://x:1"],
      "drop one of them"),
     (["smoke", "--out", "{tmp}/r.parquet", "--verify", "2"], "--verify applies to --report"),
+    (["smoke", "--out", "{tmp}/r.parquet", "--scheduler", "tcp://x:1", "--dashboard", ":0"],
+     "--dashboard places the local cluster"),
     (["smoke", "--out", "{tmp}"], "is a folder"),
     (["{tmp}/bad.toml", "--out", "{tmp}/r.parquet"], r"\[axes\] unknown axis 'omegas'"),
     (["--report", "{tmp}/missing.parquet"], "does not exist"),
