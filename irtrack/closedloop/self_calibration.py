@@ -129,6 +129,11 @@ def _meta(rig: Rig, key: str) -> float | None:
     return float(value) if isinstance(value, int | float) else None
 
 
+def _text(rig: Rig, key: str, fmt: str) -> str:
+    value = _meta(rig, key)
+    return "n/a" if value is None else format(value, fmt)
+
+
 def calibration_path(true_rig: Rig, seed: int, sensor: SensorModel | None = None,
                      session: WandSession | None = None, folder: Path | None = None) -> Path:
     """<folder>/wand-seed<seed>-<key>.toml; key = hash of the rig, sensor model, seed, session
@@ -160,27 +165,28 @@ def own_calibration(true_rig: Rig, seed: int, sensor: SensorModel | None = None,
     (made and written first when there is none)."""
     session = session or DEFAULT_SESSION
     path = calibration_path(true_rig, seed, sensor, session, folder)
-    made_s = None
+    made_s = rig = None
+    unreadable = False
     if path.exists():
         try:
             rig = Rig.load(path)
-        except CalibrationError as exc:
+        except CalibrationError as exc:  # kept as <name>.bak, made again
             log.warning("%s; making it again", exc)
-            rig = None
-    else:
-        rig = None
+            unreadable = True
     if rig is None:
         log.warning("calibrating the rig from %d rendered wand frames (first run only, up to a"
                     " minute) ...", session.wand_frames)
         t0 = time.perf_counter()
         made = calibrate_from_wand_frames(true_rig, seed, sensor, session)
         atomic_write(path, lambda tmp: tmp.write_bytes(tomli_w.dumps(made.to_toml_dict())
-                                                       .encode()), "calibration file")
+                                                       .encode()), "calibration file",
+                     backup=unreadable)  # else another run may have written the same bytes
         rig = Rig.load(path)  # the run uses what a later run reads back
         made_s = time.perf_counter() - t0
-        log.warning("calibration written to %s in %.0f s: mean 3-D wand error %.4f mm, mean"
-                    " reprojection error %.3f px", path, made_s,
-                    rig.metadata["mean_3d_error_mm"], rig.metadata["reprojection_mean_px"])
+        log.warning("calibration written to %s in %.0f s: mean 3-D wand error %s mm, mean"
+                    " reprojection error %s px", path, made_s,
+                    _text(rig, "mean_3d_error_mm", ".4f"), _text(rig, "reprojection_mean_px",
+                                                                ".3f"))
     return rig, CalibrationInfo("wand frames", str(path), _meta(rig, "mean_3d_error_mm"),
                                 _meta(rig, "reprojection_mean_px"), made_s)
 
@@ -241,7 +247,7 @@ def calibrate_from_wand_frames(true_rig: Rig, seed: int, sensor: SensorModel | N
         )
     result = result_with_state(result, ground_square_transform(markers).apply(result.state))
     summary = summarise(result, sightings)
-    return Rig(tuple(result.state.cameras), {
+    metadata = {
         "calibrated_by": "irtrack-run: rendered wand frames -> irtrack.detect -> calibration",
         "world_frame": "ground square",
         "seed": int(seed),
@@ -251,7 +257,8 @@ def calibrate_from_wand_frames(true_rig: Rig, seed: int, sensor: SensorModel | N
         "outliers_rejected": summary["outliers_rejected"],
         "mean_3d_error_mm": summary["mean_3d_error_mm"],
         "rating": summary["rating"],
-    })
+    }
+    return Rig(tuple(result.state.cameras), {k: v for k, v in metadata.items() if v is not None})
 
 
 def ground_sightings(blobs: list[dict[str, np.ndarray]], state) -> Sightings:

@@ -18,11 +18,11 @@ SESSION = sc.WandSession(wand_frames=200, ground_frames=3)
 @pytest.mark.slow
 def test_own_calibration_is_the_same_bytes_every_time_and_reused(tmp_path):
     """Two folders, one seed: the same file name and bytes; the second call in a folder
-    reads the file (made_s None) and gives the same rig. 200 wand frames: measured mean
-    3-D wand error 0.014 mm, mean reprojection 0.025 px, camera centres within 0.31 mm of
-    the truth (after a similarity) and 1.16 mm in the ground square's world (goals 0.05 mm,
-    0.05 px, 1 mm, 2 mm; 1000 frames, the default: 0.024 and 0.089 mm); another seed is
-    another file."""
+    reads the file (made_s None) and gives the same rig; a damaged file is made again.
+    200 wand frames: measured mean 3-D wand error 0.014 mm, mean reprojection 0.025 px,
+    camera centres within 0.31 mm of the truth (after a similarity) and 1.16 mm in the
+    ground square's world (goals 0.05 mm, 0.05 px, 1 mm, 2 mm; 1000 frames, the default:
+    0.024 and 0.089 mm); another seed is another file."""
     rig = default_rig()
     cal_a, info_a = sc.own_calibration(rig, 3, session=SESSION, folder=tmp_path / "a")
     cal_b, info_b = sc.own_calibration(rig, 3, session=SESSION, folder=tmp_path / "b")
@@ -33,6 +33,10 @@ def test_own_calibration_is_the_same_bytes_every_time_and_reused(tmp_path):
     assert info_a.source == "wand frames" and info_a.made_s > 0
     again, info_again = sc.own_calibration(rig, 3, session=SESSION, folder=tmp_path / "a")
     assert info_again.made_s is None and again.to_toml_dict() == cal_a.to_toml_dict()
+    path_a.write_text("[cam_0\n")  # a damaged file is kept as .bak and made again
+    _, info_mended = sc.own_calibration(rig, 3, session=SESSION, folder=tmp_path / "a")
+    assert info_mended.made_s > 0 and path_a.read_bytes() == path_b.read_bytes()
+    assert path_a.with_name(path_a.name + ".bak").read_text() == "[cam_0\n"
     assert 0 < info_a.mean_wand_error_mm < 0.05 and 0 < info_a.reprojection_mean_px < 0.05
     truth = compare_with_truth(cal_a.cameras, rig)
     assert truth["camera_center_error_mm_max"] < 1.0
