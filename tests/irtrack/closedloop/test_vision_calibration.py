@@ -22,7 +22,7 @@ def test_own_calibration_is_the_same_bytes_every_time_and_reused(tmp_path):
     200 wand frames: measured mean 3-D wand error 0.014 mm, mean reprojection 0.025 px,
     camera centres within 0.31 mm of the truth (after a similarity) and 1.16 mm in the
     ground square's world (goals 0.05 mm, 0.05 px, 1 mm, 2 mm; 1000 frames, the default:
-    0.024 and 0.089 mm); another seed is another file."""
+    0.024 and 0.11 mm); another seed is another file."""
     rig = default_rig()
     cal_a, info_a = sc.own_calibration(rig, 3, session=SESSION, folder=tmp_path / "a")
     cal_b, info_b = sc.own_calibration(rig, 3, session=SESSION, folder=tmp_path / "b")
