@@ -5,7 +5,10 @@ Layout read by `FrameSource` (written by `irtrack-synth`, or recorded by a real 
     <dir>/<camera>/<frame>.png      one grey PNG (8 or 16 bit) per camera and frame
 
 A camera folder is a sub-folder holding at least one `<integer>.png`; frame indices
-are the integer file stems (zero padding optional). Other files are ignored.
+are the integer file stems (zero padding optional). Other files are ignored. Every frame
+of a camera has the size and bit depth of its first readable frame (FrameError
+otherwise); unreadable frames are skipped, counted and warned about (the first, then
+the 10th, 100th, ...).
 
 Detection CSV (`write_detections_csv` / `read_detections_csv`): one row per blob,
 columns `frame, camera, u_px, v_px, area_px, peak, flags, roundness`; u, v are
@@ -16,6 +19,7 @@ irtrack.detections FLAG_* bits.
 from __future__ import annotations
 
 import csv
+import io
 import logging
 import re
 import warnings
@@ -29,9 +33,12 @@ import numpy as np
 from irtrack.detect.brightness import BrightnessCounter, format_report
 from irtrack.detections import Detections
 from irtrack.errors import FrameError
-from irtrack.files import Outputs, atomic_write
+from irtrack.files import Outputs, atomic_write, read_text
 
 log = logging.getLogger(__name__)
+# a corrupt PNG is reported once, by FrameError or a counted warning, not also by OpenCV's
+# own multi-line log on stderr
+cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
 
 CSV_COLUMNS = ("frame", "camera", "u_px", "v_px", "area_px", "peak", "flags", "roundness")
 _FRAME_FILE = re.compile(r"^(\d+)\.png$", re.IGNORECASE)
@@ -39,6 +46,17 @@ _FRAME_FILE = re.compile(r"^(\d+)\.png$", re.IGNORECASE)
 
 class UnreadableFrameWarning(UserWarning):
     """A frame file could not be decoded; the run skipped it (counted)."""
+
+
+def _worth_warning(n: int) -> bool:
+    """Warn about the 1st, 10th, 100th, ... skipped file, not every one."""
+    return n == 1 or (n % 10 == 0 and str(n).rstrip("0") == "1")
+
+
+def image_format(image: np.ndarray) -> str:
+    """'W x H px, B-bit' of a grey frame."""
+    h, w = image.shape[:2]
+    return f"{w} x {h} px, {8 * image.dtype.itemsize}-bit"
 
 
 def read_png(path: str | Path) -> np.ndarray:
@@ -64,6 +82,10 @@ def read_png(path: str | Path) -> np.ndarray:
     if image.dtype not in (np.uint8, np.uint16):
         raise FrameError(f"{path}: pixel type {image.dtype}; expected 8- or 16-bit grey")
     return image
+
+
+class FrameFormatError(FrameError):
+    """A frame whose size or bit depth differs from the other frames of its camera."""
 
 
 @dataclass
@@ -101,6 +123,7 @@ class FrameSource:
                              " <dir>/<camera>/<frame>.png (e.g. cam0/000000.png)")
         self.cameras = sorted(self._files)
         self.frames = sorted(set().union(*(set(f) for f in self._files.values())))
+        self._format: dict[str, tuple[tuple, np.dtype, Path]] = {}  # first frame per camera
 
     def file(self, frame: int, camera: str) -> Path:
         """Path of one frame file; FrameError when the camera or frame is absent."""
@@ -112,8 +135,49 @@ class FrameSource:
             raise FrameError(f"{self.path}/{camera}: no frame {frame}") from None
 
     def read(self, frame: int, camera: str) -> np.ndarray:
-        """(h, w) uint8/uint16 image of one camera and frame; FrameError names the file."""
-        return read_png(self.file(frame, camera))
+        """(h, w) uint8/uint16 image of one camera and frame; FrameError names the file,
+        also when its size or bit depth differs from the camera's first frame read."""
+        path = self.file(frame, camera)
+        return self._checked(camera, path, read_png(path))
+
+    def _checked(self, camera: str, path: Path, image: np.ndarray) -> np.ndarray:
+        first = self._format.setdefault(camera, (image.shape, image.dtype, path))
+        if (image.shape, image.dtype) != first[:2]:
+            raise FrameFormatError(
+                f"{path} is {image_format(image)} but {first[2].name} of the same camera is"
+                f" {image_format(np.empty(first[0], first[1]))}: a camera folder holds one"
+                f" image size and bit depth; move the odd frames out of {path.parent}")
+        return image
+
+    def image_size_px(self, camera: str) -> tuple[int, int] | None:
+        """(width, height) of the camera's frames (from its first readable one), or None
+        when none of them can be read."""
+        if camera not in self._format:
+            for frame in sorted(self._files[camera]):
+                try:
+                    self.read(frame, camera)
+                    break
+                except FrameFormatError:
+                    raise
+                except FrameError:
+                    continue
+        if camera not in self._format:
+            return None
+        h, w = self._format[camera][0][:2]
+        return int(w), int(h)
+
+    def check_sizes(self, sizes_px: dict[str, tuple[int, int]], where: str) -> None:
+        """FrameError unless every camera's frames have the size `sizes_px` gives it (the
+        calibration's, named by `where`)."""
+        for camera, size in sizes_px.items():
+            if camera not in self._files:
+                continue
+            found = self.image_size_px(camera)
+            if found is not None and tuple(found) != tuple(size):
+                raise FrameError(
+                    f"frames of {camera} ({self.path / camera}) are {found[0]} x {found[1]} px"
+                    f" but {where} has {camera} at {size[0]} x {size[1]} px: pass the"
+                    " calibration of these cameras, or recalibrate at this resolution")
 
     def read_set(self, frame: int, skip_unreadable: bool = True) -> dict[str, np.ndarray]:
         """Images of every camera that has this frame: {camera: image}.
@@ -127,13 +191,16 @@ class FrameSource:
             if path is None:
                 continue
             try:
-                images[cam] = read_png(path)
+                images[cam] = self._checked(cam, path, read_png(path))
+            except FrameFormatError:
+                raise
             except FrameError as exc:
                 if not skip_unreadable:
                     raise
                 self.unreadable.append(path)
-                warnings.warn(f"skipped ({len(self.unreadable)} so far): {exc}",
-                              UnreadableFrameWarning, stacklevel=2)
+                if _worth_warning(len(self.unreadable)):
+                    warnings.warn(f"skipped ({len(self.unreadable)} so far): {exc}",
+                                  UnreadableFrameWarning, stacklevel=2)
         return images
 
     def __iter__(self) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
@@ -190,12 +257,15 @@ def detect_folder(source: FrameSource | str | Path, config=None,
             except FrameError:
                 continue
             try:
-                det = detect_image(read_png(path), cam, config)
+                det = detect_image(source.read(frame, cam), cam, config)
+            except FrameFormatError:
+                raise
             except FrameError as exc:
                 run.skipped.append((str(path), str(exc)))
-                warnings.warn(f"skipped image {len(run.skipped)}: {exc}"
-                              + ("" if str(path) in str(exc) else f" ({path})"),
-                              UnreadableFrameWarning, stacklevel=2)
+                if _worth_warning(len(run.skipped)):
+                    warnings.warn(f"skipped image {len(run.skipped)}: {exc}"
+                                  + ("" if str(path) in str(exc) else f" ({path})"),
+                                  UnreadableFrameWarning, stacklevel=2)
                 continue
             run.n_images += 1
             run.n_blobs += len(det)
@@ -240,16 +310,15 @@ def read_detections_csv(path: str | Path) -> dict[tuple[int, str], Detections]:
     """
     path = Path(path)
     out: dict[tuple[int, str], list] = {}
-    try:
-        fh = open(path, newline="")
-    except OSError as exc:
-        raise FrameError(f"{path}: cannot read detections ({exc.strerror})") from exc
-    with fh:
+    content = read_text(path, "detections CSV", FrameError,
+                        "write one with irtrack-track --detections-out")
+    with io.StringIO(content, newline="") as fh:
         reader = csv.DictReader(fh)
         need = set(CSV_COLUMNS) - {"roundness"}
         if reader.fieldnames is None or not need <= set(reader.fieldnames):
             raise FrameError(f"{path}: expected columns {list(CSV_COLUMNS)}, found"
-                             f" {reader.fieldnames}")
+                             f" {reader.fieldnames}; pass a CSV of irtrack-track"
+                             " --detections-out")
         for line, row in enumerate(reader, start=2):
             try:
                 key = (int(float(row["frame"])), row["camera"])
@@ -258,8 +327,9 @@ def read_detections_csv(path: str | Path) -> dict[tuple[int, str], Detections]:
                     float(row["u_px"]), float(row["v_px"]), float(row["area_px"]),
                     float(row["peak"]), int(row["flags"]),
                     float(rnd) if rnd not in (None, "") else np.nan))
-            except (TypeError, ValueError) as exc:
-                raise FrameError(f"{path}:{line}: bad detection row {row} ({exc})") from exc
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise FrameError(f"{path}:{line}: bad detection row {row} ({exc}); correct"
+                                 " or delete that row") from exc
     result = {}
     for (frame, cam), items in out.items():
         a = np.array(items, dtype=np.float64).reshape(-1, 6)

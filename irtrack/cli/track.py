@@ -18,13 +18,27 @@ from pathlib import Path
 import numpy as np
 
 from irtrack.errors import CalibrationError, ConfigError, FrameError, IrtrackError, OutputError
-from irtrack.files import Outputs, check_output, json_writer, load_toml
+from irtrack.files import (
+    Outputs,
+    check_output,
+    interrupt_status,
+    interrupt_word,
+    json_writer,
+    load_toml,
+    sigterm_as_interrupt,
+)
 
 PROG = "irtrack-track"
+MAX_FPS = 100_000.0  # frame rates above this are a typo, not a camera
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, not the usage block
+        self.exit(2, f"{PROG}: error: {message} (see {PROG} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog=PROG, description="Track IR LED markers in calibrated multi-camera frames:"
         " labeled 3-D trajectories, the wing shape z1..z12 and F_B's Euler angles.")
     p.add_argument("--frames", type=Path, required=True,
@@ -65,9 +79,20 @@ def _dataset_fps(frames_dir: Path) -> float | None:
     if not meta.is_file():
         return None
     try:
-        return float(load_toml(meta, "dataset file")["dataset"]["fps"])
+        fps = float(load_toml(meta, "dataset file")["dataset"]["fps"])
     except (IrtrackError, KeyError, TypeError, ValueError):
         return None
+    return fps if np.isfinite(fps) and 0 < fps <= MAX_FPS else None
+
+
+def _fps(args) -> float:
+    """--fps, else the dataset's dataset.toml, else 250 Hz; ConfigError out of range."""
+    if args.fps is None:
+        return _dataset_fps(args.frames) or 250.0
+    if not (np.isfinite(args.fps) and 0 < args.fps <= MAX_FPS):
+        raise ConfigError(f"--fps {args.fps:g}: expected a frame rate > 0 and <= {MAX_FPS:g} Hz,"
+                          " e.g. --fps 250")
+    return float(args.fps)
 
 
 def _baseline_range(text: str | None, frames: list[int]) -> list[int] | None:
@@ -161,6 +186,7 @@ def track(args) -> int:
 
     inputs = [args.calibration, args.scene]
     check_outputs(args, inputs)
+    fps = _fps(args)
     source = FrameSource(args.frames)
     rig = Rig.load(args.calibration)
     layout = MarkerLayout.load(args.scene)
@@ -169,9 +195,7 @@ def track(args) -> int:
         raise FrameError(f"only {len(names)} camera ({names}) of the calibration has frames;"
                          " triangulation needs >= 2")
     rig = rig.subset(names)
-    fps = args.fps or _dataset_fps(args.frames) or 250.0
-    if not (np.isfinite(fps) and fps > 0):
-        raise ConfigError(f"--fps {fps}: expected a frame rate > 0 Hz")
+    source.check_sizes({c.name: c.size_px for c in rig}, f"calibration {args.calibration}")
     baseline_frames = _baseline_range(args.baseline_frames, source.frames)
     config = TrackerConfig(body_frame_fit=args.body_frame_fit)
 
@@ -262,20 +286,26 @@ def main(argv: list[str] | None = None) -> int:
     previous = warnings.formatwarning
     warnings.formatwarning = _one_line_warning
     try:
-        return _main(argv)
+        with sigterm_as_interrupt():
+            return _main(argv)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: Outputs removed what was staged
+        print(f"{PROG}: {interrupt_word(exc)}; nothing was written", file=sys.stderr)
+        return interrupt_status(exc)
     finally:
         warnings.formatwarning = previous
 
 
 def _main(argv: list[str] | None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
+        return int(exc.code or 0)
     tracking = any(v is not None for v in (args.calibration, args.scene, args.out, args.wing,
                                            args.c3d, args.json, args.rrd))
     if not tracking and args.detections_out is None:
-        parser.print_usage(sys.stderr)
         return _fail("nothing to do: give --calibration, --scene and --out to track, or"
-                     " --detections-out to detect only")
+                     f" --detections-out to detect only (see {PROG} --help)")
     try:
         if not tracking:
             from irtrack.framesource import FrameSource
@@ -291,9 +321,9 @@ def _main(argv: list[str] | None) -> int:
         return track(args)
     except IrtrackError as exc:
         return _fail(str(exc))
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
+    except OSError as exc:  # an input that cannot be read (outputs raise OutputError)
+        return _fail(f"cannot read {exc.filename or 'an input'}: {exc.strerror or exc}; check"
+                     " the path and its permissions")
 
 
 if __name__ == "__main__":

@@ -71,13 +71,14 @@ def test_folder_layout_and_reading(dataset):
 
 def test_sixteen_bit_and_colour_pngs(tmp_path):
     (tmp_path / "c").mkdir()
+    (tmp_path / "d").mkdir()
     img16 = blob_frame([(50.0, 50.0)], dtype=np.uint16, scale=16.0)
     cv2.imwrite(str(tmp_path / "c" / "0.png"), img16)
     colour = np.dstack([blob_frame([(20.0, 20.0)])] * 3)
-    cv2.imwrite(str(tmp_path / "c" / "1.png"), colour)
+    cv2.imwrite(str(tmp_path / "d" / "0.png"), colour)
     src = FrameSource(tmp_path)
     np.testing.assert_array_equal(src.read(0, "c"), img16)
-    grey = src.read(1, "c")
+    grey = src.read(0, "d")
     assert grey.ndim == 2 and grey.dtype == np.uint8
 
 
@@ -102,7 +103,7 @@ def test_corrupt_png_error_names_the_file_and_iteration_counts_it(dataset):
     src = FrameSource(path)
     with pytest.warns(UnreadableFrameWarning) as caught:
         sets = dict(iter(src))
-    assert len(caught) == 2 and "2 so far" in str(caught[1].message)
+    assert len(caught) == 1 and "1 so far" in str(caught[0].message)  # then the 10th, ...
     assert sorted(sets[1]) == ["cam1"] and sorted(sets[0]) == ["cam0"]
     assert src.unreadable == [empty, bad]
     with pytest.raises(FrameError, match="000001.png"):
@@ -118,7 +119,8 @@ def test_detect_folder_skips_bad_images_and_goes_on(dataset):
     run = DetectionRun()
     with pytest.warns(UnreadableFrameWarning) as caught:
         rows = list(detect_folder(path, run=run))
-    assert len(caught) == 2 and run.n_frames == 3 and run.n_images == 3
+    assert len(caught) == 1 and len(run.skipped) == 2  # the first skip is warned about
+    assert run.n_frames == 3 and run.n_images == 3
     assert any("over-exposed" in r and "cam1" in p for p, r in run.skipped)
     assert any("000001.png" in str(w.message) for w in caught)
     for frame, det in rows:
