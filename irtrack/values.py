@@ -42,9 +42,9 @@ def _finite(value) -> bool:
 
 
 def number(value, what: str, *, integer: bool = False, low: float | None = None,
-           high: float | None = None, above: float | None = None,
+           high: float | None = None, above: float | None = None, below: float | None = None,
            error: type[IrtrackError] = IrtrackError, fix: str = "") -> float | int:
-    """A finite number with low <= value <= high and value > above (each optional).
+    """A finite number with low <= value <= high, above < value < below (each optional).
 
     integer: also a whole number (1.0 is accepted as 1); returns an int then.
     """
@@ -56,13 +56,15 @@ def number(value, what: str, *, integer: bool = False, low: float | None = None,
         bounds.append(f">= {low:g}")
     if high is not None:
         bounds.append(f"<= {high:g}")
+    if below is not None:
+        bounds.append(f"< {below:g}")
     expected += (" " + " and ".join(bounds)) if bounds else ""
     if not is_number(value) or not _finite(value):
         _fail(error, what, expected, value, fix)
     if integer and float(value) != int(value):
         _fail(error, what, expected, value, fix)
     if (above is not None and not value > above) or (low is not None and value < low) or (
-            high is not None and value > high):
+            high is not None and value > high) or (below is not None and not value < below):
         _fail(error, what, expected, value, fix)
     return int(value) if integer else float(value)
 

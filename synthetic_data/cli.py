@@ -16,12 +16,17 @@ from dataclasses import replace
 from pathlib import Path
 
 from irtrack.errors import IrtrackError
+from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
 from synthetic_data.dataset import DEFAULT_OUT, DatasetConfig, write_dataset
 from synthetic_data.motions import MOTION_SCENARIOS
 from synthetic_data.sensor_model import SensorModel
 
 NOISE_LEVELS = {"none": 0.0, "low": 0.5, "default": 1.0, "high": 2.0}
 DEFAULT_GHOST_RATIO = 0.3
+# beyond these a dataset is a typo that would fill the memory or the disk
+MAX_SIDE_PX = 8192
+MAX_CAMERAS = 64
+MAX_FRAMES = 100_000
 
 
 class _Parser(argparse.ArgumentParser):
@@ -53,7 +58,22 @@ def _resolution(text: str) -> tuple[int, int]:
             f"{text!r} is not WIDTHxHEIGHT; use e.g. 2048x2048") from None
     if len(parts) > 2:
         raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT; use e.g. 2048x2048")
+    if max(w, h) > MAX_SIDE_PX:
+        raise argparse.ArgumentTypeError(f"{text!r}: at most {MAX_SIDE_PX} px a side, e.g."
+                                         " 2048x2048")
     return w, h
+
+
+def _bounded_int(what: str, high: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+        if value > high:
+            raise argparse.ArgumentTypeError(f"{value}: at most {high} {what}")
+        return value
+    return parse
 
 
 def _offsets(text: str) -> tuple[float, ...]:
@@ -68,12 +88,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="irtrack-synth", description=__doc__.split("\n\n")[0],
                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="dataset folder to write")
-    p.add_argument("--frames", type=int, default=10, help="number of frames (>= 1)")
+    p.add_argument("--frames", type=_bounded_int("frames", MAX_FRAMES), default=10,
+                   help=f"number of frames (1 to {MAX_FRAMES})")
     p.add_argument("--fps", type=float, default=250.0, help="frame rate [Hz]")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
     p.add_argument("--scenario", default="morph",
                    help=f"what the cameras see: {' | '.join(MOTION_SCENARIOS)}")
-    p.add_argument("--cameras", type=int, default=5, help="number of cameras (>= 2)")
+    p.add_argument("--cameras", type=_bounded_int("cameras", MAX_CAMERAS), default=5,
+                   help=f"number of cameras (2 to {MAX_CAMERAS})")
     p.add_argument("--resolution", type=_resolution, default=(2048, 2048),
                    help="sensor size WIDTHxHEIGHT [px]")
     p.add_argument("--noise", type=_noise, default=1.0,
@@ -100,6 +122,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        with sigterm_as_interrupt():
+            return _main(argv)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: the partial folder was removed
+        print(f"irtrack-synth: {interrupt_word(exc)}; nothing was written", file=sys.stderr)
+        return interrupt_status(exc)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.scenario not in MOTION_SCENARIOS:
@@ -126,9 +157,9 @@ def main(argv: list[str] | None = None) -> int:
         summary = write_dataset(config, progress=not args.quiet and sys.stderr.isatty())
     except IrtrackError as exc:
         parser.error(str(exc))
-    except KeyboardInterrupt:
-        print("irtrack-synth: interrupted; nothing was written", file=sys.stderr)
-        return 130
+    except OSError as exc:
+        parser.error(f"cannot write {exc.filename or args.out}: {exc.strerror or exc}; choose"
+                     " another --out")
     if not args.quiet:
         print(summary.text())
     return 0

@@ -24,7 +24,10 @@ import numpy as np
 
 from irtrack.errors import ConfigError
 from irtrack.files import load_toml
+from irtrack.values import is_number
 
+MAX_RATE_HZ = 100_000.0
+PLANT_FIX = "correct the plant file (layout: synthetic_data/plant.toml)"
 N_MODULES = 6
 N_STATIONS = 12
 DEFAULT_TOML = Path(__file__).with_name("plant.toml")
@@ -75,6 +78,14 @@ class PlantParams:
     rate_hz: float = 1500.0
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "backlash_widths_deg":
+                if not all(is_number(w) and np.isfinite(w) for w in value):
+                    raise ConfigError(f"plant backlash_widths_deg must be finite numbers, found"
+                                      f" {value!r}")
+            elif not (is_number(value) and np.isfinite(value)):
+                raise ConfigError(f"plant {f.name} must be a finite number, found {value!r}")
         positive = ("servo_natural_frequency_hz", "servo_damping", "servo_rate_limit_deg_s",
                     "servo_limit_deg", "gain_mm_per_deg", "mode_frequency_hz", "mode_damping")
         for name in positive:
@@ -87,9 +98,10 @@ class PlantParams:
         if widths and (len(widths) != N_STATIONS or not all(w >= 0 for w in widths)):
             raise ConfigError(f"plant backlash_widths_deg must be {N_STATIONS} widths >= 0 (one"
                               f" per servo) or empty, found {widths!r}")
-        if self.rate_hz < 1000.0:
+        if not 1000.0 <= self.rate_hz <= MAX_RATE_HZ:
             raise ConfigError(
-                f"plant rate_hz must be >= 1000 (fine integration), found {self.rate_hz}"
+                f"plant rate_hz must be 1000 (fine integration) to {MAX_RATE_HZ:g} (beyond, a"
+                f" run only takes longer), found {self.rate_hz}"
             )
         wn = 2 * np.pi * max(self.servo_natural_frequency_hz, self.mode_frequency_hz)
         if wn / self.rate_hz > 0.3:
@@ -112,26 +124,27 @@ class PlantParams:
         for section, table in doc.items():
             if section not in _SECTIONS:
                 raise ConfigError(
-                    f"{source}: unknown section [{section}]; expected one of {sorted(_SECTIONS)}"
-                )
+                    f"{source}: unknown section [{section}]; expected one of {sorted(_SECTIONS)}:"
+                    f" {PLANT_FIX}")
             if not isinstance(table, dict):
-                raise ConfigError(f"{source}: [{section}] must be a table, found {table!r}")
+                raise ConfigError(f"{source}: [{section}] must be a table, found {table!r};"
+                                  f" {PLANT_FIX}")
             for key, value in table.items():
                 if key not in _SECTIONS[section]:
                     raise ConfigError(
                         f"{source}: unknown key '{key}' in [{section}]; expected one of "
-                        f"{sorted(_SECTIONS[section])}"
-                    )
+                        f"{sorted(_SECTIONS[section])}: {PLANT_FIX}")
                 if key == "widths_deg":
                     if not isinstance(value, list) or not all(
                             isinstance(v, int | float) and not isinstance(v, bool) for v in value):
                         raise ConfigError(f"{source}: [backlash] widths_deg must be a list of "
-                                          f"{N_STATIONS} numbers (deg), found {value!r}")
+                                          f"{N_STATIONS} numbers (deg), found {value!r};"
+                                          f" {PLANT_FIX}")
                     values["backlash_widths_deg"] = tuple(float(v) for v in value)
                     continue
                 if not isinstance(value, int | float) or isinstance(value, bool):
                     raise ConfigError(f"{source}: [{section}] {key} must be a number, "
-                                      f"found {value!r}")
+                                      f"found {value!r}; {PLANT_FIX}")
                 values[_SECTIONS[section][key]] = float(value)
         names = {f.name for f in fields(cls)}
         for key in overrides:
@@ -140,7 +153,13 @@ class PlantParams:
                                   f"{sorted(names)}")
         values.update({k: tuple(map(float, v)) if k == "backlash_widths_deg" else float(v)
                        for k, v in overrides.items()})
-        return cls(**values)
+        try:
+            return cls(**values)
+        except ConfigError as exc:
+            keys = [f"[{section}] {key}" for section, table in _SECTIONS.items()
+                    for key, name in table.items() if f"plant {name} " in str(exc)]
+            raise ConfigError(f"{source}: {exc}" + (f" (the file's {keys[0]})" if keys else "")
+                              + f"; {PLANT_FIX}") from None
 
     @property
     def step_s(self) -> float:

@@ -23,6 +23,9 @@ import numpy as np
 
 from irtrack.errors import ConfigError
 from irtrack.files import load_toml
+from irtrack.values import flag, number, numbers
+
+SENSOR_FIX = "correct the sensor file (its keys: SensorModel's fields, as in a dataset.toml)"
 
 
 @dataclass(frozen=True)
@@ -91,39 +94,41 @@ class SensorModel:
     psf_truncation_sigma: float = 4.0
 
     def __post_init__(self):
-        object.__setattr__(self, "hot_pixel_dn", tuple(float(v) for v in self.hot_pixel_dn))
         bad = []
-        if int(self.bit_depth) != self.bit_depth or not 8 <= self.bit_depth <= 16:
-            bad.append(f"bit_depth = {self.bit_depth!r} (use 8..16)")
+
+        def check(name: str, **bounds) -> None:
+            try:
+                number(getattr(self, name), name, error=ConfigError, **bounds)
+            except ConfigError as exc:
+                bad.append(str(exc))
+
+        check("bit_depth", integer=True, low=8, high=16)
         for name in ("background_dn", "read_noise_dn", "gain_dn_per_electron",
                      "hot_pixels_per_megapixel", "aperture_mm", "led_diameter_mm",
                      "led_flux_dn", "ghost_ratio", "isotropic_fraction"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                bad.append(f"{name} = {v!r} (use a finite value >= 0)")
+            check(name, low=0)
         for name in ("psf_sigma_px", "focus_distance_mm", "exposure_s", "ghost_sigma_scale",
                      "psf_truncation_sigma", "visible_min_peak_dn"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                bad.append(f"{name} = {v!r} (use a finite value > 0)")
-        if not 0.0 <= self.led_intensity <= 1.0:
-            bad.append(f"led_intensity = {self.led_intensity!r} (a fraction in [0, 1])")
-        if not 0.0 < self.led_half_power_deg < 90.0:
-            bad.append(f"led_half_power_deg = {self.led_half_power_deg!r} (use 0 < a < 90)")
-        if not 0.0 < self.led_cone_half_angle_deg <= 180.0:
-            bad.append(f"led_cone_half_angle_deg = {self.led_cone_half_angle_deg!r}"
-                       " (use 0 < a <= 180)")
-        lo, hi = self.hot_pixel_dn
-        if not 0.0 <= lo <= hi:
-            bad.append(f"hot_pixel_dn = {self.hot_pixel_dn!r} (use 0 <= low <= high)")
-        if not isinstance(self.object_guard_ring, bool):
-            bad.append(f"object_guard_ring = {self.object_guard_ring!r} (use true or false)")
-        if int(self.object_tile_px) != self.object_tile_px or not 2 <= self.object_tile_px <= 64:
-            bad.append(f"object_tile_px = {self.object_tile_px!r} (use an integer 2..64)")
-        if self.object_threshold_dn is not None and not (
-                0 < self.object_threshold_dn <= self.max_dn):
-            bad.append(f"object_threshold_dn = {self.object_threshold_dn!r}"
-                       f" (use 0 < t <= {self.max_dn})")
+            check(name, above=0)
+        check("led_intensity", low=0, high=1)
+        check("led_half_power_deg", above=0, below=90)
+        check("led_cone_half_angle_deg", above=0, high=180)
+        check("object_tile_px", integer=True, low=2, high=64)
+        try:
+            hot = numbers(self.hot_pixel_dn, (2,), "hot_pixel_dn ([low, high] DN)",
+                          error=ConfigError)
+            object.__setattr__(self, "hot_pixel_dn", (float(hot[0]), float(hot[1])))
+            if not 0.0 <= hot[0] <= hot[1]:
+                bad.append(f"hot_pixel_dn: expected 0 <= low <= high, found"
+                           f" {list(self.hot_pixel_dn)}")
+        except ConfigError as exc:
+            bad.append(str(exc))
+        try:
+            flag(self.object_guard_ring, "object_guard_ring", error=ConfigError)
+        except ConfigError as exc:
+            bad.append(str(exc))
+        if not bad and self.object_threshold_dn is not None:
+            check("object_threshold_dn", above=0, high=self.max_dn)
         if bad:
             raise ConfigError("sensor model: " + "; ".join(bad))
 
@@ -172,14 +177,18 @@ class SensorModel:
 
     @staticmethod
     def from_dict(table: dict, where: str = "sensor") -> SensorModel:
+        """A model from a table of SensorModel keys; ConfigError names `where` and the keys."""
+        if not isinstance(table, dict):
+            raise ConfigError(f"{where}: sensor must be a table of SensorModel keys, found"
+                              f" {table!r:.60}; {SENSOR_FIX}")
         known = {f.name for f in fields(SensorModel)}
         unknown = sorted(set(table) - known)
         if unknown:
             raise ConfigError(f"{where}: unknown sensor key(s) {unknown}; known: {sorted(known)}")
         try:
             return SensorModel(**table)
-        except TypeError as exc:
-            raise ConfigError(f"{where}: {exc}") from exc
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}; {SENSOR_FIX}") from None
 
     @staticmethod
     def load(path: str | Path) -> SensorModel:
