@@ -36,7 +36,13 @@ from synthetic_data.plant import MorphingPlant, PlantParams
 
 @dataclass(frozen=True)
 class CaseFigures:
-    """Figures of one run (mm): mean over the two channels; per channel in *_per_channel."""
+    """Figures of one run (mm): mean over the two channels; per channel in *_per_channel.
+
+    Command activity of the controlled servos (deg; link samples): du_rms_deg, the RMS of the
+    command increment u[k] - u[k-1] per sample, and at_limit_pct, the share of samples (%)
+    with the command at a servo limit, over the steady window; du_rms_run_deg and
+    at_limit_run_pct over the whole run (a warm-up included).
+    """
 
     controller: str
     omega: float
@@ -52,6 +58,11 @@ class CaseFigures:
     mean_processing_s: float
     held_samples: int
     seed: int
+    du_rms_deg: float = float("nan")
+    du_rms_per_channel_deg: tuple[float, float] = (float("nan"), float("nan"))
+    at_limit_pct: float = float("nan")
+    du_rms_run_deg: float = float("nan")
+    at_limit_run_pct: float = float("nan")
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -103,7 +114,7 @@ def run_case(
     make = CONTROLLERS[scenario.controller]
     ctrl = make(params, ident, scenario.seed, **(controller_overrides or {}))
     result = run_with(scenario, params, ctrl, sensor)
-    return figures(scenario, result, getattr(ctrl, "n_held", 0)), result
+    return figures(scenario, result, getattr(ctrl, "n_held", 0), params.servo_limit_deg), result
 
 
 def run_with(scenario: Scenario, params: PlantParams, controller,
@@ -137,8 +148,24 @@ def steady_trace(scenario: Scenario, result: LoopResult) -> dict:
     }
 
 
-def figures(scenario: Scenario, result: LoopResult, held: int = 0) -> CaseFigures:
-    """W_b, L_b and RMS over the steady window, from the camera frames."""
+def command_activity(u_deg: np.ndarray, t_s: np.ndarray, from_s: float, limit_deg: float
+                     ) -> tuple[list[float], float]:
+    """Per-channel RMS of the increment per sample (deg) and the share of samples at the
+    limit |u| >= limit_deg (%, both channels), over the samples at t_s >= from_s; u_deg (K, 2),
+    t_s (K,); samples without a command (NaN) left out."""
+    du = np.diff(u_deg, axis=0)[t_s[1:] >= from_s]
+    u = u_deg[t_s >= from_s]
+    rms = [float(np.sqrt(np.mean(d[np.isfinite(d)] ** 2))) if np.isfinite(d).any()
+           else float("nan") for d in du.T]
+    ok = np.isfinite(u)
+    at = float(100.0 * np.mean(np.abs(u[ok]) >= limit_deg - 1e-6)) if ok.any() else float("nan")
+    return rms, at
+
+
+def figures(scenario: Scenario, result: LoopResult, held: int = 0,
+            servo_limit_deg: float = PlantParams.servo_limit_deg) -> CaseFigures:
+    """W_b, L_b and RMS over the steady window, from the camera frames; the command activity
+    of the controlled servos against the servo limit (deg; default the plant's)."""
     trace = steady_trace(scenario, result)
     t, ref, meas = trace["t_s"], trace["ref_mm"], trace["meas_mm"]
     w, lb, rms = [], [], []
@@ -148,6 +175,9 @@ def figures(scenario: Scenario, result: LoopResult, held: int = 0) -> CaseFigure
         lb.append(m.L_b_mm)
         rms.append(rms_error(ref[:, c], meas[:, c]))
     steady = result.t_s >= scenario.settle_s
+    u = result.u_deg[:, list(result.controlled_stations)]
+    du, at = command_activity(u, result.t_s, scenario.settle_s, servo_limit_deg)
+    du_run, at_run = command_activity(u, result.t_s, -np.inf, servo_limit_deg)
     return CaseFigures(
         controller=scenario.controller, omega=scenario.omega_rad_s, disturbed=scenario.disturbed,
         W_b_mm=float(np.mean(w)), L_b_mm=float(np.mean(lb)), rms_mm=float(np.mean(rms)),
@@ -156,4 +186,6 @@ def figures(scenario: Scenario, result: LoopResult, held: int = 0) -> CaseFigure
         max_age_s=float(np.nanmax(result.age_s[steady & result.fresh])),
         mean_processing_s=float(np.nanmean(result.frame_processing_s)),
         held_samples=int(held), seed=scenario.seed,
+        du_rms_deg=float(np.mean(du)), du_rms_per_channel_deg=tuple(du), at_limit_pct=at,
+        du_rms_run_deg=float(np.mean(du_run)), at_limit_run_pct=at_run,
     )

@@ -3,7 +3,8 @@
 ``aggregate(rows)`` takes one CaseFigures dict per run (grid.run_grid) and gives one dict per
 cell (controller, omega, disturbed), in the order the cells first appear: for each metric M
 of ``METRICS``, ``M`` (the mean over seeds), ``M_std`` (sample standard deviation) and
-``M_ci95`` ([low, high], Student's t interval of the mean), plus ``n_seeds`` and ``seeds``.
+``M_ci95`` ([low, high], Student's t interval of the mean), plus ``n_seeds`` and ``seeds``;
+the metrics are the tracking figures and the command activity (cases.CaseFigures).
 Cells of a controller other than FF also give ``rms_improvement_pct`` and its
 ``rms_improvement_pct_ci95``: the improvement over FF of the same seed and cell (paired),
 100 (rms_FF - rms) / rms_FF, averaged over seeds. Runs whose metric is NaN (no steady
@@ -19,7 +20,7 @@ from scipy import stats
 
 from controller import improvement_percent
 
-METRICS = ("W_b_mm", "L_b_mm", "rms_mm")
+METRICS = ("W_b_mm", "L_b_mm", "rms_mm", "du_rms_deg", "at_limit_pct", "du_rms_run_deg")
 
 
 def mean_ci95(values) -> tuple[float, float, list[float]]:

@@ -4,8 +4,9 @@
 intervals) and gives the text of Table I (W_b, L_b in mm, undisturbed, mean of channels 3 and
 4) and Table II (RMS tracking error, ours in mm and the paper's in its unit, and the
 improvement over FF in %, paired per seed), with the paper's rows (``PAPER_TABLE_I``,
-``PAPER_TABLE_II``) and the ideal values. With more than one seed a value reads
-"mean +-h": h is the half-width of its 95 % interval.
+``PAPER_TABLE_II``) and the ideal values, then the command activity of every controller
+(cases.CaseFigures: increment RMS per sample, samples at the limits). With more than one seed a
+value reads "mean +-h": h is the half-width of its 95 % interval.
 """
 
 from __future__ import annotations
@@ -72,9 +73,10 @@ def format_tables(cells: list[dict], controllers=GRID_CONTROLLERS) -> str:
             f"{(0.0 if metric == 'W_b' else 2 * math.sqrt(2) * AMPLITUDE_MM):15.3f}"
             for _ in omegas))
     table = [(w, d) for w in omegas for d in (False, True)]
+    head_ii = "omega/disturbed".ljust(26) + "".join(f"{f'{w:g}/' + ('y' if d else 'n'):>14s}"
+                                                    for w, d in table)
     lines += ["", "Table II: RMS tracking error (ours mm; paper in its unit) and improvement vs FF",
-              "omega/disturbed".ljust(26) + "".join(f"{f'{w:g}/' + ('y' if d else 'n'):>14s}"
-                                                   for w, d in table)]
+              head_ii]
     for c in controllers:
         lines.append(f"RMS {c} (ours)".ljust(26) + "".join(
             _value(idx.get((c, w, d)), "rms_mm", 14, 3) for w, d in table))
@@ -87,4 +89,13 @@ def format_tables(cells: list[dict], controllers=GRID_CONTROLLERS) -> str:
         lines.append(label.ljust(26) + "".join(
             f"{PAPER_TABLE_II[cell][col]:14.2f}" if cell in PAPER_TABLE_II else f"{'':>14}"
             for cell in table))
+    lines += ["", "Command activity, servos 3 and 4 (ours): RMS of the increment per 60 Hz sample"
+              " (deg) and samples at the servo limits (%) over the steady window; du RMS run: the"
+              " whole run, warm-up included", head_ii]
+    for label, name, digits in (("du RMS {} (deg)", "du_rms_deg", 2),
+                                ("at limit {} (%)", "at_limit_pct", 1),
+                                ("du RMS run {} (deg)", "du_rms_run_deg", 2)):
+        for c in controllers:
+            lines.append(label.format(c).ljust(26) + "".join(
+                _value(idx.get((c, w, d)), name, 14, digits) for w, d in table))
     return "\n".join(lines)
