@@ -31,6 +31,7 @@ from controller import (
     InputLimits,
     PidController,
 )
+from irtrack.closedloop.faults import FaultSchedule
 from irtrack.closedloop.identification import Identification
 from irtrack.closedloop.loop import NEIGHBOURS, ModelSensor, Sensor
 from irtrack.closedloop.self_calibration import scenario_calibration
@@ -59,7 +60,7 @@ CONTROLLER_LABELS = {
 
 # -- controllers by name ------------------------------------------------------------------------
 def make_ff(params: PlantParams, ident: Identification, seed: int) -> FeedForward:
-    return FeedForward(ident.static_gain_mm_per_deg, ident.offset_mm)
+    return _gated(FeedForward(ident.static_gain_mm_per_deg, ident.offset_mm))
 
 
 def make_imndi(
@@ -74,10 +75,10 @@ def make_imndi(
     output dwells briefly at the tip instead of turning back early (Table I's L_b)."""
     ff = make_ff(params, ident, seed)
     cfg = replace(HorizonConfig(seed=seed), **overrides)
-    ctrl = HorizonImndiController(
+    ctrl = _gated(HorizonImndiController(
         2, 2, cfg, limits=_limits(params), warmup_policy=lambda y, r, prev: ff.command(r),
         extra_outputs=len(NEIGHBOURS) if neighbours else 0,
-    )
+    ))
     if backlash_inverse:
         return BacklashInverse(
             ctrl, backlash_scale * ident.backlash_deg, backlash_threshold_deg,
@@ -89,17 +90,27 @@ def make_imndi(
 def make_imndi_paper(params: PlantParams, ident: Identification, seed: int,
                      **overrides) -> ImndiController:
     cfg = replace(ImndiConfig(seed=seed), **overrides)
-    return ImndiController(2, 2, cfg, limits=_limits(params))
+    return _gated(ImndiController(2, 2, cfg, limits=_limits(params)))
 
 
 def make_indi(params: PlantParams, ident: Identification, seed: int,
               factor: float = 0.3) -> IndiController:
-    return IndiController(factor * ident.static_gain_mm_per_deg, limits=_limits(params))
+    return _gated(IndiController(factor * ident.static_gain_mm_per_deg, limits=_limits(params)))
 
 
 def make_pid(params: PlantParams, ident: Identification, seed: int) -> PidController:
     k = ident.static_gain_mm_per_deg
-    return PidController(np.linalg.inv(k), kp=1.0, ki=8.0, kd=0.0, limits=_limits(params))
+    return _gated(PidController(np.linalg.inv(k), kp=1.0, ki=8.0, kd=0.0,
+                                limits=_limits(params)))
+
+
+MEASUREMENT_LIMIT_MM = 50.0  # the trailing edge moves a few mm: beyond 50 mm is no measurement
+
+
+def _gated(ctrl):
+    """The controller with its measurement gate at MEASUREMENT_LIMIT_MM (controller.base)."""
+    ctrl.measurement_limit_mm = MEASUREMENT_LIMIT_MM
+    return ctrl
 
 
 def _limits(params: PlantParams) -> InputLimits:
@@ -132,14 +143,20 @@ class SensorSettings(Protocol):
     latency_model: str
     dark_camera: str
     dark_at_s: float
+    faults: tuple[str, ...]
 
 
 SensorFactory = Callable[[SensorSettings, PlantParams], Sensor]
 
 
+def fault_schedule(scenario: SensorSettings) -> FaultSchedule:
+    """The scenario's faults, seeded by its seed (none for a set-up without the field)."""
+    return FaultSchedule(getattr(scenario, "faults", ()), scenario.seed)
+
+
 def make_model_sensor(scenario: SensorSettings, params: PlantParams) -> ModelSensor:
     """The measurement model (its noise seeded apart from the loop's)."""
-    return ModelSensor(seed=scenario.seed + 7919)
+    return ModelSensor(seed=scenario.seed + 7919, faults=fault_schedule(scenario))
 
 
 def make_vision_sensor(scenario: SensorSettings, recorder: Recorder | None = None
@@ -159,7 +176,8 @@ def make_vision_sensor(scenario: SensorSettings, recorder: Recorder | None = Non
     return VisionSensor(true_rig, calibration, layout=layout,
                         scene_layout=glued_layout(layout, setup), render=scenario.render,
                         timing=timing, dark_cameras=dark, recorder=recorder,
-                        seed=scenario.seed, calibration_info=info.as_dict())
+                        seed=scenario.seed, calibration_info=info.as_dict(),
+                        faults=fault_schedule(scenario))
 
 
 SENSORS: dict[str, SensorFactory] = {

@@ -19,7 +19,12 @@ Time line (every delay explicit and recorded):
   (zero-order hold otherwise; a packet can be lost with probability packet_loss); its age at
   control time is t_k - t_mid;
 - the controller runs on each fresh sample; its command reaches the servos at
-  t_k + command_delay_s and is held (ZOH) until the next one;
+  t_k + command_delay_s and is held (ZOH) until the next one; a tick without a fresh sample
+  after the first one (a packet lost, the host late) steps the controller on a missing
+  measurement (NaN: it holds, and its identifier knows a sample is missing);
+- faults (faults.FaultSchedule, carried by the sensor as ``sensor.faults``): the sensor applies
+  the camera and host ones; the loop drops the packets of ``link-loss`` and ``link-burst`` and
+  gives the controller NaN during ``measurement-nan``;
 - modules 1 and 3 can be driven open loop as the disturbance (Sun et al. 2022, Section IV).
 
 Arrays: stations (12,) in mm (z, positive up in F_B) and deg (servo commands); the controlled
@@ -68,7 +73,7 @@ class ModelSensor:
 
     def __init__(
         self, frame_rate_hz: float = 250.0, noise_mm: float = 0.05, latency_s: float = 0.006,
-        jitter_s: float = 0.0005, seed: int = 0,
+        jitter_s: float = 0.0005, seed: int = 0, faults=None,
     ) -> None:
         if frame_rate_hz <= 0:
             raise ConfigError(f"frame_rate_hz must be > 0, found {frame_rate_hz}")
@@ -80,12 +85,18 @@ class ModelSensor:
         self.frame_rate_hz = float(frame_rate_hz)
         self.noise_mm, self.latency_s, self.jitter_s = noise_mm, latency_s, jitter_s
         self.rng = np.random.default_rng(seed)
+        self.faults = faults  # faults.FaultSchedule or None: processing-spike applies here
+        if faults is not None:
+            camera = [f.spec for f in faults.faults if f.kind.where == "camera"]
+            if camera:
+                raise ConfigError(f"fault(s) {camera} need the cameras: use the vision sensor")
 
     def observe(self, frame: int, t_mid_s: float, z_true_mm: np.ndarray) -> SensorSample:
         noise = self.rng.normal(0.0, self.noise_mm, N_STATIONS) if self.noise_mm else 0.0
         lat = self.latency_s + (self.rng.uniform(-self.jitter_s, self.jitter_s)
                                 if self.jitter_s else 0.0)
-        return SensorSample(np.asarray(z_true_mm, float) + noise, lat)
+        spike = self.faults.processing_spike_s(t_mid_s) if self.faults else None
+        return SensorSample(np.asarray(z_true_mm, float) + noise, lat if spike is None else spike)
 
 
 @dataclass(frozen=True)
@@ -206,6 +217,7 @@ def run_loop(
     n_frames = int(np.floor((cfg.duration_s - cfg.exposure_s) * fps))
     frame_t_mid = np.arange(n_frames) / fps + cfg.exposure_s / 2
     rng = np.random.default_rng(cfg.seed)
+    faults = getattr(sensor, "faults", None) or None
     ci, cj = cfg.controlled_stations
     measured = [ci, cj, *cfg.extra_stations]  # what the controller receives as y
     preview_steps = int(getattr(controller, "preview_steps", 0))
@@ -288,11 +300,15 @@ def run_loop(
         ready = np.nonzero(f_avail[:next_frame] <= t_now + 1e-12)[0]
         newest = int(ready[-1]) if ready.size else -1
         fresh = newest > last_sent and (cfg.packet_loss == 0.0 or rng.random() >= cfg.packet_loss)
+        if fresh and faults is not None and faults.packet_lost(k, t_now):
+            fresh = False
         dist = np.zeros(N_STATIONS) if disturbance is None else disturbance.commands_deg(t_now)
         if fresh:
             last_sent = newest
             tm = frame_t_mid[newest]
             y = f_meas[newest, measured]
+            if faults is not None and faults.measurement_nan(t_now):
+                y = np.full(len(measured), np.nan)
             preview = None
             if preview_steps:
                 tp = tm + np.arange(preview_steps + 1) / cfg.link_rate_hz
@@ -305,6 +321,10 @@ def run_loop(
             eps = getattr(controller, "last_eps", None)
             if eps is not None:
                 k_eps[k] = np.asarray(eps)[:2]
+        elif last_sent >= 0:  # no sample this tick: the controller steps on a missing one
+            u_ctrl = np.asarray(controller.step(np.full(len(measured), np.nan), k_ref[k],
+                                                None), dtype=float)
+            k_held[k] = True
         u_cmd = base + dist
         u_cmd[ci], u_cmd[cj] = u_ctrl
         k_u[k] = u_cmd

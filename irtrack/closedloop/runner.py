@@ -43,7 +43,8 @@ class VisionFigures:
     latency_ms_p50 / _p99: the host's measured time, images -> z, per frame set (reported,
     not used unless the latency model is "measured"); delay_ms["processing_p50"] and
     ["processing_p99"]: the modelled processing the loop used; latency_model: its label;
-    calibration: self_calibration.CalibrationInfo as a dict.
+    calibration: self_calibration.CalibrationInfo as a dict; camera_events: the cameras found
+    out of their calibration ({camera, kind, time_s, residual_px, reported_s, action}).
     """
 
     rtf: float
@@ -59,6 +60,7 @@ class VisionFigures:
     delay_ms: dict
     latency_model: str
     calibration: dict
+    camera_events: tuple = ()
 
 
 def vision_figures(sensor, result, wall_s: float, simulated_s: float) -> VisionFigures:
@@ -92,6 +94,7 @@ def vision_figures(sensor, result, wall_s: float, simulated_s: float) -> VisionF
         },
         latency_model=tm.latency.label,
         calibration=dict(sensor.calibration_info),
+        camera_events=tuple(getattr(sensor, "camera_events", ())),
     )
 
 

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, fields
 
 from irtrack.closedloop.factories import CONTROLLERS, SENSORS
+from irtrack.closedloop.faults import parse_faults
 from irtrack.closedloop.vision_sensor import LatencyModel
 from irtrack.errors import ConfigError
 from irtrack.files import load_toml
@@ -51,8 +52,15 @@ class Scenario:
     latency_model: str = "paper"
     dark_camera: str = ""
     dark_at_s: float = 0.0
+    # faults of the run, "NAME[:PARAM]@START[+DURATION]" each (closedloop.faults), seeded by seed
+    faults: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        if isinstance(self.faults, str) or not all(isinstance(f, str) for f in self.faults):
+            raise ConfigError(f"faults must be a list of NAME[:PARAM]@START[+DURATION] strings,"
+                              f" found {self.faults!r}")
+        object.__setattr__(self, "faults", tuple(self.faults))
+        parse_faults(self.faults)
         if self.controller not in CONTROLLERS:
             raise ConfigError(
                 f"unknown controller '{self.controller}'; expected one of {sorted(CONTROLLERS)}"

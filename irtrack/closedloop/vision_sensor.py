@@ -23,7 +23,12 @@ Simulated time never reads the host's clock unless asked to: the host times are 
 and reported beside the modelled ones.
 
 A camera can be darkened from a given time on (`dark_cameras`), to show that the
-loop keeps running on the cameras that remain.
+loop keeps running on the cameras that remain. Faults (faults.FaultSchedule) are applied where
+they happen: LEDs hidden or dead before rendering, a bumped camera rendered turned (the tracker
+keeps the old calibration), dark or dropped frames and reflections on the rendered frames, a
+processing spike in the latency model. A CameraHealth monitor (irtrack.camera_health) watches
+every camera's reprojection residuals; a camera found out of its calibration is reported
+(`camera_events`, the recording's events) and its sightings dropped by the tracker.
 """
 
 from __future__ import annotations
@@ -37,7 +42,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irtrack.bodyframe import Baseline
+from irtrack.camera_health import CameraHealth
+from irtrack.closedloop.fault_frames import (
+    add_reflections,
+    blank,
+    bumped_rig,
+    reflections_beside,
+)
+from irtrack.closedloop.faults import FaultSchedule, check_faults
 from irtrack.closedloop.loop import SensorSample
+from irtrack.detect.object_frame import detect_object_frame
 from irtrack.errors import CalibrationError, ConfigError
 from irtrack.frames import ObjectFrame
 from irtrack.markers import MarkerLayout
@@ -189,6 +203,9 @@ class VisionSensor:
         seed: renderer noise and latency-model seed.
         calibration_info: what the report says about the calibration (its source, path
             and quality; self_calibration.CalibrationInfo.as_dict()).
+        faults: the run's faults (faults.FaultSchedule); the loop applies the link ones.
+        camera_health: watch the cameras' reprojection residuals and drop the sightings of a
+            camera found out of its calibration (CameraHealth on the calibration).
 
     Building one compiles the renderer's and the tracker's kernels (or loads them from numba's
     cache; a one-line note when that takes noticeable time) and records the unmorphed wing,
@@ -213,9 +230,14 @@ class VisionSensor:
         image_every: int = 250,
         seed: int = 0,
         calibration_info: dict | None = None,
+        faults: FaultSchedule | None = None,
+        camera_health: bool = True,
     ):
         if render not in ("object", "grayscale"):
             raise ConfigError(f"render must be 'object' or 'grayscale', found {render!r}")
+        self.faults = faults or FaultSchedule(())
+        if render != "object" and self.faults._of("ghosts"):
+            raise ConfigError("the ghosts fault draws on object-mode frames: use render 'object'")
         calibration = calibration or true_rig
         check_calibration_matches(calibration, true_rig)
         check_dark_cameras(dark_cameras or {}, true_rig)
@@ -231,7 +253,11 @@ class VisionSensor:
         self.scene_layout = scene_layout or self.layout
         if self.scene_layout.names != self.layout.names:
             raise ConfigError("scene_layout must hold the layout's markers in the same order")
+        check_faults(self.faults.faults, true_rig.names, self.layout.names)
         self.renderer = Renderer(true_rig, sensor, seed=seed)
+        self._renderers = {(): self.renderer}  # by the cameras bumped
+        for f in self.faults.bump_faults():  # built now, not during the run
+            self._renderer_at(f.start_s)
         self.render = render
         self.timing = timing or VisionTiming()
         self.motion = motion
@@ -253,19 +279,48 @@ class VisionSensor:
             self.warm_up()
         self.baseline = self.capture_baseline(baseline_s)
         self.tracker = Tracker(calibration, self.layout, baseline=self.baseline)
+        self.health = CameraHealth(calibration) if camera_health else None
+        self.camera_events: list[dict] = []  # cameras found out of their calibration
         if recorder is not None:
             recorder.log_rig(calibration)
 
-    def _frames(self, frame: int, t_s: float, z_mm: np.ndarray) -> list:
-        """Every camera's frame of the wing as built at time t_s with displacements z_mm."""
+    def _frames(self, frame: int, t_s: float, z_mm: np.ndarray, faulty: bool = False) -> list:
+        """Every camera's frame of the wing as built at time t_s with displacements z_mm (with
+        the run's camera faults when `faulty`)."""
         pose = self.motion.pose_at(t_s)
         points = marker_positions_world(self.scene_layout, z_mm, pose)
         normals = led_normals_world(self.scene_layout, pose)
+        renderer = self.renderer
+        if faulty and self.faults:
+            points[self.faults.hidden_leds(frame, t_s, self.layout.names)] = np.nan
+            renderer = self._renderer_at(t_s)
         if self.render == "object":
-            frames, _ = self.renderer.render_object(frame, points, normals)
+            frames, truth = renderer.render_object(frame, points, normals)
         else:
-            frames, _ = self.renderer.render_grayscale(frame, points, normals)
+            frames, truth = renderer.render_grayscale(frame, points, normals)
+        if faulty and self.faults:
+            frames = self._camera_faults(frames, truth, frame, t_s)
         return frames
+
+    def _renderer_at(self, t_s: float) -> Renderer:
+        """The renderer of the rig as it is at t_s: the bumped cameras turned (same noise)."""
+        bumps = self.faults.bumped(t_s)
+        key = tuple(sorted(bumps))
+        if key not in self._renderers:
+            self._renderers[key] = Renderer(bumped_rig(self.true_rig, bumps),
+                                            self.renderer.sensor, seed=self.renderer.seed)
+        return self._renderers[key]
+
+    def _camera_faults(self, frames: list, truth, frame: int, t_s: float) -> list:
+        """Reflections beside the LEDs, then dark and dropped cameras."""
+        for n, rng in self.faults.ghosts(frame, t_s, len(frames)):
+            peak = np.where(truth.visible, truth.peak_dn, 0.0)
+            frames = [add_reflections(fr, *reflections_beside(rng, n, truth.uv_px[c], peak[c],
+                                                              truth.sigma_px[c]))
+                      for c, fr in enumerate(frames)]
+        dark = self.faults.dark_cameras(frame, t_s, self.true_rig.names)
+        return [blank(fr) if cam.name in dark else fr
+                for cam, fr in zip(self.true_rig, frames, strict=True)]
 
     def _track_unmorphed(self, tracker: Tracker, first_frame: int, n: int) -> list:
         """F_B positions (n_markers, 3) of `n` frame sets of the unmorphed wing (z = 0)
@@ -297,24 +352,14 @@ class VisionSensor:
         return Baseline.capture(self.layout, np.stack(body[n // 4:]), fit=tracker.baseline.fit)
 
     def _darken(self, frames: list, t_s: float) -> list:
-        out = []
-        for cam, frame in zip(self.true_rig, frames, strict=True):
-            if cam.name in self.dark and t_s >= self.dark[cam.name]:
-                if isinstance(frame, ObjectFrame):
-                    frame = ObjectFrame(cam.name, cam.size_px, frame.tile_px,
-                                        np.zeros((0, 2), np.int32),
-                                        np.zeros((0, frame.tile_px, frame.tile_px), np.uint8),
-                                        frame.background_dn)
-                else:
-                    frame = np.zeros_like(frame)
-            out.append(frame)
-        return out
+        return [blank(frame) if cam.name in self.dark and t_s >= self.dark[cam.name] else frame
+                for cam, frame in zip(self.true_rig, frames, strict=True)]
 
     def observe(self, frame: int, t_mid_s: float, z_true_mm: np.ndarray) -> SensorSample:
         t_render = time.perf_counter()
         if self.first_observe_s is None:
             self.first_observe_s = t_render
-        frames = self._darken(self._frames(frame, t_mid_s, z_true_mm), t_mid_s)
+        frames = self._darken(self._frames(frame, t_mid_s, z_true_mm, faulty=True), t_mid_s)
         t0 = time.perf_counter()
         self.render_s.append(t0 - t_render)
         result = self.tracker.process(frames, t_mid_s)
@@ -327,9 +372,31 @@ class VisionSensor:
             self._record(frame, t_mid_s, frames, result)
         tm = self.timing
         processing = tm.latency.processing_s(self.rng, host_s)
+        spike = self.faults.processing_spike_s(t_mid_s) if self.faults else None
+        processing = processing if spike is None else spike
         self.processing_s.append(processing)
-        return SensorSample(np.asarray(result.z_mm, dtype=np.float64),
-                            self.exposure_s / 2 + tm.transfer_s + processing)
+        delay_s = self.exposure_s / 2 + tm.transfer_s + processing
+        if self.health is not None:
+            self._check_health(result, frames, t_mid_s + delay_s)
+        return SensorSample(np.asarray(result.z_mm, dtype=np.float64), delay_s)
+
+    def _check_health(self, result: FrameResult, frames: list, known_s: float) -> None:
+        """Feed the camera monitor; a camera found out of its calibration is reported (at
+        known_s, when the host has the frame set's result) and its sightings dropped. A camera
+        that sent light but whose tracking windows found nothing (its blobs are not where
+        the calibration expects them) is searched whole for the monitor."""
+        dets = list(result.detections)
+        for c, (det, fr) in enumerate(zip(dets, frames, strict=True)):
+            if (not len(det) and isinstance(fr, ObjectFrame) and len(fr.tiles)
+                    and self.true_rig[c].name not in self.health.moved):
+                dets[c] = detect_object_frame(fr, self.tracker.config.detector)
+        for event in self.health.update(result, dets):
+            self.tracker.exclude_cameras(self.tracker.excluded | {event.camera})
+            doc = dict(event.as_dict(), reported_s=known_s, action="sightings dropped")
+            self.camera_events.append(doc)
+            log.warning(event.message)
+            if self.recorder is not None:
+                self.recorder.log_event(event.message, known_s)
 
     def _record(self, frame: int, t_s: float, frames: list, result: FrameResult) -> None:
         rec = self.recorder
