@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+from irtrack.cli.run_inputs import check_inputs
 from irtrack.errors import ConfigError
 
 
@@ -86,6 +87,7 @@ def check_options(args, given: set[str]) -> str:
                           " --seeds 1")
     _check_literal_options(args, given)
     _check_numbers(args)
+    check_inputs(args, given)
     return mode
 
 

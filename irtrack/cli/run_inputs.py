@@ -1,0 +1,125 @@
+"""irtrack-run's input files and output paths, checked before the run starts.
+
+``check_inputs(args, given)`` (called by run_options.check_options) raises OptionError /
+CalibrationError, one line naming the file, the field and the fix, for:
+- a scenario TOML whose values have the wrong type or lie out of range (a string for a
+  number, NaN, a run longer than an hour, a negative seed);
+- a calibration file (``--calibration`` or the scenario's ``calibration``) for the vision
+  sensor that does not describe the simulated rig: other camera names or sizes, or views
+  of the wing that do not agree (another rig's calibration, cameras that moved);
+- ``--plots`` that is not a folder, ``--json`` and ``--rrd`` naming one file.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from irtrack.errors import CalibrationError, ConfigError
+from irtrack.files import load_toml
+from irtrack.values import flag, is_number, number
+
+LINK_NYQUIST_RAD_S = round(math.pi * 60.0, 1)  # as run_options' --omega
+MAX_RUN_S = 3600.0
+MAX_REPROJECTION_PX = 2.0  # a calibration of the rig triangulates its views to < 1 px
+SCENARIO_FIX = "correct the scenario file (keys: the fields of irtrack.closedloop.scenario" \
+               ".Scenario)"
+TEXT_KEYS = ("controller", "sensor", "render", "frames", "calibration", "latency_model",
+             "dark_camera")
+NUMBER_KEYS = {  # key -> bounds for irtrack.values.number
+    "omega_rad_s": {"above": 0, "high": LINK_NYQUIST_RAD_S},
+    "amplitude_mm": {"above": 0, "high": 20.0},
+    "settle_s": {"low": 0, "high": MAX_RUN_S},
+    "steady_cycles": {"integer": True, "low": 1, "high": 10_000},
+    "steady_min_s": {"low": 0, "high": MAX_RUN_S},
+    "duration_s": {"above": 0, "high": MAX_RUN_S},
+    "disturbance_on_s": {"low": 0},
+    "seed": {"integer": True, "low": 0},
+    "setup_seed": {"integer": True, "low": 0},
+    "dark_at_s": {"low": 0},
+}
+
+
+def check_scenario_values(doc: dict, path) -> None:
+    """The values of a scenario TOML: types and ranges (unknown keys are Scenario's to
+    refuse)."""
+    err = {"error": ConfigError, "fix": SCENARIO_FIX}
+    for key, value in doc.items():
+        at = f"{path}: {key}"
+        if key in TEXT_KEYS and not isinstance(value, str):
+            raise ConfigError(f"{at}: expected a string, found {value!r:.60}; {SCENARIO_FIX}")
+        if key in NUMBER_KEYS:
+            number(value, at, **NUMBER_KEYS[key], **err)
+        if key == "disturbance_off_s" and not (is_number(value) and value >= 0):
+            raise ConfigError(f"{at}: expected a number >= 0 (inf = never), found"
+                              f" {value!r:.60}; {SCENARIO_FIX}")
+        if key == "disturbed":
+            flag(value, at, **err)
+    if doc.get("duration_s") is None:
+        omega = doc.get("omega_rad_s", 3.0)
+        total = doc.get("settle_s", 6.0) + max(doc.get("steady_cycles", 4) * 2 * math.pi / omega,
+                                               doc.get("steady_min_s", 4.0))
+        if total > MAX_RUN_S:
+            raise ConfigError(f"{path}: settle_s + steady_cycles periods make a {total:.0f} s"
+                              f" run; keep it <= {MAX_RUN_S:g} s (or set duration_s)")
+
+
+def check_calibration_file(path, what: str = "--calibration") -> None:
+    """A calibration file for the vision sensor: it must name the simulated rig's cameras
+    with their sizes and triangulate the wing's LEDs, as those cameras see them, to within
+    MAX_REPROJECTION_PX (its world frame may differ: F_B is fitted to the wing box)."""
+    from irtrack.closedloop.vision_sensor import check_calibration_matches
+    from irtrack.rig import Rig
+    from irtrack.triangulation import RigArrays, triangulate
+    from synthetic_data.smartx_rig import default_rig
+    from synthetic_data.wing import default_layout, marker_positions_world
+
+    rig = Rig.load(path)
+    true_rig = default_rig()
+    try:
+        check_calibration_matches(rig, true_rig)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{what} {path}: {exc}") from None
+    layout = default_layout()
+    pixels = true_rig.project(marker_positions_world(layout, np.zeros(layout.n_stations)))
+    arrays = RigArrays.from_rig(rig)
+    try:
+        views = triangulate(arrays, arrays.undistort(pixels), max_view_error_px=np.inf
+                            ).view_error_px
+    except np.linalg.LinAlgError:  # degenerate: e.g. every camera at one place
+        views = np.full(1, np.nan)
+    error = float(np.nanmedian(views)) if np.isfinite(views).any() else math.inf
+    if not error <= MAX_REPROJECTION_PX:
+        raise CalibrationError(
+            f"{what} {path} does not describe the simulated rig: the wing's LEDs as its"
+            f" cameras see them triangulate to {error:.3g} px of reprojection error (a"
+            f" calibration of the rig: < 1 px); it is another rig's, or its cameras moved:"
+            " drop --calibration (irtrack's own) or calibrate this rig")
+
+
+def check_inputs(args, given: set[str]) -> None:
+    """The files irtrack-run reads and the paths it writes (see the module docstring)."""
+    sensor = args.sensor
+    calibration = str(args.calibration) if args.calibration is not None else ""
+    if getattr(args, "scenario", None):
+        doc = load_toml(args.scenario, "scenario file", ConfigError, fix="pass an existing"
+                        " TOML")
+        check_scenario_values(doc, args.scenario)
+        if "sensor" not in given:
+            sensor = doc.get("sensor", "model")
+        if "calibration" not in given and doc.get("calibration"):
+            calibration = doc["calibration"]
+    if sensor == "vision" and calibration not in ("", "true"):
+        check_calibration_file(calibration, "--calibration" if "calibration" in given
+                               else f"scenario {args.scenario}: calibration")
+    if getattr(args, "plots", None):
+        plots = Path(args.plots)
+        if (plots.exists() or plots.is_symlink()) and not plots.is_dir():
+            raise ConfigError(f"--plots {plots} is not a folder; give a folder for the PNG"
+                         " figures, e.g. --plots figs")
+    json, rrd = getattr(args, "json", None), getattr(args, "rrd", None)
+    if json and rrd and Path(json).absolute() == Path(rrd).absolute():
+        raise ConfigError(f"--json and --rrd are the same file {json}; give each output its own"
+                     " path")

@@ -1,0 +1,143 @@
+"""irtrack-run's input files and output paths under hostile input (irtrack.cli.run_inputs):
+a scenario TOML with wrong types or values, a calibration that is not of the simulated rig,
+--plots that is not a folder; each exit 2 with one line naming the file and the field, before
+any run starts."""
+
+import math
+
+import numpy as np
+import pytest
+import tomli_w
+
+from irtrack.camera import rodrigues_from_rotation, rotation_from_rodrigues
+from irtrack.cli.run import main
+from irtrack.cli.run_inputs import check_calibration_file
+from irtrack.errors import CalibrationError
+from synthetic_data.smartx_rig import default_rig
+
+
+def _one_line(capsys, *words):
+    captured = capsys.readouterr()
+    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
+    assert len(lines) == 1, captured.err
+    assert "Traceback" not in captured.err + captured.out
+    for word in words:
+        assert word in lines[0], lines[0]
+
+
+@pytest.mark.parametrize("text, words", [
+    ("omega_rad_s = '3'\n", ["omega_rad_s: expected a finite number > 0", "'3'"]),
+    ("omega_rad_s = inf\n", ["omega_rad_s", "inf"]),
+    ("omega_rad_s = 1e9\n", ["omega_rad_s", "<= 188.5"]),
+    ("duration_s = inf\n", ["duration_s", "<= 3600"]),
+    ("duration_s = nan\n", ["duration_s", "nan"]),
+    ("duration_s = '9'\n", ["duration_s", "'9'"]),
+    ("amplitude_mm = 1000.0\n", ["amplitude_mm", "<= 20"]),
+    ("seed = -1\n", ["seed: expected an integer >= 0"]),
+    ("seed = 1.5\n", ["seed: expected an integer"]),
+    ("seed = 'a'\n", ["seed"]),
+    ("settle_s = -1.0\n", ["settle_s", ">= 0"]),
+    ("settle_s = nan\n", ["settle_s"]),
+    ("disturbed = 'yes'\n", ["disturbed: expected true or false"]),
+    ("steady_cycles = 1000000\n", ["steady_cycles", "<= 10000"]),
+    ("steady_cycles = 10000\nomega_rad_s = 1.0\n", ["s run", "<= 3600"]),
+    ("disturbance_on_s = nan\n", ["disturbance_on_s"]),
+    ("disturbance_off_s = nan\n", ["disturbance_off_s", "inf = never"]),
+    ("dark_at_s = -3.0\n", ["dark_at_s", ">= 0"]),
+    ("sensor = [1]\n", ["sensor: expected a string"]),
+    ("controller = 5\n", ["controller: expected a string"]),
+    ("[omega_rad_s]\nx = 1\n", ["omega_rad_s: expected a finite number"]),
+    ("omega_rad_s = 3.0\nduration_s = ", ["not valid TOML"]),
+])
+def test_bad_scenario_file_is_one_line_naming_file_and_key(tmp_path, capsys, text, words):
+    path = tmp_path / "sc.toml"
+    path.write_text(text)
+    assert main(["--sensor", "model", "--scenario", str(path)]) == 2
+    _one_line(capsys, str(path), *words)
+
+
+def _calibration(tmp_path, edit):
+    doc = default_rig().to_toml_dict()
+    edit(doc)
+    path = tmp_path / "cal.toml"
+    path.write_text(tomli_w.dumps(doc))
+    return path
+
+
+def _move(doc, mm=150.0):
+    for key, table in doc.items():
+        if key.startswith("cam_"):
+            table["translation"] = [t + mm for t in table["translation"]]
+
+
+def _one_pose(doc):
+    for key, table in doc.items():
+        if key.startswith("cam_"):
+            table["rotation"], table["translation"] = (doc["cam_0"]["rotation"],
+                                                       doc["cam_0"]["translation"])
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda d: d["cam_0"].__setitem__("size", 512), ["[cam_0] size", "512"]),
+    (lambda d: d["cam_0"]["matrix"][0].__setitem__(0, math.nan), ["[cam_0] matrix"]),
+    (lambda d: d["cam_1"].__setitem__("name", "cam0"), ["repeated: cam0"]),
+    (lambda d: d["cam_2"].__setitem__("name", "camX"), ["do not match the rig"]),
+    (lambda d: d["cam_0"].__setitem__("size", [1024, 1024]), ["1024x1024", "2048x2048"]),
+    (_move, ["does not describe the simulated rig", "px of reprojection error"]),
+    (_one_pose, ["does not describe the simulated rig"]),
+])
+def test_a_calibration_that_is_not_of_the_simulated_rig_is_refused_before_the_run(
+        tmp_path, capsys, edit, words):
+    path = _calibration(tmp_path, edit)
+    assert main(["--calibration", str(path), "--duration-s", "9"]) == 2
+    _one_line(capsys, str(path), *words)
+
+
+def test_a_truncated_calibration_is_one_line(tmp_path, capsys):
+    path = _calibration(tmp_path, lambda d: None)
+    path.write_text(path.read_text()[:300])
+    assert main(["--calibration", str(path), "--duration-s", "9"]) == 2
+    _one_line(capsys, str(path), "not valid TOML")
+
+
+def test_the_true_rig_and_one_in_another_world_frame_pass(tmp_path):
+    """A calibration of the rig in any world frame triangulates its own views exactly."""
+    check_calibration_file(_calibration(tmp_path, lambda d: None))
+    rig = default_rig()
+    Q, d = rotation_from_rodrigues([0.1, -0.2, 0.3]), np.array([10.0, -5.0, 3.0])
+    # world' = Q world + d: x_cam = R Q^T (world' - d) + t
+    shifted = rig.replace_cameras([c.with_pose(
+        rodrigues_from_rotation(c.R_camera_from_world @ Q.T),
+        c.tvec_mm - c.R_camera_from_world @ Q.T @ d) for c in rig])
+    shifted.save(tmp_path / "shifted.toml")
+    check_calibration_file(tmp_path / "shifted.toml")
+    with pytest.raises(CalibrationError, match="another rig's"):
+        check_calibration_file(_calibration(tmp_path, lambda d: _move(d, 20.0)))
+
+
+def test_a_scenario_naming_a_bad_calibration_is_refused(tmp_path, capsys):
+    cal = _calibration(tmp_path, _move)
+    scenario = tmp_path / "sc.toml"
+    scenario.write_text(f"sensor = 'vision'\ncalibration = '{cal}'\n")
+    assert main(["--scenario", str(scenario)]) == 2
+    _one_line(capsys, f"scenario {scenario}: calibration", "does not describe")
+
+
+@pytest.mark.parametrize("make, words", [
+    (lambda p: p.write_text("x"), ["is not a folder"]),
+    (lambda p: p.symlink_to(p.parent / "missing"), ["is not a folder"]),
+])
+def test_plots_that_is_not_a_folder_is_refused(tmp_path, capsys, make, words):
+    plots = tmp_path / "figs"
+    make(plots)
+    assert main(["--sensor", "model", "--duration-s", "9", "--plots", str(plots)]) == 2
+    _one_line(capsys, *words)
+
+
+def test_plots_on_a_device_and_json_equal_to_rrd_are_refused(tmp_path, capsys):
+    assert main(["--sensor", "model", "--duration-s", "9", "--plots", "/dev/null"]) == 2
+    _one_line(capsys, "/dev/null is not a folder")
+    same = str(tmp_path / "x")
+    assert main(["--calibration", "true", "--duration-s", "9", "--rrd", same, "--json",
+                 same]) == 2
+    _one_line(capsys, "--json and --rrd are the same file")
