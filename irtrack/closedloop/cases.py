@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from controller import backlash_metrics, rms_error
 from irtrack.closedloop.factories import CONTROLLERS, SENSORS
@@ -95,7 +96,9 @@ def identification_for(scenario: Scenario, params: PlantParams) -> Identificatio
     setup = setup_scenario(scenario)
     key = (params, setup)
     if key not in _IDENTIFIED:
-        _IDENTIFIED[key] = identify(params, SENSORS[setup.sensor](setup, params), setup.sensor)
+        with one_blas_thread():
+            _IDENTIFIED[key] = identify(params, SENSORS[setup.sensor](setup, params),
+                                        setup.sensor)
     return _IDENTIFIED[key]
 
 
@@ -131,8 +134,16 @@ def run_with(scenario: Scenario, params: PlantParams, controller,
         frames=scenario.frames if scenario.frames != "auto"
         else ("newest" if scenario.sensor == "vision" else "every"),
     )
-    return run_loop(MorphingPlant(params), sensor, controller, reference_fn(scenario), cfg,
-                    disturbance)
+    with one_blas_thread():
+        return run_loop(MorphingPlant(params), sensor, controller, reference_fn(scenario), cfg,
+                        disturbance)
+
+
+def one_blas_thread():
+    """BLAS on one thread for a run: the controllers' small matrix updates gain nothing from
+    threads (they contend on a loaded machine), and one thread everywhere keeps the
+    floating-point order, hence every figure, the same on every machine."""
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def steady_trace(scenario: Scenario, result: LoopResult) -> dict:
