@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import tomli_w
+from threadpoolctl import threadpool_limits
 
 import calibration
 import irtrack.detect
@@ -177,7 +178,8 @@ def own_calibration(true_rig: Rig, seed: int, sensor: SensorModel | None = None,
         log.warning("calibrating the rig from %d rendered wand frames (first run only, up to a"
                     " minute) ...", session.wand_frames)
         t0 = time.perf_counter()
-        made = calibrate_from_wand_frames(true_rig, seed, sensor, session)
+        with threadpool_limits(limits=1, user_api="blas"):  # the same bytes on any machine
+            made = calibrate_from_wand_frames(true_rig, seed, sensor, session)
         atomic_write(path, lambda tmp: tmp.write_bytes(tomli_w.dumps(made.to_toml_dict())
                                                        .encode()), "calibration file",
                      backup=unreadable)  # else another run may have written the same bytes
