@@ -14,10 +14,12 @@ import argparse
 import logging
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from calibration.calibrate import CalibrationOptions, calibrate, result_with_state
+from calibration.cli_checks import check_csv_inputs, check_numbers, check_pixels
 from calibration.initialise import estimate_focal_px, guess_cameras
 from calibration.model import check_model
 from calibration.rating import RATINGS
@@ -37,7 +39,15 @@ from calibration.world import (
 )
 from irtrack.detections import FLAG_EDGE, FLAG_MERGED
 from irtrack.errors import IrtrackError
-from irtrack.files import check_output, write_json
+from irtrack.files import (
+    Outputs,
+    backup_path,
+    check_output,
+    interrupt_status,
+    interrupt_word,
+    json_writer,
+    sigterm_as_interrupt,
+)
 from irtrack.rig import Rig
 
 PROG = "irtrack-calibrate"
@@ -49,8 +59,13 @@ class _Usage(IrtrackError):
     pass
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, not the usage block
+        self.exit(2, f"{PROG}: error: {message} (see {PROG} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description="Calibrate a camera rig from a waved"
+    p = _Parser(prog=PROG, description="Calibrate a camera rig from a waved"
                                 " wand (or a single LED) and report its quality.")
     src = p.add_argument_group("input (one of)")
     src.add_argument("--frames", metavar="DIR", help="wand frames, one folder per camera"
@@ -305,6 +320,8 @@ def run(args) -> dict:
     inputs = [bool(args.frames), bool(args.detections), bool(args.demo)]
     if sum(inputs) != 1:
         raise _Usage("give exactly one input: --frames DIR, --detections CSV or --demo")
+    check_numbers(args)
+    check_csv_inputs(args)
     offsets = None if args.no_wand else parse_wand(args.wand)
     sources = [args.frames, args.detections, args.initial, args.ground, args.triad, args.scene,
                args.target]
@@ -337,6 +354,7 @@ def run(args) -> dict:
             sightings, size = _sightings_from_frames(args.frames, offsets)
         else:
             sightings = read_sightings_csv(args.detections, offsets)
+            check_pixels(sightings, f"--detections {args.detections}")
         if args.max_frames and sightings.n_frames > args.max_frames:
             keep = np.linspace(0, sightings.n_frames - 1, args.max_frames).astype(int)
             sightings = sightings.subset_frames(keep)
@@ -382,12 +400,15 @@ def _write(args, summary: dict, state, sources, t0: float) -> dict:
         **({"mean_3d_error_mm": summary["mean_3d_error_mm"]}
            if summary["mean_3d_error_mm"] is not None else {}),
     })
-    backup = rig.save(args.output, sources)
-    summary["output"] = str(args.output)
-    if backup is not None:
-        summary["output_backup"] = str(backup)
-    if args.json:
-        write_json(args.json, summary, "summary", sources)
+    output = Path(args.output)
+    summary["output"] = str(output)
+    if output.exists():  # the name commit will keep the old file under
+        summary["output_backup"] = str(backup_path(output))
+    with Outputs(sources) as out:  # both files, or neither
+        out.write(output, rig.writer(), "calibration")
+        if args.json:
+            out.write(args.json, json_writer(summary), "summary")
+    backup = out.backups.get(output)
     if not args.quiet:
         print(format_table(summary))
         print(f"wrote {args.output}" + (f" (previous file kept as {backup})" if backup else "")
@@ -432,10 +453,14 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format=f"{PROG}: %(message)s")
     try:
-        run(args)
+        with sigterm_as_interrupt():
+            run(args)
     except IrtrackError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: outputs are written last, whole
+        print(f"{PROG}: {interrupt_word(exc)}; nothing was written", file=sys.stderr)
+        return interrupt_status(exc)
     return 0
 
 

@@ -94,8 +94,11 @@ class Rig:
     def save(self, path: str | os.PathLike, inputs=()) -> Path | None:
         """Write the anipose TOML atomically (irtrack.files.atomic_write: an existing file
         is kept as <name>.bak); returns that backup path or None."""
-        return atomic_write(path, lambda tmp: tmp.write_bytes(
-            tomli_w.dumps(self.to_toml_dict()).encode()), "calibration file", inputs)
+        return atomic_write(path, self.writer(), "calibration file", inputs)
+
+    def writer(self):
+        """A writer of the anipose TOML for irtrack.files (atomic_write, Outputs.write)."""
+        return lambda tmp: Path(tmp).write_bytes(tomli_w.dumps(self.to_toml_dict()).encode())
 
     @staticmethod
     def from_toml_dict(doc: dict, where: str = "calibration") -> Rig:

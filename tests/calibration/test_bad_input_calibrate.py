@@ -1,0 +1,114 @@
+"""irtrack-calibrate under hostile input: bad numbers, binary or absurd CSVs, options the demo
+ignores, argparse errors: exit 2 with one line; the calibration and its JSON are written both
+or neither, and Ctrl-C / SIGTERM write nothing."""
+
+import os
+import signal
+
+import pytest
+
+from calibration import cli
+from calibration.cli import main
+
+DEMO = ["--demo", "--demo-frames", "200", "--no-progress", "-q"]
+
+
+def _one_line(capsys, *words):
+    captured = capsys.readouterr()
+    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
+    assert len(lines) == 1, captured.err
+    assert "Traceback" not in captured.err + captured.out
+    for word in words:
+        assert word in lines[0], lines[0]
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--seed", "-1"], ["--seed -1: expected an integer >= 0"]),
+    (["--demo-noise-px", "-1"], ["--demo-noise-px"]),
+    (["--demo-noise-px", "nan"], ["--demo-noise-px"]),
+    (["--demo-noise-px", "1e6"], ["0 to 10 px"]),
+    (["--demo-frames", "0"], ["--demo-frames"]),
+    (["--demo-frames", "1000000000"], ["1 to 100000"]),
+    (["--demo-cameras", "100"], ["2 to 64"]),
+    (["--min-shared", "0"], ["--min-shared"]),
+    (["--outlier-px", "-1"], ["--outlier-px"]),
+    (["--outlier-px", "nan"], ["--outlier-px"]),
+    (["--wand-sigma-mm", "0"], ["--wand-sigma-mm"]),
+    (["--ground", "g.csv"], ["--ground does not apply to --demo"]),
+    (["--initial", "c.toml"], ["--initial does not apply to --demo"]),
+    (["--max-frames", "10"], ["--max-frames does not apply to --demo"]),
+])
+def test_bad_numbers_and_options_the_demo_ignores_are_one_line(tmp_path, capsys, extra,
+                                                               words):
+    assert main([*DEMO, "-o", str(tmp_path / "c.toml"), *extra]) == 2
+    _one_line(capsys, *words)
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--bogus"], ["unrecognized arguments: --bogus", "--help"]),
+    (["--seed", "x"], ["invalid int value", "--help"]),
+    (["--demo-frames", "1e9"], ["invalid int value", "--help"]),
+])
+def test_argparse_errors_are_one_line(capsys, argv, words):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    _one_line(capsys, *words)
+
+
+BLOBS = ["--no-wand", "--focal-px", "2000", "--image-size", "2048x2048"]
+
+
+@pytest.mark.parametrize("content, extra, words", [
+    (b"\x89PNG\r\n\x1a\n" + bytes(range(256)), [], ["binary file"]),
+    ("frame,camera,u_px,v_px\n0,cam0,1,2\n".encode("utf-16"), [], ["UTF-16"]),
+    (b"frame,camera,u_px,v_px\n0,c\xe9m0,1,2\n", [], ["not UTF-8"]),
+    ("frame,camera,u_px,v_px\n" + "".join(f"{i},cam{c},1e300,{i}\n" for i in range(40)
+                                          for c in range(3)), [], ["up to 1e+300 px"]),
+    ("frame,camera,u_px,v_px\n0,cam0,1,2\n0,cam1,1,2\n", ["--max-frames", "-3"],
+     ["--max-frames -3"]),
+])
+def test_bad_detection_files_are_one_line(tmp_path, capsys, content, extra, words):
+    csv = tmp_path / "b.csv"
+    csv.write_bytes(content if isinstance(content, bytes) else content.encode())
+    assert main(["--detections", str(csv), *BLOBS, "-o", str(tmp_path / "c.toml"),
+                 *extra]) == 2
+    _one_line(capsys, *words)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.csv"]
+
+
+def test_a_failed_json_leaves_the_old_calibration(tmp_path, capsys, monkeypatch):
+    """The calibration and its JSON are staged together: when the JSON cannot be written,
+    the existing calibration is untouched and no temporary is left."""
+    out = tmp_path / "c.toml"
+    out.write_text("precious")
+
+    def failing(doc):
+        def write(tmp):
+            raise OSError(28, "No space left on device")
+        return write
+
+    monkeypatch.setattr(cli, "json_writer", failing)
+    assert main([*DEMO, "-o", str(out), "--json", str(tmp_path / "s.json")]) == 2
+    _one_line(capsys, "No space left on device")
+    assert out.read_text() == "precious" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "c.toml"]
+
+
+@pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_ctrl_c_or_sigterm_during_the_solve_writes_nothing(tmp_path, capsys, monkeypatch,
+                                                           signum, status):
+    def interrupted(*args, **kwargs):
+        os.kill(os.getpid(), signum)
+        for _ in range(1000):  # the handler runs between bytecodes
+            pass
+        raise AssertionError("the signal did not interrupt")
+
+    monkeypatch.setattr(cli, "calibrate", interrupted)
+    (tmp_path / "c.toml").write_text("precious")
+    assert main([*DEMO, "-o", str(tmp_path / "c.toml"), "--json",
+                 str(tmp_path / "s.json")]) == status
+    _one_line(capsys, "nothing was written")
+    assert [p.name for p in tmp_path.iterdir()] == ["c.toml"]
+    assert (tmp_path / "c.toml").read_text() == "precious"
