@@ -113,7 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="TOML file of SensorModel keys overriding the default sensor")
     p.add_argument("--wand-offsets", type=_offsets, default=(0.0, 166.0, 500.0),
                    metavar="MM,MM,MM", help="wand LED offsets along the bar [mm]")
-    p.add_argument("--ground-frames", type=int, default=0, metavar="N",
+    p.add_argument("--ground-frames", type=_bounded_int("ground frames", MAX_FRAMES),
+                   default=0, metavar="N",
                    help="wand scenario: N more frames showing only the ground square")
     p.add_argument("--force", action="store_true",
                    help="replace an existing dataset in --out")

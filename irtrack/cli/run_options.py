@@ -19,6 +19,7 @@ class OptionError(ConfigError):
     """An option that cannot apply (or a value out of range): the message names it."""
 
 
+MAX_PROCESSES = 256  # worker processes; more only exhausts the machine
 VISION_ONLY = ("render", "calibration", "latency_model", "dark_camera")
 RECORDING = ("rrd", "spawn", "serve_web")
 NATNET_ONLY = ("natnet_server", "natnet_data_port", "natnet_local_address", "natnet_multicast",
@@ -132,8 +133,8 @@ def _check_numbers(args) -> None:
         raise OptionError(f"--seed {args.seed}: expected an integer >= 0")
     if args.seeds is not None and not 1 <= args.seeds <= 1000:
         raise OptionError(f"--seeds {args.seeds}: expected 1 to 1000")
-    if args.processes is not None and args.processes < 1:
-        raise OptionError(f"--processes {args.processes}: expected >= 1")
+    if args.processes is not None and not 1 <= args.processes <= MAX_PROCESSES:
+        raise OptionError(f"--processes {args.processes}: expected 1 to {MAX_PROCESSES}")
 
 
 def parse_dark_camera(text: str) -> tuple[str, float]:

@@ -141,3 +141,8 @@ def test_plots_on_a_device_and_json_equal_to_rrd_are_refused(tmp_path, capsys):
     assert main(["--calibration", "true", "--duration-s", "9", "--rrd", same, "--json",
                  same]) == 2
     _one_line(capsys, "--json and --rrd are the same file")
+
+
+def test_processes_beyond_the_machine_are_refused(capsys):
+    assert main(["--sensor", "model", "--seeds", "2", "--processes", "100000"]) == 2
+    _one_line(capsys, "--processes 100000: expected 1 to 256")

@@ -68,6 +68,7 @@ def test_bad_plant_file_is_one_error_naming_file_and_key(tmp_path, old, new, mat
     (["--cameras", "1000"], ["at most 64 cameras"]),
     (["--frames", "100000000"], ["at most 100000 frames"]),
     (["--frames", "abc"], ["invalid int value"]),
+    (["--scenario", "wand", "--ground-frames", "1000000000"], ["at most 100000 ground"]),
     (["--sensor", "{tmp}"], ["is a folder"]),
     (["--sensor", "{tmp}/se.toml"], ["bit_depth"]),
 ])
