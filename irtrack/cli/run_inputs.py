@@ -99,6 +99,21 @@ def check_calibration_file(path, what: str = "--calibration") -> None:
             " drop --calibration (irtrack's own) or calibrate this rig")
 
 
+def _check_dark_time(args) -> None:
+    """--dark-camera NAME@T with T inside the run (after its end the option does nothing)."""
+    from irtrack.closedloop.scenario import Scenario
+
+    name, _, text = args.dark_camera.partition("@")
+    try:
+        at = float(text)
+    except ValueError:
+        return  # run_options.parse_dark_camera says what is wrong with it
+    total = Scenario(omega_rad_s=args.omega or 3.0, duration_s=args.duration_s).total_s
+    if math.isfinite(at) and at >= total:
+        raise ConfigError(f"--dark-camera {args.dark_camera}: the run ends at {total:g} s, so"
+                          f" {name} would never go dark; give a time before {total:g} s")
+
+
 def check_inputs(args, given: set[str]) -> None:
     """The files irtrack-run reads and the paths it writes (see the module docstring)."""
     sensor = args.sensor
@@ -114,6 +129,8 @@ def check_inputs(args, given: set[str]) -> None:
     if sensor == "vision" and calibration not in ("", "true"):
         check_calibration_file(calibration, "--calibration" if "calibration" in given
                                else f"scenario {args.scenario}: calibration")
+    if getattr(args, "dark_camera", None) and not getattr(args, "scenario", None):
+        _check_dark_time(args)
     if getattr(args, "plots", None):
         plots = Path(args.plots)
         if (plots.exists() or plots.is_symlink()) and not plots.is_dir():

@@ -146,3 +146,9 @@ def test_plots_on_a_device_and_json_equal_to_rrd_are_refused(tmp_path, capsys):
 def test_processes_beyond_the_machine_are_refused(capsys):
     assert main(["--sensor", "model", "--seeds", "2", "--processes", "100000"]) == 2
     _one_line(capsys, "--processes 100000: expected 1 to 256")
+
+
+def test_a_camera_that_would_go_dark_after_the_run_is_refused(capsys):
+    assert main(["--calibration", "true", "--duration-s", "9", "--dark-camera",
+                 "cam0@1e9"]) == 2
+    _one_line(capsys, "the run ends at 9 s", "cam0 would never go dark")
