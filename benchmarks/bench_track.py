@@ -1,28 +1,45 @@
-"""Host latency of the vision pipeline per five-camera 2048 x 2048 frame set.
+"""Host latency of the vision pipeline per frame set, and how acquisition scales.
 
-    .venv/bin/python benchmarks/bench_track.py [--frames 120] [--cameras 5]
+    .venv/bin/python benchmarks/bench_track.py [--frames 250] [--repeats 3] [--json FILE]
+                                               [--quick]
 
-Renders a morphing (4 mm, 6 rad/s), pitching, heaving wing (synthetic_data) in
-memory, then times in this one process:
-- tracking mode, images -> wing shape (windows around the predictions);
-- tracking mode, detections -> wing shape (reconstruction alone);
-- full acquisition mode (full-frame detection, correspondence search, labeling);
-- triangulation of the same 2-D points: ours (reweighted DLT and the pure SVD DLT)
-  against aniposelib's CameraGroup.triangulate (test-only peer; skipped if absent).
-Prints medians / P99 and ratios. Goal (issue 4): tracking images -> wing shape
-P50 <= 1.0 ms, P99 <= 2.0 ms (Braid, Rust, reports 0.98 / 1.20 ms for five cameras).
-The machine is shared: compare ratios within one run, not absolute numbers across runs.
+Renders a morphing (4 mm, 6 rad/s), pitching, heaving wing (synthetic_data) seen by five
+2048 x 2048 cameras, then times in this one process:
+- tracking mode, object-mode frames (the sparse tiles real IR cameras send) -> wing shape,
+  `Tracker.process` per frame set, P50 / P99 over `--repeats` passes of `--frames` sets
+  (a fresh tracker per pass; the acquiring sets left out), with aniposelib's
+  `CameraGroup.triangulate` of the same 2-D points (each set's 27 x 5 projected LED
+  centres) timed right after each set, so both see the same machine load;
+- tracking mode, whole 2048 x 2048 grey frames -> wing shape (P50);
+- tracking mode, detections -> wing shape (the reconstruction alone);
+- acquisition: the full correspondence search (`irtrack.correspond.correspond`) over
+  cameras 3-12 and markers 27-162 (copies of the wing's layout, shifted), each cell
+  timed alternately with aniposelib's triangulation of the same points and cameras.
+aniposelib is the test-only peer (scripts/install_peers.sh); without it the ratios are
+left out. The goals are ratios to its triangulation in the same run (the machine is
+shared: compare ratios, not absolute times across runs): tracking P50 <= 1.35 x and
+P99 <= 2.7 x, acquisition of 8 cameras x 54 markers <= 4 x.
+
+`--json FILE` writes every figure printed (keys tracking_object_p50_ms,
+tracking_object_p99_ms, tracking_grayscale_p50_ms, aniposelib_triangulate_p50_ms,
+acquisition_8cams_54markers_ms, scaling, ...; an old FILE is kept as FILE.bak);
+scripts/figures.py renders the README's speed table from it.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 
+from irtrack.correspond import correspond
+from irtrack.files import check_output, write_json
 from irtrack.pipeline import Tracker
-from irtrack.triangulation import RigArrays, dlt_svd, triangulate
+from irtrack.triangulation import RigArrays
 from synthetic_data.renderer import Renderer
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import (
@@ -33,139 +50,229 @@ from synthetic_data.wing import (
 )
 
 FPS = 250.0
+GOALS = {"tracking_p50": 1.35, "tracking_p99": 2.7, "acquisition_8x54": 4.0}
+SCALING_CAMERAS = (3, 4, 5, 6, 8, 10, 12)
+SCALING_MARKERS = (27, 54, 81, 108, 135, 162)
+# copy c of the wing's layout is shifted by COPY_OFFSETS_MM[c] (chordwise x, down z) [mm]
+COPY_OFFSETS_MM = ((0.0, 0.0, 0.0), (45.0, 0.0, -25.0), (-45.0, 0.0, -50.0),
+                   (90.0, 0.0, -75.0), (-90.0, 0.0, -100.0), (135.0, 0.0, -125.0))
 
 
-def percentiles_ms(times_s) -> tuple[float, float]:
-    t = np.asarray(times_s) * 1e3
-    return float(np.percentile(t, 50)), float(np.percentile(t, 99))
+def pct_ms(times_s, q: float) -> float:
+    return float(np.percentile(np.asarray(times_s) * 1e3, q))
 
 
-def timed(fn, repeats: int) -> list[float]:
+def wing_sets(rig, layout, n_sets: int, mode: str, seed: int = 1):
+    """Yields (frames, truth) of n_sets consecutive frame sets of the moving wing."""
+    motion = WingMotion(pitch_amplitude_deg=0.5, heave_amplitude_mm=1.0)
+    renderer = Renderer(rig, seed=seed)
+    render = renderer.render_object if mode == "object" else renderer.render_grayscale
+    for k in range(n_sets):
+        t = k / FPS
+        pose = motion.pose_at(t)
+        z = 4.0 * np.sin(6.0 * t + np.arange(12) * np.pi / 6)  # the morph scenario's shape
+        yield render(k, marker_positions_world(layout, z, pose), led_normals_world(layout, pose))
+
+
+def peer_group(rig):
+    """aniposelib's CameraGroup of the rig, or None when aniposelib is not installed."""
+    try:
+        from aniposelib.cameras import CameraGroup
+    except ImportError:
+        return None
+    group = CameraGroup.from_dicts([dict(c.to_dict(), name=c.name) for c in rig])
+    group.triangulate(np.zeros((len(rig), 1, 2)) + 1000.0)  # numba compile outside the timing
+    return group
+
+
+def timed_s(fn, *args) -> float:
+    t0 = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - t0
+
+
+def track_object(rig, layout, sets, repeats: int, group):
+    """Per-set wall times [s] of Tracker.process on object frames (tracking sets only),
+    the peer's triangulation of the same sets' points, and the median stage times [ms]."""
+    ours, peer, stages, labeled = [], [], [], []
+    for _ in range(repeats):
+        tracker = Tracker(rig, layout)
+        for k, (frames, truth) in enumerate(sets):
+            pixels = np.where(truth.visible[..., None], truth.uv_px, np.nan)
+            t0 = time.perf_counter()
+            result = tracker.process(frames, k / FPS)
+            dt = time.perf_counter() - t0
+            if group is not None:
+                peer.append(timed_s(group.triangulate, pixels))
+            if result.mode == "track":
+                ours.append(dt)
+                stages.append(result.timing_s)
+                labeled.append(float(np.isfinite(result.points_world_mm[:, 0]).mean()))
+    stage_ms = {s: float(np.median([t[s] for t in stages]) * 1e3) for s in stages[0]}
+    return ours, peer, stage_ms, float(np.mean(labeled))
+
+
+def track_grayscale(rig, layout, n_sets: int):
+    """Per-set wall times [s] of Tracker.process on whole grey frames rendered on the fly
+    (tracking sets only)."""
+    tracker = Tracker(rig, layout)
+    out = []
+    for k, (images, _) in enumerate(wing_sets(rig, layout, n_sets, "grayscale")):
+        t0 = time.perf_counter()
+        result = tracker.process(images, k / FPS)
+        dt = time.perf_counter() - t0
+        if result.mode == "track":
+            out.append(dt)
+    return out
+
+
+def track_detections(rig, layout, detections, repeats: int):
+    """Per-set wall times [s] of Tracker.process on given Detections (tracking sets)."""
     out = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
+        tracker = Tracker(rig, layout)
+        for k, dets in enumerate(detections):
+            t0 = time.perf_counter()
+            result = tracker.process(dets, k / FPS)
+            dt = time.perf_counter() - t0
+            if result.mode == "track":
+                out.append(dt)
     return out
+
+
+def scaling_points(layout, n_markers: int) -> np.ndarray:
+    """(n_markers, 3) [mm]: copies of the unmorphed wing's LEDs, COPY_OFFSETS_MM apart."""
+    base = marker_positions_world(layout, np.zeros(12))
+    copies = -(-n_markers // len(base))
+    return np.concatenate([base + COPY_OFFSETS_MM[c] for c in range(copies)])[:n_markers]
+
+
+def scaling(layout, cameras, markers, repeats: int, rng):
+    """correspond() on projected points (+ 0.03 px noise, shuffled per camera) for every
+    (cameras, markers) cell, alternating with the peer's triangulation of the same
+    pixels; medians [ms]."""
+    cells = []
+    for n_cams in cameras:
+        rig = default_rig(n_cams)
+        arrays = RigArrays.from_rig(rig)
+        group = peer_group(rig)
+        for n in markers:
+            X = scaling_points(layout, n)
+            pixels = rig.project(X) + rng.normal(0.0, 0.03, (n_cams, n, 2))
+            obs = [arrays.undistort_camera(k, pixels[k, rng.permutation(n)])
+                   for k in range(n_cams)]
+            found = correspond(arrays, obs)  # warm-up, and the count found
+            ours, peer = [], []
+            for _ in range(repeats):
+                ours.append(timed_s(correspond, arrays, obs))
+                if group is not None:
+                    peer.append(timed_s(group.triangulate, pixels))
+            cell = {"cameras": n_cams, "markers": n, "found": len(found),
+                    "correspond_ms": pct_ms(ours, 50)}
+            if peer:
+                cell["aniposelib_triangulate_ms"] = pct_ms(peer, 50)
+                cell["ratio"] = cell["correspond_ms"] / cell["aniposelib_triangulate_ms"]
+            cells.append(cell)
+    return cells
+
+
+def load_indicator_us() -> float:
+    """Time of a tiny numpy operation [us] (~0.4 on an idle core)."""
+    a = np.ones(27)
+    t0 = time.perf_counter()
+    for _ in range(20000):
+        a + a  # noqa: B018
+    return (time.perf_counter() - t0) / 20000 * 1e6
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--frames", type=int, default=120, help="frame sets rendered and tracked")
-    p.add_argument("--cameras", type=int, default=5)
+    p.add_argument("--frames", type=int, default=250, help="object-mode frame sets per pass")
+    p.add_argument("--repeats", type=int, default=3, help="passes over the frame sets")
+    p.add_argument("--grayscale-frames", type=int, default=60,
+                   help="whole-frame sets tracked (rendered on the fly)")
+    p.add_argument("--scaling-repeats", type=int, default=5, help="timings per scaling cell")
+    p.add_argument("--quick", action="store_true",
+                   help="a short run (60 sets, 1 pass, a 3-cell scaling table)")
+    p.add_argument("--json", type=Path, help="write the figures to this JSON file")
     args = p.parse_args(argv)
+    if args.quick:
+        args.frames, args.repeats, args.grayscale_frames, args.scaling_repeats = 60, 1, 20, 3
+    if args.json is not None:
+        check_output(args.json, "benchmark JSON")
+    cameras = (3, 5, 8) if args.quick else SCALING_CAMERAS
+    markers = (27, 54) if args.quick else SCALING_MARKERS
 
-    rig = default_rig(args.cameras)
+    rig = default_rig(5)
     layout = default_layout()
-    motion = WingMotion(pitch_amplitude_deg=0.5, heave_amplitude_mm=1.0)
-    renderer = Renderer(rig, seed=1)
+    group = peer_group(rig)
     t0 = time.perf_counter()
-    frames = []
-    for k in range(args.frames):
-        t = k / FPS
-        pose = motion.pose_at(t)
-        z = 4.0 * np.sin(6.0 * t + np.arange(12) * np.pi / 6)  # the morph scenario's shape
-        images, _ = renderer.render_grayscale(
-            k, marker_positions_world(layout, z, pose), led_normals_world(layout, pose))
-        frames.append(dict(zip(rig.names, images, strict=True)))
-    print(f"rendered {args.frames} frame sets of {args.cameras} x 2048 x 2048 in"
+    sets = list(wing_sets(rig, layout, args.frames, "object"))
+    print(f"rendered {args.frames} object-mode frame sets of 5 x 2048 x 2048 in"
           f" {time.perf_counter() - t0:.1f} s")
+    track_object(rig, layout, sets[:10], 1, group)  # compile / load every kernel
+    gc.collect()
+    ours, peer, stage_ms, labeled = track_object(rig, layout, sets, args.repeats, group)
+    out = {"tracking_object_p50_ms": pct_ms(ours, 50), "tracking_object_p99_ms": pct_ms(ours, 99),
+           "tracking_object_max_ms": pct_ms(ours, 100), "tracking_object_sets": len(ours),
+           "tracking_object_stage_ms": stage_ms, "tracking_object_labeled": labeled}
+    if peer:
+        out["aniposelib_triangulate_p50_ms"] = pct_ms(peer, 50)
+        out["aniposelib_triangulate_p99_ms"] = pct_ms(peer, 99)
+    first = Tracker(rig, layout)
+    detections = [first.process(frames, k / FPS).detections for k, (frames, _) in
+                  enumerate(sets)]
+    rec = track_detections(rig, layout, detections, args.repeats)
+    out["tracking_detections_p50_ms"] = pct_ms(rec, 50)
+    out["tracking_detections_p99_ms"] = pct_ms(rec, 99)
+    gray = track_grayscale(rig, layout, args.grayscale_frames)
+    out["tracking_grayscale_p50_ms"] = pct_ms(gray, 50)
+    out["tracking_grayscale_p99_ms"] = pct_ms(gray, 99)
+    out["scaling"] = scaling(layout, cameras, markers, args.scaling_repeats,
+                             np.random.default_rng(0))
+    cell = [c for c in out["scaling"] if c["cameras"] == 8 and c["markers"] == 54]
+    out["acquisition_8cams_54markers_ms"] = cell[0]["correspond_ms"]
+    out["load_indicator_us"] = load_indicator_us()
+    out["load_average"] = os.getloadavg()[0]
+    out["cpu_count"] = os.cpu_count()
 
-    # tracking mode, images -> wing shape
-    tracker = Tracker(rig, layout)
-    results = []
-    for k, fs in enumerate(frames):
-        t0 = time.perf_counter()
-        results.append(tracker.process(fs, k / FPS))
-        results[-1].timing_s["wall"] = time.perf_counter() - t0
-    track = [r for r in results if r.mode == "track"]
-    img_p50, img_p99 = percentiles_ms([r.timing_s["wall"] for r in track])
-    stage = {s: float(np.median([r.timing_s[s] for r in track]) * 1e3)
-             for s in track[0].timing_s if s not in ("wall", "total")}
-    labeled = float(np.mean([np.isfinite(r.points_world_mm[:, 0]).mean() for r in results]))
+    a = out.get("aniposelib_triangulate_p50_ms")
 
-    # tracking mode, detections -> wing shape (the same blobs)
-    dets = [r.detections for r in results]
-    tracker2 = Tracker(rig, layout)
-    rec = []
-    for k, d in enumerate(dets):
-        t0 = time.perf_counter()
-        r = tracker2.process(d, k / FPS)
-        if r.mode == "track":
-            rec.append(time.perf_counter() - t0)
-    rec_p50, rec_p99 = percentiles_ms(rec)
+    def vs(ms: float, goal: str | None = None) -> str:
+        if a is None:
+            return ""
+        return f"  {ms / a:5.2f} x aniposelib" + (f" (goal <= {GOALS[goal]})" if goal else "")
 
-    # acquisition mode: every frame set from scratch
-    n_acq = min(20, len(frames))
-    acq = []
-    for k in range(n_acq):
-        t = Tracker(rig, layout)
-        t0 = time.perf_counter()
-        t.process(frames[k], k / FPS)
-        acq.append(time.perf_counter() - t0)
-    acq_p50, _ = percentiles_ms(acq)
-    acq_rec = []
-    for k in range(n_acq):
-        t = Tracker(rig, layout)
-        t0 = time.perf_counter()
-        t.process(dets[k], k / FPS)
-        acq_rec.append(time.perf_counter() - t0)
-    acq_rec_p50, _ = percentiles_ms(acq_rec)
-
-    # triangulation of the same 2-D points: ours vs aniposelib
-    ra = RigArrays.from_rig(rig)
-    pixels = np.stack([rig.project(r.points_world_mm) for r in results[:1]])[0]
-    normalised = ra.undistort(pixels)
-    ours = timed(lambda: triangulate(ra, ra.undistort(pixels)), 200)
-    ours_svd = timed(lambda: dlt_svd(ra.undistort(pixels), ra.extrinsics), 200)
-    print(f"tracking, images -> wing shape:      P50 {img_p50:7.3f} ms  P99 {img_p99:7.3f} ms"
-          f"  (goal 1.0 / 2.0; Braid 0.98 / 1.20)  labeled {labeled:.4f}")
-    print("  per-stage medians [ms]: " + ", ".join(f"{k} {v:.3f}" for k, v in stage.items()))
-    print(f"tracking, detections -> wing shape:  P50 {rec_p50:7.3f} ms  P99 {rec_p99:7.3f} ms")
-    print(f"acquisition, images -> wing shape:   P50 {acq_p50:7.3f} ms"
-          f"  ({acq_p50 / img_p50:.1f} x tracking)")
-    print(f"acquisition, detections -> shape:    P50 {acq_rec_p50:7.3f} ms")
-    o50, _ = percentiles_ms(ours)
-    s50, _ = percentiles_ms(ours_svd)
-    line = (f"triangulate {pixels.shape[1]} points x {len(rig)} views (undistort included):"
-            f" ours {o50 * 1e3:.0f} us, ours SVD-DLT {s50 * 1e3:.0f} us")
-    try:
-        from aniposelib.cameras import CameraGroup
-
-        group = CameraGroup.from_dicts([dict(c.to_dict(), name=c.name) for c in rig])
-        group.triangulate(pixels)  # numba compile outside the timing
-        theirs = timed(lambda: group.triangulate(pixels), 50)
-        a50, _ = percentiles_ms(theirs)
-        diff = np.nanmax(np.abs(group.triangulate(pixels) - dlt_svd(normalised, ra.extrinsics)))
-        line += (f", aniposelib {a50 * 1e3:.0f} us -> ours is {a50 / o50:.1f} x faster;"
-                 f" max |ours SVD - aniposelib| {diff:.1e} mm")
-    except ImportError:
-        line += "; aniposelib not installed (scripts/install_peers.sh)"
-    print(line)
-
-    # acquisition correspondence cost as cameras and markers grow (projected truth)
-    from irtrack.correspond import correspond
-
-    rng = np.random.default_rng(0)
-    base = marker_positions_world(layout, np.zeros(12))
-    cells = []
-    for n_cams in (3, 5, 8):
-        rig_n = RigArrays.from_rig(default_rig(n_cams))
-        for copies in (1, 2):
-            X = np.concatenate([base + [0.0, 0.0, -40.0 * c] for c in range(copies)])
-            px = rig_n.project(X) + rng.normal(0, 0.03, (n_cams, len(X), 2))
-            obs = [rig_n.undistort_camera(k, px[k, rng.permutation(len(X))])
-                   for k in range(n_cams)]
-            found = correspond(rig_n, obs)
-            t50, _ = percentiles_ms(timed(lambda r=rig_n, o=obs: correspond(r, o), 5))
-            cells.append(f"{n_cams} cams x {len(X)} markers {t50:.1f} ms ({len(found)} found)")
-    print("correspondence search (acquisition): " + "; ".join(cells))
-    a = np.ones(27)
-    t0 = time.perf_counter()
-    for _ in range(100000):
-        a + a  # noqa: B018
-    print(f"machine load indicator: {(time.perf_counter() - t0) * 10:.2f} us per tiny numpy op"
-          " (~0.4 on an idle core)")
+    print(f"tracking, object frames -> wing shape: P50 {out['tracking_object_p50_ms']:6.3f} ms"
+          f"{vs(out['tracking_object_p50_ms'], 'tracking_p50')}")
+    print(f"                                       P99 {out['tracking_object_p99_ms']:6.3f} ms"
+          f"{vs(out['tracking_object_p99_ms'], 'tracking_p99')}"
+          f"  (max {out['tracking_object_max_ms']:.2f} ms over {len(ours)} sets;"
+          f" labeled {labeled:.4f})")
+    print("  per-stage medians [ms]: " + ", ".join(f"{k} {v:.3f}" for k, v in stage_ms.items()))
+    if a is not None:
+        print(f"aniposelib CameraGroup.triangulate, the same 27 x 5 points: P50 {a:.3f} ms,"
+              f" P99 {out['aniposelib_triangulate_p99_ms']:.3f} ms")
+    print(f"tracking, detections -> wing shape:    P50 {out['tracking_detections_p50_ms']:6.3f}"
+          f" ms  P99 {out['tracking_detections_p99_ms']:6.3f} ms")
+    print(f"tracking, grey frames -> wing shape:   P50 {out['tracking_grayscale_p50_ms']:6.3f}"
+          f" ms  P99 {out['tracking_grayscale_p99_ms']:6.3f} ms")
+    acq = out["acquisition_8cams_54markers_ms"]
+    print(f"acquisition, correspondence search 8 cameras x 54 markers: {acq:.3f} ms"
+          f"{vs(acq, 'acquisition_8x54')}")
+    print("correspondence search [ms] (x aniposelib's triangulation of the same points);"
+          " rows: cameras, columns: markers")
+    print("cams " + "".join(f"{n:>16d}" for n in markers))
+    for n_cams in cameras:
+        row = [c for c in out["scaling"] if c["cameras"] == n_cams]
+        print(f"{n_cams:4d} " + "".join(
+            f"{c['correspond_ms']:8.2f}" + (f" ({c['ratio']:4.1f})" if "ratio" in c else " " * 7)
+            for c in row))
+    print(f"machine: {out['cpu_count']} cores, load average {out['load_average']:.1f},"
+          f" {out['load_indicator_us']:.2f} us per tiny numpy op (~0.4 on an idle core)")
+    if args.json is not None:
+        old = write_json(args.json, out, "benchmark JSON")
+        print(f"wrote {args.json}" + (f" (the old file kept as {old})" if old else ""))
     return 0
 
 

@@ -1,22 +1,24 @@
 """The centroid of one blob in compiled code, on the pixels of object-mode tiles.
 
-Takes one blob's patch of pixels around its integer peak pixel (u, v) [px]
-(irtrack.detect.tile_pixels.BlobPatch, grey levels [DN]) and its camera's levels; gives
+Takes one blob's (P, P) patch of pixels centred on its integer peak pixel (u, v) [px]
+(grey levels and signal = grey levels - background [DN]) and its camera's levels; gives
 its result row (N_COLUMNS,) float64 with the columns COL_* below: the subpixel centroid
 [px], area [px], peak above background [DN], roundness, saturation, validity, the blob's
 sigma [px] and amplitude [DN].
 
 Each kernel follows a vectorised numpy function of irtrack.detect.centroid step for
 step, with the same formulas; the kernels sum in loops where numpy uses matrix
-products, so the pairs agree to rounding (tests/irtrack/detect/test_tile_kernel.py):
+products (newton_centroid, free to reorder its sums, in the order the compiler finds
+fastest), so the pairs agree to rounding (tests/irtrack/detect/test_tile_kernel.py):
 
     newton_centroid  centroid.newton_centroid   Gaussian-windowed Newton centroid
     blob_sigma       centroid.blob_sigma        blob sigma from the weighted variance
     bright_moments   centroid.window_moments    area, peak, roundness of a window
     blob_centroid    centroid.centroid_windows  the whole centroid of one blob
 
-Windows are (k, k) float64 with k = 2 r + 1, r = window_radius_px; element [i, j] is at
-offset (offsets[j], offsets[i]) = (j - r, i - r) [px] from the window centre.
+Windows are (k, k) blocks of the patch, k = 2 r + 1, r = window_radius_px, read in place
+(no copies, no array views: each costs atomic reference counting); element [i, j] of a
+window is at offset (j - r, i - r) [px] from its centre.
 """
 
 from __future__ import annotations
@@ -25,8 +27,6 @@ import math
 
 import numpy as np
 from numba import njit
-
-from irtrack.detect.tile_pixels import window
 
 # columns of a blob's result row (blob_centroid's `out`, WindowResults.columns)
 COL_U = 0  # centroid u [px]
@@ -43,30 +43,31 @@ COL_IN_PATCH = 10  # 1: every window of the centroid was a slice of the blob's p
 N_COLUMNS = 11
 
 
-@njit(cache=True, error_model="numpy")
-def newton_centroid(signal, offsets, x, y, sigma_w, n_iterations, gain):
-    """Gaussian-windowed centroid of one (k, k) window, iterated n_iterations times.
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
+def newton_centroid(signal, i0, j0, k, x, y, sigma_w, n_iterations, gain, scratch):
+    """Gaussian-windowed centroid of the (k, k) window signal[i0:i0 + k, j0:j0 + k],
+    iterated n_iterations times.
 
-    signal: background-subtracted grey levels [DN]; offsets (k,) pixel offsets of the
-    window; (x, y) start [px, window frame]; sigma_w weight sigma [px]; gain: Newton
-    gain, < 0 = from the weighted variance at each step.
+    signal: background-subtracted grey levels [DN]; window offsets o_j = j - k // 2 [px];
+    (x, y) start [px, window frame]; sigma_w weight sigma [px]; gain: Newton gain, < 0 =
+    from the weighted variance at each step; scratch (4, k) float64.
     Returns x, y [px, window frame], the weighted flux sum(w I) and variance v [px^2].
     """
-    k = signal.shape[0]
+    o0 = float(-(k // 2))  # offset of the first row / column [px]
     # a = 1 / (2 sigma_w^2)
     inv2s2 = 0.5 / sigma_w**2
     flux = 0.0
     var = 0.0
-    wu = np.empty(k)
-    wv = np.empty(k)
-    pu = np.empty(k)
-    pv = np.empty(k)
+    wu = scratch[0]
+    wv = scratch[1]
+    pu = scratch[2]
+    pv = scratch[3]
     ratio2 = math.exp(-2.0 * inv2s2)
     for _ in range(n_iterations):
-        # weights w[j] = exp(-a o_j^2), o_j = offsets[j] - x, by the recurrence
+        # weights w[j] = exp(-a o_j^2), o_j = j - k // 2 - x, by the recurrence
         # w[j+1] = w[j] q[j], q[0] = exp(-a (2 o_0 + 1)), q[j+1] = q[j] exp(-2a)
-        ou = offsets[0] - x
-        ov = offsets[0] - y
+        ou = o0 - x
+        ov = o0 - y
         wu[0] = math.exp(-inv2s2 * (ou * ou))
         wv[0] = math.exp(-inv2s2 * (ov * ov))
         qu = math.exp(-inv2s2 * (2.0 * ou + 1.0))
@@ -82,7 +83,7 @@ def newton_centroid(signal, offsets, x, y, sigma_w, n_iterations, gain):
             acc = 0.0
             wvi = wv[i]
             for j in range(k):
-                sij = signal[i, j]
+                sij = signal[i0 + i, j0 + j]
                 pu[j] += wvi * sij
                 acc += sij * wu[j]
             pv[i] = acc
@@ -94,12 +95,12 @@ def newton_centroid(signal, offsets, x, y, sigma_w, n_iterations, gain):
         svv = 0.0
         for j in range(k):
             a = wu[j] * pu[j]
-            ou = offsets[j] - x
+            ou = (o0 + j) - x
             flux += a
             su += a * ou
             suu += a * ou * ou
             b = wv[j] * pv[j]
-            ov = offsets[j] - y
+            ov = (o0 + j) - y
             sv += b * ov
             svv += b * ov * ov
         # m = sum(w I o) / sum(w I)
@@ -134,11 +135,11 @@ def blob_sigma(var, sigma_w):
 
 
 @njit(cache=True, error_model="numpy")
-def bright_moments(values, signal, threshold_dn, saturation_dn, offsets):
+def bright_moments(values, signal, i0, j0, k, threshold_dn, saturation_dn):
     """Area [px], brightest value [DN], saturated (1 / 0) and roundness of the bright
-    pixels (values > threshold_dn) of a (k, k) window, moments weighted by max(signal, 0).
-    """
-    k = values.shape[0]
+    pixels (values > threshold_dn) of the (k, k) window values[i0:i0 + k, j0:j0 + k],
+    moments weighted by max(signal, 0) at the offsets (j - k // 2, i - k // 2) [px]."""
+    o0 = float(-(k // 2))
     area = 0.0
     peak = -np.inf
     saturated = 0.0
@@ -149,21 +150,23 @@ def bright_moments(values, signal, threshold_dn, saturation_dn, offsets):
     m2v = 0.0
     cross = 0.0
     for i in range(k):
+        oi = o0 + i
         for j in range(k):
-            val = values[i, j]
+            val = values[i0 + i, j0 + j]
             if val > peak:
                 peak = val
             if val > threshold_dn:
+                oj = o0 + j
                 area += 1.0
                 if val >= saturation_dn:
                     saturated = 1.0
-                wgt = max(signal[i, j], 0.0)
+                wgt = max(signal[i0 + i, j0 + j], 0.0)
                 tot += wgt
-                m1u += wgt * offsets[j]
-                m1v += wgt * offsets[i]
-                m2u += wgt * offsets[j] * offsets[j]
-                m2v += wgt * offsets[i] * offsets[i]
-                cross += wgt * offsets[i] * offsets[j]
+                m1u += wgt * oj
+                m1v += wgt * oi
+                m2u += wgt * oj * oj
+                m2v += wgt * oi * oi
+                cross += wgt * oi * oj
     # mean d = sum(w o) / sum(w); covariance m_uu, m_vv, m_uv about it
     du = m1u / tot
     dv = m1v / tot
@@ -180,62 +183,75 @@ def bright_moments(values, signal, threshold_dn, saturation_dn, offsets):
 
 
 @njit(cache=True, error_model="numpy")
-def blob_centroid(out, blob, scratch, images, cam, models, window_sigma_px, n_iterations):
-    """centroid.centroid_windows for one blob seeded at its peak pixel, on its patch of
-    this pass: out (N_COLUMNS,) <- the COL_* values (COL_EDGE is left alone).
+def window_corner(p, k, di, dj):
+    """Top-left element (i0, j0) of the (k, k) window of a (p, p) patch centred di rows and
+    dj columns off the patch's centre, and whether it lies inside the patch."""
+    i0 = di + p // 2 - k // 2
+    j0 = dj + p // 2 - k // 2
+    return i0 >= 0 and j0 >= 0 and i0 + k <= p and j0 + k <= p, i0, j0
+
+
+@njit(cache=True, error_model="numpy")
+def blob_centroid(out, values, signal, newton, cam, pu, pv, k, window_sigma_px, n_iterations):
+    """centroid.centroid_windows for one blob seeded at its peak pixel (pu, pv), the centre
+    of its (P, P) patch of this pass (values, signal = values - background [DN]), with
+    (k, k) windows (k = 2 r + 1; newton (4, k) scratch): out (N_COLUMNS,) <- the COL_*
+    values (COL_EDGE is left alone) -> True; False when a window would leave the patch
+    (out is then not valid: measure again on a larger one).
 
     Steps: window at the peak -> thresholded first moment -> window re-centred there ->
     one Newton step at window_sigma_px measures the blob's sigma -> n_iterations steps
-    with the weight matched to it -> re-centred once more where it moved > 0.5 px.
+    with the weight matched to it -> re-centred once more where it moved > 0.5 px. The
+    windows move at most r each time, so a patch of +-3 r always holds them.
     """
-    k = scratch.values.shape[0]
     r = k // 2
-    pu = blob.u_px
-    pv = blob.v_px
-    offsets = scratch.offsets
-    slack = blob.values.shape[0] // 2 - r  # windows within +-slack of the peak: patch slices
-    values, signal = window(blob, scratch, images, cam, pu, pv, models)
+    p = values.shape[0]
+    threshold = cam.threshold_dn
+    _, i0, j0 = window_corner(p, k, 0, 0)
     # first moment of the bright pixels: sum(I o) / sum(I) over I > threshold
     total = 0.0
     fu = 0.0
     fv = 0.0
     for i in range(k):
         for j in range(k):
-            if values[i, j] > cam.threshold_dn:
-                wgt = signal[i, j]
+            if values[i0 + i, j0 + j] > threshold:
+                wgt = signal[i0 + i, j0 + j]
                 total += wgt
-                fu += wgt * offsets[j]
-                fv += wgt * offsets[i]
+                fu += wgt * float(j - r)
+                fv += wgt * float(i - r)
     first_u = fu / total
     first_v = fv / total
     if not np.isfinite(first_u):
         first_u = 0.0
     if not np.isfinite(first_v):
         first_v = 0.0
-    cu = pu + int(np.rint(first_u))
+    cu = pu + int(np.rint(first_u))  # window centre [px]
     cv = pv + int(np.rint(first_v))
-    in_patch = abs(cu - pu) <= slack and abs(cv - pv) <= slack
-    values, signal = window(blob, scratch, images, cam, cu, cv, models)
+    inside, i0, j0 = window_corner(p, k, cv - pv, cu - pu)
+    if not inside:
+        return False
     x = pu + first_u - cu
     y = pv + first_v - cv
-    x, y, flux, var = newton_centroid(signal, offsets, x, y, window_sigma_px, 1, -1.0)
+    x, y, flux, var = newton_centroid(signal, i0, j0, k, x, y, window_sigma_px, 1, -1.0, newton)
     sigma_blob = blob_sigma(var, window_sigma_px)
     # sigma_w = s in [1, max(r / 3.5, 1)] (the window never truncates the weight), and the
     # Newton gain 1 + s^2 / sigma_w^2
     sigma_w = min(max(sigma_blob, 1.0), max(r / 3.5, 1.0))
     gain = 1.0 + (sigma_blob / sigma_w) ** 2
-    x, y, flux, var = newton_centroid(signal, offsets, x, y, sigma_w, n_iterations, gain)
+    x, y, flux, var = newton_centroid(signal, i0, j0, k, x, y, sigma_w, n_iterations, gain,
+                                      newton)
     if np.isfinite(x) and np.isfinite(y) and (abs(x) > 0.5 or abs(y) > 0.5):
         su = min(max(int(np.rint(x)), -r), r)
         sv = min(max(int(np.rint(y)), -r), r)
         cu += su
         cv += sv
-        in_patch = in_patch and abs(cu - pu) <= slack and abs(cv - pv) <= slack
-        values, signal = window(blob, scratch, images, cam, cu, cv, models)
-        x, y, flux, var = newton_centroid(signal, offsets, x - su, y - sv, sigma_w,
-                                          n_iterations, gain)
-    area, peak, saturated, roundness = bright_moments(values, signal, cam.threshold_dn,
-                                                      cam.saturation_dn, offsets)
+        inside, i0, j0 = window_corner(p, k, cv - pv, cu - pu)
+        if not inside:
+            return False
+        x, y, flux, var = newton_centroid(signal, i0, j0, k, x - su, y - sv, sigma_w,
+                                          n_iterations, gain, newton)
+    area, peak, saturated, roundness = bright_moments(values, signal, i0, j0, k, threshold,
+                                                      cam.saturation_dn)
     u = cu + x
     v = cv + y
     ok = (np.isfinite(u) and np.isfinite(v) and flux > 0 and area > 0 and abs(x) <= r
@@ -252,4 +268,5 @@ def blob_centroid(out, blob, scratch, images, cam, models, window_sigma_px, n_it
     out[COL_OK] = 1.0 if ok else 0.0
     out[COL_SIGMA] = sigma_blob
     out[COL_AMPLITUDE] = amplitude
-    out[COL_IN_PATCH] = 1.0 if in_patch else 0.0
+    out[COL_IN_PATCH] = 1.0
+    return True

@@ -18,7 +18,9 @@ peak pixel and a result row with the columns irtrack.detect.tile_centroid.COL_*
 4. statuses: AMBIGUOUS when elongated, LOST without a valid centroid, else FOUND.
 
 Steps 1, 2 and 4 are those of irtrack.detect.windows.detect_windows on whole frames,
-step 3 gives detect_object_frame's centroids; the tests compare both.
+step 3 gives detect_object_frame's centroids; the tests compare both. The windows and
+blobs can be split over threads (numba prange): each is computed alone from what the pass
+before left, so the results do not depend on the split.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from irtrack.detect.object_frame import IMPUTE_EXTRA_PX
 from irtrack.detect.tile_centroid import (
@@ -46,12 +48,12 @@ from irtrack.detect.tile_pixels import (
     MODEL_SIGMA,
     MODEL_U,
     MODEL_V,
-    BlobModels,
-    BlobPatch,
     CameraPass,
-    Masks,
-    Window,
+    camera_pixels,
     fill_window,
+    model_profiles,
+    model_tables,
+    new_models,
     opened,
     patch_pass,
     read_known,
@@ -114,23 +116,23 @@ class PatchScratch(NamedTuple):
 
 
 @njit(cache=True, error_model="numpy")
-def search_peak(values, masks, images, cam, cu, cv, models):
+def search_peak(values, bright, mask, pixels, cu, cv, fill_dn, threshold_dn):
     """Brightest pixel of the 2 x 2-opened bright mask in the search window centred at
-    (cu, cv) (values (m, m) scratch, unsent pixels at cam.fill_dn), first in raster order
-    on ties -> (found, u, v) [px]."""
+    (cu, cv) of a camera (CameraPixels; values, bright, mask (m, m) scratch, unsent pixels
+    at fill_dn), first in raster order on ties -> (found, u, v) [px]."""
     m = values.shape[0]
     s = m // 2
-    fill_window(values, images, cam, cu, cv, models)
+    fill_window(values, pixels, cu, cv, fill_dn)
     for i in range(m):
         for j in range(m):
-            masks.bright[i, j] = values[i, j] > cam.threshold_dn
-    opened(masks.bright, masks.opened)
+            bright[i, j] = values[i, j] > threshold_dn
+    opened(bright, mask)
     best = -1.0
     bi = 0
     bj = 0
     for i in range(m):
         for j in range(m):
-            if masks.opened[i, j] and values[i, j] > best:
+            if mask[i, j] and values[i, j] > best:
                 best = values[i, j]
                 bi = i
                 bj = j
@@ -138,81 +140,108 @@ def search_peak(values, masks, images, cam, cu, cv, models):
 
 
 @njit(cache=True, error_model="numpy")
-def check_blob(known, unsent, masks, images, cam, qu, qv, models):
+def check_blob(known, unsent, bright, mask, pixels, qu, qv, fill_dn, threshold_dn):
     """Read the blob's patch around its peak (qu, qv) (known / unsent (P, P) <- the sent
-    pixels, NaN where not sent, which is never bright) and check it: True when the whole
-    blob lies within +-(P // 2 - 2) of the peak (no opened pixel on the ring one further)
-    and the peak is its brightest opened pixel."""
-    read_known(known, unsent, images, cam, qu, qv, models)
+    pixels, NaN where not sent, which is never bright; bright, mask (P, P) scratch) and
+    check it: True when the whole blob lies within +-(P // 2 - 2) of the peak (no opened
+    pixel on the ring one further) and the peak is its brightest opened pixel."""
+    read_known(known, unsent, pixels, qu, qv)
     p = known.shape[0]
-    fill_bright = cam.fill_dn > cam.threshold_dn
+    fill_bright = fill_dn > threshold_dn
     for i in range(p):
         for j in range(p):
-            masks.bright[i, j] = (known[i, j] > cam.threshold_dn) or (fill_bright
-                                                                     and unsent[i, j])
-    opened(masks.bright, masks.opened)  # exact within +-(P // 2 - 1)
+            bright[i, j] = (known[i, j] > threshold_dn) or (fill_bright and unsent[i, j])
+    opened(bright, mask)  # exact within +-(P // 2 - 1)
     extends = False
     best = -1.0
     bi = 0
     bj = 0
     for i in range(1, p - 1):
         for j in range(1, p - 1):
-            if not masks.opened[i, j]:
+            if not mask[i, j]:
                 continue
             if i == 1 or j == 1 or i == p - 2 or j == p - 2:
                 extends = True
-            elif (cam.fill_dn if unsent[i, j] else known[i, j]) > best:
-                best = cam.fill_dn if unsent[i, j] else known[i, j]
+            elif (fill_dn if unsent[i, j] else known[i, j]) > best:
+                best = fill_dn if unsent[i, j] else known[i, j]
                 bi = i
                 bj = j
     return not (extends or bi != p // 2 or bj != p // 2)
 
 
 @njit(cache=True, error_model="numpy")
-def find_blobs(images, levels, pred, settings, results, patches, good, peaks, models):
-    """Steps 1-2 for every camera and marker: status NO_PREDICTION (none, or off the
-    sensor), LOST (no opened bright pixel in the search window), AMBIGUOUS (the blob
-    reaches beyond the window or its peak is elsewhere); else good[g] = True and
-    peaks[g] = the peak pixel (u, v), g = c * n_markers + m."""
-    n_cams, n_markers = pred.shape[0], pred.shape[1]
-    ks = 2 * settings.search_radius_px + 1
-    search = np.empty((ks, ks))
-    search_masks = Masks(np.empty((ks, ks), np.bool_), np.empty((ks, ks), np.bool_))
-    p = patches.known.shape[1]
-    check_masks = Masks(np.empty((p, p), np.bool_), np.empty((p, p), np.bool_))
-    for c in range(n_cams):
-        w, h = images.sizes_px[c, 0], images.sizes_px[c, 1]
-        cam = CameraPass(c, levels.fill_dn[c], levels.background_dn[c],
-                         levels.threshold_dn[c], levels.saturation_dn[c], False, 0)
-        for m in range(n_markers):
-            g = c * n_markers + m
-            results.status[c, m] = NO_PREDICTION
-            pu, pv = pred[c, m, 0], pred[c, m, 1]
-            if not (pu > -0.5 and pv > -0.5 and pu < w - 0.5 and pv < h - 0.5):
-                continue
-            results.status[c, m] = LOST
-            found, qu, qv = search_peak(search, search_masks, images, cam, int(np.rint(pu)),
-                                        int(np.rint(pv)), models)
-            if not found:
-                continue
-            if not check_blob(patches.known[g], patches.unsent[g], check_masks, images, cam,
-                              qu, qv, models):
-                results.status[c, m] = AMBIGUOUS
-                continue
-            good[g] = True
-            peaks[g, 0] = qu
-            peaks[g, 1] = qv
+def chunk_bounds(n, n_chunks, ch):
+    """Items lo .. hi - 1 of chunk ch when n items are split into n_chunks contiguous
+    chunks of sizes differing by at most one."""
+    return (ch * n) // n_chunks, ((ch + 1) * n) // n_chunks
 
 
 @njit(cache=True, error_model="numpy")
-def near_models(models, on, peaks, g, lo, hi, reach):
-    """models.near[:n] <- the models (on) of blobs lo .. hi - 1 whose rounded centroid
-    lies within +-reach of blob g's peak [px] (those that can reach its windows) -> n."""
+def find_range(images, levels, pred, settings, results, patches, good, peaks, lo, hi):
+    """Steps 1-2 for the windows g = lo .. hi - 1 (g = c * n_markers + m): status
+    NO_PREDICTION (none, or off the sensor), LOST (no opened bright pixel in the search
+    window), AMBIGUOUS (the blob reaches beyond the window or its peak is elsewhere); else
+    good[g] = True and peaks[g] = the peak pixel (u, v)."""
+    n_markers = pred.shape[1]
+    status = results.status
+    ks = 2 * settings.search_radius_px + 1
+    search = np.empty((ks, ks))
+    search_bright = np.empty((ks, ks), np.bool_)
+    search_mask = np.empty((ks, ks), np.bool_)
+    p = patches.known.shape[1]
+    check_bright = np.empty((p, p), np.bool_)
+    check_mask = np.empty((p, p), np.bool_)
+    for g in range(lo, hi):
+        c = g // n_markers
+        m = g - c * n_markers
+        w, h = images.sizes_px[c, 0], images.sizes_px[c, 1]
+        status[c, m] = NO_PREDICTION
+        pu, pv = pred[c, m, 0], pred[c, m, 1]
+        if not (pu > -0.5 and pv > -0.5 and pu < w - 0.5 and pv < h - 0.5):
+            continue
+        status[c, m] = LOST
+        pixels = camera_pixels(images, c)
+        fill, threshold = levels.fill_dn[c], levels.threshold_dn[c]
+        found, qu, qv = search_peak(search, search_bright, search_mask, pixels,
+                                    int(np.rint(pu)), int(np.rint(pv)), fill, threshold)
+        if not found:
+            continue
+        if not check_blob(patches.known[g], patches.unsent[g], check_bright, check_mask,
+                          pixels, qu, qv, fill, threshold):
+            status[c, m] = AMBIGUOUS
+            continue
+        good[g] = True
+        peaks[g, 0] = qu
+        peaks[g, 1] = qv
+
+
+@njit(cache=True, error_model="numpy")
+def find_blobs(images, levels, pred, settings, results, patches, good, peaks):
+    """Steps 1-2 for every camera and marker (find_range over all windows)."""
+    find_range(images, levels, pred, settings, results, patches, good, peaks, 0, good.shape[0])
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def find_blobs_parallel(images, levels, pred, settings, results, patches, good, peaks,
+                        n_chunks):
+    """find_blobs with the windows split into n_chunks chunks run in parallel (each window
+    writes only its own outputs: the same results as find_blobs)."""
+    for ch in prange(n_chunks):
+        lo, hi = chunk_bounds(good.shape[0], n_chunks, ch)
+        find_range(images, levels, pred, settings, results, patches, good, peaks, lo, hi)
+
+
+@njit(cache=True, error_model="numpy")
+def near_models(near, params, on, peaks, g, lo, hi, reach):
+    """near[:n] <- the models (params (n_blobs, 4), on) of blobs lo .. hi - 1 whose rounded
+    centroid lies within +-reach of blob g's peak [px] (those that can reach its
+    windows) -> n."""
     n = 0
+    pu, pv = peaks[g, 0], peaks[g, 1]
     for g2 in range(lo, hi):
-        if on[g2] and abs(np.rint(models.params[g2, MODEL_U]) - peaks[g, 0]) <= reach \
-                and abs(np.rint(models.params[g2, MODEL_V]) - peaks[g, 1]) <= reach:
-            models.near[n] = g2
+        if on[g2] and abs(np.rint(params[g2, MODEL_U]) - pu) <= reach \
+                and abs(np.rint(params[g2, MODEL_V]) - pv) <= reach:
+            near[n] = g2
             n += 1
     return n
 
@@ -220,7 +249,9 @@ def near_models(models, on, peaks, g, lo, hi, reach):
 @njit(cache=True, error_model="numpy")
 def update_models(models, on, columns, good, peaks, n_markers):
     """models <- the blobs of this pass (columns (n_cams, n_markers, N_COLUMNS)); on (n,)
-    bool <- a good blob with a valid centroid, once per peak pixel and camera."""
+    bool <- a good blob with a valid centroid, once per peak pixel and camera; the tables
+    of the models that are on."""
+    params = models.params
     for c in range(columns.shape[0]):
         lo = c * n_markers
         for g in range(lo, lo + n_markers):
@@ -232,10 +263,77 @@ def update_models(models, on, columns, good, peaks, n_markers):
                         first = False
                         break
             on[g] = first
-            models.params[g, MODEL_U] = columns[c, m, COL_U]
-            models.params[g, MODEL_V] = columns[c, m, COL_V]
-            models.params[g, MODEL_SIGMA] = columns[c, m, COL_SIGMA]
-            models.params[g, MODEL_AMPLITUDE] = columns[c, m, COL_AMPLITUDE]
+            params[g, MODEL_U] = columns[c, m, COL_U]
+            params[g, MODEL_V] = columns[c, m, COL_V]
+            params[g, MODEL_SIGMA] = columns[c, m, COL_SIGMA]
+            params[g, MODEL_AMPLITUDE] = columns[c, m, COL_AMPLITUDE]
+    model_tables(models, on)
+
+
+@njit(cache=True, error_model="numpy")
+def measure_range(images, levels, settings, results, patches, peaks, models, todo, lo, hi,
+                  rnd, on, complete):
+    """One centroid pass of the blobs todo[lo:hi] (step 3): the first pass (rnd 0) reads
+    unsent pixels at the fill level, later ones as background + the models of the pass
+    before (BlobModels, read only here); complete[g] <- a blob whose windows read only
+    sent pixels (rnd 0). A centroid whose windows leave the blob's patch is measured on
+    a patch of +-3 r read afresh (the same pixels)."""
+    n_markers = results.status.shape[1]
+    r = settings.window_radius_px
+    p = patches.known.shape[1]
+    big = 6 * r + 1
+    k = 2 * r + 1
+    near = np.zeros(n_markers, np.int64)
+    profiles = np.zeros((2, n_markers, max(p, big)))
+    newton = np.empty((4, k))
+    values = np.empty((p, p))
+    signal = np.empty((p, p))
+    big_known = np.empty((big, big))
+    big_unsent = np.empty((big, big), np.bool_)
+    big_values = np.empty((big, big))
+    big_signal = np.empty((big, big))
+    reach = models.radius_px + 3 * r + 2  # model box + window + two re-centrings
+    out = np.zeros(N_COLUMNS)
+    columns = results.columns
+    params = models.params
+    for idx in range(lo, hi):
+        g = todo[idx]
+        c = g // n_markers
+        m = g - c * n_markers
+        blo = c * n_markers
+        n_models = near_models(near, params, on, peaks, g, blo, blo + n_markers, reach) \
+            if rnd > 0 else 0
+        cam = CameraPass(c, levels.fill_dn[c], levels.background_dn[c],
+                         levels.threshold_dn[c], levels.saturation_dn[c], rnd > 0, n_models)
+        pu, pv = peaks[g, 0], peaks[g, 1]
+        if n_models:
+            model_profiles(profiles, models, near, n_models, pu - p // 2, pv - p // 2, p)
+        patch_pass(values, signal, patches.known[g], patches.unsent[g], cam, profiles)
+        if not blob_centroid(out, values, signal, newton, cam, pu, pv, k,
+                             settings.window_sigma_px, settings.n_iterations):
+            read_known(big_known, big_unsent, camera_pixels(images, c), pu, pv)
+            if n_models:
+                model_profiles(profiles, models, near, n_models, pu - 3 * r, pv - 3 * r, big)
+            patch_pass(big_values, big_signal, big_known, big_unsent, cam, profiles)
+            blob_centroid(out, big_values, big_signal, newton, cam, pu, pv, k,
+                          settings.window_sigma_px, settings.n_iterations)
+            out[COL_IN_PATCH] = 0.0
+        for q in range(N_COLUMNS):
+            columns[c, m, q] = out[q]
+        if rnd == 0:
+            complete[g] = out[COL_IN_PATCH] > 0 and not patches.unsent[g].any()
+
+
+@njit(cache=True, error_model="numpy")
+def pending(good, complete, rnd, todo):
+    """todo[:n] <- the blobs of pass rnd: every good one in the first, the good ones not
+    complete after it -> n."""
+    n = 0
+    for g in range(good.shape[0]):
+        if good[g] and (rnd == 0 or not complete[g]):
+            todo[n] = g
+            n += 1
+    return n
 
 
 @njit(cache=True, error_model="numpy")
@@ -244,40 +342,40 @@ def measure_blobs(images, levels, settings, results, patches, good, peaks, model
     fill level, each of the settings.impute_rounds passes after it as background + the
     models of the pass before. A blob whose windows read only sent pixels is measured
     once (later passes could not change it)."""
-    n_cams, n_markers = results.status.shape[0], results.status.shape[1]
-    r = settings.window_radius_px
-    k = 2 * r + 1
-    p = patches.known.shape[1]
-    win = Window(np.empty((k, k)), np.empty((k, k)), np.arange(-r, r + 1).astype(np.float64))
-    patch_values = np.empty((p, p))
-    patch_signal = np.empty((p, p))
-    reach = models.radius_px + 3 * r + 2  # model box + window + two re-centrings
-    out = np.zeros(N_COLUMNS)
-    complete = np.zeros(n_cams * n_markers, np.bool_)
-    on = np.zeros(n_cams * n_markers, np.bool_)  # the blob has a model
+    n = good.shape[0]
+    todo = np.empty(n, np.int64)
+    complete = np.zeros(n, np.bool_)
+    on = np.zeros(n, np.bool_)  # the blob has a model
     for rnd in range(settings.impute_rounds + 1):
-        for c in range(n_cams):
-            lo = c * n_markers
-            hi = lo + n_markers
-            for g in range(lo, hi):
-                if not good[g] or (rnd > 0 and complete[g]):
-                    continue
-                m = g - lo
-                n_models = near_models(models, on, peaks, g, lo, hi, reach) if rnd > 0 else 0
-                cam = CameraPass(c, levels.fill_dn[c], levels.background_dn[c],
-                                 levels.threshold_dn[c], levels.saturation_dn[c], rnd > 0,
-                                 n_models)
-                blob = BlobPatch(peaks[g, 0], peaks[g, 1], patch_values, patch_signal)
-                patch_pass(blob, patches.known[g], patches.unsent[g], cam, models)
-                blob_centroid(out, blob, win, images, cam, models, settings.window_sigma_px,
-                              settings.n_iterations)
-                for q in range(N_COLUMNS):
-                    results.columns[c, m, q] = out[q]
-                if rnd == 0:
-                    complete[g] = out[COL_IN_PATCH] > 0 and not patches.unsent[g].any()
-        if rnd == settings.impute_rounds or complete[good].all():
+        n_todo = pending(good, complete, rnd, todo)
+        if n_todo == 0:
             break
-        update_models(models, on, results.columns, good, peaks, n_markers)
+        if rnd > 0:
+            update_models(models, on, results.columns, good, peaks, results.status.shape[1])
+        measure_range(images, levels, settings, results, patches, peaks, models, todo, 0,
+                      n_todo, rnd, on, complete)
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def measure_blobs_parallel(images, levels, settings, results, patches, good, peaks, models,
+                           n_chunks):
+    """measure_blobs with each pass's blobs split into n_chunks chunks run in parallel
+    (each blob reads the models of the pass before and writes only its own outputs: the
+    same results as measure_blobs)."""
+    n = good.shape[0]
+    todo = np.empty(n, np.int64)
+    complete = np.zeros(n, np.bool_)
+    on = np.zeros(n, np.bool_)
+    for rnd in range(settings.impute_rounds + 1):
+        n_todo = pending(good, complete, rnd, todo)
+        if n_todo == 0:
+            break
+        if rnd > 0:
+            update_models(models, on, results.columns, good, peaks, results.status.shape[1])
+        for ch in prange(n_chunks):
+            lo, hi = chunk_bounds(n_todo, n_chunks, ch)
+            measure_range(images, levels, settings, results, patches, peaks, models, todo, lo,
+                          hi, rnd, on, complete)
 
 
 @njit(cache=True, error_model="numpy")
@@ -287,6 +385,8 @@ def finish_statuses(images, settings, results, good, peaks):
     its peak pixel, COL_EDGE and `first`."""
     n_cams, n_markers = results.status.shape[0], results.status.shape[1]
     e = settings.edge_px
+    status = results.status
+    columns = results.columns
     for c in range(n_cams):
         w, h = images.sizes_px[c, 0], images.sizes_px[c, 1]
         lo = c * n_markers
@@ -294,20 +394,20 @@ def finish_statuses(images, settings, results, good, peaks):
             if not good[g]:
                 continue
             m = g - lo
-            row = results.columns[c, m]
-            if row[COL_ROUNDNESS] < settings.merge_roundness:
-                results.status[c, m] = AMBIGUOUS
+            if columns[c, m, COL_ROUNDNESS] < settings.merge_roundness:
+                status[c, m] = AMBIGUOUS
                 continue
-            if row[COL_OK] <= 0:
+            if columns[c, m, COL_OK] <= 0:
                 continue  # LOST
-            results.status[c, m] = FOUND
+            status[c, m] = FOUND
             results.peak_px[c, m, 0] = peaks[g, 0]
             results.peak_px[c, m, 1] = peaks[g, 1]
-            u, v = row[COL_U], row[COL_V]
-            row[COL_EDGE] = 1.0 if u < e or v < e or u > w - 1 - e or v > h - 1 - e else 0.0
+            u, v = columns[c, m, COL_U], columns[c, m, COL_V]
+            columns[c, m, COL_EDGE] = 1.0 if u < e or v < e or u > w - 1 - e or v > h - 1 - e \
+                else 0.0
             results.first[c, m] = True
             for g2 in range(lo, g):
-                if results.status[c, g2 - lo] == FOUND and peaks[g2, 0] == peaks[g, 0] \
+                if status[c, g2 - lo] == FOUND and peaks[g2, 0] == peaks[g, 0] \
                         and peaks[g2, 1] == peaks[g, 1]:
                     results.first[c, m] = False
                     break
@@ -315,7 +415,7 @@ def finish_statuses(images, settings, results, good, peaks):
 
 @njit(cache=True, error_model="numpy")
 def tile_windows_kernel(images, tile_cam, origins_px, levels, pred, settings, results,
-                        patches):
+                        patches, n_threads):
     """All cameras and markers of one frame set: peak search, checks, centroid passes,
     statuses (irtrack.detect.windows.detect_windows's, on tiles; the centroids of
     irtrack.detect.object_frame.detect_object_frame, imputation included).
@@ -323,24 +423,26 @@ def tile_windows_kernel(images, tile_cam, origins_px, levels, pred, settings, re
     images TileImages, its lut all -1: filled here from tile_cam (n_tiles,) int64 (the
     camera of each tile) and origins_px (n_tiles, 2) int64 (u0, v0), restored on return;
     levels CameraLevels; pred (n_cams, n_markers, 2) predicted (u, v) [px], NaN = none;
-    settings KernelSettings; results WindowResults (written); patches PatchScratch.
+    settings KernelSettings; results WindowResults (written); patches PatchScratch;
+    n_threads: 1 = serial, else the windows and blobs are split over that many threads
+    (the same results: every window and blob is computed alone).
     """
     t = images.tile_px
     n_cams, n_markers = pred.shape[0], pred.shape[1]
     for b in range(images.tiles.shape[0]):
         images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = b
     n = n_cams * n_markers
-    r = settings.window_radius_px
-    k = 2 * r + 1
-    p = patches.known.shape[1]
     good = np.zeros(n, np.bool_)
     peaks = np.zeros((n, 2), np.int64)
-    params = np.zeros((n, 4))
-    params[:, MODEL_SIGMA] = 1.0
-    models = BlobModels(params, r + IMPUTE_EXTRA_PX, np.zeros(n_markers, np.int64),
-                        np.zeros((2, n_markers, max(p, k))))
-    find_blobs(images, levels, pred, settings, results, patches, good, peaks, models)
-    measure_blobs(images, levels, settings, results, patches, good, peaks, models)
+    models = new_models(n, settings.window_radius_px + IMPUTE_EXTRA_PX)
+    if n_threads > 1:
+        find_blobs_parallel(images, levels, pred, settings, results, patches, good, peaks,
+                            n_threads)
+        measure_blobs_parallel(images, levels, settings, results, patches, good, peaks, models,
+                               n_threads)
+    else:
+        find_blobs(images, levels, pred, settings, results, patches, good, peaks)
+        measure_blobs(images, levels, settings, results, patches, good, peaks, models)
     finish_statuses(images, settings, results, good, peaks)
     for b in range(images.tiles.shape[0]):
         images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = -1

@@ -12,9 +12,14 @@ imputation passes, the background plus the Gaussian models of the blobs near it
 (`BlobModels`), as irtrack.detect.object_frame.impute fills a mosaic. A window is
 (k, k), element [i, j] pixel (u, v) = (cu - k // 2 + j, cv - k // 2 + i).
 
+The functions called once per window or blob take only the arrays they read (a camera's
+`CameraPixels`, the models' profiles over the window): every array a compiled function
+receives costs an atomic reference count update on entry and on exit, which would
+otherwise cost more than the arithmetic.
+
 Numpy twins (tests/irtrack/detect/test_tile_kernel.py compares each pair):
-`fill_window` of centroid.gather_windows on the pasted frame and of object_frame.impute,
-`opened` of seeds.opened_mask.
+`fill_window` of centroid.gather_windows on the pasted frame, `patch_pass` with models of
+object_frame.impute, `opened` of seeds.opened_mask.
 """
 
 from __future__ import annotations
@@ -40,6 +45,24 @@ class TileImages(NamedTuple):
     sizes_px: np.ndarray
 
 
+class CameraPixels(NamedTuple):
+    """The pixels of one camera: lut (grid_h, grid_w) int32 its tile grid (-1 = not sent),
+    tiles (n_tiles, t, t) of the frame set, tile_px t, sensor width and height [px]."""
+
+    lut: np.ndarray
+    tiles: np.ndarray
+    tile_px: int
+    width_px: int
+    height_px: int
+
+
+@njit(cache=True)
+def camera_pixels(images, c):
+    """CameraPixels of camera c of a TileImages."""
+    return CameraPixels(images.lut[c], images.tiles, images.tile_px, images.sizes_px[c, 0],
+                        images.sizes_px[c, 1])
+
+
 # columns of BlobModels.params
 MODEL_U = 0  # centroid u [px]
 MODEL_V = 1  # centroid v [px]
@@ -52,25 +75,31 @@ class BlobModels(NamedTuple):
 
         model(u, v) = sum_q A_q exp(-(u - u_q)^2 / 2 s_q^2) exp(-(v - v_q)^2 / 2 s_q^2)
 
-    over the blobs q = near[:n] that can reach a window, each zero beyond +-radius_px
-    of its rounded centroid. params (n_blobs, 4) float64 rows (MODEL_U, MODEL_V,
-    MODEL_SIGMA, MODEL_AMPLITUDE); near (n_markers,) int64; profiles (2, n_markers, K)
-    float64 scratch of the separable factors of near[q] over a window: profiles[0, q] =
-    exp(-(u - u_q)^2 / 2 s_q^2) along u, profiles[1, q] = A_q exp(-(v - v_q)^2 / 2 s_q^2)
-    along v. (Few arrays: every array a compiled function receives costs a reference
-    count update on entry and exit.)
+    over the blobs q that can reach a window, each zero beyond +-radius_px of its rounded
+    centroid. params (n_blobs, 4) float64 rows (MODEL_U, MODEL_V, MODEL_SIGMA,
+    MODEL_AMPLITUDE); tables (2, n_blobs, 2 radius_px + 1) float64 the two factors of each
+    model at the integer offsets d - radius_px from its rounded centroid (`model_tables`):
+    tables[0, b, d] = exp(-(u - u_b)^2 / 2 s_b^2) along u, tables[1, b, d] =
+    A_b exp(-(v - v_b)^2 / 2 s_b^2) along v.
     """
 
     params: np.ndarray
     radius_px: int
-    near: np.ndarray
-    profiles: np.ndarray
+    tables: np.ndarray
+
+
+@njit(cache=True)
+def new_models(n_blobs, radius_px):
+    """BlobModels of n_blobs blobs (sigma 1, the rest 0; tables still to fill)."""
+    params = np.zeros((n_blobs, 4))
+    params[:, MODEL_SIGMA] = 1.0
+    return BlobModels(params, radius_px, np.zeros((2, n_blobs, 2 * radius_px + 1)))
 
 
 class CameraPass(NamedTuple):
     """One camera in one centroid pass: its index, levels [DN] (CameraLevels's) and how
-    its unsent pixels read: fill_dn, or with use_model background_dn + the models of
-    BlobModels.near[:n_models]."""
+    its unsent pixels read: fill_dn, or with use_model background_dn + the n_models
+    models whose profiles over the patch were given."""
 
     camera: int
     fill_dn: float
@@ -81,73 +110,63 @@ class CameraPass(NamedTuple):
     n_models: int
 
 
-class BlobPatch(NamedTuple):
-    """The pixels around one blob's peak (u_px, v_px) for one pass: values and signal
-    (= values - background) (P, P) float64."""
-
-    u_px: int
-    v_px: int
-    values: np.ndarray
-    signal: np.ndarray
-
-
-class Window(NamedTuple):
-    """A centroid window: values and signal (k, k) float64 scratch for a window that is
-    not a slice of the blob's patch; offsets (k,) float64 pixel offsets -r .. r."""
-
-    values: np.ndarray
-    signal: np.ndarray
-    offsets: np.ndarray
-
-
-class Masks(NamedTuple):
-    """(m, m) bool scratch of a search or check window: bright pixels, their opening."""
-
-    bright: np.ndarray
-    opened: np.ndarray
-
-
 # ---------------------------------------------------------------- pixels
 
 
 @njit(cache=True, error_model="numpy")
-def model_profiles(models, n_models, u0, v0, k):
-    """profiles[:, q, j] <- the factors of model near[q] at column u0 + j and row v0 + j,
-    j < k (see BlobModels), zero beyond +-radius_px of its rounded centroid."""
-    gu = models.profiles[0]
-    gv = models.profiles[1]
-    for q in range(n_models):
-        b = models.near[q]
-        cu = models.params[b, MODEL_U]
-        cv = models.params[b, MODEL_V]
-        s = models.params[b, MODEL_SIGMA]
-        a = models.params[b, MODEL_AMPLITUDE]
-        ru = np.rint(cu)
-        rv = np.rint(cv)
-        for j in range(k):
-            u = u0 + j
-            # gu = exp(-(u - u_q)^2 / 2 s^2)
-            gu[q, j] = (math.exp(-0.5 * ((u - cu) / s) ** 2)
-                        if abs(u - ru) <= models.radius_px else 0.0)
-            v = v0 + j
-            # gv = A exp(-(v - v_q)^2 / 2 s^2)
-            gv[q, j] = (a * math.exp(-0.5 * ((v - cv) / s) ** 2)
-                        if abs(v - rv) <= models.radius_px else 0.0)
+def model_tables(models, on):
+    """tables[:, b] <- the two factors of model b at its rounded centroid +- radius_px, for
+    every b with on[b] (see BlobModels)."""
+    rad = models.radius_px
+    params = models.params
+    tables = models.tables
+    for b in range(on.shape[0]):
+        if not on[b]:
+            continue
+        cu = params[b, MODEL_U]
+        cv = params[b, MODEL_V]
+        s = params[b, MODEL_SIGMA]
+        a = params[b, MODEL_AMPLITUDE]
+        u0 = int(np.rint(cu)) - rad
+        v0 = int(np.rint(cv)) - rad
+        for d in range(2 * rad + 1):
+            # exp(-(u - u_b)^2 / 2 s^2) and A exp(-(v - v_b)^2 / 2 s^2)
+            tables[0, b, d] = math.exp(-0.5 * ((u0 + d - cu) / s) ** 2)
+            tables[1, b, d] = a * math.exp(-0.5 * ((v0 + d - cv) / s) ** 2)
 
 
 @njit(cache=True, error_model="numpy")
-def fill_window(out, images, cam, cu, cv, models):
-    """out (k, k) <- the pixels of camera cam.camera around (cu, cv); unsent pixels (also
-    beyond the sensor) read cam.fill_dn, or with cam.use_model background + the models."""
+def model_profiles(profiles, models, near, n_models, u0, v0, k):
+    """profiles (2, >= n_models, >= k) <- the factors of models near[:n_models] at columns
+    u0 + j ([0, q, j]) and rows v0 + j ([1, q, j]), j < k (read from their tables), zero
+    beyond +-radius_px of each rounded centroid."""
+    tu = models.tables[0]
+    tv = models.tables[1]
+    params = models.params
+    rad = models.radius_px
+    span = 2 * rad
+    for q in range(n_models):
+        b = near[q]
+        du = u0 - (int(np.rint(params[b, MODEL_U])) - rad)
+        dv = v0 - (int(np.rint(params[b, MODEL_V])) - rad)
+        for j in range(k):
+            d = du + j
+            profiles[0, q, j] = tu[b, d] if d >= 0 and d <= span else 0.0
+            d = dv + j
+            profiles[1, q, j] = tv[b, d] if d >= 0 and d <= span else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def fill_window(out, pixels, cu, cv, fill_dn):
+    """out (k, k) <- the pixels of a camera (CameraPixels) around (cu, cv); unsent pixels
+    (also beyond the sensor) read fill_dn."""
     k = out.shape[0]
     r = k // 2
-    t = images.tile_px
-    w = images.sizes_px[cam.camera, 0]
-    h = images.sizes_px[cam.camera, 1]
-    if cam.use_model:
-        model_profiles(models, cam.n_models, cu - r, cv - r, k)
-    gu = models.profiles[0]
-    gv = models.profiles[1]
+    t = pixels.tile_px
+    w = pixels.width_px
+    h = pixels.height_px
+    lut = pixels.lut
+    tiles = pixels.tiles
     # tile column / pixel within it of each window column: k integer divisions, not k^2
     u0 = cu - r
     tu0 = u0 // t
@@ -163,17 +182,8 @@ def fill_window(out, images, cam, cu, cv, models):
             u = u0 + j
             idx = -1
             if row_on and u >= 0 and u < w:
-                idx = images.lut[cam.camera, tv, tu]
-            if idx >= 0:
-                out[i, j] = images.tiles[idx, rv, ru]
-            elif cam.use_model:
-                # background + sum_q gv[q, i] gu[q, j]
-                s = 0.0
-                for q in range(cam.n_models):
-                    s += gv[q, i] * gu[q, j]
-                out[i, j] = cam.background_dn + s
-            else:
-                out[i, j] = cam.fill_dn
+                idx = lut[tv, tu]
+            out[i, j] = tiles[idx, rv, ru] if idx >= 0 else fill_dn
             ru += 1
             if ru == t:
                 ru = 0
@@ -181,11 +191,10 @@ def fill_window(out, images, cam, cu, cv, models):
 
 
 @njit(cache=True, error_model="numpy")
-def read_known(known, unsent, images, cam, pu, pv, models):
-    """known (P, P) <- the sent pixels of camera cam.camera around (pu, pv), NaN where not
-    sent; unsent (P, P) <- True there."""
-    probe = CameraPass(cam.camera, np.nan, 0.0, 0.0, 0.0, False, 0)
-    fill_window(known, images, probe, pu, pv, models)
+def read_known(known, unsent, pixels, pu, pv):
+    """known (P, P) <- the sent pixels of a camera (CameraPixels) around (pu, pv), NaN where
+    not sent; unsent (P, P) <- True there."""
+    fill_window(known, pixels, pu, pv, np.nan)
     p = known.shape[0]
     for i in range(p):
         for j in range(p):
@@ -193,45 +202,30 @@ def read_known(known, unsent, images, cam, pu, pv, models):
 
 
 @njit(cache=True, error_model="numpy")
-def patch_pass(blob, known, unsent, cam, models):
-    """blob.values (P, P) <- known (P, P) with the unsent (P, P) pixels read as in
-    fill_window; blob.signal <- values - background."""
-    p = blob.values.shape[0]
-    r = p // 2
-    if cam.use_model:
-        model_profiles(models, cam.n_models, blob.u_px - r, blob.v_px - r, p)
-    gu = models.profiles[0]
-    gv = models.profiles[1]
+def patch_pass(values, signal, known, unsent, cam, profiles):
+    """values (P, P) <- known (P, P) with the unsent (P, P) pixels read as cam.fill_dn, or
+    with cam.use_model as background + sum_q profiles[1, q, i] profiles[0, q, j] over the
+    cam.n_models models (their profiles over this patch); signal <- values - background."""
+    p = values.shape[0]
+    gu = profiles[0]
+    gv = profiles[1]
+    fill = cam.fill_dn
+    background = cam.background_dn
+    use_model = cam.use_model
+    n_models = cam.n_models
     for i in range(p):
         for j in range(p):
             if not unsent[i, j]:
                 val = known[i, j]
-            elif cam.use_model:
+            elif use_model:
                 acc = 0.0
-                for q in range(cam.n_models):
+                for q in range(n_models):
                     acc += gv[q, i] * gu[q, j]
-                val = cam.background_dn + acc
+                val = background + acc
             else:
-                val = cam.fill_dn
-            blob.values[i, j] = val
-            blob.signal[i, j] = val - cam.background_dn
-
-
-@njit(cache=True, error_model="numpy")
-def window(blob, scratch, images, cam, cu, cv, models):
-    """(values, signal) (k, k) of the window centred at (cu, cv): slices of the blob's
-    patch when inside it, else read afresh into the scratch (the same pixels)."""
-    k = scratch.values.shape[0]
-    p = blob.values.shape[0]
-    i0 = cv - blob.v_px + p // 2 - k // 2
-    j0 = cu - blob.u_px + p // 2 - k // 2
-    if i0 >= 0 and j0 >= 0 and i0 + k <= p and j0 + k <= p:
-        return blob.values[i0:i0 + k, j0:j0 + k], blob.signal[i0:i0 + k, j0:j0 + k]
-    fill_window(scratch.values, images, cam, cu, cv, models)
-    for i in range(k):
-        for j in range(k):
-            scratch.signal[i, j] = scratch.values[i, j] - cam.background_dn
-    return scratch.values[:, :], scratch.signal[:, :]
+                val = fill
+            values[i, j] = val
+            signal[i, j] = val - background
 
 
 @njit(cache=True, error_model="numpy")

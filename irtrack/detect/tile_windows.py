@@ -34,6 +34,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from irtrack.detect.levels import DetectorConfig, Levels
@@ -65,7 +66,7 @@ from irtrack.detect.windows import (
     assign,
 )
 from irtrack.detections import FLAG_EDGE, FLAG_SATURATED, Detections
-from irtrack.errors import FrameError, ShapeError
+from irtrack.errors import ConfigError, FrameError, ShapeError
 from irtrack.frames import ObjectFrame
 
 
@@ -99,9 +100,16 @@ def _patches(n: int, size: int) -> tuple[np.ndarray, np.ndarray]:
     return out
 
 
+def check_threads(threads: int) -> None:
+    """ConfigError unless 1 <= threads <= numba's thread pool (NUMBA_NUM_THREADS)."""
+    if int(threads) != threads or not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
+        raise ConfigError(f"threads = {threads!r}: expected an int from 1 to"
+                          f" {numba.config.NUMBA_NUM_THREADS} (NUMBA_NUM_THREADS)")
+
+
 def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.ndarray,
                         levels: Sequence[Levels], config: DetectorConfig | None = None,
-                        search_radius_px: int = 4) -> WindowDetections:
+                        search_radius_px: int = 4, threads: int = 1) -> WindowDetections:
     """Detect the predicted markers of every camera in windows read from the tiles.
 
     Args:
@@ -111,6 +119,10 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
             full search: `object_frame_levels`); never re-estimated here.
         config: detector settings (the full search's).
         search_radius_px: the peak is searched within +-this of the prediction [px].
+        threads: 1 = one thread (the default); n > 1 = the windows and blobs split over n
+            threads (numba prange), with the same results. Worker threads that slept
+            between frame sets must be woken, which on a loaded machine can take longer
+            than the work itself (benchmarks/bench_detect.py measures both).
     Returns the WindowDetections of irtrack.detect.windows.detect_windows (same statuses);
     the centroid of a found blob equals detect_object_frame's for an isolated blob.
     """
@@ -124,6 +136,7 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
         raise ShapeError(f"levels: expected {n_cams} (one per camera), found {len(levels)}")
     if search_radius_px < 1:
         raise ShapeError(f"search_radius_px = {search_radius_px}: expected >= 1")
+    check_threads(threads)
     if n_cams == 0:
         raise FrameError("detect_tile_windows: no frames")
     t = frames[0].tile_px
@@ -158,7 +171,8 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
                             np.full((n_cams, n_markers, 2), np.nan),
                             np.zeros((n_cams, n_markers), bool))
     patches = PatchScratch(*_patches(n_cams * n_markers, 2 * (cfg.window_radius_px + 2) + 1))
-    tile_windows_kernel(images, tile_cam, origins, cam_levels, pred, settings, results, patches)
+    tile_windows_kernel(images, tile_cam, origins, cam_levels, pred, settings, results, patches,
+                        int(threads))
     col = results.columns
     found = results.status == FOUND
     nan = np.where(found, 1.0, np.nan)

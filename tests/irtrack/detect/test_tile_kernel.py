@@ -38,11 +38,12 @@ from irtrack.detect.tile_pixels import (
     MODEL_U,
     MODEL_V,
     BlobModels,
-    BlobPatch,
     CameraPass,
     TileImages,
-    Window,
+    camera_pixels,
     fill_window,
+    model_profiles,
+    model_tables,
     opened,
     patch_pass,
     read_known,
@@ -64,11 +65,6 @@ def tile_images(frames) -> TileImages:
                   np.int32)
     lut[cams, origins[:, 1] // t, origins[:, 0] // t] = np.arange(len(tiles))
     return TileImages(tiles, lut, t, sizes)
-
-
-def no_models(n_markers=1, k=16) -> BlobModels:
-    return BlobModels(np.zeros((1, 4)), 0, np.zeros(n_markers, np.int64),
-                      np.zeros((2, n_markers, k)))
 
 
 @pytest.fixture(scope="module")
@@ -110,12 +106,12 @@ def test_fill_window_reads_the_frame_gather_windows_reads(scene):
     near = np.rint(uv).astype(int)[rng.integers(0, len(uv), 200)]
     centres = np.concatenate([rng.integers(-3, 203, (200, 2)),
                               near + rng.integers(-8, 9, (200, 2))])
-    cam = CameraPass(0, 8.0, lv.background_dn, lv.threshold_dn, lv.saturation_dn, False, 0)
+    pixels = camera_pixels(images, 0)
     out = np.empty((11, 11))
     want, valid = gather_windows(pasted, centres, 5)
     n_sent = 0
     for (cu, cv), w, ok in zip(centres, want, valid, strict=True):
-        fill_window(out, images, cam, int(cu), int(cv), no_models())
+        fill_window(out, pixels, int(cu), int(cv), 8.0)
         u = cu - 5 + np.arange(11)
         v = cv - 5 + np.arange(11)
         sent = ok & (images.lut[0][np.clip(v, 0, 199) // 8][:, np.clip(u, 0, 199) // 8] >= 0)
@@ -125,11 +121,11 @@ def test_fill_window_reads_the_frame_gather_windows_reads(scene):
     assert n_sent > 10000  # measured 14003 of the 48400 window pixels
 
 
-def test_fill_window_models_equal_impute(scene):
-    """With use_model, the unsent pixels of a window read background + the Gaussian models,
-    as object_frame.impute fills a mosaic: 16 blob models, 11 x 11 windows at every blob,
-    agreement <= 1e-13 DN (measured 1.8e-15 DN: numpy's and libm's exp may differ in
-    the last bit) and the sent pixels equal."""
+def test_patch_pass_models_equal_impute(scene):
+    """With use_model, the unsent pixels of a patch read background + the Gaussian models
+    (their tables and profiles), as object_frame.impute fills a mosaic: 16 blob models,
+    15 x 15 patches at every blob, agreement <= 1e-13 DN (measured 1.8e-15 DN: numpy's and
+    libm's exp may differ in the last bit) and the sent pixels equal."""
     img, lv, frame, uv = scene
     images = tile_images([frame])
     known = np.zeros(img.shape, bool)
@@ -144,16 +140,24 @@ def test_fill_window_models_equal_impute(scene):
     params = np.empty((n, 4))
     params[:, MODEL_U], params[:, MODEL_V] = blobs.uv_px.T
     params[:, MODEL_SIGMA], params[:, MODEL_AMPLITUDE] = blobs.sigma_px, blobs.amplitude_dn
-    models = BlobModels(params, radius, np.arange(n), np.zeros((2, n, 11)))
+    models = BlobModels(params, radius, np.zeros((2, n, 2 * radius + 1)))
+    model_tables(models, np.ones(n, bool))
     cam = CameraPass(0, 8.0, lv.background_dn, lv.threshold_dn, lv.saturation_dn, True, n)
-    out = np.empty((11, 11))
+    p = 15
+    known_px, unsent = np.empty((p, p)), np.empty((p, p), bool)
+    values, signal = np.empty((p, p)), np.empty((p, p))
+    profiles = np.zeros((2, n, p))
     worst = 0.0
     for cu, cv in np.rint(uv).astype(int):
-        fill_window(out, images, cam, int(cu), int(cv), models)
-        w = want[cv - 5:cv + 6, cu - 5:cu + 6]
-        k = known[cv - 5:cv + 6, cu - 5:cu + 6]
-        np.testing.assert_array_equal(out[k], w[k])
-        worst = max(worst, float(np.abs(out - w).max()))
+        read_known(known_px, unsent, camera_pixels(images, 0), int(cu), int(cv))
+        model_profiles(profiles, models, np.arange(n), n, int(cu) - 7, int(cv) - 7, p)
+        patch_pass(values, signal, known_px, unsent, cam, profiles)
+        w = want[cv - 7:cv + 8, cu - 7:cu + 8]
+        k = known[cv - 7:cv + 8, cu - 7:cu + 8]
+        np.testing.assert_array_equal(~unsent, k)
+        np.testing.assert_array_equal(values[k], w[k])
+        np.testing.assert_array_equal(signal, values - lv.background_dn)
+        worst = max(worst, float(np.abs(values - w).max()))
     assert worst <= 1e-13
 
 
@@ -174,12 +178,14 @@ def test_newton_centroid_equals_the_numpy_centroid():
     start = truth + rng.uniform(-0.5, 0.5, (n, 2))
     sigma_w = rng.uniform(1.0, 1.6, n)
     gain = rng.uniform(1.0, 3.0, n)
+    scratch = np.empty((4, 2 * r + 1))
     for steps, use_gain in ((1, False), (3, True)):
         xy, flux, var = np_centroid.newton_centroid(signal, offsets, start, sigma_w, steps,
                                                     gain if use_gain else None)
         for i in range(n):
-            x, y, f, v = newton_centroid(signal[i], offsets, start[i, 0], start[i, 1],
-                                         sigma_w[i], steps, gain[i] if use_gain else -1.0)
+            x, y, f, v = newton_centroid(signal[i], 0, 0, 2 * r + 1, start[i, 0], start[i, 1],
+                                         sigma_w[i], steps, gain[i] if use_gain else -1.0,
+                                         scratch)
             assert abs(x - xy[i, 0]) <= 1e-13 and abs(y - xy[i, 1]) <= 1e-13
             assert abs(f - flux[i]) <= 1e-13 * abs(flux[i])
             if not use_gain:
@@ -210,8 +216,8 @@ def test_bright_moments_equal_window_moments(scene):
     _, _, roundness = window_moments(np.maximum(signal, 0.0) * bright, offsets)
     n_saturated = 0
     for i in range(len(uv)):
-        area, peak, saturated, rnd = bright_moments(values[i], signal[i], lv.threshold_dn,
-                                                    lv.saturation_dn, offsets)
+        area, peak, saturated, rnd = bright_moments(values[i], signal[i], 0, 0, 11,
+                                                    lv.threshold_dn, lv.saturation_dn)
         assert area == bright[i].sum() and peak == values[i].max()
         assert saturated == float((bright[i] & (values[i] >= lv.saturation_dn)).any())
         assert abs(rnd - roundness[i]) <= 1e-13
@@ -231,16 +237,16 @@ def test_blob_centroid_equals_centroid_windows(scene):
     blobs = centroid_windows([img], np.zeros(len(uv), int), peaks, [lv.background_dn],
                              [lv.threshold_dn], [lv.saturation_dn])
     cam = CameraPass(0, 8.0, lv.background_dn, lv.threshold_dn, lv.saturation_dn, False, 0)
-    win = Window(np.empty((11, 11)), np.empty((11, 11)), np.arange(-5, 6, dtype=np.float64))
-    p = 15
+    p = 31  # +-3 r: every window of the centroid inside
     known, unsent = np.empty((p, p)), np.empty((p, p), bool)
+    values, signal = np.empty((p, p)), np.empty((p, p))
+    newton = np.empty((4, 11))
     out = np.zeros(N_COLUMNS)
     worst = 0.0
     for i, (pu, pv) in enumerate(peaks):
-        read_known(known, unsent, images, cam, int(pu), int(pv), no_models())
-        blob = BlobPatch(int(pu), int(pv), np.empty((p, p)), np.empty((p, p)))
-        patch_pass(blob, known, unsent, cam, no_models())
-        blob_centroid(out, blob, win, images, cam, no_models(), 1.5, 2)
+        read_known(known, unsent, camera_pixels(images, 0), int(pu), int(pv))
+        patch_pass(values, signal, known, unsent, cam, np.zeros((2, 1, p)))
+        assert blob_centroid(out, values, signal, newton, cam, int(pu), int(pv), 11, 1.5, 2)
         worst = max(worst, float(np.abs(out[[COL_U, COL_V]] - blobs.uv_px[i]).max()))
         assert out[COL_AREA] == blobs.area_px[i] and out[COL_PEAK] == blobs.peak_dn[i]
         assert out[COL_SATURATED] == bool(blobs.flags[i] & FLAG_SATURATED)

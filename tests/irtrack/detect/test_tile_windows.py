@@ -8,7 +8,7 @@ from irtrack.detect.levels import DetectorConfig
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
 from irtrack.detect.tile_windows import ObjectWindowTracker, detect_tile_windows
 from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION
-from irtrack.errors import ShapeError
+from irtrack.errors import ConfigError, ShapeError
 from irtrack.frames import ObjectFrame
 
 
@@ -111,6 +111,23 @@ def test_tile_windows_give_the_full_search_centroids(bare_scene):
     assert np.sqrt(np.mean(np.square(errs))) <= 0.025
 
 
+def test_threads_give_the_same_detections(bare_scene):
+    """The windows and blobs split over 2 threads (numba prange) give the serial results
+    bit for bit: statuses, centroids and every other column, 3 frame sets without the
+    guard ring (imputation passes too) and predictions off by N(0, 1.2 px)."""
+    rng = np.random.default_rng(7)
+    for f in (0, 4, 8):
+        frames, truth, _, _ = _frame_set(bare_scene, f)
+        levels = [object_frame_levels(fr) for fr in frames]
+        pred = truth.uv_px + rng.normal(0.0, 1.2, truth.uv_px.shape)
+        one = detect_tile_windows(frames, pred, levels)
+        two = detect_tile_windows(frames, pred, levels, threads=2)
+        for name in ("uv_px", "area_px", "peak", "roundness", "flags", "status", "peak_px",
+                     "first"):
+            np.testing.assert_array_equal(getattr(two, name), getattr(one, name))
+        assert (one.status == FOUND).sum() >= 130
+
+
 def test_statuses_and_shared_blob(scene):
     """NaN / off-sensor prediction -> NO_PREDICTION; empty sky -> LOST; two predictions on
     one blob -> one detection; a merged pair of LEDs -> AMBIGUOUS."""
@@ -149,6 +166,8 @@ def test_input_checks(scene):
         detect_tile_windows(frames, np.zeros((5, 27, 2)), levels[:2])
     with pytest.raises(ShapeError, match="search_radius_px"):
         detect_tile_windows(frames, np.zeros((5, 27, 2)), levels, search_radius_px=0)
+    with pytest.raises(ConfigError, match="threads = 0"):
+        detect_tile_windows(frames, np.zeros((5, 27, 2)), levels, threads=0)
     with pytest.raises(ShapeError, match="full_frame_every"):
         ObjectWindowTracker(["a"], full_frame_every=0)
 
