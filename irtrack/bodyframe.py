@@ -91,20 +91,24 @@ def fit_body_frame(points_world_mm: np.ndarray, layout: MarkerLayout,
     """F_B from measured marker positions (n_markers, 3) [mm], NaN where missing.
 
     Kabsch fit of the reference F_B coordinates (default nominal) of `indices`
-    (default the F_B triad) to their measured positions; returns None when any of
-    the triad is missing (the pose is then unknown for this frame).
+    (default the F_B triad) to their measured positions; returns None when the markers
+    measured do not pin the pose (the pose is then unknown for this frame): any of the
+    triad missing, unless `indices` holds more markers (the rigid fit) of which at
+    least three not on one line (spread >= 1 mm) are measured, e.g. a dead wing-box LED.
     """
     points_world_mm = np.asarray(points_world_mm, dtype=np.float64)
     if points_world_mm.shape != (len(layout), 3):
         raise ShapeError(f"points_world_mm: expected shape ({len(layout)}, 3) but found"
                          f" {points_world_mm.shape}")
-    if not np.isfinite(points_world_mm[layout.body_frame_indices]).all():
-        return None
     idx = layout.body_frame_indices if indices is None else indices
     measured = points_world_mm[idx]
     ref = layout.body_mm if reference_body_mm is None else reference_body_mm
     ok = ~np.isnan(measured[:, 0])
     nominal, measured = ref[idx][ok], measured[ok]
+    if not np.isfinite(points_world_mm[layout.body_frame_indices]).all() and (
+            len(idx) <= 3 or len(nominal) < 3
+            or np.linalg.svd(nominal - nominal.mean(axis=0), compute_uv=False)[1] < 1.0):
+        return None
     R, t = kabsch(nominal, measured)
     resid = nominal @ R.T + t - measured
     rms = float(np.sqrt(np.mean(np.sum(resid**2, axis=1))))

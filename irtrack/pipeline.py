@@ -29,7 +29,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from irtrack.bodyframe import Baseline, BodyFrame, WingShape, check_body_frame_markers
+from irtrack.bodyframe import (
+    Baseline,
+    BodyFrame,
+    WingShape,
+    check_body_frame_markers,
+    fit_indices,
+)
 from irtrack.correspond import CorrespondConfig, correspond, match_predictions
 from irtrack.detections import Detections
 from irtrack.errors import ConfigError, FrameError
@@ -66,7 +72,9 @@ class TrackerConfig:
         gate_sigma: gate growth in position standard deviations of the prediction.
         gate_mm: minimum 3-D gate between a measurement and its prediction [mm].
         pickup_gate_mm: gate of lost markers found again from their F_B position [mm].
-        max_view_error_px: bad-view rejection threshold [px].
+        max_view_error_px: bad-view rejection threshold [px]; None = the correspondence's
+            reproj_tol_px (from the calibration's error: a ghost 2.5 px beside a marker that
+            one camera misses pulls its view's error to ~2 px, so a looser one lets it in).
         max_gap_frames: frame sets bridged by the prediction before a marker is lost.
         acquire_gate_mm: gate of the nominal-layout assignment at acquisition [mm].
         triad_tol_mm: tolerance on the wing-box triad distances [mm].
@@ -93,7 +101,7 @@ class TrackerConfig:
     gate_sigma: float = 6.0
     gate_mm: float = 1.5
     pickup_gate_mm: float = 30.0
-    max_view_error_px: float = 2.0
+    max_view_error_px: float | None = None
     max_gap_frames: int = 10
     acquire_gate_mm: float = 40.0
     triad_tol_mm: float = 3.0
@@ -106,6 +114,8 @@ class TrackerConfig:
         for name in ("gate_px", "gate_sigma", "gate_mm", "pickup_gate_mm", "max_view_error_px",
                      "acquire_gate_mm", "triad_tol_mm"):
             v = getattr(self, name)
+            if v is None and name == "max_view_error_px":
+                continue
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(f"TrackerConfig.{name} must be > 0, found {v!r}")
         if self.object_frames not in ("tile_windows", "windows", "tiles"):
@@ -179,6 +189,10 @@ class Tracker:
         self.correspond_config = self.config.correspond or CorrespondConfig.from_calibration(
             rig.metadata)
         self.arrays = RigArrays.from_rig(rig)
+        self.max_view_error_px = (self.correspond_config.reproj_tol_px
+                                  if self.config.max_view_error_px is None
+                                  else self.config.max_view_error_px)
+        self._fit_idx = fit_indices(layout, self.config.body_frame_fit)
         self.baseline = baseline or Baseline(layout, fit=self.config.body_frame_fit)
         n = len(layout)
         self.kalman = MarkerKalman(n, self.config.kalman)
@@ -346,7 +360,7 @@ class Tracker:
             match = match_predictions(ra, obs, expected, gate_px)
             t, timing["match"] = _lap(t)
             tri = triangulate(ra, match.normalised, iterations=cfg.refine_iterations,
-                              max_view_error_px=cfg.max_view_error_px, start_world_mm=expected)
+                              max_view_error_px=self.max_view_error_px, start_world_mm=expected)
             X = tri.points_world_mm
             d = X - expected
             ok = d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2 <= gate_mm**2  # NaN -> False
@@ -369,9 +383,9 @@ class Tracker:
                     unlabeled = self._pickup(obs, free, expected, gate_mm, missing, points,
                                              reproj, n_views, flags)
                     t, timing["pickup"] = _lap(t)
-        if not np.isfinite(points[self.layout.body_frame_indices, 0]).all() and \
-                not self.kalman.active[self.layout.body_frame_indices].all():
-            # no wing: acquire from scratch
+        known = np.isfinite(points[self._fit_idx, 0]) | self.kalman.active[self._fit_idx]
+        if not known.all() and (len(self._fit_idx) <= 3 or known.sum() < 3):
+            # no wing (the F_B fit's markers neither measured nor tracked): acquire
             mode = "acquire"
             unlabeled = self._acquire(obs, counts, points, reproj, n_views, flags)
             t, timing["acquire"] = _lap(t)
