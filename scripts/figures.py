@@ -42,7 +42,25 @@ def _steps() -> dict[str, list[str]]:
         "accuracy": [py, str(ROOT / "benchmarks" / "accuracy.py"), "--seeds",
                      str(ACCURACY_SEEDS), "--json", str(OUT / "accuracy.json")]
         + (["--own-calibration", own] if own else []),
+        **{f"bench_{name}": [py, str(ROOT / "benchmarks" / f"bench_{name}.py")]
+           for name in BENCHMARKS},
     }
+
+
+# benchmarks whose printed figures (medians, ratios against a baseline in the same run) the
+# README shows as printed
+BENCHMARKS = ("track", "render", "detect", "controller", "loop", "calibrate", "sweep")
+
+
+def speed_md() -> list[str]:
+    lines = ["Speed, each benchmark's own output (medians; ratios against a baseline measured in"
+             " the same run):", ""]
+    for name in BENCHMARKS:
+        path = OUT / f"bench_{name}.txt"
+        if path.is_file():
+            lines += [f"`python benchmarks/bench_{name}.py`:", "", "```",
+                      *path.read_text().rstrip().splitlines(), "```", ""]
+    return lines
 
 
 def _load(name: str) -> dict | None:
@@ -150,7 +168,8 @@ def render() -> str:
              f" ({os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f} at the end).",
              "", *accuracy_md(_load("accuracy")), "", *loop_md(_load("loop")), "",
              *table_md(_load("table_model"), "Control, measurement-model sensor"), "",
-             *table_md(_load("table_vision"), "Control through the cameras"), "", END]
+             *table_md(_load("table_vision"), "Control through the cameras"), "",
+             *speed_md(), END]
     return "\n".join(parts)
 
 
@@ -180,7 +199,13 @@ def main(argv=None) -> int:
             command = _steps()[name]  # rebuilt: a step may use an earlier step's output
             print(f"figures: {name}: {' '.join(command)}", flush=True)
             t0 = time.perf_counter()
-            if subprocess.run(command, cwd=ROOT).returncode:
+            capture = name.startswith("bench_")
+            done = subprocess.run(command, cwd=ROOT, text=True,
+                                  stdout=subprocess.PIPE if capture else None)
+            if capture:
+                print(done.stdout, end="")
+                (OUT / f"{name}.txt").write_text(done.stdout)
+            if done.returncode:
                 print(f"figures: step {name} failed", file=sys.stderr)
                 return 1
             print(f"figures: {name} took {time.perf_counter() - t0:.0f} s", flush=True)
