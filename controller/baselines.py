@@ -160,8 +160,8 @@ class BacklashInverse:
     across the play faster (the dwell of the output at a reversal is shorter). width_deg (m,)
     or scalar: play at the servo, deg (e.g. from ``estimate_backlash_width``). The wrapped
     controller (and its model) sees only u; attributes not defined here are forwarded to it.
-    The servo command u + compensation is held to the inner controller's InputLimits (range
-    and rate per sample).
+    The servo command u + compensation is held to the inner controller's range; its change per
+    sample is bounded by ``max_step_deg``.
     """
 
     def __init__(
@@ -249,11 +249,20 @@ class BacklashInverse:
         if due:
             self.compensation_deg = self.compensation_deg + np.sum(due, axis=0)
         self._n += 1
-        # the servo command stays inside the inner controller's limits, rate included: a jump
-        # across the play faster than the servo's rate is spread over the next samples
-        prev = np.zeros(self.inner.m) if self._last_out is None else self._last_out
-        self._last_out = self.inner.limits.apply(prev, u + self.compensation_deg)
+        lim = self.inner.limits
+        self._last_out = np.clip(u + self.compensation_deg, lim.u_min_deg, lim.u_max_deg)
         return self._last_out.copy()
+
+    @property
+    def max_step_deg(self) -> float:
+        """Bound on the servo command's change per sample, deg: the inner controller's rate
+        limit plus the largest change of the compensation in one sample (the play's width
+        times the shaper's summed |fractions|). The jump across the play is deliberately
+        faster than the rate limit: the servo crosses the play at its own top rate (spread
+        over the samples by the rate limit, the vision loop's RMS error doubled, 0.28 ->
+        0.52 mm at omega 3 rad/s)."""
+        jump = 2.0 * float(self.half_deg.max()) * sum(abs(f) for f, _ in self.shaper)
+        return self.inner.limits.du_max_deg + jump
 
 
 def _travel_flip(direction: np.ndarray, cum: np.ndarray, travel_deg: float,

@@ -139,6 +139,7 @@ class IncrementalModel:
         self._eps_ms = np.zeros(p)  # running mean square of the accepted a-priori errors
         self._rejected_run = 0
         self.n_outliers = 0  # samples rejected by the outlier gate
+        self.n_non_finite = 0  # samples whose update would have made Theta non-finite
 
     @property
     def cov(self) -> np.ndarray:
@@ -251,6 +252,9 @@ class IncrementalModel:
         # (on Theta^T, rows of length n; the same products and sums as np.outer, bit for bit)
         dtheta_t = self._dtheta_t
         np.multiply((eps / denom)[:, None], cov_z, out=dtheta_t)
+        if not np.isfinite(dtheta_t).all():  # an overflowing sample: no update on it
+            self.n_non_finite += 1
+            return np.full(self.p, np.nan)
         theta_t = theta.T
         np.add(theta_t, dtheta_t, out=theta_t)
         # eq. (18): Cov - Cov z z^T Cov / denom = scale (Q - (scale / denom) Qz (Qz)^T)
