@@ -31,6 +31,7 @@ import os
 import shutil
 import signal
 import stat
+import tempfile
 import threading
 import tomllib
 from collections.abc import Callable, Iterable, Iterator
@@ -133,10 +134,39 @@ def check_output(path: str | os.PathLike, what: str = "output",
     if not folder.is_dir():
         raise OutputError(f"cannot write {what} {path}: {folder} is not a folder; choose"
                           " another path")
-    if not os.access(folder, os.W_OK | os.X_OK):
+    if not os.access(folder, os.W_OK | os.X_OK) or not _can_create_in(folder):
         raise OutputError(f"cannot write {what} {path}: folder {folder} is not writable;"
                           " choose another path")
     return path
+
+
+def check_folder(path: str | os.PathLike, what: str = "output folder") -> Path:
+    """Raise OutputError unless `path` is (or can be made) a writable folder."""
+    path = Path(path)
+    if (path.exists() or path.is_symlink()) and not path.is_dir():
+        raise OutputError(f"{what} {path} is not a folder; give a folder, e.g. {path.name}_dir")
+    folder = path.absolute()
+    while not folder.exists() and folder != folder.parent:  # missing folders are created
+        folder = folder.parent
+    if not folder.is_dir():
+        raise OutputError(f"cannot write {what} {path}: {folder} is not a folder; choose"
+                          " another path")
+    if not os.access(folder, os.W_OK | os.X_OK) or not _can_create_in(folder):
+        raise OutputError(f"cannot write {what} {path}: folder {folder} is not writable;"
+                          " choose another path")
+    return path
+
+
+def _can_create_in(folder: Path) -> bool:
+    """Whether a file can be created in `folder` (tried: modes alone do not tell for root,
+    an immutable folder or a read-only mount)."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".irtrack-probe-", dir=folder)
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(name)
+    return True
 
 
 def _same_file(a: Path, b: Path) -> bool:

@@ -7,7 +7,7 @@ CalibrationError, one line naming the file, the field and the fix, for:
 - a calibration file (``--calibration`` or the scenario's ``calibration``) for the vision
   sensor that does not describe the simulated rig: other camera names or sizes, or views
   of the wing that do not agree (another rig's calibration, cameras that moved);
-- ``--plots`` that is not a folder, ``--json`` and ``--rrd`` naming one file.
+- ``--plots`` that is not a writable folder, ``--json`` and ``--rrd`` naming one file.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from irtrack.errors import CalibrationError, ConfigError
-from irtrack.files import load_toml
+from irtrack.files import check_folder, load_toml
 from irtrack.values import flag, is_number, number
 
 LINK_NYQUIST_RAD_S = round(math.pi * 60.0, 1)  # as run_options' --omega
@@ -132,10 +132,7 @@ def check_inputs(args, given: set[str]) -> None:
     if getattr(args, "dark_camera", None) and not getattr(args, "scenario", None):
         _check_dark_time(args)
     if getattr(args, "plots", None):
-        plots = Path(args.plots)
-        if (plots.exists() or plots.is_symlink()) and not plots.is_dir():
-            raise ConfigError(f"--plots {plots} is not a folder; give a folder for the PNG"
-                         " figures, e.g. --plots figs")
+        check_folder(args.plots, "--plots")
     json, rrd = getattr(args, "json", None), getattr(args, "rrd", None)
     if json and rrd and Path(json).absolute() == Path(rrd).absolute():
         raise ConfigError(f"--json and --rrd are the same file {json}; give each output its own"

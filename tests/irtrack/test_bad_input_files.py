@@ -5,6 +5,7 @@ every TOML reader uses."""
 
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -17,6 +18,8 @@ from irtrack.errors import ConfigError, OutputError
 from irtrack.files import (
     Outputs,
     Terminated,
+    check_folder,
+    check_output,
     interrupt_status,
     read_text,
     sigterm_as_interrupt,
@@ -148,3 +151,46 @@ def test_text_and_flag():
     for bad in ("yes", 1, 0.0):
         with pytest.raises(ConfigError, match="expected true or false"):
             flag(bad, "k", error=ConfigError)
+
+
+@pytest.fixture
+def readonly_dir(tmp_path):
+    """A folder nobody may write into: chmod 555, and for root (who ignores modes) the
+    immutable attribute."""
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    immutable = os.geteuid() == 0 and shutil.which("chattr") is not None and subprocess.run(
+        ["chattr", "+i", str(folder)], capture_output=True).returncode == 0
+    if os.geteuid() == 0 and not immutable:
+        folder.chmod(0o755)
+        pytest.skip("root ignores file modes and chattr is not available here")
+    yield folder
+    if immutable:
+        subprocess.run(["chattr", "-i", str(folder)])
+    folder.chmod(0o755)
+
+
+def test_a_read_only_folder_is_found_before_any_work(readonly_dir):
+    """Modes alone do not tell (root, an immutable folder, a read-only mount): creating a
+    file is tried, and nothing is left of the try."""
+    with pytest.raises(OutputError, match="not writable"):
+        check_output(readonly_dir / "m.csv", "--out")
+    with pytest.raises(OutputError, match="not writable"):
+        check_folder(readonly_dir / "figs", "--plots")
+    with pytest.raises(OutputError, match="not writable"):
+        check_folder(readonly_dir, "--plots")
+    assert not list(readonly_dir.iterdir())
+
+
+def test_check_folder_takes_folders_new_or_existing_and_nothing_else(tmp_path):
+    assert check_folder(tmp_path / "new" / "figs") == tmp_path / "new" / "figs"
+    assert check_folder(tmp_path) == tmp_path
+    (tmp_path / "f").write_text("x")
+    for bad in (tmp_path / "f", "/dev/null"):
+        with pytest.raises(OutputError, match="is not a folder"):
+            check_folder(bad, "--plots")
+    (tmp_path / "dangling").symlink_to(tmp_path / "missing")
+    with pytest.raises(OutputError, match="is not a folder"):
+        check_folder(tmp_path / "dangling")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "f"]
