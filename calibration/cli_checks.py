@@ -12,7 +12,9 @@ from calibration.sightings import Sightings
 from irtrack.errors import IrtrackError
 from irtrack.files import read_text
 
-MAX_PIXEL = 1e5  # a sighting further from the image than this is not a pixel
+MAX_PIXEL = 1e5  # a sighting, focal length or image side beyond this is not a camera's
+MAX_NOISE_PX = 10.0  # centroid noise
+MAX_SIGMA_MM = 10.0  # wand length or survey sigma
 
 
 class OptionError(IrtrackError):
@@ -36,6 +38,7 @@ def check_numbers(args) -> None:
     for flag, value, ok, expected in checks:
         if not ok:
             raise OptionError(f"{flag} {value}: expected {expected}")
+    _check_upper_bounds(args)
     if args.demo:
         ignored = [f for f, v in (("--initial", args.initial), ("--focal-px", args.focal_px),
                                   ("--image-size", args.image_size), ("--ground", args.ground),
@@ -44,6 +47,31 @@ def check_numbers(args) -> None:
         if ignored:
             raise OptionError(f"{ignored[0]} does not apply to --demo (it makes its own rig,"
                               " wand and ground square); drop it")
+
+
+def _check_upper_bounds(args) -> None:
+    """Values no camera or wand has (their lower bounds are cli.py's to check)."""
+    for flag, value, high, unit in (("--noise-px", args.noise_px, MAX_NOISE_PX, "px"),
+                                    ("--wand-sigma-mm", args.wand_sigma_mm, MAX_SIGMA_MM, "mm"),
+                                    ("--target-sigma-mm", args.target_sigma_mm, MAX_SIGMA_MM,
+                                     "mm")):
+        if value is not None and np.isfinite(value) and value > high:
+            raise OptionError(f"{flag} {value:g}: expected at most {high:g} {unit}")
+    if args.focal_px not in (None, "auto"):
+        try:
+            f = float(args.focal_px)
+        except ValueError:
+            f = None  # cli.py says what is wrong with it
+        if f is not None and np.isfinite(f) and f > MAX_PIXEL:
+            raise OptionError(f"--focal-px {args.focal_px}: expected at most {MAX_PIXEL:g} px")
+    if args.image_size:
+        try:
+            sides = [int(v) for v in args.image_size.lower().split("x")]
+        except ValueError:
+            sides = []  # cli.py says what is wrong with it
+        if any(v > MAX_PIXEL for v in sides):
+            raise OptionError(f"--image-size {args.image_size}: at most {MAX_PIXEL:g} px a"
+                              " side")
 
 
 def check_csv_inputs(args) -> None:

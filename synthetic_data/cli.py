@@ -27,6 +27,7 @@ DEFAULT_GHOST_RATIO = 0.3
 MAX_SIDE_PX = 8192
 MAX_CAMERAS = 64
 MAX_FRAMES = 100_000
+MAX_WAND_MM = 5000.0
 
 
 class _Parser(argparse.ArgumentParser):
@@ -78,10 +79,14 @@ def _bounded_int(what: str, high: int):
 
 def _offsets(text: str) -> tuple[float, ...]:
     try:
-        return tuple(float(v) for v in text.split(","))
+        offsets = tuple(float(v) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"{text!r} is not a list of offsets; use e.g. 0,166,500") from None
+    if any(abs(v) > MAX_WAND_MM for v in offsets):
+        raise argparse.ArgumentTypeError(f"{text!r}: offsets within +-{MAX_WAND_MM:g} mm, e.g."
+                                         " 0,166,500")
+    return offsets
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -146,8 +151,9 @@ def _main(argv: list[str] | None) -> int:
             changes["led_intensity"] = args.intensity
         if args.ghosts:
             changes["ghost_ratio"] = args.ghosts
-        if args.ghosts < 0:
-            parser.error(f"--ghosts {args.ghosts:g}: the ghost ratio must be >= 0")
+        if not 0 <= args.ghosts <= 1:
+            parser.error(f"--ghosts {args.ghosts:g}: the ghost ratio (a fraction of the LED's"
+                         " flux) must be 0 to 1, e.g. --ghosts 0.3")
         sensor = replace(sensor, **changes) if changes else sensor
         config = DatasetConfig(
             out_dir=args.out, n_frames=args.frames, fps=args.fps, seed=args.seed,

@@ -105,8 +105,9 @@ class SensorModel:
         check("bit_depth", integer=True, low=8, high=16)
         for name in ("background_dn", "read_noise_dn", "gain_dn_per_electron",
                      "hot_pixels_per_megapixel", "aperture_mm", "led_diameter_mm",
-                     "led_flux_dn", "ghost_ratio", "isotropic_fraction"):
+                     "led_flux_dn", "isotropic_fraction"):
             check(name, low=0)
+        check("ghost_ratio", low=0, high=1)  # a reflection carries part of the LED's flux
         for name in ("psf_sigma_px", "focus_distance_mm", "exposure_s", "ghost_sigma_scale",
                      "psf_truncation_sigma", "visible_min_peak_dn"):
             check(name, above=0)

@@ -37,6 +37,8 @@ def _one_line(capsys, *words):
     (["--ground", "g.csv"], ["--ground does not apply to --demo"]),
     (["--initial", "c.toml"], ["--initial does not apply to --demo"]),
     (["--max-frames", "10"], ["--max-frames does not apply to --demo"]),
+    (["--noise-px", "1e300"], ["--noise-px 1e+300: expected at most 10 px"]),
+    (["--wand-sigma-mm", "1e300"], ["--wand-sigma-mm", "at most 10 mm"]),
 ])
 def test_bad_numbers_and_options_the_demo_ignores_are_one_line(tmp_path, capsys, extra,
                                                                words):
@@ -68,6 +70,9 @@ BLOBS = ["--no-wand", "--focal-px", "2000", "--image-size", "2048x2048"]
                                           for c in range(3)), [], ["up to 1e+300 px"]),
     ("frame,camera,u_px,v_px\n0,cam0,1,2\n0,cam1,1,2\n", ["--max-frames", "-3"],
      ["--max-frames -3"]),
+    ("frame,camera,u_px,v_px\n0,cam0,1,2\n", ["--focal-px", "1e300"], ["--focal-px 1e300"]),
+    ("frame,camera,u_px,v_px\n0,cam0,1,2\n", ["--image-size", "100000000x100000000"],
+     ["at most 100000 px a side"]),
 ])
 def test_bad_detection_files_are_one_line(tmp_path, capsys, content, extra, words):
     csv = tmp_path / "b.csv"

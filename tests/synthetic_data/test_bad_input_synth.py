@@ -31,6 +31,7 @@ from synthetic_data.sensor_model import SensorModel
     ("object_threshold_dn = 'x'\n", "object_threshold_dn"),
     ("background_dn = true\n", "background_dn: .*found True"),
     ("object_guard_ring = 1\n", "object_guard_ring: expected true or false"),
+    ("ghost_ratio = 2.0\n", "ghost_ratio: expected a finite number >= 0 and <= 1"),
     ("sensor = 5\n", "sensor must be a table"),
 ])
 def test_bad_sensor_file_is_one_error_naming_file_and_key(tmp_path, text, match):
@@ -68,6 +69,8 @@ def test_bad_plant_file_is_one_error_naming_file_and_key(tmp_path, old, new, mat
     (["--cameras", "1000"], ["at most 64 cameras"]),
     (["--frames", "100000000"], ["at most 100000 frames"]),
     (["--frames", "abc"], ["invalid int value"]),
+    (["--ghosts", "1e300"], ["--ghosts 1e+300", "0 to 1"]),
+    (["--scenario", "wand", "--wand-offsets", "0,1,1e300"], ["within +-5000 mm"]),
     (["--scenario", "wand", "--ground-frames", "1000000000"], ["at most 100000 ground"]),
     (["--sensor", "{tmp}"], ["is a folder"]),
     (["--sensor", "{tmp}/se.toml"], ["bit_depth"]),
