@@ -79,7 +79,10 @@ def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None
     np.minimum.at(gy0, tile_label, cell[:, 1])
     np.maximum.at(gx1, tile_label, cell[:, 0])
     np.maximum.at(gy1, tile_label, cell[:, 1])
-    margin = cfg.window_radius_px + 2
+    # a margin of whole cells, so that the mosaic's grid of cluster cells (seeds.cluster_points)
+    # is the sensor's when tiles are whole cells: the groups do not depend on the layout
+    cell = cfg.cluster_cell_px
+    margin = -(-(cfg.window_radius_px + 2) // cell) * cell
     # mosaic: groups stacked vertically, each with its own margin of background
     heights = (gy1 - gy0 + 1) * t + 2 * margin
     widths = (gx1 - gx0 + 1) * t + 2 * margin

@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.object_frame import IMPUTE_EXTRA_PX
 from irtrack.detect.tile_centroid import (
     COL_AMPLITUDE,
@@ -110,6 +111,22 @@ class PatchScratch(NamedTuple):
 
     known: np.ndarray
     unsent: np.ndarray
+
+
+def camera_levels(ts, levels) -> CameraLevels:
+    """CameraLevels of a tile set (irtrack.detect.tile_set.TileSet) and its cameras' Levels
+    (None: background 0, nothing bright)."""
+    lv = [lv or Levels(0.0, 0.0, np.inf, np.inf) for lv in levels]
+    return CameraLevels(ts.fill_dn.copy(), np.array([x.background_dn for x in lv], np.float64),
+                        np.array([x.threshold_dn for x in lv], np.float64),
+                        np.array([x.saturation_dn for x in lv], np.float64))
+
+
+def kernel_settings(cfg: DetectorConfig, search_radius_px: int = 4) -> KernelSettings:
+    """DetectorConfig -> the kernels' KernelSettings."""
+    return KernelSettings(int(search_radius_px), cfg.window_radius_px, float(cfg.window_sigma_px),
+                          cfg.n_iterations, float(cfg.merge_roundness), cfg.object_impute_rounds,
+                          3.0 * cfg.window_sigma_px)
 
 
 # ---------------------------------------------------------------- all windows of a set

@@ -7,10 +7,11 @@ the sensor holding LED light, one per camera), (n_cams, n_markers, 2) predicted 
 roundness and flags, NaN where not FOUND. Pixels are OpenCV (u, v), centre of the
 top-left pixel = (0, 0).
 
-The full search of an object frame (irtrack.detect.object_frame.detect_object_frame)
-reads every tile; once markers are tracked, `detect_tile_windows` reads only the pixels
-of small windows around their predicted positions, for all cameras and markers in one
-compiled call (irtrack.detect.tile_kernel): the peak search and blob checks of
+The full search of an object frame (irtrack.detect.tile_search, the compiled twin of
+irtrack.detect.object_frame.detect_object_frame) reads every tile; once markers are
+tracked, `detect_tile_windows` reads only the pixels of small windows around their
+predicted positions, for all cameras and markers in one compiled call
+(irtrack.detect.tile_kernel): the peak search and blob checks of
 irtrack.detect.windows.detect_windows, the centroid of
 irtrack.detect.centroid.centroid_windows and the imputation of unsent pixels of
 detect_object_frame. So an isolated blob gets the same centroid as the full object-frame
@@ -20,13 +21,14 @@ imputation rounds, which could not change it: one centroid pass, equal to the wh
 frame's (tested to 1e-6 px).
 
 `ObjectWindowTracker` adds the fallback policy of irtrack.detect.windows.WindowTracker
-for object frames: full search (detect_object_frame) of every camera without
-predictions or without levels yet; otherwise windows, the full search of a camera in
-which a marker seen in the previous set is lost or ambiguous, and of each camera every
-`full_frame_every` sets, staggered (camera c at sets k with (k + c * period // n_cams)
-% period == 0), so no single set pays for all cameras at once.
-A marker a camera does not see (out of the LED's cone, occluded) does not force a full
-search every set: it is looked for again at the next periodic refresh.
+for object frames: full search of every camera without predictions or without levels
+yet; otherwise windows, the full search of a camera in which a marker seen in the
+previous set is lost or ambiguous, and the full search of each camera every
+`full_frame_every` sets instead of its windows, staggered (camera c at sets k with
+(k + c * period // n_cams) % period == 0), so no single set pays for all cameras at once.
+A camera's compiled full search costs about what its windows cost, so those sets are not
+late. A marker a camera does not see (out of the LED's cone, occluded) does not force a
+full search every set: it is looked for again at the next periodic refresh.
 """
 
 from __future__ import annotations
@@ -50,43 +52,18 @@ from irtrack.detect.tile_centroid import (
     N_COLUMNS,
 )
 from irtrack.detect.tile_kernel import (
-    CameraLevels,
-    KernelSettings,
     PatchScratch,
     WindowResults,
+    camera_levels,
+    kernel_settings,
     tile_windows_kernel,
 )
-from irtrack.detect.tile_pixels import TileImages
-from irtrack.detect.windows import (
-    AMBIGUOUS,
-    FOUND,
-    LOST,
-    WindowDetections,
-    WindowPolicy,
-    assign,
-)
+from irtrack.detect.tile_search import search_object_frames
+from irtrack.detect.tile_set import TileSet, tile_set
+from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, WindowDetections, WindowPolicy
 from irtrack.detections import FLAG_EDGE, FLAG_SATURATED, Detections
 from irtrack.errors import ConfigError, FrameError, ShapeError
 from irtrack.frames import ObjectFrame
-
-
-@dataclass
-class _Scratch:
-    """The per-rig tile lookup grid, reused between frame sets (all -1 between calls)."""
-
-    lut: np.ndarray
-
-
-_SCRATCH: dict[tuple, _Scratch] = {}
-
-
-def _lut(n_cams: int, grid_h: int, grid_w: int) -> np.ndarray:
-    key = (n_cams, grid_h, grid_w)
-    scratch = _SCRATCH.get(key)
-    if scratch is None:
-        scratch = _SCRATCH[key] = _Scratch(np.full(key, -1, np.int32))
-    return scratch.lut
-
 
 _PATCHES: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
@@ -126,7 +103,6 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
     Returns the WindowDetections of irtrack.detect.windows.detect_windows (same statuses);
     the centroid of a found blob equals detect_object_frame's for an isolated blob.
     """
-    cfg = config or DetectorConfig()
     n_cams = len(frames)
     pred = np.asarray(predictions_uv_px, dtype=np.float64)
     if pred.ndim != 3 or pred.shape[0] != n_cams or pred.shape[2] != 2:
@@ -139,40 +115,23 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
     check_threads(threads)
     if n_cams == 0:
         raise FrameError("detect_tile_windows: no frames")
-    t = frames[0].tile_px
-    dtype = frames[0].tiles.dtype
-    for fr in frames:
-        if not isinstance(fr, ObjectFrame):
-            raise FrameError(f"expected ObjectFrames, found {type(fr).__name__}")
-        if fr.tile_px != t or fr.tiles.dtype != dtype or dtype not in (np.uint8, np.uint16):
-            raise FrameError(f"object frame '{fr.camera}': tiles {fr.tile_px} px {fr.tiles.dtype},"
-                             f" expected {t} px uint8/uint16 like '{frames[0].camera}'")
-    sizes = np.array([fr.size_px for fr in frames], dtype=np.int64)
-    counts = [len(fr.tiles) for fr in frames]
-    tiles = np.concatenate([fr.tiles for fr in frames]) if sum(counts) else np.zeros(
-        (0, t, t), dtype)
-    origins = (np.concatenate([fr.origins_px for fr in frames]).astype(np.int64)
-               if sum(counts) else np.zeros((0, 2), np.int64))
-    tile_cam = np.repeat(np.arange(n_cams), counts)
-    lut = _lut(n_cams, int(-(-sizes[:, 1].max() // t)), int(-(-sizes[:, 0].max() // t)))
-    images = TileImages(tiles, lut, t, sizes)
-    cam_levels = CameraLevels(
-        np.array([round(fr.background_dn) for fr in frames], dtype=np.float64),
-        np.array([lv.background_dn for lv in levels], dtype=np.float64),
-        np.array([lv.threshold_dn for lv in levels], dtype=np.float64),
-        np.array([lv.saturation_dn for lv in levels], dtype=np.float64))
-    settings = KernelSettings(int(search_radius_px), cfg.window_radius_px,
-                              float(cfg.window_sigma_px), cfg.n_iterations,
-                              float(cfg.merge_roundness), cfg.object_impute_rounds,
-                              3.0 * cfg.window_sigma_px)
-    n_markers = pred.shape[1]
+    return tile_windows(tile_set(frames), pred, levels, config, search_radius_px, threads)
+
+
+def tile_windows(ts: TileSet, pred: np.ndarray, levels: Sequence[Levels | None],
+                 config: DetectorConfig | None = None, search_radius_px: int = 4,
+                 threads: int = 1) -> WindowDetections:
+    """detect_tile_windows on a TileSet, arguments checked by the caller (a camera whose
+    levels are None must have no predictions)."""
+    cfg = config or DetectorConfig()
+    n_cams, n_markers = pred.shape[:2]
     results = WindowResults(np.full((n_cams, n_markers, N_COLUMNS), np.nan),
                             np.empty((n_cams, n_markers), np.int8),
                             np.full((n_cams, n_markers, 2), np.nan),
                             np.zeros((n_cams, n_markers), bool))
     patches = PatchScratch(*_patches(n_cams * n_markers, 2 * (cfg.window_radius_px + 2) + 1))
-    tile_windows_kernel(images, tile_cam, origins, cam_levels, pred, settings, results, patches,
-                        int(threads))
+    tile_windows_kernel(ts.images, ts.tile_cam, ts.origins_px, camera_levels(ts, levels), pred,
+                        kernel_settings(cfg, search_radius_px), results, patches, int(threads))
     col = results.columns
     found = results.status == FOUND
     nan = np.where(found, 1.0, np.nan)
@@ -184,60 +143,124 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
                             results.peak_px, results.first)
 
 
+@dataclass(frozen=True, eq=False)
+class ObjectStep:
+    """One frame set through ObjectWindowTracker.step.
+
+    Attributes:
+        cameras: camera names.
+        windows: WindowDetections of every camera (the searched cameras' rows
+            NO_PREDICTION), None when every camera was searched.
+        searched: {camera index: Detections of its full search}.
+    """
+
+    cameras: tuple
+    windows: WindowDetections | None
+    searched: dict
+
+    def detections(self) -> list[Detections]:
+        """Per camera every blob found: its full search's, or its windows' blobs in marker
+        order (a blob two windows share, once)."""
+        out = []
+        w = self.windows
+        for c, cam in enumerate(self.cameras):
+            if c in self.searched:
+                out.append(self.searched[c])
+                continue
+            keep = np.flatnonzero(w.first[c])
+            out.append(Detections(cam, w.uv_px[c, keep], w.area_px[c, keep], w.peak[c, keep],
+                                  w.roundness[c, keep], w.flags[c, keep]))
+        return out
+
+    def uv_px(self) -> list[np.ndarray]:
+        """Per camera the (n_c, 2) centroids [px] of `detections()`, in the same order."""
+        return [self.searched[c].uv_px if c in self.searched
+                else self.windows.uv_px[c, self.windows.first[c]]
+                for c in range(len(self.cameras))]
+
+
 @dataclass
 class ObjectWindowTracker(WindowPolicy):
     """Object-frame detection with tile windows and the full-search fallback policy.
 
     Attributes (beyond WindowPolicy's):
         full_frame_every: period of the full search of every camera [frame sets], >= 1;
-            default 125 (0.5 s at 250 FPS): one full search per camera and period, a
-            small share of the windows' cost (benchmarks/bench_detect.py); markers that
-            reappear near their prediction are found by the windows anyway, the refresh
-            is for far-off ones and the levels.
-        seen: (n_cams, n_markers) bool, markers each camera found in the last set.
+            default 125 (0.5 s at 250 FPS): markers that reappear near their prediction
+            are found by the windows anyway, the refresh is for far-off ones and the
+            levels.
+        threads: threads of the window kernel (detect_tile_windows; default 1).
+        seen: (n_cams, n_markers) bool, the markers each camera found in the last set
+            (after a full search: a blob within gate_px of the prediction).
     """
 
     full_frame_every: int = 125
+    threads: int = 1
     seen: np.ndarray | None = field(default=None, init=False)
 
-    def _full(self, c: int, frame: ObjectFrame) -> Detections:
-        self.levels[c] = object_frame_levels(frame, self.config)
-        self.n_full_frame += 1
-        return detect_object_frame(frame, self.config, self.levels[c])
+    def __post_init__(self):
+        super().__post_init__()
+        check_threads(self.threads)
 
-    def detect(self, frames: Sequence[ObjectFrame],
-               predictions_uv_px: np.ndarray | None = None) -> list[Detections]:
-        """Detections per camera of one frame set; predictions (n_cams, n_markers, 2) or
-        None (full search of every camera)."""
+    def _search(self, ts: TileSet, cameras: list[int]) -> dict[int, Detections]:
+        """Full search of `cameras`, their levels estimated afresh (the compiled search
+        when the tiles are whole cluster cells, else detect_object_frame)."""
+        for c in cameras:
+            self.levels[c] = object_frame_levels(ts.frames[c], self.config)
+        self.n_full_frame += len(cameras)
+        if ts.images.tile_px % self.config.cluster_cell_px:
+            return {c: detect_object_frame(ts.frames[c], self.config, self.levels[c])
+                    for c in cameras}
+        return search_object_frames(ts, cameras, self.levels, self.config)
+
+    def _seen(self, c: int, pred: np.ndarray, uv: np.ndarray) -> None:
+        """seen[c] <- a blob of uv (k, 2) within gate_px of each prediction (m, 2) [px]."""
+        if len(uv) == 0:
+            self.seen[c] = False
+            return
+        d = np.linalg.norm(pred[:, None, :] - uv[None, :, :], axis=2)
+        self.seen[c] = np.where(np.isnan(d), np.inf, d).min(axis=1) <= self.gate_px
+
+    def step(self, frames: Sequence[ObjectFrame],
+             predictions_uv_px: np.ndarray | None = None) -> ObjectStep:
+        """One frame set: windows and full searches by the policy; predictions (n_cams,
+        n_markers, 2) [px], NaN = none, or None (full search of every camera)."""
         n = len(self.cameras)
         if len(frames) != n:
             raise FrameError(f"expected {n} object frames (cameras {self.cameras}), found"
                              f" {len(frames)}")
-        n_markers = 0 if predictions_uv_px is None else np.asarray(predictions_uv_px).shape[1]
+        ts = tile_set(frames)
+        pred = None if predictions_uv_px is None else np.asarray(predictions_uv_px, float)
+        n_markers = 0 if pred is None else pred.shape[1]
         if self.seen is None or self.seen.shape != (n, n_markers):
             self.seen = np.zeros((n, n_markers), bool)
         if self.levels is None:
             self.levels = [None] * n
         k = self.n_sets
         self.n_sets += 1
-        if predictions_uv_px is None or any(lv is None for lv in self.levels):
-            dets = [self._full(c, fr) for c, fr in enumerate(frames)]
-            for c in range(n):
-                if n_markers:
-                    uv = assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,
-                                 self.gate_px)
-                    self.seen[c] = np.isfinite(uv[:, 0])
-            return dets
-        win = detect_tile_windows(frames, predictions_uv_px, self.levels, self.config,
-                                  self.search_radius_px)
-        dets = win.to_detections(self.cameras)
-        miss = self.seen & ((win.status == LOST) | (win.status == AMBIGUOUS))
-        self.seen = win.status == FOUND
-        # periodic refresh, staggered over the cameras (one set never searches them all)
+        if pred is None or any(lv is None for lv in self.levels):
+            searched = self._search(ts, list(range(n)))
+            if pred is not None:
+                for c in range(n):
+                    self._seen(c, pred[c], searched[c].uv_px)
+            return ObjectStep(tuple(self.cameras), None, searched)
+        # the periodic refresh, staggered over the cameras (one set never searches them
+        # all), replaces the camera's windows
         period = self.full_frame_every
         due = (k + (np.arange(n) * period) // n) % period == 0
-        for c in np.flatnonzero(miss.any(axis=1) | due):
-            dets[c] = self._full(c, frames[c])
-            uv = assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px, self.gate_px)
-            self.seen[c] = np.isfinite(uv[:, 0])
-        return dets
+        if due.any():
+            pred = pred.copy()
+            pred[due] = np.nan
+        win = tile_windows(ts, pred, self.levels, self.config, self.search_radius_px,
+                           self.threads)
+        miss = self.seen & ((win.status == LOST) | (win.status == AMBIGUOUS))
+        self.seen = win.status == FOUND
+        search = np.flatnonzero(miss.any(axis=1) | due).tolist()
+        searched = self._search(ts, search) if search else {}
+        for c in search:
+            self._seen(c, np.asarray(predictions_uv_px[c], float), searched[c].uv_px)
+        return ObjectStep(tuple(self.cameras), win, searched)
+
+    def detect(self, frames: Sequence[ObjectFrame],
+               predictions_uv_px: np.ndarray | None = None) -> list[Detections]:
+        """Detections per camera of one frame set (`step`'s)."""
+        return self.step(frames, predictions_uv_px).detections()
