@@ -13,6 +13,9 @@ beyond ``measurement_limit_mm`` in magnitude is rejected (taken as not measured)
 tracked output holds the command and is never fed to an identifier; a rejected extra output
 reaches ``_compute`` as NaN. A law that returns a non-finite command holds the last one. Every
 command leaves ``step`` inside the servo limits and the rate limit (``InputLimits.apply``).
+Missing samples: a controller with a model may coast (``_coast``: the law on the model's own
+prediction, nothing identified) for up to ``coast_samples`` samples in a row, then it holds;
+``coasting`` / ``held`` say which, ``n_coasted`` / ``n_held`` count them.
 """
 
 from __future__ import annotations
@@ -74,6 +77,7 @@ class Controller:
     # |y| beyond this is not a measurement of the plant (rejected like NaN); set it from the
     # plant's range (math.inf: every finite value is taken)
     measurement_limit_mm: float = math.inf
+    coast_samples: int = 0  # missing samples in a row run on the model's prediction (0: hold)
 
     def __init__(self, p: int, m: int, limits: InputLimits | None = None) -> None:
         self.p, self.m = int(p), int(m)
@@ -82,6 +86,9 @@ class Controller:
         self.held = False
         self.n_held = 0
         self.n_rejected = 0  # samples with an entry rejected as implausible (not NaN)
+        self.n_coasted = 0
+        self.coasting = False
+        self._missing_run = 0  # tracked outputs missing in the samples up to now, in a row
         self.n_bad_commands = 0  # non-finite commands of the law, replaced by the last one
 
     def step(
@@ -97,15 +104,27 @@ class Controller:
                     f"ref_preview must have shape (H+1, {self.p}), found {ref_preview.shape}"
                 )
         values = y.tolist()
+        self.coasting = False
         if not math.isfinite(sum(values)) or max(map(abs, values)) > self.measurement_limit_mm:
             y = self._screen(y)
             if not np.isfinite(y[: self.p]).all():
-                self.held = True
-                self.n_held += 1
-                self._on_missing()
-                return self.u.copy()
+                coast = self._missing_run < self.coast_samples
+                self._missing_run += 1
+                u_new = self._coast(y, y_ref, ref_preview) if coast else None
+                self.held = u_new is None
+                if self.held:
+                    self.n_held += 1
+                    self._on_missing()
+                    return self.u.copy()
+                self.coasting = True
+                self.n_coasted += 1
+                return self._commit(u_new)
+        self._missing_run = 0
         self.held = False
-        u_new = self._compute(y, y_ref, ref_preview)
+        return self._commit(self._compute(y, y_ref, ref_preview))
+
+    def _commit(self, u_new) -> np.ndarray:
+        """Take the law's command: a non-finite one holds the last; limits; hooks."""
         u_new = np.asarray(u_new, dtype=float)
         if not math.isfinite(sum(u_new.tolist())):
             self.n_bad_commands += 1
@@ -132,6 +151,11 @@ class Controller:
 
     def _on_missing(self) -> None:
         pass
+
+    def _coast(self, y, y_ref, ref_preview) -> np.ndarray | None:
+        """The command on a missing sample from the controller's own prediction, or None to
+        hold (the default)."""
+        return None
 
     def _after_commit(self) -> None:
         pass

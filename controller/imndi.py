@@ -341,6 +341,8 @@ class HorizonConfig:
     white noise on du after the warm-up. The excitation is band- and rate-limited so that the
     warm-up commands stay smooth enough for a servo: white noise of 1 deg per sample, through a
     backlash inverse that switches on every reversal, makes them jump 10-15 deg per sample.
+    coast_samples: missing samples in a row (after the warm-up) on which the law runs on the
+    model's own prediction of the outputs (nothing identified), before it holds.
     """
 
     window: int = 10
@@ -354,9 +356,12 @@ class HorizonConfig:
     exploration_rate_deg_s: float = 30.0
     exploration_std_closed_deg: float = 0.05
     dt_s: float = 1.0 / 60.0
+    coast_samples: int = 30
     seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.coast_samples < 0:
+            raise ControllerError(f"coast_samples must be >= 0, found {self.coast_samples}")
         if self.horizon < 1:
             raise ControllerError(f"horizon must be >= 1, found {self.horizon}")
         if self.du_penalty < 0:
@@ -391,6 +396,7 @@ class HorizonImndiController(_OnlineModelController):
         self.config = cfg = config or HorizonConfig()
         self.preview_steps = cfg.horizon
         self.n_extra = int(extra_outputs)
+        self.coast_samples = cfg.coast_samples
         self.model = IncrementalModel(p + self.n_extra, m, cfg.window, cfg.forgetting, cfg.cov0)
         self.rng = np.random.default_rng(cfg.seed)
         self.warmup_policy = warmup_policy
@@ -465,7 +471,6 @@ class HorizonImndiController(_OnlineModelController):
         return drawn
 
     def _compute(self, y, y_ref, ref_preview):
-        cfg = self.config
         self.last_eps = self.model.observe(y)
         self.n_samples += 1
         if not self.closed:
@@ -473,6 +478,22 @@ class HorizonImndiController(_OnlineModelController):
                 y[: self.p], y_ref, ref_preview
             )
             return base + self._excite()
+        return self._horizon_law(y, y_ref, ref_preview)
+
+    def _coast(self, y, y_ref, ref_preview):
+        """A missing sample after the warm-up: the model fills it with its prediction (no
+        update now or on the next sample) and the law runs on that prediction."""
+        if not self.closed or self.model.y_last is None:
+            return None
+        self.model.observe(np.full(self.model.p, np.nan))
+        self.last_eps = np.full(self.model.p, np.nan)
+        self.n_samples += 1
+        return self._horizon_law(self.model.y_last.copy(), y_ref, ref_preview)
+
+    def _horizon_law(self, y, y_ref, ref_preview):
+        """The increments that make the predicted outputs follow the reference over the
+        horizon (y (p + n_extra,) mm, the measured or predicted outputs); the first applied."""
+        cfg = self.config
         h = cfg.horizon
         if ref_preview is None or ref_preview.shape[0] < h + 1:
             target = np.tile(y_ref, (h, 1))
@@ -481,7 +502,13 @@ class HorizonImndiController(_OnlineModelController):
         y_free, s = self.predict_responses(y)
         err = (target - y_free).ravel()
         a = s.T @ s + cfg.du_penalty * np.eye(h * self.m)
-        plan = np.linalg.solve(a, s.T @ err)
+        rhs = s.T @ err
+        try:
+            if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
+                raise np.linalg.LinAlgError("non-finite normal equations")
+            plan = np.linalg.solve(a, rhs)
+        except np.linalg.LinAlgError:  # a model thrown off by garbage: the base holds
+            return np.full(self.m, np.nan)
         self.planned_du = plan.reshape(h, self.m)  # du[t..t+H-1], deg
         du = plan[: self.m]
         if cfg.exploration_std_closed_deg > 0:

@@ -12,8 +12,9 @@ deg). The regressor is z_t = [Ybar[t]; Ubar[t]] (N(p+m),) and the parameter matr
 Theta = [F^T; G^T] (N(p+m), p), so that dy_hat[t+1]^T = z_t^T Theta.
 
 Missing data: a NaN measurement is never fed to the identifier; the model fills the gap with its
-own prediction and skips the update that would use it (a sample with some outputs missing keeps
-the increments of the others).
+own prediction and skips the update that would use it; a sample with some outputs missing
+keeps the increments of the others and fills the missing ones with the prediction (their error
+zero), so that a dead sensor channel does not stop the identification of the rest.
 
 Outliers (opt-in, ``outlier_sigma``): a sample whose a-priori error exceeds outlier_sigma times the
 running RMS of the accepted errors is rejected like a missing one (no update on it or on the next
@@ -177,10 +178,14 @@ class IncrementalModel:
         y = np.asarray(y, dtype=float)
         if np.isfinite(y).all():
             return self.observe_finite(y, identify)
+        seen = np.isfinite(y)
+        if self.y_last is not None and seen.any() and self._z_ready:
+            # some outputs measured: the others take the model's prediction (zero error), so
+            # that the identifier keeps learning from the measured ones
+            return self.observe_finite(np.where(seen, y, self.y_last + self.z @ self.theta),
+                                       identify)
         if self.y_last is not None:
             dy = self.z @ self.theta if self._z_ready else np.zeros(self.p)
-            seen = np.isfinite(y)
-            dy[seen] = y[seen] - self.y_last[seen]  # the outputs measured keep their increment
             self._skip_next_update = True
             self._shift_in_dy(dy)
         return np.full(self.p, np.nan)

@@ -141,7 +141,10 @@ class Baseline:
     Default: the nominal shape of the scene (`layout.body_mm`, the reference of
     `truth_wing.csv`). `capture` replaces it by the mean F_B positions over frames
     the user marks as unmorphed. F_B itself is always fitted to the nominal
-    coordinates of the fit markers (`fit_indices`), so F_B is the scene's frame.
+    coordinates of the fit markers (`fit_indices`), so F_B is the scene's frame; when
+    some fit markers are missing, the others are fitted to their baseline positions
+    (the full fit's frame), so that losing one (a dead LED) does not shift F_B by the
+    LEDs' placement errors.
     """
 
     def __init__(self, layout: MarkerLayout, body_mm: np.ndarray | None = None,
@@ -191,7 +194,8 @@ class Baseline:
             frame = BodyFrame(R, cb - R @ self._ca, euler_from_rotation(R),
                               float(np.sqrt((resid * resid).sum() * self._inv_n)))
         else:
-            frame = fit_body_frame(points_world_mm, self.layout, self._fit_idx)
+            frame = fit_body_frame(points_world_mm, self.layout, self._fit_idx,
+                                   reference_body_mm=self.body_mm)
         if frame is None:
             n = len(self.layout)
             return WingShape(np.full(len(self._te), np.nan), np.full((n, 3), np.nan), None)

@@ -259,6 +259,7 @@ def run_loop(
 
     last_measured = -1
     last_processing_s = 0.0
+    last_age = 0.0  # measurement age at the last fresh tick, s
 
     def measure(f: int) -> None:
         """Sensor sample of frame f: z_true at its exposure midpoint, measured."""
@@ -306,6 +307,7 @@ def run_loop(
         if fresh:
             last_sent = newest
             tm = frame_t_mid[newest]
+            last_age = t_now - tm
             y = f_meas[newest, measured]
             if faults is not None and faults.measurement_nan(t_now):
                 y = np.full(len(measured), np.nan)
@@ -322,9 +324,13 @@ def run_loop(
             if eps is not None:
                 k_eps[k] = np.asarray(eps)[:2]
         elif last_sent >= 0:  # no sample this tick: the controller steps on a missing one
+            preview = None
+            if preview_steps:  # as of the time the missing sample would have been taken
+                tp = t_now - last_age + np.arange(preview_steps + 1) / cfg.link_rate_hz
+                preview = np.asarray(reference(tp), dtype=float)
             u_ctrl = np.asarray(controller.step(np.full(len(measured), np.nan), k_ref[k],
-                                                None), dtype=float)
-            k_held[k] = True
+                                                preview), dtype=float)
+            k_held[k] = bool(getattr(controller, "held", True))
         u_cmd = base + dist
         u_cmd[ci], u_cmd[cj] = u_ctrl
         k_u[k] = u_cmd

@@ -49,7 +49,7 @@ def reference_runs() -> dict[str, np.ndarray]:
         "horizon_2x2": run_closed_loop(
             HorizonImndiController(config=HorizonConfig(  # the recorded white warm-up noise
                 warmup_samples=120, seed=6, exploration_bandwidth_hz=math.inf,
-                exploration_rate_deg_s=math.inf)),
+                exploration_rate_deg_s=math.inf, coast_samples=0)),  # and hold when missing
             k22, 1500, seed=12, nan_every=17,
         ),
     }

@@ -163,3 +163,28 @@ def test_the_outlier_gate_learns_a_real_step_after_a_few_samples():
         model.commit_input(np.array([rng.normal(0.0, 1.0)]))
     assert 1 <= model.n_outliers <= 2
     assert abs(model.y_last[0] - 5.0) < 0.01
+
+
+def test_the_horizon_law_coasts_on_its_model_through_a_gap_then_holds():
+    """After the warm-up a missing sample runs the law on the model's own prediction (the
+    command keeps following the reference, nothing is identified) for coast_samples samples in a
+    row; then the command is held."""
+    ctrl = HorizonImndiController(2, 2, HorizonConfig(warmup_samples=20, coast_samples=5),
+                                  limits=LIMITS)
+    gain = 0.2 * np.eye(2)
+    x, us = np.zeros(2), []
+    for k in range(60):
+        ref = 3.0 * np.sin(0.2 * k) * np.ones(2)
+        preview = 3.0 * np.sin(0.2 * (k + np.arange(9)))[:, None] * np.ones(2)
+        y = x if not 40 <= k < 50 else np.full(2, np.nan)
+        n_updates = ctrl.model.n_updates
+        us.append(ctrl.step(y, ref, preview))
+        if 40 <= k < 45:
+            assert ctrl.coasting and not ctrl.held and ctrl.model.n_updates == n_updates
+        elif 45 <= k < 50:
+            assert ctrl.held and not ctrl.coasting
+        x = 0.7 * x + 0.3 * gain @ us[-1]
+    us = np.array(us)
+    assert np.abs(np.diff(us[40:45], axis=0)).max() > 0.01  # the command moved while coasting
+    np.testing.assert_array_equal(us[45:50], np.repeat(us[44:45], 5, axis=0))
+    assert ctrl.n_coasted == 5 and ctrl.n_held == 5
