@@ -6,6 +6,8 @@
     irtrack-run --controller ff --omega 9 --disturbance on --json out.json
     irtrack-run --table [--sensor vision|model] [--seeds 10] [--json out.json] [--plots DIR]
     irtrack-run --identification                  the open-loop identification run
+    irtrack-run --fault camera-bumped:cam2@8 [--fault link-burst@9 ...]   faults in one run
+    irtrack-run --faults all --json f.json        the fault campaign (nominal + each fault)
 
 Every option takes effect or is refused (run_options.check_options); bad input prints one
 line and exits 2.
@@ -99,6 +101,17 @@ def _parser() -> argparse.ArgumentParser:
                    "and its load, so runs do not repeat)")
     p.add_argument("--dark-camera", metavar="NAME@T",
                    help="vision: camera NAME delivers black frames from T seconds on")
+    p.add_argument("--fault", action="append", metavar="SPEC",
+                   help="a fault of the run, NAME[:PARAM]@START[+DURATION] (s), repeatable; "
+                   "camera faults (vision only): camera-dark[:CAM], cameras-dark[:KEPT], "
+                   "occlusion[:SHARE], led-dead[:LED], ghosts[:N], camera-bumped[:CAM], "
+                   "frame-drop[:CAM]; host: processing-spike[:MS]; link: link-loss[:SHARE], "
+                   "link-burst; controller input: measurement-nan (vision or model sensor; "
+                   "see irtrack.closedloop.faults)")
+    p.add_argument("--faults", metavar="all|NAMES",
+                   help="run the fault campaign: the nominal case and each fault (all, or "
+                   "comma-separated names such as camera-bumped,led-dead), vision in the loop,"
+                   " the default scenario; prints a table, --json writes 'faults'")
     p.add_argument("--rrd", nargs="?", const=AUTO_RRD, type=Path, metavar="PATH",
                    help="vision: write a Rerun recording (the bare flag: runs/<time>.rrd); the "
                    "run without any argument records there by default, scripted runs only "
@@ -177,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
             return _identification(params, args)
         if mode == "why_literal":
             return _why_literal(params, args)
+        if mode == "faults":
+            return _faults(params, args, given)
         if mode == "table":
             return _table(params, args, given)
         return _single(params, args, given)
@@ -191,8 +206,8 @@ def _scenario(args, given: set[str]) -> Scenario:
               "amplitude_mm": args.amplitude_mm, "duration_s": args.duration_s,
               "sensor": args.sensor, "seed": args.seed, "render": args.render,
               "frames": args.frames, "calibration": str(args.calibration or ""),
-              "latency_model": args.latency_model}
-    dest_of = {"omega_rad_s": "omega", "amplitude_mm": "amplitude_mm"}
+              "latency_model": args.latency_model, "faults": tuple(args.fault or ())}
+    dest_of = {"omega_rad_s": "omega", "amplitude_mm": "amplitude_mm", "faults": "fault"}
     if args.dark_camera:
         name, at = parse_dark_camera(args.dark_camera)
         fields.update(dark_camera=name, dark_at_s=at)
@@ -289,6 +304,22 @@ def _table(params, args, given: set[str]) -> int:
         paths = (plot_loops(rows, args.plots, controllers)
                  + plot_error_distributions(rows, args.plots))
         print("plots:", ", ".join(str(p) for p in paths))
+    if args.json:
+        write_json(args.json, doc, "--json")
+    return 0
+
+
+def _faults(params, args, given: set[str]) -> int:
+    """The fault campaign (fault_campaign.run_campaign) on the run's scenario."""
+    from irtrack.closedloop.fault_campaign import format_table, run_campaign
+
+    base = _with_disturbance(_scenario(args, given), args, given)
+    names = None if args.faults == "all" else [n.strip() for n in args.faults.split(",")]
+    t0 = time.perf_counter()
+    doc = run_campaign(base, params, names, processes=args.processes)
+    doc["wall_s"] = time.perf_counter() - t0
+    print(format_table(doc))
+    print(f"\n{len(doc['faults'])} faults + the nominal case in {doc['wall_s']:.0f} s")
     if args.json:
         write_json(args.json, doc, "--json")
     return 0

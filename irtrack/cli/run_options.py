@@ -24,7 +24,7 @@ VISION_ONLY = ("render", "calibration", "latency_model", "dark_camera")
 RECORDING = ("rrd", "spawn", "serve_web")
 NATNET_ONLY = ("natnet_server", "natnet_data_port", "natnet_local_address", "natnet_multicast",
                "natnet_scene", "natnet_body_frame", "natnet_baseline_s", "servo_link")
-MODES = ("table", "identification", "why_literal")
+MODES = ("table", "identification", "why_literal", "faults")
 
 # the options each mode honours, besides the sensor's own (VISION_ONLY / NATNET_ONLY)
 HONOURED = {
@@ -32,9 +32,11 @@ HONOURED = {
               "seeds", "sensor", "plant", "scenario", "processes", "frames"},
     "identification": {"json", "seed", "sensor", "plant", "duration_s", "frames"},
     "why_literal": {"json", "omega", "seed", "sensor", "plant"},
+    "faults": {"json", "controller", "omega", "amplitude_mm", "disturbance", "seed", "sensor",
+               "plant", "processes", "frames"},
     "single": {"json", "plots", "controller", "omega", "amplitude_mm", "disturbance",
                "duration_s", "seed", "seeds", "sensor", "frames", "compare_ff", "plant",
-               "scenario", "processes", "host_rate_hz", "rls_on", "kd_form"},
+               "scenario", "processes", "host_rate_hz", "rls_on", "kd_form", "fault"},
 }
 WHY = {
     "disturbance": "the grid runs every cell with and without the disturbance",
@@ -47,6 +49,7 @@ WHY = {
     "processes": "only --table and --seeds N > 1 run in parallel",
     "rrd": "a recording is of one run", "spawn": "a recording is of one run",
     "serve_web": "a recording is of one run",
+    "fault": "--fault is for a single run (the campaign runs its own faults)",
 }
 
 
@@ -87,12 +90,38 @@ def check_options(args, given: set[str]) -> str:
         raise OptionError("--rrd/--spawn/--serve-web record one run: drop them or use"
                           " --seeds 1")
     _check_literal_options(args, given)
+    _check_faults(args, mode)
     _check_numbers(args)
     check_inputs(args, given)
     return mode
 
 
 LITERAL_ONLY = ("host_rate_hz", "rls_on", "kd_form")
+
+
+def _check_faults(args, mode: str) -> None:
+    """--fault SPEC: a single run; camera faults need --sensor vision, host, link and
+    measurement faults take vision or model. --faults all|NAMES: the campaign, vision only."""
+    from irtrack.closedloop.fault_campaign import campaign_faults
+    from irtrack.closedloop.faults import CAMERA, parse_faults
+
+    if args.fault:
+        faults = parse_faults(args.fault)
+        if args.sensor not in ("vision", "model"):
+            raise OptionError(f"--fault applies to --sensor vision or model (simulated faults),"
+                              f" not --sensor {args.sensor}; drop it")
+        camera = [f.spec for f in faults if f.kind.where == CAMERA]
+        if camera and args.sensor != "vision":
+            raise OptionError(f"--fault {camera[0]!r} happens in the cameras: it applies to"
+                              " --sensor vision; drop it or use --sensor vision")
+    if mode == "faults":
+        if args.sensor != "vision":
+            raise OptionError(f"--faults runs the campaign with vision in the loop, not"
+                              f" --sensor {args.sensor}; drop --sensor")
+        if args.faults != "all":
+            from irtrack.closedloop.scenario import Scenario
+
+            campaign_faults(Scenario(), [n.strip() for n in args.faults.split(",")])
 
 
 def _check_literal_options(args, given: set[str]) -> None:

@@ -38,7 +38,7 @@ def single_run(scenario, fig, result, vision, ff, wall_s: float, ident) -> dict:
                disturbance_s=[scenario.disturbance_on_s,
                               min(scenario.disturbance_off_s, scenario.total_s)]
                if scenario.disturbed else None,
-               wall_s=wall_s, identification=ident.as_dict())
+               wall_s=wall_s, identification=ident.as_dict(), faults=list(scenario.faults))
     if vision is not None:
         out.update(asdict(vision))
     if ff is not None:
@@ -84,8 +84,14 @@ def print_single(scenario, doc: dict) -> None:
     print(f"identified through the {ident['sensor']} sensor: static gain "
           f"{gain[0]:.4f} / {gain[1]:.4f} mm/deg, backlash "
           f"{ident['backlash_deg'][0]:.2f} / {ident['backlash_deg'][1]:.2f} deg")
+    if doc.get("faults"):
+        print(f"faults: {', '.join(doc['faults'])}; {doc['held_samples']} samples held")
     if "latency_ms_p50" in doc:
         _print_vision(doc)
+    for event in doc.get("camera_events", ()):
+        print(f"camera {event['camera']} moved since its calibration: reported at "
+              f"{event['reported_s']:.3f} s (median residual {event['residual_px']:.2f} px),"
+              f" {event['action']}")
 
 
 def _print_vision(v: dict) -> None:
