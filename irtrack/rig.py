@@ -20,6 +20,7 @@ strings, which agrees for up to 10 cameras).
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +30,8 @@ import tomli_w
 from irtrack.camera import FIX, Camera
 from irtrack.errors import CalibrationError
 from irtrack.files import atomic_write, load_toml
+
+ARBITRARY_UNITS = "arbitrary"  # irtrack-calibrate --no-wand: "arbitrary (no wand)"
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,13 +124,16 @@ class Rig:
             raise CalibrationError(f"{where}: [metadata] must be a table, found {metadata!r};"
                                    f" {FIX}")
         units = metadata.get("units", "mm")
-        if units != "mm":
+        if units != "mm" and not str(units).startswith(ARBITRARY_UNITS):
             raise CalibrationError(
                 f"{where}: [metadata] units = {units!r}; irtrack reads translations in mm:"
                 " convert them to mm and set units = \"mm\"")
+        if units != "mm":
+            warnings.warn(f"{where}: units = {units!r}: a calibration without a wand has no"
+                          " scale, so lengths measured with it are not in mm", stacklevel=3)
         cameras = tuple(Camera.from_dict(doc[k], where=f"{where} [{k}]") for k in keys)
-        try:
-            return Rig(cameras, {k: v for k, v in metadata.items() if k != "units"})
+        try:  # units kept unless mm (to_toml_dict writes mm by default)
+            return Rig(cameras, {k: v for k, v in metadata.items() if (k, v) != ("units", "mm")})
         except CalibrationError as exc:
             raise CalibrationError(f"{where}: {exc}; {FIX}") from None
 

@@ -133,3 +133,15 @@ def test_bad_scene_file_is_one_error_naming_file_marker_and_fix(tmp_path, what, 
         MarkerLayout.load(path)
     message = str(info.value)
     assert message.startswith(str(path)) and "\n" not in message and "scene.toml" in message
+
+
+def test_a_scale_free_calibration_loads_with_a_warning_and_keeps_its_units(tmp_path):
+    """irtrack-calibrate --no-wand writes units = "arbitrary (no wand)": it loads, warns,
+    and is saved again with those units, not as mm."""
+    doc = default_rig().to_toml_dict()
+    doc["metadata"]["units"] = "arbitrary (no wand)"
+    path = tmp_path / "cal.toml"
+    path.write_text(tomli_w.dumps(doc))
+    with pytest.warns(UserWarning, match="no scale"):
+        rig = Rig.load(path)
+    assert rig.to_toml_dict()["metadata"]["units"] == "arbitrary (no wand)"
