@@ -32,6 +32,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from irtrack.errors import ConfigError
+from irtrack.track_kernels import claim_nearest
 from irtrack.triangulation import RigArrays, Triangulation, triangulate
 
 # rig.metadata keys a calibration may use for its mean reprojection error [px]
@@ -308,6 +309,7 @@ def match_predictions(
     One-to-one per camera: when two predictions claim the same observation, that
     camera is solved by `scipy.optimize.linear_sum_assignment` on the gated
     distances. NaN predictions claim nothing. Cost O(C m n) distances, no search.
+    (`claim_predictions` is the same in compiled code, the tracker's per-set path.)
 
     Args:
         rig: stacked cameras.
@@ -321,8 +323,7 @@ def match_predictions(
     n_cams, n_max = obs.shape[:2]
     m = len(predicted_world_mm)
     if n_max == 0 or m == 0:
-        return PredictionMatch(np.full((n_cams, m, 2), np.nan), np.zeros((n_cams, m), np.int64),
-                               np.zeros((n_cams, m), bool), np.zeros((n_cams, n_max), bool))
+        return _no_match(n_cams, m, n_max)
     proj = rig.project_normalised(predicted_world_mm)  # (C, m, 2)
     dx = proj[:, :, 0, None] - obs[:, None, :, 0]
     dy = proj[:, :, 1, None] - obs[:, None, :, 1]
@@ -334,19 +335,60 @@ def match_predictions(
     ok = best <= gate_n**2
     flat = (nearest + n_max * np.arange(n_cams)[:, None])[ok]
     counts = np.bincount(flat, minlength=n_cams * n_max).reshape(n_cams, n_max)
-    if counts.max(initial=0) > 1:
-        for k in np.flatnonzero(counts.max(axis=1) > 1):
-            cost = np.where(d2[k] <= np.broadcast_to(gate_n[k], (m,))[:, None] ** 2, d2[k], np.inf)
-            rows = np.flatnonzero(np.isfinite(cost).any(axis=1))
-            cols = np.flatnonzero(np.isfinite(cost).any(axis=0))
-            sub = cost[np.ix_(rows, cols)]
-            r, c = linear_sum_assignment(np.where(np.isfinite(sub), sub, 1e12))
-            good = np.isfinite(sub[r, c])
-            ok[k] = False
-            ok[k, rows[r[good]]] = True
-            nearest[k, rows[r[good]]] = cols[c[good]]
-    cam = np.arange(n_cams)[:, None]
-    out = obs[cam, nearest]
+    for k in np.flatnonzero(counts.max(axis=1, initial=0) > 1):
+        _one_to_one(d2[k], np.broadcast_to(gate_n[k], (m,)), ok[k], nearest[k])
+    return _claimed(obs, nearest, ok)
+
+
+def claim_predictions(rig: RigArrays, obs: np.ndarray, predicted_world_mm: np.ndarray,
+                      gate_px: np.ndarray) -> PredictionMatch:
+    """`match_predictions` with the nearest observations found in compiled code
+    (track_kernels.claim_nearest; the same claims), obs (C, max_n, 2) stacked, gate_px
+    (m,) [px]; a camera where two predictions claim one observation is made one-to-one
+    by linear_sum_assignment as there."""
+    n_cams, n_max = obs.shape[:2]
+    m = len(predicted_world_mm)
+    if n_max == 0 or m == 0:
+        return _no_match(n_cams, m, n_max)
+    points = np.ascontiguousarray(predicted_world_mm, dtype=np.float64)
+    gate = np.ascontiguousarray(np.broadcast_to(gate_px, (m,)), dtype=np.float64)
+    nearest = np.empty((n_cams, m), np.int64)
+    ok = np.empty((n_cams, m), bool)
+    claims = np.empty((n_cams, n_max), np.int64)
+    claim_nearest(rig.extrinsics, rig.focal_px, obs, points, gate, nearest, ok, claims)
+    shared = np.flatnonzero(claims.max(axis=1) > 1)
+    if len(shared):
+        proj = rig.project_normalised(points)
+        for k in shared:
+            d2 = ((proj[k, :, None, :] - obs[k, None, :, :]) ** 2).sum(axis=2)
+            d2[np.isnan(d2)] = np.inf
+            _one_to_one(d2, gate / rig.focal_px[k], ok[k], nearest[k])
+    return _claimed(obs, nearest, ok)
+
+
+def _no_match(n_cams: int, m: int, n_max: int) -> PredictionMatch:
+    return PredictionMatch(np.full((n_cams, m, 2), np.nan), np.zeros((n_cams, m), np.int64),
+                           np.zeros((n_cams, m), bool), np.zeros((n_cams, n_max), bool))
+
+
+def _one_to_one(d2: np.ndarray, gate_n: np.ndarray, ok: np.ndarray, nearest: np.ndarray):
+    """One camera's claims made one-to-one: d2 (m, n) squared distances (inf where
+    undefined), gate_n (m,) normalised gates; ok, nearest (m,) rewritten in place by
+    linear_sum_assignment on the gated distances."""
+    cost = np.where(d2 <= gate_n[:, None] ** 2, d2, np.inf)
+    rows = np.flatnonzero(np.isfinite(cost).any(axis=1))
+    cols = np.flatnonzero(np.isfinite(cost).any(axis=0))
+    sub = cost[np.ix_(rows, cols)]
+    r, c = linear_sum_assignment(np.where(np.isfinite(sub), sub, 1e12))
+    good = np.isfinite(sub[r, c])
+    ok[:] = False
+    ok[rows[r[good]]] = True
+    nearest[rows[r[good]]] = cols[c[good]]
+
+
+def _claimed(obs: np.ndarray, nearest: np.ndarray, ok: np.ndarray) -> PredictionMatch:
+    n_cams, n_max = obs.shape[:2]
+    out = obs[np.arange(n_cams)[:, None], nearest]
     out[~ok] = np.nan
     taken = np.zeros((n_cams, n_max), bool)
     taken[np.nonzero(ok)[0], nearest[ok]] = True

@@ -1,15 +1,13 @@
 """The vision pipeline of one frame set: 2-D observations -> labeled markers -> wing shape.
 
     frame set (images | ObjectFrames | Detections, one per camera)
-      -> detect [images: irtrack.detect.windows.WindowTracker, windows around the
-         projected expectations with its full-frame fallback; ObjectFrames:
-         irtrack.detect.tile_windows.ObjectWindowTracker, windows read from the tiles
-         with the full search (irtrack.detect.object_frame.detect_object_frame) as
-         fallback; Detections as given]
+      -> detect (irtrack.tracker_inputs: windows around the projected expectations, with
+         the full search to acquire and as fallback)
       -> undistort (ideal normalised coordinates)
       -> track: project each marker's expected position, gate and claim
-         observations (correspond.match_predictions), triangulate over the claimed
-         views with bad-view rejection, 3-D gate against the expectation
+         observations (correspond.claim_predictions), triangulate over the claimed
+         views with bad-view rejection from the expectation (triangulation.
+         triangulate_from), 3-D gate against the expectation
       -> pick up: observations left over + markers missing -> correspond + assign
       -> acquire (no prior, or the wing lost): correspond everything, label by the
          wing-box triad and the nominal layout (labeling.label_acquire)
@@ -17,14 +15,16 @@
       -> body frame and z1..z12 (bodyframe.Baseline)
 
 `Tracker.process` is called once per frame set (250 FPS in the closed loop); it
-keeps the per-set host cost low by touching only arrays of (n_cams, n_markers).
-Per-stage host times are returned with every result.
+keeps the per-set host cost low by touching only arrays of (n_cams, n_markers), the
+per-point geometry in compiled kernels (irtrack.track_kernels), and builds the
+per-camera Detections only when a caller asks for them. Per-stage host times are
+returned with every result.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,10 +36,8 @@ from irtrack.bodyframe import (
     check_body_frame_markers,
     fit_indices,
 )
-from irtrack.correspond import CorrespondConfig, correspond, match_predictions
-from irtrack.detections import Detections
-from irtrack.errors import ConfigError, FrameError
-from irtrack.frames import ObjectFrame
+from irtrack.correspond import CorrespondConfig, claim_predictions, correspond
+from irtrack.errors import ConfigError
 from irtrack.labeling import (
     KalmanConfig,
     MarkerKalman,
@@ -55,7 +53,8 @@ from irtrack.marker_flags import (
 )
 from irtrack.markers import MarkerLayout
 from irtrack.rig import Rig
-from irtrack.triangulation import RigArrays, depths_mm, triangulate
+from irtrack.tracker_inputs import FrameInputs
+from irtrack.triangulation import RigArrays, depths_mm, triangulate_from
 
 STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",
           "bodyframe")
@@ -84,15 +83,17 @@ class TrackerConfig:
         object_frames: how ObjectFrame inputs are detected. "tile_windows" (default) =
             tracking windows read straight from the tiles around the projected
             expectations, one compiled call for all cameras and markers
-            (irtrack.detect.tile_windows.ObjectWindowTracker), with the full search
-            (irtrack.detect.object_frame.detect_object_frame) to acquire, for a camera
-            that lost a marker, and per camera every 125 sets: the same centroids as the
-            full search for isolated blobs (~1.1 ms vs ~20 ms per 5-camera set,
-            benchmarks/bench_detect.py);
+            (irtrack.detect.tile_windows.ObjectWindowTracker), with the compiled full
+            search (irtrack.detect.tile_search) to acquire, for a camera that lost a
+            marker, and per camera every 125 sets: the same centroids as the full search
+            for isolated blobs (benchmarks/bench_detect.py times them);
             "tiles" = every ObjectFrame searched whole (detect_object_frame) every set;
             "windows" = tiles pasted into a reused canvas and tracked like whole frames
             (no imputation of unsent rims: 3-D RMS 0.020 vs 0.014 mm on the morph wing).
         detector: settings passed to irtrack.detect (None = its defaults).
+        threads: threads of the tile-window kernel (irtrack.detect.tile_windows; the same
+            detections with any count). 1, the default, is the fastest on a loaded
+            machine, where waking a worker thread takes longer than its share of work.
     """
 
     correspond: CorrespondConfig | None = None
@@ -109,6 +110,7 @@ class TrackerConfig:
     body_frame_fit: str = "rigid"
     object_frames: str = "tile_windows"
     detector: object | None = None
+    threads: int = 1
 
     def __post_init__(self):
         for name in ("gate_px", "gate_sigma", "gate_mm", "pickup_gate_mm", "max_view_error_px",
@@ -124,6 +126,9 @@ class TrackerConfig:
         if self.max_gap_frames < 0:
             raise ConfigError(f"TrackerConfig.max_gap_frames must be >= 0, found"
                               f" {self.max_gap_frames}")
+        if int(self.threads) != self.threads or self.threads < 1:
+            raise ConfigError(f"TrackerConfig.threads must be an int >= 1, found"
+                              f" {self.threads!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,7 +146,8 @@ class FrameResult:
         unlabeled_world_mm: (k, 3) 3-D points no marker claimed (ghosts, strays).
         mode: "acquire" or "track".
         timing_s: host time per stage (STAGES) and "total" [s].
-        detections: per-camera Detections used.
+        detections_of: per-camera Detections used, or a callable that makes them
+            (`detections` builds them on first access: most sets are never asked).
     """
 
     frame: int
@@ -154,7 +160,14 @@ class FrameResult:
     unlabeled_world_mm: np.ndarray
     mode: str
     timing_s: dict
-    detections: list
+    detections_of: list | Callable[[], list] = field(repr=False)
+
+    @property
+    def detections(self) -> list:
+        """Per-camera Detections used."""
+        if callable(self.detections_of):
+            object.__setattr__(self, "detections_of", self.detections_of())
+        return self.detections_of
 
     @property
     def z_mm(self) -> np.ndarray:
@@ -202,9 +215,8 @@ class Tracker:
         self.last_time_s: float | None = None
         self.frame_index = 0
         self._px_per_mm = float(np.mean(self.arrays.focal_px)) / 2000.0
-        self._windows = None
-        self._tile_windows = None
-        self._canvases: dict = {}
+        self.inputs = FrameInputs(self.arrays.names, self.config.object_frames,
+                                  self.config.detector, self.config.threads)
         self.excluded: frozenset[str] = frozenset()  # cameras whose sightings are ignored
 
     def reset(self) -> None:
@@ -222,102 +234,12 @@ class Tracker:
                               f" ({', '.join(self.arrays.names)})")
         self.excluded = frozenset(names)
 
-    # -- inputs
-    def _detections(self, frame_set, expected: np.ndarray) -> list[Detections]:
-        names = self.arrays.names
-        if isinstance(frame_set, Mapping):
-            unknown = sorted(set(frame_set) - set(names))
-            missing = [n for n in names if n not in frame_set]
-            if unknown:
-                raise FrameError(f"frame set has camera(s) {unknown} that are not in the"
-                                 f" calibration ({', '.join(names)}); pass the matching"
-                                 " calibration file")
-            items = [frame_set.get(n) for n in names]
-            del missing  # a camera without a frame simply sees nothing this time
-        elif isinstance(frame_set, Sequence):
-            if len(frame_set) != len(names):
-                raise FrameError(f"frame set has {len(frame_set)} entries, the rig has"
-                                 f" {len(names)} cameras ({', '.join(names)})")
-            items = list(frame_set)
-        else:
-            raise FrameError("frame set must be a mapping camera name -> frame or a sequence in"
-                             f" rig order, found {type(frame_set).__name__}")
-        if all(isinstance(item, np.ndarray) for item in items):
-            return self._detect_images(items, expected)
-        if self.config.object_frames != "tiles" and all(
-                isinstance(item, ObjectFrame) for item in items):
-            if self.config.object_frames == "windows":
-                return self._detect_images(self._paste(items), expected)
-            return self._detect_tiles(items, expected)
-        out = []
-        for name, item in zip(names, items, strict=True):
-            if item is None:
-                out.append(Detections.empty(name))
-            elif isinstance(item, Detections):
-                out.append(item)
-            elif isinstance(item, ObjectFrame):
-                from irtrack.detect.object_frame import detect_object_frame
-
-                out.append(detect_object_frame(item, self.config.detector))
-            elif isinstance(item, np.ndarray):
-                from irtrack.detect.full_frame import detect_image
-
-                out.append(detect_image(item, name, self.config.detector))
-            else:
-                raise FrameError(f"camera '{name}': expected an image, ObjectFrame or"
-                                 f" Detections, found {type(item).__name__}")
-        return out
-
-    def _paste(self, frames: list[ObjectFrame]) -> list[np.ndarray]:
-        """Object-mode tiles pasted into one reused full-size canvas per camera (the
-        tiles of the previous frame set reset to background first): the same pixels
-        as ObjectFrame.to_image() without allocating 4 MP per camera and frame."""
-        out = []
-        for k, fr in enumerate(frames):
-            w, h = fr.size_px
-            t = fr.tile_px
-            bg = round(fr.background_dn)
-            canvas, last, last_bg = self._canvases.get(k, (None, None, None))
-            if canvas is None or canvas.shape != (h, w) or canvas.dtype != fr.tiles.dtype \
-                    or last_bg != bg:
-                canvas, last = np.full((h, w), bg, dtype=fr.tiles.dtype), np.zeros((0, 2), int)
-            for u0, v0 in last:
-                canvas[v0 : v0 + t, u0 : u0 + t] = bg
-            for (u0, v0), tile in zip(fr.origins_px.tolist(), fr.tiles, strict=True):
-                hh, ww = min(t, h - v0), min(t, w - u0)
-                canvas[v0 : v0 + hh, u0 : u0 + ww] = tile[:hh, :ww]
-            self._canvases[k] = (canvas, fr.origins_px.tolist(), bg)
-            out.append(canvas)
-        return out
-
-    def _detect_images(self, images: list[np.ndarray], expected: np.ndarray):
-        """Whole frames: tracking windows around the projected expectations
-        (irtrack.detect.windows.WindowTracker, with its full-frame fallback and refresh)."""
-        from irtrack.detect.windows import WindowTracker
-
-        if self._windows is None:
-            kw = {} if self.config.detector is None else {"config": self.config.detector}
-            self._windows = WindowTracker(list(self.arrays.names), **kw)
-        return self._windows.detect(images, self._predicted_pixels(expected)).detections
-
     def _predicted_pixels(self, expected: np.ndarray) -> np.ndarray | None:
         """(n_cams, n_markers, 2) projected expectations [px], NaN where none; None when
         no marker is expected."""
         if np.isnan(expected[:, 0]).all():
             return None
-        pred = self.arrays.project(np.where(np.isnan(expected), 0.0, expected))
-        pred[:, np.isnan(expected[:, 0])] = np.nan
-        return pred
-
-    def _detect_tiles(self, frames: list[ObjectFrame], expected: np.ndarray):
-        """Object frames: tile windows around the projected expectations
-        (irtrack.detect.tile_windows.ObjectWindowTracker, with its full-search fallback)."""
-        from irtrack.detect.tile_windows import ObjectWindowTracker
-
-        if self._tile_windows is None:
-            kw = {} if self.config.detector is None else {"config": self.config.detector}
-            self._tile_windows = ObjectWindowTracker(list(self.arrays.names), **kw)
-        return self._tile_windows.detect(frames, self._predicted_pixels(expected))
+        return self.arrays.project(expected)
 
     # -- one frame set
     def process(self, frame_set, time_s: float | None = None) -> FrameResult:
@@ -338,15 +260,16 @@ class Tracker:
         if self.last_time_s is not None and self.kalman.active.any():
             self.kalman.predict(max(float(time_s) - self.last_time_s, 1e-6))
         expected, gate_mm = self._expected()
+        predicted_px = self._predicted_pixels(expected)
         t, timing["kalman"] = _lap(t_start)
-        dets = self._detections(frame_set, expected)
+        seen = self.inputs.observe(frame_set, predicted_px)
         t, timing["detect"] = _lap(t)
-        counts = [0 if name in self.excluded else len(d)
-                  for name, d in zip(ra.names, dets, strict=True)]
-        obs = np.full((len(dets), max(counts, default=0), 2), np.nan)
-        for k, d in enumerate(dets):
-            if counts[k]:
-                obs[k, : counts[k]] = ra.undistort_camera(k, d.uv_px)
+        counts = np.array([0 if name in self.excluded else len(uv)
+                           for name, uv in zip(ra.names, seen.uv_px, strict=True)], np.int64)
+        pixels = np.empty((len(counts), counts.max(initial=0), 2))
+        for k, uv in enumerate(seen.uv_px):
+            pixels[k, : counts[k]] = uv[: counts[k]]
+        obs = ra.undistort(pixels, counts)  # NaN beyond each camera's count
         t, timing["undistort"] = _lap(t)
 
         points = np.full((n, 3), np.nan)
@@ -355,12 +278,13 @@ class Tracker:
         flags = np.zeros(n, np.uint8)
         unlabeled = np.zeros((0, 3))
         mode = "track"
-        if not np.isnan(expected[:, 0]).all():
+        if predicted_px is not None:
             gate_px = np.maximum(cfg.gate_px, gate_mm * self._px_per_mm)
-            match = match_predictions(ra, obs, expected, gate_px)
+            match = claim_predictions(ra, obs, expected, gate_px)
             t, timing["match"] = _lap(t)
-            tri = triangulate(ra, match.normalised, iterations=cfg.refine_iterations,
-                              max_view_error_px=self.max_view_error_px, start_world_mm=expected)
+            tri = triangulate_from(ra, match.normalised, expected,
+                                   iterations=cfg.refine_iterations,
+                                   max_view_error_px=self.max_view_error_px)
             X = tri.points_world_mm
             d = X - expected
             ok = d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2 <= gate_mm**2  # NaN -> False
@@ -401,7 +325,7 @@ class Tracker:
         timing["total"] = t - t_start
         self.last_time_s = float(time_s)
         result = FrameResult(self.frame_index, float(time_s), points, reproj, n_views, flags,
-                             shape, unlabeled, mode, timing, dets)
+                             shape, unlabeled, mode, timing, seen.make_detections)
         self.frame_index += 1
         return result
 

@@ -14,15 +14,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
-from irtrack.camera import project_camera_points
 from irtrack.errors import ShapeError
 from irtrack.rig import Rig
-
-# 10 fixed-point iterations: 2e-13 px on the default lens (an EPS test only costs time)
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT, 10, 0.0)
+from irtrack.track_kernels import (
+    UNDISTORT_ITERATIONS,
+    project_pixels,
+    triangulate_start,
+    undistort_pixels,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,6 +48,7 @@ class RigArrays:
     size_px: np.ndarray
 
     def __post_init__(self):
+        object.__setattr__(self, "dist_rows", np.ascontiguousarray(self.dist[:, :, 0].T))
         object.__setattr__(self, "_RT", self.extrinsics[:, :3, :3].transpose(0, 2, 1).copy())
         object.__setattr__(self, "_t", self.extrinsics[:, None, :, 3].copy())
         object.__setattr__(self, "normal_basis", normal_basis(self.extrinsics))
@@ -84,31 +86,35 @@ class RigArrays:
         return xc[..., :2] / z
 
     def project(self, points_world_mm: np.ndarray) -> np.ndarray:
-        """(n, 3) world points [mm] -> (n_cams, n, 2) distorted pixels (as Camera.project)."""
-        K = self.matrix[:, None]  # (n_cams, 1, 3, 3): broadcasts over points
-        return project_camera_points(self.to_camera(points_world_mm), K[..., 0, 0],
-                                     K[..., 1, 1], K[..., 0, 2], K[..., 1, 2], self.dist,
-                                     K[..., 0, 1])
+        """(n, 3) world points [mm] -> (n_cams, n, 2) distorted pixels (as Camera.project:
+        camera.project_camera_points in compiled code); NaN behind a camera or for a NaN
+        point."""
+        points = np.ascontiguousarray(points_world_mm, dtype=np.float64).reshape(-1, 3)
+        out = np.empty((len(self.names), len(points), 2))
+        project_pixels(self.extrinsics, self.matrix, self.dist_rows, points, out)
+        return out
 
-    def undistort(self, pixels: np.ndarray) -> np.ndarray:
-        """(n_cams, n, 2) distorted pixels -> (n_cams, n, 2) ideal normalised; NaN stays NaN.
+    def undistort(self, pixels: np.ndarray, counts: np.ndarray | None = None) -> np.ndarray:
+        """(n_cams, n, 2) distorted pixels -> (n_cams, n, 2) ideal normalised; NaN stays NaN,
+        and so does every pixel of camera c beyond its first counts[c] (n_cams,) when given.
 
-        OpenCV's iterative undistortion run to 1e-15 (agrees with
-        `irtrack.camera.undistort_normalised` to ~1e-16).
-        """
-        pixels = np.asarray(pixels, dtype=np.float64)
+        cv2.undistortPoints' fixed point, 10 steps (2e-13 px on the default lens), in
+        compiled code (track_kernels.undistort_pixels: the same operations and bits)."""
+        pixels = np.ascontiguousarray(pixels, dtype=np.float64)
+        if counts is None:
+            counts = np.full(len(self.names), pixels.shape[1], np.int64)
         out = np.empty_like(pixels)
-        for k in range(len(self.names)):
-            out[k] = self.undistort_camera(k, pixels[k])
+        undistort_pixels(self.matrix, self.dist_rows, pixels, np.asarray(counts, np.int64),
+                         UNDISTORT_ITERATIONS, out)
         return out
 
     def undistort_camera(self, k: int, pixels: np.ndarray) -> np.ndarray:
         """(n, 2) distorted pixels of camera k -> (n, 2) ideal normalised."""
-        if len(pixels) == 0:
-            return np.zeros((0, 2))
-        return cv2.undistortPoints(
-            np.ascontiguousarray(pixels, dtype=np.float64).reshape(-1, 1, 2), self.matrix[k],
-            self.dist[:, k, 0], criteria=_UNDISTORT_CRITERIA).reshape(-1, 2)
+        pixels = np.ascontiguousarray(pixels, dtype=np.float64).reshape(1, -1, 2)
+        out = np.empty_like(pixels)
+        undistort_pixels(self.matrix[k:k + 1], self.dist_rows[k:k + 1], pixels,
+                         np.array([pixels.shape[1]]), UNDISTORT_ITERATIONS, out)
+        return out[0]
 
 
 def _check_observations(normalised: np.ndarray, n_cams: int) -> np.ndarray:
@@ -463,3 +469,28 @@ def triangulate(
         n_views = np.where(failed, n_avail, n_views)
         used &= ~failed
     return Triangulation(X, rms, n_views, used, err)
+
+
+def triangulate_from(rig: RigArrays, normalised: np.ndarray, start_world_mm: np.ndarray, *,
+                     iterations: int = 2, max_view_error_px: float = 2.0,
+                     min_views: int = 2) -> Triangulation:
+    """`triangulate(rig, normalised, method="reweighted", start_world_mm=...)` in compiled
+    code (track_kernels.triangulate_start, per point; the same results to ~1e-12 mm): the
+    tracker's triangulation, every set, from its predictions.
+
+    Args:
+        normalised: (n_cams, m, 2) ideal normalised observations, NaN where unseen.
+        start_world_mm: (m, 3) start of the reweighted DLT [mm]; NaN rows start from the
+            plain DLT.
+    """
+    normalised = _check_observations(normalised, len(rig))
+    m = normalised.shape[1]
+    start = np.ascontiguousarray(start_world_mm, dtype=np.float64)
+    if start.shape != (m, 3):
+        raise ShapeError(f"start_world_mm: expected shape ({m}, 3) but found {start.shape}")
+    points, rms, n_views = np.empty((m, 3)), np.empty(m), np.empty(m, np.int64)
+    used, err = np.empty((len(rig), m), bool), np.empty((len(rig), m))
+    triangulate_start(rig.extrinsics, rig.focal_px, normalised, start, int(iterations),
+                      float(max_view_error_px), max(int(min_views), 2), points, rms, n_views,
+                      used, err)
+    return Triangulation(points, rms, n_views, used, err)

@@ -218,7 +218,7 @@ def test_object_frames_through_windows_canvas(layout):
         frames, _ = renderer.render_object(f, X, led_normals_world(layout, pose))
         r = tracker.process(frames, t)
         assert np.linalg.norm(r.points_world_mm - X, axis=1).max() < 0.15
-        canvases = [tracker._canvases[k][0] for k in range(5)]
+        canvases = [tracker.inputs._canvases[k][0] for k in range(5)]
         assert all(np.array_equal(c, fr.to_image()) for c, fr in zip(canvases, frames,
                                                                           strict=True))
     with pytest.raises(ValueError, match="object_frames"):

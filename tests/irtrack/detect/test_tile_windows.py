@@ -237,4 +237,4 @@ def test_tracker_default_matches_the_full_search_every_set(scene):
     assert np.sqrt(np.mean(np.square(errs))) <= 0.03
     # acquisition (5 cameras), then windows; staggered refreshes (period 125): cam4 at
     # set 25; no fallback
-    assert fast._tile_windows.n_full_frame == 6
+    assert fast.inputs.tile_windows.n_full_frame == 6
