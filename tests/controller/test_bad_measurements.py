@@ -76,6 +76,7 @@ def _check_commands(name: str, u: np.ndarray, limits: InputLimits, max_step_deg:
         f"{name}: a step of {np.abs(steps).max():.3g} deg > {max_step_deg:.3g} deg")
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(ys=SEQUENCE, limit=st.sampled_from([50.0, math.inf]))
 def test_every_command_is_finite_and_inside_the_limits_whatever_the_measurements(ys, limit):

@@ -134,6 +134,7 @@ def _track_bumped(scene, health_on: bool, config: TrackerConfig | None = None):
     return reported, float(np.sqrt(np.mean(np.square(errors))))
 
 
+@pytest.mark.slow
 def test_a_bumped_camera_is_found_within_a_second_and_its_sightings_dropped(scene):
     """cam0 turned 0.5 deg about its optical axis at 1 s: the health monitor reports it within
     1 s (measured 0.1 s, 7 frame sets) and with its sightings dropped the markers are within
