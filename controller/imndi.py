@@ -481,11 +481,12 @@ class HorizonImndiController(_OnlineModelController):
         return self._horizon_law(y, y_ref, ref_preview)
 
     def _coast(self, y, y_ref, ref_preview):
-        """A missing sample after the warm-up: the model fills it with its prediction (no
-        update now or on the next sample) and the law runs on that prediction."""
+        """A sample with tracked outputs missing, after the warm-up: the model fills them with
+        its prediction (all missing: no update now or on the next sample; some: the measured
+        ones identified as usual) and the law runs on the model's outputs."""
         if not self.closed or self.model.y_last is None:
             return None
-        self.model.observe(np.full(self.model.p, np.nan))
+        self.model.observe(y)
         self.last_eps = np.full(self.model.p, np.nan)
         self.n_samples += 1
         return self._horizon_law(self.model.y_last.copy(), y_ref, ref_preview)

@@ -19,6 +19,8 @@ Per camera frame (250 FPS):
   4. the sample is available after: half the exposure + camera transfer + host
      processing drawn from the seeded latency model (`LatencyModel`; the measured host
      time only with `LatencyModel.measured()`, which is not reproducible).
+The z reported is that of the markers measured in the frame set (one the tracker only
+bridged by its prediction is reported as not measured).
 Simulated time never reads the host's clock unless asked to: the host times are measured
 and reported beside the modelled ones.
 
@@ -378,7 +380,17 @@ class VisionSensor:
         delay_s = self.exposure_s / 2 + tm.transfer_s + processing
         if self.health is not None:
             self._check_health(result, frames, t_mid_s + delay_s)
-        return SensorSample(np.asarray(result.z_mm, dtype=np.float64), delay_s)
+        return SensorSample(self._measured_z_mm(result), delay_s)
+
+    def _measured_z_mm(self, result: FrameResult) -> np.ndarray:
+        """z (12,) mm from the markers measured in this frame set: a marker the tracker only
+        predicted (hidden, bridged by its filter) neither gives its station's z nor enters
+        F_B (a world-frame prediction misses the wing's vibration by ~0.5 mm); the controller
+        takes a station without a measurement as missing."""
+        if result.measured.all():
+            return np.asarray(result.z_mm, dtype=np.float64)
+        points = np.where(result.measured[:, None], result.points_world_mm, np.nan)
+        return np.asarray(self.baseline.shape(points).z_mm, dtype=np.float64)
 
     def _check_health(self, result: FrameResult, frames: list, known_s: float) -> None:
         """Feed the camera monitor; a camera found out of its calibration is reported (at
