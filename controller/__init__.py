@@ -13,9 +13,8 @@ from controller.baselines import (
     fit_static_map,
 )
 from controller.errors import ControllerError
+from controller.horizon import HorizonConfig, HorizonImndiController
 from controller.imndi import (
-    HorizonConfig,
-    HorizonImndiController,
     ImndiConfig,
     ImndiController,
     bound_effectiveness,
