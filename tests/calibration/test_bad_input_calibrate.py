@@ -2,7 +2,6 @@
 ignores, argparse errors: exit 2 with one line; the calibration and its JSON are written both
 or neither, and Ctrl-C / SIGTERM write nothing."""
 
-import os
 import signal
 
 import pytest
@@ -105,7 +104,7 @@ def test_a_failed_json_leaves_the_old_calibration(tmp_path, capsys, monkeypatch)
 def test_ctrl_c_or_sigterm_during_the_solve_writes_nothing(tmp_path, capsys, monkeypatch,
                                                            signum, status):
     def interrupted(*args, **kwargs):
-        os.kill(os.getpid(), signum)
+        signal.raise_signal(signum)  # to this thread: handled at once
         for _ in range(1000):  # the handler runs between bytecodes
             pass
         raise AssertionError("the signal did not interrupt")

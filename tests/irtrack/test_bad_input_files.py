@@ -92,7 +92,7 @@ def test_a_forked_worker_leaves_its_parents_temporaries_alone(tmp_path):
 def test_sigterm_raises_terminated_like_ctrl_c_and_the_handler_is_restored():
     before = signal.getsignal(signal.SIGTERM)
     with pytest.raises(KeyboardInterrupt) as info, sigterm_as_interrupt():
-        os.kill(os.getpid(), signal.SIGTERM)
+        signal.raise_signal(signal.SIGTERM)  # to this thread: handled at once
         for _ in range(1000):  # the handler runs between bytecodes
             pass
     assert isinstance(info.value, Terminated) and interrupt_status(info.value) == 143

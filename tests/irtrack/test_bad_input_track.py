@@ -136,7 +136,7 @@ def _interrupt_at(monkeypatch, target, name, signum):
     def hit(*args, **kwargs):
         calls.append(1)
         if len(calls) == 1:
-            os.kill(os.getpid(), signum)
+            signal.raise_signal(signum)  # to this thread: handled at once
             for _ in range(1000):  # the handler runs between bytecodes
                 pass
         return original(*args, **kwargs)

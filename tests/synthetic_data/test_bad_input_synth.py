@@ -107,7 +107,7 @@ def test_ctrl_c_or_sigterm_while_rendering_leaves_no_partial_folder(tmp_path, ca
 
     def render_then_signal(folder, *args, **kwargs):
         (folder / "cam0").mkdir()
-        os.kill(os.getpid(), signum)
+        signal.raise_signal(signum)  # to this thread: handled at once
         for _ in range(1000):  # the handler runs between bytecodes
             pass
         return original(folder, *args, **kwargs)
