@@ -28,7 +28,7 @@ def test_a_bumped_camera_is_reported_while_the_loop_runs_on_through_ghosts_and_a
     dead from 2 s. cam2 is reported within 1 s (measured 0.12 s) by the sensor and as one event
     of the recording; the controlled stations stay measured (F_B from the remaining fit
     markers; > 90 % of the link samples after 2.5 s, measured 100 %) to within 0.05 mm of the
-    truth (measured 0.015 mm); every command within the 30 deg limit."""
+    truth (measured 0.023 mm); every command within the 30 deg limit (measured 17.8 deg)."""
     sc = Scenario(controller="ff", sensor="vision", calibration="true", settle_s=1.0,
                   duration_s=3.0, omega_rad_s=6.0,
                   faults=("ghosts@1", "camera-bumped:cam2@1.5", "led-dead:box_tip@2"))
