@@ -8,15 +8,19 @@ Two entry points:
   then accepted greedily (most views, then smallest error) with uniqueness: each
   2-D observation is used at most once. Hypotheses with fewer than `min_views`
   agreeing views (ghosts: reflections, stray blobs) are rejected.
-- `match_predictions` (tracking): predicted 3-D marker positions are projected
-  into every view and claim the nearest observation inside a gate, one-to-one;
-  only what is left over goes to `correspond`.
+- `match_predictions` / `claim_predictions` (tracking): predicted 3-D marker positions
+  are projected into every view and claim the nearest observation inside a gate,
+  one-to-one; only what is left over goes to `correspond`.
 
-Complexity of `correspond` for C cameras with about n observations each:
-O(C^2 n^2) epipolar tests (vectorised per camera pair), K = O(C^2 n) candidate
-hypotheses in practice (each true point gives one per camera pair, plus the
-epipolar false matches), O(K C n) reprojection tests, O(K log K) for the greedy
-assignment. No enumeration of camera subsets: support is grown from pairs.
+Complexity of `correspond` for C cameras with about n observations each, per pass
+(irtrack.correspond_kernels): O(C^2 n log n) epipolar work (the observations of each
+camera pair indexed by their angle about the epipole), K = O(C^2 n) candidate
+hypotheses (each true point gives one per camera pair, plus the epipolar false
+matches), O(K C log n) growth (a grid of cells one tolerance wide per camera),
+O(K C log K) to merge duplicates, O(U log U + U C) for the greedy assignment of the U
+distinct hypotheses. No enumeration of camera subsets: support is grown from pairs.
+`correspond_reference` is the exhaustive numpy form: O(C^2 n^2) epipolar tests and
+O(K C n) reprojection tests.
 
 Observations are ideal normalised coordinates (`RigArrays.undistort`); pixel
 tolerances are converted with each camera's focal length. In outputs, arrays
@@ -31,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from irtrack.correspond_kernels import search_pass
 from irtrack.errors import ConfigError
 from irtrack.track_kernels import claim_nearest
 from irtrack.triangulation import RigArrays, Triangulation, triangulate
@@ -227,6 +232,10 @@ def correspond(
 ) -> Correspondence:
     """Find 3-D points from unlabeled normalised observations of every camera.
 
+    The search of the module docstring in compiled code with spatial indexes
+    (irtrack.correspond_kernels: O(C^2 n log n) epipolar work and O(K C log n) growth per
+    pass), equal to `correspond_reference` (tests).
+
     Args:
         rig: stacked cameras, C of them.
         observations: C arrays (n_k, 2) of ideal normalised coordinates.
@@ -235,6 +244,37 @@ def correspond(
     Returns:
         Correspondence with m points; `index` refers into `observations`.
     """
+    return _correspond(rig, observations, config, available, _compiled_pass)
+
+
+def correspond_reference(
+    rig: RigArrays, observations: list[np.ndarray], config: CorrespondConfig | None = None,
+    available: list[np.ndarray] | None = None,
+) -> Correspondence:
+    """`correspond` in numpy, exhaustively (every pair of observations of every camera
+    pair tested, every hypothesis grown against every observation): the statement of the
+    algorithm and the twin the compiled search is tested against."""
+    return _correspond(rig, observations, config, available, _numpy_pass)
+
+
+def _numpy_pass(rig, free, taken, config, min_views):
+    found = _search(rig, free, config, min_views)
+    if found is None:
+        return None
+    support, tri = found
+    c = _accept(support, tri, taken)
+    return support[c], Triangulation(tri.points_world_mm[c], tri.reproj_px[c], tri.n_views[c],
+                                     tri.used[:, c], tri.view_error_px[:, c])
+
+
+def _compiled_pass(rig, free, taken, config, min_views):
+    support, points, rms, n_views, used, err = search_pass(
+        rig.extrinsics, rig.focal_px, np.ascontiguousarray(free), taken,
+        float(config.epipolar_tol_px), float(config.reproj_tol_px), int(min_views))
+    return support, Triangulation(points, rms, n_views, used, err)
+
+
+def _correspond(rig, observations, config, available, one_pass) -> Correspondence:
     config = config or CorrespondConfig()
     n_cams = len(rig)
     if len(observations) != n_cams:
@@ -251,19 +291,16 @@ def correspond(
     points, rms, n_views, used, err, index = [], [], [], [], [], []
     for mv in passes:
         free = np.where(taken[..., None], np.nan, obs)
-        found = _search(rig, free, config, mv)
-        if found is None:
+        found = one_pass(rig, free, taken, config, mv)
+        if found is None or not len(found[0]):
             continue
         support, tri = found
-        chosen = _accept(support, tri, taken)
-        if not len(chosen):
-            continue
-        points.append(tri.points_world_mm[chosen])
-        rms.append(tri.reproj_px[chosen])
-        n_views.append(tri.n_views[chosen])
-        used.append(tri.used[:, chosen])
-        err.append(tri.view_error_px[:, chosen])
-        index.append(np.maximum(support[chosen].T, 0))
+        points.append(tri.points_world_mm)
+        rms.append(tri.reproj_px)
+        n_views.append(tri.n_views)
+        used.append(tri.used)
+        err.append(tri.view_error_px)
+        index.append(np.maximum(support.T, 0))
     if not points:
         tri = Triangulation(np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64),
                             np.zeros((n_cams, 0), bool), np.zeros((n_cams, 0)))

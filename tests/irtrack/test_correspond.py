@@ -6,6 +6,7 @@ import pytest
 from irtrack.correspond import (
     CorrespondConfig,
     correspond,
+    correspond_reference,
     epipolar_distance_px,
     match_predictions,
 )
@@ -118,3 +119,28 @@ def test_config_validated():
     assert cfg.epipolar_tol_px == pytest.approx(2.4)
     assert CorrespondConfig.from_calibration({"reprojection_rms_px": None}).reproj_tol_px == \
         pytest.approx(1.4)
+
+
+@pytest.mark.parametrize("n_cams, copies", [(5, 1), (8, 2), (12, 2)])
+def test_compiled_search_equals_the_numpy_reference(n_cams, copies):
+    """Shuffled noisy views of one or two copies of the wing (27 or 54 markers) with 5
+    ghosts per camera and a few observations dropped, three-view and two-view passes, an
+    `available` mask: correspond (compiled, indexed) finds the same points with the same
+    observations as correspond_reference (exhaustive numpy) and the same points to
+    <= 1e-9 mm (measured ~1e-12: normal equations summed in another order)."""
+    ra = RigArrays.from_rig(default_rig(n_cams))
+    base = marker_positions_world(default_layout(), np.linspace(-6, 6, 12))
+    X = np.concatenate([base + [45.0 * c, 0.0, -25.0 * c] for c in range(copies)])
+    rng = np.random.default_rng(n_cams)
+    obs, _ = shuffled_views(ra, X, rng, ghosts_per_camera=5)
+    obs = [o[rng.random(len(o)) > 0.05] for o in obs]
+    available = [rng.random(len(o)) > 0.1 for o in obs]
+    for config in (CorrespondConfig(), CorrespondConfig(allow_two_view=True)):
+        for avail in (None, available):
+            a = correspond(ra, obs, config, avail)
+            b = correspond_reference(ra, obs, config, avail)
+            assert len(a) == len(b) >= 0.8 * len(X)
+            np.testing.assert_array_equal(a.triangulation.used, b.triangulation.used)
+            np.testing.assert_array_equal(np.where(a.triangulation.used, a.index, -1),
+                                          np.where(b.triangulation.used, b.index, -1))
+            np.testing.assert_allclose(a.points_world_mm, b.points_world_mm, rtol=0, atol=1e-9)
