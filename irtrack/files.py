@@ -144,7 +144,8 @@ def check_folder(path: str | os.PathLike, what: str = "output folder") -> Path:
     """Raise OutputError unless `path` is (or can be made) a writable folder."""
     path = Path(path)
     if (path.exists() or path.is_symlink()) and not path.is_dir():
-        raise OutputError(f"{what} {path} is not a folder; give a folder, e.g. {path.name}_dir")
+        raise OutputError(f"{what} {path} is not a folder; give the path of a folder (new or"
+                          " existing)")
     folder = path.absolute()
     while not folder.exists() and folder != folder.parent:  # missing folders are created
         folder = folder.parent
