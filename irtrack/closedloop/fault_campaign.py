@@ -25,14 +25,13 @@ from tqdm import tqdm
 from controller.errors import ControllerError
 from irtrack.closedloop.cases import figures, identification_for, run_with
 from irtrack.closedloop.factories import CONTROLLERS, make_vision_sensor
-from irtrack.closedloop.faults import parse_fault
+from irtrack.closedloop.faults import INTERMITTENT, parse_fault
 from irtrack.closedloop.loop import CONTROLLED
 from irtrack.closedloop.runner import warm_up_plant
 from irtrack.closedloop.scenario import Scenario
 from irtrack.errors import ConfigError
 from synthetic_data.plant import PlantParams
 
-INTERMITTENT = ("occlusion", "ghosts", "frame-drop", "link-loss")
 CAMPAIGN = ("camera-dark:cam1", "cameras-dark", "occlusion", "led-dead:te05", "led-dead:box_tip",
             "ghosts", "camera-bumped:cam2", "frame-drop:cam3", "processing-spike", "link-loss",
             "link-burst", "measurement-nan")

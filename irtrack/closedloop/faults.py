@@ -65,6 +65,7 @@ KINDS: dict[str, Kind] = {
     "link-burst": Kind(LINK, None, 0.2, "none"),
     "measurement-nan": Kind(MEASUREMENT, None, 0.5, "none"),
 }
+INTERMITTENT = ("occlusion", "ghosts", "frame-drop", "link-loss")  # drawn per frame or packet
 NUMERIC = {"cameras-dark": (0, 100), "occlusion": (0, 1), "ghosts": (1, 1000),
            "processing-spike": (1e-3, 1000), "link-loss": (0, 1)}
 
@@ -93,8 +94,7 @@ class Fault:
     def transient(self, run_s: float) -> bool:
         """Over before the run ends (or intermittent: drawn per frame or packet), and breaking
         nothing for good: the loop should then recover."""
-        intermittent = self.name in ("occlusion", "ghosts", "frame-drop", "link-loss")
-        return not self.kind.lasting and (self.end_s < run_s or intermittent)
+        return not self.kind.lasting and (self.end_s < run_s or self.name in INTERMITTENT)
 
 
 def _fail(spec: str, why: str) -> ConfigError:
