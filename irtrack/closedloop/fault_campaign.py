@@ -177,6 +177,7 @@ def run_campaign(base: Scenario, params: PlantParams | None = None, names=None,
     rows = [_row(s, r, nominal, base, params, rate).as_dict()
             for s, r in zip(specs, runs[1:], strict=True)]
     return {
+        "goals_missed": goals_missed(rows),
         "nominal": {k: v for k, v in nominal.items() if k != "camera_events"},
         "faults": rows,
         "rms_basis": "true trailing edge (stations 3, 4) vs the reference, steady window",
@@ -186,6 +187,24 @@ def run_campaign(base: Scenario, params: PlantParams | None = None, names=None,
                      "seed": base.seed, "duration_s": base.total_s, "settle_s": base.settle_s,
                      "disturbed": base.disturbed},
     }
+
+
+def goals_missed(rows: list[dict]) -> list[str]:
+    """The campaign's goals a row misses: a crash, a command beyond the servo limit, a
+    transient fault costing more than TRANSIENT_GOAL_PCT of RMS, a fault that must be detected
+    not reported within DETECT_GOAL_S."""
+    out = []
+    for r in rows:
+        if r["crashed"]:
+            out.append(f"{r['name']} crashed")
+            continue
+        if r["max_abs_command_deg"] > r["command_limit_deg"] + 1e-9:
+            out.append(f"{r['name']} commanded {r['max_abs_command_deg']:.2f} deg")
+        if r["transient"] and r["degradation_pct"] > TRANSIENT_GOAL_PCT:
+            out.append(f"{r['name']} costs {r['degradation_pct']:.1f} % RMS")
+        if r["detected"] is False or (r["detected"] and r["detect_delay_s"] > DETECT_GOAL_S):
+            out.append(f"{r['name']} not detected within {DETECT_GOAL_S:g} s")
+    return out
 
 
 def format_table(doc: dict) -> str:
@@ -205,4 +224,8 @@ def format_table(doc: dict) -> str:
                      f" {r['degradation_pct']:7.1f} {r['max_abs_command_deg']:7.2f}"
                      f" {r['max_command_step_deg']:6.2f} {100 * r['labeled_share']:6.1f}%"
                      f" {det:>9}")
+    missed = goals_missed(doc["faults"])
+    lines.append("goals (no crash, |u| within the limit, transient faults <= "
+                 f"{TRANSIENT_GOAL_PCT:g} % RMS, a bumped camera found within {DETECT_GOAL_S:g} s):"
+                 + (" all met" if not missed else " MISSED: " + "; ".join(missed)))
     return "\n".join(lines)

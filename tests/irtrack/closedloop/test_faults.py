@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from irtrack.cli import run as run_cli
-from irtrack.closedloop.fault_campaign import CAMPAIGN, _row, campaign_faults, format_table
+from irtrack.closedloop.fault_campaign import (
+    CAMPAIGN,
+    _row,
+    campaign_faults,
+    format_table,
+    goals_missed,
+)
 from irtrack.closedloop.fault_frames import add_reflections, blank, bumped_rig
 from irtrack.closedloop.faults import (
     KINDS,
@@ -156,6 +162,14 @@ def test_the_campaign_lists_every_kind_and_judges_its_rows():
     crashed = _row("ghosts@6", {"crashed": True, "error": "boom"}, nominal, sc, params, 6.67)
     text = format_table({"faults": [row.as_dict(), crashed.as_dict()], "rms_basis": "truth"})
     assert "0.300 s" in text and "CRASHED: boom" in text
+    assert "MISSED: ghosts@6 crashed" in text
+    slow = _row("camera-bumped:cam2@8", dict(run, camera_events=[{"camera": "cam2",
+                                                                  "reported_s": 9.5}]),
+                nominal, sc, params, 6.67)
+    costly = _row("link-loss@6", dict(run, rms_mm=0.25), nominal, sc, params, 6.67)
+    assert goals_missed([row.as_dict(), other.as_dict()]) == []
+    assert goals_missed([slow.as_dict(), costly.as_dict()]) == [
+        "camera-bumped:cam2@8 not detected within 1 s", "link-loss@6 costs 25.0 % RMS"]
 
 
 @pytest.mark.slow
