@@ -33,21 +33,22 @@ GRPC=$(free_port)
 WEB=$(free_port)
 CDP=$(free_port)
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/viewer-shot.XXXXXX")
-PIDS=()
+PIDS=()  # each started in a session of its own (setsid): its whole process group is stopped,
+         # the viewer binary that the `rerun` wrapper starts and Chromium's helpers included
 cleanup() {
-  for pid in "${PIDS[@]}"; do kill "$pid" 2>/dev/null || true; done
+  for pid in "${PIDS[@]}"; do kill -- "-$pid" 2>/dev/null || kill "$pid" 2>/dev/null || true; done
   for pid in "${PIDS[@]}"; do wait "$pid" 2>/dev/null || true; done
   rm -rf "$WORK"
 }
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
-"$RERUN" --serve-web --bind 127.0.0.1 --port "$GRPC" --web-viewer-port "$WEB" "$RRD" \
+setsid "$RERUN" --serve-web --bind 127.0.0.1 --port "$GRPC" --web-viewer-port "$WEB" "$RRD" \
   >"$WORK/rerun.log" 2>&1 &
 PIDS+=($!)
 SANDBOX=()
 [ "$(id -u)" = 0 ] && SANDBOX=(--no-sandbox)  # Chromium refuses to run as root with its sandbox
-"$CHROMIUM" --headless=new "${SANDBOX[@]}" --use-angle=swiftshader --enable-unsafe-swiftshader \
+setsid "$CHROMIUM" --headless=new "${SANDBOX[@]}" --use-angle=swiftshader --enable-unsafe-swiftshader \
   --window-size="${SIZE/x/,}" --hide-scrollbars --no-first-run --no-default-browser-check \
   --user-data-dir="$WORK/profile" --remote-debugging-address=127.0.0.1 \
   --remote-debugging-port="$CDP" about:blank >"$WORK/chromium.log" 2>&1 &
