@@ -2,20 +2,30 @@
 
 Entity tree (world units mm, z up; cameras in OpenCV's RDF convention):
 
-    world/cameras/<name>                Transform3D (pose) + Pinhole (real K, size)
-    world/cameras/<name>/image          JPEG-encoded frames at a reduced rate
-    world/cameras/<name>/detections     Points2D: blob centroids (merged/split in orange)
-    world/cameras/<name>/reprojected    Points2D: labeled 3-D markers projected back
-    world/markers/labeled               Points3D with marker names
+    world/cameras/<name>                Transform3D (pose) + Pinhole (real K, size; grey frustum)
+    world/cameras/<name>/image          the frame for display (recording_style.display_image:
+                                        1/4 resolution, max-pooled, PNG), scaled back onto the
+                                        sensor's pixels by a static Transform3D
+    world/cameras/<name>/detections     Points2D: blob centroids, small dots of a fixed screen
+                                        size drawn on top (merged/split in orange)
+    world/cameras/<name>/reprojected    Boxes2D: squares around the labeled 3-D markers
+                                        projected back (the blob and its detection show inside)
+    world/markers/labeled               Points3D: every labeled marker, with its name
+    world/markers/named                 Points3D: the markers whose names are shown (wing box)
     world/markers/unlabeled             Points3D: triangulated but unlabeled (ghosts)
     world/wing/trailing_edge            LineStrips3D through the trailing-edge LEDs
     world/wing/body_frame               Transform3D + TransformAxes3D: F_B
-    series/<group>/<name>               Scalars on the sim_time timeline
+    series/<group>/<entity>             Scalars on sim_time; SeriesLines with the legend name,
+                                        colour and width of each series (recording_style)
+    phases/<lane>                       StateChange on sim_time (warm-up, disturbance, faults)
     events                              TextLog: faults found (a camera out of its calibration)
+    description                         TextDocument (markdown): what the run was
 
 Timelines: `sim_time` (seconds of simulated/recorded time) and `frame` (camera
 frame index). Time series are sent as columns in one call each
-(`rr.send_columns`), so a long run costs little to record.
+(`rr.send_columns`), so a long run costs little to record. The blueprint (``blueprint``) lays
+out the 3-D view framed on the wing, the camera views framed on the LEDs, the description, one
+plot per series group (named with its unit) and the phases.
 """
 
 from __future__ import annotations
@@ -33,13 +43,24 @@ import rerun.blueprint as rrb
 
 from irtrack.detections import FLAG_MERGED, FLAG_SPLIT
 from irtrack.files import check_output, commit, discard, temporary_path
+from irtrack.recording_style import (
+    DISPLAY_POOL,
+    PALETTE,
+    REPROJECTION_HALF_PX,
+    SeriesStyle,
+    bounds_from_points,
+    display_image,
+    eye_from_points,
+)
 from irtrack.rig import Rig
 
 LABELED_COLOR = (60, 200, 80)
+NAMED_COLOR = (200, 60, 20)
 UNLABELED_COLOR = (230, 40, 40)
 DETECTION_COLOR = (80, 160, 255)
 FLAGGED_COLOR = (255, 150, 0)
 REPROJECTED_COLOR = (60, 200, 80)
+FRUSTUM_COLOR = (140, 140, 140)
 WEB_VIEWER_PORT = 9090
 GRPC_PORT = 9876
 
@@ -67,9 +88,18 @@ class Recorder:
         application_id: str = "irtrack",
     ):
         self.rrd_path = None if rrd_path is None else Path(rrd_path)
-        self.rec = rr.RecordingStream(application_id)
+        # a file alone is written in few large chunks (the viewer loads them much faster than
+        # thousands of small ones); a live viewer gets the SDK's default, low-latency batches
+        batching = None if spawn or serve_web else rr.ChunkBatcherConfig(
+            flush_tick=5.0, flush_num_bytes=8 << 20, flush_num_rows=1 << 20)
+        self.rec = rr.RecordingStream(application_id, batcher_config=batching)
         self._server: subprocess.Popen | None = None
+        self._rig: Rig | None = None
         self._cameras: list[str] = []
+        self._views: dict[str, dict] = {}  # series group -> title, y range, tab partner
+        self._wing_world_mm: np.ndarray | None = None  # the first frame's markers, for framing
+        self._named_world_mm: np.ndarray | None = None
+        self._has_phases = self._has_description = self._has_events = False
         sinks = []
         self._tmp = None
         if self.rrd_path is not None:
@@ -93,8 +123,10 @@ class Recorder:
         self.rec.set_time("sim_time", duration=float(sim_time_s))
 
     # -- static content
-    def log_rig(self, rig: Rig, image_plane_mm: float = 300.0) -> None:
-        """Every camera as Transform3D (x_cam = R X + t) + Pinhole (K, size)."""
+    def log_rig(self, rig: Rig, image_plane_mm: float = 120.0) -> None:
+        """Every camera as Transform3D (x_cam = R X + t) + Pinhole (K, size; a short grey
+        frustum in 3-D), and the scale that puts its display image on the sensor's pixels."""
+        self._rig = rig
         self._cameras = rig.names
         for cam in rig:
             path = f"world/cameras/{cam.name}"
@@ -103,39 +135,65 @@ class Recorder:
                 relation=rr.TransformRelation.ChildFromParent), static=True)
             self.rec.log(path, rr.Pinhole(
                 image_from_camera=cam.matrix, resolution=list(cam.size_px),
-                camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=image_plane_mm),
-                static=True)
+                camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=image_plane_mm,
+                color=FRUSTUM_COLOR), static=True)
+            self.rec.log(f"{path}/image", rr.Transform3D(scale=float(DISPLAY_POOL)), static=True)
+
+    def log_description(self, markdown: str) -> None:
+        """The text document that says what the run was (shown beside the camera views)."""
+        self._has_description = True
+        self.rec.log("description", rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN),
+                     static=True)
 
     # -- per frame
-    def log_image(self, camera: str, image: np.ndarray, jpeg_quality: int = 75) -> None:
-        """(h, w) uint8 grey frame, JPEG-encoded (~8 ms for 2048 x 2048)."""
-        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+    def log_image(self, camera: str, image) -> None:
+        """A camera frame ((h, w) uint8/uint16 array or ObjectFrame) for display: reduced by
+        recording_style.display_image and PNG-encoded (a dark frame with its LEDs: ~1.5 kB,
+        where a JPEG of the sparse bright spots takes 4x that)."""
+        small = display_image(image)
+        ok, data = cv2.imencode(".png", small, [cv2.IMWRITE_PNG_COMPRESSION, 6])
         if ok:
             self.rec.log(f"world/cameras/{camera}/image",
-                         rr.EncodedImage(contents=data.tobytes(), media_type="image/jpeg"))
+                         rr.EncodedImage(contents=data.tobytes(), media_type="image/png",
+                                         draw_order=-10.0))
 
     def log_detections(self, camera: str, uv_px: np.ndarray, flags: np.ndarray) -> None:
-        """(n, 2) centroids [px] and (n,) flags of one camera."""
+        """(n, 2) centroids [px] and (n,) flags of one camera: dots of 1 ui point on top."""
         flagged = (np.asarray(flags) & (FLAG_MERGED | FLAG_SPLIT)) != 0
         colors = (np.where(flagged[:, None], FLAGGED_COLOR, DETECTION_COLOR).astype(np.uint8)
                   if flagged.any() else DETECTION_COLOR)
         self.rec.log(f"world/cameras/{camera}/detections",
-                     rr.Points2D(uv_px, colors=colors, radii=4.0))
+                     rr.Points2D(uv_px, colors=colors, radii=rr.Radius.ui_points(1.0),
+                                 draw_order=30.0))
 
     def log_reprojected(self, camera: str, uv_px: np.ndarray) -> None:
-        """(n, 2) labeled markers projected into one camera [px] (names are on the 3-D
-        markers; 2-D labels would double the cost of a frame)."""
-        ok = np.all(np.isfinite(uv_px), axis=1)
+        """(n, 2) labeled markers projected into one camera [px], as squares around the blobs
+        (names are on the 3-D markers; 2-D labels would double the cost of a frame)."""
+        uv = np.asarray(uv_px, dtype=np.float64).reshape(-1, 2)
+        uv = uv[np.all(np.isfinite(uv), axis=1)]
         self.rec.log(f"world/cameras/{camera}/reprojected",
-                     rr.Points2D(uv_px[ok], colors=REPROJECTED_COLOR, radii=7.0))
+                     rr.Boxes2D(centers=uv, half_sizes=np.full_like(uv, REPROJECTION_HALF_PX),
+                                colors=REPROJECTED_COLOR, radii=rr.Radius.ui_points(0.6),
+                                draw_order=20.0))
 
     def log_markers(self, labeled_world_mm: np.ndarray, labels: list[str],
-                    unlabeled_world_mm: np.ndarray) -> None:
-        """(n, 3) labeled markers with their names, (k, 3) unlabeled points [mm]."""
+                    unlabeled_world_mm: np.ndarray, named: tuple[int, ...] = ()) -> None:
+        """(n, 3) labeled markers with their names, (k, 3) unlabeled points [mm]; the markers
+        at the indices `named` (e.g. the wing box) also with their names shown."""
+        labeled_world_mm = np.asarray(labeled_world_mm, dtype=np.float64).reshape(-1, 3)
         ok = np.all(np.isfinite(labeled_world_mm), axis=1)
+        if self._wing_world_mm is None and ok.sum() >= 3:
+            self._wing_world_mm = labeled_world_mm[ok].copy()
+            if named and ok[list(named)].all():
+                self._named_world_mm = labeled_world_mm[list(named)].copy()
         self.rec.log("world/markers/labeled", rr.Points3D(
             labeled_world_mm[ok], labels=[lb for lb, k in zip(labels, ok, strict=True) if k],
             colors=LABELED_COLOR, radii=6.0, show_labels=False))
+        if named:
+            idx = [i for i in named if ok[i]]
+            self.rec.log("world/markers/named", rr.Points3D(
+                labeled_world_mm[idx], labels=[labels[i] for i in idx], colors=NAMED_COLOR,
+                radii=9.0, show_labels=True))
         self.rec.log("world/markers/unlabeled",
                      rr.Points3D(np.asarray(unlabeled_world_mm).reshape(-1, 3),
                                  colors=UNLABELED_COLOR, radii=8.0))
@@ -152,41 +210,128 @@ class Recorder:
 
     def log_event(self, text: str, t_s: float, level: str = "WARN") -> None:
         """A text event (e.g. a camera found out of its calibration) at sim_time t_s [s]."""
+        self._has_events = True
         self.rec.set_time("sim_time", duration=float(t_s))
         self.rec.log("events", rr.TextLog(text, level=level))
 
-    # -- series
+    # -- series and phases
+    def series_view(self, group: str, title: str,
+                    y_range: tuple[float, float] | None = None, beside: str | None = None
+                    ) -> None:
+        """Name the plot of series/<group>, e.g. 'z3 [mm]'; y_range: its initial y axis (the
+        data's range when None); beside: another group whose plot it shares a tab set with."""
+        self._views[group] = {"title": title, "y_range": y_range, "beside": beside}
+
     def log_series(self, path: str, t_s: np.ndarray, values: np.ndarray,
-                   names: list[str] | None = None) -> None:
-        """Time series on sim_time: t_s (n,), values (n,) or (n, k) -> series/<path>/<name>."""
+                   names: list[str] | None = None, *, styles: list[SeriesStyle] | None = None,
+                   entities: list[str] | None = None) -> None:
+        """Time series on sim_time: t_s (n,), values (n,) or (n, k) -> series/<path>/<entity>.
+
+        styles: legend name, colour and width of each of the k series (default: `names`, or
+        their index, in the palette's colours by index); entities: the entity names under
+        `path` (default: the legend names with spaces as underscores)."""
         values = np.asarray(values, dtype=np.float64)
         values = values[:, None] if values.ndim == 1 else values
-        names = names or [str(i) for i in range(values.shape[1])]
-        for k, name in enumerate(names):
-            entity = f"series/{path}/{name}"
-            self.rec.log(entity, rr.SeriesLines(names=name), static=True)
+        k_series = values.shape[1]
+        if styles is None:
+            names = names or [str(i) for i in range(k_series)]
+            styles = [SeriesStyle(n, PALETTE[i % len(PALETTE)]) for i, n in enumerate(names)]
+        entities = entities or [st.name.replace(" ", "_") for st in styles]
+        if not len(styles) == len(entities) == k_series:
+            raise ValueError(f"log_series {path!r}: {k_series} series but {len(styles)} styles"
+                             f" and {len(entities)} entity names")
+        for k, (style, leaf) in enumerate(zip(styles, entities, strict=True)):
+            entity = f"series/{path}/{leaf}"
+            self.rec.log(entity, rr.SeriesLines(names=style.name, colors=style.color,
+                                                widths=style.width), static=True)
             rr.send_columns(entity, indexes=[rr.TimeColumn("sim_time", duration=t_s)],
                             columns=rr.Scalars.columns(scalars=values[:, k]),
                             recording=self.rec)
 
-    def blueprint(self, series_groups: list[str]) -> rrb.Blueprint:
-        """3-D view and one 2-D view per camera on the left; one plot per group right."""
-        cams = [rrb.Spatial2DView(origin=f"/world/cameras/{n}", name=n) for n in self._cameras]
-        plots = [rrb.TimeSeriesView(origin=f"/series/{g}", name=g) for g in series_groups]
+    def log_phases(self, lane: str, changes: list[tuple[float, str]],
+                   colors: dict[str, tuple[int, int, int]] | None = None) -> None:
+        """The states of one lane of the phases view (e.g. 'controller': warm-up, then the
+        law) as (time [s], state) changes in time order; colors: state -> RGB."""
+        self._has_phases = True
+        states = list(dict.fromkeys(state for _, state in changes))
+        colors = colors or {}
+        self.rec.log(f"phases/{lane}", rr.StateConfiguration(
+            values=states, labels=states,
+            colors=[colors.get(st, PALETTE[i % len(PALETTE)]) for i, st in enumerate(states)]),
+            static=True)
+        for t_s, state in changes:
+            self.rec.set_time("sim_time", duration=float(t_s))
+            self.rec.log(f"phases/{lane}", rr.StateChange(state=state))
+
+    def blueprint(self, series_groups: list[str] | None = None) -> rrb.Blueprint:
+        """Left: the 3-D view (eye from the wing's markers of the first frame), the camera views
+        (framed on the LEDs) and the description; right: one plot per series group (the
+        groups named by ``series_view`` when None), then the phases and the events. Panels
+        collapsed, time on sim_time at the newest data."""
+        groups = list(self._views) if series_groups is None else list(series_groups)
+        cams = [rrb.Spatial2DView(origin=f"/world/cameras/{n}", name=f"{n} [px]",
+                                  visual_bounds=self._camera_bounds(n)) for n in self._cameras]
+        if self._has_description:
+            cams.append(rrb.TextDocumentView(origin="/description", name="this run"))
+        hidden = [f"- /world/cameras/{n}/{child}/**" for n in self._cameras
+                  for child in ("image", "detections", "reprojected")]
+        eye = None
+        if self._wing_world_mm is not None:
+            centres = (None if self._rig is None else
+                       np.array([-c.R_camera_from_world.T @ c.tvec_mm for c in self._rig]))
+            position, target = eye_from_points(self._wing_world_mm, self._named_world_mm,
+                                               centres)
+            eye = rrb.EyeControls3D(position=position, look_target=target, eye_up=[0, 0, 1])
+        three_d = rrb.Spatial3DView(origin="/world", name="rig and wing [mm]",
+                                    contents=["+ /world/**", *hidden], eye_controls=eye)
+        plots, shares = self._plots(groups)
+        if self._has_phases:
+            plots.append(rrb.StateTimelineView(origin="/phases", name="phases"))
+            shares.append(1.3)
+        if self._has_events:
+            plots.append(rrb.TextLogView(origin="/events", name="events"))
+            shares.append(1.0)
+        left = rrb.Vertical(three_d, rrb.Grid(*cams), row_shares=[5, 4])
+        parts = [rrb.Horizontal(left, rrb.Vertical(*plots, row_shares=shares),
+                                column_shares=[11, 9])] if plots else [left]
         return rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Vertical(rrb.Spatial3DView(origin="/world", name="rig and wing"),
-                             rrb.Grid(*cams), row_shares=[3, 2]),
-                rrb.Vertical(*plots),
-                column_shares=[3, 2],
-            ),
-            collapse_panels=True,
+            *parts,
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed", timeline="sim_time", play_state="following"),
         )
 
+    def _plots(self, groups: list[str]) -> tuple[list, list[float]]:
+        """One time-series view per group (a group 'beside' another in a tab set with it)."""
+        views, tabs = {}, {}
+        for g in groups:
+            v = self._views.get(g, {})
+            axis = None if v.get("y_range") is None else rrb.ScalarAxis(range=v["y_range"])
+            views[g] = rrb.TimeSeriesView(origin=f"/series/{g}", name=v.get("title", g),
+                                          axis_y=axis)
+        out = []
+        for g in groups:
+            partner = self._views.get(g, {}).get("beside")
+            if partner in views:
+                tabs.setdefault(partner, []).append(views[g])
+            else:
+                out.append(g)
+        plots = [rrb.Tabs(views[g], *tabs[g]) if g in tabs else views[g] for g in out]
+        return plots, [2.0] * len(plots)
+
+    def _camera_bounds(self, camera: str) -> rrb.VisualBounds2D | None:
+        """The part of a camera's image that holds the first frame's markers (with a margin)."""
+        if self._rig is None or self._wing_world_mm is None:
+            return None
+        cam = self._rig[camera]
+        box = bounds_from_points(cam.project(self._wing_world_mm), cam.size_px)
+        return None if box is None else rrb.VisualBounds2D(x_range=box[0], y_range=box[1])
+
     def close(self, series_groups: list[str] | None = None) -> None:
-        """Send the blueprint, flush and close every sink (a web viewer keeps serving); the
-        recording file takes its name."""
-        self.rec.send_blueprint(self.blueprint(series_groups or []))
+        """Send the blueprint (plots of `series_groups`, default those named by series_view),
+        flush and close every sink (a web viewer keeps serving); the recording file takes its
+        name."""
+        self.rec.send_blueprint(self.blueprint(series_groups))
         self.rec.flush()
         self.rec.disconnect()
         if self._tmp is not None:

@@ -26,14 +26,24 @@ from pathlib import Path
 
 import numpy as np
 
+from controller import HorizonConfig
 from irtrack.closedloop.cases import run_case
-from irtrack.closedloop.factories import make_vision_sensor
+from irtrack.closedloop.factories import CONTROLLER_LABELS, make_vision_sensor
+from irtrack.closedloop.faults import parse_faults
+from irtrack.closedloop.loop import CONTROLLED
 from irtrack.closedloop.vision_sensor import note_if_slow
 from irtrack.errors import ConfigError
 from irtrack.recording import Recorder
+from irtrack.recording_style import (
+    CHANNEL_COLORS,
+    LIMIT_COLORS,
+    PALETTE,
+    SeriesStyle,
+    role_style,
+)
 from synthetic_data.plant import MorphingPlant, PlantParams
 
-SERIES_GROUPS = ["z", "servo", "rls", "latency"]
+SERIES_GROUPS = [*(f"z{i + 1}" for i in CONTROLLED), "servo", "rls", "latency"]
 
 
 @dataclass(frozen=True)
@@ -103,21 +113,135 @@ def warm_up_plant(params: PlantParams) -> None:
     MorphingPlant(params).advance(np.zeros(12), 1)
 
 
-def record_series(recorder: Recorder, result) -> None:
-    """The loop's time series on sim_time: z_ref / measured / true, servos, RLS, delays."""
+def record_series(recorder: Recorder, result, scenario=None, fig=None, vision=None,
+                  servo_limit_deg: float | None = None) -> None:
+    """The loop's time series on sim_time, one plot each (units in the plot names): per
+    controlled station zN reference / measured (the frames the host measured) / true (the
+    plant, 150 Hz); the servo commands with the limits; the RLS prediction error; the delays.
+    With the scenario: its phases (the IM-NDI warm-up, the disturbance, a dark camera) and,
+    with the figures (cases.CaseFigures, VisionFigures), the run's description."""
     ci = list(result.controlled_stations)
-    names = [f"z{i + 1}" for i in ci]
     t = result.t_s
     seen = np.isfinite(result.frame_processing_s)  # frames the host measured
     t_seen = result.frame_t_mid_s[seen]
-    recorder.log_series("z/ref", t_seen, result.frame_z_ref_mm[seen], names)
-    recorder.log_series("z/measured", t_seen, result.frame_z_measured_mm[seen][:, ci], names)
-    recorder.log_series("z/true", result.fine_t_s[::10], result.fine_z_mm[::10][:, ci], names)
-    recorder.log_series("servo", t, result.u_deg[:, ci], [f"u{i + 1}_deg" for i in ci])
-    recorder.log_series("rls", t, result.rls_error_mm, [f"eps_{n}_mm" for n in names])
+    for k, i in enumerate(ci):
+        z = f"z{i + 1}"
+        recorder.series_view(z, f"{z}: reference, measured, true [mm]",
+                             y_range=None if scenario is None else
+                             (-1.5 * scenario.amplitude_mm, 1.5 * scenario.amplitude_mm))
+        recorder.log_series(z, t_seen, result.frame_z_ref_mm[seen][:, k],
+                            styles=[role_style(z, "reference")], entities=["reference"])
+        recorder.log_series(z, t_seen, result.frame_z_measured_mm[seen][:, i],
+                            styles=[role_style(z, "measured")], entities=["measured"])
+        recorder.log_series(z, result.fine_t_s[::10], result.fine_z_mm[::10][:, i],
+                            styles=[role_style(z, "true")], entities=["true"])
+    recorder.series_view("servo", "servo commands [deg]", y_range=None
+                         if servo_limit_deg is None else (-1.2 * servo_limit_deg,
+                                                          1.2 * servo_limit_deg))
+    recorder.log_series("servo", t, result.u_deg[:, ci],
+                        styles=[SeriesStyle(f"u{i + 1} command", CHANNEL_COLORS[k])
+                                for k, i in enumerate(ci)],
+                        entities=[f"u{i + 1}" for i in ci])
+    if servo_limit_deg is not None:
+        limits = np.array([[servo_limit_deg, -servo_limit_deg]]).repeat(2, axis=0)
+        recorder.log_series("servo", t[[0, -1]], limits, entities=["limit_high", "limit_low"],
+                            styles=[SeriesStyle(f"{s}{servo_limit_deg:g} deg limit", c, 1.0)
+                                    for s, c in zip("+-", LIMIT_COLORS, strict=True)])
+    recorder.series_view("rls", "RLS one-step prediction error [mm]")
+    recorder.log_series("rls", t, result.rls_error_mm,
+                        styles=[SeriesStyle(f"z{i + 1} prediction error", CHANNEL_COLORS[k])
+                                for k, i in enumerate(ci)],
+                        entities=[f"eps_z{i + 1}" for i in ci])
+    recorder.series_view("latency", "delays [ms]", beside="rls")
     recorder.log_series("latency", t_seen, 1e3 * result.frame_processing_s[seen],
-                        ["available_after_ms"])
-    recorder.log_series("latency", t, 1e3 * result.age_s, ["age_at_control_ms"])
+                        styles=[SeriesStyle("exposure midpoint to host", PALETTE[2])],
+                        entities=["available_after"])
+    recorder.log_series("latency", t, 1e3 * result.age_s,
+                        styles=[SeriesStyle("age at control", PALETTE[3])],
+                        entities=["age_at_control"])
+    if scenario is not None:
+        _record_phases(recorder, result, scenario)
+        if fig is not None:
+            recorder.log_description(_description(scenario, result, fig, vision))
+
+
+def _warmup_end_s(result, scenario) -> float | None:
+    """When the recommended IM-NDI closes its loop: after HorizonConfig.warmup_samples
+    measured samples (s), None for a controller without a warm-up."""
+    if scenario.controller != "imndi":
+        return None
+    measured = np.nonzero(result.fresh & ~result.held)[0]
+    n = HorizonConfig().warmup_samples
+    return float(result.t_s[measured[n]]) if len(measured) > n else None
+
+
+def _record_phases(recorder: Recorder, result, scenario) -> None:
+    """Warm-up, disturbance, a dark camera and each fault as lanes of the phases view."""
+    end = float(result.t_s[-1])
+    law = f"closed loop: {scenario.controller}"
+    warm = _warmup_end_s(result, scenario)
+    recorder.log_phases("controller", [(0.0, "warm-up: FF + excitation"), (warm, law)]
+                        if warm is not None else [(0.0, law)],
+                        {"warm-up: FF + excitation": PALETTE[1], law: PALETTE[2]})
+    if scenario.disturbed:
+        on, off = scenario.disturbance_on_s, min(scenario.disturbance_off_s, end)
+        changes = [(0.0, "off"), (on, "modules 1, 3 driven")] + ([(off, "off")] if off < end
+                                                                  else [])
+        recorder.log_phases("disturbance", changes,
+                            {"off": PALETTE[7], "modules 1, 3 driven": PALETTE[3]})
+    if scenario.dark_camera:
+        dark = f"{scenario.dark_camera} dark"
+        recorder.log_phases("cameras", [(0.0, "all cameras"), (scenario.dark_at_s, dark)],
+                            {"all cameras": PALETTE[7], dark: PALETTE[3]})
+    for k, fault in enumerate(parse_faults(getattr(scenario, "faults", ()))):
+        changes = [(0.0, "none"), (fault.start_s, fault.spec)]
+        if fault.end_s < end:
+            changes.append((fault.end_s, "none"))
+        recorder.log_phases(f"fault_{k + 1}", changes, {"none": PALETTE[7],
+                                                        fault.spec: PALETTE[3]})
+
+
+def _description(scenario, result, fig, vision) -> str:
+    """Markdown: the scenario, the controller, the calibration, the figures, how to read."""
+    warm = _warmup_end_s(result, scenario)
+    dist = (f"modules 1 and 3 driven {scenario.disturbance_on_s:.1f}-"
+            f"{min(scenario.disturbance_off_s, scenario.total_s):.1f} s"
+            if scenario.disturbed else "none")
+    lines = [
+        f"## {scenario.controller}, omega {scenario.omega_rad_s:g} rad/s, "
+        f"A {scenario.amplitude_mm:g} mm",
+        f"**Controller**: {CONTROLLER_LABELS[scenario.controller]}."
+        + (f" Warm-up 0-{warm:.1f} s: FF plus a band-limited excitation, then the law."
+           if warm is not None else ""),
+        f"**Scenario**: {scenario.total_s:.1f} s simulated, sensor {scenario.sensor}, seed "
+        f"{scenario.seed}; disturbance: {dist}"
+        + (f"; {scenario.dark_camera} dark from {scenario.dark_at_s:g} s"
+           if scenario.dark_camera else "")
+        + (f"; faults {', '.join(scenario.faults)}" if getattr(scenario, "faults", ()) else "")
+        + f"; steady window from {scenario.settle_s:g} s.",
+    ]
+    if vision is not None:
+        cal = vision.calibration
+        quality = (f", mean wand error {cal['mean_wand_error_mm']:.4f} mm"
+                   if cal.get("mean_wand_error_mm") is not None else "")
+        lines.append(f"**Calibration**: {cal.get('source')}{quality}.")
+    lines.append(
+        f"**Figures** (steady window, mean of the two channels): W_b {fig.W_b_mm:.3f} mm, "
+        f"L_b {fig.L_b_mm:.3f} mm, RMS {fig.rms_mm:.3f} mm; command increment RMS "
+        f"{fig.du_rms_deg:.2f} deg per sample ({fig.du_rms_run_deg:.2f} over the whole run), "
+        f"{fig.at_limit_pct:.1f} % of samples at a servo limit.")
+    if vision is not None:
+        lines.append(
+            f"**Vision**: z error {vision.measurement_rms_error_mm:.4f} mm RMS against the "
+            f"plant, {100 * vision.labeled_fraction:.1f} % of markers labeled, reprojection "
+            f"{vision.mean_reprojection_px:.3f} px, real-time factor {vision.rtf:.2f}.")
+    lines.append(
+        "**Reading the views**: in the z plots grey is the reference, blue the measurement, "
+        "thin orange the plant's truth. In the camera views the LEDs are white (shown at 1/4 "
+        "resolution, each spot the brightest of its 4 x 4 pixels, widened by two), blue dots "
+        "are the detected centroids and green squares the labeled markers projected back. "
+        "The phases lane marks the warm-up, the disturbance and camera faults.")
+    return "\n\n".join(lines)
 
 
 def run_vision_case(scenario, params=None, rrd: Path | None = None, spawn: bool = False,
@@ -138,6 +262,6 @@ def run_vision_case(scenario, params=None, rrd: Path | None = None, spawn: bool 
     wall = end - (sensor.first_observe_s or end)
     vis = vision_figures(sensor, result, wall, scenario.total_s)
     if recorder is not None:
-        record_series(recorder, result)
+        record_series(recorder, result, scenario, fig, vis, params.servo_limit_deg)
         recorder.close(SERIES_GROUPS)
     return fig, vis, result, recorder

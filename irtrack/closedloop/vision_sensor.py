@@ -229,7 +229,7 @@ class VisionSensor:
         dark_cameras: dict[str, float] | None = None,
         recorder: Recorder | None = None,
         record_every: int = 10,
-        image_every: int = 250,
+        image_every: int = 25,
         seed: int = 0,
         calibration_info: dict | None = None,
         faults: FaultSchedule | None = None,
@@ -420,10 +420,11 @@ class VisionSensor:
             rec.log_detections(cam.name, det.uv_px, det.flags)
             rec.log_reprojected(cam.name, cam.project(labeled))
             if frame - self._imaged >= self.image_every:
-                rec.log_image(cam.name, img.to_image() if isinstance(img, ObjectFrame) else img)
+                rec.log_image(cam.name, img)  # an ObjectFrame is reduced tile by tile
         if frame - self._imaged >= self.image_every:
             self._imaged = frame
-        rec.log_markers(labeled, names, result.unlabeled_world_mm)
+        rec.log_markers(labeled, names, result.unlabeled_world_mm,
+                        named=tuple(self.layout.body_frame_indices))
         body = result.body_frame
         te = labeled[self.layout.trailing_edge_indices]
         if body is not None:

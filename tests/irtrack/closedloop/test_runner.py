@@ -80,13 +80,14 @@ def test_recording_holds_every_stage(vision_run):
         assert rows[f"/world/cameras/{cam}"] == 2  # Pinhole + Transform3D
         assert rows[f"/world/cameras/{cam}/detections"] >= frames
         assert rows[f"/world/cameras/{cam}/reprojected"] >= frames
-        assert rows[f"/world/cameras/{cam}/image"] >= 6  # about every 250th frame (1 Hz)
+        assert rows[f"/world/cameras/{cam}/image"] >= 60  # about every 25th frame (~10 Hz)
     for entity in ("/world/markers/labeled", "/world/markers/unlabeled",
                    "/world/wing/trailing_edge", "/world/wing/body_frame"):
         assert rows[entity] >= frames
-    for series in ("z/ref/z3", "z/measured/z4", "z/true/z3", "servo/u3_deg", "rls/eps_z3_mm",
-                   "latency/available_after_ms", "latency/age_at_control_ms"):
+    for series in ("z3/reference", "z4/measured", "z3/true", "servo/u3", "rls/eps_z3",
+                   "latency/available_after", "latency/age_at_control"):
         assert rows[f"/series/{series}"] > 100
+    assert rows["/description"] == 1 and rows["/phases/controller"] >= 2
     exe = rerun_executable()
     if exe:
         done = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True,
