@@ -9,8 +9,10 @@ worker processes; calibration and identification made once, before), and gives o
 fault (``FaultRow``): the RMS tracking error of the true trailing edge against the reference over
 the steady window (mm; the measurement is what a fault corrupts, so the truth is the judge),
 its degradation against the nominal run (%), the largest servo command and command step (deg)
-against the limits, the share of markers labeled, and for a fault that must be detected (a
-bumped camera) whether and how soon after it started the host reported it (s).
+against the servo limit and the controller's bound on a step (its rate limit, plus the backlash
+inverse's deliberate jump across the play), the share of markers labeled, and for a fault that
+must be detected (a bumped camera) whether and how soon after it started the host reported it
+(s).
 """
 
 from __future__ import annotations
@@ -115,6 +117,9 @@ def _run_one(job) -> dict:
         "max_command_step_deg": float(np.nanmax(np.abs(np.diff(u, axis=0)))),
         "labeled_share": float(np.mean(sensor.labeled_fraction)),
         "held_samples": int(getattr(ctrl, "n_held", 0)),
+        # the controller's bound on its command's change per sample: the rate limit, plus the
+        # backlash inverse's deliberate jump across the play where there is one
+        "command_step_limit_deg": float(getattr(ctrl, "max_step_deg", ctrl.limits.du_max_deg)),
         "camera_events": list(sensor.camera_events),
     }
 
@@ -140,7 +145,8 @@ def _row(spec: str, run: dict, nominal: dict, scenario: Scenario, params: PlantP
         max_abs_command_deg=run.get("max_abs_command_deg", nan),
         command_limit_deg=float(params.servo_limit_deg),
         max_command_step_deg=run.get("max_command_step_deg", nan),
-        command_step_limit_deg=rate_limit_deg, labeled_share=run.get("labeled_share", nan),
+        command_step_limit_deg=run.get("command_step_limit_deg", rate_limit_deg),
+        labeled_share=run.get("labeled_share", nan),
         detected=detected, detect_delay_s=delay, measured_rms_mm=run.get("measured_rms_mm", nan),
         held_samples=run.get("held_samples", 0), error=run.get("error"),
     )
@@ -213,7 +219,8 @@ def format_table(doc: dict) -> str:
             f"{'du max':>6} {'labeled':>7} {'detected':>9}")
     lines = [f"nominal RMS {doc['faults'][0]['nominal_rms_mm']:.4f} mm "
              f"({doc['rms_basis']}); limits |u| <= {doc['faults'][0]['command_limit_deg']:g} deg,"
-             f" du <= {doc['faults'][0]['command_step_limit_deg']:.2f} deg/sample", head]
+             f" du <= {doc['faults'][0]['command_step_limit_deg']:.2f} deg/sample (rate limit"
+             " + the backlash inverse's jump)", head]
     for r in doc["faults"]:
         if r["crashed"]:
             lines.append(f"{r['name']:<24} CRASHED: {r['error']}")
