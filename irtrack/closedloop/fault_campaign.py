@@ -196,9 +196,9 @@ def run_campaign(base: Scenario, params: PlantParams | None = None, names=None,
 
 
 def goals_missed(rows: list[dict]) -> list[str]:
-    """The campaign's goals a row misses: a crash, a command beyond the servo limit, a
-    transient fault costing more than TRANSIENT_GOAL_PCT of RMS, a fault that must be detected
-    not reported within DETECT_GOAL_S."""
+    """The campaign's goals a row misses: a crash, a command beyond the servo limit or a step
+    beyond the controller's bound, a transient fault costing more than TRANSIENT_GOAL_PCT of
+    RMS, a fault that must be detected not reported within DETECT_GOAL_S."""
     out = []
     for r in rows:
         if r["crashed"]:
@@ -206,6 +206,8 @@ def goals_missed(rows: list[dict]) -> list[str]:
             continue
         if r["max_abs_command_deg"] > r["command_limit_deg"] + 1e-9:
             out.append(f"{r['name']} commanded {r['max_abs_command_deg']:.2f} deg")
+        if r["max_command_step_deg"] > r["command_step_limit_deg"] + 1e-9:
+            out.append(f"{r['name']} stepped the command {r['max_command_step_deg']:.2f} deg")
         if r["transient"] and r["degradation_pct"] > TRANSIENT_GOAL_PCT:
             out.append(f"{r['name']} costs {r['degradation_pct']:.1f} % RMS")
         if r["detected"] is False or (r["detected"] and r["detect_delay_s"] > DETECT_GOAL_S):
