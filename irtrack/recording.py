@@ -216,11 +216,13 @@ class Recorder:
 
     # -- series and phases
     def series_view(self, group: str, title: str,
-                    y_range: tuple[float, float] | None = None, beside: str | None = None
-                    ) -> None:
+                    y_range: tuple[float, float] | None = None, beside: str | None = None,
+                    share: float = 2.0) -> None:
         """Name the plot of series/<group>, e.g. 'z3 [mm]'; y_range: its initial y axis (the
-        data's range when None); beside: another group whose plot it shares a tab set with."""
-        self._views[group] = {"title": title, "y_range": y_range, "beside": beside}
+        data's range when None); beside: another group whose plot it shares a tab set with;
+        share: its height against the other plots' (the phases take 1.7)."""
+        self._views[group] = {"title": title, "y_range": y_range, "beside": beside,
+                              "share": share}
 
     def log_series(self, path: str, t_s: np.ndarray, values: np.ndarray,
                    names: list[str] | None = None, *, styles: list[SeriesStyle] | None = None,
@@ -287,7 +289,7 @@ class Recorder:
         plots, shares = self._plots(groups)
         if self._has_phases:
             plots.append(rrb.StateTimelineView(origin="/phases", name="phases"))
-            shares.append(1.3)
+            shares.append(1.7)
         if self._has_events:
             plots.append(rrb.TextLogView(origin="/events", name="events"))
             shares.append(1.0)
@@ -317,7 +319,7 @@ class Recorder:
             else:
                 out.append(g)
         plots = [rrb.Tabs(views[g], *tabs[g]) if g in tabs else views[g] for g in out]
-        return plots, [2.0] * len(plots)
+        return plots, [float(self._views.get(g, {}).get("share", 2.0)) for g in out]
 
     def _camera_bounds(self, camera: str) -> rrb.VisualBounds2D | None:
         """The part of a camera's image that holds the first frame's markers (with a margin)."""

@@ -128,7 +128,8 @@ def record_series(recorder: Recorder, result, scenario=None, fig=None, vision=No
         z = f"z{i + 1}"
         recorder.series_view(z, f"{z}: reference, measured, true [mm]",
                              y_range=None if scenario is None else
-                             (-1.5 * scenario.amplitude_mm, 1.5 * scenario.amplitude_mm))
+                             (-1.25 * scenario.amplitude_mm, 1.25 * scenario.amplitude_mm),
+                             share=2.8)
         recorder.log_series(z, t_seen, result.frame_z_ref_mm[seen][:, k],
                             styles=[role_style(z, "reference")], entities=["reference"])
         recorder.log_series(z, t_seen, result.frame_z_measured_mm[seen][:, i],
@@ -137,7 +138,8 @@ def record_series(recorder: Recorder, result, scenario=None, fig=None, vision=No
                             styles=[role_style(z, "true")], entities=["true"])
     recorder.series_view("servo", "servo commands [deg]", y_range=None
                          if servo_limit_deg is None else (-1.2 * servo_limit_deg,
-                                                          1.2 * servo_limit_deg))
+                                                          1.2 * servo_limit_deg),
+                         share=2.2)
     recorder.log_series("servo", t, result.u_deg[:, ci],
                         styles=[SeriesStyle(f"u{i + 1} command", CHANNEL_COLORS[k])
                                 for k, i in enumerate(ci)],
@@ -147,7 +149,7 @@ def record_series(recorder: Recorder, result, scenario=None, fig=None, vision=No
         recorder.log_series("servo", t[[0, -1]], limits, entities=["limit_high", "limit_low"],
                             styles=[SeriesStyle(f"{s}{servo_limit_deg:g} deg limit", c, 1.0)
                                     for s, c in zip("+-", LIMIT_COLORS, strict=True)])
-    recorder.series_view("rls", "RLS one-step prediction error [mm]")
+    recorder.series_view("rls", "RLS one-step prediction error [mm]", share=1.4)
     recorder.log_series("rls", t, result.rls_error_mm,
                         styles=[SeriesStyle(f"z{i + 1} prediction error", CHANNEL_COLORS[k])
                                 for k, i in enumerate(ci)],
@@ -202,35 +204,33 @@ def _record_phases(recorder: Recorder, result, scenario) -> None:
 
 
 def _description(scenario, result, fig, vision) -> str:
-    """Markdown: the scenario, the controller, the calibration, the figures, how to read."""
+    """Markdown: the figures, the scenario, the controller, the calibration, how to read."""
     warm = _warmup_end_s(result, scenario)
     dist = (f"modules 1 and 3 driven {scenario.disturbance_on_s:.1f}-"
             f"{min(scenario.disturbance_off_s, scenario.total_s):.1f} s"
             if scenario.disturbed else "none")
     lines = [
-        f"## {scenario.controller}, omega {scenario.omega_rad_s:g} rad/s, "
-        f"A {scenario.amplitude_mm:g} mm",
-        f"**Controller**: {CONTROLLER_LABELS[scenario.controller]}."
-        + (f" Warm-up 0-{warm:.1f} s: FF plus a band-limited excitation, then the law."
-           if warm is not None else ""),
-        f"**Scenario**: {scenario.total_s:.1f} s simulated, sensor {scenario.sensor}, seed "
-        f"{scenario.seed}; disturbance: {dist}"
+        f"### {scenario.controller}, omega {scenario.omega_rad_s:g} rad/s, "
+        f"A {scenario.amplitude_mm:g} mm, seed {scenario.seed}",
+        f"**Figures** (steady window, mean of the two channels): W_b {fig.W_b_mm:.3f} mm, "
+        f"L_b {fig.L_b_mm:.3f} mm, RMS {fig.rms_mm:.3f} mm; command increment RMS "
+        f"{fig.du_rms_deg:.2f} deg per sample ({fig.du_rms_run_deg:.2f} over the whole run), "
+        f"{fig.at_limit_pct:.1f} % of samples at a servo limit.",
+        f"**Scenario**: {scenario.total_s:.1f} s simulated, sensor {scenario.sensor}; "
+        f"disturbance: {dist}"
         + (f"; {scenario.dark_camera} dark from {scenario.dark_at_s:g} s"
            if scenario.dark_camera else "")
         + (f"; faults {', '.join(scenario.faults)}" if getattr(scenario, "faults", ()) else "")
         + f"; steady window from {scenario.settle_s:g} s.",
+        f"**Controller**: {CONTROLLER_LABELS[scenario.controller]}."
+        + (f" Warm-up 0-{warm:.1f} s: FF plus a band-limited excitation, then the law."
+           if warm is not None else ""),
     ]
     if vision is not None:
         cal = vision.calibration
         quality = (f", mean wand error {cal['mean_wand_error_mm']:.4f} mm"
                    if cal.get("mean_wand_error_mm") is not None else "")
         lines.append(f"**Calibration**: {cal.get('source')}{quality}.")
-    lines.append(
-        f"**Figures** (steady window, mean of the two channels): W_b {fig.W_b_mm:.3f} mm, "
-        f"L_b {fig.L_b_mm:.3f} mm, RMS {fig.rms_mm:.3f} mm; command increment RMS "
-        f"{fig.du_rms_deg:.2f} deg per sample ({fig.du_rms_run_deg:.2f} over the whole run), "
-        f"{fig.at_limit_pct:.1f} % of samples at a servo limit.")
-    if vision is not None:
         lines.append(
             f"**Vision**: z error {vision.measurement_rms_error_mm:.4f} mm RMS against the "
             f"plant, {100 * vision.labeled_fraction:.1f} % of markers labeled, reprojection "
@@ -240,7 +240,7 @@ def _description(scenario, result, fig, vision) -> str:
         "thin orange the plant's truth. In the camera views the LEDs are white (shown at 1/4 "
         "resolution, each spot the brightest of its 4 x 4 pixels, widened by two), blue dots "
         "are the detected centroids and green squares the labeled markers projected back. "
-        "The phases lane marks the warm-up, the disturbance and camera faults.")
+        "The phases lanes mark the warm-up, the disturbance and faults.")
     return "\n\n".join(lines)
 
 
