@@ -220,7 +220,7 @@ class Recorder:
                     share: float = 2.0) -> None:
         """Name the plot of series/<group>, e.g. 'z3 [mm]'; y_range: its initial y axis (the
         data's range when None); beside: another group whose plot it shares a tab set with;
-        share: its height against the other plots' (the phases take 1.7)."""
+        share: its height against the other plots' (the phases take 1.5)."""
         self._views[group] = {"title": title, "y_range": y_range, "beside": beside,
                               "share": share}
 
@@ -269,7 +269,7 @@ class Recorder:
         """Left: the 3-D view (eye from the wing's markers of the first frame), the camera views
         (framed on the LEDs) and the description; right: one plot per series group (the
         groups named by ``series_view`` when None), then the phases and the events. Panels
-        collapsed, time on sim_time at the newest data."""
+        collapsed (the top bar hidden), time on sim_time at the newest data."""
         groups = list(self._views) if series_groups is None else list(series_groups)
         cams = [rrb.Spatial2DView(origin=f"/world/cameras/{n}", name=f"{n} [px]",
                                   visual_bounds=self._camera_bounds(n)) for n in self._cameras]
@@ -289,7 +289,7 @@ class Recorder:
         plots, shares = self._plots(groups)
         if self._has_phases:
             plots.append(rrb.StateTimelineView(origin="/phases", name="phases"))
-            shares.append(1.7)
+            shares.append(1.5)
         if self._has_events:
             plots.append(rrb.TextLogView(origin="/events", name="events"))
             shares.append(1.0)
@@ -298,6 +298,7 @@ class Recorder:
                                 column_shares=[11, 9])] if plots else [left]
         return rrb.Blueprint(
             *parts,
+            rrb.TopPanel(state="hidden"),
             rrb.BlueprintPanel(state="collapsed"),
             rrb.SelectionPanel(state="collapsed"),
             rrb.TimePanel(state="collapsed", timeline="sim_time", play_state="following"),

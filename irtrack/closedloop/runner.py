@@ -149,7 +149,7 @@ def record_series(recorder: Recorder, result, scenario=None, fig=None, vision=No
         recorder.log_series("servo", t[[0, -1]], limits, entities=["limit_high", "limit_low"],
                             styles=[SeriesStyle(f"{s}{servo_limit_deg:g} deg limit", c, 1.0)
                                     for s, c in zip("+-", LIMIT_COLORS, strict=True)])
-    recorder.series_view("rls", "RLS one-step prediction error [mm]", share=1.4)
+    recorder.series_view("rls", "RLS one-step prediction error [mm]", share=1.5)
     recorder.log_series("rls", t, result.rls_error_mm,
                         styles=[SeriesStyle(f"z{i + 1} prediction error", CHANNEL_COLORS[k])
                                 for k, i in enumerate(ci)],
