@@ -107,7 +107,6 @@ def series_styles(path) -> dict[str, dict]:
     return out
 
 
-@pytest.mark.slow
 def test_loop_recording_blueprint_reads_back_with_named_views_and_distinct_colours(tmp_path):
     """record_series + close as irtrack-run does: the views (3-D framed by an eye above the
     wing, five cameras framed on the LEDs, the description, a plot per group with its unit,
