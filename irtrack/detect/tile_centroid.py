@@ -40,7 +40,9 @@ COL_SIGMA = 7  # blob sigma seen by the windowed centroid [px]
 COL_AMPLITUDE = 8  # amplitude of the Gaussian blob with that weighted flux [DN]
 COL_EDGE = 9  # 1: the centroid within edge_px of the sensor border, else 0
 COL_IN_PATCH = 10  # 1: every window of the centroid was a slice of the blob's patch
-N_COLUMNS = 11
+COL_FIRST_U = 11  # first moment of the sent bright pixels of the window at the peak [px]
+COL_FIRST_V = 12
+N_COLUMNS = 13
 
 
 @njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
@@ -183,6 +185,16 @@ def bright_moments(values, signal, i0, j0, k, threshold_dn, saturation_dn):
 
 
 @njit(cache=True, error_model="numpy")
+def any_above(values, i0, j0, k, threshold_dn):
+    """Whether a pixel of the (k, k) window values[i0:i0 + k, j0:j0 + k] is > threshold_dn."""
+    for i in range(k):
+        for j in range(k):
+            if values[i0 + i, j0 + j] > threshold_dn:
+                return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
 def window_corner(p, k, di, dj):
     """Top-left element (i0, j0) of the (k, k) window of a (p, p) patch centred di rows and
     dj columns off the patch's centre, and whether it lies inside the patch."""
@@ -192,12 +204,16 @@ def window_corner(p, k, di, dj):
 
 
 @njit(cache=True, error_model="numpy")
-def blob_centroid(out, values, signal, newton, cam, pu, pv, k, window_sigma_px, n_iterations):
+def blob_centroid(out, values, signal, newton, cam, pu, pv, k, window_sigma_px, n_iterations,
+                  moments):
     """centroid.centroid_windows for one blob seeded at its peak pixel (pu, pv), the centre
     of its (P, P) patch of this pass (values, signal = values - background [DN]), with
     (k, k) windows (k = 2 r + 1; newton (4, k) scratch): out (N_COLUMNS,) <- the COL_*
     values (COL_EDGE is left alone) -> True; False when a window would leave the patch
-    (out is then not valid: measure again on a larger one).
+    (out is then not valid: measure again on a larger one). Without `moments` (a pass
+    whose blob is measured again) COL_AREA is only 1 or 0 (a bright pixel in the final
+    window or none, all the validity needs) and COL_PEAK, COL_ROUNDNESS, COL_SATURATED
+    are not written.
 
     Steps: window at the peak -> thresholded first moment -> window re-centred there ->
     one Newton step at window_sigma_px measures the blob's sigma -> n_iterations steps
@@ -250,8 +266,11 @@ def blob_centroid(out, values, signal, newton, cam, pu, pv, k, window_sigma_px, 
             return False
         x, y, flux, var = newton_centroid(signal, i0, j0, k, x - su, y - sv, sigma_w,
                                           n_iterations, gain, newton)
-    area, peak, saturated, roundness = bright_moments(values, signal, i0, j0, k, threshold,
-                                                      cam.saturation_dn)
+    if moments:
+        area, peak, saturated, roundness = bright_moments(values, signal, i0, j0, k, threshold,
+                                                          cam.saturation_dn)
+    else:
+        area = 1.0 if any_above(values, i0, j0, k, threshold) else 0.0
     u = cu + x
     v = cv + y
     ok = (np.isfinite(u) and np.isfinite(v) and flux > 0 and area > 0 and abs(x) <= r
@@ -262,9 +281,10 @@ def blob_centroid(out, values, signal, newton, cam, pu, pv, k, window_sigma_px, 
     out[COL_U] = u
     out[COL_V] = v
     out[COL_AREA] = area
-    out[COL_PEAK] = peak - cam.background_dn
-    out[COL_ROUNDNESS] = roundness
-    out[COL_SATURATED] = saturated
+    if moments:
+        out[COL_PEAK] = peak - cam.background_dn
+        out[COL_ROUNDNESS] = roundness
+        out[COL_SATURATED] = saturated
     out[COL_OK] = 1.0 if ok else 0.0
     out[COL_SIGMA] = sigma_blob
     out[COL_AMPLITUDE] = amplitude

@@ -43,6 +43,7 @@ from irtrack.detect.tile_centroid import (
     N_COLUMNS,
 )
 from irtrack.detect.tile_kernel import (
+    N_PRIOR_COLUMNS,
     CameraLevels,
     PatchScratch,
     WindowResults,
@@ -294,7 +295,8 @@ def measure_peaks(images, tile_cam, origins_px, levels, peaks_px, valid, setting
                 read_known(patches.known[g], patches.unsent[g], pixels, peaks[g, 0],
                            peaks[g, 1])
     models = new_models(n, settings.window_radius_px + IMPUTE_EXTRA_PX)
-    measure_blobs(images, levels, settings, results, patches, good, peaks, models)
+    measure_blobs(images, levels, settings, results, patches, good, peaks, models,
+                  np.full((n, N_PRIOR_COLUMNS), np.nan))
     for b in range(images.tiles.shape[0]):
         images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = -1
 

@@ -42,16 +42,21 @@ import numpy as np
 from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
 from irtrack.detect.tile_centroid import (
+    COL_AMPLITUDE,
     COL_AREA,
     COL_EDGE,
+    COL_FIRST_U,
+    COL_FIRST_V,
     COL_PEAK,
     COL_ROUNDNESS,
     COL_SATURATED,
+    COL_SIGMA,
     COL_U,
     COL_V,
     N_COLUMNS,
 )
 from irtrack.detect.tile_kernel import (
+    N_PRIOR_COLUMNS,
     PatchScratch,
     WindowResults,
     camera_levels,
@@ -120,9 +125,13 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
 
 def tile_windows(ts: TileSet, pred: np.ndarray, levels: Sequence[Levels | None],
                  config: DetectorConfig | None = None, search_radius_px: int = 4,
-                 threads: int = 1) -> WindowDetections:
+                 threads: int = 1, priors: np.ndarray | None = None,
+                 warm_rounds: int = 0) -> WindowDetections:
     """detect_tile_windows on a TileSet, arguments checked by the caller (a camera whose
-    levels are None must have no predictions)."""
+    levels are None must have no predictions); priors (n_cams, n_markers, 6): blob models
+    (WindowDetections.models of an earlier set, NaN = none) that start the imputation of
+    unsent pixels: warm_rounds + 1 centroid passes instead of impute_rounds + 1
+    (tile_kernel.start_models)."""
     cfg = config or DetectorConfig()
     n_cams, n_markers = pred.shape[:2]
     results = WindowResults(np.full((n_cams, n_markers, N_COLUMNS), np.nan),
@@ -130,17 +139,23 @@ def tile_windows(ts: TileSet, pred: np.ndarray, levels: Sequence[Levels | None],
                             np.full((n_cams, n_markers, 2), np.nan),
                             np.zeros((n_cams, n_markers), bool))
     patches = PatchScratch(*_patches(n_cams * n_markers, 2 * (cfg.window_radius_px + 2) + 1))
+    priors = (np.full((n_cams * n_markers, N_PRIOR_COLUMNS), np.nan) if priors is None
+              else np.ascontiguousarray(priors, dtype=np.float64).reshape(-1, N_PRIOR_COLUMNS))
     tile_windows_kernel(ts.images, ts.tile_cam, ts.origins_px, camera_levels(ts, levels), pred,
-                        kernel_settings(cfg, search_radius_px), results, patches, int(threads))
+                        kernel_settings(cfg, search_radius_px, warm_rounds), results, patches,
+                        priors,
+                        int(threads))
     col = results.columns
     found = results.status == FOUND
     nan = np.where(found, 1.0, np.nan)
     uv = col[:, :, COL_U:COL_V + 1] * nan[:, :, None]
     flags = np.where(found, np.where(col[:, :, COL_SATURATED] > 0, FLAG_SATURATED, 0)
                      | np.where(col[:, :, COL_EDGE] > 0, FLAG_EDGE, 0), 0).astype(np.uint8)
+    models = col[:, :, [COL_U, COL_V, COL_SIGMA, COL_AMPLITUDE, COL_FIRST_U,
+                        COL_FIRST_V]] * nan[:, :, None]
     return WindowDetections(uv, col[:, :, COL_AREA] * nan, col[:, :, COL_PEAK] * nan,
                             col[:, :, COL_ROUNDNESS] * nan, flags, results.status,
-                            results.peak_px, results.first)
+                            results.peak_px, results.first, models)
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,13 +204,21 @@ class ObjectWindowTracker(WindowPolicy):
             are found by the windows anyway, the refresh is for far-off ones and the
             levels.
         threads: threads of the window kernel (detect_tile_windows; default 1).
+        warm_start: a blob found by its window in the last set starts the imputation of
+            its unsent pixels from its model there, moved by the change of the first moment
+            of its bright pixels (all sent), in warm_rounds + 1 centroid passes instead of
+            object_impute_rounds + 1, as accurate (test_tile_windows.py).
+        warm_rounds: passes after the first of a warm-started blob (default 0).
         seen: (n_cams, n_markers) bool, the markers each camera found in the last set
             (after a full search: a blob within gate_px of the prediction).
     """
 
     full_frame_every: int = 125
     threads: int = 1
+    warm_start: bool = True
+    warm_rounds: int = 0
     seen: np.ndarray | None = field(default=None, init=False)
+    _prior: np.ndarray | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
         super().__post_init__()
@@ -220,6 +243,12 @@ class ObjectWindowTracker(WindowPolicy):
         d = np.linalg.norm(pred[:, None, :] - uv[None, :, :], axis=2)
         self.seen[c] = np.where(np.isnan(d), np.inf, d).min(axis=1) <= self.gate_px
 
+    def _priors(self, pred: np.ndarray) -> np.ndarray | None:
+        """The last set's blob models (WindowDetections.models), None without them."""
+        if not self.warm_start or self._prior is None or self._prior.shape[:2] != pred.shape[:2]:
+            return None
+        return self._prior
+
     def step(self, frames: Sequence[ObjectFrame],
              predictions_uv_px: np.ndarray | None = None) -> ObjectStep:
         """One frame set: windows and full searches by the policy; predictions (n_cams,
@@ -238,6 +267,7 @@ class ObjectWindowTracker(WindowPolicy):
         k = self.n_sets
         self.n_sets += 1
         if pred is None or any(lv is None for lv in self.levels):
+            self._prior = None
             searched = self._search(ts, list(range(n)))
             if pred is not None:
                 for c in range(n):
@@ -247,17 +277,21 @@ class ObjectWindowTracker(WindowPolicy):
         # all), replaces the camera's windows
         period = self.full_frame_every
         due = (k + (np.arange(n) * period) // n) % period == 0
+        priors = self._priors(pred)
+        windowed = pred
         if due.any():
-            pred = pred.copy()
-            pred[due] = np.nan
-        win = tile_windows(ts, pred, self.levels, self.config, self.search_radius_px,
-                           self.threads)
+            windowed = pred.copy()
+            windowed[due] = np.nan
+        win = tile_windows(ts, windowed, self.levels, self.config, self.search_radius_px,
+                           self.threads, priors, self.warm_rounds)
+        if self.warm_start:
+            self._prior = win.models
         miss = self.seen & ((win.status == LOST) | (win.status == AMBIGUOUS))
         self.seen = win.status == FOUND
         search = np.flatnonzero(miss.any(axis=1) | due).tolist()
         searched = self._search(ts, search) if search else {}
         for c in search:
-            self._seen(c, np.asarray(predictions_uv_px[c], float), searched[c].uv_px)
+            self._seen(c, pred[c], searched[c].uv_px)
         return ObjectStep(tuple(self.cameras), win, searched)
 
     def detect(self, frames: Sequence[ObjectFrame],

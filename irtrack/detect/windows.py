@@ -55,6 +55,10 @@ class WindowDetections:
             NaN unless FOUND.
         first: (n_cams, n_markers) bool, FOUND and the first window of its peak pixel in
             the camera (None: worked out from peak_px by `to_detections`).
+        models: (n_cams, n_markers, 6) the found blobs' Gaussian models (u, v [px],
+            sigma [px], amplitude [DN]; irtrack.detect.tile_pixels.MODEL_*) and the first
+            moment (u, v) [px] of their bright pixels (tile_kernel.PRIOR_FIRST_*), NaN
+            unless FOUND; object-mode windows only (None otherwise).
     """
 
     uv_px: np.ndarray
@@ -65,6 +69,7 @@ class WindowDetections:
     status: np.ndarray
     peak_px: np.ndarray
     first: np.ndarray | None = None
+    models: np.ndarray | None = None
 
     def to_detections(self, cameras: Sequence[str]) -> list[Detections]:
         """Found blobs per camera as Detections (a blob two predictions share, once)."""

@@ -246,7 +246,8 @@ def test_blob_centroid_equals_centroid_windows(scene):
     for i, (pu, pv) in enumerate(peaks):
         read_known(known, unsent, camera_pixels(images, 0), int(pu), int(pv))
         patch_pass(values, signal, known, unsent, cam, np.zeros((2, 1, p)))
-        assert blob_centroid(out, values, signal, newton, cam, int(pu), int(pv), 11, 1.5, 2)
+        assert blob_centroid(out, values, signal, newton, cam, int(pu), int(pv), 11, 1.5, 2,
+                             True)
         worst = max(worst, float(np.abs(out[[COL_U, COL_V]] - blobs.uv_px[i]).max()))
         assert out[COL_AREA] == blobs.area_px[i] and out[COL_PEAK] == blobs.peak_dn[i]
         assert out[COL_SATURATED] == bool(blobs.flags[i] & FLAG_SATURATED)

@@ -128,6 +128,36 @@ def test_threads_give_the_same_detections(bare_scene):
         assert (one.status == FOUND).sum() >= 130
 
 
+def test_warm_start_as_accurate_as_the_cold_passes(bare_scene):
+    """16 consecutive sets of the moving wing without the guard ring, predictions off by
+    N(0, 0.3 px) (independently each set: the warm start does not use their motion):
+    windows started from the last set's blob models (one pass) against cold windows
+    (object_impute_rounds + 1 = 3 passes): the same blobs found, centroids within 0.04 px
+    of the cold ones (measured 0.024 px: the cold passes are not converged either, a fourth
+    moves them up to 0.014 px), RMS vs truth within 2 % (measured 0.0187 vs 0.0189 px; the
+    full search's is the cold one)."""
+    rig = bare_scene[0]
+    rng = np.random.default_rng(4)
+    warm = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=1000)
+    cold = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=1000,
+                               warm_start=False)
+    errs, worst = {True: [], False: []}, []
+    for f in range(16):
+        frames, truth, _, _ = _frame_set(bare_scene, f)
+        pred = None if f == 0 else truth.uv_px + rng.normal(0.0, 0.3, truth.uv_px.shape)
+        a, b = warm.step(frames, pred), cold.step(frames, pred)
+        if f < 2:  # acquisition, then the first windows (no model yet)
+            continue
+        found = a.windows.status == FOUND
+        np.testing.assert_array_equal(found, b.windows.status == FOUND)
+        worst.append(np.abs(a.windows.uv_px[found] - b.windows.uv_px[found]).max())
+        for w, step in ((True, a), (False, b)):
+            errs[w].append(np.linalg.norm(step.windows.uv_px[found] - truth.uv_px[found], axis=1))
+    rms = {w: np.sqrt(np.mean(np.square(np.concatenate(e)))) for w, e in errs.items()}
+    assert max(worst) < 0.04
+    assert rms[True] <= 1.02 * rms[False]
+
+
 def test_statuses_and_shared_blob(scene):
     """NaN / off-sensor prediction -> NO_PREDICTION; empty sky -> LOST; two predictions on
     one blob -> one detection; a merged pair of LEDs -> AMBIGUOUS."""
