@@ -295,8 +295,12 @@ class HorizonConfig:
     exploration_bandwidth_hz: its band, a first-order low-pass of white noise (math.inf: white);
     exploration_rate_deg_s: the limit on its rate (math.inf: none); exploration_std_closed_deg:
     white noise on du after the warm-up. The excitation is band- and rate-limited so that the
-    warm-up commands stay smooth enough for a servo: white noise of 1 deg per sample, through a
-    backlash inverse that switches on every reversal, makes them jump 10-15 deg per sample.
+    commands stay readable and kinder to a servo: white noise of 1 deg per sample, through a
+    backlash inverse that switches on every reversal, makes them jump 10-15 deg per sample all
+    through the warm-up (and the model it leaves chatters after it). The default band (8 Hz,
+    1 deg per sample) keeps the high-frequency content the model needs at omega = 12 rad/s; a
+    2 Hz band gives smoother commands still but a model that reaches less of the reference
+    there (L_b about 0.1 mm lower).
     coast_samples: missing samples in a row (after the warm-up) on which the law runs on the
     model's own prediction of the outputs (nothing identified), before it holds.
     """
@@ -308,8 +312,8 @@ class HorizonConfig:
     du_penalty: float = 3e-3
     warmup_samples: int = 180
     exploration_std_deg: float = 1.0
-    exploration_bandwidth_hz: float = 2.0
-    exploration_rate_deg_s: float = 30.0
+    exploration_bandwidth_hz: float = 8.0
+    exploration_rate_deg_s: float = 60.0
     exploration_std_closed_deg: float = 0.05
     dt_s: float = 1.0 / 60.0
     coast_samples: int = 30

@@ -15,10 +15,10 @@ def warmup_commands(config: HorizonConfig, n: int = 3000) -> np.ndarray:
 
 
 def test_excitation_steps_stay_within_the_rate_limit_and_keep_their_spread():
-    """Defaults (1 deg, 2 Hz, 30 deg/s at 60 Hz): every step <= 0.5 deg; the spread over 3000
-    samples 0.82 / 0.88 deg (std 1 deg, a little less where the rate limit clips; no filter gives
-    ~1, a filter that does not move < 0.1), the lag-1 correlation 0.89 / 0.90 (the low-pass
-    alone: exp(-2 pi 2 / 60) = 0.81, the clip adds to it; white noise gives ~0)."""
+    """Defaults (1 deg, 8 Hz, 60 deg/s at 60 Hz): every step <= 1 deg; the spread over 3000
+    samples 0.81 / 0.86 deg (std 1 deg, a little less where the rate limit clips; a filter that
+    does not move gives < 0.1), the lag-1 correlation 0.61 / 0.65 (the low-pass alone:
+    exp(-2 pi 8 / 60) = 0.43, the clip adds to it; white noise gives ~0)."""
     cfg = HorizonConfig(warmup_samples=10**6, seed=4)
     u = warmup_commands(cfg)
     assert np.abs(np.diff(u, axis=0)).max() <= cfg.exploration_rate_deg_s * cfg.dt_s + 1e-12
@@ -41,12 +41,13 @@ def test_unlimited_band_and_rate_give_white_noise_of_the_seed():
 
 
 def test_smooth_excitation_moves_less_per_sample_than_white_noise():
-    """Mean |step| 0.34 deg against 1.13 deg for white noise of the same spread."""
+    """Mean |step| 0.64 deg against 1.14 deg for white noise of the same std (a 2 Hz band:
+    0.34 deg)."""
     smooth = warmup_commands(HorizonConfig(warmup_samples=10**6, seed=1), 2000)
     white = warmup_commands(HorizonConfig(warmup_samples=10**6, seed=1,
                                           exploration_bandwidth_hz=math.inf,
                                           exploration_rate_deg_s=math.inf), 2000)
-    assert np.abs(np.diff(smooth, axis=0)).mean() < 0.5 * np.abs(np.diff(white, axis=0)).mean()
+    assert np.abs(np.diff(smooth, axis=0)).mean() < 0.7 * np.abs(np.diff(white, axis=0)).mean()
 
 
 @pytest.mark.parametrize("field", ["exploration_bandwidth_hz", "exploration_rate_deg_s"])
