@@ -90,11 +90,11 @@ def format_tables(cells: list[dict], controllers=GRID_CONTROLLERS) -> str:
             f"{PAPER_TABLE_II[cell][col]:14.2f}" if cell in PAPER_TABLE_II else f"{'':>14}"
             for cell in table))
     lines += ["", "Command activity, servos 3 and 4 (ours): RMS of the increment per 60 Hz sample"
-              " (deg) and samples at the servo limits (%) over the steady window; du RMS run: the"
-              " whole run, warm-up included", head_ii]
+              " (deg) and samples at the servo limits (%) over the steady window; du run: that RMS"
+              " over the whole run, warm-up included", head_ii]
     for label, name, digits in (("du RMS {} (deg)", "du_rms_deg", 2),
                                 ("at limit {} (%)", "at_limit_pct", 1),
-                                ("du RMS run {} (deg)", "du_rms_run_deg", 2)):
+                                ("du run {} (deg)", "du_rms_run_deg", 2)):
         for c in controllers:
             lines.append(label.format(c).ljust(26) + "".join(
                 _value(idx.get((c, w, d)), name, 14, digits) for w, d in table))

@@ -56,5 +56,6 @@ def test_command_activity_reaches_the_cells_and_the_tables():
     lines = {line.split("  ")[0]: line for line in text.splitlines()}
     assert "1.50 +-" in lines["du RMS imndi (deg)"]
     assert "2.5 +-0.0" in lines["at limit imndi (%)"]
-    assert "0.63" in lines["du RMS ff (deg)"] and "du RMS run ff (deg)" in lines
+    assert "0.63" in lines["du RMS ff (deg)"] and "du run ff (deg)" in lines
+    assert all(len(k) <= 26 for k in lines if k.startswith(("du ", "at limit")))
     assert "nan" not in text.lower()
