@@ -229,6 +229,33 @@ def patch_pass(values, signal, known, unsent, cam, profiles):
 
 
 @njit(cache=True, error_model="numpy")
+def is_opened(pixels, threshold_dn, u, v):
+    """Whether pixel (u, v) of a camera (CameraPixels) survives the 2 x 2 opening of its
+    bright pixels (sent, on the sensor and > threshold_dn): it and the three others of a
+    2 x 2 block holding it are bright (seeds.bright_points's test, one pixel)."""
+    lut = pixels.lut
+    tiles = pixels.tiles
+    t = pixels.tile_px
+    w = pixels.width_px
+    h = pixels.height_px
+    mask = 0  # bit 3 i + j: pixel (u - 1 + j, v - 1 + i) is bright
+    for i in range(3):
+        y = v - 1 + i
+        if y < 0 or y >= h:
+            continue
+        for j in range(3):
+            x = u - 1 + j
+            if x < 0 or x >= w:
+                continue
+            idx = lut[y // t, x // t]
+            if idx >= 0 and tiles[idx, y % t, x % t] > threshold_dn:
+                mask |= 1 << (3 * i + j)
+    # the four 2 x 2 blocks holding the centre (bit 4): bits 0 1 3 4, 1 2 4 5, 3 4 6 7, 4 5 7 8
+    return ((mask & 27) == 27 or (mask & 54) == 54 or (mask & 216) == 216
+            or (mask & 432) == 432)
+
+
+@njit(cache=True, error_model="numpy")
 def opened(bright, out):
     """out (k, k) <- the 2 x 2 opening of the bool mask bright (k, k): the union of its
     all-bright 2 x 2 blocks."""

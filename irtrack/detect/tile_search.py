@@ -43,15 +43,14 @@ from irtrack.detect.tile_centroid import (
     N_COLUMNS,
 )
 from irtrack.detect.tile_kernel import (
-    N_PRIOR_COLUMNS,
     CameraLevels,
     PatchScratch,
     WindowResults,
     camera_levels,
     kernel_settings,
-    measure_blobs,
 )
-from irtrack.detect.tile_pixels import camera_pixels, new_models, read_known
+from irtrack.detect.tile_measure import N_PRIOR_COLUMNS, measure_blobs
+from irtrack.detect.tile_pixels import camera_pixels, is_opened, new_models, read_known
 from irtrack.detect.tile_set import TileSet
 from irtrack.detections import FLAG_EDGE, FLAG_SATURATED, Detections
 from irtrack.errors import FrameError
@@ -72,15 +71,6 @@ N_GROUP_COLUMNS = 11
 
 
 @njit(cache=True, error_model="numpy")
-def _bright(lut, tiles, t, w, h, threshold, u, v):
-    """Pixel (u, v) of a camera is sent, on the sensor and > threshold."""
-    if u < 0 or v < 0 or u >= w or v >= h:
-        return False
-    idx = lut[v // t, u // t]
-    return idx >= 0 and tiles[idx, v % t, u % t] > threshold
-
-
-@njit(cache=True, error_model="numpy")
 def _find(parent, k):
     """Root of k in the union-find forest `parent`, with path halving."""
     while parent[k] != k:
@@ -98,7 +88,7 @@ def camera_groups(images, origins_px, c, lo, hi, threshold_dn, background_dn, ce
     float64 from row n_pix on, sorted by group, and its groups to groups (cap,
     N_GROUP_COLUMNS) from row n_groups on -> (n_pix, n_groups) after. cells (grid_h,
     grid_w) int32 scratch of the cell grid, all -1 (left so); work (cap, 3) int64 scratch."""
-    lut = images.lut[c]
+    cam_pixels = camera_pixels(images, c)
     tiles = images.tiles
     t = images.tile_px
     w, h = images.sizes_px[c, 0], images.sizes_px[c, 1]
@@ -110,21 +100,8 @@ def camera_groups(images, origins_px, c, lo, hi, threshold_dn, background_dn, ce
             v = v0 + i
             for j in range(t):
                 u = u0 + j
-                if u >= w or v >= h or not tiles[b, i, j] > threshold_dn:
-                    continue
-                opened = False
-                for dv in (-1, 0):
-                    for du in (-1, 0):
-                        if not opened and _bright(lut, tiles, t, w, h, threshold_dn, u + du,
-                                                  v + dv) \
-                                and _bright(lut, tiles, t, w, h, threshold_dn, u + du + 1,
-                                            v + dv) \
-                                and _bright(lut, tiles, t, w, h, threshold_dn, u + du,
-                                            v + dv + 1) \
-                                and _bright(lut, tiles, t, w, h, threshold_dn, u + du + 1,
-                                            v + dv + 1):
-                            opened = True
-                if opened:
+                if u < w and v < h and tiles[b, i, j] > threshold_dn \
+                        and is_opened(cam_pixels, threshold_dn, u, v):
                     work[n, 0] = u
                     work[n, 1] = v
                     values[n_pix + n] = tiles[b, i, j]

@@ -23,12 +23,14 @@ frame's (tested to 1e-6 px).
 `ObjectWindowTracker` adds the fallback policy of irtrack.detect.windows.WindowTracker
 for object frames: full search of every camera without predictions or without levels
 yet; otherwise windows, the full search of a camera in which a marker seen in the
-previous set is lost or ambiguous, and the full search of each camera every
-`full_frame_every` sets instead of its windows, staggered (camera c at sets k with
-(k + c * period // n_cams) % period == 0), so no single set pays for all cameras at once.
-A camera's compiled full search costs about what its windows cost, so those sets are not
-late. A marker a camera does not see (out of the LED's cone, occluded) does not force a
-full search every set: it is looked for again at the next periodic refresh.
+previous set is lost or ambiguous, and a refresh of each camera every `full_frame_every`
+sets, staggered (camera c at sets k with (k + c * period // n_cams) % period == 0), so no
+single set pays for all cameras at once: its levels estimated again, and its tiles
+scanned for opened bright pixels its windows' blobs do not explain (tens of
+microseconds), which only then calls for its full search. A marker a camera does not see
+(out of the LED's cone, occluded) does not force a full search every set: it is looked
+for again at the next periodic refresh. Every set is then the cost of its windows, bar
+the few that lose a marker.
 """
 
 from __future__ import annotations
@@ -56,13 +58,14 @@ from irtrack.detect.tile_centroid import (
     N_COLUMNS,
 )
 from irtrack.detect.tile_kernel import (
-    N_PRIOR_COLUMNS,
     PatchScratch,
     WindowResults,
     camera_levels,
     kernel_settings,
     tile_windows_kernel,
+    unexplained_light,
 )
+from irtrack.detect.tile_measure import N_PRIOR_COLUMNS
 from irtrack.detect.tile_search import search_object_frames
 from irtrack.detect.tile_set import TileSet, tile_set
 from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, WindowDetections, WindowPolicy
@@ -199,10 +202,11 @@ class ObjectWindowTracker(WindowPolicy):
     """Object-frame detection with tile windows and the full-search fallback policy.
 
     Attributes (beyond WindowPolicy's):
-        full_frame_every: period of the full search of every camera [frame sets], >= 1;
-            default 125 (0.5 s at 250 FPS): markers that reappear near their prediction
-            are found by the windows anyway, the refresh is for far-off ones and the
-            levels.
+        full_frame_every: period of each camera's refresh [frame sets], >= 1; default 125
+            (0.5 s at 250 FPS): its levels estimated again, and its full search when its
+            tiles hold light its windows do not explain (markers that reappear near their
+            prediction are found by the windows anyway; the refresh is for far-off ones).
+        n_refresh: refreshes so far (n_full_frame: full searches).
         threads: threads of the window kernel (detect_tile_windows; default 1).
         warm_start: a blob found by its window in the last set starts the imputation of
             its unsent pixels from its model there, moved by the change of the first moment
@@ -215,6 +219,7 @@ class ObjectWindowTracker(WindowPolicy):
 
     full_frame_every: int = 125
     threads: int = 1
+    n_refresh: int = field(default=0, init=False)
     warm_start: bool = True
     warm_rounds: int = 0
     seen: np.ndarray | None = field(default=None, init=False)
@@ -234,6 +239,14 @@ class ObjectWindowTracker(WindowPolicy):
             return {c: detect_object_frame(ts.frames[c], self.config, self.levels[c])
                     for c in cameras}
         return search_object_frames(ts, cameras, self.levels, self.config)
+
+    def _unexplained(self, ts: TileSet, win: WindowDetections, c: int) -> bool:
+        """Whether camera c's tiles hold opened bright pixels beyond +-window_radius_px of
+        every blob its windows found (tile_kernel.unexplained_light)."""
+        peaks = win.peak_px[c][win.status[c] == FOUND].astype(np.int64)
+        return unexplained_light(ts.images, ts.tile_cam, ts.origins_px, ts.bounds, c,
+                                 float(self.levels[c].threshold_dn), peaks,
+                                 self.config.window_radius_px) > 0
 
     def _seen(self, c: int, pred: np.ndarray, uv: np.ndarray) -> None:
         """seen[c] <- a blob of uv (k, 2) within gate_px of each prediction (m, 2) [px]."""
@@ -273,22 +286,23 @@ class ObjectWindowTracker(WindowPolicy):
                 for c in range(n):
                     self._seen(c, pred[c], searched[c].uv_px)
             return ObjectStep(tuple(self.cameras), None, searched)
-        # the periodic refresh, staggered over the cameras (one set never searches them
-        # all), replaces the camera's windows
-        period = self.full_frame_every
-        due = (k + (np.arange(n) * period) // n) % period == 0
-        priors = self._priors(pred)
-        windowed = pred
-        if due.any():
-            windowed = pred.copy()
-            windowed[due] = np.nan
-        win = tile_windows(ts, windowed, self.levels, self.config, self.search_radius_px,
-                           self.threads, priors, self.warm_rounds)
+        win = tile_windows(ts, pred, self.levels, self.config, self.search_radius_px,
+                           self.threads, self._priors(pred), self.warm_rounds)
         if self.warm_start:
             self._prior = win.models
         miss = self.seen & ((win.status == LOST) | (win.status == AMBIGUOUS))
         self.seen = win.status == FOUND
-        search = np.flatnonzero(miss.any(axis=1) | due).tolist()
+        search = set(np.flatnonzero(miss.any(axis=1)).tolist())
+        # the periodic refresh, staggered over the cameras (one set never refreshes them
+        # all): the camera's levels, and its full search if its tiles hold light that its
+        # windows do not explain (a marker far from its prediction, a new one, a stray)
+        period = self.full_frame_every
+        for c in np.flatnonzero((k + (np.arange(n) * period) // n) % period == 0).tolist():
+            self.n_refresh += 1
+            if c not in search and self._unexplained(ts, win, c):
+                search.add(c)
+            self.levels[c] = object_frame_levels(ts.frames[c], self.config)
+        search = sorted(search)
         searched = self._search(ts, search) if search else {}
         for c in search:
             self._seen(c, pred[c], searched[c].uv_px)

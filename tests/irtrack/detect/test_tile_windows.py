@@ -205,8 +205,9 @@ def test_input_checks(scene):
 def test_tracker_policy_full_search_windows_fallback_refresh(scene):
     """Set 0 (no predictions): full search of all 5 cameras; then windows only (no full
     search) while every seen marker is found; a marker seen before and hidden in one
-    camera -> full search of that camera only; the periodic refresh searches each camera
-    once per period, one camera per set (staggered)."""
+    camera -> full search of that camera only; the periodic refresh visits each camera
+    once per period, one camera per set (staggered), and searches only a camera whose
+    tiles hold light no window explains."""
     rig = scene[0]
     tracker = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=100)
     frames, truth, _, _ = _frame_set(scene, 0)
@@ -233,15 +234,28 @@ def test_tracker_policy_full_search_windows_fallback_refresh(scene):
     pred = np.where(truth.visible[:, :, None], truth.uv_px, np.nan)
     tracker.detect(frames, pred)
     assert tracker.n_full_frame == 6  # not seen last set: no fallback for it now
-    # staggered refresh: period 5, 10 sets -> each camera twice, one camera per set
+    # staggered refresh: period 5, 10 sets -> each camera twice, one camera per set; every
+    # blob explained by a window, so no full search
     stagger = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=5)
     stagger.detect(frames, None)
     counts = []
     for _ in range(10):
-        before = stagger.n_full_frame
+        before = stagger.n_refresh
         stagger.detect(frames, pred)
-        counts.append(stagger.n_full_frame - before)
-    assert counts == [1] * 10
+        counts.append(stagger.n_refresh - before)
+    assert counts == [1] * 10 and stagger.n_full_frame == 5
+    # a blob no prediction expects (a new marker, a stray) is light no window explains:
+    # the camera's next refresh searches it, once, and finds it
+    m = int(np.flatnonzero(truth.visible[1])[0])
+    blind = pred.copy()
+    blind[1, m] = np.nan
+    searched, found = [], []
+    for _ in range(5):
+        before = stagger.n_full_frame
+        dets = stagger.detect(frames, blind)
+        searched.append(stagger.n_full_frame - before)
+        found.append(np.linalg.norm(dets[1].uv_px - truth.uv_px[1, m], axis=1).min() < 0.1)
+    assert searched.count(1) == 1 and sum(searched) == 1 and found == searched
 
 
 @pytest.mark.slow
@@ -250,7 +264,7 @@ def test_tracker_default_matches_the_full_search_every_set(scene):
     object_frames='tiles' (full search every set) give the same z to <= 1e-3 mm (measured
     1.1e-4 mm: tracking keeps the threshold of the last full search, 'tiles' re-estimates
     it every set; with the same levels the centroids agree to 1e-12 px, test above), z RMS
-    vs truth <= 0.03 mm (measured 0.014 mm), and no fallback search after acquisition."""
+    vs truth <= 0.03 mm (measured 0.014 mm), and no full search after acquisition."""
     from irtrack.pipeline import Tracker, TrackerConfig
 
     rig, layout, _, _ = scene
@@ -266,5 +280,6 @@ def test_tracker_default_matches_the_full_search_every_set(scene):
     assert max(dz) <= 1e-3
     assert np.sqrt(np.mean(np.square(errs))) <= 0.03
     # acquisition (5 cameras), then windows; staggered refreshes (period 125): cam4 at
-    # set 25; no fallback
-    assert fast.inputs.tile_windows.n_full_frame == 6
+    # set 25, whose tiles hold no light its windows do not explain; no fallback
+    assert fast.inputs.tile_windows.n_full_frame == 5
+    assert fast.inputs.tile_windows.n_refresh == 1
