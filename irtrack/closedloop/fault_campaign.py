@@ -1,9 +1,11 @@
 """The built-in fault campaign: the nominal case and each fault, vision in the loop.
 
-``campaign_faults(scenario)`` lists the faults of the campaign for a scenario (intermittent ones
-from the start of the steady window, the others 2 s into it; the default scenario's window
-starts at 6 s): every kind of closedloop.faults, the dead LED twice (a trailing-edge LED of a
-neighbour station, whose z the controller also measures, and a wing-box one).
+``campaign_faults(scenario)`` lists the faults of the campaign for a scenario, each starting 2 s
+into the steady window (8 s in the default scenario): every kind of closedloop.faults, the dead
+LED twice (a trailing-edge LED of a neighbour station, whose z the controller also measures,
+and a wing-box one); the intermittent kinds (drawn per frame or packet) as episodes of
+INTERMITTENT_S, the others with their kinds' durations (a dead LED and a bumped camera to the
+end of the run).
 ``run_campaign(base, params)`` runs the nominal case and every fault on the same seed (forked
 worker processes; calibration and identification made once, before), and gives one row per
 fault (``FaultRow``): the RMS tracking error of the true trailing edge against the reference over
@@ -38,6 +40,7 @@ CAMPAIGN = ("camera-dark:cam1", "cameras-dark", "occlusion", "led-dead:te05", "l
             "ghosts", "camera-bumped:cam2", "frame-drop:cam3", "processing-spike", "link-loss",
             "link-burst", "measurement-nan")
 DETECTED = ("camera-bumped",)  # faults the host must notice and report
+INTERMITTENT_S = 4.0  # length of the campaign's episodes of occlusion, ghosts, drops, loss
 TRANSIENT_GOAL_PCT = 20.0
 DETECT_GOAL_S = 1.0
 
@@ -54,8 +57,8 @@ def campaign_faults(scenario: Scenario, names=None) -> list[str]:
         chosen = [c for c in CAMPAIGN if c in names or c.split(":")[0] in names]
     out = []
     for c in chosen:
-        start = scenario.settle_s + (0.0 if c.split(":")[0] in INTERMITTENT else 2.0)
-        out.append(f"{c}@{start:g}")
+        length = f"+{INTERMITTENT_S:g}" if c.split(":")[0] in INTERMITTENT else ""
+        out.append(f"{c}@{scenario.settle_s + 2.0:g}{length}")
     return out
 
 

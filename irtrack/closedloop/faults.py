@@ -92,9 +92,9 @@ class Fault:
         return self.start_s <= t_s < self.end_s
 
     def transient(self, run_s: float) -> bool:
-        """Over before the run ends (or intermittent: drawn per frame or packet), and breaking
-        nothing for good: the loop should then recover."""
-        return not self.kind.lasting and (self.end_s < run_s or self.name in INTERMITTENT)
+        """Over before the run ends and breaking nothing for good: the loop should then
+        recover (an intermittent fault given to the end of the run is not transient)."""
+        return not self.kind.lasting and self.end_s < run_s
 
 
 def _fail(spec: str, why: str) -> ConfigError:

@@ -143,7 +143,11 @@ def test_the_campaign_lists_every_kind_and_judges_its_rows():
     specs = campaign_faults(sc)
     assert len(specs) == len(CAMPAIGN) >= 10
     assert {parse_fault(s).name for s in specs} == set(KINDS)
-    assert "camera-bumped:cam2@8" in specs and "link-loss@6" in specs
+    assert "camera-bumped:cam2@8" in specs and "link-loss@8+4" in specs
+    transient = {s for s in specs if parse_fault(s).transient(sc.total_s)}
+    assert transient == set(specs) - {"led-dead:te05@8", "led-dead:box_tip@8",
+                                      "camera-bumped:cam2@8"}
+    assert not parse_fault("link-loss@6").transient(sc.total_s)
     assert campaign_faults(sc, ["led-dead"]) == ["led-dead:te05@8", "led-dead:box_tip@8"]
     with pytest.raises(ConfigError, match="unknown"):
         campaign_faults(sc, ["smoke"])
@@ -166,10 +170,10 @@ def test_the_campaign_lists_every_kind_and_judges_its_rows():
     slow = _row("camera-bumped:cam2@8", dict(run, camera_events=[{"camera": "cam2",
                                                                   "reported_s": 9.5}]),
                 nominal, sc, params, 6.67)
-    costly = _row("link-loss@6", dict(run, rms_mm=0.25), nominal, sc, params, 6.67)
+    costly = _row("link-loss@6+4", dict(run, rms_mm=0.25), nominal, sc, params, 6.67)
     assert goals_missed([row.as_dict(), other.as_dict()]) == []
     assert goals_missed([slow.as_dict(), costly.as_dict()]) == [
-        "camera-bumped:cam2@8 not detected within 1 s", "link-loss@6 costs 25.0 % RMS"]
+        "camera-bumped:cam2@8 not detected within 1 s", "link-loss@6+4 costs 25.0 % RMS"]
 
 
 @pytest.mark.slow
