@@ -14,9 +14,11 @@ coordinates to their measured world (F_C) positions.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from irtrack.errors import SceneError, ShapeError
 from irtrack.geometry import euler_from_rotation, kabsch
@@ -157,7 +159,7 @@ class Baseline:
         if self.body_mm.shape != (len(layout), 3):
             raise ShapeError(f"baseline body_mm: expected ({len(layout)}, 3), found"
                              f" {self.body_mm.shape}")
-        self._te = layout.trailing_edge_indices
+        self._te = np.asarray(layout.trailing_edge_indices, dtype=np.int64)
         self._ref_z = self.body_mm[self._te, 2].copy()
         # F_B is fitted to the nominal coordinates (module docstring): their centred form
         nominal = layout.body_mm[self._fit_idx]
@@ -181,23 +183,69 @@ class Baseline:
 
     def shape(self, points_world_mm: np.ndarray) -> WingShape:
         """(n_markers, 3) world positions (NaN where missing) -> WingShape."""
-        measured = points_world_mm[self._fit_idx]
-        if not np.isnan(measured).any():  # fast path: every fit marker measured
-            cb = measured.sum(axis=0) * self._inv_n
-            B0 = measured - cb
-            U, _, Vt = np.linalg.svd(self._A0T @ B0)
-            R = Vt.T @ U.T
-            if np.linalg.det(R) < 0:
-                Vt[2] *= -1.0
-                R = Vt.T @ U.T
-            resid = self._A0 @ R.T - B0
-            frame = BodyFrame(R, cb - R @ self._ca, euler_from_rotation(R),
-                              float(np.sqrt((resid * resid).sum() * self._inv_n)))
-        else:
-            frame = fit_body_frame(points_world_mm, self.layout, self._fit_idx,
-                                   reference_body_mm=self.body_mm)
+        points_world_mm = np.ascontiguousarray(points_world_mm, dtype=np.float64)
+        if points_world_mm.shape == (len(self.layout), 3):  # the per-set path, compiled
+            R, r, body, z = (np.empty((3, 3)), np.empty(3), np.empty(points_world_mm.shape),
+                             np.empty(len(self._te)))
+            ok, rms, theta, phi, psi = _triad_shape(points_world_mm, self._fit_idx, self._A0T,
+                                                    self._A0, self._ca, self._inv_n, self._te,
+                                                    self._ref_z, R, r, body, z)
+            if ok:  # every fit marker measured
+                return WingShape(z, body, BodyFrame(R, r, (theta, phi, psi), rms))
+        frame = fit_body_frame(points_world_mm, self.layout, self._fit_idx,
+                               reference_body_mm=self.body_mm)
         if frame is None:
             n = len(self.layout)
             return WingShape(np.full(len(self._te), np.nan), np.full((n, 3), np.nan), None)
         body = frame.to_body(points_world_mm)
         return WingShape(body[self._te, 2] - self._ref_z, body, frame)
+
+
+@njit(cache=True)
+def _triad_shape(points_world_mm, fit_idx, A0T, A0, ca, inv_n, te, ref_z, R, r, body, z):
+    """Baseline.shape when every fit marker is measured, in one compiled call: the Kabsch
+    fit of the centred nominal coordinates A0 (k, 3) (A0T its transpose, ca their mean)
+    to the measured fit markers, R = V U^T of H = A0^T B0 = U S V^T (the last axis of V
+    flipped if that is a reflection), r_BC = cb - R ca; body = (p - r_BC) R for every
+    marker and z = body[te, 2] - ref_z. R, r, body, z written -> (ok, fit RMS [mm], theta,
+    phi, psi [rad]); ok False (nothing written) when a fit marker is NaN."""
+    k = fit_idx.shape[0]
+    B0 = np.empty((k, 3))
+    cb = np.zeros(3)
+    for q in range(k):
+        for a in range(3):
+            x = points_world_mm[fit_idx[q], a]
+            if np.isnan(x):
+                return False, np.nan, np.nan, np.nan, np.nan
+            B0[q, a] = x
+            cb[a] += x
+    for a in range(3):
+        cb[a] *= inv_n
+    for q in range(k):
+        for a in range(3):
+            B0[q, a] -= cb[a]
+    U, _, Vt = np.linalg.svd(A0T @ B0)
+    Rm = Vt.T @ U.T
+    if np.linalg.det(Rm) < 0:
+        Vt[2] *= -1.0
+        Rm = Vt.T @ U.T
+    resid = A0 @ Rm.T - B0
+    rms = math.sqrt((resid * resid).sum() * inv_n)
+    for i in range(3):
+        r[i] = cb[i]
+        for j in range(3):
+            R[i, j] = Rm[i, j]
+            r[i] -= Rm[i, j] * ca[j]
+    for p in range(points_world_mm.shape[0]):
+        for j in range(3):
+            acc = 0.0
+            for i in range(3):
+                acc += (points_world_mm[p, i] - r[i]) * R[i, j]
+            body[p, j] = acc
+    for s in range(te.shape[0]):
+        z[s] = body[te[s], 2] - ref_z[s]
+    # euler_from_rotation: R = R_y(theta) R_x(phi) R_z(psi)
+    phi = math.asin(min(max(-R[1, 2], -1.0), 1.0))
+    theta = math.atan2(R[0, 2], R[2, 2])
+    psi = math.atan2(R[1, 0], R[1, 1])
+    return True, rms, theta, phi, psi

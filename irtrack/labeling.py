@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
+from numba import njit
 from scipy.optimize import linear_sum_assignment
 
 from irtrack.bodyframe import check_body_frame_markers
@@ -181,6 +182,50 @@ class KalmanConfig:
                 raise ConfigError(f"KalmanConfig.{name} must be > 0, found {v!r}")
 
 
+@njit(cache=True)
+def _predict(xs, P2, F, Q):
+    """In place, per filter: x = F x (xs (n, 2, 3)); P = (F P) F^T + Q (P2 (n, 2, 2))."""
+    for k in range(xs.shape[0]):
+        for a in range(3):
+            x0, x1 = xs[k, 0, a], xs[k, 1, a]
+            xs[k, 0, a] = F[0, 0] * x0 + F[0, 1] * x1
+            xs[k, 1, a] = F[1, 0] * x0 + F[1, 1] * x1
+        p00, p01, p10, p11 = P2[k, 0, 0], P2[k, 0, 1], P2[k, 1, 0], P2[k, 1, 1]
+        a00 = F[0, 0] * p00 + F[0, 1] * p10  # A = F P
+        a01 = F[0, 0] * p01 + F[0, 1] * p11
+        a10 = F[1, 0] * p00 + F[1, 1] * p10
+        a11 = F[1, 0] * p01 + F[1, 1] * p11
+        P2[k, 0, 0] = a00 * F[0, 0] + a01 * F[0, 1] + Q[0, 0]  # A F^T + Q
+        P2[k, 0, 1] = a00 * F[1, 0] + a01 * F[1, 1] + Q[0, 1]
+        P2[k, 1, 0] = a10 * F[0, 0] + a11 * F[0, 1] + Q[1, 0]
+        P2[k, 1, 1] = a10 * F[1, 0] + a11 * F[1, 1] + Q[1, 1]
+
+
+@njit(cache=True)
+def _update(xs, P2, z_mm, mask, r):
+    """In place, the filters where mask (n,): y = z - H x; S = P00 + r; K = P H^T / S;
+    x = x + K y; P = (I - K H) P (I - K H)^T + K r K^T (Joseph form)."""
+    for k in range(xs.shape[0]):
+        if not mask[k]:
+            continue
+        p00, p01, p10, p11 = P2[k, 0, 0], P2[k, 0, 1], P2[k, 1, 0], P2[k, 1, 1]
+        s = p00 + r
+        k0, k1 = p00 / s, p10 / s
+        for a in range(3):
+            y = z_mm[k, a] - xs[k, 0, a]
+            xs[k, 0, a] = xs[k, 0, a] + k0 * y
+            xs[k, 1, a] = xs[k, 1, a] + k1 * y
+        i00, i10 = 1.0 - k0, -k1  # I - K H = [[i00, 0], [i10, 1]]
+        b00 = i00 * p00  # B = (I - K H) P
+        b01 = i00 * p01
+        b10 = i10 * p00 + p10
+        b11 = i10 * p01 + p11
+        P2[k, 0, 0] = b00 * i00 + r * k0 * k0  # B (I - K H)^T + r K K^T
+        P2[k, 0, 1] = b00 * i10 + b01 + r * k0 * k1
+        P2[k, 1, 0] = b10 * i00 + r * k1 * k0
+        P2[k, 1, 1] = b10 * i10 + b11 + r * k1 * k1
+
+
 class MarkerKalman:
     """n constant-velocity Kalman filters, batched (same maths as filterpy's).
 
@@ -202,9 +247,14 @@ class MarkerKalman:
         self._model_dt = None
 
     def _model(self, dt_s: float):
+        """The per-axis (F2, Q2) (2, 2) of constant_velocity_model (filterpy's
+        Q_discrete_white_noise, the same float operations) for dt_s [s]."""
         if self._model_dt != dt_s:
-            F, Q = constant_velocity_model(dt_s, self.config.accel_std_mm_s2)
-            self._F2, self._Q2 = F[np.ix_([0, 3], [0, 3])], Q[np.ix_([0, 3], [0, 3])]
+            dt = float(dt_s)
+            var = self.config.accel_std_mm_s2**2
+            self._F2 = np.array([[1.0, dt], [0.0, 1.0]])
+            self._Q2 = np.array([[.25 * dt**4 * var, .5 * dt**3 * var],
+                                 [.5 * dt**3 * var, dt**2 * var]])
             self._model_dt = dt_s
         return self._F2, self._Q2
 
@@ -221,10 +271,9 @@ class MarkerKalman:
         self.xs[index] = np.nan
 
     def predict(self, dt_s: float) -> None:
-        """x = F x; P = F P F^T + Q (all filters; inactive ones hold NaN)."""
+        """x = F x; P = F P F^T + Q (all filters; inactive ones hold NaN), in place."""
         F, Q = self._model(dt_s)
-        self.xs = F @ self.xs
-        self.P2 = F @ self.P2 @ F.T + Q
+        _predict(self.xs, self.P2, F, Q)
 
     def update(self, z_mm: np.ndarray, mask: np.ndarray) -> None:
         """Measurement update of the filters where `mask` (n,) with z_mm (n, 3).
@@ -233,23 +282,8 @@ class MarkerKalman:
         P = (I - K H) P (I - K H)^T + K R K^T (Joseph form, as filterpy).
         With H = [1 0] per axis S is a scalar and K a 2-vector per marker.
         """
-        every = mask.all()
-        if not every and not mask.any():
-            return
-        P = self.P2 if every else self.P2[mask]
-        x = self.xs if every else self.xs[mask]
-        y = (z_mm if every else z_mm[mask]) - x[:, 0]  # (k, 3)
-        K = P[:, :, 0] / (P[:, 0, 0] + self.r)[:, None]  # (k, 2), S = P00 + r
-        x_new = x + K[:, :, None] * y[:, None, :]
-        IKH = np.zeros_like(P)
-        IKH[:, 0, 0] = 1.0 - K[:, 0]
-        IKH[:, 1, 0] = -K[:, 1]
-        IKH[:, 1, 1] = 1.0
-        P_new = IKH @ P @ IKH.transpose(0, 2, 1) + self.r * K[:, :, None] * K[:, None, :]
-        if every:
-            self.xs, self.P2 = x_new, P_new
-        else:
-            self.xs[mask], self.P2[mask] = x_new, P_new
+        _update(self.xs, self.P2, np.ascontiguousarray(z_mm, dtype=np.float64),
+                np.ascontiguousarray(mask, dtype=np.bool_), float(self.r))
 
     @property
     def x(self) -> np.ndarray:
