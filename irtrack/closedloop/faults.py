@@ -184,6 +184,10 @@ class FaultSchedule:
     def _of(self, *names: str):
         return [(i, f) for i, f in enumerate(self.faults) if f.name in names]
 
+    def has(self, name: str) -> bool:
+        """True when a fault of this kind is in the run."""
+        return bool(self._of(name))
+
     def _rng(self, index: int, *key: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, _STREAM, index, *key])
 
@@ -224,7 +228,7 @@ class FaultSchedule:
     def bump_faults(self) -> list[Fault]:
         return [f for _, f in self._of("camera-bumped")]
 
-    def ghosts(self, frame: int, t_s: float, n_cams: int) -> list[tuple[int, np.random.Generator]]:
+    def ghosts(self, frame: int, t_s: float) -> list[tuple[int, np.random.Generator]]:
         """[(reflections per camera, generator of this frame's draws)] of the active ghosts."""
         return [(int(f.param), self._rng(i, frame)) for i, f in self._of("ghosts")
                 if f.active(t_s)]

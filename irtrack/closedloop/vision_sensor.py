@@ -238,7 +238,7 @@ class VisionSensor:
         if render not in ("object", "grayscale"):
             raise ConfigError(f"render must be 'object' or 'grayscale', found {render!r}")
         self.faults = faults or FaultSchedule(())
-        if render != "object" and self.faults._of("ghosts"):
+        if render != "object" and self.faults.has("ghosts"):
             raise ConfigError("the ghosts fault draws on object-mode frames: use render 'object'")
         calibration = calibration or true_rig
         check_calibration_matches(calibration, true_rig)
@@ -315,7 +315,7 @@ class VisionSensor:
 
     def _camera_faults(self, frames: list, truth, frame: int, t_s: float) -> list:
         """Reflections beside the LEDs, then dark and dropped cameras."""
-        for n, rng in self.faults.ghosts(frame, t_s, len(frames)):
+        for n, rng in self.faults.ghosts(frame, t_s):
             peak = np.where(truth.visible, truth.peak_dn, 0.0)
             frames = [add_reflections(fr, *reflections_beside(rng, n, truth.uv_px[c], peak[c],
                                                               truth.sigma_px[c]))
