@@ -44,7 +44,7 @@ from irtrack.detect.tile_pixels import (
     fill_window,
     is_opened,
     new_models,
-    opened,
+    opened_rows,
     read_known,
 )
 from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION
@@ -123,23 +123,27 @@ def kernel_settings(cfg: DetectorConfig, search_radius_px: int = 4,
 
 
 @njit(cache=True, error_model="numpy")
-def search_peak(values, bright, mask, pixels, cu, cv, fill_dn, threshold_dn):
+def search_peak(values, rows, pixels, cu, cv, fill_dn, threshold_dn):
     """Brightest pixel of the 2 x 2-opened bright mask in the search window centred at
-    (cu, cv) of a camera (CameraPixels; values, bright, mask (m, m) scratch, unsent pixels
-    at fill_dn), first in raster order on ties -> (found, u, v) [px]."""
+    (cu, cv) of a camera (CameraPixels; values (m, m) and rows (2, m) int64 scratch, unsent
+    pixels at fill_dn), first in raster order on ties -> (found, u, v) [px]."""
     m = values.shape[0]
     s = m // 2
     fill_window(values, pixels, cu, cv, fill_dn)
     for i in range(m):
+        bits = 0
         for j in range(m):
-            bright[i, j] = values[i, j] > threshold_dn
-    opened(bright, mask)
+            if values[i, j] > threshold_dn:
+                bits |= 1 << j
+        rows[0, i] = bits
+    opened_rows(rows, m)
     best = -1.0
     bi = 0
     bj = 0
     for i in range(m):
+        bits = rows[1, i]
         for j in range(m):
-            if mask[i, j] and values[i, j] > best:
+            if bits >> j & 1 and values[i, j] > best:
                 best = values[i, j]
                 bi = i
                 bj = j
@@ -147,33 +151,39 @@ def search_peak(values, bright, mask, pixels, cu, cv, fill_dn, threshold_dn):
 
 
 @njit(cache=True, error_model="numpy")
-def check_blob(known, unsent, bright, mask, pixels, qu, qv, fill_dn, threshold_dn):
+def check_blob(known, unsent, rows, pixels, qu, qv, fill_dn, threshold_dn):
     """Read the blob's patch around its peak (qu, qv) (known / unsent (P, P) <- the sent
-    pixels, NaN where not sent, which is never bright; bright, mask (P, P) scratch) and
-    check it: True when the whole blob lies within +-(P // 2 - 2) of the peak (no opened
-    pixel on the ring one further) and the peak is its brightest opened pixel."""
+    pixels, NaN where not sent, which is never bright; rows (2, P) int64 scratch) and check
+    it: True when the whole blob lies within +-(P // 2 - 2) of the peak (no opened pixel on
+    the ring one further) and the peak is its brightest opened pixel."""
     read_known(known, unsent, pixels, qu, qv)
     p = known.shape[0]
     fill_bright = fill_dn > threshold_dn
     for i in range(p):
+        bits = 0
         for j in range(p):
-            bright[i, j] = (known[i, j] > threshold_dn) or (fill_bright and unsent[i, j])
-    opened(bright, mask)  # exact within +-(P // 2 - 1)
-    extends = False
+            if (known[i, j] > threshold_dn) or (fill_bright and unsent[i, j]):
+                bits |= 1 << j
+        rows[0, i] = bits
+    opened_rows(rows, p)  # exact within +-(P // 2 - 1)
+    ring = (1 << 1) | (1 << (p - 2))  # columns 1 and p - 2
+    inner = ((1 << (p - 2)) - 1) & ~3  # columns 2 .. p - 3
+    if (rows[1, 1] | rows[1, p - 2]) & (inner | ring):
+        return False  # the blob reaches the ring: it extends beyond the window
     best = -1.0
     bi = 0
     bj = 0
-    for i in range(1, p - 1):
-        for j in range(1, p - 1):
-            if not mask[i, j]:
-                continue
-            if i == 1 or j == 1 or i == p - 2 or j == p - 2:
-                extends = True
-            elif (fill_dn if unsent[i, j] else known[i, j]) > best:
+    for i in range(2, p - 2):
+        bits = rows[1, i]
+        if bits & ring:
+            return False
+        bits &= inner
+        for j in range(2, p - 2):
+            if bits >> j & 1 and (fill_dn if unsent[i, j] else known[i, j]) > best:
                 best = fill_dn if unsent[i, j] else known[i, j]
                 bi = i
                 bj = j
-    return not (extends or bi != p // 2 or bj != p // 2)
+    return bi == p // 2 and bj == p // 2
 
 
 @njit(cache=True, error_model="numpy")
@@ -186,11 +196,8 @@ def find_range(images, levels, pred, settings, results, patches, good, peaks, lo
     status = results.status
     ks = 2 * settings.search_radius_px + 1
     search = np.empty((ks, ks))
-    search_bright = np.empty((ks, ks), np.bool_)
-    search_mask = np.empty((ks, ks), np.bool_)
     p = patches.known.shape[1]
-    check_bright = np.empty((p, p), np.bool_)
-    check_mask = np.empty((p, p), np.bool_)
+    rows = np.empty((2, max(ks, p)), np.int64)
     for g in range(lo, hi):
         c = g // n_markers
         m = g - c * n_markers
@@ -202,12 +209,12 @@ def find_range(images, levels, pred, settings, results, patches, good, peaks, lo
         status[c, m] = LOST
         pixels = camera_pixels(images, c)
         fill, threshold = levels.fill_dn[c], levels.threshold_dn[c]
-        found, qu, qv = search_peak(search, search_bright, search_mask, pixels,
-                                    int(np.rint(pu)), int(np.rint(pv)), fill, threshold)
+        found, qu, qv = search_peak(search, rows, pixels, int(np.rint(pu)), int(np.rint(pv)),
+                                    fill, threshold)
         if not found:
             continue
-        if not check_blob(patches.known[g], patches.unsent[g], check_bright, check_mask,
-                          pixels, qu, qv, fill, threshold):
+        if not check_blob(patches.known[g], patches.unsent[g], rows, pixels, qu, qv, fill,
+                          threshold):
             status[c, m] = AMBIGUOUS
             continue
         good[g] = True

@@ -159,7 +159,7 @@ def model_profiles(profiles, models, near, n_models, u0, v0, k):
 @njit(cache=True, error_model="numpy")
 def fill_window(out, pixels, cu, cv, fill_dn):
     """out (k, k) <- the pixels of a camera (CameraPixels) around (cu, cv); unsent pixels
-    (also beyond the sensor) read fill_dn."""
+    (also beyond the sensor) read fill_dn. Each row is read in runs of one tile."""
     k = out.shape[0]
     r = k // 2
     t = pixels.tile_px
@@ -167,27 +167,34 @@ def fill_window(out, pixels, cu, cv, fill_dn):
     h = pixels.height_px
     lut = pixels.lut
     tiles = pixels.tiles
-    # tile column / pixel within it of each window column: k integer divisions, not k^2
-    u0 = cu - r
-    tu0 = u0 // t
-    ru0 = u0 - tu0 * t
     for i in range(k):
         v = cv - r + i
-        row_on = v >= 0 and v < h
+        if v < 0 or v >= h:
+            for j in range(k):
+                out[i, j] = fill_dn
+            continue
         tv = v // t
         rv = v - tv * t
-        tu = tu0
-        ru = ru0
-        for j in range(k):
-            u = u0 + j
-            idx = -1
-            if row_on and u >= 0 and u < w:
-                idx = lut[tv, tu]
-            out[i, j] = tiles[idx, rv, ru] if idx >= 0 else fill_dn
-            ru += 1
-            if ru == t:
-                ru = 0
-                tu += 1
+        j = 0
+        u = cu - r
+        while j < k:
+            if u < 0 or u >= w:
+                out[i, j] = fill_dn
+                j += 1
+                u += 1
+                continue
+            tu = u // t
+            ru = u - tu * t
+            run = min(t - ru, k - j, w - u)  # the pixels of this row in tile (tv, tu)
+            idx = lut[tv, tu]
+            if idx >= 0:
+                for q in range(run):
+                    out[i, j + q] = tiles[idx, rv, ru + q]
+            else:
+                for q in range(run):
+                    out[i, j + q] = fill_dn
+            j += run
+            u += run
 
 
 @njit(cache=True, error_model="numpy")
@@ -268,3 +275,19 @@ def opened(bright, out):
                 out[i + 1, j] = True
                 out[i, j + 1] = True
                 out[i + 1, j + 1] = True
+
+
+@njit(cache=True, error_model="numpy")
+def opened_rows(rows, k):
+    """rows (2, >= k) int64: rows[0, i] the bright mask of row i (bit j = column j, k <= 62)
+    -> rows[1, i] <- the 2 x 2 opening (`opened`) of that row, as bits: a block of rows i,
+    i + 1 and columns j, j + 1 is all bright where b_i & (b_i >> 1) & b_{i+1} & (b_{i+1} >> 1)
+    has bit j, and opens those four pixels."""
+    prev = 0  # the blocks of rows i - 1, i
+    for i in range(k):
+        blocks = 0
+        if i + 1 < k:
+            a, b = rows[0, i], rows[0, i + 1]
+            blocks = a & (a >> 1) & b & (b >> 1)
+        rows[1, i] = prev | (prev << 1) | blocks | (blocks << 1)
+        prev = blocks

@@ -45,6 +45,7 @@ from irtrack.detect.tile_pixels import (
     model_profiles,
     model_tables,
     opened,
+    opened_rows,
     patch_pass,
     read_known,
 )
@@ -92,6 +93,20 @@ def test_opened_equals_opened_mask():
         out = np.empty((k, k), bool)
         opened(mask, out)
         np.testing.assert_array_equal(out, opened_mask(mask))
+
+
+def test_opened_rows_equal_opened_mask():
+    """The same 1000 random masks as bit rows: the opening by bit operations equals
+    seeds.opened_mask pixel for pixel (exact)."""
+    rng = np.random.default_rng(1)
+    for _ in range(1000):
+        k = int(rng.integers(2, 17))
+        mask = rng.random((k, k)) < rng.uniform(0.1, 0.9)
+        rows = np.zeros((2, k), np.int64)
+        rows[0] = (mask * (1 << np.arange(k))).sum(axis=1)
+        opened_rows(rows, k)
+        got = (rows[1][:, None] >> np.arange(k)) & 1 == 1
+        np.testing.assert_array_equal(got, opened_mask(mask))
 
 
 def test_fill_window_reads_the_frame_gather_windows_reads(scene):
