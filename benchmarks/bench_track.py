@@ -9,7 +9,8 @@ Renders a morphing (4 mm, 6 rad/s), pitching, heaving wing (synthetic_data) seen
   `Tracker.process` per frame set, P50 / P99 over `--repeats` passes of `--frames` sets
   (a fresh tracker per pass; the acquiring sets left out), with aniposelib's
   `CameraGroup.triangulate` of the same 2-D points (each set's 27 x 5 projected LED
-  centres) timed right after each set, so both see the same machine load;
+  centres) timed right after each set, so both see the same machine load (aniposelib on
+  one numba thread: see peer_group);
 - tracking mode, whole 2048 x 2048 grey frames -> wing shape (P50);
 - tracking mode, detections -> wing shape (the reconstruction alone);
 - acquisition: the full correspondence search (`irtrack.correspond.correspond`) over
@@ -34,6 +35,7 @@ import os
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from irtrack.correspond import correspond
@@ -75,7 +77,12 @@ def wing_sets(rig, layout, n_sets: int, mode: str, seed: int = 1):
 
 
 def peer_group(rig):
-    """aniposelib's CameraGroup of the rig, or None when aniposelib is not installed."""
+    """aniposelib's CameraGroup of the rig, or None when aniposelib is not installed.
+
+    Its triangulate_simple is compiled with numba's parallel=True: on a loaded machine the
+    wake-up of its worker threads dominates its time (P50 18-58 ms instead of 0.7-1.1 ms at
+    load 15 on two cores), so main() times it on one numba thread (numba.set_num_threads(1),
+    as our own kernels run): its fastest and steadiest form, the stricter baseline."""
     try:
         from aniposelib.cameras import CameraGroup
     except ImportError:
@@ -203,6 +210,7 @@ def main(argv=None) -> int:
     cameras = (3, 5, 8) if args.quick else SCALING_CAMERAS
     markers = (27, 54) if args.quick else SCALING_MARKERS
 
+    numba.set_num_threads(1)  # aniposelib's parallel kernel on one thread (peer_group)
     rig = default_rig(5)
     layout = default_layout()
     group = peer_group(rig)
