@@ -37,7 +37,7 @@ from scipy.optimize import linear_sum_assignment
 
 from irtrack.correspond_kernels import search_pass
 from irtrack.errors import ConfigError
-from irtrack.track_kernels import claim_nearest
+from irtrack.track_kernels import claim_nearest, gather_claims
 from irtrack.triangulation import RigArrays, Triangulation, triangulate
 
 # rig.metadata keys a calibration may use for its mean reprojection error [px]
@@ -379,28 +379,32 @@ def match_predictions(
 
 def claim_predictions(rig: RigArrays, obs: np.ndarray, predicted_world_mm: np.ndarray,
                       gate_px: np.ndarray) -> PredictionMatch:
-    """`match_predictions` with the nearest observations found in compiled code
-    (track_kernels.claim_nearest; the same claims), obs (C, max_n, 2) stacked, gate_px
-    (m,) [px]; a camera where two predictions claim one observation is made one-to-one
-    by linear_sum_assignment as there."""
+    """`match_predictions` with the nearest observations found and gathered in compiled
+    code (track_kernels.claim_nearest, gather_claims; the same claims), obs (C, max_n, 2)
+    stacked, gate_px (m,) [px]; a camera where two predictions claim one observation is
+    made one-to-one by linear_sum_assignment as there."""
     n_cams, n_max = obs.shape[:2]
     m = len(predicted_world_mm)
     if n_max == 0 or m == 0:
         return _no_match(n_cams, m, n_max)
     points = np.ascontiguousarray(predicted_world_mm, dtype=np.float64)
-    gate = np.ascontiguousarray(np.broadcast_to(gate_px, (m,)), dtype=np.float64)
+    gate = np.ascontiguousarray(gate_px, dtype=np.float64)
+    if gate.shape != (m,):
+        gate = np.ascontiguousarray(np.broadcast_to(gate, (m,)))
     nearest = np.empty((n_cams, m), np.int64)
     ok = np.empty((n_cams, m), bool)
     claims = np.empty((n_cams, n_max), np.int64)
     claim_nearest(rig.extrinsics, rig.focal_px, obs, points, gate, nearest, ok, claims)
-    shared = np.flatnonzero(claims.max(axis=1) > 1)
-    if len(shared):
+    if claims.max() > 1:
         proj = rig.project_normalised(points)
-        for k in shared:
+        for k in np.flatnonzero(claims.max(axis=1) > 1):
             d2 = ((proj[k, :, None, :] - obs[k, None, :, :]) ** 2).sum(axis=2)
             d2[np.isnan(d2)] = np.inf
             _one_to_one(d2, gate / rig.focal_px[k], ok[k], nearest[k])
-    return _claimed(obs, nearest, ok)
+    normalised = np.empty((n_cams, m, 2))
+    taken = np.empty((n_cams, n_max), bool)
+    gather_claims(obs, nearest, ok, normalised, taken)
+    return PredictionMatch(normalised, nearest, ok, taken)
 
 
 def _no_match(n_cams: int, m: int, n_max: int) -> PredictionMatch:

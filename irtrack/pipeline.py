@@ -49,12 +49,12 @@ from irtrack.marker_flags import (
     MARKER_LOST,
     MARKER_PREDICTED,
     MARKER_TWO_VIEWS,
-    MARKER_VIEW_REJECTED,
 )
 from irtrack.markers import MarkerLayout
 from irtrack.rig import Rig
+from irtrack.track_kernels import track_markers
 from irtrack.tracker_inputs import FrameInputs
-from irtrack.triangulation import RigArrays, depths_mm, triangulate_from
+from irtrack.triangulation import RigArrays, depths_mm
 
 STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",
           "bodyframe")
@@ -272,35 +272,30 @@ class Tracker:
         obs = ra.undistort(pixels, counts)  # NaN beyond each camera's count
         t, timing["undistort"] = _lap(t)
 
-        points = np.full((n, 3), np.nan)
-        reproj = np.full(n, np.nan)
-        n_views = np.zeros(n, np.int64)
-        flags = np.zeros(n, np.uint8)
         unlabeled = np.zeros((0, 3))
         mode = "track"
-        if predicted_px is not None:
+        if predicted_px is None:
+            points = np.full((n, 3), np.nan)
+            reproj = np.full(n, np.nan)
+            n_views = np.zeros(n, np.int64)
+            flags = np.zeros(n, np.uint8)
+        else:
             gate_px = np.maximum(cfg.gate_px, gate_mm * self._px_per_mm)
             match = claim_predictions(ra, obs, expected, gate_px)
             t, timing["match"] = _lap(t)
-            tri = triangulate_from(ra, match.normalised, expected,
-                                   iterations=cfg.refine_iterations,
-                                   max_view_error_px=self.max_view_error_px)
-            X = tri.points_world_mm
-            d = X - expected
-            ok = d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2 <= gate_mm**2  # NaN -> False
-            points[ok] = X[ok]
-            reproj[ok] = tri.reproj_px[ok]
-            n_views[:] = tri.n_views
-            n_matched = match.matched.sum(axis=0)
-            flags[ok & (tri.n_views == 2)] |= MARKER_TWO_VIEWS
-            flags[ok & (tri.n_views < n_matched)] |= MARKER_VIEW_REJECTED
-            flags[n_matched < 2] |= MARKER_FEW_VIEWS
+            # triangulated from the expectations, 3-D gate, flags (track_kernels)
+            points, reproj = np.empty((n, 3)), np.empty(n)
+            n_views, flags = np.empty(n, np.int64), np.empty(n, np.uint8)
+            used, err, ok = np.empty((len(ra), n), bool), np.empty((len(ra), n)), np.empty(n, bool)
+            track_markers(ra.extrinsics, ra.focal_px, match.normalised, match.matched, expected,
+                          gate_mm, int(cfg.refine_iterations), float(self.max_view_error_px),
+                          points, reproj, n_views, flags, used, err, ok)
             t, timing["triangulate"] = _lap(t)
             missing = ~ok
             if missing.any():
                 # observations of markers not measured go back to the pool
                 taken = match.taken
-                drop = match.matched & ~(ok[None, :] & tri.used)
+                drop = match.matched & ~(ok[None, :] & used)
                 taken[np.nonzero(drop)[0], match.index[drop]] = False
                 free = [~taken[k, : counts[k]] for k in range(len(counts))]
                 if any(f.any() for f in free):

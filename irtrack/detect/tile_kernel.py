@@ -33,7 +33,20 @@ from numba import njit, prange
 
 from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.object_frame import IMPUTE_EXTRA_PX
-from irtrack.detect.tile_centroid import COL_EDGE, COL_OK, COL_ROUNDNESS, COL_U, COL_V
+from irtrack.detect.tile_centroid import (
+    COL_AMPLITUDE,
+    COL_AREA,
+    COL_EDGE,
+    COL_FIRST_U,
+    COL_FIRST_V,
+    COL_OK,
+    COL_PEAK,
+    COL_ROUNDNESS,
+    COL_SATURATED,
+    COL_SIGMA,
+    COL_U,
+    COL_V,
+)
 from irtrack.detect.tile_measure import (
     chunk_bounds,
     measure_blobs,
@@ -343,3 +356,30 @@ def unexplained_light(images, tile_cam, origins_px, bounds, c, threshold_dn, pea
     for b in range(lo, hi):
         images.lut[c, origins_px[b, 1] // t, origins_px[b, 0] // t] = -1
     return n
+
+
+@njit(cache=True, error_model="numpy")
+def window_outputs(columns, status, uv, area, peak, roundness, flags, models, saturated_flag,
+                   edge_flag):
+    """The per-window outputs of WindowDetections from the result columns (n_cams,
+    n_markers, N_COLUMNS): uv (.., 2), area, peak, roundness, models (.., 6: COL_U, COL_V,
+    COL_SIGMA, COL_AMPLITUDE, COL_FIRST_U, COL_FIRST_V), NaN unless FOUND; flags uint8
+    saturated_flag / edge_flag bits of COL_SATURATED / COL_EDGE, 0 unless FOUND."""
+    for c in range(status.shape[0]):
+        for m in range(status.shape[1]):
+            col = columns[c, m]
+            if status[c, m] == FOUND:
+                uv[c, m, 0], uv[c, m, 1] = col[COL_U], col[COL_V]
+                area[c, m], peak[c, m], roundness[c, m] = col[COL_AREA], col[COL_PEAK], \
+                    col[COL_ROUNDNESS]
+                f = saturated_flag if col[COL_SATURATED] > 0 else 0
+                flags[c, m] = f | (edge_flag if col[COL_EDGE] > 0 else 0)
+                models[c, m, 0], models[c, m, 1] = col[COL_U], col[COL_V]
+                models[c, m, 2], models[c, m, 3] = col[COL_SIGMA], col[COL_AMPLITUDE]
+                models[c, m, 4], models[c, m, 5] = col[COL_FIRST_U], col[COL_FIRST_V]
+            else:
+                uv[c, m, 0], uv[c, m, 1] = np.nan, np.nan
+                area[c, m], peak[c, m], roundness[c, m] = np.nan, np.nan, np.nan
+                flags[c, m] = 0
+                for q in range(6):
+                    models[c, m, q] = np.nan

@@ -65,25 +65,34 @@ def tile_set(frames: Sequence[ObjectFrame]) -> TileSet:
     FrameError otherwise."""
     if len(frames) == 0:
         raise FrameError("tile_set: no frames")
-    for fr in frames:
+    first = frames[0]
+    if not isinstance(first, ObjectFrame):
+        raise FrameError(f"expected ObjectFrames, found {type(first).__name__}")
+    t = first.tile_px
+    dtype = first.tiles.dtype
+    if dtype not in (np.uint8, np.uint16):
+        raise FrameError(f"object frame '{first.camera}': tiles {first.tiles.dtype}, expected"
+                         " uint8 or uint16")
+    n_cams = len(frames)
+    sizes = np.empty((n_cams, 2), np.int64)
+    counts = np.empty(n_cams, np.int64)
+    fill = np.empty(n_cams)
+    for c, fr in enumerate(frames):
         if not isinstance(fr, ObjectFrame):
             raise FrameError(f"expected ObjectFrames, found {type(fr).__name__}")
-    t = frames[0].tile_px
-    dtype = frames[0].tiles.dtype
-    for fr in frames:
-        if fr.tile_px != t or fr.tiles.dtype != dtype or dtype not in (np.uint8, np.uint16):
+        if fr.tile_px != t or fr.tiles.dtype != dtype:
             raise FrameError(f"object frame '{fr.camera}': tiles {fr.tile_px} px {fr.tiles.dtype},"
-                             f" expected {t} px uint8/uint16 like '{frames[0].camera}'")
-    n_cams = len(frames)
-    sizes = np.array([fr.size_px for fr in frames], dtype=np.int64)
-    counts = np.array([len(fr.tiles) for fr in frames], dtype=np.int64)
-    if counts.sum():
+                             f" expected {t} px {dtype} like '{first.camera}'")
+        sizes[c] = fr.size_px
+        counts[c] = len(fr.tiles)
+        fill[c] = round(fr.background_dn)
+    bounds = np.zeros(n_cams + 1, np.int64)
+    np.cumsum(counts, out=bounds[1:])
+    if bounds[-1]:
         tiles = np.concatenate([fr.tiles for fr in frames])
         origins = np.concatenate([fr.origins_px for fr in frames]).astype(np.int64)
     else:
         tiles, origins = np.zeros((0, t, t), dtype), np.zeros((0, 2), np.int64)
     lut = _lut(n_cams, int(-(-sizes[:, 1].max() // t)), int(-(-sizes[:, 0].max() // t)))
     return TileSet(tuple(frames), TileImages(tiles, lut, t, sizes),
-                   np.repeat(np.arange(n_cams), counts), origins,
-                   np.concatenate([[0], np.cumsum(counts)]),
-                   np.array([round(fr.background_dn) for fr in frames], dtype=np.float64))
+                   np.repeat(np.arange(n_cams), counts), origins, bounds, fill)

@@ -44,26 +44,17 @@ import numpy as np
 from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
 from irtrack.detect.tile_centroid import (
-    COL_AMPLITUDE,
-    COL_AREA,
-    COL_EDGE,
-    COL_FIRST_U,
-    COL_FIRST_V,
-    COL_PEAK,
-    COL_ROUNDNESS,
-    COL_SATURATED,
-    COL_SIGMA,
-    COL_U,
-    COL_V,
     N_COLUMNS,
 )
 from irtrack.detect.tile_kernel import (
+    CameraLevels,
     PatchScratch,
     WindowResults,
     camera_levels,
     kernel_settings,
     tile_windows_kernel,
     unexplained_light,
+    window_outputs,
 )
 from irtrack.detect.tile_measure import N_PRIOR_COLUMNS
 from irtrack.detect.tile_search import search_object_frames
@@ -73,15 +64,19 @@ from irtrack.detections import FLAG_EDGE, FLAG_SATURATED, Detections
 from irtrack.errors import ConfigError, FrameError, ShapeError
 from irtrack.frames import ObjectFrame
 
-_PATCHES: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+_SCRATCH: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
-def _patches(n: int, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Reused (n, size, size) float64 / bool scratch of the blob patches."""
-    key = (n, size)
-    out = _PATCHES.get(key)
+def _scratch(n_cams: int, n_markers: int, size: int):
+    """Reused kernel scratch: the result columns (n_cams, n_markers, N_COLUMNS) and the
+    (n_cams * n_markers, size, size) float64 / bool blob patches (their contents only
+    live during one call)."""
+    key = (n_cams, n_markers, size)
+    out = _SCRATCH.get(key)
     if out is None:
-        out = _PATCHES[key] = (np.empty((n, size, size)), np.empty((n, size, size), bool))
+        n = n_cams * n_markers
+        out = _SCRATCH[key] = (np.empty((n_cams, n_markers, N_COLUMNS)),
+                               np.empty((n, size, size)), np.empty((n, size, size), bool))
     return out
 
 
@@ -126,39 +121,36 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
     return tile_windows(tile_set(frames), pred, levels, config, search_radius_px, threads)
 
 
-def tile_windows(ts: TileSet, pred: np.ndarray, levels: Sequence[Levels | None],
+def tile_windows(ts: TileSet, pred: np.ndarray, levels: Sequence[Levels | None] | CameraLevels,
                  config: DetectorConfig | None = None, search_radius_px: int = 4,
                  threads: int = 1, priors: np.ndarray | None = None,
                  warm_rounds: int = 0) -> WindowDetections:
     """detect_tile_windows on a TileSet, arguments checked by the caller (a camera whose
-    levels are None must have no predictions); priors (n_cams, n_markers, 6): blob models
+    levels are None must have no predictions; levels may be given as the kernel's
+    CameraLevels of this tile set); priors (n_cams, n_markers, 6): blob models
     (WindowDetections.models of an earlier set, NaN = none) that start the imputation of
     unsent pixels: warm_rounds + 1 centroid passes instead of impute_rounds + 1
-    (tile_kernel.start_models)."""
+    (tile_measure.start_models)."""
     cfg = config or DetectorConfig()
     n_cams, n_markers = pred.shape[:2]
-    results = WindowResults(np.full((n_cams, n_markers, N_COLUMNS), np.nan),
-                            np.empty((n_cams, n_markers), np.int8),
-                            np.full((n_cams, n_markers, 2), np.nan),
-                            np.zeros((n_cams, n_markers), bool))
-    patches = PatchScratch(*_patches(n_cams * n_markers, 2 * (cfg.window_radius_px + 2) + 1))
+    shape = (n_cams, n_markers)
+    columns, known, unsent = _scratch(n_cams, n_markers, 2 * (cfg.window_radius_px + 2) + 1)
+    results = WindowResults(columns, np.empty(shape, np.int8), np.full(shape + (2,), np.nan),
+                            np.zeros(shape, bool))
     priors = (np.full((n_cams * n_markers, N_PRIOR_COLUMNS), np.nan) if priors is None
               else np.ascontiguousarray(priors, dtype=np.float64).reshape(-1, N_PRIOR_COLUMNS))
-    tile_windows_kernel(ts.images, ts.tile_cam, ts.origins_px, camera_levels(ts, levels), pred,
-                        kernel_settings(cfg, search_radius_px, warm_rounds), results, patches,
-                        priors,
-                        int(threads))
-    col = results.columns
-    found = results.status == FOUND
-    nan = np.where(found, 1.0, np.nan)
-    uv = col[:, :, COL_U:COL_V + 1] * nan[:, :, None]
-    flags = np.where(found, np.where(col[:, :, COL_SATURATED] > 0, FLAG_SATURATED, 0)
-                     | np.where(col[:, :, COL_EDGE] > 0, FLAG_EDGE, 0), 0).astype(np.uint8)
-    models = col[:, :, [COL_U, COL_V, COL_SIGMA, COL_AMPLITUDE, COL_FIRST_U,
-                        COL_FIRST_V]] * nan[:, :, None]
-    return WindowDetections(uv, col[:, :, COL_AREA] * nan, col[:, :, COL_PEAK] * nan,
-                            col[:, :, COL_ROUNDNESS] * nan, flags, results.status,
-                            results.peak_px, results.first, models)
+    if not isinstance(levels, CameraLevels):
+        levels = camera_levels(ts, levels)
+    tile_windows_kernel(ts.images, ts.tile_cam, ts.origins_px, levels, pred,
+                        kernel_settings(cfg, search_radius_px, warm_rounds), results,
+                        PatchScratch(known, unsent), priors, int(threads))
+    uv, models = np.empty(shape + (2,)), np.empty(shape + (N_PRIOR_COLUMNS,))
+    area, peak, roundness = np.empty(shape), np.empty(shape), np.empty(shape)
+    flags = np.empty(shape, np.uint8)
+    window_outputs(columns, results.status, uv, area, peak, roundness, flags, models,
+                   FLAG_SATURATED, FLAG_EDGE)
+    return WindowDetections(uv, area, peak, roundness, flags, results.status, results.peak_px,
+                            results.first, models)
 
 
 @dataclass(frozen=True, eq=False)
@@ -224,6 +216,8 @@ class ObjectWindowTracker(WindowPolicy):
     warm_rounds: int = 0
     seen: np.ndarray | None = field(default=None, init=False)
     _prior: np.ndarray | None = field(default=None, init=False, repr=False)
+    _levels_key: tuple | None = field(default=None, init=False, repr=False)
+    _levels_arrays: tuple = field(default=(), init=False, repr=False)
 
     def __post_init__(self):
         super().__post_init__()
@@ -239,6 +233,15 @@ class ObjectWindowTracker(WindowPolicy):
             return {c: detect_object_frame(ts.frames[c], self.config, self.levels[c])
                     for c in cameras}
         return search_object_frames(ts, cameras, self.levels, self.config)
+
+    def _camera_levels(self, ts: TileSet) -> CameraLevels:
+        """The kernel's CameraLevels of this set: the levels' arrays rebuilt only when a
+        camera's Levels changed (at its full search or refresh)."""
+        if self._levels_key is None or any(
+                a is not b for a, b in zip(self.levels, self._levels_key, strict=True)):
+            self._levels_key = tuple(self.levels)
+            self._levels_arrays = camera_levels(ts, self.levels)[1:]
+        return CameraLevels(ts.fill_dn, *self._levels_arrays)
 
     def _unexplained(self, ts: TileSet, win: WindowDetections, c: int) -> bool:
         """Whether camera c's tiles hold opened bright pixels beyond +-window_radius_px of
@@ -286,8 +289,9 @@ class ObjectWindowTracker(WindowPolicy):
                 for c in range(n):
                     self._seen(c, pred[c], searched[c].uv_px)
             return ObjectStep(tuple(self.cameras), None, searched)
-        win = tile_windows(ts, pred, self.levels, self.config, self.search_radius_px,
-                           self.threads, self._priors(pred), self.warm_rounds)
+        win = tile_windows(ts, pred, self._camera_levels(ts), self.config,
+                           self.search_radius_px, self.threads, self._priors(pred),
+                           self.warm_rounds)
         if self.warm_start:
             self._prior = win.models
         miss = self.seen & ((win.status == LOST) | (win.status == AMBIGUOUS))
@@ -297,7 +301,9 @@ class ObjectWindowTracker(WindowPolicy):
         # all): the camera's levels, and its full search if its tiles hold light that its
         # windows do not explain (a marker far from its prediction, a new one, a stray)
         period = self.full_frame_every
-        for c in np.flatnonzero((k + (np.arange(n) * period) // n) % period == 0).tolist():
+        for c in range(n):
+            if (k + (c * period) // n) % period:
+                continue
             self.n_refresh += 1
             if c not in search and self._unexplained(ts, win, c):
                 search.add(c)
