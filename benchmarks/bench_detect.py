@@ -8,11 +8,14 @@ Prints, on renderer frames of the default 5-camera 2048 x 2048 rig and wing:
 - tracking mode per five-camera frame set with 27 LEDs (`detect_windows`), goal
   <= 0.3 ms, and the ratio to full-frame detection of the same set;
 - object mode per five-camera frame set (`detect_object_frame`);
+- the compiled full search of object frames (`irtrack.detect.tile_search`) vs
+  `detect_object_frame`;
 - tracking mode on object-mode tiles per five-camera set of 27 LEDs
   (`irtrack.detect.tile_windows.detect_tile_windows`), goal <= 0.4 ms, vs the full
   object-frame search and vs tiles pasted into a canvas + `detect_windows` (the
   Tracker's object_frames="windows" mode) in the same process, and its centroid RMS vs
-  truth (goal ~0.019 px);
+  truth (goal ~0.019 px); ObjectWindowTracker with and without its warm start; the
+  window kernel on one thread and on two, called every 2 ms;
 - the Tracker's detect stage and whole `process` per set over the moving wing, per
   object_frames mode ("tile_windows" default, "windows", "tiles");
 - the closed loop's sensor step (render_object + Tracker.process, every 4th frame of
@@ -35,7 +38,9 @@ from irtrack.detect.centroid import centroid_crb_px
 from irtrack.detect.full_frame import detect_image
 from irtrack.detect.levels import DetectorConfig, estimate_levels
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
-from irtrack.detect.tile_windows import detect_tile_windows
+from irtrack.detect.tile_search import search_object_frames
+from irtrack.detect.tile_set import tile_set
+from irtrack.detect.tile_windows import ObjectWindowTracker, detect_tile_windows
 from irtrack.detect.windows import FOUND, detect_windows
 from irtrack.pipeline import Tracker, TrackerConfig
 from synthetic_data import wing
@@ -162,6 +167,7 @@ def tile_windows(rig, layout, repeats: int) -> None:
               f" {np.sqrt(np.mean(np.square(errs))):.4f} px (2-D, {len(errs)} blobs, 20 sets)")
     n_sets = 250
     data = [frame_set(f) for f in range(n_sets)]
+    warm_and_threads(rig, data)
     for mode in ("tile_windows", "windows", "tiles"):
         tracker = Tracker(rig, layout, TrackerConfig(object_frames=mode))
         det, tot, dz, dx = [], [], [], []
@@ -182,6 +188,42 @@ def tile_windows(rig, layout, repeats: int) -> None:
               f" {np.percentile(det, 99):6.3f} ms; process median {np.median(tot):6.3f} P99"
               f" {np.percentile(tot, 99):6.3f} ms; z RMS {np.sqrt(np.nanmean(dz**2)):.4f} mm;"
               f" 3-D RMS {np.sqrt(np.nanmean(np.sum(dx**2, axis=2))):.4f} mm ({len(det)} sets)")
+
+
+def warm_and_threads(rig, data) -> None:
+    """ObjectWindowTracker over the moving wing (predictions = truth + N(0, 0.3 px)): with
+    the warm start (one centroid pass from the last set's blob models) against cold
+    windows (three passes), centroid RMS vs truth and time per set; then the window
+    kernel on one thread and on two, called every 2 ms (between frame sets the worker
+    threads sleep and must be woken)."""
+    rng = np.random.default_rng(3)
+    preds = [truth.uv_px + rng.normal(0.0, 0.3, truth.uv_px.shape) for _, truth, _, _ in data]
+    for warm in (True, False):
+        trk = ObjectWindowTracker(list(rig.names), DetectorConfig(), warm_start=warm)
+        errs, times = [], []
+        for f, (frames, truth, _, _) in enumerate(data):
+            t0 = time.perf_counter()
+            step = trk.step(frames, None if f == 0 else preds[f])
+            dt = time.perf_counter() - t0
+            if f >= 10 and step.windows is not None:
+                ok = step.windows.status == FOUND
+                errs += list(np.linalg.norm(step.windows.uv_px[ok] - truth.uv_px[ok], axis=1))
+                times.append(dt)
+        print(f"  ObjectWindowTracker warm_start={warm!s:5s}: centroid RMS vs truth"
+              f" {np.sqrt(np.mean(np.square(errs))):.4f} px, step median"
+              f" {1e3 * np.median(times):.3f} ms ({len(times)} sets)")
+    frames, truth, _, _ = data[0]
+    levels = [object_frame_levels(fr) for fr in frames]
+    for threads in (1, 2):
+        times = []
+        for _ in range(200):
+            t0 = time.perf_counter()
+            detect_tile_windows(frames, truth.uv_px, levels, threads=threads)
+            times.append(time.perf_counter() - t0)
+            time.sleep(0.002)
+        t = 1e3 * np.array(times[10:])
+        print(f"  detect_tile_windows threads={threads}, one call every 2 ms: median"
+              f" {np.median(t):.3f} ms, P99 {np.percentile(t, 99):.3f} ms")
 
 
 def plain_cc(image: np.ndarray, threshold: float):
@@ -254,6 +296,12 @@ def main(argv=None) -> int:
 
     t_obj = median_s(object_set, r, "object")
     print(f"object mode detect_object_frame {1e3 * t_obj:7.3f} ms / {len(images)}-camera set")
+    ts = tile_set(objects)
+    obj_levels = [object_frame_levels(f) for f in objects]
+    t_search = median_s(lambda: search_object_frames(ts, range(len(objects)), obj_levels, cfg),
+                        5 * r)
+    print(f"object mode, compiled full search (tile_search) {1e3 * t_search:7.3f} ms / set"
+          f" (ratio to detect_object_frame {t_search / t_obj:.3f})")
     print(f"minimum times (least loaded run): full-frame {1e3 * TIMES['full'] / len(images):.3f}"
           f" ms / frame, baseline {1e3 * TIMES['base'] / len(images):.3f} ms / frame, tracking"
           f" {1e3 * TIMES['track']:.3f} ms / set, object {1e3 * TIMES['object']:.3f} ms / set")
