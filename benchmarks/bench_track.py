@@ -6,8 +6,9 @@
 Renders a morphing (4 mm, 6 rad/s), pitching, heaving wing (synthetic_data) seen by five
 2048 x 2048 cameras, then times in this one process:
 - tracking mode, object-mode frames (the sparse tiles real IR cameras send) -> wing shape,
-  `Tracker.process` per frame set, P50 / P99 over `--repeats` passes of `--frames` sets
-  (a fresh tracker per pass; the acquiring sets left out), with aniposelib's
+  `Tracker.process` per frame set, P50 / P99 of each of `--repeats` passes of `--frames`
+  sets (a fresh tracker per pass; the acquiring sets left out), their median over the
+  passes reported, with aniposelib's
   `CameraGroup.triangulate` of the same 2-D points (each set's 27 x 5 projected LED
   centres) timed right after each set, so both see the same machine load (aniposelib on
   one numba thread: see peer_group);
@@ -19,7 +20,10 @@ Renders a morphing (4 mm, 6 rad/s), pitching, heaving wing (synthetic_data) seen
 aniposelib is the test-only peer (scripts/install_peers.sh); without it the ratios are
 left out. The goals are ratios to its triangulation in the same run (the machine is
 shared: compare ratios, not absolute times across runs): tracking P50 <= 1.35 x and
-P99 <= 2.7 x, acquisition of 8 cameras x 54 markers <= 4 x.
+P99 <= 2.7 x, acquisition of 8 cameras x 54 markers <= 4 x. With more runnable processes than
+cores, a sub-millisecond job that another takes the core from waits out its time slice
+(milliseconds): the peer's P99 shows the same; the tracker's own CPU time per set
+(time.thread_time) is printed beside, free of them.
 
 `--json FILE` writes every figure printed (keys tracking_object_p50_ms,
 tracking_object_p99_ms, tracking_grayscale_p50_ms, aniposelib_triangulate_p50_ms,
@@ -64,6 +68,11 @@ def pct_ms(times_s, q: float) -> float:
     return float(np.percentile(np.asarray(times_s) * 1e3, q))
 
 
+def per_pass(passes, q: float) -> float:
+    """The median over passes of each pass's q-th percentile [ms]."""
+    return float(np.median([pct_ms(p, q) for p in passes]))
+
+
 def wing_sets(rig, layout, n_sets: int, mode: str, seed: int = 1):
     """Yields (frames, truth) of n_sets consecutive frame sets of the moving wing."""
     motion = WingMotion(pitch_amplitude_deg=0.5, heave_amplitude_mm=1.0)
@@ -99,24 +108,31 @@ def timed_s(fn, *args) -> float:
 
 
 def track_object(rig, layout, sets, repeats: int, group):
-    """Per-set wall times [s] of Tracker.process on object frames (tracking sets only),
-    the peer's triangulation of the same sets' points, and the median stage times [ms]."""
-    ours, peer, stages, labeled = [], [], [], []
+    """Per pass (repeats of them, a fresh tracker each) the per-set wall times [s] of
+    Tracker.process on object frames (tracking sets only) and of the peer's triangulation
+    of the same sets' points; the median stage times [ms] and the labeled fraction."""
+    ours, peer, cpu, stages, labeled = [], [], [], [], []
     for _ in range(repeats):
+        ours.append([])
+        peer.append([])
+        cpu.append([])
         tracker = Tracker(rig, layout)
         for k, (frames, truth) in enumerate(sets):
             pixels = np.where(truth.visible[..., None], truth.uv_px, np.nan)
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             result = tracker.process(frames, k / FPS)
             dt = time.perf_counter() - t0
+            dc = time.thread_time() - c0
             if group is not None:
-                peer.append(timed_s(group.triangulate, pixels))
+                peer[-1].append(timed_s(group.triangulate, pixels))
             if result.mode == "track":
-                ours.append(dt)
+                ours[-1].append(dt)
+                cpu[-1].append(dc)
                 stages.append(result.timing_s)
                 labeled.append(float(np.isfinite(result.points_world_mm[:, 0]).mean()))
     stage_ms = {s: float(np.median([t[s] for t in stages]) * 1e3) for s in stages[0]}
-    return ours, peer, stage_ms, float(np.mean(labeled))
+    return ours, peer, cpu, stage_ms, float(np.mean(labeled))
 
 
 def track_grayscale(rig, layout, n_sets: int):
@@ -195,7 +211,7 @@ def load_indicator_us() -> float:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=250, help="object-mode frame sets per pass")
-    p.add_argument("--repeats", type=int, default=3, help="passes over the frame sets")
+    p.add_argument("--repeats", type=int, default=5, help="passes over the frame sets")
     p.add_argument("--grayscale-frames", type=int, default=60,
                    help="whole-frame sets tracked (rendered on the fly)")
     p.add_argument("--scaling-repeats", type=int, default=5, help="timings per scaling cell")
@@ -218,15 +234,24 @@ def main(argv=None) -> int:
     sets = list(wing_sets(rig, layout, args.frames, "object"))
     print(f"rendered {args.frames} object-mode frame sets of 5 x 2048 x 2048 in"
           f" {time.perf_counter() - t0:.1f} s")
-    track_object(rig, layout, sets[:10], 1, group)  # compile / load every kernel
+    track_object(rig, layout, sets[:30], 1, group)  # compile / load every kernel (a refresh too)
     gc.collect()
-    ours, peer, stage_ms, labeled = track_object(rig, layout, sets, args.repeats, group)
-    out = {"tracking_object_p50_ms": pct_ms(ours, 50), "tracking_object_p99_ms": pct_ms(ours, 99),
+    passes, peer, cpu, stage_ms, labeled = track_object(rig, layout, sets, args.repeats, group)
+    ours = [t for p in passes for t in p]
+    # the median over the passes of each pass's figures: one pass that met a burst of
+    # load elsewhere on the machine does not decide the result
+    out = {"tracking_object_p50_ms": per_pass(passes, 50),
+           "tracking_object_p99_ms": per_pass(passes, 99),
            "tracking_object_max_ms": pct_ms(ours, 100), "tracking_object_sets": len(ours),
+           "tracking_object_passes": len(passes),
+           "tracking_object_pass_p50_ms": [pct_ms(p, 50) for p in passes],
+           "tracking_object_pass_p99_ms": [pct_ms(p, 99) for p in passes],
+           "tracking_object_cpu_p50_ms": per_pass(cpu, 50),
+           "tracking_object_cpu_p99_ms": per_pass(cpu, 99),
            "tracking_object_stage_ms": stage_ms, "tracking_object_labeled": labeled}
-    if peer:
-        out["aniposelib_triangulate_p50_ms"] = pct_ms(peer, 50)
-        out["aniposelib_triangulate_p99_ms"] = pct_ms(peer, 99)
+    if group is not None:
+        out["aniposelib_triangulate_p50_ms"] = per_pass(peer, 50)
+        out["aniposelib_triangulate_p99_ms"] = per_pass(peer, 99)
     first = Tracker(rig, layout)
     detections = [first.process(frames, k / FPS).detections for k, (frames, _) in
                   enumerate(sets)]
@@ -255,8 +280,14 @@ def main(argv=None) -> int:
           f"{vs(out['tracking_object_p50_ms'], 'tracking_p50')}")
     print(f"                                       P99 {out['tracking_object_p99_ms']:6.3f} ms"
           f"{vs(out['tracking_object_p99_ms'], 'tracking_p99')}"
-          f"  (max {out['tracking_object_max_ms']:.2f} ms over {len(ours)} sets;"
-          f" labeled {labeled:.4f})")
+          f"  (medians of {len(passes)} passes; max {out['tracking_object_max_ms']:.2f} ms over"
+          f" {len(ours)} sets; labeled {labeled:.4f})")
+    print("  per pass: P50 " + " ".join(f"{v:.3f}" for v in out["tracking_object_pass_p50_ms"])
+          + " ms, P99 " + " ".join(f"{v:.3f}" for v in out["tracking_object_pass_p99_ms"])
+          + " ms")
+    print(f"  the tracker's own CPU time per set (time.thread_time: no time slices of other"
+          f" processes): P50 {out['tracking_object_cpu_p50_ms']:.3f} ms, P99"
+          f" {out['tracking_object_cpu_p99_ms']:.3f} ms")
     print("  per-stage medians [ms]: " + ", ".join(f"{k} {v:.3f}" for k, v in stage_ms.items()))
     if a is not None:
         print(f"aniposelib CameraGroup.triangulate, the same 27 x 5 points: P50 {a:.3f} ms,"
