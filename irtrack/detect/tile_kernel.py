@@ -287,8 +287,17 @@ def finish_statuses(images, settings, results, good, peaks):
 
 
 @njit(cache=True, error_model="numpy")
+def fill_lut(images, tile_cam, origins_px, value_of_tile):
+    """lut[camera, row, column] of every tile <- its index (value_of_tile) or -1."""
+    t = images.tile_px
+    for b in range(images.tiles.shape[0]):
+        images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = \
+            b if value_of_tile else -1
+
+
+@njit(cache=True, error_model="numpy")
 def tile_windows_kernel(images, tile_cam, origins_px, levels, pred, settings, results,
-                        patches, priors, n_threads):
+                        patches, priors):
     """All cameras and markers of one frame set: peak search, checks, centroid passes,
     statuses (irtrack.detect.windows.detect_windows's, on tiles; the centroids of
     irtrack.detect.object_frame.detect_object_frame, imputation included).
@@ -298,29 +307,35 @@ def tile_windows_kernel(images, tile_cam, origins_px, levels, pred, settings, re
     levels CameraLevels; pred (n_cams, n_markers, 2) predicted (u, v) [px], NaN = none;
     settings KernelSettings; results WindowResults (written); patches PatchScratch;
     priors (n_cams * n_markers, N_PRIOR_COLUMNS) prior blob models (NaN = none:
-    start_models);
-    n_threads: 1 = serial, else the windows and blobs are split over that many threads
-    (the same results: every window and blob is computed alone).
+    start_models).
     """
-    t = images.tile_px
-    n_cams, n_markers = pred.shape[0], pred.shape[1]
-    for b in range(images.tiles.shape[0]):
-        images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = b
-    n = n_cams * n_markers
+    fill_lut(images, tile_cam, origins_px, True)
+    n = pred.shape[0] * pred.shape[1]
     good = np.zeros(n, np.bool_)
     peaks = np.zeros((n, 2), np.int64)
     models = new_models(n, settings.window_radius_px + IMPUTE_EXTRA_PX)
-    if n_threads > 1:
-        find_blobs_parallel(images, levels, pred, settings, results, patches, good, peaks,
-                            n_threads)
-        measure_blobs_parallel(images, levels, settings, results, patches, good, peaks, models,
-                               priors, n_threads)
-    else:
-        find_blobs(images, levels, pred, settings, results, patches, good, peaks)
-        measure_blobs(images, levels, settings, results, patches, good, peaks, models, priors)
+    find_blobs(images, levels, pred, settings, results, patches, good, peaks)
+    measure_blobs(images, levels, settings, results, patches, good, peaks, models, priors)
     finish_statuses(images, settings, results, good, peaks)
-    for b in range(images.tiles.shape[0]):
-        images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = -1
+    fill_lut(images, tile_cam, origins_px, False)
+
+
+@njit(cache=True, error_model="numpy")
+def tile_windows_kernel_parallel(images, tile_cam, origins_px, levels, pred, settings,
+                                 results, patches, priors, n_threads):
+    """tile_windows_kernel with the windows and blobs split over n_threads threads (the
+    same results: every window and blob is computed alone); compiled only when used."""
+    fill_lut(images, tile_cam, origins_px, True)
+    n = pred.shape[0] * pred.shape[1]
+    good = np.zeros(n, np.bool_)
+    peaks = np.zeros((n, 2), np.int64)
+    models = new_models(n, settings.window_radius_px + IMPUTE_EXTRA_PX)
+    find_blobs_parallel(images, levels, pred, settings, results, patches, good, peaks,
+                        n_threads)
+    measure_blobs_parallel(images, levels, settings, results, patches, good, peaks, models,
+                           priors, n_threads)
+    finish_statuses(images, settings, results, good, peaks)
+    fill_lut(images, tile_cam, origins_px, False)
 
 
 @njit(cache=True, error_model="numpy")

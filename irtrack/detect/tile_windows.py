@@ -53,6 +53,7 @@ from irtrack.detect.tile_kernel import (
     camera_levels,
     kernel_settings,
     tile_windows_kernel,
+    tile_windows_kernel_parallel,
     unexplained_light,
     window_outputs,
 )
@@ -141,9 +142,14 @@ def tile_windows(ts: TileSet, pred: np.ndarray, levels: Sequence[Levels | None] 
               else np.ascontiguousarray(priors, dtype=np.float64).reshape(-1, N_PRIOR_COLUMNS))
     if not isinstance(levels, CameraLevels):
         levels = camera_levels(ts, levels)
-    tile_windows_kernel(ts.images, ts.tile_cam, ts.origins_px, levels, pred,
-                        kernel_settings(cfg, search_radius_px, warm_rounds), results,
-                        PatchScratch(known, unsent), priors, int(threads))
+    settings = kernel_settings(cfg, search_radius_px, warm_rounds)
+    if threads > 1:
+        tile_windows_kernel_parallel(ts.images, ts.tile_cam, ts.origins_px, levels, pred,
+                                     settings, results, PatchScratch(known, unsent), priors,
+                                     int(threads))
+    else:
+        tile_windows_kernel(ts.images, ts.tile_cam, ts.origins_px, levels, pred, settings,
+                            results, PatchScratch(known, unsent), priors)
     uv, models = np.empty(shape + (2,)), np.empty(shape + (N_PRIOR_COLUMNS,))
     area, peak, roundness = np.empty(shape), np.empty(shape), np.empty(shape)
     flags = np.empty(shape, np.uint8)
