@@ -14,13 +14,8 @@ from controller.baselines import (
 )
 from controller.errors import ControllerError
 from controller.horizon import HorizonConfig, HorizonImndiController
-from controller.imndi import (
-    ImndiConfig,
-    ImndiController,
-    bound_effectiveness,
-    error_dynamics_roots,
-    safe_inverse_solve,
-)
+from controller.imndi import ImndiConfig, ImndiController, error_dynamics_roots
+from controller.inversion import bound_effectiveness, safe_inverse_solve
 from controller.metrics import (
     LoopMetrics,
     backlash_metrics,

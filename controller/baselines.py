@@ -13,7 +13,7 @@ import numpy as np
 
 from controller.base import Controller, InputLimits
 from controller.errors import ControllerError
-from controller.imndi import safe_inverse_solve
+from controller.inversion import safe_inverse_solve
 
 
 def fit_static_map(u_deg: np.ndarray, y_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,16 +1,20 @@
 """The built-in fault campaign: the nominal case and each fault, vision in the loop.
 
-``campaign_faults(scenario)`` lists the faults of the campaign for a scenario (intermittent ones
-from the start of the steady window, the others 2 s into it; the default scenario's window
-starts at 6 s): every kind of closedloop.faults, the dead LED twice (a trailing-edge LED of a
-neighbour station, whose z the controller also measures, and a wing-box one).
+``campaign_faults(scenario)`` lists the faults of the campaign for a scenario, each starting 2 s
+into the steady window (8 s in the default scenario): every kind of closedloop.faults, the dead
+LED twice (a trailing-edge LED of a neighbour station, whose z the controller also measures,
+and a wing-box one); the intermittent kinds (drawn per frame or packet) as episodes of
+INTERMITTENT_S, the others with their kinds' durations (a dead LED and a bumped camera to the
+end of the run).
 ``run_campaign(base, params)`` runs the nominal case and every fault on the same seed (forked
 worker processes; calibration and identification made once, before), and gives one row per
 fault (``FaultRow``): the RMS tracking error of the true trailing edge against the reference over
 the steady window (mm; the measurement is what a fault corrupts, so the truth is the judge),
 its degradation against the nominal run (%), the largest servo command and command step (deg)
-against the limits, the share of markers labeled, and for a fault that must be detected (a
-bumped camera) whether and how soon after it started the host reported it (s).
+against the servo limit and the controller's bound on a step (its rate limit, plus the backlash
+inverse's deliberate jump across the play), the share of markers labeled, and for a fault that
+must be detected (a bumped camera) whether and how soon after it started the host reported it
+(s).
 """
 
 from __future__ import annotations
@@ -25,18 +29,18 @@ from tqdm import tqdm
 from controller.errors import ControllerError
 from irtrack.closedloop.cases import figures, identification_for, run_with
 from irtrack.closedloop.factories import CONTROLLERS, make_vision_sensor
-from irtrack.closedloop.faults import parse_fault
+from irtrack.closedloop.faults import INTERMITTENT, parse_fault
 from irtrack.closedloop.loop import CONTROLLED
 from irtrack.closedloop.runner import warm_up_plant
 from irtrack.closedloop.scenario import Scenario
 from irtrack.errors import ConfigError
 from synthetic_data.plant import PlantParams
 
-INTERMITTENT = ("occlusion", "ghosts", "frame-drop", "link-loss")
 CAMPAIGN = ("camera-dark:cam1", "cameras-dark", "occlusion", "led-dead:te05", "led-dead:box_tip",
             "ghosts", "camera-bumped:cam2", "frame-drop:cam3", "processing-spike", "link-loss",
             "link-burst", "measurement-nan")
 DETECTED = ("camera-bumped",)  # faults the host must notice and report
+INTERMITTENT_S = 4.0  # length of the campaign's episodes of occlusion, ghosts, drops, loss
 TRANSIENT_GOAL_PCT = 20.0
 DETECT_GOAL_S = 1.0
 
@@ -53,8 +57,8 @@ def campaign_faults(scenario: Scenario, names=None) -> list[str]:
         chosen = [c for c in CAMPAIGN if c in names or c.split(":")[0] in names]
     out = []
     for c in chosen:
-        start = scenario.settle_s + (0.0 if c.split(":")[0] in INTERMITTENT else 2.0)
-        out.append(f"{c}@{start:g}")
+        length = f"+{INTERMITTENT_S:g}" if c.split(":")[0] in INTERMITTENT else ""
+        out.append(f"{c}@{scenario.settle_s + 2.0:g}{length}")
     return out
 
 
@@ -116,6 +120,9 @@ def _run_one(job) -> dict:
         "max_command_step_deg": float(np.nanmax(np.abs(np.diff(u, axis=0)))),
         "labeled_share": float(np.mean(sensor.labeled_fraction)),
         "held_samples": int(getattr(ctrl, "n_held", 0)),
+        # the controller's bound on its command's change per sample: the rate limit, plus the
+        # backlash inverse's deliberate jump across the play where there is one
+        "command_step_limit_deg": float(getattr(ctrl, "max_step_deg", ctrl.limits.du_max_deg)),
         "camera_events": list(sensor.camera_events),
     }
 
@@ -141,7 +148,8 @@ def _row(spec: str, run: dict, nominal: dict, scenario: Scenario, params: PlantP
         max_abs_command_deg=run.get("max_abs_command_deg", nan),
         command_limit_deg=float(params.servo_limit_deg),
         max_command_step_deg=run.get("max_command_step_deg", nan),
-        command_step_limit_deg=rate_limit_deg, labeled_share=run.get("labeled_share", nan),
+        command_step_limit_deg=run.get("command_step_limit_deg", rate_limit_deg),
+        labeled_share=run.get("labeled_share", nan),
         detected=detected, detect_delay_s=delay, measured_rms_mm=run.get("measured_rms_mm", nan),
         held_samples=run.get("held_samples", 0), error=run.get("error"),
     )
@@ -178,6 +186,7 @@ def run_campaign(base: Scenario, params: PlantParams | None = None, names=None,
     rows = [_row(s, r, nominal, base, params, rate).as_dict()
             for s, r in zip(specs, runs[1:], strict=True)]
     return {
+        "goals_missed": goals_missed(rows),
         "nominal": {k: v for k, v in nominal.items() if k != "camera_events"},
         "faults": rows,
         "rms_basis": "true trailing edge (stations 3, 4) vs the reference, steady window",
@@ -189,13 +198,34 @@ def run_campaign(base: Scenario, params: PlantParams | None = None, names=None,
     }
 
 
+def goals_missed(rows: list[dict]) -> list[str]:
+    """The campaign's goals a row misses: a crash, a command beyond the servo limit or a step
+    beyond the controller's bound, a transient fault costing more than TRANSIENT_GOAL_PCT of
+    RMS, a fault that must be detected not reported within DETECT_GOAL_S."""
+    out = []
+    for r in rows:
+        if r["crashed"]:
+            out.append(f"{r['name']} crashed")
+            continue
+        if r["max_abs_command_deg"] > r["command_limit_deg"] + 1e-9:
+            out.append(f"{r['name']} commanded {r['max_abs_command_deg']:.2f} deg")
+        if r["max_command_step_deg"] > r["command_step_limit_deg"] + 1e-9:
+            out.append(f"{r['name']} stepped the command {r['max_command_step_deg']:.2f} deg")
+        if r["transient"] and r["degradation_pct"] > TRANSIENT_GOAL_PCT:
+            out.append(f"{r['name']} costs {r['degradation_pct']:.1f} % RMS")
+        if r["detected"] is False or (r["detected"] and r["detect_delay_s"] > DETECT_GOAL_S):
+            out.append(f"{r['name']} not detected within {DETECT_GOAL_S:g} s")
+    return out
+
+
 def format_table(doc: dict) -> str:
     """The campaign as a printed table."""
     head = (f"{'fault':<24} {'trans':>5} {'RMS mm':>7} {'degr %':>7} {'|u| max':>7} "
             f"{'du max':>6} {'labeled':>7} {'detected':>9}")
     lines = [f"nominal RMS {doc['faults'][0]['nominal_rms_mm']:.4f} mm "
              f"({doc['rms_basis']}); limits |u| <= {doc['faults'][0]['command_limit_deg']:g} deg,"
-             f" du <= {doc['faults'][0]['command_step_limit_deg']:.2f} deg/sample", head]
+             f" du <= {doc['faults'][0]['command_step_limit_deg']:.2f} deg/sample (rate limit"
+             " + the backlash inverse's jump)", head]
     for r in doc["faults"]:
         if r["crashed"]:
             lines.append(f"{r['name']:<24} CRASHED: {r['error']}")
@@ -206,4 +236,8 @@ def format_table(doc: dict) -> str:
                      f" {r['degradation_pct']:7.1f} {r['max_abs_command_deg']:7.2f}"
                      f" {r['max_command_step_deg']:6.2f} {100 * r['labeled_share']:6.1f}%"
                      f" {det:>9}")
+    missed = goals_missed(doc["faults"])
+    lines.append("goals (no crash, |u| within the limit, transient faults <= "
+                 f"{TRANSIENT_GOAL_PCT:g} % RMS, a bumped camera found within {DETECT_GOAL_S:g} s):"
+                 + (" all met" if not missed else " MISSED: " + "; ".join(missed)))
     return "\n".join(lines)

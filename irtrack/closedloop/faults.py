@@ -65,6 +65,7 @@ KINDS: dict[str, Kind] = {
     "link-burst": Kind(LINK, None, 0.2, "none"),
     "measurement-nan": Kind(MEASUREMENT, None, 0.5, "none"),
 }
+INTERMITTENT = ("occlusion", "ghosts", "frame-drop", "link-loss")  # drawn per frame or packet
 NUMERIC = {"cameras-dark": (0, 100), "occlusion": (0, 1), "ghosts": (1, 1000),
            "processing-spike": (1e-3, 1000), "link-loss": (0, 1)}
 
@@ -91,10 +92,9 @@ class Fault:
         return self.start_s <= t_s < self.end_s
 
     def transient(self, run_s: float) -> bool:
-        """Over before the run ends (or intermittent: drawn per frame or packet), and breaking
-        nothing for good: the loop should then recover."""
-        intermittent = self.name in ("occlusion", "ghosts", "frame-drop", "link-loss")
-        return not self.kind.lasting and (self.end_s < run_s or intermittent)
+        """Over before the run ends and breaking nothing for good: the loop should then
+        recover (an intermittent fault given to the end of the run is not transient)."""
+        return not self.kind.lasting and self.end_s < run_s
 
 
 def _fail(spec: str, why: str) -> ConfigError:
@@ -184,6 +184,10 @@ class FaultSchedule:
     def _of(self, *names: str):
         return [(i, f) for i, f in enumerate(self.faults) if f.name in names]
 
+    def has(self, name: str) -> bool:
+        """True when a fault of this kind is in the run."""
+        return bool(self._of(name))
+
     def _rng(self, index: int, *key: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, _STREAM, index, *key])
 
@@ -224,7 +228,7 @@ class FaultSchedule:
     def bump_faults(self) -> list[Fault]:
         return [f for _, f in self._of("camera-bumped")]
 
-    def ghosts(self, frame: int, t_s: float, n_cams: int) -> list[tuple[int, np.random.Generator]]:
+    def ghosts(self, frame: int, t_s: float) -> list[tuple[int, np.random.Generator]]:
         """[(reflections per camera, generator of this frame's draws)] of the active ghosts."""
         return [(int(f.param), self._rng(i, frame)) for i, f in self._of("ghosts")
                 if f.active(t_s)]

@@ -229,7 +229,7 @@ class VisionSensor:
         dark_cameras: dict[str, float] | None = None,
         recorder: Recorder | None = None,
         record_every: int = 10,
-        image_every: int = 250,
+        image_every: int = 25,
         seed: int = 0,
         calibration_info: dict | None = None,
         faults: FaultSchedule | None = None,
@@ -238,7 +238,7 @@ class VisionSensor:
         if render not in ("object", "grayscale"):
             raise ConfigError(f"render must be 'object' or 'grayscale', found {render!r}")
         self.faults = faults or FaultSchedule(())
-        if render != "object" and self.faults._of("ghosts"):
+        if render != "object" and self.faults.has("ghosts"):
             raise ConfigError("the ghosts fault draws on object-mode frames: use render 'object'")
         calibration = calibration or true_rig
         check_calibration_matches(calibration, true_rig)
@@ -315,7 +315,7 @@ class VisionSensor:
 
     def _camera_faults(self, frames: list, truth, frame: int, t_s: float) -> list:
         """Reflections beside the LEDs, then dark and dropped cameras."""
-        for n, rng in self.faults.ghosts(frame, t_s, len(frames)):
+        for n, rng in self.faults.ghosts(frame, t_s):
             peak = np.where(truth.visible, truth.peak_dn, 0.0)
             frames = [add_reflections(fr, *reflections_beside(rng, n, truth.uv_px[c], peak[c],
                                                               truth.sigma_px[c]))
@@ -420,10 +420,11 @@ class VisionSensor:
             rec.log_detections(cam.name, det.uv_px, det.flags)
             rec.log_reprojected(cam.name, cam.project(labeled))
             if frame - self._imaged >= self.image_every:
-                rec.log_image(cam.name, img.to_image() if isinstance(img, ObjectFrame) else img)
+                rec.log_image(cam.name, img)  # an ObjectFrame is reduced tile by tile
         if frame - self._imaged >= self.image_every:
             self._imaged = frame
-        rec.log_markers(labeled, names, result.unlabeled_world_mm)
+        rec.log_markers(labeled, names, result.unlabeled_world_mm,
+                        named=tuple(self.layout.body_frame_indices))
         body = result.body_frame
         te = labeled[self.layout.trailing_edge_indices]
         if body is not None:

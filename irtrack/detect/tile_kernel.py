@@ -14,7 +14,8 @@ peak pixel and a result row with the columns irtrack.detect.tile_centroid.COL_*
    background in the first pass, then `impute_rounds` times as background + the
    Gaussian models (sigma, amplitude) of the camera's blobs, and the blob re-measured;
    a blob whose windows read only sent pixels skips those passes, which could not
-   change it;
+   change it, and one started from its model of the last set is measured once
+   (irtrack.detect.tile_measure);
 4. statuses: AMBIGUOUS when elongated, LOST without a valid centroid, else FOUND.
 
 Steps 1, 2 and 4 are those of irtrack.detect.windows.detect_windows on whole frames,
@@ -34,29 +35,29 @@ from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.object_frame import IMPUTE_EXTRA_PX
 from irtrack.detect.tile_centroid import (
     COL_AMPLITUDE,
+    COL_AREA,
     COL_EDGE,
-    COL_IN_PATCH,
+    COL_FIRST_U,
+    COL_FIRST_V,
     COL_OK,
+    COL_PEAK,
     COL_ROUNDNESS,
+    COL_SATURATED,
     COL_SIGMA,
     COL_U,
     COL_V,
-    N_COLUMNS,
-    blob_centroid,
+)
+from irtrack.detect.tile_measure import (
+    chunk_bounds,
+    measure_blobs,
+    measure_blobs_parallel,
 )
 from irtrack.detect.tile_pixels import (
-    MODEL_AMPLITUDE,
-    MODEL_SIGMA,
-    MODEL_U,
-    MODEL_V,
-    CameraPass,
     camera_pixels,
     fill_window,
-    model_profiles,
-    model_tables,
+    is_opened,
     new_models,
-    opened,
-    patch_pass,
+    opened_rows,
     read_known,
 )
 from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION
@@ -80,7 +81,7 @@ class KernelSettings(NamedTuple):
     window_radius_px r; window_sigma_px: sigma of the first centroid step's weight [px];
     n_iterations: Newton steps after the first; merge_roundness: rounder than this or
     AMBIGUOUS; impute_rounds: passes with the unsent pixels modelled; edge_px: COL_EDGE
-    margin [px].
+    margin [px]; warm_rounds: passes after the first of a blob started from a prior model.
     """
 
     search_radius_px: int
@@ -90,6 +91,7 @@ class KernelSettings(NamedTuple):
     merge_roundness: float
     impute_rounds: int
     edge_px: float
+    warm_rounds: int
 
 
 class WindowResults(NamedTuple):
@@ -122,34 +124,39 @@ def camera_levels(ts, levels) -> CameraLevels:
                         np.array([x.saturation_dn for x in lv], np.float64))
 
 
-def kernel_settings(cfg: DetectorConfig, search_radius_px: int = 4) -> KernelSettings:
+def kernel_settings(cfg: DetectorConfig, search_radius_px: int = 4,
+                    warm_rounds: int = 0) -> KernelSettings:
     """DetectorConfig -> the kernels' KernelSettings."""
     return KernelSettings(int(search_radius_px), cfg.window_radius_px, float(cfg.window_sigma_px),
                           cfg.n_iterations, float(cfg.merge_roundness), cfg.object_impute_rounds,
-                          3.0 * cfg.window_sigma_px)
+                          3.0 * cfg.window_sigma_px, int(warm_rounds))
 
 
 # ---------------------------------------------------------------- all windows of a set
 
 
 @njit(cache=True, error_model="numpy")
-def search_peak(values, bright, mask, pixels, cu, cv, fill_dn, threshold_dn):
+def search_peak(values, rows, pixels, cu, cv, fill_dn, threshold_dn):
     """Brightest pixel of the 2 x 2-opened bright mask in the search window centred at
-    (cu, cv) of a camera (CameraPixels; values, bright, mask (m, m) scratch, unsent pixels
-    at fill_dn), first in raster order on ties -> (found, u, v) [px]."""
+    (cu, cv) of a camera (CameraPixels; values (m, m) and rows (2, m) int64 scratch, unsent
+    pixels at fill_dn), first in raster order on ties -> (found, u, v) [px]."""
     m = values.shape[0]
     s = m // 2
     fill_window(values, pixels, cu, cv, fill_dn)
     for i in range(m):
+        bits = 0
         for j in range(m):
-            bright[i, j] = values[i, j] > threshold_dn
-    opened(bright, mask)
+            if values[i, j] > threshold_dn:
+                bits |= 1 << j
+        rows[0, i] = bits
+    opened_rows(rows, m)
     best = -1.0
     bi = 0
     bj = 0
     for i in range(m):
+        bits = rows[1, i]
         for j in range(m):
-            if mask[i, j] and values[i, j] > best:
+            if bits >> j & 1 and values[i, j] > best:
                 best = values[i, j]
                 bi = i
                 bj = j
@@ -157,40 +164,39 @@ def search_peak(values, bright, mask, pixels, cu, cv, fill_dn, threshold_dn):
 
 
 @njit(cache=True, error_model="numpy")
-def check_blob(known, unsent, bright, mask, pixels, qu, qv, fill_dn, threshold_dn):
+def check_blob(known, unsent, rows, pixels, qu, qv, fill_dn, threshold_dn):
     """Read the blob's patch around its peak (qu, qv) (known / unsent (P, P) <- the sent
-    pixels, NaN where not sent, which is never bright; bright, mask (P, P) scratch) and
-    check it: True when the whole blob lies within +-(P // 2 - 2) of the peak (no opened
-    pixel on the ring one further) and the peak is its brightest opened pixel."""
+    pixels, NaN where not sent, which is never bright; rows (2, P) int64 scratch) and check
+    it: True when the whole blob lies within +-(P // 2 - 2) of the peak (no opened pixel on
+    the ring one further) and the peak is its brightest opened pixel."""
     read_known(known, unsent, pixels, qu, qv)
     p = known.shape[0]
     fill_bright = fill_dn > threshold_dn
     for i in range(p):
+        bits = 0
         for j in range(p):
-            bright[i, j] = (known[i, j] > threshold_dn) or (fill_bright and unsent[i, j])
-    opened(bright, mask)  # exact within +-(P // 2 - 1)
-    extends = False
+            if (known[i, j] > threshold_dn) or (fill_bright and unsent[i, j]):
+                bits |= 1 << j
+        rows[0, i] = bits
+    opened_rows(rows, p)  # exact within +-(P // 2 - 1)
+    ring = (1 << 1) | (1 << (p - 2))  # columns 1 and p - 2
+    inner = ((1 << (p - 2)) - 1) & ~3  # columns 2 .. p - 3
+    if (rows[1, 1] | rows[1, p - 2]) & (inner | ring):
+        return False  # the blob reaches the ring: it extends beyond the window
     best = -1.0
     bi = 0
     bj = 0
-    for i in range(1, p - 1):
-        for j in range(1, p - 1):
-            if not mask[i, j]:
-                continue
-            if i == 1 or j == 1 or i == p - 2 or j == p - 2:
-                extends = True
-            elif (fill_dn if unsent[i, j] else known[i, j]) > best:
+    for i in range(2, p - 2):
+        bits = rows[1, i]
+        if bits & ring:
+            return False
+        bits &= inner
+        for j in range(2, p - 2):
+            if bits >> j & 1 and (fill_dn if unsent[i, j] else known[i, j]) > best:
                 best = fill_dn if unsent[i, j] else known[i, j]
                 bi = i
                 bj = j
-    return not (extends or bi != p // 2 or bj != p // 2)
-
-
-@njit(cache=True, error_model="numpy")
-def chunk_bounds(n, n_chunks, ch):
-    """Items lo .. hi - 1 of chunk ch when n items are split into n_chunks contiguous
-    chunks of sizes differing by at most one."""
-    return (ch * n) // n_chunks, ((ch + 1) * n) // n_chunks
+    return bi == p // 2 and bj == p // 2
 
 
 @njit(cache=True, error_model="numpy")
@@ -203,11 +209,8 @@ def find_range(images, levels, pred, settings, results, patches, good, peaks, lo
     status = results.status
     ks = 2 * settings.search_radius_px + 1
     search = np.empty((ks, ks))
-    search_bright = np.empty((ks, ks), np.bool_)
-    search_mask = np.empty((ks, ks), np.bool_)
     p = patches.known.shape[1]
-    check_bright = np.empty((p, p), np.bool_)
-    check_mask = np.empty((p, p), np.bool_)
+    rows = np.empty((2, max(ks, p)), np.int64)
     for g in range(lo, hi):
         c = g // n_markers
         m = g - c * n_markers
@@ -219,12 +222,12 @@ def find_range(images, levels, pred, settings, results, patches, good, peaks, lo
         status[c, m] = LOST
         pixels = camera_pixels(images, c)
         fill, threshold = levels.fill_dn[c], levels.threshold_dn[c]
-        found, qu, qv = search_peak(search, search_bright, search_mask, pixels,
-                                    int(np.rint(pu)), int(np.rint(pv)), fill, threshold)
+        found, qu, qv = search_peak(search, rows, pixels, int(np.rint(pu)), int(np.rint(pv)),
+                                    fill, threshold)
         if not found:
             continue
-        if not check_blob(patches.known[g], patches.unsent[g], check_bright, check_mask,
-                          pixels, qu, qv, fill, threshold):
+        if not check_blob(patches.known[g], patches.unsent[g], rows, pixels, qu, qv, fill,
+                          threshold):
             status[c, m] = AMBIGUOUS
             continue
         good[g] = True
@@ -246,153 +249,6 @@ def find_blobs_parallel(images, levels, pred, settings, results, patches, good, 
     for ch in prange(n_chunks):
         lo, hi = chunk_bounds(good.shape[0], n_chunks, ch)
         find_range(images, levels, pred, settings, results, patches, good, peaks, lo, hi)
-
-
-@njit(cache=True, error_model="numpy")
-def near_models(near, params, on, peaks, g, lo, hi, reach):
-    """near[:n] <- the models (params (n_blobs, 4), on) of blobs lo .. hi - 1 whose rounded
-    centroid lies within +-reach of blob g's peak [px] (those that can reach its
-    windows) -> n."""
-    n = 0
-    pu, pv = peaks[g, 0], peaks[g, 1]
-    for g2 in range(lo, hi):
-        if on[g2] and abs(np.rint(params[g2, MODEL_U]) - pu) <= reach \
-                and abs(np.rint(params[g2, MODEL_V]) - pv) <= reach:
-            near[n] = g2
-            n += 1
-    return n
-
-
-@njit(cache=True, error_model="numpy")
-def update_models(models, on, columns, good, peaks, n_markers):
-    """models <- the blobs of this pass (columns (n_cams, n_markers, N_COLUMNS)); on (n,)
-    bool <- a good blob with a valid centroid, once per peak pixel and camera; the tables
-    of the models that are on."""
-    params = models.params
-    for c in range(columns.shape[0]):
-        lo = c * n_markers
-        for g in range(lo, lo + n_markers):
-            m = g - lo
-            first = good[g] and columns[c, m, COL_OK] > 0
-            if first:
-                for g2 in range(lo, g):
-                    if good[g2] and peaks[g2, 0] == peaks[g, 0] and peaks[g2, 1] == peaks[g, 1]:
-                        first = False
-                        break
-            on[g] = first
-            params[g, MODEL_U] = columns[c, m, COL_U]
-            params[g, MODEL_V] = columns[c, m, COL_V]
-            params[g, MODEL_SIGMA] = columns[c, m, COL_SIGMA]
-            params[g, MODEL_AMPLITUDE] = columns[c, m, COL_AMPLITUDE]
-    model_tables(models, on)
-
-
-@njit(cache=True, error_model="numpy")
-def measure_range(images, levels, settings, results, patches, peaks, models, todo, lo, hi,
-                  rnd, on, complete):
-    """One centroid pass of the blobs todo[lo:hi] (step 3): the first pass (rnd 0) reads
-    unsent pixels at the fill level, later ones as background + the models of the pass
-    before (BlobModels, read only here); complete[g] <- a blob whose windows read only
-    sent pixels (rnd 0). A centroid whose windows leave the blob's patch is measured on
-    a patch of +-3 r read afresh (the same pixels)."""
-    n_markers = results.status.shape[1]
-    r = settings.window_radius_px
-    p = patches.known.shape[1]
-    big = 6 * r + 1
-    k = 2 * r + 1
-    near = np.zeros(n_markers, np.int64)
-    profiles = np.zeros((2, n_markers, max(p, big)))
-    newton = np.empty((4, k))
-    values = np.empty((p, p))
-    signal = np.empty((p, p))
-    big_known = np.empty((big, big))
-    big_unsent = np.empty((big, big), np.bool_)
-    big_values = np.empty((big, big))
-    big_signal = np.empty((big, big))
-    reach = models.radius_px + 3 * r + 2  # model box + window + two re-centrings
-    out = np.zeros(N_COLUMNS)
-    columns = results.columns
-    params = models.params
-    for idx in range(lo, hi):
-        g = todo[idx]
-        c = g // n_markers
-        m = g - c * n_markers
-        blo = c * n_markers
-        n_models = near_models(near, params, on, peaks, g, blo, blo + n_markers, reach) \
-            if rnd > 0 else 0
-        cam = CameraPass(c, levels.fill_dn[c], levels.background_dn[c],
-                         levels.threshold_dn[c], levels.saturation_dn[c], rnd > 0, n_models)
-        pu, pv = peaks[g, 0], peaks[g, 1]
-        if n_models:
-            model_profiles(profiles, models, near, n_models, pu - p // 2, pv - p // 2, p)
-        patch_pass(values, signal, patches.known[g], patches.unsent[g], cam, profiles)
-        if not blob_centroid(out, values, signal, newton, cam, pu, pv, k,
-                             settings.window_sigma_px, settings.n_iterations):
-            read_known(big_known, big_unsent, camera_pixels(images, c), pu, pv)
-            if n_models:
-                model_profiles(profiles, models, near, n_models, pu - 3 * r, pv - 3 * r, big)
-            patch_pass(big_values, big_signal, big_known, big_unsent, cam, profiles)
-            blob_centroid(out, big_values, big_signal, newton, cam, pu, pv, k,
-                          settings.window_sigma_px, settings.n_iterations)
-            out[COL_IN_PATCH] = 0.0
-        for q in range(N_COLUMNS):
-            columns[c, m, q] = out[q]
-        if rnd == 0:
-            complete[g] = out[COL_IN_PATCH] > 0 and not patches.unsent[g].any()
-
-
-@njit(cache=True, error_model="numpy")
-def pending(good, complete, rnd, todo):
-    """todo[:n] <- the blobs of pass rnd: every good one in the first, the good ones not
-    complete after it -> n."""
-    n = 0
-    for g in range(good.shape[0]):
-        if good[g] and (rnd == 0 or not complete[g]):
-            todo[n] = g
-            n += 1
-    return n
-
-
-@njit(cache=True, error_model="numpy")
-def measure_blobs(images, levels, settings, results, patches, good, peaks, models):
-    """Step 3: centroids of the good blobs; the first pass reads unsent pixels at the
-    fill level, each of the settings.impute_rounds passes after it as background + the
-    models of the pass before. A blob whose windows read only sent pixels is measured
-    once (later passes could not change it)."""
-    n = good.shape[0]
-    todo = np.empty(n, np.int64)
-    complete = np.zeros(n, np.bool_)
-    on = np.zeros(n, np.bool_)  # the blob has a model
-    for rnd in range(settings.impute_rounds + 1):
-        n_todo = pending(good, complete, rnd, todo)
-        if n_todo == 0:
-            break
-        if rnd > 0:
-            update_models(models, on, results.columns, good, peaks, results.status.shape[1])
-        measure_range(images, levels, settings, results, patches, peaks, models, todo, 0,
-                      n_todo, rnd, on, complete)
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def measure_blobs_parallel(images, levels, settings, results, patches, good, peaks, models,
-                           n_chunks):
-    """measure_blobs with each pass's blobs split into n_chunks chunks run in parallel
-    (each blob reads the models of the pass before and writes only its own outputs: the
-    same results as measure_blobs)."""
-    n = good.shape[0]
-    todo = np.empty(n, np.int64)
-    complete = np.zeros(n, np.bool_)
-    on = np.zeros(n, np.bool_)
-    for rnd in range(settings.impute_rounds + 1):
-        n_todo = pending(good, complete, rnd, todo)
-        if n_todo == 0:
-            break
-        if rnd > 0:
-            update_models(models, on, results.columns, good, peaks, results.status.shape[1])
-        for ch in prange(n_chunks):
-            lo, hi = chunk_bounds(n_todo, n_chunks, ch)
-            measure_range(images, levels, settings, results, patches, peaks, models, todo, lo,
-                          hi, rnd, on, complete)
 
 
 @njit(cache=True, error_model="numpy")
@@ -431,8 +287,17 @@ def finish_statuses(images, settings, results, good, peaks):
 
 
 @njit(cache=True, error_model="numpy")
+def fill_lut(images, tile_cam, origins_px, value_of_tile):
+    """lut[camera, row, column] of every tile <- its index (value_of_tile) or -1."""
+    t = images.tile_px
+    for b in range(images.tiles.shape[0]):
+        images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = \
+            b if value_of_tile else -1
+
+
+@njit(cache=True, error_model="numpy")
 def tile_windows_kernel(images, tile_cam, origins_px, levels, pred, settings, results,
-                        patches, n_threads):
+                        patches, priors):
     """All cameras and markers of one frame set: peak search, checks, centroid passes,
     statuses (irtrack.detect.windows.detect_windows's, on tiles; the centroids of
     irtrack.detect.object_frame.detect_object_frame, imputation included).
@@ -441,25 +306,95 @@ def tile_windows_kernel(images, tile_cam, origins_px, levels, pred, settings, re
     camera of each tile) and origins_px (n_tiles, 2) int64 (u0, v0), restored on return;
     levels CameraLevels; pred (n_cams, n_markers, 2) predicted (u, v) [px], NaN = none;
     settings KernelSettings; results WindowResults (written); patches PatchScratch;
-    n_threads: 1 = serial, else the windows and blobs are split over that many threads
-    (the same results: every window and blob is computed alone).
+    priors (n_cams * n_markers, N_PRIOR_COLUMNS) prior blob models (NaN = none:
+    start_models).
     """
-    t = images.tile_px
-    n_cams, n_markers = pred.shape[0], pred.shape[1]
-    for b in range(images.tiles.shape[0]):
-        images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = b
-    n = n_cams * n_markers
+    fill_lut(images, tile_cam, origins_px, True)
+    n = pred.shape[0] * pred.shape[1]
     good = np.zeros(n, np.bool_)
     peaks = np.zeros((n, 2), np.int64)
     models = new_models(n, settings.window_radius_px + IMPUTE_EXTRA_PX)
-    if n_threads > 1:
-        find_blobs_parallel(images, levels, pred, settings, results, patches, good, peaks,
-                            n_threads)
-        measure_blobs_parallel(images, levels, settings, results, patches, good, peaks, models,
-                               n_threads)
-    else:
-        find_blobs(images, levels, pred, settings, results, patches, good, peaks)
-        measure_blobs(images, levels, settings, results, patches, good, peaks, models)
+    find_blobs(images, levels, pred, settings, results, patches, good, peaks)
+    measure_blobs(images, levels, settings, results, patches, good, peaks, models, priors)
     finish_statuses(images, settings, results, good, peaks)
-    for b in range(images.tiles.shape[0]):
-        images.lut[tile_cam[b], origins_px[b, 1] // t, origins_px[b, 0] // t] = -1
+    fill_lut(images, tile_cam, origins_px, False)
+
+
+@njit(cache=True, error_model="numpy")
+def tile_windows_kernel_parallel(images, tile_cam, origins_px, levels, pred, settings,
+                                 results, patches, priors, n_threads):
+    """tile_windows_kernel with the windows and blobs split over n_threads threads (the
+    same results: every window and blob is computed alone); compiled only when used."""
+    fill_lut(images, tile_cam, origins_px, True)
+    n = pred.shape[0] * pred.shape[1]
+    good = np.zeros(n, np.bool_)
+    peaks = np.zeros((n, 2), np.int64)
+    models = new_models(n, settings.window_radius_px + IMPUTE_EXTRA_PX)
+    find_blobs_parallel(images, levels, pred, settings, results, patches, good, peaks,
+                        n_threads)
+    measure_blobs_parallel(images, levels, settings, results, patches, good, peaks, models,
+                           priors, n_threads)
+    finish_statuses(images, settings, results, good, peaks)
+    fill_lut(images, tile_cam, origins_px, False)
+
+
+@njit(cache=True, error_model="numpy")
+def unexplained_light(images, tile_cam, origins_px, bounds, c, threshold_dn, peaks_px, box_px):
+    """How many opened bright pixels (tile_pixels.is_opened) camera c's tiles (bounds[c] ..
+    bounds[c + 1] - 1) hold beyond +-box_px of every peak of peaks_px (k, 2) int64 [px]:
+    light that the windows of those peaks do not explain (a window's check saw its whole
+    blob within +-(P // 2 - 2) of its peak). images' lut all -1: filled with camera c's
+    tiles here and reset on return."""
+    t = images.tile_px
+    lo, hi = bounds[c], bounds[c + 1]
+    for b in range(lo, hi):
+        images.lut[c, origins_px[b, 1] // t, origins_px[b, 0] // t] = b
+    pixels = camera_pixels(images, c)
+    tiles = images.tiles
+    w, h = images.sizes_px[c, 0], images.sizes_px[c, 1]
+    n = 0
+    for b in range(lo, hi):
+        u0, v0 = origins_px[b, 0], origins_px[b, 1]
+        for i in range(t):
+            v = v0 + i
+            for j in range(t):
+                u = u0 + j
+                if u >= w or v >= h or not tiles[b, i, j] > threshold_dn:
+                    continue
+                explained = False
+                for q in range(peaks_px.shape[0]):
+                    if abs(u - peaks_px[q, 0]) <= box_px and abs(v - peaks_px[q, 1]) <= box_px:
+                        explained = True
+                        break
+                if not explained and is_opened(pixels, threshold_dn, u, v):
+                    n += 1
+    for b in range(lo, hi):
+        images.lut[c, origins_px[b, 1] // t, origins_px[b, 0] // t] = -1
+    return n
+
+
+@njit(cache=True, error_model="numpy")
+def window_outputs(columns, status, uv, area, peak, roundness, flags, models, saturated_flag,
+                   edge_flag):
+    """The per-window outputs of WindowDetections from the result columns (n_cams,
+    n_markers, N_COLUMNS): uv (.., 2), area, peak, roundness, models (.., 6: COL_U, COL_V,
+    COL_SIGMA, COL_AMPLITUDE, COL_FIRST_U, COL_FIRST_V), NaN unless FOUND; flags uint8
+    saturated_flag / edge_flag bits of COL_SATURATED / COL_EDGE, 0 unless FOUND."""
+    for c in range(status.shape[0]):
+        for m in range(status.shape[1]):
+            col = columns[c, m]
+            if status[c, m] == FOUND:
+                uv[c, m, 0], uv[c, m, 1] = col[COL_U], col[COL_V]
+                area[c, m], peak[c, m], roundness[c, m] = col[COL_AREA], col[COL_PEAK], \
+                    col[COL_ROUNDNESS]
+                f = saturated_flag if col[COL_SATURATED] > 0 else 0
+                flags[c, m] = f | (edge_flag if col[COL_EDGE] > 0 else 0)
+                models[c, m, 0], models[c, m, 1] = col[COL_U], col[COL_V]
+                models[c, m, 2], models[c, m, 3] = col[COL_SIGMA], col[COL_AMPLITUDE]
+                models[c, m, 4], models[c, m, 5] = col[COL_FIRST_U], col[COL_FIRST_V]
+            else:
+                uv[c, m, 0], uv[c, m, 1] = np.nan, np.nan
+                area[c, m], peak[c, m], roundness[c, m] = np.nan, np.nan, np.nan
+                flags[c, m] = 0
+                for q in range(6):
+                    models[c, m, q] = np.nan

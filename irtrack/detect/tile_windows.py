@@ -23,12 +23,14 @@ frame's (tested to 1e-6 px).
 `ObjectWindowTracker` adds the fallback policy of irtrack.detect.windows.WindowTracker
 for object frames: full search of every camera without predictions or without levels
 yet; otherwise windows, the full search of a camera in which a marker seen in the
-previous set is lost or ambiguous, and the full search of each camera every
-`full_frame_every` sets instead of its windows, staggered (camera c at sets k with
-(k + c * period // n_cams) % period == 0), so no single set pays for all cameras at once.
-A camera's compiled full search costs about what its windows cost, so those sets are not
-late. A marker a camera does not see (out of the LED's cone, occluded) does not force a
-full search every set: it is looked for again at the next periodic refresh.
+previous set is lost or ambiguous, and a refresh of each camera every `full_frame_every`
+sets, staggered (camera c at sets k with (k + c * period // n_cams) % period == 0), so no
+single set pays for all cameras at once: its levels estimated again, and its tiles
+scanned for opened bright pixels its windows' blobs do not explain (tens of
+microseconds), which only then calls for its full search. A marker a camera does not see
+(out of the LED's cone, occluded) does not force a full search every set: it is looked
+for again at the next periodic refresh. Every set is then the cost of its windows, bar
+the few that lose a marker.
 """
 
 from __future__ import annotations
@@ -42,22 +44,20 @@ import numpy as np
 from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
 from irtrack.detect.tile_centroid import (
-    COL_AREA,
-    COL_EDGE,
-    COL_PEAK,
-    COL_ROUNDNESS,
-    COL_SATURATED,
-    COL_U,
-    COL_V,
     N_COLUMNS,
 )
 from irtrack.detect.tile_kernel import (
+    CameraLevels,
     PatchScratch,
     WindowResults,
     camera_levels,
     kernel_settings,
     tile_windows_kernel,
+    tile_windows_kernel_parallel,
+    unexplained_light,
+    window_outputs,
 )
+from irtrack.detect.tile_measure import N_PRIOR_COLUMNS
 from irtrack.detect.tile_search import search_object_frames
 from irtrack.detect.tile_set import TileSet, tile_set
 from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, WindowDetections, WindowPolicy
@@ -65,15 +65,19 @@ from irtrack.detections import FLAG_EDGE, FLAG_SATURATED, Detections
 from irtrack.errors import ConfigError, FrameError, ShapeError
 from irtrack.frames import ObjectFrame
 
-_PATCHES: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+_SCRATCH: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
-def _patches(n: int, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Reused (n, size, size) float64 / bool scratch of the blob patches."""
-    key = (n, size)
-    out = _PATCHES.get(key)
+def _scratch(n_cams: int, n_markers: int, size: int):
+    """Reused kernel scratch: the result columns (n_cams, n_markers, N_COLUMNS) and the
+    (n_cams * n_markers, size, size) float64 / bool blob patches (their contents only
+    live during one call)."""
+    key = (n_cams, n_markers, size)
+    out = _SCRATCH.get(key)
     if out is None:
-        out = _PATCHES[key] = (np.empty((n, size, size)), np.empty((n, size, size), bool))
+        n = n_cams * n_markers
+        out = _SCRATCH[key] = (np.empty((n_cams, n_markers, N_COLUMNS)),
+                               np.empty((n, size, size)), np.empty((n, size, size), bool))
     return out
 
 
@@ -118,29 +122,41 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
     return tile_windows(tile_set(frames), pred, levels, config, search_radius_px, threads)
 
 
-def tile_windows(ts: TileSet, pred: np.ndarray, levels: Sequence[Levels | None],
+def tile_windows(ts: TileSet, pred: np.ndarray, levels: Sequence[Levels | None] | CameraLevels,
                  config: DetectorConfig | None = None, search_radius_px: int = 4,
-                 threads: int = 1) -> WindowDetections:
+                 threads: int = 1, priors: np.ndarray | None = None,
+                 warm_rounds: int = 0) -> WindowDetections:
     """detect_tile_windows on a TileSet, arguments checked by the caller (a camera whose
-    levels are None must have no predictions)."""
+    levels are None must have no predictions; levels may be given as the kernel's
+    CameraLevels of this tile set); priors (n_cams, n_markers, 6): blob models
+    (WindowDetections.models of an earlier set, NaN = none) that start the imputation of
+    unsent pixels: warm_rounds + 1 centroid passes instead of impute_rounds + 1
+    (tile_measure.start_models)."""
     cfg = config or DetectorConfig()
     n_cams, n_markers = pred.shape[:2]
-    results = WindowResults(np.full((n_cams, n_markers, N_COLUMNS), np.nan),
-                            np.empty((n_cams, n_markers), np.int8),
-                            np.full((n_cams, n_markers, 2), np.nan),
-                            np.zeros((n_cams, n_markers), bool))
-    patches = PatchScratch(*_patches(n_cams * n_markers, 2 * (cfg.window_radius_px + 2) + 1))
-    tile_windows_kernel(ts.images, ts.tile_cam, ts.origins_px, camera_levels(ts, levels), pred,
-                        kernel_settings(cfg, search_radius_px), results, patches, int(threads))
-    col = results.columns
-    found = results.status == FOUND
-    nan = np.where(found, 1.0, np.nan)
-    uv = col[:, :, COL_U:COL_V + 1] * nan[:, :, None]
-    flags = np.where(found, np.where(col[:, :, COL_SATURATED] > 0, FLAG_SATURATED, 0)
-                     | np.where(col[:, :, COL_EDGE] > 0, FLAG_EDGE, 0), 0).astype(np.uint8)
-    return WindowDetections(uv, col[:, :, COL_AREA] * nan, col[:, :, COL_PEAK] * nan,
-                            col[:, :, COL_ROUNDNESS] * nan, flags, results.status,
-                            results.peak_px, results.first)
+    shape = (n_cams, n_markers)
+    columns, known, unsent = _scratch(n_cams, n_markers, 2 * (cfg.window_radius_px + 2) + 1)
+    results = WindowResults(columns, np.empty(shape, np.int8), np.full(shape + (2,), np.nan),
+                            np.zeros(shape, bool))
+    priors = (np.full((n_cams * n_markers, N_PRIOR_COLUMNS), np.nan) if priors is None
+              else np.ascontiguousarray(priors, dtype=np.float64).reshape(-1, N_PRIOR_COLUMNS))
+    if not isinstance(levels, CameraLevels):
+        levels = camera_levels(ts, levels)
+    settings = kernel_settings(cfg, search_radius_px, warm_rounds)
+    if threads > 1:
+        tile_windows_kernel_parallel(ts.images, ts.tile_cam, ts.origins_px, levels, pred,
+                                     settings, results, PatchScratch(known, unsent), priors,
+                                     int(threads))
+    else:
+        tile_windows_kernel(ts.images, ts.tile_cam, ts.origins_px, levels, pred, settings,
+                            results, PatchScratch(known, unsent), priors)
+    uv, models = np.empty(shape + (2,)), np.empty(shape + (N_PRIOR_COLUMNS,))
+    area, peak, roundness = np.empty(shape), np.empty(shape), np.empty(shape)
+    flags = np.empty(shape, np.uint8)
+    window_outputs(columns, results.status, uv, area, peak, roundness, flags, models,
+                   FLAG_SATURATED, FLAG_EDGE)
+    return WindowDetections(uv, area, peak, roundness, flags, results.status, results.peak_px,
+                            results.first, models)
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,18 +200,30 @@ class ObjectWindowTracker(WindowPolicy):
     """Object-frame detection with tile windows and the full-search fallback policy.
 
     Attributes (beyond WindowPolicy's):
-        full_frame_every: period of the full search of every camera [frame sets], >= 1;
-            default 125 (0.5 s at 250 FPS): markers that reappear near their prediction
-            are found by the windows anyway, the refresh is for far-off ones and the
-            levels.
+        full_frame_every: period of each camera's refresh [frame sets], >= 1; default 125
+            (0.5 s at 250 FPS): its levels estimated again, and its full search when its
+            tiles hold light its windows do not explain (markers that reappear near their
+            prediction are found by the windows anyway; the refresh is for far-off ones).
+        n_refresh: refreshes so far (n_full_frame: full searches).
         threads: threads of the window kernel (detect_tile_windows; default 1).
+        warm_start: a blob found by its window in the last set starts the imputation of
+            its unsent pixels from its model there, moved by the change of the first moment
+            of its bright pixels (all sent), in warm_rounds + 1 centroid passes instead of
+            object_impute_rounds + 1, as accurate (test_tile_windows.py).
+        warm_rounds: passes after the first of a warm-started blob (default 0).
         seen: (n_cams, n_markers) bool, the markers each camera found in the last set
             (after a full search: a blob within gate_px of the prediction).
     """
 
     full_frame_every: int = 125
     threads: int = 1
+    n_refresh: int = field(default=0, init=False)
+    warm_start: bool = True
+    warm_rounds: int = 0
     seen: np.ndarray | None = field(default=None, init=False)
+    _prior: np.ndarray | None = field(default=None, init=False, repr=False)
+    _levels_key: tuple | None = field(default=None, init=False, repr=False)
+    _levels_arrays: tuple = field(default=(), init=False, repr=False)
 
     def __post_init__(self):
         super().__post_init__()
@@ -212,6 +240,23 @@ class ObjectWindowTracker(WindowPolicy):
                     for c in cameras}
         return search_object_frames(ts, cameras, self.levels, self.config)
 
+    def _camera_levels(self, ts: TileSet) -> CameraLevels:
+        """The kernel's CameraLevels of this set: the levels' arrays rebuilt only when a
+        camera's Levels changed (at its full search or refresh)."""
+        if self._levels_key is None or any(
+                a is not b for a, b in zip(self.levels, self._levels_key, strict=True)):
+            self._levels_key = tuple(self.levels)
+            self._levels_arrays = camera_levels(ts, self.levels)[1:]
+        return CameraLevels(ts.fill_dn, *self._levels_arrays)
+
+    def _unexplained(self, ts: TileSet, win: WindowDetections, c: int) -> bool:
+        """Whether camera c's tiles hold opened bright pixels beyond +-window_radius_px of
+        every blob its windows found (tile_kernel.unexplained_light)."""
+        peaks = win.peak_px[c][win.status[c] == FOUND].astype(np.int64)
+        return unexplained_light(ts.images, ts.tile_cam, ts.origins_px, ts.bounds, c,
+                                 float(self.levels[c].threshold_dn), peaks,
+                                 self.config.window_radius_px) > 0
+
     def _seen(self, c: int, pred: np.ndarray, uv: np.ndarray) -> None:
         """seen[c] <- a blob of uv (k, 2) within gate_px of each prediction (m, 2) [px]."""
         if len(uv) == 0:
@@ -219,6 +264,12 @@ class ObjectWindowTracker(WindowPolicy):
             return
         d = np.linalg.norm(pred[:, None, :] - uv[None, :, :], axis=2)
         self.seen[c] = np.where(np.isnan(d), np.inf, d).min(axis=1) <= self.gate_px
+
+    def _priors(self, pred: np.ndarray) -> np.ndarray | None:
+        """The last set's blob models (WindowDetections.models), None without them."""
+        if not self.warm_start or self._prior is None or self._prior.shape[:2] != pred.shape[:2]:
+            return None
+        return self._prior
 
     def step(self, frames: Sequence[ObjectFrame],
              predictions_uv_px: np.ndarray | None = None) -> ObjectStep:
@@ -238,26 +289,35 @@ class ObjectWindowTracker(WindowPolicy):
         k = self.n_sets
         self.n_sets += 1
         if pred is None or any(lv is None for lv in self.levels):
+            self._prior = None
             searched = self._search(ts, list(range(n)))
             if pred is not None:
                 for c in range(n):
                     self._seen(c, pred[c], searched[c].uv_px)
             return ObjectStep(tuple(self.cameras), None, searched)
-        # the periodic refresh, staggered over the cameras (one set never searches them
-        # all), replaces the camera's windows
-        period = self.full_frame_every
-        due = (k + (np.arange(n) * period) // n) % period == 0
-        if due.any():
-            pred = pred.copy()
-            pred[due] = np.nan
-        win = tile_windows(ts, pred, self.levels, self.config, self.search_radius_px,
-                           self.threads)
+        win = tile_windows(ts, pred, self._camera_levels(ts), self.config,
+                           self.search_radius_px, self.threads, self._priors(pred),
+                           self.warm_rounds)
+        if self.warm_start:
+            self._prior = win.models
         miss = self.seen & ((win.status == LOST) | (win.status == AMBIGUOUS))
         self.seen = win.status == FOUND
-        search = np.flatnonzero(miss.any(axis=1) | due).tolist()
+        search = set(np.flatnonzero(miss.any(axis=1)).tolist())
+        # the periodic refresh, staggered over the cameras (one set never refreshes them
+        # all): the camera's levels, and its full search if its tiles hold light that its
+        # windows do not explain (a marker far from its prediction, a new one, a stray)
+        period = self.full_frame_every
+        for c in range(n):
+            if (k + (c * period) // n) % period:
+                continue
+            self.n_refresh += 1
+            if c not in search and self._unexplained(ts, win, c):
+                search.add(c)
+            self.levels[c] = object_frame_levels(ts.frames[c], self.config)
+        search = sorted(search)
         searched = self._search(ts, search) if search else {}
         for c in search:
-            self._seen(c, np.asarray(predictions_uv_px[c], float), searched[c].uv_px)
+            self._seen(c, pred[c], searched[c].uv_px)
         return ObjectStep(tuple(self.cameras), win, searched)
 
     def detect(self, frames: Sequence[ObjectFrame],

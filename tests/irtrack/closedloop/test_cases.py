@@ -28,13 +28,13 @@ def test_recommended_imndi_beats_ff_and_the_literal_law():
 
 @pytest.mark.slow
 def test_recommended_imndi_reaches_the_paper_L_b_at_omega_12():
-    """omega = 12 rad/s, undisturbed, seeds 40-49: L_b 10.60-10.98 mm, mean 10.820 (reach
-    form; paper 10.82, FF 10.30), W_b <= 0.5 mm (paper 2.08) (measured). The mean must stay
-    within 0.07 mm of the paper's and far above FF's: at this omega the recommended law only
-    matches the paper's L_b, it does not beat it."""
+    """omega = 12 rad/s, undisturbed, seeds 40-49: L_b 10.75-11.04 mm, mean 10.890 (reach
+    form; paper 10.82, FF 10.30), W_b <= 0.47 mm (paper 2.08) (measured). The mean must reach
+    the paper's: the 8 Hz warm-up excitation keeps the model that reaches it (a 2 Hz band gave
+    a mean about 0.1 mm lower)."""
     lb = []
     for seed in range(40, 50):
         im, _ = run_case(Scenario(controller="imndi", omega_rad_s=12.0, seed=seed))
         assert im.W_b_mm <= 2.075
         lb.append(im.L_b_mm)
-    assert np.mean(lb) >= 10.8187 - 0.07
+    assert np.mean(lb) >= 10.8187

@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from irtrack.cli import run as run_cli
-from irtrack.closedloop.fault_campaign import CAMPAIGN, _row, campaign_faults, format_table
+from irtrack.closedloop.fault_campaign import (
+    CAMPAIGN,
+    _row,
+    campaign_faults,
+    format_table,
+    goals_missed,
+)
 from irtrack.closedloop.fault_frames import add_reflections, blank, bumped_rig
 from irtrack.closedloop.faults import (
     KINDS,
@@ -137,7 +143,11 @@ def test_the_campaign_lists_every_kind_and_judges_its_rows():
     specs = campaign_faults(sc)
     assert len(specs) == len(CAMPAIGN) >= 10
     assert {parse_fault(s).name for s in specs} == set(KINDS)
-    assert "camera-bumped:cam2@8" in specs and "link-loss@6" in specs
+    assert "camera-bumped:cam2@8" in specs and "link-loss@8+4" in specs
+    transient = {s for s in specs if parse_fault(s).transient(sc.total_s)}
+    assert transient == set(specs) - {"led-dead:te05@8", "led-dead:box_tip@8",
+                                      "camera-bumped:cam2@8"}
+    assert not parse_fault("link-loss@6").transient(sc.total_s)
     assert campaign_faults(sc, ["led-dead"]) == ["led-dead:te05@8", "led-dead:box_tip@8"]
     with pytest.raises(ConfigError, match="unknown"):
         campaign_faults(sc, ["smoke"])
@@ -156,6 +166,14 @@ def test_the_campaign_lists_every_kind_and_judges_its_rows():
     crashed = _row("ghosts@6", {"crashed": True, "error": "boom"}, nominal, sc, params, 6.67)
     text = format_table({"faults": [row.as_dict(), crashed.as_dict()], "rms_basis": "truth"})
     assert "0.300 s" in text and "CRASHED: boom" in text
+    assert "MISSED: ghosts@6 crashed" in text
+    slow = _row("camera-bumped:cam2@8", dict(run, camera_events=[{"camera": "cam2",
+                                                                  "reported_s": 9.5}]),
+                nominal, sc, params, 6.67)
+    costly = _row("link-loss@6+4", dict(run, rms_mm=0.25), nominal, sc, params, 6.67)
+    assert goals_missed([row.as_dict(), other.as_dict()]) == []
+    assert goals_missed([slow.as_dict(), costly.as_dict()]) == [
+        "camera-bumped:cam2@8 not detected within 1 s", "link-loss@6+4 costs 25.0 % RMS"]
 
 
 @pytest.mark.slow

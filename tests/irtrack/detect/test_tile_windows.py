@@ -128,6 +128,36 @@ def test_threads_give_the_same_detections(bare_scene):
         assert (one.status == FOUND).sum() >= 130
 
 
+def test_warm_start_as_accurate_as_the_cold_passes(bare_scene):
+    """16 consecutive sets of the moving wing without the guard ring, predictions off by
+    N(0, 0.3 px) (independently each set: the warm start does not use their motion):
+    windows started from the last set's blob models (one pass) against cold windows
+    (object_impute_rounds + 1 = 3 passes): the same blobs found, centroids within 0.04 px
+    of the cold ones (measured 0.024 px: the cold passes are not converged either, a fourth
+    moves them up to 0.014 px), RMS vs truth within 2 % (measured 0.0187 vs 0.0189 px; the
+    full search's is the cold one)."""
+    rig = bare_scene[0]
+    rng = np.random.default_rng(4)
+    warm = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=1000)
+    cold = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=1000,
+                               warm_start=False)
+    errs, worst = {True: [], False: []}, []
+    for f in range(16):
+        frames, truth, _, _ = _frame_set(bare_scene, f)
+        pred = None if f == 0 else truth.uv_px + rng.normal(0.0, 0.3, truth.uv_px.shape)
+        a, b = warm.step(frames, pred), cold.step(frames, pred)
+        if f < 2:  # acquisition, then the first windows (no model yet)
+            continue
+        found = a.windows.status == FOUND
+        np.testing.assert_array_equal(found, b.windows.status == FOUND)
+        worst.append(np.abs(a.windows.uv_px[found] - b.windows.uv_px[found]).max())
+        for w, step in ((True, a), (False, b)):
+            errs[w].append(np.linalg.norm(step.windows.uv_px[found] - truth.uv_px[found], axis=1))
+    rms = {w: np.sqrt(np.mean(np.square(np.concatenate(e)))) for w, e in errs.items()}
+    assert max(worst) < 0.04
+    assert rms[True] <= 1.02 * rms[False]
+
+
 def test_statuses_and_shared_blob(scene):
     """NaN / off-sensor prediction -> NO_PREDICTION; empty sky -> LOST; two predictions on
     one blob -> one detection; a merged pair of LEDs -> AMBIGUOUS."""
@@ -175,8 +205,9 @@ def test_input_checks(scene):
 def test_tracker_policy_full_search_windows_fallback_refresh(scene):
     """Set 0 (no predictions): full search of all 5 cameras; then windows only (no full
     search) while every seen marker is found; a marker seen before and hidden in one
-    camera -> full search of that camera only; the periodic refresh searches each camera
-    once per period, one camera per set (staggered)."""
+    camera -> full search of that camera only; the periodic refresh visits each camera
+    once per period, one camera per set (staggered), and searches only a camera whose
+    tiles hold light no window explains."""
     rig = scene[0]
     tracker = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=100)
     frames, truth, _, _ = _frame_set(scene, 0)
@@ -203,15 +234,28 @@ def test_tracker_policy_full_search_windows_fallback_refresh(scene):
     pred = np.where(truth.visible[:, :, None], truth.uv_px, np.nan)
     tracker.detect(frames, pred)
     assert tracker.n_full_frame == 6  # not seen last set: no fallback for it now
-    # staggered refresh: period 5, 10 sets -> each camera twice, one camera per set
+    # staggered refresh: period 5, 10 sets -> each camera twice, one camera per set; every
+    # blob explained by a window, so no full search
     stagger = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=5)
     stagger.detect(frames, None)
     counts = []
     for _ in range(10):
-        before = stagger.n_full_frame
+        before = stagger.n_refresh
         stagger.detect(frames, pred)
-        counts.append(stagger.n_full_frame - before)
-    assert counts == [1] * 10
+        counts.append(stagger.n_refresh - before)
+    assert counts == [1] * 10 and stagger.n_full_frame == 5
+    # a blob no prediction expects (a new marker, a stray) is light no window explains:
+    # the camera's next refresh searches it, once, and finds it
+    m = int(np.flatnonzero(truth.visible[1])[0])
+    blind = pred.copy()
+    blind[1, m] = np.nan
+    searched, found = [], []
+    for _ in range(5):
+        before = stagger.n_full_frame
+        dets = stagger.detect(frames, blind)
+        searched.append(stagger.n_full_frame - before)
+        found.append(np.linalg.norm(dets[1].uv_px - truth.uv_px[1, m], axis=1).min() < 0.1)
+    assert searched.count(1) == 1 and sum(searched) == 1 and found == searched
 
 
 @pytest.mark.slow
@@ -220,7 +264,7 @@ def test_tracker_default_matches_the_full_search_every_set(scene):
     object_frames='tiles' (full search every set) give the same z to <= 1e-3 mm (measured
     1.1e-4 mm: tracking keeps the threshold of the last full search, 'tiles' re-estimates
     it every set; with the same levels the centroids agree to 1e-12 px, test above), z RMS
-    vs truth <= 0.03 mm (measured 0.014 mm), and no fallback search after acquisition."""
+    vs truth <= 0.03 mm (measured 0.014 mm), and no full search after acquisition."""
     from irtrack.pipeline import Tracker, TrackerConfig
 
     rig, layout, _, _ = scene
@@ -236,5 +280,6 @@ def test_tracker_default_matches_the_full_search_every_set(scene):
     assert max(dz) <= 1e-3
     assert np.sqrt(np.mean(np.square(errs))) <= 0.03
     # acquisition (5 cameras), then windows; staggered refreshes (period 125): cam4 at
-    # set 25; no fallback
-    assert fast.inputs.tile_windows.n_full_frame == 6
+    # set 25, whose tiles hold no light its windows do not explain; no fallback
+    assert fast.inputs.tile_windows.n_full_frame == 5
+    assert fast.inputs.tile_windows.n_refresh == 1
