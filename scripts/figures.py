@@ -43,6 +43,7 @@ def _steps() -> dict[str, list[str]]:
                      str(ACCURACY_SEEDS), "--json", str(OUT / "accuracy.json")]
         + (["--own-calibration", own] if own else []),
         **{f"bench_{name}": [py, str(ROOT / "benchmarks" / f"bench_{name}.py")]
+           + (["--json", str(OUT / f"bench_{name}.json")] if name in JSON_BENCHMARKS else [])
            for name in BENCHMARKS},
     }
 
@@ -50,6 +51,43 @@ def _steps() -> dict[str, list[str]]:
 # benchmarks whose printed figures (medians, ratios against a baseline in the same run) the
 # README shows as printed
 BENCHMARKS = ("track", "render", "detect", "controller", "loop", "calibrate", "sweep")
+JSON_BENCHMARKS = ("track",)  # also write their figures as JSON, read by the tables here
+
+
+def latency_md(bench: dict | None, loop: dict | None) -> list[str]:
+    """The host-latency goals (tracking and acquisition against aniposelib's triangulation of
+    the same 2-D points in the same run; the loop's own P99 / P50) from their JSON."""
+    if not bench or "aniposelib_triangulate_p50_ms" not in bench:
+        return ["(host latency: not measured yet)"]
+    a = bench["aniposelib_triangulate_p50_ms"]
+    rows = [("tracking, object frames -> wing shape, P50", bench["tracking_object_p50_ms"],
+             "<= 1.35 x"),
+            ("tracking, object frames -> wing shape, P99", bench["tracking_object_p99_ms"],
+             "<= 2.7 x"),
+            ("acquisition (full correspondence search), 8 cameras x 54 markers",
+             bench["acquisition_8cams_54markers_ms"], "<= 4 x")]
+    lines = ["Host latency (`python benchmarks/bench_track.py --json`: 5 cameras x 27 LEDs x"
+             " 2048^2, object-mode frames; ratios against aniposelib's `triangulate` of the same"
+             f" points in the same run, {a:.3f} ms P50):", "",
+             "| what | ms | x aniposelib | goal |", "|---|---|---|---|"]
+    lines += [f"| {what} | {ms:.3f} | {ms / a:.2f} | {goal} |" for what, ms, goal in rows]
+    if loop and "latency_ms_p50" in loop:
+        p50, p99 = loop["latency_ms_p50"], loop["latency_ms_p99"]
+        lines.append(f"| closed loop (`irtrack-run --duration-s 12`), P50 / P99 |"
+                     f" {p50:.3f} / {p99:.3f} | P99 / P50 = {p99 / p50:.2f} | <= 2 |")
+    cells = bench.get("scaling", [])
+    markers = sorted({c["markers"] for c in cells})
+    if cells:
+        lines += ["", "Acquisition against cameras and markers (correspondence search ms /"
+                  " x aniposelib's triangulation of the same points):", "",
+                  "| cameras | " + " | ".join(f"{m} markers" for m in markers) + " |",
+                  "|---|" + "---|" * len(markers)]
+        by = {(c["cameras"], c["markers"]): c for c in cells}
+        for n in sorted({c["cameras"] for c in cells}):
+            lines.append(f"| {n} | " + " | ".join(
+                f"{by[(n, m)]['correspond_ms']:.2f} / {by[(n, m)].get('ratio', float('nan')):.2f} x"
+                if (n, m) in by else "" for m in markers) + " |")
+    return lines
 
 
 def speed_md() -> list[str]:
@@ -169,7 +207,7 @@ def render() -> str:
              "", *accuracy_md(_load("accuracy")), "", *loop_md(_load("loop")), "",
              *table_md(_load("table_model"), "Control, measurement-model sensor"), "",
              *table_md(_load("table_vision"), "Control through the cameras"), "",
-             *speed_md(), END]
+             *latency_md(_load("bench_track"), _load("loop")), "", *speed_md(), END]
     return "\n".join(parts)
 
 
