@@ -2,8 +2,8 @@
 
 ``check_inputs(args, given)`` (called by run_options.check_options) raises OptionError /
 CalibrationError, one line naming the file, the field and the fix, for:
-- a scenario TOML whose values have the wrong type or lie out of range (a string for a
-  number, NaN, a run longer than an hour, a negative seed);
+- a scenario TOML with an unknown key, or values of the wrong type or out of range (a
+  string for a number, NaN, a run longer than an hour, a negative seed);
 - a calibration file (``--calibration`` or the scenario's ``calibration``) for the vision
   sensor that does not describe the simulated rig: other camera names or sizes, or views
   of the wing that do not agree (another rig's calibration, cameras that moved);
@@ -13,50 +13,23 @@ CalibrationError, one line naming the file, the field and the fix, for:
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
 from irtrack.errors import CalibrationError, ConfigError
 from irtrack.files import check_folder, load_toml
-from irtrack.values import flag, is_number, number
 
-LINK_NYQUIST_RAD_S = round(math.pi * 60.0, 1)  # as run_options' --omega
-MAX_RUN_S = 3600.0
 MAX_REPROJECTION_PX = 2.0  # a calibration of the rig triangulates its views to < 1 px
-SCENARIO_FIX = "correct the scenario file (keys: the fields of irtrack.closedloop.scenario" \
-               ".Scenario)"
-TEXT_KEYS = ("controller", "sensor", "render", "frames", "calibration", "latency_model",
-             "dark_camera")
-NUMBER_KEYS = {  # key -> bounds for irtrack.values.number
-    "omega_rad_s": {"above": 0, "high": LINK_NYQUIST_RAD_S},
-    "amplitude_mm": {"above": 0, "high": 20.0},
-    "settle_s": {"low": 0, "high": MAX_RUN_S},
-    "steady_cycles": {"integer": True, "low": 1, "high": 10_000},
-    "steady_min_s": {"low": 0, "high": MAX_RUN_S},
-    "duration_s": {"above": 0, "high": MAX_RUN_S},
-    "disturbance_on_s": {"low": 0},
-    "seed": {"integer": True, "low": 0},
-    "setup_seed": {"integer": True, "low": 0},
-    "dark_at_s": {"low": 0},
-}
 
 
 def check_scenario_values(doc: dict, path) -> None:
-    """The values of a scenario TOML: types and ranges (unknown keys are Scenario's to
-    refuse)."""
-    err = {"error": ConfigError, "fix": SCENARIO_FIX}
-    for key, value in doc.items():
-        at = f"{path}: {key}"
-        if key in TEXT_KEYS and not isinstance(value, str):
-            raise ConfigError(f"{at}: expected a string, found {value!r:.60}; {SCENARIO_FIX}")
-        if key in NUMBER_KEYS:
-            number(value, at, **NUMBER_KEYS[key], **err)
-        if key == "disturbance_off_s" and not (is_number(value) and value >= 0):
-            raise ConfigError(f"{at}: expected a number >= 0 (inf = never), found"
-                              f" {value!r:.60}; {SCENARIO_FIX}")
-        if key == "disturbed":
-            flag(value, at, **err)
+    """The keys and values of a scenario TOML: known keys, types and ranges
+    (scenario.check_fields), and a run no longer than MAX_RUN_S."""
+    from irtrack.closedloop.scenario import MAX_RUN_S, Scenario, check_fields
+
+    doc = check_fields(doc, str(path), known={f.name for f in fields(Scenario)})
     if doc.get("duration_s") is None:
         omega = doc.get("omega_rad_s", 3.0)
         total = doc.get("settle_s", 6.0) + max(doc.get("steady_cycles", 4) * 2 * math.pi / omega,

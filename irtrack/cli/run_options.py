@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 from irtrack.cli.run_inputs import check_inputs
+from irtrack.closedloop.scenario import LINK_NYQUIST_RAD_S, MAX_AMPLITUDE_MM, MAX_RUN_S
 from irtrack.errors import ConfigError
 
 
@@ -152,12 +153,10 @@ def _positive(name: str, value, upper: float | None = None, why: str = "") -> No
 
 
 def _check_numbers(args) -> None:
-    link_nyquist = math.pi * 60.0  # rad/s: the 60 Hz link cannot carry a faster reference
-    _positive("--omega", args.omega, round(link_nyquist, 1),
-              " rad/s (the 60 Hz link's Nyquist rate)")
-    _positive("--amplitude-mm", args.amplitude_mm, 20.0,
+    _positive("--omega", args.omega, LINK_NYQUIST_RAD_S, " rad/s (the 60 Hz link's Nyquist rate)")
+    _positive("--amplitude-mm", args.amplitude_mm, MAX_AMPLITUDE_MM,
               " mm (the trailing edge moves a few mm)")
-    _positive("--duration-s", args.duration_s, 3600.0, " s")
+    _positive("--duration-s", args.duration_s, MAX_RUN_S, " s")
     if args.seed is not None and args.seed < 0:
         raise OptionError(f"--seed {args.seed}: expected an integer >= 0")
     if args.seeds is not None and not 1 <= args.seeds <= 1000:

@@ -6,6 +6,12 @@ Module 2 (stations 3, 4; 0-based 2, 3) follows A sin(omega t), A = 4 mm, omega i
 in s, amplitude in mm, omega in rad/s, the controller and sensor by name, the seed) and checks
 them on construction; ``Scenario.from_toml`` reads them from a TOML file whose keys are the
 field names.
+
+Every field is checked on construction (``check_fields``): its type (a number is an int or
+a float, never a bool or a string; a name is a string), NaN and inf, its range (no negative
+time, amplitude or omega; no run longer than MAX_RUN_S) and, for names, the choices; the
+message names the field (and the file, from ``from_toml``), what was expected and what was
+found. irtrack-run checks a scenario TOML with the same function before a run starts.
 """
 
 from __future__ import annotations
@@ -18,9 +24,81 @@ from irtrack.closedloop.faults import parse_faults
 from irtrack.closedloop.vision_sensor import LatencyModel
 from irtrack.errors import ConfigError
 from irtrack.files import load_toml
+from irtrack.values import flag, is_number, number
 
 OMEGAS_RAD_S = (3.0, 6.0, 9.0, 12.0)
 AMPLITUDE_MM = 4.0
+LINK_NYQUIST_RAD_S = round(math.pi * 60.0, 1)  # the 60 Hz link cannot carry a faster reference
+MAX_AMPLITUDE_MM = 20.0  # the trailing edge moves a few mm
+MAX_RUN_S = 3600.0
+RENDERS = ("object", "grayscale")
+FRAMES = ("auto", "every", "newest")
+FIX = "correct the scenario (keys: the fields of irtrack.closedloop.scenario.Scenario)"
+# field -> bounds for irtrack.values.number (None allowed where the field's default is None)
+NUMBER_FIELDS = {
+    "omega_rad_s": {"above": 0, "high": LINK_NYQUIST_RAD_S},
+    "amplitude_mm": {"above": 0, "high": MAX_AMPLITUDE_MM},
+    "settle_s": {"low": 0, "high": MAX_RUN_S},
+    "steady_cycles": {"integer": True, "low": 1, "high": 10_000},
+    "steady_min_s": {"low": 0, "high": MAX_RUN_S},
+    "duration_s": {"above": 0, "high": MAX_RUN_S},
+    "disturbance_on_s": {"low": 0},
+    "seed": {"integer": True, "low": 0},
+    "setup_seed": {"integer": True, "low": 0},
+    "dark_at_s": {"low": 0},
+}
+OPTIONAL_FIELDS = ("duration_s", "setup_seed")
+TEXT_FIELDS = ("calibration", "dark_camera")  # any string ("" = none)
+
+
+def check_fields(values: dict, where: str, known=None) -> dict:
+    """The scenario fields in `values` checked -> the same dict with numbers as float / int.
+
+    where: what the message names first (a file, or "scenario"); known: the field names, to
+    refuse an unknown key (None: no such check). Raises ConfigError, one line naming the
+    field, what was expected, what was found and the fix.
+    """
+    out = dict(values)
+    for key, value in values.items():
+        at = f"{where}: {key}"
+        if known is not None and key not in known:
+            raise ConfigError(f"{where}: unknown scenario key {key!r}; expected one of"
+                              f" {sorted(known)}")
+        if key in NUMBER_FIELDS:
+            if not (value is None and key in OPTIONAL_FIELDS):
+                out[key] = number(value, at, **NUMBER_FIELDS[key], error=ConfigError, fix=FIX)
+        elif key == "disturbance_off_s":
+            if not (is_number(value) and value >= 0):  # NaN fails too
+                raise ConfigError(f"{at}: expected a number >= 0 (inf = never), found"
+                                  f" {value!r:.60}; {FIX}")
+            out[key] = float(value)
+        elif key == "disturbed":
+            out[key] = flag(value, at, error=ConfigError, fix=FIX)
+        elif key == "controller":
+            _name(value, at, CONTROLLERS, "controller")
+        elif key == "sensor":
+            _name(value, at, SENSORS, "sensor")
+        elif key == "render":
+            _name(value, at, RENDERS, "render")
+        elif key == "frames":
+            _name(value, at, FRAMES, "frames")
+        elif key == "latency_model" and not isinstance(value, str):
+            raise ConfigError(f"{at}: latency_model must be 'paper', 'fixed:MS' or 'measured',"
+                              f" found {value!r:.60}")
+        elif key in TEXT_FIELDS and not isinstance(value, str):
+            raise ConfigError(f"{at}: expected a string, found {value!r:.60}; {FIX}")
+        elif key == "faults" and (isinstance(value, str) or not isinstance(value, list | tuple)
+                                  or not all(isinstance(f, str) for f in value)):
+            raise ConfigError(f"{at}: expected a list of NAME[:PARAM]@START[+DURATION] strings,"
+                              f" found {value!r:.60}; {FIX}")
+    return out
+
+
+def _name(value, at: str, choices, what: str) -> None:
+    if not isinstance(value, str):
+        raise ConfigError(f"{at}: expected a string, found {value!r:.60}; {FIX}")
+    if value not in choices:
+        raise ConfigError(f"{at}: unknown {what} {value!r}; expected one of {sorted(choices)}")
 
 
 @dataclass(frozen=True)
@@ -56,25 +134,16 @@ class Scenario:
     faults: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        if isinstance(self.faults, str) or not all(isinstance(f, str) for f in self.faults):
-            raise ConfigError(f"faults must be a list of NAME[:PARAM]@START[+DURATION] strings,"
-                              f" found {self.faults!r}")
+        names = [f.name for f in fields(self)]
+        checked = check_fields({n: getattr(self, n) for n in names}, "scenario")
+        for name in names:
+            object.__setattr__(self, name, checked[name])
         object.__setattr__(self, "faults", tuple(self.faults))
         parse_faults(self.faults)
-        if self.controller not in CONTROLLERS:
-            raise ConfigError(
-                f"unknown controller '{self.controller}'; expected one of {sorted(CONTROLLERS)}"
-            )
-        if self.sensor not in SENSORS:
-            raise ConfigError(f"unknown sensor '{self.sensor}'; expected one of {sorted(SENSORS)}")
-        if not isinstance(self.latency_model, str):
-            raise ConfigError(f"latency_model must be 'paper', 'fixed:MS' or 'measured', found"
-                              f" {self.latency_model!r}")
         LatencyModel.parse(self.latency_model)
-        if not self.omega_rad_s > 0:
-            raise ConfigError(f"omega_rad_s must be > 0, found {self.omega_rad_s}")
-        if not self.amplitude_mm > 0:
-            raise ConfigError(f"amplitude_mm must be > 0, found {self.amplitude_mm}")
+        if self.total_s > MAX_RUN_S:
+            raise ConfigError(f"settle_s + steady_cycles periods make a {self.total_s:.0f} s run;"
+                              f" keep it <= {MAX_RUN_S:g} s (or set duration_s)")
         cycle_s = 2 * math.pi / self.omega_rad_s
         if self.duration_s is not None and self.duration_s < self.settle_s + cycle_s:
             raise ConfigError(
@@ -86,17 +155,15 @@ class Scenario:
 
     @classmethod
     def from_toml(cls, path, **overrides) -> Scenario:
-        """Read a scenario TOML (keys = the field names); an unknown key raises ConfigError
-        naming it."""
+        """Read a scenario TOML (keys = the field names) with `overrides` over its values;
+        an unknown key or a bad value raises ConfigError naming the file and the key."""
         doc = load_toml(path, "scenario file", ConfigError, fix="pass an existing TOML")
-        names = {f.name for f in fields(cls)}
-        for key in doc:
-            if key not in names:
-                raise ConfigError(
-                    f"{path}: unknown scenario key '{key}'; expected one of {sorted(names)}"
-                )
+        doc = check_fields(doc, str(path), known={f.name for f in fields(cls)})
         doc.update(overrides)
-        return cls(**doc)
+        try:
+            return cls(**doc)
+        except ConfigError as exc:  # between fields (or faults): still this file's
+            raise ConfigError(f"{path}: {exc}") from None
 
     @property
     def setup(self) -> int:
