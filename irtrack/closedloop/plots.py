@@ -12,10 +12,16 @@ drawn: the last of the cell's seeds) and an output folder, and give the paths of
 figure has one layout (size, panels, axis limits +-LOOP_LIMIT_FACTOR A), whatever its data;
 constrained layout keeps every label inside the canvas; a figure that is not defined (NaN, a
 loop that does not cross y = 0) reads "no steady cycle". Rows without a trace are skipped.
+
+The PNGs are written as every output is (irtrack.files): each to a temporary file renamed
+into place, an existing file kept as ``<name>.bak``, never over a link, a device or a
+folder. Given ``outputs`` (a files.Outputs), they are staged in that set of the run's
+outputs and committed with it; otherwise the PNGs of one call are written all or none.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import textwrap
 from pathlib import Path
@@ -26,6 +32,7 @@ from controller import ControllerError, loop_geometry, steady_cycle
 from irtrack.closedloop.grid import GRID_CONTROLLERS
 from irtrack.closedloop.scenario import AMPLITUDE_MM, OMEGAS_RAD_S
 from irtrack.closedloop.tables import table_rows
+from irtrack.files import Outputs
 
 SHORT_NAMES = {  # figure titles (the long descriptions: factories.CONTROLLER_LABELS, README)
     "ff": "FF",
@@ -138,22 +145,36 @@ def loop_figure(rows: list[dict | None], controller: str, omegas=OMEGAS_RAD_S,
     return fig
 
 
-def plot_loops(grid: list[dict], out_dir, controllers=GRID_CONTROLLERS) -> list:
-    """One PNG per controller, ``loops_<controller>.png`` (see loop_figure)."""
+def _staged(outputs: Outputs | None):
+    """The set the PNGs are staged in: `outputs`, or a set of their own committed on leaving."""
+    return contextlib.nullcontext(outputs) if outputs is not None else Outputs()
+
+
+def _save(fig, path: Path, out: Outputs) -> None:
+    """Stage `fig` as the PNG `path` in `out` (the figure is closed in any case)."""
     plt = _pyplot()
+    try:
+        # the format named: the temporary file's name does not end in .png
+        out.write(path, lambda tmp: fig.savefig(tmp, dpi="figure", format="png"), "plot")
+    finally:
+        plt.close(fig)
+
+
+def plot_loops(grid: list[dict], out_dir, controllers=GRID_CONTROLLERS,
+               outputs: Outputs | None = None) -> list[Path]:
+    """One PNG per controller, ``loops_<controller>.png`` (see loop_figure), in `out_dir`
+    (created); outputs: stage them in this set (see the module docstring)."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     idx = table_rows(grid)
     written = []
-    for c in controllers:
-        rows = [idx.get((c, float(w), False)) for w in OMEGAS_RAD_S]
-        if not any(r and "_trace" in r for r in rows):
-            continue
-        fig = loop_figure(rows, c)
-        path = out_dir / f"loops_{c}.png"
-        fig.savefig(path, dpi="figure")
-        plt.close(fig)
-        written.append(path)
+    with _staged(outputs) as out:
+        for c in controllers:
+            rows = [idx.get((c, float(w), False)) for w in OMEGAS_RAD_S]
+            if not any(r and "_trace" in r for r in rows):
+                continue
+            path = out_dir / f"loops_{c}.png"
+            _save(loop_figure(rows, c), path, out)
+            written.append(path)
     return written
 
 
@@ -197,15 +218,14 @@ def error_figure(grid: list[dict], controllers=("ff", "imndi"), omegas=OMEGAS_RA
     return fig
 
 
-def plot_error_distributions(grid: list[dict], out_dir, controllers=("ff", "imndi")) -> list:
-    """``error_distributions.png`` (see error_figure), or nothing when no row has a trace."""
-    plt = _pyplot()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+def plot_error_distributions(grid: list[dict], out_dir, controllers=("ff", "imndi"),
+                             outputs: Outputs | None = None) -> list[Path]:
+    """``error_distributions.png`` (see error_figure) in `out_dir`, or nothing when no row has
+    a trace; outputs: stage it in this set (see the module docstring)."""
     fig = error_figure(grid, controllers)
     if fig is None:
         return []
-    path = out_dir / "error_distributions.png"
-    fig.savefig(path, dpi="figure")
-    plt.close(fig)
+    path = Path(out_dir) / "error_distributions.png"
+    with _staged(outputs) as out:
+        _save(fig, path, out)
     return [path]

@@ -150,3 +150,73 @@ def test_plot_files_are_written_one_per_controller(grid, tmp_path):
     sizes = {Image.open(p).size for p in paths if p.name.startswith("loops_")}
     assert len(sizes) == 1
     assert not math.isnan(sum(next(iter(sizes))))
+
+
+def _small_grid() -> list[dict]:
+    """FF's four undisturbed cells and FF's one disturbed cell at omega 3: enough for one loop
+    figure and the histograms."""
+    rows = [run_row("ff", w, False, seed=1, width=0.5) for w in OMEGAS_RAD_S]
+    return rows + [run_row("ff", 3.0, True, seed=1, width=0.5)]
+
+
+def _left(folder) -> list[str]:
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_an_existing_png_is_kept_as_a_backup_and_no_temporary_is_left(tmp_path):
+    """Written again over the same folder: the old files as .bak, the new ones whole PNGs."""
+    grid = _small_grid()
+    (tmp_path / "loops_ff.png").write_bytes(b"old figure")
+    paths = plot_loops(grid, tmp_path, ("ff",)) + plot_error_distributions(grid, tmp_path)
+    assert _left(tmp_path) == ["error_distributions.png", "loops_ff.png", "loops_ff.png.bak"]
+    assert (tmp_path / "loops_ff.png.bak").read_bytes() == b"old figure"
+    assert all(p.read_bytes().startswith(b"\x89PNG\r\n\x1a\n") for p in paths)
+
+
+def test_a_link_or_a_folder_in_the_way_is_never_replaced(tmp_path):
+    from irtrack.errors import OutputError
+
+    target = tmp_path / "elsewhere.png"
+    target.write_bytes(b"not ours")
+    (tmp_path / "loops_ff.png").symlink_to(target)
+    with pytest.raises(OutputError, match="symbolic link"):
+        plot_loops(_small_grid(), tmp_path, ("ff",))
+    (tmp_path / "error_distributions.png").mkdir()
+    with pytest.raises(OutputError, match="is a folder"):
+        plot_error_distributions(_small_grid(), tmp_path)
+    assert target.read_bytes() == b"not ours" and (tmp_path / "loops_ff.png").is_symlink()
+    assert _left(tmp_path) == ["elsewhere.png", "error_distributions.png", "loops_ff.png"]
+
+
+def test_ctrl_c_while_saving_leaves_nothing_behind(tmp_path, monkeypatch):
+    """Interrupted while the second PNG of a call is saved: none of its PNGs written, no
+    temporary left."""
+    import matplotlib.figure
+
+    grid = _small_grid() + [run_row("pid", 3.0, False, seed=2, width=0.9)]
+    real, calls = matplotlib.figure.Figure.savefig, []
+
+    def savefig(self, *args, **kwargs):
+        calls.append(args[0])
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    with pytest.raises(KeyboardInterrupt):
+        plot_loops(grid, tmp_path / "figs", ("ff", "pid"))
+    assert len(calls) == 2
+    assert _left(tmp_path / "figs") == []  # the folder made for them, empty
+
+
+def test_pngs_staged_in_a_run_s_outputs_appear_with_them(tmp_path):
+    """With outputs=: nothing on disk until the set is committed, then every file at once."""
+    from irtrack.files import Outputs
+
+    grid = _small_grid()
+    with Outputs() as out:
+        paths = plot_loops(grid, tmp_path, ("ff",), outputs=out)
+        paths += plot_error_distributions(grid, tmp_path, outputs=out)
+        assert not any(p.exists() for p in paths)
+    assert all(p.is_file() for p in paths)
+    assert not [n for n in _left(tmp_path) if ".tmp" in n]
