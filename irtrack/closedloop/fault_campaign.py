@@ -6,30 +6,33 @@ LED twice (a trailing-edge LED of a neighbour station, whose z the controller al
 and a wing-box one); the intermittent kinds (drawn per frame or packet) as episodes of
 INTERMITTENT_S, the others with their kinds' durations (a dead LED and a bumped camera to the
 end of the run).
-``run_campaign(base, params)`` runs the nominal case and every fault on the same seed (forked
-worker processes; calibration and identification made once, before), and gives one row per
-fault (``FaultRow``): the RMS tracking error of the true trailing edge against the reference over
-the steady window (mm; the measurement is what a fault corrupts, so the truth is the judge),
-its degradation against the nominal run (%), the largest servo command and command step (deg)
-against the servo limit and the controller's bound on a step (its rate limit, plus the backlash
-inverse's deliberate jump across the play), the share of markers labeled, and for a fault that
-must be detected (a bumped camera) whether and how soon after it started the host reported it
-(s).
+``run_fault(base, params, spec)`` is one run of the campaign: base with the fault spec (None: the
+nominal run) -> every figure of its row (``RUN_FIELDS``) but those measured against the nominal
+run: the RMS tracking error of the true trailing edge against the reference over the steady
+window (mm; the measurement is what a fault corrupts, so the truth is the judge), the largest
+servo command and command step (deg) against the servo limit and the controller's bound on a
+step (its rate limit, plus the backlash inverse's deliberate jump across the play), the share of
+markers labeled, and for a fault that must be detected (a bumped camera) whether and how soon
+after it started the host reported it (s). A run that raises is a result (crashed, its error).
+``fault_row(run, nominal_rms_mm)`` adds the degradation against the nominal run of the same seed
+(%): one ``FaultRow``. ``run_campaign(base, params)`` runs the nominal case and every fault on the
+same seed (grid.map_runs: forked worker processes; calibration and identification made once,
+before) and gives one row per fault; the sweep campaign ``faults`` (irtrack-sweep) runs the same
+run_fault per seed as its tasks.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import traceback
-from dataclasses import asdict, dataclass, replace
+import math
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
-from tqdm import tqdm
 
 from controller.errors import ControllerError
 from irtrack.closedloop.cases import figures, identification_for, run_with
 from irtrack.closedloop.factories import CONTROLLERS, make_vision_sensor
 from irtrack.closedloop.faults import INTERMITTENT, parse_fault
+from irtrack.closedloop.grid import map_runs
 from irtrack.closedloop.loop import CONTROLLED
 from irtrack.closedloop.runner import warm_up_plant
 from irtrack.closedloop.scenario import Scenario
@@ -87,6 +90,18 @@ class FaultRow:
         return asdict(self)
 
 
+NOMINAL = "nominal"  # the name of the nominal run
+RELATIVE = ("nominal_rms_mm", "degradation_pct")  # the fields measured against the nominal run
+RUN_FIELDS = tuple(f.name for f in fields(FaultRow) if f.name not in RELATIVE)
+
+
+def degradation_pct(rms_mm: float, nominal_rms_mm: float) -> float:
+    """100 (rms - nominal) / nominal [%]; NaN when either is missing (a crash)."""
+    if not (math.isfinite(rms_mm) and math.isfinite(nominal_rms_mm) and nominal_rms_mm > 0):
+        return math.nan
+    return float(100.0 * (rms_mm - nominal_rms_mm) / nominal_rms_mm)
+
+
 def true_rms_mm(scenario: Scenario, result) -> float:
     """RMS of the true z of the controlled stations against the reference at the link ticks
     of the steady window [mm], mean of the two channels."""
@@ -95,20 +110,33 @@ def true_rms_mm(scenario: Scenario, result) -> float:
     return float(np.mean(np.sqrt(np.mean(err**2, axis=0))))
 
 
-def _run_one(job) -> dict:
-    """One case of the campaign -> its figures (or the error that ended it). The loop is run
-    as run_vision_case does; the campaign's figures do not need a measured steady cycle (a
+def run_fault(base: Scenario, params: PlantParams, spec: str | None = None,
+              options: dict | None = None) -> dict:
+    """One run of the campaign: base (vision) with the fault spec added (None: the nominal
+    run), its controller built with options -> {RUN_FIELDS: value} (see the module doc)."""
+    scenario = base if spec is None else replace(base, faults=base.faults + (spec,))
+    raw = _run_one(scenario, params, options or {})
+    return _judge(spec, raw, base, params, params.servo_rate_limit_deg_s / 60.0)
+
+
+def fault_row(run: dict, nominal_rms_mm: float) -> FaultRow:
+    """A run_fault result with its degradation against the nominal run's RMS."""
+    return FaultRow(**run, nominal_rms_mm=nominal_rms_mm,
+                    degradation_pct=degradation_pct(run["rms_mm"], nominal_rms_mm))
+
+
+def _run_one(scenario: Scenario, params: PlantParams, options: dict) -> dict:
+    """One case of the campaign -> its raw figures (or the error that ended it). The loop is
+    run as run_vision_case does; the campaign's figures do not need a measured steady cycle (a
     fault may leave the controlled stations unmeasured: measured_rms_mm is then NaN)."""
-    scenario, params = job
     try:
         sensor = make_vision_sensor(scenario)
         warm_up_plant(params)
         ident = identification_for(scenario, params)
-        ctrl = CONTROLLERS[scenario.controller](params, ident, scenario.seed)
+        ctrl = CONTROLLERS[scenario.controller](params, ident, scenario.seed, **options)
         result = run_with(scenario, params, ctrl, sensor)
     except Exception as exc:  # a crash is a result of the campaign, reported as such
-        return {"crashed": True, "error": f"{type(exc).__name__}: {exc}",
-                "trace": traceback.format_exc(limit=3)}
+        return {"crashed": True, "error": f"{type(exc).__name__}: {exc}"}
     try:
         measured = figures(scenario, result).rms_mm
     except ControllerError:  # no full measured cycle in the steady window
@@ -127,32 +155,45 @@ def _run_one(job) -> dict:
     }
 
 
-def _row(spec: str, run: dict, nominal: dict, scenario: Scenario, params: PlantParams,
-         rate_limit_deg: float) -> FaultRow:
-    fault = parse_fault(spec)
+def _judge(spec: str | None, run: dict, scenario: Scenario, params: PlantParams,
+           rate_limit_deg: float) -> dict:
+    """{RUN_FIELDS: value} of a raw run of fault spec (None: nominal) on scenario."""
     nan = float("nan")
     detected = delay = None
-    if fault.name in DETECTED and not run["crashed"]:
-        hits = [e for e in run["camera_events"] if e["camera"] == fault.param
-                and e["reported_s"] >= fault.start_s]
-        detected = bool(hits)
-        delay = float(hits[0]["reported_s"] - fault.start_s) if hits else None
-    elif fault.name in DETECTED:
-        detected = False
-    rms = run.get("rms_mm", nan)
-    nominal_rms = nominal.get("rms_mm", nan)
-    return FaultRow(
-        name=spec, transient=fault.transient(scenario.total_s), crashed=run["crashed"],
-        rms_mm=rms, nominal_rms_mm=nominal_rms,
-        degradation_pct=float(100.0 * (rms - nominal_rms) / nominal_rms),
-        max_abs_command_deg=run.get("max_abs_command_deg", nan),
-        command_limit_deg=float(params.servo_limit_deg),
-        max_command_step_deg=run.get("max_command_step_deg", nan),
-        command_step_limit_deg=run.get("command_step_limit_deg", rate_limit_deg),
-        labeled_share=run.get("labeled_share", nan),
-        detected=detected, detect_delay_s=delay, measured_rms_mm=run.get("measured_rms_mm", nan),
-        held_samples=run.get("held_samples", 0), error=run.get("error"),
-    )
+    transient = False
+    if spec is not None:
+        fault = parse_fault(spec)
+        transient = fault.transient(scenario.total_s)
+        if fault.name in DETECTED and not run["crashed"]:
+            hits = [e for e in run["camera_events"] if e["camera"] == fault.param
+                    and e["reported_s"] >= fault.start_s]
+            detected = bool(hits)
+            delay = float(hits[0]["reported_s"] - fault.start_s) if hits else None
+        elif fault.name in DETECTED:
+            detected = False
+    return {
+        "name": NOMINAL if spec is None else spec, "transient": transient,
+        "crashed": run["crashed"], "rms_mm": run.get("rms_mm", nan),
+        "max_abs_command_deg": run.get("max_abs_command_deg", nan),
+        "command_limit_deg": float(params.servo_limit_deg),
+        "max_command_step_deg": run.get("max_command_step_deg", nan),
+        "command_step_limit_deg": run.get("command_step_limit_deg", rate_limit_deg),
+        "labeled_share": run.get("labeled_share", nan),
+        "detected": detected, "detect_delay_s": delay,
+        "measured_rms_mm": run.get("measured_rms_mm", nan),
+        "held_samples": run.get("held_samples", 0), "error": run.get("error"),
+    }
+
+
+def _row(spec: str, run: dict, nominal: dict, scenario: Scenario, params: PlantParams,
+         rate_limit_deg: float) -> FaultRow:
+    """The FaultRow of a raw run of spec against a raw nominal run."""
+    judged = _judge(spec, run, scenario, params, rate_limit_deg)
+    return fault_row(judged, nominal.get("rms_mm", float("nan")))
+
+
+def _run_job(job: tuple) -> dict:
+    return run_fault(*job)
 
 
 def run_campaign(base: Scenario, params: PlantParams | None = None, names=None,
@@ -165,29 +206,14 @@ def run_campaign(base: Scenario, params: PlantParams | None = None, names=None,
     params = params or PlantParams.from_toml()
     specs = campaign_faults(base, names)
     identification_for(base, params)  # calibration and identification before the workers fork
-    jobs = [(base, params)] + [(replace(base, faults=base.faults + (s,)), params) for s in specs]
-    n = processes if processes is not None else min(len(jobs), mp.cpu_count() or 1)
-    bar = tqdm(total=len(jobs), desc="faults", unit="run", disable=not progress)
-    runs = []
-    if n <= 1:
-        for job in jobs:
-            runs.append(_run_one(job))
-            bar.update()
-    else:
-        with mp.get_context("fork").Pool(n) as pool:
-            for r in pool.imap(_run_one, jobs):
-                runs.append(r)
-                bar.update()
-    bar.close()
-    nominal = runs[0]
+    jobs = [(base, params, s) for s in [None, *specs]]
+    nominal, *runs = map_runs(_run_job, jobs, processes, progress, "faults")
     if nominal["crashed"]:
         raise ConfigError(f"the nominal run of the fault campaign failed: {nominal['error']}")
-    rate = params.servo_rate_limit_deg_s / 60.0
-    rows = [_row(s, r, nominal, base, params, rate).as_dict()
-            for s, r in zip(specs, runs[1:], strict=True)]
+    rows = [fault_row(r, nominal["rms_mm"]).as_dict() for r in runs]
     return {
         "goals_missed": goals_missed(rows),
-        "nominal": {k: v for k, v in nominal.items() if k != "camera_events"},
+        "nominal": nominal,
         "faults": rows,
         "rms_basis": "true trailing edge (stations 3, 4) vs the reference, steady window",
         "goals": {"transient_degradation_pct": TRANSIENT_GOAL_PCT,
@@ -198,24 +224,38 @@ def run_campaign(base: Scenario, params: PlantParams | None = None, names=None,
     }
 
 
-def goals_missed(rows: list[dict]) -> list[str]:
-    """The campaign's goals a row misses: a crash, a command beyond the servo limit or a step
-    beyond the controller's bound, a transient fault costing more than TRANSIENT_GOAL_PCT of
-    RMS, a fault that must be detected not reported within DETECT_GOAL_S."""
+GOALS = {  # goal -> what missing it means
+    "crash": "crashed",
+    "command": "commanded beyond the servo limit",
+    "step": "stepped the command beyond the controller's bound",
+    "transient": f"a transient fault costing more than {TRANSIENT_GOAL_PCT:g} % RMS",
+    "detect": f"not detected within {DETECT_GOAL_S:g} s",
+}
+
+
+def missed_goals(r: dict) -> list[tuple[str, str]]:
+    """(goal of GOALS, message) for each goal a row misses: a crash, a command beyond the servo
+    limit or a step beyond the controller's bound, a transient fault costing more than
+    TRANSIENT_GOAL_PCT of RMS, a fault that must be detected not reported within
+    DETECT_GOAL_S."""
+    if r["crashed"]:
+        return [("crash", f"{r['name']} crashed")]
     out = []
-    for r in rows:
-        if r["crashed"]:
-            out.append(f"{r['name']} crashed")
-            continue
-        if r["max_abs_command_deg"] > r["command_limit_deg"] + 1e-9:
-            out.append(f"{r['name']} commanded {r['max_abs_command_deg']:.2f} deg")
-        if r["max_command_step_deg"] > r["command_step_limit_deg"] + 1e-9:
-            out.append(f"{r['name']} stepped the command {r['max_command_step_deg']:.2f} deg")
-        if r["transient"] and r["degradation_pct"] > TRANSIENT_GOAL_PCT:
-            out.append(f"{r['name']} costs {r['degradation_pct']:.1f} % RMS")
-        if r["detected"] is False or (r["detected"] and r["detect_delay_s"] > DETECT_GOAL_S):
-            out.append(f"{r['name']} not detected within {DETECT_GOAL_S:g} s")
+    if r["max_abs_command_deg"] > r["command_limit_deg"] + 1e-9:
+        out.append(("command", f"{r['name']} commanded {r['max_abs_command_deg']:.2f} deg"))
+    if r["max_command_step_deg"] > r["command_step_limit_deg"] + 1e-9:
+        out.append(("step", f"{r['name']} stepped the command "
+                            f"{r['max_command_step_deg']:.2f} deg"))
+    if r["transient"] and r["degradation_pct"] > TRANSIENT_GOAL_PCT:
+        out.append(("transient", f"{r['name']} costs {r['degradation_pct']:.1f} % RMS"))
+    if r["detected"] is False or (r["detected"] and r["detect_delay_s"] > DETECT_GOAL_S):
+        out.append(("detect", f"{r['name']} not detected within {DETECT_GOAL_S:g} s"))
     return out
+
+
+def goals_missed(rows: list[dict]) -> list[str]:
+    """The messages of every goal the rows miss (missed_goals), in row order."""
+    return [message for r in rows for _, message in missed_goals(r)]
 
 
 def format_table(doc: dict) -> str:

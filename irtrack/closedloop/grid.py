@@ -6,12 +6,14 @@ set-up seed r (calibration and identification shared by the replicate's runs, as
 experiment identifies once before its runs). ``run_grid(scenarios)`` identifies each set-up
 once, runs the scenarios (forked worker processes, each run deterministic from its seeds) and
 gives one CaseFigures dict per scenario, in order, optionally with the steady-window trace for
-plots (``"_trace"``, see cases.steady_trace).
+plots (``"_trace"``, see cases.steady_trace). ``map_runs(fn, jobs)`` is the pool itself (also
+the fault campaign's).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+from collections.abc import Callable
 from dataclasses import replace
 
 from tqdm import tqdm
@@ -61,16 +63,25 @@ def run_grid(
     cases.steady_trace) for plots."""
     params = params or PlantParams.from_toml()
     jobs = [(s, params, identification_for(s, params), with_trace) for s in scenarios]
+    return map_runs(_run_figures, jobs, processes, progress, "grid")
+
+
+def map_runs(fn: Callable, jobs: list, processes: int | None = None, progress: bool = True,
+             desc: str = "runs") -> list:
+    """[fn(job) for job in jobs], in order, on ``processes`` forked worker processes (default
+    one per core, at most one per job; 1 = in this process), with a progress bar. Forked: the
+    workers inherit what this process identified and calibrated before the call; fn must be a
+    module-level function."""
     n = processes if processes is not None else min(len(jobs), mp.cpu_count() or 1)
-    bar = tqdm(total=len(jobs), desc="grid", unit="run", disable=not progress)
+    bar = tqdm(total=len(jobs), desc=desc, unit="run", disable=not progress)
     out = []
     if n <= 1:
         for j in jobs:
-            out.append(_run_figures(j))
+            out.append(fn(j))
             bar.update()
     else:
         with mp.get_context("fork").Pool(n) as pool:
-            for r in pool.imap(_run_figures, jobs):
+            for r in pool.imap(fn, jobs):
                 out.append(r)
                 bar.update()
     bar.close()
