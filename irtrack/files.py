@@ -11,14 +11,17 @@ unreadable, not UTF-8, not TOML) to one exception naming the file and the fix.
   target is either the old file or the whole new one;
 - keep an existing target as `<name>.bak` (`<name>.2.bak`, ... when taken);
 - remove the temporary file on any failure, including Ctrl-C; a temporary still there
-  when the process exits (an uncaught exception, SIGTERM) is removed at exit.
+  when the process exits (an uncaught exception, SIGTERM) is removed at exit; a folder
+  made for an output that was not written is removed again when it is empty.
 
 `read_text` reads a text input (a CSV) with the same one-error mapping as `load_toml`,
 refusing binary and non-UTF-8 files.
 
 `sigterm_as_interrupt` makes SIGTERM raise `Terminated` (a KeyboardInterrupt), so that a
 command cleans up as on Ctrl-C; `interrupt_status` gives the exit status (130, or 143 for
-SIGTERM).
+SIGTERM). A process forked meanwhile (a worker of a multiprocessing pool) leaves Ctrl-C to
+the command and ends quietly on SIGTERM, so that a stopped command prints one line, not a
+traceback per worker.
 """
 
 from __future__ import annotations
@@ -188,15 +191,40 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], object],
     """
     path = check_output(path, what, inputs)
     tmp = temporary_path(path)
+    made: list[Path] = []
+    done = False
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        made = make_folders(path.parent)
         write(tmp)
-        return commit(tmp, path, what, backup)
+        old = commit(tmp, path, what, backup)
+        done = True
+        return old
     except OSError as exc:
         raise OutputError(f"cannot write {what} {path}: {exc.strerror or exc}; the old file"
                           " (if any) is untouched") from exc
     finally:
         discard(tmp)
+        if not done:
+            remove_empty(made)
+
+
+def make_folders(folder: Path) -> list[Path]:
+    """Create `folder` and its missing parents; returns those made, outermost first."""
+    made, f = [], Path(folder).absolute()
+    while not (f.exists() or f.is_symlink()) and f != f.parent:
+        made.append(f)
+        f = f.parent
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    return made[::-1]
+
+
+def remove_empty(folders: list[Path]) -> None:
+    """Remove the folders `make_folders` made, innermost first, while they are empty."""
+    for folder in reversed(folders):
+        try:
+            folder.rmdir()
+        except OSError:  # not empty (or gone): keep it and its parents
+            return
 
 
 class Outputs:
@@ -213,6 +241,7 @@ class Outputs:
         self.inputs = [i for i in inputs if i is not None]
         self.staged: list[tuple[Path, Path, str]] = []
         self.backups: dict[Path, Path] = {}
+        self.made: list[Path] = []  # folders made for the staged files
 
     def write(self, path: str | os.PathLike, write: Callable[[Path], object],
               what: str = "output") -> None:
@@ -223,7 +252,7 @@ class Outputs:
         tmp = temporary_path(path)
         self.staged.append((tmp, path, what))
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
+            self.made += make_folders(path.parent)
             write(tmp)
         except OSError as exc:
             raise OutputError(f"cannot write {what} {path}: {exc.strerror or exc}; nothing of"
@@ -233,12 +262,14 @@ class Outputs:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
+        committed = False
         try:
             if exc_type is None:
                 for _, path, what in self.staged:  # every target still writable, or none
                     check_output(path, what, self.inputs)
                 for tmp, path, what in self.staged:
                     old = commit(tmp, path, what)
+                    committed = True
                     if old is not None:
                         self.backups[path] = old
         except OSError as err:
@@ -246,6 +277,9 @@ class Outputs:
         finally:
             for tmp, _, _ in self.staged:
                 discard(tmp)
+            if not committed:
+                for folders in reversed(self.made):
+                    remove_empty([folders])
         return False
 
 
@@ -298,6 +332,22 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised like Ctrl-C's KeyboardInterrupt so that the same clean-up runs."""
 
 
+_HANDLING = [0]  # sigterm_as_interrupt blocks active in this process
+
+
+def _quiet_child() -> None:
+    """In a child forked inside sigterm_as_interrupt (a pool's worker): Ctrl-C, which the
+    terminal sends to the whole process group, is the parent's to handle (it stops the
+    pool), and SIGTERM (the pool's terminate) ends the child at once, without a traceback."""
+    if _HANDLING[0]:
+        _HANDLING[0] = 0
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+os.register_at_fork(after_in_child=_quiet_child)
+
+
 @contextlib.contextmanager
 def sigterm_as_interrupt() -> Iterator[None]:
     """Within the block SIGTERM raises Terminated in the main thread (the previous handler
@@ -310,9 +360,11 @@ def sigterm_as_interrupt() -> Iterator[None]:
         raise Terminated(f"signal {signum}")
 
     previous = signal.signal(signal.SIGTERM, terminate)
+    _HANDLING[0] += 1
     try:
         yield
     finally:
+        _HANDLING[0] -= 1
         signal.signal(signal.SIGTERM, previous)
 
 

@@ -26,14 +26,22 @@ frame index). Time series are sent as columns in one call each
 (`rr.send_columns`), so a long run costs little to record. The blueprint (``blueprint``) lays
 out the 3-D view framed on the wing, the camera views framed on the LEDs, the description, one
 plot per series group (named with its unit) and the phases.
+
+A recording file is written to a temporary file beside it and renamed into place by
+`Recorder.close` (`abort` removes it). Within `held_recordings()` close leaves the finished
+file at its temporary path for the caller to commit with the run's other outputs, and
+leaving the block aborts every recorder opened in it that is still open: a command stopped
+by Ctrl-C, SIGTERM or an error leaves no partial recording.
 """
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -63,6 +71,36 @@ REPROJECTED_COLOR = (60, 200, 80)
 FRUSTUM_COLOR = (140, 140, 140)
 WEB_VIEWER_PORT = 9090
 GRPC_PORT = 9876
+_OPEN: list[Recorder] = []  # recorders neither closed nor aborted, oldest first
+_HELD: list[list[tuple[Path, Path]]] = []  # the (temporary, target) lists of held_recordings
+
+
+@contextlib.contextmanager
+def held_recordings() -> Iterator[list[tuple[Path, Path]]]:
+    """Within the block `Recorder.close` renames no recording into place: it appends
+    (finished temporary file, target path) to the list yielded, for the caller to commit
+    with its other outputs (e.g. files.Outputs.write(target, move_from(temporary))). On
+    leaving the block, however it is left, a recorder opened in it and still open is aborted
+    and a listed temporary file that is still there is removed."""
+    held: list[tuple[Path, Path]] = []
+    before = list(_OPEN)
+    _HELD.append(held)
+    try:
+        yield held
+    finally:
+        _HELD.remove(held)
+        for recorder in [r for r in _OPEN if r not in before]:
+            recorder.abort()
+        for tmp, _ in held:
+            discard(tmp)
+
+
+def move_from(finished: Path):
+    """A writer for files.atomic_write / Outputs.write that moves the finished file
+    `finished` (in the target's folder) onto the writer's temporary path."""
+    def move(tmp: Path) -> None:
+        Path(finished).replace(tmp)
+    return move
 
 
 class Recorder:
@@ -104,18 +142,24 @@ class Recorder:
         self._tmp = None
         if self.rrd_path is not None:
             check_output(self.rrd_path, "recording")
-            self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
-            self._tmp = temporary_path(self.rrd_path)
-            sinks.append(rr.FileSink(str(self._tmp)))
-        if serve_web:
-            self._server = _start_web_viewer()
-            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy"))
-        if spawn:
-            self.rec.spawn(connect=False)
-            sinks.append(rr.GrpcSink())
-        if sinks:
-            self.rec.set_sinks(*sinks)
-        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        _OPEN.append(self)
+        try:
+            if self.rrd_path is not None:
+                self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
+                self._tmp = temporary_path(self.rrd_path)
+                sinks.append(rr.FileSink(str(self._tmp)))
+            if serve_web:
+                self._server = _start_web_viewer()
+                sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy"))
+            if spawn:
+                self.rec.spawn(connect=False)
+                sinks.append(rr.GrpcSink())
+            if sinks:
+                self.rec.set_sinks(*sinks)
+            self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        except BaseException:  # no viewer, a folder that cannot be made, Ctrl-C: no file
+            self.abort()
+            raise
 
     # -- time
     def set_frame(self, frame: int, sim_time_s: float) -> None:
@@ -333,20 +377,34 @@ class Recorder:
     def close(self, series_groups: list[str] | None = None) -> None:
         """Send the blueprint (plots of `series_groups`, default those named by series_view),
         flush and close every sink (a web viewer keeps serving); the recording file takes its
-        name."""
+        name (within held_recordings: it is listed there, finished, under its temporary
+        name)."""
         self.rec.send_blueprint(self.blueprint(series_groups))
         self.rec.flush()
         self.rec.disconnect()
+        if self in _OPEN:
+            _OPEN.remove(self)
         if self._tmp is not None:
-            commit(self._tmp, self.rrd_path, "recording")
+            if _HELD:
+                _HELD[-1].append((self._tmp, self.rrd_path))
+            else:
+                commit(self._tmp, self.rrd_path, "recording")
             self._tmp = None
 
     def abort(self) -> None:
-        """Stop recording and remove the unfinished file (a failed or interrupted run)."""
-        self.rec.disconnect()
-        if self._tmp is not None:
-            discard(self._tmp)
-            self._tmp = None
+        """Stop recording and remove the unfinished file (a failed or interrupted run), and
+        stop a web viewer this recorder started."""
+        if self in _OPEN:
+            _OPEN.remove(self)
+        try:
+            self.rec.disconnect()
+        finally:
+            if self._tmp is not None:
+                discard(self._tmp)
+                self._tmp = None
+            if self._server is not None:
+                self._server.terminate()
+                self._server = None
 
     def serve_until_interrupted(self) -> None:
         """Keep the 127.0.0.1 web viewer up until Ctrl-C, then stop it."""

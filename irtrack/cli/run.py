@@ -10,7 +10,9 @@
     irtrack-run --faults all --json f.json        the fault campaign (nominal + each fault)
 
 Every option takes effect or is refused (run_options.check_options); bad input prints one
-line and exits 2.
+line and exits 2. The outputs of a run (--json, --plots, --rrd) are written together at its
+end, all or none (files.Outputs; an existing file kept as .bak); Ctrl-C or SIGTERM prints
+one line, leaves no temporary file and exits 130 / 143.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -35,7 +38,16 @@ from irtrack.closedloop.plots import plot_error_distributions, plot_loops
 from irtrack.closedloop.runner import run_vision_case
 from irtrack.closedloop.scenario import OMEGAS_RAD_S, Scenario
 from irtrack.errors import IrtrackError
-from irtrack.files import check_output, write_json
+from irtrack.files import (
+    Outputs,
+    check_output,
+    interrupt_status,
+    interrupt_word,
+    json_writer,
+    sigterm_as_interrupt,
+    write_json,
+)
+from irtrack.recording import held_recordings, move_from
 from synthetic_data.plant import PlantParams
 
 PROG = "irtrack-run"
@@ -161,7 +173,24 @@ def _fail(message: str) -> int:
     return 2
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"{PROG}: warning: {message}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
+    previous = warnings.formatwarning
+    warnings.formatwarning = _one_line_warning
+    try:
+        with sigterm_as_interrupt():
+            return _main(argv)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: the outputs are written last, whole
+        print(f"{PROG}: {interrupt_word(exc)}; nothing was written", file=sys.stderr)
+        return interrupt_status(exc)
+    finally:
+        warnings.formatwarning = previous
+
+
+def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = _parser()
     try:
@@ -182,9 +211,8 @@ def main(argv: list[str] | None = None) -> int:
             raise OptionError(f"--sensor {args.sensor!r}: expected one of"
                               f" {', '.join(sorted(SENSORS))}")
         mode = check_options(args, given)
-        inputs = [p for p in (args.plant, args.scenario, args.calibration) if p]
         if args.json:
-            check_output(args.json, "--json", inputs)
+            check_output(args.json, "--json", _inputs(args))
         params = PlantParams.from_toml(args.plant) if args.plant else PlantParams.from_toml()
         if mode == "identification":
             return _identification(params, args)
@@ -197,6 +225,14 @@ def main(argv: list[str] | None = None) -> int:
         return _single(params, args, given)
     except (IrtrackError, ControllerError) as exc:
         return _fail(str(exc))
+    except OSError as exc:  # a file that cannot be read (outputs raise OutputError)
+        return _fail(f"cannot use {exc.filename or 'a file'}: {exc.strerror or exc}; check the"
+                     " path and its permissions")
+
+
+def _inputs(args) -> list[Path]:
+    """The files the run reads: no output may be one of them."""
+    return [p for p in (args.plant, args.scenario, args.calibration) if p]
 
 
 def _scenario(args, given: set[str]) -> Scenario:
@@ -236,42 +272,51 @@ def _single(params, args, given: set[str]) -> int:
     base = _with_disturbance(_scenario(args, given), args, given)
     if base.sensor == "natnet":
         return run_natnet.run(args, params, base)
+    inputs = _inputs(args)
     n = args.seeds or 1
     rrd = args.rrd
     if rrd == AUTO_RRD:
         rrd = Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd"
     if rrd:
-        check_output(rrd, "--rrd", [args.plant, args.scenario, args.calibration])
+        check_output(rrd, "--rrd", inputs)
     compare = base.controller != "ff" and (args.compare_ff or base.sensor == "model")
     runs, recorder = [], None
-    for k in range(n):
-        scenario = replace(base, seed=base.seed + k)
-        t0 = time.perf_counter()
-        vision = None
-        if scenario.sensor == "vision":
-            fig, vision, result, recorder = run_vision_case(
-                scenario, params, rrd=rrd, spawn=args.spawn, serve_web=args.serve_web)
-        else:
-            fig, result = run_case(scenario, params, controller_overrides=_literal_options(args))
-        wall = time.perf_counter() - t0
-        ff = run_case(replace(scenario, controller="ff"), params)[0] if compare else None
-        runs.append(run_report.single_run(scenario, fig, result, vision, ff, wall,
-                                          identification_for(scenario, params)))
-    doc = run_report.public(runs[0]) if n == 1 else run_report.over_seeds_doc(base, runs)
+    with held_recordings() as recordings:  # the recording is committed with the other outputs
+        for k in range(n):
+            scenario = replace(base, seed=base.seed + k)
+            t0 = time.perf_counter()
+            vision = None
+            if scenario.sensor == "vision":
+                fig, vision, result, recorder = run_vision_case(
+                    scenario, params, rrd=rrd, spawn=args.spawn, serve_web=args.serve_web)
+            else:
+                fig, result = run_case(scenario, params,
+                                       controller_overrides=_literal_options(args))
+            wall = time.perf_counter() - t0
+            ff = run_case(replace(scenario, controller="ff"), params)[0] if compare else None
+            runs.append(run_report.single_run(scenario, fig, result, vision, ff, wall,
+                                              identification_for(scenario, params)))
+        doc = run_report.public(runs[0]) if n == 1 else run_report.over_seeds_doc(base, runs)
+        if rrd:
+            doc["rrd"] = str(rrd)
+        if _literal_options(args):
+            doc["controller_options"] = _literal_options(args)
+        paths = []
+        with Outputs(inputs) as out:  # all or nothing
+            for finished, path in recordings:
+                out.write(path, move_from(finished), "--rrd")
+            if args.json:
+                out.write(args.json, json_writer(doc), "--json")
+            if args.plots:
+                rows = run_report.plot_rows(runs)
+                paths = plot_loops(rows, args.plots, outputs=out,
+                                   controllers=tuple(dict.fromkeys(r["controller"]
+                                                                   for r in rows)))
     if n == 1:
         run_report.print_single(base, doc)
     else:
         run_report.print_over_seeds(base, doc)
-    if rrd:
-        doc["rrd"] = str(rrd)
-    if _literal_options(args):
-        doc["controller_options"] = _literal_options(args)
-    if args.json:
-        write_json(args.json, doc, "--json")
-    if args.plots:
-        paths = plot_loops(run_report.plot_rows(runs), args.plots,
-                           controllers=tuple(dict.fromkeys(r["controller"] for r in
-                                                           run_report.plot_rows(runs))))
+    if paths:
         print("plots:", ", ".join(str(p) for p in paths))
     if rrd:
         print(f"recording: {rrd}  (open it with: rerun {rrd})")
@@ -299,13 +344,16 @@ def _table(params, args, given: set[str]) -> int:
     idents = [identification_for(s, params) for s in scenarios[:: len(scenarios) // n]]
     doc = run_report.table_doc(cells, rows, controllers, params, base, seeds, idents)
     doc["wall_s"] = wall
+    paths = []
+    with Outputs(_inputs(args)) as out:  # all or nothing
+        if args.json:
+            out.write(args.json, json_writer(doc), "--json")
+        if args.plots:
+            paths = (plot_loops(rows, args.plots, controllers, outputs=out)
+                     + plot_error_distributions(rows, args.plots, outputs=out))
     run_report.print_table(cells, controllers, len(rows), wall, base, seeds)
-    if args.plots:
-        paths = (plot_loops(rows, args.plots, controllers)
-                 + plot_error_distributions(rows, args.plots))
+    if paths:
         print("plots:", ", ".join(str(p) for p in paths))
-    if args.json:
-        write_json(args.json, doc, "--json")
     return 0
 
 
@@ -321,7 +369,7 @@ def _faults(params, args, given: set[str]) -> int:
     print(format_table(doc))
     print(f"\n{len(doc['faults'])} faults + the nominal case in {doc['wall_s']:.0f} s")
     if args.json:
-        write_json(args.json, doc, "--json")
+        write_json(args.json, doc, "--json", _inputs(args))
     return 0
 
 
@@ -338,7 +386,7 @@ def _identification(params, args) -> int:
     doc = run_report.identification_doc(res, scenario.sensor)
     run_report.print_identification(doc)
     if args.json:
-        write_json(args.json, doc, "--json")
+        write_json(args.json, doc, "--json", _inputs(args))
     return 0
 
 
@@ -362,7 +410,7 @@ def _why_literal(params, args) -> int:
     print(multirate.format_report(stability, variants))
     if args.json:
         write_json(args.json, {"sensor": args.sensor, "rows": rows, "stability": stability,
-                               "multirate": variants}, "--json")
+                               "multirate": variants}, "--json", _inputs(args))
     return 0
 
 

@@ -53,12 +53,16 @@ def add_arguments(parser) -> None:
 
 
 def run(args, params, scenario) -> int:
-    """One real-time run; returns the exit status (2 on bad input, 130 on Ctrl-C)."""
+    """One real-time run; returns the exit status (2 on bad input, 130 on Ctrl-C, 143 on
+    SIGTERM: the servos are sent neutral and nothing is written)."""
+    from irtrack.files import interrupt_status, interrupt_word
+
     try:
         return _run(args, params, scenario)
-    except KeyboardInterrupt:
-        print("irtrack-run: interrupted; the servos were sent neutral", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        print(f"irtrack-run: {interrupt_word(exc)}; the servos were sent neutral, nothing was"
+              " written", file=sys.stderr)
+        return interrupt_status(exc)
 
 
 def _run(args, params, scenario) -> int:
@@ -86,8 +90,9 @@ def _run(args, params, scenario) -> int:
     if args.servo_link is None:
         raise ConfigError("--sensor natnet sends its commands on a servo link: give"
                           " --servo-link udp://HOST:PORT, serial://DEVICE?baud=B or sim")
+    inputs = [p for p in (args.plant, args.scenario, args.natnet_scene) if p]
     if args.json:
-        check_output(args.json, "--json")
+        check_output(args.json, "--json", inputs)
     kind, _ = parse_link(args.servo_link)
     host, port = parse_server(args.natnet_server)
     layout = MarkerLayout.load(args.natnet_scene) if args.natnet_scene else None
@@ -138,7 +143,7 @@ def _run(args, params, scenario) -> int:
                                      " not over NatNet")
     _print(scenario, fig, doc)
     if args.json:
-        write_json(args.json, doc)
+        write_json(args.json, doc, "--json", inputs)
     return 0
 
 

@@ -4,6 +4,8 @@ a scenario TOML with wrong types or values, a calibration that is not of the sim
 any run starts."""
 
 import math
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -152,3 +154,138 @@ def test_a_camera_that_would_go_dark_after_the_run_is_refused(capsys):
     assert main(["--calibration", "true", "--duration-s", "9", "--dark-camera",
                  "cam0@1e9"]) == 2
     _one_line(capsys, "the run ends at 9 s", "cam0 would never go dark")
+
+
+def _precious(folder):
+    """An existing JSON and recording in `folder`: their bytes, to check nothing is lost."""
+    (folder / "x.json").write_text('{"keep": 1}\n')
+    (folder / "x.rrd").write_bytes(b"an older recording")
+    return {"x.json": b'{"keep": 1}\n', "x.rrd": b"an older recording"}
+
+
+def _untouched(folder, precious):
+    """Only the files that were there, with their bytes: no temporary, no backup, no partial
+    output."""
+    assert sorted(p.name for p in folder.iterdir()) == sorted(precious)
+    for name, data in precious.items():
+        assert (folder / name).read_bytes() == data
+
+
+VISION_RUN = ["--calibration", "true", "--omega", "12", "--duration-s", "7"]
+
+
+@pytest.mark.parametrize("sig, status, word", [
+    (signal.SIGTERM, 143, "terminated (SIGTERM)"),
+    (signal.SIGINT, 130, "interrupted"),
+])
+def test_a_signal_during_a_vision_run_leaves_no_recording_temporary(
+        tmp_path, capsys, monkeypatch, sig, status, word):
+    """Stopped inside the closed loop (the recording's temporary file open): one line, the
+    exit status of the signal, the old JSON and recording as they were, nothing else."""
+    import irtrack.closedloop.runner as runner
+
+    precious = _precious(tmp_path)
+
+    def stopped(*args, **kwargs):
+        assert any(".x.rrd.tmp" in p.name for p in tmp_path.iterdir())  # the recording's
+        signal.raise_signal(sig)
+
+    monkeypatch.setattr(runner, "run_case", stopped)
+    argv = VISION_RUN + ["--rrd", str(tmp_path / "x.rrd"), "--json", str(tmp_path / "x.json")]
+    assert main(argv) == status
+    _one_line(capsys, f"irtrack-run: {word}; nothing was written")
+    _untouched(tmp_path, precious)
+
+
+def test_a_signal_while_the_outputs_are_written_writes_none_of_them(
+        tmp_path, capsys, monkeypatch):
+    """SIGTERM while the JSON is half written, after the run and its recording finished: the
+    recording is not renamed into place either (the outputs are all or none)."""
+    import irtrack.cli.run as run
+
+    precious = _precious(tmp_path)
+
+    def writer(doc):
+        def write(tmp):
+            tmp.write_text('{"half": ')
+            signal.raise_signal(signal.SIGTERM)
+        return write
+
+    monkeypatch.setattr(run, "json_writer", writer)
+    argv = VISION_RUN + ["--rrd", str(tmp_path / "x.rrd"), "--json", str(tmp_path / "x.json")]
+    assert main(argv) == 143
+    _one_line(capsys, "irtrack-run: terminated (SIGTERM); nothing was written")
+    _untouched(tmp_path, precious)
+
+
+def test_a_signal_in_a_model_run_is_one_line(tmp_path, capsys, monkeypatch):
+    import irtrack.cli.run as run
+
+    def stopped(*args, **kwargs):
+        signal.raise_signal(signal.SIGINT)
+
+    monkeypatch.setattr(run, "run_case", stopped)
+    assert main(["--sensor", "model", "--duration-s", "9", "--json",
+                 str(tmp_path / "s.json")]) == 130
+    _one_line(capsys, "irtrack-run: interrupted; nothing was written")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option", ["--json", "--rrd"])
+def test_an_output_that_is_a_folder_or_an_input_is_one_line(tmp_path, capsys, option):
+    folder = tmp_path / "adir"
+    folder.mkdir()
+    assert main(VISION_RUN + [option, str(folder)]) == 2
+    _one_line(capsys, f"{option} {folder} is a folder")
+    scenario = tmp_path / "sc.toml"
+    scenario.write_text("sensor = 'vision'\ncalibration = 'true'\nduration_s = 9.0\n")
+    assert main(["--scenario", str(scenario), option, str(scenario)]) == 2
+    _one_line(capsys, "is also an input of this run")
+    assert scenario.read_text().startswith("sensor")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only folder")
+def test_an_output_in_a_read_only_folder_is_one_line(tmp_path, capsys):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        assert main(["--sensor", "model", "--duration-s", "9", "--json",
+                     str(folder / "s.json")]) == 2
+        _one_line(capsys, "not writable")
+    finally:
+        folder.chmod(0o755)
+
+
+def test_a_worker_forked_during_a_command_leaves_ctrl_c_to_the_command():
+    """--table's pool workers: Ctrl-C (sent by the terminal to every process of the group) is
+    ignored there, SIGTERM (the pool's terminate) ends them without a traceback; a process
+    forked outside a command keeps Python's handlers."""
+    from irtrack.files import sigterm_as_interrupt
+
+    def child_handlers() -> int:
+        pid = os.fork()
+        if pid == 0:
+            quiet = (signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+                     and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL)
+            os._exit(1 if quiet else 0)
+        return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+
+    with sigterm_as_interrupt():
+        assert child_handlers() == 1
+    assert child_handlers() == 0
+
+
+def test_an_interrupted_run_removes_the_plots_folder_it_made(tmp_path, capsys, monkeypatch):
+    """Ctrl-C while the PNGs are saved: no PNG, no temporary, and no empty --plots folder."""
+    import matplotlib.figure
+
+    def savefig(self, *args, **kwargs):
+        signal.raise_signal(signal.SIGINT)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    argv = ["--sensor", "model", "--disturbance", "off", "--duration-s", "9", "--plots",
+            str(tmp_path / "figs" / "run1"), "--json", str(tmp_path / "s.json")]
+    assert main(argv) == 130
+    _one_line(capsys, "irtrack-run: interrupted; nothing was written")
+    assert list(tmp_path.iterdir()) == []
