@@ -2,6 +2,7 @@
 
     irtrack-sweep smoke --out results.parquet                 32 runs on a LocalCluster
     irtrack-sweep robustness --out r.parquet --workers 2
+    irtrack-sweep faults --out f.parquet                      the fault campaign over 3 seeds
     irtrack-sweep my.toml --out m.parquet --scheduler tcp://10.0.0.5:8786
     irtrack-sweep --report r.parquet                          tables and PNGs beside it
     irtrack-sweep --list                                      the built-in campaigns
@@ -34,10 +35,10 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description=(
         "Run a campaign of closed-loop runs (controllers x omega x disturbance x seeds x plant "
-        "parameters) as pure tasks on Dask's distributed scheduler and write one Parquet row "
-        "per run as runs complete; the same --out resumes. CAMPAIGN is a built-in name "
-        "(smoke, paper, robustness, multirate; see --list) or a campaign TOML file "
-        "(layout: irtrack/closedloop/sweep/campaign.py)."))
+        "parameters x faults) as pure tasks on Dask's distributed scheduler and write one "
+        "Parquet row per run as runs complete; the same --out resumes. CAMPAIGN is a built-in "
+        "name (smoke, paper, robustness, multirate, faults; see --list) or a campaign TOML "
+        "file (layout: irtrack/closedloop/sweep/campaign.py)."))
     p.add_argument("campaign", nargs="?", metavar="CAMPAIGN", help="built-in name or TOML file")
     p.add_argument("--out", type=Path, metavar="RESULTS.parquet",
                    help="the results file (created, or resumed when it exists)")
@@ -97,8 +98,9 @@ def _list() -> int:
 
 def _finished(doc: dict, out: Path) -> int | None:
     """The run count when ``out`` already holds every run of this campaign document, else
-    None. Reads the file's footer only and loads none of the closed loop: a finished sweep is
-    recognised at once (the campaign was validated when the file was written)."""
+    None. Reads the file's footer only and loads none of the closed loop (but the fault
+    campaign's list, for a fault axis): a finished sweep is recognised at once (the campaign
+    was validated when the file was written)."""
     from irtrack.closedloop.sweep.campaign import count_runs, fingerprint
 
     try:

@@ -1,11 +1,14 @@
 """Campaigns of closed-loop runs on Dask (``irtrack-sweep``): one Parquet row per run.
 
-    campaign   a campaign and its TOML form: axes, plant draws, controller variants; the runs
-               by index, each with its key and seeds (built-in ones in campaigns/)
-    build      a run's plant and sensor from the campaign's parameters
-    task       run_task(campaign, index) -> row: one run as a pure task
-    store      the Parquet results file: written as rows complete, read back to resume
-    execute    run_sweep: the runs not yet done as tasks on a LocalCluster or a cluster
-    report     tables and plots of a results file, a sample of its rows re-run
-    multirate  the literal law's derivative readings and host rates side by side
+    campaign      a campaign and its TOML form: axes (faults too), plant draws, controller
+                  variants; the runs by index, each with its key and seeds (built-in ones in
+                  campaigns/)
+    build         a run's plant and sensor from the campaign's parameters
+    task          run_task(campaign, index) -> row: one run as a pure task
+    fault_rows    a fault axis's rows: the fault campaign's figures, the degradation assembled
+    store         the Parquet results file: written as rows complete, read back to resume
+    execute       run_sweep: the runs not yet done as tasks on a LocalCluster or a cluster
+    report        tables and plots of a results file, a sample of its rows re-run
+    fault_report  the same for a fault axis: each fault over seeds, the goals missed
+    multirate     the literal law's derivative readings and host rates side by side
 """

@@ -14,6 +14,7 @@ is one ConfigError naming it and the fix):
     disturbed = [false, true]
     sensor = ["model"]
     backlash_deg = [4.0, 8.0]           # any parameter of PARAMETERS as a list
+    fault = "all"                       # vision only: the nominal run and each fault (below)
     [plant]                             # parameters fixed for every run
     [draws]                             # n seeded random plants, each parameter uniform in
     n = 100                             # [low, high]; draw i depends on (seed, i) only
@@ -23,11 +24,20 @@ is one ConfigError naming it and the fix):
     controller = "imndi-paper"
     host_rate_hz = 500
 
+The fault axis lists fault SPECs as ``irtrack-run --fault`` takes them (NAME[:PARAM]@START
+[+DURATION]), names of the fault campaign as ``irtrack-run --faults`` takes them (e.g.
+"led-dead", placed as that campaign places them), or is "all" (fault_campaign.campaign_faults:
+every fault of ``irtrack-run --faults all``); the nominal run (fault "none") is always its first
+value, since every fault is measured against it. A campaign with a fault axis runs
+fault_campaign.run_fault (vision in the loop) and has the fault campaign's columns
+(task.columns).
+
 Runs, in index order: draw (or none) x replicate x sensor x plant axes x omega x disturbed x
-controller. The seed of a run, 1_000_000 draw + 1000 r + 10 (omega index) + disturbed, and its
-set-up seed (identification), 1000 draw + r, are shared by the controllers and plant-axis
-values of a cell, so that they are compared on the same noise (with no draws: the seeds of
-``irtrack-run --table``). A run is a function of (campaign, index) alone (task.run_task).
+controller x fault. The seed of a run, 1_000_000 draw + 1000 r + 10 (omega index) + disturbed,
+and its set-up seed (identification), 1000 draw + r, are shared by the controllers, faults and
+plant-axis values of a cell, so that they are compared on the same noise (with no draws: the
+seeds of ``irtrack-run --table``). A run is a function of (campaign, index) alone
+(task.run_task).
 """
 
 from __future__ import annotations
@@ -50,7 +60,7 @@ from irtrack.files import load_toml
 BUILTIN_DIR = Path(__file__).with_name("campaigns")
 TOP_KEYS = ("name", "description", "replicates", "first_replicate", "scenario", "axes", "plant",
             "draws", "controllers")
-RUN_AXES = ("controller", "omega_rad_s", "disturbed", "sensor")
+RUN_AXES = ("controller", "omega_rad_s", "disturbed", "sensor", "fault")
 PER_RUN = ("controller", "omega_rad_s", "disturbed", "sensor", "seed", "setup_seed")
 MODEL_SENSOR_ONLY = ("delay_ms", "noise_mm")
 # the scalar fields of synthetic_data.plant.PlantParams a campaign may set (rate_hz is fixed)
@@ -69,6 +79,7 @@ PARAMETERS = {
     "noise_mm": "model sensor: measurement noise, mm standard deviation (default 0.05)",
 }
 MAX_REPLICATES, MAX_OMEGAS, MAX_DRAWS = 1000, 99, 2000
+NO_FAULT = "none"  # the fault axis's nominal run
 
 
 @dataclass(frozen=True)
@@ -76,8 +87,9 @@ class Run:
     """One run of a campaign: what task.run_task needs, all derived from (campaign, index)."""
 
     index: int
-    key: str  # readable and unique: draw, replicate, sensor, plant axes, omega, disturbed, ctrl
-    cell: str  # the key without the controller: the runs a controller is compared on
+    key: str  # readable and unique: draw, replicate, sensor, plant axes, omega, disturbed,
+    #           controller, fault (when the campaign has a fault axis)
+    cell: str  # the key without the controller and fault: the runs compared with one another
     plant: str  # the plant part of the key: draw and plant-axis values
     controller: str  # label (factory name or variant)
     factory: str  # CONTROLLERS name
@@ -90,6 +102,7 @@ class Run:
     replicate: int
     draw: int  # -1: no draws
     parameters: tuple  # ((name, value), ...) of PARAMETERS: fixed, axes and the draw
+    fault: str | None = None  # the fault spec; None: no fault (the nominal run, or no axis)
 
 
 def _fail(source: str, message: str) -> ConfigError:
@@ -124,6 +137,16 @@ class Campaign:
     def _plant_axes(self) -> list[str]:
         return sorted(k for k in self.doc["axes"] if k not in RUN_AXES)
 
+    @property
+    def has_faults(self) -> bool:
+        """True for a campaign with a fault axis (fault_campaign.run_fault's runs and rows)."""
+        return "fault" in self.doc["axes"]
+
+    @property
+    def faults(self) -> list[str]:
+        """The fault axis's specs, the nominal run (NO_FAULT) first; [] without the axis."""
+        return fault_values(self.doc) if self.has_faults else []
+
     def _levels(self) -> list[tuple[int, list]]:
         """(size, values) of each nested level, outermost first."""
         axes, n_draws = self.doc["axes"], int(self._draws.get("n", 0))
@@ -131,7 +154,7 @@ class Campaign:
         levels = [list(range(n_draws)) or [-1], list(range(reps)), axes.get("sensor", ["model"])]
         levels += [axes[k] for k in self._plant_axes]
         levels += [list(enumerate(axes["omega_rad_s"])), axes.get("disturbed", [False]),
-                   axes["controller"]]
+                   axes["controller"], self.faults or [NO_FAULT]]
         return [(len(v), v) for v in levels]
 
     @property
@@ -146,7 +169,7 @@ class Campaign:
         for size, values in reversed(self._levels()):
             rest, i = divmod(rest, size)
             picks.append(values[i])
-        draw, rep, sensor, *plant_values, (wi, omega), disturbed, label = reversed(picks)
+        draw, rep, sensor, *plant_values, (wi, omega), disturbed, label, fault = reversed(picks)
         r = int(self.doc.get("first_replicate", 0)) + rep
         d = max(draw, 0)
         seed = 1_000_000 * d + 1000 * r + 10 * wi + int(disturbed)
@@ -162,14 +185,17 @@ class Campaign:
                                                                 strict=True)])
         cell = " ".join(x for x in (f"rep={r}", f"sensor={sensor}", plant_key,
                                     f"omega={omega:.12g}", f"disturbed={int(disturbed)}") if x)
-        return Run(index=index, key=f"{cell} controller={label}", cell=cell,
+        key = f"{cell} controller={label}" + (f" fault={fault}" if self.has_faults else "")
+        return Run(index=index, key=key, cell=cell,
                    plant=plant_key or "nominal", controller=label, factory=factory,
                    options=options, omega_rad_s=float(omega), disturbed=bool(disturbed),
                    sensor=sensor, seed=seed, setup_seed=1000 * d + r, replicate=r, draw=draw,
-                   parameters=tuple(sorted((k, float(v)) for k, v in params.items())))
+                   parameters=tuple(sorted((k, float(v)) for k, v in params.items())),
+                   fault=None if fault == NO_FAULT else fault)
 
     def scenario(self, run: Run):
-        """The Scenario of a run: the campaign's [scenario] with the run's own settings."""
+        """The Scenario of a run: the campaign's [scenario] with the run's own settings (not
+        its fault: fault_campaign.run_fault adds it, as it does for irtrack-run --faults)."""
         from irtrack.closedloop.scenario import Scenario
 
         return Scenario(**self.doc.get("scenario", {}), controller=run.factory,
@@ -181,8 +207,12 @@ ROW_FORMAT = 2  # how runs are keyed and seeded: part of the fingerprint
 
 
 def fingerprint(doc: dict) -> str:
-    """sha256 of a campaign document (canonical JSON) and of ROW_FORMAT."""
-    text = json.dumps([ROW_FORMAT, doc], sort_keys=True, separators=(",", ":"))
+    """sha256 of a campaign document (canonical JSON) and of ROW_FORMAT; with a fault axis, of
+    its specs too (what "all" or a campaign name stands for is the fault campaign's code)."""
+    content = [ROW_FORMAT, doc]
+    if "fault" in doc.get("axes", {}):
+        content.append(fault_values(doc))
+    text = json.dumps(content, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -191,7 +221,41 @@ def count_runs(doc: dict) -> int:
     axes = doc["axes"]
     n = max(int(doc.get("draws", {}).get("n", 0)), 1) * int(doc.get("replicates", 1))
     n *= len(axes.get("sensor", ["model"])) * len(axes.get("disturbed", [False]))
-    return n * math.prod(len(v) for k, v in axes.items() if k not in ("sensor", "disturbed"))
+    n *= len(fault_values(doc)) if "fault" in axes else 1
+    return n * math.prod(len(v) for k, v in axes.items()
+                         if k not in ("sensor", "disturbed", "fault"))
+
+
+def fault_values(doc: dict) -> list[str]:
+    """The fault axis of a campaign document as specs, NO_FAULT first (see the module doc):
+    "all", or a list of SPECs, fault campaign names and "all"; ConfigError on a bad entry."""
+    from irtrack.closedloop.fault_campaign import campaign_faults
+    from irtrack.closedloop.faults import parse_fault
+    from irtrack.closedloop.scenario import Scenario
+
+    entries = doc["axes"]["fault"]
+    entries = [entries] if isinstance(entries, str) else entries
+    if not isinstance(entries, list) or not entries or not all(isinstance(e, str)
+                                                                for e in entries):
+        raise ConfigError(f"fault must be \"all\" or a non-empty list of fault specs, found"
+                          f" {doc['axes']['fault']!r}")
+    base = Scenario(**doc.get("scenario", {}), omega_rad_s=float(doc["axes"]["omega_rad_s"][0]))
+    specs = []
+    for e in entries:
+        if e in (NO_FAULT, "nominal"):
+            raise ConfigError(f"fault {e!r}: the nominal run is the first run of every fault "
+                              "axis; drop it")
+        if e == "all":
+            specs += campaign_faults(base)
+        elif "@" in e:
+            specs.append(parse_fault(e).spec)
+        else:
+            specs += campaign_faults(base, [e])
+    twice = sorted({s for s in specs if specs.count(s) > 1})
+    if twice:
+        raise ConfigError(f"fault lists {', '.join(twice)} twice (\"all\" holds every fault of"
+                          " the campaign); list each once")
+    return [NO_FAULT, *specs]
 
 
 def draw_plant(draws: dict, i: int) -> dict[str, float]:
@@ -252,7 +316,8 @@ def _validate(doc: dict, src: str) -> None:
         if key not in axes:
             raise _fail(src, f"[axes] needs {key} = [...]")
     for key, values in axes.items():
-        _validate_axis(key, values, doc, src)
+        if key != "fault":
+            _validate_axis(key, values, doc, src)
     seen = {}
     for table in ("axes", "plant", "draws"):
         for key in doc.get(table, {}):
@@ -273,6 +338,26 @@ def _validate(doc: dict, src: str) -> None:
                     "model sensor only; drop them or use sensor = [\"model\"]")
     _validate_scenario(doc, src)
     _validate_parameter_values(doc, src)
+    if "fault" in axes:
+        _validate_fault_axis(doc, src)
+
+
+def _validate_fault_axis(doc: dict, src: str) -> None:
+    """The fault axis's entries (fault_values) name faults of the vision sensor's rig and wing,
+    each given once; the campaign runs vision."""
+    from irtrack.closedloop.faults import check_faults, parse_faults
+    from synthetic_data.smartx_rig import default_rig
+    from synthetic_data.wing import default_layout
+
+    if doc["axes"].get("sensor") != ["vision"]:
+        raise _fail(src, "[axes] fault runs the fault campaign, vision in the loop: set "
+                    "sensor = [\"vision\"]")
+    try:
+        specs = fault_values(doc)[1:]
+        check_faults(parse_faults(specs), default_rig().names, default_layout().names)
+    except ConfigError as exc:  # the fault parser's words are irtrack-run's (--fault ...)
+        message = str(exc).removeprefix("--faults ").removeprefix("--fault ")
+        raise _fail(src, f"[axes] fault {message.removeprefix('fault ')}") from None
 
 
 def _validate_parameter_values(doc: dict, src: str) -> None:
@@ -381,7 +466,7 @@ def _validate_scenario(doc: dict, src: str) -> None:
 def describe(campaign: Campaign) -> str:
     """One line: name, runs, axes sizes."""
     axes = campaign.doc["axes"]
-    parts = [f"{k} {len(v)}" for k, v in axes.items()]
+    parts = [f"{k} {len(campaign.faults) if k == 'fault' else len(v)}" for k, v in axes.items()]
     draws = campaign.doc.get("draws", {}).get("n")
     if draws:
         parts.append(f"plant draws {draws}")

@@ -11,8 +11,9 @@ improvement is the mean over its cells. Tables (means with 95 % t intervals over
 Written beside the results file (``<stem>.report.md``, ``<stem>.report.json``) with PNG plots
 of each plant's improvement against backlash width and servo bandwidth when those vary
 (``<stem>.improvement_vs_backlash.png``, ``<stem>.improvement_vs_servo_hz.png``), the
-idealisations of the simulation stated in both. ``verify`` re-runs a seeded sample of rows
-through task.run_task and compares every figure with the file's.
+idealisations of the simulation stated in both. A campaign with a fault axis has its own
+tables and plot (fault_report). ``verify`` re-runs a seeded sample of rows through
+task.run_task and compares every figure with the file's.
 """
 
 from __future__ import annotations
@@ -23,9 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from irtrack.closedloop.over_seeds import mean_ci95
+from irtrack.closedloop.sweep import fault_report
 from irtrack.closedloop.sweep.campaign import Campaign
 from irtrack.closedloop.sweep.store import read_results
-from irtrack.closedloop.sweep.task import FIGURES, run_task
+from irtrack.closedloop.sweep.task import figures_of, run_task
 from irtrack.errors import ConfigError
 from irtrack.files import atomic_write, write_json
 
@@ -185,6 +187,11 @@ def _wrap(text: str, width: int) -> list[str]:
     return lines + [line]
 
 
+def _same(a, b) -> bool:
+    return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a)
+                      and math.isnan(b))
+
+
 def verify_rows(campaign: Campaign, rows: list[dict], n: int, seed: int = 0) -> dict:
     """Run n rows (a seeded sample) again; every figure must equal the file's (NaN = NaN)."""
     rng = np.random.default_rng(seed)
@@ -193,11 +200,11 @@ def verify_rows(campaign: Campaign, rows: list[dict], n: int, seed: int = 0) -> 
     for i in pick:
         old = rows[i]
         new = run_task(campaign, old["index"])
-        for name in FIGURES:
-            a, b = float(old[name]), float(new[name])
-            if not (a == b or (math.isnan(a) and math.isnan(b))):
+        for name in figures_of(campaign):
+            a, b = old[name], new[name]
+            if not _same(a, b):
                 bad.append(f"{old['key']}: {name} {a!r} -> {b!r}")
-                if math.isfinite(a) and math.isfinite(b):
+                if isinstance(a, float) and isinstance(b, float) and math.isfinite(a - b):
                     worst = max(worst, abs(a - b))
     indices = [rows[i]["index"] for i in pick]
     if bad:
@@ -216,11 +223,12 @@ def write_report(path: str | Path, verify: int = 3) -> tuple[list[Path], str, di
         raise ConfigError(f"{path} holds no irtrack-sweep rows; give the --out of a sweep")
     rows = table.to_pylist()
     campaign = Campaign.from_doc(doc, str(path))
-    summary = summarise(rows)
+    faults = campaign.has_faults
+    summary = fault_report.summarise(rows) if faults else summarise(rows)
     verified = verify_rows(campaign, rows, verify) if verify else None
     if verified is not None:
         summary["verification"] = verified
-    text = render_text(summary, campaign.name)
+    text = (fault_report.render_text if faults else render_text)(summary, campaign.name)
     stem = path.with_suffix("")
     written = []
     md = Path(f"{stem}.report.md")
@@ -234,6 +242,11 @@ def write_report(path: str | Path, verify: int = 3) -> tuple[list[Path], str, di
     write_json(js, {"campaign": campaign.name, "results": str(path), **summary}, "report",
                inputs=[path])
     written.append(js)
+    if faults:
+        png = Path(f"{stem}.{fault_report.PLOT_NAME}.png")
+        if fault_report.plot_degradation(summary, rows, png):
+            written.append(png)
+        return written, text, verified
     for column, label, name in PLOTS:
         png = Path(f"{stem}.{name}.png")
         if plot_improvement(rows, column, label, png):

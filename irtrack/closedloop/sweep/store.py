@@ -5,7 +5,9 @@ another campaign: its fingerprint is in the file's metadata), collects new rows 
 (a run already there is kept once: runs are pure, a duplicate is the same row) and ``flush``es
 the whole table, sorted by run index, through irtrack.files.atomic_write: the file on disk is
 always a complete, readable Parquet file (the old one or the new one), so a killed sweep keeps
-every row flushed before it died. Flushes are throttled to one per ``flush_s``.
+every row flushed before it died. Flushes are throttled to one per ``flush_s``. The columns are
+the campaign's (``schema(campaign)``: task.columns, and for a campaign with a fault axis the
+columns measured against the nominal run, which the table assembles: fault_rows).
 """
 
 from __future__ import annotations
@@ -17,15 +19,22 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from irtrack.closedloop.sweep import fault_rows
 from irtrack.closedloop.sweep.campaign import Campaign
-from irtrack.closedloop.sweep.task import COLUMNS
+from irtrack.closedloop.sweep.task import columns
 from irtrack.errors import ConfigError
 from irtrack.files import atomic_write, check_output
 
 _TYPES = {"str": pa.string(), "int": pa.int64(), "float": pa.float64(), "bool": pa.bool_()}
-SCHEMA = pa.schema([(name, _TYPES[kind]) for name, kind in COLUMNS])
 META_CAMPAIGN = b"irtrack.campaign"
 META_FINGERPRINT = b"irtrack.fingerprint"
+
+
+def schema(campaign: Campaign) -> pa.Schema:
+    """The results file's columns for this campaign (a "?" kind is nullable, as every Arrow
+    field is)."""
+    cols = columns(campaign) + (fault_rows.RELATIVE if campaign.has_faults else [])
+    return pa.schema([(name, _TYPES[kind.rstrip("?")]) for name, kind in cols])
 
 
 def read_results(path: str | Path) -> tuple[pa.Table, dict | None]:
@@ -55,6 +64,8 @@ class ResultStore:
                  inputs=()) -> None:
         self.path = check_output(path, "--out", inputs)
         self.campaign = campaign
+        self.schema = schema(campaign)
+        self._task_columns = [name for name, _ in columns(campaign)]
         self.flush_s = float(flush_s)
         self.rows: dict[int, dict] = {}
         self._dirty = False
@@ -73,11 +84,11 @@ class ResultStore:
                 f"--out {self.path} holds {what} ({theirs[:12] or 'no fingerprint'}), not this"
                 f" campaign '{self.campaign.name}' ({self.campaign.fingerprint[:12]}); give "
                 "another --out (a results file resumes only the campaign that wrote it)")
-        missing = [n for n in SCHEMA.names if n not in table.column_names]
+        missing = [n for n in self.schema.names if n not in table.column_names]
         if missing:
             raise ConfigError(f"--out {self.path} lacks the columns {missing}; give another "
                               "--out")
-        for row in table.select(SCHEMA.names).to_pylist():
+        for row in table.select(self._task_columns).to_pylist():  # the tasks' rows
             self.rows[int(row["index"])] = row
 
     @property
@@ -109,8 +120,11 @@ class ResultStore:
         return True
 
     def table(self) -> pa.Table:
-        """All rows, sorted by run index, with the campaign in the metadata."""
+        """All rows, sorted by run index, with the campaign in the metadata (and, with a fault
+        axis, each row's degradation against its nominal run: fault_rows.with_degradation)."""
         rows = [self.rows[i] for i in sorted(self.rows)]
+        if self.campaign.has_faults:
+            rows = fault_rows.with_degradation(rows)
         meta = {META_CAMPAIGN: json.dumps(self.campaign.doc, sort_keys=True).encode(),
                 META_FINGERPRINT: self.campaign.fingerprint.encode()}
-        return pa.Table.from_pylist(rows, schema=SCHEMA.with_metadata(meta))
+        return pa.Table.from_pylist(rows, schema=self.schema.with_metadata(meta))

@@ -5,7 +5,9 @@ campaign, fingerprint), every setting (controller and its options, omega, distur
 sensor, seeds, plant and sensor parameters) and its figures over the steady window
 (cases.figures: RMS, W_b, L_b mean and per channel in mm; measurement age in s; held
 samples; share of saturated commands; the identified static gain and backlash; the online
-model's final |G11|). Nothing in it depends on where or when it ran: the same (campaign,
+model's final |G11|): ``columns(campaign)``. A campaign with a fault axis runs
+fault_campaign.run_fault instead and has that campaign's figures (fault_rows). Nothing in a
+row depends on where or when it ran: the same (campaign,
 index) gives the same row on any worker, retried or duplicated (floats bit for bit, on
 workers with single-threaded BLAS, which Dask's nannies set up).
 
@@ -21,15 +23,17 @@ import math
 
 import numpy as np
 
+from irtrack.closedloop import fault_campaign
 from irtrack.closedloop.cases import figures, identification_for, run_with
 from irtrack.closedloop.factories import CONTROLLERS, SENSORS
 from irtrack.closedloop.identification import Identification, identify
 from irtrack.closedloop.loop import CONTROLLED
+from irtrack.closedloop.sweep import fault_rows
 from irtrack.closedloop.sweep.build import SensorSettings, plant_and_sensor, plant_columns
-from irtrack.closedloop.sweep.campaign import Campaign, Run
+from irtrack.closedloop.sweep.campaign import NO_FAULT, Campaign, Run
 from synthetic_data.plant import PlantParams
 
-# (name, kind): kind in str | int | float | bool
+# (name, kind): kind in str | int | float | bool, "?" = may be null
 IDENTITY = [("index", "int"), ("key", "str"), ("cell", "str"), ("plant", "str"),
             ("campaign", "str"), ("controller", "str"), ("factory", "str"),
             ("controller_options", "str"), ("omega_rad_s", "float"), ("disturbed", "bool"),
@@ -47,6 +51,17 @@ METRICS = [(n, "float") for n in (
     ("held_samples", "int")]
 COLUMNS = IDENTITY + PLANT + METRICS
 FIGURES = [n for n, _ in METRICS]
+FAULT_COLUMNS = IDENTITY + fault_rows.IDENTITY + PLANT + fault_rows.METRICS
+
+
+def columns(campaign: Campaign) -> list[tuple[str, str]]:
+    """(name, kind) of the row of a run of this campaign, in order."""
+    return FAULT_COLUMNS if campaign.has_faults else COLUMNS
+
+
+def figures_of(campaign: Campaign) -> list[str]:
+    """The columns a run measures (compared when a row is run again)."""
+    return [n for n, _ in (fault_rows.METRICS if campaign.has_faults else METRICS)]
 
 _IDENTIFIED: dict[tuple, Identification] = {}
 
@@ -67,6 +82,8 @@ def run_task(campaign: Campaign, index: int) -> dict:
     run = campaign.run(index)
     params, settings = plant_and_sensor(dict(run.parameters))
     scenario = campaign.scenario(run)
+    if campaign.has_faults:
+        return _fault_row(campaign, run, params, scenario)
     ident = identification(run, params, settings, scenario)
     ctrl = CONTROLLERS[run.factory](params, ident, scenario.seed, **dict(run.options))
     sensor = (settings.sensor(scenario.seed) if run.sensor == "model"
@@ -76,12 +93,7 @@ def run_task(campaign: Campaign, index: int) -> dict:
     steady = result.t_s >= scenario.settle_s
     u = result.u_deg[steady][:, list(CONTROLLED)]
     row = {
-        "index": run.index, "key": run.key, "cell": run.cell, "plant": run.plant,
-        "campaign": campaign.name, "controller": run.controller, "factory": run.factory,
-        "controller_options": json.dumps(dict(run.options), sort_keys=True),
-        "omega_rad_s": run.omega_rad_s, "disturbed": run.disturbed, "sensor": run.sensor,
-        "seed": run.seed, "setup_seed": run.setup_seed, "replicate": run.replicate,
-        "plant_draw": run.draw,
+        **_identity(campaign, run),
         **plant_columns(params, settings if run.sensor == "model" else None),
         "rms_mm": fig.rms_mm, "W_b_mm": fig.W_b_mm, "L_b_mm": fig.L_b_mm,
         "mean_age_s": fig.mean_age_s, "max_age_s": fig.max_age_s,
@@ -97,6 +109,24 @@ def run_task(campaign: Campaign, index: int) -> dict:
     return {name: _typed(row[name], kind) for name, kind in COLUMNS}
 
 
+def _identity(campaign: Campaign, run: Run) -> dict:
+    return {
+        "index": run.index, "key": run.key, "cell": run.cell, "plant": run.plant,
+        "campaign": campaign.name, "controller": run.controller, "factory": run.factory,
+        "controller_options": json.dumps(dict(run.options), sort_keys=True),
+        "omega_rad_s": run.omega_rad_s, "disturbed": run.disturbed, "sensor": run.sensor,
+        "seed": run.seed, "setup_seed": run.setup_seed, "replicate": run.replicate,
+        "plant_draw": run.draw}
+
+
+def _fault_row(campaign: Campaign, run: Run, params: PlantParams, scenario) -> dict:
+    """The row of a run of a fault axis: fault_campaign.run_fault's figures (fault_rows)."""
+    measured = fault_campaign.run_fault(scenario, params, run.fault, dict(run.options))
+    row = {**_identity(campaign, run), "fault": run.fault or NO_FAULT,
+           **plant_columns(params, None), **measured}
+    return {name: _typed(row[name], kind) for name, kind in FAULT_COLUMNS}
+
+
 def _final_g11(ctrl) -> float:
     """Mean |diag G11| (mm/deg) of the controller's online model at the end, NaN without one."""
     inner = getattr(ctrl, "inner", ctrl)
@@ -107,6 +137,8 @@ def _final_g11(ctrl) -> float:
 
 
 def _typed(value, kind: str):
+    if kind.endswith("?"):
+        return None if value is None else _typed(value, kind[:-1])
     if kind == "float":
         return float(value)
     if kind == "int":
