@@ -7,14 +7,17 @@ Streams NatNet 3.1 on 127.0.0.1 by default (--address, --command-port 1510, --da
 1511; --multicast for a multicast group): a marker set named after the scene (its markers
 in scene order, metres, NaN where unknown), labeled markers with ids, the unlabeled points
 and the wing box as a rigid body (F_B). Frame numbers are the dataset's own. Runs until
-Ctrl-C (or --duration-s); bad input prints one line and exits with status 2.
+Ctrl-C or SIGTERM (or --duration-s), then prints its summary and exits 0; stopped before it
+serves, it prints one line and exits 130 / 143. Bad input (a usage error, a bad value, an
+address or port it cannot bind) prints one line and exits with status 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import logging
-import signal
+import math
 import sys
 import threading
 import time
@@ -22,15 +25,22 @@ import warnings
 from pathlib import Path
 
 from irtrack.errors import ConfigError, FrameError, IrtrackError
-from irtrack.files import load_toml
+from irtrack.files import interrupt_status, interrupt_word, load_toml, sigterm_as_interrupt
 
 PROG = "irtrack-serve"
+MAX_FPS = 100_000.0  # frame rates above this are a typo, not a camera
+MAX_WATCHDOG_S = 60.0  # the servos held longer than this on a lost link are not safe
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, not the usage block
+        self.exit(2, f"{PROG}: error: {message} (see {PROG} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
     from irtrack.natnet.server import DEFAULT_MULTICAST_GROUP
 
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog=PROG, description="Stream irtrack's tracking over NatNet (Motive's protocol):"
         " a recorded dataset tracked at its frame rate, or the simulated wing as hardware in"
         " the loop, driven by servo commands over UDP.")
@@ -91,20 +101,31 @@ def _check(args) -> None:
         port = getattr(args, name)
         if not 0 <= port <= 65535:
             raise ConfigError(f"--{name.replace('_', '-')} {port}: expected a port 0..65535")
-    if args.duration_s is not None and not args.duration_s > 0:
-        raise ConfigError(f"--duration-s {args.duration_s}: expected > 0 s")
-    if args.fps is not None and not args.fps > 0:
-        raise ConfigError(f"--fps {args.fps}: expected a frame rate > 0 Hz")
-    if not args.watchdog_s > 0:
-        raise ConfigError(f"--watchdog-s {args.watchdog_s}: expected > 0 s")
+    if args.duration_s is not None and not (math.isfinite(args.duration_s)
+                                            and args.duration_s > 0):
+        raise ConfigError(f"--duration-s {args.duration_s}: expected a finite number > 0 s (or"
+                          " drop it to serve until Ctrl-C)")
+    if args.fps is not None and not (math.isfinite(args.fps) and 0 < args.fps <= MAX_FPS):
+        raise ConfigError(f"--fps {args.fps}: expected a frame rate > 0 and <= {MAX_FPS:g} Hz,"
+                          " e.g. --fps 250")
+    if not (math.isfinite(args.watchdog_s) and 0 < args.watchdog_s <= MAX_WATCHDOG_S):
+        raise ConfigError(f"--watchdog-s {args.watchdog_s}: expected > 0 s and <="
+                          f" {MAX_WATCHDOG_S:g} s")
+    if not 0 <= args.seed < 2**63:
+        raise ConfigError(f"--seed {args.seed}: expected an integer >= 0")
+    if args.multicast is not None:
+        check_multicast_group(args.multicast, "--multicast")
 
 
-class _Stop(Exception):
-    """SIGTERM: stop as Ctrl-C does."""
-
-
-def _on_sigterm(signum, frame):
-    raise _Stop
+def check_multicast_group(group: str, option: str) -> None:
+    """ConfigError unless `group` is an IPv4 multicast address (224.0.0.0 - 239.255.255.255)."""
+    try:
+        ok = ipaddress.ip_address(group).version == 4 and ipaddress.ip_address(group).is_multicast
+    except ValueError:
+        ok = False
+    if not ok:
+        raise ConfigError(f"{option} {group!r}: expected an IPv4 multicast group (224.0.0.0 to"
+                          " 239.255.255.255), e.g. 239.255.42.99")
 
 
 def _until(deadline: float | None):
@@ -146,7 +167,7 @@ def serve_dataset(args) -> int:
                 server.send(frame)
                 if stopped():
                     break
-        except (KeyboardInterrupt, _Stop):
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the normal end of a server
             pass
         st = replay.stats
         if not args.quiet:
@@ -183,7 +204,7 @@ def serve_plant(args) -> int:
                   f" watchdog {args.watchdog_s:g} s; Ctrl-C stops", flush=True)
         try:
             hil.run(server, stop, args.duration_s)
-        except (KeyboardInterrupt, _Stop):
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the normal end of a server
             pass
         finally:
             stop.set()
@@ -204,11 +225,8 @@ def _one_line_warning(message, category, filename, lineno, line=None) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    previous = warnings.formatwarning, signal.getsignal(signal.SIGTERM)
+    previous = warnings.formatwarning
     warnings.formatwarning = _one_line_warning
-    main_thread = threading.current_thread() is threading.main_thread()
-    if main_thread:  # signals reach the main thread only
-        signal.signal(signal.SIGTERM, _on_sigterm)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter(f"{PROG}: %(message)s"))
     log = logging.getLogger("irtrack")
@@ -216,21 +234,23 @@ def main(argv: list[str] | None = None) -> int:
     log.addHandler(handler)
     log.setLevel(logging.INFO)
     try:
-        return _main(argv)
-    except (KeyboardInterrupt, _Stop):
-        print(f"{PROG}: stopped", file=sys.stderr)
-        return 0
+        with sigterm_as_interrupt():
+            return _main(argv)
+    except KeyboardInterrupt as exc:  # before serving (once serving, the summary is printed)
+        print(f"{PROG}: {interrupt_word(exc)} before serving", file=sys.stderr)
+        return interrupt_status(exc)
     finally:
-        warnings.formatwarning = previous[0]
-        if main_thread:
-            signal.signal(signal.SIGTERM, previous[1])
+        warnings.formatwarning = previous
         log.removeHandler(handler)
         log.setLevel(level)
 
 
 def _main(argv: list[str] | None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
+        return int(exc.code or 0)
     dataset = [f"--{k}" for k in ("frames", "calibration", "scene") if getattr(args, k)]
     try:
         _check(args)
@@ -239,15 +259,29 @@ def _main(argv: list[str] | None) -> int:
                 return _fail(f"--plant simulates its own cameras; drop {', '.join(dataset)}")
             return serve_plant(args)
         if not dataset:
-            parser.print_usage(sys.stderr)
             return _fail("nothing to serve: give --frames DIR --calibration CAL --scene SCENE,"
-                         " or --plant")
+                         f" or --plant (see {PROG} --help)")
         missing = [f"--{k}" for k in ("frames", "calibration", "scene") if not getattr(args, k)]
         if missing:
             return _fail(f"a dataset needs {' and '.join(missing)} too")
         return serve_dataset(args)
     except IrtrackError as exc:
         return _fail(str(exc))
+    except OSError as exc:  # an address or port that cannot be bound, an unreadable input
+        return _fail(_os_error(exc, args))
+
+
+def _os_error(exc: OSError, args) -> str:
+    """One line for an OSError: which address or file, and what to do."""
+    if exc.filename:
+        return (f"cannot read {exc.filename}: {exc.strerror or exc}; check the path and its"
+                " permissions")
+    ports = f"ports {args.command_port}, {args.data_port}" + (
+        f", {args.servo_port}" if args.plant else "")
+    return (f"cannot serve on {args.address} ({ports}"
+            + (f", multicast {args.multicast}" if args.multicast else "")
+            + f"): {exc.strerror or exc}; give an address of this machine and free ports"
+            " (0 = any free port)")
 
 
 if __name__ == "__main__":
