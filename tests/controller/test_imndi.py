@@ -17,6 +17,7 @@ from controller import (
 from ._plants import K_STATIC, run_linear
 
 
+@pytest.mark.slow
 def test_literal_imndi_tracks_known_linear_plant():
     """Paper defaults (N = 50, gamma = 0.99995, kp = 22.5, kd = 1.5) on a first-order 2x2 plant:
     RMS error 0.363 mm on a 4 mm, 3 rad/s sine (the designed error dynamics kp dt = 0.375 lag it);

@@ -65,6 +65,7 @@ def test_inplace_update_agrees_with_pure_function():
     np.testing.assert_allclose(mdl.cov, cov, rtol=1e-12, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_no_excitation_for_a_million_steps_keeps_covariance_finite():
     """10^6 updates with a zero regressor at gamma = 0.99995: without the cap Cov would grow by
     e^50; with it trace(Cov) stays at trace(Cov0) = 2e3 exactly (measured 2000.0)."""
