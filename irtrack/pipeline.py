@@ -18,7 +18,9 @@
 keeps the per-set host cost low by touching only arrays of (n_cams, n_markers), the
 per-point geometry in compiled kernels (irtrack.track_kernels), and builds the
 per-camera Detections only when a caller asks for them. Per-stage host times are
-returned with every result.
+returned with every result. Work of a set that only the next set uses (a refreshed
+camera's levels) is left for `Tracker.finish_set`, which a real-time caller runs after it
+has sent the set's result; `process` runs it first when the caller did not.
 """
 
 from __future__ import annotations
@@ -233,6 +235,13 @@ class Tracker:
             raise ConfigError(f"cannot exclude camera(s) {unknown}: not in the rig"
                               f" ({', '.join(self.arrays.names)})")
         self.excluded = frozenset(names)
+
+    def finish_set(self) -> None:
+        """The last set's work that no result of that set depends on, only the next set
+        (the levels of a tile-window refresh, tracker_inputs.FrameInputs.finish_set): for a
+        caller to run once it has the set's result, off its latency. Optional: the next
+        `process` runs it first, with the same results either way."""
+        self.inputs.finish_set()
 
     def _predicted_pixels(self, expected: np.ndarray) -> np.ndarray | None:
         """(n_cams, n_markers, 2) projected expectations [px], NaN where none; None when

@@ -114,6 +114,13 @@ class FrameInputs:
                                  f" Detections, found {type(item).__name__}")
         return _given(out)
 
+    def finish_set(self) -> None:
+        """The detectors' work of the last set that only the next set uses (the levels of
+        a tile-window refresh: ObjectWindowTracker.finish_set); the next `observe` does it
+        first when not called."""
+        if self.tile_windows is not None:
+            self.tile_windows.finish_set()
+
     def _kw(self) -> dict:
         return {} if self.detector is None else {"config": self.detector}
 

@@ -16,10 +16,23 @@ vision error against the plant's truth (mm RMS), labeled fraction, mean reprojec
 Set-up work (the calibration, the baseline recording, compiling numba's kernels, the
 controller's identification) happens before the loop; `rtf` and `wall_s` time the loop alone,
 from the first camera frame to the end.
+
+The measured host latency (latency_ms_p50 / _p99, over every frame set the host measured,
+the run's first, which acquires the wing, included) is the wall-clock time of
+VisionSensor._measure: from the frame set's images to its z, i.e. detection (the tracking
+windows, a full search when one is due, the periodic refresh's scan), undistortion,
+correspondence, triangulation, labeling, the Kalman filters, the body frame and z. It leaves
+out what comes before (rendering the images) and what comes after z is out: the tracker's
+work for the next set (Tracker.finish_set: a refreshed camera's levels), the per-set figures,
+the recording's logging and the camera monitor. Python's garbage collector does not run
+within that span (its collections fall between sets), and the objects built during set-up
+are frozen out of its collections for the run (gc.freeze). It is reported, never fed back
+into the simulation (unless the latency model is "measured").
 """
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -257,7 +270,12 @@ def run_vision_case(scenario, params=None, rrd: Path | None = None, spawn: bool 
     sensor = make_vision_sensor(scenario, recorder)
     with note_if_slow("compiling the plant's kernel (first run only) ...", after_s=1.0):
         warm_up_plant(params)
-    fig, result = run_case(scenario, params, sensor=sensor)
+    gc.collect()  # set-up garbage gone, then the survivors kept out of the run's collections
+    gc.freeze()
+    try:
+        fig, result = run_case(scenario, params, sensor=sensor)
+    finally:
+        gc.unfreeze()
     end = time.perf_counter()
     wall = end - (sensor.first_observe_s or end)
     vis = vision_figures(sensor, result, wall, scenario.total_s)

@@ -22,7 +22,10 @@ Per camera frame (250 FPS):
 The z reported is that of the markers measured in the frame set (one the tracker only
 bridged by its prediction is reported as not measured).
 Simulated time never reads the host's clock unless asked to: the host times are measured
-and reported beside the modelled ones.
+and reported beside the modelled ones. The host time of a set (`host_s`) spans the images
+to z, no more, no less (`VisionSensor._measure`): detection, correspondence, triangulation,
+labeling, the Kalman filters, the body frame and z; not the rendering, the tracker's work
+for the next set (`Tracker.finish_set`), the figures, the recording or the camera monitor.
 
 A camera can be darkened from a given time on (`dark_cameras`), to show that the
 loop keeps running on the cameras that remain. Faults (faults.FaultSchedule) are applied where
@@ -35,6 +38,7 @@ every camera's reprojection residuals; a camera found out of its calibration is 
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -362,11 +366,10 @@ class VisionSensor:
         if self.first_observe_s is None:
             self.first_observe_s = t_render
         frames = self._darken(self._frames(frame, t_mid_s, z_true_mm, faulty=True), t_mid_s)
-        t0 = time.perf_counter()
-        self.render_s.append(t0 - t_render)
-        result = self.tracker.process(frames, t_mid_s)
-        host_s = time.perf_counter() - t0
+        self.render_s.append(time.perf_counter() - t_render)
+        z_mm, result, host_s = self._measure(frames, t_mid_s)
         self.host_s.append(host_s)
+        self.tracker.finish_set()  # the next set's levels, after z is out
         self.labeled_fraction.append(float(np.mean(result.measured)))
         self.reprojection_px.append(float(np.nanmean(result.reproj_px))
                                     if np.any(np.isfinite(result.reproj_px)) else np.nan)
@@ -380,7 +383,26 @@ class VisionSensor:
         delay_s = self.exposure_s / 2 + tm.transfer_s + processing
         if self.health is not None:
             self._check_health(result, frames, t_mid_s + delay_s)
-        return SensorSample(self._measured_z_mm(result), delay_s)
+        return SensorSample(z_mm, delay_s)
+
+    def _measure(self, frames: list, t_mid_s: float) -> tuple[np.ndarray, FrameResult, float]:
+        """The frame set's z (12,) mm, the tracker's result and the host time [s] from the
+        images to z: detection, correspondence, triangulation, labeling, the Kalman filters,
+        the body frame and z (`Tracker.process` and `_measured_z_mm`), nothing before
+        (rendering) or after (`Tracker.finish_set`, the figures, the recording, the camera
+        monitor). Python's cyclic garbage collector is held off for that span: a collection
+        that falls due in it runs at the first allocation after it, between sets."""
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            t0 = time.perf_counter()
+            result = self.tracker.process(frames, t_mid_s)
+            z_mm = self._measured_z_mm(result)
+            host_s = time.perf_counter() - t0
+        finally:
+            if collecting:
+                gc.enable()
+        return z_mm, result, host_s
 
     def _measured_z_mm(self, result: FrameResult) -> np.ndarray:
         """z (12,) mm from the markers measured in this frame set: a marker the tracker only

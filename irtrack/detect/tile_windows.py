@@ -27,7 +27,11 @@ previous set is lost or ambiguous, and a refresh of each camera every `full_fram
 sets, staggered (camera c at sets k with (k + c * period // n_cams) % period == 0), so no
 single set pays for all cameras at once: its levels estimated again, and its tiles
 scanned for opened bright pixels its windows' blobs do not explain (tens of
-microseconds), which only then calls for its full search. A marker a camera does not see
+microseconds), which only then calls for its full search. The levels of a refreshed camera
+that is not searched are first used by the next set, so their estimate (a median over the
+camera's tile pixels, ~0.1 ms) is left to `finish_set`, which a caller runs once the set's
+result is out (the next `step` runs it first when the caller did not): the same detections,
+off the set's latency. A marker a camera does not see
 (out of the LED's cone, occluded) does not force a full search every set: it is looked
 for again at the next periodic refresh. Every set is then the cost of its windows, bar
 the few that lose a marker.
@@ -205,6 +209,9 @@ class ObjectWindowTracker(WindowPolicy):
             tiles hold light its windows do not explain (markers that reappear near their
             prediction are found by the windows anyway; the refresh is for far-off ones).
         n_refresh: refreshes so far (n_full_frame: full searches).
+        pending_levels: the cameras refreshed in the last set (and not searched), whose
+            levels `finish_set` estimates from that set's frames; `levels` holds theirs
+            from before until then.
         threads: threads of the window kernel (detect_tile_windows; default 1).
         warm_start: a blob found by its window in the last set starts the imputation of
             its unsent pixels from its model there, moved by the change of the first moment
@@ -224,10 +231,23 @@ class ObjectWindowTracker(WindowPolicy):
     _prior: np.ndarray | None = field(default=None, init=False, repr=False)
     _levels_key: tuple | None = field(default=None, init=False, repr=False)
     _levels_arrays: tuple = field(default=(), init=False, repr=False)
+    _pending: list = field(default_factory=list, init=False, repr=False)  # (c, ObjectFrame)
 
     def __post_init__(self):
         super().__post_init__()
         check_threads(self.threads)
+
+    @property
+    def pending_levels(self) -> tuple[int, ...]:
+        return tuple(c for c, _ in self._pending)
+
+    def finish_set(self) -> None:
+        """The work of the last set whose result only the next set uses: the levels of
+        the cameras it refreshed without searching them, estimated from that set's frames.
+        Nothing to do when the next `step` is already under way (it calls this first)."""
+        for c, frame in self._pending:
+            self.levels[c] = object_frame_levels(frame, self.config)
+        self._pending.clear()
 
     def _search(self, ts: TileSet, cameras: list[int]) -> dict[int, Detections]:
         """Full search of `cameras`, their levels estimated afresh (the compiled search
@@ -279,6 +299,7 @@ class ObjectWindowTracker(WindowPolicy):
         if len(frames) != n:
             raise FrameError(f"expected {n} object frames (cameras {self.cameras}), found"
                              f" {len(frames)}")
+        self.finish_set()
         ts = tile_set(frames)
         pred = None if predictions_uv_px is None else np.asarray(predictions_uv_px, float)
         n_markers = 0 if pred is None else pred.shape[1]
@@ -304,8 +325,9 @@ class ObjectWindowTracker(WindowPolicy):
         self.seen = win.status == FOUND
         search = set(np.flatnonzero(miss.any(axis=1)).tolist())
         # the periodic refresh, staggered over the cameras (one set never refreshes them
-        # all): the camera's levels, and its full search if its tiles hold light that its
-        # windows do not explain (a marker far from its prediction, a new one, a stray)
+        # all): its full search if its tiles hold light that its windows do not explain (a
+        # marker far from its prediction, a new one, a stray), which estimates its levels
+        # again, or else those levels alone, for the next set (finish_set)
         period = self.full_frame_every
         for c in range(n):
             if (k + (c * period) // n) % period:
@@ -313,7 +335,8 @@ class ObjectWindowTracker(WindowPolicy):
             self.n_refresh += 1
             if c not in search and self._unexplained(ts, win, c):
                 search.add(c)
-            self.levels[c] = object_frame_levels(ts.frames[c], self.config)
+            if c not in search:
+                self._pending.append((c, ts.frames[c]))
         search = sorted(search)
         searched = self._search(ts, search) if search else {}
         for c in search:
