@@ -247,6 +247,13 @@ def main(argv=None) -> int:
                 print(f"figures: step {name} failed", file=sys.stderr)
                 return 1
             print(f"figures: {name} took {time.perf_counter() - t0:.0f} s", flush=True)
+    missing = [name for name in _steps() if not (OUT / f"{name}.json").is_file()
+               and not (OUT / f"{name}.txt").is_file()]
+    if missing:  # the block would lose figures that the README has now
+        print(f"figures: no output yet of {', '.join(missing)} in {OUT}: run"
+              f" `python scripts/figures.py --only {' '.join(missing)}` first; the README is"
+              " unchanged", file=sys.stderr)
+        return 2
     write_readme(render())
     print(f"figures: wrote the figures block of {README}")
     return 0
