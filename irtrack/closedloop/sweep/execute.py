@@ -2,10 +2,13 @@
 
 Each run not yet in ``out`` (store.ResultStore) is one task, ``task.run_task(campaign, index)``,
 named by the campaign's fingerprint and the index, so that the scheduler never holds the same
-run twice; the client collects the rows as they complete and the store writes them. How it
+run twice, and submitted interleaved over the runs' set-ups (``submission_order``); the client
+collects the rows as they complete and the store writes them. How it
 splits on a cluster: the scheduler hands the tasks to whichever workers are free; the workers
-share nothing but the campaign they are sent with each task (no files, no state between
-tasks beyond their own identification cache); the client's Parquet writer is the only sink.
+share nothing but the campaign they are sent with each task (no state between tasks beyond
+their own identification cache; no files, but for a vision set-up's rig calibration, which a
+worker reads from runs/calibration/ when one on the same disk made it, else makes); the
+client's Parquet writer is the only sink.
 A worker that dies takes its running task with it; the scheduler runs that task again on
 another worker (Dask's nanny restarts the dead one) and, the run being pure, its row is the
 same. The cluster is a LocalCluster of single-threaded worker processes on 127.0.0.1 (one per
@@ -168,10 +171,27 @@ def _completed(client, pending, no_workers_s: float | None = None):
         time.sleep(0.2)
 
 
+def submission_order(campaign: Campaign, todo: list[int]) -> list[int]:
+    """The runs to do, interleaved over their set-ups (set-up seed): the first run of every
+    set-up, then the second of every set-up, ... The scheduler hands tasks out in this order, so
+    the first workers make different set-ups at once (a vision set-up's calibration from wand
+    frames takes tens of seconds and is shared through its file) rather than all the same."""
+    position: dict[int, int] = {}  # set-up seed -> its place in the campaign's order
+    count: dict[int, int] = {}  # set-up seed -> runs of it ranked so far
+    ranked = []
+    for i in todo:
+        setup = campaign.run(i).setup_seed
+        position.setdefault(setup, len(position))
+        ranked.append((count.get(setup, 0), position[setup], i))
+        count[setup] = count.get(setup, 0) + 1
+    return [i for *_, i in sorted(ranked)]
+
+
 def _collect(client, campaign: Campaign, todo: list[int], store: ResultStore,
              summary: SweepSummary, progress: bool, on_row) -> None:
     from dask.distributed import as_completed
 
+    todo = submission_order(campaign, todo)
     tag = campaign.fingerprint[:12]
     keys = [f"irtrack-run-{tag}-{i}" for i in todo]
     futures = client.map(run_task, [campaign] * len(todo), todo, key=keys, retries=1)

@@ -178,7 +178,7 @@ def plot_degradation(summary: dict, rows: list[dict], path: Path) -> bool:
                   "(mean, 95 % interval; grey: each run; filled: transient, hollow: lasting)")
     seeds = max(len(e["seeds"]) for e in entries)
     ax.set_title(f"Cost of each fault over {seeds} seeds")
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
 
     def save(tmp: Path) -> None:

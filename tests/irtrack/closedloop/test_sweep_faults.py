@@ -15,7 +15,7 @@ from irtrack.closedloop.over_seeds import mean_ci95
 from irtrack.closedloop.scenario import Scenario
 from irtrack.closedloop.sweep import fault_report
 from irtrack.closedloop.sweep.campaign import Campaign, load_campaign, load_doc
-from irtrack.closedloop.sweep.execute import run_sweep
+from irtrack.closedloop.sweep.execute import run_sweep, submission_order
 from irtrack.closedloop.sweep.fault_rows import with_degradation
 from irtrack.closedloop.sweep.report import verify_rows, write_report
 from irtrack.closedloop.sweep.store import ResultStore
@@ -48,6 +48,16 @@ def test_the_faults_campaign_is_irtrack_runs_fault_campaign_over_three_seeds():
         "imndi", 3.0, "vision", True, ())
     assert (s.total_s, s.disturbance_on_s, s.disturbance_off_s) == (default.total_s, third,
                                                                      2 * third)
+
+
+def test_runs_are_submitted_interleaved_over_their_set_ups():
+    """The first tasks the workers take make different set-ups (a rig calibration each, shared
+    through its file), not the same one at once; every run once."""
+    c = load_campaign("faults")
+    order = submission_order(c, list(range(c.n_runs)))
+    assert sorted(order) == list(range(c.n_runs))
+    assert [c.run(i).setup_seed for i in order[:6]] == [0, 1, 2, 0, 1, 2]
+    assert submission_order(c, [5, 20, 21, 30]) == [5, 20, 30, 21]
 
 
 def test_campaigns_without_a_fault_axis_keep_their_fingerprint():
