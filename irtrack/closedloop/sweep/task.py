@@ -7,9 +7,9 @@ sensor, seeds, plant and sensor parameters) and its figures over the steady wind
 samples; share of saturated commands; the identified static gain and backlash; the online
 model's final |G11|): ``columns(campaign)``. A campaign with a fault axis runs
 fault_campaign.run_fault instead and has that campaign's figures (fault_rows). Nothing in a
-row depends on where or when it ran: the same (campaign,
-index) gives the same row on any worker, retried or duplicated (floats bit for bit, on
-workers with single-threaded BLAS, which Dask's nannies set up).
+row depends on where or when it ran: the same (campaign, index) gives the same row on any
+worker, retried or duplicated (floats bit for bit, on workers with single-threaded BLAS,
+which Dask's nannies set up).
 
 Identification (the FF map and the backlash width, identification.identify through a sensor
 of the run's kind and set-up seed) is cached per worker process, keyed by everything it
@@ -62,6 +62,7 @@ def columns(campaign: Campaign) -> list[tuple[str, str]]:
 def figures_of(campaign: Campaign) -> list[str]:
     """The columns a run measures (compared when a row is run again)."""
     return [n for n, _ in (fault_rows.METRICS if campaign.has_faults else METRICS)]
+
 
 _IDENTIFIED: dict[tuple, Identification] = {}
 
