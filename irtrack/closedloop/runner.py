@@ -26,7 +26,10 @@ out what comes before (rendering the images) and what comes after z is out: the 
 work for the next set (Tracker.finish_set: a refreshed camera's levels), the per-set figures,
 the recording's logging and the camera monitor. Python's garbage collector does not run
 within that span (its collections fall between sets), and the objects built during set-up
-are frozen out of its collections for the run (gc.freeze). It is reported, never fed back
+are frozen out of its collections for the run (gc.freeze). The thread runs the span at
+real-time priority where the system allows it (SCHED_FIFO 1; latency_priority says which
+held): on a loaded machine the slow spans were those another process's time slice landed in
+(their wall time far above their CPU time, latency_cpu_ms_*). It is reported, never fed back
 into the simulation (unless the latency model is "measured").
 """
 
@@ -64,8 +67,12 @@ class VisionFigures:
     """What a vision run reports (JSON keys of `irtrack-run --json`).
 
     latency_ms_p50 / _p99: the host's measured time, images -> z, per frame set (reported,
-    not used unless the latency model is "measured"); delay_ms["processing_p50"] and
-    ["processing_p99"]: the modelled processing the loop used; latency_model: its label;
+    not used unless the latency model is "measured"); latency_cpu_ms_p50 / _p99: the CPU
+    time the host's thread spent in those spans (the rest of a span is time it waited for
+    a CPU that other processes held: the machine's load, not the pipeline);
+    latency_priority: the thread's scheduling in those spans (vision_sensor.SpanPriority);
+    delay_ms["processing_p50"] and ["processing_p99"]: the modelled processing the loop
+    used; latency_model: its label;
     calibration: self_calibration.CalibrationInfo as a dict; camera_events: the cameras found
     out of their calibration ({camera, kind, time_s, residual_px, reported_s, action}).
     """
@@ -75,6 +82,9 @@ class VisionFigures:
     simulated_s: float
     latency_ms_p50: float
     latency_ms_p99: float
+    latency_cpu_ms_p50: float
+    latency_cpu_ms_p99: float
+    latency_priority: str
     render_ms_p50: float
     measurement_rms_error_mm: float
     measurement_rms_error_controlled_mm: float
@@ -89,6 +99,7 @@ class VisionFigures:
 def vision_figures(sensor, result, wall_s: float, simulated_s: float) -> VisionFigures:
     """Latency, vision error vs the plant truth and speed of one run."""
     host_ms = 1e3 * np.asarray(sensor.host_s)
+    cpu_ms = 1e3 * np.asarray(getattr(sensor, "host_cpu_s", sensor.host_s))
     model_ms = 1e3 * np.asarray(sensor.processing_s)
     err = result.frame_z_measured_mm - result.frame_z_true_mm
     ok = np.isfinite(err)
@@ -101,6 +112,10 @@ def vision_figures(sensor, result, wall_s: float, simulated_s: float) -> VisionF
         simulated_s=simulated_s,
         latency_ms_p50=float(np.percentile(host_ms, 50)),
         latency_ms_p99=float(np.percentile(host_ms, 99)),
+        latency_cpu_ms_p50=float(np.percentile(cpu_ms, 50)),
+        latency_cpu_ms_p99=float(np.percentile(cpu_ms, 99)),
+        latency_priority=(sensor.span_priority.label if hasattr(sensor, "span_priority")
+                          else "normal"),
         render_ms_p50=float(1e3 * np.median(sensor.render_s)),
         measurement_rms_error_mm=float(np.sqrt(np.mean(err[ok] ** 2))),
         measurement_rms_error_controlled_mm=float(np.sqrt(np.nanmean(err[:, ci] ** 2))),

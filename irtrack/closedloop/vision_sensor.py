@@ -22,10 +22,14 @@ Per camera frame (250 FPS):
 The z reported is that of the markers measured in the frame set (one the tracker only
 bridged by its prediction is reported as not measured).
 Simulated time never reads the host's clock unless asked to: the host times are measured
-and reported beside the modelled ones. The host time of a set (`host_s`) spans the images
-to z, no more, no less (`VisionSensor._measure`): detection, correspondence, triangulation,
-labeling, the Kalman filters, the body frame and z; not the rendering, the tracker's work
-for the next set (`Tracker.finish_set`), the figures, the recording or the camera monitor.
+and reported beside the modelled ones. The host time of a set (`host_s`; the CPU time of
+the thread in it: `host_cpu_s`) spans the images to z, no more, no less
+(`VisionSensor._measure`): detection, correspondence, triangulation, labeling, the Kalman
+filters, the body frame and z; not the rendering, the tracker's work for the next set
+(`Tracker.finish_set`), the figures, the recording or the camera monitor. In that span the
+thread runs at real-time priority where the system allows it (SpanPriority: SCHED_FIFO 1),
+the collector off: the spikes of a loaded machine were other processes' time slices landing
+in it.
 
 A camera can be darkened from a given time on (`dark_cameras`), to show that the
 loop keeps running on the cameras that remain. Faults (faults.FaultSchedule) are applied where
@@ -40,6 +44,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import os
 import threading
 import time
 from contextlib import contextmanager
@@ -81,6 +86,7 @@ DEFAULT_MOTION = WingMotion(pitch_amplitude_deg=0.3, pitch_frequency_hz=0.7,
 BASELINE_S = 0.2  # the recording of the unmorphed wing before the run [s]
 BASELINE_FRAME0 = 2_000_000  # renderer frame index of its first frame (noise apart from the run)
 LATENCY_STREAM = 0x4C41_54  # seed stream of the latency draws
+SPAN_PRIORITY = 1  # SCHED_FIFO priority of the span images -> z (the lowest real-time one)
 
 
 @dataclass(frozen=True)
@@ -154,6 +160,48 @@ class VisionTiming:
     latency: LatencyModel = field(default_factory=LatencyModel)
 
 
+class SpanPriority:
+    """Real-time scheduling of the calling thread for the span images -> z: SCHED_FIFO at
+    `priority` between `enter` and `leave` (no process of normal priority takes its CPU
+    there; the kernel's real-time throttling, by default, keeps 5 % of each second for
+    them), its normal policy (and nice value) outside. Tried once on construction; `label`
+    says what holds: the policy, or why the thread keeps its own (priority None, a thread
+    not under the normal policy, no permission: CAP_SYS_NICE or RLIMIT_RTPRIO, no such call
+    on this system)."""
+
+    def __init__(self, priority: int | None = SPAN_PRIORITY):
+        self.active = False
+        if priority is None:
+            self.label = "normal (span priority off)"
+        elif not hasattr(os, "sched_setscheduler"):
+            self.label = "normal (no sched_setscheduler on this system)"
+        elif os.sched_getscheduler(0) != os.SCHED_OTHER:
+            self.label = "the thread's own (not the normal policy)"
+        else:
+            lo = os.sched_get_priority_min(os.SCHED_FIFO)
+            hi = os.sched_get_priority_max(os.SCHED_FIFO)
+            if int(priority) != priority or not lo <= priority <= hi:
+                raise ConfigError(f"span priority {priority!r}: expected an int from {lo} to"
+                                  f" {hi} (SCHED_FIFO), or None for the thread's own")
+            self._fifo, self._normal = os.sched_param(int(priority)), os.sched_param(0)
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, self._fifo)
+            except OSError as exc:
+                self.label = f"normal (SCHED_FIFO refused: {exc.strerror})"
+            else:
+                os.sched_setscheduler(0, os.SCHED_OTHER, self._normal)
+                self.active = True
+                self.label = f"SCHED_FIFO {priority} from images to z"
+
+    def enter(self) -> None:
+        if self.active:
+            os.sched_setscheduler(0, os.SCHED_FIFO, self._fifo)
+
+    def leave(self) -> None:
+        if self.active:
+            os.sched_setscheduler(0, os.SCHED_OTHER, self._normal)
+
+
 @contextmanager
 def note_if_slow(message: str, after_s: float = 2.0):
     """Log `message` (a warning: one line on stderr without logging set up) if the block
@@ -210,6 +258,9 @@ class VisionSensor:
         calibration_info: what the report says about the calibration (its source, path
             and quality; self_calibration.CalibrationInfo.as_dict()).
         faults: the run's faults (faults.FaultSchedule); the loop applies the link ones.
+        span_priority: SCHED_FIFO priority of the thread from the images to z (SpanPriority;
+            default SPAN_PRIORITY), None = its normal policy throughout. The figures say
+            which held (`span_priority.label`).
         camera_health: watch the cameras' reprojection residuals and drop the sightings of a
             camera found out of its calibration (CameraHealth on the calibration).
 
@@ -238,6 +289,7 @@ class VisionSensor:
         calibration_info: dict | None = None,
         faults: FaultSchedule | None = None,
         camera_health: bool = True,
+        span_priority: int | None = SPAN_PRIORITY,
     ):
         if render not in ("object", "grayscale"):
             raise ConfigError(f"render must be 'object' or 'grayscale', found {render!r}")
@@ -276,6 +328,7 @@ class VisionSensor:
         self.exposure_s = float(self.renderer.sensor.exposure_s)
         self.rng = np.random.default_rng([int(seed), LATENCY_STREAM])
         self.host_s: list[float] = []  # measured: images -> z per frame set [s]
+        self.host_cpu_s: list[float] = []  # this thread's CPU time in each of those [s]
         self.processing_s: list[float] = []  # modelled processing per frame set [s]
         self.render_s: list[float] = []  # simulated cameras per frame set [s]
         self.labeled_fraction: list[float] = []
@@ -286,6 +339,7 @@ class VisionSensor:
         self.baseline = self.capture_baseline(baseline_s)
         self.tracker = Tracker(calibration, self.layout, baseline=self.baseline)
         self.health = CameraHealth(calibration) if camera_health else None
+        self.span_priority = SpanPriority(span_priority)
         self.camera_events: list[dict] = []  # cameras found out of their calibration
         if recorder is not None:
             recorder.log_rig(calibration)
@@ -367,8 +421,9 @@ class VisionSensor:
             self.first_observe_s = t_render
         frames = self._darken(self._frames(frame, t_mid_s, z_true_mm, faulty=True), t_mid_s)
         self.render_s.append(time.perf_counter() - t_render)
-        z_mm, result, host_s = self._measure(frames, t_mid_s)
+        z_mm, result, host_s, cpu_s = self._measure(frames, t_mid_s)
         self.host_s.append(host_s)
+        self.host_cpu_s.append(cpu_s)
         self.tracker.finish_set()  # the next set's levels, after z is out
         self.labeled_fraction.append(float(np.mean(result.measured)))
         self.reprojection_px.append(float(np.nanmean(result.reproj_px))
@@ -385,24 +440,33 @@ class VisionSensor:
             self._check_health(result, frames, t_mid_s + delay_s)
         return SensorSample(z_mm, delay_s)
 
-    def _measure(self, frames: list, t_mid_s: float) -> tuple[np.ndarray, FrameResult, float]:
-        """The frame set's z (12,) mm, the tracker's result and the host time [s] from the
-        images to z: detection, correspondence, triangulation, labeling, the Kalman filters,
-        the body frame and z (`Tracker.process` and `_measured_z_mm`), nothing before
-        (rendering) or after (`Tracker.finish_set`, the figures, the recording, the camera
-        monitor). Python's cyclic garbage collector is held off for that span: a collection
-        that falls due in it runs at the first allocation after it, between sets."""
+    def _measure(self, frames: list, t_mid_s: float
+                 ) -> tuple[np.ndarray, FrameResult, float, float]:
+        """The frame set's z (12,) mm, the tracker's result, and the host time [s] from the
+        images to z (wall clock) with the CPU time of this thread in it [s]: detection,
+        correspondence, triangulation, labeling, the Kalman filters, the body frame and z
+        (`Tracker.process` and `_measured_z_mm`), nothing before (rendering) or after
+        (`Tracker.finish_set`, the figures, the recording, the camera monitor). The wall
+        time less the CPU time is time the thread waited (for a CPU other processes held).
+        Python's cyclic garbage collector is held off for that span: a collection that falls
+        due in it runs at the first allocation after it, between sets; and the thread holds
+        its CPU at real-time priority (`span_priority`), so that no other process on the
+        machine preempts it there."""
         collecting = gc.isenabled()
         gc.disable()
+        self.span_priority.enter()
         try:
+            cpu0 = time.thread_time()
             t0 = time.perf_counter()
             result = self.tracker.process(frames, t_mid_s)
             z_mm = self._measured_z_mm(result)
             host_s = time.perf_counter() - t0
+            cpu_s = time.thread_time() - cpu0
         finally:
+            self.span_priority.leave()
             if collecting:
                 gc.enable()
-        return z_mm, result, host_s
+        return z_mm, result, host_s, cpu_s
 
     def _measured_z_mm(self, result: FrameResult) -> np.ndarray:
         """z (12,) mm from the markers measured in this frame set: a marker the tracker only
