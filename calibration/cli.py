@@ -16,28 +16,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from calibration.calibrate import CalibrationOptions, calibrate, result_with_state
-from calibration.cli_checks import check_csv_inputs, check_numbers, check_pixels
-from calibration.initialise import estimate_focal_px, guess_cameras
-from calibration.model import check_model
-from calibration.rating import RATINGS
-from calibration.report import format_table, summarise
-from calibration.sightings import (
-    Sightings,
-    parse_wand,
-    read_sightings_csv,
-    single_led_sightings,
-    wand_sightings,
-)
-from calibration.world import (
-    WorldTransform,
-    ground_square_transform,
-    triad_transform,
-    triangulate_markers,
-)
-from irtrack.detections import FLAG_EDGE, FLAG_MERGED
 from irtrack.errors import IrtrackError
 from irtrack.files import (
     Outputs,
@@ -46,9 +24,34 @@ from irtrack.files import (
     interrupt_status,
     interrupt_word,
     json_writer,
+    loading,
     sigterm_as_interrupt,
 )
-from irtrack.rig import Rig
+
+with loading("irtrack-calibrate"):  # seconds of imports: Ctrl-C meanwhile is one line too
+    import numpy as np
+
+    from calibration.calibrate import CalibrationOptions, calibrate, result_with_state
+    from calibration.cli_checks import check_csv_inputs, check_numbers, check_pixels
+    from calibration.initialise import estimate_focal_px, guess_cameras
+    from calibration.model import check_model
+    from calibration.rating import RATINGS
+    from calibration.report import format_table, summarise
+    from calibration.sightings import (
+        Sightings,
+        parse_wand,
+        read_sightings_csv,
+        single_led_sightings,
+        wand_sightings,
+    )
+    from calibration.world import (
+        WorldTransform,
+        ground_square_transform,
+        triad_transform,
+        triangulate_markers,
+    )
+    from irtrack.detections import FLAG_EDGE, FLAG_MERGED
+    from irtrack.rig import Rig
 
 PROG = "irtrack-calibrate"
 SCALE_TOLERANCE = 0.02  # wand scale against another scale of the rig
@@ -457,6 +460,10 @@ def main(argv: list[str] | None = None) -> int:
             run(args)
     except IrtrackError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an input that cannot be read (outputs raise OutputError)
+        print(f"{PROG}: error: cannot read {exc.filename or 'an input'}:"
+              f" {exc.strerror or exc}; check the path and its permissions", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: outputs are written last, whole
         print(f"{PROG}: {interrupt_word(exc)}; nothing was written", file=sys.stderr)

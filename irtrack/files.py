@@ -19,9 +19,9 @@ refusing binary and non-UTF-8 files.
 
 `sigterm_as_interrupt` makes SIGTERM raise `Terminated` (a KeyboardInterrupt), so that a
 command cleans up as on Ctrl-C; `interrupt_status` gives the exit status (130, or 143 for
-SIGTERM). A process forked meanwhile (a worker of a multiprocessing pool) leaves Ctrl-C to
-the command and ends quietly on SIGTERM, so that a stopped command prints one line, not a
-traceback per worker.
+SIGTERM); `loading`, around a command's imports, exits with one line on either. A process
+forked meanwhile (a worker of a multiprocessing pool) leaves Ctrl-C to the command and ends
+quietly on SIGTERM, so that a stopped command prints one line, not a traceback per worker.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import os
 import shutil
 import signal
 import stat
+import sys
 import tempfile
 import threading
 import tomllib
@@ -366,6 +367,35 @@ def sigterm_as_interrupt() -> Iterator[None]:
     finally:
         _HANDLING[0] -= 1
         signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
+def loading(prog: str) -> Iterator[None]:
+    """Around the module-level imports of the command `prog` (seconds of numpy, scipy, numba,
+    OpenCV, before its main() runs): Ctrl-C or SIGTERM meanwhile prints one line and exits at
+    once with the status of the signal (nothing is written yet), rather than a traceback
+    through the imports, or an interrupt that some library's import swallows.
+
+    Only in the command's own process (sys.argv[0] named `prog`, the main thread): a module
+    imported as a library keeps its caller's handlers; an ignored Ctrl-C stays ignored.
+    """
+    if Path(sys.argv[0]).name != prog or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        exc = Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+        os.write(2, f"{prog}: {interrupt_word(exc)}; nothing was written\n".encode())
+        os._exit(interrupt_status(exc))
+
+    signals = [signal.SIGTERM] + ([signal.SIGINT] if signal.getsignal(signal.SIGINT)
+                                  is not signal.SIG_IGN else [])
+    previous = {s: signal.signal(s, stop) for s in signals}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def interrupt_status(exc: BaseException) -> int:

@@ -16,10 +16,12 @@ from dataclasses import replace
 from pathlib import Path
 
 from irtrack.errors import IrtrackError
-from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
-from synthetic_data.dataset import DEFAULT_OUT, DatasetConfig, write_dataset
-from synthetic_data.motions import MOTION_SCENARIOS
-from synthetic_data.sensor_model import SensorModel
+from irtrack.files import interrupt_status, interrupt_word, loading, sigterm_as_interrupt
+
+with loading("irtrack-synth"):  # seconds of imports: Ctrl-C meanwhile is one line too
+    from synthetic_data.dataset import DEFAULT_OUT, DatasetConfig, write_dataset
+    from synthetic_data.motions import MOTION_SCENARIOS
+    from synthetic_data.sensor_model import SensorModel
 
 NOISE_LEVELS = {"none": 0.0, "low": 0.5, "default": 1.0, "high": 2.0}
 DEFAULT_GHOST_RATIO = 0.3

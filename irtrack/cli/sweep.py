@@ -67,6 +67,17 @@ def _fail(message: str, status: int = 2) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
+
+    try:
+        with sigterm_as_interrupt():
+            return _main(argv)
+    except KeyboardInterrupt as exc:  # outside a sweep's own handling (loading, --report)
+        print(f"{PROG}: {interrupt_word(exc)}", file=sys.stderr)
+        return interrupt_status(exc)
+
+
+def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = _parser()
     try:
@@ -153,11 +164,13 @@ def _sweep(args) -> int:
                             args.dashboard or DEFAULT_DASHBOARD, progress=not args.no_progress,
                             inputs=inputs)
     except KeyboardInterrupt as exc:
+        from irtrack.files import interrupt_status, interrupt_word
+
         s = getattr(exc, "summary", None)
         rows = f"{s.n_rows} rows" if s else "the rows written"
-        print(f"{PROG}: interrupted; {rows} kept in {args.out}; run the same command again to "
-              "resume", file=sys.stderr)
-        return 130
+        print(f"{PROG}: {interrupt_word(exc)}; {rows} kept in {args.out}; run the same command"
+              " again to resume", file=sys.stderr)
+        return interrupt_status(exc)
     if summary.n_new == 0 and not summary.failures:
         print(f"{summary.n_rows} of {summary.n_runs} runs already in {args.out}: nothing to do")
         return 0

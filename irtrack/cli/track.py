@@ -15,8 +15,6 @@ import sys
 import warnings
 from pathlib import Path
 
-import numpy as np
-
 from irtrack.errors import CalibrationError, ConfigError, FrameError, IrtrackError, OutputError
 from irtrack.files import (
     Outputs,
@@ -25,8 +23,12 @@ from irtrack.files import (
     interrupt_word,
     json_writer,
     load_toml,
+    loading,
     sigterm_as_interrupt,
 )
+
+with loading("irtrack-track"):  # numpy's import: Ctrl-C meanwhile is one line too
+    import numpy as np
 
 PROG = "irtrack-track"
 MAX_FPS = 100_000.0  # frame rates above this are a typo, not a camera

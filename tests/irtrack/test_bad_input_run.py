@@ -289,3 +289,55 @@ def test_an_interrupted_run_removes_the_plots_folder_it_made(tmp_path, capsys, m
     assert main(argv) == 130
     _one_line(capsys, "irtrack-run: interrupted; nothing was written")
     assert list(tmp_path.iterdir()) == []
+
+
+def _status(main_fn, argv) -> int:
+    """A command's exit status, whether its main returns it or exits with it."""
+    try:
+        return main_fn(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+@pytest.mark.parametrize("command, argv, words", [
+    ("irtrack.cli.run", ["--seed", "abc"], ["argument --seed: invalid int value: 'abc'"]),
+    ("irtrack.cli.run", ["--bogus"], ["unrecognized arguments: --bogus"]),
+    ("irtrack.cli.serve", ["--fps", "x"], ["argument --fps: invalid float value: 'x'"]),
+    ("irtrack.cli.track", ["--fps", "1"], ["the following arguments are required: --frames"]),
+    ("irtrack.cli.sweep", ["--workers", "two"], ["argument --workers: invalid int value"]),
+    ("calibration.cli", ["--image-size"], ["argument --image-size: expected one argument"]),
+    ("synthetic_data.cli", ["--frames", "-"], ["argument --frames"]),
+])
+def test_every_command_s_usage_error_is_one_line_with_a_help_pointer(capsys, command, argv,
+                                                                       words):
+    import importlib
+
+    module = importlib.import_module(command)
+    assert _status(module.main, argv) == 2
+    _one_line(capsys, *words, "--help)")
+
+
+@pytest.mark.parametrize("sig, status, word", [
+    (signal.SIGTERM, 143, "terminated (SIGTERM)"),
+    (signal.SIGINT, 130, "interrupted"),
+])
+def test_a_signal_while_a_command_loads_is_one_line(sig, status, word):
+    """files.loading, around a command's imports: the line and the status of the signal at
+    once (an interrupt that a library's import would swallow cannot be lost)."""
+    import subprocess
+    import sys
+
+    code = ("import os, signal, sys, time\n"
+            "sys.argv[0] = '/usr/bin/irtrack-run'\n"
+            "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "from irtrack.files import loading\n"
+            "with loading('irtrack-run'):\n"
+            f"    try:\n        signal.raise_signal({int(sig)})\n"
+            "    except BaseException:\n        pass  # a library that swallows it\n"
+            "    time.sleep(5)\n"
+            "print('went on')\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == status
+    assert proc.stderr.strip().splitlines() == [f"irtrack-run: {word}; nothing was written"]
+    assert proc.stdout == ""
