@@ -75,10 +75,11 @@ def _check_upper_bounds(args) -> None:
 
 
 def check_csv_inputs(args) -> None:
-    """Every CSV input readable UTF-8 text (a binary file is one line, not a traceback)."""
+    """Every CSV input a regular file of readable UTF-8 text (a binary file, a folder, a
+    device such as /dev/zero or a FIFO is one line, not a traceback or a hang)."""
     for flag, path in (("--detections", args.detections), ("--ground", args.ground),
                        ("--triad", args.triad), ("--target", args.target)):
-        if path and Path(path).is_file():  # a missing one: the reader's own message
+        if path and Path(path).exists():  # a missing one: the reader's own message
             read_text(path, f"{flag} CSV", OptionError, "give the sightings CSV")
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import errno
 import json
 import math
 import os
@@ -52,6 +53,7 @@ def load_toml(path: str | os.PathLike, what: str, error: type[IrtrackError] = Ir
     """
     path = Path(path)
     try:
+        _regular_input(path, what, error, MAX_TOML_BYTES)
         with open(path, "rb") as f:
             return tomllib.load(f)
     except FileNotFoundError as exc:
@@ -74,6 +76,7 @@ def read_text(path: str | os.PathLike, what: str, error: type[IrtrackError] = Ir
     unreadable, binary, not UTF-8) raises `error` naming `what` and the path."""
     path = Path(path)
     try:
+        _regular_input(path, what, error)
         data = path.read_bytes()
     except FileNotFoundError as exc:
         raise error(f"{what} {path} does not exist; {fix}") from exc
@@ -96,6 +99,25 @@ def read_text(path: str | os.PathLike, what: str, error: type[IrtrackError] = Ir
         raise error(f"{what} {path} is not UTF-8 text (byte {exc.start} is"
                     f" 0x{data[exc.start]:02x}); save it as UTF-8 or pass the CSV itself"
                     ) from exc
+
+
+MAX_TOML_BYTES = 64 << 20  # a settings or calibration file is kilobytes; more is not one
+
+
+def _regular_input(path: Path, what: str, error: type[IrtrackError],
+                   max_bytes: int | None = None) -> None:
+    """Raise `error` unless `path` (links followed) is a regular file of at most `max_bytes`:
+    a device (/dev/zero), a FIFO or a socket would block or never end. OSError (missing, a
+    folder, no permission) is left to the caller's mapping."""
+    st = os.stat(path)
+    if stat.S_ISDIR(st.st_mode):
+        raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{what} {path} is not a regular file (a device, a FIFO or a socket); pass"
+                    " the file itself")
+    if max_bytes is not None and st.st_size > max_bytes:
+        raise error(f"{what} {path} is {st.st_size / 2**20:.0f} MiB, not a settings file (at"
+                    f" most {max_bytes >> 20} MiB); pass the right file")
 
 
 def backup_path(path: Path) -> Path:

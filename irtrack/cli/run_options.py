@@ -21,6 +21,7 @@ class OptionError(ConfigError):
 
 
 MAX_PROCESSES = 256  # worker processes; more only exhausts the machine
+MAX_SEED = 2**32 - 1  # numpy's SeedSequence takes more, but a larger seed is a typo
 VISION_ONLY = ("render", "calibration", "latency_model", "dark_camera")
 RECORDING = ("rrd", "spawn", "serve_web")
 NATNET_ONLY = ("natnet_server", "natnet_data_port", "natnet_local_address", "natnet_multicast",
@@ -157,8 +158,8 @@ def _check_numbers(args) -> None:
     _positive("--amplitude-mm", args.amplitude_mm, MAX_AMPLITUDE_MM,
               " mm (the trailing edge moves a few mm)")
     _positive("--duration-s", args.duration_s, MAX_RUN_S, " s")
-    if args.seed is not None and args.seed < 0:
-        raise OptionError(f"--seed {args.seed}: expected an integer >= 0")
+    if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
+        raise OptionError(f"--seed {args.seed}: expected an integer 0 to {MAX_SEED}")
     if args.seeds is not None and not 1 <= args.seeds <= 1000:
         raise OptionError(f"--seeds {args.seeds}: expected 1 to 1000")
     if args.processes is not None and not 1 <= args.processes <= MAX_PROCESSES:

@@ -341,3 +341,15 @@ def test_a_signal_while_a_command_loads_is_one_line(sig, status, word):
     assert proc.returncode == status
     assert proc.stderr.strip().splitlines() == [f"irtrack-run: {word}; nothing was written"]
     assert proc.stdout == ""
+
+
+@pytest.mark.parametrize("option", ["--scenario", "--plant", "--calibration"])
+def test_an_input_that_is_a_device_or_a_fifo_is_one_line_not_a_hang(tmp_path, capsys, option):
+    """/dev/zero never ends (it filled the memory), a FIFO blocks: refused before reading."""
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for path in ("/dev/zero", str(fifo)):
+        argv = ["--sensor", "vision" if option == "--calibration" else "model",
+                "--duration-s", "9", option, path]
+        assert main(argv) == 2
+        _one_line(capsys, f"{path} is not a regular file")
