@@ -25,10 +25,9 @@ import warnings
 from pathlib import Path
 
 from irtrack.errors import ConfigError, FrameError, IrtrackError
-from irtrack.files import interrupt_status, interrupt_word, load_toml, sigterm_as_interrupt
+from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
 
 PROG = "irtrack-serve"
-MAX_FPS = 100_000.0  # frame rates above this are a typo, not a camera
 MAX_WATCHDOG_S = 60.0  # the servos held longer than this on a lost link are not safe
 
 
@@ -86,17 +85,9 @@ def _fail(message: str) -> int:
     return 2
 
 
-def _dataset_fps(frames_dir: Path) -> float | None:
-    meta = frames_dir / "dataset.toml"
-    if not meta.is_file():
-        return None
-    try:
-        return float(load_toml(meta, "dataset file")["dataset"]["fps"])
-    except (IrtrackError, KeyError, TypeError, ValueError):
-        return None
-
-
 def _check(args) -> None:
+    from irtrack.cli.track import MAX_FPS
+
     for name in ("command_port", "data_port", "servo_port"):
         port = getattr(args, name)
         if not 0 <= port <= 65535:
@@ -134,7 +125,7 @@ def _until(deadline: float | None):
 
 
 def serve_dataset(args) -> int:
-    from irtrack.cli.track import check_cameras
+    from irtrack.cli.track import check_cameras, dataset_fps
     from irtrack.framesource import FrameSource
     from irtrack.markers import MarkerLayout
     from irtrack.natnet.model import StreamModel
@@ -150,7 +141,7 @@ def serve_dataset(args) -> int:
     if len(names) < 2:
         raise FrameError(f"only {len(names)} camera ({names}) of the calibration has frames;"
                          " triangulation needs >= 2")
-    fps = args.fps or _dataset_fps(args.frames) or 250.0
+    fps = args.fps or dataset_fps(args.frames) or 250.0
     model = StreamModel.from_layout(layout, args.body_frame_fit)
     replay = DatasetReplay(source, rig.subset(names), layout, fps,
                            TrackerConfig(body_frame_fit=args.body_frame_fit), repeat=args.repeat)

@@ -76,7 +76,9 @@ def _fail(message: str) -> int:
     return 2
 
 
-def _dataset_fps(frames_dir: Path) -> float | None:
+def dataset_fps(frames_dir: Path) -> float | None:
+    """The frame rate in <frames_dir>/dataset.toml, or None when it is missing, unreadable or
+    out of range (0 < fps <= MAX_FPS)."""
     meta = frames_dir / "dataset.toml"
     if not meta.is_file():
         return None
@@ -90,7 +92,7 @@ def _dataset_fps(frames_dir: Path) -> float | None:
 def _fps(args) -> float:
     """--fps, else the dataset's dataset.toml, else 250 Hz; ConfigError out of range."""
     if args.fps is None:
-        return _dataset_fps(args.frames) or 250.0
+        return dataset_fps(args.frames) or 250.0
     if not (np.isfinite(args.fps) and 0 < args.fps <= MAX_FPS):
         raise ConfigError(f"--fps {args.fps:g}: expected a frame rate > 0 and <= {MAX_FPS:g} Hz,"
                           " e.g. --fps 250")

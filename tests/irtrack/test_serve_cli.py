@@ -71,3 +71,15 @@ def test_help_lists_both_sources(capsys):
     assert main(["--help"]) == 0
     out = capsys.readouterr().out
     assert "--frames" in out and "--plant" in out and "--multicast" in out
+
+
+@pytest.mark.parametrize("text", ["[dataset]\nfps = inf\n", "[dataset]\nfps = -5\n",
+                                  "[dataset]\nfps = 'fast'\n", "[dataset]\nfps = \n"])
+def test_a_bad_dataset_frame_rate_falls_back_to_250_hz(tmp_path, text):
+    """irtrack-serve reads dataset.toml as irtrack-track does (it streamed 'at inf Hz')."""
+    from irtrack.cli.track import dataset_fps
+
+    (tmp_path / "dataset.toml").write_text(text)
+    assert dataset_fps(tmp_path) is None
+    (tmp_path / "dataset.toml").write_text("[dataset]\nfps = 120\n")
+    assert dataset_fps(tmp_path) == 120.0
