@@ -29,7 +29,7 @@ single set pays for all cameras at once: its levels estimated again, and its til
 scanned for opened bright pixels its windows' blobs do not explain (tens of
 microseconds), which only then calls for its full search. The levels of a refreshed camera
 that is not searched are first used by the next set, so their estimate (a median over the
-camera's tile pixels, ~0.1 ms) is left to `finish_set`, which a caller runs once the set's
+camera's tile pixels) is left to `finish_set`, which a caller runs once the set's
 result is out (the next `step` runs it first when the caller did not): the same detections,
 off the set's latency. A marker a camera does not see
 (out of the LED's cone, occluded) does not force a full search every set: it is looked
