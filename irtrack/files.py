@@ -401,7 +401,8 @@ def loading(prog: str) -> Iterator[None]:
     Only in the command's own process (sys.argv[0] named `prog`, the main thread): a module
     imported as a library keeps its caller's handlers; an ignored Ctrl-C stays ignored.
     """
-    if Path(sys.argv[0]).name != prog or threading.current_thread() is not threading.main_thread():
+    argv0 = (getattr(sys, "argv", None) or [""])[0]
+    if Path(argv0).name != prog or threading.current_thread() is not threading.main_thread():
         yield
         return
 

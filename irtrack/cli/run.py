@@ -24,19 +24,6 @@ import warnings
 from dataclasses import replace
 from pathlib import Path
 
-from controller.errors import ControllerError
-from irtrack.cli import run_natnet, run_report
-from irtrack.cli.run_options import OptionError, check_options, parse_dark_camera
-from irtrack.closedloop import natnet_sensor  # noqa: F401 - registers the sensor "natnet"
-from irtrack.closedloop.cases import identification_for, run_case, setup_scenario
-from irtrack.closedloop.factories import CONTROLLERS, SENSORS
-from irtrack.closedloop.grid import GRID_CONTROLLERS, grid_scenarios, run_grid
-from irtrack.closedloop.identification import run_identification
-from irtrack.closedloop.literal import analyse_literal
-from irtrack.closedloop.over_seeds import aggregate
-from irtrack.closedloop.plots import plot_error_distributions, plot_loops
-from irtrack.closedloop.runner import run_vision_case
-from irtrack.closedloop.scenario import OMEGAS_RAD_S, Scenario
 from irtrack.errors import IrtrackError
 from irtrack.files import (
     Outputs,
@@ -44,11 +31,27 @@ from irtrack.files import (
     interrupt_status,
     interrupt_word,
     json_writer,
+    loading,
     sigterm_as_interrupt,
     write_json,
 )
-from irtrack.recording import held_recordings, move_from
-from synthetic_data.plant import PlantParams
+
+with loading("irtrack-run"):  # seconds of imports: Ctrl-C meanwhile is one line too
+    from controller.errors import ControllerError
+    from irtrack.cli import run_natnet, run_report
+    from irtrack.cli.run_options import OptionError, check_options, parse_dark_camera
+    from irtrack.closedloop import natnet_sensor  # noqa: F401 - registers the sensor "natnet"
+    from irtrack.closedloop.cases import identification_for, run_case, setup_scenario
+    from irtrack.closedloop.factories import CONTROLLERS, SENSORS
+    from irtrack.closedloop.grid import GRID_CONTROLLERS, grid_scenarios, run_grid
+    from irtrack.closedloop.identification import run_identification
+    from irtrack.closedloop.literal import analyse_literal
+    from irtrack.closedloop.over_seeds import aggregate
+    from irtrack.closedloop.plots import plot_error_distributions, plot_loops
+    from irtrack.closedloop.runner import run_vision_case
+    from irtrack.closedloop.scenario import OMEGAS_RAD_S, Scenario
+    from irtrack.recording import held_recordings, move_from
+    from synthetic_data.plant import PlantParams
 
 PROG = "irtrack-run"
 AUTO_RRD = Path("runs/<time>.rrd")  # stands for runs/<YYYYmmdd-HHMMSS>.rrd
@@ -184,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         with sigterm_as_interrupt():
             return _main(argv)
     except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: the outputs are written last, whole
-        print(f"{PROG}: {interrupt_word(exc)}; nothing was written", file=sys.stderr)
+        print(f"{PROG}: {interrupt_word(exc)}; no output was written", file=sys.stderr)
         return interrupt_status(exc)
     finally:
         warnings.formatwarning = previous

@@ -60,8 +60,8 @@ def run(args, params, scenario) -> int:
     try:
         return _run(args, params, scenario)
     except KeyboardInterrupt as exc:
-        print(f"irtrack-run: {interrupt_word(exc)}; the servos were sent neutral, nothing was"
-              " written", file=sys.stderr)
+        print(f"irtrack-run: {interrupt_word(exc)}; the servos were sent neutral, no output"
+              " was written", file=sys.stderr)
         return interrupt_status(exc)
 
 

@@ -193,7 +193,7 @@ def test_a_signal_during_a_vision_run_leaves_no_recording_temporary(
     monkeypatch.setattr(runner, "run_case", stopped)
     argv = VISION_RUN + ["--rrd", str(tmp_path / "x.rrd"), "--json", str(tmp_path / "x.json")]
     assert main(argv) == status
-    _one_line(capsys, f"irtrack-run: {word}; nothing was written")
+    _one_line(capsys, f"irtrack-run: {word}; no output was written")
     _untouched(tmp_path, precious)
 
 
@@ -214,7 +214,7 @@ def test_a_signal_while_the_outputs_are_written_writes_none_of_them(
     monkeypatch.setattr(run, "json_writer", writer)
     argv = VISION_RUN + ["--rrd", str(tmp_path / "x.rrd"), "--json", str(tmp_path / "x.json")]
     assert main(argv) == 143
-    _one_line(capsys, "irtrack-run: terminated (SIGTERM); nothing was written")
+    _one_line(capsys, "irtrack-run: terminated (SIGTERM); no output was written")
     _untouched(tmp_path, precious)
 
 
@@ -227,7 +227,7 @@ def test_a_signal_in_a_model_run_is_one_line(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(run, "run_case", stopped)
     assert main(["--sensor", "model", "--duration-s", "9", "--json",
                  str(tmp_path / "s.json")]) == 130
-    _one_line(capsys, "irtrack-run: interrupted; nothing was written")
+    _one_line(capsys, "irtrack-run: interrupted; no output was written")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -287,7 +287,7 @@ def test_an_interrupted_run_removes_the_plots_folder_it_made(tmp_path, capsys, m
     argv = ["--sensor", "model", "--disturbance", "off", "--duration-s", "9", "--plots",
             str(tmp_path / "figs" / "run1"), "--json", str(tmp_path / "s.json")]
     assert main(argv) == 130
-    _one_line(capsys, "irtrack-run: interrupted; nothing was written")
+    _one_line(capsys, "irtrack-run: interrupted; no output was written")
     assert list(tmp_path.iterdir()) == []
 
 
