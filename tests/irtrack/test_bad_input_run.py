@@ -353,3 +353,25 @@ def test_an_input_that_is_a_device_or_a_fifo_is_one_line_not_a_hang(tmp_path, ca
                 "--duration-s", "9", option, path]
         assert main(argv) == 2
         _one_line(capsys, f"{path} is not a regular file")
+
+
+def test_an_output_taken_during_the_run_fails_in_one_line_and_writes_none(
+        tmp_path, capsys, monkeypatch):
+    """--json became a folder while the loop ran: one line, exit 2, and the recording that
+    finished is not renamed into place either (no temporary left)."""
+    import irtrack.closedloop.runner as runner
+
+    precious = {"x.rrd": b"an older recording"}
+    (tmp_path / "x.rrd").write_bytes(precious["x.rrd"])
+    real = runner.run_case
+
+    def run_case(*args, **kwargs):
+        (tmp_path / "x.json").mkdir()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "run_case", run_case)
+    argv = VISION_RUN + ["--rrd", str(tmp_path / "x.rrd"), "--json", str(tmp_path / "x.json")]
+    assert main(argv) == 2
+    _one_line(capsys, f"--json {tmp_path / 'x.json'} is a folder")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json", "x.rrd"]
+    assert (tmp_path / "x.rrd").read_bytes() == precious["x.rrd"]
