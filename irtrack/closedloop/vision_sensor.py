@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import gc
 import logging
-import os
 import threading
 import time
 from contextlib import contextmanager
@@ -62,6 +61,7 @@ from irtrack.closedloop.fault_frames import (
 )
 from irtrack.closedloop.faults import FaultSchedule, check_faults
 from irtrack.closedloop.loop import SensorSample
+from irtrack.closedloop.span_priority import SPAN_PRIORITY, SpanPriority
 from irtrack.detect.object_frame import detect_object_frame
 from irtrack.errors import CalibrationError, ConfigError
 from irtrack.frames import ObjectFrame
@@ -86,7 +86,6 @@ DEFAULT_MOTION = WingMotion(pitch_amplitude_deg=0.3, pitch_frequency_hz=0.7,
 BASELINE_S = 0.2  # the recording of the unmorphed wing before the run [s]
 BASELINE_FRAME0 = 2_000_000  # renderer frame index of its first frame (noise apart from the run)
 LATENCY_STREAM = 0x4C41_54  # seed stream of the latency draws
-SPAN_PRIORITY = 1  # SCHED_FIFO priority of the span images -> z (the lowest real-time one)
 
 
 @dataclass(frozen=True)
@@ -158,48 +157,6 @@ class VisionTiming:
 
     transfer_s: float = 0.001
     latency: LatencyModel = field(default_factory=LatencyModel)
-
-
-class SpanPriority:
-    """Real-time scheduling of the calling thread for the span images -> z: SCHED_FIFO at
-    `priority` between `enter` and `leave` (no process of normal priority takes its CPU
-    there; the kernel's real-time throttling, by default, keeps 5 % of each second for
-    them), its normal policy (and nice value) outside. Tried once on construction; `label`
-    says what holds: the policy, or why the thread keeps its own (priority None, a thread
-    not under the normal policy, no permission: CAP_SYS_NICE or RLIMIT_RTPRIO, no such call
-    on this system)."""
-
-    def __init__(self, priority: int | None = SPAN_PRIORITY):
-        self.active = False
-        if priority is None:
-            self.label = "normal (span priority off)"
-        elif not hasattr(os, "sched_setscheduler"):
-            self.label = "normal (no sched_setscheduler on this system)"
-        elif os.sched_getscheduler(0) != os.SCHED_OTHER:
-            self.label = "the thread's own (not the normal policy)"
-        else:
-            lo = os.sched_get_priority_min(os.SCHED_FIFO)
-            hi = os.sched_get_priority_max(os.SCHED_FIFO)
-            if int(priority) != priority or not lo <= priority <= hi:
-                raise ConfigError(f"span priority {priority!r}: expected an int from {lo} to"
-                                  f" {hi} (SCHED_FIFO), or None for the thread's own")
-            self._fifo, self._normal = os.sched_param(int(priority)), os.sched_param(0)
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, self._fifo)
-            except OSError as exc:
-                self.label = f"normal (SCHED_FIFO refused: {exc.strerror})"
-            else:
-                os.sched_setscheduler(0, os.SCHED_OTHER, self._normal)
-                self.active = True
-                self.label = f"SCHED_FIFO {priority} from images to z"
-
-    def enter(self) -> None:
-        if self.active:
-            os.sched_setscheduler(0, os.SCHED_FIFO, self._fifo)
-
-    def leave(self) -> None:
-        if self.active:
-            os.sched_setscheduler(0, os.SCHED_OTHER, self._normal)
 
 
 @contextmanager

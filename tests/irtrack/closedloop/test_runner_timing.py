@@ -12,7 +12,7 @@ import pytest
 
 from irtrack.closedloop.runner import run_vision_case
 from irtrack.closedloop.scenario import Scenario
-from irtrack.closedloop.vision_sensor import SpanPriority
+from irtrack.closedloop.span_priority import SpanPriority
 from irtrack.errors import ConfigError
 from irtrack.pipeline import Tracker
 
