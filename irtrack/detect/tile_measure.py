@@ -238,6 +238,21 @@ def pending(good, last, rnd, todo):
 
 
 @njit(cache=True, error_model="numpy")
+def start_passes(levels, settings, results, patches, good, peaks, models, priors):
+    """What the centroid passes of measure_blobs start from: todo (n,) scratch of the blobs
+    of a pass, on (n,) the blob has a model, first_uv (n, 2) its first moments, warm (n,) it
+    starts from a prior model, last (n,) its last pass."""
+    n = good.shape[0]
+    todo = np.empty(n, np.int64)
+    on = np.zeros(n, np.bool_)
+    first_uv = np.full((n, 2), np.nan)
+    first_moments(levels, settings, patches, good, peaks, first_uv, results.status.shape[1])
+    warm = start_models(models, on, priors, good, peaks, first_uv, results.status.shape[1])
+    last = np.where(warm, settings.warm_rounds, settings.impute_rounds)
+    return todo, on, first_uv, warm, last
+
+
+@njit(cache=True, error_model="numpy")
 def measure_blobs(images, levels, settings, results, patches, good, peaks, models, priors):
     """Step 3: centroids of the good blobs; the first pass reads unsent pixels at the
     fill level, each of the settings.impute_rounds passes after it as background + the
@@ -245,13 +260,8 @@ def measure_blobs(images, levels, settings, results, patches, good, peaks, model
     once (later passes could not change it); one started from a prior model (start_models:
     priors (n, N_PRIOR_COLUMNS), NaN = none) is measured settings.warm_rounds + 1 times, the
     first with the prior for the unsent pixels."""
-    n = good.shape[0]
-    todo = np.empty(n, np.int64)
-    on = np.zeros(n, np.bool_)  # the blob has a model
-    first_uv = np.full((n, 2), np.nan)
-    first_moments(levels, settings, patches, good, peaks, first_uv, results.status.shape[1])
-    warm = start_models(models, on, priors, good, peaks, first_uv, results.status.shape[1])
-    last = np.where(warm, settings.warm_rounds, settings.impute_rounds)  # last pass of each
+    todo, on, first_uv, warm, last = start_passes(levels, settings, results, patches, good,
+                                                  peaks, models, priors)
     for rnd in range(settings.impute_rounds + 1):
         n_todo = pending(good, last, rnd, todo)
         if n_todo == 0:
@@ -269,13 +279,8 @@ def measure_blobs_parallel(images, levels, settings, results, patches, good, pea
     """measure_blobs with each pass's blobs split into n_chunks chunks run in parallel
     (each blob reads the models of the pass before and writes only its own outputs: the
     same results as measure_blobs)."""
-    n = good.shape[0]
-    todo = np.empty(n, np.int64)
-    on = np.zeros(n, np.bool_)
-    first_uv = np.full((n, 2), np.nan)
-    first_moments(levels, settings, patches, good, peaks, first_uv, results.status.shape[1])
-    warm = start_models(models, on, priors, good, peaks, first_uv, results.status.shape[1])
-    last = np.where(warm, settings.warm_rounds, settings.impute_rounds)  # last pass of each
+    todo, on, first_uv, warm, last = start_passes(levels, settings, results, patches, good,
+                                                  peaks, models, priors)
     for rnd in range(settings.impute_rounds + 1):
         n_todo = pending(good, last, rnd, todo)
         if n_todo == 0:
