@@ -24,13 +24,14 @@ import warnings
 from dataclasses import replace
 from pathlib import Path
 
-from irtrack.errors import IrtrackError
+from irtrack.errors import ConfigError, IrtrackError
 from irtrack.files import (
     Outputs,
     check_output,
     interrupt_status,
     interrupt_word,
     json_writer,
+    load_toml,
     loading,
     sigterm_as_interrupt,
     write_json,
@@ -234,8 +235,14 @@ def _main(argv: list[str] | None) -> int:
 
 
 def _inputs(args) -> list[Path]:
-    """The files the run reads: no output may be one of them."""
-    return [p for p in (args.plant, args.scenario, args.calibration) if p]
+    """The files the run reads, the calibration a scenario TOML names included: no output
+    may be one of them."""
+    paths = [p for p in (args.plant, args.scenario, args.calibration) if p]
+    if args.scenario and not args.calibration:
+        named = load_toml(args.scenario, "scenario file", ConfigError).get("calibration")
+        if isinstance(named, str) and named not in ("", "true"):
+            paths.append(Path(named))
+    return paths
 
 
 def _scenario(args, given: set[str]) -> Scenario:

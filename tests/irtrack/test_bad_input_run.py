@@ -375,3 +375,16 @@ def test_an_output_taken_during_the_run_fails_in_one_line_and_writes_none(
     _one_line(capsys, f"--json {tmp_path / 'x.json'} is a folder")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json", "x.rrd"]
     assert (tmp_path / "x.rrd").read_bytes() == precious["x.rrd"]
+
+
+@pytest.mark.parametrize("option", ["--json", "--rrd"])
+def test_the_calibration_a_scenario_names_is_an_input_too(tmp_path, capsys, option):
+    """It was replaced by the JSON (kept only as its .bak)."""
+    cal = _calibration(tmp_path, lambda d: None)
+    before = cal.read_bytes()
+    scenario = tmp_path / "sc.toml"
+    scenario.write_text(f"sensor = 'vision'\ncalibration = '{cal}'\nduration_s = 9.0\n")
+    assert main(["--scenario", str(scenario), option, str(cal)]) == 2
+    _one_line(capsys, f"{option} {cal} is also an input of this run")
+    assert cal.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.toml", "sc.toml"]
