@@ -206,7 +206,7 @@ def test_ctrl_c_while_saving_leaves_nothing_behind(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         plot_loops(grid, tmp_path / "figs", ("ff", "pid"))
     assert len(calls) == 2
-    assert _left(tmp_path / "figs") == []  # the folder made for them, empty
+    assert _left(tmp_path) == []  # the folder made for them removed again
 
 
 def test_pngs_staged_in_a_run_s_outputs_appear_with_them(tmp_path):
