@@ -88,8 +88,8 @@ def _run(args, params, scenario) -> int:
     if not (np.isfinite(args.natnet_baseline_s) and 0 <= args.natnet_baseline_s <= 600):
         raise ConfigError(f"--natnet-baseline-s {args.natnet_baseline_s}: expected 0 to 600 s")
     port = args.natnet_data_port
-    if port is not None and not 0 < port < 65536:
-        raise ConfigError(f"--natnet-data-port {port}: expected a port 1..65535 (or drop it:"
+    if port is not None and not 0 <= port <= 65535:
+        raise ConfigError(f"--natnet-data-port {port}: expected a port 0..65535 (or drop it:"
                           " the command port + 1)")
     if args.natnet_multicast is not None:
         from irtrack.cli.serve import check_multicast_group
