@@ -300,9 +300,9 @@ class Outputs:
         finally:
             for tmp, _, _ in self.staged:
                 discard(tmp)
-            if not committed:
-                for folders in reversed(self.made):
-                    remove_empty([folders])
+            if not committed:  # innermost first; a folder that holds anything stays
+                for folder in reversed(self.made):
+                    remove_empty([folder])
         return False
 
 
