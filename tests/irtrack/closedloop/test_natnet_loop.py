@@ -78,7 +78,10 @@ def test_sensor_measures_z_and_the_age_of_a_stream(body_frame):
     source's spacing, not the arrival's)."""
     with Streamer() as st, st.sensor(body_frame=body_frame) as sensor:
         sensor.start(timeout_s=5.0)
-        time.sleep(0.1)
+        wait_until = time.monotonic() + 5.0  # the first frames may wait for compiled code
+        while len(sensor.samples) < 11 and time.monotonic() < wait_until:
+            time.sleep(0.01)
+        time.sleep(0.3)  # and the frames queued behind them are measured
         sample = sensor.latest()
         t_now = time.monotonic()
         samples = list(sensor.samples[-10:])
