@@ -50,6 +50,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from irtrack.detections import FLAG_MERGED, FLAG_SPLIT
+from irtrack.errors import ConfigError
 from irtrack.files import check_output, commit, discard, temporary_path
 from irtrack.recording_style import (
     DISPLAY_POOL,
@@ -428,7 +429,8 @@ def _start_web_viewer() -> subprocess.Popen:
     """`rerun --serve-web` bound to 127.0.0.1 (the SDK's own server binds 0.0.0.0)."""
     exe = rerun_executable()
     if exe is None:
-        raise RuntimeError("the `rerun` command is not installed; pip install rerun-sdk")
+        raise ConfigError("--serve-web needs the `rerun` command, which is not installed here:"
+                          " pip install rerun-sdk, or record to a file with --rrd")
     proc = subprocess.Popen(
         [exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(GRPC_PORT),
          "--web-viewer-port", str(WEB_VIEWER_PORT)],

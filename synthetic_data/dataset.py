@@ -246,8 +246,8 @@ def write_dataset(config: DatasetConfig, progress: bool = True,
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
     shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir()
     try:
+        partial.mkdir()
         summary = _render_into(partial, config, rig, renderer, scenario, progress)
         if replace_old:
             old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"

@@ -166,3 +166,16 @@ def test_loop_recording_blueprint_reads_back_with_named_views_and_distinct_colou
     for role in ("reference", "measured", "true"):
         assert styles[f"/series/z3/{role}"]["name"] == f"z3 {role}"
         assert styles[f"/series/z3/{role}"]["color"] == styles[f"/series/z4/{role}"]["color"]
+
+
+def test_a_web_viewer_without_the_rerun_command_is_refused_and_leaves_no_file(tmp_path,
+                                                                          monkeypatch):
+    """--serve-web where `rerun` is not installed: a ConfigError naming the fix (one line in
+    the commands), and the recording's temporary removed."""
+    import irtrack.recording as recording
+    from irtrack.errors import ConfigError
+
+    monkeypatch.setattr(recording, "rerun_executable", lambda: None)
+    with pytest.raises(ConfigError, match="pip install rerun-sdk"):
+        Recorder(tmp_path / "run.rrd", serve_web=True)
+    assert list(tmp_path.iterdir()) == []
