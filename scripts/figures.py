@@ -73,8 +73,8 @@ def latency_md(bench: dict | None, loop: dict | None) -> list[str]:
     lines += [f"| {what} | {ms:.3f} | {ms / a:.2f} | {goal} |" for what, ms, goal in rows]
     if loop and "latency_ms_p50" in loop:
         p50, p99 = loop["latency_ms_p50"], loop["latency_ms_p99"]
-        lines.append(f"| closed loop (`irtrack-run --duration-s 12`, the span at"
-                     f" {loop.get('latency_priority', 'normal')} priority), P50 / P99 |"
+        lines.append(f"| closed loop (`irtrack-run --duration-s 12`; the timed span's"
+                     f" scheduling: {loop.get('latency_priority', 'normal')}), P50 / P99 |"
                      f" {p50:.3f} / {p99:.3f} | P99 / P50 = {p99 / p50:.2f} | <= 2 |")
     cells = bench.get("scaling", [])
     markers = sorted({c["markers"] for c in cells})
