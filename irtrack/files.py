@@ -351,6 +351,29 @@ def discard(tmp: Path) -> None:
         pass
 
 
+@contextlib.contextmanager
+def made_once(path: Path) -> Iterator[None]:
+    """Within the block this process is the only one making `path`: an exclusive lock on
+    the hidden file .<name>.lock beside it (fcntl.flock; released when the block ends or the
+    process dies), so that two processes that would make the same file take turns and the
+    second can find it made. Where there is no flock, or the lock file cannot be made (the
+    write of `path` then says why), nothing is locked."""
+    try:
+        import fcntl
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        f = open(path.with_name(f".{path.name}.lock"), "a")
+    except (ImportError, OSError):
+        yield
+        return
+    with f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised like Ctrl-C's KeyboardInterrupt so that the same clean-up runs."""
 

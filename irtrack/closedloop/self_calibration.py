@@ -45,7 +45,7 @@ from calibration.world import ground_square_transform, triangulate_markers
 from irtrack.detect.object_frame import detect_object_frame
 from irtrack.detections import FLAG_EDGE, FLAG_MERGED
 from irtrack.errors import CalibrationError
-from irtrack.files import atomic_write
+from irtrack.files import atomic_write, made_once
 from irtrack.rig import Rig
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel
@@ -166,6 +166,12 @@ def own_calibration(true_rig: Rig, seed: int, sensor: SensorModel | None = None,
     (made and written first when there is none)."""
     session = session or DEFAULT_SESSION
     path = calibration_path(true_rig, seed, sensor, session, folder)
+    with made_once(path):  # two workers of a sweep on one seed: one calibrates, one reads
+        return _own_calibration(path, true_rig, seed, sensor, session)
+
+
+def _own_calibration(path: Path, true_rig: Rig, seed: int, sensor: SensorModel | None,
+                     session: WandSession) -> tuple[Rig, CalibrationInfo]:
     made_s = rig = None
     unreadable = False
     if path.exists():

@@ -100,3 +100,48 @@ def test_toml_failures_are_one_error_naming_the_file(tmp_path, content, match):
     with pytest.raises(CalibrationError, match=match) as info:
         load_toml(path, "calibration file", CalibrationError)
     assert str(path) in str(info.value)
+
+
+def _make_once_or_read(path, log):
+    """What own_calibration does: under made_once, make the file unless it is there."""
+    import time
+
+    from irtrack.files import made_once
+
+    with made_once(path):
+        if path.exists():
+            log.put("read")
+            return
+        time.sleep(0.3)  # long enough that the other process arrives while this one makes
+        path.write_text("made")
+        log.put("made")
+
+
+def test_two_processes_making_one_file_take_turns(tmp_path):
+    """made_once: of two processes that would make the same file at once, one makes it and
+    the other finds it made (the lock file beside it is hidden)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    log = ctx.Queue()
+    path = tmp_path / "cache" / "c.toml"
+    procs = [ctx.Process(target=_make_once_or_read, args=(path, log)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(10)
+    assert sorted(log.get(timeout=1) for _ in procs) == ["made", "read"]
+    assert path.read_text() == "made"
+    assert sorted(p.name for p in path.parent.iterdir()) == [".c.toml.lock", "c.toml"]
+
+
+def test_made_once_without_a_folder_it_can_make_leaves_the_error_to_the_write(tmp_path):
+    """A cache folder that cannot be made (a file in the way): nothing is locked and the
+    block runs; the write in it reports the problem."""
+    from irtrack.files import made_once
+
+    (tmp_path / "runs").write_text("a file")
+    ran = []
+    with made_once(tmp_path / "runs" / "c.toml"):
+        ran.append(True)
+    assert ran == [True]
