@@ -101,6 +101,7 @@ def _print_vision(v: dict) -> None:
         ("real-time factor (sim s / wall s)", f"{v['rtf']:.2f}"),
         ("host latency images -> z, P50 / P99", f"{v['latency_ms_p50']:.2f} / "
                                                  f"{v['latency_ms_p99']:.2f} ms"),
+        ("  its scheduling", v.get("latency_priority", "normal")),
         ("vision z error vs truth (RMS, all / controlled)",
          f"{v['measurement_rms_error_mm']:.4f} / "
          f"{v['measurement_rms_error_controlled_mm']:.4f} mm"),
