@@ -49,7 +49,7 @@ with loading("irtrack-run"):  # seconds of imports: Ctrl-C meanwhile is one line
     from irtrack.closedloop.literal import analyse_literal
     from irtrack.closedloop.over_seeds import aggregate
     from irtrack.closedloop.plots import plot_error_distributions, plot_loops
-    from irtrack.closedloop.runner import run_vision_case
+    from irtrack.closedloop.runner import HOST_PRIORITIES, run_vision_case
     from irtrack.closedloop.scenario import OMEGAS_RAD_S, Scenario
     from irtrack.recording import held_recordings, move_from
     from synthetic_data.plant import PlantParams
@@ -136,6 +136,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="vision: stream to a Rerun viewer on this machine")
     p.add_argument("--serve-web", action="store_true",
                    help="vision: serve a Rerun web viewer on 127.0.0.1:9090 until Ctrl-C")
+    p.add_argument("--host-priority", choices=HOST_PRIORITIES,
+                   help="vision, one run: the scheduling of the host's timed span images -> z;"
+                   " 'realtime' (default) = SCHED_FIFO 1 where the system allows it, so that"
+                   " other processes do not land in it; 'normal' = the process's own. The"
+                   " simulation is the same either way; the JSON's latency_priority says which"
+                   " held")
     p.add_argument("--compare-ff", action="store_true",
                    help="also run FF on the same case and print the improvement (default "
                    "with --sensor model)")
@@ -298,7 +304,8 @@ def _single(params, args, given: set[str]) -> int:
             vision = None
             if scenario.sensor == "vision":
                 fig, vision, result, recorder = run_vision_case(
-                    scenario, params, rrd=rrd, spawn=args.spawn, serve_web=args.serve_web)
+                    scenario, params, rrd=rrd, spawn=args.spawn, serve_web=args.serve_web,
+                    realtime=args.host_priority != "normal")
             else:
                 fig, result = run_case(scenario, params,
                                        controller_overrides=_literal_options(args))

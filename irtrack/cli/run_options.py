@@ -24,6 +24,7 @@ MAX_PROCESSES = 256  # worker processes; more only exhausts the machine
 MAX_SEED = 2**32 - 1  # numpy's SeedSequence takes more, but a larger seed is a typo
 VISION_ONLY = ("render", "calibration", "latency_model", "dark_camera")
 RECORDING = ("rrd", "spawn", "serve_web")
+SINGLE_VISION = (*RECORDING, "host_priority")  # vision, one run at a time in this process
 NATNET_ONLY = ("natnet_server", "natnet_data_port", "natnet_local_address", "natnet_multicast",
                "natnet_scene", "natnet_body_frame", "natnet_baseline_s", "servo_link")
 MODES = ("table", "identification", "why_literal", "faults")
@@ -51,6 +52,8 @@ WHY = {
     "processes": "only --table and --seeds N > 1 run in parallel",
     "rrd": "a recording is of one run", "spawn": "a recording is of one run",
     "serve_web": "a recording is of one run",
+    "host_priority": "its span is timed in a single vision run (the workers' spans run at"
+                     " real-time priority where the system allows it)",
     "fault": "--fault is for a single run (the campaign runs its own faults)",
 }
 
@@ -73,11 +76,11 @@ def check_options(args, given: set[str]) -> str:
     mode = mode_of(args)
     honoured = set(HONOURED[mode]) | set(MODES)
     if args.sensor == "vision":
-        honoured |= set(VISION_ONLY) | (set(RECORDING) if mode == "single" else set())
+        honoured |= set(VISION_ONLY) | (set(SINGLE_VISION) if mode == "single" else set())
     if args.sensor == "natnet":
         honoured |= set(NATNET_ONLY)
     for dest in sorted(given - honoured):
-        if dest in VISION_ONLY or (dest in RECORDING and mode == "single"):
+        if dest in VISION_ONLY or (dest in SINGLE_VISION and mode == "single"):
             raise OptionError(f"{_flag(dest)} applies to --sensor vision (the cameras), not"
                               f" --sensor {args.sensor}; drop it or use --sensor vision")
         if dest in NATNET_ONLY:

@@ -47,6 +47,7 @@ from irtrack.closedloop.cases import run_case
 from irtrack.closedloop.factories import CONTROLLER_LABELS, make_vision_sensor
 from irtrack.closedloop.faults import parse_faults
 from irtrack.closedloop.loop import CONTROLLED
+from irtrack.closedloop.span_priority import SpanPriority
 from irtrack.closedloop.vision_sensor import note_if_slow
 from irtrack.errors import ConfigError
 from irtrack.recording import Recorder
@@ -272,10 +273,15 @@ def _description(scenario, result, fig, vision) -> str:
     return "\n\n".join(lines)
 
 
+HOST_PRIORITIES = ("realtime", "normal")  # irtrack-run --host-priority
+
+
 def run_vision_case(scenario, params=None, rrd: Path | None = None, spawn: bool = False,
-                    serve_web: bool = False):
+                    serve_web: bool = False, realtime: bool = True):
     """One closed-loop case through the cameras; returns (CaseFigures, VisionFigures,
-    LoopResult, Recorder or None)."""
+    LoopResult, Recorder or None). realtime: the timed span images -> z at real-time
+    priority where the system allows it (span_priority.SpanPriority), else the thread's own;
+    the simulation is the same either way."""
     if scenario.sensor != "vision":
         raise ConfigError(f"run_vision_case needs sensor 'vision', found {scenario.sensor!r}")
     recorder = None
@@ -283,6 +289,8 @@ def run_vision_case(scenario, params=None, rrd: Path | None = None, spawn: bool 
         recorder = Recorder(rrd, spawn=spawn, serve_web=serve_web)
     params = params or PlantParams.from_toml()
     sensor = make_vision_sensor(scenario, recorder)
+    if not realtime:
+        sensor.span_priority = SpanPriority(None)
     with note_if_slow("compiling the plant's kernel (first run only) ...", after_s=1.0):
         warm_up_plant(params)
     gc.collect()  # set-up garbage gone, then the survivors kept out of the run's collections

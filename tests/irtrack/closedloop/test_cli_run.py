@@ -74,6 +74,9 @@ def test_scenario_typo_and_bad_options_exit_2(tmp_path, capsys):
     (["--dark-camera", "cam0@nan"], "--dark-camera"),
     (["--servo-link", "udp://127.0.0.1:9"], "--servo-link"),
     (["--no-such-option"], "--no-such-option"),
+    (["--sensor", "model", "--host-priority", "normal"], "--host-priority"),
+    (["--table", "--host-priority", "normal"], "--host-priority"),
+    (["--host-priority", "idle"], "--host-priority"),
 ])
 def test_an_option_that_cannot_apply_is_refused_in_one_line(argv, word, capsys):
     assert main(argv) == 2
@@ -106,3 +109,17 @@ def test_scenario_file_with_options_beside_it(tmp_path):
                  "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc["controller"] == "ff" and doc["omega"] == 6.0 and doc["sensor"] == "model"
+
+
+@pytest.mark.slow
+def test_host_priority_normal_takes_effect_and_changes_no_figure(tmp_path):
+    """--host-priority normal: the span keeps the process's scheduling (latency_priority says
+    so); the simulated figures equal the default run's (the scheduling is only timed)."""
+    docs = {}
+    for prio in ("normal", "realtime"):
+        out = tmp_path / f"{prio}.json"
+        assert main(["--duration-s", "9", "--host-priority", prio, "--json", str(out)]) == 0
+        docs[prio] = json.loads(out.read_text())
+    assert docs["normal"]["latency_priority"].startswith("normal")
+    for key in ("rms_mm", "W_b_mm", "L_b_mm"):
+        assert docs["normal"][key] == docs["realtime"][key]
