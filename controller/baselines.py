@@ -154,7 +154,10 @@ class BacklashInverse:
     planned increments over the next lead_steps samples ("plan": a wrapped controller that plans
     ahead exposes ``planned_du`` (H, m)), or from the previewed reference increment lead_steps
     ahead ("reference", threshold then in mm per sample). It switches only when that motion
-    exceeds the threshold (hysteresis against noise). The jump is split by ``shaper``, parts
+    exceeds the threshold (hysteresis against noise) on ``confirm_steps`` samples in a row
+    (persistence: a reversal that lasts one sample, as the warm-up's band-limited excitation
+    and the disturbance make them, is not jumped across the play and back). The jump is split
+    by ``shaper``, parts
     (fraction, delay in samples) whose fractions sum to 1: e.g. a ZV shaper (positive parts)
     against the flap mode, or an overdrive pulse ((2, 0), (-1, 1)) that drives the servo
     across the play faster (the dwell of the output at a reversal is shorter). width_deg (m,)
@@ -167,7 +170,7 @@ class BacklashInverse:
     def __init__(
         self, inner: Controller, width_deg, threshold_deg: float = 0.3, lead_steps: int = 0,
         source: str = "command",
-        shaper: tuple[tuple[float, int], ...] = ((1.0, 0),),
+        shaper: tuple[tuple[float, int], ...] = ((1.0, 0),), confirm_steps: int = 1,
     ) -> None:
         self.inner = inner
         self.half_deg = 0.5 * np.broadcast_to(np.asarray(width_deg, float), (inner.m,)).copy()
@@ -176,6 +179,11 @@ class BacklashInverse:
                 f"backlash width, threshold and lead_steps must be >= 0, found {width_deg}, "
                 f"{threshold_deg}, {lead_steps}"
             )
+        if confirm_steps < 1:
+            raise ControllerError(f"confirm_steps must be >= 1 sample, found {confirm_steps}")
+        self.confirm_steps = int(confirm_steps)
+        # samples in a row on which the motion has asked for the same flip: + up, - down
+        self._streak = np.zeros(inner.m)
         self.threshold_deg = float(threshold_deg)
         self.lead_steps = int(lead_steps)
         if source not in ("command", "plan", "travel", "reference"):
@@ -232,8 +240,17 @@ class BacklashInverse:
             ext = np.where(self.direction == 0, self.anchor, ext)
             self.anchor = ext
             motion = u - ext
-        flip_up = (motion > self.threshold_deg) & (self.direction <= 0)
-        flip_down = (motion < -self.threshold_deg) & (self.direction >= 0)
+        want_up = (motion > self.threshold_deg) & (self.direction <= 0)
+        want_down = (motion < -self.threshold_deg) & (self.direction >= 0)
+        want = np.where(want_up, 1.0, np.where(want_down, -1.0, 0.0))
+        # persistence: count the samples in a row asking for the same flip; flip on the
+        # confirm_steps-th (1: on the first, no persistence)
+        self._streak = np.where(want == 0, 0.0,
+                                np.where(self._streak * want > 0, self._streak + want, want))
+        confirmed = np.abs(self._streak) >= self.confirm_steps
+        flip_up = want_up & confirmed
+        flip_down = want_down & confirmed
+        self._streak = np.where(flip_up | flip_down, 0.0, self._streak)
         new_direction = np.where(flip_up, 1.0, np.where(flip_down, -1.0, self.direction))
         change = self.half_deg * (new_direction - self.direction)
         self.direction = new_direction

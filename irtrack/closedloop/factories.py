@@ -50,8 +50,8 @@ CONTROLLER_LABELS = {
     "ff": "FF (static 2x2 map from a static sweep measured through the sensor)",
     "imndi": "IM-NDI recommended: receding horizon H=8 on the online incremental model "
     "(N=10, gamma=0.9995, 3 s FF warm-up), neighbour stations as outputs, backlash inverse "
-    "(width from a staircase measured through the sensor, switched on the planned reversal "
-    "> 0.4 deg, overdrive jump)",
+    "(width from a staircase measured through the sensor, switched when the next 4 planned "
+    "increments reverse it by > 0.4 deg on 2 samples in a row, overdrive jump)",
     "imndi-paper": "IM-NDI paper (literal eq. 23, N=50, paper's safeguards)",
     "indi": "INDI (one-step, fixed effectiveness)",
     "pid": "PID (static decoupler, anti-windup)",
@@ -65,14 +65,25 @@ def make_ff(params: PlantParams, ident: Identification, seed: int) -> FeedForwar
 
 def make_imndi(
     params: PlantParams, ident: Identification, seed: int, backlash_inverse: bool = True,
-    backlash_scale: float = 1.0, backlash_threshold_deg: float = 0.4, backlash_lead_steps: int = 3,
+    backlash_scale: float = 1.0, backlash_threshold_deg: float = 0.4, backlash_lead_steps: int = 4,
     backlash_source: str = "plan", backlash_shaper: tuple = ((2.0, 0), (-1.0, 1)),
-    neighbours: bool = True, **overrides,
+    neighbours: bool = True, backlash_confirm_steps: int = 2, **overrides,
 ):
-    """Recommended IM-NDI. The backlash inverse flips when the next 3 planned increments reverse
-    the command by > 0.4 deg (late enough that the output reaches the reference's extreme) with
-    an overdrive pulse (2x the jump for one sample, then 1x) that crosses the play fast, so the
-    output dwells briefly at the tip instead of turning back early (Table I's L_b)."""
+    """Recommended IM-NDI. The backlash inverse flips when the next 4 planned increments reverse
+    the command by > 0.4 deg on 2 samples in a row (late enough that the output reaches the
+    reference's extreme) with an overdrive pulse (2x the jump for one sample, then 1x) that
+    crosses the play fast, so the output dwells briefly at the tip instead of turning back early
+    (Table I's L_b).
+
+    The persistence (``backlash_confirm_steps`` = 2 samples; 1 flips on the first) keeps the
+    inverse from jumping across the play (~6 deg, twice that in the overdrive sample) and back
+    on reversals that last one sample: those of the warm-up's 8 Hz excitation and those the
+    disturbance puts in the plan. The plan is read one sample further ahead (4 increments) so
+    that a confirmed reversal flips when a 3-increment, unconfirmed one would. Model sensor,
+    omega 3 rad/s, seeds 900-909, RMS of the command increment per 60 Hz sample on the
+    controlled servos, against 1 sample and 3 increments: warm-up 7.5 -> 4.1 deg (share
+    > 5 deg 32 -> 15 %), disturbed 6.9 -> 3.7 deg (27 -> 11 %); RMS error 0.079 -> 0.077 mm
+    undisturbed, 0.27 -> 0.21 mm disturbed; L_b at omega 12 10.85 -> 11.06 mm."""
     ff = make_ff(params, ident, seed)
     cfg = replace(HorizonConfig(seed=seed), **overrides)
     ctrl = _gated(HorizonImndiController(
@@ -82,7 +93,7 @@ def make_imndi(
     if backlash_inverse:
         return BacklashInverse(
             ctrl, backlash_scale * ident.backlash_deg, backlash_threshold_deg,
-            backlash_lead_steps, backlash_source, backlash_shaper,
+            backlash_lead_steps, backlash_source, backlash_shaper, backlash_confirm_steps,
         )
     return ctrl
 

@@ -101,3 +101,32 @@ def test_backlash_inverse_overdrive_shaper_jumps_twice_then_settles():
         u = ctrl.step(np.array([0.0]), np.array([r]))[0]
         comp.append(u - r)
     np.testing.assert_allclose(comp, [0.0, 2.0, 1.0, 1.0, -3.0, -1.0, -1.0])
+
+
+def _compensation(ctrl, refs):
+    """The compensation u_servo - u (deg) of a BacklashInverse around FF (unit gain) per ref."""
+    return [ctrl.step(np.array([0.0]), np.array([r]))[0] - r for r in refs]
+
+
+def test_backlash_inverse_persistence_ignores_a_one_sample_reversal():
+    """Play width 2 (half 1), command source, threshold 0.05 deg: a command rising 0..3, one
+    sample back (3 -> 2), then rising again. Without persistence the inverse jumps to -1 on the
+    blip and back to +1 (two 2 deg jumps); with confirm_steps=2 it stays at +1, and a reversal
+    that lasts (3 -> 2 -> 1) flips on its second sample."""
+    from controller import BacklashInverse
+
+    blip = [0.0, 1.0, 2.0, 3.0, 2.0, 3.0, 4.0]
+    plain = BacklashInverse(FeedForward(np.eye(1)), 2.0, threshold_deg=0.05)
+    np.testing.assert_allclose(_compensation(plain, blip), [0, 1, 1, 1, -1, 1, 1])
+    held = BacklashInverse(FeedForward(np.eye(1)), 2.0, threshold_deg=0.05, confirm_steps=2)
+    np.testing.assert_allclose(_compensation(held, blip), [0, 0, 1, 1, 1, 1, 1])
+    lasting = BacklashInverse(FeedForward(np.eye(1)), 2.0, threshold_deg=0.05, confirm_steps=2)
+    np.testing.assert_allclose(_compensation(lasting, [0.0, 1.0, 2.0, 3.0, 2.0, 1.0, 0.0]),
+                               [0, 0, 1, 1, 1, -1, -1])
+
+
+def test_backlash_inverse_rejects_a_persistence_below_one_sample():
+    from controller import BacklashInverse
+
+    with pytest.raises(ControllerError, match="confirm_steps must be >= 1"):
+        BacklashInverse(FeedForward(np.eye(1)), 1.0, confirm_steps=0)

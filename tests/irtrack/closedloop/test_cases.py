@@ -28,8 +28,8 @@ def test_recommended_imndi_beats_ff_and_the_literal_law():
 
 @pytest.mark.slow
 def test_recommended_imndi_reaches_the_paper_L_b_at_omega_12():
-    """omega = 12 rad/s, undisturbed, seeds 40-49: L_b 10.75-11.04 mm, mean 10.890 (reach
-    form; paper 10.82, FF 10.30), W_b <= 0.47 mm (paper 2.08) (measured). The mean must reach
+    """omega = 12 rad/s, undisturbed, seeds 40-49: L_b 10.97-11.13 mm, mean 11.048 (reach
+    form; paper 10.82, FF 10.30), W_b <= 0.42 mm (paper 2.08) (measured). The mean must reach
     the paper's: the 8 Hz warm-up excitation keeps the model that reaches it (a 2 Hz band gave
     a mean about 0.1 mm lower)."""
     lb = []

@@ -59,3 +59,27 @@ def test_command_activity_reaches_the_cells_and_the_tables():
     assert "0.63" in lines["du RMS ff (deg)"] and "du run ff (deg)" in lines
     assert all(len(k) <= 26 for k in lines if k.startswith(("du ", "at limit")))
     assert "nan" not in text.lower()
+
+
+def _increments(u_deg: np.ndarray, t_s: np.ndarray, from_s: float, to_s: float) -> np.ndarray:
+    """The command increments per sample (deg) of samples with from_s <= t_s < to_s, finite."""
+    du = np.diff(u_deg, axis=0)[(t_s[1:] >= from_s) & (t_s[1:] < to_s)]
+    return du[np.isfinite(du)]
+
+
+def test_recommended_imndi_does_not_jump_across_the_play_on_one_sample_reversals():
+    """Model sensor, omega 3 rad/s, disturbed from 4 s, seeds 0-2, servos 3 and 4: the backlash
+    inverse's 2-sample persistence keeps the share of increments > 5 deg in the 3 s warm-up at
+    13.4-15.1 % (flipping on the first sample: 27.4-36.0 %) and the increment RMS under the
+    disturbance at 3.6-4.0 deg (6.5-7.2 deg) (measured); bounds 24 % and 5.0 deg."""
+    from irtrack.closedloop.cases import run_case
+    from irtrack.closedloop.scenario import Scenario
+
+    for seed in range(3):
+        _, res = run_case(Scenario(controller="imndi", omega_rad_s=3.0, sensor="model",
+                                   seed=seed, disturbed=True, disturbance_on_s=4.0))
+        u = res.u_deg[:, [2, 3]]
+        warmup = _increments(u, res.t_s, 0.0, 3.0)
+        disturbed = _increments(u, res.t_s, 4.0, np.inf)
+        assert 100.0 * np.mean(np.abs(warmup) > 5.0) < 24.0
+        assert np.sqrt(np.mean(disturbed ** 2)) < 5.0
