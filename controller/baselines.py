@@ -157,10 +157,10 @@ class BacklashInverse:
     exceeds the threshold (hysteresis against noise) on ``confirm_steps`` samples in a row
     (persistence: a reversal that lasts one sample, as the warm-up's band-limited excitation
     and the disturbance make them, is not jumped across the play and back). The jump is split
-    by ``shaper``, parts
-    (fraction, delay in samples) whose fractions sum to 1: e.g. a ZV shaper (positive parts)
-    against the flap mode, or an overdrive pulse ((2, 0), (-1, 1)) that drives the servo
-    across the play faster (the dwell of the output at a reversal is shorter). width_deg (m,)
+    by ``shaper``, parts (fraction, delay in samples) whose fractions sum to 1: e.g. a ZV
+    shaper (positive parts) against the flap mode, or an overdrive pulse ((2, 0), (-1, 1))
+    that drives the servo across the play faster (the dwell of the output at a reversal is
+    shorter). width_deg (m,)
     or scalar: play at the servo, deg (e.g. from ``estimate_backlash_width``). The wrapped
     controller (and its model) sees only u; attributes not defined here are forwarded to it.
     The servo command u + compensation is held to the inner controller's range; its change per

@@ -79,11 +79,10 @@ def make_imndi(
     inverse from jumping across the play (~6 deg, twice that in the overdrive sample) and back
     on reversals that last one sample: those of the warm-up's 8 Hz excitation and those the
     disturbance puts in the plan. The plan is read one sample further ahead (4 increments) so
-    that a confirmed reversal flips when a 3-increment, unconfirmed one would. Model sensor,
-    omega 3 rad/s, seeds 900-909, RMS of the command increment per 60 Hz sample on the
-    controlled servos, against 1 sample and 3 increments: warm-up 7.5 -> 4.1 deg (share
-    > 5 deg 32 -> 15 %), disturbed 6.9 -> 3.7 deg (27 -> 11 %); RMS error 0.079 -> 0.077 mm
-    undisturbed, 0.27 -> 0.21 mm disturbed; L_b at omega 12 10.85 -> 11.06 mm."""
+    that a confirmed reversal flips when a 3-increment, unconfirmed one would. (Model sensor,
+    omega 3 rad/s, seeds 900-909: the command increment per 60 Hz sample has an RMS of about
+    4 deg in the warm-up and under the disturbance, where flipping on the first sample gave
+    about 7.)"""
     ff = make_ff(params, ident, seed)
     cfg = replace(HorizonConfig(seed=seed), **overrides)
     ctrl = _gated(HorizonImndiController(
