@@ -12,15 +12,6 @@ from calibration.cli import main
 DEMO = ["--demo", "--demo-frames", "200", "--no-progress", "-q"]
 
 
-def _one_line(capsys, *words):
-    captured = capsys.readouterr()
-    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
-    assert len(lines) == 1, captured.err
-    assert "Traceback" not in captured.err + captured.out
-    for word in words:
-        assert word in lines[0], lines[0]
-
-
 @pytest.mark.parametrize("extra, words", [
     (["--seed", "-1"], ["--seed -1: expected an integer >= 0"]),
     (["--demo-noise-px", "-1"], ["--demo-noise-px"]),
@@ -39,10 +30,10 @@ def _one_line(capsys, *words):
     (["--noise-px", "1e300"], ["--noise-px 1e+300: expected at most 10 px"]),
     (["--wand-sigma-mm", "1e300"], ["--wand-sigma-mm", "at most 10 mm"]),
 ])
-def test_bad_numbers_and_options_the_demo_ignores_are_one_line(tmp_path, capsys, extra,
+def test_bad_numbers_and_options_the_demo_ignores_are_one_line(tmp_path, one_line, extra,
                                                                words):
     assert main([*DEMO, "-o", str(tmp_path / "c.toml"), *extra]) == 2
-    _one_line(capsys, *words)
+    one_line(*words)
     assert not list(tmp_path.iterdir())
 
 
@@ -51,11 +42,11 @@ def test_bad_numbers_and_options_the_demo_ignores_are_one_line(tmp_path, capsys,
     (["--seed", "x"], ["invalid int value", "--help"]),
     (["--demo-frames", "1e9"], ["invalid int value", "--help"]),
 ])
-def test_argparse_errors_are_one_line(capsys, argv, words):
+def test_argparse_errors_are_one_line(one_line, argv, words):
     with pytest.raises(SystemExit) as info:
         main(argv)
     assert info.value.code == 2
-    _one_line(capsys, *words)
+    one_line(*words)
 
 
 BLOBS = ["--no-wand", "--focal-px", "2000", "--image-size", "2048x2048"]
@@ -73,16 +64,16 @@ BLOBS = ["--no-wand", "--focal-px", "2000", "--image-size", "2048x2048"]
     ("frame,camera,u_px,v_px\n0,cam0,1,2\n", ["--image-size", "100000000x100000000"],
      ["at most 100000 px a side"]),
 ])
-def test_bad_detection_files_are_one_line(tmp_path, capsys, content, extra, words):
+def test_bad_detection_files_are_one_line(tmp_path, one_line, content, extra, words):
     csv = tmp_path / "b.csv"
     csv.write_bytes(content if isinstance(content, bytes) else content.encode())
     assert main(["--detections", str(csv), *BLOBS, "-o", str(tmp_path / "c.toml"),
                  *extra]) == 2
-    _one_line(capsys, *words)
+    one_line(*words)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b.csv"]
 
 
-def test_a_failed_json_leaves_the_old_calibration(tmp_path, capsys, monkeypatch):
+def test_a_failed_json_leaves_the_old_calibration(tmp_path, one_line, monkeypatch):
     """The calibration and its JSON are staged together: when the JSON cannot be written,
     the existing calibration is untouched and no temporary is left."""
     out = tmp_path / "c.toml"
@@ -95,13 +86,13 @@ def test_a_failed_json_leaves_the_old_calibration(tmp_path, capsys, monkeypatch)
 
     monkeypatch.setattr(cli, "json_writer", failing)
     assert main([*DEMO, "-o", str(out), "--json", str(tmp_path / "s.json")]) == 2
-    _one_line(capsys, "No space left on device")
+    one_line("No space left on device")
     assert out.read_text() == "precious" and sorted(p.name for p in tmp_path.iterdir()) == [
         "c.toml"]
 
 
 @pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_ctrl_c_or_sigterm_during_the_solve_writes_nothing(tmp_path, capsys, monkeypatch,
+def test_ctrl_c_or_sigterm_during_the_solve_writes_nothing(tmp_path, one_line, monkeypatch,
                                                            signum, status):
     def interrupted(*args, **kwargs):
         signal.raise_signal(signum)  # to this thread: handled at once
@@ -113,6 +104,6 @@ def test_ctrl_c_or_sigterm_during_the_solve_writes_nothing(tmp_path, capsys, mon
     (tmp_path / "c.toml").write_text("precious")
     assert main([*DEMO, "-o", str(tmp_path / "c.toml"), "--json",
                  str(tmp_path / "s.json")]) == status
-    _one_line(capsys, "nothing was written")
+    one_line("nothing was written")
     assert [p.name for p in tmp_path.iterdir()] == ["c.toml"]
     assert (tmp_path / "c.toml").read_text() == "precious"

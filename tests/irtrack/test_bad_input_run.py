@@ -18,15 +18,6 @@ from irtrack.errors import CalibrationError
 from synthetic_data.smartx_rig import default_rig
 
 
-def _one_line(capsys, *words):
-    captured = capsys.readouterr()
-    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
-    assert len(lines) == 1, captured.err
-    assert "Traceback" not in captured.err + captured.out
-    for word in words:
-        assert word in lines[0], lines[0]
-
-
 @pytest.mark.parametrize("text, words", [
     ("omega_rad_s = '3'\n", ["omega_rad_s: expected a finite number > 0", "'3'"]),
     ("omega_rad_s = inf\n", ["omega_rad_s", "inf"]),
@@ -51,11 +42,11 @@ def _one_line(capsys, *words):
     ("[omega_rad_s]\nx = 1\n", ["omega_rad_s: expected a finite number"]),
     ("omega_rad_s = 3.0\nduration_s = ", ["not valid TOML"]),
 ])
-def test_bad_scenario_file_is_one_line_naming_file_and_key(tmp_path, capsys, text, words):
+def test_bad_scenario_file_is_one_line_naming_file_and_key(tmp_path, one_line, text, words):
     path = tmp_path / "sc.toml"
     path.write_text(text)
     assert main(["--sensor", "model", "--scenario", str(path)]) == 2
-    _one_line(capsys, str(path), *words)
+    one_line(str(path), *words)
 
 
 def _calibration(tmp_path, edit):
@@ -89,17 +80,17 @@ def _one_pose(doc):
     (_one_pose, ["does not describe the simulated rig"]),
 ])
 def test_a_calibration_that_is_not_of_the_simulated_rig_is_refused_before_the_run(
-        tmp_path, capsys, edit, words):
+        tmp_path, one_line, edit, words):
     path = _calibration(tmp_path, edit)
     assert main(["--calibration", str(path), "--duration-s", "9"]) == 2
-    _one_line(capsys, str(path), *words)
+    one_line(str(path), *words)
 
 
-def test_a_truncated_calibration_is_one_line(tmp_path, capsys):
+def test_a_truncated_calibration_is_one_line(tmp_path, one_line):
     path = _calibration(tmp_path, lambda d: None)
     path.write_text(path.read_text()[:300])
     assert main(["--calibration", str(path), "--duration-s", "9"]) == 2
-    _one_line(capsys, str(path), "not valid TOML")
+    one_line(str(path), "not valid TOML")
 
 
 def test_the_true_rig_and_one_in_another_world_frame_pass(tmp_path):
@@ -117,43 +108,43 @@ def test_the_true_rig_and_one_in_another_world_frame_pass(tmp_path):
         check_calibration_file(_calibration(tmp_path, lambda d: _move(d, 20.0)))
 
 
-def test_a_scenario_naming_a_bad_calibration_is_refused(tmp_path, capsys):
+def test_a_scenario_naming_a_bad_calibration_is_refused(tmp_path, one_line):
     cal = _calibration(tmp_path, _move)
     scenario = tmp_path / "sc.toml"
     scenario.write_text(f"sensor = 'vision'\ncalibration = '{cal}'\n")
     assert main(["--scenario", str(scenario)]) == 2
-    _one_line(capsys, f"scenario {scenario}: calibration", "does not describe")
+    one_line(f"scenario {scenario}: calibration", "does not describe")
 
 
 @pytest.mark.parametrize("make, words", [
     (lambda p: p.write_text("x"), ["is not a folder"]),
     (lambda p: p.symlink_to(p.parent / "missing"), ["is not a folder"]),
 ])
-def test_plots_that_is_not_a_folder_is_refused(tmp_path, capsys, make, words):
+def test_plots_that_is_not_a_folder_is_refused(tmp_path, one_line, make, words):
     plots = tmp_path / "figs"
     make(plots)
     assert main(["--sensor", "model", "--duration-s", "9", "--plots", str(plots)]) == 2
-    _one_line(capsys, *words)
+    one_line(*words)
 
 
-def test_plots_on_a_device_and_json_equal_to_rrd_are_refused(tmp_path, capsys):
+def test_plots_on_a_device_and_json_equal_to_rrd_are_refused(tmp_path, one_line):
     assert main(["--sensor", "model", "--duration-s", "9", "--plots", "/dev/null"]) == 2
-    _one_line(capsys, "/dev/null is not a folder")
+    one_line("/dev/null is not a folder")
     same = str(tmp_path / "x")
     assert main(["--calibration", "true", "--duration-s", "9", "--rrd", same, "--json",
                  same]) == 2
-    _one_line(capsys, "--json and --rrd are the same file")
+    one_line("--json and --rrd are the same file")
 
 
-def test_processes_beyond_the_machine_are_refused(capsys):
+def test_processes_beyond_the_machine_are_refused(one_line):
     assert main(["--sensor", "model", "--seeds", "2", "--processes", "100000"]) == 2
-    _one_line(capsys, "--processes 100000: expected 1 to 256")
+    one_line("--processes 100000: expected 1 to 256")
 
 
-def test_a_camera_that_would_go_dark_after_the_run_is_refused(capsys):
+def test_a_camera_that_would_go_dark_after_the_run_is_refused(one_line):
     assert main(["--calibration", "true", "--duration-s", "9", "--dark-camera",
                  "cam0@1e9"]) == 2
-    _one_line(capsys, "the run ends at 9 s", "cam0 would never go dark")
+    one_line("the run ends at 9 s", "cam0 would never go dark")
 
 
 def _precious(folder):
@@ -179,7 +170,7 @@ VISION_RUN = ["--calibration", "true", "--omega", "12", "--duration-s", "7"]
     (signal.SIGINT, 130, "interrupted"),
 ])
 def test_a_signal_during_a_vision_run_leaves_no_recording_temporary(
-        tmp_path, capsys, monkeypatch, sig, status, word):
+        tmp_path, one_line, monkeypatch, sig, status, word):
     """Stopped inside the closed loop (the recording's temporary file open): one line, the
     exit status of the signal, the old JSON and recording as they were, nothing else."""
     import irtrack.closedloop.runner as runner
@@ -193,12 +184,12 @@ def test_a_signal_during_a_vision_run_leaves_no_recording_temporary(
     monkeypatch.setattr(runner, "run_case", stopped)
     argv = VISION_RUN + ["--rrd", str(tmp_path / "x.rrd"), "--json", str(tmp_path / "x.json")]
     assert main(argv) == status
-    _one_line(capsys, f"irtrack-run: {word}; no output was written")
+    one_line(f"irtrack-run: {word}; no output was written")
     _untouched(tmp_path, precious)
 
 
 def test_a_signal_while_the_outputs_are_written_writes_none_of_them(
-        tmp_path, capsys, monkeypatch):
+        tmp_path, one_line, monkeypatch):
     """SIGTERM while the JSON is half written, after the run and its recording finished: the
     recording is not renamed into place either (the outputs are all or none)."""
     import irtrack.cli.run as run
@@ -214,11 +205,11 @@ def test_a_signal_while_the_outputs_are_written_writes_none_of_them(
     monkeypatch.setattr(run, "json_writer", writer)
     argv = VISION_RUN + ["--rrd", str(tmp_path / "x.rrd"), "--json", str(tmp_path / "x.json")]
     assert main(argv) == 143
-    _one_line(capsys, "irtrack-run: terminated (SIGTERM); no output was written")
+    one_line("irtrack-run: terminated (SIGTERM); no output was written")
     _untouched(tmp_path, precious)
 
 
-def test_a_signal_in_a_model_run_is_one_line(tmp_path, capsys, monkeypatch):
+def test_a_signal_in_a_model_run_is_one_line(tmp_path, one_line, monkeypatch):
     import irtrack.cli.run as run
 
     def stopped(*args, **kwargs):
@@ -227,32 +218,32 @@ def test_a_signal_in_a_model_run_is_one_line(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(run, "run_case", stopped)
     assert main(["--sensor", "model", "--duration-s", "9", "--json",
                  str(tmp_path / "s.json")]) == 130
-    _one_line(capsys, "irtrack-run: interrupted; no output was written")
+    one_line("irtrack-run: interrupted; no output was written")
     assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("option", ["--json", "--rrd"])
-def test_an_output_that_is_a_folder_or_an_input_is_one_line(tmp_path, capsys, option):
+def test_an_output_that_is_a_folder_or_an_input_is_one_line(tmp_path, one_line, option):
     folder = tmp_path / "adir"
     folder.mkdir()
     assert main(VISION_RUN + [option, str(folder)]) == 2
-    _one_line(capsys, f"{option} {folder} is a folder")
+    one_line(f"{option} {folder} is a folder")
     scenario = tmp_path / "sc.toml"
     scenario.write_text("sensor = 'vision'\ncalibration = 'true'\nduration_s = 9.0\n")
     assert main(["--scenario", str(scenario), option, str(scenario)]) == 2
-    _one_line(capsys, "is also an input of this run")
+    one_line("is also an input of this run")
     assert scenario.read_text().startswith("sensor")
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only folder")
-def test_an_output_in_a_read_only_folder_is_one_line(tmp_path, capsys):
+def test_an_output_in_a_read_only_folder_is_one_line(tmp_path, one_line):
     folder = tmp_path / "ro"
     folder.mkdir()
     folder.chmod(0o555)
     try:
         assert main(["--sensor", "model", "--duration-s", "9", "--json",
                      str(folder / "s.json")]) == 2
-        _one_line(capsys, "not writable")
+        one_line("not writable")
     finally:
         folder.chmod(0o755)
 
@@ -276,7 +267,7 @@ def test_a_worker_forked_during_a_command_leaves_ctrl_c_to_the_command():
     assert child_handlers() == 0
 
 
-def test_an_interrupted_run_removes_the_plots_folder_it_made(tmp_path, capsys, monkeypatch):
+def test_an_interrupted_run_removes_the_plots_folder_it_made(tmp_path, one_line, monkeypatch):
     """Ctrl-C while the PNGs are saved: no PNG, no temporary, and no empty --plots folder."""
     import matplotlib.figure
 
@@ -287,7 +278,7 @@ def test_an_interrupted_run_removes_the_plots_folder_it_made(tmp_path, capsys, m
     argv = ["--sensor", "model", "--disturbance", "off", "--duration-s", "9", "--plots",
             str(tmp_path / "figs" / "run1"), "--json", str(tmp_path / "s.json")]
     assert main(argv) == 130
-    _one_line(capsys, "irtrack-run: interrupted; no output was written")
+    one_line("irtrack-run: interrupted; no output was written")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -308,13 +299,13 @@ def _status(main_fn, argv) -> int:
     ("calibration.cli", ["--image-size"], ["argument --image-size: expected one argument"]),
     ("synthetic_data.cli", ["--frames", "-"], ["argument --frames"]),
 ])
-def test_every_command_s_usage_error_is_one_line_with_a_help_pointer(capsys, command, argv,
+def test_every_command_s_usage_error_is_one_line_with_a_help_pointer(one_line, command, argv,
                                                                        words):
     import importlib
 
     module = importlib.import_module(command)
     assert _status(module.main, argv) == 2
-    _one_line(capsys, *words, "--help)")
+    one_line(*words, "--help)")
 
 
 @pytest.mark.parametrize("sig, status, word", [
@@ -344,7 +335,7 @@ def test_a_signal_while_a_command_loads_is_one_line(sig, status, word):
 
 
 @pytest.mark.parametrize("option", ["--scenario", "--plant", "--calibration"])
-def test_an_input_that_is_a_device_or_a_fifo_is_one_line_not_a_hang(tmp_path, capsys, option):
+def test_an_input_that_is_a_device_or_a_fifo_is_one_line_not_a_hang(tmp_path, one_line, option):
     """/dev/zero never ends (it filled the memory), a FIFO blocks: refused before reading."""
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
@@ -352,11 +343,11 @@ def test_an_input_that_is_a_device_or_a_fifo_is_one_line_not_a_hang(tmp_path, ca
         argv = ["--sensor", "vision" if option == "--calibration" else "model",
                 "--duration-s", "9", option, path]
         assert main(argv) == 2
-        _one_line(capsys, f"{path} is not a regular file")
+        one_line(f"{path} is not a regular file")
 
 
 def test_an_output_taken_during_the_run_fails_in_one_line_and_writes_none(
-        tmp_path, capsys, monkeypatch):
+        tmp_path, one_line, monkeypatch):
     """--json became a folder while the loop ran: one line, exit 2, and the recording that
     finished is not renamed into place either (no temporary left)."""
     import irtrack.closedloop.runner as runner
@@ -372,19 +363,19 @@ def test_an_output_taken_during_the_run_fails_in_one_line_and_writes_none(
     monkeypatch.setattr(runner, "run_case", run_case)
     argv = VISION_RUN + ["--rrd", str(tmp_path / "x.rrd"), "--json", str(tmp_path / "x.json")]
     assert main(argv) == 2
-    _one_line(capsys, f"--json {tmp_path / 'x.json'} is a folder")
+    one_line(f"--json {tmp_path / 'x.json'} is a folder")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json", "x.rrd"]
     assert (tmp_path / "x.rrd").read_bytes() == precious["x.rrd"]
 
 
 @pytest.mark.parametrize("option", ["--json", "--rrd"])
-def test_the_calibration_a_scenario_names_is_an_input_too(tmp_path, capsys, option):
+def test_the_calibration_a_scenario_names_is_an_input_too(tmp_path, one_line, option):
     """It was replaced by the JSON (kept only as its .bak)."""
     cal = _calibration(tmp_path, lambda d: None)
     before = cal.read_bytes()
     scenario = tmp_path / "sc.toml"
     scenario.write_text(f"sensor = 'vision'\ncalibration = '{cal}'\nduration_s = 9.0\n")
     assert main(["--scenario", str(scenario), option, str(cal)]) == 2
-    _one_line(capsys, f"{option} {cal} is also an input of this run")
+    one_line(f"{option} {cal} is also an input of this run")
     assert cal.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.toml", "sc.toml"]

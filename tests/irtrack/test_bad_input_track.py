@@ -37,20 +37,10 @@ def _track(frames, out_dir, *extra):
                  "--quiet", *extra])
 
 
-def _one_line(capsys, *words) -> str:
-    captured = capsys.readouterr()
-    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
-    assert len(lines) == 1, captured.err
-    assert "Traceback" not in captured.err + captured.out
-    for word in words:
-        assert word in lines[0], lines[0]
-    return lines[0]
-
-
 @pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "1e308"])
-def test_bad_fps_is_refused(dataset, tmp_path, capsys, value):
+def test_bad_fps_is_refused(dataset, tmp_path, one_line, value):
     assert _track(dataset, tmp_path, "--fps", value) == 2
-    _one_line(capsys, "--fps", "e.g. --fps 250")
+    one_line("--fps", "e.g. --fps 250")
     assert not list(tmp_path.iterdir())
 
 
@@ -61,9 +51,9 @@ def test_bad_fps_is_refused(dataset, tmp_path, capsys, value):
     (["--frames", "d", "--baseline-frames", "-5:-1"], ["--baseline-frames", "--help"]),
     (["--frames", "d"], ["nothing to do", "--help"]),
 ])
-def test_usage_errors_are_one_line_with_a_pointer_to_help(capsys, argv, words):
+def test_usage_errors_are_one_line_with_a_pointer_to_help(one_line, argv, words):
     assert main(argv) == 2
-    _one_line(capsys, *words)
+    one_line(*words)
 
 
 def _png(path, shape, dtype):
@@ -80,22 +70,22 @@ def _png(path, shape, dtype):
         _png(p, (512, 512), np.uint8) for p in sorted((d / "cam2").glob("*.png"))],
      ["frames of cam2", "512 x 512 px", "1024 x 1024 px", "calibration"]),
 ])
-def test_frame_folders_that_do_not_fit_are_refused(dataset, tmp_path, capsys, what, edit,
+def test_frame_folders_that_do_not_fit_are_refused(dataset, tmp_path, one_line, what, edit,
                                                     words):
     frames = _copy(dataset, tmp_path)
     edit(frames)
     out = tmp_path / "out"
     out.mkdir()
     assert _track(frames, out) == 2
-    _one_line(capsys, *words)
+    one_line(*words)
     assert not list(out.iterdir())
 
 
-def test_mixed_frames_are_refused_in_detection_only_mode_too(dataset, tmp_path, capsys):
+def test_mixed_frames_are_refused_in_detection_only_mode_too(dataset, tmp_path, one_line):
     frames = _copy(dataset, tmp_path)
     _png(frames / "cam0" / "000001.png", (512, 512), np.uint8)
     assert main(["--frames", str(frames), "--detections-out", str(tmp_path / "b.csv")]) == 2
-    _one_line(capsys, "one image size and bit depth")
+    one_line("one image size and bit depth")
     assert not (tmp_path / "b.csv").exists()
 
 
@@ -120,12 +110,12 @@ def readonly_dir(tmp_path):
 
 
 @pytest.mark.parametrize("option", ["--out", "--wing", "--json", "--c3d"])
-def test_an_output_in_a_read_only_folder_is_one_line(dataset, tmp_path, capsys, readonly_dir,
+def test_an_output_in_a_read_only_folder_is_one_line(dataset, tmp_path, one_line, readonly_dir,
                                                       option):
     argv = ["--frames", str(dataset), "--calibration", str(dataset / "calibration.toml"),
             "--scene", str(dataset / "scene.toml"), option, str(readonly_dir / "x"), "--quiet"]
     assert main(argv) == 2
-    _one_line(capsys, str(readonly_dir))
+    one_line(str(readonly_dir))
     assert not list(readonly_dir.iterdir())
 
 
@@ -146,7 +136,7 @@ def _interrupt_at(monkeypatch, target, name, signum):
 
 @pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_ctrl_c_or_sigterm_while_recording_keeps_old_outputs_and_no_temporary(
-        dataset, tmp_path, capsys, monkeypatch, signum, status):
+        dataset, tmp_path, one_line, monkeypatch, signum, status):
     """The signal arrives while the .rrd is being written, after the CSV and JSON were
     staged: nothing is replaced, the staged files and the recording's temporary go."""
     for name in ("m.csv", "s.json"):
@@ -156,7 +146,7 @@ def test_ctrl_c_or_sigterm_while_recording_keeps_old_outputs_and_no_temporary(
     rc = _track(dataset, tmp_path, "--json", str(tmp_path / "s.json"), "--rrd",
                 str(tmp_path / "t.rrd"))
     assert rc == status
-    _one_line(capsys, "nothing was written")
+    one_line("nothing was written")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv", "s.json"]
     assert all((tmp_path / n).read_text() == "precious" for n in ("m.csv", "s.json"))
     assert signal.getsignal(signal.SIGTERM) is before
