@@ -154,15 +154,7 @@ def check_output(path: str | os.PathLike, what: str = "output",
         if other is not None and _same_file(path, Path(other)):
             raise OutputError(f"{what} {path} is also an input of this run; choose another"
                               " path so that the input is not overwritten")
-    folder = path.absolute().parent
-    while not folder.exists() and folder != folder.parent:  # missing folders are created
-        folder = folder.parent
-    if not folder.is_dir():
-        raise OutputError(f"cannot write {what} {path}: {folder} is not a folder; choose"
-                          " another path")
-    if not os.access(folder, os.W_OK | os.X_OK) or not _can_create_in(folder):
-        raise OutputError(f"cannot write {what} {path}: folder {folder} is not writable;"
-                          " choose another path")
+    _check_writable(path.absolute().parent, path, what)
     return path
 
 
@@ -172,8 +164,14 @@ def check_folder(path: str | os.PathLike, what: str = "output folder") -> Path:
     if (path.exists() or path.is_symlink()) and not path.is_dir():
         raise OutputError(f"{what} {path} is not a folder; give the path of a folder (new or"
                           " existing)")
-    folder = path.absolute()
-    while not folder.exists() and folder != folder.parent:  # missing folders are created
+    _check_writable(path.absolute(), path, what)
+    return path
+
+
+def _check_writable(folder: Path, path: Path, what: str) -> None:
+    """Raise OutputError unless the nearest existing one of `folder` and its parents (the
+    missing ones are created) is a folder this process can create files in."""
+    while not folder.exists() and folder != folder.parent:
         folder = folder.parent
     if not folder.is_dir():
         raise OutputError(f"cannot write {what} {path}: {folder} is not a folder; choose"
@@ -181,7 +179,6 @@ def check_folder(path: str | os.PathLike, what: str = "output folder") -> Path:
     if not os.access(folder, os.W_OK | os.X_OK) or not _can_create_in(folder):
         raise OutputError(f"cannot write {what} {path}: folder {folder} is not writable;"
                           " choose another path")
-    return path
 
 
 def _can_create_in(folder: Path) -> bool:
