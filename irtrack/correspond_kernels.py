@@ -34,7 +34,7 @@ import math
 import numpy as np
 from numba import njit
 
-from irtrack.track_kernels import _dlt, triangulate_start
+from irtrack.track_kernels import _dlt, normalised_in_camera, triangulate_start
 
 MAX_WINDOW_RAD = 0.25  # an angle window wider than this: test the pair's observations all
 
@@ -277,16 +277,10 @@ def grow_seeds(extrinsics, focal_px, obs, seeds, n_seeds, reproj_tol_px, min_vie
         for c in range(n_cams):
             if c == i or c == j:
                 continue
-            xc = extrinsics[c, 0, 0] * X + extrinsics[c, 0, 1] * Y + extrinsics[c, 0, 2] * Z \
-                + extrinsics[c, 0, 3]
-            yc = extrinsics[c, 1, 0] * X + extrinsics[c, 1, 1] * Y + extrinsics[c, 1, 2] * Z \
-                + extrinsics[c, 1, 3]
-            z = extrinsics[c, 2, 0] * X + extrinsics[c, 2, 1] * Y + extrinsics[c, 2, 2] * Z \
-                + extrinsics[c, 2, 3]
+            x, y, z = normalised_in_camera(extrinsics, c, X, Y, Z)
             if not z > 0:
                 continue
-            k, d2 = _nearest_in_grid(obs, c, starts[c], members[c], boxes[c], tols[c],
-                                     xc / z, yc / z)
+            k, d2 = _nearest_in_grid(obs, c, starts[c], members[c], boxes[c], tols[c], x, y)
             if k >= 0 and math.sqrt(d2) * focal_px[c] < reproj_tol_px:
                 row[c] = k
                 n_views += 1

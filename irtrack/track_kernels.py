@@ -77,19 +77,12 @@ def project_pixels(extrinsics, matrix, dist, points_world_mm, out):
         skew = matrix[c, 0, 1]
         k1, k2, p1, p2, k3 = dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4]
         for j in range(points_world_mm.shape[0]):
-            X, Y, Z = points_world_mm[j, 0], points_world_mm[j, 1], points_world_mm[j, 2]
-            xc = extrinsics[c, 0, 0] * X + extrinsics[c, 0, 1] * Y + extrinsics[c, 0, 2] * Z \
-                + extrinsics[c, 0, 3]
-            yc = extrinsics[c, 1, 0] * X + extrinsics[c, 1, 1] * Y + extrinsics[c, 1, 2] * Z \
-                + extrinsics[c, 1, 3]
-            z = extrinsics[c, 2, 0] * X + extrinsics[c, 2, 1] * Y + extrinsics[c, 2, 2] * Z \
-                + extrinsics[c, 2, 3]
+            x, y, z = normalised_in_camera(extrinsics, c, points_world_mm[j, 0],
+                                           points_world_mm[j, 1], points_world_mm[j, 2])
             if not z > 0:
                 out[c, j, 0] = np.nan
                 out[c, j, 1] = np.nan
                 continue
-            x = xc / z
-            y = yc / z
             r2 = x * x + y * y
             radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
             xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
@@ -99,7 +92,7 @@ def project_pixels(extrinsics, matrix, dist, points_world_mm, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _normalised(extrinsics, c, X, Y, Z):
+def normalised_in_camera(extrinsics, c, X, Y, Z):
     """Ideal normalised (x, y) of a world point in camera c and its depth z [mm]."""
     xc = extrinsics[c, 0, 0] * X + extrinsics[c, 0, 1] * Y + extrinsics[c, 0, 2] * Z \
         + extrinsics[c, 0, 3]
@@ -122,8 +115,8 @@ def claim_nearest(extrinsics, focal_px, obs, points_world_mm, gate_px, nearest, 
         for i in range(n_max):
             claims[c, i] = 0
         for j in range(points_world_mm.shape[0]):
-            x, y, z = _normalised(extrinsics, c, points_world_mm[j, 0], points_world_mm[j, 1],
-                                  points_world_mm[j, 2])
+            x, y, z = normalised_in_camera(extrinsics, c, points_world_mm[j, 0],
+                                           points_world_mm[j, 1], points_world_mm[j, 2])
             best = np.inf
             arg = 0
             if z > 0:
@@ -223,7 +216,7 @@ def _view_errors(extrinsics, focal_px, obs, j, used, X, err):
         if not used[c]:
             err[c] = np.nan
             continue
-        x, y, z = _normalised(extrinsics, c, X[0], X[1], X[2])
+        x, y, z = normalised_in_camera(extrinsics, c, X[0], X[1], X[2])
         if not z > 0:
             err[c] = np.nan
             worst = np.nan
