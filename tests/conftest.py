@@ -1,5 +1,5 @@
-"""Shared by every test: Ctrl-C as Python sets it up in a terminal, and the check of a
-command's one-line error (`one_line`).
+"""Shared by every test: Ctrl-C as Python sets it up in a terminal; the check of a
+command's one-line error (`one_line`); a folder nobody may write into (`readonly_dir`).
 
 A shell that starts pytest in the background (nohup, `&` in a script) leaves SIGINT ignored,
 and Python then installs no KeyboardInterrupt handler: the tests that raise SIGINT to check a
@@ -7,7 +7,10 @@ command's interrupt path would see nothing happen. Each test starts with Python'
 and the previous one is put back after it.
 """
 
+import os
+import shutil
 import signal
+import subprocess
 
 import pytest
 
@@ -32,3 +35,21 @@ def one_line(capsys):
             assert word in lines[0], lines[0]
         return lines[0]
     return check
+
+
+@pytest.fixture
+def readonly_dir(tmp_path):
+    """A folder nobody may write into: chmod 555, and for root (who ignores modes) the
+    immutable attribute."""
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    immutable = os.geteuid() == 0 and shutil.which("chattr") is not None and subprocess.run(
+        ["chattr", "+i", str(folder)], capture_output=True).returncode == 0
+    if os.geteuid() == 0 and not immutable:
+        folder.chmod(0o755)
+        pytest.skip("root ignores file modes and chattr is not available here")
+    yield folder
+    if immutable:
+        subprocess.run(["chattr", "-i", str(folder)])
+    folder.chmod(0o755)

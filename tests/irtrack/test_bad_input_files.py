@@ -5,7 +5,6 @@ every TOML reader uses."""
 
 import math
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -151,24 +150,6 @@ def test_text_and_flag():
     for bad in ("yes", 1, 0.0):
         with pytest.raises(ConfigError, match="expected true or false"):
             flag(bad, "k", error=ConfigError)
-
-
-@pytest.fixture
-def readonly_dir(tmp_path):
-    """A folder nobody may write into: chmod 555, and for root (who ignores modes) the
-    immutable attribute."""
-    folder = tmp_path / "ro"
-    folder.mkdir()
-    folder.chmod(0o555)
-    immutable = os.geteuid() == 0 and shutil.which("chattr") is not None and subprocess.run(
-        ["chattr", "+i", str(folder)], capture_output=True).returncode == 0
-    if os.geteuid() == 0 and not immutable:
-        folder.chmod(0o755)
-        pytest.skip("root ignores file modes and chattr is not available here")
-    yield folder
-    if immutable:
-        subprocess.run(["chattr", "-i", str(folder)])
-    folder.chmod(0o755)
 
 
 def test_a_read_only_folder_is_found_before_any_work(readonly_dir):

@@ -2,10 +2,8 @@
 with one line on stderr and nothing written; Ctrl-C and SIGTERM leave the old outputs and
 no temporary."""
 
-import os
 import shutil
 import signal
-import subprocess
 
 import cv2
 import numpy as np
@@ -87,26 +85,6 @@ def test_mixed_frames_are_refused_in_detection_only_mode_too(dataset, tmp_path, 
     assert main(["--frames", str(frames), "--detections-out", str(tmp_path / "b.csv")]) == 2
     one_line("one image size and bit depth")
     assert not (tmp_path / "b.csv").exists()
-
-
-@pytest.fixture
-def readonly_dir(tmp_path):
-    """A folder nobody may write into: chmod 555, and for root (who ignores modes) the
-    immutable attribute."""
-    folder = tmp_path / "ro"
-    folder.mkdir()
-    folder.chmod(0o555)
-    immutable = False
-    if os.geteuid() == 0:
-        immutable = subprocess.run(["chattr", "+i", str(folder)], capture_output=True
-                                   ).returncode == 0 if shutil.which("chattr") else False
-        if not immutable:
-            folder.chmod(0o755)
-            pytest.skip("root ignores file modes and chattr is not available here")
-    yield folder
-    if immutable:
-        subprocess.run(["chattr", "-i", str(folder)])
-    folder.chmod(0o755)
 
 
 @pytest.mark.parametrize("option", ["--out", "--wing", "--json", "--c3d"])
