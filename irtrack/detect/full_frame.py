@@ -21,7 +21,7 @@ import numpy as np
 from irtrack.detect.centroid import centroid_windows
 from irtrack.detect.levels import DetectorConfig, Levels, check_image, estimate_levels
 from irtrack.detect.merged import resolve_group
-from irtrack.detect.seeds import Group, bright_points, cluster_points, group_stats
+from irtrack.detect.seeds import Group, bright_points, cluster_points, group_stats, with_extra
 from irtrack.detections import Detections
 from irtrack.errors import FrameError
 
@@ -99,18 +99,10 @@ def _finish(images, levels_list, groups, cfg, camera, offsets=None) -> Detection
     roundness, flags = blobs.roundness[blobs.ok], blobs.flags[blobs.ok]
     if offsets is not None:
         uv = uv + np.asarray(offsets, dtype=np.float64)[index[blobs.ok]]
-    extra_uv, extra = [], []
+    extra = []
     for i, grp in enumerate(groups):
-        for obs in grp.extra:
-            off = np.zeros(2) if offsets is None else np.asarray(offsets[i], np.float64)
-            extra_uv.append(np.asarray(obs[0], np.float64) + off)
-            extra.append(obs[1:])
-    if extra:
-        uv = np.concatenate([uv, np.array(extra_uv)])
-        e = np.array(extra, dtype=np.float64)
-        area = np.concatenate([area, e[:, 0]])
-        peak = np.concatenate([peak, e[:, 1]])
-        roundness = np.concatenate([roundness, e[:, 2]])
-        flags = np.concatenate([flags, e[:, 3].astype(np.uint8)])
+        off = np.zeros(2) if offsets is None else np.asarray(offsets[i], np.float64)
+        extra += [(np.asarray(obs[0], np.float64) + off, *obs[1:]) for obs in grp.extra]
+    uv, area, peak, roundness, flags = with_extra(extra, uv, area, peak, roundness, flags)
     order = np.lexsort((uv[:, 0], uv[:, 1])) if len(uv) else np.zeros(0, np.int64)
     return Detections(camera, uv[order], area[order], peak[order], roundness[order], flags[order])

@@ -21,7 +21,7 @@ import numpy as np
 from irtrack.detect.centroid import Blobs, centroid_windows
 from irtrack.detect.full_frame import detect_groups
 from irtrack.detect.levels import DetectorConfig, Levels, check_image, dtype_max
-from irtrack.detect.seeds import cluster_points
+from irtrack.detect.seeds import cluster_points, with_extra
 from irtrack.detections import FLAG_EDGE, Detections
 from irtrack.errors import FrameError
 from irtrack.frames import ObjectFrame
@@ -119,13 +119,7 @@ def detect_object_frame(frame: ObjectFrame, config: DetectorConfig | None = None
     keep = blobs.ok
     area, peak, rnd, flags = (blobs.area_px[keep], blobs.peak_dn[keep], blobs.roundness[keep],
                               blobs.flags[keep])
-    if group.extra:
-        e = np.array([obs[1:] for obs in group.extra], dtype=np.float64)
-        uv = np.concatenate([uv, np.array([obs[0] for obs in group.extra], np.float64)])
-        area = np.concatenate([area, e[:, 0]])
-        peak = np.concatenate([peak, e[:, 1]])
-        rnd = np.concatenate([rnd, e[:, 2]])
-        flags = np.concatenate([flags, e[:, 3].astype(np.uint8)])
+    uv, area, peak, rnd, flags = with_extra(group.extra, uv, area, peak, rnd, flags)
     if len(uv) == 0:
         return Detections.empty(frame.camera)
     # map mosaic pixels back: which group (by row band), then the group's offset

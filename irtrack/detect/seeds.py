@@ -98,6 +98,18 @@ class Group:
     extra: list
 
 
+def with_extra(extra: list, uv, area, peak, roundness, flags) -> tuple:
+    """The observations uv (n, 2) [px], area (n,) [px], peak (n,) [DN], roundness (n,), flags
+    (n,) uint8 with the finished ones of `extra` (Group.extra tuples) appended after them."""
+    if not extra:
+        return uv, area, peak, roundness, flags
+    e = np.array([obs[1:] for obs in extra], dtype=np.float64)
+    return (np.concatenate([uv, np.array([obs[0] for obs in extra], np.float64)]),
+            np.concatenate([area, e[:, 0]]), np.concatenate([peak, e[:, 1]]),
+            np.concatenate([roundness, e[:, 2]]),
+            np.concatenate([flags, e[:, 3].astype(np.uint8)]))
+
+
 def cluster_points(pts: np.ndarray, shape, cell: int) -> np.ndarray:
     """Group label (m,) of each opened pixel: 8-connected cells of a coarse grid.
 

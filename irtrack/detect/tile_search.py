@@ -31,7 +31,7 @@ from numba import njit
 from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.merged import resolve_group
 from irtrack.detect.object_frame import IMPUTE_EXTRA_PX
-from irtrack.detect.seeds import Group
+from irtrack.detect.seeds import Group, with_extra
 from irtrack.detect.tile_centroid import (
     COL_AREA,
     COL_OK,
@@ -385,13 +385,7 @@ def _detections(frame, columns: np.ndarray, extra: list, cfg: DetectorConfig) ->
     uv = col[:, COL_U:COL_V + 1]
     area, peak, rnd = col[:, COL_AREA], col[:, COL_PEAK], col[:, COL_ROUNDNESS]
     flags = np.where(col[:, COL_SATURATED] > 0, FLAG_SATURATED, 0).astype(np.uint8)
-    if extra:
-        e = np.array([obs[1:] for obs in extra], dtype=np.float64)
-        uv = np.concatenate([uv, np.array([obs[0] for obs in extra], np.float64)])
-        area = np.concatenate([area, e[:, 0]])
-        peak = np.concatenate([peak, e[:, 1]])
-        rnd = np.concatenate([rnd, e[:, 2]])
-        flags = np.concatenate([flags, e[:, 3].astype(np.uint8)])
+    uv, area, peak, rnd, flags = with_extra(extra, uv, area, peak, rnd, flags)
     if len(uv) == 0:
         return Detections.empty(frame.camera)
     w, h = frame.size_px
