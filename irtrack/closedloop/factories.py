@@ -35,6 +35,7 @@ from irtrack.closedloop.faults import FaultSchedule
 from irtrack.closedloop.identification import Identification
 from irtrack.closedloop.loop import NEIGHBOURS, ModelSensor, Sensor
 from irtrack.closedloop.self_calibration import scenario_calibration
+from irtrack.closedloop.span_priority import SPAN_PRIORITY
 from irtrack.closedloop.vision_sensor import (
     LatencyModel,
     VisionSensor,
@@ -169,13 +170,14 @@ def make_model_sensor(scenario: SensorSettings, params: PlantParams) -> ModelSen
     return ModelSensor(seed=scenario.seed + 7919, faults=fault_schedule(scenario))
 
 
-def make_vision_sensor(scenario: SensorSettings, recorder: Recorder | None = None
-                       ) -> VisionSensor:
+def make_vision_sensor(scenario: SensorSettings, recorder: Recorder | None = None,
+                       span_priority: int | None = SPAN_PRIORITY) -> VisionSensor:
     """A VisionSensor for the scenario: the default rig renders the wing as built (its LEDs
     glued within 0.3 mm of the nominal layout, seeded by the set-up); the tracker knows the
     nominal layout and the calibration of self_calibration.scenario_calibration (irtrack's
     own from wand frames unless the scenario names a file or the true rig); the z baseline
-    is captured from the unmorphed wing before the run."""
+    is captured from the unmorphed wing before the run. span_priority: the SCHED_FIFO
+    priority of the host's timed span (None: the thread's own; see VisionSensor)."""
     true_rig = default_rig()
     dark = {scenario.dark_camera: float(scenario.dark_at_s)} if scenario.dark_camera else {}
     check_dark_cameras(dark, true_rig)
@@ -187,7 +189,7 @@ def make_vision_sensor(scenario: SensorSettings, recorder: Recorder | None = Non
                         scene_layout=glued_layout(layout, setup), render=scenario.render,
                         timing=timing, dark_cameras=dark, recorder=recorder,
                         seed=scenario.seed, calibration_info=info.as_dict(),
-                        faults=fault_schedule(scenario))
+                        faults=fault_schedule(scenario), span_priority=span_priority)
 
 
 SENSORS: dict[str, SensorFactory] = {

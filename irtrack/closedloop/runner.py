@@ -47,7 +47,7 @@ from irtrack.closedloop.cases import run_case
 from irtrack.closedloop.factories import CONTROLLER_LABELS, make_vision_sensor
 from irtrack.closedloop.faults import parse_faults
 from irtrack.closedloop.loop import CONTROLLED
-from irtrack.closedloop.span_priority import SpanPriority
+from irtrack.closedloop.span_priority import SPAN_PRIORITY
 from irtrack.closedloop.vision_sensor import note_if_slow
 from irtrack.errors import ConfigError
 from irtrack.recording import Recorder
@@ -288,9 +288,7 @@ def run_vision_case(scenario, params=None, rrd: Path | None = None, spawn: bool 
     if rrd is not None or spawn or serve_web:
         recorder = Recorder(rrd, spawn=spawn, serve_web=serve_web)
     params = params or PlantParams.from_toml()
-    sensor = make_vision_sensor(scenario, recorder)
-    if not realtime:
-        sensor.span_priority = SpanPriority(None)
+    sensor = make_vision_sensor(scenario, recorder, SPAN_PRIORITY if realtime else None)
     with note_if_slow("compiling the plant's kernel (first run only) ...", after_s=1.0):
         warm_up_plant(params)
     gc.collect()  # set-up garbage gone, then the survivors kept out of the run's collections
