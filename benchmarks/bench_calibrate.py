@@ -28,7 +28,7 @@ from calibration.demo import WAND_SIGMA_MM, compare_with_truth, make_demo
 from calibration.model import RigState
 from calibration.report import summarise
 from calibration.sighting_points import triangulate_sightings
-from irtrack.camera import Camera
+from irtrack.records.camera import Camera
 
 
 def ours(demo):

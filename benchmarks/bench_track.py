@@ -43,9 +43,10 @@ import numba
 import numpy as np
 
 from irtrack.correspond import correspond
-from irtrack.files import check_output, write_json
+from irtrack.files import write_json
 from irtrack.pipeline import Tracker
-from irtrack.triangulation import RigArrays
+from irtrack.records.file_safety import check_output
+from irtrack.records.rig import RigArrays
 from synthetic_data.renderer import Renderer
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import (

@@ -40,7 +40,7 @@ from calibration.model import (
     skew,
 )
 from calibration.sightings import Sightings
-from irtrack.errors import CalibrationError
+from irtrack.records.errors import CalibrationError
 
 
 @dataclass(frozen=True, eq=False)

@@ -33,8 +33,8 @@ from calibration.result import CalibrationOptions, CalibrationResult
 from calibration.sightings import Sightings
 from calibration.solve import Refiner, final_threshold, model_masks
 from calibration.world import WorldTransform
-from irtrack.camera import Camera
-from irtrack.errors import CalibrationError
+from irtrack.records.camera import Camera
+from irtrack.records.errors import CalibrationError
 
 log = logging.getLogger(__name__)
 

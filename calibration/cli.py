@@ -16,17 +16,16 @@ import sys
 import time
 from pathlib import Path
 
-from irtrack.errors import IrtrackError
 from irtrack.files import (
     Outputs,
-    backup_path,
-    check_output,
     interrupt_status,
     interrupt_word,
     json_writer,
     loading,
     sigterm_as_interrupt,
 )
+from irtrack.records.errors import IrtrackError
+from irtrack.records.file_safety import backup_path, check_output
 
 with loading("irtrack-calibrate"):  # seconds of imports: Ctrl-C meanwhile is one line too
     import numpy as np
@@ -50,8 +49,8 @@ with loading("irtrack-calibrate"):  # seconds of imports: Ctrl-C meanwhile is on
         triad_transform,
         triangulate_markers,
     )
-    from irtrack.detections import FLAG_EDGE, FLAG_MERGED
-    from irtrack.rig import Rig
+    from irtrack.records.detections import FLAG_EDGE, FLAG_MERGED
+    from irtrack.records.rig import Rig
 
 PROG = "irtrack-calibrate"
 SCALE_TOLERANCE = 0.02  # wand scale against another scale of the rig
@@ -269,7 +268,7 @@ def _world_transform(args, state, offsets) -> WorldTransform | None:
         if not (args.scene and args.triad):
             raise _Usage("the wing-box world frame needs both --scene scene.toml and"
                          " --triad CSV")
-        from irtrack.markers import MarkerLayout
+        from irtrack.records.markers import MarkerLayout
 
         layout = MarkerLayout.load(args.scene)
         triad = _reorder(read_sightings_csv(args.triad), state.names, args.triad)

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from calibration.sightings import Sightings
-from irtrack.errors import IrtrackError
-from irtrack.files import read_text
+from irtrack.records.errors import IrtrackError
+from irtrack.records.file_safety import read_text
 
 MAX_PIXEL = 1e5  # a sighting, focal length or image side beyond this is not a camera's
 MAX_NOISE_PX = 10.0  # centroid noise

@@ -38,7 +38,7 @@ import numpy as np
 
 from calibration.bundle import Linearisation, schur
 from calibration.model import INDEX, N_CAMERA_PARAMETERS, RigState, skew
-from irtrack.errors import CalibrationError
+from irtrack.records.errors import CalibrationError
 
 P = N_CAMERA_PARAMETERS
 

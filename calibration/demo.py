@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.sightings import Sightings
-from irtrack.camera import Camera, rotation_from_rodrigues
-from irtrack.rig import Rig
+from irtrack.records.camera import Camera, rotation_from_rodrigues
+from irtrack.records.rig import Rig
 
 # The synthetic wand is exact (its LEDs sit on the bar at the given offsets to machine
 # precision); the demo tells the calibration so (a real wand: --wand-sigma-mm 0.02).

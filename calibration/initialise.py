@@ -28,8 +28,8 @@ from calibration.bundle import BundleOptions, Observations, bundle_adjust, repro
 from calibration.model import RigState, free_mask
 from calibration.sighting_points import dlt, normalised_rays, triangulate_sightings
 from calibration.sightings import Sightings
-from irtrack.camera import Camera
-from irtrack.errors import CalibrationError
+from irtrack.records.camera import Camera
+from irtrack.records.errors import CalibrationError
 
 log = logging.getLogger(__name__)
 

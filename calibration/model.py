@@ -23,13 +23,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from irtrack.camera import (
+from irtrack.records.camera import (
     Camera,
     project_camera_points,
     rodrigues_from_rotation,
     rotation_from_rodrigues,
 )
-from irtrack.errors import CalibrationError
+from irtrack.records.errors import CalibrationError
 
 CAMERA_PARAMETERS = ("wx", "wy", "wz", "tx", "ty", "tz", "f", "cx", "cy", "k1", "k2", "p1",
                      "p2")

@@ -12,7 +12,7 @@ from calibration.covariance import Uncertainty
 from calibration.model import RigState, model_of
 from calibration.model_selection import Decision
 from calibration.residuals import CameraResiduals
-from irtrack.camera import Camera
+from irtrack.records.camera import Camera
 
 
 @dataclass(frozen=True)

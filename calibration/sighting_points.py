@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from calibration.model import RigState, project
-from irtrack.camera import undistort_normalised
+from irtrack.records.camera import undistort_normalised
 from irtrack.triangulation import dlt_svd
 
 

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.detections import FLAG_EDGE, FLAG_MERGED
-from irtrack.errors import CalibrationError
+from irtrack.records.detections import FLAG_EDGE, FLAG_MERGED
+from irtrack.records.errors import CalibrationError
 
 log = logging.getLogger(__name__)
 
@@ -380,7 +380,7 @@ def read_sightings_csv(path: str | Path, wand_offsets_mm=None,
 
 
 def _suspect_flags(text: str) -> bool:
-    """True for irtrack.detections flags with the EDGE or MERGED bit (detections CSV)."""
+    """True for irtrack.records.detections flags with the EDGE or MERGED bit (detections CSV)."""
     try:
         return bool(int(float(text)) & (FLAG_EDGE | FLAG_MERGED))
     except ValueError:

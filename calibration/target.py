@@ -34,8 +34,8 @@ from calibration.model import RigState, free_mask
 from calibration.result import CalibrationOptions, CalibrationResult
 from calibration.sightings import Sightings
 from calibration.solve import Refiner, final_threshold, model_masks
-from irtrack.camera import Camera, rodrigues_from_rotation
-from irtrack.errors import CalibrationError
+from irtrack.records.camera import Camera, rodrigues_from_rotation
+from irtrack.records.errors import CalibrationError
 
 MIN_POINTS = 6  # per camera, for a resection
 

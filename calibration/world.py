@@ -18,9 +18,9 @@ import numpy as np
 from calibration.model import RigState
 from calibration.sighting_points import triangulate_sightings
 from calibration.sightings import Sightings
-from irtrack.errors import CalibrationError
 from irtrack.geometry import rigid_fit
-from irtrack.markers import MarkerLayout
+from irtrack.records.errors import CalibrationError
+from irtrack.records.markers import MarkerLayout
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from irtrack.errors import SceneError, ShapeError
 from irtrack.geometry import euler_from_rotation, kabsch
-from irtrack.markers import MarkerLayout
+from irtrack.records.errors import SceneError, ShapeError
+from irtrack.records.markers import MarkerLayout
 
 
 @dataclass(frozen=True, eq=False)

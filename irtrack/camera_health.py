@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.errors import ConfigError
-from irtrack.rig import Rig
+from irtrack.records.errors import ConfigError
+from irtrack.records.rig import Rig
 
 
 @dataclass(frozen=True)

@@ -36,9 +36,10 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from irtrack.correspond_kernels import search_pass
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
+from irtrack.records.rig import RigArrays
 from irtrack.track_kernels import claim_nearest, gather_claims
-from irtrack.triangulation import RigArrays, Triangulation, triangulate
+from irtrack.triangulation import Triangulation, triangulate
 
 # rig.metadata keys a calibration may use for its mean reprojection error [px]
 # (irtrack-calibrate writes reprojection_rms_px / reprojection_mean_px)

@@ -16,10 +16,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from irtrack.files import Outputs, atomic_write
-from irtrack.marker_flags import MARKER_FLAG_NAMES, marker_flag_text
-from irtrack.markers import MarkerLayout
+from irtrack.files import Outputs
 from irtrack.pipeline import FrameResult
+from irtrack.records.file_safety import atomic_write
+from irtrack.records.marker_flags import MARKER_FLAG_NAMES, marker_flag_text
+from irtrack.records.markers import MarkerLayout
 
 MARKER_COLUMNS = ("frame", "time_s", "marker", "x_mm", "y_mm", "z_mm", "reproj_px", "n_views",
                   "flags")

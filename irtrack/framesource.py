@@ -13,7 +13,7 @@ the 10th, 100th, ...).
 Detection CSV (`write_detections_csv` / `read_detections_csv`): one row per blob,
 columns `frame, camera, u_px, v_px, area_px, peak, flags, roundness`; u, v are
 OpenCV pixels (centre of the top-left pixel = (0, 0)); flags are the
-irtrack.detections FLAG_* bits.
+irtrack.records.detections FLAG_* bits.
 """
 
 from __future__ import annotations
@@ -31,9 +31,10 @@ import cv2
 import numpy as np
 
 from irtrack.detect.brightness import BrightnessCounter, format_report
-from irtrack.detections import Detections
-from irtrack.errors import FrameError
-from irtrack.files import Outputs, atomic_write, read_text
+from irtrack.files import Outputs
+from irtrack.records.detections import Detections
+from irtrack.records.errors import FrameError
+from irtrack.records.file_safety import atomic_write, read_text
 
 log = logging.getLogger(__name__)
 # a corrupt PNG is reported once, by FrameError or a counted warning, not also by OpenCV's

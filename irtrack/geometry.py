@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from irtrack.errors import ShapeError
+from irtrack.records.errors import ShapeError
 
 
 def rot_x(a: float) -> np.ndarray:

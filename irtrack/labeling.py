@@ -13,7 +13,7 @@
   filterpy objects cost ~1 ms per frame set in Python calls alone.
 - `assign_3d`: gated one-to-one assignment of unlabeled points to predictions.
 
-Marker flags are the `MARKER_*` bits of irtrack.marker_flags.
+Marker flags are the `MARKER_*` bits of irtrack.records.marker_flags.
 Missing positions are NaN.
 """
 
@@ -28,9 +28,9 @@ from numba import njit
 from scipy.optimize import linear_sum_assignment
 
 from irtrack.bodyframe import check_body_frame_markers
-from irtrack.errors import ConfigError
 from irtrack.geometry import rigid_fit
-from irtrack.markers import MarkerLayout
+from irtrack.records.errors import ConfigError
+from irtrack.records.markers import MarkerLayout
 
 # ---------------------------------------------------------------- acquisition
 

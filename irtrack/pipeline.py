@@ -39,24 +39,24 @@ from irtrack.bodyframe import (
     fit_indices,
 )
 from irtrack.correspond import CorrespondConfig, claim_predictions, correspond
-from irtrack.errors import ConfigError
 from irtrack.labeling import (
     KalmanConfig,
     MarkerKalman,
     assign_3d,
     label_acquire,
 )
-from irtrack.marker_flags import (
+from irtrack.records.errors import ConfigError
+from irtrack.records.marker_flags import (
     MARKER_FEW_VIEWS,
     MARKER_LOST,
     MARKER_PREDICTED,
     MARKER_TWO_VIEWS,
 )
-from irtrack.markers import MarkerLayout
-from irtrack.rig import Rig
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig, RigArrays
 from irtrack.track_kernels import track_markers
 from irtrack.tracker_inputs import FrameInputs
-from irtrack.triangulation import RigArrays, depths_mm
+from irtrack.triangulation import depths_mm
 
 STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",
           "bodyframe")
@@ -143,7 +143,7 @@ class FrameResult:
         points_world_mm: (n_markers, 3) labeled positions in F_C [mm], NaN if unknown.
         reproj_px: (n_markers,) RMS reprojection error [px], NaN if not measured.
         n_views: (n_markers,) int, cameras used (or available, when < 2).
-        flags: (n_markers,) uint8 irtrack.marker_flags.MARKER_* bits.
+        flags: (n_markers,) uint8 irtrack.records.marker_flags.MARKER_* bits.
         shape: wing shape (z1..z12, markers in F_B, body frame).
         unlabeled_world_mm: (k, 3) 3-D points no marker claimed (ghosts, strays).
         mode: "acquire" or "track".

@@ -49,9 +49,6 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from irtrack.detections import FLAG_MERGED, FLAG_SPLIT
-from irtrack.errors import ConfigError
-from irtrack.files import check_output, commit, discard, temporary_path
 from irtrack.recording_style import (
     DISPLAY_POOL,
     PALETTE,
@@ -61,7 +58,10 @@ from irtrack.recording_style import (
     display_image,
     eye_from_points,
 )
-from irtrack.rig import Rig
+from irtrack.records.detections import FLAG_MERGED, FLAG_SPLIT
+from irtrack.records.errors import ConfigError
+from irtrack.records.file_safety import check_output, commit, discard, temporary_path
+from irtrack.records.rig import Rig
 
 LABELED_COLOR = (60, 200, 80)
 NAMED_COLOR = (200, 60, 20)

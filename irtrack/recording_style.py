@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from irtrack.frames import ObjectFrame
+from irtrack.records.frames import ObjectFrame
 
 DISPLAY_POOL = 4  # a display pixel covers DISPLAY_POOL x DISPLAY_POOL sensor pixels
 DISPLAY_FLOOR_DN = 12.0  # grey levels up to this above the background are shown black

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from irtrack.errors import IrtrackError
+from irtrack.records.errors import IrtrackError
 
 TAG = b"IRSV"
 VERSION = 1

@@ -2,7 +2,7 @@
 observations, detected around the predicted pixels.
 
 Takes a frame set (a mapping camera name -> frame, or a sequence in rig order; a frame is
-an (h, w) uint8/uint16 image, an irtrack.frames.ObjectFrame, Detections, or None for
+an (h, w) uint8/uint16 image, an irtrack.records.frames.ObjectFrame, Detections, or None for
 nothing seen) and the (n_cams, n_markers, 2) predicted pixels (u, v) [px] (NaN = none;
 None when no marker is expected); gives `SetObservations`: per camera the (n_c, 2)
 centroids [px] and, built only when asked for, its Detections.
@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.detections import Detections
-from irtrack.errors import FrameError
-from irtrack.frames import ObjectFrame
+from irtrack.records.detections import Detections
+from irtrack.records.errors import FrameError
+from irtrack.records.frames import ObjectFrame
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,8 +15,8 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from irtrack.errors import IrtrackError
 from irtrack.files import interrupt_status, interrupt_word, loading, sigterm_as_interrupt
+from irtrack.records.errors import IrtrackError
 
 with loading("irtrack-synth"):  # seconds of imports: Ctrl-C meanwhile is one line too
     from synthetic_data.dataset import DEFAULT_OUT, DatasetConfig, write_dataset

@@ -6,7 +6,7 @@ Renderer (whole frames) and writes (layout below); returns a `DatasetSummary`.
 Folder layout:
 
     <out>/dataset.toml          how it was made: scenario, seed, fps, sensor model, figures
-    <out>/calibration.toml      the true rig (anipose layout, irtrack.rig)
+    <out>/calibration.toml      the true rig (anipose layout, irtrack.records.rig)
     <out>/scene.toml            the marker layout (wing; the ground square for `wand`, whose
                             last `ground_frames` frames show the square alone)
     <out>/<camera>/<frame:06d>.png
@@ -25,10 +25,10 @@ sub-step projections; the projection of truth_markers up to the curvature of the
 motion over one exposure, < 1e-4 px here); visible = 1 when the LED makes a blob on the
 sensor with a noise-free peak >= visible_min_peak_dn above background.
 
-The folder is built beside `out` (each file in it written by irtrack.files.atomic_write)
-and renamed into place when complete, so an interrupted run leaves nothing
-half-written, and an existing dataset is replaced only with `force` (a folder holding
-anything else is never replaced).
+The folder is built beside `out` (each file in it written by
+irtrack.records.file_safety.atomic_write) and renamed into place when complete, so an
+interrupted run leaves nothing half-written, and an existing dataset is replaced only with
+`force` (a folder holding anything else is never replaced).
 """
 
 from __future__ import annotations
@@ -47,9 +47,9 @@ import cv2
 import numpy as np
 import tomli_w
 
-from irtrack.errors import ConfigError, OutputError
-from irtrack.files import atomic_write
-from irtrack.rig import Rig
+from irtrack.records.errors import ConfigError, OutputError
+from irtrack.records.file_safety import atomic_write
+from irtrack.records.rig import Rig
 from synthetic_data.motions import (
     MORPH_DESCRIPTION,
     MOTION_SCENARIOS,

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.errors import ConfigError
-from irtrack.markers import MarkerLayout
+from irtrack.records.errors import ConfigError
+from irtrack.records.markers import MarkerLayout
 from synthetic_data.wand import WAND_OFFSETS_MM, ground_square_markers, wand_frames
 from synthetic_data.wing import (
     BASELINE_POSE,

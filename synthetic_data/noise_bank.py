@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data.sensor_model import SensorModel, pixel_values
 
 _MASK64 = (1 << 64) - 1

@@ -22,9 +22,9 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from irtrack.errors import ConfigError
-from irtrack.files import load_toml
-from irtrack.values import is_number
+from irtrack.records.errors import ConfigError
+from irtrack.records.file_safety import load_toml
+from irtrack.records.values import is_number
 
 MAX_RATE_HZ = 100_000.0
 PLANT_FIX = "correct the plant file (layout: synthetic_data/plant.toml)"

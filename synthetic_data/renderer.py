@@ -1,6 +1,6 @@
 """IR LED renderer: the frames a rig of IR mocap cameras would record.
 
-`Renderer(rig, sensor, seed)` takes calibrated cameras (irtrack.rig.Rig, any count and
+`Renderer(rig, sensor, seed)` takes calibrated cameras (irtrack.records.rig.Rig, any count and
 resolutions) and a SensorModel, and gives, for LED positions in the world [mm]:
 - `render_grayscale` -> whole frames, (height, width) uint8 (uint16 above 8 bits);
 - `render_object` -> `ObjectFrame`s: only the tile_px x tile_px tiles of the fixed grid
@@ -10,7 +10,7 @@ resolutions) and a SensorModel, and gives, for LED positions in the world [mm]:
 - `truth` -> `RenderTruth`: where and how bright each blob is, without drawing it.
 
 It composes the stages, each in its own module:
-- geometry (here): world -> camera frame, then `irtrack.camera.project_camera_points`
+- geometry (here): world -> camera frame, then `irtrack.records.camera.project_camera_points`
   (the OpenCV model of `Camera.project`) for every exposure sub-step;
 - photometry and PSF (synthetic_data.optics): flux, blob sigma, peak, lens ghosts;
 - noise (synthetic_data.noise_bank): a seeded bank of standard normals shifted per
@@ -35,10 +35,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.camera import project_camera_points, rotation_from_rodrigues
-from irtrack.errors import ConfigError, ShapeError
-from irtrack.frames import ObjectFrame
-from irtrack.rig import Rig
+from irtrack.records.camera import project_camera_points, rotation_from_rodrigues
+from irtrack.records.errors import ConfigError, ShapeError
+from irtrack.records.frames import ObjectFrame
+from irtrack.records.rig import Rig
 from synthetic_data.noise_bank import NoiseBank
 from synthetic_data.optics import Optics
 from synthetic_data.sensor_model import SensorModel, pixel_values

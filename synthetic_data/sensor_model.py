@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.errors import ConfigError
-from irtrack.files import load_toml
-from irtrack.values import flag, number, numbers
+from irtrack.records.errors import ConfigError
+from irtrack.records.file_safety import load_toml
+from irtrack.records.values import flag, number, numbers
 
 SENSOR_FIX = "correct the sensor file (its keys: SensorModel's fields, as in a dataset.toml)"
 

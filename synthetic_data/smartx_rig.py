@@ -1,6 +1,6 @@
 """The SmartX-Alpha rig: five cameras like the OptiTrack Prime^x 41 under the wing.
 
-`default_rig(n_cameras, resolution)` -> irtrack.rig.Rig of calibrated `Camera`s (the
+`default_rig(n_cameras, resolution)` -> irtrack.records.rig.Rig of calibrated `Camera`s (the
 truth the renderer draws with and that irtrack-synth writes as calibration.toml).
 
 Prime^x 41: 4.1 MP (2048 x 2048 px), 51 deg horizontal field of view, 250 FPS.
@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from irtrack.camera import Camera, look_at_rotation
-from irtrack.errors import ConfigError
-from irtrack.rig import Rig
+from irtrack.records.camera import Camera, look_at_rotation
+from irtrack.records.errors import ConfigError
+from irtrack.records.rig import Rig
 
 FIELD_OF_VIEW_DEG = 51.0
 DISTANCE_MM = 2000.0

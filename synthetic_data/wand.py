@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 WAND_OFFSETS_MM = (0.0, 166.0, 500.0)
 # The default rig looks at (0, 0, -15) from ~2 m below; this box fills most of

@@ -28,9 +28,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from irtrack.errors import ConfigError
 from irtrack.geometry import euler_from_rotation, rotation_from_euler
-from irtrack.markers import MarkerLayout
+from irtrack.records.errors import ConfigError
+from irtrack.records.markers import MarkerLayout
 
 SPAN_MM = 1500.0
 CHORD_MM = 400.0

@@ -24,18 +24,17 @@ import warnings
 from dataclasses import replace
 from pathlib import Path
 
-from irtrack.errors import ConfigError, IrtrackError
 from irtrack.files import (
     Outputs,
-    check_output,
     interrupt_status,
     interrupt_word,
     json_writer,
-    load_toml,
     loading,
     sigterm_as_interrupt,
     write_json,
 )
+from irtrack.records.errors import ConfigError, IrtrackError
+from irtrack.records.file_safety import check_output, load_toml
 
 with loading("irtrack-run"):  # seconds of imports: Ctrl-C meanwhile is one line too
     from controller.errors import ControllerError

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.errors import CalibrationError, ConfigError
-from irtrack.files import check_folder, load_toml
+from irtrack.records.errors import CalibrationError, ConfigError
+from irtrack.records.file_safety import check_folder, load_toml
 
 MAX_REPROJECTION_PX = 2.0  # a calibration of the rig triangulates its views to < 1 px
 
@@ -44,8 +44,8 @@ def check_calibration_file(path, what: str = "--calibration") -> None:
     with their sizes and triangulate the wing's LEDs, as those cameras see them, to within
     MAX_REPROJECTION_PX (its world frame may differ: F_B is fitted to the wing box)."""
     from irtrack.closedloop.vision_sensor import check_calibration_matches
-    from irtrack.rig import Rig
-    from irtrack.triangulation import RigArrays, triangulate
+    from irtrack.records.rig import Rig, RigArrays
+    from irtrack.triangulation import triangulate
     from synthetic_data.smartx_rig import default_rig
     from synthetic_data.wing import default_layout, marker_positions_world
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 NEUTRAL = np.zeros(12)
 
@@ -74,8 +74,9 @@ def _run(args, params, scenario) -> int:
     from irtrack.closedloop.loop import NEIGHBOURS, Disturbance
     from irtrack.closedloop.natnet_sensor import NatNetSensor, parse_server
     from irtrack.closedloop.realtime import RealtimeConfig, capture_baseline, run_realtime
-    from irtrack.files import check_output, write_json
-    from irtrack.markers import MarkerLayout
+    from irtrack.files import write_json
+    from irtrack.records.file_safety import check_output
+    from irtrack.records.markers import MarkerLayout
     from irtrack.servo_link import open_servo_link, parse_link
 
     refused = [flag for flag, on in (

@@ -13,7 +13,7 @@ import math
 
 from irtrack.cli.run_inputs import check_inputs
 from irtrack.closedloop.scenario import LINK_NYQUIST_RAD_S, MAX_AMPLITUDE_MM, MAX_RUN_S
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 
 class OptionError(ConfigError):

@@ -24,8 +24,8 @@ import time
 import warnings
 from pathlib import Path
 
-from irtrack.errors import ConfigError, FrameError, IrtrackError
 from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
+from irtrack.records.errors import ConfigError, FrameError, IrtrackError
 
 PROG = "irtrack-serve"
 MAX_WATCHDOG_S = 60.0  # the servos held longer than this on a lost link are not safe
@@ -127,12 +127,12 @@ def _until(deadline: float | None):
 def serve_dataset(args) -> int:
     from irtrack.cli.track import check_cameras, dataset_fps
     from irtrack.framesource import FrameSource
-    from irtrack.markers import MarkerLayout
     from irtrack.natnet.model import StreamModel
     from irtrack.natnet.replay import DatasetReplay
     from irtrack.natnet.server import NatNetServer
     from irtrack.pipeline import TrackerConfig
-    from irtrack.rig import Rig
+    from irtrack.records.markers import MarkerLayout
+    from irtrack.records.rig import Rig
 
     source = FrameSource(args.frames)
     rig = Rig.load(args.calibration)

@@ -84,7 +84,7 @@ def _main(argv: list[str] | None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
-    from irtrack.errors import IrtrackError
+    from irtrack.records.errors import IrtrackError
 
     try:
         if args.list:
@@ -153,7 +153,7 @@ def _sweep(args) -> int:
         return 0
     from irtrack.closedloop.sweep.campaign import describe, load_campaign
     from irtrack.closedloop.sweep.execute import DEFAULT_DASHBOARD, run_sweep
-    from irtrack.files import check_output
+    from irtrack.records.file_safety import check_output
 
     campaign = load_campaign(args.campaign)
     inputs = [args.campaign] if Path(args.campaign).is_file() else []

@@ -15,17 +15,22 @@ import sys
 import warnings
 from pathlib import Path
 
-from irtrack.errors import CalibrationError, ConfigError, FrameError, IrtrackError, OutputError
 from irtrack.files import (
     Outputs,
-    check_output,
     interrupt_status,
     interrupt_word,
     json_writer,
-    load_toml,
     loading,
     sigterm_as_interrupt,
 )
+from irtrack.records.errors import (
+    CalibrationError,
+    ConfigError,
+    FrameError,
+    IrtrackError,
+    OutputError,
+)
+from irtrack.records.file_safety import check_output, load_toml
 
 with loading("irtrack-track"):  # numpy's import: Ctrl-C meanwhile is one line too
     import numpy as np
@@ -184,9 +189,9 @@ def track(args) -> int:
     from irtrack.bodyframe import Baseline
     from irtrack.export import summary, write_c3d, write_markers_csv, write_wing_csv
     from irtrack.framesource import FrameSource, write_detections_csv
-    from irtrack.markers import MarkerLayout
     from irtrack.pipeline import Tracker, TrackerConfig
-    from irtrack.rig import Rig
+    from irtrack.records.markers import MarkerLayout
+    from irtrack.records.rig import Rig
 
     inputs = [args.calibration, args.scene]
     check_outputs(args, inputs)

@@ -36,7 +36,7 @@ from irtrack.closedloop.grid import map_runs
 from irtrack.closedloop.loop import CONTROLLED
 from irtrack.closedloop.runner import warm_up_plant
 from irtrack.closedloop.scenario import Scenario
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data.plant import PlantParams
 
 CAMPAIGN = ("camera-dark:cam1", "cameras-dark", "occlusion", "led-dead:te05", "led-dead:box_tip",

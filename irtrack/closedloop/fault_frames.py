@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from irtrack.camera import rodrigues_from_rotation, rotation_from_rodrigues
-from irtrack.frames import ObjectFrame
-from irtrack.rig import Rig
+from irtrack.records.camera import rodrigues_from_rotation, rotation_from_rodrigues
+from irtrack.records.frames import ObjectFrame
+from irtrack.records.rig import Rig
 
 REFLECTION_DISTANCE_PX = (6.0, 40.0)
 REFLECTION_PEAK = (0.3, 1.0)  # of the LED's peak

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 CAMERA, HOST, LINK, MEASUREMENT = "camera", "host", "link", "measurement"
 REST = math.inf

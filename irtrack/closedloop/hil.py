@@ -28,10 +28,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irtrack.closedloop.vision_sensor import DEFAULT_MOTION
-from irtrack.errors import ConfigError
 from irtrack.natnet.model import DeviceModel, Stamps, StreamFrame, StreamModel
 from irtrack.natnet.server import CLOCK_HZ, NatNetServer
 from irtrack.pipeline import Tracker
+from irtrack.records.errors import ConfigError
 from irtrack.servo_link import ServoReceiver, ServoSender
 from synthetic_data.plant import N_STATIONS, MorphingPlant, PlantParams
 from synthetic_data.renderer import Renderer

@@ -31,7 +31,7 @@ from irtrack.closedloop.loop import (
     Sensor,
     run_loop,
 )
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data.plant import MorphingPlant, PlantParams
 
 SWEEP_ANGLES_DEG = np.linspace(-20.0, 20.0, 5)  # static map: 25 command pairs

@@ -41,7 +41,7 @@ from typing import Protocol
 
 import numpy as np
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 N_STATIONS = 12
 CONTROLLED = (2, 3)  # module 2, channels 3 and 4 (0-based stations)

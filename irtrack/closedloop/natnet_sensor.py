@@ -34,10 +34,10 @@ import numpy as np
 
 from irtrack.bodyframe import Baseline, BodyFrame
 from irtrack.closedloop.factories import register_sensor
-from irtrack.errors import ConfigError, IrtrackError
 from irtrack.geometry import euler_from_rotation
-from irtrack.markers import MarkerLayout
 from irtrack.natnet.model import WING_BOX_NAME, rotation_from_quaternion
+from irtrack.records.errors import ConfigError, IrtrackError
+from irtrack.records.markers import MarkerLayout
 
 CLOCK_WINDOW_S = 0.5  # frames spanning this long before the stamps' frequency is trusted
 

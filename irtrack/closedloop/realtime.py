@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from irtrack.closedloop.loop import CONTROLLED, N_STATIONS, Disturbance, LoopResult
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 
 @dataclass(frozen=True)

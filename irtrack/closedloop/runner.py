@@ -49,7 +49,6 @@ from irtrack.closedloop.faults import parse_faults
 from irtrack.closedloop.loop import CONTROLLED
 from irtrack.closedloop.span_priority import SPAN_PRIORITY
 from irtrack.closedloop.vision_sensor import note_if_slow
-from irtrack.errors import ConfigError
 from irtrack.recording import Recorder
 from irtrack.recording_style import (
     CHANNEL_COLORS,
@@ -58,6 +57,7 @@ from irtrack.recording_style import (
     SeriesStyle,
     role_style,
 )
+from irtrack.records.errors import ConfigError
 from synthetic_data.plant import MorphingPlant, PlantParams
 
 SERIES_GROUPS = [*(f"z{i + 1}" for i in CONTROLLED), "servo", "rls", "latency"]

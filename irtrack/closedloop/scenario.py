@@ -22,9 +22,9 @@ from dataclasses import dataclass, fields
 from irtrack.closedloop.factories import CONTROLLERS, SENSORS
 from irtrack.closedloop.faults import parse_faults
 from irtrack.closedloop.vision_sensor import LatencyModel
-from irtrack.errors import ConfigError
-from irtrack.files import load_toml
-from irtrack.values import flag, is_number, number
+from irtrack.records.errors import ConfigError
+from irtrack.records.file_safety import load_toml
+from irtrack.records.values import flag, is_number, number
 
 OMEGAS_RAD_S = (3.0, 6.0, 9.0, 12.0)
 AMPLITUDE_MM = 4.0
@@ -34,7 +34,7 @@ MAX_RUN_S = 3600.0
 RENDERS = ("object", "grayscale")
 FRAMES = ("auto", "every", "newest")
 FIX = "correct the scenario (keys: the fields of irtrack.closedloop.scenario.Scenario)"
-# field -> bounds for irtrack.values.number (None allowed where the field's default is None)
+# field -> bounds for irtrack.records.values.number (None allowed where the field's default is None)
 NUMBER_FIELDS = {
     "omega_rad_s": {"above": 0, "high": LINK_NYQUIST_RAD_S},
     "amplitude_mm": {"above": 0, "high": MAX_AMPLITUDE_MM},

@@ -6,7 +6,7 @@
       -> calibration.sightings.wand_sightings (the wand LEDs by collinearity and spacing)
       -> calibration.calibrate.calibrate from the data sheet's focal length (no poses)
       -> world frame from the ground square (calibration.world.ground_square_transform)
-      -> runs/calibration/<key>.toml, written through irtrack.files.atomic_write
+      -> runs/calibration/<key>.toml, written through irtrack.records.file_safety.atomic_write
 
 The renderer keeps the true rig; the tracker only sees this file. The file is a pure function
 of the rig, the sensor model, the seed, the session settings and the code that makes it
@@ -43,10 +43,11 @@ from calibration.sighting_points import triangulate_sightings
 from calibration.sightings import Sightings, wand_sightings
 from calibration.world import ground_square_transform, triangulate_markers
 from irtrack.detect.object_frame import detect_object_frame
-from irtrack.detections import FLAG_EDGE, FLAG_MERGED
-from irtrack.errors import CalibrationError
-from irtrack.files import atomic_write, made_once
-from irtrack.rig import Rig
+from irtrack.files import made_once
+from irtrack.records.detections import FLAG_EDGE, FLAG_MERGED
+from irtrack.records.errors import CalibrationError
+from irtrack.records.file_safety import atomic_write
+from irtrack.records.rig import Rig
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel
 from synthetic_data.smartx_rig import FIELD_OF_VIEW_DEG

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 SPAN_PRIORITY = 1  # SCHED_FIFO priority of the span images -> z (the lowest real-time one)
 

@@ -63,12 +63,12 @@ from irtrack.closedloop.faults import FaultSchedule, check_faults
 from irtrack.closedloop.loop import SensorSample
 from irtrack.closedloop.span_priority import SPAN_PRIORITY, SpanPriority
 from irtrack.detect.object_frame import detect_object_frame
-from irtrack.errors import CalibrationError, ConfigError
-from irtrack.frames import ObjectFrame
-from irtrack.markers import MarkerLayout
 from irtrack.pipeline import FrameResult, Tracker
 from irtrack.recording import Recorder
-from irtrack.rig import Rig
+from irtrack.records.errors import CalibrationError, ConfigError
+from irtrack.records.frames import ObjectFrame
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel
 from synthetic_data.wing import (

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.detections import FLAG_MERGED, FLAG_SATURATED, Detections
+from irtrack.records.detections import FLAG_MERGED, FLAG_SATURATED, Detections
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from irtrack.detect.levels import DetectorConfig
-from irtrack.detections import FLAG_EDGE, FLAG_SATURATED
+from irtrack.records.detections import FLAG_EDGE, FLAG_SATURATED
 
 _GRIDS: dict[tuple[int, int], np.ndarray] = {}
 

@@ -22,8 +22,8 @@ from irtrack.detect.centroid import centroid_windows
 from irtrack.detect.levels import DetectorConfig, Levels, check_image, estimate_levels
 from irtrack.detect.merged import resolve_group
 from irtrack.detect.seeds import Group, bright_points, cluster_points, group_stats, with_extra
-from irtrack.detections import Detections
-from irtrack.errors import FrameError
+from irtrack.records.detections import Detections
+from irtrack.records.errors import FrameError
 
 
 def detect_image(image: np.ndarray, camera: str, config: DetectorConfig | None = None,

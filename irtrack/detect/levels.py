@@ -16,7 +16,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from irtrack.errors import ConfigError, FrameError
+from irtrack.records.errors import ConfigError, FrameError
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from scipy.optimize import least_squares
 
 from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.seeds import Group
-from irtrack.detections import FLAG_EDGE, FLAG_MERGED, FLAG_SATURATED, FLAG_SPLIT
+from irtrack.records.detections import FLAG_EDGE, FLAG_MERGED, FLAG_SATURATED, FLAG_SPLIT
 
 
 def resolve_group(image, levels: Levels, cfg: DetectorConfig, box, cluster_uv, group: Group):

@@ -1,6 +1,6 @@
 """Object-mode detection: the sparse tiles of one camera's frame -> Detections.
 
-Takes an `ObjectFrame` (irtrack.frames: (n, t, t) uint8/uint16 tiles of the sensor
+Takes an `ObjectFrame` (irtrack.records.frames: (n, t, t) uint8/uint16 tiles of the sensor
 that hold LED light, their (n, 2) origins (u0, v0) [px], the background level of the
 pixels not sent [DN]) and gives `Detections` in sensor pixels (u, v) [px], as the full
 frame's search would (irtrack.detect.full_frame), with the same centroid code.
@@ -22,9 +22,9 @@ from irtrack.detect.centroid import Blobs, centroid_windows
 from irtrack.detect.full_frame import detect_groups
 from irtrack.detect.levels import DetectorConfig, Levels, check_image, dtype_max
 from irtrack.detect.seeds import cluster_points, with_extra
-from irtrack.detections import FLAG_EDGE, Detections
-from irtrack.errors import FrameError
-from irtrack.frames import ObjectFrame
+from irtrack.records.detections import FLAG_EDGE, Detections
+from irtrack.records.errors import FrameError
+from irtrack.records.frames import ObjectFrame
 
 IMPUTE_EXTRA_PX = 3  # a blob's model reaches rint(centroid) +- (window_radius_px + this) [px]
 

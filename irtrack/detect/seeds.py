@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from irtrack.detect.levels import DetectorConfig, Levels, dtype_max
-from irtrack.errors import FrameError
+from irtrack.records.errors import FrameError
 
 
 def bright_points(image: np.ndarray, levels: Levels, cfg: DetectorConfig, camera: str):

@@ -52,8 +52,8 @@ from irtrack.detect.tile_kernel import (
 from irtrack.detect.tile_measure import N_PRIOR_COLUMNS, measure_blobs
 from irtrack.detect.tile_pixels import camera_pixels, is_opened, new_models, read_known
 from irtrack.detect.tile_set import TileSet
-from irtrack.detections import FLAG_EDGE, FLAG_SATURATED, Detections
-from irtrack.errors import FrameError
+from irtrack.records.detections import FLAG_EDGE, FLAG_SATURATED, Detections
+from irtrack.records.errors import FrameError
 
 # columns of find_groups' group rows (float64)
 GROUP_CAMERA = 0

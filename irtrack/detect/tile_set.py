@@ -1,6 +1,6 @@
 """The object-mode frames of one frame set, laid out once for the compiled kernels.
 
-Takes n_cams ObjectFrames (irtrack.frames: (n, t, t) uint8/uint16 tiles, their (u0, v0)
+Takes n_cams ObjectFrames (irtrack.records.frames: (n, t, t) uint8/uint16 tiles, their (u0, v0)
 origins [px], the background of the unsent pixels [DN]) of one tile size and dtype; gives
 a `TileSet`: every camera's tiles concatenated into one array, each tile's camera and
 origin, and the (n_cams, grid_h, grid_w) lookup grid through which the kernels read a
@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from irtrack.detect.tile_pixels import TileImages
-from irtrack.errors import FrameError
-from irtrack.frames import ObjectFrame
+from irtrack.records.errors import FrameError
+from irtrack.records.frames import ObjectFrame
 
 _LUTS: dict[tuple[int, int, int], np.ndarray] = {}
 

@@ -1,6 +1,6 @@
 """Tracking-mode detection straight from object-mode tiles, and its fallback policy.
 
-Takes one frame set of object-mode frames (irtrack.frames.ObjectFrame: grid tiles of
+Takes one frame set of object-mode frames (irtrack.records.frames.ObjectFrame: grid tiles of
 the sensor holding LED light, one per camera), (n_cams, n_markers, 2) predicted pixels
 (u, v) [px] (NaN = none) and per-camera `Levels` [DN]; gives `WindowDetections`
 (irtrack.detect.windows): per camera and marker the status, centroid [px], area, peak,
@@ -65,9 +65,9 @@ from irtrack.detect.tile_measure import N_PRIOR_COLUMNS
 from irtrack.detect.tile_search import search_object_frames
 from irtrack.detect.tile_set import TileSet, tile_set
 from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, WindowDetections, WindowPolicy
-from irtrack.detections import FLAG_EDGE, FLAG_SATURATED, Detections
-from irtrack.errors import ConfigError, FrameError, ShapeError
-from irtrack.frames import ObjectFrame
+from irtrack.records.detections import FLAG_EDGE, FLAG_SATURATED, Detections
+from irtrack.records.errors import ConfigError, FrameError, ShapeError
+from irtrack.records.frames import ObjectFrame
 
 _SCRATCH: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 

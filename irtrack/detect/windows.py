@@ -30,8 +30,8 @@ from irtrack.detect.centroid import Patches, centroid_windows
 from irtrack.detect.full_frame import detect_image
 from irtrack.detect.levels import DetectorConfig, Levels, check_image, estimate_levels
 from irtrack.detect.seeds import opened_mask
-from irtrack.detections import Detections
-from irtrack.errors import FrameError, ShapeError
+from irtrack.records.detections import Detections
+from irtrack.records.errors import FrameError, ShapeError
 
 # status of one (camera, marker) window
 FOUND = 0  # an isolated blob: centroid valid

@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irtrack.bodyframe import fit_indices
-from irtrack.errors import ConfigError, ShapeError, check_shape
-from irtrack.markers import MarkerLayout
 from irtrack.pipeline import FrameResult
+from irtrack.records.errors import ConfigError, ShapeError, check_shape
+from irtrack.records.markers import MarkerLayout
 
 WING_BOX_NAME = "wing_box"
 WING_BOX_ID = 1  # streaming id of the rigid body; also the model id of the scene's markers
@@ -106,7 +106,7 @@ class StreamFrame:
         frame_number: the source's frame number (a dataset's own frame index).
         markers_world_mm: (n_markers, 3) labeled positions in F_C [mm], scene order, NaN
             where unknown.
-        marker_flags: (n_markers,) uint8 irtrack.marker_flags.MARKER_* bits.
+        marker_flags: (n_markers,) uint8 irtrack.records.marker_flags.MARKER_* bits.
         reproj_px: (n_markers,) RMS reprojection error [px], NaN where not measured.
         unlabeled_world_mm: (k, 3) points no marker claimed [mm].
         R_world_from_body: (3, 3) F_B's orientation, or None when F_B is unknown.

@@ -44,9 +44,9 @@ import struct
 
 import numpy as np
 
-from irtrack.errors import IrtrackError
-from irtrack.marker_flags import MARKER_PREDICTED
 from irtrack.natnet.model import StreamFrame, StreamModel, quaternion_from_rotation
+from irtrack.records.errors import IrtrackError
+from irtrack.records.marker_flags import MARKER_PREDICTED
 
 NATNET_VERSION = (3, 1, 0, 0)
 SERVER_NAME = "irtrack"

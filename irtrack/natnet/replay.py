@@ -27,13 +27,13 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
-from irtrack.errors import ConfigError
 from irtrack.framesource import FrameSource
-from irtrack.markers import MarkerLayout
 from irtrack.natnet.model import Stamps, StreamFrame
 from irtrack.natnet.server import CLOCK_HZ, clock_ticks
 from irtrack.pipeline import Tracker, TrackerConfig
-from irtrack.rig import Rig
+from irtrack.records.errors import ConfigError
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 
 
 @dataclass

@@ -24,9 +24,9 @@ import threading
 import time
 from dataclasses import dataclass
 
-from irtrack.errors import IrtrackError
 from irtrack.natnet import packets
 from irtrack.natnet.model import StreamFrame, StreamModel
+from irtrack.records.errors import IrtrackError
 
 log = logging.getLogger(__name__)
 

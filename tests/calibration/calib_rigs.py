@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from calibration.sightings import Sightings
-from irtrack.camera import Camera, look_at_rotation
-from irtrack.rig import Rig
+from irtrack.records.camera import Camera, look_at_rotation
+from irtrack.records.rig import Rig
 
 SIZE = (752, 480)
 FOCAL_PX = 820.0

@@ -13,8 +13,8 @@ from calibration.demo import compare_with_truth, make_demo
 from calibration.initialise import check_connected, initialise
 from calibration.report import summarise
 from calibration.sightings import Sightings, write_sightings_csv
-from irtrack.errors import CalibrationError
-from irtrack.rig import Rig
+from irtrack.records.errors import CalibrationError
+from irtrack.records.rig import Rig
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wand import wand_frames
 

@@ -11,7 +11,7 @@ from calibration.demo import compare_with_truth, make_demo, similarity
 from calibration.sightings import write_sightings_csv
 from calibration.world import ground_square_transform, triad_transform
 from irtrack.geometry import rotation_from_euler
-from irtrack.rig import Rig
+from irtrack.records.rig import Rig
 from synthetic_data.wand import ground_square_markers
 from synthetic_data.wing import default_layout
 

@@ -14,8 +14,8 @@ from calibration.demo import make_demo
 from calibration.initialise import guess_cameras, initialise
 from calibration.report import summarise
 from calibration.sightings import Sightings, write_sightings_csv
-from irtrack.errors import CalibrationError
-from irtrack.rig import Rig
+from irtrack.records.errors import CalibrationError
+from irtrack.records.rig import Rig
 
 
 @pytest.mark.slow

@@ -13,7 +13,7 @@ from calibration.sightings import (
     wand_sightings,
     write_sightings_csv,
 )
-from irtrack.errors import CalibrationError
+from irtrack.records.errors import CalibrationError
 from synthetic_data.smartx_rig import default_rig
 
 RNG = np.random.default_rng(5)

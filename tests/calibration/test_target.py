@@ -13,7 +13,7 @@ from calibration.cli import main
 from calibration.report import summarise
 from calibration.sightings import Sightings
 from calibration.target import Target, calibrate_target
-from irtrack.rig import Rig
+from irtrack.records.rig import Rig
 
 
 def _opencv_mean_error(s: Sightings, c: int, points: np.ndarray) -> float:

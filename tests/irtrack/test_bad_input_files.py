@@ -1,4 +1,4 @@
-"""Bad inputs at the level of files and values (irtrack.files, irtrack.values): text inputs
+"""Bad inputs at the level of files and values (irtrack.files, irtrack.records.values): text inputs
 that are binary or not UTF-8, temporaries left by a process that dies, SIGTERM raised like
 Ctrl-C, an output that stops being writable before the commit, and the typed value checks
 every TOML reader uses."""
@@ -13,17 +13,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from irtrack.errors import ConfigError, OutputError
-from irtrack.files import (
-    Outputs,
-    Terminated,
-    check_folder,
-    check_output,
-    interrupt_status,
-    read_text,
-    sigterm_as_interrupt,
-)
-from irtrack.values import flag, number, numbers, text
+from irtrack.files import Outputs, Terminated, interrupt_status, sigterm_as_interrupt
+from irtrack.records.errors import ConfigError, OutputError
+from irtrack.records.file_safety import check_folder, check_output, read_text
+from irtrack.records.values import flag, number, numbers, text
 
 
 @pytest.mark.parametrize("content, match", [
@@ -61,7 +54,7 @@ def test_a_temporary_is_removed_when_the_process_dies_of_an_exception(tmp_path):
     (tmp_path / "r.rrd").write_text("old")
     result = _run("""
         from pathlib import Path
-        from irtrack.files import temporary_path
+        from irtrack.records.file_safety import temporary_path
         tmp = temporary_path(Path("r.rrd"))
         tmp.write_text("half a recording")
         raise KeyboardInterrupt
@@ -75,7 +68,7 @@ def test_a_forked_worker_leaves_its_parents_temporaries_alone(tmp_path):
     result = _run("""
         import os, sys
         from pathlib import Path
-        from irtrack.files import discard, temporary_path
+        from irtrack.records.file_safety import discard, temporary_path
         tmp = temporary_path(Path("out.csv"))
         tmp.write_text("staged by the parent")
         pid = os.fork()

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import tomli_w
 
-from irtrack.camera import rodrigues_from_rotation, rotation_from_rodrigues
 from irtrack.cli.run import main
 from irtrack.cli.run_inputs import check_calibration_file
-from irtrack.errors import CalibrationError
+from irtrack.records.camera import rodrigues_from_rotation, rotation_from_rodrigues
+from irtrack.records.errors import CalibrationError
 from synthetic_data.smartx_rig import default_rig
 
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import tomli_w
 
-from irtrack.camera import Camera
-from irtrack.errors import CalibrationError, SceneError
-from irtrack.markers import MarkerLayout
-from irtrack.rig import Rig
+from irtrack.records.camera import Camera
+from irtrack.records.errors import CalibrationError, SceneError
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from irtrack.bodyframe import Baseline, fit_body_frame, fit_indices
-from irtrack.errors import SceneError
-from irtrack.markers import MarkerLayout
+from irtrack.records.errors import SceneError
+from irtrack.records.markers import MarkerLayout
 from synthetic_data.wing import (
     WingPose,
     default_layout,

@@ -10,8 +10,8 @@ from irtrack.correspond import (
     epipolar_distance_px,
     match_predictions,
 )
-from irtrack.errors import ConfigError
-from irtrack.triangulation import RigArrays
+from irtrack.records.errors import ConfigError
+from irtrack.records.rig import RigArrays
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout, marker_positions_world
 

@@ -13,9 +13,9 @@ import pytest
 from irtrack.camera_health import CameraHealth, set_residuals_px
 from irtrack.closedloop.fault_frames import bumped_rig
 from irtrack.correspond import CorrespondConfig
-from irtrack.detections import Detections
-from irtrack.marker_flags import MARKER_VIEW_REJECTED
 from irtrack.pipeline import Tracker, TrackerConfig
+from irtrack.records.detections import Detections
+from irtrack.records.marker_flags import MARKER_VIEW_REJECTED
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import WingMotion, default_layout, marker_positions_world
 

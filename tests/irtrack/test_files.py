@@ -5,8 +5,9 @@ import os
 
 import pytest
 
-from irtrack.errors import CalibrationError, OutputError
-from irtrack.files import Outputs, atomic_write, check_output, load_toml, write_json
+from irtrack.files import Outputs, write_json
+from irtrack.records.errors import CalibrationError, OutputError
+from irtrack.records.file_safety import atomic_write, check_output, load_toml
 
 
 def _text(value):

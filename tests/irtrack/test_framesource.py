@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
-from irtrack.detections import Detections
-from irtrack.errors import FrameError
 from irtrack.framesource import (
     CSV_COLUMNS,
     DetectionRun,
@@ -20,6 +18,8 @@ from irtrack.framesource import (
     read_png,
     write_detections_csv,
 )
+from irtrack.records.detections import Detections
+from irtrack.records.errors import FrameError
 
 
 def blob_frame(uv, shape=(96, 128), seed=0, dtype=np.uint8, scale=1.0):

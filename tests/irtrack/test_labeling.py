@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from irtrack.errors import ConfigError
 from irtrack.labeling import (
     FilterpyMarkers,
     KalmanConfig,
@@ -12,7 +11,8 @@ from irtrack.labeling import (
     label_acquire,
     triad_candidates,
 )
-from irtrack.marker_flags import MARKER_LOST, MARKER_PREDICTED, marker_flag_text
+from irtrack.records.errors import ConfigError
+from irtrack.records.marker_flags import MARKER_LOST, MARKER_PREDICTED, marker_flag_text
 from synthetic_data.wing import BASELINE_POSE, WingPose, default_layout, marker_positions_world
 
 

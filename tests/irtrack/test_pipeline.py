@@ -4,11 +4,11 @@ a morphing, pitching, heaving wing over 5 (and 4) cameras, ghosts, occlusions.""
 import numpy as np
 import pytest
 
-from irtrack.detections import Detections
-from irtrack.errors import FrameError, SceneError
-from irtrack.marker_flags import MARKER_FEW_VIEWS, MARKER_LOST, MARKER_PREDICTED
-from irtrack.markers import MarkerLayout
 from irtrack.pipeline import Tracker, TrackerConfig
+from irtrack.records.detections import Detections
+from irtrack.records.errors import FrameError, SceneError
+from irtrack.records.marker_flags import MARKER_FEW_VIEWS, MARKER_LOST, MARKER_PREDICTED
+from irtrack.records.markers import MarkerLayout
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import WingMotion, default_layout, marker_positions_world
 

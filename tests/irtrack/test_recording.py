@@ -173,7 +173,7 @@ def test_a_web_viewer_without_the_rerun_command_is_refused_and_leaves_no_file(tm
     """--serve-web where `rerun` is not installed: a ConfigError naming the fix (one line in
     the commands), and the recording's temporary removed."""
     import irtrack.recording as recording
-    from irtrack.errors import ConfigError
+    from irtrack.records.errors import ConfigError
 
     monkeypatch.setattr(recording, "rerun_executable", lambda: None)
     with pytest.raises(ConfigError, match="pip install rerun-sdk"):

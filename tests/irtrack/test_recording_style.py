@@ -2,7 +2,6 @@
 
 import numpy as np
 
-from irtrack.frames import ObjectFrame, object_frame_from_image
 from irtrack.recording_style import (
     DISPLAY_POOL,
     ROLE_COLORS,
@@ -11,6 +10,7 @@ from irtrack.recording_style import (
     eye_from_points,
     role_style,
 )
+from irtrack.records.frames import ObjectFrame, object_frame_from_image
 
 
 def blob_image(size=(640, 480), centre=(301.3, 202.7), sigma_px=1.0, peak_dn=200, bg_dn=8):

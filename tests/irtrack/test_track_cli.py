@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from irtrack.cli.track import main
-from irtrack.markers import MarkerLayout
-from irtrack.rig import Rig
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 from synthetic_data.cli import main as synth_main
 
 

@@ -7,15 +7,10 @@ import numpy as np
 import pytest
 
 from irtrack.correspond import match_predictions, stack_observations
-from irtrack.track_kernels import (
-    UNDISTORT_ITERATIONS,
-    claim_nearest,
-    project_pixels,
-    track_markers,
-    triangulate_start,
-    undistort_pixels,
-)
-from irtrack.triangulation import RigArrays, triangulate
+from irtrack.records.camera_kernels import UNDISTORT_ITERATIONS, project_pixels, undistort_pixels
+from irtrack.records.rig import RigArrays
+from irtrack.track_kernels import claim_nearest, track_markers, triangulate_start
+from irtrack.triangulation import triangulate
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout, marker_positions_world
 
@@ -120,7 +115,11 @@ def test_track_markers_equal_the_numpy_steps(scene):
     6 px outlier view is rejected, one far off its expectation): track_markers gives
     triangulate's points where within the 3-D gate (NaN else), its n_views and the flags
     of Tracker.process's numpy steps (two views, view rejected, few views)."""
-    from irtrack.marker_flags import MARKER_FEW_VIEWS, MARKER_TWO_VIEWS, MARKER_VIEW_REJECTED
+    from irtrack.records.marker_flags import (
+        MARKER_FEW_VIEWS,
+        MARKER_TWO_VIEWS,
+        MARKER_VIEW_REJECTED,
+    )
 
     ra, X, _, _ = scene
     rng = np.random.default_rng(5)

@@ -3,15 +3,9 @@
 import numpy as np
 import pytest
 
-from irtrack.errors import ShapeError
-from irtrack.triangulation import (
-    METHODS,
-    RigArrays,
-    dlt_linear,
-    dlt_svd,
-    refine,
-    triangulate,
-)
+from irtrack.records.errors import ShapeError
+from irtrack.records.rig import RigArrays
+from irtrack.triangulation import METHODS, dlt_linear, dlt_svd, refine, triangulate
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout, marker_positions_world
 

@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data import dataset
 from synthetic_data.cli import main
 from synthetic_data.plant import DEFAULT_TOML, PlantParams

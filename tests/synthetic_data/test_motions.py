@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data.motions import (
     MORPH_AMPLITUDE_MM,
     MORPH_MOTION,

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from controller import FeedForward, estimate_backlash_width, fit_static_map
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data.plant import (
     DEFAULT_TOML,
     MorphingPlant,

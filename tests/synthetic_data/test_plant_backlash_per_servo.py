@@ -4,7 +4,7 @@ each servo its own play otherwise, TOML form and its errors."""
 import numpy as np
 import pytest
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data.plant import MorphingPlant, PlantParams, hysteresis_sweep
 
 

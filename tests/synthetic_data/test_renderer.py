@@ -5,10 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from irtrack.camera import Camera, look_at_rotation
-from irtrack.errors import ConfigError, ShapeError
-from irtrack.frames import object_frame_from_image
-from irtrack.rig import Rig
+from irtrack.records.camera import Camera, look_at_rotation
+from irtrack.records.errors import ConfigError, ShapeError
+from irtrack.records.frames import object_frame_from_image
+from irtrack.records.rig import Rig
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel, pixel_values
 from synthetic_data.smartx_rig import default_rig
@@ -61,7 +61,7 @@ def _isolated(uv, min_px=20.0):
 
 
 def test_projection_equals_camera_project_for_every_substep(clean, rig):
-    """The renderer's batched projection (irtrack.camera.project_camera_points over all
+    """The renderer's batched projection (irtrack.records.camera.project_camera_points over all
     cameras and exposure sub-steps at once) == Camera.project (itself ==
     cv2.projectPoints) to 1e-12 px, also with tangential distortion, k3 and skew;
     measured 0 px (the same stages). Its camera-frame points == world_to_camera.

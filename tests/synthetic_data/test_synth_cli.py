@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from irtrack.markers import MarkerLayout
-from irtrack.rig import Rig
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 from synthetic_data.cli import build_parser, main
 
 SMALL = ["--resolution", "640x640", "--frames", "3", "--quiet"]

@@ -4,7 +4,7 @@ against a plain numpy version of the same rule."""
 import numpy as np
 import pytest
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data.noise_bank import NoiseBank, wrapped_window
 from synthetic_data.optics import Optics, psf_amplitude, psf_profiles
 from synthetic_data.sensor_model import SensorModel, pixel_values

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from irtrack.errors import ConfigError
-from irtrack.markers import MarkerLayout
+from irtrack.records.errors import ConfigError
+from irtrack.records.markers import MarkerLayout
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import (
     BASELINE_POSE,

@@ -16,7 +16,7 @@ import numpy as np
 from irtrack.closedloop.factories import CONTROLLERS
 from irtrack.closedloop.identification import Identification
 from irtrack.closedloop.loop import CONTROLLED, ModelSensor
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data.plant import N_STATIONS, PlantParams
 
 COUPLINGS = ("coupling", "neighbour_coupling", "neighbour_coupling_far")

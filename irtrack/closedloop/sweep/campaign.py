@@ -51,8 +51,8 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.errors import ConfigError
-from irtrack.files import load_toml
+from irtrack.records.errors import ConfigError
+from irtrack.records.file_safety import load_toml
 
 # This module imports the closed loop (factories, scenario, plant) only to validate or build a
 # run, so that a finished sweep is recognised without loading it (cli.sweep's resume check).

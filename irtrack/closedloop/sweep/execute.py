@@ -31,7 +31,7 @@ from tqdm import tqdm
 from irtrack.closedloop.sweep.campaign import Campaign
 from irtrack.closedloop.sweep.store import ResultStore
 from irtrack.closedloop.sweep.task import run_task
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 DEFAULT_DASHBOARD = "127.0.0.1:8787"
 NO_WORKERS_S = 60.0

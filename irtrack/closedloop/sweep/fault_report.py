@@ -28,7 +28,7 @@ from irtrack.closedloop.fault_campaign import (
 from irtrack.closedloop.over_seeds import mean_ci95
 from irtrack.closedloop.sweep.campaign import NO_FAULT
 from irtrack.closedloop.sweep.fault_rows import with_degradation
-from irtrack.files import atomic_write
+from irtrack.records.file_safety import atomic_write
 
 IDEALISATIONS = (
     "Simulation, not the wing: synthetic_data/plant.py (rate-limited servos with play, the TRIC "

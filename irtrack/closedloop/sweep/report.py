@@ -28,8 +28,9 @@ from irtrack.closedloop.sweep import fault_report
 from irtrack.closedloop.sweep.campaign import Campaign
 from irtrack.closedloop.sweep.store import read_results
 from irtrack.closedloop.sweep.task import figures_of, run_task
-from irtrack.errors import ConfigError
-from irtrack.files import atomic_write, write_json
+from irtrack.files import write_json
+from irtrack.records.errors import ConfigError
+from irtrack.records.file_safety import atomic_write
 
 IDEALISATIONS = (
     "Simulation, not the wing: synthetic_data/plant.py (second-order rate-limited servos with a "

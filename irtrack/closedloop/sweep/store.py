@@ -3,9 +3,10 @@
 ``ResultStore(path, campaign)`` reads what an earlier call wrote to ``path`` (refusing a file of
 another campaign: its fingerprint is in the file's metadata), collects new rows with ``add``
 (a run already there is kept once: runs are pure, a duplicate is the same row) and ``flush``es
-the whole table, sorted by run index, through irtrack.files.atomic_write: the file on disk is
-always a complete, readable Parquet file (the old one or the new one), so a killed sweep keeps
-every row flushed before it died. Flushes are throttled to one per ``flush_s``. The columns are
+the whole table, sorted by run index, through irtrack.records.file_safety.atomic_write: the
+file on disk is always a complete, readable Parquet file (the old one or the new one), so a
+killed sweep keeps every row flushed before it died. Flushes are throttled to one per
+``flush_s``. The columns are
 the campaign's (``schema(campaign)``: task.columns, and for a campaign with a fault axis the
 columns measured against the nominal run, which the table assembles: fault_rows).
 """
@@ -22,8 +23,8 @@ import pyarrow.parquet as pq
 from irtrack.closedloop.sweep import fault_rows
 from irtrack.closedloop.sweep.campaign import Campaign
 from irtrack.closedloop.sweep.task import columns
-from irtrack.errors import ConfigError
-from irtrack.files import atomic_write, check_output
+from irtrack.records.errors import ConfigError
+from irtrack.records.file_safety import atomic_write, check_output
 
 _TYPES = {"str": pa.string(), "int": pa.int64(), "float": pa.float64(), "bool": pa.bool_()}
 META_CAMPAIGN = b"irtrack.campaign"

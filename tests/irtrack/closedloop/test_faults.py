@@ -24,8 +24,8 @@ from irtrack.closedloop.faults import (
 from irtrack.closedloop.loop import LoopConfig, ModelSensor, run_loop
 from irtrack.closedloop.scenario import Scenario
 from irtrack.detect.object_frame import detect_object_frame
-from irtrack.errors import ConfigError
-from irtrack.frames import ObjectFrame
+from irtrack.records.errors import ConfigError
+from irtrack.records.frames import ObjectFrame
 from synthetic_data.plant import MorphingPlant, PlantParams
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout

@@ -174,7 +174,7 @@ def test_an_existing_png_is_kept_as_a_backup_and_no_temporary_is_left(tmp_path):
 
 
 def test_a_link_or_a_folder_in_the_way_is_never_replaced(tmp_path):
-    from irtrack.errors import OutputError
+    from irtrack.records.errors import OutputError
 
     target = tmp_path / "elsewhere.png"
     target.write_bytes(b"not ours")

@@ -13,8 +13,8 @@ import pytest
 from irtrack.closedloop.runner import run_vision_case
 from irtrack.closedloop.scenario import Scenario
 from irtrack.closedloop.span_priority import SpanPriority
-from irtrack.errors import ConfigError
 from irtrack.pipeline import Tracker
+from irtrack.records.errors import ConfigError
 
 
 @pytest.mark.slow

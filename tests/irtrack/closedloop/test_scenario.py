@@ -5,7 +5,7 @@ import math
 import pytest
 
 from irtrack.closedloop.scenario import Scenario
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 
 def test_scenario_toml_typo_names_the_key(tmp_path):

@@ -13,7 +13,7 @@ from irtrack.closedloop.sweep.build import plant_and_sensor
 from irtrack.closedloop.sweep.campaign import Campaign, builtin_names, load_campaign
 from irtrack.closedloop.sweep.store import ResultStore
 from irtrack.closedloop.sweep.task import COLUMNS, run_task
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 REQUIRED = {"controller", "omega_rad_s", "disturbed", "seed", "backlash_deg", "rms_mm", "W_b_mm",
             "L_b_mm"}

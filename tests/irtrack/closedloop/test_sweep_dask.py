@@ -130,7 +130,7 @@ def test_a_cluster_without_workers_is_an_error_not_a_hang(campaign, tmp_path):
     from dask.distributed import Client, LocalCluster
 
     from irtrack.closedloop.sweep import execute
-    from irtrack.errors import ConfigError
+    from irtrack.records.errors import ConfigError
 
     cluster = LocalCluster(n_workers=0, processes=False, dashboard_address=None)
     with Client(cluster) as empty:

@@ -20,7 +20,7 @@ from irtrack.closedloop.sweep.fault_rows import with_degradation
 from irtrack.closedloop.sweep.report import verify_rows, write_report
 from irtrack.closedloop.sweep.store import ResultStore
 from irtrack.closedloop.sweep.task import FAULT_COLUMNS, run_task
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 # 2 faults x 1 seed, 5 s runs on the true rig (no calibration from wand frames): the faults
 # start at settle_s + 2 = 4 s, as irtrack-run --faults places them

@@ -8,7 +8,7 @@ import pytest
 from calibration.demo import compare_with_truth
 from calibration.model import RigState
 from irtrack.closedloop import self_calibration as sc
-from irtrack.errors import CalibrationError
+from irtrack.records.errors import CalibrationError
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wand import ground_square_markers
 

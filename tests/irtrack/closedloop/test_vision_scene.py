@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from irtrack.closedloop.vision_sensor import VisionSensor
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout, glued_layout
 

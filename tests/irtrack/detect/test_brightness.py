@@ -4,7 +4,7 @@ import numpy as np
 
 from irtrack.detect.brightness import brightness_report, format_report
 from irtrack.detect.full_frame import detect_image
-from irtrack.detections import Detections
+from irtrack.records.detections import Detections
 
 from ._blobs import render
 

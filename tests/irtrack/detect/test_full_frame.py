@@ -8,8 +8,8 @@ import pytest
 
 from irtrack.detect.full_frame import detect_image
 from irtrack.detect.levels import DetectorConfig
-from irtrack.detections import FLAG_EDGE, FLAG_SATURATED
-from irtrack.errors import FrameError
+from irtrack.records.detections import FLAG_EDGE, FLAG_SATURATED
+from irtrack.records.errors import FrameError
 
 from ._blobs import grid_blobs, nearest, render
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from irtrack.detect.levels import DetectorConfig, estimate_levels
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 from ._blobs import grid_blobs, render
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from irtrack.detect.full_frame import detect_image
-from irtrack.detections import FLAG_MERGED, FLAG_SATURATED, FLAG_SPLIT
+from irtrack.records.detections import FLAG_MERGED, FLAG_SATURATED, FLAG_SPLIT
 
 from ._blobs import grid_blobs, nearest, render
 

@@ -49,8 +49,8 @@ from irtrack.detect.tile_pixels import (
     patch_pass,
     read_known,
 )
-from irtrack.detections import FLAG_SATURATED
-from irtrack.frames import object_frame_from_image
+from irtrack.records.detections import FLAG_SATURATED
+from irtrack.records.frames import object_frame_from_image
 
 from ._blobs import grid_blobs, render
 

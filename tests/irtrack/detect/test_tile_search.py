@@ -9,9 +9,9 @@ from irtrack.detect.levels import DetectorConfig, estimate_levels
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
 from irtrack.detect.tile_search import search_object_frames
 from irtrack.detect.tile_set import tile_set
-from irtrack.detections import FLAG_MERGED
-from irtrack.errors import FrameError
-from irtrack.frames import object_frame_from_image
+from irtrack.records.detections import FLAG_MERGED
+from irtrack.records.errors import FrameError
+from irtrack.records.frames import object_frame_from_image
 
 from ._blobs import render
 

@@ -8,8 +8,8 @@ from irtrack.detect.levels import DetectorConfig
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
 from irtrack.detect.tile_windows import ObjectWindowTracker, detect_tile_windows
 from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION
-from irtrack.errors import ConfigError, ShapeError
-from irtrack.frames import ObjectFrame
+from irtrack.records.errors import ConfigError, ShapeError
+from irtrack.records.frames import ObjectFrame
 
 
 @pytest.fixture(scope="module")

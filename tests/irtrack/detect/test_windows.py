@@ -15,8 +15,8 @@ from irtrack.detect.windows import (
     WindowTracker,
     detect_windows,
 )
-from irtrack.detections import FLAG_MERGED
-from irtrack.errors import FrameError, ShapeError
+from irtrack.records.detections import FLAG_MERGED
+from irtrack.records.errors import FrameError, ShapeError
 
 from ._blobs import blob_frame
 

@@ -8,7 +8,6 @@ from natnet import DataDescriptions, DataFrame, ServerInfo, Version
 from natnet.packet_buffer import PacketBuffer
 
 from irtrack.geometry import rotation_from_euler
-from irtrack.marker_flags import MARKER_PREDICTED
 from irtrack.natnet import packets
 from irtrack.natnet.model import (
     DeviceModel,
@@ -18,6 +17,7 @@ from irtrack.natnet.model import (
     quaternion_from_rotation,
     rotation_from_quaternion,
 )
+from irtrack.records.marker_flags import MARKER_PREDICTED
 
 V31 = Version(*packets.NATNET_VERSION)
 

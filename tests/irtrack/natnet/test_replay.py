@@ -13,10 +13,10 @@ from natnet import NatNetClient
 
 from irtrack.cli.track import main as track_main
 from irtrack.framesource import FrameSource
-from irtrack.markers import MarkerLayout
 from irtrack.natnet.replay import DatasetReplay
 from irtrack.natnet.server import CLOCK_HZ
-from irtrack.rig import Rig
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 from synthetic_data.cli import main as synth_main
 
 N_FRAMES = 4

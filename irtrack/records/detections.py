@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.errors import ShapeError
+from irtrack.records.errors import ShapeError
 
 # Bit flags per blob (uint8).
 FLAG_SATURATED = 1  # at least one pixel at the sensor's maximum value

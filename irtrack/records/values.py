@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from irtrack.errors import IrtrackError
+from irtrack.records.errors import IrtrackError
 
 
 def _fail(error, what: str, expected: str, value, fix: str):

@@ -20,8 +20,8 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
-from irtrack.errors import CalibrationError, ShapeError
-from irtrack.values import numbers, text
+from irtrack.records.errors import CalibrationError, ShapeError
+from irtrack.records.values import numbers, text
 
 FIX = "correct the file, or make a new calibration with irtrack-calibrate"
 ROTATION_TOLERANCE = 1e-6  # max |R R^T - I| of a rotation matrix

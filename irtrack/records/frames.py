@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.errors import FrameError, ShapeError
+from irtrack.records.errors import FrameError, ShapeError
 
 
 @dataclass(frozen=True, eq=False)

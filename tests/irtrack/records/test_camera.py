@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from irtrack.camera import (
+from irtrack.records.camera import (
     Camera,
     camera_to_normalised,
     distort_normalised,
@@ -15,7 +15,7 @@ from irtrack.camera import (
     rotation_from_rodrigues,
     undistort_normalised,
 )
-from irtrack.errors import CalibrationError, ShapeError
+from irtrack.records.errors import CalibrationError, ShapeError
 
 DIST = np.array([-0.08, 0.02, 3e-4, -2e-4, 0.004])
 
@@ -133,7 +133,7 @@ def test_invalid_camera_is_refused(kwargs, message):
 def test_batched_projection_equals_each_camera_bit_for_bit():
     """project_camera_points with (n_cams, 1) intrinsics == Camera.project per camera (the
     same bits), NaN at and behind the camera."""
-    from irtrack.camera import Camera, look_at_rotation, project_camera_points
+    from irtrack.records.camera import Camera, look_at_rotation, project_camera_points
 
     rng = np.random.default_rng(3)
     cams = [Camera.from_pose(f"c{i}", (2048, 2048),

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from irtrack.errors import CalibrationError
-from irtrack.rig import Rig
+from irtrack.records.errors import CalibrationError
+from irtrack.records.rig import Rig
 from synthetic_data.smartx_rig import default_rig
 
 

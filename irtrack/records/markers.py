@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import tomli_w
 
-from irtrack.errors import SceneError
-from irtrack.files import atomic_write, load_toml
-from irtrack.values import number, numbers, text
+from irtrack.records.errors import SceneError
+from irtrack.records.file_safety import atomic_write, load_toml
+from irtrack.records.values import number, numbers, text
 
 FIX = "correct the scene file (layout: irtrack-synth's scene.toml)"
 
@@ -133,7 +133,7 @@ class MarkerLayout:
         return {"scene": scene, "markers": markers, **({"extra": self.extra} if self.extra else {})}
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write the scene TOML atomically (irtrack.files.atomic_write)."""
+        """Write the scene TOML atomically (irtrack.records.file_safety.atomic_write)."""
         atomic_write(path, lambda tmp: tmp.write_bytes(
             tomli_w.dumps(self.to_toml_dict()).encode()), "scene file")
 

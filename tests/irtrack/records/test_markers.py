@@ -2,8 +2,8 @@
 
 import pytest
 
-from irtrack.errors import SceneError
-from irtrack.markers import MarkerLayout
+from irtrack.records.errors import SceneError
+from irtrack.records.markers import MarkerLayout
 from synthetic_data.wing import default_layout
 
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from irtrack.errors import ShapeError
-from irtrack.frames import object_frame_from_image
+from irtrack.records.errors import ShapeError
+from irtrack.records.frames import object_frame_from_image
 
 
 def test_object_frame_from_image_keeps_the_lit_grid_tiles():

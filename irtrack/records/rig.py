@@ -27,9 +27,10 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from irtrack.camera import FIX, Camera
-from irtrack.errors import CalibrationError
-from irtrack.files import atomic_write, load_toml
+from irtrack.records.camera import FIX, Camera
+from irtrack.records.camera_kernels import UNDISTORT_ITERATIONS, project_pixels, undistort_pixels
+from irtrack.records.errors import CalibrationError
+from irtrack.records.file_safety import atomic_write, load_toml
 
 ARBITRARY_UNITS = "arbitrary"  # irtrack-calibrate --no-wand: "arbitrary (no wand)"
 
@@ -95,8 +96,8 @@ class Rig:
         return out
 
     def save(self, path: str | os.PathLike, inputs=()) -> Path | None:
-        """Write the anipose TOML atomically (irtrack.files.atomic_write: an existing file
-        is kept as <name>.bak); returns that backup path or None."""
+        """Write the anipose TOML atomically (file_safety.atomic_write: an existing file is kept
+        as <name>.bak); returns that backup path or None."""
         return atomic_write(path, self.writer(), "calibration file", inputs)
 
     def writer(self):
@@ -143,3 +144,112 @@ class Rig:
         doc = load_toml(path, "calibration file", CalibrationError,
                         "make one with irtrack-calibrate")
         return Rig.from_toml_dict(doc, where=str(path))
+
+
+@dataclass(frozen=True, eq=False)
+class RigArrays:
+    """A rig as stacked arrays, for batched projection and triangulation.
+
+    Attributes:
+        names: camera names, in rig order.
+        extrinsics: (n_cams, 3, 4) [R | t], world [mm] -> camera [mm].
+        matrix: (n_cams, 3, 3) intrinsic matrices K [px].
+        dist: (5, n_cams, 1) distortion coefficients, transposed so that
+            `project_camera_points` broadcasts them per camera.
+        focal_px: (n_cams,) mean focal length [px], converts normalised errors to px.
+        size_px: (n_cams, 2) sensor (width, height) [px].
+    """
+
+    names: tuple[str, ...]
+    extrinsics: np.ndarray
+    matrix: np.ndarray
+    dist: np.ndarray
+    focal_px: np.ndarray
+    size_px: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "dist_rows", np.ascontiguousarray(self.dist[:, :, 0].T))
+        object.__setattr__(self, "_RT", self.extrinsics[:, :3, :3].transpose(0, 2, 1).copy())
+        object.__setattr__(self, "_t", self.extrinsics[:, None, :, 3].copy())
+        object.__setattr__(self, "normal_basis", normal_basis(self.extrinsics))
+
+    @staticmethod
+    def from_rig(rig: Rig) -> RigArrays:
+        return RigArrays(
+            names=tuple(rig.names),
+            extrinsics=np.stack([c.extrinsic_matrix for c in rig]),
+            matrix=np.stack([c.matrix for c in rig]),
+            dist=np.stack([c.dist for c in rig]).T[:, :, None].copy(),
+            focal_px=np.array([c.focal_px for c in rig]),
+            size_px=np.array([c.size_px for c in rig], dtype=np.float64),
+        )
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def subset(self, index: np.ndarray) -> RigArrays:
+        """The cameras at `index` (int array), in that order."""
+        index = np.asarray(index, dtype=np.int64)
+        return RigArrays(tuple(self.names[i] for i in index), self.extrinsics[index],
+                         self.matrix[index], self.dist[:, index], self.focal_px[index],
+                         self.size_px[index])
+
+    def to_camera(self, points_world_mm: np.ndarray) -> np.ndarray:
+        """(n, 3) or (n_cams, n, 3) world points -> (n_cams, n, 3) camera-frame points [mm]."""
+        return points_world_mm @ self._RT + self._t
+
+    def project_normalised(self, points_world_mm: np.ndarray) -> np.ndarray:
+        """(n, 3) world points -> (n_cams, n, 2) ideal normalised coordinates; NaN if z <= 0."""
+        xc = self.to_camera(points_world_mm)
+        z = xc[..., 2:3]
+        z = np.where(z > 0, z, np.nan)
+        return xc[..., :2] / z
+
+    def project(self, points_world_mm: np.ndarray) -> np.ndarray:
+        """(n, 3) world points [mm] -> (n_cams, n, 2) distorted pixels (as Camera.project:
+        camera.project_camera_points in compiled code); NaN behind a camera or for a NaN
+        point."""
+        points = np.ascontiguousarray(points_world_mm, dtype=np.float64).reshape(-1, 3)
+        out = np.empty((len(self.names), len(points), 2))
+        project_pixels(self.extrinsics, self.matrix, self.dist_rows, points, out)
+        return out
+
+    def undistort(self, pixels: np.ndarray, counts: np.ndarray | None = None) -> np.ndarray:
+        """(n_cams, n, 2) distorted pixels -> (n_cams, n, 2) ideal normalised; NaN stays NaN,
+        and so does every pixel of camera c beyond its first counts[c] (n_cams,) when given.
+
+        cv2.undistortPoints' fixed point, 10 steps (2e-13 px on the default lens), in
+        compiled code (track_kernels.undistort_pixels: the same operations and bits)."""
+        pixels = np.ascontiguousarray(pixels, dtype=np.float64)
+        if counts is None:
+            counts = np.full(len(self.names), pixels.shape[1], np.int64)
+        out = np.empty_like(pixels)
+        undistort_pixels(self.matrix, self.dist_rows, pixels, np.asarray(counts, np.int64),
+                         UNDISTORT_ITERATIONS, out)
+        return out
+
+    def undistort_camera(self, k: int, pixels: np.ndarray) -> np.ndarray:
+        """(n, 2) distorted pixels of camera k -> (n, 2) ideal normalised."""
+        pixels = np.ascontiguousarray(pixels, dtype=np.float64).reshape(1, -1, 2)
+        out = np.empty_like(pixels)
+        undistort_pixels(self.matrix[k:k + 1], self.dist_rows[k:k + 1], pixels,
+                         np.array([pixels.shape[1]]), UNDISTORT_ITERATIONS, out)
+        return out[0]
+
+
+def normal_basis(extrinsics: np.ndarray) -> np.ndarray:
+    """(4 C, 16) per-camera 4 x 4 blocks that assemble the DLT normal matrix A^T A.
+
+    With rows a_x = x P2 - P0 and a_y = y P2 - P1 of view k (weight w_k):
+    w^2 (a_x a_x^T + a_y a_y^T) = w^2 [(x^2 + y^2) P2 P2^T - x (P2 P0^T + P0 P2^T)
+    - y (P2 P1^T + P1 P2^T) + P0 P0^T + P1 P1^T], so A^T A of every point is one
+    (n, 4 C) @ (4 C, 16) product of per-view coefficients with these blocks.
+    """
+    P0, P1, P2 = extrinsics[:, 0], extrinsics[:, 1], extrinsics[:, 2]
+
+    def outer(a, b):
+        return a[:, :, None] * b[:, None, :]
+
+    blocks = [outer(P2, P2), outer(P2, P0) + outer(P0, P2), outer(P2, P1) + outer(P1, P2),
+              outer(P0, P0) + outer(P1, P1)]
+    return np.concatenate([blk.reshape(len(extrinsics), 16) for blk in blocks])
