@@ -8,10 +8,10 @@ Prints, on renderer frames of the default 5-camera 2048 x 2048 rig and wing:
 - tracking mode per five-camera frame set with 27 LEDs (`detect_windows`), goal
   <= 0.3 ms, and the ratio to full-frame detection of the same set;
 - object mode per five-camera frame set (`detect_object_frame`);
-- the compiled full search of object frames (`irtrack.detect.tile_search`) vs
+- the compiled full search of object frames (`irtrack.detect.tiles.tile_search`) vs
   `detect_object_frame`;
 - tracking mode on object-mode tiles per five-camera set of 27 LEDs
-  (`irtrack.detect.tile_windows.detect_tile_windows`), goal <= 0.4 ms, vs the full
+  (`irtrack.detect.tiles.tile_windows.detect_tile_windows`), goal <= 0.4 ms, vs the full
   object-frame search and vs tiles pasted into a canvas + `detect_windows` (the
   Tracker's object_frames="windows" mode) in the same process, and its centroid RMS vs
   truth (goal ~0.019 px); ObjectWindowTracker with and without its warm start; the
@@ -38,9 +38,9 @@ from irtrack.detect.centroid import centroid_crb_px
 from irtrack.detect.full_frame import detect_image
 from irtrack.detect.levels import DetectorConfig, estimate_levels
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
-from irtrack.detect.tile_search import search_object_frames
-from irtrack.detect.tile_set import tile_set
-from irtrack.detect.tile_windows import ObjectWindowTracker, detect_tile_windows
+from irtrack.detect.tiles.tile_search import search_object_frames
+from irtrack.detect.tiles.tile_set import tile_set
+from irtrack.detect.tiles.tile_windows import ObjectWindowTracker, detect_tile_windows
 from irtrack.detect.windows import FOUND, detect_windows
 from irtrack.pipeline import Tracker, TrackerConfig
 from synthetic_data import wing

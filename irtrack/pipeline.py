@@ -85,15 +85,15 @@ class TrackerConfig:
         object_frames: how ObjectFrame inputs are detected. "tile_windows" (default) =
             tracking windows read straight from the tiles around the projected
             expectations, one compiled call for all cameras and markers
-            (irtrack.detect.tile_windows.ObjectWindowTracker), with the compiled full
-            search (irtrack.detect.tile_search) to acquire, for a camera that lost a
+            (irtrack.detect.tiles.tile_windows.ObjectWindowTracker), with the compiled full
+            search (irtrack.detect.tiles.tile_search) to acquire, for a camera that lost a
             marker, and per camera every 125 sets: the same centroids as the full search
             for isolated blobs (benchmarks/bench_detect.py times them);
             "tiles" = every ObjectFrame searched whole (detect_object_frame) every set;
             "windows" = tiles pasted into a reused canvas and tracked like whole frames
             (no imputation of unsent rims: 3-D RMS 0.020 vs 0.014 mm on the morph wing).
         detector: settings passed to irtrack.detect (None = its defaults).
-        threads: threads of the tile-window kernel (irtrack.detect.tile_windows; the same
+        threads: threads of the tile-window kernel (irtrack.detect.tiles.tile_windows; the same
             detections with any count). 1, the default, is the fastest on a loaded
             machine, where waking a worker thread takes longer than its share of work.
     """

@@ -9,7 +9,7 @@ centroids [px] and, built only when asked for, its Detections.
 
     images        irtrack.detect.windows.WindowTracker: windows around the predictions,
                   with its full-frame fallback and refresh
-    ObjectFrames  irtrack.detect.tile_windows.ObjectWindowTracker: windows read from
+    ObjectFrames  irtrack.detect.tiles.tile_windows.ObjectWindowTracker: windows read from
                   the tiles, the compiled full search to acquire, as fallback and as
                   refresh ("tile_windows"); or tiles pasted into a reused canvas and
                   tracked like whole frames ("windows"); or every frame searched whole
@@ -134,7 +134,7 @@ class FrameInputs:
 
     def _detect_tiles(self, frames: list[ObjectFrame], predicted_px) -> SetObservations:
         """Object frames: tile windows around the predictions (ObjectWindowTracker)."""
-        from irtrack.detect.tile_windows import ObjectWindowTracker
+        from irtrack.detect.tiles.tile_windows import ObjectWindowTracker
 
         if self.tile_windows is None:
             self.tile_windows = ObjectWindowTracker(list(self.names), threads=self.threads,

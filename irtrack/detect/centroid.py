@@ -14,7 +14,7 @@ symmetric blob it is unbiased, for a Gaussian blob it is the matched-filter esti
 at the Cramer-Rao bound (`centroid_crb_px`) in the tests. It depends only on the image,
 the peak pixel, the background and the threshold, so the full frame
 (irtrack.detect.full_frame), object frames (irtrack.detect.object_frame) and tracking
-windows (irtrack.detect.windows, irtrack.detect.tile_windows) give the same numbers.
+windows (irtrack.detect.windows, irtrack.detect.tiles.tile_windows) give the same numbers.
 """
 
 from __future__ import annotations

@@ -56,7 +56,7 @@ class WindowDetections:
         first: (n_cams, n_markers) bool, FOUND and the first window of its peak pixel in
             the camera (None: worked out from peak_px by `to_detections`).
         models: (n_cams, n_markers, 6) the found blobs' Gaussian models (u, v [px],
-            sigma [px], amplitude [DN]; irtrack.detect.tile_pixels.MODEL_*) and the first
+            sigma [px], amplitude [DN]; irtrack.detect.tiles.tile_pixels.MODEL_*) and the first
             moment (u, v) [px] of their bright pixels (tile_kernel.PRIOR_FIRST_*), NaN
             unless FOUND; object-mode windows only (None otherwise).
     """
@@ -218,7 +218,7 @@ class TrackStep:
 @dataclass
 class WindowPolicy:
     """Settings and counters shared by the tracking-window detectors (whole images:
-    WindowTracker; object-mode tiles: irtrack.detect.tile_windows.ObjectWindowTracker).
+    WindowTracker; object-mode tiles: irtrack.detect.tiles.tile_windows.ObjectWindowTracker).
 
     Attributes:
         cameras: camera names, in the order of the frames.

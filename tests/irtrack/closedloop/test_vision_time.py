@@ -9,9 +9,9 @@ import numba
 import numpy as np
 import pytest
 
-import irtrack.detect.tile_centroid
-import irtrack.detect.tile_kernel
-import irtrack.detect.tile_pixels
+import irtrack.detect.tiles.tile_centroid
+import irtrack.detect.tiles.tile_kernel
+import irtrack.detect.tiles.tile_pixels
 import synthetic_data.plant
 import synthetic_data.tiles
 from irtrack.closedloop.runner import run_vision_case, warm_up_plant
@@ -22,8 +22,8 @@ from irtrack.records.errors import ConfigError
 from synthetic_data.plant import MorphingPlant, PlantParams
 from synthetic_data.smartx_rig import default_rig
 
-KERNEL_MODULES = (irtrack.detect.tile_centroid, irtrack.detect.tile_kernel,
-                  irtrack.detect.tile_pixels, synthetic_data.plant, synthetic_data.tiles)
+KERNEL_MODULES = (irtrack.detect.tiles.tile_centroid, irtrack.detect.tiles.tile_kernel,
+                  irtrack.detect.tiles.tile_pixels, synthetic_data.plant, synthetic_data.tiles)
 
 
 def test_latency_models_parse_and_refuse():

@@ -1,12 +1,13 @@
-"""Tracking windows read from object-mode tiles (irtrack.detect.tile_windows): the same centroids
-as the full object-frame search, statuses, the fallback policy, and the Tracker default."""
+"""Tracking windows read from object-mode tiles (irtrack.detect.tiles.tile_windows): the same
+centroids as the full object-frame search, statuses, the fallback policy, and the Tracker
+default."""
 
 import numpy as np
 import pytest
 
 from irtrack.detect.levels import DetectorConfig
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
-from irtrack.detect.tile_windows import ObjectWindowTracker, detect_tile_windows
+from irtrack.detect.tiles.tile_windows import ObjectWindowTracker, detect_tile_windows
 from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, NO_PREDICTION
 from irtrack.records.errors import ConfigError, ShapeError
 from irtrack.records.frames import ObjectFrame

@@ -9,7 +9,7 @@ sigma [px] and amplitude [DN].
 Each kernel follows a vectorised numpy function of irtrack.detect.centroid step for
 step, with the same formulas; the kernels sum in loops where numpy uses matrix
 products (newton_centroid, free to reorder its sums, in the order the compiler finds
-fastest), so the pairs agree to rounding (tests/irtrack/detect/test_tile_kernel.py):
+fastest), so the pairs agree to rounding (tests/irtrack/detect/tiles/test_tile_kernel.py):
 
     newton_centroid  centroid.newton_centroid   Gaussian-windowed Newton centroid
     blob_sigma       centroid.blob_sigma        blob sigma from the weighted variance

@@ -7,11 +7,11 @@ the sensor holding LED light, one per camera), (n_cams, n_markers, 2) predicted 
 roundness and flags, NaN where not FOUND. Pixels are OpenCV (u, v), centre of the
 top-left pixel = (0, 0).
 
-The full search of an object frame (irtrack.detect.tile_search, the compiled twin of
+The full search of an object frame (irtrack.detect.tiles.tile_search, the compiled twin of
 irtrack.detect.object_frame.detect_object_frame) reads every tile; once markers are
 tracked, `detect_tile_windows` reads only the pixels of small windows around their
 predicted positions, for all cameras and markers in one compiled call
-(irtrack.detect.tile_kernel): the peak search and blob checks of
+(irtrack.detect.tiles.tile_kernel): the peak search and blob checks of
 irtrack.detect.windows.detect_windows, the centroid of
 irtrack.detect.centroid.centroid_windows and the imputation of unsent pixels of
 detect_object_frame. So an isolated blob gets the same centroid as the full object-frame
@@ -47,10 +47,8 @@ import numpy as np
 
 from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
-from irtrack.detect.tile_centroid import (
-    N_COLUMNS,
-)
-from irtrack.detect.tile_kernel import (
+from irtrack.detect.tiles.tile_centroid import N_COLUMNS
+from irtrack.detect.tiles.tile_kernel import (
     CameraLevels,
     PatchScratch,
     WindowResults,
@@ -61,9 +59,9 @@ from irtrack.detect.tile_kernel import (
     unexplained_light,
     window_outputs,
 )
-from irtrack.detect.tile_measure import N_PRIOR_COLUMNS
-from irtrack.detect.tile_search import search_object_frames
-from irtrack.detect.tile_set import TileSet, tile_set
+from irtrack.detect.tiles.tile_measure import N_PRIOR_COLUMNS
+from irtrack.detect.tiles.tile_search import search_object_frames
+from irtrack.detect.tiles.tile_set import TileSet, tile_set
 from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, WindowDetections, WindowPolicy
 from irtrack.records.detections import FLAG_EDGE, FLAG_SATURATED, Detections
 from irtrack.records.errors import ConfigError, FrameError, ShapeError

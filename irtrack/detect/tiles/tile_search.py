@@ -1,6 +1,6 @@
 """The full search of object-mode frames in compiled code: every LED blob in the tiles.
 
-Takes a frame set's tiles (irtrack.detect.tile_set.TileSet), the cameras to search and
+Takes a frame set's tiles (irtrack.detect.tiles.tile_set.TileSet), the cameras to search and
 their `Levels` [DN]; gives each camera's `Detections` in sensor pixels (u, v) [px], those
 of irtrack.detect.object_frame.detect_object_frame (its numpy twin; the tests compare
 them), with the stages of irtrack.detect.full_frame:
@@ -14,7 +14,7 @@ them), with the stages of irtrack.detect.full_frame:
    its peak and round is a simple blob, any other goes to irtrack.detect.merged
    (resolve_group, in numpy, on a crop pasted from its tiles: rare);
 4. the centroids of the simple blobs with the imputation of unsent pixels, all cameras in
-   one compiled call (irtrack.detect.tile_kernel.measure_blobs).
+   one compiled call (irtrack.detect.tiles.tile_kernel.measure_blobs).
 
 Stages 1-3 are one compiled call (`find_groups`) and stage 4 another (`measure_peaks`):
 a few hundred microseconds per camera where the mosaic search takes milliseconds, so the
@@ -32,7 +32,7 @@ from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.merged import resolve_group
 from irtrack.detect.object_frame import IMPUTE_EXTRA_PX
 from irtrack.detect.seeds import Group, with_extra
-from irtrack.detect.tile_centroid import (
+from irtrack.detect.tiles.tile_centroid import (
     COL_AREA,
     COL_OK,
     COL_PEAK,
@@ -42,16 +42,16 @@ from irtrack.detect.tile_centroid import (
     COL_V,
     N_COLUMNS,
 )
-from irtrack.detect.tile_kernel import (
+from irtrack.detect.tiles.tile_kernel import (
     CameraLevels,
     PatchScratch,
     WindowResults,
     camera_levels,
     kernel_settings,
 )
-from irtrack.detect.tile_measure import N_PRIOR_COLUMNS, measure_blobs
-from irtrack.detect.tile_pixels import camera_pixels, is_opened, new_models, read_known
-from irtrack.detect.tile_set import TileSet
+from irtrack.detect.tiles.tile_measure import N_PRIOR_COLUMNS, measure_blobs
+from irtrack.detect.tiles.tile_pixels import camera_pixels, is_opened, new_models, read_known
+from irtrack.detect.tiles.tile_set import TileSet
 from irtrack.records.detections import FLAG_EDGE, FLAG_SATURATED, Detections
 from irtrack.records.errors import FrameError
 
@@ -294,7 +294,7 @@ def search_object_frames(ts: TileSet, cameras: Sequence[int], levels: Sequence[L
     """The full search of the given cameras of a tile set -> {camera index: Detections}.
 
     Args:
-        ts: the frame set's tiles (irtrack.detect.tile_set.tile_set).
+        ts: the frame set's tiles (irtrack.detect.tiles.tile_set.tile_set).
         cameras: indices of the cameras to search.
         levels: per camera of the set its Levels (those of `cameras` are used).
         config: detector settings (tile_px must be a multiple of cluster_cell_px, so

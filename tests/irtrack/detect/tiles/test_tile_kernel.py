@@ -1,6 +1,6 @@
 """Each compiled kernel of the tile windows against its numpy twin.
 
-The kernels (irtrack.detect.tile_pixels, tile_centroid) follow numpy functions of
+The kernels (irtrack.detect.tiles.tile_pixels, tile_centroid) follow numpy functions of
 irtrack.detect.seeds / centroid / object_frame step for step, with the same formulas;
 loops sum in another order than numpy's matrix products, so the floating-point pairs
 agree to rounding, the integer and boolean ones exactly. Inputs are seeded noisy
@@ -16,7 +16,7 @@ from irtrack.detect.centroid import centroid_windows, gather_windows, window_mom
 from irtrack.detect.levels import DetectorConfig, estimate_levels
 from irtrack.detect.object_frame import IMPUTE_EXTRA_PX, impute
 from irtrack.detect.seeds import opened_mask
-from irtrack.detect.tile_centroid import (
+from irtrack.detect.tiles.tile_centroid import (
     COL_AMPLITUDE,
     COL_AREA,
     COL_OK,
@@ -32,7 +32,7 @@ from irtrack.detect.tile_centroid import (
     bright_moments,
     newton_centroid,
 )
-from irtrack.detect.tile_pixels import (
+from irtrack.detect.tiles.tile_pixels import (
     MODEL_AMPLITUDE,
     MODEL_SIGMA,
     MODEL_U,
@@ -52,7 +52,7 @@ from irtrack.detect.tile_pixels import (
 from irtrack.records.detections import FLAG_SATURATED
 from irtrack.records.frames import object_frame_from_image
 
-from ._blobs import grid_blobs, render
+from .._blobs import grid_blobs, render
 
 
 def tile_images(frames) -> TileImages:

@@ -1,10 +1,10 @@
 """The centroid passes of the tracking-window kernel: blob models, warm start, imputation.
 
-Step 3 of irtrack.detect.tile_kernel for the good blobs of a frame set (their peak pixels
-and the sent pixels of their patches, irtrack.detect.tile_kernel.PatchScratch): the
-centroid of irtrack.detect.tile_centroid.blob_centroid in passes, the pixels of unsent
+Step 3 of irtrack.detect.tiles.tile_kernel for the good blobs of a frame set (their peak pixels
+and the sent pixels of their patches, irtrack.detect.tiles.tile_kernel.PatchScratch): the
+centroid of irtrack.detect.tiles.tile_centroid.blob_centroid in passes, the pixels of unsent
 tiles read as the fill level in the first pass and as background + the Gaussian models of
-the camera's blobs (irtrack.detect.tile_pixels.BlobModels) of the pass before in the
+the camera's blobs (irtrack.detect.tiles.tile_pixels.BlobModels) of the pass before in the
 `impute_rounds` passes after it (irtrack.detect.object_frame.detect_object_frame's
 imputation); a blob whose windows read only sent pixels is measured once. With prior
 models (a blob's model in the last set, `start_models`) a blob is measured `warm_rounds` +
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from irtrack.detect.tile_centroid import (
+from irtrack.detect.tiles.tile_centroid import (
     COL_AMPLITUDE,
     COL_FIRST_U,
     COL_FIRST_V,
@@ -28,7 +28,7 @@ from irtrack.detect.tile_centroid import (
     N_COLUMNS,
     blob_centroid,
 )
-from irtrack.detect.tile_pixels import (
+from irtrack.detect.tiles.tile_pixels import (
     MODEL_AMPLITUDE,
     MODEL_SIGMA,
     MODEL_U,

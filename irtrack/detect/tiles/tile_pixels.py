@@ -17,7 +17,7 @@ The functions called once per window or blob take only the arrays they read (a c
 receives costs an atomic reference count update on entry and on exit, which would
 otherwise cost more than the arithmetic.
 
-Numpy twins (tests/irtrack/detect/test_tile_kernel.py compares each pair):
+Numpy twins (tests/irtrack/detect/tiles/test_tile_kernel.py compares each pair):
 `fill_window` of centroid.gather_windows on the pasted frame, `patch_pass` with models of
 object_frame.impute, `opened` of seeds.opened_mask.
 """

@@ -1,4 +1,4 @@
-"""The compiled full search of object frames (irtrack.detect.tile_search) against its numpy
+"""The compiled full search of object frames (irtrack.detect.tiles.tile_search) against its numpy
 twin, object_frame.detect_object_frame: the same blobs, centroids, flags and the careful
 path for merged and large blobs."""
 
@@ -7,13 +7,13 @@ import pytest
 
 from irtrack.detect.levels import DetectorConfig, estimate_levels
 from irtrack.detect.object_frame import detect_object_frame, object_frame_levels
-from irtrack.detect.tile_search import search_object_frames
-from irtrack.detect.tile_set import tile_set
+from irtrack.detect.tiles.tile_search import search_object_frames
+from irtrack.detect.tiles.tile_set import tile_set
 from irtrack.records.detections import FLAG_MERGED
 from irtrack.records.errors import FrameError
 from irtrack.records.frames import object_frame_from_image
 
-from ._blobs import render
+from .._blobs import render
 
 
 def _same(got, want, tol_px=1e-9):

@@ -4,10 +4,10 @@ Takes n_cams ObjectFrames (irtrack.records.frames: (n, t, t) uint8/uint16 tiles,
 origins [px], the background of the unsent pixels [DN]) of one tile size and dtype; gives
 a `TileSet`: every camera's tiles concatenated into one array, each tile's camera and
 origin, and the (n_cams, grid_h, grid_w) lookup grid through which the kernels read a
-pixel (irtrack.detect.tile_pixels.TileImages). The kernels fill the grid from the tiles on
+pixel (irtrack.detect.tiles.tile_pixels.TileImages). The kernels fill the grid from the tiles on
 entry and reset it to -1 on return, so one grid per rig shape serves every frame set.
-Used by the tracking windows (irtrack.detect.tile_windows) and the full search
-(irtrack.detect.tile_search) of the same set.
+Used by the tracking windows (irtrack.detect.tiles.tile_windows) and the full search
+(irtrack.detect.tiles.tile_search) of the same set.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.detect.tile_pixels import TileImages
+from irtrack.detect.tiles.tile_pixels import TileImages
 from irtrack.records.errors import FrameError
 from irtrack.records.frames import ObjectFrame
 

@@ -1,21 +1,21 @@
 """The compiled kernel of the tracking windows read straight from object-mode tiles.
 
-Takes the tiles of every camera of one frame set (irtrack.detect.tile_pixels.TileImages),
+Takes the tiles of every camera of one frame set (irtrack.detect.tiles.tile_pixels.TileImages),
 per-camera grey levels [DN] (`CameraLevels`), (n_cams, n_markers, 2) predicted pixels
 (u, v) [px] (NaN = none) and the settings (`KernelSettings`); gives, per camera and
 marker, a status (irtrack.detect.windows: FOUND, NO_PREDICTION, LOST, AMBIGUOUS), the
-peak pixel and a result row with the columns irtrack.detect.tile_centroid.COL_*
+peak pixel and a result row with the columns irtrack.detect.tiles.tile_centroid.COL_*
 (`WindowResults`), in one compiled call for all cameras and markers:
 
 1. the brightest pixel of the 2 x 2-opened bright mask in the search window;
 2. a check window around it must show the whole blob and the same peak;
-3. the centroid of irtrack.detect.tile_centroid.blob_centroid, with the imputation of
+3. the centroid of irtrack.detect.tiles.tile_centroid.blob_centroid, with the imputation of
    irtrack.detect.object_frame.detect_object_frame: pixels of unsent tiles read as the
    background in the first pass, then `impute_rounds` times as background + the
    Gaussian models (sigma, amplitude) of the camera's blobs, and the blob re-measured;
    a blob whose windows read only sent pixels skips those passes, which could not
    change it, and one started from its model of the last set is measured once
-   (irtrack.detect.tile_measure);
+   (irtrack.detect.tiles.tile_measure);
 4. statuses: AMBIGUOUS when elongated, LOST without a valid centroid, else FOUND.
 
 Steps 1, 2 and 4 are those of irtrack.detect.windows.detect_windows on whole frames,
@@ -33,7 +33,7 @@ from numba import njit, prange
 
 from irtrack.detect.levels import DetectorConfig, Levels
 from irtrack.detect.object_frame import IMPUTE_EXTRA_PX
-from irtrack.detect.tile_centroid import (
+from irtrack.detect.tiles.tile_centroid import (
     COL_AMPLITUDE,
     COL_AREA,
     COL_EDGE,
@@ -47,12 +47,8 @@ from irtrack.detect.tile_centroid import (
     COL_U,
     COL_V,
 )
-from irtrack.detect.tile_measure import (
-    chunk_bounds,
-    measure_blobs,
-    measure_blobs_parallel,
-)
-from irtrack.detect.tile_pixels import (
+from irtrack.detect.tiles.tile_measure import chunk_bounds, measure_blobs, measure_blobs_parallel
+from irtrack.detect.tiles.tile_pixels import (
     camera_pixels,
     fill_window,
     is_opened,
@@ -116,7 +112,7 @@ class PatchScratch(NamedTuple):
 
 
 def camera_levels(ts, levels) -> CameraLevels:
-    """CameraLevels of a tile set (irtrack.detect.tile_set.TileSet) and its cameras' Levels
+    """CameraLevels of a tile set (irtrack.detect.tiles.tile_set.TileSet) and its cameras' Levels
     (None: background 0, nothing bright)."""
     lv = [lv or Levels(0.0, 0.0, np.inf, np.inf) for lv in levels]
     return CameraLevels(ts.fill_dn.copy(), np.array([x.background_dn for x in lv], np.float64),

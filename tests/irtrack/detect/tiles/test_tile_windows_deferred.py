@@ -6,7 +6,7 @@ import pytest
 
 from irtrack.detect.levels import DetectorConfig
 from irtrack.detect.object_frame import object_frame_levels
-from irtrack.detect.tile_windows import ObjectWindowTracker
+from irtrack.detect.tiles.tile_windows import ObjectWindowTracker
 
 
 @pytest.fixture(scope="module")
