@@ -14,7 +14,7 @@ Renders a morphing (4 mm, 6 rad/s), pitching, heaving wing (synthetic_data) seen
   one numba thread: see peer_group);
 - tracking mode, whole 2048 x 2048 grey frames -> wing shape (P50);
 - tracking mode, detections -> wing shape (the reconstruction alone);
-- acquisition: the full correspondence search (`irtrack.correspond.correspond`) over
+- acquisition: the full correspondence search (`irtrack.correspond.search.correspond`) over
   cameras 3-12 and markers 27-162 (copies of the wing's layout, shifted), each cell
   timed alternately with aniposelib's triangulation of the same points and cameras.
 aniposelib is the test-only peer (scripts/install_peers.sh); without it the ratios are
@@ -42,7 +42,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from irtrack.correspond import correspond
+from irtrack.correspond.search import correspond
 from irtrack.files import write_json
 from irtrack.pipeline import Tracker
 from irtrack.records.file_safety import check_output

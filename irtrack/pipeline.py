@@ -38,7 +38,8 @@ from irtrack.bodyframe import (
     check_body_frame_markers,
     fit_indices,
 )
-from irtrack.correspond import CorrespondConfig, claim_predictions, correspond
+from irtrack.correspond.predictions import claim_predictions
+from irtrack.correspond.search import CorrespondConfig, correspond
 from irtrack.labeling import (
     KalmanConfig,
     MarkerKalman,

@@ -31,37 +31,6 @@ from irtrack.records.marker_flags import MARKER_FEW_VIEWS, MARKER_TWO_VIEWS, MAR
 
 
 @njit(cache=True, error_model="numpy")
-def claim_nearest(extrinsics, focal_px, obs, points_world_mm, gate_px, nearest, ok, claims):
-    """Per camera and point (m, 3) [mm] the nearest observation (obs (n_cams, max_n, 2)
-    normalised) of its projection, claimed when within gate_px (m,) [px] (undistorted
-    pixels): nearest (n_cams, m) int64 <- its index (0 if none), ok (n_cams, m) bool <-
-    claimed, claims (n_cams, max_n) int64 <- how many points claim each observation.
-    A point behind the camera, NaN, or with a NaN gate claims nothing."""
-    n_cams, n_max = obs.shape[0], obs.shape[1]
-    for c in range(n_cams):
-        for i in range(n_max):
-            claims[c, i] = 0
-        for j in range(points_world_mm.shape[0]):
-            x, y, z = normalised_in_camera(extrinsics, c, points_world_mm[j, 0],
-                                           points_world_mm[j, 1], points_world_mm[j, 2])
-            best = np.inf
-            arg = 0
-            if z > 0:
-                for i in range(n_max):
-                    dx = x - obs[c, i, 0]
-                    dy = y - obs[c, i, 1]
-                    d2 = dx * dx + dy * dy
-                    if d2 < best:  # NaN never is: the first nearest on ties
-                        best = d2
-                        arg = i
-            g = gate_px[j] / focal_px[c]
-            nearest[c, j] = arg
-            ok[c, j] = best <= g * g
-            if ok[c, j]:
-                claims[c, arg] += 1
-
-
-@njit(cache=True, error_model="numpy")
 def _solve3(M, b):
     """x of M x = b for a 3 x 3 M (Gaussian elimination, partial pivoting); NaN when
     singular. M and b are overwritten."""
@@ -214,23 +183,6 @@ def triangulate_start(extrinsics, focal_px, obs, start_world_mm, iterations,
             points[j, 0], points[j, 1], points[j, 2] = X[0], X[1], X[2]
             rms[j] = math.sqrt(s / max(nv, 1))
             n_views[j] = nv
-
-
-@njit(cache=True, error_model="numpy")
-def gather_claims(obs, nearest, ok, normalised, taken):
-    """normalised (n_cams, m, 2) <- each point's claimed observation (obs (n_cams, max_n,
-    2)), NaN where it claims none; taken (n_cams, max_n) <- the observations claimed."""
-    for c in range(obs.shape[0]):
-        for i in range(obs.shape[1]):
-            taken[c, i] = False
-        for j in range(nearest.shape[1]):
-            if ok[c, j]:
-                normalised[c, j, 0] = obs[c, nearest[c, j], 0]
-                normalised[c, j, 1] = obs[c, nearest[c, j], 1]
-                taken[c, nearest[c, j]] = True
-            else:
-                normalised[c, j, 0] = np.nan
-                normalised[c, j, 1] = np.nan
 
 
 @njit(cache=True, error_model="numpy")

@@ -6,10 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
-from irtrack.correspond import match_predictions, stack_observations
+from irtrack.correspond.prediction_kernels import claim_nearest
+from irtrack.correspond.predictions import match_predictions, stack_observations
 from irtrack.records.camera_kernels import UNDISTORT_ITERATIONS, project_pixels, undistort_pixels
 from irtrack.records.rig import RigArrays
-from irtrack.track_kernels import claim_nearest, track_markers, triangulate_start
+from irtrack.track_kernels import track_markers, triangulate_start
 from irtrack.triangulation import triangulate
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout, marker_positions_world

@@ -1,6 +1,6 @@
 """The acquisition's correspondence search in compiled code, with spatial indexes.
 
-One pass of irtrack.correspond's search (its numpy twin, `correspond_reference`, states
+One pass of irtrack.correspond.search's search (its numpy twin, `correspond_reference`, states
 the algorithm; the tests compare them): candidate pairs by epipolar distance in every
 camera pair, each triangulated and grown into the views where its projection lands on a
 free observation, duplicates merged, the hypotheses triangulated over their views with

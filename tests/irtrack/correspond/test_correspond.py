@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from irtrack.correspond import (
+from irtrack.correspond.predictions import match_predictions
+from irtrack.correspond.search import (
     CorrespondConfig,
     correspond,
     correspond_reference,
     epipolar_distance_px,
-    match_predictions,
 )
 from irtrack.records.errors import ConfigError
 from irtrack.records.rig import RigArrays
