@@ -11,7 +11,7 @@ import numpy as np
 
 from calibration.model import RigState, project
 from irtrack.records.camera import undistort_normalised
-from irtrack.triangulation import dlt_svd
+from irtrack.triangulate.triangulation import dlt_svd
 
 
 def normalised_rays(state: RigState, uv_px: np.ndarray) -> np.ndarray:

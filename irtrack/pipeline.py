@@ -57,7 +57,7 @@ from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig, RigArrays
 from irtrack.track_kernels import track_markers
 from irtrack.tracker_inputs import FrameInputs
-from irtrack.triangulation import depths_mm
+from irtrack.triangulate.triangulation import depths_mm
 
 STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",
           "bodyframe")

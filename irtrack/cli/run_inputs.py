@@ -45,7 +45,7 @@ def check_calibration_file(path, what: str = "--calibration") -> None:
     MAX_REPROJECTION_PX (its world frame may differ: F_B is fitted to the wing box)."""
     from irtrack.closedloop.vision_sensor import check_calibration_matches
     from irtrack.records.rig import Rig, RigArrays
-    from irtrack.triangulation import triangulate
+    from irtrack.triangulate.triangulation import triangulate
     from synthetic_data.smartx_rig import default_rig
     from synthetic_data.wing import default_layout, marker_positions_world
 

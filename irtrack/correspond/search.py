@@ -32,7 +32,7 @@ import numpy as np
 from irtrack.correspond.search_kernels import search_pass
 from irtrack.records.errors import ConfigError
 from irtrack.records.rig import RigArrays
-from irtrack.triangulation import Triangulation, triangulate
+from irtrack.triangulate.triangulation import Triangulation, triangulate
 
 # rig.metadata keys a calibration may use for its mean reprojection error [px]
 # (irtrack-calibrate writes reprojection_rms_px / reprojection_mean_px)

@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from irtrack.records.camera_kernels import normalised_in_camera
-from irtrack.track_kernels import _dlt, triangulate_start
+from irtrack.triangulate.kernels import _dlt, triangulate_start
 
 MAX_WINDOW_RAD = 0.25  # an angle window wider than this: test the pair's observations all
 

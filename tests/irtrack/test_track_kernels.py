@@ -10,8 +10,9 @@ from irtrack.correspond.prediction_kernels import claim_nearest
 from irtrack.correspond.predictions import match_predictions, stack_observations
 from irtrack.records.camera_kernels import UNDISTORT_ITERATIONS, project_pixels, undistort_pixels
 from irtrack.records.rig import RigArrays
-from irtrack.track_kernels import track_markers, triangulate_start
-from irtrack.triangulation import triangulate
+from irtrack.track_kernels import track_markers
+from irtrack.triangulate.kernels import triangulate_start
+from irtrack.triangulate.triangulation import triangulate
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout, marker_positions_world
 

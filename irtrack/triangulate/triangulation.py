@@ -18,7 +18,7 @@ import numpy as np
 
 from irtrack.records.errors import ShapeError
 from irtrack.records.rig import RigArrays
-from irtrack.track_kernels import triangulate_start
+from irtrack.triangulate.kernels import triangulate_start
 
 
 def _check_observations(normalised: np.ndarray, n_cams: int) -> np.ndarray:

@@ -5,7 +5,7 @@ import pytest
 
 from irtrack.records.errors import ShapeError
 from irtrack.records.rig import RigArrays
-from irtrack.triangulation import METHODS, dlt_linear, dlt_svd, refine, triangulate
+from irtrack.triangulate.triangulation import METHODS, dlt_linear, dlt_svd, refine, triangulate
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout, marker_positions_world
 
