@@ -40,12 +40,6 @@ from irtrack.bodyframe import (
 )
 from irtrack.correspond.predictions import claim_predictions
 from irtrack.correspond.search import CorrespondConfig, correspond
-from irtrack.labeling import (
-    KalmanConfig,
-    MarkerKalman,
-    assign_3d,
-    label_acquire,
-)
 from irtrack.records.errors import ConfigError
 from irtrack.records.marker_flags import (
     MARKER_FEW_VIEWS,
@@ -55,6 +49,8 @@ from irtrack.records.marker_flags import (
 )
 from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig, RigArrays
+from irtrack.track.kalman import KalmanConfig, MarkerKalman
+from irtrack.track.labeling import assign_3d, label_acquire
 from irtrack.track_kernels import track_markers
 from irtrack.tracker_inputs import FrameInputs
 from irtrack.triangulate.triangulation import depths_mm

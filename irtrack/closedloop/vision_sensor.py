@@ -35,7 +35,7 @@ A camera can be darkened from a given time on (`dark_cameras`), to show that the
 loop keeps running on the cameras that remain. Faults (faults.FaultSchedule) are applied where
 they happen: LEDs hidden or dead before rendering, a bumped camera rendered turned (the tracker
 keeps the old calibration), dark or dropped frames and reflections on the rendered frames, a
-processing spike in the latency model. A CameraHealth monitor (irtrack.camera_health) watches
+processing spike in the latency model. A CameraHealth monitor (irtrack.track.camera_health) watches
 every camera's reprojection residuals; a camera found out of its calibration is reported
 (`camera_events`, the recording's events) and its sightings dropped by the tracker.
 """
@@ -52,7 +52,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irtrack.bodyframe import Baseline
-from irtrack.camera_health import CameraHealth
 from irtrack.closedloop.fault_frames import (
     add_reflections,
     blank,
@@ -69,6 +68,7 @@ from irtrack.records.errors import CalibrationError, ConfigError
 from irtrack.records.frames import ObjectFrame
 from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig
+from irtrack.track.camera_health import CameraHealth
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel
 from synthetic_data.wing import (

@@ -3,16 +3,10 @@
 import numpy as np
 import pytest
 
-from irtrack.labeling import (
-    FilterpyMarkers,
-    KalmanConfig,
-    MarkerKalman,
-    assign_3d,
-    label_acquire,
-    triad_candidates,
-)
 from irtrack.records.errors import ConfigError
 from irtrack.records.marker_flags import MARKER_LOST, MARKER_PREDICTED, marker_flag_text
+from irtrack.track.kalman import FilterpyMarkers, KalmanConfig, MarkerKalman
+from irtrack.track.labeling import assign_3d, label_acquire, triad_candidates
 from synthetic_data.wing import BASELINE_POSE, WingPose, default_layout, marker_positions_world
 
 
