@@ -18,7 +18,7 @@ import numpy as np
 from calibration.model import RigState
 from calibration.sighting_points import triangulate_sightings
 from calibration.sightings import Sightings
-from irtrack.geometry import rigid_fit
+from irtrack.body.geometry import rigid_fit
 from irtrack.records.errors import CalibrationError
 from irtrack.records.markers import MarkerLayout
 

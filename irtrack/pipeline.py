@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from irtrack.bodyframe import (
+from irtrack.body.bodyframe import (
     Baseline,
     BodyFrame,
     WingShape,

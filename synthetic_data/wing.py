@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from irtrack.geometry import euler_from_rotation, rotation_from_euler
+from irtrack.body.geometry import euler_from_rotation, rotation_from_euler
 from irtrack.records.errors import ConfigError
 from irtrack.records.markers import MarkerLayout
 
@@ -125,7 +125,7 @@ class WingPose:
 
     @property
     def euler_rad(self) -> tuple[float, float, float]:
-        """(theta, phi, psi) pitch, roll, yaw [rad] (irtrack.geometry convention)."""
+        """(theta, phi, psi) pitch, roll, yaw [rad] (irtrack.body.geometry convention)."""
         return euler_from_rotation(self.R_world_from_body)
 
     def to_world(self, points_body_mm: np.ndarray) -> np.ndarray:

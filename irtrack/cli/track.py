@@ -186,7 +186,7 @@ def check_fit(results, calibration, scene) -> None:
 
 
 def track(args) -> int:
-    from irtrack.bodyframe import Baseline
+    from irtrack.body.bodyframe import Baseline
     from irtrack.export import summary, write_c3d, write_markers_csv, write_wing_csv
     from irtrack.framesource import FrameSource, write_detections_csv
     from irtrack.pipeline import Tracker, TrackerConfig

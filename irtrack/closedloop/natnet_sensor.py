@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from irtrack.bodyframe import Baseline, BodyFrame
+from irtrack.body.bodyframe import Baseline, BodyFrame
+from irtrack.body.geometry import euler_from_rotation
 from irtrack.closedloop.factories import register_sensor
-from irtrack.geometry import euler_from_rotation
 from irtrack.natnet.model import WING_BOX_NAME, rotation_from_quaternion
 from irtrack.records.errors import ConfigError, IrtrackError
 from irtrack.records.markers import MarkerLayout

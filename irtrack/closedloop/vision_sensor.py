@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from irtrack.bodyframe import Baseline
+from irtrack.body.bodyframe import Baseline
 from irtrack.closedloop.fault_frames import (
     add_reflections,
     blank,

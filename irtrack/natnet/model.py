@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from irtrack.bodyframe import fit_indices
+from irtrack.body.bodyframe import fit_indices
 from irtrack.pipeline import FrameResult
 from irtrack.records.errors import ConfigError, ShapeError, check_shape
 from irtrack.records.markers import MarkerLayout
@@ -74,7 +74,7 @@ class StreamModel:
     def from_layout(layout: MarkerLayout, body_frame_fit: str = "rigid",
                     devices: tuple[DeviceModel, ...] = ()) -> StreamModel:
         """The model of a scene: its markers, and the wing box fitted to `body_frame_fit`'s
-        markers (irtrack.bodyframe.fit_indices)."""
+        markers (irtrack.body.bodyframe.fit_indices)."""
         idx = fit_indices(layout, body_frame_fit)
         return StreamModel(layout.name, tuple(layout.names),
                            rigid_body_marker_names=tuple(layout.names[i] for i in idx),

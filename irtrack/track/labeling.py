@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from irtrack.bodyframe import check_body_frame_markers
-from irtrack.geometry import rigid_fit
+from irtrack.body.bodyframe import check_body_frame_markers
+from irtrack.body.geometry import rigid_fit
 from irtrack.records.markers import MarkerLayout
 
 

@@ -10,7 +10,7 @@ from calibration.cli import main
 from calibration.demo import compare_with_truth, make_demo, similarity
 from calibration.sightings import write_sightings_csv
 from calibration.world import ground_square_transform, triad_transform
-from irtrack.geometry import rotation_from_euler
+from irtrack.body.geometry import rotation_from_euler
 from irtrack.records.rig import Rig
 from synthetic_data.wand import ground_square_markers
 from synthetic_data.wing import default_layout

@@ -7,7 +7,7 @@ import pytest
 from natnet import DataDescriptions, DataFrame, ServerInfo, Version
 from natnet.packet_buffer import PacketBuffer
 
-from irtrack.geometry import rotation_from_euler
+from irtrack.body.geometry import rotation_from_euler
 from irtrack.natnet import packets
 from irtrack.natnet.model import (
     DeviceModel,

@@ -3,7 +3,7 @@
 Sun et al. 2022, Sec. III: F_C -> F_B is a translation r_BC then rotations in
 pitch, roll, yaw (theta, phi, psi), updated continuously from the three wing-box
 markers; z_i is the trailing-edge displacement relative to the baseline
-(unmorphed) shape. Convention (irtrack.geometry):
+(unmorphed) shape. Convention (irtrack.body.geometry):
 
     p_world = R_world_from_body @ p_body + r_BC,
     R_world_from_body = R_y(theta) R_x(phi) R_z(psi).
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from irtrack.geometry import euler_from_rotation, kabsch
+from irtrack.body.geometry import euler_from_rotation, kabsch
 from irtrack.records.errors import SceneError, ShapeError
 from irtrack.records.markers import MarkerLayout
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from irtrack.geometry import (
+from irtrack.body.geometry import (
     euler_from_rotation,
     rigid_fit,
     rot_x,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from irtrack.bodyframe import Baseline, fit_body_frame, fit_indices
+from irtrack.body.bodyframe import Baseline, fit_body_frame, fit_indices
 from irtrack.records.errors import SceneError
 from irtrack.records.markers import MarkerLayout
 from synthetic_data.wing import (
