@@ -42,7 +42,7 @@ from irtrack.detect.tiles.tile_search import search_object_frames
 from irtrack.detect.tiles.tile_set import tile_set
 from irtrack.detect.tiles.tile_windows import ObjectWindowTracker, detect_tile_windows
 from irtrack.detect.windows import FOUND, detect_windows
-from irtrack.pipeline import Tracker, TrackerConfig
+from irtrack.pipeline.tracker import Tracker, TrackerConfig
 from synthetic_data import wing
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel

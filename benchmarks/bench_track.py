@@ -44,7 +44,7 @@ import numpy as np
 
 from irtrack.correspond.search import correspond
 from irtrack.files import write_json
-from irtrack.pipeline import Tracker
+from irtrack.pipeline.tracker import Tracker
 from irtrack.records.file_safety import check_output
 from irtrack.records.rig import RigArrays
 from synthetic_data.renderer import Renderer

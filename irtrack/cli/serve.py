@@ -130,7 +130,7 @@ def serve_dataset(args) -> int:
     from irtrack.natnet.model import StreamModel
     from irtrack.natnet.replay import DatasetReplay
     from irtrack.natnet.server import NatNetServer
-    from irtrack.pipeline import TrackerConfig
+    from irtrack.pipeline.tracker import TrackerConfig
     from irtrack.records.markers import MarkerLayout
     from irtrack.records.rig import Rig
 

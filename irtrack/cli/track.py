@@ -189,7 +189,7 @@ def track(args) -> int:
     from irtrack.body.bodyframe import Baseline
     from irtrack.export import summary, write_c3d, write_markers_csv, write_wing_csv
     from irtrack.framesource import FrameSource, write_detections_csv
-    from irtrack.pipeline import Tracker, TrackerConfig
+    from irtrack.pipeline.tracker import Tracker, TrackerConfig
     from irtrack.records.markers import MarkerLayout
     from irtrack.records.rig import Rig
 

@@ -3,7 +3,7 @@
 
     servo lines (UDP or in-process) -> ServoReceiver (sequence, watchdog) -> servos at their
     arrival times -> plant (1.5 kHz, synthetic_data.plant) -> LEDs -> five cameras at
-    250 FPS (object mode) -> irtrack.pipeline.Tracker -> NatNet frames
+    250 FPS (object mode) -> irtrack.pipeline.tracker.Tracker -> NatNet frames
 
 The plant's time is the wall clock since `run` started. Camera frame f is exposed over
 [f / fps, f / fps + exposure]; once that has passed on the wall clock the plant is advanced to
@@ -30,7 +30,7 @@ import numpy as np
 from irtrack.closedloop.vision_sensor import DEFAULT_MOTION
 from irtrack.natnet.model import DeviceModel, Stamps, StreamFrame, StreamModel
 from irtrack.natnet.server import CLOCK_HZ, NatNetServer
-from irtrack.pipeline import Tracker
+from irtrack.pipeline.tracker import Tracker
 from irtrack.records.errors import ConfigError
 from irtrack.servo_link import ServoReceiver, ServoSender
 from synthetic_data.plant import N_STATIONS, MorphingPlant, PlantParams

@@ -13,7 +13,7 @@ Per camera frame (250 FPS):
      the LEDs glued within a placement error of the nominal layout);
   2. the renderer draws every camera's frame (object mode by default: only the
      tiles with LED light; `render="grayscale"` draws whole frames);
-  3. irtrack.pipeline.Tracker detects, corresponds, triangulates, labels and
+  3. irtrack.pipeline.tracker.Tracker detects, corresponds, triangulates, labels and
      fits F_B, with the rig from the calibration and the nominal layout, against the
      baseline captured from a recording of the unmorphed wing before the run;
   4. the sample is available after: half the exposure + camera transfer + host
@@ -62,7 +62,7 @@ from irtrack.closedloop.faults import FaultSchedule, check_faults
 from irtrack.closedloop.loop import SensorSample
 from irtrack.closedloop.span_priority import SPAN_PRIORITY, SpanPriority
 from irtrack.detect.object_frame import detect_object_frame
-from irtrack.pipeline import FrameResult, Tracker
+from irtrack.pipeline.tracker import FrameResult, Tracker
 from irtrack.recording import Recorder
 from irtrack.records.errors import CalibrationError, ConfigError
 from irtrack.records.frames import ObjectFrame

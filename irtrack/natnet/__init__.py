@@ -5,7 +5,7 @@ ROS drivers read irtrack's tracking.
                of data), in irtrack's units (mm); quaternions of F_B
     packets    NatNet 3.1 messages: ids, server info, model definitions, frame of data
     server     NatNetServer: command and data sockets, unicast clients or multicast
-    replay     a recorded dataset tracked by irtrack.pipeline.Tracker, as StreamFrames at
+    replay     a recorded dataset tracked by irtrack.pipeline.tracker.Tracker, as StreamFrames at
                the dataset's frame rate
 
 Only the server side is written here; clients are the PyPI `natnet` package or Motive's SDK.

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irtrack.body.bodyframe import fit_indices
-from irtrack.pipeline import FrameResult
+from irtrack.pipeline.tracker import FrameResult
 from irtrack.records.errors import ConfigError, ShapeError, check_shape
 from irtrack.records.markers import MarkerLayout
 

@@ -1,4 +1,5 @@
-"""A recorded dataset, tracked by irtrack.pipeline.Tracker, as StreamFrames at its frame rate.
+"""A recorded dataset, tracked by irtrack.pipeline.tracker.Tracker, as StreamFrames at its
+frame rate.
 
     replay = DatasetReplay(FrameSource(dir), rig, layout, fps=250.0, repeat=True)
     for frame in replay:          # paced: frame k leaves no earlier than start + k / fps
@@ -30,7 +31,7 @@ from dataclasses import dataclass, replace
 from irtrack.framesource import FrameSource
 from irtrack.natnet.model import Stamps, StreamFrame
 from irtrack.natnet.server import CLOCK_HZ, clock_ticks
-from irtrack.pipeline import Tracker, TrackerConfig
+from irtrack.pipeline.tracker import Tracker, TrackerConfig
 from irtrack.records.errors import ConfigError
 from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig

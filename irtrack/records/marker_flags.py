@@ -1,6 +1,6 @@
 """Per-marker flags of a reconstructed frame set: uint8 bits, one word per marker.
 
-Set by the tracker (irtrack.pipeline), written by the exporters as 'predicted|lost'
+Set by the tracker (irtrack.pipeline.tracker), written by the exporters as 'predicted|lost'
 text, read by anyone filtering the markers CSV.
 """
 

@@ -12,7 +12,7 @@ import pytest
 
 from irtrack.closedloop.fault_frames import bumped_rig
 from irtrack.correspond.search import CorrespondConfig
-from irtrack.pipeline import Tracker, TrackerConfig
+from irtrack.pipeline.tracker import Tracker, TrackerConfig
 from irtrack.records.detections import Detections
 from irtrack.records.marker_flags import MARKER_VIEW_REJECTED
 from irtrack.track.camera_health import CameraHealth, set_residuals_px

@@ -13,7 +13,7 @@ import pytest
 from irtrack.closedloop.runner import run_vision_case
 from irtrack.closedloop.scenario import Scenario
 from irtrack.closedloop.span_priority import SpanPriority
-from irtrack.pipeline import Tracker
+from irtrack.pipeline.tracker import Tracker
 from irtrack.records.errors import ConfigError
 
 

@@ -17,7 +17,7 @@ import synthetic_data.tiles
 from irtrack.closedloop.runner import run_vision_case, warm_up_plant
 from irtrack.closedloop.scenario import Scenario
 from irtrack.closedloop.vision_sensor import LatencyModel, VisionSensor, note_if_slow
-from irtrack.pipeline import Tracker
+from irtrack.pipeline.tracker import Tracker
 from irtrack.records.errors import ConfigError
 from synthetic_data.plant import MorphingPlant, PlantParams
 from synthetic_data.smartx_rig import default_rig

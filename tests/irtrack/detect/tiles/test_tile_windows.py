@@ -266,7 +266,7 @@ def test_tracker_default_matches_the_full_search_every_set(scene):
     1.1e-4 mm: tracking keeps the threshold of the last full search, 'tiles' re-estimates
     it every set; with the same levels the centroids agree to 1e-12 px, test above), z RMS
     vs truth <= 0.03 mm (measured 0.014 mm), and no full search after acquisition."""
-    from irtrack.pipeline import Tracker, TrackerConfig
+    from irtrack.pipeline.tracker import Tracker, TrackerConfig
 
     rig, layout, _, _ = scene
     fast = Tracker(rig, layout)

@@ -4,7 +4,7 @@ a morphing, pitching, heaving wing over 5 (and 4) cameras, ghosts, occlusions.""
 import numpy as np
 import pytest
 
-from irtrack.pipeline import Tracker, TrackerConfig
+from irtrack.pipeline.tracker import Tracker, TrackerConfig
 from irtrack.records.detections import Detections
 from irtrack.records.errors import FrameError, SceneError
 from irtrack.records.marker_flags import MARKER_FEW_VIEWS, MARKER_LOST, MARKER_PREDICTED

@@ -1,22 +1,22 @@
 """The vision pipeline of one frame set: 2-D observations -> labeled markers -> wing shape.
 
     frame set (images | ObjectFrames | Detections, one per camera)
-      -> detect (irtrack.tracker_inputs: windows around the projected expectations, with
+      -> detect (irtrack.pipeline.tracker_inputs: windows around the projected expectations, with
          the full search to acquire and as fallback)
       -> undistort (ideal normalised coordinates)
       -> track: project each marker's expected position, gate and claim
-         observations (correspond.claim_predictions), triangulate over the claimed
+         observations (predictions.claim_predictions), triangulate over the claimed
          views with bad-view rejection from the expectation (triangulation.
          triangulate_from), 3-D gate against the expectation
       -> pick up: observations left over + markers missing -> correspond + assign
       -> acquire (no prior, or the wing lost): correspond everything, label by the
          wing-box triad and the nominal layout (labeling.label_acquire)
-      -> Kalman update / start / gap bridging (labeling.MarkerKalman)
+      -> Kalman update / start / gap bridging (kalman.MarkerKalman)
       -> body frame and z1..z12 (bodyframe.Baseline)
 
 `Tracker.process` is called once per frame set (250 FPS in the closed loop); it
 keeps the per-set host cost low by touching only arrays of (n_cams, n_markers), the
-per-point geometry in compiled kernels (irtrack.track_kernels), and builds the
+per-point geometry in compiled kernels (irtrack.pipeline.kernels), and builds the
 per-camera Detections only when a caller asks for them. Per-stage host times are
 returned with every result. Work of a set that only the next set uses (a refreshed
 camera's levels) is left for `Tracker.finish_set`, which a real-time caller runs after it
@@ -40,6 +40,8 @@ from irtrack.body.bodyframe import (
 )
 from irtrack.correspond.predictions import claim_predictions
 from irtrack.correspond.search import CorrespondConfig, correspond
+from irtrack.pipeline.kernels import track_markers
+from irtrack.pipeline.tracker_inputs import FrameInputs
 from irtrack.records.errors import ConfigError
 from irtrack.records.marker_flags import (
     MARKER_FEW_VIEWS,
@@ -51,8 +53,6 @@ from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig, RigArrays
 from irtrack.track.kalman import KalmanConfig, MarkerKalman
 from irtrack.track.labeling import assign_3d, label_acquire
-from irtrack.track_kernels import track_markers
-from irtrack.tracker_inputs import FrameInputs
 from irtrack.triangulate.triangulation import depths_mm
 
 STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",

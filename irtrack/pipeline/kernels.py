@@ -1,22 +1,13 @@
-"""The tracker's per-set geometry in compiled code: undistort, project, claim, triangulate.
+"""The tracker's per-set marker measurement in compiled code (Tracker.process).
 
-At 250 frame sets a second the tracking step works on arrays of (n_cams, n_markers); in
-numpy each of its stages costs tens of microseconds of call overhead for a few hundred
-flops. These kernels do the same arithmetic per point in one compiled call each, and each
-has a numpy twin it is tested against (tests/irtrack/test_track_kernels.py):
+    track_markers   the claimed observations of m markers triangulated from their
+                    expectations (triangulate.kernels.triangulate_start), gated in 3-D,
+                    flagged (MARKER_TWO_VIEWS, MARKER_VIEW_REJECTED, MARKER_FEW_VIEWS);
+                    its numpy twin is Tracker.process's numpy steps
+                    (tests/irtrack/pipeline/test_kernels.py)
 
-    undistort_pixels    RigArrays.undistort (cv2.undistortPoints, 10 fixed-point steps)
-    project_pixels      RigArrays.project (camera.project_camera_points)
-    claim_nearest       correspond.match_predictions (its one-to-one resolution, when two
-                        predictions claim one observation, stays in numpy: rare)
-    triangulate_start   triangulation.triangulate, method "reweighted" from a start
-    gather_claims, track_markers   the tracker's claimed observations and its markers of
-                        the set (Tracker.process's numpy steps, the pipeline tests)
-
-Arrays: observations (n_cams, n, 2) ideal normalised coordinates or distorted pixels (u, v)
-[px], NaN where none; world points (m, 3) [mm]; extrinsics (n_cams, 3, 4) [R | t];
-matrix (n_cams, 3, 3) K [px]; dist (n_cams, 5) k1 k2 p1 p2 k3; focal_px (n_cams,).
-Sums run in loops, numpy's in matrix products, so the pairs agree to rounding.
+Arrays: observations (n_cams, m, 2) ideal normalised, NaN where none; world points (m, 3)
+[mm]; extrinsics (n_cams, 3, 4) [R | t]; focal_px (n_cams,).
 """
 
 from __future__ import annotations
