@@ -24,7 +24,7 @@ import numpy as np
 
 from irtrack.cli.track import main as track_main
 from irtrack.closedloop.over_seeds import mean_ci95
-from irtrack.files import write_json
+from irtrack.io.files import write_json
 from synthetic_data.cli import main as synth_main
 
 ISOLATED_PX = 15.0  # a blob this far from every other blob is isolated

@@ -61,7 +61,7 @@ def main() -> None:
         print(f"{r['workers']:7d}  {r['runs']:4d}  {r['wall_s']:6.1f}  {r['runs_per_minute']:8.0f}"
               f"  {r['speedup']:8.2f}  {r['cluster_startup_s']:6.1f}")
     if args.json:
-        from irtrack.files import write_json
+        from irtrack.io.files import write_json
 
         write_json(args.json, {"benchmark": "sweep", "campaign": "smoke",
                                "replicates": args.replicates, "cores": os.cpu_count(),

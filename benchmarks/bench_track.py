@@ -43,7 +43,7 @@ import numba
 import numpy as np
 
 from irtrack.correspond.search import correspond
-from irtrack.files import write_json
+from irtrack.io.files import write_json
 from irtrack.pipeline.tracker import Tracker
 from irtrack.records.file_safety import check_output
 from irtrack.records.rig import RigArrays

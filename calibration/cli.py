@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from irtrack.files import (
+from irtrack.io.files import (
     Outputs,
     interrupt_status,
     interrupt_word,
@@ -189,7 +189,7 @@ def _image_size(text: str | None) -> tuple[int, int] | None:
 
 
 def _sightings_from_frames(folder: str, offsets) -> tuple[Sightings, tuple[int, int]]:
-    from irtrack.framesource import FrameSource, detect_folder
+    from irtrack.io.framesource import FrameSource, detect_folder
 
     source = FrameSource(folder)
     blobs: dict[int, dict[str, np.ndarray]] = {}

@@ -8,7 +8,7 @@
 # waits until the page has stopped changing (at least VIEWER_WAIT_S seconds, default 45: on two
 # cores the viewer needs about that long to fill its views; at most VIEWER_MAX_S, default 240)
 # and writes the page as a PNG. It stops the server and the browser it started, also on Ctrl-C.
-# For people changing the blueprint (irtrack/recording.py); not part of CI.
+# For people changing the blueprint (irtrack/io/recording.py); not part of CI.
 # Environment: PYTHON (default .venv/bin/python, with rerun-sdk, tornado, opencv), RERUN (the
 # `rerun` beside that interpreter), CHROMIUM (chromium on PATH).
 set -euo pipefail

@@ -15,7 +15,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from irtrack.files import interrupt_status, interrupt_word, loading, sigterm_as_interrupt
+from irtrack.io.files import interrupt_status, interrupt_word, loading, sigterm_as_interrupt
 from irtrack.records.errors import IrtrackError
 
 with loading("irtrack-synth"):  # seconds of imports: Ctrl-C meanwhile is one line too

@@ -24,7 +24,7 @@ import warnings
 from dataclasses import replace
 from pathlib import Path
 
-from irtrack.files import (
+from irtrack.io.files import (
     Outputs,
     interrupt_status,
     interrupt_word,
@@ -50,7 +50,7 @@ with loading("irtrack-run"):  # seconds of imports: Ctrl-C meanwhile is one line
     from irtrack.closedloop.plots import plot_error_distributions, plot_loops
     from irtrack.closedloop.runner import HOST_PRIORITIES, run_vision_case
     from irtrack.closedloop.scenario import OMEGAS_RAD_S, Scenario
-    from irtrack.recording import held_recordings, move_from
+    from irtrack.io.recording import held_recordings, move_from
     from synthetic_data.plant import PlantParams
 
 PROG = "irtrack-run"

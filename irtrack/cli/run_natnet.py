@@ -55,7 +55,7 @@ def add_arguments(parser) -> None:
 def run(args, params, scenario) -> int:
     """One real-time run; returns the exit status (2 on bad input, 130 on Ctrl-C, 143 on
     SIGTERM: the servos are sent neutral and nothing is written)."""
-    from irtrack.files import interrupt_status, interrupt_word
+    from irtrack.io.files import interrupt_status, interrupt_word
 
     try:
         return _run(args, params, scenario)
@@ -74,7 +74,7 @@ def _run(args, params, scenario) -> int:
     from irtrack.closedloop.loop import NEIGHBOURS, Disturbance
     from irtrack.closedloop.natnet_sensor import NatNetSensor, parse_server
     from irtrack.closedloop.realtime import RealtimeConfig, capture_baseline, run_realtime
-    from irtrack.files import write_json
+    from irtrack.io.files import write_json
     from irtrack.records.file_safety import check_output
     from irtrack.records.markers import MarkerLayout
     from irtrack.servo_link import open_servo_link, parse_link

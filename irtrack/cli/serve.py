@@ -24,7 +24,7 @@ import time
 import warnings
 from pathlib import Path
 
-from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
+from irtrack.io.files import interrupt_status, interrupt_word, sigterm_as_interrupt
 from irtrack.records.errors import ConfigError, FrameError, IrtrackError
 
 PROG = "irtrack-serve"
@@ -126,7 +126,7 @@ def _until(deadline: float | None):
 
 def serve_dataset(args) -> int:
     from irtrack.cli.track import check_cameras, dataset_fps
-    from irtrack.framesource import FrameSource
+    from irtrack.io.framesource import FrameSource
     from irtrack.natnet.model import StreamModel
     from irtrack.natnet.replay import DatasetReplay
     from irtrack.natnet.server import NatNetServer

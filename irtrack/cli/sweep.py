@@ -67,7 +67,7 @@ def _fail(message: str, status: int = 2) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
+    from irtrack.io.files import interrupt_status, interrupt_word, sigterm_as_interrupt
 
     try:
         with sigterm_as_interrupt():
@@ -164,7 +164,7 @@ def _sweep(args) -> int:
                             args.dashboard or DEFAULT_DASHBOARD, progress=not args.no_progress,
                             inputs=inputs)
     except KeyboardInterrupt as exc:
-        from irtrack.files import interrupt_status, interrupt_word
+        from irtrack.io.files import interrupt_status, interrupt_word
 
         s = getattr(exc, "summary", None)
         rows = f"{s.n_rows} rows" if s else "the rows written"

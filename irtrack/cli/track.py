@@ -15,7 +15,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from irtrack.files import (
+from irtrack.io.files import (
     Outputs,
     interrupt_status,
     interrupt_word,
@@ -120,7 +120,7 @@ def _baseline_range(text: str | None, frames: list[int]) -> list[int] | None:
 
 
 def detect_only(source, out: Path, quiet: bool) -> int:
-    from irtrack.framesource import DetectionRun, detect_folder, write_detections_csv
+    from irtrack.io.framesource import DetectionRun, detect_folder, write_detections_csv
 
     run = DetectionRun()
     n = write_detections_csv(out, detect_folder(source, run=run))
@@ -187,8 +187,8 @@ def check_fit(results, calibration, scene) -> None:
 
 def track(args) -> int:
     from irtrack.body.bodyframe import Baseline
-    from irtrack.export import summary, write_c3d, write_markers_csv, write_wing_csv
-    from irtrack.framesource import FrameSource, write_detections_csv
+    from irtrack.io.export import summary, write_c3d, write_markers_csv, write_wing_csv
+    from irtrack.io.framesource import FrameSource, write_detections_csv
     from irtrack.pipeline.tracker import Tracker, TrackerConfig
     from irtrack.records.markers import MarkerLayout
     from irtrack.records.rig import Rig
@@ -260,7 +260,7 @@ def _renumber(result, frame: int):
 
 def _record(path, rig, layout, results) -> None:
     """The tracked frames as a Rerun recording (removed again if anything fails)."""
-    from irtrack.recording import Recorder
+    from irtrack.io.recording import Recorder
 
     recorder = Recorder(path)
     try:
@@ -317,7 +317,7 @@ def _main(argv: list[str] | None) -> int:
                      f" --detections-out to detect only (see {PROG} --help)")
     try:
         if not tracking:
-            from irtrack.framesource import FrameSource
+            from irtrack.io.framesource import FrameSource
 
             check_outputs(args, [])
             return detect_only(FrameSource(args.frames), args.detections_out, args.quiet)

@@ -42,7 +42,7 @@ from irtrack.closedloop.vision_sensor import (
     VisionTiming,
     check_dark_cameras,
 )
-from irtrack.recording import Recorder
+from irtrack.io.recording import Recorder
 from synthetic_data.plant import PlantParams
 from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wing import default_layout, glued_layout

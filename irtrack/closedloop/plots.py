@@ -13,7 +13,7 @@ figure has one layout (size, panels, axis limits +-LOOP_LIMIT_FACTOR A), whateve
 constrained layout keeps every label inside the canvas; a figure that is not defined (NaN, a
 loop that does not cross y = 0) reads "no steady cycle". Rows without a trace are skipped.
 
-The PNGs are written as every output is (irtrack.files): each to a temporary file renamed
+The PNGs are written as every output is (irtrack.io.files): each to a temporary file renamed
 into place, an existing file kept as ``<name>.bak``, never over a link, a device or a
 folder. Given ``outputs`` (a files.Outputs), they are staged in that set of the run's
 outputs and committed with it; otherwise the PNGs of one call are written all or none.
@@ -32,7 +32,7 @@ from controller import ControllerError, loop_geometry, steady_cycle
 from irtrack.closedloop.grid import GRID_CONTROLLERS
 from irtrack.closedloop.scenario import AMPLITUDE_MM, OMEGAS_RAD_S
 from irtrack.closedloop.tables import table_rows
-from irtrack.files import Outputs
+from irtrack.io.files import Outputs
 
 SHORT_NAMES = {  # figure titles (the long descriptions: factories.CONTROLLER_LABELS, README)
     "ff": "FF",

@@ -49,8 +49,8 @@ from irtrack.closedloop.faults import parse_faults
 from irtrack.closedloop.loop import CONTROLLED
 from irtrack.closedloop.span_priority import SPAN_PRIORITY
 from irtrack.closedloop.vision_sensor import note_if_slow
-from irtrack.recording import Recorder
-from irtrack.recording_style import (
+from irtrack.io.recording import Recorder
+from irtrack.io.recording_style import (
     CHANNEL_COLORS,
     LIMIT_COLORS,
     PALETTE,

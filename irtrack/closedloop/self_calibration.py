@@ -43,7 +43,7 @@ from calibration.sighting_points import triangulate_sightings
 from calibration.sightings import Sightings, wand_sightings
 from calibration.world import ground_square_transform, triangulate_markers
 from irtrack.detect.object_frame import detect_object_frame
-from irtrack.files import made_once
+from irtrack.io.files import made_once
 from irtrack.records.detections import FLAG_EDGE, FLAG_MERGED
 from irtrack.records.errors import CalibrationError
 from irtrack.records.file_safety import atomic_write

@@ -62,8 +62,8 @@ from irtrack.closedloop.faults import FaultSchedule, check_faults
 from irtrack.closedloop.loop import SensorSample
 from irtrack.closedloop.span_priority import SPAN_PRIORITY, SpanPriority
 from irtrack.detect.object_frame import detect_object_frame
+from irtrack.io.recording import Recorder
 from irtrack.pipeline.tracker import FrameResult, Tracker
-from irtrack.recording import Recorder
 from irtrack.records.errors import CalibrationError, ConfigError
 from irtrack.records.frames import ObjectFrame
 from irtrack.records.markers import MarkerLayout

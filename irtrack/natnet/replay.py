@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
-from irtrack.framesource import FrameSource
+from irtrack.io.framesource import FrameSource
 from irtrack.natnet.model import Stamps, StreamFrame
 from irtrack.natnet.server import CLOCK_HZ, clock_ticks
 from irtrack.pipeline.tracker import Tracker, TrackerConfig

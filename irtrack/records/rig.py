@@ -101,7 +101,7 @@ class Rig:
         return atomic_write(path, self.writer(), "calibration file", inputs)
 
     def writer(self):
-        """A writer of the anipose TOML for irtrack.files (atomic_write, Outputs.write)."""
+        """A writer of the anipose TOML for irtrack.io.files (atomic_write, Outputs.write)."""
         return lambda tmp: Path(tmp).write_bytes(tomli_w.dumps(self.to_toml_dict()).encode())
 
     @staticmethod

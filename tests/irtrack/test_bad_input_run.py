@@ -252,7 +252,7 @@ def test_a_worker_forked_during_a_command_leaves_ctrl_c_to_the_command():
     """--table's pool workers: Ctrl-C (sent by the terminal to every process of the group) is
     ignored there, SIGTERM (the pool's terminate) ends them without a traceback; a process
     forked outside a command keeps Python's handlers."""
-    from irtrack.files import sigterm_as_interrupt
+    from irtrack.io.files import sigterm_as_interrupt
 
     def child_handlers() -> int:
         pid = os.fork()
@@ -321,7 +321,7 @@ def test_a_signal_while_a_command_loads_is_one_line(sig, status, word):
     code = ("import os, signal, sys, time\n"
             "sys.argv[0] = '/usr/bin/irtrack-run'\n"
             "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
-            "from irtrack.files import loading\n"
+            "from irtrack.io.files import loading\n"
             "with loading('irtrack-run'):\n"
             f"    try:\n        signal.raise_signal({int(sig)})\n"
             "    except BaseException:\n        pass  # a library that swallows it\n"

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from irtrack.cli.track import main
-from irtrack.recording import Recorder
+from irtrack.io.recording import Recorder
 from synthetic_data.cli import main as synth_main
 
 

@@ -28,7 +28,7 @@ from irtrack.closedloop.sweep import fault_report
 from irtrack.closedloop.sweep.campaign import Campaign
 from irtrack.closedloop.sweep.store import read_results
 from irtrack.closedloop.sweep.task import figures_of, run_task
-from irtrack.files import write_json
+from irtrack.io.files import write_json
 from irtrack.records.errors import ConfigError
 from irtrack.records.file_safety import atomic_write
 

@@ -211,7 +211,7 @@ def test_ctrl_c_while_saving_leaves_nothing_behind(tmp_path, monkeypatch):
 
 def test_pngs_staged_in_a_run_s_outputs_appear_with_them(tmp_path):
     """With outputs=: nothing on disk until the set is committed, then every file at once."""
-    from irtrack.files import Outputs
+    from irtrack.io.files import Outputs
 
     grid = _small_grid()
     with Outputs() as out:

@@ -16,7 +16,7 @@ from irtrack.cli.run import main
 from irtrack.closedloop import self_calibration
 from irtrack.closedloop.runner import run_vision_case
 from irtrack.closedloop.scenario import Scenario
-from irtrack.recording import rerun_executable
+from irtrack.io.recording import rerun_executable
 from irtrack.records.errors import ConfigError
 from synthetic_data.smartx_rig import default_rig
 

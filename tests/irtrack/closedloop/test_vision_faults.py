@@ -9,7 +9,7 @@ import rerun as rr
 from irtrack.closedloop.cases import identification_for, run_with
 from irtrack.closedloop.factories import CONTROLLERS, make_vision_sensor
 from irtrack.closedloop.scenario import Scenario
-from irtrack.recording import Recorder
+from irtrack.io.recording import Recorder
 from synthetic_data.plant import PlantParams
 
 

@@ -12,7 +12,7 @@ import pytest
 from natnet import NatNetClient
 
 from irtrack.cli.track import main as track_main
-from irtrack.framesource import FrameSource
+from irtrack.io.framesource import FrameSource
 from irtrack.natnet.replay import DatasetReplay
 from irtrack.natnet.server import CLOCK_HZ
 from irtrack.records.markers import MarkerLayout

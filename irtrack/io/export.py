@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from irtrack.files import Outputs
+from irtrack.io.files import Outputs
 from irtrack.pipeline.tracker import FrameResult
 from irtrack.records.file_safety import atomic_write
 from irtrack.records.marker_flags import MARKER_FLAG_NAMES, marker_flag_text

@@ -1,6 +1,6 @@
 """How a recording looks in the viewer: colours, sizes, the display image, the framing.
 
-Pure helpers of irtrack.recording (no recording stream here):
+Pure helpers of irtrack.io.recording (no recording stream here):
 - colours of the time series by role (reference grey, measured blue, truth a thin orange) and
   by channel, and a palette of 12 distinct colours for anything else;
 - ``display_image``: a camera frame reduced for display (DISPLAY_POOL x DISPLAY_POOL max-pool,

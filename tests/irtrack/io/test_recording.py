@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from irtrack.recording import Recorder, rerun_executable
+from irtrack.io.recording import Recorder, rerun_executable
 from synthetic_data.smartx_rig import default_rig
 
 
@@ -172,7 +172,7 @@ def test_a_web_viewer_without_the_rerun_command_is_refused_and_leaves_no_file(tm
                                                                           monkeypatch):
     """--serve-web where `rerun` is not installed: a ConfigError naming the fix (one line in
     the commands), and the recording's temporary removed."""
-    import irtrack.recording as recording
+    import irtrack.io.recording as recording
     from irtrack.records.errors import ConfigError
 
     monkeypatch.setattr(recording, "rerun_executable", lambda: None)

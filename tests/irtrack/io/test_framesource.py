@@ -1,4 +1,4 @@
-"""Dataset folders (irtrack.framesource): reading, corrupt files, detection CSV."""
+"""Dataset folders (irtrack.io.framesource): reading, corrupt files, detection CSV."""
 
 import math
 import warnings
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
-from irtrack.framesource import (
+from irtrack.io.framesource import (
     CSV_COLUMNS,
     DetectionRun,
     FrameSource,

@@ -1,11 +1,11 @@
-"""Outputs that lose nothing (irtrack.files): regular files only, backups, inputs refused,
+"""Outputs that lose nothing (irtrack.io.files): regular files only, backups, inputs refused,
 all-or-nothing runs, no temporary left on failure or Ctrl-C; TOML errors named."""
 
 import os
 
 import pytest
 
-from irtrack.files import Outputs, write_json
+from irtrack.io.files import Outputs, write_json
 from irtrack.records.errors import CalibrationError, OutputError
 from irtrack.records.file_safety import atomic_write, check_output, load_toml
 
@@ -107,7 +107,7 @@ def _make_once_or_read(path, log):
     """What own_calibration does: under made_once, make the file unless it is there."""
     import time
 
-    from irtrack.files import made_once
+    from irtrack.io.files import made_once
 
     with made_once(path):
         if path.exists():
@@ -139,7 +139,7 @@ def test_two_processes_making_one_file_take_turns(tmp_path):
 def test_made_once_without_a_folder_it_can_make_leaves_the_error_to_the_write(tmp_path):
     """A cache folder that cannot be made (a file in the way): nothing is locked and the
     block runs; the write in it reports the problem."""
-    from irtrack.files import made_once
+    from irtrack.io.files import made_once
 
     (tmp_path / "runs").write_text("a file")
     ran = []

@@ -1,7 +1,7 @@
-"""Bad inputs at the level of files and values (irtrack.files, irtrack.records.values): text inputs
-that are binary or not UTF-8, temporaries left by a process that dies, SIGTERM raised like
-Ctrl-C, an output that stops being writable before the commit, and the typed value checks
-every TOML reader uses."""
+"""Bad inputs at the level of files and values (irtrack.records.file_safety, irtrack.io.files,
+irtrack.records.values): text inputs that are binary or not UTF-8, temporaries left by a
+process that dies, SIGTERM raised like Ctrl-C, an output that stops being writable before the
+commit, and the typed value checks every TOML reader uses."""
 
 import math
 import os
@@ -13,7 +13,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from irtrack.files import Outputs, Terminated, interrupt_status, sigterm_as_interrupt
+from irtrack.io.files import Outputs, Terminated, interrupt_status, sigterm_as_interrupt
 from irtrack.records.errors import ConfigError, OutputError
 from irtrack.records.file_safety import check_folder, check_output, read_text
 from irtrack.records.values import flag, number, numbers, text

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from irtrack.detect.brightness import BrightnessCounter, format_report
-from irtrack.files import Outputs
+from irtrack.io.files import Outputs
 from irtrack.records.detections import Detections
 from irtrack.records.errors import FrameError
 from irtrack.records.file_safety import atomic_write, read_text

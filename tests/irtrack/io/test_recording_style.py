@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from irtrack.recording_style import (
+from irtrack.io.recording_style import (
     DISPLAY_POOL,
     ROLE_COLORS,
     bounds_from_points,

@@ -49,7 +49,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from irtrack.recording_style import (
+from irtrack.io.recording_style import (
     DISPLAY_POOL,
     PALETTE,
     REPROJECTION_HALF_PX,
