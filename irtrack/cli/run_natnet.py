@@ -75,9 +75,9 @@ def _run(args, params, scenario) -> int:
     from irtrack.closedloop.natnet_sensor import NatNetSensor, parse_server
     from irtrack.closedloop.realtime import RealtimeConfig, capture_baseline, run_realtime
     from irtrack.io.files import write_json
+    from irtrack.links.servo_link import open_servo_link, parse_link
     from irtrack.records.file_safety import check_output
     from irtrack.records.markers import MarkerLayout
-    from irtrack.servo_link import open_servo_link, parse_link
 
     refused = [flag for flag, on in (
         ("--plots", args.plots is not None), ("--compare-ff", args.compare_ff),

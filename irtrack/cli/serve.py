@@ -37,7 +37,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from irtrack.natnet.server import DEFAULT_MULTICAST_GROUP
+    from irtrack.links.natnet.server import DEFAULT_MULTICAST_GROUP
 
     p = _Parser(
         prog=PROG, description="Stream irtrack's tracking over NatNet (Motive's protocol):"
@@ -127,9 +127,9 @@ def _until(deadline: float | None):
 def serve_dataset(args) -> int:
     from irtrack.cli.track import check_cameras, dataset_fps
     from irtrack.io.framesource import FrameSource
-    from irtrack.natnet.model import StreamModel
-    from irtrack.natnet.replay import DatasetReplay
-    from irtrack.natnet.server import NatNetServer
+    from irtrack.links.natnet.model import StreamModel
+    from irtrack.links.natnet.replay import DatasetReplay
+    from irtrack.links.natnet.server import NatNetServer
     from irtrack.pipeline.tracker import TrackerConfig
     from irtrack.records.markers import MarkerLayout
     from irtrack.records.rig import Rig
@@ -174,8 +174,8 @@ def _mode(args) -> str:
 
 def serve_plant(args) -> int:
     from irtrack.closedloop.hil import HilPlant
-    from irtrack.natnet.server import NatNetServer
-    from irtrack.servo_link import UdpServoListener
+    from irtrack.links.natnet.server import NatNetServer
+    from irtrack.links.servo_link import UdpServoListener
     from synthetic_data.plant import PlantParams
 
     params = PlantParams.from_toml(args.plant_params) if args.plant_params else None

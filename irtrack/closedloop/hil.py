@@ -28,11 +28,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irtrack.closedloop.vision_sensor import DEFAULT_MOTION
-from irtrack.natnet.model import DeviceModel, Stamps, StreamFrame, StreamModel
-from irtrack.natnet.server import CLOCK_HZ, NatNetServer
+from irtrack.links.natnet.model import DeviceModel, Stamps, StreamFrame, StreamModel
+from irtrack.links.natnet.server import CLOCK_HZ, NatNetServer
+from irtrack.links.servo_link import ServoReceiver, ServoSender
 from irtrack.pipeline.tracker import Tracker
 from irtrack.records.errors import ConfigError
-from irtrack.servo_link import ServoReceiver, ServoSender
 from synthetic_data.plant import N_STATIONS, MorphingPlant, PlantParams
 from synthetic_data.renderer import Renderer
 from synthetic_data.smartx_rig import default_rig

@@ -35,7 +35,7 @@ import numpy as np
 from irtrack.body.bodyframe import Baseline, BodyFrame
 from irtrack.body.geometry import euler_from_rotation
 from irtrack.closedloop.factories import register_sensor
-from irtrack.natnet.model import WING_BOX_NAME, rotation_from_quaternion
+from irtrack.links.natnet.model import WING_BOX_NAME, rotation_from_quaternion
 from irtrack.records.errors import ConfigError, IrtrackError
 from irtrack.records.markers import MarkerLayout
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from irtrack.closedloop.hil import SERVO_CHANNELS, SERVO_DEVICE_ID, HilPlant
-from irtrack.servo_link import encode_command
+from irtrack.links.servo_link import encode_command
 
 pytestmark = pytest.mark.slow  # the plant's and the renderer's kernels compile first
 

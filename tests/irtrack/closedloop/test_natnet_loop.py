@@ -13,8 +13,8 @@ from irtrack.cli.run import main as run_main
 from irtrack.closedloop.factories import SENSORS
 from irtrack.closedloop.natnet_sensor import NatNetSensor, NatNetSensorError, parse_server
 from irtrack.closedloop.realtime import RealtimeConfig, capture_baseline, run_realtime
-from irtrack.natnet.model import Stamps, StreamFrame, StreamModel
-from irtrack.natnet.server import NatNetServer, clock_ticks
+from irtrack.links.natnet.model import Stamps, StreamFrame, StreamModel
+from irtrack.links.natnet.server import NatNetServer, clock_ticks
 from irtrack.records.errors import ConfigError
 from irtrack.records.marker_flags import MARKER_LOST
 from synthetic_data.wing import BASELINE_POSE, default_layout, marker_positions_world

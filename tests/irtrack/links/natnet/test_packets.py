@@ -8,8 +8,8 @@ from natnet import DataDescriptions, DataFrame, ServerInfo, Version
 from natnet.packet_buffer import PacketBuffer
 
 from irtrack.body.geometry import rotation_from_euler
-from irtrack.natnet import packets
-from irtrack.natnet.model import (
+from irtrack.links.natnet import packets
+from irtrack.links.natnet.model import (
     DeviceModel,
     Stamps,
     StreamFrame,

@@ -44,7 +44,7 @@ import struct
 
 import numpy as np
 
-from irtrack.natnet.model import StreamFrame, StreamModel, quaternion_from_rotation
+from irtrack.links.natnet.model import StreamFrame, StreamModel, quaternion_from_rotation
 from irtrack.records.errors import IrtrackError
 from irtrack.records.marker_flags import MARKER_PREDICTED
 

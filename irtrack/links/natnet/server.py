@@ -24,8 +24,8 @@ import threading
 import time
 from dataclasses import dataclass
 
-from irtrack.natnet import packets
-from irtrack.natnet.model import StreamFrame, StreamModel
+from irtrack.links.natnet import packets
+from irtrack.links.natnet.model import StreamFrame, StreamModel
 from irtrack.records.errors import IrtrackError
 
 log = logging.getLogger(__name__)

@@ -29,8 +29,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 from irtrack.io.framesource import FrameSource
-from irtrack.natnet.model import Stamps, StreamFrame
-from irtrack.natnet.server import CLOCK_HZ, clock_ticks
+from irtrack.links.natnet.model import Stamps, StreamFrame
+from irtrack.links.natnet.server import CLOCK_HZ, clock_ticks
 from irtrack.pipeline.tracker import Tracker, TrackerConfig
 from irtrack.records.errors import ConfigError
 from irtrack.records.markers import MarkerLayout

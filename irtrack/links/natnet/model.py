@@ -9,7 +9,7 @@
 `StreamFrame` is one frame of data: labeled positions (n_markers, 3) in the calibration's
 world frame F_C [mm] (NaN where unknown), the tracker's MARKER_* flags and reprojection
 errors, the unlabeled 3-D points, F_B's pose, device values and the frame's stamps. The
-packet encoder (irtrack.natnet.packets) converts millimetres to metres.
+packet encoder (irtrack.links.natnet.packets) converts millimetres to metres.
 
 Quaternions are (qx, qy, qz, qw), NatNet's order, of R_world_from_body.
 """

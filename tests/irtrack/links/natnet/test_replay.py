@@ -13,8 +13,8 @@ from natnet import NatNetClient
 
 from irtrack.cli.track import main as track_main
 from irtrack.io.framesource import FrameSource
-from irtrack.natnet.replay import DatasetReplay
-from irtrack.natnet.server import CLOCK_HZ
+from irtrack.links.natnet.replay import DatasetReplay
+from irtrack.links.natnet.server import CLOCK_HZ
 from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig
 from synthetic_data.cli import main as synth_main

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from natnet import NatNetClient
 
-from irtrack.natnet import packets
-from irtrack.natnet.model import Stamps, StreamFrame, StreamModel
-from irtrack.natnet.server import NatNetServer, NatNetServerError, clock_ticks
+from irtrack.links.natnet import packets
+from irtrack.links.natnet.model import Stamps, StreamFrame, StreamModel
+from irtrack.links.natnet.server import NatNetServer, NatNetServerError, clock_ticks
 
 MODEL = StreamModel("scene", ("a", "b"), rigid_body_marker_names=("a", "b"),
                     rigid_body_markers_body_mm=[[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]])

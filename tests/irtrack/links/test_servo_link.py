@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from irtrack.servo_link import (
+from irtrack.links.servo_link import (
     LineSplitter,
     SerialServoSender,
     ServoLinkError,
@@ -22,7 +22,7 @@ from irtrack.servo_link import (
     parse_link,
 )
 
-SPEC = Path(__file__).resolve().parents[2] / "docs" / "servo_link.md"
+SPEC = Path(__file__).resolve().parents[3] / "docs" / "servo_link.md"
 ANGLES = rb"((?:-?\d+\.\d\d,)*-?\d+\.\d\d)"
 LINE = re.compile(rb"^\$(IRSV,1,(\d+),(\d+),(\d+)," + ANGLES + rb")\*([0-9A-F]{4})\r?\n$")
 
