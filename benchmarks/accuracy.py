@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from irtrack.cli.track import main as track_main
-from irtrack.closedloop.over_seeds import mean_ci95
+from irtrack.closedloop.results.over_seeds import mean_ci95
 from irtrack.io.files import write_json
 from synthetic_data.cli import main as synth_main
 

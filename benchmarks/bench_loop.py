@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.closedloop.cases import run_case
-from irtrack.closedloop.runner import run_vision_case
-from irtrack.closedloop.scenario import Scenario
+from irtrack.closedloop.experiments.cases import run_case
+from irtrack.closedloop.experiments.runner import run_vision_case
+from irtrack.closedloop.experiments.scenario import Scenario
 
 
 def scenario(duration_s: float, sensor: str, frames: str = "auto") -> Scenario:

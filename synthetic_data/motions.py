@@ -1,7 +1,7 @@
 """What the cameras look at in irtrack-synth datasets: motions as pure functions of time.
 
 `make_motion_scenario(name, n_frames, fps, seed)` gives a `MotionScenario` (not the
-closed loop's irtrack.closedloop.scenario.Scenario) for one of MOTION_SCENARIOS:
+closed loop's irtrack.closedloop.experiments.scenario.Scenario) for one of MOTION_SCENARIOS:
 - "static": the wing in its baseline pose, no morphing;
 - "morph": every trailing-edge station follows z_i(t) = A sin(omega t + i pi / 6)
   (A = 4 mm, the paper's tracking amplitude) while the whole wing pitches and heaves

@@ -40,16 +40,16 @@ with loading("irtrack-run"):  # seconds of imports: Ctrl-C meanwhile is one line
     from controller.errors import ControllerError
     from irtrack.cli import run_natnet, run_report
     from irtrack.cli.run_options import OptionError, check_options, parse_dark_camera
-    from irtrack.closedloop import natnet_sensor  # noqa: F401 - registers the sensor "natnet"
-    from irtrack.closedloop.cases import identification_for, run_case, setup_scenario
-    from irtrack.closedloop.factories import CONTROLLERS, SENSORS
-    from irtrack.closedloop.grid import GRID_CONTROLLERS, grid_scenarios, run_grid
-    from irtrack.closedloop.identification import run_identification
-    from irtrack.closedloop.literal import analyse_literal
-    from irtrack.closedloop.over_seeds import aggregate
-    from irtrack.closedloop.plots import plot_error_distributions, plot_loops
-    from irtrack.closedloop.runner import HOST_PRIORITIES, run_vision_case
-    from irtrack.closedloop.scenario import OMEGAS_RAD_S, Scenario
+    from irtrack.closedloop.experiments.cases import identification_for, run_case, setup_scenario
+    from irtrack.closedloop.experiments.factories import CONTROLLERS, SENSORS
+    from irtrack.closedloop.experiments.grid import GRID_CONTROLLERS, grid_scenarios, run_grid
+    from irtrack.closedloop.experiments.identification import run_identification
+    from irtrack.closedloop.experiments.literal import analyse_literal
+    from irtrack.closedloop.experiments.runner import HOST_PRIORITIES, run_vision_case
+    from irtrack.closedloop.experiments.scenario import OMEGAS_RAD_S, Scenario
+    from irtrack.closedloop.realtime import natnet_sensor  # noqa: F401 - registers the sensor "natnet"
+    from irtrack.closedloop.results.over_seeds import aggregate
+    from irtrack.closedloop.results.plots import plot_error_distributions, plot_loops
     from irtrack.io.recording import held_recordings, move_from
     from synthetic_data.plant import PlantParams
 
@@ -122,7 +122,7 @@ def _parser() -> argparse.ArgumentParser:
                    "occlusion[:SHARE], led-dead[:LED], ghosts[:N], camera-bumped[:CAM], "
                    "frame-drop[:CAM]; host: processing-spike[:MS]; link: link-loss[:SHARE], "
                    "link-burst; controller input: measurement-nan (vision or model sensor; "
-                   "see irtrack.closedloop.faults)")
+                   "see irtrack.closedloop.sim.faults)")
     p.add_argument("--faults", metavar="all|NAMES",
                    help="run the fault campaign: the nominal case and each fault (all, or "
                    "comma-separated names such as camera-bumped,led-dead), vision in the loop,"
@@ -148,8 +148,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="plant parameters (plant.toml layout)")
     p.add_argument("--scenario", type=Path, metavar="TOML",
                    help="scenario TOML (keys: the fields of "
-                   "irtrack.closedloop.scenario.Scenario); options given beside it override "
-                   "its values; with --table, the settings of every cell")
+                   "irtrack.closedloop.experiments.scenario.Scenario); options given beside it "
+                   "override its values; with --table, the settings of every cell")
     p.add_argument("--processes", type=int, help="worker processes for --table and --seeds")
     p.add_argument("--identification", action="store_true",
                    help="run the open-loop identification experiment through --sensor and "
@@ -375,7 +375,7 @@ def _table(params, args, given: set[str]) -> int:
 
 def _faults(params, args, given: set[str]) -> int:
     """The fault campaign (fault_campaign.run_campaign) on the run's scenario."""
-    from irtrack.closedloop.fault_campaign import format_table, run_campaign
+    from irtrack.closedloop.experiments.fault_campaign import format_table, run_campaign
 
     base = _with_disturbance(_scenario(args, given), args, given)
     names = None if args.faults == "all" else [n.strip() for n in args.faults.split(",")]

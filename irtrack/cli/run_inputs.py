@@ -27,7 +27,7 @@ MAX_REPROJECTION_PX = 2.0  # a calibration of the rig triangulates its views to 
 def check_scenario_values(doc: dict, path) -> None:
     """The keys and values of a scenario TOML: known keys, types and ranges
     (scenario.check_fields), and a run no longer than MAX_RUN_S."""
-    from irtrack.closedloop.scenario import MAX_RUN_S, Scenario, check_fields
+    from irtrack.closedloop.experiments.scenario import MAX_RUN_S, Scenario, check_fields
 
     doc = check_fields(doc, str(path), known={f.name for f in fields(Scenario)})
     if doc.get("duration_s") is None:
@@ -43,7 +43,7 @@ def check_calibration_file(path, what: str = "--calibration") -> None:
     """A calibration file for the vision sensor: it must name the simulated rig's cameras
     with their sizes and triangulate the wing's LEDs, as those cameras see them, to within
     MAX_REPROJECTION_PX (its world frame may differ: F_B is fitted to the wing box)."""
-    from irtrack.closedloop.vision_sensor import check_calibration_matches
+    from irtrack.closedloop.sim.vision_sensor import check_calibration_matches
     from irtrack.records.rig import Rig, RigArrays
     from irtrack.triangulate.triangulation import triangulate
     from synthetic_data.smartx_rig import default_rig
@@ -74,7 +74,7 @@ def check_calibration_file(path, what: str = "--calibration") -> None:
 
 def _check_dark_time(args) -> None:
     """--dark-camera NAME@T with T inside the run (after its end the option does nothing)."""
-    from irtrack.closedloop.scenario import Scenario
+    from irtrack.closedloop.experiments.scenario import Scenario
 
     name, _, text = args.dark_camera.partition("@")
     try:

@@ -69,11 +69,11 @@ def _run(args, params, scenario) -> int:
     from contextlib import ExitStack
     from dataclasses import replace
 
-    from irtrack.closedloop.cases import figures, identification_for, reference_fn
-    from irtrack.closedloop.factories import CONTROLLER_LABELS, CONTROLLERS
-    from irtrack.closedloop.loop import NEIGHBOURS, Disturbance
-    from irtrack.closedloop.natnet_sensor import NatNetSensor, parse_server
-    from irtrack.closedloop.realtime import RealtimeConfig, capture_baseline, run_realtime
+    from irtrack.closedloop.experiments.cases import figures, identification_for, reference_fn
+    from irtrack.closedloop.experiments.factories import CONTROLLER_LABELS, CONTROLLERS
+    from irtrack.closedloop.realtime.loop import RealtimeConfig, capture_baseline, run_realtime
+    from irtrack.closedloop.realtime.natnet_sensor import NatNetSensor, parse_server
+    from irtrack.closedloop.sim.loop import NEIGHBOURS, Disturbance
     from irtrack.io.files import write_json
     from irtrack.links.servo_link import open_servo_link, parse_link
     from irtrack.records.file_safety import check_output
@@ -115,7 +115,7 @@ def _run(args, params, scenario) -> int:
                    if scenario.disturbed else None)
     with ExitStack() as stack:
         if kind == "sim":
-            from irtrack.closedloop.hil import InProcessHil
+            from irtrack.closedloop.realtime.hil import InProcessHil
 
             hil = stack.enter_context(InProcessHil(params, host, port, args.natnet_data_port,
                                                    scenario.seed))

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 from irtrack.cli.run_inputs import check_inputs
-from irtrack.closedloop.scenario import LINK_NYQUIST_RAD_S, MAX_AMPLITUDE_MM, MAX_RUN_S
+from irtrack.closedloop.experiments.scenario import LINK_NYQUIST_RAD_S, MAX_AMPLITUDE_MM, MAX_RUN_S
 from irtrack.records.errors import ConfigError
 
 
@@ -107,8 +107,8 @@ LITERAL_ONLY = ("host_rate_hz", "rls_on", "kd_form")
 def _check_faults(args, mode: str) -> None:
     """--fault SPEC: a single run; camera faults need --sensor vision, host, link and
     measurement faults take vision or model. --faults all|NAMES: the campaign, vision only."""
-    from irtrack.closedloop.fault_campaign import campaign_faults
-    from irtrack.closedloop.faults import CAMERA, parse_faults
+    from irtrack.closedloop.experiments.fault_campaign import campaign_faults
+    from irtrack.closedloop.sim.faults import CAMERA, parse_faults
 
     if args.fault:
         faults = parse_faults(args.fault)
@@ -124,7 +124,7 @@ def _check_faults(args, mode: str) -> None:
             raise OptionError(f"--faults runs the campaign with vision in the loop, not"
                               f" --sensor {args.sensor}; drop --sensor")
         if args.faults != "all":
-            from irtrack.closedloop.scenario import Scenario
+            from irtrack.closedloop.experiments.scenario import Scenario
 
             campaign_faults(Scenario(), [n.strip() for n in args.faults.split(",")])
 

@@ -17,9 +17,9 @@ from dataclasses import asdict
 import numpy as np
 
 from controller import improvement_percent
-from irtrack.closedloop.factories import CONTROLLER_LABELS
-from irtrack.closedloop.over_seeds import METRICS, aggregate
-from irtrack.closedloop.tables import PAPER_TABLE_I, PAPER_TABLE_II, format_tables
+from irtrack.closedloop.experiments.factories import CONTROLLER_LABELS
+from irtrack.closedloop.results.over_seeds import METRICS, aggregate
+from irtrack.closedloop.results.tables import PAPER_TABLE_I, PAPER_TABLE_II, format_tables
 
 IDENTIFICATION_WINDOWS_S = ((1.5, 3.0), (3.0, 5.0), (5.0, 10.0), (10.0, 15.0), (15.0, 20.0))
 
@@ -31,7 +31,7 @@ def public(row: dict) -> dict:
 
 def single_run(scenario, fig, result, vision, ff, wall_s: float, ident) -> dict:
     """One run's document; "_trace" and "_ff_row" are kept for plots and pairing."""
-    from irtrack.closedloop.cases import steady_trace
+    from irtrack.closedloop.experiments.cases import steady_trace
 
     out = fig.as_dict()
     out.update(sensor=scenario.sensor, duration_s=scenario.total_s,

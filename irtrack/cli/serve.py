@@ -173,7 +173,7 @@ def _mode(args) -> str:
 
 
 def serve_plant(args) -> int:
-    from irtrack.closedloop.hil import HilPlant
+    from irtrack.closedloop.realtime.hil import HilPlant
     from irtrack.links.natnet.server import NatNetServer
     from irtrack.links.servo_link import UdpServoListener
     from synthetic_data.plant import PlantParams

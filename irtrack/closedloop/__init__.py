@@ -1,15 +1,14 @@
 """The closed-loop simulator and the paper's experiments: composes the vision pipeline
 (irtrack), the controllers (controller) and the simulated hardware (synthetic_data).
 
-    loop             run_loop: plant -> sensor -> 60 Hz link -> controller, every delay explicit
-    vision_sensor    the cameras as the loop's sensor (render, detect, reconstruct)
-    identification   the FF static map, the backlash width, the open-loop RLS run
-    factories        controllers and sensors by name
-    scenario         one tracking run and its TOML form
-    cases            one run: its figures (W_b, L_b, RMS) and time series
-    grid             Tables I-II's grid over a process pool
-    tables           the tables beside the paper's
-    plots            PNG figures of a grid
-    literal          why the literal eq. (23) falls short
-    runner           a vision case with its recording and latency figures (irtrack-run)
+By role, each folder with its own index:
+
+    sim/          the simulated loop and its sensors: run_loop, the cameras as the sensor,
+                  faults, the loop's own calibration, the host's timed span
+    experiments/  experiment definitions: scenarios, cases, identification, the grid of
+                  Tables I-II, the fault campaign, the main job (irtrack-run)
+    results/      tables beside the paper's, means with 95 % intervals, plots
+    realtime/     real time and hardware in the loop: the NatNet sensor, the wall-clock
+                  loop, the simulated wing served as hardware
+    sweep/        campaigns of runs on Dask (irtrack-sweep)
 """

@@ -173,7 +173,7 @@ def test_a_signal_during_a_vision_run_leaves_no_recording_temporary(
         tmp_path, one_line, monkeypatch, sig, status, word):
     """Stopped inside the closed loop (the recording's temporary file open): one line, the
     exit status of the signal, the old JSON and recording as they were, nothing else."""
-    import irtrack.closedloop.runner as runner
+    import irtrack.closedloop.experiments.runner as runner
 
     precious = _precious(tmp_path)
 
@@ -350,7 +350,7 @@ def test_an_output_taken_during_the_run_fails_in_one_line_and_writes_none(
         tmp_path, one_line, monkeypatch):
     """--json became a folder while the loop ran: one line, exit 2, and the recording that
     finished is not renamed into place either (no temporary left)."""
-    import irtrack.closedloop.runner as runner
+    import irtrack.closedloop.experiments.runner as runner
 
     precious = {"x.rrd": b"an older recording"}
     (tmp_path / "x.rrd").write_bytes(precious["x.rrd"])

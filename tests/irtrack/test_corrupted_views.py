@@ -10,7 +10,7 @@ are fast; 60 frame sets a second (the closed loop's newest-frame host).
 import numpy as np
 import pytest
 
-from irtrack.closedloop.fault_frames import bumped_rig
+from irtrack.closedloop.sim.fault_frames import bumped_rig
 from irtrack.correspond.search import CorrespondConfig
 from irtrack.pipeline.tracker import Tracker, TrackerConfig
 from irtrack.records.detections import Detections

@@ -110,8 +110,8 @@ def test_ff_baseline_reproduces_the_papers_ff_row():
     """The credibility check of the plant: static FF at omega = 3 and 12 rad/s (model sensor).
     Paper W_b 2.505 / 5.600 mm, L_b 10.04 / 10.11 mm; measured 2.57 / 5.25 and 10.21 / 10.17.
     Tolerances: W_b +-25 %, L_b +-5 %."""
-    from irtrack.closedloop.cases import run_case
-    from irtrack.closedloop.scenario import Scenario
+    from irtrack.closedloop.experiments.cases import run_case
+    from irtrack.closedloop.experiments.scenario import Scenario
 
     for omega, w_paper, l_paper in ((3.0, 2.505, 10.0409), (12.0, 5.6, 10.1116)):
         fig, _ = run_case(Scenario(controller="ff", omega_rad_s=omega))

@@ -13,9 +13,9 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from irtrack.closedloop.factories import CONTROLLERS
-from irtrack.closedloop.identification import Identification
-from irtrack.closedloop.loop import CONTROLLED, ModelSensor
+from irtrack.closedloop.experiments.factories import CONTROLLERS
+from irtrack.closedloop.experiments.identification import Identification
+from irtrack.closedloop.sim.loop import CONTROLLED, ModelSensor
 from irtrack.records.errors import ConfigError
 from synthetic_data.plant import N_STATIONS, PlantParams
 

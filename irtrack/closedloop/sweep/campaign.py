@@ -196,7 +196,7 @@ class Campaign:
     def scenario(self, run: Run):
         """The Scenario of a run: the campaign's [scenario] with the run's own settings (not
         its fault: fault_campaign.run_fault adds it, as it does for irtrack-run --faults)."""
-        from irtrack.closedloop.scenario import Scenario
+        from irtrack.closedloop.experiments.scenario import Scenario
 
         return Scenario(**self.doc.get("scenario", {}), controller=run.factory,
                         omega_rad_s=run.omega_rad_s, disturbed=run.disturbed, sensor=run.sensor,
@@ -229,9 +229,9 @@ def count_runs(doc: dict) -> int:
 def fault_values(doc: dict) -> list[str]:
     """The fault axis of a campaign document as specs, NO_FAULT first (see the module doc):
     "all", or a list of SPECs, fault campaign names and "all"; ConfigError on a bad entry."""
-    from irtrack.closedloop.fault_campaign import campaign_faults
-    from irtrack.closedloop.faults import parse_fault
-    from irtrack.closedloop.scenario import Scenario
+    from irtrack.closedloop.experiments.fault_campaign import campaign_faults
+    from irtrack.closedloop.experiments.scenario import Scenario
+    from irtrack.closedloop.sim.faults import parse_fault
 
     entries = doc["axes"]["fault"]
     entries = [entries] if isinstance(entries, str) else entries
@@ -345,7 +345,7 @@ def _validate(doc: dict, src: str) -> None:
 def _validate_fault_axis(doc: dict, src: str) -> None:
     """The fault axis's entries (fault_values) name faults of the vision sensor's rig and wing,
     each given once; the campaign runs vision."""
-    from irtrack.closedloop.faults import check_faults, parse_faults
+    from irtrack.closedloop.sim.faults import check_faults, parse_faults
     from synthetic_data.smartx_rig import default_rig
     from synthetic_data.wing import default_layout
 
@@ -379,7 +379,7 @@ def _validate_parameter_values(doc: dict, src: str) -> None:
 
 
 def _validate_axis(key: str, values, doc: dict, src: str) -> None:
-    from irtrack.closedloop.factories import CONTROLLERS, SENSORS
+    from irtrack.closedloop.experiments.factories import CONTROLLERS, SENSORS
 
     if not isinstance(values, list) or not values:
         raise _fail(src, f"[axes] {key} must be a non-empty list, found {values!r}")
@@ -430,7 +430,7 @@ def _validate_draws(draws: dict, src: str) -> None:
 
 
 def _validate_controllers(variants: dict, src: str) -> None:
-    from irtrack.closedloop.factories import CONTROLLERS
+    from irtrack.closedloop.experiments.factories import CONTROLLERS
     from irtrack.closedloop.sweep.build import probe_controller
 
     for label, table in variants.items():
@@ -448,7 +448,7 @@ def _validate_controllers(variants: dict, src: str) -> None:
 
 
 def _validate_scenario(doc: dict, src: str) -> None:
-    from irtrack.closedloop.scenario import Scenario
+    from irtrack.closedloop.experiments.scenario import Scenario
 
     names = {f.name for f in fields(Scenario)} - set(PER_RUN)
     for key in doc.get("scenario", {}):

@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.closedloop.fault_campaign import (
+from irtrack.closedloop.experiments.fault_campaign import (
     DETECT_GOAL_S,
     GOALS,
     TRANSIENT_GOAL_PCT,
     missed_goals,
 )
-from irtrack.closedloop.over_seeds import mean_ci95
+from irtrack.closedloop.results.over_seeds import mean_ci95
 from irtrack.closedloop.sweep.campaign import NO_FAULT
 from irtrack.closedloop.sweep.fault_rows import with_degradation
 from irtrack.records.file_safety import atomic_write
@@ -35,7 +35,7 @@ IDEALISATIONS = (
     "map, skin coupling, one flap mode per station), the five cameras rendered, detected and "
     "reconstructed by irtrack (its own calibration from rendered wand frames unless the "
     "campaign names another), 5-7 ms host processing drawn from the seed, a 60 Hz link. Faults "
-    "are applied where they happen (irtrack.closedloop.faults), each from 2 s into the steady "
+    "are applied where they happen (irtrack.closedloop.sim.faults), each from 2 s into the steady "
     "window. RMS: the true trailing edge against the reference over the steady window; "
     "degradation: against the nominal run of the same seed.")
 PLOT_NAME = "degradation_by_fault"
@@ -150,7 +150,7 @@ def plot_degradation(summary: dict, rows: list[dict], path: Path) -> bool:
                and math.isfinite(e["degradation_pct"]["mean"])]
     if not entries:
         return False
-    from irtrack.closedloop.plots import _pyplot
+    from irtrack.closedloop.results.plots import _pyplot
 
     plt = _pyplot()
     rows = with_degradation(rows)

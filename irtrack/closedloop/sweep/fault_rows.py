@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from irtrack.closedloop.fault_campaign import RUN_FIELDS, degradation_pct
+from irtrack.closedloop.experiments.fault_campaign import RUN_FIELDS, degradation_pct
 from irtrack.closedloop.sweep.campaign import NO_FAULT
 
 IDENTITY = [("fault", "str")]

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.closedloop.over_seeds import mean_ci95
+from irtrack.closedloop.results.over_seeds import mean_ci95
 from irtrack.closedloop.sweep import fault_report
 from irtrack.closedloop.sweep.campaign import Campaign
 from irtrack.closedloop.sweep.store import read_results
@@ -148,7 +148,7 @@ def plot_improvement(rows: list[dict], column: str, label: str, path: Path) -> b
     imp = _improvements(rows)
     if len({r[column] for r in rows}) < 2 or not imp:
         return False
-    from irtrack.closedloop.plots import _pyplot
+    from irtrack.closedloop.results.plots import _pyplot
 
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 5.6))

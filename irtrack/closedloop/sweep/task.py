@@ -23,11 +23,11 @@ import math
 
 import numpy as np
 
-from irtrack.closedloop import fault_campaign
-from irtrack.closedloop.cases import figures, identification_for, run_with
-from irtrack.closedloop.factories import CONTROLLERS, SENSORS
-from irtrack.closedloop.identification import Identification, identify
-from irtrack.closedloop.loop import CONTROLLED
+from irtrack.closedloop.experiments import fault_campaign
+from irtrack.closedloop.experiments.cases import figures, identification_for, run_with
+from irtrack.closedloop.experiments.factories import CONTROLLERS, SENSORS
+from irtrack.closedloop.experiments.identification import Identification, identify
+from irtrack.closedloop.sim.loop import CONTROLLED
 from irtrack.closedloop.sweep import fault_rows
 from irtrack.closedloop.sweep.build import SensorSettings, plant_and_sensor, plant_columns
 from irtrack.closedloop.sweep.campaign import NO_FAULT, Campaign, Run

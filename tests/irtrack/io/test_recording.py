@@ -61,7 +61,7 @@ def test_rrd_verify_accepts_the_file(tmp_path):
 def loop_result(duration_s: float = 4.0):
     """A LoopResult of `duration_s` with plausible series (60 Hz ticks, 250 FPS frames, every
     4th frame measured, 1.5 kHz plant), for record_series."""
-    from irtrack.closedloop.loop import LoopResult
+    from irtrack.closedloop.sim.loop import LoopResult
 
     t = np.arange(int(duration_s * 60)) / 60.0
     f_t = np.arange(int(duration_s * 250)) / 250.0 + 1 / 1500
@@ -113,9 +113,9 @@ def test_loop_recording_blueprint_reads_back_with_named_views_and_distinct_colou
     the phases: warm-up, disturbance, dark camera, a fault), every series of a plot with its
     own legend name and colour, the z roles
     named 'z3 reference' / 'z3 measured' / 'z3 true' in the same colour in both z plots."""
-    from irtrack.closedloop.cases import CaseFigures
-    from irtrack.closedloop.runner import SERIES_GROUPS, record_series
-    from irtrack.closedloop.scenario import Scenario
+    from irtrack.closedloop.experiments.cases import CaseFigures
+    from irtrack.closedloop.experiments.runner import SERIES_GROUPS, record_series
+    from irtrack.closedloop.experiments.scenario import Scenario
     from synthetic_data.wing import default_layout, marker_positions_world
 
     rig = default_rig()

@@ -1,0 +1,50 @@
+"""Camera faults through the whole vision loop: rendered, tracked, reported."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import rerun as rr
+
+from irtrack.closedloop.experiments.cases import identification_for, run_with
+from irtrack.closedloop.experiments.factories import CONTROLLERS, make_vision_sensor
+from irtrack.closedloop.experiments.scenario import Scenario
+from irtrack.io.recording import Recorder
+from synthetic_data.plant import PlantParams
+
+
+def _entity_rows(path) -> dict[str, int]:
+    rows: dict[str, int] = {}
+    for chunk in rr.chunk.RrdReader(str(path)).stream().collect().stream():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    return rows
+
+
+@pytest.mark.slow
+def test_a_bumped_camera_is_reported_while_the_loop_runs_on_through_ghosts_and_a_dead_led(
+        tmp_path):
+    """3 s of FF (identified on the model sensor, to keep the test short) through the cameras
+    of the true rig: ghosts from 1 s, cam2 knocked 0.5 deg at 1.5 s, the wing-box LED box_tip
+    dead from 2 s. cam2 is reported within 1 s (measured 0.12 s) by the sensor and as one event
+    of the recording; the controlled stations stay measured (F_B from the remaining fit
+    markers; > 90 % of the link samples after 2.5 s, measured 100 %) to within 0.05 mm of the
+    truth (measured 0.023 mm); every command within the 30 deg limit (measured 17.8 deg)."""
+    sc = Scenario(controller="ff", sensor="vision", calibration="true", settle_s=1.0,
+                  duration_s=3.0, omega_rad_s=6.0,
+                  faults=("ghosts@1", "camera-bumped:cam2@1.5", "led-dead:box_tip@2"))
+    params = PlantParams.from_toml()
+    ident = identification_for(replace(sc, sensor="model"), params)
+    rrd = tmp_path / "faults.rrd"
+    recorder = Recorder(rrd)
+    sensor = make_vision_sensor(sc, recorder)
+    res = run_with(sc, params, CONTROLLERS["ff"](params, ident, 0), sensor)
+    recorder.close()
+    (event,) = sensor.camera_events
+    assert event["camera"] == "cam2" and 0.0 < event["reported_s"] - 1.5 <= 1.0
+    late = res.fresh & (res.t_s > 2.5)
+    assert np.isfinite(res.z_measured_mm[late]).all(axis=1).mean() > 0.9
+    frames = np.isfinite(res.frame_z_measured_mm[:, 2]) & (res.frame_t_mid_s > 2.5)
+    err = res.frame_z_measured_mm[frames][:, 2:4] - res.frame_z_true_mm[frames][:, 2:4]
+    assert np.sqrt(np.mean(err**2)) < 0.05
+    assert np.nanmax(np.abs(res.u_deg[:, 2:4])) <= 30.0
+    assert _entity_rows(rrd).get("/events", 0) == 1
