@@ -88,7 +88,7 @@ def match_predictions(
 def claim_predictions(rig: RigArrays, obs: np.ndarray, predicted_world_mm: np.ndarray,
                       gate_px: np.ndarray) -> PredictionMatch:
     """`match_predictions` with the nearest observations found and gathered in compiled
-    code (track_kernels.claim_nearest, gather_claims; the same claims), obs (C, max_n, 2)
+    code (prediction_kernels.claim_nearest, gather_claims; the same claims), obs (C, max_n, 2)
     stacked, gate_px (m,) [px]; a camera where two predictions claim one observation is
     made one-to-one by linear_sum_assignment as there."""
     n_cams, n_max = obs.shape[:2]

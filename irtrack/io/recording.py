@@ -97,7 +97,7 @@ def held_recordings() -> Iterator[list[tuple[Path, Path]]]:
 
 
 def move_from(finished: Path):
-    """A writer for files.atomic_write / Outputs.write that moves the finished file
+    """A writer for file_safety.atomic_write / Outputs.write that moves the finished file
     `finished` (in the target's folder) onto the writer's temporary path."""
     def move(tmp: Path) -> None:
         Path(finished).replace(tmp)

@@ -289,7 +289,7 @@ class Tracker:
             gate_px = np.maximum(cfg.gate_px, gate_mm * self._px_per_mm)
             match = claim_predictions(ra, obs, expected, gate_px)
             t, timing["match"] = _lap(t)
-            # triangulated from the expectations, 3-D gate, flags (track_kernels)
+            # triangulated from the expectations, 3-D gate, flags (kernels.track_markers)
             points, reproj = np.empty((n, 3)), np.empty(n)
             n_views, flags = np.empty(n, np.int64), np.empty(n, np.uint8)
             used, err, ok = np.empty((len(ra), n), bool), np.empty((len(ra), n)), np.empty(n, bool)

@@ -219,7 +219,7 @@ class RigArrays:
         and so does every pixel of camera c beyond its first counts[c] (n_cams,) when given.
 
         cv2.undistortPoints' fixed point, 10 steps (2e-13 px on the default lens), in
-        compiled code (track_kernels.undistort_pixels: the same operations and bits)."""
+        compiled code (camera_kernels.undistort_pixels: the same operations and bits)."""
         pixels = np.ascontiguousarray(pixels, dtype=np.float64)
         if counts is None:
             counts = np.full(len(self.names), pixels.shape[1], np.int64)

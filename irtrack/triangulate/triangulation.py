@@ -361,7 +361,7 @@ def triangulate_from(rig: RigArrays, normalised: np.ndarray, start_world_mm: np.
                      iterations: int = 2, max_view_error_px: float = 2.0,
                      min_views: int = 2) -> Triangulation:
     """`triangulate(rig, normalised, method="reweighted", start_world_mm=...)` in compiled
-    code (track_kernels.triangulate_start, per point; the same results to ~1e-12 mm): the
+    code (kernels.triangulate_start, per point; the same results to ~1e-12 mm): the
     tracker's triangulation, every set, from its predictions.
 
     Args:

@@ -1,7 +1,7 @@
 """The built-in fault campaign: the nominal case and each fault, vision in the loop.
 
 ``campaign_faults(scenario)`` lists the faults of the campaign for a scenario, each starting 2 s
-into the steady window (8 s in the default scenario): every kind of closedloop.faults, the dead
+into the steady window (8 s in the default scenario): every kind of sim.faults, the dead
 LED twice (a trailing-edge LED of a neighbour station, whose z the controller also measures,
 and a wing-box one); the intermittent kinds (drawn per frame or packet) as episodes of
 INTERMITTENT_S, the others with their kinds' durations (a dead LED and a bumped camera to the

@@ -130,7 +130,7 @@ class Scenario:
     latency_model: str = "paper"
     dark_camera: str = ""
     dark_at_s: float = 0.0
-    # faults of the run, "NAME[:PARAM]@START[+DURATION]" each (closedloop.faults), seeded by seed
+    # faults of the run, "NAME[:PARAM]@START[+DURATION]" each (sim.faults), seeded by seed
     faults: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
