@@ -1,8 +1,17 @@
 """Seeded closed-loop runs whose commands are pinned by tests/controller/data/*.npz.
 
-The fixture was recorded with the unoptimised controllers (commit 8962a35) by
-``python -m tests.controller._reference_runs`` from the repository root; the speed work on
-controller/ must reproduce the commands to ~1e-12 deg.
+Only stable loops are pinned, so that a last-bit difference between library builds (BLAS,
+LAPACK, numpy's summation order) stays a last-bit difference in the commands instead of
+growing: the horizon law, and the literal law in the implicit reading of eq. (20)
+(``kd_form="implicit"``, error roots inside the unit circle). The literal law as printed
+(eq. 21, kd = 1.5 at 60 Hz: a root at -1.74) amplifies a 1e-14 relative change of one
+measurement to ~4 deg within 1250 steps, so its commands cannot be pinned across machines;
+its behaviour is tested in test_imndi.py instead.
+
+``horizon_2x2`` was recorded with the unoptimised controllers (commit 8962a35); the two
+literal runs with the controllers of the commit that added them. Re-record with
+``python -m tests.controller._reference_runs`` from the repository root, only for a deliberate
+change of the law, and say so in the commit.
 """
 
 import math
@@ -40,11 +49,13 @@ def reference_runs() -> dict[str, np.ndarray]:
     k32 = np.array([[0.2, 0.04], [0.04, 0.2], [0.1, -0.1]])
     return {
         "literal_2x2": run_closed_loop(
-            ImndiController(config=ImndiConfig(seed=4, identify_after_samples=20)),
+            ImndiController(config=ImndiConfig(seed=4, identify_after_samples=20,
+                                               kd_form="implicit")),
             k22, 3000, seed=10, nan_every=13,
         ),
         "literal_3x2": run_closed_loop(
-            ImndiController(3, 2, config=ImndiConfig(seed=5, window=7)), k32, 1500, seed=11,
+            ImndiController(3, 2, config=ImndiConfig(seed=5, window=7, kd_form="implicit")),
+            k32, 1500, seed=11,
         ),
         "horizon_2x2": run_closed_loop(
             HorizonImndiController(config=HorizonConfig(  # the recorded white warm-up noise

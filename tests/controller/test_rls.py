@@ -108,6 +108,70 @@ def test_missing_sample_fills_gap_and_skips_updates():
     assert np.isfinite(mdl.theta).all()
 
 
+def _gain_step_targets(rng, n, gain_before, gain_after):
+    """Regressors z (n, 1) ~ N(0, 1) and targets g z + 1e-3 noise (n, 1), the gain stepping
+    from gain_before to gain_after halfway."""
+    z = rng.normal(size=(n, 1))
+    g = np.where(np.arange(n)[:, None] < n // 2, gain_before, gain_after)
+    return z, g * z + rng.normal(0.0, 1e-3, (n, 1))
+
+
+@pytest.mark.parametrize("forgetting, tracks", [(0.98, True), (1.0, False)])
+def test_forgetting_tracks_a_changed_gain_within_a_few_memory_lengths(forgetting, tracks):
+    """A gain stepping 0.2 -> 0.4 after 300 samples. With gamma = 0.98 (memory 1 / (1 - gamma)
+    = 50 samples) both forms of RLS (the pure rls_update and IncrementalModel through
+    observe / commit_input) are within 1 % of the new gain 5 memories (250 samples) later
+    (measured 0.15 %); without forgetting they still average the two (measured 0.29-0.30),
+    so forgetting set to 1.0 in either form fails here."""
+    rng = np.random.default_rng(8)
+    z, target = _gain_step_targets(rng, 550, 0.2, 0.4)
+    theta, cov = np.zeros((1, 1)), np.eye(1) * 1e3
+    for zi, ti in zip(z, target, strict=True):
+        theta, cov, _ = rls_update(theta, cov, zi, ti, forgetting)
+    # the class on dy[t+1] = g du[t] (N = 1, F = 0 and held at 0 by a zero dy regressor)
+    mdl = IncrementalModel(1, 1, 1, forgetting, 1e3, theta0=np.zeros((2, 1)))
+    y, u = 0.0, 0.0
+    gains = np.where(np.arange(551) < 276, 0.2, 0.4)
+    for t in range(551):
+        mdl.observe(np.array([y]))
+        du = rng.normal()
+        u += du
+        mdl.commit_input(np.array([u]))
+        y += gains[t] * du + rng.normal(0.0, 1e-3)
+    for estimate in (float(theta[0, 0]), float(mdl.G[0, 0])):
+        assert (abs(estimate - 0.4) < 0.004) == tracks, estimate
+
+
+def test_without_excitation_the_covariance_grows_by_one_over_gamma_per_sample():
+    """A zero regressor carries no information: eq. (18) leaves Cov - Cov z z^T Cov / (...) =
+    Cov and the forgetting divides it by gamma, so 10 such samples scale it by gamma^-10
+    exactly (below the trace cap), in the pure function and in the class (whose regressor goes
+    to zero when input and output are held)."""
+    gamma = 0.99
+    rng = np.random.default_rng(9)
+    cov = np.eye(3) + 0.1 * np.ones((3, 3))
+    theta = rng.normal(size=(3, 2))
+    t2, c2 = theta, cov
+    for _ in range(10):
+        t2, c2, _ = rls_update(t2, c2, np.zeros(3), np.zeros(2), gamma)
+    np.testing.assert_allclose(c2, cov * gamma**-10, rtol=1e-12)
+    np.testing.assert_array_equal(t2, theta)
+
+    mdl = IncrementalModel(2, 2, 2, gamma, 1.0, cov_trace_cap=1e6)
+    for _ in range(30):  # excite, so that Cov is a general matrix well below the cap
+        mdl.observe(rng.normal(size=2))
+        mdl.commit_input(rng.normal(size=2))
+    for _ in range(3):  # held: the increments, then the whole regressor, go to zero
+        mdl.observe(np.ones(2))
+        mdl.commit_input(np.ones(2))
+    before, n = mdl.cov, mdl.n_updates
+    for _ in range(10):
+        mdl.observe(np.ones(2))
+        mdl.commit_input(np.ones(2))
+    assert mdl.n_updates == n + 10
+    np.testing.assert_allclose(mdl.cov, before * gamma**-10, rtol=1e-12)
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [

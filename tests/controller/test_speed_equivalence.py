@@ -15,12 +15,15 @@ def runs():
 
 @pytest.mark.parametrize("name", ["literal_2x2", "literal_3x2", "horizon_2x2"])
 def test_commands_match_the_recorded_reference(runs, name):
-    """Literal IM-NDI (N = 50, 2x2, NaN drops, delayed identification; N = 7, 3x2, SVD path)
-    and horizon IM-NDI (warm-up then closed, NaN drops) over 1500-3000 seeded steps reproduce
-    the commands recorded before the speed work. Measured max |du| = 0 on the recording
-    machine (bit-identical); a changed law, regressor order or RLS step gives > 1e-3 deg."""
+    """Literal IM-NDI in the implicit reading (N = 50, 2x2, NaN drops, delayed identification;
+    N = 7, 3x2, SVD path) and horizon IM-NDI (warm-up then closed, NaN drops) over 1500-3000
+    seeded steps reproduce the recorded commands. These loops are stable: a 1e-14 relative
+    change of one measurement moves the commands by at most 7e-11 deg (measured), so 1e-7 deg
+    holds across library builds, while a changed law, regressor order, RLS step or forgetting
+    factor moves them by > 1e-3 deg (measured: the a-priori RLS error with its sign flipped,
+    48-54 deg; forgetting set to 1.0 in the class and the pure function, 0.007-0.018 deg)."""
     expected = np.load(FIXTURE)[name]
-    np.testing.assert_allclose(runs[name], expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(runs[name], expected, rtol=0, atol=1e-7)
 
 
 @pytest.mark.parametrize(

@@ -110,26 +110,27 @@ def test_a_ghost_beside_a_markers_projection_is_refused_at_acquisition(scene):
     assert err_off[0] > 0.5
 
 
-def _track_bumped(scene, health_on: bool, config: TrackerConfig | None = None):
-    """2 s of frame sets; from 1 s camera cam0 is turned 0.5 deg about its optical axis (its
-    blobs move 0-9 px, the centre's the least, so some stay inside the tracking gates) while
-    the tracker keeps the calibration. Returns (time reported, 3-D RMS error of all markers
-    over the last 0.5 s [mm])."""
+def _track_bumped(scene, health_on: bool, config: TrackerConfig | None = None,
+                  duration_s: float = 2.0, bump_s: float = 1.0):
+    """duration_s of frame sets; from bump_s camera cam0 is turned 0.5 deg about its optical
+    axis (its blobs move 0-9 px, the centre's the least, so some stay inside the tracking gates)
+    while the tracker keeps the calibration. Returns (time reported, 3-D RMS error of all
+    markers over the last 0.5 s [mm])."""
     rig, layout, _ = scene
     moved = bumped_rig(rig, {"cam0": (np.array([0.0, 0.0, 1.0]), 0.5)})
     tracker = Tracker(rig, layout, config)
     health = CameraHealth(rig)
     rng = np.random.default_rng(4)
     reported, errors = None, []
-    for k in range(int(2 * RATE_HZ)):
+    for k in range(int(duration_s * RATE_HZ)):
         t = k / RATE_HZ
         X = positions(layout, k)
-        res = tracker.process(detections(moved if t >= 1.0 else rig, X, rng), t)
+        res = tracker.process(detections(moved if t >= bump_s else rig, X, rng), t)
         if health_on:
             for event in health.update(res):
                 tracker.exclude_cameras(tracker.excluded | {event.camera})
                 reported = event.time_s
-        if t >= 1.5:
+        if t >= duration_s - 0.5:
             errors.append(np.linalg.norm(res.points_world_mm - X, axis=1))
     return reported, float(np.sqrt(np.mean(np.square(errors))))
 
@@ -146,6 +147,16 @@ def test_a_bumped_camera_is_found_within_a_second_and_its_sightings_dropped(scen
     assert rms_on < 0.03
     _, rms_off = _track_bumped(scene, health_on=False)
     assert rms_off > 0.1
+
+
+def test_a_bumped_camera_is_reported_within_a_quarter_second(scene):
+    """The fast form of the test above: cam0 turned 0.5 deg at 0.2 s of a 0.8 s run. The health
+    monitor reports it within 0.25 s (measured 0.1 s, as in the 2 s run) and, with its sightings
+    dropped, the markers over the last 0.5 s are within 0.03 mm RMS of the truth. A monitor
+    that never reports, or reports the unmoved rig, fails here."""
+    reported, rms_on = _track_bumped(scene, health_on=True, duration_s=0.8, bump_s=0.2)
+    assert reported is not None and 0.2 <= reported <= 0.45
+    assert rms_on < 0.03
 
 
 def test_camera_health_stays_quiet_on_a_calibrated_rig_with_ghosts_and_a_dark_camera(scene):
