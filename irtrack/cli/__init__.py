@@ -1,0 +1,12 @@
+"""The console scripts of irtrack (calibration/cli.py and synthetic_data/cli.py are the other
+two), which compose everything.
+
+    track        irtrack-track: frames of calibrated cameras -> labeled markers, wing shape
+    serve        irtrack-serve: the tracking as a NatNet server (optionally the wing in the loop)
+    run          irtrack-run: the morphing wing in closed loop, one run, seeds or the tables
+    run_options  irtrack-run's options: which apply to which mode, values checked
+    run_inputs   irtrack-run's input files and output paths, checked before the run
+    run_natnet   irtrack-run --sensor natnet: the loop on a NatNet stream in real time
+    run_report   what irtrack-run prints and writes: summary tables, JSON documents
+    sweep        irtrack-sweep: campaigns of closed-loop runs on Dask
+"""
