@@ -67,7 +67,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{PROG}: error: {message} (see {PROG} --help)\n")
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Calibrate a camera rig from a waved"
                                 " wand (or a single LED) and report its quality.")
     src = p.add_argument_group("input (one of)")
@@ -453,7 +453,7 @@ def _run_target(args, options: CalibrationOptions, sources, t0: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format=f"{PROG}: %(message)s")
     try:
         with sigterm_as_interrupt():

@@ -2,7 +2,8 @@
 
     irtrack-run                                   the SPEC scenario: IM-NDI, omega 3 rad/s,
                                                   A 4 mm, disturbance in the middle third,
-                                                  vision in the loop, runs/<time>.rrd
+                                                  vision in the loop, recorded in
+                                                  ~/.cache/irtrack/runs/<time>.rrd
     irtrack-run --controller ff --omega 9 --disturbance on --json out.json
     irtrack-run --table [--sensor vision|model] [--seeds 10] [--json out.json] [--plots DIR]
     irtrack-run --identification                  the open-loop identification run
@@ -27,6 +28,7 @@ from pathlib import Path
 from irtrack.errors import ConfigError, IrtrackError
 from irtrack.files import (
     Outputs,
+    check_folder,
     check_output,
     interrupt_status,
     interrupt_word,
@@ -52,10 +54,12 @@ with loading("irtrack-run"):  # seconds of imports: Ctrl-C meanwhile is one line
     from irtrack.closedloop.runner import HOST_PRIORITIES, run_vision_case
     from irtrack.closedloop.scenario import OMEGAS_RAD_S, Scenario
     from irtrack.recording import held_recordings, move_from
+    from irtrack.user_cache import recordings_dir, use_cache_dir
     from synthetic_data.plant import PlantParams
 
 PROG = "irtrack-run"
-AUTO_RRD = Path("runs/<time>.rrd")  # stands for runs/<YYYYmmdd-HHMMSS>.rrd
+AUTO_RRD = Path("<cache>/runs/<time>.rrd")  # stands for user_cache.recordings_dir() /
+# <YYYYmmdd-HHMMSS>.rrd
 TABLE_SEEDS = 10
 DEFAULTS = {"controller": "imndi", "omega": 3.0, "amplitude_mm": 4.0, "disturbance": "middle",
             "seed": 0, "sensor": "vision", "render": "object", "frames": "auto",
@@ -68,7 +72,7 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog=PROG,
         description="Closed-loop tracking of the morphing wing: FF, IM-NDI and baselines "
@@ -108,7 +112,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--calibration", type=Path, metavar="CAL.toml|true",
                    help="vision: the rig the tracker uses. Default: irtrack's own calibration "
                    "from rendered wand frames (made on the first run, up to a minute, kept "
-                   "under runs/calibration/ and reused); CAL.toml: a file from "
+                   "under <cache>/calibration/ and reused); CAL.toml: a file from "
                    "irtrack-calibrate; 'true': the renderer's true rig (an idealisation)")
     p.add_argument("--latency-model", nargs="?", const="paper", metavar="MODEL",
                    help="vision: the host processing time each frame set takes in simulated "
@@ -129,8 +133,8 @@ def _parser() -> argparse.ArgumentParser:
                    "comma-separated names such as camera-bumped,led-dead), vision in the loop,"
                    " the default scenario; prints a table, --json writes 'faults'")
     p.add_argument("--rrd", nargs="?", const=AUTO_RRD, type=Path, metavar="PATH",
-                   help="vision: write a Rerun recording (the bare flag: runs/<time>.rrd); the "
-                   "run without any argument records there by default, scripted runs only "
+                   help="vision: write a Rerun recording (the bare flag: <cache>/runs/<time>.rrd);"
+                   " the run without any argument records there by default, scripted runs only "
                    "when asked, so that sweeps do not fill the disk")
     p.add_argument("--spawn", action="store_true",
                    help="vision: stream to a Rerun viewer on this machine")
@@ -168,6 +172,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--kd-form", choices=("explicit", "implicit"),
                    help="imndi-paper, model sensor: eq. (21) as printed (explicit, default; "
                    "unstable for kd > 1 with an exact model) or de taken at t+1 (implicit)")
+    p.add_argument("--cache-dir", type=Path, metavar="DIR",
+                   help="<cache>: where irtrack's own calibrations and the default recordings"
+                   " are kept (default: $IRTRACK_CACHE, else the user's cache folder,"
+                   " ~/.cache/irtrack)")
     run_natnet.add_arguments(p)
     return p
 
@@ -202,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = _parser()
+    parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
@@ -221,6 +229,8 @@ def _main(argv: list[str] | None) -> int:
             raise OptionError(f"--sensor {args.sensor!r}: expected one of"
                               f" {', '.join(sorted(SENSORS))}")
         mode = check_options(args, given)
+        if args.cache_dir:
+            use_cache_dir(check_folder(args.cache_dir, "--cache-dir"))
         if args.json:
             check_output(args.json, "--json", _inputs(args))
         params = PlantParams.from_toml(args.plant) if args.plant else PlantParams.from_toml()
@@ -292,7 +302,7 @@ def _single(params, args, given: set[str]) -> int:
     n = args.seeds or 1
     rrd = args.rrd
     if rrd == AUTO_RRD:
-        rrd = Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd"
+        rrd = recordings_dir() / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd"
     if rrd:
         check_output(rrd, "--rrd", inputs)
     compare = base.controller != "ff" and (args.compare_ff or base.sensor == "model")

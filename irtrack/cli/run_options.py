@@ -22,7 +22,7 @@ class OptionError(ConfigError):
 
 MAX_PROCESSES = 256  # worker processes; more only exhausts the machine
 MAX_SEED = 2**32 - 1  # numpy's SeedSequence takes more, but a larger seed is a typo
-VISION_ONLY = ("render", "calibration", "latency_model", "dark_camera")
+VISION_ONLY = ("render", "calibration", "latency_model", "dark_camera", "cache_dir")
 RECORDING = ("rrd", "spawn", "serve_web")
 SINGLE_VISION = (*RECORDING, "host_priority")  # vision, one run at a time in this process
 NATNET_ONLY = ("natnet_server", "natnet_data_port", "natnet_local_address", "natnet_multicast",

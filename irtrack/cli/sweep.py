@@ -32,7 +32,7 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description=(
         "Run a campaign of closed-loop runs (controllers x omega x disturbance x seeds x plant "
         "parameters x faults) as pure tasks on Dask's distributed scheduler and write one "
@@ -58,6 +58,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="with --report: run N sampled rows again and compare (default 3; 0: "
                    "none)")
     p.add_argument("--list", action="store_true", help="list the built-in campaigns")
+    p.add_argument("--cache-dir", type=Path, metavar="DIR",
+                   help="where the vision runs' rig calibrations are kept and reused (default:"
+                   " $IRTRACK_CACHE, else the user's cache folder, ~/.cache/irtrack); the"
+                   " LocalCluster's workers use it too, a remote worker its own IRTRACK_CACHE")
     return p
 
 
@@ -79,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = _parser()
+    parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:
@@ -87,6 +91,11 @@ def _main(argv: list[str] | None) -> int:
     from irtrack.errors import IrtrackError
 
     try:
+        if args.cache_dir:
+            from irtrack.files import check_folder
+            from irtrack.user_cache import use_cache_dir
+
+            use_cache_dir(check_folder(args.cache_dir, "--cache-dir"))
         if args.list:
             return _list()
         if args.report:

@@ -6,7 +6,8 @@
       -> calibration.sightings.wand_sightings (the wand LEDs by collinearity and spacing)
       -> calibration.calibrate.calibrate from the data sheet's focal length (no poses)
       -> world frame from the ground square (calibration.world.ground_square_transform)
-      -> runs/calibration/<key>.toml, written through irtrack.files.atomic_write
+      -> <cache>/calibration/<key>.toml (irtrack.user_cache), written through
+         irtrack.files.atomic_write
 
 The renderer keeps the true rig; the tracker only sees this file. The file is a pure function
 of the rig, the sensor model, the seed, the session settings and the code that makes it
@@ -47,6 +48,7 @@ from irtrack.detections import FLAG_EDGE, FLAG_MERGED
 from irtrack.errors import CalibrationError
 from irtrack.files import atomic_write, made_once
 from irtrack.rig import Rig
+from irtrack.user_cache import calibration_dir
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel
 from synthetic_data.smartx_rig import FIELD_OF_VIEW_DEG
@@ -60,7 +62,6 @@ from synthetic_data.wand import (
 
 log = logging.getLogger(__name__)
 
-CALIBRATION_DIR = Path("runs") / "calibration"
 WAND_FRAME0 = 1_000_000  # renderer frame index of the first wand frame (noise apart from runs)
 WAND_STREAM = 0x57_41_4E_44  # seed stream of the wand's motion
 SUBSTEP_PX = 0.5  # motion blur drawn in sub-steps at most this far apart [px]
@@ -114,7 +115,7 @@ def scenario_calibration(spec: str, true_rig: Rig, seed: int,
                          folder: Path | None = None) -> tuple[Rig, CalibrationInfo]:
     """The rig the tracker believes in: spec "" = irtrack's own from wand frames (made once
     per rig, sensor, seed and session, then read from `folder`; defaults DEFAULT_SESSION and
-    CALIBRATION_DIR), "true" = the true rig, else the path of a calibration file
+    user_cache.calibration_dir()), "true" = the true rig, else the path of a calibration file
     (CalibrationError naming it if unusable)."""
     if spec == "true":
         return true_rig, CalibrationInfo("true rig", None, None, None)
@@ -144,7 +145,8 @@ def calibration_path(true_rig: Rig, seed: int, sensor: SensorModel | None = None
     digest.update(repr(asdict(sensor or SensorModel())).encode())
     digest.update(repr((int(seed), asdict(session or DEFAULT_SESSION))).encode())
     digest.update(_source_digest())
-    return Path(folder or CALIBRATION_DIR) / f"wand-seed{int(seed)}-{digest.hexdigest()[:12]}.toml"
+    name = f"wand-seed{int(seed)}-{digest.hexdigest()[:12]}.toml"
+    return Path(folder or calibration_dir()) / name
 
 
 @functools.cache

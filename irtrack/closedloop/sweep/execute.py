@@ -7,8 +7,8 @@ collects the rows as they complete and the store writes them. How it
 splits on a cluster: the scheduler hands the tasks to whichever workers are free; the workers
 share nothing but the campaign they are sent with each task (no state between tasks beyond
 their own identification cache; no files, but for a vision set-up's rig calibration, which a
-worker reads from runs/calibration/ when one on the same disk made it, else makes); the
-client's Parquet writer is the only sink.
+worker reads from <cache>/calibration/ (irtrack.user_cache) when one with the same cache made
+it, else makes); the client's Parquet writer is the only sink.
 A worker that dies takes its running task with it; the scheduler runs that task again on
 another worker (Dask's nanny restarts the dead one) and, the run being pure, its row is the
 same. The cluster is a LocalCluster of single-threaded worker processes on 127.0.0.1 (one per

@@ -34,7 +34,7 @@ def short_wand_session(tmp_path_factory):
     """irtrack's own calibration from 300 wand frames, kept in a temporary folder."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(self_calibration, "DEFAULT_SESSION", SHORT_SESSION)
-        mp.setattr(self_calibration, "CALIBRATION_DIR", tmp_path_factory.mktemp("calibration"))
+        mp.setenv("IRTRACK_CACHE", str(tmp_path_factory.mktemp("cache")))
         yield
 
 
