@@ -3,11 +3,12 @@
 For each seed, irtrack-synth renders a morphing-wing dataset (5 cameras, 2048 x 2048 px,
 default noise); irtrack-track detects and reconstructs it, once with the dataset's true rig as
 the calibration (the idealisation) and, with --own-calibration CAL.toml, once more with a
-calibration irtrack made from wand frames (e.g. runs/calibration/*.toml of irtrack-run). Printed
-and written as JSON (--json): mean and 95 % interval over seeds of
+calibration irtrack made from wand frames (e.g. ~/.cache/irtrack/calibration/*.toml of
+irtrack-run). Printed and written as JSON (--json): mean and 95 % interval over seeds of
 - the isolated-blob centroid error (px RMS; blobs >= 15 px from any other and off the
   border), recall and false detections per image;
-- the 3-D marker error and the z1..z12 error (mm RMS), labeled and correctly labeled shares.
+- the 3-D marker error and the z1..z12 error (mm RMS), labeled and correctly labeled shares
+  (irtrack-track's JSON `truth`, irtrack.truth.truth_error).
 
     python benchmarks/accuracy.py --seeds 3 --json runs/figures/accuracy.json
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
 import tempfile
 from pathlib import Path
@@ -79,29 +81,6 @@ def detection_figures(dataset: Path, detections: Path, size_px: int = 2048) -> d
             "false_per_image": false / max(len(truth), 1), "isolated_blobs": n_iso}
 
 
-def tracking_figures(dataset: Path, markers: Path, wing: Path) -> dict:
-    """3-D RMS (mm), z1..z12 RMS (mm), labeled and correctly labeled (within 1 mm) shares."""
-    truth = {(int(r["frame"]), r["marker"]): np.array([float(r[k]) for k in
-                                                      ("x_mm", "y_mm", "z_mm")])
-             for r in _rows(dataset / "truth_markers.csv")}
-    err = []
-    for r in _rows(markers):
-        p = np.array([_num(r[k]) for k in ("x_mm", "y_mm", "z_mm")])
-        key = (int(float(r["frame"])), r["marker"])
-        if key in truth and np.all(np.isfinite(p)):
-            err.append(float(np.linalg.norm(p - truth[key])))
-    zt = {int(r["frame"]): np.array([_num(r[f"z{i}_mm"]) for i in range(1, 13)])
-          for r in _rows(dataset / "truth_wing.csv")}
-    zm = {int(float(r["frame"])): np.array([_num(r[f"z{i}"]) for i in range(1, 13)])
-          for r in _rows(wing)}
-    dz = np.concatenate([zm[f] - zt[f] for f in zt if f in zm])
-    err = np.array(err)
-    return {"marker_rms_mm": float(np.sqrt(np.mean(err ** 2))),
-            "z_rms_mm": float(np.sqrt(np.nanmean(dz ** 2))),
-            "labeled": len(err) / len(truth),
-            "labeled_correctly": float(np.sum(err < 1.0)) / len(truth)}
-
-
 def one_seed(seed: int, frames: int, folder: Path, own: Path | None) -> dict:
     data = folder / f"d{seed}"
     synth_main(["--out", str(data), "--scenario", "morph", "--frames", str(frames),
@@ -111,24 +90,25 @@ def one_seed(seed: int, frames: int, folder: Path, own: Path | None) -> dict:
     if own is not None:
         cals["own_calibration"] = own
     for name, cal in cals.items():
-        m, w, det = folder / f"m{seed}{name}.csv", folder / f"w{seed}{name}.csv", \
-            folder / f"det{seed}{name}.csv"
+        summary, det = folder / f"s{seed}{name}.json", folder / f"det{seed}{name}.csv"
         code = track_main(["--frames", str(data), "--calibration", str(cal), "--scene",
-                           str(data / "scene.toml"), "--out", str(m), "--wing", str(w),
+                           str(data / "scene.toml"), "--json", str(summary),
                            "--detections-out", str(det), "--quiet"])
         if code:
             raise SystemExit(f"irtrack-track failed on seed {seed} ({name})")
-        out[name] = tracking_figures(data, m, w)
+        out[name] = json.loads(summary.read_text())["truth"]  # irtrack.truth.truth_error
         out["detection"] = detection_figures(data, det)
     return out
 
 
 def summarise(per_seed: list[dict]) -> dict:
-    """{group: {figure: {mean, ci95}}} over seeds."""
+    """{group: {figure: {mean, ci95}}} over seeds (the numeric figures)."""
     out = {}
     for group in per_seed[0]:
         out[group] = {}
-        for name in per_seed[0][group]:
+        for name, value in per_seed[0][group].items():
+            if not isinstance(value, int | float):
+                continue
             mean, _, ci = mean_ci95([s[group][name] for s in per_seed])
             out[group][name] = {"mean": mean, "ci95": ci}
     return out

@@ -2,7 +2,8 @@
 
 Markers CSV columns: frame, time_s, marker, x_mm, y_mm, z_mm, reproj_px, n_views,
 flags (F_C world frame; empty cells where unknown, flags as 'predicted|lost' text).
-Wing CSV columns: frame, time_s, z1..z12 [mm], theta_deg, phi_deg, psi_deg.
+Wing CSV columns: frame, time_s, z1_mm..z12_mm, theta_deg, phi_deg, psi_deg (the columns and
+units of a synthetic dataset's truth_wing.csv).
 C3D: one point per marker, residual = reprojection error [px] (the format's -1
 marks a missing sample), camera mask = bits of the cameras used is not known
 per marker here, so it is 0; opens in any mocap tool.
@@ -54,7 +55,7 @@ def write_markers_csv(path, results: Sequence[FrameResult], layout: MarkerLayout
 
 
 def wing_columns(layout: MarkerLayout) -> list[str]:
-    return (["frame", "time_s"] + [f"z{i}" for i in range(1, layout.n_stations + 1)]
+    return (["frame", "time_s"] + [f"z{i}_mm" for i in range(1, layout.n_stations + 1)]
             + ["theta_deg", "phi_deg", "psi_deg"])
 
 

@@ -12,8 +12,9 @@ Folder layout:
     <out>/<camera>/<frame:06d>.png
     <out>/truth_markers.csv     frame, time_s, marker, x_mm, y_mm, z_mm (F_C, mid-exposure)
     <out>/truth_blobs.csv       frame, camera, marker, u_px, v_px, visible, peak_dn
-    <out>/truth_wing.csv        frame, time_s, z1_mm..z12_mm, theta_rad, phi_rad, psi_rad,
-                                r_x_mm, r_y_mm, r_z_mm (not for `wand`)
+    <out>/truth_wing.csv        frame, time_s, z1_mm..z12_mm, theta_deg, phi_deg, psi_deg,
+                                r_x_mm, r_y_mm, r_z_mm (not for `wand`; the columns and
+                                units of irtrack-track's wing CSV, plus F_B's origin)
 
 Time: frame k is exposed over time_s +- exposure_s / 2 with time_s = k / fps, so the
 truth is at mid-exposure. Moving LEDs are rendered at `n_substeps` instants evenly
@@ -309,7 +310,7 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
             min_cams.append(int(vis.sum(axis=0).min()))
             if scenario.kind == "wing":
                 z_mm, pose = scenario.wing_state(time_s)
-                theta, phi, psi = pose.euler_rad
+                theta, phi, psi = np.rad2deg(pose.euler_rad)
                 wing_rows.append([k, _fmt(time_s, 9), *(_fmt(v) for v in z_mm),
                                   _fmt(theta, 9), _fmt(phi, 9), _fmt(psi, 9),
                                   *(_fmt(v) for v in pose.r_BC_mm)])
@@ -328,7 +329,7 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
         n_st = scenario.layout.n_stations
         _write_csv(folder / "truth_wing.csv",
                    ["frame", "time_s", *(f"z{i}_mm" for i in range(1, n_st + 1)),
-                    "theta_rad", "phi_rad", "psi_rad", "r_x_mm", "r_y_mm", "r_z_mm"],
+                    "theta_deg", "phi_deg", "psi_deg", "r_x_mm", "r_y_mm", "r_z_mm"],
                    wing_rows)
         files.append("truth_wing.csv")
     peaks = np.concatenate(peaks) if peaks else np.zeros(0)

@@ -49,11 +49,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", type=Path, help="marker layout scene.toml (names the F_B markers)")
     p.add_argument("--out", type=Path, help="labeled markers CSV: frame, time_s, marker, x_mm,"
                    " y_mm, z_mm, reproj_px, n_views, flags")
-    p.add_argument("--wing", type=Path, help="wing CSV: frame, time_s, z1..z12 [mm],"
-                   " theta_deg, phi_deg, psi_deg")
+    p.add_argument("--wing", type=Path, help="wing CSV: frame, time_s, z1_mm..z12_mm,"
+                   " theta_deg, phi_deg, psi_deg (the columns of a dataset's truth_wing.csv)")
     p.add_argument("--c3d", type=Path, help="labeled trajectories as C3D")
     p.add_argument("--json", type=Path, help="summary JSON (frames, labeled_fraction,"
-                   " mean_reprojection_px, latency_ms_p50, latency_ms_p99, ...)")
+                   " mean_reprojection_px, latency_ms_p50, latency_ms_p99, ...; 'truth': the"
+                   " error against the dataset's truth_markers.csv / truth_wing.csv when the"
+                   " frames folder has them)")
     p.add_argument("--rrd", type=Path, help="Rerun recording of the run")
     p.add_argument("--detections-out", type=Path,
                    help="2-D detections CSV (frame, camera, u_px, v_px, ...); alone = detection"
@@ -187,6 +189,7 @@ def track(args) -> int:
     from irtrack.markers import MarkerLayout
     from irtrack.pipeline import Tracker, TrackerConfig
     from irtrack.rig import Rig
+    from irtrack.truth import truth_error
 
     inputs = [args.calibration, args.scene]
     check_outputs(args, inputs)
@@ -225,6 +228,7 @@ def track(args) -> int:
     doc = summary(results, layout, {"cameras": names, "fps": fps,
                                     "body_frame_fit": args.body_frame_fit,
                                     "unreadable_frames": [str(p) for p in source.unreadable]})
+    doc["truth"] = truth_error(args.frames, results, layout)
     with Outputs(inputs) as out:  # all or nothing
         if args.out:
             write_markers_csv(args.out, results, layout, out)
@@ -244,7 +248,18 @@ def track(args) -> int:
               f" {doc['labeled_fraction']:.4f}, mean reprojection"
               f" {doc['mean_reprojection_px'] or float('nan'):.3f} px, latency p50"
               f" {doc['latency_ms_p50']:.2f} ms p99 {doc['latency_ms_p99']:.2f} ms")
+        if doc["truth"]:
+            print(f"{PROG}: against the dataset's truth: {_truth_text(doc['truth'])}")
     return 0
+
+
+def _truth_text(t: dict) -> str:
+    def mm(key):
+        return "n/a" if t.get(key) is None else f"{t[key]:.4f} mm"
+
+    text = (f"3-D marker RMS {mm('marker_rms_mm')}, labeled correctly"
+            f" {t['labeled_correctly'] or 0:.4f}")
+    return text + (f", z RMS {mm('z_rms_mm')}" if "z_rms_mm" in t else "")
 
 
 def _renumber(result, frame: int):

@@ -54,10 +54,10 @@ def test_tracks_dataset_against_truth(dataset, tmp_path):
     tw = read_csv(dataset / "truth_wing.csv")
     mw = read_csv(wing)
     assert [r["frame"] for r in mw] == [r["frame"] for r in tw]
-    z_err = [float(m[f"z{i}"]) - float(t[f"z{i}_mm"]) for m, t in zip(mw, tw, strict=True)
+    z_err = [float(m[f"z{i}_mm"]) - float(t[f"z{i}_mm"]) for m, t in zip(mw, tw, strict=True)
              for i in range(1, 13)]
     assert np.sqrt(np.mean(np.square(z_err))) < 0.06
-    e_err = [float(m[f"{a}_deg"]) - np.rad2deg(float(t[f"{a}_rad"]))
+    e_err = [float(m[f"{a}_deg"]) - float(t[f"{a}_deg"])
              for m, t in zip(mw, tw, strict=True) for a in ("theta", "phi", "psi")]
     assert np.abs(e_err).max() < 0.01
     doc = json.loads(js.read_text())
@@ -148,6 +148,36 @@ def test_baseline_captured_from_unmorphed_frames(dataset, tmp_path):
     assert rc == 0
     truth = np.array([[float(r[f"z{i}_mm"]) for i in range(1, 13)]
                       for r in read_csv(dataset / "truth_wing.csv")])
-    got = np.array([[float(r[f"z{i}"]) for i in range(1, 13)] for r in read_csv(wing)])
+    got = np.array([[float(r[f"z{i}_mm"]) for i in range(1, 13)] for r in read_csv(wing)])
     assert np.abs(truth).max() > 1.0  # the wing does morph
     assert np.abs((truth - truth.mean(axis=0)) - got).max() < 0.1
+
+
+def test_json_reports_the_error_against_the_datasets_truth(dataset, tmp_path):
+    """With the dataset's truth files the JSON's `truth` holds the errors, the same as the
+    CSVs give (measured 3-D RMS 0.024 mm, z RMS 0.023 mm; gates 0.06 mm, agreement with the
+    CSV's 6-decimal figures to 1e-5 mm); the wing CSV has truth_wing.csv's columns and units
+    (its first 17); a folder without truth files reports truth null."""
+    wing, js = tmp_path / "w.csv", tmp_path / "s.json"
+    rc, out = track(dataset, tmp_path, "--wing", str(wing), "--json", str(js))
+    assert rc == 0
+    truth = json.loads(js.read_text())["truth"]
+    rows = read_csv(out)
+    true = {(int(r["frame"]), r["marker"]): [float(r[k]) for k in ("x_mm", "y_mm", "z_mm")]
+            for r in read_csv(dataset / "truth_markers.csv")}
+    err = [np.linalg.norm(np.array([float(r[k]) for k in ("x_mm", "y_mm", "z_mm")])
+                          - true[(int(r["frame"]), r["marker"])]) for r in rows]
+    assert truth["marker_rms_mm"] == pytest.approx(np.sqrt(np.mean(np.square(err))), abs=1e-5)
+    assert truth["marker_rms_mm"] < 0.06 and truth["z_rms_mm"] < 0.06
+    assert truth["euler_max_abs_deg"] < 0.01
+    assert truth["labeled"] == truth["labeled_correctly"] == 1.0
+    assert truth["marker_frames"] == 6 * 27
+    with open(wing) as f, open(dataset / "truth_wing.csv") as g:
+        wing_header, truth_header = f.readline().strip(), g.readline().strip()
+    assert truth_header.startswith(wing_header + ",") and wing_header.count(",") == 16
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for cam in ("cam0", "cam1", "cam2", "cam3", "cam4"):
+        (bare / cam).symlink_to(dataset / cam, target_is_directory=True)
+    rc, _ = track(dataset, tmp_path / "b", "--json", str(tmp_path / "bare.json"), frames=bare)
+    assert rc == 0 and json.loads((tmp_path / "bare.json").read_text())["truth"] is None

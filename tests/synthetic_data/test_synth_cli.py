@@ -64,7 +64,7 @@ def test_dataset_folder_layout_and_metadata(morph):
     assert meta["figures"]["min_cameras_per_marker"] >= 3
     wing = _rows(morph / "truth_wing.csv")
     assert len(wing) == 3 and {f"z{i}_mm" for i in range(1, 13)} <= set(wing[0])
-    assert {"theta_rad", "phi_rad", "psi_rad", "r_x_mm", "r_y_mm", "r_z_mm"} <= set(wing[0])
+    assert {"theta_deg", "phi_deg", "psi_deg", "r_x_mm", "r_y_mm", "r_z_mm"} <= set(wing[0])
 
 
 def test_truth_blobs_are_the_calibration_projection_of_truth_markers(morph):
