@@ -18,7 +18,7 @@ import numpy as np
 
 from controller import improvement_percent
 from irtrack.closedloop.factories import CONTROLLER_LABELS
-from irtrack.closedloop.over_seeds import METRICS, aggregate
+from irtrack.closedloop.over_seeds import METRICS, MIN_RUNS_FOR_CI, aggregate
 from irtrack.closedloop.tables import PAPER_TABLE_I, PAPER_TABLE_II, format_tables
 
 IDENTIFICATION_WINDOWS_S = ((1.5, 3.0), (3.0, 5.0), (5.0, 10.0), (10.0, 15.0), (15.0, 20.0))
@@ -38,7 +38,9 @@ def single_run(scenario, fig, result, vision, ff, wall_s: float, ident) -> dict:
                disturbance_s=[scenario.disturbance_on_s,
                               min(scenario.disturbance_off_s, scenario.total_s)]
                if scenario.disturbed else None,
-               wall_s=wall_s, identification=ident.as_dict(), faults=list(scenario.faults))
+               wall_s=wall_s, identification=ident.as_dict(), faults=list(scenario.faults),
+               dark_camera={"camera": scenario.dark_camera, "from_s": scenario.dark_at_s}
+               if scenario.dark_camera else None)
     if vision is not None:
         out.update(asdict(vision))
     if ff is not None:
@@ -84,8 +86,12 @@ def print_single(scenario, doc: dict) -> None:
     print(f"identified through the {ident['sensor']} sensor: static gain "
           f"{gain[0]:.4f} / {gain[1]:.4f} mm/deg, backlash "
           f"{ident['backlash_deg'][0]:.2f} / {ident['backlash_deg'][1]:.2f} deg")
-    if doc.get("faults"):
-        print(f"faults: {', '.join(doc['faults'])}; {doc['held_samples']} samples held")
+    faults = list(doc.get("faults") or ())
+    if doc.get("dark_camera"):
+        dark = doc["dark_camera"]
+        faults.append(f"{dark['camera']} dark from {dark['from_s']:g} s (--dark-camera)")
+    if faults:
+        print(f"faults: {', '.join(faults)}; {doc['held_samples']} samples held")
     if "latency_ms_p50" in doc:
         _print_vision(doc)
     for event in doc.get("camera_events", ()):
@@ -120,14 +126,24 @@ def _print_vision(v: dict) -> None:
 def print_over_seeds(base, doc: dict) -> None:
     print(CONTROLLER_LABELS[base.controller])
     print(f"omega {base.omega_rad_s:g} rad/s, A {base.amplitude_mm:g} mm, sensor {base.sensor},"
-          f" seeds {doc['seeds'][0]}..{doc['seeds'][-1]} ({doc['n_seeds']} runs)")
+          f" {seeds_text(doc['seeds'])}")
     print(f"  {'seed':>6} {'W_b mm':>8} {'L_b mm':>8} {'RMS mm':>8}")
     for r in doc["runs"]:
         print(f"  {r['seed']:>6} {r['W_b_mm']:8.3f} {r['L_b_mm']:8.3f} {r['rms_mm']:8.3f}")
     names = list(METRICS) + (["rms_improvement_pct"] if "rms_improvement_pct" in doc else [])
     for name in names:
         lo, hi = doc[f"{name}_ci95"]
-        print(f"  {name:<20} mean {doc[name]:8.3f}   95 % interval [{lo:.3f}, {hi:.3f}]")
+        interval = (f"95 % interval [{lo:.3f}, {hi:.3f}]" if math.isfinite(lo) else
+                    f"no 95 % interval from {doc[f'{name}_n']} runs (needs"
+                    f" {MIN_RUNS_FOR_CI})")
+        print(f"  {name:<20} mean {doc[name]:8.3f}   {interval}")
+
+
+def seeds_text(seeds) -> str:
+    """The seeds as the JSON names them: 'seeds 0-9 (n_seeds 10)', 'seed 3 (n_seeds 1)'."""
+    seeds = list(seeds)
+    span = f"{seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else f"{seeds[0]}"
+    return f"seed{'s' if len(seeds) > 1 else ''} {span} (n_seeds {len(seeds)})"
 
 
 def table_doc(cells, rows, controllers, params, base, seeds, idents) -> dict:
@@ -156,8 +172,7 @@ def table_doc(cells, rows, controllers, params, base, seeds, idents) -> dict:
 
 def print_table(cells, controllers, n_runs: int, wall_s: float, base, seeds) -> None:
     print(format_tables(cells, controllers))
-    print(f"\n{n_runs} runs in {wall_s:.0f} s (sensor {base.sensor}, seeds {seeds[0]}.."
-          f"{seeds[-1]})")
+    print(f"\n{n_runs} runs in {wall_s:.0f} s (sensor {base.sensor}, {seeds_text(seeds)})")
 
 
 def identification_doc(res, sensor: str) -> dict:

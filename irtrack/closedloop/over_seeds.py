@@ -3,7 +3,8 @@
 ``aggregate(rows)`` takes one CaseFigures dict per run (grid.run_grid) and gives one dict per
 cell (controller, omega, disturbed), in the order the cells first appear: for each metric M
 of ``METRICS``, ``M`` (the mean over seeds), ``M_std`` (sample standard deviation) and
-``M_ci95`` ([low, high], Student's t interval of the mean), plus ``n_seeds`` and ``seeds``;
+``M_ci95`` ([low, high], Student's t interval of the mean; NaN from fewer than
+``MIN_RUNS_FOR_CI`` runs, where it says nothing useful), plus ``n_seeds`` and ``seeds``;
 the metrics are the tracking figures and the command activity (cases.CaseFigures).
 Cells of a controller other than FF also give ``rms_improvement_pct`` and its
 ``rms_improvement_pct_ci95``: the improvement over FF of the same seed and cell (paired),
@@ -21,11 +22,12 @@ from scipy import stats
 from controller import improvement_percent
 
 METRICS = ("W_b_mm", "L_b_mm", "rms_mm", "du_rms_deg", "at_limit_pct", "du_rms_run_deg")
+MIN_RUNS_FOR_CI = 3  # from 2 runs the t interval is +-12.7 standard errors: not reported
 
 
 def mean_ci95(values) -> tuple[float, float, list[float]]:
     """(mean, sample std, [low, high] 95 % t interval) of the finite values; NaN when there
-    are none (and std / interval NaN for a single value)."""
+    are none (std NaN for a single value, the interval NaN below MIN_RUNS_FOR_CI values)."""
     v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
     if v.size == 0:
         return math.nan, math.nan, [math.nan, math.nan]
@@ -33,6 +35,8 @@ def mean_ci95(values) -> tuple[float, float, list[float]]:
     if v.size == 1:
         return mean, math.nan, [math.nan, math.nan]
     std = float(v.std(ddof=1))
+    if v.size < MIN_RUNS_FOR_CI:
+        return mean, std, [math.nan, math.nan]
     half = float(stats.t.ppf(0.975, v.size - 1)) * std / math.sqrt(v.size)
     return mean, std, [mean - half, mean + half]
 

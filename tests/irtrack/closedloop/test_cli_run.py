@@ -86,16 +86,17 @@ def test_an_option_that_cannot_apply_is_refused_in_one_line(argv, word, capsys):
 
 def test_table_honours_omega_controller_and_seeds(tmp_path):
     """--table --omega 9 --controller imndi --seeds 2: FF and IM-NDI at omega 9 only, two
-    seeds per cell, with intervals and the paired improvement."""
+    seeds per cell, the paired improvement, and no 95 % interval (null) from two runs."""
     out = tmp_path / "t.json"
     assert main(["--table", "--sensor", "model", "--omega", "9", "--controller", "imndi",
                  "--seeds", "2", "--duration-s", "8", "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     cells = doc["grid"]
     assert {(c["controller"], c["omega"]) for c in cells} == {("ff", 9.0), ("imndi", 9.0)}
-    assert all(c["n_seeds"] == 2 and len(c["rms_mm_ci95"]) == 2 for c in cells)
+    assert all(c["n_seeds"] == 2 and c["rms_mm_ci95"] == [None, None] for c in cells)
     imndi = [c for c in cells if c["controller"] == "imndi"]
-    assert all(c["rms_improvement_pct_ci95"][0] <= c["rms_improvement_pct"] for c in imndi)
+    assert all(c["rms_improvement_pct"] > 0 and c["rms_improvement_pct_ci95"] == [None, None]
+               for c in imndi)
     assert doc["identification"]["sensor"] == "model"
     assert len(doc["runs"]) == 8
 
@@ -123,3 +124,30 @@ def test_host_priority_normal_takes_effect_and_changes_no_figure(tmp_path):
     assert docs["normal"]["latency_priority"].startswith("normal")
     for key in ("rms_mm", "W_b_mm", "L_b_mm"):
         assert docs["normal"][key] == docs["realtime"][key]
+
+
+def test_dark_camera_shows_in_the_summary_and_the_json_as_a_fault(tmp_path, capsys):
+    """--dark-camera cam0@2: the summary's faults line names it as --fault's are named, with
+    the samples held, and the JSON carries it as dark_camera."""
+    out = tmp_path / "d.json"
+    assert main([*SHORT, "paper", "--calibration", "true", "--dark-camera", "cam0@2",
+                 "--json", str(out)]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("faults:")]
+    assert lines == [f"faults: cam0 dark from 2 s (--dark-camera);"
+                     f" {json.loads(out.read_text())['held_samples']} samples held"]
+    assert json.loads(out.read_text())["dark_camera"] == {"camera": "cam0", "from_s": 2.0}
+
+
+def test_seeds_are_named_as_the_json_names_them_and_two_runs_give_no_interval(tmp_path,
+                                                                             capsys):
+    """--seeds 2 (model sensor): the console says 'seeds 0-1 (n_seeds 2)' as the JSON's seeds
+    and n_seeds do, and prints no 95 % interval from 2 runs (the JSON's are null)."""
+    out = tmp_path / "s.json"
+    assert main(["--sensor", "model", "--seeds", "2", "--duration-s", "9", "--json",
+                 str(out)]) == 0
+    text = capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    assert doc["seeds"] == [0, 1] and doc["n_seeds"] == 2
+    assert "seeds 0-1 (n_seeds 2)" in text
+    assert "95 % interval [" not in text and "no 95 % interval from 2 runs (needs 3)" in text
+    assert doc["rms_mm_ci95"] == [None, None]

@@ -45,16 +45,16 @@ def _row(controller: str, seed: int, du: float, at: float) -> dict:
 
 
 def test_command_activity_reaches_the_cells_and_the_tables():
-    rows = [_row("ff", s, 0.63, 0.0) for s in (0, 1)] + [_row("imndi", s, 1.0 + s, 2.5)
-                                                        for s in (0, 1)]
+    rows = [_row("ff", s, 0.63, 0.0) for s in (0, 1, 2)] + [_row("imndi", s, 1.0 + s, 2.5)
+                                                           for s in (0, 1, 2)]
     for name in ("du_rms_deg", "at_limit_pct", "du_rms_run_deg"):
         assert name in METRICS
     cells = {c["controller"]: c for c in aggregate(rows)}
-    assert cells["imndi"]["du_rms_deg"] == pytest.approx(1.5)
+    assert cells["imndi"]["du_rms_deg"] == pytest.approx(2.0)
     assert cells["imndi"]["du_rms_run_deg_ci95"][1] > 3.0
     text = format_tables(list(cells.values()), ("ff", "imndi"))
     lines = {line.split("  ")[0]: line for line in text.splitlines()}
-    assert "1.50 +-" in lines["du RMS imndi (deg)"]
+    assert "2.00 +-" in lines["du RMS imndi (deg)"]
     assert "2.5 +-0.0" in lines["at limit imndi (%)"]
     assert "0.63" in lines["du RMS ff (deg)"] and "du run ff (deg)" in lines
     assert all(len(k) <= 26 for k in lines if k.startswith(("du ", "at limit")))
