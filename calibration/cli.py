@@ -132,11 +132,14 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("-o", "--output", default="calibration.toml", help="calibration TOML"
                      " (anipose layout); an existing file is kept as <name>.bak")
     out.add_argument("--json", metavar="FILE", help="summary JSON")
-    out.add_argument("--demo-frames", type=int, default=2000)
-    out.add_argument("--demo-cameras", type=int, default=5)
+    out.add_argument("--demo-frames", type=int, default=2000,
+                     help="--demo: wand frames simulated (default 2000)")
+    out.add_argument("--demo-cameras", type=int, default=5,
+                     help="--demo: cameras of the simulated rig (default 5)")
     out.add_argument("--demo-noise-px", type=float, default=0.03,
                      help="centroid noise, RMS of the 2-D error [px] (default 0.03)")
-    out.add_argument("--seed", type=int, default=0)
+    out.add_argument("--seed", type=int, default=0,
+                     help="--demo: seed of the simulated wand motion and noise (default 0)")
     out.add_argument("--no-progress", action="store_true", help="no progress bar")
     out.add_argument("-q", "--quiet", action="store_true", help="no table")
     return p

@@ -52,15 +52,15 @@ def _noise(text: str) -> float:
 
 
 def _resolution(text: str) -> tuple[int, int]:
-    parts = text.lower().replace(",", "x").split("x")
+    """'WIDTHxHEIGHT' -> (width, height) [px]; a single number is refused (which side?)."""
+    parts = text.lower().split("x")
     try:
-        w, h = (int(parts[0]), int(parts[0])) if len(parts) == 1 else (int(parts[0]),
-                                                                        int(parts[1]))
+        if len(parts) != 2:
+            raise ValueError
+        w, h = int(parts[0]), int(parts[1])
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"{text!r} is not WIDTHxHEIGHT; use e.g. 2048x2048") from None
-    if len(parts) > 2:
-        raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT; use e.g. 2048x2048")
+            f"{text!r} is not WIDTHxHEIGHT; give both sides, e.g. 2048x2048") from None
     if max(w, h) > MAX_SIDE_PX:
         raise argparse.ArgumentTypeError(f"{text!r}: at most {MAX_SIDE_PX} px a side, e.g."
                                          " 2048x2048")
@@ -92,37 +92,41 @@ def _offsets(text: str) -> tuple[float, ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="irtrack-synth", description=__doc__.split("\n\n")[0],
-                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="dataset folder to write")
+    p = _Parser(prog="irtrack-synth", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                   help=f"dataset folder to write (default {DEFAULT_OUT})")
     p.add_argument("--frames", type=_bounded_int("frames", MAX_FRAMES), default=10,
-                   help=f"number of frames (1 to {MAX_FRAMES})")
-    p.add_argument("--fps", type=float, default=250.0, help="frame rate [Hz]")
-    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
+                   help=f"number of frames, 1 to {MAX_FRAMES} (default 10; a 5-camera 2048 x"
+                   " 2048 frame set takes about 10 MB on disk)")
+    p.add_argument("--fps", type=float, default=250.0, help="frame rate [Hz] (default 250)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="random seed; same seed, same bytes (default 0)")
     p.add_argument("--scenario", default="morph",
-                   help=f"what the cameras see: {' | '.join(MOTION_SCENARIOS)}")
+                   help=f"what the cameras see: {' | '.join(MOTION_SCENARIOS)} (default morph)")
     p.add_argument("--cameras", type=_bounded_int("cameras", MAX_CAMERAS), default=5,
-                   help=f"number of cameras (2 to {MAX_CAMERAS})")
-    p.add_argument("--resolution", type=_resolution, default=(2048, 2048),
-                   help="sensor size WIDTHxHEIGHT [px]")
+                   help=f"number of cameras, 2 to {MAX_CAMERAS} (default 5)")
+    p.add_argument("--resolution", type=_resolution, default=(2048, 2048), metavar="WxH",
+                   help="sensor size WIDTHxHEIGHT [px] (default 2048x2048)")
     p.add_argument("--noise", type=_noise, default=1.0,
-                   help="noise scale: 0 = noise-free, 1 = default sensor, or"
-                        f" {'/'.join(NOISE_LEVELS)}")
+                   help="noise scale: 0 = noise-free, 1 = the sensor model's noise, or"
+                        f" {'/'.join(NOISE_LEVELS)} (default 1)")
     p.add_argument("--ghosts", type=float, nargs="?", const=DEFAULT_GHOST_RATIO, default=0.0,
                    metavar="RATIO",
                    help="lens ghosts with this fraction of each LED's flux"
-                        f" (--ghosts alone: {DEFAULT_GHOST_RATIO})")
+                        f" (--ghosts alone: {DEFAULT_GHOST_RATIO}; default none)")
     p.add_argument("--exposure-ms", type=float, default=None,
                    help=f"exposure time [ms] (default {SensorModel().exposure_s * 1e3:g})")
     p.add_argument("--intensity", type=float, default=None,
                    help=f"LED power fraction (default {SensorModel().led_intensity:g})")
     p.add_argument("--sensor", type=Path, default=None,
-                   help="TOML file of SensorModel keys overriding the default sensor")
+                   help="TOML file of SensorModel keys overriding the built-in sensor model")
     p.add_argument("--wand-offsets", type=_offsets, default=(0.0, 166.0, 500.0),
-                   metavar="MM,MM,MM", help="wand LED offsets along the bar [mm]")
+                   metavar="MM,MM,MM", help="wand LED offsets along the bar [mm] (default"
+                   " 0,166,500)")
     p.add_argument("--ground-frames", type=_bounded_int("ground frames", MAX_FRAMES),
                    default=0, metavar="N",
-                   help="wand scenario: N more frames showing only the ground square")
+                   help="wand scenario: N more frames showing only the ground square"
+                   " (default 0)")
     p.add_argument("--force", action="store_true",
                    help="replace an existing dataset in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")

@@ -173,9 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="imndi-paper, model sensor: eq. (21) as printed (explicit, default; "
                    "unstable for kd > 1 with an exact model) or de taken at t+1 (implicit)")
     p.add_argument("--cache-dir", type=Path, metavar="DIR",
-                   help="<cache>: where irtrack's own calibrations and the default recordings"
-                   " are kept (default: $IRTRACK_CACHE, else the user's cache folder,"
-                   " ~/.cache/irtrack)")
+                   help="<cache>: where irtrack's own calibrations and the bare --rrd's"
+                   " recordings are kept (default: $IRTRACK_CACHE, else the user's cache"
+                   " folder, ~/.cache/irtrack)")
     run_natnet.add_arguments(p)
     return p
 

@@ -133,6 +133,8 @@ def test_refuses_to_overwrite_unless_forced(morph, tmp_path, capsys):
         (["--frames", "-3"], ["--frames -3", ">= 1"]),
         (["--frames", "0"], ["--frames 0"]),
         (["--resolution", "big"], ["WIDTHxHEIGHT"]),
+        (["--resolution", "100"], ["'100' is not WIDTHxHEIGHT", "give both sides"]),
+        (["--resolution", "100x100x3"], ["WIDTHxHEIGHT"]),
         (["--noise", "-1"], ["noise scale must be >= 0"]),
         (["--fps", "0"], ["--fps 0"]),
         (["--seed", "-1"], ["--seed -1"]),
