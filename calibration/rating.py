@@ -1,6 +1,6 @@
 """The plain rating of a calibration and what to do about it.
 
-The rating is the worst of four grades, so that "excellent" cannot be printed
+The rating is the worst of five grades, so that "excellent" cannot be printed
 while any of them is worse:
 - the mean reprojection error [px] and the mean 3-D wand error [mm] (absolute);
 - the residual against the noise floor, per camera: RMS / (noise floor x
@@ -9,6 +9,10 @@ while any of them is worse:
 - structure: a camera whose residuals vary with image position or radius
   (p < STRUCTURE_P and an amplitude above STRUCTURE_OF_NOISE x its noise) is at
   best "good";
+- coverage: a camera whose sightings leave a quadrant of its image nearly empty
+  (< MIN_QUADRANT of them), stop short of the corners (< MIN_REACH of the half
+  diagonal) or number fewer than MIN_SIGHTINGS is at best "good": its lens model is
+  extrapolated where it was not measured (the advice says where to add sightings);
 - a wand whose middle LED is measured away from where --wand puts it is at best
   "fair".
 Advice names the camera and the fix: a parameter to free (when the tests say the
@@ -84,7 +88,7 @@ def camera_advice(name: str, analysis: CameraResiduals, decisions: dict[tuple, D
                       f" ({analysis.noise_px:.3g} px) leaves; check the frame"
                       " synchronisation, the wand (--wand) and the outlier threshold")
     q = np.asarray(analysis.quadrants)
-    if analysis.n and q.min() < MIN_QUADRANT:
+    if analysis.n and q.size and q.min() < MIN_QUADRANT:
         worst = QUADRANTS[int(np.argmin(q))]
         advice.append(f"camera {name}: more sightings near the image corners (the {worst}"
                       f" quadrant holds {100 * q.min():.0f} % of its sightings)")
@@ -96,6 +100,13 @@ def camera_advice(name: str, analysis: CameraResiduals, decisions: dict[tuple, D
         advice.append(f"camera {name} has only {analysis.n} inlier sightings; record more"
                       " where it sees the wand (or the target)")
     return advice, radial or position
+
+
+def poorly_covered(analysis: CameraResiduals) -> bool:
+    """A camera whose sightings miss part of its image or are too few (module docstring)."""
+    q = np.asarray(analysis.quadrants)
+    return bool(analysis.n < MIN_SIGHTINGS or (q.size and q.min() < MIN_QUADRANT)
+                or analysis.max_radius < MIN_REACH)
 
 
 def rate(mean_px: float, wand_error_mm: float | None, analyses: list[CameraResiduals],
@@ -115,6 +126,10 @@ def rate(mean_px: float, wand_error_mm: float | None, analyses: list[CameraResid
     if any(structure):
         grades.append(2)
         basis.append(f"structured residuals in {sum(structure)} camera(s)")
+    uncovered = sum(poorly_covered(a) for a in analyses)
+    if uncovered:
+        grades.append(2)
+        basis.append(f"sightings missing from part of the image in {uncovered} camera(s)")
     if not wand_ok:
         grades.append(3)
         basis.append("the wand disagrees with --wand")

@@ -24,7 +24,9 @@ def test_wand_calibration_recovers_the_default_rig():
 
     Measured: centres 0.016 mm, rotations 0.003 deg, focal 0.002 %, mean 3-D wand
     error 0.012 mm, reprojection RMS 0.027 px vs 0.03 injected. Tolerances are the
-    issue's (1 mm, 0.02 deg, 0.2 %, 0.1 mm, RMS within 20 %)."""
+    issue's (1 mm, 0.02 deg, 0.2 %, 0.1 mm, RMS within 20 %). The demo's wand stays in part
+    of each view (reach 30-57 % of the half diagonal, an empty quadrant in two cameras), so
+    the rating is "good", not "excellent", and says why."""
     demo = make_demo(n_frames=600, seed=3)
     result = calibrate(demo.sightings, demo.initial_cameras,
                        CalibrationOptions(fit_principal_point=True, fit_k2=True))
@@ -37,7 +39,8 @@ def test_wand_calibration_recovers_the_default_rig():
     assert abs(summary["reprojection_rms_px"] / 0.03 - 1.0) < 0.2
     assert summary["outliers_rejected"] == 0
     assert abs(summary["wand_length_mean_mm"] - 500.0) < 0.05
-    assert summary["rating"] == "excellent"
+    assert summary["rating"] == "good"
+    assert "sightings missing from part of the image in 5 camera(s)" in summary["rating_basis"]
 
 
 def test_startup_uses_each_cameras_own_intrinsics():
