@@ -1,12 +1,15 @@
 """The README's figures, made by one command (`make figures`), so that none is copied by hand.
 
-Runs each step (a command that writes JSON into runs/figures/), then rewrites the README's
-block between the FIGURES markers with Markdown tables read from those JSON files, naming
-the command, the seeds and the commit that made them.
+Runs each step (a command that writes JSON or its printed output into runs/figures/), then
+rewrites the sections of the README's block between the FIGURES markers (and the speed
+section of docs/benchmarks.md) with Markdown read from those files, naming the command, the
+seeds and the commit that made them. Each section is marked `<!-- figures: NAME -->`; a
+section whose step has no output in runs/figures/ keeps its text (and the commit it names),
+so that one step can be made again alone.
 
-    python scripts/figures.py                 run every step, then write the README block
-    python scripts/figures.py --only loop     run some steps again (the others are reused)
-    python scripts/figures.py --reuse         only rewrite the README from existing JSON
+    python scripts/figures.py                 run every step, then write every section
+    python scripts/figures.py --only loop     run some steps again; rewrite their sections
+    python scripts/figures.py --reuse         only rewrite the sections from existing outputs
 """
 
 from __future__ import annotations
@@ -22,8 +25,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "runs" / "figures"
 README = ROOT / "README.md"
+BENCHMARKS_DOC = ROOT / "docs" / "benchmarks.md"
 BEGIN = "<!-- FIGURES BEGIN: written by `make figures` (scripts/figures.py); do not edit -->"
 END = "<!-- FIGURES END -->"
+SECTION = "<!-- figures: {} -->"
 BIN = Path(sys.executable).parent
 TABLE_SEEDS, VISION_SEEDS, ACCURACY_SEEDS = 10, 3, 3
 
@@ -33,7 +38,7 @@ def _steps() -> dict[str, list[str]]:
     loop = _load("loop")
     own = (loop or {}).get("calibration", {}).get("path") if loop else None
     return {
-        "loop": [run, "--duration-s", "12", "--json", str(OUT / "loop.json")],
+        "loop": [run, *MAIN_JOB_ARGS, str(OUT / "loop.json")],
         "table_model": [run, "--table", "--sensor", "model", "--seeds", str(TABLE_SEEDS),
                         "--json", str(OUT / "table_model.json")],
         "table_vision": [run, "--table", "--sensor", "vision", "--controller", "imndi",
@@ -51,12 +56,15 @@ def _steps() -> dict[str, list[str]]:
 # benchmarks whose printed figures (medians, ratios against a baseline in the same run) the
 # README shows as printed
 BENCHMARKS = ("track", "render", "detect", "controller", "loop", "calibrate", "sweep")
+# `make run` (irtrack-run without arguments: the built-in scenario, recorded under
+# <cache>/runs/) with its JSON: the bare --rrd keeps the recording the plain command makes
+MAIN_JOB_ARGS = ("--rrd", "--json")
 JSON_BENCHMARKS = ("track",)  # also write their figures as JSON, read by the tables here
 
 
-def latency_md(bench: dict | None, loop: dict | None) -> list[str]:
+def latency_md(bench: dict | None) -> list[str]:
     """The host-latency goals (tracking and acquisition against aniposelib's triangulation of
-    the same 2-D points in the same run; the loop's own P99 / P50) from their JSON."""
+    the same 2-D points in the same run) from bench_track's JSON."""
     if not bench or "aniposelib_triangulate_p50_ms" not in bench:
         return ["(host latency: not measured yet)"]
     a = bench["aniposelib_triangulate_p50_ms"]
@@ -71,11 +79,6 @@ def latency_md(bench: dict | None, loop: dict | None) -> list[str]:
              f" points in the same run, {a:.3f} ms P50):", "",
              "| what | ms | x aniposelib | goal |", "|---|---|---|---|"]
     lines += [f"| {what} | {ms:.3f} | {ms / a:.2f} | {goal} |" for what, ms, goal in rows]
-    if loop and "latency_ms_p50" in loop:
-        p50, p99 = loop["latency_ms_p50"], loop["latency_ms_p99"]
-        lines.append(f"| closed loop (`irtrack-run --duration-s 12`; the timed span's"
-                     f" scheduling: {loop.get('latency_priority', 'normal')}), P50 / P99 |"
-                     f" {p50:.3f} / {p99:.3f} | P99 / P50 = {p99 / p50:.2f} | <= 2 |")
     cells = bench.get("scaling", [])
     markers = sorted({c["markers"] for c in cells})
     if cells:
@@ -92,8 +95,8 @@ def latency_md(bench: dict | None, loop: dict | None) -> list[str]:
 
 
 def speed_md() -> list[str]:
-    lines = ["Speed, each benchmark's own output (medians; ratios against a baseline measured in"
-             " the same run):", ""]
+    lines = ["Each benchmark's own output (medians; ratios against a baseline measured in the"
+             " same run):", ""]
     for name in BENCHMARKS:
         path = OUT / f"bench_{name}.txt"
         if path.is_file():
@@ -151,18 +154,21 @@ def loop_md(doc: dict | None) -> list[str]:
     if not doc:
         return ["(closed loop: not measured yet)"]
     cal = doc.get("calibration") or {}
+    p50, p99 = doc.get("latency_ms_p50", float("nan")), doc.get("latency_ms_p99", float("nan"))
     rows = [("RMS tracking error [mm]", f"{doc['rms_mm']:.3f}"),
             ("W_b / L_b [mm]", f"{doc['W_b_mm']:.3f} / {doc['L_b_mm']:.3f}"),
             ("vision z error vs truth, RMS [mm]", f"{doc.get('measurement_rms_error_mm', 0):.4f}"),
             ("calibration", f"{cal.get('source', 'n/a')}: mean wand error"
              f" {cal.get('mean_wand_error_mm', float('nan')):.4f} mm, reprojection"
              f" {cal.get('reprojection_mean_px', float('nan')):.3f} px"),
-            ("host latency images -> z, P50 / P99 [ms] (measured, not fed back)",
-             f"{doc.get('latency_ms_p50', float('nan')):.2f} /"
-             f" {doc.get('latency_ms_p99', float('nan')):.2f}"),
-            ("real-time factor", f"{doc.get('rtf', float('nan')):.2f}")]
-    lines = ["The main job (`irtrack-run --duration-s 12 --json`, seed 0: IM-NDI, omega 3"
-             " rad/s, disturbance in the middle third, vision in the loop):", "",
+            ("host latency images -> z, P50 / P99 [ms] (measured, not fed back; goal"
+             " P99 <= 2 x P50)", f"{p50:.2f} / {p99:.2f} (P99 / P50 = {p99 / p50:.2f}; "
+             f"{doc.get('latency_priority', 'normal')})"),
+            ("real-time factor (simulated s / wall s)", f"{doc.get('rtf', float('nan')):.2f}")]
+    lines = [f"The main job: `make run`, i.e. `irtrack-run` (seed 0: IM-NDI, omega 3 rad/s, A 4"
+             f" mm, {doc['duration_s']:g} s, the disturbance over the middle third, vision in the"
+             f" loop), as it prints them; read from its JSON, `irtrack-run"
+             f" {' '.join(MAIN_JOB_ARGS)} runs/figures/loop.json` (the same run):", "",
              "| figure | value |", "|---|---|"]
     return lines + [f"| {k} | {v} |" for k, v in rows]
 
@@ -199,29 +205,55 @@ def table_md(doc: dict | None, title: str) -> list[str]:
     return lines
 
 
-def render() -> str:
+def _stamp() -> str:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip() or "unknown"
-    parts = [BEGIN, "",
-             f"Made by `make figures` at commit {commit} on {time.strftime('%Y-%m-%d')}"
-             f" ({os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f} at the end).",
-             "", *accuracy_md(_load("accuracy")), "", *loop_md(_load("loop")), "",
-             *table_md(_load("table_model"), "Control, measurement-model sensor"), "",
-             *table_md(_load("table_vision"), "Control through the cameras"), "",
-             *latency_md(_load("bench_track"), _load("loop")), "", *speed_md(), END]
-    return "\n".join(parts)
+    return (f"_Made by `make figures` at commit {commit} on {time.strftime('%Y-%m-%d')}"
+            f" ({os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f})._")
 
 
-def write_readme(block: str) -> None:
-    text = README.read_text()
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        text = head + block + rest.split(END, 1)[1]
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    tmp = README.with_name(".README.md.tmp")
+def sections() -> dict[str, list[str] | None]:
+    """Each section's new Markdown, or None where its step has no output yet."""
+    def made(lines, *needed):
+        return [*lines, "", _stamp()] if all(_load(n) for n in needed) else None
+
+    speed = [name for name in BENCHMARKS if (OUT / f"bench_{name}.txt").is_file()]
+    return {
+        "accuracy": made(accuracy_md(_load("accuracy")), "accuracy"),
+        "loop": made(loop_md(_load("loop")), "loop"),
+        "table_model": made(table_md(_load("table_model"), "Control, measurement-model"
+                                     " sensor"), "table_model"),
+        "table_vision": made(table_md(_load("table_vision"), "Control through the cameras"),
+                             "table_vision"),
+        "latency": made(latency_md(_load("bench_track")), "bench_track"),
+        "speed": [*speed_md(), _stamp()] if len(speed) == len(BENCHMARKS) else None,
+    }
+
+
+def rewrite(text: str, new: dict[str, list[str] | None]) -> str:
+    """`text` with each of its marked sections between BEGIN and END replaced by its new
+    Markdown (kept where that is None); a section not in the text yet is added at the end."""
+    if BEGIN not in text or END not in text:
+        text = text.rstrip("\n") + f"\n\n{BEGIN}\n{END}\n"
+    head, rest = text.split(BEGIN, 1)
+    block, tail = rest.split(END, 1)
+    parts = block.split("<!-- figures: ")
+    old = {p.split(" -->", 1)[0]: p.split(" -->", 1)[1].strip("\n") for p in parts[1:]}
+    names = [n for n in old] + [n for n in new if n not in old and new[n] is not None]
+    out = [BEGIN, ""]
+    for name in names:
+        lines = new.get(name)
+        body = "\n".join(lines) if lines is not None else old[name]
+        out += [SECTION.format(name), "", body.strip("\n"), ""]
+    return head + "\n".join(out) + END + tail
+
+
+def write_doc(path: Path, new: dict[str, list[str] | None]) -> None:
+    """Rewrite the figures sections of `path` (atomically: a temporary file, then rename)."""
+    text = rewrite(path.read_text(), new)
+    tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
-    os.replace(tmp, README)
+    os.replace(tmp, path)
 
 
 def main(argv=None) -> int:
@@ -248,15 +280,13 @@ def main(argv=None) -> int:
                 print(f"figures: step {name} failed", file=sys.stderr)
                 return 1
             print(f"figures: {name} took {time.perf_counter() - t0:.0f} s", flush=True)
-    missing = [name for name in _steps() if not (OUT / f"{name}.json").is_file()
-               and not (OUT / f"{name}.txt").is_file()]
-    if missing:  # the block would lose figures that the README has now
-        print(f"figures: no output yet of {', '.join(missing)} in {OUT}: run"
-              f" `python scripts/figures.py --only {' '.join(missing)}` first; the README is"
-              " unchanged", file=sys.stderr)
-        return 2
-    write_readme(render())
-    print(f"figures: wrote the figures block of {README}")
+    new = sections()
+    speed = {"speed": new.pop("speed")}
+    write_doc(README, new)
+    write_doc(BENCHMARKS_DOC, speed)
+    kept = [name for name, lines in {**new, **speed}.items() if lines is None]
+    print(f"figures: rewrote the figures sections of {README} and {BENCHMARKS_DOC}"
+          + (f"; kept {', '.join(kept)} as they were (no output in {OUT})" if kept else ""))
     return 0
 
 

@@ -2,21 +2,11 @@
 once (walks the parsers of pyproject's [project.scripts])."""
 
 import argparse
-import importlib
 import re
-import tomllib
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
-
-
-def parser_of(script: str) -> argparse.ArgumentParser:
-    """The argparse parser of a console script: build_parser() of its module."""
-    module = importlib.import_module(SCRIPTS[script].split(":")[0])
-    return module.build_parser()
+from ._console_scripts import SCRIPTS, parser_of
 
 
 def help_lines(parser: argparse.ArgumentParser):
