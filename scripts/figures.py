@@ -166,7 +166,7 @@ def loop_md(doc: dict | None) -> list[str]:
              f"{doc.get('latency_priority', 'normal')})"),
             ("real-time factor (simulated s / wall s)", f"{doc.get('rtf', float('nan')):.2f}")]
     lines = [f"The main job: `make run`, i.e. `irtrack-run` (seed 0: IM-NDI, omega 3 rad/s, A 4"
-             f" mm, {doc['duration_s']:g} s, the disturbance over the middle third, vision in the"
+             f" mm, {doc['duration_s']:.1f} s, the disturbance over the middle third, vision in the"
              f" loop), as it prints them; read from its JSON, `irtrack-run"
              f" {' '.join(MAIN_JOB_ARGS)} runs/figures/loop.json` (the same run):", "",
              "| figure | value |", "|---|---|"]
@@ -205,17 +205,23 @@ def table_md(doc: dict | None, title: str) -> list[str]:
     return lines
 
 
-def _stamp() -> str:
+def _now() -> str:
+    """The commit, date and machine load now (written beside a step's output when it ends)."""
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                             capture_output=True, text=True).stdout.strip() or "unknown"
-    return (f"_Made by `make figures` at commit {commit} on {time.strftime('%Y-%m-%d')}"
+    return (f"_Made by scripts/figures.py at commit {commit} on {time.strftime('%Y-%m-%d')}"
             f" ({os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f})._")
+
+
+def _stamp(step: str) -> str:
+    path = OUT / f"{step}.made"
+    return path.read_text().strip() if path.is_file() else _now()
 
 
 def sections() -> dict[str, list[str] | None]:
     """Each section's new Markdown, or None where its step has no output yet."""
-    def made(lines, *needed):
-        return [*lines, "", _stamp()] if all(_load(n) for n in needed) else None
+    def made(lines, step):
+        return [*lines, "", _stamp(step)] if _load(step) else None
 
     speed = [name for name in BENCHMARKS if (OUT / f"bench_{name}.txt").is_file()]
     return {
@@ -226,7 +232,8 @@ def sections() -> dict[str, list[str] | None]:
         "table_vision": made(table_md(_load("table_vision"), "Control through the cameras"),
                              "table_vision"),
         "latency": made(latency_md(_load("bench_track")), "bench_track"),
-        "speed": [*speed_md(), _stamp()] if len(speed) == len(BENCHMARKS) else None,
+        "speed": ([*speed_md(), _stamp(f"bench_{BENCHMARKS[-1]}")]
+                  if len(speed) == len(BENCHMARKS) else None),
     }
 
 
@@ -245,7 +252,7 @@ def rewrite(text: str, new: dict[str, list[str] | None]) -> str:
         lines = new.get(name)
         body = "\n".join(lines) if lines is not None else old[name]
         out += [SECTION.format(name), "", body.strip("\n"), ""]
-    return head + "\n".join(out) + END + tail
+    return head + "\n".join([*out, ""]) + END + tail
 
 
 def write_doc(path: Path, new: dict[str, list[str] | None]) -> None:
@@ -279,6 +286,7 @@ def main(argv=None) -> int:
             if done.returncode:
                 print(f"figures: step {name} failed", file=sys.stderr)
                 return 1
+            (OUT / f"{name}.made").write_text(_now() + "\n")
             print(f"figures: {name} took {time.perf_counter() - t0:.0f} s", flush=True)
     new = sections()
     speed = {"speed": new.pop("speed")}

@@ -137,7 +137,8 @@ def test_the_readme_commands_run_in_order_and_its_python_block_after_them(tmp_pa
                           text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()
-    assert len(lines) == 3 and lines[0].startswith("0 [")
+    assert len(lines) == 3 and all(re.match(rf"{k} \[(-?\d+\.\d+, ){{11}}-?\d+\.\d+\] \[",
+                                            line) for k, line in enumerate(lines)), lines
 
 
 def readme_main_job() -> dict[str, str]:
