@@ -40,13 +40,6 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def _num(text) -> float:
-    try:
-        return float(text)
-    except (TypeError, ValueError):
-        return float("nan")
-
-
 def detection_figures(dataset: Path, detections: Path, size_px: int = 2048) -> dict:
     """Centroid RMS of isolated visible blobs (px), recall, false detections per image."""
     truth, found = {}, {}
