@@ -23,6 +23,7 @@ back to back on a serial port.
 from __future__ import annotations
 
 import math
+import re
 import socket
 import time
 from dataclasses import dataclass, field
@@ -90,54 +91,63 @@ def encode_command(seq: int, t_ms: int, angles_deg) -> bytes:
     return b"$" + body + b"*%04X\n" % crc16_ccitt(body)
 
 
+_UINT32 = re.compile(rb"[0-9]+")
+_ANGLE = re.compile(rb"-?[0-9]+\.[0-9]{2}")
+_CRC = re.compile(rb"[0-9A-F]{4}")
+
+
 def _uint32(text: bytes, what: str) -> int:
-    if not text.isdigit() or len(text) > 10 or int(text) >= SEQ_MODULUS:
-        raise ServoLinkError(f"{what} {text!r}: expected a decimal uint32")
+    if not _UINT32.fullmatch(text) or int(text) >= SEQ_MODULUS:
+        raise ServoLinkError(f"{what} {text[:20]!r}: expected a decimal uint32")
     return int(text)
 
 
+def _angle(text: bytes) -> float:
+    """One angle field: decimal, optional '-', exactly two decimals, |a| <= 999.99 deg."""
+    if not _ANGLE.fullmatch(text) or int(text.replace(b".", b"").lstrip(b"-")) > 99999:
+        raise ServoLinkError(f"servo angle {text[:20]!r}: expected a decimal with two"
+                             f" decimals within +-{MAX_ANGLE_DEG} deg, e.g. -12.50")
+    return float(text)
+
+
 def decode_command(line: bytes, n_servos: int | None = None) -> ServoCommand:
-    """Parse one line (with or without its '\\r\\n'); ServoLinkError says what is wrong."""
-    line = bytes(line).rstrip(b"\r\n")
+    """Parse one line, ending in '\\n' or '\\r\\n' (or neither: a UDP datagram's text), by
+    the rules of docs/servo_link.md; ServoLinkError says which rule it breaks."""
+    line = bytes(line)
+    line = line[:-1] if line.endswith(b"\n") else line
+    line = line[:-1] if line.endswith(b"\r") else line
     if len(line) > MAX_LINE:
         raise ServoLinkError(f"line of {len(line)} bytes; at most {MAX_LINE}")
     if not line.startswith(b"$") or len(line) < 6 or line[-5:-4] != b"*":
         raise ServoLinkError(f"{line[:40]!r}: expected $IRSV,...*XXXX")
     body, crc_text = line[1:-5], line[-4:]
-    try:
-        crc = int(crc_text, 16)
-    except ValueError:
-        raise ServoLinkError(f"checksum {crc_text!r}: expected four hex digits") from None
-    if crc != crc16_ccitt(body):
+    if not _CRC.fullmatch(crc_text):
+        raise ServoLinkError(f"checksum {crc_text!r}: expected four upper-case hex digits")
+    if int(crc_text, 16) != crc16_ccitt(body):
         raise ServoLinkError(f"checksum {crc_text.decode('ascii', 'replace')} does not match"
                              f" the line ({crc16_ccitt(body):04X})")
     fields = body.split(b",")
     if fields[0] != TAG or len(fields) < 5:
         raise ServoLinkError(f"{body[:40]!r}: expected IRSV,version,seq,t_ms,n,angles")
     if fields[1] != b"%d" % VERSION:
-        raise ServoLinkError(f"servo line version {fields[1]!r}; this end speaks {VERSION}")
+        raise ServoLinkError(f"servo line version {fields[1][:20]!r}; this end speaks {VERSION}")
     seq, t_ms = _uint32(fields[2], "sequence number"), _uint32(fields[3], "time")
     n = _uint32(fields[4], "servo count")
     if len(fields) - 5 != n or not 1 <= n <= MAX_SERVOS:
         raise ServoLinkError(f"servo count {n} with {len(fields) - 5} angles")
     if n_servos is not None and n != n_servos:
         raise ServoLinkError(f"{n} servo angles; this end drives {n_servos}")
-    try:
-        angles = np.array([float(f) for f in fields[5:]])
-    except ValueError:
-        raise ServoLinkError(f"servo angles {fields[5:]!r}: expected decimals") from None
-    if not np.all(np.isfinite(angles)):
-        raise ServoLinkError("servo angles: expected finite decimals")
-    return ServoCommand(seq, t_ms, angles)
+    return ServoCommand(seq, t_ms, np.array([_angle(f) for f in fields[5:]]))
 
 
 # -- the receiving end ------------------------------------------------------------------------
 @dataclass
 class ReceiverStats:
-    """received: lines seen; accepted: applied; lost: sequence numbers skipped; stale:
-    duplicates or older than the last accepted (reordered), ignored; corrupt: not version-1
-    lines, ignored; resyncs: accepted whatever their number (first, or after the watchdog);
-    watchdog_trips: times the servos went to neutral."""
+    """received: lines seen, each either accepted (applied) or rejected (stale or corrupt);
+    lost: sequence numbers skipped; stale: duplicates or older than the last accepted
+    (reordered), ignored; corrupt: lines that break the format (rule 1), ignored; resyncs:
+    accepted whatever their number (first, or after the watchdog); watchdog_trips: times the
+    servos went to neutral."""
 
     received: int = 0
     accepted: int = 0
@@ -146,6 +156,11 @@ class ReceiverStats:
     corrupt: int = 0
     resyncs: int = 0
     watchdog_trips: int = 0
+
+    @property
+    def rejected(self) -> int:
+        """Lines ignored: stale + corrupt (received = accepted + rejected)."""
+        return self.stale + self.corrupt
 
 
 @dataclass

@@ -29,6 +29,10 @@ from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
 
 PROG = "irtrack-serve"
 MAX_WATCHDOG_S = 60.0  # the servos held longer than this on a lost link are not safe
+# the options of each source (argparse dests) and their defaults: the other source refuses them
+DATASET_OPTIONS = {"frames": None, "calibration": None, "scene": None, "repeat": False,
+                   "fps": None, "body_frame_fit": "rigid"}
+PLANT_OPTIONS = {"plant_params": None, "servo_port": 1512, "watchdog_s": 0.25, "seed": 0}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -51,20 +55,21 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--repeat", action="store_true", help="loop the dataset until stopped")
     src.add_argument("--fps", type=float, default=None,
                      help="frame rate [Hz] (default: the dataset's dataset.toml, else 250)")
-    src.add_argument("--body-frame-fit", choices=("rigid", "triad"), default="rigid",
-                     help="markers the wing box (F_B) is fitted to, as irtrack-track's")
+    src.add_argument("--body-frame-fit", choices=("rigid", "triad"), default=None,
+                     help="markers the wing box (F_B) is fitted to, as irtrack-track's"
+                     " (default rigid)")
     hil = p.add_argument_group("source: the simulated wing, hardware in the loop")
     hil.add_argument("--plant", action="store_true",
                      help="simulate the wing, its servos and cameras in real time, track them"
                      " and apply the servo commands received on --servo-port")
-    hil.add_argument("--servo-port", type=int, default=1512,
+    hil.add_argument("--servo-port", type=int, default=None,
                      help="UDP port of the servo commands (docs/servo_link.md; default 1512)")
-    hil.add_argument("--watchdog-s", type=float, default=0.25,
+    hil.add_argument("--watchdog-s", type=float, default=None,
                      help="no valid command for this long: the servos go to neutral (default"
                      " 0.25 s; the last command is held until then)")
     hil.add_argument("--plant-params", type=Path, metavar="TOML",
                      help="plant parameters (plant.toml layout; default the built-in plant)")
-    hil.add_argument("--seed", type=int, default=0, help="camera noise seed")
+    hil.add_argument("--seed", type=int, default=None, help="camera noise seed (default 0)")
     net = p.add_argument_group("network")
     net.add_argument("--address", default="127.0.0.1",
                      help="local address to serve on (default 127.0.0.1: this machine only;"
@@ -90,7 +95,7 @@ def _check(args) -> None:
 
     for name in ("command_port", "data_port", "servo_port"):
         port = getattr(args, name)
-        if not 0 <= port <= 65535:
+        if port is not None and not 0 <= port <= 65535:
             raise ConfigError(f"--{name.replace('_', '-')} {port}: expected a port 0..65535")
     if args.duration_s is not None and not (math.isfinite(args.duration_s)
                                             and args.duration_s > 0):
@@ -99,10 +104,11 @@ def _check(args) -> None:
     if args.fps is not None and not (math.isfinite(args.fps) and 0 < args.fps <= MAX_FPS):
         raise ConfigError(f"--fps {args.fps}: expected a frame rate > 0 and <= {MAX_FPS:g} Hz,"
                           " e.g. --fps 250")
-    if not (math.isfinite(args.watchdog_s) and 0 < args.watchdog_s <= MAX_WATCHDOG_S):
+    if args.watchdog_s is not None and not (math.isfinite(args.watchdog_s)
+                                            and 0 < args.watchdog_s <= MAX_WATCHDOG_S):
         raise ConfigError(f"--watchdog-s {args.watchdog_s}: expected > 0 s and <="
                           f" {MAX_WATCHDOG_S:g} s")
-    if not 0 <= args.seed < 2**63:
+    if args.seed is not None and not 0 <= args.seed < 2**63:
         raise ConfigError(f"--seed {args.seed}: expected an integer >= 0")
     if args.multicast is not None:
         check_multicast_group(args.multicast, "--multicast")
@@ -206,8 +212,9 @@ def serve_plant(args) -> int:
             print(f"{PROG}: streamed {st.frames} frames ({st.skipped_frames} skipped behind"
                   f" {hil.fps:g} FPS, longest wait after exposure {1e3 * st.max_lag_s:.1f} ms),"
                   f" vision z error vs the plant {st.vision_rms_mm:.4f} mm RMS; servo lines:"
-                  f" {rx.accepted} applied, {rx.lost} lost, {rx.stale} stale, {rx.corrupt}"
-                  f" corrupt, watchdog {rx.watchdog_trips}x", flush=True)
+                  f" {rx.received} received, {rx.accepted} applied, {rx.rejected} rejected"
+                  f" ({rx.stale} stale, {rx.corrupt} corrupt), {rx.lost} lost,"
+                  f" watchdog {rx.watchdog_trips}x", flush=True)
     return 0
 
 
@@ -242,12 +249,21 @@ def _main(argv: list[str] | None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
         return int(exc.code or 0)
-    dataset = [f"--{k}" for k in ("frames", "calibration", "scene") if getattr(args, k)]
+    dataset = [k for k in ("frames", "calibration", "scene") if getattr(args, k)]
     try:
         _check(args)
+        other = _given(args, DATASET_OPTIONS if args.plant else PLANT_OPTIONS)
+        if args.plant and other:
+            return _fail(f"--plant simulates its own cameras; drop {', '.join(other)}")
+        if other:
+            return _fail(f"{', '.join(other)} appl{'ies' if len(other) == 1 else 'y'} to --plant"
+                         " (the simulated wing), not to a recorded dataset; drop"
+                         f" {'it' if len(other) == 1 else 'them'} or serve --plant")
+        for options in (DATASET_OPTIONS, PLANT_OPTIONS):
+            for dest, default in options.items():
+                if getattr(args, dest) is None:
+                    setattr(args, dest, default)
         if args.plant:
-            if dataset:
-                return _fail(f"--plant simulates its own cameras; drop {', '.join(dataset)}")
             return serve_plant(args)
         if not dataset:
             return _fail("nothing to serve: give --frames DIR --calibration CAL --scene SCENE,"
@@ -260,6 +276,12 @@ def _main(argv: list[str] | None) -> int:
         return _fail(str(exc))
     except OSError as exc:  # an address or port that cannot be bound, an unreadable input
         return _fail(_os_error(exc, args))
+
+
+def _given(args, options: dict) -> list[str]:
+    """The flags of `options` the user typed (their parsed value is not None / False)."""
+    return [f"--{dest.replace('_', '-')}" for dest in options
+            if getattr(args, dest) not in (None, False)]
 
 
 def _os_error(exc: OSError, args) -> str:

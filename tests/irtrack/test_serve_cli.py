@@ -25,6 +25,16 @@ from irtrack.cli.serve import main
     (["--plant", "--seed", "-1"], "--seed -1: expected an integer >= 0"),
     (["--plant", "--multicast", "1.2.3.4"], "--multicast '1.2.3.4': expected an IPv4 multicast"),
     (["--plant", "--multicast", "bogus"], "--multicast 'bogus'"),
+    (["--plant", "--repeat", "--fps", "100", "--body-frame-fit", "triad"],
+     "--plant simulates its own cameras; drop --repeat, --fps, --body-frame-fit"),
+    (["--plant", "--seed", "0", "--body-frame-fit", "rigid"],
+     "--plant simulates its own cameras; drop --body-frame-fit"),
+    (["--frames", "d", "--calibration", "c", "--scene", "s", "--servo-port", "1512",
+      "--watchdog-s", "1", "--seed", "3"],
+     "--servo-port, --watchdog-s, --seed apply to --plant (the simulated wing), not to a"
+     " recorded dataset; drop them or serve --plant"),
+    (["--frames", "d", "--calibration", "c", "--scene", "s", "--plant-params", "p.toml"],
+     "--plant-params applies to --plant"),
     (["--plant", "--address", "bogus.invalid", "--command-port", "0", "--data-port", "0",
       "--servo-port", "0"], "bogus.invalid"),
 ])
