@@ -31,6 +31,13 @@ PLANT_FIX = "correct the plant file (layout: synthetic_data/plant.toml)"
 N_MODULES = 6
 N_STATIONS = 12
 DEFAULT_TOML = Path(__file__).with_name("plant.toml")
+# the largest magnitude of each parameter: far beyond a real wing, short of overflowing the
+# integration (a play of 1e308 deg would run as inf)
+MAX_ABS = {"servo_natural_frequency_hz": 1000.0, "servo_damping": 100.0,
+           "servo_rate_limit_deg_s": 1e5, "servo_limit_deg": 180.0, "servo_deadband_deg": 180.0,
+           "backlash_width_deg": 360.0, "backlash_widths_deg": 360.0, "gain_mm_per_deg": 100.0,
+           "coupling": 100.0, "stiffening": 100.0, "mode_frequency_hz": 10_000.0,
+           "mode_damping": 100.0, "neighbour_coupling": 100.0, "neighbour_coupling_far": 100.0}
 
 _SECTIONS = {
     "servo": {
@@ -86,6 +93,9 @@ class PlantParams:
                                       f" {value!r}")
             elif not (is_number(value) and np.isfinite(value)):
                 raise ConfigError(f"plant {f.name} must be a finite number, found {value!r}")
+            if f.name in MAX_ABS and np.any(np.abs(value) > MAX_ABS[f.name]):
+                raise ConfigError(f"plant {f.name} must be within +-{MAX_ABS[f.name]:g}, found"
+                                  f" {value!r:.60}")
         positive = ("servo_natural_frequency_hz", "servo_damping", "servo_rate_limit_deg_s",
                     "servo_limit_deg", "gain_mm_per_deg", "mode_frequency_hz", "mode_damping")
         for name in positive:

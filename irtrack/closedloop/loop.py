@@ -46,6 +46,8 @@ from irtrack.errors import ConfigError
 N_STATIONS = 12
 CONTROLLED = (2, 3)  # module 2, channels 3 and 4 (0-based stations)
 NEIGHBOURS = (1, 4)  # the adjacent stations of modules 1 and 3 (0-based)
+MAX_NOISE_MM = 100.0  # the model sensor's noise: far beyond the wing's few mm of travel
+MAX_LATENCY_S = 1.0  # and its latency: 60 frames at 60 Hz
 
 
 @dataclass(frozen=True)
@@ -77,10 +79,11 @@ class ModelSensor:
     ) -> None:
         if frame_rate_hz <= 0:
             raise ConfigError(f"frame_rate_hz must be > 0, found {frame_rate_hz}")
-        if noise_mm < 0 or latency_s < 0 or jitter_s < 0 or jitter_s > latency_s:
+        if not (0 <= noise_mm <= MAX_NOISE_MM and 0 <= jitter_s <= latency_s <= MAX_LATENCY_S):
             raise ConfigError(
-                f"need noise_mm >= 0 and 0 <= jitter_s <= latency_s, found noise_mm={noise_mm},"
-                f" latency_s={latency_s}, jitter_s={jitter_s}"
+                f"need 0 <= noise_mm <= {MAX_NOISE_MM:g} and 0 <= jitter_s <= latency_s <="
+                f" {MAX_LATENCY_S:g}, found noise_mm={noise_mm}, latency_s={latency_s},"
+                f" jitter_s={jitter_s}"
             )
         self.frame_rate_hz = float(frame_rate_hz)
         self.noise_mm, self.latency_s, self.jitter_s = noise_mm, latency_s, jitter_s

@@ -31,6 +31,7 @@ AMPLITUDE_MM = 4.0
 LINK_NYQUIST_RAD_S = round(math.pi * 60.0, 1)  # the 60 Hz link cannot carry a faster reference
 MAX_AMPLITUDE_MM = 20.0  # the trailing edge moves a few mm
 MAX_RUN_S = 3600.0
+CYCLE_MARGIN_S = 0.1  # frames past the end of the steady window's first whole cycle
 RENDERS = ("object", "grayscale")
 FRAMES = ("auto", "every", "newest")
 FIX = "correct the scenario (keys: the fields of irtrack.closedloop.scenario.Scenario)"
@@ -145,12 +146,18 @@ class Scenario:
             raise ConfigError(f"settle_s + steady_cycles periods make a {self.total_s:.0f} s run;"
                               f" keep it <= {MAX_RUN_S:g} s (or set duration_s)")
         cycle_s = 2 * math.pi / self.omega_rad_s
-        if self.duration_s is not None and self.duration_s < self.settle_s + cycle_s:
+        # W_b and L_b are measured over the whole reference cycles (phase 2 pi k to 2 pi (k + 1))
+        # of the steady window [settle_s, end): it must hold one, and a few frames more
+        whole_end_s = cycle_s * (math.floor(self.settle_s / cycle_s) + 2)
+        if self.total_s < whole_end_s + CYCLE_MARGIN_S:
+            given = (f"duration_s {self.duration_s:g}" if self.duration_s is not None else
+                     f"settle_s + steady periods ({self.total_s:.2f} s)")
             raise ConfigError(
-                f"duration_s {self.duration_s:g} must cover settle_s {self.settle_s:g} plus one "
-                f"reference cycle ({cycle_s:.2f} s at omega {self.omega_rad_s:g} rad/s), where "
-                f"W_b and L_b are measured; use --duration-s "
-                f"{math.ceil(self.settle_s + cycle_s):d} or more"
+                f"{given} must cover settle_s {self.settle_s:g} and then one whole reference"
+                f" cycle ({cycle_s:.2f} s at omega {self.omega_rad_s:g} rad/s, phase 2 pi k to"
+                f" 2 pi (k + 1): it ends at {whole_end_s:.2f} s), where W_b and L_b are"
+                f" measured; set duration_s (irtrack-run --duration-s) to"
+                f" {math.ceil(whole_end_s + CYCLE_MARGIN_S):d} or more"
             )
 
     @classmethod
