@@ -50,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dashboard", metavar="HOST:PORT",
                    help="where the LocalCluster serves its dashboard (default 127.0.0.1:8787;"
                    " another free port when taken)")
+    p.add_argument("--connect-timeout", type=float, metavar="S",
+                   help="with --scheduler: seconds to connect and hear the scheduler's"
+                   " handshake before giving up (default 20)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--report", type=Path, metavar="RESULTS.parquet",
                    help="write the summary tables (Markdown, JSON) and PNG plots beside a "
@@ -62,7 +65,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _fail(message: str, status: int = 2) -> int:
-    print(f"{PROG}: {message}", file=sys.stderr)
+    """Print the message as one line (a library's lines joined) and return the status."""
+    print(f"{PROG}: {' '.join(message.split())}", file=sys.stderr)
     return status
 
 
@@ -90,7 +94,8 @@ def _main(argv: list[str] | None) -> int:
         if args.list:
             return _list()
         if args.report:
-            if args.campaign or args.out or args.scheduler or args.workers or args.dashboard:
+            if any(v is not None for v in (args.campaign, args.out, args.scheduler,
+                                           args.workers, args.dashboard, args.connect_timeout)):
                 return _fail("--report reads a results file: give it alone (with --verify)")
             return _report(args)
         return _sweep(args)
@@ -108,21 +113,20 @@ def _list() -> int:
 
 
 def _finished(doc: dict, out: Path) -> int | None:
-    """The run count when ``out`` already holds every run of this campaign document, else
-    None. Reads the file's footer only and loads none of the closed loop (but the fault
-    campaign's list, for a fault axis): a finished sweep is recognised at once (the campaign
-    was validated when the file was written)."""
+    """The run count when ``out`` already holds every run of this campaign document, each row
+    read and its checksum verified (integrity.read_verified), else None. Loads none of the
+    closed loop (but the fault campaign's list, for a fault axis): a finished sweep is
+    recognised at once (the campaign was validated when the file was written)."""
     from irtrack.closedloop.sweep.campaign import count_runs, fingerprint
+    from irtrack.closedloop.sweep.integrity import read_verified
 
+    if not out.is_file():
+        return None
     try:
-        import pyarrow.parquet as pq
-
-        if not out.is_file():
-            return None
-        meta = pq.read_metadata(out)
         n = count_runs(doc)
-        if (meta.metadata or {}).get(b"irtrack.fingerprint") == fingerprint(doc).encode() and (
-                meta.num_rows == n):
+        verified = read_verified(out, n)
+        if (verified.fingerprint == fingerprint(doc) and verified.checksummed
+                and not verified.damage and set(verified.rows) == set(range(n))):
             return n
     except Exception:  # anything unusual: the full path below says what is wrong
         return None
@@ -137,19 +141,34 @@ def _sweep(args) -> int:
                      " or --list")
     if not args.out:
         return _fail("give --out RESULTS.parquet (a new file, or one to resume)")
-    if args.scheduler and args.dashboard:
+    from irtrack.closedloop.sweep.addresses import (
+        CONNECT_TIMEOUT_S,
+        check_dashboard,
+        check_scheduler,
+        check_timeout,
+    )
+
+    if args.scheduler is not None and args.dashboard is not None:
         return _fail("--dashboard places the local cluster's dashboard; with --scheduler the "
                      "scheduler serves its own: drop one of them")
-    if args.scheduler and args.workers:
+    if args.scheduler is not None and args.workers is not None:
         return _fail("--workers sizes the local cluster; with --scheduler the cluster's own "
                      "workers run the tasks: drop one of them")
+    if args.connect_timeout is not None and args.scheduler is None:
+        return _fail("--connect-timeout bounds the wait for a --scheduler; the local cluster"
+                     " starts on this machine: drop it or give --scheduler")
     if args.workers is not None and not 1 <= args.workers <= 512:
         return _fail(f"--workers {args.workers}: expected 1 to 512")
     if args.verify is not None:
         return _fail("--verify applies to --report; drop it")
-    done = _finished(load_doc(args.campaign)[0], args.out) if args.out else None
+    scheduler = check_scheduler(args.scheduler) if args.scheduler is not None else None
+    dashboard = check_dashboard(args.dashboard) if args.dashboard is not None else None
+    timeout_s = (check_timeout(args.connect_timeout) if args.connect_timeout is not None
+                 else CONNECT_TIMEOUT_S)
+    done = _finished(load_doc(args.campaign)[0], args.out)
     if done is not None:
-        print(f"{done} of {done} runs already in {args.out}: nothing to do")
+        print(f"{done} of {done} runs already in {args.out} (every row verified): nothing to"
+              " do")
         return 0
     from irtrack.closedloop.sweep.campaign import describe, load_campaign
     from irtrack.closedloop.sweep.execute import DEFAULT_DASHBOARD, run_sweep
@@ -160,14 +179,14 @@ def _sweep(args) -> int:
     check_output(args.out, "--out", inputs)
     print(describe(campaign))
     try:
-        summary = run_sweep(campaign, args.out, args.scheduler, args.workers,
-                            args.dashboard or DEFAULT_DASHBOARD, progress=not args.no_progress,
-                            inputs=inputs)
+        summary = run_sweep(campaign, args.out, scheduler, args.workers,
+                            dashboard or DEFAULT_DASHBOARD, progress=not args.no_progress,
+                            inputs=inputs, connect_timeout_s=timeout_s, log=_log)
     except KeyboardInterrupt as exc:
         from irtrack.files import interrupt_status, interrupt_word
 
         s = getattr(exc, "summary", None)
-        rows = f"{s.n_rows} rows" if s else "the rows written"
+        rows = f"{s.n_rows} rows" if s else "the rows written before"
         print(f"{PROG}: {interrupt_word(exc)}; {rows} kept in {args.out}; run the same command"
               " again to resume", file=sys.stderr)
         return interrupt_status(exc)
@@ -182,6 +201,10 @@ def _sweep(args) -> int:
         return _fail(f"{len(summary.failures)} runs raised and have no row (first: run {index}:"
                      f" {error}); fix the cause and run the same command again", 1)
     return 0
+
+
+def _log(message: str) -> None:
+    print(message, flush=True)
 
 
 def _report(args) -> int:

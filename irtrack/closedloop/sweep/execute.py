@@ -25,13 +25,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from distributed import WorkerPlugin
 from tqdm import tqdm
 
+from irtrack.closedloop.sweep.addresses import CONNECT_TIMEOUT_S, probe_scheduler
 from irtrack.closedloop.sweep.campaign import Campaign
+from irtrack.closedloop.sweep.integrity import one_line
 from irtrack.closedloop.sweep.store import ResultStore
 from irtrack.closedloop.sweep.task import run_task
 from irtrack.errors import ConfigError
+from irtrack.files import check_output, signals_deferred, written_alone
 
 DEFAULT_DASHBOARD = "127.0.0.1:8787"
 NO_WORKERS_S = 60.0
@@ -52,62 +54,85 @@ class SweepSummary:
     dashboard: str = ""
     workers: int = 0
     interrupted: bool = False
+    n_kept: int = 0  # rows in the results file on disk (after the last write)
 
     @property
     def n_rows(self) -> int:
-        return self.n_before + self.n_new
+        """Rows the results file holds (a damaged one's before it is rewritten)."""
+        return self.n_kept
 
     @property
     def runs_per_minute(self) -> float:
         return 60.0 * self.n_new / self.wall_s if self.wall_s > 0 else float("nan")
 
 
-class IgnoreInterrupt(WorkerPlugin):
-    """Worker plugin of the local cluster: its worker processes ignore SIGINT, so that Ctrl-C
-    in the terminal (sent to every process of the foreground group) reaches the client alone,
-    which cancels the tasks, writes the rows and closes the cluster."""
-
-    def setup(self, worker) -> None:
-        import signal
-        import threading
-
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 @contextlib.contextmanager
 def connect(scheduler: str | None = None, workers: int | None = None,
-            dashboard: str = DEFAULT_DASHBOARD):
-    """A Dask Client: on the scheduler at ``scheduler`` or on a new LocalCluster of
-    ``workers`` (default: one per core) single-threaded processes bound to 127.0.0.1 (the
-    dashboard at ``dashboard``). Closed, with the local cluster, on exit."""
+            dashboard: str = DEFAULT_DASHBOARD, connect_timeout_s: float = CONNECT_TIMEOUT_S):
+    """A Dask Client: on the scheduler at ``scheduler`` (a Dask scheduler's handshake within
+    connect_timeout_s, else ConfigError: addresses.probe_scheduler) or on a new LocalCluster
+    of ``workers`` (default: one per core) single-threaded processes bound to 127.0.0.1 (the
+    dashboard at ``dashboard``). Closed, with the local cluster, on exit.
+
+    The local cluster's worker processes are forked from a server that ignores SIGINT, so
+    that Ctrl-C at the terminal (sent to every process of the foreground group) reaches the
+    client alone, which cancels the tasks, writes the rows and closes the cluster; Ctrl-C and
+    SIGTERM wait while the cluster starts and closes (files.signals_deferred), so that neither
+    is cut half way."""
+    import dask
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
+        probe_scheduler(scheduler, connect_timeout_s)
         try:
-            client = Client(scheduler, timeout="10s")
+            client = Client(scheduler, timeout=f"{connect_timeout_s}s")
         except (OSError, TimeoutError) as exc:
-            raise ConfigError(f"cannot reach the Dask scheduler {scheduler} ({exc}); start "
-                              "`dask scheduler` and `dask worker` there or drop --scheduler"
-                              ) from None
+            raise ConfigError(f"cannot reach the Dask scheduler {scheduler} ({one_line(exc)});"
+                              " start `dask scheduler` and `dask worker` there or drop"
+                              " --scheduler") from None
         try:
             yield client
         finally:
-            client.close()
+            with signals_deferred():
+                client.close()
         return
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                           processes=True, host="127.0.0.1", dashboard_address=dashboard,
-                           silence_logs=logging.ERROR)
-    try:
-        client = Client(cluster)
+    cluster = client = None
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
         try:
-            client.register_plugin(IgnoreInterrupt(), name="irtrack-ignore-interrupt")
-
+            with signals_deferred():
+                _start_forkserver()
+                cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
+                                       threads_per_worker=1, processes=True, host="127.0.0.1",
+                                       dashboard_address=dashboard, silence_logs=logging.ERROR)
+                client = Client(cluster)
             yield client
         finally:
-            client.close()
+            with signals_deferred():
+                if client is not None:
+                    client.close()
+                if cluster is not None:
+                    cluster.close()
+
+
+def _start_forkserver() -> None:
+    """Start multiprocessing's fork server (with Dask's preloads) ignoring SIGINT, which the
+    worker processes forked from it then ignore from their first instruction (Python keeps
+    an inherited ignored SIGINT); from the main thread, else as it comes."""
+    import multiprocessing.forkserver
+    import signal
+    import threading
+
+    from distributed.utils import get_mp_context
+
+    get_mp_context()  # sets the server's preloads (distributed and its packages)
+    if threading.current_thread() is not threading.main_thread():
+        multiprocessing.forkserver.ensure_running()
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        multiprocessing.forkserver.ensure_running()
     finally:
-        cluster.close()
+        signal.signal(signal.SIGINT, previous)
 
 
 def run_sweep(
@@ -115,38 +140,52 @@ def run_sweep(
     workers: int | None = None, dashboard: str = DEFAULT_DASHBOARD, progress: bool = True,
     client=None, flush_s: float = 1.0, on_row: Callable[[int], None] | None = None,
     log: Callable[[str], None] = print, inputs=(),
+    connect_timeout_s: float = CONNECT_TIMEOUT_S,
 ) -> SweepSummary:
     """Run every run of ``campaign`` that ``out`` lacks; rows are written as they complete.
 
-    client: an existing dask.distributed.Client (else ``connect(scheduler, workers,
-    dashboard)``). on_row(n_new) is called after each new row (tests use it to kill a worker or
-    interrupt). Ctrl-C (KeyboardInterrupt) cancels the remaining tasks, writes the rows that
-    completed and re-raises; the summary is on the exception (``exc.summary``).
+    This process alone writes ``out`` meanwhile (files.written_alone: a second sweep on it is
+    refused). client: an existing dask.distributed.Client (else ``connect(scheduler, workers,
+    dashboard, connect_timeout_s)``). on_row(n_new) is called after each new row (tests use it
+    to kill a worker or interrupt). Rows found damaged in ``out`` are logged and run again
+    (store.ResultStore). Ctrl-C (KeyboardInterrupt) cancels the remaining tasks, writes the
+    rows that completed and re-raises; the summary is on the exception (``exc.summary``).
     """
-    store = ResultStore(out, campaign, flush_s, inputs)
-    summary = SweepSummary(campaign.name, store.path, campaign.n_runs, len(store.done))
-    todo = [i for i in range(campaign.n_runs) if i not in store.done]
-    if not todo:
-        return summary
-    t0 = time.perf_counter()
-    ctx = contextlib.nullcontext(client) if client is not None else connect(
-        scheduler, workers, dashboard)
-    try:
-        with ctx as client:
-            summary.dashboard = client.dashboard_link or ""
-            summary.workers = len(client.scheduler_info().get("workers", {}))
-            log(f"{campaign.name}: {len(todo)} of {campaign.n_runs} runs to do "
-                f"({summary.n_before} already in {store.path}) on {summary.workers} workers;"
-                f" dashboard {summary.dashboard or 'none'}")
-            _collect(client, campaign, todo, store, summary, progress, on_row)
-    except KeyboardInterrupt as exc:
-        summary.interrupted = True
-        exc.summary = summary
-        raise
-    finally:
-        store.flush(force=True)
-        summary.wall_s = time.perf_counter() - t0
+    path = check_output(out, "--out", inputs)
+    with written_alone(path, "--out"):
+        store = ResultStore(path, campaign, flush_s, inputs)
+        if store.damage:
+            log(store.damage)
+        summary = SweepSummary(campaign.name, store.path, campaign.n_runs, len(store.done),
+                               n_kept=store.n_written)
+        todo = [i for i in range(campaign.n_runs) if i not in store.done]
+        t0 = time.perf_counter()
+        try:
+            if todo:
+                _connect_and_collect(campaign, todo, store, summary, client, progress, on_row,
+                                     log, (scheduler, workers, dashboard, connect_timeout_s))
+        except KeyboardInterrupt as exc:
+            summary.interrupted = True
+            exc.summary = summary
+            raise
+        finally:
+            with signals_deferred():  # the last rows are written whole
+                store.flush(force=True)
+            summary.n_kept = store.n_written
+            summary.wall_s = time.perf_counter() - t0
     return summary
+
+
+def _connect_and_collect(campaign, todo, store, summary, client, progress, on_row, log,
+                         where) -> None:
+    ctx = contextlib.nullcontext(client) if client is not None else connect(*where)
+    with ctx as client:
+        summary.dashboard = client.dashboard_link or ""
+        summary.workers = len(client.scheduler_info().get("workers", {}))
+        log(f"{campaign.name}: {len(todo)} of {campaign.n_runs} runs to do "
+            f"({summary.n_before} already in {store.path}) on {summary.workers} workers;"
+            f" dashboard {summary.dashboard or 'none'}")
+        _collect(client, campaign, todo, store, summary, progress, on_row)
 
 
 def _completed(client, pending, no_workers_s: float | None = None):

@@ -7,7 +7,13 @@ the whole table, sorted by run index, through irtrack.files.atomic_write: the fi
 always a complete, readable Parquet file (the old one or the new one), so a killed sweep keeps
 every row flushed before it died. Flushes are throttled to one per ``flush_s``. The columns are
 the campaign's (``schema(campaign)``: task.columns, and for a campaign with a fault axis the
-columns measured against the nominal run, which the table assembles: fault_rows).
+columns measured against the nominal run, which the table assembles: fault_rows) and each
+row's checksum (integrity.CHECKSUM).
+
+Resuming proves what the file holds (integrity.read_verified: every row group read, every
+row's checksum, no run index twice): the rows that hold are kept, the damaged ones are dropped
+and their runs done again (``damage`` says what and how many), and the damaged file is kept
+beside the new one as its .bak.
 """
 
 from __future__ import annotations
@@ -17,44 +23,47 @@ import time
 from pathlib import Path
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from irtrack.closedloop.sweep import fault_rows
 from irtrack.closedloop.sweep.campaign import Campaign
+from irtrack.closedloop.sweep.integrity import (
+    CHECKSUM,
+    META_CAMPAIGN,
+    META_CHECKSUMMED,
+    META_FINGERPRINT,
+    open_results,
+    read_verified,
+    row_checksum,
+    write_results,
+)
 from irtrack.closedloop.sweep.task import columns
 from irtrack.errors import ConfigError
 from irtrack.files import atomic_write, check_output
 
 _TYPES = {"str": pa.string(), "int": pa.int64(), "float": pa.float64(), "bool": pa.bool_()}
-META_CAMPAIGN = b"irtrack.campaign"
-META_FINGERPRINT = b"irtrack.fingerprint"
 
 
 def schema(campaign: Campaign) -> pa.Schema:
     """The results file's columns for this campaign (a "?" kind is nullable, as every Arrow
-    field is)."""
+    field is), the row's checksum last."""
     cols = columns(campaign) + (fault_rows.RELATIVE if campaign.has_faults else [])
-    return pa.schema([(name, _TYPES[kind.rstrip("?")]) for name, kind in cols])
+    return pa.schema([(name, _TYPES[kind.rstrip("?")]) for name, kind in cols]
+                     + [(CHECKSUM, pa.string())])
 
 
 def read_results(path: str | Path) -> tuple[pa.Table, dict | None]:
-    """(table, campaign doc or None) of a results file; ConfigError names a bad file."""
+    """(table, campaign doc or None) of a results file whose every row holds; ConfigError
+    names a missing, unreadable or damaged file and the fix."""
     path = Path(path)
-    try:
-        with open(path, "rb") as f:  # one open file: a sweep replacing it meanwhile is harmless
-            table = pq.read_table(f)
-    except FileNotFoundError:
-        raise ConfigError(f"results file {path} does not exist; give the --out of an "
-                          "irtrack-sweep run") from None
-    except IsADirectoryError:
-        raise ConfigError(f"results file {path} is a folder; give the --out file of an "
-                          "irtrack-sweep run") from None
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise ConfigError(f"{path} is not a readable Parquet file ({exc}); give the --out of an"
-                          " irtrack-sweep run") from None
-    meta = table.schema.metadata or {}
-    doc = json.loads(meta[META_CAMPAIGN]) if META_CAMPAIGN in meta else None
-    return table, doc
+    verified = read_verified(path)
+    if verified.damage:
+        more = len(verified.damage) - 1
+        raise ConfigError(f"{path} is damaged: {verified.damage[0]}"
+                          f"{f' (and {more} more)' if more else ''}; run irtrack-sweep on it"
+                          " again (the same CAMPAIGN and --out) to redo the damaged runs")
+    with open(path, "rb") as f:  # one open file: a sweep replacing it meanwhile is harmless
+        table = open_results(f).read()
+    return table, verified.campaign_doc
 
 
 class ResultStore:
@@ -68,28 +77,42 @@ class ResultStore:
         self._task_columns = [name for name, _ in columns(campaign)]
         self.flush_s = float(flush_s)
         self.rows: dict[int, dict] = {}
+        self._checks: dict[int, str] = {}  # run index -> its row's checksum
+        self.n_written = 0  # rows in the file on disk
+        self.damage = ""  # what resuming found damaged and did about it ("" = nothing)
+        self._keep_old = False  # keep the file found (damaged) as its backup at the 1st flush
         self._dirty = False
         self._last_flush = 0.0
         if self.path.exists():
             self._load()
 
     def _load(self) -> None:
-        table, _ = read_results(self.path)
-        meta = table.schema.metadata or {}
-        theirs = meta.get(META_FINGERPRINT, b"").decode()
+        verified = read_verified(self.path, self.campaign.n_runs)
+        theirs = verified.fingerprint
         if theirs != self.campaign.fingerprint:
-            name = json.loads(meta[META_CAMPAIGN]).get("name") if META_CAMPAIGN in meta else None
+            name = (verified.campaign_doc or {}).get("name")
             what = f"campaign '{name}'" if name else "no irtrack-sweep campaign"
             raise ConfigError(
                 f"--out {self.path} holds {what} ({theirs[:12] or 'no fingerprint'}), not this"
                 f" campaign '{self.campaign.name}' ({self.campaign.fingerprint[:12]}); give "
                 "another --out (a results file resumes only the campaign that wrote it)")
-        missing = [n for n in self.schema.names if n not in table.column_names]
+        names = dict(verified.metadata).get(META_CHECKSUMMED)
+        missing = [n for n in self._task_columns if verified.rows and n not in
+                   next(iter(verified.rows.values()))]
         if missing:
             raise ConfigError(f"--out {self.path} lacks the columns {missing}; give another "
                               "--out")
-        for row in table.select(self._task_columns).to_pylist():  # the tasks' rows
-            self.rows[int(row["index"])] = row
+        for index, row in verified.rows.items():  # the tasks' rows
+            self.rows[index] = {n: row[n] for n in self._task_columns}
+            self._checks[index] = row_checksum(self.rows[index], self._task_columns)
+        self.n_written = len(verified.rows) + verified.n_damaged
+        if verified.damage or not verified.checksummed or names is None:
+            self._dirty = True  # rewritten whole (checksummed) at the first flush
+        if verified.damage:
+            self._keep_old = True
+            self.damage = (f"--out {self.path} is damaged ({'; '.join(verified.damage)[:300]}):"
+                           f" {verified.n_damaged} rows dropped, their runs are done again;"
+                           f" the damaged file is kept as its .bak")
 
     @property
     def done(self) -> set[int]:
@@ -101,8 +124,14 @@ class ResultStore:
         if index in self.rows:
             return False
         self.rows[index] = row
+        self._checks[index] = row_checksum(self._normalised(row), self._task_columns)
         self._dirty = True
         return True
+
+    def _normalised(self, row: dict) -> dict:
+        """The row as the file gives it back (through the schema's types)."""
+        task_schema = pa.schema([self.schema.field(n) for n in self._task_columns])
+        return pa.Table.from_pylist([row], schema=task_schema).to_pylist()[0]
 
     def flush(self, force: bool = False) -> bool:
         """Write the file if rows were added (at most once per flush_s unless force)."""
@@ -111,10 +140,10 @@ class ResultStore:
             return False
         table = self.table()
 
-        def write(tmp: Path) -> None:
-            pq.write_table(table, tmp)
-
-        atomic_write(self.path, write, "--out", backup=False)
+        atomic_write(self.path, lambda tmp: write_results(table, tmp), "--out",
+                     backup=self._keep_old)
+        self._keep_old = False
+        self.n_written = table.num_rows
         self._dirty = False
         self._last_flush = now
         return True
@@ -122,9 +151,13 @@ class ResultStore:
     def table(self) -> pa.Table:
         """All rows, sorted by run index, with the campaign in the metadata (and, with a fault
         axis, each row's degradation against its nominal run: fault_rows.with_degradation)."""
-        rows = [self.rows[i] for i in sorted(self.rows)]
+        order = sorted(self.rows)
+        rows = [self.rows[i] for i in order]
         if self.campaign.has_faults:
             rows = fault_rows.with_degradation(rows)
+        rows = [dict(row, **{CHECKSUM: self._checks[i]}) for i, row in zip(order, rows,
+                                                                             strict=True)]
         meta = {META_CAMPAIGN: json.dumps(self.campaign.doc, sort_keys=True).encode(),
-                META_FINGERPRINT: self.campaign.fingerprint.encode()}
+                META_FINGERPRINT: self.campaign.fingerprint.encode(),
+                META_CHECKSUMMED: json.dumps(self._task_columns).encode()}
         return pa.Table.from_pylist(rows, schema=self.schema.with_metadata(meta))
