@@ -123,8 +123,9 @@ def read_verified(path: str | Path, n_runs: int | None = None) -> Verified:
     twice = sorted(i for i, c in count.items() if c > 1)
     if twice:
         lost += sum(count[i] for i in twice)
-        out.damage.append(f"{len(twice)} run keys found more than once (runs"
-                          f" {', '.join(map(str, twice[:5]))}{', ...' if len(twice) > 5 else ''})")
+        copies = "; ".join(f"run {i}, {count[i]} copies" for i in twice[:5])
+        out.damage.append(f"{len(twice)} run key{'s' if len(twice) > 1 else ''} found more than"
+                          f" once ({copies}{'; ...' if len(twice) > 5 else ''})")
     out.rows = {row["index"]: row for row in good if count[row["index"]] == 1}
     out.n_damaged = lost
     return out
