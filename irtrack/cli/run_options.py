@@ -64,7 +64,7 @@ def _flag(dest: str) -> str:
 
 def mode_of(args) -> str:
     """'table', 'identification', 'why_literal' or 'single'; two modes at once are refused."""
-    chosen = [m for m in MODES if getattr(args, m)]
+    chosen = [m for m in MODES if getattr(args, m) not in (None, False)]  # '' is chosen too
     if len(chosen) > 1:
         raise OptionError(f"{_flag(chosen[0])} and {_flag(chosen[1])} are separate runs;"
                           " give one of them")
@@ -120,6 +120,9 @@ def _check_faults(args, mode: str) -> None:
             raise OptionError(f"--fault {camera[0]!r} happens in the cameras: it applies to"
                               " --sensor vision; drop it or use --sensor vision")
     if mode == "faults":
+        if not all(n.strip() for n in args.faults.split(",")):
+            raise OptionError(f"--faults {args.faults!r}: expected all or comma-separated fault"
+                              " names, e.g. --faults camera-bumped,led-dead")
         if args.sensor != "vision":
             raise OptionError(f"--faults runs the campaign with vision in the loop, not"
                               f" --sensor {args.sensor}; drop --sensor")

@@ -379,3 +379,10 @@ def test_the_calibration_a_scenario_names_is_an_input_too(tmp_path, one_line, op
     one_line(f"{option} {cal} is also an input of this run")
     assert cal.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.toml", "sc.toml"]
+
+
+@pytest.mark.parametrize("text", ["", " ", "camera-bumped,,led-dead"])
+def test_an_empty_faults_list_is_refused_not_a_full_run(one_line, text):
+    """--faults '' once chose no mode and started a full single run (issue 27)."""
+    assert main(["--faults", text]) == 2
+    one_line("--faults", "expected all or comma-separated fault names")
