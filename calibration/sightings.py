@@ -314,6 +314,10 @@ def read_sightings_csv(path: str | Path, wand_offsets_mm=None,
                 bad += 1
                 first_bad = first_bad or line_no
                 continue
+            if frame < 0:
+                raise CalibrationError(f"sightings CSV {path} line {line_no}: frame"
+                                       f" {int(frame)} is negative; frame numbers count from"
+                                       " 0: renumber the frames")
             if "flags" in col and _suspect_flags(row[col["flags"]]):
                 flagged += 1  # clipped at the border or merged: a biased centroid
                 continue
@@ -365,8 +369,16 @@ def read_sightings_csv(path: str | Path, wand_offsets_mm=None,
                 duplicates += 1
             slot[:] = (u, v)
         rejected["csv_duplicate_rows"] = duplicates
+        if duplicates:
+            log.warning("%s: %d sighting(s) given twice (the same frame, camera and point; the"
+                        " last kept); check that the file holds each sighting once", path,
+                        duplicates)
         return Sightings(names, uv, frames, None if wand_offsets_mm is None
                          else np.asarray(wand_offsets_mm, float), rejected)
+    twice = len(rows) - len(set(rows))
+    if twice:
+        log.warning("%s: %d blob row(s) given twice (the same frame, camera and position);"
+                    " check that the file holds each sighting once", path, twice)
     blobs: list[dict[str, list]] = [dict() for _ in frames]
     for frame, camera, u, v, _ in rows:
         blobs[frame_index[frame]].setdefault(camera, []).append((u, v))

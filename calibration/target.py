@@ -38,6 +38,8 @@ from irtrack.camera import Camera, rodrigues_from_rotation
 from irtrack.errors import CalibrationError
 
 MIN_POINTS = 6  # per camera, for a resection
+MAX_TARGET_MM = 1e6  # a surveyed object spans less than a kilometre
+COLLINEAR = 1e-6  # second singular value of the centred points / first: the points on a line
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,7 +95,28 @@ def read_target_csv(path: str | Path) -> Target:
     if len(ids) < MIN_POINTS:
         raise CalibrationError(f"target CSV {path} has {len(ids)} points; a resection needs"
                                f" >= {MIN_POINTS}")
-    return Target(np.array(ids), np.array(points, dtype=np.float64))
+    points = np.array(points, dtype=np.float64)
+    check_target_geometry(points, f"target CSV {path}")
+    return Target(np.array(ids), points)
+
+
+def check_target_geometry(points_mm: np.ndarray, where: str) -> None:
+    """CalibrationError naming the cause and the fix for a target no resection can use:
+    coordinates of an absurd scale (|x| > MAX_TARGET_MM: the wrong units) or points on one
+    line (the rotation about it is free). points_mm (n, 3) [mm]."""
+    largest = float(np.abs(points_mm).max())
+    if largest > MAX_TARGET_MM:
+        raise CalibrationError(f"{where}: coordinates up to {largest:.3g} mm, but a surveyed"
+                               f" target spans less than {MAX_TARGET_MM:g} mm (1 km); give x_mm,"
+                               " y_mm, z_mm in millimetres")
+    s = np.linalg.svd(points_mm - points_mm.mean(0), compute_uv=False)
+    if not s[0] > 0:
+        raise CalibrationError(f"{where}: every point is at one place; survey the target's"
+                               " points where they are")
+    if s[1] <= COLLINEAR * s[0]:
+        raise CalibrationError(f"{where}: the points lie on one line, about which a resection"
+                               " cannot fix a camera's rotation; survey points that span a"
+                               " plane (an L-frame's two arms) or a volume")
 
 
 def _dlt_focal(points_mm: np.ndarray, uv_px: np.ndarray) -> float:

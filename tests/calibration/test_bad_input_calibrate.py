@@ -107,3 +107,53 @@ def test_ctrl_c_or_sigterm_during_the_solve_writes_nothing(tmp_path, one_line, m
     one_line("nothing was written")
     assert [p.name for p in tmp_path.iterdir()] == ["c.toml"]
     assert (tmp_path / "c.toml").read_text() == "precious"
+
+
+def _target(tmp_path, points) -> list[str]:
+    """--target and --detections files: a target of `points` (n, 3) mm seen by two cameras
+    (any pixels: the target is refused before a resection)."""
+    t, d = tmp_path / "target.csv", tmp_path / "det.csv"
+    t.write_text("point,x_mm,y_mm,z_mm\n" + "".join(
+        f"{i},{x!r},{y!r},{z!r}\n" for i, (x, y, z) in enumerate(points)))
+    d.write_text("frame,camera,u_px,v_px,point\n" + "".join(
+        f"0,cam{c},{100 + 10 * i},{200 + c},{i}\n" for c in range(2) for i in range(len(points))))
+    return ["--detections", str(d), "--target", str(t), "--focal-px", "auto", "--image-size",
+            "1920x1080", "-o", str(tmp_path / "c.toml")]
+
+
+@pytest.mark.parametrize("points, words", [
+    ([(100.0 * i, 0.0, 0.0) for i in range(8)], ["the points lie on one line",
+                                                 "span a plane"]),
+    ([(100.0 * i, 50.0 * i, -20.0 * i) for i in range(8)], ["lie on one line"]),
+    ([(1e300 * (i % 3), 1e300 * (i // 3), 1e300 * (i % 2)) for i in range(8)],
+     ["coordinates up to 2e+300 mm", "in millimetres"]),
+    ([(5.0, 5.0, 5.0)] * 8, ["every point is at one place"]),
+])
+def test_a_degenerate_target_is_refused_with_its_cause(tmp_path, one_line, points, words):
+    """Issue 27: a collinear target ended in "translation has non-finite values", one at
+    x 1e300 in an OpenCV traceback; now each is one line naming the cause and the fix."""
+    assert main(_target(tmp_path, points)) == 2
+    one_line(*words)
+
+
+def test_negative_frame_numbers_are_refused(tmp_path, one_line):
+    csv = tmp_path / "b.csv"
+    csv.write_text("frame,camera,u_px,v_px\n0,cam0,1,2\n-3,cam1,1,2\n")
+    assert main(["--detections", str(csv), *BLOBS, "-o", str(tmp_path / "c.toml")]) == 2
+    one_line("line 3: frame -3 is negative", "renumber")
+
+
+def test_duplicated_sightings_are_warned_about(tmp_path, caplog):
+    from calibration.sightings import read_sightings_csv
+
+    csv = tmp_path / "b.csv"
+    csv.write_text("frame,camera,u_px,v_px,point\n0,cam0,1,2,0\n0,cam0,1,2,0\n0,cam1,1,2,0\n")
+    with caplog.at_level("WARNING"):
+        s = read_sightings_csv(csv)
+    assert s.rejected["csv_duplicate_rows"] == 1
+    assert "1 sighting(s) given twice" in caplog.text
+    csv.write_text("frame,camera,u_px,v_px\n0,cam0,1,2\n0,cam0,1,2\n0,cam1,1,2\n")
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        read_sightings_csv(csv)
+    assert "1 blob row(s) given twice" in caplog.text
