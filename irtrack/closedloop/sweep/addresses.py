@@ -80,7 +80,12 @@ def probe_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
     one line, unless a Dask scheduler answers."""
     fix = "start `dask scheduler` and `dask worker` there, or drop --scheduler"
     try:
-        kind = asyncio.run(asyncio.wait_for(_identity(address, timeout_s), timeout_s))
+        try:
+            kind = asyncio.run(asyncio.wait_for(_identity(address, timeout_s), timeout_s))
+        except OSError as exc:  # Dask's own timeout (of the connect or its handshake)
+            if "timed out" in str(exc).lower():
+                raise TimeoutError from None
+            raise
     except TimeoutError:
         raise ConfigError(f"the Dask scheduler {address} did not answer within {timeout_s:g} s"
                           " (nothing listens there, or a service that is not Dask;"

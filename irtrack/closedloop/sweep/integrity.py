@@ -46,13 +46,15 @@ def row_checksum(row: dict, names: list[str]) -> str:
 @dataclass
 class Verified:
     """A results file as read and checked: its metadata, the rows that hold (by run index,
-    those found more than once left out) and what was damaged, each as a phrase."""
+    those found more than once left out), the table read and what was damaged, each as a
+    phrase."""
 
     metadata: dict
     rows: dict[int, dict] = field(default_factory=dict)
     damage: list[str] = field(default_factory=list)
     n_damaged: int = 0  # rows lost to damage (unreadable, bad checksum, duplicated)
     checksummed: bool = True  # False: a file written before rows carried checksums
+    table: pa.Table | None = None  # the readable row groups, as read
 
     @property
     def fingerprint(self) -> str:
@@ -88,7 +90,7 @@ def open_results(path: str | Path) -> pq.ParquetFile:
 def read_verified(path: str | Path, n_runs: int | None = None) -> Verified:
     """Every row group and row of a results file checked (see the module docstring); rows
     with an index outside 0..n_runs-1 (when given) count as damaged."""
-    pf = open_results(path)
+    pf = open_results(path)  # one open file: a sweep replacing it meanwhile is harmless
     meta = dict(pf.schema_arrow.metadata or {})
     out = Verified(meta)
     try:
@@ -97,10 +99,12 @@ def read_verified(path: str | Path, n_runs: int | None = None) -> Verified:
         names = None
     out.checksummed = CHECKSUM in pf.schema_arrow.names and isinstance(names, list)
     rows: list[dict] = []
+    tables: list[pa.Table] = []
     bad_groups, lost = [], 0
     for g in range(pf.metadata.num_row_groups):
         try:
-            rows += pf.read_row_group(g).to_pylist()
+            tables.append(pf.read_row_group(g))
+            rows += tables[-1].to_pylist()
         except READ_ERRORS as exc:
             n = pf.metadata.row_group(g).num_rows
             bad_groups.append(f"row group {g} ({n} rows): {one_line(exc)}")
@@ -127,6 +131,7 @@ def read_verified(path: str | Path, n_runs: int | None = None) -> Verified:
         out.damage.append(f"{len(twice)} run key{'s' if len(twice) > 1 else ''} found more than"
                           f" once ({copies}{'; ...' if len(twice) > 5 else ''})")
     out.rows = {row["index"]: row for row in good if count[row["index"]] == 1}
+    out.table = pa.concat_tables(tables) if tables else pf.schema_arrow.empty_table()
     out.n_damaged = lost
     return out
 

@@ -31,7 +31,6 @@ from irtrack.closedloop.sweep.integrity import (
     META_CAMPAIGN,
     META_CHECKSUMMED,
     META_FINGERPRINT,
-    open_results,
     read_verified,
     row_checksum,
     write_results,
@@ -61,9 +60,7 @@ def read_results(path: str | Path) -> tuple[pa.Table, dict | None]:
         raise ConfigError(f"{path} is damaged: {verified.damage[0]}"
                           f"{f' (and {more} more)' if more else ''}; run irtrack-sweep on it"
                           " again (the same CAMPAIGN and --out) to redo the damaged runs")
-    with open(path, "rb") as f:  # one open file: a sweep replacing it meanwhile is harmless
-        table = open_results(f).read()
-    return table, verified.campaign_doc
+    return verified.table, verified.campaign_doc
 
 
 class ResultStore:
@@ -96,7 +93,6 @@ class ResultStore:
                 f"--out {self.path} holds {what} ({theirs[:12] or 'no fingerprint'}), not this"
                 f" campaign '{self.campaign.name}' ({self.campaign.fingerprint[:12]}); give "
                 "another --out (a results file resumes only the campaign that wrote it)")
-        names = dict(verified.metadata).get(META_CHECKSUMMED)
         missing = [n for n in self._task_columns if verified.rows and n not in
                    next(iter(verified.rows.values()))]
         if missing:
@@ -106,7 +102,7 @@ class ResultStore:
             self.rows[index] = {n: row[n] for n in self._task_columns}
             self._checks[index] = row_checksum(self.rows[index], self._task_columns)
         self.n_written = len(verified.rows) + verified.n_damaged
-        if verified.damage or not verified.checksummed or names is None:
+        if verified.damage or not verified.checksummed:
             self._dirty = True  # rewritten whole (checksummed) at the first flush
         if verified.damage:
             self._keep_old = True
