@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from irtrack.errors import IrtrackError
+from irtrack.errors import IrtrackError, one_line
 from irtrack.files import (
     Outputs,
     backup_path,
@@ -459,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
         with sigterm_as_interrupt():
             run(args)
     except IrtrackError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except OSError as exc:  # an input that cannot be read (outputs raise OutputError)
         print(f"{PROG}: error: cannot read {exc.filename or 'an input'}:"

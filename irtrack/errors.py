@@ -9,6 +9,12 @@ class IrtrackError(ValueError):
     """Base class of every irtrack input error."""
 
 
+def one_line(message: object) -> str:
+    """An error's text as the one line a command prints: a library's message that runs over
+    several lines (pyarrow's, OpenCV's) joined, blanks collapsed."""
+    return " ".join(str(message).split())
+
+
 class CalibrationError(IrtrackError):
     """A calibration (file or solve) is unusable: what is wrong and what to do."""
 

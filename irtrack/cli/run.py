@@ -179,7 +179,9 @@ def _given(args, parser) -> set[str]:
 
 
 def _fail(message: str) -> int:
-    print(f"{PROG}: {message}", file=sys.stderr)
+    from irtrack.errors import one_line
+
+    print(f"{PROG}: {one_line(message)}", file=sys.stderr)
     return 2
 
 

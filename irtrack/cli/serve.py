@@ -24,7 +24,7 @@ import time
 import warnings
 from pathlib import Path
 
-from irtrack.errors import ConfigError, FrameError, IrtrackError
+from irtrack.errors import ConfigError, FrameError, IrtrackError, one_line
 from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
 
 PROG = "irtrack-serve"
@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _fail(message: str) -> int:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
+    print(f"{PROG}: error: {one_line(message)}", file=sys.stderr)
     return 2
 
 

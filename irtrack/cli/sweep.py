@@ -66,7 +66,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def _fail(message: str, status: int = 2) -> int:
     """Print the message as one line (a library's lines joined) and return the status."""
-    print(f"{PROG}: {' '.join(message.split())}", file=sys.stderr)
+    from irtrack.errors import one_line
+
+    print(f"{PROG}: {one_line(message)}", file=sys.stderr)
     return status
 
 

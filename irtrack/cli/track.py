@@ -72,7 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _fail(message: str) -> int:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
+    from irtrack.errors import one_line
+
+    print(f"{PROG}: error: {one_line(message)}", file=sys.stderr)
     return 2
 
 

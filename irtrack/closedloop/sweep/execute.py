@@ -29,10 +29,9 @@ from tqdm import tqdm
 
 from irtrack.closedloop.sweep.addresses import CONNECT_TIMEOUT_S, probe_scheduler
 from irtrack.closedloop.sweep.campaign import Campaign
-from irtrack.closedloop.sweep.integrity import one_line
 from irtrack.closedloop.sweep.store import ResultStore
 from irtrack.closedloop.sweep.task import run_task
-from irtrack.errors import ConfigError
+from irtrack.errors import ConfigError, one_line
 from irtrack.files import check_output, signals_deferred, written_alone
 
 DEFAULT_DASHBOARD = "127.0.0.1:8787"

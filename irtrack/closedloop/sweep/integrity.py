@@ -21,7 +21,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from irtrack.errors import ConfigError
+from irtrack.errors import ConfigError, one_line
 
 CHECKSUM = "row_sha256"
 META_CAMPAIGN = b"irtrack.campaign"
@@ -30,11 +30,6 @@ META_CHECKSUMMED = b"irtrack.checksummed"  # JSON list of the columns each row's
 ROW_GROUP_ROWS = 256  # damage to one row group costs at most this many runs
 # what pyarrow raises on a damaged file (MemoryError: a garbled length asking for EiB)
 READ_ERRORS = (pa.ArrowException, OSError, ValueError, MemoryError, EOFError)
-
-
-def one_line(exc: BaseException) -> str:
-    """A library's message (pyarrow's run over lines) as one line."""
-    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def row_checksum(row: dict, names: list[str]) -> str:

@@ -55,7 +55,7 @@ def read_results(path: str | Path) -> tuple[pa.Table, dict | None]:
     names a missing, unreadable or damaged file and the fix."""
     path = Path(path)
     verified = read_verified(path)
-    if verified.damage:
+    if verified.damage and verified.campaign_doc is not None:  # else: not a results file
         more = len(verified.damage) - 1
         raise ConfigError(f"{path} is damaged: {verified.damage[0]}"
                           f"{f' (and {more} more)' if more else ''}; run irtrack-sweep on it"

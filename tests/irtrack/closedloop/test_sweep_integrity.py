@@ -246,3 +246,18 @@ def test_a_signal_waits_for_the_end_of_a_deferred_block(sig, kind):
             done.append(True)  # the block was not cut
     assert done == [True]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_library_s_multi_line_message_is_one_line(tmp_path, one_line):
+    """A file pyarrow reads but is no results file, and one it cannot read: --report says so
+    in one line (pyarrow's own messages run over lines)."""
+    from irtrack.errors import one_line as join
+
+    assert join("Invalid: a\n  b\n\nc") == "Invalid: a b c"
+    junk = tmp_path / "junk.parquet"
+    junk.write_bytes(b"PAR1" + bytes(range(256)) * 4 + b"PAR1")
+    assert sweep_main(["--report", str(junk)]) == 2
+    one_line("is not a readable Parquet file")
+    pq.write_table(pa.table({"x": [1, 2]}), tmp_path / "other.parquet")
+    assert sweep_main(["--report", str(tmp_path / "other.parquet")]) == 2
+    one_line("holds no irtrack-sweep rows")
