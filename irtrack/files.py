@@ -355,26 +355,14 @@ def made_once(path: Path) -> Iterator[None]:
     process dies), so that two processes that would make the same file take turns and the
     second can find it made. Where there is no flock, or the lock file cannot be made (the
     write of `path` then says why), nothing is locked."""
-    with _locked(path, wait=True):
+    with lock_beside(path, wait=True):
         yield
 
 
 @contextlib.contextmanager
-def written_alone(path: Path, what: str = "output") -> Iterator[None]:
-    """Within the block this process alone writes `path` (the lock of made_once, not waited
-    for): OutputError, one line, when another process holds it."""
-    with _locked(path, wait=False) as mine:
-        if not mine:
-            raise OutputError(f"{what} {path} is being written by another process (its lock"
-                              f" {path.with_name(f'.{path.name}.lock')} is held); wait for it"
-                              " to finish or give another path")
-        yield
-
-
-@contextlib.contextmanager
-def _locked(path: Path, wait: bool) -> Iterator[bool]:
-    """An exclusive flock on .<name>.lock beside `path` for the block; yields False when
-    another process holds it and `wait` is False (True where nothing can be locked)."""
+def lock_beside(path: Path, wait: bool) -> Iterator[bool]:
+    """made_once's lock for the block (wait: till another process releases it); yields False
+    when another holds it and not `wait`, else True (locked, or nothing to lock with)."""
     try:
         import fcntl
 
@@ -433,37 +421,6 @@ def sigterm_as_interrupt() -> Iterator[None]:
     finally:
         _HANDLING[0] -= 1
         signal.signal(signal.SIGTERM, previous)
-
-
-@contextlib.contextmanager
-def signals_deferred() -> Iterator[None]:
-    """Within the block Ctrl-C and SIGTERM wait: either is raised (KeyboardInterrupt,
-    Terminated) when the block ends, so that what it does (start or close a pool of
-    processes) is never cut half way. Elsewhere than the main thread it does nothing."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    got: list[int] = []
-    previous = {s: signal.signal(s, lambda signum, frame: got.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-
-    def restore() -> BaseException | None:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-        if not got:
-            return None
-        return Terminated(f"signal {got[0]}") if signal.SIGTERM in got else KeyboardInterrupt()
-
-    try:
-        yield
-    except BaseException:
-        stop = restore()
-        if stop is not None:  # the signal comes first: it is what the user asked for
-            raise stop from None
-        raise
-    stop = restore()
-    if stop is not None:
-        raise stop
 
 
 @contextlib.contextmanager

@@ -29,10 +29,11 @@ from tqdm import tqdm
 
 from irtrack.closedloop.sweep.addresses import CONNECT_TIMEOUT_S, probe_scheduler
 from irtrack.closedloop.sweep.campaign import Campaign
+from irtrack.closedloop.sweep.guards import signals_deferred, written_alone
 from irtrack.closedloop.sweep.store import ResultStore
 from irtrack.closedloop.sweep.task import run_task
 from irtrack.errors import ConfigError, one_line
-from irtrack.files import check_output, signals_deferred, written_alone
+from irtrack.files import check_output
 
 DEFAULT_DASHBOARD = "127.0.0.1:8787"
 NO_WORKERS_S = 60.0
@@ -76,7 +77,7 @@ def connect(scheduler: str | None = None, workers: int | None = None,
     The local cluster's worker processes are forked from a server that ignores SIGINT, so
     that Ctrl-C at the terminal (sent to every process of the foreground group) reaches the
     client alone, which cancels the tasks, writes the rows and closes the cluster; Ctrl-C and
-    SIGTERM wait while the cluster starts and closes (files.signals_deferred), so that neither
+    SIGTERM wait while the cluster starts and closes (guards.signals_deferred), so that neither
     is cut half way."""
     import dask
     from dask.distributed import Client, LocalCluster
@@ -143,7 +144,7 @@ def run_sweep(
 ) -> SweepSummary:
     """Run every run of ``campaign`` that ``out`` lacks; rows are written as they complete.
 
-    This process alone writes ``out`` meanwhile (files.written_alone: a second sweep on it is
+    This process alone writes ``out`` meanwhile (guards.written_alone: a second sweep on it is
     refused). client: an existing dask.distributed.Client (else ``connect(scheduler, workers,
     dashboard, connect_timeout_s)``). on_row(n_new) is called after each new row (tests use it
     to kill a worker or interrupt). Rows found damaged in ``out`` are logged and run again

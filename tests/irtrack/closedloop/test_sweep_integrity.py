@@ -22,12 +22,13 @@ from irtrack.cli.sweep import main as sweep_main
 from irtrack.closedloop.sweep.addresses import check_dashboard, check_scheduler, probe_scheduler
 from irtrack.closedloop.sweep.campaign import Campaign
 from irtrack.closedloop.sweep.execute import run_sweep
+from irtrack.closedloop.sweep.guards import signals_deferred
 from irtrack.closedloop.sweep.integrity import CHECKSUM, read_verified
 from irtrack.closedloop.sweep.report import write_report
 from irtrack.closedloop.sweep.store import ResultStore
 from irtrack.closedloop.sweep.task import run_task
 from irtrack.errors import ConfigError, OutputError
-from irtrack.files import Terminated, signals_deferred
+from irtrack.files import Terminated
 
 DOC = {"name": "tiny", "replicates": 1,
        "scenario": {"settle_s": 1.0, "duration_s": 2.0},
