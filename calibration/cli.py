@@ -24,7 +24,7 @@ from irtrack.io.files import (
     loading,
     sigterm_as_interrupt,
 )
-from irtrack.records.errors import IrtrackError
+from irtrack.records.errors import IrtrackError, one_line
 from irtrack.records.file_safety import backup_path, check_output
 
 with loading("irtrack-calibrate"):  # seconds of imports: Ctrl-C meanwhile is one line too
@@ -461,7 +461,7 @@ def main(argv: list[str] | None = None) -> int:
         with sigterm_as_interrupt():
             run(args)
     except IrtrackError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except OSError as exc:  # an input that cannot be read (outputs raise OutputError)
         print(f"{PROG}: error: cannot read {exc.filename or 'an input'}:"

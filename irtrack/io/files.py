@@ -98,18 +98,30 @@ def made_once(path: Path) -> Iterator[None]:
     process dies), so that two processes that would make the same file take turns and the
     second can find it made. Where there is no flock, or the lock file cannot be made (the
     write of `path` then says why), nothing is locked."""
+    with lock_beside(path, wait=True):
+        yield
+
+
+@contextlib.contextmanager
+def lock_beside(path: Path, wait: bool) -> Iterator[bool]:
+    """made_once's lock for the block (wait: till another process releases it); yields False
+    when another holds it and not `wait`, else True (locked, or nothing to lock with)."""
     try:
         import fcntl
 
         path.parent.mkdir(parents=True, exist_ok=True)
         f = open(path.with_name(f".{path.name}.lock"), "a")
     except (ImportError, OSError):
-        yield
+        yield True
         return
     with f:
-        fcntl.flock(f, fcntl.LOCK_EX)
         try:
-            yield
+            fcntl.flock(f, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
         finally:
             fcntl.flock(f, fcntl.LOCK_UN)
 
