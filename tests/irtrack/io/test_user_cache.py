@@ -5,6 +5,7 @@ reused from another."""
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import tomli_w
@@ -41,7 +42,7 @@ def test_irtrack_cache_moves_it_and_reaches_the_processes_started(tmp_path, monk
     assert chosen == tmp_path / "moved" == cache_dir()
     child = subprocess.run([sys.executable, "-c", "from irtrack.io.user_cache import cache_dir;"
                             " print(cache_dir())"], capture_output=True, text=True, check=True,
-                           cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+                           cwd=Path(__file__).resolve().parents[3])
     assert child.stdout.strip() == str(tmp_path / "moved")
 
 
