@@ -9,10 +9,12 @@ while any of them is worse:
 - structure: a camera whose residuals vary with image position or radius
   (p < STRUCTURE_P and an amplitude above STRUCTURE_OF_NOISE x its noise) is at
   best "good";
-- coverage: a camera whose sightings leave a quadrant of its image nearly empty
-  (< MIN_QUADRANT of them), stop short of the corners (< MIN_REACH of the half
-  diagonal) or number fewer than MIN_SIGHTINGS is at best "good": its lens model is
-  extrapolated where it was not measured (the advice says where to add sightings);
+- coverage: the lens model of a camera is extrapolated where no sighting measured
+  it, which its residuals cannot show; a camera whose sightings leave a quadrant of
+  its image thin (< MIN_QUADRANT of them) or stop short of the corners (< MIN_REACH
+  of the half diagonal) is at best "great" (and the advice says where to add
+  sightings); one with an empty quadrant (< EMPTY_QUADRANT), sightings only near the
+  centre (< POOR_REACH) or fewer than MIN_SIGHTINGS at best "good";
 - a wand whose middle LED is measured away from where --wand puts it is at best
   "fair".
 Advice names the camera and the fix: a parameter to free (when the tests say the
@@ -37,6 +39,8 @@ STRUCTURE_P = 1e-4
 STRUCTURE_OF_NOISE = 0.3
 MIN_QUADRANT = 0.05  # fraction of a camera's sightings in its emptiest quadrant
 MIN_REACH = 0.6  # farthest sighting / half diagonal
+EMPTY_QUADRANT = 0.01  # below this the quadrant is unmeasured
+POOR_REACH = 0.4  # below this only the centre of the image is measured
 MIN_SIGHTINGS = 200
 NAMES = {("cx", "cy"): "the principal point (cx, cy)", ("k2",): "radial k2",
          ("p1", "p2"): "tangential p1, p2"}
@@ -102,11 +106,13 @@ def camera_advice(name: str, analysis: CameraResiduals, decisions: dict[tuple, D
     return advice, radial or position
 
 
-def poorly_covered(analysis: CameraResiduals) -> bool:
-    """A camera whose sightings miss part of its image or are too few (module docstring)."""
-    q = np.asarray(analysis.quadrants)
-    return bool(analysis.n < MIN_SIGHTINGS or (q.size and q.min() < MIN_QUADRANT)
-                or analysis.max_radius < MIN_REACH)
+def coverage_grade(analysis: CameraResiduals) -> int:
+    """The best RATINGS index one camera's coverage allows (module docstring): 0, 1 or 2."""
+    thinnest = float(np.min(analysis.quadrants)) if len(analysis.quadrants) else 0.0
+    if (analysis.n < MIN_SIGHTINGS or thinnest < EMPTY_QUADRANT
+            or analysis.max_radius < POOR_REACH):
+        return 2
+    return int(thinnest < MIN_QUADRANT or analysis.max_radius < MIN_REACH)
 
 
 def rate(mean_px: float, wand_error_mm: float | None, analyses: list[CameraResiduals],
@@ -126,10 +132,11 @@ def rate(mean_px: float, wand_error_mm: float | None, analyses: list[CameraResid
     if any(structure):
         grades.append(2)
         basis.append(f"structured residuals in {sum(structure)} camera(s)")
-    uncovered = sum(poorly_covered(a) for a in analyses)
-    if uncovered:
-        grades.append(2)
-        basis.append(f"sightings missing from part of the image in {uncovered} camera(s)")
+    coverage = [coverage_grade(a) for a in analyses]
+    if any(coverage):
+        grades.append(max(coverage))
+        basis.append(f"sightings missing from part of the image in"
+                     f" {sum(g > 0 for g in coverage)} camera(s)")
     if not wand_ok:
         grades.append(3)
         basis.append("the wand disagrees with --wand")

@@ -35,8 +35,9 @@ def test_default_model_frees_the_principal_point_on_a_wide_ring(ring):
     the camera centres land within 2 mm RMS, rotations 0.05 deg, focal 0.5 %.
 
     Measured: model f, cx, cy, k1, k2 on 7/7 cameras (principal point chi2 10800-39000
-    on 2 dof), centres 0.05 mm RMS, rotations 0.0054 deg, focal 0.0065 %; rating
-    excellent with the RMS at 0.98-1.03 x the noise floor."""
+    on 2 dof), centres 0.05 mm RMS, rotations 0.0054 deg, focal 0.0065 %; the RMS at
+    0.98-1.04 x the noise floor, but two cameras' sightings reach 56 % of the way to the
+    corners (the others 60-67 %), so the rating is "great", not "excellent"."""
     rig, s, initial = ring
     result = calibrate(s, initial, CalibrationOptions())
     assert all({"cx", "cy"} <= set(result.model(c)) for c in range(len(rig)))
@@ -45,7 +46,8 @@ def test_default_model_frees_the_principal_point_on_a_wide_ring(ring):
     assert errors["rotation_error_deg_max"] < 0.05
     assert errors["focal_error_pct_max"] < 0.5
     summary = summarise(result, s)
-    assert summary["rating"] == "excellent"
+    assert summary["rating"] == "great"
+    assert "sightings missing from part of the image in 2 camera(s)" in summary["rating_basis"]
     reasons = summary["per_camera"][0]["model_reason"]
     assert any(r.startswith("cx, cy freed: chi2") for r in reasons)
 

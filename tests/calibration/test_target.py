@@ -58,8 +58,8 @@ def test_two_plane_target_matches_or_beats_opencv(target_data):
                       < 3 * np.array(pc["principal_point_px_std"]))
         assert abs(pc["noise_floor_px"] / 0.05 - 1) < 0.1
         assert {"cx", "cy", "k2"} <= set(pc["model"])
-    # 8 poses of the target reach 54-58 % of the way to the corners: "good" for that alone
-    assert summary["rating"] == "good"
+    # 8 poses of the target reach 54-58 % of the way to the corners: "great" for that alone
+    assert summary["rating"] == "great"
     assert "sightings missing from part of the image in 3 camera(s)" in summary["rating_basis"]
     assert summary["covariance_gauge"] == "the surveyed target"
 
