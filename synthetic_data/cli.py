@@ -3,6 +3,7 @@
     irtrack-synth                          # small default dataset in out/synth
     irtrack-synth --out DIR --scenario morph --frames 100 --seed 3
     irtrack-synth --out DIR --scenario wand --frames 600 --noise high --ghosts
+    irtrack-synth --out DIR --optics harsh --optics-off glints --optics-set reflectivity=0.2
 
 Bad input prints one line naming the problem and the fix, and exits with status 2.
 """
@@ -19,6 +20,7 @@ from irtrack.errors import IrtrackError
 from irtrack.files import interrupt_status, interrupt_word, loading, sigterm_as_interrupt
 
 with loading("irtrack-synth"):  # seconds of imports: Ctrl-C meanwhile is one line too
+    from synthetic_data.artefacts import ARTEFACTS, PROFILES, profile
     from synthetic_data.dataset import DEFAULT_OUT, DatasetConfig, write_dataset
     from synthetic_data.motions import MOTION_SCENARIOS
     from synthetic_data.sensor_model import SensorModel
@@ -123,6 +125,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ground-frames", type=_bounded_int("ground frames", MAX_FRAMES),
                    default=0, metavar="N",
                    help="wand scenario: N more frames showing only the ground square")
+    p.add_argument("--optics", default="clean", choices=tuple(PROFILES),
+                   help="real-optics artefacts (synthetic_data.artefacts): clean = none,"
+                        " lab = a tidy lab, harsh = struts, mirror, glints, saturation,"
+                        " gradient, vignetting, hot pixels, a lamp")
+    p.add_argument("--optics-off", action="append", default=[], metavar="ARTEFACT",
+                   help=f"switch one artefact of --optics off: {', '.join(ARTEFACTS)}"
+                        " (repeatable)")
+    p.add_argument("--optics-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="change one field of the --optics profile, e.g. glints=3 or"
+                        " strut_width_px=2:4 (repeatable)")
     p.add_argument("--force", action="store_true",
                    help="replace an existing dataset in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
@@ -157,11 +169,19 @@ def _main(argv: list[str] | None) -> int:
             parser.error(f"--ghosts {args.ghosts:g}: the ghost ratio (a fraction of the LED's"
                          " flux) must be 0 to 1, e.g. --ghosts 0.3")
         sensor = replace(sensor, **changes) if changes else sensor
+        overrides = {}
+        for item in args.optics_set:
+            key, eq, value = item.partition("=")
+            if not eq:
+                parser.error(f"--optics-set {item!r}: expected KEY=VALUE, e.g. glints=3")
+            overrides[key.strip()] = value.strip()
+        optics = profile(args.optics, overrides, tuple(args.optics_off))
         config = DatasetConfig(
             out_dir=args.out, n_frames=args.frames, fps=args.fps, seed=args.seed,
             scenario=args.scenario, n_cameras=args.cameras, resolution=args.resolution,
             noise_scale=args.noise, sensor=sensor, wand_offsets_mm=args.wand_offsets,
-            ground_frames=args.ground_frames, force=args.force,
+            ground_frames=args.ground_frames, force=args.force, optics_name=args.optics,
+            optics=optics,
         )
         summary = write_dataset(config, progress=not args.quiet and sys.stderr.isatty())
     except IrtrackError as exc:

@@ -15,6 +15,13 @@ Folder layout:
     <out>/truth_wing.csv        frame, time_s, z1_mm..z12_mm, theta_rad, phi_rad, psi_rad,
                                 r_x_mm, r_y_mm, r_z_mm (not for `wand`)
 
+With `optics` other than clean (synthetic_data.artefacts) truth_blobs.csv gains the
+columns kind (led | reflection | glint | lamp), hidden_fraction (of an LED's blob under
+a strut) and saturated (1 = an LED driven brighter, blooming), and rows for every
+reflection, glint and lamp in view (marker: the LED reflected, or the LED a near glint
+circles); truth_hot_pixels.csv lists camera, u_px, v_px, dark_dn of the hot pixels and
+dataset.toml an [optics] table (profile and switches). Clean datasets are unchanged.
+
 Time: frame k is exposed over time_s +- exposure_s / 2 with time_s = k / fps, so the
 truth is at mid-exposure. Moving LEDs are rendered at `n_substeps` instants evenly
 spread over the exposure (motion blur), chosen per frame from how far the fastest blob
@@ -40,7 +47,7 @@ import os
 import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -50,6 +57,8 @@ import tomli_w
 from irtrack.errors import ConfigError, OutputError
 from irtrack.files import atomic_write
 from irtrack.rig import Rig
+from synthetic_data.artefact_frames import ArtefactRenderer
+from synthetic_data.artefacts import ArtefactProfile, ArtefactScene
 from synthetic_data.motions import (
     MORPH_DESCRIPTION,
     MOTION_SCENARIOS,
@@ -86,6 +95,8 @@ class DatasetConfig:
     wand_offsets_mm: tuple[float, ...] = WAND_OFFSETS_MM
     ground_frames: int = 0  # wand only: frames of the ground square after the wanding
     force: bool = False
+    optics_name: str = "clean"  # the --optics profile `optics` came from
+    optics: ArtefactProfile = field(default_factory=ArtefactProfile)
 
     def __post_init__(self):
         object.__setattr__(self, "out_dir", Path(self.out_dir))
@@ -232,6 +243,21 @@ def _frame_positions(renderer: Renderer, scenario: MotionScenario, frame: int, t
     return points, ends[1], normals
 
 
+def _artefact_renderer(renderer: Renderer, scenario: MotionScenario,
+                       config: DatasetConfig) -> ArtefactRenderer:
+    """The dataset's artefacts, placed from the first frame's LEDs (artefacts.ArtefactScene)."""
+    lit = scenario.active(0)
+    points = scenario.positions_mm([0.0])[0]
+    truth = renderer.truth(points[lit], scenario.normals_world(0.0, 0))
+    n_cams, n = renderer.n_cams, len(scenario.marker_names)
+    uv, flux = np.full((n_cams, n, 2), np.nan), np.zeros((n_cams, n))
+    uv[:, lit], flux[:, lit] = truth.uv_px, truth.flux_dn
+    centres = np.stack([c.center_world_mm for c in renderer.rig.cameras])
+    scene = ArtefactScene(uv, flux, renderer.sizes_px, points, centres, config.optics,
+                          config.seed)
+    return ArtefactRenderer(renderer, scene)
+
+
 def write_dataset(config: DatasetConfig, progress: bool = True,
                   rig: Rig | None = None) -> DatasetSummary:
     """Render and write a dataset folder (layout in the module docstring)."""
@@ -240,6 +266,11 @@ def write_dataset(config: DatasetConfig, progress: bool = True,
     replace_old = check_out_dir(out_dir, config.force)
     rig = default_rig(config.n_cameras, config.resolution) if rig is None else rig
     sensor = config.sensor.with_noise(config.noise_scale)
+    op = config.optics
+    if op.hot_pixels_per_megapixel:
+        sensor = replace(sensor, hot_pixels_per_megapixel=op.hot_pixels_per_megapixel)
+    if op.hot_pixel_max_dn:
+        sensor = replace(sensor, hot_pixel_dn=(sensor.hot_pixel_dn[0], op.hot_pixel_max_dn))
     scenario = make_motion_scenario(config.scenario, config.n_frames, config.fps, config.seed,
                              config.wand_offsets_mm, config.ground_frames)
     renderer = Renderer(rig, sensor, config.seed)
@@ -277,6 +308,7 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     png_opts = [cv2.IMWRITE_PNG_COMPRESSION, 1]
     n_total = config.n_frames + config.ground_frames
     frames = range(n_total)
+    art = None if config.optics.clean else _artefact_renderer(renderer, scenario, config)
     bar = tqdm(frames, desc="irtrack-synth", unit="frame", disable=not progress,
                leave=False)
     # PNG encoding (the slow part) runs in threads beside the next frame's rendering
@@ -288,7 +320,10 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
             lit = scenario.active(k)
             points, mid, normals = _frame_positions(renderer, scenario, k, time_s)
             max_sub = max(max_sub, len(points))
-            images, truth = renderer.render_grayscale(k, points, normals)
+            if art is None:
+                images, truth = renderer.render_grayscale(k, points, normals)
+            else:
+                images, truth, blob_truth = art.render(k, points, normals, lit)
             n_bytes += sum(f.result() for f in pending)  # at most one frame set in flight
             pending = [pool.submit(_write_png, folder / name / f"{k:06d}.png", img, png_opts)
                        for name, img in zip(names, images, strict=True)]
@@ -303,6 +338,17 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
                     u, v = truth.uv_px[c, i]
                     blob_rows.append([k, name, marker, _fmt(u), _fmt(v),
                                       int(truth.visible[c, i]), _fmt(truth.peak_dn[c, i], 2)])
+                    if art is not None:
+                        blob_rows[-1] += ["led", _fmt(blob_truth.hidden_fraction[c, i], 4),
+                                          int(blob_truth.saturated[i])]
+            if art is not None:
+                for c, kind, led, u, v, peak in blob_truth.others:
+                    w, h = renderer.sizes_px[c]
+                    seen = -0.5 <= u <= w - 0.5 and -0.5 <= v <= h - 0.5 and (
+                        peak >= sensor.visible_min_peak_dn)
+                    blob_rows.append([k, names[c], scenario.marker_names[led] if led >= 0 else "",
+                                      _fmt(u), _fmt(v), int(seen), _fmt(peak, 2), kind,
+                                      _fmt(0.0, 4), 0])
             vis = truth.visible
             peaks.append(truth.peak_dn[vis])
             sigmas.append(truth.sigma_px[vis])
@@ -322,8 +368,15 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     _write_csv(folder / "truth_markers.csv",
                ["frame", "time_s", "marker", "x_mm", "y_mm", "z_mm"], marker_rows)
     _write_csv(folder / "truth_blobs.csv",
-               ["frame", "camera", "marker", "u_px", "v_px", "visible", "peak_dn"], blob_rows)
+               ["frame", "camera", "marker", "u_px", "v_px", "visible", "peak_dn"]
+               + ([] if art is None else ["kind", "hidden_fraction", "saturated"]), blob_rows)
     files = ["calibration.toml", "scene.toml", "truth_markers.csv", "truth_blobs.csv"]
+    if art is not None:
+        _write_csv(folder / "truth_hot_pixels.csv", ["camera", "u_px", "v_px", "dark_dn"],
+                   [[names[c], int(col), int(row), _fmt(dn, 2)]
+                    for c, (rows, cols, dns) in enumerate(renderer.hot_pixels)
+                    for row, col, dn in zip(rows, cols, dns, strict=True)])
+        files.append("truth_hot_pixels.csv")
     if wing_rows:
         n_st = scenario.layout.n_stations
         _write_csv(folder / "truth_wing.csv",
@@ -376,6 +429,8 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
         meta["dataset"]["scene"] = "scene.toml holds the 27-LED wing layout in F_B"
     if config.scenario == "morph":
         meta["dataset"]["morph"] = MORPH_DESCRIPTION
+    if art is not None:
+        meta["optics"] = {"profile": config.optics_name, **config.optics.to_dict()}
     atomic_write(folder / "dataset.toml", lambda tmp: tmp.write_bytes(
         tomli_w.dumps(meta).encode()), "dataset file", backup=False)
     return {
