@@ -355,7 +355,7 @@ def search_pass(extrinsics, focal_px, obs, taken, epipolar_tol_px, reproj_tol_px
     points, rms, n_views = np.empty((u, 3)), np.empty(u), np.empty(u, np.int64)
     used, err = np.empty((n_cams, u), np.bool_), np.empty((n_cams, u))
     triangulate_start(extrinsics, focal_px, grown, np.full((u, 3), np.nan), 2, reproj_tol_px,
-                      min_views, points, rms, n_views, used, err)
+                      min_views, points, rms, n_views, used, err, np.zeros(n_cams))
     # greedy: most views first, then the smallest error (stable: np.lexsort's order)
     key = np.where(np.isfinite(rms), rms, np.inf)  # (the failed ones are skipped below)
     order = np.argsort(key, kind="mergesort")

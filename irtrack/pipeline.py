@@ -51,12 +51,13 @@ from irtrack.marker_flags import (
     MARKER_LOST,
     MARKER_PREDICTED,
     MARKER_TWO_VIEWS,
+    MARKER_VIEW_REJECTED,
 )
 from irtrack.markers import MarkerLayout
 from irtrack.rig import Rig
 from irtrack.track_kernels import track_markers
 from irtrack.tracker_inputs import FrameInputs
-from irtrack.triangulation import RigArrays, depths_mm
+from irtrack.triangulation import RigArrays, depths_mm, triangulate_from
 
 STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",
           "bodyframe")
@@ -76,6 +77,13 @@ class TrackerConfig:
         max_view_error_px: bad-view rejection threshold [px]; None = the correspondence's
             reproj_tol_px (from the calibration's error: a ghost 2.5 px beside a marker that
             one camera misses pulls its view's error to ~2 px, so a looser one lets it in).
+        consistency_px: the view-consistency test's least threshold [px] (0 = off): a
+            view whose error against the point triangulated from the other views exceeds
+            max(consistency_px, consistency_scale x that camera's running median view
+            error) is dropped while more than 3 views remain (a partly hidden LED, a glint
+            merged into its blob), the marker flagged view_rejected
+            (track_kernels.consistent_views).
+        consistency_scale: that threshold in the camera's median view errors.
         max_gap_frames: frame sets bridged by the prediction before a marker is lost.
         acquire_gate_mm: gate of the nominal-layout assignment at acquisition [mm].
         triad_tol_mm: tolerance on the wing-box triad distances [mm].
@@ -105,6 +113,8 @@ class TrackerConfig:
     gate_mm: float = 1.5
     pickup_gate_mm: float = 30.0
     max_view_error_px: float | None = None
+    consistency_px: float = 0.12
+    consistency_scale: float = 6.0
     max_gap_frames: int = 10
     acquire_gate_mm: float = 40.0
     triad_tol_mm: float = 3.0
@@ -125,6 +135,10 @@ class TrackerConfig:
         if self.object_frames not in ("tile_windows", "windows", "tiles"):
             raise ConfigError("TrackerConfig.object_frames must be 'tile_windows', 'windows' or"
                               f" 'tiles', found {self.object_frames!r}")
+        if not (np.isfinite(self.consistency_px) and self.consistency_px >= 0
+                and np.isfinite(self.consistency_scale) and self.consistency_scale >= 0):
+            raise ConfigError("TrackerConfig.consistency_px and consistency_scale must be >= 0,"
+                              f" found {self.consistency_px!r}, {self.consistency_scale!r}")
         if self.max_gap_frames < 0:
             raise ConfigError(f"TrackerConfig.max_gap_frames must be >= 0, found"
                               f" {self.max_gap_frames}")
@@ -220,6 +234,7 @@ class Tracker:
         self.inputs = FrameInputs(self.arrays.names, self.config.object_frames,
                                   self.config.detector, self.config.threads)
         self.excluded: frozenset[str] = frozenset()  # cameras whose sightings are ignored
+        self.view_error_px = np.full(len(self.arrays), np.nan)  # running median per camera
 
     def reset(self) -> None:
         """Forget every track (next frame set acquires); excluded cameras stay excluded."""
@@ -298,7 +313,9 @@ class Tracker:
             used, err, ok = np.empty((len(ra), n), bool), np.empty((len(ra), n)), np.empty(n, bool)
             track_markers(ra.extrinsics, ra.focal_px, match.normalised, match.matched, expected,
                           gate_mm, int(cfg.refine_iterations), float(self.max_view_error_px),
-                          points, reproj, n_views, flags, used, err, ok)
+                          points, reproj, n_views, flags, used, err, ok,
+                          self._consistency_px())
+            self._watch_view_errors(err, used & ok[None, :])
             t, timing["triangulate"] = _lap(t)
             missing = ~ok
             if missing.any():
@@ -351,6 +368,41 @@ class Tracker:
             gate[lost] = cfg.pickup_gate_mm
         return expected, gate
 
+    def _consistent(self, obs, found, m, c, points, reproj, n_views, flags) -> None:
+        """Markers m <- the correspondence's points c solved again over their views with
+        the view-consistency test (flagged view_rejected where it dropped one)."""
+        tri = found.triangulation
+        used = tri.used[:, c]
+        nrm = np.full((len(self.arrays), len(c), 2), np.nan)
+        k, j = np.nonzero(used)
+        nrm[k, j] = obs[k, found.index[k, c[j]]]
+        again = triangulate_from(self.arrays, nrm, tri.points_world_mm[c],
+                                 iterations=int(self.config.refine_iterations),
+                                 max_view_error_px=np.inf,
+                                 consistency_px=self._consistency_px())
+        points[m] = again.points_world_mm
+        reproj[m] = again.reproj_px
+        n_views[m] = again.n_views
+        flags[m[again.n_views < tri.n_views[c]]] |= MARKER_VIEW_REJECTED
+
+    def _consistency_px(self) -> np.ndarray:
+        """(n_cams,) the view-consistency thresholds [px] (TrackerConfig.consistency_px)."""
+        cfg = self.config
+        if cfg.consistency_px <= 0:
+            return np.zeros(len(self.arrays))
+        scaled = cfg.consistency_scale * np.nan_to_num(self.view_error_px)
+        return np.maximum(cfg.consistency_px, scaled)
+
+    def _watch_view_errors(self, err: np.ndarray, used: np.ndarray) -> None:
+        """Follow each camera's median view error [px] over the sets (err, used (n_cams,
+        n)): an exponential average of the per-set medians, 0.1 per set."""
+        for k in range(len(self.arrays)):
+            e = err[k, used[k]]
+            if len(e) >= 3:
+                m = float(np.median(e))
+                old = self.view_error_px[k]
+                self.view_error_px[k] = m if np.isnan(old) else 0.9 * old + 0.1 * m
+
     def _pickup(self, obs, free, expected, gate_mm, missing, points, reproj, n_views, flags):
         """Correspond the observations nobody claimed; give them to missing markers.
 
@@ -368,9 +420,7 @@ class Tracker:
                         self.config.pickup_gate_mm)
         rows, cols = assign_3d(expected[cand], P, gate)
         m = cand[rows]
-        points[m] = P[cols]
-        reproj[m] = found.triangulation.reproj_px[cols]
-        n_views[m] = found.triangulation.n_views[cols]
+        self._consistent(obs, found, m, cols, points, reproj, n_views, flags)
         flags[m] &= ~np.uint8(MARKER_FEW_VIEWS)
         flags[m[n_views[m] == 2]] |= MARKER_TWO_VIEWS
         return np.delete(P, cols, axis=0)
@@ -386,10 +436,10 @@ class Tracker:
         points[:] = np.nan
         reproj[:] = np.nan
         flags[:] = 0
-        points[m] = P[c]
-        reproj[m] = found.triangulation.reproj_px[c]
         n_views[:] = 0
-        n_views[m] = found.triangulation.n_views[c]
+        self._watch_view_errors(found.triangulation.view_error_px[:, c],
+                                found.triangulation.used[:, c])
+        self._consistent(obs, found, m, c, points, reproj, n_views, flags)
         flags[m[n_views[m] == 2]] |= MARKER_TWO_VIEWS
         self.kalman.stop(np.arange(len(points)))
         self.gap[:] = 0

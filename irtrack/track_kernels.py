@@ -229,17 +229,64 @@ def _view_errors(extrinsics, focal_px, obs, j, used, X, err):
     return worst
 
 
+CONSISTENT_VIEWS = 3  # views the consistency test keeps at least
+
+
+@njit(cache=True, error_model="numpy")
+def consistent_views(extrinsics, focal_px, obs, j, used, X, iterations, consistency_px, nv,
+                     w2, M, b, Xo, e):
+    """Drop the views of point j that the others contradict; the views left (int).
+
+    Each used view c is tested against the point triangulated from the others alone
+    (reweighted DLT from X): its leave-one-out error [px] over consistency_px[c] [px]
+    is its score; while the worst score is > 1 and more than CONSISTENT_VIEWS views
+    remain, that view is dropped (used[c] <- False) and X solved again. A view biased by
+    d px (an LED partly hidden, a glint merged in) shows an error of about d whatever
+    the others' geometry, while in the all-view solution the others absorb part of it.
+    Scratch: w2 (n_cams,), M (3, 3), b (3,), Xo (3,), e (n_cams,)."""
+    n_cams = obs.shape[0]
+    while nv > CONSISTENT_VIEWS:
+        drop, worst = -1, 1.0
+        for c in range(n_cams):
+            if not used[c] or not consistency_px[c] > 0:
+                continue
+            used[c] = False
+            Xo[0], Xo[1], Xo[2] = X[0], X[1], X[2]
+            _reweighted(extrinsics, focal_px, obs, j, used, Xo, iterations, w2, M, b)
+            used[c] = True
+            x, y, z = normalised_in_camera(extrinsics, c, Xo[0], Xo[1], Xo[2])
+            if not z > 0:
+                continue
+            dx, dy = x - obs[c, j, 0], y - obs[c, j, 1]
+            score = math.sqrt(dx * dx + dy * dy) * focal_px[c] / consistency_px[c]
+            if score > worst:
+                drop, worst = c, score
+        if drop < 0:
+            break
+        used[drop] = False
+        nv -= 1
+        _reweighted(extrinsics, focal_px, obs, j, used, X, iterations, w2, M, b)
+    return nv
+
+
 @njit(cache=True, error_model="numpy")
 def triangulate_start(extrinsics, focal_px, obs, start_world_mm, iterations,
-                      max_view_error_px, min_views, points, rms, n_views, used, err):
+                      max_view_error_px, min_views, points, rms, n_views, used, err,
+                      consistency_px):
     """triangulation.triangulate(method="reweighted", start_world_mm=start) per point:
     the reweighted DLT from the start (NaN rows: from the plain DLT) over every view that
     sees it (obs (n_cams, m, 2) normalised, NaN = unseen), then while its worst view is off
     by more than max_view_error_px [px] and more than min_views remain, that view dropped
     and the point solved again from the plain DLT. Outputs: points (m, 3) [mm], rms (m,)
     [px], n_views (m,) int64, used (n_cams, m) bool, err (n_cams, m) [px] (NaN unseen); a
-    point with fewer than min_views agreeing views is NaN, its n_views the views it had."""
+    point with fewer than min_views agreeing views is NaN, its n_views the views it had.
+    Then the view-consistency test (`consistent_views`) with consistency_px (n_cams,) [px]
+    (all 0: off)."""
     n_cams = obs.shape[0]
+    test = False
+    for c in range(n_cams):
+        test = test or consistency_px[c] > 0
+    Xo = np.empty(3)
     M = np.empty((3, 3))
     b = np.empty(3)
     w2 = np.empty(n_cams)
@@ -271,6 +318,10 @@ def triangulate_start(extrinsics, focal_px, obs, start_world_mm, iterations,
             nv -= 1
             X[0] = np.nan
             _reweighted(extrinsics, focal_px, obs, j, u, X, iterations, w2, M, b)
+            worst = _view_errors(extrinsics, focal_px, obs, j, u, X, e)
+        if test and nv > CONSISTENT_VIEWS and worst <= max_view_error_px:
+            nv = consistent_views(extrinsics, focal_px, obs, j, u, X, iterations,
+                                  consistency_px, nv, w2, M, b, Xo, e)
             worst = _view_errors(extrinsics, focal_px, obs, j, u, X, e)
         failed = nv < min_views or not (worst <= max_view_error_px)
         s = 0.0
@@ -309,7 +360,7 @@ def gather_claims(obs, nearest, ok, normalised, taken):
 @njit(cache=True, error_model="numpy")
 def track_markers(extrinsics, focal_px, normalised, matched, expected_world_mm, gate_mm,
                   iterations, max_view_error_px, points, reproj, n_views, flags, used, err,
-                  accepted):
+                  accepted, consistency_px):
     """The tracker's per-set measurement of m markers from their claimed observations
     (normalised (n_cams, m, 2), NaN = none; matched (n_cams, m) bool): triangulate_start
     from the expectations (m, 3) [mm], accepted (m,) <- within gate_mm (m,) [mm] of the
@@ -321,7 +372,7 @@ def track_markers(extrinsics, focal_px, normalised, matched, expected_world_mm, 
     X = np.empty((m, 3))
     rms = np.empty(m)
     triangulate_start(extrinsics, focal_px, normalised, expected_world_mm, iterations,
-                      max_view_error_px, 2, X, rms, n_views, used, err)
+                      max_view_error_px, 2, X, rms, n_views, used, err, consistency_px)
     for j in range(m):
         d0 = X[j, 0] - expected_world_mm[j, 0]
         d1 = X[j, 1] - expected_world_mm[j, 1]

@@ -473,7 +473,7 @@ def triangulate(
 
 def triangulate_from(rig: RigArrays, normalised: np.ndarray, start_world_mm: np.ndarray, *,
                      iterations: int = 2, max_view_error_px: float = 2.0,
-                     min_views: int = 2) -> Triangulation:
+                     min_views: int = 2, consistency_px=None) -> Triangulation:
     """`triangulate(rig, normalised, method="reweighted", start_world_mm=...)` in compiled
     code (track_kernels.triangulate_start, per point; the same results to ~1e-12 mm): the
     tracker's triangulation, every set, from its predictions.
@@ -482,6 +482,10 @@ def triangulate_from(rig: RigArrays, normalised: np.ndarray, start_world_mm: np.
         normalised: (n_cams, m, 2) ideal normalised observations, NaN where unseen.
         start_world_mm: (m, 3) start of the reweighted DLT [mm]; NaN rows start from the
             plain DLT.
+        consistency_px: None, or per camera (n_cams,) (or one for all) the view-consistency
+            threshold [px]: a view whose error against the point triangulated from the
+            other views exceeds it is dropped while more than 3 views remain
+            (track_kernels.consistent_views).
     """
     normalised = _check_observations(normalised, len(rig))
     m = normalised.shape[1]
@@ -490,7 +494,9 @@ def triangulate_from(rig: RigArrays, normalised: np.ndarray, start_world_mm: np.
         raise ShapeError(f"start_world_mm: expected shape ({m}, 3) but found {start.shape}")
     points, rms, n_views = np.empty((m, 3)), np.empty(m), np.empty(m, np.int64)
     used, err = np.empty((len(rig), m), bool), np.empty((len(rig), m))
+    consistency = np.zeros(len(rig)) if consistency_px is None else np.broadcast_to(
+        np.asarray(consistency_px, dtype=np.float64), (len(rig),)).copy()
     triangulate_start(rig.extrinsics, rig.focal_px, normalised, start, int(iterations),
                       float(max_view_error_px), max(int(min_views), 2), points, rms, n_views,
-                      used, err)
+                      used, err, consistency)
     return Triangulation(points, rms, n_views, used, err)

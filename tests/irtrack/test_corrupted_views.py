@@ -83,14 +83,18 @@ def test_a_ghost_beside_a_markers_projection_is_rejected_while_tracking(scene):
     """Camera 1 misses te04 and shows a ghost 2.5 px from its projection, inside the 3 px
     tracking gate, so the ghost is claimed. The DLT's bad-view rejection (the calibration's
     tolerance, 1.4 px here) drops it: te04 stays within 0.05 mm of the truth (measured 0.034 mm
-    at most, as without the ghost) and is flagged VIEW_REJECTED. With the rejection off
-    (max_view_error_px 1e9), or at the former 2 px (the ghost pulls its own view's error down
-    to ~2 px), te04 is 0.93 mm off."""
+    at most, as without the ghost) and is flagged VIEW_REJECTED. The view-consistency test
+    alone (max_view_error_px 1e9) drops it too (the ghost's view is ~2.5 px off the point the
+    other four give): within 0.05 mm. With both off (consistency_px 0), or at the former 2 px
+    (the ghost pulls its own view's error down to ~2 px), te04 is 0.93 mm off."""
     err, flags = _track_with_ghost(scene, TrackerConfig(), (2.5, 0.0), acquire=False)
     assert err.max() < 0.05
     assert (flags & MARKER_VIEW_REJECTED).all()
-    err_off, _ = _track_with_ghost(scene, TrackerConfig(max_view_error_px=1e9), (2.5, 0.0),
-                                   acquire=False)
+    err_loo, flags_loo = _track_with_ghost(scene, TrackerConfig(max_view_error_px=1e9),
+                                           (2.5, 0.0), acquire=False)
+    assert err_loo.max() < 0.05 and (flags_loo & MARKER_VIEW_REJECTED).all()
+    err_off, _ = _track_with_ghost(scene, TrackerConfig(max_view_error_px=1e9, consistency_px=0),
+                                   (2.5, 0.0), acquire=False)
     assert err_off.min() > 0.3
 
 
@@ -98,15 +102,19 @@ def test_a_ghost_beside_a_markers_projection_is_refused_at_acquisition(scene):
     """The same ghost at 6 px, met by the acquisition search (the tracker reset): the
     correspondence tolerances (1.4 px from the calibration) refuse it as a supporting view,
     te04 is found from the four other cameras within 0.05 mm (measured 0.034 mm at most). With
-    the tolerances widened 25-fold the ghost joins the point and pulls it 2.2 mm off."""
+    the tolerances widened 25-fold the ghost joins the point, and the view-consistency test
+    drops it again (within 0.05 mm); with that test off too it pulls te04 2.2 mm off."""
     rig, layout, _ = scene
     base = CorrespondConfig.from_calibration(rig.metadata)
     err, _ = _track_with_ghost(scene, TrackerConfig(correspond=base), (6.0, 0.0), acquire=True)
     assert err.max() < 0.05
     wide = CorrespondConfig(epipolar_tol_px=25 * base.epipolar_tol_px,
                             reproj_tol_px=25 * base.reproj_tol_px)
-    err_off, _ = _track_with_ghost(scene, TrackerConfig(correspond=wide), (6.0, 0.0),
+    err_loo, _ = _track_with_ghost(scene, TrackerConfig(correspond=wide), (6.0, 0.0),
                                    acquire=True)
+    assert err_loo.max() < 0.05
+    err_off, _ = _track_with_ghost(scene, TrackerConfig(correspond=wide, consistency_px=0),
+                                   (6.0, 0.0), acquire=True)
     assert err_off[0] > 0.5
 
 

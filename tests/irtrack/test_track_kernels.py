@@ -105,7 +105,7 @@ def test_triangulation_equals_numpy_triangulate(scene, iterations):
     points, rms, n_views = np.empty((m, 3)), np.empty(m), np.empty(m, np.int64)
     used, err = np.empty((5, m), bool), np.empty((5, m))
     triangulate_start(ra.extrinsics, ra.focal_px, nrm, start, iterations, 1.4, 2, points,
-                      rms, n_views, used, err)
+                      rms, n_views, used, err, np.zeros(5))
     np.testing.assert_allclose(points, want.points_world_mm, rtol=0, atol=1e-9)
     np.testing.assert_allclose(rms, want.reproj_px, rtol=0, atol=1e-9)
     np.testing.assert_allclose(err, want.view_error_px, rtol=0, atol=1e-9)
@@ -138,7 +138,7 @@ def test_track_markers_equal_the_numpy_steps(scene):
     flags, used, err, ok = np.empty(m, np.uint8), np.empty((5, m), bool), np.empty((5, m)), \
         np.empty(m, bool)
     track_markers(ra.extrinsics, ra.focal_px, nrm, matched, expected, gate, 1, 1.4, points,
-                  reproj, n_views, flags, used, err, ok)
+                  reproj, n_views, flags, used, err, ok, np.zeros(5))
     tri = triangulate(ra, nrm, iterations=1, max_view_error_px=1.4, start_world_mm=expected)
     d = tri.points_world_mm - expected
     want_ok = (d * d).sum(axis=1) <= gate**2
