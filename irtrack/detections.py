@@ -18,8 +18,12 @@ FLAG_SATURATED = 1  # at least one pixel at the sensor's maximum value
 FLAG_MERGED = 2  # the blob holds more than one LED
 FLAG_EDGE = 4  # touches the image border: centroid may be biased
 FLAG_SPLIT = 8  # one of the observations split out of a merged blob
+# set by the tracker (irtrack.pipeline) on the Detections of its results
+FLAG_INCONSISTENT = 16  # a marker's view the n-view solve dropped (the other views disagree)
+FLAG_UNCLAIMED = 32  # no marker took it (a reflection, glint, lamp, hot pixel, stray)
 FLAG_NAMES = {FLAG_SATURATED: "saturated", FLAG_MERGED: "merged", FLAG_EDGE: "edge",
-              FLAG_SPLIT: "split"}
+              FLAG_SPLIT: "split", FLAG_INCONSISTENT: "inconsistent",
+              FLAG_UNCLAIMED: "unclaimed"}
 
 
 def flag_text(flags: int) -> str:

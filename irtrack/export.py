@@ -16,6 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from irtrack.detections import FLAG_NAMES
 from irtrack.files import Outputs, atomic_write
 from irtrack.marker_flags import MARKER_FLAG_NAMES, marker_flag_text
 from irtrack.markers import MarkerLayout
@@ -106,6 +107,20 @@ def latency_percentiles_ms(results: Sequence[FrameResult], skip_acquire: bool = 
     if not t:
         return float("nan"), float("nan")
     return float(np.percentile(t, 50) * 1e3), float(np.percentile(t, 99) * 1e3)
+
+
+def blob_flag_counts(results: Sequence[FrameResult]) -> dict:
+    """Per camera, how many blobs carry each detection flag (irtrack.detections.FLAG_NAMES:
+    saturated, merged, edge, split, and the tracker's inconsistent / unclaimed) and the
+    blob count, over all frame sets (builds every set's Detections)."""
+    out: dict = {}
+    for r in results:
+        for d in r.detections:
+            counts = out.setdefault(d.camera, dict.fromkeys(["blobs", *FLAG_NAMES.values()], 0))
+            counts["blobs"] += len(d)
+            for bit, name in FLAG_NAMES.items():
+                counts[name] += int(np.count_nonzero(d.flags & bit))
+    return out
 
 
 def summary(results: Sequence[FrameResult], layout: MarkerLayout, extra: dict | None = None):

@@ -58,6 +58,7 @@ from irtrack.rig import Rig
 from irtrack.track_kernels import track_markers
 from irtrack.tracker_inputs import FrameInputs
 from irtrack.triangulation import RigArrays, depths_mm, triangulate_from
+from irtrack.view_consistency import ROLE_FREE, ViewErrors, flagged, mark_roles
 
 STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",
           "bodyframe")
@@ -234,7 +235,8 @@ class Tracker:
         self.inputs = FrameInputs(self.arrays.names, self.config.object_frames,
                                   self.config.detector, self.config.threads)
         self.excluded: frozenset[str] = frozenset()  # cameras whose sightings are ignored
-        self.view_error_px = np.full(len(self.arrays), np.nan)  # running median per camera
+        self.view_errors = ViewErrors(len(self.arrays), self.config.consistency_px,
+                                      self.config.consistency_scale)
 
     def reset(self) -> None:
         """Forget every track (next frame set acquires); excluded cameras stay excluded."""
@@ -298,6 +300,7 @@ class Tracker:
 
         unlabeled = np.zeros((0, 3))
         mode = "track"
+        self._role = [np.zeros(c, np.uint8) for c in counts]  # ROLE_* of each observation
         if predicted_px is None:
             points = np.full((n, 3), np.nan)
             reproj = np.full(n, np.nan)
@@ -314,8 +317,9 @@ class Tracker:
             track_markers(ra.extrinsics, ra.focal_px, match.normalised, match.matched, expected,
                           gate_mm, int(cfg.refine_iterations), float(self.max_view_error_px),
                           points, reproj, n_views, flags, used, err, ok,
-                          self._consistency_px())
-            self._watch_view_errors(err, used & ok[None, :])
+                          self.view_errors.thresholds_px())
+            self.view_errors.watch(err, used & ok[None, :])
+            mark_roles(self._role, match.index, match.matched & ok[None, :], used)
             t, timing["triangulate"] = _lap(t)
             missing = ~ok
             if missing.any():
@@ -346,7 +350,8 @@ class Tracker:
         timing["total"] = t - t_start
         self.last_time_s = float(time_s)
         result = FrameResult(self.frame_index, float(time_s), points, reproj, n_views, flags,
-                             shape, unlabeled, mode, timing, seen.make_detections)
+                             shape, unlabeled, mode, timing,
+                             flagged(seen.make_detections, self._role))
         self.frame_index += 1
         return result
 
@@ -379,29 +384,12 @@ class Tracker:
         again = triangulate_from(self.arrays, nrm, tri.points_world_mm[c],
                                  iterations=int(self.config.refine_iterations),
                                  max_view_error_px=np.inf,
-                                 consistency_px=self._consistency_px())
+                                 consistency_px=self.view_errors.thresholds_px())
+        mark_roles(self._role, found.index[:, c], used, again.used)
         points[m] = again.points_world_mm
         reproj[m] = again.reproj_px
         n_views[m] = again.n_views
         flags[m[again.n_views < tri.n_views[c]]] |= MARKER_VIEW_REJECTED
-
-    def _consistency_px(self) -> np.ndarray:
-        """(n_cams,) the view-consistency thresholds [px] (TrackerConfig.consistency_px)."""
-        cfg = self.config
-        if cfg.consistency_px <= 0:
-            return np.zeros(len(self.arrays))
-        scaled = cfg.consistency_scale * np.nan_to_num(self.view_error_px)
-        return np.maximum(cfg.consistency_px, scaled)
-
-    def _watch_view_errors(self, err: np.ndarray, used: np.ndarray) -> None:
-        """Follow each camera's median view error [px] over the sets (err, used (n_cams,
-        n)): an exponential average of the per-set medians, 0.1 per set."""
-        for k in range(len(self.arrays)):
-            e = err[k, used[k]]
-            if len(e) >= 3:
-                m = float(np.median(e))
-                old = self.view_error_px[k]
-                self.view_error_px[k] = m if np.isnan(old) else 0.9 * old + 0.1 * m
 
     def _pickup(self, obs, free, expected, gate_mm, missing, points, reproj, n_views, flags):
         """Correspond the observations nobody claimed; give them to missing markers.
@@ -437,7 +425,9 @@ class Tracker:
         reproj[:] = np.nan
         flags[:] = 0
         n_views[:] = 0
-        self._watch_view_errors(found.triangulation.view_error_px[:, c],
+        for role in self._role:
+            role[:] = ROLE_FREE
+        self.view_errors.watch(found.triangulation.view_error_px[:, c],
                                 found.triangulation.used[:, c])
         self._consistent(obs, found, m, c, points, reproj, n_views, flags)
         flags[m[n_views[m] == 2]] |= MARKER_TWO_VIEWS

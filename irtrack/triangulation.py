@@ -482,10 +482,8 @@ def triangulate_from(rig: RigArrays, normalised: np.ndarray, start_world_mm: np.
         normalised: (n_cams, m, 2) ideal normalised observations, NaN where unseen.
         start_world_mm: (m, 3) start of the reweighted DLT [mm]; NaN rows start from the
             plain DLT.
-        consistency_px: None, or per camera (n_cams,) (or one for all) the view-consistency
-            threshold [px]: a view whose error against the point triangulated from the
-            other views exceeds it is dropped while more than 3 views remain
-            (track_kernels.consistent_views).
+        consistency_px: None (off), or (n_cams,) (or one) view-consistency thresholds
+            [px] (track_kernels.consistent_views).
     """
     normalised = _check_observations(normalised, len(rig))
     m = normalised.shape[1]

@@ -182,7 +182,13 @@ def check_fit(results, calibration, scene) -> None:
 
 def track(args) -> int:
     from irtrack.bodyframe import Baseline
-    from irtrack.export import summary, write_c3d, write_markers_csv, write_wing_csv
+    from irtrack.export import (
+        blob_flag_counts,
+        summary,
+        write_c3d,
+        write_markers_csv,
+        write_wing_csv,
+    )
     from irtrack.framesource import FrameSource, write_detections_csv
     from irtrack.markers import MarkerLayout
     from irtrack.pipeline import Tracker, TrackerConfig
@@ -224,7 +230,8 @@ def track(args) -> int:
     check_fit(results, args.calibration, args.scene)
     doc = summary(results, layout, {"cameras": names, "fps": fps,
                                     "body_frame_fit": args.body_frame_fit,
-                                    "unreadable_frames": [str(p) for p in source.unreadable]})
+                                    "unreadable_frames": [str(p) for p in source.unreadable],
+                                    "blob_flag_counts": blob_flag_counts(results)})
     with Outputs(inputs) as out:  # all or nothing
         if args.out:
             write_markers_csv(args.out, results, layout, out)

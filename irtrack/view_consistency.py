@@ -1,0 +1,71 @@
+"""What the tracker's n-view solve makes of each 2-D observation, and the thresholds of
+its view-consistency test.
+
+- `ViewErrors(n_cams, floor_px, scale)`: each camera's running median view error [px]
+  (an exponential average of the per-set medians of the views used, weight 0.1) and the
+  consistency thresholds max(floor_px, scale x that median) (n_cams,) [px]
+  (track_kernels.consistent_views; floor 0 = the test off);
+- the role of each observation of a set (ROLE_FREE: no marker took it, ROLE_USED,
+  ROLE_DROPPED: a marker's view the solve dropped) and `flagged`, which adds them to
+  the set's Detections as FLAG_UNCLAIMED / FLAG_INCONSISTENT.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from irtrack.detections import FLAG_INCONSISTENT, FLAG_UNCLAIMED
+
+ROLE_FREE, ROLE_USED, ROLE_DROPPED = 0, 1, 2
+EWMA_WEIGHT = 0.1
+
+
+class ViewErrors:
+    """Per-camera running median view error and the consistency thresholds."""
+
+    def __init__(self, n_cams: int, floor_px: float, scale: float):
+        self.floor_px = float(floor_px)
+        self.scale = float(scale)
+        self.median_px = np.full(int(n_cams), np.nan)
+
+    def thresholds_px(self) -> np.ndarray:
+        """(n_cams,) consistency thresholds [px]; all 0 when the test is off."""
+        if self.floor_px <= 0:
+            return np.zeros(len(self.median_px))
+        return np.maximum(self.floor_px, self.scale * np.nan_to_num(self.median_px))
+
+    def watch(self, err_px: np.ndarray, used: np.ndarray) -> None:
+        """Fold in one set's view errors err_px (n_cams, m) [px] of the used (n_cams, m)
+        views (a camera with < 3 of them keeps its value)."""
+        for k in range(len(self.median_px)):
+            e = err_px[k, used[k]]
+            if len(e) >= 3:
+                m = float(np.median(e))
+                old = self.median_px[k]
+                self.median_px[k] = m if np.isnan(old) else (1 - EWMA_WEIGHT) * old \
+                    + EWMA_WEIGHT * m
+
+
+def mark_roles(roles: list, index: np.ndarray, claimed: np.ndarray, used: np.ndarray) -> None:
+    """roles (per camera (n_c,) uint8) <- ROLE_USED / ROLE_DROPPED for the observations
+    index (n_cams, m) that markers claimed (claimed (n_cams, m) bool), used (n_cams, m)
+    telling which the solve kept."""
+    for k, j in zip(*np.nonzero(claimed), strict=True):
+        roles[k][index[k, j]] = ROLE_USED if used[k, j] else ROLE_DROPPED
+
+
+def flagged(make_detections: Callable[[], list], roles: list) -> Callable[[], list]:
+    """make_detections with FLAG_INCONSISTENT on the dropped views and FLAG_UNCLAIMED on
+    the observations no marker took."""
+    def make() -> list:
+        out = []
+        for d, role in zip(make_detections(), roles, strict=True):
+            extra = np.zeros(len(d), np.uint8)
+            extra[: len(role)] = np.where(role == ROLE_DROPPED, FLAG_INCONSISTENT,
+                                          np.where(role == ROLE_FREE, FLAG_UNCLAIMED, 0))
+            out.append(replace(d, flags=d.flags | extra))
+        return out
+    return make
