@@ -54,6 +54,7 @@ from irtrack.marker_flags import (
     MARKER_VIEW_REJECTED,
 )
 from irtrack.markers import MarkerLayout
+from irtrack.masks import masked
 from irtrack.rig import Rig
 from irtrack.track_kernels import track_markers
 from irtrack.tracker_inputs import FrameInputs
@@ -208,12 +209,14 @@ class Tracker:
         layout: marker layout (scene.toml); must name the three F_B markers.
         config: TrackerConfig.
         baseline: reference shape for z_i (default: the layout's nominal shape).
+        masks: irtrack.masks.StaticMasks; observations inside them are left out.
     """
 
     def __init__(self, rig: Rig, layout: MarkerLayout, config: TrackerConfig | None = None,
-                 baseline: Baseline | None = None):
+                 baseline: Baseline | None = None, masks=None):
         check_body_frame_markers(layout)
         self.rig = rig
+        self.masks = masks
         self.layout = layout
         self.config = config or TrackerConfig()
         self.correspond_config = self.config.correspond or CorrespondConfig.from_calibration(
@@ -241,7 +244,7 @@ class Tracker:
     def reset(self) -> None:
         """Forget every track (next frame set acquires); excluded cameras stay excluded."""
         excluded = self.excluded
-        self.__init__(self.rig, self.layout, self.config, self.baseline)
+        self.__init__(self.rig, self.layout, self.config, self.baseline, self.masks)
         self.exclude_cameras(excluded)
 
     def exclude_cameras(self, names) -> None:
@@ -289,6 +292,8 @@ class Tracker:
         predicted_px = self._predicted_pixels(expected)
         t, timing["kalman"] = _lap(t_start)
         seen = self.inputs.observe(frame_set, predicted_px)
+        if self.masks is not None:
+            seen = masked(seen, self.masks, ra.names)
         t, timing["detect"] = _lap(t)
         counts = np.array([0 if name in self.excluded else len(uv)
                            for name, uv in zip(ra.names, seen.uv_px, strict=True)], np.int64)

@@ -104,7 +104,7 @@ class ArtefactProfile:
     @property
     def clean(self) -> bool:
         """No artefact is on (the renderer's frames unchanged)."""
-        return self == ArtefactProfile()
+        return not any(getattr(self, f) for fs in _SWITCHES.values() for f in fs)
 
     def to_dict(self) -> dict:
         return {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v

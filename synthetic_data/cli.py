@@ -135,6 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--optics-set", action="append", default=[], metavar="KEY=VALUE",
                    help="change one field of the --optics profile, e.g. glints=3 or"
                         " strut_width_px=2:4 (repeatable)")
+    p.add_argument("--blank", action="store_true",
+                   help="draw no marker: the rig's static scene alone (with --optics: the lamp,"
+                        " hot pixels, struts; input of irtrack-track --mask-from)")
     p.add_argument("--force", action="store_true",
                    help="replace an existing dataset in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
@@ -181,7 +184,7 @@ def _main(argv: list[str] | None) -> int:
             scenario=args.scenario, n_cameras=args.cameras, resolution=args.resolution,
             noise_scale=args.noise, sensor=sensor, wand_offsets_mm=args.wand_offsets,
             ground_frames=args.ground_frames, force=args.force, optics_name=args.optics,
-            optics=optics,
+            optics=optics, blank=args.blank,
         )
         summary = write_dataset(config, progress=not args.quiet and sys.stderr.isatty())
     except IrtrackError as exc:

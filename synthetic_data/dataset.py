@@ -97,6 +97,7 @@ class DatasetConfig:
     force: bool = False
     optics_name: str = "clean"  # the --optics profile `optics` came from
     optics: ArtefactProfile = field(default_factory=ArtefactProfile)
+    blank: bool = False  # frames without the markers (the rig's static scene alone)
 
     def __post_init__(self):
         object.__setattr__(self, "out_dir", Path(self.out_dir))
@@ -319,6 +320,9 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
             time_s = k / config.fps
             lit = scenario.active(k)
             points, mid, normals = _frame_positions(renderer, scenario, k, time_s)
+            if config.blank:  # the rig without the markers (static masks are made of it)
+                lit, points, mid = lit[:0], points[:, :0], mid[:0]
+                normals = None if normals is None else normals[:0]
             max_sub = max(max_sub, len(points))
             if art is None:
                 images, truth = renderer.render_grayscale(k, points, normals)
@@ -352,7 +356,7 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
             vis = truth.visible
             peaks.append(truth.peak_dn[vis])
             sigmas.append(truth.sigma_px[vis])
-            min_cams.append(int(vis.sum(axis=0).min()))
+            min_cams.append(int(vis.sum(axis=0).min(initial=len(names))))
             if scenario.kind == "wing":
                 z_mm, pose = scenario.wing_state(time_s)
                 theta, phi, psi = pose.euler_rad
@@ -431,6 +435,8 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
         meta["dataset"]["morph"] = MORPH_DESCRIPTION
     if art is not None:
         meta["optics"] = {"profile": config.optics_name, **config.optics.to_dict()}
+    if config.blank:
+        meta["dataset"]["blank"] = "no marker is drawn: the rig's static scene alone"
     atomic_write(folder / "dataset.toml", lambda tmp: tmp.write_bytes(
         tomli_w.dumps(meta).encode()), "dataset file", backup=False)
     return {

@@ -67,6 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--body-frame-fit", choices=("rigid", "triad"), default="rigid",
                    help="markers F_B is fitted to: 'rigid' = wing-box triad + the fixed LEDs"
                         " (default), 'triad' = the three wing-box LEDs only")
+    p.add_argument("--mask-from", type=Path, default=None, metavar="DIR",
+                   help="frames of the rig without the wing: mask the static bright spots they"
+                        " show (saved beside --calibration as <name>.masks.npz)")
+    p.add_argument("--mask", type=Path, default=None, metavar="FILE",
+                   help="reuse static masks (a .masks.npz written by --mask-from)")
     p.add_argument("--quiet", action="store_true", help="no summary line")
     return p
 
@@ -191,10 +196,11 @@ def track(args) -> int:
     )
     from irtrack.framesource import FrameSource, write_detections_csv
     from irtrack.markers import MarkerLayout
+    from irtrack.masks import masks_for_run
     from irtrack.pipeline import Tracker, TrackerConfig
     from irtrack.rig import Rig
 
-    inputs = [args.calibration, args.scene]
+    inputs = [args.calibration, args.scene, args.mask]
     check_outputs(args, inputs)
     fps = _fps(args)
     source = FrameSource(args.frames)
@@ -208,9 +214,11 @@ def track(args) -> int:
     source.check_sizes({c.name: c.size_px for c in rig}, f"calibration {args.calibration}")
     baseline_frames = _baseline_range(args.baseline_frames, source.frames)
     config = TrackerConfig(body_frame_fit=args.body_frame_fit)
+    masks = masks_for_run(args.mask_from, args.mask, args.calibration,
+                          {c.name: c.size_px for c in rig}, inputs)
 
     def run(baseline=None):
-        tracker = Tracker(rig, layout, config, baseline)
+        tracker = Tracker(rig, layout, config, baseline, masks)
         results = []
         for frame in source.frames:
             images = source.read_set(frame)
@@ -231,7 +239,8 @@ def track(args) -> int:
     doc = summary(results, layout, {"cameras": names, "fps": fps,
                                     "body_frame_fit": args.body_frame_fit,
                                     "unreadable_frames": [str(p) for p in source.unreadable],
-                                    "blob_flag_counts": blob_flag_counts(results)})
+                                    "blob_flag_counts": blob_flag_counts(results),
+                                    "masked_fraction": masks and masks.fraction()})
     with Outputs(inputs) as out:  # all or nothing
         if args.out:
             write_markers_csv(args.out, results, layout, out)
