@@ -256,6 +256,15 @@ class Tracker:
                               f" ({', '.join(self.arrays.names)})")
         self.excluded = frozenset(names)
 
+    def recalibrated(self, rig: Rig) -> None:
+        """Use these camera poses from the next set on (the same cameras, in order: e.g. one
+        re-estimated by irtrack.recalibration); the tracks are kept."""
+        if tuple(rig.names) != tuple(self.rig.names):
+            raise ConfigError(f"recalibrated rig has cameras {rig.names}, the tracker"
+                              f" {self.rig.names}")
+        self.rig = rig
+        self.arrays = RigArrays.from_rig(rig)
+
     def finish_set(self) -> None:
         """The last set's work that no result of that set depends on, only the next set
         (the levels of a tile-window refresh, tracker_inputs.FrameInputs.finish_set): for a

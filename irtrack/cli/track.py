@@ -72,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
                         " show (saved beside --calibration as <name>.masks.npz)")
     p.add_argument("--mask", type=Path, default=None, metavar="FILE",
                    help="reuse static masks (a .masks.npz written by --mask-from)")
+    p.add_argument("--recalibrate", type=Path, default=None, metavar="OUT.toml",
+                   help="continuous calibration: re-estimate a camera that moved from the tracked"
+                        " markers and write the updated calibration here (--json logs why)")
     p.add_argument("--quiet", action="store_true", help="no summary line")
     return p
 
@@ -148,7 +151,7 @@ def check_cameras(rig, source) -> list[str]:
     return [c for c in calibrated if c in folders]
 
 
-OUTPUT_OPTIONS = ("out", "wing", "c3d", "detections_out", "json", "rrd")
+OUTPUT_OPTIONS = ("out", "wing", "c3d", "detections_out", "json", "rrd", "recalibrate")
 
 
 def check_outputs(args, inputs) -> None:
@@ -198,6 +201,7 @@ def track(args) -> int:
     from irtrack.markers import MarkerLayout
     from irtrack.masks import masks_for_run
     from irtrack.pipeline import Tracker, TrackerConfig
+    from irtrack.recalibration import Recalibration
     from irtrack.rig import Rig
 
     inputs = [args.calibration, args.scene, args.mask]
@@ -219,20 +223,26 @@ def track(args) -> int:
 
     def run(baseline=None):
         tracker = Tracker(rig, layout, config, baseline, masks)
+        recal = Recalibration(rig) if args.recalibrate else None
         results = []
         for frame in source.frames:
             images = source.read_set(frame)
             images = {k: v for k, v in images.items() if k in names}
             results.append(tracker.process(images, frame / fps))
-        return tracker, results
+            if recal is not None:
+                for change in recal.update(results[-1]):
+                    warnings.warn(change.message, stacklevel=2)
+                    tracker.recalibrated(recal.rig)
+                tracker.exclude_cameras(recal.moved)
+        return tracker, results, recal
 
-    tracker, results = run()
+    tracker, results, recal = run()
     if baseline_frames is not None:
         # second pass against the captured unmorphed shape
         chosen = set(baseline_frames)
         body = np.array([r.shape.points_body_mm for r in results if r.frame in chosen])
         baseline = Baseline.capture(layout, body, fit=args.body_frame_fit)
-        tracker, results = run(baseline)
+        tracker, results, recal = run(baseline)
     # frame numbers of the dataset, not the tracker's running index
     results = [_renumber(r, f) for r, f in zip(results, source.frames, strict=True)]
     check_fit(results, args.calibration, args.scene)
@@ -240,7 +250,9 @@ def track(args) -> int:
                                     "body_frame_fit": args.body_frame_fit,
                                     "unreadable_frames": [str(p) for p in source.unreadable],
                                     "blob_flag_counts": blob_flag_counts(results),
-                                    "masked_fraction": masks and masks.fraction()})
+                                    "masked_fraction": masks and masks.fraction(),
+                                    "calibration_changes": recal and [
+                                        c.as_dict() for c in recal.changes]})
     with Outputs(inputs) as out:  # all or nothing
         if args.out:
             write_markers_csv(args.out, results, layout, out)
@@ -253,6 +265,8 @@ def track(args) -> int:
                                  [(r.frame, d) for r in results for d in r.detections], out)
         if args.json:
             out.write(args.json, json_writer(doc), "--json")
+        if recal is not None:  # the input calibration when no camera moved
+            out.write(args.recalibrate, recal.rig.writer(), "--recalibrate")
         if args.rrd:
             _record(args.rrd, rig, layout, results)
     if not args.quiet:
@@ -336,7 +350,8 @@ def _main(argv: list[str] | None) -> int:
         if missing:
             return _fail(f"tracking needs {' and '.join(missing)} (or use --detections-out"
                          " alone to detect only)")
-        if not any((args.out, args.wing, args.c3d, args.json, args.rrd, args.detections_out)):
+        if not any((args.out, args.wing, args.c3d, args.json, args.rrd, args.detections_out,
+                    args.recalibrate)):
             return _fail("no output: give --out markers.csv (and/or --wing, --c3d, --json)")
         return track(args)
     except IrtrackError as exc:
