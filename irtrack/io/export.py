@@ -7,6 +7,9 @@ units of a synthetic dataset's truth_wing.csv).
 C3D: one point per marker, residual = reprojection error [px] (the format's -1
 marks a missing sample), camera mask = bits of the cameras used is not known
 per marker here, so it is 0; opens in any mocap tool.
+
+`results` is the tracker's FrameResults in frame order (irtrack.pipeline.tracker; read by
+their attributes, so that io sits below the pipeline, which reads datasets through it).
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from irtrack.io.files import Outputs
-from irtrack.pipeline.tracker import FrameResult
+from irtrack.records.detections import FLAG_NAMES
 from irtrack.records.file_safety import atomic_write
 from irtrack.records.marker_flags import MARKER_FLAG_NAMES, marker_flag_text
 from irtrack.records.markers import MarkerLayout
@@ -39,7 +42,7 @@ def _emit(path, write, what: str, outputs: Outputs | None) -> None:
         outputs.write(path, write, what)
 
 
-def write_markers_csv(path, results: Sequence[FrameResult], layout: MarkerLayout,
+def write_markers_csv(path, results: Sequence, layout: MarkerLayout,
                       outputs: Outputs | None = None) -> None:
     """One row per frame set and marker (MARKER_COLUMNS), written atomically."""
     def write(tmp):
@@ -60,7 +63,7 @@ def wing_columns(layout: MarkerLayout) -> list[str]:
             + ["theta_deg", "phi_deg", "psi_deg"])
 
 
-def write_wing_csv(path, results: Sequence[FrameResult], layout: MarkerLayout,
+def write_wing_csv(path, results: Sequence, layout: MarkerLayout,
                    outputs: Outputs | None = None) -> None:
     """One row per frame set: z1..z12 [mm] and the Euler angles of F_B [deg], atomically."""
     def write(tmp):
@@ -73,7 +76,7 @@ def write_wing_csv(path, results: Sequence[FrameResult], layout: MarkerLayout,
     _emit(path, write, "wing CSV", outputs)
 
 
-def write_c3d(path, results: Sequence[FrameResult], layout: MarkerLayout,
+def write_c3d(path, results: Sequence, layout: MarkerLayout,
               frame_rate_hz: float, outputs: Outputs | None = None) -> None:
     """Labeled trajectories as C3D (float, mm), one point per marker, written atomically."""
     import c3d
@@ -99,7 +102,7 @@ def write_c3d(path, results: Sequence[FrameResult], layout: MarkerLayout,
     _emit(path, write, "C3D file", outputs)
 
 
-def latency_percentiles_ms(results: Sequence[FrameResult], skip_acquire: bool = True):
+def latency_percentiles_ms(results: Sequence, skip_acquire: bool = True):
     """(p50, p99) of the per-frame-set host time [ms] (tracking frame sets only by
     default; all when there are none)."""
     t = [r.timing_s["total"] for r in results if not (skip_acquire and r.mode == "acquire")]
@@ -110,7 +113,21 @@ def latency_percentiles_ms(results: Sequence[FrameResult], skip_acquire: bool = 
     return float(np.percentile(t, 50) * 1e3), float(np.percentile(t, 99) * 1e3)
 
 
-def summary(results: Sequence[FrameResult], layout: MarkerLayout, extra: dict | None = None):
+def blob_flag_counts(results: Sequence) -> dict:
+    """Per camera, how many blobs carry each detection flag (irtrack.records.detections.FLAG_NAMES:
+    saturated, merged, edge, split, and the tracker's inconsistent / unclaimed) and the
+    blob count, over all frame sets (builds every set's Detections)."""
+    out: dict = {}
+    for r in results:
+        for d in r.detections:
+            counts = out.setdefault(d.camera, dict.fromkeys(["blobs", *FLAG_NAMES.values()], 0))
+            counts["blobs"] += len(d)
+            for bit, name in FLAG_NAMES.items():
+                counts[name] += int(np.count_nonzero(d.flags & bit))
+    return out
+
+
+def summary(results: Sequence, layout: MarkerLayout, extra: dict | None = None):
     """JSON-able summary: frames, labeled_fraction (marker-frames with a position,
     bridged ones included), measured_fraction (triangulated), mean_reprojection_px,
     latency_ms_p50/p99 (tracking frame sets), per-stage median times [ms], flag counts."""

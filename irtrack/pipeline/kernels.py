@@ -22,7 +22,7 @@ from irtrack.triangulate.kernels import triangulate_start
 @njit(cache=True, error_model="numpy")
 def track_markers(extrinsics, focal_px, normalised, matched, expected_world_mm, gate_mm,
                   iterations, max_view_error_px, points, reproj, n_views, flags, used, err,
-                  accepted):
+                  accepted, consistency_px):
     """The tracker's per-set measurement of m markers from their claimed observations
     (normalised (n_cams, m, 2), NaN = none; matched (n_cams, m) bool): triangulate_start
     from the expectations (m, 3) [mm], accepted (m,) <- within gate_mm (m,) [mm] of the
@@ -34,7 +34,7 @@ def track_markers(extrinsics, focal_px, normalised, matched, expected_world_mm, 
     X = np.empty((m, 3))
     rms = np.empty(m)
     triangulate_start(extrinsics, focal_px, normalised, expected_world_mm, iterations,
-                      max_view_error_px, 2, X, rms, n_views, used, err)
+                      max_view_error_px, 2, X, rms, n_views, used, err, consistency_px)
     for j in range(m):
         d0 = X[j, 0] - expected_world_mm[j, 0]
         d1 = X[j, 1] - expected_world_mm[j, 1]

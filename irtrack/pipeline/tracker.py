@@ -41,19 +41,22 @@ from irtrack.body.bodyframe import (
 from irtrack.correspond.predictions import claim_predictions
 from irtrack.correspond.search import CorrespondConfig, correspond
 from irtrack.pipeline.kernels import track_markers
+from irtrack.pipeline.masks import masked
 from irtrack.pipeline.tracker_inputs import FrameInputs
+from irtrack.pipeline.view_consistency import ROLE_FREE, ViewErrors, flagged, mark_roles
 from irtrack.records.errors import ConfigError
 from irtrack.records.marker_flags import (
     MARKER_FEW_VIEWS,
     MARKER_LOST,
     MARKER_PREDICTED,
     MARKER_TWO_VIEWS,
+    MARKER_VIEW_REJECTED,
 )
 from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig, RigArrays
 from irtrack.track.kalman import KalmanConfig, MarkerKalman
 from irtrack.track.labeling import assign_3d, label_acquire
-from irtrack.triangulate.triangulation import depths_mm
+from irtrack.triangulate.triangulation import depths_mm, triangulate_from
 
 STAGES = ("detect", "undistort", "match", "triangulate", "pickup", "acquire", "kalman",
           "bodyframe")
@@ -73,6 +76,13 @@ class TrackerConfig:
         max_view_error_px: bad-view rejection threshold [px]; None = the correspondence's
             reproj_tol_px (from the calibration's error: a ghost 2.5 px beside a marker that
             one camera misses pulls its view's error to ~2 px, so a looser one lets it in).
+        consistency_px: the view-consistency test's least threshold [px] (0 = off): a
+            view whose error against the point triangulated from the other views exceeds
+            max(consistency_px, consistency_scale x that camera's running median view
+            error) is dropped while more than 3 views remain (a partly hidden LED, a glint
+            merged into its blob), the marker flagged view_rejected
+            (triangulate.kernels.consistent_views).
+        consistency_scale: that threshold in the camera's median view errors.
         max_gap_frames: frame sets bridged by the prediction before a marker is lost.
         acquire_gate_mm: gate of the nominal-layout assignment at acquisition [mm].
         triad_tol_mm: tolerance on the wing-box triad distances [mm].
@@ -102,6 +112,8 @@ class TrackerConfig:
     gate_mm: float = 1.5
     pickup_gate_mm: float = 30.0
     max_view_error_px: float | None = None
+    consistency_px: float = 0.12
+    consistency_scale: float = 6.0
     max_gap_frames: int = 10
     acquire_gate_mm: float = 40.0
     triad_tol_mm: float = 3.0
@@ -122,6 +134,10 @@ class TrackerConfig:
         if self.object_frames not in ("tile_windows", "windows", "tiles"):
             raise ConfigError("TrackerConfig.object_frames must be 'tile_windows', 'windows' or"
                               f" 'tiles', found {self.object_frames!r}")
+        if not (np.isfinite(self.consistency_px) and self.consistency_px >= 0
+                and np.isfinite(self.consistency_scale) and self.consistency_scale >= 0):
+            raise ConfigError("TrackerConfig.consistency_px and consistency_scale must be >= 0,"
+                              f" found {self.consistency_px!r}, {self.consistency_scale!r}")
         if self.max_gap_frames < 0:
             raise ConfigError(f"TrackerConfig.max_gap_frames must be >= 0, found"
                               f" {self.max_gap_frames}")
@@ -190,12 +206,14 @@ class Tracker:
         layout: marker layout (scene.toml); must name the three F_B markers.
         config: TrackerConfig.
         baseline: reference shape for z_i (default: the layout's nominal shape).
+        masks: irtrack.pipeline.masks.StaticMasks; observations inside them are left out.
     """
 
     def __init__(self, rig: Rig, layout: MarkerLayout, config: TrackerConfig | None = None,
-                 baseline: Baseline | None = None):
+                 baseline: Baseline | None = None, masks=None):
         check_body_frame_markers(layout)
         self.rig = rig
+        self.masks = masks
         self.layout = layout
         self.config = config or TrackerConfig()
         self.correspond_config = self.config.correspond or CorrespondConfig.from_calibration(
@@ -217,11 +235,13 @@ class Tracker:
         self.inputs = FrameInputs(self.arrays.names, self.config.object_frames,
                                   self.config.detector, self.config.threads)
         self.excluded: frozenset[str] = frozenset()  # cameras whose sightings are ignored
+        self.view_errors = ViewErrors(len(self.arrays), self.config.consistency_px,
+                                      self.config.consistency_scale)
 
     def reset(self) -> None:
         """Forget every track (next frame set acquires); excluded cameras stay excluded."""
         excluded = self.excluded
-        self.__init__(self.rig, self.layout, self.config, self.baseline)
+        self.__init__(self.rig, self.layout, self.config, self.baseline, self.masks)
         self.exclude_cameras(excluded)
 
     def exclude_cameras(self, names) -> None:
@@ -232,6 +252,15 @@ class Tracker:
             raise ConfigError(f"cannot exclude camera(s) {unknown}: not in the rig"
                               f" ({', '.join(self.arrays.names)})")
         self.excluded = frozenset(names)
+
+    def recalibrated(self, rig: Rig) -> None:
+        """Use these camera poses from the next set on (the same cameras, in order: e.g. one
+        re-estimated by irtrack.track.recalibration); the tracks are kept."""
+        if tuple(rig.names) != tuple(self.rig.names):
+            raise ConfigError(f"recalibrated rig has cameras {rig.names}, the tracker"
+                              f" {self.rig.names}")
+        self.rig = rig
+        self.arrays = RigArrays.from_rig(rig)
 
     def finish_set(self) -> None:
         """The last set's work that no result of that set depends on, only the next set
@@ -269,6 +298,8 @@ class Tracker:
         predicted_px = self._predicted_pixels(expected)
         t, timing["kalman"] = _lap(t_start)
         seen = self.inputs.observe(frame_set, predicted_px)
+        if self.masks is not None:
+            seen = masked(seen, self.masks, ra.names)
         t, timing["detect"] = _lap(t)
         counts = np.array([0 if name in self.excluded else len(uv)
                            for name, uv in zip(ra.names, seen.uv_px, strict=True)], np.int64)
@@ -280,6 +311,7 @@ class Tracker:
 
         unlabeled = np.zeros((0, 3))
         mode = "track"
+        self._role = [np.zeros(c, np.uint8) for c in counts]  # ROLE_* of each observation
         if predicted_px is None:
             points = np.full((n, 3), np.nan)
             reproj = np.full(n, np.nan)
@@ -295,7 +327,10 @@ class Tracker:
             used, err, ok = np.empty((len(ra), n), bool), np.empty((len(ra), n)), np.empty(n, bool)
             track_markers(ra.extrinsics, ra.focal_px, match.normalised, match.matched, expected,
                           gate_mm, int(cfg.refine_iterations), float(self.max_view_error_px),
-                          points, reproj, n_views, flags, used, err, ok)
+                          points, reproj, n_views, flags, used, err, ok,
+                          self.view_errors.thresholds_px())
+            self.view_errors.watch(err, used & ok[None, :])
+            mark_roles(self._role, match.index, match.matched & ok[None, :], used)
             t, timing["triangulate"] = _lap(t)
             missing = ~ok
             if missing.any():
@@ -326,7 +361,8 @@ class Tracker:
         timing["total"] = t - t_start
         self.last_time_s = float(time_s)
         result = FrameResult(self.frame_index, float(time_s), points, reproj, n_views, flags,
-                             shape, unlabeled, mode, timing, seen.make_detections)
+                             shape, unlabeled, mode, timing,
+                             flagged(seen.make_detections, self._role))
         self.frame_index += 1
         return result
 
@@ -348,6 +384,24 @@ class Tracker:
             gate[lost] = cfg.pickup_gate_mm
         return expected, gate
 
+    def _consistent(self, obs, found, m, c, points, reproj, n_views, flags) -> None:
+        """Markers m <- the correspondence's points c solved again over their views with
+        the view-consistency test (flagged view_rejected where it dropped one)."""
+        tri = found.triangulation
+        used = tri.used[:, c]
+        nrm = np.full((len(self.arrays), len(c), 2), np.nan)
+        k, j = np.nonzero(used)
+        nrm[k, j] = obs[k, found.index[k, c[j]]]
+        again = triangulate_from(self.arrays, nrm, tri.points_world_mm[c],
+                                 iterations=int(self.config.refine_iterations),
+                                 max_view_error_px=np.inf,
+                                 consistency_px=self.view_errors.thresholds_px())
+        mark_roles(self._role, found.index[:, c], used, again.used)
+        points[m] = again.points_world_mm
+        reproj[m] = again.reproj_px
+        n_views[m] = again.n_views
+        flags[m[again.n_views < tri.n_views[c]]] |= MARKER_VIEW_REJECTED
+
     def _pickup(self, obs, free, expected, gate_mm, missing, points, reproj, n_views, flags):
         """Correspond the observations nobody claimed; give them to missing markers.
 
@@ -365,9 +419,7 @@ class Tracker:
                         self.config.pickup_gate_mm)
         rows, cols = assign_3d(expected[cand], P, gate)
         m = cand[rows]
-        points[m] = P[cols]
-        reproj[m] = found.triangulation.reproj_px[cols]
-        n_views[m] = found.triangulation.n_views[cols]
+        self._consistent(obs, found, m, cols, points, reproj, n_views, flags)
         flags[m] &= ~np.uint8(MARKER_FEW_VIEWS)
         flags[m[n_views[m] == 2]] |= MARKER_TWO_VIEWS
         return np.delete(P, cols, axis=0)
@@ -383,10 +435,12 @@ class Tracker:
         points[:] = np.nan
         reproj[:] = np.nan
         flags[:] = 0
-        points[m] = P[c]
-        reproj[m] = found.triangulation.reproj_px[c]
         n_views[:] = 0
-        n_views[m] = found.triangulation.n_views[c]
+        for role in self._role:
+            role[:] = ROLE_FREE
+        self.view_errors.watch(found.triangulation.view_error_px[:, c],
+                                found.triangulation.used[:, c])
+        self._consistent(obs, found, m, c, points, reproj, n_views, flags)
         flags[m[n_views[m] == 2]] |= MARKER_TWO_VIEWS
         self.kalman.stop(np.arange(len(points)))
         self.gap[:] = 0

@@ -5,4 +5,5 @@
     kalman         MarkerKalman: constant-velocity filters batched over markers, and
                    FilterpyMarkers (filterpy's, the reference)
     camera_health  each camera's reprojection residuals over a window: a bumped camera
+    recalibration  a moved camera re-estimated from the markers the others track
 """

@@ -34,7 +34,7 @@ def test_track_markers_equal_the_numpy_steps(rig_scene):
     flags, used, err, ok = np.empty(m, np.uint8), np.empty((5, m), bool), np.empty((5, m)), \
         np.empty(m, bool)
     track_markers(ra.extrinsics, ra.focal_px, nrm, matched, expected, gate, 1, 1.4, points,
-                  reproj, n_views, flags, used, err, ok)
+                  reproj, n_views, flags, used, err, ok, np.zeros(5))
     tri = triangulate(ra, nrm, iterations=1, max_view_error_px=1.4, start_world_mm=expected)
     d = tri.points_world_mm - expected
     want_ok = (d * d).sum(axis=1) <= gate**2

@@ -30,7 +30,7 @@ def test_triangulation_equals_numpy_triangulate(rig_scene, iterations):
     points, rms, n_views = np.empty((m, 3)), np.empty(m), np.empty(m, np.int64)
     used, err = np.empty((5, m), bool), np.empty((5, m))
     triangulate_start(ra.extrinsics, ra.focal_px, nrm, start, iterations, 1.4, 2, points,
-                      rms, n_views, used, err)
+                      rms, n_views, used, err, np.zeros(5))
     np.testing.assert_allclose(points, want.points_world_mm, rtol=0, atol=1e-9)
     np.testing.assert_allclose(rms, want.reproj_px, rtol=0, atol=1e-9)
     np.testing.assert_allclose(err, want.view_error_px, rtol=0, atol=1e-9)
