@@ -1,0 +1,13 @@
+"""Live cameras: acquisition backends, the rig file, frame-set sync and camera nodes.
+
+    backend    the one small camera interface (Camera, Grab, CameraSettings) and registry
+    pylon      Basler cameras through pypylon (extra irtrack[pylon]), emulator included
+    opencv     cv2.VideoCapture: UVC devices and video files
+    folder     a dataset camera folder played at a set rate (dry runs)
+    fake       simulated cameras for tests: timestamps, jitter, drops, a slow camera
+    rig_file   cameras.toml: calibration camera name -> device and settings
+    sync       frame sets grouped by trigger count or timestamps; drops; host clock map
+    live       the opened rig: per-camera grab threads, bounded queues, frame sets
+    record     a rig recorded to a dataset folder plus its timing CSV
+    nodes      2-D detections sent by camera nodes over UDP, and their receiver
+"""

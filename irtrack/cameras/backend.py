@@ -1,0 +1,183 @@
+"""The one camera interface every backend implements, its records and the backend registry.
+
+A Camera is opened, configured with CameraSettings, started, and grabbed from:
+
+    cam = camera_class("pylon")(name="cam0", device="0815-0000")
+    cam.open(); cam.configure(settings); cam.start()
+    grab = cam.grab(timeout_s=1.0)      # Grab, or None on timeout
+    cam.stop(); cam.close()
+
+A setting the device refuses raises SettingRefused naming it; nothing is silently dropped.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from irtrack.errors import ConfigError
+
+PIXEL_FORMATS = ("Mono8", "Mono10", "Mono12", "Mono16")  # 10..16 bit delivered as uint16
+TRIGGERS = ("free", "software", "line1", "line2", "line3", "line4", "action")
+BACKENDS = {"pylon": "irtrack.cameras.pylon:PylonCamera",
+            "opencv": "irtrack.cameras.opencv:OpenCVCamera",
+            "folder": "irtrack.cameras.folder:FolderCamera",
+            "fake": "irtrack.cameras.fake:FakeCamera"}
+
+
+class SettingRefused(ConfigError):
+    """A camera refused a setting (named in the message)."""
+
+
+class BackendMissing(ConfigError):
+    """A backend's library is not installed (the message names the extra to install)."""
+
+
+@dataclass(frozen=True)
+class Grab:
+    """One frame as it reached the host.
+
+    Attributes:
+        image: (h, w) uint8 (Mono8) or uint16 (10..16 bit) grey frame.
+        counter: the camera's frame counter (counts from 0 at start where the camera resets).
+        camera_time_ns: the camera's exposure timestamp [ns] on its own clock; None when it
+            has none (the pylon emulator, UVC devices).
+        host_time_s: host receive time, time.time() [s] (comparable across NTP/PTP hosts).
+        exposure: the exposure this frame shows where the source knows it (fake cameras and
+            folders: the dataset frame index); None otherwise. Used to check the sync.
+    """
+
+    image: np.ndarray
+    counter: int
+    camera_time_ns: int | None
+    host_time_s: float
+    exposure: int | None = None
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    """A device a backend sees: backend, model, serial (or index / path)."""
+
+    backend: str
+    model: str
+    serial: str
+
+
+@dataclass(frozen=True)
+class CameraSettings:
+    """Settings of one camera; None = leave the device's own value.
+
+    Attributes:
+        exposure_us: exposure time [us]. gain_db: analogue gain [dB].
+        roi: (x, y, width, height) [px]. pixel_format: one of PIXEL_FORMATS.
+        frame_rate_hz: free-run frame rate [Hz] (and the pace of software triggers).
+        trigger: "free" (free run), "software", "line1".."line4" (hardware line, rising
+            edge), "action" (action commands, GigE).
+        ptp: PTP-synchronised camera clock (IEEE 1588) where the camera has it.
+    """
+
+    exposure_us: float | None = None
+    gain_db: float | None = None
+    roi: tuple[int, int, int, int] | None = None
+    pixel_format: str | None = None
+    frame_rate_hz: float | None = None
+    trigger: str = "free"
+    ptp: bool = False
+    extra: dict = field(default_factory=dict)  # backend-specific nodes, e.g. emulator images
+
+    def __post_init__(self):
+        if self.pixel_format is not None and self.pixel_format not in PIXEL_FORMATS:
+            raise ConfigError(f"pixel_format {self.pixel_format!r}: expected one of"
+                              f" {', '.join(PIXEL_FORMATS)}")
+        if self.trigger not in TRIGGERS:
+            raise ConfigError(f"trigger {self.trigger!r}: expected one of {', '.join(TRIGGERS)}")
+        for name in ("exposure_us", "frame_rate_hz"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} = {v!r}: expected a number > 0")
+        if self.roi is not None and (len(self.roi) != 4 or min(self.roi[2:]) <= 0
+                                     or min(self.roi[:2]) < 0):
+            raise ConfigError(f"roi = {self.roi!r}: expected [x, y, width, height] with"
+                              " x, y >= 0 and width, height > 0")
+
+
+class Camera(ABC):
+    """One camera of a backend. Args: name (the calibration's camera name), device
+    (serial, index or path, as the backend reads it)."""
+
+    backend = "?"
+    shared_trigger = False  # True: one trigger() call triggers every camera (action commands)
+    finished = False  # True once a recorded source (folder, video file) has played out
+
+    def __init__(self, name: str, device: str):
+        self.name = name
+        self.device = str(device)
+        self.settings = CameraSettings()
+        self.size_px: tuple[int, int] | None = None  # (width, height) once configured
+
+    def where(self) -> str:
+        return f"camera {self.name} ({self.backend} {self.device})"
+
+    def refuse(self, setting: str, value, reason: str) -> SettingRefused:
+        """The error for a refused setting (raise it)."""
+        return SettingRefused(f"{self.where()} refuses {setting} = {value!r}: {reason}; change"
+                              f" or remove {setting} in the rig file")
+
+    @abstractmethod
+    def open(self) -> None:
+        """Connect to the device (ConfigError naming it when it is not there)."""
+
+    @abstractmethod
+    def configure(self, settings: CameraSettings) -> None:
+        """Apply every given setting, or raise SettingRefused naming the first refused one."""
+
+    @abstractmethod
+    def start(self) -> None:
+        """Start acquisition (frames flow in free run, or on each trigger)."""
+
+    @abstractmethod
+    def grab(self, timeout_s: float = 1.0) -> Grab | None:
+        """The next frame, or None when none came within timeout_s."""
+
+    def trigger(self) -> None:
+        """Issue one software trigger (trigger = "software")."""
+        raise self.refuse("trigger", "software", "this backend has no software trigger")
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Stop acquisition."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the device (safe to call twice)."""
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def camera_class(backend: str) -> type[Camera]:
+    """The Camera class of a backend name; BackendMissing names the extra to install."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+    module, cls = BACKENDS[backend].split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def list_devices(backend: str) -> list[DeviceInfo]:
+    """Devices that one backend sees (BackendMissing when its library is missing)."""
+    module = importlib.import_module(BACKENDS[backend].split(":")[0])
+    return module.devices()
+
+
+def now_s() -> float:
+    """Host receive time [s] (time.time: comparable across hosts on NTP/PTP)."""
+    return time.time()

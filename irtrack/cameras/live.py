@@ -1,0 +1,201 @@
+"""An opened rig: its cameras grabbing in their own threads, frame sets out.
+
+    with LiveRig(RigFile.load("cameras.toml")) as live:
+        for frame_set in live.frame_sets(max_sets=100):
+            ...                      # FrameSet: key, {camera: Grab}, missing cameras
+        live.report()                # per camera: frames, drops, late, queue drops, rate
+
+Each camera has a grab thread (pypylon and OpenCV release the GIL while they wait) that puts
+its frames in a bounded queue of `queue` frames; a full queue drops its oldest frame and
+counts it, so latency cannot grow. Cameras on software trigger are triggered by the reader,
+one set at a time and no faster than frame_rate_hz: the next trigger waits until the reader
+took the last set, so no frame is skipped however slow the host.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Iterator
+
+from irtrack.cameras.backend import Camera, CameraSettings, Grab, camera_class, now_s
+from irtrack.cameras.rig_file import RigFile
+from irtrack.cameras.sync import FrameSet, Grouper
+from irtrack.errors import ConfigError, FrameError
+
+
+class Mailbox:
+    """Per-camera bounded queues of Grabs behind one condition; a full queue drops its
+    oldest (counted in `drops`)."""
+
+    def __init__(self, cameras, size: int):
+        self.queues = {c: deque() for c in cameras}
+        self.size = int(size)
+        self.drops = dict.fromkeys(cameras, 0)
+        self.cond = threading.Condition()
+
+    def put(self, camera: str, grab: Grab) -> None:
+        with self.cond:
+            q = self.queues[camera]
+            if len(q) >= self.size:
+                q.popleft()
+                self.drops[camera] += 1
+            q.append(grab)
+            self.cond.notify()
+
+    def get(self, timeout_s: float) -> tuple[str, Grab] | None:
+        """The waiting grab received first (any camera), or None after timeout_s."""
+        with self.cond:
+            if not any(self.queues.values()):
+                self.cond.wait(timeout_s)
+            heads = [(q[0].host_time_s, c) for c, q in self.queues.items() if q]
+            if not heads:
+                return None
+            _, c = min(heads)
+            return c, self.queues[c].popleft()
+
+
+class LiveRig:
+    """The cameras of a rig file (or the `names` of them), opened and configured.
+
+    Raises ConfigError naming the camera when one cannot be opened or refuses a setting.
+    """
+
+    def __init__(self, rig: RigFile, names: list[str] | None = None):
+        self.rig = rig
+        self.entries = [rig.camera(n) for n in (names or rig.names)]
+        self.names = [e.name for e in self.entries]
+        self.cameras: dict[str, Camera] = {}
+        self.errors: list[str] = []
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.mailbox = Mailbox(self.names, rig.queue)
+        self.grouper: Grouper | None = None
+        self.sets = 0
+        self.started_s: float | None = None
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rig.frame_rate_hz
+
+    def open(self) -> LiveRig:
+        try:
+            for e in self.entries:
+                cam = camera_class(e.backend)(e.name, e.device)
+                self.cameras[e.name] = cam
+                cam.open()
+                s = e.settings
+                if s.frame_rate_hz is None:
+                    s = CameraSettings(**{**s.__dict__, "frame_rate_hz": self.rig.frame_rate_hz})
+                cam.configure(s)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def size_px(self, name: str) -> tuple[int, int] | None:
+        return self.cameras[name].size_px
+
+    def _triggered(self) -> list[Camera]:
+        cams = [c for c in self.cameras.values() if c.settings.trigger == "software"]
+        shared = [c for c in self.cameras.values() if c.shared_trigger]
+        return cams + shared[:1]
+
+    def start(self) -> None:
+        ptp = all(c.settings.ptp for c in self.cameras.values())
+        self.grouper = Grouper(self.names, self.period_s, self.rig.sync, self.rig.tolerance,
+                               self.rig.max_wait_s, max(2 * self.rig.queue, 4), ptp)
+        for cam in self.cameras.values():
+            cam.start()
+        for name, cam in self.cameras.items():
+            t = threading.Thread(target=self._grab_loop, args=(name, cam), daemon=True,
+                                 name=f"grab-{name}")
+            t.start()
+            self._threads.append(t)
+        self.started_s = now_s()
+
+    def _grab_loop(self, name: str, cam: Camera) -> None:
+        try:
+            while not self._stop.is_set() and not cam.finished:
+                grab = cam.grab(timeout_s=0.2)
+                if grab is not None:
+                    self.mailbox.put(name, grab)
+        except Exception as exc:  # reported by the reader, one line
+            self.errors.append(f"camera {name}: {exc}")
+        finally:
+            with self.mailbox.cond:
+                self.mailbox.cond.notify_all()
+
+    def _all_finished(self) -> bool:
+        return all(c.finished or not t.is_alive()
+                   for c, t in zip(self.cameras.values(), self._threads, strict=True))
+
+    def frame_sets(self, max_sets: int | None = None) -> Iterator[FrameSet]:
+        """Frame sets in order until max_sets, the sources played out, or a camera failed."""
+        if self.grouper is None:
+            self.start()
+        triggered = self._triggered()
+        out: deque[FrameSet] = deque()
+        t_next = time.perf_counter()
+        while max_sets is None or self.sets < max_sets:
+            if triggered and not out:  # one set at a time: the next trigger now
+                time.sleep(max(0.0, t_next - time.perf_counter()))
+                t_next = time.perf_counter() + self.period_s
+                for cam in triggered:
+                    cam.trigger()
+            want = self.grouper.next_key
+            while not out or (triggered and out[-1].key < want):
+                self._raise_errors()
+                got = self.mailbox.get(0.05)
+                if got is not None:
+                    out.extend(self.grouper.add(*got))
+                    continue
+                out.extend(self.grouper.tick(now_s()))
+                if not out and self._all_finished():
+                    out.extend(self.grouper.flush())
+                    if not out:
+                        return
+                    break
+            while out and (max_sets is None or self.sets < max_sets):
+                self.sets += 1
+                yield out.popleft()
+
+    def _raise_errors(self) -> None:
+        if self.errors:
+            raise FrameError(self.errors[0] + "; the run stopped there")
+
+    def report(self) -> dict:
+        """Per camera: frames, drops, late, off-time, queue drops, rate and clock figures."""
+        rep = self.grouper.report() if self.grouper else {}
+        for name, cam in self.cameras.items():
+            if name in rep:
+                rep[name]["queue_drops"] = (self.mailbox.drops[name]
+                                            + int(getattr(cam, "queue_drops", 0)))
+        return rep
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        for cam in self.cameras.values():
+            try:
+                cam.stop()
+            finally:
+                cam.close()
+
+    def __enter__(self) -> LiveRig:
+        return self.open()
+
+    def __exit__(self, *exc) -> bool:
+        self.close()
+        return False
+
+
+def check_rig_names(rig: RigFile, calibrated: list[str]) -> list[str]:
+    """The rig file's cameras the calibration has; ConfigError when one is not calibrated."""
+    unknown = [n for n in rig.names if n not in calibrated]
+    if unknown:
+        raise ConfigError(f"rig file {rig.path}: camera(s) {unknown} are not in the calibration"
+                          f" ({', '.join(calibrated)}); name each camera as the calibration does")
+    return [n for n in calibrated if n in rig.names]
