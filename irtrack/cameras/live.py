@@ -18,11 +18,12 @@ import threading
 import time
 from collections import deque
 from collections.abc import Iterator
+from pathlib import Path
 
 from irtrack.cameras.backend import Camera, CameraSettings, Grab, camera_class, now_s
 from irtrack.cameras.rig_file import RigFile
 from irtrack.cameras.sync import FrameSet, Grouper
-from irtrack.errors import ConfigError, FrameError
+from irtrack.errors import FrameError
 
 
 class Mailbox:
@@ -192,10 +193,50 @@ class LiveRig:
         return False
 
 
-def check_rig_names(rig: RigFile, calibrated: list[str]) -> list[str]:
-    """The rig file's cameras the calibration has; ConfigError when one is not calibrated."""
-    unknown = [n for n in rig.names if n not in calibrated]
-    if unknown:
-        raise ConfigError(f"rig file {rig.path}: camera(s) {unknown} are not in the calibration"
-                          f" ({', '.join(calibrated)}); name each camera as the calibration does")
-    return [n for n in calibrated if n in rig.names]
+class LiveSource:
+    """A rig's frame sets where irtrack-track reads a dataset folder (FrameSource's reading
+    side): `cameras`, `check_sizes`, and iteration over (set key, {camera: image}).
+
+    Args: rig file path; names: the cameras to open (default all); max_sets: stop after.
+    """
+
+    def __init__(self, rig_path: Path, names: list[str] | None = None,
+                 max_sets: int | None = None):
+        self.path = Path(rig_path)
+        self.rig = RigFile.load(rig_path)
+        self.cameras = list(names or self.rig.names)
+        self.max_sets = max_sets
+        self.unreadable: list = []
+        self.live: LiveRig | None = None
+
+    def open(self) -> LiveSource:
+        self.live = LiveRig(self.rig, self.cameras).open()
+        return self
+
+    def check_sizes(self, sizes_px: dict[str, tuple[int, int]], where: str) -> None:
+        """FrameError unless every camera delivers frames of the size `where` has for it."""
+        for camera, size in sizes_px.items():
+            found = self.live.size_px(camera) if camera in self.cameras else None
+            if found is not None and tuple(found) != tuple(size):
+                raise FrameError(f"camera {camera} of rig file {self.path} gives {found[0]} x"
+                                 f" {found[1]} px frames but {where} has it at {size[0]} x"
+                                 f" {size[1]} px: set its roi, or recalibrate")
+
+    def __iter__(self) -> Iterator[tuple[int, dict]]:
+        for fs in self.live.frame_sets(self.max_sets):
+            yield fs.key, fs.images
+
+    def report(self) -> dict:
+        """Per camera: frames, drops, late, queue drops, rate_hz, clock (LiveRig.report)."""
+        return self.live.report()
+
+    def close(self) -> None:
+        if self.live is not None:
+            self.live.close()
+
+    def __enter__(self) -> LiveSource:
+        return self.open()
+
+    def __exit__(self, *exc) -> bool:
+        self.close()
+        return False

@@ -3,6 +3,8 @@
     irtrack-track --frames DIR --calibration CAL.toml --scene SCENE.toml --out markers.csv
                   [--wing wing.csv] [--c3d markers.c3d] [--json summary.json] [--rrd out.rrd]
     irtrack-track --frames DIR --detections-out detections.csv     (detection only)
+    irtrack-track --rig cameras.toml --calibration CAL.toml --scene SCENE.toml --out m.csv
+                  [--frames-max N]                               (live cameras)
 
 DIR holds <camera>/<frame>.png (irtrack-synth writes it). Bad input prints one
 line and exits with status 2.
@@ -11,6 +13,7 @@ line and exits with status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import warnings
 from pathlib import Path
@@ -43,8 +46,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog=PROG, description="Track IR LED markers in calibrated multi-camera frames:"
         " labeled 3-D trajectories, the wing shape z1..z12 and F_B's Euler angles.")
-    p.add_argument("--frames", type=Path, required=True,
-                   help="dataset folder <dir>/<camera>/<frame>.png")
+    p.add_argument("--frames", type=Path, help="dataset folder <dir>/<camera>/<frame>.png")
+    p.add_argument("--rig", type=Path, help="live cameras: rig file cameras.toml (instead of"
+                   " --frames; see irtrack-cameras)")
+    p.add_argument("--frames-max", type=int, default=None, metavar="N",
+                   help="stop after N frame sets (default: all of the folder; live: until"
+                        " Ctrl-C, which then writes nothing)"),
     p.add_argument("--calibration", type=Path, help="rig calibration TOML (anipose layout)")
     p.add_argument("--scene", type=Path, help="marker layout scene.toml (names the F_B markers)")
     p.add_argument("--out", type=Path, help="labeled markers CSV: frame, time_s, marker, x_mm,"
@@ -92,6 +99,10 @@ def dataset_fps(frames_dir: Path) -> float | None:
 def _fps(args) -> float:
     """--fps, else the dataset's dataset.toml, else 250 Hz; ConfigError out of range."""
     if args.fps is None:
+        if args.rig is not None:
+            from irtrack.cameras.rig_file import RigFile
+
+            return RigFile.load(args.rig).frame_rate_hz
         return dataset_fps(args.frames) or 250.0
     if not (np.isfinite(args.fps) and 0 < args.fps <= MAX_FPS):
         raise ConfigError(f"--fps {args.fps:g}: expected a frame rate > 0 and <= {MAX_FPS:g} Hz,"
@@ -151,11 +162,11 @@ def check_outputs(args, inputs) -> None:
     the frames folder, or given twice (OutputError naming the option)."""
     given = [(name, getattr(args, name, None)) for name in OUTPUT_OPTIONS]
     given = [(name, Path(path)) for name, path in given if path]
-    frames = Path(args.frames).resolve()
+    frames = Path(args.frames).resolve() if args.frames else None
     for i, (name, path) in enumerate(given):
         option = "--" + name.replace("_", "-")
         check_output(path, option, inputs)
-        if frames in path.resolve().parents:
+        if frames is not None and frames in path.resolve().parents:
             raise OutputError(f"{option} {path} lies inside the frames folder {args.frames};"
                               " write outputs elsewhere so that no frame is overwritten")
         for other, other_path in given[:i]:
@@ -183,15 +194,18 @@ def check_fit(results, calibration, scene) -> None:
 def track(args) -> int:
     from irtrack.bodyframe import Baseline
     from irtrack.export import summary, write_c3d, write_markers_csv, write_wing_csv
-    from irtrack.framesource import FrameSource, write_detections_csv
+    from irtrack.framesource import write_detections_csv
     from irtrack.markers import MarkerLayout
     from irtrack.pipeline import Tracker, TrackerConfig
     from irtrack.rig import Rig
 
-    inputs = [args.calibration, args.scene]
+    inputs = [args.calibration, args.scene, args.rig]
     check_outputs(args, inputs)
     fps = _fps(args)
-    source = FrameSource(args.frames)
+    if args.rig is not None and args.baseline_frames is not None:
+        raise ConfigError("--baseline-frames needs a second pass over the frames: record them"
+                          " first (irtrack-cameras record) and track the folder")
+    source = _source(args)
     rig = Rig.load(args.calibration)
     layout = MarkerLayout.load(args.scene)
     names = check_cameras(rig, source)
@@ -199,20 +213,27 @@ def track(args) -> int:
         raise FrameError(f"only {len(names)} camera ({names}) of the calibration has frames;"
                          " triangulation needs >= 2")
     rig = rig.subset(names)
-    source.check_sizes({c.name: c.size_px for c in rig}, f"calibration {args.calibration}")
-    baseline_frames = _baseline_range(args.baseline_frames, source.frames)
     config = TrackerConfig(body_frame_fit=args.body_frame_fit)
+    frames: list[int] = []
 
     def run(baseline=None):
         tracker = Tracker(rig, layout, config, baseline)
         results = []
-        for frame in source.frames:
-            images = source.read_set(frame)
+        frames.clear()
+        for frame, images in source:
             images = {k: v for k, v in images.items() if k in names}
             results.append(tracker.process(images, frame / fps))
+            frames.append(frame)
+            if args.frames_max is not None and len(frames) >= args.frames_max:
+                break
         return tracker, results
 
-    tracker, results = run()
+    with _opened(source) as source:
+        source.check_sizes({c.name: c.size_px for c in rig}, f"calibration {args.calibration}")
+        baseline_frames = (None if args.rig else
+                           _baseline_range(args.baseline_frames, source.frames))
+        tracker, results = run()
+        live = source.report() if args.rig is not None else None
     if baseline_frames is not None:
         # second pass against the captured unmorphed shape
         chosen = set(baseline_frames)
@@ -220,11 +241,14 @@ def track(args) -> int:
         baseline = Baseline.capture(layout, body, fit=args.body_frame_fit)
         tracker, results = run(baseline)
     # frame numbers of the dataset, not the tracker's running index
-    results = [_renumber(r, f) for r, f in zip(results, source.frames, strict=True)]
+    results = [_renumber(r, f) for r, f in zip(results, frames, strict=True)]
     check_fit(results, args.calibration, args.scene)
-    doc = summary(results, layout, {"cameras": names, "fps": fps,
-                                    "body_frame_fit": args.body_frame_fit,
-                                    "unreadable_frames": [str(p) for p in source.unreadable]})
+    extra = {"cameras": names, "fps": fps, "body_frame_fit": args.body_frame_fit,
+             "unreadable_frames": [str(p) for p in source.unreadable]}
+    if live is not None:  # per camera: frames, drops, rate, clock
+        extra.update(rig_file=str(args.rig), live_cameras=live,
+                     drops={c: r["drops"] for c, r in live.items()})
+    doc = summary(results, layout, extra)
     with Outputs(inputs) as out:  # all or nothing
         if args.out:
             write_markers_csv(args.out, results, layout, out)
@@ -245,6 +269,27 @@ def track(args) -> int:
               f" {doc['mean_reprojection_px'] or float('nan'):.3f} px, latency p50"
               f" {doc['latency_ms_p50']:.2f} ms p99 {doc['latency_ms_p99']:.2f} ms")
     return 0
+
+
+def _source(args):
+    """The frames to track: a dataset folder (FrameSource) or live cameras (LiveSource)."""
+    if args.rig is not None:
+        from irtrack.cameras.live import LiveSource
+
+        return LiveSource(args.rig, max_sets=args.frames_max)
+    from irtrack.framesource import FrameSource
+
+    return FrameSource(args.frames)
+
+
+@contextlib.contextmanager
+def _opened(source):
+    """Live cameras opened (and closed again however the block ends); a folder as it is."""
+    if hasattr(source, "open"):
+        with source:
+            yield source
+    else:
+        yield source
 
 
 def _renumber(result, frame: int):
@@ -307,6 +352,11 @@ def _main(argv: list[str] | None) -> int:
         return int(exc.code or 0)
     tracking = any(v is not None for v in (args.calibration, args.scene, args.out, args.wing,
                                            args.c3d, args.json, args.rrd))
+    if (args.frames is None) == (args.rig is None):
+        return _fail("give the frames to track: --frames DIR (a dataset folder) or --rig"
+                     " cameras.toml (live cameras), one of them")
+    if args.frames_max is not None and args.frames_max < 1:
+        return _fail(f"--frames-max {args.frames_max}: expected a frame-set count >= 1")
     if not tracking and args.detections_out is None:
         return _fail("nothing to do: give --calibration, --scene and --out to track, or"
                      f" --detections-out to detect only (see {PROG} --help)")
@@ -314,6 +364,9 @@ def _main(argv: list[str] | None) -> int:
         if not tracking:
             from irtrack.framesource import FrameSource
 
+            if args.rig is not None:
+                return _fail("--detections-out alone reads a folder: give --frames DIR, or"
+                             " track the rig with --calibration and --scene")
             check_outputs(args, [])
             return detect_only(FrameSource(args.frames), args.detections_out, args.quiet)
         missing = [f"--{k}" for k in ("calibration", "scene") if getattr(args, k) is None]
