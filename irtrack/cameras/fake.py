@@ -1,6 +1,7 @@
 """Fake cameras at the Camera interface: what the pylon emulator cannot show.
 
-A FakeCamera plays a dataset camera folder (device = its path, as the folder backend) with
+A FakeCamera plays a dataset camera folder (device = its path, as the folder backend; played forth
+and back, see `frame_of`) with
 a model of a real camera's timing, all seeded:
 
     exposure k at t_k = t0 + k / frame_rate_hz (one trigger for the rig; t0 on the host
@@ -22,6 +23,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 
@@ -50,6 +52,7 @@ class FakeCamera(FolderCamera):
             raise self.refuse(name, extra[name], f"not a fake-camera setting (known:"
                               f" {', '.join(FAKE_KEYS)})")
         self.model = {**FAKE_KEYS, **extra}
+        self._images: dict = {}
         plain = CameraSettings(pixel_format=settings.pixel_format,
                                frame_rate_hz=settings.frame_rate_hz, trigger="free")
         super().configure(plain)
@@ -124,5 +127,18 @@ class FakeCamera(FolderCamera):
         offset, drift = (0.0, 0.0) if self.settings.ptp else (m["clock_offset_s"],
                                                               m["drift_ppm"] * 1e-6)
         stamp = (t_k + offset) * (1.0 + drift) + self._rng.normal(0.0, m["jitter_us"] * 1e-6)
-        frame = self._frames[k % len(self._frames)]
-        return Grab(self.read(k), k, int(round(stamp * 1e9)), delivered, frame)
+        return Grab(self.read(k), k, int(round(stamp * 1e9)), delivered, self.frame_of(k))
+
+    def frame_of(self, k: int) -> int:
+        """The dataset frame exposure k shows: the folder played forth and back (0..n-1,
+        n-2..1, 0, ...), so that the motion stays continuous however long the run."""
+        n = len(self._frames)
+        j = k % max(2 * (n - 1), 1)
+        return self._frames[j if j < n else 2 * (n - 1) - j]
+
+    def read(self, k: int):
+        """The image of exposure k (each dataset frame decoded once, then shared)."""
+        frame = self.frame_of(k)
+        if frame not in self._images:
+            self._images[frame] = self._source.read(frame, Path(self.device).name)
+        return self._images[frame]

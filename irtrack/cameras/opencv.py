@@ -115,9 +115,9 @@ class OpenCVCamera(Camera):
                 time.sleep(timeout_s)
                 return None
             time.sleep(max(wait, 0.0))
-        stamp_ms = self._cap.get(cv2.CAP_PROP_POS_MSEC) if self._file else None
         ok, image = self._cap.read()
         host = now_s()
+        stamp_ms = self._cap.get(cv2.CAP_PROP_POS_MSEC) if self._file else None  # this frame's
         if not ok:
             self.finished = self._file
             return None
