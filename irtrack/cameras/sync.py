@@ -198,6 +198,11 @@ class Grouper:
             self.counts[c].host_times.append(g.host_time_s)
         return FrameSet(k, have, missing)
 
+    @property
+    def waiting(self) -> int:
+        """Sets held, waiting for views."""
+        return len(self._pending)
+
     def report(self) -> dict:
         """Per camera: frames, drops (views missing from sets), late, off-time, rate, clock."""
         return {c: self.counts[c].as_dict(self.period_s, self.clock, c) for c in self.cameras}

@@ -77,7 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     s = sub.add_parser("node", help="detect on this host and send 2-D detections over UDP")
     s.add_argument("--rig", type=Path, required=True, help="rig file cameras.toml")
-    s.add_argument("--camera", required=True, help="the camera of the rig file to run")
+    s.add_argument("--camera", required=True, help="the rig file's camera(s) on this host,"
+                   " comma-separated (e.g. cam0,cam1)")
     s.add_argument("--to", required=True, metavar="HOST:PORT", help="the tracker's address")
     s.add_argument("--frames-max", type=_positive(int), help="stop after this many frames")
     return p
@@ -185,7 +186,9 @@ def cmd_node(args) -> int:
     host, _, port = args.to.rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ConfigError(f"--to {args.to!r}: expected HOST:PORT, e.g. --to 127.0.0.1:9870")
-    sent = run_node(RigFile.load(args.rig), args.camera, (host, int(port)), args.frames_max)
+    rig = RigFile.load(args.rig)
+    cameras = [rig.camera(c.strip()).name for c in args.camera.split(",")]
+    sent = run_node(rig, cameras, (host, int(port)), args.frames_max)
     print(f"{PROG}: node {args.camera}: {sent} frames sent to {args.to}", file=sys.stderr)
     return 0
 

@@ -49,6 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=Path, help="dataset folder <dir>/<camera>/<frame>.png")
     p.add_argument("--rig", type=Path, help="live cameras: rig file cameras.toml (instead of"
                    " --frames; see irtrack-cameras)")
+    p.add_argument("--nodes", type=int, default=None, metavar="PORT",
+                   help="camera nodes: 2-D detections on this UDP port (irtrack-cameras node"
+                        " --to HOST:PORT), instead of --frames")
+    p.add_argument("--nodes-wait-s", type=float, default=1.0, metavar="S",
+                   help="with --nodes: how long a frame set waits for a node's view before it"
+                        " goes on without it [s] (default 1)")
     p.add_argument("--frames-max", type=int, default=None, metavar="N",
                    help="stop after N frame sets (default: all of the folder; live: until"
                         " Ctrl-C, which then writes nothing)"),
@@ -67,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
                         " only, no calibration needed")
     p.add_argument("--fps", type=float, default=None,
                    help="frame rate [Hz] for time_s = frame / fps (default: the dataset's"
-                        " dataset.toml, else 250)")
+                        " dataset.toml, the rig file's frame_rate_hz, else 250)")
     p.add_argument("--baseline-frames", type=str, default=None, metavar="A:B",
                    help="frames A..B-1 are unmorphed: capture the z baseline from them"
                         " (default: the nominal shape in scene.toml)")
@@ -99,6 +105,8 @@ def dataset_fps(frames_dir: Path) -> float | None:
 def _fps(args) -> float:
     """--fps, else the dataset's dataset.toml, else 250 Hz; ConfigError out of range."""
     if args.fps is None:
+        if args.nodes is not None:
+            return 250.0
         if args.rig is not None:
             from irtrack.cameras.rig_file import RigFile
 
@@ -202,7 +210,7 @@ def track(args) -> int:
     inputs = [args.calibration, args.scene, args.rig]
     check_outputs(args, inputs)
     fps = _fps(args)
-    if args.rig is not None and args.baseline_frames is not None:
+    if args.frames is None and args.baseline_frames is not None:
         raise ConfigError("--baseline-frames needs a second pass over the frames: record them"
                           " first (irtrack-cameras record) and track the folder")
     source = _source(args)
@@ -230,10 +238,11 @@ def track(args) -> int:
 
     with _opened(source) as source:
         source.check_sizes({c.name: c.size_px for c in rig}, f"calibration {args.calibration}")
-        baseline_frames = (None if args.rig else
+        baseline_frames = (None if args.frames is None else
                            _baseline_range(args.baseline_frames, source.frames))
         tracker, results = run()
-        live = source.report() if args.rig is not None else None
+        live = source.report() if args.frames is None else None
+        datagrams = source.datagrams() if args.nodes is not None else None
     if baseline_frames is not None:
         # second pass against the captured unmorphed shape
         chosen = set(baseline_frames)
@@ -246,8 +255,10 @@ def track(args) -> int:
     extra = {"cameras": names, "fps": fps, "body_frame_fit": args.body_frame_fit,
              "unreadable_frames": [str(p) for p in source.unreadable]}
     if live is not None:  # per camera: frames, drops, rate, clock
-        extra.update(rig_file=str(args.rig), live_cameras=live,
+        extra.update(rig_file=str(args.rig) if args.rig else None, live_cameras=live,
                      drops={c: r["drops"] for c, r in live.items()})
+    if datagrams is not None:  # per node: datagrams lost, reordered
+        extra["node_datagrams"] = datagrams
     doc = summary(results, layout, extra)
     with Outputs(inputs) as out:  # all or nothing
         if args.out:
@@ -272,11 +283,18 @@ def track(args) -> int:
 
 
 def _source(args):
-    """The frames to track: a dataset folder (FrameSource) or live cameras (LiveSource)."""
+    """The frames to track: a dataset folder (FrameSource), live cameras (LiveSource) or
+    camera nodes' detections (NodeSource)."""
     if args.rig is not None:
         from irtrack.cameras.live import LiveSource
 
         return LiveSource(args.rig, max_sets=args.frames_max)
+    if args.nodes is not None:
+        from irtrack.cameras.nodes import NodeSource
+        from irtrack.rig import Rig
+
+        return NodeSource(args.nodes, Rig.load(args.calibration).names, _fps(args),
+                          args.frames_max, max_wait_s=args.nodes_wait_s)
     from irtrack.framesource import FrameSource
 
     return FrameSource(args.frames)
@@ -352,9 +370,13 @@ def _main(argv: list[str] | None) -> int:
         return int(exc.code or 0)
     tracking = any(v is not None for v in (args.calibration, args.scene, args.out, args.wing,
                                            args.c3d, args.json, args.rrd))
-    if (args.frames is None) == (args.rig is None):
-        return _fail("give the frames to track: --frames DIR (a dataset folder) or --rig"
-                     " cameras.toml (live cameras), one of them")
+    if sum(x is not None for x in (args.frames, args.rig, args.nodes)) != 1:
+        return _fail("give the frames to track: --frames DIR (a dataset folder), --rig"
+                     " cameras.toml (live cameras) or --nodes PORT (camera nodes), one of them")
+    if args.nodes is None and args.nodes_wait_s != 1.0:
+        return _fail("--nodes-wait-s applies to --nodes only")
+    if not (np.isfinite(args.nodes_wait_s) and args.nodes_wait_s > 0):
+        return _fail(f"--nodes-wait-s {args.nodes_wait_s:g}: expected seconds > 0")
     if args.frames_max is not None and args.frames_max < 1:
         return _fail(f"--frames-max {args.frames_max}: expected a frame-set count >= 1")
     if not tracking and args.detections_out is None:
@@ -364,7 +386,7 @@ def _main(argv: list[str] | None) -> int:
         if not tracking:
             from irtrack.framesource import FrameSource
 
-            if args.rig is not None:
+            if args.frames is None:
                 return _fail("--detections-out alone reads a folder: give --frames DIR, or"
                              " track the rig with --calibration and --scene")
             check_outputs(args, [])
