@@ -387,7 +387,8 @@ def _main(argv: list[str] | None) -> int:
                                            args.c3d, args.json, args.rrd))
     if sum(x is not None for x in (args.frames, args.rig, args.nodes)) != 1:
         return _fail("give the frames to track: --frames DIR (a dataset folder), --rig"
-                     " cameras.toml (live cameras) or --nodes PORT (camera nodes), one of them")
+                     " cameras.toml (live cameras) or --nodes PORT (camera nodes), one of them (see"
+                     f" {PROG} --help)")
     if args.nodes is None and args.nodes_wait_s != 1.0:
         return _fail("--nodes-wait-s applies to --nodes only")
     if not (np.isfinite(args.nodes_wait_s) and args.nodes_wait_s > 0):
