@@ -53,7 +53,8 @@ def _positive(kind):
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Live cameras: list devices, write a rig file, check"
                 " and record a rig, run a camera node.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser,
+                           help="list | rig | check | record | node (each has --help)")
     s = sub.add_parser("list", help="devices every installed backend sees")
     s.add_argument("--json", action="store_true", help="print the list as JSON")
     s = sub.add_parser("rig", help="write a rig file")
