@@ -14,6 +14,7 @@ took the last set, so no frame is skipped however slow the host.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections import deque
@@ -60,10 +61,15 @@ class Mailbox:
 class LiveRig:
     """The cameras of a rig file (or the `names` of them), opened and configured.
 
+    priority: "normal", or "realtime" = the grab threads at SCHED_FIFO 1 where the system
+    allows it; when it does not, `priority_note` says why and they grab at normal priority.
     Raises ConfigError naming the camera when one cannot be opened or refuses a setting.
     """
 
-    def __init__(self, rig: RigFile, names: list[str] | None = None):
+    def __init__(self, rig: RigFile, names: list[str] | None = None,
+                 priority: str = "normal"):
+        self.priority = priority
+        self.priority_note: str | None = None
         self.rig = rig
         self.entries = [rig.camera(n) for n in (names or rig.names)]
         self.names = [e.name for e in self.entries]
@@ -116,7 +122,18 @@ class LiveRig:
             self._threads.append(t)
         self.started_s = now_s()
 
+    def _raise_priority(self) -> None:
+        """SCHED_FIFO 1 for the calling grab thread, or a note of why not."""
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except (OSError, AttributeError) as exc:
+            self.priority_note = ("realtime priority refused"
+                                  f" ({getattr(exc, 'strerror', None) or exc}); grabbing at"
+                                  " normal priority")
+
     def _grab_loop(self, name: str, cam: Camera) -> None:
+        if self.priority == "realtime":
+            self._raise_priority()
         try:
             while not self._stop.is_set() and not cam.finished:
                 grab = cam.grab(timeout_s=0.2)

@@ -97,17 +97,24 @@ def decode(data: bytes) -> NodeMessage:
                        (w, h), det)
 
 
-def run_node(rig, cameras: list[str], to: tuple[str, int], frames_max: int | None = None) -> int:
+def run_node(rig, cameras: list[str], to: tuple[str, int], frames_max: int | None = None,
+             priority: str = "normal") -> int:
     """Grab and detect the rig file's `cameras` and send every frame to `to`; returns the
-    datagrams sent (an END message per camera last)."""
+    datagrams sent (an END message per camera last). priority: of the grab threads
+    (LiveRig); a refused "realtime" is one line on stderr."""
+    import sys
+
     from irtrack.cameras.live import LiveRig
     from irtrack.detect.full_frame import detect_image
 
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     seq = 0
     try:
-        with LiveRig(rig, cameras) as live:
+        with LiveRig(rig, cameras, priority) as live:
             for fs in live.frame_sets(frames_max):
+                if live.priority_note:
+                    print(f"irtrack-cameras: warning: {live.priority_note}", file=sys.stderr)
+                    live.priority_note = None
                 for cam, g in fs.grabs.items():
                     status, det = 0, None
                     try:

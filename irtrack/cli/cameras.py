@@ -76,13 +76,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", type=Path, required=True, help="new (or empty) dataset folder")
     s.add_argument("--json", type=Path, help="summary JSON (per camera frames, drops, rate)")
     s.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    _priority(s)
     s = sub.add_parser("node", help="detect on this host and send 2-D detections over UDP")
     s.add_argument("--rig", type=Path, required=True, help="rig file cameras.toml")
     s.add_argument("--camera", required=True, help="the rig file's camera(s) on this host,"
                    " comma-separated (e.g. cam0,cam1)")
     s.add_argument("--to", required=True, metavar="HOST:PORT", help="the tracker's address")
     s.add_argument("--frames-max", type=_positive(int), help="stop after this many frames")
+    _priority(s)
     return p
+
+
+def _priority(parser) -> None:
+    parser.add_argument("--priority", choices=("normal", "realtime"), default="normal",
+                        help="grab threads at normal priority (default), or 'realtime' ="
+                             " SCHED_FIFO 1 where allowed (else one line says so and the run"
+                             " goes on)")
+
+
+def _note_priority(live) -> None:
+    if live.priority_note:
+        print(f"{PROG}: warning: {live.priority_note}", file=sys.stderr)
 
 
 def cmd_list(args) -> int:
@@ -129,7 +143,7 @@ def cmd_record(args) -> int:
             raise OutputError(f"--json {args.json} lies inside --out {args.out}; write it"
                               " elsewhere")
     rig = RigFile.load(args.rig)
-    with LiveRig(rig) as live:
+    with LiveRig(rig, priority=args.priority) as live:
         try:
             summary = record(live, args.frames, args.out,
                              progress=not args.quiet and sys.stderr.isatty())
@@ -137,6 +151,8 @@ def cmd_record(args) -> int:
             if exc.args[:1] != ("recorded",):
                 raise
             summary = exc.args[1]
+        _note_priority(live)
+    summary["priority"] = "normal" if live.priority_note else args.priority
     _finish_record(args, summary)
     return 130 if summary["interrupted"] else 0
 
@@ -189,7 +205,7 @@ def cmd_node(args) -> int:
         raise ConfigError(f"--to {args.to!r}: expected HOST:PORT, e.g. --to 127.0.0.1:9870")
     rig = RigFile.load(args.rig)
     cameras = [rig.camera(c.strip()).name for c in args.camera.split(",")]
-    sent = run_node(rig, cameras, (host, int(port)), args.frames_max)
+    sent = run_node(rig, cameras, (host, int(port)), args.frames_max, args.priority)
     print(f"{PROG}: node {args.camera}: {sent} frames sent to {args.to}", file=sys.stderr)
     return 0
 

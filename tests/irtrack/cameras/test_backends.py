@@ -164,3 +164,25 @@ def test_missing_pypylon_names_the_extra(monkeypatch):
 
     with pytest.raises(BackendMissing, match=r"pip install 'irtrack\[pylon\]'"):
         list_devices("pylon")
+
+
+def test_refused_realtime_priority_is_one_note_and_the_run_goes_on(camera_dataset, tmp_path,
+                                                                   monkeypatch):
+    """Asked for realtime grab threads where SCHED_FIFO is refused (EPERM, as without
+    CAP_SYS_NICE): a note naming the refusal, and every frame still grabbed."""
+    import errno
+    import os
+
+    from irtrack.cameras.live import LiveRig
+
+    def refuse(*_):
+        raise PermissionError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    rig = RigFile.load(write_rig(tmp_path / "cameras.toml", {c: {
+        "backend": "folder", "path": str(camera_dataset / c), "trigger": "software"}
+        for c in ("cam0", "cam1")}, frame_rate_hz=100.0))
+    with LiveRig(rig, priority="realtime") as live:
+        sets = list(live.frame_sets())
+    assert len(sets) == 12 and not any(fs.missing for fs in sets)
+    assert "realtime priority refused (Operation not permitted)" in live.priority_note
