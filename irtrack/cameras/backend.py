@@ -43,7 +43,8 @@ class Grab:
 
     Attributes:
         image: (h, w) uint8 (Mono8) or uint16 (10..16 bit) grey frame.
-        counter: the camera's frame counter (counts from 0 at start where the camera resets).
+        counter: the camera's frame counter as it reports it (the sync takes each camera's
+            counts from its first frame).
         camera_time_ns: the camera's exposure timestamp [ns] on its own clock; None when it
             has none (the pylon emulator, UVC devices).
         host_time_s: host receive time, time.time() [s] (comparable across NTP/PTP hosts).

@@ -8,6 +8,7 @@ frame_rate_hz (the dataset's nominal exposure time).
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -31,7 +32,7 @@ class FolderCamera(Camera):
         self._source: FrameSource | None = None
         self._frames: list[int] = []
         self._next = 0
-        self._pending = 0  # software triggers not yet served
+        self._triggers = threading.Semaphore(0)  # software triggers not yet served
         self._t0 = 0.0
 
     def open(self) -> None:
@@ -80,25 +81,21 @@ class FolderCamera(Camera):
     def start(self) -> None:
         self.finished = False
         self._next = 0
-        self._pending = 0
+        self._triggers = threading.Semaphore(0)
         self._t0 = time.perf_counter()
 
     def trigger(self) -> None:
         if self.settings.trigger != "software":
             raise self.refuse("trigger", "software", "the rig file sets free run")
-        self._pending += 1
+        self._triggers.release()
 
     def grab(self, timeout_s: float = 1.0) -> Grab | None:
         if self._next >= len(self._frames):
             self.finished = True
             return None
         if self.settings.trigger == "software":
-            deadline = time.perf_counter() + timeout_s
-            while self._pending == 0:
-                if time.perf_counter() > deadline:
-                    return None
-                time.sleep(0.0005)
-            self._pending -= 1
+            if not self._triggers.acquire(timeout=timeout_s):
+                return None
         else:
             wait = self._t0 + self._next * self.period_s - time.perf_counter()
             if wait > timeout_s:

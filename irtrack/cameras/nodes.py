@@ -35,6 +35,7 @@ MAX_BLOBS = (MAX_DATAGRAM - HEADER.size) // BLOB.itemsize
 STATUS_TRUNCATED = 1  # more blobs than MAX_BLOBS: the first MAX_BLOBS sent
 STATUS_FAILED = 2  # the detector refused the frame (over-exposed): no blobs
 STATUS_END = 4  # the node stops: no frame in this message
+REORDER_SETS = 2  # a camera's datagrams may come this many sets out of order
 
 
 @dataclass(frozen=True)
@@ -151,7 +152,7 @@ class NodeSource:
         self.max_sets = max_sets
         self.idle_s = idle_s
         self.grouper = Grouper(self.cameras, 1.0 / rate_hz, "counter", max_wait_s=max_wait_s,
-                               max_pending=1 << 20)
+                               max_pending=1 << 20, reorder_sets=REORDER_SETS)
         self.sizes: dict[str, tuple[int, int]] = {}
         self.lost: dict[str, int] = {}
         self.reordered: dict[str, int] = {}

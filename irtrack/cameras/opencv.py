@@ -11,6 +11,7 @@ cut on the host.
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -45,7 +46,7 @@ class OpenCVCamera(Camera):
         super().__init__(name, device)
         self._cap = None
         self._file = not str(device).isdigit()
-        self._pending = 0
+        self._triggers = threading.Semaphore(0)
         self._k = 0
         self._t0 = 0.0
         self._rate = 30.0
@@ -93,22 +94,18 @@ class OpenCVCamera(Camera):
 
     def start(self) -> None:
         self._k = 0
-        self._pending = 0
+        self._triggers = threading.Semaphore(0)
         self._t0 = time.perf_counter()
 
     def trigger(self) -> None:
         if self.settings.trigger != "software":
             raise self.refuse("trigger", "software", "the rig file sets free run")
-        self._pending += 1
+        self._triggers.release()
 
     def grab(self, timeout_s: float = 1.0) -> Grab | None:
         if self.settings.trigger == "software":
-            deadline = time.perf_counter() + timeout_s
-            while self._pending == 0:
-                if time.perf_counter() > deadline:
-                    return None
-                time.sleep(0.0005)
-            self._pending -= 1
+            if not self._triggers.acquire(timeout=timeout_s):
+                return None
         elif self._file:  # a file plays at the set rate
             wait = self._t0 + self._k / self._rate - time.perf_counter()
             if wait > timeout_s:

@@ -43,7 +43,6 @@ class PylonCamera(Camera):
         super().__init__(name, device)
         self._cam = None
         self._software = False
-        self._counter0: int | None = None
 
     def open(self) -> None:
         pylon, genicam = _pylon()
@@ -132,7 +131,6 @@ class PylonCamera(Camera):
 
     def start(self) -> None:
         pylon, _ = _pylon()
-        self._counter0 = None
         self._cam.StartGrabbing(pylon.GrabStrategy_OneByOne)
 
     def trigger(self) -> None:
@@ -159,11 +157,8 @@ class PylonCamera(Camera):
             if not result.GrabSucceeded():  # an incomplete frame: the sync counts it missing
                 return None
             image = result.GetArray().copy()
-            counter = int(result.BlockID)
-            if self._counter0 is None:
-                self._counter0 = counter
-            stamp = int(result.TimeStamp)
-            return Grab(image, counter - self._counter0, stamp if stamp else None, host)
+            stamp = int(result.TimeStamp)  # the emulator's are 0: none
+            return Grab(image, int(result.BlockID), stamp if stamp else None, host)
         finally:
             result.Release()
 

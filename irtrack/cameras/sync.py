@@ -8,7 +8,8 @@ Each Grab gets a key, the frame set it belongs to:
     (ClockMap), t_ref the first frame's; a frame further than tolerance x period from its
     set's time is refused and counted (`off_time`).
 Frames of one camera arrive in order; cameras may arrive in any order. A set is given out
-when every camera delivered it or went past it, or when it waited `max_wait_s` of host time,
+when every camera delivered it or went past it (optionally by a
+reorder window of sets), or when it waited `max_wait_s` of host time,
 or when more than `max_pending` sets wait; its missing views are counted per camera
 (`missing`), and a frame that comes for a set already given out is counted `late`.
 """
@@ -104,13 +105,16 @@ class Grouper:
 
     Args: cameras (names); period_s: frame period [s]; mode: "counter" or "timestamp";
     tolerance: timestamp mode, fraction of the period; max_wait_s: host time a set waits for
-    a missing view; max_pending: sets held at most; ptp: the camera clocks are one PTP clock.
+    a missing view; max_pending: sets held at most; ptp: the camera clocks are one PTP clock;
+    reorder_sets: a camera has gone past set k only once it delivered set k + 1 +
+    reorder_sets (for a network that may reorder one camera's frames, e.g. UDP).
     """
 
     def __init__(self, cameras, period_s: float, mode: str = "counter",
                  tolerance: float = 0.25, max_wait_s: float = 1.0, max_pending: int = 16,
-                 ptp: bool = False):
+                 ptp: bool = False, reorder_sets: int = 0):
         self.cameras = list(cameras)
+        self.reorder_sets = int(reorder_sets)
         self.period_s = float(period_s)
         self.mode = mode
         self.tolerance = float(tolerance)
@@ -174,7 +178,8 @@ class Grouper:
             k = min(self._pending)
             have = self._pending[k]
             done = len(have) == len(self.cameras) or all(
-                c in have or (self._last_key[c] is not None and self._last_key[c] > k)
+                c in have or (self._last_key[c] is not None
+                              and self._last_key[c] > k + self.reorder_sets)
                 for c in self.cameras)
             if not (done or self._now - self._since[k] > self.max_wait_s
                     or len(self._pending) > self.max_pending):

@@ -52,12 +52,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nodes", type=int, default=None, metavar="PORT",
                    help="camera nodes: 2-D detections on this UDP port (irtrack-cameras node"
                         " --to HOST:PORT), instead of --frames")
-    p.add_argument("--nodes-wait-s", type=float, default=1.0, metavar="S",
+    p.add_argument("--nodes-wait-s", type=float, default=None, metavar="S",
                    help="with --nodes: how long a frame set waits for a node's view before it"
                         " goes on without it [s] (default 1)")
     p.add_argument("--frames-max", type=int, default=None, metavar="N",
                    help="stop after N frame sets (default: all of the folder; live: until"
-                        " Ctrl-C, which then writes nothing)"),
+                        " Ctrl-C, which then writes nothing)")
     p.add_argument("--calibration", type=Path, help="rig calibration TOML (anipose layout)")
     p.add_argument("--scene", type=Path, help="marker layout scene.toml (names the F_B markers)")
     p.add_argument("--out", type=Path, help="labeled markers CSV: frame, time_s, marker, x_mm,"
@@ -391,8 +391,11 @@ def _main(argv: list[str] | None) -> int:
         return _fail("give the frames to track: --frames DIR (a dataset folder), --rig"
                      " cameras.toml (live cameras) or --nodes PORT (camera nodes), one of them (see"
                      f" {PROG} --help)")
-    if args.nodes is None and args.nodes_wait_s != 1.0:
+    if args.nodes is None and args.nodes_wait_s is not None:
         return _fail("--nodes-wait-s applies to --nodes only")
+    if args.nodes is not None and not 0 < args.nodes < 65536:
+        return _fail(f"--nodes {args.nodes}: expected a UDP port 1..65535, e.g. --nodes 9870")
+    args.nodes_wait_s = 1.0 if args.nodes_wait_s is None else args.nodes_wait_s
     if not (np.isfinite(args.nodes_wait_s) and args.nodes_wait_s > 0):
         return _fail(f"--nodes-wait-s {args.nodes_wait_s:g}: expected seconds > 0")
     if args.frames_max is not None and args.frames_max < 1:
