@@ -1,6 +1,7 @@
 """irtrack-serve: irtrack's tracking as a NatNet server (the protocol of OptiTrack Motive).
 
     irtrack-serve --frames DIR --calibration CAL.toml --scene SCENE.toml [--repeat]
+    irtrack-serve --rig cameras.toml --calibration CAL.toml --scene SCENE.toml   (live cameras)
     irtrack-serve --plant [--servo-port 1512]      the simulated wing as hardware in the loop
 
 Streams NatNet 3.1 on 127.0.0.1 by default (--address, --command-port 1510, --data-port
@@ -15,6 +16,7 @@ address or port it cannot bind) prints one line and exits with status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ipaddress
 import logging
 import math
@@ -30,7 +32,7 @@ from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
 PROG = "irtrack-serve"
 MAX_WATCHDOG_S = 60.0  # the servos held longer than this on a lost link are not safe
 # the options of each source (argparse dests) and their defaults: the other source refuses them
-DATASET_OPTIONS = {"frames": None, "calibration": None, "scene": None, "repeat": False,
+DATASET_OPTIONS = {"frames": None, "rig": None, "calibration": None, "scene": None, "repeat": False,
                    "fps": None, "body_frame_fit": "rigid"}
 PLANT_OPTIONS = {"plant_params": None, "servo_port": 1512, "watchdog_s": 0.25, "seed": 0}
 
@@ -49,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
         " the loop, driven by servo commands over UDP.")
     src = p.add_argument_group("source: a recorded dataset")
     src.add_argument("--frames", type=Path, help="dataset folder <dir>/<camera>/<frame>.png")
+    src.add_argument("--rig", type=Path, help="live cameras instead of --frames: rig file"
+                     " cameras.toml (irtrack-cameras)")
     src.add_argument("--calibration", type=Path, help="rig calibration TOML (anipose layout)")
     src.add_argument("--scene", type=Path, help="marker layout scene.toml (names the F_B"
                      " markers; the marker set is named after it)")
@@ -131,6 +135,7 @@ def _until(deadline: float | None):
 
 
 def serve_dataset(args) -> int:
+    from irtrack.cameras.live import LiveSource
     from irtrack.cli.track import check_cameras, dataset_fps
     from irtrack.framesource import FrameSource
     from irtrack.markers import MarkerLayout
@@ -140,23 +145,30 @@ def serve_dataset(args) -> int:
     from irtrack.pipeline import TrackerConfig
     from irtrack.rig import Rig
 
-    source = FrameSource(args.frames)
+    if args.rig is not None and args.repeat:
+        raise ConfigError("--repeat replays a recorded dataset; live cameras (--rig) stream"
+                          " until stopped")
+    source = FrameSource(args.frames) if args.rig is None else LiveSource(args.rig)
     rig = Rig.load(args.calibration)
     layout = MarkerLayout.load(args.scene)
     names = check_cameras(rig, source)
     if len(names) < 2:
         raise FrameError(f"only {len(names)} camera ({names}) of the calibration has frames;"
                          " triangulation needs >= 2")
-    fps = args.fps or dataset_fps(args.frames) or 250.0
+    fps = args.fps or (source.rig.frame_rate_hz if args.rig else dataset_fps(args.frames)) or 250.0
+    what = (f"live cameras of {args.rig}" if args.rig else f"{len(source)} frames of"
+            f" {args.frames}")
     model = StreamModel.from_layout(layout, args.body_frame_fit)
     replay = DatasetReplay(source, rig.subset(names), layout, fps,
                            TrackerConfig(body_frame_fit=args.body_frame_fit), repeat=args.repeat)
     stopped = _until(None if args.duration_s is None else time.monotonic() + args.duration_s)
-    with NatNetServer(model, args.address, args.command_port, args.data_port,
-                      args.multicast) as server:
+    with contextlib.ExitStack() as opened, NatNetServer(
+            model, args.address, args.command_port, args.data_port, args.multicast) as server:
+        if args.rig:  # the cameras opened (and closed however the block ends)
+            opened.enter_context(source)
         if not args.quiet:
             print(f"{PROG}: NatNet 3.1 on {args.address} (command {server.command_port}, data"
-                  f" {server.data_port}, {_mode(args)}): {len(source)} frames of {args.frames}"
+                  f" {server.data_port}, {_mode(args)}): {what}"
                   f" at {fps:g} Hz{', repeated' if args.repeat else ''}; Ctrl-C stops",
                   flush=True)
         try:
@@ -249,7 +261,7 @@ def _main(argv: list[str] | None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
         return int(exc.code or 0)
-    dataset = [k for k in ("frames", "calibration", "scene") if getattr(args, k)]
+    dataset = [k for k in ("frames", "rig", "calibration", "scene") if getattr(args, k)]
     try:
         _check(args)
         other = _given(args, DATASET_OPTIONS if args.plant else PLANT_OPTIONS)
@@ -268,7 +280,11 @@ def _main(argv: list[str] | None) -> int:
         if not dataset:
             return _fail("nothing to serve: give --frames DIR --calibration CAL --scene SCENE,"
                          f" or --plant (see {PROG} --help)")
-        missing = [f"--{k}" for k in ("frames", "calibration", "scene") if not getattr(args, k)]
+        if args.frames and args.rig:
+            return _fail("give --frames DIR or --rig cameras.toml, not both")
+        missing = [f"--{k}" for k in ("calibration", "scene") if not getattr(args, k)]
+        if not (args.frames or args.rig):
+            missing.insert(0, "--frames")
         if missing:
             return _fail(f"a dataset needs {' and '.join(missing)} too")
         return serve_dataset(args)

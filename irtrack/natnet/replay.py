@@ -95,7 +95,13 @@ class DatasetReplay:
 
     def _frame_sets(self) -> Iterator[tuple[int, dict, int]]:
         """(frame number, images, read time) in order; `readers` frame sets are decoded at
-        once on threads (PNG decoding releases the GIL), ahead of the tracker."""
+        once on threads (PNG decoding releases the GIL), ahead of the tracker. A live
+        source (irtrack.cameras.live.LiveSource: iterable, no read_set) is read as it
+        delivers."""
+        if not hasattr(self.source, "read_set"):
+            for number, images in self.source:
+                yield number, {c: im for c, im in images.items() if c in self.names}, self.clock()
+            return
         pool = ThreadPoolExecutor(max_workers=self.readers, thread_name_prefix="png")
         pending: deque = deque()
         numbers = iter(self.source.frames)
