@@ -9,4 +9,5 @@ two), which compose everything.
     run_natnet   irtrack-run --sensor natnet: the loop on a NatNet stream in real time
     run_report   what irtrack-run prints and writes: summary tables, JSON documents
     sweep        irtrack-sweep: campaigns of closed-loop runs on Dask
+    cameras      irtrack-cameras: live cameras checked, recorded, or run as camera nodes
 """

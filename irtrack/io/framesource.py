@@ -33,8 +33,8 @@ import numpy as np
 from irtrack.detect.brightness import BrightnessCounter, format_report
 from irtrack.io.files import Outputs
 from irtrack.records.detections import Detections
-from irtrack.records.errors import FrameError
-from irtrack.records.file_safety import atomic_write, read_text
+from irtrack.records.errors import FrameError, IrtrackError
+from irtrack.records.file_safety import atomic_write, load_toml, read_text
 
 log = logging.getLogger(__name__)
 # a corrupt PNG is reported once, by FrameError or a counted warning, not also by OpenCV's
@@ -214,8 +214,6 @@ class FrameSource:
 
 
 # ---------------------------------------------------------------- detection over a folder
-
-
 @dataclass
 class DetectionRun:
     """What `detect_folder` did: counts for the log line, and brightness advice.
@@ -275,8 +273,6 @@ def detect_folder(source: FrameSource | str | Path, config=None,
 
 
 # ---------------------------------------------------------------- CSV
-
-
 def write_detections_csv(path: str | Path, rows: Iterable[tuple[int, Detections]],
                          outputs: Outputs | None = None) -> int:
     """Write (frame, Detections) pairs as one CSV row per blob (atomic); returns rows written.
@@ -337,3 +333,19 @@ def read_detections_csv(path: str | Path) -> dict[tuple[int, str], Detections]:
         result[(frame, cam)] = Detections(cam, a[:, :2], a[:, 2], a[:, 3], a[:, 5],
                                           a[:, 4].astype(np.uint8))
     return result
+
+
+MAX_FPS = 100_000.0  # frame rates above this are a typo, not a camera
+
+
+def dataset_fps(frames_dir: Path) -> float | None:
+    """The frame rate in <frames_dir>/dataset.toml, or None when it is missing, unreadable or
+    out of range (0 < fps <= MAX_FPS)."""
+    meta = frames_dir / "dataset.toml"
+    if not meta.is_file():
+        return None
+    try:
+        fps = float(load_toml(meta, "dataset file")["dataset"]["fps"])
+    except (IrtrackError, KeyError, TypeError, ValueError):
+        return None
+    return fps if np.isfinite(fps) and 0 < fps <= MAX_FPS else None

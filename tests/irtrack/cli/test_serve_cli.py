@@ -87,7 +87,7 @@ def test_help_lists_both_sources(capsys):
                                   "[dataset]\nfps = 'fast'\n", "[dataset]\nfps = \n"])
 def test_a_bad_dataset_frame_rate_falls_back_to_250_hz(tmp_path, text):
     """irtrack-serve reads dataset.toml as irtrack-track does (it streamed 'at inf Hz')."""
-    from irtrack.cli.track import dataset_fps
+    from irtrack.io.framesource import dataset_fps
 
     (tmp_path / "dataset.toml").write_text(text)
     assert dataset_fps(tmp_path) is None
