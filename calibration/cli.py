@@ -34,16 +34,11 @@ with loading("irtrack-calibrate"):  # seconds of imports: Ctrl-C meanwhile is on
     from calibration.calibrate import CalibrationOptions, calibrate, result_with_state
     from calibration.cli_checks import check_csv_inputs, check_numbers, check_pixels
     from calibration.initialise import estimate_focal_px, guess_cameras
+    from calibration.live_rig import sightings_from_blobs
     from calibration.model import check_model
     from calibration.rating import RATINGS
     from calibration.report import format_table, summarise
-    from calibration.sightings import (
-        Sightings,
-        parse_wand,
-        read_sightings_csv,
-        single_led_sightings,
-        wand_sightings,
-    )
+    from calibration.sightings import Sightings, parse_wand, read_sightings_csv
     from calibration.world import (
         WorldTransform,
         ground_square_transform,
@@ -73,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     src = p.add_argument_group("input (one of)")
     src.add_argument("--frames", metavar="DIR", help="wand frames, one folder per camera"
                      " (<DIR>/<camera>/<frame>.png); blobs found by irtrack.detect")
+    src.add_argument("--rig", metavar="RIG", help="live cameras (cameras.toml): wand until every"
+                     " camera's image is covered (feedback per camera) or --max-frames sets;"
+                     " the sightings are saved beside the calibration (<output>.sightings.csv)")
     src.add_argument("--detections", metavar="CSV", help="2-D sightings: frame,camera,u_px,"
                      "v_px[,point] (point = wand LED index; without it the rows are blobs)")
     src.add_argument("--target", metavar="CSV", help="calibrate against a surveyed object:"
@@ -208,14 +206,20 @@ def _sightings_from_frames(folder: str, offsets) -> tuple[Sightings, tuple[int, 
     if source.frames:
         image = source.read(source.frames[0], source.cameras[0])
         size = (image.shape[1], image.shape[0])
-    frames = sorted(blobs)
-    rows = [blobs[f] for f in frames]
-    if offsets is None:
-        s = single_led_sightings(rows, source.cameras, frames)
-    else:
-        s = wand_sightings(rows, source.cameras, offsets, frames)
-    return Sightings(s.camera_names, s.uv_px, s.frame_ids, s.wand_offsets_mm,
-                     {**s.rejected, "blobs_edge_or_merged": suspect}), size
+    return sightings_from_blobs(blobs, source.cameras, offsets, suspect), size
+
+
+def _sightings_from_live(args, offsets) -> tuple[Sightings, tuple[int, int]]:
+    """The live rig's wand sightings (coverage feedback on stderr); its detections saved as
+    <output>.sightings.csv (a --detections input)."""
+    from calibration.live_rig import sightings_from_rig
+    from irtrack.framesource import write_detections_csv
+
+    sightings, size, kept, coverage = sightings_from_rig(
+        args.rig, offsets, args.max_frames or 3000, quiet=args.quiet)
+    write_detections_csv(Path(f"{args.output}.sightings.csv"), kept)
+    args.rig_coverage = coverage
+    return sightings, size
 
 
 def _initial_cameras(args, sightings: Sightings, size):
@@ -323,18 +327,21 @@ def _reorder(s: Sightings, names, where: str) -> Sightings:
 
 def run(args) -> dict:
     t0 = time.perf_counter()
-    inputs = [bool(args.frames), bool(args.detections), bool(args.demo)]
+    inputs = [bool(args.frames), bool(args.rig), bool(args.detections), bool(args.demo)]
     if sum(inputs) != 1:
-        raise _Usage("give exactly one input: --frames DIR, --detections CSV or --demo")
+        raise _Usage("give exactly one input: --frames DIR, --rig RIG, --detections CSV or"
+                     " --demo")
     check_numbers(args)
     check_csv_inputs(args)
     offsets = None if args.no_wand else parse_wand(args.wand)
-    sources = [args.frames, args.detections, args.initial, args.ground, args.triad, args.scene,
-               args.target]
+    sources = [args.frames, args.rig, args.detections, args.initial, args.ground, args.triad,
+               args.scene, args.target]
     sources = [s for s in sources if s]
     check_output(args.output, "calibration", sources)
     if args.json:
         check_output(args.json, "summary", sources + [args.output])
+    if args.rig:
+        check_output(f"{args.output}.sightings.csv", "sightings CSV", sources)
     options = CalibrationOptions(
         model=_model(args), fit_focal=not args.fix_focal,
         fit_principal_point=args.fit_principal_point, fit_k1=not args.no_k1,
@@ -358,6 +365,8 @@ def run(args) -> dict:
     else:
         if args.frames:
             sightings, size = _sightings_from_frames(args.frames, offsets)
+        elif args.rig:
+            sightings, size = _sightings_from_live(args, offsets)
         else:
             sightings = read_sightings_csv(args.detections, offsets)
             check_pixels(sightings, f"--detections {args.detections}")
@@ -381,6 +390,7 @@ def run(args) -> dict:
         else f"camera '{state.names[result.gauge_camera]}'")
     summary = summarise(result, sightings)
     summary["world_frame"] = world_name
+    summary["rig_coverage"] = getattr(args, "rig_coverage", None)
     if scale_checks:
         summary["advice"] = scale_checks + summary["advice"]
         summary["rating"] = RATINGS[max(RATINGS.index(summary["rating"]), 3)]
