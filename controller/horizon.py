@@ -88,19 +88,31 @@ class HorizonImndiController(OnlineModelController):
     entries), identified and predicted with the same model (eq. 10 with p + extra outputs) but
     not in the cost: e.g. the neighbouring stations, whose motion reaches the tracked ones
     through the skin, so that the prediction carries the disturbance forward.
+    ``model``: a ready incremental model of p + extra_outputs outputs, m inputs and the
+    config's window (default: controller.rls.IncrementalModel with the config's RLS settings;
+    e.g. controller.banded_rls.BandedIncrementalModel for a structured one).
     """
+
+    # the rollout's impulse scenarios: du[t+k]_j = 1 for every k < H (False: k = 0 only, the
+    # others are its shifts; see _forced_matrix)
+    impulses_at_every_step = True
 
     def __init__(
         self, p: int = 2, m: int = 2, config: HorizonConfig | None = None,
         limits: InputLimits | None = None, warmup_policy: Policy | None = None,
-        extra_outputs: int = 0,
+        extra_outputs: int = 0, model: IncrementalModel | None = None,
     ) -> None:
         super().__init__(p, m, limits)
         self.config = cfg = config or HorizonConfig()
         self.preview_steps = cfg.horizon
         self.n_extra = int(extra_outputs)
         self.coast_samples = cfg.coast_samples
-        self.model = IncrementalModel(p + self.n_extra, m, cfg.window, cfg.forgetting, cfg.cov0)
+        self.model = model or IncrementalModel(p + self.n_extra, m, cfg.window, cfg.forgetting,
+                                               cfg.cov0)
+        if (self.model.p, self.model.m, self.model.window) != (p + self.n_extra, m, cfg.window):
+            raise ControllerError(
+                f"model must have {p + self.n_extra} outputs, {m} inputs and window"
+                f" {cfg.window}, found {self.model.p}, {self.model.m}, {self.model.window}")
         self.rng = np.random.default_rng(cfg.seed)
         self.warmup_policy = warmup_policy
         self.n_samples = 0
@@ -111,12 +123,13 @@ class HorizonImndiController(OnlineModelController):
         # impulse scenarios: row 0 free response, row 1 + k*m + j: du[t+k]_j = 1; their
         # future increments sit in the rollout buffer once for all (see predict_responses)
         n_win, q = cfg.window, self.model.p + m
-        self._rollout = np.zeros((1 + h * m, (h + n_win) * q))
-        blocks = self._rollout.reshape(1 + h * m, h + n_win, q)
-        for k in range(h):
+        h_imp = h if self.impulses_at_every_step else 1
+        self._rollout = np.zeros((1 + h_imp * m, (h + n_win) * q))
+        blocks = self._rollout.reshape(1 + h_imp * m, h + n_win, q)
+        for k in range(h_imp):
             for j in range(m):
                 blocks[1 + k * m + j, h - k, self.model.p + j] = 1.0
-        self._acc = np.empty((1 + h * m, h + 1, self.model.p))
+        self._acc = np.empty((1 + h_imp * m, h + 1, self.model.p))
         # Theta row of each regressor entry in block order [dy[t-i]; du[t-i]], i = 0..N-1
         pm = self.model.p
         self._block_rows = np.concatenate([
@@ -155,8 +168,13 @@ class HorizonImndiController(OnlineModelController):
         np.cumsum(acc, axis=1, out=acc)
         ypred = acc[:, 1:, :pt]
         y_free = ypred[0].copy()
-        s = (ypred[1:] - y_free).reshape(h * self.m, h * pt).T
-        return y_free, s
+        return y_free, self._forced_matrix(ypred[1:] - y_free)
+
+    def _forced_matrix(self, forced: np.ndarray) -> np.ndarray:
+        """S (H p, H m) from the forced responses (n_impulses, H, p) of the rollout: here one
+        per (k, j), in the order of the impulse rows."""
+        h, pt = self.config.horizon, self.p
+        return forced.reshape(h * self.m, h * pt).T
 
     def _excite(self) -> np.ndarray:
         """The next sample of the warm-up excitation (m,), deg: white noise through a first-order
@@ -204,14 +222,8 @@ class HorizonImndiController(OnlineModelController):
         else:
             target = ref_preview[1 : h + 1]
         y_free, s = self.predict_responses(y)
-        err = (target - y_free).ravel()
-        a = s.T @ s + cfg.du_penalty * np.eye(h * self.m)
-        rhs = s.T @ err
-        try:
-            if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
-                raise np.linalg.LinAlgError("non-finite normal equations")
-            plan = np.linalg.solve(a, rhs)
-        except np.linalg.LinAlgError:  # a model thrown off by garbage: the base holds
+        plan = self._plan(s, (target - y_free).ravel())
+        if plan is None:  # a model thrown off by garbage: the base holds
             return np.full(self.m, np.nan)
         self.planned_du = plan.reshape(h, self.m)  # du[t..t+H-1], deg
         du = plan[: self.m]
@@ -219,3 +231,14 @@ class HorizonImndiController(OnlineModelController):
             du = du + self.rng.normal(0.0, cfg.exploration_std_closed_deg, self.m)
         return self.u + du
 
+    def _plan(self, s: np.ndarray, err: np.ndarray) -> np.ndarray | None:
+        """du[t..t+H-1] (H m,) minimising |S du - err|^2 + du_penalty |du|^2 (S (H p, H m),
+        err (H p,) mm), or None when the normal equations are not finite or singular."""
+        a = s.T @ s + self.config.du_penalty * np.eye(s.shape[1])
+        rhs = s.T @ err
+        try:
+            if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
+                raise np.linalg.LinAlgError("non-finite normal equations")
+            return np.linalg.solve(a, rhs)
+        except np.linalg.LinAlgError:
+            return None

@@ -184,3 +184,37 @@ def improvement_percent(baseline: float, value: float) -> float:
     if not baseline > 0:
         raise ControllerError(f"baseline must be > 0, found {baseline}")
     return 100.0 * (baseline - value) / baseline
+
+
+def command_rates(u_deg: np.ndarray, dt_s: float, reversal_deg: float = 0.5
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Total variation (deg/s) and reversals per second of each command column.
+
+    u_deg (K, m) commands at a fixed sample time dt_s (NaN samples left out). Total variation:
+    sum |u[k] - u[k-1]| over the samples, divided by their duration. A reversal: the command
+    turns back by more than reversal_deg from its last extreme (a hysteresis, so that noise
+    smaller than reversal_deg on a steady command counts none). Returns two (m,) arrays.
+    """
+    u = np.asarray(u_deg, dtype=float)
+    if u.ndim != 2 or not dt_s > 0 or not reversal_deg > 0:
+        raise ControllerError(f"expected u_deg (K, m), dt_s > 0 and reversal_deg > 0, found"
+                              f" {u.shape}, {dt_s}, {reversal_deg}")
+    tv, rev = np.zeros(u.shape[1]), np.zeros(u.shape[1])
+    for j, col in enumerate(u.T):
+        col = col[np.isfinite(col)]
+        if col.size < 2:
+            tv[j] = rev[j] = np.nan
+            continue
+        duration_s = (col.size - 1) * dt_s
+        tv[j] = np.abs(np.diff(col)).sum() / duration_s
+        extreme, direction, count = col[0], 0, 0
+        for v in col[1:].tolist():
+            if direction >= 0 and v > extreme or direction <= 0 and v < extreme:
+                extreme = v  # further along the current direction (or the first motion)
+                if direction == 0 and abs(v - col[0]) > reversal_deg:
+                    direction = 1 if v > col[0] else -1
+            elif abs(v - extreme) > reversal_deg:
+                count += 1
+                direction, extreme = -direction, v
+        rev[j] = count / duration_s
+    return tv, rev

@@ -248,28 +248,42 @@ class IncrementalModel:
 
     def _update(self, target: np.ndarray) -> np.ndarray:
         """In-place form of rls_update (same algebra, eqs. 15-18) on Cov = scale * Q."""
-        z, theta, q, c = self.z, self.theta, self._q, self._scale
-        q_z = _blas.dsymv(1.0, q, z)  # Q z (upper triangle)
-        cov_z = c * q_z  # Cov z
-        denom = self.forgetting + float(z @ cov_z)  # gamma + z^T Cov z
-        eps = target - z @ theta  # eq. (16)
-        # eq. (17), in place: Theta^T += (eps / denom) (Cov z)^T
-        # (on Theta^T, rows of length n; the same products and sums as np.outer, bit for bit)
-        dtheta_t = self._dtheta_t
-        np.multiply((eps / denom)[:, None], cov_z, out=dtheta_t)
-        if not np.isfinite(dtheta_t).all():  # an overflowing sample: no update on it
+        eps, self._scale = rls_update_inplace(
+            self.theta, self._q, self._q_diag, self._scale, self.z, target, self.forgetting,
+            self.cov_trace_max, self._dtheta_t)
+        if eps is None:  # an overflowing sample: no update on it
             self.n_non_finite += 1
             return np.full(self.p, np.nan)
-        theta_t = theta.T
-        np.add(theta_t, dtheta_t, out=theta_t)
-        # eq. (18): Cov - Cov z z^T Cov / denom = scale (Q - (scale / denom) Qz (Qz)^T)
-        _blas.dsyr(-c / denom, q_z, a=q, overwrite_a=1)
-        if c * float(self._q_diag.sum()) < self.cov_trace_max:  # trace(Cov)
-            c /= self.forgetting  # eq. (18), forgetting; skipped at the cap (anti-windup)
-        if not 1e-8 < c < 1e8:  # keep Q well scaled
-            q *= c
-            c = 1.0
-        self._scale = c
         self.n_updates += 1
         self.last_eps = eps
         return eps
+
+
+def rls_update_inplace(
+    theta: np.ndarray, q: np.ndarray, q_diag: np.ndarray, scale: float, z: np.ndarray,
+    target: np.ndarray, forgetting: float, cov_trace_max: float, dtheta_t: np.ndarray,
+) -> tuple[np.ndarray | None, float]:
+    """rls_update in place on Cov = scale * Q (eqs. 15-18): theta (n, p) and Q (n, n, Fortran
+    order, upper triangle used) updated, q_diag a view of diag(Q), dtheta_t (p, n) work array.
+    Returns (eps (p,), the new scale), or (None, scale) with nothing changed when the update
+    would make Theta non-finite."""
+    c = scale
+    q_z = _blas.dsymv(1.0, q, z)  # Q z (upper triangle)
+    cov_z = c * q_z  # Cov z
+    denom = forgetting + float(z @ cov_z)  # gamma + z^T Cov z
+    eps = target - z @ theta  # eq. (16)
+    # eq. (17), in place: Theta^T += (eps / denom) (Cov z)^T
+    # (on Theta^T, rows of length n; the same products and sums as np.outer, bit for bit)
+    np.multiply((eps / denom)[:, None], cov_z, out=dtheta_t)
+    if not np.isfinite(dtheta_t).all():
+        return None, scale
+    theta_t = theta.T
+    np.add(theta_t, dtheta_t, out=theta_t)
+    # eq. (18): Cov - Cov z z^T Cov / denom = scale (Q - (scale / denom) Qz (Qz)^T)
+    _blas.dsyr(-c / denom, q_z, a=q, overwrite_a=1)
+    if c * float(q_diag.sum()) < cov_trace_max:  # trace(Cov)
+        c /= forgetting  # eq. (18), forgetting; skipped at the cap (anti-windup)
+    if not 1e-8 < c < 1e8:  # keep Q well scaled
+        q *= c
+        c = 1.0
+    return eps, c

@@ -7,7 +7,10 @@ Per servo i (station i, module i // 2), integrated at a fine step h (default 1/1
     backlash:   b = play(a, width)                        (play operator, Sun et al. 2022 Sec. I)
     kinematics: s = K_module (b + k3 b^3 / limit^2)       (2x2 per module, off-diagonal coupling)
     skin:       c = C s                                   (neighbouring modules through the skin)
-    flap mode:  z_dd = wf^2 (c - z) - 2 zeta_f wf z_d
+    flap mode:  z_dd = wf^2 (c + w - z) - 2 zeta_f wf z_d
+
+w (12,) mm is an external load on the trailing edge (e.g. a gust), as the static displacement
+it would cause (``MorphingPlant.load_mm``, held over each ``advance``; zero by default).
 
 Commands u (12,) deg, displacements z (12,) mm positive up in F_B, time in s. Parameters come
 from synthetic_data/plant.toml (documented defaults); ``PlantParams.from_toml`` rejects unknown
@@ -31,6 +34,8 @@ PLANT_FIX = "correct the plant file (layout: synthetic_data/plant.toml)"
 N_MODULES = 6
 N_STATIONS = 12
 DEFAULT_TOML = Path(__file__).with_name("plant.toml")
+# the default plant with a stiffer skin between the modules (the whole wing's, issue 25)
+STRONG_SKIN_TOML = Path(__file__).with_name("plant_strong_skin.toml")
 
 _SECTIONS = {
     "servo": {
@@ -192,20 +197,20 @@ def kinematic_matrix(params: PlantParams) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _integrate(state, u, n_steps, h, k_a, c_a, k_f, c_f, deadband, rate, lim, half, stiff, m,
-               out):
+               load, out):
     """Fine-step integration of the twelve stations (semi-implicit Euler), compiled.
 
     state (5, 12) = servo angle [deg], rate [deg/s], backlash output [deg], z [mm],
     z rate [mm/s], updated in place; u (12,) commands [deg] held; half (12,) half play width
-    per servo [deg]; m (12, 12) kinematic
-    matrix [mm/deg]; out (n_steps, 12) receives z after each step (or has 0 rows).
+    per servo [deg]; m (12, 12) kinematic matrix [mm/deg]; load (12,) external load as a
+    displacement [mm]; out (n_steps, 12) receives z after each step (or has 0 rows).
     Per station and step:
         e  = deadband(u - a)                           servo error [deg]
         ad = clip(ad + h (k_a e - c_a ad), +-rate)     rate-limited 2nd-order servo
         a  = clip(a + h ad, +-lim)                     (rate 0 at the end stops)
         b  = clip(b, a - half, a + half)               play operator (backlash)
         c  = m (b + stiff b^3)                         TRIC kinematics + skin coupling
-        zd = zd + h (k_f (c - z) - c_f zd);  z = z + h zd    lightly damped flap mode
+        zd = zd + h (k_f (c + load - z) - c_f zd);  z = z + h zd    lightly damped flap mode
     """
     n = u.shape[0]
     a, ad, b, z, zd = state[0], state[1], state[2], state[3], state[4]
@@ -225,7 +230,7 @@ def _integrate(state, u, n_steps, h, k_a, c_a, k_f, c_f, deadband, rate, lim, ha
             acc = 0.0
             for j in range(n):
                 acc += m[i, j] * (b[j] + stiff * b[j] ** 3)
-            c[i] = acc
+            c[i] = acc + load[i]
         for i in range(n):
             zd[i] += h * (k_f * (c[i] - z[i]) - c_f * zd[i])
             z[i] += h * zd[i]
@@ -236,7 +241,8 @@ def _integrate(state, u, n_steps, h, k_a, c_a, k_f, c_f, deadband, rate, lim, ha
 class MorphingPlant:
     """Stateful plant; ``advance(u_cmd_deg, n_steps)`` integrates n fine steps with u held.
 
-    State arrays (12,): servo angle_deg and rate_deg_s, backlash output_deg, z_mm and z_rate.
+    State arrays (12,): servo angle_deg and rate_deg_s, backlash output_deg, z_mm and z_rate;
+    load_mm (12,): the external load on the trailing edge, mm (see the module docstring).
     """
 
     def __init__(self, params: PlantParams | None = None) -> None:
@@ -256,6 +262,7 @@ class MorphingPlant:
         self.z_mm = z.copy()
         self.z_rate_mm_s = z.copy()
         self.t_s = 0.0
+        self.load_mm = z.copy()
 
     def static_displacement_mm(self, effective_deg: np.ndarray) -> np.ndarray:
         """Quasi-static z (12,) mm for effective (post-backlash) servo angles (12,) deg."""
@@ -280,7 +287,8 @@ class MorphingPlant:
         _integrate(state, u, int(n_steps), h, wn * wn, 2 * p.servo_damping * wn, wf * wf,
                    2 * p.mode_damping * wf, p.servo_deadband_deg, p.servo_rate_limit_deg_s,
                    p.servo_limit_deg, self.half_play_deg,
-                   p.stiffening / p.servo_limit_deg**2, self.matrix, out_buf)
+                   p.stiffening / p.servo_limit_deg**2, self.matrix,
+                   np.asarray(self.load_mm, dtype=float), out_buf)
         if out is not None:
             out[:n_steps] = out_buf
         self.angle_deg, self.rate_deg_s, self.backlash_deg, self.z_mm, self.z_rate_mm_s = (

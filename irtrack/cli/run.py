@@ -8,6 +8,7 @@
     irtrack-run --identification                  the open-loop identification run
     irtrack-run --fault camera-bumped:cam2@8 [--fault link-burst@9 ...]   faults in one run
     irtrack-run --faults all --json f.json        the fault campaign (nominal + each fault)
+    irtrack-run --whole-wing --table [--sensor model] [--seeds 5]   all twelve servos (run_wing)
 
 Every option takes effect or is refused (run_options.check_options); bad input prints one
 line and exits 2. The outputs of a run (--json, --plots, --rrd) are written together at its
@@ -39,7 +40,7 @@ from irtrack.files import (
 
 with loading("irtrack-run"):  # seconds of imports: Ctrl-C meanwhile is one line too
     from controller.errors import ControllerError
-    from irtrack.cli import run_natnet, run_report
+    from irtrack.cli import run_natnet, run_report, run_wing
     from irtrack.cli.run_options import OptionError, check_options, parse_dark_camera
     from irtrack.closedloop import natnet_sensor  # noqa: F401 - registers the sensor "natnet"
     from irtrack.closedloop.cases import identification_for, run_case, setup_scenario
@@ -169,6 +170,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="imndi-paper, model sensor: eq. (21) as printed (explicit, default; "
                    "unstable for kd > 1 with an exact model) or de taken at t+1 (implicit)")
     run_natnet.add_arguments(p)
+    run_wing.add_arguments(p)
     return p
 
 
@@ -214,6 +216,8 @@ def _main(argv: list[str] | None) -> int:
                 setattr(args, dest, value)
         if not argv:  # the built-in scenario: record it
             args.rrd = AUTO_RRD
+        if args.whole_wing:
+            return run_wing.run(args, given)
         if args.controller not in CONTROLLERS:
             raise OptionError(f"--controller {args.controller!r}: expected one of"
                               f" {', '.join(sorted(CONTROLLERS))}")

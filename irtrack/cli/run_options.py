@@ -55,6 +55,7 @@ WHY = {
     "host_priority": "its span is timed in a single vision run (the workers' spans run at"
                      " real-time priority where the system allows it)",
     "fault": "--fault is for a single run (the campaign runs its own faults)",
+    "shape": "the spanwise shapes are references of --whole-wing",
 }
 
 

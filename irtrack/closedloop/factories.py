@@ -68,7 +68,7 @@ def make_imndi(
     params: PlantParams, ident: Identification, seed: int, backlash_inverse: bool = True,
     backlash_scale: float = 1.0, backlash_threshold_deg: float = 0.4, backlash_lead_steps: int = 4,
     backlash_source: str = "plan", backlash_shaper: tuple = ((2.0, 0), (-1.0, 1)),
-    neighbours: bool = True, backlash_confirm_steps: int = 2, **overrides,
+    neighbours: bool | int = True, backlash_confirm_steps: int = 2, law=None, **overrides,
 ):
     """Recommended IM-NDI. The backlash inverse flips when the next 4 planned increments reverse
     the command by > 0.4 deg on 2 samples in a row (late enough that the output reaches the
@@ -83,13 +83,20 @@ def make_imndi(
     that a confirmed reversal flips when a 3-increment, unconfirmed one would. (Model sensor,
     omega 3 rad/s, seeds 900-909: the command increment per 60 Hz sample has an RMS of about
     4 deg in the warm-up and under the disturbance, where flipping on the first sample gave
-    about 7.)"""
-    ff = make_ff(params, ident, seed)
-    cfg = replace(HorizonConfig(seed=seed), **overrides)
-    ctrl = _gated(HorizonImndiController(
-        2, 2, cfg, limits=_limits(params), warmup_policy=lambda y, r, prev: ff.command(r),
-        extra_outputs=len(NEIGHBOURS) if neighbours else 0,
-    ))
+    about 7.)
+
+    neighbours: the extra measured stations (True: modules 1 and 3's NEIGHBOURS, False: none,
+    or their count, for a module of the whole wing). law: a ready horizon law in place of the
+    single-module one (e.g. the whole wing's multivariable law), wrapped alike."""
+    if law is None:
+        ff = make_ff(params, ident, seed)
+        cfg = replace(HorizonConfig(seed=seed), **overrides)
+        law = HorizonImndiController(
+            2, 2, cfg, limits=servo_limits(params),
+            warmup_policy=lambda y, r, prev: ff.command(r),
+            extra_outputs=len(NEIGHBOURS) if neighbours is True else int(neighbours),
+        )
+    ctrl = _gated(law)
     if backlash_inverse:
         return BacklashInverse(
             ctrl, backlash_scale * ident.backlash_deg, backlash_threshold_deg,
@@ -101,18 +108,19 @@ def make_imndi(
 def make_imndi_paper(params: PlantParams, ident: Identification, seed: int,
                      **overrides) -> ImndiController:
     cfg = replace(ImndiConfig(seed=seed), **overrides)
-    return _gated(ImndiController(2, 2, cfg, limits=_limits(params)))
+    return _gated(ImndiController(2, 2, cfg, limits=servo_limits(params)))
 
 
 def make_indi(params: PlantParams, ident: Identification, seed: int,
               factor: float = 0.3) -> IndiController:
-    return _gated(IndiController(factor * ident.static_gain_mm_per_deg, limits=_limits(params)))
+    return _gated(IndiController(factor * ident.static_gain_mm_per_deg,
+                                 limits=servo_limits(params)))
 
 
 def make_pid(params: PlantParams, ident: Identification, seed: int) -> PidController:
     k = ident.static_gain_mm_per_deg
     return _gated(PidController(np.linalg.inv(k), kp=1.0, ki=8.0, kd=0.0,
-                                limits=_limits(params)))
+                                limits=servo_limits(params)))
 
 
 MEASUREMENT_LIMIT_MM = 50.0  # the trailing edge moves a few mm: beyond 50 mm is no measurement
@@ -124,7 +132,8 @@ def _gated(ctrl):
     return ctrl
 
 
-def _limits(params: PlantParams) -> InputLimits:
+def servo_limits(params: PlantParams) -> InputLimits:
+    """The servos' range and their rate per 60 Hz sample, from the plant's data sheet."""
     return InputLimits(-params.servo_limit_deg, params.servo_limit_deg,
                        params.servo_rate_limit_deg_s / 60.0)
 

@@ -59,7 +59,7 @@ class Identification:
                 "backlash_deg": self.backlash_deg.tolist()}
 
 
-class _SweepRecorder:
+class SweepRecorder:
     """Holds commands on the plant and averages what the sensor measures at the end."""
 
     def __init__(self, params: PlantParams, sensor: Sensor, settle_s: float,
@@ -74,8 +74,9 @@ class _SweepRecorder:
         self.frame = FIRST_FRAME
         self.t_s = 0.0
 
-    def steady_z(self, u_deg: np.ndarray) -> np.ndarray:
-        """Hold u (12,) deg; the mean measured z (12,) mm over the last frames."""
+    def steady_z(self, u_deg: np.ndarray, stations=CONTROLLED) -> np.ndarray:
+        """Hold u (12,) deg; the mean measured z (12,) mm over the last frames in which
+        ``stations`` were all measured (NaN if none)."""
         if self.n_settle:
             self.plant.advance(u_deg, self.n_settle)
             self.t_s += self.n_settle * self.plant.h
@@ -86,7 +87,7 @@ class _SweepRecorder:
             z.append(self.sensor.observe(self.frame, self.t_s, z_true).z_mm)
             self.frame += 1
         z = np.array(z)
-        seen = np.all(np.isfinite(z[:, list(CONTROLLED)]), axis=1)
+        seen = np.all(np.isfinite(z[:, list(stations)]), axis=1)
         return z[seen].mean(axis=0) if seen.any() else np.full(N_STATIONS, np.nan)
 
 
@@ -94,7 +95,7 @@ def identify(params: PlantParams, sensor: Sensor, sensor_name: str, settle_s: fl
              frames_per_point: int = 12) -> Identification:
     """Static map and backlash width of module 2, measured through ``sensor`` (see module
     docstring); the sensor is used as on the real rig, from the plant at rest."""
-    rec = _SweepRecorder(params, sensor, settle_s, frames_per_point)
+    rec = SweepRecorder(params, sensor, settle_s, frames_per_point)
     i, j = CONTROLLED
     pairs = [(a, b) for a in SWEEP_ANGLES_DEG for b in SWEEP_ANGLES_DEG]
     u_sweep, z_sweep = [], []

@@ -28,7 +28,8 @@ Time line (every delay explicit and recorded):
 - modules 1 and 3 can be driven open loop as the disturbance (Sun et al. 2022, Section IV).
 
 Arrays: stations (12,) in mm (z, positive up in F_B) and deg (servo commands); the controlled
-channels are two stations (default CONTROLLED = (2, 3): module 2, channels 3 and 4); a
+channels are c stations (default CONTROLLED = (2, 3): module 2, channels 3 and 4; the whole
+wing: all 12), each driven by the servo of its own index; a
 controller may also receive extra measured stations (``extra_stations``, e.g. NEIGHBOURS, the
 adjacent stations of modules 1 and 3). NaN = not measured.
 """
@@ -129,7 +130,7 @@ class LoopConfig:
     exposure_s: float = 1.0 / 750.0
     command_delay_s: float = 0.0
     packet_loss: float = 0.0
-    controlled_stations: tuple[int, int] = CONTROLLED
+    controlled_stations: tuple[int, ...] = CONTROLLED
     extra_stations: tuple[int, ...] = ()
     frames: str = "every"
     seed: int = 0
@@ -148,6 +149,8 @@ class LoopConfig:
                 f"exposure_s and command_delay_s must be >= 0, found {self.exposure_s}, "
                 f"{self.command_delay_s}"
             )
+        if not self.controlled_stations:
+            raise ConfigError("controlled_stations must name at least one station (0..11)")
         for name in ("controlled_stations", "extra_stations"):
             if any(not 0 <= s < N_STATIONS for s in getattr(self, name)):
                 raise ConfigError(f"{name} must be in 0..11, found {getattr(self, name)}")
@@ -174,25 +177,25 @@ class LoopResult:
     sample_frame: np.ndarray  # (K,) float: frame index used (NaN if none)
     sample_t_mid_s: np.ndarray  # (K,) exposure midpoint of that frame, s
     age_s: np.ndarray  # (K,) t_s - sample_t_mid_s: measurement age at control time, s
-    z_ref_mm: np.ndarray  # (K, 2) reference of the controlled stations at t_s
-    z_measured_mm: np.ndarray  # (K, 2) measurement used by the controller
+    z_ref_mm: np.ndarray  # (K, c) reference of the c controlled stations at t_s
+    z_measured_mm: np.ndarray  # (K, c) measurement used by the controller
     z_true_mm: np.ndarray  # (K, 12) true z at t_s
     u_deg: np.ndarray  # (K, 12) servo commands sent at t_s
-    rls_error_mm: np.ndarray  # (K, 2) RLS a-priori prediction error (NaN if no RLS/update)
+    rls_error_mm: np.ndarray  # (K, c) RLS a-priori prediction error (NaN if no RLS/update)
     # per camera frame (F,)
     frame_t_mid_s: np.ndarray
     frame_z_measured_mm: np.ndarray  # (F, 12)
     frame_z_true_mm: np.ndarray  # (F, 12) at t_mid
-    frame_z_ref_mm: np.ndarray  # (F, 2) reference at t_mid
+    frame_z_ref_mm: np.ndarray  # (F, c) reference at t_mid
     frame_processing_s: np.ndarray  # (F,) processing latency reported by the sensor
     # fine plant trajectory
     fine_t_s: np.ndarray  # (n,)
     fine_z_mm: np.ndarray  # (n, 12)
-    controlled_stations: tuple[int, int] = CONTROLLED
+    controlled_stations: tuple[int, ...] = CONTROLLED
     timing: dict = field(default_factory=dict)
 
 
-Reference = Callable[[np.ndarray], np.ndarray]  # t (k,) s -> (k, 2) mm
+Reference = Callable[[np.ndarray], np.ndarray]  # t (k,) s -> (k, c) mm
 
 
 def run_loop(
@@ -203,7 +206,7 @@ def run_loop(
     """Run the closed loop for config.duration_s; see the module docstring for the time line.
 
     plant: synthetic_data.plant.MorphingPlant-like (h, advance(u (12,), n, out), z_mm).
-    reference(t (k,)) -> (k, 2) mm for the controlled stations. u_fixed_deg (12,): commands of
+    reference(t (k,)) -> (k, c) mm for the c controlled stations. u_fixed_deg (12,): commands of
     the stations neither controlled nor disturbed (default 0).
     """
     cfg = config or LoopConfig()
@@ -218,8 +221,9 @@ def run_loop(
     frame_t_mid = np.arange(n_frames) / fps + cfg.exposure_s / 2
     rng = np.random.default_rng(cfg.seed)
     faults = getattr(sensor, "faults", None) or None
-    ci, cj = cfg.controlled_stations
-    measured = [ci, cj, *cfg.extra_stations]  # what the controller receives as y
+    controlled = list(cfg.controlled_stations)
+    n_c = len(controlled)
+    measured = [*controlled, *cfg.extra_stations]  # what the controller receives as y
     preview_steps = int(getattr(controller, "preview_steps", 0))
 
     fine_z = np.empty((n_fine + 1, N_STATIONS))
@@ -232,15 +236,15 @@ def run_loop(
     k_held = np.zeros(n_ticks, bool)
     k_frame = np.full(n_ticks, np.nan)
     k_tmid = np.full(n_ticks, np.nan)
-    k_meas = np.full((n_ticks, 2), np.nan)
+    k_meas = np.full((n_ticks, n_c), np.nan)
     k_true = np.full((n_ticks, N_STATIONS), np.nan)
     k_u = np.full((n_ticks, N_STATIONS), np.nan)
-    k_eps = np.full((n_ticks, 2), np.nan)
+    k_eps = np.full((n_ticks, n_c), np.nan)
     t_ticks = tick_step * h
     k_ref = np.asarray(reference(t_ticks), dtype=float)
 
     base = np.zeros(N_STATIONS) if u_fixed_deg is None else np.asarray(u_fixed_deg, float)
-    u_ctrl = np.zeros(2)
+    u_ctrl = np.zeros(n_c)
     u_now = base.copy()
     pending: list[tuple[int, np.ndarray]] = []  # (fine step at which it applies, u (12,))
     step = 0
@@ -319,10 +323,10 @@ def run_loop(
             k_fresh[k] = True
             k_held[k] = bool(getattr(controller, "held", False))
             k_frame[k], k_tmid[k] = newest, tm
-            k_meas[k] = y[:2]
+            k_meas[k] = y[:n_c]
             eps = getattr(controller, "last_eps", None)
             if eps is not None:
-                k_eps[k] = np.asarray(eps)[:2]
+                k_eps[k] = np.asarray(eps)[:n_c]
         elif last_sent >= 0:  # no sample this tick: the controller steps on a missing one
             preview = None
             if preview_steps:  # as of the time the missing sample would have been taken
@@ -332,7 +336,7 @@ def run_loop(
                                                 preview), dtype=float)
             k_held[k] = bool(getattr(controller, "held", True))
         u_cmd = base + dist
-        u_cmd[ci], u_cmd[cj] = u_ctrl
+        u_cmd[controlled] = u_ctrl
         k_u[k] = u_cmd
         pending.append((ts + delay_steps, u_cmd.copy()))
         pending.sort(key=lambda item: item[0])
@@ -345,7 +349,7 @@ def run_loop(
         rls_error_mm=k_eps, frame_t_mid_s=frame_t_mid, frame_z_measured_mm=f_meas,
         frame_z_true_mm=f_true, frame_z_ref_mm=f_ref, frame_processing_s=f_proc,
         fine_t_s=np.arange(n_fine + 1) * h, fine_z_mm=fine_z,
-        controlled_stations=(ci, cj),
+        controlled_stations=tuple(controlled),
         timing={
             "plant_step_s": h, "link_rate_hz": cfg.link_rate_hz,
             "frame_rate_hz": fps, "exposure_s": cfg.exposure_s,

@@ -1,0 +1,108 @@
+"""The whole wing's incremental model with the structure its physics allows: banded by modules.
+
+The extended incremental model of Sun et al. 2022, eq. (10), for all p = 12 stations and
+m = 12 servos (controller.rls.IncrementalModel: the same regressor z_t = [Ybar[t]; Ubar[t]],
+N(p+m) = 240 entries for N = 10, and the same bookkeeping of missing samples and outliers),
+but a station's increment is not fitted on all of it: the skin joins a module only to its
+neighbours, so the rows of module k (its two stations) are fitted by their own RLS (eqs.
+15-18) on the part of z that can reach them:
+
+    dy_k[t+1] ~= F_k Ybar_k[t] + G_k Ubar_band(k)[t]
+
+Ybar_k: the increments of module k's own two stations over the window (N * 2); Ubar_band(k):
+the input increments of the servos of modules k - band .. k + band (N * 2 (2 band + 1) at
+most). With band = 0 each block is exactly the single-module model (controller.rls with p = m
+= 2), entry for entry in the same order; with band = 1 the block of an inner module has
+N (2 + 6) = 80 parameters per output instead of 240. ``theta`` is the (N(p+m), p) matrix of
+the whole model, zero outside the band, so that a controller predicts with ``z @ theta`` as
+on the full model; it is written from the blocks after each update (the blocks are the
+estimator's state: replace those, not ``theta``).
+
+Units: y in mm, u in deg. Shapes: p = m = 2 n_modules.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.errors import ControllerError
+from controller.rls import IncrementalModel, rls_update_inplace
+
+
+class BandedIncrementalModel(IncrementalModel):
+    """Eq. (10) for n_modules modules of two stations and two servos each, one RLS per module
+    on the regressor entries of its own stations and the servos within ``band`` modules.
+
+    window N, forgetting gamma, cov0 (Cov0 = cov0 I per block) and cov_trace_cap (per block:
+    trace(Cov) <= cap trace(Cov0)) as in IncrementalModel; theta0 default F0 = G0 = [I, 0].
+    """
+
+    def __init__(self, n_modules: int, band: int, window: int, forgetting: float, cov0: float,
+                 cov_trace_cap: float = 1.0, output_band: int = 0, **outliers) -> None:
+        if n_modules < 1 or band < 0:
+            raise ControllerError(f"need n_modules >= 1 and band >= 0, found {n_modules},"
+                                  f" {band}")
+        p = 2 * n_modules
+        super().__init__(p, p, window, forgetting, cov0, cov_trace_cap=cov_trace_cap,
+                         **outliers)
+        self.n_modules, self.band = n_modules, band
+        self._q = self._q_diag = None  # the blocks hold the covariances
+        self.blocks = []
+        for k in range(n_modules):
+            own = np.arange(2 * k, 2 * k + 2)
+            servos = np.arange(2 * max(k - band, 0), 2 * min(k + band + 1, n_modules))
+            seen = np.arange(2 * max(k - output_band, 0), 2 * min(k + output_band + 1, n_modules))
+            rows = np.concatenate(
+                [i * p + seen for i in range(window)]
+                + [self.n_y + i * p + servos for i in range(window)])
+            self.blocks.append(_Block(rows, own, self.theta[np.ix_(rows, own)], cov0,
+                                      cov_trace_cap))
+
+    @property
+    def cov(self) -> np.ndarray:
+        """Covariance of the whole model (n, n): the blocks' where their regressors meet (a
+        block's rows share one covariance; entries between blocks are not defined, NaN)."""
+        out = np.full((self.n, self.n), np.nan)
+        for b in self.blocks:
+            q = np.triu(b.q)
+            out[np.ix_(b.rows, b.rows)] = b.scale * (q + np.triu(q, 1).T)
+        return out
+
+    @property
+    def n_parameters(self) -> int:
+        """Free parameters of the model (all blocks' entries)."""
+        return sum(b.theta.size for b in self.blocks)
+
+    def _update(self, target: np.ndarray) -> np.ndarray:
+        """One RLS step (eqs. 15-18) per module block on its part of z; Theta refreshed."""
+        z, eps = self.z, np.empty(self.p)
+        for b in self.blocks:
+            e, scale = rls_update_inplace(
+                b.theta, b.q, b.q_diag, b.scale, z[b.rows], target[b.outputs], self.forgetting,
+                b.cov_trace_max, b.dtheta_t)
+            if e is None:  # an overflowing sample: this block skips it, the others learn
+                self.n_non_finite += 1
+                eps[b.outputs] = np.nan
+                continue
+            b.scale = scale
+            eps[b.outputs] = e
+            self.theta[b.index] = b.theta
+        self.n_updates += 1
+        self.last_eps = eps
+        return eps
+
+
+class _Block:
+    """One module's RLS: rows (n_k,) of z it reads, outputs (2,) it predicts, theta (n_k, 2),
+    Cov = scale Q (Q upper triangle, Fortran order)."""
+
+    def __init__(self, rows, outputs, theta0, cov0, cov_trace_cap):
+        self.rows, self.outputs = rows, outputs
+        self.index = np.ix_(rows, outputs)
+        self.theta = np.ascontiguousarray(theta0, dtype=float)
+        n = len(rows)
+        self.q = np.asfortranarray(np.eye(n))
+        self.q_diag = self.q.reshape(-1, order="F")[:: n + 1]
+        self.scale = float(cov0)
+        self.cov_trace_max = float(cov_trace_cap) * n * float(cov0)
+        self.dtheta_t = np.empty((len(outputs), n))

@@ -1,0 +1,112 @@
+"""Multivariable IM-NDI for the whole wing: one 12 x 12 incremental model, one horizon law.
+
+``MultivariableImndiController`` is the receding-horizon IM-NDI law of controller.horizon
+(Sun et al. 2022's model, eq. 10, rolled forward H samples; the increments of all servos
+chosen together so that the predicted outputs of all stations follow their previewed
+references, with an increment penalty; the first applied) on the banded 12 x 12 model of
+controller.banded_rls (one RLS per module on the regressor entries its neighbours can reach).
+Every safeguard of the single-module law holds: the warm-up under FF with band-limited
+excitation, exploration noise after it, forgetting with the covariance trace capped, the
+regularised inversion (|du| bounded by |S^T e| / du_penalty whatever the model), the servo
+range and rate limits (controller.base.InputLimits), a non-finite plan held.
+
+What is new for the whole span: the forced responses are shifts of one impulse response
+(the rollout is time-invariant), so the rollout runs 1 + m scenarios instead of 1 + H m; and
+a module whose stations are not measured (hidden LEDs, a lost camera) is coasted on the
+model's prediction for ``coast_samples`` samples, then held: its servos keep their command
+and its stations leave the cost, while the other modules stay in closed loop.
+
+With band = 0 on a decoupled plant the law is the single-module law run on each module
+(tests/controller/test_multivariable.py). Units: y in mm, u in deg. Shapes: p = m = 12.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.banded_rls import BandedIncrementalModel
+from controller.base import InputLimits
+from controller.horizon import HorizonConfig, HorizonImndiController, Policy
+
+
+class MultivariableImndiController(HorizonImndiController):
+    """Horizon IM-NDI on the banded model of n_modules modules (two stations, two servos
+    each; station 2k + c is driven mainly by servo 2k + c). band: modules either side whose
+    servos enter a module's model (1: the skin's neighbours)."""
+
+    impulses_at_every_step = False
+
+    def __init__(self, n_modules: int = 6, band: int = 1, config: HorizonConfig | None = None,
+                 limits: InputLimits | None = None, warmup_policy: Policy | None = None,
+                 output_band: int = 1) -> None:
+        cfg = config or HorizonConfig()
+        p = 2 * n_modules
+        model = BandedIncrementalModel(n_modules, band, cfg.window, cfg.forgetting, cfg.cov0,
+                                       output_band=output_band)
+        super().__init__(p, p, cfg, limits, warmup_policy, model=model)
+        self.n_modules, self.band = n_modules, band
+        self.module_coast_samples = cfg.coast_samples
+        # the base controller coasts on every sample with a station missing; this law decides
+        # per module (hidden_run) and holds all only when no station is seen for coast_samples
+        self.coast_samples = np.iinfo(np.int64).max
+        self.hidden_run = np.zeros(n_modules, dtype=int)  # samples in a row a module unseen
+        self.n_module_held = np.zeros(n_modules, dtype=int)  # samples each module was held
+        self._all_missing_run = 0
+        h = cfg.horizon
+        # S block (i, k) = impulse response at step i - k (block index h: zeros, i < k)
+        ik = np.arange(h)[:, None] - np.arange(h)[None, :]
+        self._toeplitz_index = np.where(ik >= 0, ik, h)
+        self._markov = np.zeros((h + 1, p, p))
+
+    @property
+    def held_modules(self) -> np.ndarray:
+        """(n_modules,) bool: modules held now (unseen for more than coast_samples)."""
+        return self.hidden_run > self.module_coast_samples
+
+    def _forced_matrix(self, forced: np.ndarray) -> np.ndarray:
+        """S (H p, H m) from the responses forced by du[t]_j (m, H, p): the response to
+        du[t+k] is that to du[t] delayed by k samples (block lower-triangular Toeplitz)."""
+        h, p, m = self.config.horizon, self.p, self.m
+        self._markov[:h] = forced.transpose(1, 2, 0)  # (H, p, m): step i+1 from du[t]
+        blocks = self._markov[self._toeplitz_index]  # (H, H, p, m)
+        return blocks.transpose(0, 2, 1, 3).reshape(h * p, h * m)
+
+    def _compute(self, y, y_ref, ref_preview):
+        self.hidden_run[:] = 0
+        self._all_missing_run = 0
+        return super()._compute(y, y_ref, ref_preview)
+
+    def _coast(self, y, y_ref, ref_preview):
+        """Stations missing: the modules seen stay in closed loop, those unseen coast on the
+        model, then hold; with no station seen for coast_samples, everything holds."""
+        seen = np.isfinite(y[: self.p]).reshape(self.n_modules, 2).all(axis=1)
+        self.hidden_run = np.where(seen, 0, self.hidden_run + 1)
+        self._all_missing_run = 0 if seen.any() else self._all_missing_run + 1
+        if self._all_missing_run > self.module_coast_samples:
+            return None
+        self.n_module_held += self.held_modules
+        return super()._coast(y, y_ref, ref_preview)
+
+    def _horizon_law(self, y, y_ref, ref_preview):
+        u_new = super()._horizon_law(y, y_ref, ref_preview)
+        held = np.repeat(self.held_modules, 2)
+        if held.any():  # no exploration on held servos either
+            u_new = np.where(held, self.u, u_new)
+        return u_new
+
+    def _plan(self, s: np.ndarray, err: np.ndarray) -> np.ndarray | None:
+        """The plan of the modules in closed loop: held modules' stations out of the cost,
+        their servos' increments zero."""
+        held = np.repeat(self.held_modules, 2)
+        if not held.any():
+            return super()._plan(s, err)
+        h = self.config.horizon
+        rows = np.tile(~held, h)
+        cols = np.tile(~held, h)
+        plan = np.zeros(s.shape[1])
+        if cols.any():
+            sub = super()._plan(s[np.ix_(rows, cols)], err[rows])
+            if sub is None:
+                return None
+            plan[cols] = sub
+        return plan

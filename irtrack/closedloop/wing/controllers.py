@@ -1,0 +1,82 @@
+"""The whole wing's controllers by name: all twelve servos on all twelve stations.
+
+``WING_CONTROLLERS``: name -> make(params, ident: WingIdentification, seed) -> a controller
+stepping y (12,) mm, y_ref (12,) mm, ref_preview (H+1, 12) -> u (12,) deg:
+
+- ff: the static 12 x 12 map inverted (factories.make_ff on the whole wing's K, c);
+- decentralised: six copies of the recommended single-module IM-NDI (factories.make_imndi:
+  receding horizon on its own online model, FF warm-up from its module's 2 x 2 block, the
+  adjacent stations of the neighbouring modules as measured outputs, backlash inverse), each
+  blind to the others' commands: the coupling is its disturbance;
+- multivariable: one horizon IM-NDI law on the banded 12 x 12 model
+  (controller.multivariable), FF warm-up from the whole map, the same backlash inverse;
+- pid: PID on every station's error through the whole map's inverse as decoupler
+  (factories.make_pid).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+from controller import FeedForward, HorizonConfig
+from controller.decentralised import Decentralised
+from controller.multivariable import MultivariableImndiController
+from irtrack.closedloop.factories import make_ff, make_imndi, make_pid, servo_limits
+from irtrack.closedloop.wing.identify import WingIdentification
+from synthetic_data.plant import N_MODULES, PlantParams
+
+WING_CONTROLLER_LABELS = {
+    "ff": "FF (static 12x12 map from a sweep of all servos measured through the sensor)",
+    "decentralised": "decentralised IM-NDI: six single-module laws (irtrack-run's imndi, "
+    "neighbour stations measured), each blind to the others' commands",
+    "multivariable": "multivariable IM-NDI: one receding-horizon law (H=8) on a 12x12 "
+    "incremental model banded by neighbouring modules (one RLS per module, N=10), FF "
+    "warm-up, backlash inverse",
+    "pid": "PID per station through the static map's inverse (anti-windup)",
+}
+
+
+def neighbour_stations(k: int) -> tuple[int, ...]:
+    """The stations of the neighbouring modules next to module k (0-based)."""
+    out = []
+    if k > 0:
+        out.append(2 * k - 1)
+    if k < N_MODULES - 1:
+        out.append(2 * k + 2)
+    return tuple(out)
+
+
+def make_decentralised(params: PlantParams, ident: WingIdentification, seed: int,
+                       **overrides) -> Decentralised:
+    """Six recommended single-module IM-NDI laws; module k's exploration seeded by
+    (seed, k)."""
+    laws, outputs, tracked = [], [], []
+    for k in range(N_MODULES):
+        nb = neighbour_stations(k)
+        laws.append(make_imndi(params, ident.module(k), seed * N_MODULES + k,
+                               neighbours=len(nb), **overrides))
+        outputs.append((2 * k, 2 * k + 1, *nb))
+        tracked.append((2 * k, 2 * k + 1))
+    return Decentralised(laws, outputs, tracked, tracked)
+
+
+def make_multivariable(params: PlantParams, ident: WingIdentification, seed: int,
+                       band: int = 1, output_band: int = 0, backlash: dict | None = None,
+                       **overrides):
+    """The multivariable law on the banded model, with make_imndi's backlash inverse
+    (``backlash``: make_imndi's backlash_* options over its defaults)."""
+    ff = FeedForward(ident.static_gain_mm_per_deg, ident.offset_mm)
+    cfg = replace(HorizonConfig(seed=seed), **overrides)
+    law = MultivariableImndiController(
+        N_MODULES, band, cfg, limits=servo_limits(params),
+        warmup_policy=lambda y, r, prev: ff.command(r), output_band=output_band)
+    return make_imndi(params, ident, seed, law=law, **(backlash or {}))
+
+
+WING_CONTROLLERS: dict[str, Callable] = {
+    "ff": make_ff,
+    "decentralised": make_decentralised,
+    "multivariable": make_multivariable,
+    "pid": make_pid,
+}
