@@ -23,6 +23,7 @@ With band = 0 on a decoupled plant the law is the single-module law run on each 
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import cho_factor, cho_solve
 
 from controller.banded_rls import BandedIncrementalModel
 from controller.base import InputLimits
@@ -95,18 +96,31 @@ class MultivariableImndiController(HorizonImndiController):
         return u_new
 
     def _plan(self, s: np.ndarray, err: np.ndarray) -> np.ndarray | None:
-        """The plan of the modules in closed loop: held modules' stations out of the cost,
-        their servos' increments zero."""
+        """The plan of the modules in closed loop (held modules' stations out of the cost,
+        their servos' increments zero): the parent's normal equations, solved by Cholesky
+        (positive definite by the penalty; half the time of a general solve at H m = 96)."""
         held = np.repeat(self.held_modules, 2)
         if not held.any():
-            return super()._plan(s, err)
+            return self._solve(s, err)
         h = self.config.horizon
         rows = np.tile(~held, h)
         cols = np.tile(~held, h)
         plan = np.zeros(s.shape[1])
         if cols.any():
-            sub = super()._plan(s[np.ix_(rows, cols)], err[rows])
+            sub = self._solve(s[np.ix_(rows, cols)], err[rows])
             if sub is None:
                 return None
             plan[cols] = sub
         return plan
+
+    def _solve(self, s: np.ndarray, err: np.ndarray) -> np.ndarray | None:
+        """argmin |S du - err|^2 + du_penalty |du|^2 by Cholesky; None if not finite."""
+        a = s.T @ s
+        a.flat[:: a.shape[0] + 1] += self.config.du_penalty
+        rhs = s.T @ err
+        if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
+            return None
+        try:
+            return cho_solve(cho_factor(a, check_finite=False), rhs, check_finite=False)
+        except np.linalg.LinAlgError:
+            return None

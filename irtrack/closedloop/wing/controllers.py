@@ -30,11 +30,20 @@ WING_CONTROLLER_LABELS = {
     "ff": "FF (static 12x12 map from a sweep of all servos measured through the sensor)",
     "decentralised": "decentralised IM-NDI: six single-module laws (irtrack-run's imndi, "
     "neighbour stations measured), each blind to the others' commands",
-    "multivariable": "multivariable IM-NDI: one receding-horizon law (H=8) on a 12x12 "
-    "incremental model banded by neighbouring modules (one RLS per module, N=10), FF "
-    "warm-up, backlash inverse",
+    "multivariable": "multivariable IM-NDI: one receding-horizon law (H=8, increment penalty "
+    "0.03) on a 12x12 incremental model banded by neighbouring modules (one RLS per module, "
+    "N=10), FF warm-up, backlash inverse at 0.6 of the identified play",
     "pid": "PID per station through the static map's inverse (anti-windup)",
 }
+
+
+# The multivariable law's own settings, tuned on seed 100 (not the table's seeds 0.., nor the
+# tests'), model sensor, strong-skin plant: an increment penalty of 0.03 mm^2/deg^2 (the
+# single-module law's 3e-3 chatters on held shapes: 20-35 command reversals per second) and
+# the backlash inverse at 0.6 of the identified play (the whole wing's 12 x 12 identification
+# leaves each width ~0.5 deg off; the full width over-compensates and limit-cycles).
+MULTIVARIABLE_HORIZON = {"du_penalty": 0.03}
+MULTIVARIABLE_BACKLASH = {"backlash_scale": 0.6}
 
 
 def neighbour_stations(k: int) -> tuple[int, ...]:
@@ -64,14 +73,17 @@ def make_decentralised(params: PlantParams, ident: WingIdentification, seed: int
 def make_multivariable(params: PlantParams, ident: WingIdentification, seed: int,
                        band: int = 1, output_band: int = 0, backlash: dict | None = None,
                        **overrides):
-    """The multivariable law on the banded model, with make_imndi's backlash inverse
-    (``backlash``: make_imndi's backlash_* options over its defaults)."""
+    """The multivariable law on the banded model (``band`` modules either side in each
+    module's inputs, ``output_band`` in its outputs), with make_imndi's backlash inverse
+    (``backlash``: make_imndi's backlash_* options over MULTIVARIABLE_BACKLASH) and
+    HorizonConfig's settings over MULTIVARIABLE_HORIZON (``overrides``)."""
     ff = FeedForward(ident.static_gain_mm_per_deg, ident.offset_mm)
-    cfg = replace(HorizonConfig(seed=seed), **overrides)
+    cfg = replace(HorizonConfig(seed=seed), **{**MULTIVARIABLE_HORIZON, **overrides})
     law = MultivariableImndiController(
         N_MODULES, band, cfg, limits=servo_limits(params),
         warmup_policy=lambda y, r, prev: ff.command(r), output_band=output_band)
-    return make_imndi(params, ident, seed, law=law, **(backlash or {}))
+    return make_imndi(params, ident, seed, law=law, **{**MULTIVARIABLE_BACKLASH,
+                                                       **(backlash or {})})
 
 
 WING_CONTROLLERS: dict[str, Callable] = {

@@ -17,8 +17,10 @@ the skin's coupling, |u| <= ~20 deg leaves room for the backlash inverse and the
 The disturbance (``disturbed``), a gust-like load on the trailing edge (plant.MorphingPlant
 load_mm, as the static displacement it would cause): from gust_on_s, 1 - cos gusts of
 gust_length_s every gust_period_s, peak gust_mm (0.6 + 0.4 x_i) (stronger outboard), reaching
-station i with a spanwise delay gust_sweep_s x_i, plus turbulence (first-order low-pass of
-white noise, turbulence_hz, standard deviation turbulence_mm, seeded by the run's seed).
+station i with a spanwise delay gust_sweep_s x_i, plus optional turbulence (first-order
+low-pass of white noise, turbulence_hz, standard deviation turbulence_mm, seeded by the run's
+seed; off by default: a load far smaller than the servos' play cannot be rejected through
+the backlash, README "The whole wing").
 
 ``WingScenario.from_toml`` reads the shipped ``whole_wing.toml`` layout (users copy and edit);
 every field is checked, an unknown key is refused.
@@ -66,7 +68,7 @@ class WingScenario:
     gust_length_s: float = 0.5
     gust_mm: float = 1.0
     gust_sweep_s: float = 0.05
-    turbulence_mm: float = 0.15
+    turbulence_mm: float = 0.0
     turbulence_hz: float = 1.5
     sensor: str = "model"
     seed: int = 0
