@@ -10,8 +10,9 @@ per station with the strong-skin plant's static map), past the warm-up, with the
 sample of reference preview; each step timed with perf_counter, after 200 steps of warm-up
 of the caches. Prints P50, P99 and the maximum per controller, the multivariable law's P99
 against the 0.5 ms goal, and the mean CPU time per step of the pass (time.thread_time, the
-stand-in's arithmetic included: free of another process taking the core). BLAS on one thread (a controller step is
-single-threaded). `--json FILE` writes the figures (an old FILE kept as FILE.bak).
+stand-in's arithmetic included: free of another process taking the core). BLAS on one
+thread (a controller step is single-threaded). `--json FILE` writes the figures (an old FILE
+kept as FILE.bak).
 """
 
 from __future__ import annotations

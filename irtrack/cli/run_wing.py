@@ -4,7 +4,7 @@
         every controller (ff, multivariable, decentralised, pid) on every spanwise reference
         (uniform, twist, wave, step), with and without the gust, over seeds
     irtrack-run --whole-wing [--shape wave] [--disturbance on] [--controller multivariable]
-        one reference: FF and the controllers (all, or FF and the one named), over --seeds
+        one reference: FF, multivariable and decentralised (or FF and the one named), --seeds
     irtrack-run --whole-wing --scenario my_wing.toml     a copy of the shipped whole_wing.toml
 
 The plant is synthetic_data/plant_strong_skin.toml unless --plant names another (the default
@@ -36,6 +36,7 @@ from irtrack.closedloop.wing.table import (
 from irtrack.files import Outputs, check_folder, check_output, json_writer
 from synthetic_data.plant import STRONG_SKIN_TOML, PlantParams
 
+SINGLE_CONTROLLERS = ("ff", "multivariable", "decentralised")  # one reference (PID: --table)
 HONOURED = {"whole_wing", "table", "shape", "seeds", "seed", "sensor", "json", "plots", "plant",
             "scenario", "processes", "disturbance", "controller", "fault", "calibration",
             "render", "latency_model"}
@@ -131,7 +132,7 @@ def run(args, given: set[str]) -> int:
         controllers = CONTROLLER_ORDER
     else:
         scenarios = wing_scenarios((base.shape,), base, seeds, disturbed=(base.disturbed,))
-        controllers = CONTROLLER_ORDER if "controller" not in given else tuple(
+        controllers = SINGLE_CONTROLLERS if "controller" not in given else tuple(
             dict.fromkeys(("ff", args.controller)))
     t0 = time.perf_counter()
     rows = run_wing_grid(scenarios, controllers, params, processes=args.processes,

@@ -35,26 +35,24 @@ def test_every_reference_stays_within_its_amplitude_and_moves_every_station(shap
 
 
 def test_the_wave_travels_along_the_span_with_the_phase_lag_per_module():
-    """Module k's stations follow A sin(w t - k phi): the lag of module k behind module 0,
-    read off the reference by cross-correlation, is k phi / w to within one sample."""
+    """Module k's stations follow A sin(w t - k phi): each is module 0's, k phi / w later
+    (to 1e-12 mm)."""
     s = WingScenario(shape="wave", wave_phase_rad=math.pi / 3, omega_rad_s=3.0)
-    ref = s.reference(T)
-    dt = T[1] - T[0]
-    for station in range(0, 12, 2):
+    ref0 = s.reference(T)
+    for station in range(12):
         k = STATION_MODULE[station]
-        lags = [np.sum(ref[: T.size - n, 0] * ref[n:, station]) for n in range(200)]
-        lag_s = int(np.argmax(lags)) * dt
-        assert lag_s == pytest.approx(k * (math.pi / 3) / 3.0, abs=dt)
+        later = s.reference(T + k * (math.pi / 3) / 3.0)
+        np.testing.assert_allclose(later[:, station], ref0[:, 0], atol=1e-12)
 
 
 def test_twist_is_opposite_at_root_and_tip_and_step_holds_both_shapes():
-    """twist: z_1 = -z_12 at every instant; step: S1 = A / 2 everywhere during its holds,
-    S2 = A (1/2 - 3/2 x) (tip -A) during the other's."""
+    """twist: z_1 = -z_12 at every instant; step: S2 = A (1/2 - 3/2 x) (tip -A) held after the
+    first ramp, S1 = A / 2 everywhere after the second."""
     ref = WingScenario(shape="twist").reference(T)
     np.testing.assert_allclose(ref[:, 0], -ref[:, 11], atol=1e-12)
     s = WingScenario(shape="step", amplitude_mm=3.0, step_hold_s=2.0, step_ramp_s=0.25)
-    np.testing.assert_allclose(s.reference([1.0])[0], 1.5, atol=1e-12)
-    np.testing.assert_allclose(s.reference([3.0])[0, [0, 11]], [1.5, -3.0], atol=1e-12)
+    np.testing.assert_allclose(s.reference([1.0])[0, [0, 11]], [1.5, -3.0], atol=1e-12)
+    np.testing.assert_allclose(s.reference([3.0])[0], 1.5, atol=1e-12)
 
 
 def test_the_gust_is_off_undisturbed_and_peaks_stronger_outboard():
