@@ -64,7 +64,7 @@ def test_dataset_folder_layout_and_metadata(morph):
     assert meta["figures"]["min_cameras_per_marker"] >= 3
     wing = _rows(morph / "truth_wing.csv")
     assert len(wing) == 3 and {f"z{i}_mm" for i in range(1, 13)} <= set(wing[0])
-    assert {"theta_rad", "phi_rad", "psi_rad", "r_x_mm", "r_y_mm", "r_z_mm"} <= set(wing[0])
+    assert {"theta_deg", "phi_deg", "psi_deg", "r_x_mm", "r_y_mm", "r_z_mm"} <= set(wing[0])
 
 
 def test_truth_blobs_are_the_calibration_projection_of_truth_markers(morph):
@@ -133,6 +133,8 @@ def test_refuses_to_overwrite_unless_forced(morph, tmp_path, capsys):
         (["--frames", "-3"], ["--frames -3", ">= 1"]),
         (["--frames", "0"], ["--frames 0"]),
         (["--resolution", "big"], ["WIDTHxHEIGHT"]),
+        (["--resolution", "100"], ["'100' is not WIDTHxHEIGHT", "give both sides"]),
+        (["--resolution", "100x100x3"], ["WIDTHxHEIGHT"]),
         (["--noise", "-1"], ["noise scale must be >= 0"]),
         (["--fps", "0"], ["--fps 0"]),
         (["--seed", "-1"], ["--seed -1"]),
