@@ -1,7 +1,8 @@
 """irtrack-run --whole-wing: all twelve servos on all twelve stations (issue 25).
 
     irtrack-run --whole-wing --table [--sensor model] [--seeds 5] [--json R] [--plots DIR]
-        every controller (ff, multivariable, decentralised, pid) on every spanwise reference
+        every controller (ff, multivariable, decentralised, decentralised-tuned, pid) on every
+        spanwise reference
         (uniform, twist, wave, step), with and without the gust, over seeds
     irtrack-run --whole-wing [--shape wave] [--disturbance on] [--controller multivariable]
         one reference: FF, multivariable and decentralised (or FF and the one named), --seeds
@@ -34,13 +35,14 @@ from irtrack.closedloop.wing.table import (
     wing_scenarios,
 )
 from irtrack.files import Outputs, check_folder, check_output, json_writer
+from irtrack.user_cache import use_cache_dir
 from synthetic_data.plant import STRONG_SKIN_TOML, PlantParams
 
 SINGLE_CONTROLLERS = ("ff", "multivariable", "decentralised")  # one reference (PID: --table)
 HONOURED = {"whole_wing", "table", "shape", "seeds", "seed", "sensor", "json", "plots", "plant",
             "scenario", "processes", "disturbance", "controller", "fault", "calibration",
-            "render", "latency_model"}
-VISION_ONLY = ("calibration", "render", "latency_model")
+            "render", "latency_model", "cache_dir"}
+VISION_ONLY = ("calibration", "render", "latency_model", "cache_dir")
 IDEALISATIONS = (
     "plant: synthetic (servo 2nd order, backlash play operator, TRIC kinematics, skin "
     "coupling, 12 Hz flap mode); the gust is a load on the flap mode as a static displacement,"
@@ -119,6 +121,8 @@ def _base(args, given: set[str]) -> WingScenario:
 def run(args, given: set[str]) -> int:
     """irtrack-run --whole-wing (module docstring); returns the exit status."""
     _check(args, given)
+    if args.cache_dir:
+        use_cache_dir(check_folder(args.cache_dir, "--cache-dir"))
     plant_path = Path(args.plant) if args.plant else STRONG_SKIN_TOML
     params = PlantParams.from_toml(plant_path)
     base = _base(args, given)

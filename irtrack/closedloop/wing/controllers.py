@@ -11,7 +11,10 @@ stepping y (12,) mm, y_ref (12,) mm, ref_preview (H+1, 12) -> u (12,) deg:
 - multivariable: one horizon IM-NDI law on the banded 12 x 12 model
   (controller.multivariable), FF warm-up from the whole map, the same backlash inverse;
 - pid: PID on every station's error through the whole map's inverse as decoupler
-  (factories.make_pid).
+  (factories.make_pid);
+- decentralised-tuned: the decentralised loops with the multivariable law's own settings
+  (MULTIVARIABLE_HORIZON, MULTIVARIABLE_BACKLASH): a control, so that the table tells what
+  the coupling buys apart from what the settings buy.
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ WING_CONTROLLER_LABELS = {
     "0.03) on a 12x12 incremental model banded by neighbouring modules (one RLS per module, "
     "N=10), FF warm-up, backlash inverse at 0.6 of the identified play",
     "pid": "PID per station through the static map's inverse (anti-windup)",
+    "decentralised-tuned": "the decentralised laws with the multivariable law's increment "
+    "penalty and backlash-inverse scale (a control for the settings)",
 }
 
 
@@ -70,6 +75,13 @@ def make_decentralised(params: PlantParams, ident: WingIdentification, seed: int
     return Decentralised(laws, outputs, tracked, tracked)
 
 
+def make_decentralised_tuned(params: PlantParams, ident: WingIdentification, seed: int
+                             ) -> Decentralised:
+    """The six single-module laws with the multivariable law's settings."""
+    return make_decentralised(params, ident, seed, **MULTIVARIABLE_HORIZON,
+                              **MULTIVARIABLE_BACKLASH)
+
+
 def make_multivariable(params: PlantParams, ident: WingIdentification, seed: int,
                        band: int = 1, output_band: int = 0, backlash: dict | None = None,
                        **overrides):
@@ -91,4 +103,5 @@ WING_CONTROLLERS: dict[str, Callable] = {
     "decentralised": make_decentralised,
     "multivariable": make_multivariable,
     "pid": make_pid,
+    "decentralised-tuned": make_decentralised_tuned,
 }

@@ -9,7 +9,8 @@ forked worker processes (grid.map_runs). ``aggregate_wing(rows)`` gives one cell
 (controller, shape, disturbed): for each metric its mean over seeds, sample std and 95 %
 Student-t interval (over_seeds.mean_ci95); the per-station RMS means; for controllers other
 than FF the paired improvement over FF (100 (rms_FF - rms) / rms_FF per seed); for the
-multivariable law the paired gain over the decentralised one (rms_dec - rms, mm, per seed);
+multivariable law the paired gain over the decentralised ones (rms_dec - rms, mm, per seed;
+against decentralised and decentralised-tuned);
 the runs that diverged and the step time.
 """
 
@@ -26,7 +27,7 @@ from irtrack.closedloop.wing.case import run_wing_case, steady_error
 from irtrack.closedloop.wing.identify import wing_identification
 from irtrack.closedloop.wing.scenario import SHAPES, WingScenario
 
-CONTROLLER_ORDER = ("ff", "multivariable", "decentralised", "pid")
+CONTROLLER_ORDER = ("ff", "multivariable", "decentralised", "decentralised-tuned", "pid")
 METRICS = ("rms_mm", "du_rms_deg", "at_limit_pct", "total_variation_deg_s",
            "reversals_per_s", "held_pct")
 
@@ -90,10 +91,12 @@ def aggregate_wing(rows: list[dict]) -> list[dict]:
             _put(cell, "rms_improvement_pct",
                  [improvement_percent(f, r["rms_mm"]) for f, r in zip(ff, runs, strict=True)
                   if f is not None and math.isfinite(f) and f > 0])
-        if controller == "multivariable":
-            dec = [by_seed.get(("decentralised", shape, disturbed, r["seed"])) for r in runs]
+        for other in ("decentralised", "decentralised-tuned"):
+            if controller != "multivariable":
+                break
+            dec = [by_seed.get((other, shape, disturbed, r["seed"])) for r in runs]
             if any(d is not None for d in dec):
-                _put(cell, "rms_gain_over_decentralised_mm",
+                _put(cell, f"rms_gain_over_{other.replace('-', '_')}_mm",
                      [d - r["rms_mm"] for d, r in zip(dec, runs, strict=True) if d is not None])
         cell["diverged_runs"] = sum(bool(r["diverged"]) for r in runs)
         cell["step_ms_p50"] = float(np.median([r["step_ms_p50"] for r in runs]))
@@ -125,18 +128,19 @@ def _ci(cell: dict, name: str, digits: int) -> str:
 def format_wing_table(cells: list[dict]) -> str:
     """The grid as text: RMS (mm) and its 95 % interval, the improvement over FF (%), the
     multivariable law's gain over the decentralised one (mm), command activity."""
-    head = (f"{'shape':8s} {'gust':4s} {'controller':14s} {'RMS mm [95% CI]':26s}"
+    head = (f"{'shape':8s} {'gust':4s} {'controller':19s} {'RMS mm [95% CI]':26s}"
             f" {'vs FF % [95% CI]':22s} {'TV deg/s':>9s} {'rev/s':>6s} {'limit%':>6s}"
             f" {'held%':>5s} {'div':>3s}")
     lines = [head, "-" * len(head)]
     for c in cells:
         imp = "-" if c["controller"] == "ff" else _ci(c, "rms_improvement_pct", 1)
         lines.append(
-            f"{c['shape']:8s} {'yes' if c['disturbed'] else 'no':4s} {c['controller']:14s}"
+            f"{c['shape']:8s} {'yes' if c['disturbed'] else 'no':4s} {c['controller']:19s}"
             f" {_ci(c, 'rms_mm', 3):26s} {imp:22s} {c['total_variation_deg_s']:9.1f}"
             f" {c['reversals_per_s']:6.2f} {c['at_limit_pct']:6.1f} {c['held_pct']:5.1f}"
             f" {c['diverged_runs']:3d}")
-        if "rms_gain_over_decentralised_mm" in c:
-            lines.append(f"{'':28s}gain over decentralised, mm: "
-                         f"{_ci(c, 'rms_gain_over_decentralised_mm', 3)}")
+        for other in ("decentralised", "decentralised_tuned"):
+            if f"rms_gain_over_{other}_mm" in c:
+                lines.append(f"{'':28s}gain over {other.replace('_', '-')}, mm: "
+                             f"{_ci(c, f'rms_gain_over_{other}_mm', 3)}")
     return "\n".join(lines)
