@@ -28,7 +28,8 @@ import numpy as np  # noqa: E402
 
 from irtrack.closedloop.wing.controllers import WING_CONTROLLERS  # noqa: E402
 from irtrack.closedloop.wing.identify import WingIdentification  # noqa: E402
-from irtrack.files import check_output, write_json  # noqa: E402
+from irtrack.io.files import write_json
+from irtrack.records.file_safety import check_output  # noqa: E402
 from synthetic_data.plant import STRONG_SKIN_TOML, PlantParams, kinematic_matrix  # noqa: E402
 
 GOAL_P99_MS = 0.5

@@ -212,7 +212,7 @@ def _sightings_from_live(args, offsets) -> tuple[Sightings, tuple[int, int]]:
     """The live rig's wand sightings (coverage feedback on stderr); its detections saved as
     <output>.sightings.csv (a --detections input)."""
     from calibration.live_rig import sightings_from_rig
-    from irtrack.framesource import write_detections_csv
+    from irtrack.io.framesource import write_detections_csv
 
     sightings, size, kept, coverage = sightings_from_rig(
         args.rig, offsets, args.max_frames or 3000, quiet=args.quiet)

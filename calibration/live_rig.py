@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from calibration.sightings import Sightings, single_led_sightings, wand_sightings
-from irtrack.detections import FLAG_EDGE, FLAG_MERGED
+from irtrack.records.detections import FLAG_EDGE, FLAG_MERGED
 
 
 def sightings_from_blobs(blobs: dict[int, dict[str, np.ndarray]], cameras: list[str], offsets,
@@ -39,7 +39,7 @@ def sightings_from_rig(rig_path, offsets, max_sets: int, report_s: float = 2.0,
     from irtrack.cameras.live import LiveRig
     from irtrack.cameras.rig_file import RigFile
     from irtrack.detect.full_frame import detect_image
-    from irtrack.errors import FrameError
+    from irtrack.records.errors import FrameError
 
     blobs: dict[int, dict[str, np.ndarray]] = {}
     kept = []

@@ -12,4 +12,5 @@
     nodes      2-D detections sent by camera nodes over UDP, and their receiver
     check      irtrack-cameras check: per-camera frames, blobs, drops, thumbnails
     emulate    a rig file of pylon emulated cameras that play a dataset's frames
+    coverage   a live wand session's sightings per image region, what needs more
 """

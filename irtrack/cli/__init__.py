@@ -8,6 +8,7 @@ two), which compose everything.
     run_inputs   irtrack-run's input files and output paths, checked before the run
     run_natnet   irtrack-run --sensor natnet: the loop on a NatNet stream in real time
     run_report   what irtrack-run prints and writes: summary tables, JSON documents
+    run_wing     irtrack-run --whole-wing: the whole wing's runs and table
     sweep        irtrack-sweep: campaigns of closed-loop runs on Dask
     cameras      irtrack-cameras: live cameras checked, recorded, or run as camera nodes
 """

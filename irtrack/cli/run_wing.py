@@ -34,8 +34,9 @@ from irtrack.closedloop.wing.table import (
     step_times,
     wing_scenarios,
 )
-from irtrack.files import Outputs, check_folder, check_output, json_writer
-from irtrack.user_cache import use_cache_dir
+from irtrack.io.files import Outputs, json_writer
+from irtrack.io.user_cache import use_cache_dir
+from irtrack.records.file_safety import check_folder, check_output
 from synthetic_data.plant import STRONG_SKIN_TOML, PlantParams
 
 SINGLE_CONTROLLERS = ("ff", "multivariable", "decentralised")  # one reference (PID: --table)

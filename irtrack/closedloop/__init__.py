@@ -11,4 +11,5 @@ By role, each folder with its own index:
     realtime/     real time and hardware in the loop: the NatNet sensor, the wall-clock
                   loop, the simulated wing served as hardware
     sweep/        campaigns of runs on Dask (irtrack-sweep)
+    wing/         the whole wing: all six modules, its identification, controllers, table
 """

@@ -25,7 +25,7 @@ from dataclasses import replace
 from controller import FeedForward, HorizonConfig
 from controller.decentralised import Decentralised
 from controller.multivariable import MultivariableImndiController
-from irtrack.closedloop.factories import make_ff, make_imndi, make_pid, servo_limits
+from irtrack.closedloop.experiments.factories import make_ff, make_imndi, make_pid, servo_limits
 from irtrack.closedloop.wing.identify import WingIdentification
 from synthetic_data.plant import N_MODULES, PlantParams
 

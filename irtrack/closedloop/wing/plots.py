@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.closedloop.plots import _pyplot, _save, _staged
+from irtrack.closedloop.results.plots import _pyplot, _save, _staged
 from irtrack.closedloop.wing.scenario import N_STATIONS, SHAPES
-from irtrack.files import Outputs
+from irtrack.io.files import Outputs
 
 DPI = 110
 

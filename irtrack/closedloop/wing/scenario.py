@@ -35,9 +35,9 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import lfilter
 
-from irtrack.errors import ConfigError
-from irtrack.files import load_toml
-from irtrack.values import flag, number, text
+from irtrack.records.errors import ConfigError
+from irtrack.records.file_safety import load_toml
+from irtrack.records.values import flag, number, text
 
 N_STATIONS = 12
 SHAPES = ("uniform", "twist", "wave", "step")

@@ -21,8 +21,8 @@ import math
 import numpy as np
 
 from controller import improvement_percent
-from irtrack.closedloop.grid import map_runs
-from irtrack.closedloop.over_seeds import mean_ci95
+from irtrack.closedloop.experiments.grid import map_runs
+from irtrack.closedloop.results.over_seeds import mean_ci95
 from irtrack.closedloop.wing.case import run_wing_case, steady_error
 from irtrack.closedloop.wing.identify import wing_identification
 from irtrack.closedloop.wing.scenario import SHAPES, WingScenario

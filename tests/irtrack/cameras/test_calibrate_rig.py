@@ -8,7 +8,7 @@ import pytest
 
 from calibration.cli import main as calibrate_main
 from irtrack.cameras.coverage import GRID, Coverage
-from irtrack.rig import Rig
+from irtrack.records.rig import Rig
 
 
 def test_coverage_counts_regions_and_names_the_empty_ones():

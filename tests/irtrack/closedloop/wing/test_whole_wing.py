@@ -15,7 +15,7 @@ from irtrack.closedloop.wing.scenario import (
     WingGust,
     WingScenario,
 )
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 from synthetic_data.plant import STRONG_SKIN_TOML, PlantParams
 
 T = np.linspace(0.0, 8.0, 2001)
