@@ -46,6 +46,7 @@ def markers(path):
                 for r in csv.DictReader(f)}
 
 
+@pytest.mark.slow
 def test_ffv1_video_gives_the_frames_and_markers(camera_dataset, videos, tmp_path):
     """A lossless FFV1 video of each camera, read by the opencv backend: every frame equals
     its PNG, and irtrack-track --rig over the five videos writes the markers of --frames

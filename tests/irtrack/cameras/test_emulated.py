@@ -34,6 +34,7 @@ def run(*args, module="irtrack.cli.cameras", timeout=600):
 
 
 @needs_pylon
+@pytest.mark.slow
 def test_emulated_cameras_record_and_track_like_the_folder(camera_dataset, tmp_path):
     """list --json shows 5 '0815-' cameras; the recording of 12 sets equals the dataset
     pixel for pixel with 0 drops and a timing row per frame; irtrack-track --rig writes the
