@@ -36,8 +36,8 @@ def check_record_folder(out: Path) -> None:
 
 def record(live: LiveRig, n_sets: int, out: Path, progress: bool = False) -> dict:
     """Record n_sets frame sets of an opened LiveRig into `out`; returns the summary
-    (sets, interrupted, per-camera report). KeyboardInterrupt is re-raised after the
-    recorded part was put in place (summary in its .args[1])."""
+    (sets, interrupted, per-camera report). Ctrl-C (or SIGTERM) ends the recording early:
+    what was recorded is put in place and the summary says `interrupted`."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -73,14 +73,15 @@ def record(live: LiveRig, n_sets: int, out: Path, progress: bool = False) -> dic
         meta = {"dataset": {"created_by": "irtrack-cameras record", "fps": live.rig.frame_rate_hz,
                             "cameras": live.names, "frames": n}}
         (tmp / "dataset.toml").write_bytes(tomli_w.dumps(meta).encode())
-        os.replace(tmp, out) if not out.exists() else _move_into(tmp, out)
+        if out.exists():
+            _move_into(tmp, out)
+        else:
+            os.replace(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     finally:
         bar.close()
-    if interrupted:
-        raise KeyboardInterrupt("recorded", summary)
     return summary
 
 

@@ -144,13 +144,8 @@ def cmd_record(args) -> int:
                               " elsewhere")
     rig = RigFile.load(args.rig)
     with LiveRig(rig, priority=args.priority) as live:
-        try:
-            summary = record(live, args.frames, args.out,
-                             progress=not args.quiet and sys.stderr.isatty())
-        except KeyboardInterrupt as exc:
-            if exc.args[:1] != ("recorded",):
-                raise
-            summary = exc.args[1]
+        summary = record(live, args.frames, args.out,
+                         progress=not args.quiet and sys.stderr.isatty())
         _note_priority(live)
     summary["priority"] = "normal" if live.priority_note else args.priority
     _finish_record(args, summary)
