@@ -163,12 +163,19 @@ class LiveRig:
                 for cam in triggered:
                     cam.trigger()
             want = self.grouper.next_key
+            last_grab = time.perf_counter()
             while not out or (triggered and out[-1].key < want):
                 self._raise_errors()
                 got = self.mailbox.get(0.05)
                 if got is not None:
+                    last_grab = time.perf_counter()
                     out.extend(self.grouper.add(*got))
                     continue
+                if triggered and time.perf_counter() - last_grab > self.rig.max_wait_s:
+                    raise FrameError(f"no camera delivered a frame within max_wait_s ="
+                                     f" {self.rig.max_wait_s:g} s of the trigger of set {want};"
+                                     " check the cameras (irtrack-cameras check) or raise"
+                                     " max_wait_s in the rig file")
                 out.extend(self.grouper.tick(now_s()))
                 if not out and self._all_finished():
                     out.extend(self.grouper.flush())
