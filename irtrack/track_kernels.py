@@ -230,6 +230,31 @@ def _view_errors(extrinsics, focal_px, obs, j, used, X, err):
 
 
 CONSISTENT_VIEWS = 3  # views the consistency test keeps at least
+SUBSET_SEARCH_VIEWS = 8  # up to this many views, the largest consistent subset is searched
+
+
+@njit(cache=True, error_model="numpy")
+def _worst_score(extrinsics, focal_px, obs, j, used, X, iterations, consistency_px, w2, M, b,
+                 Xo):
+    """(score, view) of the used view of point j the others contradict most: its error
+    against the point the other used views give (reweighted DLT from X) over its
+    consistency_px [px]; (0, -1) when none is tested."""
+    worst, arg = 0.0, -1
+    for c in range(obs.shape[0]):
+        if not used[c] or not consistency_px[c] > 0:
+            continue
+        used[c] = False
+        Xo[0], Xo[1], Xo[2] = X[0], X[1], X[2]
+        _reweighted(extrinsics, focal_px, obs, j, used, Xo, iterations, w2, M, b)
+        used[c] = True
+        x, y, z = normalised_in_camera(extrinsics, c, Xo[0], Xo[1], Xo[2])
+        if not z > 0:
+            continue
+        dx, dy = x - obs[c, j, 0], y - obs[c, j, 1]
+        score = math.sqrt(dx * dx + dy * dy) * focal_px[c] / consistency_px[c]
+        if score > worst:
+            worst, arg = score, c
+    return worst, arg
 
 
 @njit(cache=True, error_model="numpy")
@@ -237,35 +262,69 @@ def consistent_views(extrinsics, focal_px, obs, j, used, X, iterations, consiste
                      w2, M, b, Xo, e):
     """Drop the views of point j that the others contradict; the views left (int).
 
-    Each used view c is tested against the point triangulated from the others alone
-    (reweighted DLT from X): its leave-one-out error [px] over consistency_px[c] [px]
-    is its score; while the worst score is > 1 and more than CONSISTENT_VIEWS views
-    remain, that view is dropped (used[c] <- False) and X solved again. A view biased by
-    d px (an LED partly hidden, a glint merged in) shows an error of about d whatever
-    the others' geometry, while in the all-view solution the others absorb part of it.
+    A used view's score is its error against the point triangulated from the other used
+    views alone (reweighted DLT from X) over its consistency_px [px]; a set of views is
+    consistent when no score is > 1. A view biased by d px (an LED partly hidden, a glint
+    merged in) shows an error of about d, while in the all-view solution the others absorb
+    part of it. When the views of point j are not consistent: with at most
+    SUBSET_SEARCH_VIEWS of them, the largest consistent subset of >= CONSISTENT_VIEWS views
+    (the smallest RMS error among equals) is kept, so two bad views of five are both found;
+    else, or when no subset is consistent, the worst view is dropped while the set is not
+    consistent and more than CONSISTENT_VIEWS remain. used and X (the solution) updated.
     Scratch: w2 (n_cams,), M (3, 3), b (3,), Xo (3,), e (n_cams,)."""
     n_cams = obs.shape[0]
-    while nv > CONSISTENT_VIEWS:
-        drop, worst = -1, 1.0
+    if nv <= CONSISTENT_VIEWS:
+        return nv
+    worst, drop = _worst_score(extrinsics, focal_px, obs, j, used, X, iterations,
+                               consistency_px, w2, M, b, Xo)
+    if worst <= 1.0:
+        return nv
+    if nv <= SUBSET_SEARCH_VIEWS:
+        views = np.empty(nv, np.int64)
+        k = 0
         for c in range(n_cams):
-            if not used[c] or not consistency_px[c] > 0:
-                continue
-            used[c] = False
-            Xo[0], Xo[1], Xo[2] = X[0], X[1], X[2]
-            _reweighted(extrinsics, focal_px, obs, j, used, Xo, iterations, w2, M, b)
-            used[c] = True
-            x, y, z = normalised_in_camera(extrinsics, c, Xo[0], Xo[1], Xo[2])
-            if not z > 0:
-                continue
-            dx, dy = x - obs[c, j, 0], y - obs[c, j, 1]
-            score = math.sqrt(dx * dx + dy * dy) * focal_px[c] / consistency_px[c]
-            if score > worst:
-                drop, worst = c, score
-        if drop < 0:
-            break
+            if used[c]:
+                views[k] = c
+                k += 1
+        sub = np.zeros(n_cams, np.bool_)
+        Xs = np.empty(3)
+        for size in range(nv - 1, CONSISTENT_VIEWS - 1, -1):
+            best, best_rms = -1, np.inf
+            for mask in range(1 << nv):
+                count = 0
+                for i in range(nv):
+                    count += (mask >> i) & 1
+                if count != size:
+                    continue
+                for c in range(n_cams):
+                    sub[c] = False
+                for i in range(nv):
+                    if (mask >> i) & 1:
+                        sub[views[i]] = True
+                Xs[0], Xs[1], Xs[2] = X[0], X[1], X[2]
+                _reweighted(extrinsics, focal_px, obs, j, sub, Xs, iterations, w2, M, b)
+                score, _ = _worst_score(extrinsics, focal_px, obs, j, sub, Xs, iterations,
+                                        consistency_px, w2, M, b, Xo)
+                if score > 1.0:
+                    continue
+                _view_errors(extrinsics, focal_px, obs, j, sub, Xs, e)
+                ss = 0.0
+                for c in range(n_cams):
+                    if sub[c]:
+                        ss += e[c] * e[c]
+                if ss < best_rms:
+                    best, best_rms = mask, ss
+            if best >= 0:
+                for i in range(nv):
+                    used[views[i]] = (best >> i) & 1 == 1
+                _reweighted(extrinsics, focal_px, obs, j, used, X, iterations, w2, M, b)
+                return size
+    while nv > CONSISTENT_VIEWS and worst > 1.0:
         used[drop] = False
         nv -= 1
         _reweighted(extrinsics, focal_px, obs, j, used, X, iterations, w2, M, b)
+        worst, drop = _worst_score(extrinsics, focal_px, obs, j, used, X, iterations,
+                                   consistency_px, w2, M, b, Xo)
     return nv
 
 

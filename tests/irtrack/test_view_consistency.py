@@ -127,3 +127,25 @@ def test_static_masks_build_save_load_keep(tmp_path):
     (tmp_path / "junk.npz").write_text("junk")
     with pytest.raises(ConfigError, match="not a static-masks file"):
         StaticMasks.load(tmp_path / "junk.npz")
+
+
+def test_two_biased_views_of_five_are_both_dropped(scene):
+    """Cameras 1 and 3 both off by 0.6 px for every marker (an LED half hidden in two
+    views): the largest consistent subset, the other three, is kept for >= 95 % of the
+    markers (dropping the worst view first would keep a biased one) and the 3-D RMS error
+    is within 2x of the unbiased one."""
+    _, ra, _, X = scene
+    rng = np.random.default_rng(8)
+    px = _observe(ra, X, rng)
+    clean = triangulate_from(ra, ra.undistort(px), X, iterations=1)
+    for c in (1, 3):
+        direction = rng.normal(size=(len(X), 2))
+        px[c] += 0.6 * direction / np.linalg.norm(direction, axis=1, keepdims=True)
+    on = triangulate_from(ra, ra.undistort(px), X, iterations=1, consistency_px=0.12)
+    kept = on.used[[0, 2, 4]].all(axis=0) & ~on.used[[1, 3]].any(axis=0)
+    assert kept.mean() >= 0.95
+
+    def rms(t):
+        return float(np.sqrt(np.mean(np.sum((t.points_world_mm - X) ** 2, axis=1))))
+
+    assert rms(on) < 2 * rms(clean)
