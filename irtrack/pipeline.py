@@ -82,9 +82,9 @@ class TrackerConfig:
         consistency_px: the view-consistency test's least threshold [px] (0 = off): a
             view whose error against the point triangulated from the other views exceeds
             max(consistency_px, consistency_scale x that camera's running median view
-            error) is dropped while more than 3 views remain (a partly hidden LED, a glint
-            merged into its blob), the marker flagged view_rejected
-            (track_kernels.consistent_views).
+            error) contradicts them (a partly hidden LED, a glint merged into its blob):
+            the largest subset of >= 3 views without one is kept, the marker flagged
+            view_rejected (track_kernels.consistent_views).
         consistency_scale: that threshold in the camera's median view errors.
         max_gap_frames: frame sets bridged by the prediction before a marker is lost.
         acquire_gate_mm: gate of the nominal-layout assignment at acquisition [mm].
