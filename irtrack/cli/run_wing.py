@@ -2,17 +2,16 @@
 
     irtrack-run --whole-wing --table [--sensor model] [--seeds 5] [--json R] [--plots DIR]
         every controller (ff, multivariable, decentralised, decentralised-tuned, pid) on every
-        spanwise reference
-        (uniform, twist, wave, step), with and without the gust, over seeds
+        spanwise reference (uniform, twist, wave, step), with and without the gust, over seeds
     irtrack-run --whole-wing [--shape wave] [--disturbance on] [--controller multivariable]
         one reference: FF, multivariable and decentralised (or FF and the one named), --seeds
     irtrack-run --whole-wing --scenario my_wing.toml     a copy of the shipped whole_wing.toml
 
 The plant is synthetic_data/plant_strong_skin.toml unless --plant names another (the default
-plant's skin couples the modules too weakly for a multivariable law to gain: README, "The
-whole wing"). The sensor is the cameras by default (irtrack's own calibration; the
-identification through them); --sensor model for speed. Options that do not apply are
-refused; outputs are written together at the end, all or none.
+plant's skin couples the modules weakly: README, "The whole wing"). The sensor is the cameras
+by default (irtrack's own calibration; the identification through them); --sensor model for
+speed. Options that do not apply are refused; outputs are written together at the end, all
+or none.
 """
 
 from __future__ import annotations
