@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.base import InputLimits
+from controller.coast_predictor import ArForecast
 from controller.errors import ControllerError
 from controller.imndi import OnlineModelController
 from controller.rls import IncrementalModel
@@ -46,6 +47,9 @@ class HorizonConfig:
     there (L_b about 0.1 mm lower).
     coast_samples: missing samples in a row (after the warm-up) on which the law runs on the
     model's own prediction of the outputs (nothing identified), before it holds.
+    coast_forecast_order, coast_forecast_window: while coasting, the extra outputs missing are
+    forecast by an AR model of this order fitted on their last window samples when the gap
+    starts (controller.coast_predictor.ArForecast; order 0: the model rolls them forward too).
     """
 
     window: int = 10
@@ -60,6 +64,8 @@ class HorizonConfig:
     exploration_std_closed_deg: float = 0.05
     dt_s: float = 1.0 / 60.0
     coast_samples: int = 30
+    coast_forecast_order: int = 12
+    coast_forecast_window: int = 240
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -113,6 +119,9 @@ class HorizonImndiController(OnlineModelController):
             raise ControllerError(
                 f"model must have {p + self.n_extra} outputs, {m} inputs and window"
                 f" {cfg.window}, found {self.model.p}, {self.model.m}, {self.model.window}")
+        self.forecast = (ArForecast(self.n_extra, cfg.coast_forecast_order,
+                                    cfg.coast_forecast_window)
+                         if self.n_extra and cfg.coast_forecast_order else None)
         self.rng = np.random.default_rng(cfg.seed)
         self.warmup_policy = warmup_policy
         self.n_samples = 0
@@ -193,6 +202,7 @@ class HorizonImndiController(OnlineModelController):
 
     def _compute(self, y, y_ref, ref_preview):
         self.last_eps = self.model.observe(y)
+        self._record_extra()
         self.n_samples += 1
         if not self.closed:
             base = self.u if self.warmup_policy is None else self.warmup_policy(
@@ -201,13 +211,28 @@ class HorizonImndiController(OnlineModelController):
             return base + self._excite()
         return self._horizon_law(y, y_ref, ref_preview)
 
+    def _record_extra(self) -> None:
+        if self.forecast is not None and self.model.y_last is not None:
+            self.forecast.record(self.model.y_last[self.p :])
+
     def _coast(self, y, y_ref, ref_preview):
         """A sample with tracked outputs missing, after the warm-up: the model fills them with
         its prediction (all missing: no update now or on the next sample; some: the measured
-        ones identified as usual) and the law runs on the model's outputs."""
+        ones identified as usual) and the law runs on the model's outputs. Extra outputs
+        missing too take the AR forecast (``forecast``, fitted when the gap starts; nothing
+        identified now or on the next sample)."""
         if not self.closed or self.model.y_last is None:
             return None
-        self.model.observe(y)
+        missing_extra = ~np.isfinite(y[self.p :])
+        if self.forecast is not None and self._missing_run == 1:
+            self.forecast.start_gap()
+        ahead = self.forecast.forecast() if self.forecast is not None else None
+        if ahead is not None and missing_extra.any():
+            self.model.observe_forecast(np.r_[y[: self.p],
+                                              np.where(missing_extra, ahead, y[self.p :])])
+        else:
+            self.model.observe(y)
+        self._record_extra()
         self.last_eps = np.full(self.model.p, np.nan)
         self.n_samples += 1
         return self._horizon_law(self.model.y_last.copy(), y_ref, ref_preview)

@@ -190,6 +190,18 @@ class IncrementalModel:
             self._shift_in_dy(dy)
         return np.full(self.p, np.nan)
 
+    def observe_forecast(self, y: np.ndarray) -> None:
+        """Take y[t] (p,), mm, whose finite entries are forecast, not measured, and whose NaN
+        ones are missing (they take the model's prediction): shifted in like a measurement,
+        nothing identified on it or on the next sample (whose increment spans the gap)."""
+        if self.y_last is None or not self._z_ready:
+            self.observe(np.full(self.p, np.nan))
+            return
+        y = np.asarray(y, dtype=float)
+        self.observe_finite(np.where(np.isfinite(y), y, self.y_last + self.z @ self.theta),
+                            identify=False)
+        self._skip_next_update = True
+
     def observe_finite(self, y: np.ndarray, identify: bool = True) -> np.ndarray:
         """``observe`` for a y (p,) float array already known finite (no conversion, no check)."""
         if self.y_last is None:
