@@ -95,6 +95,11 @@ def print_single(scenario, doc: dict) -> None:
     if "latency_ms_p50" in doc:
         _print_vision(doc)
     for event in doc.get("camera_events", ()):
+        if event["action"] == "re-estimated":
+            print(f"camera {event['camera']} re-estimated at {event['reported_s']:.3f} s:"
+                  f" turned {event['rotation_deg']:.3f} deg, residual"
+                  f" {event['rms_before_px']:.2f} -> {event['rms_after_px']:.3f} px")
+            continue
         print(f"camera {event['camera']} moved since its calibration: reported at "
               f"{event['reported_s']:.3f} s (median residual {event['residual_px']:.2f} px),"
               f" {event['action']}")

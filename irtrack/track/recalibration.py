@@ -82,16 +82,18 @@ class Recalibration:
         """Cameras reported moved and not re-estimated yet (the tracker should ignore them)."""
         return set(self.health.moved)
 
-    def update(self, result) -> list[CalibrationChange]:
-        """Take one frame set's pipeline.FrameResult; the cameras re-estimated with it."""
-        for event in self.health.update(result):
+    def update(self, result, detections: list | None = None) -> list[CalibrationChange]:
+        """Take one frame set's pipeline.FrameResult; the cameras re-estimated with it.
+        detections: per camera, in place of result.detections (as CameraHealth.update)."""
+        detections = detections or result.detections
+        for event in self.health.update(result, detections):
             self._pairs[event.camera] = []
         points = result.points_world_mm[result.measured]
         t = float(result.time_s)
         done = []
         for name, pairs in self._pairs.items():
             cam = self.rig[name]
-            det = result.detections[self.rig.names.index(name)].uv_px
+            det = detections[self.rig.names.index(name)].uv_px
             pairs.append((t, *_pair(cam, points, det, self.match_px)))
             if t - pairs[0][0] >= self.window_s:
                 change = self._solve(name, pairs, t)

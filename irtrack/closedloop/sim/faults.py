@@ -10,9 +10,10 @@ A fault is given as ``NAME[:PARAM]@START[+DURATION]`` (times in s; e.g. ``camera
   hidden from every camera in each frame set), ``led-dead`` (LED PARAM stops emitting for the
   rest of the run; default te05, a trailing-edge LED; box_tip is a wing-box one), ``ghosts``
   (PARAM reflections, default 5, per camera and frame beside the LEDs' images), ``camera-bumped``
-  (camera PARAM, default cam2, turned 0.5 deg about a drawn axis for the rest of the run, its
-  calibration not updated), ``frame-drop`` (camera PARAM, default cam3, misses a random 20 % of
-  its frames);
+  (camera PARAM, default cam2, turned 0.5 deg about a drawn axis for the rest of the run: the
+  sensor's camera monitor reports it and drops its sightings, then its continuous calibration
+  re-estimates it from the markers the others track and uses it again), ``frame-drop``
+  (camera PARAM, default cam3, misses a random 20 % of its frames);
 - host (any sensor): ``processing-spike`` (the first frame set measured from START takes PARAM ms
   of processing, default 50);
 - link (loop.run_loop): ``link-loss`` (a random PARAM share of the link packets lost, default

@@ -69,6 +69,7 @@ from irtrack.records.frames import ObjectFrame
 from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig
 from irtrack.track.camera_health import CameraHealth
+from irtrack.track.recalibration import Recalibration
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel
 from synthetic_data.wing import (
@@ -220,6 +221,9 @@ class VisionSensor:
             which held (`span_priority.label`).
         camera_health: watch the cameras' reprojection residuals and drop the sightings of a
             camera found out of its calibration (CameraHealth on the calibration).
+        recalibrate: continuous calibration (irtrack.track.recalibration; with camera_health):
+            a camera found moved is re-estimated from the markers the others track, then
+            used again; each change is a ``camera_events`` entry (action "re-estimated").
 
     Building one compiles the renderer's and the tracker's kernels (or loads them from numba's
     cache; a one-line note when that takes noticeable time) and records the unmorphed wing,
@@ -246,6 +250,7 @@ class VisionSensor:
         calibration_info: dict | None = None,
         faults: FaultSchedule | None = None,
         camera_health: bool = True,
+        recalibrate: bool = True,
         span_priority: int | None = SPAN_PRIORITY,
     ):
         if render not in ("object", "grayscale"):
@@ -296,6 +301,8 @@ class VisionSensor:
         self.baseline = self.capture_baseline(baseline_s)
         self.tracker = Tracker(calibration, self.layout, baseline=self.baseline)
         self.health = CameraHealth(calibration) if camera_health else None
+        self.recalibration = (Recalibration(calibration, health=self.health)
+                              if camera_health and recalibrate else None)
         self.span_priority = SpanPriority(span_priority)
         self.camera_events: list[dict] = []  # cameras found out of their calibration
         if recorder is not None:
@@ -441,11 +448,25 @@ class VisionSensor:
         that sent light but whose tracking windows found nothing (its blobs are not where
         the calibration expects them) is searched whole for the monitor."""
         dets = list(result.detections)
+        recal = self.recalibration
         for c, (det, fr) in enumerate(zip(dets, frames, strict=True)):
             if (not len(det) and isinstance(fr, ObjectFrame) and len(fr.tiles)
-                    and self.true_rig[c].name not in self.health.moved):
+                    and (recal is not None or self.true_rig[c].name not in self.health.moved)):
                 dets[c] = detect_object_frame(fr, self.tracker.config.detector)
-        for event in self.health.update(result, dets):
+        if recal is None:
+            events = self.health.update(result, dets)
+        else:
+            seen = len(self.health.events)
+            for change in recal.update(result, dets):
+                self.tracker.recalibrated(recal.rig)
+                self.tracker.exclude_cameras(self.tracker.excluded - {change.camera})
+                self.camera_events.append(dict(change.as_dict(), reported_s=known_s,
+                                               action="re-estimated"))
+                log.warning(change.message)
+                if self.recorder is not None:
+                    self.recorder.log_event(change.message, known_s)
+            events = self.health.events[seen:]
+        for event in events:
             self.tracker.exclude_cameras(self.tracker.excluded | {event.camera})
             doc = dict(event.as_dict(), reported_s=known_s, action="sightings dropped")
             self.camera_events.append(doc)

@@ -48,3 +48,36 @@ def test_a_bumped_camera_is_reported_while_the_loop_runs_on_through_ghosts_and_a
     assert np.sqrt(np.mean(err**2)) < 0.05
     assert np.nanmax(np.abs(res.u_deg[:, 2:4])) <= 30.0
     assert _entity_rows(rrd).get("/events", 0) == 1
+
+
+@pytest.mark.slow
+def test_a_bumped_camera_is_re_estimated_while_the_loop_runs_and_the_others_never_change():
+    """3.5 s of FF through the cameras of the true rig, cam2 knocked 0.5 deg at 1 s: the
+    camera monitor reports it, the continuous calibration re-estimates it within 2 s of the
+    bump (the issue's bound) to within 0.05 deg of the 0.5 deg turn, and the tracker uses it
+    again; the measured z of the controlled stations after the update is within 1.2x its RMS
+    error before the bump (measured below); the unmoved cameras' poses are never changed."""
+    sc = Scenario(controller="ff", sensor="vision", calibration="true", settle_s=1.0,
+                  duration_s=3.5, omega_rad_s=6.0, faults=("camera-bumped:cam2@1",))
+    params = PlantParams.from_toml()
+    ident = identification_for(replace(sc, sensor="model"), params)
+    sensor = make_vision_sensor(sc)
+    res = run_with(sc, params, CONTROLLERS["ff"](params, ident, 0), sensor)
+    reported, changed = sensor.camera_events
+    assert reported["camera"] == changed["camera"] == "cam2"
+    assert reported["action"] == "sightings dropped" and changed["action"] == "re-estimated"
+    assert 0.0 < changed["reported_s"] - 1.0 <= 2.0
+    assert abs(changed["rotation_deg"] - 0.5) < 0.05, changed
+    assert "cam2" not in sensor.tracker.excluded
+    before = sensor.calibration
+    after = sensor.recalibration.rig
+    for cam in before:
+        if cam.name != "cam2":
+            np.testing.assert_array_equal(after[cam.name].rvec, cam.rvec)
+            np.testing.assert_array_equal(after[cam.name].tvec_mm, cam.tvec_mm)
+    err = res.frame_z_measured_mm[:, 2:4] - res.frame_z_true_mm[:, 2:4]
+    ok = np.isfinite(err).all(axis=1)
+    pre = ok & (res.frame_t_mid_s > 0.2) & (res.frame_t_mid_s < 1.0)
+    post = ok & (res.frame_t_mid_s > changed["reported_s"] + 0.05)
+    rms_pre, rms_post = (float(np.sqrt(np.mean(err[s] ** 2))) for s in (pre, post))
+    assert post.sum() > 50 and rms_post <= 1.2 * rms_pre, (rms_pre, rms_post)
