@@ -6,6 +6,8 @@
     build         a run's plant and sensor from the campaign's parameters
     task          run_task(campaign, index) -> row: one run as a pure task
     fault_rows    a fault axis's rows: the fault campaign's figures, the degradation assembled
+    wing_axes     a whole-wing campaign (a shape axis): its seeds, scenarios, what it refuses
+    wing_rows     a whole-wing campaign's rows (irtrack-run --whole-wing's runs) and table
     store         the Parquet results file: written as rows complete, read back to resume
     integrity     what a results file proves it holds: row checksums, every row group read
     addresses     the scheduler's and dashboard's addresses checked, the handshake probed

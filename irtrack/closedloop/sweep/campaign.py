@@ -51,6 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
+from irtrack.closedloop.sweep.wing_axes import check_wing, is_wing, wing_scenario, wing_seed
 from irtrack.records.errors import ConfigError
 from irtrack.records.file_safety import load_toml
 
@@ -60,7 +61,7 @@ from irtrack.records.file_safety import load_toml
 BUILTIN_DIR = Path(__file__).with_name("campaigns")
 TOP_KEYS = ("name", "description", "replicates", "first_replicate", "scenario", "axes", "plant",
             "draws", "controllers")
-RUN_AXES = ("controller", "omega_rad_s", "disturbed", "sensor", "fault")
+RUN_AXES = ("controller", "omega_rad_s", "disturbed", "sensor", "fault", "shape")
 PER_RUN = ("controller", "omega_rad_s", "disturbed", "sensor", "seed", "setup_seed")
 MODEL_SENSOR_ONLY = ("delay_ms", "noise_mm")
 # the scalar fields of synthetic_data.plant.PlantParams a campaign may set (rate_hz is fixed)
@@ -103,6 +104,7 @@ class Run:
     draw: int  # -1: no draws
     parameters: tuple  # ((name, value), ...) of PARAMETERS: fixed, axes and the draw
     fault: str | None = None  # the fault spec; None: no fault (the nominal run, or no axis)
+    shape: str | None = None  # a whole-wing campaign's reference (wing_axes); None: module 2
 
 
 def _fail(source: str, message: str) -> ConfigError:
@@ -143,6 +145,11 @@ class Campaign:
         return "fault" in self.doc["axes"]
 
     @property
+    def is_wing(self) -> bool:
+        """True for a whole-wing campaign (a shape axis: wing_axes, wing_rows)."""
+        return is_wing(self.doc)
+
+    @property
     def faults(self) -> list[str]:
         """The fault axis's specs, the nominal run (NO_FAULT) first; [] without the axis."""
         return fault_values(self.doc) if self.has_faults else []
@@ -153,7 +160,8 @@ class Campaign:
         reps = int(self.doc.get("replicates", 1))
         levels = [list(range(n_draws)) or [-1], list(range(reps)), axes.get("sensor", ["model"])]
         levels += [axes[k] for k in self._plant_axes]
-        levels += [list(enumerate(axes["omega_rad_s"])), axes.get("disturbed", [False]),
+        levels += [list(enumerate(axes["omega_rad_s"])), axes.get("shape", [None]),
+                   axes.get("disturbed", [False]),
                    axes["controller"], self.faults or [NO_FAULT]]
         return [(len(v), v) for v in levels]
 
@@ -169,10 +177,12 @@ class Campaign:
         for size, values in reversed(self._levels()):
             rest, i = divmod(rest, size)
             picks.append(values[i])
-        draw, rep, sensor, *plant_values, (wi, omega), disturbed, label, fault = reversed(picks)
+        draw, rep, sensor, *plant_values, (wi, omega), shape, disturbed, label, fault = reversed(
+            picks)
         r = int(self.doc.get("first_replicate", 0)) + rep
         d = max(draw, 0)
-        seed = 1_000_000 * d + 1000 * r + 10 * wi + int(disturbed)
+        seed = 1_000_000 * d + (wing_seed(r, wi, shape, disturbed) if shape else
+                                1000 * r + 10 * wi + int(disturbed))
         params = dict(self.doc.get("plant", {}))
         params.update(zip(self._plant_axes, plant_values, strict=True))
         if draw >= 0:
@@ -184,20 +194,24 @@ class Campaign:
                              + [f"{k}={v:.12g}" for k, v in zip(self._plant_axes, plant_values,
                                                                 strict=True)])
         cell = " ".join(x for x in (f"rep={r}", f"sensor={sensor}", plant_key,
-                                    f"omega={omega:.12g}", f"disturbed={int(disturbed)}") if x)
+                                    f"omega={omega:.12g}", shape and f"shape={shape}",
+                                    f"disturbed={int(disturbed)}") if x)
         key = f"{cell} controller={label}" + (f" fault={fault}" if self.has_faults else "")
         return Run(index=index, key=key, cell=cell,
                    plant=plant_key or "nominal", controller=label, factory=factory,
                    options=options, omega_rad_s=float(omega), disturbed=bool(disturbed),
                    sensor=sensor, seed=seed, setup_seed=1000 * d + r, replicate=r, draw=draw,
                    parameters=tuple(sorted((k, float(v)) for k, v in params.items())),
-                   fault=None if fault == NO_FAULT else fault)
+                   fault=None if fault == NO_FAULT else fault, shape=shape)
 
     def scenario(self, run: Run):
         """The Scenario of a run: the campaign's [scenario] with the run's own settings (not
         its fault: fault_campaign.run_fault adds it, as it does for irtrack-run --faults)."""
         from irtrack.closedloop.experiments.scenario import Scenario
 
+        if run.shape:
+            return wing_scenario(self.doc.get("scenario", {}), run.shape, run.omega_rad_s,
+                                 run.disturbed, run.sensor, run.seed, run.setup_seed)
         return Scenario(**self.doc.get("scenario", {}), controller=run.factory,
                         omega_rad_s=run.omega_rad_s, disturbed=run.disturbed, sensor=run.sensor,
                         seed=run.seed, setup_seed=run.setup_seed)
@@ -310,13 +324,15 @@ def _validate(doc: dict, src: str) -> None:
     for key in ("scenario", "axes", "plant", "draws", "controllers"):
         if not isinstance(doc.get(key, {}), dict):
             raise _fail(src, f"[{key}] must be a table, found {doc[key]!r}")
-    _validate_controllers(doc.get("controllers", {}), src)
     axes = doc.get("axes", {})
     for key in ("controller", "omega_rad_s"):
         if key not in axes:
             raise _fail(src, f"[axes] needs {key} = [...]")
+    if is_wing(doc):
+        check_wing(doc, lambda message: _fail(src, message), MODEL_SENSOR_ONLY)
+    _validate_controllers(doc.get("controllers", {}), src)
     for key, values in axes.items():
-        if key != "fault":
+        if key not in ("fault", "shape"):
             _validate_axis(key, values, doc, src)
     seen = {}
     for table in ("axes", "plant", "draws"):
@@ -336,7 +352,8 @@ def _validate(doc: dict, src: str) -> None:
     if any(s != "model" for s in sensors) and any(k in seen for k in MODEL_SENSOR_ONLY):
         raise _fail(src, f"{' and '.join(k for k in MODEL_SENSOR_ONLY if k in seen)} apply to the "
                     "model sensor only; drop them or use sensor = [\"model\"]")
-    _validate_scenario(doc, src)
+    if not is_wing(doc):
+        _validate_scenario(doc, src)
     _validate_parameter_values(doc, src)
     if "fault" in axes:
         _validate_fault_axis(doc, src)
@@ -385,12 +402,14 @@ def _validate_axis(key: str, values, doc: dict, src: str) -> None:
         raise _fail(src, f"[axes] {key} must be a non-empty list, found {values!r}")
     if len(set(map(repr, values))) != len(values):
         raise _fail(src, f"[axes] {key} lists a value twice: {values!r}")
-    if key == "controller":
+    if key == "controller" and not is_wing(doc):
         known = set(CONTROLLERS) | set(doc.get("controllers", {}))
         for v in values:
             if v not in known:
                 raise _fail(src, f"[axes] controller '{v}' is neither a controller "
                             f"({', '.join(sorted(CONTROLLERS))}) nor a [controllers.NAME] variant")
+    elif key == "controller":
+        pass  # a whole-wing campaign's: wing_axes.check_wing
     elif key == "sensor":
         for v in values:
             if v not in SENSORS or v == "natnet":

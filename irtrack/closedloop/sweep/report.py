@@ -12,8 +12,9 @@ Written beside the results file (``<stem>.report.md``, ``<stem>.report.json``) w
 of each plant's improvement against backlash width and servo bandwidth when those vary
 (``<stem>.improvement_vs_backlash.png``, ``<stem>.improvement_vs_servo_hz.png``), the
 idealisations of the simulation stated in both. A campaign with a fault axis has its own
-tables and plot (fault_report). ``verify`` re-runs a seeded sample of rows through
-task.run_task and compares every figure with the file's.
+tables and plot (fault_report), a whole-wing campaign the whole-wing table (wing_rows).
+``verify`` re-runs a seeded sample of rows through task.run_task and compares every figure
+with the file's.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from irtrack.closedloop.results.over_seeds import mean_ci95
-from irtrack.closedloop.sweep import fault_report
+from irtrack.closedloop.sweep import fault_report, wing_rows
 from irtrack.closedloop.sweep.campaign import Campaign
 from irtrack.closedloop.sweep.store import read_results
 from irtrack.closedloop.sweep.task import figures_of, run_task
@@ -224,12 +225,13 @@ def write_report(path: str | Path, verify: int = 3) -> tuple[list[Path], str, di
         raise ConfigError(f"{path} holds no irtrack-sweep rows; give the --out of a sweep")
     rows = table.to_pylist()
     campaign = Campaign.from_doc(doc, str(path))
-    faults = campaign.has_faults
-    summary = fault_report.summarise(rows) if faults else summarise(rows)
+    faults, wing = campaign.has_faults, campaign.is_wing
+    kind = fault_report if faults else wing_rows if wing else None
+    summary = kind.summarise(rows) if kind else summarise(rows)
     verified = verify_rows(campaign, rows, verify) if verify else None
     if verified is not None:
         summary["verification"] = verified
-    text = (fault_report.render_text if faults else render_text)(summary, campaign.name)
+    text = (kind.render_text if kind else render_text)(summary, campaign.name)
     stem = path.with_suffix("")
     written = []
     md = Path(f"{stem}.report.md")
@@ -247,6 +249,8 @@ def write_report(path: str | Path, verify: int = 3) -> tuple[list[Path], str, di
         png = Path(f"{stem}.{fault_report.PLOT_NAME}.png")
         if fault_report.plot_degradation(summary, rows, png):
             written.append(png)
+        return written, text, verified
+    if wing:
         return written, text, verified
     for column, label, name in PLOTS:
         png = Path(f"{stem}.{name}.png")

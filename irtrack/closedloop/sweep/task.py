@@ -6,7 +6,8 @@ sensor, seeds, plant and sensor parameters) and its figures over the steady wind
 (cases.figures: RMS, W_b, L_b mean and per channel in mm; measurement age in s; held
 samples; share of saturated commands; the identified static gain and backlash; the online
 model's final |G11|): ``columns(campaign)``. A campaign with a fault axis runs
-fault_campaign.run_fault instead and has that campaign's figures (fault_rows). Nothing in a
+fault_campaign.run_fault instead and has that campaign's figures (fault_rows); a whole-wing
+campaign (a shape axis) runs the whole wing (wing_rows). Nothing in a
 row depends on where or when it ran: the same (campaign, index) gives the same row on any
 worker, retried or duplicated (floats bit for bit, on workers with single-threaded BLAS,
 which Dask's nannies set up).
@@ -28,7 +29,7 @@ from irtrack.closedloop.experiments.cases import figures, identification_for, ru
 from irtrack.closedloop.experiments.factories import CONTROLLERS, SENSORS
 from irtrack.closedloop.experiments.identification import Identification, identify
 from irtrack.closedloop.sim.loop import CONTROLLED
-from irtrack.closedloop.sweep import fault_rows
+from irtrack.closedloop.sweep import fault_rows, wing_rows
 from irtrack.closedloop.sweep.build import SensorSettings, plant_and_sensor, plant_columns
 from irtrack.closedloop.sweep.campaign import NO_FAULT, Campaign, Run
 from synthetic_data.plant import PlantParams
@@ -52,15 +53,20 @@ METRICS = [(n, "float") for n in (
 COLUMNS = IDENTITY + PLANT + METRICS
 FIGURES = [n for n, _ in METRICS]
 FAULT_COLUMNS = IDENTITY + fault_rows.IDENTITY + PLANT + fault_rows.METRICS
+WING_COLUMNS = IDENTITY + wing_rows.SHAPE + PLANT + wing_rows.METRICS
 
 
 def columns(campaign: Campaign) -> list[tuple[str, str]]:
     """(name, kind) of the row of a run of this campaign, in order."""
+    if campaign.is_wing:
+        return WING_COLUMNS
     return FAULT_COLUMNS if campaign.has_faults else COLUMNS
 
 
 def figures_of(campaign: Campaign) -> list[str]:
     """The columns a run measures (compared when a row is run again)."""
+    if campaign.is_wing:
+        return [n for n, _ in wing_rows.METRICS]
     return [n for n, _ in (fault_rows.METRICS if campaign.has_faults else METRICS)]
 
 
@@ -85,6 +91,10 @@ def run_task(campaign: Campaign, index: int) -> dict:
     scenario = campaign.scenario(run)
     if campaign.has_faults:
         return _fault_row(campaign, run, params, scenario)
+    if campaign.is_wing:
+        row = wing_rows.wing_row(run, scenario, params, _identity(campaign, run),
+                                 plant_columns(params, None))
+        return {name: _typed(row[name], kind) for name, kind in WING_COLUMNS}
     ident = identification(run, params, settings, scenario)
     ctrl = CONTROLLERS[run.factory](params, ident, scenario.seed, **dict(run.options))
     sensor = (settings.sensor(scenario.seed) if run.sensor == "model"
