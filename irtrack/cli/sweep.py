@@ -35,10 +35,11 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description=(
         "Run a campaign of closed-loop runs (controllers x omega x disturbance x seeds x plant "
-        "parameters x faults) as pure tasks on Dask's distributed scheduler and write one "
-        "Parquet row per run as runs complete; the same --out resumes. CAMPAIGN is a built-in "
-        "name (smoke, paper, robustness, multirate, faults; see --list) or a campaign TOML "
-        "file (layout: irtrack/closedloop/sweep/campaign.py)."))
+        "parameters x faults, or x spanwise shapes for the whole wing) as pure tasks on Dask's "
+        "distributed scheduler and write one Parquet row per run as runs complete; the same "
+        "--out resumes. CAMPAIGN is a built-in name (smoke, paper, robustness, multirate, "
+        "faults, whole_wing; see --list) or a campaign TOML file (layout: "
+        "irtrack/closedloop/sweep/campaign.py)."))
     p.add_argument("campaign", nargs="?", metavar="CAMPAIGN", help="built-in name or TOML file")
     p.add_argument("--out", type=Path, metavar="RESULTS.parquet",
                    help="the results file (created, or resumed when it exists)")
