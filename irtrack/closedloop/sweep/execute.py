@@ -172,7 +172,7 @@ def run_sweep(
             with signals_deferred():  # the last rows are written whole
                 store.flush(force=True)
             summary.n_kept = store.n_written
-            summary.wall_s = time.perf_counter() - t0
+            summary.wall_s = time.perf_counter() - t0 if todo else 0.0  # 0: no cluster
     return summary
 
 

@@ -11,6 +11,7 @@ import pytest
 
 from irtrack.closedloop.sweep.campaign import Campaign
 from irtrack.closedloop.sweep.execute import run_sweep
+from irtrack.closedloop.sweep.integrity import CHECKSUM
 from irtrack.closedloop.sweep.report import write_report
 from irtrack.closedloop.sweep.task import run_task
 
@@ -47,7 +48,8 @@ def reference(campaign):
 
 
 def _rows(path):
-    return pq.read_table(path).to_pylist()
+    """The rows of a results file without their checksums (which run_task's rows lack)."""
+    return [{k: v for k, v in r.items() if k != CHECKSUM} for r in pq.read_table(path).to_pylist()]
 
 
 def _same(a: dict, b: dict) -> bool:
