@@ -229,17 +229,123 @@ def _view_errors(extrinsics, focal_px, obs, j, used, X, err):
     return worst
 
 
+CONSISTENT_VIEWS = 3  # views the consistency test keeps at least
+SUBSET_SEARCH_VIEWS = 8  # up to this many views, the largest consistent subset is searched
+
+
+@njit(cache=True, error_model="numpy")
+def _worst_score(extrinsics, focal_px, obs, j, used, X, iterations, consistency_px, w2, M, b,
+                 Xo):
+    """(score, view) of the used view of point j the others contradict most: its error
+    against the point the other used views give (reweighted DLT from X) over its
+    consistency_px [px]; (0, -1) when none is tested."""
+    worst, arg = 0.0, -1
+    for c in range(obs.shape[0]):
+        if not used[c] or not consistency_px[c] > 0:
+            continue
+        used[c] = False
+        Xo[0], Xo[1], Xo[2] = X[0], X[1], X[2]
+        _reweighted(extrinsics, focal_px, obs, j, used, Xo, iterations, w2, M, b)
+        used[c] = True
+        x, y, z = normalised_in_camera(extrinsics, c, Xo[0], Xo[1], Xo[2])
+        if not z > 0:
+            continue
+        dx, dy = x - obs[c, j, 0], y - obs[c, j, 1]
+        score = math.sqrt(dx * dx + dy * dy) * focal_px[c] / consistency_px[c]
+        if score > worst:
+            worst, arg = score, c
+    return worst, arg
+
+
+@njit(cache=True, error_model="numpy")
+def consistent_views(extrinsics, focal_px, obs, j, used, X, iterations, consistency_px, nv,
+                     w2, M, b, Xo, e):
+    """Drop the views of point j that the others contradict; the views left (int).
+
+    A used view's score is its error against the point triangulated from the other used
+    views alone (reweighted DLT from X) over its consistency_px [px]; a set of views is
+    consistent when no score is > 1. A view biased by d px (an LED partly hidden, a glint
+    merged in) shows an error of about d, while in the all-view solution the others absorb
+    part of it. When the views of point j are not consistent: with at most
+    SUBSET_SEARCH_VIEWS of them, the largest consistent subset of >= CONSISTENT_VIEWS views
+    (the smallest RMS error among equals) is kept, so two bad views of five are both found;
+    else, or when no subset is consistent, the worst view is dropped while the set is not
+    consistent and more than CONSISTENT_VIEWS remain. used and X (the solution) updated.
+    Scratch: w2 (n_cams,), M (3, 3), b (3,), Xo (3,), e (n_cams,)."""
+    n_cams = obs.shape[0]
+    if nv <= CONSISTENT_VIEWS:
+        return nv
+    worst, drop = _worst_score(extrinsics, focal_px, obs, j, used, X, iterations,
+                               consistency_px, w2, M, b, Xo)
+    if worst <= 1.0:
+        return nv
+    if nv <= SUBSET_SEARCH_VIEWS:
+        views = np.empty(nv, np.int64)
+        k = 0
+        for c in range(n_cams):
+            if used[c]:
+                views[k] = c
+                k += 1
+        sub = np.zeros(n_cams, np.bool_)
+        Xs = np.empty(3)
+        for size in range(nv - 1, CONSISTENT_VIEWS - 1, -1):
+            best, best_rms = -1, np.inf
+            for mask in range(1 << nv):
+                count = 0
+                for i in range(nv):
+                    count += (mask >> i) & 1
+                if count != size:
+                    continue
+                for c in range(n_cams):
+                    sub[c] = False
+                for i in range(nv):
+                    if (mask >> i) & 1:
+                        sub[views[i]] = True
+                Xs[0], Xs[1], Xs[2] = X[0], X[1], X[2]
+                _reweighted(extrinsics, focal_px, obs, j, sub, Xs, iterations, w2, M, b)
+                score, _ = _worst_score(extrinsics, focal_px, obs, j, sub, Xs, iterations,
+                                        consistency_px, w2, M, b, Xo)
+                if score > 1.0:
+                    continue
+                _view_errors(extrinsics, focal_px, obs, j, sub, Xs, e)
+                ss = 0.0
+                for c in range(n_cams):
+                    if sub[c]:
+                        ss += e[c] * e[c]
+                if ss < best_rms:
+                    best, best_rms = mask, ss
+            if best >= 0:
+                for i in range(nv):
+                    used[views[i]] = (best >> i) & 1 == 1
+                _reweighted(extrinsics, focal_px, obs, j, used, X, iterations, w2, M, b)
+                return size
+    while nv > CONSISTENT_VIEWS and worst > 1.0:
+        used[drop] = False
+        nv -= 1
+        _reweighted(extrinsics, focal_px, obs, j, used, X, iterations, w2, M, b)
+        worst, drop = _worst_score(extrinsics, focal_px, obs, j, used, X, iterations,
+                                   consistency_px, w2, M, b, Xo)
+    return nv
+
+
 @njit(cache=True, error_model="numpy")
 def triangulate_start(extrinsics, focal_px, obs, start_world_mm, iterations,
-                      max_view_error_px, min_views, points, rms, n_views, used, err):
+                      max_view_error_px, min_views, points, rms, n_views, used, err,
+                      consistency_px):
     """triangulation.triangulate(method="reweighted", start_world_mm=start) per point:
     the reweighted DLT from the start (NaN rows: from the plain DLT) over every view that
     sees it (obs (n_cams, m, 2) normalised, NaN = unseen), then while its worst view is off
     by more than max_view_error_px [px] and more than min_views remain, that view dropped
     and the point solved again from the plain DLT. Outputs: points (m, 3) [mm], rms (m,)
     [px], n_views (m,) int64, used (n_cams, m) bool, err (n_cams, m) [px] (NaN unseen); a
-    point with fewer than min_views agreeing views is NaN, its n_views the views it had."""
+    point with fewer than min_views agreeing views is NaN, its n_views the views it had.
+    Then the view-consistency test (`consistent_views`) with consistency_px (n_cams,) [px]
+    (all 0: off)."""
     n_cams = obs.shape[0]
+    test = False
+    for c in range(n_cams):
+        test = test or consistency_px[c] > 0
+    Xo = np.empty(3)
     M = np.empty((3, 3))
     b = np.empty(3)
     w2 = np.empty(n_cams)
@@ -271,6 +377,10 @@ def triangulate_start(extrinsics, focal_px, obs, start_world_mm, iterations,
             nv -= 1
             X[0] = np.nan
             _reweighted(extrinsics, focal_px, obs, j, u, X, iterations, w2, M, b)
+            worst = _view_errors(extrinsics, focal_px, obs, j, u, X, e)
+        if test and nv > CONSISTENT_VIEWS and worst <= max_view_error_px:
+            nv = consistent_views(extrinsics, focal_px, obs, j, u, X, iterations,
+                                  consistency_px, nv, w2, M, b, Xo, e)
             worst = _view_errors(extrinsics, focal_px, obs, j, u, X, e)
         failed = nv < min_views or not (worst <= max_view_error_px)
         s = 0.0
@@ -309,7 +419,7 @@ def gather_claims(obs, nearest, ok, normalised, taken):
 @njit(cache=True, error_model="numpy")
 def track_markers(extrinsics, focal_px, normalised, matched, expected_world_mm, gate_mm,
                   iterations, max_view_error_px, points, reproj, n_views, flags, used, err,
-                  accepted):
+                  accepted, consistency_px):
     """The tracker's per-set measurement of m markers from their claimed observations
     (normalised (n_cams, m, 2), NaN = none; matched (n_cams, m) bool): triangulate_start
     from the expectations (m, 3) [mm], accepted (m,) <- within gate_mm (m,) [mm] of the
@@ -321,7 +431,7 @@ def track_markers(extrinsics, focal_px, normalised, matched, expected_world_mm, 
     X = np.empty((m, 3))
     rms = np.empty(m)
     triangulate_start(extrinsics, focal_px, normalised, expected_world_mm, iterations,
-                      max_view_error_px, 2, X, rms, n_views, used, err)
+                      max_view_error_px, 2, X, rms, n_views, used, err, consistency_px)
     for j in range(m):
         d0 = X[j, 0] - expected_world_mm[j, 0]
         d1 = X[j, 1] - expected_world_mm[j, 1]

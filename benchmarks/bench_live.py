@@ -1,0 +1,161 @@
+"""The live camera path: cost per frame set against the same frames offline, latency from
+exposure to wing shape, the frame-set rate sustained with 0 drops, cores used.
+
+    .venv/bin/python benchmarks/bench_live.py [--dataset DIR] [--seconds 4] [--json FILE]
+
+Five fake cameras (irtrack.cameras.fake: realtime, PTP clocks, hardware-trigger timing at
+250 Hz, 1 ms link latency) play a 2048 x 2048 dataset (rendered by irtrack-synth into
+--dataset when it is missing; 20 frames, played forth and back) through LiveRig (a grab
+thread and a bounded drop-oldest queue per camera, frame sets by trigger count) into the
+tracker (Tracker.process on whole grey frames), in this one process. Figures:
+- cost: CPU time of this process per frame set [ms], live (grab threads, queues, grouping,
+  tracking) and offline (Tracker.process over the same frames held in memory), and their
+  ratio (goal <= 1.2); CPU time, so that waiting for the next frame is not counted;
+- latency: exposure (the set's trigger time on the host clock) -> wing shape returned
+  [ms], P50 / P99 (goal P99 <= 2 x P50);
+- sustained: sets per second tracked over --seconds at 250 Hz, the views missing from
+  sets (drops) and the frames the queues dropped; then at half the rate, and half again,
+  until a rate gives 0 drops;
+- cores: CPUs this process may use, and its CPU time / wall time during the live run.
+Normal priority, no root. Timings are of this machine under its load at the time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from irtrack.cameras.live import LiveRig
+from irtrack.cameras.rig_file import RigFile
+from irtrack.files import check_output, write_json
+from irtrack.framesource import FrameSource
+from irtrack.markers import MarkerLayout
+from irtrack.pipeline import Tracker
+from irtrack.rig import Rig
+
+RATES_HZ = (250.0, 125.0, 62.5, 31.25)
+
+
+def dataset(path: Path) -> Path:
+    if not (path / "dataset.toml").is_file():
+        subprocess.run([sys.executable, "-m", "synthetic_data.cli", "--out", str(path),
+                        "--frames", "20", "--seed", "5", "--quiet"], check=True)
+    return path
+
+
+def rig_file(data: Path, rate_hz: float, path: Path) -> RigFile:
+    text = f"[rig]\nframe_rate_hz = {rate_hz}\nqueue = 4\nmax_wait_s = 0.02\n"
+    for cam in FrameSource(data).cameras:
+        text += (f'[cameras.{cam}]\nbackend = "fake"\npath = "{data / cam}"\n'
+                 f'trigger = "line1"\nptp = true\n[cameras.{cam}.extra]\nrealtime = true\n'
+                 f"seed = {len(text)}\n")
+    path.write_text(text)
+    return RigFile.load(path)
+
+
+def offline(data: Path, tracker: Tracker, n: int) -> float:
+    """CPU time [s] per Tracker.process over n sets of the frames played forth and back."""
+    source = FrameSource(data)
+    images = [source.read_set(f) for f in source.frames]
+    order = list(range(len(images))) + list(range(len(images) - 2, 0, -1))
+    cpu = time.process_time()
+    for k in range(n):
+        tracker.process(images[order[k % len(order)]], k / 250.0)
+    return (time.process_time() - cpu) / n
+
+
+def live(data: Path, rig: RigFile, tracker: Tracker, seconds: float) -> dict:
+    """Frame sets of the fakes through LiveRig into the tracker for `seconds`."""
+    with LiveRig(rig) as lr:
+        for cam in lr.cameras.values():  # frames decoded before the clock starts
+            for k in range(2 * len(cam._frames)):
+                cam.read(k)
+        latency = []
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        t_end = wall0 + seconds
+        for fs in lr.frame_sets():
+            tracker.process(fs.images, fs.key / rig.frame_rate_hz)
+            done = time.time()
+            exposure = min(g.camera_time_ns for g in fs.grabs.values()) * 1e-9
+            latency.append(done - exposure)
+            if time.perf_counter() > t_end:
+                break
+        wall = time.perf_counter() - wall0
+        cpu = time.process_time() - cpu0
+        rep = lr.report()
+    return {"rate_hz": rig.frame_rate_hz, "sets": len(latency),
+            "sets_per_s": len(latency) / wall,
+            "drops": sum(r["drops"] for r in rep.values()),
+            "queue_drops": sum(r["queue_drops"] for r in rep.values()),
+            "cpu_ms_per_set": 1e3 * cpu / max(len(latency), 1),
+            "latency": np.array(latency), "cpu_per_wall": cpu / wall}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--dataset", type=Path, default=Path("out/bench_live_dataset"),
+                   help="2048 x 2048 dataset folder (rendered when missing)")
+    p.add_argument("--seconds", type=float, default=4.0, help="live run per rate [s]")
+    p.add_argument("--json", type=Path, help="write the figures as JSON")
+    args = p.parse_args()
+    if args.json:
+        check_output(args.json, "--json")
+    data = dataset(args.dataset)
+    cal = Rig.load(data / "calibration.toml")
+    layout = MarkerLayout.load(data / "scene.toml")
+    tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench_live_{os.getpid()}.toml"
+    warm = Tracker(cal, layout)
+    offline(data, warm, 40)  # compiled kernels warmed
+    off = offline(data, Tracker(cal, layout), 200)
+    runs = []
+    try:
+        for rate in RATES_HZ:
+            runs.append(live(data, rig_file(data, rate, tmp), Tracker(cal, layout),
+                             args.seconds))
+            if runs[-1]["drops"] == 0:
+                break
+    finally:
+        tmp.unlink(missing_ok=True)
+    first = runs[0]
+    best = next((r for r in runs if r["drops"] == 0), runs[-1])
+    lat = best["latency"][5:] * 1e3
+    doc = {
+        "offline_cpu_ms_per_set": off * 1e3,
+        "live_cpu_ms_per_set": best["cpu_ms_per_set"],
+        "live_over_offline": best["cpu_ms_per_set"] / (off * 1e3),
+        "latency_rate_hz": best["rate_hz"],
+        "latency_p50_ms": float(np.percentile(lat, 50)),
+        "latency_p99_ms": float(np.percentile(lat, 99)),
+        "runs": [{k: v for k, v in r.items() if k != "latency"} for r in runs],
+        "sustained_sets_per_s_0_drops": next((r["sets_per_s"] for r in runs
+                                              if r["drops"] == 0), None),
+        "cores_available": len(os.sched_getaffinity(0)),
+        "cpu_per_wall_at_250_hz": first["cpu_per_wall"],
+        "load_average": os.getloadavg()[0],
+        "frame_px": [2048, 2048], "cameras": len(cal.names),
+    }
+    print(f"CPU per frame set: offline {doc['offline_cpu_ms_per_set']:.2f} ms, live (at"
+          f" {best['rate_hz']:g} Hz) {doc['live_cpu_ms_per_set']:.2f} ms:"
+          f" {doc['live_over_offline']:.2f} x (goal <= 1.2)")
+    print(f"exposure -> wing shape at {best['rate_hz']:g} Hz: P50 {doc['latency_p50_ms']:.2f}"
+          f" ms, P99 {doc['latency_p99_ms']:.2f} ms (P99 / P50"
+          f" {doc['latency_p99_ms'] / doc['latency_p50_ms']:.2f}, goal <= 2)")
+    for r in doc["runs"]:
+        print(f"at {r['rate_hz']:g} Hz: {r['sets']} sets, {r['sets_per_s']:.1f} sets/s,"
+              f" {r['drops']} views missing, {r['queue_drops']} frames dropped by the queues,"
+              f" CPU / wall {r['cpu_per_wall']:.2f}")
+    print(f"sustained with 0 drops: {doc['sustained_sets_per_s_0_drops']} sets/s; cores"
+          f" available {doc['cores_available']}, load average {doc['load_average']:.1f}")
+    if args.json:
+        write_json(args.json, doc, "--json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
