@@ -8,7 +8,7 @@ irtrack-run). Printed and written as JSON (--json): mean and 95 % interval over 
 - the isolated-blob centroid error (px RMS; blobs >= 15 px from any other and off the
   border), recall and false detections per image;
 - the 3-D marker error and the z1..z12 error (mm RMS), labeled and correctly labeled shares
-  (irtrack-track's JSON `truth`, irtrack.truth.truth_error).
+  (irtrack-track's JSON `truth`, irtrack.io.truth.truth_error).
 
     python benchmarks/accuracy.py --seeds 3 --json runs/figures/accuracy.json
 """
@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from irtrack.cli.track import main as track_main
-from irtrack.closedloop.over_seeds import mean_ci95
-from irtrack.files import write_json
+from irtrack.closedloop.results.over_seeds import mean_ci95
+from irtrack.io.files import write_json
 from synthetic_data.cli import main as synth_main
 
 ISOLATED_PX = 15.0  # a blob this far from every other blob is isolated
@@ -89,7 +89,7 @@ def one_seed(seed: int, frames: int, folder: Path, own: Path | None) -> dict:
                            "--detections-out", str(det), "--quiet"])
         if code:
             raise SystemExit(f"irtrack-track failed on seed {seed} ({name})")
-        out[name] = json.loads(summary.read_text())["truth"]  # irtrack.truth.truth_error
+        out[name] = json.loads(summary.read_text())["truth"]  # irtrack.io.truth.truth_error
         out["detection"] = detection_figures(data, det)
     return out
 

@@ -33,11 +33,12 @@ import numpy as np
 
 from irtrack.cameras.live import LiveRig
 from irtrack.cameras.rig_file import RigFile
-from irtrack.files import check_output, write_json
-from irtrack.framesource import FrameSource
-from irtrack.markers import MarkerLayout
-from irtrack.pipeline import Tracker
-from irtrack.rig import Rig
+from irtrack.io.files import write_json
+from irtrack.io.framesource import FrameSource
+from irtrack.pipeline.tracker import Tracker
+from irtrack.records.file_safety import check_output
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 
 RATES_HZ = (250.0, 125.0, 62.5, 31.25)
 

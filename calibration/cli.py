@@ -16,17 +16,16 @@ import sys
 import time
 from pathlib import Path
 
-from irtrack.errors import IrtrackError, one_line
-from irtrack.files import (
+from irtrack.io.files import (
     Outputs,
-    backup_path,
-    check_output,
     interrupt_status,
     interrupt_word,
     json_writer,
     loading,
     sigterm_as_interrupt,
 )
+from irtrack.records.errors import IrtrackError, one_line
+from irtrack.records.file_safety import backup_path, check_output
 
 with loading("irtrack-calibrate"):  # seconds of imports: Ctrl-C meanwhile is one line too
     import numpy as np
@@ -45,8 +44,8 @@ with loading("irtrack-calibrate"):  # seconds of imports: Ctrl-C meanwhile is on
         triad_transform,
         triangulate_markers,
     )
-    from irtrack.detections import FLAG_EDGE, FLAG_MERGED
-    from irtrack.rig import Rig
+    from irtrack.records.detections import FLAG_EDGE, FLAG_MERGED
+    from irtrack.records.rig import Rig
 
 PROG = "irtrack-calibrate"
 SCALE_TOLERANCE = 0.02  # wand scale against another scale of the rig
@@ -191,7 +190,7 @@ def _image_size(text: str | None) -> tuple[int, int] | None:
 
 
 def _sightings_from_frames(folder: str, offsets) -> tuple[Sightings, tuple[int, int]]:
-    from irtrack.framesource import FrameSource, detect_folder
+    from irtrack.io.framesource import FrameSource, detect_folder
 
     source = FrameSource(folder)
     blobs: dict[int, dict[str, np.ndarray]] = {}
@@ -213,7 +212,7 @@ def _sightings_from_live(args, offsets) -> tuple[Sightings, tuple[int, int]]:
     """The live rig's wand sightings (coverage feedback on stderr); its detections saved as
     <output>.sightings.csv (a --detections input)."""
     from calibration.live_rig import sightings_from_rig
-    from irtrack.framesource import write_detections_csv
+    from irtrack.io.framesource import write_detections_csv
 
     sightings, size, kept, coverage = sightings_from_rig(
         args.rig, offsets, args.max_frames or 3000, quiet=args.quiet)
@@ -276,7 +275,7 @@ def _world_transform(args, state, offsets) -> WorldTransform | None:
         if not (args.scene and args.triad):
             raise _Usage("the wing-box world frame needs both --scene scene.toml and"
                          " --triad CSV")
-        from irtrack.markers import MarkerLayout
+        from irtrack.records.markers import MarkerLayout
 
         layout = MarkerLayout.load(args.scene)
         triad = _reorder(read_sightings_csv(args.triad), state.names, args.triad)

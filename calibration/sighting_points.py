@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from calibration.model import RigState, project
-from irtrack.camera import undistort_normalised
-from irtrack.triangulation import dlt_svd
+from irtrack.records.camera import undistort_normalised
+from irtrack.triangulate.triangulation import dlt_svd
 
 
 def normalised_rays(state: RigState, uv_px: np.ndarray) -> np.ndarray:

@@ -38,7 +38,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 ARTEFACTS = ("occluders", "reflections", "glints", "saturation", "gradient", "vignetting",
              "hot_pixels", "lamp")

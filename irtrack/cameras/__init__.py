@@ -10,4 +10,7 @@
     live       the opened rig: per-camera grab threads, bounded queues, frame sets
     record     a rig recorded to a dataset folder plus its timing CSV
     nodes      2-D detections sent by camera nodes over UDP, and their receiver
+    check      irtrack-cameras check: per-camera frames, blobs, drops, thumbnails
+    emulate    a rig file of pylon emulated cameras that play a dataset's frames
+    coverage   a live wand session's sightings per image region, what needs more
 """

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 PIXEL_FORMATS = ("Mono8", "Mono10", "Mono12", "Mono16")  # 10..16 bit delivered as uint16
 TRIGGERS = ("free", "software", "line1", "line2", "line3", "line4", "action")

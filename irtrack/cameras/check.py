@@ -16,8 +16,8 @@ import numpy as np
 
 from irtrack.cameras.live import LiveRig
 from irtrack.cameras.rig_file import RigFile
-from irtrack.errors import FrameError
-from irtrack.files import atomic_write, check_folder
+from irtrack.records.errors import FrameError
+from irtrack.records.file_safety import atomic_write, check_folder
 
 BITS = {"Mono8": 8, "Mono10": 10, "Mono12": 12, "Mono16": 16}
 THUMB_WIDTH_PX = 320
@@ -79,7 +79,7 @@ def _write_thumbnail(path: Path, image: np.ndarray) -> None:
 
 
 def _write_rrd(path: Path, images: dict[str, np.ndarray]) -> None:
-    from irtrack.recording import Recorder
+    from irtrack.io.recording import Recorder
 
     recorder = Recorder(path)
     try:

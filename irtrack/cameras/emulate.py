@@ -15,8 +15,8 @@ from pathlib import Path
 
 from irtrack.cameras.backend import BackendMissing, CameraSettings
 from irtrack.cameras.rig_file import CameraEntry, RigFile
-from irtrack.errors import ConfigError, FrameError
-from irtrack.framesource import FrameSource
+from irtrack.io.framesource import FrameSource
+from irtrack.records.errors import ConfigError, FrameError
 
 EMULATED_PREFIX = "0815-"
 EMULATOR_WAIT_S = 30.0  # the emulator decodes each PNG on the host: seconds per set on 2 cores
@@ -25,7 +25,7 @@ EMULATOR_WAIT_S = 30.0  # the emulator decodes each PNG on the host: seconds per
 def emulated_rig(dataset: Path, rig_path: Path) -> RigFile:
     """The RigFile (not yet saved) whose emulated cameras play `dataset`."""
     from irtrack.cameras.pylon import devices
-    from irtrack.cli.track import dataset_fps
+    from irtrack.io.framesource import dataset_fps
 
     source = FrameSource(dataset)
     try:

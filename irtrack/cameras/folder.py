@@ -13,8 +13,8 @@ import time
 from pathlib import Path
 
 from irtrack.cameras.backend import Camera, CameraSettings, DeviceInfo, Grab, now_s
-from irtrack.errors import ConfigError, FrameError
-from irtrack.framesource import FrameSource
+from irtrack.io.framesource import FrameSource
+from irtrack.records.errors import ConfigError, FrameError
 
 
 def devices() -> list[DeviceInfo]:

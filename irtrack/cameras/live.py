@@ -24,7 +24,7 @@ from pathlib import Path
 from irtrack.cameras.backend import Camera, CameraSettings, Grab, camera_class, now_s
 from irtrack.cameras.rig_file import RigFile
 from irtrack.cameras.sync import FrameSet, Grouper
-from irtrack.errors import FrameError
+from irtrack.records.errors import FrameError
 
 
 class Mailbox:

@@ -22,8 +22,8 @@ import numpy as np
 
 from irtrack.cameras.backend import Grab
 from irtrack.cameras.sync import Grouper
-from irtrack.detections import Detections
-from irtrack.errors import ConfigError, FrameError
+from irtrack.records.detections import Detections
+from irtrack.records.errors import ConfigError, FrameError
 
 MAGIC = b"IRND"
 VERSION = 1

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from irtrack.cameras.backend import Camera, CameraSettings, DeviceInfo, Grab, now_s
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 MAX_INDEX = 8  # UVC indices probed by `devices`
 

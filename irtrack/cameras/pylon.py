@@ -12,7 +12,7 @@ Node names follow SFNC (ExposureTime, Gain, AcquisitionFrameRate) with the older
 from __future__ import annotations
 
 from irtrack.cameras.backend import BackendMissing, Camera, CameraSettings, DeviceInfo, Grab, now_s
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 _LINES = {"line1": "Line1", "line2": "Line2", "line3": "Line3", "line4": "Line4"}
 ACTION_KEYS = (0x4952_5452, 0x1, 0xFFFF_FFFF)  # device key, group key, group mask ("IRTR")

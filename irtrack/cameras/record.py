@@ -20,8 +20,8 @@ import cv2
 import tomli_w
 
 from irtrack.cameras.live import LiveRig
-from irtrack.errors import OutputError
-from irtrack.files import check_folder
+from irtrack.records.errors import OutputError
+from irtrack.records.file_safety import check_folder
 
 TIMING_COLUMNS = ("set", "camera", "counter", "camera_time_ns", "host_time_s", "exposure")
 

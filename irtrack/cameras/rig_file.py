@@ -30,8 +30,8 @@ from pathlib import Path
 import tomli_w
 
 from irtrack.cameras.backend import BACKENDS, CameraSettings
-from irtrack.errors import ConfigError
-from irtrack.files import atomic_write, load_toml
+from irtrack.records.errors import ConfigError
+from irtrack.records.file_safety import atomic_write, load_toml
 
 RIG_KEYS = {"frame_rate_hz", "sync", "tolerance", "max_wait_s", "queue"}
 DEVICE_KEYS = ("serial", "index", "path")

@@ -16,15 +16,15 @@ import json
 import sys
 from pathlib import Path
 
-from irtrack.errors import ConfigError, IrtrackError, OutputError
-from irtrack.files import (
-    check_output,
+from irtrack.io.files import (
     interrupt_status,
     interrupt_word,
     loading,
     sigterm_as_interrupt,
     write_json,
 )
+from irtrack.records.errors import ConfigError, IrtrackError, OutputError
+from irtrack.records.file_safety import check_output
 
 with loading("irtrack-cameras"):
     import numpy as np

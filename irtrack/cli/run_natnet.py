@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 NEUTRAL = np.zeros(12)
 
@@ -55,7 +55,7 @@ def add_arguments(parser) -> None:
 def run(args, params, scenario) -> int:
     """One real-time run; returns the exit status (2 on bad input, 130 on Ctrl-C, 143 on
     SIGTERM: the servos are sent neutral and nothing is written)."""
-    from irtrack.files import interrupt_status, interrupt_word
+    from irtrack.io.files import interrupt_status, interrupt_word
 
     try:
         return _run(args, params, scenario)
@@ -69,14 +69,15 @@ def _run(args, params, scenario) -> int:
     from contextlib import ExitStack
     from dataclasses import replace
 
-    from irtrack.closedloop.cases import figures, identification_for, reference_fn
-    from irtrack.closedloop.factories import CONTROLLER_LABELS, CONTROLLERS
-    from irtrack.closedloop.loop import NEIGHBOURS, Disturbance
-    from irtrack.closedloop.natnet_sensor import NatNetSensor, parse_server
-    from irtrack.closedloop.realtime import RealtimeConfig, capture_baseline, run_realtime
-    from irtrack.files import check_output, write_json
-    from irtrack.markers import MarkerLayout
-    from irtrack.servo_link import open_servo_link, parse_link
+    from irtrack.closedloop.experiments.cases import figures, identification_for, reference_fn
+    from irtrack.closedloop.experiments.factories import CONTROLLER_LABELS, CONTROLLERS
+    from irtrack.closedloop.realtime.loop import RealtimeConfig, capture_baseline, run_realtime
+    from irtrack.closedloop.realtime.natnet_sensor import NatNetSensor, parse_server
+    from irtrack.closedloop.sim.loop import NEIGHBOURS, Disturbance
+    from irtrack.io.files import write_json
+    from irtrack.links.servo_link import open_servo_link, parse_link
+    from irtrack.records.file_safety import check_output
+    from irtrack.records.markers import MarkerLayout
 
     refused = [flag for flag, on in (
         ("--plots", args.plots is not None), ("--compare-ff", args.compare_ff),
@@ -114,7 +115,7 @@ def _run(args, params, scenario) -> int:
                    if scenario.disturbed else None)
     with ExitStack() as stack:
         if kind == "sim":
-            from irtrack.closedloop.hil import InProcessHil
+            from irtrack.closedloop.realtime.hil import InProcessHil
 
             hil = stack.enter_context(InProcessHil(params, host, port, args.natnet_data_port,
                                                    scenario.seed))

@@ -26,8 +26,8 @@ import time
 import warnings
 from pathlib import Path
 
-from irtrack.errors import ConfigError, FrameError, IrtrackError, one_line
-from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
+from irtrack.io.files import interrupt_status, interrupt_word, sigterm_as_interrupt
+from irtrack.records.errors import ConfigError, FrameError, IrtrackError, one_line
 
 PROG = "irtrack-serve"
 MAX_WATCHDOG_S = 60.0  # the servos held longer than this on a lost link are not safe
@@ -43,7 +43,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from irtrack.natnet.server import DEFAULT_MULTICAST_GROUP
+    from irtrack.links.natnet.server import DEFAULT_MULTICAST_GROUP
 
     p = _Parser(
         prog=PROG, description="Stream irtrack's tracking over NatNet (Motive's protocol):"
@@ -95,7 +95,7 @@ def _fail(message: str) -> int:
 
 
 def _check(args) -> None:
-    from irtrack.cli.track import MAX_FPS
+    from irtrack.io.framesource import MAX_FPS
 
     for name in ("command_port", "data_port", "servo_port"):
         port = getattr(args, name)
@@ -136,14 +136,14 @@ def _until(deadline: float | None):
 
 def serve_dataset(args) -> int:
     from irtrack.cameras.live import LiveSource
-    from irtrack.cli.track import check_cameras, dataset_fps
-    from irtrack.framesource import FrameSource
-    from irtrack.markers import MarkerLayout
-    from irtrack.natnet.model import StreamModel
-    from irtrack.natnet.replay import DatasetReplay
-    from irtrack.natnet.server import NatNetServer
-    from irtrack.pipeline import TrackerConfig
-    from irtrack.rig import Rig
+    from irtrack.cli.track import check_cameras
+    from irtrack.io.framesource import FrameSource, dataset_fps
+    from irtrack.links.natnet.model import StreamModel
+    from irtrack.links.natnet.replay import DatasetReplay
+    from irtrack.links.natnet.server import NatNetServer
+    from irtrack.pipeline.tracker import TrackerConfig
+    from irtrack.records.markers import MarkerLayout
+    from irtrack.records.rig import Rig
 
     if args.rig is not None and args.repeat:
         raise ConfigError("--repeat replays a recorded dataset; live cameras (--rig) stream"
@@ -191,9 +191,9 @@ def _mode(args) -> str:
 
 
 def serve_plant(args) -> int:
-    from irtrack.closedloop.hil import HilPlant
-    from irtrack.natnet.server import NatNetServer
-    from irtrack.servo_link import UdpServoListener
+    from irtrack.closedloop.realtime.hil import HilPlant
+    from irtrack.links.natnet.server import NatNetServer
+    from irtrack.links.servo_link import UdpServoListener
     from synthetic_data.plant import PlantParams
 
     params = PlantParams.from_toml(args.plant_params) if args.plant_params else None

@@ -70,14 +70,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _fail(message: str, status: int = 2) -> int:
     """Print the message as one line (a library's lines joined) and return the status."""
-    from irtrack.errors import one_line
+    from irtrack.records.errors import one_line
 
     print(f"{PROG}: {one_line(message)}", file=sys.stderr)
     return status
 
 
 def main(argv: list[str] | None = None) -> int:
-    from irtrack.files import interrupt_status, interrupt_word, sigterm_as_interrupt
+    from irtrack.io.files import interrupt_status, interrupt_word, sigterm_as_interrupt
 
     try:
         with sigterm_as_interrupt():
@@ -94,12 +94,12 @@ def _main(argv: list[str] | None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
-    from irtrack.errors import IrtrackError
+    from irtrack.records.errors import IrtrackError
 
     try:
         if args.cache_dir:
-            from irtrack.files import check_folder
-            from irtrack.user_cache import use_cache_dir
+            from irtrack.io.user_cache import use_cache_dir
+            from irtrack.records.file_safety import check_folder
 
             use_cache_dir(check_folder(args.cache_dir, "--cache-dir"))
         if args.list:
@@ -183,7 +183,7 @@ def _sweep(args) -> int:
         return 0
     from irtrack.closedloop.sweep.campaign import describe, load_campaign
     from irtrack.closedloop.sweep.execute import DEFAULT_DASHBOARD, run_sweep
-    from irtrack.files import check_output
+    from irtrack.records.file_safety import check_output
 
     campaign = load_campaign(args.campaign)
     inputs = [args.campaign] if Path(args.campaign).is_file() else []
@@ -194,7 +194,7 @@ def _sweep(args) -> int:
                             dashboard or DEFAULT_DASHBOARD, progress=not args.no_progress,
                             inputs=inputs, connect_timeout_s=timeout_s, log=_log)
     except KeyboardInterrupt as exc:
-        from irtrack.files import interrupt_status, interrupt_word
+        from irtrack.io.files import interrupt_status, interrupt_word
 
         s = getattr(exc, "summary", None)
         rows = f"{s.n_rows} rows" if s else "the rows written before"

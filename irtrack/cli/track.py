@@ -18,23 +18,29 @@ import sys
 import warnings
 from pathlib import Path
 
-from irtrack.errors import CalibrationError, ConfigError, FrameError, IrtrackError, OutputError
-from irtrack.files import (
+from irtrack.io.files import (
     Outputs,
-    check_output,
     interrupt_status,
     interrupt_word,
     json_writer,
-    load_toml,
     loading,
     sigterm_as_interrupt,
 )
+from irtrack.records.errors import (
+    CalibrationError,
+    ConfigError,
+    FrameError,
+    IrtrackError,
+    OutputError,
+)
+from irtrack.records.file_safety import check_output
 
 with loading("irtrack-track"):  # numpy's import: Ctrl-C meanwhile is one line too
     import numpy as np
 
+    from irtrack.io.framesource import MAX_FPS, dataset_fps
+
 PROG = "irtrack-track"
-MAX_FPS = 100_000.0  # frame rates above this are a typo, not a camera
 
 
 class _Parser(argparse.ArgumentParser):
@@ -95,23 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _fail(message: str) -> int:
-    from irtrack.errors import one_line
+    from irtrack.records.errors import one_line
 
     print(f"{PROG}: error: {one_line(message)}", file=sys.stderr)
     return 2
-
-
-def dataset_fps(frames_dir: Path) -> float | None:
-    """The frame rate in <frames_dir>/dataset.toml, or None when it is missing, unreadable or
-    out of range (0 < fps <= MAX_FPS)."""
-    meta = frames_dir / "dataset.toml"
-    if not meta.is_file():
-        return None
-    try:
-        fps = float(load_toml(meta, "dataset file")["dataset"]["fps"])
-    except (IrtrackError, KeyError, TypeError, ValueError):
-        return None
-    return fps if np.isfinite(fps) and 0 < fps <= MAX_FPS else None
 
 
 def _fps(args) -> float:
@@ -146,7 +139,7 @@ def _baseline_range(text: str | None, frames: list[int]) -> list[int] | None:
 
 
 def detect_only(source, out: Path, quiet: bool) -> int:
-    from irtrack.framesource import DetectionRun, detect_folder, write_detections_csv
+    from irtrack.io.framesource import DetectionRun, detect_folder, write_detections_csv
 
     run = DetectionRun()
     n = write_detections_csv(out, detect_folder(source, run=run))
@@ -212,21 +205,21 @@ def check_fit(results, calibration, scene) -> None:
 
 
 def track(args) -> int:
-    from irtrack.bodyframe import Baseline
-    from irtrack.export import (
+    from irtrack.body.bodyframe import Baseline
+    from irtrack.io.export import (
         blob_flag_counts,
         summary,
         write_c3d,
         write_markers_csv,
         write_wing_csv,
     )
-    from irtrack.framesource import write_detections_csv
-    from irtrack.markers import MarkerLayout
-    from irtrack.masks import masks_for_run
-    from irtrack.pipeline import Tracker, TrackerConfig
-    from irtrack.recalibration import Recalibration
-    from irtrack.rig import Rig
-    from irtrack.truth import truth_error
+    from irtrack.io.framesource import write_detections_csv
+    from irtrack.io.truth import truth_error
+    from irtrack.pipeline.masks import masks_for_run
+    from irtrack.pipeline.tracker import Tracker, TrackerConfig
+    from irtrack.records.markers import MarkerLayout
+    from irtrack.records.rig import Rig
+    from irtrack.track.recalibration import Recalibration
 
     inputs = [args.calibration, args.scene, args.mask, args.rig]
     check_outputs(args, inputs)
@@ -328,11 +321,11 @@ def _source(args):
         return LiveSource(args.rig, max_sets=args.frames_max)
     if args.nodes is not None:
         from irtrack.cameras.nodes import NodeSource
-        from irtrack.rig import Rig
+        from irtrack.records.rig import Rig
 
         return NodeSource(args.nodes, Rig.load(args.calibration).names, _fps(args),
                           args.frames_max, max_wait_s=args.nodes_wait_s)
-    from irtrack.framesource import FrameSource
+    from irtrack.io.framesource import FrameSource
 
     return FrameSource(args.frames)
 
@@ -364,7 +357,7 @@ def _renumber(result, frame: int):
 
 def _record(path, rig, layout, results) -> None:
     """The tracked frames as a Rerun recording (removed again if anything fails)."""
-    from irtrack.recording import Recorder
+    from irtrack.io.recording import Recorder
 
     recorder = Recorder(path)
     try:
@@ -434,7 +427,7 @@ def _main(argv: list[str] | None) -> int:
                      f" --detections-out to detect only (see {PROG} --help)")
     try:
         if not tracking:
-            from irtrack.framesource import FrameSource
+            from irtrack.io.framesource import FrameSource
 
             if args.frames is None:
                 return _fail("--detections-out alone reads a folder: give --frames DIR, or"

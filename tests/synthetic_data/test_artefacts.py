@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from irtrack.errors import ConfigError
-from irtrack.rig import Rig
-from irtrack.triangulation import RigArrays, triangulate
+from irtrack.records.errors import ConfigError
+from irtrack.records.rig import Rig, RigArrays
+from irtrack.triangulate.triangulation import triangulate
 from synthetic_data.artefacts import ARTEFACTS, PROFILES, profile
 from synthetic_data.cli import main
 

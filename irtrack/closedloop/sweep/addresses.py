@@ -14,7 +14,7 @@ import ipaddress
 import math
 import re
 
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
 
 CONNECT_TIMEOUT_S = 20.0
 MAX_CONNECT_TIMEOUT_S = 3600.0

@@ -7,7 +7,7 @@ collects the rows as they complete and the store writes them. How it
 splits on a cluster: the scheduler hands the tasks to whichever workers are free; the workers
 share nothing but the campaign they are sent with each task (no state between tasks beyond
 their own identification cache; no files, but for a vision set-up's rig calibration, which a
-worker reads from <cache>/calibration/ (irtrack.user_cache) when one with the same cache made
+worker reads from <cache>/calibration/ (irtrack.io.user_cache) when one with the same cache made
 it, else makes); the client's Parquet writer is the only sink.
 A worker that dies takes its running task with it; the scheduler runs that task again on
 another worker (Dask's nanny restarts the dead one) and, the run being pure, its row is the
@@ -32,8 +32,8 @@ from irtrack.closedloop.sweep.campaign import Campaign
 from irtrack.closedloop.sweep.guards import signals_deferred, written_alone
 from irtrack.closedloop.sweep.store import ResultStore
 from irtrack.closedloop.sweep.task import run_task
-from irtrack.errors import ConfigError, one_line
-from irtrack.files import check_output
+from irtrack.records.errors import ConfigError, one_line
+from irtrack.records.file_safety import check_output
 
 DEFAULT_DASHBOARD = "127.0.0.1:8787"
 NO_WORKERS_S = 60.0

@@ -1,5 +1,5 @@
 """What a sweep holds for its life: its results file alone (``written_alone``: the lock of
-irtrack.files.made_once, not waited for), and Ctrl-C / SIGTERM deferred while its cluster
+irtrack.io.files.made_once, not waited for), and Ctrl-C / SIGTERM deferred while its cluster
 starts or closes (``signals_deferred``), so that neither is cut half way."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
-from irtrack.errors import OutputError
-from irtrack.files import Terminated, lock_beside
+from irtrack.io.files import Terminated, lock_beside
+from irtrack.records.errors import OutputError
 
 
 @contextlib.contextmanager

@@ -21,7 +21,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from irtrack.errors import ConfigError, one_line
+from irtrack.records.errors import ConfigError, one_line
 
 CHECKSUM = "row_sha256"
 META_CAMPAIGN = b"irtrack.campaign"

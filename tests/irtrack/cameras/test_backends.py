@@ -9,8 +9,8 @@ import pytest
 from irtrack.cameras.backend import CameraSettings, SettingRefused, camera_class
 from irtrack.cameras.rig_file import RigFile
 from irtrack.cli.track import main as track_main
-from irtrack.errors import ConfigError
-from irtrack.framesource import FrameSource
+from irtrack.io.framesource import FrameSource
+from irtrack.records.errors import ConfigError
 
 CAMS = [f"cam{i}" for i in range(5)]
 

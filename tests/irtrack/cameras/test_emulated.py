@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from irtrack.framesource import FrameSource
+from irtrack.io.framesource import FrameSource
 
 try:
     import pypylon.pylon  # noqa: F401

@@ -12,11 +12,11 @@ import pytest
 from irtrack.cameras.backend import Grab
 from irtrack.cameras.nodes import HEADER, MAGIC, decode, encode
 from irtrack.detect.full_frame import detect_image
-from irtrack.export import write_markers_csv
-from irtrack.framesource import FrameSource
-from irtrack.markers import MarkerLayout
-from irtrack.pipeline import Tracker
-from irtrack.rig import Rig
+from irtrack.io.export import write_markers_csv
+from irtrack.io.framesource import FrameSource
+from irtrack.pipeline.tracker import Tracker
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 
 CAMS = [f"cam{i}" for i in range(5)]
 
@@ -65,7 +65,7 @@ def wait_bound(port):
 
 def test_message_round_trip():
     """encode -> decode keeps every field bit for bit (version 1, 41 bytes per blob)."""
-    from irtrack.detections import Detections
+    from irtrack.records.detections import Detections
 
     det = Detections("cam3", [[1.25, 2.5], [1023.123456789, 7.0]], [3.0, 4.0], [50.5, 60.25],
                      [0.9, 1.0], [0, 2])

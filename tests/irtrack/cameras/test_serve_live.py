@@ -4,10 +4,10 @@ import numpy as np
 
 from irtrack.cameras.live import LiveSource
 from irtrack.cli.serve import main as serve_main
-from irtrack.framesource import FrameSource
-from irtrack.markers import MarkerLayout
-from irtrack.natnet.replay import DatasetReplay
-from irtrack.rig import Rig
+from irtrack.io.framesource import FrameSource
+from irtrack.links.natnet.replay import DatasetReplay
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 
 CAMS = [f"cam{i}" for i in range(5)]
 

@@ -9,9 +9,9 @@ import pytest
 from irtrack.cameras.backend import CameraSettings
 from irtrack.cameras.fake import FakeCamera
 from irtrack.cameras.sync import Grouper
-from irtrack.markers import MarkerLayout
-from irtrack.pipeline import Tracker
-from irtrack.rig import Rig
+from irtrack.pipeline.tracker import Tracker
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 
 RATE_HZ = 250.0
 N_GRABS = 160
