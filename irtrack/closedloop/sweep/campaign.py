@@ -14,6 +14,8 @@ is one ConfigError naming it and the fix):
     disturbed = [false, true]
     sensor = ["model"]
     backlash_deg = [4.0, 8.0]           # any parameter of PARAMETERS as a list
+    shape = ["twist", "wave"]           # the whole wing's references: a whole-wing campaign
+                                        # (sweep.wing_axes: its controllers, seeds, refusals)
     fault = "all"                       # vision only: the nominal run and each fault (below)
     [plant]                             # parameters fixed for every run
     [draws]                             # n seeded random plants, each parameter uniform in
@@ -402,14 +404,12 @@ def _validate_axis(key: str, values, doc: dict, src: str) -> None:
         raise _fail(src, f"[axes] {key} must be a non-empty list, found {values!r}")
     if len(set(map(repr, values))) != len(values):
         raise _fail(src, f"[axes] {key} lists a value twice: {values!r}")
-    if key == "controller" and not is_wing(doc):
+    if key == "controller":  # a whole-wing campaign's: wing_axes.check_wing
         known = set(CONTROLLERS) | set(doc.get("controllers", {}))
         for v in values:
-            if v not in known:
+            if v not in known and not is_wing(doc):
                 raise _fail(src, f"[axes] controller '{v}' is neither a controller "
                             f"({', '.join(sorted(CONTROLLERS))}) nor a [controllers.NAME] variant")
-    elif key == "controller":
-        pass  # a whole-wing campaign's: wing_axes.check_wing
     elif key == "sensor":
         for v in values:
             if v not in SENSORS or v == "natnet":
