@@ -2,7 +2,7 @@
 is the gust's low-frequency part (rejected) and how much its 0.5 s pulse and the play.
 
     .venv/bin/python benchmarks/wing_gust_budget.py [--seed 100] [--shapes step,twist]
-        [--du-penalty P] [--backlash-scale S] [--horizon H] [--json FILE]
+        [--du-penalty P] [--backlash-scale S] [--backlash-lead N] [--horizon H] [--json FILE]
 
 For each shape, with and without the gust (model sensor, strong-skin plant, the scenario of
 irtrack-run --whole-wing, seed and set-up seed ``--seed``: use a seed >= 100, which neither
@@ -76,6 +76,8 @@ def main(argv=None) -> int:
     p.add_argument("--shapes", default="step,twist", help=f"comma-separated of {SHAPES}")
     p.add_argument("--du-penalty", type=float, help="the law's increment penalty")
     p.add_argument("--backlash-scale", type=float, help="the backlash inverse's fraction")
+    p.add_argument("--backlash-lead", type=int,
+                   help="planned increments the backlash inverse reads ahead, samples")
     p.add_argument("--horizon", type=int, help="the law's horizon, samples")
     p.add_argument("--json", help="write the figures to this JSON file")
     args = p.parse_args(argv)
@@ -87,7 +89,8 @@ def main(argv=None) -> int:
     params = PlantParams.from_toml(STRONG_SKIN_TOML)
     over = {k: v for k, v in (("du_penalty", args.du_penalty), ("horizon", args.horizon))
             if v is not None}
-    backlash = {} if args.backlash_scale is None else {"backlash_scale": args.backlash_scale}
+    backlash = {k: v for k, v in (("backlash_scale", args.backlash_scale),
+                                  ("backlash_lead_steps", args.backlash_lead)) if v is not None}
 
     def law(pp, ident, seed):
         return make_multivariable(pp, ident, seed, backlash=backlash, **over)
