@@ -74,17 +74,27 @@ def write_wing_csv(path, results: Sequence[FrameResult], layout: MarkerLayout,
 def write_c3d(path, results: Sequence[FrameResult], layout: MarkerLayout,
               frame_rate_hz: float, outputs: Outputs | None = None) -> None:
     """Labeled trajectories as C3D (float, mm), one point per marker, written atomically."""
+    write_c3d_points(path, list(layout.names),
+                     np.array([r.points_world_mm for r in results]).reshape(-1, len(layout), 3),
+                     np.array([r.reproj_px for r in results]).reshape(-1, len(layout)),
+                     frame_rate_hz, outputs)
+
+
+def write_c3d_points(path, labels: list[str], points_mm: np.ndarray, residual: np.ndarray,
+                     frame_rate_hz: float, outputs: Outputs | None = None) -> None:
+    """C3D (float, mm) of points_mm (n_frames, n, 3), NaN where unknown, with their labels
+    (n,) and residuals (n_frames, n) (NaN -> 0), written atomically."""
     import c3d
 
     writer = c3d.Writer(point_rate=float(frame_rate_hz), analog_rate=0.0, point_scale=-1.0,
                         point_units="mm  ")
-    writer.set_point_labels([n[:30] for n in layout.names])
+    writer.set_point_labels([n[:30] for n in labels])
     frames = []
-    for r in results:
-        pts = np.zeros((len(layout), 5), dtype=np.float32)
-        ok = np.isfinite(r.points_world_mm[:, 0])
-        pts[ok, :3] = r.points_world_mm[ok]
-        pts[ok, 3] = np.nan_to_num(r.reproj_px[ok], nan=0.0)
+    for p, e in zip(points_mm, residual, strict=True):
+        pts = np.zeros((len(labels), 5), dtype=np.float32)
+        ok = np.isfinite(p[:, 0])
+        pts[ok, :3] = p[ok]
+        pts[ok, 3] = np.nan_to_num(e[ok], nan=0.0)
         pts[~ok, 3] = -1.0  # C3D's own marker for an invalid sample
         frames.append((pts, np.zeros((0, 0), dtype=np.float32)))
     if frames:

@@ -56,21 +56,29 @@ def kabsch(a: np.ndarray, b: np.ndarray,
     """R (3, 3), det +1, and t (3,) minimising sum_i w_i |R a_i + t - b_i|^2.
 
     a, b: finite (n, 3) arrays, n >= 3 non-collinear; weights: (n,) > 0 or None (equal).
-    The unchecked core of `rigid_fit`, for per-frame paths that checked their input.
+    Batched: a, b (..., n, 3) (no weights) give R (..., 3, 3) and t (..., 3), one fit per
+    leading index. The unchecked core of `rigid_fit`, for per-frame paths that checked
+    their input.
     """
     if weights is None:
-        ca, cb = a.mean(axis=0), b.mean(axis=0)
-        H = (a - ca).T @ (b - cb)
+        ca, cb = a.mean(axis=-2), b.mean(axis=-2)
+        H = np.swapaxes(a - ca[..., None, :], -1, -2) @ (b - cb[..., None, :])
     else:
         w = weights / weights.sum()
         ca, cb = w @ a, w @ b
         H = (a - ca).T @ ((b - cb) * w[:, None])
     # H = U S V^T; R = V U^T, with the last axis flipped if that is a reflection
     U, _, Vt = np.linalg.svd(H)
-    if np.linalg.det(Vt.T @ U.T) < 0:
-        Vt[2] *= -1.0
-    R = Vt.T @ U.T
-    return R, cb - R @ ca
+    Ut, V = np.swapaxes(U, -1, -2), np.swapaxes(Vt, -1, -2)
+    flip = np.linalg.det(V @ Ut) < 0
+    if H.ndim == 2:
+        if flip:
+            Vt[2] *= -1.0
+        R = Vt.T @ U.T
+        return R, cb - R @ ca
+    Vt[..., 2, :] *= np.where(flip, -1.0, 1.0)[..., None]
+    R = np.swapaxes(Vt, -1, -2) @ Ut
+    return R, cb - (R @ ca[..., None])[..., 0]
 
 
 def rigid_fit(

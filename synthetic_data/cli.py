@@ -3,6 +3,7 @@
     irtrack-synth                          # small default dataset in out/synth
     irtrack-synth --out DIR --scenario morph --frames 100 --seed 3
     irtrack-synth --out DIR --scenario wand --frames 600 --noise high --ghosts
+    irtrack-synth --out DIR --scenario bodies --bodies 4 --frames 300
 
 Bad input prints one line naming the problem and the fix, and exits with status 2.
 """
@@ -19,6 +20,7 @@ from irtrack.errors import IrtrackError
 from irtrack.files import interrupt_status, interrupt_word, loading, sigterm_as_interrupt
 
 with loading("irtrack-synth"):  # seconds of imports: Ctrl-C meanwhile is one line too
+    from synthetic_data.bodies import MAX_BODIES
     from synthetic_data.dataset import DEFAULT_OUT, DatasetConfig, write_dataset
     from synthetic_data.motions import MOTION_SCENARIOS
     from synthetic_data.sensor_model import SensorModel
@@ -123,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ground-frames", type=_bounded_int("ground frames", MAX_FRAMES),
                    default=0, metavar="N",
                    help="wand scenario: N more frames showing only the ground square")
+    p.add_argument("--bodies", type=_bounded_int("bodies", MAX_BODIES), default=None,
+                   metavar="N", help="bodies scenario: N rigid bodies (1 to"
+                   f" {MAX_BODIES}; default 4)")
     p.add_argument("--force", action="store_true",
                    help="replace an existing dataset in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
@@ -144,6 +149,11 @@ def _main(argv: list[str] | None) -> int:
     if args.scenario not in MOTION_SCENARIOS:
         parser.error(f"--scenario {args.scenario!r} is unknown; choose one of"
                      f" {', '.join(MOTION_SCENARIOS)}")
+    if args.bodies is not None and args.scenario != "bodies":
+        parser.error(f"--bodies {args.bodies}: only the bodies scenario has rigid bodies; add"
+                     " --scenario bodies or drop --bodies")
+    if args.bodies is not None and args.bodies < 1:
+        parser.error(f"--bodies {args.bodies}: expected 1 to {MAX_BODIES} bodies")
     try:
         sensor = SensorModel.load(args.sensor) if args.sensor else SensorModel()
         changes = {}
@@ -162,6 +172,7 @@ def _main(argv: list[str] | None) -> int:
             scenario=args.scenario, n_cameras=args.cameras, resolution=args.resolution,
             noise_scale=args.noise, sensor=sensor, wand_offsets_mm=args.wand_offsets,
             ground_frames=args.ground_frames, force=args.force,
+            n_bodies=4 if args.bodies is None else args.bodies,
         )
         summary = write_dataset(config, progress=not args.quiet and sys.stderr.isatty())
     except IrtrackError as exc:

@@ -13,7 +13,11 @@ Folder layout:
     <out>/truth_markers.csv     frame, time_s, marker, x_mm, y_mm, z_mm (F_C, mid-exposure)
     <out>/truth_blobs.csv       frame, camera, marker, u_px, v_px, visible, peak_dn
     <out>/truth_wing.csv        frame, time_s, z1_mm..z12_mm, theta_rad, phi_rad, psi_rad,
-                                r_x_mm, r_y_mm, r_z_mm (not for `wand`)
+                                r_x_mm, r_y_mm, r_z_mm (the wing scenarios)
+    <out>/truth_bodies.csv      `bodies` only (no scene.toml): frame, body, x_mm, y_mm,
+                                z_mm, qw, qx, qy, qz (pivot position and orientation in F_C,
+                                mid-exposure), markers_visible (markers >= 2 cameras see)
+    <out>/bodies/<body>.toml    `bodies` only: the marker sets (irtrack.bodies.marker_set)
 
 Time: frame k is exposed over time_s +- exposure_s / 2 with time_s = k / fps, so the
 truth is at mid-exposure. Moving LEDs are rendered at `n_substeps` instants evenly
@@ -50,6 +54,7 @@ import tomli_w
 from irtrack.errors import ConfigError, OutputError
 from irtrack.files import atomic_write
 from irtrack.rig import Rig
+from synthetic_data.bodies import TRUTH_COLUMNS
 from synthetic_data.motions import (
     MORPH_DESCRIPTION,
     MOTION_SCENARIOS,
@@ -85,6 +90,7 @@ class DatasetConfig:
     sensor: SensorModel = field(default_factory=SensorModel)
     wand_offsets_mm: tuple[float, ...] = WAND_OFFSETS_MM
     ground_frames: int = 0  # wand only: frames of the ground square after the wanding
+    n_bodies: int = 4  # bodies only
     force: bool = False
 
     def __post_init__(self):
@@ -241,7 +247,8 @@ def write_dataset(config: DatasetConfig, progress: bool = True,
     rig = default_rig(config.n_cameras, config.resolution) if rig is None else rig
     sensor = config.sensor.with_noise(config.noise_scale)
     scenario = make_motion_scenario(config.scenario, config.n_frames, config.fps, config.seed,
-                             config.wand_offsets_mm, config.ground_frames)
+                                    config.wand_offsets_mm, config.ground_frames,
+                                    config.n_bodies)
     renderer = Renderer(rig, sensor, config.seed)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
@@ -272,7 +279,8 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     names = rig.names
     for name in names:
         (folder / name).mkdir()
-    marker_rows, blob_rows, wing_rows = [], [], []
+    marker_rows, blob_rows, wing_rows, body_rows = [], [], [], []
+    centres = np.stack([c.center_world_mm for c in rig.cameras])
     peaks, sigmas, min_cams, saturated, max_sub, n_bytes = [], [], [], 0, 1, 0
     png_opts = [cv2.IMWRITE_PNG_COMPRESSION, 1]
     n_total = config.n_frames + config.ground_frames
@@ -288,7 +296,8 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
             lit = scenario.active(k)
             points, mid, normals = _frame_positions(renderer, scenario, k, time_s)
             max_sub = max(max_sub, len(points))
-            images, truth = renderer.render_grayscale(k, points, normals)
+            hidden = None if scenario.bodies is None else scenario.bodies.hidden(time_s, centres)
+            images, truth = renderer.render_grayscale(k, points, normals, hidden)
             n_bytes += sum(f.result() for f in pending)  # at most one frame set in flight
             pending = [pool.submit(_write_png, folder / name / f"{k:06d}.png", img, png_opts)
                        for name, img in zip(names, images, strict=True)]
@@ -307,6 +316,8 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
             peaks.append(truth.peak_dn[vis])
             sigmas.append(truth.sigma_px[vis])
             min_cams.append(int(vis.sum(axis=0).min()))
+            if scenario.bodies is not None:
+                body_rows += scenario.bodies.truth_rows(k, time_s, vis)
             if scenario.kind == "wing":
                 z_mm, pose = scenario.wing_state(time_s)
                 theta, phi, psi = pose.euler_rad
@@ -318,12 +329,19 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
         pool.shutdown(wait=True, cancel_futures=True)
     bar.close()
     rig.save(folder / "calibration.toml")
-    scenario.layout.save(folder / "scene.toml")
+    files = ["calibration.toml", "truth_markers.csv", "truth_blobs.csv"]
+    if scenario.layout is not None:
+        scenario.layout.save(folder / "scene.toml")
+        files.insert(1, "scene.toml")
+    if scenario.bodies is not None:
+        for s in scenario.bodies.sets:
+            s.save(folder / "bodies" / f"{s.name}.toml")
+        _write_csv(folder / "truth_bodies.csv", TRUTH_COLUMNS, body_rows)
+        files += ["truth_bodies.csv", "bodies/"]
     _write_csv(folder / "truth_markers.csv",
                ["frame", "time_s", "marker", "x_mm", "y_mm", "z_mm"], marker_rows)
     _write_csv(folder / "truth_blobs.csv",
                ["frame", "camera", "marker", "u_px", "v_px", "visible", "peak_dn"], blob_rows)
-    files = ["calibration.toml", "scene.toml", "truth_markers.csv", "truth_blobs.csv"]
     if wing_rows:
         n_st = scenario.layout.n_stations
         _write_csv(folder / "truth_wing.csv",
@@ -372,6 +390,10 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
             "scene.toml holds the ground square that defines the world frame (its nominal"
             " coordinates are world coordinates); frames [wand_frames) show only the wand,"
             " frames [ground_frames) only the ground square (LEDs facing the cameras)")
+    elif scenario.kind == "bodies":
+        meta["dataset"]["bodies"] = [s.name for s in scenario.bodies.sets]
+        meta["dataset"]["scene"] = ("no scene.toml: bodies/<body>.toml hold the bodies' marker"
+                                    " sets (synthetic_data.bodies)")
     else:
         meta["dataset"]["scene"] = "scene.toml holds the 27-LED wing layout in F_B"
     if config.scenario == "morph":

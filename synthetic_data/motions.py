@@ -8,7 +8,9 @@ closed loop's irtrack.closedloop.scenario.Scenario) for one of MOTION_SCENARIOS:
   (MORPH_MOTION, a synthetic_data.wing.WingMotion);
 - "wand": a waved calibration wand (synthetic_data.wand), optionally followed by
   `ground_frames` frames of the ground square alone (as when a rig's world frame is
-  set after wanding).
+  set after wanding);
+- "bodies": `n_bodies` rigid bodies crossing and occluding each other
+  (synthetic_data.bodies.BodyScene).
 A MotionScenario gives, for times t [s], marker positions (n_t, n_markers, 3) in the
 world [mm], the markers lit in a frame, their emission axes (k, 3) (None for the
 wand's isotropic LEDs) and, for the wing, the true z (12,) [mm] and pose.
@@ -22,6 +24,7 @@ import numpy as np
 
 from irtrack.errors import ConfigError
 from irtrack.markers import MarkerLayout
+from synthetic_data.bodies import BodyScene, make_body_scene
 from synthetic_data.wand import WAND_OFFSETS_MM, ground_square_markers, wand_frames
 from synthetic_data.wing import (
     BASELINE_POSE,
@@ -32,7 +35,7 @@ from synthetic_data.wing import (
     marker_positions_world,
 )
 
-MOTION_SCENARIOS = ("static", "morph", "wand")
+MOTION_SCENARIOS = ("static", "morph", "wand", "bodies")
 
 # morph scenario: every station follows a sinusoid of the paper's tracking amplitude
 MORPH_AMPLITUDE_MM = 4.0  # Sun et al. 2022, Sec. IV: A_m = 4 mm
@@ -47,23 +50,25 @@ class MotionScenario:
 
     Attributes:
         name: one of MOTION_SCENARIOS.
-        layout: the scene written to scene.toml.
+        layout: the scene written to scene.toml (None for "bodies").
         marker_names: (n_markers,) names of the rendered LEDs, in array order.
-        kind: "wing" or "wand".
+        kind: "wing", "wand" or "bodies".
+        bodies: the BodyScene of "bodies".
     """
 
     name: str
-    layout: MarkerLayout
+    layout: MarkerLayout | None
     marker_names: tuple[str, ...]
     kind: str
     fps: float
     _wand_frames_mm: np.ndarray | None = None  # (n_wand_frames, n_wand_leds, 3)
     ground_frames: int = 0  # wand: frames after the wanding that show the ground square
+    bodies: BodyScene | None = None
 
     def active(self, frame: int) -> np.ndarray:
         """(k,) indices of the markers lit in `frame` (wand, then the ground square)."""
         n = len(self.marker_names)
-        if self.kind == "wing":
+        if self.kind in ("wing", "bodies"):
             return np.arange(n)
         n_wand = self._wand_frames_mm.shape[1]
         if frame < len(self._wand_frames_mm):
@@ -81,6 +86,8 @@ class MotionScenario:
     def positions_mm(self, times_s: np.ndarray) -> np.ndarray:
         """(n_t,) times [s] -> (n_t, n_markers, 3) world positions [mm]."""
         times_s = np.asarray(times_s, dtype=np.float64).reshape(-1)
+        if self.kind == "bodies":
+            return self.bodies.positions_mm(times_s)
         if self.kind == "wing":
             return np.stack([marker_positions_world(self.layout, *self.wing_state(t))
                              for t in times_s])
@@ -101,7 +108,10 @@ class MotionScenario:
 
     def normals_world(self, t_s: float, frame: int) -> np.ndarray | None:
         """(k, 3) emission axes of the markers lit in `frame` at t_s; None for isotropic
-        (wand) LEDs. The ground square's LEDs face down, at the cameras."""
+        (wand) LEDs and the bodies' markers. The ground square's LEDs face down, at the
+        cameras."""
+        if self.kind == "bodies":
+            return None
         if self.kind == "wing":
             return led_normals_world(self.layout, self.wing_state(t_s)[1])
         if frame < len(self._wand_frames_mm):
@@ -111,7 +121,7 @@ class MotionScenario:
 
 def make_motion_scenario(name: str, n_frames: int, fps: float, seed: int,
                          wand_offsets_mm=WAND_OFFSETS_MM,
-                         ground_frames: int = 0) -> MotionScenario:
+                         ground_frames: int = 0, n_bodies: int = 4) -> MotionScenario:
     """The built-in scenarios: static wing, morphing + vibrating wing, waved wand
     (then, for `ground_frames` frames, the ground square alone, as when a rig's world
     frame is set after wanding)."""
@@ -133,6 +143,9 @@ def make_motion_scenario(name: str, n_frames: int, fps: float, seed: int,
     if ground_frames:
         raise ConfigError(f"--ground-frames {ground_frames}: the ground square is recorded"
                           " with --scenario wand only")
+    if name == "bodies":
+        scene = make_body_scene(n_bodies, n_frames, fps, seed)
+        return MotionScenario(name, None, scene.marker_names, "bodies", float(fps), bodies=scene)
     layout = default_layout()
     return MotionScenario(name, layout, layout.names, "wing", float(fps))
 

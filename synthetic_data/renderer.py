@@ -147,8 +147,9 @@ class Renderer:
         """
         return self._truth(self._as_substeps(points_world_mm), led_normals_world)[0]
 
-    def _truth(self, p: np.ndarray, normals):
-        """(RenderTruth, uv of every sub-step (c, s, n, 2) [px]) of positions p (s, n, 3)."""
+    def _truth(self, p: np.ndarray, normals, hidden=None):
+        """(RenderTruth, uv of every sub-step (c, s, n, 2) [px]) of positions p (s, n, 3);
+        hidden (c, n) bool: no light of those LEDs reaches those cameras."""
         n_sub, n_leds = p.shape[:2]
         uv_sub, xc_sub = self._project(p)  # (c, s, n, 2), (c, s, n, 3)
         xc = xc_sub[:, 0] if n_sub == 1 else xc_sub.mean(axis=1)  # (c, n, 3)
@@ -161,6 +162,8 @@ class Renderer:
                                  f" found {normals.shape}")
             axes = np.matmul(normals, self._Rt)  # (c, n, 3) in each camera frame
         flux = self.optics.flux_dn(xc, axes, in_front)
+        if hidden is not None:
+            flux = np.where(hidden, 0.0, flux)
         depth = np.where(in_front, xc[..., 2], np.nan)
         sigma = self.optics.sigma_px(depth, in_front)
         uv = uv_sub[:, 0] if n_sub == 1 else uv_sub.mean(axis=1)  # equal flux per sub-step
@@ -180,7 +183,8 @@ class Renderer:
 
     # ---------------------------------------------------------- whole frames
     def render_grayscale(self, frame_index: int, points_world_mm: np.ndarray,
-                         led_normals_world: np.ndarray | None = None
+                         led_normals_world: np.ndarray | None = None,
+                         hidden: np.ndarray | None = None
                          ) -> tuple[list[np.ndarray], RenderTruth]:
         """Whole frames of every camera.
 
@@ -189,12 +193,15 @@ class Renderer:
             points_world_mm: (n_leds, 3), or (n_substeps, n_leds, 3) positions sampled
                 evenly over the exposure (motion blur) [mm].
             led_normals_world: (n_leds, 3) unit emission axes, None = isotropic.
+            hidden: (n_cams, n_leds) bool, LEDs an opaque object hides from a camera (no
+                light reaches it), or None.
 
         Returns:
             ([(height, width) uint8 (or uint16) per camera], RenderTruth).
         """
         frame_index = _check_frame(frame_index)
-        truth, uv_sub = self._truth(self._as_substeps(points_world_mm), led_normals_world)
+        truth, uv_sub = self._truth(self._as_substeps(points_world_mm), led_normals_world,
+                                    hidden)
         keys, signal = self._signal_tiles(truth, uv_sub)
         cam_of, ty, tx = self.grid.decode(keys)
         t = self.sensor.object_tile_px

@@ -3,6 +3,8 @@
     irtrack-track --frames DIR --calibration CAL.toml --scene SCENE.toml --out markers.csv
                   [--wing wing.csv] [--c3d markers.c3d] [--json summary.json] [--rrd out.rrd]
     irtrack-track --frames DIR --detections-out detections.csv     (detection only)
+    irtrack-track --frames DIR --calibration CAL.toml --bodies SETS/ --poses poses.csv
+                  (rigid bodies: irtrack.cli.track_bodies)
 
 DIR holds <camera>/<frame>.png (irtrack-synth writes it). Bad input prints one
 line and exits with status 2.
@@ -51,6 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
                    " y_mm, z_mm, reproj_px, n_views, flags")
     p.add_argument("--wing", type=Path, help="wing CSV: frame, time_s, z1..z12 [mm],"
                    " theta_deg, phi_deg, psi_deg")
+    p.add_argument("--bodies", type=Path, metavar="DIR", help="folder of marker sets"
+                   " (NAME.toml, docs/marker_sets.md): track those rigid bodies instead of a"
+                   " scene")
+    p.add_argument("--poses", type=Path, help="with --bodies: poses CSV (frame, body, x_mm,"
+                   " y_mm, z_mm, qw, qx, qy, qz, residual_mm, markers_used, ...)")
     p.add_argument("--c3d", type=Path, help="labeled trajectories as C3D")
     p.add_argument("--json", type=Path, help="summary JSON (frames, labeled_fraction,"
                    " mean_reprojection_px, latency_ms_p50, latency_ms_p99, ...)")
@@ -143,7 +150,7 @@ def check_cameras(rig, source) -> list[str]:
     return [c for c in calibrated if c in folders]
 
 
-OUTPUT_OPTIONS = ("out", "wing", "c3d", "detections_out", "json", "rrd")
+OUTPUT_OPTIONS = ("out", "wing", "c3d", "detections_out", "json", "rrd", "poses")
 
 
 def check_outputs(args, inputs) -> None:
@@ -311,6 +318,14 @@ def _main(argv: list[str] | None) -> int:
         return _fail("nothing to do: give --calibration, --scene and --out to track, or"
                      f" --detections-out to detect only (see {PROG} --help)")
     try:
+        if args.bodies is not None:
+            from irtrack.cli.track_bodies import track_bodies
+
+            if args.calibration is None:
+                return _fail("--bodies needs --calibration")
+            return track_bodies(args)
+        if args.poses is not None:
+            return _fail("--poses needs --bodies (the marker sets to track)")
         if not tracking:
             from irtrack.framesource import FrameSource
 
