@@ -9,7 +9,9 @@ markers; z_i is the trailing-edge displacement relative to the baseline
     R_world_from_body = R_y(theta) R_x(phi) R_z(psi).
 
 F_B is the least-squares rigid fit (Kabsch) of the F_B markers' nominal body
-coordinates to their measured world (F_C) positions.
+coordinates to their measured world (F_C) positions. The wing is a marker set
+(irtrack.bodies.marker_set, `wing_marker_set`): the markers F_B is fitted to are its
+rigid part, the morphing LEDs move with it and are expressed in F_B.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from irtrack.bodies.marker_set import MarkerSet
 from irtrack.errors import SceneError, ShapeError
 from irtrack.geometry import euler_from_rotation, kabsch
 from irtrack.markers import MarkerLayout
@@ -85,6 +88,12 @@ def fit_indices(layout: MarkerLayout, fit: str = "triad") -> np.ndarray:
     if fit == "rigid":
         idx += [i for i, r in enumerate(layout.roles) if r == "fixed" and i not in idx]
     return np.array(idx, dtype=np.int64)
+
+
+def wing_marker_set(layout: MarkerLayout, fit: str = "triad") -> MarkerSet:
+    """The wing as a marker set: the markers of `fit_indices(layout, fit)` rigid (the wing
+    box, F_B), the others moving; pivot at F_B's origin."""
+    return MarkerSet.from_layout(layout, fit_indices(layout, fit))
 
 
 def fit_body_frame(points_world_mm: np.ndarray, layout: MarkerLayout,
@@ -154,15 +163,16 @@ class Baseline:
         check_body_frame_markers(layout)
         self.layout = layout
         self.fit = fit
-        self._fit_idx = fit_indices(layout, fit)
+        self.marker_set = wing_marker_set(layout, fit)
+        self._fit_idx = self.marker_set.rigid_indices
         self.body_mm = np.array(layout.body_mm if body_mm is None else body_mm, dtype=np.float64)
         if self.body_mm.shape != (len(layout), 3):
             raise ShapeError(f"baseline body_mm: expected ({len(layout)}, 3), found"
                              f" {self.body_mm.shape}")
         self._te = np.asarray(layout.trailing_edge_indices, dtype=np.int64)
         self._ref_z = self.body_mm[self._te, 2].copy()
-        # F_B is fitted to the nominal coordinates (module docstring): their centred form
-        nominal = layout.body_mm[self._fit_idx]
+        # F_B is fitted to the set's rigid markers (module docstring): their centred form
+        nominal = self.marker_set.body_mm[self._fit_idx]
         self._ca = nominal.mean(axis=0)
         self._A0 = nominal - self._ca
         self._A0T = self._A0.T.copy()

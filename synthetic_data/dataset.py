@@ -19,6 +19,11 @@ Folder layout:
                                 mid-exposure), markers_visible (markers >= 2 cameras see)
     <out>/bodies/<body>.toml    `bodies` only: the marker sets (irtrack.bodies.marker_set)
 
+The `bodies` scenario's frames are object-mode frames (Renderer.render_object, as a mocap
+camera in object mode sends them, with the guard ring of neighbour tiles so that no blob
+is cut): the tiles around the blobs, every other pixel at the background level; the
+other scenarios' are whole frames.
+
 Time: frame k is exposed over time_s +- exposure_s / 2 with time_s = k / fps, so the
 truth is at mid-exposure. Moving LEDs are rendered at `n_substeps` instants evenly
 spread over the exposure (motion blur), chosen per frame from how far the fastest blob
@@ -44,7 +49,7 @@ import os
 import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -246,6 +251,8 @@ def write_dataset(config: DatasetConfig, progress: bool = True,
     replace_old = check_out_dir(out_dir, config.force)
     rig = default_rig(config.n_cameras, config.resolution) if rig is None else rig
     sensor = config.sensor.with_noise(config.noise_scale)
+    if config.scenario == "bodies":  # object mode with whole blobs (module docstring)
+        sensor = replace(sensor, object_guard_ring=True)
     scenario = make_motion_scenario(config.scenario, config.n_frames, config.fps, config.seed,
                                     config.wand_offsets_mm, config.ground_frames,
                                     config.n_bodies)
@@ -296,8 +303,12 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
             lit = scenario.active(k)
             points, mid, normals = _frame_positions(renderer, scenario, k, time_s)
             max_sub = max(max_sub, len(points))
-            hidden = None if scenario.bodies is None else scenario.bodies.hidden(time_s, centres)
-            images, truth = renderer.render_grayscale(k, points, normals, hidden)
+            if scenario.bodies is None:
+                images, truth = renderer.render_grayscale(k, points, normals)
+            else:  # object mode: the tiles the camera sends, the rest at background
+                frames, truth = renderer.render_object(
+                    k, points, normals, scenario.bodies.hidden(time_s, centres))
+                images = [f.to_image() for f in frames]
             n_bytes += sum(f.result() for f in pending)  # at most one frame set in flight
             pending = [pool.submit(_write_png, folder / name / f"{k:06d}.png", img, png_opts)
                        for name, img in zip(names, images, strict=True)]

@@ -219,17 +219,20 @@ class Renderer:
 
     # ---------------------------------------------------------- object mode
     def render_object(self, frame_index: int, points_world_mm: np.ndarray,
-                      led_normals_world: np.ndarray | None = None
+                      led_normals_world: np.ndarray | None = None,
+                      hidden: np.ndarray | None = None
                       ) -> tuple[list[ObjectFrame], RenderTruth]:
         """Object-mode frames of every camera: the grid tiles with a pixel >= threshold.
 
-        Same arguments as `render_grayscale`; each tile equals the same block of the
+        Same arguments as `render_grayscale` (hidden included); each tile equals the same
+        block of the
         whole frame bit for bit (pixels beyond the sensor edge are 0). With
         `SensorModel.object_guard_ring` the 8 neighbours of every such tile are sent too
         (those no blob touches straight from the precomputed background, no signal).
         """
         frame_index = _check_frame(frame_index)
-        truth, uv_sub = self._truth(self._as_substeps(points_world_mm), led_normals_world)
+        truth, uv_sub = self._truth(self._as_substeps(points_world_mm), led_normals_world,
+                                    hidden)
         s = self.sensor
         t = s.object_tile_px
         guard = s.object_guard_ring

@@ -11,7 +11,8 @@ current estimate R (world-frame rotation vectors, multiplicative error):
     predict: R <- exp(omega dt) R;  update: z = log(R_measured R^T), then R <- exp(dtheta) R
     and dtheta <- 0.
 
-The Kalman steps are filterpy's pure `predict` / `update` (Joseph form).
+The Kalman steps are filterpy's pure `predict` / `update` (Joseph form); exp and log of
+rotations are the Rodrigues maps of irtrack.camera.
 
 Pose covariance of a rigid fit of k markers (body coordinates a_i, residuals r_i):
 sigma^2 = max(sum |r_i|^2 / max(3k - 6, 1), floor^2); with l_i = R (a_i - mean a) the lever
@@ -22,10 +23,12 @@ cov(centroid) = sigma^2 / k I [mm^2], carried to the body origin by its lever ar
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from filterpy.kalman import predict, update
-from scipy.spatial.transform import Rotation
+
+from irtrack.camera import rodrigues_from_rotation, rotation_from_rodrigues
 
 I3 = np.eye(3)
 H = np.hstack([I3, np.zeros((3, 3))])
@@ -50,9 +53,13 @@ class PoseFilterConfig:
     residual_floor_mm: float = 0.02
 
 
+@lru_cache(maxsize=32)
 def _cv(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
-    F = np.block([[I3, dt * I3], [np.zeros((3, 3)), I3]])
-    Q = q * np.block([[dt**3 / 3 * I3, dt**2 / 2 * I3], [dt**2 / 2 * I3, dt * I3]])
+    """F (6, 6) and Q (6, 6) of the constant-velocity model over dt [s] (read only)."""
+    F = np.kron(np.array([[1.0, dt], [0.0, 1.0]]), I3)
+    Q = q * np.kron(np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]]), I3)
+    F.setflags(write=False)
+    Q.setflags(write=False)
     return F, Q
 
 
@@ -69,7 +76,7 @@ def pose_covariance(body_mm: np.ndarray, R: np.ndarray, residual_mm: np.ndarray,
     mean = body_mm.mean(axis=0)
     lever = (body_mm - mean) @ R.T
     J = np.sum(lever**2) * I3 - lever.T @ lever
-    cov_rot = sigma2 * np.linalg.pinv(J)
+    cov_rot = sigma2 * np.linalg.inv(J)  # J > 0: the markers are not collinear
     arm = _skew(R @ mean)  # origin = centroid - R mean: d origin = [R mean]x dtheta
     cov_origin = sigma2 / k * I3 + arm @ cov_rot @ arm.T
     return cov_origin, cov_rot
@@ -88,28 +95,28 @@ class PoseFilter:
         c = config
         self.config = c
         self.x = np.concatenate([t_mm, np.zeros(3)])
-        self.P_x = np.block([[cov_t, np.zeros((3, 3))],
-                             [np.zeros((3, 3)), c.start_speed_mm_s**2 * I3]])
+        self.P_x = np.zeros((6, 6))
+        self.P_x[:3, :3], self.P_x[3:, 3:] = cov_t, c.start_speed_mm_s**2 * I3
         self.R = np.array(R, dtype=np.float64)
         self.e = np.zeros(6)
-        self.P_r = np.block([[cov_r, np.zeros((3, 3))],
-                             [np.zeros((3, 3)), c.start_rate_rad_s**2 * I3]])
+        self.P_r = np.zeros((6, 6))
+        self.P_r[:3, :3], self.P_r[3:, 3:] = cov_r, c.start_rate_rad_s**2 * I3
 
     def predict(self, dt: float) -> None:
         c = self.config
         F, Q = _cv(dt, c.accel_mm_s2**2)
         self.x, self.P_x = predict(self.x, self.P_x, F, Q)
         F, Q = _cv(dt, c.angular_accel_rad_s2**2)
-        self.R = Rotation.from_rotvec(self.e[3:] * dt).as_matrix() @ self.R
+        self.R = rotation_from_rodrigues(self.e[3:] * dt) @ self.R
         self.e, self.P_r = predict(np.concatenate([np.zeros(3), self.e[3:]]), self.P_r, F, Q)
         self.e[:3] = 0.0  # folded into R
 
     def update(self, t_mm: np.ndarray, R: np.ndarray, cov_t: np.ndarray,
                cov_r: np.ndarray) -> None:
         self.x, self.P_x = update(self.x, self.P_x, t_mm, cov_t, H)
-        z = Rotation.from_matrix(R @ self.R.T).as_rotvec()
+        z = rodrigues_from_rotation(R @ self.R.T)
         self.e, self.P_r = update(self.e, self.P_r, z, cov_r, H)
-        self.R = Rotation.from_rotvec(self.e[:3]).as_matrix() @ self.R
+        self.R = rotation_from_rodrigues(self.e[:3]) @ self.R
         self.e[:3] = 0.0
 
     @property

@@ -74,17 +74,18 @@ class BodyPose:
     Attributes:
         name: the set's name; status: one of STATUSES.
         position_mm: (3,) the pivot in the world [mm] (NaN unless tracked).
-        quaternion_wxyz: (4,) R_world_from_body, w >= 0 (NaN unless tracked).
+        R_world_from_body: (3, 3) (NaN unless tracked).
         residual_mm: RMS marker residual of the fit [mm]; mean_error_mm: mean distance.
         markers_used: markers in the fit; point_of_marker: (n_rigid,) point per rigid
             marker, -1 where none.
-        cov_position_mm2: (3, 3); cov_rotation_rad2: (3, 3) from the marker residuals.
+        cov_position_mm2: (3, 3) of the body origin; cov_rotation_rad2: (3, 3) of the
+            rotation vector; both from the marker residuals (pose_filter.pose_covariance).
     """
 
     name: str
     status: str
     position_mm: np.ndarray
-    quaternion_wxyz: np.ndarray
+    R_world_from_body: np.ndarray
     residual_mm: float
     mean_error_mm: float
     markers_used: int
@@ -97,9 +98,12 @@ class BodyPose:
         return self.status == "tracked"
 
     @property
-    def R_world_from_body(self) -> np.ndarray:
-        w, x, y, z = self.quaternion_wxyz
-        return Rotation.from_quat([x, y, z, w]).as_matrix()
+    def quaternion_wxyz(self) -> np.ndarray:
+        """(4,) unit quaternion of R_world_from_body, w >= 0 (NaN unless tracked)."""
+        if not self.valid:
+            return np.full(4, np.nan)
+        x, y, z, w = Rotation.from_matrix(self.R_world_from_body).as_quat()
+        return np.array([w, x, y, z]) * (1.0 if w >= 0 else -1.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -233,7 +237,7 @@ class BodyTracker:
     def _finish(self, b: int, P: np.ndarray, fit: BodyMatch | None, misfit: bool,
                 time_s: float) -> BodyPose:
         s, tr, cfg = self.sets[b], self.tracks[b], self.config
-        nan3, nan4 = np.full(3, np.nan), np.full(4, np.nan)
+        nan3 = np.full(3, np.nan)
         if fit is None or misfit:
             if tr.filter is not None:
                 tr.gap += 1
@@ -241,7 +245,8 @@ class BodyTracker:
                     tr.filter = None
             status = "misfit" if misfit else ("predicted" if tr.filter is not None else "lost")
             pts = np.full(len(s), -1, np.int64) if fit is None else fit.point_of_marker
-            return BodyPose(s.name, status, nan3, nan4, np.nan if fit is None else fit.rms_mm,
+            return BodyPose(s.name, status, nan3, np.full((3, 3), np.nan),
+                            np.nan if fit is None else fit.rms_mm,
                             np.nan, int(np.count_nonzero(pts >= 0)), pts,
                             np.full((3, 3), np.nan), np.full((3, 3), np.nan))
         used = np.flatnonzero(fit.point_of_marker >= 0)
@@ -254,9 +259,6 @@ class BodyTracker:
             tr.filter.update(t, R, cov_t, cov_r)
         tr.gap = 0
         tr.last_time_s = time_s
-        qx, qy, qz, qw = Rotation.from_matrix(R).as_quat()
-        q = np.array([qw, qx, qy, qz]) * (1.0 if qw >= 0 else -1.0)
-        arm = R @ s.pivot_mm
-        return BodyPose(s.name, "tracked", arm + t, q, fit.rms_mm,
+        return BodyPose(s.name, "tracked", R @ s.pivot_mm + t, R, fit.rms_mm,
                         float(np.mean(np.linalg.norm(resid, axis=1))), len(used),
                         fit.point_of_marker, cov_t, cov_r)
