@@ -8,7 +8,8 @@
       -> verification: every marker of the set moved by that fit, claimed by the nearest
          point within its tolerance; hypotheses ranked by markers explained, then RMS
       -> the best hypothesis refitted on all its markers (robust: markers beyond tolerance
-         after the refit are dropped), sets chosen greedily, each point used once.
+         after the refit are dropped), sets chosen greedily, each point used once; a match
+         of only 3 markers must also fit within a tenth of the tolerance (RMS).
 
 A view of >= 3 of a set's markers suffices (partial views); several bodies are found in
 one call. Sets that explain the same points equally well (a partial view of two
@@ -28,6 +29,10 @@ from irtrack.bodies.marker_set import MarkerSet
 from irtrack.geometry import kabsch
 
 MIN_MARKERS = 3
+# a fit of only 3 markers has 3 degrees of freedom of residual: chance triangles among
+# strays fit within tolerance too, so 3 markers must also fit within a tenth of it (RMS;
+# a true view fits to the marker noise, ~0.03 mm)
+THREE_MARKER_RMS = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,7 +151,8 @@ def identify(points_world_mm: np.ndarray, index: SetIndex, wanted=None,
         if claimed[used].any() or len(set(used.tolist())) < len(used):
             continue
         match = refine(P, index.sets[s], s, pts, claimed)
-        if match is None:
+        if match is None or (match.n_markers == MIN_MARKERS and match.rms_mm > THREE_MARKER_RMS
+                             * float(np.mean(index.sets[s].tolerance_mm))):
             continue
         same = tuple(o for o, g in best_of.items() if o != s and o not in done
                      and n_in[g] == n_in[h]

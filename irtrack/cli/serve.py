@@ -1,12 +1,14 @@
 """irtrack-serve: irtrack's tracking as a NatNet server (the protocol of OptiTrack Motive).
 
     irtrack-serve --frames DIR --calibration CAL.toml --scene SCENE.toml [--repeat]
+    irtrack-serve --frames DIR --bodies SETS/ [--calibration CAL.toml]   rigid bodies
     irtrack-serve --plant [--servo-port 1512]      the simulated wing as hardware in the loop
 
 Streams NatNet 3.1 on 127.0.0.1 by default (--address, --command-port 1510, --data-port
 1511; --multicast for a multicast group): a marker set named after the scene (its markers
 in scene order, metres, NaN where unknown), labeled markers with ids, the unlabeled points
-and the wing box as a rigid body (F_B). Frame numbers are the dataset's own. Runs until
+and the wing box as a rigid body (F_B); with --bodies, one rigid body per marker set
+(irtrack.natnet.bodies) instead. Frame numbers are the dataset's own. Runs until
 Ctrl-C or SIGTERM (or --duration-s), then prints its summary and exits 0; stopped before it
 serves, it prints one line and exits 130 / 143. Bad input (a usage error, a bad value, an
 address or port it cannot bind) prints one line and exits with status 2.
@@ -48,6 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--calibration", type=Path, help="rig calibration TOML (anipose layout)")
     src.add_argument("--scene", type=Path, help="marker layout scene.toml (names the F_B"
                      " markers; the marker set is named after it)")
+    src.add_argument("--bodies", type=Path, metavar="DIR", help="folder of marker sets"
+                     " (NAME.toml): stream those rigid bodies instead of a scene (--calibration"
+                     " then defaults to the --frames folder's calibration.toml)")
     src.add_argument("--repeat", action="store_true", help="loop the dataset until stopped")
     src.add_argument("--fps", type=float, default=None,
                      help="frame rate [Hz] (default: the dataset's dataset.toml, else 250)")
@@ -136,15 +141,23 @@ def serve_dataset(args) -> int:
 
     source = FrameSource(args.frames)
     rig = Rig.load(args.calibration)
-    layout = MarkerLayout.load(args.scene)
+    layout = None if args.bodies else MarkerLayout.load(args.scene)
     names = check_cameras(rig, source)
     if len(names) < 2:
         raise FrameError(f"only {len(names)} camera ({names}) of the calibration has frames;"
                          " triangulation needs >= 2")
     fps = args.fps or dataset_fps(args.frames) or 250.0
-    model = StreamModel.from_layout(layout, args.body_frame_fit)
+    if args.bodies:
+        from irtrack.cli.track_bodies import load_checked_sets
+        from irtrack.natnet.bodies import bodies_model
+
+        sets = load_checked_sets(args.bodies)
+        model = bodies_model(sets)
+    else:
+        sets, model = None, StreamModel.from_layout(layout, args.body_frame_fit)
     replay = DatasetReplay(source, rig.subset(names), layout, fps,
-                           TrackerConfig(body_frame_fit=args.body_frame_fit), repeat=args.repeat)
+                           TrackerConfig(body_frame_fit=args.body_frame_fit), repeat=args.repeat,
+                           bodies=sets)
     stopped = _until(None if args.duration_s is None else time.monotonic() + args.duration_s)
     with NatNetServer(model, args.address, args.command_port, args.data_port,
                       args.multicast) as server:
@@ -242,7 +255,7 @@ def _main(argv: list[str] | None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
         return int(exc.code or 0)
-    dataset = [f"--{k}" for k in ("frames", "calibration", "scene") if getattr(args, k)]
+    dataset = [f"--{k}" for k in ("frames", "calibration", "scene", "bodies") if getattr(args, k)]
     try:
         _check(args)
         if args.plant:
@@ -252,7 +265,15 @@ def _main(argv: list[str] | None) -> int:
         if not dataset:
             return _fail("nothing to serve: give --frames DIR --calibration CAL --scene SCENE,"
                          f" or --plant (see {PROG} --help)")
-        missing = [f"--{k}" for k in ("frames", "calibration", "scene") if not getattr(args, k)]
+        if args.bodies:
+            if args.scene:
+                return _fail("--scene and --bodies: serve the wing or the bodies (give one)")
+            if args.body_frame_fit != "rigid":
+                return _fail("--body-frame-fit applies to the wing (--scene), not to --bodies")
+            if args.frames and not args.calibration:
+                args.calibration = args.frames / "calibration.toml"
+        need = ("frames", "calibration") if args.bodies else ("frames", "calibration", "scene")
+        missing = [f"--{k}" for k in need if not getattr(args, k)]
         if missing:
             return _fail(f"a dataset needs {' and '.join(missing)} too")
         return serve_dataset(args)

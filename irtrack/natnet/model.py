@@ -3,7 +3,8 @@
 `StreamModel` is what the model definitions describe:
 - one marker set named after the scene, its markers in scene order;
 - one rigid body, the wing box (F_B), with the markers F_B is fitted to at their
-  nominal F_B positions (the rigid body's pivot is F_B's origin);
+  nominal F_B positions (the rigid body's pivot is F_B's origin); or, for tracked rigid
+  bodies (irtrack.bodies, irtrack.natnet.bodies), one rigid body per marker set;
 - optional devices (named channels of floats, e.g. the servo link's counters).
 
 `StreamFrame` is one frame of data: labeled positions (n_markers, 3) in the calibration's
@@ -39,6 +40,27 @@ class DeviceModel:
 
 
 @dataclass(frozen=True, eq=False)
+class RigidBodyModel:
+    """A rigid body of the stream: its name, streaming id and markers (m, 3) in body
+    coordinates relative to its pivot [mm]."""
+
+    name: str
+    body_id: int
+    marker_names: tuple[str, ...]
+    markers_body_mm: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class BodyState:
+    """One rigid body's pose in a frame: pivot (3,) [mm] and R_world_from_body (3, 3), both
+    None when not tracked; the mean distance of its markers from their fitted places [mm]."""
+
+    position_mm: np.ndarray | None
+    R_world_from_body: np.ndarray | None
+    mean_error_mm: float
+
+
+@dataclass(frozen=True, eq=False)
 class StreamModel:
     """The model definitions of the stream.
 
@@ -49,6 +71,8 @@ class StreamModel:
         rigid_body_marker_names: (m,) markers F_B is fitted to.
         rigid_body_markers_body_mm: (m, 3) their nominal F_B positions [mm].
         devices: DeviceModel entries.
+        bodies: RigidBodyModel entries; when given they are the stream's rigid bodies
+            (instead of the wing box) and marker_names are their markers, body after body.
     """
 
     marker_set_name: str
@@ -58,6 +82,7 @@ class StreamModel:
     rigid_body_marker_names: tuple[str, ...] = ()
     rigid_body_markers_body_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     devices: tuple[DeviceModel, ...] = ()
+    bodies: tuple[RigidBodyModel, ...] = ()
 
     def __post_init__(self):
         body = np.asarray(self.rigid_body_markers_body_mm, dtype=np.float64).reshape(-1, 3)
@@ -69,6 +94,23 @@ class StreamModel:
         ids = [d.device_id for d in self.devices]
         if len(set(ids)) != len(ids):
             raise ConfigError(f"device ids must be unique, found {ids}")
+        if self.bodies and sum(len(b.marker_names) for b in self.bodies) != len(
+                self.marker_names):
+            raise ShapeError("marker_names must be the bodies' markers, body after body")
+
+    @property
+    def rigid_body_models(self) -> tuple[RigidBodyModel, ...]:
+        """The stream's rigid bodies: `bodies`, else the wing box."""
+        return self.bodies or (RigidBodyModel(self.rigid_body_name, self.rigid_body_id,
+                                              self.rigid_body_marker_names,
+                                              self.rigid_body_markers_body_mm),)
+
+    @property
+    def marker_model_ids(self) -> list[tuple[int, int]]:
+        """(model id, 1-based marker id) of each of marker_names (labeled-marker ids)."""
+        if not self.bodies:
+            return [(self.rigid_body_id, i + 1) for i in range(len(self.marker_names))]
+        return [(b.body_id, k + 1) for b in self.bodies for k in range(len(b.marker_names))]
 
     @staticmethod
     def from_layout(layout: MarkerLayout, body_frame_fit: str = "rigid",
@@ -114,6 +156,7 @@ class StreamFrame:
         body_fit_rms_mm: RMS residual of F_B's rigid fit [mm] (NaN when unknown).
         device_values: {device id: (n_channels,) float}.
         stamps: Stamps (transmit is set by the server when it sends).
+        body_states: one BodyState per StreamModel.bodies entry (tracked rigid bodies).
     """
 
     frame_number: int
@@ -126,6 +169,7 @@ class StreamFrame:
     body_fit_rms_mm: float
     stamps: Stamps
     device_values: dict = field(default_factory=dict)
+    body_states: tuple[BodyState, ...] = ()
 
     def __post_init__(self):
         check_shape("markers_world_mm", self.markers_world_mm, (None, 3))

@@ -136,15 +136,18 @@ def server_info(clock_hz: int, data_port: int, multicast_group: str | None) -> b
 
 
 def model_definitions(model: StreamModel) -> bytes:
-    """The model definitions message: the marker set, the wing box, the devices."""
-    out = [struct.pack("<I", 2 + len(model.devices))]
+    """The model definitions message: the marker set, the rigid bodies (the wing box, or
+    the tracked bodies), the devices."""
+    bodies = model.rigid_body_models
+    out = [struct.pack("<I", 1 + len(bodies) + len(model.devices))]
     out += [struct.pack("<I", DATASET_MARKER_SET), _string(model.marker_set_name),
             struct.pack("<I", len(model.marker_names))]
     out += [_string(n) for n in model.marker_names]
-    m = len(model.rigid_body_marker_names)
-    out += [struct.pack("<I", DATASET_RIGID_BODY), _string(model.rigid_body_name),
-            struct.pack("<ii3fI", model.rigid_body_id, -1, 0.0, 0.0, 0.0, m),
-            _points_m(model.rigid_body_markers_body_mm), struct.pack(f"<{m}i", *([0] * m))]
+    for b in bodies:
+        m = len(b.marker_names)
+        out += [struct.pack("<I", DATASET_RIGID_BODY), _string(b.name),
+                struct.pack("<ii3fI", b.body_id, -1, 0.0, 0.0, 0.0, m),
+                _points_m(b.markers_body_mm), struct.pack(f"<{m}i", *([0] * m))]
     for dev in model.devices:
         out += [struct.pack("<I", DATASET_DEVICE), struct.pack("<i", dev.device_id),
                 _string(dev.name), _string(""), struct.pack("<iiI", 0, 0, len(dev.channel_names))]
@@ -167,7 +170,15 @@ def frame_of_data(frame: StreamFrame, model: StreamModel, transmit: int) -> byte
            struct.pack("<I", len(markers)), _points_m(markers)]
     unlabeled = np.asarray(frame.unlabeled_world_mm, dtype=np.float64).reshape(-1, 3)
     out += [struct.pack("<I", len(unlabeled)), _points_m(unlabeled)]
-    out += [struct.pack("<I", 1), _rigid_body(frame, model.rigid_body_id)]
+    if model.bodies:
+        if len(frame.body_states) != len(model.bodies):
+            raise NatNetPacketError(f"frame {frame.frame_number}: {len(frame.body_states)}"
+                                    f" body states, the model has {len(model.bodies)} bodies")
+        out += [struct.pack("<I", len(model.bodies))]
+        out += [_body_state(b.body_id, st) for b, st in zip(model.bodies, frame.body_states,
+                                                            strict=True)]
+    else:
+        out += [struct.pack("<I", 1), _rigid_body(frame, model.rigid_body_id)]
     out += [struct.pack("<I", 0), _labeled_markers(frame, markers, unlabeled, model)]
     out += [struct.pack("<II", 0, len(frame.device_values))]
     for device_id, values in sorted(frame.device_values.items()):
@@ -189,14 +200,25 @@ def _rigid_body(frame: StreamFrame, body_id: int) -> bytes:
                             RIGID_BODY_TRACKING_VALID)
 
 
+def _body_state(body_id: int, state) -> bytes:
+    if state.R_world_from_body is None:
+        return _RIGID_BODY.pack(body_id, *([np.nan] * 7), np.nan, 0)
+    q = quaternion_from_rotation(state.R_world_from_body)
+    p = np.asarray(state.position_mm, dtype=np.float64) / MM_PER_M
+    return _RIGID_BODY.pack(body_id, *p, *q, state.mean_error_mm / MM_PER_M,
+                            RIGID_BODY_TRACKING_VALID)
+
+
 def _labeled_markers(frame: StreamFrame, markers: np.ndarray, unlabeled: np.ndarray,
                      model: StreamModel) -> bytes:
     """uint32 count + records: the scene's markers with a position (model id = the wing box's
-    id, marker id = 1-based scene index), then the unlabeled points (model id 0)."""
+    id, marker id = 1-based scene index; or each body's id and marker index), then the
+    unlabeled points (model id 0)."""
     known = np.flatnonzero(np.isfinite(markers).all(axis=1))
     rec = np.zeros(len(known) + len(unlabeled), dtype=_LABELED)
     n = len(known)
-    rec["id"][:n] = [labeled_marker_id(model.rigid_body_id, i + 1) for i in known]
+    ids = model.marker_model_ids
+    rec["id"][:n] = [labeled_marker_id(*ids[i]) for i in known]
     rec["pos"][:n] = markers[known] / MM_PER_M
     predicted = (np.asarray(frame.marker_flags)[known] & MARKER_PREDICTED) > 0
     rec["param"][:n] = np.where(predicted, MARKER_PARAM_OCCLUDED | MARKER_PARAM_MODEL_SOLVED,

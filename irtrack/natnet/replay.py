@@ -1,4 +1,5 @@
-"""A recorded dataset, tracked by irtrack.pipeline.Tracker, as StreamFrames at its frame rate.
+"""A recorded dataset, tracked by irtrack.pipeline.Tracker (or, given marker sets, by
+irtrack.bodies: irtrack.natnet.bodies), as StreamFrames at its frame rate.
 
     replay = DatasetReplay(FrameSource(dir), rig, layout, fps=250.0, repeat=True)
     for frame in replay:          # paced: frame k leaves no earlier than start + k / fps
@@ -58,13 +59,14 @@ class DatasetReplay:
         fps: the dataset's frame rate [Hz].
         config: tracker settings (as irtrack-track's).
         repeat: loop the dataset until the consumer stops iterating.
+        bodies: marker sets to track instead of the scene (layout then unused).
         clock / sleep: the time source [ticks of CLOCK_HZ] and how to wait [s].
     """
 
     def __init__(self, source: FrameSource, rig: Rig, layout: MarkerLayout, fps: float,
                  config: TrackerConfig | None = None, repeat: bool = False,
                  clock: Callable[[], int] = clock_ticks,
-                 sleep: Callable[[float], None] = time.sleep):
+                 sleep: Callable[[float], None] = time.sleep, bodies=None):
         if not fps > 0:
             raise ConfigError(f"frame rate {fps} Hz: expected > 0")
         self.source, self.rig, self.layout = source, rig, layout
@@ -75,6 +77,17 @@ class DatasetReplay:
         self.stats = ReplayStats()
         self.names = list(rig.names)
         self.readers = max(2, min(8, os.cpu_count() or 2))
+        self.bodies = bodies
+
+    def _tracking(self) -> Callable[[dict, int, Stamps], StreamFrame]:
+        """(images, frame number, stamps) -> StreamFrame, with a fresh tracker."""
+        if self.bodies is not None:
+            from irtrack.natnet.bodies import body_tracking
+
+            return body_tracking(self.rig, self.bodies, self.fps)
+        tracker = Tracker(self.rig, self.layout, self.config)
+        return lambda images, number, stamps: StreamFrame.from_result(
+            tracker.process(images, number / self.fps), number, stamps)
 
     def _slot(self, k: int) -> int:
         """Wait for slot k of the schedule; the mid-exposure stamp of its frame."""
@@ -116,15 +129,13 @@ class DatasetReplay:
     def __iter__(self) -> Iterator[StreamFrame]:
         self._start = self.clock()
         epoch = self._start
-        tracker = Tracker(self.rig, self.layout, self.config)
+        track = self._tracking()
         cached: list[StreamFrame] = []
         k = 0
         for number, images, read_at in self._frame_sets():
             mid = self._slot(k)
             received = max(mid, read_at)
-            result = tracker.process(images, number / self.fps)
-            frame = StreamFrame.from_result(result, number,
-                                            Stamps((mid - epoch) / CLOCK_HZ, mid, received))
+            frame = track(images, number, Stamps((mid - epoch) / CLOCK_HZ, mid, received))
             self.stats.tracked += 1
             cached.append(frame)
             self.stats.frames += 1
