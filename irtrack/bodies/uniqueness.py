@@ -63,8 +63,14 @@ def check_set(s: MarkerSet, others: list[MarkerSet] = ()) -> Uniqueness:
     for perm in _symmetries(r):
         moved = [(r.names[i], r.names[j]) for i, j in enumerate(perm) if i != j]
         D = _distances(r.body_mm)
-        pairs = [(a, b) for a in range(len(r)) for b in range(a + 1, len(r))
-                 if (perm[a], perm[b]) != (a, b) and (perm[b], perm[a]) != (a, b)][:3]
+        pairs, seen = [], set()
+        for a in range(len(r)):
+            for b in range(a + 1, len(r)):
+                image = frozenset((perm[a], perm[b]))
+                if image != {a, b} and image not in seen:
+                    pairs.append((a, b))
+                    seen.add(frozenset((a, b)))
+        pairs = pairs[:3]
         report.symmetric.append(
             "relabelling " + ", ".join(f"{a}->{b}" for a, b in moved)
             + " fits within tolerance; distances "
