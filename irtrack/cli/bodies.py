@@ -110,7 +110,8 @@ def create(args) -> int:
     for n, p, sp in zip(cap.marker_set.names, cap.world_mm, cap.spread_mm, strict=True):
         print(f"  {n:8s} {p[0]:9.3f} {p[1]:9.3f} {p[2]:9.3f} {sp:10.4f}")
     if report.refused:
-        raise SceneError(f"'{args.name}' not written: {report.symmetric[0]}")
+        raise SceneError(f"'{args.name}' not written, symmetric (pose ambiguous):"
+                         f" {report.symmetric[0]}")
     for line in report.similar:
         warnings.warn(f"'{args.name}' {line}", stacklevel=2)
     cap.marker_set.save(args.out, [args.calibration])
@@ -149,6 +150,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--box" in argv[:-1]:  # a box corner starts with '-': its value, not an option
+        i = argv.index("--box")
+        argv[i : i + 2] = [f"--box={argv[i + 1]}"]
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:
