@@ -26,7 +26,8 @@ def tracked(tmp_path_factory):
                        str(N_FRAMES), "--seed", "8", "--quiet"]) in (0, None)
     assert track_main(["--frames", str(out), "--calibration", str(out / "calibration.toml"),
                        "--bodies", str(out / "bodies"), "--poses", str(root / "P.csv"),
-                       "--c3d", str(root / "P.c3d"), "--quiet"]) == 0
+                       "--c3d", str(root / "P.c3d"), "--rrd", str(root / "P.rrd"),
+                       "--quiet"]) == 0
     with open(root / "P.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     return out, root, rows
@@ -72,6 +73,22 @@ def test_c3d_labels_the_body_markers(tracked):
         frames = list(reader.read_frames())
     assert labels[:2] == ["body_1/m1", "body_1/m2"] and len(labels) == 20
     assert len(frames) == N_FRAMES
+
+
+def test_rerun_recording_has_each_body_s_axes_and_trail(tracked):
+    """One transform (with its axes) per tracked frame set and one trail per frame set, for
+    each body, read back with rerun's own reader."""
+    import rerun as rr
+
+    _, root, rows = tracked
+    entities: dict[str, int] = {}
+    for chunk in rr.chunk.RrdReader(str(root / "P.rrd")).stream().collect().stream():
+        name = str(chunk.entity_path)
+        entities[name] = entities.get(name, 0) + chunk.num_rows
+    for b in ("body_1", "body_2", "body_4"):
+        tracked_sets = sum(r["body"] == b and r["status"] == "tracked" for r in rows)
+        assert entities[f"/world/bodies/{b}"] == tracked_sets > 0
+        assert entities[f"/world/trails/{b}"] == N_FRAMES
 
 
 def test_natnet_client_reads_the_rigid_bodies_with_the_csv_poses(tracked):
