@@ -328,7 +328,8 @@ def _main(argv: list[str] | None) -> int:
     except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
         return int(exc.code or 0)
     tracking = any(v is not None for v in (args.calibration, args.scene, args.out, args.wing,
-                                           args.c3d, args.json, args.rrd))
+                                           args.c3d, args.json, args.rrd, args.bodies,
+                                           args.poses))
     if not tracking and args.detections_out is None:
         return _fail("nothing to do: give --calibration, --scene and --out to track, or"
                      f" --detections-out to detect only (see {PROG} --help)")

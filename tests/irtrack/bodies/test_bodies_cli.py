@@ -146,3 +146,14 @@ def test_bodies_options_that_cannot_apply_are_refused(tracked, argv, message, on
     assert track_main(["--frames", str(out), "--calibration", str(out / "calibration.toml"),
                        "--bodies", str(out / "bodies"), *argv]) == 2
     one_line("irtrack-track: error:", message)
+
+
+def test_poses_without_bodies_and_bodies_without_calibration_are_refused(tracked, one_line):
+    out, root, _ = tracked
+    assert track_main(["--frames", str(out), "--bodies", str(out / "bodies"), "--poses",
+                       str(root / "x.csv")]) == 2
+    one_line("--bodies needs --calibration")
+    assert track_main(["--frames", str(out), "--calibration", str(out / "calibration.toml"),
+                       "--poses", str(root / "x.csv")]) == 2
+    one_line("--poses needs --bodies")
+    assert not (root / "x.csv").exists()
