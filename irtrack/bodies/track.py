@@ -17,7 +17,8 @@ Per frame set (points (m, 3) [mm], time [s]):
 Status of a body in a frame set: "tracked" (measured), "predicted" (coasting, no pose
 written), "lost", or "misfit": a marker claimed within the gate but beyond its tolerance
 in `misfit_frames` frame sets in a row (a bent mount, a marker knocked off its place), or
-no fit within tolerance of the markers claimed. A misfit body's pose is not reported.
+no fit within tolerance of the markers claimed. A misfit body's pose is not reported (it is
+still followed on its good markers, and the flag clears once the marker is back).
 """
 
 from __future__ import annotations
@@ -176,6 +177,7 @@ class BodyTracker:
                 misfit.add(b)
             fits[b] = fit
             claimed[fit.point_of_marker[fit.point_of_marker >= 0]] = True
+            claimed[pts[beyond]] = True  # the bent marker's point is not a stray
         missing = [b for b in range(len(self.sets)) if b not in fits and b not in misfit]
         if missing and not claimed.all():
             for match in identify(np.where(claimed[:, None], np.nan, P), self.index, missing,
@@ -237,28 +239,30 @@ class BodyTracker:
     def _finish(self, b: int, P: np.ndarray, fit: BodyMatch | None, misfit: bool,
                 time_s: float) -> BodyPose:
         s, tr, cfg = self.sets[b], self.tracks[b], self.config
-        nan3 = np.full(3, np.nan)
-        if fit is None or misfit:
+        nan3, nan33 = np.full(3, np.nan), np.full((3, 3), np.nan)
+        if fit is None:
             if tr.filter is not None:
                 tr.gap += 1
                 if tr.gap > cfg.max_gap_frames:
                     tr.filter = None
             status = "misfit" if misfit else ("predicted" if tr.filter is not None else "lost")
-            pts = np.full(len(s), -1, np.int64) if fit is None else fit.point_of_marker
-            return BodyPose(s.name, status, nan3, np.full((3, 3), np.nan),
-                            np.nan if fit is None else fit.rms_mm,
-                            np.nan, int(np.count_nonzero(pts >= 0)), pts,
-                            np.full((3, 3), np.nan), np.full((3, 3), np.nan))
+            return BodyPose(s.name, status, nan3, nan33, np.nan, np.nan, 0,
+                            np.full(len(s), -1, np.int64), nan33, nan33)
         used = np.flatnonzero(fit.point_of_marker >= 0)
         R, t = fit.R_world_from_body, fit.t_mm
         resid = s.body_mm[used] @ R.T + t - P[fit.point_of_marker[used]]
         cov_t, cov_r = pose_covariance(s.body_mm[used], R, resid, cfg.filter.residual_floor_mm)
+        # a misfit body is still followed on its good markers (so that the flag clears when
+        # the marker is back within tolerance), but its pose is not given
         if tr.filter is None:
             tr.filter = PoseFilter(cfg.filter, t, R, cov_t, cov_r)
         else:
             tr.filter.update(t, R, cov_t, cov_r)
         tr.gap = 0
         tr.last_time_s = time_s
+        if misfit:
+            return BodyPose(s.name, "misfit", nan3, nan33, fit.rms_mm, np.nan, len(used),
+                            fit.point_of_marker, nan33, nan33)
         return BodyPose(s.name, "tracked", R @ s.pivot_mm + t, R, fit.rms_mm,
                         float(np.mean(np.linalg.norm(resid, axis=1))), len(used),
                         fit.point_of_marker, cov_t, cov_r)

@@ -37,7 +37,8 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Create rigid-body marker sets from a static capture"
                 " and check that each is unique (not symmetric, not like another set).")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser,
+                           help="create: a set from a static capture; check: existing sets")
     c = sub.add_parser("create", help="a marker set from the markers inside a box")
     c.add_argument("--frames", type=Path, required=True,
                    help="static capture, dataset folder <dir>/<camera>/<frame>.png")

@@ -339,7 +339,7 @@ def _main(argv: list[str] | None) -> int:
 
             if args.calibration is None:
                 return _fail("--bodies needs --calibration")
-            return track_bodies(args)
+            return track_bodies(args, _fps(args), check_outputs, check_cameras)
         if args.poses is not None:
             return _fail("--poses needs --bodies (the marker sets to track)")
         if not tracking:

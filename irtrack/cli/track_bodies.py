@@ -48,7 +48,9 @@ def load_checked_sets(folder):
     return sets
 
 
-def track_bodies(args) -> int:
+def track_bodies(args, fps: float, check_outputs, check_cameras) -> int:
+    """The bodies run of irtrack-track; fps [Hz] and irtrack-track's output and camera checks
+    given by it."""
     from tqdm import tqdm
 
     from irtrack.bodies.outputs import (
@@ -59,7 +61,6 @@ def track_bodies(args) -> int:
     )
     from irtrack.bodies.points import PointFinder
     from irtrack.bodies.track import BodyTracker
-    from irtrack.cli.track import _fps, check_cameras, check_outputs
     from irtrack.framesource import FrameSource
     from irtrack.rig import Rig
 
@@ -67,7 +68,6 @@ def track_bodies(args) -> int:
     inputs = [args.calibration, *sorted(args.bodies.glob("*.toml"))] if args.bodies.is_dir() \
         else [args.calibration]
     check_outputs(args, inputs)
-    fps = _fps(args)
     source = FrameSource(args.frames)
     rig = Rig.load(args.calibration)
     sets = load_checked_sets(args.bodies)

@@ -49,7 +49,7 @@ def test_wand_then_ground_square_lights_one_object_at_a_time():
 
 
 def test_unknown_scenario_and_misplaced_ground_frames_are_refused():
-    assert MOTION_SCENARIOS == ("static", "morph", "wand")
+    assert MOTION_SCENARIOS == ("static", "morph", "wand", "bodies")
     with pytest.raises(ConfigError, match="static, morph, wand"):
         make_motion_scenario("flying", 5, 250.0, seed=0)
     with pytest.raises(ConfigError, match="--scenario wand only"):

@@ -90,20 +90,22 @@ def test_full_occlusion_then_reacquired_on_the_first_frame_with_three_markers():
 
 
 def test_a_bent_body_is_flagged_not_fitted():
-    """From frame 40 one marker of body_1 sits 3 mm off (tolerance 1 mm): within
-    misfit_frames (5) the body is flagged "misfit", its pose not given."""
+    """From frame 40 to 90 one marker of body_1 sits 3 mm off (tolerance 1 mm): within
+    misfit_frames (5) the body is flagged "misfit", its pose not given, as long as the marker
+    stays off (longer than the coasting, 25 sets); back in place, the flag clears."""
     frames, X, R, sets = crossing(23, gap_mm=200.0)
     tracker = BodyTracker(sets)
     statuses = []
-    for f, P in enumerate(frames[:60]):
-        if f >= 40:
+    for f, P in enumerate(frames):
+        if 40 <= f < 90:
             bent = sets[0].body_mm[1] @ R[f, 0].T + X[f, 0]
             i = np.linalg.norm(P - bent, axis=1).argmin()
             P = P.copy()
             P[i] += 3.0 * R[f, 0][:, 0]
         statuses.append(tracker.process(P, f / FPS).bodies[0].status)
     assert set(statuses[:40]) == {"tracked"}
-    assert statuses[45:] == ["misfit"] * 15
+    assert statuses[45:90] == ["misfit"] * 45
+    assert set(statuses[90:]) == {"tracked"}
     assert tracker.config.misfit_frames == 5
 
 
