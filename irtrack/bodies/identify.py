@@ -29,6 +29,8 @@ from irtrack.bodies.marker_set import MarkerSet
 from irtrack.geometry import kabsch
 
 MIN_MARKERS = 3
+HUBER_MM = 0.05  # scale of the robust final fit: about the noise of a triangulated marker
+IRLS_STEPS = 3
 # a fit of only 3 markers has 3 degrees of freedom of residual: chance triangles among
 # strays fit within tolerance too, so 3 markers must also fit within a tenth of it (RMS;
 # a true view fits to the marker noise, ~0.03 mm)
@@ -192,8 +194,7 @@ def refine(points: np.ndarray, s: MarkerSet, set_index: int, point_of_marker: np
             if dd[j] <= s.tolerance_mm[i]:
                 pts[i], taken[j], grew = j, True, True
         if not grew:
-            rms = float(np.sqrt(np.mean(resid**2)))
-            return BodyMatch(set_index, pts, R, t, rms)
+            return _robust(s, set_index, pts, points)
     used = np.flatnonzero(pts >= 0)
     if len(used) < MIN_MARKERS:
         return None
@@ -201,7 +202,23 @@ def refine(points: np.ndarray, s: MarkerSet, set_index: int, point_of_marker: np
     resid = np.linalg.norm(s.body_mm[used] @ R.T + t - points[pts[used]], axis=1)
     if (resid > s.tolerance_mm[used]).any():
         return None
-    return BodyMatch(set_index, pts, R, t, float(np.sqrt(np.mean(resid**2))))
+    return _robust(s, set_index, pts, points)
+
+
+def _robust(s: MarkerSet, set_index: int, pts: np.ndarray, points: np.ndarray) -> BodyMatch:
+    """The final fit of the markers used, each within tolerance: with >= 4 markers, Huber
+    weights (scale HUBER_MM, the marker noise) by iteratively reweighted Kabsch, so that one
+    marker a merged blob biased by a few tenths of a millimetre does not tilt the pose; RMS of
+    the unweighted residuals."""
+    used = np.flatnonzero(pts >= 0)
+    a, b = s.body_mm[used], points[pts[used]]
+    R, t = kabsch(a, b)
+    if len(used) > MIN_MARKERS:
+        for _ in range(IRLS_STEPS):
+            r = np.linalg.norm(a @ R.T + t - b, axis=1)
+            R, t = kabsch(a, b, np.minimum(1.0, HUBER_MM / np.maximum(r, 1e-12)))
+    r = np.linalg.norm(a @ R.T + t - b, axis=1)
+    return BodyMatch(set_index, pts, R, t, float(np.sqrt(np.mean(r**2))))
 
 
 @njit(cache=True)

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from irtrack.bodies.marker_set import MarkerSet
-from irtrack.bodies.track import BodyFrameResult
+from irtrack.bodies.track import STATUSES, BodyFrameResult
 from irtrack.export import _emit, _num, write_c3d_points
 from irtrack.files import Outputs
 
@@ -70,13 +70,14 @@ def write_bodies_c3d(path, results, sets, frame_rate_hz: float,
 
 
 def bodies_summary(results: Sequence[BodyFrameResult], extra: dict | None = None) -> dict:
-    """Per body: frames tracked / predicted / misfit, mean residual; tracker host time."""
+    """Per body: frame sets of each status (track.STATUSES), mean residual; tracker host
+    time."""
     names = [b.name for b in results[0].bodies] if results else []
     per = {}
     for i, n in enumerate(names):
         status = [r.bodies[i].status for r in results]
         res = [r.bodies[i].residual_mm for r in results if r.bodies[i].valid]
-        per[n] = {s: status.count(s) for s in ("tracked", "predicted", "lost", "misfit")}
+        per[n] = {s: status.count(s) for s in STATUSES}
         per[n]["mean_residual_mm"] = float(np.mean(res)) if res else None
     ms = np.array([r.timing_s for r in results]) * 1e3
     return {"frames": len(results), "bodies": per,

@@ -18,7 +18,10 @@ Status of a body in a frame set: "tracked" (measured), "predicted" (coasting, no
 written), "lost", or "misfit": a marker claimed within the gate but beyond its tolerance
 in `misfit_frames` frame sets in a row (a bent mount, a marker knocked off its place), or
 no fit within tolerance of the markers claimed. A misfit body's pose is not reported (it is
-still followed on its good markers, and the flag clears once the marker is back).
+still followed on its good markers, and the flag clears once the marker is back); or
+"uncertain": measured, but the filtered pose's rotation SD exceeds max_rotation_sd_deg (3
+markers nearly on a line, seen just after an occlusion, leave the rotation about that line
+loose): not reported as a valid pose either.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from irtrack.bodies.marker_set import MarkerSet
 from irtrack.bodies.pose_filter import PoseFilter, PoseFilterConfig, pose_covariance
 from irtrack.errors import ConfigError
 
-STATUSES = ("tracked", "predicted", "lost", "misfit")
+STATUSES = ("tracked", "predicted", "lost", "misfit", "uncertain")
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,8 @@ class BodyTrackerConfig:
         prior_radius_mm: a lost body's last position wins identification ties within this
             radius plus its speed times the time since [mm].
         misfit_frames: frame sets in a row with a marker beyond tolerance that flag a misfit.
+        max_rotation_sd_deg: a pose whose rotation SD (from the covariance) exceeds this is
+            "uncertain", not reported [deg].
     """
 
     filter: PoseFilterConfig = field(default_factory=PoseFilterConfig)
@@ -58,9 +63,10 @@ class BodyTrackerConfig:
     max_gap_frames: int = 25
     prior_radius_mm: float = 60.0
     misfit_frames: int = 5
+    max_rotation_sd_deg: float = 0.5
 
     def __post_init__(self):
-        for name in ("gate_sigma", "max_gate_mm", "prior_radius_mm"):
+        for name in ("gate_sigma", "max_gate_mm", "prior_radius_mm", "max_rotation_sd_deg"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ConfigError(f"BodyTrackerConfig.{name} must be > 0, found"
                                   f" {getattr(self, name)!r}")
@@ -263,6 +269,12 @@ class BodyTracker:
         if misfit:
             return BodyPose(s.name, "misfit", nan3, nan33, fit.rms_mm, np.nan, len(used),
                             fit.point_of_marker, nan33, nan33)
-        return BodyPose(s.name, "tracked", R @ s.pivot_mm + t, R, fit.rms_mm,
+        # the filtered pose: the fit where it is well determined, the prediction along the
+        # directions a poor view leaves loose (3 markers nearly on a line)
+        f = tr.filter
+        if np.degrees(f.rotation_sd_rad) > cfg.max_rotation_sd_deg:
+            return BodyPose(s.name, "uncertain", nan3, nan33, fit.rms_mm, np.nan, len(used),
+                            fit.point_of_marker, f.P_x[:3, :3].copy(), f.P_r[:3, :3].copy())
+        return BodyPose(s.name, "tracked", f.R @ s.pivot_mm + f.x[:3], f.R.copy(), fit.rms_mm,
                         float(np.mean(np.linalg.norm(resid, axis=1))), len(used),
-                        fit.point_of_marker, cov_t, cov_r)
+                        fit.point_of_marker, f.P_x[:3, :3].copy(), f.P_r[:3, :3].copy())
