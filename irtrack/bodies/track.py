@@ -12,7 +12,8 @@ Per frame set (points (m, 3) [mm], time [s]):
      between near-identical sets, so identity is kept through crossings and re-acquired
      on the first frame set with >= 3 of its markers after an occlusion;
   5. update each measured body's filter with the fit and its covariance from the marker
-     residuals.
+     residuals; the pose reported is the filter's (the fit where it is well determined,
+     the prediction along the directions a poor view leaves loose), with its covariance.
 
 Status of a body in a frame set: "tracked" (measured), "predicted" (coasting, no pose
 written), "lost", or "misfit": a marker claimed within the gate but beyond its tolerance
@@ -86,7 +87,8 @@ class BodyPose:
         markers_used: markers in the fit; point_of_marker: (n_rigid,) point per rigid
             marker, -1 where none.
         cov_position_mm2: (3, 3) of the body origin; cov_rotation_rad2: (3, 3) of the
-            rotation vector; both from the marker residuals (pose_filter.pose_covariance).
+            rotation vector; the filter's, fed by the marker residuals
+            (pose_filter.pose_covariance).
     """
 
     name: str
