@@ -30,9 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from irtrack.bodies.marker_set import MarkerSet
 from irtrack.bodies.uniqueness import check_set
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
+from irtrack.records.marker_set import MarkerSet
 from synthetic_data.smartx_rig import TARGET_WORLD_MM
 
 MARKERS_PER_BODY = 5

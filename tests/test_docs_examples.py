@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from irtrack.closedloop.scenario import Scenario
-from irtrack.markers import MarkerLayout
-from irtrack.rig import Rig
+from irtrack.closedloop.experiments.scenario import Scenario
+from irtrack.records.markers import MarkerLayout
+from irtrack.records.rig import Rig
 from synthetic_data.plant import PlantParams
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "file_formats.md"

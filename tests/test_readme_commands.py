@@ -29,7 +29,8 @@ DOCS = [README, *sorted((ROOT / "docs").glob("*.md"))]
 EXTERNAL = {"rerun", ".venv/bin/rerun", "dask", "apt-get", "pip"}  # not ours to parse
 PARSE_ONLY = {
     "irtrack-run": "a vision run (minutes; the make-run test runs the main one)",
-    "irtrack-sweep": "a Dask cluster and its runs (tests/irtrack/closedloop/test_sweep_dask.py)",
+    "irtrack-sweep": "a Dask cluster and its runs"
+                     " (tests/irtrack/closedloop/sweep/test_sweep_dask.py)",
     "make": "the Makefile's own targets (make run: the make-run test)",
 }
 
@@ -153,7 +154,7 @@ def test_make_run_prints_the_readme_main_job_table(tmp_path):
     """`irtrack-run` without arguments (what `make run` runs), its recording in a temporary
     cache that reuses the calibrations already made: the printed W_b, L_b, RMS and vision z
     error are the README's main-job table's (3 decimals, 4 for the z error)."""
-    from irtrack.user_cache import calibration_dir
+    from irtrack.io.user_cache import calibration_dir
 
     cache = tmp_path / "cache"
     cache.mkdir()

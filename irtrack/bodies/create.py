@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.bodies.marker_set import DEFAULT_TOLERANCE_MM, MarkerSet
-from irtrack.errors import ConfigError, FrameError
+from irtrack.records.errors import ConfigError, FrameError
+from irtrack.records.marker_set import DEFAULT_TOLERANCE_MM, MarkerSet
 
 MATCH_MM = 3.0
 

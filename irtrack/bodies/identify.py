@@ -4,7 +4,7 @@
       -> distance signatures: every triple of a set's markers (a, b, c) against every
          triple of points (i, j, k) whose three distances match within the markers'
          tolerances (|d_ij - d_ab| <= tol_a + tol_b, ...), in one compiled pass
-      -> a rigid fit of each candidate triangle (irtrack.geometry.kabsch, batched)
+      -> a rigid fit of each candidate triangle (irtrack.body.geometry.kabsch, batched)
       -> verification: every marker of the set moved by that fit, claimed by the nearest
          point within its tolerance; hypotheses ranked by markers explained, then RMS
       -> the best hypothesis refitted on all its markers (robust: markers beyond tolerance
@@ -25,8 +25,8 @@ from itertools import combinations
 import numpy as np
 from numba import njit
 
-from irtrack.bodies.marker_set import MarkerSet
-from irtrack.geometry import kabsch
+from irtrack.body.geometry import kabsch
+from irtrack.records.marker_set import MarkerSet
 
 MIN_MARKERS = 3
 HUBER_MM = 0.05  # scale of the robust final fit: about the noise of a triangulated marker

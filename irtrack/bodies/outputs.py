@@ -15,10 +15,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from irtrack.bodies.marker_set import MarkerSet
 from irtrack.bodies.track import STATUSES, BodyFrameResult
-from irtrack.export import _emit, _num, write_c3d_points
-from irtrack.files import Outputs
+from irtrack.io.export import _emit, _num, write_c3d_points
+from irtrack.io.files import Outputs
+from irtrack.records.marker_set import MarkerSet
 
 POSE_COLUMNS = ("frame", "body", "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz", "residual_mm",
                 "markers_used", "status", "position_sd_mm", "rotation_sd_deg")
@@ -64,7 +64,7 @@ def marker_tracks(results: Sequence[BodyFrameResult], sets: Sequence[MarkerSet])
 
 def write_bodies_c3d(path, results, sets, frame_rate_hz: float,
                      outputs: Outputs | None = None) -> None:
-    """C3D of the bodies' markers, labeled "body/marker" (irtrack.export.write_c3d_points)."""
+    """C3D of the bodies' markers, labeled "body/marker" (irtrack.io.export.write_c3d_points)."""
     labels, pts, res = marker_tracks(results, sets)
     write_c3d_points(path, labels, pts, res, frame_rate_hz, outputs)
 

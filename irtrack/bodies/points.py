@@ -1,9 +1,9 @@
 """Frame sets -> unlabeled 3-D points, the way irtrack-track's acquisition finds them.
 
     frame set (images | ObjectFrames | Detections, one per camera)
-      -> detect (irtrack.tracker_inputs.FrameInputs, no prediction: the full search)
-      -> undistort (irtrack.triangulation.RigArrays)
-      -> correspond + triangulate (irtrack.correspond.correspond), points seen by only two
+      -> detect (irtrack.pipeline.tracker_inputs.FrameInputs, no prediction: the full search)
+      -> undistort (irtrack.records.rig.RigArrays)
+      -> correspond + triangulate (irtrack.correspond.search.correspond), points seen by only two
          cameras included (a body's marker often is, behind another body)
 
 The points carry no label; irtrack.bodies.track finds the bodies among them.
@@ -15,10 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.correspond import CorrespondConfig, correspond
-from irtrack.rig import Rig
-from irtrack.tracker_inputs import FrameInputs
-from irtrack.triangulation import RigArrays
+from irtrack.correspond.search import CorrespondConfig, correspond
+from irtrack.pipeline.tracker_inputs import FrameInputs
+from irtrack.records.rig import Rig, RigArrays
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,7 +12,7 @@ current estimate R (world-frame rotation vectors, multiplicative error):
     and dtheta <- 0.
 
 The Kalman steps are filterpy's pure `predict` / `update` (Joseph form); exp and log of
-rotations are the Rodrigues maps of irtrack.camera.
+rotations are the Rodrigues maps of irtrack.records.camera.
 
 Pose covariance of a rigid fit of k markers (body coordinates a_i, residuals r_i):
 sigma^2 = max(sum |r_i|^2 / max(3k - 6, 1), floor^2); with l_i = R (a_i - mean a) the lever
@@ -28,7 +28,7 @@ from functools import lru_cache
 import numpy as np
 from filterpy.kalman import predict, update
 
-from irtrack.camera import rodrigues_from_rotation, rotation_from_rodrigues
+from irtrack.records.camera import rodrigues_from_rotation, rotation_from_rodrigues
 
 I3 = np.eye(3)
 H = np.hstack([I3, np.zeros((3, 3))])

@@ -35,9 +35,9 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
 from irtrack.bodies.identify import MIN_MARKERS, BodyMatch, SetIndex, identify, refine
-from irtrack.bodies.marker_set import MarkerSet
 from irtrack.bodies.pose_filter import PoseFilter, PoseFilterConfig, pose_covariance
-from irtrack.errors import ConfigError
+from irtrack.records.errors import ConfigError
+from irtrack.records.marker_set import MarkerSet
 
 STATUSES = ("tracked", "predicted", "lost", "misfit", "uncertain")
 

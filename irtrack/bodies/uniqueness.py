@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from irtrack.bodies.identify import SetIndex, identify
-from irtrack.bodies.marker_set import MarkerSet
-from irtrack.geometry import kabsch
+from irtrack.body.geometry import kabsch
+from irtrack.records.marker_set import MarkerSet
 
 MAX_PERMUTATIONS = 10_000  # relabellings examined per set before the search stops
 

@@ -20,8 +20,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from irtrack.errors import ConfigError, FrameError, IrtrackError, SceneError
-from irtrack.files import interrupt_status, interrupt_word, loading, sigterm_as_interrupt
+from irtrack.io.files import interrupt_status, interrupt_word, loading, sigterm_as_interrupt
+from irtrack.records.errors import ConfigError, FrameError, IrtrackError, SceneError
 
 with loading("irtrack-bodies"):
     import numpy as np
@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _known(folder: Path | None, exclude: set[Path]) -> list:
-    from irtrack.bodies.marker_set import MarkerSet
+    from irtrack.records.marker_set import MarkerSet
 
     if folder is None or not folder.is_dir():
         return []
@@ -75,9 +75,9 @@ def create(args) -> int:
     from irtrack.bodies.points import PointFinder
     from irtrack.bodies.uniqueness import check_set
     from irtrack.cli.track import check_cameras
-    from irtrack.files import check_output
-    from irtrack.framesource import FrameSource
-    from irtrack.rig import Rig
+    from irtrack.io.framesource import FrameSource
+    from irtrack.records.file_safety import check_output
+    from irtrack.records.rig import Rig
 
     box = parse_box(args.box)
     if not (np.isfinite(args.tolerance_mm) and 0 < args.tolerance_mm <= 50):
@@ -121,8 +121,8 @@ def create(args) -> int:
 
 
 def check(args) -> int:
-    from irtrack.bodies.marker_set import MarkerSet
     from irtrack.bodies.uniqueness import check_sets
+    from irtrack.records.marker_set import MarkerSet
 
     sets = [MarkerSet.load(p) for p in args.sets]
     known = _known(args.known, {p.resolve() for p in args.sets})

@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 
 from irtrack.cli.run_inputs import check_inputs
-from irtrack.closedloop.scenario import LINK_NYQUIST_RAD_S, MAX_AMPLITUDE_MM, MAX_RUN_S
-from irtrack.errors import ConfigError
+from irtrack.closedloop.experiments.scenario import LINK_NYQUIST_RAD_S, MAX_AMPLITUDE_MM, MAX_RUN_S
+from irtrack.records.errors import ConfigError
 
 
 class OptionError(ConfigError):
@@ -55,6 +55,7 @@ WHY = {
     "host_priority": "its span is timed in a single vision run (the workers' spans run at"
                      " real-time priority where the system allows it)",
     "fault": "--fault is for a single run (the campaign runs its own faults)",
+    "shape": "the spanwise shapes are references of --whole-wing",
 }
 
 
@@ -64,7 +65,7 @@ def _flag(dest: str) -> str:
 
 def mode_of(args) -> str:
     """'table', 'identification', 'why_literal' or 'single'; two modes at once are refused."""
-    chosen = [m for m in MODES if getattr(args, m)]
+    chosen = [m for m in MODES if getattr(args, m) not in (None, False)]  # '' is chosen too
     if len(chosen) > 1:
         raise OptionError(f"{_flag(chosen[0])} and {_flag(chosen[1])} are separate runs;"
                           " give one of them")
@@ -107,8 +108,8 @@ LITERAL_ONLY = ("host_rate_hz", "rls_on", "kd_form")
 def _check_faults(args, mode: str) -> None:
     """--fault SPEC: a single run; camera faults need --sensor vision, host, link and
     measurement faults take vision or model. --faults all|NAMES: the campaign, vision only."""
-    from irtrack.closedloop.fault_campaign import campaign_faults
-    from irtrack.closedloop.faults import CAMERA, parse_faults
+    from irtrack.closedloop.experiments.fault_campaign import campaign_faults
+    from irtrack.closedloop.sim.faults import CAMERA, parse_faults
 
     if args.fault:
         faults = parse_faults(args.fault)
@@ -120,11 +121,14 @@ def _check_faults(args, mode: str) -> None:
             raise OptionError(f"--fault {camera[0]!r} happens in the cameras: it applies to"
                               " --sensor vision; drop it or use --sensor vision")
     if mode == "faults":
+        if not all(n.strip() for n in args.faults.split(",")):
+            raise OptionError(f"--faults {args.faults!r}: expected all or comma-separated fault"
+                              " names, e.g. --faults camera-bumped,led-dead")
         if args.sensor != "vision":
             raise OptionError(f"--faults runs the campaign with vision in the loop, not"
                               f" --sensor {args.sensor}; drop --sensor")
         if args.faults != "all":
-            from irtrack.closedloop.scenario import Scenario
+            from irtrack.closedloop.experiments.scenario import Scenario
 
             campaign_faults(Scenario(), [n.strip() for n in args.faults.split(",")])
 

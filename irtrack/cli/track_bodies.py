@@ -12,8 +12,8 @@ from __future__ import annotations
 import sys
 import warnings
 
-from irtrack.errors import CalibrationError, ConfigError, FrameError, SceneError
-from irtrack.files import Outputs, json_writer
+from irtrack.io.files import Outputs, json_writer
+from irtrack.records.errors import CalibrationError, ConfigError, FrameError, SceneError
 
 PROG = "irtrack-track"
 SCENE_OUTPUTS = ("out", "wing", "detections_out")
@@ -36,8 +36,8 @@ def check_options(args) -> None:
 
 def load_checked_sets(folder):
     """The sets of `folder`; SceneError for a symmetric one, a warning per similar pair."""
-    from irtrack.bodies.marker_set import load_sets
     from irtrack.bodies.uniqueness import check_sets
+    from irtrack.records.marker_set import load_sets
 
     sets = load_sets(folder)
     for report in check_sets(sets):
@@ -61,8 +61,8 @@ def track_bodies(args, fps: float, check_outputs, check_cameras) -> int:
     )
     from irtrack.bodies.points import PointFinder
     from irtrack.bodies.track import BodyTracker
-    from irtrack.framesource import FrameSource
-    from irtrack.rig import Rig
+    from irtrack.io.framesource import FrameSource
+    from irtrack.records.rig import Rig
 
     check_options(args)
     inputs = [args.calibration, *sorted(args.bodies.glob("*.toml"))] if args.bodies.is_dir() \
@@ -117,7 +117,7 @@ def _renumber(result, frame: int):
 
 
 def _record(path, rig, results, log_bodies) -> None:
-    from irtrack.recording import Recorder
+    from irtrack.io.recording import Recorder
 
     recorder = Recorder(path)
     try:

@@ -10,8 +10,8 @@ from calibration.cli import main
 from calibration.demo import compare_with_truth, make_demo, similarity
 from calibration.sightings import write_sightings_csv
 from calibration.world import ground_square_transform, triad_transform
-from irtrack.geometry import rotation_from_euler
-from irtrack.rig import Rig
+from irtrack.body.geometry import rotation_from_euler
+from irtrack.records.rig import Rig
 from synthetic_data.wand import ground_square_markers
 from synthetic_data.wing import default_layout
 
@@ -170,7 +170,7 @@ def test_frames_folder_of_a_rig_unlike_the_default(tmp_path):
     Measured: model f, cx, cy, k1 on 4/4, centres 0.52 mm RMS after rigid alignment,
     rotations 0.020 deg, focal 0.052 %; focal and principal point within 2.3 sigma (RMS
     of the 12 errors/sigma 1.6: on rendered frames the sigmas run ~1.5 x optimistic),
-    sigma_f 0.015-0.025 % of f; rating excellent."""
+    sigma_f 0.015-0.025 % of f."""
     from calib_rigs import ring_rig
 
     from synthetic_data.dataset import DatasetConfig, write_dataset

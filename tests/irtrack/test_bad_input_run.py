@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import tomli_w
 
-from irtrack.camera import rodrigues_from_rotation, rotation_from_rodrigues
 from irtrack.cli.run import main
 from irtrack.cli.run_inputs import check_calibration_file
-from irtrack.errors import CalibrationError
+from irtrack.records.camera import rodrigues_from_rotation, rotation_from_rodrigues
+from irtrack.records.errors import CalibrationError
 from synthetic_data.smartx_rig import default_rig
 
 
@@ -173,7 +173,7 @@ def test_a_signal_during_a_vision_run_leaves_no_recording_temporary(
         tmp_path, one_line, monkeypatch, sig, status, word):
     """Stopped inside the closed loop (the recording's temporary file open): one line, the
     exit status of the signal, the old JSON and recording as they were, nothing else."""
-    import irtrack.closedloop.runner as runner
+    import irtrack.closedloop.experiments.runner as runner
 
     precious = _precious(tmp_path)
 
@@ -252,7 +252,7 @@ def test_a_worker_forked_during_a_command_leaves_ctrl_c_to_the_command():
     """--table's pool workers: Ctrl-C (sent by the terminal to every process of the group) is
     ignored there, SIGTERM (the pool's terminate) ends them without a traceback; a process
     forked outside a command keeps Python's handlers."""
-    from irtrack.files import sigterm_as_interrupt
+    from irtrack.io.files import sigterm_as_interrupt
 
     def child_handlers() -> int:
         pid = os.fork()
@@ -321,7 +321,7 @@ def test_a_signal_while_a_command_loads_is_one_line(sig, status, word):
     code = ("import os, signal, sys, time\n"
             "sys.argv[0] = '/usr/bin/irtrack-run'\n"
             "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
-            "from irtrack.files import loading\n"
+            "from irtrack.io.files import loading\n"
             "with loading('irtrack-run'):\n"
             f"    try:\n        signal.raise_signal({int(sig)})\n"
             "    except BaseException:\n        pass  # a library that swallows it\n"
@@ -350,7 +350,7 @@ def test_an_output_taken_during_the_run_fails_in_one_line_and_writes_none(
         tmp_path, one_line, monkeypatch):
     """--json became a folder while the loop ran: one line, exit 2, and the recording that
     finished is not renamed into place either (no temporary left)."""
-    import irtrack.closedloop.runner as runner
+    import irtrack.closedloop.experiments.runner as runner
 
     precious = {"x.rrd": b"an older recording"}
     (tmp_path / "x.rrd").write_bytes(precious["x.rrd"])
@@ -379,3 +379,10 @@ def test_the_calibration_a_scenario_names_is_an_input_too(tmp_path, one_line, op
     one_line(f"{option} {cal} is also an input of this run")
     assert cal.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.toml", "sc.toml"]
+
+
+@pytest.mark.parametrize("text", ["", " ", "camera-bumped,,led-dead"])
+def test_an_empty_faults_list_is_refused_not_a_full_run(one_line, text):
+    """--faults '' once chose no mode and started a full single run (issue 27)."""
+    assert main(["--faults", text]) == 2
+    one_line("--faults", "expected all or comma-separated fault names")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from irtrack.bodies.marker_set import MarkerSet
 from irtrack.cli.bodies import main
+from irtrack.records.marker_set import MarkerSet
 from synthetic_data.bodies import make_sets
 from synthetic_data.renderer import Renderer
 from synthetic_data.smartx_rig import TARGET_WORLD_MM, default_rig

@@ -4,9 +4,9 @@ marker set (its F_B from the set's rigid part)."""
 import numpy as np
 import pytest
 
-from irtrack.bodies.marker_set import MarkerSet, load_sets
-from irtrack.bodyframe import Baseline, fit_indices, wing_marker_set
-from irtrack.errors import SceneError
+from irtrack.body.bodyframe import Baseline, fit_indices, wing_marker_set
+from irtrack.records.errors import SceneError
+from irtrack.records.marker_set import MarkerSet, load_sets
 from synthetic_data.bodies import make_sets
 from synthetic_data.wing import default_layout
 

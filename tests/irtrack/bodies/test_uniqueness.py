@@ -3,8 +3,8 @@ with the distances, distinct sets passed."""
 
 import numpy as np
 
-from irtrack.bodies.marker_set import MarkerSet
 from irtrack.bodies.uniqueness import check_set, check_sets
+from irtrack.records.marker_set import MarkerSet
 from synthetic_data.bodies import make_sets
 
 
