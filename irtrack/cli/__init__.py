@@ -11,4 +11,6 @@ two), which compose everything.
     run_wing     irtrack-run --whole-wing: the whole wing's runs and table
     sweep        irtrack-sweep: campaigns of closed-loop runs on Dask
     cameras      irtrack-cameras: live cameras checked, recorded, or run as camera nodes
+    bodies       irtrack-bodies: rigid-body marker sets created from a static capture, checked
+    track_bodies irtrack-track --bodies: rigid bodies tracked, poses CSV / C3D / JSON / Rerun
 """

@@ -133,21 +133,18 @@ def check(args) -> int:
     return 1 if any(r.refused for r in reports) else 0
 
 
-def _one_line_warning(message, category, filename, lineno, line=None) -> str:
-    return f"{PROG}: warning: {message}\n"
-
-
 def main(argv: list[str] | None = None) -> int:
-    previous = warnings.formatwarning
-    warnings.formatwarning = _one_line_warning
-    try:
-        with sigterm_as_interrupt():
-            return _main(argv)
-    except KeyboardInterrupt as exc:
-        print(f"{PROG}: {interrupt_word(exc)}; nothing was written", file=sys.stderr)
-        return interrupt_status(exc)
-    finally:
-        warnings.formatwarning = previous
+    with warnings.catch_warnings(record=True) as caught:  # each warning as one line
+        warnings.simplefilter("always")
+        try:
+            with sigterm_as_interrupt():
+                return _main(argv)
+        except KeyboardInterrupt as exc:
+            print(f"{PROG}: {interrupt_word(exc)}; nothing was written", file=sys.stderr)
+            return interrupt_status(exc)
+        finally:
+            for w in caught:
+                print(f"{PROG}: warning: {w.message}", file=sys.stderr)
 
 
 def _main(argv: list[str] | None) -> int:
