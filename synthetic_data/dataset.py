@@ -13,8 +13,17 @@ Folder layout:
     <out>/truth_markers.csv     frame, time_s, marker, x_mm, y_mm, z_mm (F_C, mid-exposure)
     <out>/truth_blobs.csv       frame, camera, marker, u_px, v_px, visible, peak_dn
     <out>/truth_wing.csv        frame, time_s, z1_mm..z12_mm, theta_deg, phi_deg, psi_deg,
-                                r_x_mm, r_y_mm, r_z_mm (not for `wand`; the columns and
+                                r_x_mm, r_y_mm, r_z_mm (the wing scenarios; the columns and
                                 units of irtrack-track's wing CSV, plus F_B's origin)
+    <out>/truth_bodies.csv      `bodies` only (no scene.toml): frame, body, x_mm, y_mm,
+                                z_mm, qw, qx, qy, qz (pivot position and orientation in F_C,
+                                mid-exposure), markers_visible (markers >= 2 cameras see)
+    <out>/bodies/<body>.toml    `bodies` only: the marker sets (irtrack.records.marker_set)
+
+The `bodies` scenario's frames are object-mode frames (Renderer.render_object, as a mocap
+camera in object mode sends them, with the guard ring of neighbour tiles so that no blob
+is cut): the tiles around the blobs, every other pixel at the background level; the
+other scenarios' are whole frames.
 
 With `optics` other than clean (synthetic_data.artefacts) truth_blobs.csv gains the
 columns kind (led | reflection | glint | lamp), hidden_fraction (of an LED's blob under
@@ -60,6 +69,7 @@ from irtrack.records.file_safety import atomic_write
 from irtrack.records.rig import Rig
 from synthetic_data.artefact_frames import ArtefactRenderer
 from synthetic_data.artefacts import ArtefactProfile, ArtefactScene
+from synthetic_data.bodies import TRUTH_COLUMNS
 from synthetic_data.motions import (
     MORPH_DESCRIPTION,
     MOTION_SCENARIOS,
@@ -95,6 +105,7 @@ class DatasetConfig:
     sensor: SensorModel = field(default_factory=SensorModel)
     wand_offsets_mm: tuple[float, ...] = WAND_OFFSETS_MM
     ground_frames: int = 0  # wand only: frames of the ground square after the wanding
+    n_bodies: int = 4  # bodies only
     force: bool = False
     optics_name: str = "clean"  # the --optics profile `optics` came from
     optics: ArtefactProfile = field(default_factory=ArtefactProfile)
@@ -119,6 +130,9 @@ class DatasetConfig:
                               f" {', '.join(MOTION_SCENARIOS)}")
         if int(self.ground_frames) != self.ground_frames or self.ground_frames < 0:
             raise ConfigError(f"--ground-frames {self.ground_frames}: use an integer >= 0")
+        if self.scenario == "bodies" and (not self.optics.clean or self.blank):
+            raise ConfigError("--scenario bodies renders object-mode frames without the optics"
+                              " artefacts; drop --optics / --blank")
         if self.ground_frames and self.scenario != "wand":
             raise ConfigError(f"--ground-frames {self.ground_frames}: the ground square is"
                               " recorded with --scenario wand only")
@@ -198,7 +212,8 @@ class DatasetSummary:
             f" {len(self.camera_names)} cameras ({', '.join(self.camera_names)}; {w}x{h} px)"
             f" to {self.out_dir} in {self.seconds:.1f} s: {self.n_png} PNG files"
             f" ({self.bytes_written / 1e6:.1f} MB), calibration.toml (the true rig),"
-            " scene.toml, dataset.toml and the truth CSVs for"
+            f" {'bodies/ (marker sets)' if self.scenario == 'bodies' else 'scene.toml'},"
+            " dataset.toml and the truth CSVs for"
             f" {self.n_markers} markers. Blob peaks {self.peak_dn[0]:.0f} /"
             f" {self.peak_dn[1]:.0f} / {self.peak_dn[2]:.0f} DN above background"
             f" (min / median / max), sigma {self.sigma_px[0]:.2f}-{self.sigma_px[1]:.2f} px,"
@@ -268,13 +283,16 @@ def write_dataset(config: DatasetConfig, progress: bool = True,
     replace_old = check_out_dir(out_dir, config.force)
     rig = default_rig(config.n_cameras, config.resolution) if rig is None else rig
     sensor = config.sensor.with_noise(config.noise_scale)
+    if config.scenario == "bodies":  # object mode with whole blobs (module docstring)
+        sensor = replace(sensor, object_guard_ring=True)
     op = config.optics
     if op.hot_pixels_per_megapixel:
         sensor = replace(sensor, hot_pixels_per_megapixel=op.hot_pixels_per_megapixel)
     if op.hot_pixel_max_dn:
         sensor = replace(sensor, hot_pixel_dn=(sensor.hot_pixel_dn[0], op.hot_pixel_max_dn))
     scenario = make_motion_scenario(config.scenario, config.n_frames, config.fps, config.seed,
-                             config.wand_offsets_mm, config.ground_frames)
+                                    config.wand_offsets_mm, config.ground_frames,
+                                    config.n_bodies)
     renderer = Renderer(rig, sensor, config.seed)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
@@ -305,7 +323,8 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     names = rig.names
     for name in names:
         (folder / name).mkdir()
-    marker_rows, blob_rows, wing_rows = [], [], []
+    marker_rows, blob_rows, wing_rows, body_rows = [], [], [], []
+    centres = np.stack([c.center_world_mm for c in rig.cameras])
     peaks, sigmas, min_cams, saturated, max_sub, n_bytes = [], [], [], 0, 1, 0
     png_opts = [cv2.IMWRITE_PNG_COMPRESSION, 1]
     n_total = config.n_frames + config.ground_frames
@@ -325,7 +344,11 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
                 lit, points, mid = lit[:0], points[:, :0], mid[:0]
                 normals = None if normals is None else normals[:0]
             max_sub = max(max_sub, len(points))
-            if art is None:
+            if scenario.bodies is not None:  # object mode: the tiles the camera sends
+                frames, truth = renderer.render_object(
+                    k, points, normals, scenario.bodies.hidden(time_s, centres))
+                images = [f.to_image() for f in frames]
+            elif art is None:
                 images, truth = renderer.render_grayscale(k, points, normals)
             else:
                 images, truth, blob_truth = art.render(k, points, normals, lit)
@@ -358,6 +381,8 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
             peaks.append(truth.peak_dn[vis])
             sigmas.append(truth.sigma_px[vis])
             min_cams.append(int(vis.sum(axis=0).min(initial=len(names))))
+            if scenario.bodies is not None:
+                body_rows += scenario.bodies.truth_rows(k, time_s, vis)
             if scenario.kind == "wing":
                 z_mm, pose = scenario.wing_state(time_s)
                 theta, phi, psi = np.rad2deg(pose.euler_rad)
@@ -369,13 +394,20 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
         pool.shutdown(wait=True, cancel_futures=True)
     bar.close()
     rig.save(folder / "calibration.toml")
-    scenario.layout.save(folder / "scene.toml")
+    files = ["calibration.toml", "truth_markers.csv", "truth_blobs.csv"]
+    if scenario.layout is not None:
+        scenario.layout.save(folder / "scene.toml")
+        files.insert(1, "scene.toml")
+    if scenario.bodies is not None:
+        for s in scenario.bodies.sets:
+            s.save(folder / "bodies" / f"{s.name}.toml")
+        _write_csv(folder / "truth_bodies.csv", TRUTH_COLUMNS, body_rows)
+        files += ["truth_bodies.csv", "bodies/"]
     _write_csv(folder / "truth_markers.csv",
                ["frame", "time_s", "marker", "x_mm", "y_mm", "z_mm"], marker_rows)
     _write_csv(folder / "truth_blobs.csv",
                ["frame", "camera", "marker", "u_px", "v_px", "visible", "peak_dn"]
                + ([] if art is None else ["kind", "hidden_fraction", "saturated"]), blob_rows)
-    files = ["calibration.toml", "scene.toml", "truth_markers.csv", "truth_blobs.csv"]
     if art is not None:
         _write_csv(folder / "truth_hot_pixels.csv", ["camera", "u_px", "v_px", "dark_dn"],
                    [[names[c], int(col), int(row), _fmt(dn, 2)]
@@ -430,6 +462,10 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
             "scene.toml holds the ground square that defines the world frame (its nominal"
             " coordinates are world coordinates); frames [wand_frames) show only the wand,"
             " frames [ground_frames) only the ground square (LEDs facing the cameras)")
+    elif scenario.kind == "bodies":
+        meta["dataset"]["bodies"] = [s.name for s in scenario.bodies.sets]
+        meta["dataset"]["scene"] = ("no scene.toml: bodies/<body>.toml hold the bodies' marker"
+                                    " sets (synthetic_data.bodies)")
     else:
         meta["dataset"]["scene"] = "scene.toml holds the 27-LED wing layout in F_B"
     if config.scenario == "morph":
