@@ -3,6 +3,8 @@
     irtrack-track --frames DIR --calibration CAL.toml --scene SCENE.toml --out markers.csv
                   [--wing wing.csv] [--c3d markers.c3d] [--json summary.json] [--rrd out.rrd]
     irtrack-track --frames DIR --detections-out detections.csv     (detection only)
+    irtrack-track --frames DIR --calibration CAL.toml --bodies SETS/ --poses poses.csv
+                  (rigid bodies: irtrack.cli.track_bodies)
     irtrack-track --rig cameras.toml --calibration CAL.toml --scene SCENE.toml --out m.csv
                   [--frames-max N]                               (live cameras)
 
@@ -70,6 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
                    " y_mm, z_mm, reproj_px, n_views, flags")
     p.add_argument("--wing", type=Path, help="wing CSV: frame, time_s, z1_mm..z12_mm,"
                    " theta_deg, phi_deg, psi_deg (the columns of a dataset's truth_wing.csv)")
+    p.add_argument("--bodies", type=Path, metavar="DIR", help="folder of marker sets"
+                   " (NAME.toml, docs/marker_sets.md): track those rigid bodies instead of a"
+                   " scene")
+    p.add_argument("--poses", type=Path, help="with --bodies: poses CSV (frame, body, x_mm,"
+                   " y_mm, z_mm, qw, qx, qy, qz, residual_mm, markers_used, ...)")
     p.add_argument("--c3d", type=Path, help="labeled trajectories as C3D")
     p.add_argument("--json", type=Path, help="summary JSON (frames, labeled_fraction,"
                    " mean_reprojection_px, latency_ms_p50, latency_ms_p99, ...; 'truth': the"
@@ -167,7 +174,7 @@ def check_cameras(rig, source) -> list[str]:
     return [c for c in calibrated if c in folders]
 
 
-OUTPUT_OPTIONS = ("out", "wing", "c3d", "detections_out", "json", "rrd", "recalibrate")
+OUTPUT_OPTIONS = ("out", "wing", "c3d", "detections_out", "json", "rrd", "recalibrate", "poses")
 
 
 def check_outputs(args, inputs) -> None:
@@ -408,7 +415,8 @@ def _main(argv: list[str] | None) -> int:
     except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
         return int(exc.code or 0)
     tracking = any(v is not None for v in (args.calibration, args.scene, args.out, args.wing,
-                                           args.c3d, args.json, args.rrd))
+                                           args.c3d, args.json, args.rrd, args.bodies,
+                                           args.poses))
     if sum(x is not None for x in (args.frames, args.rig, args.nodes)) != 1:
         return _fail("give the frames to track: --frames DIR (a dataset folder), --rig"
                      " cameras.toml (live cameras) or --nodes PORT (camera nodes), one of them (see"
@@ -426,6 +434,17 @@ def _main(argv: list[str] | None) -> int:
         return _fail("nothing to do: give --calibration, --scene and --out to track, or"
                      f" --detections-out to detect only (see {PROG} --help)")
     try:
+        if args.bodies is not None:
+            from irtrack.cli.track_bodies import track_bodies
+
+            if args.calibration is None:
+                return _fail("--bodies needs --calibration")
+            if args.frames is None:
+                return _fail("--bodies tracks a recorded dataset: give --frames DIR (live"
+                             " cameras and nodes with --bodies are not supported yet)")
+            return track_bodies(args, _fps(args), check_outputs, check_cameras)
+        if args.poses is not None:
+            return _fail("--poses needs --bodies (the marker sets to track)")
         if not tracking:
             from irtrack.io.framesource import FrameSource
 
