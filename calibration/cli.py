@@ -16,15 +16,9 @@ import sys
 import time
 from pathlib import Path
 
-from irtrack.io.files import (
-    Outputs,
-    interrupt_status,
-    interrupt_word,
-    json_writer,
-    loading,
-    sigterm_as_interrupt,
-)
-from irtrack.records.errors import IrtrackError, one_line
+from irtrack.cli.plumbing import OneLineParser, fail, loading, run_command
+from irtrack.io.files import Outputs, json_writer
+from irtrack.records.errors import IrtrackError
 from irtrack.records.file_safety import backup_path, check_output
 
 with loading("irtrack-calibrate"):  # seconds of imports: Ctrl-C meanwhile is one line too
@@ -56,13 +50,8 @@ class _Usage(IrtrackError):
     pass
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, not the usage block
-        self.exit(2, f"{PROG}: error: {message} (see {PROG} --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="Calibrate a camera rig from a waved"
+    p = OneLineParser(prog=PROG, description="Calibrate a camera rig from a waved"
                                 " wand (or a single LED) and report its quality.")
     src = p.add_argument_group("input (one of)")
     src.add_argument("--frames", metavar="DIR", help="wand frames, one folder per camera"
@@ -467,19 +456,19 @@ def _run_target(args, options: CalibrationOptions, sources, t0: float) -> dict:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format=f"{PROG}: %(message)s")
+    # Ctrl-C or SIGTERM: outputs are written last, whole
+    return run_command(PROG, lambda: _checked(args), "; nothing was written")
+
+
+def _checked(args) -> int:
+    """run(args) -> 0; a refused input -> its one line and 2."""
     try:
-        with sigterm_as_interrupt():
-            run(args)
+        run(args)
     except IrtrackError as exc:
-        print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
-        return 2
+        return fail(PROG, str(exc))
     except OSError as exc:  # an input that cannot be read (outputs raise OutputError)
-        print(f"{PROG}: error: cannot read {exc.filename or 'an input'}:"
-              f" {exc.strerror or exc}; check the path and its permissions", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: outputs are written last, whole
-        print(f"{PROG}: {interrupt_word(exc)}; nothing was written", file=sys.stderr)
-        return interrupt_status(exc)
+        return fail(PROG, f"cannot read {exc.filename or 'an input'}: {exc.strerror or exc};"
+                    " check the path and its permissions")
     return 0
 
 

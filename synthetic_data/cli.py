@@ -16,7 +16,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from irtrack.io.files import interrupt_status, interrupt_word, loading, sigterm_as_interrupt
+from irtrack.cli.plumbing import OneLineParser, loading, run_command
 from irtrack.records.errors import IrtrackError
 
 with loading("irtrack-synth"):  # seconds of imports: Ctrl-C meanwhile is one line too
@@ -32,11 +32,6 @@ MAX_SIDE_PX = 8192
 MAX_CAMERAS = 64
 MAX_FRAMES = 100_000
 MAX_WAND_MM = 5000.0
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _noise(text: str) -> float:
@@ -94,7 +89,7 @@ def _offsets(text: str) -> tuple[float, ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="irtrack-synth", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="irtrack-synth", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=DEFAULT_OUT,
                    help=f"dataset folder to write (default {DEFAULT_OUT})")
     p.add_argument("--frames", type=_bounded_int("frames", MAX_FRAMES), default=10,
@@ -149,12 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        with sigterm_as_interrupt():
-            return _main(argv)
-    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: the partial folder was removed
-        print(f"irtrack-synth: {interrupt_word(exc)}; nothing was written", file=sys.stderr)
-        return interrupt_status(exc)
+    # Ctrl-C or SIGTERM: the partial folder was removed
+    return run_command("irtrack-synth", lambda: _main(argv), "; nothing was written")
 
 
 def _main(argv: list[str] | None) -> int:

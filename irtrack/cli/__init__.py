@@ -1,6 +1,8 @@
 """The console scripts of irtrack (calibration/cli.py and synthetic_data/cli.py are the other
 two), which compose everything.
 
+    plumbing     what every console script shares: one-line usage errors and warnings,
+                 SIGTERM as Ctrl-C, the exit statuses, the line naming a missing extra
     track        irtrack-track: frames of calibrated cameras -> labeled markers, wing shape
     serve        irtrack-serve: the tracking as a NatNet server (optionally the wing in the loop)
     run          irtrack-run: the morphing wing in closed loop, one run, seeds or the tables

@@ -14,15 +14,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 from pathlib import Path
 
-from irtrack.io.files import (
-    interrupt_status,
-    interrupt_word,
-    loading,
-    sigterm_as_interrupt,
-    write_json,
-)
+from irtrack.cli.plumbing import OneLineParser, fail, loading, run_command
+from irtrack.io.files import write_json
 from irtrack.records.errors import ConfigError, IrtrackError, OutputError
 from irtrack.records.file_safety import check_output
 
@@ -31,11 +27,6 @@ with loading("irtrack-cameras"):
 
 PROG = "irtrack-cameras"
 LISTED = ("pylon", "opencv")  # backends that discover devices
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, not the usage block
-        self.exit(2, f"{PROG}: error: {message} (see {PROG} --help)\n")
 
 
 def _positive(kind):
@@ -51,9 +42,10 @@ def _positive(kind):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="Live cameras: list devices, write a rig file, check"
-                " and record a rig, run a camera node.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser,
+    p = OneLineParser(prog=PROG, description="Live cameras: list devices, write a rig file,"
+                      " check and record a rig, run a camera node.")
+    sub = p.add_subparsers(dest="command", required=True,
+                           parser_class=partial(OneLineParser, command=PROG),
                            help="list | rig | check | record | node (each has --help)")
     s = sub.add_parser("list", help="devices every installed backend sees")
     s.add_argument("--json", action="store_true", help="print the list as JSON")
@@ -210,12 +202,7 @@ COMMANDS = {"list": cmd_list, "rig": cmd_rig, "check": cmd_check, "record": cmd_
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        with sigterm_as_interrupt():
-            return _main(argv)
-    except KeyboardInterrupt as exc:
-        print(f"{PROG}: {interrupt_word(exc)}", file=sys.stderr)
-        return interrupt_status(exc)
+    return run_command(PROG, lambda: _main(argv), "")
 
 
 def _main(argv) -> int:
@@ -226,12 +213,10 @@ def _main(argv) -> int:
     try:
         return COMMANDS[args.command](args)
     except IrtrackError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
+        return fail(PROG, str(exc))
     except OSError as exc:
-        print(f"{PROG}: error: {exc.filename or 'a file'}: {exc.strerror or exc}; check the"
-              " path and its permissions", file=sys.stderr)
-        return 2
+        return fail(PROG, f"{exc.filename or 'a file'}: {exc.strerror or exc}; check the path"
+                    " and its permissions")
 
 
 if __name__ == "__main__":

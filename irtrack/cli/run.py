@@ -22,19 +22,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-import warnings
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
-from irtrack.io.files import (
-    Outputs,
-    interrupt_status,
-    interrupt_word,
-    json_writer,
-    loading,
-    sigterm_as_interrupt,
-    write_json,
-)
+from irtrack.cli.plumbing import OneLineParser, fail, loading, run_command
+from irtrack.io.files import Outputs, json_writer, write_json
 from irtrack.records.errors import ConfigError, IrtrackError
 from irtrack.records.file_safety import check_folder, check_output, load_toml
 
@@ -65,14 +58,8 @@ DEFAULTS = {"controller": "imndi", "omega": 3.0, "amplitude_mm": 4.0, "disturban
             "latency_model": "paper"}
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, not the usage block
-        print(f"{PROG}: error: {message} (see {PROG} --help)", file=sys.stderr)
-        sys.exit(2)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(
+    p = OneLineParser(
         prog=PROG,
         description="Closed-loop tracking of the morphing wing: FF, IM-NDI and baselines "
         "(Sun et al. 2022, Tables I-II) in simulation. Options that do not apply to the "
@@ -186,28 +173,12 @@ def _given(args, parser) -> set[str]:
             if a.dest != "help" and getattr(args, a.dest, None) != a.default}
 
 
-def _fail(message: str) -> int:
-    from irtrack.records.errors import one_line
-
-    print(f"{PROG}: {one_line(message)}", file=sys.stderr)
-    return 2
-
-
-def _one_line_warning(message, category, filename, lineno, line=None) -> str:
-    return f"{PROG}: warning: {message}\n"
+_fail = partial(fail, PROG, label="")
 
 
 def main(argv: list[str] | None = None) -> int:
-    previous = warnings.formatwarning
-    warnings.formatwarning = _one_line_warning
-    try:
-        with sigterm_as_interrupt():
-            return _main(argv)
-    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: the outputs are written last, whole
-        print(f"{PROG}: {interrupt_word(exc)}; no output was written", file=sys.stderr)
-        return interrupt_status(exc)
-    finally:
-        warnings.formatwarning = previous
+    # Ctrl-C or SIGTERM: the outputs are written last, whole
+    return run_command(PROG, lambda: _main(argv), "; no output was written")
 
 
 def _main(argv: list[str] | None) -> int:
@@ -215,7 +186,7 @@ def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
+    except SystemExit as exc:  # --help, or the one-line usage error of OneLineParser
         return int(exc.code or 0)
     try:
         given = _given(args, parser)

@@ -55,7 +55,7 @@ def add_arguments(parser) -> None:
 def run(args, params, scenario) -> int:
     """One real-time run; returns the exit status (2 on bad input, 130 on Ctrl-C, 143 on
     SIGTERM: the servos are sent neutral and nothing is written)."""
-    from irtrack.io.files import interrupt_status, interrupt_word
+    from irtrack.cli.plumbing import interrupt_status, interrupt_word
 
     try:
         return _run(args, params, scenario)

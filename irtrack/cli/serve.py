@@ -23,11 +23,11 @@ import math
 import sys
 import threading
 import time
-import warnings
+from functools import partial
 from pathlib import Path
 
-from irtrack.io.files import interrupt_status, interrupt_word, sigterm_as_interrupt
-from irtrack.records.errors import ConfigError, FrameError, IrtrackError, one_line
+from irtrack.cli.plumbing import OneLineParser, fail, run_command
+from irtrack.records.errors import ConfigError, FrameError, IrtrackError
 
 PROG = "irtrack-serve"
 MAX_WATCHDOG_S = 60.0  # the servos held longer than this on a lost link are not safe
@@ -37,15 +37,10 @@ DATASET_OPTIONS = {"frames": None, "rig": None, "calibration": None, "scene": No
 PLANT_OPTIONS = {"plant_params": None, "servo_port": 1512, "watchdog_s": 0.25, "seed": 0}
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, not the usage block
-        self.exit(2, f"{PROG}: error: {message} (see {PROG} --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
     from irtrack.links.natnet.server import DEFAULT_MULTICAST_GROUP
 
-    p = _Parser(
+    p = OneLineParser(
         prog=PROG, description="Stream irtrack's tracking over NatNet (Motive's protocol):"
         " a recorded dataset tracked at its frame rate, or the simulated wing as hardware in"
         " the loop, driven by servo commands over UDP.")
@@ -89,9 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _fail(message: str) -> int:
-    print(f"{PROG}: error: {one_line(message)}", file=sys.stderr)
-    return 2
+_fail = partial(fail, PROG)
 
 
 def _check(args) -> None:
@@ -230,27 +223,16 @@ def serve_plant(args) -> int:
     return 0
 
 
-def _one_line_warning(message, category, filename, lineno, line=None) -> str:
-    return f"{PROG}: warning: {message}\n"
-
-
 def main(argv: list[str] | None = None) -> int:
-    previous = warnings.formatwarning
-    warnings.formatwarning = _one_line_warning
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter(f"{PROG}: %(message)s"))
     log = logging.getLogger("irtrack")
     level = log.level
     log.addHandler(handler)
     log.setLevel(logging.INFO)
-    try:
-        with sigterm_as_interrupt():
-            return _main(argv)
-    except KeyboardInterrupt as exc:  # before serving (once serving, the summary is printed)
-        print(f"{PROG}: {interrupt_word(exc)} before serving", file=sys.stderr)
-        return interrupt_status(exc)
+    try:  # a Ctrl-C before serving (once serving, the summary is printed)
+        return run_command(PROG, lambda: _main(argv), " before serving")
     finally:
-        warnings.formatwarning = previous
         log.removeHandler(handler)
         log.setLevel(level)
 
@@ -259,7 +241,7 @@ def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
+    except SystemExit as exc:  # --help, or the one-line usage error of OneLineParser
         return int(exc.code or 0)
     dataset = [k for k in ("frames", "rig", "calibration", "scene") if getattr(args, k)]
     try:

@@ -17,7 +17,17 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from functools import partial
 from pathlib import Path
+
+from irtrack.cli.plumbing import (
+    OneLineParser,
+    fail,
+    interrupt_status,
+    interrupt_word,
+    needs_extra,
+    run_command,
+)
 
 PROG = "irtrack-sweep"
 # the workers of a LocalCluster get single-threaded BLAS from Dask's nanny; the same here, so
@@ -26,14 +36,8 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, not the usage block
-        print(f"{PROG}: error: {message} (see {PROG} --help)", file=sys.stderr)
-        sys.exit(2)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description=(
+    p = OneLineParser(prog=PROG, description=(
         "Run a campaign of closed-loop runs (controllers x omega x disturbance x seeds x plant "
         "parameters x faults) as pure tasks on Dask's distributed scheduler and write one "
         "Parquet row per run as runs complete; the same --out resumes. CAMPAIGN is a built-in "
@@ -68,23 +72,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _fail(message: str, status: int = 2) -> int:
-    """Print the message as one line (a library's lines joined) and return the status."""
-    from irtrack.records.errors import one_line
-
-    print(f"{PROG}: {one_line(message)}", file=sys.stderr)
-    return status
+_fail = partial(fail, PROG, label="")
 
 
 def main(argv: list[str] | None = None) -> int:
-    from irtrack.io.files import interrupt_status, interrupt_word, sigterm_as_interrupt
-
-    try:
-        with sigterm_as_interrupt():
-            return _main(argv)
-    except KeyboardInterrupt as exc:  # outside a sweep's own handling (loading, --report)
-        print(f"{PROG}: {interrupt_word(exc)}", file=sys.stderr)
-        return interrupt_status(exc)
+    # a Ctrl-C outside a sweep's own handling (loading, --report): one line
+    return run_command(PROG, lambda: _main(argv), "")
 
 
 def _main(argv: list[str] | None) -> int:
@@ -152,6 +145,8 @@ def _sweep(args) -> int:
                      " or --list")
     if not args.out:
         return _fail("give --out RESULTS.parquet (a new file, or one to resume)")
+    if (status := needs_extra(PROG, "campaigns", "distributed", "pyarrow")) is not None:
+        return status  # Dask's scheduler, the Parquet store
     from irtrack.closedloop.sweep.addresses import (
         CONNECT_TIMEOUT_S,
         check_dashboard,
@@ -194,8 +189,6 @@ def _sweep(args) -> int:
                             dashboard or DEFAULT_DASHBOARD, progress=not args.no_progress,
                             inputs=inputs, connect_timeout_s=timeout_s, log=_log)
     except KeyboardInterrupt as exc:
-        from irtrack.io.files import interrupt_status, interrupt_word
-
         s = getattr(exc, "summary", None)
         rows = f"{s.n_rows} rows" if s else "the rows written before"
         print(f"{PROG}: {interrupt_word(exc)}; {rows} kept in {args.out}; run the same command"
@@ -219,6 +212,8 @@ def _log(message: str) -> None:
 
 
 def _report(args) -> int:
+    if (status := needs_extra(PROG, "campaigns", "pyarrow")) is not None:
+        return status  # the Parquet store
     from irtrack.closedloop.sweep.report import write_report
 
     verify = 3 if args.verify is None else args.verify

@@ -16,16 +16,11 @@ import argparse
 import contextlib
 import sys
 import warnings
+from functools import partial
 from pathlib import Path
 
-from irtrack.io.files import (
-    Outputs,
-    interrupt_status,
-    interrupt_word,
-    json_writer,
-    loading,
-    sigterm_as_interrupt,
-)
+from irtrack.cli.plumbing import OneLineParser, fail, loading, run_command
+from irtrack.io.files import Outputs, json_writer
 from irtrack.records.errors import (
     CalibrationError,
     ConfigError,
@@ -43,13 +38,8 @@ with loading("irtrack-track"):  # numpy's import: Ctrl-C meanwhile is one line t
 PROG = "irtrack-track"
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, not the usage block
-        self.exit(2, f"{PROG}: error: {message} (see {PROG} --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(
+    p = OneLineParser(
         prog=PROG, description="Track IR LED markers in calibrated multi-camera frames:"
         " labeled 3-D trajectories, the wing shape z1..z12 and F_B's Euler angles.")
     p.add_argument("--frames", type=Path, help="dataset folder <dir>/<camera>/<frame>.png")
@@ -100,11 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _fail(message: str) -> int:
-    from irtrack.records.errors import one_line
-
-    print(f"{PROG}: error: {one_line(message)}", file=sys.stderr)
-    return 2
+_fail = partial(fail, PROG)
 
 
 def _fps(args) -> float:
@@ -384,28 +370,16 @@ def _log(recorder, rig, layout, results) -> None:
                         [f"z{i}" for i in range(1, len(te) + 1)])
 
 
-def _one_line_warning(message, category, filename, lineno, line=None) -> str:
-    return f"{PROG}: warning: {message}\n"
-
-
 def main(argv: list[str] | None = None) -> int:
-    previous = warnings.formatwarning
-    warnings.formatwarning = _one_line_warning
-    try:
-        with sigterm_as_interrupt():
-            return _main(argv)
-    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: Outputs removed what was staged
-        print(f"{PROG}: {interrupt_word(exc)}; nothing was written", file=sys.stderr)
-        return interrupt_status(exc)
-    finally:
-        warnings.formatwarning = previous
+    # Ctrl-C or SIGTERM: Outputs removed what was staged
+    return run_command(PROG, lambda: _main(argv), "; nothing was written")
 
 
 def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help, or the one-line usage error of _Parser.error
+    except SystemExit as exc:  # --help, or the one-line usage error of OneLineParser
         return int(exc.code or 0)
     tracking = any(v is not None for v in (args.calibration, args.scene, args.out, args.wing,
                                            args.c3d, args.json, args.rrd))
