@@ -8,7 +8,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 LATEST := .venv-latest
-EXTRAS := test,pylon
+EXTRAS := test,campaigns,pylon
 
 .PHONY: run test test-fast test-latest lock lint bench figures clean
 
