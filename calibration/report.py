@@ -45,13 +45,6 @@ def wand_points_mm(result: CalibrationResult, sightings: Sightings) -> np.ndarra
     return triangulate_sightings(result.state, uv.reshape(C, F * m, 2)).reshape(F, m, 3)
 
 
-def wand_lengths_mm(result: CalibrationResult, sightings: Sightings) -> np.ndarray:
-    """(n_wand_frames,) end-to-end wand lengths re-triangulated from inlier sightings [mm]."""
-    points = wand_points_mm(result, sightings)
-    lengths = np.linalg.norm(points[:, -1] - points[:, 0], axis=-1)
-    return lengths[np.isfinite(lengths)]
-
-
 def wand_middle(points: np.ndarray, offsets_mm: np.ndarray) -> dict | None:
     """Where the middle LED is measured along the bar against where --wand puts it."""
     off = np.asarray(offsets_mm, dtype=np.float64)

@@ -141,10 +141,6 @@ class Controller:
             self.n_rejected += 1
         return np.where(np.isfinite(y) & ~implausible, y, np.nan)
 
-    def reset_command(self, u: np.ndarray) -> None:
-        """Set the current command u (m,), deg (bumpless start from another controller)."""
-        self.u = check_vector("u", u, self.m).copy()
-
     # hooks
     def _compute(self, y, y_ref, ref_preview) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -56,11 +56,6 @@ class FeedForward(Controller):
         self.offset_mm = np.zeros(p) if offset_mm is None else np.asarray(offset_mm, float)
         self.inverse = np.linalg.pinv(k)  # (m, p) deg/mm
 
-    @classmethod
-    def from_static_sweep(cls, u_deg, y_mm, limits: InputLimits | None = None) -> FeedForward:
-        k, c = fit_static_map(u_deg, y_mm)
-        return cls(k, c, limits)
-
     def command(self, y_ref: np.ndarray) -> np.ndarray:
         """Static map alone: y_ref (p,) mm -> u (m,) deg, no limits."""
         return self.inverse @ (np.asarray(y_ref, float) - self.offset_mm)

@@ -274,12 +274,6 @@ class MorphingPlant:
         self.t_s = 0.0
         self.load_mm = z.copy()
 
-    def static_displacement_mm(self, effective_deg: np.ndarray) -> np.ndarray:
-        """Quasi-static z (12,) mm for effective (post-backlash) servo angles (12,) deg."""
-        p = self.params
-        a = effective_deg
-        return self.matrix @ (a + p.stiffening * a**3 / p.servo_limit_deg**2)
-
     def advance(self, u_cmd_deg: np.ndarray, n_steps: int, out: np.ndarray | None = None):
         """Integrate n_steps fine steps with the commands u (12,) deg held (ZOH).
 

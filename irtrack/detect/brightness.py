@@ -41,14 +41,6 @@ class CameraBrightness:
     median_peak_dn: float
     advice: str
 
-    @property
-    def saturated_fraction(self) -> float:
-        return self.n_saturated / self.n_blobs if self.n_blobs else 0.0
-
-    @property
-    def merged_fraction(self) -> float:
-        return self.n_merged / self.n_blobs if self.n_blobs else 0.0
-
 
 class BrightnessCounter:
     """Running per-camera counts for `brightness_report` without keeping the blobs.

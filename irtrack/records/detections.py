@@ -26,11 +26,6 @@ FLAG_NAMES = {FLAG_SATURATED: "saturated", FLAG_MERGED: "merged", FLAG_EDGE: "ed
               FLAG_UNCLAIMED: "unclaimed"}
 
 
-def flag_text(flags: int) -> str:
-    """'merged|split' style text of a flag word ('' when none)."""
-    return "|".join(name for bit, name in FLAG_NAMES.items() if flags & bit)
-
-
 @dataclass(frozen=True, eq=False)
 class Detections:
     """Blobs found in one image.
@@ -73,12 +68,3 @@ class Detections:
     def select(self, mask: np.ndarray) -> Detections:
         return Detections(self.camera, self.uv_px[mask], self.area_px[mask], self.peak[mask],
                           self.roundness[mask], self.flags[mask])
-
-
-def stack_uv(detections: list[Detections]) -> np.ndarray:
-    """Per-camera detections -> (n_cams, max_n, 2) centroids, NaN-padded."""
-    n = max((len(d) for d in detections), default=0)
-    out = np.full((len(detections), n, 2), np.nan)
-    for i, d in enumerate(detections):
-        out[i, : len(d)] = d.uv_px
-    return out

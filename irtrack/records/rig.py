@@ -73,11 +73,6 @@ class Rig:
     def names(self) -> list[str]:
         return [c.name for c in self.cameras]
 
-    @property
-    def projection_matrices(self) -> np.ndarray:
-        """(n_cams, 3, 4) K [R | t] per camera."""
-        return np.stack([c.projection_matrix for c in self.cameras])
-
     def project(self, points_world_mm: np.ndarray) -> np.ndarray:
         """(..., 3) world points -> (n_cams, ..., 2) distorted pixels, NaN behind a camera."""
         return np.stack([c.project(points_world_mm) for c in self.cameras])

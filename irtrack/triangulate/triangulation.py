@@ -144,39 +144,6 @@ def solve_normal(AtA: np.ndarray, solvable: np.ndarray | None = None) -> np.ndar
     return out
 
 
-def refine_reweighted(
-    points_world_mm: np.ndarray,
-    rows: np.ndarray,
-    extrinsics: np.ndarray,
-    focal_px: np.ndarray,
-    iterations: int = 2,
-    solvable: np.ndarray | None = None,
-) -> np.ndarray:
-    """Iteratively reweighted DLT (Hartley & Sturm 1997, "iterative linear"): divide
-    each view's rows by its depth at the current estimate, so the row residual is
-    the reprojection error [px] (times f_k), and re-solve. Converges to the
-    reprojection-error minimum up to second-order terms in the noise; one linear
-    solve per iteration, no Jacobian.
-
-    Args:
-        points_world_mm: (n, 3) start (e.g. `dlt_linear` or a tracker prediction).
-        rows: (n, n_cams, 2, 4) from `dlt_rows`.
-        extrinsics: (n_cams, 3, 4).
-        focal_px: (n_cams,) focal lengths [px] (pixel weighting).
-        iterations: re-solves.
-        solvable: (n,) bool, points with >= 2 views; None = all.
-    Returns:
-        (n, 3) points [mm].
-    """
-    X = points_world_mm
-    for _ in range(iterations):
-        z = depths_mm(np.nan_to_num(X), extrinsics)
-        with np.errstate(divide="ignore"):
-            w = np.where(z > 0, focal_px / z, 0.0)
-        X = solve_rows(rows, w, solvable)
-    return X
-
-
 def refine(
     points_world_mm: np.ndarray,
     normalised: np.ndarray,

@@ -159,11 +159,6 @@ def check_faults(faults: tuple[Fault, ...], cameras: list[str], markers: tuple[s
             raise ConfigError(f"--fault {f.spec!r}: PARAM is the number of cameras kept")
 
 
-def applies_to_model(faults: tuple[Fault, ...]) -> bool:
-    """True when no fault needs the cameras (the model sensor can take them)."""
-    return all(f.kind.where != CAMERA for f in faults)
-
-
 def _unit_vector(rng: np.random.Generator) -> np.ndarray:
     v = rng.normal(size=3)
     return v / np.linalg.norm(v)
