@@ -1,6 +1,7 @@
-"""The layout of DESIGN.md, tested: who may import whom (by full module path), no
-import cycle between modules, no source file over 500 lines, and each package
-importable with the packages it must not need blocked."""
+"""The layout of DESIGN.md, tested: who may import whom (by full module path, and between
+irtrack's stage packages), no import cycle between modules nor loop between packages, no
+source file over 500 lines, and each package importable with the packages it must not need
+blocked (the core commands without the optional extras)."""
 
 import ast
 import subprocess
@@ -112,6 +113,100 @@ def test_no_import_cycle_between_modules():
 def test_no_source_file_over_500_lines():
     long = {n: len(p.read_text().splitlines()) for n, p in MODULES.items()}
     assert not {n: k for n, k in long.items() if k > MAX_LINES}
+
+
+# irtrack's stage packages -> the irtrack packages each may import (besides itself): a stage
+# depends on the shared records and on the stages before it, never on a later one
+STAGES = {
+    "records": set(),  # the leaf: shared records
+    "detect": {"records"},
+    "triangulate": {"records"},
+    "correspond": {"records", "triangulate"},
+    "body": {"records"},
+    "track": {"records", "correspond", "triangulate", "body"},
+    "bodies": {"records", "correspond", "triangulate", "track", "body"},
+    "io": {"records", "detect"},
+    "pipeline": {"records", "detect", "correspond", "triangulate", "track", "body", "bodies",
+                 "io"},
+    "links": {"records", "body", "pipeline", "io"},
+    "cameras": {"records", "detect", "pipeline", "io", "links"},
+    "closedloop": {"records", "detect", "correspond", "triangulate", "track", "body", "bodies",
+                   "pipeline", "io", "links", "cameras"},
+    "cli": {"records", "detect", "correspond", "triangulate", "track", "body", "bodies",
+            "pipeline", "io", "links", "cameras", "closedloop"},
+}
+
+
+def _package_graph(parent: str) -> dict[str, set[str]]:
+    """The subpackages of `parent` -> the other subpackages of `parent` their modules import."""
+    depth = parent.count(".") + 1
+    subs = {n.split(".")[depth] for n in MODULES
+            if n.startswith(parent + ".") and n.count(".") > depth - 1
+            and (ROOT / Path(*n.split(".")[:depth + 1]) / "__init__.py").exists()}
+    graph = {s: set() for s in subs}
+    for module, deps in GRAPH.items():
+        parts = module.split(".")
+        if module.startswith(parent + ".") and len(parts) > depth and parts[depth] in subs:
+            for dep in deps:
+                d = dep.split(".")
+                if dep.startswith(parent + ".") and len(d) > depth and d[depth] in subs:
+                    if d[depth] != parts[depth]:
+                        graph[parts[depth]].add(d[depth])
+    return graph
+
+
+def test_every_stage_package_has_a_rule_and_follows_it():
+    graph = _package_graph("irtrack")
+    missing = sorted(set(graph) - set(STAGES))
+    assert not missing, f"irtrack packages without a rule in STAGES: {missing}"
+    broken = [f"irtrack.{p} imports irtrack.{d} (allowed: {sorted(STAGES[p])})"
+              for p, deps in sorted(graph.items()) for d in sorted(deps - STAGES[p])]
+    assert not broken, "\n".join(broken)
+
+
+def test_records_import_nothing_else_of_irtrack():
+    outside = {f"{m} imports {d}" for m, deps in GRAPH.items() if m.startswith("irtrack.records")
+               for d in deps if d.startswith("irtrack.") and not d.startswith("irtrack.records")}
+    assert not outside
+
+
+@pytest.mark.parametrize("parent", ["irtrack", "irtrack.closedloop"])
+def test_no_import_loop_between_packages(parent):
+    """A loop between packages (a imports b, b imports a, through any modules) is a failure
+    even where no module cycle exists."""
+    graph = _package_graph(parent)
+    loops = []
+
+    def walk(v, path):
+        for w in sorted(graph[v]):
+            if w in path:
+                loops.append(path[path.index(w):] + [w])
+            elif len(path) < len(graph):
+                walk(w, path + [w])
+
+    for v in sorted(graph):
+        walk(v, [v])
+    assert not loops, f"package-level loops under {parent}: {loops[:3]}"
+
+
+def test_the_core_commands_import_without_the_extras():
+    """irtrack-run, -track, -serve, -calibrate, -synth (and irtrack-sweep's module, which asks
+    for the extra in one line) import with Dask, bokeh and pypylon blocked (pyarrow stays:
+    rerun-sdk, a core dependency, needs it too)."""
+    code = textwrap.dedent("""
+        import importlib, importlib.abc, sys
+        class Block(importlib.abc.MetaPathFinder):
+            def find_spec(self, name, path=None, target=None):
+                if name.split(".")[0] in {"dask", "distributed", "bokeh", "pypylon"}:
+                    raise ImportError(f"{name} is an extra")
+        sys.meta_path.insert(0, Block())
+        for m in ("irtrack.cli.run", "irtrack.cli.track", "irtrack.cli.serve",
+                  "irtrack.cli.sweep", "calibration.cli", "synthetic_data.cli"):
+            importlib.import_module(m)
+    """)
+    result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
 
 
 def test_detection_and_the_closed_loop_have_their_own_subpackages():
