@@ -4,8 +4,8 @@
   markers. The same equations as filterpy's `KalmanFilter` (the textbook names x,
   P, F, Q, H, R, K; Joseph-form covariance update); `FilterpyMarkers` holds one
   `filterpy.kalman.KalmanFilter` per marker and is the reference the tests
-  compare against (agreement ~1e-12). The batched form exists because 27
-  filterpy objects cost ~1 ms per frame set in Python calls alone.
+  compare against (agreement ~1e-12). The batched form exists because one filterpy
+  object per marker costs a Python call per marker and step.
 
 Missing positions are NaN.
 """

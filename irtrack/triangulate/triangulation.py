@@ -103,7 +103,7 @@ def solve_rows(
 
 def dlt_linear(normalised: np.ndarray, extrinsics: np.ndarray, seen: np.ndarray) -> np.ndarray:
     """The same DLT rows as `dlt_svd`, solved inhomogeneously (X_4 = 1) by 3x3 normal
-    equations: about 10x faster than the SVD for small batches; differs from
+    equations (cheaper than the SVD on small batches); differs from
     `dlt_svd` only by the algebraic normalisation (both are the linear start that
     `refine` improves).
 
