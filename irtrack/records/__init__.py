@@ -10,4 +10,6 @@
     detections    Detections: one camera's blobs (centroids, sizes, flags)
     markers       MarkerLayout: marker names, F_B coordinates and roles (scene.toml)
     marker_flags  the MARKER_* bits of a tracked marker
+    marker_set    MarkerSet: a rigid body's markers in body coordinates, tolerances, pivot
+                  (NAME.toml, docs/marker_sets.md); the wing is one (irtrack.body.bodyframe)
 """
