@@ -18,9 +18,17 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
+from functools import partial
 from pathlib import Path
 
-from irtrack.io.files import interrupt_status, interrupt_word, loading, sigterm_as_interrupt
+from irtrack.cli.plumbing import (
+    OneLineParser,
+    fail,
+    interrupt_status,
+    interrupt_word,
+    loading,
+    sigterm_as_interrupt,
+)
 from irtrack.records.errors import ConfigError, FrameError, IrtrackError, SceneError
 
 with loading("irtrack-bodies"):
@@ -29,15 +37,12 @@ with loading("irtrack-bodies"):
 PROG = "irtrack-bodies"
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, not the usage block
-        self.exit(2, f"{PROG}: error: {message} (see {PROG} --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="Create rigid-body marker sets from a static capture"
-                " and check that each is unique (not symmetric, not like another set).")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser,
+    p = OneLineParser(prog=PROG, description="Create rigid-body marker sets from a static"
+                      " capture and check that each is unique (not symmetric, not like another"
+                      " set).")
+    sub = p.add_subparsers(dest="command", required=True,
+                           parser_class=partial(OneLineParser, command=PROG),
                            help="create: a set from a static capture; check: existing sets")
     c = sub.add_parser("create", help="a marker set from the markers inside a box")
     c.add_argument("--frames", type=Path, required=True,
@@ -159,12 +164,10 @@ def _main(argv: list[str] | None) -> int:
     try:
         return create(args) if args.command == "create" else check(args)
     except IrtrackError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
+        return fail(PROG, str(exc))
     except OSError as exc:
-        print(f"{PROG}: error: cannot read {exc.filename or 'an input'}:"
-              f" {exc.strerror or exc}; check the path and its permissions", file=sys.stderr)
-        return 2
+        return fail(PROG, f"cannot read {exc.filename or 'an input'}: {exc.strerror or exc};"
+                    " check the path and its permissions")
 
 
 if __name__ == "__main__":
