@@ -56,7 +56,7 @@ def test_a_bumped_camera_is_re_estimated_while_the_loop_runs_and_the_others_neve
     camera monitor reports it, the continuous calibration re-estimates it within 2 s of the
     bump (the issue's bound) to within 0.05 deg of the 0.5 deg turn, and the tracker uses it
     again; the measured z of the controlled stations after the update is within 1.2x its RMS
-    error before the bump (measured below); the unmoved cameras' poses are never changed."""
+    error before the bump (the issue's bound); the unmoved cameras' poses are never changed."""
     sc = Scenario(controller="ff", sensor="vision", calibration="true", settle_s=1.0,
                   duration_s=3.5, omega_rad_s=6.0, faults=("camera-bumped:cam2@1",))
     params = PlantParams.from_toml()
