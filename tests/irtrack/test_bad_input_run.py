@@ -294,7 +294,7 @@ def _status(main_fn, argv) -> int:
     ("irtrack.cli.run", ["--seed", "abc"], ["argument --seed: invalid int value: 'abc'"]),
     ("irtrack.cli.run", ["--bogus"], ["unrecognized arguments: --bogus"]),
     ("irtrack.cli.serve", ["--fps", "x"], ["argument --fps: invalid float value: 'x'"]),
-    ("irtrack.cli.track", ["--fps", "1"], ["the following arguments are required: --frames"]),
+    ("irtrack.cli.track", ["--fps", "1"], ["give the frames to track: --frames DIR"]),
     ("irtrack.cli.sweep", ["--workers", "two"], ["argument --workers: invalid int value"]),
     ("calibration.cli", ["--image-size"], ["argument --image-size: expected one argument"]),
     ("synthetic_data.cli", ["--frames", "-"], ["argument --frames"]),
