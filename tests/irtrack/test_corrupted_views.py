@@ -148,12 +148,15 @@ def test_a_bumped_camera_is_found_within_a_second_and_its_sightings_dropped(scen
     """cam0 turned 0.5 deg about its optical axis at 1 s: the health monitor reports it within
     1 s (measured 0.1 s, 7 frame sets) and with its sightings dropped the markers are within
     0.03 mm RMS of the truth over the last 0.5 s (measured 0.021 mm, the 4-camera noise).
-    Without the monitor the bumped views that stay inside the gates (below the 1.4 px view
-    rejection) bias the markers to 0.16 mm RMS."""
+    Without the monitor the view-consistency test alone drops the bumped views (measured
+    0.021 mm); with both off (consistency_px 0) the bumped views that stay inside the gates
+    (below the 1.4 px view rejection) bias the markers to 0.16 mm RMS."""
     reported, rms_on = _track_bumped(scene, health_on=True)
     assert reported is not None and 1.0 <= reported <= 2.0
     assert rms_on < 0.03
-    _, rms_off = _track_bumped(scene, health_on=False)
+    _, rms_consistency = _track_bumped(scene, health_on=False)
+    assert rms_consistency < 0.03
+    _, rms_off = _track_bumped(scene, health_on=False, config=TrackerConfig(consistency_px=0))
     assert rms_off > 0.1
 
 
