@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from functools import partial
 from pathlib import Path
@@ -190,6 +191,8 @@ def _sweep(args) -> int:
                             dashboard or DEFAULT_DASHBOARD, progress=not args.no_progress,
                             inputs=inputs, connect_timeout_s=timeout_s, log=_log)
     except KeyboardInterrupt as exc:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # already stopping: a second one waits
+            signal.signal(sig, signal.SIG_IGN)
         s = getattr(exc, "summary", None)
         rows = f"{s.n_rows} rows" if s else "the rows written before"
         print(f"{PROG}: {interrupt_word(exc)}; {rows} kept in {args.out}; run the same command"

@@ -2,7 +2,8 @@
 while the cluster starts, while it runs, and again while it closes. Ctrl-C goes to the whole
 process group, as a terminal sends it (the workers too); each case is one line on stderr,
 exit 130 / 143, no traceback from the client, the workers or atexit, and the rows kept said
-as the file holds them."""
+as the file holds them. The campaign is long enough (80 runs, ~20 s on one idle worker) that
+each signal meant for the running sweep meets it running, on a quiet machine too."""
 
 import os
 import signal
@@ -16,7 +17,7 @@ import pytest
 pytestmark = pytest.mark.slow
 
 CAMPAIGN = """name = "signals"
-replicates = 4
+replicates = 20
 [scenario]
 settle_s = 1.0
 duration_s = 2.0
@@ -50,7 +51,7 @@ def _end(proc) -> tuple[int, list[str]]:
 
 def test_ctrl_c_while_the_cluster_starts(tmp_path):
     proc = _sweep(tmp_path)
-    _wait_for(proc, "signals: 16 runs")  # the campaign is loaded: the cluster starts now
+    _wait_for(proc, "signals: 80 runs")  # the campaign is loaded: the cluster starts now
     time.sleep(0.5)
     os.killpg(proc.pid, signal.SIGINT)
     status, err = _end(proc)
