@@ -25,10 +25,11 @@ def test_a_bumped_camera_is_reported_while_the_loop_runs_on_through_ghosts_and_a
         tmp_path):
     """3 s of FF (identified on the model sensor, to keep the test short) through the cameras
     of the true rig: ghosts from 1 s, cam2 knocked 0.5 deg at 1.5 s, the wing-box LED box_tip
-    dead from 2 s. cam2 is reported within 1 s (measured 0.12 s) by the sensor and as one event
-    of the recording; the controlled stations stay measured (F_B from the remaining fit
-    markers; > 90 % of the link samples after 2.5 s, measured 100 %) to within 0.05 mm of the
-    truth (measured 0.023 mm); every command within the 30 deg limit (measured 17.8 deg)."""
+    dead from 2 s. cam2 is reported within 1 s (measured 0.12 s) by the sensor, then
+    re-estimated (measured 1.1 s after the bump), both events in the recording; the controlled
+    stations stay measured (F_B from the remaining fit markers; > 90 % of the link samples
+    after 2.5 s, measured 100 %) to within 0.05 mm of the truth (measured 0.023 mm); every
+    command within the 30 deg limit (measured 17.8 deg)."""
     sc = Scenario(controller="ff", sensor="vision", calibration="true", settle_s=1.0,
                   duration_s=3.0, omega_rad_s=6.0,
                   faults=("ghosts@1", "camera-bumped:cam2@1.5", "led-dead:box_tip@2"))
@@ -39,15 +40,16 @@ def test_a_bumped_camera_is_reported_while_the_loop_runs_on_through_ghosts_and_a
     sensor = make_vision_sensor(sc, recorder)
     res = run_with(sc, params, CONTROLLERS["ff"](params, ident, 0), sensor)
     recorder.close()
-    (event,) = sensor.camera_events
+    event, changed = sensor.camera_events  # reported, then re-estimated (continuous calibration)
     assert event["camera"] == "cam2" and 0.0 < event["reported_s"] - 1.5 <= 1.0
+    assert changed["camera"] == "cam2" and changed["action"] == "re-estimated"
     late = res.fresh & (res.t_s > 2.5)
     assert np.isfinite(res.z_measured_mm[late]).all(axis=1).mean() > 0.9
     frames = np.isfinite(res.frame_z_measured_mm[:, 2]) & (res.frame_t_mid_s > 2.5)
     err = res.frame_z_measured_mm[frames][:, 2:4] - res.frame_z_true_mm[frames][:, 2:4]
     assert np.sqrt(np.mean(err**2)) < 0.05
     assert np.nanmax(np.abs(res.u_deg[:, 2:4])) <= 30.0
-    assert _entity_rows(rrd).get("/events", 0) == 1
+    assert _entity_rows(rrd).get("/events", 0) == 2
 
 
 @pytest.mark.slow
