@@ -31,6 +31,7 @@ from controller import (
     InputLimits,
     PidController,
 )
+from controller.play_inverse import PlayInverse
 from irtrack.closedloop.experiments.identification import Identification
 from irtrack.closedloop.sim.faults import FaultSchedule
 from irtrack.closedloop.sim.loop import NEIGHBOURS, ModelSensor, Sensor
@@ -87,7 +88,10 @@ def make_imndi(
 
     neighbours: the extra measured stations (True: modules 1 and 3's NEIGHBOURS, False: none,
     or their count, for a module of the whole wing). law: a ready horizon law in place of the
-    single-module one (e.g. the whole wing's multivariable law), wrapped alike."""
+    single-module one (e.g. the whole wing's multivariable law), wrapped alike.
+    backlash_source "play": controller.play_inverse.PlayInverse instead (the inverse on the
+    estimated play state, reversals beyond backlash_threshold_deg; lead, shaper and
+    confirmation do not apply to it)."""
     if law is None:
         ff = make_ff(params, ident, seed)
         cfg = replace(HorizonConfig(seed=seed), **overrides)
@@ -97,6 +101,8 @@ def make_imndi(
             extra_outputs=len(NEIGHBOURS) if neighbours is True else int(neighbours),
         )
     ctrl = _gated(law)
+    if backlash_inverse and backlash_source == "play":
+        return PlayInverse(ctrl, backlash_scale * ident.backlash_deg, backlash_threshold_deg)
     if backlash_inverse:
         return BacklashInverse(
             ctrl, backlash_scale * ident.backlash_deg, backlash_threshold_deg,

@@ -34,21 +34,25 @@ WING_CONTROLLER_LABELS = {
     "decentralised": "decentralised IM-NDI: six single-module laws (irtrack-run's imndi, "
     "neighbour stations measured), each blind to the others' commands",
     "multivariable": "multivariable IM-NDI: one receding-horizon law (H=8, increment penalty "
-    "0.03) on a 12x12 incremental model banded by neighbouring modules (one RLS per module, "
-    "N=10), FF warm-up, backlash inverse at 0.6 of the identified play",
+    "0.06) on a 12x12 incremental model banded by neighbouring modules (one RLS per module, "
+    "N=10), FF warm-up, backlash inverse on the play state (0.8 of the identified play, "
+    "reversals > 0.5 deg)",
     "pid": "PID per station through the static map's inverse (anti-windup)",
     "decentralised-tuned": "the decentralised laws with the multivariable law's increment "
-    "penalty and backlash-inverse scale (a control for the settings)",
+    "penalty and backlash inverse (a control for the settings)",
 }
 
 
-# The multivariable law's own settings, tuned on seed 100 (not the table's seeds 0.., nor the
-# tests'), model sensor, strong-skin plant: an increment penalty of 0.03 mm^2/deg^2 (the
+# The multivariable law's own settings, tuned on seeds 100-102 (not the table's seeds 0.., nor
+# the tests'), model sensor, strong-skin plant: an increment penalty of 0.06 mm^2/deg^2 (the
 # single-module law's 3e-3 chatters on held shapes: 20-35 command reversals per second) and
-# the backlash inverse at 0.6 of the identified play (the whole wing's 12 x 12 identification
-# leaves each width ~0.5 deg off; the full width over-compensates and limit-cycles).
-MULTIVARIABLE_HORIZON = {"du_penalty": 0.03}
-MULTIVARIABLE_BACKLASH = {"backlash_scale": 0.6}
+# the backlash inverse on the estimated play state (controller.play_inverse), jumping 0.8 of
+# the identified play on reversals beyond 0.5 deg (the planned-direction inverse of the
+# single-module law, at 0.6 of the play, misreads the reversals a gust forces: README "The
+# whole wing").
+MULTIVARIABLE_HORIZON = {"du_penalty": 0.06}
+MULTIVARIABLE_BACKLASH = {"backlash_source": "play", "backlash_scale": 0.8,
+                          "backlash_threshold_deg": 0.5}
 
 
 def neighbour_stations(k: int) -> tuple[int, ...]:

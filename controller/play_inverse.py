@@ -1,0 +1,78 @@
+"""A backlash inverse on the estimated state of the play, with hysteresis against chatter.
+
+``PlayInverse`` wraps any controller whose command u (m,) deg is the angle the linkage should
+be at (the output side of the play). It keeps b, the estimated output of each servo's play
+(where the linkage was last pushed to), and the side of the play in contact:
+
+- u beyond b on the side in contact: the servo pushes on, u_servo = u + s width / 2 (s = +1
+  up, -1 down), b = u;
+- u back from b by more than ``threshold_deg``: the servo crosses the play at once,
+  u_servo = u - s width / 2, s flips, b = u;
+- otherwise (a reversal of at most threshold_deg, e.g. noise or a small correction): the
+  servo command is held, the linkage stays where it is.
+
+This is the classical inverse of the play operator (Tao and Kokotovic), given hysteresis: it
+follows the command continuously in the direction of motion and jumps only on a reversal
+larger than the threshold; controller.baselines.BacklashInverse instead switches on the
+direction the law plans, confirmed over samples, and needs a smaller width than the play's to
+keep the jumps its misread reversals cause harmless. width_deg (m,) or scalar: the width the
+inverse jumps, deg (e.g. a fraction of ``estimate_backlash_width``). The servo command is held
+to the inner controller's range; attributes not defined here are forwarded to it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.base import Controller
+from controller.errors import ControllerError
+
+
+class PlayInverse:
+    """Backlash inverse on the estimated play state (module docstring)."""
+
+    def __init__(self, inner: Controller, width_deg, threshold_deg: float = 0.5) -> None:
+        self.inner = inner
+        self.half_deg = 0.5 * np.broadcast_to(np.asarray(width_deg, float), (inner.m,)).copy()
+        if np.any(self.half_deg < 0) or not threshold_deg >= 0:
+            raise ControllerError(f"backlash width and threshold must be >= 0, found "
+                                  f"{width_deg}, {threshold_deg}")
+        self.threshold_deg = float(threshold_deg)
+        self.side = np.zeros(inner.m)  # side of the play in contact: +1 up, -1 down, 0 unknown
+        self.b_deg: np.ndarray | None = None  # estimated output of the play, deg
+        self._last_out: np.ndarray | None = None
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    @property
+    def compensation_deg(self) -> np.ndarray:
+        """The offset the inverse adds to the command now, deg (m,)."""
+        return self.half_deg * self.side
+
+    def step(self, y, y_ref, ref_preview=None) -> np.ndarray:
+        u = self.inner.step(y, y_ref, ref_preview)
+        if self.inner.held and self._last_out is not None:
+            return self._last_out.copy()  # missing measurement: hold the servo command too
+        if self.b_deg is None:
+            self.b_deg = u.copy()
+        side = self.side
+        on = ((side > 0) & (u >= self.b_deg)) | ((side < 0) & (u <= self.b_deg))
+        up = on & (side > 0) | (side <= 0) & (u > self.b_deg + self.threshold_deg)
+        down = on & (side < 0) | (side >= 0) & (u < self.b_deg - self.threshold_deg)
+        self.side = np.where(up, 1.0, np.where(down, -1.0, side))
+        moved = up | down
+        self.b_deg = np.where(moved, u, self.b_deg)
+        out = u + self.compensation_deg
+        if self._last_out is not None:
+            out = np.where(moved, out, self._last_out)
+        lim = self.inner.limits
+        self._last_out = np.clip(out, lim.u_min_deg, lim.u_max_deg)
+        return self._last_out.copy()
+
+    @property
+    def max_step_deg(self) -> float:
+        """Bound on the servo command's change per sample, deg: the inner controller's rate
+        limit, the threshold (the command's drift while held) and one crossing of the play."""
+        return (self.inner.limits.du_max_deg + self.threshold_deg
+                + 2.0 * float(self.half_deg.max()))
