@@ -2,7 +2,8 @@
 is the gust's low-frequency part (rejected) and how much its 0.5 s pulse and the play.
 
     .venv/bin/python benchmarks/wing_gust_budget.py [--seed 100] [--shapes step,twist]
-        [--du-penalty P] [--backlash-scale S] [--backlash-lead N] [--horizon H] [--json FILE]
+        [--du-penalty P] [--backlash-source play|plan] [--backlash-scale S]
+        [--backlash-threshold DEG] [--backlash-lead N] [--horizon H] [--no-play] [--json FILE]
 
 For each shape, with and without the gust (model sensor, strong-skin plant, the scenario of
 irtrack-run --whole-wing, seed and set-up seed ``--seed``: use a seed >= 100, which neither
@@ -12,13 +13,16 @@ measured error over the steady window into bands (second-order Butterworth, zero
 1 Hz, 1-5 Hz, above 5 Hz; RMS over the stations' samples, mm), inside the gusts (tip load
 > 0.05 mm) and outside; beside it the gust load's own RMS in the same bands. Prints one line
 per run and what the 80 % goal over FF allows the gust to add; ``--json FILE`` writes the
-figures (an old FILE kept as FILE.bak).
+figures (an old FILE kept as FILE.bak). ``--no-play``: the same plant without its play
+(backlash width 0) and the law without a backlash inverse, to tell what the servos behind the
+60 Hz link can reject of the gust from what the play costs.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import replace
 
 import numpy as np
 from scipy.signal import butter, filtfilt
@@ -75,10 +79,16 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=100, help="run and set-up seed (>= 100: tuning)")
     p.add_argument("--shapes", default="step,twist", help=f"comma-separated of {SHAPES}")
     p.add_argument("--du-penalty", type=float, help="the law's increment penalty")
+    p.add_argument("--backlash-source", choices=("play", "plan"),
+                   help="the backlash inverse: on the play state (the table's) or on the plan")
     p.add_argument("--backlash-scale", type=float, help="the backlash inverse's fraction")
+    p.add_argument("--backlash-threshold", type=float,
+                   help="the reversal (play) or planned motion (plan) that flips it, deg")
     p.add_argument("--backlash-lead", type=int,
-                   help="planned increments the backlash inverse reads ahead, samples")
+                   help="plan source: planned increments read ahead, samples")
     p.add_argument("--horizon", type=int, help="the law's horizon, samples")
+    p.add_argument("--no-play", action="store_true",
+                   help="the plant without its play, the law without a backlash inverse")
     p.add_argument("--json", help="write the figures to this JSON file")
     args = p.parse_args(argv)
     shapes = args.shapes.split(",")
@@ -86,11 +96,20 @@ def main(argv=None) -> int:
         p.error(f"--shapes: expected a comma-separated list of {', '.join(SHAPES)}")
     if args.json:
         check_output(args.json, "--json")
+    if args.backlash_lead is not None and args.backlash_source != "plan":
+        p.error("--backlash-lead applies to --backlash-source plan only")
+    given = (("backlash_source", args.backlash_source), ("backlash_scale", args.backlash_scale),
+             ("backlash_threshold_deg", args.backlash_threshold),
+             ("backlash_lead_steps", args.backlash_lead))
+    if args.no_play and any(v is not None for _, v in given):
+        p.error("--no-play has no backlash inverse: drop the --backlash-* options")
     params = PlantParams.from_toml(STRONG_SKIN_TOML)
+    if args.no_play:
+        params = replace(params, backlash_width_deg=0.0)
     over = {k: v for k, v in (("du_penalty", args.du_penalty), ("horizon", args.horizon))
             if v is not None}
-    backlash = {k: v for k, v in (("backlash_scale", args.backlash_scale),
-                                  ("backlash_lead_steps", args.backlash_lead)) if v is not None}
+    backlash = ({"backlash_inverse": False} if args.no_play
+                else {k: v for k, v in given if v is not None})
 
     def law(pp, ident, seed):
         return make_multivariable(pp, ident, seed, backlash=backlash, **over)
