@@ -26,7 +26,9 @@ TRIGGERS = ("free", "software", "line1", "line2", "line3", "line4", "action")
 BACKENDS = {"pylon": "irtrack.cameras.pylon:PylonCamera",
             "opencv": "irtrack.cameras.opencv:OpenCVCamera",
             "folder": "irtrack.cameras.folder:FolderCamera",
-            "fake": "irtrack.cameras.fake:FakeCamera"}
+            "fake": "irtrack.cameras.fake:FakeCamera",
+            # the hardware-in-the-loop plant's simulated cameras (irtrack.closedloop)
+            "plant": "irtrack.closedloop.realtime.plant_cameras:PlantCamera"}
 
 
 class SettingRefused(ConfigError):
@@ -113,6 +115,7 @@ class Camera(ABC):
     backend = "?"
     shared_trigger = False  # True: one trigger() call triggers every camera (action commands)
     finished = False  # True once a recorded source (folder, video file) has played out
+    host_clock_stamps = False  # True: camera_time_ns is mid-exposure on time.monotonic
 
     def __init__(self, name: str, device: str):
         self.name = name

@@ -10,7 +10,8 @@
     [cameras.cam0]
     backend = "pylon"         # pylon | opencv | folder | fake
     serial = "0815-0000"      # pylon: serial; opencv: index = 0 or path = "v.mkv";
-                              # folder / fake: path = "DATASET/cam0"
+                              # folder / fake: path = "DATASET/cam0";
+                              # plant: path = "sim" or "udp://HOST:PORT"
     trigger = "software"      # free | software | line1..line4 | action
     pixel_format = "Mono8"    # Mono8 | Mono10 | Mono12 | Mono16 (10..16 bit as uint16)
     roi = [0, 0, 2048, 2048]  # x, y, width, height [px]
@@ -35,6 +36,7 @@ from irtrack.records.file_safety import atomic_write, load_toml
 
 RIG_KEYS = {"frame_rate_hz", "sync", "tolerance", "max_wait_s", "queue"}
 DEVICE_KEYS = ("serial", "index", "path")
+FILE_BACKENDS = ("opencv", "folder", "fake")  # their path is a file, relative to the rig file
 SETTING_KEYS = {"trigger", "pixel_format", "roi", "exposure_us", "gain_db", "frame_rate_hz",
                 "ptp", "extra"}
 
@@ -150,7 +152,7 @@ def _entry(path: Path, name: str, table) -> CameraEntry:
         raise ConfigError(f"{where}: give exactly one of serial, index or path (found"
                           f" {given or 'none'})")
     device = str(table[given[0]])
-    if given[0] == "path" and not Path(device).is_absolute():
+    if given[0] == "path" and backend in FILE_BACKENDS and not Path(device).is_absolute():
         device = str((path.parent / device).resolve())
     kw = {k: table[k] for k in SETTING_KEYS if k in table}
     folder = kw.get("extra", {}).get("image_folder") if isinstance(kw.get("extra"), dict) else None

@@ -2,6 +2,7 @@
 
     irtrack-cameras list [--json]
     irtrack-cameras rig --emulate DATASET --out cameras.toml
+    irtrack-cameras rig --plant [sim|udp://HOST:PORT] --out plant.toml
     irtrack-cameras check --rig cameras.toml [--seconds 1] [--thumbnails DIR] [--rrd R.rrd]
     irtrack-cameras record --rig cameras.toml --frames N --out DIR [--json S.json]
     irtrack-cameras node --rig cameras.toml --camera NAME --to HOST:PORT
@@ -50,9 +51,15 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("list", help="devices every installed backend sees")
     s.add_argument("--json", action="store_true", help="print the list as JSON")
     s = sub.add_parser("rig", help="write a rig file")
-    s.add_argument("--emulate", type=Path, required=True, metavar="DATASET",
-                   help="pylon emulated cameras playing DATASET's frames, one per camera"
-                        " (set PYLON_CAMEMU to at least the camera count)")
+    kind = s.add_mutually_exclusive_group(required=True)
+    kind.add_argument("--emulate", type=Path, metavar="DATASET",
+                      help="pylon emulated cameras playing DATASET's frames, one per camera"
+                           " (set PYLON_CAMEMU to at least the camera count)")
+    kind.add_argument("--plant", nargs="?", const="sim", metavar="sim|udp://HOST:PORT",
+                      help="the hardware-in-the-loop plant's simulated cameras, driven by the"
+                           " servo link 'sim' of irtrack-run (the bare flag) or by servo lines"
+                           " on a UDP port; also writes OUT's .calibration.toml and"
+                           " .scene.toml (irtrack-run --sensor cameras)")
     s.add_argument("--out", type=Path, required=True, help="the rig file to write (TOML)")
     s = sub.add_parser("check", help="grab a while from every camera and report")
     s.add_argument("--rig", type=Path, required=True, help="rig file cameras.toml")
@@ -117,9 +124,29 @@ def cmd_rig(args) -> int:
     from irtrack.cameras.emulate import emulated_rig
 
     check_output(args.out, "--out")
+    if args.plant is not None:
+        return _plant_rig(args)
     rig = emulated_rig(args.emulate, args.out)
     rig.save(args.out)
     print(f"{PROG}: {len(rig.cameras)} emulated cameras playing {args.emulate} -> {args.out}")
+    return 0
+
+
+def _plant_rig(args) -> int:
+    from irtrack.closedloop.realtime.plant_cameras import PlantFeed, plant_rig
+    from irtrack.io.files import Outputs
+
+    PlantFeed.check_device(args.plant)
+    rig, calibration, scene = plant_rig(args.out, args.plant)
+    paths = [args.out.with_suffix(f".{k}.toml") for k in ("calibration", "scene")]
+    for path, option in zip(paths, ("calibration", "scene"), strict=True):
+        check_output(path, f"--out's {option}")
+    with Outputs([]) as out:  # all or nothing
+        out.write(args.out, lambda tmp: rig.save(tmp), "--out")
+        out.write(paths[0], calibration.writer(), "--out")
+        out.write(paths[1], lambda tmp: scene.save(tmp), "--out")
+    print(f"{PROG}: {len(rig.cameras)} cameras of the simulated plant ({args.plant}) ->"
+          f" {args.out}; calibration {paths[0]}, scene {paths[1]}")
     return 0
 
 

@@ -33,7 +33,7 @@ from irtrack.records.file_safety import check_folder, check_output, load_toml
 
 with loading("irtrack-run"):  # seconds of imports: Ctrl-C meanwhile is one line too
     from controller.errors import ControllerError
-    from irtrack.cli import run_natnet, run_report, run_wing
+    from irtrack.cli import run_cameras, run_natnet, run_report, run_wing
     from irtrack.cli.run_options import OptionError, check_options, parse_dark_camera
     from irtrack.closedloop.experiments.cases import identification_for, run_case, setup_scenario
     from irtrack.closedloop.experiments.factories import CONTROLLERS, SENSORS
@@ -42,7 +42,7 @@ with loading("irtrack-run"):  # seconds of imports: Ctrl-C meanwhile is one line
     from irtrack.closedloop.experiments.literal import analyse_literal
     from irtrack.closedloop.experiments.runner import HOST_PRIORITIES, run_vision_case
     from irtrack.closedloop.experiments.scenario import OMEGAS_RAD_S, Scenario
-    from irtrack.closedloop.realtime import natnet_sensor  # noqa: F401 - registers the sensor "natnet"
+    from irtrack.closedloop.realtime import camera_sensor, natnet_sensor  # noqa: F401 - sensors
     from irtrack.closedloop.results.over_seeds import aggregate
     from irtrack.closedloop.results.plots import plot_error_distributions, plot_loops
     from irtrack.io.recording import held_recordings, move_from
@@ -87,8 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"run N seeds and report means with 95 %% intervals (default"
                    f" {TABLE_SEEDS} with --table, else 1)")
     p.add_argument("--sensor", help="vision (render, detect, reconstruct: default), model "
-                   "(measurement model: z + 0.05 mm noise, 6 ms delay) or natnet (a NatNet "
-                   "stream, in real time: see --natnet-server, --servo-link)")
+                   "(measurement model: z + 0.05 mm noise, 6 ms delay), natnet (a NatNet "
+                   "stream, in real time: see --natnet-server, --servo-link) or cameras (live "
+                   "cameras, in real time: see --rig)")
     p.add_argument("--render", choices=("object", "grayscale"),
                    help="vision: object-mode tiles (fast, default) or whole grey frames")
     p.add_argument("--frames", choices=("auto", "every", "newest"),
@@ -163,6 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
                    " recordings are kept (default: $IRTRACK_CACHE, else the user's cache"
                    " folder, ~/.cache/irtrack)")
     run_natnet.add_arguments(p)
+    run_cameras.add_arguments(p)
     run_wing.add_arguments(p)
     return p
 
@@ -273,6 +275,8 @@ def _single(params, args, given: set[str]) -> int:
     base = _with_disturbance(_scenario(args, given), args, given)
     if base.sensor == "natnet":
         return run_natnet.run(args, params, base)
+    if base.sensor == "cameras":
+        return run_natnet.run(args, params, base, run_cameras.loop)
     inputs = _inputs(args)
     n = args.seeds or 1
     rrd = args.rrd

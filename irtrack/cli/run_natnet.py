@@ -52,13 +52,14 @@ def add_arguments(parser) -> None:
                    " plant in this process, serving NatNet on --natnet-server)")
 
 
-def run(args, params, scenario) -> int:
-    """One real-time run; returns the exit status (2 on bad input, 130 on Ctrl-C, 143 on
-    SIGTERM: the servos are sent neutral and nothing is written)."""
+def run(args, params, scenario, body=None) -> int:
+    """One real-time run (`body`: this module's, or run_cameras'); returns the exit status
+    (2 on bad input, 130 on Ctrl-C, 143 on SIGTERM: the servos are sent neutral and nothing
+    is written)."""
     from irtrack.cli.plumbing import interrupt_status, interrupt_word
 
     try:
-        return _run(args, params, scenario)
+        return (body or _run)(args, params, scenario)
     except KeyboardInterrupt as exc:
         print(f"irtrack-run: {interrupt_word(exc)}; the servos were sent neutral, no output"
               " was written", file=sys.stderr)
@@ -67,13 +68,10 @@ def run(args, params, scenario) -> int:
 
 def _run(args, params, scenario) -> int:
     from contextlib import ExitStack
-    from dataclasses import replace
 
-    from irtrack.closedloop.experiments.cases import figures, identification_for, reference_fn
-    from irtrack.closedloop.experiments.factories import CONTROLLER_LABELS, CONTROLLERS
-    from irtrack.closedloop.realtime.loop import RealtimeConfig, capture_baseline, run_realtime
+    from irtrack.closedloop.experiments.factories import CONTROLLER_LABELS
+    from irtrack.closedloop.realtime.loop import capture_baseline
     from irtrack.closedloop.realtime.natnet_sensor import NatNetSensor, parse_server
-    from irtrack.closedloop.sim.loop import NEIGHBOURS, Disturbance
     from irtrack.io.files import write_json
     from irtrack.links.servo_link import open_servo_link, parse_link
     from irtrack.records.file_safety import check_output
@@ -105,14 +103,7 @@ def _run(args, params, scenario) -> int:
     kind, _ = parse_link(args.servo_link)
     host, port = parse_server(args.natnet_server)
     layout = MarkerLayout.load(args.natnet_scene) if args.natnet_scene else None
-    # identified through the measurement model: a real-time identification sweep over NatNet
-    # is not built yet (a real rig would identify through the stream)
-    ident = identification_for(replace(scenario, sensor="model"), params)
-    ctrl = CONTROLLERS[scenario.controller](params, ident, scenario.seed)
-    extra = NEIGHBOURS if getattr(ctrl, "n_extra", 0) else ()
-    disturbance = (Disturbance(t_on_s=scenario.disturbance_on_s,
-                               t_off_s=scenario.disturbance_off_s)
-                   if scenario.disturbed else None)
+    ident, ctrl, extra, disturbance = controller_for(scenario, params)
     with ExitStack() as stack:
         if kind == "sim":
             from irtrack.closedloop.realtime.hil import InProcessHil
@@ -140,12 +131,7 @@ def _run(args, params, scenario) -> int:
                         "seconds": args.natnet_baseline_s}
             print(f"baseline: servos at neutral for {args.natnet_baseline_s:g} s, the mean shape"
                   f" of {n} frames is z's reference", flush=True)
-        t0 = time.perf_counter()
-        result = run_realtime(sensor, link, ctrl, reference_fn(scenario),
-                              RealtimeConfig(scenario.total_s, extra_stations=extra),
-                              disturbance)
-        wall = time.perf_counter() - t0
-        fig = figures(scenario, result, getattr(ctrl, "n_held", 0))
+        fig, result, wall = close_loop(sensor, link, ctrl, scenario, extra, disturbance)
         doc = _summary(fig, result, sensor, link, args, wall)
         doc["baseline"] = baseline
         doc["identification"] = dict(ident.as_dict(), note="through the measurement model,"
@@ -154,6 +140,37 @@ def _run(args, params, scenario) -> int:
     if args.json:
         write_json(args.json, doc, "--json", inputs)
     return 0
+
+
+def controller_for(scenario, params):
+    """(identification, controller, extra stations, disturbance or None) of a real-time run.
+    Identified through the measurement model: a real-time identification sweep through the
+    stream or the cameras is not built yet (a real rig would identify through them)."""
+    from dataclasses import replace
+
+    from irtrack.closedloop.experiments.cases import identification_for
+    from irtrack.closedloop.experiments.factories import CONTROLLERS
+    from irtrack.closedloop.sim.loop import NEIGHBOURS, Disturbance
+
+    ident = identification_for(replace(scenario, sensor="model"), params)
+    ctrl = CONTROLLERS[scenario.controller](params, ident, scenario.seed)
+    extra = NEIGHBOURS if getattr(ctrl, "n_extra", 0) else ()
+    disturbance = (Disturbance(t_on_s=scenario.disturbance_on_s,
+                               t_off_s=scenario.disturbance_off_s)
+                   if scenario.disturbed else None)
+    return ident, ctrl, extra, disturbance
+
+
+def close_loop(sensor, link, ctrl, scenario, extra, disturbance):
+    """run_realtime for the scenario's length: (figures, LoopResult, wall time [s])."""
+    from irtrack.closedloop.experiments.cases import figures, reference_fn
+    from irtrack.closedloop.realtime.loop import RealtimeConfig, run_realtime
+
+    t0 = time.perf_counter()
+    result = run_realtime(sensor, link, ctrl, reference_fn(scenario),
+                          RealtimeConfig(scenario.total_s, extra_stations=extra), disturbance)
+    wall = time.perf_counter() - t0
+    return figures(scenario, result, getattr(ctrl, "n_held", 0)), result, wall
 
 
 def _summary(fig, result, sensor, link, args, wall_s: float) -> dict:

@@ -27,6 +27,8 @@ RECORDING = ("rrd", "spawn", "serve_web")
 SINGLE_VISION = (*RECORDING, "host_priority")  # vision, one run at a time in this process
 NATNET_ONLY = ("natnet_server", "natnet_data_port", "natnet_local_address", "natnet_multicast",
                "natnet_scene", "natnet_body_frame", "natnet_baseline_s", "servo_link")
+CAMERAS_ONLY = ("rig", "scene")
+CAMERAS_HONOUR = (*CAMERAS_ONLY, "servo_link", "calibration", "host_priority")
 MODES = ("table", "identification", "why_literal", "faults")
 
 # the options each mode honours, besides the sensor's own (VISION_ONLY / NATNET_ONLY)
@@ -80,7 +82,15 @@ def check_options(args, given: set[str]) -> str:
         honoured |= set(VISION_ONLY) | (set(SINGLE_VISION) if mode == "single" else set())
     if args.sensor == "natnet":
         honoured |= set(NATNET_ONLY)
+    if args.sensor == "cameras":
+        honoured |= set(CAMERAS_HONOUR)
     for dest in sorted(given - honoured):
+        if dest in CAMERAS_ONLY:
+            raise OptionError(f"{_flag(dest)} applies to --sensor cameras only; drop it or use"
+                              " --sensor cameras")
+        if dest == "servo_link":
+            raise OptionError("--servo-link applies to --sensor natnet or cameras; drop it or"
+                              " use one of them")
         if dest in VISION_ONLY or (dest in SINGLE_VISION and mode == "single"):
             raise OptionError(f"{_flag(dest)} applies to --sensor vision (the cameras), not"
                               f" --sensor {args.sensor}; drop it or use --sensor vision")

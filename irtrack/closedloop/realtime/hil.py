@@ -135,20 +135,36 @@ class HilPlant:
                          float(self.receiver.check(now_s)), -1 if last is None else last.seq],
                         dtype=np.float64)
 
-    def measure(self, f: int) -> StreamFrame:
-        """Advance to frame f's exposure midpoint, render, track: its StreamFrame."""
+    def expose(self, f: int, grayscale: bool = False) -> tuple[list, np.ndarray, float]:
+        """Advance the plant to frame f's exposure midpoint and render the cameras:
+        (one frame per camera: ObjectFrame, or whole (h, w) frames with grayscale, the
+        plant's true z (12,) [mm], t_mid [s since t0])."""
         t_mid = f / self.fps + self.exposure_s / 2
         self._advance(t_mid)
         z_true = self.plant.z_mm.copy()
         pose = self.motion.pose_at(t_mid)
         points = marker_positions_world(self.layout, z_true, pose)
-        frames, _ = self.renderer.render_object(f, points, led_normals_world(self.layout, pose))
+        render = self.renderer.render_grayscale if grayscale else self.renderer.render_object
+        frames, _ = render(f, points, led_normals_world(self.layout, pose))
+        return frames, z_true, t_mid
+
+    def measure(self, f: int) -> StreamFrame:
+        """Advance to frame f's exposure midpoint, render, track: its StreamFrame."""
+        frames, z_true, t_mid = self.expose(f)
         received = self.clock()
         result = self.tracker.process(frames, t_mid)
         self.stats.z_error_mm.append(result.z_mm - z_true)
         stamps = Stamps(t_mid, round((self.t0 + t_mid) * CLOCK_HZ), round(received * CLOCK_HZ))
         return StreamFrame.from_result(result, f, stamps,
                                        {SERVO_DEVICE_ID: self._device_values(t_mid)})
+
+    def due_s(self, f: int) -> float:
+        """The end of frame f's exposure on the clock [s]."""
+        return self.t0 + f / self.fps + self.exposure_s
+
+    def newest_exposed(self, now_s: float) -> int:
+        """The newest frame whose exposure has ended at now_s [clock s]."""
+        return int(np.floor((now_s - self.t0 - self.exposure_s) * self.fps))
 
     def run(self, server: NatNetServer, stop: threading.Event,
             duration_s: float | None = None) -> HilStats:
@@ -157,16 +173,16 @@ class HilPlant:
         self.t0 = self.clock()
         f = 0
         while not stop.is_set():
-            due = self.t0 + f / self.fps + self.exposure_s  # the end of frame f's exposure
+            due = self.due_s(f)
             now = self.clock()
             if now < due:
                 stop.wait(due - now)
                 continue
-            newest = int(np.floor((now - self.t0 - self.exposure_s) * self.fps))
+            newest = self.newest_exposed(now)
             if newest > f:  # behind: measure the newest exposed frame
                 self.stats.skipped_frames += newest - f
                 f = newest
-                due = self.t0 + f / self.fps + self.exposure_s
+                due = self.due_s(f)
             if duration_s is not None and f / self.fps >= duration_s:
                 break
             self.stats.max_lag_s = max(self.stats.max_lag_s, now - due)

@@ -1,0 +1,248 @@
+"""Camera backend "plant": the hardware-in-the-loop plant's cameras, so that a loop closed on
+live cameras (`irtrack-run --sensor cameras`) can be run and tested without hardware.
+
+    [cameras.cam0]
+    backend = "plant"
+    path = "sim"                 # the plant: "sim" (servo link 'sim' of this process) or
+                                 # "udp://HOST:PORT" (servo lines received on that port)
+    trigger = "line1"            # the plant's cameras are triggered together, as by a box
+    [cameras.cam0.extra]
+    mode = "object"              # object-mode tiles (default) or "grayscale" whole frames
+
+Every camera of one plant shares a PlantFeed: a thread that runs the hil.HilPlant against
+the wall clock, as `irtrack-serve --plant` does (the servo lines drive the plant; each frame
+is rendered at its exposure midpoint once the exposure has ended) and hands every camera its
+view. The feed renders for all cameras at once; when it falls behind the frame rate it
+renders the newest exposed frame, and the frames it skipped are lost on the cameras' links:
+their counters skip them and the sync counts them as drops. The camera timestamp is the
+exposure midpoint on this host's time.monotonic clock (`host_clock_stamps`). The plant's
+true z of every rendered frame is kept (`PlantFeed.truth`) so that a test can measure the
+vision error; it never reaches the tracker.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+
+import numpy as np
+
+from irtrack.cameras.backend import Camera, CameraSettings, Grab, now_s
+from irtrack.closedloop.realtime.hil import HilPlant, InProcessServoSender
+from irtrack.links.servo_link import UdpServoListener
+from irtrack.records.errors import ConfigError
+
+PLANT_KEYS = {"mode": "object", "seed": 0, "watchdog_s": 0.25}
+INBOX = 4  # frames a camera holds for its grab thread; beyond, the oldest is lost
+
+
+def devices():
+    return []
+
+
+class PlantFeed:
+    """One simulated plant and its cameras' frames (module docstring).
+
+    Args: device ("sim" or "udp://HOST:PORT"); seed: camera noise; watchdog_s: the servo
+    receiver's; grayscale: whole frames instead of object-mode tiles.
+    """
+
+    def __init__(self, device: str, seed: int = 0, watchdog_s: float = 0.25,
+                 grayscale: bool = False):
+        self.device = device
+        self.hil = HilPlant(watchdog_s=watchdog_s, seed=int(seed))
+        self.grayscale = grayscale
+        self.names = [c.name for c in self.hil.rig]
+        self.sizes = {c.name: tuple(c.size_px) for c in self.hil.rig}
+        self.inboxes = {n: deque() for n in self.names}
+        self.lost = dict.fromkeys(self.names, 0)
+        self.cond = threading.Condition()
+        self.truth: deque[tuple[int, float, np.ndarray]] = deque(maxlen=100_000)
+        self.skipped = 0
+        self.users = 0
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        address = self.check_device(device)
+        self.listener = (None if address is None
+                         else UdpServoListener(self.hil.receiver, *address))
+
+    @staticmethod
+    def check_device(device: str) -> tuple[str, int] | None:
+        """None for "sim", (host, port) for "udp://HOST:PORT"; else ConfigError."""
+        if device == "sim":
+            return None
+        host, _, port = device.removeprefix("udp://").rpartition(":")
+        if not device.startswith("udp://") or not host or not port.isdigit():
+            raise ConfigError(f"plant camera device {device!r}: expected sim or"
+                              " udp://HOST:PORT (where the servo lines come in)")
+        return host, int(port)
+
+    @property
+    def fps(self) -> float:
+        return self.hil.fps
+
+    def link(self) -> InProcessServoSender:
+        """Servo link 'sim' into this plant."""
+        return InProcessServoSender(self.hil)
+
+    def start(self) -> None:
+        """Start the plant's time line (once, by the first camera started)."""
+        if self._threads:
+            return
+        self.hil.warm_up()
+        self.hil.t0 = self.hil.clock()
+        self._threads.append(threading.Thread(target=self._run, name="plant-cameras",
+                                              daemon=True))
+        if self.listener is not None:
+            self._threads.append(threading.Thread(
+                target=self.listener.serve, args=(self.hil.deliver, self._stop),
+                name="plant-servo-link", daemon=True))
+        for t in self._threads:
+            t.start()
+
+    def _run(self) -> None:
+        hil, f = self.hil, 0
+        while not self._stop.is_set():
+            now = hil.clock()
+            if now < hil.due_s(f):
+                self._stop.wait(hil.due_s(f) - now)
+                continue
+            newest = hil.newest_exposed(now)
+            if newest > f:  # behind: the frames between are lost on the links
+                self.skipped += newest - f
+                f = newest
+            frames, z_true, t_mid = hil.expose(f, self.grayscale)
+            stamp = int(round((hil.t0 + t_mid) * 1e9))
+            self.truth.append((f, hil.t0 + t_mid, z_true))
+            with self.cond:
+                for name, image in zip(self.names, frames, strict=True):
+                    box = self.inboxes[name]
+                    if len(box) >= INBOX:
+                        box.popleft()
+                        self.lost[name] += 1
+                    box.append(Grab(image, f, stamp, now_s(), f))
+                self.cond.notify_all()
+            f += 1
+
+    def take(self, name: str, timeout_s: float) -> Grab | None:
+        """Camera `name`'s next frame, or None after timeout_s."""
+        with self.cond:
+            box = self.inboxes[name]
+            if not box:
+                self.cond.wait(timeout_s)
+            return box.popleft() if box else None
+
+    def stop(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        self._threads.clear()
+        if self.listener is not None:
+            self.listener.close()
+
+
+_FEEDS: dict[str, PlantFeed] = {}
+_FEEDS_LOCK = threading.Lock()
+
+
+def plant_feed(device: str = "sim", **kw) -> PlantFeed:
+    """The feed of plant `device`, made on first use (kw: PlantFeed's settings)."""
+    with _FEEDS_LOCK:
+        if device not in _FEEDS:
+            _FEEDS[device] = PlantFeed(device, **kw)
+        return _FEEDS[device]
+
+
+def release_feed(feed: PlantFeed) -> None:
+    """One user fewer; the last stops the feed and forgets it."""
+    with _FEEDS_LOCK:
+        feed.users -= 1
+        if feed.users <= 0:
+            feed.stop()
+            _FEEDS.pop(feed.device, None)
+
+
+class PlantCamera(Camera):
+    """One of the plant's cameras (module docstring); its name is the rig's camera name."""
+
+    backend = "plant"
+    host_clock_stamps = True
+
+    def open(self) -> None:
+        self.feed: PlantFeed | None = None
+
+    def configure(self, settings: CameraSettings) -> None:
+        extra = dict(settings.extra)
+        unknown = sorted(set(extra) - set(PLANT_KEYS))
+        if unknown:
+            raise self.refuse(unknown[0], extra[unknown[0]], "not a plant-camera setting"
+                              f" (known: {', '.join(PLANT_KEYS)})")
+        model = {**PLANT_KEYS, **extra}
+        if model["mode"] not in ("object", "grayscale"):
+            raise self.refuse("mode", model["mode"], "expected 'object' or 'grayscale'")
+        for key in ("roi", "gain_db", "exposure_us"):
+            if getattr(settings, key) is not None:
+                raise self.refuse(key, getattr(settings, key), "the simulated cameras have"
+                                  " the plant's own (synthetic_data.sensor_model)")
+        if settings.pixel_format not in (None, "Mono8"):
+            raise self.refuse("pixel_format", settings.pixel_format, "they give Mono8")
+        if settings.trigger not in ("free", "line1"):
+            raise self.refuse("trigger", settings.trigger, "they are triggered together by"
+                              " the plant's clock: use 'line1'")
+        feed = plant_feed(self.device, seed=model["seed"], watchdog_s=model["watchdog_s"],
+                          grayscale=model["mode"] == "grayscale")
+        if self.name not in feed.names:
+            raise ConfigError(f"{self.where()}: the plant has cameras {', '.join(feed.names)};"
+                              " name the rig's cameras so")
+        rate = settings.frame_rate_hz
+        if rate is not None and abs(rate - feed.fps) > 1e-9:
+            raise self.refuse("frame_rate_hz", rate, f"the plant's cameras run at {feed.fps:g}"
+                              " Hz")
+        if self.feed is None:
+            feed.users += 1
+        self.feed = feed
+        self.settings = settings
+        self.size_px = feed.sizes[self.name]
+
+    @property
+    def queue_drops(self) -> int:
+        """Frames lost in this camera's inbox (its grab thread was late)."""
+        return self.feed.lost[self.name] if self.feed else 0
+
+    def start(self) -> None:
+        self.feed.start()
+
+    def grab(self, timeout_s: float = 1.0) -> Grab | None:
+        return self.feed.take(self.name, timeout_s)
+
+    def stop(self) -> None:
+        pass
+
+    def close(self) -> None:
+        feed, self.feed = getattr(self, "feed", None), None
+        if feed is not None:
+            release_feed(feed)
+
+
+
+def feed_of(cameras) -> PlantFeed | None:
+    """The plant behind a rig's opened cameras (None when none is a plant camera)."""
+    return next((c.feed for c in cameras if isinstance(c, PlantCamera) and c.feed), None)
+
+
+def plant_rig(rig_path, device: str = "sim", queue: int = 2) -> tuple:
+    """The rig file of the plant's cameras (RigFile, not yet saved), with its calibration
+    (the renderer's true rig) and scene (the SmartX wing): (RigFile, Rig, MarkerLayout).
+    queue 2: a loop wants the newest set, not a backlog."""
+    from pathlib import Path
+
+    from irtrack.cameras.rig_file import CameraEntry, RigFile
+    from synthetic_data.smartx_rig import default_rig
+    from synthetic_data.wing import default_layout
+
+    rig = default_rig()
+    entries = [CameraEntry(c.name, "plant", device, CameraSettings(trigger="line1"), "path")
+               for c in rig]
+    fps = float(rig.metadata.get("frame_rate_hz", 250.0))
+    return (RigFile(entries, frame_rate_hz=fps, queue=queue, path=Path(rig_path)), rig,
+            default_layout())

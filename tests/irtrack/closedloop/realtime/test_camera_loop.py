@@ -1,0 +1,79 @@
+"""irtrack-run --sensor cameras: the loop closed on live cameras, here the hardware-in-the-loop
+plant's simulated cameras (backend "plant"), which see the wing the servo link moves."""
+
+import json
+
+import pytest
+
+from irtrack.cli.cameras import main as cameras_main
+from irtrack.cli.run import main as run_main
+
+
+@pytest.fixture
+def plant_rig(tmp_path):
+    rig = tmp_path / "plant.toml"
+    assert cameras_main(["rig", "--plant", "--out", str(rig)]) == 0
+    return rig, rig.with_suffix(".calibration.toml"), rig.with_suffix(".scene.toml")
+
+
+@pytest.mark.slow
+def test_loop_closed_on_the_plant_cameras_tracks_the_reference_and_counts_drops(plant_rig,
+                                                                               tmp_path,
+                                                                               capsys):
+    """9 s of real time at omega 3 with IM-NDI, everything in one process (plant, renderer,
+    5 grab threads, tracker, loop: one GIL). Claims, with tolerances wide for a loaded host:
+    - the loop closes through the cameras: RMS tracking error < 1.5 mm (measured 0.15 mm on
+      a host at load ~3; an output that stays at 0 gives 2.8 mm);
+    - the cameras measure the plant: z error vs the plant's true z < 0.1 mm RMS (0.02 mm);
+    - every lost frame is counted: per camera frames + drops is one total for the rig (the
+      sets spanned), it covers every frame the plant exposed (rendered + skipped) to 3 %,
+      and the drops include the frames the plant skipped behind the frame rate."""
+    rig, cal, scene = plant_rig
+    out = tmp_path / "r.json"
+    rc = run_main(["--sensor", "cameras", "--rig", str(rig), "--calibration", str(cal),
+                   "--scene", str(scene), "--servo-link", "sim", "--omega", "3",
+                   "--duration-s", "9", "--disturbance", "off", "--json", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    doc = json.loads(out.read_text())
+    assert doc["sensor"] == "cameras" and doc["real_time"] is True
+    assert doc["rms_mm"] < 1.5
+    assert doc["plant"]["vision_rms_mm"] < 0.1
+    assert doc["link"]["far_end"]["lost"] == 0 and doc["link"]["send_errors"] == 0
+    cams = doc["cameras"]["per_camera"]
+    assert len(cams) == 5
+    totals = [c["frames"] + c["drops"] for c in cams.values()]
+    exposed = doc["plant"]["frames_rendered"] + doc["plant"]["skipped_frames"]
+    assert max(totals) - min(totals) <= 8  # sets still pending at the end
+    assert abs(max(totals) - exposed) <= 0.03 * exposed
+    assert all(c["drops"] >= doc["plant"]["skipped_frames"] - 8 for c in cams.values())
+    assert doc["cameras"]["latency_ms_p50"] > 0
+    text = capsys.readouterr().out
+    assert "exposure-to-shape latency" in text and "vision z error vs the plant" in text
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--sensor", "cameras", "--servo-link", "sim"], "--sensor cameras needs --rig"),
+    (["--sensor", "model", "--rig", "r.toml"], "--rig applies to --sensor cameras only"),
+    (["--sensor", "cameras", "--rig", "r.toml", "--calibration", "c.toml", "--servo-link",
+      "sim", "--seeds", "2"], "--seeds does not apply to --sensor cameras"),
+])
+def test_irtrack_run_cameras_bad_input_is_one_line(argv, message, capsys):
+    assert run_main(argv) == 2
+    assert message in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def test_servo_link_sim_needs_the_plant_cameras(plant_rig, tmp_path, capsys):
+    """--servo-link sim with a rig of other cameras: one line, before a camera is opened."""
+    _, cal, _ = plant_rig
+    rig = tmp_path / "folders.toml"
+    rig.write_text("".join(f'[cameras.cam{i}]\nbackend = "folder"\npath = "D/cam{i}"\n'
+                           for i in range(5)))
+    assert run_main(["--sensor", "cameras", "--rig", str(rig), "--calibration", str(cal),
+                     "--servo-link", "sim", "--duration-s", "9"]) == 2
+    assert "--servo-link sim drives the simulated plant" in capsys.readouterr().err
+
+
+def test_plant_rig_refuses_a_bad_device(tmp_path, capsys):
+    assert cameras_main(["rig", "--plant", "tcp://x", "--out", str(tmp_path / "r.toml")]) == 2
+    assert "expected sim or udp://HOST:PORT" in capsys.readouterr().err
+    assert not (tmp_path / "r.toml").exists()
