@@ -13,6 +13,7 @@ A setting the device refuses raises SettingRefused naming it; nothing is silentl
 from __future__ import annotations
 
 import importlib
+import os
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -59,6 +60,8 @@ class Grab:
     camera_time_ns: int | None
     host_time_s: float
     exposure: int | None = None
+    slot: tuple | None = field(default=None, compare=False, repr=False)  # (camera, slot) of
+    # a shared-memory ring (acquisition = "processes"): freed once the frame is used
 
 
 @dataclass(frozen=True)
@@ -185,3 +188,14 @@ def list_devices(backend: str) -> list[DeviceInfo]:
 def now_s() -> float:
     """Host receive time [s] (time.time: comparable across hosts on NTP/PTP)."""
     return time.time()
+
+
+def raise_priority() -> str | None:
+    """SCHED_FIFO 1 for the calling thread; None, or one line of why not (the caller goes on
+    at normal priority)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (OSError, AttributeError) as exc:
+        return (f"realtime priority refused ({getattr(exc, 'strerror', None) or exc});"
+                " grabbing at normal priority")
+    return None

@@ -7,21 +7,30 @@
 
 Each camera has a grab thread (pypylon and OpenCV release the GIL while they wait) that puts
 its frames in a bounded queue of `queue` frames; a full queue drops its oldest frame and
-counts it, so latency cannot grow. Cameras on software trigger are triggered by the reader,
+counts it, so latency cannot grow. With the rig file's `acquisition = "processes"` each
+camera grabs in a process of its own instead and hands its frames over in shared memory
+(irtrack.cameras.shm: no copy to the reader; a frame set's images are then valid until the
+set after the next is asked for). Cameras on software trigger are triggered by the reader,
 one set at a time and no faster than frame_rate_hz: the next trigger waits until the reader
 took the last set, so no frame is skipped however slow the host.
 """
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from collections import deque
 from collections.abc import Iterator
 from pathlib import Path
 
-from irtrack.cameras.backend import Camera, CameraSettings, Grab, camera_class, now_s
+from irtrack.cameras.backend import (
+    Camera,
+    CameraSettings,
+    Grab,
+    camera_class,
+    now_s,
+    raise_priority,
+)
 from irtrack.cameras.rig_file import RigFile
 from irtrack.cameras.sync import FrameSet, Grouper
 from irtrack.records.errors import FrameError
@@ -78,6 +87,12 @@ class LiveRig:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self.mailbox = Mailbox(self.names, rig.queue)
+        self.procs = None
+        if rig.acquisition == "processes":
+            from irtrack.cameras.shm import ProcessRig
+
+            # slots: the queue, the sets the reader holds (2) and the grouper's
+            self.procs = ProcessRig(self.entries, rig.frame_rate_hz, rig.queue + 4, priority)
         self.grouper: Grouper | None = None
         self.sets = 0
         self.started_s: float | None = None
@@ -88,6 +103,10 @@ class LiveRig:
 
     def open(self) -> LiveRig:
         try:
+            if self.procs is not None:
+                self.procs.open()
+                self.cameras = dict(self.procs.cameras)
+                return self
             for e in self.entries:
                 cam = camera_class(e.backend)(e.name, e.device)
                 self.cameras[e.name] = cam
@@ -113,6 +132,11 @@ class LiveRig:
         ptp = all(c.settings.ptp for c in self.cameras.values())
         self.grouper = Grouper(self.names, self.period_s, self.rig.sync, self.rig.tolerance,
                                self.rig.max_wait_s, max(2 * self.rig.queue, 4), ptp)
+        if self.procs is not None:
+            self.procs.start()
+            self.mailbox = self.procs
+            self.started_s = now_s()
+            return
         for cam in self.cameras.values():
             cam.start()
         for name, cam in self.cameras.items():
@@ -122,18 +146,9 @@ class LiveRig:
             self._threads.append(t)
         self.started_s = now_s()
 
-    def _raise_priority(self) -> None:
-        """SCHED_FIFO 1 for the calling grab thread, or a note of why not."""
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-        except (OSError, AttributeError) as exc:
-            self.priority_note = ("realtime priority refused"
-                                  f" ({getattr(exc, 'strerror', None) or exc}); grabbing at"
-                                  " normal priority")
-
     def _grab_loop(self, name: str, cam: Camera) -> None:
         if self.priority == "realtime":
-            self._raise_priority()
+            self.priority_note = raise_priority() or self.priority_note
         try:
             while not self._stop.is_set() and not cam.finished:
                 grab = cam.grab(timeout_s=0.2)
@@ -146,6 +161,8 @@ class LiveRig:
                 self.mailbox.cond.notify_all()
 
     def _all_finished(self) -> bool:
+        if self.procs is not None:
+            return all(c.finished for c in self.cameras.values())
         return all(c.finished or not t.is_alive()
                    for c, t in zip(self.cameras.values(), self._threads, strict=True))
 
@@ -155,6 +172,7 @@ class LiveRig:
             self.start()
         triggered = self._triggered()
         out: deque[FrameSet] = deque()
+        held: deque[FrameSet] = deque()  # the sets given out whose frames may still be read
         t_next = time.perf_counter()
         while max_sets is None or self.sets < max_sets:
             if triggered and not out:  # one set at a time: the next trigger now
@@ -170,6 +188,8 @@ class LiveRig:
                 if got is not None:
                     last_grab = time.perf_counter()
                     out.extend(self.grouper.add(*got))
+                    self._release(self.grouper.refused)
+                    self.grouper.refused.clear()
                     continue
                 if triggered and time.perf_counter() - last_grab > self.rig.max_wait_s:
                     raise FrameError(f"no camera delivered a frame within max_wait_s ="
@@ -184,9 +204,19 @@ class LiveRig:
                     break
             while out and (max_sets is None or self.sets < max_sets):
                 self.sets += 1
-                yield out.popleft()
+                held.append(out.popleft())
+                yield held[-1]
+                while len(held) > 1:  # the set before: its frames are free again
+                    self._release(held.popleft().grabs.values())
+
+    def _release(self, grabs) -> None:
+        if self.procs is not None:
+            self.procs.release(grabs)
 
     def _raise_errors(self) -> None:
+        if self.procs is not None:
+            self.errors = self.errors or self.procs.errors()
+            self.priority_note = self.priority_note or self.procs.priority_note
         if self.errors:
             raise FrameError(self.errors[0] + "; the run stopped there")
 
@@ -201,6 +231,9 @@ class LiveRig:
 
     def close(self) -> None:
         self._stop.set()
+        if self.procs is not None:
+            self.procs.close()
+            return
         for t in self._threads:
             t.join(timeout=2.0)
         for cam in self.cameras.values():

@@ -6,6 +6,8 @@
     tolerance = 0.25          # timestamp sync: frames within tolerance x period of the set
     max_wait_s = 1.0          # a set still missing a view after this is given up [s]
     queue = 8                 # frames buffered per camera; beyond, the oldest is dropped
+    acquisition = "threads"   # a grab thread per camera, or "processes": a grab process per
+                              # camera, frames in shared memory (irtrack.cameras.shm)
 
     [cameras.cam0]
     backend = "pylon"         # pylon | opencv | folder | fake
@@ -34,7 +36,7 @@ from irtrack.cameras.backend import BACKENDS, CameraSettings
 from irtrack.records.errors import ConfigError
 from irtrack.records.file_safety import atomic_write, load_toml
 
-RIG_KEYS = {"frame_rate_hz", "sync", "tolerance", "max_wait_s", "queue"}
+RIG_KEYS = {"frame_rate_hz", "sync", "tolerance", "max_wait_s", "queue", "acquisition"}
 DEVICE_KEYS = ("serial", "index", "path")
 FILE_BACKENDS = ("opencv", "folder", "fake")  # their path is a file, relative to the rig file
 SETTING_KEYS = {"trigger", "pixel_format", "roi", "exposure_us", "gain_db", "frame_rate_hz",
@@ -62,6 +64,7 @@ class RigFile:
     tolerance: float = 0.25
     max_wait_s: float = 1.0
     queue: int = 8
+    acquisition: str = "threads"
     path: Path | None = field(default=None, compare=False)
 
     def __post_init__(self):
@@ -77,6 +80,9 @@ class RigFile:
         if not (0 < self.tolerance < 0.5):
             raise ConfigError(f"rig file {self.path}: tolerance = {self.tolerance}; expected"
                               " a fraction of the frame period in (0, 0.5)")
+        if self.acquisition not in ("threads", "processes"):
+            raise ConfigError(f"rig file {self.path}: acquisition = {self.acquisition!r};"
+                              " expected 'threads' or 'processes'")
         if not (self.max_wait_s > 0 and int(self.queue) == self.queue and self.queue >= 1):
             raise ConfigError(f"rig file {self.path}: max_wait_s must be > 0 and queue an"
                               " integer >= 1")
@@ -116,7 +122,7 @@ class RigFile:
         """Write the rig file atomically (an old one kept as .bak)."""
         doc = {"rig": {"frame_rate_hz": self.frame_rate_hz, "sync": self.sync,
                        "tolerance": self.tolerance, "max_wait_s": self.max_wait_s,
-                       "queue": self.queue}, "cameras": {}}
+                       "queue": self.queue, "acquisition": self.acquisition}, "cameras": {}}
         for c in self.cameras:
             s = c.settings
             t = {"backend": c.backend,

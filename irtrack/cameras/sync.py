@@ -129,6 +129,7 @@ class Grouper:
         self._since: dict[int, float] = {}  # host time the set's first frame came
         self._now = -np.inf
         self.next_key = 0  # sets below it were given out
+        self.refused: list[Grab] = []  # grabs add() did not take (late, off time, repeated)
 
     def key(self, camera: str, grab: Grab) -> int | None:
         """The set of a grab, or None when it is too far from any set's time."""
@@ -153,6 +154,8 @@ class Grouper:
             counts.late += 1
         elif camera in self._pending.get(k, {}):
             counts.repeated += 1
+        if k is None or k < self.next_key or camera in self._pending.get(k, {}):
+            self.refused.append(grab)
         else:
             self._pending.setdefault(k, {})[camera] = grab
             self._since.setdefault(k, grab.host_time_s)

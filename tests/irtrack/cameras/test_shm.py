@@ -1,0 +1,117 @@
+"""acquisition = "processes": a grab process per camera, frames handed over in shared memory
+(irtrack.cameras.shm): the frames as recorded, read in place, drops counted, no segment
+left in /dev/shm after a normal end, Ctrl-C or the reader killed."""
+
+import multiprocessing as mp
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from irtrack.cameras.live import LiveRig
+from irtrack.cameras.rig_file import RigFile
+from irtrack.cameras.shm import FREE, HELD, Ring, _claim
+from irtrack.io.framesource import FrameSource
+
+
+def process_rig(dataset, path, cams=("cam0", "cam1", "cam2")):
+    path.write_text('[rig]\nframe_rate_hz = 50.0\nacquisition = "processes"\nqueue = 4\n'
+                    + "".join(f'[cameras.{c}]\nbackend = "folder"\npath = "{dataset / c}"\n'
+                              'trigger = "software"\n' for c in cams))
+    return path
+
+
+def segments() -> set[str]:
+    return {n for n in os.listdir("/dev/shm") if n.startswith("psm_")}
+
+
+def test_ring_drops_the_oldest_frame_and_counts_it():
+    """4 slots: free slots first; full: the oldest filled (smallest sequence) is taken and
+    one drop counted; every slot held by the reader: no slot, the new frame dropped."""
+    ring = Ring(mp.get_context("spawn"), 4)
+    for seq in range(4):
+        slot = _claim(ring)
+        assert slot == seq
+        ring.state[slot] = seq + 10
+    assert ring.drops.value == 0
+    ring.state[2] = 5  # slot 2 holds the oldest frame
+    assert _claim(ring) == 2 and ring.drops.value == 1
+    for i in range(4):
+        ring.state[i] = HELD
+    assert _claim(ring) is None and ring.drops.value == 2
+    ring.state[1] = FREE
+    assert _claim(ring) == 1 and ring.drops.value == 2
+
+
+def test_processes_give_the_recorded_frames_in_place_and_leave_no_segment(camera_dataset,
+                                                                          tmp_path):
+    """3 folder cameras on software trigger, each in its own process: 12 frame sets, every
+    image equal to the dataset's pixel for pixel and a view on shared memory (not a copy),
+    0 drops; after close no segment is left."""
+    before = segments()
+    rig = RigFile.load(process_rig(camera_dataset, tmp_path / "rig.toml"))
+    source = FrameSource(camera_dataset)
+    with LiveRig(rig) as live:
+        sets = 0
+        for fs in live.frame_sets():
+            assert not fs.missing
+            for cam, g in fs.grabs.items():
+                assert not g.image.flags.owndata and g.slot is not None
+                assert np.array_equal(g.image, source.read(g.exposure, cam))
+            sets += 1
+        report = live.report()
+        assert len(segments() - before) == 3
+    assert sets == len(source.frames) == 12
+    assert all(r["drops"] == 0 and r["queue_drops"] == 0 for r in report.values())
+    assert segments() == before
+
+
+def test_a_refused_setting_in_a_grab_process_is_one_error_naming_the_camera(camera_dataset,
+                                                                            tmp_path):
+    from irtrack.records.errors import ConfigError
+
+    path = process_rig(camera_dataset, tmp_path / "rig.toml", ("cam0",))
+    path.write_text(path.read_text() + "exposure_us = 500.0\n")
+    before = segments()
+    with pytest.raises(ConfigError, match="camera cam0 .*refuses exposure_us"):
+        LiveRig(RigFile.load(path)).open()
+    assert segments() == before
+
+
+READER = textwrap.dedent("""
+    import sys, time
+    from irtrack.cameras.live import LiveRig
+    from irtrack.cameras.rig_file import RigFile
+
+    if __name__ == "__main__":
+        with LiveRig(RigFile.load(sys.argv[1])) as live:
+            for fs in live.frame_sets():
+                print(" ".join(s.name for s in live.procs.segments), flush=True)
+                time.sleep(60)
+""")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_no_segment_is_left_after_ctrl_c_or_the_reader_killed(camera_dataset, tmp_path, sig):
+    """A reader holding its first frame set gets SIGINT (Ctrl-C: it closes the rig) or
+    SIGKILL (nothing runs in it: multiprocessing's resource tracker unlinks the segments
+    and the grab processes, their parent gone, stop): within 10 s no segment is left."""
+    rig = process_rig(camera_dataset, tmp_path / "rig.toml")
+    script = tmp_path / "reader.py"
+    script.write_text(READER)
+    proc = subprocess.Popen([sys.executable, str(script), str(rig)], stdout=subprocess.PIPE,
+                            text=True)
+    names = proc.stdout.readline().split()
+    assert len(names) == 3 and set(names) <= {n.lstrip("/") for n in os.listdir("/dev/shm")}
+    proc.send_signal(sig)
+    proc.wait(timeout=20)
+    t0 = time.monotonic()
+    while any(os.path.exists(f"/dev/shm/{n}") for n in names) and time.monotonic() - t0 < 10:
+        time.sleep(0.1)
+    assert not any(os.path.exists(f"/dev/shm/{n}") for n in names)
