@@ -2,14 +2,9 @@
 read back by the PyPI natnet client with the poses of the CSV."""
 
 import csv
-import socket
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
-from natnet import NatNetClient
 
 from irtrack.cli.track import main as track_main
 from synthetic_data.bodies import TRUTH_COLUMNS
@@ -91,37 +86,15 @@ def test_rerun_recording_has_each_body_s_axes_and_trail(tracked):
         assert entities[f"/world/trails/{b}"] == N_FRAMES
 
 
-def test_natnet_client_reads_the_rigid_bodies_with_the_csv_poses(tracked):
+def test_natnet_client_reads_the_rigid_bodies_with_the_csv_poses(tracked, natnet_serve):
     """4 rigid bodies, ids 1-4 named after the sets, tracking-valid where the CSV has a pose,
     positions equal to the CSV's within 0.01 mm (float32 metres)."""
     out, _, rows = tracked
     csv_pose = {(int(r["frame"]), r["body"]): r for r in rows}
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    cmd = [sys.executable, "-m", "irtrack.cli.serve", "--frames", str(out), "--bodies",
-           str(out / "bodies"), "--repeat", "--command-port", str(port), "--data-port", "0",
-           "--duration-s", "30"]
-    server = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    frames, models = [], []
-    try:
-        line = server.stdout.readline()
-        while line and "NatNet 3.1 on" not in line:  # warnings about the twin sets first
-            line = server.stdout.readline()
-        c = NatNetClient(server_ip_address="127.0.0.1", local_ip_address="127.0.0.1",
-                         command_port=port, data_port=0, use_multicast=False)
-        c.on_data_frame_received_event.handlers.append(frames.append)
-        c.on_data_description_received_event.handlers.append(models.append)
-        with c:
-            c.request_modeldef()
-            t0 = time.monotonic()
-            while len(frames) < 2 * N_FRAMES and time.monotonic() - t0 < 20:
-                c.update_sync()
-                time.sleep(0.005)
-    finally:
-        server.terminate()
-        tail = server.communicate(timeout=10)[0]
-    assert server.returncode == 0, tail
+    frames, models, rc, tail = natnet_serve(
+        ["--frames", str(out), "--bodies", str(out / "bodies"), "--repeat", "--duration-s", "30"],
+        2 * N_FRAMES, 20)
+    assert rc == 0, tail
     assert len(frames) >= 2 * N_FRAMES
     names = {rb.id_num: rb.name for rb in models[0].rigid_bodies}
     assert names == {1: "body_1", 2: "body_2", 3: "body_3", 4: "body_4"}

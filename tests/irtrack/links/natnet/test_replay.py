@@ -2,14 +2,9 @@
 irtrack-track's markers CSV, in memory and through the PyPI natnet client."""
 
 import csv
-import socket
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
-from natnet import NatNetClient
 
 from irtrack.cli.track import main as track_main
 from irtrack.io.framesource import FrameSource
@@ -89,33 +84,15 @@ def test_a_slow_first_pass_slips_the_schedule(dataset):
 
 
 @pytest.mark.slow
-def test_irtrack_serve_streams_the_dataset_to_a_natnet_client(dataset, tmp_path):
+def test_irtrack_serve_streams_the_dataset_to_a_natnet_client(dataset, natnet_serve):
     """The command line on free ports: >= 8 frames decoded (two passes), every one with the
     wing box as a valid rigid body and the marker set equal to the CSV within 0.01 mm
     (measured: 3e-5 mm, float32 metres)."""
     out, ref = dataset
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    cmd = [sys.executable, "-m", "irtrack.cli.serve", "--frames", str(out), "--calibration",
-           str(out / "calibration.toml"), "--scene", str(out / "scene.toml"), "--repeat",
-           "--command-port", str(port), "--data-port", "0", "--duration-s", "20"]
-    server = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    frames = []
-    try:
-        assert "NatNet 3.1 on 127.0.0.1" in server.stdout.readline()
-        c = NatNetClient(server_ip_address="127.0.0.1", local_ip_address="127.0.0.1",
-                         command_port=port, data_port=0, use_multicast=False)
-        c.on_data_frame_received_event.handlers.append(frames.append)
-        with c:
-            t0 = time.monotonic()
-            while len(frames) < 2 * N_FRAMES and time.monotonic() - t0 < 10:
-                c.update_sync()
-                time.sleep(0.005)
-    finally:
-        server.terminate()
-        tail = server.communicate(timeout=10)[0]
-    assert server.returncode == 0, tail
+    frames, _, rc, tail = natnet_serve(
+        ["--frames", str(out), "--calibration", str(out / "calibration.toml"), "--scene",
+         str(out / "scene.toml"), "--repeat", "--duration-s", "20"], 2 * N_FRAMES, 10)
+    assert rc == 0, tail
     assert "streamed" in tail and "Traceback" not in tail
     assert len(frames) >= 2 * N_FRAMES
     worst = 0.0
