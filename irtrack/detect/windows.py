@@ -87,6 +87,21 @@ class WindowDetections:
         return out
 
 
+def window_predictions(predictions_uv_px, n_cams: int, levels: Sequence,
+                       search_radius_px: int) -> np.ndarray:
+    """The checked inputs of a window search: predictions_uv_px as (n_cams, n_markers, 2)
+    float64 [px], one levels entry per camera, a search radius >= 1 px (ShapeError if not)."""
+    pred = np.asarray(predictions_uv_px, dtype=np.float64)
+    if pred.ndim != 3 or pred.shape[0] != n_cams or pred.shape[2] != 2:
+        raise ShapeError(f"predictions_uv_px: expected shape ({n_cams}, n_markers, 2) but"
+                         f" found {pred.shape}")
+    if len(levels) != n_cams:
+        raise ShapeError(f"levels: expected {n_cams} (one per camera), found {len(levels)}")
+    if search_radius_px < 1:
+        raise ShapeError(f"search_radius_px = {search_radius_px}: expected >= 1")
+    return pred
+
+
 def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
                    levels: Sequence[Levels], config: DetectorConfig | None = None,
                    search_radius_px: int = 4) -> WindowDetections:
@@ -106,15 +121,8 @@ def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
     (roundness < merge_roundness: maybe merged, the full frame decides).
     """
     cfg = config or DetectorConfig()
-    pred = np.asarray(predictions_uv_px, dtype=np.float64)
     n_cams = len(images)
-    if pred.ndim != 3 or pred.shape[0] != n_cams or pred.shape[2] != 2:
-        raise ShapeError(f"predictions_uv_px: expected shape ({n_cams}, n_markers, 2) but"
-                         f" found {pred.shape}")
-    if len(levels) != n_cams:
-        raise ShapeError(f"levels: expected {n_cams} (one per camera), found {len(levels)}")
-    if search_radius_px < 1:
-        raise ShapeError(f"search_radius_px = {search_radius_px}: expected >= 1")
+    pred = window_predictions(predictions_uv_px, n_cams, levels, search_radius_px)
     images = [check_image(img, str(c)) for c, img in enumerate(images)]
     n_markers = pred.shape[1]
     r = cfg.window_radius_px

@@ -62,9 +62,16 @@ from irtrack.detect.tiles.tile_kernel import (
 from irtrack.detect.tiles.tile_measure import N_PRIOR_COLUMNS
 from irtrack.detect.tiles.tile_search import search_object_frames
 from irtrack.detect.tiles.tile_set import TileSet, tile_set
-from irtrack.detect.windows import AMBIGUOUS, FOUND, LOST, WindowDetections, WindowPolicy
+from irtrack.detect.windows import (
+    AMBIGUOUS,
+    FOUND,
+    LOST,
+    WindowDetections,
+    WindowPolicy,
+    window_predictions,
+)
 from irtrack.records.detections import FLAG_EDGE, FLAG_SATURATED, Detections
-from irtrack.records.errors import ConfigError, FrameError, ShapeError
+from irtrack.records.errors import ConfigError, FrameError
 from irtrack.records.frames import ObjectFrame
 
 _SCRATCH: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -110,14 +117,7 @@ def detect_tile_windows(frames: Sequence[ObjectFrame], predictions_uv_px: np.nda
     the centroid of a found blob equals detect_object_frame's for an isolated blob.
     """
     n_cams = len(frames)
-    pred = np.asarray(predictions_uv_px, dtype=np.float64)
-    if pred.ndim != 3 or pred.shape[0] != n_cams or pred.shape[2] != 2:
-        raise ShapeError(f"predictions_uv_px: expected shape ({n_cams}, n_markers, 2) but"
-                         f" found {pred.shape}")
-    if len(levels) != n_cams:
-        raise ShapeError(f"levels: expected {n_cams} (one per camera), found {len(levels)}")
-    if search_radius_px < 1:
-        raise ShapeError(f"search_radius_px = {search_radius_px}: expected >= 1")
+    pred = window_predictions(predictions_uv_px, n_cams, levels, search_radius_px)
     check_threads(threads)
     if n_cams == 0:
         raise FrameError("detect_tile_windows: no frames")
