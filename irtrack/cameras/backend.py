@@ -13,6 +13,7 @@ A setting the device refuses raises SettingRefused naming it; nothing is silentl
 from __future__ import annotations
 
 import importlib
+import os
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -26,7 +27,9 @@ TRIGGERS = ("free", "software", "line1", "line2", "line3", "line4", "action")
 BACKENDS = {"pylon": "irtrack.cameras.pylon:PylonCamera",
             "opencv": "irtrack.cameras.opencv:OpenCVCamera",
             "folder": "irtrack.cameras.folder:FolderCamera",
-            "fake": "irtrack.cameras.fake:FakeCamera"}
+            "fake": "irtrack.cameras.fake:FakeCamera",
+            # the hardware-in-the-loop plant's simulated cameras (irtrack.closedloop)
+            "plant": "irtrack.closedloop.realtime.plant_cameras:PlantCamera"}
 
 
 class SettingRefused(ConfigError):
@@ -57,6 +60,8 @@ class Grab:
     camera_time_ns: int | None
     host_time_s: float
     exposure: int | None = None
+    slot: tuple | None = field(default=None, compare=False, repr=False)  # (camera, slot) of
+    # a shared-memory ring (acquisition = "processes"): freed once the frame is used
 
 
 @dataclass(frozen=True)
@@ -113,6 +118,7 @@ class Camera(ABC):
     backend = "?"
     shared_trigger = False  # True: one trigger() call triggers every camera (action commands)
     finished = False  # True once a recorded source (folder, video file) has played out
+    host_clock_stamps = False  # True: camera_time_ns is mid-exposure on time.monotonic
 
     def __init__(self, name: str, device: str):
         self.name = name
@@ -182,3 +188,14 @@ def list_devices(backend: str) -> list[DeviceInfo]:
 def now_s() -> float:
     """Host receive time [s] (time.time: comparable across hosts on NTP/PTP)."""
     return time.time()
+
+
+def raise_priority() -> str | None:
+    """SCHED_FIFO 1 for the calling thread; None, or one line of why not (the caller goes on
+    at normal priority)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (OSError, AttributeError) as exc:
+        return (f"realtime priority refused ({getattr(exc, 'strerror', None) or exc});"
+                " grabbing at normal priority")
+    return None
