@@ -79,6 +79,20 @@ class ArtefactRenderer:
             self._light.append(light)
             self._ambient.append(ambient)
 
+    @classmethod
+    def for_scenario(cls, renderer: Renderer, scenario, profile, seed: int) -> ArtefactRenderer:
+        """The artefacts of `profile` (an ArtefactProfile) placed from the first frame's LEDs of
+        a synthetic_data.motions scenario (artefacts.ArtefactScene)."""
+        lit = scenario.active(0)
+        points = scenario.positions_mm([0.0])[0]
+        truth = renderer.truth(points[lit], scenario.normals_world(0.0, 0))
+        n_cams, n = renderer.n_cams, len(scenario.marker_names)
+        uv, flux = np.full((n_cams, n, 2), np.nan), np.zeros((n_cams, n))
+        uv[:, lit], flux[:, lit] = truth.uv_px, truth.flux_dn
+        centres = np.stack([c.center_world_mm for c in renderer.rig.cameras])
+        return cls(renderer, ArtefactScene(uv, flux, renderer.sizes_px, points, centres,
+                                           profile, seed))
+
     def render(self, frame_index: int, points_world_mm: np.ndarray,
                normals: np.ndarray | None, lit: np.ndarray):
         """Whole frames of one frame set with the artefacts.

@@ -90,6 +90,19 @@ def _offsets(text: str) -> tuple[float, ...]:
     return offsets
 
 
+def _bump(text: str) -> tuple[str, float, int]:
+    """CAM:DEG@FRAME -> (camera, degrees, frame)."""
+    name, _, rest = text.partition(":")
+    deg, at, frame = rest.partition("@")
+    try:
+        if not (name and at):
+            raise ValueError
+        return name, float(deg), int(frame)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not CAM:DEG@FRAME; use e.g. cam2:0.5@250"
+                                         ) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="irtrack-synth", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=DEFAULT_OUT,
@@ -142,6 +155,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--blank", action="store_true",
                    help="draw no marker: the rig's static scene alone (with --optics: the lamp,"
                         " hot pixels, struts; input of irtrack-track --mask-from)")
+    p.add_argument("--bump", type=_bump, default=None, metavar="CAM:DEG@FRAME",
+                   help="turn camera CAM by DEG degrees about its optical centre from frame FRAME"
+                        " on (a knock; calibration.toml stays the rig before it, bumped.toml"
+                        " the rig after; default none)")
     p.add_argument("--force", action="store_true",
                    help="replace an existing dataset in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
@@ -189,7 +206,7 @@ def _main(argv: list[str] | None) -> int:
             scenario=args.scenario, n_cameras=args.cameras, resolution=args.resolution,
             noise_scale=args.noise, sensor=sensor, wand_offsets_mm=args.wand_offsets,
             ground_frames=args.ground_frames, force=args.force, optics_name=args.optics,
-            optics=optics, blank=args.blank,
+            optics=optics, blank=args.blank, bump=args.bump,
             n_bodies=4 if args.bodies is None else args.bodies,
         )
         summary = write_dataset(config, progress=not args.quiet and sys.stderr.isatty())

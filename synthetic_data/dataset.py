@@ -7,6 +7,7 @@ Folder layout:
 
     <out>/dataset.toml          how it was made: scenario, seed, fps, sensor model, figures
     <out>/calibration.toml      the true rig (anipose layout, irtrack.records.rig)
+    <out>/bumped.toml           with `bump`: the rig from the bump's frame on (one camera turned)
     <out>/scene.toml            the marker layout (wing; the ground square for `wand`, whose
                             last `ground_frames` frames show the square alone)
     <out>/<camera>/<frame:06d>.png
@@ -68,7 +69,7 @@ from irtrack.records.errors import ConfigError, OutputError
 from irtrack.records.file_safety import atomic_write
 from irtrack.records.rig import Rig
 from synthetic_data.artefact_frames import ArtefactRenderer
-from synthetic_data.artefacts import ArtefactProfile, ArtefactScene
+from synthetic_data.artefacts import ArtefactProfile
 from synthetic_data.bodies import TRUTH_COLUMNS
 from synthetic_data.motions import (
     MORPH_DESCRIPTION,
@@ -78,7 +79,7 @@ from synthetic_data.motions import (
 )
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel
-from synthetic_data.smartx_rig import default_rig
+from synthetic_data.smartx_rig import BUMP_AXIS, bumped_camera, check_bump, default_rig
 from synthetic_data.wand import WAND_OFFSETS_MM
 
 logger = logging.getLogger(__name__)
@@ -110,6 +111,7 @@ class DatasetConfig:
     optics_name: str = "clean"  # the --optics profile `optics` came from
     optics: ArtefactProfile = field(default_factory=ArtefactProfile)
     blank: bool = False  # frames without the markers (the rig's static scene alone)
+    bump: tuple[str, float, int] | None = None  # (camera, deg, frame): turned from that frame
 
     def __post_init__(self):
         object.__setattr__(self, "out_dir", Path(self.out_dir))
@@ -142,6 +144,8 @@ class DatasetConfig:
         if not (math.isfinite(self.noise_scale) and self.noise_scale >= 0):
             raise ConfigError(f"--noise {self.noise_scale}: use a scale >= 0 (0 = noise-free,"
                               " 1 = default) or none/low/default/high")
+        if self.bump is not None:
+            check_bump(self.bump, self.n_frames + self.ground_frames)
         w, h = self.resolution
         if int(w) != w or int(h) != h or w < 64 or h < 64:
             raise ConfigError(f"--resolution {w}x{h}: use at least 64x64, e.g. 2048x2048")
@@ -260,21 +264,6 @@ def _frame_positions(renderer: Renderer, scenario: MotionScenario, frame: int, t
     return points, ends[1], normals
 
 
-def _artefact_renderer(renderer: Renderer, scenario: MotionScenario,
-                       config: DatasetConfig) -> ArtefactRenderer:
-    """The dataset's artefacts, placed from the first frame's LEDs (artefacts.ArtefactScene)."""
-    lit = scenario.active(0)
-    points = scenario.positions_mm([0.0])[0]
-    truth = renderer.truth(points[lit], scenario.normals_world(0.0, 0))
-    n_cams, n = renderer.n_cams, len(scenario.marker_names)
-    uv, flux = np.full((n_cams, n, 2), np.nan), np.zeros((n_cams, n))
-    uv[:, lit], flux[:, lit] = truth.uv_px, truth.flux_dn
-    centres = np.stack([c.center_world_mm for c in renderer.rig.cameras])
-    scene = ArtefactScene(uv, flux, renderer.sizes_px, points, centres, config.optics,
-                          config.seed)
-    return ArtefactRenderer(renderer, scene)
-
-
 def write_dataset(config: DatasetConfig, progress: bool = True,
                   rig: Rig | None = None) -> DatasetSummary:
     """Render and write a dataset folder (layout in the module docstring)."""
@@ -294,12 +283,13 @@ def write_dataset(config: DatasetConfig, progress: bool = True,
                                     config.wand_offsets_mm, config.ground_frames,
                                     config.n_bodies)
     renderer = Renderer(rig, sensor, config.seed)
+    moved = None if config.bump is None else bumped_camera(rig, *config.bump[:2])
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
     shutil.rmtree(partial, ignore_errors=True)
     try:
         partial.mkdir()
-        summary = _render_into(partial, config, rig, renderer, scenario, progress)
+        summary = _render_into(partial, config, rig, renderer, scenario, progress, moved)
         if replace_old:
             old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
             os.replace(out_dir, old)
@@ -316,7 +306,7 @@ def write_dataset(config: DatasetConfig, progress: bool = True,
 
 
 def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Renderer,
-                 scenario: MotionScenario, progress: bool) -> dict:
+                 scenario: MotionScenario, progress: bool, moved: Rig | None) -> dict:
     from tqdm import tqdm
 
     sensor = renderer.sensor
@@ -329,7 +319,8 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     png_opts = [cv2.IMWRITE_PNG_COMPRESSION, 1]
     n_total = config.n_frames + config.ground_frames
     frames = range(n_total)
-    art = None if config.optics.clean else _artefact_renderer(renderer, scenario, config)
+    art = None if config.optics.clean else ArtefactRenderer.for_scenario(
+        renderer, scenario, config.optics, config.seed)
     bar = tqdm(frames, desc="irtrack-synth", unit="frame", disable=not progress,
                leave=False)
     # PNG encoding (the slow part) runs in threads beside the next frame's rendering
@@ -338,6 +329,8 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     try:
         for k in bar:
             time_s = k / config.fps
+            if moved is not None and k == config.bump[2]:
+                renderer.move_cameras(moved)
             lit = scenario.active(k)
             points, mid, normals = _frame_positions(renderer, scenario, k, time_s)
             if config.blank:  # the rig without the markers (static masks are made of it)
@@ -395,6 +388,9 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
     bar.close()
     rig.save(folder / "calibration.toml")
     files = ["calibration.toml", "truth_markers.csv", "truth_blobs.csv"]
+    if moved is not None:
+        moved.save(folder / "bumped.toml")
+        files.insert(1, "bumped.toml")
     if scenario.layout is not None:
         scenario.layout.save(folder / "scene.toml")
         files.insert(1, "scene.toml")
@@ -474,6 +470,9 @@ def _render_into(folder: Path, config: DatasetConfig, rig: Rig, renderer: Render
         meta["optics"] = {"profile": config.optics_name, **config.optics.to_dict()}
     if config.blank:
         meta["dataset"]["blank"] = "no marker is drawn: the rig's static scene alone"
+    if config.bump is not None:  # calibration.toml: the rig before `frame`; bumped.toml: from it
+        meta["dataset"]["bump"] = dict(zip(("camera", "degrees", "frame"), config.bump,
+                                           strict=True), axis_camera_frame=list(BUMP_AXIS))
     atomic_write(folder / "dataset.toml", lambda tmp: tmp.write_bytes(
         tomli_w.dumps(meta).encode()), "dataset file", backup=False)
     return {

@@ -91,17 +91,13 @@ class Renderer:
     def __init__(self, rig: Rig, sensor: SensorModel | None = None, seed: int = 0):
         if int(seed) != seed or seed < 0:
             raise ConfigError(f"seed must be an integer >= 0, found {seed!r}")
-        self.rig = rig
         self.sensor = SensorModel() if sensor is None else sensor
         self.seed = int(seed)
+        self.move_cameras(rig)
         cams = rig.cameras
         self.n_cams = len(cams)
         self.sizes_px = np.array([c.size_px for c in cams], dtype=np.int64)  # (n, 2) w, h
-        # stacked camera parameters for one batched projection: x_cam = X @ R^T + t,
-        # intrinsics (n_cams, 1) against (n_cams, points)
-        R = np.stack([rotation_from_rodrigues(c.rvec) for c in cams])  # (n, 3, 3)
-        self._Rt = np.ascontiguousarray(R.transpose(0, 2, 1))
-        self._t = np.stack([c.tvec_mm for c in cams])  # (n, 3)
+        # intrinsics (n_cams, 1) against (n_cams, points) of one batched projection
         K = np.stack([c.matrix for c in cams])  # (n, 3, 3)
         self._intrinsics = (K[:, 0, 0, None], K[:, 1, 1, None], K[:, 0, 2, None],
                             K[:, 1, 2, None])  # fx, fy, cx, cy
@@ -117,6 +113,20 @@ class Renderer:
         self._threshold = self.sensor.threshold_dn
         self._signal_min = self.noise.min_signal_reaching(self._threshold)
         self.grid = TileGrid(self.sizes_px, self.sensor.object_tile_px, self.hot_pixels)
+
+    def move_cameras(self, rig: Rig) -> None:
+        """Draw from now on with the poses of `rig` (the same cameras and intrinsics: a
+        knocked camera, synthetic_data.smartx_rig.bumped_rig); noise and optics unchanged."""
+        if hasattr(self, "rig") and (rig.names != self.rig.names or not all(
+                np.array_equal(a.matrix, b.matrix) and np.array_equal(a.dist, b.dist)
+                for a, b in zip(rig, self.rig, strict=True))):
+            raise ConfigError("move_cameras: the rig must have the renderer's cameras and"
+                              " intrinsics; only poses may change")
+        self.rig = rig
+        # stacked poses for one batched projection: x_cam = X @ R^T + t
+        R = np.stack([rotation_from_rodrigues(c.rvec) for c in rig.cameras])  # (n, 3, 3)
+        self._Rt = np.ascontiguousarray(R.transpose(0, 2, 1))
+        self._t = np.stack([c.tvec_mm for c in rig.cameras])  # (n, 3)
 
     # ---------------------------------------------------------- geometry + photometry
     def _project(self, points: np.ndarray):

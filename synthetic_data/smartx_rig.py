@@ -15,7 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from irtrack.records.camera import Camera, look_at_rotation
+from irtrack.records.camera import (
+    Camera,
+    look_at_rotation,
+    rodrigues_from_rotation,
+    rotation_from_rodrigues,
+)
 from irtrack.records.errors import ConfigError
 from irtrack.records.rig import Rig
 
@@ -26,6 +31,9 @@ FRAME_RATE_HZ = 250.0
 # Mild barrel distortion of a machine-vision lens (about 8 px at the image edge).
 DISTORTION = (-0.035, 0.008, 0.0, 0.0, 0.0)
 TARGET_WORLD_MM = (0.0, 0.0, -15.0)  # the wing's centre in the baseline pose
+# irtrack-synth --bump: the turn's unit axis in the camera frame (tilted, off every image axis)
+BUMP_AXIS = tuple(float(v) for v in np.array([0.3, 1.0, 0.2]) / np.linalg.norm([0.3, 1.0, 0.2]))
+MAX_BUMP_DEG = 10.0
 
 
 def default_rig(n_cameras: int = 5, resolution: tuple[int, int] = (2048, 2048)) -> Rig:
@@ -56,3 +64,37 @@ def default_rig(n_cameras: int = 5, resolution: tuple[int, int] = (2048, 2048)) 
                                         dist=np.array(DISTORTION)))
     return Rig(tuple(cameras), {"model": "OptiTrack Prime^x 41-like",
                                 "frame_rate_hz": FRAME_RATE_HZ})
+
+
+def bumped_rig(rig: Rig, bumps: dict) -> Rig:
+    """The rig with cameras turned about their optical centre: bumps = {camera: (unit axis in
+    the camera frame (3,), angle deg)}; R' = R(axis, angle) R, the centre kept."""
+    cams = []
+    for cam in rig:
+        if cam.name in bumps:
+            axis, deg = bumps[cam.name]
+            turn = rotation_from_rodrigues(np.radians(deg) * np.asarray(axis, float))
+            R = turn @ cam.R_camera_from_world
+            cam = cam.with_pose(rodrigues_from_rotation(R), -R @ cam.center_world_mm)
+        cams.append(cam)
+    return rig.replace_cameras(cams)
+
+
+def bumped_camera(rig: Rig, name: str, deg: float) -> Rig:
+    """The rig with camera `name` turned by `deg` about BUMP_AXIS (irtrack-synth --bump)."""
+    if name not in rig.names:
+        raise ConfigError(f"--bump: no camera {name!r} in the rig ({', '.join(rig.names)});"
+                          f" e.g. --bump {rig.names[-1]}:0.5@250")
+    return bumped_rig(rig, {name: (np.asarray(BUMP_AXIS), float(deg))})
+
+
+def check_bump(bump: tuple[str, float, int], n_frames: int) -> None:
+    """ConfigError unless bump = (camera, deg, frame) turns by 0 < |deg| <= MAX_BUMP_DEG at
+    a frame inside a sequence of n_frames (not the first: the rig before must be seen)."""
+    _, deg, at = bump
+    if not (np.isfinite(deg) and 0 < abs(deg) <= MAX_BUMP_DEG):
+        raise ConfigError(f"--bump: {deg:g} deg; turn a camera by 0 < |DEG| <= {MAX_BUMP_DEG:g},"
+                          " e.g. --bump cam2:0.5@250")
+    if int(at) != at or not 0 < at < n_frames:
+        raise ConfigError(f"--bump: frame {at} is not inside the sequence (1 to {n_frames - 1});"
+                          " e.g. --bump cam2:0.5@250")

@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
         "parameters x faults, or x spanwise shapes for the whole wing) as pure tasks on Dask's "
         "distributed scheduler and write one Parquet row per run as runs complete; the same "
         "--out resumes. CAMPAIGN is a built-in name (smoke, paper, robustness, multirate, "
-        "faults, whole_wing; see --list) or a campaign TOML file (layout: "
+        "faults, measurement_nan, whole_wing; see --list) or a campaign TOML file (layout: "
         "irtrack/closedloop/sweep/campaign.py)."))
     p.add_argument("campaign", nargs="?", metavar="CAMPAIGN", help="built-in name or TOML file")
     p.add_argument("--out", type=Path, metavar="RESULTS.parquet",

@@ -10,13 +10,12 @@ are fast; 60 frame sets a second (the closed loop's newest-frame host).
 import numpy as np
 import pytest
 
-from irtrack.closedloop.sim.fault_frames import bumped_rig
 from irtrack.correspond.search import CorrespondConfig
 from irtrack.pipeline.tracker import Tracker, TrackerConfig
 from irtrack.records.detections import Detections
 from irtrack.records.marker_flags import MARKER_VIEW_REJECTED
 from irtrack.track.camera_health import CameraHealth, set_residuals_px
-from synthetic_data.smartx_rig import default_rig
+from synthetic_data.smartx_rig import bumped_rig, default_rig
 from synthetic_data.wing import WingMotion, default_layout, marker_positions_world
 
 RATE_HZ = 60.0

@@ -1,8 +1,7 @@
 """Camera faults on rendered frames: a camera turned after its calibration, a camera that
 delivers nothing, and stray reflections beside the LEDs' images.
 
-``bumped_rig(rig, bumps)`` is the rig with some cameras turned about their centres (what renders
-after a knock, while the tracker keeps the old calibration); ``blank(frame)`` is the frame of a
+A knocked camera's rig is synthetic_data.smartx_rig.bumped_rig; ``blank(frame)`` is the frame of a
 dark camera (no tile above the object threshold, so nothing is sent);
 ``add_reflections(frame, uv_px, peak_dn, sigma_px)`` adds Gaussian spots to an ObjectFrame's
 tiles (the light adds to what is there; new tiles start from the background);
@@ -17,9 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from irtrack.records.camera import rodrigues_from_rotation, rotation_from_rodrigues
 from irtrack.records.frames import ObjectFrame
-from irtrack.records.rig import Rig
 
 REFLECTION_DISTANCE_PX = (6.0, 40.0)
 REFLECTION_PEAK = (0.3, 1.0)  # of the LED's peak
@@ -84,17 +81,3 @@ def add_reflections(frame: ObjectFrame, uv_px: np.ndarray, peak_dn: np.ndarray,
                      dtype=frame.tiles.dtype).reshape(-1, t, t)
     return ObjectFrame(frame.camera, frame.size_px, t, np.array(origins, np.int32).reshape(-1, 2),
                        stack, frame.background_dn)
-
-
-def bumped_rig(rig: Rig, bumps: dict) -> Rig:
-    """The rig with cameras turned about their optical centre: bumps = {camera: (unit axis in
-    the camera frame (3,), angle deg)}; R' = R(axis, angle) R, the centre kept."""
-    cams = []
-    for cam in rig:
-        if cam.name in bumps:
-            axis, deg = bumps[cam.name]
-            turn = rotation_from_rodrigues(np.radians(deg) * np.asarray(axis, float))
-            R = turn @ cam.R_camera_from_world
-            cam = cam.with_pose(rodrigues_from_rotation(R), -R @ cam.center_world_mm)
-        cams.append(cam)
-    return rig.replace_cameras(cams)

@@ -55,7 +55,6 @@ from irtrack.body.bodyframe import Baseline
 from irtrack.closedloop.sim.fault_frames import (
     add_reflections,
     blank,
-    bumped_rig,
     reflections_beside,
 )
 from irtrack.closedloop.sim.faults import FaultSchedule, check_faults
@@ -72,6 +71,7 @@ from irtrack.track.camera_health import CameraHealth
 from irtrack.track.recalibration import Recalibration
 from synthetic_data.renderer import Renderer
 from synthetic_data.sensor_model import SensorModel
+from synthetic_data.smartx_rig import bumped_rig
 from synthetic_data.wing import (
     WingMotion,
     default_layout,

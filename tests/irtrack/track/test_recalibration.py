@@ -3,11 +3,10 @@
 import numpy as np
 import pytest
 
-from irtrack.closedloop.sim.fault_frames import bumped_rig
 from irtrack.pipeline.tracker import Tracker
 from irtrack.records.detections import Detections
 from irtrack.track.recalibration import Recalibration, _pair
-from synthetic_data.smartx_rig import default_rig
+from synthetic_data.smartx_rig import bumped_rig, default_rig
 from synthetic_data.wing import WingMotion, default_layout, marker_positions_world
 
 RATE_HZ = 250

@@ -15,14 +15,14 @@ from irtrack.closedloop.experiments.fault_campaign import (
     goals_missed,
 )
 from irtrack.closedloop.experiments.scenario import Scenario
-from irtrack.closedloop.sim.fault_frames import add_reflections, blank, bumped_rig
+from irtrack.closedloop.sim.fault_frames import add_reflections, blank
 from irtrack.closedloop.sim.faults import KINDS, FaultSchedule, check_faults, parse_fault
 from irtrack.closedloop.sim.loop import LoopConfig, ModelSensor, run_loop
 from irtrack.detect.object_frame import detect_object_frame
 from irtrack.records.errors import ConfigError
 from irtrack.records.frames import ObjectFrame
 from synthetic_data.plant import MorphingPlant, PlantParams
-from synthetic_data.smartx_rig import default_rig
+from synthetic_data.smartx_rig import bumped_rig, default_rig
 from synthetic_data.wing import default_layout
 
 
