@@ -102,7 +102,7 @@ def z_scores(truth: Rig, cameras: list[Camera], summary: dict) -> dict:
             "centre_rms_mm": float(np.sqrt(np.mean(np.sum((ours - aligned) ** 2, 1))))}
 
 
-def run_rig(seed: int, workdir: Path) -> dict:
+def run_rig(seed: int, workdir: Path, extra: list[str]) -> dict:
     from synthetic_data.dataset import DatasetConfig, write_dataset
 
     rig, info = random_rig(seed)
@@ -119,7 +119,7 @@ def run_rig(seed: int, workdir: Path) -> dict:
     size = "x".join(str(v) for v in info["size"])
     code = calibrate_main(["--frames", str(data), "--wand", offsets, "--focal-px", "auto",
                            "--image-size", size, "--min-shared", "20", "-o", str(out),
-                           "--json", str(js), "-q", "--no-progress"])
+                           "--json", str(js), "-q", "--no-progress", *extra])
     t2 = time.perf_counter()
     if code != 0:
         return {"seed": seed, **info, "failed": f"irtrack-calibrate exit {code}"}
@@ -127,7 +127,9 @@ def run_rig(seed: int, workdir: Path) -> dict:
     z = z_scores(rig, list(Rig.load(out)), summary)
     noise = [pc.get("noise_floor_px") for pc in summary["per_camera"]]
     excess = [pc.get("rms_over_noise_floor") for pc in summary["per_camera"]]
+    models = [",".join(pc["model"]) for pc in summary["per_camera"]]
     return {"seed": seed, **info, **z, "noise_floor_px": noise, "rms_over_noise_floor": excess,
+            "models": models,
             "render_s": t1 - t0, "calibrate_s": t2 - t1}
 
 
@@ -153,6 +155,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rigs", type=int, default=20, help="rigs to render and calibrate (default 20)")
     p.add_argument("--first-seed", type=int, default=0, help="seed of the first rig (default 0)")
+    p.add_argument("--seeds", default=None, metavar="S,S,...",
+                   help="rig seeds to run instead of --rigs from --first-seed")
+    p.add_argument("--model", default=None,
+                   help="force irtrack-calibrate's lens model, e.g. f,cx,cy,k1,k2 (default:"
+                        " chosen per camera, as a user runs it)")
     p.add_argument("--json", type=Path, default=None, help="write every rig's z values here")
     args = p.parse_args(argv)
     if args.rigs < 1:
@@ -160,9 +167,12 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     print(f"{'rig':>4} {'cams':>4} {'size':>8} {'f px':>6} {'frames':>6} {'centre mm':>9}"
           f" {'z rms c':>7} {'z rms r':>7} {'noise px':>8} {'rms/nf':>6} {'s':>5}")
+    seeds = (range(args.first_seed, args.first_seed + args.rigs) if args.seeds is None
+             else [int(v) for v in args.seeds.split(",")])
+    extra = [] if args.model is None else ["--model", args.model]
     with tempfile.TemporaryDirectory(prefix="calcov-") as tmp:
-        for seed in range(args.first_seed, args.first_seed + args.rigs):
-            r = run_rig(seed, Path(tmp))
+        for seed in seeds:
+            r = run_rig(seed, Path(tmp), extra)
             rows.append(r)
             if "failed" in r:
                 print(f"{seed:>4} {r['cameras']:>4} failed: {r['failed']}")

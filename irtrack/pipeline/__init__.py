@@ -8,5 +8,6 @@
                     per-camera thresholds of its view-consistency test
     kernels         track_markers: the tracking-mode measurement in compiled code
     tracker         Tracker: detect -> undistort -> match / correspond -> triangulate ->
-                    label (acquire, Kalman) -> F_B and z; TrackerConfig, FrameResult
+                    label (acquire, Kalman) -> F_B and z; TrackerConfig
+    frame_result    FrameResult: one frame set's markers, flags, position covariances, shape
 """

@@ -26,7 +26,6 @@ has sent the set's result; `process` runs it first when the caller did not.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,12 +33,12 @@ import numpy as np
 from irtrack.body.bodyframe import (
     Baseline,
     BodyFrame,
-    WingShape,
     check_body_frame_markers,
     fit_indices,
 )
 from irtrack.correspond.predictions import claim_predictions
 from irtrack.correspond.search import CorrespondConfig, correspond
+from irtrack.pipeline.frame_result import FrameResult, Uncertainty
 from irtrack.pipeline.kernels import track_markers
 from irtrack.pipeline.masks import masked
 from irtrack.pipeline.tracker_inputs import FrameInputs
@@ -144,58 +143,6 @@ class TrackerConfig:
         if int(self.threads) != self.threads or self.threads < 1:
             raise ConfigError(f"TrackerConfig.threads must be an int >= 1, found"
                               f" {self.threads!r}")
-
-
-@dataclass(frozen=True, eq=False)
-class FrameResult:
-    """Output of one frame set.
-
-    Attributes:
-        frame: frame-set index.
-        time_s: timestamp [s].
-        points_world_mm: (n_markers, 3) labeled positions in F_C [mm], NaN if unknown.
-        reproj_px: (n_markers,) RMS reprojection error [px], NaN if not measured.
-        n_views: (n_markers,) int, cameras used (or available, when < 2).
-        flags: (n_markers,) uint8 irtrack.records.marker_flags.MARKER_* bits.
-        shape: wing shape (z1..z12, markers in F_B, body frame).
-        unlabeled_world_mm: (k, 3) 3-D points no marker claimed (ghosts, strays).
-        mode: "acquire" or "track".
-        timing_s: host time per stage (STAGES) and "total" [s].
-        detections_of: per-camera Detections used, or a callable that makes them
-            (`detections` builds them on first access: most sets are never asked).
-    """
-
-    frame: int
-    time_s: float
-    points_world_mm: np.ndarray
-    reproj_px: np.ndarray
-    n_views: np.ndarray
-    flags: np.ndarray
-    shape: WingShape
-    unlabeled_world_mm: np.ndarray
-    mode: str
-    timing_s: dict
-    detections_of: list | Callable[[], list] = field(repr=False)
-
-    @property
-    def detections(self) -> list:
-        """Per-camera Detections used."""
-        if callable(self.detections_of):
-            object.__setattr__(self, "detections_of", self.detections_of())
-        return self.detections_of
-
-    @property
-    def z_mm(self) -> np.ndarray:
-        return self.shape.z_mm
-
-    @property
-    def body_frame(self) -> BodyFrame | None:
-        return self.shape.frame
-
-    @property
-    def measured(self) -> np.ndarray:
-        """(n_markers,) bool, triangulated this frame set (not bridged)."""
-        return np.isfinite(self.points_world_mm[:, 0]) & ~(self.flags & MARKER_PREDICTED > 0)
 
 
 class Tracker:
@@ -312,6 +259,7 @@ class Tracker:
         unlabeled = np.zeros((0, 3))
         mode = "track"
         self._role = [np.zeros(c, np.uint8) for c in counts]  # ROLE_* of each observation
+        self._views = np.zeros((len(ra), n), bool)  # the views each marker was solved from
         if predicted_px is None:
             points = np.full((n, 3), np.nan)
             reproj = np.full(n, np.nan)
@@ -330,6 +278,7 @@ class Tracker:
                           points, reproj, n_views, flags, used, err, ok,
                           self.view_errors.thresholds_px())
             self.view_errors.watch(err, used & ok[None, :])
+            self._views = used & ok[None, :]
             mark_roles(self._role, match.index, match.matched & ok[None, :], used)
             t, timing["triangulate"] = _lap(t)
             missing = ~ok
@@ -362,7 +311,8 @@ class Tracker:
         self.last_time_s = float(time_s)
         result = FrameResult(self.frame_index, float(time_s), points, reproj, n_views, flags,
                              shape, unlabeled, mode, timing,
-                             flagged(seen.make_detections, self._role))
+                             flagged(seen.make_detections, self._role),
+                             Uncertainty(ra.extrinsics, ra.focal_px, self._views))
         self.frame_index += 1
         return result
 
@@ -397,6 +347,7 @@ class Tracker:
                                  max_view_error_px=np.inf,
                                  consistency_px=self.view_errors.thresholds_px())
         mark_roles(self._role, found.index[:, c], used, again.used)
+        self._views[:, m] = again.used
         points[m] = again.points_world_mm
         reproj[m] = again.reproj_px
         n_views[m] = again.n_views
@@ -436,6 +387,7 @@ class Tracker:
         reproj[:] = np.nan
         flags[:] = 0
         n_views[:] = 0
+        self._views[:] = False
         for role in self._role:
             role[:] = ROLE_FREE
         self.view_errors.watch(found.triangulation.view_error_px[:, c],

@@ -218,6 +218,10 @@ class ObjectWindowTracker(WindowPolicy):
         warm_rounds: passes after the first of a warm-started blob (default 0).
         seen: (n_cams, n_markers) bool, the markers each camera found in the last set
             (after a full search: a blob within gate_px of the prediction).
+        astray: cameras whose last full search found light the predictions do not explain
+            (>= 3 blobs, under half of them near a prediction: a knocked camera, a stale
+            calibration): searched whole every set until they agree again, so that the
+            tracker's camera monitor sees where their blobs went.
     """
 
     full_frame_every: int = 125
@@ -226,6 +230,7 @@ class ObjectWindowTracker(WindowPolicy):
     warm_start: bool = True
     warm_rounds: int = 0
     seen: np.ndarray | None = field(default=None, init=False)
+    astray: set = field(default_factory=set, init=False)
     _prior: np.ndarray | None = field(default=None, init=False, repr=False)
     _levels_key: tuple | None = field(default=None, init=False, repr=False)
     _levels_arrays: tuple = field(default=(), init=False, repr=False)
@@ -321,7 +326,7 @@ class ObjectWindowTracker(WindowPolicy):
             self._prior = win.models
         miss = self.seen & ((win.status == LOST) | (win.status == AMBIGUOUS))
         self.seen = win.status == FOUND
-        search = set(np.flatnonzero(miss.any(axis=1)).tolist())
+        search = set(np.flatnonzero(miss.any(axis=1)).tolist()) | self.astray
         # the periodic refresh, staggered over the cameras (one set never refreshes them
         # all): its full search if its tiles hold light that its windows do not explain (a
         # marker far from its prediction, a new one, a stray), which estimates its levels
@@ -339,6 +344,11 @@ class ObjectWindowTracker(WindowPolicy):
         searched = self._search(ts, search) if search else {}
         for c in search:
             self._seen(c, pred[c], searched[c].uv_px)
+            blobs = len(searched[c].uv_px)
+            if blobs >= 3 and 2 * int(self.seen[c].sum()) < blobs:
+                self.astray.add(c)
+            else:
+                self.astray.discard(c)
         return ObjectStep(tuple(self.cameras), win, searched)
 
     def detect(self, frames: Sequence[ObjectFrame],

@@ -284,3 +284,27 @@ def test_tracker_default_matches_the_full_search_every_set(scene):
     # set 25, whose tiles hold no light its windows do not explain; no fallback
     assert fast.inputs.tile_windows.n_full_frame == 5
     assert fast.inputs.tile_windows.n_refresh == 1
+
+
+def test_a_camera_whose_blobs_left_their_predictions_is_searched_every_set(scene):
+    """Predictions 17 px off in camera 2 (what a camera turned 0.5 deg sees against its old
+    calibration): its windows lose every marker, its full search finds them all far from the
+    predictions, and it stays astray, searched whole every set (its blobs delivered every set,
+    not once per refresh), until the predictions agree again; the other cameras stay on
+    windows."""
+    rig = scene[0]
+    tracker = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=100)
+    frames, truth, _, _ = _frame_set(scene, 0)
+    tracker.detect(frames, None)
+    counts, delivered = [], []
+    for f in range(1, 8):
+        frames, truth, _, _ = _frame_set(scene, f)
+        pred = np.where(truth.visible[:, :, None], truth.uv_px, np.nan)
+        if 2 <= f < 6:
+            pred[2] += [12.0, 12.0]
+        before = tracker.n_full_frame
+        dets = tracker.detect(frames, pred)
+        counts.append(tracker.n_full_frame - before)
+        delivered.append(len(dets[2]) == truth.visible[2].sum())
+        assert (2 in tracker.astray) == (2 <= f < 6)
+    assert counts == [0, 1, 1, 1, 1, 1, 0] and all(delivered)
