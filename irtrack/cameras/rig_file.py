@@ -6,11 +6,14 @@
     tolerance = 0.25          # timestamp sync: frames within tolerance x period of the set
     max_wait_s = 1.0          # a set still missing a view after this is given up [s]
     queue = 8                 # frames buffered per camera; beyond, the oldest is dropped
+    acquisition = "threads"   # a grab thread per camera, or "processes": a grab process per
+                              # camera, frames in shared memory (irtrack.cameras.shm)
 
     [cameras.cam0]
     backend = "pylon"         # pylon | opencv | folder | fake
     serial = "0815-0000"      # pylon: serial; opencv: index = 0 or path = "v.mkv";
-                              # folder / fake: path = "DATASET/cam0"
+                              # folder / fake: path = "DATASET/cam0";
+                              # plant: path = "sim" or "udp://HOST:PORT"
     trigger = "software"      # free | software | line1..line4 | action
     pixel_format = "Mono8"    # Mono8 | Mono10 | Mono12 | Mono16 (10..16 bit as uint16)
     roi = [0, 0, 2048, 2048]  # x, y, width, height [px]
@@ -33,8 +36,9 @@ from irtrack.cameras.backend import BACKENDS, CameraSettings
 from irtrack.records.errors import ConfigError
 from irtrack.records.file_safety import atomic_write, load_toml
 
-RIG_KEYS = {"frame_rate_hz", "sync", "tolerance", "max_wait_s", "queue"}
+RIG_KEYS = {"frame_rate_hz", "sync", "tolerance", "max_wait_s", "queue", "acquisition"}
 DEVICE_KEYS = ("serial", "index", "path")
+FILE_BACKENDS = ("opencv", "folder", "fake")  # their path is a file, relative to the rig file
 SETTING_KEYS = {"trigger", "pixel_format", "roi", "exposure_us", "gain_db", "frame_rate_hz",
                 "ptp", "extra"}
 
@@ -60,6 +64,7 @@ class RigFile:
     tolerance: float = 0.25
     max_wait_s: float = 1.0
     queue: int = 8
+    acquisition: str = "threads"
     path: Path | None = field(default=None, compare=False)
 
     def __post_init__(self):
@@ -75,6 +80,9 @@ class RigFile:
         if not (0 < self.tolerance < 0.5):
             raise ConfigError(f"rig file {self.path}: tolerance = {self.tolerance}; expected"
                               " a fraction of the frame period in (0, 0.5)")
+        if self.acquisition not in ("threads", "processes"):
+            raise ConfigError(f"rig file {self.path}: acquisition = {self.acquisition!r};"
+                              " expected 'threads' or 'processes'")
         if not (self.max_wait_s > 0 and int(self.queue) == self.queue and self.queue >= 1):
             raise ConfigError(f"rig file {self.path}: max_wait_s must be > 0 and queue an"
                               " integer >= 1")
@@ -114,7 +122,7 @@ class RigFile:
         """Write the rig file atomically (an old one kept as .bak)."""
         doc = {"rig": {"frame_rate_hz": self.frame_rate_hz, "sync": self.sync,
                        "tolerance": self.tolerance, "max_wait_s": self.max_wait_s,
-                       "queue": self.queue}, "cameras": {}}
+                       "queue": self.queue, "acquisition": self.acquisition}, "cameras": {}}
         for c in self.cameras:
             s = c.settings
             t = {"backend": c.backend,
@@ -150,7 +158,7 @@ def _entry(path: Path, name: str, table) -> CameraEntry:
         raise ConfigError(f"{where}: give exactly one of serial, index or path (found"
                           f" {given or 'none'})")
     device = str(table[given[0]])
-    if given[0] == "path" and not Path(device).is_absolute():
+    if given[0] == "path" and backend in FILE_BACKENDS and not Path(device).is_absolute():
         device = str((path.parent / device).resolve())
     kw = {k: table[k] for k in SETTING_KEYS if k in table}
     folder = kw.get("extra", {}).get("image_folder") if isinstance(kw.get("extra"), dict) else None
