@@ -1,5 +1,6 @@
-"""Uncertainty of a bundle adjustment: the covariance of the camera parameters,
-the leverage of each observation, and the gauge the figures are given in.
+"""Uncertainty of a bundle adjustment: the covariance of the camera parameters (with the
+parameters the model holds considered, and the residuals' variance factor), the leverage of
+each observation, and the gauge the figures are given in.
 
 Covariance. With the reprojection residuals weighted by (sigma_ref / sigma_camera)^2
 and the wand / target terms in units of sigma_ref x their sigma (calibration.bundle),
@@ -9,6 +10,21 @@ the covariance of the free camera parameters is
 
 S = U - W V^-1 W^T the reduced camera system (the points eliminated by the Schur
 complement, so their uncertainty is carried into the cameras' block exactly).
+
+Parameters the model holds. Model selection (calibration.model_selection) holds a candidate
+group (the principal point at the image centre, k2, p1, p2 at 0) when the data do not call
+for it; the held value is a guess, and its error moves the poses as the noise does. The
+covariance therefore carries the held candidates as "considered" parameters: computed with
+them free, their own rows then zeroed (they are reported fixed), so that the others carry
+their uncertainty, Sigma = Sigma_model + K Sigma_held K^T. Without it the intervals of a
+selected model are too narrow (20 rendered rigs: the truth inside the 95 % intervals of the
+centres 89 %, of the rotations 88 %; RMS error/std 1.22 / 1.30; benchmarks/
+calibration_coverage.py). A model forced by the user (--model) is taken as exact.
+
+Scale. The weights are the noise floors (neighbouring residuals, calibration.residuals),
+which leave out what the model does not explain; the covariance is then multiplied by the a
+posteriori variance factor, the residuals' mean square over what the noise floors alone
+would leave (calibration.residuals.variance_factor; 1.0-1.1 on rendered frames).
 
 Gauge. The solve fixes the gauge camera's pose (and the wand the scale): its own
 pose has no variance and the others' is relative to it, which depends on an
@@ -52,12 +68,14 @@ class Uncertainty:
         zero rows for fixed parameters, in the datum named by `gauge`.
     leverage: (n,) per-axis leverage of every observation (0 for those not used).
     center_cov: (n_cams, 3, 3) covariance of each optical centre [scene units^2].
+    variance_factor: the a posteriori variance factor cov and center_cov carry (`scaled`).
     """
 
     cov: np.ndarray
     leverage: np.ndarray
     center_cov: np.ndarray
     gauge: str
+    variance_factor: float = 1.0
 
     def std(self, camera: int, name: str) -> float | None:
         """Standard deviation of one intrinsic of one camera (None when fixed)."""
@@ -165,7 +183,7 @@ def leverage(lin: Linearisation, obs_cam: np.ndarray, obs_frame: np.ndarray,
 
 
 def uncertainty(state: RigState, lin: Linearisation, free: np.ndarray, pixel_sigma: float,
-                obs, datum: str) -> Uncertainty:
+                obs, datum: str, consider: np.ndarray | None = None) -> Uncertainty:
     """Covariance, leverage and centre covariance of a solved state.
 
     Args:
@@ -175,8 +193,15 @@ def uncertainty(state: RigState, lin: Linearisation, free: np.ndarray, pixel_sig
         pixel_sigma: the reference noise per axis [px] the weights were built on.
         obs: the Observations (for the leverage).
         datum: "rigid" / "similarity" (centres aligned, wand / no wand) or "target".
+        consider: (C, 13) parameters held at a guess (not in the model) whose error the
+            others carry (module docstring); None: the model is taken as exact.
     """
-    cov, _, Vinv, _ = camera_covariance(lin, free, pixel_sigma)
+    _, _, Vinv, _ = camera_covariance(lin, free, pixel_sigma)
+    held = np.zeros_like(free) if consider is None else consider & ~free
+    cov = camera_covariance(lin, free | held, pixel_sigma)[0]
+    k = np.flatnonzero(held.reshape(-1))
+    cov[k, :] = 0.0
+    cov[:, k] = 0.0
     if datum in ("rigid", "similarity"):
         cov = aligned_datum(state, cov, scale=datum == "similarity")
         gauge = ("all camera centres aligned by a " + ("rigid" if datum == "rigid" else
@@ -197,5 +222,12 @@ def transformed(unc: Uncertainty, R_new_from_old: np.ndarray, scale: float) -> U
     """The centre covariances in a new world frame X_new = scale R X_old + t."""
     R = np.asarray(R_new_from_old, dtype=np.float64)
     center_cov = scale ** 2 * np.einsum("ij,cjk,lk->cil", R, unc.center_cov, R)
-    return Uncertainty(unc.cov, unc.leverage, center_cov, unc.gauge)
+    return Uncertainty(unc.cov, unc.leverage, center_cov, unc.gauge, unc.variance_factor)
+
+
+def scaled(unc: Uncertainty, factor: float) -> Uncertainty:
+    """The covariances times the a posteriori variance factor (calibration.residuals.
+    variance_factor): what the residuals measured, beyond the noise floors' weights."""
+    return Uncertainty(unc.cov * factor, unc.leverage, unc.center_cov * factor, unc.gauge,
+                       unc.variance_factor * factor)
 

@@ -200,3 +200,13 @@ def camera_sigmas(analyses: list[CameraResiduals]) -> tuple[np.ndarray, float]:
         return np.ones(len(analyses)), 1.0
     ref = float(np.sqrt(np.sum(n[ok] * sig[ok] ** 2) / n[ok].sum()))
     return np.where(ok, sig, ref), ref
+
+
+def variance_factor(analyses: list[CameraResiduals]) -> float:
+    """The a posteriori variance factor: the inlier residuals' mean square over what the noise
+    floors alone would leave (each camera's excess^2), pooled over the sightings; 1 when the
+    residuals are at the noise floor (NaN-free: 1 without residuals)."""
+    n = np.array([a.n for a in analyses], dtype=np.float64)
+    e = np.array([a.excess for a in analyses])
+    ok = np.isfinite(e) & (n > 0)
+    return float(np.sum(n[ok] * e[ok] ** 2) / n[ok].sum()) if ok.any() else 1.0

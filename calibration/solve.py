@@ -27,7 +27,7 @@ from calibration.bundle import (
     linearise,
     reprojection_errors,
 )
-from calibration.covariance import Uncertainty, leverage, uncertainty
+from calibration.covariance import Uncertainty, leverage, scaled, uncertainty
 from calibration.model import INDEX, RigState, free_mask
 from calibration.model_selection import (
     CANDIDATES,
@@ -36,7 +36,12 @@ from calibration.model_selection import (
     score_tests,
     select_models,
 )
-from calibration.residuals import CameraResiduals, analyse_camera, camera_sigmas
+from calibration.residuals import (
+    CameraResiduals,
+    analyse_camera,
+    camera_sigmas,
+    variance_factor,
+)
 from calibration.result import CalibrationOptions
 from calibration.sighting_points import robust_triangulate_sightings
 from calibration.sightings import Sightings
@@ -215,8 +220,10 @@ class Refiner:
                     d.passes for d in score_tests(state, lin, obs, free, allowed & ~free,
                                                   self.bundle_options.pixel_sigma).values()):
                 break
-        unc = uncertainty(state, lin, free, self.bundle_options.pixel_sigma, obs, datum)
+        unc = uncertainty(state, lin, free, self.bundle_options.pixel_sigma, obs, datum,
+                          consider=allowed)
         analyses = self.analyse(state, lin, free, unc.leverage)
+        unc = scaled(unc, variance_factor(analyses))
         # every candidate not in the model, tested at the final state (for the advice)
         everything = np.zeros_like(free)
         for g in CANDIDATES:

@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calibration", type=Path, help="rig calibration TOML (anipose layout)")
     p.add_argument("--scene", type=Path, help="marker layout scene.toml (names the F_B markers)")
     p.add_argument("--out", type=Path, help="labeled markers CSV: frame, time_s, marker, x_mm,"
-                   " y_mm, z_mm, reproj_px, n_views, flags")
+                   " y_mm, z_mm, reproj_px, n_views, flags, x/y/z_std_mm")
     p.add_argument("--wing", type=Path, help="wing CSV: frame, time_s, z1_mm..z12_mm,"
                    " theta_deg, phi_deg, psi_deg (the columns of a dataset's truth_wing.csv)")
     p.add_argument("--bodies", type=Path, metavar="DIR", help="folder of marker sets"

@@ -1,7 +1,9 @@
 """Writers of tracking results: markers CSV, wing CSV, C3D, JSON summary.
 
 Markers CSV columns: frame, time_s, marker, x_mm, y_mm, z_mm, reproj_px, n_views,
-flags (F_C world frame; empty cells where unknown, flags as 'predicted|lost' text).
+flags, x_std_mm, y_std_mm, z_std_mm (F_C world frame; empty cells where unknown, flags as
+'predicted|lost' text; the stds from the marker's views and the set's residuals,
+FrameResult.position_std_mm, empty for a marker not measured this set).
 Wing CSV columns: frame, time_s, z1_mm..z12_mm, theta_deg, phi_deg, psi_deg (the columns and
 units of a synthetic dataset's truth_wing.csv).
 C3D: one point per marker, residual = reprojection error [px] (the format's -1
@@ -27,7 +29,7 @@ from irtrack.records.marker_flags import MARKER_FLAG_NAMES, marker_flag_text
 from irtrack.records.markers import MarkerLayout
 
 MARKER_COLUMNS = ("frame", "time_s", "marker", "x_mm", "y_mm", "z_mm", "reproj_px", "n_views",
-                  "flags")
+                  "flags", "x_std_mm", "y_std_mm", "z_std_mm")
 
 
 def _num(x: float, fmt: str = "{:.6f}") -> str:
@@ -50,11 +52,13 @@ def write_markers_csv(path, results: Sequence, layout: MarkerLayout,
             w = csv.writer(f)
             w.writerow(MARKER_COLUMNS)
             for r in results:
+                std = r.position_std_mm
                 for i, name in enumerate(layout.names):
                     x, y, z = r.points_world_mm[i]
                     w.writerow([r.frame, f"{r.time_s:.6f}", name, _num(x), _num(y), _num(z),
                                 _num(r.reproj_px[i], "{:.4f}"), int(r.n_views[i]),
-                                marker_flag_text(r.flags[i])])
+                                marker_flag_text(r.flags[i]),
+                                *(_num(v, "{:.5f}") for v in std[i])])
     _emit(path, write, "markers CSV", outputs)
 
 

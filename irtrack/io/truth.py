@@ -11,6 +11,9 @@ missing, never as an error):
     marker_rms_mm, marker_max_mm: |tracked - true| of the 3-D positions [mm];
     labeled: share of true marker-frames the tracker gave a position;
     labeled_correctly: share within CORRECT_MM of the truth;
+    within_std_interval_95: share of the measured coordinates (x, y, z of every marker-frame
+      with a reported std) whose 95 % interval (+-1.96 std) holds the truth (~0.95 when the
+      std is honest; the calibration's own error is not in it);
     z_rms_mm: z1..z12 error [mm] (against the scene's nominal shape, or the
       --baseline-frames capture); euler_max_abs_deg: largest error of F_B's Euler angles.
 """
@@ -64,20 +67,27 @@ def truth_error(folder: Path, results: Sequence, layout: MarkerLayout) -> dict |
         raise FrameError(f"truth files of {folder} lack a column or hold a bad number ({exc});"
                          " write the dataset again with irtrack-synth") from exc
     by_frame = {r.frame: r for r in results}
-    errors, n_true = [], 0
+    std = {f: getattr(r, "position_std_mm", None) for f, r in by_frame.items()}
+    errors, z, n_true = [], [], 0
     for (frame, name), xyz in truth.items():
         if frame not in by_frame or name not in layout.names:
             continue
         n_true += 1
-        p = by_frame[frame].points_world_mm[layout.names.index(name)]
+        i = layout.names.index(name)
+        p = by_frame[frame].points_world_mm[i]
         if np.all(np.isfinite(p)):
             errors.append(float(np.linalg.norm(p - np.asarray(xyz))))
+            s = None if std[frame] is None else std[frame][i]
+            if s is not None and np.all(np.isfinite(s) & (s > 0)):
+                z.append((p - np.asarray(xyz)) / s)
     err = np.asarray(errors)
     doc = {"source": TRUTH_MARKERS, "marker_frames": n_true,
            "marker_rms_mm": float(np.sqrt(np.mean(err ** 2))) if err.size else None,
            "marker_max_mm": float(err.max()) if err.size else None,
            "labeled": err.size / n_true if n_true else None,
-           "labeled_correctly": float(np.sum(err < CORRECT_MM)) / n_true if n_true else None}
+           "labeled_correctly": float(np.sum(err < CORRECT_MM)) / n_true if n_true else None,
+           "within_std_interval_95": float(np.mean(np.abs(np.asarray(z)) < 1.959964))
+           if z else None}
     frames = [f for f in z_true if f in by_frame]
     if frames:
         dz = np.concatenate([by_frame[f].z_mm - z_true[f] for f in frames])

@@ -44,10 +44,11 @@ def test_truth_within_three_sigma_as_often_as_it_should():
     against N(0, 1) should not reject. A covariance off by x1.5 either way fails the RMS
     bounds (0.75-1.33).
 
-    Measured: intrinsics (f, cx, cy; 75 values) 100 % within 3 sigma (largest 2.6),
-    RMS 1.18, KS p 0.03; centres (75 values, rigid-aligned datum) 100 % within 3 sigma
-    (largest 2.4), RMS 1.14, KS p 0.43. The RMS above 1 is the price of the selection:
-    where k2 (truth 0.02) is not significant it is held at 0."""
+    Measured: intrinsics (f, cx, cy; 75 values) 100 % within 3 sigma (largest 2.3),
+    RMS 0.90, KS p 0.56; centres (75 values, rigid-aligned datum) 100 % within 3 sigma
+    (largest 2.2), RMS 1.06, KS p 0.72. Where k2 (truth 0.02) is not significant it is
+    held at 0, and the covariance carries it as a considered parameter (without: RMS
+    1.18 / 1.14, KS p 0.03)."""
     zi, zc = zip(*(_z_scores(seed) for seed in range(5)), strict=True)
     for z in (np.concatenate(zi), np.concatenate(zc)):
         assert np.mean(np.abs(z) < 3.0) >= 0.96
@@ -96,3 +97,36 @@ def test_noise_floor_ignores_a_smooth_systematic_field():
     clean = analyse_camera(uv, rng.normal(0, 0.02, uv.shape), h, frame, (1280, 1024),
                            (640, 512))
     assert abs(clean.excess - 1) < 0.1 and clean.position.p_value > 1e-4
+
+
+def test_intervals_carry_the_parameters_held_by_the_model_selection():
+    """12 seeds of a 4-camera 640 x 512 ring (principal points 3-5 px off, k2 0.015), 0.03 px
+    noise, the model chosen per camera (k2, p1, p2 mostly held at 0, which the covariance
+    carries as considered parameters, calibration.covariance): the centres' and rotations'
+    95 % intervals, in the datum of the rigidly aligned centres, contain the truth 90-98 % of
+    the time (measured 95.5 % of 288; RMS error/std 0.97) and the a posteriori variance
+    factor is 1 within 10 % on Gaussian noise (measured 0.91-1.02)."""
+    from calibration.demo import similarity
+    from irtrack.records.camera import rodrigues_from_rotation, rotation_from_rodrigues
+
+    rig = ring_rig(n=4, size=(640, 512), focal_px=550.0, dist=(-0.1, 0.015, 0, 0, 0),
+                   offset_px=3.0)
+    z = []
+    for seed in range(12):
+        s = wand_recording(rig, 150, noise_px=0.03, seed=seed, offsets_mm=(0.0, 100.0, 250.0))
+        result = calibrate(s, guess_cameras(s.camera_names, (640, 512), 550.0))
+        unc = result.uncertainty
+        assert abs(unc.variance_factor - 1.0) < 0.1
+        ours = np.stack([c.center_world_mm for c in result.cameras])
+        true = np.stack([c.center_world_mm for c in rig])
+        _, R, _ = similarity(true, ours)
+        aligned = (true - true.mean(0)) @ R.T + ours.mean(0)
+        for c, (cam, truth) in enumerate(zip(result.cameras, rig, strict=True)):
+            z += list((ours[c] - aligned[c]) / np.sqrt(np.diag(unc.center_cov[c])))
+            turn = rotation_from_rodrigues(cam.rvec) @ (rotation_from_rodrigues(truth.rvec)
+                                                         @ R.T).T
+            z += list(np.rad2deg(rodrigues_from_rotation(turn).reshape(3))
+                      / unc.rotation_std_deg(c))
+    z = np.abs(np.array(z))
+    assert 0.90 <= np.mean(z < 1.959964) <= 0.98
+    assert 0.8 < np.sqrt(np.mean(z * z)) < 1.25

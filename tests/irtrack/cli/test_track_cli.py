@@ -44,7 +44,7 @@ def test_tracks_dataset_against_truth(dataset, tmp_path):
     assert rc == 0
     rows = read_csv(out)
     assert list(rows[0]) == ["frame", "time_s", "marker", "x_mm", "y_mm", "z_mm", "reproj_px",
-                             "n_views", "flags"]
+                             "n_views", "flags", "x_std_mm", "y_std_mm", "z_std_mm"]
     truth = {(int(r["frame"]), r["marker"]): [float(r[k]) for k in ("x_mm", "y_mm", "z_mm")]
              for r in read_csv(dataset / "truth_markers.csv")}
     assert len(rows) == len(truth)
