@@ -332,7 +332,8 @@ def _validate(doc: dict, src: str) -> None:
             raise _fail(src, f"[axes] needs {key} = [...]")
     if is_wing(doc):
         check_wing(doc, lambda message: _fail(src, message), MODEL_SENSOR_ONLY)
-    _validate_controllers(doc.get("controllers", {}), src)
+    else:
+        _validate_controllers(doc.get("controllers", {}), src)
     for key, values in axes.items():
         if key not in ("fault", "shape"):
             _validate_axis(key, values, doc, src)

@@ -5,9 +5,12 @@ controllers (wing.controllers.WING_CONTROLLERS), a WingScenario built from the c
 [scenario] (WingScenario fields) and the run's shape, omega, disturbance, sensor and seeds.
 The seed of a run is ``wing_seed``: with one omega, the seed ``irtrack-run --whole-wing
 --table`` gives the same replicate, shape and disturbance (r * 1000 + 10 shape index +
-disturbed), so that a campaign's row reproduces the table's run. What the module-2 campaigns
-have and a whole-wing one refuses: a fault axis, [controllers] variants, the model sensor's
-delay_ms and noise_mm (the whole wing's sensor is factories.make_model_sensor's).
+disturbed), so that a campaign's row reproduces the table's run. [controllers.NAME] variants
+name a whole-wing controller and its factory's options (e.g. ``controller = "multivariable"``,
+``du_penalty = 0.03``, ``backlash = {backlash_source = "plan", backlash_scale = 0.6}``), each
+probed on a nominal identification when the campaign loads. What the module-2 campaigns have
+and a whole-wing one refuses: a fault axis, the model sensor's delay_ms and noise_mm (the
+whole wing's sensor is factories.make_model_sensor's).
 """
 
 from __future__ import annotations
@@ -53,14 +56,15 @@ def check_wing(doc: dict, fail, model_sensor_only: tuple[str, ...]) -> None:
             or not all(s in SHAPES for s in shapes)):
         raise fail(f"[axes] shape must list distinct shapes of {', '.join(SHAPES)}, found"
                    f" {shapes!r}")
-    for key, why in (("fault", "the fault axis runs module 2's fault campaign"),
-                     ("controllers", "[controllers] variants are module 2's factories")):
-        if key in axes or key in doc:
-            raise fail(f"{why}; a whole-wing campaign (a shape axis) cannot have it: drop it")
+    if "fault" in axes:
+        raise fail("the fault axis runs module 2's fault campaign; a whole-wing campaign (a"
+                   " shape axis) cannot have it: drop it")
+    variants = doc.get("controllers", {})
+    check_wing_variants(variants, fail)
     for v in axes["controller"]:
-        if v not in WING_CONTROLLERS:
-            raise fail(f"[axes] controller '{v}' is not a whole-wing controller"
-                       f" ({', '.join(WING_CONTROLLERS)})")
+        if v not in WING_CONTROLLERS and v not in variants:
+            raise fail(f"[axes] controller '{v}' is neither a whole-wing controller"
+                       f" ({', '.join(WING_CONTROLLERS)}) nor a [controllers.NAME] variant")
     if len(axes["omega_rad_s"]) > MAX_WING_OMEGAS:
         raise fail(f"[axes] omega_rad_s: a whole-wing campaign takes up to {MAX_WING_OMEGAS}")
     given = [k for t in ("axes", "plant", "draws") for k in doc.get(t, {})]
@@ -79,3 +83,29 @@ def check_wing(doc: dict, fail, model_sensor_only: tuple[str, ...]) -> None:
             wing_scenario(doc.get("scenario", {}), shapes[0], float(omega), False, "model", 0, 0)
         except (ConfigError, TypeError) as exc:
             raise fail(f"[scenario] at omega {omega:g}: {exc}") from None
+
+
+def check_wing_variants(variants: dict, fail) -> None:
+    """Raise fail(message) unless each [controllers.NAME] names a whole-wing controller and
+    options its factory accepts (built once on a nominal identification: 0.2 mm/deg, 6 deg)."""
+    import numpy as np
+
+    from irtrack.closedloop.wing.controllers import WING_CONTROLLERS
+    from irtrack.closedloop.wing.identify import WingIdentification
+    from synthetic_data.plant import STRONG_SKIN_TOML, PlantParams
+
+    ident = WingIdentification("model", 0.2 * np.eye(12), np.zeros(12), np.full(12, 6.0), 0.0)
+    for label, table in variants.items():
+        if label in WING_CONTROLLERS:
+            raise fail(f"[controllers.{label}] shadows the whole-wing controller '{label}';"
+                       " rename it")
+        if not isinstance(table, dict) or table.get("controller") not in WING_CONTROLLERS:
+            raise fail(f"[controllers.{label}] needs controller = one of"
+                       f" {', '.join(WING_CONTROLLERS)}")
+        options = {k: v for k, v in table.items() if k != "controller"}
+        try:
+            WING_CONTROLLERS[table["controller"]](PlantParams.from_toml(STRONG_SKIN_TOML),
+                                                  ident, 0, **options)
+        except (TypeError, ValueError, ConfigError) as exc:
+            raise fail(f"[controllers.{label}] options {options} not accepted by"
+                       f" {table['controller']} ({exc}); fix or drop them") from None

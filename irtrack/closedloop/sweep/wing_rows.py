@@ -1,7 +1,8 @@
 """A whole-wing campaign's rows and report (campaigns with a shape axis: sweep.wing_axes).
 
 ``wing_row(run, scenario, params, identity, plant)``: one run of ``irtrack-run --whole-wing``
-(wing.case.run_wing_case on the run's WingScenario, identified once per plant and set-up:
+(wing.case.run_wing_case on the run's WingScenario, its controller's factory and the
+options of its [controllers.NAME] variant, identified once per plant and set-up:
 wing.identify) as a row of ``WING_COLUMNS``: the identity columns, the shape, the plant's, and
 the run's figures over the steady window (wing.case.WingFigures: mean and per-station RMS,
 command activity, held share, diverged) without the host step time (a wall-clock timing,
@@ -35,7 +36,7 @@ IDEALISATIONS = (
 def wing_row(run, scenario, params, identity: dict, plant: dict) -> dict:
     """The row of one whole-wing run (module docstring), untyped."""
     ident = wing_identification(scenario, params)
-    fig, _ = run_wing_case(scenario, params, ident, run.factory)
+    fig, _ = run_wing_case(scenario, params, ident, run.factory, options=dict(run.options))
     row = {**identity, "shape": run.shape, **plant}
     for name, _ in METRICS:
         if name not in STATION_COLUMNS:

@@ -85,10 +85,12 @@ def wing_plant(scenario: WingScenario, params: PlantParams):
 
 
 def run_wing_case(scenario: WingScenario, params: PlantParams, ident: WingIdentification,
-                  controller: str, sensor=None) -> tuple[WingFigures, LoopResult]:
+                  controller: str, sensor=None, options: dict | None = None
+                  ) -> tuple[WingFigures, LoopResult]:
     """Run one whole-wing case (see the module docstring); sensor: a ready one (default:
-    built from the scenario)."""
-    ctrl = TimedController(WING_CONTROLLERS[controller](params, ident, scenario.seed))
+    built from the scenario); options: the controller factory's keyword options."""
+    ctrl = TimedController(WING_CONTROLLERS[controller](params, ident, scenario.seed,
+                                                        **(options or {})))
     sensor = sensor or SENSORS[scenario.sensor](scenario, params)
     cfg = LoopConfig(duration_s=scenario.total_s, seed=scenario.seed,
                      controlled_stations=ALL_STATIONS,

@@ -39,7 +39,12 @@ def test_the_builtin_campaign_is_the_whole_wing_table_over_five_seeds():
 
 @pytest.mark.parametrize("change, match", [
     (lambda d: d["axes"].update(shape=["spiral"]), "shape must list distinct shapes"),
-    (lambda d: d["axes"].update(controller=["ff", "imndi"]), "not a whole-wing controller"),
+    (lambda d: d["axes"].update(controller=["ff", "imndi"]), "neither a whole-wing controller"),
+    (lambda d: d.update(controllers={"mv": {"controller": "multivariable", "bogus": 1}}),
+     r"\[controllers.mv\] options .* not accepted by multivariable"),
+    (lambda d: d.update(controllers={"mv": {"controller": "imndi"}}),
+     r"\[controllers.mv\] needs controller = one of ff, "),
+    (lambda d: d.update(controllers={"pid": {"controller": "multivariable"}}), "shadows"),
     (lambda d: d["axes"].update(fault="all"), "cannot have it"),
     (lambda d: d["plant"].update(noise_mm=0.1), "noise_mm"),
     (lambda d: d["scenario"].update(gust_mm=9.0), r"\[scenario\] at omega 3: .*gust_mm"),
@@ -67,3 +72,26 @@ def test_a_whole_wing_row_is_the_run_of_irtrack_run_and_the_report_pairs_it_with
     cell = next(x for x in summarise(rows)["cells"] if x["controller"] == "multivariable")
     want = 100 * (rows[0]["rms_mm"] - rows[1]["rms_mm"]) / rows[0]["rms_mm"]
     assert cell["rms_improvement_pct"] == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_a_whole_wing_variant_runs_its_factory_with_its_options():
+    """[controllers.mv-plan] = the multivariable law with the planned-direction backlash
+    inverse at 0.6 and penalty 0.03: its row is run_wing_case with those options (and differs
+    from the default law's), labelled with the variant and its options."""
+    doc = copy.deepcopy(TINY)
+    doc["controllers"] = {"mv-plan": {"controller": "multivariable", "du_penalty": 0.03,
+                                      "backlash": {"backlash_source": "plan",
+                                                   "backlash_scale": 0.6}}}
+    doc["axes"]["controller"] = ["multivariable", "mv-plan"]
+    c = Campaign.from_doc(doc, "tiny")
+    rows = [run_task(c, i) for i in range(c.n_runs)]
+    assert [r["controller"] for r in rows] == ["multivariable", "mv-plan"]
+    assert '"du_penalty": 0.03' in rows[1]["controller_options"]
+    run = c.run(1)
+    params, _ = plant_and_sensor(dict(run.parameters))
+    scenario = c.scenario(run)
+    fig, _ = run_wing_case(scenario, params, wing_identification(scenario, params),
+                           "multivariable", options=dict(run.options))
+    assert rows[1]["rms_mm"] == fig.rms_mm
+    assert rows[1]["rms_mm"] != rows[0]["rms_mm"]
