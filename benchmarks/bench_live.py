@@ -1,16 +1,21 @@
 """The live camera path: cost per frame set against the same frames offline, latency from
 exposure to wing shape, the frame-set rate sustained with 0 drops, cores used.
 
-    .venv/bin/python benchmarks/bench_live.py [--dataset DIR] [--seconds 4] [--json FILE]
+    .venv/bin/python benchmarks/bench_live.py [--dataset DIR] [--seconds 4]
+                                              [--acquisition both|threads|processes]
+                                              [--json FILE]
 
 Five fake cameras (irtrack.cameras.fake: realtime, PTP clocks, hardware-trigger timing at
-250 Hz, 1 ms link latency) play a 2048 x 2048 dataset (rendered by irtrack-synth into
---dataset when it is missing; 20 frames, played forth and back) through LiveRig (a grab
-thread and a bounded drop-oldest queue per camera, frame sets by trigger count) into the
-tracker (Tracker.process on whole grey frames), in this one process. Figures:
-- cost: CPU time of this process per frame set [ms], live (grab threads, queues, grouping,
-  tracking) and offline (Tracker.process over the same frames held in memory), and their
-  ratio (goal <= 1.2); CPU time, so that waiting for the next frame is not counted;
+250 Hz, 1 ms link latency, frames decoded before the run) play a 2048 x 2048 dataset
+(rendered by irtrack-synth into --dataset when it is missing; 20 frames, played forth and
+back) through LiveRig (frame sets by trigger count) into the tracker (Tracker.process on
+whole grey frames). Each acquisition of the rig file is measured: "threads" (a grab thread
+and a bounded drop-oldest queue per camera, in this process) and "processes" (a grab
+process per camera, frames handed over in shared memory, irtrack.cameras.shm). Figures:
+- cost: CPU time per frame set [ms], live (grabbing, queues, grouping, tracking; with
+  processes the grab processes' CPU time included) and offline (Tracker.process over the
+  same frames held in memory), and their ratio (goal <= 1.2); CPU time, so that waiting
+  for the next frame is not counted;
 - latency: exposure (the set's trigger time on the host clock) -> wing shape returned
   [ms], P50 / P99 (goal P99 <= 2 x P50);
 - sustained: sets per second tracked over --seconds at 250 Hz, the views missing from
@@ -50,12 +55,13 @@ def dataset(path: Path) -> Path:
     return path
 
 
-def rig_file(data: Path, rate_hz: float, path: Path) -> RigFile:
-    text = f"[rig]\nframe_rate_hz = {rate_hz}\nqueue = 4\nmax_wait_s = 0.02\n"
+def rig_file(data: Path, rate_hz: float, path: Path, acquisition: str) -> RigFile:
+    text = (f"[rig]\nframe_rate_hz = {rate_hz}\nqueue = 4\nmax_wait_s = 0.02\n"
+            f'acquisition = "{acquisition}"\n')
     for cam in FrameSource(data).cameras:
         text += (f'[cameras.{cam}]\nbackend = "fake"\npath = "{data / cam}"\n'
                  f'trigger = "line1"\nptp = true\n[cameras.{cam}.extra]\nrealtime = true\n'
-                 f"seed = {len(text)}\n")
+                 f"preload = true\nseed = {len(text)}\n")
     path.write_text(text)
     return RigFile.load(path)
 
@@ -71,14 +77,23 @@ def offline(data: Path, tracker: Tracker, n: int) -> float:
     return (time.process_time() - cpu) / n
 
 
+def children_cpu_s(live_rig: LiveRig) -> float:
+    """CPU time [s] of the rig's grab processes so far (0 with grab threads)."""
+    if live_rig.procs is None:
+        return 0.0
+    ticks = os.sysconf("SC_CLK_TCK")
+    total = 0
+    for cam in live_rig.procs.cameras.values():
+        fields = Path(f"/proc/{cam.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        total += int(fields[11]) + int(fields[12])  # utime, stime
+    return total / ticks
+
+
 def live(data: Path, rig: RigFile, tracker: Tracker, seconds: float) -> dict:
     """Frame sets of the fakes through LiveRig into the tracker for `seconds`."""
     with LiveRig(rig) as lr:
-        for cam in lr.cameras.values():  # frames decoded before the clock starts
-            for k in range(2 * len(cam._frames)):
-                cam.read(k)
         latency = []
-        cpu0, wall0 = time.process_time(), time.perf_counter()
+        cpu0, wall0 = time.process_time() + children_cpu_s(lr), time.perf_counter()
         t_end = wall0 + seconds
         for fs in lr.frame_sets():
             tracker.process(fs.images, fs.key / rig.frame_rate_hz)
@@ -88,9 +103,9 @@ def live(data: Path, rig: RigFile, tracker: Tracker, seconds: float) -> dict:
             if time.perf_counter() > t_end:
                 break
         wall = time.perf_counter() - wall0
-        cpu = time.process_time() - cpu0
+        cpu = time.process_time() + children_cpu_s(lr) - cpu0
         rep = lr.report()
-    return {"rate_hz": rig.frame_rate_hz, "sets": len(latency),
+    return {"acquisition": rig.acquisition, "rate_hz": rig.frame_rate_hz, "sets": len(latency),
             "sets_per_s": len(latency) / wall,
             "drops": sum(r["drops"] for r in rep.values()),
             "queue_drops": sum(r["queue_drops"] for r in rep.values()),
@@ -103,6 +118,8 @@ def main() -> int:
     p.add_argument("--dataset", type=Path, default=Path("out/bench_live_dataset"),
                    help="2048 x 2048 dataset folder (rendered when missing)")
     p.add_argument("--seconds", type=float, default=4.0, help="live run per rate [s]")
+    p.add_argument("--acquisition", choices=("both", "threads", "processes"), default="both",
+                   help="the rig file's acquisition(s) to measure (default both)")
     p.add_argument("--json", type=Path, help="write the figures as JSON")
     args = p.parse_args()
     if args.json:
@@ -114,20 +131,34 @@ def main() -> int:
     warm = Tracker(cal, layout)
     offline(data, warm, 40)  # compiled kernels warmed
     off = offline(data, Tracker(cal, layout), 200)
-    runs = []
+    modes = ("threads", "processes") if args.acquisition == "both" else (args.acquisition,)
+    doc = {"offline_cpu_ms_per_set": off * 1e3,
+           "cores_available": len(os.sched_getaffinity(0)),
+           "frame_px": [2048, 2048], "cameras": len(cal.names), "acquisition": {}}
+    print(f"CPU per frame set offline: {off * 1e3:.2f} ms")
     try:
-        for rate in RATES_HZ:
-            runs.append(live(data, rig_file(data, rate, tmp), Tracker(cal, layout),
-                             args.seconds))
-            if runs[-1]["drops"] == 0:
-                break
+        for mode in modes:
+            doc["acquisition"][mode] = measure(data, cal, layout, tmp, mode, args.seconds, off)
     finally:
         tmp.unlink(missing_ok=True)
+    doc["load_average"] = os.getloadavg()[0]
+    print(f"cores available {doc['cores_available']}, load average {doc['load_average']:.1f}")
+    if args.json:
+        write_json(args.json, doc, "--json")
+    return 0
+
+
+def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> dict:
+    """The live series of one acquisition: 250 Hz, then half the rate until 0 drops."""
+    runs = []
+    for rate in RATES_HZ:
+        runs.append(live(data, rig_file(data, rate, tmp, mode), Tracker(cal, layout), seconds))
+        if runs[-1]["drops"] == 0:
+            break
     first = runs[0]
     best = next((r for r in runs if r["drops"] == 0), runs[-1])
     lat = best["latency"][5:] * 1e3
     doc = {
-        "offline_cpu_ms_per_set": off * 1e3,
         "live_cpu_ms_per_set": best["cpu_ms_per_set"],
         "live_over_offline": best["cpu_ms_per_set"] / (off * 1e3),
         "latency_rate_hz": best["rate_hz"],
@@ -136,27 +167,20 @@ def main() -> int:
         "runs": [{k: v for k, v in r.items() if k != "latency"} for r in runs],
         "sustained_sets_per_s_0_drops": next((r["sets_per_s"] for r in runs
                                               if r["drops"] == 0), None),
-        "cores_available": len(os.sched_getaffinity(0)),
         "cpu_per_wall_at_250_hz": first["cpu_per_wall"],
-        "load_average": os.getloadavg()[0],
-        "frame_px": [2048, 2048], "cameras": len(cal.names),
     }
-    print(f"CPU per frame set: offline {doc['offline_cpu_ms_per_set']:.2f} ms, live (at"
-          f" {best['rate_hz']:g} Hz) {doc['live_cpu_ms_per_set']:.2f} ms:"
-          f" {doc['live_over_offline']:.2f} x (goal <= 1.2)")
-    print(f"exposure -> wing shape at {best['rate_hz']:g} Hz: P50 {doc['latency_p50_ms']:.2f}"
-          f" ms, P99 {doc['latency_p99_ms']:.2f} ms (P99 / P50"
+    print(f"[{mode}] CPU per frame set live (at {best['rate_hz']:g} Hz)"
+          f" {doc['live_cpu_ms_per_set']:.2f} ms: {doc['live_over_offline']:.2f} x offline"
+          " (goal <= 1.2)")
+    print(f"[{mode}] exposure -> wing shape at {best['rate_hz']:g} Hz: P50"
+          f" {doc['latency_p50_ms']:.2f} ms, P99 {doc['latency_p99_ms']:.2f} ms (P99 / P50"
           f" {doc['latency_p99_ms'] / doc['latency_p50_ms']:.2f}, goal <= 2)")
     for r in doc["runs"]:
-        print(f"at {r['rate_hz']:g} Hz: {r['sets']} sets, {r['sets_per_s']:.1f} sets/s,"
-              f" {r['drops']} views missing, {r['queue_drops']} frames dropped by the queues,"
-              f" CPU / wall {r['cpu_per_wall']:.2f}")
-    print(f"sustained with 0 drops: {doc['sustained_sets_per_s_0_drops']} sets/s; cores"
-          f" available {doc['cores_available']}, load average {doc['load_average']:.1f}")
-    if args.json:
-        write_json(args.json, doc, "--json")
-    return 0
-
+        print(f"[{mode}] at {r['rate_hz']:g} Hz: {r['sets']} sets, {r['sets_per_s']:.1f}"
+              f" sets/s, {r['drops']} views missing, {r['queue_drops']} frames dropped by the"
+              f" queues, CPU / wall {r['cpu_per_wall']:.2f} (cores used)")
+    print(f"[{mode}] sustained with 0 drops: {doc['sustained_sets_per_s_0_drops']} sets/s")
+    return doc
 
 if __name__ == "__main__":
     sys.exit(main())

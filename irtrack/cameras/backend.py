@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import threading
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -199,3 +200,42 @@ def raise_priority() -> str | None:
         return (f"realtime priority refused ({getattr(exc, 'strerror', None) or exc});"
                 " grabbing at normal priority")
     return None
+
+
+def wait_until(t_s: float, timeout_s: float, clock=time.perf_counter) -> bool:
+    """Sleep until clock() reaches t_s [s] and return True; False (after sleeping
+    timeout_s) when that is further away than timeout_s."""
+    wait = t_s - clock()
+    if wait > timeout_s:
+        time.sleep(timeout_s)
+        return False
+    if wait > 0:
+        time.sleep(wait)
+    return True
+
+
+class Pacer:
+    """The pace of a played source (folder, video file): software triggers counted, or free
+    run at a rate from start().
+
+        pacer.start(rate_hz); pacer.trigger()
+        if pacer.ready(k, software, timeout_s): ...   # frame k may be given out now
+    """
+
+    def __init__(self):
+        self.start(30.0)
+
+    def start(self, rate_hz: float) -> None:
+        self._triggers = threading.Semaphore(0)  # software triggers not yet served
+        self._t0 = time.perf_counter()
+        self.rate_hz = float(rate_hz)
+
+    def trigger(self) -> None:
+        self._triggers.release()
+
+    def ready(self, k: int, software: bool, timeout_s: float) -> bool:
+        """True once frame k is due (its trigger came, or its free-run time); False after
+        timeout_s."""
+        if software:
+            return self._triggers.acquire(timeout=timeout_s)
+        return wait_until(self._t0 + k / self.rate_hz, timeout_s)

@@ -15,24 +15,24 @@ a model of a real camera's timing, all seeded:
 
 Settings in [cameras.NAME.extra]: jitter_us, host_jitter_us, latency_ms, drop_every, slow,
 queue, clock_offset_s, drift_ppm, seed, realtime (true: grab() waits until the frame's host
-time; false: returns at once with the modelled host time, for tests).
+time; false: returns at once with the modelled host time, for tests), preload (true: every
+frame decoded at configure, so that a benchmark's grabs do not decode PNGs).
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
 from pathlib import Path
 
 import numpy as np
 
-from irtrack.cameras.backend import CameraSettings, Grab, now_s
+from irtrack.cameras.backend import CameraSettings, Grab, now_s, wait_until
 from irtrack.cameras.folder import FolderCamera
 
 FAKE_KEYS = {"jitter_us": 0.0, "host_jitter_us": 0.0, "latency_ms": 1.0, "drop_every": 0,
              "slow": 0.0, "queue": 4, "clock_offset_s": 0.0, "drift_ppm": 0.0, "seed": 0,
-             "realtime": False}
+             "realtime": False, "preload": False}
 
 
 def devices():
@@ -58,6 +58,9 @@ class FakeCamera(FolderCamera):
         super().configure(plain)
         self.settings = settings
         self.queue_drops = 0
+        if self.model["preload"]:
+            for k in range(max(2 * (len(self._frames) - 1), 1)):
+                self.read(k)
 
     def trigger(self) -> None:
         raise self.refuse("trigger", "software", "fake cameras model a hardware trigger;"
@@ -116,13 +119,9 @@ class FakeCamera(FolderCamera):
         m = self.model
         k, t_k, delivered = self._deliver()
         if m["realtime"]:
-            wait = delivered - now_s()
-            if wait > timeout_s:
+            if not wait_until(delivered, timeout_s, now_s):
                 self._held = (k, t_k, delivered)  # not yet: the same frame next call
-                time.sleep(timeout_s)
                 return None
-            if wait > 0:
-                time.sleep(wait)
             delivered = now_s()
         offset, drift = (0.0, 0.0) if self.settings.ptp else (m["clock_offset_s"],
                                                               m["drift_ppm"] * 1e-6)

@@ -8,11 +8,9 @@ frame_rate_hz (the dataset's nominal exposure time).
 
 from __future__ import annotations
 
-import threading
-import time
 from pathlib import Path
 
-from irtrack.cameras.backend import Camera, CameraSettings, DeviceInfo, Grab, now_s
+from irtrack.cameras.backend import Camera, CameraSettings, DeviceInfo, Grab, Pacer, now_s
 from irtrack.io.framesource import FrameSource
 from irtrack.records.errors import ConfigError, FrameError
 
@@ -32,8 +30,7 @@ class FolderCamera(Camera):
         self._source: FrameSource | None = None
         self._frames: list[int] = []
         self._next = 0
-        self._triggers = threading.Semaphore(0)  # software triggers not yet served
-        self._t0 = 0.0
+        self._pace = Pacer()
 
     def open(self) -> None:
         folder = Path(self.device)
@@ -81,28 +78,19 @@ class FolderCamera(Camera):
     def start(self) -> None:
         self.finished = False
         self._next = 0
-        self._triggers = threading.Semaphore(0)
-        self._t0 = time.perf_counter()
+        self._pace.start(1.0 / self.period_s)
 
     def trigger(self) -> None:
         if self.settings.trigger != "software":
             raise self.refuse("trigger", "software", "the rig file sets free run")
-        self._triggers.release()
+        self._pace.trigger()
 
     def grab(self, timeout_s: float = 1.0) -> Grab | None:
         if self._next >= len(self._frames):
             self.finished = True
             return None
-        if self.settings.trigger == "software":
-            if not self._triggers.acquire(timeout=timeout_s):
-                return None
-        else:
-            wait = self._t0 + self._next * self.period_s - time.perf_counter()
-            if wait > timeout_s:
-                time.sleep(timeout_s)
-                return None
-            if wait > 0:
-                time.sleep(wait)
+        if not self._pace.ready(self._next, self.settings.trigger == "software", timeout_s):
+            return None
         k = self._next
         self._next += 1
         frame = self._frames[k]

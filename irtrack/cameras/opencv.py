@@ -11,14 +11,12 @@ cut on the host.
 
 from __future__ import annotations
 
-import threading
-import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from irtrack.cameras.backend import Camera, CameraSettings, DeviceInfo, Grab, now_s
+from irtrack.cameras.backend import Camera, CameraSettings, DeviceInfo, Grab, Pacer, now_s
 from irtrack.records.errors import ConfigError
 
 MAX_INDEX = 8  # UVC indices probed by `devices`
@@ -46,9 +44,8 @@ class OpenCVCamera(Camera):
         super().__init__(name, device)
         self._cap = None
         self._file = not str(device).isdigit()
-        self._triggers = threading.Semaphore(0)
+        self._pace = Pacer()
         self._k = 0
-        self._t0 = 0.0
         self._rate = 30.0
 
     def open(self) -> None:
@@ -94,24 +91,17 @@ class OpenCVCamera(Camera):
 
     def start(self) -> None:
         self._k = 0
-        self._triggers = threading.Semaphore(0)
-        self._t0 = time.perf_counter()
+        self._pace.start(self._rate)
 
     def trigger(self) -> None:
         if self.settings.trigger != "software":
             raise self.refuse("trigger", "software", "the rig file sets free run")
-        self._triggers.release()
+        self._pace.trigger()
 
     def grab(self, timeout_s: float = 1.0) -> Grab | None:
-        if self.settings.trigger == "software":
-            if not self._triggers.acquire(timeout=timeout_s):
-                return None
-        elif self._file:  # a file plays at the set rate
-            wait = self._t0 + self._k / self._rate - time.perf_counter()
-            if wait > timeout_s:
-                time.sleep(timeout_s)
-                return None
-            time.sleep(max(wait, 0.0))
+        software = self.settings.trigger == "software"
+        if (software or self._file) and not self._pace.ready(self._k, software, timeout_s):
+            return None  # a file plays at the set rate (a device at its own)
         ok, image = self._cap.read()
         host = now_s()
         stamp_ms = self._cap.get(cv2.CAP_PROP_POS_MSEC) if self._file else None  # this frame's
