@@ -209,6 +209,7 @@ def track(args) -> int:
     from irtrack.io.framesource import write_detections_csv
     from irtrack.io.truth import truth_error
     from irtrack.pipeline.masks import masks_for_run
+    from irtrack.pipeline.monitor import monitor_detections
     from irtrack.pipeline.tracker import Tracker, TrackerConfig
     from irtrack.records.markers import MarkerLayout
     from irtrack.records.rig import Rig
@@ -243,7 +244,10 @@ def track(args) -> int:
             results.append(tracker.process(images, frame / fps))
             frames.append(frame)
             if recal is not None:
-                for change in recal.update(results[-1]):
+                dets = monitor_detections(results[-1].detections,
+                                          [images.get(n) for n in rig.names],
+                                          tracker.config.detector)
+                for change in recal.update(results[-1], dets):
                     warnings.warn(change.message, stacklevel=2)
                     tracker.recalibrated(recal.rig)
                 tracker.exclude_cameras(recal.moved)

@@ -8,6 +8,9 @@ live cameras (`irtrack-run --sensor cameras`) can be run and tested without hard
     trigger = "line1"            # the plant's cameras are triggered together, as by a box
     [cameras.cam0.extra]
     mode = "object"              # object-mode tiles (default) or "grayscale" whole frames
+    bump_deg = 0.5               # the camera knocked: turned by this angle [deg] about
+    bump_axis = [0.3, 1.0, 0.2]  # this axis (camera frame) from bump_at_s [s] of the
+    bump_at_s = 1.0              # plant's time on (default no bump)
 
 Every camera of one plant shares a PlantFeed: a thread that runs the hil.HilPlant against
 the wall clock, as `irtrack-serve --plant` does (the servo lines drive the plant; each frame
@@ -31,8 +34,10 @@ from irtrack.cameras.backend import Camera, CameraSettings, Grab, now_s
 from irtrack.closedloop.realtime.hil import HilPlant, InProcessServoSender
 from irtrack.links.servo_link import UdpServoListener
 from irtrack.records.errors import ConfigError
+from synthetic_data.wing import led_normals_world, marker_positions_world
 
-PLANT_KEYS = {"mode": "object", "seed": 0, "watchdog_s": 0.25}
+PLANT_KEYS = {"mode": "object", "seed": 0, "watchdog_s": 0.25, "bump_deg": 0.0,
+              "bump_axis": [0.3, 1.0, 0.2], "bump_at_s": 0.0}
 INBOX = 4  # frames a camera holds for its grab thread; beyond, the oldest is lost
 
 
@@ -60,6 +65,8 @@ class PlantFeed:
         self.truth: deque[tuple[int, float, np.ndarray]] = deque(maxlen=100_000)
         self.skipped = 0
         self.users = 0
+        self.bumps: dict[str, tuple] = {}  # camera -> (unit axis, deg, from [s])
+        self._bumped = None  # the renderer of the rig with the bumps
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         address = self.check_device(device)
@@ -76,6 +83,32 @@ class PlantFeed:
             raise ConfigError(f"plant camera device {device!r}: expected sim or"
                               " udp://HOST:PORT (where the servo lines come in)")
         return host, int(port)
+
+    def bump(self, name: str, axis, deg: float, at_s: float) -> None:
+        """Camera `name` turned by deg about axis (camera frame) from at_s [s] of plant time."""
+        from irtrack.closedloop.sim.fault_frames import bumped_rig
+        from synthetic_data.renderer import Renderer
+
+        axis = np.asarray(axis, float)
+        self.bumps[name] = (axis / np.linalg.norm(axis), float(deg), float(at_s))
+        rig = bumped_rig(self.hil.rig, {n: b[:2] for n, b in self.bumps.items()})
+        self._bumped = Renderer(rig, self.hil.renderer.sensor, self.hil.renderer.seed)
+
+    def _render(self, f: int):
+        """Frame f of every camera (the bumped ones from the bumped rig once knocked)."""
+        frames, z_true, t_mid = self.hil.expose(f, self.grayscale)
+        knocked = [n for n, (_, _, at) in self.bumps.items() if t_mid >= at]
+        if knocked:
+            hil = self.hil
+            pose = hil.motion.pose_at(t_mid)
+            points = marker_positions_world(hil.layout, z_true, pose)
+            normals = led_normals_world(hil.layout, pose)
+            render = (self._bumped.render_grayscale if self.grayscale
+                      else self._bumped.render_object)
+            moved, _ = render(f, points, normals)
+            frames = [moved[i] if n in knocked else fr
+                      for i, (n, fr) in enumerate(zip(self.names, frames, strict=True))]
+        return frames, z_true, t_mid
 
     @property
     def fps(self) -> float:
@@ -111,7 +144,7 @@ class PlantFeed:
             if newest > f:  # behind: the frames between are lost on the links
                 self.skipped += newest - f
                 f = newest
-            frames, z_true, t_mid = hil.expose(f, self.grayscale)
+            frames, z_true, t_mid = self._render(f)
             stamp = int(round((hil.t0 + t_mid) * 1e9))
             self.truth.append((f, hil.t0 + t_mid, z_true))
             with self.cond:
@@ -194,6 +227,11 @@ class PlantCamera(Camera):
         if self.name not in feed.names:
             raise ConfigError(f"{self.where()}: the plant has cameras {', '.join(feed.names)};"
                               " name the rig's cameras so")
+        if model["bump_deg"]:
+            axis = np.asarray(model["bump_axis"], float)
+            if axis.shape != (3,) or not np.linalg.norm(axis) > 0:
+                raise self.refuse("bump_axis", model["bump_axis"], "expected [x, y, z], not 0")
+            feed.bump(self.name, axis, model["bump_deg"], model["bump_at_s"])
         rate = settings.frame_rate_hz
         if rate is not None and abs(rate - feed.fps) > 1e-9:
             raise self.refuse("frame_rate_hz", rate, f"the plant's cameras run at {feed.fps:g}"

@@ -61,11 +61,10 @@ from irtrack.closedloop.sim.fault_frames import (
 from irtrack.closedloop.sim.faults import FaultSchedule, check_faults
 from irtrack.closedloop.sim.loop import SensorSample
 from irtrack.closedloop.sim.span_priority import SPAN_PRIORITY, SpanPriority
-from irtrack.detect.object_frame import detect_object_frame
 from irtrack.io.recording import Recorder
+from irtrack.pipeline.monitor import monitor_detections
 from irtrack.pipeline.tracker import FrameResult, Tracker
 from irtrack.records.errors import CalibrationError, ConfigError
-from irtrack.records.frames import ObjectFrame
 from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig
 from irtrack.track.camera_health import CameraHealth
@@ -447,12 +446,10 @@ class VisionSensor:
         known_s, when the host has the frame set's result) and its sightings dropped. A camera
         that sent light but whose tracking windows found nothing (its blobs are not where
         the calibration expects them) is searched whole for the monitor."""
-        dets = list(result.detections)
         recal = self.recalibration
-        for c, (det, fr) in enumerate(zip(dets, frames, strict=True)):
-            if (not len(det) and isinstance(fr, ObjectFrame) and len(fr.tiles)
-                    and (recal is not None or self.true_rig[c].name not in self.health.moved)):
-                dets[c] = detect_object_frame(fr, self.tracker.config.detector)
+        skip = () if recal is not None else {c for c, cam in enumerate(self.true_rig)
+                                             if cam.name in self.health.moved}
+        dets = monitor_detections(result.detections, frames, self.tracker.config.detector, skip)
         if recal is None:
             events = self.health.update(result, dets)
         else:

@@ -1,12 +1,15 @@
-"""irtrack-run --sensor cameras: the loop closed on live cameras, here the hardware-in-the-loop
-plant's simulated cameras (backend "plant"), which see the wing the servo link moves."""
+"""Live cameras in the loop and in continuous calibration, on the hardware-in-the-loop plant's
+simulated cameras (backend "plant"), which see the wing the servo link moves:
+irtrack-run --sensor cameras, irtrack-track --rig --recalibrate."""
 
 import json
 
+import numpy as np
 import pytest
 
 from irtrack.cli.cameras import main as cameras_main
 from irtrack.cli.run import main as run_main
+from irtrack.cli.track import main as track_main
 
 
 @pytest.fixture
@@ -77,3 +80,30 @@ def test_plant_rig_refuses_a_bad_device(tmp_path, capsys):
     assert cameras_main(["rig", "--plant", "tcp://x", "--out", str(tmp_path / "r.toml")]) == 2
     assert "expected sim or udp://HOST:PORT" in capsys.readouterr().err
     assert not (tmp_path / "r.toml").exists()
+
+
+@pytest.mark.slow
+def test_live_recalibration_re_estimates_the_bumped_camera(plant_rig, tmp_path, capsys):
+    """irtrack-track --rig ... --recalibrate on the plant's cameras (the wing at neutral, its
+    box moving), cam2 knocked 0.5 deg about (0.3, 1, 0.2) 1 s in: cam2 alone re-estimated,
+    turned 0.5 deg (measured 0.4997 +- 0.0006); the written calibration has cam2 within
+    0.05 deg of the knocked pose and the other cameras as they were."""
+    from irtrack.closedloop.sim.fault_frames import bumped_rig
+    from irtrack.records.rig import Rig
+
+    rig, cal, scene = plant_rig
+    rig.write_text(rig.read_text() + "[cameras.cam2.extra]\nbump_deg = 0.5\nbump_at_s = 1.0\n")
+    out, doc_path = tmp_path / "recal.toml", tmp_path / "t.json"
+    assert track_main(["--rig", str(rig), "--calibration", str(cal), "--scene", str(scene),
+                       "--frames-max", "900", "--recalibrate", str(out), "--json",
+                       str(doc_path), "--quiet"]) == 0, capsys.readouterr().err
+    changes = json.loads(doc_path.read_text())["calibration_changes"]
+    assert [c["camera"] for c in changes] == ["cam2"]
+    assert abs(changes[0]["rotation_deg"] - 0.5) < 0.05
+    old, new = Rig.load(cal), Rig.load(out)
+    axis = np.array([0.3, 1.0, 0.2])
+    knocked = bumped_rig(old, {"cam2": (axis / np.linalg.norm(axis), 0.5)})["cam2"]
+    turn = new["cam2"].R_camera_from_world @ knocked.R_camera_from_world.T
+    assert np.degrees(np.arccos(np.clip((np.trace(turn) - 1) / 2, -1, 1))) < 0.05
+    for name in ("cam0", "cam1", "cam3", "cam4"):
+        assert np.array_equal(new[name].R_camera_from_world, old[name].R_camera_from_world)
