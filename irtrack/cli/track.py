@@ -417,10 +417,8 @@ def _main(argv: list[str] | None) -> int:
 
             if args.calibration is None:
                 return _fail("--bodies needs --calibration")
-            if args.frames is None:
-                return _fail("--bodies tracks a recorded dataset: give --frames DIR (live"
-                             " cameras and nodes with --bodies are not supported yet)")
-            return track_bodies(args, _fps(args), check_outputs, check_cameras)
+            return track_bodies(args, _fps(args), check_outputs, check_cameras, _source,
+                                _opened)
         if args.poses is not None:
             return _fail("--poses needs --bodies (the marker sets to track)")
         if not tracking:

@@ -2,9 +2,12 @@
 
     irtrack-track --frames DIR --calibration CAL.toml --bodies SETS/ --poses poses.csv
                   [--c3d markers.c3d] [--json summary.json] [--rrd out.rrd]
+    irtrack-track --rig cameras.toml | --nodes PORT --calibration CAL.toml --bodies SETS/ ...
 
 Every frame set's unlabeled 3-D points (irtrack.bodies.points), the bodies of SETS/*.toml
-among them (irtrack.bodies.track), written by irtrack.bodies.outputs.
+among them (irtrack.bodies.track), written by irtrack.bodies.outputs. The frame sets come
+from a dataset folder, live cameras or camera nodes, as irtrack-track's (its `source` and
+`opened`); live runs add the per-camera frames and drops to the JSON.
 """
 
 from __future__ import annotations
@@ -48,9 +51,9 @@ def load_checked_sets(folder):
     return sets
 
 
-def track_bodies(args, fps: float, check_outputs, check_cameras) -> int:
-    """The bodies run of irtrack-track; fps [Hz] and irtrack-track's output and camera checks
-    given by it."""
+def track_bodies(args, fps: float, check_outputs, check_cameras, source_of, opened) -> int:
+    """The bodies run of irtrack-track; fps [Hz], irtrack-track's output and camera checks,
+    its frame source (source_of(args)) and opened(source) (a context) given by it."""
     from tqdm import tqdm
 
     from irtrack.bodies.outputs import (
@@ -61,14 +64,14 @@ def track_bodies(args, fps: float, check_outputs, check_cameras) -> int:
     )
     from irtrack.bodies.points import PointFinder
     from irtrack.bodies.track import BodyTracker
-    from irtrack.io.framesource import FrameSource
     from irtrack.records.rig import Rig
 
     check_options(args)
     inputs = [args.calibration, *sorted(args.bodies.glob("*.toml"))] if args.bodies.is_dir() \
         else [args.calibration]
+    inputs += [args.rig] if args.rig else []
     check_outputs(args, inputs)
-    source = FrameSource(args.frames)
+    source = source_of(args)
     rig = Rig.load(args.calibration)
     sets = load_checked_sets(args.bodies)
     names = check_cameras(rig, source)
@@ -76,24 +79,33 @@ def track_bodies(args, fps: float, check_outputs, check_cameras) -> int:
         raise FrameError(f"only {len(names)} camera ({names}) of the calibration has frames;"
                          " triangulation needs >= 2")
     rig = rig.subset(names)
-    source.check_sizes({c.name: c.size_px for c in rig}, f"calibration {args.calibration}")
     finder, tracker = PointFinder(rig), BodyTracker(sets)
     results = []
-    bar = tqdm(source.frames, desc=PROG, unit="set", leave=False,
-               disable=args.quiet or not sys.stderr.isatty())
-    for frame in bar:
-        images = {k: v for k, v in source.read_set(frame).items() if k in names}
-        result = tracker.process(finder.find(images).points_world_mm, frame / fps)
-        results.append(_renumber(result, frame))
-    bar.close()
+    with opened(source) as source:
+        source.check_sizes({c.name: c.size_px for c in rig}, f"calibration {args.calibration}")
+        total = args.frames_max if args.frames is None else len(source.frames)
+        bar = tqdm(source, desc=PROG, unit="set", leave=False, total=total,
+                   disable=args.quiet or not sys.stderr.isatty())
+        for frame, images in bar:
+            images = {k: v for k, v in images.items() if k in names}
+            result = tracker.process(finder.find(images).points_world_mm, frame / fps)
+            results.append(_renumber(result, frame))
+            if args.frames_max is not None and len(results) >= args.frames_max:
+                break
+        bar.close()
+        live = source.report() if args.frames is None else None
     tracked = sum(b.valid for r in results for b in r.bodies)
     if not tracked:
         raise CalibrationError(
             f"no body of {args.bodies} was found in any of the {len(results)} frame sets with"
             f" calibration {args.calibration}: the sets or the calibration do not describe"
             " these frames (check the marker sets' coordinates [mm], or recalibrate)")
-    doc = bodies_summary(results, {"cameras": names, "fps": fps,
-                                   "unreadable_frames": [str(p) for p in source.unreadable]})
+    extra = {"cameras": names, "fps": fps,
+             "unreadable_frames": [str(p) for p in source.unreadable]}
+    if live is not None:  # per camera: frames, drops, rate
+        extra.update(rig_file=str(args.rig) if args.rig else None, live_cameras=live,
+                     drops={c: r["drops"] for c, r in live.items()})
+    doc = bodies_summary(results, extra)
     with Outputs(inputs) as out:  # all or nothing
         if args.poses:
             write_poses_csv(args.poses, results, out)
