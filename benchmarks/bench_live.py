@@ -89,14 +89,16 @@ def children_cpu_s(live_rig: LiveRig) -> float:
     return total / ticks
 
 
-def live(data: Path, rig: RigFile, tracker: Tracker, seconds: float) -> dict:
-    """Frame sets of the fakes through LiveRig into the tracker for `seconds`."""
+def live(data: Path, rig: RigFile, tracker: Tracker | None, seconds: float) -> dict:
+    """Frame sets of the fakes through LiveRig into the tracker (None: the acquisition
+    alone, the sets drained) for `seconds`."""
     with LiveRig(rig) as lr:
         latency = []
         cpu0, wall0 = time.process_time() + children_cpu_s(lr), time.perf_counter()
         t_end = wall0 + seconds
         for fs in lr.frame_sets():
-            tracker.process(fs.images, fs.key / rig.frame_rate_hz)
+            if tracker is not None:
+                tracker.process(fs.images, fs.key / rig.frame_rate_hz)
             done = time.time()
             exposure = min(g.camera_time_ns for g in fs.grabs.values()) * 1e-9
             latency.append(done - exposure)
@@ -139,6 +141,13 @@ def main() -> int:
     try:
         for mode in modes:
             doc["acquisition"][mode] = measure(data, cal, layout, tmp, mode, args.seconds, off)
+        for mode in modes:  # the acquisition alone at 250 Hz: what live adds to offline
+            alone = live(data, rig_file(data, 250.0, tmp, mode), None, args.seconds)
+            doc["acquisition"][mode]["acquisition_alone_at_250_hz"] = {
+                k: v for k, v in alone.items() if k != "latency"}
+            print(f"[{mode}] acquisition alone at 250 Hz (no tracker):"
+                  f" {alone['cpu_ms_per_set']:.2f} ms CPU per set, {alone['sets_per_s']:.1f}"
+                  f" sets/s, {alone['drops']} views missing")
     finally:
         tmp.unlink(missing_ok=True)
     doc["load_average"] = os.getloadavg()[0]

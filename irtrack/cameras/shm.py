@@ -18,6 +18,7 @@ spawned (no fork of a threaded reader): each imports its backend anew.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 from multiprocessing import shared_memory
 
 import numpy as np
@@ -28,6 +29,26 @@ from irtrack.records.errors import ConfigError
 FREE, WRITING, HELD = -1, -2, -3  # slot states; >= 0: filled, its sequence number
 NONE = np.iinfo(np.int64).min  # "no timestamp / exposure" in the int64 metadata
 READY_TIMEOUT_S = 60.0  # a camera's process opening its device (spawn + imports + open)
+
+
+class Segment(shared_memory.SharedMemory):
+    """A shared-memory segment whose mapping lives as long as any numpy view of it.
+
+    SharedMemory.close (also run by its __del__) unmaps the segment even under numpy views
+    (numpy holds the buffer's object, not an export of it), and a view read after that is a
+    crash; a Segment is never closed: its mapping goes with the last view, by reference
+    counting. `unlink` removes its name; `close_fd` closes the descriptor early."""
+
+    def __del__(self):
+        pass
+
+    def close(self) -> None:
+        raise RuntimeError("a Segment is unmapped with its last view; call close_fd()")
+
+    def close_fd(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
 
 
 def _dtype(settings) -> np.dtype:
@@ -45,7 +66,7 @@ class Ring:
         self.drops = ctx.Value("q", 0, lock=False)
         self.seq = ctx.Value("q", 0, lock=False)
         self.finished = ctx.Value("b", 0, lock=False)
-        self.shm: shared_memory.SharedMemory | None = None
+        self.shm: Segment | None = None
         self.shape: tuple[int, int] | None = None
         self.dtype: np.dtype | None = None
 
@@ -56,7 +77,8 @@ class Ring:
     def attach(self, name: str, shape, dtype) -> None:
         """The child's side: the reader's segment (the reader unlinks it; the children
         share the reader's resource tracker, which unlinks it if the reader dies)."""
-        self.shm = shared_memory.SharedMemory(name)
+        self.shm = Segment(name)
+        self.shm.close_fd()
         self.shape, self.dtype = tuple(shape), np.dtype(dtype)
 
 
@@ -142,8 +164,6 @@ def grab_process(entry, frame_rate_hz, ring: Ring, cond, trigger, stop, conn,
                 cam.stop()
             finally:
                 cam.close()
-        if ring.shm is not None:
-            ring.shm.close()
 
 
 class ProcessCamera:
@@ -198,7 +218,7 @@ class ProcessRig:
         self.cond = self.ctx.Condition()
         self.stop = self.ctx.Event()
         self.cameras: dict[str, ProcessCamera] = {}
-        self.segments: list[shared_memory.SharedMemory] = []
+        self.segments: list[Segment] = []
         self.drops: dict[str, int] = {}  # LiveRig's Mailbox has its drops here: in the rings
         self.entries, self.frame_rate_hz, self.slots = list(entries), frame_rate_hz, slots
         self.priority = priority
@@ -236,7 +256,8 @@ class ProcessRig:
             ring = cam.ring
             ring.shape, ring.dtype = (size[1], size[0]), np.dtype(dtype)
             nbytes = ring.slots * size[0] * size[1] * ring.dtype.itemsize
-            ring.shm = shared_memory.SharedMemory(create=True, size=nbytes)
+            ring.shm = Segment(create=True, size=nbytes)
+            ring.shm.close_fd()
             self.segments.append(ring.shm)
 
     def start(self) -> None:
@@ -288,7 +309,8 @@ class ProcessRig:
         return next((c.note for c in self.cameras.values() if c.note), None)
 
     def close(self) -> None:
-        """Stop and join the processes, then unlink every segment (idempotent)."""
+        """Stop and join the processes, then unlink every segment (idempotent; a frame
+        still held stays readable: its mapping goes with its last view)."""
         self.stop.set()
         with self.cond:
             self.cond.notify_all()
@@ -298,6 +320,5 @@ class ProcessRig:
                 cam.process.terminate()
                 cam.process.join(timeout=1.0)
         for shm in self.segments:
-            shm.close()
             shm.unlink()
         self.segments.clear()

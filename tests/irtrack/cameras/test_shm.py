@@ -52,7 +52,8 @@ def test_processes_give_the_recorded_frames_in_place_and_leave_no_segment(camera
                                                                           tmp_path):
     """3 folder cameras on software trigger, each in its own process: 12 frame sets, every
     image equal to the dataset's pixel for pixel and a view on shared memory (not a copy),
-    0 drops; after close no segment is left."""
+    0 drops; after close no segment is left, and the last set's frames, still held, read
+    as they were (the mapping lives with its views)."""
     before = segments()
     rig = RigFile.load(process_rig(camera_dataset, tmp_path / "rig.toml"))
     source = FrameSource(camera_dataset)
@@ -66,7 +67,10 @@ def test_processes_give_the_recorded_frames_in_place_and_leave_no_segment(camera
             sets += 1
         report = live.report()
         assert len(segments() - before) == 3
+        kept = fs
     assert sets == len(source.frames) == 12
+    for cam, g in kept.grabs.items():
+        assert np.array_equal(g.image, source.read(g.exposure, cam))
     assert all(r["drops"] == 0 and r["queue_drops"] == 0 for r in report.values())
     assert segments() == before
 
