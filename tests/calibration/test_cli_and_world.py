@@ -168,9 +168,9 @@ def test_frames_folder_of_a_rig_unlike_the_default(tmp_path):
     found by irtrack's detector in the rendered PNGs.
 
     Measured: model f, cx, cy, k1 on 4/4, centres 0.52 mm RMS after rigid alignment,
-    rotations 0.020 deg, focal 0.052 %; focal and principal point within 2.3 sigma (RMS
-    of the 12 errors/sigma 1.6: on rendered frames the sigmas run ~1.5 x optimistic),
-    sigma_f 0.015-0.025 % of f."""
+    rotations 0.020 deg, focal 0.052 %; focal and principal point within 2.1 sigma (RMS
+    of the 12 errors/sigma 1.16; 1.6 before the held parameters were considered in the
+    covariance, calibration.covariance), sigma_f 0.015-0.025 % of f."""
     from calib_rigs import ring_rig
 
     from synthetic_data.dataset import DatasetConfig, write_dataset

@@ -52,8 +52,9 @@ def _track(sigma_px: float, n_sets: int, seed: int, drop_from: int | None = None
 def test_reported_marker_std_covers_the_truth():
     """5 cameras, 27 markers, 0.03 px per-axis centroid noise, 150 frame sets: the pooled
     sigma is the noise within 5 % (its mean; measured 0.0300), the 95 % intervals of x, y, z
-    contain the truth 93-97 % of the time (measured 95.1 % of 11 475), RMS of error/std
-    0.9-1.1 (measured 1.00), and the Mahalanobis distances follow chi^2(3) (KS p > 1e-3).
+    contain the truth 93-97 % of the time (measured 95.1 % of 11 745), RMS of error/std
+    0.9-1.1 (measured 1.00), and the Mahalanobis distances follow chi^2(3) (KS p > 1e-3;
+    measured 0.88).
     A covariance off by x1.2 puts the coverage at 90 % or 98 %: outside."""
     z, sig, d2 = _track(0.03, 150, seed=4)
     assert abs(sig.mean() / 0.03 - 1) < 0.05
@@ -66,7 +67,7 @@ def test_reported_marker_std_covers_the_truth():
 def test_fewer_views_report_more_uncertainty_and_still_cover():
     """cam1 goes dark after 20 sets: the markers are solved from 4 views, the geometric part
     of their reported uncertainty (sqrt(trace cov) / sigma_px, median over markers) grows by
-    > 10 % (measured 1.008 -> 1.205), and the coverage stays in 93-97 % (measured 95.0 %)."""
+    > 10 % (measured 1.008 -> 1.205), and the coverage stays in 93-97 % (measured 94.9 %)."""
     rig, layout = default_rig(), default_layout()
     tracker = Tracker(rig, layout)
     rng = np.random.default_rng(5)
