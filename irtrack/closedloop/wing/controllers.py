@@ -34,9 +34,9 @@ WING_CONTROLLER_LABELS = {
     "decentralised": "decentralised IM-NDI: six single-module laws (irtrack-run's imndi, "
     "neighbour stations measured), each blind to the others' commands",
     "multivariable": "multivariable IM-NDI: one receding-horizon law (H=8, increment penalty "
-    "0.06) on a 12x12 incremental model banded by neighbouring modules (one RLS per module, "
-    "N=10), FF warm-up, backlash inverse on the play state (0.8 of the identified play, "
-    "reversals > 0.5 deg)",
+    "0.06) on a 12x12 incremental model banded by neighbouring modules (one RLS per module "
+    "on its neighbours' stations and servos, N=10), FF warm-up, backlash inverse on the play "
+    "state (0.8 of the identified play, reversals > 0.5 deg)",
     "pid": "PID per station through the static map's inverse (anti-windup)",
     "decentralised-tuned": "the decentralised laws with the multivariable law's increment "
     "penalty and backlash inverse (a control for the settings)",
@@ -87,10 +87,12 @@ def make_decentralised_tuned(params: PlantParams, ident: WingIdentification, see
 
 
 def make_multivariable(params: PlantParams, ident: WingIdentification, seed: int,
-                       band: int = 1, output_band: int = 0, backlash: dict | None = None,
+                       band: int = 1, output_band: int = 1, backlash: dict | None = None,
                        **overrides):
-    """The multivariable law on the banded model (``band`` modules either side in each
-    module's inputs, ``output_band`` in its outputs), with make_imndi's backlash inverse
+    """The multivariable law on the banded model (``band`` modules either side whose servos'
+    increments, ``output_band`` whose stations' increments enter each module's regressor; 1:
+    the neighbours', which carries the coupling and a spanwise gust forward; tuned with the
+    settings below), with make_imndi's backlash inverse
     (``backlash``: make_imndi's backlash_* options over MULTIVARIABLE_BACKLASH) and
     HorizonConfig's settings over MULTIVARIABLE_HORIZON (``overrides``)."""
     ff = FeedForward(ident.static_gain_mm_per_deg, ident.offset_mm)

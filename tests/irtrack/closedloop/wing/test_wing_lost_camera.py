@@ -38,8 +38,8 @@ def test_a_module_hidden_for_2_s_is_held_and_the_stations_still_seen_keep_their_
     model 0.5 s, then keep their command exactly until it is seen again, while the others move
     (> 10 deg peak to peak); no run diverges. Per-station RMS over the steady window against
     the same run without the loss: the stations not next to the hidden module within 1.5 x
-    (measured <= 1.46 x), the two adjacent ones, which its frozen shape pulls through the skin,
-    within 2 x (measured 1.62 x at station 3, 1.12 x at station 6)."""
+    (measured <= 1.27 x), the two adjacent ones, which its frozen shape pulls through the skin,
+    within 2 x (measured 1.61 x at station 3, 1.16 x at station 6)."""
     params = PlantParams.from_toml(STRONG_SKIN_TOML)
     s = WingScenario(shape="wave", sensor="model", seed=31, setup_seed=31)
     ident = wing_identification(s, params)
