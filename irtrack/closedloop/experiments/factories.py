@@ -22,6 +22,7 @@ import numpy as np
 
 from controller import (
     BacklashInverse,
+    ControllerError,
     FeedForward,
     HorizonConfig,
     HorizonImndiController,
@@ -90,8 +91,12 @@ def make_imndi(
     or their count, for a module of the whole wing). law: a ready horizon law in place of the
     single-module one (e.g. the whole wing's multivariable law), wrapped alike.
     backlash_source "play": controller.play_inverse.PlayInverse instead (the inverse on the
-    estimated play state, reversals beyond backlash_threshold_deg; lead, shaper and
-    confirmation do not apply to it)."""
+    estimated play state, reversals beyond backlash_threshold_deg; a lead, shaper or
+    confirmation other than the defaults is refused: they do not apply to it)."""
+    if backlash_source == "play" and (backlash_lead_steps, backlash_shaper,
+                                      backlash_confirm_steps) != (4, ((2.0, 0), (-1.0, 1)), 2):
+        raise ControllerError("backlash_lead_steps, backlash_shaper and backlash_confirm_steps"
+                              " do not apply to backlash_source 'play': drop them")
     if law is None:
         ff = make_ff(params, ident, seed)
         cfg = replace(HorizonConfig(seed=seed), **overrides)
