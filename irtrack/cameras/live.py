@@ -131,7 +131,8 @@ class LiveRig:
     def start(self) -> None:
         ptp = all(c.settings.ptp for c in self.cameras.values())
         self.grouper = Grouper(self.names, self.period_s, self.rig.sync, self.rig.tolerance,
-                               self.rig.max_wait_s, max(2 * self.rig.queue, 4), ptp)
+                               self.rig.max_wait_s, max(2 * self.rig.queue, 4), ptp,
+                               on_refused=lambda g: self._release((g,)))
         if self.procs is not None:
             self.procs.start()
             self.mailbox = self.procs
@@ -188,8 +189,6 @@ class LiveRig:
                 if got is not None:
                     last_grab = time.perf_counter()
                     out.extend(self.grouper.add(*got))
-                    self._release(self.grouper.refused)
-                    self.grouper.refused.clear()
                     continue
                 if triggered and time.perf_counter() - last_grab > self.rig.max_wait_s:
                     raise FrameError(f"no camera delivered a frame within max_wait_s ="

@@ -107,12 +107,13 @@ class Grouper:
     tolerance: timestamp mode, fraction of the period; max_wait_s: host time a set waits for
     a missing view; max_pending: sets held at most; ptp: the camera clocks are one PTP clock;
     reorder_sets: a camera has gone past set k only once it delivered set k + 1 +
-    reorder_sets (for a network that may reorder one camera's frames, e.g. UDP).
+    reorder_sets (for a network that may reorder one camera's frames, e.g. UDP);
+    on_refused(grab): called with each grab not taken (late, off time, repeated).
     """
 
     def __init__(self, cameras, period_s: float, mode: str = "counter",
                  tolerance: float = 0.25, max_wait_s: float = 1.0, max_pending: int = 16,
-                 ptp: bool = False, reorder_sets: int = 0):
+                 ptp: bool = False, reorder_sets: int = 0, on_refused=None):
         self.cameras = list(cameras)
         self.reorder_sets = int(reorder_sets)
         self.period_s = float(period_s)
@@ -129,7 +130,7 @@ class Grouper:
         self._since: dict[int, float] = {}  # host time the set's first frame came
         self._now = -np.inf
         self.next_key = 0  # sets below it were given out
-        self.refused: list[Grab] = []  # grabs add() did not take (late, off time, repeated)
+        self.on_refused = on_refused
 
     def key(self, camera: str, grab: Grab) -> int | None:
         """The set of a grab, or None when it is too far from any set's time."""
@@ -148,14 +149,15 @@ class Grouper:
         counts = self.counts[camera]
         k = self.key(camera, grab)
         self._now = max(self._now, grab.host_time_s)
-        if k is None:
-            counts.off_time += 1
-        elif k < self.next_key:
-            counts.late += 1
-        elif camera in self._pending.get(k, {}):
-            counts.repeated += 1
         if k is None or k < self.next_key or camera in self._pending.get(k, {}):
-            self.refused.append(grab)
+            if k is None:
+                counts.off_time += 1
+            elif k < self.next_key:
+                counts.late += 1
+            else:
+                counts.repeated += 1
+            if self.on_refused is not None:
+                self.on_refused(grab)
         else:
             self._pending.setdefault(k, {})[camera] = grab
             self._since.setdefault(k, grab.host_time_s)

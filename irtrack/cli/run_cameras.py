@@ -186,6 +186,8 @@ def _print(scenario, fig, doc) -> None:
               f" {c['latency_ms_p99']:.2f} ms")
         print(f"  measurement age at control        mean {c['age_at_control_ms_mean']:.2f} ms,"
               f" max {c['age_at_control_ms_max']:.2f} ms")
+    if c["errors"]:
+        print(f"  the cameras stopped during the run: {c['errors'][0]}")
     if "plant" in doc:
         p = doc["plant"]
         rms = "n/a" if p["vision_rms_mm"] is None else f"{p['vision_rms_mm']:.4f} mm"

@@ -55,6 +55,8 @@ class PlantFeed:
     def __init__(self, device: str, seed: int = 0, watchdog_s: float = 0.25,
                  grayscale: bool = False):
         self.device = device
+        self.settings = {"seed": int(seed), "watchdog_s": float(watchdog_s),
+                         "mode": "grayscale" if grayscale else "object"}
         self.hil = HilPlant(watchdog_s=watchdog_s, seed=int(seed))
         self.grayscale = grayscale
         self.names = [c.name for c in self.hil.rig]
@@ -224,6 +226,10 @@ class PlantCamera(Camera):
                               " the plant's clock: use 'line1'")
         feed = plant_feed(self.device, seed=model["seed"], watchdog_s=model["watchdog_s"],
                           grayscale=model["mode"] == "grayscale")
+        for key, value in feed.settings.items():
+            if value != type(value)(model[key]):
+                raise self.refuse(key, model[key], f"the cameras of plant {self.device} share"
+                                  f" it: another camera of the rig set {value!r}")
         if self.name not in feed.names:
             raise ConfigError(f"{self.where()}: the plant has cameras {', '.join(feed.names)};"
                               " name the rig's cameras so")

@@ -107,3 +107,48 @@ def test_live_recalibration_re_estimates_the_bumped_camera(plant_rig, tmp_path, 
     assert np.degrees(np.arccos(np.clip((np.trace(turn) - 1) / 2, -1, 1))) < 0.05
     for name in ("cam0", "cam1", "cam3", "cam4"):
         assert np.array_equal(new[name].R_camera_from_world, old[name].R_camera_from_world)
+
+
+def test_plant_cameras_on_a_udp_port_take_the_servo_lines_sent_there():
+    """A plant on udp://127.0.0.1:0 (a free port): 20 servo lines sent to its port are
+    received and applied by its receiver, and every camera gets the frames it renders."""
+    import time
+
+    from irtrack.cameras.backend import CameraSettings
+    from irtrack.closedloop.realtime.plant_cameras import PlantCamera
+    from irtrack.links.servo_link import UdpServoSender
+
+    cams = [PlantCamera(f"cam{i}", "udp://127.0.0.1:0") for i in range(5)]
+    for cam in cams:
+        cam.open()
+        cam.configure(CameraSettings(trigger="line1"))
+    feed = cams[0].feed
+    try:
+        cams[0].start()
+        with UdpServoSender("127.0.0.1", feed.listener.port) as link:
+            for _ in range(20):
+                link.send(np.full(12, 2.0))
+                time.sleep(0.01)
+        grabs = [cam.grab(timeout_s=5.0) for cam in cams]
+        t0 = time.monotonic()
+        while feed.hil.receiver.stats.accepted < 20 and time.monotonic() - t0 < 5:
+            time.sleep(0.01)
+        assert feed.hil.receiver.stats.accepted == 20
+        assert all(g is not None and g.counter == grabs[0].counter for g in grabs)
+    finally:
+        for cam in cams:
+            cam.close()
+
+
+def test_plant_cameras_of_one_plant_share_its_settings():
+    from irtrack.cameras.backend import CameraSettings, SettingRefused
+    from irtrack.closedloop.realtime.plant_cameras import PlantCamera
+
+    a, b = PlantCamera("cam0", "sim"), PlantCamera("cam1", "sim")
+    a.open(), b.open()
+    try:
+        a.configure(CameraSettings(trigger="line1"))
+        with pytest.raises(SettingRefused, match="camera cam1 .*refuses mode = 'grayscale'"):
+            b.configure(CameraSettings(trigger="line1", extra={"mode": "grayscale"}))
+    finally:
+        a.close(), b.close()
