@@ -66,15 +66,18 @@ def rig_file(data: Path, rate_hz: float, path: Path, acquisition: str) -> RigFil
     return RigFile.load(path)
 
 
-def offline(data: Path, tracker: Tracker, n: int) -> float:
-    """CPU time [s] per Tracker.process over n sets of the frames played forth and back."""
+def offline(data: Path, tracker: Tracker, n: int) -> tuple[float, dict]:
+    """CPU time [s] per Tracker.process over n sets of the frames played forth and back,
+    and the median host time of each of its stages [ms] (the per-set profile)."""
     source = FrameSource(data)
     images = [source.read_set(f) for f in source.frames]
     order = list(range(len(images))) + list(range(len(images) - 2, 0, -1))
+    stages = []
     cpu = time.process_time()
     for k in range(n):
-        tracker.process(images[order[k % len(order)]], k / 250.0)
-    return (time.process_time() - cpu) / n
+        stages.append(tracker.process(images[order[k % len(order)]], k / 250.0).timing_s)
+    cpu = (time.process_time() - cpu) / n
+    return cpu, {s: 1e3 * float(np.median([t[s] for t in stages])) for s in stages[0]}
 
 
 def children_cpu_s(live_rig: LiveRig) -> float:
@@ -132,12 +135,14 @@ def main() -> int:
     tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench_live_{os.getpid()}.toml"
     warm = Tracker(cal, layout)
     offline(data, warm, 40)  # compiled kernels warmed
-    off = offline(data, Tracker(cal, layout), 200)
+    off, profile = offline(data, Tracker(cal, layout), 200)
     modes = ("threads", "processes") if args.acquisition == "both" else (args.acquisition,)
     doc = {"offline_cpu_ms_per_set": off * 1e3,
            "cores_available": len(os.sched_getaffinity(0)),
-           "frame_px": [2048, 2048], "cameras": len(cal.names), "acquisition": {}}
-    print(f"CPU per frame set offline: {off * 1e3:.2f} ms")
+           "frame_px": [2048, 2048], "cameras": len(cal.names), "acquisition": {},
+           "offline_stage_ms_p50": profile}
+    print(f"CPU per frame set offline: {off * 1e3:.2f} ms; median per stage: "
+          + ", ".join(f"{k} {v:.2f}" for k, v in profile.items()) + " ms")
     try:
         for mode in modes:
             doc["acquisition"][mode] = measure(data, cal, layout, tmp, mode, args.seconds, off)
