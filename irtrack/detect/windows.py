@@ -258,11 +258,13 @@ class WindowTracker(WindowPolicy):
     """Detection with tracking windows and the full-frame fallback policy.
 
     Policy per frame set: every camera runs a full-frame search when there are no
-    predictions, no levels yet, or every `full_frame_every` sets (to pick up new
-    markers); otherwise windows around the predictions, and a full-frame search of
-    a camera in which a predicted marker was lost or ambiguous (predicted markers
-    are then matched to its blobs within `gate_px`). Levels (background, threshold)
-    are re-estimated at each full-frame search. Attributes: WindowPolicy's.
+    predictions or no levels yet; otherwise windows around the predictions, and a
+    full-frame search of a camera in which a predicted marker was lost or ambiguous, and
+    of each camera once every `full_frame_every` sets (to pick up new markers; staggered
+    over the cameras, so that one set never refreshes them all: a set's cost stays near
+    its windows'). After a full search the predicted markers are matched to its blobs
+    within `gate_px`. Levels (background, threshold) are re-estimated at each full-frame
+    search. Attributes: WindowPolicy's.
     """
 
     def _full(self, c: int, image) -> Detections:
@@ -277,13 +279,12 @@ class WindowTracker(WindowPolicy):
         if len(images) != n:
             raise FrameError(f"expected {n} images (cameras {self.cameras}), found"
                              f" {len(images)}")
-        refresh = (predictions_uv_px is None or self.levels is None
-                   or self.n_sets % self.full_frame_every == 0)
+        k = self.n_sets
         self.n_sets += 1
         if self.levels is None:
             self.levels = [None] * n
         n_markers = 0 if predictions_uv_px is None else np.asarray(predictions_uv_px).shape[1]
-        if refresh:
+        if predictions_uv_px is None or any(lv is None for lv in self.levels):
             dets = [self._full(c, img) for c, img in enumerate(images)]
             uv = np.full((n, n_markers, 2), np.nan)
             if predictions_uv_px is not None:
@@ -297,8 +298,10 @@ class WindowTracker(WindowPolicy):
         dets = win.to_detections(self.cameras)
         uv = win.uv_px.copy()
         full = np.zeros(n, bool)
+        period = self.full_frame_every
         for c in range(n):
-            if np.any((win.status[c] == LOST) | (win.status[c] == AMBIGUOUS)):
+            due = (k + (c * period) // n) % period == 0  # this camera's periodic refresh
+            if due or np.any((win.status[c] == LOST) | (win.status[c] == AMBIGUOUS)):
                 full[c] = True
                 dets[c] = self._full(c, images[c])
                 uv[c] = assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,

@@ -76,11 +76,12 @@ def test_lost_and_ambiguous_windows():
 
 def test_tracker_falls_back_to_full_frame_and_refreshes():
     """WindowTracker: full frame first, windows next, full frame of the camera that
-    lost a marker (which then finds it by gating), and periodic refresh."""
+    lost a marker (which then finds it by gating), and the periodic refresh, staggered over
+    the cameras (one camera per set)."""
     uv_a = np.array([[40.3, 40.6], [120.2, 60.1]])
     uv_b = np.array([[70.0, 90.0], [30.5, 130.2]])
     imgs = [blob_frame((160, 160), uv_a, seed=1), blob_frame((160, 160), uv_b, seed=2)]
-    tracker = WindowTracker(["a", "b"], full_frame_every=3)
+    tracker = WindowTracker(["a", "b"], full_frame_every=5)
     first = tracker.detect(imgs)
     assert first.full_frame.all() and [len(d) for d in first.detections] == [2, 2]
     pred = np.stack([uv_a + 0.8, uv_b - 0.8])
@@ -98,9 +99,10 @@ def test_tracker_falls_back_to_full_frame_and_refreshes():
     tracker_wide.detect(imgs)
     step = tracker_wide.detect(imgs, pred_far)
     assert np.linalg.norm(step.uv_px[1, 1] - uv_b[1]) < 0.1
-    # periodic refresh: sets 0, 3, 6 ... are full frame
-    step = tracker.detect(imgs, pred)
-    assert step.full_frame.all() and tracker.n_sets == 4
+    # periodic refresh of period 5: camera a at sets 0, 5, ..., camera b at sets 3, 8, ...
+    refreshed = [list(tracker.detect(imgs, pred).full_frame) for _ in range(3)]  # sets 3-5
+    assert refreshed == [[False, True], [False, False], [True, False]]
+    assert tracker.n_sets == 6
 
 
 def test_tracker_splits_a_merged_pair_through_the_fallback():
@@ -138,7 +140,7 @@ def test_tracking_a_moving_wing_over_frames(rendered):
     """12 frame sets at 250 FPS of a heaving (3 mm, 12 Hz) and pitching wing, the last
     frame's centroids as predictions: windows find every visible LED after the first
     full-frame search, with the full-frame centroids (<= 1e-6 px) and within 0.1 px of
-    the truth; refresh every 5 sets."""
+    the truth; refresh every 5 sets, staggered: from set 1 on one camera per set."""
     from synthetic_data import wing
     from synthetic_data.renderer import Renderer
 
@@ -149,7 +151,7 @@ def test_tracking_a_moving_wing_over_frames(rendered):
                              heave_amplitude_mm=3.0, heave_frequency_hz=12.0)
     tracker = WindowTracker(rig.names, full_frame_every=5)
     previous = None
-    n_window_sets = 0
+    n_window_views = 0
     for frame in range(12):
         pose = motion.pose_at(frame / 250.0)
         points = wing.marker_positions_world(layout, np.zeros(12), pose)
@@ -160,15 +162,14 @@ def test_tracking_a_moving_wing_over_frames(rendered):
             visible = truth.visible & np.isfinite(previous[..., 0])
             assert np.all(np.isfinite(step.uv_px[visible]))
             assert np.abs(step.uv_px[visible] - truth.uv_px[visible]).max() < 0.1
-            if not step.full_frame.any():
-                n_window_sets += 1
-                assert np.all(step.status[visible] == FOUND)
-                full = [detect_image(img, cam, levels=lv) for img, cam, lv
-                        in zip(images, rig.names, tracker.levels, strict=True)]
-                for c in range(len(images)):
-                    d = np.linalg.norm(step.uv_px[c][visible[c]][:, None]
-                                       - full[c].uv_px[None], axis=2).min(axis=1)
-                    assert d.max() <= 1e-6
+            assert step.full_frame.sum() == 1  # this set's refresh, nothing lost
+            for c in np.flatnonzero(~step.full_frame):
+                n_window_views += 1
+                assert np.all(step.status[c][visible[c]] == FOUND)
+                full = detect_image(images[c], rig.names[c], levels=tracker.levels[c])
+                d = np.linalg.norm(step.uv_px[c][visible[c]][:, None] - full.uv_px[None],
+                                   axis=2).min(axis=1)
+                assert d.max() <= 1e-6
         # predictions for the next set: this set's centroid per LED (truth-matched once)
         if previous is None:
             previous = np.full(truth.uv_px.shape, np.nan)
@@ -178,4 +179,5 @@ def test_tracking_a_moving_wing_over_frames(rendered):
                 previous[c, ok] = det.uv_px[d[ok].argmin(axis=1)]
         else:
             previous = np.where(np.isfinite(step.uv_px), step.uv_px, previous)
-    assert n_window_sets >= 8 and tracker.n_full_frame == 3 * len(rig.names)
+    n = len(rig.names)
+    assert n_window_views == 11 * (n - 1) and tracker.n_full_frame == n + 11
