@@ -88,8 +88,8 @@ class PlantFeed:
 
     def bump(self, name: str, axis, deg: float, at_s: float) -> None:
         """Camera `name` turned by deg about axis (camera frame) from at_s [s] of plant time."""
-        from irtrack.closedloop.sim.fault_frames import bumped_rig
         from synthetic_data.renderer import Renderer
+        from synthetic_data.smartx_rig import bumped_rig
 
         axis = np.asarray(axis, float)
         self.bumps[name] = (axis / np.linalg.norm(axis), float(deg), float(at_s))

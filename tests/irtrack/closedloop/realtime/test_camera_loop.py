@@ -88,8 +88,8 @@ def test_live_recalibration_re_estimates_the_bumped_camera(plant_rig, tmp_path, 
     box moving), cam2 knocked 0.5 deg about (0.3, 1, 0.2) 1 s in: cam2 alone re-estimated,
     turned 0.5 deg (measured 0.4997 +- 0.0006); the written calibration has cam2 within
     0.05 deg of the knocked pose and the other cameras as they were."""
-    from irtrack.closedloop.sim.fault_frames import bumped_rig
     from irtrack.records.rig import Rig
+    from synthetic_data.smartx_rig import bumped_rig
 
     rig, cal, scene = plant_rig
     rig.write_text(rig.read_text() + "[cameras.cam2.extra]\nbump_deg = 0.5\nbump_at_s = 1.0\n")
