@@ -38,11 +38,18 @@ from irtrack.body.bodyframe import (
 )
 from irtrack.correspond.predictions import claim_predictions
 from irtrack.correspond.search import CorrespondConfig, correspond
+from irtrack.pipeline.blob_shapes import BlobShapes, partial_views
 from irtrack.pipeline.frame_result import FrameResult, Uncertainty
 from irtrack.pipeline.kernels import track_markers
 from irtrack.pipeline.masks import masked
 from irtrack.pipeline.tracker_inputs import FrameInputs
-from irtrack.pipeline.view_consistency import ROLE_FREE, ViewErrors, flagged, mark_roles
+from irtrack.pipeline.view_consistency import (
+    ROLE_FREE,
+    ROLE_PARTIAL,
+    ViewErrors,
+    flagged,
+    mark_roles,
+)
 from irtrack.records.errors import ConfigError
 from irtrack.records.marker_flags import (
     MARKER_FEW_VIEWS,
@@ -82,6 +89,10 @@ class TrackerConfig:
             the largest subset of >= 3 views without one is kept, the marker flagged
             view_rejected (triangulate.kernels.consistent_views).
         consistency_scale: that threshold in the camera's median view errors.
+        blob_shape_test: leave out a view whose blob's area or roundness is off that
+            marker's recent blobs in that camera (a partly hidden LED), when >= 2 views
+            remain (irtrack.pipeline.blob_shapes; detections flag partial, the marker
+            view_rejected).
         max_gap_frames: frame sets bridged by the prediction before a marker is lost.
         acquire_gate_mm: gate of the nominal-layout assignment at acquisition [mm].
         triad_tol_mm: tolerance on the wing-box triad distances [mm].
@@ -113,6 +124,7 @@ class TrackerConfig:
     max_view_error_px: float | None = None
     consistency_px: float = 0.12
     consistency_scale: float = 6.0
+    blob_shape_test: bool = True
     max_gap_frames: int = 10
     acquire_gate_mm: float = 40.0
     triad_tol_mm: float = 3.0
@@ -184,6 +196,7 @@ class Tracker:
         self.excluded: frozenset[str] = frozenset()  # cameras whose sightings are ignored
         self.view_errors = ViewErrors(len(self.arrays), self.config.consistency_px,
                                       self.config.consistency_scale)
+        self.shapes = BlobShapes(len(self.arrays), n)
 
     def reset(self) -> None:
         """Forget every track (next frame set acquires); excluded cameras stay excluded."""
@@ -268,18 +281,31 @@ class Tracker:
         else:
             gate_px = np.maximum(cfg.gate_px, gate_mm * self._px_per_mm)
             match = claim_predictions(ra, obs, expected, gate_px)
+            shape_of = self._shape_of(seen, match) if cfg.blob_shape_test else None
+            partial = (np.zeros_like(match.matched) if shape_of is None else
+                       partial_views(self.shapes.odd(*shape_of, match.matched), match.matched))
+            matched = match.matched & ~partial
+            normalised = match.normalised
+            if partial.any():  # the kernel sees a view by its coordinates
+                normalised = normalised.copy()
+                normalised[partial] = np.nan
             t, timing["match"] = _lap(t)
             # triangulated from the expectations, 3-D gate, flags (kernels.track_markers)
             points, reproj = np.empty((n, 3)), np.empty(n)
             n_views, flags = np.empty(n, np.int64), np.empty(n, np.uint8)
             used, err, ok = np.empty((len(ra), n), bool), np.empty((len(ra), n)), np.empty(n, bool)
-            track_markers(ra.extrinsics, ra.focal_px, match.normalised, match.matched, expected,
+            track_markers(ra.extrinsics, ra.focal_px, normalised, matched, expected,
                           gate_mm, int(cfg.refine_iterations), float(self.max_view_error_px),
                           points, reproj, n_views, flags, used, err, ok,
                           self.view_errors.thresholds_px())
             self.view_errors.watch(err, used & ok[None, :])
             self._views = used & ok[None, :]
-            mark_roles(self._role, match.index, match.matched & ok[None, :], used)
+            mark_roles(self._role, match.index, matched & ok[None, :], used)
+            for k, j in zip(*np.nonzero(partial), strict=True):
+                self._role[k][match.index[k, j]] = ROLE_PARTIAL
+            flags[partial.any(axis=0) & ok] |= MARKER_VIEW_REJECTED
+            if shape_of is not None:
+                self.shapes.update(*shape_of, used & ok[None, :])
             t, timing["triangulate"] = _lap(t)
             missing = ~ok
             if missing.any():
@@ -317,6 +343,17 @@ class Tracker:
         return result
 
     # -- stages
+    def _shape_of(self, seen, match) -> tuple[np.ndarray, np.ndarray]:
+        """(C, n) area [px] and roundness of each marker's matched blob (NaN elsewhere)."""
+        dets = seen.make_detections()
+        area = np.full(match.matched.shape, np.nan)
+        roundness = np.full(match.matched.shape, np.nan)
+        for k, d in enumerate(dets):
+            m = match.matched[k]
+            area[k, m] = d.area_px[match.index[k, m]]
+            roundness[k, m] = d.roundness[match.index[k, m]]
+        return area, roundness
+
     def _expected(self):
         """(n, 3) expected positions and (n,) 3-D gates [mm]: the Kalman prediction for
         tracked markers, else the last F_B position carried by the last body frame."""
@@ -395,6 +432,7 @@ class Tracker:
         self._consistent(obs, found, m, c, points, reproj, n_views, flags)
         flags[m[n_views[m] == 2]] |= MARKER_TWO_VIEWS
         self.kalman.stop(np.arange(len(points)))
+        self.shapes.forget(np.arange(len(points)))
         self.gap[:] = 0
         if len(m):  # pixels per mm at the wing, for the 2-D gates
             z = depths_mm(points[m], self.arrays.extrinsics)

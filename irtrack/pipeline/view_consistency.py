@@ -6,8 +6,9 @@ its view-consistency test.
   consistency thresholds max(floor_px, scale x that median) (n_cams,) [px]
   (triangulate.kernels.consistent_views; floor 0 = the test off);
 - the role of each observation of a set (ROLE_FREE: no marker took it, ROLE_USED,
-  ROLE_DROPPED: a marker's view the solve dropped) and `flagged`, which adds them to
-  the set's Detections as FLAG_UNCLAIMED / FLAG_INCONSISTENT.
+  ROLE_DROPPED: a marker's view the solve dropped, ROLE_PARTIAL: one the shape test left
+  out, irtrack.pipeline.blob_shapes) and `flagged`, which adds them to the set's
+  Detections as FLAG_UNCLAIMED / FLAG_INCONSISTENT / FLAG_PARTIAL.
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from irtrack.records.detections import FLAG_INCONSISTENT, FLAG_UNCLAIMED
+from irtrack.records.detections import FLAG_INCONSISTENT, FLAG_PARTIAL, FLAG_UNCLAIMED
 
-ROLE_FREE, ROLE_USED, ROLE_DROPPED = 0, 1, 2
+ROLE_FREE, ROLE_USED, ROLE_DROPPED, ROLE_PARTIAL = 0, 1, 2, 3
 EWMA_WEIGHT = 0.1
 
 
@@ -58,14 +59,15 @@ def mark_roles(roles: list, index: np.ndarray, claimed: np.ndarray, used: np.nda
 
 
 def flagged(make_detections: Callable[[], list], roles: list) -> Callable[[], list]:
-    """make_detections with FLAG_INCONSISTENT on the dropped views and FLAG_UNCLAIMED on
-    the observations no marker took."""
+    """make_detections with FLAG_INCONSISTENT on the dropped views, FLAG_PARTIAL on those the
+    shape test left out and FLAG_UNCLAIMED on the observations no marker took."""
     def make() -> list:
         out = []
         for d, role in zip(make_detections(), roles, strict=True):
             extra = np.zeros(len(d), np.uint8)
-            extra[: len(role)] = np.where(role == ROLE_DROPPED, FLAG_INCONSISTENT,
-                                          np.where(role == ROLE_FREE, FLAG_UNCLAIMED, 0))
+            extra[: len(role)] = np.select(
+                [role == ROLE_DROPPED, role == ROLE_FREE, role == ROLE_PARTIAL],
+                [FLAG_INCONSISTENT, FLAG_UNCLAIMED, FLAG_PARTIAL], 0)
             out.append(replace(d, flags=d.flags | extra))
         return out
     return make

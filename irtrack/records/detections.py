@@ -21,9 +21,10 @@ FLAG_SPLIT = 8  # one of the observations split out of a merged blob
 # set by the tracker (irtrack.pipeline.tracker) on the Detections of its results
 FLAG_INCONSISTENT = 16  # a marker's view the n-view solve dropped (the other views disagree)
 FLAG_UNCLAIMED = 32  # no marker took it (a reflection, glint, lamp, hot pixel, stray)
+FLAG_PARTIAL = 64  # its area or roundness is off the marker's recent blobs: left out
 FLAG_NAMES = {FLAG_SATURATED: "saturated", FLAG_MERGED: "merged", FLAG_EDGE: "edge",
               FLAG_SPLIT: "split", FLAG_INCONSISTENT: "inconsistent",
-              FLAG_UNCLAIMED: "unclaimed"}
+              FLAG_UNCLAIMED: "unclaimed", FLAG_PARTIAL: "partial"}
 
 
 @dataclass(frozen=True, eq=False)
