@@ -6,11 +6,13 @@ geometry alone. Its blob's area and roundness (minor / major axis) change when p
 goes dark, while an LED's image changes slowly with the pose. `BlobShapes` keeps, per
 camera and marker, an exponential average (weight RATE) of the area and roundness of the
 views the solve used; a view whose area is outside AREA x that reference or whose roundness
-is outside ROUNDNESS x it (after WARMUP sets) is "partial" and left out of the solve when the
-marker keeps >= 2 other views (detections flag `partial`). Measured on rendered harsh frames
-(irtrack-synth --optics harsh, 40 sets, the true blob hidden fractions): against a
-per-view median reference these bounds flag 60 % of the blobs hidden > 5 % and 0.08 % of
-the whole ones; the view-consistency test finds 80 % of the first, both 88 %.
+is outside ROUNDNESS x it (after WARMUP sets) is "partial", and left out of the solve of a
+marker with 3 views when >= 2 remain (detections flag `partial`; with 4 or more views the
+view-consistency test finds the off one, irtrack.triangulate.kernels.consistent_views).
+Measured on rendered harsh frames (irtrack-synth --optics harsh, 40 sets, the true blob
+hidden fractions): against a per-view median reference these bounds flag 60 % of the blobs
+hidden > 5 % and 0.08 % of the whole ones; the view-consistency test finds 80 % of the
+first, both 88 %.
 """
 
 from __future__ import annotations
@@ -54,6 +56,9 @@ class BlobShapes:
 
 
 def partial_views(odd: np.ndarray, matched: np.ndarray) -> np.ndarray:
-    """(C, n) the odd views to leave out: all of a marker's, when >= 2 views remain."""
-    left = matched.sum(axis=0) - odd.sum(axis=0)
-    return odd & (left >= 2)[None, :]
+    """(C, n) the odd views to leave out: all of a marker's with 3 views, when >= 2 remain
+    (with 4 or more the view-consistency test chooses: there the shape test gained nothing
+    on rendered harsh frames, 0.0172 -> 0.0173 mm with it)."""
+    n = matched.sum(axis=0)
+    left = n - odd.sum(axis=0)
+    return odd & ((left >= 2) & (n <= 3))[None, :]

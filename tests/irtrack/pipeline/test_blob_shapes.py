@@ -57,7 +57,7 @@ def test_a_partly_hidden_view_of_a_three_view_marker_is_left_out():
 
 def test_reference_follows_slow_changes_and_keeps_two_views():
     """A slow drift of the area (1 % per set) never trips the test; a view is left out only
-    while its marker keeps >= 2 others."""
+    of a 3-view marker, which keeps the 2 others."""
     shapes = BlobShapes(2, 1)
     matched = np.ones((2, 1), bool)
     for k in range(60):
@@ -68,3 +68,6 @@ def test_reference_follows_slow_changes_and_keeps_two_views():
     odd = np.array([[True], [False]])
     assert not partial_views(odd, matched).any()  # 1 view would remain
     assert partial_views(np.array([[True], [False], [False]]), np.ones((3, 1), bool)).any()
+    # 4 views: the view-consistency test's to choose
+    assert not partial_views(np.array([[True], [False], [False], [False]]),
+                             np.ones((4, 1), bool)).any()
