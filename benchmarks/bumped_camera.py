@@ -120,8 +120,10 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bump-") as tmp:
         r = run(Path(tmp), args.camera, args.deg, args.bump_frame, args.frames,
                 args.resolution, args.seed, args.data)
-    print(f"{r['frames']} frames at 250 Hz, {r['resolution']}, {args.camera} turned"
-          f" {args.deg:g} deg at frame {args.bump_frame}: {len(r['changes'])} change(s)")
+    what = (f"{args.camera} turned {args.deg:g} deg at frame {args.bump_frame}" if args.deg
+            else "no camera moved")
+    print(f"{r['frames']} frames at 250 Hz, {r['resolution']}, {what}: {len(r['changes'])}"
+          " change(s)")
     for c in r["changes"]:
         print(f"  {c['camera']} at {c['time_s']:.3f} s: {c['rotation_deg']:.3f} deg,"
               f" {c['shift_mm']:.2f} mm, residual {c['rms_before_px']:.2f} ->"

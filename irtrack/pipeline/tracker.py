@@ -90,8 +90,8 @@ class TrackerConfig:
             view_rejected (triangulate.kernels.consistent_views).
         consistency_scale: that threshold in the camera's median view errors.
         blob_shape_test: leave out a view whose blob's area or roundness is off that
-            marker's recent blobs in that camera (a partly hidden LED), when >= 2 views
-            remain (irtrack.pipeline.blob_shapes; detections flag partial, the marker
+            marker's recent blobs in that camera (a partly hidden LED), of a marker with 3
+            views (irtrack.pipeline.blob_shapes; detections flag partial, the marker
             view_rejected).
         max_gap_frames: frame sets bridged by the prediction before a marker is lost.
         acquire_gate_mm: gate of the nominal-layout assignment at acquisition [mm].
