@@ -1,5 +1,6 @@
 """Shared by every test: Ctrl-C as Python sets it up in a terminal; the check of a
-command's one-line error (`one_line`); a folder nobody may write into (`readonly_dir`).
+command's one-line error (`one_line`); a folder nobody may write into (`readonly_dir`); BLAS
+on one thread, as every loop of the package runs it (closedloop.sim.loop.one_blas_thread).
 
 A shell that starts pytest in the background (nohup, `&` in a script) leaves SIGINT ignored,
 and Python then installs no KeyboardInterrupt handler: the tests that raise SIGINT to check a
@@ -13,6 +14,13 @@ import signal
 import subprocess
 
 import pytest
+from threadpoolctl import threadpool_limits
+
+
+@pytest.fixture(autouse=True, scope="session")
+def one_blas_thread():
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
 
 
 @pytest.fixture(autouse=True)

@@ -17,7 +17,6 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from controller import backlash_metrics, rms_error
 from irtrack.closedloop.experiments.factories import CONTROLLERS, SENSORS
@@ -30,6 +29,7 @@ from irtrack.closedloop.sim.loop import (
     LoopConfig,
     LoopResult,
     Sensor,
+    one_blas_thread,
     run_loop,
 )
 from synthetic_data.plant import MorphingPlant, PlantParams
@@ -137,13 +137,6 @@ def run_with(scenario: Scenario, params: PlantParams, controller,
     with one_blas_thread():
         return run_loop(MorphingPlant(params), sensor, controller, reference_fn(scenario), cfg,
                         disturbance)
-
-
-def one_blas_thread():
-    """BLAS on one thread for a run: the controllers' small matrix updates gain nothing from
-    threads (they contend on a loaded machine), and one thread everywhere keeps the
-    floating-point order, hence every figure, the same on every machine."""
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 def steady_trace(scenario: Scenario, result: LoopResult) -> dict:

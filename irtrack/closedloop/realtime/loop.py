@@ -24,7 +24,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irtrack.closedloop.sim.loop import CONTROLLED, N_STATIONS, Disturbance, LoopResult
+from irtrack.closedloop.sim.loop import (
+    CONTROLLED,
+    N_STATIONS,
+    Disturbance,
+    LoopResult,
+    one_blas_thread,
+)
 from irtrack.records.errors import ConfigError
 
 
@@ -74,39 +80,40 @@ def run_realtime(sensor, link, controller, reference, config: RealtimeConfig | N
     last_index = -1
     late = 0
     first_sample = len(sensor.samples)
-    t0 = clock()
-    for k in range(n_ticks):
-        due = t0 + k * period
-        now = clock()
-        if now < due:
-            sleep(due - now)
+    with one_blas_thread():  # the controller's step, single-threaded
+        t0 = clock()
+        for k in range(n_ticks):
+            due = t0 + k * period
             now = clock()
-        late += now - due > period / 2
-        t = now - t0
-        t_tick[k] = t
-        k_ref[k] = np.asarray(reference(np.array([t])), dtype=float)[0]
-        sample = sensor.latest()
-        if sample is not None and sample.index > last_index:
-            last_index = sample.index
-            tm = sample.t_mid_s - t0
-            preview = None
-            if preview_steps:
-                preview = np.asarray(reference(tm + np.arange(preview_steps + 1) * period),
-                                     dtype=float)
-            y = np.asarray(sample.z_mm, dtype=float)[measured]
-            u_ctrl = np.asarray(controller.step(y, k_ref[k], preview), dtype=float)
-            k_fresh[k] = True
-            k_held[k] = bool(getattr(controller, "held", False))
-            k_frame[k], k_tmid[k] = sample.frame_number, tm
-            k_meas[k] = y[:2]
-            eps = getattr(controller, "last_eps", None)
-            if eps is not None:
-                k_eps[k] = np.asarray(eps)[:2]
-        u_cmd = base + (np.zeros(N_STATIONS) if disturbance is None
-                        else disturbance.commands_deg(t))
-        u_cmd[ci], u_cmd[cj] = u_ctrl
-        k_u[k] = u_cmd
-        link.send(u_cmd)
+            if now < due:
+                sleep(due - now)
+                now = clock()
+            late += now - due > period / 2
+            t = now - t0
+            t_tick[k] = t
+            k_ref[k] = np.asarray(reference(np.array([t])), dtype=float)[0]
+            sample = sensor.latest()
+            if sample is not None and sample.index > last_index:
+                last_index = sample.index
+                tm = sample.t_mid_s - t0
+                preview = None
+                if preview_steps:
+                    preview = np.asarray(reference(tm + np.arange(preview_steps + 1) * period),
+                                         dtype=float)
+                y = np.asarray(sample.z_mm, dtype=float)[measured]
+                u_ctrl = np.asarray(controller.step(y, k_ref[k], preview), dtype=float)
+                k_fresh[k] = True
+                k_held[k] = bool(getattr(controller, "held", False))
+                k_frame[k], k_tmid[k] = sample.frame_number, tm
+                k_meas[k] = y[:2]
+                eps = getattr(controller, "last_eps", None)
+                if eps is not None:
+                    k_eps[k] = np.asarray(eps)[:2]
+            u_cmd = base + (np.zeros(N_STATIONS) if disturbance is None
+                            else disturbance.commands_deg(t))
+            u_cmd[ci], u_cmd[cj] = u_ctrl
+            k_u[k] = u_cmd
+            link.send(u_cmd)
     link.send(np.zeros(N_STATIONS))  # neutral once at the end
 
     frames, t_last = [], t0

@@ -22,9 +22,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from controller.metrics import command_rates
-from irtrack.closedloop.experiments.cases import command_activity, one_blas_thread
+from irtrack.closedloop.experiments.cases import command_activity
 from irtrack.closedloop.experiments.factories import SENSORS
-from irtrack.closedloop.sim.loop import LoopConfig, LoopResult, run_loop
+from irtrack.closedloop.sim.loop import LoopConfig, LoopResult, one_blas_thread, run_loop
 from irtrack.closedloop.wing.controllers import WING_CONTROLLERS
 from irtrack.closedloop.wing.identify import WingIdentification
 from irtrack.closedloop.wing.scenario import N_STATIONS, GustPlant, WingGust, WingScenario

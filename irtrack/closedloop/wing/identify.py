@@ -22,13 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller import estimate_backlash_width, fit_static_map
-from irtrack.closedloop.experiments.cases import one_blas_thread, setup_scenario
+from irtrack.closedloop.experiments.cases import setup_scenario
 from irtrack.closedloop.experiments.factories import SENSORS
 from irtrack.closedloop.experiments.identification import (
     STAIRCASE_ANGLES_DEG,
     Identification,
     SweepRecorder,
 )
+from irtrack.closedloop.sim.loop import one_blas_thread
 from irtrack.records.errors import ConfigError
 from synthetic_data.plant import N_STATIONS, PlantParams
 
