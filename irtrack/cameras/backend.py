@@ -120,6 +120,8 @@ class Camera(ABC):
     shared_trigger = False  # True: one trigger() call triggers every camera (action commands)
     finished = False  # True once a recorded source (folder, video file) has played out
     host_clock_stamps = False  # True: camera_time_ns is mid-exposure on time.monotonic
+    trigger_epoch_s: float | None = None  # host time [s] after which the rig's trigger runs
+    # (set before start by LiveRig; cameras that model a trigger box, fake, count from it)
 
     def __init__(self, name: str, device: str):
         self.name = name

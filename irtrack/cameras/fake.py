@@ -4,8 +4,9 @@ A FakeCamera plays a dataset camera folder (device = its path, as the folder bac
 and back, see `frame_of`) with
 a model of a real camera's timing, all seeded:
 
-    exposure k at t_k = t0 + k / frame_rate_hz (one trigger for the rig; t0 on the host
-        clock's grid of periods, so that fakes started apart share it)
+    exposure k at t_k = t0 + k / frame_rate_hz (one trigger for the rig; t0 the second
+        period boundary of the host clock after the rig's trigger epoch, trigger_epoch_s,
+        else after start: fakes started apart, even in other processes, share it)
     camera timestamp = (t_k + clock_offset_s) * (1 + drift_ppm 1e-6) + N(0, jitter_us)
         (ptp = true: offset and drift 0, as cameras on one PTP clock)
     frame lost on the link: every drop_every-th frame (k + 1 divisible), counter skips it
@@ -71,7 +72,8 @@ class FakeCamera(FolderCamera):
         m = self.model
         self._rng = np.random.default_rng(int(m["seed"]))
         period = self.period_s
-        self._t0 = math.ceil(now_s() / period + 1) * period if m["realtime"] else 0.0
+        epoch = now_s() if self.trigger_epoch_s is None else self.trigger_epoch_s
+        self._t0 = math.ceil(epoch / period + 1) * period if m["realtime"] else 0.0
         self._k = 0  # next exposure to arrive
         self._queue: deque[tuple[int, float, float]] = deque()  # (k, t_k, arrival)
         self._free_at = -math.inf

@@ -138,7 +138,9 @@ class LiveRig:
             self.mailbox = self.procs
             self.started_s = now_s()
             return
+        epoch = now_s()
         for cam in self.cameras.values():
+            cam.trigger_epoch_s = epoch
             cam.start()
         for name, cam in self.cameras.items():
             t = threading.Thread(target=self._grab_loop, args=(name, cam), daemon=True,

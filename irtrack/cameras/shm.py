@@ -23,12 +23,13 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
-from irtrack.cameras.backend import Grab, camera_class
+from irtrack.cameras.backend import Grab, camera_class, now_s, wait_until
 from irtrack.records.errors import ConfigError
 
 FREE, WRITING, HELD = -1, -2, -3  # slot states; >= 0: filled, its sequence number
 NONE = np.iinfo(np.int64).min  # "no timestamp / exposure" in the int64 metadata
 READY_TIMEOUT_S = 60.0  # a camera's process opening its device (spawn + imports + open)
+START_DELAY_S = 0.2  # the cameras' common start, after the start orders reach them
 
 
 class Segment(shared_memory.SharedMemory):
@@ -118,10 +119,13 @@ def grab_process(entry, frame_rate_hz, ring: Ring, cond, trigger, stop, conn,
             s = CameraSettings(**{**s.__dict__, "frame_rate_hz": frame_rate_hz})
         cam.configure(s)
         conn.send(("ready", cam.size_px, str(_dtype(s))))
-        if conn.recv() != "start":
+        order = conn.recv()
+        if order[0] != "start":
             return
         ring.attach(*conn.recv())  # the segment, made by the reader
         frames = ring.frames()
+        cam.trigger_epoch_s = order[1]  # the rig's trigger runs from then on
+        wait_until(order[1], READY_TIMEOUT_S, now_s)
         cam.start()
         software = s.trigger == "software" or cam.shared_trigger
         while not stop.is_set() and (parent is None or parent.is_alive()):
@@ -222,6 +226,7 @@ class ProcessRig:
         self.drops: dict[str, int] = {}  # LiveRig's Mailbox has its drops here: in the rings
         self.entries, self.frame_rate_hz, self.slots = list(entries), frame_rate_hz, slots
         self.priority = priority
+        self.started = False
 
     def open(self) -> None:
         """Spawn every camera's process; raise ConfigError naming a camera that fails."""
@@ -261,8 +266,13 @@ class ProcessRig:
             self.segments.append(ring.shm)
 
     def start(self) -> None:
+        """Start every camera at one host time (as a trigger box needs them started before
+        its first trigger): START_DELAY_S from now, in the middle of a frame period."""
+        period = 1.0 / self.frame_rate_hz
+        at = (np.floor((now_s() + START_DELAY_S) / period) + 0.5) * period
+        self.started = True
         for cam in self.cameras.values():
-            cam.conn.send("start")
+            cam.conn.send(("start", at))
             cam.conn.send((cam.ring.shm.name, cam.ring.shape, str(cam.ring.dtype)))
 
     def get(self, timeout_s: float) -> tuple[str, Grab] | None:
@@ -314,6 +324,12 @@ class ProcessRig:
         self.stop.set()
         with self.cond:
             self.cond.notify_all()
+        for cam in self.cameras.values():
+            if not self.started and cam.process.is_alive():
+                try:  # a process waiting for its start order: none comes
+                    cam.conn.send(("stop",))
+                except OSError:
+                    pass
         for cam in self.cameras.values():
             cam.process.join(timeout=3.0)
             if cam.process.is_alive():

@@ -119,3 +119,21 @@ def test_no_segment_is_left_after_ctrl_c_or_the_reader_killed(camera_dataset, tm
     while any(os.path.exists(f"/dev/shm/{n}") for n in names) and time.monotonic() - t0 < 10:
         time.sleep(0.1)
     assert not any(os.path.exists(f"/dev/shm/{n}") for n in names)
+
+
+def test_grab_processes_start_together_so_sets_hold_one_exposure(camera_dataset, tmp_path):
+    """Three realtime fake cameras (one PTP clock, hardware-trigger timing at 50 Hz), each
+    spawned in its own process (their imports take different times): started at one host
+    time, every set's frames carry one exposure timestamp (to 1 us), 20 sets in a row."""
+    path = tmp_path / "rig.toml"
+    path.write_text('[rig]\nframe_rate_hz = 50.0\nacquisition = "processes"\nqueue = 4\n'
+                    + "".join(f'[cameras.{c}]\nbackend = "fake"\npath = "{camera_dataset / c}"\n'
+                              f'trigger = "line1"\nptp = true\n[cameras.{c}.extra]\n'
+                              "realtime = true\npreload = true\n"
+                              for c in ("cam0", "cam1", "cam2")))
+    with LiveRig(RigFile.load(path)) as live:
+        sets = list(live.frame_sets(20))
+    assert len(sets) == 20
+    for fs in sets:
+        stamps = [g.camera_time_ns for g in fs.grabs.values()]
+        assert len(stamps) == 3 and max(stamps) - min(stamps) <= 1000, fs.key
