@@ -218,10 +218,11 @@ class ObjectWindowTracker(WindowPolicy):
         warm_rounds: passes after the first of a warm-started blob (default 0).
         seen: (n_cams, n_markers) bool, the markers each camera found in the last set
             (after a full search: a blob within gate_px of the prediction).
-        astray: cameras whose last full search found light the predictions do not explain
-            (>= 3 blobs, under half of them near a prediction: a knocked camera, a stale
-            calibration): searched whole every set until they agree again, so that the
-            tracker's camera monitor sees where their blobs went.
+        astray: cameras whose last full search found >= 3 blobs but under half of the
+            predicted markers near their predictions (a knocked camera, a stale
+            calibration), while most cameras agree with theirs: searched whole every set
+            until they agree again, so that the tracker's camera monitor sees where their
+            blobs went (none when most cameras disagree: then the predictions are off).
     """
 
     full_frame_every: int = 125
@@ -314,6 +315,7 @@ class ObjectWindowTracker(WindowPolicy):
         self.n_sets += 1
         if pred is None or any(lv is None for lv in self.levels):
             self._prior = None
+            self.astray.clear()
             searched = self._search(ts, list(range(n)))
             if pred is not None:
                 for c in range(n):
@@ -344,11 +346,13 @@ class ObjectWindowTracker(WindowPolicy):
         searched = self._search(ts, search) if search else {}
         for c in search:
             self._seen(c, pred[c], searched[c].uv_px)
-            blobs = len(searched[c].uv_px)
-            if blobs >= 3 and 2 * int(self.seen[c].sum()) < blobs:
+            predicted = int(np.isfinite(pred[c, :, 0]).sum())
+            if len(searched[c].uv_px) >= 3 and 2 * int(self.seen[c].sum()) < predicted:
                 self.astray.add(c)
             else:
                 self.astray.discard(c)
+        if 2 * len(self.astray) > n:  # most cameras off: the predictions are, not a camera
+            self.astray.clear()
         return ObjectStep(tuple(self.cameras), win, searched)
 
     def detect(self, frames: Sequence[ObjectFrame],

@@ -308,3 +308,21 @@ def test_a_camera_whose_blobs_left_their_predictions_is_searched_every_set(scene
         delivered.append(len(dets[2]) == truth.visible[2].sum())
         assert (2 in tracker.astray) == (2 <= f < 6)
     assert counts == [0, 1, 1, 1, 1, 1, 0] and all(delivered)
+
+
+def test_predictions_off_in_most_cameras_make_no_camera_astray(scene):
+    """Predictions 17 px off in 3 of the 5 cameras (the predictions are wrong, not the
+    cameras, e.g. after a jump of the wing): no camera stays astray (measured in the closed
+    loop: all five astray for 67 sets otherwise, their full-search centroids raising the
+    nominal run's RMS 0.236 -> 0.271 mm)."""
+    rig = scene[0]
+    tracker = ObjectWindowTracker(list(rig.names), DetectorConfig(), full_frame_every=100)
+    frames, truth, _, _ = _frame_set(scene, 0)
+    tracker.detect(frames, None)
+    for f in range(1, 5):
+        frames, truth, _, _ = _frame_set(scene, f)
+        pred = np.where(truth.visible[:, :, None], truth.uv_px, np.nan)
+        if f >= 2:
+            pred[:3] += [12.0, 12.0]
+        tracker.detect(frames, pred)
+        assert not tracker.astray
