@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 
+from irtrack.cameras import shm
 from irtrack.cameras.live import LiveRig
 from irtrack.cameras.rig_file import RigFile
 from irtrack.cameras.shm import FREE, HELD, Ring, _claim
@@ -26,8 +27,23 @@ def process_rig(dataset, path, cams=("cam0", "cam1", "cam2")):
     return path
 
 
-def segments() -> set[str]:
-    return {n for n in os.listdir("/dev/shm") if n.startswith("psm_")}
+@pytest.fixture
+def made(monkeypatch):
+    """The names of the segments this process makes (a list filled as they are made), so
+    that a test counts its own and never another process's (a suite run beside another)."""
+    names = []
+
+    class Recorded(shm.Segment):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            names.append(self.name.lstrip("/"))
+
+    monkeypatch.setattr(shm, "Segment", Recorded)
+    return names
+
+
+def left(names) -> list[str]:
+    return [n for n in names if os.path.exists(f"/dev/shm/{n}")]
 
 
 def test_ring_drops_the_oldest_frame_and_counts_it():
@@ -49,12 +65,11 @@ def test_ring_drops_the_oldest_frame_and_counts_it():
 
 
 def test_processes_give_the_recorded_frames_in_place_and_leave_no_segment(camera_dataset,
-                                                                          tmp_path):
+                                                                          tmp_path, made):
     """3 folder cameras on software trigger, each in its own process: 12 frame sets, every
     image equal to the dataset's pixel for pixel and a view on shared memory (not a copy),
     0 drops; after close no segment is left, and the last set's frames, still held, read
     as they were (the mapping lives with its views)."""
-    before = segments()
     rig = RigFile.load(process_rig(camera_dataset, tmp_path / "rig.toml"))
     source = FrameSource(camera_dataset)
     with LiveRig(rig) as live:
@@ -66,25 +81,26 @@ def test_processes_give_the_recorded_frames_in_place_and_leave_no_segment(camera
                 assert np.array_equal(g.image, source.read(g.exposure, cam))
             sets += 1
         report = live.report()
-        assert len(segments() - before) == 3
+        assert len(left(made)) == len(made) == 3
         kept = fs
     assert sets == len(source.frames) == 12
     for cam, g in kept.grabs.items():
         assert np.array_equal(g.image, source.read(g.exposure, cam))
     assert all(r["drops"] == 0 and r["queue_drops"] == 0 for r in report.values())
-    assert segments() == before
+    assert left(made) == []
 
 
 def test_a_refused_setting_in_a_grab_process_is_one_error_naming_the_camera(camera_dataset,
-                                                                            tmp_path):
+                                                                            tmp_path, made):
+    """cam0 opens (its segment made), cam1 refuses its exposure: one error naming cam1, and
+    cam0's segment is gone."""
     from irtrack.records.errors import ConfigError
 
-    path = process_rig(camera_dataset, tmp_path / "rig.toml", ("cam0",))
-    path.write_text(path.read_text() + "exposure_us = 500.0\n")
-    before = segments()
-    with pytest.raises(ConfigError, match="camera cam0 .*refuses exposure_us"):
+    path = process_rig(camera_dataset, tmp_path / "rig.toml", ("cam0", "cam1"))
+    path.write_text(path.read_text() + "exposure_us = 500.0\n")  # cam1's section is last
+    with pytest.raises(ConfigError, match="camera cam1 .*refuses exposure_us"):
         LiveRig(RigFile.load(path)).open()
-    assert segments() == before
+    assert len(made) == 1 and left(made) == []
 
 
 READER = textwrap.dedent("""
