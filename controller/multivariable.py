@@ -23,7 +23,7 @@ With band = 0 on a decoupled plant the law is the single-module law run on each 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from controller.banded_rls import BandedIncrementalModel
 from controller.base import InputLimits
@@ -120,7 +120,10 @@ class MultivariableImndiController(HorizonImndiController):
         rhs = s.T @ err
         if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
             return None
-        try:
-            return cho_solve(cho_factor(a, check_finite=False), rhs, check_finite=False)
-        except np.linalg.LinAlgError:
+        # LAPACK's Cholesky (what scipy's cho_factor / cho_solve call, without their
+        # wrappers' checks: a third of the step at H m = 96)
+        c, info = dpotrf(a, lower=0, clean=0, overwrite_a=1)
+        if info != 0:
             return None
+        x, info = dpotrs(c, rhs, lower=0)
+        return x if info == 0 else None
