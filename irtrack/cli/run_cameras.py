@@ -52,13 +52,8 @@ def loop(args, params, scenario) -> int:
     from irtrack.records.markers import MarkerLayout
     from irtrack.records.rig import Rig
 
-    refused = [flag for flag, on in (
-        ("--plots", args.plots is not None), ("--compare-ff", args.compare_ff),
-        ("--seeds", (args.seeds or 1) > 1), ("--frames", args.frames not in (None, "auto")),
-    ) if on]
-    if refused:
-        raise ConfigError(f"{refused[0]} does not apply to --sensor cameras (one real-time run"
-                          " on live cameras); drop it")
+    run_natnet.refuse_offline_flags(args, "--sensor cameras (one real-time run on live"
+                                          " cameras)")
     missing = [f for f, v in (("--rig", args.rig), ("--calibration", args.calibration),
                               ("--servo-link", args.servo_link)) if v is None]
     if missing:

@@ -66,6 +66,17 @@ def run(args, params, scenario, body=None) -> int:
         return interrupt_status(exc)
 
 
+def refuse_offline_flags(args, what: str) -> None:
+    """ConfigError naming the first option of an offline run (plots, FF comparison, seeds,
+    rendered frames) given to a real-time run; what: the run, for the message."""
+    refused = [flag for flag, on in (
+        ("--plots", args.plots is not None), ("--compare-ff", args.compare_ff),
+        ("--seeds", (args.seeds or 1) > 1), ("--frames", args.frames not in (None, "auto")),
+    ) if on]
+    if refused:
+        raise ConfigError(f"{refused[0]} does not apply to {what}; drop it")
+
+
 def _run(args, params, scenario) -> int:
     from contextlib import ExitStack
 
@@ -77,13 +88,7 @@ def _run(args, params, scenario) -> int:
     from irtrack.records.file_safety import check_output
     from irtrack.records.markers import MarkerLayout
 
-    refused = [flag for flag, on in (
-        ("--plots", args.plots is not None), ("--compare-ff", args.compare_ff),
-        ("--seeds", (args.seeds or 1) > 1), ("--frames", args.frames not in (None, "auto")),
-    ) if on]
-    if refused:
-        raise ConfigError(f"{refused[0]} does not apply to --sensor natnet (one real-time run"
-                          " on a stream); drop it")
+    refuse_offline_flags(args, "--sensor natnet (one real-time run on a stream)")
     if not (np.isfinite(args.natnet_baseline_s) and 0 <= args.natnet_baseline_s <= 600):
         raise ConfigError(f"--natnet-baseline-s {args.natnet_baseline_s}: expected 0 to 600 s")
     port = args.natnet_data_port
