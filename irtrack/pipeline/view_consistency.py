@@ -40,22 +40,28 @@ class ViewErrors:
 
     def watch(self, err_px: np.ndarray, used: np.ndarray) -> None:
         """Fold in one set's view errors err_px (n_cams, m) [px] of the used (n_cams, m)
-        views (a camera with < 3 of them keeps its value)."""
-        for k in range(len(self.median_px)):
-            e = err_px[k, used[k]]
-            if len(e) >= 3:
-                m = float(np.median(e))
-                old = self.median_px[k]
-                self.median_px[k] = m if np.isnan(old) else (1 - EWMA_WEIGHT) * old \
-                    + EWMA_WEIGHT * m
+        views (a camera with < 3 of them keeps its value): each camera's median, the
+        middle one or two of its sorted used errors, as np.median."""
+        n = used.sum(axis=1)
+        rows = np.nonzero(n >= 3)[0]
+        if len(rows) == 0:
+            return
+        e = np.sort(np.where(used[rows], err_px[rows], np.inf), axis=1)  # used first
+        n = n[rows]
+        m = 0.5 * (e[np.arange(len(rows)), (n - 1) // 2] + e[np.arange(len(rows)), n // 2])
+        m[np.isnan(e).any(axis=1)] = np.nan  # as np.median of a NaN error
+        old = self.median_px[rows]
+        self.median_px[rows] = np.where(np.isnan(old), m,
+                                        (1 - EWMA_WEIGHT) * old + EWMA_WEIGHT * m)
 
 
 def mark_roles(roles: list, index: np.ndarray, claimed: np.ndarray, used: np.ndarray) -> None:
     """roles (per camera (n_c,) uint8) <- ROLE_USED / ROLE_DROPPED for the observations
     index (n_cams, m) that markers claimed (claimed (n_cams, m) bool), used (n_cams, m)
     telling which the solve kept."""
-    for k, j in zip(*np.nonzero(claimed), strict=True):
-        roles[k][index[k, j]] = ROLE_USED if used[k, j] else ROLE_DROPPED
+    for k, role in enumerate(roles):
+        c = claimed[k]
+        role[index[k, c]] = np.where(used[k, c], ROLE_USED, ROLE_DROPPED)
 
 
 def flagged(make_detections: Callable[[], list], roles: list) -> Callable[[], list]:
