@@ -129,7 +129,7 @@ def main() -> int:
     args = p.parse_args()
     if args.json:
         check_output(args.json, "--json")
-    data = dataset(args.dataset)
+    data = dataset(args.dataset.resolve())  # the rig file (in TMPDIR) names it absolute
     cal = Rig.load(data / "calibration.toml")
     layout = MarkerLayout.load(data / "scene.toml")
     tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench_live_{os.getpid()}.toml"

@@ -55,7 +55,8 @@ def _steps() -> dict[str, list[str]]:
 
 # benchmarks whose printed figures (medians, ratios against a baseline in the same run) the
 # README shows as printed
-BENCHMARKS = ("track", "render", "detect", "controller", "loop", "calibrate", "sweep", "bodies")
+BENCHMARKS = ("track", "render", "detect", "controller", "loop", "calibrate", "sweep", "bodies",
+              "live", "whole_wing")
 # `make run` (irtrack-run without arguments: the built-in scenario, recorded under
 # <cache>/runs/) with its JSON: the bare --rrd keeps the recording the plain command makes
 MAIN_JOB_ARGS = ("--rrd", "--json")
