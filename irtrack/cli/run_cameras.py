@@ -115,36 +115,23 @@ def _ms(values, q) -> float | None:
 
 
 def _summary(fig, result, sensor, link, args, wall_s, feed, n_before) -> dict:
-    age_ms = 1e3 * result.age_s[result.fresh]
     samples = sensor.samples[n_before:]
     lat_ms = 1e3 * np.array([s.latency_s for s in samples])
     per_camera = sensor.report()
-    doc = fig.as_dict()
-    doc.update({
-        "sensor": "cameras",
-        "real_time": True,
-        "fresh_sample_share": float(np.mean(result.fresh)),
-        "cameras": {
-            "rig_file": str(args.rig),
-            "calibration": str(args.calibration),
-            "frame_rate_hz": sensor.frame_rate_hz,
-            "frame_sets": len(samples),
-            "incomplete_sets": sensor.stats.incomplete_sets,
-            "drops": {c: r["drops"] for c, r in per_camera.items()},
-            "per_camera": per_camera,
-            "latency_ms_p50": _ms(lat_ms, 50), "latency_ms_p99": _ms(lat_ms, 99),
-            "age_at_control_ms_mean": float(np.mean(age_ms)) if age_ms.size else None,
-            "age_at_control_ms_max": float(np.max(age_ms)) if age_ms.size else None,
-            "priority_note": sensor.live.priority_note,
-            "errors": sensor.stats.errors,
-        },
-        "link": {"url": args.servo_link, "sent": link.stats.sent,
-                 "send_errors": link.stats.send_errors, "bytes_sent": link.stats.bytes_sent,
-                 "far_end": None},
-        "timing": dict(result.timing, wall_s=wall_s),
-    })
+    doc = run_natnet.realtime_doc(fig, result, link, args, wall_s, "cameras", {
+        "rig_file": str(args.rig),
+        "calibration": str(args.calibration),
+        "frame_rate_hz": sensor.frame_rate_hz,
+        "frame_sets": len(samples),
+        "incomplete_sets": sensor.stats.incomplete_sets,
+        "drops": {c: r["drops"] for c, r in per_camera.items()},
+        "per_camera": per_camera,
+        "latency_ms_p50": _ms(lat_ms, 50), "latency_ms_p99": _ms(lat_ms, 99),
+        **run_natnet.age_at_control(result),
+        "priority_note": sensor.live.priority_note,
+        "errors": sensor.stats.errors,
+    }, None if feed is None else _far_end(feed))
     if feed is not None:
-        doc["link"]["far_end"] = _far_end(feed)
         doc["plant"] = {"frames_rendered": len(feed.truth), "skipped_frames": feed.skipped,
                         "vision_rms_mm": vision_error_mm(samples, feed)}
     return doc
@@ -166,11 +153,8 @@ def vision_error_mm(samples, feed) -> float | None:
 
 
 def _print(scenario, fig, doc) -> None:
-    c, link = doc["cameras"], doc["link"]
-    print(f"W_b {fig.W_b_mm:.3f} mm   L_b {fig.L_b_mm:.3f} mm (ideal"
-          f" {2 * np.sqrt(2) * scenario.amplitude_mm:.3f})   RMS {fig.rms_mm:.3f} mm")
-    print(f"  fresh samples at the {doc['timing']['link_rate_hz']:g} Hz ticks"
-          f"  {100 * doc['fresh_sample_share']:.1f} %")
+    c = doc["cameras"]
+    run_natnet.print_head(scenario, fig, doc)
     print(f"  frame sets measured               {c['frame_sets']} ({c['incomplete_sets']}"
           " with a view missing)")
     for name, r in c["per_camera"].items():
@@ -179,8 +163,7 @@ def _print(scenario, fig, doc) -> None:
     if c["latency_ms_p50"] is not None:
         print(f"  exposure-to-shape latency P50/P99 {c['latency_ms_p50']:.2f} /"
               f" {c['latency_ms_p99']:.2f} ms")
-        print(f"  measurement age at control        mean {c['age_at_control_ms_mean']:.2f} ms,"
-              f" max {c['age_at_control_ms_max']:.2f} ms")
+        run_natnet.print_age(c)
     if c["errors"]:
         print(f"  the cameras stopped during the run: {c['errors'][0]}")
     if "plant" in doc:
@@ -188,8 +171,4 @@ def _print(scenario, fig, doc) -> None:
         rms = "n/a" if p["vision_rms_mm"] is None else f"{p['vision_rms_mm']:.4f} mm"
         print(f"  plant: {p['frames_rendered']} frames rendered ({p['skipped_frames']} skipped"
               f" behind the frame rate), vision z error vs the plant {rms} RMS")
-    far = link["far_end"]
-    print(f"  servo lines sent                  {link['sent']} ({link['send_errors']} refused)"
-          + (f"; far end: {far['accepted']:.0f} applied, {far['lost']:.0f} lost,"
-             f" {far['stale']:.0f} stale, watchdog {far['watchdog_trips']:.0f}x" if far else ""))
-    print(f"  late ticks                        {doc['timing']['late_ticks']}")
+    run_natnet.print_tail(doc)

@@ -179,48 +179,76 @@ def close_loop(sensor, link, ctrl, scenario, extra, disturbance):
 
 
 def _summary(fig, result, sensor, link, args, wall_s: float) -> dict:
-    age_ms = 1e3 * result.age_s[result.fresh]
     lat_ms = 1e3 * result.frame_processing_s
+    return realtime_doc(fig, result, link, args, wall_s, "natnet", {
+        "server": args.natnet_server,
+        "marker_set": sensor.marker_set,
+        "body_frame": args.natnet_body_frame,
+        "frames_received": sensor.stats.frames,
+        "frame_rate_hz": sensor.frame_rate_hz,
+        "frame_number_gaps": sensor.stats.frame_number_gaps,
+        "clock_hz": sensor.clock_hz,
+        "server_latency_ms_p50": float(np.percentile(lat_ms, 50)) if lat_ms.size else None,
+        "server_latency_ms_p99": float(np.percentile(lat_ms, 99)) if lat_ms.size else None,
+        **age_at_control(result),
+        "errors": sensor.stats.errors,
+    }, sensor.device_values.get("servo_link"))
+
+
+def realtime_doc(fig, result, link, args, wall_s: float, sensor: str, section: dict,
+                 far_end: dict | None) -> dict:
+    """The summary of a real-time run (--sensor natnet or cameras): the loop's figures,
+    the sensor's own section (under its name), the servo link (far_end: the receiving
+    end's counters, None if unknown) and the timing."""
     doc = fig.as_dict()
     doc.update({
-        "sensor": "natnet",
+        "sensor": sensor,
         "real_time": True,
         "fresh_sample_share": float(np.mean(result.fresh)),
-        "natnet": {
-            "server": args.natnet_server,
-            "marker_set": sensor.marker_set,
-            "body_frame": args.natnet_body_frame,
-            "frames_received": sensor.stats.frames,
-            "frame_rate_hz": sensor.frame_rate_hz,
-            "frame_number_gaps": sensor.stats.frame_number_gaps,
-            "clock_hz": sensor.clock_hz,
-            "server_latency_ms_p50": float(np.percentile(lat_ms, 50)) if lat_ms.size else None,
-            "server_latency_ms_p99": float(np.percentile(lat_ms, 99)) if lat_ms.size else None,
-            "age_at_control_ms_mean": float(np.mean(age_ms)) if age_ms.size else None,
-            "age_at_control_ms_max": float(np.max(age_ms)) if age_ms.size else None,
-            "errors": sensor.stats.errors,
-        },
+        sensor: section,
         "link": {"url": args.servo_link, "sent": link.stats.sent,
                  "send_errors": link.stats.send_errors, "bytes_sent": link.stats.bytes_sent,
-                 "far_end": sensor.device_values.get("servo_link")},
+                 "far_end": far_end},
         "timing": dict(result.timing, wall_s=wall_s),
     })
     return doc
 
 
+def age_at_control(result) -> dict:
+    """Mean and max age [ms] of the measurement each fresh control step used (None: none)."""
+    age_ms = 1e3 * result.age_s[result.fresh]
+    return {"age_at_control_ms_mean": float(np.mean(age_ms)) if age_ms.size else None,
+            "age_at_control_ms_max": float(np.max(age_ms)) if age_ms.size else None}
+
+
 def _print(scenario, fig, doc) -> None:
-    n, link = doc["natnet"], doc["link"]
-    print(f"W_b {fig.W_b_mm:.3f} mm   L_b {fig.L_b_mm:.3f} mm (ideal"
-          f" {2 * np.sqrt(2) * scenario.amplitude_mm:.3f})   RMS {fig.rms_mm:.3f} mm")
-    print(f"  fresh samples at the {doc['timing']['link_rate_hz']:g} Hz ticks"
-          f"  {100 * doc['fresh_sample_share']:.1f} %")
+    n = doc["natnet"]
+    print_head(scenario, fig, doc)
     print(f"  NatNet frames received            {n['frames_received']} ({n['frame_rate_hz']:.1f}"
           f" /s, {n['frame_number_gaps']} gaps)")
     if n["server_latency_ms_p50"] is not None:
         print(f"  server latency P50 / P99          {n['server_latency_ms_p50']:.2f} /"
               f" {n['server_latency_ms_p99']:.2f} ms")
-        print(f"  measurement age at control        mean {n['age_at_control_ms_mean']:.2f} ms,"
-              f" max {n['age_at_control_ms_max']:.2f} ms")
+        print_age(n)
+    print_tail(doc)
+
+
+def print_head(scenario, fig, doc) -> None:
+    """A real-time run's first summary lines: the loop's figures, the fresh-sample share."""
+    print(f"W_b {fig.W_b_mm:.3f} mm   L_b {fig.L_b_mm:.3f} mm (ideal"
+          f" {2 * np.sqrt(2) * scenario.amplitude_mm:.3f})   RMS {fig.rms_mm:.3f} mm")
+    print(f"  fresh samples at the {doc['timing']['link_rate_hz']:g} Hz ticks"
+          f"  {100 * doc['fresh_sample_share']:.1f} %")
+
+
+def print_age(section: dict) -> None:
+    print(f"  measurement age at control        mean {section['age_at_control_ms_mean']:.2f} ms,"
+          f" max {section['age_at_control_ms_max']:.2f} ms")
+
+
+def print_tail(doc) -> None:
+    """A real-time run's last summary lines: the servo link (and its far end), late ticks."""
+    link = doc["link"]
     far = link["far_end"]
     print(f"  servo lines sent                  {link['sent']} ({link['send_errors']} refused)"
           + (f"; far end: {far.get('accepted', 0):.0f} applied, {far.get('lost', 0):.0f} lost,"
