@@ -18,6 +18,12 @@ the whole model, zero outside the band, so that a controller predicts with ``z @
 on the full model; it is written from the blocks after each update (the blocks are the
 estimator's state: replace those, not ``theta``).
 
+A station seen again after a gap (its samples filled with the model's prediction meanwhile)
+is taken back as a level, not as one sample's increment: the increment shifted in for it is
+the model's prediction and its last output moves to the measurement, so that the gap's
+accumulated residual (mm, after a module hidden for 2 s) neither kicks its block's estimate
+nor runs through its neighbours' regressors as if the station had jumped in one sample.
+
 Units: y in mm, u in deg. Shapes: p = m = 2 n_modules.
 """
 
@@ -47,6 +53,7 @@ class BandedIncrementalModel(IncrementalModel):
                          **outliers)
         self.n_modules, self.band = n_modules, band
         self._q = self._q_diag = None  # the blocks hold the covariances
+        self._missing = np.zeros(p, dtype=bool)  # outputs filled by the prediction last sample
         self.blocks = []
         for k in range(n_modules):
             own = np.arange(2 * k, 2 * k + 2)
@@ -72,6 +79,17 @@ class BandedIncrementalModel(IncrementalModel):
     def n_parameters(self) -> int:
         """Free parameters of the model (all blocks' entries)."""
         return sum(b.theta.size for b in self.blocks)
+
+    def observe(self, y: np.ndarray, identify: bool = True) -> np.ndarray:
+        """IncrementalModel.observe, the stations seen again after a gap re-based (module
+        docstring)."""
+        y = np.asarray(y, dtype=float)
+        seen = np.isfinite(y)
+        back = seen & self._missing
+        if back.any() and self.y_last is not None and self._z_ready:
+            self.y_last = np.where(back, y - self.z @ self.theta, self.y_last)
+        self._missing = ~seen
+        return super().observe(y, identify)
 
     def _update(self, target: np.ndarray) -> np.ndarray:
         """One RLS step (eqs. 15-18) per module block on its part of z; Theta refreshed."""

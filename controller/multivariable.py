@@ -13,8 +13,13 @@ range and rate limits (controller.base.InputLimits), a non-finite plan held.
 What is new for the whole span: the forced responses are shifts of one impulse response
 (the rollout is time-invariant), so the rollout runs 1 + m scenarios instead of 1 + H m; and
 a module whose stations are not measured (hidden LEDs, a lost camera) is coasted on the
-model's prediction for ``coast_samples`` samples, then held: its servos keep their command
-and its stations leave the cost, while the other modules stay in closed loop.
+model's prediction for ``module_coast_samples`` samples (default 0), then held: its servos
+keep their command and its stations leave the cost, while the other modules stay in closed
+loop. Held at once, a module freezes where it was last measured; coasted first, its shape
+drifts on the model's open-loop prediction and freezes wherever the coast ended, which its
+neighbours feel through the skin (a module hidden for 2 s on the wave, seeds 101-106: the
+stations still seen reach 1.5-2.5 x their RMS with a 0.5 s coast, at most 1.41 x held at
+once).
 
 With band = 0 on a decoupled plant the law is the single-module law run on each module
 (tests/controller/test_multivariable.py). Units: y in mm, u in deg. Shapes: p = m = 12.
@@ -27,28 +32,34 @@ from scipy.linalg.lapack import dpotrf, dpotrs
 
 from controller.banded_rls import BandedIncrementalModel
 from controller.base import InputLimits
+from controller.errors import ControllerError
 from controller.horizon import HorizonConfig, HorizonImndiController, Policy
 
 
 class MultivariableImndiController(HorizonImndiController):
     """Horizon IM-NDI on the banded model of n_modules modules (two stations, two servos
     each; station 2k + c is driven mainly by servo 2k + c). band: modules either side whose
-    servos enter a module's model (1: the skin's neighbours)."""
+    servos enter a module's model (1: the skin's neighbours); module_coast_samples: samples a
+    module unseen runs on the model's prediction before it is held (0: held at once)."""
 
     impulses_at_every_step = False
 
     def __init__(self, n_modules: int = 6, band: int = 1, config: HorizonConfig | None = None,
                  limits: InputLimits | None = None, warmup_policy: Policy | None = None,
-                 output_band: int = 1) -> None:
+                 output_band: int = 1, module_coast_samples: int = 0) -> None:
         cfg = config or HorizonConfig()
         p = 2 * n_modules
         model = BandedIncrementalModel(n_modules, band, cfg.window, cfg.forgetting, cfg.cov0,
                                        output_band=output_band)
         super().__init__(p, p, cfg, limits, warmup_policy, model=model)
+        if module_coast_samples < 0:
+            raise ControllerError(f"module_coast_samples must be >= 0, found "
+                                  f"{module_coast_samples}")
         self.n_modules, self.band = n_modules, band
-        self.module_coast_samples = cfg.coast_samples
+        self.module_coast_samples = int(module_coast_samples)
         # the base controller coasts on every sample with a station missing; this law decides
-        # per module (hidden_run) and holds all only when no station is seen for coast_samples
+        # per module (hidden_run) and holds all when no station is seen for more than
+        # module_coast_samples
         self.coast_samples = np.iinfo(np.int64).max
         self.hidden_run = np.zeros(n_modules, dtype=int)  # samples in a row a module unseen
         self.n_module_held = np.zeros(n_modules, dtype=int)  # samples each module was held
@@ -61,7 +72,7 @@ class MultivariableImndiController(HorizonImndiController):
 
     @property
     def held_modules(self) -> np.ndarray:
-        """(n_modules,) bool: modules held now (unseen for more than coast_samples)."""
+        """(n_modules,) bool: modules held now (unseen for more than module_coast_samples)."""
         return self.hidden_run > self.module_coast_samples
 
     def _forced_matrix(self, forced: np.ndarray) -> np.ndarray:
@@ -79,7 +90,7 @@ class MultivariableImndiController(HorizonImndiController):
 
     def _coast(self, y, y_ref, ref_preview):
         """Stations missing: the modules seen stay in closed loop, those unseen coast on the
-        model, then hold; with no station seen for coast_samples, everything holds."""
+        model, then hold; with no station seen for module_coast_samples, everything holds."""
         seen = np.isfinite(y[: self.p]).reshape(self.n_modules, 2).all(axis=1)
         self.hidden_run = np.where(seen, 0, self.hidden_run + 1)
         self._all_missing_run = 0 if seen.any() else self._all_missing_run + 1

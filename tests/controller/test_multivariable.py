@@ -110,6 +110,44 @@ def test_banded_rls_converges_to_the_true_12x12_incremental_model_on_a_linear_pl
     assert model.n_parameters == sum(b.theta.size for b in model.blocks) < truth.size
 
 
+def test_a_station_seen_again_after_a_gap_is_taken_back_as_a_level():
+    """The converged banded model of a known linear plant; station 4 unseen for 30 samples,
+    then measured 2 mm off the model's filled-in value (what the plant did unseen). The
+    residual is taken as a level: the increment shifted in is the prediction, so Theta moves
+    by < 1e-6 (measured 3e-7; the gap's 2 mm read as one sample's increment kicks it by 2e-3)
+    and the one-step errors of every station after the return stay < 1e-4 mm (measured 6e-6;
+    2 mm otherwise)."""
+    rng = np.random.default_rng(12)
+    window = 2
+    truth = _banded_truth(rng, window)
+    model = BandedIncrementalModel(N_MOD, 1, window, 1.0, 1e3)
+    y, u = np.zeros(P), np.zeros(P)
+    model.observe(y)
+    model.commit_input(u)
+
+    def advance(offset_mm: float, hide: bool) -> np.ndarray:
+        nonlocal y, u
+        y = y + model.z @ truth
+        seen = y.copy()
+        seen[4] = np.nan if hide else seen[4] + offset_mm
+        eps = model.observe(seen)
+        u = u + rng.normal(0.0, 1.0, P)
+        model.commit_input(u)
+        return eps
+
+    for _ in range(1500):
+        advance(0.0, False)
+    before = model.theta.copy()
+    for _ in range(30):
+        advance(0.0, True)
+    eps = np.array([advance(2.0, False) for _ in range(5)])
+    assert model.y_last[4] == pytest.approx(y[4] + 2.0)
+    moved = np.abs(model.theta - before).max()
+    assert moved < 1e-6, f"Theta moved by {moved:.2g}"
+    worst = np.nanmax(np.abs(eps))
+    assert worst < 1e-4, f"one-step error after the return {worst:.2g} mm"
+
+
 def test_forced_responses_by_shifted_impulse_equal_the_full_rollout():
     """The multivariable law's S (one impulse per servo, shifted: block Toeplitz) equals the
     single-module code's rollout of every (step, servo) impulse on the same model, to 1e-10,
@@ -164,8 +202,8 @@ def test_bounded_inversion_respects_the_servo_range_and_rate(model):
 
 
 def test_a_hidden_module_is_held_while_the_others_stay_in_closed_loop():
-    """Module 2's stations missing for 60 samples after the warm-up: it coasts on the model
-    for coast_samples (30), then its servos keep their command exactly; the other modules'
+    """Module 2's stations missing for 60 samples after the warm-up: it is held at once
+    (module_coast_samples 0), its servos keep their command exactly; the other modules'
     commands keep moving with their references."""
     ctrl = _closed_law(InputLimits())
     plant, u = DecoupledPlant(), ctrl.u.copy()

@@ -12,7 +12,6 @@ from irtrack.closedloop.wing.scenario import WingScenario
 from synthetic_data.plant import STRONG_SKIN_TOML, PlantParams
 
 HIDDEN = (4, 5)  # module 2's stations
-ADJACENT = (3, 6)  # the neighbouring modules' stations next to them (40 % skin coupling)
 LOST_S = (7.0, 9.0)
 
 
@@ -34,12 +33,12 @@ class Hiding:
 
 @pytest.mark.slow
 def test_a_module_hidden_for_2_s_is_held_and_the_stations_still_seen_keep_their_error():
-    """Wave, strong-skin plant, seed 31: module 2 unseen over 7-9 s. Its servos coast on the
-    model 0.5 s, then keep their command exactly until it is seen again, while the others move
-    (> 10 deg peak to peak); no run diverges. Per-station RMS over the steady window against
-    the same run without the loss: the stations not next to the hidden module within 1.5 x
-    (measured <= 1.27 x), the two adjacent ones, which its frozen shape pulls through the skin,
-    within 2 x (measured 1.61 x at station 3, 1.16 x at station 6)."""
+    """Wave, strong-skin plant, seed 31: module 2 unseen over 7-9 s. Its servos keep their
+    command exactly from the first sample unseen until it is seen again, while the others
+    move (> 10 deg peak to peak); no run diverges. Per-station RMS over the steady window
+    against the same run without the loss: every station still seen within 1.5 x (measured
+    at most 1.12 x, station 6 next to the hidden module; 1.10 x at station 3 on its other
+    side, which its frozen shape pulls through the skin's 40 % coupling)."""
     params = PlantParams.from_toml(STRONG_SKIN_TOML)
     s = WingScenario(shape="wave", sensor="model", seed=31, setup_seed=31)
     ident = wing_identification(s, params)
@@ -47,11 +46,9 @@ def test_a_module_hidden_for_2_s_is_held_and_the_stations_still_seen_keep_their_
     lost, result = run_wing_case(s, params, ident, "multivariable",
                                  sensor=Hiding(SENSORS["model"](s, params), HIDDEN, *LOST_S))
     assert not clean.diverged and not lost.diverged
-    held = (result.t_s > LOST_S[0] + 0.6) & (result.t_s < LOST_S[1])
+    held = (result.t_s > LOST_S[0] + 0.05) & (result.t_s < LOST_S[1])
     assert np.ptp(result.u_deg[held][:, HIDDEN], axis=0).max() == 0.0
     others = [i for i in range(12) if i not in HIDDEN]
     assert np.ptp(result.u_deg[held][:, others], axis=0).min() > 10.0
     ratio = np.array(lost.rms_per_station_mm) / np.array(clean.rms_per_station_mm)
-    far = [i for i in others if i not in ADJACENT]
-    assert ratio[far].max() <= 1.5, ratio
-    assert ratio[list(ADJACENT)].max() <= 2.0, ratio
+    assert ratio[others].max() <= 1.5, ratio
