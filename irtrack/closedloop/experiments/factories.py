@@ -70,7 +70,8 @@ def make_imndi(
     params: PlantParams, ident: Identification, seed: int, backlash_inverse: bool = True,
     backlash_scale: float = 1.0, backlash_threshold_deg: float = 0.4, backlash_lead_steps: int = 4,
     backlash_source: str = "plan", backlash_shaper: tuple = ((2.0, 0), (-1.0, 1)),
-    neighbours: bool | int = True, backlash_confirm_steps: int = 2, law=None, **overrides,
+    neighbours: bool | int = True, backlash_confirm_steps: int = 2, law=None,
+    du_max_deg: float | None = None, **overrides,
 ):
     """Recommended IM-NDI. The backlash inverse flips when the next 4 planned increments reverse
     the command by > 0.4 deg on 2 samples in a row (late enough that the output reaches the
@@ -89,7 +90,8 @@ def make_imndi(
 
     neighbours: the extra measured stations (True: modules 1 and 3's NEIGHBOURS, False: none,
     or their count, for a module of the whole wing). law: a ready horizon law in place of the
-    single-module one (e.g. the whole wing's multivariable law), wrapped alike.
+    single-module one (e.g. the whole wing's multivariable law), wrapped alike. du_max_deg:
+    the law's increment per sample limited below the servos' rate (None: the servos' rate).
     backlash_source "play": controller.play_inverse.PlayInverse instead (the inverse on the
     estimated play state, reversals beyond backlash_threshold_deg; a lead, shaper or
     confirmation other than the defaults is refused: they do not apply to it)."""
@@ -97,11 +99,14 @@ def make_imndi(
                                       backlash_confirm_steps) != (4, ((2.0, 0), (-1.0, 1)), 2):
         raise ControllerError("backlash_lead_steps, backlash_shaper and backlash_confirm_steps"
                               " do not apply to backlash_source 'play': drop them")
+    if law is not None and (du_max_deg is not None or overrides):
+        raise ControllerError("du_max_deg and the law's settings do not apply to a ready law:"
+                              " set them on it")
     if law is None:
         ff = make_ff(params, ident, seed)
         cfg = replace(HorizonConfig(seed=seed), **overrides)
         law = HorizonImndiController(
-            2, 2, cfg, limits=servo_limits(params),
+            2, 2, cfg, limits=rate_limited(servo_limits(params), du_max_deg),
             warmup_policy=lambda y, r, prev: ff.command(r),
             extra_outputs=len(NEIGHBOURS) if neighbours is True else int(neighbours),
         )
@@ -147,6 +152,17 @@ def servo_limits(params: PlantParams) -> InputLimits:
     """The servos' range and their rate per 60 Hz sample, from the plant's data sheet."""
     return InputLimits(-params.servo_limit_deg, params.servo_limit_deg,
                        params.servo_rate_limit_deg_s / 60.0)
+
+
+def rate_limited(limits: InputLimits, du_max_deg: float | None) -> InputLimits:
+    """limits with the increment per sample lowered to du_max_deg (None: as they are);
+    ControllerError unless 0 < du_max_deg <= limits.du_max_deg."""
+    if du_max_deg is None:
+        return limits
+    if not 0.0 < du_max_deg <= limits.du_max_deg:
+        raise ControllerError(f"du_max_deg must be in (0, {limits.du_max_deg:g}] (the servos' "
+                              f"rate per sample), found {du_max_deg}")
+    return replace(limits, du_max_deg=float(du_max_deg))
 
 
 CONTROLLERS: dict[str, Callable] = {

@@ -25,7 +25,13 @@ from dataclasses import replace
 from controller import FeedForward, HorizonConfig
 from controller.decentralised import Decentralised
 from controller.multivariable import MultivariableImndiController
-from irtrack.closedloop.experiments.factories import make_ff, make_imndi, make_pid, servo_limits
+from irtrack.closedloop.experiments.factories import (
+    make_ff,
+    make_imndi,
+    make_pid,
+    rate_limited,
+    servo_limits,
+)
 from irtrack.closedloop.wing.identify import WingIdentification
 from synthetic_data.plant import N_MODULES, PlantParams
 
@@ -34,12 +40,12 @@ WING_CONTROLLER_LABELS = {
     "decentralised": "decentralised IM-NDI: six single-module laws (irtrack-run's imndi, "
     "neighbour stations measured), each blind to the others' commands",
     "multivariable": "multivariable IM-NDI: one receding-horizon law (H=8, increment penalty "
-    "0.06) on a 12x12 incremental model banded by neighbouring modules (one RLS per module "
-    "on its neighbours' stations and servos, N=10), FF warm-up, backlash inverse on the play "
-    "state (0.8 of the identified play, reversals > 0.5 deg)",
+    "0.06, increments <= 2 deg per sample) on a 12x12 incremental model banded by neighbouring "
+    "modules (one RLS per module on its neighbours' stations and servos, N=10), FF warm-up, "
+    "backlash inverse on the play state (0.8 of the identified play, reversals > 0.5 deg)",
     "pid": "PID per station through the static map's inverse (anti-windup)",
     "decentralised-tuned": "the decentralised laws with the multivariable law's increment "
-    "penalty and backlash inverse (a control for the settings)",
+    "penalty, increment limit and backlash inverse (a control for the settings)",
 }
 
 
@@ -49,8 +55,13 @@ WING_CONTROLLER_LABELS = {
 # the backlash inverse on the estimated play state (controller.play_inverse), jumping 0.8 of
 # the identified play on reversals beyond 0.5 deg (the planned-direction inverse of the
 # single-module law, at 0.6 of the play, misreads the reversals a gust forces: README "The
-# whole wing").
+# whole wing"). Its increments are limited to 2 deg per sample (120 deg/s, 0.3 of the servos'
+# 400 deg/s; FF through the map moves at most 0.9 deg per sample on the sinusoids, 2.3 at the
+# tip in the step's ramps): larger ones come while the linkage crosses the play, where the law
+# sees no response and its plan winds up until the linkage engages and overshoots (seeds
+# 100-108, step with the gust: 80.2 -> 81.1 % over FF, command total variation 41 -> 35 deg/s).
 MULTIVARIABLE_HORIZON = {"du_penalty": 0.06}
+MULTIVARIABLE_DU_MAX_DEG = 2.0
 MULTIVARIABLE_BACKLASH = {"backlash_source": "play", "backlash_scale": 0.8,
                           "backlash_threshold_deg": 0.5}
 
@@ -82,23 +93,24 @@ def make_decentralised(params: PlantParams, ident: WingIdentification, seed: int
 def make_decentralised_tuned(params: PlantParams, ident: WingIdentification, seed: int
                              ) -> Decentralised:
     """The six single-module laws with the multivariable law's settings."""
-    return make_decentralised(params, ident, seed, **MULTIVARIABLE_HORIZON,
-                              **MULTIVARIABLE_BACKLASH)
+    return make_decentralised(params, ident, seed, du_max_deg=MULTIVARIABLE_DU_MAX_DEG,
+                              **MULTIVARIABLE_HORIZON, **MULTIVARIABLE_BACKLASH)
 
 
 def make_multivariable(params: PlantParams, ident: WingIdentification, seed: int,
                        band: int = 1, output_band: int = 1, backlash: dict | None = None,
-                       **overrides):
+                       du_max_deg: float = MULTIVARIABLE_DU_MAX_DEG, **overrides):
     """The multivariable law on the banded model (``band`` modules either side whose servos'
     increments, ``output_band`` whose stations' increments enter each module's regressor; 1:
     the neighbours', which carries the coupling and a spanwise gust forward; tuned with the
-    settings below), with make_imndi's backlash inverse
+    settings below), its increments limited to ``du_max_deg`` per sample (at most the
+    servos' own rate), with make_imndi's backlash inverse
     (``backlash``: make_imndi's backlash_* options over MULTIVARIABLE_BACKLASH) and
     HorizonConfig's settings over MULTIVARIABLE_HORIZON (``overrides``)."""
     ff = FeedForward(ident.static_gain_mm_per_deg, ident.offset_mm)
     cfg = replace(HorizonConfig(seed=seed), **{**MULTIVARIABLE_HORIZON, **overrides})
     law = MultivariableImndiController(
-        N_MODULES, band, cfg, limits=servo_limits(params),
+        N_MODULES, band, cfg, limits=rate_limited(servo_limits(params), du_max_deg),
         warmup_policy=lambda y, r, prev: ff.command(r), output_band=output_band)
     return make_imndi(params, ident, seed, law=law, **{**MULTIVARIABLE_BACKLASH,
                                                        **(backlash or {})})
