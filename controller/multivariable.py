@@ -17,9 +17,9 @@ model's prediction for ``module_coast_samples`` samples (default 0), then held: 
 keep their command and its stations leave the cost, while the other modules stay in closed
 loop. Held at once, a module freezes where it was last measured; coasted first, its shape
 drifts on the model's open-loop prediction and freezes wherever the coast ended, which its
-neighbours feel through the skin (a module hidden for 2 s on the wave, seeds 101-106: the
-stations still seen reach 1.5-2.5 x their RMS with a 0.5 s coast, at most 1.41 x held at
-once).
+neighbours feel through the skin (a module hidden for 2 s on the wave: the stations still
+seen reach 1.8 and 2.5 x their RMS on seeds 101 and 103 with a 0.5 s coast, at most 1.41 x on
+seeds 101-106 held at once and taken back as a level, controller.banded_rls).
 
 With band = 0 on a decoupled plant the law is the single-module law run on each module
 (tests/controller/test_multivariable.py). Units: y in mm, u in deg. Shapes: p = m = 12.
