@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from irtrack.closedloop.sweep.addresses import CONNECT_TIMEOUT_S, probe_scheduler
 from irtrack.closedloop.sweep.campaign import Campaign
-from irtrack.closedloop.sweep.guards import signals_deferred, written_alone
+from irtrack.closedloop.sweep.guards import QuietClose, signals_deferred, written_alone
 from irtrack.closedloop.sweep.store import ResultStore
 from irtrack.closedloop.sweep.task import run_task
 from irtrack.records.errors import ConfigError, one_line
@@ -105,6 +105,7 @@ def connect(scheduler: str | None = None, workers: int | None = None,
                                        threads_per_worker=1, processes=True, host="127.0.0.1",
                                        dashboard_address=dashboard, silence_logs=logging.ERROR)
                 client = Client(cluster)
+                client.register_plugin(QuietClose())
             yield client
         finally:
             with signals_deferred():
@@ -200,7 +201,9 @@ def _completed(client, pending, no_workers_s: float | None = None):
             yield from batch
             continue
         now = time.monotonic()
-        if client.nthreads():
+        with signals_deferred():  # a Ctrl-C inside Dask's blocking call trips Dask's own cancel
+            threads = client.nthreads()
+        if threads:
             last_seen = now
         elif now - last_seen > no_workers_s:
             raise ConfigError(
@@ -252,7 +255,8 @@ def _collect(client, campaign: Campaign, todo: list[int], store: ResultStore,
                     on_row(summary.n_new)
             bar.update()
     except BaseException:
-        client.cancel(futures)
+        with signals_deferred():  # a second Ctrl-C waits till the tasks are cancelled
+            client.cancel(futures)
         raise
     finally:
         bar.close()

@@ -1,6 +1,7 @@
 """What a sweep holds for its life: its results file alone (``written_alone``: the lock of
 irtrack.io.files.made_once, not waited for), and Ctrl-C / SIGTERM deferred while its cluster
-starts or closes (``signals_deferred``), so that neither is cut half way."""
+starts or closes (``signals_deferred``), so that neither is cut half way; and a local
+cluster's workers that close without noise (``QuietClose``)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ import signal
 import threading
 from collections.abc import Iterator
 from pathlib import Path
+
+from distributed.diagnostics.plugin import WorkerPlugin
 
 from irtrack.io.files import Terminated, lock_beside
 from irtrack.records.errors import OutputError
@@ -55,3 +58,24 @@ def signals_deferred() -> Iterator[None]:
     stop = restore()
     if stop is not None:
         raise stop
+
+
+class QuietClose(WorkerPlugin):
+    """A worker plugin that drops the worker's "Failed to communicate with scheduler during
+    heartbeat" error once the worker is no longer running: a heartbeat still in flight when
+    the cluster closes (Dask logs it with a traceback; a busy worker's heartbeats are slow, so
+    a loaded host shows it often) is the close itself, not a fault. While the worker runs, the
+    error is logged as before."""
+
+    name = "irtrack-quiet-close"
+
+    def setup(self, worker) -> None:
+        import logging
+
+        from distributed.core import Status
+
+        def keep(record: logging.LogRecord) -> bool:
+            return (worker.status in (Status.running, Status.paused)
+                    or "during heartbeat" not in record.getMessage())
+
+        logging.getLogger("distributed.worker").addFilter(keep)

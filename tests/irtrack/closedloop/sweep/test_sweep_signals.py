@@ -55,7 +55,7 @@ def test_ctrl_c_while_the_cluster_starts(tmp_path):
     time.sleep(0.5)
     os.killpg(proc.pid, signal.SIGINT)
     status, err = _end(proc)
-    assert status == 130 and len(err) == 1, err
+    assert status == 130 and len(err) == 1, "\n".join([f"exit {status}", *err])
     assert "interrupted" in err[0] and "0 rows kept" in err[0]
 
 
@@ -67,7 +67,7 @@ def test_ctrl_c_while_it_runs_and_again_while_it_closes(tmp_path):
     time.sleep(0.3)
     os.killpg(proc.pid, signal.SIGINT)  # while the tasks are cancelled and the cluster closes
     status, err = _end(proc)
-    assert status == 130 and len(err) == 1, err
+    assert status == 130 and len(err) == 1, "\n".join([f"exit {status}", *err])
     kept = pq.read_metadata(tmp_path / "r.parquet").num_rows if (
         tmp_path / "r.parquet").exists() else 0
     assert f"{kept} rows kept" in err[0]
@@ -79,5 +79,5 @@ def test_sigterm_while_it_runs(tmp_path):
     time.sleep(2.0)
     os.kill(proc.pid, signal.SIGTERM)
     status, err = _end(proc)
-    assert status == 143 and len(err) == 1, err
+    assert status == 143 and len(err) == 1, "\n".join([f"exit {status}", *err])
     assert "terminated (SIGTERM)" in err[0]
