@@ -13,9 +13,13 @@ whole grey frames). Each acquisition of the rig file is measured: "threads" (a g
 and a bounded drop-oldest queue per camera, in this process) and "processes" (a grab
 process per camera, frames handed over in shared memory, irtrack.cameras.shm). Figures:
 - cost: CPU time per frame set [ms], live (grabbing, queues, grouping, tracking; with
-  processes the grab processes' CPU time included) and offline (Tracker.process over the
-  same frames held in memory), and their ratio (goal <= 1.2); CPU time, so that waiting
-  for the next frame is not counted;
+  processes the grab processes' CPU time included) against two offline baselines over the
+  same frames held in memory, no cameras: back to back (Tracker.process called again at
+  once) and paced (called at the live run's rate, sleeping until each set's time, in this
+  one thread); the goal (live <= 1.2 x offline) is judged on the paced baseline: a tracker
+  woken at 250 Hz pays the host's wake-up from idle on every set whatever feeds it, so
+  only the paced ratio is what the live path adds; CPU time, so that waiting for the next
+  frame is not counted;
 - latency: exposure (the set's trigger time on the host clock) -> wing shape returned
   [ms], P50 / P99 (goal P99 <= 2 x P50);
 - sustained: sets per second tracked over --seconds at 250 Hz, the views missing from
@@ -66,15 +70,20 @@ def rig_file(data: Path, rate_hz: float, path: Path, acquisition: str) -> RigFil
     return RigFile.load(path)
 
 
-def offline(data: Path, tracker: Tracker, n: int) -> tuple[float, dict]:
+def offline(data: Path, tracker: Tracker, n: int,
+            rate_hz: float | None = None) -> tuple[float, dict]:
     """CPU time [s] per Tracker.process over n sets of the frames played forth and back,
-    and the median host time of each of its stages [ms] (the per-set profile)."""
+    and the median host time of each of its stages [ms] (the per-set profile). rate_hz:
+    paced, set k given at k / rate_hz after the start (slept for; at once when late), as
+    the cameras give it; None: back to back."""
     source = FrameSource(data)
     images = [source.read_set(f) for f in source.frames]
     order = list(range(len(images))) + list(range(len(images) - 2, 0, -1))
     stages = []
-    cpu = time.process_time()
+    cpu, t0 = time.process_time(), time.perf_counter()
     for k in range(n):
+        if rate_hz is not None:
+            time.sleep(max(0.0, t0 + k / rate_hz - time.perf_counter()))
         stages.append(tracker.process(images[order[k % len(order)]], k / 250.0).timing_s)
     cpu = (time.process_time() - cpu) / n
     return cpu, {s: 1e3 * float(np.median([t[s] for t in stages])) for s in stages[0]}
@@ -99,9 +108,12 @@ def live(data: Path, rig: RigFile, tracker: Tracker | None, seconds: float) -> d
         latency = []
         cpu0, wall0 = time.process_time() + children_cpu_s(lr), time.perf_counter()
         t_end = wall0 + seconds
+        tracking = 0.0  # this thread's CPU time in Tracker.process [s]
         for fs in lr.frame_sets():
             if tracker is not None:
+                t = time.thread_time()
                 tracker.process(fs.images, fs.key / rig.frame_rate_hz)
+                tracking += time.thread_time() - t
             done = time.time()
             exposure = min(g.camera_time_ns for g in fs.grabs.values()) * 1e-9
             latency.append(done - exposure)
@@ -115,6 +127,7 @@ def live(data: Path, rig: RigFile, tracker: Tracker | None, seconds: float) -> d
             "drops": sum(r["drops"] for r in rep.values()),
             "queue_drops": sum(r["queue_drops"] for r in rep.values()),
             "cpu_ms_per_set": 1e3 * cpu / max(len(latency), 1),
+            "tracker_cpu_ms_per_set": 1e3 * tracking / max(len(latency), 1),
             "latency": np.array(latency), "cpu_per_wall": cpu / wall}
 
 
@@ -141,7 +154,7 @@ def main() -> int:
            "cores_available": len(os.sched_getaffinity(0)),
            "frame_px": [2048, 2048], "cameras": len(cal.names), "acquisition": {},
            "offline_stage_ms_p50": profile}
-    print(f"CPU per frame set offline: {off * 1e3:.2f} ms; median per stage: "
+    print(f"CPU per frame set offline, back to back: {off * 1e3:.2f} ms; median per stage: "
           + ", ".join(f"{k} {v:.2f}" for k, v in profile.items()) + " ms")
     try:
         for mode in modes:
@@ -171,9 +184,13 @@ def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> di
             break
     first = runs[0]
     best = next((r for r in runs if r["drops"] == 0), runs[-1])
+    paced, _ = offline(data, Tracker(cal, layout), max(200, int(best["rate_hz"] * seconds / 2)),
+                       best["rate_hz"])
     lat = best["latency"][5:] * 1e3
     doc = {
         "live_cpu_ms_per_set": best["cpu_ms_per_set"],
+        "offline_paced_cpu_ms_per_set": paced * 1e3,
+        "live_over_offline_paced": best["cpu_ms_per_set"] / (paced * 1e3),
         "live_over_offline": best["cpu_ms_per_set"] / (off * 1e3),
         "latency_rate_hz": best["rate_hz"],
         "latency_p50_ms": float(np.percentile(lat, 50)),
@@ -184,16 +201,22 @@ def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> di
         "cpu_per_wall_at_250_hz": first["cpu_per_wall"],
     }
     print(f"[{mode}] CPU per frame set live (at {best['rate_hz']:g} Hz)"
-          f" {doc['live_cpu_ms_per_set']:.2f} ms: {doc['live_over_offline']:.2f} x offline"
-          " (goal <= 1.2)")
+          f" {doc['live_cpu_ms_per_set']:.2f} ms: {doc['live_over_offline_paced']:.2f} x"
+          f" offline paced at {best['rate_hz']:g} Hz ({paced * 1e3:.2f} ms; goal <= 1.2),"
+          f" {doc['live_over_offline']:.2f} x offline back to back ({off * 1e3:.2f} ms)")
     print(f"[{mode}] exposure -> wing shape at {best['rate_hz']:g} Hz: P50"
           f" {doc['latency_p50_ms']:.2f} ms, P99 {doc['latency_p99_ms']:.2f} ms (P99 / P50"
           f" {doc['latency_p99_ms'] / doc['latency_p50_ms']:.2f}, goal <= 2)")
     for r in doc["runs"]:
         print(f"[{mode}] at {r['rate_hz']:g} Hz: {r['sets']} sets, {r['sets_per_s']:.1f}"
               f" sets/s, {r['drops']} views missing, {r['queue_drops']} frames dropped by the"
-              f" queues, CPU / wall {r['cpu_per_wall']:.2f} (cores used)")
-    print(f"[{mode}] sustained with 0 drops: {doc['sustained_sets_per_s_0_drops']} sets/s")
+              f" queues, CPU / wall {r['cpu_per_wall']:.2f} (cores used); CPU per set"
+              f" {r['cpu_ms_per_set']:.2f} ms of the {1e3 / r['rate_hz']:.2f} ms period:"
+              f" Tracker.process {r['tracker_cpu_ms_per_set']:.2f} ms, the rest (grabbing,"
+              f" queues, grouping) {r['cpu_ms_per_set'] - r['tracker_cpu_ms_per_set']:.2f} ms")
+    rate = doc["sustained_sets_per_s_0_drops"]
+    print(f"[{mode}] sustained with 0 drops: "
+          + ("none of the rates" if rate is None else f"{rate:.1f} sets/s"))
     return doc
 
 if __name__ == "__main__":

@@ -38,7 +38,11 @@ from irtrack.records.errors import FrameError
 
 class Mailbox:
     """Per-camera bounded queues of Grabs behind one condition; a full queue drops its
-    oldest (counted in `drops`)."""
+    oldest (counted in `drops`).
+
+    The reader is woken once per frame set, not once per frame: when every camera has a
+    frame waiting, or one camera has two (a camera that stopped delivering holds no one
+    up: its set goes on by the Grouper's rules), or a grab thread ends (`wake`)."""
 
     def __init__(self, cameras, size: int):
         self.queues = {c: deque() for c in cameras}
@@ -53,7 +57,13 @@ class Mailbox:
                 q.popleft()
                 self.drops[camera] += 1
             q.append(grab)
-            self.cond.notify()
+            if len(q) > 1 or all(self.queues.values()):
+                self.cond.notify()
+
+    def wake(self) -> None:
+        """Wake the reader (a grab thread ended)."""
+        with self.cond:
+            self.cond.notify_all()
 
     def get(self, timeout_s: float) -> tuple[str, Grab] | None:
         """The waiting grab received first (any camera), or None after timeout_s."""
@@ -160,8 +170,7 @@ class LiveRig:
         except Exception as exc:  # reported by the reader, one line
             self.errors.append(f"camera {name}: {exc}")
         finally:
-            with self.mailbox.cond:
-                self.mailbox.cond.notify_all()
+            self.mailbox.wake()
 
     def _all_finished(self) -> bool:
         if self.procs is not None:

@@ -2,7 +2,9 @@
 (the rig file's `acquisition = "processes"`; LiveRig uses it in place of grab threads).
 
     child process per camera: open, configure, start; grab -> copy into a free slot of its
-        ring (multiprocessing.shared_memory, `slots` frames) -> slot filled, reader woken
+        ring (multiprocessing.shared_memory, `slots` frames) -> slot filled; the reader is
+        woken once per frame set: by the frame that leaves every ring with a filled slot,
+        or a second filled slot in one ring (a camera that stopped holds no one up)
     reader (this process): the oldest filled slot of any camera, its image a numpy view on
         the slot (no copy), held until LiveRig has given out the next frame set, then freed
 
@@ -96,9 +98,18 @@ def _claim(ring: Ring) -> int | None:
     return min(filled, key=lambda i: state[i])
 
 
+def _wakes(ring: Ring, states) -> bool:
+    """Does the frame just filled in `ring` wake the reader (the cond held)? states: the
+    slot states of every ring of the rig."""
+    if sum(1 for i in range(ring.slots) if ring.state[i] >= 0) > 1:
+        return True
+    return all(any(st[i] >= 0 for i in range(len(st))) for st in states)
+
+
 def grab_process(entry, frame_rate_hz, ring: Ring, cond, trigger, stop, conn,
-                 priority: str = "normal") -> None:
-    """The child: one camera grabbing into its ring until `stop` (or its parent is gone)."""
+                 priority: str = "normal", states=()) -> None:
+    """The child: one camera grabbing into its ring until `stop` (or its parent is gone).
+    states: every ring's slot states (whom to wake: `_wakes`)."""
     import signal
 
     from irtrack.cameras.backend import raise_priority
@@ -155,7 +166,8 @@ def grab_process(entry, frame_rate_hz, ring: Ring, cond, trigger, stop, conn,
                 ring.host[slot] = grab.host_time_s
                 ring.state[slot] = ring.seq.value
                 ring.seq.value += 1
-                cond.notify_all()
+                if _wakes(ring, states):
+                    cond.notify()
     except Exception as exc:  # noqa: BLE001 - one line to the reader
         conn.send(("error", str(exc) if isinstance(exc, ConfigError)
                    else f"camera {entry.name}: {type(exc).__name__}: {exc}"))
@@ -230,13 +242,14 @@ class ProcessRig:
 
     def open(self) -> None:
         """Spawn every camera's process; raise ConfigError naming a camera that fails."""
-        for e in self.entries:
-            ring = Ring(self.ctx, self.slots)
+        rings = [Ring(self.ctx, self.slots) for _ in self.entries]
+        states = [r.state for r in rings]
+        for e, ring in zip(self.entries, rings, strict=True):
             trigger = self.ctx.Semaphore(0)
             ours, theirs = self.ctx.Pipe()
             p = self.ctx.Process(target=grab_process, name=f"grab-{e.name}", daemon=True,
                                  args=(e, self.frame_rate_hz, ring, self.cond, trigger,
-                                       self.stop, theirs, self.priority))
+                                       self.stop, theirs, self.priority, states))
             p.start()
             self.cameras[e.name] = ProcessCamera(e, e.settings, ring, trigger, p, ours)
             self.drops[e.name] = 0

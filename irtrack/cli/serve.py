@@ -3,6 +3,7 @@
     irtrack-serve --frames DIR --calibration CAL.toml --scene SCENE.toml [--repeat]
     irtrack-serve --frames DIR --bodies SETS/ [--calibration CAL.toml]   rigid bodies
     irtrack-serve --rig cameras.toml --calibration CAL.toml --scene SCENE.toml   (live cameras)
+    irtrack-serve --rig cameras.toml --calibration CAL.toml --bodies SETS/   (live, rigid bodies)
     irtrack-serve --plant [--servo-port 1512]      the simulated wing as hardware in the loop
 
 Streams NatNet 3.1 on 127.0.0.1 by default (--address, --command-port 1510, --data-port
@@ -276,9 +277,6 @@ def _main(argv: list[str] | None) -> int:
             return _fail("nothing to serve: give --frames DIR --calibration CAL --scene SCENE,"
                          f" or --plant (see {PROG} --help)")
         if args.bodies:
-            if args.rig:
-                return _fail("--bodies streams a recorded dataset: give --frames DIR (live"
-                             " cameras with --bodies are not supported yet)")
             if args.scene:
                 return _fail("--scene and --bodies: serve the wing or the bodies (give one)")
             if args.body_frame_fit != "rigid":

@@ -187,3 +187,32 @@ def test_refused_realtime_priority_is_one_note_and_the_run_goes_on(camera_datase
         sets = list(live.frame_sets())
     assert len(sets) == 12 and not any(fs.missing for fs in sets)
     assert "realtime priority refused (Operation not permitted)" in live.priority_note
+
+
+def test_the_mailbox_wakes_the_reader_once_per_frame_set():
+    """Three cameras: the reader is woken by the frame that completes the set (every camera
+    has one waiting), not by each frame; a camera with two frames waiting (another one
+    silent) wakes it too, and an ending grab thread does."""
+    from irtrack.cameras.backend import Grab
+    from irtrack.cameras.live import Mailbox
+
+    box = Mailbox(["a", "b", "c"], 4)
+    woken = []
+    box.cond.notify = lambda n=1: woken.append(n)
+    box.cond.notify_all = lambda: woken.append("all")
+
+    def grab(k):
+        return Grab(np.zeros((2, 2), np.uint8), k, None, float(k), None)
+
+    box.put("a", grab(0))
+    box.put("b", grab(0))
+    assert woken == []
+    box.put("c", grab(0))
+    assert woken == [1]
+    assert [box.get(0.0)[0] for _ in range(3)] == ["a", "b", "c"]
+    box.put("a", grab(1))
+    box.put("b", grab(1))
+    box.put("a", grab(2))  # c is silent: a's second frame wakes the reader
+    assert woken == [1, 1]
+    box.wake()
+    assert woken == [1, 1, "all"]

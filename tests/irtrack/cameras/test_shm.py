@@ -153,3 +153,55 @@ def test_grab_processes_start_together_so_sets_hold_one_exposure(camera_dataset,
     for fs in sets:
         stamps = [g.camera_time_ns for g in fs.grabs.values()]
         assert len(stamps) == 3 and max(stamps) - min(stamps) <= 1000, fs.key
+
+
+def test_refused_realtime_priority_in_a_grab_process_is_one_note_and_the_run_goes_on(
+        camera_dataset, tmp_path, monkeypatch, capsys):
+    """Realtime asked for, SCHED_FIFO refused inside the grab processes (EPERM, as without
+    CAP_SYS_NICE; the spawned children load a sitecustomize that refuses it): record gives
+    every frame set with no view missing, prints the refusal on ONE line, and its JSON says
+    the run went at normal priority."""
+    import json
+
+    from irtrack.cli.cameras import main as cameras_main
+
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(textwrap.dedent("""\
+        import errno, os
+
+        def _refuse(*_):
+            raise PermissionError(errno.EPERM, "Operation not permitted")
+
+        os.sched_setscheduler = _refuse
+        """))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
+        [str(hook), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    rig = process_rig(camera_dataset, tmp_path / "cameras.toml")
+    assert cameras_main(["record", "--rig", str(rig), "--frames", "12", "--out",
+                         str(tmp_path / "rec"), "--json", str(tmp_path / "r.json"),
+                         "--priority", "realtime", "--quiet"]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if "priority" in line]
+    assert len(err) == 1 and "realtime priority refused (Operation not permitted)" in err[0], err
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["sets"] == 12 and doc["priority"] == "normal"
+    assert all(c["frames"] == 12 and c["drops"] == 0 for c in doc["cameras"].values())
+
+
+def test_a_grab_process_wakes_the_reader_once_per_frame_set():
+    """`_wakes`: a filled slot wakes the reader once every ring has one (the set is there)
+    or when its own ring holds two (another camera silent); slots the reader holds do not
+    count as filled."""
+    ctx = mp.get_context("spawn")
+    rings = [Ring(ctx, 4) for _ in range(3)]
+    states = [r.state for r in rings]
+    rings[0].state[0] = 0
+    assert not shm._wakes(rings[0], states)
+    rings[1].state[2] = 0
+    rings[2].state[1] = HELD
+    assert not shm._wakes(rings[1], states)
+    rings[2].state[3] = 5
+    assert shm._wakes(rings[2], states)
+    rings[1].state[2] = FREE
+    rings[0].state[1] = 1
+    assert shm._wakes(rings[0], states)
