@@ -40,15 +40,17 @@ class Mailbox:
     """Per-camera bounded queues of Grabs behind one condition; a full queue drops its
     oldest (counted in `drops`).
 
-    The reader is woken once per frame set, not once per frame: when every camera has a
-    frame waiting, or one camera has two (a camera that stopped delivering holds no one
-    up: its set goes on by the Grouper's rules), or a grab thread ends (`wake`)."""
+    The reader is woken once per frame set, not once per frame: when every camera it
+    waits for (`get`'s wanted: those missing from the oldest set) has a frame waiting, or
+    one camera has two (a camera that stopped delivering holds no one up: its set goes on
+    by the Grouper's rules), or a grab thread ends (`wake`)."""
 
     def __init__(self, cameras, size: int):
         self.queues = {c: deque() for c in cameras}
         self.size = int(size)
         self.drops = dict.fromkeys(cameras, 0)
         self.cond = threading.Condition()
+        self.wanted = list(self.queues)
 
     def put(self, camera: str, grab: Grab) -> None:
         with self.cond:
@@ -57,7 +59,7 @@ class Mailbox:
                 q.popleft()
                 self.drops[camera] += 1
             q.append(grab)
-            if len(q) > 1 or all(self.queues.values()):
+            if len(q) > 1 or all(self.queues[c] for c in self.wanted):
                 self.cond.notify()
 
     def wake(self) -> None:
@@ -65,10 +67,12 @@ class Mailbox:
         with self.cond:
             self.cond.notify_all()
 
-    def get(self, timeout_s: float) -> tuple[str, Grab] | None:
-        """The waiting grab received first (any camera), or None after timeout_s."""
+    def get(self, timeout_s: float, wanted=None) -> tuple[str, Grab] | None:
+        """The waiting grab received first (any camera), or None after timeout_s; wanted:
+        the cameras whose frames would complete a set (default all)."""
         with self.cond:
             if not any(self.queues.values()):
+                self.wanted = list(wanted or self.queues)
                 self.cond.wait(timeout_s)
             heads = [(q[0].host_time_s, c) for c, q in self.queues.items() if q]
             if not heads:
@@ -196,7 +200,7 @@ class LiveRig:
             last_grab = time.perf_counter()
             while not out or (triggered and out[-1].key < want):
                 self._raise_errors()
-                got = self.mailbox.get(0.05)
+                got = self.mailbox.get(0.05, self.grouper.wanted())
                 if got is not None:
                     last_grab = time.perf_counter()
                     out.extend(self.grouper.add(*got))

@@ -3,8 +3,9 @@
 
     child process per camera: open, configure, start; grab -> copy into a free slot of its
         ring (multiprocessing.shared_memory, `slots` frames) -> slot filled; the reader is
-        woken once per frame set: by the frame that leaves every ring with a filled slot,
-        or a second filled slot in one ring (a camera that stopped holds no one up)
+        woken once per frame set: by the frame that leaves every ring the reader waits for
+        (`wanted`: the cameras missing from its oldest set) with a filled slot, or a second
+        filled slot in one ring (a camera that stopped holds no one up)
     reader (this process): the oldest filled slot of any camera, its image a numpy view on
         the slot (no copy), held until LiveRig has given out the next frame set, then freed
 
@@ -98,18 +99,19 @@ def _claim(ring: Ring) -> int | None:
     return min(filled, key=lambda i: state[i])
 
 
-def _wakes(ring: Ring, states) -> bool:
+def _wakes(ring: Ring, states, wanted) -> bool:
     """Does the frame just filled in `ring` wake the reader (the cond held)? states: the
-    slot states of every ring of the rig."""
+    slot states of every ring of the rig; wanted: per ring, 1 if the reader waits for it."""
     if sum(1 for i in range(ring.slots) if ring.state[i] >= 0) > 1:
         return True
-    return all(any(st[i] >= 0 for i in range(len(st))) for st in states)
+    return all(any(st[i] >= 0 for i in range(len(st)))
+               for st, w in zip(states, wanted, strict=True) if w)
 
 
 def grab_process(entry, frame_rate_hz, ring: Ring, cond, trigger, stop, conn,
-                 priority: str = "normal", states=()) -> None:
+                 priority: str = "normal", states=(), wanted=()) -> None:
     """The child: one camera grabbing into its ring until `stop` (or its parent is gone).
-    states: every ring's slot states (whom to wake: `_wakes`)."""
+    states, wanted: every ring's slot states and the reader's wanted flags (`_wakes`)."""
     import signal
 
     from irtrack.cameras.backend import raise_priority
@@ -166,7 +168,7 @@ def grab_process(entry, frame_rate_hz, ring: Ring, cond, trigger, stop, conn,
                 ring.host[slot] = grab.host_time_s
                 ring.state[slot] = ring.seq.value
                 ring.seq.value += 1
-                if _wakes(ring, states):
+                if _wakes(ring, states, wanted):
                     cond.notify()
     except Exception as exc:  # noqa: BLE001 - one line to the reader
         conn.send(("error", str(exc) if isinstance(exc, ConfigError)
@@ -244,12 +246,14 @@ class ProcessRig:
         """Spawn every camera's process; raise ConfigError naming a camera that fails."""
         rings = [Ring(self.ctx, self.slots) for _ in self.entries]
         states = [r.state for r in rings]
+        self.wanted = self.ctx.Array("b", [1] * len(rings), lock=False)
         for e, ring in zip(self.entries, rings, strict=True):
             trigger = self.ctx.Semaphore(0)
             ours, theirs = self.ctx.Pipe()
             p = self.ctx.Process(target=grab_process, name=f"grab-{e.name}", daemon=True,
                                  args=(e, self.frame_rate_hz, ring, self.cond, trigger,
-                                       self.stop, theirs, self.priority, states))
+                                       self.stop, theirs, self.priority, states,
+                                       self.wanted))
             p.start()
             self.cameras[e.name] = ProcessCamera(e, e.settings, ring, trigger, p, ours)
             self.drops[e.name] = 0
@@ -288,12 +292,15 @@ class ProcessRig:
             cam.conn.send(("start", at))
             cam.conn.send((cam.ring.shm.name, cam.ring.shape, str(cam.ring.dtype)))
 
-    def get(self, timeout_s: float) -> tuple[str, Grab] | None:
+    def get(self, timeout_s: float, wanted=None) -> tuple[str, Grab] | None:
         """The oldest-received filled slot of any camera as a Grab (its image a view on the
-        slot, held until `release`), or None after timeout_s."""
+        slot, held until `release`), or None after timeout_s; wanted: the cameras whose
+        frames would complete a set (default all)."""
         with self.cond:
             found = self._oldest()
             if found is None:
+                for i, name in enumerate(self.cameras):
+                    self.wanted[i] = wanted is None or name in wanted
                 self.cond.wait(timeout_s)
                 found = self._oldest()
             if found is None:

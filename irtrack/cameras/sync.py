@@ -208,6 +208,14 @@ class Grouper:
             self.counts[c].host_times.append(g.host_time_s)
         return FrameSet(k, have, missing)
 
+    def wanted(self) -> list[str]:
+        """The cameras whose next frames may complete a set: those missing from the oldest
+        set waiting (every camera when none waits)."""
+        if not self._pending:
+            return list(self.cameras)
+        have = self._pending[min(self._pending)]
+        return [c for c in self.cameras if c not in have]
+
     @property
     def waiting(self) -> int:
         """Sets held, waiting for views."""

@@ -191,8 +191,8 @@ def test_refused_realtime_priority_is_one_note_and_the_run_goes_on(camera_datase
 
 def test_the_mailbox_wakes_the_reader_once_per_frame_set():
     """Three cameras: the reader is woken by the frame that completes the set (every camera
-    has one waiting), not by each frame; a camera with two frames waiting (another one
-    silent) wakes it too, and an ending grab thread does."""
+    it waits for has one waiting), not by each frame; a camera with two frames waiting
+    (another one silent) wakes it too, and an ending grab thread does."""
     from irtrack.cameras.backend import Grab
     from irtrack.cameras.live import Mailbox
 
@@ -216,3 +216,12 @@ def test_the_mailbox_wakes_the_reader_once_per_frame_set():
     assert woken == [1, 1]
     box.wake()
     assert woken == [1, 1, "all"]
+    while box.get(0.0) is not None:
+        pass
+    box.put("a", grab(3))
+    assert box.get(0.0)[0] == "a"  # the set's frame of a taken: the reader waits for b, c
+    assert box.get(0.0, ["b", "c"]) is None
+    box.put("b", grab(3))
+    assert woken == [1, 1, "all"]
+    box.put("c", grab(3))  # a's queue is empty, but a is not waited for
+    assert woken == [1, 1, "all", 1]

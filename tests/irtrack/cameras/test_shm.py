@@ -189,19 +189,21 @@ def test_refused_realtime_priority_in_a_grab_process_is_one_note_and_the_run_goe
 
 
 def test_a_grab_process_wakes_the_reader_once_per_frame_set():
-    """`_wakes`: a filled slot wakes the reader once every ring has one (the set is there)
-    or when its own ring holds two (another camera silent); slots the reader holds do not
-    count as filled."""
+    """`_wakes`: a filled slot wakes the reader once every ring it waits for has one (the
+    set is there) or when its own ring holds two (another camera silent); slots the reader
+    holds do not count as filled, rings it has the set's frame of are not waited for."""
     ctx = mp.get_context("spawn")
     rings = [Ring(ctx, 4) for _ in range(3)]
     states = [r.state for r in rings]
+    every = [1, 1, 1]
     rings[0].state[0] = 0
-    assert not shm._wakes(rings[0], states)
+    assert not shm._wakes(rings[0], states, every)
     rings[1].state[2] = 0
     rings[2].state[1] = HELD
-    assert not shm._wakes(rings[1], states)
+    assert not shm._wakes(rings[1], states, every)
+    assert shm._wakes(rings[1], states, [1, 1, 0])  # ring 2's frame of the set is taken
     rings[2].state[3] = 5
-    assert shm._wakes(rings[2], states)
+    assert shm._wakes(rings[2], states, every)
     rings[1].state[2] = FREE
     rings[0].state[1] = 1
-    assert shm._wakes(rings[0], states)
+    assert shm._wakes(rings[0], states, every)

@@ -130,3 +130,17 @@ def test_markers_of_complete_sets_unchanged(camera_dataset):
         worst = max(worst, float(np.abs(a[both] - b[both]).max()))
     assert complete > 100
     assert worst <= 1e-6
+
+
+def test_wanted_names_the_cameras_missing_from_the_oldest_set():
+    """Grouper.wanted: every camera while no set waits; then those the oldest set lacks."""
+    from irtrack.cameras.backend import Grab
+
+    grouper = Grouper(["a", "b", "c"], 0.004, "counter", max_wait_s=1.0)
+    assert grouper.wanted() == ["a", "b", "c"]
+    image = np.zeros((2, 2), np.uint8)
+    assert grouper.add("b", Grab(image, 7, None, 0.0, None)) == []
+    assert grouper.wanted() == ["a", "c"]
+    grouper.add("a", Grab(image, 3, None, 0.0, None))
+    assert [fs.key for fs in grouper.add("c", Grab(image, 0, None, 0.0, None))] == [0]
+    assert grouper.wanted() == ["a", "b", "c"]
