@@ -23,8 +23,10 @@ process per camera, frames handed over in shared memory, irtrack.cameras.shm). F
 - latency: exposure (the set's trigger time on the host clock) -> wing shape returned
   [ms], P50 / P99 (goal P99 <= 2 x P50);
 - sustained: sets per second tracked over --seconds at 250 Hz, the views missing from
-  sets (drops) and the frames the queues dropped; then at half the rate, and half again,
-  until a rate gives 0 drops;
+  sets (drops) and the frames the queues dropped; then at 200, 166.7, 125, 62.5, 31.25 Hz
+  until a rate gives 0 drops; per run the CPU per set split into Tracker.process (this
+  thread) and the rest (the per-set budget is the frame period), and the wake-ups per set
+  (voluntary context switches of this thread, i.e. of the reader; of the whole process);
 - cores: CPUs this process may use, and its CPU time / wall time during the live run.
 Normal priority, no root. Timings are of this machine under its load at the time.
 """
@@ -33,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -49,7 +52,7 @@ from irtrack.records.file_safety import check_output
 from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig
 
-RATES_HZ = (250.0, 125.0, 62.5, 31.25)
+RATES_HZ = (250.0, 200.0, 1000.0 / 6, 125.0, 62.5, 31.25)
 
 
 def dataset(path: Path) -> Path:
@@ -103,13 +106,17 @@ def children_cpu_s(live_rig: LiveRig) -> float:
 
 def live(data: Path, rig: RigFile, tracker: Tracker | None, seconds: float) -> dict:
     """Frame sets of the fakes through LiveRig into the tracker (None: the acquisition
-    alone, the sets drained) for `seconds`."""
+    alone, the sets drained) for `seconds`, from the first set on (the start of the
+    cameras, START_DELAY_S with grab processes, is not counted)."""
     with LiveRig(rig) as lr:
         latency = []
+        sets = lr.frame_sets()
+        next(sets)
         cpu0, wall0 = time.process_time() + children_cpu_s(lr), time.perf_counter()
         t_end = wall0 + seconds
         tracking = 0.0  # this thread's CPU time in Tracker.process [s]
-        for fs in lr.frame_sets():
+        ru0 = [resource.getrusage(w) for w in (resource.RUSAGE_THREAD, resource.RUSAGE_SELF)]
+        for fs in sets:
             if tracker is not None:
                 t = time.thread_time()
                 tracker.process(fs.images, fs.key / rig.frame_rate_hz)
@@ -121,6 +128,8 @@ def live(data: Path, rig: RigFile, tracker: Tracker | None, seconds: float) -> d
                 break
         wall = time.perf_counter() - wall0
         cpu = time.process_time() + children_cpu_s(lr) - cpu0
+        switches = [resource.getrusage(w).ru_nvcsw - r.ru_nvcsw for w, r in
+                    zip((resource.RUSAGE_THREAD, resource.RUSAGE_SELF), ru0, strict=True)]
         rep = lr.report()
     return {"acquisition": rig.acquisition, "rate_hz": rig.frame_rate_hz, "sets": len(latency),
             "sets_per_s": len(latency) / wall,
@@ -128,6 +137,8 @@ def live(data: Path, rig: RigFile, tracker: Tracker | None, seconds: float) -> d
             "queue_drops": sum(r["queue_drops"] for r in rep.values()),
             "cpu_ms_per_set": 1e3 * cpu / max(len(latency), 1),
             "tracker_cpu_ms_per_set": 1e3 * tracking / max(len(latency), 1),
+            "reader_wakeups_per_set": switches[0] / max(len(latency), 1),
+            "process_wakeups_per_set": switches[1] / max(len(latency), 1),
             "latency": np.array(latency), "cpu_per_wall": cpu / wall}
 
 
@@ -165,7 +176,9 @@ def main() -> int:
                 k: v for k, v in alone.items() if k != "latency"}
             print(f"[{mode}] acquisition alone at 250 Hz (no tracker):"
                   f" {alone['cpu_ms_per_set']:.2f} ms CPU per set, {alone['sets_per_s']:.1f}"
-                  f" sets/s, {alone['drops']} views missing")
+                  f" sets/s, {alone['drops']} views missing; wake-ups per set: reader"
+                  f" {alone['reader_wakeups_per_set']:.2f}, process"
+                  f" {alone['process_wakeups_per_set']:.2f}")
     finally:
         tmp.unlink(missing_ok=True)
     doc["load_average"] = os.getloadavg()[0]
@@ -213,7 +226,9 @@ def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> di
               f" queues, CPU / wall {r['cpu_per_wall']:.2f} (cores used); CPU per set"
               f" {r['cpu_ms_per_set']:.2f} ms of the {1e3 / r['rate_hz']:.2f} ms period:"
               f" Tracker.process {r['tracker_cpu_ms_per_set']:.2f} ms, the rest (grabbing,"
-              f" queues, grouping) {r['cpu_ms_per_set'] - r['tracker_cpu_ms_per_set']:.2f} ms")
+              f" queues, grouping) {r['cpu_ms_per_set'] - r['tracker_cpu_ms_per_set']:.2f} ms;"
+              f" wake-ups per set: reader {r['reader_wakeups_per_set']:.2f}, process"
+              f" {r['process_wakeups_per_set']:.2f}")
     rate = doc["sustained_sets_per_s_0_drops"]
     print(f"[{mode}] sustained with 0 drops: "
           + ("none of the rates" if rate is None else f"{rate:.1f} sets/s"))
