@@ -11,6 +11,11 @@ be at (the output side of the play). It keeps b, the estimated output of each se
 - otherwise (a reversal of at most threshold_deg, e.g. noise or a small correction): the
   servo command is held, the linkage stays where it is.
 
+With ``overdrive`` g > 1, the sample of a crossing (s flips) overshoots the jump by
+(g - 1) x width for that sample only (the next sample, held or not, starts from the command
+without it): the servo, a 6 Hz second-order lag behind the command, crosses the play sooner
+instead of arriving 0.05-0.1 s late where the law must come back (the whole wing's gusts).
+
 This is the classical inverse of the play operator (Tao and Kokotovic), given hysteresis: it
 follows the command continuously in the direction of motion and jumps only on a reversal
 larger than the threshold; controller.baselines.BacklashInverse instead switches on the
@@ -31,13 +36,18 @@ from controller.errors import ControllerError
 class PlayInverse:
     """Backlash inverse on the estimated play state (module docstring)."""
 
-    def __init__(self, inner: Controller, width_deg, threshold_deg: float = 0.5) -> None:
+    def __init__(self, inner: Controller, width_deg, threshold_deg: float = 0.5,
+                 overdrive: float = 1.0) -> None:
         self.inner = inner
         self.half_deg = 0.5 * np.broadcast_to(np.asarray(width_deg, float), (inner.m,)).copy()
         if np.any(self.half_deg < 0) or not threshold_deg >= 0:
             raise ControllerError(f"backlash width and threshold must be >= 0, found "
                                   f"{width_deg}, {threshold_deg}")
+        if not 1.0 <= overdrive < 10.0:
+            raise ControllerError(f"backlash overdrive must be in [1, 10) (1: none), found "
+                                  f"{overdrive}")
         self.threshold_deg = float(threshold_deg)
+        self.overdrive = float(overdrive)
         self.side = np.zeros(inner.m)  # side of the play in contact: +1 up, -1 down, 0 unknown
         self.b_deg: np.ndarray | None = None  # estimated output of the play, deg
         self._last_out: np.ndarray | None = None
@@ -60,7 +70,9 @@ class PlayInverse:
         on = ((side > 0) & (u >= self.b_deg)) | ((side < 0) & (u <= self.b_deg))
         up = on & (side > 0) | (side <= 0) & (u > self.b_deg + self.threshold_deg)
         down = on & (side < 0) | (side >= 0) & (u < self.b_deg - self.threshold_deg)
-        self.side = np.where(up, 1.0, np.where(down, -1.0, side))
+        new_side = np.where(up, 1.0, np.where(down, -1.0, side))
+        crossed = new_side * side < 0
+        self.side = new_side
         moved = up | down
         self.b_deg = np.where(moved, u, self.b_deg)
         out = u + self.compensation_deg
@@ -68,11 +80,15 @@ class PlayInverse:
             out = np.where(moved, out, self._last_out)
         lim = self.inner.limits
         self._last_out = np.clip(out, lim.u_min_deg, lim.u_max_deg)
+        if self.overdrive > 1.0 and crossed.any():
+            kick = (self.overdrive - 1.0) * 2.0 * self.half_deg * self.side * crossed
+            return np.clip(self._last_out + kick, lim.u_min_deg, lim.u_max_deg)
         return self._last_out.copy()
 
     @property
     def max_step_deg(self) -> float:
         """Bound on the servo command's change per sample, deg: the inner controller's rate
-        limit, the threshold (the command's drift while held) and one crossing of the play."""
+        limit, the threshold (the command's drift while held) and one crossing of the play with
+        its overdrive."""
         return (self.inner.limits.du_max_deg + self.threshold_deg
-                + 2.0 * float(self.half_deg.max()))
+                + 2.0 * self.overdrive * float(self.half_deg.max()))

@@ -69,3 +69,24 @@ def test_the_servo_command_stays_in_range_and_a_held_law_holds_it():
     assert float(inv.step(np.zeros(1), np.zeros(1))[0]) == 30.0
     with pytest.raises(ControllerError, match="width and threshold"):
         PlayInverse(inner, -1.0)
+
+
+def test_the_overdrive_overshoots_the_crossing_for_one_sample_only():
+    """The sequence above with overdrive 1.5: the crossing sample overshoots the 6 deg jump by
+    0.5 x 6 = 3 deg (servo -4.8 instead of -1.8), the next sample is the inverse's plain
+    command (-2.0); the first push (no side yet, no crossing) is not overdriven; a held sample
+    right after a crossing holds the command without the overshoot."""
+    seq = np.array([[0.0], [1.0], [2.0], [1.6], [1.2], [1.0]])
+    inv = PlayInverse(Scripted(seq), 6.0, threshold_deg=0.5, overdrive=1.5)
+    out = [float(inv.step(np.zeros(1), np.zeros(1))[0]) for _ in seq]
+    np.testing.assert_allclose(out, [0.0, 4.0, 5.0, 5.0, -4.8, -2.0])
+    assert inv.max_step_deg == pytest.approx(400.0 / 60.0 + 0.5 + 9.0)
+    inner = Scripted(seq)
+    inv = PlayInverse(inner, 6.0, threshold_deg=0.5, overdrive=1.5)
+    out = [float(inv.step(np.zeros(1), np.zeros(1))[0]) for _ in range(5)]
+    inner.held = True
+    assert out[-1] == pytest.approx(-4.8)
+    assert float(inv.step(np.zeros(1), np.zeros(1))[0]) == pytest.approx(-1.8)
+    for bad in (0.5, 10.0):
+        with pytest.raises(ControllerError, match="overdrive"):
+            PlayInverse(inner, 6.0, overdrive=bad)
