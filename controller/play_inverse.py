@@ -12,9 +12,11 @@ be at (the output side of the play). It keeps b, the estimated output of each se
   servo command is held, the linkage stays where it is.
 
 With ``overdrive`` g > 1, the sample of a crossing (s flips) overshoots the jump by
-(g - 1) x width for that sample only (the next sample, held or not, starts from the command
+(g - 1) x width x min(1, |du| / ``overdrive_full_deg``), du the inner command's increment on
+that sample, for that sample only (the next sample, held or not, starts from the command
 without it): the servo, a 6 Hz second-order lag behind the command, crosses the play sooner
-instead of arriving 0.05-0.1 s late where the law must come back (the whole wing's gusts).
+instead of arriving 0.05-0.1 s late where the law must come back fast (a gust), while the
+slow reversals at a reference's extremes get little of it (overdrive_full_deg 0: always all).
 
 This is the classical inverse of the play operator (Tao and Kokotovic), given hysteresis: it
 follows the command continuously in the direction of motion and jumps only on a reversal
@@ -37,17 +39,18 @@ class PlayInverse:
     """Backlash inverse on the estimated play state (module docstring)."""
 
     def __init__(self, inner: Controller, width_deg, threshold_deg: float = 0.5,
-                 overdrive: float = 1.0) -> None:
+                 overdrive: float = 1.0, overdrive_full_deg: float = 0.0) -> None:
         self.inner = inner
         self.half_deg = 0.5 * np.broadcast_to(np.asarray(width_deg, float), (inner.m,)).copy()
         if np.any(self.half_deg < 0) or not threshold_deg >= 0:
             raise ControllerError(f"backlash width and threshold must be >= 0, found "
                                   f"{width_deg}, {threshold_deg}")
-        if not 1.0 <= overdrive < 10.0:
-            raise ControllerError(f"backlash overdrive must be in [1, 10) (1: none), found "
-                                  f"{overdrive}")
+        if not (1.0 <= overdrive < 10.0 and overdrive_full_deg >= 0):
+            raise ControllerError(f"backlash overdrive must be in [1, 10) (1: none) and its full"
+                                  f" increment >= 0, found {overdrive}, {overdrive_full_deg}")
         self.threshold_deg = float(threshold_deg)
-        self.overdrive = float(overdrive)
+        self.overdrive, self.overdrive_full_deg = float(overdrive), float(overdrive_full_deg)
+        self._u_prev: np.ndarray | None = None  # the inner command on the last sample, deg
         self.side = np.zeros(inner.m)  # side of the play in contact: +1 up, -1 down, 0 unknown
         self.b_deg: np.ndarray | None = None  # estimated output of the play, deg
         self._last_out: np.ndarray | None = None
@@ -66,6 +69,8 @@ class PlayInverse:
             return self._last_out.copy()  # missing measurement: hold the servo command too
         if self.b_deg is None:
             self.b_deg = u.copy()
+        du = np.zeros_like(u) if self._u_prev is None else u - self._u_prev
+        self._u_prev = u.copy()
         side = self.side
         on = ((side > 0) & (u >= self.b_deg)) | ((side < 0) & (u <= self.b_deg))
         up = on & (side > 0) | (side <= 0) & (u > self.b_deg + self.threshold_deg)
@@ -81,7 +86,9 @@ class PlayInverse:
         lim = self.inner.limits
         self._last_out = np.clip(out, lim.u_min_deg, lim.u_max_deg)
         if self.overdrive > 1.0 and crossed.any():
-            kick = (self.overdrive - 1.0) * 2.0 * self.half_deg * self.side * crossed
+            share = (np.ones_like(du) if self.overdrive_full_deg == 0
+                     else np.minimum(1.0, np.abs(du) / self.overdrive_full_deg))
+            kick = (self.overdrive - 1.0) * 2.0 * self.half_deg * self.side * crossed * share
             return np.clip(self._last_out + kick, lim.u_min_deg, lim.u_max_deg)
         return self._last_out.copy()
 

@@ -75,7 +75,8 @@ def test_the_overdrive_overshoots_the_crossing_for_one_sample_only():
     """The sequence above with overdrive 1.5: the crossing sample overshoots the 6 deg jump by
     0.5 x 6 = 3 deg (servo -4.8 instead of -1.8), the next sample is the inverse's plain
     command (-2.0); the first push (no side yet, no crossing) is not overdriven; a held sample
-    right after a crossing holds the command without the overshoot."""
+    right after a crossing holds the command without the overshoot; with the full overdrive
+    from an increment of 0.8 deg, the crossing's 0.4 deg increment gets half of it (-3.3)."""
     seq = np.array([[0.0], [1.0], [2.0], [1.6], [1.2], [1.0]])
     inv = PlayInverse(Scripted(seq), 6.0, threshold_deg=0.5, overdrive=1.5)
     out = [float(inv.step(np.zeros(1), np.zeros(1))[0]) for _ in seq]
@@ -87,6 +88,10 @@ def test_the_overdrive_overshoots_the_crossing_for_one_sample_only():
     inner.held = True
     assert out[-1] == pytest.approx(-4.8)
     assert float(inv.step(np.zeros(1), np.zeros(1))[0]) == pytest.approx(-1.8)
-    for bad in (0.5, 10.0):
+    inv = PlayInverse(Scripted(seq), 6.0, threshold_deg=0.5, overdrive=1.5,
+                      overdrive_full_deg=0.8)
+    out = [float(inv.step(np.zeros(1), np.zeros(1))[0]) for _ in seq]
+    np.testing.assert_allclose(out, [0.0, 4.0, 5.0, 5.0, -3.3, -2.0])
+    for bad in ({"overdrive": 0.5}, {"overdrive": 10.0}, {"overdrive_full_deg": -1.0}):
         with pytest.raises(ControllerError, match="overdrive"):
-            PlayInverse(inner, 6.0, overdrive=bad)
+            PlayInverse(inner, 6.0, **bad)

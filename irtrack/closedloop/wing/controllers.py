@@ -43,7 +43,7 @@ WING_CONTROLLER_LABELS = {
     "0.06, increments <= 2 deg per sample) on a 12x12 incremental model banded by neighbouring "
     "modules (one RLS per module on its neighbours' stations and servos, N=10), FF warm-up, "
     "backlash inverse on the play state (0.8 of the identified play, reversals > 0.5 deg, "
-    "each crossing overshot by 0.6 of the jump for one sample)",
+    "each crossing overdriven to 2x the jump for one sample when the law moves >= 1 deg)",
     "pid": "PID per station through the static map's inverse (anti-windup)",
     "decentralised-tuned": "the decentralised laws with the multivariable law's increment "
     "penalty, increment limit and backlash inverse (a control for the settings)",
@@ -61,19 +61,23 @@ WING_CONTROLLER_LABELS = {
 # tip in the step's ramps): larger ones come while the linkage crosses the play, where the law
 # sees no response and its plan winds up until the linkage engages and overshoots (seeds
 # 100-108, step with the gust: 80.2 -> 81.1 % over FF, command total variation 41 -> 35 deg/s).
-# Each crossing of the play is overdriven (1.6 x the jump for one sample, then 1 x): the 6 Hz
-# servos otherwise reach the far side 0.05-0.1 s late, where the law must come back against a
-# gust (seeds 100-108, paired over FF: gust cells +0.5 to +0.7 points, e.g. step 81.1 -> 81.7 %,
-# twist 81.2 -> 81.8 %; without the gust -0.3 (step) to +0.4; the price is command activity,
-# total variation x 1.2-1.8, 35 -> 64 deg/s on the step with the gust). Tried there without a
-# gain: the model's residual carried over the horizon as a disturbance (-0.9 to -1.1 points on
-# the gust cells), the reversal triggered on the planned increments one sample ahead, the
-# model fed the play operator's estimate of the linkage instead of the command, overdrive 1.3
-# and 2.0, the true play width in place of the identified one.
+# Each crossing of the play is overdriven: 2 x the jump for one sample, then 1 x, in full when
+# the law's increment at the crossing is 1 deg or more, in proportion below (the 6 Hz servos
+# otherwise reach the far side 0.05-0.1 s late where the law must come back fast against a
+# gust; the slow reversals at a sinusoid's extremes get little of it). Seeds 100-108, paired
+# gain over FF: gust cells +0.5 to +0.8 points (step 81.1 -> 81.9 %, twist 81.2 -> 81.8),
+# without the gust +0.2 to +0.3; command total variation x 1.03-1.4 (the twist 19.7 -> 20.2
+# deg/s). The same overdrive in full on every crossing (1.6 x) gained as much on the gusts but
+# cost the step 0.3 points and doubled its activity. Tried there without a gain: the model's
+# residual carried over the horizon as a disturbance (-0.9 to -1.0 points on the gust cells),
+# the reversal triggered on the planned increments one sample ahead (-0.1 to -0.4), the model
+# fed the play operator's estimate of the linkage instead of the command (-0.5), the true play
+# width in place of the identified one (-0.4 to -2.0 on seeds 100-102).
 MULTIVARIABLE_HORIZON = {"du_penalty": 0.06}
 MULTIVARIABLE_DU_MAX_DEG = 2.0
 MULTIVARIABLE_BACKLASH = {"backlash_source": "play", "backlash_scale": 0.8,
-                          "backlash_threshold_deg": 0.5, "backlash_overdrive": 1.6}
+                          "backlash_threshold_deg": 0.5, "backlash_overdrive": 2.0,
+                          "backlash_overdrive_full_deg": 1.0}
 
 
 def neighbour_stations(k: int) -> tuple[int, ...]:

@@ -45,6 +45,9 @@ def test_the_builtin_campaign_is_the_whole_wing_table_over_five_seeds():
     (lambda d: d.update(controllers={"mv": {"controller": "multivariable",
                                              "backlash": {"backlash_lead_steps": 2}}}),
      "do not apply to backlash_source 'play'"),
+    (lambda d: d.update(controllers={"mv": {"controller": "multivariable", "backlash": {
+        "backlash_source": "plan", "backlash_scale": 0.6, "backlash_overdrive": 1.5}}}),
+     "apply to backlash_source 'play' only"),
     (lambda d: d.update(controllers={"mv": {"controller": "imndi"}}),
      r"\[controllers.mv\] needs controller = one of ff, "),
     (lambda d: d.update(controllers={"pid": {"controller": "multivariable"}}), "shadows"),
