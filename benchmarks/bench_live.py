@@ -87,7 +87,8 @@ def offline(data: Path, tracker: Tracker, n: int,
     for k in range(n):
         if rate_hz is not None:
             time.sleep(max(0.0, t0 + k / rate_hz - time.perf_counter()))
-        stages.append(tracker.process(images[order[k % len(order)]], k / 250.0).timing_s)
+        stages.append(tracker.process(images[order[k % len(order)]],
+                                      k / (rate_hz or 250.0)).timing_s)
     cpu = (time.process_time() - cpu) / n
     return cpu, {s: 1e3 * float(np.median([t[s] for t in stages])) for s in stages[0]}
 
