@@ -26,6 +26,7 @@ spheres), as the wand's LEDs. The sets written under bodies/ are the true geomet
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -47,6 +48,7 @@ SPEED_MM_S = 350.0
 TURN_DEG_S = 90.0
 WOBBLE_MM = 8.0
 MAX_BODIES = 12
+MAX_TWIN_TRIES = 2000  # over seeds 0-79 a twin that exists takes <= 1367
 SET_STREAM = 0xB0D1
 
 
@@ -55,41 +57,63 @@ def body_names(n: int) -> list[str]:
 
 
 def make_sets(n: int, seed: int) -> list[MarkerSet]:
-    """n seeded marker sets; every second one the near-identical twin of the one before."""
+    """n seeded marker sets; every second one the near-identical twin of the one before.
+
+    Some sets admit no well-spread twin (every 10 mm shift of the last marker brings two
+    distances within MIN_DISTANCE_GAP_MM): after MAX_TWIN_TRIES shifts the pair's first set
+    is drawn again."""
     if int(n) != n or not 1 <= n <= MAX_BODIES:
         raise ConfigError(f"--bodies {n}: expected 1 to {MAX_BODIES} bodies, e.g. --bodies 4")
     rng = np.random.default_rng([int(seed), SET_STREAM])
     names = tuple(f"m{i + 1}" for i in range(MARKERS_PER_BODY))
+    bodies = body_names(n)
     sets: list[MarkerSet] = []
-    for i, name in enumerate(body_names(n)):
-        if i % 2 == 1:
-            body = sets[-1].body_mm.copy()
-            while True:
-                shift = rng.normal(size=3)
-                moved = body.copy()
-                moved[-1] += TWIN_SHIFT_MM * shift / np.linalg.norm(shift)
-                if _well_spread(moved):
-                    break
-            body = moved
-        else:
-            while True:
-                d = rng.normal(size=(MARKERS_PER_BODY, 3))
-                r = rng.uniform(*MARKER_RADIUS_MM, size=(MARKERS_PER_BODY, 1))
-                body = r * d / np.linalg.norm(d, axis=1, keepdims=True)
-                if _well_spread(body) and not check_set(_set(name, names, body),
-                                                        sets).similar:
-                    break
-        sets.append(_set(name, names, body))
+    for i in range(0, n, 2):
+        while True:
+            body = _distinct_body(rng, bodies[i], names, sets)
+            twin = _twin(rng, body) if i + 1 < n else None
+            if i + 1 == n or twin is not None:
+                break
+        sets.append(_set(bodies[i], names, body))
+        if twin is not None:
+            sets.append(_set(bodies[i + 1], names, twin))
     return sets
+
+
+def _distinct_body(rng, name, names, sets) -> np.ndarray:
+    """A well-spread set of markers [mm] that check_set finds like none of `sets`."""
+    while True:
+        d = rng.normal(size=(MARKERS_PER_BODY, 3))
+        r = rng.uniform(*MARKER_RADIUS_MM, size=(MARKERS_PER_BODY, 1))
+        body = r * d / np.linalg.norm(d, axis=1, keepdims=True)
+        if _well_spread(body) and not check_set(_set(name, names, body), sets).similar:
+            return body
+
+
+def _twin(rng, body: np.ndarray) -> np.ndarray | None:
+    """body with its last marker moved TWIN_SHIFT_MM in a random direction, still well
+    spread; None when MAX_TWIN_TRIES directions all fail."""
+    for _ in range(MAX_TWIN_TRIES):
+        shift = rng.normal(size=3)
+        moved = body.copy()
+        moved[-1] += TWIN_SHIFT_MM * shift / np.linalg.norm(shift)
+        if _well_spread(moved):
+            return moved
+    return None
 
 
 def _set(name, names, body) -> MarkerSet:
     return MarkerSet(name, names, body, TOLERANCE_MM, True, np.zeros(3))
 
 
+@lru_cache
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n, 1)
+
+
 def _well_spread(body: np.ndarray) -> bool:
     """Markers >= MIN_MARKER_GAP_MM apart, no two distances within MIN_DISTANCE_GAP_MM."""
-    iu = np.triu_indices(len(body), 1)
+    iu = _pairs(len(body))
     d = np.sort(np.linalg.norm(body[:, None] - body[None], axis=-1)[iu])
     r = np.linalg.norm(body, axis=1)
     return bool(d[0] >= MIN_MARKER_GAP_MM and np.diff(d).min() >= MIN_DISTANCE_GAP_MM
