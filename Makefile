@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 LATEST := .venv-latest
 EXTRAS := test,campaigns,pylon
 
-.PHONY: run test test-fast test-latest lock lint bench figures clean
+.PHONY: run test test-fast test-not-slow test-latest lock lint bench figures clean
 
 $(STAMP): pyproject.toml constraints.txt scripts/install_peers.sh
 	$(PYTHON) -m venv $(VENV)
@@ -26,7 +26,12 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/pytest -q
 
+# The edit-test loop: a smoke of every package, the tests marked neither slow nor medium.
 test-fast: $(STAMP)
+	$(BIN)/pytest -q -m "not slow and not medium"
+
+# Everything but the long end-to-end runs (what each engineer runs before landing).
+test-not-slow: $(STAMP)
 	$(BIN)/pytest -q -m "not slow"
 
 # The suite on the newest releases (no constraints), in its own environment: an upgrade that

@@ -188,6 +188,7 @@ def test_no_import_loop_between_packages(parent):
     assert not loops, f"package-level loops under {parent}: {loops[:3]}"
 
 
+@pytest.mark.medium
 def test_the_core_commands_import_without_the_extras():
     """irtrack-run, -track, -serve, -calibrate, -synth (and irtrack-sweep's module, which asks
     for the extra in one line) import with Dask, bokeh and pypylon blocked (pyarrow stays:
@@ -238,6 +239,7 @@ BLOCKER = textwrap.dedent("""
     ("irtrack", {"synthetic_data", "calibration", "controller", "aniposelib"},
      {"irtrack.closedloop", "irtrack.cli"}),
 ])
+@pytest.mark.medium
 def test_package_imports_with_forbidden_packages_blocked(package, blocked, exempt):
     """Import-time check of the same rules (catches imports built at run time too)."""
     code = BLOCKER.format(blocked=sorted(blocked), package=package, exempt=sorted(exempt))
@@ -258,6 +260,7 @@ CALIBRATE_BLOCKED = textwrap.dedent("""
 """)
 
 
+@pytest.mark.medium
 def test_calibrating_from_files_never_needs_the_simulator():
     code = CALIBRATE_BLOCKED.format(argv=["--detections", "/nonexistent.csv", "-o",
                                           "/tmp/x.toml", "-q"])
@@ -266,6 +269,7 @@ def test_calibrating_from_files_never_needs_the_simulator():
     assert "cannot read sightings CSV" in run.stderr and "blocked" not in run.stderr
 
 
+@pytest.mark.medium
 def test_the_calibration_demo_is_the_one_path_that_renders():
     code = CALIBRATE_BLOCKED.format(argv=["--demo", "-o", "/tmp/x.toml", "-q"])
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -73,6 +73,7 @@ def test_bad_detection_files_are_one_line(tmp_path, one_line, content, extra, wo
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b.csv"]
 
 
+@pytest.mark.medium
 def test_a_failed_json_leaves_the_old_calibration(tmp_path, one_line, monkeypatch):
     """The calibration and its JSON are staged together: when the JSON cannot be written,
     the existing calibration is untouched and no temporary is left."""

@@ -19,6 +19,7 @@ from synthetic_data.smartx_rig import default_rig
 from synthetic_data.wand import wand_frames
 
 
+@pytest.mark.medium
 def test_wand_calibration_recovers_the_default_rig():
     """600 wand frames, 0.03 px noise, focal 10 % off, poses perturbed, pp and k1, k2 free.
 
@@ -88,6 +89,7 @@ def test_disconnected_cameras_are_named_with_counts():
     assert "shares 1" in text
 
 
+@pytest.mark.medium
 def test_single_led_small_rig_unknown_intrinsics(tmp_path):
     """4 cameras at 752 x 480, one LED, no wand, 5 % of sightings replaced by random
     pixels, only --image-size and --focal-px auto given.
@@ -121,6 +123,7 @@ def test_single_led_small_rig_unknown_intrinsics(tmp_path):
     assert errors["rotation_error_deg_max"] < 0.6
 
 
+@pytest.mark.medium
 def test_single_led_from_initial_poses_keeps_their_units():
     """No wand, --initial poses in mm (truth, focal 3 % off): the result stays in the
     initial rig's frame and units. Measured: centres within 1.6 mm without any

@@ -29,6 +29,7 @@ def _blob_csv(path, demo):
             f.write(f"{fi},{s.camera_names[ci]},{float(u)!r},{float(v)!r}\n")
 
 
+@pytest.mark.medium
 def test_demo_cli_is_deterministic_and_keeps_a_backup(tmp_path):
     """Same input -> byte-identical calibration file; an existing file becomes .bak."""
     out = tmp_path / "cal.toml"
@@ -47,6 +48,7 @@ def test_demo_cli_is_deterministic_and_keeps_a_backup(tmp_path):
     assert len(Rig.load(out)) == 3
 
 
+@pytest.mark.medium
 def test_output_reads_in_aniposelib(tmp_path):
     """The calibration file is the anipose layout: the peer projects like we do (1e-6 px)."""
     cameras = pytest.importorskip("aniposelib.cameras")
@@ -59,6 +61,7 @@ def test_output_reads_in_aniposelib(tmp_path):
     assert np.max(np.abs(theirs - ours.project(X))) < 1e-6
 
 
+@pytest.mark.medium
 def test_blob_csv_with_initial_calibration(tmp_path):
     """Unlabelled blobs + --initial: the wand is found, the rig recovered."""
     demo = make_demo(n_cameras=3, n_frames=200, seed=1)

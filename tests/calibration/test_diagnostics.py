@@ -53,6 +53,7 @@ def test_good_wand_middle_agrees():
     assert abs(summary["wand_middle"]["measured_mm"] - 100.0) < 0.05
 
 
+@pytest.mark.medium
 def test_wand_length_disagreeing_with_initial_poses_is_flagged(tmp_path):
     """Sightings of the 500 mm demo wand calibrated with --wand 0,199.2,600 (same ratio, 20 %
     longer) from --initial poses in true mm: the advice says the wand measures ~500 mm."""
@@ -69,6 +70,7 @@ def test_wand_length_disagreeing_with_initial_poses_is_flagged(tmp_path):
     assert summary["rating"] in ("fair", "poor")
 
 
+@pytest.mark.medium
 def test_sightings_bunched_in_one_quadrant_are_reported():
     """Camera cam1 keeps only the sightings in its top-left quadrant: the report gives the
     quadrant fractions and advises more sightings near the image corners for cam1."""

@@ -113,6 +113,7 @@ def test_refine_target_absorbs_survey_errors(target_data):
     assert rms(aligned) < 0.5 * rms(survey.points_mm)
 
 
+@pytest.mark.medium
 def test_target_cli_writes_the_same_report(tmp_path, target_data):
     """--detections with point ids + --target: JSON per camera with the model, sigmas and
     the target; an unknown point id is one line, exit 2."""

@@ -99,6 +99,7 @@ def test_noise_floor_ignores_a_smooth_systematic_field():
     assert abs(clean.excess - 1) < 0.1 and clean.position.p_value > 1e-4
 
 
+@pytest.mark.medium
 def test_intervals_carry_the_parameters_held_by_the_model_selection():
     """12 seeds of a 4-camera 640 x 512 ring (principal points 3-5 px off, k2 0.015), 0.03 px
     noise, the model chosen per camera (k2, p1, p2 mostly held at 0, which the covariance

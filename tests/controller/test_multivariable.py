@@ -37,6 +37,7 @@ def _preview(k: int, h: int) -> np.ndarray:
     return np.array([_reference(k + i) for i in range(h + 1)])
 
 
+@pytest.mark.medium
 def test_multivariable_law_reduces_to_the_single_module_law_on_a_decoupled_plant():
     """With band 0 (a module's model sees only its own servos and stations) on a decoupled
     plant, the 12 x 12 law's commands are those of six single-module laws
@@ -81,6 +82,7 @@ def _banded_truth(rng, window: int):
     return theta
 
 
+@pytest.mark.medium
 def test_banded_rls_converges_to_the_true_12x12_incremental_model_on_a_linear_plant():
     """Data from a known banded linear incremental model (window 2, every module's rows
     drawn at random, zero outside the band), white-noise inputs, no measurement noise: after

@@ -169,6 +169,7 @@ VISION_RUN = ["--calibration", "true", "--omega", "12", "--duration-s", "7"]
     (signal.SIGTERM, 143, "terminated (SIGTERM)"),
     (signal.SIGINT, 130, "interrupted"),
 ])
+@pytest.mark.medium
 def test_a_signal_during_a_vision_run_leaves_no_recording_temporary(
         tmp_path, one_line, monkeypatch, sig, status, word):
     """Stopped inside the closed loop (the recording's temporary file open): one line, the
@@ -188,6 +189,7 @@ def test_a_signal_during_a_vision_run_leaves_no_recording_temporary(
     _untouched(tmp_path, precious)
 
 
+@pytest.mark.medium
 def test_a_signal_while_the_outputs_are_written_writes_none_of_them(
         tmp_path, one_line, monkeypatch):
     """SIGTERM while the JSON is half written, after the run and its recording finished: the
@@ -267,6 +269,7 @@ def test_a_worker_forked_during_a_command_leaves_ctrl_c_to_the_command():
     assert child_handlers() == 0
 
 
+@pytest.mark.medium
 def test_an_interrupted_run_removes_the_plots_folder_it_made(tmp_path, one_line, monkeypatch):
     """Ctrl-C while the PNGs are saved: no PNG, no temporary, and no empty --plots folder."""
     import matplotlib.figure
@@ -346,6 +349,7 @@ def test_an_input_that_is_a_device_or_a_fifo_is_one_line_not_a_hang(tmp_path, on
         one_line(f"{path} is not a regular file")
 
 
+@pytest.mark.medium
 def test_an_output_taken_during_the_run_fails_in_one_line_and_writes_none(
         tmp_path, one_line, monkeypatch):
     """--json became a folder while the loop ran: one line, exit 2, and the recording that

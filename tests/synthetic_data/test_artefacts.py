@@ -58,6 +58,7 @@ def test_clean_optics_is_the_plain_renderer(tmp_path):
     assert (a / "truth_blobs.csv").read_bytes() == (b / "truth_blobs.csv").read_bytes()
 
 
+@pytest.mark.medium
 def test_harsh_is_deterministic_per_seed(harsh, tmp_path):
     again = tmp_path / "again"
     assert main(["--out", str(again), "--optics", "harsh", *SMALL]) == 0

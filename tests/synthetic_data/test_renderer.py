@@ -112,6 +112,7 @@ def test_noise_free_centroids_equal_the_truth(clean, rig):
         assert err.max() < tol
 
 
+@pytest.mark.medium
 def test_default_noise_centroids_within_a_tenth_of_a_pixel(renderer):
     """Default noise (read 2 DN, shot, hot pixels), centroid of the signal above 3 read-
     noise RMS: measured RMS 0.021 px over 4 frames (goal <= 0.1 px RMS); noise is
@@ -145,6 +146,7 @@ def _ring_origins(origins_px: np.ndarray, tile_px: int, size_px) -> np.ndarray:
 
 
 @pytest.mark.parametrize("guard", [False, True], ids=["tiles", "guard_ring"])
+@pytest.mark.medium
 def test_object_tiles_are_the_whole_frame_pixels(rig, guard):
     """Object mode == the tiles of the whole frame holding a pixel >= threshold (with
     the guard ring: and their 8 neighbours), bit for bit: default rig with ghosts and

@@ -97,6 +97,7 @@ def test_the_peer_aniposelib_reads_the_calibration(morph):
         np.testing.assert_allclose(cam.project(X).reshape(-1, 2), ours.project(X), atol=1e-9)
 
 
+@pytest.mark.medium
 def test_same_seed_same_bytes_other_seed_other_noise(morph, tmp_path, capsys):
     again = tmp_path / "again"
     assert main(["--out", str(again), "--scenario", "morph", "--seed", "4", *SMALL]) == 0
@@ -152,6 +153,7 @@ def test_bad_input_one_line_exit_2(args, words, tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.medium
 def test_wand_scenario(tmp_path):
     out = tmp_path / "wand"
     assert main(["--out", str(out), "--scenario", "wand", "--frames", "6", "--cameras", "3",
@@ -178,6 +180,7 @@ def test_wand_scenario(tmp_path):
             assert img[max(v - 2, 0):v + 3, max(u - 2, 0):u + 3].max() > 40
 
 
+@pytest.mark.medium
 def test_wand_then_ground_square_frames(tmp_path):
     """--ground-frames: after the wand frames, the ground square alone, where it is."""
     out = tmp_path / "ground"
@@ -214,6 +217,7 @@ def test_ghosts_noise_levels_and_metadata(tmp_path):
     assert np.median(img) == 8 and img[img < 9].min() == 8  # noise-free background
 
 
+@pytest.mark.medium
 def test_defaults_and_console_script(tmp_path, monkeypatch):
     args = build_parser().parse_args([])
     assert (str(args.out), args.frames, args.scenario, args.cameras, args.resolution,

@@ -28,6 +28,7 @@ def tracked(tmp_path_factory):
     return out, root, rows
 
 
+@pytest.mark.medium
 def test_the_dataset_has_its_truth_and_sets(tracked):
     out, _, _ = tracked
     with open(out / "truth_bodies.csv", newline="") as f:
@@ -39,6 +40,7 @@ def test_the_dataset_has_its_truth_and_sets(tracked):
     assert not (out / "scene.toml").exists()
 
 
+@pytest.mark.medium
 def test_poses_match_the_truth(tracked):
     """Every body with >= 3 markers shown has a pose: RMS error <= 0.05 mm, none beyond
     0.3 mm (measured RMS 0.010, max 0.018 mm; at 1024 x 1024 px RMS 0.13, max 0.34 mm)."""
@@ -58,6 +60,7 @@ def test_poses_match_the_truth(tracked):
     assert np.sqrt(np.mean(np.square(errors))) <= 0.05 and max(errors) < 0.3, sorted(errors)
 
 
+@pytest.mark.medium
 def test_c3d_labels_the_body_markers(tracked):
     import c3d
 
@@ -70,6 +73,7 @@ def test_c3d_labels_the_body_markers(tracked):
     assert len(frames) == N_FRAMES
 
 
+@pytest.mark.medium
 def test_rerun_recording_has_each_body_s_axes_and_trail(tracked):
     """One transform (with its axes) per tracked frame set and one trail per frame set, for
     each body, read back with rerun's own reader."""
@@ -86,6 +90,7 @@ def test_rerun_recording_has_each_body_s_axes_and_trail(tracked):
         assert entities[f"/world/trails/{b}"] == N_FRAMES
 
 
+@pytest.mark.medium
 def test_natnet_client_reads_the_rigid_bodies_with_the_csv_poses(tracked, natnet_serve):
     """4 rigid bodies, ids 1-4 named after the sets, tracking-valid where the CSV has a pose,
     positions equal to the CSV's within 0.01 mm (float32 metres)."""
@@ -114,6 +119,7 @@ def test_natnet_client_reads_the_rigid_bodies_with_the_csv_poses(tracked, natnet
     (["--out", "m.csv"], "--out with --bodies"),
     ([], "no output: give --poses"),
 ])
+@pytest.mark.medium
 def test_bodies_options_that_cannot_apply_are_refused(tracked, argv, message, one_line):
     out, root, _ = tracked
     assert track_main(["--frames", str(out), "--calibration", str(out / "calibration.toml"),
@@ -121,6 +127,7 @@ def test_bodies_options_that_cannot_apply_are_refused(tracked, argv, message, on
     one_line("irtrack-track: error:", message)
 
 
+@pytest.mark.medium
 def test_poses_without_bodies_and_bodies_without_calibration_are_refused(tracked, one_line):
     out, root, _ = tracked
     assert track_main(["--frames", str(out), "--bodies", str(out / "bodies"), "--poses",

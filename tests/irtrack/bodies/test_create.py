@@ -40,6 +40,7 @@ def probe(tmp_path_factory):
     return root, world
 
 
+@pytest.mark.medium
 def test_a_created_set_is_within_0_05_mm_of_the_true_one(probe, capsys):
     """Markers averaged over 8 frame sets: every created marker within 0.05 mm of the true
     one, in the set's frame (centroid origin, world axes; measured <= 0.02 mm)."""
@@ -58,6 +59,7 @@ def test_a_created_set_is_within_0_05_mm_of_the_true_one(probe, capsys):
     assert main(["check", str(out)]) == 0
 
 
+@pytest.mark.medium
 def test_a_symmetric_set_is_refused_and_nothing_written(tmp_path, one_line):
     """A 60 x 40 mm rectangle of markers: exit 2, one line saying it is symmetric and why,
     no file."""
@@ -71,6 +73,7 @@ def test_a_symmetric_set_is_refused_and_nothing_written(tmp_path, one_line):
     assert not out.exists()
 
 
+@pytest.mark.medium
 def test_check_exits_1_on_a_symmetric_set_and_names_it(tmp_path, capsys):
     rect = MarkerSet("rect", ("a", "b", "c", "d"),
                      [[0, 0, 0], [60, 0, 0], [60, 40, 0], [0, 40, 0]], 1.0, True, np.zeros(3))

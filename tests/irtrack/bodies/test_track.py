@@ -41,6 +41,7 @@ def crossing(seed, n_frames=120, gap_mm=30.0, noise_mm=0.03):
 
 @pytest.mark.parametrize("seed", range(20, 26))
 @pytest.mark.parametrize("gap_mm", [30.0, 90.0])
+@pytest.mark.medium
 def test_twins_crossing_keep_their_identity(seed, gap_mm):
     """Every frame each twin is tracked and its position is nearer its own truth than the
     other's (0 swaps); error <= 0.2 mm (noise 0.03 mm per axis, 4-5 markers; measured <= 0.12
@@ -67,6 +68,7 @@ def test_identification_alone_would_swap_there():
     assert all(any(m.ambiguous_with for m in found) for found in middle)
 
 
+@pytest.mark.medium
 def test_full_occlusion_then_reacquired_on_the_first_frame_with_three_markers():
     """body_1 vanishes for 60 frames (0.24 s, longer than the coasting), then shows 3 markers:
     its pose comes back on that very frame, from the right markers."""
@@ -89,6 +91,7 @@ def test_full_occlusion_then_reacquired_on_the_first_frame_with_three_markers():
             assert np.linalg.norm(pose.position_mm - X[f, 0]) < 0.3
 
 
+@pytest.mark.medium
 def test_a_bent_body_is_flagged_not_fitted():
     """From frame 40 to 90 one marker of body_1 sits 3 mm off (tolerance 1 mm): within
     misfit_frames (5) the body is flagged "misfit", its pose not given, as long as the marker
@@ -110,6 +113,7 @@ def test_a_bent_body_is_flagged_not_fitted():
 
 
 @pytest.mark.parametrize("n_markers", [3, 5])
+@pytest.mark.medium
 def test_pose_covariance_matches_the_errors(n_markers):
     """Over 400 frames of a still body (noise 0.05 mm per axis) the RMS position and rotation
     errors are within a factor 1.6 of the SDs the covariance gives (measured ratios

@@ -83,6 +83,7 @@ def test_ffv1_video_gives_the_frames_and_markers(camera_dataset, videos, tmp_pat
     assert all(doc["live_cameras"][c]["frames"] == len(source.frames) for c in CAMS)
 
 
+@pytest.mark.medium
 def test_refused_settings_are_named(videos, camera_dataset):
     """A setting the device does not take raises SettingRefused naming it."""
     cam = camera_class("opencv")("cam0", str(videos / "cam0.mkv"))
@@ -104,6 +105,7 @@ def test_refused_settings_are_named(videos, camera_dataset):
         fake.configure(CameraSettings(extra={"jitter_ms": 1.0}))
 
 
+@pytest.mark.medium
 def test_folder_backend_plays_at_its_rate(camera_dataset):
     """Free run at 100 Hz: 12 frames, counters 0..11, exposures the dataset's frame
     numbers, camera times 10 ms apart, host receive times increasing (their spacing is the
@@ -167,6 +169,7 @@ def test_missing_pypylon_names_the_extra(monkeypatch):
         list_devices("pylon")
 
 
+@pytest.mark.medium
 def test_refused_realtime_priority_is_one_note_and_the_run_goes_on(camera_dataset, tmp_path,
                                                                    monkeypatch):
     """Asked for realtime grab threads where SCHED_FIFO is refused (EPERM, as without

@@ -6,11 +6,13 @@ import csv
 import json
 
 import numpy as np
+import pytest
 
 from irtrack.cli.track import main as track_main
 from synthetic_data.cli import main as synth_main
 
 
+@pytest.mark.medium
 def test_bodies_on_live_cameras_equal_the_folder_run(tmp_path):
     """6 frame sets of 4 bodies at 1024 x 1024 px: every pose of the live run equals the
     folder run's to 1e-6 mm (the same frames at the same rate: the same tracker input);

@@ -15,6 +15,7 @@ def folder_rig(dataset, path, cams=("cam0", "cam1")):
     return path
 
 
+@pytest.mark.medium
 def test_check_reports_every_camera_and_writes_thumbnails(camera_dataset, tmp_path, capsys):
     """check: per camera frames > 0, blobs seen (the wing's 27 LEDs, >= 20 per frame),
     0 drops, a saturated share in [0, 1), and a 320 px wide PNG thumbnail."""

@@ -62,6 +62,7 @@ def test_emulated_cameras_record_and_track_like_the_folder(camera_dataset, tmp_p
     assert (tmp_path / "off.csv").read_bytes() == (tmp_path / "live.csv").read_bytes()
 
 
+@pytest.mark.medium
 def test_ctrl_c_keeps_what_was_recorded(camera_dataset, tmp_path):
     """A recording interrupted by SIGINT exits 130 and leaves a dataset folder of the sets
     recorded so far (at least 1, fewer than asked), readable by FrameSource."""

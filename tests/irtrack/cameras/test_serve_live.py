@@ -1,6 +1,7 @@
 """irtrack-serve --rig: live frame sets streamed as the NatNet replay streams a folder."""
 
 import numpy as np
+import pytest
 
 from irtrack.cameras.live import LiveSource
 from irtrack.cli.serve import main as serve_main
@@ -12,6 +13,7 @@ from irtrack.records.rig import Rig
 CAMS = [f"cam{i}" for i in range(5)]
 
 
+@pytest.mark.medium
 def test_live_replay_streams_the_frames_of_the_folder(camera_dataset, tmp_path):
     """The replay fed by folder cameras on software trigger (LiveSource) streams the 12 frames
     with the positions of the replay of the folder itself (equal bit for bit)."""

@@ -64,6 +64,7 @@ def test_ring_drops_the_oldest_frame_and_counts_it():
     assert _claim(ring) == 1 and ring.drops.value == 2
 
 
+@pytest.mark.medium
 def test_processes_give_the_recorded_frames_in_place_and_leave_no_segment(camera_dataset,
                                                                           tmp_path, made):
     """3 folder cameras on software trigger, each in its own process: 12 frame sets, every
@@ -90,6 +91,7 @@ def test_processes_give_the_recorded_frames_in_place_and_leave_no_segment(camera
     assert left(made) == []
 
 
+@pytest.mark.medium
 def test_a_refused_setting_in_a_grab_process_is_one_error_naming_the_camera(camera_dataset,
                                                                             tmp_path, made):
     """cam0 opens (its segment made), cam1 refuses its exposure: one error naming cam1, and
@@ -137,6 +139,7 @@ def test_no_segment_is_left_after_ctrl_c_or_the_reader_killed(camera_dataset, tm
     assert not any(os.path.exists(f"/dev/shm/{n}") for n in names)
 
 
+@pytest.mark.medium
 def test_grab_processes_start_together_so_sets_hold_one_exposure(camera_dataset, tmp_path):
     """Three realtime fake cameras (one PTP clock, hardware-trigger timing at 50 Hz), each
     spawned in its own process (their imports take different times): started at one host

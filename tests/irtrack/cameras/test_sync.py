@@ -55,6 +55,7 @@ def group(cams, mode, ptp, arrived=None):
 
 
 @pytest.mark.parametrize("mode, ptp", [("counter", False), ("timestamp", True)])
+@pytest.mark.medium
 def test_sets_never_mix_exposures_and_every_drop_is_counted(camera_dataset, mode, ptp):
     """By trigger count, and by PTP timestamps (tolerance 0.25 period): every frame set holds
     one exposure; each camera's missing views = the exposures it did not deliver (cam3: 1 in
@@ -87,6 +88,7 @@ def test_sets_never_mix_exposures_and_every_drop_is_counted(camera_dataset, mode
     assert keys_in_arrival != sorted(keys_in_arrival)  # ... the cameras' frames interleave
 
 
+@pytest.mark.medium
 def test_timestamps_map_to_host_with_jitter_reported(camera_dataset):
     """Without PTP each camera's clock is mapped by its fastest delivery: cam1's 12.5 s
     offset disappears, and the report gives the receive latency and its jitter (~0.3 ms
@@ -106,6 +108,7 @@ def test_timestamps_map_to_host_with_jitter_reported(camera_dataset):
     assert sum(r["off_time"] for r in rep.values()) == 0
 
 
+@pytest.mark.medium
 def test_markers_of_complete_sets_unchanged(camera_dataset):
     """The tracker over the grouped sets (a view missing now and then) gives, in every
     complete set, the markers of the same exposures tracked with no frame lost

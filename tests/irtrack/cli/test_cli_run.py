@@ -84,6 +84,7 @@ def test_an_option_that_cannot_apply_is_refused_in_one_line(argv, word, capsys):
     assert len(err) == 1 and word in err[0], err
 
 
+@pytest.mark.medium
 def test_table_honours_omega_controller_and_seeds(tmp_path):
     """--table --omega 9 --controller imndi --seeds 2: FF and IM-NDI at omega 9 only, two
     seeds per cell, the paired improvement, and no 95 % interval (null) from two runs."""
@@ -126,6 +127,7 @@ def test_host_priority_normal_takes_effect_and_changes_no_figure(tmp_path):
         assert docs["normal"][key] == docs["realtime"][key]
 
 
+@pytest.mark.medium
 def test_dark_camera_shows_in_the_summary_and_the_json_as_a_fault(tmp_path, capsys):
     """--dark-camera cam0@2: the summary's faults line names it as --fault's are named, with
     the samples held, and the JSON carries it as dark_camera."""
@@ -138,6 +140,7 @@ def test_dark_camera_shows_in_the_summary_and_the_json_as_a_fault(tmp_path, caps
     assert json.loads(out.read_text())["dark_camera"] == {"camera": "cam0", "from_s": 2.0}
 
 
+@pytest.mark.medium
 def test_seeds_are_named_as_the_json_names_them_and_two_runs_give_no_interval(tmp_path,
                                                                              capsys):
     """--seeds 2 (model sensor): the console says 'seeds 0-1 (n_seeds 2)' as the JSON's seeds

@@ -35,6 +35,7 @@ def track(dataset, tmp_path, *extra, frames=None, calibration=None, scene=None):
     return main(args), out
 
 
+@pytest.mark.medium
 def test_tracks_dataset_against_truth(dataset, tmp_path):
     """Rendered frames, true calibration: measured 3-D RMS 0.024 mm, z RMS 0.023 mm,
     Euler max 0.004 deg, every marker labeled (gates: 0.06 mm, 0.06 mm, 0.01 deg)."""
@@ -79,6 +80,7 @@ def test_tracks_dataset_against_truth(dataset, tmp_path):
     assert np.abs(frames[0][0, :3] - first).max() < 0.1
 
 
+@pytest.mark.medium
 def test_four_cameras_still_label_everything(dataset, tmp_path):
     """A camera folder removed (4 left, the 5-camera calibration): every marker-frame
     labeled and within 0.1 mm."""
@@ -94,6 +96,7 @@ def test_four_cameras_still_label_everything(dataset, tmp_path):
     assert all(int(r["n_views"]) <= 4 for r in rows)
 
 
+@pytest.mark.medium
 def test_detection_only_needs_no_calibration(dataset, tmp_path):
     out = tmp_path / "det.csv"
     assert main(["--frames", str(dataset), "--detections-out", str(out), "--quiet"]) == 0
@@ -102,6 +105,7 @@ def test_detection_only_needs_no_calibration(dataset, tmp_path):
     assert len(rows) == 6 * 5 * 27
 
 
+@pytest.mark.medium
 def test_camera_names_must_match(dataset, tmp_path, capsys):
     rig = Rig.load(dataset / "calibration.toml")
     renamed = rig.replace_cameras([c.__class__(f"x{c.name}", c.size_px, c.matrix, c.dist,
@@ -115,6 +119,7 @@ def test_camera_names_must_match(dataset, tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.medium
 def test_scene_without_body_frame_markers(dataset, tmp_path, capsys):
     import tomllib
 
@@ -129,6 +134,7 @@ def test_scene_without_body_frame_markers(dataset, tmp_path, capsys):
     assert "body_frame_markers" in capsys.readouterr().err
 
 
+@pytest.mark.medium
 def test_usage_errors(dataset, tmp_path, capsys):
     assert main(["--frames", str(dataset)]) == 2
     assert "nothing to do" in capsys.readouterr().err
@@ -140,6 +146,7 @@ def test_usage_errors(dataset, tmp_path, capsys):
     assert rc == 2 and "A:B" in capsys.readouterr().err
 
 
+@pytest.mark.medium
 def test_baseline_captured_from_unmorphed_frames(dataset, tmp_path):
     """--baseline-frames 0:6: z is measured against the mean F_B shape of those frames,
     so z_i = truth z_i - its mean over frames 0..5 (measured max error 0.046 mm)."""
@@ -153,6 +160,7 @@ def test_baseline_captured_from_unmorphed_frames(dataset, tmp_path):
     assert np.abs((truth - truth.mean(axis=0)) - got).max() < 0.1
 
 
+@pytest.mark.medium
 def test_json_reports_the_error_against_the_datasets_truth(dataset, tmp_path):
     """With the dataset's truth files the JSON's `truth` holds the errors, the same as the
     CSVs give (measured 3-D RMS 0.024 mm, z RMS 0.023 mm; gates 0.06 mm, agreement with the

@@ -118,6 +118,7 @@ def _make_once_or_read(path, log):
         log.put("made")
 
 
+@pytest.mark.medium
 def test_two_processes_making_one_file_take_turns(tmp_path):
     """made_once: of two processes that would make the same file at once, one makes it and
     the other finds it made (the lock file beside it is hidden)."""

@@ -138,6 +138,7 @@ def test_udp_link_end_to_end():
         listener.close()
 
 
+@pytest.mark.medium
 def test_serial_link_through_a_pyserial_loopback():
     tx = SerialServoSender("loop://", 460800)
     try:

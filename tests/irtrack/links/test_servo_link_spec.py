@@ -197,6 +197,7 @@ def candidate_lines(draw):
 
 @settings(max_examples=400, deadline=None)
 @given(candidate_lines())
+@pytest.mark.medium
 def test_decoder_accepts_exactly_the_lines_the_spec_accepts(raw):
     """For any line near the format, decode_command accepts it if and only if the spec does,
     and then reads the same sequence number, time and angles (0.01 deg exactly)."""

@@ -1,6 +1,7 @@
 """Continuous calibration: a bumped camera re-estimated from the tracked markers alone."""
 
 import numpy as np
+import pytest
 
 from irtrack.pipeline.tracker import Tracker
 from irtrack.records.detections import Detections
@@ -54,6 +55,7 @@ def _run(seconds: float, bump: dict, seed: int = 6):
         float(np.sqrt(np.mean(np.square(after)))) if after else None, first
 
 
+@pytest.mark.medium
 def test_a_bumped_camera_is_re_estimated_within_2_s():
     """cam2 turned 0.5 deg about a tilted axis at 1 s: re-estimated within 2 s of the bump
     (measured ~1.2 s: 0.2 s to report it, 1 s of sightings), the turn found to 0.05 deg, and

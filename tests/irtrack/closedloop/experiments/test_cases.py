@@ -8,12 +8,14 @@ from irtrack.closedloop.experiments.cases import run_case
 from irtrack.closedloop.experiments.scenario import Scenario
 
 
+@pytest.mark.medium
 def test_loop_is_deterministic_from_its_seed():
     a, _ = run_case(Scenario(controller="imndi", omega_rad_s=12.0, duration_s=7.0, seed=5))
     b, _ = run_case(Scenario(controller="imndi", omega_rad_s=12.0, duration_s=7.0, seed=5))
     assert a == b
 
 
+@pytest.mark.medium
 def test_recommended_imndi_beats_ff_and_the_literal_law():
     """omega = 6 rad/s, undisturbed, seed 0: RMS FF 1.43 mm, IM-NDI (recommended) 0.16 mm,
     literal eq. (23) 4.1 mm (measured). IM-NDI must cut the error by > 64.4 % (the paper's)."""

@@ -67,6 +67,7 @@ def _increments(u_deg: np.ndarray, t_s: np.ndarray, from_s: float, to_s: float) 
     return du[np.isfinite(du)]
 
 
+@pytest.mark.medium
 def test_recommended_imndi_does_not_jump_across_the_play_on_one_sample_reversals():
     """Model sensor, omega 3 rad/s, disturbed from 4 s, seeds 0-2, servos 3 and 4: the backlash
     inverse's 2-sample persistence keeps the share of increments > 5 deg in the 3 s warm-up at

@@ -111,6 +111,7 @@ def test_live_recalibration_re_estimates_the_bumped_camera(plant_rig, tmp_path, 
         assert np.array_equal(new[name].R_camera_from_world, old[name].R_camera_from_world)
 
 
+@pytest.mark.medium
 def test_plant_cameras_on_a_udp_port_take_the_servo_lines_sent_there():
     """A plant on udp://127.0.0.1:0 (a free port): 20 servo lines sent to its port are
     received and applied by its receiver, and every camera gets the frames it renders."""
@@ -142,6 +143,7 @@ def test_plant_cameras_on_a_udp_port_take_the_servo_lines_sent_there():
             cam.close()
 
 
+@pytest.mark.medium
 def test_plant_cameras_of_one_plant_share_its_settings():
     from irtrack.cameras.backend import CameraSettings, SettingRefused
     from irtrack.closedloop.realtime.plant_cameras import PlantCamera

@@ -89,6 +89,7 @@ def check_texts(fig) -> list[str]:
     return texts
 
 
+@pytest.mark.medium
 def test_the_undefined_W_b_reads_no_steady_cycle(grid):
     """imndi-paper at omega 12 (W_b NaN): 'no steady cycle', no 'nan', texts inside."""
     from irtrack.closedloop.results.tables import table_rows
@@ -163,6 +164,7 @@ def _left(folder) -> list[str]:
     return sorted(p.name for p in folder.iterdir())
 
 
+@pytest.mark.medium
 def test_an_existing_png_is_kept_as_a_backup_and_no_temporary_is_left(tmp_path):
     """Written again over the same folder: the old files as .bak, the new ones whole PNGs."""
     grid = _small_grid()
@@ -188,6 +190,7 @@ def test_a_link_or_a_folder_in_the_way_is_never_replaced(tmp_path):
     assert _left(tmp_path) == ["elsewhere.png", "error_distributions.png", "loops_ff.png"]
 
 
+@pytest.mark.medium
 def test_ctrl_c_while_saving_leaves_nothing_behind(tmp_path, monkeypatch):
     """Interrupted while the second PNG of a call is saved: none of its PNGs written, no
     temporary left."""
@@ -209,6 +212,7 @@ def test_ctrl_c_while_saving_leaves_nothing_behind(tmp_path, monkeypatch):
     assert _left(tmp_path) == []  # the folder made for them removed again
 
 
+@pytest.mark.medium
 def test_pngs_staged_in_a_run_s_outputs_appear_with_them(tmp_path):
     """With outputs=: nothing on disk until the set is committed, then every file at once."""
     from irtrack.io.files import Outputs

@@ -46,6 +46,7 @@ def test_own_calibration_is_the_same_bytes_every_time_and_reused(tmp_path):
         rig, 3, session=SESSION)
 
 
+@pytest.mark.medium
 def test_ground_square_is_labelled_whatever_the_blob_order():
     """The square's blobs in a shuffled order in every camera, under the true cameras: every
     camera's labels (origin, +x, +y) come out right, also where two opposite cameras alone

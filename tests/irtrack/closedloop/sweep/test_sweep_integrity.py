@@ -167,6 +167,7 @@ def _server(reply: bytes | None):
     return sock, f"tcp://127.0.0.1:{sock.getsockname()[1]}"
 
 
+@pytest.mark.medium
 def test_a_silent_service_is_refused_within_the_timeout():
     """Accepts the connection, never answers: refused once the 1 s asked has passed."""
     sock, address = _server(None)
@@ -177,6 +178,7 @@ def test_a_silent_service_is_refused_within_the_timeout():
         sock.close()
 
 
+@pytest.mark.medium
 def test_a_foreign_service_is_refused_in_one_line():
     """An HTTP server answering 400: Dask reads its bytes as a frame length of exbibytes; that
     is one ConfigError naming the service as not Dask."""

@@ -96,6 +96,7 @@ def test_no_frames_before_connect_and_none_after_disconnect():
             sock.close()
 
 
+@pytest.mark.medium
 def test_silent_client_is_dropped():
     with NatNetServer(MODEL, "127.0.0.1", 0, 0, client_timeout_s=0.05) as server:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -116,6 +117,7 @@ def test_port_in_use_is_named():
             NatNetServer(MODEL, "127.0.0.1", server.command_port, 0)
 
 
+@pytest.mark.medium
 def test_multicast_reaches_a_client_that_joined_the_group():
     """--multicast: frames go once to group:data_port (the client joins on 127.0.0.1);
     skipped where the host routes no multicast on its loopback."""
