@@ -42,6 +42,7 @@ def test_serve_refuses_rig_with_repeat_or_frames(tmp_path, capsys):
     assert "--rig" in capsys.readouterr().err
 
 
+@pytest.mark.medium
 def test_serve_streams_rigid_bodies_of_live_cameras(tmp_path, capsys):
     """irtrack-serve --rig --bodies: the replay of folder cameras on software trigger streams
     the rigid bodies of the replay of the folder (6 frames of 4 bodies at 1024 x 1024 px,

@@ -158,6 +158,7 @@ def test_grab_processes_start_together_so_sets_hold_one_exposure(camera_dataset,
         assert len(stamps) == 3 and max(stamps) - min(stamps) <= 1000, fs.key
 
 
+@pytest.mark.medium
 def test_refused_realtime_priority_in_a_grab_process_is_one_note_and_the_run_goes_on(
         camera_dataset, tmp_path, monkeypatch, capsys):
     """Realtime asked for, SCHED_FIFO refused inside the grab processes (EPERM, as without
