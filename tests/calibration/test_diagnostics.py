@@ -30,6 +30,7 @@ def test_unsynchronised_camera_fails_at_startup_naming_it():
         initialise(s, demo.initial_cameras)
 
 
+@pytest.mark.medium
 def test_wand_middle_led_disagreeing_with_wand_is_flagged():
     """The LEDs sit at 0/110/250 mm, --wand says 0/100/250 (the identification still
     matches at ratio tolerance 0.08). Re-triangulated without the wand constraint the

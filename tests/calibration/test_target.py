@@ -39,6 +39,7 @@ def target_data():
     return rig, Target(ids, points), static_target_sightings(rig, points, 8, 0.05, seed=0)
 
 
+@pytest.mark.medium
 def test_two_plane_target_matches_or_beats_opencv(target_data):
     """Focal length unknown (DLT start), no model flags. Per camera the mean reprojection
     error is no worse than OpenCV's calibrateCamera (f, pp, k1, k2) x 1.05; the truth is

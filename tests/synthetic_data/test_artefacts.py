@@ -49,6 +49,7 @@ def test_profiles_switch_each_artefact_off():
         profile("lab", off=("fog",))
 
 
+@pytest.mark.medium
 def test_clean_optics_is_the_plain_renderer(tmp_path):
     """--optics clean writes the same bytes as no --optics (the default is unchanged)."""
     a, b = tmp_path / "a", tmp_path / "b"

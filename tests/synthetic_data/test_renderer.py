@@ -185,6 +185,7 @@ def test_object_tiles_are_the_whole_frame_pixels(rig, guard):
                 np.testing.assert_array_equal(obj.to_image()[above], img[above])
 
 
+@pytest.mark.medium
 def test_same_seed_same_bytes_and_noise_varies_per_frame(rig, renderer):
     again = Renderer(rig, SensorModel(), seed=11)
     a, _ = renderer.render_grayscale(3, POINTS, NORMALS)
@@ -201,6 +202,7 @@ def test_same_seed_same_bytes_and_noise_varies_per_frame(rig, renderer):
     assert np.all(a[0][r[hot], col[hot]] > 40) and np.all(c[0][r[hot], col[hot]] > 40)
 
 
+@pytest.mark.medium
 def test_background_and_noise_statistics(rig, renderer):
     """Unlit pixels: mean 8 DN, RMS 2 DN (read noise; measured 8.00 / 2.02 DN); a lit
     pixel's variance over 300 frames is read^2 + gain * signal + 1/12 (shot noise and

@@ -136,6 +136,7 @@ def test_window_input_checks():
     assert list(out.status[0]) == [NO_PREDICTION, FOUND]
 
 
+@pytest.mark.medium
 def test_tracking_a_moving_wing_over_frames(rendered):
     """12 frame sets at 250 FPS of a heaving (3 mm, 12 Hz) and pitching wing, the last
     frame's centroids as predictions: windows find every visible LED after the first
