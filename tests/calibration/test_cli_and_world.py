@@ -86,6 +86,7 @@ def test_wrong_wand_exits_2_with_advice(tmp_path, capsys):
     assert len(err) == 1 and re.search("match(es)? the wand", err[0]) and "check --wand" in err[0]
 
 
+@pytest.mark.medium
 def test_garbage_csv_rows_are_counted(tmp_path, caplog):
     demo = make_demo(n_cameras=3, n_frames=150, seed=2)
     path = tmp_path / "s.csv"

@@ -46,6 +46,7 @@ def test_wand_middle_led_disagreeing_with_wand_is_flagged():
     assert summary["rating"] in ("fair", "poor")
 
 
+@pytest.mark.medium
 def test_good_wand_middle_agrees():
     rig = ring_rig(n=3)
     s = wand_recording(rig, 150, 0.03, seed=6)

@@ -90,6 +90,7 @@ def test_narrow_field_of_view_does_not_free_what_it_cannot_pin():
     assert summary["per_camera"][0]["focal_px_std"] > 0
 
 
+@pytest.mark.medium
 def test_model_flag_forces_the_model():
     """--model f,k1,cx,cy,k2 (the options' model) is used as given on every camera."""
     rig = ring_rig(n=3)

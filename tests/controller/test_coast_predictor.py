@@ -77,6 +77,7 @@ def _run(order: int, gap: range) -> tuple[HorizonImndiController, np.ndarray]:
     return ctrl, np.array(held)
 
 
+@pytest.mark.medium
 def test_the_horizon_law_coasts_on_the_forecast_and_identifies_nothing_from_it():
     """Claim: through a 30-sample gap the model's neighbour levels stay within 0.05 mm RMS of
     the true load with the forecast, under a quarter of their error when the model rolls them

@@ -37,6 +37,7 @@ def test_literal_imndi_identifies_the_effectiveness():
     np.testing.assert_allclose(g11, 0.3 * K_STATIC, atol=0.01)
 
 
+@pytest.mark.medium
 def test_horizon_imndi_tracks_known_linear_plant_with_preview():
     """Receding-horizon IM-NDI (H = 8, preview): RMS 0.003 mm on the same plant (vs FF 0.47)."""
     rms, _ = run_linear(HorizonImndiController(config=HorizonConfig(warmup_samples=0)))

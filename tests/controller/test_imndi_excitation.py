@@ -40,6 +40,7 @@ def test_unlimited_band_and_rate_give_white_noise_of_the_seed():
     np.testing.assert_allclose(u, white, rtol=0, atol=1e-15)
 
 
+@pytest.mark.medium
 def test_smooth_excitation_moves_less_per_sample_than_white_noise():
     """Mean |step| 0.64 deg against 1.14 deg for white noise of the same std (a 2 Hz band:
     0.34 deg)."""

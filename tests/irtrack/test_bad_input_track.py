@@ -113,6 +113,7 @@ def _interrupt_at(monkeypatch, target, name, signum):
 
 
 @pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.medium
 def test_ctrl_c_or_sigterm_while_recording_keeps_old_outputs_and_no_temporary(
         dataset, tmp_path, one_line, monkeypatch, signum, status):
     """The signal arrives while the .rrd is being written, after the CSV and JSON were

@@ -78,6 +78,7 @@ def _track_with_ghost(scene, config: TrackerConfig, offset_px, acquire: bool):
     return np.array(errors), np.array(flags)
 
 
+@pytest.mark.medium
 def test_a_ghost_beside_a_markers_projection_is_rejected_while_tracking(scene):
     """Camera 1 misses te04 and shows a ghost 2.5 px from its projection, inside the 3 px
     tracking gate, so the ghost is claimed. The DLT's bad-view rejection (the calibration's
@@ -169,6 +170,7 @@ def test_a_bumped_camera_is_reported_within_a_quarter_second(scene):
     assert rms_on < 0.03
 
 
+@pytest.mark.medium
 def test_camera_health_stays_quiet_on_a_calibrated_rig_with_ghosts_and_a_dark_camera(scene):
     """A calibrated rig, 5 ghosts per camera beside the markers (6-40 px), camera 3 dark for
     half the time: no camera is reported (the running residuals stay below 0.1 px, measured

@@ -66,6 +66,7 @@ def test_harsh_is_deterministic_per_seed(harsh, tmp_path):
     assert _digest(again) == _digest(harsh)
 
 
+@pytest.mark.medium
 def test_truth_says_what_each_blob_is(harsh):
     """truth_blobs marks LEDs (some partly hidden, some saturated), reflections, glints
     (some 10-25 px from an LED) and the lamp; hot pixels are listed."""

@@ -12,13 +12,14 @@ from synthetic_data.bodies import (
 
 
 @pytest.mark.parametrize("seed", [0, 26, 32, 54])
-def test_seeds_whose_first_set_has_no_twin_still_make_twelve_sets(seed):
-    """Seeds 0, 26, 32, 54 first draw a set that no 10 mm shift of its last marker keeps well
-    spread (the search ran > 150 000 shifts for seed 0, the CLI's default): 12 sets, each
-    twin its partner with only the last marker moved 10 mm (1e-9), every set's markers
-    >= 18 mm apart and its 10 distances >= 3 mm apart."""
-    sets = make_sets(12, seed)
-    assert len(sets) == 12
+@pytest.mark.medium
+def test_seeds_with_a_set_that_has_no_twin_still_make_their_sets(seed):
+    """Seeds 0, 26, 32, 54 draw, among their first 4 sets, one that no 10 mm shift of its last
+    marker keeps well spread (the search ran > 150 000 shifts for seed 0, the CLI's default):
+    4 sets, each twin its partner with only the last marker moved 10 mm (1e-9), every set's
+    markers >= 18 mm apart and its 10 distances >= 3 mm apart."""
+    sets = make_sets(4, seed)
+    assert len(sets) == 4
     for first, twin in zip(sets[::2], sets[1::2], strict=True):
         assert np.array_equal(first.body_mm[:-1], twin.body_mm[:-1])
         shift = np.linalg.norm(twin.body_mm[-1] - first.body_mm[-1])

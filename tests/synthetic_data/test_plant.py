@@ -106,6 +106,7 @@ def test_neighbour_coupling_through_the_skin():
     assert m[2, 2] == pytest.approx(0.2)
 
 
+@pytest.mark.medium
 def test_ff_baseline_reproduces_the_papers_ff_row():
     """The credibility check of the plant: static FF at omega = 3 and 12 rad/s (model sensor).
     Paper W_b 2.505 / 5.600 mm, L_b 10.04 / 10.11 mm; measured 2.57 / 5.25 and 10.21 / 10.17.

@@ -94,6 +94,7 @@ def test_every_led_seen_by_at_least_three_cameras_unsaturated(clean):
     assert 1.0 <= truth.sigma_px.min() and truth.sigma_px.max() <= 2.0
 
 
+@pytest.mark.medium
 def test_noise_free_centroids_equal_the_truth(clean, rig):
     """Noise-free frames: centroid of each isolated blob = truth uv; measured max error
     0.015 px at 8 bits (pixel rounding; goal <= 0.02 px) and 7e-5 px at 16 bits (the
@@ -307,6 +308,7 @@ def test_close_leds_merge_into_one_blob():
     assert n - 1 == 2
 
 
+@pytest.mark.medium
 def test_ghosts_appear_at_the_point_reflection(rig):
     """A lens ghost lies at 2 * principal point - uv with ghost_ratio of the flux."""
     r = Renderer(rig, SensorModel(ghost_ratio=0.3).with_noise(0.0), seed=0)
@@ -322,6 +324,7 @@ def test_ghosts_appear_at_the_point_reflection(rig):
     assert ghost_flux == pytest.approx(0.3 * truth.flux_dn[1, 0], rel=0.05)
 
 
+@pytest.mark.medium
 def test_pixel_values_model_and_bad_input(rig, renderer):
     s = SensorModel()
     z = np.array([0.0, 1.0, -1.0, 0.0], np.float32)

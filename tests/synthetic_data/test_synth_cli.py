@@ -47,6 +47,7 @@ def morph(tmp_path_factory):
     return out
 
 
+@pytest.mark.medium
 def test_dataset_folder_layout_and_metadata(morph):
     names = [f"cam{i}" for i in range(5)]
     for name in names:
@@ -108,6 +109,7 @@ def test_same_seed_same_bytes_other_seed_other_noise(morph, tmp_path, capsys):
     assert _digest(other) != _digest(morph)
 
 
+@pytest.mark.medium
 def test_refuses_to_overwrite_unless_forced(morph, tmp_path, capsys):
     before = _digest(morph)
     code, out, err = _run(["--out", str(morph), *SMALL], capsys)

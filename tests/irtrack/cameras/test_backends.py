@@ -105,6 +105,7 @@ def test_refused_settings_are_named(videos, camera_dataset):
         fake.configure(CameraSettings(extra={"jitter_ms": 1.0}))
 
 
+@pytest.mark.medium
 def test_folder_backend_plays_at_its_rate(camera_dataset):
     """Free run at 100 Hz: 12 frames, counters 0..11, exposures the dataset's frame
     numbers, camera times 10 ms apart, host receive times increasing (their spacing is the

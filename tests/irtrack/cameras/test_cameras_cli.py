@@ -42,6 +42,7 @@ def test_check_reports_every_camera_and_writes_thumbnails(camera_dataset, tmp_pa
     (["rig", "--emulate", "/nonexistent", "--out", "r.toml"], "/nonexistent"),
     (["bogus"], "invalid choice"),
 ])
+@pytest.mark.medium
 def test_bad_input_is_one_line_and_status_2(argv, words, camera_dataset, tmp_path, capsys,
                                             monkeypatch):
     monkeypatch.chdir(tmp_path)

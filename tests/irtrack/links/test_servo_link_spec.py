@@ -215,6 +215,7 @@ def test_decoder_accepts_exactly_the_lines_the_spec_accepts(raw):
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.integers(-99999, 99999), min_size=1, max_size=24),
        st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1))
+@pytest.mark.medium
 def test_every_line_the_encoder_writes_is_one_the_spec_accepts(centi, seq, t_ms):
     raw = encode_command(seq, t_ms, np.array(centi) / 100)
     assert spec_accepts(raw) == (seq, t_ms, centi)

@@ -2,6 +2,7 @@
 view of a marker that only 3 cameras see is left out and flagged, instead of biasing it."""
 
 import numpy as np
+import pytest
 
 from irtrack.pipeline.blob_shapes import BlobShapes, partial_views
 from irtrack.pipeline.tracker import Tracker, TrackerConfig
@@ -42,6 +43,7 @@ def _run(shape_test: bool, seed: int = 3):
     return float(np.sqrt(np.mean(np.square(err)))), marker_flags, blob_flags
 
 
+@pytest.mark.medium
 def test_a_partly_hidden_view_of_a_three_view_marker_is_left_out():
     """With the test: the hidden view is flagged partial in every set, the marker
     view_rejected, and its 3-D error is that of its 2 good views (< 0.08 mm; measured

@@ -56,6 +56,7 @@ def layout():
 
 
 @pytest.mark.parametrize("n_cams", [5, 4])
+@pytest.mark.medium
 def test_tracks_morphing_wing(layout, n_cams):
     """250 frame sets, 0.03 px noise, 3 ghost blobs per camera and frame. Measured
     (5 cameras): 3-D RMS 0.030 mm, z RMS 0.030 mm, Euler RMS 0.006 deg; 100 %

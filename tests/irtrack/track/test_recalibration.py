@@ -69,6 +69,7 @@ def test_a_bumped_camera_is_re_estimated_within_2_s():
     assert not recal.moved
 
 
+@pytest.mark.medium
 def test_an_unmoved_camera_fails_the_acceptance_test():
     """Solved on 1 s of sightings of a camera that did not move, the new pose is refused
     (it is not better than the old one beyond noise)."""

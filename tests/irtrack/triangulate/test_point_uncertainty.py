@@ -3,6 +3,7 @@ point from its views (irtrack.triangulate.uncertainty) and the noise pooled from
 through the Tracker (FrameResult.position_cov_mm2)."""
 
 import numpy as np
+import pytest
 from scipy import stats
 
 from irtrack.pipeline.tracker import Tracker
@@ -49,6 +50,7 @@ def _track(sigma_px: float, n_sets: int, seed: int, drop_from: int | None = None
     return np.concatenate(z).ravel(), np.array(sig), np.concatenate(d2)
 
 
+@pytest.mark.medium
 def test_reported_marker_std_covers_the_truth():
     """5 cameras, 27 markers, 0.03 px per-axis centroid noise, 150 frame sets: the pooled
     sigma is the noise within 5 % (its mean; measured 0.0300), the 95 % intervals of x, y, z
@@ -64,6 +66,7 @@ def test_reported_marker_std_covers_the_truth():
     assert stats.kstest(d2, stats.chi2(3).cdf).pvalue > 1e-3
 
 
+@pytest.mark.medium
 def test_fewer_views_report_more_uncertainty_and_still_cover():
     """cam1 goes dark after 20 sets: the markers are solved from 4 views, the geometric part
     of their reported uncertainty (sqrt(trace cov) / sigma_px, median over markers) grows by

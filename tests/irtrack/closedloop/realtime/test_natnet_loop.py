@@ -109,6 +109,7 @@ def test_sensor_reports_missing_markers_as_nan_and_a_scene_mismatch_by_name():
             sensor.start(timeout_s=1.0)
 
 
+@pytest.mark.medium
 def test_no_server_is_named_with_the_fix():
     with pytest.raises(NatNetSensorError, match="no NatNet server answered at 127.0.0.1:9"):
         NatNetSensor("127.0.0.1:9").start(timeout_s=0.3)

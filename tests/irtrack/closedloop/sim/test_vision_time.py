@@ -51,6 +51,7 @@ def test_latency_draws_depend_on_the_seed_only():
     assert rng_a.random() == rng_b.random()
 
 
+@pytest.mark.medium
 def test_a_slow_block_gets_one_note_a_quick_one_none(caplog):
     with caplog.at_level(logging.WARNING):
         with note_if_slow("compiling kernels (first run only) ...", after_s=0.02):

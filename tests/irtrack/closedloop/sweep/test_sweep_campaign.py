@@ -129,6 +129,7 @@ def test_a_model_sensor_row_is_the_run_of_irtrack_run():
     assert row == run_task(c, 2)  # pure: again, the same row
 
 
+@pytest.mark.medium
 def test_store_keeps_each_run_once_and_refuses_another_campaign(tmp_path):
     c = Campaign.from_doc(copy.deepcopy(TINY), "tiny")
     rows = [run_task(c, i) for i in (0, 1)]

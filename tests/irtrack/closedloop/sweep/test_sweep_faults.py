@@ -129,6 +129,7 @@ def test_degradation_is_against_the_nominal_run_of_the_same_seed():
     assert all(math.isnan(r["degradation_pct"]) for r in alone)
 
 
+@pytest.mark.medium
 def test_the_report_table_over_seeds_on_a_synthetic_results_file(tmp_path):
     """3 seeds: the bumped camera found after 0.1 s, crashed, missed; the link burst costing
     10, 30 and 50 % (mean 30 %, the t interval of mean_ci95), over its 20 % goal twice, once

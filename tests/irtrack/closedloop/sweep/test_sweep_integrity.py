@@ -240,6 +240,7 @@ def test_a_campaign_the_cli_would_refuse_is_refused_at_load(change, words):
 
 @pytest.mark.parametrize("sig, kind", [(signal.SIGINT, KeyboardInterrupt),
                                        (signal.SIGTERM, Terminated)])
+@pytest.mark.medium
 def test_a_signal_waits_for_the_end_of_a_deferred_block(sig, kind):
     done = []
     with pytest.raises(kind):

@@ -50,6 +50,7 @@ def _frame_set(scene, f, grayscale=False):
     return frames, truth, z, points
 
 
+@pytest.mark.medium
 def test_guard_ring_windows_give_the_whole_frame_centroids(scene):
     """With the guard ring every window lies in sent pixels: the tile windows equal the
     whole-frame windows (irtrack.detect.windows.detect_windows on render_grayscale's images)
@@ -80,6 +81,7 @@ def test_guard_ring_windows_give_the_whole_frame_centroids(scene):
     assert 0.01 < rms <= 0.025
 
 
+@pytest.mark.medium
 def test_tile_windows_give_the_full_search_centroids(bare_scene):
     """Without the guard ring (unsent rims imputed from the blob models):
     5 cameras x 27 LEDs x 3 frames, predictions off by N(0, 1.2 px): >= 99 % of the

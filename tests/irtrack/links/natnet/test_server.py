@@ -44,6 +44,7 @@ def wait_for(condition, timeout_s: float = 3.0) -> bool:
     return condition()
 
 
+@pytest.mark.medium
 def test_client_connects_reads_the_model_and_frames_in_order():
     frames, descs = [], []
     with NatNetServer(MODEL, "127.0.0.1", 0, 0) as server:
