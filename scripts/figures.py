@@ -16,11 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from irtrack.closedloop.results.over_seeds import mean_ci95
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "runs" / "figures"
@@ -30,7 +33,7 @@ BEGIN = "<!-- FIGURES BEGIN: written by `make figures` (scripts/figures.py); do 
 END = "<!-- FIGURES END -->"
 SECTION = "<!-- figures: {} -->"
 BIN = Path(sys.executable).parent
-TABLE_SEEDS, VISION_SEEDS, ACCURACY_SEEDS = 10, 3, 3
+TABLE_SEEDS, VISION_SEEDS, ACCURACY_SEEDS, WING_SEEDS = 10, 3, 3, 5
 
 
 def _steps() -> dict[str, list[str]]:
@@ -44,6 +47,8 @@ def _steps() -> dict[str, list[str]]:
         "table_vision": [run, "--table", "--sensor", "vision", "--controller", "imndi",
                          "--seeds", str(VISION_SEEDS), "--json",
                          str(OUT / "table_vision.json")],
+        "whole_wing": [run, "--whole-wing", "--table", "--sensor", "model", "--seeds",
+                       str(WING_SEEDS), "--json", str(OUT / "whole_wing.json")],
         "accuracy": [py, str(ROOT / "benchmarks" / "accuracy.py"), "--seeds",
                      str(ACCURACY_SEEDS), "--json", str(OUT / "accuracy.json")]
         + (["--own-calibration", own] if own else []),
@@ -206,6 +211,65 @@ def table_md(doc: dict | None, title: str) -> list[str]:
     return lines
 
 
+WING_COLUMNS = (("ff", "FF"), ("multivariable", "multivariable"),
+                ("decentralised", "decentralised"), ("decentralised-tuned", "decentralised-tuned"),
+                ("pid", "PID"))
+
+
+def _paired_gain(runs: list[dict], shape: str, gust: bool, base: str) -> str:
+    """The multivariable law's RMS gain over `base` [mm], paired by seed: mean [95 % CI]."""
+    rms = {(r["controller"], r["seed"]): r["rms_mm"] for r in runs
+           if r["shape"] == shape and r["disturbed"] == gust}
+    seeds = sorted({seed for c, seed in rms if c == "multivariable"})
+    gains = [rms[(base, s)] - rms[("multivariable", s)] for s in seeds if (base, s) in rms]
+    mean, _, (lo, hi) = mean_ci95(gains)
+    return "n/a" if not math.isfinite(lo) else f"{mean:.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def whole_wing_md(doc: dict | None) -> list[str]:
+    if not doc:
+        return ["(the whole wing: not measured yet)"]
+    cells = {(c["controller"], c["shape"], c["disturbed"]): c for c in doc["grid"]}
+    shapes = list(dict.fromkeys(c["shape"] for c in doc["grid"]))
+    names = [(k, label) for k, label in WING_COLUMNS if any(c[0] == k for c in cells)]
+    seeds = doc["seeds"]
+    lines = [f"The whole wing (`irtrack-run --whole-wing --table --sensor model --seeds"
+             f" {len(seeds)}`, seeds {seeds[0]}-{seeds[-1]}, plant"
+             f" `{Path(doc['plant']).name}`): RMS over the 12 stations [mm], mean [95 %"
+             " interval]; improvement over FF [%] paired by seed; the multivariable law's"
+             " RMS gain [mm] over each decentralised law, paired by seed; command total"
+             " variation [deg/s], mean over the servos; runs that diverged; share of samples"
+             " at a servo limit:", "",
+             "| shape | gust | " + " | ".join(f"{label} RMS" for _, label in names)
+             + " | multivariable vs FF % | gain over decentralised | gain over"
+             " decentralised-tuned | TV " + " / ".join(label for _, label in names)
+             + " | diverged | at limit % |",
+             "|---|---|" + "---|" * (len(names) + 6)]
+    for shape in shapes:
+        for gust in (False, True):
+            row = [cells.get((k, shape, gust)) for k, _ in names]
+            if not any(row):
+                continue
+            mv = cells.get(("multivariable", shape, gust))
+            text = [shape, "yes" if gust else "no"]
+            text += [_cell_text(c, "rms_mm", 3) for c in row]
+            text.append(_cell_text(mv, "rms_improvement_pct", 1))
+            text += [_paired_gain(doc["runs"], shape, gust, base)
+                     for base in ("decentralised", "decentralised-tuned")]
+            text.append(" / ".join(f"{c['total_variation_deg_s']:.0f}" if c else "n/a"
+                                   for c in row))
+            text.append(str(sum(c.get("diverged_runs", 0) for c in row if c)))
+            text.append(f"{max(c['at_limit_pct'] for c in row if c):.1f}")
+            lines.append("| " + " | ".join(text) + " |")
+    steps = doc.get("step_time_ms", {})
+    if steps:
+        lines += ["", "Controller step time inside these runs (loaded by the runs"
+                  " themselves), P50 / P99 [ms]: " + "; ".join(
+                      f"{k} {v['p50_ms']:.2f} / {v['p99_ms']:.2f}" for k, v in steps.items())
+                  + " (the multivariable step alone: `benchmarks/bench_whole_wing.py`)."]
+    return lines
+
+
 def _now() -> str:
     """The commit, date and machine load now (written beside a step's output when it ends)."""
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
@@ -232,6 +296,7 @@ def sections() -> dict[str, list[str] | None]:
                                      " sensor"), "table_model"),
         "table_vision": made(table_md(_load("table_vision"), "Control through the cameras"),
                              "table_vision"),
+        "whole_wing": made(whole_wing_md(_load("whole_wing")), "whole_wing"),
         "latency": made(latency_md(_load("bench_track")), "bench_track"),
         "speed": ([*speed_md(), _stamp(f"bench_{BENCHMARKS[-1]}")]
                   if len(speed) == len(BENCHMARKS) else None),
