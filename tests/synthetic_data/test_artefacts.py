@@ -49,6 +49,7 @@ def test_profiles_switch_each_artefact_off():
         profile("lab", off=("fog",))
 
 
+@pytest.mark.medium
 def test_clean_optics_is_the_plain_renderer(tmp_path):
     """--optics clean writes the same bytes as no --optics (the default is unchanged)."""
     a, b = tmp_path / "a", tmp_path / "b"
@@ -58,12 +59,14 @@ def test_clean_optics_is_the_plain_renderer(tmp_path):
     assert (a / "truth_blobs.csv").read_bytes() == (b / "truth_blobs.csv").read_bytes()
 
 
+@pytest.mark.medium
 def test_harsh_is_deterministic_per_seed(harsh, tmp_path):
     again = tmp_path / "again"
     assert main(["--out", str(again), "--optics", "harsh", *SMALL]) == 0
     assert _digest(again) == _digest(harsh)
 
 
+@pytest.mark.medium
 def test_truth_says_what_each_blob_is(harsh):
     """truth_blobs marks LEDs (some partly hidden, some saturated), reflections, glints
     (some 10-25 px from an LED) and the lamp; hot pixels are listed."""
