@@ -133,10 +133,8 @@ def masks_path(calibration: str | Path) -> Path:
 def masked(seen, masks: StaticMasks, names) -> SetObservations:
     """A set's observations (tracker_inputs.SetObservations) without those inside the
     static masks of their cameras (names in rig order)."""
-    keep = [masks.keep(name, uv) for name, uv in zip(names, seen.uv_px, strict=True)]
-    make = seen.make_detections
-    return SetObservations([uv[k] for uv, k in zip(seen.uv_px, keep, strict=True)],
-                           lambda: [d.select(k) for d, k in zip(make(), keep, strict=True)])
+    return seen.select([masks.keep(name, uv) for name, uv in zip(names, seen.uv_px,
+                                                                  strict=True)])
 
 
 def masks_for_run(mask_from, mask, calibration, sizes: dict, inputs=()) -> StaticMasks | None:

@@ -345,13 +345,12 @@ class Tracker:
     # -- stages
     def _shape_of(self, seen, match) -> tuple[np.ndarray, np.ndarray]:
         """(C, n) area [px] and roundness of each marker's matched blob (NaN elsewhere)."""
-        dets = seen.make_detections()
         area = np.full(match.matched.shape, np.nan)
         roundness = np.full(match.matched.shape, np.nan)
-        for k, d in enumerate(dets):
+        for k, (a, r) in enumerate(zip(seen.area_px, seen.roundness, strict=True)):
             m = match.matched[k]
-            area[k, m] = d.area_px[match.index[k, m]]
-            roundness[k, m] = d.roundness[match.index[k, m]]
+            area[k, m] = a[match.index[k, m]]
+            roundness[k, m] = r[match.index[k, m]]
         return area, roundness
 
     def _expected(self):

@@ -36,14 +36,28 @@ class SetObservations:
     Attributes:
         uv_px: per camera the (n_c, 2) blob centroids (u, v) [px].
         make_detections: builds the per-camera Detections of those blobs (same order).
+        area_px, roundness: per camera the (n_c,) blob areas [px] and roundness (minor /
+            major axis) of those blobs, without building the Detections.
     """
 
     uv_px: list
     make_detections: Callable[[], list]
+    area_px: list
+    roundness: list
+
+    def select(self, keep: list) -> SetObservations:
+        """The observations of each camera's blobs `keep[c]` (an index or mask)."""
+        make = self.make_detections
+        return SetObservations(
+            [uv[k] for uv, k in zip(self.uv_px, keep, strict=True)],
+            lambda: [d.select(k) for d, k in zip(make(), keep, strict=True)],
+            [a[k] for a, k in zip(self.area_px, keep, strict=True)],
+            [r[k] for r, k in zip(self.roundness, keep, strict=True)])
 
 
 def _given(dets: list[Detections]) -> SetObservations:
-    return SetObservations([d.uv_px for d in dets], lambda: dets)
+    return SetObservations([d.uv_px for d in dets], lambda: dets, [d.area_px for d in dets],
+                           [d.roundness for d in dets])
 
 
 class FrameInputs:
@@ -140,7 +154,7 @@ class FrameInputs:
             self.tile_windows = ObjectWindowTracker(list(self.names), threads=self.threads,
                                                     **self._kw())
         step = self.tile_windows.step(frames, predicted_px)
-        return SetObservations(step.uv_px(), step.detections)
+        return SetObservations(step.uv_px(), step.detections, *step.shapes())
 
     def _paste(self, frames: list[ObjectFrame]) -> list[np.ndarray]:
         """Object-mode tiles pasted into one reused full-size canvas per camera (the
