@@ -39,6 +39,7 @@ def target_data():
     return rig, Target(ids, points), static_target_sightings(rig, points, 8, 0.05, seed=0)
 
 
+@pytest.mark.medium
 def test_two_plane_target_matches_or_beats_opencv(target_data):
     """Focal length unknown (DLT start), no model flags. Per camera the mean reprojection
     error is no worse than OpenCV's calibrateCamera (f, pp, k1, k2) x 1.05; the truth is
@@ -113,6 +114,7 @@ def test_refine_target_absorbs_survey_errors(target_data):
     assert rms(aligned) < 0.5 * rms(survey.points_mm)
 
 
+@pytest.mark.medium
 def test_target_cli_writes_the_same_report(tmp_path, target_data):
     """--detections with point ids + --target: JSON per camera with the model, sigmas and
     the target; an unknown point id is one line, exit 2."""

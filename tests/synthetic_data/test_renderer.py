@@ -94,6 +94,7 @@ def test_every_led_seen_by_at_least_three_cameras_unsaturated(clean):
     assert 1.0 <= truth.sigma_px.min() and truth.sigma_px.max() <= 2.0
 
 
+@pytest.mark.medium
 def test_noise_free_centroids_equal_the_truth(clean, rig):
     """Noise-free frames: centroid of each isolated blob = truth uv; measured max error
     0.015 px at 8 bits (pixel rounding; goal <= 0.02 px) and 7e-5 px at 16 bits (the
@@ -112,6 +113,7 @@ def test_noise_free_centroids_equal_the_truth(clean, rig):
         assert err.max() < tol
 
 
+@pytest.mark.medium
 def test_default_noise_centroids_within_a_tenth_of_a_pixel(renderer):
     """Default noise (read 2 DN, shot, hot pixels), centroid of the signal above 3 read-
     noise RMS: measured RMS 0.021 px over 4 frames (goal <= 0.1 px RMS); noise is
@@ -145,6 +147,7 @@ def _ring_origins(origins_px: np.ndarray, tile_px: int, size_px) -> np.ndarray:
 
 
 @pytest.mark.parametrize("guard", [False, True], ids=["tiles", "guard_ring"])
+@pytest.mark.medium
 def test_object_tiles_are_the_whole_frame_pixels(rig, guard):
     """Object mode == the tiles of the whole frame holding a pixel >= threshold (with
     the guard ring: and their 8 neighbours), bit for bit: default rig with ghosts and
@@ -183,6 +186,7 @@ def test_object_tiles_are_the_whole_frame_pixels(rig, guard):
                 np.testing.assert_array_equal(obj.to_image()[above], img[above])
 
 
+@pytest.mark.medium
 def test_same_seed_same_bytes_and_noise_varies_per_frame(rig, renderer):
     again = Renderer(rig, SensorModel(), seed=11)
     a, _ = renderer.render_grayscale(3, POINTS, NORMALS)
@@ -199,6 +203,7 @@ def test_same_seed_same_bytes_and_noise_varies_per_frame(rig, renderer):
     assert np.all(a[0][r[hot], col[hot]] > 40) and np.all(c[0][r[hot], col[hot]] > 40)
 
 
+@pytest.mark.medium
 def test_background_and_noise_statistics(rig, renderer):
     """Unlit pixels: mean 8 DN, RMS 2 DN (read noise; measured 8.00 / 2.02 DN); a lit
     pixel's variance over 300 frames is read^2 + gain * signal + 1/12 (shot noise and
@@ -303,6 +308,7 @@ def test_close_leds_merge_into_one_blob():
     assert n - 1 == 2
 
 
+@pytest.mark.medium
 def test_ghosts_appear_at_the_point_reflection(rig):
     """A lens ghost lies at 2 * principal point - uv with ghost_ratio of the flux."""
     r = Renderer(rig, SensorModel(ghost_ratio=0.3).with_noise(0.0), seed=0)
@@ -318,6 +324,7 @@ def test_ghosts_appear_at_the_point_reflection(rig):
     assert ghost_flux == pytest.approx(0.3 * truth.flux_dn[1, 0], rel=0.05)
 
 
+@pytest.mark.medium
 def test_pixel_values_model_and_bad_input(rig, renderer):
     s = SensorModel()
     z = np.array([0.0, 1.0, -1.0, 0.0], np.float32)

@@ -1,6 +1,7 @@
 """irtrack-serve --rig: live frame sets streamed as the NatNet replay streams a folder."""
 
 import numpy as np
+import pytest
 
 from irtrack.cameras.live import LiveSource
 from irtrack.cli.serve import main as serve_main
@@ -12,6 +13,7 @@ from irtrack.records.rig import Rig
 CAMS = [f"cam{i}" for i in range(5)]
 
 
+@pytest.mark.medium
 def test_live_replay_streams_the_frames_of_the_folder(camera_dataset, tmp_path):
     """The replay fed by folder cameras on software trigger (LiveSource) streams the 12 frames
     with the positions of the replay of the folder itself (equal bit for bit)."""
@@ -40,6 +42,7 @@ def test_serve_refuses_rig_with_repeat_or_frames(tmp_path, capsys):
     assert "--rig" in capsys.readouterr().err
 
 
+@pytest.mark.medium
 def test_serve_streams_rigid_bodies_of_live_cameras(tmp_path, capsys):
     """irtrack-serve --rig --bodies: the replay of folder cameras on software trigger streams
     the rigid bodies of the replay of the folder (6 frames of 4 bodies at 1024 x 1024 px,

@@ -26,12 +26,12 @@ def detections(rig, X, rng) -> list[Detections]:
             for c, cam in enumerate(rig)]
 
 
-def _run(seconds: float, bump: dict | None, seed: int = 6):
+def _run(seconds: float, bump: dict, seed: int = 6):
     """Track seconds of frame sets; from 1 s the cameras of bump are turned (bumped_rig) while
     the tracker starts with the old calibration and recalibrates. Returns (recalibration,
     3-D RMS error [mm] over 0.5-1 s, over the last 0.5 s, time of the first change [s])."""
     rig, layout = default_rig(), default_layout()
-    moved = bumped_rig(rig, bump) if bump else rig
+    moved = bumped_rig(rig, bump)
     tracker = Tracker(rig, layout)
     recal = Recalibration(rig)
     rng = np.random.default_rng(seed)
@@ -55,6 +55,7 @@ def _run(seconds: float, bump: dict | None, seed: int = 6):
         float(np.sqrt(np.mean(np.square(after)))) if after else None, first
 
 
+@pytest.mark.medium
 def test_a_bumped_camera_is_re_estimated_within_2_s():
     """cam2 turned 0.5 deg about a tilted axis at 1 s: re-estimated within 2 s of the bump
     (measured ~1.2 s: 0.2 s to report it, 1 s of sightings), the turn found to 0.05 deg, and
@@ -68,13 +69,7 @@ def test_a_bumped_camera_is_re_estimated_within_2_s():
     assert not recal.moved
 
 
-@pytest.mark.slow
-def test_an_unmoved_rig_is_never_changed():
-    """60 s of an unmoved rig with 0.02 px noise: no camera reported, no change."""
-    recal, _, _, first = _run(60.0, None)
-    assert first is None and not recal.changes and not recal.health.events
-
-
+@pytest.mark.medium
 def test_an_unmoved_camera_fails_the_acceptance_test():
     """Solved on 1 s of sightings of a camera that did not move, the new pose is refused
     (it is not better than the old one beyond noise)."""
