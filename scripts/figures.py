@@ -238,13 +238,14 @@ def whole_wing_md(doc: dict | None) -> list[str]:
              f" `{Path(doc['plant']).name}`): RMS over the 12 stations [mm], mean [95 %"
              " interval]; improvement over FF [%] paired by seed; the multivariable law's"
              " RMS gain [mm] over each decentralised law, paired by seed; command total"
-             " variation [deg/s], mean over the servos; runs that diverged; share of samples"
-             " at a servo limit:", "",
+             " variation [deg/s] and reversals (> 0.5 deg) per second, mean over the servos;"
+             " runs that diverged; share of samples at a servo limit:", "",
              "| shape | gust | " + " | ".join(f"{label} RMS" for _, label in names)
              + " | multivariable vs FF % | gain over decentralised | gain over"
              " decentralised-tuned | TV " + " / ".join(label for _, label in names)
+             + " | rev/s " + " / ".join(label for _, label in names)
              + " | diverged | at limit % |",
-             "|---|---|" + "---|" * (len(names) + 6)]
+             "|---|---|" + "---|" * (len(names) + 7)]
     for shape in shapes:
         for gust in (False, True):
             row = [cells.get((k, shape, gust)) for k, _ in names]
@@ -257,6 +258,8 @@ def whole_wing_md(doc: dict | None) -> list[str]:
             text += [_paired_gain(doc["runs"], shape, gust, base)
                      for base in ("decentralised", "decentralised-tuned")]
             text.append(" / ".join(f"{c['total_variation_deg_s']:.0f}" if c else "n/a"
+                                   for c in row))
+            text.append(" / ".join(f"{c['reversals_per_s']:.1f}" if c else "n/a"
                                    for c in row))
             text.append(str(sum(c.get("diverged_runs", 0) for c in row if c)))
             text.append(f"{max(c['at_limit_pct'] for c in row if c):.1f}")

@@ -18,7 +18,8 @@ def _cell(controller, rms, improvement=None):
             "rms_mm_ci95": [rms - 0.01, rms + 0.01], "rms_improvement_pct": improvement,
             "rms_improvement_pct_ci95": None if improvement is None else [improvement - 1,
                                                                           improvement + 1],
-            "total_variation_deg_s": 10.0, "diverged_runs": 0, "at_limit_pct": 0.0}
+            "total_variation_deg_s": 10.0, "reversals_per_s": 1.5, "diverged_runs": 0,
+            "at_limit_pct": 0.0}
 
 
 def test_the_whole_wing_table_pairs_the_gain_by_seed():
