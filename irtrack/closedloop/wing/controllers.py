@@ -126,8 +126,17 @@ def make_multivariable(params: PlantParams, ident: WingIdentification, seed: int
     law = MultivariableImndiController(
         N_MODULES, band, cfg, limits=rate_limited(servo_limits(params), du_max_deg),
         warmup_policy=lambda y, r, prev: ff.command(r), output_band=output_band)
-    return make_imndi(params, ident, seed, law=law, **{**MULTIVARIABLE_BACKLASH,
-                                                       **(backlash or {})})
+    return make_imndi(params, ident, seed, law=law, **backlash_options(backlash))
+
+
+def backlash_options(backlash: dict | None) -> dict:
+    """make_imndi's backlash_* options: ``backlash`` over MULTIVARIABLE_BACKLASH, without the
+    play inverse's own overdrive when ``backlash`` names another backlash_source."""
+    given = backlash or {}
+    base = MULTIVARIABLE_BACKLASH
+    if given.get("backlash_source", base["backlash_source"]) != "play":
+        base = {k: v for k, v in base.items() if not k.startswith("backlash_overdrive")}
+    return {**base, **given}
 
 
 WING_CONTROLLERS: dict[str, Callable] = {

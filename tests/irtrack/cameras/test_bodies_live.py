@@ -9,21 +9,15 @@ import numpy as np
 import pytest
 
 from irtrack.cli.track import main as track_main
-from synthetic_data.cli import main as synth_main
 
 
 @pytest.mark.medium
-def test_bodies_on_live_cameras_equal_the_folder_run(tmp_path):
+def test_bodies_on_live_cameras_equal_the_folder_run(bodies_dataset, folder_rig, tmp_path):
     """6 frame sets of 4 bodies at 1024 x 1024 px: every pose of the live run equals the
     folder run's to 1e-6 mm (the same frames at the same rate: the same tracker input);
     0 drops per camera."""
-    data = tmp_path / "B"
-    assert synth_main(["--out", str(data), "--scenario", "bodies", "--bodies", "4", "--frames",
-                       "6", "--seed", "8", "--resolution", "1024x1024", "--quiet"]) in (0, None)
-    rig = tmp_path / "rig.toml"
-    rig.write_text("[rig]\nframe_rate_hz = 250.0\n" + "".join(
-        f'[cameras.cam{i}]\nbackend = "folder"\npath = "{data / f"cam{i}"}"\n'
-        'trigger = "software"\n' for i in range(5)))
+    data = bodies_dataset
+    rig = folder_rig(data)
     common = ["--calibration", str(data / "calibration.toml"), "--bodies", str(data / "bodies"),
               "--quiet"]
     assert track_main(["--frames", str(data), "--poses", str(tmp_path / "F.csv"), *common]) == 0

@@ -10,17 +10,12 @@ from irtrack.links.natnet.replay import DatasetReplay
 from irtrack.records.markers import MarkerLayout
 from irtrack.records.rig import Rig
 
-CAMS = [f"cam{i}" for i in range(5)]
-
 
 @pytest.mark.medium
-def test_live_replay_streams_the_frames_of_the_folder(camera_dataset, tmp_path):
+def test_live_replay_streams_the_frames_of_the_folder(camera_dataset, folder_rig):
     """The replay fed by folder cameras on software trigger (LiveSource) streams the 12 frames
     with the positions of the replay of the folder itself (equal bit for bit)."""
-    rig_path = tmp_path / "cameras.toml"
-    rig_path.write_text("[rig]\nframe_rate_hz = 250.0\n" + "".join(
-        f'[cameras.{c}]\nbackend = "folder"\npath = "{camera_dataset / c}"\n'
-        f'trigger = "software"\n' for c in CAMS))
+    rig_path = folder_rig(camera_dataset)
     rig = Rig.load(camera_dataset / "calibration.toml")
     layout = MarkerLayout.load(camera_dataset / "scene.toml")
     offline = list(DatasetReplay(FrameSource(camera_dataset), rig, layout, 250.0))
@@ -43,22 +38,16 @@ def test_serve_refuses_rig_with_repeat_or_frames(tmp_path, capsys):
 
 
 @pytest.mark.medium
-def test_serve_streams_rigid_bodies_of_live_cameras(tmp_path, capsys):
+def test_serve_streams_rigid_bodies_of_live_cameras(bodies_dataset, folder_rig, capsys):
     """irtrack-serve --rig --bodies: the replay of folder cameras on software trigger streams
     the rigid bodies of the replay of the folder (6 frames of 4 bodies at 1024 x 1024 px,
     every pose equal bit for bit), and the command streams all 6 frame sets, exit 0."""
     import warnings
 
     from irtrack.cli.track_bodies import load_checked_sets
-    from synthetic_data.cli import main as synth_main
 
-    data = tmp_path / "B"
-    assert synth_main(["--out", str(data), "--scenario", "bodies", "--bodies", "4", "--frames",
-                       "6", "--seed", "8", "--resolution", "1024x1024", "--quiet"]) in (0, None)
-    rig_path = tmp_path / "cameras.toml"
-    rig_path.write_text("[rig]\nframe_rate_hz = 250.0\n" + "".join(
-        f'[cameras.{c}]\nbackend = "folder"\npath = "{data / c}"\ntrigger = "software"\n'
-        for c in CAMS))
+    data = bodies_dataset
+    rig_path = folder_rig(data)
     rig = Rig.load(data / "calibration.toml")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the seed's two look-alike bodies (warned, used)
