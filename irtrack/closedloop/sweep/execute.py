@@ -243,7 +243,8 @@ def _collect(client, campaign: Campaign, todo: list[int], store: ResultStore,
     try:
         for future in _completed(client, as_completed(futures)):
             try:
-                row = future.result()
+                with signals_deferred():  # a gather cut by Ctrl-C asks the scheduler for a
+                    row = future.result()  # key the cancel then forgets: a logged error
             except Exception as exc:  # a run that raised: recorded, the sweep goes on
                 summary.failures.append((index_of[future.key], f"{type(exc).__name__}: {exc}"))
                 bar.update()
