@@ -5,7 +5,8 @@ live cameras (`irtrack-run --sensor cameras`) can be run and tested without hard
     backend = "plant"
     path = "sim"                 # the plant: "sim" (servo link 'sim' of this process) or
                                  # "udp://HOST:PORT" (servo lines received on that port)
-    trigger = "line1"            # the plant's cameras are triggered together, as by a box
+    trigger = "line1"            # the plant's cameras are triggered together, as by a box;
+                                 # "software": host-paced, see below
     [cameras.cam0.extra]
     mode = "object"              # object-mode tiles (default) or "grayscale" whole frames
     bump_deg = 0.5               # the camera knocked: turned by this angle [deg] about
@@ -18,7 +19,14 @@ is rendered at its exposure midpoint once the exposure has ended) and hands ever
 view. The feed renders for all cameras at once; when it falls behind the frame rate it
 renders the newest exposed frame, and the frames it skipped are lost on the cameras' links:
 their counters skip them and the sync counts them as drops. The camera timestamp is the
-exposure midpoint on this host's time.monotonic clock (`host_clock_stamps`). The plant's
+exposure midpoint on this host's time.monotonic clock (`host_clock_stamps`).
+
+With trigger = "software" (every camera of the plant) the plant is host-paced instead: frame
+f is rendered once the reader has triggered it on every camera, and the plant's time is f /
+fps, not the wall clock, so no frame is lost however slow the host and the frames are the
+same on every host (bumps happen at bump_at_s of that time). The camera timestamp is then
+the host time the frame was rendered. A servo link cannot drive a host-paced plant (its
+lines arrive on the wall clock): the loop (`irtrack-run --sensor cameras`) needs "line1". The plant's
 true z of every rendered frame is kept (`PlantFeed.truth`) so that a test can measure the
 vision error; it never reaches the tracker.
 """
@@ -49,19 +57,26 @@ class PlantFeed:
     """One simulated plant and its cameras' frames (module docstring).
 
     Args: device ("sim" or "udp://HOST:PORT"); seed: camera noise; watchdog_s: the servo
-    receiver's; grayscale: whole frames instead of object-mode tiles.
+    receiver's; grayscale: whole frames instead of object-mode tiles; paced: host-paced by
+    software triggers (module docstring).
     """
 
     def __init__(self, device: str, seed: int = 0, watchdog_s: float = 0.25,
-                 grayscale: bool = False):
+                 grayscale: bool = False, paced: bool = False):
         self.device = device
         self.settings = {"seed": int(seed), "watchdog_s": float(watchdog_s),
                          "mode": "grayscale" if grayscale else "object"}
+        self.paced = paced
+        if paced and device != "sim":
+            raise ConfigError(f"plant cameras on {device}: trigger = 'software' paces the"
+                              " plant by the host, which the servo lines arriving there"
+                              " cannot follow; use trigger = 'line1'")
         self.hil = HilPlant(watchdog_s=watchdog_s, seed=int(seed))
         self.grayscale = grayscale
         self.names = [c.name for c in self.hil.rig]
         self.sizes = {c.name: tuple(c.size_px) for c in self.hil.rig}
         self.inboxes = {n: deque() for n in self.names}
+        self.triggers = dict.fromkeys(self.names, 0)  # software triggers per camera
         self.lost = dict.fromkeys(self.names, 0)
         self.cond = threading.Condition()
         self.truth: deque[tuple[int, float, np.ndarray]] = deque(maxlen=100_000)
@@ -117,8 +132,19 @@ class PlantFeed:
         return self.hil.fps
 
     def link(self) -> InProcessServoSender:
-        """Servo link 'sim' into this plant."""
+        """Servo link 'sim' into this plant (refused when it is host-paced)."""
+        if self.paced:
+            raise ConfigError("the plant's cameras are on trigger = 'software' (host-paced):"
+                              " a servo link cannot drive that plant in real time; set"
+                              " trigger = 'line1' in the rig file")
         return InProcessServoSender(self.hil)
+
+    def trigger(self, name: str) -> None:
+        """Camera `name` triggered (host-paced plant): a frame is rendered once every camera
+        has been triggered for it."""
+        with self.cond:
+            self.triggers[name] += 1
+            self.cond.notify_all()
 
     def start(self) -> None:
         """Start the plant's time line (once, by the first camera started)."""
@@ -135,20 +161,36 @@ class PlantFeed:
         for t in self._threads:
             t.start()
 
+    def _due(self, f: int) -> bool:
+        """Wait (briefly) for frame f: True once it may be rendered; frames the plant fell
+        behind on are skipped and counted."""
+        if self.paced:
+            with self.cond:
+                if min(self.triggers.values()) > f:
+                    return True
+                self.cond.wait(0.05)
+            return False
+        hil = self.hil
+        now = hil.clock()
+        if now < hil.due_s(f):
+            self._stop.wait(hil.due_s(f) - now)
+            return False
+        return True
+
     def _run(self) -> None:
         hil, f = self.hil, 0
         while not self._stop.is_set():
-            now = hil.clock()
-            if now < hil.due_s(f):
-                self._stop.wait(hil.due_s(f) - now)
+            if not self._due(f):
                 continue
-            newest = hil.newest_exposed(now)
+            newest = f if self.paced else hil.newest_exposed(hil.clock())
             if newest > f:  # behind: the frames between are lost on the links
                 self.skipped += newest - f
                 f = newest
+            started = now_s()
             frames, z_true, t_mid = self._render(f)
-            stamp = int(round((hil.t0 + t_mid) * 1e9))
-            self.truth.append((f, hil.t0 + t_mid, z_true))
+            t_stamp = started if self.paced else hil.t0 + t_mid
+            stamp = int(round(t_stamp * 1e9))
+            self.truth.append((f, t_stamp, z_true))
             with self.cond:
                 for name, image in zip(self.names, frames, strict=True):
                     box = self.inboxes[name]
@@ -221,11 +263,16 @@ class PlantCamera(Camera):
                                   " the plant's own (synthetic_data.sensor_model)")
         if settings.pixel_format not in (None, "Mono8"):
             raise self.refuse("pixel_format", settings.pixel_format, "they give Mono8")
-        if settings.trigger not in ("free", "line1"):
+        if settings.trigger not in ("free", "line1", "software"):
             raise self.refuse("trigger", settings.trigger, "they are triggered together by"
-                              " the plant's clock: use 'line1'")
+                              " the plant's clock ('line1') or by the host ('software')")
+        paced = settings.trigger == "software"
         feed = plant_feed(self.device, seed=model["seed"], watchdog_s=model["watchdog_s"],
-                          grayscale=model["mode"] == "grayscale")
+                          grayscale=model["mode"] == "grayscale", paced=paced)
+        if feed.paced != paced:
+            raise self.refuse("trigger", settings.trigger, f"the cameras of plant"
+                              f" {self.device} share one trigger: another camera of the rig set"
+                              f" {'software' if feed.paced else 'line1'!r}")
         for key, value in feed.settings.items():
             if value != type(value)(model[key]):
                 raise self.refuse(key, model[key], f"the cameras of plant {self.device} share"
@@ -255,6 +302,11 @@ class PlantCamera(Camera):
 
     def start(self) -> None:
         self.feed.start()
+
+    def trigger(self) -> None:
+        if self.settings.trigger != "software":
+            raise self.refuse("trigger", "software", "the rig file sets 'line1'")
+        self.feed.trigger(self.name)
 
     def grab(self, timeout_s: float = 1.0) -> Grab | None:
         return self.feed.take(self.name, timeout_s)

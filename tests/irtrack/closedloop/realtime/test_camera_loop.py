@@ -87,19 +87,25 @@ def test_plant_rig_refuses_a_bad_device(tmp_path, capsys):
 @pytest.mark.slow
 def test_live_recalibration_re_estimates_the_bumped_camera(plant_rig, tmp_path, capsys):
     """irtrack-track --rig ... --recalibrate on the plant's cameras (the wing at neutral, its
-    box moving), cam2 knocked 0.5 deg about (0.3, 1, 0.2) 1 s in: cam2 alone re-estimated,
-    turned 0.5 deg (measured 0.4997 +- 0.0006); the written calibration has cam2 within
-    0.05 deg of the knocked pose and the other cameras as they were."""
+    box moving), host-paced (trigger = "software": every one of the 900 frames on any host),
+    cam2 knocked 0.5 deg about (0.3, 1, 0.2) 1 s in: cam2 alone re-estimated, turned 0.5 deg
+    (measured 0.4997 +- 0.0006); the written calibration has cam2 within 0.05 deg of the
+    knocked pose and the other cameras as they were."""
     from irtrack.records.rig import Rig
     from synthetic_data.smartx_rig import bumped_rig
 
     rig, cal, scene = plant_rig
-    rig.write_text(rig.read_text() + "[cameras.cam2.extra]\nbump_deg = 0.5\nbump_at_s = 1.0\n")
+    text = rig.read_text()
+    assert text.count('trigger = "line1"') == 5
+    rig.write_text(text.replace('trigger = "line1"', 'trigger = "software"')
+                   + "[cameras.cam2.extra]\nbump_deg = 0.5\nbump_at_s = 1.0\n")
     out, doc_path = tmp_path / "recal.toml", tmp_path / "t.json"
     assert track_main(["--rig", str(rig), "--calibration", str(cal), "--scene", str(scene),
                        "--frames-max", "900", "--recalibrate", str(out), "--json",
                        str(doc_path), "--quiet"]) == 0, capsys.readouterr().err
-    changes = json.loads(doc_path.read_text())["calibration_changes"]
+    doc = json.loads(doc_path.read_text())
+    assert all(c["frames"] == 900 and c["drops"] == 0 for c in doc["live_cameras"].values())
+    changes = doc["calibration_changes"]
     assert [c["camera"] for c in changes] == ["cam2"]
     assert abs(changes[0]["rotation_deg"] - 0.5) < 0.05
     old, new = Rig.load(cal), Rig.load(out)
@@ -154,5 +160,35 @@ def test_plant_cameras_of_one_plant_share_its_settings():
         a.configure(CameraSettings(trigger="line1"))
         with pytest.raises(SettingRefused, match="camera cam1 .*refuses mode = 'grayscale'"):
             b.configure(CameraSettings(trigger="line1", extra={"mode": "grayscale"}))
+        with pytest.raises(SettingRefused, match="camera cam1 .*share one trigger"):
+            b.configure(CameraSettings(trigger="software"))
     finally:
         a.close(), b.close()
+
+
+@pytest.mark.medium
+def test_a_host_paced_plant_renders_a_frame_per_trigger_and_takes_no_servo_link():
+    """trigger = "software": frame k comes only once every camera was triggered k + 1 times,
+    none is skipped, and a servo link into that plant is refused in one line."""
+    from irtrack.cameras.backend import CameraSettings
+    from irtrack.closedloop.realtime.plant_cameras import PlantCamera
+    from irtrack.records.errors import ConfigError
+
+    cams = [PlantCamera(f"cam{i}", "sim") for i in range(5)]
+    for cam in cams:
+        cam.open()
+        cam.configure(CameraSettings(trigger="software"))
+    try:
+        cams[0].start()
+        for k in range(3):
+            for cam in cams[:4]:
+                cam.trigger()
+            assert cams[0].grab(timeout_s=0.3) is None  # cam4 not triggered yet
+            cams[4].trigger()
+            assert [cam.grab(timeout_s=5.0).counter for cam in cams] == [k] * 5
+        assert cams[0].feed.skipped == 0
+        with pytest.raises(ConfigError, match="host-paced.*trigger = 'line1'"):
+            cams[0].feed.link()
+    finally:
+        for cam in cams:
+            cam.close()
