@@ -10,15 +10,17 @@ threshold then opening / closing, blob centroids). The stages:
    pixel (irtrack.detect.seeds);
 3. groups that reach beyond +-window_radius_px of their peak or are elongated take the
    careful path: merged-LED test and split (irtrack.detect.merged);
-4. the other groups' peaks seed the centroid (irtrack.detect.centroid), all in one
-   vectorised batch.
+4. the other groups' peaks seed the centroid of irtrack.detect.centroid, in compiled code
+   (irtrack.detect.frame_kernel.peak_centroids: the tracking windows' centroid).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from irtrack.detect.centroid import centroid_windows
+from irtrack.detect.frame_kernel import peak_centroids
 from irtrack.detect.levels import DetectorConfig, Levels, check_image, estimate_levels
 from irtrack.detect.merged import resolve_group
 from irtrack.detect.seeds import Group, bright_points, cluster_points, group_stats, with_extra
@@ -48,7 +50,7 @@ def detect_image(image: np.ndarray, camera: str, config: DetectorConfig | None =
                          f" saturation ({levels.saturation_dn:.0f} DN): the frame is"
                          " over-exposed (all white); lower the exposure / gain")
     group = detect_groups(image, levels, cfg, camera)
-    return _finish([image], [levels], [group], cfg, camera)
+    return _finish(image, levels, group, cfg, camera)
 
 
 def detect_groups(image, levels: Levels, cfg: DetectorConfig, camera: str) -> Group:
@@ -81,28 +83,19 @@ def detect_groups(image, levels: Levels, cfg: DetectorConfig, camera: str) -> Gr
     return group
 
 
-def _finish(images, levels_list, groups, cfg, camera, offsets=None) -> Detections:
-    """Centroids of the simple blobs + the merged observations -> Detections."""
-    index, peaks = [], []
-    for i, grp in enumerate(groups):
-        p = np.concatenate(grp.peaks) if grp.peaks else np.zeros((0, 2), np.int64)
-        peaks.append(p)
-        index.append(np.full(len(p), i))
-    peaks = np.concatenate(peaks).astype(np.int64)
-    index = np.concatenate(index).astype(np.int64)
-    blobs = centroid_windows(images, index, peaks,
-                             [lv.background_dn for lv in levels_list],
-                             [lv.threshold_dn for lv in levels_list],
-                             [lv.saturation_dn for lv in levels_list], cfg)
-    uv = blobs.uv_px[blobs.ok]
-    area, peak = blobs.area_px[blobs.ok], blobs.peak_dn[blobs.ok]
-    roundness, flags = blobs.roundness[blobs.ok], blobs.flags[blobs.ok]
-    if offsets is not None:
-        uv = uv + np.asarray(offsets, dtype=np.float64)[index[blobs.ok]]
-    extra = []
-    for i, grp in enumerate(groups):
-        off = np.zeros(2) if offsets is None else np.asarray(offsets[i], np.float64)
-        extra += [(np.asarray(obs[0], np.float64) + off, *obs[1:]) for obs in grp.extra]
-    uv, area, peak, roundness, flags = with_extra(extra, uv, area, peak, roundness, flags)
+def _finish(image, levels: Levels, group: Group, cfg: DetectorConfig, camera: str) -> Detections:
+    """Centroids of the simple blobs (irtrack.detect.frame_kernel.peak_centroids) + the
+    merged observations -> Detections, sorted by v then u."""
+    peaks = (np.concatenate(group.peaks) if group.peaks else np.zeros((0, 2))).astype(np.int64)
+    n = len(peaks)
+    uv, area, peak, roundness = np.empty((n, 2)), np.empty(n), np.empty(n), np.empty(n)
+    flags, ok = np.empty(n, np.uint8), np.empty(n, bool)
+    peak_centroids(image, peaks, float(levels.background_dn), float(levels.threshold_dn),
+                   float(levels.saturation_dn), cfg.window_radius_px, float(cfg.window_sigma_px),
+                   cfg.n_iterations, float(math.ceil(3.0 * cfg.window_sigma_px)), uv, area, peak,
+                   roundness, flags, ok)
+    extra = [(np.asarray(obs[0], np.float64), *obs[1:]) for obs in group.extra]
+    uv, area, peak, roundness, flags = with_extra(extra, uv[ok], area[ok], peak[ok],
+                                                  roundness[ok], flags[ok])
     order = np.lexsort((uv[:, 0], uv[:, 1])) if len(uv) else np.zeros(0, np.int64)
     return Detections(camera, uv[order], area[order], peak[order], roundness[order], flags[order])

@@ -21,23 +21,26 @@ camera has no prediction / did not find the marker. Pixels are OpenCV (u, v).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from irtrack.detect.centroid import Patches, centroid_windows
+from irtrack.detect.frame_kernel import (  # the window statuses
+    AMBIGUOUS,
+    FOUND,
+    LOST,
+    NO_PREDICTION,
+    camera_windows,
+)
 from irtrack.detect.full_frame import detect_image
 from irtrack.detect.levels import DetectorConfig, Levels, check_image, estimate_levels
 from irtrack.detect.seeds import opened_mask
 from irtrack.records.detections import Detections
 from irtrack.records.errors import FrameError, ShapeError
 
-# status of one (camera, marker) window
-FOUND = 0  # an isolated blob: centroid valid
-NO_PREDICTION = 1  # no prediction given (NaN) or outside the image
-LOST = 2  # no blob in the search window
-AMBIGUOUS = 3  # blob larger than the centroid window, elongated or cut: use full frame
 STATUS_NAMES = {FOUND: "found", NO_PREDICTION: "no prediction", LOST: "lost",
                 AMBIGUOUS: "ambiguous"}
 
@@ -102,10 +105,49 @@ def window_predictions(predictions_uv_px, n_cams: int, levels: Sequence,
     return pred
 
 
-def detect_windows(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
-                   levels: Sequence[Levels], config: DetectorConfig | None = None,
+def detect_windows(images: Sequence[np.ndarray | None], predictions_uv_px: np.ndarray,
+                   levels: Sequence[Levels | None], config: DetectorConfig | None = None,
                    search_radius_px: int = 4) -> WindowDetections:
-    """Detect the predicted markers of every camera in small windows, vectorised.
+    """Detect the predicted markers of every camera in small windows, in compiled code
+    (irtrack.detect.frame_kernel.camera_windows, one call per camera).
+
+    Args:
+        images: n_cams (h, w) uint8/uint16 frames; None: no frame from that camera (its
+            windows NO_PREDICTION, its levels may be None).
+        predictions_uv_px, levels, config, search_radius_px: as detect_windows_numpy's.
+    The statuses, peaks, areas and flags of detect_windows_numpy; the centroids equal
+    its to rounding (the kernel sums in loops where numpy uses matrix products).
+    """
+    cfg = config or DetectorConfig()
+    n_cams = len(images)
+    pred = window_predictions(predictions_uv_px, n_cams, levels, search_radius_px)
+    n_markers = pred.shape[1]
+    shape = (n_cams, n_markers)
+    status = np.empty(shape, np.int8)
+    uv, peak_px = np.empty(shape + (2,)), np.empty(shape + (2,))
+    area, peak_dn, roundness = np.empty(shape), np.empty(shape), np.empty(shape)
+    flags, first = np.empty(shape, np.uint8), np.empty(shape, bool)
+    edge_px = float(math.ceil(3.0 * cfg.window_sigma_px))
+    for c, img in enumerate(images):
+        if img is None:
+            status[c], flags[c], first[c] = NO_PREDICTION, 0, False
+            uv[c] = peak_px[c] = area[c] = peak_dn[c] = roundness[c] = np.nan
+            continue
+        img = check_image(img, str(c))
+        lv = levels[c]
+        camera_windows(img, pred[c], float(lv.background_dn), float(lv.threshold_dn),
+                       float(lv.saturation_dn), int(search_radius_px), cfg.window_radius_px,
+                       float(cfg.window_sigma_px), cfg.n_iterations,
+                       float(cfg.merge_roundness), edge_px, status[c], uv[c], area[c],
+                       peak_dn[c], roundness[c], flags[c], peak_px[c], first[c])
+    return WindowDetections(uv, area, peak_dn, roundness, flags, status, peak_px, first)
+
+
+def detect_windows_numpy(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
+                         levels: Sequence[Levels], config: DetectorConfig | None = None,
+                         search_radius_px: int = 4) -> WindowDetections:
+    """Detect the predicted markers of every camera in small windows, vectorised: the
+    numpy twin of detect_windows (the tests compare the two).
 
     Args:
         images: n_cams (h, w) uint8/uint16 frames.
@@ -272,9 +314,10 @@ class WindowTracker(WindowPolicy):
         self.n_full_frame += 1
         return detect_image(image, self.cameras[c], self.config, self.levels[c])
 
-    def detect(self, images: Sequence[np.ndarray],
+    def detect(self, images: Sequence[np.ndarray | None],
                predictions_uv_px: np.ndarray | None = None) -> TrackStep:
-        """Detect one frame set; predictions (n_cams, n_markers, 2) or None."""
+        """Detect one frame set; predictions (n_cams, n_markers, 2) or None. An image None:
+        nothing from that camera this set (no blobs, no search, its levels kept)."""
         n = len(self.cameras)
         if len(images) != n:
             raise FrameError(f"expected {n} images (cameras {self.cameras}), found"
@@ -284,14 +327,16 @@ class WindowTracker(WindowPolicy):
         if self.levels is None:
             self.levels = [None] * n
         n_markers = 0 if predictions_uv_px is None else np.asarray(predictions_uv_px).shape[1]
-        if predictions_uv_px is None or any(lv is None for lv in self.levels):
-            dets = [self._full(c, img) for c, img in enumerate(images)]
+        here = [img is not None for img in images]
+        if predictions_uv_px is None or any(self.levels[c] is None for c in range(n) if here[c]):
+            dets = [self._full(c, img) if here[c] else Detections.empty(self.cameras[c])
+                    for c, img in enumerate(images)]
             uv = np.full((n, n_markers, 2), np.nan)
             if predictions_uv_px is not None:
                 for c in range(n):
                     uv[c] = assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,
                                    self.gate_px)
-            return TrackStep(dets, uv, np.ones(n, bool),
+            return TrackStep(dets, uv, np.array(here, bool),
                              np.full((n, n_markers), NO_PREDICTION, np.int8))
         win = detect_windows(images, predictions_uv_px, self.levels, self.config,
                              self.search_radius_px)
@@ -299,7 +344,7 @@ class WindowTracker(WindowPolicy):
         uv = win.uv_px.copy()
         full = np.zeros(n, bool)
         period = self.full_frame_every
-        for c in range(n):
+        for c in np.flatnonzero(here):
             due = (k + (c * period) // n) % period == 0  # this camera's periodic refresh
             if due or np.any((win.status[c] == LOST) | (win.status[c] == AMBIGUOUS)):
                 full[c] = True

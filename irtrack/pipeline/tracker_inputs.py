@@ -8,7 +8,8 @@ None when no marker is expected); gives `SetObservations`: per camera the (n_c, 
 centroids [px] and, built only when asked for, its Detections.
 
     images        irtrack.detect.windows.WindowTracker: windows around the predictions,
-                  with its full-frame fallback and refresh
+                  with its full-frame fallback and refresh (a camera without a frame,
+                  None, sees nothing: the other cameras' windows go on)
     ObjectFrames  irtrack.detect.tiles.tile_windows.ObjectWindowTracker: windows read from
                   the tiles, the compiled full search to acquire, as fallback and as
                   refresh ("tile_windows"); or tiles pasted into a reused canvas and
@@ -102,8 +103,9 @@ class FrameInputs:
         """The observations of one frame set around predicted_px (n_cams, n_markers, 2) [px]
         (None: acquisition)."""
         items = self.items(frame_set)
-        if all(isinstance(item, np.ndarray) for item in items):
-            return _given(self._detect_images(items, predicted_px))
+        if any(isinstance(item, np.ndarray) for item in items) and all(
+                item is None or isinstance(item, np.ndarray) for item in items):
+            return _given(self._detect_images(items, predicted_px))  # None: nothing seen
         if self.object_frames != "tiles" and all(isinstance(item, ObjectFrame)
                                                  for item in items):
             if self.object_frames == "windows":

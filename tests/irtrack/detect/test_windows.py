@@ -14,6 +14,7 @@ from irtrack.detect.windows import (
     NO_PREDICTION,
     WindowTracker,
     detect_windows,
+    detect_windows_numpy,
 )
 from irtrack.records.detections import FLAG_MERGED
 from irtrack.records.errors import FrameError, ShapeError
@@ -58,6 +59,56 @@ def test_tracking_gives_the_full_frame_centroids(rendered):
         np.testing.assert_array_equal(win.flags[c][truth.visible[c]], full[c].flags[j])
     dets = win.to_detections(rig.names)
     assert [len(d) for d in dets] == list(truth.visible.sum(axis=1))
+
+
+def test_compiled_windows_match_the_numpy_twin(rendered):
+    """detect_windows (compiled) against detect_windows_numpy on 5 rendered cameras and a
+    hand-made frame (blobs at the corner and edge, a merged pair, empty sky, a prediction
+    off the frame; predictions off by N(0, 2 px)): the same statuses, peaks, areas, peaks
+    above background, flags and blobs per camera; centroids and roundness within 1e-9
+    (measured <= 2.3e-13 px: the kernel sums in loops where numpy multiplies matrices)."""
+    rig, images, truth = rendered
+    rng = np.random.default_rng(4)
+    pred = truth.uv_px + rng.normal(0.0, 2.0, truth.uv_px.shape)
+    pred[~truth.visible] = np.nan
+    uv = np.array([[2.4, 3.1], [100.0, 100.0], [104.0, 100.0], [60.2, 157.6], [157.5, 80.3]])
+    hand = blob_frame((160, 160), uv, seed=5)
+    hand_pred = np.array([[[3.0, 3.0], [101.0, 100.3], [103.0, 99.0], [60.0, 157.0],
+                           [157.0, 80.0], [130.0, 40.0], [-3.0, 50.0], [np.nan, 1.0]]])
+    for imgs, p in ((images, pred), ([hand], hand_pred)):
+        lv = [estimate_levels(img) for img in imgs]
+        a, b = detect_windows(imgs, p, lv), detect_windows_numpy(imgs, p, lv)
+        np.testing.assert_array_equal(a.status, b.status)
+        assert (a.status == FOUND).sum() >= 0.9 * np.isfinite(p[..., 0]).sum() - 4
+        for name in ("peak_px", "area_px", "peak", "flags"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        np.testing.assert_allclose(a.uv_px, b.uv_px, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.roundness, b.roundness, rtol=0, atol=1e-9)
+        names = rig.names[: len(imgs)]
+        for da, db in zip(a.to_detections(names), b.to_detections(names), strict=True):
+            assert len(da) == len(db)
+    assert list(a.status[0]) == [FOUND, AMBIGUOUS, AMBIGUOUS, FOUND, FOUND, LOST,
+                                 NO_PREDICTION, NO_PREDICTION]
+
+
+def test_a_camera_without_a_frame_sees_nothing(rendered):
+    """WindowTracker with camera 2's frame None: no blobs and no search there (not even
+    its due refresh), the other cameras' windows exactly as with every frame given."""
+    rig, images, truth = rendered
+    tracker = WindowTracker(rig.names, full_frame_every=5)
+    tracker.detect(images)
+    pred = np.where(truth.visible[..., None], truth.uv_px + 0.6, np.nan)
+    ref = tracker.detect(images, pred)
+    tracker.n_sets -= 1
+    n_full = tracker.n_full_frame
+    step = tracker.detect(images[:2] + [None] + images[3:], pred)
+    assert len(step.detections[2]) == 0 and not step.full_frame[2]
+    assert np.all(step.status[2] == NO_PREDICTION) and np.isnan(step.uv_px[2]).all()
+    assert tracker.n_full_frame - n_full == ref.full_frame.sum() - ref.full_frame[2]
+    keep = [0, 1, 3, 4]
+    np.testing.assert_array_equal(step.uv_px[keep], ref.uv_px[keep])
+    for c in keep:
+        np.testing.assert_array_equal(step.detections[c].uv_px, ref.detections[c].uv_px)
 
 
 def test_lost_and_ambiguous_windows():
