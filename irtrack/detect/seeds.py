@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 from irtrack.detect.levels import DetectorConfig, Levels, dtype_max
 from irtrack.records.errors import FrameError
@@ -55,22 +56,47 @@ def bright_points(image: np.ndarray, levels: Levels, cfg: DetectorConfig, camera
             f" limit {100.0 * cfg.max_bright_fraction:.1f} %): the frame is over-exposed or the"
             " threshold too low; lower the exposure / LED intensity or set"
             " DetectorConfig.threshold_dn")
-    seeds = seeds.reshape(-1, 2).astype(np.int64)
-    u = seeds[:, 0:1]
-    v = 2 * seeds[:, 1:2]
-    rows = v + np.arange(-2, 3)  # (n, 5)
-    cols = u + np.arange(-1, 2)  # (n, 3)
-    index = np.clip(rows, 0, h - 1)[:, :, None] * w + np.clip(cols, 0, w - 1)[:, None, :]
-    bright = image.reshape(-1)[index] > levels.threshold_dn  # (n, 5, 3)
-    if (u < 1).any() or (u > w - 2).any() or (v < 2).any() or (v > h - 3).any():
-        bright &= ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
-    # blocks (rows i, i+1) x (cols j, j+1) holding column 1 (the seed's): j = 0 or 1
-    pair = bright[:, :-1, :] & bright[:, 1:, :]  # (n, 4, 3) rows i, i+1 bright
-    col_block = (pair[:, :, 0] & pair[:, :, 1]) | (pair[:, :, 1] & pair[:, :, 2])  # (n, 4)
-    opened = col_block[:, :-1] | col_block[:, 1:]  # (n, 3): pixel above, seed, below
-    opened[:, 0] &= ~bright[:, 0, 1]  # the pixel above is the seed two rows up's "below"
-    lin = v * w + u  # (n, 1)
-    return (lin + np.array([-w, 0, w]))[opened]
+    out = np.empty(3 * n_seeds, np.int64)
+    return out[: opened_seed_points(image, seeds.reshape(-1, 2), float(levels.threshold_dn), out)]
+
+
+@njit(cache=True, error_model="numpy")
+def opened_seed_points(image, seeds, threshold_dn, out):
+    """bright_points's opening on the seeds (n, 2) int (u, row of the even rows) of a
+    frame: out <- the linear indices of the opened pixels, per seed the pixel above, the
+    seed and the pixel below, in that order -> how many. A pixel beyond the frame is dark."""
+    h, w = image.shape
+    m = 0
+    for q in range(seeds.shape[0]):
+        u = seeds[q, 0]
+        v = 2 * seeds[q, 1]
+        bright = 0  # bit 3 i + j: pixel (u - 1 + j, v - 2 + i) is bright, i < 5, j < 3
+        for i in range(5):
+            y = v - 2 + i
+            if y < 0 or y >= h:
+                continue
+            for j in range(3):
+                x = u - 1 + j
+                if 0 <= x < w and image[y, x] > threshold_dn:
+                    bright |= 1 << (3 * i + j)
+        # block of rows (i, i + 1), columns (j, j + 1) holding column 1 (the seed's)
+        col_block = 0  # bit i: such a block of rows i, i + 1 is all bright
+        for i in range(4):
+            pair = (bright >> (3 * i)) & (bright >> (3 * i + 3)) & 7  # rows i, i + 1 bright
+            if (pair & 3) == 3 or (pair & 6) == 6:
+                col_block |= 1 << i
+        lin = v * w + u
+        # the pixel above, unless it is the "below" of the seed two rows up (bit 1 bright)
+        if (col_block & 1 or col_block & 2) and not bright & 2:
+            out[m] = lin - w
+            m += 1
+        if col_block & 2 or col_block & 4:
+            out[m] = lin
+            m += 1
+        if col_block & 4 or col_block & 8:
+            out[m] = lin + w
+            m += 1
+    return m
 
 
 def opened_mask(bright: np.ndarray) -> np.ndarray:
