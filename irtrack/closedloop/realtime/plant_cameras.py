@@ -19,16 +19,16 @@ is rendered at its exposure midpoint once the exposure has ended) and hands ever
 view. The feed renders for all cameras at once; when it falls behind the frame rate it
 renders the newest exposed frame, and the frames it skipped are lost on the cameras' links:
 their counters skip them and the sync counts them as drops. The camera timestamp is the
-exposure midpoint on this host's time.monotonic clock (`host_clock_stamps`).
+exposure midpoint on this host's time.monotonic clock (`host_clock_stamps`). The plant's
+true z of every rendered frame is kept (`PlantFeed.truth`) so that a test can measure the
+vision error; it never reaches the tracker.
 
 With trigger = "software" (every camera of the plant) the plant is host-paced instead: frame
 f is rendered once the reader has triggered it on every camera, and the plant's time is f /
 fps, not the wall clock, so no frame is lost however slow the host and the frames are the
 same on every host (bumps happen at bump_at_s of that time). The camera timestamp is then
 the host time the frame was rendered. A servo link cannot drive a host-paced plant (its
-lines arrive on the wall clock): the loop (`irtrack-run --sensor cameras`) needs "line1". The plant's
-true z of every rendered frame is kept (`PlantFeed.truth`) so that a test can measure the
-vision error; it never reaches the tracker.
+lines arrive on the wall clock): the loop (`irtrack-run --sensor cameras`) needs "line1".
 """
 
 from __future__ import annotations
