@@ -193,12 +193,15 @@ class ObjectStep:
     def shapes(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Per camera the (n_c,) areas [px] and roundness of `detections()`, same order."""
         w = self.windows
-        pick = [(self.searched[c], None) if c in self.searched else (None, w.first[c])
-                for c in range(len(self.cameras))]
-        return ([d.area_px if d is not None else w.area_px[c, k]
-                 for c, (d, k) in enumerate(pick)],
-                [d.roundness if d is not None else w.roundness[c, k]
-                 for c, (d, k) in enumerate(pick)])
+        areas, roundness = [], []
+        for c in range(len(self.cameras)):
+            if c in self.searched:
+                areas.append(self.searched[c].area_px)
+                roundness.append(self.searched[c].roundness)
+            else:
+                areas.append(w.area_px[c, w.first[c]])
+                roundness.append(w.roundness[c, w.first[c]])
+        return areas, roundness
 
     def uv_px(self) -> list[np.ndarray]:
         """Per camera the (n_c, 2) centroids [px] of `detections()`, in the same order."""
