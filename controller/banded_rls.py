@@ -31,8 +31,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from controller.banded_rls_kernel import update_blocks
 from controller.errors import ControllerError
-from controller.rls import IncrementalModel, rls_update_inplace
+from controller.rls import IncrementalModel
 
 
 class BandedIncrementalModel(IncrementalModel):
@@ -54,16 +55,30 @@ class BandedIncrementalModel(IncrementalModel):
         self.n_modules, self.band = n_modules, band
         self._q = self._q_diag = None  # the blocks hold the covariances
         self._missing = np.zeros(p, dtype=bool)  # outputs filled by the prediction last sample
-        self.blocks = []
+        block_rows, block_outputs = [], []
         for k in range(n_modules):
-            own = np.arange(2 * k, 2 * k + 2)
             servos = np.arange(2 * max(k - band, 0), 2 * min(k + band + 1, n_modules))
             seen = np.arange(2 * max(k - output_band, 0), 2 * min(k + output_band + 1, n_modules))
-            rows = np.concatenate(
+            block_rows.append(np.concatenate(
                 [i * p + seen for i in range(window)]
-                + [self.n_y + i * p + servos for i in range(window)])
-            self.blocks.append(_Block(rows, own, self.theta[np.ix_(rows, own)], cov0,
-                                      cov_trace_cap))
+                + [self.n_y + i * p + servos for i in range(window)]))
+            block_outputs.append(np.arange(2 * k, 2 * k + 2))
+        # the blocks' state, padded to the largest block (controller.banded_rls_kernel)
+        n_max = max(r.size for r in block_rows)
+        self._rows = np.zeros((n_modules, n_max), dtype=np.int64)
+        self._n_rows = np.array([r.size for r in block_rows], dtype=np.int64)
+        self._outputs = np.array(block_outputs, dtype=np.int64)
+        self._q_all = np.zeros((n_modules, n_max, n_max))
+        self._theta_all = np.zeros((n_modules, n_max, 2))
+        self._scales = np.full(n_modules, float(cov0))
+        self._trace_max = float(cov_trace_cap) * self._n_rows * float(cov0)
+        self.blocks = []
+        for k, (rows, own) in enumerate(zip(block_rows, block_outputs, strict=True)):
+            n = rows.size
+            self._rows[k, :n] = rows
+            self._q_all[k, :n, :n] = np.eye(n)
+            self._theta_all[k, :n] = self.theta[np.ix_(rows, own)]
+            self.blocks.append(_Block(self, k, rows, own))
 
     @property
     def cov(self) -> np.ndarray:
@@ -92,35 +107,36 @@ class BandedIncrementalModel(IncrementalModel):
         return super().observe(y, identify)
 
     def _update(self, target: np.ndarray) -> np.ndarray:
-        """One RLS step (eqs. 15-18) per module block on its part of z; Theta refreshed."""
-        z, eps = self.z, np.empty(self.p)
-        for b in self.blocks:
-            e, scale = rls_update_inplace(
-                b.theta, b.q, b.q_diag, b.scale, z[b.rows], target[b.outputs], self.forgetting,
-                b.cov_trace_max, b.dtheta_t)
-            if e is None:  # an overflowing sample: this block skips it, the others learn
-                self.n_non_finite += 1
-                eps[b.outputs] = np.nan
-                continue
-            b.scale = scale
-            eps[b.outputs] = e
-            self.theta[b.index] = b.theta
+        """One RLS step (eqs. 15-18) per module block on its part of z; Theta refreshed. A
+        block whose update would overflow skips the sample (its eps NaN); the others learn."""
+        eps = np.empty(self.p)
+        self.n_non_finite += update_blocks(
+            self._q_all, self._theta_all, self._scales, self._trace_max, self._rows,
+            self._n_rows, self._outputs, self.z, np.asarray(target, dtype=float),
+            float(self.forgetting), self.theta, eps)
         self.n_updates += 1
         self.last_eps = eps
         return eps
 
 
 class _Block:
-    """One module's RLS: rows (n_k,) of z it reads, outputs (2,) it predicts, theta (n_k, 2),
-    Cov = scale Q (Q upper triangle, Fortran order)."""
+    """Module k's RLS, a view of the model's padded block state: rows (n_k,) of z it reads,
+    outputs (2,) it predicts, theta (n_k, 2), Cov = scale Q (Q (n_k, n_k), upper triangle)."""
 
-    def __init__(self, rows, outputs, theta0, cov0, cov_trace_cap):
+    def __init__(self, model: BandedIncrementalModel, k: int, rows, outputs):
+        self._model, self._k = model, k
         self.rows, self.outputs = rows, outputs
         self.index = np.ix_(rows, outputs)
-        self.theta = np.ascontiguousarray(theta0, dtype=float)
-        n = len(rows)
-        self.q = np.asfortranarray(np.eye(n))
-        self.q_diag = self.q.reshape(-1, order="F")[:: n + 1]
-        self.scale = float(cov0)
-        self.cov_trace_max = float(cov_trace_cap) * n * float(cov0)
-        self.dtheta_t = np.empty((len(outputs), n))
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self._model._theta_all[self._k, : self.rows.size]
+
+    @property
+    def q(self) -> np.ndarray:
+        n = self.rows.size
+        return self._model._q_all[self._k, :n, :n]
+
+    @property
+    def scale(self) -> float:
+        return float(self._model._scales[self._k])
