@@ -21,7 +21,8 @@ process per camera, frames handed over in shared memory, irtrack.cameras.shm). F
   only the paced ratio is what the live path adds; CPU time, so that waiting for the next
   frame is not counted;
 - latency: exposure (the set's trigger time on the host clock) -> wing shape returned
-  [ms], P50 / P99 (goal P99 <= 2 x P50);
+  [ms], P50 / P99 (goal P99 <= 2 x P50), and split into the sets whose tracker ran a
+  full-frame search (a camera's refresh, or a lost marker) and the others;
 - sustained: sets per second tracked over --seconds at 250 Hz, the views missing from
   sets (drops) and the frames the queues dropped; then at 200, 166.7, 125, 62.5, 31.25 Hz
   until a rate gives 0 drops; per run the CPU per set split into Tracker.process (this
@@ -117,11 +118,14 @@ def live(data: Path, rig: RigFile, tracker: Tracker | None, seconds: float) -> d
         t_end = wall0 + seconds
         tracking = 0.0  # this thread's CPU time in Tracker.process [s]
         ru0 = [resource.getrusage(w) for w in (resource.RUSAGE_THREAD, resource.RUSAGE_SELF)]
+        searched = []  # the set ran a full-frame search
         for fs in sets:
             if tracker is not None:
                 t = time.thread_time()
+                before = n_searches(tracker)
                 tracker.process(fs.images, fs.key / rig.frame_rate_hz)
                 tracking += time.thread_time() - t
+                searched.append(n_searches(tracker) > before)
             done = time.time()
             exposure = min(g.camera_time_ns for g in fs.grabs.values()) * 1e-9
             latency.append(done - exposure)
@@ -140,7 +144,13 @@ def live(data: Path, rig: RigFile, tracker: Tracker | None, seconds: float) -> d
             "tracker_cpu_ms_per_set": 1e3 * tracking / max(len(latency), 1),
             "reader_wakeups_per_set": switches[0] / max(len(latency), 1),
             "process_wakeups_per_set": switches[1] / max(len(latency), 1),
-            "latency": np.array(latency), "cpu_per_wall": cpu / wall}
+            "latency": np.array(latency), "searched": np.array(searched, bool),
+            "cpu_per_wall": cpu / wall}
+
+
+def n_searches(tracker: Tracker) -> int:
+    """Full-frame searches the tracker's grey-frame detector ran so far."""
+    return tracker.inputs.windows.n_full_frame if tracker.inputs.windows is not None else 0
 
 
 def main() -> int:
@@ -174,7 +184,7 @@ def main() -> int:
         for mode in modes:  # the acquisition alone at 250 Hz: what live adds to offline
             alone = live(data, rig_file(data, 250.0, tmp, mode), None, args.seconds)
             doc["acquisition"][mode]["acquisition_alone_at_250_hz"] = {
-                k: v for k, v in alone.items() if k != "latency"}
+                k: v for k, v in alone.items() if k not in ("latency", "searched")}
             print(f"[{mode}] acquisition alone at 250 Hz (no tracker):"
                   f" {alone['cpu_ms_per_set']:.2f} ms CPU per set, {alone['sets_per_s']:.1f}"
                   f" sets/s, {alone['drops']} views missing; wake-ups per set: reader"
@@ -201,6 +211,7 @@ def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> di
     paced, _ = offline(data, Tracker(cal, layout), max(200, int(best["rate_hz"] * seconds / 2)),
                        best["rate_hz"])
     lat = best["latency"][5:] * 1e3
+    search = best["searched"][5:]
     doc = {
         "live_cpu_ms_per_set": best["cpu_ms_per_set"],
         "offline_paced_cpu_ms_per_set": paced * 1e3,
@@ -209,7 +220,10 @@ def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> di
         "latency_rate_hz": best["rate_hz"],
         "latency_p50_ms": float(np.percentile(lat, 50)),
         "latency_p99_ms": float(np.percentile(lat, 99)),
-        "runs": [{k: v for k, v in r.items() if k != "latency"} for r in runs],
+        "latency_p50_ms_sets_with_a_search": float(np.median(lat[search])) if search.any()
+        else None,
+        "latency_p50_p99_ms_other_sets": [float(np.percentile(lat[~search], q)) for q in (50, 99)],
+        "runs": [{k: v for k, v in r.items() if k not in ("latency", "searched")} for r in runs],
         "sustained_sets_per_s_0_drops": next((r["sets_per_s"] for r in runs
                                               if r["drops"] == 0), None),
         "cpu_per_wall_at_250_hz": first["cpu_per_wall"],
@@ -218,9 +232,13 @@ def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> di
           f" {doc['live_cpu_ms_per_set']:.2f} ms: {doc['live_over_offline_paced']:.2f} x"
           f" offline paced at {best['rate_hz']:g} Hz ({paced * 1e3:.2f} ms; goal <= 1.2),"
           f" {doc['live_over_offline']:.2f} x offline back to back ({off * 1e3:.2f} ms)")
+    other = doc["latency_p50_p99_ms_other_sets"]
     print(f"[{mode}] exposure -> wing shape at {best['rate_hz']:g} Hz: P50"
           f" {doc['latency_p50_ms']:.2f} ms, P99 {doc['latency_p99_ms']:.2f} ms (P99 / P50"
-          f" {doc['latency_p99_ms'] / doc['latency_p50_ms']:.2f}, goal <= 2)")
+          f" {doc['latency_p99_ms'] / doc['latency_p50_ms']:.2f}, goal <= 2); sets with a"
+          f" full-frame search ({int(search.sum())}): P50"
+          f" {doc['latency_p50_ms_sets_with_a_search'] or float('nan'):.2f} ms, the others:"
+          f" P50 / P99 {other[0]:.2f} / {other[1]:.2f} ms")
     for r in doc["runs"]:
         print(f"[{mode}] at {r['rate_hz']:g} Hz: {r['sets']} sets, {r['sets_per_s']:.1f}"
               f" sets/s, {r['drops']} views missing, {r['queue_drops']} frames dropped by the"
