@@ -185,6 +185,13 @@ class HorizonImndiController(OnlineModelController):
         h, pt = self.config.horizon, self.p
         return forced.reshape(h * self.m, h * pt).T
 
+    def revise_command(self, u: np.ndarray) -> None:
+        """Replace the command of the last step by u (m,), deg (a wrapper that held the servo
+        tells the law where it stands): the next increment starts from it and the model's
+        input history records it."""
+        self.u = np.asarray(u, dtype=float).copy()
+        self.model.revise_input(self.u)
+
     def _excite(self) -> np.ndarray:
         """The next sample of the warm-up excitation (m,), deg: white noise through a first-order
         low-pass of bandwidth f_c, e[t] = a e[t-1] + sqrt(1 - a^2) std n[t] with

@@ -11,12 +11,23 @@ be at (the output side of the play). It keeps b, the estimated output of each se
 - otherwise (a reversal of at most threshold_deg, e.g. noise or a small correction): the
   servo command is held, the linkage stays where it is.
 
+With ``retreat_keep`` r < 1, each held sample pulls the inner command back towards b,
+u <- b + r (u - b), and tells the inner law so (its ``revise_command``: its next increment
+starts there and its model records it). This is anti-windup for the play: while the linkage
+is held the law sees no response to its increments, so with r = 1 it integrates the
+measurement noise until the sum passes the threshold and the servo crosses the play (6 deg,
+twice that with the overdrive) and back a few times a second on a held shape; with r < 1 the
+noise's sum stays bounded (std sigma / sqrt(1 - r^2) for increments of std sigma) while a
+lasting demand still passes the threshold (its sum tends to d / (1 - r)).
+
 With ``overdrive`` g > 1, the sample of a crossing (s flips) overshoots the jump by
-(g - 1) x width x min(1, |du| / ``overdrive_full_deg``), du the inner command's increment on
-that sample, for that sample only (the next sample, held or not, starts from the command
-without it): the servo, a 6 Hz second-order lag behind the command, crosses the play sooner
-instead of arriving 0.05-0.1 s late where the law must come back fast (a gust), while the
-slow reversals at a reference's extremes get little of it (overdrive_full_deg 0: always all).
+(g - 1) x width x clip((|du| - threshold_deg) / ``overdrive_full_deg``, 0, 1), du the inner
+command's increment on that sample, for that sample only (the next sample, held or not,
+starts from the command without it): the servo, a 6 Hz second-order lag behind the command,
+crosses the play sooner instead of arriving 0.05-0.1 s late where the law must come back
+fast (a gust, increments of 1-2 deg per sample), while crossings on increments about the
+threshold's size (noise, the slow reversals at a reference's extremes) get little or none of
+it (overdrive_full_deg 0: always all).
 
 This is the classical inverse of the play operator (Tao and Kokotovic), given hysteresis: it
 follows the command continuously in the direction of motion and jumps only on a reversal
@@ -24,7 +35,8 @@ larger than the threshold; controller.baselines.BacklashInverse instead switches
 direction the law plans, confirmed over samples, and needs a smaller width than the play's to
 keep the jumps its misread reversals cause harmless. width_deg (m,) or scalar: the width the
 inverse jumps, deg (e.g. a fraction of ``estimate_backlash_width``). The servo command is held
-to the inner controller's range; attributes not defined here are forwarded to it.
+to the inner controller's range; attributes not defined here are forwarded to it; retreat_keep
+< 1 needs an inner law with ``revise_command`` (controller.horizon).
 """
 
 from __future__ import annotations
@@ -39,7 +51,8 @@ class PlayInverse:
     """Backlash inverse on the estimated play state (module docstring)."""
 
     def __init__(self, inner: Controller, width_deg, threshold_deg: float = 0.5,
-                 overdrive: float = 1.0, overdrive_full_deg: float = 0.0) -> None:
+                 overdrive: float = 1.0, overdrive_full_deg: float = 0.0,
+                 retreat_keep: float = 1.0) -> None:
         self.inner = inner
         self.half_deg = 0.5 * np.broadcast_to(np.asarray(width_deg, float), (inner.m,)).copy()
         if np.any(self.half_deg < 0) or not threshold_deg >= 0:
@@ -48,6 +61,13 @@ class PlayInverse:
         if not (1.0 <= overdrive < 10.0 and overdrive_full_deg >= 0):
             raise ControllerError(f"backlash overdrive must be in [1, 10) (1: none) and its full"
                                   f" increment >= 0, found {overdrive}, {overdrive_full_deg}")
+        if not 0.0 <= retreat_keep <= 1.0:
+            raise ControllerError(f"backlash retreat_keep must be in [0, 1] (1: none), found"
+                                  f" {retreat_keep}")
+        if retreat_keep < 1.0 and not hasattr(inner, "revise_command"):
+            raise ControllerError("backlash retreat_keep < 1 needs a law that takes a revised"
+                                  " command (revise_command): use 1 with this controller")
+        self.retreat_keep = float(retreat_keep)
         self.threshold_deg = float(threshold_deg)
         self.overdrive, self.overdrive_full_deg = float(overdrive), float(overdrive_full_deg)
         self._u_prev: np.ndarray | None = None  # the inner command on the last sample, deg
@@ -85,9 +105,13 @@ class PlayInverse:
             out = np.where(moved, out, self._last_out)
         lim = self.inner.limits
         self._last_out = np.clip(out, lim.u_min_deg, lim.u_max_deg)
+        if self.retreat_keep < 1.0 and not moved.all():
+            u = np.where(moved, u, self.b_deg + self.retreat_keep * (u - self.b_deg))
+            self.inner.revise_command(u)
+            self._u_prev = u.copy()
         if self.overdrive > 1.0 and crossed.any():
-            share = (np.ones_like(du) if self.overdrive_full_deg == 0
-                     else np.minimum(1.0, np.abs(du) / self.overdrive_full_deg))
+            share = (np.ones_like(du) if self.overdrive_full_deg == 0 else np.clip(
+                (np.abs(du) - self.threshold_deg) / self.overdrive_full_deg, 0.0, 1.0))
             kick = (self.overdrive - 1.0) * 2.0 * self.half_deg * self.side * crossed * share
             return np.clip(self._last_out + kick, lim.u_min_deg, lim.u_max_deg)
         return self._last_out.copy()

@@ -254,6 +254,15 @@ class IncrementalModel:
         z[self.n_y : self.n_y + self.m] = du
         self._z_ready = self.y_last is not None
 
+    def revise_input(self, u: np.ndarray) -> None:
+        """Replace the input committed last, u[t], by u (m,), deg: its increment in Ubar and
+        the last input move with it (e.g. a servo command held by a backlash inverse)."""
+        if self.u_last is None:
+            return
+        u = np.asarray(u, dtype=float)
+        self.z[self.n_y : self.n_y + self.m] += u - self.u_last
+        self.u_last = u.copy()
+
     def predict(self) -> np.ndarray:
         """dy_hat[t+1] (p,), mm, from the current regressor (eq. 15)."""
         return self.z @ self.theta

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from controller import ControllerError, InputLimits
+from controller import ControllerError, HorizonImndiController, InputLimits
 from controller.play_inverse import PlayInverse
 
 
@@ -19,6 +19,22 @@ class Scripted:
         u = self.u_seq[self.k]
         self.k += 1
         return u.copy()
+
+
+class Integrating(Scripted):
+    """An inner law that adds the given increments du[k] (m,) deg to its own command, which a
+    wrapper may revise (revise_command), as the horizon law does."""
+
+    def __init__(self, du_seq: np.ndarray) -> None:
+        super().__init__(du_seq)
+        self.u = np.zeros(self.m)
+
+    def step(self, y, y_ref, ref_preview=None):
+        self.u = self.u + super().step(y, y_ref, ref_preview)
+        return self.u.copy()
+
+    def revise_command(self, u):
+        self.u = np.asarray(u, float).copy()
 
 
 def play(a: float, b: float, half: float) -> float:
@@ -76,7 +92,9 @@ def test_the_overdrive_overshoots_the_crossing_for_one_sample_only():
     0.5 x 6 = 3 deg (servo -4.8 instead of -1.8), the next sample is the inverse's plain
     command (-2.0); the first push (no side yet, no crossing) is not overdriven; a held sample
     right after a crossing holds the command without the overshoot; with the full overdrive
-    from an increment of 0.8 deg, the crossing's 0.4 deg increment gets half of it (-3.3)."""
+    from an increment of 0.8 deg beyond the threshold, the crossing's 0.4 deg increment (below
+    the 0.5 deg threshold) gets none of it (-1.8) and a crossing on a 0.9 deg increment half
+    (0.4 / 0.8: 0.7 - 3 - 1.5 = -3.8)."""
     seq = np.array([[0.0], [1.0], [2.0], [1.6], [1.2], [1.0]])
     inv = PlayInverse(Scripted(seq), 6.0, threshold_deg=0.5, overdrive=1.5)
     out = [float(inv.step(np.zeros(1), np.zeros(1))[0]) for _ in seq]
@@ -91,7 +109,66 @@ def test_the_overdrive_overshoots_the_crossing_for_one_sample_only():
     inv = PlayInverse(Scripted(seq), 6.0, threshold_deg=0.5, overdrive=1.5,
                       overdrive_full_deg=0.8)
     out = [float(inv.step(np.zeros(1), np.zeros(1))[0]) for _ in seq]
-    np.testing.assert_allclose(out, [0.0, 4.0, 5.0, 5.0, -3.3, -2.0])
+    np.testing.assert_allclose(out, [0.0, 4.0, 5.0, 5.0, -1.8, -2.0])
+    seq_fast = np.array([[0.0], [1.0], [2.0], [1.6], [0.7], [0.5]])
+    inv = PlayInverse(Scripted(seq_fast), 6.0, threshold_deg=0.5, overdrive=1.5,
+                      overdrive_full_deg=0.8)
+    out = [float(inv.step(np.zeros(1), np.zeros(1))[0]) for _ in seq_fast]
+    np.testing.assert_allclose(out, [0.0, 4.0, 5.0, 5.0, -3.8, -2.5])
     for bad in ({"overdrive": 0.5}, {"overdrive": 10.0}, {"overdrive_full_deg": -1.0}):
         with pytest.raises(ControllerError, match="overdrive"):
             PlayInverse(inner, 6.0, **bad)
+
+
+def test_a_held_sample_pulls_the_law_back_towards_the_play_output():
+    """Increments 0, +1, +1, -0.4, -0.2 through width 6, threshold 0.5: with retreat_keep 1 the
+    retreat adds up to 0.6 and the servo crosses (2 - 0.6 - 3 = -1.6); with 0.5 the held
+    sample's command 1.6 is revised to 2 - 0.2 = 1.8, the next retreat is 0.4 and the servo is
+    still held (5.0), and the law was told: its command is 1.8."""
+    du = np.array([[0.0], [1.0], [1.0], [-0.4], [-0.2]])
+    inv = PlayInverse(Integrating(du), 6.0, threshold_deg=0.5)
+    out = [float(inv.step(np.zeros(1), np.zeros(1))[0]) for _ in du]
+    np.testing.assert_allclose(out, [0.0, 4.0, 5.0, 5.0, -1.6])
+    inner = Integrating(du)
+    inv = PlayInverse(inner, 6.0, threshold_deg=0.5, retreat_keep=0.5)
+    out = [float(inv.step(np.zeros(1), np.zeros(1))[0]) for _ in du]
+    np.testing.assert_allclose(out, [0.0, 4.0, 5.0, 5.0, 5.0])
+    assert inner.u[0] == pytest.approx(1.8)
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ControllerError, match="retreat_keep"):
+            PlayInverse(inner, 6.0, retreat_keep=bad)
+    with pytest.raises(ControllerError, match="revise_command"):
+        PlayInverse(Scripted(du), 6.0, retreat_keep=0.5)
+
+
+def test_noise_on_a_held_law_crosses_the_play_far_less_with_the_pull_back():
+    """A law that, pushed to 2 deg, then adds white noise of 0.2 deg per sample (what the
+    measurement noise gives a held station's law) for 600 samples: without the pull back its
+    command is a random walk and the servo crosses the 6 deg play again and again; keeping half
+    the retreat on each held sample bounds the walk (std 0.2 / sqrt(0.75) = 0.23 deg) and the
+    crossings fall to under a third (measured: 38 against 11)."""
+    rng = np.random.default_rng(3)
+    du = np.r_[[0.0, 1.0, 1.0], rng.normal(0.0, 0.2, 600)][:, None]
+    crossings = {}
+    for keep in (1.0, 0.5):
+        inv = PlayInverse(Integrating(du), 6.0, threshold_deg=0.5, retreat_keep=keep)
+        sides = []
+        for _ in du:
+            inv.step(np.zeros(1), np.zeros(1))
+            sides.append(float(inv.side[0]))
+        crossings[keep] = int(np.count_nonzero(np.diff(sides[3:])))
+    assert crossings[0.5] * 3 < crossings[1.0], crossings
+
+
+def test_a_revised_command_is_what_the_horizon_law_and_its_model_take():
+    """HorizonImndiController.revise_command: the law's command and its model's last input and
+    newest input increment move to the revised command."""
+    law = HorizonImndiController(2, 2)
+    for _ in range(3):
+        law.step(np.zeros(2), np.zeros(2))
+    model = law.model
+    du_before, u_before = model.z[model.n_y : model.n_y + 2].copy(), law.u.copy()
+    law.revise_command(u_before + np.array([0.3, -0.1]))
+    np.testing.assert_allclose(law.u, u_before + [0.3, -0.1])
+    np.testing.assert_allclose(model.u_last, law.u)
+    np.testing.assert_allclose(model.z[model.n_y : model.n_y + 2], du_before + [0.3, -0.1])

@@ -77,7 +77,8 @@ MULTIVARIABLE_HORIZON = {"du_penalty": 0.06}
 MULTIVARIABLE_DU_MAX_DEG = 2.0
 MULTIVARIABLE_BACKLASH = {"backlash_source": "play", "backlash_scale": 0.8,
                           "backlash_threshold_deg": 0.5, "backlash_overdrive": 2.0,
-                          "backlash_overdrive_full_deg": 1.0}
+                          "backlash_overdrive_full_deg": 1.0, "backlash_retreat_keep": 0.5}
+PLAY_ONLY_OPTIONS = ("backlash_overdrive", "backlash_overdrive_full_deg", "backlash_retreat_keep")
 
 
 def neighbour_stations(k: int) -> tuple[int, ...]:
@@ -131,11 +132,12 @@ def make_multivariable(params: PlantParams, ident: WingIdentification, seed: int
 
 def backlash_options(backlash: dict | None) -> dict:
     """make_imndi's backlash_* options: ``backlash`` over MULTIVARIABLE_BACKLASH, without the
-    play inverse's own overdrive when ``backlash`` names another backlash_source."""
+    play inverse's own overdrive and retreat_keep when ``backlash`` names another
+    backlash_source."""
     given = backlash or {}
     base = MULTIVARIABLE_BACKLASH
     if given.get("backlash_source", base["backlash_source"]) != "play":
-        base = {k: v for k, v in base.items() if not k.startswith("backlash_overdrive")}
+        base = {k: v for k, v in base.items() if k not in PLAY_ONLY_OPTIONS}
     return {**base, **given}
 
 

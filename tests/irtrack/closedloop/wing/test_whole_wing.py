@@ -97,7 +97,7 @@ def test_options_that_do_not_apply_are_refused_in_one_line(argv, words, one_line
 def test_the_multivariable_law_beats_ff_on_the_wave_through_the_measurement_model():
     """All twelve servos, the wave on the strong-skin plant, model sensor, seed 31 (neither
     the tuning seed nor the table's): the multivariable IM-NDI's RMS is >= 70 % below FF's
-    (measured 84 %), no servo at a limit more than 5 % of the samples, nothing held."""
+    (measured 90 %), no servo at a limit more than 5 % of the samples, nothing held."""
     params = PlantParams.from_toml(STRONG_SKIN_TOML)
     s = WingScenario(shape="wave", sensor="model", seed=31, setup_seed=31)
     ident = wing_identification(s, params)
