@@ -77,12 +77,13 @@ WING_CONTROLLER_LABELS = {
 # left the step with the gust at 79.96 % on the table's interval (seeds 0-4, checked once):
 # kept at 0.06. Tried there without a gain: a reversal threshold sized from the noise of the
 # law's increments (1.5-2 sigma: -1.2 to -2.0 points on the step with the gust for 4-5 deg/s
-# less), a low-pass (6-12 Hz) on the measured z (-0.2 to -3.8 points, no less activity), closed-loop
-# exploration off (no change); and, earlier: the model's residual carried over the horizon as
-# a disturbance (-0.9 to -1.0 points on the gust cells), the reversal triggered on the planned
-# increments one sample ahead (-0.1 to -0.4), the model fed the play operator's estimate of the
-# linkage instead of the command (-0.5), the true play width in place of the identified one
-# (-0.4 to -2.0 on seeds 100-102).
+# less), a low-pass (6-12 Hz) on the measured z (-0.2 to -3.8 points, no less activity), a dead
+# band on the forward pushes (0.05-0.35 deg: the step 15 -> 10-13 deg/s, the twist -0.3 to -1.3
+# points), closed-loop exploration off (no change); and, earlier: the model's residual carried
+# over the horizon as a disturbance (-0.9 to -1.0 points on the gust cells), the reversal
+# triggered on the planned increments one sample ahead (-0.1 to -0.4), the model fed the play
+# operator's estimate of the linkage instead of the command (-0.5), the true play width in
+# place of the identified one (-0.4 to -2.0 on seeds 100-102).
 MULTIVARIABLE_HORIZON = {"du_penalty": 0.06}
 MULTIVARIABLE_DU_MAX_DEG = 2.0
 MULTIVARIABLE_BACKLASH = {"backlash_source": "play", "backlash_scale": 0.8,
