@@ -9,6 +9,7 @@ One stage per module:
     full_frame    detect_image: one whole frame (acquisition)
     object_frame  detect_object_frame: the sparse tiles of an object-mode frame
     windows       tracking windows around predicted pixels (whole frames), WindowTracker
+    frame_kernel  the windows and the full search's centroids in compiled code
     tiles/        the same on object-mode tiles in compiled code (its own index)
     brightness    saturated / merged blob counts per camera and what to change
 """

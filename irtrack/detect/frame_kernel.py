@@ -14,9 +14,9 @@ irtrack.detect.windows.detect_windows_numpy:
    the ring at r + 1; the opening exact there) and the same peak (the first brightest
    opened pixel within +-r);
 3. the centroid of irtrack.detect.tiles.tile_centroid.blob_centroid (`centroid_at`) on the
-   pixels of a window of +-(r + 2) around the peak, or of +-3 r where its windows leave it (pixels
-   beyond the frame read 0 and are never bright, as irtrack.detect.centroid.gather_windows
-   gives them);
+   pixels within +-(r + 2) of the peak, or within +-3 r where its windows leave those
+   (pixels beyond the frame read 0 and are never bright, as
+   irtrack.detect.centroid.gather_windows gives them);
 4. statuses: AMBIGUOUS when elongated (roundness < merge_roundness), LOST without a valid
    centroid, else FOUND.
 

@@ -7,13 +7,15 @@ per camera and marker a status (FOUND, NO_PREDICTION, LOST, AMBIGUOUS), the cent
 
 At 250 FPS a marker moves a few pixels between frames, so once markers are
 acquired only small windows around their predicted positions (from the tracker, or
-the last frame) need reading. `detect_windows` does that for every camera and
-marker at once (numpy over all windows of all cameras); `WindowTracker` adds the
-fallback policy: a full-frame search (irtrack.detect.full_frame.detect_image) for a
-camera that lost a marker, and periodically for new markers.
+the last frame) need reading. `detect_windows` does that for every marker of a camera
+in one compiled call (irtrack.detect.frame_kernel; `detect_windows_numpy` is its numpy
+twin); `WindowTracker` adds the fallback policy: a full-frame search
+(irtrack.detect.full_frame.detect_image) for a camera that lost a marker, and
+periodically for new markers. A camera without a frame (None) sees nothing.
 
-The centroid is irtrack.detect.centroid.centroid_windows seeded at the same peak pixel
-as the full-frame search, so on an isolated blob both modes give the same numbers.
+The centroid is irtrack.detect.frame_kernel's, seeded at the same peak pixel as the
+full-frame search, which measures with it too: on an isolated blob both modes give the
+same numbers.
 
 Arrays: predictions and results are (n_cams, n_markers, ...) with NaN where a
 camera has no prediction / did not find the marker. Pixels are OpenCV (u, v).
