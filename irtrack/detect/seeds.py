@@ -8,10 +8,9 @@ group the peak pixel, bounding box [px] and roundness (`group_stats`):
 1. `cv2.threshold` + `cv2.findNonZero` on the even rows only (every 2 x 2 block has a
    pixel there): the sparse list of bright "seed" pixels;
 2. opening with a 2 x 2 square, evaluated exactly on the seeds' neighbourhoods only (in
-   compiled code, `opened_seed_points`): a
-   pixel stays if one 2 x 2 block of bright pixels holds it, so hot pixels and noise
-   excursions go, any LED blob of >= 2 x 2 pixels stays (`opened_mask` is the dense
-   form, for small windows);
+   compiled code, `opened_seed_points`): a pixel stays if one 2 x 2 block of bright
+   pixels holds it, so hot pixels and noise excursions go, any LED blob of >= 2 x 2
+   pixels stays (`opened_mask` is the dense form, for small windows);
 3. grouping of the opened pixels into blobs on a coarse grid of `cluster_cell_px` cells
    (8-connected cells): this is the closing, it joins fragments of one blob closer than
    a cell. The peak of a group is its brightest opened pixel, first in raster order on
