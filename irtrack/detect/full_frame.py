@@ -53,35 +53,6 @@ def detect_image(image: np.ndarray, camera: str, config: DetectorConfig | None =
     return _finish(image, levels, group, cfg, camera)
 
 
-def detect_rows(image: np.ndarray, camera: str, config: DetectorConfig | None, levels: Levels,
-                v0: int, v1: int) -> Detections:
-    """The blobs of detect_image whose peak pixel lies in rows v0 .. v1 - 1 (a stripe of a
-    camera's periodic refresh), searched on those rows and ROWS_MARGIN_PX more each side
-    (from a row on the clustering grid, so the groups are the whole frame's). A blob that
-    reaches further than the margin beyond the stripe (a large glint or lamp, never an LED)
-    is measured on the rows searched. `Levels` given, not estimated."""
-    cfg = config or DetectorConfig()
-    image = check_image(image, camera)
-    cell = cfg.cluster_cell_px
-    a = max(0, (v0 - ROWS_MARGIN_PX) // cell * cell)
-    b = min(image.shape[0], v1 + ROWS_MARGIN_PX)
-    if a >= b:
-        return Detections.empty(camera)
-    found = detect_groups(image[a:b], levels, cfg, camera)
-    group = Group([], [])
-    for p in found.peaks:
-        p = p + np.array([0, a])
-        group.peaks.append(p[(p[:, 1] >= v0) & (p[:, 1] < v1)])
-    for obs in found.extra:
-        uv = (float(obs[0][0]), float(obs[0][1]) + a)
-        if v0 - 0.5 <= uv[1] < v1 - 0.5:
-            group.extra.append((uv, *obs[1:]))
-    return _finish(image, levels, group, cfg, camera)
-
-
-ROWS_MARGIN_PX = 64  # rows searched beyond a stripe [px]: a group's reach from its peak
-
-
 def detect_groups(image, levels: Levels, cfg: DetectorConfig, camera: str) -> Group:
     """Bright pixels of one frame -> its Group: the peak pixels of the simple blobs and
     the finished observations of merged or large ones (`Levels` given, not estimated)."""

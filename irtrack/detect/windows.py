@@ -37,7 +37,7 @@ from irtrack.detect.frame_kernel import (  # the window statuses
     NO_PREDICTION,
     camera_windows,
 )
-from irtrack.detect.full_frame import detect_image, detect_rows
+from irtrack.detect.full_frame import detect_image
 from irtrack.detect.levels import DetectorConfig, Levels, check_image, estimate_levels
 from irtrack.detect.seeds import opened_mask
 from irtrack.records.detections import Detections
@@ -303,44 +303,18 @@ class WindowTracker(WindowPolicy):
 
     Policy per frame set: every camera runs a full-frame search when there are no
     predictions or no levels yet; otherwise windows around the predictions, and a
-    full-frame search of a camera in which a predicted marker was lost or ambiguous.
-    Each camera is refreshed once every `full_frame_every` sets (to pick up new markers),
-    staggered over the cameras, and spread over the sets until the next camera's turn
-    (n_stripes = full_frame_every // n_cams of them) by stripes of rows: at its turn its
-    levels (background, threshold) are estimated again, before its windows; each of those
-    sets the full search's stages run on one stripe (irtrack.detect.full_frame.detect_rows)
-    and the blobs they find that the windows did not (none within 1 px of a window's)
-    join the camera's detections. Every set so costs its windows and one stripe. A full
-    search estimates the levels again too; after it the predicted markers are matched to
-    its blobs within `gate_px`.
-
-    Attributes (beyond WindowPolicy's): n_stripes_searched, the stripes searched so far.
+    full-frame search of a camera in which a predicted marker was lost or ambiguous, and
+    of each camera once every `full_frame_every` sets (to pick up new markers; staggered
+    over the cameras, so that one set never refreshes them all: a set's cost stays near
+    its windows'). After a full search the predicted markers are matched to its blobs
+    within `gate_px`. Levels (background, threshold) are re-estimated at each full-frame
+    search. Attributes: WindowPolicy's.
     """
-
-    n_stripes_searched: int = field(default=0, init=False)
 
     def _full(self, c: int, image) -> Detections:
         self.levels[c] = estimate_levels(image, self.config, self.cameras[c])
         self.n_full_frame += 1
         return detect_image(image, self.cameras[c], self.config, self.levels[c])
-
-    def _stripe(self, c: int, image, j: int, n_stripes: int, dets: Detections) -> Detections:
-        """dets of camera c with the blobs of stripe j of n_stripes of its frame that are
-        not within 1 px of one of dets'."""
-        h = image.shape[0]
-        self.n_stripes_searched += 1
-        found = detect_rows(image, self.cameras[c], self.config, self.levels[c],
-                            j * h // n_stripes, (j + 1) * h // n_stripes)
-        if len(found) == 0:
-            return dets
-        if len(dets):
-            d = np.linalg.norm(found.uv_px[:, None, :] - dets.uv_px[None, :, :], axis=2)
-            found = found.select(d.min(axis=1) > 1.0)
-        if len(found) == 0:
-            return dets
-        return Detections(dets.camera, *(np.concatenate([getattr(dets, k), getattr(found, k)])
-                                         for k in ("uv_px", "area_px", "peak", "roundness",
-                                                   "flags")))
 
     def detect(self, images: Sequence[np.ndarray | None],
                predictions_uv_px: np.ndarray | None = None) -> TrackStep:
@@ -366,25 +340,19 @@ class WindowTracker(WindowPolicy):
                                    self.gate_px)
             return TrackStep(dets, uv, np.array(here, bool),
                              np.full((n, n_markers), NO_PREDICTION, np.int8))
-        period = self.full_frame_every
-        n_stripes = max(period // n, 1)
-        phase = [(k + (c * period) // n) % period for c in range(n)]  # its refresh at 0
-        for c in np.flatnonzero(here):
-            if phase[c] == 0:
-                self.levels[c] = estimate_levels(images[c], self.config, self.cameras[c])
         win = detect_windows(images, predictions_uv_px, self.levels, self.config,
                              self.search_radius_px)
         dets = win.to_detections(self.cameras)
         uv = win.uv_px.copy()
         full = np.zeros(n, bool)
+        period = self.full_frame_every
         for c in np.flatnonzero(here):
-            if np.any((win.status[c] == LOST) | (win.status[c] == AMBIGUOUS)):
+            due = (k + (c * period) // n) % period == 0  # this camera's periodic refresh
+            if due or np.any((win.status[c] == LOST) | (win.status[c] == AMBIGUOUS)):
                 full[c] = True
                 dets[c] = self._full(c, images[c])
                 uv[c] = assign(np.asarray(predictions_uv_px[c], float), dets[c].uv_px,
                                self.gate_px)
-            elif phase[c] < n_stripes:
-                dets[c] = self._stripe(c, images[c], phase[c], n_stripes, dets[c])
         return TrackStep(dets, uv, full, win.status)
 
 

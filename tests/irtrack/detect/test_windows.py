@@ -5,7 +5,7 @@ the fallback policy, on the renderer's frames and on hand-made blobs."""
 import numpy as np
 import pytest
 
-from irtrack.detect.full_frame import detect_image, detect_rows
+from irtrack.detect.full_frame import detect_image
 from irtrack.detect.levels import DetectorConfig, estimate_levels
 from irtrack.detect.windows import (
     AMBIGUOUS,
@@ -111,32 +111,6 @@ def test_a_camera_without_a_frame_sees_nothing(rendered):
         np.testing.assert_array_equal(step.detections[c].uv_px, ref.detections[c].uv_px)
 
 
-def test_stripes_of_a_frame_find_the_full_search_blobs(rendered):
-    """detect_rows over 1, 3 and 10 stripes of each rendered frame (and of a hand-made one
-    with a merged pair and a blob on a stripe border): together the full search's blobs,
-    each once, with its centroid (within 1e-9 px; measured 0, split blobs 1e-13), area and
-    flags."""
-    _, images, _ = rendered
-    uv = np.array([[60.0, 53.2], [64.5, 53.0], [20.3, 106.5], [130.2, 120.7]])
-    for img in images + [blob_frame((160, 160), uv, seed=6)]:
-        lv = estimate_levels(img)
-        full = detect_image(img, "c", levels=lv)
-        h = img.shape[0]
-        for n in (1, 3, 10):
-            parts = [detect_rows(img, "c", None, lv, j * h // n, (j + 1) * h // n)
-                     for j in range(n)]
-            got = np.concatenate([p.uv_px for p in parts])
-            assert len(got) == len(full.uv_px)
-            d = np.linalg.norm(got[:, None] - full.uv_px[None], axis=2)
-            j = d.argmin(axis=1)
-            assert d.min(axis=1).max() <= 1e-9 and len(set(j.tolist())) == len(j)
-            np.testing.assert_array_equal(np.concatenate([p.area_px for p in parts]),
-                                          full.area_px[j])
-            np.testing.assert_array_equal(np.concatenate([p.flags for p in parts]),
-                                          full.flags[j])
-    assert np.count_nonzero(full.flags & FLAG_MERGED) == 2
-
-
 def test_lost_and_ambiguous_windows():
     """A prediction on empty sky is LOST; one on a merged pair is AMBIGUOUS; one on an
     isolated blob near the image corner is FOUND within 0.1 px."""
@@ -154,7 +128,7 @@ def test_lost_and_ambiguous_windows():
 def test_tracker_falls_back_to_full_frame_and_refreshes():
     """WindowTracker: full frame first, windows next, full frame of the camera that
     lost a marker (which then finds it by gating), and the periodic refresh, staggered over
-    the cameras and spread over their sets by stripes (one stripe of one camera per set)."""
+    the cameras (one camera per set)."""
     uv_a = np.array([[40.3, 40.6], [120.2, 60.1]])
     uv_b = np.array([[70.0, 90.0], [30.5, 130.2]])
     imgs = [blob_frame((160, 160), uv_a, seed=1), blob_frame((160, 160), uv_b, seed=2)]
@@ -176,19 +150,10 @@ def test_tracker_falls_back_to_full_frame_and_refreshes():
     tracker_wide.detect(imgs)
     step = tracker_wide.detect(imgs, pred_far)
     assert np.linalg.norm(step.uv_px[1, 1] - uv_b[1]) < 0.1
-    # periodic refresh of period 5 in 5 // 2 = 2 stripes: camera a at sets 0-1, 5-6, ...,
-    # camera b at sets 3-4, 8-9, ...: an LED nobody predicts, in camera a's lower half
-    # (rows 80-159), is found at set 6, the stripe of those rows
-    imgs_new = [blob_frame((160, 160), np.vstack([uv_a, [[100.0, 130.0]]]), seed=1), imgs[1]]
-    counts = []
-    for k in range(3, 7):
-        n_stripes = tracker.n_stripes_searched
-        step = tracker.detect(imgs if k < 5 else imgs_new, pred)
-        assert not step.full_frame.any() and tracker.n_stripes_searched == n_stripes + 1
-        counts.append([len(d) for d in step.detections])
-    assert counts == [[2, 2], [2, 2], [2, 2], [3, 2]]
-    assert np.abs(step.detections[0].uv_px[2] - [100.0, 130.0]).max() < 0.1
-    assert tracker.n_sets == 7
+    # periodic refresh of period 5: camera a at sets 0, 5, ..., camera b at sets 3, 8, ...
+    refreshed = [list(tracker.detect(imgs, pred).full_frame) for _ in range(3)]  # sets 3-5
+    assert refreshed == [[False, True], [False, False], [True, False]]
+    assert tracker.n_sets == 6
 
 
 def test_tracker_splits_a_merged_pair_through_the_fallback():
@@ -227,8 +192,7 @@ def test_tracking_a_moving_wing_over_frames(rendered):
     """12 frame sets at 250 FPS of a heaving (3 mm, 12 Hz) and pitching wing, the last
     frame's centroids as predictions: windows find every visible LED after the first
     full-frame search, with the full-frame centroids (<= 1e-6 px) and within 0.1 px of
-    the truth; refresh every 5 sets, staggered: from set 1 on one camera per set, its
-    frame in one stripe (5 // 5), which finds the full search's blobs."""
+    the truth; refresh every 5 sets, staggered: from set 1 on one camera per set."""
     from synthetic_data import wing
     from synthetic_data.renderer import Renderer
 
@@ -250,21 +214,14 @@ def test_tracking_a_moving_wing_over_frames(rendered):
             visible = truth.visible & np.isfinite(previous[..., 0])
             assert np.all(np.isfinite(step.uv_px[visible]))
             assert np.abs(step.uv_px[visible] - truth.uv_px[visible]).max() < 0.1
-            assert not step.full_frame.any()  # nothing lost
-            for c in range(len(images)):
+            assert step.full_frame.sum() == 1  # this set's refresh, nothing lost
+            for c in np.flatnonzero(~step.full_frame):
                 n_window_views += 1
                 assert np.all(step.status[c][visible[c]] == FOUND)
                 full = detect_image(images[c], rig.names[c], levels=tracker.levels[c])
                 d = np.linalg.norm(step.uv_px[c][visible[c]][:, None] - full.uv_px[None],
                                    axis=2).min(axis=1)
                 assert d.max() <= 1e-6
-            # this set's refresh: one camera's whole frame (5 // 5 = 1 stripe), its blobs
-            # those of the full search
-            c = -frame % len(images)  # (frame + c) % 5 == 0
-            full = detect_image(images[c], rig.names[c], levels=tracker.levels[c])
-            got = step.detections[c].uv_px
-            assert len(got) == len(full.uv_px)
-            assert np.linalg.norm(got[:, None] - full.uv_px[None], axis=2).min(axis=1).max() == 0
         # predictions for the next set: this set's centroid per LED (truth-matched once)
         if previous is None:
             previous = np.full(truth.uv_px.shape, np.nan)
@@ -275,5 +232,4 @@ def test_tracking_a_moving_wing_over_frames(rendered):
         else:
             previous = np.where(np.isfinite(step.uv_px), step.uv_px, previous)
     n = len(rig.names)
-    assert n_window_views == 11 * n and tracker.n_full_frame == n
-    assert tracker.n_stripes_searched == 11
+    assert n_window_views == 11 * (n - 1) and tracker.n_full_frame == n + 11
