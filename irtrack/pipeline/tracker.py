@@ -111,8 +111,10 @@ class TrackerConfig:
             (no imputation of unsent rims: 3-D RMS 0.020 vs 0.014 mm on the morph wing).
         detector: settings passed to irtrack.detect (None = its defaults).
         threads: threads of the tile-window kernel (irtrack.detect.tiles.tile_windows; the same
-            detections with any count). 1, the default, is the fastest on a loaded
-            machine, where waking a worker thread takes longer than its share of work.
+            detections with any count) and of OpenCV's pool (cv2.setNumThreads, for the
+            whole process). 1, the default, is the fastest on a loaded machine, where
+            waking a worker thread takes longer than its share of work (and OpenCV's
+            workers spin after it).
     """
 
     correspond: CorrespondConfig | None = None

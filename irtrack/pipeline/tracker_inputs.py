@@ -23,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from irtrack.records.detections import Detections
@@ -68,7 +69,7 @@ class FrameInputs:
         names: camera names in rig order.
         object_frames: "tile_windows", "windows" or "tiles" (TrackerConfig's).
         detector: DetectorConfig or None (the detectors' defaults).
-        threads: threads of the tile-window kernel.
+        threads: threads of the tile-window kernel and of OpenCV (cv2.setNumThreads).
     """
 
     def __init__(self, names: Sequence[str], object_frames: str = "tile_windows",
@@ -77,6 +78,9 @@ class FrameInputs:
         self.object_frames = object_frames
         self.detector = detector
         self.threads = int(threads)
+        # OpenCV's pool (process-wide) too: its workers spin after each frame's threshold,
+        # which on bench_live's grey sets doubled the CPU per set (2.79 vs 1.46 ms)
+        cv2.setNumThreads(self.threads)
         self.windows = None  # WindowTracker of whole frames
         self.tile_windows = None  # ObjectWindowTracker of object frames
         self._canvases: dict = {}
