@@ -78,8 +78,8 @@ class FrameInputs:
         self.object_frames = object_frames
         self.detector = detector
         self.threads = int(threads)
-        # OpenCV's pool (process-wide) too: its workers spin after each frame's threshold,
-        # which on bench_live's grey sets doubled the CPU per set (2.79 vs 1.46 ms)
+        # OpenCV's pool (process-wide) too: its idle workers spin after each frame's
+        # threshold, taking the CPU the next frame set needs
         cv2.setNumThreads(self.threads)
         self.windows = None  # WindowTracker of whole frames
         self.tile_windows = None  # ObjectWindowTracker of object frames

@@ -52,38 +52,19 @@ WING_CONTROLLER_LABELS = {
 
 
 # The multivariable law's own settings, tuned on seeds 100-119 (not the table's seeds 0.., nor
-# the tests'), model sensor, strong-skin plant: an increment penalty of 0.06 mm^2/deg^2 (the
-# single-module law's 3e-3 chatters on held shapes: 20-35 command reversals per second) and
-# the backlash inverse on the estimated play state (controller.play_inverse), jumping 0.8 of
-# the identified play on reversals beyond 0.5 deg (the planned-direction inverse of the
-# single-module law, at 0.6 of the play, misreads the reversals a gust forces: README "The
-# whole wing"). Its increments are limited to 2 deg per sample (120 deg/s, 0.3 of the servos'
-# 400 deg/s; FF through the map moves at most 0.9 deg per sample on the sinusoids, 2.3 at the
-# tip in the step's ramps): larger ones come while the linkage crosses the play, where the law
-# sees no response and its plan winds up until the linkage engages and overshoots (seeds
-# 100-108, step with the gust: 80.2 -> 81.1 % over FF, command total variation 41 -> 35 deg/s).
-# Each crossing of the play is overdriven (2 x the jump for one sample, then 1 x; in full when
-# the law's increment at the crossing exceeds the reversal threshold by 1 deg, in proportion
-# to the excess below, none at or under it): the 6 Hz servos otherwise reach the far side
-# 0.05-0.1 s late where the law must come back fast against a gust (seeds 100-108: gust cells
-# +0.5 to +0.8 points over FF). While the inverse holds a servo, each sample keeps half of the
-# law's retreat from the play's output (retreat_keep 0.5): with all of it kept the law, which
-# sees no response while held, summed the measurement noise until it crossed the play and back,
-# 3-6 times a second per servo on the step's held shapes (benchmarks/wing_activity_budget.py).
-# Seeds 108-119, the pull back and the overdrive on the excess together: command total
-# variation step 28 -> 14, with the gust 46 -> 28, twist with the gust 32 -> 24 deg/s,
-# improvement over FF -0.2 to -0.8 points. A penalty of 0.08 then (seeds 100-119) took the twist
-# with the gust to 21.7 deg/s and the step with the gust to 23.6 at 0.2-0.5 points less, which
-# left the step with the gust at 79.96 % on the table's interval (seeds 0-4, checked once):
-# kept at 0.06. Tried there without a gain: a reversal threshold sized from the noise of the
-# law's increments (1.5-2 sigma: -1.2 to -2.0 points on the step with the gust for 4-5 deg/s
-# less), a low-pass (6-12 Hz) on the measured z (-0.2 to -3.8 points, no less activity), a dead
-# band on the forward pushes (0.05-0.35 deg: the step 15 -> 10-13 deg/s, the twist -0.3 to -1.3
-# points), closed-loop exploration off (no change); and, earlier: the model's residual carried
-# over the horizon as a disturbance (-0.9 to -1.0 points on the gust cells), the reversal
-# triggered on the planned increments one sample ahead (-0.1 to -0.4), the model fed the play
-# operator's estimate of the linkage instead of the command (-0.5), the true play width in
-# place of the identified one (-0.4 to -2.0 on seeds 100-102).
+# the tests'), model sensor, strong-skin plant; the measurements behind them and what was tried
+# without a gain are in the README's "The whole wing".
+# - Increment penalty 0.06 mm^2/deg^2: the single-module law's 3e-3 chatters on held shapes.
+# - Increments limited to 2 deg per sample (0.3 of the servos' rate; FF moves at most 2.3): the
+#   larger ones come while the linkage crosses the play, where the law sees no response and its
+#   plan winds up until the linkage engages and overshoots.
+# - The backlash inverse on the estimated play state (controller.play_inverse), jumping 0.8 of
+#   the identified play on reversals beyond 0.5 deg (the single-module law's planned-direction
+#   inverse misreads the reversals a gust forces). Each crossing is overdriven (2 x the jump for
+#   one sample; in full when the law's increment exceeds the threshold by 1 deg, in proportion
+#   below), since the 6 Hz servos otherwise reach the far side late after a gust. While a servo
+#   is held, each sample keeps half the law's retreat from the play's output (anti-windup: a
+#   held law sees no response and would sum the measurement noise until it crossed the play).
 MULTIVARIABLE_HORIZON = {"du_penalty": 0.06}
 MULTIVARIABLE_DU_MAX_DEG = 2.0
 MULTIVARIABLE_BACKLASH = {"backlash_source": "play", "backlash_scale": 0.8,
