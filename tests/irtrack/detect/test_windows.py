@@ -14,12 +14,12 @@ from irtrack.detect.windows import (
     NO_PREDICTION,
     WindowTracker,
     detect_windows,
-    detect_windows_numpy,
 )
 from irtrack.records.detections import FLAG_MERGED
 from irtrack.records.errors import FrameError, ShapeError
 
 from ._blobs import blob_frame
+from ._windows_numpy import detect_windows_numpy
 
 
 @pytest.fixture(scope="module")
