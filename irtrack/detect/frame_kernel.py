@@ -5,8 +5,8 @@ Takes one camera's (h, w) uint8/uint16 frame (pixels OpenCV (u, v) = (column, ro
 (n_markers, 2) predicted pixels (u, v) [px] (NaN = none), its grey levels [DN] and the
 settings; gives per marker a status (FOUND, NO_PREDICTION, LOST, AMBIGUOUS), the peak
 pixel, the centroid [px], area [px], peak above background [DN], roundness and FLAG_*
-bits, in one compiled call (`camera_windows`), by the steps of the numpy twin
-irtrack.detect.windows.detect_windows_numpy:
+bits, in one compiled call (`camera_windows`), by the steps of the numpy twin the tests
+hold it to (tests/irtrack/detect/_windows_numpy.py):
 
 1. the brightest pixel of the 2 x 2-opened bright mask in the search window (+-s around
    the rounded prediction), first in raster order on ties;
