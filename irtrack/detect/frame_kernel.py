@@ -42,7 +42,7 @@ from irtrack.detect.tiles.tile_centroid import (
     N_COLUMNS,
     blob_centroid,
 )
-from irtrack.detect.tiles.tile_pixels import CameraPass, opened_rows
+from irtrack.detect.tiles.tile_pixels import CameraPass, bright_rows, brightest_opened
 from irtrack.records.detections import FLAG_EDGE, FLAG_SATURATED
 
 # status of one (camera, marker) window
@@ -73,17 +73,21 @@ def read_window(image, cu, cv, values, signal, background_dn):
 
 
 @njit(cache=True, error_model="numpy")
-def bright_rows(values, threshold_dn, rows):
-    """rows[0, i] <- the bright pixels (> threshold_dn) of row i of values (k, k) as bits
-    (bit j = column j), rows[1, i] <- their 2 x 2 opening (tile_pixels.opened_rows)."""
-    k = values.shape[0]
-    for i in range(k):
-        bits = 0
-        for j in range(k):
-            if values[i, j] > threshold_dn:
-                bits |= 1 << j
-        rows[0, i] = bits
-    opened_rows(rows, k)
+def write_blob(out, b, h, w, edge_px, uv, area, peak_dn, roundness, flags):
+    """Row b of the outputs <- the blob_centroid result out (N_COLUMNS,) of an (h, w) frame:
+    uv [px], area [px], peak_dn [DN], roundness, flags FLAG_SATURATED / FLAG_EDGE (centroid
+    u or v < edge_px or > size - 1 - edge_px)."""
+    u = out[COL_U]
+    v = out[COL_V]
+    uv[b, 0] = u
+    uv[b, 1] = v
+    area[b] = out[COL_AREA]
+    peak_dn[b] = out[COL_PEAK]
+    roundness[b] = out[COL_ROUNDNESS]
+    f = FLAG_SATURATED if out[COL_SATURATED] > 0 else 0
+    if u < edge_px or v < edge_px or u > w - 1 - edge_px or v > h - 1 - edge_px:
+        f |= FLAG_EDGE
+    flags[b] = f
 
 
 @njit(cache=True, error_model="numpy")
@@ -132,16 +136,7 @@ def camera_windows(image, pred, background_dn, threshold_dn, saturation_dn, sear
         # 1. brightest opened pixel of the search window
         read_window(image, cu, cv, search_v, search_s, background_dn)
         bright_rows(search_v, threshold_dn, rows)
-        best = -1.0
-        bi = 0
-        bj = 0
-        for i in range(ks):
-            bits = rows[1, i]
-            for j in range(ks):
-                if bits >> j & 1 and search_v[i, j] > best:
-                    best = search_v[i, j]
-                    bi = i
-                    bj = j
+        best, bi, bj = brightest_opened(search_v, rows)
         if best < 0:
             continue
         qu = cu + bj - s
@@ -178,17 +173,7 @@ def camera_windows(image, pred, background_dn, threshold_dn, saturation_dn, sear
         if out[COL_OK] == 0.0:
             continue
         status[m] = FOUND
-        u = out[COL_U]
-        v = out[COL_V]
-        uv[m, 0] = u
-        uv[m, 1] = v
-        area[m] = out[COL_AREA]
-        peak_dn[m] = out[COL_PEAK]
-        roundness[m] = out[COL_ROUNDNESS]
-        f = FLAG_SATURATED if out[COL_SATURATED] > 0 else 0
-        if u < edge_px or v < edge_px or u > w - 1 - edge_px or v > h - 1 - edge_px:
-            f |= FLAG_EDGE
-        flags[m] = f
+        write_blob(out, m, h, w, edge_px, uv, area, peak_dn, roundness, flags)
         peak_px[m, 0] = qu
         peak_px[m, 1] = qv
         first[m] = True
@@ -236,15 +221,5 @@ def peak_centroids(image, peaks_px, background_dn, threshold_dn, saturation_dn,
         centroid_at(image, peaks_px[b, 0], peaks_px[b, 1], background_dn, threshold_dn,
                     saturation_dn, r, window_sigma_px, n_iterations, patch_v, patch_s, values,
                     signal, newton, out)
-        u = out[COL_U]
-        v = out[COL_V]
-        uv[b, 0] = u
-        uv[b, 1] = v
-        area[b] = out[COL_AREA]
-        peak_dn[b] = out[COL_PEAK]
-        roundness[b] = out[COL_ROUNDNESS]
-        f = FLAG_SATURATED if out[COL_SATURATED] > 0 else 0
-        if u < edge_px or v < edge_px or u > w - 1 - edge_px or v > h - 1 - edge_px:
-            f |= FLAG_EDGE
-        flags[b] = f
+        write_blob(out, b, h, w, edge_px, uv, area, peak_dn, roundness, flags)
         ok[b] = out[COL_OK] > 0

@@ -49,6 +49,8 @@ from irtrack.detect.tiles.tile_centroid import (
 )
 from irtrack.detect.tiles.tile_measure import chunk_bounds, measure_blobs, measure_blobs_parallel
 from irtrack.detect.tiles.tile_pixels import (
+    bright_rows,
+    brightest_opened,
     camera_pixels,
     fill_window,
     is_opened,
@@ -139,23 +141,8 @@ def search_peak(values, rows, pixels, cu, cv, fill_dn, threshold_dn):
     m = values.shape[0]
     s = m // 2
     fill_window(values, pixels, cu, cv, fill_dn)
-    for i in range(m):
-        bits = 0
-        for j in range(m):
-            if values[i, j] > threshold_dn:
-                bits |= 1 << j
-        rows[0, i] = bits
-    opened_rows(rows, m)
-    best = -1.0
-    bi = 0
-    bj = 0
-    for i in range(m):
-        bits = rows[1, i]
-        for j in range(m):
-            if bits >> j & 1 and values[i, j] > best:
-                best = values[i, j]
-                bi = i
-                bj = j
+    bright_rows(values, threshold_dn, rows)
+    best, bi, bj = brightest_opened(values, rows)
     return best >= 0, cu + bj - s, cv + bi - s
 
 

@@ -278,6 +278,38 @@ def opened(bright, out):
 
 
 @njit(cache=True, error_model="numpy")
+def bright_rows(values, threshold_dn, rows):
+    """rows[0, i] <- the bright pixels (> threshold_dn) of row i of values (k, k) as bits
+    (bit j = column j), rows[1, i] <- their 2 x 2 opening (`opened_rows`)."""
+    k = values.shape[0]
+    for i in range(k):
+        bits = 0
+        for j in range(k):
+            if values[i, j] > threshold_dn:
+                bits |= 1 << j
+        rows[0, i] = bits
+    opened_rows(rows, k)
+
+
+@njit(cache=True, error_model="numpy")
+def brightest_opened(values, rows):
+    """The brightest pixel of values (k, k) among the opened ones of rows[1] (`bright_rows`),
+    first in raster order on ties -> (value, row, column); value -1 when none is opened."""
+    k = values.shape[0]
+    best = -1.0
+    bi = 0
+    bj = 0
+    for i in range(k):
+        bits = rows[1, i]
+        for j in range(k):
+            if bits >> j & 1 and values[i, j] > best:
+                best = values[i, j]
+                bi = i
+                bj = j
+    return best, bi, bj
+
+
+@njit(cache=True, error_model="numpy")
 def opened_rows(rows, k):
     """rows (2, >= k) int64: rows[0, i] the bright mask of row i (bit j = column j, k <= 62)
     -> rows[1, i] <- the 2 x 2 opening (`opened`) of that row, as bits: a block of rows i,

@@ -23,23 +23,9 @@ from irtrack.detect.windows import (
 def detect_windows_numpy(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,
                          levels: Sequence[Levels], config: DetectorConfig | None = None,
                          search_radius_px: int = 4) -> WindowDetections:
-    """Detect the predicted markers of every camera in small windows, vectorised: the
-    numpy twin of irtrack.detect.windows.detect_windows, the reference the tests compare
-    the compiled kernel with.
-
-    Args:
-        images: n_cams (h, w) uint8/uint16 frames.
-        predictions_uv_px: (n_cams, n_markers, 2) predicted pixels, NaN = none.
-        levels: per camera background / threshold (e.g. from the last full frame:
-            `estimate_levels`); tracking never re-estimates them.
-        config: detector settings (the same as the full-frame search's).
-        search_radius_px: the peak is searched within +-this of the prediction [px].
-    Per window: brightest pixel of the 2 x 2-opened bright mask in the search window;
-    a check window of +-(window_radius_px + 1) around it must show the whole blob
-    (no opened pixel on its ring at r + 1) and the same peak; then the centroid of
-    irtrack.detect.centroid.centroid_windows, AMBIGUOUS when that blob is elongated
-    (roundness < merge_roundness: maybe merged, the full frame decides).
-    """
+    """irtrack.detect.windows.detect_windows (same arguments, same steps; images without
+    None), vectorised over all windows of all cameras: the reference the tests compare the
+    compiled kernel with. Its centroid is irtrack.detect.centroid.centroid_windows."""
     cfg = config or DetectorConfig()
     n_cams = len(images)
     pred = window_predictions(predictions_uv_px, n_cams, levels, search_radius_px)
