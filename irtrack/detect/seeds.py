@@ -10,7 +10,7 @@ group the peak pixel, bounding box [px] and roundness (`group_stats`):
 2. opening with a 2 x 2 square, evaluated exactly on the seeds' neighbourhoods only (in
    compiled code, `opened_seed_points`): a pixel stays if one 2 x 2 block of bright
    pixels holds it, so hot pixels and noise excursions go, any LED blob of >= 2 x 2
-   pixels stays (`opened_mask` is the dense form, for small windows);
+   pixels stays;
 3. grouping of the opened pixels into blobs on a coarse grid of `cluster_cell_px` cells
    (8-connected cells): this is the closing, it joins fragments of one blob closer than
    a cell. The peak of a group is its brightest opened pixel, first in raster order on
@@ -97,18 +97,6 @@ def opened_seed_points(image, seeds, threshold_dn, out):
             out[m] = lin + w
             m += 1
     return m
-
-
-def opened_mask(bright: np.ndarray) -> np.ndarray:
-    """2 x 2 opening of a bool (..., h, w) mask: union of the all-bright 2 x 2 blocks."""
-    block = (bright[..., :-1, :-1] & bright[..., 1:, :-1]
-             & bright[..., :-1, 1:] & bright[..., 1:, 1:])
-    out = np.zeros_like(bright)
-    out[..., :-1, :-1] |= block
-    out[..., 1:, :-1] |= block
-    out[..., :-1, 1:] |= block
-    out[..., 1:, 1:] |= block
-    return out
 
 
 @dataclass

@@ -19,7 +19,7 @@ otherwise cost more than the arithmetic.
 
 Numpy twins (tests/irtrack/detect/tiles/test_tile_kernel.py compares each pair):
 `fill_window` of centroid.gather_windows on the pasted frame, `patch_pass` with models of
-object_frame.impute, `opened` of seeds.opened_mask.
+object_frame.impute, `opened` of the dense opening (tests/irtrack/detect/_opening.py).
 """
 
 from __future__ import annotations

@@ -9,7 +9,6 @@ import numpy as np
 
 from irtrack.detect.centroid import Patches, centroid_windows
 from irtrack.detect.levels import DetectorConfig, Levels, check_image
-from irtrack.detect.seeds import opened_mask
 from irtrack.detect.windows import (
     AMBIGUOUS,
     FOUND,
@@ -18,6 +17,8 @@ from irtrack.detect.windows import (
     WindowDetections,
     window_predictions,
 )
+
+from ._opening import opened_mask
 
 
 def detect_windows_numpy(images: Sequence[np.ndarray], predictions_uv_px: np.ndarray,

@@ -6,9 +6,10 @@ import pytest
 
 from irtrack.detect.full_frame import detect_image
 from irtrack.detect.levels import DetectorConfig, Levels
-from irtrack.detect.seeds import bright_points, opened_mask
+from irtrack.detect.seeds import bright_points
 
 from ._blobs import nearest, render
+from ._opening import opened_mask
 
 
 def test_sparse_opening_equals_the_dense_opening():

@@ -15,7 +15,6 @@ from irtrack.detect import centroid as np_centroid
 from irtrack.detect.centroid import centroid_windows, gather_windows, window_moments
 from irtrack.detect.levels import DetectorConfig, estimate_levels
 from irtrack.detect.object_frame import IMPUTE_EXTRA_PX, impute
-from irtrack.detect.seeds import opened_mask
 from irtrack.detect.tiles.tile_centroid import (
     COL_AMPLITUDE,
     COL_AREA,
@@ -53,6 +52,7 @@ from irtrack.records.detections import FLAG_SATURATED
 from irtrack.records.frames import object_frame_from_image
 
 from .._blobs import grid_blobs, render
+from .._opening import opened_mask
 
 
 def tile_images(frames) -> TileImages:
@@ -85,7 +85,7 @@ def scene():
 
 def test_opened_equals_opened_mask():
     """1000 random masks of 2 x 2 to 16 x 16 px at fill fractions 0.1-0.9: the compiled
-    2 x 2 opening equals seeds.opened_mask pixel for pixel (booleans: exact)."""
+    2 x 2 opening equals the dense opened_mask pixel for pixel (booleans: exact)."""
     rng = np.random.default_rng(1)
     for _ in range(1000):
         k = int(rng.integers(2, 17))
@@ -97,7 +97,7 @@ def test_opened_equals_opened_mask():
 
 def test_opened_rows_equal_opened_mask():
     """The same 1000 random masks as bit rows: the opening by bit operations equals
-    seeds.opened_mask pixel for pixel (exact)."""
+    the dense opened_mask pixel for pixel (exact)."""
     rng = np.random.default_rng(1)
     for _ in range(1000):
         k = int(rng.integers(2, 17))
