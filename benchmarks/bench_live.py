@@ -2,16 +2,18 @@
 exposure to wing shape, the frame-set rate sustained with 0 drops, cores used.
 
     .venv/bin/python benchmarks/bench_live.py [--dataset DIR] [--seconds 4]
-                                              [--acquisition both|threads|processes]
+                                              [--acquisition all|threads|reader|processes]
                                               [--json FILE]
 
 Five fake cameras (irtrack.cameras.fake: realtime, PTP clocks, hardware-trigger timing at
 250 Hz, 1 ms link latency, frames decoded before the run) play a 2048 x 2048 dataset
 (rendered by irtrack-synth into --dataset when it is missing; 20 frames, played forth and
 back) through LiveRig (frame sets by trigger count) into the tracker (Tracker.process on
-whole grey frames). Each acquisition of the rig file is measured: "threads" (a grab thread
-and a bounded drop-oldest queue per camera, in this process) and "processes" (a grab
-process per camera, frames handed over in shared memory, irtrack.cameras.shm). Figures:
+whole grey frames). Each acquisition of the rig file is measured: "threads" (one grab
+thread for the five cameras, which share a trigger, and a bounded drop-oldest queue per
+camera, in this process), "reader" (the reader grabs them itself between frame sets, no
+grab thread) and "processes" (a grab process per camera, frames handed over in shared
+memory, irtrack.cameras.shm). Figures:
 - cost: CPU time per frame set [ms], live (grabbing, queues, grouping, tracking; with
   processes the grab processes' CPU time included) against two offline baselines over the
   same frames held in memory, no cameras: back to back (Tracker.process called again at
@@ -45,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from irtrack.cameras.live import LiveRig
-from irtrack.cameras.rig_file import RigFile
+from irtrack.cameras.rig_file import ACQUISITIONS, RigFile
 from irtrack.io.files import write_json
 from irtrack.io.framesource import FrameSource
 from irtrack.pipeline.tracker import Tracker
@@ -158,8 +160,8 @@ def main() -> int:
     p.add_argument("--dataset", type=Path, default=Path("out/bench_live_dataset"),
                    help="2048 x 2048 dataset folder (rendered when missing)")
     p.add_argument("--seconds", type=float, default=4.0, help="live run per rate [s]")
-    p.add_argument("--acquisition", choices=("both", "threads", "processes"), default="both",
-                   help="the rig file's acquisition(s) to measure (default both)")
+    p.add_argument("--acquisition", choices=("all", *ACQUISITIONS), default="all",
+                   help="the rig file's acquisition to measure (default all)")
     p.add_argument("--json", type=Path, help="write the figures as JSON")
     args = p.parse_args()
     if args.json:
@@ -171,7 +173,7 @@ def main() -> int:
     warm = Tracker(cal, layout)
     offline(data, warm, 40)  # compiled kernels warmed
     off, profile = offline(data, Tracker(cal, layout), 200)
-    modes = ("threads", "processes") if args.acquisition == "both" else (args.acquisition,)
+    modes = ACQUISITIONS if args.acquisition == "all" else (args.acquisition,)
     doc = {"offline_cpu_ms_per_set": off * 1e3,
            "cores_available": len(os.sched_getaffinity(0)),
            "frame_px": [2048, 2048], "cameras": len(cal.names), "acquisition": {},

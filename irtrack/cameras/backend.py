@@ -209,7 +209,8 @@ def wait_until(t_s: float, timeout_s: float, clock=time.perf_counter) -> bool:
     timeout_s) when that is further away than timeout_s."""
     wait = t_s - clock()
     if wait > timeout_s:
-        time.sleep(timeout_s)
+        if timeout_s > 0:
+            time.sleep(timeout_s)
         return False
     if wait > 0:
         time.sleep(wait)

@@ -5,9 +5,11 @@
             ...                      # FrameSet: key, {camera: Grab}, missing cameras
         live.report()                # per camera: frames, drops, late, queue drops, rate
 
-Each camera has a grab thread (pypylon and OpenCV release the GIL while they wait) that puts
-its frames in a bounded queue of `queue` frames; a full queue drops its oldest frame and
-counts it, so latency cannot grow. With the rig file's `acquisition = "processes"` each
+Each trigger group (the cameras on one trigger; a free-running camera alone:
+irtrack.cameras.groups) has a grab thread (pypylon and OpenCV release the GIL while they
+wait) that takes its cameras' frames in turn, a round per exposure, and puts them in
+per-camera bounded queues of `queue` frames; a full queue drops its oldest frame and counts
+it, so latency cannot grow. With the rig file's `acquisition = "processes"` each
 camera grabs in a process of its own instead and hands its frames over in shared memory
 (irtrack.cameras.shm: no copy to the reader; a frame set's images are then valid until the
 set after the next is asked for). Cameras on software trigger are triggered by the reader,
@@ -31,6 +33,7 @@ from irtrack.cameras.backend import (
     now_s,
     raise_priority,
 )
+from irtrack.cameras.groups import TriggerGroup, trigger_groups
 from irtrack.cameras.rig_file import RigFile
 from irtrack.cameras.sync import FrameSet, Grouper
 from irtrack.records.errors import FrameError
@@ -52,14 +55,19 @@ class Mailbox:
         self.cond = threading.Condition()
         self.wanted = list(self.queues)
 
-    def put(self, camera: str, grab: Grab) -> None:
+    def put(self, frames) -> None:
+        """Queue [(camera, Grab), ...] (a trigger group's round) under one lock take."""
+        if not frames:
+            return
         with self.cond:
-            q = self.queues[camera]
-            if len(q) >= self.size:
-                q.popleft()
-                self.drops[camera] += 1
-            q.append(grab)
-            if len(q) > 1 or all(self.queues[c] for c in self.wanted):
+            for camera, grab in frames:
+                q = self.queues[camera]
+                if len(q) >= self.size:
+                    q.popleft()
+                    self.drops[camera] += 1
+                q.append(grab)
+            if (any(len(self.queues[c]) > 1 for c, _ in frames)
+                    or all(self.queues[c] for c in self.wanted)):
                 self.cond.notify()
 
     def wake(self) -> None:
@@ -73,7 +81,8 @@ class Mailbox:
         with self.cond:
             if not any(self.queues.values()):
                 self.wanted = list(wanted or self.queues)
-                self.cond.wait(timeout_s)
+                if timeout_s > 0:
+                    self.cond.wait(timeout_s)
             heads = [(q[0].host_time_s, c) for c, q in self.queues.items() if q]
             if not heads:
                 return None
@@ -84,8 +93,9 @@ class Mailbox:
 class LiveRig:
     """The cameras of a rig file (or the `names` of them), opened and configured.
 
-    priority: "normal", or "realtime" = the grab threads at SCHED_FIFO 1 where the system
-    allows it; when it does not, `priority_note` says why and they grab at normal priority.
+    priority: "normal", or "realtime" = the grab threads (acquisition = "reader": the
+    reader's thread, which grabs and tracks) at SCHED_FIFO 1 where the system allows it;
+    when it does not, `priority_note` says why and they grab at normal priority.
     Raises ConfigError naming the camera when one cannot be opened or refuses a setting.
     """
 
@@ -99,7 +109,8 @@ class LiveRig:
         self.cameras: dict[str, Camera] = {}
         self.errors: list[str] = []
         self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
+        self._threads: list[threading.Thread] = []  # one per trigger group
+        self.groups: list[TriggerGroup] = []
         self.mailbox = Mailbox(self.names, rig.queue)
         self.procs = None
         if rig.acquisition == "processes":
@@ -156,36 +167,47 @@ class LiveRig:
         for cam in self.cameras.values():
             cam.trigger_epoch_s = epoch
             cam.start()
-        for name, cam in self.cameras.items():
-            t = threading.Thread(target=self._grab_loop, args=(name, cam), daemon=True,
-                                 name=f"grab-{name}")
+        self.groups = trigger_groups(self.cameras, self.wait_s)
+        self.started_s = now_s()
+        if self.rig.acquisition == "reader":  # the reader grabs (frame_sets): no threads
+            return
+        for group in self.groups:
+            t = threading.Thread(target=self._grab_loop, args=(group,), daemon=True,
+                                 name=f"grab-{'+'.join(group.names)}")
             t.start()
             self._threads.append(t)
-        self.started_s = now_s()
 
-    def _grab_loop(self, name: str, cam: Camera) -> None:
+    @property
+    def wait_s(self) -> float:
+        """How long a trigger group's round waits for a camera behind [s]: the timestamp
+        tolerance of a period, at most max_wait_s."""
+        return min(self.rig.tolerance * self.period_s, self.rig.max_wait_s)
+
+    def _grab_loop(self, group: TriggerGroup) -> None:
         if self.priority == "realtime":
             self.priority_note = raise_priority() or self.priority_note
         try:
-            while not self._stop.is_set() and not cam.finished:
-                grab = cam.grab(timeout_s=0.2)
-                if grab is not None:
-                    self.mailbox.put(name, grab)
+            while not self._stop.is_set() and not group.finished:
+                group.round(0.2, self.mailbox.put)
         except Exception as exc:  # reported by the reader, one line
-            self.errors.append(f"camera {name}: {exc}")
+            self.errors.append(f"camera {group.current}: {exc}")
         finally:
             self.mailbox.wake()
 
     def _all_finished(self) -> bool:
         if self.procs is not None:
             return all(c.finished for c in self.cameras.values())
-        return all(c.finished or not t.is_alive()
-                   for c, t in zip(self.cameras.values(), self._threads, strict=True))
+        if self.rig.acquisition == "reader":
+            return self.groups[0].finished
+        return all(g.finished or not t.is_alive()
+                   for g, t in zip(self.groups, self._threads, strict=True))
 
     def frame_sets(self, max_sets: int | None = None) -> Iterator[FrameSet]:
         """Frame sets in order until max_sets, the sources played out, or a camera failed."""
         if self.grouper is None:
             self.start()
+        if self.rig.acquisition == "reader" and self.priority == "realtime":
+            self.priority_note = raise_priority() or self.priority_note
         triggered = self._triggered()
         out: deque[FrameSet] = deque()
         held: deque[FrameSet] = deque()  # the sets given out whose frames may still be read
@@ -200,7 +222,7 @@ class LiveRig:
             last_grab = time.perf_counter()
             while not out or (triggered and out[-1].key < want):
                 self._raise_errors()
-                got = self.mailbox.get(0.05, self.grouper.wanted())
+                got = self._get(0.05)
                 if got is not None:
                     last_grab = time.perf_counter()
                     out.extend(self.grouper.add(*got))
@@ -222,6 +244,20 @@ class LiveRig:
                 yield held[-1]
                 while len(held) > 1:  # the set before: its frames are free again
                     self._release(held.popleft().grabs.values())
+
+    def _get(self, timeout_s: float) -> tuple[str, Grab] | None:
+        """The next grab for the Grouper, from the queues; with acquisition = "reader" the
+        trigger group's round is grabbed here first when they are empty."""
+        wanted = self.grouper.wanted()
+        if self.rig.acquisition == "reader" and not any(self.mailbox.queues.values()):
+            group = self.groups[0]
+            try:
+                group.round(timeout_s, self.mailbox.put)
+            except Exception as exc:  # one line, as from a grab thread
+                self.errors.append(f"camera {group.current}: {exc}")
+                self._raise_errors()
+            timeout_s = 0.0
+        return self.mailbox.get(timeout_s, wanted)
 
     def _release(self, grabs) -> None:
         if self.procs is not None:

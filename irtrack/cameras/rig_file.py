@@ -36,6 +36,7 @@ from irtrack.cameras.backend import BACKENDS, CameraSettings
 from irtrack.records.errors import ConfigError
 from irtrack.records.file_safety import atomic_write, load_toml
 
+ACQUISITIONS = ("threads", "reader", "processes")
 RIG_KEYS = {"frame_rate_hz", "sync", "tolerance", "max_wait_s", "queue", "acquisition"}
 DEVICE_KEYS = ("serial", "index", "path")
 FILE_BACKENDS = ("opencv", "folder", "fake")  # their path is a file, relative to the rig file
@@ -80,9 +81,16 @@ class RigFile:
         if not (0 < self.tolerance < 0.5):
             raise ConfigError(f"rig file {self.path}: tolerance = {self.tolerance}; expected"
                               " a fraction of the frame period in (0, 0.5)")
-        if self.acquisition not in ("threads", "processes"):
+        if self.acquisition not in ACQUISITIONS:
             raise ConfigError(f"rig file {self.path}: acquisition = {self.acquisition!r};"
-                              " expected 'threads' or 'processes'")
+                              " expected 'threads', 'reader' or 'processes'")
+        triggers = {c.settings.trigger for c in self.cameras}
+        if self.acquisition == "reader" and (self.sync != "counter" or len(triggers) > 1 or (
+                triggers == {"free"} and len(self.cameras) > 1)):
+            raise ConfigError(f"rig file {self.path}: acquisition = 'reader' needs sync ="
+                              " 'counter' and every camera on one trigger (software, one line"
+                              f" or action; found sync = {self.sync!r}, trigger"
+                              f" {', '.join(sorted(triggers))}); set acquisition = 'threads'")
         if not (self.max_wait_s > 0 and int(self.queue) == self.queue and self.queue >= 1):
             raise ConfigError(f"rig file {self.path}: max_wait_s must be > 0 and queue an"
                               " integer >= 1")

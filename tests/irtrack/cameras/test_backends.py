@@ -207,24 +207,24 @@ def test_the_mailbox_wakes_the_reader_once_per_frame_set():
     def grab(k):
         return Grab(np.zeros((2, 2), np.uint8), k, None, float(k), None)
 
-    box.put("a", grab(0))
-    box.put("b", grab(0))
+    box.put([("a", grab(0))])
+    box.put([("b", grab(0))])
     assert woken == []
-    box.put("c", grab(0))
+    box.put([("c", grab(0))])
     assert woken == [1]
     assert [box.get(0.0)[0] for _ in range(3)] == ["a", "b", "c"]
-    box.put("a", grab(1))
-    box.put("b", grab(1))
-    box.put("a", grab(2))  # c is silent: a's second frame wakes the reader
+    box.put([("a", grab(1))])
+    box.put([("b", grab(1))])
+    box.put([("a", grab(2))])  # c is silent: a's second frame wakes the reader
     assert woken == [1, 1]
     box.wake()
     assert woken == [1, 1, "all"]
     while box.get(0.0) is not None:
         pass
-    box.put("a", grab(3))
+    box.put([("a", grab(3))])
     assert box.get(0.0)[0] == "a"  # the set's frame of a taken: the reader waits for b, c
     assert box.get(0.0, ["b", "c"]) is None
-    box.put("b", grab(3))
+    box.put([("b", grab(3))])
     assert woken == [1, 1, "all"]
-    box.put("c", grab(3))  # a's queue is empty, but a is not waited for
+    box.put([("c", grab(3))])  # a's queue is empty, but a is not waited for
     assert woken == [1, 1, "all", 1]
