@@ -167,7 +167,7 @@ class LiveRig:
         for cam in self.cameras.values():
             cam.trigger_epoch_s = epoch
             cam.start()
-        self.groups = trigger_groups(self.cameras, self.wait_s)
+        self.groups = trigger_groups(self.cameras, self.wait_s, self.rig.queue)
         self.started_s = now_s()
         if self.rig.acquisition == "reader":  # the reader grabs (frame_sets): no threads
             return

@@ -83,3 +83,24 @@ def test_ctrl_c_keeps_what_was_recorded(camera_dataset, tmp_path):
     assert "kept the" in err
     source = FrameSource(tmp_path / "R")
     assert source.cameras == ["cam0", "cam1"] and 1 <= len(source.frames) < 12
+
+
+@needs_pylon
+@pytest.mark.medium
+def test_emulated_cameras_record_with_the_reader_grabbing(camera_dataset, tmp_path):
+    """acquisition = "reader" (no grab thread: the reader triggers and grabs the five
+    emulated cameras itself): 6 sets recorded equal the dataset pixel for pixel, 0 drops."""
+    import dataclasses
+
+    from irtrack.cameras.rig_file import RigFile
+
+    rig = tmp_path / "cameras.toml"
+    run("rig", "--emulate", camera_dataset, "--out", rig)
+    dataclasses.replace(RigFile.load(rig), acquisition="reader").save(rig)
+    run("record", "--rig", rig, "--frames", 6, "--out", tmp_path / "R", "--json",
+        tmp_path / "rec.json", "--quiet")
+    a, b = FrameSource(camera_dataset), FrameSource(tmp_path / "R")
+    assert b.cameras == a.cameras and b.frames == a.frames[:6]
+    assert all(np.array_equal(a.read(f, c), b.read(f, c)) for f in b.frames for c in a.cameras)
+    rec = json.loads((tmp_path / "rec.json").read_text())
+    assert rec["sets"] == 6 and all(r["drops"] == 0 for r in rec["cameras"].values())
