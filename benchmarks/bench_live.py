@@ -138,7 +138,7 @@ def live(data: Path, rig: RigFile, tracker: Tracker | None, seconds: float) -> d
         switches = [resource.getrusage(w).ru_nvcsw - r.ru_nvcsw for w, r in
                     zip((resource.RUSAGE_THREAD, resource.RUSAGE_SELF), ru0, strict=True)]
         rep = lr.report()
-    return {"acquisition": rig.acquisition, "rate_hz": rig.frame_rate_hz, "sets": len(latency),
+    return {"acquisition": rig.acquisition_mode, "rate_hz": rig.frame_rate_hz, "sets": len(latency),
             "sets_per_s": len(latency) / wall,
             "drops": sum(r["drops"] for r in rep.values()),
             "queue_drops": sum(r["queue_drops"] for r in rep.values()),

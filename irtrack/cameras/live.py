@@ -113,7 +113,7 @@ class LiveRig:
         self.groups: list[TriggerGroup] = []
         self.mailbox = Mailbox(self.names, rig.queue)
         self.procs = None
-        if rig.acquisition == "processes":
+        if rig.acquisition_mode == "processes":
             from irtrack.cameras.shm import ProcessRig
 
             # slots: the queue, the sets the reader holds (2) and the grouper's
@@ -169,7 +169,7 @@ class LiveRig:
             cam.start()
         self.groups = trigger_groups(self.cameras, self.wait_s, self.rig.queue)
         self.started_s = now_s()
-        if self.rig.acquisition == "reader":  # the reader grabs (frame_sets): no threads
+        if self.rig.acquisition_mode == "reader":  # the reader grabs (frame_sets): no threads
             return
         for group in self.groups:
             t = threading.Thread(target=self._grab_loop, args=(group,), daemon=True,
@@ -197,7 +197,7 @@ class LiveRig:
     def _all_finished(self) -> bool:
         if self.procs is not None:
             return all(c.finished for c in self.cameras.values())
-        if self.rig.acquisition == "reader":
+        if self.rig.acquisition_mode == "reader":
             return self.groups[0].finished
         return all(g.finished or not t.is_alive()
                    for g, t in zip(self.groups, self._threads, strict=True))
@@ -206,7 +206,7 @@ class LiveRig:
         """Frame sets in order until max_sets, the sources played out, or a camera failed."""
         if self.grouper is None:
             self.start()
-        if self.rig.acquisition == "reader" and self.priority == "realtime":
+        if self.rig.acquisition_mode == "reader" and self.priority == "realtime":
             self.priority_note = raise_priority() or self.priority_note
         triggered = self._triggered()
         out: deque[FrameSet] = deque()
@@ -249,7 +249,7 @@ class LiveRig:
         """The next grab for the Grouper, from the queues; with acquisition = "reader" the
         trigger group's round is grabbed here first when they are empty."""
         wanted = self.grouper.wanted()
-        if self.rig.acquisition == "reader" and not any(self.mailbox.queues.values()):
+        if self.rig.acquisition_mode == "reader" and not any(self.mailbox.queues.values()):
             group = self.groups[0]
             try:
                 group.round(timeout_s, self.mailbox.put)

@@ -6,8 +6,10 @@
     tolerance = 0.25          # timestamp sync: frames within tolerance x period of the set
     max_wait_s = 1.0          # a set still missing a view after this is given up [s]
     queue = 8                 # frames buffered per camera; beyond, the oldest is dropped
-    acquisition = "threads"   # a grab thread per camera, or "processes": a grab process per
-                              # camera, frames in shared memory (irtrack.cameras.shm)
+    acquisition = "auto"      # "reader": the reader grabs between sets (one trigger, counter
+                              # sync only); "threads": a grab thread per trigger group;
+                              # "processes": a grab process per camera, frames in shared
+                              # memory (irtrack.cameras.shm); "auto": reader where it can
 
     [cameras.cam0]
     backend = "pylon"         # pylon | opencv | folder | fake
@@ -65,7 +67,7 @@ class RigFile:
     tolerance: float = 0.25
     max_wait_s: float = 1.0
     queue: int = 8
-    acquisition: str = "threads"
+    acquisition: str = "auto"
     path: Path | None = field(default=None, compare=False)
 
     def __post_init__(self):
@@ -81,12 +83,11 @@ class RigFile:
         if not (0 < self.tolerance < 0.5):
             raise ConfigError(f"rig file {self.path}: tolerance = {self.tolerance}; expected"
                               " a fraction of the frame period in (0, 0.5)")
-        if self.acquisition not in ACQUISITIONS:
+        if self.acquisition not in ("auto", *ACQUISITIONS):
             raise ConfigError(f"rig file {self.path}: acquisition = {self.acquisition!r};"
-                              " expected 'threads', 'reader' or 'processes'")
-        triggers = {c.settings.trigger for c in self.cameras}
-        if self.acquisition == "reader" and (self.sync != "counter" or len(triggers) > 1 or (
-                triggers == {"free"} and len(self.cameras) > 1)):
+                              " expected 'auto', 'threads', 'reader' or 'processes'")
+        if self.acquisition == "reader" and not self.one_trigger:
+            triggers = {c.settings.trigger for c in self.cameras}
             raise ConfigError(f"rig file {self.path}: acquisition = 'reader' needs sync ="
                               " 'counter' and every camera on one trigger (software, one line"
                               f" or action; found sync = {self.sync!r}, trigger"
@@ -94,6 +95,22 @@ class RigFile:
         if not (self.max_wait_s > 0 and int(self.queue) == self.queue and self.queue >= 1):
             raise ConfigError(f"rig file {self.path}: max_wait_s must be > 0 and queue an"
                               " integer >= 1")
+
+    @property
+    def one_trigger(self) -> bool:
+        """Frame sets by trigger count and every camera on one trigger (or a single camera):
+        the reader can grab them all itself."""
+        triggers = {c.settings.trigger for c in self.cameras}
+        return self.sync == "counter" and len(triggers) == 1 and (
+            triggers != {"free"} or len(self.cameras) == 1)
+
+    @property
+    def acquisition_mode(self) -> str:
+        """The acquisition used: "auto" is "reader" for a rig on one trigger with counter
+        sync (`one_trigger`), else "threads"."""
+        if self.acquisition != "auto":
+            return self.acquisition
+        return "reader" if self.one_trigger else "threads"
 
     @property
     def names(self) -> list[str]:

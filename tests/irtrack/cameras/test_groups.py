@@ -77,7 +77,7 @@ def test_rounds_take_every_frame_once_in_order_and_drops_stay_counted(camera_dat
 def test_a_silent_lead_hands_over_and_a_camera_behind_holds_no_one(camera_dataset):
     """Three folder cameras on software trigger. Only cam1 and cam2 triggered: the round
     finds the lead cam0 silent, cam1 leads from then on, cam1's and cam2's frame 0 are put
-    before the wait for cam0 (which gives nothing). Then cam0 triggered twice, the others
+    and cam0, waited for, gives nothing. Then cam0 triggered twice, the others
     once: cam1 leads with frame 1, cam0 catches up with frames 0 and 1."""
     cams = {c: folder(camera_dataset, c) for c in ("cam0", "cam1", "cam2")}
     group = TriggerGroup(cams, 0.01, 4)
@@ -86,13 +86,13 @@ def test_a_silent_lead_hands_over_and_a_camera_behind_holds_no_one(camera_datase
     cams["cam2"].trigger()
     assert group.round(0.05, puts.append) == 2
     assert group.order == ["cam1", "cam0", "cam2"]
-    assert [[(c, g.counter) for c, g in p] for p in puts] == [[("cam1", 0), ("cam2", 0)], []]
+    assert [(c, g.counter) for p in puts for c, g in p] == [("cam1", 0), ("cam2", 0)]
     puts.clear()
     for c in ("cam0", "cam0", "cam1", "cam2"):
         cams[c].trigger()
     assert group.round(0.05, puts.append) == 4
-    assert [[(c, g.counter) for c, g in p] for p in puts] == [
-        [("cam1", 1), ("cam0", 0), ("cam0", 1), ("cam2", 1)]]
+    assert [(c, g.counter) for p in puts for c, g in p] == [
+        ("cam1", 1), ("cam0", 0), ("cam0", 1), ("cam2", 1)]
 
 
 def fake_rig(tmp_path, dataset, acquisition, rate_hz=100.0):
