@@ -18,10 +18,10 @@ memory, irtrack.cameras.shm). Figures:
   processes the grab processes' CPU time included) against two offline baselines over the
   same frames held in memory, no cameras: back to back (Tracker.process called again at
   once) and paced (called at the live run's rate, sleeping until each set's time, in this
-  one thread); the goal (live <= 1.2 x offline) is judged on the paced baseline: a tracker
-  woken at 250 Hz pays the host's wake-up from idle on every set whatever feeds it, so
-  only the paced ratio is what the live path adds; CPU time, so that waiting for the next
-  frame is not counted;
+  one thread; half of it measured before the live run and half after); the goal (live <=
+  1.2 x offline) is judged on the paced baseline: a tracker woken at 250 Hz pays the host's
+  wake-up from idle on every set whatever feeds it, so only the paced ratio is what the
+  live path adds; CPU time, so that waiting for the next frame is not counted;
 - latency: exposure (the set's trigger time on the host clock) -> wing shape returned
   [ms], P50 / P99 (goal P99 <= 2 x P50), and split into the sets whose tracker ran a
   full-frame search (a camera's refresh, or a lost marker) and the others;
@@ -202,7 +202,11 @@ def main() -> int:
 
 
 def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> dict:
-    """The live series of one acquisition: 250 Hz, then half the rate until 0 drops."""
+    """The live series of one acquisition: 250 Hz, then lower rates until 0 drops; the paced
+    baseline half before the series and half after it (at 250 Hz both; at a lower rate only
+    after), so that a drift of the host's load weighs on both sides alike."""
+    n_paced = max(100, int(RATES_HZ[0] * seconds / 4))
+    before, _ = offline(data, Tracker(cal, layout), n_paced, RATES_HZ[0])
     runs = []
     for rate in RATES_HZ:
         runs.append(live(data, rig_file(data, rate, tmp, mode), Tracker(cal, layout), seconds))
@@ -210,13 +214,14 @@ def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> di
             break
     first = runs[0]
     best = next((r for r in runs if r["drops"] == 0), runs[-1])
-    paced, _ = offline(data, Tracker(cal, layout), max(200, int(best["rate_hz"] * seconds / 2)),
-                       best["rate_hz"])
+    after, _ = offline(data, Tracker(cal, layout), n_paced, best["rate_hz"])
+    paced = (before + after) / 2 if best is first else after
     lat = best["latency"][5:] * 1e3
     search = best["searched"][5:]
     doc = {
         "live_cpu_ms_per_set": best["cpu_ms_per_set"],
         "offline_paced_cpu_ms_per_set": paced * 1e3,
+        "offline_paced_cpu_ms_per_set_before_after": [before * 1e3, after * 1e3],
         "live_over_offline_paced": best["cpu_ms_per_set"] / (paced * 1e3),
         "live_over_offline": best["cpu_ms_per_set"] / (off * 1e3),
         "latency_rate_hz": best["rate_hz"],
@@ -232,7 +237,8 @@ def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> di
     }
     print(f"[{mode}] CPU per frame set live (at {best['rate_hz']:g} Hz)"
           f" {doc['live_cpu_ms_per_set']:.2f} ms: {doc['live_over_offline_paced']:.2f} x"
-          f" offline paced at {best['rate_hz']:g} Hz ({paced * 1e3:.2f} ms; goal <= 1.2),"
+          f" offline paced at {best['rate_hz']:g} Hz ({paced * 1e3:.2f} ms, before / after"
+          f" {before * 1e3:.2f} / {after * 1e3:.2f} ms; goal <= 1.2),"
           f" {doc['live_over_offline']:.2f} x offline back to back ({off * 1e3:.2f} ms)")
     other = doc["latency_p50_p99_ms_other_sets"]
     print(f"[{mode}] exposure -> wing shape at {best['rate_hz']:g} Hz: P50"

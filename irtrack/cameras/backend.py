@@ -51,7 +51,9 @@ class Grab:
             counts from its first frame).
         camera_time_ns: the camera's exposure timestamp [ns] on its own clock; None when it
             has none (the pylon emulator, UVC devices).
-        host_time_s: host receive time, time.time() [s] (comparable across NTP/PTP hosts).
+        host_time_s: host receive time, time.time() [s] (comparable across NTP/PTP hosts):
+            when the frame was taken from the driver (with acquisition = "reader" a frame
+            that waited in the driver while the reader tracked is stamped when taken).
         exposure: the exposure this frame shows where the source knows it (fake cameras and
             folders: the dataset frame index); None otherwise. Used to check the sync.
     """

@@ -1,4 +1,4 @@
-"""An opened rig: its cameras grabbing in their own threads, frame sets out.
+"""An opened rig: its cameras grabbing (in grab threads, or by the reader), frame sets out.
 
     with LiveRig(RigFile.load("cameras.toml")) as live:
         for frame_set in live.frame_sets(max_sets=100):
@@ -9,7 +9,10 @@ Each trigger group (the cameras on one trigger; a free-running camera alone:
 irtrack.cameras.groups) has a grab thread (pypylon and OpenCV release the GIL while they
 wait) that takes its cameras' frames in turn, a round per exposure, and puts them in
 per-camera bounded queues of `queue` frames; a full queue drops its oldest frame and counts
-it, so latency cannot grow. With the rig file's `acquisition = "processes"` each
+it, so latency cannot grow. With `acquisition = "reader"` (the default, "auto", for a rig
+on one trigger with counter sync) there is no grab thread: the reader takes the group's
+round itself whenever the queues are empty, and the frames that come while it tracks wait
+in the cameras' drivers. With the rig file's `acquisition = "processes"` each
 camera grabs in a process of its own instead and hands its frames over in shared memory
 (irtrack.cameras.shm: no copy to the reader; a frame set's images are then valid until the
 set after the next is asked for). Cameras on software trigger are triggered by the reader,

@@ -87,16 +87,18 @@ def test_ctrl_c_keeps_what_was_recorded(camera_dataset, tmp_path):
 
 @needs_pylon
 @pytest.mark.medium
-def test_emulated_cameras_record_with_the_reader_grabbing(camera_dataset, tmp_path):
-    """acquisition = "reader" (no grab thread: the reader triggers and grabs the five
-    emulated cameras itself): 6 sets recorded equal the dataset pixel for pixel, 0 drops."""
+def test_emulated_cameras_record_with_a_grab_thread(camera_dataset, tmp_path):
+    """rig --emulate writes acquisition = "auto" (five cameras on software trigger: the
+    reader grabs, as in the test above); with acquisition = "threads" one grab thread takes
+    the five in turn: 6 sets recorded equal the dataset pixel for pixel, 0 drops."""
     import dataclasses
 
     from irtrack.cameras.rig_file import RigFile
 
     rig = tmp_path / "cameras.toml"
     run("rig", "--emulate", camera_dataset, "--out", rig)
-    dataclasses.replace(RigFile.load(rig), acquisition="reader").save(rig)
+    assert RigFile.load(rig).acquisition_mode == "reader"
+    dataclasses.replace(RigFile.load(rig), acquisition="threads").save(rig)
     run("record", "--rig", rig, "--frames", 6, "--out", tmp_path / "R", "--json",
         tmp_path / "rec.json", "--quiet")
     a, b = FrameSource(camera_dataset), FrameSource(tmp_path / "R")
