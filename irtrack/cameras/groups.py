@@ -8,16 +8,16 @@ does over an InstantCameraArray. A free-running camera is a group of its own.
     for group in trigger_groups(cameras, wait_s, depth):   # {name: Camera}
         group.round(timeout_s, put)                        # put([(name, Grab), ...])
 
-A round: the lead camera's next frame (waited for up to timeout_s) and those it has ready
-behind it (a caller that fell behind catches up), then from every other camera the frames
-it has ready until it has given the lead's newest exposure (by its frame counter, counted
-from its first frame); those still behind are waited for until wait_s after the lead's
-frame, so that a camera that lost a frame holds the others up no longer. A round takes at
-most `depth` frames of one camera. Frames go to `put` in the order taken: at the end of the
-round, and before each wait for a camera behind. When the lead is silent for timeout_s, the
-first other camera with a frame leads from then on. The round decides only when frames are
-taken; which frame set a frame belongs to stays the Grouper's (by trigger count or
-timestamp, irtrack.cameras.sync).
+A round: the lead camera's next frame (waited for up to timeout_s) and, in a group of
+several, those it has ready behind it (a caller that fell behind catches up), then from
+every other camera the frames it has ready until it has given the lead's newest exposure
+(by its frame counter, counted from its first frame); those still behind are waited for
+until wait_s after the lead's frame, so that a camera that lost a frame holds the others up
+no longer. A round takes at most `depth` frames of one camera. Frames go to `put` in the
+order taken: at the end of the round, and before each wait for a camera behind. When the
+lead is silent for timeout_s, the first other camera with a frame leads from then on. The
+round decides only when frames are taken; which frame set a frame belongs to stays the
+Grouper's (by trigger count or timestamp, irtrack.cameras.sync).
 """
 
 from __future__ import annotations
@@ -70,10 +70,11 @@ class TriggerGroup:
         if not names:
             return 0
         lead, taken = names[0], []
-        self._take(lead, None, timeout_s, taken)
+        alone = len(self.cameras) == 1  # its next frame only (a UVC device's grab blocks)
+        self._take(lead, None, timeout_s, taken, 1 if alone else self.depth)
         if not taken:  # the lead is silent: the first other camera with a frame leads
             for lead in names[1:]:
-                self._take(lead, None, 0.0, taken)
+                self._take(lead, None, 0.0, taken, self.depth)
                 if taken:
                     break
             else:
@@ -96,11 +97,12 @@ class TriggerGroup:
         put(taken)
         return n + len(taken)
 
-    def _take(self, name: str, exposure: int | None, timeout_s: float, taken: list) -> bool:
+    def _take(self, name: str, exposure: int | None, timeout_s: float, taken: list,
+              most: int | None = None) -> bool:
         """Camera `name`'s frames into `taken` (the first waited for up to timeout_s, then
-        those ready, `depth` at most) until it has given `exposure` (None: all it has
-        ready); True once it has."""
-        for _ in range(self.depth):
+        those ready, `most` or `depth` at most) until it has given `exposure` (None: all
+        it has ready); True once it has."""
+        for _ in range(most or self.depth):
             if exposure is not None and self._newest.get(name, -1) >= exposure:
                 return True
             self.current = name

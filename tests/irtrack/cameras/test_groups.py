@@ -73,6 +73,16 @@ def test_rounds_take_every_frame_once_in_order_and_drops_stay_counted(camera_dat
                                                             "cam3": 6}
 
 
+def test_a_camera_alone_gives_one_frame_per_round(camera_dataset):
+    """A group of one (a free-running camera; an OpenCV device's grab blocks whatever its
+    timeout): each round takes its next frame only, even with more ready."""
+    group = TriggerGroup({"cam0": fake(camera_dataset, "cam0")}, 0.001, 4)
+    puts = []
+    for _ in range(3):
+        assert group.round(0.2, puts.append) == 1
+    assert [[g.counter for _, g in p] for p in puts] == [[0], [1], [2]]
+
+
 @pytest.mark.medium
 def test_a_silent_lead_hands_over_and_a_camera_behind_holds_no_one(camera_dataset):
     """Three folder cameras on software trigger. Only cam1 and cam2 triggered: the round
