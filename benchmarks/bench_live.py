@@ -3,7 +3,7 @@ exposure to wing shape, the frame-set rate sustained with 0 drops, cores used.
 
     .venv/bin/python benchmarks/bench_live.py [--dataset DIR] [--seconds 4]
                                               [--acquisition all|threads|reader|processes]
-                                              [--json FILE]
+                                              [--alternate N] [--json FILE]
 
 Five fake cameras (irtrack.cameras.fake: realtime, PTP clocks, hardware-trigger timing at
 250 Hz, 1 ms link latency, frames decoded before the run) play a 2048 x 2048 dataset
@@ -30,7 +30,10 @@ memory, irtrack.cameras.shm). Figures:
   until a rate gives 0 drops; per run the CPU per set split into Tracker.process (this
   thread) and the rest (the per-set budget is the frame period), and the wake-ups per set
   (voluntary context switches of this thread, i.e. of the reader; of the whole process);
-- cores: CPUs this process may use, and its CPU time / wall time during the live run.
+- cores: CPUs this process may use, and its CPU time / wall time during the live run;
+- with --alternate N: N rounds of every acquisition live at 250 Hz, each run followed at
+  once by its paced baseline, and the median of their ratios (a load that drifts between
+  runs then weighs on both sides of each ratio).
 Normal priority, no root. Timings are of this machine under its load at the time.
 """
 
@@ -162,6 +165,10 @@ def main() -> int:
     p.add_argument("--seconds", type=float, default=4.0, help="live run per rate [s]")
     p.add_argument("--acquisition", choices=("all", *ACQUISITIONS), default="all",
                    help="the rig file's acquisition to measure (default all)")
+    p.add_argument("--alternate", type=int, default=0, metavar="N",
+                   help="then N rounds of each acquisition live at 250 Hz for --seconds,"
+                   " each followed by the paced tracker over as many sets: the median of"
+                   " live / paced over the rounds (default 0: none)")
     p.add_argument("--json", type=Path, help="write the figures as JSON")
     args = p.parse_args()
     if args.json:
@@ -192,6 +199,9 @@ def main() -> int:
                   f" sets/s, {alone['drops']} views missing; wake-ups per set: reader"
                   f" {alone['reader_wakeups_per_set']:.2f}, process"
                   f" {alone['process_wakeups_per_set']:.2f}")
+        if args.alternate > 0:
+            doc["alternating"] = alternate(data, cal, layout, tmp, modes, args.seconds,
+                                           args.alternate)
     finally:
         tmp.unlink(missing_ok=True)
     doc["load_average"] = os.getloadavg()[0]
@@ -199,6 +209,23 @@ def main() -> int:
     if args.json:
         write_json(args.json, doc, "--json")
     return 0
+
+
+def alternate(data, cal, layout, tmp, modes, seconds: float, rounds: int) -> dict:
+    """live / paced at 250 Hz, each live run followed by its paced baseline (as many sets),
+    the acquisitions in turn, `rounds` times: per acquisition the ratios and their median."""
+    ratios: dict[str, list[float]] = {m: [] for m in modes}
+    for _ in range(rounds):
+        for mode in modes:
+            run = live(data, rig_file(data, 250.0, tmp, mode), Tracker(cal, layout), seconds)
+            paced, _ = offline(data, Tracker(cal, layout), run["sets"], 250.0)
+            ratios[mode].append(run["cpu_ms_per_set"] / (paced * 1e3))
+    doc = {}
+    for mode, r in ratios.items():
+        doc[mode] = {"live_over_offline_paced": r, "median": float(np.median(r))}
+        print(f"[{mode}] live / paced at 250 Hz, {rounds} alternating rounds: median"
+              f" {np.median(r):.2f} (" + ", ".join(f"{x:.2f}" for x in r) + "; goal <= 1.2)")
+    return doc
 
 
 def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> dict:
