@@ -29,6 +29,16 @@ fast (a gust, increments of 1-2 deg per sample), while crossings on increments a
 threshold's size (noise, the slow reversals at a reference's extremes) get little or none of
 it (overdrive_full_deg 0: always all).
 
+Where the reference holds still, crossings on noise cost the most for the least: with
+``still_mm`` s > 0, servo j counts as still while the previewed reference of station j (the
+``ref_preview`` column j: one column per servo) moves by less than s over the preview
+(math.inf: always; without a preview: never), and there a push on the side in contact needs
+u beyond b by more than ``still_deadband_deg`` d (then b = u: the linkage catches up at once;
+smaller ones are held like small reversals and pulled back by retreat_keep), and a reversal
+more than ``still_threshold_deg`` (default: threshold_deg). Pushes on noise then no longer
+ratchet the linkage forward on a held shape until the error they leave makes the servo cross
+the play back: held sample by held sample the noise's sum stays bounded on both sides of b.
+
 This is the classical inverse of the play operator (Tao and Kokotovic), given hysteresis: it
 follows the command continuously in the direction of motion and jumps only on a reversal
 larger than the threshold; controller.baselines.BacklashInverse instead switches on the
@@ -41,6 +51,8 @@ to the inner controller's range; attributes not defined here are forwarded to it
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from controller.base import Controller
@@ -52,7 +64,9 @@ class PlayInverse:
 
     def __init__(self, inner: Controller, width_deg, threshold_deg: float = 0.5,
                  overdrive: float = 1.0, overdrive_full_deg: float = 0.0,
-                 retreat_keep: float = 1.0) -> None:
+                 retreat_keep: float = 1.0, still_mm: float = 0.0,
+                 still_deadband_deg: float = 0.0, still_threshold_deg: float | None = None,
+                 still_error_mm: float = math.inf) -> None:
         self.inner = inner
         self.half_deg = 0.5 * np.broadcast_to(np.asarray(width_deg, float), (inner.m,)).copy()
         if np.any(self.half_deg < 0) or not threshold_deg >= 0:
@@ -67,6 +81,16 @@ class PlayInverse:
         if retreat_keep < 1.0 and not hasattr(inner, "revise_command"):
             raise ControllerError("backlash retreat_keep < 1 needs a law that takes a revised"
                                   " command (revise_command): use 1 with this controller")
+        still_threshold_deg = threshold_deg if still_threshold_deg is None else still_threshold_deg
+        if not (still_mm >= 0 and still_deadband_deg >= 0 and still_threshold_deg >= 0
+                and still_error_mm > 0):
+            raise ControllerError(f"backlash still_mm, still_deadband_deg, still_threshold_deg"
+                                  f" must be >= 0 and still_error_mm > 0, found {still_mm},"
+                                  f" {still_deadband_deg}, {still_threshold_deg},"
+                                  f" {still_error_mm}")
+        self.still_mm, self.still_deadband_deg = float(still_mm), float(still_deadband_deg)
+        self.still_threshold_deg = float(still_threshold_deg)
+        self.still_error_mm = float(still_error_mm)
         self.retreat_keep = float(retreat_keep)
         self.threshold_deg = float(threshold_deg)
         self.overdrive, self.overdrive_full_deg = float(overdrive), float(overdrive_full_deg)
@@ -92,9 +116,13 @@ class PlayInverse:
         du = np.zeros_like(u) if self._u_prev is None else u - self._u_prev
         self._u_prev = u.copy()
         side = self.side
-        on = ((side > 0) & (u >= self.b_deg)) | ((side < 0) & (u <= self.b_deg))
-        up = on & (side > 0) | (side <= 0) & (u > self.b_deg + self.threshold_deg)
-        down = on & (side < 0) | (side >= 0) & (u < self.b_deg - self.threshold_deg)
+        still = self.still(y, y_ref, ref_preview)
+        dead = np.where(still, self.still_deadband_deg, 0.0)
+        thr = np.where(still, self.still_threshold_deg, self.threshold_deg)
+        ahead = side * (u - self.b_deg)  # how far u pushes on the side in contact, deg
+        on = (side != 0) & np.where(dead > 0, ahead > dead, ahead >= 0)
+        up = on & (side > 0) | (side <= 0) & (u > self.b_deg + thr)
+        down = on & (side < 0) | (side >= 0) & (u < self.b_deg - thr)
         new_side = np.where(up, 1.0, np.where(down, -1.0, side))
         crossed = new_side * side < 0
         self.side = new_side
@@ -116,10 +144,31 @@ class PlayInverse:
             return np.clip(self._last_out + kick, lim.u_min_deg, lim.u_max_deg)
         return self._last_out.copy()
 
+    def still(self, y, y_ref, ref_preview) -> np.ndarray:
+        """(m,) bool: the servos whose station's previewed reference holds still now and whose
+        error is small (module docstring)."""
+        m = self.inner.m
+        if self.still_mm == 0:
+            return np.zeros(m, dtype=bool)
+        still = np.ones(m, dtype=bool)
+        if math.isfinite(self.still_mm):
+            if ref_preview is None:
+                return np.zeros(m, dtype=bool)
+            preview = np.asarray(ref_preview, dtype=float)
+            if preview.ndim != 2 or preview.shape[1] != m:
+                raise ControllerError(f"backlash still_mm needs a reference preview with one"
+                                      f" column per servo ({m}), found shape {preview.shape}")
+            still = np.ptp(preview, axis=0) < self.still_mm
+        if math.isfinite(self.still_error_mm):
+            err = np.asarray(y, dtype=float)[:m] - np.asarray(y_ref, dtype=float)[:m]
+            still &= np.abs(err) < self.still_error_mm
+        return still
+
     @property
     def max_step_deg(self) -> float:
         """Bound on the servo command's change per sample, deg: the inner controller's rate
-        limit, the threshold (the command's drift while held) and one crossing of the play with
-        its overdrive."""
-        return (self.inner.limits.du_max_deg + self.threshold_deg
+        limit, the largest threshold or dead band (the command's drift while held) and one
+        crossing of the play with its overdrive."""
+        return (self.inner.limits.du_max_deg + max(self.threshold_deg, self.still_threshold_deg,
+                                                   self.still_deadband_deg)
                 + 2.0 * self.overdrive * float(self.half_deg.max()))

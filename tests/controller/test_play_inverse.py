@@ -172,3 +172,58 @@ def test_a_revised_command_is_what_the_horizon_law_and_its_model_take():
     np.testing.assert_allclose(law.u, u_before + [0.3, -0.1])
     np.testing.assert_allclose(model.u_last, law.u)
     np.testing.assert_allclose(model.z[model.n_y : model.n_y + 2], du_before + [0.3, -0.1])
+
+
+def test_where_the_reference_holds_still_a_push_must_pass_the_dead_band():
+    """Commands 0, 1, 2, 2.1, 2.2, 2.4 through width 6, threshold 0.5: everywhere still (still_mm
+    inf) with a 0.3 deg dead band, the pushes of 0.1 and 0.2 deg past the play's output (2) are
+    held at 5 and the push of 0.4 moves the servo to 5.4 at once; without the dead band the
+    servo follows every push (5.1, 5.2)."""
+    u = np.array([[0.0], [1.0], [2.0], [2.1], [2.2], [2.4]])
+    outs = {}
+    for name, kw in (("plain", {}), ("still", {"still_mm": np.inf, "still_deadband_deg": 0.3})):
+        inv = PlayInverse(Scripted(u), 6.0, threshold_deg=0.5, **kw)
+        outs[name] = [float(inv.step(np.zeros(1), np.zeros(1))[0]) for _ in u]
+    np.testing.assert_allclose(outs["plain"], [0.0, 4.0, 5.0, 5.1, 5.2, 5.4])
+    np.testing.assert_allclose(outs["still"], [0.0, 4.0, 5.0, 5.0, 5.0, 5.4])
+
+
+def _run(inv, n, preview, err_mm=0.0):
+    return np.array([inv.step(np.full(1, err_mm), np.zeros(1), preview) for _ in range(n)])
+
+
+def test_the_still_settings_apply_only_where_the_previewed_reference_holds_and_errs_little():
+    """A command of 2 deg then noise of 0.3 deg per sample (seeded), still_mm 0.05 with a
+    0.4 deg dead band and a 1.5 deg still threshold: with a moving preview (0.5 mm over the
+    horizon) or an error of 0.3 mm beyond still_error_mm 0.2, or no preview, the servo
+    commands are those of the plain inverse exactly; with a preview that holds and a small
+    error the servo crosses the play under half as often (measured: 10 against 30) and moves
+    less."""
+    rng = np.random.default_rng(5)
+    u = np.r_[[0.0, 1.0, 2.0], 2.0 + np.cumsum(rng.normal(0.0, 0.3, 300))][:, None]
+    held = np.zeros((9, 1))
+    moving = np.linspace(0.0, 0.5, 9)[:, None]
+    still = {"still_mm": 0.05, "still_deadband_deg": 0.4, "still_threshold_deg": 1.5,
+             "still_error_mm": 0.2}
+    plain = _run(PlayInverse(Scripted(u), 6.0), len(u), moving)
+    for preview, err in ((moving, 0.0), (held, 0.3), (None, 0.0)):
+        np.testing.assert_array_equal(_run(PlayInverse(Scripted(u), 6.0, **still), len(u),
+                                           preview, err), plain)
+    quiet = _run(PlayInverse(Scripted(u), 6.0, **still), len(u), held)
+    crossings = [int(np.count_nonzero(np.abs(np.diff(x[:, 0])) > 3.0)) for x in (plain, quiet)]
+    assert crossings[1] * 2 < crossings[0], crossings
+    assert np.abs(np.diff(quiet[:, 0])).sum() < np.abs(np.diff(plain[:, 0])).sum()
+
+
+def test_bad_still_settings_are_refused():
+    """Negative still_mm, dead band or still threshold, still_error_mm 0, and a preview whose
+    columns are not one per servo: ControllerError naming the setting."""
+    inner = Scripted(np.zeros((3, 2)))
+    for bad in ({"still_mm": -1.0}, {"still_deadband_deg": -0.1},
+                {"still_threshold_deg": -0.5}, {"still_error_mm": 0.0}):
+        with pytest.raises(ControllerError, match="still"):
+            PlayInverse(inner, 6.0, **bad)
+    inv = PlayInverse(inner, 6.0, still_mm=0.05, still_deadband_deg=0.2)
+    with pytest.raises(ControllerError, match="one column per servo"):
+        inv.step(np.zeros(2), np.zeros(2), np.zeros((9, 3)))
+    assert inv.max_step_deg == pytest.approx(InputLimits().du_max_deg + 0.5 + 6.0)

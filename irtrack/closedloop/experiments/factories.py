@@ -14,6 +14,7 @@ noise, 6 ms latency) and vision (the cameras: vision_sensor.VisionSensor);
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Protocol
@@ -72,7 +73,10 @@ def make_imndi(
     backlash_source: str = "plan", backlash_shaper: tuple = ((2.0, 0), (-1.0, 1)),
     neighbours: bool | int = True, backlash_confirm_steps: int = 2, law=None,
     du_max_deg: float | None = None, backlash_overdrive: float = 1.0,
-    backlash_overdrive_full_deg: float = 0.0, backlash_retreat_keep: float = 1.0, **overrides,
+    backlash_overdrive_full_deg: float = 0.0, backlash_retreat_keep: float = 1.0,
+    backlash_still_mm: float = 0.0, backlash_still_deadband_deg: float = 0.0,
+    backlash_still_threshold_deg: float | None = None, backlash_still_error_mm: float = math.inf,
+    **overrides,
 ):
     """Recommended IM-NDI. The backlash inverse flips when the next 4 planned increments reverse
     the command by > 0.4 deg on 2 samples in a row (late enough that the output reaches the
@@ -97,18 +101,22 @@ def make_imndi(
     estimated play state, reversals beyond backlash_threshold_deg, each crossing overshot by
     backlash_overdrive - 1 of the jump for one sample, in full from a law's increment of
     backlash_overdrive_full_deg beyond the threshold; a held sample keeps
-    backlash_retreat_keep of the law's retreat from the play's output; a lead, shaper or
-    confirmation other than the defaults is refused: they do not apply to it, nor the
-    overdrive and retreat_keep to the others)."""
+    backlash_retreat_keep of the law's retreat from the play's output; where the previewed
+    reference moves less than backlash_still_mm, a push must pass the play's output by
+    backlash_still_deadband_deg and a reversal by backlash_still_threshold_deg; a lead,
+    shaper or confirmation other than the defaults is refused: they do not apply to it, nor
+    the overdrive, retreat_keep and still_* to the others)."""
     if backlash_source == "play" and (backlash_lead_steps, backlash_shaper,
                                       backlash_confirm_steps) != (4, ((2.0, 0), (-1.0, 1)), 2):
         raise ControllerError("backlash_lead_steps, backlash_shaper and backlash_confirm_steps"
                               " do not apply to backlash_source 'play': drop them")
-    if backlash_source != "play" and (backlash_overdrive, backlash_overdrive_full_deg,
-                                      backlash_retreat_keep) != (1.0, 0.0, 1.0):
-        raise ControllerError("backlash_overdrive(_full_deg) and backlash_retreat_keep apply to"
-                              " backlash_source 'play' only (the others shape theirs with"
-                              " backlash_shaper): drop them")
+    if backlash_source != "play" and (
+            backlash_overdrive, backlash_overdrive_full_deg, backlash_retreat_keep,
+            backlash_still_mm, backlash_still_deadband_deg, backlash_still_threshold_deg,
+            backlash_still_error_mm) != (1.0, 0.0, 1.0, 0.0, 0.0, None, math.inf):
+        raise ControllerError("backlash_overdrive(_full_deg), backlash_retreat_keep and"
+                              " backlash_still_* apply to backlash_source 'play' only (the others"
+                              " shape theirs with backlash_shaper): drop them")
     if law is not None and (du_max_deg is not None or overrides):
         raise ControllerError("du_max_deg and the law's settings do not apply to a ready law:"
                               " set them on it")
@@ -124,7 +132,9 @@ def make_imndi(
     if backlash_inverse and backlash_source == "play":
         return PlayInverse(ctrl, backlash_scale * ident.backlash_deg, backlash_threshold_deg,
                            backlash_overdrive, backlash_overdrive_full_deg,
-                           backlash_retreat_keep)
+                           backlash_retreat_keep, backlash_still_mm,
+                           backlash_still_deadband_deg, backlash_still_threshold_deg,
+                           backlash_still_error_mm)
     if backlash_inverse:
         return BacklashInverse(
             ctrl, backlash_scale * ident.backlash_deg, backlash_threshold_deg,

@@ -70,7 +70,9 @@ MULTIVARIABLE_DU_MAX_DEG = 2.0
 MULTIVARIABLE_BACKLASH = {"backlash_source": "play", "backlash_scale": 0.8,
                           "backlash_threshold_deg": 0.5, "backlash_overdrive": 2.0,
                           "backlash_overdrive_full_deg": 1.0, "backlash_retreat_keep": 0.5}
-PLAY_ONLY_OPTIONS = ("backlash_overdrive", "backlash_overdrive_full_deg", "backlash_retreat_keep")
+PLAY_ONLY_OPTIONS = ("backlash_overdrive", "backlash_overdrive_full_deg", "backlash_retreat_keep",
+                     "backlash_still_mm", "backlash_still_deadband_deg",
+                     "backlash_still_threshold_deg", "backlash_still_error_mm")
 
 
 def neighbour_stations(k: int) -> tuple[int, ...]:
