@@ -32,12 +32,16 @@ it (overdrive_full_deg 0: always all).
 Where the reference holds still, crossings on noise cost the most for the least: with
 ``still_mm`` s > 0, servo j counts as still while the previewed reference of station j (the
 ``ref_preview`` column j: one column per servo) moves by less than s over the preview
-(math.inf: always; without a preview: never), and there a push on the side in contact needs
-u beyond b by more than ``still_deadband_deg`` d (then b = u: the linkage catches up at once;
-smaller ones are held like small reversals and pulled back by retreat_keep), and a reversal
-more than ``still_threshold_deg`` (default: threshold_deg). Pushes on noise then no longer
-ratchet the linkage forward on a held shape until the error they leave makes the servo cross
-the play back: held sample by held sample the noise's sum stays bounded on both sides of b.
+(math.inf: always; without a preview: never) and, with ``still_error_mm`` e finite, while
+every station's error |y_i - y_ref_i| (the first m measured, one per servo) is below e: a
+disturbance such as a gust reaches the whole span at once and puts the servos back to the
+plain inverse from its onset. There a push on the side in contact needs u beyond b by more
+than ``still_deadband_deg`` d (then b = u: the linkage catches up at once; smaller ones are
+held like small reversals and pulled back by retreat_keep), and a reversal more than
+``still_threshold_deg`` (default: threshold_deg). Pushes on noise then no longer ratchet the
+linkage forward on a held shape, and the law's small corrections no longer cross the play
+back and forth (a limit cycle of about 0.25 mm through the 6 deg play after each change of
+the whole wing's step shape).
 
 This is the classical inverse of the play operator (Tao and Kokotovic), given hysteresis: it
 follows the command continuously in the direction of motion and jumps only on a reversal
@@ -145,8 +149,8 @@ class PlayInverse:
         return self._last_out.copy()
 
     def still(self, y, y_ref, ref_preview) -> np.ndarray:
-        """(m,) bool: the servos whose station's previewed reference holds still now and whose
-        error is small (module docstring)."""
+        """(m,) bool: the servos whose station's previewed reference holds still now, while
+        every station's error is small (module docstring)."""
         m = self.inner.m
         if self.still_mm == 0:
             return np.zeros(m, dtype=bool)
@@ -161,7 +165,8 @@ class PlayInverse:
             still = np.ptp(preview, axis=0) < self.still_mm
         if math.isfinite(self.still_error_mm):
             err = np.asarray(y, dtype=float)[:m] - np.asarray(y_ref, dtype=float)[:m]
-            still &= np.abs(err) < self.still_error_mm
+            if not np.all(np.abs(err) < self.still_error_mm):  # NaN: not small either
+                return np.zeros(m, dtype=bool)
         return still
 
     @property

@@ -227,3 +227,15 @@ def test_bad_still_settings_are_refused():
     with pytest.raises(ControllerError, match="one column per servo"):
         inv.step(np.zeros(2), np.zeros(2), np.zeros((9, 3)))
     assert inv.max_step_deg == pytest.approx(InputLimits().du_max_deg + 0.5 + 6.0)
+
+
+def test_an_error_anywhere_on_the_span_ends_the_still_settings_everywhere():
+    """Two servos, both references held, still_error_mm 0.2: with errors (0, 0) both servos
+    count as still; with (0, 0.3) (a gust reaching station 1) or a station unmeasured, neither
+    does."""
+    inv = PlayInverse(Scripted(np.zeros((1, 2))), 6.0, still_mm=0.05, still_deadband_deg=0.2,
+                      still_error_mm=0.2)
+    held = np.zeros((9, 2))
+    np.testing.assert_array_equal(inv.still(np.zeros(2), np.zeros(2), held), [True, True])
+    for y in ([0.0, 0.3], [0.0, np.nan]):
+        np.testing.assert_array_equal(inv.still(np.array(y), np.zeros(2), held), [False, False])

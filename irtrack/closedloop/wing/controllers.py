@@ -44,7 +44,8 @@ WING_CONTROLLER_LABELS = {
     "modules (one RLS per module on its neighbours' stations and servos, N=10), FF warm-up, "
     "backlash inverse on the play state (0.8 of the identified play, reversals > 0.5 deg, "
     "half the law's retreat kept while held, each crossing overdriven to 2x the jump for one "
-    "sample when the law moves >= 1.5 deg)",
+    "sample when the law moves >= 1.5 deg; where the previewed reference holds still and every "
+    "station errs by < 0.15 mm, pushes beyond 0.3 deg and reversals beyond 1.5 deg only)",
     "pid": "PID per station through the static map's inverse (anti-windup)",
     "decentralised-tuned": "the decentralised laws with the multivariable law's increment "
     "penalty, increment limit and backlash inverse (a control for the settings)",
@@ -65,11 +66,19 @@ WING_CONTROLLER_LABELS = {
 #   below), since the 6 Hz servos otherwise reach the far side late after a gust. While a servo
 #   is held, each sample keeps half the law's retreat from the play's output (anti-windup: a
 #   held law sees no response and would sum the measurement noise until it crossed the play).
+#   Where the previewed reference of a station moves by less than 0.05 mm over the horizon (the
+#   step's holds) and every station errs by less than 0.15 mm (no gust under way: it reaches the
+#   whole span at once), a push must pass the play's output by 0.3 deg and a reversal by 1.5
+#   deg: on the held shape the law's noise and small corrections crossed the play back and
+#   forth (the calm step's total variation 4.2 -> 3.3 x FF's on seeds 100-119, at no cost in
+#   RMS on the step with or without the gust; the sinusoids never hold still and are unchanged).
 MULTIVARIABLE_HORIZON = {"du_penalty": 0.06}
 MULTIVARIABLE_DU_MAX_DEG = 2.0
 MULTIVARIABLE_BACKLASH = {"backlash_source": "play", "backlash_scale": 0.8,
                           "backlash_threshold_deg": 0.5, "backlash_overdrive": 2.0,
-                          "backlash_overdrive_full_deg": 1.0, "backlash_retreat_keep": 0.5}
+                          "backlash_overdrive_full_deg": 1.0, "backlash_retreat_keep": 0.5,
+                          "backlash_still_mm": 0.05, "backlash_still_error_mm": 0.15,
+                          "backlash_still_deadband_deg": 0.3, "backlash_still_threshold_deg": 1.5}
 PLAY_ONLY_OPTIONS = ("backlash_overdrive", "backlash_overdrive_full_deg", "backlash_retreat_keep",
                      "backlash_still_mm", "backlash_still_deadband_deg",
                      "backlash_still_threshold_deg", "backlash_still_error_mm")
