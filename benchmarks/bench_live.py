@@ -2,24 +2,26 @@
 exposure to wing shape, the frame-set rate sustained with 0 drops, cores used.
 
     .venv/bin/python benchmarks/bench_live.py [--dataset DIR] [--seconds 4]
-                                              [--acquisition both|threads|processes]
+                                              [--acquisition all|threads|reader|processes]
                                               [--json FILE]
 
 Five fake cameras (irtrack.cameras.fake: realtime, PTP clocks, hardware-trigger timing at
 250 Hz, 1 ms link latency, frames decoded before the run) play a 2048 x 2048 dataset
 (rendered by irtrack-synth into --dataset when it is missing; 20 frames, played forth and
 back) through LiveRig (frame sets by trigger count) into the tracker (Tracker.process on
-whole grey frames). Each acquisition of the rig file is measured: "threads" (a grab thread
-and a bounded drop-oldest queue per camera, in this process) and "processes" (a grab
-process per camera, frames handed over in shared memory, irtrack.cameras.shm). Figures:
+whole grey frames). Each acquisition of the rig file is measured: "threads" (one grab
+thread for the five cameras, which share a trigger, and a bounded drop-oldest queue per
+camera, in this process), "reader" (the reader grabs them itself between frame sets, no
+grab thread) and "processes" (a grab process per camera, frames handed over in shared
+memory, irtrack.cameras.shm). Figures:
 - cost: CPU time per frame set [ms], live (grabbing, queues, grouping, tracking; with
   processes the grab processes' CPU time included) against two offline baselines over the
   same frames held in memory, no cameras: back to back (Tracker.process called again at
   once) and paced (called at the live run's rate, sleeping until each set's time, in this
-  one thread); the goal (live <= 1.2 x offline) is judged on the paced baseline: a tracker
-  woken at 250 Hz pays the host's wake-up from idle on every set whatever feeds it, so
-  only the paced ratio is what the live path adds; CPU time, so that waiting for the next
-  frame is not counted;
+  one thread; half of it measured before the live run and half after); the goal (live <=
+  1.2 x offline) is judged on the paced baseline: a tracker woken at 250 Hz pays the host's
+  wake-up from idle on every set whatever feeds it, so only the paced ratio is what the
+  live path adds; CPU time, so that waiting for the next frame is not counted;
 - latency: exposure (the set's trigger time on the host clock) -> wing shape returned
   [ms], P50 / P99 (goal P99 <= 2 x P50), and split into the sets whose tracker ran a
   full-frame search (a camera's refresh, or a lost marker) and the others;
@@ -45,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from irtrack.cameras.live import LiveRig
-from irtrack.cameras.rig_file import RigFile
+from irtrack.cameras.rig_file import ACQUISITIONS, RigFile
 from irtrack.io.files import write_json
 from irtrack.io.framesource import FrameSource
 from irtrack.pipeline.tracker import Tracker
@@ -136,7 +138,7 @@ def live(data: Path, rig: RigFile, tracker: Tracker | None, seconds: float) -> d
         switches = [resource.getrusage(w).ru_nvcsw - r.ru_nvcsw for w, r in
                     zip((resource.RUSAGE_THREAD, resource.RUSAGE_SELF), ru0, strict=True)]
         rep = lr.report()
-    return {"acquisition": rig.acquisition, "rate_hz": rig.frame_rate_hz, "sets": len(latency),
+    return {"acquisition": rig.acquisition_mode, "rate_hz": rig.frame_rate_hz, "sets": len(latency),
             "sets_per_s": len(latency) / wall,
             "drops": sum(r["drops"] for r in rep.values()),
             "queue_drops": sum(r["queue_drops"] for r in rep.values()),
@@ -158,8 +160,8 @@ def main() -> int:
     p.add_argument("--dataset", type=Path, default=Path("out/bench_live_dataset"),
                    help="2048 x 2048 dataset folder (rendered when missing)")
     p.add_argument("--seconds", type=float, default=4.0, help="live run per rate [s]")
-    p.add_argument("--acquisition", choices=("both", "threads", "processes"), default="both",
-                   help="the rig file's acquisition(s) to measure (default both)")
+    p.add_argument("--acquisition", choices=("all", *ACQUISITIONS), default="all",
+                   help="the rig file's acquisition to measure (default all)")
     p.add_argument("--json", type=Path, help="write the figures as JSON")
     args = p.parse_args()
     if args.json:
@@ -171,7 +173,7 @@ def main() -> int:
     warm = Tracker(cal, layout)
     offline(data, warm, 40)  # compiled kernels warmed
     off, profile = offline(data, Tracker(cal, layout), 200)
-    modes = ("threads", "processes") if args.acquisition == "both" else (args.acquisition,)
+    modes = ACQUISITIONS if args.acquisition == "all" else (args.acquisition,)
     doc = {"offline_cpu_ms_per_set": off * 1e3,
            "cores_available": len(os.sched_getaffinity(0)),
            "frame_px": [2048, 2048], "cameras": len(cal.names), "acquisition": {},
@@ -200,7 +202,11 @@ def main() -> int:
 
 
 def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> dict:
-    """The live series of one acquisition: 250 Hz, then half the rate until 0 drops."""
+    """The live series of one acquisition: 250 Hz, then lower rates until 0 drops; the paced
+    baseline half before the series and half after it (at 250 Hz both; at a lower rate only
+    after), so that a drift of the host's load weighs on both sides alike."""
+    n_paced = max(100, int(RATES_HZ[0] * seconds / 4))
+    before, _ = offline(data, Tracker(cal, layout), n_paced, RATES_HZ[0])
     runs = []
     for rate in RATES_HZ:
         runs.append(live(data, rig_file(data, rate, tmp, mode), Tracker(cal, layout), seconds))
@@ -208,13 +214,14 @@ def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> di
             break
     first = runs[0]
     best = next((r for r in runs if r["drops"] == 0), runs[-1])
-    paced, _ = offline(data, Tracker(cal, layout), max(200, int(best["rate_hz"] * seconds / 2)),
-                       best["rate_hz"])
+    after, _ = offline(data, Tracker(cal, layout), n_paced, best["rate_hz"])
+    paced = (before + after) / 2 if best is first else after
     lat = best["latency"][5:] * 1e3
     search = best["searched"][5:]
     doc = {
         "live_cpu_ms_per_set": best["cpu_ms_per_set"],
         "offline_paced_cpu_ms_per_set": paced * 1e3,
+        "offline_paced_cpu_ms_per_set_before_after": [before * 1e3, after * 1e3],
         "live_over_offline_paced": best["cpu_ms_per_set"] / (paced * 1e3),
         "live_over_offline": best["cpu_ms_per_set"] / (off * 1e3),
         "latency_rate_hz": best["rate_hz"],
@@ -230,7 +237,8 @@ def measure(data, cal, layout, tmp, mode: str, seconds: float, off: float) -> di
     }
     print(f"[{mode}] CPU per frame set live (at {best['rate_hz']:g} Hz)"
           f" {doc['live_cpu_ms_per_set']:.2f} ms: {doc['live_over_offline_paced']:.2f} x"
-          f" offline paced at {best['rate_hz']:g} Hz ({paced * 1e3:.2f} ms; goal <= 1.2),"
+          f" offline paced at {best['rate_hz']:g} Hz ({paced * 1e3:.2f} ms, before / after"
+          f" {before * 1e3:.2f} / {after * 1e3:.2f} ms; goal <= 1.2),"
           f" {doc['live_over_offline']:.2f} x offline back to back ({off * 1e3:.2f} ms)")
     other = doc["latency_p50_p99_ms_other_sets"]
     print(f"[{mode}] exposure -> wing shape at {best['rate_hz']:g} Hz: P50"

@@ -51,7 +51,9 @@ class Grab:
             counts from its first frame).
         camera_time_ns: the camera's exposure timestamp [ns] on its own clock; None when it
             has none (the pylon emulator, UVC devices).
-        host_time_s: host receive time, time.time() [s] (comparable across NTP/PTP hosts).
+        host_time_s: host receive time, time.time() [s] (comparable across NTP/PTP hosts):
+            when the frame was taken from the driver (with acquisition = "reader" a frame
+            that waited in the driver while the reader tracked is stamped when taken).
         exposure: the exposure this frame shows where the source knows it (fake cameras and
             folders: the dataset frame index); None otherwise. Used to check the sync.
     """
@@ -209,7 +211,8 @@ def wait_until(t_s: float, timeout_s: float, clock=time.perf_counter) -> bool:
     timeout_s) when that is further away than timeout_s."""
     wait = t_s - clock()
     if wait > timeout_s:
-        time.sleep(timeout_s)
+        if timeout_s > 0:
+            time.sleep(timeout_s)
         return False
     if wait > 0:
         time.sleep(wait)
