@@ -45,6 +45,10 @@ class HorizonConfig:
     1 deg per sample) keeps the high-frequency content the model needs at omega = 12 rad/s; a
     2 Hz band gives smoother commands still but a model that reaches less of the reference
     there (L_b about 0.1 mm lower).
+    du_penalty_moving: the penalty on the increments of servo j while the previewed reference
+    of station j moves by moving_mm or more over the horizon (None: du_penalty everywhere;
+    needs one tracked output per servo, p = m): a law that tracks moving shapes more gently
+    than it holds still ones and rejects a disturbance on them.
     coast_samples: missing samples in a row (after the warm-up) on which the law runs on the
     model's own prediction of the outputs (nothing identified), before it holds.
     coast_forecast_order, coast_forecast_window: while coasting, the extra outputs missing are
@@ -57,6 +61,8 @@ class HorizonConfig:
     cov0: float = 1e3
     horizon: int = 8
     du_penalty: float = 3e-3
+    du_penalty_moving: float | None = None
+    moving_mm: float = 0.05
     warmup_samples: int = 180
     exploration_std_deg: float = 1.0
     exploration_bandwidth_hz: float = 8.0
@@ -75,6 +81,10 @@ class HorizonConfig:
             raise ControllerError(f"horizon must be >= 1, found {self.horizon}")
         if self.du_penalty < 0:
             raise ControllerError(f"du_penalty must be >= 0, found {self.du_penalty}")
+        if self.du_penalty_moving is not None and not (self.du_penalty_moving >= 0
+                                                       and self.moving_mm > 0):
+            raise ControllerError(f"du_penalty_moving must be >= 0 and moving_mm > 0, found"
+                                  f" {self.du_penalty_moving}, {self.moving_mm}")
         if not (self.exploration_bandwidth_hz > 0 and self.exploration_rate_deg_s > 0):
             raise ControllerError(
                 "exploration_bandwidth_hz and exploration_rate_deg_s must be > 0 (math.inf: no"
@@ -122,8 +132,12 @@ class HorizonImndiController(OnlineModelController):
         self.forecast = (ArForecast(self.n_extra, cfg.coast_forecast_order,
                                     cfg.coast_forecast_window)
                          if self.n_extra and cfg.coast_forecast_order else None)
+        if cfg.du_penalty_moving is not None and p != m:
+            raise ControllerError(f"du_penalty_moving needs one tracked output per servo, found"
+                                  f" p = {p}, m = {m}")
         self.rng = np.random.default_rng(cfg.seed)
         self.warmup_policy = warmup_policy
+        self.penalty = cfg.du_penalty  # on each of the plan's H m increments now (or scalar)
         self.n_samples = 0
         self.last_eps = np.full(self.model.p, np.nan)
         self.planned_du = np.zeros((cfg.horizon, m))  # last plan of increments, deg
@@ -254,6 +268,7 @@ class HorizonImndiController(OnlineModelController):
         else:
             target = ref_preview[1 : h + 1]
         y_free, s = self.predict_responses(y)
+        self.penalty = self._penalty(target, y_ref)
         plan = self._plan(s, (target - y_free).ravel())
         if plan is None:  # a model thrown off by garbage: the base holds
             return np.full(self.m, np.nan)
@@ -263,10 +278,23 @@ class HorizonImndiController(OnlineModelController):
             du = du + self.rng.normal(0.0, cfg.exploration_std_closed_deg, self.m)
         return self.u + du
 
+    def _penalty(self, target: np.ndarray, y_ref: np.ndarray):
+        """The penalty on the plan's increments: du_penalty (a scalar), or with
+        du_penalty_moving set an (H m,) vector in the plan's order, du_penalty_moving on the
+        servos whose station's reference moves by moving_mm or more over [y_ref; target]
+        (target (H, p) the previewed reference)."""
+        cfg = self.config
+        if cfg.du_penalty_moving is None:
+            return cfg.du_penalty
+        ref = np.vstack([np.asarray(y_ref, dtype=float)[None, : self.p], target])
+        moving = np.ptp(ref, axis=0) >= cfg.moving_mm
+        return np.tile(np.where(moving, cfg.du_penalty_moving, cfg.du_penalty), cfg.horizon)
+
     def _plan(self, s: np.ndarray, err: np.ndarray) -> np.ndarray | None:
-        """du[t..t+H-1] (H m,) minimising |S du - err|^2 + du_penalty |du|^2 (S (H p, H m),
-        err (H p,) mm), or None when the normal equations are not finite or singular."""
-        a = s.T @ s + self.config.du_penalty * np.eye(s.shape[1])
+        """du[t..t+H-1] (H m,) minimising |S du - err|^2 + sum_i penalty_i du_i^2 (S (H p, H m),
+        err (H p,) mm; the penalty of _penalty), or None when the normal equations are not
+        finite or singular."""
+        a = s.T @ s + self.penalty * np.eye(s.shape[1])
         rhs = s.T @ err
         try:
             if not (np.isfinite(a).all() and np.isfinite(rhs).all()):

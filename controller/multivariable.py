@@ -7,8 +7,8 @@ references, with an increment penalty; the first applied) on the banded 12 x 12 
 controller.banded_rls (one RLS per module on the regressor entries its neighbours can reach).
 Every safeguard of the single-module law holds: the warm-up under FF with band-limited
 excitation, exploration noise after it, forgetting with the covariance trace capped, the
-regularised inversion (|du| bounded by |S^T e| / du_penalty whatever the model), the servo
-range and rate limits (controller.base.InputLimits), a non-finite plan held.
+regularised inversion (|du| bounded by |S^T e| / the least penalty whatever the model), the
+servo range and rate limits (controller.base.InputLimits), a non-finite plan held.
 
 What is new for the whole span: the forced responses are shifts of one impulse response
 (the rollout is time-invariant), so the rollout runs 1 + m scenarios instead of 1 + H m; and
@@ -112,22 +112,25 @@ class MultivariableImndiController(HorizonImndiController):
         (positive definite by the penalty; half the time of a general solve at H m = 96)."""
         held = np.repeat(self.held_modules, 2)
         if not held.any():
-            return self._solve(s, err)
+            return self._solve(s, err, self.penalty)
         h = self.config.horizon
         rows = np.tile(~held, h)
         cols = np.tile(~held, h)
         plan = np.zeros(s.shape[1])
         if cols.any():
-            sub = self._solve(s[np.ix_(rows, cols)], err[rows])
+            penalty = self.penalty if np.isscalar(self.penalty) else self.penalty[cols]
+            sub = self._solve(s[np.ix_(rows, cols)], err[rows], penalty)
             if sub is None:
                 return None
             plan[cols] = sub
         return plan
 
-    def _solve(self, s: np.ndarray, err: np.ndarray) -> np.ndarray | None:
-        """argmin |S du - err|^2 + du_penalty |du|^2 by Cholesky; None if not finite."""
+    @staticmethod
+    def _solve(s: np.ndarray, err: np.ndarray, penalty) -> np.ndarray | None:
+        """argmin |S du - err|^2 + sum_i penalty_i du_i^2 (penalty: a scalar or one per column
+        of S) by Cholesky; None if not finite."""
         a = s.T @ s
-        a.flat[:: a.shape[0] + 1] += self.config.du_penalty
+        a.flat[:: a.shape[0] + 1] += penalty
         rhs = s.T @ err
         if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
             return None

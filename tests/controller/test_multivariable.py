@@ -1,10 +1,12 @@
 """The whole wing's multivariable IM-NDI (controller.multivariable) and its banded RLS model
 (controller.banded_rls), against the single-module law and a known linear plant."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from controller import HorizonConfig, HorizonImndiController, InputLimits
+from controller import ControllerError, HorizonConfig, HorizonImndiController, InputLimits
 from controller.banded_rls import BandedIncrementalModel
 from controller.decentralised import Decentralised
 from controller.multivariable import MultivariableImndiController
@@ -221,3 +223,46 @@ def test_a_hidden_module_is_held_while_the_others_stay_in_closed_loop():
     held_u = np.array(held_u)
     assert np.ptp(held_u[:, 4:6], axis=0).max() == 0.0
     assert np.ptp(held_u[:, [0, 1, 8, 9]], axis=0).min() > 0.5
+
+
+def _run_law(cfg: HorizonConfig, reference, n: int = 300) -> np.ndarray:
+    """(n, 12) commands of the banded law on the decoupled plant, exploration off."""
+    ff_gain = 1.0 / (0.08 * 1.2 / 0.4)
+    law = MultivariableImndiController(N_MOD, band=1, config=cfg,
+                                       warmup_policy=lambda y, r, prev: ff_gain * r)
+    plant, u, out = DecoupledPlant(), np.zeros(P), []
+    for k in range(n):
+        y = plant.step(u)
+        preview = np.array([reference(k + i) for i in range(cfg.horizon + 1)])
+        u = law.step(y, reference(k), preview)
+        out.append(u.copy())
+    return np.array(out)
+
+
+def test_the_moving_penalty_applies_where_the_reference_moves_and_only_there():
+    """du_penalty 0.06 with du_penalty_moving 0.3 (moving_mm 0.01): on sines that move by more
+    than 0.01 mm over every preview the commands are those of the law with du_penalty 0.3, on a
+    reference held still those of the law with 0.06 (both to 1e-9 deg), and the
+    penalty matters (the sines' commands differ from the 0.06 law's by more than 0.1 deg)."""
+    base = HorizonConfig(exploration_std_deg=0.0, exploration_std_closed_deg=0.0,
+                         warmup_samples=120, du_penalty=0.06)
+    moving = replace(base, du_penalty_moving=0.3, moving_mm=0.01)
+
+    def held(k):
+        return np.full(P, 0.5 if k >= 60 else 0.0)
+
+    sines = _run_law(moving, _reference)
+    np.testing.assert_allclose(sines, _run_law(replace(base, du_penalty=0.3), _reference),
+                               rtol=0, atol=1e-9)
+    assert np.abs(sines - _run_law(base, _reference)).max() > 0.1
+    np.testing.assert_allclose(_run_law(moving, held), _run_law(base, held), rtol=0, atol=1e-9)
+
+
+def test_a_moving_penalty_needs_one_output_per_servo_and_sane_values():
+    """du_penalty_moving with p = 2 outputs for m = 3 servos, a negative one or moving_mm 0:
+    ControllerError."""
+    with pytest.raises(ControllerError, match="one tracked output per servo"):
+        HorizonImndiController(2, 3, HorizonConfig(du_penalty_moving=0.1))
+    for bad in ({"du_penalty_moving": -0.1}, {"du_penalty_moving": 0.1, "moving_mm": 0.0}):
+        with pytest.raises(ControllerError, match="du_penalty_moving"):
+            HorizonConfig(**bad)

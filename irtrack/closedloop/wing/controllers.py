@@ -40,8 +40,9 @@ WING_CONTROLLER_LABELS = {
     "decentralised": "decentralised IM-NDI: six single-module laws (irtrack-run's imndi, "
     "neighbour stations measured), each blind to the others' commands",
     "multivariable": "multivariable IM-NDI: one receding-horizon law (H=8, increment penalty "
-    "0.06, increments <= 2 deg per sample) on a 12x12 incremental model banded by neighbouring "
-    "modules (one RLS per module on its neighbours' stations and servos, N=10), FF warm-up, "
+    "0.06, 0.08 where the reference moves, increments <= 2 deg per sample) on a 12x12 "
+    "incremental model banded by neighbouring modules (one RLS per module on its neighbours' "
+    "stations and servos, N=10), FF warm-up, "
     "backlash inverse on the play state (0.8 of the identified play, reversals > 0.5 deg, "
     "half the law's retreat kept while held, each crossing overdriven to 2x the jump for one "
     "sample when the law moves >= 1.5 deg; where the previewed reference holds still and every "
@@ -55,7 +56,11 @@ WING_CONTROLLER_LABELS = {
 # The multivariable law's own settings, tuned on seeds 100-119 (not the table's seeds 0.., nor
 # the tests'), model sensor, strong-skin plant; the measurements behind them and what was tried
 # without a gain are in the README's "The whole wing".
-# - Increment penalty 0.06 mm^2/deg^2: the single-module law's 3e-3 chatters on held shapes.
+# - Increment penalty 0.06 mm^2/deg^2: the single-module law's 3e-3 chatters on held shapes;
+#   0.08 on the servos whose station's previewed reference moves by 0.05 mm or more over the
+#   horizon (HorizonConfig.du_penalty_moving): the twist with the gust 2.12 -> 1.94 x FF's total
+#   variation at 80.6 -> 80.4 % over FF, the step with the gust (its gusts come on held shapes)
+#   unchanged at 81.3 % (seeds 100-119); 0.1 took the twist with the gust to 80.0 %.
 # - Increments limited to 2 deg per sample (0.3 of the servos' rate; FF moves at most 2.3): the
 #   larger ones come while the linkage crosses the play, where the law sees no response and its
 #   plan winds up until the linkage engages and overshoots.
@@ -72,7 +77,7 @@ WING_CONTROLLER_LABELS = {
 #   deg: on the held shape the law's noise and small corrections crossed the play back and
 #   forth (the calm step's total variation 4.2 -> 3.3 x FF's on seeds 100-119, at no cost in
 #   RMS on the step with or without the gust; the sinusoids never hold still and are unchanged).
-MULTIVARIABLE_HORIZON = {"du_penalty": 0.06}
+MULTIVARIABLE_HORIZON = {"du_penalty": 0.06, "du_penalty_moving": 0.08}
 MULTIVARIABLE_DU_MAX_DEG = 2.0
 MULTIVARIABLE_BACKLASH = {"backlash_source": "play", "backlash_scale": 0.8,
                           "backlash_threshold_deg": 0.5, "backlash_overdrive": 2.0,
