@@ -9,7 +9,9 @@
                irtrack.closedloop.realtime.plant_cameras)
     rig_file   cameras.toml: calibration camera name -> device and settings
     sync       frame sets grouped by trigger count or timestamps; drops; host clock map
-    live       the opened rig: per-camera grab threads, bounded queues, frame sets
+    groups     the cameras of one trigger grabbed in turn, a round per exposure
+    live       the opened rig: grab threads per trigger group (or the reader grabbing),
+               bounded queues, frame sets
     shm        grab processes handing frames over in shared memory (acquisition = processes)
     record     a rig recorded to a dataset folder plus its timing CSV
     nodes      2-D detections sent by camera nodes over UDP, and their receiver
