@@ -286,9 +286,10 @@ class HorizonImndiController(OnlineModelController):
         cfg = self.config
         if cfg.du_penalty_moving is None:
             return cfg.du_penalty
-        ref = np.vstack([np.asarray(y_ref, dtype=float)[None, : self.p], target])
-        moving = np.ptp(ref, axis=0) >= cfg.moving_mm
-        return np.tile(np.where(moving, cfg.du_penalty_moving, cfg.du_penalty), cfg.horizon)
+        now = np.asarray(y_ref, dtype=float)[: self.p]
+        span = np.maximum(target.max(axis=0), now) - np.minimum(target.min(axis=0), now)
+        row = np.where(span >= cfg.moving_mm, cfg.du_penalty_moving, cfg.du_penalty)
+        return np.broadcast_to(row, (cfg.horizon, row.size)).ravel()
 
     def _plan(self, s: np.ndarray, err: np.ndarray) -> np.ndarray | None:
         """du[t..t+H-1] (H m,) minimising |S du - err|^2 + sum_i penalty_i du_i^2 (S (H p, H m),

@@ -61,6 +61,7 @@ import numpy as np
 
 from controller.base import Controller
 from controller.errors import ControllerError
+from controller.play_kernel import play_update
 
 
 class PlayInverse:
@@ -119,28 +120,21 @@ class PlayInverse:
             self.b_deg = u.copy()
         du = np.zeros_like(u) if self._u_prev is None else u - self._u_prev
         self._u_prev = u.copy()
-        side = self.side
-        still = self.still(y, y_ref, ref_preview)
-        dead = np.where(still, self.still_deadband_deg, 0.0)
-        thr = np.where(still, self.still_threshold_deg, self.threshold_deg)
-        ahead = side * (u - self.b_deg)  # how far u pushes on the side in contact, deg
-        on = (side != 0) & np.where(dead > 0, ahead > dead, ahead >= 0)
-        up = on & (side > 0) | (side <= 0) & (u > self.b_deg + thr)
-        down = on & (side < 0) | (side >= 0) & (u < self.b_deg - thr)
-        new_side = np.where(up, 1.0, np.where(down, -1.0, side))
-        crossed = new_side * side < 0
-        self.side = new_side
-        moved = up | down
-        self.b_deg = np.where(moved, u, self.b_deg)
-        out = u + self.compensation_deg
-        if self._last_out is not None:
-            out = np.where(moved, out, self._last_out)
+        m = u.shape[0]
+        moved, crossed = np.empty(m, dtype=np.bool_), np.empty(m, dtype=np.bool_)
+        revised = np.empty(m)
+        has_last = self._last_out is not None
+        if not has_last:
+            self._last_out = np.empty(m)
         lim = self.inner.limits
-        self._last_out = np.clip(out, lim.u_min_deg, lim.u_max_deg)
+        play_update(u, self.b_deg, self.side, self._last_out, has_last,
+                    self.still(y, y_ref, ref_preview), self.still_deadband_deg,
+                    self.still_threshold_deg, self.threshold_deg, self.half_deg,
+                    float(lim.u_min_deg), float(lim.u_max_deg), self.retreat_keep, moved,
+                    crossed, revised)
         if self.retreat_keep < 1.0 and not moved.all():
-            u = np.where(moved, u, self.b_deg + self.retreat_keep * (u - self.b_deg))
-            self.inner.revise_command(u)
-            self._u_prev = u.copy()
+            self.inner.revise_command(revised)
+            self._u_prev = revised
         if self.overdrive > 1.0 and crossed.any():
             share = (np.ones_like(du) if self.overdrive_full_deg == 0 else np.clip(
                 (np.abs(du) - self.threshold_deg) / self.overdrive_full_deg, 0.0, 1.0))
@@ -162,7 +156,7 @@ class PlayInverse:
             if preview.ndim != 2 or preview.shape[1] != m:
                 raise ControllerError(f"backlash still_mm needs a reference preview with one"
                                       f" column per servo ({m}), found shape {preview.shape}")
-            still = np.ptp(preview, axis=0) < self.still_mm
+            still = preview.max(axis=0) - preview.min(axis=0) < self.still_mm
         if math.isfinite(self.still_error_mm):
             err = np.asarray(y, dtype=float)[:m] - np.asarray(y_ref, dtype=float)[:m]
             if not np.all(np.abs(err) < self.still_error_mm):  # NaN: not small either

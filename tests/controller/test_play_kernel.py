@@ -1,0 +1,54 @@
+"""The compiled play-state update (controller.play_kernel) against its array form."""
+
+import numpy as np
+
+from controller.play_kernel import play_update
+
+
+def array_form(u, b, side, last_out, still, dead_s, thr_s, thr, half, lo, hi, keep):
+    """The update as numpy array operations: (b, side, last_out, moved, crossed, revised)."""
+    dead = np.where(still, dead_s, 0.0)
+    thr = np.where(still, thr_s, thr)
+    ahead = side * (u - b)
+    on = (side != 0) & np.where(dead > 0, ahead > dead, ahead >= 0)
+    up = on & (side > 0) | (side <= 0) & (u > b + thr)
+    down = on & (side < 0) | (side >= 0) & (u < b - thr)
+    new_side = np.where(up, 1.0, np.where(down, -1.0, side))
+    crossed = new_side * side < 0
+    moved = up | down
+    b = np.where(moved, u, b)
+    out = u + half * new_side
+    if last_out is not None:
+        out = np.where(moved, out, last_out)
+    out = np.clip(out, lo, hi)
+    revised = np.where(moved, u, b + keep * (u - b))
+    return b, new_side, out, moved, crossed, revised
+
+
+def test_play_update_equals_the_array_form_bit_for_bit():
+    """2000 samples of 12 servos (random walks with jumps and NaN, the still settings on a
+    random subset, commands beyond the limits): every output equal exactly."""
+    rng = np.random.default_rng(7)
+    m, lo, hi = 12, -30.0, 30.0
+    half = rng.uniform(0.0, 4.0, m)
+    b, side, last = np.zeros(m), np.zeros(m), None
+    u = np.zeros(m)
+    n_moved = n_crossed = 0
+    for k in range(2000):
+        u = u + rng.normal(0.0, 1.0, m) + (rng.random(m) < 0.05) * rng.normal(0.0, 10.0, m)
+        if k % 97 == 0:
+            u[rng.integers(m)] = np.nan
+        u = np.where(np.isfinite(u), u, 0.0) if k % 97 == 1 else u
+        still = rng.random(m) < 0.5
+        want = array_form(u, b, side, last, still, 0.3, 1.5, 0.5, half, lo, hi, 0.5)
+        got_b, got_side = b.copy(), side.copy()
+        got_last = np.zeros(m) if last is None else last.copy()
+        moved, crossed, revised = (np.empty(m, bool), np.empty(m, bool), np.empty(m))
+        play_update(u, got_b, got_side, got_last, last is not None, still, 0.3, 1.5, 0.5, half,
+                    lo, hi, 0.5, moved, crossed, revised)
+        for w, g in zip(want, (got_b, got_side, got_last, moved, crossed, revised), strict=True):
+            np.testing.assert_array_equal(g, w)
+        b, side, last = want[0], want[1], want[2]
+        n_moved += int(moved.sum())
+        n_crossed += int(crossed.sum())
+    assert n_moved > 1000 and n_crossed > 100  # both branches exercised
