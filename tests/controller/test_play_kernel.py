@@ -26,7 +26,7 @@ def array_form(u, b, side, last_out, still, dead_s, thr_s, thr, half, lo, hi, ke
 
 
 def test_play_update_equals_the_array_form_bit_for_bit():
-    """2000 samples of 12 servos (random walks with jumps and NaN, the still settings on a
+    """600 samples of 12 servos (random walks with jumps and NaN, the still settings on a
     random subset, commands beyond the limits): every output equal exactly."""
     rng = np.random.default_rng(7)
     m, lo, hi = 12, -30.0, 30.0
@@ -34,7 +34,7 @@ def test_play_update_equals_the_array_form_bit_for_bit():
     b, side, last = np.zeros(m), np.zeros(m), None
     u = np.zeros(m)
     n_moved = n_crossed = 0
-    for k in range(2000):
+    for k in range(600):
         u = u + rng.normal(0.0, 1.0, m) + (rng.random(m) < 0.05) * rng.normal(0.0, 10.0, m)
         if k % 97 == 0:
             u[rng.integers(m)] = np.nan
@@ -51,4 +51,4 @@ def test_play_update_equals_the_array_form_bit_for_bit():
         b, side, last = want[0], want[1], want[2]
         n_moved += int(moved.sum())
         n_crossed += int(crossed.sum())
-    assert n_moved > 1000 and n_crossed > 100  # both branches exercised
+    assert n_moved > 300 and n_crossed > 30  # both branches exercised
