@@ -171,6 +171,9 @@ def main() -> int:
                    " live / paced over the rounds (default 0: none)")
     p.add_argument("--json", type=Path, help="write the figures as JSON")
     args = p.parse_args()
+    if args.alternate < 0 or not args.seconds > 0:
+        p.error(f"--alternate {args.alternate}, --seconds {args.seconds}: expected a count >= 0"
+                " and a duration > 0")
     if args.json:
         check_output(args.json, "--json")
     data = dataset(args.dataset.resolve())  # the rig file (in TMPDIR) names it absolute
