@@ -137,7 +137,6 @@ class HorizonImndiController(OnlineModelController):
                                   f" p = {p}, m = {m}")
         self.rng = np.random.default_rng(cfg.seed)
         self.warmup_policy = warmup_policy
-        self.penalty = cfg.du_penalty  # on each of the plan's H m increments now (or scalar)
         self.n_samples = 0
         self.last_eps = np.full(self.model.p, np.nan)
         self.planned_du = np.zeros((cfg.horizon, m))  # last plan of increments, deg
@@ -268,8 +267,7 @@ class HorizonImndiController(OnlineModelController):
         else:
             target = ref_preview[1 : h + 1]
         y_free, s = self.predict_responses(y)
-        self.penalty = self._penalty(target, y_ref)
-        plan = self._plan(s, (target - y_free).ravel())
+        plan = self._plan(s, (target - y_free).ravel(), self._penalty(target, y_ref))
         if plan is None:  # a model thrown off by garbage: the base holds
             return np.full(self.m, np.nan)
         self.planned_du = plan.reshape(h, self.m)  # du[t..t+H-1], deg
@@ -291,11 +289,11 @@ class HorizonImndiController(OnlineModelController):
         row = np.where(span >= cfg.moving_mm, cfg.du_penalty_moving, cfg.du_penalty)
         return np.broadcast_to(row, (cfg.horizon, row.size)).ravel()
 
-    def _plan(self, s: np.ndarray, err: np.ndarray) -> np.ndarray | None:
+    def _plan(self, s: np.ndarray, err: np.ndarray, penalty) -> np.ndarray | None:
         """du[t..t+H-1] (H m,) minimising |S du - err|^2 + sum_i penalty_i du_i^2 (S (H p, H m),
-        err (H p,) mm; the penalty of _penalty), or None when the normal equations are not
-        finite or singular."""
-        a = s.T @ s + self.penalty * np.eye(s.shape[1])
+        err (H p,) mm; penalty a scalar or one per increment, from _penalty), or None when the
+        normal equations are not finite or singular."""
+        a = s.T @ s + penalty * np.eye(s.shape[1])
         rhs = s.T @ err
         try:
             if not (np.isfinite(a).all() and np.isfinite(rhs).all()):

@@ -106,20 +106,20 @@ class MultivariableImndiController(HorizonImndiController):
             u_new = np.where(held, self.u, u_new)
         return u_new
 
-    def _plan(self, s: np.ndarray, err: np.ndarray) -> np.ndarray | None:
+    def _plan(self, s: np.ndarray, err: np.ndarray, penalty) -> np.ndarray | None:
         """The plan of the modules in closed loop (held modules' stations out of the cost,
         their servos' increments zero): the parent's normal equations, solved by Cholesky
         (positive definite by the penalty; half the time of a general solve at H m = 96)."""
         held = np.repeat(self.held_modules, 2)
         if not held.any():
-            return self._solve(s, err, self.penalty)
+            return self._solve(s, err, penalty)
         h = self.config.horizon
         rows = np.tile(~held, h)
         cols = np.tile(~held, h)
         plan = np.zeros(s.shape[1])
         if cols.any():
-            penalty = self.penalty if np.isscalar(self.penalty) else self.penalty[cols]
-            sub = self._solve(s[np.ix_(rows, cols)], err[rows], penalty)
+            sub = self._solve(s[np.ix_(rows, cols)], err[rows],
+                              penalty if np.isscalar(penalty) else penalty[cols])
             if sub is None:
                 return None
             plan[cols] = sub
