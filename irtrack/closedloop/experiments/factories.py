@@ -62,6 +62,14 @@ CONTROLLER_LABELS = {
 }
 
 
+# make_imndi's options that only the play-state inverse (backlash_source "play") takes, with
+# their defaults (off), in the signature's order
+PLAY_ONLY_DEFAULTS = {"backlash_overdrive": 1.0, "backlash_overdrive_full_deg": 0.0,
+                      "backlash_retreat_keep": 1.0, "backlash_still_mm": 0.0,
+                      "backlash_still_deadband_deg": 0.0, "backlash_still_threshold_deg": None,
+                      "backlash_still_error_mm": math.inf}
+
+
 # -- controllers by name ------------------------------------------------------------------------
 def make_ff(params: PlantParams, ident: Identification, seed: int) -> FeedForward:
     return _gated(FeedForward(ident.static_gain_mm_per_deg, ident.offset_mm))
@@ -113,7 +121,7 @@ def make_imndi(
     if backlash_source != "play" and (
             backlash_overdrive, backlash_overdrive_full_deg, backlash_retreat_keep,
             backlash_still_mm, backlash_still_deadband_deg, backlash_still_threshold_deg,
-            backlash_still_error_mm) != (1.0, 0.0, 1.0, 0.0, 0.0, None, math.inf):
+            backlash_still_error_mm) != tuple(PLAY_ONLY_DEFAULTS.values()):
         raise ControllerError("backlash_overdrive(_full_deg), backlash_retreat_keep and"
                               " backlash_still_* apply to backlash_source 'play' only (the others"
                               " shape theirs with backlash_shaper): drop them")

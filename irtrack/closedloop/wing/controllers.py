@@ -26,6 +26,7 @@ from controller import FeedForward, HorizonConfig
 from controller.decentralised import Decentralised
 from controller.multivariable import MultivariableImndiController
 from irtrack.closedloop.experiments.factories import (
+    PLAY_ONLY_DEFAULTS,
     make_ff,
     make_imndi,
     make_pid,
@@ -84,9 +85,6 @@ MULTIVARIABLE_BACKLASH = {"backlash_source": "play", "backlash_scale": 0.8,
                           "backlash_overdrive_full_deg": 1.0, "backlash_retreat_keep": 0.5,
                           "backlash_still_mm": 0.05, "backlash_still_error_mm": 0.15,
                           "backlash_still_deadband_deg": 0.3, "backlash_still_threshold_deg": 1.5}
-PLAY_ONLY_OPTIONS = ("backlash_overdrive", "backlash_overdrive_full_deg", "backlash_retreat_keep",
-                     "backlash_still_mm", "backlash_still_deadband_deg",
-                     "backlash_still_threshold_deg", "backlash_still_error_mm")
 
 
 def neighbour_stations(k: int) -> tuple[int, ...]:
@@ -145,7 +143,7 @@ def backlash_options(backlash: dict | None) -> dict:
     given = backlash or {}
     base = MULTIVARIABLE_BACKLASH
     if given.get("backlash_source", base["backlash_source"]) != "play":
-        base = {k: v for k, v in base.items() if k not in PLAY_ONLY_OPTIONS}
+        base = {k: v for k, v in base.items() if k not in PLAY_ONLY_DEFAULTS}
     return {**base, **given}
 
 
