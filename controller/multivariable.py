@@ -19,7 +19,13 @@ loop. Held at once, a module freezes where it was last measured; coasted first, 
 drifts on the model's open-loop prediction and freezes wherever the coast ended, which its
 neighbours feel through the skin (a module hidden for 2 s on the wave: the stations still
 seen reach 1.8 and 2.5 x their RMS on seeds 101 and 103 with a 0.5 s coast, at most 1.41 x on
-seeds 101-106 held at once and taken back as a level, controller.banded_rls).
+seeds 101-106 held at once and taken back as a level, controller.banded_rls). Seen again, a
+held module is taken back to its reference over ``module_return_samples`` samples (default
+30, 0.5 s at 60 Hz; 0: at once): its stations' targets, the reference and its preview, start
+where they are measured and reach the reference linearly, so that its servos do not catch up
+the whole shape the reference moved while it was held in a few samples, which its neighbours
+would feel through the skin (the step's outboard module hidden over a change of shape: the
+stations still seen reached 1.6-2.1 x their RMS, seeds 101-104).
 
 With band = 0 on a decoupled plant the law is the single-module law run on each module
 (tests/controller/test_multivariable.py). Units: y in mm, u in deg. Shapes: p = m = 12.
@@ -40,23 +46,29 @@ class MultivariableImndiController(HorizonImndiController):
     """Horizon IM-NDI on the banded model of n_modules modules (two stations, two servos
     each; station 2k + c is driven mainly by servo 2k + c). band: modules either side whose
     servos enter a module's model (1: the skin's neighbours); module_coast_samples: samples a
-    module unseen runs on the model's prediction before it is held (0: held at once)."""
+    module unseen runs on the model's prediction before it is held (0: held at once);
+    module_return_samples: samples a held module seen again takes to reach its reference
+    (module docstring; 0: at once)."""
 
     impulses_at_every_step = False
 
     def __init__(self, n_modules: int = 6, band: int = 1, config: HorizonConfig | None = None,
                  limits: InputLimits | None = None, warmup_policy: Policy | None = None,
-                 output_band: int = 1, module_coast_samples: int = 0) -> None:
+                 output_band: int = 1, module_coast_samples: int = 0,
+                 module_return_samples: int = 30) -> None:
         cfg = config or HorizonConfig()
         p = 2 * n_modules
         model = BandedIncrementalModel(n_modules, band, cfg.window, cfg.forgetting, cfg.cov0,
                                        output_band=output_band)
         super().__init__(p, p, cfg, limits, warmup_policy, model=model)
-        if module_coast_samples < 0:
-            raise ControllerError(f"module_coast_samples must be >= 0, found "
-                                  f"{module_coast_samples}")
+        if module_coast_samples < 0 or module_return_samples < 0:
+            raise ControllerError(f"module_coast_samples and module_return_samples must be >= 0,"
+                                  f" found {module_coast_samples}, {module_return_samples}")
         self.n_modules, self.band = n_modules, band
         self.module_coast_samples = int(module_coast_samples)
+        self.module_return_samples = int(module_return_samples)
+        self.since_return = np.full(n_modules, np.iinfo(np.int64).max // 2)  # samples since
+        # each module was seen again after being held
         # the base controller coasts on every sample with a station missing; this law decides
         # per module (hidden_run) and holds all when no station is seen for more than
         # module_coast_samples
@@ -83,7 +95,13 @@ class MultivariableImndiController(HorizonImndiController):
         blocks = self._markov[self._toeplitz_index]  # (H, H, p, m)
         return blocks.transpose(0, 2, 1, 3).reshape(h * p, h * m)
 
+    def _note_return(self, seen: np.ndarray) -> None:
+        """Count the samples since each module held was seen again (seen (n_modules,) bool),
+        before hidden_run takes this sample."""
+        self.since_return = np.where(seen & self.held_modules, 0, self.since_return + 1)
+
     def _compute(self, y, y_ref, ref_preview):
+        self._note_return(np.ones(self.n_modules, dtype=bool))
         self.hidden_run[:] = 0
         self._all_missing_run = 0
         return super()._compute(y, y_ref, ref_preview)
@@ -92,6 +110,7 @@ class MultivariableImndiController(HorizonImndiController):
         """Stations missing: the modules seen stay in closed loop, those unseen coast on the
         model, then hold; with no station seen for module_coast_samples, everything holds."""
         seen = np.isfinite(y[: self.p]).reshape(self.n_modules, 2).all(axis=1)
+        self._note_return(seen)
         self.hidden_run = np.where(seen, 0, self.hidden_run + 1)
         self._all_missing_run = 0 if seen.any() else self._all_missing_run + 1
         if self._all_missing_run > self.module_coast_samples:
@@ -100,6 +119,14 @@ class MultivariableImndiController(HorizonImndiController):
         return super()._coast(y, y_ref, ref_preview)
 
     def _horizon_law(self, y, y_ref, ref_preview):
+        returning = self.since_return < self.module_return_samples
+        if returning.any():  # targets from where the stations are to the reference
+            w = np.repeat(np.minimum(1.0, (self.since_return + 1.0) / self.module_return_samples),
+                          2)
+            y0 = y[: self.p]
+            y_ref = y0 + w * (np.asarray(y_ref, dtype=float) - y0)
+            if ref_preview is not None:
+                ref_preview = y0 + w * (np.asarray(ref_preview, dtype=float) - y0)
         u_new = super()._horizon_law(y, y_ref, ref_preview)
         held = np.repeat(self.held_modules, 2)
         if held.any():  # no exploration on held servos either

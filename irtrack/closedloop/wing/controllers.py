@@ -120,19 +120,22 @@ def make_decentralised_tuned(params: PlantParams, ident: WingIdentification, see
 
 def make_multivariable(params: PlantParams, ident: WingIdentification, seed: int,
                        band: int = 1, output_band: int = 1, backlash: dict | None = None,
-                       du_max_deg: float = MULTIVARIABLE_DU_MAX_DEG, **overrides):
+                       du_max_deg: float = MULTIVARIABLE_DU_MAX_DEG,
+                       module_return_samples: int = 30, **overrides):
     """The multivariable law on the banded model (``band`` modules either side whose servos'
     increments, ``output_band`` whose stations' increments enter each module's regressor; 1:
     the neighbours', which carries the coupling and a spanwise gust forward; tuned with the
     settings below), its increments limited to ``du_max_deg`` per sample (at most the
-    servos' own rate), with make_imndi's backlash inverse
+    servos' own rate), a held module taken back to its reference over
+    ``module_return_samples`` samples once seen again, with make_imndi's backlash inverse
     (``backlash``: make_imndi's backlash_* options over MULTIVARIABLE_BACKLASH) and
     HorizonConfig's settings over MULTIVARIABLE_HORIZON (``overrides``)."""
     ff = FeedForward(ident.static_gain_mm_per_deg, ident.offset_mm)
     cfg = replace(HorizonConfig(seed=seed), **{**MULTIVARIABLE_HORIZON, **overrides})
     law = MultivariableImndiController(
         N_MODULES, band, cfg, limits=rate_limited(servo_limits(params), du_max_deg),
-        warmup_policy=lambda y, r, prev: ff.command(r), output_band=output_band)
+        warmup_policy=lambda y, r, prev: ff.command(r), output_band=output_band,
+        module_return_samples=module_return_samples)
     return make_imndi(params, ident, seed, law=law, **backlash_options(backlash))
 
 

@@ -52,3 +52,28 @@ def test_a_module_hidden_for_2_s_is_held_and_the_stations_still_seen_keep_their_
     assert np.ptp(result.u_deg[held][:, others], axis=0).min() > 10.0
     ratio = np.array(lost.rms_per_station_mm) / np.array(clean.rms_per_station_mm)
     assert ratio[others].max() <= 1.5, ratio
+
+
+@pytest.mark.slow
+def test_a_module_held_over_a_change_of_shape_is_taken_back_gently():
+    """Step, calm, strong-skin plant, seed 33: the tip module (stations 10, 11) unseen over
+    7-9 s, across the change of shape at 8 s. Seen again, it is 1-2 mm from its new shape;
+    taken back over 0.5 s (module_return_samples 30, the default) every station still seen
+    stays within 1.5 x its RMS without the loss (measured 1.25 x); caught up at once
+    (module_return_samples 0) the return's pull through the skin takes the worst to 1.57 x
+    (asserted: at least 0.2 above the gentle return's)."""
+    params = PlantParams.from_toml(STRONG_SKIN_TOML)
+    s = WingScenario(shape="step", sensor="model", seed=33, setup_seed=33)
+    ident = wing_identification(s, params)
+    hidden, others = (10, 11), list(range(10))
+    clean, _ = run_wing_case(s, params, ident, "multivariable")
+    worst = {}
+    for samples in (30, 0):
+        lost, result = run_wing_case(
+            s, params, ident, "multivariable", options={"module_return_samples": samples},
+            sensor=Hiding(SENSORS["model"](s, params), hidden, *LOST_S))
+        held = (result.t_s > LOST_S[0] + 0.05) & (result.t_s < LOST_S[1])
+        assert np.ptp(result.u_deg[held][:, hidden], axis=0).max() == 0.0
+        ratio = np.array(lost.rms_per_station_mm) / np.array(clean.rms_per_station_mm)
+        worst[samples] = ratio[others].max()
+    assert worst[30] <= 1.5 and worst[0] >= worst[30] + 0.2, worst
