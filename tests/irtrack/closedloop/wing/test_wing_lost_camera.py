@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from irtrack.closedloop.experiments.factories import SENSORS
-from irtrack.closedloop.sim.loop import SensorSample
+from irtrack.closedloop.sim.hidden_stations import HiddenStations
 from irtrack.closedloop.wing.case import run_wing_case
 from irtrack.closedloop.wing.identify import wing_identification
 from irtrack.closedloop.wing.scenario import WingScenario
@@ -13,22 +13,6 @@ from synthetic_data.plant import STRONG_SKIN_TOML, PlantParams
 
 HIDDEN = (4, 5)  # module 2's stations
 LOST_S = (7.0, 9.0)
-
-
-class Hiding:
-    """A sensor whose samples have ``stations`` NaN (not measured) over [t0, t1) s."""
-
-    def __init__(self, inner, stations, t0_s: float, t1_s: float) -> None:
-        self.inner, self.stations, self.t0_s, self.t1_s = inner, list(stations), t0_s, t1_s
-        self.frame_rate_hz = inner.frame_rate_hz
-
-    def observe(self, frame, t_mid_s, z_true_mm):
-        s = self.inner.observe(frame, t_mid_s, z_true_mm)
-        if not self.t0_s <= t_mid_s < self.t1_s:
-            return s
-        z = s.z_mm.copy()
-        z[self.stations] = np.nan
-        return SensorSample(z, s.processing_s)
 
 
 @pytest.mark.slow
@@ -43,8 +27,8 @@ def test_a_module_hidden_for_2_s_is_held_and_the_stations_still_seen_keep_their_
     s = WingScenario(shape="wave", sensor="model", seed=31, setup_seed=31)
     ident = wing_identification(s, params)
     clean, _ = run_wing_case(s, params, ident, "multivariable")
-    lost, result = run_wing_case(s, params, ident, "multivariable",
-                                 sensor=Hiding(SENSORS["model"](s, params), HIDDEN, *LOST_S))
+    sensor = HiddenStations(SENSORS["model"](s, params), HIDDEN, *LOST_S)
+    lost, result = run_wing_case(s, params, ident, "multivariable", sensor=sensor)
     assert not clean.diverged and not lost.diverged
     held = (result.t_s > LOST_S[0] + 0.05) & (result.t_s < LOST_S[1])
     assert np.ptp(result.u_deg[held][:, HIDDEN], axis=0).max() == 0.0
@@ -71,7 +55,7 @@ def test_a_module_held_over_a_change_of_shape_is_taken_back_gently():
     for samples in (30, 0):
         lost, result = run_wing_case(
             s, params, ident, "multivariable", options={"module_return_samples": samples},
-            sensor=Hiding(SENSORS["model"](s, params), hidden, *LOST_S))
+            sensor=HiddenStations(SENSORS["model"](s, params), hidden, *LOST_S))
         held = (result.t_s > LOST_S[0] + 0.05) & (result.t_s < LOST_S[1])
         assert np.ptp(result.u_deg[held][:, hidden], axis=0).max() == 0.0
         ratio = np.array(lost.rms_per_station_mm) / np.array(clean.rms_per_station_mm)
