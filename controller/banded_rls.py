@@ -86,8 +86,7 @@ class BandedIncrementalModel(IncrementalModel):
         block's rows share one covariance; entries between blocks are not defined, NaN)."""
         out = np.full((self.n, self.n), np.nan)
         for b in self.blocks:
-            q = np.triu(b.q)
-            out[np.ix_(b.rows, b.rows)] = b.scale * (q + np.triu(q, 1).T)
+            out[np.ix_(b.rows, b.rows)] = b.scale * b.q
         return out
 
     @property
@@ -121,7 +120,7 @@ class BandedIncrementalModel(IncrementalModel):
 
 class _Block:
     """Module k's RLS, a view of the model's padded block state: rows (n_k,) of z it reads,
-    outputs (2,) it predicts, theta (n_k, 2), Cov = scale Q (Q (n_k, n_k), upper triangle)."""
+    outputs (2,) it predicts, theta (n_k, 2), Cov = scale Q (Q (n_k, n_k), symmetric)."""
 
     def __init__(self, model: BandedIncrementalModel, k: int, rows, outputs):
         self._model, self._k = model, k

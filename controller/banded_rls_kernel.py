@@ -2,10 +2,13 @@
 one compiled call (controller.banded_rls).
 
 The blocks' state is padded to the largest block: Q (B, n_max, n_max), Cov_b = scale[b] Q_b,
-only the upper triangle (i <= j) of each Q_b used; theta_b (B, n_max, 2); block b reads z at
+each Q_b stored whole and exactly symmetric (the entry below the diagonal is computed with
+the same operations as its mirror above it); theta_b (B, n_max, 2); block b reads z at
 rows[b, :n_rows[b]] and predicts outputs[b] (2,). The same algebra as
 controller.rls.rls_update_inplace (BLAS there, loops here: a whole-wing step makes six small
-updates, where the calls cost more than the arithmetic), so results agree to rounding.
+updates, where the calls cost more than the arithmetic), so results agree to rounding. The
+loops run along the rows of Q (contiguous) with every sum taken in the order of its terms'
+index, so that they vectorise across a row without reordering any sum.
 """
 
 from __future__ import annotations
@@ -24,19 +27,20 @@ def update_blocks(q, theta_b, scale, trace_max, rows, n_rows, outputs, z, target
     n_blocks, n_max = rows.shape
     zb = np.empty(n_max)
     qz = np.empty(n_max)
+    aqz = np.empty(n_max)
     dth = np.empty((n_max, 2))
     n_bad = 0
     for b in range(n_blocks):
         n = n_rows[b]
+        qb = q[b]
         for i in range(n):
             zb[i] = z[rows[b, i]]
-        for i in range(n):  # Q z from the upper triangle
-            s = 0.0
-            for j in range(i):
-                s += q[b, j, i] * zb[j]
-            for j in range(i, n):
-                s += q[b, i, j] * zb[j]
-            qz[i] = s
+            qz[i] = 0.0
+        for j in range(n):  # Q z: qz[i] = sum over j = 0 .. n-1 of Q[j, i] z[j], in j order
+            zj = zb[j]
+            row = qb[j]
+            for i in range(n):
+                qz[i] += row[i] * zj
         c = scale[b]
         zcz = 0.0
         for i in range(n):
@@ -71,18 +75,25 @@ def update_blocks(q, theta_b, scale, trace_max, rows, n_rows, outputs, z, target
                 theta[rows[b, i], outputs[b, o]] = theta_b[b, i, o]
         a = -c / denom  # eq. (18): Cov - Cov z z^T Cov / denom = c (Q - (c / denom) Qz Qz^T)
         for i in range(n):
-            ai = a * qz[i]
-            for j in range(i, n):
-                q[b, i, j] += ai * qz[j]
+            aqz[i] = a * qz[i]
+        for r in range(n):  # entry (i, j), i <= j, and its mirror: += (a qz[i]) qz[j]
+            row = qb[r]
+            qr = qz[r]
+            for i in range(r):
+                row[i] += aqz[i] * qr
+            ar = aqz[r]
+            for j in range(r, n):
+                row[j] += ar * qz[j]
         trace = 0.0
         for i in range(n):
-            trace += q[b, i, i]
+            trace += qb[i, i]
         if c * trace < trace_max[b]:
             c /= forgetting  # eq. (18), forgetting; skipped at the cap (anti-windup)
         if not 1e-8 < c < 1e8:  # keep Q well scaled
             for i in range(n):
-                for j in range(i, n):
-                    q[b, i, j] *= c
+                row = qb[i]
+                for j in range(n):
+                    row[j] *= c
             c = 1.0
         scale[b] = c
         eps[outputs[b, 0]] = e0
