@@ -25,6 +25,7 @@ from controller.coast_predictor import ArForecast
 from controller.errors import ControllerError
 from controller.imndi import OnlineModelController
 from controller.rls import IncrementalModel
+from controller.rollout_kernel import load_rollout, responses
 
 Policy = Callable[[np.ndarray, np.ndarray, "np.ndarray | None"], np.ndarray]
 
@@ -147,17 +148,17 @@ class HorizonImndiController(OnlineModelController):
         n_win, q = cfg.window, self.model.p + m
         h_imp = h if self.impulses_at_every_step else 1
         self._rollout = np.zeros((1 + h_imp * m, (h + n_win) * q))
-        blocks = self._rollout.reshape(1 + h_imp * m, h + n_win, q)
+        self._blocks = blocks = self._rollout.reshape(1 + h_imp * m, h + n_win, q)
         for k in range(h_imp):
             for j in range(m):
                 blocks[1 + k * m + j, h - k, self.model.p + j] = 1.0
-        self._acc = np.empty((1 + h_imp * m, h + 1, self.model.p))
         # Theta row of each regressor entry in block order [dy[t-i]; du[t-i]], i = 0..N-1
         pm = self.model.p
         self._block_rows = np.concatenate([
             np.r_[i * pm : (i + 1) * pm, self.model.n_y + i * m : self.model.n_y + (i + 1) * m]
             for i in range(n_win)
         ])
+        self._theta_b = np.empty((self.model.n, pm))  # Theta's rows in the block order
 
     @property
     def closed(self) -> bool:
@@ -171,26 +172,21 @@ class HorizonImndiController(OnlineModelController):
         y_hat[t+1..t+H] (flattened, H p) = y_free.ravel() + S @ du[t..t+H-1] (flattened, H m).
         """
         model, h, p, pt = self.model, self.config.horizon, self.model.p, self.p
-        n_win, q = model.window, model.p + self.m
+        q = model.p + self.m
         # Regressors of all scenarios in one buffer of h + N time blocks [dy; du] (q,), newest
         # first: block b holds (dy[t+h-b], du[t+h-b]); the regressor of prediction step k
         # (dy_hat[t+k+1]) is blocks h-k .. h-k+N-1, i.e. a contiguous slice: no shifting.
-        buf = self._rollout
-        blocks = buf.reshape(buf.shape[0], h + n_win, q)
-        blocks[:, h:, :p] = model.z[: model.n_y].reshape(n_win, p)  # dy[t] .. dy[t-N+1]
-        blocks[:, h + 1 :, p:] = model.z[model.n_y : model.n - self.m].reshape(n_win - 1, self.m)
-        theta_b = model.theta[self._block_rows]  # Theta rows in the block order
+        buf, theta_b = self._rollout, self._theta_b
+        load_rollout(self._blocks, theta_b, model.z, model.theta, self._block_rows, h, p,
+                     self.m)
         n = model.n
         for k in range(h):
             lo = (h - k) * q
             buf[:, lo - q : lo - q + p] = buf[:, lo : lo + n] @ theta_b  # dy_hat[t+k+1]
-        acc = self._acc  # y, then y_hat[t+1..t+H] by a running sum (same order as a loop)
-        acc[:, 0] = y
-        acc[:, 1:] = blocks[:, h - 1 :: -1, :p]  # dy_hat[t+1] .. dy_hat[t+H]
-        np.cumsum(acc, axis=1, out=acc)
-        ypred = acc[:, 1:, :pt]
-        y_free = ypred[0].copy()
-        return y_free, self._forced_matrix(ypred[1:] - y_free)
+        y_free = np.empty((h, pt))
+        forced = np.empty((buf.shape[0] - 1, h, pt))
+        responses(self._blocks, y, h, pt, y_free, forced)
+        return y_free, self._forced_matrix(forced)
 
     def _forced_matrix(self, forced: np.ndarray) -> np.ndarray:
         """S (H p, H m) from the forced responses (n_impulses, H, p) of the rollout: here one

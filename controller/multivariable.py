@@ -34,6 +34,7 @@ from controller.banded_rls import BandedIncrementalModel
 from controller.base import InputLimits
 from controller.errors import ControllerError
 from controller.horizon import HorizonConfig, HorizonImndiController, Policy
+from controller.rollout_kernel import toeplitz_forced
 
 
 class MultivariableImndiController(HorizonImndiController):
@@ -64,11 +65,6 @@ class MultivariableImndiController(HorizonImndiController):
         self.hidden_run = np.zeros(n_modules, dtype=int)  # samples in a row a module unseen
         self.n_module_held = np.zeros(n_modules, dtype=int)  # samples each module was held
         self._all_missing_run = 0
-        h = cfg.horizon
-        # S block (i, k) = impulse response at step i - k (block index h: zeros, i < k)
-        ik = np.arange(h)[:, None] - np.arange(h)[None, :]
-        self._toeplitz_index = np.where(ik >= 0, ik, h)
-        self._markov = np.zeros((h + 1, p, p))
 
     @property
     def held_modules(self) -> np.ndarray:
@@ -78,10 +74,10 @@ class MultivariableImndiController(HorizonImndiController):
     def _forced_matrix(self, forced: np.ndarray) -> np.ndarray:
         """S (H p, H m) from the responses forced by du[t]_j (m, H, p): the response to
         du[t+k] is that to du[t] delayed by k samples (block lower-triangular Toeplitz)."""
-        h, p, m = self.config.horizon, self.p, self.m
-        self._markov[:h] = forced.transpose(1, 2, 0)  # (H, p, m): step i+1 from du[t]
-        blocks = self._markov[self._toeplitz_index]  # (H, H, p, m)
-        return blocks.transpose(0, 2, 1, 3).reshape(h * p, h * m)
+        h = self.config.horizon
+        s = np.empty((h * self.p, h * self.m))
+        toeplitz_forced(forced, s)
+        return s
 
     def _compute(self, y, y_ref, ref_preview):
         self.hidden_run[:] = 0

@@ -1,0 +1,66 @@
+"""The bookkeeping around the horizon law's rollout (controller.horizon,
+controller.multivariable) in compiled loops: loading the regressors and Theta into the
+rollout's buffer, the running sums that turn the predicted increments into outputs, and the
+block Toeplitz forced-response matrix of the multivariable law. Each writes the values its
+array form wrote (copies, and sums in the same order), so results are equal bit for bit;
+the rollout's matrix products themselves stay with BLAS.
+
+Shapes: blocks (n_scenarios, H + N, q) the rollout buffer by time block, q = p + m; scenario 0
+the free response, the others one impulse each.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+
+@njit(cache=True)
+def load_rollout(blocks, theta_b, z, theta, block_rows, h, p, m):
+    """Put the model's regressor z (N (p + m),) = [dy[t] .. dy[t-N+1]; du[t] .. du[t-N+1]]
+    into every scenario's past blocks (block h + i: dy[t-i], and du[t-i] for i >= 1; du[t]
+    is the scenarios' own), and Theta's rows (N (p + m), p) in the blocks' order
+    (block_rows) into theta_b."""
+    n_scen, n_blk, _ = blocks.shape
+    n_win = n_blk - h
+    n_y = n_win * p
+    for s in range(n_scen):
+        for i in range(n_win):
+            for c in range(p):
+                blocks[s, h + i, c] = z[i * p + c]
+        for i in range(n_win - 1):
+            for c in range(m):
+                blocks[s, h + 1 + i, p + c] = z[n_y + i * m + c]
+    for r in range(block_rows.size):
+        for c in range(theta.shape[1]):
+            theta_b[r, c] = theta[block_rows[r], c]
+
+
+@njit(cache=True)
+def responses(blocks, y, h, pt, y_free, forced):
+    """From the rolled-out increments (block h - 1 - k holds dy_hat[t+k+1]) and y (>= pt,),
+    mm: y_free (H, pt), the free response y + the running sum of scenario 0's increments, and
+    forced (n_scenarios - 1, H, pt), each impulse scenario's running sum minus y_free."""
+    for c in range(pt):
+        run = y[c]
+        for k in range(h):
+            run = run + blocks[0, h - 1 - k, c]
+            y_free[k, c] = run
+    for s in range(1, blocks.shape[0]):
+        for c in range(pt):
+            run = y[c]
+            for k in range(h):
+                run = run + blocks[s, h - 1 - k, c]
+                forced[s - 1, k, c] = run - y_free[k, c]
+
+
+@njit(cache=True)
+def toeplitz_forced(forced, s):
+    """S (H p, H m) from the responses forced by du[t]_j, forced (m, H, p): block (i, k) is
+    the response at step i - k (zero for i < k)."""
+    m, h, p = forced.shape
+    for i in range(h):
+        for c in range(p):
+            r = i * p + c
+            for k in range(h):
+                for j in range(m):
+                    s[r, k * m + j] = forced[j, i - k, c] if i >= k else 0.0
