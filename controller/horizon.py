@@ -23,9 +23,9 @@ import numpy as np
 from controller.base import InputLimits
 from controller.coast_predictor import ArForecast
 from controller.errors import ControllerError
+from controller.horizon_kernel import load_rollout, moving_penalty, responses
 from controller.imndi import OnlineModelController
 from controller.rls import IncrementalModel
-from controller.rollout_kernel import load_rollout, responses
 
 Policy = Callable[[np.ndarray, np.ndarray, "np.ndarray | None"], np.ndarray]
 
@@ -280,10 +280,10 @@ class HorizonImndiController(OnlineModelController):
         cfg = self.config
         if cfg.du_penalty_moving is None:
             return cfg.du_penalty
-        now = np.asarray(y_ref, dtype=float)[: self.p]
-        span = np.maximum(target.max(axis=0), now) - np.minimum(target.min(axis=0), now)
-        row = np.where(span >= cfg.moving_mm, cfg.du_penalty_moving, cfg.du_penalty)
-        return np.broadcast_to(row, (cfg.horizon, row.size)).ravel()
+        out = np.empty(target.size)
+        moving_penalty(target, np.asarray(y_ref, dtype=float)[: self.p], cfg.moving_mm,
+                       cfg.du_penalty_moving, cfg.du_penalty, out)
+        return out
 
     def _plan(self, s: np.ndarray, err: np.ndarray, penalty) -> np.ndarray | None:
         """du[t..t+H-1] (H m,) minimising |S du - err|^2 + sum_i penalty_i du_i^2 (S (H p, H m),

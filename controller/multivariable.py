@@ -34,7 +34,7 @@ from controller.banded_rls import BandedIncrementalModel
 from controller.base import InputLimits
 from controller.errors import ControllerError
 from controller.horizon import HorizonConfig, HorizonImndiController, Policy
-from controller.rollout_kernel import toeplitz_forced
+from controller.horizon_kernel import regularise, toeplitz_forced
 
 
 class MultivariableImndiController(HorizonImndiController):
@@ -126,9 +126,9 @@ class MultivariableImndiController(HorizonImndiController):
         """argmin |S du - err|^2 + sum_i penalty_i du_i^2 (penalty: a scalar or one per column
         of S) by Cholesky; None if not finite."""
         a = s.T @ s
-        a.flat[:: a.shape[0] + 1] += penalty
         rhs = s.T @ err
-        if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
+        if not regularise(a, np.full(a.shape[0], penalty) if np.isscalar(penalty) else penalty,
+                          rhs):
             return None
         # LAPACK's Cholesky (what scipy's cho_factor / cho_solve call, without their
         # wrappers' checks: a third of the step at H m = 96)

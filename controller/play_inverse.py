@@ -61,7 +61,7 @@ import numpy as np
 
 from controller.base import Controller
 from controller.errors import ControllerError
-from controller.play_kernel import play_update
+from controller.play_kernel import play_update, still_servos
 
 
 class PlayInverse:
@@ -148,20 +148,18 @@ class PlayInverse:
         m = self.inner.m
         if self.still_mm == 0:
             return np.zeros(m, dtype=bool)
-        still = np.ones(m, dtype=bool)
+        preview = np.empty((1, m))  # not read with still_mm infinite
         if math.isfinite(self.still_mm):
             if ref_preview is None:
                 return np.zeros(m, dtype=bool)
             preview = np.asarray(ref_preview, dtype=float)
-            if preview.ndim != 2 or preview.shape[1] != m:
+            if preview.ndim != 2 or preview.shape[1] != m or preview.shape[0] == 0:
                 raise ControllerError(f"backlash still_mm needs a reference preview with one"
                                       f" column per servo ({m}), found shape {preview.shape}")
-            still = preview.max(axis=0) - preview.min(axis=0) < self.still_mm
-        if math.isfinite(self.still_error_mm):
-            err = np.asarray(y, dtype=float)[:m] - np.asarray(y_ref, dtype=float)[:m]
-            if not np.all(np.abs(err) < self.still_error_mm):  # NaN: not small either
-                return np.zeros(m, dtype=bool)
-        return still
+        out = np.empty(m, dtype=bool)
+        still_servos(preview, np.asarray(y, dtype=float)[:m], np.asarray(y_ref, dtype=float)[:m],
+                     self.still_mm, self.still_error_mm, out)
+        return out
 
     @property
     def max_step_deg(self) -> float:

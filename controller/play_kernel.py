@@ -1,10 +1,13 @@
 """One sample of the play-state inverse's state update (controller.play_inverse) for every
-servo in one compiled call: the same comparisons and arithmetic, element by element, as the
-array form it replaces (a whole-wing step has twelve servos, where two dozen numpy calls
-cost more than the arithmetic), so results are equal bit for bit.
+servo in one compiled call, and its test of which servos hold still: the same comparisons and
+arithmetic, element by element, as the array forms they replace (a whole-wing step has
+twelve servos, where two dozen numpy calls cost more than the arithmetic), so results are
+equal bit for bit.
 """
 
 from __future__ import annotations
+
+import math
 
 from numba import njit
 
@@ -40,3 +43,32 @@ def play_update(u, b, side, last_out, has_last, still, still_deadband, still_thr
             out = hi
         last_out[j] = out
         revised[j] = u[j] if moved[j] else b[j] + keep * (u[j] - b[j])
+
+
+@njit(cache=True)
+def still_servos(preview, y, y_ref, still_mm, still_error_mm, out):
+    """out (m,) bool: servo j still while column j of preview (rows >= 1, m) spans less than
+    still_mm (math.inf: every servo; a NaN: not still), all False unless every error
+    |y_i - y_ref_i| (i below the sizes of y and y_ref, mm) is below still_error_mm
+    (math.inf: no such test)."""
+    m = out.shape[0]
+    if math.isfinite(still_error_mm):
+        for i in range(min(y.shape[0], y_ref.shape[0])):
+            if not abs(y[i] - y_ref[i]) < still_error_mm:
+                out[:] = False
+                return
+    for j in range(m):
+        if not math.isfinite(still_mm):
+            out[j] = True
+            continue
+        hi = lo = preview[0, j]
+        nan = hi != hi
+        for k in range(1, preview.shape[0]):
+            v = preview[k, j]
+            if v != v:
+                nan = True
+            elif v > hi:
+                hi = v
+            elif v < lo:
+                lo = v
+        out[j] = not nan and hi - lo < still_mm

@@ -1,8 +1,11 @@
-"""The compiled play-state update (controller.play_kernel) against its array form."""
+"""The compiled play-state update and still test (controller.play_kernel) against their
+array forms."""
+
+import math
 
 import numpy as np
 
-from controller.play_kernel import play_update
+from controller.play_kernel import play_update, still_servos
 
 
 def array_form(u, b, side, last_out, still, dead_s, thr_s, thr, half, lo, hi, keep):
@@ -52,3 +55,38 @@ def test_play_update_equals_the_array_form_bit_for_bit():
         n_moved += int(moved.sum())
         n_crossed += int(crossed.sum())
     assert n_moved > 300 and n_crossed > 30  # both branches exercised
+
+
+def still_array_form(preview, y, y_ref, still_mm, still_error_mm):
+    """PlayInverse.still's array form for a preview given."""
+    m = preview.shape[1]
+    still = np.ones(m, dtype=bool)
+    if math.isfinite(still_mm):
+        still = preview.max(axis=0) - preview.min(axis=0) < still_mm
+    if math.isfinite(still_error_mm):
+        if not np.all(np.abs(y[:m] - y_ref[:m]) < still_error_mm):
+            return np.zeros(m, dtype=bool)
+    return still
+
+
+def test_still_servos_equals_the_array_form():
+    """300 random previews (9 x 12, some columns flat, a NaN now and then) and errors about
+    the error threshold, with the still and error tests on or off (math.inf): the same
+    servos still, with both verdicts present."""
+    rng = np.random.default_rng(9)
+    n_still = n_servos = 0
+    for i in range(300):
+        preview = rng.normal(0.0, 1.0, 12) + rng.choice([0.0, 0.01], (9, 12))
+        if i % 11 == 0:
+            preview[rng.integers(9), rng.integers(12)] = np.nan
+        y = rng.normal(0.0, 1.0, 14)
+        y_ref = y[:12] + rng.normal(0.0, 0.05, 12)
+        still_mm = (0.05, math.inf)[i % 5 == 0]
+        error_mm = (0.15, math.inf)[i % 3 == 0]
+        got = np.empty(12, dtype=bool)
+        still_servos(preview, y[:12], y_ref, still_mm, error_mm, got)
+        np.testing.assert_array_equal(got, still_array_form(preview, y, y_ref, still_mm,
+                                                            error_mm))
+        n_still += int(got.sum())
+        n_servos += 12
+    assert 0 < n_still < n_servos

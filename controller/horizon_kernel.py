@@ -1,15 +1,18 @@
-"""The bookkeeping around the horizon law's rollout (controller.horizon,
-controller.multivariable) in compiled loops: loading the regressors and Theta into the
-rollout's buffer, the running sums that turn the predicted increments into outputs, and the
-block Toeplitz forced-response matrix of the multivariable law. Each writes the values its
-array form wrote (copies, and sums in the same order), so results are equal bit for bit;
-the rollout's matrix products themselves stay with BLAS.
+"""The horizon laws' per-step array work (controller.horizon, controller.multivariable) in
+compiled loops: loading the regressors and Theta into the rollout's buffer, the running sums
+that turn the predicted increments into outputs, the multivariable law's block Toeplitz
+forced-response matrix, the moving-reference penalty and the regularisation of the normal
+equations. Each writes the values its array form wrote (copies, comparisons, and sums in
+the same order), so results are equal bit for bit; the matrix products and the Cholesky
+solve stay with BLAS / LAPACK.
 
 Shapes: blocks (n_scenarios, H + N, q) the rollout buffer by time block, q = p + m; scenario 0
 the free response, the others one impulse each.
 """
 
 from __future__ import annotations
+
+import math
 
 from numba import njit
 
@@ -64,3 +67,41 @@ def toeplitz_forced(forced, s):
             for k in range(h):
                 for j in range(m):
                     s[r, k * m + j] = forced[j, i - k, c] if i >= k else 0.0
+
+
+@njit(cache=True)
+def moving_penalty(target, now, moving_mm, moving, still, out):
+    """out (H m,) in the plan's order: ``moving`` on the servos j whose station's reference
+    spans moving_mm or more over [now[j]; target[:, j]] (target (H, m), now (m,) mm; NaN:
+    not moving), ``still`` on the others."""
+    h, m = target.shape
+    for j in range(m):
+        hi = lo = now[j]
+        nan = hi != hi
+        for k in range(h):
+            v = target[k, j]
+            if v != v:
+                nan = True
+            elif v > hi:
+                hi = v
+            elif v < lo:
+                lo = v
+        w = moving if not nan and hi - lo >= moving_mm else still
+        for k in range(h):
+            out[k * m + j] = w
+
+
+@njit(cache=True)
+def regularise(a, penalty, rhs):
+    """a (n, n) += diag(penalty) in place (penalty (n,)); True if a and rhs (n,) are then all
+    finite."""
+    n = a.shape[0]
+    for i in range(n):
+        a[i, i] += penalty[i]
+    for i in range(n):
+        if not math.isfinite(rhs[i]):
+            return False
+        for j in range(n):
+            if not math.isfinite(a[i, j]):
+                return False
+    return True

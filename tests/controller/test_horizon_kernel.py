@@ -1,11 +1,12 @@
-"""The horizon laws' responses with the compiled rollout bookkeeping
-(controller.rollout_kernel) against the array form they replace: equal bit for bit."""
+"""The horizon laws' compiled per-step work (controller.horizon_kernel) against the array forms
+it replaces: equal bit for bit."""
 
 import numpy as np
 import pytest
 
 from controller import HorizonConfig, HorizonImndiController
 from controller.banded_rls import BandedIncrementalModel
+from controller.horizon_kernel import moving_penalty, regularise
 from controller.multivariable import MultivariableImndiController
 
 
@@ -63,3 +64,47 @@ def test_responses_equal_the_array_form_bit_for_bit(name):
         np.testing.assert_array_equal(got_free, want_free)
         np.testing.assert_array_equal(got_s, want_s)
         assert np.count_nonzero(got_s) > got_s.size // 3
+
+
+def test_moving_penalty_equals_the_array_form_bit_for_bit():
+    """200 random previews of 12 stations (steps of 0 or a few 0.01 mm about the moving
+    threshold, a NaN now and then): the penalty vector equals the array form's exactly, with
+    both values present."""
+    rng = np.random.default_rng(4)
+    n_moving = 0
+    for i in range(200):
+        now = rng.normal(0.0, 1.0, 12)
+        target = now + np.cumsum(rng.choice([0.0, 0.01, -0.02], (8, 12)), axis=0)
+        if i % 7 == 0:
+            target[rng.integers(8), rng.integers(12)] = np.nan
+        span = np.maximum(target.max(axis=0), now) - np.minimum(target.min(axis=0), now)
+        row = np.where(span >= 0.05, 0.08, 0.06)
+        want = np.broadcast_to(row, (8, 12)).ravel()
+        got = np.empty(96)
+        moving_penalty(target, now, 0.05, 0.08, 0.06, got)
+        np.testing.assert_array_equal(got, want)
+        n_moving += int((got == 0.08).sum())
+    assert 0 < n_moving < 200 * 96
+
+
+def test_regularise_equals_the_array_form():
+    """The diagonal added in place equals a.flat[:: n + 1] += penalty exactly, and the
+    finiteness verdict that of np.isfinite(a).all() and np.isfinite(rhs).all(), for a finite
+    system and one with an inf in a, a NaN in rhs, an overflow on the diagonal."""
+    rng = np.random.default_rng(5)
+    base = rng.normal(0.0, 1.0, (96, 96))
+    for bad in (None, "a", "rhs", "diagonal"):
+        a, rhs, penalty = base.copy(), rng.normal(0.0, 1.0, 96), rng.uniform(0.0, 0.1, 96)
+        if bad == "a":
+            a[3, 70] = np.inf
+        elif bad == "rhs":
+            rhs[50] = np.nan
+        elif bad == "diagonal":
+            a[10, 10], penalty[10] = 1.7e308, 1.7e308
+        want = a.copy()
+        with np.errstate(over="ignore"):
+            want.flat[:: 97] += penalty
+        finite = bool(np.isfinite(want).all() and np.isfinite(rhs).all())
+        assert regularise(a, penalty, rhs) == finite
+        assert finite == (bad is None)
+        np.testing.assert_array_equal(a, want)
