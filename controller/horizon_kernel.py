@@ -12,8 +12,6 @@ the free response, the others one impulse each.
 
 from __future__ import annotations
 
-import math
-
 from numba import njit
 
 
@@ -63,10 +61,14 @@ def toeplitz_forced(forced, s):
     m, h, p = forced.shape
     for i in range(h):
         for c in range(p):
-            r = i * p + c
+            row = s[i * p + c]
             for k in range(h):
-                for j in range(m):
-                    s[r, k * m + j] = forced[j, i - k, c] if i >= k else 0.0
+                if i >= k:
+                    for j in range(m):
+                        row[k * m + j] = forced[j, i - k, c]
+                else:
+                    for j in range(m):
+                        row[k * m + j] = 0.0
 
 
 @njit(cache=True)
@@ -98,10 +100,12 @@ def regularise(a, penalty, rhs):
     n = a.shape[0]
     for i in range(n):
         a[i, i] += penalty[i]
+    zero = rhs - rhs  # x - x: 0 for a finite x, NaN otherwise (no branch: vectorised)
     for i in range(n):
-        if not math.isfinite(rhs[i]):
-            return False
+        row = a[i]
         for j in range(n):
-            if not math.isfinite(a[i, j]):
-                return False
+            zero[j] += row[j] - row[j]
+    for j in range(n):
+        if zero[j] != 0.0:
+            return False
     return True

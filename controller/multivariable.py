@@ -97,18 +97,19 @@ class MultivariableImndiController(HorizonImndiController):
 
     def _horizon_law(self, y, y_ref, ref_preview):
         u_new = super()._horizon_law(y, y_ref, ref_preview)
-        held = np.repeat(self.held_modules, 2)
+        held = self.held_modules
         if held.any():  # no exploration on held servos either
-            u_new = np.where(held, self.u, u_new)
+            u_new = np.where(np.repeat(held, 2), self.u, u_new)
         return u_new
 
     def _plan(self, s: np.ndarray, err: np.ndarray, penalty) -> np.ndarray | None:
         """The plan of the modules in closed loop (held modules' stations out of the cost,
         their servos' increments zero): the parent's normal equations, solved by Cholesky
         (positive definite by the penalty; half the time of a general solve at H m = 96)."""
-        held = np.repeat(self.held_modules, 2)
+        held = self.held_modules
         if not held.any():
             return self._solve(s, err, penalty)
+        held = np.repeat(held, 2)
         h = self.config.horizon
         rows = np.tile(~held, h)
         cols = np.tile(~held, h)

@@ -61,7 +61,7 @@ import numpy as np
 
 from controller.base import Controller
 from controller.errors import ControllerError
-from controller.play_kernel import play_update, still_servos
+from controller.play_kernel import overdrive_kick, play_update, still_servos
 
 
 class PlayInverse:
@@ -136,10 +136,11 @@ class PlayInverse:
             self.inner.revise_command(revised)
             self._u_prev = revised
         if self.overdrive > 1.0 and crossed.any():
-            share = (np.ones_like(du) if self.overdrive_full_deg == 0 else np.clip(
-                (np.abs(du) - self.threshold_deg) / self.overdrive_full_deg, 0.0, 1.0))
-            kick = (self.overdrive - 1.0) * 2.0 * self.half_deg * self.side * crossed * share
-            return np.clip(self._last_out + kick, lim.u_min_deg, lim.u_max_deg)
+            out = np.empty(m)
+            overdrive_kick(self._last_out, du, self.half_deg, self.side, crossed,
+                           self.overdrive, self.threshold_deg, self.overdrive_full_deg,
+                           float(lim.u_min_deg), float(lim.u_max_deg), out)
+            return out
         return self._last_out.copy()
 
     def still(self, y, y_ref, ref_preview) -> np.ndarray:

@@ -72,3 +72,25 @@ def still_servos(preview, y, y_ref, still_mm, still_error_mm, out):
             elif v < lo:
                 lo = v
         out[j] = not nan and hi - lo < still_mm
+
+
+@njit(cache=True)
+def _clip(x, lo, hi):
+    """numpy's clip of one float: NaN kept, a tie gives the bound."""
+    if x != x:
+        return x
+    x = x if x > lo else lo
+    return x if x < hi else hi
+
+
+@njit(cache=True)
+def overdrive_kick(last_out, du, half, side, crossed, overdrive, threshold, full, lo, hi,
+                   out):
+    """out (m,) deg: the servo command last_out with the crossings' overdrive,
+    last_out + (overdrive - 1) 2 half side crossed share clipped to [lo, hi], share the
+    law's increment du past the threshold over full, clipped to [0, 1] (full 0: 1)."""
+    g2 = (overdrive - 1.0) * 2.0
+    for j in range(out.shape[0]):
+        share = 1.0 if full == 0 else _clip((abs(du[j]) - threshold) / full, 0.0, 1.0)
+        kick = g2 * half[j] * side[j] * (1.0 if crossed[j] else 0.0) * share
+        out[j] = _clip(last_out[j] + kick, lo, hi)

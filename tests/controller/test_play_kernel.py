@@ -1,11 +1,11 @@
-"""The compiled play-state update and still test (controller.play_kernel) against their
+"""The compiled play-state update, still test and overdrive (controller.play_kernel) against their
 array forms."""
 
 import math
 
 import numpy as np
 
-from controller.play_kernel import play_update, still_servos
+from controller.play_kernel import overdrive_kick, play_update, still_servos
 
 
 def array_form(u, b, side, last_out, still, dead_s, thr_s, thr, half, lo, hi, keep):
@@ -90,3 +90,27 @@ def test_still_servos_equals_the_array_form():
         n_still += int(got.sum())
         n_servos += 12
     assert 0 < n_still < n_servos
+
+
+def test_overdrive_kick_equals_the_array_form_bit_for_bit():
+    """400 random samples of 12 servos (increments about the threshold, a third crossed,
+    commands near the limits), overdrive full at 1 deg and at 0 (always all): the command
+    equals the array form's in every bit, and kicks are clipped at both limits."""
+    rng = np.random.default_rng(13)
+    lo, hi = -30.0, 30.0
+    n_clipped = 0
+    for i in range(400):
+        last = rng.uniform(-31.0, 31.0, 12)
+        du = rng.normal(0.0, 1.0, 12)
+        half, side = rng.uniform(0.0, 4.0, 12), rng.choice([-1.0, 0.0, 1.0], 12)
+        crossed = rng.random(12) < 0.3
+        full = (1.0, 0.0)[i % 4 == 0]
+        share = (np.ones_like(du) if full == 0 else np.clip(
+            (np.abs(du) - 0.5) / full, 0.0, 1.0))
+        kick = (2.0 - 1.0) * 2.0 * half * side * crossed * share
+        want = np.clip(last + kick, lo, hi)
+        got = np.empty(12)
+        overdrive_kick(last, du, half, side, crossed, 2.0, 0.5, full, lo, hi, got)
+        np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+        n_clipped += int(np.sum((got == lo) | (got == hi)))
+    assert n_clipped > 100
