@@ -12,6 +12,7 @@ the free response, the others one impulse each.
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 
@@ -59,13 +60,19 @@ def toeplitz_forced(forced, s):
     """S (H p, H m) from the responses forced by du[t]_j, forced (m, H, p): block (i, k) is
     the response at step i - k (zero for i < k)."""
     m, h, p = forced.shape
+    markov = np.empty((h, p, m))  # the impulse responses by step: markov[d] (p, m)
+    for j in range(m):
+        for d in range(h):
+            for c in range(p):
+                markov[d, c, j] = forced[j, d, c]
     for i in range(h):
         for c in range(p):
             row = s[i * p + c]
             for k in range(h):
                 if i >= k:
+                    src = markov[i - k, c]
                     for j in range(m):
-                        row[k * m + j] = forced[j, i - k, c]
+                        row[k * m + j] = src[j]
                 else:
                     for j in range(m):
                         row[k * m + j] = 0.0

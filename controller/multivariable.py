@@ -132,8 +132,10 @@ class MultivariableImndiController(HorizonImndiController):
                           rhs):
             return None
         # LAPACK's Cholesky (what scipy's cho_factor / cho_solve call, without their
-        # wrappers' checks: a third of the step at H m = 96)
-        c, info = dpotrf(a, lower=0, clean=0, overwrite_a=1)
+        # wrappers' checks: a third of the step at H m = 96), given a.T: a is exactly
+        # symmetric (numpy's S^T S is one triangle mirrored), so a.T holds the same bytes in
+        # the Fortran order LAPACK reads, which spares the wrapper a copy
+        c, info = dpotrf(a.T, lower=0, clean=0, overwrite_a=1)
         if info != 0:
             return None
         x, info = dpotrs(c, rhs, lower=0)

@@ -1,8 +1,9 @@
-"""The horizon laws' compiled per-step work (controller.horizon_kernel) against the array forms
-it replaces: equal bit for bit."""
+"""The horizon laws' compiled per-step work (controller.horizon_kernel) and the multivariable
+law's solve against the forms they replace: equal bit for bit."""
 
 import numpy as np
 import pytest
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from controller import HorizonConfig, HorizonImndiController
 from controller.banded_rls import BandedIncrementalModel
@@ -108,3 +109,26 @@ def test_regularise_equals_the_array_form():
         assert regularise(a, penalty, rhs) == finite
         assert finite == (bad is None)
         np.testing.assert_array_equal(a, want)
+
+
+def test_multivariable_solve_equals_the_wrapped_cholesky_bit_for_bit():
+    """The multivariable law's plan (S^T S regularised, LAPACK's Cholesky handed the
+    transposed, Fortran-ordered view) equals the plan by the C-ordered call and its
+    np.isfinite checks in every bit, on 20 random forced-response matrices (the full 96 x 96
+    and a held module's 80 x 80), scalar and per-increment penalties; S^T S exactly
+    symmetric."""
+    rng = np.random.default_rng(8)
+    for i in range(20):
+        n = (96, 80)[i % 2]
+        s = np.tril(rng.normal(0.0, 0.3, (n, n)))
+        err = rng.normal(0.0, 1.0, n)
+        penalty = 0.06 if i % 3 else rng.uniform(0.06, 0.08, n)
+        a = s.T @ s
+        np.testing.assert_array_equal(a, a.T)
+        a.flat[:: n + 1] += penalty
+        assert np.isfinite(a).all() and np.isfinite(s.T @ err).all()
+        c, info = dpotrf(a, lower=0, clean=0, overwrite_a=1)
+        want, info2 = dpotrs(c, s.T @ err, lower=0)
+        assert info == info2 == 0
+        got = MultivariableImndiController._solve(s, err, penalty)
+        np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
