@@ -159,6 +159,16 @@ class HorizonImndiController(OnlineModelController):
             for i in range(n_win)
         ])
         self._theta_b = np.empty((self.model.n, pm))  # Theta's rows in the block order
+        self._load_kernels()
+
+    def _load_kernels(self) -> None:
+        """Run the law's planning once on the zero state, its outputs dropped: numba loads the
+        compiled kernels on their first call (tens of ms), which belongs here rather than on
+        the first closed-loop sample. Nothing it writes is read before being rewritten."""
+        h = self.config.horizon
+        y_free, s = self.predict_responses(np.zeros(self.model.p))
+        target = np.zeros((h, self.p))
+        self._plan(s, (target - y_free).ravel(), self._penalty(target, np.zeros(self.p)))
 
     @property
     def closed(self) -> bool:

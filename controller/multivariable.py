@@ -52,19 +52,20 @@ class MultivariableImndiController(HorizonImndiController):
         p = 2 * n_modules
         model = BandedIncrementalModel(n_modules, band, cfg.window, cfg.forgetting, cfg.cov0,
                                        output_band=output_band)
-        super().__init__(p, p, cfg, limits, warmup_policy, model=model)
         if module_coast_samples < 0:
             raise ControllerError(f"module_coast_samples must be >= 0, found "
                                   f"{module_coast_samples}")
+        # (before the parent's constructor, which plans once: _plan reads them)
         self.n_modules, self.band = n_modules, band
         self.module_coast_samples = int(module_coast_samples)
+        self.hidden_run = np.zeros(n_modules, dtype=int)  # samples in a row a module unseen
+        self.n_module_held = np.zeros(n_modules, dtype=int)  # samples each module was held
+        self._all_missing_run = 0
+        super().__init__(p, p, cfg, limits, warmup_policy, model=model)
         # the base controller coasts on every sample with a station missing; this law decides
         # per module (hidden_run) and holds all when no station is seen for more than
         # module_coast_samples
         self.coast_samples = np.iinfo(np.int64).max
-        self.hidden_run = np.zeros(n_modules, dtype=int)  # samples in a row a module unseen
-        self.n_module_held = np.zeros(n_modules, dtype=int)  # samples each module was held
-        self._all_missing_run = 0
 
     @property
     def held_modules(self) -> np.ndarray:
