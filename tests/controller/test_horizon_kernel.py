@@ -132,3 +132,32 @@ def test_multivariable_solve_equals_the_wrapped_cholesky_bit_for_bit():
         assert info == info2 == 0
         got = MultivariableImndiController._solve(s, err, penalty)
         np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+
+
+def test_a_rollout_leaves_nothing_the_next_one_reads():
+    """Two multivariable laws on the same coupled linear plant, 300 samples (warm-up then
+    closed loop); before each of its samples the second also rolls out a random state (as
+    when the kernels are loaded at construction) and then has garbage written over its
+    rollout buffer's outputs and past regressors and its reordered Theta: the commands are
+    equal in every bit."""
+    cfg = HorizonConfig(warmup_samples=120, seed=2)
+    laws = [MultivariableImndiController(6, 1, cfg, warmup_policy=lambda y, r, prev: 4.0 * r)
+            for _ in range(2)]
+    rng = np.random.default_rng(6)
+    gain = 0.08 * (np.eye(12) + 0.3 * np.eye(12, k=1) + 0.3 * np.eye(12, k=-1))
+    ys, us = [np.zeros(12), np.zeros(12)], [np.zeros(12), np.zeros(12)]
+    for k in range(300):
+        t = np.arange(9)[:, None] + k
+        preview = 2.0 * np.sin(0.05 * t + 0.4 * np.arange(12))
+        noise = rng.normal(0.0, 0.02, 12)
+        b = laws[1]
+        b.predict_responses(rng.normal(0.0, 3.0, 12))
+        h = cfg.horizon
+        b._blocks[:, :, :12] = rng.normal(0.0, 9.0, b._blocks[:, :, :12].shape)
+        b._blocks[:, h + 1 :, 12:] = rng.normal(0.0, 9.0, b._blocks[:, h + 1 :, 12:].shape)
+        b._theta_b[:] = rng.normal(0.0, 9.0, b._theta_b.shape)
+        for i, law in enumerate(laws):
+            ys[i] = 0.6 * ys[i] + gain @ us[i]
+            us[i] = law.step(ys[i] + noise, preview[0], preview)
+        np.testing.assert_array_equal(us[1].view(np.int64), us[0].view(np.int64))
+    assert laws[0].closed and np.ptp(us[0]) > 1.0
