@@ -59,6 +59,7 @@ class MultivariableImndiController(HorizonImndiController):
         self.n_modules, self.band = n_modules, band
         self.module_coast_samples = int(module_coast_samples)
         self.hidden_run = np.zeros(n_modules, dtype=int)  # samples in a row a module unseen
+        self._holding = False  # some module held now (held_modules.any())
         self.n_module_held = np.zeros(n_modules, dtype=int)  # samples each module was held
         self._all_missing_run = 0
         super().__init__(p, p, cfg, limits, warmup_policy, model=model)
@@ -82,6 +83,7 @@ class MultivariableImndiController(HorizonImndiController):
 
     def _compute(self, y, y_ref, ref_preview):
         self.hidden_run[:] = 0
+        self._holding = False
         self._all_missing_run = 0
         return super()._compute(y, y_ref, ref_preview)
 
@@ -90,6 +92,7 @@ class MultivariableImndiController(HorizonImndiController):
         model, then hold; with no station seen for module_coast_samples, everything holds."""
         seen = np.isfinite(y[: self.p]).reshape(self.n_modules, 2).all(axis=1)
         self.hidden_run = np.where(seen, 0, self.hidden_run + 1)
+        self._holding = bool(self.held_modules.any())
         self._all_missing_run = 0 if seen.any() else self._all_missing_run + 1
         if self._all_missing_run > self.module_coast_samples:
             return None
@@ -98,19 +101,17 @@ class MultivariableImndiController(HorizonImndiController):
 
     def _horizon_law(self, y, y_ref, ref_preview):
         u_new = super()._horizon_law(y, y_ref, ref_preview)
-        held = self.held_modules
-        if held.any():  # no exploration on held servos either
-            u_new = np.where(np.repeat(held, 2), self.u, u_new)
+        if self._holding:  # no exploration on held servos either
+            u_new = np.where(np.repeat(self.held_modules, 2), self.u, u_new)
         return u_new
 
     def _plan(self, s: np.ndarray, err: np.ndarray, penalty) -> np.ndarray | None:
         """The plan of the modules in closed loop (held modules' stations out of the cost,
         their servos' increments zero): the parent's normal equations, solved by Cholesky
         (positive definite by the penalty; half the time of a general solve at H m = 96)."""
-        held = self.held_modules
-        if not held.any():
+        if not self._holding:
             return self._solve(s, err, penalty)
-        held = np.repeat(held, 2)
+        held = np.repeat(self.held_modules, 2)
         h = self.config.horizon
         rows = np.tile(~held, h)
         cols = np.tile(~held, h)
