@@ -40,6 +40,7 @@ from controller.banded_rls import BandedIncrementalModel
 from controller.base import InputLimits
 from controller.errors import ControllerError
 from controller.horizon import HorizonConfig, HorizonImndiController, Policy
+from controller.horizon_kernel import regularise, toeplitz_forced
 
 
 class MultivariableImndiController(HorizonImndiController):
@@ -60,27 +61,24 @@ class MultivariableImndiController(HorizonImndiController):
         p = 2 * n_modules
         model = BandedIncrementalModel(n_modules, band, cfg.window, cfg.forgetting, cfg.cov0,
                                        output_band=output_band)
-        super().__init__(p, p, cfg, limits, warmup_policy, model=model)
         if module_coast_samples < 0 or module_return_samples < 0:
             raise ControllerError(f"module_coast_samples and module_return_samples must be >= 0,"
                                   f" found {module_coast_samples}, {module_return_samples}")
+        # (before the parent's constructor, which plans once: _plan reads them)
         self.n_modules, self.band = n_modules, band
         self.module_coast_samples = int(module_coast_samples)
         self.module_return_samples = int(module_return_samples)
+        self.hidden_run = np.zeros(n_modules, dtype=int)  # samples in a row a module unseen
+        self._holding = False  # some module held now (held_modules.any())
+        self.n_module_held = np.zeros(n_modules, dtype=int)  # samples each module was held
+        self._all_missing_run = 0
         self.since_return = np.full(n_modules, np.iinfo(np.int64).max // 2)  # samples since
         # each module was seen again after being held
+        super().__init__(p, p, cfg, limits, warmup_policy, model=model)
         # the base controller coasts on every sample with a station missing; this law decides
         # per module (hidden_run) and holds all when no station is seen for more than
         # module_coast_samples
         self.coast_samples = np.iinfo(np.int64).max
-        self.hidden_run = np.zeros(n_modules, dtype=int)  # samples in a row a module unseen
-        self.n_module_held = np.zeros(n_modules, dtype=int)  # samples each module was held
-        self._all_missing_run = 0
-        h = cfg.horizon
-        # S block (i, k) = impulse response at step i - k (block index h: zeros, i < k)
-        ik = np.arange(h)[:, None] - np.arange(h)[None, :]
-        self._toeplitz_index = np.where(ik >= 0, ik, h)
-        self._markov = np.zeros((h + 1, p, p))
 
     @property
     def held_modules(self) -> np.ndarray:
@@ -90,10 +88,10 @@ class MultivariableImndiController(HorizonImndiController):
     def _forced_matrix(self, forced: np.ndarray) -> np.ndarray:
         """S (H p, H m) from the responses forced by du[t]_j (m, H, p): the response to
         du[t+k] is that to du[t] delayed by k samples (block lower-triangular Toeplitz)."""
-        h, p, m = self.config.horizon, self.p, self.m
-        self._markov[:h] = forced.transpose(1, 2, 0)  # (H, p, m): step i+1 from du[t]
-        blocks = self._markov[self._toeplitz_index]  # (H, H, p, m)
-        return blocks.transpose(0, 2, 1, 3).reshape(h * p, h * m)
+        h = self.config.horizon
+        s = np.empty((h * self.p, h * self.m))
+        toeplitz_forced(forced, s)
+        return s
 
     def _note_return(self, seen: np.ndarray) -> None:
         """Count the samples since each module held was seen again (seen (n_modules,) bool),
@@ -101,8 +99,12 @@ class MultivariableImndiController(HorizonImndiController):
         self.since_return = np.where(seen & self.held_modules, 0, self.since_return + 1)
 
     def _compute(self, y, y_ref, ref_preview):
-        self._note_return(np.ones(self.n_modules, dtype=bool))
+        if self._holding:
+            self._note_return(np.ones(self.n_modules, dtype=bool))
+        else:
+            self.since_return += 1
         self.hidden_run[:] = 0
+        self._holding = False
         self._all_missing_run = 0
         return super()._compute(y, y_ref, ref_preview)
 
@@ -112,6 +114,7 @@ class MultivariableImndiController(HorizonImndiController):
         seen = np.isfinite(y[: self.p]).reshape(self.n_modules, 2).all(axis=1)
         self._note_return(seen)
         self.hidden_run = np.where(seen, 0, self.hidden_run + 1)
+        self._holding = bool(self.held_modules.any())
         self._all_missing_run = 0 if seen.any() else self._all_missing_run + 1
         if self._all_missing_run > self.module_coast_samples:
             return None
@@ -128,18 +131,17 @@ class MultivariableImndiController(HorizonImndiController):
             if ref_preview is not None:
                 ref_preview = y0 + w * (np.asarray(ref_preview, dtype=float) - y0)
         u_new = super()._horizon_law(y, y_ref, ref_preview)
-        held = np.repeat(self.held_modules, 2)
-        if held.any():  # no exploration on held servos either
-            u_new = np.where(held, self.u, u_new)
+        if self._holding:  # no exploration on held servos either
+            u_new = np.where(np.repeat(self.held_modules, 2), self.u, u_new)
         return u_new
 
     def _plan(self, s: np.ndarray, err: np.ndarray, penalty) -> np.ndarray | None:
         """The plan of the modules in closed loop (held modules' stations out of the cost,
         their servos' increments zero): the parent's normal equations, solved by Cholesky
         (positive definite by the penalty; half the time of a general solve at H m = 96)."""
-        held = np.repeat(self.held_modules, 2)
-        if not held.any():
+        if not self._holding:
             return self._solve(s, err, penalty)
+        held = np.repeat(self.held_modules, 2)
         h = self.config.horizon
         rows = np.tile(~held, h)
         cols = np.tile(~held, h)
@@ -157,13 +159,15 @@ class MultivariableImndiController(HorizonImndiController):
         """argmin |S du - err|^2 + sum_i penalty_i du_i^2 (penalty: a scalar or one per column
         of S) by Cholesky; None if not finite."""
         a = s.T @ s
-        a.flat[:: a.shape[0] + 1] += penalty
         rhs = s.T @ err
-        if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
+        if not regularise(a, np.full(a.shape[0], penalty) if np.isscalar(penalty) else penalty,
+                          rhs):
             return None
         # LAPACK's Cholesky (what scipy's cho_factor / cho_solve call, without their
-        # wrappers' checks: a third of the step at H m = 96)
-        c, info = dpotrf(a, lower=0, clean=0, overwrite_a=1)
+        # wrappers' checks: a third of the step at H m = 96), given a.T: a is exactly
+        # symmetric (numpy's S^T S is one triangle mirrored), so a.T holds the same bytes in
+        # the Fortran order LAPACK reads, which spares the wrapper a copy
+        c, info = dpotrf(a.T, lower=0, clean=0, overwrite_a=1)
         if info != 0:
             return None
         x, info = dpotrs(c, rhs, lower=0)
