@@ -25,7 +25,9 @@ held module is taken back to its reference over ``module_return_samples`` sample
 where they are measured and reach the reference linearly, so that its servos do not catch up
 the whole shape the reference moved while it was held in a few samples, which its neighbours
 would feel through the skin (the step's outboard module hidden over a change of shape: the
-stations still seen reached 1.6-2.1 x their RMS, seeds 101-104).
+stations still seen reached 1.6-2.1 x their RMS, seeds 101-104). After every module was held
+(nothing seen) the wing is taken back at once: no neighbour in closed loop is there to spare,
+and a slower return only lengthens the error.
 
 With band = 0 on a decoupled plant the law is the single-module law run on each module
 (tests/controller/test_multivariable.py). Units: y in mm, u in deg. Shapes: p = m = 12.
@@ -95,8 +97,11 @@ class MultivariableImndiController(HorizonImndiController):
 
     def _note_return(self, seen: np.ndarray) -> None:
         """Count the samples since each module held was seen again (seen (n_modules,) bool),
-        before hidden_run takes this sample."""
-        self.since_return = np.where(seen & self.held_modules, 0, self.since_return + 1)
+        before hidden_run takes this sample. After a loss of every module there is no
+        neighbour in closed loop to spare: the wing is taken back at once."""
+        held = self.held_modules
+        back = seen & held if not held.all() else np.zeros_like(held)
+        self.since_return = np.where(back, 0, self.since_return + 1)
 
     def _compute(self, y, y_ref, ref_preview):
         if self._holding:

@@ -225,6 +225,37 @@ def test_a_hidden_module_is_held_while_the_others_stay_in_closed_loop():
     assert np.ptp(held_u[:, [0, 1, 8, 9]], axis=0).min() > 0.5
 
 
+@pytest.mark.parametrize("lost", ["module 2", "every module"])
+def test_a_held_module_seen_again_is_taken_back_over_the_return_samples(lost):
+    """Module 2's stations (or every station) missing for 30 samples after the warm-up, then
+    seen again 0.5 mm off their reference: module 2 alone is taken back over
+    module_return_samples (30) samples, its first target 1/30 of the way from where it is
+    measured to the reference, the module's increments at the first sample a small share of
+    those taken back at once; after every module was held the wing is taken back at once."""
+    stations = slice(4, 6) if lost == "module 2" else slice(0, P)
+    first = {}
+    for samples in (30, 0):
+        ctrl = _closed_law(InputLimits())
+        ctrl.module_return_samples = samples
+        plant, u = DecoupledPlant(), ctrl.u.copy()
+        for k in range(90, 120):
+            y = plant.step(u)
+            y[stations] = np.nan
+            u = ctrl.step(y, _reference(k), _preview(k, ctrl.config.horizon))
+        assert ctrl.held_modules[2]
+        u_held = u.copy()
+        y = plant.step(u)
+        y[4:6] = _reference(120)[4:6] + 0.5
+        u = ctrl.step(y, _reference(120), _preview(120, ctrl.config.horizon))
+        first[samples] = np.abs(u - u_held)[4:6].max()
+        returning = ctrl.since_return[2] < ctrl.module_return_samples
+        assert returning == (samples == 30 and lost == "module 2"), ctrl.since_return
+    if lost == "module 2":
+        assert first[30] < 0.25 * first[0], first
+    else:
+        assert first[30] == first[0], first
+
+
 def _run_law(cfg: HorizonConfig, reference, n: int = 300) -> np.ndarray:
     """(n, 12) commands of the banded law on the decoupled plant, exploration off."""
     ff_gain = 1.0 / (0.08 * 1.2 / 0.4)
