@@ -21,8 +21,7 @@ def test_a_module_hidden_for_2_s_is_held_and_the_stations_still_seen_keep_their_
     command exactly from the first sample unseen until it is seen again, while the others
     move (> 10 deg peak to peak); no run diverges. Per-station RMS over the steady window
     against the same run without the loss: every station still seen within 1.5 x (measured
-    at most 1.11 x, station 2, and 1.05 x at station 3 next to the hidden module, which its
-    frozen shape pulls through the skin's 40 % coupling)."""
+    at most 1.13 x, station 2, with the module taken back over 0.5 s or at once)."""
     params = PlantParams.from_toml(STRONG_SKIN_TOML)
     s = WingScenario(shape="wave", sensor="model", seed=31, setup_seed=31)
     ident = wing_identification(s, params)
