@@ -28,6 +28,7 @@ import argparse
 from dataclasses import replace
 
 import numpy as np
+from wing_args import seed_list, shape_list
 
 from irtrack.closedloop.sim.loop import ModelSensor
 from irtrack.closedloop.wing import case
@@ -72,18 +73,13 @@ def one_run(scenario: WingScenario, no_play: bool, noise_mm: float, options: dic
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", default="100,101,102",
+    p.add_argument("--seeds", type=seed_list, default="100,101,102",
                    help="comma-separated run and set-up seeds (>= 100: not the table's)")
-    p.add_argument("--shapes", default="step,twist", help=f"comma-separated of {SHAPES}")
+    p.add_argument("--shapes", type=shape_list, default="step,twist",
+                   help=f"comma-separated of {SHAPES}")
     p.add_argument("--json", help="write the figures to this JSON file")
     args = p.parse_args(argv)
-    shapes = args.shapes.split(",")
-    if not set(shapes) <= set(SHAPES):
-        p.error(f"--shapes: expected a comma-separated list of {', '.join(SHAPES)}")
-    try:
-        seeds = [int(s) for s in args.seeds.split(",")]
-    except ValueError:
-        p.error(f"--seeds: expected comma-separated integers, found {args.seeds!r}")
+    seeds, shapes = args.seeds, args.shapes
     if args.json:
         check_output(args.json, "--json")
     base = WingScenario(sensor="model")

@@ -37,6 +37,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from wing_args import seed_list
 from wing_gust_budget import bands
 
 from controller.metrics import command_rates
@@ -240,7 +241,7 @@ def _cell(name: str) -> tuple[str, bool]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", default="100,101,102",
+    p.add_argument("--seeds", type=seed_list, default="100,101,102",
                    help="comma-separated run and set-up seeds (>= 100: not the table's)")
     p.add_argument("--cells", default=",".join(CELLS),
                    help="comma-separated SHAPE/gust or SHAPE/calm cells for the floor at the"
@@ -249,10 +250,7 @@ def main(argv=None) -> int:
                    help="programs the play-aware search may solve per run (>= 1)")
     p.add_argument("--json", help="write the figures to this JSON file")
     args = p.parse_args(argv)
-    try:
-        seeds = [int(s) for s in args.seeds.split(",")]
-    except ValueError:
-        p.error(f"--seeds: expected comma-separated integers, found {args.seeds!r}")
+    seeds = args.seeds
     if args.cells and (missing := needs_extra(p.prog, "bench", "cvxpy")):
         return missing
     try:

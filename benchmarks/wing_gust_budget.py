@@ -26,6 +26,7 @@ from dataclasses import replace
 
 import numpy as np
 from scipy.signal import butter, filtfilt
+from wing_args import shape_list
 
 from irtrack.closedloop.wing import case
 from irtrack.closedloop.wing.controllers import make_multivariable
@@ -77,7 +78,8 @@ def budget(scenario: WingScenario, params: PlantParams, law) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seed", type=int, default=100, help="run and set-up seed (>= 100: tuning)")
-    p.add_argument("--shapes", default="step,twist", help=f"comma-separated of {SHAPES}")
+    p.add_argument("--shapes", type=shape_list, default="step,twist",
+                   help=f"comma-separated of {SHAPES}")
     p.add_argument("--du-penalty", type=float, help="the law's increment penalty")
     p.add_argument("--backlash-source", choices=("play", "plan"),
                    help="the backlash inverse: on the play state (the table's) or on the plan")
@@ -91,9 +93,7 @@ def main(argv=None) -> int:
                    help="the plant without its play, the law without a backlash inverse")
     p.add_argument("--json", help="write the figures to this JSON file")
     args = p.parse_args(argv)
-    shapes = args.shapes.split(",")
-    if not set(shapes) <= set(SHAPES):
-        p.error(f"--shapes: expected a comma-separated list of {', '.join(SHAPES)}")
+    shapes = args.shapes
     if args.json:
         check_output(args.json, "--json")
     if args.backlash_lead is not None and args.backlash_source != "plan":

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from wing_args import seed_list, shape_list
 
 from irtrack.closedloop.experiments.factories import SENSORS
 from irtrack.closedloop.experiments.grid import map_runs
@@ -67,18 +68,13 @@ def one_case(job) -> list[dict]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", default="101,102,103,104",
+    p.add_argument("--seeds", type=seed_list, default="101,102,103,104",
                    help="comma-separated run and set-up seeds (>= 100: not the table's)")
-    p.add_argument("--shapes", default=",".join(SHAPES), help=f"comma-separated of {SHAPES}")
+    p.add_argument("--shapes", type=shape_list, default=",".join(SHAPES),
+                   help=f"comma-separated of {SHAPES}")
     p.add_argument("--json", help="write every run's figures to this JSON file")
     args = p.parse_args(argv)
-    shapes = args.shapes.split(",")
-    if not set(shapes) <= set(SHAPES):
-        p.error(f"--shapes: expected a comma-separated list of {', '.join(SHAPES)}")
-    try:
-        seeds = [int(s) for s in args.seeds.split(",")]
-    except ValueError:
-        p.error(f"--seeds: expected comma-separated integers, found {args.seeds!r}")
+    seeds, shapes = args.seeds, args.shapes
     if args.json:
         check_output(args.json, "--json")
     base = WingScenario(sensor="model")
@@ -86,8 +82,9 @@ def main(argv=None) -> int:
             for shape in shapes for d in (False, True) for s in seeds]
     rows = [r for case_rows in map_runs(one_case, jobs, desc="whole wing, a module lost")
             for r in case_rows]
-    print(f"module unseen {LOST_S[0]:g}-{LOST_S[1]:g} s, seeds {args.seeds}: worst ratio of a"
-          f" station still seen to its RMS without the loss (goal <= {GOAL_RATIO:g})")
+    print(f"module unseen {LOST_S[0]:g}-{LOST_S[1]:g} s, seeds {','.join(map(str, seeds))}:"
+          f" worst ratio of a station still seen to its RMS without the loss"
+          f" (goal <= {GOAL_RATIO:g})")
     print(f"{'shape':7s} {'gust':4s} {'return':10s} {'worst':>6s} {'median':>7s}"
           f" {'<= 1.5':>7s} {'held':>5s} {'div':>4s}")
     for shape in shapes:
