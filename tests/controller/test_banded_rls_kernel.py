@@ -2,6 +2,7 @@
 triangle of Q, compiled the same way: every output equal exactly."""
 
 import numpy as np
+import pytest
 from numba import njit
 
 from controller.banded_rls_kernel import update_blocks
@@ -123,6 +124,7 @@ def _run(kernel, forgetting, cap, n_steps, seed=5):
     return q, theta_b, scale, theta, trace, n_rows
 
 
+@pytest.mark.medium
 def test_update_blocks_equals_the_upper_triangle_form_bit_for_bit():
     """60 updates of six banded blocks (sizes 32 and 48, window 4), an infinite target every
     17 samples (its block skipped) and, in the second half, a regressor 1000 x smaller

@@ -270,6 +270,7 @@ def _run_law(cfg: HorizonConfig, reference, n: int = 300) -> np.ndarray:
     return np.array(out)
 
 
+@pytest.mark.medium
 def test_the_moving_penalty_applies_where_the_reference_moves_and_only_there():
     """du_penalty 0.06 with du_penalty_moving 0.3 (moving_mm 0.01): on sines that move by more
     than 0.01 mm over every preview the commands are those of the law with du_penalty 0.3, on a

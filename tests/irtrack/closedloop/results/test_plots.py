@@ -175,6 +175,7 @@ def test_an_existing_png_is_kept_as_a_backup_and_no_temporary_is_left(tmp_path):
     assert all(p.read_bytes().startswith(b"\x89PNG\r\n\x1a\n") for p in paths)
 
 
+@pytest.mark.medium
 def test_a_link_or_a_folder_in_the_way_is_never_replaced(tmp_path):
     from irtrack.records.errors import OutputError
 
