@@ -12,6 +12,8 @@ the free response, the others one impulse each.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -79,23 +81,29 @@ def toeplitz_forced(forced, s):
 
 
 @njit(cache=True)
+def column_span(a, j, start, first):
+    """max - min of ``first`` and a[start:, j] (a (n, m)); NaN if any of them is NaN."""
+    hi = lo = first
+    nan = hi != hi
+    for k in range(start, a.shape[0]):
+        v = a[k, j]
+        if v != v:
+            nan = True
+        elif v > hi:
+            hi = v
+        elif v < lo:
+            lo = v
+    return math.nan if nan else hi - lo
+
+
+@njit(cache=True)
 def moving_penalty(target, now, moving_mm, moving, still, out):
     """out (H m,) in the plan's order: ``moving`` on the servos j whose station's reference
     spans moving_mm or more over [now[j]; target[:, j]] (target (H, m), now (m,) mm; NaN:
     not moving), ``still`` on the others."""
     h, m = target.shape
     for j in range(m):
-        hi = lo = now[j]
-        nan = hi != hi
-        for k in range(h):
-            v = target[k, j]
-            if v != v:
-                nan = True
-            elif v > hi:
-                hi = v
-            elif v < lo:
-                lo = v
-        w = moving if not nan and hi - lo >= moving_mm else still
+        w = moving if column_span(target, j, 0, now[j]) >= moving_mm else still
         for k in range(h):
             out[k * m + j] = w
 

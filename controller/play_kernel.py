@@ -11,6 +11,8 @@ import math
 
 from numba import njit
 
+from controller.horizon_kernel import column_span
+
 
 @njit(cache=True)
 def play_update(u, b, side, last_out, has_last, still, still_deadband, still_threshold,
@@ -61,17 +63,7 @@ def still_servos(preview, y, y_ref, still_mm, still_error_mm, out):
         if not math.isfinite(still_mm):
             out[j] = True
             continue
-        hi = lo = preview[0, j]
-        nan = hi != hi
-        for k in range(1, preview.shape[0]):
-            v = preview[k, j]
-            if v != v:
-                nan = True
-            elif v > hi:
-                hi = v
-            elif v < lo:
-                lo = v
-        out[j] = not nan and hi - lo < still_mm
+        out[j] = column_span(preview, j, 1, preview[0, j]) < still_mm
 
 
 @njit(cache=True)
