@@ -28,12 +28,12 @@ import argparse
 from dataclasses import replace
 
 import numpy as np
-from wing_args import seed_list, shape_list
+from wing_args import add_seeds, add_shapes
 
 from irtrack.closedloop.sim.loop import ModelSensor
 from irtrack.closedloop.wing import case
 from irtrack.closedloop.wing.identify import wing_identification
-from irtrack.closedloop.wing.scenario import SHAPES, WingScenario
+from irtrack.closedloop.wing.scenario import WingScenario
 from irtrack.io.files import write_json
 from irtrack.records.file_safety import check_output
 from synthetic_data.plant import STRONG_SKIN_TOML, PlantParams
@@ -73,10 +73,8 @@ def one_run(scenario: WingScenario, no_play: bool, noise_mm: float, options: dic
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=seed_list, default="100,101,102",
-                   help="comma-separated run and set-up seeds (>= 100: not the table's)")
-    p.add_argument("--shapes", type=shape_list, default="step,twist",
-                   help=f"comma-separated of {SHAPES}")
+    add_seeds(p, "100,101,102")
+    add_shapes(p, "step,twist")
     p.add_argument("--json", help="write the figures to this JSON file")
     args = p.parse_args(argv)
     seeds, shapes = args.seeds, args.shapes

@@ -37,7 +37,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from wing_args import seed_list
+from wing_args import add_seeds
 from wing_gust_budget import bands
 
 from controller.metrics import command_rates
@@ -241,8 +241,7 @@ def _cell(name: str) -> tuple[str, bool]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=seed_list, default="100,101,102",
-                   help="comma-separated run and set-up seeds (>= 100: not the table's)")
+    add_seeds(p, "100,101,102")
     p.add_argument("--cells", default=",".join(CELLS),
                    help="comma-separated SHAPE/gust or SHAPE/calm cells for the floor at the"
                    " goal ('' for none)")

@@ -1,5 +1,5 @@
-"""Options the whole-wing benchmarks share: comma-separated run seeds and shapes, as argparse
-types (a bad value is refused in one line naming what is expected, exit status 2)."""
+"""Options the whole-wing benchmarks share: comma-separated run seeds and shapes (a bad value
+is refused in one line naming what is expected, exit status 2)."""
 
 from __future__ import annotations
 
@@ -24,3 +24,15 @@ def shape_list(text: str) -> list[str]:
         raise argparse.ArgumentTypeError(
             f"expected a comma-separated list of {', '.join(SHAPES)}, found {text!r}")
     return shapes
+
+
+def add_seeds(parser: argparse.ArgumentParser, default: str) -> None:
+    """--seeds: the run and set-up seeds, a seed_list."""
+    parser.add_argument("--seeds", type=seed_list, default=default,
+                        help="comma-separated run and set-up seeds (>= 100: not the table's)")
+
+
+def add_shapes(parser: argparse.ArgumentParser, default: str) -> None:
+    """--shapes: the shapes to run, a shape_list."""
+    parser.add_argument("--shapes", type=shape_list, default=default,
+                        help=f"comma-separated of {SHAPES}")

@@ -26,12 +26,12 @@ from dataclasses import replace
 
 import numpy as np
 from scipy.signal import butter, filtfilt
-from wing_args import shape_list
+from wing_args import add_shapes
 
 from irtrack.closedloop.wing import case
 from irtrack.closedloop.wing.controllers import make_multivariable
 from irtrack.closedloop.wing.identify import wing_identification
-from irtrack.closedloop.wing.scenario import SHAPES, WingGust, WingScenario
+from irtrack.closedloop.wing.scenario import WingGust, WingScenario
 from irtrack.io.files import write_json
 from irtrack.records.file_safety import check_output
 from synthetic_data.plant import STRONG_SKIN_TOML, PlantParams
@@ -78,8 +78,7 @@ def budget(scenario: WingScenario, params: PlantParams, law) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seed", type=int, default=100, help="run and set-up seed (>= 100: tuning)")
-    p.add_argument("--shapes", type=shape_list, default="step,twist",
-                   help=f"comma-separated of {SHAPES}")
+    add_shapes(p, "step,twist")
     p.add_argument("--du-penalty", type=float, help="the law's increment penalty")
     p.add_argument("--backlash-source", choices=("play", "plan"),
                    help="the backlash inverse: on the play state (the table's) or on the plan")

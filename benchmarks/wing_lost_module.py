@@ -23,7 +23,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from wing_args import seed_list, shape_list
+from wing_args import add_seeds, add_shapes
 
 from irtrack.closedloop.experiments.factories import SENSORS
 from irtrack.closedloop.experiments.grid import map_runs
@@ -68,10 +68,8 @@ def one_case(job) -> list[dict]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=seed_list, default="101,102,103,104",
-                   help="comma-separated run and set-up seeds (>= 100: not the table's)")
-    p.add_argument("--shapes", type=shape_list, default=",".join(SHAPES),
-                   help=f"comma-separated of {SHAPES}")
+    add_seeds(p, "101,102,103,104")
+    add_shapes(p, ",".join(SHAPES))
     p.add_argument("--json", help="write every run's figures to this JSON file")
     args = p.parse_args(argv)
     seeds, shapes = args.seeds, args.shapes
